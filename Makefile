@@ -1,0 +1,32 @@
+# wmr-toolchain: robot description -> verified model -> CasADi twins / fixed-point C -> simulation.
+ROBOT ?= robots/paper.toml
+NAME := $(basename $(notdir $(ROBOT)))
+GEN := generated/$(NAME)
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: demo venv derive firmware test bench pil-toolchain pil clean
+
+demo: derive ## set-up plus the main job
+	@echo "derivation report: $(GEN)/derivation.md"
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e .
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+derive: $(STAMP) ## SymPy derivation, checks, report and CasADi twins into generated/<robot>/
+	$(PY) -m derive $(ROBOT) --out $(GEN)
+
+test: $(STAMP) ## the whole suite
+	$(PY) -m pytest -q
+
+bench: $(STAMP) ## benchmarks; results in bench/results/
+	$(PY) -m bench
+
+clean:
+	rm -rf build out
