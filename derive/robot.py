@@ -18,7 +18,7 @@ _SCALAR_RULES = {
               "Iw": "pos", "c": "nonneg", "d": "real"},
     "motor": {"R": "pos", "L": "pos", "Kt": "pos", "Ke": "pos", "N": "pos",
               "V_bus": "pos", "i_max": "pos"},
-    "limits": {"v_max": "pos", "omega_max": "pos", "tau_max": "pos",
+    "limits": {"v_max": "pos", "omega_max": "pos", "tau_max": "pos", "a_max": "pos",
                "arena": ("vec", 2, "pos"), "phi_max": "pos"},
     "rates": {"current_hz": "pos", "motion_hz": "pos", "camera_hz": "pos"},
 }
