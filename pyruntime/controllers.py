@@ -1,0 +1,137 @@
+"""Motion controllers behind a small interface, so a compiled C version can be slotted in.
+
+A controller turns (state estimate, set-point) into wheel torques at the motion rate:
+
+* ``lyapunov(x, q_d)``: eq. 14 (generated twin ``lyapunov``), q_d = [x_d, y_d, phi_d];
+* ``computed_torque(x, p_d, p_d_dot, p_d_ddot, point)``: eq. 15-16 (twin
+  ``computed_torque``) driving the output point ``point`` to p_d, where point is
+  ``"caster"`` (the paper's choice, the caster pivot l3 behind the axle) or ``"front"``
+  (l3 ahead of the axle, obtained by mirroring the robot; see twins.mirror_state).
+
+``FloatController`` evaluates the CasADi twins.  A later ``CController`` (SIL with the
+fixed-point C) only has to provide the same three methods; ``symbolic_*`` is an optional
+fast path the batch runner uses when present (the whole closed loop then lives in CasADi).
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+
+from pyruntime.twins import Twins, mirror_state, unmirror_tau
+
+POINTS = ("caster", "front")
+
+
+class ControllerError(ValueError):
+    """A controller that cannot be built for this robot (one-line message)."""
+
+
+def wrap(a: float) -> float:
+    """Angle wrapped into [-pi, pi)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def check_mirror_symmetry(twins: Twins, n: int = 20, seed: int = 0) -> float:
+    """Max |mirror(f(x, tau)) - f(mirror(x), tau')| over random samples (0 if symmetric).
+
+    The front output point is only valid when the generated dynamics are symmetric under
+    driving backwards (the paper's d = 0); this checks the twin itself, not a formula.
+    """
+    rng = np.random.default_rng(seed)
+    x = ca.SX.sym("x", 5)
+    tau = ca.SX.sym("tau", 2)
+    f = twins.dynamics
+    xm = mirror_state(x)
+    taum = ca.vertcat(-tau[1], -tau[0])
+    xd = f(x, tau)
+    xdm = f(xm, taum)
+    mirrored = ca.vertcat(xd[0], xd[1], xd[2], -xd[3], xd[4])
+    g = ca.Function("g", [x, tau], [xdm - mirrored])
+    err = 0.0
+    for _ in range(n):
+        xv = rng.uniform(-2, 2, 5)
+        tv = rng.uniform(-3, 3, 2)
+        err = max(err, float(np.max(np.abs(np.array(g(xv, tv))))))
+    return err
+
+
+class FloatController:
+    """The generated float laws (CasADi twins), gains from the robot file."""
+
+    name = "float"
+
+    def __init__(self, twins: Twins):
+        self.twins = twins
+        g = twins.robot.gains
+        self.Kp_l = np.array(g["lyapunov"]["Kp"])
+        self.Kd_l = np.array(g["lyapunov"]["Kd"])
+        self.Kp_c = np.array(g["computed_torque"]["Kp"])
+        self.Kd_c = np.array(g["computed_torque"]["Kd"])
+        x = ca.SX.sym("x", 5)
+        pd, pdd, pddd = (ca.SX.sym(n, 2) for n in ("p_d", "p_d_dot", "p_d_ddot"))
+        qd = ca.SX.sym("q_d", 3)
+        self._lyap = ca.Function("lyap", [x, qd], [twins.lyapunov(x, qd, self.Kp_l, self.Kd_l)])
+        ct = twins.computed_torque
+        self._ct = {
+            "caster": ca.Function("ct_caster", [x, pd, pdd, pddd],
+                                  [ct(x, pd, pdd, pddd, self.Kp_c, self.Kd_c)]),
+            "front": ca.Function("ct_front", [x, pd, pdd, pddd],
+                                 [unmirror_tau(ct(mirror_state(x), pd, pdd, pddd,
+                                                  self.Kp_c, self.Kd_c))]),
+        }
+        self._point = {
+            "caster": ca.Function("p_caster", [x], [twins.output_point(x)]),
+            "front": ca.Function("p_front", [x], [twins.output_point(mirror_state(x))]),
+        }
+        self._front_checked = False
+
+    def _check_point(self, point: str) -> None:
+        if point not in POINTS:
+            raise ControllerError(f"unknown output point {point!r} (expected one of {', '.join(POINTS)})")
+        if point == "front" and not self._front_checked:
+            err = check_mirror_symmetry(self.twins)
+            if err > 1e-9:
+                raise ControllerError(
+                    f"output point 'front' needs dynamics symmetric front/back (d = 0); "
+                    f"the generated dynamics differ by {err:.3g} under mirroring")
+            self._front_checked = True
+
+    # --- the interface --------------------------------------------------------------
+    def lyapunov(self, x, q_d) -> np.ndarray:
+        """eq. 14; phi_d is unwrapped to within pi of phi here (the twin expects that)."""
+        q_d = np.array(q_d, dtype=float)
+        q_d[2] = x[2] + wrap(q_d[2] - x[2])
+        return np.asarray(self._lyap(x, q_d)).ravel()
+
+    def computed_torque(self, x, p_d, p_d_dot=(0.0, 0.0), p_d_ddot=(0.0, 0.0),
+                        point: str = "caster") -> np.ndarray:
+        """eq. 15-16 for the chosen output point."""
+        self._check_point(point)
+        return np.asarray(self._ct[point](x, p_d, p_d_dot, p_d_ddot)).ravel()
+
+    def output_point(self, x, point: str = "caster") -> np.ndarray:
+        """The controlled point: caster pivot (generated output_point) or its mirror."""
+        self._check_point(point)
+        return np.asarray(self._point[point](x)).ravel()
+
+    # --- optional symbolic fast path (batch runner) ----------------------------------
+    def symbolic_lyapunov(self, x, q_d):
+        return self._lyap(x, q_d)
+
+    def symbolic_computed_torque(self, x, p_d, p_d_dot, p_d_ddot, point: str = "caster"):
+        self._check_point(point)
+        return self._ct[point](x, p_d, p_d_dot, p_d_ddot)
+
+    def symbolic_output_point(self, x, point: str = "caster"):
+        self._check_point(point)
+        return self._point[point](x)
+
+
+def make_controller(kind: str, twins: Twins):
+    """``float`` (CasADi twins); ``c`` is reserved for SIL with the compiled fixed-point C."""
+    if kind == "float":
+        return FloatController(twins)
+    raise ControllerError(f"controller {kind!r} not available (only 'float'; 'c' is the SIL issue)")
