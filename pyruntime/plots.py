@@ -1,0 +1,140 @@
+"""PNG figures like the paper's: time histories (figs. 5, 7), 8 paths (figs. 8, 9), and
+the ball experiment (figs. 15, 16).  Rendered to bytes so the CLI can write atomically."""
+
+from __future__ import annotations
+
+import io
+import math
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+STAGE_COLOURS = {"approach": "#dde8f5", "turn": "#f7e3c6", "push": "#d9efd9", "done": "#eeeeee"}
+
+
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def _step(res) -> bytes:
+    tr = res.traces[0]
+    t, x = tr["t"], tr["x"]
+    fig, axs = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+    for ax, k, lab in zip(axs, range(3), ("x [m]", "y [m]", "phi [rad]")):
+        ax.plot(t, x[:, k])
+        ax.set_ylabel(lab)
+        ax.grid(alpha=0.3)
+    sc = res.scenario
+    tgt = list(sc.target)
+    what = "q_d = " if sc.law == "lyapunov" else "caster point target p_d = "
+    axs[0].set_title(f"{sc.name}: step response ({what}{tgt})")
+    if sc.law == "ct":
+        p = np.array([r["final_output_point"] for r in res.runs])
+        axs[0].axhline(tgt[0], ls="--", c="k", lw=0.8)
+        axs[1].axhline(tgt[1], ls="--", c="k", lw=0.8)
+        axs[0].text(0.99, 0.05, f"output point -> {np.round(p[0], 3).tolist()}",
+                    transform=axs[0].transAxes, ha="right")
+    axs[-1].set_xlabel("t [s]")
+    fig.tight_layout()
+    return _png(fig)
+
+
+def _circle(res) -> bytes:
+    fig, ax = plt.subplots(figsize=(7, 7))
+    for tr, run in zip(res.traces, res.runs):
+        x = tr["x"]
+        ax.plot(x[:, 0], x[:, 1], lw=1.2)
+        ax.plot(x[0, 0], x[0, 1], "o", c="k", ms=4)
+        ax.plot(x[-1, 0], x[-1, 1], "x", c="r", ms=6)
+    ax.plot(0, 0, "k+", ms=14)
+    th = np.linspace(0, 2 * math.pi, 200)
+    ax.plot(10 * np.cos(th), 10 * np.sin(th), ":", c="grey", lw=0.8)
+    ax.set_aspect("equal")
+    ax.grid(alpha=0.3)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    law = "Lyapunov (fig. 8)" if res.scenario.law == "lyapunov" else "computed torque (fig. 9)"
+    ax.set_title(f"{res.scenario.name}: 8 starts on a 10 m circle, {law}\n"
+                 "axle-midpoint paths; o start, x end, + target")
+    fig.tight_layout()
+    return _png(fig)
+
+
+def _robot_outline(ax, pose, body, **kw):
+    x, y, phi = pose
+    h = np.array([-math.sin(phi), math.cos(phi)])
+    n = np.array([-math.cos(phi), -math.sin(phi)])
+    c = np.array([x, y])
+    pts = [c + body.front * h + body.half_width * n, c + body.front * h - body.half_width * n,
+           c - body.back * h - body.half_width * n, c - body.back * h + body.half_width * n]
+    pts.append(pts[0])
+    pts = np.array(pts)
+    ax.plot(pts[:, 0], pts[:, 1], **kw)
+    f = c + body.front * h
+    ax.plot([f[0] - body.half_width * n[0], f[0] + body.half_width * n[0]],
+            [f[1] - body.half_width * n[1], f[1] + body.half_width * n[1]], lw=2.5,
+            c=kw.get("c", "k"))
+
+
+def _ball(res) -> bytes:
+    tr = res.traces[0]
+    run = res.runs[0]
+    t, x, ball = tr["t"], tr["x"], tr["ball"]
+    fig = plt.figure(figsize=(12, 8))
+    ax = fig.add_subplot(2, 2, (1, 3))
+    W, H = tr["arena"]
+    ax.plot([-W / 2, W / 2, W / 2, -W / 2, -W / 2], [-H / 2, -H / 2, H / 2, H / 2, -H / 2], c="k", lw=1)
+    a, b = tr["goal"]
+    ax.plot([a[0], b[0]], [a[1], b[1]], c="gold", lw=6, label="goal", solid_capstyle="butt")
+    ax.plot(x[:, 0], x[:, 1], c="C0", lw=1.2, label="robot (axle midpoint)")
+    ax.plot(ball[:, 0], ball[:, 1], c="C3", lw=1.5, label="ball")
+    ax.plot(ball[0, 0], ball[0, 1], "o", c="C3", ms=8, mfc="none")
+    ax.plot(ball[-1, 0], ball[-1, 1], "o", c="C3", ms=8)
+    n = len(t)
+    for k in np.linspace(0, n - 1, 9).astype(int):
+        _robot_outline(ax, x[k, 0:3], tr["body"], c="C0", lw=0.6, alpha=0.6)
+    for ev in tr["stages"]:
+        k = min(int(round(ev["t"] / (t[1] - t[0]))), n - 1)
+        ax.plot(x[k, 0], x[k, 1], "s", ms=4, c="k")
+        ax.annotate(ev["stage"], (x[k, 0], x[k, 1]), fontsize=7, xytext=(3, 3),
+                    textcoords="offset points")
+    ax.set_aspect("equal")
+    ax.grid(alpha=0.3)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    status = f"ball in goal at t = {run['t_goal']:.2f} s" if run["ball_in_goal"] else "ball NOT in goal"
+    ax.set_title(f"{res.scenario.name}: push point '{tr['push_point']}', {status}")
+    ax.legend(loc="lower right", fontsize=8)
+    # fig. 16: the ball in the image's polar coordinates
+    axp = fig.add_subplot(2, 2, 2, projection="polar")
+    if len(tr["frames_t"]):
+        axp.scatter(tr["bearing"] + math.pi / 2, tr["rho"], c=tr["frames_t"], s=6, cmap="viridis")
+        axp.plot(tr["bearing"][0] + math.pi / 2, tr["rho"][0], "o", mfc="none", c="r", ms=9)
+    axp.set_title("ball in the omni image (fig. 16): bearing, radius [px]\n"
+                  "robot forward is up; colour = time", fontsize=9)
+    axp.set_rmax(120)
+    ax2 = fig.add_subplot(2, 2, 4)
+    ft = tr["frames_t"]
+    ax2.plot(ft, np.degrees(tr["bearing"]), ".", ms=2, c="C2", label="bearing [deg]")
+    ax2.set_ylabel("bearing [deg]", color="C2")
+    ax3 = ax2.twinx()
+    ax3.plot(ft, tr["distance"], ".", ms=2, c="C1")
+    ax3.set_ylabel("distance [m] (from image radius)", color="C1")
+    for i, ev in enumerate(tr["stages"]):
+        t_end = tr["stages"][i + 1]["t"] if i + 1 < len(tr["stages"]) else t[-1]
+        ax2.axvspan(ev["t"], t_end, color=STAGE_COLOURS.get(ev["stage"], "w"), alpha=0.6, lw=0)
+    ax2.set_xlabel("t [s]  (background: approach / turn / push / done)")
+    ax2.grid(alpha=0.3)
+    fig.tight_layout()
+    return _png(fig)
+
+
+def render(res) -> bytes:
+    """The PNG for a result, by scenario kind."""
+    return {"step": _step, "circle": _circle, "ball": _ball}[res.scenario.kind](res)
