@@ -1,0 +1,109 @@
+"""python -m derive ROBOT.toml --out DIR: derive, check, and write the CasADi twins and report."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+from .checks import DerivationError
+from .robot import RobotFileError, load_robot
+
+DESCRIPTION = """\
+Derive the model and controllers of a differential-drive robot with a passive caster from
+its constraint equations (paper eqs. 1a-2c), check every step symbolically, and write:
+
+  DIR/casadi/<name>.casadi  CasADi SX functions (Function.save), robot numbers substituted,
+                            state x = [x, y, phi, eta1, eta2] (eta1 forward speed along
+                            (-sin phi, cos phi), eta2 = phi_dot), tau = [tau_R, tau_L]:
+      dynamics(x[5], tau[2]) -> xdot[5]
+      output_point(x[5]) -> p[2]          caster pivot (x + l3 sin phi, y - l3 cos phi)
+      lyapunov(x[5], q_d[3], Kp[3], Kd[3]) -> tau[2]                      eq. 14
+      computed_torque(x[5], p_d[2], p_d_dot[2], p_d_ddot[2], Kp[2], Kd[2]) -> tau[2]
+                                                                          eqs. 15-16
+      odometry(q[3], dtheta[2]) -> q_next[3]
+      torque_to_current(tau[2]) -> i_ref[2]
+      current_loop(i_ref[2], i_meas[2], integ[2]) -> duty[2], integ_next[2]
+  DIR/derivation.md         the derivation report, with "Differences from the paper"
+  DIR/robot.json            the validated robot description
+
+Files are written atomically; other contents of DIR (e.g. DIR/c/) are left alone.
+Exit status: 0 on success, 2 for a bad robot file, 3 if a symbolic check fails,
+1 with --check when DIR differs from a fresh derivation.
+"""
+
+
+def build(robot_path: str, out: Path) -> None:
+    """Derive for one robot file and write casadi/, derivation.md and robot.json into out."""
+    from .emit_casadi import write_casadi
+    from .functions import derive_all, generated_functions
+    from .report import render_report
+
+    robot = load_robot(robot_path)
+    funcs = generated_functions(robot)
+    out.mkdir(parents=True, exist_ok=True)
+    write_casadi(funcs, out / "casadi")
+    (out / "derivation.md").write_text(render_report(derive_all(), robot), encoding="utf-8")
+    desc = {"name": robot.name, "robot": robot.robot, "motor": robot.motor, "limits": robot.limits,
+            "rates": robot.rates, "gains": robot.gains}
+    (out / "robot.json").write_text(json.dumps(desc, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+
+
+OUTPUTS = ("casadi", "derivation.md", "robot.json")
+
+
+def _differs(a: Path, b: Path) -> list[str]:
+    """Relative paths that differ between two output folders (only the OUTPUTS entries)."""
+    names = set()
+    for root in (a, b):
+        for o in OUTPUTS:
+            p = root / o
+            names |= {str(f.relative_to(root)) for f in ([p] if p.is_file() else p.rglob("*") if p.exists() else [])}
+    return sorted(n for n in names if not ((a / n).is_file() and (b / n).is_file()
+                                           and (a / n).read_bytes() == (b / n).read_bytes()))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m derive", description=DESCRIPTION,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("robot", metavar="ROBOT.toml", help="robot description (see robots/paper.toml)")
+    ap.add_argument("--out", metavar="DIR", required=True, type=Path, help="output folder")
+    ap.add_argument("--check", action="store_true",
+                    help="do not write; exit 1 if DIR differs from a fresh derivation")
+    a = ap.parse_args(argv)
+    try:
+        with tempfile.TemporaryDirectory(prefix=".derive-", dir=a.out.parent if a.out.parent.exists() else None) as tmp:
+            tmp = Path(tmp)
+            build(a.robot, tmp)
+            if a.check:
+                diff = _differs(tmp, a.out)
+                if diff:
+                    print(f"derive: {a.out} is stale ({', '.join(diff[:5])}); run: python -m derive "
+                          f"{a.robot} --out {a.out}", file=sys.stderr)
+                    return 1
+                return 0
+            a.out.mkdir(parents=True, exist_ok=True)
+            for o in OUTPUTS:          # replace each output whole: no stale or half-written files
+                dst = a.out / o
+                if dst.is_dir():
+                    old = a.out / f".{o}.old"
+                    dst.rename(old)
+                    (tmp / o).rename(dst)
+                    shutil.rmtree(old)
+                else:
+                    (tmp / o).replace(dst)
+    except RobotFileError as e:
+        print(f"derive: {e}", file=sys.stderr)
+        return 2
+    except DerivationError as e:
+        print(f"derive: symbolic check failed: {e}", file=sys.stderr)
+        return 3
+    print(f"derive: wrote {a.out}/casadi, {a.out}/derivation.md, {a.out}/robot.json")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
