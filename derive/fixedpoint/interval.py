@@ -19,8 +19,10 @@ _PAD = Fraction(1, 10**30)
 
 def _mp_fraction(x) -> Fraction:
     """An mpf as an exact Fraction (mpf values are binary, so this is exact)."""
-    man, exp = mpmath.mpf(x).man_exp
-    return Fraction(int(man)) * (Fraction(2) ** int(exp))
+    sign, man, exp, _ = mpmath.mpf(x)._mpf_
+    if not man and exp:
+        raise ValueError(f"not a finite number: {x}")
+    return (-1) ** sign * Fraction(int(man)) * (Fraction(2) ** int(exp))
 
 
 with mpmath.workdps(40):
