@@ -246,16 +246,21 @@ def _sp_for(law: str, target, point: str = "caster") -> np.ndarray:
 
 
 def run_fixed(sc: Scenario, twins: Twins, controller_kind: str = "float",
-              progress: bool = True, chunk_s: float = 1.0) -> Result:
+              progress: bool = True, chunk_s: float = 1.0, log_every: int = 10,
+              jit: bool | None = None) -> Result:
     """step/circle: one law, fixed target, all starts as one batch."""
     t0 = time.perf_counter()
     ctl = make_controller(controller_kind, twins)
     plant = build_plant(twins, sc.plant)
-    loop, L = build_loop(twins, ctl, plant, sc.feedback)
+    mode = LYAPUNOV if sc.law == "lyapunov" else CT_MODE["caster"]
+    loop, L = build_loop(twins, ctl, plant, sc.feedback, modes=(mode,))
     nb = len(sc.x0)
-    runner = ChunkRunner(loop, L, batch=nb)
     n_total = int(round(sc.duration / plant.dt))
     n_chunk = max(1, min(n_total, int(round(chunk_s / plant.dt))))
+    if n_total % n_chunk or n_chunk % log_every:
+        raise ScenarioError(f"{sc.name}: duration {sc.duration:g} s is not a whole number of "
+                            f"{n_chunk * plant.dt:g} s chunks")
+    runner = ChunkRunner(loop, L, batch=nb, jit=jit, log_every=log_every)
     S = np.stack([L.pack(plant.x0(x0)) for x0 in sc.x0], axis=1)
     sp = np.repeat(_sp_for(sc.law, sc.target)[:, None], nb, axis=1)
     runner.fn(n_chunk)
@@ -267,12 +272,14 @@ def run_fixed(sc: Scenario, twins: Twins, controller_kind: str = "float",
         while done < n_total:
             n = min(n_chunk, n_total - done)
             S, log = runner.run(S, sp, n)
-            logs.append(log.reshape(log.shape[0], nb, n))
+            logs.append(log.reshape(log.shape[0], nb, n // log_every))
             done += n
             bar.update(n * plant.dt)
     wall = time.perf_counter() - t1
-    log = np.concatenate(logs, axis=2)  # (17, nb, n_total)
-    t = np.arange(1, n_total + 1) * plant.dt
+    log = np.concatenate(logs, axis=2)  # (17, nb, n_total / log_every)
+    x0s = np.array(sc.x0, float).T[:, :, None]  # prepend the start for the plots
+    log = np.concatenate([np.concatenate([x0s, x0s, np.zeros((7, nb, 1))]), log], axis=2)
+    t = np.arange(0, n_total + 1, log_every) * plant.dt
     runs, traces = [], []
     for j in range(nb):
         xf = S[L.sl["xp"], j][0:5]
@@ -332,7 +339,7 @@ def run_ball(sc: Scenario, twins: Twins, controller_kind: str = "float",
     world = World(sc.arena, goal, sc.body, sc.ball_model)
     enc = Encoders(counts_per_rev=4 * 500 * rb.motor["N"])
     loop, L = build_loop(twins, ctl, plant, sc.feedback, enc, world)
-    runner = ChunkRunner(loop, L)
+    runner = ChunkRunner(loop, L, jit=False)  # chunk lengths vary: VM, no compile per n
     rng = np.random.default_rng(sc.seed)
     vis = sc.vision
     beh = TwoStage(sc.goal_a, sc.goal_b, sc.arena, sc.behaviour, sc.body, sc.ball_model.radius)
