@@ -1,0 +1,126 @@
+# firmware/Makefile: the PIC18F4431 application around the generated laws.
+#
+#   make -C firmware host   host library, host firmware and sanitizer fuzz driver in $(O)
+#   make -C firmware pic    PIC18F4431 image with SDCC=/path/to/sdcc (PIC16 port), else skip
+#   make -C firmware fuzz   run the fuzz driver (FUZZ_FRAMES frames, ASan + UBSan)
+#
+# Inputs: ROBOT (robot file), GEN (generated/<robot>/c with manifest.json), board.toml.
+# STANDIN=1 builds against the test-only stand-in of the generated code instead.
+
+FW := $(abspath $(dir $(lastword $(MAKEFILE_LIST))))
+ROOT := $(abspath $(FW)/..)
+ROBOT ?= $(ROOT)/robots/paper.toml
+NAME := $(basename $(notdir $(ROBOT)))
+O ?= $(ROOT)/build/firmware
+PYTHON ?= $(firstword $(wildcard $(ROOT)/.venv/bin/python) python3)
+CC ?= cc
+CLANG ?= clang
+FUZZ_FRAMES ?= 1000000
+FUZZ_SEED ?= 1
+
+ifeq ($(STANDIN),1)
+GEN := $(O)/standin
+LAW_SRCS := $(FW)/test/standin/wmr_control_standin.c
+LAW_LIBS := -lm
+else
+GEN ?= $(ROOT)/generated/$(NAME)/c
+LAW_SRCS = $(wildcard $(GEN)/*.c)
+LAW_LIBS :=
+endif
+MANIFEST := $(GEN)/manifest.json
+CFG := $(O)/gen
+
+APP_SRCS := src/fw_app.c src/fw_proto.c
+HOST_SRCS := $(APP_SRCS) src/hal_host.c src/fw_host_api.c
+PIC_SRCS := $(APP_SRCS) src/hal_pic18f4431.c src/main_pic.c
+
+WARN := -std=c99 -pedantic -Wall -Wextra -Wconversion -Wshadow -Wstrict-prototypes -Werror
+INC := -I$(FW)/src -I$(CFG) -I$(GEN)
+HOST_CFLAGS := $(WARN) -O2 -fPIC -DFW_HOST -DFW_PROTO_FULL=1 $(INC)
+# the generated code is checked by its own tests; here it only has to compile
+LAW_CFLAGS := -std=c99 -O2 -fPIC -I$(GEN)
+SAN := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer -g -O1
+
+.PHONY: host pic fuzz fuzz-libfuzzer clean
+.DELETE_ON_ERROR:
+
+host: $(O)/libwmr_fw.so $(O)/wmr_fw_host $(O)/fuzz_link
+
+ifeq ($(STANDIN),1)
+$(MANIFEST): $(FW)/test/standin/gen_standin.py
+	$(PYTHON) $< $(O)/standin
+else
+$(MANIFEST):
+	@echo "firmware: $(MANIFEST) missing: run 'make firmware' at the top (renders generated/$(NAME)/c), or build with STANDIN=1"; exit 1
+endif
+
+$(CFG)/fw_config.h: $(MANIFEST) $(ROBOT) $(FW)/board.toml $(FW)/tools/gen_config.py $(wildcard $(FW)/tools/templates/*.jinja)
+	$(PYTHON) $(FW)/tools/gen_config.py --robot $(ROBOT) --board $(FW)/board.toml --manifest $(MANIFEST) --out $(CFG)
+$(CFG)/fw_formats.h $(CFG)/board.json: $(CFG)/fw_config.h
+
+HOST_OBJS := $(patsubst src/%.c,$(O)/host/%.o,$(HOST_SRCS))
+LAW_OBJS = $(patsubst %.c,$(O)/host/law/%.o,$(notdir $(LAW_SRCS)))
+SAN_OBJS := $(patsubst src/%.c,$(O)/asan/%.o,$(HOST_SRCS))
+SAN_LAW_OBJS = $(patsubst %.c,$(O)/asan/law/%.o,$(notdir $(LAW_SRCS)))
+vpath %.c $(sort $(dir $(LAW_SRCS)))
+
+$(O)/host/%.o: src/%.c $(CFG)/fw_config.h
+	@mkdir -p $(@D)
+	$(CC) $(HOST_CFLAGS) -MMD -MP -c $< -o $@
+$(O)/host/law/%.o: %.c $(CFG)/fw_config.h
+	@mkdir -p $(@D)
+	$(CC) $(LAW_CFLAGS) -c $< -o $@
+$(O)/asan/%.o: src/%.c $(CFG)/fw_config.h
+	@mkdir -p $(@D)
+	$(CC) $(HOST_CFLAGS) $(SAN) -MMD -MP -c $< -o $@
+$(O)/asan/law/%.o: %.c $(CFG)/fw_config.h
+	@mkdir -p $(@D)
+	$(CC) $(LAW_CFLAGS) $(SAN) -c $< -o $@
+
+$(O)/libwmr_fw.so: $(HOST_OBJS) $(LAW_OBJS)
+	$(CC) -shared -o $@ $^ $(LAW_LIBS)
+$(O)/wmr_fw_host: $(O)/host/main_host.o $(HOST_OBJS) $(LAW_OBJS)
+	$(CC) -o $@ $^ $(LAW_LIBS)
+$(O)/host/main_host.o: host/main_host.c $(CFG)/fw_config.h
+	@mkdir -p $(@D)
+	$(CC) $(HOST_CFLAGS) -MMD -MP -c $< -o $@
+$(O)/fuzz_link: test/fuzz_link.c $(SAN_OBJS) $(SAN_LAW_OBJS)
+	$(CC) $(HOST_CFLAGS) $(SAN) -o $@ $^ $(LAW_LIBS)
+
+fuzz: $(O)/fuzz_link
+	$(O)/fuzz_link --frames $(FUZZ_FRAMES) --seed $(FUZZ_SEED)
+
+# coverage-guided variant (clang + libclang-rt-14-dev); the corpus is kept in $(O)/corpus
+fuzz-libfuzzer: $(CFG)/fw_config.h
+	@command -v $(CLANG) >/dev/null || { echo "firmware: fuzz-libfuzzer skipped: $(CLANG) not found (apt-get install clang libclang-rt-14-dev)"; exit 0; }
+	@mkdir -p $(O)/corpus
+	$(CLANG) $(HOST_CFLAGS) -Wno-error -fsanitize=fuzzer,address,undefined -g -O1 -DFUZZ_LIBFUZZER \
+	    -o $(O)/fuzz_link_lf test/fuzz_link.c $(addprefix $(FW)/,$(HOST_SRCS)) $(LAW_SRCS) $(LAW_LIBS)
+	$(O)/fuzz_link_lf -runs=$(or $(LF_RUNS),200000) -seed=$(FUZZ_SEED) $(O)/corpus
+
+# ---- PIC18F4431 (SDCC with the PIC16 port, see tools/pil-toolchain.sh) ----
+SDCC ?=
+PIC_DEVICE ?= 18f4431
+PIC_CFLAGS ?= -mpic16 -p$(PIC_DEVICE) --use-non-free --noinvariant --std-c99 -Wa,-w1 $(INC)
+PIC_LDFLAGS ?= -mpic16 -p$(PIC_DEVICE) --use-non-free -Wl,-m
+PIC_EXTRA_OBJS ?=
+PIC_OBJS = $(patsubst src/%.c,$(O)/pic/%.o,$(PIC_SRCS)) $(patsubst %.c,$(O)/pic/law/%.o,$(notdir $(LAW_SRCS)))
+
+pic:
+	@if [ -z "$(SDCC)" ]; then echo "firmware: pic skipped: set SDCC to an sdcc built with the PIC16 port (make pil-toolchain)"; \
+	elif ! $(SDCC) -mpic16 -p$(PIC_DEVICE) --version >/dev/null 2>&1; then echo "firmware: pic skipped: $(SDCC) has no pic16 port"; \
+	else $(MAKE) --no-print-directory $(O)/pic/wmr_fw.hex; fi
+
+$(O)/pic/%.o: src/%.c $(CFG)/fw_config.h
+	@mkdir -p $(@D)
+	$(SDCC) $(PIC_CFLAGS) -c $< -o $@
+$(O)/pic/law/%.o: %.c $(CFG)/fw_config.h
+	@mkdir -p $(@D)
+	$(SDCC) $(PIC_CFLAGS) -c $< -o $@
+$(O)/pic/wmr_fw.hex: $(PIC_OBJS)
+	$(SDCC) $(PIC_LDFLAGS) -o $@ $^ $(PIC_EXTRA_OBJS)
+
+clean:
+	rm -rf $(O)
+
+-include $(wildcard $(O)/host/*.d $(O)/asan/*.d)

@@ -1,0 +1,174 @@
+/* fw_host_api.c: simulated timer and the host API of fw_host_api.h. */
+#include <assert.h>
+#include <string.h>
+#include "fw_app.h"
+#include "fw_host_api.h"
+#include "hal.h"
+#include "hal_host.h"
+#include "fw_fixed.h"
+
+#define FW_REQ_EXT(v, F) FW_REQ((v), (F), FW_WIRE_FRAC) /* to Q16 */
+
+typedef struct {
+    uint32_t now, motion_cost, msgs, trace_n;
+    uint8_t trace_on;
+} sim_t;
+
+static sim_t sim;
+static uint32_t trace_tick[HAL_HOST_TRACE_MAX];
+static uint8_t trace_ev[HAL_HOST_TRACE_MAX];
+static void (*msg_hook)(const fw_msg_t *m);
+
+void fw_host_trace(uint8_t ev) {
+    if (sim.trace_on && sim.trace_n < HAL_HOST_TRACE_MAX) {
+        trace_tick[sim.trace_n] = sim.now;
+        trace_ev[sim.trace_n] = ev;
+        sim.trace_n++;
+    }
+}
+
+void fw_host_on_msg(const fw_msg_t *m) {
+    sim.msgs++;
+    if (msg_hook) msg_hook(m);
+}
+
+static void isr(void) {
+    assert(!hal_host.irq_off && !hal_host.in_isr);
+    hal_host.in_isr = 1;
+    fw_tick_isr();
+    hal_host.in_isr = 0;
+}
+
+/* the motion step "runs" for motion_cost ticks: the timer interrupt preempts it */
+void fw_host_busy(void) {
+    uint32_t i;
+    for (i = 0; i < sim.motion_cost; i++) {
+        sim.now++;
+        isr();
+    }
+}
+
+static void background_until_idle(void) {
+    do {
+        fw_background();
+    } while (fw.release != fw.done || hal_host.rxr.head != hal_host.rxr.tail);
+}
+
+void wmr_fw_reset(void) {
+    hal_host_reset();
+    memset(&sim, 0, sizeof(sim));
+    hal_init();
+    fw_init();
+}
+
+void wmr_fw_set_sensors(const uint16_t qei[2], const uint16_t adc[2]) {
+    hal_host.qei[0] = qei[0];
+    hal_host.qei[1] = qei[1];
+    hal_host.adc[0] = adc[0];
+    hal_host.adc[1] = adc[1];
+}
+
+uint8_t wmr_fw_get_pwm(int16_t duty_q15[2]) {
+    duty_q15[0] = hal_host.pwm[0];
+    duty_q15[1] = hal_host.pwm[1];
+    return hal_host.pwm_enable;
+}
+
+void wmr_fw_tick(void) {
+    sim.now++;
+    isr();
+    background_until_idle();
+}
+
+void wmr_fw_run(uint32_t ticks) {
+    uint32_t end = sim.now + ticks;
+    while ((int32_t)(end - sim.now) > 0) wmr_fw_tick();
+}
+
+uint8_t wmr_fw_tick_io(const uint16_t qei[2], const uint16_t adc[2], int16_t duty_q15[2]) {
+    wmr_fw_set_sensors(qei, adc);
+    wmr_fw_tick();
+    return wmr_fw_get_pwm(duty_q15);
+}
+
+void wmr_fw_motion_step_io(const uint16_t qei[2], int32_t i_ref_q16[2]) {
+    fw.enc_snap[0] = qei[0];
+    fw.enc_snap[1] = qei[1];
+    fw.release++;
+    fw_motion_step();
+    i_ref_q16[0] = FW_REQ_EXT(fw.i_ref[0], WMR_CURRENT_LOOP_I_REF_FRAC_0);
+    i_ref_q16[1] = FW_REQ_EXT(fw.i_ref[1], WMR_CURRENT_LOOP_I_REF_FRAC_1);
+}
+
+uint32_t wmr_fw_rx(const uint8_t *p, uint32_t n) {
+    uint32_t i;
+    for (i = 0; i < n; i++) {
+        if (!fw_ring_put(&hal_host.rxr, hal_host.rx, HAL_HOST_RX_MASK, p[i])) {
+            fw_link_poll(255); /* the background keeps up with the line */
+            fw_ring_put(&hal_host.rxr, hal_host.rx, HAL_HOST_RX_MASK, p[i]);
+        }
+    }
+    while (hal_host.rxr.head != hal_host.rxr.tail) fw_link_poll(255);
+    return n;
+}
+
+uint32_t wmr_fw_tx(uint8_t *out, uint32_t max) {
+    uint32_t n = hal_host.tx_n < max ? hal_host.tx_n : max;
+    memcpy(out, hal_host.tx, n);
+    memmove(hal_host.tx, hal_host.tx + n, hal_host.tx_n - n);
+    hal_host.tx_n -= n;
+    return n;
+}
+
+void wmr_fw_status(fw_status_t *s) { fw_status(s); }
+void wmr_fw_link_idle(void) { fw_link_idle(); }
+
+void wmr_fw_peek(wmr_fw_peek_t *p) {
+    memset(p, 0, sizeof(*p));
+    p->tick = fw.tick;
+    p->now = sim.now;
+    p->mode = fw.mode;
+    p->motors_on = fw.motors_on;
+    p->timed_out = fw.timed_out;
+    p->pwm_enable = hal_host.pwm_enable;
+    p->q[0] = FW_REQ_EXT(fw.q[0], WMR_ODOMETRY_Q_FRAC_0);
+    p->q[1] = FW_REQ_EXT(fw.q[1], WMR_ODOMETRY_Q_FRAC_1);
+    p->q[2] = FW_REQ_EXT(fw.q[2], WMR_ODOMETRY_Q_FRAC_2);
+    p->eta[0] = fw.eta_q16[0];
+    p->eta[1] = fw.eta_q16[1];
+    p->i_meas[0] = FW_REQ_EXT(fw.i_meas[0], WMR_CURRENT_LOOP_I_MEAS_FRAC_0);
+    p->i_meas[1] = FW_REQ_EXT(fw.i_meas[1], WMR_CURRENT_LOOP_I_MEAS_FRAC_1);
+    p->i_ref[0] = FW_REQ_EXT(fw.i_ref[0], WMR_CURRENT_LOOP_I_REF_FRAC_0);
+    p->i_ref[1] = FW_REQ_EXT(fw.i_ref[1], WMR_CURRENT_LOOP_I_REF_FRAC_1);
+    p->duty[0] = fw.duty[0];
+    p->duty[1] = fw.duty[1];
+    p->link_age = fw.link_age;
+}
+
+uint32_t wmr_fw_msgs_handled(void) { return sim.msgs; }
+void wmr_fw_set_msg_hook(void (*hook)(const fw_msg_t *m)) { msg_hook = hook; }
+void wmr_fw_sim_set_motion_cost(uint32_t ticks) { sim.motion_cost = ticks; }
+void wmr_fw_trace_enable(uint8_t on) {
+    sim.trace_on = on;
+    sim.trace_n = 0;
+}
+uint32_t wmr_fw_trace(uint32_t *ticks, uint8_t *events, uint32_t max) {
+    uint32_t n = sim.trace_n < max ? sim.trace_n : max;
+    memcpy(ticks, trace_tick, n * sizeof(*ticks));
+    memcpy(events, trace_ev, n);
+    return n;
+}
+
+uint32_t wmr_fw_state_size(void) { return (uint32_t)(sizeof(fw) + sizeof(hal_host) + sizeof(sim)); }
+void wmr_fw_state_save(void *buf) {
+    uint8_t *b = buf;
+    memcpy(b, &fw, sizeof(fw));
+    memcpy(b + sizeof(fw), &hal_host, sizeof(hal_host));
+    memcpy(b + sizeof(fw) + sizeof(hal_host), &sim, sizeof(sim));
+}
+void wmr_fw_state_load(const void *buf) {
+    const uint8_t *b = buf;
+    memcpy(&fw, b, sizeof(fw));
+    memcpy(&hal_host, b + sizeof(fw), sizeof(hal_host));
+    memcpy(&sim, b + sizeof(fw) + sizeof(hal_host), sizeof(sim));
+}

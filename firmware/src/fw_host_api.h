@@ -1,0 +1,56 @@
+/* fw_host_api.h: the host build's API (libwmr_fw.so), for tests and the SIL simulator.
+ * It runs the same application code as the PIC, with hal_host.c as the hardware:
+ * the caller sets the sensor inputs (encoder counters, ADC counts), advances a simulated
+ * timer and reads the PWM outputs. One firmware instance per process; a simulator that
+ * runs several robots swaps instances with wmr_fw_state_save / _load. */
+#ifndef FW_HOST_API_H
+#define FW_HOST_API_H
+
+#include <stdint.h>
+#include "fw_proto.h"
+
+typedef struct {
+    uint32_t tick;          /* motion steps run */
+    uint32_t now;           /* simulated timer ticks (current-loop periods) */
+    uint8_t mode, motors_on, timed_out, pwm_enable;
+    int32_t q[3];           /* pose, Q16 */
+    int32_t eta[2];         /* speeds, Q16 */
+    int32_t i_meas[2];      /* A, Q16 */
+    int32_t i_ref[2];       /* A, Q16 */
+    int16_t duty[2];        /* Q15, as last written to the PWM */
+    uint16_t link_age;      /* ticks since the last valid command */
+} wmr_fw_peek_t;
+
+void wmr_fw_reset(void);
+/* inputs of the next ticks: free-running encoder counters and current-sensor ADC counts */
+void wmr_fw_set_sensors(const uint16_t qei[2], const uint16_t adc[2]);
+/* duty last written to the PWM (Q15 fraction of bus voltage); returns the bridge enable */
+uint8_t wmr_fw_get_pwm(int16_t duty_q15[2]);
+/* one timer tick: the ISR (current loop), then the background until it is idle */
+void wmr_fw_tick(void);
+void wmr_fw_run(uint32_t ticks);
+/* SIL at the current rate: set sensors, one tick, read the duty; returns the enable */
+uint8_t wmr_fw_tick_io(const uint16_t qei[2], const uint16_t adc[2], int16_t duty_q15[2]);
+/* SIL at the motion rate with an ideal current loop: one motion step on these encoder
+ * counters (bypasses the timer); i_ref_q16 is the current reference in A, Q16 */
+void wmr_fw_motion_step_io(const uint16_t qei[2], int32_t i_ref_q16[2]);
+/* serial link: bytes from the PC (handled at once) and bytes to the PC */
+uint32_t wmr_fw_rx(const uint8_t *p, uint32_t n);
+uint32_t wmr_fw_tx(uint8_t *out, uint32_t max);
+/* the line went quiet (as after FW_RX_GAP silent motion periods): end the frame in progress */
+void wmr_fw_link_idle(void);
+void wmr_fw_status(fw_status_t *s);
+void wmr_fw_peek(wmr_fw_peek_t *p);
+uint32_t wmr_fw_msgs_handled(void);
+void wmr_fw_set_msg_hook(void (*hook)(const fw_msg_t *m));
+/* scheduler simulation: a motion step takes this many timer ticks (preempted by the ISR) */
+void wmr_fw_sim_set_motion_cost(uint32_t ticks);
+/* trace of FW_EV_* events with their tick; returns the number copied */
+void wmr_fw_trace_enable(uint8_t on);
+uint32_t wmr_fw_trace(uint32_t *ticks, uint8_t *events, uint32_t max);
+/* several instances */
+uint32_t wmr_fw_state_size(void);
+void wmr_fw_state_save(void *buf);
+void wmr_fw_state_load(const void *buf);
+
+#endif

@@ -1,0 +1,120 @@
+/* fw_proto.h: the PC <-> PIC serial protocol (frame layout in firmware/README.md).
+ *
+ *   0xA5 | LEN | ID | SEQ | payload (LEN bytes) | CRC-32 (4 bytes, little-endian)
+ *
+ * CRC-32/ISO-HDLC (zlib's crc32: reflected 0x04C11DB7, init and xorout 0xFFFFFFFF) over
+ * LEN, ID, SEQ and the payload. Every message has a fixed LEN; all integers are
+ * little-endian, reals are Q16.16 in int32. */
+#ifndef FW_PROTO_H
+#define FW_PROTO_H
+
+#include <stdint.h>
+
+#define FW_SYNC 0xA5u
+#define FW_HDR_LEN 4u
+#define FW_CRC_LEN 4u
+#define FW_MAX_PAYLOAD 48u
+#define FW_FRAME_MAX (FW_HDR_LEN + FW_MAX_PAYLOAD + FW_CRC_LEN)
+
+/* PC -> firmware (commands) */
+#define FW_MSG_SET_MODE 0x01u       /* 1: u8 mode */
+#define FW_MSG_LYAP_SETPOINT 0x02u  /* 12: q_d[3] = x_d, y_d, phi_d */
+#define FW_MSG_CT_SETPOINT 0x03u    /* 24: p_d[2], p_d_dot[2], p_d_ddot[2] */
+#define FW_MSG_LYAP_GAINS 0x04u     /* 24: Kp[3], Kd[3] (>= 0) */
+#define FW_MSG_CT_GAINS 0x05u       /* 16: Kp[2], Kd[2] (>= 0) */
+#define FW_MSG_SET_POSE 0x06u       /* 12: q[3] = x, y, phi (pose from the PC's vision/SLAM) */
+#define FW_MSG_HEARTBEAT 0x07u      /* 0 */
+#define FW_MSG_GET_STATUS 0x08u     /* 0: asks for one STATUS frame */
+/* firmware -> PC */
+#define FW_MSG_TELEMETRY 0x81u      /* 48 */
+#define FW_MSG_STATUS 0x82u         /* 48 */
+
+#define FW_DIR_CMD 0u  /* parser accepts PC -> firmware messages */
+#define FW_DIR_TLM 1u  /* parser accepts firmware -> PC messages (host side) */
+
+#define FW_MODE_IDLE 0u
+#define FW_MODE_LYAPUNOV 1u
+#define FW_MODE_COMPUTED_TORQUE 2u
+
+/* telemetry flags */
+#define FW_FLAG_MOTORS_ON 0x01u     /* current loop drives the bridge */
+#define FW_FLAG_LINK_TIMEOUT 0x02u  /* link timed out since the last SET_MODE */
+#define FW_FLAG_MOTION_LATE 0x04u   /* a motion step missed its deadline since last telemetry */
+
+typedef uint32_t fw_counter_t;
+
+typedef struct {
+    uint32_t tick;           /* motion periods since reset */
+    uint8_t mode, flags, last_seq, reserved;
+    int32_t q[3];            /* pose x, y [m], phi [rad], Q16 */
+    int32_t eta[2];          /* forward speed [m/s], yaw rate [rad/s], Q16 */
+    int32_t i_meas[2];       /* measured currents right, left [A], Q16 */
+    int32_t i_ref[2];        /* current references [A], Q16 */
+    int16_t duty[2];         /* duty, fraction of bus voltage, Q15 */
+} fw_telemetry_t;
+
+#define FW_N_COUNTERS 12
+typedef struct {
+    fw_counter_t rx_frames;     /* frames with a good header and CRC */
+    fw_counter_t rx_bad_header; /* candidates dropped: unknown ID or LEN not that ID's */
+    fw_counter_t rx_bad_crc;    /* candidates dropped: CRC mismatch */
+    fw_counter_t rx_truncated;  /* candidates dropped: line went quiet before their end */
+    fw_counter_t rx_bad_msg;    /* good frames dropped: content out of range */
+    fw_counter_t rx_noise;      /* bytes skipped while looking for 0xA5 */
+    fw_counter_t rx_overflow;   /* bytes lost because the receive buffer was full */
+    fw_counter_t tx_dropped;    /* frames not sent because the send buffer was full */
+    fw_counter_t motion_late;   /* motion steps that ended after the next release */
+    fw_counter_t motion_skipped;/* motion releases never served */
+    fw_counter_t current_overrun; /* current-loop ticks that overran (PIC: PTIF set at exit) */
+    fw_counter_t link_timeouts; /* times the link watchdog zeroed the motors */
+} fw_status_t;
+
+typedef struct {
+    uint8_t id, seq;
+    union {
+        uint8_t mode;
+        int32_t q_d[3];
+        struct { int32_t p_d[2], p_d_dot[2], p_d_ddot[2]; } ct_sp;
+        struct { int32_t kp[3], kd[3]; } lyap_gains;
+        struct { int32_t kp[2], kd[2]; } ct_gains;
+        int32_t pose[3];
+        fw_telemetry_t tlm;
+        fw_status_t status;
+    } u;
+} fw_msg_t;
+
+typedef struct {
+    uint8_t id, seq, len;
+    const uint8_t *payload;  /* valid until the next fw_parser_poll */
+} fw_frame_t;
+
+typedef struct {
+    uint8_t buf[FW_FRAME_MAX];
+    uint8_t n;        /* bytes held */
+    uint8_t consume;  /* bytes of the frame last returned, dropped at the next poll */
+    uint8_t dir;
+    fw_counter_t frames, bad_header, bad_crc, truncated, noise, overflow;
+} fw_parser_t;
+
+uint32_t fw_crc32(const uint8_t *p, uint8_t n);
+/* payload length of a message, or -1 if id is not a message of direction dir */
+int16_t fw_msg_len(uint8_t id, uint8_t dir);
+
+void fw_parser_init(fw_parser_t *p, uint8_t dir);
+/* Append one received byte; then call fw_parser_poll until it returns 0. */
+void fw_parser_push(fw_parser_t *p, uint8_t b);
+/* 1 and *f filled when a frame with a good header and CRC is complete. Candidates that
+ * fail are dropped one byte at a time, so a good frame that starts inside a bad one is
+ * still found. */
+uint8_t fw_parser_poll(fw_parser_t *p, fw_frame_t *f);
+
+/* The line went quiet: a candidate still incomplete will not complete. Like poll, but
+ * drops incomplete candidates (counted as truncated); call until it returns 0. */
+uint8_t fw_parser_flush(fw_parser_t *p, fw_frame_t *f);
+
+/* frame bytes for a message into out (FW_FRAME_MAX bytes); returns the length, 0 if id unknown */
+uint8_t fw_msg_encode(const fw_msg_t *m, uint8_t *out);
+/* 0 and *m filled if the frame's content is valid, 1 if out of range (mode, gains < 0) */
+uint8_t fw_msg_decode(const fw_frame_t *f, fw_msg_t *m);
+
+#endif

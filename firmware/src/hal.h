@@ -1,0 +1,33 @@
+/* hal.h: the hardware the application uses. Two implementations: hal_pic18f4431.c (the
+ * robot) and hal_host.c (gcc; the simulator or a test drives the "hardware"). Index 0 is
+ * the right wheel, 1 the left, everywhere. */
+#ifndef HAL_H
+#define HAL_H
+
+#include <stdint.h>
+
+void hal_init(void);
+
+/* current sensors: latest 10-bit conversions, sampled once per PWM period by the PWM
+ * special-event trigger (mid-period, away from switching edges) */
+void hal_adc_read(uint16_t adc[2]);
+
+/* wheel encoders: free-running 16-bit up/down counters, positive = wheel forward */
+void hal_qei_read(uint16_t counts[2]);
+
+/* motor voltages as signed fractions of the bus voltage, Q15; enable = 0 switches the
+ * bridge off (all outputs inactive) */
+void hal_pwm_write(const int16_t duty_q15[2], uint8_t enable);
+
+/* serial link: 1 and *b if a received byte is waiting */
+uint8_t hal_uart_getc(uint8_t *b);
+/* queue n bytes to send, all or nothing: 1 if queued */
+uint8_t hal_uart_write(const uint8_t *p, uint8_t n);
+/* received bytes lost because the receive ring was full */
+uint32_t hal_uart_rx_overflows(void);
+
+/* critical section of the background against the timer interrupt (not nested) */
+void hal_irq_disable(void);
+void hal_irq_enable(void);
+
+#endif
