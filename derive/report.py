@@ -84,5 +84,5 @@ def render_report(D: Derivation, robot: Robot) -> str:
     numeric = [(name, _tex(sp.N(m.xreplace(num), 6))) for name, m in
                (("M'", Y.M_prime), ("C'", Y.C_prime), ("B'", Y.B_prime))]
     return environment().get_template("derivation.md.jinja").render(
-        robot=robot, sections=sections(D), checks=D.log.checks, differences=D.log.differences,
+        robot=robot, source=Path(robot.path).name, sections=sections(D), checks=D.log.checks, differences=D.log.differences,
         numeric=numeric, n_passed=sum(c.passed for c in D.log.checks))
