@@ -236,9 +236,9 @@ def test_feedback_outputs_share_the_input_format(toys):
 def test_sincos_model_within_bound():
     a = np.arange(-sincos.ANGLE_LIMIT * 2**27, sincos.ANGLE_LIMIT * 2**27, 4099, dtype=np.int64)
     for cosine, f in ((False, np.sin), (True, np.cos)):
-        err = np.abs(sincos.sin_q15(a, cosine) / 2**15 - f(a / 2**27))
+        err = np.abs(sincos.sin_q29(a, cosine) / 2**29 - f(a / 2**27))
         assert err.max() <= float(sincos.SINCOS_ERR)
-    assert float(sincos.SINCOS_ERR) < 5e-5
+    assert float(sincos.SINCOS_ERR) < 3e-6
 
 
 @settings(max_examples=200, deadline=None)

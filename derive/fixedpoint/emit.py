@@ -84,14 +84,14 @@ def _fn_context(p: Program) -> dict:
 
 def _sincos_context() -> dict:
     t = sincos.TABLE
-    return {"method": (f"{sincos.TABLE_LEN}-entry Q15 table of sin(i / 2^{sincos.STEP_BITS}) "
+    return {"method": (f"{sincos.TABLE_LEN}-entry Q29 table of sin(i / 2^{sincos.STEP_BITS}) "
                        "with linear interpolation; reduction to [-pi, pi] by +-2 pi, fold to "
                        "[0, pi/2]; cos(a) = sin(a + pi/2)"),
             "max_abs_error": f"{up(sincos.SINCOS_ERR):.3g}",
             "pi": sincos.PI_Q, "two_pi": sincos.TWO_PI_Q, "half_pi": sincos.HALF_PI_Q,
             "index_shift": sincos.ANGLE_FRAC - sincos.STEP_BITS,
             "low_bits": sincos.ANGLE_FRAC - sincos.STEP_BITS - sincos.INTERP_BITS,
-            "table": t, "rows": [t[i:i + 12] for i in range(0, len(t), 12)]}
+            "table": t, "rows": [[c_int(v) for v in t[i:i + 4]] for i in range(0, len(t), 4)]}
 
 
 def manifest(robot_name: str, programs: list[Program], command: str) -> dict:

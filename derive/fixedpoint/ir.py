@@ -13,7 +13,7 @@ Operation kinds (field use in brackets):
   mul16     dst = round(a * b / 2^shift), a, b int16         [a, b | blit, shift]
   mul32x16  dst = round(a * b / 2^shift), a int32, b int16   [a, b | blit, shift]
   min, max  dst = min/max of two aligned terms               [terms]
-  sin, cos  dst = Q15 sin/cos of a Q27 angle term            [terms[0]]
+  sin, cos  dst = Q29 sin/cos of a Q27 angle term (int32)    [terms[0]]
   store     arg[index] = clamp(aligned term, lo, hi)         [arg, index, lo, hi, terms[0]]
 A term is a value or an integer literal, aligned by a rounding right shift (shift > 0,
 round half up) or an exact left shift (shift < 0), optionally negated.

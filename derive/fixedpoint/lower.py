@@ -316,7 +316,7 @@ class _Lowering:
                                   f"{float(a.rng.hi):g} exceeds +-8 rad; reduce the angle first")
         t, e = self._term(a, sincos.ANGLE_FRAC)
         rng = sin_interval(a.rng, 0 if kind == "sin" else 1)
-        d = Val(self._tmp(), 16, sincos.OUT_FRAC, -(2**15 - 1), 2**15 - 1, rng,
+        d = Val(self._tmp(), 32, sincos.OUT_FRAC, -2**sincos.OUT_FRAC, 2**sincos.OUT_FRAC, rng,
                 a.err + e + sincos.SINCOS_ERR)
         return self._emit(Op(kind, d, terms=(t,)))
 

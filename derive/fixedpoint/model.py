@@ -51,7 +51,7 @@ def evaluate(prog: Program, inputs: dict, *, dtype=np.int64, check: bool = True)
             f = np.minimum if k == "min" else np.maximum
             v = f(_term(env, op.terms[0], n, dtype), _term(env, op.terms[1], n, dtype))
         elif k in ("sin", "cos"):
-            v = sincos.sin_q15(_term(env, op.terms[0], n, dtype), cosine=(k == "cos"))
+            v = sincos.sin_q29(_term(env, op.terms[0], n, dtype), cosine=(k == "cos"))
             v = np.asarray(v).astype(dtype)
         elif k == "store":
             out[op.arg][:, op.index] = _clip(_term(env, op.terms[0], n, dtype), op.lo, op.hi)

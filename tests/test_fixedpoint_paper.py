@@ -1,0 +1,196 @@
+"""The fixed-point C of the default robot (generated/paper/c) against its contracts.
+
+C == bit-exact model on >= 10^4 random vectors + edges + saturation per function; C within
+the manifest's max_abs_error of the CasADi twin (clipped to the output range); sanitizers
+on out-of-range inputs; Frama-C Eva with 0 alarms under x86_16 and x86_64; the manifest
+and header agree with derive.functions' list; regenerate-and-diff.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from derive.fixedpoint import cbuild, model, render_robot, vectors
+from derive.fixedpoint.__main__ import main as fixedpoint_main
+from derive.fixedpoint.emit import diff_dir, write_dir
+from derive.functions import generated_functions
+from derive.robot import load_robot
+
+ROOT = Path(__file__).resolve().parents[1]
+ROBOT = ROOT / "robots" / "paper.toml"
+CHECKED_IN = ROOT / "generated" / "paper" / "c"
+TWINS = ROOT / "generated" / "paper" / "casadi"
+NAMES = ["lyapunov", "computed_torque", "odometry", "torque_to_current", "current_loop"]
+
+
+@pytest.fixture(scope="module")
+def generated(tmp_path_factory):
+    robot = load_robot(ROBOT)
+    programs, files = render_robot(robot)
+    root = tmp_path_factory.mktemp("fixedpoint_paper")
+    write_dir(files, root / "c")
+    so = cbuild.build_shared(root / "c", root / "build")
+    exe = cbuild.build_harness(root / "c", programs, root / "build")
+    return {"robot": robot, "programs": {p.name: p for p in programs}, "files": files,
+            "root": root, "exe": exe, "lib": cbuild.CLibrary(so),
+            "manifest": json.loads(files["manifest.json"])}
+
+
+def test_functions_follow_the_single_list(generated):
+    fns = [f for f in generated_functions(generated["robot"]) if f.fixed_point]
+    man = generated["manifest"]
+    assert man["robot"] == "paper"
+    assert [f["name"] for f in man["functions"]] == [f.name for f in fns]
+    assert sorted(f.name for f in fns) == sorted(NAMES)
+    for f, m in zip(fns, man["functions"]):
+        assert m["c_symbol"] == f"wmr_{f.name}" and m["header"] == "wmr_control.h"
+        assert [a["name"] for a in m["inputs"]] == [a.name for a in f.inputs]
+        assert [a["name"] for a in m["outputs"]] == [o.name for o in f.outputs]
+        for a, src in zip(m["inputs"] + m["outputs"], list(f.inputs) + [o for o in f.outputs]):
+            n = len(getattr(src, "symbols", None) or src.exprs)
+            assert a["ctype"] in ("int16_t", "int32_t")
+            assert len(a["frac_bits"]) == len(a["min"]) == len(a["max"]) == n
+            assert all(lo <= hi for lo, hi in zip(a["min"], a["max"]))
+
+
+def test_header_prototypes_and_macros_match_manifest(generated):
+    h = generated["files"]["wmr_control.h"]
+    for m in generated["manifest"]["functions"]:
+        params = [f"const {a['ctype']} {a['name']}[{len(a['frac_bits'])}]" for a in m["inputs"]]
+        params += [f"{a['ctype']} {a['name']}[{len(a['frac_bits'])}]" for a in m["outputs"]]
+        assert f"void {m['c_symbol']}({', '.join(params)});" in h
+        for a in m["inputs"] + m["outputs"]:
+            base = f"WMR_{m['name']}_{a['name']}".upper()
+            assert re.search(rf"#define {base}_LEN {len(a['frac_bits'])}\n", h)
+            for i, f in enumerate(a["frac_bits"]):
+                assert f"#define {base}_FRAC_{i} {f}\n" in h
+
+
+def test_error_targets_met(generated):
+    """Each output bound <= 2 LSB of its format and <= 1 % of its range."""
+    for m in generated["manifest"]["functions"]:
+        for o in m["outputs"]:
+            for f, lo, hi, e in zip(o["frac_bits"], o["min"], o["max"], o["max_abs_error"]):
+                assert e <= 2 * 2.0 ** -f, (m["name"], o["name"], e, f)
+                assert e <= 0.01 * (hi - lo), (m["name"], o["name"], e, hi - lo)
+
+
+def test_generated_c_uses_no_float_libm_or_heap(generated):
+    for name in ("wmr_control.c", "wmr_control.h", "wmr_fixed.h"):
+        text = generated["files"][name]
+        for banned in ("float", "double", "math.h", "malloc", "free(", "stdio", "stdlib"):
+            assert banned not in text, (name, banned)
+        assert "do not edit" in text.lower()[:400]
+        assert not re.search(r"20\d\d-\d\d-\d\d", text)       # no timestamps
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_c_equals_model_bit_exact(generated, name):
+    prog = generated["programs"][name]
+    rng = np.random.default_rng(10)
+    vecs = vectors.concat(vectors.random_inputs(prog, 10_000, rng),
+                          vectors.edge_inputs(prog, rng),
+                          vectors.out_of_range_inputs(prog, 2000, rng))
+    c = cbuild.run_harness(generated["exe"], prog, vecs)
+    m = model.evaluate(prog, vecs)
+    for a in prog.outputs:
+        np.testing.assert_array_equal(c[a.name], m[a.name], err_msg=f"{name}.{a.name}")
+    sub = {k: v[:200] for k, v in vecs.items()}      # the ctypes path, same answers
+    ct = generated["lib"].call(prog, sub)
+    for a in prog.outputs:
+        np.testing.assert_array_equal(ct[a.name], m[a.name][:200])
+
+
+def test_saturation_reached_in_both_directions(generated):
+    """Edge vectors drive the saturating outputs to both ends (and C agrees, above)."""
+    rng = np.random.default_rng(11)
+    for name, out in (("lyapunov", "tau"), ("computed_torque", "tau"),
+                      ("torque_to_current", "i_ref"), ("current_loop", "duty")):
+        prog = generated["programs"][name]
+        spec = next(a for a in prog.outputs if a.name == out)
+        vals = model.evaluate(prog, vectors.edge_inputs(prog, rng))[out]
+        assert (vals == np.array(spec.ilo)).any(axis=0).all(), name
+        assert (vals == np.array(spec.ihi)).any(axis=0).all(), name
+
+
+def _twin(name):
+    casadi = pytest.importorskip("casadi")
+    path = TWINS / f"{name}.casadi"
+    if not path.exists():
+        pytest.skip(f"{path} missing: run `make derive` first")
+    return casadi, casadi.Function.load(str(path))
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_c_within_proven_bound_of_casadi_twin(generated, name):
+    casadi, twin = _twin(name)
+    prog = generated["programs"][name]
+    assert twin.name_in() == [a.name for a in prog.inputs]
+    assert twin.name_out() == [a.name for a in prog.outputs]
+    rng = np.random.default_rng(12)
+    vecs = vectors.concat(vectors.random_inputs(prog, 10_000, rng), vectors.edge_inputs(prog, rng))
+    n = len(vecs[prog.inputs[0].name])
+    real = vectors.to_real(prog, vecs)
+    ref = twin.map(n)(*[casadi.DM(real[a.name].T) for a in prog.inputs])
+    ref = ref if isinstance(ref, (list, tuple)) else [ref]
+    got = model.to_real(prog, cbuild.run_harness(generated["exe"], prog, vecs))
+    for a, r in zip(prog.outputs, ref):
+        lo = np.array(a.ilo) / np.exp2(a.frac)
+        hi = np.array(a.ihi) / np.exp2(a.frac)
+        dev = np.abs(got[a.name] - np.clip(np.array(r).T, lo, hi))
+        bound = np.array([float(e) for e in a.err])
+        scale = np.maximum(np.abs(lo), np.abs(hi))
+        assert (dev <= bound + 1e-12 * scale).all(), (name, a.name, dev.max(axis=0), bound)
+
+
+def test_sanitizers_on_out_of_range_inputs(generated, tmp_path):
+    progs = list(generated["programs"].values())
+    exe = cbuild.build_harness(generated["root"] / "c", progs, tmp_path, flags=cbuild.SANITIZE)
+    env = dict(os.environ, UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1",
+               ASAN_OPTIONS="halt_on_error=1")
+    rng = np.random.default_rng(13)
+    for prog in progs:
+        vecs = vectors.concat(vectors.out_of_range_inputs(prog, 5000, rng),
+                              vectors.edge_inputs(prog, rng))
+        r = subprocess.run([str(exe), prog.name, "eval"], input=cbuild._vector_text(prog, vecs),
+                           capture_output=True, text=True, env=env)
+        assert r.returncode == 0 and r.stderr == "", (prog.name, r.stderr[-2000:])
+        out = np.array([list(map(int, s.split())) for s in r.stdout.splitlines()])
+        m = model.evaluate(prog, vecs)
+        np.testing.assert_array_equal(out, np.hstack([m[a.name] for a in prog.outputs]))
+
+
+@pytest.mark.skipif(not cbuild.frama_c_available(), reason="frama-c not installed "
+                    "(apt-get install -y frama-c-base); CI installs it")
+@pytest.mark.parametrize("ranges", ["manifest", "container"])
+@pytest.mark.parametrize("machdep", ["x86_16", "x86_64"])
+def test_frama_c_eva_no_alarms(generated, machdep, ranges, tmp_path):
+    """0 alarms: over the manifest ranges, and over every representable input."""
+    progs = list(generated["programs"].values())
+    res = cbuild.eva_alarms(generated["root"] / "c", progs, tmp_path, machdep, ranges=ranges)
+    assert {n: a for n, (a, _) in res.items()} == {p.name: 0 for p in progs}
+
+
+def test_checked_in_output_is_up_to_date(generated):
+    """Regenerate-and-diff; fix with `make firmware`."""
+    assert diff_dir(generated["files"], CHECKED_IN) is None
+
+
+def test_cli_check_reports_one_line_and_exit_1(generated, tmp_path, capsys):
+    out = tmp_path / "c"
+    shutil.copytree(CHECKED_IN, out)
+    assert fixedpoint_main([str(ROBOT), "--out", str(out), "--check"]) == 0
+    (out / "wmr_control.c").write_text("/* edited */\n")
+    assert fixedpoint_main([str(ROBOT), "--out", str(out), "--check"]) == 1
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 1 and "wmr_control.c" in lines[0]
+    assert fixedpoint_main([str(ROBOT), "--out", str(out)]) == 0
+    assert diff_dir(generated["files"], out) is None
