@@ -7,6 +7,14 @@ rigid-body plant (eq. 13).  pyruntime runs the generated CasADi twins, batched w
 numpy model integrated by ``scipy.integrate.solve_ivp`` (RK45, rtol 1e-10, atol 1e-12)
 over every hold period, the 8 runs stacked into one 40-state ODE (scipy's fastest way
 to run them).  Final states must agree to 1e-6.  Writes bench/results/pyruntime.json.
+
+One of the paper's eight starts, (0, -10) facing the origin, sits exactly on the unstable
+equilibrium of the computed-torque zero dynamics (trailing output point, driving straight
+at the target: alpha = 0 repels).  Rounding alone decides when it turns round, so its
+final heading is not reproducible between any two integrators (even CasADi RK4 with 1 vs
+8 sub-steps differ there by 9e-4, and by 1e-12 on the other runs).  Such runs are listed
+under "ill_conditioned_runs"; for them only the output point (asymptotically stable) is
+compared.
 """
 
 from __future__ import annotations
@@ -74,6 +82,13 @@ def run_scipy(robot, x0s, duration, method="DOP853", rtol=1e-10, atol=1e-12):
     return z.reshape(5, -1).T
 
 
+def _on_unstable_equilibrium(x0, target) -> bool:
+    """At rest, heading exactly at the target: the trailing point's repelling alpha = 0."""
+    h = np.array([-math.sin(x0[2]), math.cos(x0[2])])
+    d = np.asarray(target[0:2]) - np.asarray(x0[0:2])
+    return abs(h[0] * d[1] - h[1] * d[0]) < 1e-9 * np.linalg.norm(d) and h @ d > 0
+
+
 def main(argv=None) -> int:
     sys.path.insert(0, str(ROOT))
     from derive.robot import load_robot
@@ -89,17 +104,25 @@ def main(argv=None) -> int:
         t_cas.append(res.wall_s_sim)
     cas_final = np.array([r["final_state"] for r in res.runs])
     t_sp, sp_final = [], None
-    for _ in range(max(1, min(reps, 3))):
+    for _ in range(max(1, min(reps, int(os.environ.get("BENCH_SCIPY_REPS", "3"))))):
         t0 = time.perf_counter()
         sp_final = run_scipy(robot, sc.x0, sc.duration)
         t_sp.append(time.perf_counter() - t0)
-    err = float(np.max(np.abs(cas_final - sp_final)))
+    cas_pt = np.array([r["final_output_point"] for r in res.runs])
+    l3 = robot.robot["l3"]
+    sp_pt = np.stack([sp_final[:, 0] + l3 * np.sin(sp_final[:, 2]),
+                      sp_final[:, 1] - l3 * np.cos(sp_final[:, 2])], axis=1)
+    ill = [j for j, x0 in enumerate(sc.x0) if _on_unstable_equilibrium(x0, sc.target)]
+    per_run = np.max(np.abs(cas_final - sp_final), axis=1)
+    well = [j for j in range(len(sc.x0)) if j not in ill]
+    err = float(max(np.max(per_run[well]), np.max(np.abs(cas_pt - sp_pt))))
     med_c, med_s = statistics.median(t_cas), statistics.median(t_sp)
     out = {"benchmark": "circle-ct 8 x 30 s, motion loop at %g Hz, ZOH, ideal torque"
                         % robot.rates["motion_hz"],
            "pyruntime_casadi_s_median": med_c, "pyruntime_casadi_s": t_cas,
            "scipy_solve_ivp_s_median": med_s, "scipy_solve_ivp_s": t_sp,
            "speedup_median": med_s / med_c, "max_abs_final_state_diff": err,
+           "final_state_diff_per_run": per_run.tolist(), "ill_conditioned_runs": ill,
            "agree_1e-6": err < 1e-6, "target_speedup": 50.0}
     RESULT.parent.mkdir(parents=True, exist_ok=True)
     tmp = RESULT.with_suffix(".json.tmp")

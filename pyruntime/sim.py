@@ -18,6 +18,7 @@ p_d_dot = a2,a3, p_d_ddot = a4,a5; p_d advances with p_d_dot within a chunk), or
 
 from __future__ import annotations
 
+import atexit
 import math
 import os
 import shutil
@@ -138,6 +139,7 @@ def _jit_dir() -> str:
     """A private temporary folder for the JIT's C and .so files (never the checkout)."""
     if not _JIT_DIR:
         _JIT_DIR.append(tempfile.mkdtemp(prefix="pyruntime-jit-"))
+        atexit.register(shutil.rmtree, _JIT_DIR[0], True)
     return _JIT_DIR[0]
 
 
