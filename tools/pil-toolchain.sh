@@ -191,10 +191,14 @@ else
     cat > "$SM/smoke.c" <<'EOF'
 #include <pic18fregs.h>
 #include <stdint.h>
-#if defined(__18f4431) || defined(__18f2431) || defined(__18f4331) || defined(__18f2331)
-#pragma config WDTEN=OFF
-#else
+#if defined(__18f4520) || defined(__18f4550)
+#pragma config WDT=OFF, XINST=OFF
+#elif defined(__18f452)
 #pragma config WDT=OFF
+#elif defined(__18f26k22)
+#pragma config WDTEN=OFF, XINST=OFF
+#elif defined(__18f4431)
+#pragma config WDTEN=OFF
 #endif
 volatile int32_t smoke_out;
 volatile __code uint8_t smoke_rom[2] = {0x12, 0x34};
