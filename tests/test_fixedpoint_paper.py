@@ -110,10 +110,11 @@ def test_c_equals_model_bit_exact(generated, name):
 
 
 def test_saturation_reached_in_both_directions(generated):
-    """Edge vectors drive the saturating outputs to both ends (and C agrees, above)."""
+    """Edge vectors drive the saturating outputs to both ends (and C agrees, above).
+    (torque_to_current cannot saturate: tau_max / (N Kt) = 5.09 A < i_max.)"""
     rng = np.random.default_rng(11)
-    for name, out in (("lyapunov", "tau"), ("computed_torque", "tau"),
-                      ("torque_to_current", "i_ref"), ("current_loop", "duty")):
+    for name, out in (("lyapunov", "tau"), ("computed_torque", "tau"), ("current_loop", "duty"),
+                      ("current_loop", "integ_next")):
         prog = generated["programs"][name]
         spec = next(a for a in prog.outputs if a.name == out)
         vals = model.evaluate(prog, vectors.edge_inputs(prog, rng))[out]

@@ -279,3 +279,14 @@ def test_write_dir_replaces_and_diff_reports(tmp_path):
     assert "differs" in diff_dir({"a.h": "z\n"}, out)
     assert "missing" in diff_dir({"a.h": "x\n", "n.c": ""}, out)
     assert [p.name for p in tmp_path.iterdir()] == ["c"]     # no temp folders left
+
+
+def test_removable_division_is_cancelled_exactly():
+    """(cos^2 - 1)/sin, as SymPy's simplification can leave it, lowers as -sin."""
+    t = sp.Symbol("t")
+    p = _one(lambda t: 3 * t * (sp.cos(t) ** 2 - 1) / sp.sin(t), (-1, 1))
+    assert {op.kind for op in p.ops} >= {"sin"} and "cos" not in {op.kind for op in p.ops}
+    x = np.array([[-16384], [-5], [0], [7], [16384]])
+    got = model.to_real(p, model.evaluate(p, {"t": x}))["y"][:, 0]
+    ref = -3 * (x[:, 0] / 2**14) * np.sin(x[:, 0] / 2**14)
+    assert np.all(np.abs(got - ref) <= float(p.outputs[0].err[0]) + 1e-12)

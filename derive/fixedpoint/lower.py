@@ -459,6 +459,23 @@ def _out_format(sp: OutSpec, i: int, v: Val | Fraction) -> tuple[int, int, int, 
     return f, ilo, ihi, e
 
 
+def _has_division(e) -> bool:
+    return any(isinstance(p, sympy.Pow) and p.exp.is_negative and not p.base.is_Number
+               for p in sympy.preorder_traversal(e))
+
+
+def _without_division(e: sympy.Expr) -> sympy.Expr:
+    """Remove removable run-time divisions, exactly: e.g. (cos(a)^2 - 1)/sin(a) -> -sin(a).
+
+    Rewrites cos^2 as 1 - sin^2 and cancels; anything still divided is left for the lowering
+    to reject with an actionable error."""
+    if not _has_division(e):
+        return e
+    w = sympy.Wild("w")
+    r = sympy.cancel(sympy.expand(e).replace(sympy.cos(w) ** 2, 1 - sympy.sin(w) ** 2))
+    return r if not _has_division(r) else e
+
+
 def _count(exprs) -> int:
     return int(sum(sympy.count_ops(e) for e in exprs))
 
@@ -466,7 +483,7 @@ def _count(exprs) -> int:
 def _lower_once(fn, in_specs, out_specs, fracs):
     low = _Lowering(fn.name)
     inputs = _in_args(fn, in_specs, fracs)
-    exprs = [e for o in fn.outputs for e in o.exprs]
+    exprs = [_without_division(sympy.sympify(e)) for o in fn.outputs for e in o.exprs]
     used = set().union(*(sympy.sympify(e).free_symbols for e in exprs)) if exprs else set()
     unused = []
     for arg, a in zip(inputs, fn.inputs):
