@@ -30,3 +30,6 @@ bench: $(STAMP) ## benchmarks; results in bench/results/
 
 clean:
 	rm -rf build out
+
+pil-toolchain: ## gputils, gpsim, Frama-C from Debian; SDCC with PIC16 port built into .toolchain/
+	bash tools/pil-toolchain.sh

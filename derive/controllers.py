@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from .checks import Log, is_zero, trig_reduce
+from .checks import Log, is_zero, trig_reduce, tsimp
 from .dynamics import PHI, TO_STATE, Dynamics, X, Y, state
 from .dynamics import I0, Iw, M, c, d
 from .kinematics import Kinematics, eta, eta1, eta2, l, l3, r
@@ -35,6 +35,7 @@ class Controllers:
     p_bar: sp.Matrix            # output point (caster pivot)
     B2: sp.Matrix               # B'' of eq. 14'
     C2: sp.Matrix               # C'' of eq. 14'
+    B2inv: sp.Matrix            # B''^-1 (adjugate over det B'' = -l3)
     v_ct: sp.Matrix             # eq. 15
     tau_ct: sp.Matrix           # eq. 16, tau(x, p_d, p_d_dot, p_d_ddot, Kp, Kd)
 
@@ -61,7 +62,7 @@ def derive_controllers(kin: Kinematics, dyn: Dynamics, log: Log) -> Controllers:
     V = (eta.T * Mp * eta)[0] / 2 + (q_t.T * Kp * q_t)[0] / 2
     log.true(step, "M' is constant and positive definite, so V is a Lyapunov candidate",
              not (Mp.free_symbols & set(state)) and all(
-                 sp.simplify(Mp[i, i]).is_positive for i in range(2)) and is_zero(Mp[0, 1]))
+                 tsimp(Mp[i, i]).is_positive for i in range(2)) and is_zero(Mp[0, 1]))
     # Law: B' tau = S^T (Kp q~ + Kd dq~/dt) + C_cor(eta) eta. The Coriolis term (d != 0) is
     # cancelled; with d = 0 this is eq. 14 with the sign of the K_D term corrected.
     tau_lyap = Bp.inv() * (S.T * (Kp * q_t + Kd * q_t_dot) + dyn.C_cor * eta)
@@ -83,7 +84,7 @@ def derive_controllers(kin: Kinematics, dyn: Dynamics, log: Log) -> Controllers:
              V_dot_p - (-(eta.T * dyn.C_visc * eta)[0] + (eta.T * S.T * Kd * S * eta)[0]))
     counter = V_dot_p.subs({c: 0, eta1: 0, eta2: 1})
     log.true(step, "printed eq. 14 can give V_dot > 0 (c = 0, eta = (0, 1): V_dot = k_d3)",
-             sp.simplify(counter - Kd_l[2]) == 0 and counter.is_positive)
+             tsimp(counter - Kd_l[2]) == 0 and counter.is_positive)
     log.differs("14", r"\mathbf{B}'\boldsymbol\tau = \mathbf{S}^T(\mathbf{K}_P\tilde{\mathbf q}"
                 r" - \mathbf{K}_D\dot{\tilde{\mathbf q}})",
                 r"\mathbf{B}'\boldsymbol\tau = \mathbf{S}^T(\mathbf{K}_P\tilde{\mathbf q}"
@@ -97,15 +98,15 @@ def derive_controllers(kin: Kinematics, dyn: Dynamics, log: Log) -> Controllers:
     # --- 3.2 Computed-torque law --------------------------------------------------------------
     step = "6. Computed-torque law"
     p_bar = sp.Matrix([X + l3 * sp.sin(PHI), Y - l3 * sp.cos(PHI)])
-    B2 = sp.simplify(p_bar.jacobian(q_pl) * S)
+    B2 = tsimp(p_bar.jacobian(q_pl) * S)
     log.zero(step, "d p_bar/dt = B'' eta with the printed B''",
              B2 - sp.Matrix([[-sp.sin(PHI), l3 * sp.cos(PHI)], [sp.cos(PHI), l3 * sp.sin(PHI)]]))
-    C2eta = sp.simplify((B2 * eta).jacobian(q_pl) * S * eta)   # dB''/dt eta
+    C2eta = tsimp((B2 * eta).jacobian(q_pl) * S * eta)   # dB''/dt eta
     C2 = sp.Matrix([[-eta2 * sp.cos(PHI), -l3 * eta2 * sp.sin(PHI)],
                     [-eta2 * sp.sin(PHI), l3 * eta2 * sp.cos(PHI)]])
     log.zero(step, "dB''/dt eta = C'' eta with the printed C'' (phi_dot = eta2)", C2eta - C2 * eta)
-    log.true(step, "det B'' = -l3: the law needs l3 != 0", sp.simplify(B2.det() + l3) == 0)
-    B2inv = sp.simplify(B2.inv())
+    log.true(step, "det B'' = -l3: the law needs l3 != 0", tsimp(B2.det() + l3) == 0)
+    B2inv = tsimp(B2.inv(method="ADJ"))   # adjugate / det: no division by sin or cos
     B2inv_printed = sp.Matrix([[sp.sin(PHI), -sp.cos(PHI)],
                                [-sp.cos(PHI) / l3, -sp.sin(PHI) / l3]])
     log.zero(step, "B'' times the printed B''^-1 is -I (the printed inverse has the wrong sign)",
@@ -142,5 +143,5 @@ def derive_controllers(kin: Kinematics, dyn: Dynamics, log: Log) -> Controllers:
              * sp.Matrix([v1, v2]) + c / r * R * qdot + Iw / r * Rd * qdot + Iw / r * R * qddot)
     mine16 = (Bp.inv() * (Mp * sp.Matrix([v1, v2]) + Cp * eta)).subs(d, 0)
     log.zero(step, "with d = 0, printed eq. 16 equals B'^-1 (M' v + C' eta)", tau16 - mine16)
-    return Controllers(tau_lyapunov=tau_lyap, V=V, V_dot=V_dot, Q=Q, p_bar=p_bar, B2=B2, C2=C2,
+    return Controllers(tau_lyapunov=tau_lyap, V=V, V_dot=V_dot, Q=Q, p_bar=p_bar, B2=B2, C2=C2, B2inv=B2inv,
                        v_ct=v_ct, tau_ct=tau_ct)

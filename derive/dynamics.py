@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from .checks import Log, is_zero
+from .checks import Log, is_zero, tsimp
 from .kinematics import Kinematics, eta, eta1, eta2, l, phi, q, r, t, theta1, theta2, x, y
 
 M, I0, Iw = sp.symbols("M I_0 I_w", positive=True)
@@ -53,19 +53,19 @@ def derive_dynamics(kin: Kinematics, log: Log) -> Dynamics:
     step = "3. Lagrangian"
     com = sp.Matrix([x, y]) + d * fwd                 # centre of mass, d ahead of the axle
     T = (M * _d(com).dot(_d(com)) + (I0 - M * d**2) * _d(phi)**2) / 2   # I0 about the origin
-    M_q = sp.simplify(sp.hessian(T, qd))
+    M_q = tsimp(sp.hessian(T, qd))
     log.zero(step, "with d = 0, M(q) is the printed diag(M, M, I0)",
              M_q.subs(d, 0) - sp.diag(M, M, I0))
     # Generalised forces of the driving forces D along fwd at the wheel contacts (virtual work).
     B_q = sp.Matrix.hstack(*[(sp.Matrix([x, y]) + s * l * axle).jacobian(q).T * fwd for s in (1, -1)])
-    B_q = sp.simplify(B_q)
+    B_q = tsimp(B_q)
     log.zero(step, "B(q) from virtual work equals the printed B(q)",
              B_q - sp.Matrix([[-sp.sin(phi)] * 2, [sp.cos(phi)] * 2, [l, -l]]))
 
     step = "4. Euler-Lagrange with multiplier"
     u = sp.Matrix([D_R, D_L])
     EL = sp.Matrix([_d(sp.diff(T, v)) - sp.diff(T, p) for v, p in zip(qd, q)])
-    Cqd = sp.simplify(sp.expand(EL - M_q * qdd))      # C(q, qdot) qdot
+    Cqd = tsimp(sp.expand(EL - M_q * qdd))      # C(q, qdot) qdot
     log.zero(step, "with d = 0, C(q, qdot) qdot = 0 (as printed after eq. 6)", Cqd.subs(d, 0))
     printed_6 = sp.Matrix([M * qdd[0] - lam * sp.cos(phi) + (D_R + D_L) * sp.sin(phi),
                            M * qdd[1] - lam * sp.sin(phi) - (D_R + D_L) * sp.cos(phi),
@@ -85,16 +85,16 @@ def derive_dynamics(kin: Kinematics, log: Log) -> Dynamics:
     e1, e2 = sp.Function("eta_1", real=True)(t), sp.Function("eta_2", real=True)(t)
     et = sp.Matrix([e1, e2])
     on_S = {**dict(zip(qdd, _d(S * et))), **dict(zip(qd, S * et))}   # eq. 9 and its derivative
-    proj = sp.simplify(sp.expand((S.T * (EL - B_q * u)).subs(on_S)))
+    proj = tsimp(sp.expand((S.T * (EL - B_q * u)).subs(on_S)))
     etad = _d(et)
-    SMS = sp.simplify(proj.jacobian(etad))
+    SMS = tsimp(proj.jacobian(etad))
     log.zero(step, "S^T M S = diag(M, I0) for every d", SMS - sp.diag(M, I0))
-    log.zero(step, "S^T B = [[1, 1], [l, -l]]", sp.simplify(S.T * B_q) - sp.Matrix([[1, 1], [l, -l]]))
-    n = sp.simplify(sp.expand(proj - SMS * etad + S.T * B_q * u))
+    log.zero(step, "S^T B = [[1, 1], [l, -l]]", tsimp(S.T * B_q) - sp.Matrix([[1, 1], [l, -l]]))
+    n = tsimp(sp.expand(proj - SMS * etad + S.T * B_q * u))
     log.zero(step, "velocity terms n = S^T(M dS/dt + C S) eta = M d [-eta2^2, eta1 eta2]",
              n - M * d * sp.Matrix([-e2**2, e1 * e2]))
     # Feedback linearisation: S^T B u = S^T M S v + n gives eta_dot = v (eq. 10 with d = 0).
-    G = sp.simplify(SMS.inv() * S.T * B_q)
+    G = tsimp(SMS.inv() * S.T * B_q)
     log.zero(step, "eq. 10: eta_dot = [[1/M, 1/M], [l/I0, -l/I0]] [D_R, D_L] when n = 0",
              G - sp.Matrix([[1 / M, 1 / M], [l / I0, -l / I0]]))
 
@@ -102,12 +102,12 @@ def derive_dynamics(kin: Kinematics, log: Log) -> Dynamics:
     omega = W * et
     D = (tau - Iw * _d(omega) - c * omega) / r
     eq13 = sp.expand(r * SMS.inv() * (SMS * etad + n - S.T * B_q * D))   # scaled as the paper
-    M_prime = sp.simplify(eq13.jacobian(etad))
-    B_prime = sp.simplify(-eq13.jacobian(tau))
-    Ceta = sp.simplify(eq13 - M_prime * etad + B_prime * tau)
-    C_visc = sp.simplify(Ceta.subs(d, 0).jacobian(et))
-    cor = sp.simplify(Ceta - C_visc * et)
-    C_cor = sp.simplify(cor.jacobian(et) / 2)       # quadratic: C_cor(eta) eta = cor
+    M_prime = tsimp(eq13.jacobian(etad))
+    B_prime = tsimp(-eq13.jacobian(tau))
+    Ceta = tsimp(eq13 - M_prime * etad + B_prime * tau)
+    C_visc = tsimp(Ceta.subs(d, 0).jacobian(et))
+    cor = tsimp(Ceta - C_visc * et)
+    C_cor = tsimp(cor.jacobian(et) / 2)       # quadratic: C_cor(eta) eta = cor
     log.zero(step, "C'(eta) eta = (C_visc + C_cor(eta)) eta", (C_visc + C_cor) * et - Ceta)
     printed = {
         "M'": sp.diag((M * r**2 + 2 * Iw) / (M * r), (I0 * r**2 + 2 * Iw * l**2) / (I0 * r)),
@@ -133,7 +133,7 @@ def derive_dynamics(kin: Kinematics, log: Log) -> Dynamics:
 
     to_state = {e1: eta1, e2: eta2, **{k: v for k, v in TO_STATE.items()}}
     C_prime = (C_visc + C_cor).subs(to_state)
-    eta_dot = sp.simplify(M_prime.inv() * (B_prime * tau - C_prime * eta))
+    eta_dot = tsimp(M_prime.inv() * (B_prime * tau - C_prime * eta))
     xdot = sp.Matrix.vstack((S * eta).subs(TO_STATE), eta_dot).subs(TO_STATE)
     assert not is_zero(B_prime.det())
     return Dynamics(M_q=M_q, B_q=B_q, SMS=SMS, n=n.subs(to_state), M_prime=M_prime,

@@ -13,7 +13,7 @@ import sympy as sp
 from . import controllers as ctl
 from . import dynamics as dyn
 from . import kinematics as kin
-from .checks import Log
+from .checks import DerivationError, Log
 from .robot import Robot
 
 
@@ -107,7 +107,12 @@ def generated_functions(robot: Robot) -> list[GenFunction]:
     tau_arg = Arg("tau", tuple(dyn.tau), "wheel torques [tau_R, tau_L], N m")
 
     def n(m):
-        return tuple(sp.sympify(e).xreplace(num) for e in m)
+        out = tuple(sp.sympify(e).xreplace(num) for e in m)
+        for e in out:   # run-time division would be a singularity (and is banned on the PIC)
+            bad = [p for p in e.atoms(sp.Pow) if p.exp.is_negative and p.base.free_symbols]
+            if bad:
+                raise DerivationError(f"generated expression divides by {bad[0].base}")
+        return out
 
     fs = []
     fs.append(GenFunction(

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from .checks import Log
+from .checks import Log, tsimp
 
 t = sp.Symbol("t", real=True)
 # Parameters (all lengths > 0). b is the caster trail, printed as "d" in eq. 2c; it is
@@ -86,7 +86,7 @@ def derive_kinematics(log: Log) -> Kinematics:
     free = sp.Matrix([_d(theta3), _d(beta)])
     J = sp.Matrix([cons["1c"], cons["2c"]]).jacobian(free)
     log.true(step, "eqs. 1c, 2c have det d(1c,2c)/d(theta3_dot, beta_dot) = r3 b != 0: "
-             "they only determine the caster's rates", sp.simplify(J.det() - r3 * b) == 0,
+             "they only determine the caster's rates", tsimp(J.det() - r3 * b) == 0,
              sp.latex(sp.Eq(sp.Symbol(r"\det J_{caster}"), J.det())))
     sol = sp.solve([cons["1c"], cons["2c"]], list(free), dict=True)[0]
 
@@ -102,7 +102,7 @@ def derive_kinematics(log: Log) -> Kinematics:
     a = A.subs(phi, P)
     curl = sp.Matrix([sp.diff(a[2], Y) - sp.diff(a[1], P), sp.diff(a[0], P) - sp.diff(a[2], X),
                       sp.diff(a[1], X) - sp.diff(a[0], Y)])
-    frob = sp.simplify(a.dot(curl))
+    frob = tsimp(a.dot(curl))
     log.true(step, "a . curl(a) = -1 != 0: eq. 4 admits no integrating factor (non-holonomic)",
              frob == -1, rf"a\cdot(\nabla\times a) = {sp.latex(frob)}")
 
@@ -112,9 +112,9 @@ def derive_kinematics(log: Log) -> Kinematics:
     cols = []
     for vec in basis:
         den = sp.lcm([sp.fraction(sp.together(e))[1] for e in vec])
-        vec = sp.simplify(vec * den)
+        vec = tsimp(vec * den)
         vec = vec / sp.sqrt(sp.trigsimp(vec.dot(vec)))
-        cols.append(sp.simplify(vec))
+        cols.append(tsimp(vec))
     cols.sort(key=lambda c: c[2] != 0)  # translation first, rotation second, as eta_1, eta_2
     S = sp.Matrix.hstack(*cols).subs(P, phi)
     if S[1, 0].subs(phi, 0) < 0:        # orient eta_1 forward, along (-sin phi, cos phi)
@@ -128,7 +128,7 @@ def derive_kinematics(log: Log) -> Kinematics:
     s1, s2 = S[:, 0].subs(phi, P), S[:, 1].subs(phi, P)
     Jq = lambda f: f.jacobian([X, Y, P])  # noqa: E731
     bracket = Jq(s2) * s1 - Jq(s1) * s2
-    det = sp.simplify(sp.Matrix.hstack(s1, s2, bracket).det())
+    det = tsimp(sp.Matrix.hstack(s1, s2, bracket).det())
     log.true(step, "det[s1, s2, [s1, s2]] != 0: the distribution is not involutive "
              "(same conclusion as Frobenius)", det != 0 and det.is_constant(),
              rf"\det[s_1, s_2, [s_1,s_2]] = {sp.latex(det)}")
@@ -136,7 +136,7 @@ def derive_kinematics(log: Log) -> Kinematics:
     # eq. 12: wheel speeds from eqs. 1a, 1b with qdot = S eta.
     sub = dict(zip(qd, S * eta))
     w_sol = sp.solve([cons["1a"].subs(sub), cons["1b"].subs(sub)], [_d(theta1), _d(theta2)])
-    W = sp.simplify(sp.Matrix([w_sol[_d(theta1)], w_sol[_d(theta2)]]).jacobian(eta))
+    W = tsimp(sp.Matrix([w_sol[_d(theta1)], w_sol[_d(theta2)]]).jacobian(eta))
     log.zero(step, "eq. 12: [omega_R, omega_L] = (1/r)[[1, l], [1, -l]] eta", W - sp.Matrix([[1, l], [1, -l]]) / r)
     log.zero(step, "eq. 3 (wheel speeds from qdot) equals eq. 12 under qdot = S eta",
              (sp.Matrix([[-sp.sin(phi), sp.cos(phi), l], [-sp.sin(phi), sp.cos(phi), -l]]) / r * S) - W)

@@ -72,7 +72,7 @@ def sections(D: Derivation) -> list[dict]:
             ("", _eq("B''", C.B2)), ("", _eq("C''", C.C2)),
             ("law", r"v = B''^{-1}(-C''\eta + \ddot{\bar q}_d + K_P e + K_D\dot e),\quad "
                     r"\tau = B'^{-1}(M' v + C'\eta),\quad e = \bar q_d - \bar q"),
-            ("", _eq(r"B''^{-1}", sp.simplify(C.B2.inv()))),
+            ("", _eq(r"B''^{-1}", C.B2inv)),
         ]},
     ]
 
