@@ -8,8 +8,12 @@ STAMP := $(VENV)/.installed
 
 .PHONY: demo venv derive firmware test bench pil-toolchain pil clean
 
-demo: derive ## set-up plus the main job
+demo: derive ## set-up plus the main job: derive, simulate the ball experiment, plots in out/
+	@mkdir -p out
+	$(PY) -m pyruntime sim --robot $(ROBOT) --scenario ball --json out/ball.json --plot out/ball.png
+	$(PY) -m pyruntime sim --robot $(ROBOT) --scenario ball-caster-push --plot out/ball-caster-push.png --no-progress
 	@echo "derivation report: $(GEN)/derivation.md"
+	@echo "plots: out/ball.png, out/ball-caster-push.png (summary: out/ball.json)"
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv $(VENV)
@@ -25,8 +29,8 @@ derive: $(STAMP) ## SymPy derivation, checks, report and CasADi twins into gener
 test: $(STAMP) ## the whole suite
 	$(PY) -m pytest -q
 
-bench: $(STAMP) ## benchmarks; results in bench/results/
-	$(PY) -m bench
+bench: $(STAMP) ## benchmarks; results in bench/results/*.json (make bench B="derive sil" for some)
+	$(PY) -m bench $(B)
 
 clean:
 	rm -rf build out
