@@ -79,7 +79,7 @@ def derive_controllers(kin: Kinematics, dyn: Dynamics, log: Log) -> Controllers:
     # The printed law B' tau = S^T (Kp q~ - Kd dq~/dt):
     tau_printed = Bp.inv() * (S.T * (Kp * q_t - Kd * q_t_dot))
     V_dot_p = trig_reduce(_along(V, f_tau(tau_printed)).subs(d, 0))
-    excess = trig_reduce(V_dot_p - V_dot.subs(d, 0))
+    excess = tsimp(V_dot_p - V_dot.subs(d, 0))
     log.zero(step, "printed eq. 14 gives V_dot = -eta^T C' eta + eta^T S^T K_D S eta",
              V_dot_p - (-(eta.T * dyn.C_visc * eta)[0] + (eta.T * S.T * Kd * S * eta)[0]))
     counter = V_dot_p.subs({c: 0, eta1: 0, eta2: 1})
@@ -134,6 +134,11 @@ def derive_controllers(kin: Kinematics, dyn: Dynamics, log: Log) -> Controllers:
                     {p_d_ddot[0]: 0, p_d_ddot[1]: 0}))[0]) + r"\neq 0$ (first row, "
                 r"$\ddot{\bar q}_d = 0$). The correct inverse is $\frac{1}{\det B''}\operatorname{adj}B''$"
                 r" with $\det B'' = -l_3$.")
+    log.differs("14 (second use)", r"\ddot{\bar q} = C''(q,\dot q)\eta + B''v \quad (14)",
+                r"\ddot{\bar q} = C''(q,\dot q)\eta + B''v \quad (14')",
+                "Numbering only: the label (14) is printed twice, first for the Lyapunov law and "
+                "then for the output dynamics of section 3.2 (checked above: dB''/dt eta = C'' "
+                "eta). This report calls the second one 14'.")
     # eq. 16 as printed (d = 0), with qdot = S eta, qddot = S v + dS/dt eta.
     qdot = S * eta
     qddot = S * sp.Matrix([v1, v2]) + (S * eta).jacobian(q_pl) * qdot

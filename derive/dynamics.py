@@ -94,6 +94,21 @@ def derive_dynamics(kin: Kinematics, log: Log) -> Dynamics:
     log.zero(step, "velocity terms n = S^T(M dS/dt + C S) eta = M d [-eta2^2, eta1 eta2]",
              n - M * d * sp.Matrix([-e2**2, e1 * e2]))
     # Feedback linearisation: S^T B u = S^T M S v + n gives eta_dot = v (eq. 10 with d = 0).
+    # As printed (before eq. 10) it is not projected: B u = M S v + M dS/dt eta + C S eta.
+    v_ = sp.Matrix(sp.symbols("v_1 v_2", real=True))
+    rhs_fl = (M_q * S * v_ + M_q * _d(S * et) - M_q * S * etad + Cqd).subs(on_S).subs(d, 0)
+    lateral = tsimp((A.T * rhs_fl)[0])
+    log.zero(step, "A^T B = 0: B u has no lateral component", A.T * B_q)
+    log.true(step, "A^T (M S v + M dS/dt eta + C S eta) = -M eta1 eta2 != 0 (d = 0): the "
+             "unprojected feedback-linearising input is not in the range of B",
+             is_zero(lateral + M * e1 * e2), rf"A^T(\cdot) = {sp.latex(lateral.subs({e1: eta1, e2: eta2}))}")
+    log.differs("10 (the feedback-linearising input printed before it)",
+                r"B(q)u = M(q)S(q)v + M(q)\Delta(q)\eta + C(q,\dot q)S(q)\eta",
+                r"S^T B(q)u = S^T M S v + S^T(M\Delta\eta + C S\eta)",
+                r"$A^TB = 0$ but $A^T(MSv + M\Delta\eta + CS\eta) = -M\eta_1\eta_2$: the printed "
+                r"3-vector equation has no solution u whenever the robot turns while moving; the "
+                r"lateral part is carried by the multiplier $\lambda$, so only the projection by "
+                r"$S^T$ defines the input.")
     G = tsimp(SMS.inv() * S.T * B_q)
     log.zero(step, "eq. 10: eta_dot = [[1/M, 1/M], [l/I0, -l/I0]] [D_R, D_L] when n = 0",
              G - sp.Matrix([[1 / M, 1 / M], [l / I0, -l / I0]]))
