@@ -26,6 +26,9 @@ venv: $(STAMP)
 derive: $(STAMP) ## SymPy derivation, checks, report and CasADi twins into generated/<robot>/
 	$(PY) -m derive $(ROBOT) --out $(GEN)
 
+firmware: $(STAMP) ## fixed-point C for the PIC into generated/<robot>/c/
+	$(PY) -m derive.fixedpoint $(ROBOT) --out $(GEN)/c
+
 test: $(STAMP) ## the whole suite
 	$(PY) -m pytest -q
 
