@@ -264,3 +264,18 @@ def test_generated_paper_is_reproduced_byte_for_byte(python):
     res = subprocess.run([python, "-m", "derive", str(PAPER_TOML), "--out", str(GENERATED), "--check"],
                          cwd=ROOT, capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
+
+
+def test_cli_runs_every_check_for_an_offset_centre_of_mass(tmp_path, python):
+    """d != 0 (robots/offset.toml): the CLI derives, checks and emits; the twins carry the
+    Coriolis terms (eta2^2 drives eta1 with no torque)."""
+    out = tmp_path / "offset"
+    res = subprocess.run([python, "-m", "derive", str(ROOT / "robots" / "offset.toml"), "--out", str(out)],
+                         cwd=ROOT, capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    report = (out / "derivation.md").read_text()
+    assert "FAILED" not in report and "passed" in report
+    F = ca.Function.load(str(out / "casadi" / "dynamics.casadi"))
+    xd = np.array(F([0, 0, 0, 0, 2.0], [0, 0])).ravel()
+    p = robot_with(d=0.05).robot
+    assert xd[3] == pytest.approx(p["M"] * p["d"] * 4.0 * p["r"]**2 / (p["M"] * p["r"]**2 + 2 * p["Iw"]))
