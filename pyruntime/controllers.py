@@ -131,7 +131,11 @@ class FloatController:
 
 
 def make_controller(kind: str, twins: Twins):
-    """``float`` (CasADi twins); ``c`` is reserved for SIL with the compiled fixed-point C."""
+    """``float`` (CasADi twins) or ``c`` (the generated fixed-point C in a compiled
+    closed loop, pyruntime/sil.py)."""
     if kind == "float":
         return FloatController(twins)
-    raise ControllerError(f"controller {kind!r} not available (only 'float'; 'c' is the SIL issue)")
+    if kind == "c":
+        from pyruntime.sil import CController
+        return CController(twins)
+    raise ControllerError(f"unknown controller {kind!r} (expected 'float' or 'c')")

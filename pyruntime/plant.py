@@ -56,6 +56,45 @@ def _rk(name, x, p, ode, t, n_fe):
     return F.expand()
 
 
+def current_periods(twins: Twins) -> int:
+    """current_hz / motion_hz, checked to be an integer >= 1."""
+    rb = twins.robot
+    ratio = rb.rates["current_hz"] / rb.rates["motion_hz"]
+    n_sub = int(round(ratio))
+    if n_sub < 1 or abs(ratio - n_sub) > 1e-9:
+        raise PlantError(f"{rb.path}: rates.current_hz / rates.motion_hz must be an integer "
+                         f">= 1, got {ratio:g}")
+    return n_sub
+
+
+def ideal_step(twins: Twins, n_fe: int = 1) -> ca.Function:
+    """One motion period of the ideal-torque plant: ``(xp[7], tau[2]) -> xp_next``."""
+    dt = 1.0 / twins.robot.rates["motion_hz"]
+    xp = ca.SX.sym("xp", 7)
+    tau = ca.SX.sym("tau", 2)
+    ode = ca.vertcat(twins.dynamics(xp[0:5], tau), twins.wheel_speeds()(xp[0:5]))
+    F = _rk("F_ideal", xp, tau, ode, dt, n_fe)
+    return ca.Function("ideal_step", [xp, tau], [F(x0=xp, p=tau)["xf"]], ["xp", "tau"], ["xp_next"])
+
+
+def motor_substep(twins: Twins, n_fe: int = 1) -> tuple:
+    """One current period of the motor plant, ``F(x0=xp[9], p=V[2])["xf"]``, and its length.
+
+    The voltage V (duty x V_bus) is held over the period (averaged PWM).  Shared by the
+    float plant below and the SIL loop (pyruntime/sil.py), so both integrate the same ODE.
+    """
+    rb = twins.robot
+    m = rb.motor
+    h = 1.0 / rb.rates["motion_hz"] / current_periods(twins)
+    xp = ca.SX.sym("xp", 9)
+    V = ca.SX.sym("V", 2)
+    x5, i = xp[0:5], xp[7:9]
+    omega = twins.wheel_speeds()(x5)
+    ode = ca.vertcat(twins.dynamics(x5, m["N"] * m["Kt"] * i), omega,
+                     (V - m["R"] * i - m["Ke"] * m["N"] * omega) / m["L"])
+    return _rk("F_motor", xp, V, ode, h, n_fe), h
+
+
 def build_plant(twins: Twins, kind: str = "ideal", current_loop: ca.Function | None = None,
                 torque_to_current: ca.Function | None = None, n_fe: int = 1) -> Plant:
     """Build the plant step at the robot's ``[rates]``.
@@ -67,35 +106,20 @@ def build_plant(twins: Twins, kind: str = "ideal", current_loop: ca.Function | N
         raise PlantError(f"unknown plant {kind!r} (expected one of {', '.join(PLANTS)})")
     rb = twins.robot
     dt = 1.0 / rb.rates["motion_hz"]
-    omega_of = twins.wheel_speeds()
-    dyn = twins.dynamics
     if kind == "ideal":
         xp = ca.SX.sym("xp", 7)
         tau = ca.SX.sym("tau", 2)
-        ode = ca.vertcat(dyn(xp[0:5], tau), omega_of(xp[0:5]))
-        F = _rk("F_ideal", xp, tau, ode, dt, n_fe)
         cs = ca.SX.sym("cs", 2)
-        xn = F(x0=xp, p=tau)["xf"]
+        xn = ideal_step(twins, n_fe)(xp, tau)
         step = ca.Function("plant_ideal", [xp, tau, cs], [xn, cs],
                            ["xp", "tau_cmd", "cs"], ["xp_next", "cs_next"])
         return Plant(kind, 7, dt, step)
 
     m = rb.motor
-    ratio = rb.rates["current_hz"] / rb.rates["motion_hz"]
-    n_sub = int(round(ratio))
-    if n_sub < 1 or abs(ratio - n_sub) > 1e-9:
-        raise PlantError(f"{rb.path}: rates.current_hz / rates.motion_hz must be an integer "
-                         f">= 1, got {ratio:g}")
+    n_sub = current_periods(twins)
     cl = current_loop or twins.current_loop
     t2i = torque_to_current or twins.torque_to_current
-    h = dt / n_sub
-    xp = ca.SX.sym("xp", 9)
-    V = ca.SX.sym("V", 2)
-    x5, i = xp[0:5], xp[7:9]
-    omega = omega_of(x5)
-    ode = ca.vertcat(dyn(x5, m["N"] * m["Kt"] * i), omega,
-                     (V - m["R"] * i - m["Ke"] * m["N"] * omega) / m["L"])
-    F = _rk("F_motor", xp, V, ode, h, n_fe)
+    F, h = motor_substep(twins, n_fe)
     # one current period: sample i, PI -> duty -> voltage (ZOH), integrate
     s = ca.SX.sym("s", 11)  # [xp; cs]
     i_ref = ca.SX.sym("i_ref", 2)

@@ -220,12 +220,18 @@ class Result:
     traces: list        # per run: dict of numpy arrays for plots
     wall_s_sim: float
     wall_s_build: float
+    controller: str = "float"
+    wall_s_float: float | None = None   # SIL: the float reference run's wall time
 
     def summary(self) -> dict:
-        return {"scenario": self.scenario.name, "runs": self.runs,
-                "wall_s_sim": round(self.wall_s_sim, 6),
-                "wall_s_build": round(self.wall_s_build, 6),
-                "plant": self.scenario.plant, "feedback": self.scenario.feedback}
+        out = {"scenario": self.scenario.name, "runs": self.runs,
+               "wall_s_sim": round(self.wall_s_sim, 6),
+               "wall_s_build": round(self.wall_s_build, 6),
+               "plant": self.scenario.plant, "feedback": self.scenario.feedback,
+               "controller": self.controller}
+        if self.wall_s_float is not None:
+            out["wall_s_sim_float"] = round(self.wall_s_float, 6)
+        return out
 
 
 def _progress(total, desc, show):
@@ -245,25 +251,35 @@ def _sp_for(law: str, target, point: str = "caster") -> np.ndarray:
     return sp
 
 
-def run_fixed(sc: Scenario, twins: Twins, controller_kind: str = "float",
+def _controller(controller, twins: Twins):
+    """A controller kind ("float", "c") or an already built controller object."""
+    return make_controller(controller, twins) if isinstance(controller, str) else controller
+
+
+def run_fixed(sc: Scenario, twins: Twins, controller_kind="float",
               progress: bool = True, chunk_s: float = 1.0, log_every: int = 10,
               jit: bool | None = None) -> Result:
     """step/circle: one law, fixed target, all starts as one batch."""
     t0 = time.perf_counter()
-    ctl = make_controller(controller_kind, twins)
+    ctl = _controller(controller_kind, twins)
     plant = build_plant(twins, sc.plant)
     mode = LYAPUNOV if sc.law == "lyapunov" else CT_MODE["caster"]
-    loop, L = build_loop(twins, ctl, plant, sc.feedback, modes=(mode,))
     nb = len(sc.x0)
     n_total = int(round(sc.duration / plant.dt))
     n_chunk = max(1, min(n_total, int(round(chunk_s / plant.dt))))
     if n_total % n_chunk or n_chunk % log_every:
         raise ScenarioError(f"{sc.name}: duration {sc.duration:g} s is not a whole number of "
                             f"{n_chunk * plant.dt:g} s chunks")
-    runner = ChunkRunner(loop, L, batch=nb, jit=jit, log_every=log_every)
+    if hasattr(ctl, "chunk_runner"):  # SIL: the whole closed loop in C (pyruntime/sil.py)
+        runner = ctl.chunk_runner(plant, sc.feedback, batch=nb, log_every=log_every)
+        n_chunk = n_total  # one C call per run
+    else:
+        loop, L = build_loop(twins, ctl, plant, sc.feedback, modes=(mode,))
+        runner = ChunkRunner(loop, L, batch=nb, jit=jit, log_every=log_every)
+        runner.fn(n_chunk)
+    L = runner.L
     S = np.stack([L.pack(plant.x0(x0)) for x0 in sc.x0], axis=1)
     sp = np.repeat(_sp_for(sc.law, sc.target)[:, None], nb, axis=1)
-    runner.fn(n_chunk)
     build = time.perf_counter() - t0
     logs = []
     t1 = time.perf_counter()
@@ -328,18 +344,23 @@ class BallFilter:
         return self.p + self.v * (t - self.t), self.v.copy()
 
 
-def run_ball(sc: Scenario, twins: Twins, controller_kind: str = "float",
+def run_ball(sc: Scenario, twins: Twins, controller_kind="float",
              progress: bool = True) -> Result:
     """Ball scenarios: motion loop batched between vision frames, behaviour per frame."""
     t0 = time.perf_counter()
     rb = twins.robot
-    ctl = make_controller(controller_kind, twins)
+    ctl = _controller(controller_kind, twins)
     plant = build_plant(twins, sc.plant)
     goal = make_goal(sc.goal_a, sc.goal_b, sc.arena)
     world = World(sc.arena, goal, sc.body, sc.ball_model)
     enc = Encoders(counts_per_rev=4 * 500 * rb.motor["N"])
-    loop, L = build_loop(twins, ctl, plant, sc.feedback, enc, world)
-    runner = ChunkRunner(loop, L, jit=False)  # chunk lengths vary: VM, no compile per n
+    if hasattr(ctl, "chunk_runner"):  # SIL: the motion loop in C (pyruntime/sil.py)
+        runner = ctl.chunk_runner(plant, sc.feedback, world,
+                                  points=(sc.behaviour.approach_point, sc.behaviour.push_point))
+    else:
+        loop, L = build_loop(twins, ctl, plant, sc.feedback, enc, world)
+        runner = ChunkRunner(loop, L, jit=False)  # chunk lengths vary: VM, no compile per n
+    L = runner.L
     rng = np.random.default_rng(sc.seed)
     vis = sc.vision
     beh = TwoStage(sc.goal_a, sc.goal_b, sc.arena, sc.behaviour, sc.body, sc.ball_model.radius)
@@ -419,7 +440,17 @@ def run_ball(sc: Scenario, twins: Twins, controller_kind: str = "float",
     return Result(sc, runs, traces, wall, wall_build)
 
 
-def run(sc: Scenario, twins: Twins, controller_kind: str = "float", progress: bool = True) -> Result:
+def run_one(sc: Scenario, twins: Twins, controller="float", progress: bool = True) -> Result:
+    """One controller (kind or object)."""
     if sc.kind == "ball":
-        return run_ball(sc, twins, controller_kind, progress)
-    return run_fixed(sc, twins, controller_kind, progress)
+        return run_ball(sc, twins, controller, progress)
+    return run_fixed(sc, twins, controller, progress)
+
+
+def run(sc: Scenario, twins: Twins, controller_kind: str = "float", progress: bool = True) -> Result:
+    """``float``: the CasADi twins.  ``c``: the fixed-point C in closed loop (SIL), and
+    the float run of the same scenario as its reference (pyruntime/sil.py)."""
+    if controller_kind == "c":
+        from pyruntime.sil import run_with_reference
+        return run_with_reference(sc, twins, progress, run_one)
+    return run_one(sc, twins, controller_kind, progress)
