@@ -53,8 +53,12 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--json", metavar="PATH", help="write the summary JSON here")
     s.add_argument("--plot", metavar="PATH", help="write the PNG figure here")
     s.add_argument("--plant", choices=("ideal", "motor"), help="override the scenario's plant")
-    s.add_argument("--controller", choices=("float",), default="float",
-                   help="controller implementation (float = CasADi twins; 'c' is reserved for SIL)")
+    s.add_argument("--feedback", choices=("state", "encoders"),
+                   help="override the scenario's feedback (true state or encoder odometry)")
+    s.add_argument("--controller", choices=("float", "c"), default="float",
+                   help="float = CasADi twins; c = the generated fixed-point C in closed loop "
+                        "(SIL, needs gcc), run together with float: the summary gains "
+                        "max_path_deviation_m per run and --plot draws both paths")
     s.add_argument("--no-progress", action="store_true", help="hide progress bars")
     return ap
 
@@ -71,6 +75,7 @@ def main(argv=None) -> int:
 
     from derive.robot import RobotFileError, load_robot
     from pyruntime import scenarios as S
+    from pyruntime.sil import SilError
     from pyruntime.twins import GeneratedMissingError, load_twins
     try:
         robot = load_robot(args.robot)
@@ -78,6 +83,8 @@ def main(argv=None) -> int:
               else S.load_scenario_file(args.scenario_file, robot))
         if args.plant:
             sc = replace(sc, plant=args.plant)
+        if args.feedback:
+            sc = replace(sc, feedback=args.feedback)
         twins = load_twins(robot, args.generated)
         for p in (args.json, args.plot):
             if p and not Path(p).parent.is_dir():
@@ -91,7 +98,8 @@ def main(argv=None) -> int:
             blobs.append((args.plot, render(res)))
         for path, data in blobs:
             write_atomic(path, data)
-    except (RobotFileError, S.ScenarioError, GeneratedMissingError, CliError, ValueError) as e:
+    except (RobotFileError, S.ScenarioError, GeneratedMissingError, CliError, SilError,
+            ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_INPUT
     run0 = res.runs[0]
@@ -100,6 +108,12 @@ def main(argv=None) -> int:
         msg += f", ball in goal: {run0['ball_in_goal']}"
         if run0["t_goal"] is not None:
             msg += f" at t = {run0['t_goal']:.2f} s"
+    if args.controller == "c":
+        dev = max(r["max_path_deviation_m"] for r in res.runs)
+        msg += f" (controller c; float reference {res.wall_s_float:.2f} s"
+        if "ball_in_goal" in run0:
+            msg += f", ball in goal: {run0['float']['ball_in_goal']}"
+        msg += f"); max path deviation c vs float {dev:.4f} m"
     for p in (args.json, args.plot):
         if p:
             msg += f"\n  wrote {p}"

@@ -67,29 +67,34 @@ def current_periods(twins: Twins) -> int:
     return n_sub
 
 
-def ideal_step(twins: Twins, n_fe: int = 1) -> ca.Function:
-    """One motion period of the ideal-torque plant: ``(xp[7], tau[2]) -> xp_next``."""
+def ideal_step(twins: Twins, n_fe: int = 1, omega_of: ca.Function | None = None) -> ca.Function:
+    """One motion period of the ideal-torque plant: ``(xp[7], tau[2]) -> xp_next``.
+
+    ``omega_of(x5)``: the wheel speeds, default ``twins.wheel_speeds()``."""
     dt = 1.0 / twins.robot.rates["motion_hz"]
+    omega_of = omega_of or twins.wheel_speeds()
     xp = ca.SX.sym("xp", 7)
     tau = ca.SX.sym("tau", 2)
-    ode = ca.vertcat(twins.dynamics(xp[0:5], tau), twins.wheel_speeds()(xp[0:5]))
+    ode = ca.vertcat(twins.dynamics(xp[0:5], tau), omega_of(xp[0:5]))
     F = _rk("F_ideal", xp, tau, ode, dt, n_fe)
     return ca.Function("ideal_step", [xp, tau], [F(x0=xp, p=tau)["xf"]], ["xp", "tau"], ["xp_next"])
 
 
-def motor_substep(twins: Twins, n_fe: int = 1) -> tuple:
+def motor_substep(twins: Twins, n_fe: int = 1, omega_of: ca.Function | None = None) -> tuple:
     """One current period of the motor plant, ``F(x0=xp[9], p=V[2])["xf"]``, and its length.
 
     The voltage V (duty x V_bus) is held over the period (averaged PWM).  Shared by the
     float plant below and the SIL loop (pyruntime/sil.py), so both integrate the same ODE.
+    ``omega_of(x5)``: the wheel speeds, default ``twins.wheel_speeds()``.
     """
     rb = twins.robot
     m = rb.motor
     h = 1.0 / rb.rates["motion_hz"] / current_periods(twins)
+    omega_of = omega_of or twins.wheel_speeds()
     xp = ca.SX.sym("xp", 9)
     V = ca.SX.sym("V", 2)
     x5, i = xp[0:5], xp[7:9]
-    omega = twins.wheel_speeds()(x5)
+    omega = omega_of(x5)
     ode = ca.vertcat(twins.dynamics(x5, m["N"] * m["Kt"] * i), omega,
                      (V - m["R"] * i - m["Ke"] * m["N"] * omega) / m["L"])
     return _rk("F_motor", xp, V, ode, h, n_fe), h

@@ -27,7 +27,10 @@ def _step(res) -> bytes:
     t, x = tr["t"], tr["x"]
     fig, axs = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
     for ax, k, lab in zip(axs, range(3), ("x [m]", "y [m]", "phi [rad]")):
-        ax.plot(t, x[:, k])
+        ax.plot(t, x[:, k], label="controller c (fixed-point C)" if "x_float" in tr else None)
+        if "x_float" in tr:
+            ax.plot(t[:len(tr["x_float"])], tr["x_float"][:, k], "--", c="grey", lw=1,
+                    label="controller float")
         ax.set_ylabel(lab)
         ax.grid(alpha=0.3)
     sc = res.scenario
@@ -40,6 +43,8 @@ def _step(res) -> bytes:
         axs[1].axhline(tgt[1], ls="--", c="k", lw=0.8)
         axs[0].text(0.99, 0.05, f"output point -> {np.round(p[0], 3).tolist()}",
                     transform=axs[0].transAxes, ha="right")
+    if "x_float" in tr:
+        axs[0].legend(fontsize=8)
     axs[-1].set_xlabel("t [s]")
     fig.tight_layout()
     return _png(fig)
@@ -47,9 +52,12 @@ def _step(res) -> bytes:
 
 def _circle(res) -> bytes:
     fig, ax = plt.subplots(figsize=(7, 7))
-    for tr, run in zip(res.traces, res.runs):
+    for j, (tr, run) in enumerate(zip(res.traces, res.runs)):
         x = tr["x"]
-        ax.plot(x[:, 0], x[:, 1], lw=1.2)
+        ax.plot(x[:, 0], x[:, 1], lw=1.2, c=f"C{j % 10}")
+        if "x_float" in tr:
+            xf = tr["x_float"]
+            ax.plot(xf[:, 0], xf[:, 1], "--", lw=0.8, c=f"C{j % 10}", alpha=0.7)
         ax.plot(x[0, 0], x[0, 1], "o", c="k", ms=4)
         ax.plot(x[-1, 0], x[-1, 1], "x", c="r", ms=6)
     ax.plot(0, 0, "k+", ms=14)
@@ -60,8 +68,9 @@ def _circle(res) -> bytes:
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     law = "Lyapunov (fig. 8)" if res.scenario.law == "lyapunov" else "computed torque (fig. 9)"
+    sil = "; solid: controller c, dashed: float" if "x_float" in res.traces[0] else ""
     ax.set_title(f"{res.scenario.name}: 8 starts on a 10 m circle, {law}\n"
-                 "axle-midpoint paths; o start, x end, + target")
+                 f"axle-midpoint paths; o start, x end, + target{sil}")
     fig.tight_layout()
     return _png(fig)
 
@@ -92,8 +101,15 @@ def _ball(res) -> bytes:
     ax.plot([-W / 2, W / 2, W / 2, -W / 2, -W / 2], [-H / 2, -H / 2, H / 2, H / 2, -H / 2], c="k", lw=1)
     a, b = tr["goal"]
     ax.plot([a[0], b[0]], [a[1], b[1]], c="gold", lw=6, label="goal", solid_capstyle="butt")
-    ax.plot(x[:, 0], x[:, 1], c="C0", lw=1.2, label="robot (axle midpoint)")
-    ax.plot(ball[:, 0], ball[:, 1], c="C3", lw=1.5, label="ball")
+    sil = "x_float" in tr
+    ax.plot(x[:, 0], x[:, 1], c="C0", lw=1.2,
+            label="robot (axle midpoint)" + (", controller c" if sil else ""))
+    ax.plot(ball[:, 0], ball[:, 1], c="C3", lw=1.5, label="ball" + (", controller c" if sil else ""))
+    if sil:
+        ax.plot(tr["x_float"][:, 0], tr["x_float"][:, 1], "--", c="C2", lw=1.0,
+                label=f"robot, controller float (max deviation {run['max_path_deviation_m']:.3f} m)")
+        ax.plot(tr["ball_float"][:, 0], tr["ball_float"][:, 1], ":", c="C1", lw=1.2,
+                label="ball, controller float")
     ax.plot(ball[0, 0], ball[0, 1], "o", c="C3", ms=8, mfc="none")
     ax.plot(ball[-1, 0], ball[-1, 1], "o", c="C3", ms=8)
     n = len(t)

@@ -208,15 +208,34 @@ def c_dir_default(twins: Twins) -> Path:
     return generated_dir(twins.robot, twins.folder.parent.parent) / "c"
 
 
+def linear_wheel_speeds(twins: Twins, n: int = 50, tol: float = 1e-12) -> ca.Function:
+    """omega = W eta with the constant W of eq. 12, when the generated wheel speeds are
+    exactly that (checked at random states); else the general twins.wheel_speeds().
+
+    The general form is a least-squares solve with sin/cos of phi (twins.py); it equals
+    W eta to rounding, and the constant form saves most of the plant step's time, which
+    at 10 kHz is most of the SIL's time."""
+    ws = twins.wheel_speeds()
+    x = ca.SX.sym("x", 5)
+    W = np.array(ca.Function("W", [x], [ca.jacobian(ws(x), x[3:5])])(np.zeros(5)))
+    rng = np.random.default_rng(0)
+    for _ in range(n):
+        xv = rng.uniform(-3, 3, 5)
+        if np.max(np.abs(np.asarray(ws(xv)).ravel() - W @ xv[3:5])) > tol * (1 + np.abs(xv).max()):
+            return ws
+    return ca.Function("wheel_speeds_linear", [x], [ca.mtimes(ca.DM(W), x[3:5])], ["x"], ["omega"])
+
+
 def _casadi_functions(twins: Twins, plant: str, world) -> list:
     """The float parts of the loop as CasADi functions: plant step and ball step."""
+    omega_of = linear_wheel_speeds(twins)
     if plant == "ideal":
-        F = ideal_step(twins)
+        F = ideal_step(twins, omega_of=omega_of)
         xp = ca.SX.sym("xp", 7)
         u = ca.SX.sym("tau", 2)
         fp = ca.Function("sil_plant", [xp, u], [F(xp, u)], ["xp", "tau"], ["xp_next"])
     elif plant == "motor":
-        F, _ = motor_substep(twins)
+        F, _ = motor_substep(twins, omega_of=omega_of)
         xp = ca.SX.sym("xp", 9)
         u = ca.SX.sym("V", 2)
         fp = ca.Function("sil_plant", [xp, u], [F(x0=xp, p=u)["xf"]], ["xp", "V"], ["xp_next"])
