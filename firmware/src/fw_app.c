@@ -326,8 +326,31 @@ void fw_handle(const fw_msg_t *m) {
     }
 }
 
+static const int32_t lyap_kp_min[3] = FW_LYAP_KP_MIN, lyap_kp_max[3] = FW_LYAP_KP_MAX;
+static const int32_t lyap_kd_min[3] = FW_LYAP_KD_MIN, lyap_kd_max[3] = FW_LYAP_KD_MAX;
+static const int32_t ct_kp_min[2] = FW_CT_KP_MIN, ct_kp_max[2] = FW_CT_KP_MAX;
+static const int32_t ct_kd_min[2] = FW_CT_KD_MIN, ct_kd_max[2] = FW_CT_KD_MAX;
+
+static uint8_t in_range(const int32_t *v, const int32_t *lo, const int32_t *hi, uint8_t n) {
+    uint8_t i;
+    for (i = 0; i < n; i++)
+        if (v[i] < lo[i] || v[i] > hi[i]) return 0;
+    return 1;
+}
+
+/* 1 if the message asks for something the generated code cannot do (gains outside its range) */
+uint8_t fw_msg_rejected(const fw_msg_t *m) {
+    if (m->id == FW_MSG_LYAP_GAINS)
+        return (uint8_t)!(in_range(m->u.lyap_gains.kp, lyap_kp_min, lyap_kp_max, 3) &&
+                          in_range(m->u.lyap_gains.kd, lyap_kd_min, lyap_kd_max, 3));
+    if (m->id == FW_MSG_CT_GAINS)
+        return (uint8_t)!(in_range(m->u.ct_gains.kp, ct_kp_min, ct_kp_max, 2) &&
+                          in_range(m->u.ct_gains.kd, ct_kd_min, ct_kd_max, 2));
+    return 0;
+}
+
 static void deliver(const fw_frame_t *f) {
-    if (fw_msg_decode(f, &fw.msg))
+    if (fw_msg_decode(f, &fw.msg) || fw_msg_rejected(&fw.msg))
         fw.rx_bad_msg++;
     else
         fw_handle(&fw.msg);

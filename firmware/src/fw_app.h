@@ -68,6 +68,7 @@ void fw_motion_step(void);
 void fw_link_poll(uint8_t budget);
 void fw_link_idle(void); /* line quiet: drop the unfinished frame, deliver what follows */
 void fw_handle(const fw_msg_t *m);
+uint8_t fw_msg_rejected(const fw_msg_t *m);
 void fw_status(fw_status_t *s);
 
 #endif

@@ -62,16 +62,21 @@ static uint8_t make_valid(uint8_t *out, int *content_ok) {
         break;
     case FW_MSG_LYAP_GAINS:
     case FW_MSG_CT_GAINS: {
-        int32_t *g = m.id == FW_MSG_LYAP_GAINS ? m.u.lyap_gains.kp : m.u.ct_gains.kp;
-        int32_t *h = m.id == FW_MSG_LYAP_GAINS ? m.u.lyap_gains.kd : m.u.ct_gains.kd;
-        uint8_t k = m.id == FW_MSG_LYAP_GAINS ? 3 : 2;
+        static const int32_t lkp[3] = FW_LYAP_KP_MAX, lkd[3] = FW_LYAP_KD_MAX;
+        static const int32_t ckp[2] = FW_CT_KP_MAX, ckd[2] = FW_CT_KD_MAX;
+        int lyap = m.id == FW_MSG_LYAP_GAINS;
+        int32_t *g = lyap ? m.u.lyap_gains.kp : m.u.ct_gains.kp;
+        int32_t *h = lyap ? m.u.lyap_gains.kd : m.u.ct_gains.kd;
+        const int32_t *gmax = lyap ? lkp : ckp, *hmax = lyap ? lkd : ckd;
+        uint8_t k = lyap ? 3 : 2;
         for (i = 0; i < k; i++) {
-            g[i] = (int32_t)(below(1u << 20));
-            h[i] = (int32_t)(below(1u << 20));
+            g[i] = (int32_t)below((uint32_t)gmax[i] + 1u);
+            h[i] = (int32_t)below((uint32_t)hmax[i] + 1u);
         }
-        if (below(8) == 0) {
-            g[below(k)] = -(int32_t)below(1u << 20) - 1;
-            *content_ok = 0;
+        switch (below(16)) { /* out of range: negative, or above what the generated code takes */
+        case 0: g[below(k)] = -(int32_t)below(1u << 20) - 1; *content_ok = 0; break;
+        case 1: i = (uint8_t)below(k); h[i] = hmax[i] + 1 + (int32_t)below(1u << 20); *content_ok = 0; break;
+        default: break;
         }
         break;
     }
@@ -135,7 +140,7 @@ static uint32_t mutate(const uint8_t *f, uint8_t n, uint8_t *out, int *kind) {
  * bytes already sent and end in the new chunk (a truncated frame completed by the next
  * bytes *is* a valid frame on the wire), nor lie inside a corrupt chunk. Checked
  * independently of the parser, by trying every 0xA5 of the last FW_FRAME_MAX bytes. */
-static uint8_t tail[FW_FRAME_MAX + 3 * FW_FRAME_MAX];
+static uint8_t tail[FW_FRAME_MAX + 3 * FW_FRAME_MAX + 1];
 static uint32_t tail_n;
 static uint64_t regenerated;
 
@@ -154,9 +159,13 @@ static int frame_at(const uint8_t *b, uint32_t avail) {
 }
 
 static int ambiguous(const uint8_t *x, uint32_t n, int corrupt) {
-    uint32_t p, all = tail_n + n;
+    /* a corrupt chunk is checked with the 0xA5 that starts the next valid frame after it:
+     * a frame cut one byte short whose last byte is 0xA5 would otherwise be completed by
+     * every valid frame that follows */
+    uint32_t p, end = tail_n + n, all = end + (corrupt ? 1u : 0u);
     memcpy(tail + tail_n, x, n);
-    for (p = 0; p < all; p++) {
+    tail[end] = FW_SYNC;
+    for (p = 0; p < end; p++) {
         int t = frame_at(tail + p, all - p);
         if (t == 0) continue;
         if (p < tail_n && p + (uint32_t)t > tail_n) return 1; /* crosses into the chunk */

@@ -132,6 +132,19 @@ def build(robot: dict, board: dict, manifest: dict, robot_name: str) -> dict:
         return [round(e * 2**WIRE_FRAC) for e in v]
 
     g = robot["gains"]
+    # gains the PC may send: the generated code's input ranges, in Q16 (floor/ceil inwards)
+    gain_range = {}
+    for key, fname, arg in (("lyap_kp", "lyapunov", "Kp"), ("lyap_kd", "lyapunov", "Kd"),
+                            ("ct_kp", "computed_torque", "Kp"), ("ct_kd", "computed_torque", "Kd")):
+        a = next(a for a in funcs[fname]["inputs"] if a["name"] == arg)
+        lo = [math.ceil(v * 2**WIRE_FRAC) for v in a["min"]]
+        hi = [math.floor(v * 2**WIRE_FRAC) for v in a["max"]]
+        law = "lyapunov" if fname == "lyapunov" else "computed_torque"
+        for i, v in enumerate(q16(g[law][arg])):
+            if not lo[i] <= v <= hi[i]:
+                raise ConfigError(f"[gains.{law}] {arg}[{i}] = {g[law][arg][i]} outside the "
+                                  f"generated code's range [{a['min'][i]}, {a['max'][i]}]")
+        gain_range[key] = (lo, hi)
     args = []
     for name, f in funcs.items():
         if name not in CONTRACT:
@@ -156,7 +169,7 @@ def build(robot: dict, board: dict, manifest: dict, robot_name: str) -> dict:
         "k_wire_amp": k_wire_amp,
         "lyap_kp": q16(g["lyapunov"]["Kp"]), "lyap_kd": q16(g["lyapunov"]["Kd"]),
         "ct_kp": q16(g["computed_torque"]["Kp"]), "ct_kd": q16(g["computed_torque"]["Kd"]),
-        "args": args, "headers": headers,
+        "args": args, "headers": headers, "gain_range": gain_range,
     }
 
 
@@ -170,6 +183,7 @@ def board_json(v: dict) -> dict:
         "pwm_duty_full_counts": v["duty_full"], "duty_frac_bits": 15,
         "link_timeout_ticks": v["timeout_ticks"], "telemetry_div": v["telem_div"],
         "wire_frac_bits": v["wire_frac"], "baud": v["baud"],
+        "gain_range_q16": v["gain_range"],
     }
 
 

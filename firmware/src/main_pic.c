@@ -1,0 +1,27 @@
+/* main_pic.c: PIC18F4431 entry point and interrupt vectors (sdcc). */
+#include <pic18fregs.h>
+#include "fw_app.h"
+#include "hal.h"
+#include "hal_pic18f4431.h"
+
+#pragma config OSC = HSPLL, WDTEN = OFF, LVP = OFF, PWMPIN = OFF
+
+/* high priority: the PWM time-base interrupt at current_hz is the scheduler's tick */
+void isr_high(void) __interrupt(1) {
+    if (PIR3 & 0x10) {        /* PTIF */
+        PIR3 &= (uint8_t)~0x10u;
+        fw_tick_isr();
+        if (PIR3 & 0x10) fw.current_overrun++; /* the next tick came before we finished */
+    }
+}
+
+/* low priority: serial link */
+void isr_low(void) __interrupt(2) { hal_pic_isr_uart(); }
+
+void main(void) {
+    hal_init();
+    fw_init();
+    RCON |= 0x80;             /* IPEN: two interrupt priorities */
+    INTCON |= 0xC0;           /* GIEH, GIEL */
+    for (;;) fw_background();
+}
