@@ -222,6 +222,7 @@ class Result:
     wall_s_build: float
     controller: str = "float"
     wall_s_float: float | None = None   # SIL: the float reference run's wall time
+    sil: dict | None = None             # SIL: sensor models and deviation bounds
 
     def summary(self) -> dict:
         out = {"scenario": self.scenario.name, "runs": self.runs,
@@ -231,6 +232,8 @@ class Result:
                "controller": self.controller}
         if self.wall_s_float is not None:
             out["wall_s_sim_float"] = round(self.wall_s_float, 6)
+        if self.sil is not None:
+            out["sil"] = self.sil
         return out
 
 

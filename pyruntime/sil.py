@@ -532,18 +532,35 @@ def run_with_reference(sc, twins: Twins, progress: bool = True, run_one=None,
     ``max_path_deviation_m`` (path_deviation of the axle-midpoint paths) and
     ``max_sync_deviation_m``; the float paths are kept in the traces as ``x_float``."""
     from pyruntime import scenarios as S
+    from pyruntime import sil_bounds as B
     run_one = run_one or S.run_one
     ctl = CController(twins, build_dir=build_dir)
     res_c = run_one(sc, twins, ctl, progress)
     res_f = run_one(sc, twins, "float", progress)
+    bound = B.path_bound(twins, ctl.manifest, ctl.board, sc.plant, sc.feedback, sc.duration)
+    laws = ("lyapunov", "computed_torque") if sc.kind == "ball" else \
+        (("lyapunov",) if sc.law == "lyapunov" else ("computed_torque",))
     for rc, rf, tc, tf in zip(res_c.runs, res_f.runs, res_c.traces, res_f.traces):
         rc["max_path_deviation_m"] = round(path_deviation(tc["x"], tf["x"]), 6)
         rc["max_sync_deviation_m"] = round(sync_deviation(tc["x"], tf["x"]), 6)
+        ok = all(B.in_range(ctl.manifest, tf, law) for law in laws)
+        rc["float_within_fixed_point_ranges"] = ok
+        rc["path_bound_m"] = round(bound["path_bound_m"], 6) if ok else None
         rc["float"] = {k: rf[k] for k in ("final_state", "final_output_point", "ball_in_goal",
-                                          "t_goal") if k in rf}
+                                          "t_goal", "stages") if k in rf}
         tc["x_float"] = tf["x"]
         if "ball" in tf:
             tc["ball_float"] = tf["ball"]
     res_c.controller = "c"
     res_c.wall_s_float = res_f.wall_s_sim
+    b = ctl.board
+    res_c.sil = {
+        "laws": "generated/<robot>/c called directly (pyruntime/sil_loop.c), not the firmware's loop",
+        "encoder_counts_per_wheel_rev": b.counts_per_wheel_rev(twins.robot.motor["N"]),
+        "adc": {"bits": b.adc_bits, "zero_counts": b.adc_zero,
+                "counts_per_amp": b.adc_counts_per_amp, "range_A": round(b.i_range, 6)},
+        "path_bound": {k: round(v, 9) for k, v in bound.items()},
+        "end_bounds": {k: round(v, 9) for k, v in
+                       B.end_bounds(twins, ctl.manifest, ctl.board, sc.plant).items()},
+    }
     return res_c

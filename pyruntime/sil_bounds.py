@@ -1,0 +1,152 @@
+"""How far the robot under the fixed-point C can be from the robot under the float laws.
+
+The bound is built from three things, each taken from its source, not from a run:
+
+1. **Torque perturbation per wheel**, ``eps`` (N m): the manifest's ``max_abs_error`` of the
+   law's ``tau`` (proven against clip(twin, tau range)), plus, with the motor plant, the
+   current chain: the PI loop regulates the *measured* current, so the motor current
+   differs from the float loop's by up to half an ADC step, plus the error of
+   ``torque_to_current`` and half an LSB of the ``i_meas`` conversion; times N Kt.
+   Encoder quantisation is the same in both runs (the float simulator also differences
+   finite counts), so it adds nothing here.
+2. **Sensitivity of the closed loop**: ``J = d(eta_dot)/d(tau)`` from the generated
+   ``dynamics`` (constant).  Under computed torque the output point's error obeys
+   ``e'' + Kd e' + Kp e = d`` exactly (eqs. 15-16), with ``d`` the output point's
+   acceleration error, ``|d| <= max over the corners of [-eps, eps]^2 of
+   |(J dtau)_1, l3 (J dtau)_2|``.  The L-infinity gain from ``d`` to ``e`` is the L1 norm of
+   the impulse response of 1/(s^2 + Kd s + Kp): ``1/Kp`` when critically or over-damped.
+   So the output point stays within ``p_out = ||g||_1 |d|`` of the float one.
+3. **Geometry and odometry**: the axle midpoint is the rigid body's point ``l3`` from the
+   output point.  While the heading is in its attracting configuration (the output point
+   pulls the axle like a trailer: pushing with the front point, or approaching with the
+   caster point once the robot has turned round) a lateral output-point offset ``p`` tilts
+   the heading by at most ``p / l3``, which moves the axle by at most another ``p``: the
+   axle's path is within ``2 p_out``.  With encoder feedback the law follows the odometry
+   estimate, whose C differs from the float one by at most ``max_abs_error`` of ``q_next``
+   per motion period (worst case accumulated: ``n x e_q``).
+
+   path bound = 2 p_out + n_periods x |e_q(x, y)|
+
+Conditions: the float run stays inside the fixed-point ranges (``tau`` within the law's
+output range, the state within the laws' ``x`` range: otherwise the C saturates where the
+float twin does not and the two runs are no longer a perturbation of each other), both runs
+take the same behaviour decisions (stage sequence), and no start on the unstable
+equilibrium of the zero dynamics.  ``in_range`` checks the first condition on the float
+trace.  The paper's circle starts (10 m from the target) violate it: the float twins ask
+for up to 18 N m and reach 3.7 m/s against tau_max = 4 N m and v_max = 2 m/s.  For them only
+the *end* is bounded, by the same sensitivities at rest (``end_bounds``).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import casadi as ca
+import numpy as np
+
+from pyruntime.twins import Twins
+
+
+def torque_eps(manifest, board, law: str, plant: str, motor: dict) -> float:
+    """Per-wheel torque perturbation bound (N m) of one law, with or without the motors."""
+    eps = max(manifest.max_abs_error(law, "tau"))
+    if plant == "motor":
+        q_adc = 1.0 / board.adc_counts_per_amp
+        e_t2i = max(manifest.max_abs_error("torque_to_current", "i_ref"))
+        lsb_meas = max(2.0 ** -f.frac for f in manifest.fmt("current_loop", "i_meas"))
+        eps += motor["N"] * motor["Kt"] * (q_adc / 2 + e_t2i + lsb_meas / 2)
+    return eps
+
+
+def accel_jacobian(twins: Twins) -> np.ndarray:
+    """J = d(eta_dot)/d(tau) of the generated dynamics (2 x 2), at rest."""
+    x = ca.SX.sym("x", 5)
+    tau = ca.SX.sym("tau", 2)
+    J = ca.Function("J", [x, tau], [ca.jacobian(twins.dynamics(x, tau)[3:5], tau)])
+    return np.array(J(np.zeros(5), np.zeros(2)))
+
+
+def l1_gain(Kp: float, Kd: float) -> float:
+    """||g||_1 of g = impulse response of 1/(s^2 + Kd s + Kp) (L-inf -> L-inf gain)."""
+    if Kp <= 0:
+        return math.inf
+    if Kd * Kd >= 4 * Kp:      # real poles: g >= 0, so ||g||_1 = g's integral = 1/Kp
+        return 1.0 / Kp
+    t = np.linspace(0.0, 40.0 / (Kd / 2 if Kd > 0 else 1e-3), 400_001)
+    wd = math.sqrt(Kp - Kd * Kd / 4)
+    g = np.exp(-Kd / 2 * t) * np.sin(wd * t) / wd
+    return float(np.sum(np.abs(g)) * (t[1] - t[0]))
+
+
+def output_accel_bound(J: np.ndarray, eps: float, l3: float) -> float:
+    """max |(J dtau)_1, l3 (J dtau)_2| over dtau in [-eps, eps]^2 (convex: a corner)."""
+    best = 0.0
+    for s in itertools.product((-eps, eps), repeat=2):
+        a = J @ np.array(s)
+        best = max(best, math.hypot(a[0], l3 * a[1]))
+    return best
+
+
+def path_bound(twins: Twins, manifest, board, plant: str, feedback: str, duration: float) -> dict:
+    """The bound on max_path_deviation_m (see the module docstring) and its parts."""
+    rb = twins.robot
+    eps = max(torque_eps(manifest, board, law, plant, rb.motor)
+              for law in ("computed_torque", "lyapunov"))
+    J = accel_jacobian(twins)
+    l3 = rb.robot["l3"]
+    d = output_accel_bound(J, eps, l3)
+    Kp, Kd = rb.gains["computed_torque"]["Kp"], rb.gains["computed_torque"]["Kd"]
+    g1 = max(l1_gain(p, v) for p, v in zip(Kp, Kd))
+    p_out = g1 * d
+    n = int(round(duration * rb.rates["motion_hz"]))
+    e_q = manifest.max_abs_error("odometry", "q_next")
+    odo = n * math.hypot(e_q[0], e_q[1]) if feedback == "encoders" else 0.0
+    return {"eps_tau_Nm": eps, "accel_bound_m_s2": d, "l1_gain_s2": g1,
+            "output_point_bound_m": p_out, "odometry_bound_m": odo,
+            "path_bound_m": 2 * p_out + odo}
+
+
+def end_bounds(twins: Twins, manifest, board, plant: str) -> dict:
+    """At rest: how far the C's end pose can be from the float one.
+
+    Computed torque: the output point comes to rest where |tau| < eps can hold, i.e.
+    within the output_point bound (DC gain 1/Kp <= ||g||_1).  Lyapunov (eq. 14), near its
+    goal: the C stops where the float law's torque is within eps, so the error e satisfies
+    |J tau_f(e)| <= |J| eps componentwise; tau_f is linearised from the generated
+    ``lyapunov`` twin at the goal (phi = 0; rotation-invariant in the robot frame), in the
+    forward (y at phi = 0) and heading coordinates."""
+    rb = twins.robot
+    J = accel_jacobian(twins)
+    out = {}
+    eps_ct = torque_eps(manifest, board, "computed_torque", plant, rb.motor)
+    Kp, Kd = rb.gains["computed_torque"]["Kp"], rb.gains["computed_torque"]["Kd"]
+    out["ct_output_point_m"] = max(l1_gain(p, v) for p, v in zip(Kp, Kd)) * \
+        output_accel_bound(J, eps_ct, rb.robot["l3"])
+    eps_l = torque_eps(manifest, board, "lyapunov", plant, rb.motor)
+    g = rb.gains["lyapunov"]
+    x = ca.SX.sym("x", 5)
+    qd = ca.SX.sym("qd", 3)
+    tau = twins.lyapunov(x, qd, g["Kp"], g["Kd"])
+    dtau = ca.Function("dtau", [x, qd], [ca.jacobian(tau, x[0:3])])
+    A = J @ np.array(dtau(np.zeros(5), np.zeros(3)))[:, 1:3]   # (eta1_dot, eta2_dot) per (y, phi)
+    r = np.abs(J) @ np.array([eps_l, eps_l])
+    e = np.abs(np.linalg.inv(A)) @ r
+    out["lyapunov_forward_m"] = float(e[0])
+    out["lyapunov_heading_rad"] = float(e[1])
+    out["eps_tau_ct_Nm"], out["eps_tau_lyapunov_Nm"] = eps_ct, eps_l
+    return out
+
+
+def in_range(manifest, trace: dict, law: str) -> bool:
+    """True if the float trace stays inside the ranges of the law's C (state and tau)."""
+    ok = True
+    for k, f in enumerate(manifest.fmt(law, "x")):
+        if k == 2:
+            continue  # phi is wrapped before the law, any heading is fine
+        v = trace["x"][:, k]
+        ok &= bool(np.all(v >= f.to_real(f.lo)) and np.all(v <= f.to_real(f.hi)))
+    ft = manifest.fmt(law, "tau")
+    t = trace["tau"]
+    ok &= bool(np.all(t >= ft[0].to_real(ft[0].lo)) and np.all(t <= ft[0].to_real(ft[0].hi)))
+    return ok

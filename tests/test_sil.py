@@ -1,0 +1,251 @@
+"""SIL (--controller c): the generated fixed-point C in closed loop with the float plant.
+
+The bound (pyruntime/sil_bounds.py, pyruntime/README.md "SIL"):
+
+    path bound = 2 ||g||_1 |d| + n_periods |e_q|
+
+* eps, the per-wheel torque perturbation: manifest max_abs_error of tau (computed torque
+  0.0482 N m, the larger law) + N Kt (half an ADC step 1/(2 x 51.2) A + torque_to_current's
+  1.3e-4 A + half an i_meas LSB) = 0.0561 N m with the motor plant;
+* |d| <= max over [-eps, eps]^2 of |(J dtau)_1, l3 (J dtau)_2| = 0.0998 m/s^2, J =
+  d eta_dot / d tau of the generated dynamics: the output point's acceleration error;
+* ||g||_1 = 1/Kp = 1 s^2: L-inf gain of e'' + Kd e' + Kp e = d (critically damped);
+* x2: the axle point follows the output point at l3 (heading tilt <= p / l3);
+* odometry C vs float: <= max_abs_error(q_next) per motion period, accumulated (encoders).
+
+Paper robot, ball (40 s, motor, encoders): 0.2259 m.  It holds while the float run stays in
+the fixed-point ranges and both runs take the same stage decisions (checked below); the
+circle starts are outside the ranges (float tau up to 18 N m, speed 3.7 m/s), so for them
+the tests bound the end state (end_bounds) and not the path.
+
+Everything is built into tmp_path; skipped only if gcc is missing.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from derive.robot import load_robot
+from pyruntime import scenarios as S
+from pyruntime import sil
+from pyruntime import sil_bounds as B
+from pyruntime.twins import GeneratedMissingError, load_twins
+
+ROOT = Path(__file__).resolve().parents[1]
+ROBOT = ROOT / "robots" / "paper.toml"
+GENERATED = os.environ.get("WMR_GENERATED")
+
+pytestmark = pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None,
+                                reason="SIL needs gcc (or cc) to build the fixed-point C")
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot(ROBOT)
+
+
+@pytest.fixture(scope="module")
+def twins(robot):
+    try:
+        return load_twins(robot, GENERATED)
+    except GeneratedMissingError as e:
+        pytest.fail(f"{e} (SIL needs the generated twins)")
+
+
+@pytest.fixture(scope="module")
+def build_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("sil_build")
+
+
+@pytest.fixture(scope="module")
+def ctl(twins, build_dir):
+    return sil.CController(twins, build_dir=build_dir)
+
+
+@pytest.fixture(scope="module")
+def lib(ctl):
+    return ctl.library("ideal")
+
+
+def _sil(name, robot, twins, build_dir):
+    return sil.run_with_reference(S.named(name, robot), twins, progress=False, build_dir=build_dir)
+
+
+@pytest.fixture(scope="module")
+def ball(robot, twins, build_dir):
+    return _sil("ball", robot, twins, build_dir)
+
+
+# ------------------------------------------------------------------ closed loop
+def test_ball_scores_under_c_and_float(ball):
+    run = ball.runs[0]
+    assert run["ball_in_goal"] and run["t_goal"] is not None, run["stages"]
+    assert run["float"]["ball_in_goal"]
+    assert ball.controller == "c" and ball.summary()["controller"] == "c"
+
+
+def test_ball_path_deviation_under_the_bound(ball, twins, ctl):
+    run = ball.runs[0]
+    sc = ball.scenario
+    bound = B.path_bound(twins, ctl.manifest, ctl.board, sc.plant, sc.feedback, sc.duration)
+    # the conditions of the bound: float inside the fixed-point ranges, same decisions
+    assert run["float_within_fixed_point_ranges"]
+    assert [e["stage"] for e in run["stages"]] == [e["stage"] for e in run["float"]["stages"]]
+    assert run["path_bound_m"] == pytest.approx(bound["path_bound_m"], abs=1e-6)
+    assert 0.1 < bound["path_bound_m"] < 0.5          # the analysis gives 0.226 m here
+    assert 0 < run["max_path_deviation_m"] <= bound["path_bound_m"], run
+    summary = json.loads(json.dumps(ball.summary()))
+    assert summary["runs"][0]["max_path_deviation_m"] == run["max_path_deviation_m"]
+
+
+def test_bound_parts_from_their_sources(twins, ctl):
+    """eps from the manifest and the ADC, |d| from J of the generated dynamics, 1/Kp."""
+    man = ctl.manifest
+    rb = twins.robot
+    e_ct = max(man.max_abs_error("computed_torque", "tau"))
+    eps = B.torque_eps(man, ctl.board, "computed_torque", "motor", rb.motor)
+    assert eps == pytest.approx(e_ct + rb.motor["N"] * rb.motor["Kt"] * (
+        0.5 / 51.2 + max(man.max_abs_error("torque_to_current", "i_ref")) + 0.5 * 2**-12))
+    assert B.torque_eps(man, ctl.board, "computed_torque", "ideal", rb.motor) == e_ct
+    J = B.accel_jacobian(twins)
+    p = rb.robot
+    # eta1_dot = (tau_R + tau_L) / (r (M + 2 Iw / r^2)) of eq. 13: J from the twin agrees
+    assert J[0, 0] == pytest.approx(1 / (p["r"] * (p["M"] + 2 * p["Iw"] / p["r"] ** 2)), rel=1e-9)
+    assert B.l1_gain(1.0, 2.0) == 1.0
+    assert B.l1_gain(1.0, 0.5) > 1.0                  # oscillating loops amplify more
+
+
+def test_circle_ct_ends_as_under_float(robot, twins, build_dir):
+    res = _sil("circle-ct", robot, twins, build_dir)
+    eb = res.sil["end_bounds"]
+    assert len(res.runs) == 8
+    for run in res.runs:
+        pc, pf = np.array(run["final_output_point"]), np.array(run["float"]["final_output_point"])
+        assert np.linalg.norm(pc - pf) <= eb["ct_output_point_m"], run
+        assert np.all(np.abs(run["final_state"][3:5]) < 1e-2)      # at rest
+        # the paper's 10 m starts leave the fixed-point ranges (saturated C vs unsaturated
+        # twin): the path bound does not apply and the summary says so
+        assert run["float_within_fixed_point_ranges"] is False and run["path_bound_m"] is None
+
+
+def test_circle_lyapunov_ends_as_under_float(robot, twins, build_dir):
+    res = _sil("circle-lyapunov", robot, twins, build_dir)
+    eb = res.sil["end_bounds"]
+    for run in res.runs:
+        xc, xf = np.array(run["final_state"]), np.array(run["float"]["final_state"])
+        x0 = np.array(run["x0"])
+        assert abs(xc[1] - xf[1]) <= eb["lyapunov_forward_m"], run   # y -> 0 (forward at phi 0)
+        assert abs(math.remainder(xc[2] - xf[2], 2 * math.pi)) <= eb["lyapunov_heading_rad"]
+        # x is not controllable (section 4): it stays; a heading error over the run's travel
+        assert abs(xc[0] - xf[0]) <= eb["lyapunov_heading_rad"] * abs(x0[1]) + 1e-9
+        assert np.all(np.abs(xc[3:5]) < 1e-2)
+
+
+def test_cli_controller_c_json_and_plot(tmp_path, python):
+    env = dict(os.environ, WMR_SIL_BUILD=str(tmp_path / "build"))
+    out, png = tmp_path / "s.json", tmp_path / "s.png"
+    r = subprocess.run([python, "-m", "pyruntime", "sim", "--scenario", "step-ct", "--controller", "c",
+                        "--json", str(out), "--plot", str(png), "--no-progress"],
+                       cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    d = json.loads(out.read_text())
+    assert d["controller"] == "c" and "max_path_deviation_m" in d["runs"][0]
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "max path deviation" in r.stdout
+
+
+# ------------------------------------------------------------------ the C pieces
+@pytest.fixture(scope="module")
+def programs(robot):
+    from derive.fixedpoint import lower_robot
+    return {p.name: p for p in lower_robot(robot)}
+
+
+@pytest.mark.parametrize("name", ["lyapunov", "computed_torque", "odometry",
+                                  "torque_to_current", "current_loop"])
+def test_ctypes_wrappers_are_bit_exact(name, lib, programs):
+    """The SIL library's wmr_* (through the ctypes wrappers) == derive's bit-exact model."""
+    from derive.fixedpoint import model, vectors
+    prog = programs[name]
+    rng = np.random.default_rng(5)
+    vecs = vectors.concat(vectors.random_inputs(prog, 40, rng),
+                          vectors.out_of_range_inputs(prog, 10, rng))
+    want = model.evaluate(prog, vecs, check=False)
+    n = len(next(iter(vecs.values())))
+    for i in range(n):
+        got = lib.call(name, **{a.name: [int(v) for v in vecs[a.name][i]] for a in prog.inputs})
+        for a in prog.outputs:
+            assert got[a.name] == [int(v) for v in want[a.name][i]], (name, i)
+
+
+def test_conversions_round_half_up_and_saturate_to_the_manifest(lib, ctl):
+    f = ctl.manifest.fmt("computed_torque", "p_d_dot")[0]       # Q13 in [-2, 2]
+    assert (f.lo, f.hi, f.frac) == (-16384, 16384, 13)
+    for v, n in ((0.0, 0), (1.0, 8192), (0.5 / 8192, 1), (-0.5 / 8192, 0), (-1.5 / 8192, -1),
+                 (2.5, 16384), (-7.0, -16384), (float("nan"), -16384)):
+        assert lib.to_fix(v, f) == n == f.to_int(v), v
+    g = ctl.manifest.fmt("torque_to_current", "tau")[0]         # Q12 in [-4, 4]
+    assert lib.requant(-96, 5, g) == -96 * 2**7                 # Q5 -> Q12 exact
+    assert lib.requant(200, 5, g) == 16384                      # saturates at 4 N m
+    assert lib.requant(3, 13, ctl.manifest.fmt("computed_torque", "tau")[0]) == 0
+
+
+def test_loop_calls_the_law_on_the_quantised_state(twins, ctl, lib):
+    """One motion period (ideal plant, true-state feedback): the logged torque is exactly
+    wmr_computed_torque of the state rounded into its formats."""
+    from pyruntime.plant import build_plant
+    plant = build_plant(twins, "ideal")
+    runner = ctl.chunk_runner(plant, "state")
+    x0 = [0.3, -0.2, 0.4, 0.5, -0.3]
+    S0 = runner.L.pack(plant.x0(x0))
+    sp = np.array([1, 1.0, 1.0, 0.1, 0, 0, 0], float)             # CT caster to (1, 1)
+    _, log = runner.run(S0, sp, 1)
+    man = ctl.manifest
+
+    def fx(arg, vals):
+        return [f.to_int(v) for f, v in zip(man.fmt("computed_torque", arg), vals)]
+
+    rb = twins.robot
+    tau = lib.call("computed_torque", x=fx("x", x0), p_d=fx("p_d", [1.0, 1.0]),
+                   p_d_dot=fx("p_d_dot", [0.1, 0.0]), p_d_ddot=fx("p_d_ddot", [0, 0]),
+                   Kp=fx("Kp", rb.gains["computed_torque"]["Kp"]),
+                   Kd=fx("Kd", rb.gains["computed_torque"]["Kd"]))["tau"]
+    frac = man.fmt("computed_torque", "tau")[0].frac
+    assert list(log[10:12, 0]) == [t / 2**frac for t in tau]
+    runner.close()
+
+
+def test_sil_plant_matches_the_float_plant(twins):
+    """The SIL plant uses omega = W eta (checked against the twin) in place of the
+    twin's least-squares form: the same step to rounding."""
+    import casadi as ca
+    from pyruntime.plant import motor_substep
+    lin = sil.linear_wheel_speeds(twins)
+    assert lin.name() == "wheel_speeds_linear"
+    Fa, _ = motor_substep(twins)
+    Fb, _ = motor_substep(twins, omega_of=lin)
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        x = rng.uniform(-2, 2, 9)
+        V = rng.uniform(-24, 24, 2)
+        a = np.array(Fa(x0=x, p=V)["xf"]).ravel()
+        b = np.array(Fb(x0=x, p=V)["xf"]).ravel()
+        assert np.max(np.abs(a - b)) < 1e-12
+    assert isinstance(lin, ca.Function)
+
+
+def test_path_deviation_is_a_path_distance():
+    t = np.linspace(0, 1, 1001)
+    a = np.stack([t, 0 * t], axis=1)
+    assert sil.path_deviation(a, a[::-1]) == 0.0                 # same path, other timing
+    assert sil.sync_deviation(a, a[::-1]) == pytest.approx(1.0)
+    assert sil.path_deviation(a, a + [0, 0.1]) == pytest.approx(0.1)
