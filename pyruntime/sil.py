@@ -272,7 +272,7 @@ def build_library(twins: Twins, plant: str, world=None, c_dir: Path | None = Non
     c_dir = Path(c_dir) if c_dir else c_dir_default(twins)
     build_dir = Path(build_dir) if build_dir else build_dir_default(twins)
     cc = _cc()
-    flags = ["-O2", "-fPIC", "-shared", "-std=c99", "-D_DEFAULT_SOURCE"]
+    flags = ["-O2", "-fno-math-errno", "-fPIC", "-shared", "-std=c99", "-D_DEFAULT_SOURCE"]
     tmp = Path(tempfile.mkdtemp(prefix="sil-"))
     try:
         cg = ca.CodeGenerator("sil_casadi.c", {"with_header": True})
@@ -404,9 +404,11 @@ class CChunkRunner:
     view of the C state (real values) that the scenario runners read.
     """
 
-    def __init__(self, lib: SilLib, params: CParams, layout, batch: int = 1, log_every: int = 1):
+    def __init__(self, lib: SilLib, params: CParams, layout, batch: int = 1, log_every: int = 1,
+                 threads: int | None = None):
         self.lib, self.P, self.L = lib, params, layout
         self.batch, self.log_every = batch, log_every
+        self.threads = threads if threads is not None else sil_threads()
         self._h = None
 
     def _start(self, S) -> None:
@@ -456,16 +458,36 @@ class CChunkRunner:
             raise ValueError(f"chunk length {n} is not a multiple of log_every={self.log_every}")
         sp = np.asarray(sp, float)
         cols = n // self.log_every
-        logs, Ss = [], []
-        for j, h in enumerate(self._h):
-            spj = np.ascontiguousarray(sp[:, j] if sp.ndim == 2 else sp)
-            log = np.zeros((cols, N_LOG))
-            got = self.lib.lib.sil_run(h, _dp(spj), n, self.log_every, _dp(log))
-            assert got == cols
-            logs.append(log.T)
-            Ss.append(self._view(h))
+        sps = [np.ascontiguousarray(sp[:, j] if sp.ndim == 2 else sp) for j in range(self.batch)]
+        logs = [np.zeros((cols, N_LOG)) for _ in range(self.batch)]
+
+        def one(j):
+            # ctypes drops the GIL for the call; each run has its own sil_t, and neither
+            # wmr_control.c (host build) nor CasADi's C keeps static state: runs are independent
+            return self.lib.lib.sil_run(self._h[j], _dp(sps[j]), n, self.log_every, _dp(logs[j]))
+
+        workers = min(self.batch, self.threads)
+        if workers > 1:
+            from concurrent.futures import ThreadPoolExecutor
+            with ThreadPoolExecutor(workers) as ex:
+                got = list(ex.map(one, range(self.batch)))
+        else:
+            got = [one(j) for j in range(self.batch)]
+        assert got == [cols] * self.batch
+        Ss = [self._view(h) for h in self._h]
         S = np.stack(Ss, axis=1) if S0.ndim == 2 else Ss[0]
-        return S, np.concatenate(logs, axis=1)
+        return S, np.concatenate([lg.T for lg in logs], axis=1)
+
+
+def sil_threads() -> int:
+    """Runs of a batch evaluated in parallel: $WMR_SIL_THREADS, else the CPU count."""
+    env = os.environ.get("WMR_SIL_THREADS")
+    if env:
+        try:
+            return max(1, int(env))
+        except ValueError:
+            raise SilError(f"WMR_SIL_THREADS={env!r}: expected an integer") from None
+    return os.cpu_count() or 1
 
 
 def _dp(a: np.ndarray):
