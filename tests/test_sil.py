@@ -249,3 +249,12 @@ def test_path_deviation_is_a_path_distance():
     assert sil.path_deviation(a, a[::-1]) == 0.0                 # same path, other timing
     assert sil.sync_deviation(a, a[::-1]) == pytest.approx(1.0)
     assert sil.path_deviation(a, a + [0, 0.1]) == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize("name", ["step-ct", "step-lyapunov"])
+def test_step_responses_in_range_stay_under_the_bound(name, robot, twins, build_dir):
+    """Figs. 5 and 7 stay inside the fixed-point ranges: the path bound applies."""
+    res = _sil(name, robot, twins, build_dir)
+    run = res.runs[0]
+    assert run["float_within_fixed_point_ranges"]
+    assert run["max_path_deviation_m"] <= run["path_bound_m"], run
