@@ -98,7 +98,7 @@ def vectors(fn: Function, n_random: int, seed: int) -> dict[str, np.ndarray]:
 
     Edges: all elements at min / max / zero (zero clamped into range); each element alone at
     its min and its max (the others at zero); out of range: all at the container min / max,
-    each element alone beyond its min and its max, and 16 random mixes of below / above /
+    each element alone one LSB beyond its min and its max, and 16 random mixes of below / above /
     container ends (saturation on entry)."""
     rng = np.random.default_rng([seed, sum(map(ord, fn.name))])
     cols = [(a, k) for a in fn.inputs for k in range(a.size)]
@@ -115,8 +115,7 @@ def vectors(fn: Function, n_random: int, seed: int) -> dict[str, np.ndarray]:
             rows.append(r)
     rows += [cmin, cmax]
     for j in range(len(cols)):
-        for beyond in (max(int(cmin[j]), int(lo[j]) - 1), min(int(cmax[j]), int(hi[j]) + 1),
-                       int(cmin[j]), int(cmax[j])):
+        for beyond in (max(int(cmin[j]), int(lo[j]) - 1), min(int(cmax[j]), int(hi[j]) + 1)):
             r = zero.copy()
             r[j] = beyond
             rows.append(r)

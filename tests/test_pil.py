@@ -1,0 +1,97 @@
+"""PIL (issue 6): the generated laws on a PIC18F4520 (sdcc + gpsim) against the gcc build.
+
+Bit-exactness for every function of generated/paper/c/manifest.json, and the refusal of a
+manifest that does not fit the device. The PIL run needs the toolchain of
+`make pil-toolchain`; without it those tests are skipped. Cycle counts are benchmark output
+(make pil, tools/pil/README.md), not assertions.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from conftest import GENERATED, PAPER_TOML, ROOT
+
+sys.path.insert(0, str(ROOT))
+from tools.pil.harness.run import Toolchain  # noqa: E402
+
+MANIFEST = GENERATED / "c" / "manifest.json"
+
+
+def _pil(*args, cwd=ROOT):
+    return subprocess.run([sys.executable, "-m", "tools.pil.harness", str(PAPER_TOML), *map(str, args)],
+                          cwd=str(cwd), capture_output=True, text=True, timeout=1200)
+
+
+@pytest.fixture(scope="module")
+def toolchain():
+    why = Toolchain().missing()
+    if why:
+        pytest.skip(f"PIL toolchain missing ({why}); install it with `make pil-toolchain`")
+
+
+@pytest.fixture(scope="module")
+def pil_report(toolchain, tmp_path_factory):
+    out = tmp_path_factory.mktemp("pil")
+    # --fast-compile: sdcc without lospre/gcse compiles the law in seconds instead of
+    # minutes; `make pil` checks the default-optimised build the same way (exit 1 on any
+    # mismatch). The law assembly is cached by content in build/pil-cache.
+    r = _pil("--out", out, "--no-firmware", "--fast-compile")
+    assert r.returncode == 0, r.stdout + r.stderr
+    return json.loads((out / "report.json").read_text()), r.stdout
+
+
+def test_pil_bit_exact_every_function(pil_report):
+    report, table = pil_report
+    names = [f["name"] for f in json.loads(MANIFEST.read_text())["functions"]]
+    assert report["device"] == "PIC18F4520"
+    assert "4.2.0" in report["compiler"]
+    assert [f["name"] for f in report["functions"]] == names
+    for f in report["functions"]:
+        assert f["vectors"] >= 200, f
+        assert f["mismatches"] == 0, f
+        assert 0 < f["cycles_min"] <= f["cycles_median"] <= f["cycles_max"], f
+    assert set(report["firmware_4431"]) >= {"rom_bytes", "ram_bytes"}
+    for n in names:
+        assert n in table                      # the table is printed
+
+
+def _manifest_with(tmp_path, fn: dict):
+    m = json.loads(MANIFEST.read_text())
+    m["functions"] = [m["functions"][0], fn]
+    p = tmp_path / "manifest.json"
+    p.write_text(json.dumps(m))
+    return p
+
+
+def _arg(name, ctype, n, lo=-1.0, hi=1.0, frac=12):
+    return {"name": name, "ctype": ctype, "frac_bits": [frac] * n, "min": [lo] * n, "max": [hi] * n}
+
+
+@pytest.mark.parametrize("case,fn,what", [
+    ("rom", {"name": "wide", "c_symbol": "wmr_wide", "header": "wmr_control.h",
+             "inputs": [_arg("u", "int16_t", 100)], "outputs": [_arg("y", "int16_t", 2)]},
+     "of ROM"),
+    ("ram", {"name": "fat", "c_symbol": "wmr_fat", "header": "wmr_control.h",
+             "inputs": [_arg("u", "int32_t", 2)], "outputs": [_arg("y", "int32_t", 80, frac=20)]},
+     "RAM bank"),
+])
+def test_pil_refuses_a_manifest_that_does_not_fit(tmp_path, case, fn, what):
+    """Checked from the manifest alone, before anything is built (no toolchain needed)."""
+    p = _manifest_with(tmp_path, fn)
+    r = _pil("--manifest", p, "--out", tmp_path / "out", "--no-firmware")
+    assert r.returncode == 2, r.stdout + r.stderr
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"pil: {fn['name']}: "), r.stderr
+    assert "PIC18F4520" in err[0] and what in err[0], err[0]
+    assert not (tmp_path / "out" / "report.json").exists()
+
+
+def test_pil_refuses_too_many_vectors(tmp_path):
+    r = _pil("--functions", "lyapunov", "--random", "5000", "--out", tmp_path, "--no-firmware")
+    assert r.returncode == 2
+    assert r.stderr.startswith("pil: lyapunov: does not fit PIC18F4520: ") and "of ROM" in r.stderr
