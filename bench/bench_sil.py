@@ -30,7 +30,7 @@ def main(argv=None) -> int:
     sys.path.insert(0, str(ROOT))
     from derive.robot import load_robot
     from pyruntime import scenarios as S
-    from pyruntime.sil import CController, run_with_reference
+    from pyruntime.sil import CController, run_with_reference, sil_threads
     from pyruntime.twins import load_twins
     robot = load_robot(ROOT / "robots" / "paper.toml")
     twins = load_twins(robot, os.environ.get("WMR_GENERATED"))
@@ -46,6 +46,22 @@ def main(argv=None) -> int:
         t_c.append(res_c.wall_s_sim)
         res_f = S.run_one(sc, twins, "float", progress=False)
         t_f.append(res_f.wall_s_sim)
+    # the C loop alone, one thread: CPU seconds (less sensitive to a loaded machine)
+    import numpy as np
+    from pyruntime.plant import build_plant
+    plant = build_plant(twins, "motor")
+    sp = np.repeat(S._sp_for(sc.law, sc.target)[:, None], len(sc.x0), axis=1)
+    n_total = round(sc.duration * robot.rates["motion_hz"])
+    cpu_1, wall_1 = [], []
+    for _ in range(reps):
+        runner = ctl.chunk_runner(plant, sc.feedback, batch=len(sc.x0), log_every=10)
+        runner.threads = 1
+        S0 = np.stack([runner.L.pack(plant.x0(x0)) for x0 in sc.x0], axis=1)
+        w0, p0 = time.perf_counter(), time.process_time()
+        runner.run(S0, sp, n_total)
+        wall_1.append(time.perf_counter() - w0)
+        cpu_1.append(time.process_time() - p0)
+        runner.close()
     ideal = replace(sc, plant="ideal")
     t_ci = [S.run_one(ideal, twins, ctl, progress=False).wall_s_sim for _ in range(reps)]
     med_c, med_f, med_ci = statistics.median(t_c), statistics.median(t_f), statistics.median(t_ci)
@@ -61,6 +77,9 @@ def main(argv=None) -> int:
         "sil_s_median": med_c, "sil_s": t_c,
         "float_batch_s_median": med_f, "float_batch_s": t_f,
         "ratio_float_over_sil": med_f / med_c,
+        "sil_threads": sil_threads(),
+        "sil_1thread_wall_s_median": statistics.median(wall_1), "sil_1thread_wall_s": wall_1,
+        "sil_1thread_cpu_s_median": statistics.median(cpu_1), "sil_1thread_cpu_s": cpu_1,
         "sil_ideal_plant_s_median": med_ci, "sil_ideal_plant_s": t_ci,
         "sil_library_build_s": build_s,
         "motion_periods": n_motion,
@@ -79,7 +98,8 @@ def main(argv=None) -> int:
     RESULT.parent.mkdir(parents=True, exist_ok=True)
     RESULT.write_text(json.dumps(out, indent=2) + "\n")
     print(f"SIL circle-ct 8 x 30 s at 1 kHz / 10 kHz: {med_c:.3f} s (target < {TARGET_S:g} s), "
-          f"float batch {med_f:.3f} s, ratio {med_f / med_c:.2f}; ideal plant {med_ci:.3f} s; "
+          f"float batch {med_f:.3f} s, ratio {med_f / med_c:.2f}; 1 thread {statistics.median(wall_1):.3f} s "
+          f"wall, {statistics.median(cpu_1):.3f} s CPU; ideal plant {med_ci:.3f} s; "
           f"ball: deviation {brun['max_path_deviation_m']:.4f} m <= {brun['path_bound_m']} m")
     return 0
 
