@@ -20,8 +20,10 @@ The bound is built from three things, each taken from its source, not from a run
    output point.  While the heading is in its attracting configuration (the output point
    pulls the axle like a trailer: pushing with the front point, or approaching with the
    caster point once the robot has turned round) a lateral output-point offset ``p`` tilts
-   the heading by at most ``p / l3``, which moves the axle by at most another ``p``: the
-   axle's path is within ``2 p_out``.  With encoder feedback the law follows the odometry
+   the heading by at most about ``p / l3`` (it relaxes at the rate |u| / l3 towards the output
+   point's direction of motion), which moves the axle by at most about another ``p``: the
+   axle's path is within ``2 p_out``.  That step is an argument, not a proof; without it
+   only ``p_out + 2 l3`` holds (``geometric_bound_m``, always true for a rigid body).  With encoder feedback the law follows the odometry
    estimate, whose C differs from the float one by at most ``max_abs_error`` of ``q_next``
    per motion period (worst case accumulated: ``n x e_q``).
 
@@ -104,7 +106,7 @@ def path_bound(twins: Twins, manifest, board, plant: str, feedback: str, duratio
     odo = n * math.hypot(e_q[0], e_q[1]) if feedback == "encoders" else 0.0
     return {"eps_tau_Nm": eps, "accel_bound_m_s2": d, "l1_gain_s2": g1,
             "output_point_bound_m": p_out, "odometry_bound_m": odo,
-            "path_bound_m": 2 * p_out + odo}
+            "path_bound_m": 2 * p_out + odo, "geometric_bound_m": p_out + 2 * l3 + odo}
 
 
 def end_bounds(twins: Twins, manifest, board, plant: str) -> dict:
