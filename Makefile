@@ -8,12 +8,14 @@ STAMP := $(VENV)/.installed
 
 .PHONY: demo venv derive firmware test bench pil-toolchain pil clean
 
-demo: derive ## set-up plus the main job: derive, simulate the ball experiment, plots in out/
+demo: derive firmware ## set-up plus the main job: derive, C laws, the ball experiment (float and SIL), plots in out/
 	@mkdir -p out
-	$(PY) -m pyruntime sim --robot $(ROBOT) --scenario ball --json out/ball.json --plot out/ball.png
+	$(PY) -m pyruntime sim --robot $(ROBOT) --scenario ball --json out/ball.json --plot out/ball.png --no-progress
+	$(PY) -m pyruntime sim --robot $(ROBOT) --scenario ball --controller c --json out/ball-sil.json --plot out/ball-sil.png --no-progress
 	$(PY) -m pyruntime sim --robot $(ROBOT) --scenario ball-caster-push --plot out/ball-caster-push.png --no-progress
 	@echo "derivation report: $(GEN)/derivation.md"
-	@echo "plots: out/ball.png, out/ball-caster-push.png (summary: out/ball.json)"
+	@echo "plots: out/ball.png (float), out/ball-sil.png (fixed-point C solid, float dashed), out/ball-caster-push.png"
+	@echo "summaries: out/ball.json, out/ball-sil.json"
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv $(VENV)
