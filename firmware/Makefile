@@ -41,10 +41,13 @@ HOST_CFLAGS := $(WARN) -O2 -fPIC -DFW_HOST -DFW_PROTO_FULL=1 $(INC)
 LAW_CFLAGS := -std=c99 -O2 -fPIC -I$(GEN)
 SAN := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer -g -O1
 
-.PHONY: host pic fuzz fuzz-libfuzzer clean
+.PHONY: host lib exe fuzz-bin pic fuzz fuzz-libfuzzer clean
 .DELETE_ON_ERROR:
 
 host: $(O)/libwmr_fw.so $(O)/wmr_fw_host $(O)/fuzz_link
+lib: $(O)/libwmr_fw.so
+exe: $(O)/wmr_fw_host
+fuzz-bin: $(O)/fuzz_link
 
 ifeq ($(STANDIN),1)
 $(MANIFEST): $(FW)/test/standin/gen_standin.py

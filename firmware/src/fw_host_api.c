@@ -48,10 +48,13 @@ void fw_host_busy(void) {
     }
 }
 
+/* the main loop spins until the next tick; a motion step that outlasts the tick (the
+ * simulated timer advanced inside it) hands back to the timer */
 static void background_until_idle(void) {
+    uint32_t t0 = sim.now;
     do {
         fw_background();
-    } while (fw.release != fw.done || hal_host.rxr.head != hal_host.rxr.tail);
+    } while (sim.now == t0 && (fw.release != fw.done || hal_host.rxr.head != hal_host.rxr.tail));
 }
 
 void wmr_fw_reset(void) {
@@ -171,4 +174,21 @@ void wmr_fw_state_load(const void *buf) {
     memcpy(&fw, b, sizeof(fw));
     memcpy(&hal_host, b + sizeof(fw), sizeof(hal_host));
     memcpy(&sim, b + sizeof(fw) + sizeof(hal_host), sizeof(sim));
+}
+
+uint32_t wmr_fw_proto_roundtrip(const uint8_t *frame, uint32_t n, uint8_t dir, uint8_t *out) {
+    static fw_parser_t p;
+    fw_frame_t f;
+    fw_msg_t m;
+    uint32_t i, got = 0;
+    fw_parser_init(&p, dir);
+    for (i = 0; i < n; i++) {
+        fw_parser_push(&p, frame[i]);
+        if (fw_parser_poll(&p, &f)) {
+            got = 1;
+            break;
+        }
+    }
+    if (!got || fw_msg_decode(&f, &m)) return 0;
+    return fw_msg_encode(&m, out);
 }

@@ -48,6 +48,9 @@ void wmr_fw_sim_set_motion_cost(uint32_t ticks);
 /* trace of FW_EV_* events with their tick; returns the number copied */
 void wmr_fw_trace_enable(uint8_t on);
 uint32_t wmr_fw_trace(uint32_t *ticks, uint8_t *events, uint32_t max);
+/* protocol alone: parse one frame for direction dir, decode and re-encode it into out;
+ * returns the length written, 0 if the frame or its content was rejected */
+uint32_t wmr_fw_proto_roundtrip(const uint8_t *frame, uint32_t n, uint8_t dir, uint8_t *out);
 /* several instances */
 uint32_t wmr_fw_state_size(void);
 void wmr_fw_state_save(void *buf);

@@ -1,0 +1,228 @@
+"""PC side of the firmware: the link protocol in Python and a ctypes wrapper of the host
+build (libwmr_fw.so), for tests and the SIL simulator. Standard library only.
+
+Protocol (firmware/README.md): 0xA5 | LEN | ID | SEQ | payload | CRC-32 (zlib.crc32 of
+LEN..payload, little-endian). Reals are Q16.16 in int32; duty is Q15 in int16.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import struct
+import subprocess
+import zlib
+from pathlib import Path
+
+SYNC = 0xA5
+Q16 = 1 << 16
+FIRMWARE_DIR = Path(__file__).resolve().parent.parent
+
+MODE_IDLE, MODE_LYAPUNOV, MODE_COMPUTED_TORQUE = 0, 1, 2
+FLAG_MOTORS_ON, FLAG_LINK_TIMEOUT, FLAG_MOTION_LATE = 1, 2, 4
+EV_CURRENT, EV_RELEASE, EV_MOTION_START, EV_MOTION_END = 1, 2, 3, 4
+
+# id: (name, struct format of the payload, field names with their lengths)
+MESSAGES = {
+    0x01: ("SET_MODE", "<B", [("mode", 1)]),
+    0x02: ("LYAP_SETPOINT", "<3i", [("q_d", 3)]),
+    0x03: ("CT_SETPOINT", "<6i", [("p_d", 2), ("p_d_dot", 2), ("p_d_ddot", 2)]),
+    0x04: ("LYAP_GAINS", "<6i", [("Kp", 3), ("Kd", 3)]),
+    0x05: ("CT_GAINS", "<4i", [("Kp", 2), ("Kd", 2)]),
+    0x06: ("SET_POSE", "<3i", [("q", 3)]),
+    0x07: ("HEARTBEAT", "<", []),
+    0x08: ("GET_STATUS", "<", []),
+    0x81: ("TELEMETRY", "<IBBBB3i2i2i2i2h", [("tick", 1), ("mode", 1), ("flags", 1), ("last_seq", 1),
+                                             ("reserved", 1), ("q", 3), ("eta", 2), ("i_meas", 2),
+                                             ("i_ref", 2), ("duty", 2)]),
+    0x82: ("STATUS", "<12I", [(n, 1) for n in (
+        "rx_frames", "rx_bad_header", "rx_bad_crc", "rx_truncated", "rx_bad_msg", "rx_noise",
+        "rx_overflow", "tx_dropped", "motion_late", "motion_skipped", "current_overrun",
+        "link_timeouts")]),
+}
+ID = {name: i for i, (name, _, _) in MESSAGES.items()}
+COMMANDS = [i for i in MESSAGES if i < 0x80]
+STATUS_FIELDS = [n for n, _ in MESSAGES[0x82][2]]
+
+
+def q16(v: float) -> int:
+    return int(round(v * Q16))
+
+
+def encode(msg_id: int, seq: int = 0, **fields) -> bytes:
+    """Frame bytes of one message; fields by name, vectors as sequences of ints."""
+    _, fmt, names = MESSAGES[msg_id]
+    flat = []
+    for name, n in names:
+        v = fields[name]
+        flat.extend([v] if n == 1 else list(v))
+    payload = struct.pack(fmt, *flat)
+    body = bytes([len(payload), msg_id, seq & 0xFF]) + payload
+    return bytes([SYNC]) + body + struct.pack("<I", zlib.crc32(body))
+
+
+def decode_payload(msg_id: int, payload: bytes) -> dict:
+    _, fmt, names = MESSAGES[msg_id]
+    flat = list(struct.unpack(fmt, payload))
+    out, k = {}, 0
+    for name, n in names:
+        out[name] = flat[k] if n == 1 else flat[k:k + n]
+        k += n
+    return out
+
+
+def decode_stream(data: bytes, ids=None) -> list[tuple[int, int, dict]]:
+    """Every valid frame in data (ids: the accepted message ids), same rules as the firmware."""
+    ids = set(MESSAGES if ids is None else ids)
+    out, i = [], 0
+    while i + 3 <= len(data):
+        if data[i] != SYNC:
+            i += 1
+            continue
+        n, mid = data[i + 1], data[i + 2]
+        if mid not in ids or struct.calcsize(MESSAGES[mid][1]) != n or i + 8 + n > len(data):
+            i += 1
+            continue
+        body = data[i + 1:i + 4 + n]
+        if zlib.crc32(body) != struct.unpack_from("<I", data, i + 4 + n)[0]:
+            i += 1
+            continue
+        out.append((mid, data[i + 3], decode_payload(mid, data[i + 4:i + 4 + n])))
+        i += 8 + n
+    return out
+
+
+def build(out: Path, targets=("lib",), standin: bool | None = None, **make_vars) -> Path:
+    """make -C firmware <targets> O=out; standin=None picks the stand-in only if
+    generated/<robot>/c has no manifest yet. Returns out."""
+    if standin is None:
+        gen = make_vars.get("GEN", FIRMWARE_DIR.parent / "generated" / "paper" / "c")
+        standin = not (Path(gen) / "manifest.json").exists()
+    args = ["make", "-s", "-C", str(FIRMWARE_DIR), *targets, f"O={out}"]
+    args += [f"{k}={v}" for k, v in make_vars.items()]
+    if standin:
+        args.append("STANDIN=1")
+    subprocess.run(args, check=True, capture_output=True, text=True)
+    return Path(out)
+
+
+class Status(ctypes.Structure):
+    _fields_ = [(n, ctypes.c_uint32) for n in STATUS_FIELDS]
+
+
+class Peek(ctypes.Structure):
+    _fields_ = [("tick", ctypes.c_uint32), ("now", ctypes.c_uint32), ("mode", ctypes.c_uint8),
+                ("motors_on", ctypes.c_uint8), ("timed_out", ctypes.c_uint8),
+                ("pwm_enable", ctypes.c_uint8), ("q", ctypes.c_int32 * 3),
+                ("eta", ctypes.c_int32 * 2), ("i_meas", ctypes.c_int32 * 2),
+                ("i_ref", ctypes.c_int32 * 2), ("duty", ctypes.c_int16 * 2),
+                ("link_age", ctypes.c_uint16)]
+
+
+U16x2 = ctypes.c_uint16 * 2
+I16x2 = ctypes.c_int16 * 2
+I32x2 = ctypes.c_int32 * 2
+
+
+class Firmware:
+    """One firmware instance in a loaded libwmr_fw.so (the library holds one; use
+    save/load to run several)."""
+
+    def __init__(self, lib_path: str | Path):
+        self.lib = lib = ctypes.CDLL(str(lib_path))
+        u8p, u32 = ctypes.POINTER(ctypes.c_uint8), ctypes.c_uint32
+        sig = {
+            "wmr_fw_reset": (None, []), "wmr_fw_tick": (None, []), "wmr_fw_run": (None, [u32]),
+            "wmr_fw_set_sensors": (None, [U16x2, U16x2]), "wmr_fw_get_pwm": (ctypes.c_uint8, [I16x2]),
+            "wmr_fw_tick_io": (ctypes.c_uint8, [U16x2, U16x2, I16x2]),
+            "wmr_fw_motion_step_io": (None, [U16x2, I32x2]),
+            "wmr_fw_rx": (u32, [ctypes.c_char_p, u32]), "wmr_fw_tx": (u32, [u8p, u32]),
+            "wmr_fw_link_idle": (None, []),
+            "wmr_fw_status": (None, [ctypes.POINTER(Status)]),
+            "wmr_fw_peek": (None, [ctypes.POINTER(Peek)]), "wmr_fw_msgs_handled": (u32, []),
+            "wmr_fw_sim_set_motion_cost": (None, [u32]), "wmr_fw_trace_enable": (None, [ctypes.c_uint8]),
+            "wmr_fw_trace": (u32, [ctypes.POINTER(u32), u8p, u32]),
+            "wmr_fw_proto_roundtrip": (u32, [ctypes.c_char_p, u32, ctypes.c_uint8, u8p]),
+            "wmr_fw_state_size": (u32, []), "wmr_fw_state_save": (None, [ctypes.c_void_p]),
+            "wmr_fw_state_load": (None, [ctypes.c_void_p]),
+        }
+        for name, (res, args) in sig.items():
+            f = getattr(lib, name)
+            f.restype, f.argtypes = res, args
+        self.reset()
+
+    def reset(self):
+        self.lib.wmr_fw_reset()
+
+    def set_sensors(self, qei=(0, 0), adc=(512, 512)):
+        self.lib.wmr_fw_set_sensors(U16x2(*(v & 0xFFFF for v in qei)), U16x2(*adc))
+
+    def tick(self):
+        self.lib.wmr_fw_tick()
+
+    def run(self, ticks: int):
+        self.lib.wmr_fw_run(ticks)
+
+    def pwm(self) -> tuple[list[int], int]:
+        d = I16x2()
+        en = self.lib.wmr_fw_get_pwm(d)
+        return list(d), en
+
+    def tick_io(self, qei, adc) -> tuple[list[int], int]:
+        d = I16x2()
+        en = self.lib.wmr_fw_tick_io(U16x2(*(v & 0xFFFF for v in qei)), U16x2(*adc), d)
+        return list(d), en
+
+    def motion_step_io(self, qei) -> list[int]:
+        out = I32x2()
+        self.lib.wmr_fw_motion_step_io(U16x2(*(v & 0xFFFF for v in qei)), out)
+        return list(out)
+
+    def rx(self, data: bytes):
+        self.lib.wmr_fw_rx(data, len(data))
+
+    def send(self, msg_id: int, seq: int = 0, **fields):
+        self.rx(encode(msg_id, seq, **fields))
+
+    def link_idle(self):
+        self.lib.wmr_fw_link_idle()
+
+    def tx(self) -> bytes:
+        buf = (ctypes.c_uint8 * 65536)()
+        n = self.lib.wmr_fw_tx(buf, len(buf))
+        return bytes(buf[:n])
+
+    def status(self) -> dict:
+        s = Status()
+        self.lib.wmr_fw_status(ctypes.byref(s))
+        return {n: getattr(s, n) for n in STATUS_FIELDS}
+
+    def peek(self) -> dict:
+        p = Peek()
+        self.lib.wmr_fw_peek(ctypes.byref(p))
+        return {n: (list(getattr(p, n)) if isinstance(getattr(p, n), ctypes.Array) else getattr(p, n))
+                for n, _ in Peek._fields_}
+
+    def set_motion_cost(self, ticks: int):
+        self.lib.wmr_fw_sim_set_motion_cost(ticks)
+
+    def trace_enable(self, on: bool = True):
+        self.lib.wmr_fw_trace_enable(1 if on else 0)
+
+    def trace(self, max_events: int = 1 << 16) -> list[tuple[int, int]]:
+        ticks = (ctypes.c_uint32 * max_events)()
+        evs = (ctypes.c_uint8 * max_events)()
+        n = self.lib.wmr_fw_trace(ticks, evs, max_events)
+        return list(zip(ticks[:n], evs[:n]))
+
+    def roundtrip(self, frame: bytes, to_firmware: bool = True) -> bytes:
+        out = (ctypes.c_uint8 * 64)()
+        n = self.lib.wmr_fw_proto_roundtrip(frame, len(frame), 0 if to_firmware else 1, out)
+        return bytes(out[:n])
+
+    def save(self) -> ctypes.Array:
+        buf = ctypes.create_string_buffer(self.lib.wmr_fw_state_size())
+        self.lib.wmr_fw_state_save(buf)
+        return buf
+
+    def load(self, buf):
+        self.lib.wmr_fw_state_load(buf)
