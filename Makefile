@@ -40,5 +40,8 @@ bench: $(STAMP) ## benchmarks; results in bench/results/*.json (make bench B="de
 clean:
 	rm -rf build out
 
+pil: $(STAMP) ## generated laws on PIC18F4520 (gpsim) vs gcc, cycles, 18F4431 firmware size -> build/pil/report.json
+	$(PY) -m tools.pil.harness $(ROBOT)
+
 pil-toolchain: ## gputils, gpsim, Frama-C from Debian; SDCC with PIC16 port built into .toolchain/
 	bash tools/pil-toolchain.sh
