@@ -38,8 +38,8 @@ static inline int32_t fw_clamp(int32_t v, int32_t lo, int32_t hi) {
 #define FW_ARG(FUNC_ARG_T, LO, HI, v) ((FUNC_ARG_T)fw_clamp((v), (LO), (HI)))
 
 /* (v * mul) >> shr for |v| <= 32767, mul <= 32767: a 16x16->32 multiply */
-static inline int32_t fw_scale(int32_t v, int16_t mul, int shr) {
-    return fw_shr_rnd(fw_sat16(v) * (int32_t)mul, shr);
+static inline int32_t fw_scale(int32_t v, int16_t mul, int s) {
+    return fw_shr_rnd(fw_sat16(v) * (int32_t)mul, s);
 }
 
 #endif
