@@ -19,6 +19,7 @@ void fw_host_on_msg(const fw_msg_t *m);
 #endif
 
 fw_state_t fw;
+fw_link_t fw_link;
 
 /* value v with SRC frac bits -> element i of argument A of generated function F */
 #define TO_ARG(f, F, a, A, i, v, SRC) \
@@ -32,7 +33,9 @@ void fw_init(void) {
     uint8_t *b = (uint8_t *)&fw;
     uint16_t i;
     for (i = 0; i < (uint16_t)sizeof(fw); i++) b[i] = 0;
-    fw_parser_init(&fw.rx, FW_DIR_CMD);
+    b = (uint8_t *)&fw_link;
+    for (i = 0; i < (uint16_t)sizeof(fw_link); i++) b[i] = 0;
+    fw_parser_init(&fw_link.rx, FW_DIR_CMD);
     for (i = 0; i < 3; i++) {
         fw.lyap_kp[i] = lyap_kp0[i];
         fw.lyap_kd[i] = lyap_kd0[i];
@@ -104,6 +107,60 @@ void fw_tick_isr(void) {
                         FW_ODOMETRY_DTHETA_HI, out_);                               \
     } while (0)
 
+/* the laws, each in its own function: sdcc gives every function one RAM section */
+static void law_lyapunov(fw_torque_to_current_tau_t tau_c[2]) {
+    fw_lyapunov_x_t x[5];
+    fw_lyapunov_q_d_t qd[3];
+    fw_lyapunov_Kp_t kp[3];
+    fw_lyapunov_Kd_t kd[3];
+    fw_lyapunov_tau_t tau[2];
+    x[0] = TO_ARG(lyapunov, LYAPUNOV, x, X, 0, fw.q[0], WMR_ODOMETRY_Q_FRAC_0);
+    x[1] = TO_ARG(lyapunov, LYAPUNOV, x, X, 1, fw.q[1], WMR_ODOMETRY_Q_FRAC_1);
+    x[2] = TO_ARG(lyapunov, LYAPUNOV, x, X, 2, fw.q[2], WMR_ODOMETRY_Q_FRAC_2);
+    x[3] = TO_ARG(lyapunov, LYAPUNOV, x, X, 3, fw.eta_q16[0], Q16);
+    x[4] = TO_ARG(lyapunov, LYAPUNOV, x, X, 4, fw.eta_q16[1], Q16);
+    qd[0] = TO_ARG(lyapunov, LYAPUNOV, q_d, Q_D, 0, fw.lyap_qd[0], Q16);
+    qd[1] = TO_ARG(lyapunov, LYAPUNOV, q_d, Q_D, 1, fw.lyap_qd[1], Q16);
+    qd[2] = TO_ARG(lyapunov, LYAPUNOV, q_d, Q_D, 2, fw.lyap_qd[2], Q16);
+    kp[0] = TO_ARG(lyapunov, LYAPUNOV, Kp, KP, 0, fw.lyap_kp[0], Q16);
+    kp[1] = TO_ARG(lyapunov, LYAPUNOV, Kp, KP, 1, fw.lyap_kp[1], Q16);
+    kp[2] = TO_ARG(lyapunov, LYAPUNOV, Kp, KP, 2, fw.lyap_kp[2], Q16);
+    kd[0] = TO_ARG(lyapunov, LYAPUNOV, Kd, KD, 0, fw.lyap_kd[0], Q16);
+    kd[1] = TO_ARG(lyapunov, LYAPUNOV, Kd, KD, 1, fw.lyap_kd[1], Q16);
+    kd[2] = TO_ARG(lyapunov, LYAPUNOV, Kd, KD, 2, fw.lyap_kd[2], Q16);
+    wmr_lyapunov(x, qd, kp, kd, tau);
+    tau_c[0] = TO_ARG(torque_to_current, TORQUE_TO_CURRENT, tau, TAU, 0, tau[0], WMR_LYAPUNOV_TAU_FRAC_0);
+    tau_c[1] = TO_ARG(torque_to_current, TORQUE_TO_CURRENT, tau, TAU, 1, tau[1], WMR_LYAPUNOV_TAU_FRAC_1);
+}
+
+static void law_computed_torque(fw_torque_to_current_tau_t tau_c[2]) {
+    fw_computed_torque_x_t x[5];
+    fw_computed_torque_p_d_t pd[2];
+    fw_computed_torque_p_d_dot_t pv[2];
+    fw_computed_torque_p_d_ddot_t pa[2];
+    fw_computed_torque_Kp_t kp[2];
+    fw_computed_torque_Kd_t kd[2];
+    fw_computed_torque_tau_t tau[2];
+    x[0] = TO_ARG(computed_torque, COMPUTED_TORQUE, x, X, 0, fw.q[0], WMR_ODOMETRY_Q_FRAC_0);
+    x[1] = TO_ARG(computed_torque, COMPUTED_TORQUE, x, X, 1, fw.q[1], WMR_ODOMETRY_Q_FRAC_1);
+    x[2] = TO_ARG(computed_torque, COMPUTED_TORQUE, x, X, 2, fw.q[2], WMR_ODOMETRY_Q_FRAC_2);
+    x[3] = TO_ARG(computed_torque, COMPUTED_TORQUE, x, X, 3, fw.eta_q16[0], Q16);
+    x[4] = TO_ARG(computed_torque, COMPUTED_TORQUE, x, X, 4, fw.eta_q16[1], Q16);
+    pd[0] = TO_ARG(computed_torque, COMPUTED_TORQUE, p_d, P_D, 0, fw.ct_pd[0], Q16);
+    pd[1] = TO_ARG(computed_torque, COMPUTED_TORQUE, p_d, P_D, 1, fw.ct_pd[1], Q16);
+    pv[0] = TO_ARG(computed_torque, COMPUTED_TORQUE, p_d_dot, P_D_DOT, 0, fw.ct_pd_dot[0], Q16);
+    pv[1] = TO_ARG(computed_torque, COMPUTED_TORQUE, p_d_dot, P_D_DOT, 1, fw.ct_pd_dot[1], Q16);
+    pa[0] = TO_ARG(computed_torque, COMPUTED_TORQUE, p_d_ddot, P_D_DDOT, 0, fw.ct_pd_ddot[0], Q16);
+    pa[1] = TO_ARG(computed_torque, COMPUTED_TORQUE, p_d_ddot, P_D_DDOT, 1, fw.ct_pd_ddot[1], Q16);
+    kp[0] = TO_ARG(computed_torque, COMPUTED_TORQUE, Kp, KP, 0, fw.ct_kp[0], Q16);
+    kp[1] = TO_ARG(computed_torque, COMPUTED_TORQUE, Kp, KP, 1, fw.ct_kp[1], Q16);
+    kd[0] = TO_ARG(computed_torque, COMPUTED_TORQUE, Kd, KD, 0, fw.ct_kd[0], Q16);
+    kd[1] = TO_ARG(computed_torque, COMPUTED_TORQUE, Kd, KD, 1, fw.ct_kd[1], Q16);
+    wmr_computed_torque(x, pd, pv, pa, kp, kd, tau);
+    tau_c[0] = TO_ARG(torque_to_current, TORQUE_TO_CURRENT, tau, TAU, 0, tau[0], WMR_COMPUTED_TORQUE_TAU_FRAC_0);
+    tau_c[1] = TO_ARG(torque_to_current, TORQUE_TO_CURRENT, tau, TAU, 1, tau[1], WMR_COMPUTED_TORQUE_TAU_FRAC_1);
+}
+
 void fw_motion_step(void) {
     uint8_t rel = fw.release, gap = (uint8_t)(rel - fw.done), k;
     uint16_t enc[2];
@@ -148,54 +205,9 @@ void fw_motion_step(void) {
     fw.eta_q16[1] = fw_scale(fw.vel_sum[0] - fw.vel_sum[1], FW_K_ETA2_MUL, FW_K_ETA2_SHR);
 
     if (fw.mode == FW_MODE_LYAPUNOV) {
-        fw_lyapunov_x_t x[5];
-        fw_lyapunov_q_d_t qd[3];
-        fw_lyapunov_Kp_t kp[3];
-        fw_lyapunov_Kd_t kd[3];
-        fw_lyapunov_tau_t tau[2];
-        x[0] = TO_ARG(lyapunov, LYAPUNOV, x, X, 0, fw.q[0], WMR_ODOMETRY_Q_FRAC_0);
-        x[1] = TO_ARG(lyapunov, LYAPUNOV, x, X, 1, fw.q[1], WMR_ODOMETRY_Q_FRAC_1);
-        x[2] = TO_ARG(lyapunov, LYAPUNOV, x, X, 2, fw.q[2], WMR_ODOMETRY_Q_FRAC_2);
-        x[3] = TO_ARG(lyapunov, LYAPUNOV, x, X, 3, fw.eta_q16[0], Q16);
-        x[4] = TO_ARG(lyapunov, LYAPUNOV, x, X, 4, fw.eta_q16[1], Q16);
-        qd[0] = TO_ARG(lyapunov, LYAPUNOV, q_d, Q_D, 0, fw.lyap_qd[0], Q16);
-        qd[1] = TO_ARG(lyapunov, LYAPUNOV, q_d, Q_D, 1, fw.lyap_qd[1], Q16);
-        qd[2] = TO_ARG(lyapunov, LYAPUNOV, q_d, Q_D, 2, fw.lyap_qd[2], Q16);
-        kp[0] = TO_ARG(lyapunov, LYAPUNOV, Kp, KP, 0, fw.lyap_kp[0], Q16);
-        kp[1] = TO_ARG(lyapunov, LYAPUNOV, Kp, KP, 1, fw.lyap_kp[1], Q16);
-        kp[2] = TO_ARG(lyapunov, LYAPUNOV, Kp, KP, 2, fw.lyap_kp[2], Q16);
-        kd[0] = TO_ARG(lyapunov, LYAPUNOV, Kd, KD, 0, fw.lyap_kd[0], Q16);
-        kd[1] = TO_ARG(lyapunov, LYAPUNOV, Kd, KD, 1, fw.lyap_kd[1], Q16);
-        kd[2] = TO_ARG(lyapunov, LYAPUNOV, Kd, KD, 2, fw.lyap_kd[2], Q16);
-        wmr_lyapunov(x, qd, kp, kd, tau);
-        tau_c[0] = TO_ARG(torque_to_current, TORQUE_TO_CURRENT, tau, TAU, 0, tau[0], WMR_LYAPUNOV_TAU_FRAC_0);
-        tau_c[1] = TO_ARG(torque_to_current, TORQUE_TO_CURRENT, tau, TAU, 1, tau[1], WMR_LYAPUNOV_TAU_FRAC_1);
+        law_lyapunov(tau_c);
     } else if (fw.mode == FW_MODE_COMPUTED_TORQUE) {
-        fw_computed_torque_x_t x[5];
-        fw_computed_torque_p_d_t pd[2];
-        fw_computed_torque_p_d_dot_t pv[2];
-        fw_computed_torque_p_d_ddot_t pa[2];
-        fw_computed_torque_Kp_t kp[2];
-        fw_computed_torque_Kd_t kd[2];
-        fw_computed_torque_tau_t tau[2];
-        x[0] = TO_ARG(computed_torque, COMPUTED_TORQUE, x, X, 0, fw.q[0], WMR_ODOMETRY_Q_FRAC_0);
-        x[1] = TO_ARG(computed_torque, COMPUTED_TORQUE, x, X, 1, fw.q[1], WMR_ODOMETRY_Q_FRAC_1);
-        x[2] = TO_ARG(computed_torque, COMPUTED_TORQUE, x, X, 2, fw.q[2], WMR_ODOMETRY_Q_FRAC_2);
-        x[3] = TO_ARG(computed_torque, COMPUTED_TORQUE, x, X, 3, fw.eta_q16[0], Q16);
-        x[4] = TO_ARG(computed_torque, COMPUTED_TORQUE, x, X, 4, fw.eta_q16[1], Q16);
-        pd[0] = TO_ARG(computed_torque, COMPUTED_TORQUE, p_d, P_D, 0, fw.ct_pd[0], Q16);
-        pd[1] = TO_ARG(computed_torque, COMPUTED_TORQUE, p_d, P_D, 1, fw.ct_pd[1], Q16);
-        pv[0] = TO_ARG(computed_torque, COMPUTED_TORQUE, p_d_dot, P_D_DOT, 0, fw.ct_pd_dot[0], Q16);
-        pv[1] = TO_ARG(computed_torque, COMPUTED_TORQUE, p_d_dot, P_D_DOT, 1, fw.ct_pd_dot[1], Q16);
-        pa[0] = TO_ARG(computed_torque, COMPUTED_TORQUE, p_d_ddot, P_D_DDOT, 0, fw.ct_pd_ddot[0], Q16);
-        pa[1] = TO_ARG(computed_torque, COMPUTED_TORQUE, p_d_ddot, P_D_DDOT, 1, fw.ct_pd_ddot[1], Q16);
-        kp[0] = TO_ARG(computed_torque, COMPUTED_TORQUE, Kp, KP, 0, fw.ct_kp[0], Q16);
-        kp[1] = TO_ARG(computed_torque, COMPUTED_TORQUE, Kp, KP, 1, fw.ct_kp[1], Q16);
-        kd[0] = TO_ARG(computed_torque, COMPUTED_TORQUE, Kd, KD, 0, fw.ct_kd[0], Q16);
-        kd[1] = TO_ARG(computed_torque, COMPUTED_TORQUE, Kd, KD, 1, fw.ct_kd[1], Q16);
-        wmr_computed_torque(x, pd, pv, pa, kp, kd, tau);
-        tau_c[0] = TO_ARG(torque_to_current, TORQUE_TO_CURRENT, tau, TAU, 0, tau[0], WMR_COMPUTED_TORQUE_TAU_FRAC_0);
-        tau_c[1] = TO_ARG(torque_to_current, TORQUE_TO_CURRENT, tau, TAU, 1, tau[1], WMR_COMPUTED_TORQUE_TAU_FRAC_1);
+        law_computed_torque(tau_c);
     } else {
         tau_c[0] = tau_c[1] = 0;
     }
@@ -220,18 +232,18 @@ void fw_motion_step(void) {
 /* ------------------------------------------------------------------ link */
 
 static void send_msg(void) {
-    uint8_t n = fw_msg_encode(&fw.msg, fw.txbuf);
-    if (n == 0 || !hal_uart_write(fw.txbuf, n)) fw.tx_dropped++;
+    uint8_t n = fw_msg_encode(&fw_link.msg, fw_link.txbuf);
+    if (n == 0 || !hal_uart_write(fw_link.txbuf, n)) fw.tx_dropped++;
 }
 
 void fw_status(fw_status_t *s) {
-    s->rx_frames = fw.rx.frames;
-    s->rx_bad_header = fw.rx.bad_header;
-    s->rx_bad_crc = fw.rx.bad_crc;
-    s->rx_truncated = fw.rx.truncated;
+    s->rx_frames = fw_link.rx.frames;
+    s->rx_bad_header = fw_link.rx.bad_header;
+    s->rx_bad_crc = fw_link.rx.bad_crc;
+    s->rx_truncated = fw_link.rx.truncated;
     s->rx_bad_msg = fw.rx_bad_msg;
-    s->rx_noise = fw.rx.noise;
-    s->rx_overflow = fw.rx.overflow + hal_uart_rx_overflows();
+    s->rx_noise = fw_link.rx.noise;
+    s->rx_overflow = fw_link.rx.overflow + hal_uart_rx_overflows();
     s->tx_dropped = fw.tx_dropped;
     s->motion_late = fw.motion_late;
     s->motion_skipped = fw.motion_skipped;
@@ -242,7 +254,7 @@ void fw_status(fw_status_t *s) {
 }
 
 static void send_telemetry(void) {
-    fw_telemetry_t *t = &fw.msg.u.tlm;
+    fw_telemetry_t *t = &fw_link.msg.u.tlm;
     fw_current_loop_i_meas_t im[2];
     fw_current_loop_i_ref_t ir[2];
     int16_t du[2];
@@ -254,8 +266,8 @@ static void send_telemetry(void) {
                          (fw.late_flag ? FW_FLAG_MOTION_LATE : 0u));
     hal_irq_enable();
     fw.late_flag = 0;
-    fw.msg.id = FW_MSG_TELEMETRY;
-    fw.msg.seq = (uint8_t)fw.tick;
+    fw_link.msg.id = FW_MSG_TELEMETRY;
+    fw_link.msg.seq = (uint8_t)fw.tick;
     t->tick = fw.tick;
     t->mode = fw.mode;
     t->last_seq = fw.last_seq;
@@ -316,9 +328,9 @@ void fw_handle(const fw_msg_t *m) {
         fw.q[2] = TO_ARG(odometry, ODOMETRY, q, Q, 2, m->u.pose[2], Q16);
         break;
     case FW_MSG_GET_STATUS:
-        fw.msg.id = FW_MSG_STATUS; /* m may be &fw.msg: everything needed is read above */
-        fw.msg.seq = seq;
-        fw_status(&fw.msg.u.status);
+        fw_link.msg.id = FW_MSG_STATUS; /* m may be &fw_link.msg: everything needed is read above */
+        fw_link.msg.seq = seq;
+        fw_status(&fw_link.msg.u.status);
         send_msg();
         break;
     default: /* HEARTBEAT */
@@ -350,10 +362,10 @@ uint8_t fw_msg_rejected(const fw_msg_t *m) {
 }
 
 static void deliver(const fw_frame_t *f) {
-    if (fw_msg_decode(f, &fw.msg) || fw_msg_rejected(&fw.msg))
+    if (fw_msg_decode(f, &fw_link.msg) || fw_msg_rejected(&fw_link.msg))
         fw.rx_bad_msg++;
     else
-        fw_handle(&fw.msg);
+        fw_handle(&fw_link.msg);
 }
 
 void fw_link_poll(uint8_t budget) {
@@ -362,14 +374,14 @@ void fw_link_poll(uint8_t budget) {
     while (budget && hal_uart_getc(&b)) {
         budget--;
         fw.rx_quiet = 0;
-        fw_parser_push(&fw.rx, b);
-        while (fw_parser_poll(&fw.rx, &f)) deliver(&f);
+        fw_parser_push(&fw_link.rx, b);
+        while (fw_parser_poll(&fw_link.rx, &f)) deliver(&f);
     }
 }
 
 void fw_link_idle(void) {
     fw_frame_t f;
-    while (fw_parser_flush(&fw.rx, &f)) deliver(&f);
+    while (fw_parser_flush(&fw_link.rx, &f)) deliver(&f);
 }
 
 /* ------------------------------------------------------------------ background */
@@ -383,7 +395,7 @@ void fw_background(void) {
         }
         /* a line quiet for FW_RX_GAP motion periods ends any frame in progress */
         if (fw.rx_quiet < FW_RX_GAP) fw.rx_quiet++;
-        else if (fw.rx.n) fw_link_idle();
+        else if (fw_link.rx.n) fw_link_idle();
     }
     if (!fw.motors_on && fw.mode != FW_MODE_IDLE) fw.mode = FW_MODE_IDLE; /* watchdog fired */
     fw_link_poll(FW_LINK_BUDGET);

@@ -53,12 +53,17 @@ typedef struct {
     int32_t lyap_qd[3], lyap_kp[3], lyap_kd[3];                     /* Q16 */
     int32_t ct_pd[2], ct_pd_dot[2], ct_pd_ddot[2], ct_kp[2], ct_kd[2]; /* Q16 */
     fw_counter_t rx_bad_msg, tx_dropped, motion_late, motion_skipped, link_timeouts_seen;
+} fw_state_t;
+
+/* link state, kept apart from fw: on the PIC18 an object must fit one 256-byte RAM bank */
+typedef struct {
     fw_parser_t rx;
     fw_msg_t msg;                  /* scratch for the message being handled or sent */
     uint8_t txbuf[FW_FRAME_MAX];
-} fw_state_t;
+} fw_link_t;
 
 extern fw_state_t fw;
+extern fw_link_t fw_link;
 
 void fw_init(void);
 void fw_tick_isr(void);

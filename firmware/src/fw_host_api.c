@@ -162,18 +162,22 @@ uint32_t wmr_fw_trace(uint32_t *ticks, uint8_t *events, uint32_t max) {
     return n;
 }
 
-uint32_t wmr_fw_state_size(void) { return (uint32_t)(sizeof(fw) + sizeof(hal_host) + sizeof(sim)); }
+uint32_t wmr_fw_state_size(void) {
+    return (uint32_t)(sizeof(fw) + sizeof(fw_link) + sizeof(hal_host) + sizeof(sim));
+}
 void wmr_fw_state_save(void *buf) {
     uint8_t *b = buf;
-    memcpy(b, &fw, sizeof(fw));
-    memcpy(b + sizeof(fw), &hal_host, sizeof(hal_host));
-    memcpy(b + sizeof(fw) + sizeof(hal_host), &sim, sizeof(sim));
+    memcpy(b, &fw, sizeof(fw)); b += sizeof(fw);
+    memcpy(b, &fw_link, sizeof(fw_link)); b += sizeof(fw_link);
+    memcpy(b, &hal_host, sizeof(hal_host)); b += sizeof(hal_host);
+    memcpy(b, &sim, sizeof(sim));
 }
 void wmr_fw_state_load(const void *buf) {
     const uint8_t *b = buf;
-    memcpy(&fw, b, sizeof(fw));
-    memcpy(&hal_host, b + sizeof(fw), sizeof(hal_host));
-    memcpy(&sim, b + sizeof(fw) + sizeof(hal_host), sizeof(sim));
+    memcpy(&fw, b, sizeof(fw)); b += sizeof(fw);
+    memcpy(&fw_link, b, sizeof(fw_link)); b += sizeof(fw_link);
+    memcpy(&hal_host, b, sizeof(hal_host)); b += sizeof(hal_host);
+    memcpy(&sim, b, sizeof(sim));
 }
 
 uint32_t wmr_fw_proto_roundtrip(const uint8_t *frame, uint32_t n, uint8_t dir, uint8_t *out) {
