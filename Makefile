@@ -6,9 +6,9 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo venv derive firmware test bench pil-toolchain pil clean
+.PHONY: demo venv derive c firmware test bench pil-toolchain pil clean
 
-demo: derive firmware ## set-up plus the main job: derive, C laws, the ball experiment (float and SIL), plots in out/
+demo: derive c ## set-up plus the main job: derive, C laws, the ball experiment (float and SIL), plots in out/
 	@mkdir -p out
 	$(PY) -m pyruntime sim --robot $(ROBOT) --scenario ball --json out/ball.json --plot out/ball.png --no-progress
 	$(PY) -m pyruntime sim --robot $(ROBOT) --scenario ball --controller c --json out/ball-sil.json --plot out/ball-sil.png --no-progress
@@ -28,8 +28,14 @@ venv: $(STAMP)
 derive: $(STAMP) ## SymPy derivation, checks, report and CasADi twins into generated/<robot>/
 	$(PY) -m derive $(ROBOT) --out $(GEN)
 
-firmware: $(STAMP) ## fixed-point C for the PIC into generated/<robot>/c/
+c: $(STAMP) ## only the fixed-point C laws into generated/<robot>/c/
 	$(PY) -m derive.fixedpoint $(ROBOT) --out $(GEN)/c
+
+FW_VARS = ROBOT=$(abspath $(ROBOT)) GEN=$(abspath $(GEN))/c O=$(abspath build/firmware) PYTHON=$(abspath $(PY))
+firmware: c ## fixed-point C, host firmware + SIL library in build/firmware/, PIC18F4431 image where sdcc-pic16 exists
+	$(MAKE) -C firmware host $(FW_VARS)
+	@# The 18F4431 image does not link yet (RAM: see firmware/README.md); report, don't stop.
+	-$(MAKE) -C firmware pic $(FW_VARS) SDCC="$$(bash tools/pil-env.sh 2>/dev/null | sed -n 's/^SDCC=//p')"
 
 test: $(STAMP) ## the whole suite
 	$(PY) -m pytest -q
