@@ -109,15 +109,19 @@ def parse_robot(data: dict, path: str = "<robot>") -> Robot:
                  gains=gains)
 
 
-def load_robot(path: str | Path) -> Robot:
-    """Read and validate a robot TOML file; raises RobotFileError with a one-line message."""
+def read_toml(path: str | Path, error: type[Exception] = RobotFileError) -> dict:
+    """Parse a TOML file; unreadable or malformed input raises `error` with one line."""
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
     except OSError as e:
-        raise RobotFileError(f"{p}: cannot read: {e.strerror}") from None
+        raise error(f"{p}: cannot read: {e.strerror}") from None
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise RobotFileError(f"{p}: not valid TOML: {e}") from None
-    return parse_robot(data, str(p))
+        raise error(f"{p}: not valid TOML: {e}") from None
+
+
+def load_robot(path: str | Path) -> Robot:
+    """Read and validate a robot TOML file; raises RobotFileError with a one-line message."""
+    return parse_robot(read_toml(path), str(path))

@@ -19,12 +19,12 @@ from __future__ import annotations
 
 import math
 import time
-import tomllib
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
 
+from derive.robot import read_toml
 from pyruntime.behaviour import BehaviourConfig, Command, TwoStage
 from pyruntime.controllers import POINTS, make_controller
 from pyruntime.plant import PLANTS, build_plant
@@ -200,16 +200,8 @@ def parse_scenario(data: dict, path: str = "<scenario>", robot=None) -> Scenario
 
 
 def load_scenario_file(path, robot=None) -> Scenario:
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as e:
-        raise ScenarioError(f"{p}: cannot read: {e.strerror}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(f"{p}: not valid TOML: {e}") from None
-    return parse_scenario(data, str(p), robot)
+    """Read and validate a scenario TOML file (one-line ScenarioError on bad input)."""
+    return parse_scenario(read_toml(path, ScenarioError), str(Path(path)), robot)
 
 
 # ----------------------------------------------------------------------------- runs

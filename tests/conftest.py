@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -27,3 +28,19 @@ def python() -> str:
 def paper_robot():
     from derive.robot import load_robot
     return load_robot(PAPER_TOML)
+
+
+@pytest.fixture(scope="session")
+def robot(paper_robot):
+    """The default robot (pyruntime and SIL tests)."""
+    return paper_robot
+
+
+@pytest.fixture(scope="session")
+def twins(paper_robot):
+    """The CasADi twins of the default robot, from generated/ (or $WMR_GENERATED)."""
+    from pyruntime.twins import GeneratedMissingError, load_twins
+    try:
+        return load_twins(paper_robot, os.environ.get("WMR_GENERATED"))
+    except GeneratedMissingError as e:
+        pytest.fail(f"{e} (the simulator needs the generated twins)")

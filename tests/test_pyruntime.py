@@ -16,9 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from derive.robot import load_robot
 from pyruntime import scenarios as S
-from pyruntime.behaviour import BehaviourConfig, TwoStage, heading_of
+from pyruntime.behaviour import TwoStage, heading_of
 from pyruntime.controllers import FloatController
 from pyruntime.sensors import Mirror, VisionModel
 from pyruntime.twins import GeneratedMissingError, load_twins
@@ -26,19 +25,6 @@ from pyruntime.twins import GeneratedMissingError, load_twins
 ROOT = Path(__file__).resolve().parents[1]
 ROBOT = ROOT / "robots" / "paper.toml"
 GENERATED = os.environ.get("WMR_GENERATED")
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return load_robot(ROBOT)
-
-
-@pytest.fixture(scope="module")
-def twins(robot):
-    try:
-        return load_twins(robot, GENERATED)
-    except GeneratedMissingError as e:
-        pytest.fail(f"{e} (pyruntime needs the generated twins)")
 
 
 def _run(name, robot, twins, **kw):

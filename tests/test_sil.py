@@ -33,31 +33,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from derive.robot import load_robot
 from pyruntime import scenarios as S
 from pyruntime import sil
 from pyruntime import sil_bounds as B
-from pyruntime.twins import GeneratedMissingError, load_twins
 
 ROOT = Path(__file__).resolve().parents[1]
 ROBOT = ROOT / "robots" / "paper.toml"
-GENERATED = os.environ.get("WMR_GENERATED")
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None,
                                 reason="SIL needs gcc (or cc) to build the fixed-point C")
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return load_robot(ROBOT)
-
-
-@pytest.fixture(scope="module")
-def twins(robot):
-    try:
-        return load_twins(robot, GENERATED)
-    except GeneratedMissingError as e:
-        pytest.fail(f"{e} (SIL needs the generated twins)")
 
 
 @pytest.fixture(scope="module")
