@@ -62,7 +62,12 @@ def test_functions_follow_the_single_list(generated):
 
 
 def test_header_prototypes_and_macros_match_manifest(generated):
-    h = generated["files"]["wmr_control.h"]
+    """The manifest's prototypes, as gcc sees them (WMR_DATA is __data on sdcc pic16 only)."""
+    text = generated["files"]["wmr_control.h"]
+    assert "#define WMR_DATA __data" in text and "#define WMR_DATA\n" in text
+    h = text.replace("WMR_DATA ", "")
+    assert "WMR_DATA" not in subprocess.run(
+        ["gcc", "-E", "-P", "-"], input=text, capture_output=True, text=True, check=True).stdout
     for m in generated["manifest"]["functions"]:
         params = [f"const {a['ctype']} {a['name']}[{len(a['frac_bits'])}]" for a in m["inputs"]]
         params += [f"{a['ctype']} {a['name']}[{len(a['frac_bits'])}]" for a in m["outputs"]]

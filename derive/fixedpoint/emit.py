@@ -18,7 +18,7 @@ from pathlib import Path
 import jinja2
 
 from . import sincos
-from .ir import Program
+from .ir import C_RANGE, Op, Program, Term
 
 TEMPLATE_DIR = Path(__file__).parent / "templates"
 C_FILES = ("wmr_control.h", "wmr_control.c", "wmr_fixed.h")
@@ -63,6 +63,100 @@ def _elements(a, is_out: bool):
     return els
 
 
+# ---- C statements per IR op ---------------------------------------------------------
+# Each op becomes one or more (left side, right side) pairs, printed by the template as
+# `left = right;`. The helpers of wmr_fixed.h are macros (sdcc's pic16 port does not inline
+# functions); an operand that a macro evaluates more than once is always a plain variable
+# or a literal, so a shifted or negated term gets a named temporary first.
+
+def _term_c(t: Term) -> str:
+    """A term as an int32 C expression (without its sign)."""
+    if t.val is None:
+        return c_int(t.lit)
+    if t.shift > 0:
+        return f"WMR_RSHR32({t.val.name}, {t.shift})"
+    if t.shift < 0:
+        return f"WMR_SHL32({t.val.name}, {-t.shift})"
+    if t.val.bits == 16:
+        return f"(int32_t){t.val.name}"
+    return t.val.name
+
+
+def _plain(t: Term) -> bool:
+    return t.val is None or (t.shift == 0 and not t.neg)
+
+
+def _signed(t: Term) -> str:
+    return ("-" if t.neg else "") + _term_c(t)
+
+
+def _fits(t: Term, lo: int, hi: int) -> bool:
+    tl, th = t.ibounds()
+    return lo <= tl and th <= hi
+
+
+def _operand(t: Term, name: str, pre: list) -> str:
+    """A plain C operand for t, naming a temporary `name` when t is not plain."""
+    if _plain(t):
+        return _term_c(t)
+    pre.append((f"const int32_t {name}", _signed(t)))
+    return name
+
+
+def _b(op: Op) -> str:
+    return c_int(op.blit) if op.b is None else op.b.name
+
+
+def op_statements(op: Op) -> list[tuple[str, str]]:
+    """The C of one IR op: [(left side, right side), ...]."""
+    k, st = op.kind, []
+    if k == "load":
+        d = op.dst
+        raw = f"{d.name}_in"
+        st.append((f"const {d.ctype} {raw}", f"{op.arg}[{op.index}]"))
+        st.append((f"const {d.ctype} {d.name}",
+                   f"({d.ctype})WMR_CLAMP({raw}, {c_int(op.lo)}, {c_int(op.hi)})"))
+    elif k == "add":
+        first, *rest = op.terms
+        expr = _signed(first) + "".join(f" {'-' if t.neg else '+'} {_term_c(t)}" for t in rest)
+        st.append((f"const int32_t {op.dst.name}", expr))
+    elif k == "narrow":
+        t = op.terms[0]
+        if _fits(t, *C_RANGE[16]):          # proven in range: saturation cannot act
+            st.append((f"const int16_t {op.dst.name}", f"(int16_t){_signed(t)}"))
+        else:
+            x = _operand(t, f"{op.dst.name}_w", st)
+            st.append((f"const int16_t {op.dst.name}", f"WMR_SAT16({x})"))
+    elif k == "mul16":
+        prod = f"wmr_mul16x16_32({op.a.name}, {_b(op)})"
+        st.append((f"const int32_t {op.dst.name}",
+                   f"WMR_RSHR32({prod}, {op.shift})" if op.shift > 0 else prod))
+    elif k == "mul32x16":
+        if not 15 <= op.shift <= 45:
+            raise ValueError(f"mul32x16 shift {op.shift} outside [15, 45]")
+        expr = (f"WMR_MUL32X16_RSHR15({op.a.name}, {_b(op)})" if op.shift == 15 else
+                f"WMR_MUL32X16_RSHR({op.a.name}, {_b(op)}, {op.shift})")
+        st.append((f"const int32_t {op.dst.name}", expr))
+    elif k in ("min", "max"):
+        a = _operand(op.terms[0], f"{op.dst.name}_a", st)
+        b = _operand(op.terms[1], f"{op.dst.name}_b", st)
+        st.append((f"const int32_t {op.dst.name}", f"WMR_{k.upper()}32({a}, {b})"))
+    elif k in ("sin", "cos"):
+        st.append((f"const int32_t {op.dst.name}", f"wmr_{k}_q29({_signed(op.terms[0])})"))
+    elif k == "store":
+        t = op.terms[0]
+        cast = "(int16_t)" if op.ctype == "int16_t" else ""
+        dst = f"{op.arg}[{op.index}]"
+        if _fits(t, op.lo, op.hi):          # proven in range: the clamp cannot act
+            st.append((dst, cast + _signed(t)))
+        else:
+            x = _operand(t, f"o_{op.arg}_{op.index}", st)
+            st.append((dst, f"{cast}WMR_CLAMP({x}, {c_int(op.lo)}, {c_int(op.hi)})"))
+    else:
+        raise ValueError(f"unknown IR op {k}")
+    return st
+
+
 def _fn_context(p: Program) -> dict:
     args = []
     for a, is_out in [(a, False) for a in p.inputs] + [(a, True) for a in p.outputs]:
@@ -78,7 +172,8 @@ def _fn_context(p: Program) -> dict:
     stats["multiplies"] = k.get("mul16", 0) + k.get("mul32x16", 0)
     stats["kinds_text"] = ", ".join(f"{n} {kind}" for kind, n in k.items())
     return {"name": p.name, "c_symbol": p.c_symbol, "doc": p.doc or p.name,
-            "inputs": p.inputs, "outputs": p.outputs, "args": args, "ops": p.ops,
+            "inputs": p.inputs, "outputs": p.outputs, "args": args,
+            "ops": [{"note": op.note, "statements": op_statements(op)} for op in p.ops],
             "unused_inputs": p.unused_inputs, "stats": stats}
 
 

@@ -125,6 +125,7 @@ static int32_t wmr_sin_core(int32_t a)
     uint16_t idx;
     int16_t frac;
     int32_t lo;
+    int32_t d;
     int32_t y;
     uint8_t k;
     for (k = 0u; k < 2u; ++k) {
@@ -141,227 +142,270 @@ static int32_t wmr_sin_core(int32_t a)
     if (t > WMR_HALF_PI_Q27) {
         t = WMR_PI_Q27 - t;
     }
-    idx = (uint16_t)(t >> 19);
-    frac = (int16_t)((t >> 4) & INT32_C(0x7FFF));
+    idx = (uint16_t)WMR_ASR32(t, 19);
+    frac = (int16_t)(WMR_ASR32(t, 4) & INT32_C(0x7FFF));
     lo = wmr_sin_table[idx];
-    y = lo + wmr_mul32x16_rshr(wmr_sin_table[idx + 1u] - lo, frac, 15u);
+    d = wmr_sin_table[idx + 1u] - lo;
+    y = lo + WMR_MUL32X16_RSHR15(d, frac);
     return neg ? -y : y;
 }
 
-static int32_t wmr_sin_q29(int32_t a)
-{
-    return wmr_sin_core(a);
-}
+#define wmr_sin_q29(a) wmr_sin_core(a)
 
-static int32_t wmr_cos_q29(int32_t a)
-{
-    return wmr_sin_core(a + WMR_HALF_PI_Q27);
-}
+#define wmr_cos_q29(a) wmr_sin_core((a) + WMR_HALF_PI_Q27)
 
 /* lyapunov: 56 SymPy ops naive, 30 after CSE (5 subexpressions); 46 IR ops: 12 add, 1 cos, 14 load, 13 mul32x16, 3 narrow, 1 sin, 2 store */
-void wmr_lyapunov(const int32_t x[5], const int32_t q_d[3], const int16_t Kp[3], const int16_t Kd[3], int16_t tau[2])
+void wmr_lyapunov(WMR_DATA const int32_t x[5], WMR_DATA const int32_t q_d[3], WMR_DATA const int16_t Kp[3], WMR_DATA const int16_t Kd[3], WMR_DATA int16_t tau[2])
 {
-    const int32_t a_x_0 = wmr_clamp32(x[0], INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
-    const int32_t a_x_1 = wmr_clamp32(x[1], INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
-    const int32_t a_x_2 = wmr_clamp32(x[2], INT32_C(-843316828), INT32_C(843316828)); /* Q27, [-6.2832, 6.2832], err <= 0 */
-    const int32_t a_x_3 = wmr_clamp32(x[3], INT32_C(-536870912), INT32_C(536870912)); /* Q28, [-2, 2], err <= 0 */
-    const int32_t a_x_4 = wmr_clamp32(x[4], INT32_C(-671088640), INT32_C(671088640)); /* Q26, [-10, 10], err <= 0 */
-    const int32_t a_q_d_0 = wmr_clamp32(q_d[0], INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
-    const int32_t a_q_d_1 = wmr_clamp32(q_d[1], INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
-    const int32_t a_q_d_2 = wmr_clamp32(q_d[2], INT32_C(-843316828), INT32_C(843316828)); /* Q27, [-6.2832, 6.2832], err <= 0 */
-    const int16_t a_Kp_0 = wmr_clamp16(Kp[0], 0, 23592); /* Q16, [0, 0.359985], err <= 0 */
-    const int16_t a_Kp_1 = wmr_clamp16(Kp[1], 0, 23592); /* Q16, [0, 0.359985], err <= 0 */
-    const int16_t a_Kp_2 = wmr_clamp16(Kp[2], 0, 24576); /* Q14, [0, 1.5], err <= 0 */
-    const int16_t a_Kd_0 = wmr_clamp16(Kd[0], 0, 19660); /* Q15, [0, 0.599976], err <= 0 */
-    const int16_t a_Kd_1 = wmr_clamp16(Kd[1], 0, 19660); /* Q15, [0, 0.599976], err <= 0 */
-    const int16_t a_Kd_2 = wmr_clamp16(Kd[2], 0, 22282); /* Q14, [0, 1.35999], err <= 0 */
+    const int32_t a_x_0_in = x[0];
+    const int32_t a_x_0 = (int32_t)WMR_CLAMP(a_x_0_in, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
+    const int32_t a_x_1_in = x[1];
+    const int32_t a_x_1 = (int32_t)WMR_CLAMP(a_x_1_in, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
+    const int32_t a_x_2_in = x[2];
+    const int32_t a_x_2 = (int32_t)WMR_CLAMP(a_x_2_in, INT32_C(-843316828), INT32_C(843316828)); /* Q27, [-6.2832, 6.2832], err <= 0 */
+    const int32_t a_x_3_in = x[3];
+    const int32_t a_x_3 = (int32_t)WMR_CLAMP(a_x_3_in, INT32_C(-536870912), INT32_C(536870912)); /* Q28, [-2, 2], err <= 0 */
+    const int32_t a_x_4_in = x[4];
+    const int32_t a_x_4 = (int32_t)WMR_CLAMP(a_x_4_in, INT32_C(-671088640), INT32_C(671088640)); /* Q26, [-10, 10], err <= 0 */
+    const int32_t a_q_d_0_in = q_d[0];
+    const int32_t a_q_d_0 = (int32_t)WMR_CLAMP(a_q_d_0_in, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
+    const int32_t a_q_d_1_in = q_d[1];
+    const int32_t a_q_d_1 = (int32_t)WMR_CLAMP(a_q_d_1_in, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
+    const int32_t a_q_d_2_in = q_d[2];
+    const int32_t a_q_d_2 = (int32_t)WMR_CLAMP(a_q_d_2_in, INT32_C(-843316828), INT32_C(843316828)); /* Q27, [-6.2832, 6.2832], err <= 0 */
+    const int16_t a_Kp_0_in = Kp[0];
+    const int16_t a_Kp_0 = (int16_t)WMR_CLAMP(a_Kp_0_in, 0, 23592); /* Q16, [0, 0.359985], err <= 0 */
+    const int16_t a_Kp_1_in = Kp[1];
+    const int16_t a_Kp_1 = (int16_t)WMR_CLAMP(a_Kp_1_in, 0, 23592); /* Q16, [0, 0.359985], err <= 0 */
+    const int16_t a_Kp_2_in = Kp[2];
+    const int16_t a_Kp_2 = (int16_t)WMR_CLAMP(a_Kp_2_in, 0, 24576); /* Q14, [0, 1.5], err <= 0 */
+    const int16_t a_Kd_0_in = Kd[0];
+    const int16_t a_Kd_0 = (int16_t)WMR_CLAMP(a_Kd_0_in, 0, 19660); /* Q15, [0, 0.599976], err <= 0 */
+    const int16_t a_Kd_1_in = Kd[1];
+    const int16_t a_Kd_1 = (int16_t)WMR_CLAMP(a_Kd_1_in, 0, 19660); /* Q15, [0, 0.599976], err <= 0 */
+    const int16_t a_Kd_2_in = Kd[2];
+    const int16_t a_Kd_2 = (int16_t)WMR_CLAMP(a_Kd_2_in, 0, 22282); /* Q14, [0, 1.35999], err <= 0 */
     const int32_t t1 = wmr_cos_q29(a_x_2); /* Q29, [-1, 1], err <= 2.04e-06 */
-    const int32_t t2 = wmr_rshr32(a_q_d_1, 1) - wmr_rshr32(a_x_1, 1); /* Q25, [-24, 24], err <= 2.98e-08 */
-    const int32_t t3 = wmr_mul32x16_rshr(t2, a_Kp_1, 15); /* Q26, [-8.63965, 8.63965], err <= 1.82e-08 */
-    const int16_t t4 = wmr_sat16(wmr_rshr32(a_x_3, 15)); /* Q13, [-2, 2], err <= 6.1e-05 */
-    const int32_t t5 = wmr_mul32x16_rshr(t1, t4, 15); /* Q27, [-2, 2], err <= 6.51e-05 */
-    const int32_t t6 = wmr_shl32(t5, 1); /* Q28, [-2, 2], err <= 6.51e-05 */
-    const int32_t t7 = wmr_mul32x16_rshr(t6, a_Kd_1, 15); /* Q28, [-1.19995, 1.19995], err <= 3.91e-05 */
-    const int32_t t8 = t3 - wmr_rshr32(t7, 2); /* Q26, [-9.8396, 9.8396], err <= 3.91e-05 */
+    const int32_t t2 = WMR_RSHR32(a_q_d_1, 1) - WMR_RSHR32(a_x_1, 1); /* Q25, [-24, 24], err <= 2.98e-08 */
+    const int32_t t3 = WMR_MUL32X16_RSHR15(t2, a_Kp_1); /* Q26, [-8.63965, 8.63965], err <= 1.82e-08 */
+    const int16_t t4 = (int16_t)WMR_RSHR32(a_x_3, 15); /* Q13, [-2, 2], err <= 6.1e-05 */
+    const int32_t t5 = WMR_MUL32X16_RSHR15(t1, t4); /* Q27, [-2, 2], err <= 6.51e-05 */
+    const int32_t t6 = WMR_SHL32(t5, 1); /* Q28, [-2, 2], err <= 6.51e-05 */
+    const int32_t t7 = WMR_MUL32X16_RSHR15(t6, a_Kd_1); /* Q28, [-1.19995, 1.19995], err <= 3.91e-05 */
+    const int32_t t8 = t3 - WMR_RSHR32(t7, 2); /* Q26, [-9.8396, 9.8396], err <= 3.91e-05 */
     const int32_t t9 = wmr_sin_q29(a_x_2); /* Q29, [-1, 1], err <= 2.04e-06 */
-    const int32_t t10 = wmr_rshr32(a_q_d_0, 1) - wmr_rshr32(a_x_0, 1); /* Q25, [-24, 24], err <= 2.98e-08 */
-    const int32_t t11 = wmr_mul32x16_rshr(t10, a_Kp_0, 15); /* Q26, [-8.63965, 8.63965], err <= 1.82e-08 */
-    const int32_t t12 = wmr_mul32x16_rshr(t9, t4, 15); /* Q27, [-2, 2], err <= 6.51e-05 */
-    const int32_t t13 = wmr_shl32(t12, 1); /* Q28, [-2, 2], err <= 6.51e-05 */
-    const int32_t t14 = wmr_mul32x16_rshr(t13, a_Kd_0, 15); /* Q28, [-1.19995, 1.19995], err <= 3.91e-05 */
-    const int32_t t15 = t11 + wmr_rshr32(t14, 2); /* Q26, [-9.8396, 9.8396], err <= 3.91e-05 */
-    const int16_t t16 = wmr_sat16(wmr_rshr32(t15, 15)); /* Q11, [-9.8396, 9.8396], err <= 0.000283 */
-    const int32_t t17 = wmr_mul32x16_rshr(t9, t16, 15); /* Q25, [-9.8396, 9.8396], err <= 0.000303 */
-    const int32_t t18 = wmr_shl32(t17, 1); /* Q26, [-9.8396, 9.8396], err <= 0.000303 */
-    const int32_t t19 = wmr_mul32x16_rshr(t18, 20480, 15); /* Q22, [-98.396, 98.396], err <= 0.00303 */
-    const int32_t t20 = wmr_rshr32(a_q_d_2, 1) - wmr_rshr32(a_x_2, 1); /* Q26, [-12.5664, 12.5664], err <= 1.49e-08 */
-    const int32_t t21 = wmr_mul32x16_rshr(t20, a_Kp_2, 15); /* Q25, [-18.8496, 18.8496], err <= 3.73e-08 */
-    const int32_t t22 = wmr_mul32x16_rshr(a_x_4, a_Kd_2, 15); /* Q25, [-13.5999, 13.5999], err <= 1.49e-08 */
-    const int32_t t23 = -wmr_rshr32(t21, 1) + wmr_rshr32(t22, 1); /* Q24, [-32.4495, 32.4495], err <= 1.12e-07 */
-    const int32_t t24 = wmr_mul32x16_rshr(t23, 24576, 15); /* Q23, [-48.6742, 48.6742], err <= 2.27e-07 */
-    const int16_t t25 = wmr_sat16(wmr_rshr32(t8, 15)); /* Q11, [-9.8396, 9.8396], err <= 0.000283 */
-    const int32_t t26 = wmr_mul32x16_rshr(t1, t25, 15); /* Q25, [-9.8396, 9.8396], err <= 0.000303 */
-    const int32_t t27 = wmr_shl32(t26, 1); /* Q26, [-9.8396, 9.8396], err <= 0.000303 */
-    const int32_t t28 = wmr_mul32x16_rshr(t27, 20480, 15); /* Q22, [-98.396, 98.396], err <= 0.00303 */
-    const int32_t t29 = -t19 - wmr_rshr32(t24, 1) + t28; /* Q22, [-245.466, 245.466], err <= 0.00607 */
-    const int32_t t30 = wmr_rshr32(t24, 1) - t19 + t28; /* Q22, [-245.466, 245.466], err <= 0.00607 */
-    tau[0] = (int16_t)wmr_clamp32(wmr_rshr32(t29, 15), -512, 512); /* Q7, err <= 0.00997 */
-    tau[1] = (int16_t)wmr_clamp32(wmr_rshr32(t30, 15), -512, 512); /* Q7, err <= 0.00997 */
+    const int32_t t10 = WMR_RSHR32(a_q_d_0, 1) - WMR_RSHR32(a_x_0, 1); /* Q25, [-24, 24], err <= 2.98e-08 */
+    const int32_t t11 = WMR_MUL32X16_RSHR15(t10, a_Kp_0); /* Q26, [-8.63965, 8.63965], err <= 1.82e-08 */
+    const int32_t t12 = WMR_MUL32X16_RSHR15(t9, t4); /* Q27, [-2, 2], err <= 6.51e-05 */
+    const int32_t t13 = WMR_SHL32(t12, 1); /* Q28, [-2, 2], err <= 6.51e-05 */
+    const int32_t t14 = WMR_MUL32X16_RSHR15(t13, a_Kd_0); /* Q28, [-1.19995, 1.19995], err <= 3.91e-05 */
+    const int32_t t15 = t11 + WMR_RSHR32(t14, 2); /* Q26, [-9.8396, 9.8396], err <= 3.91e-05 */
+    const int16_t t16 = (int16_t)WMR_RSHR32(t15, 15); /* Q11, [-9.8396, 9.8396], err <= 0.000283 */
+    const int32_t t17 = WMR_MUL32X16_RSHR15(t9, t16); /* Q25, [-9.8396, 9.8396], err <= 0.000303 */
+    const int32_t t18 = WMR_SHL32(t17, 1); /* Q26, [-9.8396, 9.8396], err <= 0.000303 */
+    const int32_t t19 = WMR_MUL32X16_RSHR15(t18, 20480); /* Q22, [-98.396, 98.396], err <= 0.00303 */
+    const int32_t t20 = WMR_RSHR32(a_q_d_2, 1) - WMR_RSHR32(a_x_2, 1); /* Q26, [-12.5664, 12.5664], err <= 1.49e-08 */
+    const int32_t t21 = WMR_MUL32X16_RSHR15(t20, a_Kp_2); /* Q25, [-18.8496, 18.8496], err <= 3.73e-08 */
+    const int32_t t22 = WMR_MUL32X16_RSHR15(a_x_4, a_Kd_2); /* Q25, [-13.5999, 13.5999], err <= 1.49e-08 */
+    const int32_t t23 = -WMR_RSHR32(t21, 1) + WMR_RSHR32(t22, 1); /* Q24, [-32.4495, 32.4495], err <= 1.12e-07 */
+    const int32_t t24 = WMR_MUL32X16_RSHR15(t23, 24576); /* Q23, [-48.6742, 48.6742], err <= 2.27e-07 */
+    const int16_t t25 = (int16_t)WMR_RSHR32(t8, 15); /* Q11, [-9.8396, 9.8396], err <= 0.000283 */
+    const int32_t t26 = WMR_MUL32X16_RSHR15(t1, t25); /* Q25, [-9.8396, 9.8396], err <= 0.000303 */
+    const int32_t t27 = WMR_SHL32(t26, 1); /* Q26, [-9.8396, 9.8396], err <= 0.000303 */
+    const int32_t t28 = WMR_MUL32X16_RSHR15(t27, 20480); /* Q22, [-98.396, 98.396], err <= 0.00303 */
+    const int32_t t29 = -t19 - WMR_RSHR32(t24, 1) + t28; /* Q22, [-245.466, 245.466], err <= 0.00607 */
+    const int32_t t30 = WMR_RSHR32(t24, 1) - t19 + t28; /* Q22, [-245.466, 245.466], err <= 0.00607 */
+    const int32_t o_tau_0 = WMR_RSHR32(t29, 15);
+    tau[0] = (int16_t)WMR_CLAMP(o_tau_0, -512, 512); /* Q7, err <= 0.00997 */
+    const int32_t o_tau_1 = WMR_RSHR32(t30, 15);
+    tau[1] = (int16_t)WMR_CLAMP(o_tau_1, -512, 512); /* Q7, err <= 0.00997 */
 }
 
 /* computed_torque: 242 SymPy ops naive, 62 after CSE (11 subexpressions); 66 IR ops: 18 add, 1 cos, 15 load, 24 mul32x16, 5 narrow, 1 sin, 2 store */
-void wmr_computed_torque(const int32_t x[5], const int32_t p_d[2], const int16_t p_d_dot[2], const int16_t p_d_ddot[2], const int16_t Kp[2], const int16_t Kd[2], int16_t tau[2])
+void wmr_computed_torque(WMR_DATA const int32_t x[5], WMR_DATA const int32_t p_d[2], WMR_DATA const int16_t p_d_dot[2], WMR_DATA const int16_t p_d_ddot[2], WMR_DATA const int16_t Kp[2], WMR_DATA const int16_t Kd[2], WMR_DATA int16_t tau[2])
 {
-    const int32_t a_x_0 = wmr_clamp32(x[0], INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
-    const int32_t a_x_1 = wmr_clamp32(x[1], INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
-    const int32_t a_x_2 = wmr_clamp32(x[2], INT32_C(-843316828), INT32_C(843316828)); /* Q27, [-6.2832, 6.2832], err <= 0 */
-    const int32_t a_x_3 = wmr_clamp32(x[3], INT32_C(-536870912), INT32_C(536870912)); /* Q28, [-2, 2], err <= 0 */
-    const int32_t a_x_4 = wmr_clamp32(x[4], INT32_C(-671088640), INT32_C(671088640)); /* Q26, [-10, 10], err <= 0 */
-    const int32_t a_p_d_0 = wmr_clamp32(p_d[0], INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
-    const int32_t a_p_d_1 = wmr_clamp32(p_d[1], INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
-    const int16_t a_p_d_dot_0 = wmr_clamp16(p_d_dot[0], -16384, 16384); /* Q13, [-2, 2], err <= 0 */
-    const int16_t a_p_d_dot_1 = wmr_clamp16(p_d_dot[1], -16384, 16384); /* Q13, [-2, 2], err <= 0 */
-    const int16_t a_p_d_ddot_0 = wmr_clamp16(p_d_ddot[0], -24576, 24576); /* Q13, [-3, 3], err <= 0 */
-    const int16_t a_p_d_ddot_1 = wmr_clamp16(p_d_ddot[1], -24576, 24576); /* Q13, [-3, 3], err <= 0 */
-    const int16_t a_Kp_0 = wmr_clamp16(Kp[0], 0, 16384); /* Q12, [0, 4], err <= 0 */
-    const int16_t a_Kp_1 = wmr_clamp16(Kp[1], 0, 16384); /* Q12, [0, 4], err <= 0 */
-    const int16_t a_Kd_0 = wmr_clamp16(Kd[0], 0, 16384); /* Q11, [0, 8], err <= 0 */
-    const int16_t a_Kd_1 = wmr_clamp16(Kd[1], 0, 16384); /* Q11, [0, 8], err <= 0 */
+    const int32_t a_x_0_in = x[0];
+    const int32_t a_x_0 = (int32_t)WMR_CLAMP(a_x_0_in, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
+    const int32_t a_x_1_in = x[1];
+    const int32_t a_x_1 = (int32_t)WMR_CLAMP(a_x_1_in, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
+    const int32_t a_x_2_in = x[2];
+    const int32_t a_x_2 = (int32_t)WMR_CLAMP(a_x_2_in, INT32_C(-843316828), INT32_C(843316828)); /* Q27, [-6.2832, 6.2832], err <= 0 */
+    const int32_t a_x_3_in = x[3];
+    const int32_t a_x_3 = (int32_t)WMR_CLAMP(a_x_3_in, INT32_C(-536870912), INT32_C(536870912)); /* Q28, [-2, 2], err <= 0 */
+    const int32_t a_x_4_in = x[4];
+    const int32_t a_x_4 = (int32_t)WMR_CLAMP(a_x_4_in, INT32_C(-671088640), INT32_C(671088640)); /* Q26, [-10, 10], err <= 0 */
+    const int32_t a_p_d_0_in = p_d[0];
+    const int32_t a_p_d_0 = (int32_t)WMR_CLAMP(a_p_d_0_in, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
+    const int32_t a_p_d_1_in = p_d[1];
+    const int32_t a_p_d_1 = (int32_t)WMR_CLAMP(a_p_d_1_in, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
+    const int16_t a_p_d_dot_0_in = p_d_dot[0];
+    const int16_t a_p_d_dot_0 = (int16_t)WMR_CLAMP(a_p_d_dot_0_in, -16384, 16384); /* Q13, [-2, 2], err <= 0 */
+    const int16_t a_p_d_dot_1_in = p_d_dot[1];
+    const int16_t a_p_d_dot_1 = (int16_t)WMR_CLAMP(a_p_d_dot_1_in, -16384, 16384); /* Q13, [-2, 2], err <= 0 */
+    const int16_t a_p_d_ddot_0_in = p_d_ddot[0];
+    const int16_t a_p_d_ddot_0 = (int16_t)WMR_CLAMP(a_p_d_ddot_0_in, -24576, 24576); /* Q13, [-3, 3], err <= 0 */
+    const int16_t a_p_d_ddot_1_in = p_d_ddot[1];
+    const int16_t a_p_d_ddot_1 = (int16_t)WMR_CLAMP(a_p_d_ddot_1_in, -24576, 24576); /* Q13, [-3, 3], err <= 0 */
+    const int16_t a_Kp_0_in = Kp[0];
+    const int16_t a_Kp_0 = (int16_t)WMR_CLAMP(a_Kp_0_in, 0, 16384); /* Q12, [0, 4], err <= 0 */
+    const int16_t a_Kp_1_in = Kp[1];
+    const int16_t a_Kp_1 = (int16_t)WMR_CLAMP(a_Kp_1_in, 0, 16384); /* Q12, [0, 4], err <= 0 */
+    const int16_t a_Kd_0_in = Kd[0];
+    const int16_t a_Kd_0 = (int16_t)WMR_CLAMP(a_Kd_0_in, 0, 16384); /* Q11, [0, 8], err <= 0 */
+    const int16_t a_Kd_1_in = Kd[1];
+    const int16_t a_Kd_1 = (int16_t)WMR_CLAMP(a_Kd_1_in, 0, 16384); /* Q11, [0, 8], err <= 0 */
     const int32_t t1 = wmr_sin_q29(a_x_2); /* Q29, [-1, 1], err <= 2.04e-06 */
     const int32_t t2 = wmr_cos_q29(a_x_2); /* Q29, [-1, 1], err <= 2.04e-06 */
-    const int16_t t3 = wmr_sat16(wmr_rshr32(a_x_3, 15)); /* Q13, [-2, 2], err <= 6.1e-05 */
-    const int32_t t4 = wmr_mul32x16_rshr(t2, t3, 15); /* Q27, [-2, 2], err <= 6.51e-05 */
-    const int16_t t5 = wmr_sat16(wmr_rshr32(a_x_4, 15)); /* Q11, [-10, 10], err <= 0.000244 */
-    const int32_t t6 = wmr_mul32x16_rshr(a_x_4, t5, 15); /* Q22, [0, 100], err <= 0.00244 */
-    const int32_t t7 = wmr_mul32x16_rshr(t1, 16384, 15); /* Q30, [-0.25, 0.25], err <= 5.1e-07 */
-    const int32_t t8 = wmr_mul32x16_rshr(t1, t3, 15); /* Q27, [-2, 2], err <= 6.51e-05 */
-    const int32_t t9 = wmr_mul32x16_rshr(t2, 16384, 15); /* Q30, [-0.25, 0.25], err <= 5.1e-07 */
-    const int32_t t10 = wmr_shl32(t4, 1); /* Q28, [-2, 2], err <= 6.51e-05 */
-    const int32_t t11 = wmr_mul32x16_rshr(t10, t5, 15); /* Q24, [-20, 20], err <= 0.00114 */
-    const int16_t t12 = wmr_sat16(wmr_rshr32(t6, 14)); /* Q8, [0, 100], err <= 0.00439 */
-    const int32_t t13 = wmr_shl32(t7, 1); /* Q31, [-0.25, 0.25], err <= 5.1e-07 */
-    const int32_t t14 = wmr_mul32x16_rshr(t13, t12, 15); /* Q24, [-25, 25], err <= 0.00115 */
-    const int32_t t15 = wmr_shl32(t9, 1); /* Q31, [-0.25, 0.25], err <= 5.1e-07 */
-    const int32_t t16 = wmr_mul32x16_rshr(t15, t5, 15); /* Q27, [-2.5, 2.5], err <= 6.61e-05 */
-    const int32_t t17 = t8 + wmr_shl32(a_p_d_dot_0, 14) - t16; /* Q27, [-6.5, 6.5], err <= 0.000131 */
-    const int32_t t18 = wmr_mul32x16_rshr(t17, a_Kd_0, 15); /* Q23, [-52, 52], err <= 0.00105 */
-    const int32_t t19 = wmr_rshr32(a_p_d_0, 1) - wmr_rshr32(t7, 5) - wmr_rshr32(a_x_0, 1); /* Q25, [-24.25, 24.25], err <= 5.55e-07 */
-    const int32_t t20 = wmr_mul32x16_rshr(t19, a_Kp_0, 15); /* Q22, [-97, 97], err <= 2.34e-06 */
-    const int32_t t21 = wmr_shl32(a_p_d_ddot_0, 9) + wmr_rshr32(t11, 2) + wmr_rshr32(t14, 2) + wmr_rshr32(t18, 1) + t20; /* Q22, [-197, 197], err <= 0.00334 */
-    const int16_t t22 = wmr_sat16(wmr_rshr32(t21, 15)); /* Q7, [-197, 197], err <= 0.00725 */
-    const int32_t t23 = wmr_mul32x16_rshr(t1, t22, 15); /* Q21, [-197, 197], err <= 0.00765 */
-    const int32_t t24 = wmr_shl32(t23, 1); /* Q22, [-197, 197], err <= 0.00765 */
-    const int32_t t25 = wmr_mul32x16_rshr(t24, 29164, 15); /* Q22, [-175.33, 175.33], err <= 0.00969 */
-    const int32_t t26 = wmr_shl32(t8, 1); /* Q28, [-2, 2], err <= 6.51e-05 */
-    const int32_t t27 = wmr_mul32x16_rshr(t26, t5, 15); /* Q24, [-20, 20], err <= 0.00114 */
-    const int32_t t28 = wmr_shl32(t7, 1); /* Q31, [-0.25, 0.25], err <= 5.1e-07 */
-    const int32_t t29 = wmr_mul32x16_rshr(t28, t5, 15); /* Q27, [-2.5, 2.5], err <= 6.61e-05 */
-    const int32_t t30 = wmr_shl32(a_p_d_dot_1, 14) - t4 - t29; /* Q27, [-6.5, 6.5], err <= 0.000131 */
-    const int32_t t31 = wmr_mul32x16_rshr(t30, a_Kd_1, 15); /* Q23, [-52, 52], err <= 0.00105 */
-    const int32_t t32 = wmr_rshr32(t9, 5) + wmr_rshr32(a_p_d_1, 1) - wmr_rshr32(a_x_1, 1); /* Q25, [-24.25, 24.25], err <= 5.55e-07 */
-    const int32_t t33 = wmr_mul32x16_rshr(t32, a_Kp_1, 15); /* Q22, [-97, 97], err <= 2.34e-06 */
-    const int32_t t34 = wmr_shl32(t9, 1); /* Q31, [-0.25, 0.25], err <= 5.1e-07 */
-    const int32_t t35 = wmr_mul32x16_rshr(t34, t12, 15); /* Q24, [-25, 25], err <= 0.00115 */
-    const int32_t t36 = wmr_shl32(a_p_d_ddot_1, 9) + wmr_rshr32(t27, 2) + wmr_rshr32(t31, 1) + t33 - wmr_rshr32(t35, 2); /* Q22, [-197, 197], err <= 0.00334 */
-    const int32_t t37 = wmr_mul32x16_rshr(a_x_4, 27962, 15); /* Q30, [-0.533333, 0.533333], err <= 5.09e-07 */
-    const int16_t t38 = wmr_sat16(wmr_rshr32(t36, 15)); /* Q7, [-197, 197], err <= 0.00725 */
-    const int32_t t39 = wmr_mul32x16_rshr(t1, t38, 15); /* Q21, [-197, 197], err <= 0.00765 */
-    const int32_t t40 = wmr_mul32x16_rshr(t2, t22, 15); /* Q21, [-197, 197], err <= 0.00765 */
+    const int16_t t3 = (int16_t)WMR_RSHR32(a_x_3, 15); /* Q13, [-2, 2], err <= 6.1e-05 */
+    const int32_t t4 = WMR_MUL32X16_RSHR15(t2, t3); /* Q27, [-2, 2], err <= 6.51e-05 */
+    const int16_t t5 = (int16_t)WMR_RSHR32(a_x_4, 15); /* Q11, [-10, 10], err <= 0.000244 */
+    const int32_t t6 = WMR_MUL32X16_RSHR15(a_x_4, t5); /* Q22, [0, 100], err <= 0.00244 */
+    const int32_t t7 = WMR_MUL32X16_RSHR15(t1, 16384); /* Q30, [-0.25, 0.25], err <= 5.1e-07 */
+    const int32_t t8 = WMR_MUL32X16_RSHR15(t1, t3); /* Q27, [-2, 2], err <= 6.51e-05 */
+    const int32_t t9 = WMR_MUL32X16_RSHR15(t2, 16384); /* Q30, [-0.25, 0.25], err <= 5.1e-07 */
+    const int32_t t10 = WMR_SHL32(t4, 1); /* Q28, [-2, 2], err <= 6.51e-05 */
+    const int32_t t11 = WMR_MUL32X16_RSHR15(t10, t5); /* Q24, [-20, 20], err <= 0.00114 */
+    const int16_t t12 = (int16_t)WMR_RSHR32(t6, 14); /* Q8, [0, 100], err <= 0.00439 */
+    const int32_t t13 = WMR_SHL32(t7, 1); /* Q31, [-0.25, 0.25], err <= 5.1e-07 */
+    const int32_t t14 = WMR_MUL32X16_RSHR15(t13, t12); /* Q24, [-25, 25], err <= 0.00115 */
+    const int32_t t15 = WMR_SHL32(t9, 1); /* Q31, [-0.25, 0.25], err <= 5.1e-07 */
+    const int32_t t16 = WMR_MUL32X16_RSHR15(t15, t5); /* Q27, [-2.5, 2.5], err <= 6.61e-05 */
+    const int32_t t17 = t8 + WMR_SHL32(a_p_d_dot_0, 14) - t16; /* Q27, [-6.5, 6.5], err <= 0.000131 */
+    const int32_t t18 = WMR_MUL32X16_RSHR15(t17, a_Kd_0); /* Q23, [-52, 52], err <= 0.00105 */
+    const int32_t t19 = WMR_RSHR32(a_p_d_0, 1) - WMR_RSHR32(t7, 5) - WMR_RSHR32(a_x_0, 1); /* Q25, [-24.25, 24.25], err <= 5.55e-07 */
+    const int32_t t20 = WMR_MUL32X16_RSHR15(t19, a_Kp_0); /* Q22, [-97, 97], err <= 2.34e-06 */
+    const int32_t t21 = WMR_SHL32(a_p_d_ddot_0, 9) + WMR_RSHR32(t11, 2) + WMR_RSHR32(t14, 2) + WMR_RSHR32(t18, 1) + t20; /* Q22, [-197, 197], err <= 0.00334 */
+    const int16_t t22 = (int16_t)WMR_RSHR32(t21, 15); /* Q7, [-197, 197], err <= 0.00725 */
+    const int32_t t23 = WMR_MUL32X16_RSHR15(t1, t22); /* Q21, [-197, 197], err <= 0.00765 */
+    const int32_t t24 = WMR_SHL32(t23, 1); /* Q22, [-197, 197], err <= 0.00765 */
+    const int32_t t25 = WMR_MUL32X16_RSHR15(t24, 29164); /* Q22, [-175.33, 175.33], err <= 0.00969 */
+    const int32_t t26 = WMR_SHL32(t8, 1); /* Q28, [-2, 2], err <= 6.51e-05 */
+    const int32_t t27 = WMR_MUL32X16_RSHR15(t26, t5); /* Q24, [-20, 20], err <= 0.00114 */
+    const int32_t t28 = WMR_SHL32(t7, 1); /* Q31, [-0.25, 0.25], err <= 5.1e-07 */
+    const int32_t t29 = WMR_MUL32X16_RSHR15(t28, t5); /* Q27, [-2.5, 2.5], err <= 6.61e-05 */
+    const int32_t t30 = WMR_SHL32(a_p_d_dot_1, 14) - t4 - t29; /* Q27, [-6.5, 6.5], err <= 0.000131 */
+    const int32_t t31 = WMR_MUL32X16_RSHR15(t30, a_Kd_1); /* Q23, [-52, 52], err <= 0.00105 */
+    const int32_t t32 = WMR_RSHR32(t9, 5) + WMR_RSHR32(a_p_d_1, 1) - WMR_RSHR32(a_x_1, 1); /* Q25, [-24.25, 24.25], err <= 5.55e-07 */
+    const int32_t t33 = WMR_MUL32X16_RSHR15(t32, a_Kp_1); /* Q22, [-97, 97], err <= 2.34e-06 */
+    const int32_t t34 = WMR_SHL32(t9, 1); /* Q31, [-0.25, 0.25], err <= 5.1e-07 */
+    const int32_t t35 = WMR_MUL32X16_RSHR15(t34, t12); /* Q24, [-25, 25], err <= 0.00115 */
+    const int32_t t36 = WMR_SHL32(a_p_d_ddot_1, 9) + WMR_RSHR32(t27, 2) + WMR_RSHR32(t31, 1) + t33 - WMR_RSHR32(t35, 2); /* Q22, [-197, 197], err <= 0.00334 */
+    const int32_t t37 = WMR_MUL32X16_RSHR15(a_x_4, 27962); /* Q30, [-0.533333, 0.533333], err <= 5.09e-07 */
+    const int16_t t38 = (int16_t)WMR_RSHR32(t36, 15); /* Q7, [-197, 197], err <= 0.00725 */
+    const int32_t t39 = WMR_MUL32X16_RSHR15(t1, t38); /* Q21, [-197, 197], err <= 0.00765 */
+    const int32_t t40 = WMR_MUL32X16_RSHR15(t2, t22); /* Q21, [-197, 197], err <= 0.00765 */
     const int32_t t41 = t39 + t40; /* Q21, [-394, 394], err <= 0.0153 */
-    const int32_t t42 = wmr_mul32x16_rshr(t41, 18416, 15); /* Q21, [-221.428, 221.428], err <= 0.0132 */
-    const int32_t t43 = wmr_rshr32(t37, 8) + wmr_shl32(t42, 1); /* Q22, [-221.961, 221.961], err <= 0.0132 */
-    const int32_t t44 = wmr_mul32x16_rshr(a_x_3, 17476, 15); /* Q29, [-0.533333, 0.533333], err <= 8.14e-06 */
-    const int32_t t45 = wmr_mul32x16_rshr(t2, t38, 15); /* Q21, [-197, 197], err <= 0.00765 */
-    const int32_t t46 = wmr_shl32(t45, 1); /* Q22, [-197, 197], err <= 0.00765 */
-    const int32_t t47 = wmr_mul32x16_rshr(t46, 29164, 15); /* Q22, [-175.33, 175.33], err <= 0.00969 */
-    const int32_t t48 = wmr_rshr32(t43, 2) - wmr_rshr32(t25, 2) + wmr_rshr32(t44, 9) + wmr_rshr32(t47, 2); /* Q20, [-573.155, 573.155], err <= 0.0326 */
-    const int32_t t49 = -wmr_rshr32(t43, 2) - wmr_rshr32(t25, 2) + wmr_rshr32(t44, 9) + wmr_rshr32(t47, 2); /* Q20, [-573.155, 573.155], err <= 0.0326 */
-    tau[0] = (int16_t)wmr_clamp32(wmr_rshr32(t48, 15), -128, 128); /* Q5, err <= 0.0482 */
-    tau[1] = (int16_t)wmr_clamp32(wmr_rshr32(t49, 15), -128, 128); /* Q5, err <= 0.0482 */
+    const int32_t t42 = WMR_MUL32X16_RSHR15(t41, 18416); /* Q21, [-221.428, 221.428], err <= 0.0132 */
+    const int32_t t43 = WMR_RSHR32(t37, 8) + WMR_SHL32(t42, 1); /* Q22, [-221.961, 221.961], err <= 0.0132 */
+    const int32_t t44 = WMR_MUL32X16_RSHR15(a_x_3, 17476); /* Q29, [-0.533333, 0.533333], err <= 8.14e-06 */
+    const int32_t t45 = WMR_MUL32X16_RSHR15(t2, t38); /* Q21, [-197, 197], err <= 0.00765 */
+    const int32_t t46 = WMR_SHL32(t45, 1); /* Q22, [-197, 197], err <= 0.00765 */
+    const int32_t t47 = WMR_MUL32X16_RSHR15(t46, 29164); /* Q22, [-175.33, 175.33], err <= 0.00969 */
+    const int32_t t48 = WMR_RSHR32(t43, 2) - WMR_RSHR32(t25, 2) + WMR_RSHR32(t44, 9) + WMR_RSHR32(t47, 2); /* Q20, [-573.155, 573.155], err <= 0.0326 */
+    const int32_t t49 = -WMR_RSHR32(t43, 2) - WMR_RSHR32(t25, 2) + WMR_RSHR32(t44, 9) + WMR_RSHR32(t47, 2); /* Q20, [-573.155, 573.155], err <= 0.0326 */
+    const int32_t o_tau_0 = WMR_RSHR32(t48, 15);
+    tau[0] = (int16_t)WMR_CLAMP(o_tau_0, -128, 128); /* Q5, err <= 0.0482 */
+    const int32_t o_tau_1 = WMR_RSHR32(t49, 15);
+    tau[1] = (int16_t)WMR_CLAMP(o_tau_1, -128, 128); /* Q5, err <= 0.0482 */
 }
 
 /* odometry: 34 SymPy ops naive, 23 after CSE (2 subexpressions); 25 IR ops: 9 add, 1 cos, 5 load, 5 mul32x16, 1 narrow, 1 sin, 3 store */
-void wmr_odometry(const int32_t q[3], const int16_t dtheta[2], int32_t q_next[3])
+void wmr_odometry(WMR_DATA const int32_t q[3], WMR_DATA const int16_t dtheta[2], WMR_DATA int32_t q_next[3])
 {
-    const int32_t a_q_0 = wmr_clamp32(q[0], INT32_C(-50331648), INT32_C(50331648)); /* Q22, [-12, 12], err <= 0 */
-    const int32_t a_q_1 = wmr_clamp32(q[1], INT32_C(-50331648), INT32_C(50331648)); /* Q22, [-12, 12], err <= 0 */
-    const int32_t a_q_2 = wmr_clamp32(q[2], INT32_C(-843316828), INT32_C(843316828)); /* Q27, [-6.2832, 6.2832], err <= 0 */
-    const int16_t a_dtheta_0 = wmr_clamp16(dtheta[0], -27962, 27962); /* Q18, [-0.106667, 0.106667], err <= 0 */
-    const int16_t a_dtheta_1 = wmr_clamp16(dtheta[1], -27962, 27962); /* Q18, [-0.106667, 0.106667], err <= 0 */
+    const int32_t a_q_0_in = q[0];
+    const int32_t a_q_0 = (int32_t)WMR_CLAMP(a_q_0_in, INT32_C(-50331648), INT32_C(50331648)); /* Q22, [-12, 12], err <= 0 */
+    const int32_t a_q_1_in = q[1];
+    const int32_t a_q_1 = (int32_t)WMR_CLAMP(a_q_1_in, INT32_C(-50331648), INT32_C(50331648)); /* Q22, [-12, 12], err <= 0 */
+    const int32_t a_q_2_in = q[2];
+    const int32_t a_q_2 = (int32_t)WMR_CLAMP(a_q_2_in, INT32_C(-843316828), INT32_C(843316828)); /* Q27, [-6.2832, 6.2832], err <= 0 */
+    const int16_t a_dtheta_0_in = dtheta[0];
+    const int16_t a_dtheta_0 = (int16_t)WMR_CLAMP(a_dtheta_0_in, -27962, 27962); /* Q18, [-0.106667, 0.106667], err <= 0 */
+    const int16_t a_dtheta_1_in = dtheta[1];
+    const int16_t a_dtheta_1 = (int16_t)WMR_CLAMP(a_dtheta_1_in, -27962, 27962); /* Q18, [-0.106667, 0.106667], err <= 0 */
     const int32_t t1 = (int32_t)a_dtheta_0 + (int32_t)a_dtheta_1; /* Q18, [-0.213333, 0.213333], err <= 0 */
-    const int32_t t2 = wmr_shl32(t1, 8); /* Q26, [-0.213333, 0.213333], err <= 0 */
-    const int32_t t3 = wmr_mul32x16_rshr(t2, 19661, 15); /* Q30, [-0.00799999, 0.00799999], err <= 8.18e-08 */
+    const int32_t t2 = WMR_SHL32(t1, 8); /* Q26, [-0.213333, 0.213333], err <= 0 */
+    const int32_t t3 = WMR_MUL32X16_RSHR15(t2, 19661); /* Q30, [-0.00799999, 0.00799999], err <= 8.18e-08 */
     const int32_t t4 = -(int32_t)a_dtheta_1 + (int32_t)a_dtheta_0; /* Q18, [-0.213333, 0.213333], err <= 0 */
-    const int32_t t5 = wmr_shl32(t4, 9); /* Q27, [-0.213333, 0.213333], err <= 0 */
-    const int32_t t6 = wmr_mul32x16_rshr(t5, 24576, 15); /* Q30, [-0.02, 0.02], err <= 4.66e-10 */
-    const int32_t t7 = a_q_2 + wmr_rshr32(t6, 3); /* Q27, [-6.3032, 6.3032], err <= 4.19e-09 */
+    const int32_t t5 = WMR_SHL32(t4, 9); /* Q27, [-0.213333, 0.213333], err <= 0 */
+    const int32_t t6 = WMR_MUL32X16_RSHR15(t5, 24576); /* Q30, [-0.02, 0.02], err <= 4.66e-10 */
+    const int32_t t7 = a_q_2 + WMR_RSHR32(t6, 3); /* Q27, [-6.3032, 6.3032], err <= 4.19e-09 */
     const int32_t t8 = wmr_sin_q29(t7); /* Q29, [-1, 1], err <= 2.04e-06 */
-    const int16_t t9 = wmr_sat16(wmr_rshr32(t3, 9)); /* Q21, [-0.00799999, 0.00799999], err <= 3.2e-07 */
-    const int32_t t10 = wmr_mul32x16_rshr(t8, t9, 20); /* Q30, [-0.00799999, 0.00799999], err <= 3.37e-07 */
-    const int32_t t11 = wmr_shl32(a_q_0, 4) - wmr_rshr32(t10, 4); /* Q26, [-12.008, 12.008], err <= 3.45e-07 */
+    const int16_t t9 = (int16_t)WMR_RSHR32(t3, 9); /* Q21, [-0.00799999, 0.00799999], err <= 3.2e-07 */
+    const int32_t t10 = WMR_MUL32X16_RSHR(t8, t9, 20); /* Q30, [-0.00799999, 0.00799999], err <= 3.37e-07 */
+    const int32_t t11 = WMR_SHL32(a_q_0, 4) - WMR_RSHR32(t10, 4); /* Q26, [-12.008, 12.008], err <= 3.45e-07 */
     const int32_t t12 = wmr_cos_q29(t7); /* Q29, [-1, 1], err <= 2.04e-06 */
-    const int32_t t13 = wmr_mul32x16_rshr(t12, t9, 20); /* Q30, [-0.00799999, 0.00799999], err <= 3.37e-07 */
-    const int32_t t14 = wmr_shl32(a_q_1, 4) + wmr_rshr32(t13, 4); /* Q26, [-12.008, 12.008], err <= 3.45e-07 */
-    const int32_t t15 = wmr_shl32(t4, 10); /* Q28, [-0.213333, 0.213333], err <= 0 */
-    const int32_t t16 = wmr_mul32x16_rshr(t15, 24576, 15); /* Q30, [-0.04, 0.04], err <= 4.66e-10 */
-    const int32_t t17 = a_q_2 + wmr_rshr32(t16, 3); /* Q27, [-6.3232, 6.3232], err <= 4.19e-09 */
-    q_next[0] = wmr_clamp32(wmr_rshr32(t11, 4), INT32_C(-50331648), INT32_C(50331648)); /* Q22, err <= 4.64e-07 */
-    q_next[1] = wmr_clamp32(wmr_rshr32(t14, 4), INT32_C(-50331648), INT32_C(50331648)); /* Q22, err <= 4.64e-07 */
-    q_next[2] = wmr_clamp32(t17, INT32_C(-843316828), INT32_C(843316828)); /* Q27, err <= 4.19e-09 */
+    const int32_t t13 = WMR_MUL32X16_RSHR(t12, t9, 20); /* Q30, [-0.00799999, 0.00799999], err <= 3.37e-07 */
+    const int32_t t14 = WMR_SHL32(a_q_1, 4) + WMR_RSHR32(t13, 4); /* Q26, [-12.008, 12.008], err <= 3.45e-07 */
+    const int32_t t15 = WMR_SHL32(t4, 10); /* Q28, [-0.213333, 0.213333], err <= 0 */
+    const int32_t t16 = WMR_MUL32X16_RSHR15(t15, 24576); /* Q30, [-0.04, 0.04], err <= 4.66e-10 */
+    const int32_t t17 = a_q_2 + WMR_RSHR32(t16, 3); /* Q27, [-6.3232, 6.3232], err <= 4.19e-09 */
+    const int32_t o_q_next_0 = WMR_RSHR32(t11, 4);
+    q_next[0] = WMR_CLAMP(o_q_next_0, INT32_C(-50331648), INT32_C(50331648)); /* Q22, err <= 4.64e-07 */
+    const int32_t o_q_next_1 = WMR_RSHR32(t14, 4);
+    q_next[1] = WMR_CLAMP(o_q_next_1, INT32_C(-50331648), INT32_C(50331648)); /* Q22, err <= 4.64e-07 */
+    q_next[2] = WMR_CLAMP(t17, INT32_C(-843316828), INT32_C(843316828)); /* Q27, err <= 4.19e-09 */
 }
 
 /* torque_to_current: 10 SymPy ops naive, 10 after CSE (0 subexpressions); 10 IR ops: 2 load, 2 max, 2 min, 2 mul16, 2 store */
-void wmr_torque_to_current(const int16_t tau[2], int16_t i_ref[2])
+void wmr_torque_to_current(WMR_DATA const int16_t tau[2], WMR_DATA int16_t i_ref[2])
 {
-    const int16_t a_tau_0 = wmr_clamp16(tau[0], -16384, 16384); /* Q12, [-4, 4], err <= 0 */
-    const int16_t a_tau_1 = wmr_clamp16(tau[1], -16384, 16384); /* Q12, [-4, 4], err <= 0 */
+    const int16_t a_tau_0_in = tau[0];
+    const int16_t a_tau_0 = (int16_t)WMR_CLAMP(a_tau_0_in, -16384, 16384); /* Q12, [-4, 4], err <= 0 */
+    const int16_t a_tau_1_in = tau[1];
+    const int16_t a_tau_1 = (int16_t)WMR_CLAMP(a_tau_1_in, -16384, 16384); /* Q12, [-4, 4], err <= 0 */
     const int32_t t1 = wmr_mul16x16_32(a_tau_0, 20866); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
-    const int32_t t2 = wmr_max32(INT32_C(-402653184), t1); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
-    const int32_t t3 = wmr_min32(INT32_C(402653184), t2); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
+    const int32_t t2 = WMR_MAX32(INT32_C(-402653184), t1); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
+    const int32_t t3 = WMR_MIN32(INT32_C(402653184), t2); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
     const int32_t t4 = wmr_mul16x16_32(a_tau_1, 20866); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
-    const int32_t t5 = wmr_max32(INT32_C(-402653184), t4); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
-    const int32_t t6 = wmr_min32(INT32_C(402653184), t5); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
-    i_ref[0] = (int16_t)wmr_clamp32(wmr_rshr32(t3, 14), -20867, 20867); /* Q12, err <= 0.000127 */
-    i_ref[1] = (int16_t)wmr_clamp32(wmr_rshr32(t6, 14), -20867, 20867); /* Q12, err <= 0.000127 */
+    const int32_t t5 = WMR_MAX32(INT32_C(-402653184), t4); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
+    const int32_t t6 = WMR_MIN32(INT32_C(402653184), t5); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
+    i_ref[0] = (int16_t)WMR_RSHR32(t3, 14); /* Q12, err <= 0.000127 */
+    i_ref[1] = (int16_t)WMR_RSHR32(t6, 14); /* Q12, err <= 0.000127 */
 }
 
 /* current_loop: 72 SymPy ops naive, 42 after CSE (4 subexpressions); 36 IR ops: 10 add, 6 load, 6 max, 6 min, 4 mul32x16, 4 store */
-void wmr_current_loop(const int16_t i_ref[2], const int16_t i_meas[2], const int16_t integ[2], int16_t duty[2], int16_t integ_next[2])
+void wmr_current_loop(WMR_DATA const int16_t i_ref[2], WMR_DATA const int16_t i_meas[2], WMR_DATA const int16_t integ[2], WMR_DATA int16_t duty[2], WMR_DATA int16_t integ_next[2])
 {
-    const int16_t a_i_ref_0 = wmr_clamp16(i_ref[0], -27033, 27033); /* Q12, [-6.59985, 6.59985], err <= 0 */
-    const int16_t a_i_ref_1 = wmr_clamp16(i_ref[1], -27033, 27033); /* Q12, [-6.59985, 6.59985], err <= 0 */
-    const int16_t a_i_meas_0 = wmr_clamp16(i_meas[0], -27033, 27033); /* Q12, [-6.59985, 6.59985], err <= 0 */
-    const int16_t a_i_meas_1 = wmr_clamp16(i_meas[1], -27033, 27033); /* Q12, [-6.59985, 6.59985], err <= 0 */
-    const int16_t a_integ_0 = wmr_clamp16(integ[0], -16384, 16384); /* Q14, [-1, 1], err <= 0 */
-    const int16_t a_integ_1 = wmr_clamp16(integ[1], -16384, 16384); /* Q14, [-1, 1], err <= 0 */
-    const int32_t t1 = wmr_max32(-24576, (int32_t)a_i_ref_0); /* Q12, [-6, 6.59985], err <= 0 */
-    const int32_t t2 = wmr_min32(24576, t1); /* Q12, [-6, 6], err <= 0 */
+    const int16_t a_i_ref_0_in = i_ref[0];
+    const int16_t a_i_ref_0 = (int16_t)WMR_CLAMP(a_i_ref_0_in, -27033, 27033); /* Q12, [-6.59985, 6.59985], err <= 0 */
+    const int16_t a_i_ref_1_in = i_ref[1];
+    const int16_t a_i_ref_1 = (int16_t)WMR_CLAMP(a_i_ref_1_in, -27033, 27033); /* Q12, [-6.59985, 6.59985], err <= 0 */
+    const int16_t a_i_meas_0_in = i_meas[0];
+    const int16_t a_i_meas_0 = (int16_t)WMR_CLAMP(a_i_meas_0_in, -27033, 27033); /* Q12, [-6.59985, 6.59985], err <= 0 */
+    const int16_t a_i_meas_1_in = i_meas[1];
+    const int16_t a_i_meas_1 = (int16_t)WMR_CLAMP(a_i_meas_1_in, -27033, 27033); /* Q12, [-6.59985, 6.59985], err <= 0 */
+    const int16_t a_integ_0_in = integ[0];
+    const int16_t a_integ_0 = (int16_t)WMR_CLAMP(a_integ_0_in, -16384, 16384); /* Q14, [-1, 1], err <= 0 */
+    const int16_t a_integ_1_in = integ[1];
+    const int16_t a_integ_1 = (int16_t)WMR_CLAMP(a_integ_1_in, -16384, 16384); /* Q14, [-1, 1], err <= 0 */
+    const int32_t t1 = WMR_MAX32(-24576, (int32_t)a_i_ref_0); /* Q12, [-6, 6.59985], err <= 0 */
+    const int32_t t2 = WMR_MIN32(24576, t1); /* Q12, [-6, 6], err <= 0 */
     const int32_t t3 = -(int32_t)a_i_meas_0 + t2; /* Q12, [-12.5999, 12.5999], err <= 0 */
-    const int32_t t4 = wmr_shl32(t3, 11); /* Q23, [-12.5999, 12.5999], err <= 0 */
-    const int32_t t5 = wmr_mul32x16_rshr(t4, 16416, 15); /* Q30, [-0.0493146, 0.0493146], err <= 2.71e-07 */
-    const int32_t t6 = wmr_shl32(a_integ_0, 15) + wmr_rshr32(t5, 1); /* Q29, [-1.04931, 1.04931], err <= 2.72e-07 */
-    const int32_t t7 = wmr_max32(INT32_C(-536870912), t6); /* Q29, [-1, 1.04931], err <= 2.72e-07 */
-    const int32_t t8 = wmr_min32(INT32_C(536870912), t7); /* Q29, [-1, 1], err <= 2.72e-07 */
-    const int32_t t9 = wmr_max32(-24576, (int32_t)a_i_ref_1); /* Q12, [-6, 6.59985], err <= 0 */
-    const int32_t t10 = wmr_min32(24576, t9); /* Q12, [-6, 6], err <= 0 */
+    const int32_t t4 = WMR_SHL32(t3, 11); /* Q23, [-12.5999, 12.5999], err <= 0 */
+    const int32_t t5 = WMR_MUL32X16_RSHR15(t4, 16416); /* Q30, [-0.0493146, 0.0493146], err <= 2.71e-07 */
+    const int32_t t6 = WMR_SHL32(a_integ_0, 15) + WMR_RSHR32(t5, 1); /* Q29, [-1.04931, 1.04931], err <= 2.72e-07 */
+    const int32_t t7 = WMR_MAX32(INT32_C(-536870912), t6); /* Q29, [-1, 1.04931], err <= 2.72e-07 */
+    const int32_t t8 = WMR_MIN32(INT32_C(536870912), t7); /* Q29, [-1, 1], err <= 2.72e-07 */
+    const int32_t t9 = WMR_MAX32(-24576, (int32_t)a_i_ref_1); /* Q12, [-6, 6.59985], err <= 0 */
+    const int32_t t10 = WMR_MIN32(24576, t9); /* Q12, [-6, 6], err <= 0 */
     const int32_t t11 = -(int32_t)a_i_meas_1 + t10; /* Q12, [-12.5999, 12.5999], err <= 0 */
-    const int32_t t12 = wmr_shl32(t11, 11); /* Q23, [-12.5999, 12.5999], err <= 0 */
-    const int32_t t13 = wmr_mul32x16_rshr(t12, 16416, 15); /* Q30, [-0.0493146, 0.0493146], err <= 2.71e-07 */
-    const int32_t t14 = wmr_shl32(a_integ_1, 15) + wmr_rshr32(t13, 1); /* Q29, [-1.04931, 1.04931], err <= 2.72e-07 */
-    const int32_t t15 = wmr_max32(INT32_C(-536870912), t14); /* Q29, [-1, 1.04931], err <= 2.72e-07 */
-    const int32_t t16 = wmr_min32(INT32_C(536870912), t15); /* Q29, [-1, 1], err <= 2.72e-07 */
-    const int32_t t17 = wmr_shl32(t3, 12); /* Q24, [-12.5999, 12.5999], err <= 0 */
-    const int32_t t18 = wmr_mul32x16_rshr(t17, 22510, 15); /* Q30, [-0.135244, 0.135244], err <= 2.15e-06 */
-    const int32_t t19 = t8 + wmr_rshr32(t18, 1); /* Q29, [-1.13524, 1.13524], err <= 2.42e-06 */
-    const int32_t t20 = wmr_max32(INT32_C(-536870912), t19); /* Q29, [-1, 1.13524], err <= 2.42e-06 */
-    const int32_t t21 = wmr_min32(INT32_C(536870912), t20); /* Q29, [-1, 1], err <= 2.42e-06 */
-    const int32_t t22 = wmr_shl32(t11, 12); /* Q24, [-12.5999, 12.5999], err <= 0 */
-    const int32_t t23 = wmr_mul32x16_rshr(t22, 22510, 15); /* Q30, [-0.135244, 0.135244], err <= 2.15e-06 */
-    const int32_t t24 = t16 + wmr_rshr32(t23, 1); /* Q29, [-1.13524, 1.13524], err <= 2.42e-06 */
-    const int32_t t25 = wmr_max32(INT32_C(-536870912), t24); /* Q29, [-1, 1.13524], err <= 2.42e-06 */
-    const int32_t t26 = wmr_min32(INT32_C(536870912), t25); /* Q29, [-1, 1], err <= 2.42e-06 */
-    duty[0] = (int16_t)wmr_clamp32(wmr_rshr32(t21, 15), -16384, 16384); /* Q14, err <= 3.29e-05 */
-    duty[1] = (int16_t)wmr_clamp32(wmr_rshr32(t26, 15), -16384, 16384); /* Q14, err <= 3.29e-05 */
-    integ_next[0] = (int16_t)wmr_clamp32(wmr_rshr32(t8, 15), -16384, 16384); /* Q14, err <= 3.08e-05 */
-    integ_next[1] = (int16_t)wmr_clamp32(wmr_rshr32(t16, 15), -16384, 16384); /* Q14, err <= 3.08e-05 */
+    const int32_t t12 = WMR_SHL32(t11, 11); /* Q23, [-12.5999, 12.5999], err <= 0 */
+    const int32_t t13 = WMR_MUL32X16_RSHR15(t12, 16416); /* Q30, [-0.0493146, 0.0493146], err <= 2.71e-07 */
+    const int32_t t14 = WMR_SHL32(a_integ_1, 15) + WMR_RSHR32(t13, 1); /* Q29, [-1.04931, 1.04931], err <= 2.72e-07 */
+    const int32_t t15 = WMR_MAX32(INT32_C(-536870912), t14); /* Q29, [-1, 1.04931], err <= 2.72e-07 */
+    const int32_t t16 = WMR_MIN32(INT32_C(536870912), t15); /* Q29, [-1, 1], err <= 2.72e-07 */
+    const int32_t t17 = WMR_SHL32(t3, 12); /* Q24, [-12.5999, 12.5999], err <= 0 */
+    const int32_t t18 = WMR_MUL32X16_RSHR15(t17, 22510); /* Q30, [-0.135244, 0.135244], err <= 2.15e-06 */
+    const int32_t t19 = t8 + WMR_RSHR32(t18, 1); /* Q29, [-1.13524, 1.13524], err <= 2.42e-06 */
+    const int32_t t20 = WMR_MAX32(INT32_C(-536870912), t19); /* Q29, [-1, 1.13524], err <= 2.42e-06 */
+    const int32_t t21 = WMR_MIN32(INT32_C(536870912), t20); /* Q29, [-1, 1], err <= 2.42e-06 */
+    const int32_t t22 = WMR_SHL32(t11, 12); /* Q24, [-12.5999, 12.5999], err <= 0 */
+    const int32_t t23 = WMR_MUL32X16_RSHR15(t22, 22510); /* Q30, [-0.135244, 0.135244], err <= 2.15e-06 */
+    const int32_t t24 = t16 + WMR_RSHR32(t23, 1); /* Q29, [-1.13524, 1.13524], err <= 2.42e-06 */
+    const int32_t t25 = WMR_MAX32(INT32_C(-536870912), t24); /* Q29, [-1, 1.13524], err <= 2.42e-06 */
+    const int32_t t26 = WMR_MIN32(INT32_C(536870912), t25); /* Q29, [-1, 1], err <= 2.42e-06 */
+    duty[0] = (int16_t)WMR_RSHR32(t21, 15); /* Q14, err <= 3.29e-05 */
+    duty[1] = (int16_t)WMR_RSHR32(t26, 15); /* Q14, err <= 3.29e-05 */
+    integ_next[0] = (int16_t)WMR_RSHR32(t8, 15); /* Q14, err <= 3.08e-05 */
+    integ_next[1] = (int16_t)WMR_RSHR32(t16, 15); /* Q14, err <= 3.08e-05 */
 }

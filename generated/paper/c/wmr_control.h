@@ -11,6 +11,19 @@
 
 #include <stdint.h>
 
+/*
+ * Array parameters point into data RAM on sdcc's pic16 port (a 2-byte __data pointer
+ * instead of a 3-byte generic one, whose every access is a library call); elsewhere the
+ * macro is empty and the prototypes are plain C99.
+ */
+#ifndef WMR_DATA
+#if defined(__SDCC_pic16)
+#define WMR_DATA __data
+#else
+#define WMR_DATA
+#endif
+#endif
+
 /* ---- lyapunov: 56 SymPy ops naive, 30 after CSE; 46 IR ops (13 multiplies) ---- */
 #define WMR_LYAPUNOV_X_LEN 5
 #define WMR_LYAPUNOV_X_FRAC_0 26
@@ -57,7 +70,7 @@
  *   [0] Q7 in [-4, 4], |error| <= 0.00997 (1.28 LSB)
  *   [1] Q7 in [-4, 4], |error| <= 0.00997 (1.28 LSB)
  */
-void wmr_lyapunov(const int32_t x[5], const int32_t q_d[3], const int16_t Kp[3], const int16_t Kd[3], int16_t tau[2]);
+void wmr_lyapunov(WMR_DATA const int32_t x[5], WMR_DATA const int32_t q_d[3], WMR_DATA const int16_t Kp[3], WMR_DATA const int16_t Kd[3], WMR_DATA int16_t tau[2]);
 
 /* ---- computed_torque: 242 SymPy ops naive, 62 after CSE; 66 IR ops (24 multiplies) ---- */
 #define WMR_COMPUTED_TORQUE_X_LEN 5
@@ -111,7 +124,7 @@ void wmr_lyapunov(const int32_t x[5], const int32_t q_d[3], const int16_t Kp[3],
  *   [0] Q5 in [-4, 4], |error| <= 0.0482 (1.54 LSB)
  *   [1] Q5 in [-4, 4], |error| <= 0.0482 (1.54 LSB)
  */
-void wmr_computed_torque(const int32_t x[5], const int32_t p_d[2], const int16_t p_d_dot[2], const int16_t p_d_ddot[2], const int16_t Kp[2], const int16_t Kd[2], int16_t tau[2]);
+void wmr_computed_torque(WMR_DATA const int32_t x[5], WMR_DATA const int32_t p_d[2], WMR_DATA const int16_t p_d_dot[2], WMR_DATA const int16_t p_d_ddot[2], WMR_DATA const int16_t Kp[2], WMR_DATA const int16_t Kd[2], WMR_DATA int16_t tau[2]);
 
 /* ---- odometry: 34 SymPy ops naive, 23 after CSE; 25 IR ops (5 multiplies) ---- */
 #define WMR_ODOMETRY_Q_LEN 3
@@ -139,7 +152,7 @@ void wmr_computed_torque(const int32_t x[5], const int32_t p_d[2], const int16_t
  *   [1] Q22 in [-12, 12], |error| <= 4.64e-07 (1.95 LSB)
  *   [2] Q27 in [-6.2832, 6.2832], |error| <= 4.19e-09 (0.56 LSB)
  */
-void wmr_odometry(const int32_t q[3], const int16_t dtheta[2], int32_t q_next[3]);
+void wmr_odometry(WMR_DATA const int32_t q[3], WMR_DATA const int16_t dtheta[2], WMR_DATA int32_t q_next[3]);
 
 /* ---- torque_to_current: 10 SymPy ops naive, 10 after CSE; 10 IR ops (2 multiplies) ---- */
 #define WMR_TORQUE_TO_CURRENT_TAU_LEN 2
@@ -157,7 +170,7 @@ void wmr_odometry(const int32_t q[3], const int16_t dtheta[2], int32_t q_next[3]
  *   [0] Q12 in [-5.09448242, 5.09448242], |error| <= 0.000127 (0.52 LSB)
  *   [1] Q12 in [-5.09448242, 5.09448242], |error| <= 0.000127 (0.52 LSB)
  */
-void wmr_torque_to_current(const int16_t tau[2], int16_t i_ref[2]);
+void wmr_torque_to_current(WMR_DATA const int16_t tau[2], WMR_DATA int16_t i_ref[2]);
 
 /* ---- current_loop: 72 SymPy ops naive, 42 after CSE; 36 IR ops (4 multiplies) ---- */
 #define WMR_CURRENT_LOOP_I_REF_LEN 2
@@ -193,6 +206,6 @@ void wmr_torque_to_current(const int16_t tau[2], int16_t i_ref[2]);
  *   [0] Q14 in [-1, 1], |error| <= 3.08e-05 (0.50 LSB)
  *   [1] Q14 in [-1, 1], |error| <= 3.08e-05 (0.50 LSB)
  */
-void wmr_current_loop(const int16_t i_ref[2], const int16_t i_meas[2], const int16_t integ[2], int16_t duty[2], int16_t integ_next[2]);
+void wmr_current_loop(WMR_DATA const int16_t i_ref[2], WMR_DATA const int16_t i_meas[2], WMR_DATA const int16_t integ[2], WMR_DATA int16_t duty[2], WMR_DATA int16_t integ_next[2]);
 
 #endif /* WMR_CONTROL_H */

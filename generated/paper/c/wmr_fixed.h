@@ -33,59 +33,62 @@ typedef char wmr_arithmetic_shift_required[(((int32_t)-1) >> 1) == -1 ? 1 : -1];
 #define wmr_mul16x16_32(a, b) ((int32_t)(a) * (int32_t)(b))
 #endif
 
-/* round(x / 2^s), half up; 1 <= s <= 31, x + 2^(s-1) must not overflow */
-static inline int32_t wmr_rshr32(int32_t x, uint8_t s)
-{
-    return (int32_t)((x + ((int32_t)1 << (s - 1u))) >> s);
-}
+/*
+ * The helpers are macros, not functions: sdcc's pic16 port does not inline `static
+ * inline`, so each helper would be a real call (argument pushing, register save/restore).
+ * Every shift count is a literal, so each shift is straight-line code. The generator
+ * passes only plain variables and literals to an argument that a macro evaluates more
+ * than once (it names a temporary otherwise); an argument evaluated once may be any
+ * expression.
+ */
 
-/* x * 2^s without the undefined left shift of a negative value; result must fit */
-static inline int32_t wmr_shl32(int32_t x, uint8_t s)
-{
-    return x >= 0 ? (int32_t)((uint32_t)x << s) : -(int32_t)((uint32_t)(-x) << s);
-}
+/*
+ * Arithmetic right shift by a literal s in [0, 31], as a whole-byte shift followed by a
+ * shift of less than 8 bits. Same value everywhere; on sdcc 4.2.0's pic16 port it avoids
+ * a code-generation fault: a 32-bit shift by 15 whose result sdcc puts in the operand's
+ * own registers moves bytes 1..2 down first and then reads them again, so bit 0 comes from
+ * the wrong byte (off by one; tools/pil/harness/repro/sdcc_shr15.c, tools/pil/README.md).
+ */
+#define WMR_ASR32(x, s) (((x) >> ((s) / 8 * 8)) >> ((s) % 8))
 
-static inline int16_t wmr_sat16(int32_t x)
-{
-    return (int16_t)(x > INT16_MAX ? INT16_MAX : (x < INT16_MIN ? INT16_MIN : x));
-}
+/* round(x / 2^s), half up; s a literal in [1, 31], x + 2^(s-1) must not overflow (x once) */
+#define WMR_RSHR32(x, s) ((int32_t)WMR_ASR32((x) + (INT32_C(1) << ((s) - 1)), s))
 
-static inline int32_t wmr_clamp32(int32_t x, int32_t lo, int32_t hi)
-{
-    return x < lo ? lo : (x > hi ? hi : x);
-}
+/*
+ * x * 2^s, exact; s a literal in [1, 30], the result fits (x once). Elsewhere a multiply by
+ * a power of two (no left shift of a negative value; gcc emits a shift, Frama-C proves the
+ * product in range); sdcc would call __mullong for it, so there it is the same shift
+ * through uint32_t (whose conversion back to int32_t is two's complement on sdcc), also
+ * split into bits and bytes.
+ */
+#if defined(__SDCC)
+#define WMR_SHL32(x, s) ((int32_t)(((uint32_t)(int32_t)(x) << ((s) % 8)) << ((s) / 8 * 8)))
+#else
+#define WMR_SHL32(x, s) ((int32_t)(x) * (INT32_C(1) << (s)))
+#endif
 
-static inline int16_t wmr_clamp16(int16_t x, int16_t lo, int16_t hi)
-{
-    return x < lo ? lo : (x > hi ? hi : x);
-}
+/* saturate to int16 (x a plain variable) */
+#define WMR_SAT16(x) ((int16_t)((x) > INT16_MAX ? INT16_MAX : ((x) < INT16_MIN ? INT16_MIN : (x))))
 
-static inline int32_t wmr_min32(int32_t a, int32_t b)
-{
-    return a < b ? a : b;
-}
+/* clamp to [lo, hi] (x a plain variable; lo, hi literals); the caller casts the result */
+#define WMR_CLAMP(x, lo, hi) ((x) < (lo) ? (lo) : ((x) > (hi) ? (hi) : (x)))
 
-static inline int32_t wmr_max32(int32_t a, int32_t b)
-{
-    return a > b ? a : b;
-}
+/* min / max of two int32 values (a, b plain variables or literals) */
+#define WMR_MIN32(a, b) ((a) < (b) ? (a) : (b))
+#define WMR_MAX32(a, b) ((a) > (b) ? (a) : (b))
 
 /*
  * round(a * b / 2^s), half up, exactly, from two 16 x 16 products:
- * a = hi * 2^15 + lo with lo in [0, 32767]; requires -2^30 <= a < 2^30, 15 <= s <= 45.
+ * a = hi * 2^15 + lo with lo in [0, 32767]; requires -2^30 <= a < 2^30. a and b are
+ * plain variables or literals. s = 15: WMR_MUL32X16_RSHR15; 16 <= s <= 45 (a literal):
+ * WMR_MUL32X16_RSHR.
  */
-static inline int32_t wmr_mul32x16_rshr(int32_t a, int16_t b, uint8_t s)
-{
-    const int16_t hi = (int16_t)(a >> 15);
-    const int16_t lo = (int16_t)(a & INT32_C(0x7FFF));
-    int32_t x = wmr_mul16x16_32(hi, b);
-    int32_t y = wmr_mul16x16_32(lo, b);
-    if (s == 15u) {
-        y += INT32_C(16384);
-    } else {
-        x += (int32_t)1 << (s - 16u);
-    }
-    return (x + (y >> 15)) >> (s - 15u);
-}
+#define WMR_MUL32X16_HI(a, b) wmr_mul16x16_32((int16_t)WMR_ASR32(a, 15), (b))
+#define WMR_MUL32X16_LO(a, b) wmr_mul16x16_32((int16_t)((a) & INT32_C(0x7FFF)), (b))
+#define WMR_MUL32X16_RSHR15(a, b) \
+    (WMR_MUL32X16_HI(a, b) + WMR_ASR32(WMR_MUL32X16_LO(a, b) + INT32_C(16384), 15))
+#define WMR_MUL32X16_RSHR(a, b, s) \
+    WMR_ASR32(WMR_MUL32X16_HI(a, b) + (INT32_C(1) << ((s) - 16)) + \
+              WMR_ASR32(WMR_MUL32X16_LO(a, b), 15), (s) - 15)
 
 #endif /* WMR_FIXED_H */

@@ -80,7 +80,8 @@ def sh(cmd: list[str], cwd: Path, what: str) -> str:
 # ---- the law: sdcc -S once (cached), then a stripped copy per function -----------------
 
 def law_asm(tc: Toolchain, gen: Path, cache: Path, extra: list[str]) -> Path:
-    """wmr_control.c -> .asm for the 18F4520, cached on the content of every input."""
+    """wmr_control.c -> .asm for the 18F4520, cached on the content of every input.
+    `extra` holds the law's own flags (e.g. MUL_DEFINE for the MULWF multiply)."""
     h = hashlib.sha256()
     h.update(tc.version().encode())
     h.update(" ".join(SDCC_FLAGS + extra).encode())
@@ -97,7 +98,7 @@ def law_asm(tc: Toolchain, gen: Path, cache: Path, extra: list[str]) -> Path:
     log(f"compiling {srcs[0].relative_to(ROOT) if srcs[0].is_relative_to(ROOT) else srcs[0]} "
         f"with sdcc (slow: sdcc's pic16 port takes minutes on this file; cached in {cache})")
     with tempfile.TemporaryDirectory(dir=cache) as tmp:
-        sh([tc.sdcc] + SDCC_FLAGS + extra + ["-p18f4520", f"-I{PIL}", f"-I{gen}", MUL_DEFINE,
+        sh([tc.sdcc] + SDCC_FLAGS + extra + ["-p18f4520", f"-I{PIL}", f"-I{gen}",
             "-S", "-o", "law.asm", str(srcs[0])], Path(tmp), "sdcc (law)")
         os.replace(Path(tmp) / "law.asm", out)
     return out
@@ -254,6 +255,7 @@ def run_function(tc, fn, p, vec, d: Path, gen: Path, asm: Path, command: str, ma
     bad = [i for i in range(p.n) if pic_rows[i] != host_rows[i]]
     cal = pic[0]["cal"]
     cyc = [c - cal for b in pic for c in b["cyc"]]
+    (d / "mismatches.json").unlink(missing_ok=True)
     if bad:
         i = bad[0]
         args = {a.name: [int(x) for x in vec[a.name][i]] for a in fn.inputs}
@@ -356,6 +358,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--fast-compile", action="store_true",
                     help="sdcc --nolospre --nogcse for the law (about 50x faster to compile)")
+    ap.add_argument("--soft-mul", action="store_true",
+                    help="build the law without WMR_MUL_HEADER: sdcc's own __mullong for every "
+                         "16x16->32 product instead of the MULWF wmr_mul16 (for comparison)")
     a = ap.parse_args(argv)
     try:
         return _main(a)
@@ -382,7 +387,7 @@ def _main(a) -> int:
     why = tc.missing()
     if why:
         raise HarnessError(why)
-    extra = ["--nolospre", "--nogcse"] if a.fast_compile else []
+    extra = (["--nolospre", "--nogcse"] if a.fast_compile else []) + ([] if a.soft_mul else [MUL_DEFINE])
     asm = law_asm(tc, gen, a.cache.resolve(), extra)
     out = a.out.resolve()
     out.mkdir(parents=True, exist_ok=True)
@@ -398,6 +403,8 @@ def _main(a) -> int:
     fw = {"rom_bytes": None, "ram_bytes": None, "error": "skipped (--no-firmware)"} if a.no_firmware \
         else firmware(tc, robot, out)
     report = {"device": PIC18F4520.name, "compiler": tc.version(),
+              "multiply": "sdcc __mullong" if a.soft_mul else "wmr_mul16 (MULWF, tools/pil/wmr_mul.h)",
+              "fast_compile": bool(a.fast_compile),
               "functions": [{k: v for k, v in r.items() if not k.startswith("_")} for r in results],
               "firmware_4431": fw}
     tmp = out / "report.json.tmp"
