@@ -64,10 +64,11 @@ def _elements(a, is_out: bool):
 
 
 # ---- C statements per IR op ---------------------------------------------------------
-# Each op becomes one or more (left side, right side) pairs, printed by the template as
-# `left = right;`. The helpers of wmr_fixed.h are macros (sdcc's pic16 port does not inline
-# functions); an operand that a macro evaluates more than once is always a plain variable
-# or a literal, so a shifted or negated term gets a named temporary first.
+# Each op becomes one or more statements (left side, right side): `left = right;`, or, with
+# no left side, the statement `right;`. The helpers of wmr_fixed.h are macros (sdcc's pic16
+# port does not inline functions). An operand that a macro evaluates more than once is
+# always a plain variable or a literal; clamps, min and max are statements on a local
+# (`v = x; WMR_CLAMP_IN(v, lo, hi);`), which sdcc compiles to fewer moves than ?:.
 
 def _term_c(t: Term) -> str:
     """A term as an int32 C expression (without its sign)."""
@@ -95,27 +96,27 @@ def _fits(t: Term, lo: int, hi: int) -> bool:
     return lo <= tl and th <= hi
 
 
-def _operand(t: Term, name: str, pre: list) -> str:
-    """A plain C operand for t, naming a temporary `name` when t is not plain."""
-    if _plain(t):
-        return _term_c(t)
-    pre.append((f"const int32_t {name}", _signed(t)))
-    return name
+def _pow2(op: Op) -> int | None:
+    """p if the constant operand is 2^p (p >= 0), else None."""
+    if op.b is not None or op.blit <= 0 or op.blit & (op.blit - 1):
+        return None
+    return op.blit.bit_length() - 1
 
 
 def _b(op: Op) -> str:
     return c_int(op.blit) if op.b is None else op.b.name
 
 
-def op_statements(op: Op) -> list[tuple[str, str]]:
-    """The C of one IR op: [(left side, right side), ...]."""
+Stmt = tuple  # (left side or None, right side)
+
+
+def op_statements(op: Op) -> list[Stmt]:
+    """The C of one IR op: [(left side or None, right side), ...]."""
     k, st = op.kind, []
     if k == "load":
         d = op.dst
-        raw = f"{d.name}_in"
-        st.append((f"const {d.ctype} {raw}", f"{op.arg}[{op.index}]"))
-        st.append((f"const {d.ctype} {d.name}",
-                   f"({d.ctype})WMR_CLAMP({raw}, {c_int(op.lo)}, {c_int(op.hi)})"))
+        st.append((f"{d.ctype} {d.name}", f"{op.arg}[{op.index}]"))
+        st.append((None, f"WMR_CLAMP_IN({d.name}, {c_int(op.lo)}, {c_int(op.hi)})"))
     elif k == "add":
         first, *rest = op.terms
         expr = _signed(first) + "".join(f" {'-' if t.neg else '+'} {_term_c(t)}" for t in rest)
@@ -125,8 +126,14 @@ def op_statements(op: Op) -> list[tuple[str, str]]:
         if _fits(t, *C_RANGE[16]):          # proven in range: saturation cannot act
             st.append((f"const int16_t {op.dst.name}", f"(int16_t){_signed(t)}"))
         else:
-            x = _operand(t, f"{op.dst.name}_w", st)
-            st.append((f"const int16_t {op.dst.name}", f"WMR_SAT16({x})"))
+            w = f"{op.dst.name}_w"
+            st.append((f"int32_t {w}", _signed(t)))
+            st.append((None, f"WMR_CLAMP_IN({w}, INT16_MIN, INT16_MAX)"))
+            st.append((f"const int16_t {op.dst.name}", f"(int16_t){w}"))
+    elif k in ("mul16", "mul32x16") and _pow2(op) is not None and op.shift - _pow2(op) <= 30:
+        # a * 2^p, rounded by 2^shift: the same integer as the product, without a multiply
+        st.append((f"const int32_t {op.dst.name}",
+                   _term_c(Term(op.a, shift=op.shift - _pow2(op)))))
     elif k == "mul16":
         prod = f"wmr_mul16x16_32({op.a.name}, {_b(op)})"
         st.append((f"const int32_t {op.dst.name}",
@@ -138,9 +145,19 @@ def op_statements(op: Op) -> list[tuple[str, str]]:
                 f"WMR_MUL32X16_RSHR({op.a.name}, {_b(op)}, {op.shift})")
         st.append((f"const int32_t {op.dst.name}", expr))
     elif k in ("min", "max"):
-        a = _operand(op.terms[0], f"{op.dst.name}_a", st)
-        b = _operand(op.terms[1], f"{op.dst.name}_b", st)
-        st.append((f"const int32_t {op.dst.name}", f"WMR_{k.upper()}32({a}, {b})"))
+        # v = one term (any expression); then v = min/max(v, other), the other plain
+        first, other = op.terms
+        if not _plain(other) or (_plain(first) and first.val is None):
+            first, other = other, first
+        d = op.dst.name
+        if _plain(other):
+            st.append((f"int32_t {d}", _signed(first)))
+        else:                               # neither plain: name the second one
+            st.append((f"const int32_t {d}_b", _signed(other)))
+            st.append((f"int32_t {d}", _signed(first)))
+            other = None
+        b = f"{d}_b" if other is None else _term_c(other)
+        st.append((None, f"WMR_{k.upper()}_IN({d}, {b})"))
     elif k in ("sin", "cos"):
         st.append((f"const int32_t {op.dst.name}", f"wmr_{k}_q29({_signed(op.terms[0])})"))
     elif k == "store":
@@ -150,8 +167,10 @@ def op_statements(op: Op) -> list[tuple[str, str]]:
         if _fits(t, op.lo, op.hi):          # proven in range: the clamp cannot act
             st.append((dst, cast + _signed(t)))
         else:
-            x = _operand(t, f"o_{op.arg}_{op.index}", st)
-            st.append((dst, f"{cast}WMR_CLAMP({x}, {c_int(op.lo)}, {c_int(op.hi)})"))
+            o = f"o_{op.arg}_{op.index}"
+            st.append((f"int32_t {o}", _signed(t)))
+            st.append((None, f"WMR_CLAMP_IN({o}, {c_int(op.lo)}, {c_int(op.hi)})"))
+            st.append((dst, cast + o))
     else:
         raise ValueError(f"unknown IR op {k}")
     return st
@@ -179,6 +198,8 @@ def _fn_context(p: Program) -> dict:
 
 def _sincos_context() -> dict:
     t = sincos.TABLE
+    if len(t) > 512:            # the C addresses it as 256 * (0 or 1) + a uint8_t offset
+        raise ValueError(f"sin table of {len(t)} entries: at most 512 supported")
     return {"method": (f"{sincos.TABLE_LEN}-entry Q29 table of sin(i / 2^{sincos.STEP_BITS}) "
                        "with linear interpolation; reduction to [-pi, pi] by +-2 pi, fold to "
                        "[0, pi/2]; cos(a) = sin(a + pi/2)"),

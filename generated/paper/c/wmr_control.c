@@ -13,7 +13,14 @@
 #define WMR_TWO_PI_Q27 INT32_C(843314857)
 #define WMR_HALF_PI_Q27 INT32_C(210828714)
 
-static const int32_t wmr_sin_table[404] = {
+/* the table lives in program memory on sdcc's pic16 port (read with TBLRD) */
+#if defined(__SDCC_pic16)
+#define WMR_ROM __code
+#else
+#define WMR_ROM
+#endif
+
+static const int32_t WMR_ROM wmr_sin_table[404] = {
     0, INT32_C(2097147), INT32_C(4194261), INT32_C(6291312),
     INT32_C(8388267), INT32_C(10485093), INT32_C(12581760), INT32_C(14678235),
     INT32_C(16774485), INT32_C(18870480), INT32_C(20966187), INT32_C(23061574),
@@ -124,6 +131,7 @@ static int32_t wmr_sin_core(int32_t a)
     uint8_t neg = 0u;
     uint16_t idx;
     int16_t frac;
+    const int32_t WMR_ROM *p;
     int32_t lo;
     int32_t d;
     int32_t y;
@@ -144,8 +152,17 @@ static int32_t wmr_sin_core(int32_t a)
     }
     idx = (uint16_t)WMR_ASR32(t, 19);
     frac = (int16_t)(WMR_ASR32(t, 4) & INT32_C(0x7FFF));
-    lo = wmr_sin_table[idx];
-    d = wmr_sin_table[idx + 1u] - lo;
+    /* p = &wmr_sin_table[idx] with a uint8_t offset: sdcc's pic16 port scales a uint16_t
+     * index with a call to __mulint, a uint8_t one with MULLW */
+    if (idx >= 256u) {
+        p = wmr_sin_table + 256;
+        p += (uint8_t)(idx - 256u);
+    } else {
+        p = wmr_sin_table;
+        p += (uint8_t)idx;
+    }
+    lo = p[0];
+    d = p[1] - lo;
     y = lo + WMR_MUL32X16_RSHR15(d, frac);
     return neg ? -y : y;
 }
@@ -157,34 +174,34 @@ static int32_t wmr_sin_core(int32_t a)
 /* lyapunov: 56 SymPy ops naive, 30 after CSE (5 subexpressions); 46 IR ops: 12 add, 1 cos, 14 load, 13 mul32x16, 3 narrow, 1 sin, 2 store */
 void wmr_lyapunov(WMR_DATA const int32_t x[5], WMR_DATA const int32_t q_d[3], WMR_DATA const int16_t Kp[3], WMR_DATA const int16_t Kd[3], WMR_DATA int16_t tau[2])
 {
-    const int32_t a_x_0_in = x[0];
-    const int32_t a_x_0 = (int32_t)WMR_CLAMP(a_x_0_in, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
-    const int32_t a_x_1_in = x[1];
-    const int32_t a_x_1 = (int32_t)WMR_CLAMP(a_x_1_in, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
-    const int32_t a_x_2_in = x[2];
-    const int32_t a_x_2 = (int32_t)WMR_CLAMP(a_x_2_in, INT32_C(-843316828), INT32_C(843316828)); /* Q27, [-6.2832, 6.2832], err <= 0 */
-    const int32_t a_x_3_in = x[3];
-    const int32_t a_x_3 = (int32_t)WMR_CLAMP(a_x_3_in, INT32_C(-536870912), INT32_C(536870912)); /* Q28, [-2, 2], err <= 0 */
-    const int32_t a_x_4_in = x[4];
-    const int32_t a_x_4 = (int32_t)WMR_CLAMP(a_x_4_in, INT32_C(-671088640), INT32_C(671088640)); /* Q26, [-10, 10], err <= 0 */
-    const int32_t a_q_d_0_in = q_d[0];
-    const int32_t a_q_d_0 = (int32_t)WMR_CLAMP(a_q_d_0_in, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
-    const int32_t a_q_d_1_in = q_d[1];
-    const int32_t a_q_d_1 = (int32_t)WMR_CLAMP(a_q_d_1_in, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
-    const int32_t a_q_d_2_in = q_d[2];
-    const int32_t a_q_d_2 = (int32_t)WMR_CLAMP(a_q_d_2_in, INT32_C(-843316828), INT32_C(843316828)); /* Q27, [-6.2832, 6.2832], err <= 0 */
-    const int16_t a_Kp_0_in = Kp[0];
-    const int16_t a_Kp_0 = (int16_t)WMR_CLAMP(a_Kp_0_in, 0, 23592); /* Q16, [0, 0.359985], err <= 0 */
-    const int16_t a_Kp_1_in = Kp[1];
-    const int16_t a_Kp_1 = (int16_t)WMR_CLAMP(a_Kp_1_in, 0, 23592); /* Q16, [0, 0.359985], err <= 0 */
-    const int16_t a_Kp_2_in = Kp[2];
-    const int16_t a_Kp_2 = (int16_t)WMR_CLAMP(a_Kp_2_in, 0, 24576); /* Q14, [0, 1.5], err <= 0 */
-    const int16_t a_Kd_0_in = Kd[0];
-    const int16_t a_Kd_0 = (int16_t)WMR_CLAMP(a_Kd_0_in, 0, 19660); /* Q15, [0, 0.599976], err <= 0 */
-    const int16_t a_Kd_1_in = Kd[1];
-    const int16_t a_Kd_1 = (int16_t)WMR_CLAMP(a_Kd_1_in, 0, 19660); /* Q15, [0, 0.599976], err <= 0 */
-    const int16_t a_Kd_2_in = Kd[2];
-    const int16_t a_Kd_2 = (int16_t)WMR_CLAMP(a_Kd_2_in, 0, 22282); /* Q14, [0, 1.35999], err <= 0 */
+    int32_t a_x_0 = x[0];
+    WMR_CLAMP_IN(a_x_0, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
+    int32_t a_x_1 = x[1];
+    WMR_CLAMP_IN(a_x_1, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
+    int32_t a_x_2 = x[2];
+    WMR_CLAMP_IN(a_x_2, INT32_C(-843316828), INT32_C(843316828)); /* Q27, [-6.2832, 6.2832], err <= 0 */
+    int32_t a_x_3 = x[3];
+    WMR_CLAMP_IN(a_x_3, INT32_C(-536870912), INT32_C(536870912)); /* Q28, [-2, 2], err <= 0 */
+    int32_t a_x_4 = x[4];
+    WMR_CLAMP_IN(a_x_4, INT32_C(-671088640), INT32_C(671088640)); /* Q26, [-10, 10], err <= 0 */
+    int32_t a_q_d_0 = q_d[0];
+    WMR_CLAMP_IN(a_q_d_0, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
+    int32_t a_q_d_1 = q_d[1];
+    WMR_CLAMP_IN(a_q_d_1, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
+    int32_t a_q_d_2 = q_d[2];
+    WMR_CLAMP_IN(a_q_d_2, INT32_C(-843316828), INT32_C(843316828)); /* Q27, [-6.2832, 6.2832], err <= 0 */
+    int16_t a_Kp_0 = Kp[0];
+    WMR_CLAMP_IN(a_Kp_0, 0, 23592); /* Q16, [0, 0.359985], err <= 0 */
+    int16_t a_Kp_1 = Kp[1];
+    WMR_CLAMP_IN(a_Kp_1, 0, 23592); /* Q16, [0, 0.359985], err <= 0 */
+    int16_t a_Kp_2 = Kp[2];
+    WMR_CLAMP_IN(a_Kp_2, 0, 24576); /* Q14, [0, 1.5], err <= 0 */
+    int16_t a_Kd_0 = Kd[0];
+    WMR_CLAMP_IN(a_Kd_0, 0, 19660); /* Q15, [0, 0.599976], err <= 0 */
+    int16_t a_Kd_1 = Kd[1];
+    WMR_CLAMP_IN(a_Kd_1, 0, 19660); /* Q15, [0, 0.599976], err <= 0 */
+    int16_t a_Kd_2 = Kd[2];
+    WMR_CLAMP_IN(a_Kd_2, 0, 22282); /* Q14, [0, 1.35999], err <= 0 */
     const int32_t t1 = wmr_cos_q29(a_x_2); /* Q29, [-1, 1], err <= 2.04e-06 */
     const int32_t t2 = WMR_RSHR32(a_q_d_1, 1) - WMR_RSHR32(a_x_1, 1); /* Q25, [-24, 24], err <= 2.98e-08 */
     const int32_t t3 = WMR_MUL32X16_RSHR15(t2, a_Kp_1); /* Q26, [-8.63965, 8.63965], err <= 1.82e-08 */
@@ -215,54 +232,56 @@ void wmr_lyapunov(WMR_DATA const int32_t x[5], WMR_DATA const int32_t q_d[3], WM
     const int32_t t28 = WMR_MUL32X16_RSHR15(t27, 20480); /* Q22, [-98.396, 98.396], err <= 0.00303 */
     const int32_t t29 = -t19 - WMR_RSHR32(t24, 1) + t28; /* Q22, [-245.466, 245.466], err <= 0.00607 */
     const int32_t t30 = WMR_RSHR32(t24, 1) - t19 + t28; /* Q22, [-245.466, 245.466], err <= 0.00607 */
-    const int32_t o_tau_0 = WMR_RSHR32(t29, 15);
-    tau[0] = (int16_t)WMR_CLAMP(o_tau_0, -512, 512); /* Q7, err <= 0.00997 */
-    const int32_t o_tau_1 = WMR_RSHR32(t30, 15);
-    tau[1] = (int16_t)WMR_CLAMP(o_tau_1, -512, 512); /* Q7, err <= 0.00997 */
+    int32_t o_tau_0 = WMR_RSHR32(t29, 15);
+    WMR_CLAMP_IN(o_tau_0, -512, 512);
+    tau[0] = (int16_t)o_tau_0; /* Q7, err <= 0.00997 */
+    int32_t o_tau_1 = WMR_RSHR32(t30, 15);
+    WMR_CLAMP_IN(o_tau_1, -512, 512);
+    tau[1] = (int16_t)o_tau_1; /* Q7, err <= 0.00997 */
 }
 
 /* computed_torque: 242 SymPy ops naive, 62 after CSE (11 subexpressions); 66 IR ops: 18 add, 1 cos, 15 load, 24 mul32x16, 5 narrow, 1 sin, 2 store */
 void wmr_computed_torque(WMR_DATA const int32_t x[5], WMR_DATA const int32_t p_d[2], WMR_DATA const int16_t p_d_dot[2], WMR_DATA const int16_t p_d_ddot[2], WMR_DATA const int16_t Kp[2], WMR_DATA const int16_t Kd[2], WMR_DATA int16_t tau[2])
 {
-    const int32_t a_x_0_in = x[0];
-    const int32_t a_x_0 = (int32_t)WMR_CLAMP(a_x_0_in, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
-    const int32_t a_x_1_in = x[1];
-    const int32_t a_x_1 = (int32_t)WMR_CLAMP(a_x_1_in, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
-    const int32_t a_x_2_in = x[2];
-    const int32_t a_x_2 = (int32_t)WMR_CLAMP(a_x_2_in, INT32_C(-843316828), INT32_C(843316828)); /* Q27, [-6.2832, 6.2832], err <= 0 */
-    const int32_t a_x_3_in = x[3];
-    const int32_t a_x_3 = (int32_t)WMR_CLAMP(a_x_3_in, INT32_C(-536870912), INT32_C(536870912)); /* Q28, [-2, 2], err <= 0 */
-    const int32_t a_x_4_in = x[4];
-    const int32_t a_x_4 = (int32_t)WMR_CLAMP(a_x_4_in, INT32_C(-671088640), INT32_C(671088640)); /* Q26, [-10, 10], err <= 0 */
-    const int32_t a_p_d_0_in = p_d[0];
-    const int32_t a_p_d_0 = (int32_t)WMR_CLAMP(a_p_d_0_in, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
-    const int32_t a_p_d_1_in = p_d[1];
-    const int32_t a_p_d_1 = (int32_t)WMR_CLAMP(a_p_d_1_in, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
-    const int16_t a_p_d_dot_0_in = p_d_dot[0];
-    const int16_t a_p_d_dot_0 = (int16_t)WMR_CLAMP(a_p_d_dot_0_in, -16384, 16384); /* Q13, [-2, 2], err <= 0 */
-    const int16_t a_p_d_dot_1_in = p_d_dot[1];
-    const int16_t a_p_d_dot_1 = (int16_t)WMR_CLAMP(a_p_d_dot_1_in, -16384, 16384); /* Q13, [-2, 2], err <= 0 */
-    const int16_t a_p_d_ddot_0_in = p_d_ddot[0];
-    const int16_t a_p_d_ddot_0 = (int16_t)WMR_CLAMP(a_p_d_ddot_0_in, -24576, 24576); /* Q13, [-3, 3], err <= 0 */
-    const int16_t a_p_d_ddot_1_in = p_d_ddot[1];
-    const int16_t a_p_d_ddot_1 = (int16_t)WMR_CLAMP(a_p_d_ddot_1_in, -24576, 24576); /* Q13, [-3, 3], err <= 0 */
-    const int16_t a_Kp_0_in = Kp[0];
-    const int16_t a_Kp_0 = (int16_t)WMR_CLAMP(a_Kp_0_in, 0, 16384); /* Q12, [0, 4], err <= 0 */
-    const int16_t a_Kp_1_in = Kp[1];
-    const int16_t a_Kp_1 = (int16_t)WMR_CLAMP(a_Kp_1_in, 0, 16384); /* Q12, [0, 4], err <= 0 */
-    const int16_t a_Kd_0_in = Kd[0];
-    const int16_t a_Kd_0 = (int16_t)WMR_CLAMP(a_Kd_0_in, 0, 16384); /* Q11, [0, 8], err <= 0 */
-    const int16_t a_Kd_1_in = Kd[1];
-    const int16_t a_Kd_1 = (int16_t)WMR_CLAMP(a_Kd_1_in, 0, 16384); /* Q11, [0, 8], err <= 0 */
+    int32_t a_x_0 = x[0];
+    WMR_CLAMP_IN(a_x_0, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
+    int32_t a_x_1 = x[1];
+    WMR_CLAMP_IN(a_x_1, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
+    int32_t a_x_2 = x[2];
+    WMR_CLAMP_IN(a_x_2, INT32_C(-843316828), INT32_C(843316828)); /* Q27, [-6.2832, 6.2832], err <= 0 */
+    int32_t a_x_3 = x[3];
+    WMR_CLAMP_IN(a_x_3, INT32_C(-536870912), INT32_C(536870912)); /* Q28, [-2, 2], err <= 0 */
+    int32_t a_x_4 = x[4];
+    WMR_CLAMP_IN(a_x_4, INT32_C(-671088640), INT32_C(671088640)); /* Q26, [-10, 10], err <= 0 */
+    int32_t a_p_d_0 = p_d[0];
+    WMR_CLAMP_IN(a_p_d_0, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
+    int32_t a_p_d_1 = p_d[1];
+    WMR_CLAMP_IN(a_p_d_1, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
+    int16_t a_p_d_dot_0 = p_d_dot[0];
+    WMR_CLAMP_IN(a_p_d_dot_0, -16384, 16384); /* Q13, [-2, 2], err <= 0 */
+    int16_t a_p_d_dot_1 = p_d_dot[1];
+    WMR_CLAMP_IN(a_p_d_dot_1, -16384, 16384); /* Q13, [-2, 2], err <= 0 */
+    int16_t a_p_d_ddot_0 = p_d_ddot[0];
+    WMR_CLAMP_IN(a_p_d_ddot_0, -24576, 24576); /* Q13, [-3, 3], err <= 0 */
+    int16_t a_p_d_ddot_1 = p_d_ddot[1];
+    WMR_CLAMP_IN(a_p_d_ddot_1, -24576, 24576); /* Q13, [-3, 3], err <= 0 */
+    int16_t a_Kp_0 = Kp[0];
+    WMR_CLAMP_IN(a_Kp_0, 0, 16384); /* Q12, [0, 4], err <= 0 */
+    int16_t a_Kp_1 = Kp[1];
+    WMR_CLAMP_IN(a_Kp_1, 0, 16384); /* Q12, [0, 4], err <= 0 */
+    int16_t a_Kd_0 = Kd[0];
+    WMR_CLAMP_IN(a_Kd_0, 0, 16384); /* Q11, [0, 8], err <= 0 */
+    int16_t a_Kd_1 = Kd[1];
+    WMR_CLAMP_IN(a_Kd_1, 0, 16384); /* Q11, [0, 8], err <= 0 */
     const int32_t t1 = wmr_sin_q29(a_x_2); /* Q29, [-1, 1], err <= 2.04e-06 */
     const int32_t t2 = wmr_cos_q29(a_x_2); /* Q29, [-1, 1], err <= 2.04e-06 */
     const int16_t t3 = (int16_t)WMR_RSHR32(a_x_3, 15); /* Q13, [-2, 2], err <= 6.1e-05 */
     const int32_t t4 = WMR_MUL32X16_RSHR15(t2, t3); /* Q27, [-2, 2], err <= 6.51e-05 */
     const int16_t t5 = (int16_t)WMR_RSHR32(a_x_4, 15); /* Q11, [-10, 10], err <= 0.000244 */
     const int32_t t6 = WMR_MUL32X16_RSHR15(a_x_4, t5); /* Q22, [0, 100], err <= 0.00244 */
-    const int32_t t7 = WMR_MUL32X16_RSHR15(t1, 16384); /* Q30, [-0.25, 0.25], err <= 5.1e-07 */
+    const int32_t t7 = WMR_RSHR32(t1, 1); /* Q30, [-0.25, 0.25], err <= 5.1e-07 */
     const int32_t t8 = WMR_MUL32X16_RSHR15(t1, t3); /* Q27, [-2, 2], err <= 6.51e-05 */
-    const int32_t t9 = WMR_MUL32X16_RSHR15(t2, 16384); /* Q30, [-0.25, 0.25], err <= 5.1e-07 */
+    const int32_t t9 = WMR_RSHR32(t2, 1); /* Q30, [-0.25, 0.25], err <= 5.1e-07 */
     const int32_t t10 = WMR_SHL32(t4, 1); /* Q28, [-2, 2], err <= 6.51e-05 */
     const int32_t t11 = WMR_MUL32X16_RSHR15(t10, t5); /* Q24, [-20, 20], err <= 0.00114 */
     const int16_t t12 = (int16_t)WMR_RSHR32(t6, 14); /* Q8, [0, 100], err <= 0.00439 */
@@ -303,25 +322,27 @@ void wmr_computed_torque(WMR_DATA const int32_t x[5], WMR_DATA const int32_t p_d
     const int32_t t47 = WMR_MUL32X16_RSHR15(t46, 29164); /* Q22, [-175.33, 175.33], err <= 0.00969 */
     const int32_t t48 = WMR_RSHR32(t43, 2) - WMR_RSHR32(t25, 2) + WMR_RSHR32(t44, 9) + WMR_RSHR32(t47, 2); /* Q20, [-573.155, 573.155], err <= 0.0326 */
     const int32_t t49 = -WMR_RSHR32(t43, 2) - WMR_RSHR32(t25, 2) + WMR_RSHR32(t44, 9) + WMR_RSHR32(t47, 2); /* Q20, [-573.155, 573.155], err <= 0.0326 */
-    const int32_t o_tau_0 = WMR_RSHR32(t48, 15);
-    tau[0] = (int16_t)WMR_CLAMP(o_tau_0, -128, 128); /* Q5, err <= 0.0482 */
-    const int32_t o_tau_1 = WMR_RSHR32(t49, 15);
-    tau[1] = (int16_t)WMR_CLAMP(o_tau_1, -128, 128); /* Q5, err <= 0.0482 */
+    int32_t o_tau_0 = WMR_RSHR32(t48, 15);
+    WMR_CLAMP_IN(o_tau_0, -128, 128);
+    tau[0] = (int16_t)o_tau_0; /* Q5, err <= 0.0482 */
+    int32_t o_tau_1 = WMR_RSHR32(t49, 15);
+    WMR_CLAMP_IN(o_tau_1, -128, 128);
+    tau[1] = (int16_t)o_tau_1; /* Q5, err <= 0.0482 */
 }
 
 /* odometry: 34 SymPy ops naive, 23 after CSE (2 subexpressions); 25 IR ops: 9 add, 1 cos, 5 load, 5 mul32x16, 1 narrow, 1 sin, 3 store */
 void wmr_odometry(WMR_DATA const int32_t q[3], WMR_DATA const int16_t dtheta[2], WMR_DATA int32_t q_next[3])
 {
-    const int32_t a_q_0_in = q[0];
-    const int32_t a_q_0 = (int32_t)WMR_CLAMP(a_q_0_in, INT32_C(-50331648), INT32_C(50331648)); /* Q22, [-12, 12], err <= 0 */
-    const int32_t a_q_1_in = q[1];
-    const int32_t a_q_1 = (int32_t)WMR_CLAMP(a_q_1_in, INT32_C(-50331648), INT32_C(50331648)); /* Q22, [-12, 12], err <= 0 */
-    const int32_t a_q_2_in = q[2];
-    const int32_t a_q_2 = (int32_t)WMR_CLAMP(a_q_2_in, INT32_C(-843316828), INT32_C(843316828)); /* Q27, [-6.2832, 6.2832], err <= 0 */
-    const int16_t a_dtheta_0_in = dtheta[0];
-    const int16_t a_dtheta_0 = (int16_t)WMR_CLAMP(a_dtheta_0_in, -27962, 27962); /* Q18, [-0.106667, 0.106667], err <= 0 */
-    const int16_t a_dtheta_1_in = dtheta[1];
-    const int16_t a_dtheta_1 = (int16_t)WMR_CLAMP(a_dtheta_1_in, -27962, 27962); /* Q18, [-0.106667, 0.106667], err <= 0 */
+    int32_t a_q_0 = q[0];
+    WMR_CLAMP_IN(a_q_0, INT32_C(-50331648), INT32_C(50331648)); /* Q22, [-12, 12], err <= 0 */
+    int32_t a_q_1 = q[1];
+    WMR_CLAMP_IN(a_q_1, INT32_C(-50331648), INT32_C(50331648)); /* Q22, [-12, 12], err <= 0 */
+    int32_t a_q_2 = q[2];
+    WMR_CLAMP_IN(a_q_2, INT32_C(-843316828), INT32_C(843316828)); /* Q27, [-6.2832, 6.2832], err <= 0 */
+    int16_t a_dtheta_0 = dtheta[0];
+    WMR_CLAMP_IN(a_dtheta_0, -27962, 27962); /* Q18, [-0.106667, 0.106667], err <= 0 */
+    int16_t a_dtheta_1 = dtheta[1];
+    WMR_CLAMP_IN(a_dtheta_1, -27962, 27962); /* Q18, [-0.106667, 0.106667], err <= 0 */
     const int32_t t1 = (int32_t)a_dtheta_0 + (int32_t)a_dtheta_1; /* Q18, [-0.213333, 0.213333], err <= 0 */
     const int32_t t2 = WMR_SHL32(t1, 8); /* Q26, [-0.213333, 0.213333], err <= 0 */
     const int32_t t3 = WMR_MUL32X16_RSHR15(t2, 19661); /* Q30, [-0.00799999, 0.00799999], err <= 8.18e-08 */
@@ -339,26 +360,34 @@ void wmr_odometry(WMR_DATA const int32_t q[3], WMR_DATA const int16_t dtheta[2],
     const int32_t t15 = WMR_SHL32(t4, 10); /* Q28, [-0.213333, 0.213333], err <= 0 */
     const int32_t t16 = WMR_MUL32X16_RSHR15(t15, 24576); /* Q30, [-0.04, 0.04], err <= 4.66e-10 */
     const int32_t t17 = a_q_2 + WMR_RSHR32(t16, 3); /* Q27, [-6.3232, 6.3232], err <= 4.19e-09 */
-    const int32_t o_q_next_0 = WMR_RSHR32(t11, 4);
-    q_next[0] = WMR_CLAMP(o_q_next_0, INT32_C(-50331648), INT32_C(50331648)); /* Q22, err <= 4.64e-07 */
-    const int32_t o_q_next_1 = WMR_RSHR32(t14, 4);
-    q_next[1] = WMR_CLAMP(o_q_next_1, INT32_C(-50331648), INT32_C(50331648)); /* Q22, err <= 4.64e-07 */
-    q_next[2] = WMR_CLAMP(t17, INT32_C(-843316828), INT32_C(843316828)); /* Q27, err <= 4.19e-09 */
+    int32_t o_q_next_0 = WMR_RSHR32(t11, 4);
+    WMR_CLAMP_IN(o_q_next_0, INT32_C(-50331648), INT32_C(50331648));
+    q_next[0] = o_q_next_0; /* Q22, err <= 4.64e-07 */
+    int32_t o_q_next_1 = WMR_RSHR32(t14, 4);
+    WMR_CLAMP_IN(o_q_next_1, INT32_C(-50331648), INT32_C(50331648));
+    q_next[1] = o_q_next_1; /* Q22, err <= 4.64e-07 */
+    int32_t o_q_next_2 = t17;
+    WMR_CLAMP_IN(o_q_next_2, INT32_C(-843316828), INT32_C(843316828));
+    q_next[2] = o_q_next_2; /* Q27, err <= 4.19e-09 */
 }
 
 /* torque_to_current: 10 SymPy ops naive, 10 after CSE (0 subexpressions); 10 IR ops: 2 load, 2 max, 2 min, 2 mul16, 2 store */
 void wmr_torque_to_current(WMR_DATA const int16_t tau[2], WMR_DATA int16_t i_ref[2])
 {
-    const int16_t a_tau_0_in = tau[0];
-    const int16_t a_tau_0 = (int16_t)WMR_CLAMP(a_tau_0_in, -16384, 16384); /* Q12, [-4, 4], err <= 0 */
-    const int16_t a_tau_1_in = tau[1];
-    const int16_t a_tau_1 = (int16_t)WMR_CLAMP(a_tau_1_in, -16384, 16384); /* Q12, [-4, 4], err <= 0 */
+    int16_t a_tau_0 = tau[0];
+    WMR_CLAMP_IN(a_tau_0, -16384, 16384); /* Q12, [-4, 4], err <= 0 */
+    int16_t a_tau_1 = tau[1];
+    WMR_CLAMP_IN(a_tau_1, -16384, 16384); /* Q12, [-4, 4], err <= 0 */
     const int32_t t1 = wmr_mul16x16_32(a_tau_0, 20866); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
-    const int32_t t2 = WMR_MAX32(INT32_C(-402653184), t1); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
-    const int32_t t3 = WMR_MIN32(INT32_C(402653184), t2); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
+    int32_t t2 = t1;
+    WMR_MAX_IN(t2, INT32_C(-402653184)); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
+    int32_t t3 = t2;
+    WMR_MIN_IN(t3, INT32_C(402653184)); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
     const int32_t t4 = wmr_mul16x16_32(a_tau_1, 20866); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
-    const int32_t t5 = WMR_MAX32(INT32_C(-402653184), t4); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
-    const int32_t t6 = WMR_MIN32(INT32_C(402653184), t5); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
+    int32_t t5 = t4;
+    WMR_MAX_IN(t5, INT32_C(-402653184)); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
+    int32_t t6 = t5;
+    WMR_MIN_IN(t6, INT32_C(402653184)); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
     i_ref[0] = (int16_t)WMR_RSHR32(t3, 14); /* Q12, err <= 0.000127 */
     i_ref[1] = (int16_t)WMR_RSHR32(t6, 14); /* Q12, err <= 0.000127 */
 }
@@ -366,44 +395,56 @@ void wmr_torque_to_current(WMR_DATA const int16_t tau[2], WMR_DATA int16_t i_ref
 /* current_loop: 72 SymPy ops naive, 42 after CSE (4 subexpressions); 36 IR ops: 10 add, 6 load, 6 max, 6 min, 4 mul32x16, 4 store */
 void wmr_current_loop(WMR_DATA const int16_t i_ref[2], WMR_DATA const int16_t i_meas[2], WMR_DATA const int16_t integ[2], WMR_DATA int16_t duty[2], WMR_DATA int16_t integ_next[2])
 {
-    const int16_t a_i_ref_0_in = i_ref[0];
-    const int16_t a_i_ref_0 = (int16_t)WMR_CLAMP(a_i_ref_0_in, -27033, 27033); /* Q12, [-6.59985, 6.59985], err <= 0 */
-    const int16_t a_i_ref_1_in = i_ref[1];
-    const int16_t a_i_ref_1 = (int16_t)WMR_CLAMP(a_i_ref_1_in, -27033, 27033); /* Q12, [-6.59985, 6.59985], err <= 0 */
-    const int16_t a_i_meas_0_in = i_meas[0];
-    const int16_t a_i_meas_0 = (int16_t)WMR_CLAMP(a_i_meas_0_in, -27033, 27033); /* Q12, [-6.59985, 6.59985], err <= 0 */
-    const int16_t a_i_meas_1_in = i_meas[1];
-    const int16_t a_i_meas_1 = (int16_t)WMR_CLAMP(a_i_meas_1_in, -27033, 27033); /* Q12, [-6.59985, 6.59985], err <= 0 */
-    const int16_t a_integ_0_in = integ[0];
-    const int16_t a_integ_0 = (int16_t)WMR_CLAMP(a_integ_0_in, -16384, 16384); /* Q14, [-1, 1], err <= 0 */
-    const int16_t a_integ_1_in = integ[1];
-    const int16_t a_integ_1 = (int16_t)WMR_CLAMP(a_integ_1_in, -16384, 16384); /* Q14, [-1, 1], err <= 0 */
-    const int32_t t1 = WMR_MAX32(-24576, (int32_t)a_i_ref_0); /* Q12, [-6, 6.59985], err <= 0 */
-    const int32_t t2 = WMR_MIN32(24576, t1); /* Q12, [-6, 6], err <= 0 */
+    int16_t a_i_ref_0 = i_ref[0];
+    WMR_CLAMP_IN(a_i_ref_0, -27033, 27033); /* Q12, [-6.59985, 6.59985], err <= 0 */
+    int16_t a_i_ref_1 = i_ref[1];
+    WMR_CLAMP_IN(a_i_ref_1, -27033, 27033); /* Q12, [-6.59985, 6.59985], err <= 0 */
+    int16_t a_i_meas_0 = i_meas[0];
+    WMR_CLAMP_IN(a_i_meas_0, -27033, 27033); /* Q12, [-6.59985, 6.59985], err <= 0 */
+    int16_t a_i_meas_1 = i_meas[1];
+    WMR_CLAMP_IN(a_i_meas_1, -27033, 27033); /* Q12, [-6.59985, 6.59985], err <= 0 */
+    int16_t a_integ_0 = integ[0];
+    WMR_CLAMP_IN(a_integ_0, -16384, 16384); /* Q14, [-1, 1], err <= 0 */
+    int16_t a_integ_1 = integ[1];
+    WMR_CLAMP_IN(a_integ_1, -16384, 16384); /* Q14, [-1, 1], err <= 0 */
+    int32_t t1 = (int32_t)a_i_ref_0;
+    WMR_MAX_IN(t1, -24576); /* Q12, [-6, 6.59985], err <= 0 */
+    int32_t t2 = t1;
+    WMR_MIN_IN(t2, 24576); /* Q12, [-6, 6], err <= 0 */
     const int32_t t3 = -(int32_t)a_i_meas_0 + t2; /* Q12, [-12.5999, 12.5999], err <= 0 */
     const int32_t t4 = WMR_SHL32(t3, 11); /* Q23, [-12.5999, 12.5999], err <= 0 */
     const int32_t t5 = WMR_MUL32X16_RSHR15(t4, 16416); /* Q30, [-0.0493146, 0.0493146], err <= 2.71e-07 */
     const int32_t t6 = WMR_SHL32(a_integ_0, 15) + WMR_RSHR32(t5, 1); /* Q29, [-1.04931, 1.04931], err <= 2.72e-07 */
-    const int32_t t7 = WMR_MAX32(INT32_C(-536870912), t6); /* Q29, [-1, 1.04931], err <= 2.72e-07 */
-    const int32_t t8 = WMR_MIN32(INT32_C(536870912), t7); /* Q29, [-1, 1], err <= 2.72e-07 */
-    const int32_t t9 = WMR_MAX32(-24576, (int32_t)a_i_ref_1); /* Q12, [-6, 6.59985], err <= 0 */
-    const int32_t t10 = WMR_MIN32(24576, t9); /* Q12, [-6, 6], err <= 0 */
+    int32_t t7 = t6;
+    WMR_MAX_IN(t7, INT32_C(-536870912)); /* Q29, [-1, 1.04931], err <= 2.72e-07 */
+    int32_t t8 = t7;
+    WMR_MIN_IN(t8, INT32_C(536870912)); /* Q29, [-1, 1], err <= 2.72e-07 */
+    int32_t t9 = (int32_t)a_i_ref_1;
+    WMR_MAX_IN(t9, -24576); /* Q12, [-6, 6.59985], err <= 0 */
+    int32_t t10 = t9;
+    WMR_MIN_IN(t10, 24576); /* Q12, [-6, 6], err <= 0 */
     const int32_t t11 = -(int32_t)a_i_meas_1 + t10; /* Q12, [-12.5999, 12.5999], err <= 0 */
     const int32_t t12 = WMR_SHL32(t11, 11); /* Q23, [-12.5999, 12.5999], err <= 0 */
     const int32_t t13 = WMR_MUL32X16_RSHR15(t12, 16416); /* Q30, [-0.0493146, 0.0493146], err <= 2.71e-07 */
     const int32_t t14 = WMR_SHL32(a_integ_1, 15) + WMR_RSHR32(t13, 1); /* Q29, [-1.04931, 1.04931], err <= 2.72e-07 */
-    const int32_t t15 = WMR_MAX32(INT32_C(-536870912), t14); /* Q29, [-1, 1.04931], err <= 2.72e-07 */
-    const int32_t t16 = WMR_MIN32(INT32_C(536870912), t15); /* Q29, [-1, 1], err <= 2.72e-07 */
+    int32_t t15 = t14;
+    WMR_MAX_IN(t15, INT32_C(-536870912)); /* Q29, [-1, 1.04931], err <= 2.72e-07 */
+    int32_t t16 = t15;
+    WMR_MIN_IN(t16, INT32_C(536870912)); /* Q29, [-1, 1], err <= 2.72e-07 */
     const int32_t t17 = WMR_SHL32(t3, 12); /* Q24, [-12.5999, 12.5999], err <= 0 */
     const int32_t t18 = WMR_MUL32X16_RSHR15(t17, 22510); /* Q30, [-0.135244, 0.135244], err <= 2.15e-06 */
     const int32_t t19 = t8 + WMR_RSHR32(t18, 1); /* Q29, [-1.13524, 1.13524], err <= 2.42e-06 */
-    const int32_t t20 = WMR_MAX32(INT32_C(-536870912), t19); /* Q29, [-1, 1.13524], err <= 2.42e-06 */
-    const int32_t t21 = WMR_MIN32(INT32_C(536870912), t20); /* Q29, [-1, 1], err <= 2.42e-06 */
+    int32_t t20 = t19;
+    WMR_MAX_IN(t20, INT32_C(-536870912)); /* Q29, [-1, 1.13524], err <= 2.42e-06 */
+    int32_t t21 = t20;
+    WMR_MIN_IN(t21, INT32_C(536870912)); /* Q29, [-1, 1], err <= 2.42e-06 */
     const int32_t t22 = WMR_SHL32(t11, 12); /* Q24, [-12.5999, 12.5999], err <= 0 */
     const int32_t t23 = WMR_MUL32X16_RSHR15(t22, 22510); /* Q30, [-0.135244, 0.135244], err <= 2.15e-06 */
     const int32_t t24 = t16 + WMR_RSHR32(t23, 1); /* Q29, [-1.13524, 1.13524], err <= 2.42e-06 */
-    const int32_t t25 = WMR_MAX32(INT32_C(-536870912), t24); /* Q29, [-1, 1.13524], err <= 2.42e-06 */
-    const int32_t t26 = WMR_MIN32(INT32_C(536870912), t25); /* Q29, [-1, 1], err <= 2.42e-06 */
+    int32_t t25 = t24;
+    WMR_MAX_IN(t25, INT32_C(-536870912)); /* Q29, [-1, 1.13524], err <= 2.42e-06 */
+    int32_t t26 = t25;
+    WMR_MIN_IN(t26, INT32_C(536870912)); /* Q29, [-1, 1], err <= 2.42e-06 */
     duty[0] = (int16_t)WMR_RSHR32(t21, 15); /* Q14, err <= 3.29e-05 */
     duty[1] = (int16_t)WMR_RSHR32(t26, 15); /* Q14, err <= 3.29e-05 */
     integ_next[0] = (int16_t)WMR_RSHR32(t8, 15); /* Q14, err <= 3.08e-05 */

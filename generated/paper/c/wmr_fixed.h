@@ -34,12 +34,12 @@ typedef char wmr_arithmetic_shift_required[(((int32_t)-1) >> 1) == -1 ? 1 : -1];
 #endif
 
 /*
- * The helpers are macros, not functions: sdcc's pic16 port does not inline `static
- * inline`, so each helper would be a real call (argument pushing, register save/restore).
- * Every shift count is a literal, so each shift is straight-line code. The generator
- * passes only plain variables and literals to an argument that a macro evaluates more
- * than once (it names a temporary otherwise); an argument evaluated once may be any
- * expression.
+ * The helpers are macros, not functions, so nothing depends on the compiler inlining, and
+ * every shift count is a literal, so each shift is straight-line code (sdcc's pic16 port
+ * did not propagate literal counts into inlined `static inline` copies: a loop per shift).
+ * The generator passes only plain variables and literals to an argument that a macro
+ * evaluates more than once (it names a temporary otherwise); an argument evaluated once
+ * may be any expression.
  */
 
 /*
@@ -67,15 +67,10 @@ typedef char wmr_arithmetic_shift_required[(((int32_t)-1) >> 1) == -1 ? 1 : -1];
 #define WMR_SHL32(x, s) ((int32_t)(x) * (INT32_C(1) << (s)))
 #endif
 
-/* saturate to int16 (x a plain variable) */
-#define WMR_SAT16(x) ((int16_t)((x) > INT16_MAX ? INT16_MAX : ((x) < INT16_MIN ? INT16_MIN : (x))))
-
-/* clamp to [lo, hi] (x a plain variable; lo, hi literals); the caller casts the result */
-#define WMR_CLAMP(x, lo, hi) ((x) < (lo) ? (lo) : ((x) > (hi) ? (hi) : (x)))
-
-/* min / max of two int32 values (a, b plain variables or literals) */
-#define WMR_MIN32(a, b) ((a) < (b) ? (a) : (b))
-#define WMR_MAX32(a, b) ((a) > (b) ? (a) : (b))
+/* statements on a local v (lo, hi, b plain variables or literals) */
+#define WMR_CLAMP_IN(v, lo, hi) do { if ((v) < (lo)) { (v) = (lo); } else if ((v) > (hi)) { (v) = (hi); } } while (0)
+#define WMR_MIN_IN(v, b) do { if ((b) < (v)) { (v) = (b); } } while (0)
+#define WMR_MAX_IN(v, b) do { if ((b) > (v)) { (v) = (b); } } while (0)
 
 /*
  * round(a * b / 2^s), half up, exactly, from two 16 x 16 products:
