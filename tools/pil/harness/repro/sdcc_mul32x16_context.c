@@ -7,13 +7,19 @@
  *   sdcc 4.2.0 pic16 on gpsim (PIC18F4520, --nolospre --nogcse and default):
  *                       r[7] = t5 = -1
  *
- * The same call wmr_mul32x16_rshr(-105695232, 16416, 15) is right in smaller contexts
- * (see tools/pil/README.md), so the fault depends on the surrounding code (register
- * allocation / the callee-saved register overlay), not on the arithmetic.
+ * It needs the wmr_fixed.h of the first rendering (helpers with run-time shift counts):
+ *   git show 48780fe:generated/paper/c/wmr_fixed.h > /tmp/wmr_fixed.h   (and -I/tmp)
+ * Cause (found in the .asm): sdcc inlines wmr_mul32x16_rshr here, and in its last line
+ * `return (x + (y >> 15)) >> (s - 15u);` it keeps the count s - 15 in r0x16, then reuses
+ * r0x16 for byte 3 of the value being shifted (MOVFF r0x1c, r0x16) and shifts by that
+ * byte: a register-allocation fault of variable 32-bit shifts, so it depends on the
+ * surrounding code. The same code also hits the in-place shift-by-15 fault of
+ * sdcc_shr15.c. The generated C now has only literal shift counts and splits every right
+ * shift (WMR_ASR32), which avoids both (tools/pil/README.md, "sdcc fault found").
  *   . tools/pil-env.sh; cd /tmp && "$SDCC" $SDCC_PIC16_FLAGS -p18f4520 \
- *       -I/work/main/generated/paper/c --nolospre --nogcse sdcc_mul32x16_context.c
+ *       -I/tmp --nolospre --nogcse /work/main/tools/pil/harness/repro/sdcc_mul32x16_context.c
  *   python3 tools/pil/gpsim_run.py /tmp/sdcc_mul32x16_context.cod --int32 r:11
- *   gcc -w -I generated/paper/c tools/pil/harness/repro/sdcc_mul32x16_context.c && ./a.out
+ *   gcc -w -I /tmp tools/pil/harness/repro/sdcc_mul32x16_context.c && ./a.out
  */
 #include <stdint.h>
 #include "wmr_fixed.h"
