@@ -9,7 +9,7 @@ import sympy as sp
 
 from .checks import Log, is_zero, trig_reduce, tsimp
 from .dynamics import PHI, TO_STATE, Dynamics, X, Y, state
-from .dynamics import I0, Iw, M, c, d
+from .dynamics import I0, Iw, M, c, d, tau
 from .kinematics import Kinematics, eta, eta1, eta2, l, l3, r
 
 x_d, y_d, phi_d = sp.symbols("x_d y_d phi_d", real=True)
@@ -41,9 +41,8 @@ class Controllers:
 
 
 def _along(f_expr, xdot):
-    """Time derivative of f(state) along state_dot = xdot."""
-    return (sp.Matrix([f_expr]).jacobian(state) * xdot)[0] if not hasattr(f_expr, "shape") \
-        else f_expr.jacobian(state) * xdot
+    """Time derivative of the scalar f(state) along state_dot = xdot."""
+    return (sp.Matrix([f_expr]).jacobian(state) * xdot)[0]
 
 
 def derive_controllers(kin: Kinematics, dyn: Dynamics, log: Log) -> Controllers:
@@ -51,8 +50,7 @@ def derive_controllers(kin: Kinematics, dyn: Dynamics, log: Log) -> Controllers:
     S = kin.S.subs(TO_STATE)
     q_pl = sp.Matrix([X, Y, PHI])
     Mp, Cp, Bp = dyn.M_prime, dyn.C_prime, dyn.B_prime
-    f_tau = lambda tau_expr: dyn.xdot.subs(  # noqa: E731  closed loop xdot
-        dict(zip(sp.symbols("tau_R tau_L", real=True), tau_expr)))
+    f_tau = lambda tau_expr: dyn.xdot.subs(dict(zip(tau, tau_expr)))  # noqa: E731 closed loop
 
     # --- 3.1 Lyapunov law -------------------------------------------------------------------
     step = "6. Lyapunov law"

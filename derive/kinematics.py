@@ -37,7 +37,7 @@ def _d(f):
 
 def _printed_constraints() -> dict:
     """Eqs. 1a-2c exactly as printed (caster trail d renamed b)."""
-    xd, yd, pd, bd = _d(x), _d(y), _d(phi), _d(beta)
+    xd, yd, pd = _d(x), _d(y), _d(phi)
     return {
         "1a": -xd * sp.sin(phi) + yd * sp.cos(phi) + l * pd - r * _d(theta1),
         "1b": xd * sp.sin(phi) - yd * sp.cos(phi) + l * pd + r * _d(theta2),

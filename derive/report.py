@@ -7,8 +7,6 @@ from pathlib import Path
 import jinja2
 import sympy as sp
 
-from . import controllers as ctl
-from . import dynamics as dyn
 from . import kinematics as kin
 from .functions import Derivation, parameter_values
 from .robot import Robot
