@@ -36,7 +36,7 @@ PIC_SRCS := $(APP_SRCS) src/hal_pic18f4431.c src/main_pic.c
 
 WARN := -std=c99 -pedantic -Wall -Wextra -Wconversion -Wshadow -Wstrict-prototypes -Werror
 INC := -I$(FW)/src -I$(CFG) -I$(GEN)
-HOST_CFLAGS := $(WARN) -O2 -fPIC -DFW_HOST -DFW_PROTO_FULL=1 $(INC)
+HOST_CFLAGS = $(WARN) -O2 -fPIC -DFW_HOST -DFW_PROTO_FULL=1 $(FW_LAW_DEFS) $(INC)
 # the generated code is checked by its own tests; here it only has to compile
 LAW_CFLAGS := -std=c99 -O2 -fPIC -I$(GEN)
 SAN := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer -g -O1
@@ -102,26 +102,42 @@ fuzz-libfuzzer: $(CFG)/fw_config.h
 	$(O)/fuzz_link_lf -runs=$(or $(LF_RUNS),200000) -seed=$(FUZZ_SEED) $(O)/corpus
 
 # ---- PIC18F4431 (SDCC with the PIC16 port, see tools/pil-toolchain.sh) ----
+# FW_LAWS: the motion laws linked in (lyapunov, computed_torque; odometry, torque_to_current
+# and the current loop are always in). SET_MODE of a law left out is rejected (rx_bad_msg).
+# The default image keeps both; ROM/RAM per configuration in README.md.
+# PIC_MEASURE=1 links against a copy of the device script with the ROM raised to 128 KB:
+# not a flashable image, only a map that tells by how much the code is over 16 KB.
 SDCC ?=
 PIC_DEVICE ?= 18f4431
+FW_LAWS ?= lyapunov computed_torque
+FW_LAW_DEFS = -DFW_LAW_LYAPUNOV=$(if $(filter lyapunov,$(FW_LAWS)),1,0) \
+              -DFW_LAW_COMPUTED_TORQUE=$(if $(filter computed_torque,$(FW_LAWS)),1,0)
 PIC_CFLAGS ?= -mpic16 -p$(PIC_DEVICE) --use-non-free --noinvariant --std-c99 -Wa,-w1 $(INC)
 PIC_LDFLAGS ?= -mpic16 -p$(PIC_DEVICE) --use-non-free -Wl,-m
 PIC_EXTRA_OBJS ?=
-PIC_OBJS = $(patsubst src/%.c,$(O)/pic/%.o,$(PIC_SRCS)) $(patsubst %.c,$(O)/pic/law/%.o,$(notdir $(LAW_SRCS)))
+PIC_LKR_DEV ?= /usr/share/gputils/lkr/$(PIC_DEVICE)_g.lkr
+PIC_TAG := $(subst $(eval) ,+,$(strip $(sort $(FW_LAWS))))$(if $(filter 1,$(PIC_MEASURE)),-measure)
+PIC_O = $(O)/pic$(if $(filter computed_torque+lyapunov,$(PIC_TAG)),,-$(PIC_TAG))
+PIC_OBJS = $(patsubst src/%.c,$(PIC_O)/%.o,$(PIC_SRCS)) $(patsubst %.c,$(PIC_O)/law/%.o,$(notdir $(LAW_SRCS)))
+comma := ,
+PIC_LKR_FLAGS = $(if $(filter 1,$(PIC_MEASURE)),-Wl$(comma)-s$(comma)$(PIC_O)/$(PIC_DEVICE)_measure.lkr)
 
 pic:
 	@if [ -z "$(SDCC)" ]; then echo "firmware: pic skipped: set SDCC to an sdcc built with the PIC16 port (make pil-toolchain)"; \
 	elif ! $(SDCC) -mpic16 -p$(PIC_DEVICE) --version >/dev/null 2>&1; then echo "firmware: pic skipped: $(SDCC) has no pic16 port"; \
-	else $(MAKE) --no-print-directory $(O)/pic/wmr_fw.hex; fi
+	else $(MAKE) --no-print-directory $(PIC_O)/wmr_fw.hex; fi
 
-$(O)/pic/%.o: src/%.c $(CFG)/fw_config.h
+$(PIC_O)/%.o: src/%.c $(CFG)/fw_config.h
+	@mkdir -p $(@D)
+	$(SDCC) $(PIC_CFLAGS) $(FW_LAW_DEFS) -c $< -o $@
+$(PIC_O)/law/%.o: %.c $(CFG)/fw_config.h
 	@mkdir -p $(@D)
 	$(SDCC) $(PIC_CFLAGS) -c $< -o $@
-$(O)/pic/law/%.o: %.c $(CFG)/fw_config.h
+$(PIC_O)/$(PIC_DEVICE)_measure.lkr: $(PIC_LKR_DEV)
 	@mkdir -p $(@D)
-	$(SDCC) $(PIC_CFLAGS) -c $< -o $@
-$(O)/pic/wmr_fw.hex: $(PIC_OBJS)
-	$(SDCC) $(PIC_LDFLAGS) -o $@ $^ $(PIC_EXTRA_OBJS)
+	sed 's/^\(CODEPAGE *NAME=page *START=0x0 *END=\)0x[0-9A-Fa-f]*/\10x1FFFF/' $< > $@
+$(PIC_O)/wmr_fw.hex: $(PIC_OBJS) $(if $(filter 1,$(PIC_MEASURE)),$(PIC_O)/$(PIC_DEVICE)_measure.lkr)
+	$(SDCC) $(PIC_LDFLAGS) $(PIC_LKR_FLAGS) -o $@ $(PIC_OBJS) $(PIC_EXTRA_OBJS)
 
 clean:
 	rm -rf $(O)

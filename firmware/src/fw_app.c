@@ -21,6 +21,16 @@ void fw_host_on_msg(const fw_msg_t *m);
 fw_state_t fw;
 fw_link_t fw_link;
 
+/* motion laws linked into this image (make FW_LAWS=..., see README.md): the 18F4431's
+ * 16 KB of ROM cannot hold every generated law. SET_MODE of a law that is not linked is
+ * rejected (counted in rx_bad_msg) and the mode stays as it was. */
+#ifndef FW_LAW_LYAPUNOV
+#define FW_LAW_LYAPUNOV 1
+#endif
+#ifndef FW_LAW_COMPUTED_TORQUE
+#define FW_LAW_COMPUTED_TORQUE 1
+#endif
+
 /* value v with SRC frac bits -> element i of argument A of generated function F */
 #define TO_ARG(f, F, a, A, i, v, SRC) \
     FW_ARG(fw_##f##_##a##_t, FW_##F##_##A##_LO, FW_##F##_##A##_HI, FW_REQ((v), (SRC), WMR_##F##_##A##_FRAC_##i))
@@ -108,58 +118,71 @@ void fw_tick_isr(void) {
     } while (0)
 
 /* the laws, each in its own function: sdcc gives every function one RAM section */
-static void law_lyapunov(fw_torque_to_current_tau_t tau_c[2]) {
-    fw_lyapunov_x_t x[5];
-    fw_lyapunov_q_d_t qd[3];
-    fw_lyapunov_Kp_t kp[3];
-    fw_lyapunov_Kd_t kd[3];
-    fw_lyapunov_tau_t tau[2];
-    x[0] = TO_ARG(lyapunov, LYAPUNOV, x, X, 0, fw.q[0], WMR_ODOMETRY_Q_FRAC_0);
-    x[1] = TO_ARG(lyapunov, LYAPUNOV, x, X, 1, fw.q[1], WMR_ODOMETRY_Q_FRAC_1);
-    x[2] = TO_ARG(lyapunov, LYAPUNOV, x, X, 2, fw.q[2], WMR_ODOMETRY_Q_FRAC_2);
-    x[3] = TO_ARG(lyapunov, LYAPUNOV, x, X, 3, fw.eta_q16[0], Q16);
-    x[4] = TO_ARG(lyapunov, LYAPUNOV, x, X, 4, fw.eta_q16[1], Q16);
-    qd[0] = TO_ARG(lyapunov, LYAPUNOV, q_d, Q_D, 0, fw.lyap_qd[0], Q16);
-    qd[1] = TO_ARG(lyapunov, LYAPUNOV, q_d, Q_D, 1, fw.lyap_qd[1], Q16);
-    qd[2] = TO_ARG(lyapunov, LYAPUNOV, q_d, Q_D, 2, fw.lyap_qd[2], Q16);
-    kp[0] = TO_ARG(lyapunov, LYAPUNOV, Kp, KP, 0, fw.lyap_kp[0], Q16);
-    kp[1] = TO_ARG(lyapunov, LYAPUNOV, Kp, KP, 1, fw.lyap_kp[1], Q16);
-    kp[2] = TO_ARG(lyapunov, LYAPUNOV, Kp, KP, 2, fw.lyap_kp[2], Q16);
-    kd[0] = TO_ARG(lyapunov, LYAPUNOV, Kd, KD, 0, fw.lyap_kd[0], Q16);
-    kd[1] = TO_ARG(lyapunov, LYAPUNOV, Kd, KD, 1, fw.lyap_kd[1], Q16);
-    kd[2] = TO_ARG(lyapunov, LYAPUNOV, Kd, KD, 2, fw.lyap_kd[2], Q16);
-    wmr_lyapunov(x, qd, kp, kd, tau);
-    tau_c[0] = TO_ARG(torque_to_current, TORQUE_TO_CURRENT, tau, TAU, 0, tau[0], WMR_LYAPUNOV_TAU_FRAC_0);
-    tau_c[1] = TO_ARG(torque_to_current, TORQUE_TO_CURRENT, tau, TAU, 1, tau[1], WMR_LYAPUNOV_TAU_FRAC_1);
-}
+/* the laws' arguments: sdcc places every function's locals in RAM of their own, and the
+ * two laws never run together, so their arguments share one union (saves ~50 B on the PIC) */
+static union {
+    struct {
+        fw_lyapunov_x_t x[5];
+        fw_lyapunov_q_d_t qd[3];
+        fw_lyapunov_Kp_t kp[3];
+        fw_lyapunov_Kd_t kd[3];
+        fw_lyapunov_tau_t tau[2];
+    } ly;
+    struct {
+        fw_computed_torque_x_t x[5];
+        fw_computed_torque_p_d_t pd[2];
+        fw_computed_torque_p_d_dot_t pv[2];
+        fw_computed_torque_p_d_ddot_t pa[2];
+        fw_computed_torque_Kp_t kp[2];
+        fw_computed_torque_Kd_t kd[2];
+        fw_computed_torque_tau_t tau[2];
+    } ct;
+} la;
 
-static void law_computed_torque(fw_torque_to_current_tau_t tau_c[2]) {
-    fw_computed_torque_x_t x[5];
-    fw_computed_torque_p_d_t pd[2];
-    fw_computed_torque_p_d_dot_t pv[2];
-    fw_computed_torque_p_d_ddot_t pa[2];
-    fw_computed_torque_Kp_t kp[2];
-    fw_computed_torque_Kd_t kd[2];
-    fw_computed_torque_tau_t tau[2];
-    x[0] = TO_ARG(computed_torque, COMPUTED_TORQUE, x, X, 0, fw.q[0], WMR_ODOMETRY_Q_FRAC_0);
-    x[1] = TO_ARG(computed_torque, COMPUTED_TORQUE, x, X, 1, fw.q[1], WMR_ODOMETRY_Q_FRAC_1);
-    x[2] = TO_ARG(computed_torque, COMPUTED_TORQUE, x, X, 2, fw.q[2], WMR_ODOMETRY_Q_FRAC_2);
-    x[3] = TO_ARG(computed_torque, COMPUTED_TORQUE, x, X, 3, fw.eta_q16[0], Q16);
-    x[4] = TO_ARG(computed_torque, COMPUTED_TORQUE, x, X, 4, fw.eta_q16[1], Q16);
-    pd[0] = TO_ARG(computed_torque, COMPUTED_TORQUE, p_d, P_D, 0, fw.ct_pd[0], Q16);
-    pd[1] = TO_ARG(computed_torque, COMPUTED_TORQUE, p_d, P_D, 1, fw.ct_pd[1], Q16);
-    pv[0] = TO_ARG(computed_torque, COMPUTED_TORQUE, p_d_dot, P_D_DOT, 0, fw.ct_pd_dot[0], Q16);
-    pv[1] = TO_ARG(computed_torque, COMPUTED_TORQUE, p_d_dot, P_D_DOT, 1, fw.ct_pd_dot[1], Q16);
-    pa[0] = TO_ARG(computed_torque, COMPUTED_TORQUE, p_d_ddot, P_D_DDOT, 0, fw.ct_pd_ddot[0], Q16);
-    pa[1] = TO_ARG(computed_torque, COMPUTED_TORQUE, p_d_ddot, P_D_DDOT, 1, fw.ct_pd_ddot[1], Q16);
-    kp[0] = TO_ARG(computed_torque, COMPUTED_TORQUE, Kp, KP, 0, fw.ct_kp[0], Q16);
-    kp[1] = TO_ARG(computed_torque, COMPUTED_TORQUE, Kp, KP, 1, fw.ct_kp[1], Q16);
-    kd[0] = TO_ARG(computed_torque, COMPUTED_TORQUE, Kd, KD, 0, fw.ct_kd[0], Q16);
-    kd[1] = TO_ARG(computed_torque, COMPUTED_TORQUE, Kd, KD, 1, fw.ct_kd[1], Q16);
-    wmr_computed_torque(x, pd, pv, pa, kp, kd, tau);
-    tau_c[0] = TO_ARG(torque_to_current, TORQUE_TO_CURRENT, tau, TAU, 0, tau[0], WMR_COMPUTED_TORQUE_TAU_FRAC_0);
-    tau_c[1] = TO_ARG(torque_to_current, TORQUE_TO_CURRENT, tau, TAU, 1, tau[1], WMR_COMPUTED_TORQUE_TAU_FRAC_1);
+#if FW_LAW_LYAPUNOV
+static void law_lyapunov(fw_torque_to_current_tau_t tau_c[2]) {
+    la.ly.x[0] = TO_ARG(lyapunov, LYAPUNOV, x, X, 0, fw.q[0], WMR_ODOMETRY_Q_FRAC_0);
+    la.ly.x[1] = TO_ARG(lyapunov, LYAPUNOV, x, X, 1, fw.q[1], WMR_ODOMETRY_Q_FRAC_1);
+    la.ly.x[2] = TO_ARG(lyapunov, LYAPUNOV, x, X, 2, fw.q[2], WMR_ODOMETRY_Q_FRAC_2);
+    la.ly.x[3] = TO_ARG(lyapunov, LYAPUNOV, x, X, 3, fw.eta_q16[0], Q16);
+    la.ly.x[4] = TO_ARG(lyapunov, LYAPUNOV, x, X, 4, fw.eta_q16[1], Q16);
+    la.ly.qd[0] = TO_ARG(lyapunov, LYAPUNOV, q_d, Q_D, 0, fw.lyap_qd[0], Q16);
+    la.ly.qd[1] = TO_ARG(lyapunov, LYAPUNOV, q_d, Q_D, 1, fw.lyap_qd[1], Q16);
+    la.ly.qd[2] = TO_ARG(lyapunov, LYAPUNOV, q_d, Q_D, 2, fw.lyap_qd[2], Q16);
+    la.ly.kp[0] = TO_ARG(lyapunov, LYAPUNOV, Kp, KP, 0, fw.lyap_kp[0], Q16);
+    la.ly.kp[1] = TO_ARG(lyapunov, LYAPUNOV, Kp, KP, 1, fw.lyap_kp[1], Q16);
+    la.ly.kp[2] = TO_ARG(lyapunov, LYAPUNOV, Kp, KP, 2, fw.lyap_kp[2], Q16);
+    la.ly.kd[0] = TO_ARG(lyapunov, LYAPUNOV, Kd, KD, 0, fw.lyap_kd[0], Q16);
+    la.ly.kd[1] = TO_ARG(lyapunov, LYAPUNOV, Kd, KD, 1, fw.lyap_kd[1], Q16);
+    la.ly.kd[2] = TO_ARG(lyapunov, LYAPUNOV, Kd, KD, 2, fw.lyap_kd[2], Q16);
+    wmr_lyapunov(la.ly.x, la.ly.qd, la.ly.kp, la.ly.kd, la.ly.tau);
+    tau_c[0] = TO_ARG(torque_to_current, TORQUE_TO_CURRENT, tau, TAU, 0, la.ly.tau[0], WMR_LYAPUNOV_TAU_FRAC_0);
+    tau_c[1] = TO_ARG(torque_to_current, TORQUE_TO_CURRENT, tau, TAU, 1, la.ly.tau[1], WMR_LYAPUNOV_TAU_FRAC_1);
 }
+#endif
+
+#if FW_LAW_COMPUTED_TORQUE
+static void law_computed_torque(fw_torque_to_current_tau_t tau_c[2]) {
+    la.ct.x[0] = TO_ARG(computed_torque, COMPUTED_TORQUE, x, X, 0, fw.q[0], WMR_ODOMETRY_Q_FRAC_0);
+    la.ct.x[1] = TO_ARG(computed_torque, COMPUTED_TORQUE, x, X, 1, fw.q[1], WMR_ODOMETRY_Q_FRAC_1);
+    la.ct.x[2] = TO_ARG(computed_torque, COMPUTED_TORQUE, x, X, 2, fw.q[2], WMR_ODOMETRY_Q_FRAC_2);
+    la.ct.x[3] = TO_ARG(computed_torque, COMPUTED_TORQUE, x, X, 3, fw.eta_q16[0], Q16);
+    la.ct.x[4] = TO_ARG(computed_torque, COMPUTED_TORQUE, x, X, 4, fw.eta_q16[1], Q16);
+    la.ct.pd[0] = TO_ARG(computed_torque, COMPUTED_TORQUE, p_d, P_D, 0, fw.ct_pd[0], Q16);
+    la.ct.pd[1] = TO_ARG(computed_torque, COMPUTED_TORQUE, p_d, P_D, 1, fw.ct_pd[1], Q16);
+    la.ct.pv[0] = TO_ARG(computed_torque, COMPUTED_TORQUE, p_d_dot, P_D_DOT, 0, fw.ct_pd_dot[0], Q16);
+    la.ct.pv[1] = TO_ARG(computed_torque, COMPUTED_TORQUE, p_d_dot, P_D_DOT, 1, fw.ct_pd_dot[1], Q16);
+    la.ct.pa[0] = TO_ARG(computed_torque, COMPUTED_TORQUE, p_d_ddot, P_D_DDOT, 0, fw.ct_pd_ddot[0], Q16);
+    la.ct.pa[1] = TO_ARG(computed_torque, COMPUTED_TORQUE, p_d_ddot, P_D_DDOT, 1, fw.ct_pd_ddot[1], Q16);
+    la.ct.kp[0] = TO_ARG(computed_torque, COMPUTED_TORQUE, Kp, KP, 0, fw.ct_kp[0], Q16);
+    la.ct.kp[1] = TO_ARG(computed_torque, COMPUTED_TORQUE, Kp, KP, 1, fw.ct_kp[1], Q16);
+    la.ct.kd[0] = TO_ARG(computed_torque, COMPUTED_TORQUE, Kd, KD, 0, fw.ct_kd[0], Q16);
+    la.ct.kd[1] = TO_ARG(computed_torque, COMPUTED_TORQUE, Kd, KD, 1, fw.ct_kd[1], Q16);
+    wmr_computed_torque(la.ct.x, la.ct.pd, la.ct.pv, la.ct.pa, la.ct.kp, la.ct.kd, la.ct.tau);
+    tau_c[0] = TO_ARG(torque_to_current, TORQUE_TO_CURRENT, tau, TAU, 0, la.ct.tau[0], WMR_COMPUTED_TORQUE_TAU_FRAC_0);
+    tau_c[1] = TO_ARG(torque_to_current, TORQUE_TO_CURRENT, tau, TAU, 1, la.ct.tau[1], WMR_COMPUTED_TORQUE_TAU_FRAC_1);
+}
+#endif
 
 void fw_motion_step(void) {
     uint8_t rel = fw.release, gap = (uint8_t)(rel - fw.done), k;
@@ -204,11 +227,17 @@ void fw_motion_step(void) {
     fw.eta_q16[0] = fw_scale(fw.vel_sum[0] + fw.vel_sum[1], FW_K_ETA1_MUL, FW_K_ETA1_SHR);
     fw.eta_q16[1] = fw_scale(fw.vel_sum[0] - fw.vel_sum[1], FW_K_ETA2_MUL, FW_K_ETA2_SHR);
 
+#if FW_LAW_LYAPUNOV
     if (fw.mode == FW_MODE_LYAPUNOV) {
         law_lyapunov(tau_c);
-    } else if (fw.mode == FW_MODE_COMPUTED_TORQUE) {
+    } else
+#endif
+#if FW_LAW_COMPUTED_TORQUE
+    if (fw.mode == FW_MODE_COMPUTED_TORQUE) {
         law_computed_torque(tau_c);
-    } else {
+    } else
+#endif
+    {
         tau_c[0] = tau_c[1] = 0;
     }
     wmr_torque_to_current(tau_c, ir);
@@ -232,7 +261,12 @@ void fw_motion_step(void) {
 /* ------------------------------------------------------------------ link */
 
 static void send_msg(void) {
-    uint8_t n = fw_msg_encode(&fw_link.msg, fw_link.txbuf);
+    uint8_t n;
+    if (hal_uart_tx_busy()) { /* txbuf is still going out (PIC: sent in place) */
+        fw.tx_dropped++;
+        return;
+    }
+    n = fw_msg_encode(&fw_link.msg, fw_link.txbuf);
     if (n == 0 || !hal_uart_write(fw_link.txbuf, n)) fw.tx_dropped++;
 }
 
@@ -352,6 +386,9 @@ static uint8_t in_range(const int32_t *v, const int32_t *lo, const int32_t *hi, 
 
 /* 1 if the message asks for something the generated code cannot do (gains outside its range) */
 uint8_t fw_msg_rejected(const fw_msg_t *m) {
+    if (m->id == FW_MSG_SET_MODE)
+        return (uint8_t)((!FW_LAW_LYAPUNOV && m->u.mode == FW_MODE_LYAPUNOV) ||
+                         (!FW_LAW_COMPUTED_TORQUE && m->u.mode == FW_MODE_COMPUTED_TORQUE));
     if (m->id == FW_MSG_LYAP_GAINS)
         return (uint8_t)!(in_range(m->u.lyap_gains.kp, lyap_kp_min, lyap_kp_max, 3) &&
                           in_range(m->u.lyap_gains.kd, lyap_kd_min, lyap_kd_max, 3));

@@ -68,7 +68,7 @@ void fw_parser_push(fw_parser_t *p, uint8_t b) {
         drop(p, p->consume);
         p->consume = 0;
     }
-    if (p->n >= FW_FRAME_MAX) {  /* cannot happen if poll runs after every push */
+    if (p->n >= FW_RX_FRAME_MAX) {  /* cannot happen if poll runs after every push */
         p->overflow++;
         drop(p, 1);
     }

@@ -15,6 +15,16 @@
 #define FW_CRC_LEN 4u
 #define FW_MAX_PAYLOAD 48u
 #define FW_FRAME_MAX (FW_HDR_LEN + FW_MAX_PAYLOAD + FW_CRC_LEN)
+/* receive buffer of the parser: the host also parses telemetry (48-byte payloads); the PIC
+ * only parses commands, the largest of which has 24 bytes (32-byte frame). A header whose
+ * (ID, LEN) is not a command is dropped before its payload is stored, so a held
+ * candidate never exceeds the largest command frame. Saves 24 B of PIC RAM. */
+#define FW_CMD_PAYLOAD_MAX 24u
+#ifdef FW_HOST
+#define FW_RX_FRAME_MAX FW_FRAME_MAX
+#else
+#define FW_RX_FRAME_MAX (FW_HDR_LEN + FW_CMD_PAYLOAD_MAX + FW_CRC_LEN)
+#endif
 
 /* PC -> firmware (commands) */
 #define FW_MSG_SET_MODE 0x01u       /* 1: u8 mode */
@@ -89,7 +99,7 @@ typedef struct {
 } fw_frame_t;
 
 typedef struct {
-    uint8_t buf[FW_FRAME_MAX];
+    uint8_t buf[FW_RX_FRAME_MAX];
     uint8_t n;        /* bytes held */
     uint8_t consume;  /* bytes of the frame last returned, dropped at the next poll */
     uint8_t dir;

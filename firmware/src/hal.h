@@ -21,8 +21,11 @@ void hal_pwm_write(const int16_t duty_q15[2], uint8_t enable);
 
 /* serial link: 1 and *b if a received byte is waiting */
 uint8_t hal_uart_getc(uint8_t *b);
-/* queue n bytes to send, all or nothing: 1 if queued */
+/* send n bytes, all or nothing: 1 if accepted. The PIC sends straight from p (no copy, no
+ * send ring: saves 64 B of RAM), so p must stay unchanged while hal_uart_tx_busy(). */
 uint8_t hal_uart_write(const uint8_t *p, uint8_t n);
+/* 1 while a frame given to hal_uart_write is still being sent (host: always 0) */
+uint8_t hal_uart_tx_busy(void);
 /* received bytes lost because the receive ring was full */
 uint32_t hal_uart_rx_overflows(void);
 

@@ -39,6 +39,8 @@ uint8_t hal_uart_write(const uint8_t *p, uint8_t n) {
     return 1;
 }
 
+uint8_t hal_uart_tx_busy(void) { return 0; }
+
 uint32_t hal_uart_rx_overflows(void) { return hal_host.rx_overflow; }
 
 void hal_irq_disable(void) {

@@ -23,9 +23,11 @@
 #include "fw_ring.h"
 
 #define RX_MASK 31u  /* 32-byte receive ring: 2.8 ms of line at 115200 baud */
-#define TX_MASK 63u  /* 64-byte send ring: one telemetry frame (56 bytes) */
-static uint8_t rx_buf[RX_MASK + 1u], tx_buf[TX_MASK + 1u];
-static fw_ring_t rx_ring, tx_ring;
+static uint8_t rx_buf[RX_MASK + 1u];
+static fw_ring_t rx_ring;
+/* send: no ring, the interrupt sends the caller's frame buffer (fw_link.txbuf) in place */
+static const uint8_t *tx_p;
+static volatile uint8_t tx_i, tx_n;
 static uint32_t rx_lost;
 static uint16_t adc_last[2] = {FW_ADC_ZERO, FW_ADC_ZERO};
 
@@ -33,7 +35,9 @@ static uint16_t adc_last[2] = {FW_ADC_ZERO, FW_ADC_ZERO};
 
 void hal_init(void) {
     /* statics set here too: the PIL start-up (crt0i) does not clear RAM */
-    rx_ring.head = rx_ring.tail = tx_ring.head = tx_ring.tail = 0;
+    rx_ring.head = rx_ring.tail = 0;
+    tx_p = 0;
+    tx_i = tx_n = 0;
     rx_lost = 0;
     adc_last[0] = adc_last[1] = FW_ADC_ZERO;
     /* ports: AN0, AN1 analog; RA2-RA4 encoder inputs; RC0, RC3 pulse inputs; RC7 RX in, RC6 TX out */
@@ -128,11 +132,15 @@ void hal_pwm_write(const int16_t duty_q15[2], uint8_t enable) {
 
 uint8_t hal_uart_getc(uint8_t *b) { return fw_ring_get(&rx_ring, rx_buf, RX_MASK, b); }
 
+uint8_t hal_uart_tx_busy(void) { return (uint8_t)(tx_i != tx_n); }
+
 uint8_t hal_uart_write(const uint8_t *p, uint8_t n) {
-    uint8_t i;
-    if (fw_ring_free(&tx_ring, TX_MASK) < n) return 0;
-    for (i = 0; i < n; i++) fw_ring_put(&tx_ring, tx_buf, TX_MASK, p[i]);
-    PIE1 |= 0x10;             /* TXIE: the interrupt drains the ring */
+    if (tx_i != tx_n) return 0; /* previous frame still going out */
+    if (n == 0) return 1;
+    tx_p = p;
+    tx_i = 0;
+    tx_n = n;                 /* the background writes these only while TXIE is off */
+    PIE1 |= 0x10;             /* TXIE: the interrupt sends tx_p[0..n) */
     return 1;
 }
 
@@ -159,9 +167,10 @@ void hal_pic_isr_uart(void) {
         rx_lost++;
     }
     if ((PIE1 & 0x10) && (PIR1 & 0x10)) { /* TXIE and TXIF */
-        if (fw_ring_get(&tx_ring, tx_buf, TX_MASK, &b))
-            TXREG = b;
-        else
-            PIE1 &= (uint8_t)~0x10u;
+        if (tx_i != tx_n) {
+            TXREG = tx_p[tx_i];
+            tx_i++;
+        }
+        if (tx_i == tx_n) PIE1 &= (uint8_t)~0x10u;
     }
 }

@@ -5,6 +5,10 @@
 #include "hal_pic18f4431.h"
 
 #pragma config OSC = HSPLL, WDTEN = OFF, LVP = OFF, PWMPIN = OFF
+/* software stack (FSR1): libsdcc's default takes a whole 256-byte bank, which leaves the
+ * 18F4431's 768 B too small for the statics. 80 B at the top of bank 2; see README.md
+ * ("Stack") for why this is NOT shown to be enough yet. */
+#pragma stack 0x2B0 80
 
 /* high priority: the PWM time-base interrupt at current_hz is the scheduler's tick */
 void isr_high(void) __interrupt(1) {
