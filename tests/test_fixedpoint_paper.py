@@ -88,6 +88,19 @@ def test_error_targets_met(generated):
                 assert e <= 0.01 * (hi - lo), (m["name"], o["name"], e, hi - lo)
 
 
+def test_current_loop_products_are_single_16x16(generated):
+    """The int16 narrowing in front of constant products (lower.py) is taken in the current
+    loop (no 32x16 product left) and keeps every Q format; odometry keeps its 32x16 ones
+    (narrowing would coarsen its fed-back pose)."""
+    ops = {m["name"]: m["ops"]["ir_kinds"] for m in generated["manifest"]["functions"]}
+    assert "mul32x16" not in ops["current_loop"] and ops["current_loop"]["mul16"] == 4
+    assert ops["odometry"].get("mul32x16", 0) == 5
+    man = {m["name"]: m for m in generated["manifest"]["functions"]}
+    cl = man["current_loop"]
+    assert [a["frac_bits"] for a in cl["inputs"] + cl["outputs"]] == \
+        [[12, 12], [12, 12], [14, 14], [14, 14], [14, 14]]
+
+
 def test_generated_c_uses_no_float_libm_or_heap(generated):
     for name in ("wmr_control.c", "wmr_control.h", "wmr_fixed.h"):
         text = generated["files"][name]

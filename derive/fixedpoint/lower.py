@@ -102,8 +102,9 @@ def _pow2_exponent(c: Fraction) -> int | None:
 
 
 class _Lowering:
-    def __init__(self, name: str):
+    def __init__(self, name: str, narrow16: bool = False):
         self.name = name
+        self.narrow16 = narrow16    # lossy int16 narrowing in front of constant products
         self.ops: list[Op] = []
         self.env: dict[sympy.Symbol, Val] = {}
         self._narrowed: dict[int, Val] = {}
@@ -251,6 +252,10 @@ class _Lowering:
             alias = Val(a.name, a.bits, a.frac - k, a.ilo, a.ihi,
                         a.rng.scale(abs(c)), a.err * abs(c))
             return alias if c > 0 else self.add([(-1, alias)])
+        if (self.narrow16 and a.bits == 32
+                and choose_frac(16, a.rng.mag + a.err) == a.frac - 1):
+            # int16 loses one bit (its rounding error enters err below): one 16x16 multiply
+            a = self.narrow(a)
         fc = choose_frac(16, abs(c))   # |c| 2^fc <= 32766, so |lit| <= 32766
         lit = _round(c * Fraction(2) ** fc)
         ec = abs(c - Fraction(lit) / Fraction(2) ** fc)
@@ -480,8 +485,8 @@ def _count(exprs) -> int:
     return int(sum(sympy.count_ops(e) for e in exprs))
 
 
-def _lower_once(fn, in_specs, out_specs, fracs):
-    low = _Lowering(fn.name)
+def _lower_once(fn, in_specs, out_specs, fracs, narrow16=False):
+    low = _Lowering(fn.name, narrow16)
     inputs = _in_args(fn, in_specs, fracs)
     exprs = [_without_division(sympy.sympify(e)) for o in fn.outputs for e in o.exprs]
     used = set().union(*(sympy.sympify(e).free_symbols for e in exprs)) if exprs else set()
@@ -533,11 +538,35 @@ def _lower_once(fn, in_specs, out_specs, fracs):
     return prog, wanted
 
 
+def _formats(prog: Program) -> tuple:
+    return tuple((a.name, tuple(a.frac)) for a in list(prog.inputs) + list(prog.outputs))
+
+
 def lower_function(fn, in_specs: dict[str, InSpec], out_specs: dict[str, OutSpec]) -> Program:
-    """Lower one generated function (duck-typed GenFunction) to a checked IR Program."""
+    """Lower one generated function (duck-typed GenFunction) to a checked IR Program.
+
+    Lowered twice: exactly as before, and with int16 narrowing (one bit lost) of 32-bit
+    operands of constant products, so they become single 16x16 products.  The second is
+    taken only if every input and output keeps its Q format (so every output bound still
+    meets <= 2 LSB of the same format), every output bound is <= 1 % of its range, and
+    it has fewer 32x16 products."""
+    base = _lower_fixed(fn, in_specs, out_specs, False)
+    try:
+        alt = _lower_fixed(fn, in_specs, out_specs, True)
+    except FixedPointError:
+        return base
+    n32 = lambda p: sum(op.kind == "mul32x16" for op in p.ops)
+    within = all(e <= Fraction(ihi - ilo, 2**f) / 100
+                 for o in alt.outputs for f, ilo, ihi, e in zip(o.frac, o.ilo, o.ihi, o.err))
+    if _formats(alt) == _formats(base) and n32(alt) < n32(base) and within:
+        return alt
+    return base
+
+
+def _lower_fixed(fn, in_specs, out_specs, narrow16: bool) -> Program:
     fracs: dict = {}
     for _ in range(8):
-        prog, wanted = _lower_once(fn, in_specs, out_specs, fracs)
+        prog, wanted = _lower_once(fn, in_specs, out_specs, fracs, narrow16)
         cur = {(a.name, i): a.frac[i] for a in prog.inputs for i in range(a.size)}
         worse = {key: f for key, f in wanted.items() if f < cur[key]}
         if not worse:

@@ -3,6 +3,9 @@
  *
  *   int32_t wmr_mul16(int16_t a, int16_t b);      exact a*b, 16x16 -> 32 signed
  *   int32_t wmr_sat_add32(int32_t a, int32_t b);  a+b saturated to [INT32_MIN, INT32_MAX]
+ *   PIC18 only: int32_t wmr_mul32x16_rshr15(int32_t a, int16_t b);  round(a*b / 2^15)
+ *   exactly, and WMR_MUL32X16_RSHR15 defined to it (wmr_fixed.h keeps its generic macro
+ *   elsewhere)
  *
  * On sdcc's pic16 port (PIC18) wmr_mul16 uses the 8x8 hardware multiplier
  * (four MULWF + sign correction) instead of the software 32x32 __mullong that
@@ -100,6 +103,137 @@ static int32_t wmr_mul16(int16_t a, int16_t b) __naked
     __endasm;
 }
 #pragma restore
+
+/*
+ * round(a * b / 2^15), half up, exactly (= the generic WMR_MUL32X16_RSHR15 of wmr_fixed.h,
+ * which is used when this macro is not defined); requires -2^30 <= a < 2^30.  One call:
+ * the full 48-bit product from eight MULWF partial products, sign correction, + 2^14,
+ * then bits 15..46.  Arguments on the FSR1 stack (a0..a3, b.lo, b.hi at FSR1+1..6),
+ * result as for wmr_mul16.  Same caveats (static scratch block, not reentrant).
+ */
+static struct { int32_t a; int16_t b; uint8_t r[6]; uint8_t bsr; } wmr__m32_s;
+
+#pragma save
+#pragma disable_warning 85
+static int32_t wmr_mul32x16_rshr15(int32_t a, int16_t b) __naked
+{
+    __asm
+        MOVFF   0xFE0, _wmr__m32_s+12       ; save BSR
+        MOVLW   1
+        MOVFF   0xFE3, _wmr__m32_s+0        ; a0 = PLUSW1[1]
+        MOVLW   2
+        MOVFF   0xFE3, _wmr__m32_s+1        ; a1 = PLUSW1[2]
+        MOVLW   3
+        MOVFF   0xFE3, _wmr__m32_s+2        ; a2 = PLUSW1[3]
+        MOVLW   4
+        MOVFF   0xFE3, _wmr__m32_s+3        ; a3 = PLUSW1[4]
+        MOVLW   5
+        MOVFF   0xFE3, _wmr__m32_s+4        ; b.lo = PLUSW1[5]
+        MOVLW   6
+        MOVFF   0xFE3, _wmr__m32_s+5        ; b.hi = PLUSW1[6]
+        BANKSEL _wmr__m32_s
+        ; unsigned 32x16 -> 48: r0..r5 (offsets 6..11)
+        MOVF    _wmr__m32_s+0, 0, 1       ; W = A0
+        MULWF   _wmr__m32_s+4, 1           ; A0*B0 (sets r0, r1)
+        MOVFF   0xFF3, _wmr__m32_s+6
+        MOVFF   0xFF4, _wmr__m32_s+7
+        MOVF    _wmr__m32_s+1, 0, 1       ; W = A1
+        MULWF   _wmr__m32_s+5, 1           ; A1*B1 (sets r2, r3)
+        MOVFF   0xFF3, _wmr__m32_s+8
+        MOVFF   0xFF4, _wmr__m32_s+9
+        MOVF    _wmr__m32_s+3, 0, 1       ; W = A3
+        MULWF   _wmr__m32_s+5, 1           ; A3*B1 (sets r4, r5)
+        MOVFF   0xFF3, _wmr__m32_s+10
+        MOVFF   0xFF4, _wmr__m32_s+11
+        MOVF    _wmr__m32_s+1, 0, 1       ; W = A1
+        MULWF   _wmr__m32_s+4, 1           ; A1*B0 (adds at r1)
+        MOVF    0xFF3, 0, 0
+        ADDWF   _wmr__m32_s+7, 1, 1
+        MOVF    0xFF4, 0, 0
+        ADDWFC  _wmr__m32_s+8, 1, 1
+        CLRF    0xFE8, 0                  ; W = 0 (keeps C)
+        ADDWFC  _wmr__m32_s+9, 1, 1
+        ADDWFC  _wmr__m32_s+10, 1, 1
+        ADDWFC  _wmr__m32_s+11, 1, 1
+        MOVF    _wmr__m32_s+0, 0, 1       ; W = A0
+        MULWF   _wmr__m32_s+5, 1           ; A0*B1 (adds at r1)
+        MOVF    0xFF3, 0, 0
+        ADDWF   _wmr__m32_s+7, 1, 1
+        MOVF    0xFF4, 0, 0
+        ADDWFC  _wmr__m32_s+8, 1, 1
+        CLRF    0xFE8, 0                  ; W = 0 (keeps C)
+        ADDWFC  _wmr__m32_s+9, 1, 1
+        ADDWFC  _wmr__m32_s+10, 1, 1
+        ADDWFC  _wmr__m32_s+11, 1, 1
+        MOVF    _wmr__m32_s+2, 0, 1       ; W = A2
+        MULWF   _wmr__m32_s+4, 1           ; A2*B0 (adds at r2)
+        MOVF    0xFF3, 0, 0
+        ADDWF   _wmr__m32_s+8, 1, 1
+        MOVF    0xFF4, 0, 0
+        ADDWFC  _wmr__m32_s+9, 1, 1
+        CLRF    0xFE8, 0                  ; W = 0 (keeps C)
+        ADDWFC  _wmr__m32_s+10, 1, 1
+        ADDWFC  _wmr__m32_s+11, 1, 1
+        MOVF    _wmr__m32_s+2, 0, 1       ; W = A2
+        MULWF   _wmr__m32_s+5, 1           ; A2*B1 (adds at r3)
+        MOVF    0xFF3, 0, 0
+        ADDWF   _wmr__m32_s+9, 1, 1
+        MOVF    0xFF4, 0, 0
+        ADDWFC  _wmr__m32_s+10, 1, 1
+        CLRF    0xFE8, 0                  ; W = 0 (keeps C)
+        ADDWFC  _wmr__m32_s+11, 1, 1
+        MOVF    _wmr__m32_s+3, 0, 1       ; W = A3
+        MULWF   _wmr__m32_s+4, 1           ; A3*B0 (adds at r3)
+        MOVF    0xFF3, 0, 0
+        ADDWF   _wmr__m32_s+9, 1, 1
+        MOVF    0xFF4, 0, 0
+        ADDWFC  _wmr__m32_s+10, 1, 1
+        CLRF    0xFE8, 0                  ; W = 0 (keeps C)
+        ADDWFC  _wmr__m32_s+11, 1, 1
+        ; signed correction (mod 2^48): b < 0 -> r2..r5 -= A ; a < 0 -> r4..r5 -= B
+        ; (MOVF leaves C alone, so a skipped or executed SUBWF/SUBWFB chain is consistent)
+        MOVF    _wmr__m32_s+0, 0, 1
+        BTFSC   _wmr__m32_s+5, 7, 1
+        SUBWF   _wmr__m32_s+8, 1, 1
+        MOVF    _wmr__m32_s+1, 0, 1
+        BTFSC   _wmr__m32_s+5, 7, 1
+        SUBWFB  _wmr__m32_s+9, 1, 1
+        MOVF    _wmr__m32_s+2, 0, 1
+        BTFSC   _wmr__m32_s+5, 7, 1
+        SUBWFB  _wmr__m32_s+10, 1, 1
+        MOVF    _wmr__m32_s+3, 0, 1
+        BTFSC   _wmr__m32_s+5, 7, 1
+        SUBWFB  _wmr__m32_s+11, 1, 1
+        MOVF    _wmr__m32_s+4, 0, 1
+        BTFSC   _wmr__m32_s+3, 7, 1
+        SUBWF   _wmr__m32_s+10, 1, 1
+        MOVF    _wmr__m32_s+5, 0, 1
+        BTFSC   _wmr__m32_s+3, 7, 1
+        SUBWFB  _wmr__m32_s+11, 1, 1
+        ; + 2^14 (round half up), then R = r >> 15 = (r5..r2 << 1) | bit 7 of r1
+        MOVLW   0x40
+        ADDWF   _wmr__m32_s+7, 1, 1
+        CLRF    0xFE8, 0
+        ADDWFC  _wmr__m32_s+8, 1, 1
+        ADDWFC  _wmr__m32_s+9, 1, 1
+        ADDWFC  _wmr__m32_s+10, 1, 1
+        ADDWFC  _wmr__m32_s+11, 1, 1
+        RLCF    _wmr__m32_s+7, 0, 1           ; C = bit 15 (result to W, discarded)
+        RLCF    _wmr__m32_s+8, 1, 1
+        RLCF    _wmr__m32_s+9, 1, 1
+        RLCF    _wmr__m32_s+10, 1, 1
+        RLCF    _wmr__m32_s+11, 1, 1
+        ; return value: W = r2, PRODL = r3, PRODH = r4, FSR0L = r5
+        MOVFF   _wmr__m32_s+11, 0xFE9
+        MOVFF   _wmr__m32_s+10, 0xFF4
+        MOVFF   _wmr__m32_s+9, 0xFF3
+        MOVFF   _wmr__m32_s+12, 0xFE0       ; restore BSR
+        MOVFF   _wmr__m32_s+8, 0xFE8        ; W = R.lo (last)
+        RETURN
+    __endasm;
+}
+#pragma restore
+#define WMR_MUL32X16_RSHR15(a, b) wmr_mul32x16_rshr15((a), (int16_t)(b))
 
 #else /* plain C99 (gcc host build, or sdcc ports without MULWF) */
 

@@ -392,7 +392,7 @@ void wmr_torque_to_current(WMR_DATA const int16_t tau[2], WMR_DATA int16_t i_ref
     i_ref[1] = (int16_t)WMR_RSHR32(t6, 14); /* Q12, err <= 0.000127 */
 }
 
-/* current_loop: 72 SymPy ops naive, 42 after CSE (4 subexpressions); 36 IR ops: 10 add, 6 load, 6 max, 6 min, 4 mul32x16, 4 store */
+/* current_loop: 72 SymPy ops naive, 42 after CSE (4 subexpressions); 34 IR ops: 6 add, 6 load, 6 max, 6 min, 4 mul16, 2 narrow, 4 store */
 void wmr_current_loop(WMR_DATA const int16_t i_ref[2], WMR_DATA const int16_t i_meas[2], WMR_DATA const int16_t integ[2], WMR_DATA int16_t duty[2], WMR_DATA int16_t integ_next[2])
 {
     int16_t a_i_ref_0 = i_ref[0];
@@ -412,41 +412,39 @@ void wmr_current_loop(WMR_DATA const int16_t i_ref[2], WMR_DATA const int16_t i_
     int32_t t2 = t1;
     WMR_MIN_IN(t2, 24576); /* Q12, [-6, 6], err <= 0 */
     const int32_t t3 = -(int32_t)a_i_meas_0 + t2; /* Q12, [-12.5999, 12.5999], err <= 0 */
-    const int32_t t4 = WMR_SHL32(t3, 11); /* Q23, [-12.5999, 12.5999], err <= 0 */
-    const int32_t t5 = WMR_MUL32X16_RSHR15(t4, 16416); /* Q30, [-0.0493146, 0.0493146], err <= 2.71e-07 */
-    const int32_t t6 = WMR_SHL32(a_integ_0, 15) + WMR_RSHR32(t5, 1); /* Q29, [-1.04931, 1.04931], err <= 2.72e-07 */
+    const int16_t t4 = (int16_t)WMR_RSHR32(t3, 1); /* Q11, [-12.5999, 12.5999], err <= 0.000244 */
+    const int32_t t5 = WMR_RSHR32(wmr_mul16x16_32(t4, 16416), 3); /* Q30, [-0.0493146, 0.0493146], err <= 1.23e-06 */
+    const int32_t t6 = WMR_SHL32(a_integ_0, 15) + WMR_RSHR32(t5, 1); /* Q29, [-1.04931, 1.04931], err <= 1.23e-06 */
     int32_t t7 = t6;
-    WMR_MAX_IN(t7, INT32_C(-536870912)); /* Q29, [-1, 1.04931], err <= 2.72e-07 */
+    WMR_MAX_IN(t7, INT32_C(-536870912)); /* Q29, [-1, 1.04931], err <= 1.23e-06 */
     int32_t t8 = t7;
-    WMR_MIN_IN(t8, INT32_C(536870912)); /* Q29, [-1, 1], err <= 2.72e-07 */
+    WMR_MIN_IN(t8, INT32_C(536870912)); /* Q29, [-1, 1], err <= 1.23e-06 */
     int32_t t9 = (int32_t)a_i_ref_1;
     WMR_MAX_IN(t9, -24576); /* Q12, [-6, 6.59985], err <= 0 */
     int32_t t10 = t9;
     WMR_MIN_IN(t10, 24576); /* Q12, [-6, 6], err <= 0 */
     const int32_t t11 = -(int32_t)a_i_meas_1 + t10; /* Q12, [-12.5999, 12.5999], err <= 0 */
-    const int32_t t12 = WMR_SHL32(t11, 11); /* Q23, [-12.5999, 12.5999], err <= 0 */
-    const int32_t t13 = WMR_MUL32X16_RSHR15(t12, 16416); /* Q30, [-0.0493146, 0.0493146], err <= 2.71e-07 */
-    const int32_t t14 = WMR_SHL32(a_integ_1, 15) + WMR_RSHR32(t13, 1); /* Q29, [-1.04931, 1.04931], err <= 2.72e-07 */
+    const int16_t t12 = (int16_t)WMR_RSHR32(t11, 1); /* Q11, [-12.5999, 12.5999], err <= 0.000244 */
+    const int32_t t13 = WMR_RSHR32(wmr_mul16x16_32(t12, 16416), 3); /* Q30, [-0.0493146, 0.0493146], err <= 1.23e-06 */
+    const int32_t t14 = WMR_SHL32(a_integ_1, 15) + WMR_RSHR32(t13, 1); /* Q29, [-1.04931, 1.04931], err <= 1.23e-06 */
     int32_t t15 = t14;
-    WMR_MAX_IN(t15, INT32_C(-536870912)); /* Q29, [-1, 1.04931], err <= 2.72e-07 */
+    WMR_MAX_IN(t15, INT32_C(-536870912)); /* Q29, [-1, 1.04931], err <= 1.23e-06 */
     int32_t t16 = t15;
-    WMR_MIN_IN(t16, INT32_C(536870912)); /* Q29, [-1, 1], err <= 2.72e-07 */
-    const int32_t t17 = WMR_SHL32(t3, 12); /* Q24, [-12.5999, 12.5999], err <= 0 */
-    const int32_t t18 = WMR_MUL32X16_RSHR15(t17, 22510); /* Q30, [-0.135244, 0.135244], err <= 2.15e-06 */
-    const int32_t t19 = t8 + WMR_RSHR32(t18, 1); /* Q29, [-1.13524, 1.13524], err <= 2.42e-06 */
+    WMR_MIN_IN(t16, INT32_C(536870912)); /* Q29, [-1, 1], err <= 1.23e-06 */
+    const int32_t t17 = WMR_RSHR32(wmr_mul16x16_32(t4, 22510), 2); /* Q30, [-0.135244, 0.135244], err <= 4.77e-06 */
+    const int32_t t18 = t8 + WMR_RSHR32(t17, 1); /* Q29, [-1.13524, 1.13524], err <= 6e-06 */
+    int32_t t19 = t18;
+    WMR_MAX_IN(t19, INT32_C(-536870912)); /* Q29, [-1, 1.13524], err <= 6e-06 */
     int32_t t20 = t19;
-    WMR_MAX_IN(t20, INT32_C(-536870912)); /* Q29, [-1, 1.13524], err <= 2.42e-06 */
-    int32_t t21 = t20;
-    WMR_MIN_IN(t21, INT32_C(536870912)); /* Q29, [-1, 1], err <= 2.42e-06 */
-    const int32_t t22 = WMR_SHL32(t11, 12); /* Q24, [-12.5999, 12.5999], err <= 0 */
-    const int32_t t23 = WMR_MUL32X16_RSHR15(t22, 22510); /* Q30, [-0.135244, 0.135244], err <= 2.15e-06 */
-    const int32_t t24 = t16 + WMR_RSHR32(t23, 1); /* Q29, [-1.13524, 1.13524], err <= 2.42e-06 */
-    int32_t t25 = t24;
-    WMR_MAX_IN(t25, INT32_C(-536870912)); /* Q29, [-1, 1.13524], err <= 2.42e-06 */
-    int32_t t26 = t25;
-    WMR_MIN_IN(t26, INT32_C(536870912)); /* Q29, [-1, 1], err <= 2.42e-06 */
-    duty[0] = (int16_t)WMR_RSHR32(t21, 15); /* Q14, err <= 3.29e-05 */
-    duty[1] = (int16_t)WMR_RSHR32(t26, 15); /* Q14, err <= 3.29e-05 */
-    integ_next[0] = (int16_t)WMR_RSHR32(t8, 15); /* Q14, err <= 3.08e-05 */
-    integ_next[1] = (int16_t)WMR_RSHR32(t16, 15); /* Q14, err <= 3.08e-05 */
+    WMR_MIN_IN(t20, INT32_C(536870912)); /* Q29, [-1, 1], err <= 6e-06 */
+    const int32_t t21 = WMR_RSHR32(wmr_mul16x16_32(t12, 22510), 2); /* Q30, [-0.135244, 0.135244], err <= 4.77e-06 */
+    const int32_t t22 = t16 + WMR_RSHR32(t21, 1); /* Q29, [-1.13524, 1.13524], err <= 6e-06 */
+    int32_t t23 = t22;
+    WMR_MAX_IN(t23, INT32_C(-536870912)); /* Q29, [-1, 1.13524], err <= 6e-06 */
+    int32_t t24 = t23;
+    WMR_MIN_IN(t24, INT32_C(536870912)); /* Q29, [-1, 1], err <= 6e-06 */
+    duty[0] = (int16_t)WMR_RSHR32(t20, 15); /* Q14, err <= 3.65e-05 */
+    duty[1] = (int16_t)WMR_RSHR32(t24, 15); /* Q14, err <= 3.65e-05 */
+    integ_next[0] = (int16_t)WMR_RSHR32(t8, 15); /* Q14, err <= 3.17e-05 */
+    integ_next[1] = (int16_t)WMR_RSHR32(t16, 15); /* Q14, err <= 3.17e-05 */
 }

@@ -172,7 +172,7 @@ void wmr_odometry(WMR_DATA const int32_t q[3], WMR_DATA const int16_t dtheta[2],
  */
 void wmr_torque_to_current(WMR_DATA const int16_t tau[2], WMR_DATA int16_t i_ref[2]);
 
-/* ---- current_loop: 72 SymPy ops naive, 42 after CSE; 36 IR ops (4 multiplies) ---- */
+/* ---- current_loop: 72 SymPy ops naive, 42 after CSE; 34 IR ops (4 multiplies) ---- */
 #define WMR_CURRENT_LOOP_I_REF_LEN 2
 #define WMR_CURRENT_LOOP_I_REF_FRAC_0 12
 #define WMR_CURRENT_LOOP_I_REF_FRAC_1 12
@@ -200,11 +200,11 @@ void wmr_torque_to_current(WMR_DATA const int16_t tau[2], WMR_DATA int16_t i_ref
  *   [0] Q14 in [-1, 1]
  *   [1] Q14 in [-1, 1]
  * out duty[2] int16_t: PWM duty, fraction of V_bus
- *   [0] Q14 in [-1, 1], |error| <= 3.29e-05 (0.54 LSB)
- *   [1] Q14 in [-1, 1], |error| <= 3.29e-05 (0.54 LSB)
+ *   [0] Q14 in [-1, 1], |error| <= 3.65e-05 (0.60 LSB)
+ *   [1] Q14 in [-1, 1], |error| <= 3.65e-05 (0.60 LSB)
  * out integ_next[2] int16_t: next integrator states, duty
- *   [0] Q14 in [-1, 1], |error| <= 3.08e-05 (0.50 LSB)
- *   [1] Q14 in [-1, 1], |error| <= 3.08e-05 (0.50 LSB)
+ *   [0] Q14 in [-1, 1], |error| <= 3.17e-05 (0.52 LSB)
+ *   [1] Q14 in [-1, 1], |error| <= 3.17e-05 (0.52 LSB)
  */
 void wmr_current_loop(WMR_DATA const int16_t i_ref[2], WMR_DATA const int16_t i_meas[2], WMR_DATA const int16_t integ[2], WMR_DATA int16_t duty[2], WMR_DATA int16_t integ_next[2]);
 

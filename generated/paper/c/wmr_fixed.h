@@ -80,8 +80,12 @@ typedef char wmr_arithmetic_shift_required[(((int32_t)-1) >> 1) == -1 ? 1 : -1];
  */
 #define WMR_MUL32X16_HI(a, b) wmr_mul16x16_32((int16_t)WMR_ASR32(a, 15), (b))
 #define WMR_MUL32X16_LO(a, b) wmr_mul16x16_32((int16_t)((a) & INT32_C(0x7FFF)), (b))
+/* WMR_MUL_HEADER may define WMR_MUL32X16_RSHR15 itself (tools/pil/wmr_mul.h: one MULWF
+ * routine on PIC18); it must return exactly this value. */
+#ifndef WMR_MUL32X16_RSHR15
 #define WMR_MUL32X16_RSHR15(a, b) \
     (WMR_MUL32X16_HI(a, b) + WMR_ASR32(WMR_MUL32X16_LO(a, b) + INT32_C(16384), 15))
+#endif
 #define WMR_MUL32X16_RSHR(a, b, s) \
     WMR_ASR32(WMR_MUL32X16_HI(a, b) + (INT32_C(1) << ((s) - 16)) + \
               WMR_ASR32(WMR_MUL32X16_LO(a, b), 15), (s) - 15)
