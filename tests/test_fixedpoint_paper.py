@@ -9,7 +9,6 @@ and header agree with derive.functions' list; regenerate-and-diff.
 from __future__ import annotations
 
 import json
-import os
 import re
 import shutil
 import subprocess
@@ -173,18 +172,14 @@ def test_c_within_proven_bound_of_casadi_twin(generated, name):
 def test_sanitizers_on_out_of_range_inputs(generated, tmp_path):
     progs = list(generated["programs"].values())
     exe = cbuild.build_harness(generated["root"] / "c", progs, tmp_path, flags=cbuild.SANITIZE)
-    env = dict(os.environ, UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1",
-               ASAN_OPTIONS="halt_on_error=1")
     rng = np.random.default_rng(13)
     for prog in progs:
         vecs = vectors.concat(vectors.out_of_range_inputs(prog, 5000, rng),
                               vectors.edge_inputs(prog, rng))
-        r = subprocess.run([str(exe), prog.name, "eval"], input=cbuild._vector_text(prog, vecs),
-                           capture_output=True, text=True, env=env)
-        assert r.returncode == 0 and r.stderr == "", (prog.name, r.stderr[-2000:])
-        out = np.array([list(map(int, s.split())) for s in r.stdout.splitlines()])
+        out = cbuild.run_harness(exe, prog, vecs, sanitized=True)
         m = model.evaluate(prog, vecs)
-        np.testing.assert_array_equal(out, np.hstack([m[a.name] for a in prog.outputs]))
+        for a in prog.outputs:
+            np.testing.assert_array_equal(out[a.name], m[a.name])
 
 
 @pytest.mark.skipif(not cbuild.frama_c_available(), reason="frama-c not installed "

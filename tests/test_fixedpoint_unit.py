@@ -7,8 +7,6 @@ float64 reference, sanitizers on out-of-range inputs, Frama-C Eva, and the error
 
 from __future__ import annotations
 
-import os
-import subprocess
 from dataclasses import dataclass
 from fractions import Fraction as F
 
@@ -204,16 +202,11 @@ def test_sanitizers_on_out_of_range_inputs(toys, tmp_path):
     progs = [p for _, p in toys.values()]
     write_dir(render("toy", progs, "cmd"), tmp_path / "c")
     exe = cbuild.build_harness(tmp_path / "c", progs, tmp_path / "b", flags=cbuild.SANITIZE)
-    env = dict(os.environ, UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1",
-               ASAN_OPTIONS="halt_on_error=1")
     rng = np.random.default_rng(3)
     for prog in progs:
         vecs = vectors.concat(vectors.out_of_range_inputs(prog, 3000, rng),
                               vectors.edge_inputs(prog, rng))
-        text = cbuild._vector_text(prog, vecs)
-        r = subprocess.run([str(exe), prog.name, "eval"], input=text, capture_output=True,
-                           text=True, env=env)
-        assert r.returncode == 0 and r.stderr == "", (prog.name, r.stderr[-2000:])
+        cbuild.run_harness(exe, prog, vecs, sanitized=True)   # raises on any report
 
 
 @pytest.mark.skipif(not cbuild.frama_c_available(), reason="frama-c not installed "
@@ -283,7 +276,6 @@ def test_write_dir_replaces_and_diff_reports(tmp_path):
 
 def test_removable_division_is_cancelled_exactly():
     """(cos^2 - 1)/sin, as SymPy's simplification can leave it, lowers as -sin."""
-    t = sp.Symbol("t")
     p = _one(lambda t: 3 * t * (sp.cos(t) ** 2 - 1) / sp.sin(t), (-1, 1))
     assert {op.kind for op in p.ops} >= {"sin"} and "cos" not in {op.kind for op in p.ops}
     x = np.array([[-16384], [-5], [0], [7], [16384]])

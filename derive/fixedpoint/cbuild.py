@@ -8,6 +8,7 @@ from __future__ import annotations
 import ctypes
 import re
 import shutil
+import os
 import subprocess
 from pathlib import Path
 
@@ -75,10 +76,26 @@ def _vector_text(prog: Program, inputs: dict) -> str:
     return f"{n}\n" + "\n".join(" ".join(map(str, r)) for r in rows.tolist()) + "\n"
 
 
-def run_harness(exe: Path, prog: Program, inputs: dict, env=None) -> dict:
-    """Evaluate prog's C on vectors through the harness; {output name: (n, len) int64}."""
+SANITIZER_ENV = {"UBSAN_OPTIONS": "halt_on_error=1:print_stacktrace=1",
+                 "ASAN_OPTIONS": "halt_on_error=1"}
+
+
+class SanitizerReport(RuntimeError):
+    """The harness (built with SANITIZE) exited non-zero or wrote to stderr."""
+
+
+def run_harness(exe: Path, prog: Program, inputs: dict, env=None, sanitized: bool = False) -> dict:
+    """Evaluate prog's C on vectors through the harness; {output name: (n, len) int64}.
+
+    With sanitized=True (a SANITIZE build), any exit status but 0 or any stderr output,
+    i.e. any sanitizer report, raises SanitizerReport.
+    """
+    if sanitized:
+        env = {**os.environ, **(env or {}), **SANITIZER_ENV}
     res = subprocess.run([str(exe), prog.name, "eval"], input=_vector_text(prog, inputs),
-                         check=True, capture_output=True, text=True, env=env)
+                         check=not sanitized, capture_output=True, text=True, env=env)
+    if sanitized and (res.returncode != 0 or res.stderr):
+        raise SanitizerReport(f"{prog.name}: exit {res.returncode}: {res.stderr[-2000:]}")
     vals = np.array([list(map(int, line.split())) for line in res.stdout.splitlines()],
                     dtype=np.int64)
     out, k = {}, 0
