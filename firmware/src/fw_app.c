@@ -1,6 +1,13 @@
 /* fw_app.c: scheduler, motion loop, current loop and link of the PIC18F4431 firmware.
  * Pure C99 on top of hal.h and the generated laws; builds for the PIC (sdcc) and the
- * host (gcc). See fw_app.h for the timing and README.md for the protocol. */
+ * host (gcc). See fw_app.h for the timing and README.md for the protocol.
+ *
+ * Written for the PIC18's 16 KB of ROM: values cross between the generated functions,
+ * the link (Q16) and the telemetry through one table-driven converter (fw_cvs: a table
+ * of jobs, each a run of elements with a shift per element, from the manifest's formats)
+ * instead of a 32-bit conversion per element at every call site; setpoints and gains are
+ * kept in the laws' own formats, converted once when their command arrives. */
+#include <stddef.h>
 #include "fw_app.h"
 #include "fw_fixed.h"
 #include "hal.h"
@@ -19,57 +26,216 @@ void fw_host_on_msg(const fw_msg_t *m);
 #endif
 
 fw_state_t fw;
+fw_law_t fw_law;
 fw_link_t fw_link;
 
-/* motion laws linked into this image (make FW_LAWS=..., see README.md): the 18F4431's
- * 16 KB of ROM cannot hold every generated law. SET_MODE of a law that is not linked is
- * rejected (counted in rx_bad_msg) and the mode stays as it was. */
-#ifndef FW_LAW_LYAPUNOV
-#define FW_LAW_LYAPUNOV 1
-#endif
-#ifndef FW_LAW_COMPUTED_TORQUE
-#define FW_LAW_COMPUTED_TORQUE 1
-#endif
+/* ------------------------------------------------------------------ conversions */
 
-/* value v with SRC frac bits -> element i of argument A of generated function F */
-#define TO_ARG(f, F, a, A, i, v, SRC) \
-    FW_ARG(fw_##f##_##a##_t, FW_##F##_##A##_LO, FW_##F##_##A##_HI, FW_REQ((v), (SRC), WMR_##F##_##A##_FRAC_##i))
+/* A job converts n elements (int16 or int32 each side) from one of three objects to
+ * another, element i by sh[i] fractional bits: sh > 0 shifts left and saturates, sh < 0
+ * shifts right and rounds half up, then the value saturates to the destination's type.
+ * This is FW_REQ + FW_ARG of fw_fixed.h with the shift as data. */
+#define B_FW 0u   /* fw */
+#define B_LAW 1u  /* fw_law */
+#define B_MSG 2u  /* fw_link (the message) */
+#define SZ(T) (sizeof(T) == 4 ? 1u : 0u)
+typedef struct {
+    uint8_t fl;     /* n | 0x80 source int32 | 0x40 destination int32 */
+    uint8_t base;   /* source base | destination base << 2 */
+    uint8_t src, dst; /* byte offsets in the bases */
+    int8_t sh[5];
+} cv_job_t;
+#define JOB(SB, ST, SM, DB, DT, DM, N) \
+    (uint8_t)((N) | (SZ(ST) << 7) | (SZ(DT) << 6)), (uint8_t)((SB) | ((DB) << 2)), (uint8_t)(SM), (uint8_t)(DM)
+#define OF_FW(m) offsetof(fw_state_t, m)
+#define OF_LAW(m) offsetof(fw_law_t, m)
+#define OF_MSG(m) offsetof(fw_link_t, msg.u.m)
 #define Q16 FW_WIRE_FRAC
+/* shifts: element i of argument A of function F from source frac S_i */
+#define SH2(F, A, S0, S1) {WMR_##F##_##A##_FRAC_0 - (S0), WMR_##F##_##A##_FRAC_1 - (S1)}
+#define SH3(F, A, S0, S1, S2) {WMR_##F##_##A##_FRAC_0 - (S0), WMR_##F##_##A##_FRAC_1 - (S1), WMR_##F##_##A##_FRAC_2 - (S2)}
 
-static const int32_t lyap_kp0[3] = FW_LYAP_KP_INIT, lyap_kd0[3] = FW_LYAP_KD_INIT;
-static const int32_t ct_kp0[2] = FW_CT_KP_INIT, ct_kd0[2] = FW_CT_KD_INIT;
+enum {
+#if FW_LAW_LYAPUNOV
+    J_LY_QD, J_LY_KP, J_LY_KD, J_LY_XQ, J_LY_XE, J_LY_TAU,
+#endif
+#if FW_LAW_COMPUTED_TORQUE
+    J_CT_PD, J_CT_PV, J_CT_PA, J_CT_KP, J_CT_KD, J_CT_XQ, J_CT_XE, J_CT_TAU,
+#endif
+    J_POSE, J_ODO, J_IREF, J_T_Q, J_T_ETA, J_T_IM, J_T_IR, J_T_DU, J_N
+};
+
+static const cv_job_t FW_CODE cv_job[J_N] = {
+#if FW_LAW_LYAPUNOV
+    /* LYAP_SETPOINT, LYAP_GAINS: Q16 -> the law's formats */
+    {JOB(B_MSG, int32_t, OF_MSG(q_d), B_LAW, fw_lyapunov_q_d_t, OF_LAW(ly_qd), 3), SH3(LYAPUNOV, Q_D, Q16, Q16, Q16)},
+    {JOB(B_MSG, int32_t, OF_MSG(lyap_gains.kp), B_LAW, fw_lyapunov_Kp_t, OF_LAW(ly_kp), 3), SH3(LYAPUNOV, KP, Q16, Q16, Q16)},
+    {JOB(B_MSG, int32_t, OF_MSG(lyap_gains.kd), B_LAW, fw_lyapunov_Kd_t, OF_LAW(ly_kd), 3), SH3(LYAPUNOV, KD, Q16, Q16, Q16)},
+    /* state: pose (odometry format), speeds (Q16) */
+    {JOB(B_FW, fw_odometry_q_t, OF_FW(q), B_LAW, fw_lyapunov_x_t, OF_LAW(ly_x), 3), SH3(LYAPUNOV, X, WMR_ODOMETRY_Q_FRAC_0, WMR_ODOMETRY_Q_FRAC_1, WMR_ODOMETRY_Q_FRAC_2)},
+    {JOB(B_FW, int32_t, OF_FW(eta_q16), B_LAW, fw_lyapunov_x_t, OF_LAW(ly_x[3]), 2),
+     {WMR_LYAPUNOV_X_FRAC_3 - Q16, WMR_LYAPUNOV_X_FRAC_4 - Q16}},
+    {JOB(B_LAW, fw_lyapunov_tau_t, OF_LAW(ly_tau), B_LAW, fw_torque_to_current_tau_t, OF_LAW(tau_c), 2),
+     SH2(TORQUE_TO_CURRENT, TAU, WMR_LYAPUNOV_TAU_FRAC_0, WMR_LYAPUNOV_TAU_FRAC_1)},
+#endif
+#if FW_LAW_COMPUTED_TORQUE
+    {JOB(B_MSG, int32_t, OF_MSG(ct_sp.p_d), B_LAW, fw_computed_torque_p_d_t, OF_LAW(ct_pd), 2), SH2(COMPUTED_TORQUE, P_D, Q16, Q16)},
+    {JOB(B_MSG, int32_t, OF_MSG(ct_sp.p_d_dot), B_LAW, fw_computed_torque_p_d_dot_t, OF_LAW(ct_pv), 2), SH2(COMPUTED_TORQUE, P_D_DOT, Q16, Q16)},
+    {JOB(B_MSG, int32_t, OF_MSG(ct_sp.p_d_ddot), B_LAW, fw_computed_torque_p_d_ddot_t, OF_LAW(ct_pa), 2), SH2(COMPUTED_TORQUE, P_D_DDOT, Q16, Q16)},
+    {JOB(B_MSG, int32_t, OF_MSG(ct_gains.kp), B_LAW, fw_computed_torque_Kp_t, OF_LAW(ct_kp), 2), SH2(COMPUTED_TORQUE, KP, Q16, Q16)},
+    {JOB(B_MSG, int32_t, OF_MSG(ct_gains.kd), B_LAW, fw_computed_torque_Kd_t, OF_LAW(ct_kd), 2), SH2(COMPUTED_TORQUE, KD, Q16, Q16)},
+    {JOB(B_FW, fw_odometry_q_t, OF_FW(q), B_LAW, fw_computed_torque_x_t, OF_LAW(ct_x), 3), SH3(COMPUTED_TORQUE, X, WMR_ODOMETRY_Q_FRAC_0, WMR_ODOMETRY_Q_FRAC_1, WMR_ODOMETRY_Q_FRAC_2)},
+    {JOB(B_FW, int32_t, OF_FW(eta_q16), B_LAW, fw_computed_torque_x_t, OF_LAW(ct_x[3]), 2),
+     {WMR_COMPUTED_TORQUE_X_FRAC_3 - Q16, WMR_COMPUTED_TORQUE_X_FRAC_4 - Q16}},
+    {JOB(B_LAW, fw_computed_torque_tau_t, OF_LAW(ct_tau), B_LAW, fw_torque_to_current_tau_t, OF_LAW(tau_c), 2),
+     SH2(TORQUE_TO_CURRENT, TAU, WMR_COMPUTED_TORQUE_TAU_FRAC_0, WMR_COMPUTED_TORQUE_TAU_FRAC_1)},
+#endif
+    /* SET_POSE */
+    {JOB(B_MSG, int32_t, OF_MSG(pose), B_FW, fw_odometry_q_t, OF_FW(q), 3), SH3(ODOMETRY, Q, Q16, Q16, Q16)},
+    /* odometry q_next -> q; torque_to_current i_ref -> current_loop i_ref */
+    {JOB(B_LAW, fw_odometry_q_next_t, OF_LAW(qn), B_FW, fw_odometry_q_t, OF_FW(q), 3),
+     SH3(ODOMETRY, Q, WMR_ODOMETRY_Q_NEXT_FRAC_0, WMR_ODOMETRY_Q_NEXT_FRAC_1, WMR_ODOMETRY_Q_NEXT_FRAC_2)},
+    {JOB(B_LAW, fw_torque_to_current_i_ref_t, OF_LAW(ir), B_LAW, fw_current_loop_i_ref_t, OF_LAW(ic), 2),
+     SH2(CURRENT_LOOP, I_REF, WMR_TORQUE_TO_CURRENT_I_REF_FRAC_0, WMR_TORQUE_TO_CURRENT_I_REF_FRAC_1)},
+    /* telemetry: -> Q16 (duty stays Q15) */
+    {JOB(B_FW, fw_odometry_q_t, OF_FW(q), B_MSG, int32_t, OF_MSG(tlm.q), 3),
+     {Q16 - WMR_ODOMETRY_Q_FRAC_0, Q16 - WMR_ODOMETRY_Q_FRAC_1, Q16 - WMR_ODOMETRY_Q_FRAC_2}},
+    {JOB(B_FW, int32_t, OF_FW(eta_q16), B_MSG, int32_t, OF_MSG(tlm.eta), 2), {0, 0}},
+    {JOB(B_LAW, fw_current_loop_i_meas_t, OF_LAW(snap.i_meas), B_MSG, int32_t, OF_MSG(tlm.i_meas), 2),
+     {Q16 - WMR_CURRENT_LOOP_I_MEAS_FRAC_0, Q16 - WMR_CURRENT_LOOP_I_MEAS_FRAC_1}},
+    {JOB(B_LAW, fw_current_loop_i_ref_t, OF_LAW(snap.i_ref), B_MSG, int32_t, OF_MSG(tlm.i_ref), 2),
+     {Q16 - WMR_CURRENT_LOOP_I_REF_FRAC_0, Q16 - WMR_CURRENT_LOOP_I_REF_FRAC_1}},
+    {JOB(B_LAW, int16_t, OF_LAW(snap.duty), B_MSG, int16_t, OF_MSG(tlm.duty), 2), {0, 0}},
+};
+/* byte offsets must fit the table */
+typedef char fw_law_fits_offsets[sizeof(fw_law_t) < 256u && sizeof(fw_state_t) < 256u ? 1 : -1];
+
+static int32_t cv_v;
+
+static uint8_t FW_DATA *cv_base(uint8_t b) {
+    if (b == B_FW) return (uint8_t FW_DATA *)&fw;
+    if (b == B_LAW) return (uint8_t FW_DATA *)&fw_law;
+    return (uint8_t FW_DATA *)&fw_link;
+}
+
+/* run jobs j .. j + nj - 1 */
+static void fw_cvs(uint8_t j, uint8_t nj) {
+    const cv_job_t FW_CODE *p;
+    const uint8_t FW_DATA *s;
+    uint8_t FW_DATA *d;
+    uint8_t fl, i, t;
+    int8_t sh;
+    for (; nj; nj--, j++) {
+        p = &cv_job[j];
+        fl = p->fl;
+        s = cv_base(p->base & 3u) + p->src;
+        d = cv_base(p->base >> 2) + p->dst;
+        for (i = 0; i < (uint8_t)(fl & 7u); i++) {
+            if (fl & 0x80u) {
+                cv_v = *(const int32_t FW_DATA *)s;
+                s += 4;
+            } else {
+                cv_v = *(const int16_t FW_DATA *)s;
+                s += 2;
+            }
+            sh = p->sh[i];
+            if (sh < 0) { /* v / 2^-sh, rounded half up: w = v >> (-sh - 1); (w >> 1) + (w & 1) */
+                for (sh = (int8_t)(-1 - sh); sh; sh--) cv_v >>= 1;
+                cv_v = (cv_v >> 1) + (cv_v & 1);
+            } else {
+                for (; sh; sh--) {
+                    t = (uint8_t)((uint32_t)cv_v >> 24);
+                    if ((uint8_t)(t ^ (uint8_t)(t << 1)) & 0x80u) { /* bit 31 != bit 30: saturate */
+                        cv_v = (t & 0x80u) ? INT32_MIN : INT32_MAX;
+                        break;
+                    }
+                    cv_v = (int32_t)((uint32_t)cv_v << 1);
+                }
+            }
+            if (fl & 0x40u) {
+                *(int32_t FW_DATA *)d = cv_v;
+                d += 4;
+            } else {
+                *(int16_t FW_DATA *)d = (int16_t)fw_sat16(cv_v);
+                d += 2;
+            }
+        }
+    }
+}
+
+/* ------------------------------------------------------------------ init */
+
+/* default gains (Q16, message order) and the ranges the link accepts */
+static const int32_t FW_CODE gains_init[10] = FW_GAINS_INIT;
+static const int32_t FW_CODE gain_lim[20] = FW_GAIN_LIMITS;
+
+static void zero(uint8_t FW_DATA *b, uint8_t n) {
+    while (n) b[--n] = 0;
+}
+
+/* the gains of one law from gains_init[k .. k + n) through the message buffer */
+static void init_gains(uint8_t k, uint8_t n, uint8_t j) {
+    uint8_t i;
+    for (i = 0; i < n; i++) fw_link.msg.u.i32[i] = gains_init[(uint8_t)(k + i)];
+    fw_cvs(j, 2);
+}
 
 void fw_init(void) {
-    uint8_t *b = (uint8_t *)&fw;
-    uint16_t i;
-    for (i = 0; i < (uint16_t)sizeof(fw); i++) b[i] = 0;
-    b = (uint8_t *)&fw_link;
-    for (i = 0; i < (uint16_t)sizeof(fw_link); i++) b[i] = 0;
-    fw_parser_init(&fw_link.rx, FW_DIR_CMD);
-    for (i = 0; i < 3; i++) {
-        fw.lyap_kp[i] = lyap_kp0[i];
-        fw.lyap_kd[i] = lyap_kd0[i];
-    }
-    for (i = 0; i < 2; i++) {
-        fw.ct_kp[i] = ct_kp0[i];
-        fw.ct_kd[i] = ct_kd0[i];
-    }
+    zero((uint8_t FW_DATA *)&fw, (uint8_t)sizeof(fw));
+    zero((uint8_t FW_DATA *)&fw_law, (uint8_t)sizeof(fw_law));
+    zero((uint8_t FW_DATA *)&fw_link, (uint8_t)sizeof(fw_link));
+    zero((uint8_t FW_DATA *)fw_cnt, (uint8_t)sizeof(fw_cnt));
+    fw_parser_init(FW_DIR_CMD);
+#if FW_LAW_LYAPUNOV
+    init_gains(0, 6, J_LY_KP);
+#endif
+#if FW_LAW_COMPUTED_TORQUE
+    init_gains(6, 4, J_CT_KP);
+#endif
     fw.link_age = FW_LINK_TIMEOUT_TICKS; /* no command yet: motors stay off */
 }
 
 /* ------------------------------------------------------------------ timer interrupt */
 
-void fw_tick_isr(void) {
-    uint16_t adc[2];
-    fw_current_loop_duty_t du[2];
-    fw_current_loop_integ_next_t in[2];
+static uint16_t isr_adc[2];
+static fw_current_loop_duty_t isr_du[2];
+static fw_current_loop_integ_next_t isr_in[2];
 
+/* current-loop output k -> integrator and Q15 duty, formats fixed at compile time */
+#if FW_CURRENT_LOOP_INTEG_NEXT_BITS == 16 && FW_CURRENT_LOOP_INTEG_BITS == 16 && \
+    WMR_CURRENT_LOOP_INTEG_NEXT_FRAC_0 == WMR_CURRENT_LOOP_INTEG_FRAC_0 &&    \
+    WMR_CURRENT_LOOP_INTEG_NEXT_FRAC_1 == WMR_CURRENT_LOOP_INTEG_FRAC_1
+#define ISR_INTEG(k) (fw.integ[k] = isr_in[k])
+#else
+#define ISR_INTEG(k)                                                                          \
+    (fw.integ[k] = FW_ARG(fw_current_loop_integ_t, FW_CURRENT_LOOP_INTEG_LO, FW_CURRENT_LOOP_INTEG_HI, \
+                          FW_REQ(isr_in[k], WMR_CURRENT_LOOP_INTEG_NEXT_FRAC_##k, WMR_CURRENT_LOOP_INTEG_FRAC_##k)))
+#endif
+#if FW_CURRENT_LOOP_DUTY_BITS == 16 && WMR_CURRENT_LOOP_DUTY_FRAC_0 <= 15 && WMR_CURRENT_LOOP_DUTY_FRAC_1 <= 15
+/* int16 with F <= 15 frac bits -> Q15: a saturating 16-bit left shift */
+#define ISR_DUTY(k)                                                                                   \
+    do {                                                                                              \
+        int16_t v_ = isr_du[k];                                                                       \
+        fw.io.duty[k] = (int16_t)(v_ > (INT16_MAX >> (15 - WMR_CURRENT_LOOP_DUTY_FRAC_##k)) ? INT16_MAX         \
+                      : v_ < -(INT16_MAX >> (15 - WMR_CURRENT_LOOP_DUTY_FRAC_##k)) - 1 ? INT16_MIN  \
+                      : (int16_t)(uint16_t)((uint16_t)v_ << (15 - WMR_CURRENT_LOOP_DUTY_FRAC_##k))); \
+    } while (0)
+#else
+#define ISR_DUTY(k) (fw.io.duty[k] = (int16_t)fw_sat16(FW_REQ(isr_du[k], WMR_CURRENT_LOOP_DUTY_FRAC_##k, 15)))
+#endif
+#if FW_CURRENT_LOOP_I_MEAS_BITS == 16
+#define ISR_SAT_I_MEAS(v) fw_sat16(v)
+#else
+#define ISR_SAT_I_MEAS(v) (v)
+#endif
+
+void fw_tick_isr(void) {
     FW_TRACE(FW_EV_CURRENT);
-    hal_adc_read(adc);
-    fw.i_meas[0] = FW_ARG(fw_current_loop_i_meas_t, FW_CURRENT_LOOP_I_MEAS_LO, FW_CURRENT_LOOP_I_MEAS_HI,
-                          fw_scale((int32_t)adc[0] - FW_ADC_ZERO, FW_K_ADC_MUL_0, FW_K_ADC_SHR_0));
-    fw.i_meas[1] = FW_ARG(fw_current_loop_i_meas_t, FW_CURRENT_LOOP_I_MEAS_LO, FW_CURRENT_LOOP_I_MEAS_HI,
-                          fw_scale((int32_t)adc[1] - FW_ADC_ZERO, FW_K_ADC_MUL_1, FW_K_ADC_SHR_1));
+    hal_adc_read(isr_adc);
+    fw.io.i_meas[0] = (fw_current_loop_i_meas_t)ISR_SAT_I_MEAS(
+        fw_scale((int32_t)isr_adc[0] - FW_ADC_ZERO, FW_K_ADC_MUL_0, FW_K_ADC_SHR_0));
+    fw.io.i_meas[1] = (fw_current_loop_i_meas_t)ISR_SAT_I_MEAS(
+        fw_scale((int32_t)isr_adc[1] - FW_ADC_ZERO, FW_K_ADC_MUL_1, FW_K_ADC_SHR_1));
 
     /* link watchdog: FW_LINK_TIMEOUT_TICKS ticks without a valid command -> motors off */
     if (fw.link_kick) {
@@ -81,20 +247,20 @@ void fw_tick_isr(void) {
     if (fw.link_age >= FW_LINK_TIMEOUT_TICKS && fw.motors_on) {
         fw.motors_on = 0;
         fw.timed_out = 1;
-        fw.link_timeouts++;
+        fw_cnt[FW_CNT_LINK_TIMEOUTS]++;
     }
 
     if (fw.motors_on) {
-        wmr_current_loop(fw.i_ref, fw.i_meas, fw.integ, du, in);
-        fw.integ[0] = TO_ARG(current_loop, CURRENT_LOOP, integ, INTEG, 0, in[0], WMR_CURRENT_LOOP_INTEG_NEXT_FRAC_0);
-        fw.integ[1] = TO_ARG(current_loop, CURRENT_LOOP, integ, INTEG, 1, in[1], WMR_CURRENT_LOOP_INTEG_NEXT_FRAC_1);
-        fw.duty[0] = (int16_t)fw_sat16(FW_REQ(du[0], WMR_CURRENT_LOOP_DUTY_FRAC_0, 15));
-        fw.duty[1] = (int16_t)fw_sat16(FW_REQ(du[1], WMR_CURRENT_LOOP_DUTY_FRAC_1, 15));
+        wmr_current_loop(fw.io.i_ref, fw.io.i_meas, fw.integ, isr_du, isr_in);
+        ISR_INTEG(0);
+        ISR_INTEG(1);
+        ISR_DUTY(0);
+        ISR_DUTY(1);
     } else {
         fw.integ[0] = fw.integ[1] = 0;
-        fw.duty[0] = fw.duty[1] = 0;
+        fw.io.duty[0] = fw.io.duty[1] = 0;
     }
-    hal_pwm_write(fw.duty, fw.motors_on);
+    hal_pwm_write(fw.io.duty, fw.motors_on);
 
     if (++fw.div >= FW_MOTION_DIV) {
         fw.div = 0;
@@ -106,122 +272,47 @@ void fw_tick_isr(void) {
 
 /* ------------------------------------------------------------------ motion loop */
 
-/* encoder increment -> wheel-angle increment in the odometry's format, with the rounding
- * residual carried over, so that the sum of the increments tracks the counts exactly */
-#define DTHETA(k)                                                                   \
-    do {                                                                            \
-        int32_t acc_ = (int32_t)d[k] * (int32_t)FW_K_DTHETA_MUL_##k + fw.dth_res[k]; \
-        int32_t out_ = acc_ >> FW_K_DTHETA_SHR_##k;                                 \
-        fw.dth_res[k] = acc_ - out_ * ((int32_t)1 << FW_K_DTHETA_SHR_##k);          \
-        dth[k] = FW_ARG(fw_odometry_dtheta_t, FW_ODOMETRY_DTHETA_LO,               \
-                        FW_ODOMETRY_DTHETA_HI, out_);                               \
-    } while (0)
-
-/* the laws, each in its own function: sdcc gives every function one RAM section */
-/* the laws' arguments: sdcc places every function's locals in RAM of their own, and the
- * two laws never run together, so their arguments share one union (saves ~50 B on the PIC) */
-static union {
-    struct {
-        fw_lyapunov_x_t x[5];
-        fw_lyapunov_q_d_t qd[3];
-        fw_lyapunov_Kp_t kp[3];
-        fw_lyapunov_Kd_t kd[3];
-        fw_lyapunov_tau_t tau[2];
-    } ly;
-    struct {
-        fw_computed_torque_x_t x[5];
-        fw_computed_torque_p_d_t pd[2];
-        fw_computed_torque_p_d_dot_t pv[2];
-        fw_computed_torque_p_d_ddot_t pa[2];
-        fw_computed_torque_Kp_t kp[2];
-        fw_computed_torque_Kd_t kd[2];
-        fw_computed_torque_tau_t tau[2];
-    } ct;
-} la;
-
-#if FW_LAW_LYAPUNOV
-static void law_lyapunov(fw_torque_to_current_tau_t tau_c[2]) {
-    la.ly.x[0] = TO_ARG(lyapunov, LYAPUNOV, x, X, 0, fw.q[0], WMR_ODOMETRY_Q_FRAC_0);
-    la.ly.x[1] = TO_ARG(lyapunov, LYAPUNOV, x, X, 1, fw.q[1], WMR_ODOMETRY_Q_FRAC_1);
-    la.ly.x[2] = TO_ARG(lyapunov, LYAPUNOV, x, X, 2, fw.q[2], WMR_ODOMETRY_Q_FRAC_2);
-    la.ly.x[3] = TO_ARG(lyapunov, LYAPUNOV, x, X, 3, fw.eta_q16[0], Q16);
-    la.ly.x[4] = TO_ARG(lyapunov, LYAPUNOV, x, X, 4, fw.eta_q16[1], Q16);
-    la.ly.qd[0] = TO_ARG(lyapunov, LYAPUNOV, q_d, Q_D, 0, fw.lyap_qd[0], Q16);
-    la.ly.qd[1] = TO_ARG(lyapunov, LYAPUNOV, q_d, Q_D, 1, fw.lyap_qd[1], Q16);
-    la.ly.qd[2] = TO_ARG(lyapunov, LYAPUNOV, q_d, Q_D, 2, fw.lyap_qd[2], Q16);
-    la.ly.kp[0] = TO_ARG(lyapunov, LYAPUNOV, Kp, KP, 0, fw.lyap_kp[0], Q16);
-    la.ly.kp[1] = TO_ARG(lyapunov, LYAPUNOV, Kp, KP, 1, fw.lyap_kp[1], Q16);
-    la.ly.kp[2] = TO_ARG(lyapunov, LYAPUNOV, Kp, KP, 2, fw.lyap_kp[2], Q16);
-    la.ly.kd[0] = TO_ARG(lyapunov, LYAPUNOV, Kd, KD, 0, fw.lyap_kd[0], Q16);
-    la.ly.kd[1] = TO_ARG(lyapunov, LYAPUNOV, Kd, KD, 1, fw.lyap_kd[1], Q16);
-    la.ly.kd[2] = TO_ARG(lyapunov, LYAPUNOV, Kd, KD, 2, fw.lyap_kd[2], Q16);
-    wmr_lyapunov(la.ly.x, la.ly.qd, la.ly.kp, la.ly.kd, la.ly.tau);
-    tau_c[0] = TO_ARG(torque_to_current, TORQUE_TO_CURRENT, tau, TAU, 0, la.ly.tau[0], WMR_LYAPUNOV_TAU_FRAC_0);
-    tau_c[1] = TO_ARG(torque_to_current, TORQUE_TO_CURRENT, tau, TAU, 1, la.ly.tau[1], WMR_LYAPUNOV_TAU_FRAC_1);
-}
-#endif
-
-#if FW_LAW_COMPUTED_TORQUE
-static void law_computed_torque(fw_torque_to_current_tau_t tau_c[2]) {
-    la.ct.x[0] = TO_ARG(computed_torque, COMPUTED_TORQUE, x, X, 0, fw.q[0], WMR_ODOMETRY_Q_FRAC_0);
-    la.ct.x[1] = TO_ARG(computed_torque, COMPUTED_TORQUE, x, X, 1, fw.q[1], WMR_ODOMETRY_Q_FRAC_1);
-    la.ct.x[2] = TO_ARG(computed_torque, COMPUTED_TORQUE, x, X, 2, fw.q[2], WMR_ODOMETRY_Q_FRAC_2);
-    la.ct.x[3] = TO_ARG(computed_torque, COMPUTED_TORQUE, x, X, 3, fw.eta_q16[0], Q16);
-    la.ct.x[4] = TO_ARG(computed_torque, COMPUTED_TORQUE, x, X, 4, fw.eta_q16[1], Q16);
-    la.ct.pd[0] = TO_ARG(computed_torque, COMPUTED_TORQUE, p_d, P_D, 0, fw.ct_pd[0], Q16);
-    la.ct.pd[1] = TO_ARG(computed_torque, COMPUTED_TORQUE, p_d, P_D, 1, fw.ct_pd[1], Q16);
-    la.ct.pv[0] = TO_ARG(computed_torque, COMPUTED_TORQUE, p_d_dot, P_D_DOT, 0, fw.ct_pd_dot[0], Q16);
-    la.ct.pv[1] = TO_ARG(computed_torque, COMPUTED_TORQUE, p_d_dot, P_D_DOT, 1, fw.ct_pd_dot[1], Q16);
-    la.ct.pa[0] = TO_ARG(computed_torque, COMPUTED_TORQUE, p_d_ddot, P_D_DDOT, 0, fw.ct_pd_ddot[0], Q16);
-    la.ct.pa[1] = TO_ARG(computed_torque, COMPUTED_TORQUE, p_d_ddot, P_D_DDOT, 1, fw.ct_pd_ddot[1], Q16);
-    la.ct.kp[0] = TO_ARG(computed_torque, COMPUTED_TORQUE, Kp, KP, 0, fw.ct_kp[0], Q16);
-    la.ct.kp[1] = TO_ARG(computed_torque, COMPUTED_TORQUE, Kp, KP, 1, fw.ct_kp[1], Q16);
-    la.ct.kd[0] = TO_ARG(computed_torque, COMPUTED_TORQUE, Kd, KD, 0, fw.ct_kd[0], Q16);
-    la.ct.kd[1] = TO_ARG(computed_torque, COMPUTED_TORQUE, Kd, KD, 1, fw.ct_kd[1], Q16);
-    wmr_computed_torque(la.ct.x, la.ct.pd, la.ct.pv, la.ct.pa, la.ct.kp, la.ct.kd, la.ct.tau);
-    tau_c[0] = TO_ARG(torque_to_current, TORQUE_TO_CURRENT, tau, TAU, 0, la.ct.tau[0], WMR_COMPUTED_TORQUE_TAU_FRAC_0);
-    tau_c[1] = TO_ARG(torque_to_current, TORQUE_TO_CURRENT, tau, TAU, 1, la.ct.tau[1], WMR_COMPUTED_TORQUE_TAU_FRAC_1);
-}
-#endif
+/* encoder increment -> wheel-angle increment in the odometry's format: (d * MUL) >> SHR */
+static const int16_t FW_CODE k_dth_mul[2] = {FW_K_DTHETA_MUL_0, FW_K_DTHETA_MUL_1};
+static const uint8_t FW_CODE k_dth_shr[2] = {FW_K_DTHETA_SHR_0, FW_K_DTHETA_SHR_1};
+static uint16_t ms_enc[2];
 
 void fw_motion_step(void) {
-    uint8_t rel = fw.release, gap = (uint8_t)(rel - fw.done), k;
-    uint16_t enc[2];
-    int16_t d[2];
-    fw_odometry_dtheta_t dth[2];
-    fw_odometry_q_next_t qn[3];
-    fw_torque_to_current_tau_t tau_c[2];
-    fw_torque_to_current_i_ref_t ir[2];
-    fw_current_loop_i_ref_t ic[2];
+    uint8_t rel = fw.release, gap = (uint8_t)(rel - fw.done), k, s;
+    int16_t d;
+    int32_t acc;
 
     if (gap == 0) return;
-    if (gap > 1) fw.motion_skipped += (uint8_t)(gap - 1u);
+    if (gap > 1) fw_cnt[FW_CNT_MOTION_SKIPPED] += (uint8_t)(gap - 1u);
     FW_TRACE(FW_EV_MOTION_START);
 
     hal_irq_disable();
-    enc[0] = fw.enc_snap[0];
-    enc[1] = fw.enc_snap[1];
+    ms_enc[0] = fw.enc_snap[0];
+    ms_enc[1] = fw.enc_snap[1];
     hal_irq_enable();
     if (!fw.have_enc) {
         fw.have_enc = 1;
-        fw.enc_prev[0] = enc[0];
-        fw.enc_prev[1] = enc[1];
+        fw.enc_prev[0] = ms_enc[0];
+        fw.enc_prev[1] = ms_enc[1];
     }
     for (k = 0; k < 2; k++) {
-        d[k] = (int16_t)(uint16_t)(enc[k] - fw.enc_prev[k]); /* mod 2^16: counter wrap is harmless */
-        fw.enc_prev[k] = enc[k];
-        fw.vel_sum[k] += (int32_t)d[k] - fw.vel_hist[fw.vel_pos][k];
-        fw.vel_hist[fw.vel_pos][k] = d[k];
+        d = (int16_t)(uint16_t)(ms_enc[k] - fw.enc_prev[k]); /* mod 2^16: counter wrap is harmless */
+        fw.enc_prev[k] = ms_enc[k];
+        fw.vel_sum[k] += (int32_t)d - fw.vel_hist[fw.vel_pos][k];
+        fw.vel_hist[fw.vel_pos][k] = d;
+        /* with the rounding residual carried over, so that the sum of the increments
+         * tracks the counts exactly */
+        s = k_dth_shr[k];
+        acc = (int32_t)d * (int32_t)k_dth_mul[k] + fw.dth_res[k];
+        fw.dth_res[k] = acc & (((int32_t)1 << s) - 1); /* acc - (acc >> s) * 2^s */
+        acc >>= s;
+        fw_law.dth[k] = (fw_odometry_dtheta_t)(FW_ODOMETRY_DTHETA_BITS == 16 ? fw_sat16(acc) : acc);
     }
     fw.vel_pos = (uint8_t)((fw.vel_pos + 1u) & (FW_VEL_WINDOW - 1u));
 
     /* pose: odometry over this period (eq. 10 integrated by the generated code) */
-    DTHETA(0);
-    DTHETA(1);
-    wmr_odometry(fw.q, dth, qn);
-    fw.q[0] = TO_ARG(odometry, ODOMETRY, q, Q, 0, qn[0], WMR_ODOMETRY_Q_NEXT_FRAC_0);
-    fw.q[1] = TO_ARG(odometry, ODOMETRY, q, Q, 1, qn[1], WMR_ODOMETRY_Q_NEXT_FRAC_1);
-    fw.q[2] = TO_ARG(odometry, ODOMETRY, q, Q, 2, qn[2], WMR_ODOMETRY_Q_NEXT_FRAC_2);
+    wmr_odometry(fw.q, fw_law.dth, fw_law.qn);
+    fw_cvs(J_ODO, 1);
 
     /* speeds: eta1 = r/2 (wR + wL), eta2 = r/(2l) (wR - wL), over the window */
     fw.eta_q16[0] = fw_scale(fw.vel_sum[0] + fw.vel_sum[1], FW_K_ETA1_MUL, FW_K_ETA1_SHR);
@@ -229,31 +320,35 @@ void fw_motion_step(void) {
 
 #if FW_LAW_LYAPUNOV
     if (fw.mode == FW_MODE_LYAPUNOV) {
-        law_lyapunov(tau_c);
+        fw_cvs(J_LY_XQ, 2);
+        wmr_lyapunov(fw_law.ly_x, fw_law.ly_qd, fw_law.ly_kp, fw_law.ly_kd, fw_law.ly_tau);
+        fw_cvs(J_LY_TAU, 1);
     } else
 #endif
 #if FW_LAW_COMPUTED_TORQUE
     if (fw.mode == FW_MODE_COMPUTED_TORQUE) {
-        law_computed_torque(tau_c);
+        fw_cvs(J_CT_XQ, 2);
+        wmr_computed_torque(fw_law.ct_x, fw_law.ct_pd, fw_law.ct_pv, fw_law.ct_pa, fw_law.ct_kp,
+                            fw_law.ct_kd, fw_law.ct_tau);
+        fw_cvs(J_CT_TAU, 1);
     } else
 #endif
     {
-        tau_c[0] = tau_c[1] = 0;
+        fw_law.tau_c[0] = fw_law.tau_c[1] = 0;
     }
-    wmr_torque_to_current(tau_c, ir);
-    ic[0] = TO_ARG(current_loop, CURRENT_LOOP, i_ref, I_REF, 0, ir[0], WMR_TORQUE_TO_CURRENT_I_REF_FRAC_0);
-    ic[1] = TO_ARG(current_loop, CURRENT_LOOP, i_ref, I_REF, 1, ir[1], WMR_TORQUE_TO_CURRENT_I_REF_FRAC_1);
+    wmr_torque_to_current(fw_law.tau_c, fw_law.ir);
+    fw_cvs(J_IREF, 1);
 
     FW_BUSY(); /* host: the simulated timer may preempt here to model the step's run time */
     hal_irq_disable();
-    fw.i_ref[0] = ic[0];
-    fw.i_ref[1] = ic[1];
+    fw.io.i_ref[0] = fw_law.ic[0];
+    fw.io.i_ref[1] = fw_law.ic[1];
     hal_irq_enable();
     fw.tick++;
     fw.done = rel;
     FW_TRACE(FW_EV_MOTION_END);
     if (fw.release != rel) { /* the next release came before we finished */
-        fw.motion_late++;
+        fw_cnt[FW_CNT_MOTION_LATE]++;
         fw.late_flag = 1;
     }
 }
@@ -262,163 +357,123 @@ void fw_motion_step(void) {
 
 static void send_msg(void) {
     uint8_t n;
-    if (hal_uart_tx_busy()) { /* txbuf is still going out (PIC: sent in place) */
-        fw.tx_dropped++;
-        return;
+    if (!hal_uart_tx_busy()) { /* txbuf is still going out (PIC: sent in place) */
+        n = fw_msg_encode(&fw_link.msg, fw_link.txbuf);
+        if (n && hal_uart_write(fw_link.txbuf, n)) return;
     }
-    n = fw_msg_encode(&fw_link.msg, fw_link.txbuf);
-    if (n == 0 || !hal_uart_write(fw_link.txbuf, n)) fw.tx_dropped++;
+    fw_cnt[FW_CNT_TX_DROPPED]++;
 }
 
-void fw_status(fw_status_t *s) {
-    s->rx_frames = fw_link.rx.frames;
-    s->rx_bad_header = fw_link.rx.bad_header;
-    s->rx_bad_crc = fw_link.rx.bad_crc;
-    s->rx_truncated = fw_link.rx.truncated;
-    s->rx_bad_msg = fw.rx_bad_msg;
-    s->rx_noise = fw_link.rx.noise;
-    s->rx_overflow = fw_link.rx.overflow + hal_uart_rx_overflows();
-    s->tx_dropped = fw.tx_dropped;
-    s->motion_late = fw.motion_late;
-    s->motion_skipped = fw.motion_skipped;
-    hal_irq_disable();
-    s->current_overrun = fw.current_overrun;
-    s->link_timeouts = fw.link_timeouts;
+void fw_status(fw_status_t FW_DATA *s) {
+    uint8_t FW_DATA *d = (uint8_t FW_DATA *)s;
+    const uint8_t FW_DATA *c = (const uint8_t FW_DATA *)fw_cnt;
+    uint8_t i;
+    for (i = 0; i < 4u * FW_CNT_CURRENT_OVERRUN; i++) d[i] = c[i];
+    hal_irq_disable(); /* the ISR's counters */
+    for (; i < (uint8_t)sizeof(fw_cnt); i++) d[i] = c[i];
     hal_irq_enable();
+    s->rx_overflow += hal_uart_rx_overflows();
 }
 
 static void send_telemetry(void) {
-    fw_telemetry_t *t = &fw_link.msg.u.tlm;
-    fw_current_loop_i_meas_t im[2];
-    fw_current_loop_i_ref_t ir[2];
-    int16_t du[2];
+    uint8_t i, f;
     hal_irq_disable();
-    im[0] = fw.i_meas[0]; im[1] = fw.i_meas[1];
-    ir[0] = fw.i_ref[0]; ir[1] = fw.i_ref[1];
-    du[0] = fw.duty[0]; du[1] = fw.duty[1];
-    t->flags = (uint8_t)((fw.motors_on ? FW_FLAG_MOTORS_ON : 0u) | (fw.timed_out ? FW_FLAG_LINK_TIMEOUT : 0u) |
-                         (fw.late_flag ? FW_FLAG_MOTION_LATE : 0u));
+    for (i = 0; i < (uint8_t)sizeof(fw_io_t); i++)
+        ((uint8_t FW_DATA *)&fw_law.snap)[i] = ((const uint8_t FW_DATA *)&fw.io)[i];
+    f = fw.motors_on ? FW_FLAG_MOTORS_ON : 0u;
+    if (fw.timed_out) f |= FW_FLAG_LINK_TIMEOUT;
     hal_irq_enable();
+    if (fw.late_flag) f |= FW_FLAG_MOTION_LATE;
     fw.late_flag = 0;
     fw_link.msg.id = FW_MSG_TELEMETRY;
     fw_link.msg.seq = (uint8_t)fw.tick;
-    t->tick = fw.tick;
-    t->mode = fw.mode;
-    t->last_seq = fw.last_seq;
-    t->reserved = 0;
-    t->q[0] = FW_REQ(fw.q[0], WMR_ODOMETRY_Q_FRAC_0, Q16);
-    t->q[1] = FW_REQ(fw.q[1], WMR_ODOMETRY_Q_FRAC_1, Q16);
-    t->q[2] = FW_REQ(fw.q[2], WMR_ODOMETRY_Q_FRAC_2, Q16);
-    t->eta[0] = fw.eta_q16[0];
-    t->eta[1] = fw.eta_q16[1];
-    t->i_meas[0] = FW_REQ(im[0], WMR_CURRENT_LOOP_I_MEAS_FRAC_0, Q16);
-    t->i_meas[1] = FW_REQ(im[1], WMR_CURRENT_LOOP_I_MEAS_FRAC_1, Q16);
-    t->i_ref[0] = FW_REQ(ir[0], WMR_CURRENT_LOOP_I_REF_FRAC_0, Q16);
-    t->i_ref[1] = FW_REQ(ir[1], WMR_CURRENT_LOOP_I_REF_FRAC_1, Q16);
-    t->duty[0] = du[0];
-    t->duty[1] = du[1];
+    fw_link.msg.u.tlm.tick = fw.tick;
+    fw_link.msg.u.tlm.mode = fw.mode;
+    fw_link.msg.u.tlm.flags = f;
+    fw_link.msg.u.tlm.last_seq = fw.last_seq;
+    fw_link.msg.u.tlm.reserved = 0;
+    fw_cvs(J_T_Q, 5);
     send_msg();
 }
 
-void fw_handle(const fw_msg_t *m) {
-    uint8_t k, seq = m->seq;
-    FW_ON_MSG(m);
+/* jobs of the commands 0x02..0x06 (first, count) */
+#if FW_LAW_LYAPUNOV
+#define CMD_LY(j, n) (uint8_t)(j), (uint8_t)(n)
+#else
+#define CMD_LY(j, n) 0u, 0u
+#endif
+#if FW_LAW_COMPUTED_TORQUE
+#define CMD_CT(j, n) (uint8_t)(j), (uint8_t)(n)
+#else
+#define CMD_CT(j, n) 0u, 0u
+#endif
+static const uint8_t FW_CODE cmd_jobs[5][2] = {
+    {CMD_LY(J_LY_QD, 1)}, {CMD_CT(J_CT_PD, 3)}, {CMD_LY(J_LY_KP, 2)}, {CMD_CT(J_CT_KP, 2)}, {J_POSE, 1}};
+
+static void handle(void) {
+    uint8_t id = fw_link.msg.id;
+    FW_ON_MSG(&fw_link.msg);
     fw.link_kick = 1; /* any valid command feeds the watchdog */
-    fw.last_seq = seq;
-    switch (m->id) {
-    case FW_MSG_SET_MODE:
+    fw.last_seq = fw_link.msg.seq;
+    if (id == FW_MSG_SET_MODE) {
         hal_irq_disable();
-        fw.mode = m->u.mode;
+        fw.mode = fw_link.msg.u.mode;
         fw.link_age = 0;
         fw.timed_out = 0;
-        fw.motors_on = (uint8_t)(m->u.mode != FW_MODE_IDLE);
+        fw.motors_on = (uint8_t)(fw_link.msg.u.mode != FW_MODE_IDLE);
         hal_irq_enable();
-        break;
-    case FW_MSG_LYAP_SETPOINT:
-        for (k = 0; k < 3; k++) fw.lyap_qd[k] = m->u.q_d[k];
-        break;
-    case FW_MSG_CT_SETPOINT:
-        for (k = 0; k < 2; k++) {
-            fw.ct_pd[k] = m->u.ct_sp.p_d[k];
-            fw.ct_pd_dot[k] = m->u.ct_sp.p_d_dot[k];
-            fw.ct_pd_ddot[k] = m->u.ct_sp.p_d_ddot[k];
-        }
-        break;
-    case FW_MSG_LYAP_GAINS:
-        for (k = 0; k < 3; k++) {
-            fw.lyap_kp[k] = m->u.lyap_gains.kp[k];
-            fw.lyap_kd[k] = m->u.lyap_gains.kd[k];
-        }
-        break;
-    case FW_MSG_CT_GAINS:
-        for (k = 0; k < 2; k++) {
-            fw.ct_kp[k] = m->u.ct_gains.kp[k];
-            fw.ct_kd[k] = m->u.ct_gains.kd[k];
-        }
-        break;
-    case FW_MSG_SET_POSE:
-        fw.q[0] = TO_ARG(odometry, ODOMETRY, q, Q, 0, m->u.pose[0], Q16);
-        fw.q[1] = TO_ARG(odometry, ODOMETRY, q, Q, 1, m->u.pose[1], Q16);
-        fw.q[2] = TO_ARG(odometry, ODOMETRY, q, Q, 2, m->u.pose[2], Q16);
-        break;
-    case FW_MSG_GET_STATUS:
-        fw_link.msg.id = FW_MSG_STATUS; /* m may be &fw_link.msg: everything needed is read above */
-        fw_link.msg.seq = seq;
+    } else if (id == FW_MSG_GET_STATUS) {
+        fw_link.msg.id = FW_MSG_STATUS; /* same SEQ */
         fw_status(&fw_link.msg.u.status);
         send_msg();
-        break;
-    default: /* HEARTBEAT */
-        break;
-    }
+    } else if (id <= FW_MSG_SET_POSE) { /* setpoints, gains, pose: into their formats */
+        id = (uint8_t)(id - FW_MSG_LYAP_SETPOINT);
+        fw_cvs(cmd_jobs[id][0], cmd_jobs[id][1]);
+    } /* HEARTBEAT: nothing else */
 }
 
-static const int32_t lyap_kp_min[3] = FW_LYAP_KP_MIN, lyap_kp_max[3] = FW_LYAP_KP_MAX;
-static const int32_t lyap_kd_min[3] = FW_LYAP_KD_MIN, lyap_kd_max[3] = FW_LYAP_KD_MAX;
-static const int32_t ct_kp_min[2] = FW_CT_KP_MIN, ct_kp_max[2] = FW_CT_KP_MAX;
-static const int32_t ct_kd_min[2] = FW_CT_KD_MIN, ct_kd_max[2] = FW_CT_KD_MAX;
-
-static uint8_t in_range(const int32_t *v, const int32_t *lo, const int32_t *hi, uint8_t n) {
+/* 1 if gains k .. k + n - 1 of the message are outside [gain_lim[lim + i], gain_lim[lim + n + i]] */
+static uint8_t out_of_range(uint8_t lim, uint8_t n) {
     uint8_t i;
-    for (i = 0; i < n; i++)
-        if (v[i] < lo[i] || v[i] > hi[i]) return 0;
-    return 1;
-}
-
-/* 1 if the message asks for something the generated code cannot do (gains outside its range) */
-uint8_t fw_msg_rejected(const fw_msg_t *m) {
-    if (m->id == FW_MSG_SET_MODE)
-        return (uint8_t)((!FW_LAW_LYAPUNOV && m->u.mode == FW_MODE_LYAPUNOV) ||
-                         (!FW_LAW_COMPUTED_TORQUE && m->u.mode == FW_MODE_COMPUTED_TORQUE));
-    if (m->id == FW_MSG_LYAP_GAINS)
-        return (uint8_t)!(in_range(m->u.lyap_gains.kp, lyap_kp_min, lyap_kp_max, 3) &&
-                          in_range(m->u.lyap_gains.kd, lyap_kd_min, lyap_kd_max, 3));
-    if (m->id == FW_MSG_CT_GAINS)
-        return (uint8_t)!(in_range(m->u.ct_gains.kp, ct_kp_min, ct_kp_max, 2) &&
-                          in_range(m->u.ct_gains.kd, ct_kd_min, ct_kd_max, 2));
+    int32_t v;
+    for (i = 0; i < n; i++) {
+        v = fw_link.msg.u.i32[i];
+        if (v < gain_lim[(uint8_t)(lim + i)] || v > gain_lim[(uint8_t)(lim + n + i)]) return 1;
+    }
     return 0;
 }
 
-static void deliver(const fw_frame_t *f) {
-    if (fw_msg_decode(f, &fw_link.msg) || fw_msg_rejected(&fw_link.msg))
-        fw.rx_bad_msg++;
+/* 1 if the message asks for something the generated code cannot do (gains outside its
+ * range, a law that is not linked) */
+static uint8_t rejected(void) {
+    uint8_t id = fw_link.msg.id;
+    if (id == FW_MSG_SET_MODE)
+        return (uint8_t)((!FW_LAW_LYAPUNOV && fw_link.msg.u.mode == FW_MODE_LYAPUNOV) ||
+                         (!FW_LAW_COMPUTED_TORQUE && fw_link.msg.u.mode == FW_MODE_COMPUTED_TORQUE));
+    if (id == FW_MSG_LYAP_GAINS) return out_of_range(0, 6);
+    if (id == FW_MSG_CT_GAINS) return out_of_range(12, 4);
+    return 0;
+}
+
+static void deliver(void) {
+    if (fw_msg_decode(&fw_link.msg) || rejected())
+        fw_cnt[FW_CNT_RX_BAD_MSG]++;
     else
-        fw_handle(&fw_link.msg);
+        handle();
 }
 
 void fw_link_poll(uint8_t budget) {
-    uint8_t b;
-    fw_frame_t f;
-    while (budget && hal_uart_getc(&b)) {
+    uint16_t c;
+    while (budget && (c = hal_uart_getc()) != 0u) {
         budget--;
         fw.rx_quiet = 0;
-        fw_parser_push(&fw_link.rx, b);
-        while (fw_parser_poll(&fw_link.rx, &f)) deliver(&f);
+        fw_parser_push((uint8_t)c);
+        while (fw_parser_poll()) deliver();
     }
 }
 
 void fw_link_idle(void) {
-    fw_frame_t f;
-    while (fw_parser_flush(&fw_link.rx, &f)) deliver(&f);
+    while (fw_parser_flush()) deliver();
 }
 
 /* ------------------------------------------------------------------ background */
@@ -432,7 +487,7 @@ void fw_background(void) {
         }
         /* a line quiet for FW_RX_GAP motion periods ends any frame in progress */
         if (fw.rx_quiet < FW_RX_GAP) fw.rx_quiet++;
-        else if (fw_link.rx.n) fw_link_idle();
+        else if (fw_rx.n) fw_link_idle();
     }
     if (!fw.motors_on && fw.mode != FW_MODE_IDLE) fw.mode = FW_MODE_IDLE; /* watchdog fired */
     fw_link_poll(FW_LINK_BUDGET);

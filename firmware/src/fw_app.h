@@ -19,11 +19,26 @@
 #define FW_LINK_BUDGET 16u /* received bytes handled per background pass */
 #define FW_RX_GAP 2u       /* motion periods of silence (>= 11 byte times) that end a frame */
 
+/* motion laws linked into this image (make FW_LAWS=..., see README.md) */
+#ifndef FW_LAW_LYAPUNOV
+#define FW_LAW_LYAPUNOV 1
+#endif
+#ifndef FW_LAW_COMPUTED_TORQUE
+#define FW_LAW_COMPUTED_TORQUE 1
+#endif
+
 /* trace points (host build only): the scheduler test checks order and deadlines */
 #define FW_EV_CURRENT 1u
 #define FW_EV_RELEASE 2u
 #define FW_EV_MOTION_START 3u
 #define FW_EV_MOTION_END 4u
+
+/* the current loop's inputs and output, as the ISR sees them (telemetry copies them) */
+typedef struct {
+    fw_current_loop_i_ref_t i_ref[2]; /* published by the motion step under hal_irq_disable */
+    fw_current_loop_i_meas_t i_meas[2];
+    int16_t duty[2];               /* Q15, as written to the PWM */
+} fw_io_t;
 
 typedef struct {
     /* ---- shared between ISR and background ---- */
@@ -32,37 +47,59 @@ typedef struct {
     volatile uint8_t motors_on;    /* background sets on SET_MODE, ISR clears on timeout */
     volatile uint8_t timed_out;    /* ISR: watchdog fired (cleared by SET_MODE) */
     uint16_t enc_snap[2];          /* encoders latched at the release (ISR writes) */
-    fw_current_loop_i_ref_t i_ref[2]; /* published by the motion step under hal_irq_disable */
-    /* ---- ISR only (the background reads them under hal_irq_disable) ---- */
+    fw_io_t io;                    /* i_ref: background; i_meas, duty: ISR */
+    /* ---- ISR only ---- */
     uint8_t div;
     uint16_t link_age;
-    fw_current_loop_i_meas_t i_meas[2];
     fw_current_loop_integ_t integ[2];
-    int16_t duty[2];               /* Q15, as written to the PWM */
-    fw_counter_t link_timeouts, current_overrun;
     /* ---- background only ---- */
     uint8_t done;                  /* last release served */
     uint8_t mode, last_seq, late_flag, telem_cnt, vel_pos, have_enc, rx_quiet;
     uint32_t tick;                 /* motion steps run */
     fw_odometry_q_t q[3];          /* pose, in the odometry's own format */
+    int32_t eta_q16[2];            /* speeds, Q16 */
     uint16_t enc_prev[2];
     int16_t vel_hist[FW_VEL_WINDOW][2];
     int32_t vel_sum[2];
     int32_t dth_res[2];            /* residuals of the count -> dtheta rounding */
-    int32_t eta_q16[2];
-    int32_t lyap_qd[3], lyap_kp[3], lyap_kd[3];                     /* Q16 */
-    int32_t ct_pd[2], ct_pd_dot[2], ct_pd_ddot[2], ct_kp[2], ct_kd[2]; /* Q16 */
-    fw_counter_t rx_bad_msg, tx_dropped, motion_late, motion_skipped, link_timeouts_seen;
 } fw_state_t;
 
-/* link state, kept apart from fw: on the PIC18 an object must fit one 256-byte RAM bank */
+/* the generated functions' arguments, each in its own format: setpoints and gains are
+ * converted from Q16 once, when their command arrives (background only) */
 typedef struct {
-    fw_parser_t rx;
-    fw_msg_t msg;                  /* scratch for the message being handled or sent */
+#if FW_LAW_LYAPUNOV
+    fw_lyapunov_x_t ly_x[5];
+    fw_lyapunov_q_d_t ly_qd[3];
+    fw_lyapunov_Kp_t ly_kp[3];
+    fw_lyapunov_Kd_t ly_kd[3];
+    fw_lyapunov_tau_t ly_tau[2];
+#endif
+#if FW_LAW_COMPUTED_TORQUE
+    fw_computed_torque_x_t ct_x[5];
+    fw_computed_torque_p_d_t ct_pd[2];
+    fw_computed_torque_p_d_dot_t ct_pv[2];
+    fw_computed_torque_p_d_ddot_t ct_pa[2];
+    fw_computed_torque_Kp_t ct_kp[2];
+    fw_computed_torque_Kd_t ct_kd[2];
+    fw_computed_torque_tau_t ct_tau[2];
+#endif
+    /* scratch of the motion step and the telemetry */
+    fw_odometry_dtheta_t dth[2];
+    fw_odometry_q_next_t qn[3];
+    fw_torque_to_current_tau_t tau_c[2];
+    fw_torque_to_current_i_ref_t ir[2];
+    fw_current_loop_i_ref_t ic[2];
+    fw_io_t snap;
+} fw_law_t;
+
+/* link buffers, kept apart from fw: on the PIC18 an object must fit one 256-byte RAM bank */
+typedef struct {
+    fw_msg_t msg;                  /* the message being handled or sent */
     uint8_t txbuf[FW_FRAME_MAX];
 } fw_link_t;
 
 extern fw_state_t fw;
+extern fw_law_t fw_law;
 extern fw_link_t fw_link;
 
 void fw_init(void);
@@ -72,8 +109,6 @@ void fw_background(void);
 void fw_motion_step(void);
 void fw_link_poll(uint8_t budget);
 void fw_link_idle(void); /* line quiet: drop the unfinished frame, deliver what follows */
-void fw_handle(const fw_msg_t *m);
-uint8_t fw_msg_rejected(const fw_msg_t *m);
-void fw_status(fw_status_t *s);
+void fw_status(fw_status_t FW_DATA *s);
 
 #endif

@@ -99,8 +99,8 @@ void wmr_fw_motion_step_io(const uint16_t qei[2], int32_t i_ref_q16[2]) {
     fw.enc_snap[1] = qei[1];
     fw.release++;
     fw_motion_step();
-    i_ref_q16[0] = FW_REQ_EXT(fw.i_ref[0], WMR_CURRENT_LOOP_I_REF_FRAC_0);
-    i_ref_q16[1] = FW_REQ_EXT(fw.i_ref[1], WMR_CURRENT_LOOP_I_REF_FRAC_1);
+    i_ref_q16[0] = FW_REQ_EXT(fw.io.i_ref[0], WMR_CURRENT_LOOP_I_REF_FRAC_0);
+    i_ref_q16[1] = FW_REQ_EXT(fw.io.i_ref[1], WMR_CURRENT_LOOP_I_REF_FRAC_1);
 }
 
 uint32_t wmr_fw_rx(const uint8_t *p, uint32_t n) {
@@ -139,12 +139,12 @@ void wmr_fw_peek(wmr_fw_peek_t *p) {
     p->q[2] = FW_REQ_EXT(fw.q[2], WMR_ODOMETRY_Q_FRAC_2);
     p->eta[0] = fw.eta_q16[0];
     p->eta[1] = fw.eta_q16[1];
-    p->i_meas[0] = FW_REQ_EXT(fw.i_meas[0], WMR_CURRENT_LOOP_I_MEAS_FRAC_0);
-    p->i_meas[1] = FW_REQ_EXT(fw.i_meas[1], WMR_CURRENT_LOOP_I_MEAS_FRAC_1);
-    p->i_ref[0] = FW_REQ_EXT(fw.i_ref[0], WMR_CURRENT_LOOP_I_REF_FRAC_0);
-    p->i_ref[1] = FW_REQ_EXT(fw.i_ref[1], WMR_CURRENT_LOOP_I_REF_FRAC_1);
-    p->duty[0] = fw.duty[0];
-    p->duty[1] = fw.duty[1];
+    p->i_meas[0] = FW_REQ_EXT(fw.io.i_meas[0], WMR_CURRENT_LOOP_I_MEAS_FRAC_0);
+    p->i_meas[1] = FW_REQ_EXT(fw.io.i_meas[1], WMR_CURRENT_LOOP_I_MEAS_FRAC_1);
+    p->i_ref[0] = FW_REQ_EXT(fw.io.i_ref[0], WMR_CURRENT_LOOP_I_REF_FRAC_0);
+    p->i_ref[1] = FW_REQ_EXT(fw.io.i_ref[1], WMR_CURRENT_LOOP_I_REF_FRAC_1);
+    p->duty[0] = fw.io.duty[0];
+    p->duty[1] = fw.io.duty[1];
     p->link_age = fw.link_age;
 }
 
@@ -162,37 +162,40 @@ uint32_t wmr_fw_trace(uint32_t *ticks, uint8_t *events, uint32_t max) {
     return n;
 }
 
-uint32_t wmr_fw_state_size(void) {
-    return (uint32_t)(sizeof(fw) + sizeof(fw_link) + sizeof(hal_host) + sizeof(sim));
-}
+/* everything the firmware keeps between calls (the statics of fw_app.c and hal_host.c
+ * that are not listed are scratch, written before they are read) */
+#define STATE_PARTS(X) X(fw) X(fw_law) X(fw_link) X(fw_rx) X(fw_cnt) X(hal_host) X(sim)
+#define PART_SIZE(v) + sizeof(v)
+#define PART_SAVE(v) memcpy(b, &v, sizeof(v)); b += sizeof(v);
+#define PART_LOAD(v) memcpy(&v, b, sizeof(v)); b += sizeof(v);
+
+uint32_t wmr_fw_state_size(void) { return (uint32_t)(0 STATE_PARTS(PART_SIZE)); }
 void wmr_fw_state_save(void *buf) {
     uint8_t *b = buf;
-    memcpy(b, &fw, sizeof(fw)); b += sizeof(fw);
-    memcpy(b, &fw_link, sizeof(fw_link)); b += sizeof(fw_link);
-    memcpy(b, &hal_host, sizeof(hal_host)); b += sizeof(hal_host);
-    memcpy(b, &sim, sizeof(sim));
+    STATE_PARTS(PART_SAVE)
 }
 void wmr_fw_state_load(const void *buf) {
     const uint8_t *b = buf;
-    memcpy(&fw, b, sizeof(fw)); b += sizeof(fw);
-    memcpy(&fw_link, b, sizeof(fw_link)); b += sizeof(fw_link);
-    memcpy(&hal_host, b, sizeof(hal_host)); b += sizeof(hal_host);
-    memcpy(&sim, b, sizeof(sim));
+    STATE_PARTS(PART_LOAD)
 }
 
+/* the protocol alone, on the firmware's one parser: its state is set aside meanwhile */
 uint32_t wmr_fw_proto_roundtrip(const uint8_t *frame, uint32_t n, uint8_t dir, uint8_t *out) {
-    static fw_parser_t p;
-    fw_frame_t f;
+    fw_parser_t rx = fw_rx;
+    fw_counter_t cnt[FW_N_COUNTERS];
     fw_msg_t m;
-    uint32_t i, got = 0;
-    fw_parser_init(&p, dir);
+    uint32_t i, got = 0, len = 0;
+    memcpy(cnt, fw_cnt, sizeof(cnt));
+    fw_parser_init(dir);
     for (i = 0; i < n; i++) {
-        fw_parser_push(&p, frame[i]);
-        if (fw_parser_poll(&p, &f)) {
+        fw_parser_push(frame[i]);
+        if (fw_parser_poll()) {
             got = 1;
             break;
         }
     }
-    if (!got || fw_msg_decode(&f, &m)) return 0;
-    return fw_msg_encode(&m, out);
+    if (got && !fw_msg_decode(&m)) len = fw_msg_encode(&m, out);
+    fw_rx = rx;
+    memcpy(fw_cnt, cnt, sizeof(cnt));
+    return len;
 }

@@ -4,11 +4,17 @@
  *
  * CRC-32/ISO-HDLC (zlib's crc32: reflected 0x04C11DB7, init and xorout 0xFFFFFFFF) over
  * LEN, ID, SEQ and the payload. Every message has a fixed LEN; all integers are
- * little-endian, reals are Q16.16 in int32. */
+ * little-endian, reals are Q16.16 in int32.
+ *
+ * Size on the PIC18 (sdcc): one parser (fw_rx) and one counter array (fw_cnt), accessed
+ * directly rather than through pointers; a payload is the byte image of its fw_msg_t
+ * union member (both targets are little-endian and the members have no padding), so
+ * encoding and decoding are byte copies. */
 #ifndef FW_PROTO_H
 #define FW_PROTO_H
 
 #include <stdint.h>
+#include "fw_port.h"
 
 #define FW_SYNC 0xA5u
 #define FW_HDR_LEN 4u
@@ -63,25 +69,30 @@ typedef struct {
     int16_t duty[2];         /* duty, fraction of bus voltage, Q15 */
 } fw_telemetry_t;
 
+/* the status counters, in the order of the STATUS message (fw_cnt[FW_CNT_...]) */
+#define FW_CNT_RX_FRAMES 0u       /* frames with a good header and CRC */
+#define FW_CNT_RX_BAD_HEADER 1u   /* candidates dropped: unknown ID or LEN not that ID's */
+#define FW_CNT_RX_BAD_CRC 2u      /* candidates dropped: CRC mismatch */
+#define FW_CNT_RX_TRUNCATED 3u    /* candidates dropped: line went quiet before their end */
+#define FW_CNT_RX_BAD_MSG 4u      /* good frames dropped: content out of range */
+#define FW_CNT_RX_NOISE 5u        /* bytes skipped while looking for 0xA5 */
+#define FW_CNT_RX_OVERFLOW 6u     /* bytes lost because the receive buffer was full (+ the HAL's) */
+#define FW_CNT_TX_DROPPED 7u      /* frames not sent because the send buffer was full */
+#define FW_CNT_MOTION_LATE 8u     /* motion steps that ended after the next release */
+#define FW_CNT_MOTION_SKIPPED 9u  /* motion releases never served */
+#define FW_CNT_CURRENT_OVERRUN 10u /* current-loop ticks that overran (PIC: PTIF set at exit); ISR */
+#define FW_CNT_LINK_TIMEOUTS 11u  /* times the link watchdog zeroed the motors; ISR */
 #define FW_N_COUNTERS 12
+extern fw_counter_t fw_cnt[FW_N_COUNTERS];
+
 typedef struct {
-    fw_counter_t rx_frames;     /* frames with a good header and CRC */
-    fw_counter_t rx_bad_header; /* candidates dropped: unknown ID or LEN not that ID's */
-    fw_counter_t rx_bad_crc;    /* candidates dropped: CRC mismatch */
-    fw_counter_t rx_truncated;  /* candidates dropped: line went quiet before their end */
-    fw_counter_t rx_bad_msg;    /* good frames dropped: content out of range */
-    fw_counter_t rx_noise;      /* bytes skipped while looking for 0xA5 */
-    fw_counter_t rx_overflow;   /* bytes lost because the receive buffer was full */
-    fw_counter_t tx_dropped;    /* frames not sent because the send buffer was full */
-    fw_counter_t motion_late;   /* motion steps that ended after the next release */
-    fw_counter_t motion_skipped;/* motion releases never served */
-    fw_counter_t current_overrun; /* current-loop ticks that overran (PIC: PTIF set at exit) */
-    fw_counter_t link_timeouts; /* times the link watchdog zeroed the motors */
+    fw_counter_t rx_frames, rx_bad_header, rx_bad_crc, rx_truncated, rx_bad_msg, rx_noise,
+        rx_overflow, tx_dropped, motion_late, motion_skipped, current_overrun, link_timeouts;
 } fw_status_t;
 
 typedef struct {
     uint8_t id, seq;
-    union {
+    union {                  /* the payload's byte image (little-endian, no padding) */
         uint8_t mode;
         int32_t q_d[3];
         struct { int32_t p_d[2], p_d_dot[2], p_d_ddot[2]; } ct_sp;
@@ -90,41 +101,40 @@ typedef struct {
         int32_t pose[3];
         fw_telemetry_t tlm;
         fw_status_t status;
+        int32_t i32[FW_MAX_PAYLOAD / 4];
+        uint8_t b[FW_MAX_PAYLOAD];
     } u;
 } fw_msg_t;
 
-typedef struct {
-    uint8_t id, seq, len;
-    const uint8_t *payload;  /* valid until the next fw_parser_poll */
-} fw_frame_t;
-
+/* the receiver; after fw_parser_poll/flush returned 1 the frame is buf[0 .. 8 + LEN) */
 typedef struct {
     uint8_t buf[FW_RX_FRAME_MAX];
     uint8_t n;        /* bytes held */
     uint8_t consume;  /* bytes of the frame last returned, dropped at the next poll */
     uint8_t dir;
-    fw_counter_t frames, bad_header, bad_crc, truncated, noise, overflow;
 } fw_parser_t;
+extern fw_parser_t fw_rx;
 
-uint32_t fw_crc32(const uint8_t *p, uint8_t n);
+uint32_t fw_crc32(const uint8_t FW_DATA *p, uint8_t n);
 /* payload length of a message, or -1 if id is not a message of direction dir */
 int16_t fw_msg_len(uint8_t id, uint8_t dir);
 
-void fw_parser_init(fw_parser_t *p, uint8_t dir);
+/* empties fw_rx (the counters in fw_cnt are cleared by fw_init) */
+void fw_parser_init(uint8_t dir);
 /* Append one received byte; then call fw_parser_poll until it returns 0. */
-void fw_parser_push(fw_parser_t *p, uint8_t b);
-/* 1 and *f filled when a frame with a good header and CRC is complete. Candidates that
+void fw_parser_push(uint8_t b);
+/* 1 when a frame with a good header and CRC is complete (in fw_rx.buf). Candidates that
  * fail are dropped one byte at a time, so a good frame that starts inside a bad one is
  * still found. */
-uint8_t fw_parser_poll(fw_parser_t *p, fw_frame_t *f);
-
+uint8_t fw_parser_poll(void);
 /* The line went quiet: a candidate still incomplete will not complete. Like poll, but
  * drops incomplete candidates (counted as truncated); call until it returns 0. */
-uint8_t fw_parser_flush(fw_parser_t *p, fw_frame_t *f);
+uint8_t fw_parser_flush(void);
 
 /* frame bytes for a message into out (FW_FRAME_MAX bytes); returns the length, 0 if id unknown */
-uint8_t fw_msg_encode(const fw_msg_t *m, uint8_t *out);
-/* 0 and *m filled if the frame's content is valid, 1 if out of range (mode, gains < 0) */
-uint8_t fw_msg_decode(const fw_frame_t *f, fw_msg_t *m);
+uint8_t fw_msg_encode(const fw_msg_t FW_DATA *m, uint8_t FW_DATA *out);
+/* the frame fw_parser_poll returned -> *m: 0 if its content is valid, 1 if out of range
+ * (mode > 2, gains < 0) */
+uint8_t fw_msg_decode(fw_msg_t FW_DATA *m);
 
 #endif

@@ -12,24 +12,25 @@ void hal_host_reset(void) { memset(&hal_host, 0, sizeof(hal_host)); }
 
 void hal_init(void) {}
 
-void hal_adc_read(uint16_t adc[2]) {
+void hal_adc_read(uint16_t *adc) {
     adc[0] = hal_host.adc[0] & 0x3FFu; /* 10-bit converter */
     adc[1] = hal_host.adc[1] & 0x3FFu;
 }
 
-void hal_qei_read(uint16_t counts[2]) {
+void hal_qei_read(uint16_t *counts) {
     counts[0] = hal_host.qei[0];
     counts[1] = hal_host.qei[1];
 }
 
-void hal_pwm_write(const int16_t duty_q15[2], uint8_t enable) {
+void hal_pwm_write(const int16_t *duty_q15, uint8_t enable) {
     hal_host.pwm[0] = enable ? duty_q15[0] : 0;
     hal_host.pwm[1] = enable ? duty_q15[1] : 0;
     hal_host.pwm_enable = enable;
 }
 
-uint8_t hal_uart_getc(uint8_t *b) {
-    return fw_ring_get(&hal_host.rxr, hal_host.rx, HAL_HOST_RX_MASK, b);
+uint16_t hal_uart_getc(void) {
+    uint8_t b;
+    return fw_ring_get(&hal_host.rxr, hal_host.rx, HAL_HOST_RX_MASK, &b) ? (uint16_t)(0x100u | b) : 0u;
 }
 
 uint8_t hal_uart_write(const uint8_t *p, uint8_t n) {

@@ -11,7 +11,7 @@
  *   T0CKI (RC3) / T1CKI (RC0): left encoder, through a quadrature-to-up/down-pulse
  *           converter (LS7183): Timer0 counts up pulses, Timer1 down pulses, and the
  *           position is their difference (the 18F4431 has one QEI)
- *   RC6/RC7 EUSART TX/RX, FW_UART_BAUD, low-priority interrupts into two byte rings
+ *   RC6/RC7 EUSART TX/RX, FW_UART_BAUD, low-priority interrupts into a byte ring
  *
  * Compiled only by sdcc (make pic). Bit values are written as masks on whole registers
  * (datasheet DS39616 names in the comments) so that only register names are needed from
@@ -20,24 +20,22 @@
 #include "hal.h"
 #include "hal_pic18f4431.h"
 #include "fw_config.h"
-#include "fw_ring.h"
 
 #define RX_MASK 31u  /* 32-byte receive ring: 2.8 ms of line at 115200 baud */
 static uint8_t rx_buf[RX_MASK + 1u];
-static fw_ring_t rx_ring;
+static volatile uint8_t rx_head, rx_tail; /* head: interrupt, tail: background; one slot stays empty */
 /* send: no ring, the interrupt sends the caller's frame buffer (fw_link.txbuf) in place */
-static const uint8_t *tx_p;
-static volatile uint8_t tx_i, tx_n;
+static const uint8_t FW_DATA *tx_p;
+static volatile uint8_t tx_n;   /* bytes still to send */
 static uint32_t rx_lost;
-static uint16_t adc_last[2] = {FW_ADC_ZERO, FW_ADC_ZERO};
+static uint16_t adc_last[2];
 
 #define HALF_DUTY (FW_PWM_DUTY_FULL / 2)
 
 void hal_init(void) {
     /* statics set here too: the PIL start-up (crt0i) does not clear RAM */
-    rx_ring.head = rx_ring.tail = 0;
-    tx_p = 0;
-    tx_i = tx_n = 0;
+    rx_head = rx_tail = 0;
+    tx_n = 0;
     rx_lost = 0;
     adc_last[0] = adc_last[1] = FW_ADC_ZERO;
     /* ports: AN0, AN1 analog; RA2-RA4 encoder inputs; RC0, RC3 pulse inputs; RC7 RX in, RC6 TX out */
@@ -89,18 +87,18 @@ void hal_init(void) {
     PIE1 |= 0x20;             /* RCIE */
 }
 
-void hal_adc_read(uint16_t adc[2]) {
+void hal_adc_read(uint16_t FW_DATA *adc) {
     if (!(ADCON1 & 0x08)) {   /* BFEMT clear: the FIFO holds this period's pair */
-        uint8_t lo = ADRESL;
-        adc_last[0] = (uint16_t)(((uint16_t)(ADRESH & 0x03u) << 8) | lo);
-        lo = ADRESL;
-        adc_last[1] = (uint16_t)(((uint16_t)(ADRESH & 0x03u) << 8) | lo);
+        ((uint8_t FW_DATA *)adc_last)[0] = ADRESL;
+        ((uint8_t FW_DATA *)adc_last)[1] = (uint8_t)(ADRESH & 0x03u);
+        ((uint8_t FW_DATA *)adc_last)[2] = ADRESL;
+        ((uint8_t FW_DATA *)adc_last)[3] = (uint8_t)(ADRESH & 0x03u);
     }
     adc[0] = adc_last[0];     /* no new sample: hold the last one */
     adc[1] = adc_last[1];
 }
 
-void hal_qei_read(uint16_t counts[2]) {
+void hal_qei_read(uint16_t FW_DATA *counts) {
     uint8_t h, l;
     do { /* POSCNT has no latch: re-read if the high byte moved */
         h = POSCNTH;
@@ -112,33 +110,36 @@ void hal_qei_read(uint16_t counts[2]) {
     counts[1] = (uint16_t)(((uint16_t)h << 8) | l);
     l = TMR1L;                /* RD16: same */
     h = TMR1H;
-    counts[1] = (uint16_t)(counts[1] - (uint16_t)(((uint16_t)h << 8) | l));
+    counts[1] -= (uint16_t)(((uint16_t)h << 8) | l);
 }
 
-static uint16_t leg_a(int16_t d) { /* leg A duty; leg B gets FULL - A: V = (A - B) / FULL x V_bus = d */
-    return (uint16_t)(HALF_DUTY + (int16_t)(((int32_t)d * (int32_t)HALF_DUTY) >> 15));
-}
-
-void hal_pwm_write(const int16_t duty_q15[2], uint8_t enable) {
-    uint16_t a = leg_a(duty_q15[0]), b = (uint16_t)(FW_PWM_DUTY_FULL - a);
+/* leg A duty of each bridge, leg B gets FULL - A: V = (A - B) / FULL x V_bus = d */
+void hal_pwm_write(const int16_t FW_DATA *duty_q15, uint8_t enable) {
+    uint16_t a = (uint16_t)(HALF_DUTY + (int16_t)(((int32_t)duty_q15[0] * (int32_t)HALF_DUTY) >> 15));
+    uint16_t b = (uint16_t)(FW_PWM_DUTY_FULL - a);
     PDC0L = (uint8_t)a; PDC0H = (uint8_t)(a >> 8);
     PDC1L = (uint8_t)b; PDC1H = (uint8_t)(b >> 8);
-    a = leg_a(duty_q15[1]);
+    a = (uint16_t)(HALF_DUTY + (int16_t)(((int32_t)duty_q15[1] * (int32_t)HALF_DUTY) >> 15));
     b = (uint16_t)(FW_PWM_DUTY_FULL - a);
     PDC2L = (uint8_t)a; PDC2H = (uint8_t)(a >> 8);
     PDC3L = (uint8_t)b; PDC3H = (uint8_t)(b >> 8);
     OVDCOND = enable ? 0xFF : 0x00; /* off: all outputs forced inactive, the motors coast */
 }
 
-uint8_t hal_uart_getc(uint8_t *b) { return fw_ring_get(&rx_ring, rx_buf, RX_MASK, b); }
+uint16_t hal_uart_getc(void) {
+    uint8_t t = rx_tail, b;
+    if (rx_head == t) return 0;
+    b = rx_buf[t];
+    rx_tail = (uint8_t)((t + 1u) & RX_MASK);
+    return (uint16_t)(0x100u | b);
+}
 
-uint8_t hal_uart_tx_busy(void) { return (uint8_t)(tx_i != tx_n); }
+uint8_t hal_uart_tx_busy(void) { return (uint8_t)(tx_n != 0u); }
 
-uint8_t hal_uart_write(const uint8_t *p, uint8_t n) {
-    if (tx_i != tx_n) return 0; /* previous frame still going out */
+uint8_t hal_uart_write(const uint8_t FW_DATA *p, uint8_t n) {
+    if (tx_n) return 0;       /* previous frame still going out */
     if (n == 0) return 1;
     tx_p = p;
-    tx_i = 0;
     tx_n = n;                 /* the background writes these only while TXIE is off */
     PIE1 |= 0x10;             /* TXIE: the interrupt sends tx_p[0..n) */
     return 1;
@@ -156,10 +157,13 @@ void hal_irq_disable(void) { INTCON &= (uint8_t)~0x80u; } /* GIEH: masks both pr
 void hal_irq_enable(void) { INTCON |= 0x80; }
 
 void hal_pic_isr_uart(void) {
-    uint8_t b;
+    uint8_t h;
     while (PIR1 & 0x20) {     /* RCIF */
-        b = RCREG;
-        if (!fw_ring_put(&rx_ring, rx_buf, RX_MASK, b)) rx_lost++;
+        h = rx_head;
+        rx_buf[h] = RCREG;    /* the slot at head is free: one stays empty */
+        h = (uint8_t)((h + 1u) & RX_MASK);
+        if (h == rx_tail) rx_lost++;  /* full: the byte is dropped */
+        else rx_head = h;
     }
     if (RCSTA & 0x02) {       /* OERR: restart the receiver */
         RCSTA &= (uint8_t)~0x10u;
@@ -167,10 +171,10 @@ void hal_pic_isr_uart(void) {
         rx_lost++;
     }
     if ((PIE1 & 0x10) && (PIR1 & 0x10)) { /* TXIE and TXIF */
-        if (tx_i != tx_n) {
-            TXREG = tx_p[tx_i];
-            tx_i++;
+        if (tx_n) {
+            TXREG = *tx_p++;
+            tx_n--;
         }
-        if (tx_i == tx_n) PIE1 &= (uint8_t)~0x10u;
+        if (!tx_n) PIE1 &= (uint8_t)~0x10u;
     }
 }

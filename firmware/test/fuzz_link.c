@@ -198,7 +198,7 @@ static uint64_t dropped_now(void) {
 
 static void check_accounting(const tally_t *t) {
     fw_status_t s;
-    uint64_t held = fw_link.rx.n - fw_link.rx.consume;
+    uint64_t held = fw_rx.n - fw_rx.consume;
     wmr_fw_status(&s);
     if (s.rx_overflow) FAIL("receive overflow");
     if (s.rx_bad_msg != t->bad_content) FAIL("bad_msg %u != %llu", s.rx_bad_msg, (unsigned long long)t->bad_content);
@@ -298,7 +298,7 @@ static void run(uint64_t nframes, tally_t *t) {
     }
     line_idle();
     check_accounting(t);
-    if (fw_link.rx.n - fw_link.rx.consume) FAIL("bytes held after the line went quiet");
+    if (fw_rx.n - fw_rx.consume) FAIL("bytes held after the line went quiet");
 }
 
 #ifdef FUZZ_LIBFUZZER

@@ -155,6 +155,7 @@ def build(robot: dict, board: dict, manifest: dict, robot_name: str) -> dict:
                 args.append({"func": name, "arg": a["name"], "FUNC": name.upper(),
                              "ARG": a["name"].upper(), "ctype": a["ctype"],
                              "lo": lo, "hi": hi, "len": len(a["frac_bits"]),
+                             "bits": 32 if a["ctype"] == "int32_t" else 16,
                              "frac": a["frac_bits"]})
     headers = sorted({funcs[n].get("header", "wmr_control.h") for n in CONTRACT})
     return {
@@ -170,6 +171,10 @@ def build(robot: dict, board: dict, manifest: dict, robot_name: str) -> dict:
         "lyap_kp": q16(g["lyapunov"]["Kp"]), "lyap_kd": q16(g["lyapunov"]["Kd"]),
         "ct_kp": q16(g["computed_torque"]["Kp"]), "ct_kd": q16(g["computed_torque"]["Kd"]),
         "args": args, "headers": headers, "gain_range": gain_range,
+        "gains_init": (q16(g["lyapunov"]["Kp"]) + q16(g["lyapunov"]["Kd"])
+                       + q16(g["computed_torque"]["Kp"]) + q16(g["computed_torque"]["Kd"])),
+        "gain_limits": [v for law in ("lyap", "ct") for side in (0, 1)
+                        for v in gain_range[law + "_kp"][side] + gain_range[law + "_kd"][side]],
     }
 
 
