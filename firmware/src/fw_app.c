@@ -9,8 +9,19 @@
  * kept in the laws' own formats, converted once when their command arrives. */
 #include <stddef.h>
 #include "fw_app.h"
-#include "fw_fixed.h"
 #include "hal.h"
+
+/* fast paths of the interrupt's conversions, chosen from the formats at compile time */
+#define ISR_INTEG_SAME                                                                 \
+    (FW_CURRENT_LOOP_INTEG_NEXT_BITS == 16 && FW_CURRENT_LOOP_INTEG_BITS == 16 &&        \
+     WMR_CURRENT_LOOP_INTEG_NEXT_FRAC_0 == WMR_CURRENT_LOOP_INTEG_FRAC_0 &&              \
+     WMR_CURRENT_LOOP_INTEG_NEXT_FRAC_1 == WMR_CURRENT_LOOP_INTEG_FRAC_1)
+#define ISR_DUTY_FAST \
+    (FW_CURRENT_LOOP_DUTY_BITS == 16 && WMR_CURRENT_LOOP_DUTY_FRAC_0 <= 15 && WMR_CURRENT_LOOP_DUTY_FRAC_1 <= 15)
+#if !ISR_INTEG_SAME || !ISR_DUTY_FAST
+#define FW_FIXED_GENERIC 1 /* the generic helpers of fw_fixed.h */
+#endif
+#include "fw_fixed.h"
 
 #ifdef FW_HOST
 void fw_host_trace(uint8_t ev);
@@ -35,21 +46,18 @@ fw_link_t fw_link;
  * another, element i by sh[i] fractional bits: sh > 0 shifts left and saturates, sh < 0
  * shifts right and rounds half up, then the value saturates to the destination's type.
  * This is FW_REQ + FW_ARG of fw_fixed.h with the shift as data. */
-#define B_FW 0u   /* fw */
-#define B_LAW 1u  /* fw_law */
-#define B_MSG 2u  /* fw_link (the message) */
 #define SZ(T) (sizeof(T) == 4 ? 1u : 0u)
 typedef struct {
     uint8_t fl;     /* n | 0x80 source int32 | 0x40 destination int32 */
-    uint8_t base;   /* source base | destination base << 2 */
-    uint8_t src, dst; /* byte offsets in the bases */
+    const uint8_t FW_DATA *src;
+    uint8_t FW_DATA *dst;
     int8_t sh[5];
 } cv_job_t;
-#define JOB(SB, ST, SM, DB, DT, DM, N) \
-    (uint8_t)((N) | (SZ(ST) << 7) | (SZ(DT) << 6)), (uint8_t)((SB) | ((DB) << 2)), (uint8_t)(SM), (uint8_t)(DM)
-#define OF_FW(m) offsetof(fw_state_t, m)
-#define OF_LAW(m) offsetof(fw_law_t, m)
-#define OF_MSG(m) offsetof(fw_link_t, msg.u.m)
+/* (sdcc 4.2 takes &object + offsetof in a static initialiser, not &object.member) */
+#define JOB(SP, ST, DP, DT, N) (uint8_t)((N) | (SZ(ST) << 7) | (SZ(DT) << 6)), SP, DP
+#define OF_FW(m) ((uint8_t FW_DATA *)&fw + offsetof(fw_state_t, m))
+#define OF_LAW(m) ((uint8_t FW_DATA *)&fw_law + offsetof(fw_law_t, m))
+#define OF_MSG(m) ((uint8_t FW_DATA *)&fw_link + offsetof(fw_link_t, msg.u.m))
 #define Q16 FW_WIRE_FRAC
 /* shifts: element i of argument A of function F from source frac S_i */
 #define SH2(F, A, S0, S1) {WMR_##F##_##A##_FRAC_0 - (S0), WMR_##F##_##A##_FRAC_1 - (S1)}
@@ -68,69 +76,76 @@ enum {
 static const cv_job_t FW_CODE cv_job[J_N] = {
 #if FW_LAW_LYAPUNOV
     /* LYAP_SETPOINT, LYAP_GAINS: Q16 -> the law's formats */
-    {JOB(B_MSG, int32_t, OF_MSG(q_d), B_LAW, fw_lyapunov_q_d_t, OF_LAW(ly_qd), 3), SH3(LYAPUNOV, Q_D, Q16, Q16, Q16)},
-    {JOB(B_MSG, int32_t, OF_MSG(lyap_gains.kp), B_LAW, fw_lyapunov_Kp_t, OF_LAW(ly_kp), 3), SH3(LYAPUNOV, KP, Q16, Q16, Q16)},
-    {JOB(B_MSG, int32_t, OF_MSG(lyap_gains.kd), B_LAW, fw_lyapunov_Kd_t, OF_LAW(ly_kd), 3), SH3(LYAPUNOV, KD, Q16, Q16, Q16)},
+    {JOB(OF_MSG(q_d), int32_t, OF_LAW(ly_qd), fw_lyapunov_q_d_t, 3), SH3(LYAPUNOV, Q_D, Q16, Q16, Q16)},
+    {JOB(OF_MSG(lyap_gains.kp), int32_t, OF_LAW(ly_kp), fw_lyapunov_Kp_t, 3), SH3(LYAPUNOV, KP, Q16, Q16, Q16)},
+    {JOB(OF_MSG(lyap_gains.kd), int32_t, OF_LAW(ly_kd), fw_lyapunov_Kd_t, 3), SH3(LYAPUNOV, KD, Q16, Q16, Q16)},
     /* state: pose (odometry format), speeds (Q16) */
-    {JOB(B_FW, fw_odometry_q_t, OF_FW(q), B_LAW, fw_lyapunov_x_t, OF_LAW(ly_x), 3), SH3(LYAPUNOV, X, WMR_ODOMETRY_Q_FRAC_0, WMR_ODOMETRY_Q_FRAC_1, WMR_ODOMETRY_Q_FRAC_2)},
-    {JOB(B_FW, int32_t, OF_FW(eta_q16), B_LAW, fw_lyapunov_x_t, OF_LAW(ly_x[3]), 2),
+    {JOB(OF_FW(q), fw_odometry_q_t, OF_LAW(ly_x), fw_lyapunov_x_t, 3), SH3(LYAPUNOV, X, WMR_ODOMETRY_Q_FRAC_0, WMR_ODOMETRY_Q_FRAC_1, WMR_ODOMETRY_Q_FRAC_2)},
+    {JOB(OF_FW(eta_q16), int32_t, OF_LAW(ly_x[3]), fw_lyapunov_x_t, 2),
      {WMR_LYAPUNOV_X_FRAC_3 - Q16, WMR_LYAPUNOV_X_FRAC_4 - Q16}},
-    {JOB(B_LAW, fw_lyapunov_tau_t, OF_LAW(ly_tau), B_LAW, fw_torque_to_current_tau_t, OF_LAW(tau_c), 2),
+    {JOB(OF_LAW(ly_tau), fw_lyapunov_tau_t, OF_LAW(tau_c), fw_torque_to_current_tau_t, 2),
      SH2(TORQUE_TO_CURRENT, TAU, WMR_LYAPUNOV_TAU_FRAC_0, WMR_LYAPUNOV_TAU_FRAC_1)},
 #endif
 #if FW_LAW_COMPUTED_TORQUE
-    {JOB(B_MSG, int32_t, OF_MSG(ct_sp.p_d), B_LAW, fw_computed_torque_p_d_t, OF_LAW(ct_pd), 2), SH2(COMPUTED_TORQUE, P_D, Q16, Q16)},
-    {JOB(B_MSG, int32_t, OF_MSG(ct_sp.p_d_dot), B_LAW, fw_computed_torque_p_d_dot_t, OF_LAW(ct_pv), 2), SH2(COMPUTED_TORQUE, P_D_DOT, Q16, Q16)},
-    {JOB(B_MSG, int32_t, OF_MSG(ct_sp.p_d_ddot), B_LAW, fw_computed_torque_p_d_ddot_t, OF_LAW(ct_pa), 2), SH2(COMPUTED_TORQUE, P_D_DDOT, Q16, Q16)},
-    {JOB(B_MSG, int32_t, OF_MSG(ct_gains.kp), B_LAW, fw_computed_torque_Kp_t, OF_LAW(ct_kp), 2), SH2(COMPUTED_TORQUE, KP, Q16, Q16)},
-    {JOB(B_MSG, int32_t, OF_MSG(ct_gains.kd), B_LAW, fw_computed_torque_Kd_t, OF_LAW(ct_kd), 2), SH2(COMPUTED_TORQUE, KD, Q16, Q16)},
-    {JOB(B_FW, fw_odometry_q_t, OF_FW(q), B_LAW, fw_computed_torque_x_t, OF_LAW(ct_x), 3), SH3(COMPUTED_TORQUE, X, WMR_ODOMETRY_Q_FRAC_0, WMR_ODOMETRY_Q_FRAC_1, WMR_ODOMETRY_Q_FRAC_2)},
-    {JOB(B_FW, int32_t, OF_FW(eta_q16), B_LAW, fw_computed_torque_x_t, OF_LAW(ct_x[3]), 2),
+    {JOB(OF_MSG(ct_sp.p_d), int32_t, OF_LAW(ct_pd), fw_computed_torque_p_d_t, 2), SH2(COMPUTED_TORQUE, P_D, Q16, Q16)},
+    {JOB(OF_MSG(ct_sp.p_d_dot), int32_t, OF_LAW(ct_pv), fw_computed_torque_p_d_dot_t, 2), SH2(COMPUTED_TORQUE, P_D_DOT, Q16, Q16)},
+    {JOB(OF_MSG(ct_sp.p_d_ddot), int32_t, OF_LAW(ct_pa), fw_computed_torque_p_d_ddot_t, 2), SH2(COMPUTED_TORQUE, P_D_DDOT, Q16, Q16)},
+    {JOB(OF_MSG(ct_gains.kp), int32_t, OF_LAW(ct_kp), fw_computed_torque_Kp_t, 2), SH2(COMPUTED_TORQUE, KP, Q16, Q16)},
+    {JOB(OF_MSG(ct_gains.kd), int32_t, OF_LAW(ct_kd), fw_computed_torque_Kd_t, 2), SH2(COMPUTED_TORQUE, KD, Q16, Q16)},
+    {JOB(OF_FW(q), fw_odometry_q_t, OF_LAW(ct_x), fw_computed_torque_x_t, 3), SH3(COMPUTED_TORQUE, X, WMR_ODOMETRY_Q_FRAC_0, WMR_ODOMETRY_Q_FRAC_1, WMR_ODOMETRY_Q_FRAC_2)},
+    {JOB(OF_FW(eta_q16), int32_t, OF_LAW(ct_x[3]), fw_computed_torque_x_t, 2),
      {WMR_COMPUTED_TORQUE_X_FRAC_3 - Q16, WMR_COMPUTED_TORQUE_X_FRAC_4 - Q16}},
-    {JOB(B_LAW, fw_computed_torque_tau_t, OF_LAW(ct_tau), B_LAW, fw_torque_to_current_tau_t, OF_LAW(tau_c), 2),
+    {JOB(OF_LAW(ct_tau), fw_computed_torque_tau_t, OF_LAW(tau_c), fw_torque_to_current_tau_t, 2),
      SH2(TORQUE_TO_CURRENT, TAU, WMR_COMPUTED_TORQUE_TAU_FRAC_0, WMR_COMPUTED_TORQUE_TAU_FRAC_1)},
 #endif
     /* SET_POSE */
-    {JOB(B_MSG, int32_t, OF_MSG(pose), B_FW, fw_odometry_q_t, OF_FW(q), 3), SH3(ODOMETRY, Q, Q16, Q16, Q16)},
+    {JOB(OF_MSG(pose), int32_t, OF_FW(q), fw_odometry_q_t, 3), SH3(ODOMETRY, Q, Q16, Q16, Q16)},
     /* odometry q_next -> q; torque_to_current i_ref -> current_loop i_ref */
-    {JOB(B_LAW, fw_odometry_q_next_t, OF_LAW(qn), B_FW, fw_odometry_q_t, OF_FW(q), 3),
+    {JOB(OF_LAW(qn), fw_odometry_q_next_t, OF_FW(q), fw_odometry_q_t, 3),
      SH3(ODOMETRY, Q, WMR_ODOMETRY_Q_NEXT_FRAC_0, WMR_ODOMETRY_Q_NEXT_FRAC_1, WMR_ODOMETRY_Q_NEXT_FRAC_2)},
-    {JOB(B_LAW, fw_torque_to_current_i_ref_t, OF_LAW(ir), B_LAW, fw_current_loop_i_ref_t, OF_LAW(ic), 2),
+    {JOB(OF_LAW(ir), fw_torque_to_current_i_ref_t, OF_LAW(ic), fw_current_loop_i_ref_t, 2),
      SH2(CURRENT_LOOP, I_REF, WMR_TORQUE_TO_CURRENT_I_REF_FRAC_0, WMR_TORQUE_TO_CURRENT_I_REF_FRAC_1)},
     /* telemetry: -> Q16 (duty stays Q15) */
-    {JOB(B_FW, fw_odometry_q_t, OF_FW(q), B_MSG, int32_t, OF_MSG(tlm.q), 3),
+    {JOB(OF_FW(q), fw_odometry_q_t, OF_MSG(tlm.q), int32_t, 3),
      {Q16 - WMR_ODOMETRY_Q_FRAC_0, Q16 - WMR_ODOMETRY_Q_FRAC_1, Q16 - WMR_ODOMETRY_Q_FRAC_2}},
-    {JOB(B_FW, int32_t, OF_FW(eta_q16), B_MSG, int32_t, OF_MSG(tlm.eta), 2), {0, 0}},
-    {JOB(B_LAW, fw_current_loop_i_meas_t, OF_LAW(snap.i_meas), B_MSG, int32_t, OF_MSG(tlm.i_meas), 2),
+    {JOB(OF_FW(eta_q16), int32_t, OF_MSG(tlm.eta), int32_t, 2), {0, 0}},
+    {JOB(OF_LAW(snap.i_meas), fw_current_loop_i_meas_t, OF_MSG(tlm.i_meas), int32_t, 2),
      {Q16 - WMR_CURRENT_LOOP_I_MEAS_FRAC_0, Q16 - WMR_CURRENT_LOOP_I_MEAS_FRAC_1}},
-    {JOB(B_LAW, fw_current_loop_i_ref_t, OF_LAW(snap.i_ref), B_MSG, int32_t, OF_MSG(tlm.i_ref), 2),
+    {JOB(OF_LAW(snap.i_ref), fw_current_loop_i_ref_t, OF_MSG(tlm.i_ref), int32_t, 2),
      {Q16 - WMR_CURRENT_LOOP_I_REF_FRAC_0, Q16 - WMR_CURRENT_LOOP_I_REF_FRAC_1}},
-    {JOB(B_LAW, int16_t, OF_LAW(snap.duty), B_MSG, int16_t, OF_MSG(tlm.duty), 2), {0, 0}},
+    {JOB(OF_LAW(snap.duty), int16_t, OF_MSG(tlm.duty), int16_t, 2), {0, 0}},
 };
-/* byte offsets must fit the table */
-typedef char fw_law_fits_offsets[sizeof(fw_law_t) < 256u && sizeof(fw_state_t) < 256u ? 1 : -1];
+
+/* saturate to int16; called from the ISR and the background (no static locals) */
+static int16_t sat16(int32_t v) {
+    if (v > INT16_MAX) return INT16_MAX;
+    if (v < INT16_MIN) return INT16_MIN;
+    return (int16_t)v;
+}
+
+/* (sat16(v) * mul) / 2^s rounded half up, 1 <= s <= 30: sensor scales (fw_scale) */
+static int32_t scale(int32_t v, int16_t mul, uint8_t s) {
+    v = (int32_t)sat16(v) * mul;
+    v >>= (uint8_t)(s - 1u);
+    return (v >> 1) + (v & 1);
+}
 
 static int32_t cv_v;
 
-static uint8_t FW_DATA *cv_base(uint8_t b) {
-    if (b == B_FW) return (uint8_t FW_DATA *)&fw;
-    if (b == B_LAW) return (uint8_t FW_DATA *)&fw_law;
-    return (uint8_t FW_DATA *)&fw_link;
-}
-
 /* run jobs j .. j + nj - 1 */
 static void fw_cvs(uint8_t j, uint8_t nj) {
-    const cv_job_t FW_CODE *p;
+    const cv_job_t FW_CODE *p = &cv_job[j];
+    const int8_t FW_CODE *shp;
     const uint8_t FW_DATA *s;
     uint8_t FW_DATA *d;
-    uint8_t fl, i, t;
+    uint8_t fl, n, t;
     int8_t sh;
-    for (; nj; nj--, j++) {
-        p = &cv_job[j];
+    for (; nj; nj--, p++) {
         fl = p->fl;
-        s = cv_base(p->base & 3u) + p->src;
-        d = cv_base(p->base >> 2) + p->dst;
-        for (i = 0; i < (uint8_t)(fl & 7u); i++) {
+        s = p->src;
+        d = p->dst;
+        shp = p->sh;
+        for (n = (uint8_t)(fl & 7u); n; n--) {
             if (fl & 0x80u) {
                 cv_v = *(const int32_t FW_DATA *)s;
                 s += 4;
@@ -138,7 +153,7 @@ static void fw_cvs(uint8_t j, uint8_t nj) {
                 cv_v = *(const int16_t FW_DATA *)s;
                 s += 2;
             }
-            sh = p->sh[i];
+            sh = *shp++;
             if (sh < 0) { /* v / 2^-sh, rounded half up: w = v >> (-sh - 1); (w >> 1) + (w & 1) */
                 for (sh = (int8_t)(-1 - sh); sh; sh--) cv_v >>= 1;
                 cv_v = (cv_v >> 1) + (cv_v & 1);
@@ -156,7 +171,7 @@ static void fw_cvs(uint8_t j, uint8_t nj) {
                 *(int32_t FW_DATA *)d = cv_v;
                 d += 4;
             } else {
-                *(int16_t FW_DATA *)d = (int16_t)fw_sat16(cv_v);
+                *(int16_t FW_DATA *)d = sat16(cv_v);
                 d += 2;
             }
         }
@@ -202,29 +217,22 @@ static fw_current_loop_duty_t isr_du[2];
 static fw_current_loop_integ_next_t isr_in[2];
 
 /* current-loop output k -> integrator and Q15 duty, formats fixed at compile time */
-#if FW_CURRENT_LOOP_INTEG_NEXT_BITS == 16 && FW_CURRENT_LOOP_INTEG_BITS == 16 && \
-    WMR_CURRENT_LOOP_INTEG_NEXT_FRAC_0 == WMR_CURRENT_LOOP_INTEG_FRAC_0 &&    \
-    WMR_CURRENT_LOOP_INTEG_NEXT_FRAC_1 == WMR_CURRENT_LOOP_INTEG_FRAC_1
+#if ISR_INTEG_SAME
 #define ISR_INTEG(k) (fw.integ[k] = isr_in[k])
 #else
 #define ISR_INTEG(k)                                                                          \
     (fw.integ[k] = FW_ARG(fw_current_loop_integ_t, FW_CURRENT_LOOP_INTEG_LO, FW_CURRENT_LOOP_INTEG_HI, \
                           FW_REQ(isr_in[k], WMR_CURRENT_LOOP_INTEG_NEXT_FRAC_##k, WMR_CURRENT_LOOP_INTEG_FRAC_##k)))
 #endif
-#if FW_CURRENT_LOOP_DUTY_BITS == 16 && WMR_CURRENT_LOOP_DUTY_FRAC_0 <= 15 && WMR_CURRENT_LOOP_DUTY_FRAC_1 <= 15
-/* int16 with F <= 15 frac bits -> Q15: a saturating 16-bit left shift */
-#define ISR_DUTY(k)                                                                                   \
-    do {                                                                                              \
-        int16_t v_ = isr_du[k];                                                                       \
-        fw.io.duty[k] = (int16_t)(v_ > (INT16_MAX >> (15 - WMR_CURRENT_LOOP_DUTY_FRAC_##k)) ? INT16_MAX         \
-                      : v_ < -(INT16_MAX >> (15 - WMR_CURRENT_LOOP_DUTY_FRAC_##k)) - 1 ? INT16_MIN  \
-                      : (int16_t)(uint16_t)((uint16_t)v_ << (15 - WMR_CURRENT_LOOP_DUTY_FRAC_##k))); \
-    } while (0)
+#if ISR_DUTY_FAST
+/* int16 with F <= 15 frac bits -> Q15: |v| 2^(15 - F) < 2^30 fits, then saturate */
+#define ISR_DUTY(k) \
+    (fw.io.duty[k] = sat16((int32_t)((uint32_t)(int32_t)isr_du[k] << (15 - WMR_CURRENT_LOOP_DUTY_FRAC_##k))))
 #else
 #define ISR_DUTY(k) (fw.io.duty[k] = (int16_t)fw_sat16(FW_REQ(isr_du[k], WMR_CURRENT_LOOP_DUTY_FRAC_##k, 15)))
 #endif
 #if FW_CURRENT_LOOP_I_MEAS_BITS == 16
-#define ISR_SAT_I_MEAS(v) fw_sat16(v)
+#define ISR_SAT_I_MEAS(v) sat16(v)
 #else
 #define ISR_SAT_I_MEAS(v) (v)
 #endif
@@ -233,9 +241,9 @@ void fw_tick_isr(void) {
     FW_TRACE(FW_EV_CURRENT);
     hal_adc_read(isr_adc);
     fw.io.i_meas[0] = (fw_current_loop_i_meas_t)ISR_SAT_I_MEAS(
-        fw_scale((int32_t)isr_adc[0] - FW_ADC_ZERO, FW_K_ADC_MUL_0, FW_K_ADC_SHR_0));
+        scale((int32_t)isr_adc[0] - FW_ADC_ZERO, FW_K_ADC_MUL_0, FW_K_ADC_SHR_0));
     fw.io.i_meas[1] = (fw_current_loop_i_meas_t)ISR_SAT_I_MEAS(
-        fw_scale((int32_t)isr_adc[1] - FW_ADC_ZERO, FW_K_ADC_MUL_1, FW_K_ADC_SHR_1));
+        scale((int32_t)isr_adc[1] - FW_ADC_ZERO, FW_K_ADC_MUL_1, FW_K_ADC_SHR_1));
 
     /* link watchdog: FW_LINK_TIMEOUT_TICKS ticks without a valid command -> motors off */
     if (fw.link_kick) {
@@ -296,17 +304,18 @@ void fw_motion_step(void) {
         fw.enc_prev[1] = ms_enc[1];
     }
     for (k = 0; k < 2; k++) {
+        int16_t FW_DATA *h = &fw.vel_hist[fw.vel_pos][k];
         d = (int16_t)(uint16_t)(ms_enc[k] - fw.enc_prev[k]); /* mod 2^16: counter wrap is harmless */
         fw.enc_prev[k] = ms_enc[k];
-        fw.vel_sum[k] += (int32_t)d - fw.vel_hist[fw.vel_pos][k];
-        fw.vel_hist[fw.vel_pos][k] = d;
+        fw.vel_sum[k] += (int32_t)d - *h;
+        *h = d;
         /* with the rounding residual carried over, so that the sum of the increments
          * tracks the counts exactly */
         s = k_dth_shr[k];
         acc = (int32_t)d * (int32_t)k_dth_mul[k] + fw.dth_res[k];
         fw.dth_res[k] = acc & (((int32_t)1 << s) - 1); /* acc - (acc >> s) * 2^s */
         acc >>= s;
-        fw_law.dth[k] = (fw_odometry_dtheta_t)(FW_ODOMETRY_DTHETA_BITS == 16 ? fw_sat16(acc) : acc);
+        fw_law.dth[k] = (fw_odometry_dtheta_t)(FW_ODOMETRY_DTHETA_BITS == 16 ? sat16(acc) : acc);
     }
     fw.vel_pos = (uint8_t)((fw.vel_pos + 1u) & (FW_VEL_WINDOW - 1u));
 
@@ -315,8 +324,8 @@ void fw_motion_step(void) {
     fw_cvs(J_ODO, 1);
 
     /* speeds: eta1 = r/2 (wR + wL), eta2 = r/(2l) (wR - wL), over the window */
-    fw.eta_q16[0] = fw_scale(fw.vel_sum[0] + fw.vel_sum[1], FW_K_ETA1_MUL, FW_K_ETA1_SHR);
-    fw.eta_q16[1] = fw_scale(fw.vel_sum[0] - fw.vel_sum[1], FW_K_ETA2_MUL, FW_K_ETA2_SHR);
+    fw.eta_q16[0] = scale(fw.vel_sum[0] + fw.vel_sum[1], FW_K_ETA1_MUL, FW_K_ETA1_SHR);
+    fw.eta_q16[1] = scale(fw.vel_sum[0] - fw.vel_sum[1], FW_K_ETA2_MUL, FW_K_ETA2_SHR);
 
 #if FW_LAW_LYAPUNOV
     if (fw.mode == FW_MODE_LYAPUNOV) {

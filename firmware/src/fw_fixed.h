@@ -8,6 +8,9 @@
 
 #include <stdint.h>
 
+/* sdcc emits (and inlines) every static function of a header: on the PIC fw_app.c has
+ * its own single copies and includes these only for a format its fast paths do not cover */
+#if !defined(__SDCC) || defined(FW_FIXED_GENERIC)
 static inline int32_t fw_sat16(int32_t v) {
     return v > INT16_MAX ? INT16_MAX : (v < INT16_MIN ? INT16_MIN : v);
 }
@@ -41,5 +44,6 @@ static inline int32_t fw_clamp(int32_t v, int32_t lo, int32_t hi) {
 static inline int32_t fw_scale(int32_t v, int16_t mul, int s) {
     return fw_shr_rnd(fw_sat16(v) * (int32_t)mul, s);
 }
+#endif
 
 #endif

@@ -15,15 +15,20 @@ static const uint32_t FW_CODE crc_nibble[16] = {
     0xEDB88320UL, 0xF00F9344UL, 0xD6D6A3E8UL, 0xCB61B38CUL,
     0x9B64C2B0UL, 0x86D3D2D4UL, 0xA00AE278UL, 0xBDBDF21CUL};
 
+static uint32_t crc;
+
 uint32_t fw_crc32(const uint8_t FW_DATA *p, uint8_t n) {
-    uint32_t c = 0xFFFFFFFFUL;
-    while (n) {
-        c ^= *p++;
-        c = (c >> 4) ^ crc_nibble[(uint8_t)c & 0x0Fu];
-        c = (c >> 4) ^ crc_nibble[(uint8_t)c & 0x0Fu];
-        n--;
+    uint8_t k, i;
+    crc = 0xFFFFFFFFUL;
+    for (; n; n--) {
+        crc ^= *p++;
+        for (k = 0; k < 2u; k++) {
+            i = (uint8_t)((uint8_t)crc & 0x0Fu);
+            crc >>= 4;
+            crc ^= crc_nibble[i];
+        }
     }
-    return ~c;
+    return ~crc;
 }
 /* zlib's crc32 over data followed by its own CRC (little-endian) is always this */
 #define CRC_RESIDUE 0x2144DF1CUL

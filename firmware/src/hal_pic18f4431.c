@@ -113,13 +113,16 @@ void hal_qei_read(uint16_t FW_DATA *counts) {
     counts[1] -= (uint16_t)(((uint16_t)h << 8) | l);
 }
 
-/* leg A duty of each bridge, leg B gets FULL - A: V = (A - B) / FULL x V_bus = d */
+/* leg A duty of a bridge; leg B gets FULL - A: V = (A - B) / FULL x V_bus = d */
+static uint16_t leg_a(int16_t d) {
+    return (uint16_t)(HALF_DUTY + (int16_t)(((int32_t)d * (int32_t)HALF_DUTY) >> 15));
+}
+
 void hal_pwm_write(const int16_t FW_DATA *duty_q15, uint8_t enable) {
-    uint16_t a = (uint16_t)(HALF_DUTY + (int16_t)(((int32_t)duty_q15[0] * (int32_t)HALF_DUTY) >> 15));
-    uint16_t b = (uint16_t)(FW_PWM_DUTY_FULL - a);
+    uint16_t a = leg_a(duty_q15[0]), b = (uint16_t)(FW_PWM_DUTY_FULL - a);
     PDC0L = (uint8_t)a; PDC0H = (uint8_t)(a >> 8);
     PDC1L = (uint8_t)b; PDC1H = (uint8_t)(b >> 8);
-    a = (uint16_t)(HALF_DUTY + (int16_t)(((int32_t)duty_q15[1] * (int32_t)HALF_DUTY) >> 15));
+    a = leg_a(duty_q15[1]);
     b = (uint16_t)(FW_PWM_DUTY_FULL - a);
     PDC2L = (uint8_t)a; PDC2H = (uint8_t)(a >> 8);
     PDC3L = (uint8_t)b; PDC3H = (uint8_t)(b >> 8);
