@@ -138,7 +138,7 @@ static void fw_cvs(uint8_t j, uint8_t nj) {
     const int8_t FW_CODE *shp;
     const uint8_t FW_DATA *s;
     uint8_t FW_DATA *d;
-    uint8_t fl, n, t;
+    uint8_t fl, n;
     int8_t sh;
     for (; nj; nj--, p++) {
         fl = p->fl;
@@ -156,12 +156,16 @@ static void fw_cvs(uint8_t j, uint8_t nj) {
             sh = *shp++;
             if (sh < 0) { /* v / 2^-sh, rounded half up: w = v >> (-sh - 1); (w >> 1) + (w & 1) */
                 for (sh = (int8_t)(-1 - sh); sh; sh--) cv_v >>= 1;
-                cv_v = (cv_v >> 1) + (cv_v & 1);
+                if (cv_v & 1) {
+                    cv_v >>= 1;
+                    cv_v++;
+                } else {
+                    cv_v >>= 1;
+                }
             } else {
                 for (; sh; sh--) {
-                    t = (uint8_t)((uint32_t)cv_v >> 24);
-                    if ((uint8_t)(t ^ (uint8_t)(t << 1)) & 0x80u) { /* bit 31 != bit 30: saturate */
-                        cv_v = (t & 0x80u) ? INT32_MIN : INT32_MAX;
+                    if (((uint32_t)cv_v ^ ((uint32_t)cv_v << 1)) & 0x80000000UL) { /* bit 31 != bit 30 */
+                        cv_v = cv_v < 0 ? INT32_MIN : INT32_MAX;                    /* saturate */
                         break;
                     }
                     cv_v = (int32_t)((uint32_t)cv_v << 1);
@@ -179,6 +183,8 @@ static void fw_cvs(uint8_t j, uint8_t nj) {
 }
 
 /* ------------------------------------------------------------------ init */
+
+static uint16_t isr_adc[2]; /* last ADC pair (hal_adc_read updates it when there is a new one) */
 
 /* default gains (Q16, message order) and the ranges the link accepts */
 static const int32_t FW_CODE gains_init[10] = FW_GAINS_INIT;
@@ -208,11 +214,11 @@ void fw_init(void) {
     init_gains(6, 4, J_CT_KP);
 #endif
     fw.link_age = FW_LINK_TIMEOUT_TICKS; /* no command yet: motors stay off */
+    isr_adc[0] = isr_adc[1] = FW_ADC_ZERO; /* until the first conversion */
 }
 
 /* ------------------------------------------------------------------ timer interrupt */
 
-static uint16_t isr_adc[2];
 static fw_current_loop_duty_t isr_du[2];
 static fw_current_loop_integ_next_t isr_in[2];
 
@@ -281,17 +287,31 @@ void fw_tick_isr(void) {
 /* ------------------------------------------------------------------ motion loop */
 
 /* encoder increment -> wheel-angle increment in the odometry's format: (d * MUL) >> SHR */
-static const int16_t FW_CODE k_dth_mul[2] = {FW_K_DTHETA_MUL_0, FW_K_DTHETA_MUL_1};
-static const uint8_t FW_CODE k_dth_shr[2] = {FW_K_DTHETA_SHR_0, FW_K_DTHETA_SHR_1};
 static uint16_t ms_enc[2];
 
+/* wheel k (a literal: sdcc addresses the fields directly): counts -> speed window and
+ * dtheta in the odometry's format, with the rounding residual carried over so that the
+ * sum of the increments tracks the counts exactly */
+#define WHEEL(k)                                                                            \
+    do {                                                                                    \
+        d = (int16_t)(uint16_t)(ms_enc[k] - fw.whl[k].enc_prev); /* mod 2^16: wrap is harmless */ \
+        fw.whl[k].enc_prev = ms_enc[k];                                                     \
+        fw.whl[k].vel_sum += (int32_t)d - h[k];                                             \
+        h[k] = d;                                                                           \
+        acc = (int32_t)d * FW_K_DTHETA_MUL_##k + fw.whl[k].dth_res;                         \
+        fw.whl[k].dth_res = acc & (((int32_t)1 << FW_K_DTHETA_SHR_##k) - 1); /* acc - (acc >> s) 2^s */ \
+        acc >>= FW_K_DTHETA_SHR_##k;                                                        \
+        fw_law.dth[k] = (fw_odometry_dtheta_t)(FW_ODOMETRY_DTHETA_BITS == 16 ? sat16(acc) : acc); \
+    } while (0)
+
 void fw_motion_step(void) {
-    uint8_t rel = fw.release, gap = (uint8_t)(rel - fw.done), k, s;
+    uint8_t rel = fw.release, gap = (uint8_t)(rel - fw.done);
     int16_t d;
+    int16_t FW_DATA *h;
     int32_t acc;
 
     if (gap == 0) return;
-    if (gap > 1) fw_cnt[FW_CNT_MOTION_SKIPPED] += (uint8_t)(gap - 1u);
+    while (--gap) fw_cnt_inc(FW_CNT_MOTION_SKIPPED); /* releases never served */
     FW_TRACE(FW_EV_MOTION_START);
 
     hal_irq_disable();
@@ -300,23 +320,12 @@ void fw_motion_step(void) {
     hal_irq_enable();
     if (!fw.have_enc) {
         fw.have_enc = 1;
-        fw.enc_prev[0] = ms_enc[0];
-        fw.enc_prev[1] = ms_enc[1];
+        fw.whl[0].enc_prev = ms_enc[0];
+        fw.whl[1].enc_prev = ms_enc[1];
     }
-    for (k = 0; k < 2; k++) {
-        int16_t FW_DATA *h = &fw.vel_hist[fw.vel_pos][k];
-        d = (int16_t)(uint16_t)(ms_enc[k] - fw.enc_prev[k]); /* mod 2^16: counter wrap is harmless */
-        fw.enc_prev[k] = ms_enc[k];
-        fw.vel_sum[k] += (int32_t)d - *h;
-        *h = d;
-        /* with the rounding residual carried over, so that the sum of the increments
-         * tracks the counts exactly */
-        s = k_dth_shr[k];
-        acc = (int32_t)d * (int32_t)k_dth_mul[k] + fw.dth_res[k];
-        fw.dth_res[k] = acc & (((int32_t)1 << s) - 1); /* acc - (acc >> s) * 2^s */
-        acc >>= s;
-        fw_law.dth[k] = (fw_odometry_dtheta_t)(FW_ODOMETRY_DTHETA_BITS == 16 ? sat16(acc) : acc);
-    }
+    h = fw.vel_hist[fw.vel_pos];
+    WHEEL(0);
+    WHEEL(1);
     fw.vel_pos = (uint8_t)((fw.vel_pos + 1u) & (FW_VEL_WINDOW - 1u));
 
     /* pose: odometry over this period (eq. 10 integrated by the generated code) */
@@ -324,8 +333,8 @@ void fw_motion_step(void) {
     fw_cvs(J_ODO, 1);
 
     /* speeds: eta1 = r/2 (wR + wL), eta2 = r/(2l) (wR - wL), over the window */
-    fw.eta_q16[0] = scale(fw.vel_sum[0] + fw.vel_sum[1], FW_K_ETA1_MUL, FW_K_ETA1_SHR);
-    fw.eta_q16[1] = scale(fw.vel_sum[0] - fw.vel_sum[1], FW_K_ETA2_MUL, FW_K_ETA2_SHR);
+    fw.eta_q16[0] = scale(fw.whl[0].vel_sum + fw.whl[1].vel_sum, FW_K_ETA1_MUL, FW_K_ETA1_SHR);
+    fw.eta_q16[1] = scale(fw.whl[0].vel_sum - fw.whl[1].vel_sum, FW_K_ETA2_MUL, FW_K_ETA2_SHR);
 
 #if FW_LAW_LYAPUNOV
     if (fw.mode == FW_MODE_LYAPUNOV) {
@@ -357,7 +366,7 @@ void fw_motion_step(void) {
     fw.done = rel;
     FW_TRACE(FW_EV_MOTION_END);
     if (fw.release != rel) { /* the next release came before we finished */
-        fw_cnt[FW_CNT_MOTION_LATE]++;
+        fw_cnt_inc(FW_CNT_MOTION_LATE);
         fw.late_flag = 1;
     }
 }
@@ -370,25 +379,21 @@ static void send_msg(void) {
         n = fw_msg_encode(&fw_link.msg, fw_link.txbuf);
         if (n && hal_uart_write(fw_link.txbuf, n)) return;
     }
-    fw_cnt[FW_CNT_TX_DROPPED]++;
+    fw_cnt_inc(FW_CNT_TX_DROPPED);
 }
 
 void fw_status(fw_status_t FW_DATA *s) {
-    uint8_t FW_DATA *d = (uint8_t FW_DATA *)s;
-    const uint8_t FW_DATA *c = (const uint8_t FW_DATA *)fw_cnt;
-    uint8_t i;
-    for (i = 0; i < 4u * FW_CNT_CURRENT_OVERRUN; i++) d[i] = c[i];
+    fw_copy((uint8_t FW_DATA *)s, (const uint8_t FW_DATA *)fw_cnt, 4u * FW_CNT_CURRENT_OVERRUN);
     hal_irq_disable(); /* the ISR's counters */
-    for (; i < (uint8_t)sizeof(fw_cnt); i++) d[i] = c[i];
+    fw_copy((uint8_t FW_DATA *)&s->current_overrun, (const uint8_t FW_DATA *)&fw_cnt[FW_CNT_CURRENT_OVERRUN], 8u);
     hal_irq_enable();
     s->rx_overflow += hal_uart_rx_overflows();
 }
 
 static void send_telemetry(void) {
-    uint8_t i, f;
+    uint8_t f;
     hal_irq_disable();
-    for (i = 0; i < (uint8_t)sizeof(fw_io_t); i++)
-        ((uint8_t FW_DATA *)&fw_law.snap)[i] = ((const uint8_t FW_DATA *)&fw.io)[i];
+    fw_copy((uint8_t FW_DATA *)&fw_law.snap, (const uint8_t FW_DATA *)&fw.io, (uint8_t)sizeof(fw_io_t));
     f = fw.motors_on ? FW_FLAG_MOTORS_ON : 0u;
     if (fw.timed_out) f |= FW_FLAG_LINK_TIMEOUT;
     hal_irq_enable();
@@ -466,7 +471,7 @@ static uint8_t rejected(void) {
 
 static void deliver(void) {
     if (fw_msg_decode(&fw_link.msg) || rejected())
-        fw_cnt[FW_CNT_RX_BAD_MSG]++;
+        fw_cnt_inc(FW_CNT_RX_BAD_MSG);
     else
         handle();
 }

@@ -40,6 +40,13 @@ typedef struct {
     int16_t duty[2];               /* Q15, as written to the PWM */
 } fw_io_t;
 
+/* per wheel, background only */
+typedef struct {
+    uint16_t enc_prev;
+    int32_t vel_sum;               /* counts over the velocity window */
+    int32_t dth_res;               /* residual of the count -> dtheta rounding */
+} fw_wheel_t;
+
 typedef struct {
     /* ---- shared between ISR and background ---- */
     volatile uint8_t release;      /* motion releases, mod 256 (ISR writes) */
@@ -58,10 +65,8 @@ typedef struct {
     uint32_t tick;                 /* motion steps run */
     fw_odometry_q_t q[3];          /* pose, in the odometry's own format */
     int32_t eta_q16[2];            /* speeds, Q16 */
-    uint16_t enc_prev[2];
+    fw_wheel_t whl[2];
     int16_t vel_hist[FW_VEL_WINDOW][2];
-    int32_t vel_sum[2];
-    int32_t dth_res[2];            /* residuals of the count -> dtheta rounding */
 } fw_state_t;
 
 /* the generated functions' arguments, each in its own format: setpoints and gains are

@@ -15,6 +15,12 @@ static const uint32_t FW_CODE crc_nibble[16] = {
     0xEDB88320UL, 0xF00F9344UL, 0xD6D6A3E8UL, 0xCB61B38CUL,
     0x9B64C2B0UL, 0x86D3D2D4UL, 0xA00AE278UL, 0xBDBDF21CUL};
 
+void fw_cnt_inc(uint8_t i) { fw_cnt[i]++; }
+
+void fw_copy(uint8_t FW_DATA *d, const uint8_t FW_DATA *s, uint8_t n) {
+    for (; n; n--) *d++ = *s++;
+}
+
 static uint32_t crc;
 
 uint32_t fw_crc32(const uint8_t FW_DATA *p, uint8_t n) {
@@ -71,7 +77,7 @@ static void drop_consumed(void) {
 void fw_parser_push(uint8_t b) {
     drop_consumed();
     if (fw_rx.n >= FW_RX_FRAME_MAX) {  /* cannot happen if poll runs after every push */
-        fw_cnt[FW_CNT_RX_OVERFLOW]++;
+        fw_cnt_inc(FW_CNT_RX_OVERFLOW);
         drop(1);
     }
     fw_rx.buf[fw_rx.n++] = b;
@@ -84,8 +90,8 @@ static uint8_t parse(uint8_t flush) {
         i = 0;
         while (i < fw_rx.n && fw_rx.buf[i] != FW_SYNC) i++;
         if (i) {
-            fw_cnt[FW_CNT_RX_NOISE] += i;
             drop(i);
+            for (; i; i--) fw_cnt_inc(FW_CNT_RX_NOISE);
         }
         if (fw_rx.n == 0) return 0;
         c = FW_CNT_RX_TRUNCATED;
@@ -95,7 +101,7 @@ static uint8_t parse(uint8_t flush) {
                 c = FW_CNT_RX_BAD_HEADER;
             } else if (fw_rx.n >= (uint8_t)(len + FW_HDR_LEN + FW_CRC_LEN)) {
                 if (fw_crc32(&fw_rx.buf[1], (uint8_t)(len + 3u + FW_CRC_LEN)) == CRC_RESIDUE) {
-                    fw_cnt[FW_CNT_RX_FRAMES]++;
+                    fw_cnt_inc(FW_CNT_RX_FRAMES);
                     fw_rx.consume = (uint8_t)(len + FW_HDR_LEN + FW_CRC_LEN);
                     return 1;
                 }
@@ -106,7 +112,7 @@ static uint8_t parse(uint8_t flush) {
         } else if (!flush) {
             return 0;
         }
-        fw_cnt[c]++;
+        fw_cnt_inc(c);
         drop(1);
     }
 }
@@ -117,33 +123,35 @@ uint8_t fw_parser_flush(void) { return parse(1); }
 /* ---- messages ---- */
 
 uint8_t fw_msg_encode(const fw_msg_t FW_DATA *m, uint8_t FW_DATA *out) {
-    uint8_t id = m->id, len, i;
+    uint8_t FW_DATA *o = out;
+    uint8_t len;
     uint32_t c;
 #if FW_PROTO_FULL
-    len = (uint8_t)fw_msg_len(id, (id & 0x80u) ? FW_DIR_TLM : FW_DIR_CMD);
-#else
-    len = (uint8_t)fw_msg_len(id, FW_DIR_TLM); /* the PIC sends telemetry and status only */
-#endif
+    len = (uint8_t)fw_msg_len(m->id, (m->id & 0x80u) ? FW_DIR_TLM : FW_DIR_CMD);
     if (len > FW_MAX_PAYLOAD) return 0;
-    out[0] = FW_SYNC;
-    out[1] = len;
-    out[2] = id;
-    out[3] = m->seq;
-    for (i = 0; i < len; i++) out[FW_HDR_LEN + i] = m->u.b[i];
+#else
+    if (fw_msg_len(m->id, FW_DIR_TLM) < 0) return 0; /* the PIC sends telemetry and status only */
+    len = FW_MAX_PAYLOAD;
+#endif
+    *o++ = FW_SYNC;
+    *o++ = len;
+    *o++ = m->id;
+    *o++ = m->seq;
+    fw_copy(o, m->u.b, len);
     c = fw_crc32(out + 1, (uint8_t)(len + 3u));
-    out += FW_HDR_LEN + len;
-    for (i = 0; i < 4u; i++) {
-        out[i] = (uint8_t)c;
+    o += len;
+    for (len = 0; len < 4u; len++) {
+        *o++ = (uint8_t)c;
         c >>= 8;
     }
-    return (uint8_t)(len + FW_HDR_LEN + FW_CRC_LEN);
+    return (uint8_t)(o - out);
 }
 
 uint8_t fw_msg_decode(fw_msg_t FW_DATA *m) {
     uint8_t id = fw_rx.buf[2], len = fw_rx.buf[1], i;
     m->id = id;
     m->seq = fw_rx.buf[3];
-    for (i = 0; i < len; i++) m->u.b[i] = fw_rx.buf[FW_HDR_LEN + i];
+    fw_copy(m->u.b, &fw_rx.buf[FW_HDR_LEN], len);
     if (fw_rx.dir != FW_DIR_CMD) return 0;
     if (id == FW_MSG_SET_MODE) return (uint8_t)(m->u.mode > FW_MODE_COMPUTED_TORQUE);
     if (id == FW_MSG_LYAP_GAINS || id == FW_MSG_CT_GAINS) /* every element is a gain: >= 0 */

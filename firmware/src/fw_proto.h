@@ -115,6 +115,10 @@ typedef struct {
 } fw_parser_t;
 extern fw_parser_t fw_rx;
 
+/* fw_cnt[i]++ (background only: the ISR's own counters are incremented in place) */
+void fw_cnt_inc(uint8_t i);
+/* n bytes from s to d */
+void fw_copy(uint8_t FW_DATA *d, const uint8_t FW_DATA *s, uint8_t n);
 uint32_t fw_crc32(const uint8_t FW_DATA *p, uint8_t n);
 /* payload length of a message, or -1 if id is not a message of direction dir */
 int16_t fw_msg_len(uint8_t id, uint8_t dir);

@@ -11,7 +11,8 @@
 void hal_init(void);
 
 /* current sensors: latest 10-bit conversions, sampled once per PWM period by the PWM
- * special-event trigger (mid-period, away from switching edges) */
+ * special-event trigger (mid-period, away from switching edges); without a new pair
+ * adc[] is left as it was (the caller keeps the last one) */
 void hal_adc_read(uint16_t FW_DATA *adc);
 
 /* wheel encoders: free-running 16-bit up/down counters, positive = wheel forward */

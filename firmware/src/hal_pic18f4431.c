@@ -28,7 +28,6 @@ static volatile uint8_t rx_head, rx_tail; /* head: interrupt, tail: background; 
 static const uint8_t FW_DATA *tx_p;
 static volatile uint8_t tx_n;   /* bytes still to send */
 static uint32_t rx_lost;
-static uint16_t adc_last[2];
 
 #define HALF_DUTY (FW_PWM_DUTY_FULL / 2)
 
@@ -37,7 +36,6 @@ void hal_init(void) {
     rx_head = rx_tail = 0;
     tx_n = 0;
     rx_lost = 0;
-    adc_last[0] = adc_last[1] = FW_ADC_ZERO;
     /* ports: AN0, AN1 analog; RA2-RA4 encoder inputs; RC0, RC3 pulse inputs; RC7 RX in, RC6 TX out */
     ANSEL0 = 0x03;
     ANSEL1 = 0x00;
@@ -88,14 +86,13 @@ void hal_init(void) {
 }
 
 void hal_adc_read(uint16_t FW_DATA *adc) {
+    uint8_t FW_DATA *b = (uint8_t FW_DATA *)adc; /* little-endian */
     if (!(ADCON1 & 0x08)) {   /* BFEMT clear: the FIFO holds this period's pair */
-        ((uint8_t FW_DATA *)adc_last)[0] = ADRESL;
-        ((uint8_t FW_DATA *)adc_last)[1] = (uint8_t)(ADRESH & 0x03u);
-        ((uint8_t FW_DATA *)adc_last)[2] = ADRESL;
-        ((uint8_t FW_DATA *)adc_last)[3] = (uint8_t)(ADRESH & 0x03u);
-    }
-    adc[0] = adc_last[0];     /* no new sample: hold the last one */
-    adc[1] = adc_last[1];
+        b[0] = ADRESL;
+        b[1] = (uint8_t)(ADRESH & 0x03u);
+        b[2] = ADRESL;
+        b[3] = (uint8_t)(ADRESH & 0x03u);
+    }                         /* else adc[] keeps the last pair */
 }
 
 void hal_qei_read(uint16_t FW_DATA *counts) {
