@@ -187,19 +187,23 @@ static void fw_cvs(uint8_t j, uint8_t nj) {
 static uint16_t isr_adc[2]; /* last ADC pair (hal_adc_read updates it when there is a new one) */
 
 /* default gains (Q16, message order) and the ranges the link accepts */
-static const int32_t FW_CODE gains_init[10] = FW_GAINS_INIT;
 static const int32_t FW_CODE gain_lim[20] = FW_GAIN_LIMITS;
 
 static void zero(uint8_t FW_DATA *b, uint8_t n) {
     while (n) b[--n] = 0;
 }
 
+#if FW_LAW_LYAPUNOV || FW_LAW_COMPUTED_TORQUE
+static const int32_t FW_CODE gains_init[10] = FW_GAINS_INIT;
+
 /* the gains of one law from gains_init[k .. k + n) through the message buffer */
 static void init_gains(uint8_t k, uint8_t n, uint8_t j) {
-    uint8_t i;
-    for (i = 0; i < n; i++) fw_link.msg.u.i32[i] = gains_init[(uint8_t)(k + i)];
+    const uint8_t FW_CODE *g = (const uint8_t FW_CODE *)&gains_init[k]; /* little-endian */
+    uint8_t FW_DATA *b = fw_link.msg.u.b;
+    for (n = (uint8_t)(4u * n); n; n--) *b++ = *g++;
     fw_cvs(j, 2);
 }
+#endif
 
 void fw_init(void) {
     zero((uint8_t FW_DATA *)&fw, (uint8_t)sizeof(fw));
@@ -410,19 +414,20 @@ static void send_telemetry(void) {
     send_msg();
 }
 
-/* jobs of the commands 0x02..0x06 (first, count) */
+/* jobs of the commands 0x02..0x06: first << 2 | count */
+#define CMD(j, n) (uint8_t)(((j) << 2) | (n))
 #if FW_LAW_LYAPUNOV
-#define CMD_LY(j, n) (uint8_t)(j), (uint8_t)(n)
+#define CMD_LY(j, n) CMD(j, n)
 #else
-#define CMD_LY(j, n) 0u, 0u
+#define CMD_LY(j, n) 0u
 #endif
 #if FW_LAW_COMPUTED_TORQUE
-#define CMD_CT(j, n) (uint8_t)(j), (uint8_t)(n)
+#define CMD_CT(j, n) CMD(j, n)
 #else
-#define CMD_CT(j, n) 0u, 0u
+#define CMD_CT(j, n) 0u
 #endif
-static const uint8_t FW_CODE cmd_jobs[5][2] = {
-    {CMD_LY(J_LY_QD, 1)}, {CMD_CT(J_CT_PD, 3)}, {CMD_LY(J_LY_KP, 2)}, {CMD_CT(J_CT_KP, 2)}, {J_POSE, 1}};
+static const uint8_t FW_CODE cmd_jobs[5] = {
+    CMD_LY(J_LY_QD, 1), CMD_CT(J_CT_PD, 3), CMD_LY(J_LY_KP, 2), CMD_CT(J_CT_KP, 2), CMD(J_POSE, 1)};
 
 static void handle(void) {
     uint8_t id = fw_link.msg.id;
@@ -441,12 +446,12 @@ static void handle(void) {
         fw_status(&fw_link.msg.u.status);
         send_msg();
     } else if (id <= FW_MSG_SET_POSE) { /* setpoints, gains, pose: into their formats */
-        id = (uint8_t)(id - FW_MSG_LYAP_SETPOINT);
-        fw_cvs(cmd_jobs[id][0], cmd_jobs[id][1]);
+        id = cmd_jobs[(uint8_t)(id - FW_MSG_LYAP_SETPOINT)];
+        fw_cvs((uint8_t)(id >> 2), (uint8_t)(id & 3u));
     } /* HEARTBEAT: nothing else */
 }
 
-/* 1 if gains k .. k + n - 1 of the message are outside [gain_lim[lim + i], gain_lim[lim + n + i]] */
+/* 1 if gains 0 .. n - 1 of the message are outside [gain_lim[lim + i], gain_lim[lim + n + i]] */
 static uint8_t out_of_range(uint8_t lim, uint8_t n) {
     uint8_t i;
     int32_t v;
