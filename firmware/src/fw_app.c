@@ -451,14 +451,14 @@ static void handle(void) {
     } /* HEARTBEAT: nothing else */
 }
 
-/* 1 if gains 0 .. n - 1 of the message are outside [gain_lim[lim + i], gain_lim[lim + n + i]] */
+/* 1 if a gain i < n of the message is outside [min, min + span]: gain_lim[lim + i] = min,
+ * gain_lim[lim + n + i] = span (one modular compare: v - min <= span in uint32) */
 static uint8_t out_of_range(uint8_t lim, uint8_t n) {
     uint8_t i;
-    int32_t v;
-    for (i = 0; i < n; i++) {
-        v = fw_link.msg.u.i32[i];
-        if (v < gain_lim[(uint8_t)(lim + i)] || v > gain_lim[(uint8_t)(lim + n + i)]) return 1;
-    }
+    for (i = 0; i < n; i++)
+        if ((uint32_t)fw_link.msg.u.i32[i] - (uint32_t)gain_lim[(uint8_t)(lim + i)] >
+            (uint32_t)gain_lim[(uint8_t)(lim + n + i)])
+            return 1;
     return 0;
 }
 

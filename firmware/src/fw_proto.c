@@ -42,6 +42,7 @@ uint32_t fw_crc32(const uint8_t FW_DATA *p, uint8_t n) {
 /* payload lengths of the commands 0x01..0x08 (0xFF: no such command) */
 static const uint8_t FW_CODE cmd_len[9] = {0xFFu, 1u, 12u, 24u, 24u, 16u, 12u, 0u, 0u};
 
+#if FW_PROTO_FULL
 int16_t fw_msg_len(uint8_t id, uint8_t dir) {
     if (dir == FW_DIR_CMD) {
         if (id > FW_MSG_GET_STATUS || id == 0u) return -1;
@@ -49,6 +50,11 @@ int16_t fw_msg_len(uint8_t id, uint8_t dir) {
     }
     return (id == FW_MSG_TELEMETRY || id == FW_MSG_STATUS) ? (int16_t)FW_MAX_PAYLOAD : -1;
 }
+#define LEN_OF(id) (uint8_t)fw_msg_len((id), fw_rx.dir) /* 0xFF: unknown id */
+#else
+/* the PIC parses commands only */
+#define LEN_OF(id) ((id) <= FW_MSG_GET_STATUS ? cmd_len[(id)] : 0xFFu)
+#endif
 
 /* ---- parser ---- */
 
@@ -58,13 +64,12 @@ void fw_parser_init(uint8_t dir) {
 }
 
 static void drop(uint8_t k) {
-    uint8_t i;
     if (k >= fw_rx.n) {
         fw_rx.n = 0;
         return;
     }
     fw_rx.n = (uint8_t)(fw_rx.n - k);
-    for (i = 0; i < fw_rx.n; i++) fw_rx.buf[i] = fw_rx.buf[(uint8_t)(i + k)];
+    fw_copy(fw_rx.buf, fw_rx.buf + k, fw_rx.n); /* forward copy: overlap is fine */
 }
 
 static void drop_consumed(void) {
@@ -96,7 +101,7 @@ static uint8_t parse(uint8_t flush) {
         if (fw_rx.n == 0) return 0;
         c = FW_CNT_RX_TRUNCATED;
         if (fw_rx.n >= 3u) {
-            len = (uint8_t)fw_msg_len(fw_rx.buf[2], fw_rx.dir); /* 0xFF: unknown id */
+            len = LEN_OF(fw_rx.buf[2]);
             if (len > FW_MAX_PAYLOAD || len != fw_rx.buf[1]) {
                 c = FW_CNT_RX_BAD_HEADER;
             } else if (fw_rx.n >= (uint8_t)(len + FW_HDR_LEN + FW_CRC_LEN)) {
@@ -130,7 +135,7 @@ uint8_t fw_msg_encode(const fw_msg_t FW_DATA *m, uint8_t FW_DATA *out) {
     len = (uint8_t)fw_msg_len(m->id, (m->id & 0x80u) ? FW_DIR_TLM : FW_DIR_CMD);
     if (len > FW_MAX_PAYLOAD) return 0;
 #else
-    if (fw_msg_len(m->id, FW_DIR_TLM) < 0) return 0; /* the PIC sends telemetry and status only */
+    if (m->id != FW_MSG_TELEMETRY && m->id != FW_MSG_STATUS) return 0; /* the PIC sends these only */
     len = FW_MAX_PAYLOAD;
 #endif
     *o++ = FW_SYNC;

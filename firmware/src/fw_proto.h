@@ -117,10 +117,11 @@ extern fw_parser_t fw_rx;
 
 /* fw_cnt[i]++ (background only: the ISR's own counters are incremented in place) */
 void fw_cnt_inc(uint8_t i);
-/* n bytes from s to d */
+/* n bytes from s to d (ascending: d <= s may overlap) */
 void fw_copy(uint8_t FW_DATA *d, const uint8_t FW_DATA *s, uint8_t n);
 uint32_t fw_crc32(const uint8_t FW_DATA *p, uint8_t n);
-/* payload length of a message, or -1 if id is not a message of direction dir */
+/* payload length of a message, or -1 if id is not a message of direction dir (host;
+ * the PIC's parser looks the commands up directly) */
 int16_t fw_msg_len(uint8_t id, uint8_t dir);
 
 /* empties fw_rx (the counters in fw_cnt are cleared by fw_init) */

@@ -173,8 +173,11 @@ def build(robot: dict, board: dict, manifest: dict, robot_name: str) -> dict:
         "args": args, "headers": headers, "gain_range": gain_range,
         "gains_init": (q16(g["lyapunov"]["Kp"]) + q16(g["lyapunov"]["Kd"])
                        + q16(g["computed_torque"]["Kp"]) + q16(g["computed_torque"]["Kd"])),
-        "gain_limits": [v for law in ("lyap", "ct") for side in (0, 1)
-                        for v in gain_range[law + "_kp"][side] + gain_range[law + "_kd"][side]],
+        # per law: min (Kp then Kd), then max - min (one unsigned compare per gain)
+        "gain_limits": [v for law in ("lyap", "ct") for v in
+                        gain_range[law + "_kp"][0] + gain_range[law + "_kd"][0]
+                        + [h - l for l, h in zip(gain_range[law + "_kp"][0] + gain_range[law + "_kd"][0],
+                                                 gain_range[law + "_kp"][1] + gain_range[law + "_kd"][1])]],
     }
 
 
