@@ -88,13 +88,17 @@ def test_error_targets_met(generated):
 
 
 def test_current_loop_products_are_single_16x16(generated):
-    """The int16 narrowing in front of constant products (lower.py) is taken in the current
-    loop (no 32x16 product left) and keeps every Q format; odometry keeps its 32x16 ones
-    (narrowing would coarsen its fed-back pose)."""
+    """The int16 lowering (lower.py) is taken in the current loop (no 32x16 product, no
+    int32 value left) and keeps every Q format; odometry keeps its pose formats: the
+    lossy narrowings (one bit in front of a constant product, or a 32x16 product's operand)
+    are taken only where no Q format changes and every bound still holds."""
     ops = {m["name"]: m["ops"]["ir_kinds"] for m in generated["manifest"]["functions"]}
     assert "mul32x16" not in ops["current_loop"] and ops["current_loop"]["mul16"] == 4
-    assert ops["odometry"].get("mul32x16", 0) == 5
+    assert 1 <= ops["odometry"].get("mul32x16", 0) <= 5
     man = {m["name"]: m for m in generated["manifest"]["functions"]}
+    od = man["odometry"]
+    assert [a["frac_bits"] for a in od["inputs"] + od["outputs"]] == \
+        [[22, 22, 27], [18, 18], [22, 22, 27]]
     cl = man["current_loop"]
     assert [a["frac_bits"] for a in cl["inputs"] + cl["outputs"]] == \
         [[12, 12], [12, 12], [14, 14], [14, 14], [14, 14]]

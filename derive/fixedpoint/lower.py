@@ -102,9 +102,26 @@ def _pow2_exponent(c: Fraction) -> int | None:
 
 
 class _Lowering:
-    def __init__(self, name: str, narrow16: bool = False):
+    def __init__(self, name: str, narrow16: bool = False, small16: bool = False,
+                 hints: dict | None = None, sites: frozenset = frozenset()):
         self.name = name
         self.narrow16 = narrow16    # lossy int16 narrowing in front of constant products
+        # int16 values: a sum, min/max or product is held in int16 when its range fits there
+        # in a format no coarser than its finest int16 operand's (the sum cannot be more
+        # precise than that operand anyway); products feeding such a sum round straight to
+        # its format (`hints`, from the previous pass: product name -> wanted frac)
+        self.small16 = small16
+        self.hints = hints or {}
+        # products (numbered in the order the lowering reaches them, which narrowing does not
+        # change) whose int32 operand is narrowed to int16 (lossy; chosen by lower_function)
+        self.sites = sites
+        self.n_products = 0
+        self.wide_sites: list[int] = []
+        self.wants: dict[str, int] = {}
+        self._loads: dict[int, Op] = {}
+        self._products: set[str] = set()
+        self._add_items: dict[int, tuple] = {}
+        self._shl_src: dict[str, tuple] = {}
         self.ops: list[Op] = []
         self.env: dict[sympy.Symbol, Val] = {}
         self._narrowed: dict[int, Val] = {}
@@ -145,7 +162,9 @@ class _Lowering:
         f = arg.frac[i]
         rng = Interval(Fraction(arg.ilo[i]) / 2**f, Fraction(arg.ihi[i]) / 2**f)
         v = Val(f"a_{arg.name}_{i}", arg.bits, f, arg.ilo[i], arg.ihi[i], rng, Fraction(0))
-        return self._emit(Op("load", v, arg=arg.name, index=i, lo=arg.ilo[i], hi=arg.ihi[i]))
+        op = Op("load", v, arg=arg.name, index=i, lo=arg.ilo[i], hi=arg.ihi[i])
+        self._loads[id(v)] = op
+        return self._emit(op)
 
     def _key(self, *parts) -> tuple:
         return tuple(id(p) if isinstance(p, Val) else p for p in parts)
@@ -184,8 +203,43 @@ class _Lowering:
             if ok and max(-lo, hi) <= CAP[32]:
                 break
             f -= 1
+        if self.small16:
+            small = self._add16(items, rng, err)
+            if small is not None:
+                return small
         d = Val(self._tmp(), 32, f, lo, hi, rng, err + rerr)
+        self._add_items[id(d)] = (items, rng, err)
         return self._emit(Op("add", d, terms=tuple(terms)))
+
+    def _add16(self, items, rng: Interval, err: Fraction, coarse: bool = False) -> Val | None:
+        """The sum as an int16 value, if it fits one in a format no coarser than its
+        finest int16 operand's (None otherwise). `coarse`: in the finest format int16 holds
+        (each term rounded to it: the narrowing of an int32 sum of int16 values)."""
+        f16 = [v.frac for _, v in items if isinstance(v, Val) and v.bits == 16]
+        if not f16:
+            return None
+        try:
+            f = min(max(f16), choose_frac(16, rng.mag + err + sum(
+                (_half_lsb(v.frac - 1) for _, v in items if isinstance(v, Val)), Fraction(0))))
+        except FixedPointError:
+            return None
+        if f < max(f16) and not coarse:
+            return None
+        terms, rerr = [], Fraction(0)
+        for sign, v in items:
+            t, e = self._term(v, f, neg=sign < 0)
+            terms.append(t)
+            rerr += e
+        lo = hi = 0
+        for t in terms:                     # every partial sum fits int16 (C int may be 16 bits)
+            lo, hi = lo + t.ibounds()[0], hi + t.ibounds()[1]
+            if max(-lo, hi) > CAP[16]:
+                return None
+        name = self._tmp()
+        for t in terms:
+            if t.val is not None and t.val.name in self._products:
+                self.wants[t.val.name] = max(self.wants.get(t.val.name, -99), f)
+        return self._emit(Op("add", Val(name, 16, f, lo, hi, rng, err + rerr), terms=tuple(terms)))
 
     def narrow(self, v: Val) -> Val:
         if v.bits == 16:
@@ -193,6 +247,13 @@ class _Lowering:
         if id(v) in self._narrowed:
             return self._narrowed[id(v)]
         f = choose_frac(16, v.rng.mag + v.err)
+        src = self._shl_src.get(v.name)
+        if src is not None and v.frac - f == src[1]:
+            # v is an int16 value shifted left by k and read in some format: narrowing by k
+            # gives that int16 value's integer back, exactly (no code)
+            d = Val(src[0].name, 16, f, src[0].ilo, src[0].ihi, v.rng, v.err)
+            self._narrowed[id(v)] = d
+            return d
         t, e = self._term(v, f)
         lo, hi = (max(min(x, 2**15 - 1), -2**15) for x in t.ibounds())
         d = Val(self._tmp(), 16, f, lo, hi, v.rng, v.err + e)
@@ -202,13 +263,26 @@ class _Lowering:
     def _shl(self, v: Val, k: int) -> Val:
         """v * 2^k in a finer format (exact)."""
         d = Val(self._tmp(), 32, v.frac + k, v.ilo * 2**k, v.ihi * 2**k, v.rng, v.err)
+        if v.bits == 16:
+            self._shl_src[d.name] = (v, k)
         return self._emit(Op("add", d, terms=(Term(v, shift=-k),)))
 
     def _product(self, a: Val, b: Val | None, blit: int, bfrac: int, bint: tuple[int, int],
                  rng: Interval, err: Fraction) -> Val:
+        site = self.n_products
+        self.n_products += 1
+        if a.bits == 32 and site in self.sites:
+            # lossy: a's error grows by delta, the product's by delta (|b| + e_b)
+            an = self.narrow(a)
+            bmag = (b.rng.mag + b.err if b is not None
+                    else Fraction(abs(blit), 2**bfrac) + _half_lsb(bfrac))
+            err += (an.err - a.err) * bmag
+            a = an
         if a.bits == 32 and choose_frac(16, a.rng.mag + a.err) >= a.frac:
             a = self.narrow(a)          # fits int16 without rounding: one 16x16 multiply
         kind = "mul16" if a.bits == 16 else "mul32x16"
+        if kind == "mul32x16":
+            self.wide_sites.append(site)
         pf = a.frac + bfrac
         f = choose_frac(32, rng.mag + err)
         if kind == "mul32x16" and pf - f < 15:
@@ -230,7 +304,20 @@ class _Lowering:
             if max(-lo, hi) <= CAP[32]:
                 break
             f -= 1
+        self._products.add(f"t{self._n + 1}")
+        h = self.hints.get(f"t{self._n + 1}")
+        if self.small16 and kind == "mul16" and h is not None and h <= f and 0 < pf - h <= 31:
+            # its one consumer is an int16 sum in Q(h): round straight to that format
+            s16 = pf - h
+            c16 = [align(x * y, s16) for x in (a.ilo, a.ihi) for y in bint]
+            if max(-min(c16), max(c16)) <= CAP[16]:
+                d = Val(self._tmp(), 16, h, min(c16), max(c16), rng, err + _half_lsb(h))
+                return self._emit(Op(kind, d, a=a, b=b, blit=blit, shift=s16))
         d = Val(self._tmp(), 32, f, lo, hi, rng, err + (_half_lsb(f) if s > 0 else 0))
+        if b is None and a.bits == 16 and blit > 0 and blit & (blit - 1) == 0:
+            k = blit.bit_length() - 1 - s
+            if k >= 0:                  # a * 2^k exactly (emit renders it as a shift)
+                self._shl_src[d.name] = (a, k)
         return self._emit(Op(kind, d, a=a, b=b, blit=blit, shift=s))
 
     def scale(self, a: Val, c: Fraction) -> Val | Fraction:
@@ -255,7 +342,14 @@ class _Lowering:
         if (self.narrow16 and a.bits == 32
                 and choose_frac(16, a.rng.mag + a.err) == a.frac - 1):
             # int16 loses one bit (its rounding error enters err below): one 16x16 multiply
-            a = self.narrow(a)
+            items = self._add_items.get(id(a)) if self.small16 else None
+            if items is not None and all(v.bits == 16 for _, v in items[0] if isinstance(v, Val)):
+                # a sum of int16 values: round each term to int16 instead (int16 code)
+                if id(a) not in self._narrowed:
+                    self._narrowed[id(a)] = self._add16(*items, coarse=True) or self.narrow(a)
+                a = self._narrowed[id(a)]
+            else:
+                a = self.narrow(a)
         fc = choose_frac(16, abs(c))   # |c| 2^fc <= 32766, so |lit| <= 32766
         lit = _round(c * Fraction(2) ** fc)
         ec = abs(c - Fraction(lit) / Fraction(2) ** fc)
@@ -288,6 +382,10 @@ class _Lowering:
         return self._product(a, b, 0, b.frac, (b.ilo, b.ihi), rng, err)
 
     def minmax(self, kind: str, a: Val | Fraction, b: Val | Fraction) -> Val:
+        if self.small16:
+            tight = self._tight_load(kind, a, b)
+            if tight is not None:
+                return tight
         ra = Interval.point(a) if isinstance(a, Fraction) else a.rng
         rb = Interval.point(b) if isinstance(b, Fraction) else b.rng
         rng = ra.minimum(rb) if kind == "min" else ra.maximum(rb)
@@ -303,8 +401,33 @@ class _Lowering:
         lo, hi = (min(al, bl), min(ah, bh)) if kind == "min" else (max(al, bl), max(ah, bh))
         err = max((0 if isinstance(a, Fraction) else a.err) + ea,
                   (0 if isinstance(b, Fraction) else b.err) + eb)
-        d = Val(self._tmp(), 32, f, lo, hi, rng, err)
+        bits = 32
+        if (self.small16 and all(v.bits == 16 for v in vals)
+                and max(-al, ah, -bl, bh) <= CAP[16] + 1 and f == max(v.frac for v in vals)):
+            bits = 16
+        d = Val(self._tmp(), bits, f, lo, hi, rng, err)
         return self._emit(Op(kind, d, terms=(ta, tb)))
+
+    def _tight_load(self, kind: str, a, b) -> Val | None:
+        """min/max of a loaded input and a constant is the same load with a tighter clamp:
+        max(clip(x, lo, hi), c) = clip(x, max(lo, c), max(hi, c)), and likewise for min.
+        (The first load is left to dead-code elimination if nothing else uses it.)"""
+        if isinstance(a, Fraction):
+            a, b = b, a
+        if not (isinstance(a, Val) and isinstance(b, Fraction) and id(a) in self._loads):
+            return None
+        op = self._loads[id(a)]
+        tb, eb = self._term(b, a.frac)
+        if kind == "max":
+            lo, hi = max(op.lo, tb.lit), max(op.hi, tb.lit)
+        else:
+            lo, hi = min(op.lo, tb.lit), min(op.hi, tb.lit)
+        rb = Interval.point(b)
+        rng = a.rng.minimum(rb) if kind == "min" else a.rng.maximum(rb)
+        v = Val(self._tmp(), a.bits, a.frac, lo, hi, rng, max(a.err, eb))
+        new = Op("load", v, arg=op.arg, index=op.index, lo=lo, hi=hi)
+        self._loads[id(v)] = new
+        return self._emit(new)
 
     def trig(self, kind: str, a: Val | Fraction) -> Val | Fraction:
         key = self._key(kind, a)
@@ -485,11 +608,69 @@ def _count(exprs) -> int:
     return int(sum(sympy.count_ops(e) for e in exprs))
 
 
-def _lower_once(fn, in_specs, out_specs, fracs, narrow16=False):
-    low = _Lowering(fn.name, narrow16)
+def _dead_code(ops: list[Op]) -> list[Op]:
+    """Drop ops whose value nothing uses (stores are the roots)."""
+    while True:
+        used = set()
+        for op in ops:
+            used.update(t.val.name for t in op.terms if t.val is not None)
+            used.update(v.name for v in (op.a, op.b) if v is not None)
+        keep = [op for op in ops if op.dst is None or op.dst.name in used]
+        if len(keep) == len(ops):
+            return ops
+        ops = keep
+
+
+def _operands(op: Op) -> list[str]:
+    return ([t.val.name for t in op.terms if t.val is not None]
+            + [v.name for v in (op.a, op.b) if v is not None])
+
+
+def _schedule(ops: list[Op]) -> list[Op]:
+    """Each value computed just before its first use (depth first from the stores, in
+    their order; operands in order), the stores last, in their order. Same values (every
+    op is pure and every load comes before every store, so an output array that aliases
+    an input is still read first), shorter live ranges: fewer registers for sdcc to save."""
+    prod = {op.dst.name: op for op in ops if op.dst is not None}
+    seen: set[int] = set()
+    out: list[Op] = []
+
+    def visit(op: Op) -> None:
+        if id(op) in seen:
+            return
+        seen.add(id(op))
+        for n in _operands(op):
+            visit(prod[n])
+        out.append(op)
+
+    stores = [op for op in ops if op.kind == "store"]
+    for st in stores:
+        for n in _operands(st):
+            visit(prod[n])
+    return out + stores
+
+
+_PREPARED: dict[int, tuple] = {}
+
+
+def _prepared(fn) -> tuple:
+    """(exprs, used symbols, cse replacements, reduced exprs) of fn, computed once per
+    lower_function call (fn is immutable meanwhile)."""
+    key = id(fn)
+    if key not in _PREPARED or _PREPARED[key][0] is not fn:
+        exprs = [_without_division(sympy.sympify(e)) for o in fn.outputs for e in o.exprs]
+        used = set().union(*(sympy.sympify(e).free_symbols for e in exprs)) if exprs else set()
+        repl, reduced = sympy.cse(exprs, order="canonical")
+        _PREPARED.clear()
+        _PREPARED[key] = (fn, (exprs, used, repl, reduced))
+    return _PREPARED[key][1]
+
+
+def _lower_once(fn, in_specs, out_specs, fracs, narrow16=False, small16=False, hints=None,
+                sites=frozenset()):
+    low = _Lowering(fn.name, narrow16, small16, hints, sites)
     inputs = _in_args(fn, in_specs, fracs)
-    exprs = [_without_division(sympy.sympify(e)) for o in fn.outputs for e in o.exprs]
-    used = set().union(*(sympy.sympify(e).free_symbols for e in exprs)) if exprs else set()
+    exprs, used, repl, reduced = _prepared(fn)
     unused = []
     for arg, a in zip(inputs, fn.inputs):
         if not any(s in used for s in a.symbols):
@@ -497,7 +678,6 @@ def _lower_once(fn, in_specs, out_specs, fracs, narrow16=False):
         for i, s in enumerate(a.symbols):
             if s in used:
                 low.env[s] = low.load(arg, i)
-    repl, reduced = sympy.cse(exprs, order="canonical")
     for sym, sub in repl:
         low.env[sym] = low.expr(sub)
     vals = [low.expr(e) for e in reduced]
@@ -527,6 +707,7 @@ def _lower_once(fn, in_specs, out_specs, fracs, narrow16=False):
             low.store(spec, i, vals[k + i])
         k += len(o.exprs)
         outputs.append(spec)
+    low.ops = _schedule(_dead_code(low.ops))
     kinds = {}
     for op in low.ops:
         kinds[op.kind] = kinds.get(op.kind, 0) + 1
@@ -535,6 +716,8 @@ def _lower_once(fn, in_specs, out_specs, fracs, narrow16=False):
              "cse_subexpressions": len(repl),
              "ir_ops": len(low.ops), "ir_kinds": dict(sorted(kinds.items()))}
     prog = Program(fn.name, getattr(fn, "doc", ""), inputs, outputs, low.ops, unused, stats)
+    prog.wants = low.wants
+    prog.wide_sites = low.wide_sites
     return prog, wanted
 
 
@@ -542,34 +725,93 @@ def _formats(prog: Program) -> tuple:
     return tuple((a.name, tuple(a.frac)) for a in list(prog.inputs) + list(prog.outputs))
 
 
+#: Rough PIC18 instruction cycles per op (sdcc 4.2 pic16, MULWF multiplies, from the PIL
+#: asm), only to rank lowerings of one function against each other.
+def _cost(p: Program) -> int:
+    c = 0
+    for op in p.ops:
+        w = op.dst.bits if op.dst is not None else 16
+        if op.kind == "mul32x16":
+            c += 150
+        elif op.kind == "mul16":
+            c += (45 if op.b is None else 85) + (0 if w == 16 else 20)
+        elif op.kind in ("sin", "cos"):
+            c += 400
+        elif op.kind in ("add", "narrow", "store"):
+            c += sum((5 if w == 16 else 10) + (15 if t.shift else 0) for t in op.terms)
+        else:
+            c += 8 if w == 16 else 16
+    return c
+
+
+def _meets_bounds(p: Program) -> bool:
+    """Every output bound <= 2 LSB of its format and <= 1 % of its range."""
+    return all(e <= 2 * Fraction(1, 2**f) and e <= Fraction(ihi - ilo, 2**f) / 100
+               for o in p.outputs for f, ilo, ihi, e in zip(o.frac, o.ilo, o.ihi, o.err))
+
+
 def lower_function(fn, in_specs: dict[str, InSpec], out_specs: dict[str, OutSpec]) -> Program:
     """Lower one generated function (duck-typed GenFunction) to a checked IR Program.
 
-    Lowered twice: exactly as before, and with int16 narrowing (one bit lost) of 32-bit
-    operands of constant products, so they become single 16x16 products.  The second is
-    taken only if every input and output keeps its Q format (so every output bound still
-    meets <= 2 LSB of the same format), every output bound is <= 1 % of its range, and
-    it has fewer 32x16 products."""
+    Lowered several ways: exactly as before (the reference), with int16 narrowing (one bit
+    lost) of 32-bit operands of constant products, so they become single 16x16 products,
+    and with that plus int16 values (`small16`: sums, min/max and constant products held in
+    int16 where they fit; products round straight to their consumer's format). A variant
+    is taken only if every input and output keeps the reference's Q format, every output
+    bound is <= 2 LSB and <= 1 % of its range, and it is cheaper (fewer 32x16 products,
+    then `_cost`)."""
     base = _lower_fixed(fn, in_specs, out_specs, False)
-    try:
-        alt = _lower_fixed(fn, in_specs, out_specs, True)
-    except FixedPointError:
-        return base
+    best, mode = base, (False, False)
     n32 = lambda p: sum(op.kind == "mul32x16" for op in p.ops)
-    within = all(e <= Fraction(ihi - ilo, 2**f) / 100
-                 for o in alt.outputs for f, ilo, ihi, e in zip(o.frac, o.ilo, o.ihi, o.err))
-    if _formats(alt) == _formats(base) and n32(alt) < n32(base) and within:
-        return alt
-    return base
+
+    def better(alt: Program, than: Program) -> bool:
+        return (_formats(alt) == _formats(base) and _meets_bounds(alt)
+                and (n32(alt), _cost(alt)) < (n32(than), _cost(than)))
+
+    for narrow16, small16 in ((True, False), (True, True)):
+        try:
+            alt = _lower_fixed(fn, in_specs, out_specs, narrow16, small16)
+        except FixedPointError:
+            continue
+        if better(alt, best):
+            best, mode = alt, (narrow16, small16)
+    # then narrow 32x16 products' int32 operands to int16 (16x16 products), one product at a
+    # time wherever every bound and Q format still holds: greedy, the products that alone
+    # use least of the outputs' error budget first
+    def slack_used(p: Program) -> Fraction:
+        return max(e / (2 * Fraction(1, 2**f)) for o in p.outputs for f, e in zip(o.frac, o.err))
+
+    ranked = []
+    for site in best.wide_sites:
+        try:
+            alt = _lower_fixed(fn, in_specs, out_specs, *mode, sites=frozenset({site}))
+        except FixedPointError:
+            continue
+        if better(alt, best):
+            ranked.append((slack_used(alt), site))
+    sites: frozenset = frozenset()
+    for _, site in sorted(ranked):
+        try:
+            alt = _lower_fixed(fn, in_specs, out_specs, *mode, sites=sites | {site})
+        except FixedPointError:
+            continue
+        if better(alt, best):
+            best, sites = alt, sites | {site}
+    return best
 
 
-def _lower_fixed(fn, in_specs, out_specs, narrow16: bool) -> Program:
+def _lower_fixed(fn, in_specs, out_specs, narrow16: bool, small16: bool = False,
+                 sites: frozenset = frozenset()) -> Program:
     fracs: dict = {}
+    hints: dict = {}
     for _ in range(8):
-        prog, wanted = _lower_once(fn, in_specs, out_specs, fracs, narrow16)
+        prog, wanted = _lower_once(fn, in_specs, out_specs, fracs, narrow16, small16, hints,
+                                   sites)
         cur = {(a.name, i): a.frac[i] for a in prog.inputs for i in range(a.size)}
         worse = {key: f for key, f in wanted.items() if f < cur[key]}
-        if not worse:
+        if not worse and (not small16 or prog.wants == hints):
             return prog
         fracs.update(worse)
+        if small16:
+            hints = prog.wants
     raise FixedPointError(f"{fn.name}: feedback formats did not converge")

@@ -111,7 +111,7 @@ static int32_t wmr_mul16(int16_t a, int16_t b) __naked
  * then bits 15..46.  Arguments on the FSR1 stack (a0..a3, b.lo, b.hi at FSR1+1..6),
  * result as for wmr_mul16.  Same caveats (static scratch block, not reentrant).
  */
-static struct { int32_t a; int16_t b; uint8_t r[6]; uint8_t bsr; } wmr__m32_s;
+static struct { int32_t a; int16_t b; uint8_t r[2]; int32_t hi; uint8_t bsr; } wmr__m32_s;
 
 #pragma save
 #pragma disable_warning 85
@@ -234,6 +234,245 @@ static int32_t wmr_mul32x16_rshr15(int32_t a, int16_t b) __naked
 }
 #pragma restore
 #define WMR_MUL32X16_RSHR15(a, b) wmr_mul32x16_rshr15((a), (int16_t)(b))
+
+/*
+ * The same two multiplies with their operands and result in the scratch block instead of
+ * the stack (no argument pushing, no copying, no result moves): statements
+ *   WMR_MUL16S(r, x, y):      r = x * y (exact, int32)
+ *   WMR_MUL32X16S(r, x, y):   r = round(x * y / 2^15) (as WMR_MUL32X16_RSHR15)
+ * for the generated laws (wmr_fixed.h falls back to the expressions elsewhere). Same
+ * bodies, same caveats: one scratch block per translation unit, shared with wmr_mul16 /
+ * wmr_mul32x16_rshr15, not reentrant (the motion laws run in the background; the current
+ * loop, which runs in the ISR, uses neither).
+ */
+#pragma save
+#pragma disable_warning 85
+static void wmr__mul16s(void) __naked
+{
+    __asm
+        MOVFF   0xFE0, _wmr__mul_s+8      ; save BSR
+        BANKSEL _wmr__mul_s
+        ; r = (unsigned)a * (unsigned)b, partial products with MULWF
+        MOVF    _wmr__mul_s+0, 0, 1       ; W = AL
+        MULWF   _wmr__mul_s+2, 1          ; AL*BL
+        MOVFF   0xFF4, _wmr__mul_s+5
+        MOVFF   0xFF3, _wmr__mul_s+4
+        MOVF    _wmr__mul_s+1, 0, 1       ; W = AH
+        MULWF   _wmr__mul_s+3, 1          ; AH*BH
+        MOVFF   0xFF4, _wmr__mul_s+7
+        MOVFF   0xFF3, _wmr__mul_s+6
+        MOVF    _wmr__mul_s+0, 0, 1       ; W = AL
+        MULWF   _wmr__mul_s+3, 1          ; AL*BH
+        MOVF    0xFF3, 0, 0
+        ADDWF   _wmr__mul_s+5, 1, 1
+        MOVF    0xFF4, 0, 0
+        ADDWFC  _wmr__mul_s+6, 1, 1
+        CLRF    0xFE8, 0                  ; W = 0 (keeps C)
+        ADDWFC  _wmr__mul_s+7, 1, 1
+        MOVF    _wmr__mul_s+1, 0, 1       ; W = AH
+        MULWF   _wmr__mul_s+2, 1          ; AH*BL
+        MOVF    0xFF3, 0, 0
+        ADDWF   _wmr__mul_s+5, 1, 1
+        MOVF    0xFF4, 0, 0
+        ADDWFC  _wmr__mul_s+6, 1, 1
+        CLRF    0xFE8, 0
+        ADDWFC  _wmr__mul_s+7, 1, 1
+        ; signed correction: b < 0 -> r.hi -= a ; a < 0 -> r.hi -= b
+        ; (MOVF leaves C alone, so each skipped/executed SUBWF/SUBWFB pair is consistent)
+        MOVF    _wmr__mul_s+0, 0, 1
+        BTFSC   _wmr__mul_s+3, 7, 1
+        SUBWF   _wmr__mul_s+6, 1, 1
+        MOVF    _wmr__mul_s+1, 0, 1
+        BTFSC   _wmr__mul_s+3, 7, 1
+        SUBWFB  _wmr__mul_s+7, 1, 1
+        MOVF    _wmr__mul_s+2, 0, 1
+        BTFSC   _wmr__mul_s+1, 7, 1
+        SUBWF   _wmr__mul_s+6, 1, 1
+        MOVF    _wmr__mul_s+3, 0, 1
+        BTFSC   _wmr__mul_s+1, 7, 1
+        SUBWFB  _wmr__mul_s+7, 1, 1
+        MOVFF   _wmr__mul_s+8, 0xFE0      ; restore BSR
+        RETURN
+    __endasm;
+}
+static void wmr__m32s(void) __naked
+{
+    __asm
+        MOVFF   0xFE0, _wmr__m32_s+12       ; save BSR
+        BANKSEL _wmr__m32_s
+        ; unsigned 32x16 -> 48: r0..r5 (offsets 6..11)
+        MOVF    _wmr__m32_s+0, 0, 1       ; W = A0
+        MULWF   _wmr__m32_s+4, 1           ; A0*B0 (sets r0, r1)
+        MOVFF   0xFF3, _wmr__m32_s+6
+        MOVFF   0xFF4, _wmr__m32_s+7
+        MOVF    _wmr__m32_s+1, 0, 1       ; W = A1
+        MULWF   _wmr__m32_s+5, 1           ; A1*B1 (sets r2, r3)
+        MOVFF   0xFF3, _wmr__m32_s+8
+        MOVFF   0xFF4, _wmr__m32_s+9
+        MOVF    _wmr__m32_s+3, 0, 1       ; W = A3
+        MULWF   _wmr__m32_s+5, 1           ; A3*B1 (sets r4, r5)
+        MOVFF   0xFF3, _wmr__m32_s+10
+        MOVFF   0xFF4, _wmr__m32_s+11
+        MOVF    _wmr__m32_s+1, 0, 1       ; W = A1
+        MULWF   _wmr__m32_s+4, 1           ; A1*B0 (adds at r1)
+        MOVF    0xFF3, 0, 0
+        ADDWF   _wmr__m32_s+7, 1, 1
+        MOVF    0xFF4, 0, 0
+        ADDWFC  _wmr__m32_s+8, 1, 1
+        CLRF    0xFE8, 0                  ; W = 0 (keeps C)
+        ADDWFC  _wmr__m32_s+9, 1, 1
+        ADDWFC  _wmr__m32_s+10, 1, 1
+        ADDWFC  _wmr__m32_s+11, 1, 1
+        MOVF    _wmr__m32_s+0, 0, 1       ; W = A0
+        MULWF   _wmr__m32_s+5, 1           ; A0*B1 (adds at r1)
+        MOVF    0xFF3, 0, 0
+        ADDWF   _wmr__m32_s+7, 1, 1
+        MOVF    0xFF4, 0, 0
+        ADDWFC  _wmr__m32_s+8, 1, 1
+        CLRF    0xFE8, 0                  ; W = 0 (keeps C)
+        ADDWFC  _wmr__m32_s+9, 1, 1
+        ADDWFC  _wmr__m32_s+10, 1, 1
+        ADDWFC  _wmr__m32_s+11, 1, 1
+        MOVF    _wmr__m32_s+2, 0, 1       ; W = A2
+        MULWF   _wmr__m32_s+4, 1           ; A2*B0 (adds at r2)
+        MOVF    0xFF3, 0, 0
+        ADDWF   _wmr__m32_s+8, 1, 1
+        MOVF    0xFF4, 0, 0
+        ADDWFC  _wmr__m32_s+9, 1, 1
+        CLRF    0xFE8, 0                  ; W = 0 (keeps C)
+        ADDWFC  _wmr__m32_s+10, 1, 1
+        ADDWFC  _wmr__m32_s+11, 1, 1
+        MOVF    _wmr__m32_s+2, 0, 1       ; W = A2
+        MULWF   _wmr__m32_s+5, 1           ; A2*B1 (adds at r3)
+        MOVF    0xFF3, 0, 0
+        ADDWF   _wmr__m32_s+9, 1, 1
+        MOVF    0xFF4, 0, 0
+        ADDWFC  _wmr__m32_s+10, 1, 1
+        CLRF    0xFE8, 0                  ; W = 0 (keeps C)
+        ADDWFC  _wmr__m32_s+11, 1, 1
+        MOVF    _wmr__m32_s+3, 0, 1       ; W = A3
+        MULWF   _wmr__m32_s+4, 1           ; A3*B0 (adds at r3)
+        MOVF    0xFF3, 0, 0
+        ADDWF   _wmr__m32_s+9, 1, 1
+        MOVF    0xFF4, 0, 0
+        ADDWFC  _wmr__m32_s+10, 1, 1
+        CLRF    0xFE8, 0                  ; W = 0 (keeps C)
+        ADDWFC  _wmr__m32_s+11, 1, 1
+        ; signed correction (mod 2^48): b < 0 -> r2..r5 -= A ; a < 0 -> r4..r5 -= B
+        ; (MOVF leaves C alone, so a skipped or executed SUBWF/SUBWFB chain is consistent)
+        MOVF    _wmr__m32_s+0, 0, 1
+        BTFSC   _wmr__m32_s+5, 7, 1
+        SUBWF   _wmr__m32_s+8, 1, 1
+        MOVF    _wmr__m32_s+1, 0, 1
+        BTFSC   _wmr__m32_s+5, 7, 1
+        SUBWFB  _wmr__m32_s+9, 1, 1
+        MOVF    _wmr__m32_s+2, 0, 1
+        BTFSC   _wmr__m32_s+5, 7, 1
+        SUBWFB  _wmr__m32_s+10, 1, 1
+        MOVF    _wmr__m32_s+3, 0, 1
+        BTFSC   _wmr__m32_s+5, 7, 1
+        SUBWFB  _wmr__m32_s+11, 1, 1
+        MOVF    _wmr__m32_s+4, 0, 1
+        BTFSC   _wmr__m32_s+3, 7, 1
+        SUBWF   _wmr__m32_s+10, 1, 1
+        MOVF    _wmr__m32_s+5, 0, 1
+        BTFSC   _wmr__m32_s+3, 7, 1
+        SUBWFB  _wmr__m32_s+11, 1, 1
+        ; + 2^14 (round half up), then R = r >> 15 = (r5..r2 << 1) | bit 7 of r1
+        MOVLW   0x40
+        ADDWF   _wmr__m32_s+7, 1, 1
+        CLRF    0xFE8, 0
+        ADDWFC  _wmr__m32_s+8, 1, 1
+        ADDWFC  _wmr__m32_s+9, 1, 1
+        ADDWFC  _wmr__m32_s+10, 1, 1
+        ADDWFC  _wmr__m32_s+11, 1, 1
+        RLCF    _wmr__m32_s+7, 0, 1           ; C = bit 15 (result to W, discarded)
+        RLCF    _wmr__m32_s+8, 1, 1
+        RLCF    _wmr__m32_s+9, 1, 1
+        RLCF    _wmr__m32_s+10, 1, 1
+        RLCF    _wmr__m32_s+11, 1, 1
+        MOVFF   _wmr__m32_s+12, 0xFE0       ; restore BSR
+        RETURN
+    __endasm;
+}
+#pragma restore
+#define WMR_MUL16S(res_, x_, y_) do { wmr__mul_s.a = (x_); wmr__mul_s.b = (y_); wmr__mul16s(); \
+    (res_) = wmr__mul_s.r; } while (0)
+/* the result R = r2..r5 (bytes 8..11 of the block: .hi) */
+#define WMR_MUL32X16S(res_, x_, y_) do { wmr__m32_s.a = (x_); wmr__m32_s.b = (y_); \
+    wmr__m32s(); (res_) = wmr__m32_s.hi; } while (0)
+
+/*
+ * WMR_MUL16K_RSHR(S, r, x, k, s): r = round(x * k / 2^s), half up, exactly as the generic
+ * macro of wmr_fixed.h (int16 r and x, k a positive decimal literal <= 32767, s a literal in
+ * 16..23, the result fits int16), inline: four MULLW with the constant's bytes, no call.
+ * x = XH:XL, k = KH:KL: p = XL KL + (XL KH + XH KL) 2^8 + XH KH 2^16 (unsigned bytes), minus
+ * k 2^16 if x < 0; byte 0 of p is never needed (nothing carries out of it) and is not
+ * stored. Then + 2^(s-1), bytes 2..3, s - 16 arithmetic shifts right.
+ * S names a scratch block, declared once per law at file scope by WMR_MUL16K_SCRATCH(S)
+ * (the generated C names it after the law): a law running in an ISR (the current loop)
+ * and the laws running in the background never share one, unlike wmr_mul16's. A law is
+ * still not reentrant with itself. BSR is saved and restored around the asm (sdcc may keep
+ * a bank selected across it). About 55 cycles.
+ */
+#define WMR__STR(x) #x
+#define WMR_MUL16K_SCRATCH(S) \
+    static volatile struct { int16_t x; uint8_t p1; int16_t hi; uint8_t bsr; } wmr__k_##S;
+#define WMR__K(S, o) "_wmr__k_" #S "+" #o
+/* + 2^(s-1) into p1..p3 (offsets 2..4), then s - 16 shifts of p3:p2 */
+#define WMR__SHR1(S) "\tRLCF\t" WMR__K(S, 4) ", 0, 1\n\tRRCF\t" WMR__K(S, 4) ", 1, 1\n" \
+                     "\tRRCF\t" WMR__K(S, 3) ", 1, 1\n"
+#define WMR__RND2(S, bit) "\tMOVLW\t" bit "\n\tADDWF\t" WMR__K(S, 3) ", 1, 1\n" \
+                          "\tCLRF\t0xFE8, 0\n\tADDWFC\t" WMR__K(S, 4) ", 1, 1\n"
+#define WMR__TAIL16(S) "\tMOVLW\t0x80\n\tADDWF\t" WMR__K(S, 2) ", 1, 1\n\tCLRF\t0xFE8, 0\n" \
+                       "\tADDWFC\t" WMR__K(S, 3) ", 1, 1\n\tADDWFC\t" WMR__K(S, 4) ", 1, 1\n"
+#define WMR__TAIL17(S) WMR__RND2(S, "0x01") WMR__SHR1(S)
+#define WMR__TAIL18(S) WMR__RND2(S, "0x02") WMR__SHR1(S) WMR__SHR1(S)
+#define WMR__TAIL19(S) WMR__RND2(S, "0x04") WMR__SHR1(S) WMR__SHR1(S) WMR__SHR1(S)
+#define WMR__TAIL20(S) WMR__RND2(S, "0x08") WMR__SHR1(S) WMR__SHR1(S) WMR__SHR1(S) WMR__SHR1(S)
+#define WMR__TAIL21(S) WMR__RND2(S, "0x10") WMR__SHR1(S) WMR__SHR1(S) WMR__SHR1(S) WMR__SHR1(S) \
+                       WMR__SHR1(S)
+#define WMR__TAIL22(S) WMR__RND2(S, "0x20") WMR__SHR1(S) WMR__SHR1(S) WMR__SHR1(S) WMR__SHR1(S) \
+                       WMR__SHR1(S) WMR__SHR1(S)
+#define WMR__TAIL23(S) WMR__RND2(S, "0x40") WMR__SHR1(S) WMR__SHR1(S) WMR__SHR1(S) WMR__SHR1(S) \
+                       WMR__SHR1(S) WMR__SHR1(S) WMR__SHR1(S)
+#define WMR_MUL16K_RSHR(S, res_, x_, k, s) do { \
+    wmr__k_##S.x = (x_); \
+    __asm__("\tMOVFF\t0xFE0, " WMR__K(S, 5) "\n" \
+            "\tBANKSEL\t" WMR__K(S, 0) "\n" \
+            "\tMOVF\t" WMR__K(S, 0) ", 0, 1\n" \
+            "\tMULLW\tLOW(D'" WMR__STR(k) "')\n" \
+            "\tMOVFF\t0xFF4, " WMR__K(S, 2) "\n" \
+            "\tMOVF\t" WMR__K(S, 1) ", 0, 1\n" \
+            "\tMULLW\tHIGH(D'" WMR__STR(k) "')\n" \
+            "\tMOVFF\t0xFF3, " WMR__K(S, 3) "\n" \
+            "\tMOVFF\t0xFF4, " WMR__K(S, 4) "\n" \
+            "\tMOVF\t" WMR__K(S, 0) ", 0, 1\n" \
+            "\tMULLW\tHIGH(D'" WMR__STR(k) "')\n" \
+            "\tMOVF\t0xFF3, 0, 0\n" \
+            "\tADDWF\t" WMR__K(S, 2) ", 1, 1\n" \
+            "\tMOVF\t0xFF4, 0, 0\n" \
+            "\tADDWFC\t" WMR__K(S, 3) ", 1, 1\n" \
+            "\tCLRF\t0xFE8, 0\n" \
+            "\tADDWFC\t" WMR__K(S, 4) ", 1, 1\n" \
+            "\tMOVF\t" WMR__K(S, 1) ", 0, 1\n" \
+            "\tMULLW\tLOW(D'" WMR__STR(k) "')\n" \
+            "\tMOVF\t0xFF3, 0, 0\n" \
+            "\tADDWF\t" WMR__K(S, 2) ", 1, 1\n" \
+            "\tMOVF\t0xFF4, 0, 0\n" \
+            "\tADDWFC\t" WMR__K(S, 3) ", 1, 1\n" \
+            "\tCLRF\t0xFE8, 0\n" \
+            "\tADDWFC\t" WMR__K(S, 4) ", 1, 1\n" \
+            "\tMOVLW\tLOW(D'" WMR__STR(k) "')\n" \
+            "\tBTFSC\t" WMR__K(S, 1) ", 7, 1\n" \
+            "\tSUBWF\t" WMR__K(S, 3) ", 1, 1\n" \
+            "\tMOVLW\tHIGH(D'" WMR__STR(k) "')\n" \
+            "\tBTFSC\t" WMR__K(S, 1) ", 7, 1\n" \
+            "\tSUBWFB\t" WMR__K(S, 4) ", 1, 1\n" \
+            WMR__TAIL##s(S) \
+            "\tMOVFF\t" WMR__K(S, 5) ", 0xFE0\n"); \
+    (res_) = wmr__k_##S.hi; \
+} while (0)
 
 #else /* plain C99 (gcc host build, or sdcc ports without MULWF) */
 

@@ -171,201 +171,245 @@ static int32_t wmr_sin_core(int32_t a)
 
 #define wmr_cos_q29(a) wmr_sin_core((a) + WMR_HALF_PI_Q27)
 
-/* lyapunov: 56 SymPy ops naive, 30 after CSE (5 subexpressions); 46 IR ops: 12 add, 1 cos, 14 load, 13 mul32x16, 3 narrow, 1 sin, 2 store */
+/* lyapunov: 56 SymPy ops naive, 30 after CSE (5 subexpressions); 51 IR ops: 10 add, 1 cos, 14 load, 7 mul16, 6 mul32x16, 10 narrow, 1 sin, 2 store */
 void wmr_lyapunov(WMR_DATA const int32_t x[5], WMR_DATA const int32_t q_d[3], WMR_DATA const int16_t Kp[3], WMR_DATA const int16_t Kd[3], WMR_DATA int16_t tau[2])
 {
-    int32_t a_x_0 = x[0];
-    WMR_CLAMP_IN(a_x_0, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
-    int32_t a_x_1 = x[1];
-    WMR_CLAMP_IN(a_x_1, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
     int32_t a_x_2 = x[2];
     WMR_CLAMP_IN(a_x_2, INT32_C(-843316828), INT32_C(843316828)); /* Q27, [-6.2832, 6.2832], err <= 0 */
-    int32_t a_x_3 = x[3];
-    WMR_CLAMP_IN(a_x_3, INT32_C(-536870912), INT32_C(536870912)); /* Q28, [-2, 2], err <= 0 */
-    int32_t a_x_4 = x[4];
-    WMR_CLAMP_IN(a_x_4, INT32_C(-671088640), INT32_C(671088640)); /* Q26, [-10, 10], err <= 0 */
+    const int32_t t10 = wmr_sin_q29(a_x_2); /* Q29, [-1, 1], err <= 2.04e-06 */
     int32_t a_q_d_0 = q_d[0];
     WMR_CLAMP_IN(a_q_d_0, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
-    int32_t a_q_d_1 = q_d[1];
-    WMR_CLAMP_IN(a_q_d_1, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
-    int32_t a_q_d_2 = q_d[2];
-    WMR_CLAMP_IN(a_q_d_2, INT32_C(-843316828), INT32_C(843316828)); /* Q27, [-6.2832, 6.2832], err <= 0 */
-    int16_t a_Kp_0 = Kp[0];
-    WMR_CLAMP_IN(a_Kp_0, 0, 23592); /* Q16, [0, 0.359985], err <= 0 */
-    int16_t a_Kp_1 = Kp[1];
-    WMR_CLAMP_IN(a_Kp_1, 0, 23592); /* Q16, [0, 0.359985], err <= 0 */
-    int16_t a_Kp_2 = Kp[2];
-    WMR_CLAMP_IN(a_Kp_2, 0, 24576); /* Q14, [0, 1.5], err <= 0 */
-    int16_t a_Kd_0 = Kd[0];
-    WMR_CLAMP_IN(a_Kd_0, 0, 19660); /* Q15, [0, 0.599976], err <= 0 */
-    int16_t a_Kd_1 = Kd[1];
-    WMR_CLAMP_IN(a_Kd_1, 0, 19660); /* Q15, [0, 0.599976], err <= 0 */
-    int16_t a_Kd_2 = Kd[2];
-    WMR_CLAMP_IN(a_Kd_2, 0, 22282); /* Q14, [0, 1.35999], err <= 0 */
-    const int32_t t1 = wmr_cos_q29(a_x_2); /* Q29, [-1, 1], err <= 2.04e-06 */
-    const int32_t t2 = WMR_RSHR32(a_q_d_1, 1) - WMR_RSHR32(a_x_1, 1); /* Q25, [-24, 24], err <= 2.98e-08 */
-    const int32_t t3 = WMR_MUL32X16_RSHR15(t2, a_Kp_1); /* Q26, [-8.63965, 8.63965], err <= 1.82e-08 */
-    const int16_t t4 = (int16_t)WMR_RSHR32(a_x_3, 15); /* Q13, [-2, 2], err <= 6.1e-05 */
-    const int32_t t5 = WMR_MUL32X16_RSHR15(t1, t4); /* Q27, [-2, 2], err <= 6.51e-05 */
-    const int32_t t6 = WMR_SHL32(t5, 1); /* Q28, [-2, 2], err <= 6.51e-05 */
-    const int32_t t7 = WMR_MUL32X16_RSHR15(t6, a_Kd_1); /* Q28, [-1.19995, 1.19995], err <= 3.91e-05 */
-    const int32_t t8 = t3 - WMR_RSHR32(t7, 2); /* Q26, [-9.8396, 9.8396], err <= 3.91e-05 */
-    const int32_t t9 = wmr_sin_q29(a_x_2); /* Q29, [-1, 1], err <= 2.04e-06 */
-    const int32_t t10 = WMR_RSHR32(a_q_d_0, 1) - WMR_RSHR32(a_x_0, 1); /* Q25, [-24, 24], err <= 2.98e-08 */
-    const int32_t t11 = WMR_MUL32X16_RSHR15(t10, a_Kp_0); /* Q26, [-8.63965, 8.63965], err <= 1.82e-08 */
-    const int32_t t12 = WMR_MUL32X16_RSHR15(t9, t4); /* Q27, [-2, 2], err <= 6.51e-05 */
-    const int32_t t13 = WMR_SHL32(t12, 1); /* Q28, [-2, 2], err <= 6.51e-05 */
-    const int32_t t14 = WMR_MUL32X16_RSHR15(t13, a_Kd_0); /* Q28, [-1.19995, 1.19995], err <= 3.91e-05 */
-    const int32_t t15 = t11 + WMR_RSHR32(t14, 2); /* Q26, [-9.8396, 9.8396], err <= 3.91e-05 */
-    const int16_t t16 = (int16_t)WMR_RSHR32(t15, 15); /* Q11, [-9.8396, 9.8396], err <= 0.000283 */
-    const int32_t t17 = WMR_MUL32X16_RSHR15(t9, t16); /* Q25, [-9.8396, 9.8396], err <= 0.000303 */
-    const int32_t t18 = WMR_SHL32(t17, 1); /* Q26, [-9.8396, 9.8396], err <= 0.000303 */
-    const int32_t t19 = WMR_MUL32X16_RSHR15(t18, 20480); /* Q22, [-98.396, 98.396], err <= 0.00303 */
-    const int32_t t20 = WMR_RSHR32(a_q_d_2, 1) - WMR_RSHR32(a_x_2, 1); /* Q26, [-12.5664, 12.5664], err <= 1.49e-08 */
-    const int32_t t21 = WMR_MUL32X16_RSHR15(t20, a_Kp_2); /* Q25, [-18.8496, 18.8496], err <= 3.73e-08 */
-    const int32_t t22 = WMR_MUL32X16_RSHR15(a_x_4, a_Kd_2); /* Q25, [-13.5999, 13.5999], err <= 1.49e-08 */
-    const int32_t t23 = -WMR_RSHR32(t21, 1) + WMR_RSHR32(t22, 1); /* Q24, [-32.4495, 32.4495], err <= 1.12e-07 */
-    const int32_t t24 = WMR_MUL32X16_RSHR15(t23, 24576); /* Q23, [-48.6742, 48.6742], err <= 2.27e-07 */
-    const int16_t t25 = (int16_t)WMR_RSHR32(t8, 15); /* Q11, [-9.8396, 9.8396], err <= 0.000283 */
-    const int32_t t26 = WMR_MUL32X16_RSHR15(t1, t25); /* Q25, [-9.8396, 9.8396], err <= 0.000303 */
-    const int32_t t27 = WMR_SHL32(t26, 1); /* Q26, [-9.8396, 9.8396], err <= 0.000303 */
-    const int32_t t28 = WMR_MUL32X16_RSHR15(t27, 20480); /* Q22, [-98.396, 98.396], err <= 0.00303 */
-    const int32_t t29 = -t19 - WMR_RSHR32(t24, 1) + t28; /* Q22, [-245.466, 245.466], err <= 0.00607 */
-    const int32_t t30 = WMR_RSHR32(t24, 1) - t19 + t28; /* Q22, [-245.466, 245.466], err <= 0.00607 */
-    int32_t o_tau_0 = WMR_RSHR32(t29, 15);
-    WMR_CLAMP_IN(o_tau_0, -512, 512);
-    tau[0] = (int16_t)o_tau_0; /* Q7, err <= 0.00997 */
-    int32_t o_tau_1 = WMR_RSHR32(t30, 15);
-    WMR_CLAMP_IN(o_tau_1, -512, 512);
-    tau[1] = (int16_t)o_tau_1; /* Q7, err <= 0.00997 */
-}
-
-/* computed_torque: 242 SymPy ops naive, 62 after CSE (11 subexpressions); 66 IR ops: 18 add, 1 cos, 15 load, 24 mul32x16, 5 narrow, 1 sin, 2 store */
-void wmr_computed_torque(WMR_DATA const int32_t x[5], WMR_DATA const int32_t p_d[2], WMR_DATA const int16_t p_d_dot[2], WMR_DATA const int16_t p_d_ddot[2], WMR_DATA const int16_t Kp[2], WMR_DATA const int16_t Kd[2], WMR_DATA int16_t tau[2])
-{
     int32_t a_x_0 = x[0];
     WMR_CLAMP_IN(a_x_0, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
-    int32_t a_x_1 = x[1];
-    WMR_CLAMP_IN(a_x_1, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
-    int32_t a_x_2 = x[2];
-    WMR_CLAMP_IN(a_x_2, INT32_C(-843316828), INT32_C(843316828)); /* Q27, [-6.2832, 6.2832], err <= 0 */
+    const int32_t t11 = WMR_RSHR32(a_q_d_0, 1) - WMR_RSHR32(a_x_0, 1); /* Q25, [-24, 24], err <= 2.98e-08 */
+    int16_t a_Kp_0 = Kp[0];
+    WMR_CLAMP_IN(a_Kp_0, 0, 23592); /* Q16, [0, 0.359985], err <= 0 */
+    int32_t t12;
+    WMR_MUL32X16S(t12, t11, a_Kp_0); /* Q26, [-8.63965, 8.63965], err <= 1.82e-08 */
+    const int16_t t13 = WMR_RSHR32_TO16(t10, 15); /* Q14, [-1, 1], err <= 3.26e-05 */
     int32_t a_x_3 = x[3];
     WMR_CLAMP_IN(a_x_3, INT32_C(-536870912), INT32_C(536870912)); /* Q28, [-2, 2], err <= 0 */
+    const int16_t t4 = WMR_RSHR32_TO16(a_x_3, 15); /* Q13, [-2, 2], err <= 6.1e-05 */
+    int32_t t14;
+    WMR_MUL16S(t14, t13, t4); /* Q27, [-2, 2], err <= 0.000126 */
+    const int16_t t15 = WMR_RSHR32_TO16(t14, 14); /* Q13, [-2, 2], err <= 0.000187 */
+    int16_t a_Kd_0 = Kd[0];
+    WMR_CLAMP_IN(a_Kd_0, 0, 19660); /* Q15, [0, 0.599976], err <= 0 */
+    int32_t t16;
+    WMR_MUL16S(t16, t15, a_Kd_0); /* Q28, [-1.19995, 1.19995], err <= 0.000112 */
+    const int32_t t17 = t12 + WMR_RSHR32(t16, 2); /* Q26, [-9.8396, 9.8396], err <= 0.000112 */
+    const int16_t t18 = WMR_RSHR32_TO16(t17, 15); /* Q11, [-9.8396, 9.8396], err <= 0.000356 */
+    int32_t t19;
+    WMR_MUL32X16S(t19, t10, t18); /* Q25, [-9.8396, 9.8396], err <= 0.000377 */
+    const int32_t t20 = WMR_SHL32(t19, 1); /* Q26, [-9.8396, 9.8396], err <= 0.000377 */
+    int32_t t21;
+    WMR_MUL32X16S(t21, t20, 20480); /* Q22, [-98.396, 98.396], err <= 0.00377 */
+    int32_t a_q_d_2 = q_d[2];
+    WMR_CLAMP_IN(a_q_d_2, INT32_C(-843316828), INT32_C(843316828)); /* Q27, [-6.2832, 6.2832], err <= 0 */
+    const int32_t t22 = WMR_RSHR32(a_q_d_2, 1) - WMR_RSHR32(a_x_2, 1); /* Q26, [-12.5664, 12.5664], err <= 1.49e-08 */
+    const int16_t t23 = WMR_RSHR32_TO16(t22, 15); /* Q11, [-12.5664, 12.5664], err <= 0.000244 */
+    int16_t a_Kp_2 = Kp[2];
+    WMR_CLAMP_IN(a_Kp_2, 0, 24576); /* Q14, [0, 1.5], err <= 0 */
+    int32_t t24;
+    WMR_MUL16S(t24, t23, a_Kp_2); /* Q25, [-18.8496, 18.8496], err <= 0.000366 */
     int32_t a_x_4 = x[4];
     WMR_CLAMP_IN(a_x_4, INT32_C(-671088640), INT32_C(671088640)); /* Q26, [-10, 10], err <= 0 */
-    int32_t a_p_d_0 = p_d[0];
-    WMR_CLAMP_IN(a_p_d_0, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
-    int32_t a_p_d_1 = p_d[1];
-    WMR_CLAMP_IN(a_p_d_1, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
-    int16_t a_p_d_dot_0 = p_d_dot[0];
-    WMR_CLAMP_IN(a_p_d_dot_0, -16384, 16384); /* Q13, [-2, 2], err <= 0 */
-    int16_t a_p_d_dot_1 = p_d_dot[1];
-    WMR_CLAMP_IN(a_p_d_dot_1, -16384, 16384); /* Q13, [-2, 2], err <= 0 */
-    int16_t a_p_d_ddot_0 = p_d_ddot[0];
-    WMR_CLAMP_IN(a_p_d_ddot_0, -24576, 24576); /* Q13, [-3, 3], err <= 0 */
-    int16_t a_p_d_ddot_1 = p_d_ddot[1];
-    WMR_CLAMP_IN(a_p_d_ddot_1, -24576, 24576); /* Q13, [-3, 3], err <= 0 */
-    int16_t a_Kp_0 = Kp[0];
-    WMR_CLAMP_IN(a_Kp_0, 0, 16384); /* Q12, [0, 4], err <= 0 */
+    const int16_t t25 = WMR_RSHR32_TO16(a_x_4, 15); /* Q11, [-10, 10], err <= 0.000244 */
+    int16_t a_Kd_2 = Kd[2];
+    WMR_CLAMP_IN(a_Kd_2, 0, 22282); /* Q14, [0, 1.35999], err <= 0 */
+    int32_t t26;
+    WMR_MUL16S(t26, t25, a_Kd_2); /* Q25, [-13.5999, 13.5999], err <= 0.000332 */
+    const int32_t t27 = WMR_RSHR32(t26, 1) - WMR_RSHR32(t24, 1); /* Q24, [-32.4495, 32.4495], err <= 0.000698 */
+    const int16_t t28 = WMR_RSHR32_TO16(t27, 15); /* Q9, [-32.4495, 32.4495], err <= 0.00167 */
+    int32_t t29;
+    WMR_MUL16S(t29, t28, 24576); /* Q23, [-48.6742, 48.6742], err <= 0.00251 */
+    const int32_t t1 = wmr_cos_q29(a_x_2); /* Q29, [-1, 1], err <= 2.04e-06 */
+    int32_t a_q_d_1 = q_d[1];
+    WMR_CLAMP_IN(a_q_d_1, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
+    int32_t a_x_1 = x[1];
+    WMR_CLAMP_IN(a_x_1, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
+    const int32_t t2 = WMR_RSHR32(a_q_d_1, 1) - WMR_RSHR32(a_x_1, 1); /* Q25, [-24, 24], err <= 2.98e-08 */
     int16_t a_Kp_1 = Kp[1];
-    WMR_CLAMP_IN(a_Kp_1, 0, 16384); /* Q12, [0, 4], err <= 0 */
-    int16_t a_Kd_0 = Kd[0];
-    WMR_CLAMP_IN(a_Kd_0, 0, 16384); /* Q11, [0, 8], err <= 0 */
+    WMR_CLAMP_IN(a_Kp_1, 0, 23592); /* Q16, [0, 0.359985], err <= 0 */
+    int32_t t3;
+    WMR_MUL32X16S(t3, t2, a_Kp_1); /* Q26, [-8.63965, 8.63965], err <= 1.82e-08 */
+    const int16_t t5 = WMR_RSHR32_TO16(t1, 15); /* Q14, [-1, 1], err <= 3.26e-05 */
+    int32_t t6;
+    WMR_MUL16S(t6, t5, t4); /* Q27, [-2, 2], err <= 0.000126 */
+    const int16_t t7 = WMR_RSHR32_TO16(t6, 14); /* Q13, [-2, 2], err <= 0.000187 */
     int16_t a_Kd_1 = Kd[1];
-    WMR_CLAMP_IN(a_Kd_1, 0, 16384); /* Q11, [0, 8], err <= 0 */
-    const int32_t t1 = wmr_sin_q29(a_x_2); /* Q29, [-1, 1], err <= 2.04e-06 */
-    const int32_t t2 = wmr_cos_q29(a_x_2); /* Q29, [-1, 1], err <= 2.04e-06 */
-    const int16_t t3 = (int16_t)WMR_RSHR32(a_x_3, 15); /* Q13, [-2, 2], err <= 6.1e-05 */
-    const int32_t t4 = WMR_MUL32X16_RSHR15(t2, t3); /* Q27, [-2, 2], err <= 6.51e-05 */
-    const int16_t t5 = (int16_t)WMR_RSHR32(a_x_4, 15); /* Q11, [-10, 10], err <= 0.000244 */
-    const int32_t t6 = WMR_MUL32X16_RSHR15(a_x_4, t5); /* Q22, [0, 100], err <= 0.00244 */
-    const int32_t t7 = WMR_RSHR32(t1, 1); /* Q30, [-0.25, 0.25], err <= 5.1e-07 */
-    const int32_t t8 = WMR_MUL32X16_RSHR15(t1, t3); /* Q27, [-2, 2], err <= 6.51e-05 */
-    const int32_t t9 = WMR_RSHR32(t2, 1); /* Q30, [-0.25, 0.25], err <= 5.1e-07 */
-    const int32_t t10 = WMR_SHL32(t4, 1); /* Q28, [-2, 2], err <= 6.51e-05 */
-    const int32_t t11 = WMR_MUL32X16_RSHR15(t10, t5); /* Q24, [-20, 20], err <= 0.00114 */
-    const int16_t t12 = (int16_t)WMR_RSHR32(t6, 14); /* Q8, [0, 100], err <= 0.00439 */
-    const int32_t t13 = WMR_SHL32(t7, 1); /* Q31, [-0.25, 0.25], err <= 5.1e-07 */
-    const int32_t t14 = WMR_MUL32X16_RSHR15(t13, t12); /* Q24, [-25, 25], err <= 0.00115 */
-    const int32_t t15 = WMR_SHL32(t9, 1); /* Q31, [-0.25, 0.25], err <= 5.1e-07 */
-    const int32_t t16 = WMR_MUL32X16_RSHR15(t15, t5); /* Q27, [-2.5, 2.5], err <= 6.61e-05 */
-    const int32_t t17 = t8 + WMR_SHL32(a_p_d_dot_0, 14) - t16; /* Q27, [-6.5, 6.5], err <= 0.000131 */
-    const int32_t t18 = WMR_MUL32X16_RSHR15(t17, a_Kd_0); /* Q23, [-52, 52], err <= 0.00105 */
-    const int32_t t19 = WMR_RSHR32(a_p_d_0, 1) - WMR_RSHR32(t7, 5) - WMR_RSHR32(a_x_0, 1); /* Q25, [-24.25, 24.25], err <= 5.55e-07 */
-    const int32_t t20 = WMR_MUL32X16_RSHR15(t19, a_Kp_0); /* Q22, [-97, 97], err <= 2.34e-06 */
-    const int32_t t21 = WMR_SHL32(a_p_d_ddot_0, 9) + WMR_RSHR32(t11, 2) + WMR_RSHR32(t14, 2) + WMR_RSHR32(t18, 1) + t20; /* Q22, [-197, 197], err <= 0.00334 */
-    const int16_t t22 = (int16_t)WMR_RSHR32(t21, 15); /* Q7, [-197, 197], err <= 0.00725 */
-    const int32_t t23 = WMR_MUL32X16_RSHR15(t1, t22); /* Q21, [-197, 197], err <= 0.00765 */
-    const int32_t t24 = WMR_SHL32(t23, 1); /* Q22, [-197, 197], err <= 0.00765 */
-    const int32_t t25 = WMR_MUL32X16_RSHR15(t24, 29164); /* Q22, [-175.33, 175.33], err <= 0.00969 */
-    const int32_t t26 = WMR_SHL32(t8, 1); /* Q28, [-2, 2], err <= 6.51e-05 */
-    const int32_t t27 = WMR_MUL32X16_RSHR15(t26, t5); /* Q24, [-20, 20], err <= 0.00114 */
-    const int32_t t28 = WMR_SHL32(t7, 1); /* Q31, [-0.25, 0.25], err <= 5.1e-07 */
-    const int32_t t29 = WMR_MUL32X16_RSHR15(t28, t5); /* Q27, [-2.5, 2.5], err <= 6.61e-05 */
-    const int32_t t30 = WMR_SHL32(a_p_d_dot_1, 14) - t4 - t29; /* Q27, [-6.5, 6.5], err <= 0.000131 */
-    const int32_t t31 = WMR_MUL32X16_RSHR15(t30, a_Kd_1); /* Q23, [-52, 52], err <= 0.00105 */
-    const int32_t t32 = WMR_RSHR32(t9, 5) + WMR_RSHR32(a_p_d_1, 1) - WMR_RSHR32(a_x_1, 1); /* Q25, [-24.25, 24.25], err <= 5.55e-07 */
-    const int32_t t33 = WMR_MUL32X16_RSHR15(t32, a_Kp_1); /* Q22, [-97, 97], err <= 2.34e-06 */
-    const int32_t t34 = WMR_SHL32(t9, 1); /* Q31, [-0.25, 0.25], err <= 5.1e-07 */
-    const int32_t t35 = WMR_MUL32X16_RSHR15(t34, t12); /* Q24, [-25, 25], err <= 0.00115 */
-    const int32_t t36 = WMR_SHL32(a_p_d_ddot_1, 9) + WMR_RSHR32(t27, 2) + WMR_RSHR32(t31, 1) + t33 - WMR_RSHR32(t35, 2); /* Q22, [-197, 197], err <= 0.00334 */
-    const int32_t t37 = WMR_MUL32X16_RSHR15(a_x_4, 27962); /* Q30, [-0.533333, 0.533333], err <= 5.09e-07 */
-    const int16_t t38 = (int16_t)WMR_RSHR32(t36, 15); /* Q7, [-197, 197], err <= 0.00725 */
-    const int32_t t39 = WMR_MUL32X16_RSHR15(t1, t38); /* Q21, [-197, 197], err <= 0.00765 */
-    const int32_t t40 = WMR_MUL32X16_RSHR15(t2, t22); /* Q21, [-197, 197], err <= 0.00765 */
-    const int32_t t41 = t39 + t40; /* Q21, [-394, 394], err <= 0.0153 */
-    const int32_t t42 = WMR_MUL32X16_RSHR15(t41, 18416); /* Q21, [-221.428, 221.428], err <= 0.0132 */
-    const int32_t t43 = WMR_RSHR32(t37, 8) + WMR_SHL32(t42, 1); /* Q22, [-221.961, 221.961], err <= 0.0132 */
-    const int32_t t44 = WMR_MUL32X16_RSHR15(a_x_3, 17476); /* Q29, [-0.533333, 0.533333], err <= 8.14e-06 */
-    const int32_t t45 = WMR_MUL32X16_RSHR15(t2, t38); /* Q21, [-197, 197], err <= 0.00765 */
-    const int32_t t46 = WMR_SHL32(t45, 1); /* Q22, [-197, 197], err <= 0.00765 */
-    const int32_t t47 = WMR_MUL32X16_RSHR15(t46, 29164); /* Q22, [-175.33, 175.33], err <= 0.00969 */
-    const int32_t t48 = WMR_RSHR32(t43, 2) - WMR_RSHR32(t25, 2) + WMR_RSHR32(t44, 9) + WMR_RSHR32(t47, 2); /* Q20, [-573.155, 573.155], err <= 0.0326 */
-    const int32_t t49 = -WMR_RSHR32(t43, 2) - WMR_RSHR32(t25, 2) + WMR_RSHR32(t44, 9) + WMR_RSHR32(t47, 2); /* Q20, [-573.155, 573.155], err <= 0.0326 */
-    int32_t o_tau_0 = WMR_RSHR32(t48, 15);
-    WMR_CLAMP_IN(o_tau_0, -128, 128);
-    tau[0] = (int16_t)o_tau_0; /* Q5, err <= 0.0482 */
-    int32_t o_tau_1 = WMR_RSHR32(t49, 15);
-    WMR_CLAMP_IN(o_tau_1, -128, 128);
-    tau[1] = (int16_t)o_tau_1; /* Q5, err <= 0.0482 */
+    WMR_CLAMP_IN(a_Kd_1, 0, 19660); /* Q15, [0, 0.599976], err <= 0 */
+    int32_t t8;
+    WMR_MUL16S(t8, t7, a_Kd_1); /* Q28, [-1.19995, 1.19995], err <= 0.000112 */
+    const int32_t t9 = t3 - WMR_RSHR32(t8, 2); /* Q26, [-9.8396, 9.8396], err <= 0.000112 */
+    const int16_t t30 = WMR_RSHR32_TO16(t9, 15); /* Q11, [-9.8396, 9.8396], err <= 0.000356 */
+    int32_t t31;
+    WMR_MUL32X16S(t31, t1, t30); /* Q25, [-9.8396, 9.8396], err <= 0.000377 */
+    const int32_t t32 = WMR_SHL32(t31, 1); /* Q26, [-9.8396, 9.8396], err <= 0.000377 */
+    int32_t t33;
+    WMR_MUL32X16S(t33, t32, 20480); /* Q22, [-98.396, 98.396], err <= 0.00377 */
+    const int32_t t34 = t33 - t21 - WMR_RSHR32(t29, 1); /* Q22, [-245.466, 245.466], err <= 0.01 */
+    const int32_t t35 = WMR_RSHR32(t29, 1) - t21 + t33; /* Q22, [-245.466, 245.466], err <= 0.01 */
+    int16_t o_tau_0 = WMR_RSHR32_TO16(t34, 15);
+    WMR_CLAMP_IN(o_tau_0, -512, 512);
+    tau[0] = o_tau_0; /* Q7, err <= 0.0139 */
+    int16_t o_tau_1 = WMR_RSHR32_TO16(t35, 15);
+    WMR_CLAMP_IN(o_tau_1, -512, 512);
+    tau[1] = o_tau_1; /* Q7, err <= 0.0139 */
 }
 
-/* odometry: 34 SymPy ops naive, 23 after CSE (2 subexpressions); 25 IR ops: 9 add, 1 cos, 5 load, 5 mul32x16, 1 narrow, 1 sin, 3 store */
+/* computed_torque: 242 SymPy ops naive, 62 after CSE (11 subexpressions); 66 IR ops: 12 add, 1 cos, 15 load, 15 mul16, 9 mul32x16, 11 narrow, 1 sin, 2 store */
+void wmr_computed_torque(WMR_DATA const int32_t x[5], WMR_DATA const int32_t p_d[2], WMR_DATA const int16_t p_d_dot[2], WMR_DATA const int16_t p_d_ddot[2], WMR_DATA const int16_t Kp[2], WMR_DATA const int16_t Kd[2], WMR_DATA int16_t tau[2])
+{
+    int32_t a_x_4 = x[4];
+    WMR_CLAMP_IN(a_x_4, INT32_C(-671088640), INT32_C(671088640)); /* Q26, [-10, 10], err <= 0 */
+    const int16_t t6 = WMR_RSHR32_TO16(a_x_4, 15); /* Q11, [-10, 10], err <= 0.000244 */
+    int32_t t37;
+    WMR_MUL16S(t37, t6, 27962); /* Q30, [-0.533333, 0.533333], err <= 1.35e-05 */
+    int32_t a_x_2 = x[2];
+    WMR_CLAMP_IN(a_x_2, INT32_C(-843316828), INT32_C(843316828)); /* Q27, [-6.2832, 6.2832], err <= 0 */
+    const int32_t t1 = wmr_sin_q29(a_x_2); /* Q29, [-1, 1], err <= 2.04e-06 */
+    int16_t a_p_d_ddot_1 = p_d_ddot[1];
+    WMR_CLAMP_IN(a_p_d_ddot_1, -24576, 24576); /* Q13, [-3, 3], err <= 0 */
+    const int16_t t8 = WMR_RSHR32_TO16(t1, 15); /* Q14, [-1, 1], err <= 3.26e-05 */
+    int32_t a_x_3 = x[3];
+    WMR_CLAMP_IN(a_x_3, INT32_C(-536870912), INT32_C(536870912)); /* Q28, [-2, 2], err <= 0 */
+    const int16_t t3 = WMR_RSHR32_TO16(a_x_3, 15); /* Q13, [-2, 2], err <= 6.1e-05 */
+    int32_t t10;
+    WMR_MUL16S(t10, t8, t3); /* Q27, [-2, 2], err <= 0.000126 */
+    const int16_t t27 = WMR_RSHR32_TO16(t10, 14); /* Q13, [-2, 2], err <= 0.000187 */
+    int32_t t28;
+    WMR_MUL16S(t28, t27, t6); /* Q24, [-20, 20], err <= 0.00236 */
+    int16_t a_p_d_dot_1 = p_d_dot[1];
+    WMR_CLAMP_IN(a_p_d_dot_1, -16384, 16384); /* Q13, [-2, 2], err <= 0 */
+    const int32_t t2 = wmr_cos_q29(a_x_2); /* Q29, [-1, 1], err <= 2.04e-06 */
+    const int16_t t4 = WMR_RSHR32_TO16(t2, 15); /* Q14, [-1, 1], err <= 3.26e-05 */
+    int32_t t5;
+    WMR_MUL16S(t5, t4, t3); /* Q27, [-2, 2], err <= 0.000126 */
+    int32_t t29;
+    WMR_MUL16S(t29, t8, t6); /* Q27, [-2.5, 2.5], err <= 0.000142 */
+    const int32_t t30 = WMR_SHL32(a_p_d_dot_1, 14) - t5 - t29; /* Q27, [-6.5, 6.5], err <= 0.000269 */
+    const int16_t t31 = WMR_RSHR32_TO16(t30, 15); /* Q12, [-6.5, 6.5], err <= 0.000391 */
+    int16_t a_Kd_1 = Kd[1];
+    WMR_CLAMP_IN(a_Kd_1, 0, 16384); /* Q11, [0, 8], err <= 0 */
+    int32_t t32;
+    WMR_MUL16S(t32, t31, a_Kd_1); /* Q23, [-52, 52], err <= 0.00313 */
+    const int32_t t11 = WMR_SHL32(t4, 14); /* Q30, [-0.25, 0.25], err <= 8.14e-06 */
+    int32_t a_p_d_1 = p_d[1];
+    WMR_CLAMP_IN(a_p_d_1, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
+    int32_t a_x_1 = x[1];
+    WMR_CLAMP_IN(a_x_1, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
+    const int32_t t33 = WMR_RSHR32(t11, 5) + WMR_RSHR32(a_p_d_1, 1) - WMR_RSHR32(a_x_1, 1); /* Q25, [-24.25, 24.25], err <= 8.18e-06 */
+    int16_t a_Kp_1 = Kp[1];
+    WMR_CLAMP_IN(a_Kp_1, 0, 16384); /* Q12, [0, 4], err <= 0 */
+    int32_t t34;
+    WMR_MUL32X16S(t34, t33, a_Kp_1); /* Q22, [-97, 97], err <= 3.29e-05 */
+    int32_t t7;
+    WMR_MUL16S(t7, t6, t6); /* Q22, [0, 100], err <= 0.00488 */
+    const int16_t t14 = WMR_RSHR32_TO16(t7, 14); /* Q8, [0, 100], err <= 0.00684 */
+    int32_t t35;
+    WMR_MUL16S(t35, t4, t14); /* Q24, [-25, 25], err <= 0.00252 */
+    const int32_t t36 = WMR_SHL32(a_p_d_ddot_1, 9) + WMR_RSHR32(t28, 2) + WMR_RSHR32(t32, 1) + t34 - WMR_RSHR32(t35, 2); /* Q22, [-197, 197], err <= 0.00804 */
+    const int16_t t38 = WMR_RSHR32_TO16(t36, 15); /* Q7, [-197, 197], err <= 0.0119 */
+    int32_t t39;
+    WMR_MUL32X16S(t39, t1, t38); /* Q21, [-197, 197], err <= 0.0123 */
+    int16_t a_p_d_ddot_0 = p_d_ddot[0];
+    WMR_CLAMP_IN(a_p_d_ddot_0, -24576, 24576); /* Q13, [-3, 3], err <= 0 */
+    const int16_t t12 = WMR_RSHR32_TO16(t5, 14); /* Q13, [-2, 2], err <= 0.000187 */
+    int32_t t13;
+    WMR_MUL16S(t13, t12, t6); /* Q24, [-20, 20], err <= 0.00236 */
+    int32_t t15;
+    WMR_MUL16S(t15, t8, t14); /* Q24, [-25, 25], err <= 0.00252 */
+    int16_t a_p_d_dot_0 = p_d_dot[0];
+    WMR_CLAMP_IN(a_p_d_dot_0, -16384, 16384); /* Q13, [-2, 2], err <= 0 */
+    int32_t t16;
+    WMR_MUL16S(t16, t4, t6); /* Q27, [-2.5, 2.5], err <= 0.000142 */
+    const int32_t t17 = t10 + WMR_SHL32(a_p_d_dot_0, 14) - t16; /* Q27, [-6.5, 6.5], err <= 0.000269 */
+    const int16_t t18 = WMR_RSHR32_TO16(t17, 15); /* Q12, [-6.5, 6.5], err <= 0.000391 */
+    int16_t a_Kd_0 = Kd[0];
+    WMR_CLAMP_IN(a_Kd_0, 0, 16384); /* Q11, [0, 8], err <= 0 */
+    int32_t t19;
+    WMR_MUL16S(t19, t18, a_Kd_0); /* Q23, [-52, 52], err <= 0.00313 */
+    int32_t a_p_d_0 = p_d[0];
+    WMR_CLAMP_IN(a_p_d_0, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
+    const int32_t t9 = WMR_SHL32(t8, 14); /* Q30, [-0.25, 0.25], err <= 8.14e-06 */
+    int32_t a_x_0 = x[0];
+    WMR_CLAMP_IN(a_x_0, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
+    const int32_t t20 = WMR_RSHR32(a_p_d_0, 1) - WMR_RSHR32(t9, 5) - WMR_RSHR32(a_x_0, 1); /* Q25, [-24.25, 24.25], err <= 8.18e-06 */
+    int16_t a_Kp_0 = Kp[0];
+    WMR_CLAMP_IN(a_Kp_0, 0, 16384); /* Q12, [0, 4], err <= 0 */
+    int32_t t21;
+    WMR_MUL32X16S(t21, t20, a_Kp_0); /* Q22, [-97, 97], err <= 3.29e-05 */
+    const int32_t t22 = WMR_SHL32(a_p_d_ddot_0, 9) + WMR_RSHR32(t13, 2) + WMR_RSHR32(t15, 2) + WMR_RSHR32(t19, 1) + t21; /* Q22, [-197, 197], err <= 0.00804 */
+    const int16_t t23 = WMR_RSHR32_TO16(t22, 15); /* Q7, [-197, 197], err <= 0.0119 */
+    int32_t t40;
+    WMR_MUL32X16S(t40, t2, t23); /* Q21, [-197, 197], err <= 0.0123 */
+    const int32_t t41 = t39 + t40; /* Q21, [-394, 394], err <= 0.0247 */
+    int32_t t42;
+    WMR_MUL32X16S(t42, t41, 18416); /* Q21, [-221.428, 221.428], err <= 0.0185 */
+    const int32_t t43 = WMR_RSHR32(t37, 8) + WMR_SHL32(t42, 1); /* Q22, [-221.961, 221.961], err <= 0.0185 */
+    int32_t t24;
+    WMR_MUL32X16S(t24, t1, t23); /* Q21, [-197, 197], err <= 0.0123 */
+    const int32_t t25 = WMR_SHL32(t24, 1); /* Q22, [-197, 197], err <= 0.0123 */
+    int32_t t26;
+    WMR_MUL32X16S(t26, t25, 29164); /* Q22, [-175.33, 175.33], err <= 0.0139 */
+    int32_t t44;
+    WMR_MUL16S(t44, t3, 17476); /* Q29, [-0.533333, 0.533333], err <= 2.44e-05 */
+    int32_t t45;
+    WMR_MUL32X16S(t45, t2, t38); /* Q21, [-197, 197], err <= 0.0123 */
+    const int32_t t46 = WMR_SHL32(t45, 1); /* Q22, [-197, 197], err <= 0.0123 */
+    int32_t t47;
+    WMR_MUL32X16S(t47, t46, 29164); /* Q22, [-175.33, 175.33], err <= 0.0139 */
+    const int32_t t48 = WMR_RSHR32(t43, 2) - WMR_RSHR32(t26, 2) + WMR_RSHR32(t44, 9) + WMR_RSHR32(t47, 2); /* Q20, [-573.155, 573.155], err <= 0.0463 */
+    const int32_t t49 = WMR_RSHR32(t44, 9) - WMR_RSHR32(t43, 2) - WMR_RSHR32(t26, 2) + WMR_RSHR32(t47, 2); /* Q20, [-573.155, 573.155], err <= 0.0463 */
+    int16_t o_tau_0 = WMR_RSHR32_TO16(t48, 15);
+    WMR_CLAMP_IN(o_tau_0, -128, 128);
+    tau[0] = o_tau_0; /* Q5, err <= 0.0619 */
+    int16_t o_tau_1 = WMR_RSHR32_TO16(t49, 15);
+    WMR_CLAMP_IN(o_tau_1, -128, 128);
+    tau[1] = o_tau_1; /* Q5, err <= 0.0619 */
+}
+
+/* odometry: 34 SymPy ops naive, 23 after CSE (2 subexpressions); 25 IR ops: 8 add, 1 cos, 5 load, 1 mul16, 4 mul32x16, 2 narrow, 1 sin, 3 store */
 void wmr_odometry(WMR_DATA const int32_t q[3], WMR_DATA const int16_t dtheta[2], WMR_DATA int32_t q_next[3])
 {
     int32_t a_q_0 = q[0];
     WMR_CLAMP_IN(a_q_0, INT32_C(-50331648), INT32_C(50331648)); /* Q22, [-12, 12], err <= 0 */
-    int32_t a_q_1 = q[1];
-    WMR_CLAMP_IN(a_q_1, INT32_C(-50331648), INT32_C(50331648)); /* Q22, [-12, 12], err <= 0 */
     int32_t a_q_2 = q[2];
     WMR_CLAMP_IN(a_q_2, INT32_C(-843316828), INT32_C(843316828)); /* Q27, [-6.2832, 6.2832], err <= 0 */
-    int16_t a_dtheta_0 = dtheta[0];
-    WMR_CLAMP_IN(a_dtheta_0, -27962, 27962); /* Q18, [-0.106667, 0.106667], err <= 0 */
     int16_t a_dtheta_1 = dtheta[1];
     WMR_CLAMP_IN(a_dtheta_1, -27962, 27962); /* Q18, [-0.106667, 0.106667], err <= 0 */
+    int16_t a_dtheta_0 = dtheta[0];
+    WMR_CLAMP_IN(a_dtheta_0, -27962, 27962); /* Q18, [-0.106667, 0.106667], err <= 0 */
+    const int32_t t4 = (int32_t)a_dtheta_0 - (int32_t)a_dtheta_1; /* Q18, [-0.213333, 0.213333], err <= 0 */
+    const int16_t t5 = (int16_t)WMR_RSHR32(t4, 1); /* Q17, [-0.213333, 0.213333], err <= 3.81e-06 */
+    int32_t t6_p;
+    WMR_MUL16S(t6_p, t5, 24576);
+    const int32_t t6 = WMR_RSHR32(t6_p, 5); /* Q30, [-0.02, 0.02], err <= 3.58e-07 */
+    const int32_t t7 = a_q_2 + WMR_RSHR32(t6, 3); /* Q27, [-6.3032, 6.3032], err <= 3.62e-07 */
+    const int32_t t8 = wmr_sin_q29(t7); /* Q29, [-1, 1], err <= 2.4e-06 */
     const int32_t t1 = (int32_t)a_dtheta_0 + (int32_t)a_dtheta_1; /* Q18, [-0.213333, 0.213333], err <= 0 */
     const int32_t t2 = WMR_SHL32(t1, 8); /* Q26, [-0.213333, 0.213333], err <= 0 */
-    const int32_t t3 = WMR_MUL32X16_RSHR15(t2, 19661); /* Q30, [-0.00799999, 0.00799999], err <= 8.18e-08 */
-    const int32_t t4 = -(int32_t)a_dtheta_1 + (int32_t)a_dtheta_0; /* Q18, [-0.213333, 0.213333], err <= 0 */
-    const int32_t t5 = WMR_SHL32(t4, 9); /* Q27, [-0.213333, 0.213333], err <= 0 */
-    const int32_t t6 = WMR_MUL32X16_RSHR15(t5, 24576); /* Q30, [-0.02, 0.02], err <= 4.66e-10 */
-    const int32_t t7 = a_q_2 + WMR_RSHR32(t6, 3); /* Q27, [-6.3032, 6.3032], err <= 4.19e-09 */
-    const int32_t t8 = wmr_sin_q29(t7); /* Q29, [-1, 1], err <= 2.04e-06 */
-    const int16_t t9 = (int16_t)WMR_RSHR32(t3, 9); /* Q21, [-0.00799999, 0.00799999], err <= 3.2e-07 */
-    const int32_t t10 = WMR_MUL32X16_RSHR(t8, t9, 20); /* Q30, [-0.00799999, 0.00799999], err <= 3.37e-07 */
-    const int32_t t11 = WMR_SHL32(a_q_0, 4) - WMR_RSHR32(t10, 4); /* Q26, [-12.008, 12.008], err <= 3.45e-07 */
-    const int32_t t12 = wmr_cos_q29(t7); /* Q29, [-1, 1], err <= 2.04e-06 */
-    const int32_t t13 = WMR_MUL32X16_RSHR(t12, t9, 20); /* Q30, [-0.00799999, 0.00799999], err <= 3.37e-07 */
-    const int32_t t14 = WMR_SHL32(a_q_1, 4) + WMR_RSHR32(t13, 4); /* Q26, [-12.008, 12.008], err <= 3.45e-07 */
+    int32_t t3;
+    WMR_MUL32X16S(t3, t2, 19661); /* Q30, [-0.00799999, 0.00799999], err <= 8.18e-08 */
+    const int16_t t9 = WMR_RSHR32_TO16(t3, 9); /* Q21, [-0.00799999, 0.00799999], err <= 3.2e-07 */
+    const int32_t t10 = WMR_MUL32X16_RSHR(t8, t9, 20); /* Q30, [-0.00799999, 0.00799999], err <= 3.4e-07 */
+    const int32_t t11 = WMR_SHL32(a_q_0, 4) - WMR_RSHR32(t10, 4); /* Q26, [-12.008, 12.008], err <= 3.47e-07 */
+    int32_t a_q_1 = q[1];
+    WMR_CLAMP_IN(a_q_1, INT32_C(-50331648), INT32_C(50331648)); /* Q22, [-12, 12], err <= 0 */
+    const int32_t t12 = wmr_cos_q29(t7); /* Q29, [-1, 1], err <= 2.4e-06 */
+    const int32_t t13 = WMR_MUL32X16_RSHR(t12, t9, 20); /* Q30, [-0.00799999, 0.00799999], err <= 3.4e-07 */
+    const int32_t t14 = WMR_SHL32(a_q_1, 4) + WMR_RSHR32(t13, 4); /* Q26, [-12.008, 12.008], err <= 3.47e-07 */
     const int32_t t15 = WMR_SHL32(t4, 10); /* Q28, [-0.213333, 0.213333], err <= 0 */
-    const int32_t t16 = WMR_MUL32X16_RSHR15(t15, 24576); /* Q30, [-0.04, 0.04], err <= 4.66e-10 */
+    int32_t t16;
+    WMR_MUL32X16S(t16, t15, 24576); /* Q30, [-0.04, 0.04], err <= 4.66e-10 */
     const int32_t t17 = a_q_2 + WMR_RSHR32(t16, 3); /* Q27, [-6.3232, 6.3232], err <= 4.19e-09 */
     int32_t o_q_next_0 = WMR_RSHR32(t11, 4);
     WMR_CLAMP_IN(o_q_next_0, INT32_C(-50331648), INT32_C(50331648));
-    q_next[0] = o_q_next_0; /* Q22, err <= 4.64e-07 */
+    q_next[0] = o_q_next_0; /* Q22, err <= 4.67e-07 */
     int32_t o_q_next_1 = WMR_RSHR32(t14, 4);
     WMR_CLAMP_IN(o_q_next_1, INT32_C(-50331648), INT32_C(50331648));
-    q_next[1] = o_q_next_1; /* Q22, err <= 4.64e-07 */
+    q_next[1] = o_q_next_1; /* Q22, err <= 4.67e-07 */
     int32_t o_q_next_2 = t17;
     WMR_CLAMP_IN(o_q_next_2, INT32_C(-843316828), INT32_C(843316828));
     q_next[2] = o_q_next_2; /* Q27, err <= 4.19e-09 */
@@ -376,75 +420,651 @@ void wmr_torque_to_current(WMR_DATA const int16_t tau[2], WMR_DATA int16_t i_ref
 {
     int16_t a_tau_0 = tau[0];
     WMR_CLAMP_IN(a_tau_0, -16384, 16384); /* Q12, [-4, 4], err <= 0 */
-    int16_t a_tau_1 = tau[1];
-    WMR_CLAMP_IN(a_tau_1, -16384, 16384); /* Q12, [-4, 4], err <= 0 */
-    const int32_t t1 = wmr_mul16x16_32(a_tau_0, 20866); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
+    int32_t t1;
+    WMR_MUL16S(t1, a_tau_0, 20866); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
     int32_t t2 = t1;
     WMR_MAX_IN(t2, INT32_C(-402653184)); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
     int32_t t3 = t2;
     WMR_MIN_IN(t3, INT32_C(402653184)); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
-    const int32_t t4 = wmr_mul16x16_32(a_tau_1, 20866); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
+    int16_t a_tau_1 = tau[1];
+    WMR_CLAMP_IN(a_tau_1, -16384, 16384); /* Q12, [-4, 4], err <= 0 */
+    int32_t t4;
+    WMR_MUL16S(t4, a_tau_1, 20866); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
     int32_t t5 = t4;
     WMR_MAX_IN(t5, INT32_C(-402653184)); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
     int32_t t6 = t5;
     WMR_MIN_IN(t6, INT32_C(402653184)); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
-    i_ref[0] = (int16_t)WMR_RSHR32(t3, 14); /* Q12, err <= 0.000127 */
-    i_ref[1] = (int16_t)WMR_RSHR32(t6, 14); /* Q12, err <= 0.000127 */
+    i_ref[0] = WMR_RSHR32_TO16(t3, 14); /* Q12, err <= 0.000127 */
+    i_ref[1] = WMR_RSHR32_TO16(t6, 14); /* Q12, err <= 0.000127 */
 }
 
-/* current_loop: 72 SymPy ops naive, 42 after CSE (4 subexpressions); 34 IR ops: 6 add, 6 load, 6 max, 6 min, 4 mul16, 2 narrow, 4 store */
+#ifdef WMR_MUL16K_SCRATCH
+WMR_MUL16K_SCRATCH(current_loop)
+#endif
+
+/* current_loop: 72 SymPy ops naive, 42 after CSE (4 subexpressions); 28 IR ops: 6 add, 6 load, 4 max, 4 min, 4 mul16, 4 store */
+#if defined(__SDCC_pic16) && !defined(WMR_NO_ASM16)
+/*
+ * PIC18 rendering of the same IR (every op int16): the values live in wmr__v_current_loop
+ * (one bank; sdcc's pseudo-registers are not used, so nothing is saved or restored), the
+ * array arguments are read from the stack (FSR1 + 1 + 2k) into FSR0. The same integers
+ * as the C below (make pil compares them bit for bit); -DWMR_NO_ASM16 selects the C.
+ * Not reentrant (the static block); the law may run in an ISR as long as it does not
+ * also run in the code the ISR interrupts.
+ */
+int16_t wmr__v_current_loop[16];
+#pragma save
+#pragma disable_warning 85
+void wmr_current_loop(WMR_DATA const int16_t i_ref[2], WMR_DATA const int16_t i_meas[2], WMR_DATA const int16_t integ[2], WMR_DATA int16_t duty[2], WMR_DATA int16_t integ_next[2]) __naked
+{
+    __asm
+	MOVFF	0xFE0, _wmr__v_current_loop+6
+	BANKSEL	_wmr__v_current_loop
+; a_i_meas_0 (load): Q12, [-6.59985, 6.59985], err <= 0
+	MOVLW	0x03
+	MOVFF	0xFE3, 0xFE9
+	MOVLW	0x04
+	MOVFF	0xFE3, 0xFEA
+	MOVFF	0xFEE, _wmr__v_current_loop+8
+	MOVFF	0xFEE, _wmr__v_current_loop+9
+	MOVF	_wmr__v_current_loop+9, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_current_loop+0, 1
+	MOVLW	0x67
+	SUBWF	_wmr__v_current_loop+8, 0, 1
+	MOVLW	0x16
+	SUBWFB	_wmr__v_current_loop+0, 0, 1
+	BNC	wmr__current_loop_L2
+	MOVF	_wmr__v_current_loop+8, 0, 1
+	SUBLW	0x99
+	MOVLW	0xE9
+	SUBFWB	_wmr__v_current_loop+0, 0, 1
+	BNC	wmr__current_loop_L3
+wmr__current_loop_L1:
+; a_i_meas_1 (load): Q12, [-6.59985, 6.59985], err <= 0
+	MOVFF	0xFEE, _wmr__v_current_loop+10
+	MOVFF	0xFEE, _wmr__v_current_loop+11
+	MOVF	_wmr__v_current_loop+11, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_current_loop+0, 1
+	MOVLW	0x67
+	SUBWF	_wmr__v_current_loop+10, 0, 1
+	MOVLW	0x16
+	SUBWFB	_wmr__v_current_loop+0, 0, 1
+	BNC	wmr__current_loop_L5
+	MOVF	_wmr__v_current_loop+10, 0, 1
+	SUBLW	0x99
+	MOVLW	0xE9
+	SUBFWB	_wmr__v_current_loop+0, 0, 1
+	BNC	wmr__current_loop_L6
+wmr__current_loop_L4:
+; t2 (load): Q12, [-6, 6], err <= 0
+	MOVLW	0x01
+	MOVFF	0xFE3, 0xFE9
+	MOVLW	0x02
+	MOVFF	0xFE3, 0xFEA
+	MOVFF	0xFEE, _wmr__v_current_loop+12
+	MOVFF	0xFEE, _wmr__v_current_loop+13
+	MOVF	_wmr__v_current_loop+13, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_current_loop+0, 1
+	MOVLW	0x00
+	SUBWF	_wmr__v_current_loop+12, 0, 1
+	MOVLW	0x20
+	SUBWFB	_wmr__v_current_loop+0, 0, 1
+	BNC	wmr__current_loop_L8
+	MOVF	_wmr__v_current_loop+12, 0, 1
+	SUBLW	0x00
+	MOVLW	0xE0
+	SUBFWB	_wmr__v_current_loop+0, 0, 1
+	BNC	wmr__current_loop_L9
+wmr__current_loop_L7:
+; t10 (load): Q12, [-6, 6], err <= 0
+	MOVFF	0xFEE, _wmr__v_current_loop+14
+	MOVFF	0xFEE, _wmr__v_current_loop+15
+	MOVF	_wmr__v_current_loop+15, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_current_loop+0, 1
+	MOVLW	0x00
+	SUBWF	_wmr__v_current_loop+14, 0, 1
+	MOVLW	0x20
+	SUBWFB	_wmr__v_current_loop+0, 0, 1
+	BNC	wmr__current_loop_L11
+	MOVF	_wmr__v_current_loop+14, 0, 1
+	BRA	wmr__current_loop_L13
+wmr__current_loop_L2:
+	MOVLW	0x67
+	MOVWF	_wmr__v_current_loop+8, 1
+	MOVLW	0x96
+	MOVWF	_wmr__v_current_loop+9, 1
+	BRA	wmr__current_loop_L1
+wmr__current_loop_L3:
+	MOVLW	0x99
+	MOVWF	_wmr__v_current_loop+8, 1
+	MOVLW	0x69
+	MOVWF	_wmr__v_current_loop+9, 1
+	BRA	wmr__current_loop_L1
+wmr__current_loop_L5:
+	MOVLW	0x67
+	MOVWF	_wmr__v_current_loop+10, 1
+	MOVLW	0x96
+	MOVWF	_wmr__v_current_loop+11, 1
+	BRA	wmr__current_loop_L4
+wmr__current_loop_L6:
+	MOVLW	0x99
+	MOVWF	_wmr__v_current_loop+10, 1
+	MOVLW	0x69
+	MOVWF	_wmr__v_current_loop+11, 1
+	BRA	wmr__current_loop_L4
+wmr__current_loop_L8:
+	MOVLW	0x00
+	MOVWF	_wmr__v_current_loop+12, 1
+	MOVLW	0xA0
+	MOVWF	_wmr__v_current_loop+13, 1
+	BRA	wmr__current_loop_L7
+wmr__current_loop_L9:
+	MOVLW	0x00
+	MOVWF	_wmr__v_current_loop+12, 1
+	MOVLW	0x60
+	MOVWF	_wmr__v_current_loop+13, 1
+	BRA	wmr__current_loop_L7
+wmr__current_loop_L11:
+	MOVLW	0x00
+	MOVWF	_wmr__v_current_loop+14, 1
+	MOVLW	0xA0
+	MOVWF	_wmr__v_current_loop+15, 1
+	BRA	wmr__current_loop_L10
+wmr__current_loop_L13:
+	SUBLW	0x00
+	MOVLW	0xE0
+	SUBFWB	_wmr__v_current_loop+0, 0, 1
+	BNC	wmr__current_loop_L12
+wmr__current_loop_L10:
+; a_integ_0 (load): Q14, [-1, 1], err <= 0
+	MOVLW	0x05
+	MOVFF	0xFE3, 0xFE9
+	MOVLW	0x06
+	MOVFF	0xFE3, 0xFEA
+	MOVFF	0xFEE, _wmr__v_current_loop+16
+	MOVFF	0xFEE, _wmr__v_current_loop+17
+	MOVF	_wmr__v_current_loop+17, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_current_loop+0, 1
+	MOVLW	0x00
+	SUBWF	_wmr__v_current_loop+16, 0, 1
+	MOVLW	0x40
+	SUBWFB	_wmr__v_current_loop+0, 0, 1
+	BNC	wmr__current_loop_L15
+	MOVF	_wmr__v_current_loop+16, 0, 1
+	SUBLW	0x00
+	MOVLW	0xC0
+	SUBFWB	_wmr__v_current_loop+0, 0, 1
+	BNC	wmr__current_loop_L16
+wmr__current_loop_L14:
+; a_integ_1 (load): Q14, [-1, 1], err <= 0
+	MOVFF	0xFEE, _wmr__v_current_loop+18
+	MOVFF	0xFEE, _wmr__v_current_loop+19
+	MOVF	_wmr__v_current_loop+19, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_current_loop+0, 1
+	MOVLW	0x00
+	SUBWF	_wmr__v_current_loop+18, 0, 1
+	MOVLW	0x40
+	SUBWFB	_wmr__v_current_loop+0, 0, 1
+	BNC	wmr__current_loop_L18
+	MOVF	_wmr__v_current_loop+18, 0, 1
+	SUBLW	0x00
+	MOVLW	0xC0
+	SUBFWB	_wmr__v_current_loop+0, 0, 1
+	BNC	wmr__current_loop_L19
+wmr__current_loop_L17:
+; t4 (add): Q11, [-12.5999, 12.5999], err <= 0.000488
+	MOVLW	0x01
+	ADDWF	_wmr__v_current_loop+12, 1, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_current_loop+13, 1, 1
+	RLCF	_wmr__v_current_loop+13, 0, 1
+	RRCF	_wmr__v_current_loop+13, 1, 1
+	RRCF	_wmr__v_current_loop+12, 1, 1
+	MOVLW	0x01
+	ADDWF	_wmr__v_current_loop+8, 1, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_current_loop+9, 1, 1
+	RLCF	_wmr__v_current_loop+9, 0, 1
+	RRCF	_wmr__v_current_loop+9, 1, 1
+	RRCF	_wmr__v_current_loop+8, 1, 1
+	MOVF	_wmr__v_current_loop+8, 0, 1
+	SUBWF	_wmr__v_current_loop+12, 1, 1
+	MOVF	_wmr__v_current_loop+9, 0, 1
+	SUBWFB	_wmr__v_current_loop+13, 1, 1
+; t5 (mul16): Q14, [-0.0493146, 0.0493146], err <= 3.27e-05
+	MOVF	_wmr__v_current_loop+12, 0, 1
+	MULLW	0x20
+	MOVFF	0xFF4, _wmr__v_current_loop+4
+	BRA	wmr__current_loop_L20
+wmr__current_loop_L12:
+	MOVLW	0x00
+	MOVWF	_wmr__v_current_loop+14, 1
+	MOVLW	0x60
+	MOVWF	_wmr__v_current_loop+15, 1
+	BRA	wmr__current_loop_L10
+wmr__current_loop_L15:
+	MOVLW	0x00
+	MOVWF	_wmr__v_current_loop+16, 1
+	MOVLW	0xC0
+	MOVWF	_wmr__v_current_loop+17, 1
+	BRA	wmr__current_loop_L14
+wmr__current_loop_L16:
+	MOVLW	0x00
+	MOVWF	_wmr__v_current_loop+16, 1
+	MOVLW	0x40
+	MOVWF	_wmr__v_current_loop+17, 1
+	BRA	wmr__current_loop_L14
+wmr__current_loop_L18:
+	MOVLW	0x00
+	MOVWF	_wmr__v_current_loop+18, 1
+	MOVLW	0xC0
+	MOVWF	_wmr__v_current_loop+19, 1
+	BRA	wmr__current_loop_L17
+wmr__current_loop_L19:
+	MOVLW	0x00
+	MOVWF	_wmr__v_current_loop+18, 1
+	MOVLW	0x40
+	MOVWF	_wmr__v_current_loop+19, 1
+	BRA	wmr__current_loop_L17
+wmr__current_loop_L20:
+	MOVF	_wmr__v_current_loop+13, 0, 1
+	MULLW	0x40
+	MOVFF	0xFF3, _wmr__v_current_loop+20
+	MOVFF	0xFF4, _wmr__v_current_loop+21
+	MOVF	_wmr__v_current_loop+12, 0, 1
+	MULLW	0x40
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_current_loop+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_current_loop+20, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_current_loop+21, 1, 1
+	MOVF	_wmr__v_current_loop+13, 0, 1
+	MULLW	0x20
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_current_loop+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_current_loop+20, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_current_loop+21, 1, 1
+	MOVLW	0x20
+	BTFSC	_wmr__v_current_loop+13, 7, 1
+	SUBWF	_wmr__v_current_loop+20, 1, 1
+	MOVLW	0x40
+	BTFSC	_wmr__v_current_loop+13, 7, 1
+	SUBWFB	_wmr__v_current_loop+21, 1, 1
+	MOVLW	0x04
+	ADDWF	_wmr__v_current_loop+20, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_current_loop+21, 1, 1
+	RLCF	_wmr__v_current_loop+21, 0, 1
+	RRCF	_wmr__v_current_loop+21, 1, 1
+	RRCF	_wmr__v_current_loop+20, 1, 1
+	RLCF	_wmr__v_current_loop+21, 0, 1
+	RRCF	_wmr__v_current_loop+21, 1, 1
+	RRCF	_wmr__v_current_loop+20, 1, 1
+	RLCF	_wmr__v_current_loop+21, 0, 1
+	RRCF	_wmr__v_current_loop+21, 1, 1
+	RRCF	_wmr__v_current_loop+20, 1, 1
+; t6 (add): Q14, [-1.04931, 1.04931], err <= 3.27e-05
+	MOVF	_wmr__v_current_loop+20, 0, 1
+	ADDWF	_wmr__v_current_loop+16, 1, 1
+	MOVF	_wmr__v_current_loop+21, 0, 1
+	ADDWFC	_wmr__v_current_loop+17, 1, 1
+; t8 (max/min): Q14, [-1, 1], err <= 3.27e-05
+	MOVF	_wmr__v_current_loop+17, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_current_loop+0, 1
+	MOVLW	0x00
+	SUBWF	_wmr__v_current_loop+16, 0, 1
+	MOVLW	0x40
+	SUBWFB	_wmr__v_current_loop+0, 0, 1
+	BNC	wmr__current_loop_L22
+	MOVF	_wmr__v_current_loop+16, 0, 1
+	SUBLW	0x00
+	MOVLW	0xC0
+	SUBFWB	_wmr__v_current_loop+0, 0, 1
+	BNC	wmr__current_loop_L23
+wmr__current_loop_L21:
+; t17 (mul16): Q14, [-0.135244, 0.135244], err <= 3.79e-05
+	MOVF	_wmr__v_current_loop+12, 0, 1
+	MULLW	0xEE
+	MOVFF	0xFF4, _wmr__v_current_loop+4
+	MOVF	_wmr__v_current_loop+13, 0, 1
+	MULLW	0x57
+	MOVFF	0xFF3, _wmr__v_current_loop+22
+	MOVFF	0xFF4, _wmr__v_current_loop+23
+	MOVF	_wmr__v_current_loop+12, 0, 1
+	MULLW	0x57
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_current_loop+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_current_loop+22, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_current_loop+23, 1, 1
+	MOVF	_wmr__v_current_loop+13, 0, 1
+	MULLW	0xEE
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_current_loop+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_current_loop+22, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_current_loop+23, 1, 1
+	MOVLW	0xEE
+	BTFSC	_wmr__v_current_loop+13, 7, 1
+	SUBWF	_wmr__v_current_loop+22, 1, 1
+	MOVLW	0x57
+	BTFSC	_wmr__v_current_loop+13, 7, 1
+	SUBWFB	_wmr__v_current_loop+23, 1, 1
+	MOVLW	0x02
+	ADDWF	_wmr__v_current_loop+22, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_current_loop+23, 1, 1
+	RLCF	_wmr__v_current_loop+23, 0, 1
+	RRCF	_wmr__v_current_loop+23, 1, 1
+	RRCF	_wmr__v_current_loop+22, 1, 1
+	RLCF	_wmr__v_current_loop+23, 0, 1
+	RRCF	_wmr__v_current_loop+23, 1, 1
+	RRCF	_wmr__v_current_loop+22, 1, 1
+; t18 (add): Q14, [-1.13524, 1.13524], err <= 7.06e-05
+	MOVFF	_wmr__v_current_loop+16, _wmr__v_current_loop+24
+	MOVFF	_wmr__v_current_loop+17, _wmr__v_current_loop+25
+	MOVF	_wmr__v_current_loop+22, 0, 1
+	ADDWF	_wmr__v_current_loop+24, 1, 1
+	MOVF	_wmr__v_current_loop+23, 0, 1
+	ADDWFC	_wmr__v_current_loop+25, 1, 1
+; t20 (max/min): Q14, [-1, 1], err <= 7.06e-05
+	MOVF	_wmr__v_current_loop+25, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_current_loop+0, 1
+	MOVLW	0x00
+	SUBWF	_wmr__v_current_loop+24, 0, 1
+	MOVLW	0x40
+	BRA	wmr__current_loop_L26
+wmr__current_loop_L22:
+	MOVLW	0x00
+	MOVWF	_wmr__v_current_loop+16, 1
+	MOVLW	0xC0
+	MOVWF	_wmr__v_current_loop+17, 1
+	BRA	wmr__current_loop_L21
+wmr__current_loop_L23:
+	MOVLW	0x00
+	MOVWF	_wmr__v_current_loop+16, 1
+	MOVLW	0x40
+	MOVWF	_wmr__v_current_loop+17, 1
+	BRA	wmr__current_loop_L21
+wmr__current_loop_L26:
+	SUBWFB	_wmr__v_current_loop+0, 0, 1
+	BNC	wmr__current_loop_L25
+	MOVF	_wmr__v_current_loop+24, 0, 1
+	SUBLW	0x00
+	MOVLW	0xC0
+	SUBFWB	_wmr__v_current_loop+0, 0, 1
+	BNC	wmr__current_loop_L27
+wmr__current_loop_L24:
+; t12 (add): Q11, [-12.5999, 12.5999], err <= 0.000488
+	MOVLW	0x01
+	ADDWF	_wmr__v_current_loop+14, 1, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_current_loop+15, 1, 1
+	RLCF	_wmr__v_current_loop+15, 0, 1
+	RRCF	_wmr__v_current_loop+15, 1, 1
+	RRCF	_wmr__v_current_loop+14, 1, 1
+	MOVLW	0x01
+	ADDWF	_wmr__v_current_loop+10, 1, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_current_loop+11, 1, 1
+	RLCF	_wmr__v_current_loop+11, 0, 1
+	RRCF	_wmr__v_current_loop+11, 1, 1
+	RRCF	_wmr__v_current_loop+10, 1, 1
+	MOVF	_wmr__v_current_loop+10, 0, 1
+	SUBWF	_wmr__v_current_loop+14, 1, 1
+	MOVF	_wmr__v_current_loop+11, 0, 1
+	SUBWFB	_wmr__v_current_loop+15, 1, 1
+; t13 (mul16): Q14, [-0.0493146, 0.0493146], err <= 3.27e-05
+	MOVF	_wmr__v_current_loop+14, 0, 1
+	MULLW	0x20
+	MOVFF	0xFF4, _wmr__v_current_loop+4
+	MOVF	_wmr__v_current_loop+15, 0, 1
+	MULLW	0x40
+	MOVFF	0xFF3, _wmr__v_current_loop+26
+	MOVFF	0xFF4, _wmr__v_current_loop+27
+	MOVF	_wmr__v_current_loop+14, 0, 1
+	MULLW	0x40
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_current_loop+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_current_loop+26, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_current_loop+27, 1, 1
+	MOVF	_wmr__v_current_loop+15, 0, 1
+	MULLW	0x20
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_current_loop+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_current_loop+26, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_current_loop+27, 1, 1
+	MOVLW	0x20
+	BTFSC	_wmr__v_current_loop+15, 7, 1
+	SUBWF	_wmr__v_current_loop+26, 1, 1
+	MOVLW	0x40
+	BTFSC	_wmr__v_current_loop+15, 7, 1
+	SUBWFB	_wmr__v_current_loop+27, 1, 1
+	MOVLW	0x04
+	ADDWF	_wmr__v_current_loop+26, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_current_loop+27, 1, 1
+	RLCF	_wmr__v_current_loop+27, 0, 1
+	RRCF	_wmr__v_current_loop+27, 1, 1
+	BRA	wmr__current_loop_L28
+wmr__current_loop_L25:
+	MOVLW	0x00
+	MOVWF	_wmr__v_current_loop+24, 1
+	MOVLW	0xC0
+	MOVWF	_wmr__v_current_loop+25, 1
+	BRA	wmr__current_loop_L24
+wmr__current_loop_L27:
+	MOVLW	0x00
+	MOVWF	_wmr__v_current_loop+24, 1
+	MOVLW	0x40
+	MOVWF	_wmr__v_current_loop+25, 1
+	BRA	wmr__current_loop_L24
+wmr__current_loop_L28:
+	RRCF	_wmr__v_current_loop+26, 1, 1
+	RLCF	_wmr__v_current_loop+27, 0, 1
+	RRCF	_wmr__v_current_loop+27, 1, 1
+	RRCF	_wmr__v_current_loop+26, 1, 1
+	RLCF	_wmr__v_current_loop+27, 0, 1
+	RRCF	_wmr__v_current_loop+27, 1, 1
+	RRCF	_wmr__v_current_loop+26, 1, 1
+; t14 (add): Q14, [-1.04931, 1.04931], err <= 3.27e-05
+	MOVF	_wmr__v_current_loop+26, 0, 1
+	ADDWF	_wmr__v_current_loop+18, 1, 1
+	MOVF	_wmr__v_current_loop+27, 0, 1
+	ADDWFC	_wmr__v_current_loop+19, 1, 1
+; t16 (max/min): Q14, [-1, 1], err <= 3.27e-05
+	MOVF	_wmr__v_current_loop+19, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_current_loop+0, 1
+	MOVLW	0x00
+	SUBWF	_wmr__v_current_loop+18, 0, 1
+	MOVLW	0x40
+	SUBWFB	_wmr__v_current_loop+0, 0, 1
+	BNC	wmr__current_loop_L30
+	MOVF	_wmr__v_current_loop+18, 0, 1
+	SUBLW	0x00
+	MOVLW	0xC0
+	SUBFWB	_wmr__v_current_loop+0, 0, 1
+	BNC	wmr__current_loop_L31
+wmr__current_loop_L29:
+; t21 (mul16): Q14, [-0.135244, 0.135244], err <= 3.79e-05
+	MOVF	_wmr__v_current_loop+14, 0, 1
+	MULLW	0xEE
+	MOVFF	0xFF4, _wmr__v_current_loop+4
+	MOVF	_wmr__v_current_loop+15, 0, 1
+	MULLW	0x57
+	MOVFF	0xFF3, _wmr__v_current_loop+28
+	MOVFF	0xFF4, _wmr__v_current_loop+29
+	MOVF	_wmr__v_current_loop+14, 0, 1
+	MULLW	0x57
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_current_loop+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_current_loop+28, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_current_loop+29, 1, 1
+	MOVF	_wmr__v_current_loop+15, 0, 1
+	MULLW	0xEE
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_current_loop+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_current_loop+28, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_current_loop+29, 1, 1
+	MOVLW	0xEE
+	BTFSC	_wmr__v_current_loop+15, 7, 1
+	SUBWF	_wmr__v_current_loop+28, 1, 1
+	MOVLW	0x57
+	BTFSC	_wmr__v_current_loop+15, 7, 1
+	SUBWFB	_wmr__v_current_loop+29, 1, 1
+	MOVLW	0x02
+	ADDWF	_wmr__v_current_loop+28, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_current_loop+29, 1, 1
+	RLCF	_wmr__v_current_loop+29, 0, 1
+	RRCF	_wmr__v_current_loop+29, 1, 1
+	RRCF	_wmr__v_current_loop+28, 1, 1
+	RLCF	_wmr__v_current_loop+29, 0, 1
+	RRCF	_wmr__v_current_loop+29, 1, 1
+	RRCF	_wmr__v_current_loop+28, 1, 1
+; t22 (add): Q14, [-1.13524, 1.13524], err <= 7.06e-05
+	MOVFF	_wmr__v_current_loop+18, _wmr__v_current_loop+30
+	MOVFF	_wmr__v_current_loop+19, _wmr__v_current_loop+31
+	MOVF	_wmr__v_current_loop+28, 0, 1
+	ADDWF	_wmr__v_current_loop+30, 1, 1
+	MOVF	_wmr__v_current_loop+29, 0, 1
+	ADDWFC	_wmr__v_current_loop+31, 1, 1
+; t24 (max/min): Q14, [-1, 1], err <= 7.06e-05
+	MOVF	_wmr__v_current_loop+31, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_current_loop+0, 1
+	MOVLW	0x00
+	SUBWF	_wmr__v_current_loop+30, 0, 1
+	MOVLW	0x40
+	BRA	wmr__current_loop_L34
+wmr__current_loop_L30:
+	MOVLW	0x00
+	MOVWF	_wmr__v_current_loop+18, 1
+	MOVLW	0xC0
+	MOVWF	_wmr__v_current_loop+19, 1
+	BRA	wmr__current_loop_L29
+wmr__current_loop_L31:
+	MOVLW	0x00
+	MOVWF	_wmr__v_current_loop+18, 1
+	MOVLW	0x40
+	MOVWF	_wmr__v_current_loop+19, 1
+	BRA	wmr__current_loop_L29
+wmr__current_loop_L34:
+	SUBWFB	_wmr__v_current_loop+0, 0, 1
+	BNC	wmr__current_loop_L33
+	MOVF	_wmr__v_current_loop+30, 0, 1
+	SUBLW	0x00
+	MOVLW	0xC0
+	SUBFWB	_wmr__v_current_loop+0, 0, 1
+	BNC	wmr__current_loop_L35
+wmr__current_loop_L32:
+; duty[0] (store): Q14, err <= 7.06e-05
+	MOVLW	0x07
+	MOVFF	0xFE3, 0xFE9
+	MOVLW	0x08
+	MOVFF	0xFE3, 0xFEA
+	MOVFF	_wmr__v_current_loop+24, 0xFEE
+	MOVFF	_wmr__v_current_loop+25, 0xFEE
+; duty[1] (store): Q14, err <= 7.06e-05
+	MOVFF	_wmr__v_current_loop+30, 0xFEE
+	MOVFF	_wmr__v_current_loop+31, 0xFEE
+; integ_next[0] (store): Q14, err <= 3.27e-05
+	MOVLW	0x09
+	MOVFF	0xFE3, 0xFE9
+	MOVLW	0x0A
+	MOVFF	0xFE3, 0xFEA
+	MOVFF	_wmr__v_current_loop+16, 0xFEE
+	MOVFF	_wmr__v_current_loop+17, 0xFEE
+; integ_next[1] (store): Q14, err <= 3.27e-05
+	MOVFF	_wmr__v_current_loop+18, 0xFEE
+	MOVFF	_wmr__v_current_loop+19, 0xFEE
+	MOVFF	_wmr__v_current_loop+6, 0xFE0
+	RETURN
+wmr__current_loop_L33:
+	MOVLW	0x00
+	MOVWF	_wmr__v_current_loop+30, 1
+	MOVLW	0xC0
+	MOVWF	_wmr__v_current_loop+31, 1
+	BRA	wmr__current_loop_L32
+wmr__current_loop_L35:
+	MOVLW	0x00
+	MOVWF	_wmr__v_current_loop+30, 1
+	MOVLW	0x40
+	MOVWF	_wmr__v_current_loop+31, 1
+	BRA	wmr__current_loop_L32
+    __endasm;
+}
+#pragma restore
+#else
 void wmr_current_loop(WMR_DATA const int16_t i_ref[2], WMR_DATA const int16_t i_meas[2], WMR_DATA const int16_t integ[2], WMR_DATA int16_t duty[2], WMR_DATA int16_t integ_next[2])
 {
-    int16_t a_i_ref_0 = i_ref[0];
-    WMR_CLAMP_IN(a_i_ref_0, -27033, 27033); /* Q12, [-6.59985, 6.59985], err <= 0 */
-    int16_t a_i_ref_1 = i_ref[1];
-    WMR_CLAMP_IN(a_i_ref_1, -27033, 27033); /* Q12, [-6.59985, 6.59985], err <= 0 */
-    int16_t a_i_meas_0 = i_meas[0];
-    WMR_CLAMP_IN(a_i_meas_0, -27033, 27033); /* Q12, [-6.59985, 6.59985], err <= 0 */
-    int16_t a_i_meas_1 = i_meas[1];
-    WMR_CLAMP_IN(a_i_meas_1, -27033, 27033); /* Q12, [-6.59985, 6.59985], err <= 0 */
     int16_t a_integ_0 = integ[0];
     WMR_CLAMP_IN(a_integ_0, -16384, 16384); /* Q14, [-1, 1], err <= 0 */
+    int16_t a_i_meas_0 = i_meas[0];
+    WMR_CLAMP_IN(a_i_meas_0, -27033, 27033); /* Q12, [-6.59985, 6.59985], err <= 0 */
+    int16_t t2 = i_ref[0];
+    WMR_CLAMP_IN(t2, -24576, 24576); /* Q12, [-6, 6], err <= 0 */
+    const int16_t t4 = (int16_t)(WMR_RSHR16(t2, 1) - WMR_RSHR16(a_i_meas_0, 1)); /* Q11, [-12.5999, 12.5999], err <= 0.000488 */
+    int16_t t5;
+    WMR_MUL16K_RSHR(current_loop, t5, t4, 16416, 19); /* Q14, [-0.0493146, 0.0493146], err <= 3.27e-05 */
+    const int16_t t6 = (int16_t)(a_integ_0 + t5); /* Q14, [-1.04931, 1.04931], err <= 3.27e-05 */
+    int16_t t7 = t6;
+    WMR_MAX_IN(t7, -16384); /* Q14, [-1, 1.04931], err <= 3.27e-05 */
+    int16_t t8 = t7;
+    WMR_MIN_IN(t8, 16384); /* Q14, [-1, 1], err <= 3.27e-05 */
+    int16_t t17;
+    WMR_MUL16K_RSHR(current_loop, t17, t4, 22510, 18); /* Q14, [-0.135244, 0.135244], err <= 3.79e-05 */
+    const int16_t t18 = (int16_t)(t8 + t17); /* Q14, [-1.13524, 1.13524], err <= 7.06e-05 */
+    int16_t t19 = t18;
+    WMR_MAX_IN(t19, -16384); /* Q14, [-1, 1.13524], err <= 7.06e-05 */
+    int16_t t20 = t19;
+    WMR_MIN_IN(t20, 16384); /* Q14, [-1, 1], err <= 7.06e-05 */
     int16_t a_integ_1 = integ[1];
     WMR_CLAMP_IN(a_integ_1, -16384, 16384); /* Q14, [-1, 1], err <= 0 */
-    int32_t t1 = (int32_t)a_i_ref_0;
-    WMR_MAX_IN(t1, -24576); /* Q12, [-6, 6.59985], err <= 0 */
-    int32_t t2 = t1;
-    WMR_MIN_IN(t2, 24576); /* Q12, [-6, 6], err <= 0 */
-    const int32_t t3 = -(int32_t)a_i_meas_0 + t2; /* Q12, [-12.5999, 12.5999], err <= 0 */
-    const int16_t t4 = (int16_t)WMR_RSHR32(t3, 1); /* Q11, [-12.5999, 12.5999], err <= 0.000244 */
-    const int32_t t5 = WMR_RSHR32(wmr_mul16x16_32(t4, 16416), 3); /* Q30, [-0.0493146, 0.0493146], err <= 1.23e-06 */
-    const int32_t t6 = WMR_SHL32(a_integ_0, 15) + WMR_RSHR32(t5, 1); /* Q29, [-1.04931, 1.04931], err <= 1.23e-06 */
-    int32_t t7 = t6;
-    WMR_MAX_IN(t7, INT32_C(-536870912)); /* Q29, [-1, 1.04931], err <= 1.23e-06 */
-    int32_t t8 = t7;
-    WMR_MIN_IN(t8, INT32_C(536870912)); /* Q29, [-1, 1], err <= 1.23e-06 */
-    int32_t t9 = (int32_t)a_i_ref_1;
-    WMR_MAX_IN(t9, -24576); /* Q12, [-6, 6.59985], err <= 0 */
-    int32_t t10 = t9;
-    WMR_MIN_IN(t10, 24576); /* Q12, [-6, 6], err <= 0 */
-    const int32_t t11 = -(int32_t)a_i_meas_1 + t10; /* Q12, [-12.5999, 12.5999], err <= 0 */
-    const int16_t t12 = (int16_t)WMR_RSHR32(t11, 1); /* Q11, [-12.5999, 12.5999], err <= 0.000244 */
-    const int32_t t13 = WMR_RSHR32(wmr_mul16x16_32(t12, 16416), 3); /* Q30, [-0.0493146, 0.0493146], err <= 1.23e-06 */
-    const int32_t t14 = WMR_SHL32(a_integ_1, 15) + WMR_RSHR32(t13, 1); /* Q29, [-1.04931, 1.04931], err <= 1.23e-06 */
-    int32_t t15 = t14;
-    WMR_MAX_IN(t15, INT32_C(-536870912)); /* Q29, [-1, 1.04931], err <= 1.23e-06 */
-    int32_t t16 = t15;
-    WMR_MIN_IN(t16, INT32_C(536870912)); /* Q29, [-1, 1], err <= 1.23e-06 */
-    const int32_t t17 = WMR_RSHR32(wmr_mul16x16_32(t4, 22510), 2); /* Q30, [-0.135244, 0.135244], err <= 4.77e-06 */
-    const int32_t t18 = t8 + WMR_RSHR32(t17, 1); /* Q29, [-1.13524, 1.13524], err <= 6e-06 */
-    int32_t t19 = t18;
-    WMR_MAX_IN(t19, INT32_C(-536870912)); /* Q29, [-1, 1.13524], err <= 6e-06 */
-    int32_t t20 = t19;
-    WMR_MIN_IN(t20, INT32_C(536870912)); /* Q29, [-1, 1], err <= 6e-06 */
-    const int32_t t21 = WMR_RSHR32(wmr_mul16x16_32(t12, 22510), 2); /* Q30, [-0.135244, 0.135244], err <= 4.77e-06 */
-    const int32_t t22 = t16 + WMR_RSHR32(t21, 1); /* Q29, [-1.13524, 1.13524], err <= 6e-06 */
-    int32_t t23 = t22;
-    WMR_MAX_IN(t23, INT32_C(-536870912)); /* Q29, [-1, 1.13524], err <= 6e-06 */
-    int32_t t24 = t23;
-    WMR_MIN_IN(t24, INT32_C(536870912)); /* Q29, [-1, 1], err <= 6e-06 */
-    duty[0] = (int16_t)WMR_RSHR32(t20, 15); /* Q14, err <= 3.65e-05 */
-    duty[1] = (int16_t)WMR_RSHR32(t24, 15); /* Q14, err <= 3.65e-05 */
-    integ_next[0] = (int16_t)WMR_RSHR32(t8, 15); /* Q14, err <= 3.17e-05 */
-    integ_next[1] = (int16_t)WMR_RSHR32(t16, 15); /* Q14, err <= 3.17e-05 */
+    int16_t a_i_meas_1 = i_meas[1];
+    WMR_CLAMP_IN(a_i_meas_1, -27033, 27033); /* Q12, [-6.59985, 6.59985], err <= 0 */
+    int16_t t10 = i_ref[1];
+    WMR_CLAMP_IN(t10, -24576, 24576); /* Q12, [-6, 6], err <= 0 */
+    const int16_t t12 = (int16_t)(WMR_RSHR16(t10, 1) - WMR_RSHR16(a_i_meas_1, 1)); /* Q11, [-12.5999, 12.5999], err <= 0.000488 */
+    int16_t t13;
+    WMR_MUL16K_RSHR(current_loop, t13, t12, 16416, 19); /* Q14, [-0.0493146, 0.0493146], err <= 3.27e-05 */
+    const int16_t t14 = (int16_t)(a_integ_1 + t13); /* Q14, [-1.04931, 1.04931], err <= 3.27e-05 */
+    int16_t t15 = t14;
+    WMR_MAX_IN(t15, -16384); /* Q14, [-1, 1.04931], err <= 3.27e-05 */
+    int16_t t16 = t15;
+    WMR_MIN_IN(t16, 16384); /* Q14, [-1, 1], err <= 3.27e-05 */
+    int16_t t21;
+    WMR_MUL16K_RSHR(current_loop, t21, t12, 22510, 18); /* Q14, [-0.135244, 0.135244], err <= 3.79e-05 */
+    const int16_t t22 = (int16_t)(t16 + t21); /* Q14, [-1.13524, 1.13524], err <= 7.06e-05 */
+    int16_t t23 = t22;
+    WMR_MAX_IN(t23, -16384); /* Q14, [-1, 1.13524], err <= 7.06e-05 */
+    int16_t t24 = t23;
+    WMR_MIN_IN(t24, 16384); /* Q14, [-1, 1], err <= 7.06e-05 */
+    duty[0] = t20; /* Q14, err <= 7.06e-05 */
+    duty[1] = t24; /* Q14, err <= 7.06e-05 */
+    integ_next[0] = t8; /* Q14, err <= 3.27e-05 */
+    integ_next[1] = t16; /* Q14, err <= 3.27e-05 */
 }
+#endif

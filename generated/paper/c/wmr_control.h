@@ -24,7 +24,7 @@
 #endif
 #endif
 
-/* ---- lyapunov: 56 SymPy ops naive, 30 after CSE; 46 IR ops (13 multiplies) ---- */
+/* ---- lyapunov: 56 SymPy ops naive, 30 after CSE; 51 IR ops (13 multiplies) ---- */
 #define WMR_LYAPUNOV_X_LEN 5
 #define WMR_LYAPUNOV_X_FRAC_0 26
 #define WMR_LYAPUNOV_X_FRAC_1 26
@@ -67,8 +67,8 @@
  *   [1] Q15 in [0, 0.599975586]
  *   [2] Q14 in [0, 1.35998535]
  * out tau[2] int16_t: wheel torques [tau_R, tau_L], N m
- *   [0] Q7 in [-4, 4], |error| <= 0.00997 (1.28 LSB)
- *   [1] Q7 in [-4, 4], |error| <= 0.00997 (1.28 LSB)
+ *   [0] Q7 in [-4, 4], |error| <= 0.0139 (1.79 LSB)
+ *   [1] Q7 in [-4, 4], |error| <= 0.0139 (1.79 LSB)
  */
 void wmr_lyapunov(WMR_DATA const int32_t x[5], WMR_DATA const int32_t q_d[3], WMR_DATA const int16_t Kp[3], WMR_DATA const int16_t Kd[3], WMR_DATA int16_t tau[2]);
 
@@ -121,8 +121,8 @@ void wmr_lyapunov(WMR_DATA const int32_t x[5], WMR_DATA const int32_t q_d[3], WM
  *   [0] Q11 in [0, 8]
  *   [1] Q11 in [0, 8]
  * out tau[2] int16_t: wheel torques [tau_R, tau_L], N m
- *   [0] Q5 in [-4, 4], |error| <= 0.0482 (1.54 LSB)
- *   [1] Q5 in [-4, 4], |error| <= 0.0482 (1.54 LSB)
+ *   [0] Q5 in [-4, 4], |error| <= 0.0619 (1.98 LSB)
+ *   [1] Q5 in [-4, 4], |error| <= 0.0619 (1.98 LSB)
  */
 void wmr_computed_torque(WMR_DATA const int32_t x[5], WMR_DATA const int32_t p_d[2], WMR_DATA const int16_t p_d_dot[2], WMR_DATA const int16_t p_d_ddot[2], WMR_DATA const int16_t Kp[2], WMR_DATA const int16_t Kd[2], WMR_DATA int16_t tau[2]);
 
@@ -148,8 +148,8 @@ void wmr_computed_torque(WMR_DATA const int32_t x[5], WMR_DATA const int32_t p_d
  *   [0] Q18 in [-0.106666565, 0.106666565]
  *   [1] Q18 in [-0.106666565, 0.106666565]
  * out q_next[3] int32_t: pose after one motion period
- *   [0] Q22 in [-12, 12], |error| <= 4.64e-07 (1.95 LSB)
- *   [1] Q22 in [-12, 12], |error| <= 4.64e-07 (1.95 LSB)
+ *   [0] Q22 in [-12, 12], |error| <= 4.67e-07 (1.96 LSB)
+ *   [1] Q22 in [-12, 12], |error| <= 4.67e-07 (1.96 LSB)
  *   [2] Q27 in [-6.2832, 6.2832], |error| <= 4.19e-09 (0.56 LSB)
  */
 void wmr_odometry(WMR_DATA const int32_t q[3], WMR_DATA const int16_t dtheta[2], WMR_DATA int32_t q_next[3]);
@@ -172,7 +172,7 @@ void wmr_odometry(WMR_DATA const int32_t q[3], WMR_DATA const int16_t dtheta[2],
  */
 void wmr_torque_to_current(WMR_DATA const int16_t tau[2], WMR_DATA int16_t i_ref[2]);
 
-/* ---- current_loop: 72 SymPy ops naive, 42 after CSE; 34 IR ops (4 multiplies) ---- */
+/* ---- current_loop: 72 SymPy ops naive, 42 after CSE; 28 IR ops (4 multiplies) ---- */
 #define WMR_CURRENT_LOOP_I_REF_LEN 2
 #define WMR_CURRENT_LOOP_I_REF_FRAC_0 12
 #define WMR_CURRENT_LOOP_I_REF_FRAC_1 12
@@ -200,11 +200,11 @@ void wmr_torque_to_current(WMR_DATA const int16_t tau[2], WMR_DATA int16_t i_ref
  *   [0] Q14 in [-1, 1]
  *   [1] Q14 in [-1, 1]
  * out duty[2] int16_t: PWM duty, fraction of V_bus
- *   [0] Q14 in [-1, 1], |error| <= 3.65e-05 (0.60 LSB)
- *   [1] Q14 in [-1, 1], |error| <= 3.65e-05 (0.60 LSB)
+ *   [0] Q14 in [-1, 1], |error| <= 7.06e-05 (1.16 LSB)
+ *   [1] Q14 in [-1, 1], |error| <= 7.06e-05 (1.16 LSB)
  * out integ_next[2] int16_t: next integrator states, duty
- *   [0] Q14 in [-1, 1], |error| <= 3.17e-05 (0.52 LSB)
- *   [1] Q14 in [-1, 1], |error| <= 3.17e-05 (0.52 LSB)
+ *   [0] Q14 in [-1, 1], |error| <= 3.27e-05 (0.54 LSB)
+ *   [1] Q14 in [-1, 1], |error| <= 3.27e-05 (0.54 LSB)
  */
 void wmr_current_loop(WMR_DATA const int16_t i_ref[2], WMR_DATA const int16_t i_meas[2], WMR_DATA const int16_t integ[2], WMR_DATA int16_t duty[2], WMR_DATA int16_t integ_next[2]);
 

@@ -67,6 +67,41 @@ typedef char wmr_arithmetic_shift_required[(((int32_t)-1) >> 1) == -1 ? 1 : -1];
 #define WMR_SHL32(x, s) ((int32_t)(x) * (INT32_C(1) << (s)))
 #endif
 
+/*
+ * (int16_t)round(x / 2^s) for a result proven to fit int16 (x an int32 variable, s a literal
+ * in [9, 31]). On sdcc a form without 32-bit bit shifts: bits 16..31 of x + 2^(s-1) and
+ * s - 16 shifts in int16 (s >= 16), or that sum shifted left by 16 - s < 8 bits through
+ * uint32_t and its bits 16..31 (s < 16; the conversion back to int16_t is two's complement on
+ * sdcc). Same value as elsewhere: the plain rounding shift.
+ */
+#if defined(__SDCC)
+#define WMR_RSHR32_TO16(x, s) ((s) >= 16 \
+    ? (int16_t)((int16_t)WMR_ASR32((x) + (INT32_C(1) << ((s) - 1)), 16) >> ((s) >= 16 ? (s) - 16 : 0)) \
+    : (int16_t)(uint16_t)(((uint32_t)((x) + (INT32_C(1) << ((s) - 1))) << ((s) < 16 ? 16 - (s) : 0)) >> 16))
+#else
+#define WMR_RSHR32_TO16(x, s) ((int16_t)WMR_RSHR32(x, s))
+#endif
+
+/* round(x / 2^s), half up, for an int16 x; s a literal in [1, 14], x + 2^(s-1) fits int16 */
+#define WMR_RSHR16(x, s) ((int16_t)(((x) + (1 << ((s) - 1))) >> (s)))
+
+/* x * 2^s for an int16 x, exact; s a literal, the result fits int16 (x once); as WMR_SHL32 */
+#if defined(__SDCC)
+#define WMR_SHL16(x, s) ((int16_t)((uint16_t)(int16_t)(x) << (s)))
+#else
+#define WMR_SHL16(x, s) ((int16_t)((int32_t)(x) * (INT32_C(1) << (s))))
+#endif
+
+/*
+ * r = round(x * k / 2^s) (int16 r and x, k a positive decimal literal, 16 <= s <= 23, the
+ * result proven to fit int16), a statement. S names the law; WMR_MUL_HEADER may define this
+ * macro itself, with a scratch block per law declared by WMR_MUL16K_SCRATCH(S)
+ * (tools/pil/wmr_mul.h: inline MULLW on PIC18, no call); it must give exactly this value.
+ */
+#ifndef WMR_MUL16K_RSHR
+#define WMR_MUL16K_RSHR(S, r, x, k, s) ((r) = (int16_t)WMR_RSHR32(wmr_mul16x16_32((x), (k)), s))
+#endif
+
 /* statements on a local v (lo, hi, b plain variables or literals) */
 #define WMR_CLAMP_IN(v, lo, hi) do { if ((v) < (lo)) { (v) = (lo); } else if ((v) > (hi)) { (v) = (hi); } } while (0)
 #define WMR_MIN_IN(v, b) do { if ((b) < (v)) { (v) = (b); } } while (0)
@@ -85,6 +120,14 @@ typedef char wmr_arithmetic_shift_required[(((int32_t)-1) >> 1) == -1 ? 1 : -1];
 #ifndef WMR_MUL32X16_RSHR15
 #define WMR_MUL32X16_RSHR15(a, b) \
     (WMR_MUL32X16_HI(a, b) + WMR_ASR32(WMR_MUL32X16_LO(a, b) + INT32_C(16384), 15))
+#endif
+/* the two as statements: r = a * b (int16 operands), r = WMR_MUL32X16_RSHR15(a, b);
+ * WMR_MUL_HEADER may define them (tools/pil/wmr_mul.h: operands in a scratch block on PIC18) */
+#ifndef WMR_MUL16S
+#define WMR_MUL16S(r, a, b) ((r) = wmr_mul16x16_32((a), (b)))
+#endif
+#ifndef WMR_MUL32X16S
+#define WMR_MUL32X16S(r, a, b) ((r) = WMR_MUL32X16_RSHR15((a), (b)))
 #endif
 #define WMR_MUL32X16_RSHR(a, b, s) \
     WMR_ASR32(WMR_MUL32X16_HI(a, b) + (INT32_C(1) << ((s) - 16)) + \
