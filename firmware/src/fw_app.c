@@ -190,7 +190,7 @@ static uint16_t isr_adc[2]; /* last ADC pair (hal_adc_read updates it when there
 static const int32_t FW_CODE gain_lim[20] = FW_GAIN_LIMITS;
 
 static void zero(uint8_t FW_DATA *b, uint8_t n) {
-    while (n) b[--n] = 0;
+    for (; n; n--) *b++ = 0;
 }
 
 #if FW_LAW_LYAPUNOV || FW_LAW_COMPUTED_TORQUE
@@ -236,8 +236,9 @@ static fw_current_loop_integ_next_t isr_in[2];
 #endif
 #if ISR_DUTY_FAST
 /* int16 with F <= 15 frac bits -> Q15: |v| 2^(15 - F) < 2^30 fits, then saturate */
-#define ISR_DUTY(k) \
-    (fw.io.duty[k] = sat16((int32_t)((uint32_t)(int32_t)isr_du[k] << (15 - WMR_CURRENT_LOOP_DUTY_FRAC_##k))))
+#define ISR_DUTY_K(k, K) \
+    (fw.io.duty[k] = sat16((int32_t)((uint32_t)(int32_t)isr_du[k] << (15 - WMR_CURRENT_LOOP_DUTY_FRAC_##K))))
+#define ISR_DUTY(k) ISR_DUTY_K(k, k)
 #else
 #define ISR_DUTY(k) (fw.io.duty[k] = (int16_t)fw_sat16(FW_REQ(isr_du[k], WMR_CURRENT_LOOP_DUTY_FRAC_##k, 15)))
 #endif
@@ -247,13 +248,25 @@ static fw_current_loop_integ_next_t isr_in[2];
 #define ISR_SAT_I_MEAS(v) (v)
 #endif
 
+#define ISR_I_MEAS(k, K) \
+    (fw.io.i_meas[k] = (fw_current_loop_i_meas_t)ISR_SAT_I_MEAS(   \
+         scale((int32_t)isr_adc[k] - FW_ADC_ZERO, FW_K_ADC_MUL_##K, FW_K_ADC_SHR_##K)))
+/* one loop when both wheels have the same scale (the usual case), else both written out */
+#define ISR_SAME_ADC (FW_K_ADC_MUL_0 == FW_K_ADC_MUL_1 && FW_K_ADC_SHR_0 == FW_K_ADC_SHR_1)
+#define ISR_SAME_DUTY (WMR_CURRENT_LOOP_DUTY_FRAC_0 == WMR_CURRENT_LOOP_DUTY_FRAC_1)
+
 void fw_tick_isr(void) {
+#if ISR_SAME_ADC || (ISR_DUTY_FAST && ISR_SAME_DUTY)
+    uint8_t k;
+#endif
     FW_TRACE(FW_EV_CURRENT);
     hal_adc_read(isr_adc);
-    fw.io.i_meas[0] = (fw_current_loop_i_meas_t)ISR_SAT_I_MEAS(
-        scale((int32_t)isr_adc[0] - FW_ADC_ZERO, FW_K_ADC_MUL_0, FW_K_ADC_SHR_0));
-    fw.io.i_meas[1] = (fw_current_loop_i_meas_t)ISR_SAT_I_MEAS(
-        scale((int32_t)isr_adc[1] - FW_ADC_ZERO, FW_K_ADC_MUL_1, FW_K_ADC_SHR_1));
+#if ISR_SAME_ADC
+    for (k = 0; k < 2u; k++) ISR_I_MEAS(k, 0);
+#else
+    ISR_I_MEAS(0, 0);
+    ISR_I_MEAS(1, 1);
+#endif
 
     /* link watchdog: FW_LINK_TIMEOUT_TICKS ticks without a valid command -> motors off */
     if (fw.link_kick) {
@@ -265,15 +278,19 @@ void fw_tick_isr(void) {
     if (fw.link_age >= FW_LINK_TIMEOUT_TICKS && fw.motors_on) {
         fw.motors_on = 0;
         fw.timed_out = 1;
-        fw_cnt[FW_CNT_LINK_TIMEOUTS]++;
+        fw_cnt_inc(FW_CNT_LINK_TIMEOUTS);
     }
 
     if (fw.motors_on) {
         wmr_current_loop(fw.io.i_ref, fw.io.i_meas, fw.integ, isr_du, isr_in);
         ISR_INTEG(0);
         ISR_INTEG(1);
+#if ISR_DUTY_FAST && ISR_SAME_DUTY
+        for (k = 0; k < 2u; k++) ISR_DUTY_K(k, 0);
+#else
         ISR_DUTY(0);
         ISR_DUTY(1);
+#endif
     } else {
         fw.integ[0] = fw.integ[1] = 0;
         fw.io.duty[0] = fw.io.duty[1] = 0;
@@ -466,9 +483,15 @@ static uint8_t out_of_range(uint8_t lim, uint8_t n) {
  * range, a law that is not linked) */
 static uint8_t rejected(void) {
     uint8_t id = fw_link.msg.id;
-    if (id == FW_MSG_SET_MODE)
-        return (uint8_t)((!FW_LAW_LYAPUNOV && fw_link.msg.u.mode == FW_MODE_LYAPUNOV) ||
-                         (!FW_LAW_COMPUTED_TORQUE && fw_link.msg.u.mode == FW_MODE_COMPUTED_TORQUE));
+    if (id == FW_MSG_SET_MODE) {
+#if !FW_LAW_LYAPUNOV
+        if (fw_link.msg.u.mode == FW_MODE_LYAPUNOV) return 1;
+#endif
+#if !FW_LAW_COMPUTED_TORQUE
+        if (fw_link.msg.u.mode == FW_MODE_COMPUTED_TORQUE) return 1;
+#endif
+        return 0;
+    }
     if (id == FW_MSG_LYAP_GAINS) return out_of_range(0, 6);
     if (id == FW_MSG_CT_GAINS) return out_of_range(12, 4);
     return 0;
@@ -487,12 +510,12 @@ void fw_link_poll(uint8_t budget) {
         budget--;
         fw.rx_quiet = 0;
         fw_parser_push((uint8_t)c);
-        while (fw_parser_poll()) deliver();
+        while (fw_parser_poll(0)) deliver();
     }
 }
 
 void fw_link_idle(void) {
-    while (fw_parser_flush()) deliver();
+    while (fw_parser_poll(1)) deliver();
 }
 
 /* ------------------------------------------------------------------ background */

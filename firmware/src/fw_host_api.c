@@ -189,7 +189,7 @@ uint32_t wmr_fw_proto_roundtrip(const uint8_t *frame, uint32_t n, uint8_t dir, u
     fw_parser_init(dir);
     for (i = 0; i < n; i++) {
         fw_parser_push(frame[i]);
-        if (fw_parser_poll()) {
+        if (fw_parser_poll(0)) {
             got = 1;
             break;
         }

@@ -88,7 +88,7 @@ void fw_parser_push(uint8_t b) {
     fw_rx.buf[fw_rx.n++] = b;
 }
 
-static uint8_t parse(uint8_t flush) {
+uint8_t fw_parser_poll(uint8_t flush) {
     uint8_t i, len, c;
     drop_consumed();
     for (;;) {
@@ -122,8 +122,6 @@ static uint8_t parse(uint8_t flush) {
     }
 }
 
-uint8_t fw_parser_poll(void) { return parse(0); }
-uint8_t fw_parser_flush(void) { return parse(1); }
 
 /* ---- messages ---- */
 

@@ -115,7 +115,8 @@ typedef struct {
 } fw_parser_t;
 extern fw_parser_t fw_rx;
 
-/* fw_cnt[i]++ (background only: the ISR's own counters are incremented in place) */
+/* fw_cnt[i]++. Also called from the tick interrupt for its own two counters (no static
+ * locals: reentrant); each counter is written by one side only. */
 void fw_cnt_inc(uint8_t i);
 /* n bytes from s to d (ascending: d <= s may overlap) */
 void fw_copy(uint8_t FW_DATA *d, const uint8_t FW_DATA *s, uint8_t n);
@@ -130,11 +131,9 @@ void fw_parser_init(uint8_t dir);
 void fw_parser_push(uint8_t b);
 /* 1 when a frame with a good header and CRC is complete (in fw_rx.buf). Candidates that
  * fail are dropped one byte at a time, so a good frame that starts inside a bad one is
- * still found. */
-uint8_t fw_parser_poll(void);
-/* The line went quiet: a candidate still incomplete will not complete. Like poll, but
- * drops incomplete candidates (counted as truncated); call until it returns 0. */
-uint8_t fw_parser_flush(void);
+ * still found. flush = 1: the line went quiet, a candidate still incomplete will not
+ * complete and is dropped too (counted as truncated). Call until it returns 0. */
+uint8_t fw_parser_poll(uint8_t flush);
 
 /* frame bytes for a message into out (FW_FRAME_MAX bytes); returns the length, 0 if id unknown */
 uint8_t fw_msg_encode(const fw_msg_t FW_DATA *m, uint8_t FW_DATA *out);

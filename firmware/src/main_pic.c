@@ -15,7 +15,7 @@ void isr_high(void) __interrupt(1) {
     if (PIR3 & 0x10) {        /* PTIF */
         PIR3 &= (uint8_t)~0x10u;
         fw_tick_isr();
-        if (PIR3 & 0x10) fw_cnt[FW_CNT_CURRENT_OVERRUN]++; /* the next tick came before we finished */
+        if (PIR3 & 0x10) fw_cnt_inc(FW_CNT_CURRENT_OVERRUN); /* the next tick came before we finished */
     }
 }
 
