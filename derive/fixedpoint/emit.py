@@ -420,7 +420,9 @@ class _Asm:
             # a conditional branch reaches +-127 words: put the pending out-of-line code
             # (behind a BRA) before its first branch gets too far from it
             self.since += 2 if text.startswith("MOVFF") else 1
-            if self.since > 60 or len(self.tail) > 40:
+            tail_words = sum(0 if line.endswith(":") else 2 if "MOVFF" in line else 1
+                             for line in self.tail)
+            if self.since + tail_words > 110:   # a branch to the last block: < 127 words
                 self.flush()
 
     def flush(self) -> None:
@@ -469,40 +471,44 @@ class _Asm:
         self.i(f"MOVLW\t0x{v & 0xFF:02X}")
 
     def clamp(self, name: str, lo: int | None, hi: int | None) -> None:
-        """Signed clamp of a value to literals (None: that side is not clamped), by an
-        unsigned compare on the sign-flipped high byte (kept in slot '_hb')."""
+        """Signed clamp of a value to literals (None: that side is not clamped). Fast path:
+        when the high byte alone shows lo < v < hi (two ADDLW on it), nothing else runs;
+        otherwise (out of line, after the RETURN) an unsigned compare of the 16-bit value
+        with the sign bits flipped (high byte in slot '_hb') against each literal."""
         if lo is None and hi is None:
             return
         v0, v1, hb = self.at(name), self.at(name, 1), self.at("_hb")
-        done = self.label()
-        self.i(f"MOVF\t{v1}, 0, 1")
-        self.i("XORLW\t0x80")
-        self.i(f"MOVWF\t{hb}, 1")
-        # the assignments are out of line (after the RETURN): the in-range path falls through
+        done, slow = self.label(), self.label()
+        lo_h = (lo >> 8) if lo is not None else -129
+        hi_h = (hi >> 8) if hi is not None else 128
+        n = hi_h - lo_h - 1          # high bytes lo_h < h < hi_h: lo < v < hi
+        full = [f"\tMOVF\t{v1}, 0, 1", "\tXORLW\t0x80", f"\tMOVWF\t{hb}, 1"]
         if lo is not None:
-            fix = self.label()
-            self.movlw(lo)
-            self.i(f"SUBWF\t{v0}, 0, 1")          # C = no borrow
-            self.movlw(((lo >> 8) & 0xFF) ^ 0x80)
-            self.i(f"SUBWFB\t{hb}, 0, 1")         # C = 1 iff v >= lo
-            self.i(f"BNC\t{fix}")
-            if not self.tail:
-                self.since = 0
-            self.tail += [f"{fix}:", f"\tMOVLW\t0x{lo & 0xFF:02X}", f"\tMOVWF\t{v0}, 1",
-                          f"\tMOVLW\t0x{(lo >> 8) & 0xFF:02X}", f"\tMOVWF\t{v1}, 1",
-                          f"\tBRA\t{done}"]
+            ok = self.label()
+            full += [f"\tMOVLW\t0x{lo & 0xFF:02X}", f"\tSUBWF\t{v0}, 0, 1",   # C = no borrow
+                     f"\tMOVLW\t0x{((lo >> 8) & 0xFF) ^ 0x80:02X}",
+                     f"\tSUBWFB\t{hb}, 0, 1",                                 # C = v >= lo
+                     f"\tBC\t{ok}",
+                     f"\tMOVLW\t0x{lo & 0xFF:02X}", f"\tMOVWF\t{v0}, 1",
+                     f"\tMOVLW\t0x{(lo >> 8) & 0xFF:02X}", f"\tMOVWF\t{v1}, 1",
+                     f"\tBRA\t{done}", f"{ok}:"]
         if hi is not None:
-            fix = self.label()
-            self.i(f"MOVF\t{v0}, 0, 1")
-            self.i(f"SUBLW\t0x{hi & 0xFF:02X}")    # W = hi.lo - v.lo, C = no borrow
-            self.movlw(((hi >> 8) & 0xFF) ^ 0x80)
-            self.i(f"SUBFWB\t{hb}, 0, 1")         # W - f - borrow: C = 1 iff hi >= v
-            self.i(f"BNC\t{fix}")
+            full += [f"\tMOVF\t{v0}, 0, 1", f"\tSUBLW\t0x{hi & 0xFF:02X}",  # C = no borrow
+                     f"\tMOVLW\t0x{((hi >> 8) & 0xFF) ^ 0x80:02X}",
+                     f"\tSUBFWB\t{hb}, 0, 1",                                 # C = hi >= v
+                     f"\tBC\t{done}",
+                     f"\tMOVLW\t0x{hi & 0xFF:02X}", f"\tMOVWF\t{v0}, 1",
+                     f"\tMOVLW\t0x{(hi >> 8) & 0xFF:02X}", f"\tMOVWF\t{v1}, 1"]
+        if 1 <= n <= 255:
+            self.i(f"MOVF\t{v1}, 0, 1")
+            self.i(f"ADDLW\t0x{-(lo_h + 1) & 0xFF:02X}")     # W = h - lo_h - 1 (mod 256)
+            self.i(f"ADDLW\t0x{-n & 0xFF:02X}")             # C = 1 iff W >= n: not fast
+            self.i(f"BC\t{slow}")
             if not self.tail:
                 self.since = 0
-            self.tail += [f"{fix}:", f"\tMOVLW\t0x{hi & 0xFF:02X}", f"\tMOVWF\t{v0}, 1",
-                          f"\tMOVLW\t0x{(hi >> 8) & 0xFF:02X}", f"\tMOVWF\t{v1}, 1",
-                          f"\tBRA\t{done}"]
+            self.tail += [f"{slow}:"] + full + [f"\tBRA\t{done}"]
+        else:
+            self.lines += full
         self.lines.append(f"{done}:")
 
     def term_into(self, t: Term, dst: str) -> None:
@@ -519,10 +525,14 @@ class _Asm:
             self.i(f"MOVFF\t{self.at(x, 1)}, {self.at(dst, 1)}")
         if t.shift > 0:                           # + 2^(s-1), then s arithmetic shifts
             r = 1 << (t.shift - 1)
-            self.movlw(r)
-            self.i(f"ADDWF\t{self.at(dst)}, 1, 1")
-            self.movlw(r >> 8)
-            self.i(f"ADDWFC\t{self.at(dst, 1)}, 1, 1")
+            if r == 1:                                # + 1: increment, carry into byte 1
+                self.i(f"INFSNZ\t{self.at(dst)}, 1, 1")
+                self.i(f"INCF\t{self.at(dst, 1)}, 1, 1")
+            else:
+                self.movlw(r)
+                self.i(f"ADDWF\t{self.at(dst)}, 1, 1")
+                self.movlw(r >> 8)
+                self.i(f"ADDWFC\t{self.at(dst, 1)}, 1, 1")
             for _ in range(t.shift):
                 self.i(f"RLCF\t{self.at(dst, 1)}, 0, 1")
                 self.i(f"RRCF\t{self.at(dst, 1)}, 1, 1")

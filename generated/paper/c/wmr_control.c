@@ -468,35 +468,17 @@ void wmr_current_loop(WMR_DATA const int16_t i_ref[2], WMR_DATA const int16_t i_
 	MOVFF	0xFEE, _wmr__v_current_loop+8
 	MOVFF	0xFEE, _wmr__v_current_loop+9
 	MOVF	_wmr__v_current_loop+9, 0, 1
-	XORLW	0x80
-	MOVWF	_wmr__v_current_loop+0, 1
-	MOVLW	0x67
-	SUBWF	_wmr__v_current_loop+8, 0, 1
-	MOVLW	0x16
-	SUBWFB	_wmr__v_current_loop+0, 0, 1
-	BNC	wmr__current_loop_L2
-	MOVF	_wmr__v_current_loop+8, 0, 1
-	SUBLW	0x99
-	MOVLW	0xE9
-	SUBFWB	_wmr__v_current_loop+0, 0, 1
-	BNC	wmr__current_loop_L3
+	ADDLW	0x69
+	ADDLW	0x2E
+	BC	wmr__current_loop_L2
 wmr__current_loop_L1:
 ; a_i_meas_1 (load): Q12, [-6.59985, 6.59985], err <= 0
 	MOVFF	0xFEE, _wmr__v_current_loop+10
 	MOVFF	0xFEE, _wmr__v_current_loop+11
 	MOVF	_wmr__v_current_loop+11, 0, 1
-	XORLW	0x80
-	MOVWF	_wmr__v_current_loop+0, 1
-	MOVLW	0x67
-	SUBWF	_wmr__v_current_loop+10, 0, 1
-	MOVLW	0x16
-	SUBWFB	_wmr__v_current_loop+0, 0, 1
-	BNC	wmr__current_loop_L5
-	MOVF	_wmr__v_current_loop+10, 0, 1
-	SUBLW	0x99
-	MOVLW	0xE9
-	SUBFWB	_wmr__v_current_loop+0, 0, 1
-	BNC	wmr__current_loop_L6
+	ADDLW	0x69
+	ADDLW	0x2E
+	BC	wmr__current_loop_L5
 wmr__current_loop_L4:
 ; t2 (load): Q12, [-6, 6], err <= 0
 	MOVLW	0x01
@@ -506,22 +488,97 @@ wmr__current_loop_L4:
 	MOVFF	0xFEE, _wmr__v_current_loop+12
 	MOVFF	0xFEE, _wmr__v_current_loop+13
 	MOVF	_wmr__v_current_loop+13, 0, 1
+	ADDLW	0x5F
+	ADDLW	0x41
+	BC	wmr__current_loop_L8
+wmr__current_loop_L7:
+; t10 (load): Q12, [-6, 6], err <= 0
+	MOVFF	0xFEE, _wmr__v_current_loop+14
+	MOVFF	0xFEE, _wmr__v_current_loop+15
+	MOVF	_wmr__v_current_loop+15, 0, 1
+	ADDLW	0x5F
+	ADDLW	0x41
+	BC	wmr__current_loop_L11
+wmr__current_loop_L10:
+; a_integ_0 (load): Q14, [-1, 1], err <= 0
+	MOVLW	0x05
+	BRA	wmr__current_loop_L13
+wmr__current_loop_L2:
+	MOVF	_wmr__v_current_loop+9, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_current_loop+0, 1
+	MOVLW	0x67
+	SUBWF	_wmr__v_current_loop+8, 0, 1
+	MOVLW	0x16
+	SUBWFB	_wmr__v_current_loop+0, 0, 1
+	BC	wmr__current_loop_L3
+	MOVLW	0x67
+	MOVWF	_wmr__v_current_loop+8, 1
+	MOVLW	0x96
+	MOVWF	_wmr__v_current_loop+9, 1
+	BRA	wmr__current_loop_L1
+wmr__current_loop_L3:
+	MOVF	_wmr__v_current_loop+8, 0, 1
+	SUBLW	0x99
+	MOVLW	0xE9
+	SUBFWB	_wmr__v_current_loop+0, 0, 1
+	BC	wmr__current_loop_L1
+	MOVLW	0x99
+	MOVWF	_wmr__v_current_loop+8, 1
+	MOVLW	0x69
+	MOVWF	_wmr__v_current_loop+9, 1
+	BRA	wmr__current_loop_L1
+wmr__current_loop_L5:
+	MOVF	_wmr__v_current_loop+11, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_current_loop+0, 1
+	MOVLW	0x67
+	SUBWF	_wmr__v_current_loop+10, 0, 1
+	MOVLW	0x16
+	SUBWFB	_wmr__v_current_loop+0, 0, 1
+	BC	wmr__current_loop_L6
+	MOVLW	0x67
+	MOVWF	_wmr__v_current_loop+10, 1
+	MOVLW	0x96
+	MOVWF	_wmr__v_current_loop+11, 1
+	BRA	wmr__current_loop_L4
+wmr__current_loop_L6:
+	MOVF	_wmr__v_current_loop+10, 0, 1
+	SUBLW	0x99
+	MOVLW	0xE9
+	SUBFWB	_wmr__v_current_loop+0, 0, 1
+	BC	wmr__current_loop_L4
+	MOVLW	0x99
+	MOVWF	_wmr__v_current_loop+10, 1
+	MOVLW	0x69
+	MOVWF	_wmr__v_current_loop+11, 1
+	BRA	wmr__current_loop_L4
+wmr__current_loop_L8:
+	MOVF	_wmr__v_current_loop+13, 0, 1
 	XORLW	0x80
 	MOVWF	_wmr__v_current_loop+0, 1
 	MOVLW	0x00
 	SUBWF	_wmr__v_current_loop+12, 0, 1
 	MOVLW	0x20
 	SUBWFB	_wmr__v_current_loop+0, 0, 1
-	BNC	wmr__current_loop_L8
+	BC	wmr__current_loop_L9
+	MOVLW	0x00
+	MOVWF	_wmr__v_current_loop+12, 1
+	MOVLW	0xA0
+	MOVWF	_wmr__v_current_loop+13, 1
+	BRA	wmr__current_loop_L7
+wmr__current_loop_L9:
 	MOVF	_wmr__v_current_loop+12, 0, 1
 	SUBLW	0x00
 	MOVLW	0xE0
 	SUBFWB	_wmr__v_current_loop+0, 0, 1
-	BNC	wmr__current_loop_L9
-wmr__current_loop_L7:
-; t10 (load): Q12, [-6, 6], err <= 0
-	MOVFF	0xFEE, _wmr__v_current_loop+14
-	MOVFF	0xFEE, _wmr__v_current_loop+15
+	BC	wmr__current_loop_L7
+	MOVLW	0x00
+	MOVWF	_wmr__v_current_loop+12, 1
+	MOVLW	0x60
+	MOVWF	_wmr__v_current_loop+13, 1
+	BRA	wmr__current_loop_L7
+wmr__current_loop_L11:
 	MOVF	_wmr__v_current_loop+15, 0, 1
 	XORLW	0x80
 	MOVWF	_wmr__v_current_loop+0, 1
@@ -529,107 +586,50 @@ wmr__current_loop_L7:
 	SUBWF	_wmr__v_current_loop+14, 0, 1
 	MOVLW	0x20
 	SUBWFB	_wmr__v_current_loop+0, 0, 1
-	BNC	wmr__current_loop_L11
-	MOVF	_wmr__v_current_loop+14, 0, 1
-	BRA	wmr__current_loop_L13
-wmr__current_loop_L2:
-	MOVLW	0x67
-	MOVWF	_wmr__v_current_loop+8, 1
-	MOVLW	0x96
-	MOVWF	_wmr__v_current_loop+9, 1
-	BRA	wmr__current_loop_L1
-wmr__current_loop_L3:
-	MOVLW	0x99
-	MOVWF	_wmr__v_current_loop+8, 1
-	MOVLW	0x69
-	MOVWF	_wmr__v_current_loop+9, 1
-	BRA	wmr__current_loop_L1
-wmr__current_loop_L5:
-	MOVLW	0x67
-	MOVWF	_wmr__v_current_loop+10, 1
-	MOVLW	0x96
-	MOVWF	_wmr__v_current_loop+11, 1
-	BRA	wmr__current_loop_L4
-wmr__current_loop_L6:
-	MOVLW	0x99
-	MOVWF	_wmr__v_current_loop+10, 1
-	MOVLW	0x69
-	MOVWF	_wmr__v_current_loop+11, 1
-	BRA	wmr__current_loop_L4
-wmr__current_loop_L8:
-	MOVLW	0x00
-	MOVWF	_wmr__v_current_loop+12, 1
-	MOVLW	0xA0
-	MOVWF	_wmr__v_current_loop+13, 1
-	BRA	wmr__current_loop_L7
-wmr__current_loop_L9:
-	MOVLW	0x00
-	MOVWF	_wmr__v_current_loop+12, 1
-	MOVLW	0x60
-	MOVWF	_wmr__v_current_loop+13, 1
-	BRA	wmr__current_loop_L7
-wmr__current_loop_L11:
+	BC	wmr__current_loop_L12
 	MOVLW	0x00
 	MOVWF	_wmr__v_current_loop+14, 1
 	MOVLW	0xA0
 	MOVWF	_wmr__v_current_loop+15, 1
 	BRA	wmr__current_loop_L10
-wmr__current_loop_L13:
+wmr__current_loop_L12:
+	MOVF	_wmr__v_current_loop+14, 0, 1
 	SUBLW	0x00
 	MOVLW	0xE0
 	SUBFWB	_wmr__v_current_loop+0, 0, 1
-	BNC	wmr__current_loop_L12
-wmr__current_loop_L10:
-; a_integ_0 (load): Q14, [-1, 1], err <= 0
-	MOVLW	0x05
+	BC	wmr__current_loop_L10
+	MOVLW	0x00
+	MOVWF	_wmr__v_current_loop+14, 1
+	MOVLW	0x60
+	MOVWF	_wmr__v_current_loop+15, 1
+	BRA	wmr__current_loop_L10
+wmr__current_loop_L13:
 	MOVFF	0xFE3, 0xFE9
 	MOVLW	0x06
 	MOVFF	0xFE3, 0xFEA
 	MOVFF	0xFEE, _wmr__v_current_loop+16
 	MOVFF	0xFEE, _wmr__v_current_loop+17
 	MOVF	_wmr__v_current_loop+17, 0, 1
-	XORLW	0x80
-	MOVWF	_wmr__v_current_loop+0, 1
-	MOVLW	0x00
-	SUBWF	_wmr__v_current_loop+16, 0, 1
-	MOVLW	0x40
-	SUBWFB	_wmr__v_current_loop+0, 0, 1
-	BNC	wmr__current_loop_L15
-	MOVF	_wmr__v_current_loop+16, 0, 1
-	SUBLW	0x00
-	MOVLW	0xC0
-	SUBFWB	_wmr__v_current_loop+0, 0, 1
-	BNC	wmr__current_loop_L16
+	ADDLW	0x3F
+	ADDLW	0x81
+	BC	wmr__current_loop_L15
 wmr__current_loop_L14:
 ; a_integ_1 (load): Q14, [-1, 1], err <= 0
 	MOVFF	0xFEE, _wmr__v_current_loop+18
 	MOVFF	0xFEE, _wmr__v_current_loop+19
 	MOVF	_wmr__v_current_loop+19, 0, 1
-	XORLW	0x80
-	MOVWF	_wmr__v_current_loop+0, 1
-	MOVLW	0x00
-	SUBWF	_wmr__v_current_loop+18, 0, 1
-	MOVLW	0x40
-	SUBWFB	_wmr__v_current_loop+0, 0, 1
-	BNC	wmr__current_loop_L18
-	MOVF	_wmr__v_current_loop+18, 0, 1
-	SUBLW	0x00
-	MOVLW	0xC0
-	SUBFWB	_wmr__v_current_loop+0, 0, 1
-	BNC	wmr__current_loop_L19
+	ADDLW	0x3F
+	ADDLW	0x81
+	BC	wmr__current_loop_L18
 wmr__current_loop_L17:
 ; t4 (add): Q11, [-12.5999, 12.5999], err <= 0.000488
-	MOVLW	0x01
-	ADDWF	_wmr__v_current_loop+12, 1, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_current_loop+13, 1, 1
+	INFSNZ	_wmr__v_current_loop+12, 1, 1
+	INCF	_wmr__v_current_loop+13, 1, 1
 	RLCF	_wmr__v_current_loop+13, 0, 1
 	RRCF	_wmr__v_current_loop+13, 1, 1
 	RRCF	_wmr__v_current_loop+12, 1, 1
-	MOVLW	0x01
-	ADDWF	_wmr__v_current_loop+8, 1, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_current_loop+9, 1, 1
+	INFSNZ	_wmr__v_current_loop+8, 1, 1
+	INCF	_wmr__v_current_loop+9, 1, 1
 	RLCF	_wmr__v_current_loop+9, 0, 1
 	RRCF	_wmr__v_current_loop+9, 1, 1
 	RRCF	_wmr__v_current_loop+8, 1, 1
@@ -641,38 +641,6 @@ wmr__current_loop_L17:
 	MOVF	_wmr__v_current_loop+12, 0, 1
 	MULLW	0x20
 	MOVFF	0xFF4, _wmr__v_current_loop+4
-	BRA	wmr__current_loop_L20
-wmr__current_loop_L12:
-	MOVLW	0x00
-	MOVWF	_wmr__v_current_loop+14, 1
-	MOVLW	0x60
-	MOVWF	_wmr__v_current_loop+15, 1
-	BRA	wmr__current_loop_L10
-wmr__current_loop_L15:
-	MOVLW	0x00
-	MOVWF	_wmr__v_current_loop+16, 1
-	MOVLW	0xC0
-	MOVWF	_wmr__v_current_loop+17, 1
-	BRA	wmr__current_loop_L14
-wmr__current_loop_L16:
-	MOVLW	0x00
-	MOVWF	_wmr__v_current_loop+16, 1
-	MOVLW	0x40
-	MOVWF	_wmr__v_current_loop+17, 1
-	BRA	wmr__current_loop_L14
-wmr__current_loop_L18:
-	MOVLW	0x00
-	MOVWF	_wmr__v_current_loop+18, 1
-	MOVLW	0xC0
-	MOVWF	_wmr__v_current_loop+19, 1
-	BRA	wmr__current_loop_L17
-wmr__current_loop_L19:
-	MOVLW	0x00
-	MOVWF	_wmr__v_current_loop+18, 1
-	MOVLW	0x40
-	MOVWF	_wmr__v_current_loop+19, 1
-	BRA	wmr__current_loop_L17
-wmr__current_loop_L20:
 	MOVF	_wmr__v_current_loop+13, 0, 1
 	MULLW	0x40
 	MOVFF	0xFF3, _wmr__v_current_loop+20
@@ -710,6 +678,58 @@ wmr__current_loop_L20:
 	RRCF	_wmr__v_current_loop+21, 1, 1
 	RRCF	_wmr__v_current_loop+20, 1, 1
 	RLCF	_wmr__v_current_loop+21, 0, 1
+	BRA	wmr__current_loop_L20
+wmr__current_loop_L15:
+	MOVF	_wmr__v_current_loop+17, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_current_loop+0, 1
+	MOVLW	0x00
+	SUBWF	_wmr__v_current_loop+16, 0, 1
+	MOVLW	0x40
+	SUBWFB	_wmr__v_current_loop+0, 0, 1
+	BC	wmr__current_loop_L16
+	MOVLW	0x00
+	MOVWF	_wmr__v_current_loop+16, 1
+	MOVLW	0xC0
+	MOVWF	_wmr__v_current_loop+17, 1
+	BRA	wmr__current_loop_L14
+wmr__current_loop_L16:
+	MOVF	_wmr__v_current_loop+16, 0, 1
+	SUBLW	0x00
+	MOVLW	0xC0
+	SUBFWB	_wmr__v_current_loop+0, 0, 1
+	BC	wmr__current_loop_L14
+	MOVLW	0x00
+	MOVWF	_wmr__v_current_loop+16, 1
+	MOVLW	0x40
+	MOVWF	_wmr__v_current_loop+17, 1
+	BRA	wmr__current_loop_L14
+wmr__current_loop_L18:
+	MOVF	_wmr__v_current_loop+19, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_current_loop+0, 1
+	MOVLW	0x00
+	SUBWF	_wmr__v_current_loop+18, 0, 1
+	MOVLW	0x40
+	SUBWFB	_wmr__v_current_loop+0, 0, 1
+	BC	wmr__current_loop_L19
+	MOVLW	0x00
+	MOVWF	_wmr__v_current_loop+18, 1
+	MOVLW	0xC0
+	MOVWF	_wmr__v_current_loop+19, 1
+	BRA	wmr__current_loop_L17
+wmr__current_loop_L19:
+	MOVF	_wmr__v_current_loop+18, 0, 1
+	SUBLW	0x00
+	MOVLW	0xC0
+	SUBFWB	_wmr__v_current_loop+0, 0, 1
+	BC	wmr__current_loop_L17
+	MOVLW	0x00
+	MOVWF	_wmr__v_current_loop+18, 1
+	MOVLW	0x40
+	MOVWF	_wmr__v_current_loop+19, 1
+	BRA	wmr__current_loop_L17
+wmr__current_loop_L20:
 	RRCF	_wmr__v_current_loop+21, 1, 1
 	RRCF	_wmr__v_current_loop+20, 1, 1
 ; t6 (add): Q14, [-1.04931, 1.04931], err <= 3.27e-05
@@ -719,18 +739,9 @@ wmr__current_loop_L20:
 	ADDWFC	_wmr__v_current_loop+17, 1, 1
 ; t8 (max/min): Q14, [-1, 1], err <= 3.27e-05
 	MOVF	_wmr__v_current_loop+17, 0, 1
-	XORLW	0x80
-	MOVWF	_wmr__v_current_loop+0, 1
-	MOVLW	0x00
-	SUBWF	_wmr__v_current_loop+16, 0, 1
-	MOVLW	0x40
-	SUBWFB	_wmr__v_current_loop+0, 0, 1
-	BNC	wmr__current_loop_L22
-	MOVF	_wmr__v_current_loop+16, 0, 1
-	SUBLW	0x00
-	MOVLW	0xC0
-	SUBFWB	_wmr__v_current_loop+0, 0, 1
-	BNC	wmr__current_loop_L23
+	ADDLW	0x3F
+	ADDLW	0x81
+	BC	wmr__current_loop_L22
 wmr__current_loop_L21:
 ; t17 (mul16): Q14, [-0.135244, 0.135244], err <= 3.79e-05
 	MOVF	_wmr__v_current_loop+12, 0, 1
@@ -781,49 +792,74 @@ wmr__current_loop_L21:
 	ADDWFC	_wmr__v_current_loop+25, 1, 1
 ; t20 (max/min): Q14, [-1, 1], err <= 7.06e-05
 	MOVF	_wmr__v_current_loop+25, 0, 1
+	ADDLW	0x3F
+	ADDLW	0x81
+	BC	wmr__current_loop_L25
+wmr__current_loop_L24:
+; t12 (add): Q11, [-12.5999, 12.5999], err <= 0.000488
+	INFSNZ	_wmr__v_current_loop+14, 1, 1
+	INCF	_wmr__v_current_loop+15, 1, 1
+	RLCF	_wmr__v_current_loop+15, 0, 1
+	RRCF	_wmr__v_current_loop+15, 1, 1
+	RRCF	_wmr__v_current_loop+14, 1, 1
+	INFSNZ	_wmr__v_current_loop+10, 1, 1
+	INCF	_wmr__v_current_loop+11, 1, 1
+	RLCF	_wmr__v_current_loop+11, 0, 1
+	RRCF	_wmr__v_current_loop+11, 1, 1
+	RRCF	_wmr__v_current_loop+10, 1, 1
+	MOVF	_wmr__v_current_loop+10, 0, 1
+	BRA	wmr__current_loop_L27
+wmr__current_loop_L22:
+	MOVF	_wmr__v_current_loop+17, 0, 1
 	XORLW	0x80
 	MOVWF	_wmr__v_current_loop+0, 1
 	MOVLW	0x00
-	SUBWF	_wmr__v_current_loop+24, 0, 1
+	SUBWF	_wmr__v_current_loop+16, 0, 1
 	MOVLW	0x40
-	BRA	wmr__current_loop_L26
-wmr__current_loop_L22:
+	SUBWFB	_wmr__v_current_loop+0, 0, 1
+	BC	wmr__current_loop_L23
 	MOVLW	0x00
 	MOVWF	_wmr__v_current_loop+16, 1
 	MOVLW	0xC0
 	MOVWF	_wmr__v_current_loop+17, 1
 	BRA	wmr__current_loop_L21
 wmr__current_loop_L23:
+	MOVF	_wmr__v_current_loop+16, 0, 1
+	SUBLW	0x00
+	MOVLW	0xC0
+	SUBFWB	_wmr__v_current_loop+0, 0, 1
+	BC	wmr__current_loop_L21
 	MOVLW	0x00
 	MOVWF	_wmr__v_current_loop+16, 1
 	MOVLW	0x40
 	MOVWF	_wmr__v_current_loop+17, 1
 	BRA	wmr__current_loop_L21
-wmr__current_loop_L26:
+wmr__current_loop_L25:
+	MOVF	_wmr__v_current_loop+25, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_current_loop+0, 1
+	MOVLW	0x00
+	SUBWF	_wmr__v_current_loop+24, 0, 1
+	MOVLW	0x40
 	SUBWFB	_wmr__v_current_loop+0, 0, 1
-	BNC	wmr__current_loop_L25
+	BC	wmr__current_loop_L26
+	MOVLW	0x00
+	MOVWF	_wmr__v_current_loop+24, 1
+	MOVLW	0xC0
+	MOVWF	_wmr__v_current_loop+25, 1
+	BRA	wmr__current_loop_L24
+wmr__current_loop_L26:
 	MOVF	_wmr__v_current_loop+24, 0, 1
 	SUBLW	0x00
 	MOVLW	0xC0
 	SUBFWB	_wmr__v_current_loop+0, 0, 1
-	BNC	wmr__current_loop_L27
-wmr__current_loop_L24:
-; t12 (add): Q11, [-12.5999, 12.5999], err <= 0.000488
-	MOVLW	0x01
-	ADDWF	_wmr__v_current_loop+14, 1, 1
+	BC	wmr__current_loop_L24
 	MOVLW	0x00
-	ADDWFC	_wmr__v_current_loop+15, 1, 1
-	RLCF	_wmr__v_current_loop+15, 0, 1
-	RRCF	_wmr__v_current_loop+15, 1, 1
-	RRCF	_wmr__v_current_loop+14, 1, 1
-	MOVLW	0x01
-	ADDWF	_wmr__v_current_loop+10, 1, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_current_loop+11, 1, 1
-	RLCF	_wmr__v_current_loop+11, 0, 1
-	RRCF	_wmr__v_current_loop+11, 1, 1
-	RRCF	_wmr__v_current_loop+10, 1, 1
-	MOVF	_wmr__v_current_loop+10, 0, 1
+	MOVWF	_wmr__v_current_loop+24, 1
+	MOVLW	0x40
+	MOVWF	_wmr__v_current_loop+25, 1
+	BRA	wmr__current_loop_L24
+wmr__current_loop_L27:
 	SUBWF	_wmr__v_current_loop+14, 1, 1
 	MOVF	_wmr__v_current_loop+11, 0, 1
 	SUBWFB	_wmr__v_current_loop+15, 1, 1
@@ -863,20 +899,6 @@ wmr__current_loop_L24:
 	ADDWFC	_wmr__v_current_loop+27, 1, 1
 	RLCF	_wmr__v_current_loop+27, 0, 1
 	RRCF	_wmr__v_current_loop+27, 1, 1
-	BRA	wmr__current_loop_L28
-wmr__current_loop_L25:
-	MOVLW	0x00
-	MOVWF	_wmr__v_current_loop+24, 1
-	MOVLW	0xC0
-	MOVWF	_wmr__v_current_loop+25, 1
-	BRA	wmr__current_loop_L24
-wmr__current_loop_L27:
-	MOVLW	0x00
-	MOVWF	_wmr__v_current_loop+24, 1
-	MOVLW	0x40
-	MOVWF	_wmr__v_current_loop+25, 1
-	BRA	wmr__current_loop_L24
-wmr__current_loop_L28:
 	RRCF	_wmr__v_current_loop+26, 1, 1
 	RLCF	_wmr__v_current_loop+27, 0, 1
 	RRCF	_wmr__v_current_loop+27, 1, 1
@@ -891,19 +913,10 @@ wmr__current_loop_L28:
 	ADDWFC	_wmr__v_current_loop+19, 1, 1
 ; t16 (max/min): Q14, [-1, 1], err <= 3.27e-05
 	MOVF	_wmr__v_current_loop+19, 0, 1
-	XORLW	0x80
-	MOVWF	_wmr__v_current_loop+0, 1
-	MOVLW	0x00
-	SUBWF	_wmr__v_current_loop+18, 0, 1
-	MOVLW	0x40
-	SUBWFB	_wmr__v_current_loop+0, 0, 1
-	BNC	wmr__current_loop_L30
-	MOVF	_wmr__v_current_loop+18, 0, 1
-	SUBLW	0x00
-	MOVLW	0xC0
-	SUBFWB	_wmr__v_current_loop+0, 0, 1
-	BNC	wmr__current_loop_L31
-wmr__current_loop_L29:
+	ADDLW	0x3F
+	ADDLW	0x81
+	BC	wmr__current_loop_L29
+wmr__current_loop_L28:
 ; t21 (mul16): Q14, [-0.135244, 0.135244], err <= 3.79e-05
 	MOVF	_wmr__v_current_loop+14, 0, 1
 	MULLW	0xEE
@@ -953,33 +966,10 @@ wmr__current_loop_L29:
 	ADDWFC	_wmr__v_current_loop+31, 1, 1
 ; t24 (max/min): Q14, [-1, 1], err <= 7.06e-05
 	MOVF	_wmr__v_current_loop+31, 0, 1
-	XORLW	0x80
-	MOVWF	_wmr__v_current_loop+0, 1
-	MOVLW	0x00
-	SUBWF	_wmr__v_current_loop+30, 0, 1
-	MOVLW	0x40
-	BRA	wmr__current_loop_L34
-wmr__current_loop_L30:
-	MOVLW	0x00
-	MOVWF	_wmr__v_current_loop+18, 1
-	MOVLW	0xC0
-	MOVWF	_wmr__v_current_loop+19, 1
-	BRA	wmr__current_loop_L29
+	ADDLW	0x3F
+	ADDLW	0x81
+	BC	wmr__current_loop_L32
 wmr__current_loop_L31:
-	MOVLW	0x00
-	MOVWF	_wmr__v_current_loop+18, 1
-	MOVLW	0x40
-	MOVWF	_wmr__v_current_loop+19, 1
-	BRA	wmr__current_loop_L29
-wmr__current_loop_L34:
-	SUBWFB	_wmr__v_current_loop+0, 0, 1
-	BNC	wmr__current_loop_L33
-	MOVF	_wmr__v_current_loop+30, 0, 1
-	SUBLW	0x00
-	MOVLW	0xC0
-	SUBFWB	_wmr__v_current_loop+0, 0, 1
-	BNC	wmr__current_loop_L35
-wmr__current_loop_L32:
 ; duty[0] (store): Q14, err <= 7.06e-05
 	MOVLW	0x07
 	MOVFF	0xFE3, 0xFE9
@@ -989,6 +979,58 @@ wmr__current_loop_L32:
 	MOVFF	_wmr__v_current_loop+25, 0xFEE
 ; duty[1] (store): Q14, err <= 7.06e-05
 	MOVFF	_wmr__v_current_loop+30, 0xFEE
+	BRA	wmr__current_loop_L34
+wmr__current_loop_L29:
+	MOVF	_wmr__v_current_loop+19, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_current_loop+0, 1
+	MOVLW	0x00
+	SUBWF	_wmr__v_current_loop+18, 0, 1
+	MOVLW	0x40
+	SUBWFB	_wmr__v_current_loop+0, 0, 1
+	BC	wmr__current_loop_L30
+	MOVLW	0x00
+	MOVWF	_wmr__v_current_loop+18, 1
+	MOVLW	0xC0
+	MOVWF	_wmr__v_current_loop+19, 1
+	BRA	wmr__current_loop_L28
+wmr__current_loop_L30:
+	MOVF	_wmr__v_current_loop+18, 0, 1
+	SUBLW	0x00
+	MOVLW	0xC0
+	SUBFWB	_wmr__v_current_loop+0, 0, 1
+	BC	wmr__current_loop_L28
+	MOVLW	0x00
+	MOVWF	_wmr__v_current_loop+18, 1
+	MOVLW	0x40
+	MOVWF	_wmr__v_current_loop+19, 1
+	BRA	wmr__current_loop_L28
+wmr__current_loop_L32:
+	MOVF	_wmr__v_current_loop+31, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_current_loop+0, 1
+	MOVLW	0x00
+	SUBWF	_wmr__v_current_loop+30, 0, 1
+	MOVLW	0x40
+	SUBWFB	_wmr__v_current_loop+0, 0, 1
+	BC	wmr__current_loop_L33
+	MOVLW	0x00
+	MOVWF	_wmr__v_current_loop+30, 1
+	MOVLW	0xC0
+	MOVWF	_wmr__v_current_loop+31, 1
+	BRA	wmr__current_loop_L31
+wmr__current_loop_L33:
+	MOVF	_wmr__v_current_loop+30, 0, 1
+	SUBLW	0x00
+	MOVLW	0xC0
+	SUBFWB	_wmr__v_current_loop+0, 0, 1
+	BC	wmr__current_loop_L31
+	MOVLW	0x00
+	MOVWF	_wmr__v_current_loop+30, 1
+	MOVLW	0x40
+	MOVWF	_wmr__v_current_loop+31, 1
+	BRA	wmr__current_loop_L31
+wmr__current_loop_L34:
 	MOVFF	_wmr__v_current_loop+31, 0xFEE
 ; integ_next[0] (store): Q14, err <= 3.27e-05
 	MOVLW	0x09
@@ -1002,18 +1044,6 @@ wmr__current_loop_L32:
 	MOVFF	_wmr__v_current_loop+19, 0xFEE
 	MOVFF	_wmr__v_current_loop+6, 0xFE0
 	RETURN
-wmr__current_loop_L33:
-	MOVLW	0x00
-	MOVWF	_wmr__v_current_loop+30, 1
-	MOVLW	0xC0
-	MOVWF	_wmr__v_current_loop+31, 1
-	BRA	wmr__current_loop_L32
-wmr__current_loop_L35:
-	MOVLW	0x00
-	MOVWF	_wmr__v_current_loop+30, 1
-	MOVLW	0x40
-	MOVWF	_wmr__v_current_loop+31, 1
-	BRA	wmr__current_loop_L32
     __endasm;
 }
 #pragma restore
