@@ -58,6 +58,7 @@ typedef struct {
 #define OF_FW(m) ((uint8_t FW_DATA *)&fw + offsetof(fw_state_t, m))
 #define OF_LAW(m) ((uint8_t FW_DATA *)&fw_law + offsetof(fw_law_t, m))
 #define OF_MSG(m) ((uint8_t FW_DATA *)&fw_link + offsetof(fw_link_t, msg.u.m))
+#define OF_TLM(m) ((uint8_t FW_DATA *)&fw_tx + offsetof(fw_tx_t, t.tlm.m))
 #define Q16 FW_WIRE_FRAC
 /* shifts: element i of argument A of function F from source frac S_i */
 #define SH2(F, A, S0, S1) {WMR_##F##_##A##_FRAC_0 - (S0), WMR_##F##_##A##_FRAC_1 - (S1)}
@@ -106,14 +107,14 @@ static const cv_job_t FW_CODE cv_job[J_N] = {
     {JOB(OF_LAW(ir), fw_torque_to_current_i_ref_t, OF_LAW(ic), fw_current_loop_i_ref_t, 2),
      SH2(CURRENT_LOOP, I_REF, WMR_TORQUE_TO_CURRENT_I_REF_FRAC_0, WMR_TORQUE_TO_CURRENT_I_REF_FRAC_1)},
     /* telemetry: -> Q16 (duty stays Q15) */
-    {JOB(OF_FW(q), fw_odometry_q_t, OF_MSG(tlm.q), int32_t, 3),
+    {JOB(OF_FW(q), fw_odometry_q_t, OF_TLM(q), int32_t, 3),
      {Q16 - WMR_ODOMETRY_Q_FRAC_0, Q16 - WMR_ODOMETRY_Q_FRAC_1, Q16 - WMR_ODOMETRY_Q_FRAC_2}},
-    {JOB(OF_FW(eta_q16), int32_t, OF_MSG(tlm.eta), int32_t, 2), {0, 0}},
-    {JOB(OF_LAW(snap.i_meas), fw_current_loop_i_meas_t, OF_MSG(tlm.i_meas), int32_t, 2),
+    {JOB(OF_FW(eta_q16), int32_t, OF_TLM(eta), int32_t, 2), {0, 0}},
+    {JOB(OF_LAW(snap.i_meas), fw_current_loop_i_meas_t, OF_TLM(i_meas), int32_t, 2),
      {Q16 - WMR_CURRENT_LOOP_I_MEAS_FRAC_0, Q16 - WMR_CURRENT_LOOP_I_MEAS_FRAC_1}},
-    {JOB(OF_LAW(snap.i_ref), fw_current_loop_i_ref_t, OF_MSG(tlm.i_ref), int32_t, 2),
+    {JOB(OF_LAW(snap.i_ref), fw_current_loop_i_ref_t, OF_TLM(i_ref), int32_t, 2),
      {Q16 - WMR_CURRENT_LOOP_I_REF_FRAC_0, Q16 - WMR_CURRENT_LOOP_I_REF_FRAC_1}},
-    {JOB(OF_LAW(snap.duty), int16_t, OF_MSG(tlm.duty), int16_t, 2), {0, 0}},
+    {JOB(OF_LAW(snap.duty), int16_t, OF_TLM(duty), int16_t, 2), {0, 0}},
 };
 
 /* saturate to int16; called from the ISR and the background (no static locals) */
@@ -394,13 +395,16 @@ void fw_motion_step(void) {
 
 /* ------------------------------------------------------------------ link */
 
-static void send_msg(void) {
-    uint8_t n;
-    if (!hal_uart_tx_busy()) { /* txbuf is still going out (PIC: sent in place) */
-        n = fw_msg_encode(&fw_link.msg, fw_link.txbuf);
-        if (n && hal_uart_write(fw_link.txbuf, n)) return;
-    }
+/* fw_tx holds a frame while it goes out (PIC: sent in place): 1 if it cannot be reused */
+static uint8_t tx_busy(void) {
+    if (!hal_uart_tx_busy()) return 0;
     fw_cnt_inc(FW_CNT_TX_DROPPED);
+    return 1;
+}
+
+/* the payload is in fw_tx */
+static void send_frame(uint8_t id, uint8_t seq) {
+    if (!hal_uart_write(fw_tx.b, fw_tx_finish(id, seq))) fw_cnt_inc(FW_CNT_TX_DROPPED);
 }
 
 void fw_status(fw_status_t FW_DATA *s) {
@@ -420,15 +424,14 @@ static void send_telemetry(void) {
     hal_irq_enable();
     if (fw.late_flag) f |= FW_FLAG_MOTION_LATE;
     fw.late_flag = 0;
-    fw_link.msg.id = FW_MSG_TELEMETRY;
-    fw_link.msg.seq = (uint8_t)fw.tick;
-    fw_link.msg.u.tlm.tick = fw.tick;
-    fw_link.msg.u.tlm.mode = fw.mode;
-    fw_link.msg.u.tlm.flags = f;
-    fw_link.msg.u.tlm.last_seq = fw.last_seq;
-    fw_link.msg.u.tlm.reserved = 0;
+    if (tx_busy()) return;
+    fw_tx.t.tlm.tick = fw.tick;
+    fw_tx.t.tlm.mode = fw.mode;
+    fw_tx.t.tlm.flags = f;
+    fw_tx.t.tlm.last_seq = fw.last_seq;
+    fw_tx.t.tlm.reserved = 0;
     fw_cvs(J_T_Q, 5);
-    send_msg();
+    send_frame(FW_MSG_TELEMETRY, (uint8_t)fw.tick);
 }
 
 /* jobs of the commands 0x02..0x06: first << 2 | count */
@@ -459,9 +462,10 @@ static void handle(void) {
         fw.motors_on = (uint8_t)(fw_link.msg.u.mode != FW_MODE_IDLE);
         hal_irq_enable();
     } else if (id == FW_MSG_GET_STATUS) {
-        fw_link.msg.id = FW_MSG_STATUS; /* same SEQ */
-        fw_status(&fw_link.msg.u.status);
-        send_msg();
+        if (!tx_busy()) {
+            fw_status(&fw_tx.s.status);
+            send_frame(FW_MSG_STATUS, fw_link.msg.seq); /* same SEQ */
+        }
     } else if (id <= FW_MSG_SET_POSE) { /* setpoints, gains, pose: into their formats */
         id = cmd_jobs[(uint8_t)(id - FW_MSG_LYAP_SETPOINT)];
         fw_cvs((uint8_t)(id >> 2), (uint8_t)(id & 3u));

@@ -97,10 +97,10 @@ typedef struct {
     fw_io_t snap;
 } fw_law_t;
 
-/* link buffers, kept apart from fw: on the PIC18 an object must fit one 256-byte RAM bank */
+/* the received command being handled (kept apart from fw: on the PIC18 an object must fit
+ * one 256-byte RAM bank); frames to the PC are built in fw_tx (fw_proto.h) */
 typedef struct {
-    fw_msg_t msg;                  /* the message being handled or sent */
-    uint8_t txbuf[FW_FRAME_MAX];
+    fw_msg_t msg;
 } fw_link_t;
 
 extern fw_state_t fw;

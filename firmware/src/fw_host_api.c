@@ -164,7 +164,7 @@ uint32_t wmr_fw_trace(uint32_t *ticks, uint8_t *events, uint32_t max) {
 
 /* everything the firmware keeps between calls (the statics of fw_app.c and hal_host.c
  * that are not listed are scratch, written before they are read) */
-#define STATE_PARTS(X) X(fw) X(fw_law) X(fw_link) X(fw_rx) X(fw_cnt) X(hal_host) X(sim)
+#define STATE_PARTS(X) X(fw) X(fw_law) X(fw_link) X(fw_rx) X(fw_tx) X(fw_cnt) X(hal_host) X(sim)
 #define PART_SIZE(v) + sizeof(v)
 #define PART_SAVE(v) memcpy(b, &v, sizeof(v)); b += sizeof(v);
 #define PART_LOAD(v) memcpy(&v, b, sizeof(v)); b += sizeof(v);

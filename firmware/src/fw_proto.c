@@ -6,6 +6,7 @@
 #endif
 
 fw_parser_t fw_rx;
+fw_tx_t fw_tx;
 fw_counter_t fw_cnt[FW_N_COUNTERS];
 
 /* CRC-32 of zlib, four bits at a time: a 64-byte table instead of 1 KiB, two lookups per byte */
@@ -125,30 +126,35 @@ uint8_t fw_parser_poll(uint8_t flush) {
 
 /* ---- messages ---- */
 
-uint8_t fw_msg_encode(const fw_msg_t FW_DATA *m, uint8_t FW_DATA *out) {
-    uint8_t FW_DATA *o = out;
-    uint8_t len;
+uint8_t fw_tx_finish(uint8_t id, uint8_t seq) {
     uint32_t c;
-#if FW_PROTO_FULL
-    len = (uint8_t)fw_msg_len(m->id, (m->id & 0x80u) ? FW_DIR_TLM : FW_DIR_CMD);
-    if (len > FW_MAX_PAYLOAD) return 0;
-#else
-    if (m->id != FW_MSG_TELEMETRY && m->id != FW_MSG_STATUS) return 0; /* the PIC sends these only */
-    len = FW_MAX_PAYLOAD;
-#endif
-    *o++ = FW_SYNC;
-    *o++ = len;
-    *o++ = m->id;
-    *o++ = m->seq;
-    fw_copy(o, m->u.b, len);
-    c = fw_crc32(out + 1, (uint8_t)(len + 3u));
-    o += len;
-    for (len = 0; len < 4u; len++) {
-        *o++ = (uint8_t)c;
-        c >>= 8;
-    }
-    return (uint8_t)(o - out);
+    fw_tx.b[0] = FW_SYNC;
+    fw_tx.b[1] = FW_MAX_PAYLOAD;
+    fw_tx.b[2] = id;
+    fw_tx.b[3] = seq;
+    c = fw_crc32(&fw_tx.b[1], 3u + FW_MAX_PAYLOAD);
+    fw_tx.b[FW_HDR_LEN + FW_MAX_PAYLOAD] = (uint8_t)c;
+    fw_tx.b[FW_HDR_LEN + FW_MAX_PAYLOAD + 1u] = (uint8_t)(c >> 8);
+    fw_tx.b[FW_HDR_LEN + FW_MAX_PAYLOAD + 2u] = (uint8_t)(c >> 16);
+    fw_tx.b[FW_HDR_LEN + FW_MAX_PAYLOAD + 3u] = (uint8_t)(c >> 24);
+    return FW_FRAME_MAX;
 }
+
+#if FW_PROTO_FULL
+uint8_t fw_msg_encode(const fw_msg_t *m, uint8_t *out) {
+    uint8_t len = (uint8_t)fw_msg_len(m->id, (m->id & 0x80u) ? FW_DIR_TLM : FW_DIR_CMD), i;
+    uint32_t c;
+    if (len > FW_MAX_PAYLOAD) return 0;
+    out[0] = FW_SYNC;
+    out[1] = len;
+    out[2] = m->id;
+    out[3] = m->seq;
+    fw_copy(out + FW_HDR_LEN, m->u.b, len);
+    c = fw_crc32(out + 1, (uint8_t)(len + 3u));
+    for (i = 0; i < 4u; i++, c >>= 8) out[FW_HDR_LEN + len + i] = (uint8_t)c;
+    return (uint8_t)(len + FW_HDR_LEN + FW_CRC_LEN);
+}
+#endif
 
 uint8_t fw_msg_decode(fw_msg_t FW_DATA *m) {
     uint8_t id = fw_rx.buf[2], len = fw_rx.buf[1], i;

@@ -106,6 +106,15 @@ typedef struct {
     } u;
 } fw_msg_t;
 
+/* the frame being sent (TELEMETRY, STATUS: 48-byte payloads), built in place: the PIC
+ * sends straight from it (hal_uart_write keeps the pointer) */
+typedef union {
+    uint8_t b[FW_FRAME_MAX];
+    struct { uint8_t hdr[FW_HDR_LEN]; fw_telemetry_t tlm; } t;
+    struct { uint8_t hdr[FW_HDR_LEN]; fw_status_t status; } s;
+} fw_tx_t;
+extern fw_tx_t fw_tx;
+
 /* the receiver; after fw_parser_poll/flush returned 1 the frame is buf[0 .. 8 + LEN) */
 typedef struct {
     uint8_t buf[FW_RX_FRAME_MAX];
@@ -135,8 +144,11 @@ void fw_parser_push(uint8_t b);
  * complete and is dropped too (counted as truncated). Call until it returns 0. */
 uint8_t fw_parser_poll(uint8_t flush);
 
-/* frame bytes for a message into out (FW_FRAME_MAX bytes); returns the length, 0 if id unknown */
-uint8_t fw_msg_encode(const fw_msg_t FW_DATA *m, uint8_t FW_DATA *out);
+/* header and CRC around the 48-byte payload already in fw_tx; returns the frame length */
+uint8_t fw_tx_finish(uint8_t id, uint8_t seq);
+/* host: frame bytes for any message into out (FW_FRAME_MAX bytes); returns the length, 0
+ * if id unknown */
+uint8_t fw_msg_encode(const fw_msg_t *m, uint8_t *out);
 /* the frame fw_parser_poll returned -> *m: 0 if its content is valid, 1 if out of range
  * (mode > 2, gains < 0) */
 uint8_t fw_msg_decode(fw_msg_t FW_DATA *m);

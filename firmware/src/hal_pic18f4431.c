@@ -24,7 +24,7 @@
 #define RX_MASK 31u  /* 32-byte receive ring: 2.8 ms of line at 115200 baud */
 static uint8_t rx_buf[RX_MASK + 1u];
 static volatile uint8_t rx_head, rx_tail; /* head: interrupt, tail: background; one slot stays empty */
-/* send: no ring, the interrupt sends the caller's frame buffer (fw_link.txbuf) in place */
+/* send: no ring, the interrupt sends the caller's frame buffer (fw_tx) in place */
 static const uint8_t FW_DATA *tx_p;
 static volatile uint8_t tx_n;   /* bytes still to send */
 static uint32_t rx_lost;
