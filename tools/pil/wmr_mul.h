@@ -3,6 +3,9 @@
  *
  *   int32_t wmr_mul16(int16_t a, int16_t b);      exact a*b, 16x16 -> 32 signed
  *   int32_t wmr_sat_add32(int32_t a, int32_t b);  a+b saturated to [INT32_MIN, INT32_MAX]
+ *   (WMR_MUL_LAWS_ONLY, which wmr_fixed.h defines, leaves out what the generated laws do not
+ *   use: wmr_sat_add32 and the stack-argument wmr_mul32x16_rshr15; sdcc keeps unused static
+ *   functions in the object, 0.6 KB of ROM)
  *   PIC18 only: int32_t wmr_mul32x16_rshr15(int32_t a, int16_t b);  round(a*b / 2^15)
  *   exactly, and WMR_MUL32X16_RSHR15 defined to it (wmr_fixed.h keeps its generic macro
  *   elsewhere)
@@ -113,6 +116,7 @@ static int32_t wmr_mul16(int16_t a, int16_t b) __naked
  */
 static struct { int32_t a; int16_t b; uint8_t r[2]; int32_t hi; uint8_t bsr; } wmr__m32_s;
 
+#ifndef WMR_MUL_LAWS_ONLY  /* the generated laws use the scratch-block form WMR_MUL32X16S */
 #pragma save
 #pragma disable_warning 85
 static int32_t wmr_mul32x16_rshr15(int32_t a, int16_t b) __naked
@@ -234,6 +238,7 @@ static int32_t wmr_mul32x16_rshr15(int32_t a, int16_t b) __naked
 }
 #pragma restore
 #define WMR_MUL32X16_RSHR15(a, b) wmr_mul32x16_rshr15((a), (int16_t)(b))
+#endif /* !WMR_MUL_LAWS_ONLY */
 
 /*
  * The same two multiplies with their operands and result in the scratch block instead of
@@ -489,6 +494,7 @@ static inline int32_t wmr_mul16(int16_t a, int16_t b)
 #define WMR__STATIC_INLINE static inline
 #endif
 
+#ifndef WMR_MUL_LAWS_ONLY  /* not used by the generated laws */
 WMR__STATIC_INLINE int32_t wmr_sat_add32(int32_t a, int32_t b)
 {
     if (b > 0 && a > INT32_MAX - b)
@@ -497,5 +503,6 @@ WMR__STATIC_INLINE int32_t wmr_sat_add32(int32_t a, int32_t b)
         return INT32_MIN;
     return a + b;
 }
+#endif
 
 #endif /* WMR_MUL_H */

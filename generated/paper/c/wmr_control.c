@@ -163,7 +163,8 @@ static int32_t wmr_sin_core(int32_t a)
     }
     lo = p[0];
     d = p[1] - lo;
-    y = lo + WMR_MUL32X16_RSHR15(d, frac);
+    WMR_MUL32X16S(y, d, frac);
+    y += lo;
     return neg ? -y : y;
 }
 

@@ -24,6 +24,8 @@ typedef char wmr_arithmetic_shift_required[(((int32_t)-1) >> 1) == -1 ? 1 : -1];
  * the exact product, so results do not change.
  */
 #ifdef WMR_MUL_HEADER
+/* only what the laws use (tools/pil/wmr_mul.h then leaves out its other helpers) */
+#define WMR_MUL_LAWS_ONLY 1
 #include WMR_MUL_HEADER
 #ifndef wmr_mul16x16_32
 #define wmr_mul16x16_32(a, b) wmr_mul16((int16_t)(a), (int16_t)(b))
