@@ -29,16 +29,18 @@ void fw_host_busy(void);
 void fw_host_on_msg(const fw_msg_t *m);
 #define FW_TRACE(ev) fw_host_trace(ev)
 #define FW_BUSY() fw_host_busy()
-#define FW_ON_MSG(m) fw_host_on_msg(m)
+#define FW_ON_MSG() (fw_msg_decode(&fw_link.msg), fw_host_on_msg(&fw_link.msg))
 #else
 #define FW_TRACE(ev) ((void)0)
 #define FW_BUSY() ((void)0)
-#define FW_ON_MSG(m) ((void)0)
+#define FW_ON_MSG() ((void)0)
 #endif
 
 fw_state_t fw;
 fw_law_t fw_law;
+#ifdef FW_HOST
 fw_link_t fw_link;
+#endif
 
 /* ------------------------------------------------------------------ conversions */
 
@@ -57,7 +59,7 @@ typedef struct {
 #define JOB(SP, ST, DP, DT, N) (uint8_t)((N) | (SZ(ST) << 7) | (SZ(DT) << 6)), SP, DP
 #define OF_FW(m) ((uint8_t FW_DATA *)&fw + offsetof(fw_state_t, m))
 #define OF_LAW(m) ((uint8_t FW_DATA *)&fw_law + offsetof(fw_law_t, m))
-#define OF_MSG(m) ((uint8_t FW_DATA *)&fw_link + offsetof(fw_link_t, msg.u.m))
+#define OF_MSG(m) ((uint8_t FW_DATA *)&fw_rx + offsetof(fw_parser_t, u.f.cmd.m))
 #define OF_TLM(m) ((uint8_t FW_DATA *)&fw_tx + offsetof(fw_tx_t, t.tlm.m))
 #define Q16 FW_WIRE_FRAC
 /* shifts: element i of argument A of function F from source frac S_i */
@@ -200,7 +202,7 @@ static const int32_t FW_CODE gains_init[10] = FW_GAINS_INIT;
 /* the gains of one law from gains_init[k .. k + n) through the message buffer */
 static void init_gains(uint8_t k, uint8_t n, uint8_t j) {
     const uint8_t FW_CODE *g = (const uint8_t FW_CODE *)&gains_init[k]; /* little-endian */
-    uint8_t FW_DATA *b = fw_link.msg.u.b;
+    uint8_t FW_DATA *b = fw_rx.u.f.cmd.b; /* the parser is empty at init */
     for (n = (uint8_t)(4u * n); n; n--) *b++ = *g++;
     fw_cvs(j, 2);
 }
@@ -209,7 +211,9 @@ static void init_gains(uint8_t k, uint8_t n, uint8_t j) {
 void fw_init(void) {
     zero((uint8_t FW_DATA *)&fw, (uint8_t)sizeof(fw));
     zero((uint8_t FW_DATA *)&fw_law, (uint8_t)sizeof(fw_law));
+#ifdef FW_HOST
     zero((uint8_t FW_DATA *)&fw_link, (uint8_t)sizeof(fw_link));
+#endif
     zero((uint8_t FW_DATA *)fw_cnt, (uint8_t)sizeof(fw_cnt));
     fw_parser_init(FW_DIR_CMD);
 #if FW_LAW_LYAPUNOV
@@ -450,21 +454,21 @@ static const uint8_t FW_CODE cmd_jobs[5] = {
     CMD_LY(J_LY_QD, 1), CMD_CT(J_CT_PD, 3), CMD_LY(J_LY_KP, 2), CMD_CT(J_CT_KP, 2), CMD(J_POSE, 1)};
 
 static void handle(void) {
-    uint8_t id = fw_link.msg.id;
-    FW_ON_MSG(&fw_link.msg);
+    uint8_t id = fw_rx.u.buf[2];
+    FW_ON_MSG();
     fw.link_kick = 1; /* any valid command feeds the watchdog */
-    fw.last_seq = fw_link.msg.seq;
+    fw.last_seq = fw_rx.u.buf[3];
     if (id == FW_MSG_SET_MODE) {
         hal_irq_disable();
-        fw.mode = fw_link.msg.u.mode;
+        fw.mode = fw_rx.u.f.cmd.mode;
         fw.link_age = 0;
         fw.timed_out = 0;
-        fw.motors_on = (uint8_t)(fw_link.msg.u.mode != FW_MODE_IDLE);
+        fw.motors_on = (uint8_t)(fw_rx.u.f.cmd.mode != FW_MODE_IDLE);
         hal_irq_enable();
     } else if (id == FW_MSG_GET_STATUS) {
         if (!tx_busy()) {
             fw_status(&fw_tx.s.status);
-            send_frame(FW_MSG_STATUS, fw_link.msg.seq); /* same SEQ */
+            send_frame(FW_MSG_STATUS, fw_rx.u.buf[3]); /* same SEQ */
         }
     } else if (id <= FW_MSG_SET_POSE) { /* setpoints, gains, pose: into their formats */
         id = cmd_jobs[(uint8_t)(id - FW_MSG_LYAP_SETPOINT)];
@@ -477,7 +481,7 @@ static void handle(void) {
 static uint8_t out_of_range(uint8_t lim, uint8_t n) {
     uint8_t i;
     for (i = 0; i < n; i++)
-        if ((uint32_t)fw_link.msg.u.i32[i] - (uint32_t)gain_lim[(uint8_t)(lim + i)] >
+        if ((uint32_t)fw_rx.u.f.cmd.i32[i] - (uint32_t)gain_lim[(uint8_t)(lim + i)] >
             (uint32_t)gain_lim[(uint8_t)(lim + n + i)])
             return 1;
     return 0;
@@ -486,13 +490,13 @@ static uint8_t out_of_range(uint8_t lim, uint8_t n) {
 /* 1 if the message asks for something the generated code cannot do (gains outside its
  * range, a law that is not linked) */
 static uint8_t rejected(void) {
-    uint8_t id = fw_link.msg.id;
+    uint8_t id = fw_rx.u.buf[2];
     if (id == FW_MSG_SET_MODE) {
 #if !FW_LAW_LYAPUNOV
-        if (fw_link.msg.u.mode == FW_MODE_LYAPUNOV) return 1;
+        if (fw_rx.u.f.cmd.mode == FW_MODE_LYAPUNOV) return 1;
 #endif
 #if !FW_LAW_COMPUTED_TORQUE
-        if (fw_link.msg.u.mode == FW_MODE_COMPUTED_TORQUE) return 1;
+        if (fw_rx.u.f.cmd.mode == FW_MODE_COMPUTED_TORQUE) return 1;
 #endif
         return 0;
     }
@@ -502,7 +506,7 @@ static uint8_t rejected(void) {
 }
 
 static void deliver(void) {
-    if (fw_msg_decode(&fw_link.msg) || rejected())
+    if (fw_frame_check() || rejected())
         fw_cnt_inc(FW_CNT_RX_BAD_MSG);
     else
         handle();

@@ -97,15 +97,17 @@ typedef struct {
     fw_io_t snap;
 } fw_law_t;
 
-/* the received command being handled (kept apart from fw: on the PIC18 an object must fit
- * one 256-byte RAM bank); frames to the PC are built in fw_tx (fw_proto.h) */
+#ifdef FW_HOST
+/* host: the command being handled, decoded for the test hook (the firmware itself handles
+ * it in place from fw_rx; frames to the PC are built in fw_tx, fw_proto.h) */
 typedef struct {
     fw_msg_t msg;
 } fw_link_t;
+extern fw_link_t fw_link;
+#endif
 
 extern fw_state_t fw;
 extern fw_law_t fw_law;
-extern fw_link_t fw_link;
 
 void fw_init(void);
 void fw_tick_isr(void);

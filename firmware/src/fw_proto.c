@@ -70,7 +70,7 @@ static void drop(uint8_t k) {
         return;
     }
     fw_rx.n = (uint8_t)(fw_rx.n - k);
-    fw_copy(fw_rx.buf, fw_rx.buf + k, fw_rx.n); /* forward copy: overlap is fine */
+    fw_copy(fw_rx.u.buf, fw_rx.u.buf + k, fw_rx.n); /* forward copy: overlap is fine */
 }
 
 static void drop_consumed(void) {
@@ -86,7 +86,7 @@ void fw_parser_push(uint8_t b) {
         fw_cnt_inc(FW_CNT_RX_OVERFLOW);
         drop(1);
     }
-    fw_rx.buf[fw_rx.n++] = b;
+    fw_rx.u.buf[fw_rx.n++] = b;
 }
 
 uint8_t fw_parser_poll(uint8_t flush) {
@@ -94,7 +94,7 @@ uint8_t fw_parser_poll(uint8_t flush) {
     drop_consumed();
     for (;;) {
         i = 0;
-        while (i < fw_rx.n && fw_rx.buf[i] != FW_SYNC) i++;
+        while (i < fw_rx.n && fw_rx.u.buf[i] != FW_SYNC) i++;
         if (i) {
             drop(i);
             for (; i; i--) fw_cnt_inc(FW_CNT_RX_NOISE);
@@ -102,11 +102,11 @@ uint8_t fw_parser_poll(uint8_t flush) {
         if (fw_rx.n == 0) return 0;
         c = FW_CNT_RX_TRUNCATED;
         if (fw_rx.n >= 3u) {
-            len = LEN_OF(fw_rx.buf[2]);
-            if (len > FW_MAX_PAYLOAD || len != fw_rx.buf[1]) {
+            len = LEN_OF(fw_rx.u.buf[2]);
+            if (len > FW_MAX_PAYLOAD || len != fw_rx.u.buf[1]) {
                 c = FW_CNT_RX_BAD_HEADER;
             } else if (fw_rx.n >= (uint8_t)(len + FW_HDR_LEN + FW_CRC_LEN)) {
-                if (fw_crc32(&fw_rx.buf[1], (uint8_t)(len + 3u + FW_CRC_LEN)) == CRC_RESIDUE) {
+                if (fw_crc32(&fw_rx.u.buf[1], (uint8_t)(len + 3u + FW_CRC_LEN)) == CRC_RESIDUE) {
                     fw_cnt_inc(FW_CNT_RX_FRAMES);
                     fw_rx.consume = (uint8_t)(len + FW_HDR_LEN + FW_CRC_LEN);
                     return 1;
@@ -156,15 +156,21 @@ uint8_t fw_msg_encode(const fw_msg_t *m, uint8_t *out) {
 }
 #endif
 
-uint8_t fw_msg_decode(fw_msg_t FW_DATA *m) {
-    uint8_t id = fw_rx.buf[2], len = fw_rx.buf[1], i;
-    m->id = id;
-    m->seq = fw_rx.buf[3];
-    fw_copy(m->u.b, &fw_rx.buf[FW_HDR_LEN], len);
+uint8_t fw_frame_check(void) {
+    uint8_t id = fw_rx.u.buf[2], len = fw_rx.u.buf[1], i;
     if (fw_rx.dir != FW_DIR_CMD) return 0;
-    if (id == FW_MSG_SET_MODE) return (uint8_t)(m->u.mode > FW_MODE_COMPUTED_TORQUE);
+    if (id == FW_MSG_SET_MODE) return (uint8_t)(fw_rx.u.f.cmd.mode > FW_MODE_COMPUTED_TORQUE);
     if (id == FW_MSG_LYAP_GAINS || id == FW_MSG_CT_GAINS) /* every element is a gain: >= 0 */
         for (i = 3; i < len; i += 4u)
-            if (m->u.b[i] & 0x80u) return 1;
+            if (fw_rx.u.f.cmd.b[i] & 0x80u) return 1;
     return 0;
 }
+
+#if FW_PROTO_FULL
+uint8_t fw_msg_decode(fw_msg_t *m) {
+    m->id = fw_rx.u.buf[2];
+    m->seq = fw_rx.u.buf[3];
+    fw_copy(m->u.b, &fw_rx.u.buf[FW_HDR_LEN], fw_rx.u.buf[1]);
+    return fw_frame_check();
+}
+#endif

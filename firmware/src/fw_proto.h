@@ -115,9 +115,25 @@ typedef union {
 } fw_tx_t;
 extern fw_tx_t fw_tx;
 
-/* the receiver; after fw_parser_poll/flush returned 1 the frame is buf[0 .. 8 + LEN) */
+/* a command's payload (the byte image, as fw_msg_t's union) */
+typedef union {
+    uint8_t mode;
+    int32_t q_d[3];
+    struct { int32_t p_d[2], p_d_dot[2], p_d_ddot[2]; } ct_sp;
+    struct { int32_t kp[3], kd[3]; } lyap_gains;
+    struct { int32_t kp[2], kd[2]; } ct_gains;
+    int32_t pose[3];
+    int32_t i32[FW_CMD_PAYLOAD_MAX / 4];
+    uint8_t b[FW_CMD_PAYLOAD_MAX];
+} fw_cmd_t;
+
+/* the receiver; after fw_parser_poll returned 1 the frame is u.buf[0 .. 8 + LEN), and a
+ * command's payload is u.f.cmd: the firmware handles it from there (no copy) */
 typedef struct {
-    uint8_t buf[FW_RX_FRAME_MAX];
+    union {
+        uint8_t buf[FW_RX_FRAME_MAX];
+        struct { uint8_t hdr[FW_HDR_LEN]; fw_cmd_t cmd; } f;
+    } u;
     uint8_t n;        /* bytes held */
     uint8_t consume;  /* bytes of the frame last returned, dropped at the next poll */
     uint8_t dir;
@@ -149,8 +165,10 @@ uint8_t fw_tx_finish(uint8_t id, uint8_t seq);
 /* host: frame bytes for any message into out (FW_FRAME_MAX bytes); returns the length, 0
  * if id unknown */
 uint8_t fw_msg_encode(const fw_msg_t *m, uint8_t *out);
-/* the frame fw_parser_poll returned -> *m: 0 if its content is valid, 1 if out of range
- * (mode > 2, gains < 0) */
-uint8_t fw_msg_decode(fw_msg_t FW_DATA *m);
+/* the frame fw_parser_poll returned: 0 if its content is valid, 1 if out of range (mode > 2,
+ * gains < 0) */
+uint8_t fw_frame_check(void);
+/* host: the same frame -> *m, and the same result */
+uint8_t fw_msg_decode(fw_msg_t *m);
 
 #endif
