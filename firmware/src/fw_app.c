@@ -411,12 +411,13 @@ static void send_frame(uint8_t id, uint8_t seq) {
     if (!hal_uart_write(fw_tx.b, fw_tx_finish(id, seq))) fw_cnt_inc(FW_CNT_TX_DROPPED);
 }
 
-void fw_status(fw_status_t FW_DATA *s) {
-    fw_copy((uint8_t FW_DATA *)s, (const uint8_t FW_DATA *)fw_cnt, 4u * FW_CNT_CURRENT_OVERRUN);
+void fw_status(void) {
+    fw_copy((uint8_t FW_DATA *)&fw_tx.s.status, (const uint8_t FW_DATA *)fw_cnt, 4u * FW_CNT_CURRENT_OVERRUN);
     hal_irq_disable(); /* the ISR's counters */
-    fw_copy((uint8_t FW_DATA *)&s->current_overrun, (const uint8_t FW_DATA *)&fw_cnt[FW_CNT_CURRENT_OVERRUN], 8u);
+    fw_copy((uint8_t FW_DATA *)&fw_tx.s.status.current_overrun,
+            (const uint8_t FW_DATA *)&fw_cnt[FW_CNT_CURRENT_OVERRUN], 8u);
     hal_irq_enable();
-    s->rx_overflow += hal_uart_rx_overflows();
+    fw_tx.s.status.rx_overflow += hal_uart_rx_overflows();
 }
 
 static void send_telemetry(void) {
@@ -467,7 +468,7 @@ static void handle(void) {
         hal_irq_enable();
     } else if (id == FW_MSG_GET_STATUS) {
         if (!tx_busy()) {
-            fw_status(&fw_tx.s.status);
+            fw_status();
             send_frame(FW_MSG_STATUS, fw_rx.u.buf[3]); /* same SEQ */
         }
     } else if (id <= FW_MSG_SET_POSE) { /* setpoints, gains, pose: into their formats */

@@ -116,6 +116,6 @@ void fw_background(void);
 void fw_motion_step(void);
 void fw_link_poll(uint8_t budget);
 void fw_link_idle(void); /* line quiet: drop the unfinished frame, deliver what follows */
-void fw_status(fw_status_t FW_DATA *s);
+void fw_status(void); /* the counters -> fw_tx.s.status (STATUS payload) */
 
 #endif

@@ -123,7 +123,12 @@ uint32_t wmr_fw_tx(uint8_t *out, uint32_t max) {
     return n;
 }
 
-void wmr_fw_status(fw_status_t *s) { fw_status(s); }
+void wmr_fw_status(fw_status_t *s) {
+    fw_tx_t keep = fw_tx; /* fw_status builds the STATUS payload in the send buffer */
+    fw_status();
+    *s = fw_tx.s.status;
+    fw_tx = keep;
+}
 void wmr_fw_link_idle(void) { fw_link_idle(); }
 
 void wmr_fw_peek(wmr_fw_peek_t *p) {
