@@ -196,18 +196,6 @@ static void zero(uint8_t FW_DATA *b, uint8_t n) {
     for (; n; n--) *b++ = 0;
 }
 
-#if FW_LAW_LYAPUNOV || FW_LAW_COMPUTED_TORQUE
-static const int32_t FW_CODE gains_init[10] = FW_GAINS_INIT;
-
-/* the gains of one law from gains_init[k .. k + n) through the message buffer */
-static void init_gains(uint8_t k, uint8_t n, uint8_t j) {
-    const uint8_t FW_CODE *g = (const uint8_t FW_CODE *)&gains_init[k]; /* little-endian */
-    uint8_t FW_DATA *b = fw_rx.u.f.cmd.b; /* the parser is empty at init */
-    for (n = (uint8_t)(4u * n); n; n--) *b++ = *g++;
-    fw_cvs(j, 2);
-}
-#endif
-
 void fw_init(void) {
     zero((uint8_t FW_DATA *)&fw, (uint8_t)sizeof(fw));
     zero((uint8_t FW_DATA *)&fw_law, (uint8_t)sizeof(fw_law));
@@ -216,11 +204,14 @@ void fw_init(void) {
 #endif
     zero((uint8_t FW_DATA *)fw_cnt, (uint8_t)sizeof(fw_cnt));
     fw_parser_init(FW_DIR_CMD);
+    /* default gains ([gains] of the robot file), already in the laws' formats */
 #if FW_LAW_LYAPUNOV
-    init_gains(0, 6, J_LY_KP);
+    FW_LYAP_KP_INIT_STORE(fw_law.ly_kp);
+    FW_LYAP_KD_INIT_STORE(fw_law.ly_kd);
 #endif
 #if FW_LAW_COMPUTED_TORQUE
-    init_gains(6, 4, J_CT_KP);
+    FW_CT_KP_INIT_STORE(fw_law.ct_kp);
+    FW_CT_KD_INIT_STORE(fw_law.ct_kd);
 #endif
     fw.link_age = FW_LINK_TIMEOUT_TICKS; /* no command yet: motors stay off */
     isr_adc[0] = isr_adc[1] = FW_ADC_ZERO; /* until the first conversion */

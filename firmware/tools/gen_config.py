@@ -57,6 +57,20 @@ def scale(c: float, what: str) -> tuple[int, int]:
     return mul, shr
 
 
+def to_format(v: int, frac_from: int, frac_to: int, ctype: str) -> int:
+    """v with frac_from fractional bits -> frac_to, as the firmware's conversion jobs do it
+    (fw_cvs = FW_ARG(FW_REQ(...))): a left shift saturates to int32, a right shift rounds
+    half up, then the value saturates to ctype."""
+    s = frac_to - frac_from
+    if s > 0:
+        v = min(max(v << s, -2**31), 2**31 - 1)
+    elif s < 0:
+        w = v >> (-s - 1)
+        v = (w >> 1) + (w & 1)
+    lo, hi = {"int16_t": (-2**15, 2**15 - 1), "int32_t": (-2**31, 2**31 - 1)}[ctype]
+    return min(max(v, lo), hi)
+
+
 def exact_int(v: float, what: str) -> int:
     n = round(v)
     if abs(v - n) > 1e-9 * max(1.0, abs(v)):
@@ -133,7 +147,7 @@ def build(robot: dict, board: dict, manifest: dict, robot_name: str) -> dict:
 
     g = robot["gains"]
     # gains the PC may send: the generated code's input ranges, in Q16 (floor/ceil inwards)
-    gain_range = {}
+    gain_range, gain_init = {}, {}
     for key, fname, arg in (("lyap_kp", "lyapunov", "Kp"), ("lyap_kd", "lyapunov", "Kd"),
                             ("ct_kp", "computed_torque", "Kp"), ("ct_kd", "computed_torque", "Kd")):
         a = next(a for a in funcs[fname]["inputs"] if a["name"] == arg)
@@ -145,6 +159,9 @@ def build(robot: dict, board: dict, manifest: dict, robot_name: str) -> dict:
                 raise ConfigError(f"[gains.{law}] {arg}[{i}] = {g[law][arg][i]} outside the "
                                   f"generated code's range [{a['min'][i]}, {a['max'][i]}]")
         gain_range[key] = (lo, hi)
+        # the default gains in the generated code's own format (fw_init stores these)
+        gain_init[key] = [to_format(v, WIRE_FRAC, f, a["ctype"])
+                          for v, f in zip(q16(g[law][arg]), a["frac_bits"])]
     args = []
     for name, f in funcs.items():
         if name not in CONTRACT:
@@ -171,8 +188,7 @@ def build(robot: dict, board: dict, manifest: dict, robot_name: str) -> dict:
         "lyap_kp": q16(g["lyapunov"]["Kp"]), "lyap_kd": q16(g["lyapunov"]["Kd"]),
         "ct_kp": q16(g["computed_torque"]["Kp"]), "ct_kd": q16(g["computed_torque"]["Kd"]),
         "args": args, "headers": headers, "gain_range": gain_range,
-        "gains_init": (q16(g["lyapunov"]["Kp"]) + q16(g["lyapunov"]["Kd"])
-                       + q16(g["computed_torque"]["Kp"]) + q16(g["computed_torque"]["Kd"])),
+        "gain_init": gain_init,
         # per law: min (Kp then Kd), then max - min (one unsigned compare per gain)
         "gain_limits": [v for law in ("lyap", "ct") for v in
                         gain_range[law + "_kp"][0] + gain_range[law + "_kd"][0]
