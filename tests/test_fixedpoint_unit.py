@@ -115,7 +115,17 @@ def _cosonly():
     return fn, {"t": InSpec(16, (-3,), (3,))}, {"y": OutSpec(16)}
 
 
-TOYS = {"lyap": _lyap, "odo": _odo, "cur": _cur, "misc": _misc, "cosonly": _cosonly}
+def _clampin():
+    """A min/max of an input with constants (a tighter load clamp), an int16 sum of int16
+    values, and a constant product rounded straight to that sum's format."""
+    u, v = sp.symbols("u v")
+    y = sp.Min(sp.Max(u, sp.Rational(-1, 2)), sp.Rational(3, 4)) * sp.Rational(5, 7) + v
+    fn = Fn("clampin", "toy clamped input", (Arg("uv", (u, v)),), (Out("y", (y,)),))
+    return fn, {"uv": InSpec(16, (-1, -1), (1, 1))}, {"y": OutSpec(16, (-2,), (2,))}
+
+
+TOYS = {"lyap": _lyap, "odo": _odo, "cur": _cur, "misc": _misc, "cosonly": _cosonly,
+        "clampin": _clampin}
 
 
 @pytest.fixture(scope="module")
@@ -282,3 +292,34 @@ def test_removable_division_is_cancelled_exactly():
     got = model.to_real(p, model.evaluate(p, {"t": x}))["y"][:, 0]
     ref = -3 * (x[:, 0] / 2**14) * np.sin(x[:, 0] / 2**14)
     assert np.all(np.abs(got - ref) <= float(p.outputs[0].err[0]) + 1e-12)
+
+
+def test_int16_lowering_and_asm_rendering(toys):
+    """The clamped input lowers to int16 values only, its min/max folded into the load;
+    laws with int32 values get no PIC18 assembly rendering (the paper's current loop does:
+    test_fixedpoint_paper)."""
+    from derive.fixedpoint.emit import asm16
+    cin = toys["clampin"][1]
+    assert all(op.dst is None or op.dst.bits == 16 for op in cin.ops)
+    assert not any(op.kind in ("min", "max") for op in cin.ops)
+    loads = [op for op in cin.ops if op.kind == "load" and op.index == 0]
+    assert len(loads) == 1 and (loads[0].lo, loads[0].hi) == (-2**13, 3 * 2**12)  # Q14
+    for name in ("lyap", "odo", "misc", "cosonly", "cur"):
+        assert asm16(toys[name][1]) is None, name
+
+
+def test_schedule_keeps_stores_last_and_in_order(toys):
+    for name, (fn, prog) in toys.items():
+        kinds = [op.kind for op in prog.ops]
+        n = kinds.count("store")
+        assert kinds[len(kinds) - n:] == ["store"] * n, name
+        stores = [(op.arg, op.index) for op in prog.ops if op.kind == "store"]
+        assert stores == [(o.name, i) for o in fn.outputs for i in range(len(o.exprs))], name
+        defined = set()
+        for op in prog.ops:                 # every operand is defined before its use
+            for t in op.terms:
+                assert t.val is None or t.val.name in defined, (name, op.kind)
+            for v in (op.a, op.b):
+                assert v is None or v.name in defined, (name, op.kind)
+            if op.dst is not None:
+                defined.add(op.dst.name)
