@@ -190,7 +190,14 @@ static void fw_cvs(uint8_t j, uint8_t nj) {
 static uint16_t isr_adc[2]; /* last ADC pair (hal_adc_read updates it when there is a new one) */
 
 /* default gains (Q16, message order) and the ranges the link accepts */
-static const int32_t FW_CODE gain_lim[20] = FW_GAIN_LIMITS;
+/* the gains the link accepts: [min, min + span] (manifest ranges, Q16, fw_config.h) */
+static const uint32_t FW_CODE gain_span[10] = FW_GAIN_SPANS;
+#if FW_GAIN_MIN_ZERO
+#define GAIN_MIN(k) 0u
+#else
+static const int32_t FW_CODE gain_min[10] = FW_GAIN_MINS;
+#define GAIN_MIN(k) (uint32_t)gain_min[k]
+#endif
 
 static void zero(uint8_t FW_DATA *b, uint8_t n) {
     for (; n; n--) *b++ = 0;
@@ -468,14 +475,12 @@ static void handle(void) {
     } /* HEARTBEAT: nothing else */
 }
 
-/* 1 if a gain i < n of the message is outside [min, min + span]: gain_lim[lim + i] = min,
- * gain_lim[lim + n + i] = span (one modular compare: v - min <= span in uint32) */
-static uint8_t out_of_range(uint8_t lim, uint8_t n) {
+/* 1 if a gain i < n of the message is outside [min, min + span] of gain k + i (one modular
+ * compare: v - min <= span in uint32) */
+static uint8_t out_of_range(uint8_t k, uint8_t n) {
     uint8_t i;
-    for (i = 0; i < n; i++)
-        if ((uint32_t)fw_rx.u.f.cmd.i32[i] - (uint32_t)gain_lim[(uint8_t)(lim + i)] >
-            (uint32_t)gain_lim[(uint8_t)(lim + n + i)])
-            return 1;
+    for (i = 0; i < n; i++, k++)
+        if ((uint32_t)fw_rx.u.f.cmd.i32[i] - GAIN_MIN(k) > gain_span[k]) return 1;
     return 0;
 }
 
@@ -493,7 +498,7 @@ static uint8_t rejected(void) {
         return 0;
     }
     if (id == FW_MSG_LYAP_GAINS) return out_of_range(0, 6);
-    if (id == FW_MSG_CT_GAINS) return out_of_range(12, 4);
+    if (id == FW_MSG_CT_GAINS) return out_of_range(6, 4);
     return 0;
 }
 

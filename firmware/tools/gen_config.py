@@ -190,10 +190,14 @@ def build(robot: dict, board: dict, manifest: dict, robot_name: str) -> dict:
         "args": args, "headers": headers, "gain_range": gain_range,
         "gain_init": gain_init,
         # per law: min (Kp then Kd), then max - min (one unsigned compare per gain)
-        "gain_limits": [v for law in ("lyap", "ct") for v in
-                        gain_range[law + "_kp"][0] + gain_range[law + "_kd"][0]
-                        + [h - l for l, h in zip(gain_range[law + "_kp"][0] + gain_range[law + "_kd"][0],
-                                                 gain_range[law + "_kp"][1] + gain_range[law + "_kd"][1])]],
+        # the link's gain check, in message order (Lyapunov Kp, Kd, then computed torque Kp,
+        # Kd): min and max - min per gain (one modular compare: v - min <= max - min)
+        "gain_mins": [v for law in ("lyap", "ct") for v in
+                      gain_range[law + "_kp"][0] + gain_range[law + "_kd"][0]],
+        "gain_spans": [h - l for law in ("lyap", "ct") for l, h in
+                       zip(gain_range[law + "_kp"][0] + gain_range[law + "_kd"][0],
+                           gain_range[law + "_kp"][1] + gain_range[law + "_kd"][1])],
+        "gain_min_zero": int(all(v == 0 for lo, _ in gain_range.values() for v in lo)),
     }
 
 
