@@ -189,7 +189,6 @@ static void fw_cvs(uint8_t j, uint8_t nj) {
 
 static uint16_t isr_adc[2]; /* last ADC pair (hal_adc_read updates it when there is a new one) */
 
-/* default gains (Q16, message order) and the ranges the link accepts */
 /* the gains the link accepts: [min, min + span] (manifest ranges, Q16, fw_config.h) */
 static const uint32_t FW_CODE gain_span[10] = FW_GAIN_SPANS;
 #if FW_GAIN_MIN_ZERO
@@ -310,12 +309,11 @@ void fw_tick_isr(void) {
 
 /* ------------------------------------------------------------------ motion loop */
 
-/* encoder increment -> wheel-angle increment in the odometry's format: (d * MUL) >> SHR */
-static uint16_t ms_enc[2];
+static uint16_t ms_enc[2]; /* the encoders latched at this release */
 
 /* wheel k (a literal: sdcc addresses the fields directly): counts -> speed window and
- * dtheta in the odometry's format, with the rounding residual carried over so that the
- * sum of the increments tracks the counts exactly */
+ * dtheta = (d * MUL) >> SHR in the odometry's format, with the rounding residual carried
+ * over so that the sum of the increments tracks the counts exactly */
 #define WHEEL(k)                                                                            \
     do {                                                                                    \
         d = (int16_t)(uint16_t)(ms_enc[k] - fw.whl[k].enc_prev); /* mod 2^16: wrap is harmless */ \
