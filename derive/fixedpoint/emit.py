@@ -275,6 +275,41 @@ def op_statements(op: Op, fn: str = "") -> list[Stmt]:
     return st
 
 
+#: A value defined more than this many ops before its last use is declared WMR_TMP:
+#: `static` on sdcc when WMR_STATIC_TEMPS is defined (off by default: it costs RAM).
+LONG_LIVED_OPS = 12
+
+
+def _long_lived(p: Program) -> set[str]:
+    first: dict[str, int] = {}
+    last: dict[str, int] = {}
+    for i, op in enumerate(p.ops):
+        for t in op.terms:
+            if t.val is not None:
+                last[t.val.name] = i
+        for v in (op.a, op.b):
+            if v is not None:
+                last[v.name] = i
+        if op.dst is not None:
+            first.setdefault(op.dst.name, i)
+    return {n for n, i in first.items() if last.get(n, i) - i > LONG_LIVED_OPS}
+
+
+def _with_tmp(statements: list[Stmt], names: set[str]) -> list[Stmt]:
+    """Declarations of long-lived values as `WMR_TMP <type> name;` then an assignment."""
+    out = []
+    for lhs, rhs in statements:
+        parts = lhs.split() if lhs else []
+        if (len(parts) >= 2 and parts[-1].removesuffix("_p") in names
+                and parts[-2] in ("int16_t", "int32_t")):
+            out.append((f"WMR_TMP {parts[-2]} {parts[-1]}", ""))
+            if rhs:
+                out.append((parts[-1], rhs))
+        else:
+            out.append((lhs, rhs))
+    return out
+
+
 def _fn_context(p: Program) -> dict:
     args = []
     for a, is_out in [(a, False) for a in p.inputs] + [(a, True) for a in p.outputs]:
@@ -291,7 +326,9 @@ def _fn_context(p: Program) -> dict:
     stats["kinds_text"] = ", ".join(f"{n} {kind}" for kind, n in k.items())
     return {"name": p.name, "c_symbol": p.c_symbol, "doc": p.doc or p.name,
             "inputs": p.inputs, "outputs": p.outputs, "args": args,
-            "ops": [{"note": op.note, "statements": op_statements(op, p.name)} for op in p.ops],
+            "ops": [{"note": op.note,
+                     "statements": _with_tmp(op_statements(op, p.name), _long_lived(p))}
+                    for op in p.ops],
             "asm": asm16(p),
             "mul16k": any("WMR_MUL16K_RSHR" in rhs for op in p.ops
                           for _, rhs in op_statements(op, p.name)),

@@ -175,9 +175,11 @@ static int32_t wmr_sin_core(int32_t a)
 /* lyapunov: 56 SymPy ops naive, 30 after CSE (5 subexpressions); 51 IR ops: 10 add, 1 cos, 14 load, 7 mul16, 6 mul32x16, 10 narrow, 1 sin, 2 store */
 void wmr_lyapunov(WMR_DATA const int32_t x[5], WMR_DATA const int32_t q_d[3], WMR_DATA const int16_t Kp[3], WMR_DATA const int16_t Kd[3], WMR_DATA int16_t tau[2])
 {
-    int32_t a_x_2 = x[2];
+    WMR_TMP int32_t a_x_2;
+    a_x_2 = x[2];
     WMR_CLAMP_IN(a_x_2, INT32_C(-843316828), INT32_C(843316828)); /* Q27, [-6.2832, 6.2832], err <= 0 */
-    const int32_t t10 = wmr_sin_q29(a_x_2); /* Q29, [-1, 1], err <= 2.04e-06 */
+    WMR_TMP int32_t t10;
+    t10 = wmr_sin_q29(a_x_2); /* Q29, [-1, 1], err <= 2.04e-06 */
     int32_t a_q_d_0 = q_d[0];
     WMR_CLAMP_IN(a_q_d_0, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
     int32_t a_x_0 = x[0];
@@ -190,7 +192,8 @@ void wmr_lyapunov(WMR_DATA const int32_t x[5], WMR_DATA const int32_t q_d[3], WM
     const int16_t t13 = WMR_RSHR32_TO16(t10, 15); /* Q14, [-1, 1], err <= 3.26e-05 */
     int32_t a_x_3 = x[3];
     WMR_CLAMP_IN(a_x_3, INT32_C(-536870912), INT32_C(536870912)); /* Q28, [-2, 2], err <= 0 */
-    const int16_t t4 = WMR_RSHR32_TO16(a_x_3, 15); /* Q13, [-2, 2], err <= 6.1e-05 */
+    WMR_TMP int16_t t4;
+    t4 = WMR_RSHR32_TO16(a_x_3, 15); /* Q13, [-2, 2], err <= 6.1e-05 */
     int32_t t14;
     WMR_MUL16S(t14, t13, t4); /* Q27, [-2, 2], err <= 0.000126 */
     const int16_t t15 = WMR_RSHR32_TO16(t14, 14); /* Q13, [-2, 2], err <= 0.000187 */
@@ -203,7 +206,7 @@ void wmr_lyapunov(WMR_DATA const int32_t x[5], WMR_DATA const int32_t q_d[3], WM
     int32_t t19;
     WMR_MUL32X16S(t19, t10, t18); /* Q25, [-9.8396, 9.8396], err <= 0.000377 */
     const int32_t t20 = WMR_SHL32(t19, 1); /* Q26, [-9.8396, 9.8396], err <= 0.000377 */
-    int32_t t21;
+    WMR_TMP int32_t t21;
     WMR_MUL32X16S(t21, t20, 20480); /* Q22, [-98.396, 98.396], err <= 0.00377 */
     int32_t a_q_d_2 = q_d[2];
     WMR_CLAMP_IN(a_q_d_2, INT32_C(-843316828), INT32_C(843316828)); /* Q27, [-6.2832, 6.2832], err <= 0 */
@@ -222,9 +225,10 @@ void wmr_lyapunov(WMR_DATA const int32_t x[5], WMR_DATA const int32_t q_d[3], WM
     WMR_MUL16S(t26, t25, a_Kd_2); /* Q25, [-13.5999, 13.5999], err <= 0.000332 */
     const int32_t t27 = WMR_RSHR32(t26, 1) - WMR_RSHR32(t24, 1); /* Q24, [-32.4495, 32.4495], err <= 0.000698 */
     const int16_t t28 = WMR_RSHR32_TO16(t27, 15); /* Q9, [-32.4495, 32.4495], err <= 0.00167 */
-    int32_t t29;
+    WMR_TMP int32_t t29;
     WMR_MUL16S(t29, t28, 24576); /* Q23, [-48.6742, 48.6742], err <= 0.00251 */
-    const int32_t t1 = wmr_cos_q29(a_x_2); /* Q29, [-1, 1], err <= 2.04e-06 */
+    WMR_TMP int32_t t1;
+    t1 = wmr_cos_q29(a_x_2); /* Q29, [-1, 1], err <= 2.04e-06 */
     int32_t a_q_d_1 = q_d[1];
     WMR_CLAMP_IN(a_q_d_1, INT32_C(-805306368), INT32_C(805306368)); /* Q26, [-12, 12], err <= 0 */
     int32_t a_x_1 = x[1];
@@ -264,28 +268,35 @@ void wmr_computed_torque(WMR_DATA const int32_t x[5], WMR_DATA const int32_t p_d
 {
     int32_t a_x_4 = x[4];
     WMR_CLAMP_IN(a_x_4, INT32_C(-671088640), INT32_C(671088640)); /* Q26, [-10, 10], err <= 0 */
-    const int16_t t6 = WMR_RSHR32_TO16(a_x_4, 15); /* Q11, [-10, 10], err <= 0.000244 */
-    int32_t t37;
+    WMR_TMP int16_t t6;
+    t6 = WMR_RSHR32_TO16(a_x_4, 15); /* Q11, [-10, 10], err <= 0.000244 */
+    WMR_TMP int32_t t37;
     WMR_MUL16S(t37, t6, 27962); /* Q30, [-0.533333, 0.533333], err <= 1.35e-05 */
     int32_t a_x_2 = x[2];
     WMR_CLAMP_IN(a_x_2, INT32_C(-843316828), INT32_C(843316828)); /* Q27, [-6.2832, 6.2832], err <= 0 */
-    const int32_t t1 = wmr_sin_q29(a_x_2); /* Q29, [-1, 1], err <= 2.04e-06 */
-    int16_t a_p_d_ddot_1 = p_d_ddot[1];
+    WMR_TMP int32_t t1;
+    t1 = wmr_sin_q29(a_x_2); /* Q29, [-1, 1], err <= 2.04e-06 */
+    WMR_TMP int16_t a_p_d_ddot_1;
+    a_p_d_ddot_1 = p_d_ddot[1];
     WMR_CLAMP_IN(a_p_d_ddot_1, -24576, 24576); /* Q13, [-3, 3], err <= 0 */
-    const int16_t t8 = WMR_RSHR32_TO16(t1, 15); /* Q14, [-1, 1], err <= 3.26e-05 */
+    WMR_TMP int16_t t8;
+    t8 = WMR_RSHR32_TO16(t1, 15); /* Q14, [-1, 1], err <= 3.26e-05 */
     int32_t a_x_3 = x[3];
     WMR_CLAMP_IN(a_x_3, INT32_C(-536870912), INT32_C(536870912)); /* Q28, [-2, 2], err <= 0 */
-    const int16_t t3 = WMR_RSHR32_TO16(a_x_3, 15); /* Q13, [-2, 2], err <= 6.1e-05 */
-    int32_t t10;
+    WMR_TMP int16_t t3;
+    t3 = WMR_RSHR32_TO16(a_x_3, 15); /* Q13, [-2, 2], err <= 6.1e-05 */
+    WMR_TMP int32_t t10;
     WMR_MUL16S(t10, t8, t3); /* Q27, [-2, 2], err <= 0.000126 */
     const int16_t t27 = WMR_RSHR32_TO16(t10, 14); /* Q13, [-2, 2], err <= 0.000187 */
-    int32_t t28;
+    WMR_TMP int32_t t28;
     WMR_MUL16S(t28, t27, t6); /* Q24, [-20, 20], err <= 0.00236 */
     int16_t a_p_d_dot_1 = p_d_dot[1];
     WMR_CLAMP_IN(a_p_d_dot_1, -16384, 16384); /* Q13, [-2, 2], err <= 0 */
-    const int32_t t2 = wmr_cos_q29(a_x_2); /* Q29, [-1, 1], err <= 2.04e-06 */
-    const int16_t t4 = WMR_RSHR32_TO16(t2, 15); /* Q14, [-1, 1], err <= 3.26e-05 */
-    int32_t t5;
+    WMR_TMP int32_t t2;
+    t2 = wmr_cos_q29(a_x_2); /* Q29, [-1, 1], err <= 2.04e-06 */
+    WMR_TMP int16_t t4;
+    t4 = WMR_RSHR32_TO16(t2, 15); /* Q14, [-1, 1], err <= 3.26e-05 */
+    WMR_TMP int32_t t5;
     WMR_MUL16S(t5, t4, t3); /* Q27, [-2, 2], err <= 0.000126 */
     int32_t t29;
     WMR_MUL16S(t29, t8, t6); /* Q27, [-2.5, 2.5], err <= 0.000142 */
@@ -311,15 +322,17 @@ void wmr_computed_torque(WMR_DATA const int32_t x[5], WMR_DATA const int32_t p_d
     int32_t t35;
     WMR_MUL16S(t35, t4, t14); /* Q24, [-25, 25], err <= 0.00252 */
     const int32_t t36 = WMR_SHL32(a_p_d_ddot_1, 9) + WMR_RSHR32(t28, 2) + WMR_RSHR32(t32, 1) + t34 - WMR_RSHR32(t35, 2); /* Q22, [-197, 197], err <= 0.00804 */
-    const int16_t t38 = WMR_RSHR32_TO16(t36, 15); /* Q7, [-197, 197], err <= 0.0119 */
-    int32_t t39;
+    WMR_TMP int16_t t38;
+    t38 = WMR_RSHR32_TO16(t36, 15); /* Q7, [-197, 197], err <= 0.0119 */
+    WMR_TMP int32_t t39;
     WMR_MUL32X16S(t39, t1, t38); /* Q21, [-197, 197], err <= 0.0123 */
-    int16_t a_p_d_ddot_0 = p_d_ddot[0];
+    WMR_TMP int16_t a_p_d_ddot_0;
+    a_p_d_ddot_0 = p_d_ddot[0];
     WMR_CLAMP_IN(a_p_d_ddot_0, -24576, 24576); /* Q13, [-3, 3], err <= 0 */
     const int16_t t12 = WMR_RSHR32_TO16(t5, 14); /* Q13, [-2, 2], err <= 0.000187 */
-    int32_t t13;
+    WMR_TMP int32_t t13;
     WMR_MUL16S(t13, t12, t6); /* Q24, [-20, 20], err <= 0.00236 */
-    int32_t t15;
+    WMR_TMP int32_t t15;
     WMR_MUL16S(t15, t8, t14); /* Q24, [-25, 25], err <= 0.00252 */
     int16_t a_p_d_dot_0 = p_d_dot[0];
     WMR_CLAMP_IN(a_p_d_dot_0, -16384, 16384); /* Q13, [-2, 2], err <= 0 */
@@ -374,15 +387,18 @@ void wmr_computed_torque(WMR_DATA const int32_t x[5], WMR_DATA const int32_t p_d
 /* odometry: 34 SymPy ops naive, 23 after CSE (2 subexpressions); 25 IR ops: 8 add, 1 cos, 5 load, 1 mul16, 4 mul32x16, 2 narrow, 1 sin, 3 store */
 void wmr_odometry(WMR_DATA const int32_t q[3], WMR_DATA const int16_t dtheta[2], WMR_DATA int32_t q_next[3])
 {
-    int32_t a_q_0 = q[0];
+    WMR_TMP int32_t a_q_0;
+    a_q_0 = q[0];
     WMR_CLAMP_IN(a_q_0, INT32_C(-50331648), INT32_C(50331648)); /* Q22, [-12, 12], err <= 0 */
-    int32_t a_q_2 = q[2];
+    WMR_TMP int32_t a_q_2;
+    a_q_2 = q[2];
     WMR_CLAMP_IN(a_q_2, INT32_C(-843316828), INT32_C(843316828)); /* Q27, [-6.2832, 6.2832], err <= 0 */
     int16_t a_dtheta_1 = dtheta[1];
     WMR_CLAMP_IN(a_dtheta_1, -27962, 27962); /* Q18, [-0.106667, 0.106667], err <= 0 */
     int16_t a_dtheta_0 = dtheta[0];
     WMR_CLAMP_IN(a_dtheta_0, -27962, 27962); /* Q18, [-0.106667, 0.106667], err <= 0 */
-    const int32_t t4 = (int32_t)a_dtheta_0 - (int32_t)a_dtheta_1; /* Q18, [-0.213333, 0.213333], err <= 0 */
+    WMR_TMP int32_t t4;
+    t4 = (int32_t)a_dtheta_0 - (int32_t)a_dtheta_1; /* Q18, [-0.213333, 0.213333], err <= 0 */
     const int16_t t5 = (int16_t)WMR_RSHR32(t4, 1); /* Q17, [-0.213333, 0.213333], err <= 3.81e-06 */
     int32_t t6_p;
     WMR_MUL16S(t6_p, t5, 24576);
@@ -1063,14 +1079,16 @@ void wmr_current_loop(WMR_DATA const int16_t i_ref[2], WMR_DATA const int16_t i_
     const int16_t t6 = (int16_t)(a_integ_0 + t5); /* Q14, [-1.04931, 1.04931], err <= 3.27e-05 */
     int16_t t7 = t6;
     WMR_MAX_IN(t7, -16384); /* Q14, [-1, 1.04931], err <= 3.27e-05 */
-    int16_t t8 = t7;
+    WMR_TMP int16_t t8;
+    t8 = t7;
     WMR_MIN_IN(t8, 16384); /* Q14, [-1, 1], err <= 3.27e-05 */
     int16_t t17;
     WMR_MUL16K_RSHR(current_loop, t17, t4, 22510, 18); /* Q14, [-0.135244, 0.135244], err <= 3.79e-05 */
     const int16_t t18 = (int16_t)(t8 + t17); /* Q14, [-1.13524, 1.13524], err <= 7.06e-05 */
     int16_t t19 = t18;
     WMR_MAX_IN(t19, -16384); /* Q14, [-1, 1.13524], err <= 7.06e-05 */
-    int16_t t20 = t19;
+    WMR_TMP int16_t t20;
+    t20 = t19;
     WMR_MIN_IN(t20, 16384); /* Q14, [-1, 1], err <= 7.06e-05 */
     int16_t a_integ_1 = integ[1];
     WMR_CLAMP_IN(a_integ_1, -16384, 16384); /* Q14, [-1, 1], err <= 0 */

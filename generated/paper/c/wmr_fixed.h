@@ -104,6 +104,18 @@ typedef char wmr_arithmetic_shift_required[(((int32_t)-1) >> 1) == -1 ? 1 : -1];
 #define WMR_MUL16K_RSHR(S, r, x, k, s) ((r) = (int16_t)WMR_RSHR32(wmr_mul16x16_32((x), (k)), s))
 #endif
 
+/*
+ * WMR_TMP qualifies the locals that live across many statements: with -DWMR_STATIC_TEMPS on
+ * sdcc they are `static`, so sdcc's prologue does not save and restore pseudo-registers for
+ * them (less software stack, a few more cycles for the banked accesses, and RAM for each);
+ * empty otherwise. The laws are not reentrant on PIC18 anyway (the multiply scratch blocks).
+ */
+#if defined(__SDCC) && defined(WMR_STATIC_TEMPS)
+#define WMR_TMP static
+#else
+#define WMR_TMP
+#endif
+
 /* statements on a local v (lo, hi, b plain variables or literals) */
 #define WMR_CLAMP_IN(v, lo, hi) do { if ((v) < (lo)) { (v) = (lo); } else if ((v) > (hi)) { (v) = (hi); } } while (0)
 #define WMR_MIN_IN(v, b) do { if ((b) < (v)) { (v) = (b); } } while (0)
