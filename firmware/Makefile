@@ -112,7 +112,15 @@ PIC_DEVICE ?= 18f4431
 FW_LAWS ?= lyapunov computed_torque
 FW_LAW_DEFS = -DFW_LAW_LYAPUNOV=$(if $(filter lyapunov,$(FW_LAWS)),1,0) \
               -DFW_LAW_COMPUTED_TORQUE=$(if $(filter computed_torque,$(FW_LAWS)),1,0)
-PIC_CFLAGS ?= -mpic16 -p$(PIC_DEVICE) --use-non-free --noinvariant --std-c99 -Wa,-w1 $(INC)
+# The flags are the PIL harness's (tools/pil/harness/run.py: SDCC_FLAGS for everything, plus
+# -I tools/pil -DWMR_MUL_HEADER="wmr_mul.h" for the generated laws), read from its source by
+# tools/pil_flags.py, so the laws in this image are compiled as the objects that the harness
+# checks bit for bit against gcc on gpsim.
+PIL_SDCC_FLAGS := $(shell $(PYTHON) $(FW)/tools/pil_flags.py cflags)
+PIL_LAW_FLAGS := $(shell $(PYTHON) $(FW)/tools/pil_flags.py law)
+PIC_CFLAGS ?= -p$(PIC_DEVICE) $(PIL_SDCC_FLAGS) $(INC)
+PIC_ROM_LIMIT ?= 16384
+PIC_RAM_LIMIT ?= 768
 PIC_LDFLAGS ?= -mpic16 -p$(PIC_DEVICE) --use-non-free -Wl,-m
 PIC_EXTRA_OBJS ?=
 PIC_LKR_DEV ?= /usr/share/gputils/lkr/$(PIC_DEVICE)_g.lkr
@@ -125,19 +133,28 @@ PIC_LKR_FLAGS = $(if $(filter 1,$(PIC_MEASURE)),-Wl$(comma)-s$(comma)$(PIC_O)/$(
 pic:
 	@if [ -z "$(SDCC)" ]; then echo "firmware: pic skipped: set SDCC to an sdcc built with the PIC16 port (make pil-toolchain)"; \
 	elif ! $(SDCC) -mpic16 -p$(PIC_DEVICE) --version >/dev/null 2>&1; then echo "firmware: pic skipped: $(SDCC) has no pic16 port"; \
-	else $(MAKE) --no-print-directory $(PIC_O)/wmr_fw.hex; fi
+	elif [ -z "$(PIL_SDCC_FLAGS)" ] || [ -z "$(PIL_LAW_FLAGS)" ]; then echo "firmware: pic: no flags from tools/pil_flags.py (tools/pil/harness/run.py)"; exit 1; \
+	else $(MAKE) --no-print-directory $(PIC_O)/checks.ok; fi
 
 $(PIC_O)/%.o: src/%.c $(CFG)/fw_config.h
 	@mkdir -p $(@D)
 	$(SDCC) $(PIC_CFLAGS) $(FW_LAW_DEFS) -c $< -o $@
 $(PIC_O)/law/%.o: %.c $(CFG)/fw_config.h
 	@mkdir -p $(@D)
-	$(SDCC) $(PIC_CFLAGS) -c $< -o $@
+	$(SDCC) $(PIC_CFLAGS) $(PIL_LAW_FLAGS) -c $< -o $@
 $(PIC_O)/$(PIC_DEVICE)_measure.lkr: $(PIC_LKR_DEV)
 	@mkdir -p $(@D)
 	sed 's/^\(CODEPAGE *NAME=page *START=0x0 *END=\)0x[0-9A-Fa-f]*/\10x1FFFF/' $< > $@
 $(PIC_O)/wmr_fw.hex: $(PIC_OBJS) $(if $(filter 1,$(PIC_MEASURE)),$(PIC_O)/$(PIC_DEVICE)_measure.lkr)
 	$(SDCC) $(PIC_LDFLAGS) $(PIC_LKR_FLAGS) -o $@ $(PIC_OBJS) $(PIC_EXTRA_OBJS)
+# after linking: software stack reserved >= worst case (main + both interrupts), no
+# non-reentrant routine reachable from two of them (tools/pic_stack.py), ROM and RAM within
+# the device (tools/pic_mapsize.py); each prints one line saying why when it fails
+$(PIC_O)/checks.ok: $(PIC_O)/wmr_fw.hex $(FW)/tools/pic_stack.py $(FW)/tools/pic_mapsize.py
+	$(PYTHON) $(FW)/tools/pic_stack.py --check --map $(PIC_O)/wmr_fw.map --sdcc $(SDCC) --device $(PIC_DEVICE) \
+	    $(PIC_OBJS:.o=.asm)
+	$(PYTHON) $(FW)/tools/pic_mapsize.py $(PIC_O)/wmr_fw.map --rom-limit $(PIC_ROM_LIMIT) --ram-limit $(PIC_RAM_LIMIT)
+	@touch $@
 
 clean:
 	rm -rf $(O)

@@ -83,10 +83,10 @@ static const cv_job_t FW_CODE cv_job[J_N] = {
     {JOB(OF_MSG(lyap_gains.kp), int32_t, OF_LAW(ly_kp), fw_lyapunov_Kp_t, 3), SH3(LYAPUNOV, KP, Q16, Q16, Q16)},
     {JOB(OF_MSG(lyap_gains.kd), int32_t, OF_LAW(ly_kd), fw_lyapunov_Kd_t, 3), SH3(LYAPUNOV, KD, Q16, Q16, Q16)},
     /* state: pose (odometry format), speeds (Q16) */
-    {JOB(OF_FW(q), fw_odometry_q_t, OF_LAW(ly_x), fw_lyapunov_x_t, 3), SH3(LYAPUNOV, X, WMR_ODOMETRY_Q_FRAC_0, WMR_ODOMETRY_Q_FRAC_1, WMR_ODOMETRY_Q_FRAC_2)},
-    {JOB(OF_FW(eta_q16), int32_t, OF_LAW(ly_x[3]), fw_lyapunov_x_t, 2),
+    {JOB(OF_FW(q), fw_odometry_q_t, OF_LAW(step.ly.x), fw_lyapunov_x_t, 3), SH3(LYAPUNOV, X, WMR_ODOMETRY_Q_FRAC_0, WMR_ODOMETRY_Q_FRAC_1, WMR_ODOMETRY_Q_FRAC_2)},
+    {JOB(OF_FW(eta_q16), int32_t, OF_LAW(step.ly.x[3]), fw_lyapunov_x_t, 2),
      {WMR_LYAPUNOV_X_FRAC_3 - Q16, WMR_LYAPUNOV_X_FRAC_4 - Q16}},
-    {JOB(OF_LAW(ly_tau), fw_lyapunov_tau_t, OF_LAW(tau_c), fw_torque_to_current_tau_t, 2),
+    {JOB(OF_LAW(step.ly.tau), fw_lyapunov_tau_t, OF_LAW(tau_c), fw_torque_to_current_tau_t, 2),
      SH2(TORQUE_TO_CURRENT, TAU, WMR_LYAPUNOV_TAU_FRAC_0, WMR_LYAPUNOV_TAU_FRAC_1)},
 #endif
 #if FW_LAW_COMPUTED_TORQUE
@@ -95,10 +95,10 @@ static const cv_job_t FW_CODE cv_job[J_N] = {
     {JOB(OF_MSG(ct_sp.p_d_ddot), int32_t, OF_LAW(ct_pa), fw_computed_torque_p_d_ddot_t, 2), SH2(COMPUTED_TORQUE, P_D_DDOT, Q16, Q16)},
     {JOB(OF_MSG(ct_gains.kp), int32_t, OF_LAW(ct_kp), fw_computed_torque_Kp_t, 2), SH2(COMPUTED_TORQUE, KP, Q16, Q16)},
     {JOB(OF_MSG(ct_gains.kd), int32_t, OF_LAW(ct_kd), fw_computed_torque_Kd_t, 2), SH2(COMPUTED_TORQUE, KD, Q16, Q16)},
-    {JOB(OF_FW(q), fw_odometry_q_t, OF_LAW(ct_x), fw_computed_torque_x_t, 3), SH3(COMPUTED_TORQUE, X, WMR_ODOMETRY_Q_FRAC_0, WMR_ODOMETRY_Q_FRAC_1, WMR_ODOMETRY_Q_FRAC_2)},
-    {JOB(OF_FW(eta_q16), int32_t, OF_LAW(ct_x[3]), fw_computed_torque_x_t, 2),
+    {JOB(OF_FW(q), fw_odometry_q_t, OF_LAW(step.ct.x), fw_computed_torque_x_t, 3), SH3(COMPUTED_TORQUE, X, WMR_ODOMETRY_Q_FRAC_0, WMR_ODOMETRY_Q_FRAC_1, WMR_ODOMETRY_Q_FRAC_2)},
+    {JOB(OF_FW(eta_q16), int32_t, OF_LAW(step.ct.x[3]), fw_computed_torque_x_t, 2),
      {WMR_COMPUTED_TORQUE_X_FRAC_3 - Q16, WMR_COMPUTED_TORQUE_X_FRAC_4 - Q16}},
-    {JOB(OF_LAW(ct_tau), fw_computed_torque_tau_t, OF_LAW(tau_c), fw_torque_to_current_tau_t, 2),
+    {JOB(OF_LAW(step.ct.tau), fw_computed_torque_tau_t, OF_LAW(tau_c), fw_torque_to_current_tau_t, 2),
      SH2(TORQUE_TO_CURRENT, TAU, WMR_COMPUTED_TORQUE_TAU_FRAC_0, WMR_COMPUTED_TORQUE_TAU_FRAC_1)},
 #endif
     /* SET_POSE */
@@ -119,16 +119,24 @@ static const cv_job_t FW_CODE cv_job[J_N] = {
     {JOB(OF_LAW(snap.duty), int16_t, OF_TLM(duty), int16_t, 2), {0, 0}},
 };
 
-/* saturate to int16; called from the ISR and the background (no static locals) */
+/* saturate to int16 (background) */
 static int16_t sat16(int32_t v) {
     if (v > INT16_MAX) return INT16_MAX;
     if (v < INT16_MIN) return INT16_MIN;
     return (int16_t)v;
 }
 
-/* (sat16(v) * mul) / 2^s rounded half up, 1 <= s <= 30: sensor scales (fw_scale) */
+/* the tick interrupt's own copy: no routine is called from both the interrupt and the
+ * background (sdcc's pic16 functions are not reentrant; tools/pic_stack.py --check) */
+static int16_t isr_sat16(int32_t v) {
+    if (v > INT16_MAX) return INT16_MAX;
+    if (v < INT16_MIN) return INT16_MIN;
+    return (int16_t)v;
+}
+
+/* (sat16(v) * mul) / 2^s rounded half up, 1 <= s <= 30: the speeds (background only) */
 static int32_t scale(int32_t v, int16_t mul, uint8_t s) {
-    v = (int32_t)sat16(v) * mul;
+    FW_MUL16_BG(v, sat16(v), mul);
     v >>= (uint8_t)(s - 1u);
     return (v >> 1) + (v & 1);
 }
@@ -239,20 +247,25 @@ static fw_current_loop_integ_next_t isr_in[2];
 #if ISR_DUTY_FAST
 /* int16 with F <= 15 frac bits -> Q15: |v| 2^(15 - F) < 2^30 fits, then saturate */
 #define ISR_DUTY_K(k, K) \
-    (fw.io.duty[k] = sat16((int32_t)((uint32_t)(int32_t)isr_du[k] << (15 - WMR_CURRENT_LOOP_DUTY_FRAC_##K))))
+    (fw.io.duty[k] = isr_sat16((int32_t)((uint32_t)(int32_t)isr_du[k] << (15 - WMR_CURRENT_LOOP_DUTY_FRAC_##K))))
 #define ISR_DUTY(k) ISR_DUTY_K(k, k)
 #else
 #define ISR_DUTY(k) (fw.io.duty[k] = (int16_t)fw_sat16(FW_REQ(isr_du[k], WMR_CURRENT_LOOP_DUTY_FRAC_##k, 15)))
 #endif
 #if FW_CURRENT_LOOP_I_MEAS_BITS == 16
-#define ISR_SAT_I_MEAS(v) sat16(v)
+#define ISR_SAT_I_MEAS(v) isr_sat16(v)
 #else
 #define ISR_SAT_I_MEAS(v) (v)
 #endif
 
-#define ISR_I_MEAS(k, K) \
-    (fw.io.i_meas[k] = (fw_current_loop_i_meas_t)ISR_SAT_I_MEAS(   \
-         scale((int32_t)isr_adc[k] - FW_ADC_ZERO, FW_K_ADC_MUL_##K, FW_K_ADC_SHR_##K)))
+/* i_meas[k] = round(sat16(adc - zero) * MUL / 2^SHR) (1 <= SHR <= 30: |product| < 2^30, the
+ * rounding term fits), the interrupt's multiply; the same value as scale() */
+#define ISR_I_MEAS(k, K)                                                                  \
+    do {                                                                                  \
+        FW_MUL16_ISR(p, isr_sat16((int32_t)isr_adc[k] - FW_ADC_ZERO), FW_K_ADC_MUL_##K);  \
+        p = FW_ASR32(p + ((int32_t)1 << (FW_K_ADC_SHR_##K - 1)), FW_K_ADC_SHR_##K);       \
+        fw.io.i_meas[k] = (fw_current_loop_i_meas_t)ISR_SAT_I_MEAS(p);                    \
+    } while (0)
 /* one loop when both wheels have the same scale (the usual case), else both written out */
 #define ISR_SAME_ADC (FW_K_ADC_MUL_0 == FW_K_ADC_MUL_1 && FW_K_ADC_SHR_0 == FW_K_ADC_SHR_1)
 #define ISR_SAME_DUTY (WMR_CURRENT_LOOP_DUTY_FRAC_0 == WMR_CURRENT_LOOP_DUTY_FRAC_1)
@@ -261,6 +274,7 @@ void fw_tick_isr(void) {
 #if ISR_SAME_ADC || (ISR_DUTY_FAST && ISR_SAME_DUTY)
     uint8_t k;
 #endif
+    int32_t p;
     FW_TRACE(FW_EV_CURRENT);
     hal_adc_read(isr_adc);
 #if ISR_SAME_ADC
@@ -280,7 +294,7 @@ void fw_tick_isr(void) {
     if (fw.link_age >= FW_LINK_TIMEOUT_TICKS && fw.motors_on) {
         fw.motors_on = 0;
         fw.timed_out = 1;
-        fw_cnt_inc(FW_CNT_LINK_TIMEOUTS);
+        fw_cnt[FW_CNT_LINK_TIMEOUTS]++; /* not fw_cnt_inc: that one is the background's */
     }
 
     if (fw.motors_on) {
@@ -320,21 +334,23 @@ static uint16_t ms_enc[2]; /* the encoders latched at this release */
         fw.whl[k].enc_prev = ms_enc[k];                                                     \
         fw.whl[k].vel_sum += (int32_t)d - h[k];                                             \
         h[k] = d;                                                                           \
-        acc = (int32_t)d * FW_K_DTHETA_MUL_##k + fw.whl[k].dth_res;                         \
+        FW_MUL16_BG(acc, d, FW_K_DTHETA_MUL_##k);                                           \
+        acc += fw.whl[k].dth_res;                                                           \
         fw.whl[k].dth_res = acc & (((int32_t)1 << FW_K_DTHETA_SHR_##k) - 1); /* acc - (acc >> s) 2^s */ \
         acc >>= FW_K_DTHETA_SHR_##k;                                                        \
         fw_law.dth[k] = (fw_odometry_dtheta_t)(FW_ODOMETRY_DTHETA_BITS == 16 ? sat16(acc) : acc); \
     } while (0)
 
-void fw_motion_step(void) {
-    uint8_t rel = fw.release, gap = (uint8_t)(rel - fw.done);
+/* The motion step in three functions, so that the one calling the law has next to no
+ * registers of its own to save: sdcc's pic16 prologue pushes every pseudo-register a
+ * function uses, and the law's call chain is the deepest use of the software stack. */
+static uint8_t ms_rel; /* the release being served */
+
+/* encoders -> speed window, dtheta, odometry, speeds */
+static void ms_sense(void) {
     int16_t d;
     int16_t FW_DATA *h;
     int32_t acc;
-
-    if (gap == 0) return;
-    while (--gap) fw_cnt_inc(FW_CNT_MOTION_SKIPPED); /* releases never served */
-    FW_TRACE(FW_EV_MOTION_START);
 
     hal_irq_disable();
     ms_enc[0] = fw.enc_snap[0];
@@ -357,25 +373,32 @@ void fw_motion_step(void) {
     /* speeds: eta1 = r/2 (wR + wL), eta2 = r/(2l) (wR - wL), over the window */
     fw.eta_q16[0] = scale(fw.whl[0].vel_sum + fw.whl[1].vel_sum, FW_K_ETA1_MUL, FW_K_ETA1_SHR);
     fw.eta_q16[1] = scale(fw.whl[0].vel_sum - fw.whl[1].vel_sum, FW_K_ETA2_MUL, FW_K_ETA2_SHR);
+}
 
+/* the selected law -> tau_c (0 when idle) */
+static void ms_law(void) {
 #if FW_LAW_LYAPUNOV
     if (fw.mode == FW_MODE_LYAPUNOV) {
         fw_cvs(J_LY_XQ, 2);
-        wmr_lyapunov(fw_law.ly_x, fw_law.ly_qd, fw_law.ly_kp, fw_law.ly_kd, fw_law.ly_tau);
+        wmr_lyapunov(fw_law.step.ly.x, fw_law.ly_qd, fw_law.ly_kp, fw_law.ly_kd, fw_law.step.ly.tau);
         fw_cvs(J_LY_TAU, 1);
     } else
 #endif
 #if FW_LAW_COMPUTED_TORQUE
     if (fw.mode == FW_MODE_COMPUTED_TORQUE) {
         fw_cvs(J_CT_XQ, 2);
-        wmr_computed_torque(fw_law.ct_x, fw_law.ct_pd, fw_law.ct_pv, fw_law.ct_pa, fw_law.ct_kp,
-                            fw_law.ct_kd, fw_law.ct_tau);
+        wmr_computed_torque(fw_law.step.ct.x, fw_law.ct_pd, fw_law.ct_pv, fw_law.ct_pa, fw_law.ct_kp,
+                            fw_law.ct_kd, fw_law.step.ct.tau);
         fw_cvs(J_CT_TAU, 1);
     } else
 #endif
     {
         fw_law.tau_c[0] = fw_law.tau_c[1] = 0;
     }
+}
+
+/* torque -> current reference, published to the interrupt; step accounting */
+static void ms_publish(void) {
     wmr_torque_to_current(fw_law.tau_c, fw_law.ir);
     fw_cvs(J_IREF, 1);
 
@@ -385,12 +408,24 @@ void fw_motion_step(void) {
     fw.io.i_ref[1] = fw_law.ic[1];
     hal_irq_enable();
     fw.tick++;
-    fw.done = rel;
+    fw.done = ms_rel;
     FW_TRACE(FW_EV_MOTION_END);
-    if (fw.release != rel) { /* the next release came before we finished */
+    if (fw.release != ms_rel) { /* the next release came before we finished */
         fw_cnt_inc(FW_CNT_MOTION_LATE);
         fw.late_flag = 1;
     }
+}
+
+void fw_motion_step(void) {
+    uint8_t gap;
+    ms_rel = fw.release;
+    gap = (uint8_t)(ms_rel - fw.done);
+    if (gap == 0) return;
+    while (--gap) fw_cnt_inc(FW_CNT_MOTION_SKIPPED); /* releases never served */
+    FW_TRACE(FW_EV_MOTION_START);
+    ms_sense();
+    ms_law();
+    ms_publish();
 }
 
 /* ------------------------------------------------------------------ link */

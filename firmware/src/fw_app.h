@@ -72,21 +72,34 @@ typedef struct {
 /* the generated functions' arguments, each in its own format: setpoints and gains are
  * converted from Q16 once, when their command arrives (background only) */
 typedef struct {
+    /* state in and torque out of the law run in this motion step: one law per step, so the
+     * two share their bytes (RAM: the stack and the statics just fit the 18F4431's 768 B) */
+    union {
 #if FW_LAW_LYAPUNOV
-    fw_lyapunov_x_t ly_x[5];
+        struct {
+            fw_lyapunov_x_t x[5];
+            fw_lyapunov_tau_t tau[2];
+        } ly;
+#endif
+#if FW_LAW_COMPUTED_TORQUE
+        struct {
+            fw_computed_torque_x_t x[5];
+            fw_computed_torque_tau_t tau[2];
+        } ct;
+#endif
+        uint8_t none;
+    } step;
+#if FW_LAW_LYAPUNOV
     fw_lyapunov_q_d_t ly_qd[3];
     fw_lyapunov_Kp_t ly_kp[3];
     fw_lyapunov_Kd_t ly_kd[3];
-    fw_lyapunov_tau_t ly_tau[2];
 #endif
 #if FW_LAW_COMPUTED_TORQUE
-    fw_computed_torque_x_t ct_x[5];
     fw_computed_torque_p_d_t ct_pd[2];
     fw_computed_torque_p_d_dot_t ct_pv[2];
     fw_computed_torque_p_d_ddot_t ct_pa[2];
     fw_computed_torque_Kp_t ct_kp[2];
     fw_computed_torque_Kd_t ct_kd[2];
-    fw_computed_torque_tau_t ct_tau[2];
 #endif
     /* scratch of the motion step and the telemetry */
     fw_odometry_dtheta_t dth[2];

@@ -140,8 +140,8 @@ typedef struct {
 } fw_parser_t;
 extern fw_parser_t fw_rx;
 
-/* fw_cnt[i]++. Also called from the tick interrupt for its own two counters (no static
- * locals: reentrant); each counter is written by one side only. */
+/* fw_cnt[i]++, background only: the tick interrupt increments its own two counters in line
+ * (no routine is shared with an interrupt); each counter is written by one side only. */
 void fw_cnt_inc(uint8_t i);
 /* n bytes from s to d (ascending: d <= s may overlap) */
 void fw_copy(uint8_t FW_DATA *d, const uint8_t FW_DATA *s, uint8_t n);

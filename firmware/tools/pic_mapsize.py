@@ -45,8 +45,15 @@ def main():
     print("largest code sections:")
     for r in sorted(rom, key=lambda r: -r[4])[:a.top]:
         print(f"  {r[0]:40s} {r[4]:6d}")
-    bad = (a.rom_limit and rom_b > a.rom_limit) or (a.ram_limit and ram_b > a.ram_limit)
-    return 1 if bad else 0
+    why = []
+    if a.rom_limit and rom_b > a.rom_limit:
+        why.append(f"ROM {rom_b} B > {a.rom_limit} B (over by {rom_b - a.rom_limit} B)")
+    if a.ram_limit and ram_b > a.ram_limit:
+        why.append(f"RAM {ram_b} B > {a.ram_limit} B (over by {ram_b - a.ram_limit} B)")
+    if why:
+        print("pic_mapsize: check FAILED: " + "; ".join(why), file=sys.stderr)
+        return 1
+    return 0
 
 if __name__ == "__main__":
     sys.exit(main())

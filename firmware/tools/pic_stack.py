@@ -60,6 +60,9 @@ class Func:
     # ("lab", name) ("d", bytes) ("call", f) ("jmp", label, conditional) ("ret",)
     # ("tail", f) ("skip",) ("table",) in text order
     ins: list = field(default_factory=list)
+    refs: set = field(default_factory=set)        # symbols used as data operands
+    pushed: set = field(default_factory=set)      # registers saved by MOVFF reg, POSTDEC1
+    tblrd: bool = False                           # reads program memory (TBLPTR/TABLAT)
 
 
 def _operands(s: str) -> list[str]:
@@ -106,6 +109,12 @@ def parse_asm(path: Path, funcs: dict[str, Func], roots: dict[str, str]) -> None
             continue
         ua = [x.upper() for x in args]
         out = cur.ins.append
+        if op not in ("CALL", "RCALL") and op not in _JUMPS:
+            cur.refs.update(re.findall(r"(?<![\w.])(_\w+)", m.group(2)))
+        if op == "MOVFF" and len(ua) == 2 and ua[1] in _PUSH:
+            cur.pushed.add(ua[0].lstrip("_"))
+        if op.startswith("TBLRD") or (ua and ua[0].lstrip("_") in ("TBLPTRL", "TBLPTRH", "TBLPTRU", "TABLAT")):
+            cur.tblrd = True
         if op == "MOVFF" and len(ua) == 2:
             if ua[1] in _PUSH:
                 out(("d", 1))
@@ -271,6 +280,68 @@ def depth(name: str, funcs: dict[str, Func], memo: dict, stack: tuple = ()) -> t
     return memo[name]
 
 
+# ---- reentrancy: what the interrupts share with what they interrupt --------------------
+
+# data symbols that are some routine's private working storage: libsdcc's statics
+# (__mullong_x, ...), tools/pil/wmr_mul.h's scratch blocks (_wmr__*), the firmware's
+# multiply blocks (_fw_mul_*)
+SCRATCH_RE = r"^(__\w+|_wmr__\w+|_fw_mul_\w+)$"
+
+
+def reachable(entry: str, funcs: dict[str, Func]) -> set[str]:
+    """Every function a call from entry can run (calls and tail jumps, transitively)."""
+    seen: set[str] = set()
+    todo = [entry]
+    while todo:
+        n = todo.pop()
+        if n in seen:
+            continue
+        seen.add(n)
+        if n not in funcs:
+            raise StackError(f"callee {n} unknown")
+        todo.extend(i[1] for i in funcs[n].ins if i[0] in ("call", "tail"))
+    return seen
+
+
+def shared_check(funcs: dict[str, Func], entries: dict[str, str], reentrant=(),
+                 scratch_re: str = SCRATCH_RE) -> dict:
+    """Routines and scratch data reachable from more than one root (main, isr1, isr2).
+
+    sdcc's pic16 functions are not reentrant unless declared __reentrant (libsdcc's
+    routines keep operands and partial results in statics; tools/pil/wmr_mul.h's in a
+    scratch block), so any function that an interrupt can run while the code it
+    interrupted (main, or the low-priority ISR under the high one) is inside it is a
+    fault: each must be reachable from one root only. Also: scratch data (SCRATCH_RE)
+    touched from two roots, and program-memory reads in an ISR whose handler does not
+    save TBLPTR (the interrupted code may be in the middle of a table read)."""
+    reach = {k: reachable(e, funcs) for k, e in entries.items()}
+    owners: dict[str, list[str]] = {}
+    for k, names in reach.items():
+        for n in names:
+            owners.setdefault(n, []).append(k)
+    shared = {n: ks for n, ks in sorted(owners.items()) if len(ks) > 1 and n not in reentrant
+              and n not in entries.values()}
+    sym_owners: dict[str, set[str]] = {}
+    pat = re.compile(scratch_re)
+    for k, names in reach.items():
+        for n in names:
+            for s in funcs[n].refs:
+                if pat.match(s) and s not in funcs:
+                    sym_owners.setdefault(s, set()).add(k)
+    data = {s: sorted(ks) for s, ks in sorted(sym_owners.items()) if len(ks) > 1}
+    tbl = {}
+    for k, e in entries.items():
+        if k == "main":
+            continue
+        if not {"TBLPTRL", "TBLPTRH", "TABLAT"} <= funcs[e].pushed:
+            users = sorted(n for n in reach[k] if funcs[n].tblrd)
+            if users:
+                tbl[k] = users
+    return {"reach": {k: sorted(v) for k, v in reach.items()}, "shared": shared,
+            "shared_data": data, "isr_tblrd": tbl,
+            "ok": not shared and not data and not tbl}
+
+
 def stack_size_from_map(map_path: Path) -> int:
     """Bytes reserved for the software stack (`ustat_*` data sections) in a gplink map."""
     size = 0
@@ -303,6 +374,8 @@ def analyse(asm_files: list[Path], sdcc: str, device: str, lib_src: Path) -> dic
         levels += lv
     result["need_bytes"] = total
     result["return_levels"] = levels
+    result["entries"] = {"main": "_main", **roots}
+    result["funcs"] = funcs
     return result
 
 
@@ -313,7 +386,12 @@ def main() -> int:
     ap.add_argument("--sdcc", default=os.environ.get("SDCC", "sdcc"))
     ap.add_argument("--device", default="18f4431")
     ap.add_argument("--lib-src", type=Path, help="sdcc's share/sdcc/lib/src/pic16 (default: next to --sdcc)")
-    ap.add_argument("--check", action="store_true", help="exit 1 if the need exceeds the reserved stack")
+    ap.add_argument("--check", action="store_true",
+                    help="exit 1 if the need exceeds the reserved stack or a routine is shared "
+                         "between roots (see --reentrant)")
+    ap.add_argument("--reentrant", action="append", default=[], metavar="FUNC",
+                    help="asm name of a function declared __reentrant: may be shared (repeatable)")
+    ap.add_argument("--list", action="store_true", help="print the callees reachable from each root")
     a = ap.parse_args()
     lib_src = a.lib_src or Path(a.sdcc).resolve().parent.parent / "share/sdcc/lib/src/pic16"
     try:
@@ -328,8 +406,30 @@ def main() -> int:
     if have is not None:
         line += f"; the map reserves {have} B" + (" -- TOO SMALL" if r["need_bytes"] > have else "")
     print(line)
-    if a.check and ((have is not None and r["need_bytes"] > have) or r["return_levels"] > 31):
-        return 1
+    sh = shared_check(r["funcs"], r["entries"], reentrant=set(a.reentrant))
+    if a.list:
+        for k, names in sh["reach"].items():
+            print(f"{k:>6} reaches {len(names)}: {' '.join(names)}")
+    problems = [f"{n} reachable from {' and '.join(ks)}" for n, ks in sh["shared"].items()]
+    problems += [f"scratch {s} used from {' and '.join(ks)}" for s, ks in sh["shared_data"].items()]
+    problems += [f"{k} reads program memory ({', '.join(u)}) without saving TBLPTR/TABLAT"
+                 for k, u in sh["isr_tblrd"].items()]
+    if problems:
+        print("reentrancy: NOT OK: " + "; ".join(problems))
+    else:
+        print("reentrancy: ok: no routine or scratch block is reachable from two of "
+              + ", ".join(sh["reach"]))
+    if a.check:
+        why = []
+        if have is not None and r["need_bytes"] > have:
+            why.append(f"stack need {r['need_bytes']} B > {have} B reserved")
+        if r["return_levels"] > 31:
+            why.append(f"{r['return_levels']} return levels > 31")
+        if problems:
+            why.append("non-reentrant routines shared with an interrupt: " + "; ".join(problems))
+        if why:
+            print("pic_stack: check FAILED: " + "; ".join(why), file=sys.stderr)
+            return 1
     return 0
 
 
