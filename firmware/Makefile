@@ -32,7 +32,7 @@ CFG := $(O)/gen
 
 APP_SRCS := src/fw_app.c src/fw_proto.c
 HOST_SRCS := $(APP_SRCS) src/hal_host.c src/fw_host_api.c
-PIC_SRCS := $(APP_SRCS) src/hal_pic18f4431.c src/main_pic.c
+PIC_SRCS := $(APP_SRCS) src/hal_pic18f4431.c src/fw_mul_pic18.c src/main_pic.c
 
 WARN := -std=c99 -pedantic -Wall -Wextra -Wconversion -Wshadow -Wstrict-prototypes -Werror
 INC := -I$(FW)/src -I$(CFG) -I$(GEN)

@@ -183,3 +183,169 @@ def test_bound_holds_on_gpsim(tmp_path):
     measured = top - run.uint8("sp_low")[0]     # bytes in use when mark() ran
     assert res["roots"]["main"]["bytes"] >= measured > 0, (res["roots"]["main"], measured)
     print("analysed", res["roots"]["main"]["bytes"], "measured", measured)
+
+
+# ---- reentrancy: no routine reachable from two roots ----------------------------------
+
+SHARED = """
+    S_t_ivec_0x1_isr_high\tcode\t0X000008
+    ivec_0x1_isr_high:
+    \tGOTO\t_isr_high
+    S_t__isr_high\tcode
+    _isr_high:
+    \tMOVFF\tTBLPTRL, POSTDEC1
+    \tCALL\t_tick
+    \tMOVFF\tPREINC1, TBLPTRL
+    \tRETFIE
+    S_t__tick\tcode
+    _tick:
+    \tCALL\t{isr_callee}
+    \tRETURN
+    S_t__mul\tcode
+    _mul:
+    \tMOVFF\t_scratch_a, _PRODL
+    \tBANKSEL\t{scratch}
+    \tRETURN
+    S_t__mul2\tcode
+    _mul2:
+    \tMOVFF\t{scratch2}, _PRODL
+    \tRETURN
+    S_t__table\tcode
+    _table:
+    \tTBLRD*+
+    \tRETURN
+    S_t__main\tcode
+    _main:
+    \tCALL\t_mul
+    \tRETURN
+"""
+
+
+def _shared(tmp_path, **kw):
+    args = {"isr_callee": "_mul2", "scratch": "_wmr__mul_s", "scratch2": "_fw_mul_isr_s", **kw}
+    p = tmp_path / "s.asm"
+    p.write_text(textwrap.dedent(SHARED.format(**args)))
+    funcs, roots = {}, {}
+    pic_stack.parse_asm(p, funcs, roots)
+    return pic_stack.shared_check(funcs, {"main": "_main", **roots})
+
+
+def test_disjoint_roots_pass(tmp_path):
+    r = _shared(tmp_path)
+    assert r["ok"], r
+    assert r["reach"]["main"] == ["_main", "_mul"]
+    assert r["reach"]["isr1"] == ["_isr_high", "_mul2", "_tick"]
+
+
+def test_routine_reachable_from_isr_and_main_fails(tmp_path):
+    r = _shared(tmp_path, isr_callee="_mul")
+    assert not r["ok"]
+    assert r["shared"] == {"_mul": ["main", "isr1"]}
+
+
+def test_scratch_block_touched_from_both_fails(tmp_path):
+    # two different routines, one scratch block (a law's inline WMR_MUL16S-style access)
+    r = _shared(tmp_path, scratch2="_wmr__mul_s")
+    assert not r["shared"] and r["shared_data"] == {"_wmr__mul_s": ["isr1", "main"]}
+    assert not r["ok"]
+
+
+def test_isr_table_read_needs_saved_tblptr(tmp_path):
+    # the handler saves TBLPTRL but not TBLPTRH / TABLAT: a table read in the ISR is refused
+    r = _shared(tmp_path, isr_callee="_table")
+    assert r["isr_tblrd"] == {"isr1": ["_table"]} and not r["ok"]
+    p = tmp_path / "s.asm"
+    funcs, roots = {}, {}
+    pic_stack.parse_asm(p, funcs, roots)
+    assert funcs["_isr_high"].pushed == {"TBLPTRL"}
+    r = pic_stack.shared_check(funcs, {"main": "_main", **roots})
+    assert r["isr_tblrd"] == {"isr1": ["_table"]} and not r["ok"]
+
+
+# ---- the firmware image itself (toolchain only) ----------------------------------------
+
+def _pic_build(kv, out):
+    """make -C firmware pic (PIC_MEASURE=1: links whatever the laws' size) into out."""
+    r = subprocess.run(["make", "--no-print-directory", "-C", str(ROOT / "firmware"), "pic",
+                        f"SDCC={kv['SDCC']}", "PIC_MEASURE=1", f"O={out}"],
+                       capture_output=True, text=True)
+    pic = out / "pic-computed_torque+lyapunov-measure"
+    assert (pic / "wmr_fw.map").exists(), r.stdout + r.stderr
+    return r, pic
+
+
+def test_firmware_image_reentrancy_and_stack(tmp_path):
+    """The built 18F4431 image: no non-reentrant routine (libsdcc's, wmr_mul.h's, the
+    firmware's multiplies; any sdcc function not declared __reentrant) is reachable from two
+    of main / high ISR / low ISR; the reserved stack covers the worst case; the pic target
+    ran the same checks (only the ROM limit may fail while the laws are too large)."""
+    kv = _toolchain()
+    r, pic = _pic_build(kv, tmp_path / "fw")
+    asm = sorted(pic.glob("*.asm")) + sorted((pic / "law").glob("*.asm"))
+    res = pic_stack.analyse(asm, kv["SDCC"], "18f4431",
+                            Path(kv["SDCC"]).resolve().parent.parent / "share/sdcc/lib/src/pic16")
+    sh = pic_stack.shared_check(res["funcs"], res["entries"])
+    assert sh["ok"], (sh["shared"], sh["shared_data"], sh["isr_tblrd"])
+    assert set(sh["reach"]) == {"main", "isr1", "isr2"}
+    assert "_fw_tick_isr" in sh["reach"]["isr1"] and "_wmr_current_loop" in sh["reach"]["isr1"]
+    assert "_fw_mul16_isr" in sh["reach"]["isr1"] and "_fw_mul16_bg" in sh["reach"]["main"]
+    for isr in ("isr1", "isr2"):
+        assert "__mullong" not in sh["reach"][isr]
+    have = pic_stack.stack_size_from_map(pic / "wmr_fw.map")
+    assert res["need_bytes"] <= have, (res["need_bytes"], have)
+    out = r.stdout + r.stderr
+    assert "reentrancy: ok" in out and "check FAILED: stack" not in out
+    assert "pic_mapsize: check FAILED: RAM" not in out
+    # laws built with the PIL harness's flags
+    assert '-DWMR_MUL_HEADER="wmr_mul.h"' in out and "tools/pil" in out
+
+
+MUL_PROG = r"""
+#include <stdint.h>
+#include "fw_port.h"
+#pragma config WDT=OFF, XINST=OFF
+#pragma stack 0x300 128
+#define N %(n)d
+static const int16_t __code va[N] = {%(a)s};
+static const int16_t __code vb[N] = {%(b)s};
+int32_t res_isr[N];
+int32_t res_bg[N];
+void done(void) { }
+void main(void) {
+    uint8_t i;
+    for (i = 0; i < N; i++) {
+        FW_MUL16_ISR(res_isr[i], va[i], vb[i]);
+        FW_MUL16_BG(res_bg[i], va[i], vb[i]);
+    }
+    done();
+}
+"""
+
+
+def test_firmware_multiply_bit_exact_on_gpsim(tmp_path):
+    """FW_MUL16_ISR / FW_MUL16_BG (fw_mul_pic18.c) on gpsim == the exact product."""
+    kv = _toolchain()
+    sys.path.insert(0, str(ROOT))
+    from tools.pil import gpsim_run
+    import random
+    corners = [-32768, 32767, 0, -1, 1, 2, 181, -182, 1000, 503, -32767, 255, 256, -256, 20480, 32435]
+    pairs = [(a, b) for a in corners for b in corners[:6]]
+    rnd = random.Random(7)
+    pairs += [(rnd.randint(-32768, 32767), rnd.randint(-32768, 32767)) for _ in range(60 - len(pairs) % 60)]
+    pairs = pairs[:56]   # two int32 arrays of 56 = 448 B of RAM on the 18F4520
+    src = tmp_path / "mulprog.c"
+    src.write_text(MUL_PROG % {"n": len(pairs), "a": ", ".join(str(a) for a, _ in pairs),
+                               "b": ", ".join(str(b) for _, b in pairs)})
+    flags = kv["SDCC_PIC16_FLAGS"].split()
+    inc = f"-I{ROOT / 'firmware/src'}"
+    for c in (src, ROOT / "firmware/src/fw_mul_pic18.c"):
+        r = subprocess.run([kv["SDCC"], *flags, "-p18f4520", inc, "-c", str(c)], cwd=tmp_path,
+                           capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+    r = subprocess.run([kv["SDCC"], *flags, "-p18f4520", "-o", "mulprog.hex", "mulprog.o", "fw_mul_pic18.o"],
+                       cwd=tmp_path, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    run = gpsim_run.run(str(tmp_path / "mulprog.cod"), gpsim=kv.get("GPSIM"))
+    want = [a * b for a, b in pairs]
+    assert run.int32("res_isr", len(pairs)) == want
+    assert run.int32("res_bg", len(pairs)) == want

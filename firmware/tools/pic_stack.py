@@ -113,7 +113,7 @@ def parse_asm(path: Path, funcs: dict[str, Func], roots: dict[str, str]) -> None
             cur.refs.update(re.findall(r"(?<![\w.])(_\w+)", m.group(2)))
         if op == "MOVFF" and len(ua) == 2 and ua[1] in _PUSH:
             cur.pushed.add(ua[0].lstrip("_"))
-        if op.startswith("TBLRD") or (ua and ua[0].lstrip("_") in ("TBLPTRL", "TBLPTRH", "TBLPTRU", "TABLAT")):
+        if op.startswith("TBLRD"):
             cur.tblrd = True
         if op == "MOVFF" and len(ua) == 2:
             if ua[1] in _PUSH:
