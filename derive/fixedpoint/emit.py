@@ -493,9 +493,11 @@ class _Asm:
         self.fsr0 = (arg, offset)
 
     def read(self, arg: str, index: int, name: str) -> None:
+        """name = arg[index]; leaves the high byte in W."""
         self.point(arg, 2 * index)
         self.i(f"MOVFF\t0xFEE, {self.at(name)}")        # POSTINC0
-        self.i(f"MOVFF\t0xFEE, {self.at(name, 1)}")
+        self.i("MOVF\t0xFEE, 0, 0")                      # W = POSTINC0
+        self.i(f"MOVWF\t{self.at(name, 1)}, 1")
         self.fsr0 = (arg, 2 * index + 2)
 
     def write(self, arg: str, index: int, name: str) -> None:
@@ -507,7 +509,7 @@ class _Asm:
     def movlw(self, v: int) -> None:
         self.i(f"MOVLW\t0x{v & 0xFF:02X}")
 
-    def clamp(self, name: str, lo: int | None, hi: int | None) -> None:
+    def clamp(self, name: str, lo: int | None, hi: int | None, w_hi: bool = False) -> None:
         """Signed clamp of a value to literals (None: that side is not clamped). Fast path:
         when the high byte alone shows lo < v < hi (two ADDLW on it), nothing else runs;
         otherwise (out of line, after the RETURN) an unsigned compare of the 16-bit value
@@ -537,7 +539,8 @@ class _Asm:
                      f"\tMOVLW\t0x{hi & 0xFF:02X}", f"\tMOVWF\t{v0}, 1",
                      f"\tMOVLW\t0x{(hi >> 8) & 0xFF:02X}", f"\tMOVWF\t{v1}, 1"]
         if 1 <= n <= 255:
-            self.i(f"MOVF\t{v1}, 0, 1")
+            if not w_hi:                                   # (w_hi: W holds it already)
+                self.i(f"MOVF\t{v1}, 0, 1")
             self.i(f"ADDLW\t0x{-(lo_h + 1) & 0xFF:02X}")     # W = h - lo_h - 1 (mod 256)
             self.i(f"ADDLW\t0x{-n & 0xFF:02X}")             # C = 1 iff W >= n: not fast
             self.i(f"BC\t{slow}")
@@ -662,7 +665,8 @@ class _Asm:
         if k == "load":
             d = op.dst.name
             self.read(op.arg, op.index, d)
-            self.clamp(d, op.lo if op.lo > -32768 else None, op.hi if op.hi < 32767 else None)
+            self.clamp(d, op.lo if op.lo > -32768 else None, op.hi if op.hi < 32767 else None,
+                       w_hi=True)
         elif k == "add":
             self.add(op)
         elif k in ("min", "max"):

@@ -103,7 +103,7 @@ def _pow2_exponent(c: Fraction) -> int | None:
 
 class _Lowering:
     def __init__(self, name: str, narrow16: bool = False, small16: bool = False,
-                 hints: dict | None = None, sites: frozenset = frozenset()):
+                 hints: dict | None = None, sites: frozenset = frozenset(), k16: bool = False):
         self.name = name
         self.narrow16 = narrow16    # lossy int16 narrowing in front of constant products
         # int16 values: a sum, min/max or product is held in int16 when its range fits there
@@ -112,6 +112,10 @@ class _Lowering:
         # its format (`hints`, from the previous pass: product name -> wanted frac)
         self.small16 = small16
         self.hints = hints or {}
+        # k16: a constant whose product is rounded straight to an int16 value takes the
+        # format that makes the product's rounding shift exactly 16 (the high half: no bit
+        # shifts on the PIC), if that is coarser than its own 15-bit format
+        self.k16 = k16
         # products (numbered in the order the lowering reaches them, which narrowing does not
         # change) whose int32 operand is narrowed to int16 (lossy; chosen by lower_function)
         self.sites = sites
@@ -351,6 +355,9 @@ class _Lowering:
             else:
                 a = self.narrow(a)
         fc = choose_frac(16, abs(c))   # |c| 2^fc <= 32766, so |lit| <= 32766
+        h = self.hints.get(f"t{self._n + 1}") if self.k16 and self.small16 else None
+        if h is not None and a.bits == 16 and 0 < 16 + h - a.frac < fc:
+            fc = 16 + h - a.frac
         lit = _round(c * Fraction(2) ** fc)
         ec = abs(c - Fraction(lit) / Fraction(2) ** fc)
         rng = a.rng.scale(c)
@@ -667,8 +674,8 @@ def _prepared(fn) -> tuple:
 
 
 def _lower_once(fn, in_specs, out_specs, fracs, narrow16=False, small16=False, hints=None,
-                sites=frozenset()):
-    low = _Lowering(fn.name, narrow16, small16, hints, sites)
+                sites=frozenset(), k16=False):
+    low = _Lowering(fn.name, narrow16, small16, hints, sites, k16)
     inputs = _in_args(fn, in_specs, fracs)
     exprs, used, repl, reduced = _prepared(fn)
     unused = []
@@ -733,6 +740,8 @@ def _cost(p: Program) -> int:
         w = op.dst.bits if op.dst is not None else 16
         if op.kind == "mul32x16":
             c += 150
+        elif op.kind == "mul16" and op.b is None and w == 16:
+            c += 38 + 3 * max(op.shift - 16, 0)      # inline MULLW, then s - 16 bit shifts
         elif op.kind == "mul16":
             c += (45 if op.b is None else 85) + (0 if w == 16 else 20)
         elif op.kind in ("sin", "cos"):
@@ -768,13 +777,13 @@ def lower_function(fn, in_specs: dict[str, InSpec], out_specs: dict[str, OutSpec
         return (_formats(alt) == _formats(base) and _meets_bounds(alt)
                 and (n32(alt), _cost(alt)) < (n32(than), _cost(than)))
 
-    for narrow16, small16 in ((True, False), (True, True)):
+    for m in ((True, False), (True, True), (True, True, True)):
         try:
-            alt = _lower_fixed(fn, in_specs, out_specs, narrow16, small16)
+            alt = _lower_fixed(fn, in_specs, out_specs, *m)
         except FixedPointError:
             continue
         if better(alt, best):
-            best, mode = alt, (narrow16, small16)
+            best, mode = alt, m
     # then narrow 32x16 products' int32 operands to int16 (16x16 products), one product at a
     # time wherever every bound and Q format still holds: greedy, the products that alone
     # use least of the outputs' error budget first
@@ -801,12 +810,12 @@ def lower_function(fn, in_specs: dict[str, InSpec], out_specs: dict[str, OutSpec
 
 
 def _lower_fixed(fn, in_specs, out_specs, narrow16: bool, small16: bool = False,
-                 sites: frozenset = frozenset()) -> Program:
+                 k16: bool = False, sites: frozenset = frozenset()) -> Program:
     fracs: dict = {}
     hints: dict = {}
     for _ in range(8):
         prog, wanted = _lower_once(fn, in_specs, out_specs, fracs, narrow16, small16, hints,
-                                   sites)
+                                   sites, k16)
         cur = {(a.name, i): a.frac[i] for a in prog.inputs for i in range(a.size)}
         worse = {key: f for key, f in wanted.items() if f < cur[key]}
         if not worse and (not small16 or prog.wants == hints):

@@ -483,16 +483,16 @@ void wmr_current_loop(WMR_DATA const int16_t i_ref[2], WMR_DATA const int16_t i_
 	MOVLW	0x04
 	MOVFF	0xFE3, 0xFEA
 	MOVFF	0xFEE, _wmr__v_current_loop+8
-	MOVFF	0xFEE, _wmr__v_current_loop+9
-	MOVF	_wmr__v_current_loop+9, 0, 1
+	MOVF	0xFEE, 0, 0
+	MOVWF	_wmr__v_current_loop+9, 1
 	ADDLW	0x69
 	ADDLW	0x2E
 	BC	wmr__current_loop_L2
 wmr__current_loop_L1:
 ; a_i_meas_1 (load): Q12, [-6.59985, 6.59985], err <= 0
 	MOVFF	0xFEE, _wmr__v_current_loop+10
-	MOVFF	0xFEE, _wmr__v_current_loop+11
-	MOVF	_wmr__v_current_loop+11, 0, 1
+	MOVF	0xFEE, 0, 0
+	MOVWF	_wmr__v_current_loop+11, 1
 	ADDLW	0x69
 	ADDLW	0x2E
 	BC	wmr__current_loop_L5
@@ -503,16 +503,16 @@ wmr__current_loop_L4:
 	MOVLW	0x02
 	MOVFF	0xFE3, 0xFEA
 	MOVFF	0xFEE, _wmr__v_current_loop+12
-	MOVFF	0xFEE, _wmr__v_current_loop+13
-	MOVF	_wmr__v_current_loop+13, 0, 1
+	MOVF	0xFEE, 0, 0
+	MOVWF	_wmr__v_current_loop+13, 1
 	ADDLW	0x5F
 	ADDLW	0x41
 	BC	wmr__current_loop_L8
 wmr__current_loop_L7:
 ; t10 (load): Q12, [-6, 6], err <= 0
 	MOVFF	0xFEE, _wmr__v_current_loop+14
-	MOVFF	0xFEE, _wmr__v_current_loop+15
-	MOVF	_wmr__v_current_loop+15, 0, 1
+	MOVF	0xFEE, 0, 0
+	MOVWF	_wmr__v_current_loop+15, 1
 	ADDLW	0x5F
 	ADDLW	0x41
 	BC	wmr__current_loop_L11
@@ -625,16 +625,16 @@ wmr__current_loop_L13:
 	MOVLW	0x06
 	MOVFF	0xFE3, 0xFEA
 	MOVFF	0xFEE, _wmr__v_current_loop+16
-	MOVFF	0xFEE, _wmr__v_current_loop+17
-	MOVF	_wmr__v_current_loop+17, 0, 1
+	MOVF	0xFEE, 0, 0
+	MOVWF	_wmr__v_current_loop+17, 1
 	ADDLW	0x3F
 	ADDLW	0x81
 	BC	wmr__current_loop_L15
 wmr__current_loop_L14:
 ; a_integ_1 (load): Q14, [-1, 1], err <= 0
 	MOVFF	0xFEE, _wmr__v_current_loop+18
-	MOVFF	0xFEE, _wmr__v_current_loop+19
-	MOVF	_wmr__v_current_loop+19, 0, 1
+	MOVF	0xFEE, 0, 0
+	MOVWF	_wmr__v_current_loop+19, 1
 	ADDLW	0x3F
 	ADDLW	0x81
 	BC	wmr__current_loop_L18
@@ -656,14 +656,14 @@ wmr__current_loop_L17:
 	SUBWFB	_wmr__v_current_loop+13, 1, 1
 ; t5 (mul16): Q14, [-0.0493146, 0.0493146], err <= 3.27e-05
 	MOVF	_wmr__v_current_loop+12, 0, 1
-	MULLW	0x20
+	MULLW	0x04
 	MOVFF	0xFF4, _wmr__v_current_loop+4
 	MOVF	_wmr__v_current_loop+13, 0, 1
-	MULLW	0x40
+	MULLW	0x08
 	MOVFF	0xFF3, _wmr__v_current_loop+20
 	MOVFF	0xFF4, _wmr__v_current_loop+21
 	MOVF	_wmr__v_current_loop+12, 0, 1
-	MULLW	0x40
+	MULLW	0x08
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_current_loop+4, 1, 1
 	MOVF	0xFF4, 0, 0
@@ -671,31 +671,34 @@ wmr__current_loop_L17:
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_current_loop+21, 1, 1
 	MOVF	_wmr__v_current_loop+13, 0, 1
-	MULLW	0x20
+	MULLW	0x04
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_current_loop+4, 1, 1
 	MOVF	0xFF4, 0, 0
 	ADDWFC	_wmr__v_current_loop+20, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_current_loop+21, 1, 1
-	MOVLW	0x20
+	MOVLW	0x04
 	BTFSC	_wmr__v_current_loop+13, 7, 1
 	SUBWF	_wmr__v_current_loop+20, 1, 1
-	MOVLW	0x40
+	MOVLW	0x08
 	BTFSC	_wmr__v_current_loop+13, 7, 1
 	SUBWFB	_wmr__v_current_loop+21, 1, 1
-	MOVLW	0x04
-	ADDWF	_wmr__v_current_loop+20, 1, 1
+	MOVLW	0x80
+	ADDWF	_wmr__v_current_loop+4, 1, 1
 	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_current_loop+20, 1, 1
 	ADDWFC	_wmr__v_current_loop+21, 1, 1
-	RLCF	_wmr__v_current_loop+21, 0, 1
-	RRCF	_wmr__v_current_loop+21, 1, 1
-	RRCF	_wmr__v_current_loop+20, 1, 1
-	RLCF	_wmr__v_current_loop+21, 0, 1
-	RRCF	_wmr__v_current_loop+21, 1, 1
-	RRCF	_wmr__v_current_loop+20, 1, 1
-	RLCF	_wmr__v_current_loop+21, 0, 1
-	BRA	wmr__current_loop_L20
+; t6 (add): Q14, [-1.04931, 1.04931], err <= 3.27e-05
+	MOVF	_wmr__v_current_loop+20, 0, 1
+	ADDWF	_wmr__v_current_loop+16, 1, 1
+	MOVF	_wmr__v_current_loop+21, 0, 1
+	ADDWFC	_wmr__v_current_loop+17, 1, 1
+; t8 (max/min): Q14, [-1, 1], err <= 3.27e-05
+	MOVF	_wmr__v_current_loop+17, 0, 1
+	ADDLW	0x3F
+	ADDLW	0x81
+	BRA	wmr__current_loop_L23
 wmr__current_loop_L15:
 	MOVF	_wmr__v_current_loop+17, 0, 1
 	XORLW	0x80
@@ -746,30 +749,19 @@ wmr__current_loop_L19:
 	MOVLW	0x40
 	MOVWF	_wmr__v_current_loop+19, 1
 	BRA	wmr__current_loop_L17
+wmr__current_loop_L23:
+	BC	wmr__current_loop_L21
 wmr__current_loop_L20:
-	RRCF	_wmr__v_current_loop+21, 1, 1
-	RRCF	_wmr__v_current_loop+20, 1, 1
-; t6 (add): Q14, [-1.04931, 1.04931], err <= 3.27e-05
-	MOVF	_wmr__v_current_loop+20, 0, 1
-	ADDWF	_wmr__v_current_loop+16, 1, 1
-	MOVF	_wmr__v_current_loop+21, 0, 1
-	ADDWFC	_wmr__v_current_loop+17, 1, 1
-; t8 (max/min): Q14, [-1, 1], err <= 3.27e-05
-	MOVF	_wmr__v_current_loop+17, 0, 1
-	ADDLW	0x3F
-	ADDLW	0x81
-	BC	wmr__current_loop_L22
-wmr__current_loop_L21:
-; t17 (mul16): Q14, [-0.135244, 0.135244], err <= 3.79e-05
+; t17 (mul16): Q14, [-0.135244, 0.135244], err <= 4.56e-05
 	MOVF	_wmr__v_current_loop+12, 0, 1
-	MULLW	0xEE
+	MULLW	0xFC
 	MOVFF	0xFF4, _wmr__v_current_loop+4
 	MOVF	_wmr__v_current_loop+13, 0, 1
-	MULLW	0x57
+	MULLW	0x15
 	MOVFF	0xFF3, _wmr__v_current_loop+22
 	MOVFF	0xFF4, _wmr__v_current_loop+23
 	MOVF	_wmr__v_current_loop+12, 0, 1
-	MULLW	0x57
+	MULLW	0x15
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_current_loop+4, 1, 1
 	MOVF	0xFF4, 0, 0
@@ -777,37 +769,32 @@ wmr__current_loop_L21:
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_current_loop+23, 1, 1
 	MOVF	_wmr__v_current_loop+13, 0, 1
-	MULLW	0xEE
+	MULLW	0xFC
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_current_loop+4, 1, 1
 	MOVF	0xFF4, 0, 0
 	ADDWFC	_wmr__v_current_loop+22, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_current_loop+23, 1, 1
-	MOVLW	0xEE
+	MOVLW	0xFC
 	BTFSC	_wmr__v_current_loop+13, 7, 1
 	SUBWF	_wmr__v_current_loop+22, 1, 1
-	MOVLW	0x57
+	MOVLW	0x15
 	BTFSC	_wmr__v_current_loop+13, 7, 1
 	SUBWFB	_wmr__v_current_loop+23, 1, 1
-	MOVLW	0x02
-	ADDWF	_wmr__v_current_loop+22, 1, 1
+	MOVLW	0x80
+	ADDWF	_wmr__v_current_loop+4, 1, 1
 	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_current_loop+22, 1, 1
 	ADDWFC	_wmr__v_current_loop+23, 1, 1
-	RLCF	_wmr__v_current_loop+23, 0, 1
-	RRCF	_wmr__v_current_loop+23, 1, 1
-	RRCF	_wmr__v_current_loop+22, 1, 1
-	RLCF	_wmr__v_current_loop+23, 0, 1
-	RRCF	_wmr__v_current_loop+23, 1, 1
-	RRCF	_wmr__v_current_loop+22, 1, 1
-; t18 (add): Q14, [-1.13524, 1.13524], err <= 7.06e-05
+; t18 (add): Q14, [-1.13524, 1.13524], err <= 7.83e-05
 	MOVFF	_wmr__v_current_loop+16, _wmr__v_current_loop+24
 	MOVFF	_wmr__v_current_loop+17, _wmr__v_current_loop+25
 	MOVF	_wmr__v_current_loop+22, 0, 1
 	ADDWF	_wmr__v_current_loop+24, 1, 1
 	MOVF	_wmr__v_current_loop+23, 0, 1
 	ADDWFC	_wmr__v_current_loop+25, 1, 1
-; t20 (max/min): Q14, [-1, 1], err <= 7.06e-05
+; t20 (max/min): Q14, [-1, 1], err <= 7.83e-05
 	MOVF	_wmr__v_current_loop+25, 0, 1
 	ADDLW	0x3F
 	ADDLW	0x81
@@ -825,8 +812,14 @@ wmr__current_loop_L24:
 	RRCF	_wmr__v_current_loop+11, 1, 1
 	RRCF	_wmr__v_current_loop+10, 1, 1
 	MOVF	_wmr__v_current_loop+10, 0, 1
+	SUBWF	_wmr__v_current_loop+14, 1, 1
+	MOVF	_wmr__v_current_loop+11, 0, 1
+	SUBWFB	_wmr__v_current_loop+15, 1, 1
+; t13 (mul16): Q14, [-0.0493146, 0.0493146], err <= 3.27e-05
+	MOVF	_wmr__v_current_loop+14, 0, 1
+	MULLW	0x04
 	BRA	wmr__current_loop_L27
-wmr__current_loop_L22:
+wmr__current_loop_L21:
 	MOVF	_wmr__v_current_loop+17, 0, 1
 	XORLW	0x80
 	MOVWF	_wmr__v_current_loop+0, 1
@@ -834,23 +827,23 @@ wmr__current_loop_L22:
 	SUBWF	_wmr__v_current_loop+16, 0, 1
 	MOVLW	0x40
 	SUBWFB	_wmr__v_current_loop+0, 0, 1
-	BC	wmr__current_loop_L23
+	BC	wmr__current_loop_L22
 	MOVLW	0x00
 	MOVWF	_wmr__v_current_loop+16, 1
 	MOVLW	0xC0
 	MOVWF	_wmr__v_current_loop+17, 1
-	BRA	wmr__current_loop_L21
-wmr__current_loop_L23:
+	BRA	wmr__current_loop_L20
+wmr__current_loop_L22:
 	MOVF	_wmr__v_current_loop+16, 0, 1
 	SUBLW	0x00
 	MOVLW	0xC0
 	SUBFWB	_wmr__v_current_loop+0, 0, 1
-	BC	wmr__current_loop_L21
+	BC	wmr__current_loop_L20
 	MOVLW	0x00
 	MOVWF	_wmr__v_current_loop+16, 1
 	MOVLW	0x40
 	MOVWF	_wmr__v_current_loop+17, 1
-	BRA	wmr__current_loop_L21
+	BRA	wmr__current_loop_L20
 wmr__current_loop_L25:
 	MOVF	_wmr__v_current_loop+25, 0, 1
 	XORLW	0x80
@@ -877,19 +870,13 @@ wmr__current_loop_L26:
 	MOVWF	_wmr__v_current_loop+25, 1
 	BRA	wmr__current_loop_L24
 wmr__current_loop_L27:
-	SUBWF	_wmr__v_current_loop+14, 1, 1
-	MOVF	_wmr__v_current_loop+11, 0, 1
-	SUBWFB	_wmr__v_current_loop+15, 1, 1
-; t13 (mul16): Q14, [-0.0493146, 0.0493146], err <= 3.27e-05
-	MOVF	_wmr__v_current_loop+14, 0, 1
-	MULLW	0x20
 	MOVFF	0xFF4, _wmr__v_current_loop+4
 	MOVF	_wmr__v_current_loop+15, 0, 1
-	MULLW	0x40
+	MULLW	0x08
 	MOVFF	0xFF3, _wmr__v_current_loop+26
 	MOVFF	0xFF4, _wmr__v_current_loop+27
 	MOVF	_wmr__v_current_loop+14, 0, 1
-	MULLW	0x40
+	MULLW	0x08
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_current_loop+4, 1, 1
 	MOVF	0xFF4, 0, 0
@@ -897,32 +884,24 @@ wmr__current_loop_L27:
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_current_loop+27, 1, 1
 	MOVF	_wmr__v_current_loop+15, 0, 1
-	MULLW	0x20
+	MULLW	0x04
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_current_loop+4, 1, 1
 	MOVF	0xFF4, 0, 0
 	ADDWFC	_wmr__v_current_loop+26, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_current_loop+27, 1, 1
-	MOVLW	0x20
+	MOVLW	0x04
 	BTFSC	_wmr__v_current_loop+15, 7, 1
 	SUBWF	_wmr__v_current_loop+26, 1, 1
-	MOVLW	0x40
+	MOVLW	0x08
 	BTFSC	_wmr__v_current_loop+15, 7, 1
 	SUBWFB	_wmr__v_current_loop+27, 1, 1
-	MOVLW	0x04
-	ADDWF	_wmr__v_current_loop+26, 1, 1
+	MOVLW	0x80
+	ADDWF	_wmr__v_current_loop+4, 1, 1
 	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_current_loop+26, 1, 1
 	ADDWFC	_wmr__v_current_loop+27, 1, 1
-	RLCF	_wmr__v_current_loop+27, 0, 1
-	RRCF	_wmr__v_current_loop+27, 1, 1
-	RRCF	_wmr__v_current_loop+26, 1, 1
-	RLCF	_wmr__v_current_loop+27, 0, 1
-	RRCF	_wmr__v_current_loop+27, 1, 1
-	RRCF	_wmr__v_current_loop+26, 1, 1
-	RLCF	_wmr__v_current_loop+27, 0, 1
-	RRCF	_wmr__v_current_loop+27, 1, 1
-	RRCF	_wmr__v_current_loop+26, 1, 1
 ; t14 (add): Q14, [-1.04931, 1.04931], err <= 3.27e-05
 	MOVF	_wmr__v_current_loop+26, 0, 1
 	ADDWF	_wmr__v_current_loop+18, 1, 1
@@ -934,16 +913,16 @@ wmr__current_loop_L27:
 	ADDLW	0x81
 	BC	wmr__current_loop_L29
 wmr__current_loop_L28:
-; t21 (mul16): Q14, [-0.135244, 0.135244], err <= 3.79e-05
+; t21 (mul16): Q14, [-0.135244, 0.135244], err <= 4.56e-05
 	MOVF	_wmr__v_current_loop+14, 0, 1
-	MULLW	0xEE
+	MULLW	0xFC
 	MOVFF	0xFF4, _wmr__v_current_loop+4
 	MOVF	_wmr__v_current_loop+15, 0, 1
-	MULLW	0x57
+	MULLW	0x15
 	MOVFF	0xFF3, _wmr__v_current_loop+28
 	MOVFF	0xFF4, _wmr__v_current_loop+29
 	MOVF	_wmr__v_current_loop+14, 0, 1
-	MULLW	0x57
+	MULLW	0x15
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_current_loop+4, 1, 1
 	MOVF	0xFF4, 0, 0
@@ -951,51 +930,50 @@ wmr__current_loop_L28:
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_current_loop+29, 1, 1
 	MOVF	_wmr__v_current_loop+15, 0, 1
-	MULLW	0xEE
+	MULLW	0xFC
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_current_loop+4, 1, 1
 	MOVF	0xFF4, 0, 0
 	ADDWFC	_wmr__v_current_loop+28, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_current_loop+29, 1, 1
-	MOVLW	0xEE
+	MOVLW	0xFC
 	BTFSC	_wmr__v_current_loop+15, 7, 1
 	SUBWF	_wmr__v_current_loop+28, 1, 1
-	MOVLW	0x57
+	MOVLW	0x15
 	BTFSC	_wmr__v_current_loop+15, 7, 1
 	SUBWFB	_wmr__v_current_loop+29, 1, 1
-	MOVLW	0x02
-	ADDWF	_wmr__v_current_loop+28, 1, 1
+	MOVLW	0x80
+	ADDWF	_wmr__v_current_loop+4, 1, 1
 	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_current_loop+28, 1, 1
 	ADDWFC	_wmr__v_current_loop+29, 1, 1
-	RLCF	_wmr__v_current_loop+29, 0, 1
-	RRCF	_wmr__v_current_loop+29, 1, 1
-	RRCF	_wmr__v_current_loop+28, 1, 1
-	RLCF	_wmr__v_current_loop+29, 0, 1
-	RRCF	_wmr__v_current_loop+29, 1, 1
-	RRCF	_wmr__v_current_loop+28, 1, 1
-; t22 (add): Q14, [-1.13524, 1.13524], err <= 7.06e-05
+; t22 (add): Q14, [-1.13524, 1.13524], err <= 7.83e-05
 	MOVFF	_wmr__v_current_loop+18, _wmr__v_current_loop+30
 	MOVFF	_wmr__v_current_loop+19, _wmr__v_current_loop+31
 	MOVF	_wmr__v_current_loop+28, 0, 1
 	ADDWF	_wmr__v_current_loop+30, 1, 1
 	MOVF	_wmr__v_current_loop+29, 0, 1
 	ADDWFC	_wmr__v_current_loop+31, 1, 1
-; t24 (max/min): Q14, [-1, 1], err <= 7.06e-05
+; t24 (max/min): Q14, [-1, 1], err <= 7.83e-05
 	MOVF	_wmr__v_current_loop+31, 0, 1
 	ADDLW	0x3F
 	ADDLW	0x81
 	BC	wmr__current_loop_L32
 wmr__current_loop_L31:
-; duty[0] (store): Q14, err <= 7.06e-05
+; duty[0] (store): Q14, err <= 7.83e-05
 	MOVLW	0x07
 	MOVFF	0xFE3, 0xFE9
 	MOVLW	0x08
 	MOVFF	0xFE3, 0xFEA
 	MOVFF	_wmr__v_current_loop+24, 0xFEE
 	MOVFF	_wmr__v_current_loop+25, 0xFEE
-; duty[1] (store): Q14, err <= 7.06e-05
+; duty[1] (store): Q14, err <= 7.83e-05
 	MOVFF	_wmr__v_current_loop+30, 0xFEE
+	MOVFF	_wmr__v_current_loop+31, 0xFEE
+; integ_next[0] (store): Q14, err <= 3.27e-05
+	MOVLW	0x09
+	MOVFF	0xFE3, 0xFE9
 	BRA	wmr__current_loop_L34
 wmr__current_loop_L29:
 	MOVF	_wmr__v_current_loop+19, 0, 1
@@ -1048,10 +1026,6 @@ wmr__current_loop_L33:
 	MOVWF	_wmr__v_current_loop+31, 1
 	BRA	wmr__current_loop_L31
 wmr__current_loop_L34:
-	MOVFF	_wmr__v_current_loop+31, 0xFEE
-; integ_next[0] (store): Q14, err <= 3.27e-05
-	MOVLW	0x09
-	MOVFF	0xFE3, 0xFE9
 	MOVLW	0x0A
 	MOVFF	0xFE3, 0xFEA
 	MOVFF	_wmr__v_current_loop+16, 0xFEE
@@ -1075,7 +1049,7 @@ void wmr_current_loop(WMR_DATA const int16_t i_ref[2], WMR_DATA const int16_t i_
     WMR_CLAMP_IN(t2, -24576, 24576); /* Q12, [-6, 6], err <= 0 */
     const int16_t t4 = (int16_t)(WMR_RSHR16(t2, 1) - WMR_RSHR16(a_i_meas_0, 1)); /* Q11, [-12.5999, 12.5999], err <= 0.000488 */
     int16_t t5;
-    WMR_MUL16K_RSHR(current_loop, t5, t4, 16416, 19); /* Q14, [-0.0493146, 0.0493146], err <= 3.27e-05 */
+    WMR_MUL16K_RSHR(current_loop, t5, t4, 2052, 16); /* Q14, [-0.0493146, 0.0493146], err <= 3.27e-05 */
     const int16_t t6 = (int16_t)(a_integ_0 + t5); /* Q14, [-1.04931, 1.04931], err <= 3.27e-05 */
     int16_t t7 = t6;
     WMR_MAX_IN(t7, -16384); /* Q14, [-1, 1.04931], err <= 3.27e-05 */
@@ -1083,13 +1057,13 @@ void wmr_current_loop(WMR_DATA const int16_t i_ref[2], WMR_DATA const int16_t i_
     t8 = t7;
     WMR_MIN_IN(t8, 16384); /* Q14, [-1, 1], err <= 3.27e-05 */
     int16_t t17;
-    WMR_MUL16K_RSHR(current_loop, t17, t4, 22510, 18); /* Q14, [-0.135244, 0.135244], err <= 3.79e-05 */
-    const int16_t t18 = (int16_t)(t8 + t17); /* Q14, [-1.13524, 1.13524], err <= 7.06e-05 */
+    WMR_MUL16K_RSHR(current_loop, t17, t4, 5628, 16); /* Q14, [-0.135244, 0.135244], err <= 4.56e-05 */
+    const int16_t t18 = (int16_t)(t8 + t17); /* Q14, [-1.13524, 1.13524], err <= 7.83e-05 */
     int16_t t19 = t18;
-    WMR_MAX_IN(t19, -16384); /* Q14, [-1, 1.13524], err <= 7.06e-05 */
+    WMR_MAX_IN(t19, -16384); /* Q14, [-1, 1.13524], err <= 7.83e-05 */
     WMR_TMP int16_t t20;
     t20 = t19;
-    WMR_MIN_IN(t20, 16384); /* Q14, [-1, 1], err <= 7.06e-05 */
+    WMR_MIN_IN(t20, 16384); /* Q14, [-1, 1], err <= 7.83e-05 */
     int16_t a_integ_1 = integ[1];
     WMR_CLAMP_IN(a_integ_1, -16384, 16384); /* Q14, [-1, 1], err <= 0 */
     int16_t a_i_meas_1 = i_meas[1];
@@ -1098,21 +1072,21 @@ void wmr_current_loop(WMR_DATA const int16_t i_ref[2], WMR_DATA const int16_t i_
     WMR_CLAMP_IN(t10, -24576, 24576); /* Q12, [-6, 6], err <= 0 */
     const int16_t t12 = (int16_t)(WMR_RSHR16(t10, 1) - WMR_RSHR16(a_i_meas_1, 1)); /* Q11, [-12.5999, 12.5999], err <= 0.000488 */
     int16_t t13;
-    WMR_MUL16K_RSHR(current_loop, t13, t12, 16416, 19); /* Q14, [-0.0493146, 0.0493146], err <= 3.27e-05 */
+    WMR_MUL16K_RSHR(current_loop, t13, t12, 2052, 16); /* Q14, [-0.0493146, 0.0493146], err <= 3.27e-05 */
     const int16_t t14 = (int16_t)(a_integ_1 + t13); /* Q14, [-1.04931, 1.04931], err <= 3.27e-05 */
     int16_t t15 = t14;
     WMR_MAX_IN(t15, -16384); /* Q14, [-1, 1.04931], err <= 3.27e-05 */
     int16_t t16 = t15;
     WMR_MIN_IN(t16, 16384); /* Q14, [-1, 1], err <= 3.27e-05 */
     int16_t t21;
-    WMR_MUL16K_RSHR(current_loop, t21, t12, 22510, 18); /* Q14, [-0.135244, 0.135244], err <= 3.79e-05 */
-    const int16_t t22 = (int16_t)(t16 + t21); /* Q14, [-1.13524, 1.13524], err <= 7.06e-05 */
+    WMR_MUL16K_RSHR(current_loop, t21, t12, 5628, 16); /* Q14, [-0.135244, 0.135244], err <= 4.56e-05 */
+    const int16_t t22 = (int16_t)(t16 + t21); /* Q14, [-1.13524, 1.13524], err <= 7.83e-05 */
     int16_t t23 = t22;
-    WMR_MAX_IN(t23, -16384); /* Q14, [-1, 1.13524], err <= 7.06e-05 */
+    WMR_MAX_IN(t23, -16384); /* Q14, [-1, 1.13524], err <= 7.83e-05 */
     int16_t t24 = t23;
-    WMR_MIN_IN(t24, 16384); /* Q14, [-1, 1], err <= 7.06e-05 */
-    duty[0] = t20; /* Q14, err <= 7.06e-05 */
-    duty[1] = t24; /* Q14, err <= 7.06e-05 */
+    WMR_MIN_IN(t24, 16384); /* Q14, [-1, 1], err <= 7.83e-05 */
+    duty[0] = t20; /* Q14, err <= 7.83e-05 */
+    duty[1] = t24; /* Q14, err <= 7.83e-05 */
     integ_next[0] = t8; /* Q14, err <= 3.27e-05 */
     integ_next[1] = t16; /* Q14, err <= 3.27e-05 */
 }

@@ -200,8 +200,8 @@ void wmr_torque_to_current(WMR_DATA const int16_t tau[2], WMR_DATA int16_t i_ref
  *   [0] Q14 in [-1, 1]
  *   [1] Q14 in [-1, 1]
  * out duty[2] int16_t: PWM duty, fraction of V_bus
- *   [0] Q14 in [-1, 1], |error| <= 7.06e-05 (1.16 LSB)
- *   [1] Q14 in [-1, 1], |error| <= 7.06e-05 (1.16 LSB)
+ *   [0] Q14 in [-1, 1], |error| <= 7.83e-05 (1.28 LSB)
+ *   [1] Q14 in [-1, 1], |error| <= 7.83e-05 (1.28 LSB)
  * out integ_next[2] int16_t: next integrator states, duty
  *   [0] Q14 in [-1, 1], |error| <= 3.27e-05 (0.54 LSB)
  *   [1] Q14 in [-1, 1], |error| <= 3.27e-05 (0.54 LSB)
