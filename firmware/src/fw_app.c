@@ -325,21 +325,22 @@ void fw_tick_isr(void) {
 
 static uint16_t ms_enc[2]; /* the encoders latched at this release */
 
-/* wheel k (a literal: sdcc addresses the fields directly): counts -> speed window and
- * dtheta = (d * MUL) >> SHR in the odometry's format, with the rounding residual carried
- * over so that the sum of the increments tracks the counts exactly */
-#define WHEEL(k)                                                                            \
+/* wheel k: counts -> speed window and dtheta = (d * MUL) >> SHR in the odometry's format,
+ * with the rounding residual carried over so that the sum of the increments tracks the
+ * counts exactly. K: the wheel whose scale is used (one loop when both wheels share it). */
+#define WHEEL(k, K)                                                                         \
     do {                                                                                    \
         d = (int16_t)(uint16_t)(ms_enc[k] - fw.whl[k].enc_prev); /* mod 2^16: wrap is harmless */ \
         fw.whl[k].enc_prev = ms_enc[k];                                                     \
         fw.whl[k].vel_sum += (int32_t)d - h[k];                                             \
         h[k] = d;                                                                           \
-        FW_MUL16_BG(acc, d, FW_K_DTHETA_MUL_##k);                                           \
+        FW_MUL16_BG(acc, d, FW_K_DTHETA_MUL_##K);                                           \
         acc += fw.whl[k].dth_res;                                                           \
-        fw.whl[k].dth_res = acc & (((int32_t)1 << FW_K_DTHETA_SHR_##k) - 1); /* acc - (acc >> s) 2^s */ \
-        acc >>= FW_K_DTHETA_SHR_##k;                                                        \
+        fw.whl[k].dth_res = acc & (((int32_t)1 << FW_K_DTHETA_SHR_##K) - 1); /* acc - (acc >> s) 2^s */ \
+        acc >>= FW_K_DTHETA_SHR_##K;                                                        \
         fw_law.dth[k] = (fw_odometry_dtheta_t)(FW_ODOMETRY_DTHETA_BITS == 16 ? sat16(acc) : acc); \
     } while (0)
+#define MS_SAME_WHEELS (FW_K_DTHETA_MUL_0 == FW_K_DTHETA_MUL_1 && FW_K_DTHETA_SHR_0 == FW_K_DTHETA_SHR_1)
 
 /* The motion step in three functions, so that the one calling the law has next to no
  * registers of its own to save: sdcc's pic16 prologue pushes every pseudo-register a
@@ -351,6 +352,9 @@ static void ms_sense(void) {
     int16_t d;
     int16_t FW_DATA *h;
     int32_t acc;
+#if MS_SAME_WHEELS
+    uint8_t k;
+#endif
 
     hal_irq_disable();
     ms_enc[0] = fw.enc_snap[0];
@@ -362,8 +366,12 @@ static void ms_sense(void) {
         fw.whl[1].enc_prev = ms_enc[1];
     }
     h = fw.vel_hist[fw.vel_pos];
-    WHEEL(0);
-    WHEEL(1);
+#if MS_SAME_WHEELS
+    for (k = 0; k < 2u; k++) WHEEL(k, 0);
+#else
+    WHEEL(0, 0);
+    WHEEL(1, 1);
+#endif
     fw.vel_pos = (uint8_t)((fw.vel_pos + 1u) & (FW_VEL_WINDOW - 1u));
 
     /* pose: odometry over this period (eq. 10 integrated by the generated code) */

@@ -39,7 +39,7 @@ def main():
     for r in rom:
         m = re.match(r"S_(\w+?)__", r[0])
         k = m.group(1) if m else ("libsdcc/" + r[0] if not r[0].startswith(".") else r[0])
-        k = "libsdcc" if k.startswith("libsdcc/") or (m and k not in ("fw_app", "fw_proto", "wmr_control", "hal_pic18f4431", "main_pic")) else k
+        k = "libsdcc" if k.startswith("libsdcc/") or (m and k not in ("fw_app", "fw_proto", "wmr_control", "hal_pic18f4431", "fw_mul_pic18", "main_pic")) else k
         mods[k] = mods.get(k, 0) + r[4]
     print("ROM by module: " + ", ".join(f"{k} {v}" for k, v in sorted(mods.items(), key=lambda kv: -kv[1])))
     print("largest code sections:")
