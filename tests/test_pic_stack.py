@@ -349,3 +349,18 @@ def test_firmware_multiply_bit_exact_on_gpsim(tmp_path):
     want = [a * b for a, b in pairs]
     assert run.int32("res_isr", len(pairs)) == want
     assert run.int32("res_bg", len(pairs)) == want
+
+
+def test_pil_flags_are_the_harness_flags():
+    """firmware/tools/pil_flags.py reads the law's flags from tools/pil/harness/run.py."""
+    import shlex
+    import ast
+    tree = ast.parse((ROOT / "tools/pil/harness/run.py").read_text())
+    consts = {n.targets[0].id: ast.literal_eval(n.value) for n in tree.body
+              if isinstance(n, ast.Assign) and len(n.targets) == 1
+              and isinstance(n.targets[0], ast.Name) and n.targets[0].id in ("SDCC_FLAGS", "MUL_DEFINE")}
+    tool = ROOT / "firmware/tools/pil_flags.py"
+    cflags = subprocess.run([sys.executable, str(tool), "cflags"], capture_output=True, text=True, check=True)
+    law = subprocess.run([sys.executable, str(tool), "law"], capture_output=True, text=True, check=True)
+    assert shlex.split(cflags.stdout) == consts["SDCC_FLAGS"]
+    assert shlex.split(law.stdout) == [f"-I{ROOT / 'tools/pil'}", consts["MUL_DEFINE"]]
