@@ -134,12 +134,13 @@ static int16_t isr_sat16(int32_t v) {
     return (int16_t)v;
 }
 
-/* (sat16(v) * mul) / 2^s rounded half up, 1 <= s <= 30: the speeds (background only) */
-static int32_t scale(int32_t v, int16_t mul, uint8_t s) {
-    FW_MUL16_BG(v, sat16(v), mul);
-    v >>= (uint8_t)(s - 1u);
-    return (v >> 1) + (v & 1);
-}
+/* r = round(sat16(v) * MUL / 2^S), half up, 1 <= S <= 30 (|product| < 2^30: the rounding term
+ * fits): the speeds (background only; v a variable) */
+#define SCALE(r, v, MUL, S)                                   \
+    do {                                                      \
+        FW_MUL16_BG(v, sat16(v), MUL);                        \
+        (r) = FW_ASR32((v) + ((int32_t)1 << ((S) - 1)), S);   \
+    } while (0)
 
 static int32_t cv_v;
 
@@ -379,8 +380,10 @@ static void ms_sense(void) {
     fw_cvs(J_ODO, 1);
 
     /* speeds: eta1 = r/2 (wR + wL), eta2 = r/(2l) (wR - wL), over the window */
-    fw.eta_q16[0] = scale(fw.whl[0].vel_sum + fw.whl[1].vel_sum, FW_K_ETA1_MUL, FW_K_ETA1_SHR);
-    fw.eta_q16[1] = scale(fw.whl[0].vel_sum - fw.whl[1].vel_sum, FW_K_ETA2_MUL, FW_K_ETA2_SHR);
+    acc = fw.whl[0].vel_sum + fw.whl[1].vel_sum;
+    SCALE(fw.eta_q16[0], acc, FW_K_ETA1_MUL, FW_K_ETA1_SHR);
+    acc = fw.whl[0].vel_sum - fw.whl[1].vel_sum;
+    SCALE(fw.eta_q16[1], acc, FW_K_ETA2_MUL, FW_K_ETA2_SHR);
 }
 
 /* the selected law -> tau_c (0 when idle) */
