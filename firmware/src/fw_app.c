@@ -104,7 +104,7 @@ static const cv_job_t FW_CODE cv_job[J_N] = {
     /* SET_POSE */
     {JOB(OF_MSG(pose), int32_t, OF_FW(q), fw_odometry_q_t, 3), SH3(ODOMETRY, Q, Q16, Q16, Q16)},
     /* odometry q_next -> q; torque_to_current i_ref -> current_loop i_ref */
-    {JOB(OF_LAW(qn), fw_odometry_q_next_t, OF_FW(q), fw_odometry_q_t, 3),
+    {JOB(OF_LAW(step.odo.qn), fw_odometry_q_next_t, OF_FW(q), fw_odometry_q_t, 3),
      SH3(ODOMETRY, Q, WMR_ODOMETRY_Q_NEXT_FRAC_0, WMR_ODOMETRY_Q_NEXT_FRAC_1, WMR_ODOMETRY_Q_NEXT_FRAC_2)},
     {JOB(OF_LAW(ir), fw_torque_to_current_i_ref_t, OF_LAW(ic), fw_current_loop_i_ref_t, 2),
      SH2(CURRENT_LOOP, I_REF, WMR_TORQUE_TO_CURRENT_I_REF_FRAC_0, WMR_TORQUE_TO_CURRENT_I_REF_FRAC_1)},
@@ -112,11 +112,11 @@ static const cv_job_t FW_CODE cv_job[J_N] = {
     {JOB(OF_FW(q), fw_odometry_q_t, OF_TLM(q), int32_t, 3),
      {Q16 - WMR_ODOMETRY_Q_FRAC_0, Q16 - WMR_ODOMETRY_Q_FRAC_1, Q16 - WMR_ODOMETRY_Q_FRAC_2}},
     {JOB(OF_FW(eta_q16), int32_t, OF_TLM(eta), int32_t, 2), {0, 0}},
-    {JOB(OF_LAW(snap.i_meas), fw_current_loop_i_meas_t, OF_TLM(i_meas), int32_t, 2),
+    {JOB(OF_LAW(step.snap.i_meas), fw_current_loop_i_meas_t, OF_TLM(i_meas), int32_t, 2),
      {Q16 - WMR_CURRENT_LOOP_I_MEAS_FRAC_0, Q16 - WMR_CURRENT_LOOP_I_MEAS_FRAC_1}},
-    {JOB(OF_LAW(snap.i_ref), fw_current_loop_i_ref_t, OF_TLM(i_ref), int32_t, 2),
+    {JOB(OF_LAW(step.snap.i_ref), fw_current_loop_i_ref_t, OF_TLM(i_ref), int32_t, 2),
      {Q16 - WMR_CURRENT_LOOP_I_REF_FRAC_0, Q16 - WMR_CURRENT_LOOP_I_REF_FRAC_1}},
-    {JOB(OF_LAW(snap.duty), int16_t, OF_TLM(duty), int16_t, 2), {0, 0}},
+    {JOB(OF_LAW(step.snap.duty), int16_t, OF_TLM(duty), int16_t, 2), {0, 0}},
 };
 
 /* saturate to int16 (background) */
@@ -339,7 +339,7 @@ static uint16_t ms_enc[2]; /* the encoders latched at this release */
         acc += fw.whl[k].dth_res;                                                           \
         fw.whl[k].dth_res = acc & (((int32_t)1 << FW_K_DTHETA_SHR_##K) - 1); /* acc - (acc >> s) 2^s */ \
         acc >>= FW_K_DTHETA_SHR_##K;                                                        \
-        fw_law.dth[k] = (fw_odometry_dtheta_t)(FW_ODOMETRY_DTHETA_BITS == 16 ? sat16(acc) : acc); \
+        fw_law.step.odo.dth[k] = (fw_odometry_dtheta_t)(FW_ODOMETRY_DTHETA_BITS == 16 ? sat16(acc) : acc); \
     } while (0)
 #define MS_SAME_WHEELS (FW_K_DTHETA_MUL_0 == FW_K_DTHETA_MUL_1 && FW_K_DTHETA_SHR_0 == FW_K_DTHETA_SHR_1)
 
@@ -376,7 +376,7 @@ static void ms_sense(void) {
     fw.vel_pos = (uint8_t)((fw.vel_pos + 1u) & (FW_VEL_WINDOW - 1u));
 
     /* pose: odometry over this period (eq. 10 integrated by the generated code) */
-    wmr_odometry(fw.q, fw_law.dth, fw_law.qn);
+    wmr_odometry(fw.q, fw_law.step.odo.dth, fw_law.step.odo.qn);
     fw_cvs(J_ODO, 1);
 
     /* speeds: eta1 = r/2 (wR + wL), eta2 = r/(2l) (wR - wL), over the window */
@@ -465,7 +465,7 @@ void fw_status(void) {
 static void send_telemetry(void) {
     uint8_t f;
     hal_irq_disable();
-    fw_copy((uint8_t FW_DATA *)&fw_law.snap, (const uint8_t FW_DATA *)&fw.io, (uint8_t)sizeof(fw_io_t));
+    fw_copy((uint8_t FW_DATA *)&fw_law.step.snap, (const uint8_t FW_DATA *)&fw.io, (uint8_t)sizeof(fw_io_t));
     f = fw.motors_on ? FW_FLAG_MOTORS_ON : 0u;
     if (fw.timed_out) f |= FW_FLAG_LINK_TIMEOUT;
     hal_irq_enable();

@@ -72,9 +72,16 @@ typedef struct {
 /* the generated functions' arguments, each in its own format: setpoints and gains are
  * converted from Q16 once, when their command arrives (background only) */
 typedef struct {
-    /* state in and torque out of the law run in this motion step: one law per step, so the
-     * two share their bytes (RAM: the stack and the statics just fit the 18F4431's 768 B) */
+    /* scratch that is live in one phase of the background only, so the phases share their
+     * bytes (RAM: the stack and the statics just fit the 18F4431's 768 B): the odometry's
+     * dtheta in and q_next out (ms_sense), the state in and torque out of the law run in
+     * this step (ms_law: one law per step), the copy of fw.io for the telemetry */
     union {
+        struct {
+            fw_odometry_dtheta_t dth[2];
+            fw_odometry_q_next_t qn[3];
+        } odo;
+        fw_io_t snap;
 #if FW_LAW_LYAPUNOV
         struct {
             fw_lyapunov_x_t x[5];
@@ -101,13 +108,10 @@ typedef struct {
     fw_computed_torque_Kp_t ct_kp[2];
     fw_computed_torque_Kd_t ct_kd[2];
 #endif
-    /* scratch of the motion step and the telemetry */
-    fw_odometry_dtheta_t dth[2];
-    fw_odometry_q_next_t qn[3];
+    /* scratch of the motion step from the law's torque on (ms_law -> ms_publish) */
     fw_torque_to_current_tau_t tau_c[2];
     fw_torque_to_current_i_ref_t ir[2];
     fw_current_loop_i_ref_t ic[2];
-    fw_io_t snap;
 } fw_law_t;
 
 #ifdef FW_HOST
