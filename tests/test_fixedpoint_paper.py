@@ -214,17 +214,20 @@ def test_cli_check_reports_one_line_and_exit_1(generated, tmp_path, capsys):
     assert diff_dir(generated["files"], out) is None
 
 
-def test_current_loop_has_its_pic18_assembly(generated):
-    """The all-int16 current loop is also rendered as PIC18 assembly (sdcc pic16 only, the C
-    kept for every other compiler); no other law is. make pil checks it bit for bit."""
+def test_int16_laws_have_their_pic18_assembly(generated):
+    """The all-int16 laws (the current loop, torque_to_current) are also rendered as PIC18
+    assembly (sdcc pic16 only, the C kept for every other compiler); the others are not.
+    make pil checks it bit for bit."""
     import re
     text = generated["files"]["wmr_control.c"]
-    assert text.count(") __naked") == 1
-    i = text.index("void wmr_current_loop(")
-    assert text.rfind("#if defined(__SDCC_pic16) && !defined(WMR_NO_ASM16)", 0, i) > \
-        text.rfind("void wmr_odometry(", 0, i)
-    body = text[i:text.index("__endasm;", i)]
-    labels = re.findall(r"^(wmr__\w+):$", body, re.M)
-    assert labels and len(labels) == len(set(labels))
-    assert not re.search(r"\tMOVLW\t(?!0x)", body)      # gpasm's default radix is hex
-    assert "CALL" not in body and "\tRETURN" in body
+    naked = re.findall(r"^void (wmr_\w+)\(.*\) __naked$", text, re.M)
+    assert naked == ["wmr_torque_to_current", "wmr_current_loop"]
+    for fn in naked:
+        i = text.index(f"void {fn}(")
+        assert text.rfind("#if defined(__SDCC_pic16) && !defined(WMR_NO_ASM16)", 0, i) > \
+            text.rfind("\n}\n", 0, i)
+        body = text[i:text.index("__endasm;", i)]
+        labels = re.findall(r"^(wmr__\w+):$", body, re.M)
+        assert len(labels) == len(set(labels))
+        assert not re.search(r"\tMOVLW\t(?!0x)", body)  # gpasm's default radix is hex
+        assert "CALL" not in body and "\tRETURN" in body

@@ -197,7 +197,7 @@ def op_statements(op: Op, fn: str = "") -> list[Stmt]:
         st.append((f"const int32_t {op.dst.name}",
                    _term_c(Term(op.a, shift=op.shift - _pow2(op)))))
     elif k == "mul16" and op.dst.bits == 16:
-        if op.b is None and 0 < op.blit <= 32767 and 16 <= op.shift <= 23:
+        if op.b is None and 0 < op.blit <= 32767 and 9 <= op.shift <= 23:
             # constant product rounded to int16: inline on PIC18 (WMR_MUL16K_RSHR)
             st.append((f"int16_t {op.dst.name}", ""))
             st.append((None, f"WMR_MUL16K_RSHR({fn}, {op.dst.name}, {op.a.name}, {op.blit}, "
@@ -614,8 +614,8 @@ class _Asm:
             self.add_to(d, lambda b, s=src: self.i(f"MOVF\t{self.at(s, b)}, 0, 1"), t.neg)
 
     def mul16k(self, op: Op) -> None:
-        """d = round(x k / 2^s): as WMR_MUL16K_RSHR of tools/pil/wmr_mul.h, with p1 in slot
-        '_p' and p2:p3 in d's own bytes."""
+        """d = round(x k / 2^s), 9 <= s <= 23: as WMR_MUL16K_RSHR of tools/pil/wmr_mul.h,
+        with p1 in slot '_p' and p2:p3 in d's own bytes (s < 16: shifted left into them)."""
         x0, x1 = self.at(op.a.name), self.at(op.a.name, 1)
         p1, p2, p3 = self.at("_p"), self.at(op.dst.name), self.at(op.dst.name, 1)
         k, s = op.blit, op.shift
@@ -642,12 +642,16 @@ class _Asm:
         self.i(f"MOVLW\t{kh}")
         self.i(f"BTFSC\t{x1}, 7, 1")
         self.i(f"SUBWFB\t{p3}, 1, 1")
-        if s == 16:
-            self.i("MOVLW\t0x80")
+        if s <= 16:                     # + 2^(s-1) at byte 1, then 16 - s shifts left
+            self.i(f"MOVLW\t0x{1 << (s - 9):02X}")
             self.i(f"ADDWF\t{p1}, 1, 1")
             self.i("CLRF\t0xFE8, 0")
             self.i(f"ADDWFC\t{p2}, 1, 1")
             self.i(f"ADDWFC\t{p3}, 1, 1")
+            for _ in range(16 - s):
+                self.i(f"RLCF\t{p1}, 1, 1")
+                self.i(f"RLCF\t{p2}, 1, 1")
+                self.i(f"RLCF\t{p3}, 1, 1")
         else:
             self.i(f"MOVLW\t0x{1 << (s - 17):02X}")
             self.i(f"ADDWF\t{p2}, 1, 1")
@@ -769,7 +773,7 @@ def _asm16_ok(p: Program) -> bool:
         if k in ("min", "max") and sum(t.val is None for t in op.terms) == 1 and all(
                 plain16(t) and not t.neg for t in op.terms):
             continue
-        if (k == "mul16" and op.b is None and 0 < op.blit <= 32767 and 16 <= op.shift <= 23
+        if (k == "mul16" and op.b is None and 0 < op.blit <= 32767 and 9 <= op.shift <= 23
                 and op.a.bits == 16):
             continue
         if (k == "store" and op.ctype == "int16_t" and op.terms[0].val is not None

@@ -397,6 +397,14 @@ class _Lowering:
         rb = Interval.point(b) if isinstance(b, Fraction) else b.rng
         rng = ra.minimum(rb) if kind == "min" else ra.maximum(rb)
         vals = [v for v in (a, b) if isinstance(v, Val)]
+        if self.small16:
+            # a format wanted for this min/max (by its consumer) is wanted for its operands
+            me = f"t{self._n + 1}"
+            self._products.add(me)
+            if me in self.hints:
+                for v in vals:
+                    if v.name in self._products:
+                        self.wants[v.name] = max(self.wants.get(v.name, -99), self.hints[me])
         f = max(v.frac for v in vals)
         while True:
             ta, ea = self._term(a, f)
@@ -406,6 +414,11 @@ class _Lowering:
                 break
             f -= 1
         lo, hi = (min(al, bl), min(ah, bh)) if kind == "min" else (max(al, bl), max(ah, bh))
+        for v, t, (tl, th), (ol, oh) in ((a, ta, (al, ah), (bl, bh)), (b, tb, (bl, bh), (al, ah))):
+            # proven not to act (v is always the min/max): v itself, no op
+            if (isinstance(v, Val) and t.shift == 0 and not t.neg
+                    and (th <= ol if kind == "min" else tl >= oh)):
+                return v
         err = max((0 if isinstance(a, Fraction) else a.err) + ea,
                   (0 if isinstance(b, Fraction) else b.err) + eb)
         bits = 32
@@ -543,6 +556,8 @@ class _Lowering:
             "+, *, integer powers, sin, cos, Min, Max of inputs and rational constants")
 
     def store(self, out: ArgSpec, i: int, v: Val | Fraction) -> None:
+        if self.small16 and isinstance(v, Val) and v.name in self._products and out.bits == 16:
+            self.wants[v.name] = max(self.wants.get(v.name, -99), out.frac[i])
         t, _ = self._term(v, out.frac[i])
         self._emit(Op("store", None, terms=(t,), arg=out.name, index=i, ctype=out.ctype,
                       lo=out.ilo[i], hi=out.ihi[i],

@@ -410,10 +410,11 @@ static void wmr__m32s(void) __naked
 /*
  * WMR_MUL16K_RSHR(S, r, x, k, s): r = round(x * k / 2^s), half up, exactly as the generic
  * macro of wmr_fixed.h (int16 r and x, k a positive decimal literal <= 32767, s a literal in
- * 16..23, the result fits int16), inline: four MULLW with the constant's bytes, no call.
+ * 9..23, the result fits int16), inline: four MULLW with the constant's bytes, no call.
  * x = XH:XL, k = KH:KL: p = XL KL + (XL KH + XH KL) 2^8 + XH KH 2^16 (unsigned bytes), minus
  * k 2^16 if x < 0; byte 0 of p is never needed (nothing carries out of it) and is not
- * stored. Then + 2^(s-1), bytes 2..3, s - 16 arithmetic shifts right.
+ * stored. Then + 2^(s-1), bytes 2..3, s - 16 arithmetic shifts right (s < 16: bytes 1..3
+ * shifted left by 16 - s first; what comes out of byte 1 or in at its bit 0 is not used).
  * S names a scratch block, declared once per law at file scope by WMR_MUL16K_SCRATCH(S)
  * (the generated C names it after the law): a law running in an ISR (the current loop)
  * and the laws running in the background never share one, unlike wmr_mul16's. A law is
@@ -429,8 +430,21 @@ static void wmr__m32s(void) __naked
                      "\tRRCF\t" WMR__K(S, 3) ", 1, 1\n"
 #define WMR__RND2(S, bit) "\tMOVLW\t" bit "\n\tADDWF\t" WMR__K(S, 3) ", 1, 1\n" \
                           "\tCLRF\t0xFE8, 0\n\tADDWFC\t" WMR__K(S, 4) ", 1, 1\n"
-#define WMR__TAIL16(S) "\tMOVLW\t0x80\n\tADDWF\t" WMR__K(S, 2) ", 1, 1\n\tCLRF\t0xFE8, 0\n" \
-                       "\tADDWFC\t" WMR__K(S, 3) ", 1, 1\n\tADDWFC\t" WMR__K(S, 4) ", 1, 1\n"
+#define WMR__RND1(S, bit) "\tMOVLW\t" bit "\n\tADDWF\t" WMR__K(S, 2) ", 1, 1\n\tCLRF\t0xFE8, 0\n" \
+                          "\tADDWFC\t" WMR__K(S, 3) ", 1, 1\n\tADDWFC\t" WMR__K(S, 4) ", 1, 1\n"
+#define WMR__SHL1(S) "\tRLCF\t" WMR__K(S, 2) ", 1, 1\n\tRLCF\t" WMR__K(S, 3) ", 1, 1\n" \
+                     "\tRLCF\t" WMR__K(S, 4) ", 1, 1\n"
+#define WMR__TAIL9(S) WMR__RND1(S, "0x01") WMR__SHL1(S) WMR__SHL1(S) WMR__SHL1(S) WMR__SHL1(S) \
+                      WMR__SHL1(S) WMR__SHL1(S) WMR__SHL1(S)
+#define WMR__TAIL10(S) WMR__RND1(S, "0x02") WMR__SHL1(S) WMR__SHL1(S) WMR__SHL1(S) WMR__SHL1(S) \
+                       WMR__SHL1(S) WMR__SHL1(S)
+#define WMR__TAIL11(S) WMR__RND1(S, "0x04") WMR__SHL1(S) WMR__SHL1(S) WMR__SHL1(S) WMR__SHL1(S) \
+                       WMR__SHL1(S)
+#define WMR__TAIL12(S) WMR__RND1(S, "0x08") WMR__SHL1(S) WMR__SHL1(S) WMR__SHL1(S) WMR__SHL1(S)
+#define WMR__TAIL13(S) WMR__RND1(S, "0x10") WMR__SHL1(S) WMR__SHL1(S) WMR__SHL1(S)
+#define WMR__TAIL14(S) WMR__RND1(S, "0x20") WMR__SHL1(S) WMR__SHL1(S)
+#define WMR__TAIL15(S) WMR__RND1(S, "0x40") WMR__SHL1(S)
+#define WMR__TAIL16(S) WMR__RND1(S, "0x80")
 #define WMR__TAIL17(S) WMR__RND2(S, "0x01") WMR__SHR1(S)
 #define WMR__TAIL18(S) WMR__RND2(S, "0x02") WMR__SHR1(S) WMR__SHR1(S)
 #define WMR__TAIL19(S) WMR__RND2(S, "0x04") WMR__SHR1(S) WMR__SHR1(S) WMR__SHR1(S)

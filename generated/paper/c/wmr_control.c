@@ -432,28 +432,212 @@ void wmr_odometry(WMR_DATA const int32_t q[3], WMR_DATA const int16_t dtheta[2],
     q_next[2] = o_q_next_2; /* Q27, err <= 4.19e-09 */
 }
 
-/* torque_to_current: 10 SymPy ops naive, 10 after CSE (0 subexpressions); 10 IR ops: 2 load, 2 max, 2 min, 2 mul16, 2 store */
+#ifdef WMR_MUL16K_SCRATCH
+WMR_MUL16K_SCRATCH(torque_to_current)
+#endif
+
+/* torque_to_current: 10 SymPy ops naive, 10 after CSE (0 subexpressions); 6 IR ops: 2 load, 2 mul16, 2 store */
+#if defined(__SDCC_pic16) && !defined(WMR_NO_ASM16)
+/*
+ * PIC18 rendering of the same IR (every op int16): the values live in wmr__v_torque_to_current
+ * (one bank; sdcc's pseudo-registers are not used, so nothing is saved or restored), the
+ * array arguments are read from the stack (FSR1 + 1 + 2k) into FSR0. The same integers
+ * as the C below (make pil compares them bit for bit); -DWMR_NO_ASM16 selects the C.
+ * Not reentrant (the static block); the law may run in an ISR as long as it does not
+ * also run in the code the ISR interrupts.
+ */
+int16_t wmr__v_torque_to_current[8];
+#pragma save
+#pragma disable_warning 85
+void wmr_torque_to_current(WMR_DATA const int16_t tau[2], WMR_DATA int16_t i_ref[2]) __naked
+{
+    __asm
+	MOVFF	0xFE0, _wmr__v_torque_to_current+6
+	BANKSEL	_wmr__v_torque_to_current
+; a_tau_0 (load): Q12, [-4, 4], err <= 0
+	MOVLW	0x01
+	MOVFF	0xFE3, 0xFE9
+	MOVLW	0x02
+	MOVFF	0xFE3, 0xFEA
+	MOVFF	0xFEE, _wmr__v_torque_to_current+8
+	MOVF	0xFEE, 0, 0
+	MOVWF	_wmr__v_torque_to_current+9, 1
+	ADDLW	0x3F
+	ADDLW	0x81
+	BC	wmr__torque_to_current_L2
+wmr__torque_to_current_L1:
+; a_tau_1 (load): Q12, [-4, 4], err <= 0
+	MOVFF	0xFEE, _wmr__v_torque_to_current+10
+	MOVF	0xFEE, 0, 0
+	MOVWF	_wmr__v_torque_to_current+11, 1
+	ADDLW	0x3F
+	ADDLW	0x81
+	BC	wmr__torque_to_current_L5
+wmr__torque_to_current_L4:
+; t1 (mul16): Q12, [-5.09424, 5.09424], err <= 0.000127
+	MOVF	_wmr__v_torque_to_current+8, 0, 1
+	MULLW	0x82
+	MOVFF	0xFF4, _wmr__v_torque_to_current+4
+	MOVF	_wmr__v_torque_to_current+9, 0, 1
+	MULLW	0x51
+	MOVFF	0xFF3, _wmr__v_torque_to_current+12
+	MOVFF	0xFF4, _wmr__v_torque_to_current+13
+	MOVF	_wmr__v_torque_to_current+8, 0, 1
+	MULLW	0x51
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_torque_to_current+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_torque_to_current+12, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_torque_to_current+13, 1, 1
+	MOVF	_wmr__v_torque_to_current+9, 0, 1
+	MULLW	0x82
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_torque_to_current+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_torque_to_current+12, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_torque_to_current+13, 1, 1
+	MOVLW	0x82
+	BTFSC	_wmr__v_torque_to_current+9, 7, 1
+	SUBWF	_wmr__v_torque_to_current+12, 1, 1
+	MOVLW	0x51
+	BTFSC	_wmr__v_torque_to_current+9, 7, 1
+	SUBWFB	_wmr__v_torque_to_current+13, 1, 1
+	MOVLW	0x20
+	ADDWF	_wmr__v_torque_to_current+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_torque_to_current+12, 1, 1
+	ADDWFC	_wmr__v_torque_to_current+13, 1, 1
+	RLCF	_wmr__v_torque_to_current+4, 1, 1
+	RLCF	_wmr__v_torque_to_current+12, 1, 1
+	RLCF	_wmr__v_torque_to_current+13, 1, 1
+	RLCF	_wmr__v_torque_to_current+4, 1, 1
+	RLCF	_wmr__v_torque_to_current+12, 1, 1
+	RLCF	_wmr__v_torque_to_current+13, 1, 1
+; t2 (mul16): Q12, [-5.09424, 5.09424], err <= 0.000127
+	MOVF	_wmr__v_torque_to_current+10, 0, 1
+	MULLW	0x82
+	MOVFF	0xFF4, _wmr__v_torque_to_current+4
+	MOVF	_wmr__v_torque_to_current+11, 0, 1
+	MULLW	0x51
+	MOVFF	0xFF3, _wmr__v_torque_to_current+14
+	MOVFF	0xFF4, _wmr__v_torque_to_current+15
+	MOVF	_wmr__v_torque_to_current+10, 0, 1
+	MULLW	0x51
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_torque_to_current+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	BRA	wmr__torque_to_current_L7
+wmr__torque_to_current_L2:
+	MOVF	_wmr__v_torque_to_current+9, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_torque_to_current+0, 1
+	MOVLW	0x00
+	SUBWF	_wmr__v_torque_to_current+8, 0, 1
+	MOVLW	0x40
+	SUBWFB	_wmr__v_torque_to_current+0, 0, 1
+	BC	wmr__torque_to_current_L3
+	MOVLW	0x00
+	MOVWF	_wmr__v_torque_to_current+8, 1
+	MOVLW	0xC0
+	MOVWF	_wmr__v_torque_to_current+9, 1
+	BRA	wmr__torque_to_current_L1
+wmr__torque_to_current_L3:
+	MOVF	_wmr__v_torque_to_current+8, 0, 1
+	SUBLW	0x00
+	MOVLW	0xC0
+	SUBFWB	_wmr__v_torque_to_current+0, 0, 1
+	BC	wmr__torque_to_current_L1
+	MOVLW	0x00
+	MOVWF	_wmr__v_torque_to_current+8, 1
+	MOVLW	0x40
+	MOVWF	_wmr__v_torque_to_current+9, 1
+	BRA	wmr__torque_to_current_L1
+wmr__torque_to_current_L5:
+	MOVF	_wmr__v_torque_to_current+11, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_torque_to_current+0, 1
+	MOVLW	0x00
+	SUBWF	_wmr__v_torque_to_current+10, 0, 1
+	MOVLW	0x40
+	SUBWFB	_wmr__v_torque_to_current+0, 0, 1
+	BC	wmr__torque_to_current_L6
+	MOVLW	0x00
+	MOVWF	_wmr__v_torque_to_current+10, 1
+	MOVLW	0xC0
+	MOVWF	_wmr__v_torque_to_current+11, 1
+	BRA	wmr__torque_to_current_L4
+wmr__torque_to_current_L6:
+	MOVF	_wmr__v_torque_to_current+10, 0, 1
+	SUBLW	0x00
+	MOVLW	0xC0
+	SUBFWB	_wmr__v_torque_to_current+0, 0, 1
+	BC	wmr__torque_to_current_L4
+	MOVLW	0x00
+	MOVWF	_wmr__v_torque_to_current+10, 1
+	MOVLW	0x40
+	MOVWF	_wmr__v_torque_to_current+11, 1
+	BRA	wmr__torque_to_current_L4
+wmr__torque_to_current_L7:
+	ADDWFC	_wmr__v_torque_to_current+14, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_torque_to_current+15, 1, 1
+	MOVF	_wmr__v_torque_to_current+11, 0, 1
+	MULLW	0x82
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_torque_to_current+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_torque_to_current+14, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_torque_to_current+15, 1, 1
+	MOVLW	0x82
+	BTFSC	_wmr__v_torque_to_current+11, 7, 1
+	SUBWF	_wmr__v_torque_to_current+14, 1, 1
+	MOVLW	0x51
+	BTFSC	_wmr__v_torque_to_current+11, 7, 1
+	SUBWFB	_wmr__v_torque_to_current+15, 1, 1
+	MOVLW	0x20
+	ADDWF	_wmr__v_torque_to_current+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_torque_to_current+14, 1, 1
+	ADDWFC	_wmr__v_torque_to_current+15, 1, 1
+	RLCF	_wmr__v_torque_to_current+4, 1, 1
+	RLCF	_wmr__v_torque_to_current+14, 1, 1
+	RLCF	_wmr__v_torque_to_current+15, 1, 1
+	RLCF	_wmr__v_torque_to_current+4, 1, 1
+	RLCF	_wmr__v_torque_to_current+14, 1, 1
+	RLCF	_wmr__v_torque_to_current+15, 1, 1
+; i_ref[0] (store): Q12, err <= 0.000127
+	MOVLW	0x03
+	MOVFF	0xFE3, 0xFE9
+	MOVLW	0x04
+	MOVFF	0xFE3, 0xFEA
+	MOVFF	_wmr__v_torque_to_current+12, 0xFEE
+	MOVFF	_wmr__v_torque_to_current+13, 0xFEE
+; i_ref[1] (store): Q12, err <= 0.000127
+	MOVFF	_wmr__v_torque_to_current+14, 0xFEE
+	MOVFF	_wmr__v_torque_to_current+15, 0xFEE
+	MOVFF	_wmr__v_torque_to_current+6, 0xFE0
+	RETURN
+    __endasm;
+}
+#pragma restore
+#else
 void wmr_torque_to_current(WMR_DATA const int16_t tau[2], WMR_DATA int16_t i_ref[2])
 {
     int16_t a_tau_0 = tau[0];
     WMR_CLAMP_IN(a_tau_0, -16384, 16384); /* Q12, [-4, 4], err <= 0 */
-    int32_t t1;
-    WMR_MUL16S(t1, a_tau_0, 20866); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
-    int32_t t2 = t1;
-    WMR_MAX_IN(t2, INT32_C(-402653184)); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
-    int32_t t3 = t2;
-    WMR_MIN_IN(t3, INT32_C(402653184)); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
+    int16_t t1;
+    WMR_MUL16K_RSHR(torque_to_current, t1, a_tau_0, 20866, 14); /* Q12, [-5.09424, 5.09424], err <= 0.000127 */
     int16_t a_tau_1 = tau[1];
     WMR_CLAMP_IN(a_tau_1, -16384, 16384); /* Q12, [-4, 4], err <= 0 */
-    int32_t t4;
-    WMR_MUL16S(t4, a_tau_1, 20866); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
-    int32_t t5 = t4;
-    WMR_MAX_IN(t5, INT32_C(-402653184)); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
-    int32_t t6 = t5;
-    WMR_MIN_IN(t6, INT32_C(402653184)); /* Q26, [-5.09424, 5.09424], err <= 5.22e-06 */
-    i_ref[0] = WMR_RSHR32_TO16(t3, 14); /* Q12, err <= 0.000127 */
-    i_ref[1] = WMR_RSHR32_TO16(t6, 14); /* Q12, err <= 0.000127 */
+    int16_t t2;
+    WMR_MUL16K_RSHR(torque_to_current, t2, a_tau_1, 20866, 14); /* Q12, [-5.09424, 5.09424], err <= 0.000127 */
+    i_ref[0] = t1; /* Q12, err <= 0.000127 */
+    i_ref[1] = t2; /* Q12, err <= 0.000127 */
 }
+#endif
 
 #ifdef WMR_MUL16K_SCRATCH
 WMR_MUL16K_SCRATCH(current_loop)

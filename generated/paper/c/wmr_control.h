@@ -154,7 +154,7 @@ void wmr_computed_torque(WMR_DATA const int32_t x[5], WMR_DATA const int32_t p_d
  */
 void wmr_odometry(WMR_DATA const int32_t q[3], WMR_DATA const int16_t dtheta[2], WMR_DATA int32_t q_next[3]);
 
-/* ---- torque_to_current: 10 SymPy ops naive, 10 after CSE; 10 IR ops (2 multiplies) ---- */
+/* ---- torque_to_current: 10 SymPy ops naive, 10 after CSE; 6 IR ops (2 multiplies) ---- */
 #define WMR_TORQUE_TO_CURRENT_TAU_LEN 2
 #define WMR_TORQUE_TO_CURRENT_TAU_FRAC_0 12
 #define WMR_TORQUE_TO_CURRENT_TAU_FRAC_1 12

@@ -95,7 +95,7 @@ typedef char wmr_arithmetic_shift_required[(((int32_t)-1) >> 1) == -1 ? 1 : -1];
 #endif
 
 /*
- * r = round(x * k / 2^s) (int16 r and x, k a positive decimal literal, 16 <= s <= 23, the
+ * r = round(x * k / 2^s) (int16 r and x, k a positive decimal literal, 9 <= s <= 23, the
  * result proven to fit int16), a statement. S names the law; WMR_MUL_HEADER may define this
  * macro itself, with a scratch block per law declared by WMR_MUL16K_SCRATCH(S)
  * (tools/pil/wmr_mul.h: inline MULLW on PIC18, no call); it must give exactly this value.
