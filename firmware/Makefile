@@ -142,6 +142,20 @@ $(PIC_O)/%.o: src/%.c $(CFG)/fw_config.h
 $(PIC_O)/law/%.o: %.c $(CFG)/fw_config.h
 	@mkdir -p $(@D)
 	$(SDCC) $(PIC_CFLAGS) $(PIL_LAW_FLAGS) -c $< -o $@
+# main_pic.c twice: with its fallback stack (only for the analysis), then with the stack the
+# analysis asks for (fw_stack.h: #pragma stack, the need rounded up to 8 B, top of bank 2).
+# The first object goes next to $(PIC_O), not into it: only the image's objects are in there
+# (the PIL harness relinks everything it finds under it).
+PIC_STACK_ASM = $(filter-out $(PIC_O)/main_pic.asm,$(PIC_OBJS:.o=.asm)) $(PIC_O).stack/main_pic.asm
+$(PIC_O).stack/main_pic.o: src/main_pic.c $(CFG)/fw_config.h
+	@mkdir -p $(@D)
+	$(SDCC) $(PIC_CFLAGS) $(FW_LAW_DEFS) -c $< -o $@
+$(PIC_O)/fw_stack.h: $(PIC_O).stack/main_pic.o $(filter-out $(PIC_O)/main_pic.o,$(PIC_OBJS)) $(FW)/tools/pic_stack.py
+	$(PYTHON) $(FW)/tools/pic_stack.py --sdcc $(SDCC) --device $(PIC_DEVICE) --emit-pragma $@ \
+	    --stack-end 0x300 $(PIC_STACK_ASM) > $(PIC_O).stack/analysis.txt || { cat $(PIC_O).stack/analysis.txt; exit 1; }
+	@head -1 $(PIC_O).stack/analysis.txt
+$(PIC_O)/main_pic.o: src/main_pic.c $(PIC_O)/fw_stack.h
+	$(SDCC) $(PIC_CFLAGS) $(FW_LAW_DEFS) -DFW_STACK_GEN -I$(PIC_O) -c $< -o $@
 $(PIC_O)/$(PIC_DEVICE)_measure.lkr: $(PIC_LKR_DEV)
 	@mkdir -p $(@D)
 	sed 's/^\(CODEPAGE *NAME=page *START=0x0 *END=\)0x[0-9A-Fa-f]*/\10x1FFFF/' $< > $@

@@ -293,6 +293,11 @@ def test_firmware_image_reentrancy_and_stack(tmp_path):
         assert "__mullong" not in sh["reach"][isr]
     have = pic_stack.stack_size_from_map(pic / "wmr_fw.map")
     assert res["need_bytes"] <= have, (res["need_bytes"], have)
+    # the reservation is the generated one: the need rounded up to 8 B, ending at 0x300
+    import re
+    m = re.search(r"#pragma stack (0x[0-9A-F]+) (\d+)", (pic / "fw_stack.h").read_text())
+    assert m and int(m.group(2)) == have == -(-res["need_bytes"] // 8) * 8
+    assert int(m.group(1), 16) + have == 0x300
     out = r.stdout + r.stderr
     assert "reentrancy: ok" in out and "check FAILED: stack" not in out
     assert "pic_mapsize: check FAILED: RAM" not in out

@@ -6,11 +6,16 @@
 
 #pragma config OSC = HSPLL, WDTEN = OFF, LVP = OFF, PWMPIN = OFF
 /* software stack (FSR1): libsdcc's default takes a whole 256-byte bank, which leaves the
- * 18F4431's 768 B too small for the statics. 168 B at the top of bank 2 (0x258..0x2FF;
- * sdcc's small stack model keeps it within one bank). tools/pic_stack.py computes the worst
- * case (main + both interrupts: 164 B for the default image when this was set) and
- * `make -C firmware pic` fails if the map reserves less than that. */
+ * 18F4431's 768 B too small for the statics. `make -C firmware pic` compiles this file once
+ * with the fallback below, computes the worst case of main + both interrupts from the
+ * image's .asm (tools/pic_stack.py) and compiles it again with FW_STACK_GEN: fw_stack.h then
+ * reserves exactly that, rounded up to 8 B, at the top of bank 2 (sdcc's small stack model
+ * keeps it in one bank); after linking, pic_stack.py --check verifies it against the map. */
+#ifdef FW_STACK_GEN
+#include "fw_stack.h"
+#else
 #pragma stack 0x258 168
+#endif
 
 /* high priority: the PWM time-base interrupt at current_hz is the scheduler's tick */
 void isr_high(void) __interrupt(1) {
