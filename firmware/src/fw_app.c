@@ -144,9 +144,13 @@ static int16_t isr_sat16(int32_t v) {
 
 static int32_t cv_v;
 
-/* run jobs j .. j + nj - 1 */
-static void fw_cvs(uint8_t j, uint8_t nj) {
-    const cv_job_t FW_CODE *p = &cv_job[j];
+/* run jobs j .. j + n - 1, given as one byte CVS(j, n) = j << 3 | n (n <= 7: one argument
+ * byte to push at each call site instead of two) */
+#define CVS(j, n) (uint8_t)(((j) << 3) | (n))
+typedef char cv_jobs_fit_5_bits[J_N <= 32 ? 1 : -1];
+static void fw_cvs(uint8_t jn) {
+    const cv_job_t FW_CODE *p = &cv_job[jn >> 3];
+    uint8_t nj = (uint8_t)(jn & 7u);
     const int8_t FW_CODE *shp;
     const uint8_t FW_DATA *s;
     uint8_t FW_DATA *d;
@@ -331,13 +335,14 @@ static uint16_t ms_enc[2]; /* the encoders latched at this release */
  * counts exactly. K: the wheel whose scale is used (one loop when both wheels share it). */
 #define WHEEL(k, K)                                                                         \
     do {                                                                                    \
-        d = (int16_t)(uint16_t)(ms_enc[k] - fw.whl[k].enc_prev); /* mod 2^16: wrap is harmless */ \
-        fw.whl[k].enc_prev = ms_enc[k];                                                     \
-        fw.whl[k].vel_sum += (int32_t)d - h[k];                                             \
+        w = &fw.whl[k];                                                                     \
+        d = (int16_t)(uint16_t)(ms_enc[k] - w->enc_prev); /* mod 2^16: wrap is harmless */ \
+        w->enc_prev = ms_enc[k];                                                            \
+        w->vel_sum += (int32_t)d - h[k];                                                    \
         h[k] = d;                                                                           \
         FW_MUL16_BG(acc, d, FW_K_DTHETA_MUL_##K);                                           \
-        acc += fw.whl[k].dth_res;                                                           \
-        fw.whl[k].dth_res = acc & (((int32_t)1 << FW_K_DTHETA_SHR_##K) - 1); /* acc - (acc >> s) 2^s */ \
+        acc += w->dth_res;                                                                  \
+        w->dth_res = acc & (((int32_t)1 << FW_K_DTHETA_SHR_##K) - 1); /* acc - (acc >> s) 2^s */ \
         acc >>= FW_K_DTHETA_SHR_##K;                                                        \
         fw_law.step.odo.dth[k] = (fw_odometry_dtheta_t)(FW_ODOMETRY_DTHETA_BITS == 16 ? sat16(acc) : acc); \
     } while (0)
@@ -352,6 +357,7 @@ static uint8_t ms_rel; /* the release being served */
 static void ms_sense(void) {
     int16_t d;
     int16_t FW_DATA *h;
+    fw_wheel_t FW_DATA *w;
     int32_t acc;
 #if MS_SAME_WHEELS
     uint8_t k;
@@ -377,7 +383,7 @@ static void ms_sense(void) {
 
     /* pose: odometry over this period (eq. 10 integrated by the generated code) */
     wmr_odometry(fw.q, fw_law.step.odo.dth, fw_law.step.odo.qn);
-    fw_cvs(J_ODO, 1);
+    fw_cvs(CVS(J_ODO, 1));
 
     /* speeds: eta1 = r/2 (wR + wL), eta2 = r/(2l) (wR - wL), over the window */
     acc = fw.whl[0].vel_sum + fw.whl[1].vel_sum;
@@ -390,17 +396,17 @@ static void ms_sense(void) {
 static void ms_law(void) {
 #if FW_LAW_LYAPUNOV
     if (fw.mode == FW_MODE_LYAPUNOV) {
-        fw_cvs(J_LY_XQ, 2);
+        fw_cvs(CVS(J_LY_XQ, 2));
         wmr_lyapunov(fw_law.step.ly.x, fw_law.ly_qd, fw_law.ly_kp, fw_law.ly_kd, fw_law.step.ly.tau);
-        fw_cvs(J_LY_TAU, 1);
+        fw_cvs(CVS(J_LY_TAU, 1));
     } else
 #endif
 #if FW_LAW_COMPUTED_TORQUE
     if (fw.mode == FW_MODE_COMPUTED_TORQUE) {
-        fw_cvs(J_CT_XQ, 2);
+        fw_cvs(CVS(J_CT_XQ, 2));
         wmr_computed_torque(fw_law.step.ct.x, fw_law.ct_pd, fw_law.ct_pv, fw_law.ct_pa, fw_law.ct_kp,
                             fw_law.ct_kd, fw_law.step.ct.tau);
-        fw_cvs(J_CT_TAU, 1);
+        fw_cvs(CVS(J_CT_TAU, 1));
     } else
 #endif
     {
@@ -411,7 +417,7 @@ static void ms_law(void) {
 /* torque -> current reference, published to the interrupt; step accounting */
 static void ms_publish(void) {
     wmr_torque_to_current(fw_law.tau_c, fw_law.ir);
-    fw_cvs(J_IREF, 1);
+    fw_cvs(CVS(J_IREF, 1));
 
     FW_BUSY(); /* host: the simulated timer may preempt here to model the step's run time */
     hal_irq_disable();
@@ -477,12 +483,12 @@ static void send_telemetry(void) {
     fw_tx.t.tlm.flags = f;
     fw_tx.t.tlm.last_seq = fw.last_seq;
     fw_tx.t.tlm.reserved = 0;
-    fw_cvs(J_T_Q, 5);
+    fw_cvs(CVS(J_T_Q, 5));
     send_frame(FW_MSG_TELEMETRY, (uint8_t)fw.tick);
 }
 
-/* jobs of the commands 0x02..0x06: first << 2 | count */
-#define CMD(j, n) (uint8_t)(((j) << 2) | (n))
+/* jobs of the commands 0x02..0x06: CVS(first, count) */
+#define CMD(j, n) CVS(j, n)
 #if FW_LAW_LYAPUNOV
 #define CMD_LY(j, n) CMD(j, n)
 #else
@@ -515,7 +521,7 @@ static void handle(void) {
         }
     } else if (id <= FW_MSG_SET_POSE) { /* setpoints, gains, pose: into their formats */
         id = cmd_jobs[(uint8_t)(id - FW_MSG_LYAP_SETPOINT)];
-        fw_cvs((uint8_t)(id >> 2), (uint8_t)(id & 3u));
+        fw_cvs(id);
     } /* HEARTBEAT: nothing else */
 }
 
