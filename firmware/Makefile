@@ -136,10 +136,13 @@ pic:
 	elif [ -z "$(PIL_SDCC_FLAGS)" ] || [ -z "$(PIL_LAW_FLAGS)" ]; then echo "firmware: pic: no flags from tools/pil_flags.py (tools/pil/harness/run.py)"; exit 1; \
 	else $(MAKE) --no-print-directory $(PIC_O)/checks.ok; fi
 
-$(PIC_O)/%.o: src/%.c $(CFG)/fw_config.h
+# (no dependency files from sdcc: every header the objects may include, listed)
+PIC_HDRS = $(CFG)/fw_config.h $(wildcard $(FW)/src/*.h) $(wildcard $(GEN)/*.h)
+PIC_LAW_HDRS = $(CFG)/fw_config.h $(wildcard $(GEN)/*.h) $(wildcard $(ROOT)/tools/pil/*.h)
+$(PIC_O)/%.o: src/%.c $(PIC_HDRS)
 	@mkdir -p $(@D)
 	$(SDCC) $(PIC_CFLAGS) $(FW_LAW_DEFS) -c $< -o $@
-$(PIC_O)/law/%.o: %.c $(CFG)/fw_config.h
+$(PIC_O)/law/%.o: %.c $(PIC_LAW_HDRS)
 	@mkdir -p $(@D)
 	$(SDCC) $(PIC_CFLAGS) $(PIL_LAW_FLAGS) -c $< -o $@
 # main_pic.c twice: with its fallback stack (only for the analysis), then with the stack the
@@ -147,14 +150,14 @@ $(PIC_O)/law/%.o: %.c $(CFG)/fw_config.h
 # The first object goes next to $(PIC_O), not into it: only the image's objects are in there
 # (the PIL harness relinks everything it finds under it).
 PIC_STACK_ASM = $(filter-out $(PIC_O)/main_pic.asm,$(PIC_OBJS:.o=.asm)) $(PIC_O).stack/main_pic.asm
-$(PIC_O).stack/main_pic.o: src/main_pic.c $(CFG)/fw_config.h
+$(PIC_O).stack/main_pic.o: src/main_pic.c $(PIC_HDRS)
 	@mkdir -p $(@D)
 	$(SDCC) $(PIC_CFLAGS) $(FW_LAW_DEFS) -c $< -o $@
 $(PIC_O)/fw_stack.h: $(PIC_O).stack/main_pic.o $(filter-out $(PIC_O)/main_pic.o,$(PIC_OBJS)) $(FW)/tools/pic_stack.py
 	$(PYTHON) $(FW)/tools/pic_stack.py --sdcc $(SDCC) --device $(PIC_DEVICE) --emit-pragma $@ \
 	    --stack-end 0x300 $(PIC_STACK_ASM) > $(PIC_O).stack/analysis.txt || { cat $(PIC_O).stack/analysis.txt; exit 1; }
 	@head -1 $(PIC_O).stack/analysis.txt
-$(PIC_O)/main_pic.o: src/main_pic.c $(PIC_O)/fw_stack.h
+$(PIC_O)/main_pic.o: src/main_pic.c $(PIC_O)/fw_stack.h $(PIC_HDRS)
 	$(SDCC) $(PIC_CFLAGS) $(FW_LAW_DEFS) -DFW_STACK_GEN -I$(PIC_O) -c $< -o $@
 $(PIC_O)/$(PIC_DEVICE)_measure.lkr: $(PIC_LKR_DEV)
 	@mkdir -p $(@D)
