@@ -278,8 +278,9 @@ class _Lowering:
         if a.bits == 32 and site in self.sites:
             # lossy: a's error grows by delta, the product's by delta (|b| + e_b)
             an = self.narrow(a)
+            # |b| + e_b for a value; |c| + e_c <= |lit| / 2^fc + 2 e_c for a constant
             bmag = (b.rng.mag + b.err if b is not None
-                    else Fraction(abs(blit), 2**bfrac) + _half_lsb(bfrac))
+                    else Fraction(abs(blit) + 1, 2**bfrac))
             err += (an.err - a.err) * bmag
             a = an
         if a.bits == 32 and choose_frac(16, a.rng.mag + a.err) >= a.frac:
@@ -415,10 +416,11 @@ class _Lowering:
             f -= 1
         lo, hi = (min(al, bl), min(ah, bh)) if kind == "min" else (max(al, bl), max(ah, bh))
         for v, t, (tl, th), (ol, oh) in ((a, ta, (al, ah), (bl, bh)), (b, tb, (bl, bh), (al, ah))):
-            # proven not to act (v is always the min/max): v itself, no op
+            # proven not to act (v's integer is always the min/max): v's integer, no op; the
+            # exact value is the min/max's (rng), within v's error of it (1-Lipschitz)
             if (isinstance(v, Val) and t.shift == 0 and not t.neg
                     and (th <= ol if kind == "min" else tl >= oh)):
-                return v
+                return Val(v.name, v.bits, v.frac, v.ilo, v.ihi, rng, v.err)
         err = max((0 if isinstance(a, Fraction) else a.err) + ea,
                   (0 if isinstance(b, Fraction) else b.err) + eb)
         bits = 32
