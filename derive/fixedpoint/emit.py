@@ -512,8 +512,10 @@ class _Asm:
     def clamp(self, name: str, lo: int | None, hi: int | None, w_hi: bool = False) -> None:
         """Signed clamp of a value to literals (None: that side is not clamped). Fast path:
         when the high byte alone shows lo < v < hi (two ADDLW on it), nothing else runs;
-        otherwise (out of line, after the RETURN) an unsigned compare of the 16-bit value
-        with the sign bits flipped (high byte in slot '_hb') against each literal."""
+        otherwise (out of line, after the RETURN, `_clamp_slow`) the flags and W of that
+        check pick the side, and only that side's bound is compared (saturation first).
+        Windows too narrow for the fast check get the inline full compare (the 16-bit value
+        with the sign bits flipped, high byte in slot '_hb', against each literal)."""
         if lo is None and hi is None:
             return
         v0, v1, hb = self.at(name), self.at(name, 1), self.at("_hb")
@@ -546,10 +548,60 @@ class _Asm:
             self.i(f"BC\t{slow}")
             if not self.tail:
                 self.since = 0
-            self.tail += [f"{slow}:"] + full + [f"\tBRA\t{done}"]
+            self.tail += [f"{slow}:"] + self._clamp_slow(v0, v1, lo, hi, lo_h, hi_h, done)
         else:
             self.lines += full
         self.lines.append(f"{done}:")
+
+    @staticmethod
+    def _set16(v0: str, v1: str, val: int) -> list[str]:
+        """v = the literal val (CLRF/SETF for 0x00/0xFF bytes, one MOVLW for equal bytes)."""
+        out: list[str] = []
+        w = None
+        for reg, b in ((v0, val & 0xFF), (v1, (val >> 8) & 0xFF)):
+            if b == 0:
+                out.append(f"\tCLRF\t{reg}, 1")
+            elif b == 0xFF:
+                out.append(f"\tSETF\t{reg}, 1")
+            else:
+                if w != b:
+                    out.append(f"\tMOVLW\t0x{b:02X}")
+                    w = b
+                out.append(f"\tMOVWF\t{reg}, 1")
+        return out
+
+    def _clamp_slow(self, v0: str, v1: str, lo: int | None, hi: int | None,
+                    lo_h: int, hi_h: int, done: str) -> list[str]:
+        """Out-of-line part of a clamp, entered with the fast check's W = h - hi_h (mod 256)
+        and Z = (h == hi_h), h the high byte, h <= lo_h or h >= hi_h. One side only: with
+        both bounds, ADDLW 128 + hi_h sets C iff h is on the low side (W = h ^ 0x80 then);
+        on a side, h beyond the bound's high byte saturates (fall-through), h equal to it
+        compares the low bytes alone (unsigned) and writes the bound's low byte if needed."""
+        def sat(b: int) -> list[str]:
+            return self._set16(v0, v1, b) + [f"\tBRA\t{done}"]
+
+        def hi_edge() -> list[str]:          # h == hi_h: v0 = min(v0, hi0) (unsigned)
+            return [f"\tMOVLW\t0x{hi & 0xFF:02X}", f"\tCPFSLT\t{v0}, 1",
+                    f"\tMOVWF\t{v0}, 1", f"\tBRA\t{done}"]
+
+        def lo_edge() -> list[str]:          # h == lo_h: v0 = max(v0, lo0) (unsigned)
+            return [f"\tMOVLW\t0x{lo & 0xFF:02X}", f"\tCPFSGT\t{v0}, 1",
+                    f"\tMOVWF\t{v0}, 1", f"\tBRA\t{done}"]
+
+        if lo is None:                       # h >= hi_h; W = h - hi_h, Z = h == hi_h
+            e = self.label()
+            return [f"\tBZ\t{e}"] + sat(hi) + [f"{e}:"] + hi_edge()
+        if hi is None:                       # h <= lo_h; W = h ^ 0x80
+            e = self.label()
+            return ([f"\tXORLW\t0x{(lo_h + 128) & 0xFF:02X}", f"\tBZ\t{e}"] + sat(lo)
+                    + [f"{e}:"] + lo_edge())
+        low, he, le = self.label(), self.label(), self.label()
+        return ([f"\tADDLW\t0x{(128 + hi_h) & 0xFF:02X}",      # C = low side, W = h ^ 0x80
+                 f"\tBC\t{low}",
+                 f"\tXORLW\t0x{(hi_h + 128) & 0xFF:02X}", f"\tBZ\t{he}"] + sat(hi)
+                + [f"{he}:"] + hi_edge()
+                + [f"{low}:", f"\tXORLW\t0x{(lo_h + 128) & 0xFF:02X}", f"\tBZ\t{le}"]
+                + sat(lo) + [f"{le}:"] + lo_edge())
 
     def term_into(self, t: Term, dst: str) -> None:
         """dst = the term's value (without its sign)."""

@@ -472,8 +472,8 @@ wmr__torque_to_current_L1:
 	MOVWF	_wmr__v_torque_to_current+11, 1
 	ADDLW	0x3F
 	ADDLW	0x81
-	BC	wmr__torque_to_current_L5
-wmr__torque_to_current_L4:
+	BC	wmr__torque_to_current_L8
+wmr__torque_to_current_L7:
 ; t1 (mul16): Q12, [-5.09424, 5.09424], err <= 0.000127
 	MOVF	_wmr__v_torque_to_current+8, 0, 1
 	MULLW	0x82
@@ -528,60 +528,62 @@ wmr__torque_to_current_L4:
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_torque_to_current+4, 1, 1
 	MOVF	0xFF4, 0, 0
-	BRA	wmr__torque_to_current_L7
+	ADDWFC	_wmr__v_torque_to_current+14, 1, 1
+	CLRF	0xFE8, 0
+	BRA	wmr__torque_to_current_L13
 wmr__torque_to_current_L2:
-	MOVF	_wmr__v_torque_to_current+9, 0, 1
-	XORLW	0x80
-	MOVWF	_wmr__v_torque_to_current+0, 1
-	MOVLW	0x00
-	SUBWF	_wmr__v_torque_to_current+8, 0, 1
-	MOVLW	0x40
-	SUBWFB	_wmr__v_torque_to_current+0, 0, 1
-	BC	wmr__torque_to_current_L3
-	MOVLW	0x00
-	MOVWF	_wmr__v_torque_to_current+8, 1
-	MOVLW	0xC0
-	MOVWF	_wmr__v_torque_to_current+9, 1
-	BRA	wmr__torque_to_current_L1
-wmr__torque_to_current_L3:
-	MOVF	_wmr__v_torque_to_current+8, 0, 1
-	SUBLW	0x00
-	MOVLW	0xC0
-	SUBFWB	_wmr__v_torque_to_current+0, 0, 1
-	BC	wmr__torque_to_current_L1
-	MOVLW	0x00
-	MOVWF	_wmr__v_torque_to_current+8, 1
+	ADDLW	0xC0
+	BC	wmr__torque_to_current_L4
+	XORLW	0xC0
+	BZ	wmr__torque_to_current_L5
+	CLRF	_wmr__v_torque_to_current+8, 1
 	MOVLW	0x40
 	MOVWF	_wmr__v_torque_to_current+9, 1
 	BRA	wmr__torque_to_current_L1
 wmr__torque_to_current_L5:
-	MOVF	_wmr__v_torque_to_current+11, 0, 1
-	XORLW	0x80
-	MOVWF	_wmr__v_torque_to_current+0, 1
 	MOVLW	0x00
-	SUBWF	_wmr__v_torque_to_current+10, 0, 1
-	MOVLW	0x40
-	SUBWFB	_wmr__v_torque_to_current+0, 0, 1
-	BC	wmr__torque_to_current_L6
-	MOVLW	0x00
-	MOVWF	_wmr__v_torque_to_current+10, 1
+	CPFSLT	_wmr__v_torque_to_current+8, 1
+	MOVWF	_wmr__v_torque_to_current+8, 1
+	BRA	wmr__torque_to_current_L1
+wmr__torque_to_current_L4:
+	XORLW	0x40
+	BZ	wmr__torque_to_current_L6
+	CLRF	_wmr__v_torque_to_current+8, 1
 	MOVLW	0xC0
-	MOVWF	_wmr__v_torque_to_current+11, 1
-	BRA	wmr__torque_to_current_L4
+	MOVWF	_wmr__v_torque_to_current+9, 1
+	BRA	wmr__torque_to_current_L1
 wmr__torque_to_current_L6:
-	MOVF	_wmr__v_torque_to_current+10, 0, 1
-	SUBLW	0x00
-	MOVLW	0xC0
-	SUBFWB	_wmr__v_torque_to_current+0, 0, 1
-	BC	wmr__torque_to_current_L4
 	MOVLW	0x00
-	MOVWF	_wmr__v_torque_to_current+10, 1
+	CPFSGT	_wmr__v_torque_to_current+8, 1
+	MOVWF	_wmr__v_torque_to_current+8, 1
+	BRA	wmr__torque_to_current_L1
+wmr__torque_to_current_L8:
+	ADDLW	0xC0
+	BC	wmr__torque_to_current_L10
+	XORLW	0xC0
+	BZ	wmr__torque_to_current_L11
+	CLRF	_wmr__v_torque_to_current+10, 1
 	MOVLW	0x40
 	MOVWF	_wmr__v_torque_to_current+11, 1
-	BRA	wmr__torque_to_current_L4
-wmr__torque_to_current_L7:
-	ADDWFC	_wmr__v_torque_to_current+14, 1, 1
-	CLRF	0xFE8, 0
+	BRA	wmr__torque_to_current_L7
+wmr__torque_to_current_L11:
+	MOVLW	0x00
+	CPFSLT	_wmr__v_torque_to_current+10, 1
+	MOVWF	_wmr__v_torque_to_current+10, 1
+	BRA	wmr__torque_to_current_L7
+wmr__torque_to_current_L10:
+	XORLW	0x40
+	BZ	wmr__torque_to_current_L12
+	CLRF	_wmr__v_torque_to_current+10, 1
+	MOVLW	0xC0
+	MOVWF	_wmr__v_torque_to_current+11, 1
+	BRA	wmr__torque_to_current_L7
+wmr__torque_to_current_L12:
+	MOVLW	0x00
+	CPFSGT	_wmr__v_torque_to_current+10, 1
+	MOVWF	_wmr__v_torque_to_current+10, 1
+	BRA	wmr__torque_to_current_L7
+wmr__torque_to_current_L13:
 	ADDWFC	_wmr__v_torque_to_current+15, 1, 1
 	MOVF	_wmr__v_torque_to_current+11, 0, 1
 	MULLW	0x82
@@ -679,8 +681,8 @@ wmr__current_loop_L1:
 	MOVWF	_wmr__v_current_loop+11, 1
 	ADDLW	0x69
 	ADDLW	0x2E
-	BC	wmr__current_loop_L5
-wmr__current_loop_L4:
+	BC	wmr__current_loop_L8
+wmr__current_loop_L7:
 ; t2 (load): Q12, [-6, 6], err <= 0
 	MOVLW	0x01
 	MOVFF	0xFE3, 0xFE9
@@ -691,120 +693,128 @@ wmr__current_loop_L4:
 	MOVWF	_wmr__v_current_loop+13, 1
 	ADDLW	0x5F
 	ADDLW	0x41
-	BC	wmr__current_loop_L8
-wmr__current_loop_L7:
+	BC	wmr__current_loop_L14
+wmr__current_loop_L13:
 ; t10 (load): Q12, [-6, 6], err <= 0
 	MOVFF	0xFEE, _wmr__v_current_loop+14
 	MOVF	0xFEE, 0, 0
 	MOVWF	_wmr__v_current_loop+15, 1
 	ADDLW	0x5F
 	ADDLW	0x41
-	BC	wmr__current_loop_L11
-wmr__current_loop_L10:
+	BC	wmr__current_loop_L20
+wmr__current_loop_L19:
 ; a_integ_0 (load): Q14, [-1, 1], err <= 0
 	MOVLW	0x05
-	BRA	wmr__current_loop_L13
+	BRA	wmr__current_loop_L25
 wmr__current_loop_L2:
-	MOVF	_wmr__v_current_loop+9, 0, 1
-	XORLW	0x80
-	MOVWF	_wmr__v_current_loop+0, 1
-	MOVLW	0x67
-	SUBWF	_wmr__v_current_loop+8, 0, 1
-	MOVLW	0x16
-	SUBWFB	_wmr__v_current_loop+0, 0, 1
-	BC	wmr__current_loop_L3
-	MOVLW	0x67
-	MOVWF	_wmr__v_current_loop+8, 1
-	MOVLW	0x96
-	MOVWF	_wmr__v_current_loop+9, 1
-	BRA	wmr__current_loop_L1
-wmr__current_loop_L3:
-	MOVF	_wmr__v_current_loop+8, 0, 1
-	SUBLW	0x99
-	MOVLW	0xE9
-	SUBFWB	_wmr__v_current_loop+0, 0, 1
-	BC	wmr__current_loop_L1
+	ADDLW	0xE9
+	BC	wmr__current_loop_L4
+	XORLW	0xE9
+	BZ	wmr__current_loop_L5
 	MOVLW	0x99
 	MOVWF	_wmr__v_current_loop+8, 1
 	MOVLW	0x69
 	MOVWF	_wmr__v_current_loop+9, 1
 	BRA	wmr__current_loop_L1
 wmr__current_loop_L5:
-	MOVF	_wmr__v_current_loop+11, 0, 1
-	XORLW	0x80
-	MOVWF	_wmr__v_current_loop+0, 1
+	MOVLW	0x99
+	CPFSLT	_wmr__v_current_loop+8, 1
+	MOVWF	_wmr__v_current_loop+8, 1
+	BRA	wmr__current_loop_L1
+wmr__current_loop_L4:
+	XORLW	0x16
+	BZ	wmr__current_loop_L6
 	MOVLW	0x67
-	SUBWF	_wmr__v_current_loop+10, 0, 1
-	MOVLW	0x16
-	SUBWFB	_wmr__v_current_loop+0, 0, 1
-	BC	wmr__current_loop_L6
-	MOVLW	0x67
-	MOVWF	_wmr__v_current_loop+10, 1
+	MOVWF	_wmr__v_current_loop+8, 1
 	MOVLW	0x96
-	MOVWF	_wmr__v_current_loop+11, 1
-	BRA	wmr__current_loop_L4
+	MOVWF	_wmr__v_current_loop+9, 1
+	BRA	wmr__current_loop_L1
 wmr__current_loop_L6:
-	MOVF	_wmr__v_current_loop+10, 0, 1
-	SUBLW	0x99
-	MOVLW	0xE9
-	SUBFWB	_wmr__v_current_loop+0, 0, 1
-	BC	wmr__current_loop_L4
+	MOVLW	0x67
+	CPFSGT	_wmr__v_current_loop+8, 1
+	MOVWF	_wmr__v_current_loop+8, 1
+	BRA	wmr__current_loop_L1
+wmr__current_loop_L8:
+	ADDLW	0xE9
+	BC	wmr__current_loop_L10
+	XORLW	0xE9
+	BZ	wmr__current_loop_L11
 	MOVLW	0x99
 	MOVWF	_wmr__v_current_loop+10, 1
 	MOVLW	0x69
 	MOVWF	_wmr__v_current_loop+11, 1
-	BRA	wmr__current_loop_L4
-wmr__current_loop_L8:
-	MOVF	_wmr__v_current_loop+13, 0, 1
-	XORLW	0x80
-	MOVWF	_wmr__v_current_loop+0, 1
-	MOVLW	0x00
-	SUBWF	_wmr__v_current_loop+12, 0, 1
-	MOVLW	0x20
-	SUBWFB	_wmr__v_current_loop+0, 0, 1
-	BC	wmr__current_loop_L9
-	MOVLW	0x00
-	MOVWF	_wmr__v_current_loop+12, 1
-	MOVLW	0xA0
-	MOVWF	_wmr__v_current_loop+13, 1
-	BRA	wmr__current_loop_L7
-wmr__current_loop_L9:
-	MOVF	_wmr__v_current_loop+12, 0, 1
-	SUBLW	0x00
-	MOVLW	0xE0
-	SUBFWB	_wmr__v_current_loop+0, 0, 1
-	BC	wmr__current_loop_L7
-	MOVLW	0x00
-	MOVWF	_wmr__v_current_loop+12, 1
-	MOVLW	0x60
-	MOVWF	_wmr__v_current_loop+13, 1
 	BRA	wmr__current_loop_L7
 wmr__current_loop_L11:
-	MOVF	_wmr__v_current_loop+15, 0, 1
-	XORLW	0x80
-	MOVWF	_wmr__v_current_loop+0, 1
-	MOVLW	0x00
-	SUBWF	_wmr__v_current_loop+14, 0, 1
-	MOVLW	0x20
-	SUBWFB	_wmr__v_current_loop+0, 0, 1
-	BC	wmr__current_loop_L12
-	MOVLW	0x00
-	MOVWF	_wmr__v_current_loop+14, 1
-	MOVLW	0xA0
-	MOVWF	_wmr__v_current_loop+15, 1
-	BRA	wmr__current_loop_L10
+	MOVLW	0x99
+	CPFSLT	_wmr__v_current_loop+10, 1
+	MOVWF	_wmr__v_current_loop+10, 1
+	BRA	wmr__current_loop_L7
+wmr__current_loop_L10:
+	XORLW	0x16
+	BZ	wmr__current_loop_L12
+	MOVLW	0x67
+	MOVWF	_wmr__v_current_loop+10, 1
+	MOVLW	0x96
+	MOVWF	_wmr__v_current_loop+11, 1
+	BRA	wmr__current_loop_L7
 wmr__current_loop_L12:
-	MOVF	_wmr__v_current_loop+14, 0, 1
-	SUBLW	0x00
-	MOVLW	0xE0
-	SUBFWB	_wmr__v_current_loop+0, 0, 1
-	BC	wmr__current_loop_L10
+	MOVLW	0x67
+	CPFSGT	_wmr__v_current_loop+10, 1
+	MOVWF	_wmr__v_current_loop+10, 1
+	BRA	wmr__current_loop_L7
+wmr__current_loop_L14:
+	ADDLW	0xE0
+	BC	wmr__current_loop_L16
+	XORLW	0xE0
+	BZ	wmr__current_loop_L17
+	CLRF	_wmr__v_current_loop+12, 1
+	MOVLW	0x60
+	MOVWF	_wmr__v_current_loop+13, 1
+	BRA	wmr__current_loop_L13
+wmr__current_loop_L17:
 	MOVLW	0x00
-	MOVWF	_wmr__v_current_loop+14, 1
+	CPFSLT	_wmr__v_current_loop+12, 1
+	MOVWF	_wmr__v_current_loop+12, 1
+	BRA	wmr__current_loop_L13
+wmr__current_loop_L16:
+	XORLW	0x20
+	BZ	wmr__current_loop_L18
+	CLRF	_wmr__v_current_loop+12, 1
+	MOVLW	0xA0
+	MOVWF	_wmr__v_current_loop+13, 1
+	BRA	wmr__current_loop_L13
+wmr__current_loop_L18:
+	MOVLW	0x00
+	CPFSGT	_wmr__v_current_loop+12, 1
+	MOVWF	_wmr__v_current_loop+12, 1
+	BRA	wmr__current_loop_L13
+wmr__current_loop_L20:
+	ADDLW	0xE0
+	BC	wmr__current_loop_L22
+	XORLW	0xE0
+	BZ	wmr__current_loop_L23
+	CLRF	_wmr__v_current_loop+14, 1
 	MOVLW	0x60
 	MOVWF	_wmr__v_current_loop+15, 1
-	BRA	wmr__current_loop_L10
-wmr__current_loop_L13:
+	BRA	wmr__current_loop_L19
+wmr__current_loop_L23:
+	MOVLW	0x00
+	CPFSLT	_wmr__v_current_loop+14, 1
+	MOVWF	_wmr__v_current_loop+14, 1
+	BRA	wmr__current_loop_L19
+wmr__current_loop_L22:
+	XORLW	0x20
+	BZ	wmr__current_loop_L24
+	CLRF	_wmr__v_current_loop+14, 1
+	MOVLW	0xA0
+	MOVWF	_wmr__v_current_loop+15, 1
+	BRA	wmr__current_loop_L19
+wmr__current_loop_L24:
+	MOVLW	0x00
+	CPFSGT	_wmr__v_current_loop+14, 1
+	MOVWF	_wmr__v_current_loop+14, 1
+	BRA	wmr__current_loop_L19
+wmr__current_loop_L25:
 	MOVFF	0xFE3, 0xFE9
 	MOVLW	0x06
 	MOVFF	0xFE3, 0xFEA
@@ -813,16 +823,16 @@ wmr__current_loop_L13:
 	MOVWF	_wmr__v_current_loop+17, 1
 	ADDLW	0x3F
 	ADDLW	0x81
-	BC	wmr__current_loop_L15
-wmr__current_loop_L14:
+	BC	wmr__current_loop_L27
+wmr__current_loop_L26:
 ; a_integ_1 (load): Q14, [-1, 1], err <= 0
 	MOVFF	0xFEE, _wmr__v_current_loop+18
 	MOVF	0xFEE, 0, 0
 	MOVWF	_wmr__v_current_loop+19, 1
 	ADDLW	0x3F
 	ADDLW	0x81
-	BC	wmr__current_loop_L18
-wmr__current_loop_L17:
+	BC	wmr__current_loop_L33
+wmr__current_loop_L32:
 ; t4 (add): Q11, [-12.5999, 12.5999], err <= 0.000488
 	INFSNZ	_wmr__v_current_loop+12, 1, 1
 	INCF	_wmr__v_current_loop+13, 1, 1
@@ -882,62 +892,90 @@ wmr__current_loop_L17:
 	MOVF	_wmr__v_current_loop+17, 0, 1
 	ADDLW	0x3F
 	ADDLW	0x81
-	BRA	wmr__current_loop_L23
-wmr__current_loop_L15:
-	MOVF	_wmr__v_current_loop+17, 0, 1
-	XORLW	0x80
-	MOVWF	_wmr__v_current_loop+0, 1
-	MOVLW	0x00
-	SUBWF	_wmr__v_current_loop+16, 0, 1
-	MOVLW	0x40
-	SUBWFB	_wmr__v_current_loop+0, 0, 1
-	BC	wmr__current_loop_L16
-	MOVLW	0x00
-	MOVWF	_wmr__v_current_loop+16, 1
-	MOVLW	0xC0
-	MOVWF	_wmr__v_current_loop+17, 1
-	BRA	wmr__current_loop_L14
-wmr__current_loop_L16:
-	MOVF	_wmr__v_current_loop+16, 0, 1
-	SUBLW	0x00
-	MOVLW	0xC0
-	SUBFWB	_wmr__v_current_loop+0, 0, 1
-	BC	wmr__current_loop_L14
-	MOVLW	0x00
-	MOVWF	_wmr__v_current_loop+16, 1
-	MOVLW	0x40
-	MOVWF	_wmr__v_current_loop+17, 1
-	BRA	wmr__current_loop_L14
-wmr__current_loop_L18:
-	MOVF	_wmr__v_current_loop+19, 0, 1
-	XORLW	0x80
-	MOVWF	_wmr__v_current_loop+0, 1
-	MOVLW	0x00
-	SUBWF	_wmr__v_current_loop+18, 0, 1
-	MOVLW	0x40
-	SUBWFB	_wmr__v_current_loop+0, 0, 1
-	BC	wmr__current_loop_L19
-	MOVLW	0x00
-	MOVWF	_wmr__v_current_loop+18, 1
-	MOVLW	0xC0
-	MOVWF	_wmr__v_current_loop+19, 1
-	BRA	wmr__current_loop_L17
-wmr__current_loop_L19:
-	MOVF	_wmr__v_current_loop+18, 0, 1
-	SUBLW	0x00
-	MOVLW	0xC0
-	SUBFWB	_wmr__v_current_loop+0, 0, 1
-	BC	wmr__current_loop_L17
-	MOVLW	0x00
-	MOVWF	_wmr__v_current_loop+18, 1
-	MOVLW	0x40
-	MOVWF	_wmr__v_current_loop+19, 1
-	BRA	wmr__current_loop_L17
-wmr__current_loop_L23:
-	BC	wmr__current_loop_L21
-wmr__current_loop_L20:
+	BC	wmr__current_loop_L39
+wmr__current_loop_L38:
 ; t17 (mul16): Q14, [-0.135244, 0.135244], err <= 4.56e-05
 	MOVF	_wmr__v_current_loop+12, 0, 1
+	BRA	wmr__current_loop_L44
+wmr__current_loop_L27:
+	ADDLW	0xC0
+	BC	wmr__current_loop_L29
+	XORLW	0xC0
+	BZ	wmr__current_loop_L30
+	CLRF	_wmr__v_current_loop+16, 1
+	MOVLW	0x40
+	MOVWF	_wmr__v_current_loop+17, 1
+	BRA	wmr__current_loop_L26
+wmr__current_loop_L30:
+	MOVLW	0x00
+	CPFSLT	_wmr__v_current_loop+16, 1
+	MOVWF	_wmr__v_current_loop+16, 1
+	BRA	wmr__current_loop_L26
+wmr__current_loop_L29:
+	XORLW	0x40
+	BZ	wmr__current_loop_L31
+	CLRF	_wmr__v_current_loop+16, 1
+	MOVLW	0xC0
+	MOVWF	_wmr__v_current_loop+17, 1
+	BRA	wmr__current_loop_L26
+wmr__current_loop_L31:
+	MOVLW	0x00
+	CPFSGT	_wmr__v_current_loop+16, 1
+	MOVWF	_wmr__v_current_loop+16, 1
+	BRA	wmr__current_loop_L26
+wmr__current_loop_L33:
+	ADDLW	0xC0
+	BC	wmr__current_loop_L35
+	XORLW	0xC0
+	BZ	wmr__current_loop_L36
+	CLRF	_wmr__v_current_loop+18, 1
+	MOVLW	0x40
+	MOVWF	_wmr__v_current_loop+19, 1
+	BRA	wmr__current_loop_L32
+wmr__current_loop_L36:
+	MOVLW	0x00
+	CPFSLT	_wmr__v_current_loop+18, 1
+	MOVWF	_wmr__v_current_loop+18, 1
+	BRA	wmr__current_loop_L32
+wmr__current_loop_L35:
+	XORLW	0x40
+	BZ	wmr__current_loop_L37
+	CLRF	_wmr__v_current_loop+18, 1
+	MOVLW	0xC0
+	MOVWF	_wmr__v_current_loop+19, 1
+	BRA	wmr__current_loop_L32
+wmr__current_loop_L37:
+	MOVLW	0x00
+	CPFSGT	_wmr__v_current_loop+18, 1
+	MOVWF	_wmr__v_current_loop+18, 1
+	BRA	wmr__current_loop_L32
+wmr__current_loop_L39:
+	ADDLW	0xC0
+	BC	wmr__current_loop_L41
+	XORLW	0xC0
+	BZ	wmr__current_loop_L42
+	CLRF	_wmr__v_current_loop+16, 1
+	MOVLW	0x40
+	MOVWF	_wmr__v_current_loop+17, 1
+	BRA	wmr__current_loop_L38
+wmr__current_loop_L42:
+	MOVLW	0x00
+	CPFSLT	_wmr__v_current_loop+16, 1
+	MOVWF	_wmr__v_current_loop+16, 1
+	BRA	wmr__current_loop_L38
+wmr__current_loop_L41:
+	XORLW	0x40
+	BZ	wmr__current_loop_L43
+	CLRF	_wmr__v_current_loop+16, 1
+	MOVLW	0xC0
+	MOVWF	_wmr__v_current_loop+17, 1
+	BRA	wmr__current_loop_L38
+wmr__current_loop_L43:
+	MOVLW	0x00
+	CPFSGT	_wmr__v_current_loop+16, 1
+	MOVWF	_wmr__v_current_loop+16, 1
+	BRA	wmr__current_loop_L38
+wmr__current_loop_L44:
 	MULLW	0xFC
 	MOVFF	0xFF4, _wmr__v_current_loop+4
 	MOVF	_wmr__v_current_loop+13, 0, 1
@@ -982,8 +1020,8 @@ wmr__current_loop_L20:
 	MOVF	_wmr__v_current_loop+25, 0, 1
 	ADDLW	0x3F
 	ADDLW	0x81
-	BC	wmr__current_loop_L25
-wmr__current_loop_L24:
+	BC	wmr__current_loop_L46
+wmr__current_loop_L45:
 ; t12 (add): Q11, [-12.5999, 12.5999], err <= 0.000488
 	INFSNZ	_wmr__v_current_loop+14, 1, 1
 	INCF	_wmr__v_current_loop+15, 1, 1
@@ -1002,58 +1040,6 @@ wmr__current_loop_L24:
 ; t13 (mul16): Q14, [-0.0493146, 0.0493146], err <= 3.27e-05
 	MOVF	_wmr__v_current_loop+14, 0, 1
 	MULLW	0x04
-	BRA	wmr__current_loop_L27
-wmr__current_loop_L21:
-	MOVF	_wmr__v_current_loop+17, 0, 1
-	XORLW	0x80
-	MOVWF	_wmr__v_current_loop+0, 1
-	MOVLW	0x00
-	SUBWF	_wmr__v_current_loop+16, 0, 1
-	MOVLW	0x40
-	SUBWFB	_wmr__v_current_loop+0, 0, 1
-	BC	wmr__current_loop_L22
-	MOVLW	0x00
-	MOVWF	_wmr__v_current_loop+16, 1
-	MOVLW	0xC0
-	MOVWF	_wmr__v_current_loop+17, 1
-	BRA	wmr__current_loop_L20
-wmr__current_loop_L22:
-	MOVF	_wmr__v_current_loop+16, 0, 1
-	SUBLW	0x00
-	MOVLW	0xC0
-	SUBFWB	_wmr__v_current_loop+0, 0, 1
-	BC	wmr__current_loop_L20
-	MOVLW	0x00
-	MOVWF	_wmr__v_current_loop+16, 1
-	MOVLW	0x40
-	MOVWF	_wmr__v_current_loop+17, 1
-	BRA	wmr__current_loop_L20
-wmr__current_loop_L25:
-	MOVF	_wmr__v_current_loop+25, 0, 1
-	XORLW	0x80
-	MOVWF	_wmr__v_current_loop+0, 1
-	MOVLW	0x00
-	SUBWF	_wmr__v_current_loop+24, 0, 1
-	MOVLW	0x40
-	SUBWFB	_wmr__v_current_loop+0, 0, 1
-	BC	wmr__current_loop_L26
-	MOVLW	0x00
-	MOVWF	_wmr__v_current_loop+24, 1
-	MOVLW	0xC0
-	MOVWF	_wmr__v_current_loop+25, 1
-	BRA	wmr__current_loop_L24
-wmr__current_loop_L26:
-	MOVF	_wmr__v_current_loop+24, 0, 1
-	SUBLW	0x00
-	MOVLW	0xC0
-	SUBFWB	_wmr__v_current_loop+0, 0, 1
-	BC	wmr__current_loop_L24
-	MOVLW	0x00
-	MOVWF	_wmr__v_current_loop+24, 1
-	MOVLW	0x40
-	MOVWF	_wmr__v_current_loop+25, 1
-	BRA	wmr__current_loop_L24
-wmr__current_loop_L27:
 	MOVFF	0xFF4, _wmr__v_current_loop+4
 	MOVF	_wmr__v_current_loop+15, 0, 1
 	MULLW	0x08
@@ -1095,8 +1081,8 @@ wmr__current_loop_L27:
 	MOVF	_wmr__v_current_loop+19, 0, 1
 	ADDLW	0x3F
 	ADDLW	0x81
-	BC	wmr__current_loop_L29
-wmr__current_loop_L28:
+	BC	wmr__current_loop_L52
+wmr__current_loop_L51:
 ; t21 (mul16): Q14, [-0.135244, 0.135244], err <= 4.56e-05
 	MOVF	_wmr__v_current_loop+14, 0, 1
 	MULLW	0xFC
@@ -1104,6 +1090,60 @@ wmr__current_loop_L28:
 	MOVF	_wmr__v_current_loop+15, 0, 1
 	MULLW	0x15
 	MOVFF	0xFF3, _wmr__v_current_loop+28
+	BRA	wmr__current_loop_L57
+wmr__current_loop_L46:
+	ADDLW	0xC0
+	BC	wmr__current_loop_L48
+	XORLW	0xC0
+	BZ	wmr__current_loop_L49
+	CLRF	_wmr__v_current_loop+24, 1
+	MOVLW	0x40
+	MOVWF	_wmr__v_current_loop+25, 1
+	BRA	wmr__current_loop_L45
+wmr__current_loop_L49:
+	MOVLW	0x00
+	CPFSLT	_wmr__v_current_loop+24, 1
+	MOVWF	_wmr__v_current_loop+24, 1
+	BRA	wmr__current_loop_L45
+wmr__current_loop_L48:
+	XORLW	0x40
+	BZ	wmr__current_loop_L50
+	CLRF	_wmr__v_current_loop+24, 1
+	MOVLW	0xC0
+	MOVWF	_wmr__v_current_loop+25, 1
+	BRA	wmr__current_loop_L45
+wmr__current_loop_L50:
+	MOVLW	0x00
+	CPFSGT	_wmr__v_current_loop+24, 1
+	MOVWF	_wmr__v_current_loop+24, 1
+	BRA	wmr__current_loop_L45
+wmr__current_loop_L52:
+	ADDLW	0xC0
+	BC	wmr__current_loop_L54
+	XORLW	0xC0
+	BZ	wmr__current_loop_L55
+	CLRF	_wmr__v_current_loop+18, 1
+	MOVLW	0x40
+	MOVWF	_wmr__v_current_loop+19, 1
+	BRA	wmr__current_loop_L51
+wmr__current_loop_L55:
+	MOVLW	0x00
+	CPFSLT	_wmr__v_current_loop+18, 1
+	MOVWF	_wmr__v_current_loop+18, 1
+	BRA	wmr__current_loop_L51
+wmr__current_loop_L54:
+	XORLW	0x40
+	BZ	wmr__current_loop_L56
+	CLRF	_wmr__v_current_loop+18, 1
+	MOVLW	0xC0
+	MOVWF	_wmr__v_current_loop+19, 1
+	BRA	wmr__current_loop_L51
+wmr__current_loop_L56:
+	MOVLW	0x00
+	CPFSGT	_wmr__v_current_loop+18, 1
+	MOVWF	_wmr__v_current_loop+18, 1
+	BRA	wmr__current_loop_L51
+wmr__current_loop_L57:
 	MOVFF	0xFF4, _wmr__v_current_loop+29
 	MOVF	_wmr__v_current_loop+14, 0, 1
 	MULLW	0x15
@@ -1143,8 +1183,8 @@ wmr__current_loop_L28:
 	MOVF	_wmr__v_current_loop+31, 0, 1
 	ADDLW	0x3F
 	ADDLW	0x81
-	BC	wmr__current_loop_L32
-wmr__current_loop_L31:
+	BC	wmr__current_loop_L59
+wmr__current_loop_L58:
 ; duty[0] (store): Q14, err <= 7.83e-05
 	MOVLW	0x07
 	MOVFF	0xFE3, 0xFE9
@@ -1158,58 +1198,6 @@ wmr__current_loop_L31:
 ; integ_next[0] (store): Q14, err <= 3.27e-05
 	MOVLW	0x09
 	MOVFF	0xFE3, 0xFE9
-	BRA	wmr__current_loop_L34
-wmr__current_loop_L29:
-	MOVF	_wmr__v_current_loop+19, 0, 1
-	XORLW	0x80
-	MOVWF	_wmr__v_current_loop+0, 1
-	MOVLW	0x00
-	SUBWF	_wmr__v_current_loop+18, 0, 1
-	MOVLW	0x40
-	SUBWFB	_wmr__v_current_loop+0, 0, 1
-	BC	wmr__current_loop_L30
-	MOVLW	0x00
-	MOVWF	_wmr__v_current_loop+18, 1
-	MOVLW	0xC0
-	MOVWF	_wmr__v_current_loop+19, 1
-	BRA	wmr__current_loop_L28
-wmr__current_loop_L30:
-	MOVF	_wmr__v_current_loop+18, 0, 1
-	SUBLW	0x00
-	MOVLW	0xC0
-	SUBFWB	_wmr__v_current_loop+0, 0, 1
-	BC	wmr__current_loop_L28
-	MOVLW	0x00
-	MOVWF	_wmr__v_current_loop+18, 1
-	MOVLW	0x40
-	MOVWF	_wmr__v_current_loop+19, 1
-	BRA	wmr__current_loop_L28
-wmr__current_loop_L32:
-	MOVF	_wmr__v_current_loop+31, 0, 1
-	XORLW	0x80
-	MOVWF	_wmr__v_current_loop+0, 1
-	MOVLW	0x00
-	SUBWF	_wmr__v_current_loop+30, 0, 1
-	MOVLW	0x40
-	SUBWFB	_wmr__v_current_loop+0, 0, 1
-	BC	wmr__current_loop_L33
-	MOVLW	0x00
-	MOVWF	_wmr__v_current_loop+30, 1
-	MOVLW	0xC0
-	MOVWF	_wmr__v_current_loop+31, 1
-	BRA	wmr__current_loop_L31
-wmr__current_loop_L33:
-	MOVF	_wmr__v_current_loop+30, 0, 1
-	SUBLW	0x00
-	MOVLW	0xC0
-	SUBFWB	_wmr__v_current_loop+0, 0, 1
-	BC	wmr__current_loop_L31
-	MOVLW	0x00
-	MOVWF	_wmr__v_current_loop+30, 1
-	MOVLW	0x40
-	MOVWF	_wmr__v_current_loop+31, 1
-	BRA	wmr__current_loop_L31
-wmr__current_loop_L34:
 	MOVLW	0x0A
 	MOVFF	0xFE3, 0xFEA
 	MOVFF	_wmr__v_current_loop+16, 0xFEE
@@ -1219,6 +1207,32 @@ wmr__current_loop_L34:
 	MOVFF	_wmr__v_current_loop+19, 0xFEE
 	MOVFF	_wmr__v_current_loop+6, 0xFE0
 	RETURN
+wmr__current_loop_L59:
+	ADDLW	0xC0
+	BC	wmr__current_loop_L61
+	XORLW	0xC0
+	BZ	wmr__current_loop_L62
+	CLRF	_wmr__v_current_loop+30, 1
+	MOVLW	0x40
+	MOVWF	_wmr__v_current_loop+31, 1
+	BRA	wmr__current_loop_L58
+wmr__current_loop_L62:
+	MOVLW	0x00
+	CPFSLT	_wmr__v_current_loop+30, 1
+	MOVWF	_wmr__v_current_loop+30, 1
+	BRA	wmr__current_loop_L58
+wmr__current_loop_L61:
+	XORLW	0x40
+	BZ	wmr__current_loop_L63
+	CLRF	_wmr__v_current_loop+30, 1
+	MOVLW	0xC0
+	MOVWF	_wmr__v_current_loop+31, 1
+	BRA	wmr__current_loop_L58
+wmr__current_loop_L63:
+	MOVLW	0x00
+	CPFSGT	_wmr__v_current_loop+30, 1
+	MOVWF	_wmr__v_current_loop+30, 1
+	BRA	wmr__current_loop_L58
     __endasm;
 }
 #pragma restore
