@@ -181,6 +181,20 @@ class _Lowering:
             self._memo[key] = self._add(items)
         return self._memo[key]
 
+    def _terms_at(self, items, f: int) -> tuple:
+        """The items as terms in format f: (terms, their rounding error, integer bounds of the
+        sum, the lowest and highest bound of any partial sum in this order, 0 included)."""
+        terms, rerr = [], Fraction(0)
+        lo = hi = plo = phi = 0
+        for sign, v in items:
+            t, e = self._term(v, f, neg=sign < 0)
+            terms.append(t)
+            rerr += e
+            tl, th = t.ibounds()
+            lo, hi = lo + tl, hi + th
+            plo, phi = min(plo, lo), max(phi, hi)
+        return terms, rerr, (lo, hi), (plo, phi)
+
     def _add(self, items: list[tuple[int, Val | Fraction]]) -> Val:
         rng = Interval.point(0)
         err = Fraction(0)
@@ -193,18 +207,8 @@ class _Lowering:
         if vals:
             f = min(f, max(v.frac for v in vals))
         while True:
-            terms, rerr = [], Fraction(0)
-            for sign, v in items:
-                t, e = self._term(v, f, neg=sign < 0)
-                terms.append(t)
-                rerr += e
-            lo = hi = 0
-            ok = True
-            for t in terms:
-                tl, th = t.ibounds()
-                lo, hi = lo + tl, hi + th
-                ok &= C_RANGE[32][0] <= lo and hi <= C_RANGE[32][1]
-            if ok and max(-lo, hi) <= CAP[32]:
+            terms, rerr, (lo, hi), (plo, phi) = self._terms_at(items, f)
+            if C_RANGE[32][0] <= plo and phi <= C_RANGE[32][1] and max(-lo, hi) <= CAP[32]:
                 break
             f -= 1
         if self.small16:
@@ -229,16 +233,9 @@ class _Lowering:
             return None
         if f < max(f16) and not coarse:
             return None
-        terms, rerr = [], Fraction(0)
-        for sign, v in items:
-            t, e = self._term(v, f, neg=sign < 0)
-            terms.append(t)
-            rerr += e
-        lo = hi = 0
-        for t in terms:                     # every partial sum fits int16 (C int may be 16 bits)
-            lo, hi = lo + t.ibounds()[0], hi + t.ibounds()[1]
-            if max(-lo, hi) > CAP[16]:
-                return None
+        terms, rerr, (lo, hi), (plo, phi) = self._terms_at(items, f)
+        if max(-plo, phi) > CAP[16]:        # every partial sum fits int16 (C int may be 16 bits)
+            return None
         name = self._tmp()
         for t in terms:
             if t.val is not None and t.val.name in self._products:
