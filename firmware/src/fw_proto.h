@@ -90,15 +90,20 @@ typedef struct {
         rx_overflow, tx_dropped, motion_late, motion_skipped, current_overrun, link_timeouts;
 } fw_status_t;
 
+/* the command payloads (PC -> PIC), one member per message: shared by fw_msg_t (host) and
+ * fw_cmd_t (the PIC's receive buffer) so the two layouts cannot drift apart */
+#define FW_CMD_MEMBERS \
+    uint8_t mode; \
+    int32_t q_d[3]; \
+    struct { int32_t p_d[2], p_d_dot[2], p_d_ddot[2]; } ct_sp; \
+    struct { int32_t kp[3], kd[3]; } lyap_gains; \
+    struct { int32_t kp[2], kd[2]; } ct_gains; \
+    int32_t pose[3];
+
 typedef struct {
     uint8_t id, seq;
     union {                  /* the payload's byte image (little-endian, no padding) */
-        uint8_t mode;
-        int32_t q_d[3];
-        struct { int32_t p_d[2], p_d_dot[2], p_d_ddot[2]; } ct_sp;
-        struct { int32_t kp[3], kd[3]; } lyap_gains;
-        struct { int32_t kp[2], kd[2]; } ct_gains;
-        int32_t pose[3];
+        FW_CMD_MEMBERS
         fw_telemetry_t tlm;
         fw_status_t status;
         int32_t i32[FW_MAX_PAYLOAD / 4];
@@ -117,12 +122,7 @@ extern fw_tx_t fw_tx;
 
 /* a command's payload (the byte image, as fw_msg_t's union) */
 typedef union {
-    uint8_t mode;
-    int32_t q_d[3];
-    struct { int32_t p_d[2], p_d_dot[2], p_d_ddot[2]; } ct_sp;
-    struct { int32_t kp[3], kd[3]; } lyap_gains;
-    struct { int32_t kp[2], kd[2]; } ct_gains;
-    int32_t pose[3];
+    FW_CMD_MEMBERS
     int32_t i32[FW_CMD_PAYLOAD_MAX / 4];
     uint8_t b[FW_CMD_PAYLOAD_MAX];
 } fw_cmd_t;
