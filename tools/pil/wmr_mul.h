@@ -19,10 +19,10 @@
  * PIC18 caveats:
  *  - NOT reentrant: operands go through one static scratch block, so do not
  *    call it both from an ISR and from the code that ISR interrupts.
- *  - `static` and `__naked` on sdcc: each translation unit that includes this
- *    header gets its own copy (about 150 bytes of code, 9 bytes of RAM).
- *    It relies on sdcc 4.2's pic16 calling convention (args on the FSR1
- *    stack, result in WREG/PRODL/PRODH/FSR0L); re-check on a new sdcc.
+ *  - `static` on sdcc: each translation unit that includes this header gets
+ *    its own copy of the routines and of their scratch blocks. wmr_mul16 is
+ *    `__naked` and relies on sdcc 4.2's pic16 calling convention (args on the
+ *    FSR1 stack, result in WREG/PRODL/PRODH/FSR0L); re-check on a new sdcc.
  *  - The asm addresses PRODL/PRODH/WREG/BSR by their absolute SFR addresses,
  *    which are the same on every PIC18.
  *  - Remember: `int` is 16 bits on sdcc.  Never write `int32_t r = a * b;`
@@ -37,6 +37,7 @@
 
 /* scratch: a (0..1), b (2..3), r (4..7), saved BSR (8); one struct = one bank */
 static struct { int16_t a; int16_t b; int32_t r; uint8_t bsr; } wmr__mul_s;
+
 
 /* __naked: sdcc's pic16 calling convention is used directly.  On entry the
  * arguments are on the software stack at FSR1+1 (a.lo, a.hi, b.lo, b.hi); the
@@ -107,147 +108,19 @@ static int32_t wmr_mul16(int16_t a, int16_t b) __naked
 }
 #pragma restore
 
-/*
- * round(a * b / 2^15), half up, exactly (= the generic WMR_MUL32X16_RSHR15 of wmr_fixed.h,
- * which is used when this macro is not defined); requires -2^30 <= a < 2^30.  One call:
- * the full 48-bit product from eight MULWF partial products, sign correction, + 2^14,
- * then bits 15..46.  Arguments on the FSR1 stack (a0..a3, b.lo, b.hi at FSR1+1..6),
- * result as for wmr_mul16.  Same caveats (static scratch block, not reentrant).
- */
+/* scratch of the 32x16 multiply: a (0..3), b (4..5), r0..r1 (6..7), hi = r2..r5 (8..11),
+ * saved BSR (12) */
 static struct { int32_t a; int16_t b; uint8_t r[2]; int32_t hi; uint8_t bsr; } wmr__m32_s;
 
-#ifndef WMR_MUL_LAWS_ONLY  /* the generated laws use the scratch-block form WMR_MUL32X16S */
-#pragma save
-#pragma disable_warning 85
-static int32_t wmr_mul32x16_rshr15(int32_t a, int16_t b) __naked
-{
-    __asm
-        MOVFF   0xFE0, _wmr__m32_s+12       ; save BSR
-        MOVLW   1
-        MOVFF   0xFE3, _wmr__m32_s+0        ; a0 = PLUSW1[1]
-        MOVLW   2
-        MOVFF   0xFE3, _wmr__m32_s+1        ; a1 = PLUSW1[2]
-        MOVLW   3
-        MOVFF   0xFE3, _wmr__m32_s+2        ; a2 = PLUSW1[3]
-        MOVLW   4
-        MOVFF   0xFE3, _wmr__m32_s+3        ; a3 = PLUSW1[4]
-        MOVLW   5
-        MOVFF   0xFE3, _wmr__m32_s+4        ; b.lo = PLUSW1[5]
-        MOVLW   6
-        MOVFF   0xFE3, _wmr__m32_s+5        ; b.hi = PLUSW1[6]
-        BANKSEL _wmr__m32_s
-        ; unsigned 32x16 -> 48: r0..r5 (offsets 6..11)
-        MOVF    _wmr__m32_s+0, 0, 1       ; W = A0
-        MULWF   _wmr__m32_s+4, 1           ; A0*B0 (sets r0, r1)
-        MOVFF   0xFF3, _wmr__m32_s+6
-        MOVFF   0xFF4, _wmr__m32_s+7
-        MOVF    _wmr__m32_s+1, 0, 1       ; W = A1
-        MULWF   _wmr__m32_s+5, 1           ; A1*B1 (sets r2, r3)
-        MOVFF   0xFF3, _wmr__m32_s+8
-        MOVFF   0xFF4, _wmr__m32_s+9
-        MOVF    _wmr__m32_s+3, 0, 1       ; W = A3
-        MULWF   _wmr__m32_s+5, 1           ; A3*B1 (sets r4, r5)
-        MOVFF   0xFF3, _wmr__m32_s+10
-        MOVFF   0xFF4, _wmr__m32_s+11
-        MOVF    _wmr__m32_s+1, 0, 1       ; W = A1
-        MULWF   _wmr__m32_s+4, 1           ; A1*B0 (adds at r1)
-        MOVF    0xFF3, 0, 0
-        ADDWF   _wmr__m32_s+7, 1, 1
-        MOVF    0xFF4, 0, 0
-        ADDWFC  _wmr__m32_s+8, 1, 1
-        CLRF    0xFE8, 0                  ; W = 0 (keeps C)
-        ADDWFC  _wmr__m32_s+9, 1, 1
-        ADDWFC  _wmr__m32_s+10, 1, 1
-        ADDWFC  _wmr__m32_s+11, 1, 1
-        MOVF    _wmr__m32_s+0, 0, 1       ; W = A0
-        MULWF   _wmr__m32_s+5, 1           ; A0*B1 (adds at r1)
-        MOVF    0xFF3, 0, 0
-        ADDWF   _wmr__m32_s+7, 1, 1
-        MOVF    0xFF4, 0, 0
-        ADDWFC  _wmr__m32_s+8, 1, 1
-        CLRF    0xFE8, 0                  ; W = 0 (keeps C)
-        ADDWFC  _wmr__m32_s+9, 1, 1
-        ADDWFC  _wmr__m32_s+10, 1, 1
-        ADDWFC  _wmr__m32_s+11, 1, 1
-        MOVF    _wmr__m32_s+2, 0, 1       ; W = A2
-        MULWF   _wmr__m32_s+4, 1           ; A2*B0 (adds at r2)
-        MOVF    0xFF3, 0, 0
-        ADDWF   _wmr__m32_s+8, 1, 1
-        MOVF    0xFF4, 0, 0
-        ADDWFC  _wmr__m32_s+9, 1, 1
-        CLRF    0xFE8, 0                  ; W = 0 (keeps C)
-        ADDWFC  _wmr__m32_s+10, 1, 1
-        ADDWFC  _wmr__m32_s+11, 1, 1
-        MOVF    _wmr__m32_s+2, 0, 1       ; W = A2
-        MULWF   _wmr__m32_s+5, 1           ; A2*B1 (adds at r3)
-        MOVF    0xFF3, 0, 0
-        ADDWF   _wmr__m32_s+9, 1, 1
-        MOVF    0xFF4, 0, 0
-        ADDWFC  _wmr__m32_s+10, 1, 1
-        CLRF    0xFE8, 0                  ; W = 0 (keeps C)
-        ADDWFC  _wmr__m32_s+11, 1, 1
-        MOVF    _wmr__m32_s+3, 0, 1       ; W = A3
-        MULWF   _wmr__m32_s+4, 1           ; A3*B0 (adds at r3)
-        MOVF    0xFF3, 0, 0
-        ADDWF   _wmr__m32_s+9, 1, 1
-        MOVF    0xFF4, 0, 0
-        ADDWFC  _wmr__m32_s+10, 1, 1
-        CLRF    0xFE8, 0                  ; W = 0 (keeps C)
-        ADDWFC  _wmr__m32_s+11, 1, 1
-        ; signed correction (mod 2^48): b < 0 -> r2..r5 -= A ; a < 0 -> r4..r5 -= B
-        ; (MOVF leaves C alone, so a skipped or executed SUBWF/SUBWFB chain is consistent)
-        MOVF    _wmr__m32_s+0, 0, 1
-        BTFSC   _wmr__m32_s+5, 7, 1
-        SUBWF   _wmr__m32_s+8, 1, 1
-        MOVF    _wmr__m32_s+1, 0, 1
-        BTFSC   _wmr__m32_s+5, 7, 1
-        SUBWFB  _wmr__m32_s+9, 1, 1
-        MOVF    _wmr__m32_s+2, 0, 1
-        BTFSC   _wmr__m32_s+5, 7, 1
-        SUBWFB  _wmr__m32_s+10, 1, 1
-        MOVF    _wmr__m32_s+3, 0, 1
-        BTFSC   _wmr__m32_s+5, 7, 1
-        SUBWFB  _wmr__m32_s+11, 1, 1
-        MOVF    _wmr__m32_s+4, 0, 1
-        BTFSC   _wmr__m32_s+3, 7, 1
-        SUBWF   _wmr__m32_s+10, 1, 1
-        MOVF    _wmr__m32_s+5, 0, 1
-        BTFSC   _wmr__m32_s+3, 7, 1
-        SUBWFB  _wmr__m32_s+11, 1, 1
-        ; + 2^14 (round half up), then R = r >> 15 = (r5..r2 << 1) | bit 7 of r1
-        MOVLW   0x40
-        ADDWF   _wmr__m32_s+7, 1, 1
-        CLRF    0xFE8, 0
-        ADDWFC  _wmr__m32_s+8, 1, 1
-        ADDWFC  _wmr__m32_s+9, 1, 1
-        ADDWFC  _wmr__m32_s+10, 1, 1
-        ADDWFC  _wmr__m32_s+11, 1, 1
-        RLCF    _wmr__m32_s+7, 0, 1           ; C = bit 15 (result to W, discarded)
-        RLCF    _wmr__m32_s+8, 1, 1
-        RLCF    _wmr__m32_s+9, 1, 1
-        RLCF    _wmr__m32_s+10, 1, 1
-        RLCF    _wmr__m32_s+11, 1, 1
-        ; return value: W = r2, PRODL = r3, PRODH = r4, FSR0L = r5
-        MOVFF   _wmr__m32_s+11, 0xFE9
-        MOVFF   _wmr__m32_s+10, 0xFF4
-        MOVFF   _wmr__m32_s+9, 0xFF3
-        MOVFF   _wmr__m32_s+12, 0xFE0       ; restore BSR
-        MOVFF   _wmr__m32_s+8, 0xFE8        ; W = R.lo (last)
-        RETURN
-    __endasm;
-}
-#pragma restore
-#define WMR_MUL32X16_RSHR15(a, b) wmr_mul32x16_rshr15((a), (int16_t)(b))
-#endif /* !WMR_MUL_LAWS_ONLY */
-
 /*
- * The same two multiplies with their operands and result in the scratch block instead of
- * the stack (no argument pushing, no copying, no result moves): statements
+ * The two multiplies on the PIC18 hardware multiplier, operands and result in a scratch
+ * block (no argument pushing, no copying, no result moves): statements
  *   WMR_MUL16S(r, x, y):      r = x * y (exact, int32)
- *   WMR_MUL32X16S(r, x, y):   r = round(x * y / 2^15) (as WMR_MUL32X16_RSHR15)
- * for the generated laws (wmr_fixed.h falls back to the expressions elsewhere). Same
- * bodies, same caveats: one scratch block per translation unit, shared with wmr_mul16 /
- * wmr_mul32x16_rshr15, not reentrant (the motion laws run in the background; the current
+ *   WMR_MUL32X16S(r, x, y):   r = round(x * y / 2^15), half up, exactly (= the generic
+ *                             WMR_MUL32X16_RSHR15 of wmr_fixed.h); -2^30 <= x < 2^30
+ * for the generated laws (wmr_fixed.h falls back to the expressions elsewhere), and behind
+ * them the function form wmr_mul32x16_rshr15 below. One scratch block per
+ * translation unit: not reentrant (the motion laws run in the background; the current
  * loop, which runs in the ISR, uses neither).
  */
 #pragma save
@@ -406,6 +279,20 @@ static void wmr__m32s(void) __naked
 /* the result R = r2..r5 (bytes 8..11 of the block: .hi) */
 #define WMR_MUL32X16S(res_, x_, y_) do { wmr__m32_s.a = (x_); wmr__m32_s.b = (y_); \
     wmr__m32s(); (res_) = wmr__m32_s.hi; } while (0)
+
+/* the function form of the 32x16 multiply: an ordinary sdcc call around the scratch-block
+ * body (no second copy of the MULWF sequence; nothing in the project calls it on its hot
+ * path). wmr_mul16 keeps its own stack-argument body above: a C wrapper costs ~38 cycles
+ * per call, and the laws' 32x16 fallbacks call it. */
+#ifndef WMR_MUL_LAWS_ONLY  /* the generated laws use the statement form WMR_MUL32X16S */
+static int32_t wmr_mul32x16_rshr15(int32_t a, int16_t b)
+{
+    int32_t r;
+    WMR_MUL32X16S(r, a, b);
+    return r;
+}
+#define WMR_MUL32X16_RSHR15(a, b) wmr_mul32x16_rshr15((a), (int16_t)(b))
+#endif
 
 /*
  * WMR_MUL16K_RSHR(S, r, x, k, s): r = round(x * k / 2^s), half up, exactly as the generic
