@@ -26,7 +26,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from derive.fixedpoint import cbuild, render_robot, vectors  # noqa: E402
-from derive.fixedpoint.emit import write_dir  # noqa: E402
+from wmrio.render import write_dir  # noqa: E402
 from derive.robot import load_robot  # noqa: E402
 
 RESULTS = ROOT / "bench" / "results" / "fixedpoint.json"

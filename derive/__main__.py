@@ -9,8 +9,12 @@ import sys
 import tempfile
 from pathlib import Path
 
+from wmrio.contract import ContractError, load_contract, signatures
+
 from .checks import DerivationError
 from .robot import RobotFileError, load_robot
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
 
 DESCRIPTION = """\
 Derive the model and controllers of a differential-drive robot with a passive caster from
@@ -18,41 +22,58 @@ its constraint equations (paper eqs. 1a-2c), check every step symbolically, and 
 
   DIR/casadi/<name>.casadi  CasADi SX functions (Function.save), robot numbers substituted,
                             state x = [x, y, phi, eta1, eta2] (eta1 forward speed along
-                            (-sin phi, cos phi), eta2 = phi_dot), tau = [tau_R, tau_L]:
-      dynamics(x[5], tau[2]) -> xdot[5]
-      output_point(x[5]) -> p[2]          caster pivot (x + l3 sin phi, y - l3 cos phi)
-      lyapunov(x[5], q_d[3], Kp[3], Kd[3]) -> tau[2]                      eq. 14
-      computed_torque(x[5], p_d[2], p_d_dot[2], p_d_ddot[2], Kp[2], Kd[2]) -> tau[2]
-                                                                          eqs. 15-16
-      odometry(q[3], dtheta[2]) -> q_next[3]
-      torque_to_current(tau[2]) -> i_ref[2]
-      current_loop(i_ref[2], i_meas[2], integ[2]) -> duty[2], integ_next[2]
+                            (-sin phi, cos phi), eta2 = phi_dot), tau = [tau_R, tau_L]
+  DIR/contract.json         every generated function: argument shapes, rate (wmrio.contract)
   DIR/derivation.md         the derivation report, with "Differences from the paper"
   DIR/robot.json            the validated robot description
 
+The generated functions (from {contract}):
+{functions}
 Files are written atomically; other contents of DIR (e.g. DIR/c/) are left alone.
 Exit status: 0 on success, 2 for a bad robot file, 3 if a symbolic check fails,
 1 with --check when DIR differs from a fresh derivation.
 """
 
 
+def description() -> str:
+    """DESCRIPTION with the function list rendered from the checked-in paper contract."""
+    gen = REPO_ROOT / "generated" / "paper"
+    try:
+        fl = "".join(f"  {line}\n" for line in signatures(load_contract(gen)).splitlines())
+    except ContractError as e:
+        fl = f"  (not available: {e})\n"
+    return DESCRIPTION.format(contract=(gen / "contract.json").relative_to(REPO_ROOT), functions=fl)
+
+
 def build(robot_path: str, out: Path) -> None:
     """Derive for one robot file and write casadi/, derivation.md and robot.json into out."""
     from .emit_casadi import write_casadi
-    from .functions import derive_all, generated_functions
+    from .functions import contract, derive_all, generated_functions
     from .report import render_report
 
     robot = load_robot(robot_path)
     funcs = generated_functions(robot)
     out.mkdir(parents=True, exist_ok=True)
     write_casadi(funcs, out / "casadi")
+    (out / "contract.json").write_text(
+        json.dumps(contract(robot, funcs, command_for(robot_path)), indent=1) + "\n", encoding="utf-8")
     (out / "derivation.md").write_text(render_report(derive_all(), robot), encoding="utf-8")
     desc = {"name": robot.name, "robot": robot.robot, "motor": robot.motor, "limits": robot.limits,
             "rates": robot.rates, "gains": robot.gains}
     (out / "robot.json").write_text(json.dumps(desc, indent=2, sort_keys=True) + "\n", encoding="utf-8")
 
 
-OUTPUTS = ("casadi", "derivation.md", "robot.json")
+OUTPUTS = ("casadi", "contract.json", "derivation.md", "robot.json")
+
+
+def command_for(robot_path) -> str:
+    """The command named in contract.json (independent of --out and of the cwd)."""
+    p = Path(robot_path).resolve()
+    try:
+        shown = p.relative_to(REPO_ROOT).as_posix()
+    except ValueError:
+        shown = p.name
+    return f"python -m derive {shown}"
 
 
 def _differs(a: Path, b: Path) -> list[str]:
@@ -67,7 +88,7 @@ def _differs(a: Path, b: Path) -> list[str]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m derive", description=DESCRIPTION,
+    ap = argparse.ArgumentParser(prog="python -m derive", description=description(),
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("robot", metavar="ROBOT.toml", help="robot description (see robots/paper.toml)")
     ap.add_argument("--out", metavar="DIR", required=True, type=Path, help="output folder")
@@ -101,7 +122,7 @@ def main(argv=None) -> int:
     except DerivationError as e:
         print(f"derive: symbolic check failed: {e}", file=sys.stderr)
         return 3
-    print(f"derive: wrote {a.out}/casadi, {a.out}/derivation.md, {a.out}/robot.json")
+    print(f"derive: wrote {a.out}/casadi, {a.out}/contract.json, {a.out}/derivation.md, {a.out}/robot.json")
     return 0
 
 

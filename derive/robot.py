@@ -22,7 +22,9 @@ _SCALAR_RULES = {
                "arena": ("vec", 2, "pos"), "phi_max": "pos"},
     "rates": {"current_hz": "pos", "motion_hz": "pos", "camera_hz": "pos"},
 }
-_GAIN_SIZES = {"lyapunov": 3, "computed_torque": 2}
+#: The laws with gains in the file. Their sizes are the laws' (derive.functions checks them;
+#: pyruntime checks them against contract.json).
+GAIN_LAWS = ("lyapunov", "computed_torque")
 
 _REASONS = {
     "pos": "must be > 0",
@@ -42,6 +44,12 @@ class Robot:
     limits: dict
     rates: dict
     gains: dict  # {"lyapunov": {"Kp": [..3], "Kd": [..3]}, "computed_torque": {...2}}
+
+    def check_gain_size(self, law: str, key: str, n: int) -> None:
+        """The law takes n gains for `key` (its contract); one line naming file and key if not."""
+        if len(self.gains[law][key]) != n:
+            raise RobotFileError(f"{self.path}: gains.{law}.{key}: must be a list of {n} "
+                                 f"numbers (the diagonal), got {len(self.gains[law][key])}")
 
     @property
     def params(self) -> dict:
@@ -90,20 +98,23 @@ def parse_robot(data: dict, path: str = "<robot>") -> Robot:
         _check_keys(f"{path}: {tname}", data[tname], list(rules))
         tables[tname] = {k: _check_value(f"{path}: {tname}.{k}", data[tname][k], rule)
                          for k, rule in rules.items()}
-    _check_keys(f"{path}: gains", data["gains"], list(_GAIN_SIZES))
+    _check_keys(f"{path}: gains", data["gains"], list(GAIN_LAWS))
     gains = {}
-    for law, n in _GAIN_SIZES.items():
+    for law in GAIN_LAWS:
         where = f"{path}: gains.{law}"
         _check_keys(where, data["gains"][law], ["Kp", "Kd"])
         gains[law] = {}
         for g in ("Kp", "Kd"):
             v = data["gains"][law][g]
-            if not (isinstance(v, list) and len(v) == n and all(_is_number(e) for e in v)):
-                raise RobotFileError(f"{where}.{g}: must be a list of {n} numbers (the diagonal)")
+            if not (isinstance(v, list) and v and all(_is_number(e) for e in v)):
+                raise RobotFileError(f"{where}.{g}: must be a list of numbers (the diagonal)")
             if any(not (float(e) > 0 and math.isfinite(e)) for e in v):
                 raise RobotFileError(f"{where}.{g}: not positive definite, every diagonal "
                                      f"entry must be > 0, got {v}")
             gains[law][g] = [float(e) for e in v]
+    for law in GAIN_LAWS:
+        if len(gains[law]["Kp"]) != len(gains[law]["Kd"]):
+            raise RobotFileError(f"{path}: gains.{law}: Kp and Kd must have the same length")
     return Robot(name=Path(path).stem, path=str(path), robot=tables["robot"],
                  motor=tables["motor"], limits=tables["limits"], rates=tables["rates"],
                  gains=gains)

@@ -213,7 +213,7 @@ BAD = [
     (lambda d: d["robot"].update(l3=0.0), "robot.l3: must be != 0"),
     (lambda d: d["gains"]["lyapunov"].update(Kp=[1.0, 0.0, 1.0]), "gains.lyapunov.Kp: not positive definite"),
     (lambda d: d["gains"]["computed_torque"].update(Kd=[1.0, -2.0]), "gains.computed_torque.Kd: not positive definite"),
-    (lambda d: d["gains"]["computed_torque"].update(Kp=[1.0]), "gains.computed_torque.Kp: must be a list of 2"),
+    (lambda d: d["gains"]["computed_torque"].update(Kp=[1.0]), "gains.computed_torque: Kp and Kd must have the same length"),
     (lambda d: d["motor"].pop("Kt"), "motor.Kt: missing key"),
 ]
 
@@ -247,6 +247,22 @@ def test_bad_robot_file_gives_one_line_error(tmp_path, python, mutate, message):
     assert res.returncode == 2
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0] and "Traceback" not in res.stderr
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_gain_size_is_checked_against_the_law(tmp_path, python):
+    """The gain sizes are the laws' (the contract), checked when the functions are built."""
+    data = tomllib.loads(PAPER_TOML.read_text())
+    data["gains"]["computed_torque"].update(Kp=[1.0, 1.0, 1.0], Kd=[1.0, 1.0, 1.0])
+    parse_robot(data, "bad.toml")          # the file's own schema does not know the law
+    f = tmp_path / "bad.toml"
+    f.write_text(_dump_toml(data))
+    out = tmp_path / "out"
+    res = subprocess.run([python, "-m", "derive", str(f), "--out", str(out)], cwd=ROOT,
+                         capture_output=True, text=True)
+    lines = res.stderr.strip().splitlines()
+    assert res.returncode == 2 and len(lines) == 1, res.stderr
+    assert "gains.computed_torque.Kp: must be a list of 2 numbers" in lines[0]
     assert not out.exists() or not any(out.iterdir())
 
 

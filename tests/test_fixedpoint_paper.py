@@ -19,7 +19,7 @@ import pytest
 
 from derive.fixedpoint import cbuild, model, render_robot, vectors
 from derive.fixedpoint.__main__ import main as fixedpoint_main
-from derive.fixedpoint.emit import diff_dir, write_dir
+from wmrio.render import diff_dir, write_dir
 from derive.functions import generated_functions
 from derive.robot import load_robot
 

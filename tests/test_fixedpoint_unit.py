@@ -18,7 +18,8 @@ from hypothesis import strategies as st
 
 from derive.fixedpoint import FixedPointError, InSpec, OutSpec, cbuild, lower_function, model
 from derive.fixedpoint import sincos, vectors
-from derive.fixedpoint.emit import diff_dir, render, write_dir
+from derive.fixedpoint.emit import render
+from wmrio.render import diff_dir, write_dir
 from derive.fixedpoint.interval import Interval, sin_interval
 from derive.fixedpoint.ir import KINDS
 

@@ -12,7 +12,6 @@ from pathlib import Path
 
 from .ir import FixedPointError, Program
 from .lower import InSpec, OutSpec, lower_function
-from .ranges import specs_for
 
 __all__ = ["FixedPointError", "InSpec", "OutSpec", "Program", "lower_function",
            "lower_robot", "render_robot", "command_for"]
@@ -33,7 +32,7 @@ def command_for(robot_path) -> str:
 def lower_robot(robot) -> list[Program]:
     """IR programs of every fixed-point function in derive.functions' single list."""
     from derive.functions import generated_functions
-    return [lower_function(f, *specs_for(robot, f))
+    return [lower_function(f, *f.specs())
             for f in generated_functions(robot) if f.fixed_point]
 
 

@@ -8,7 +8,7 @@ import sys
 from derive.robot import RobotFileError, load_robot
 
 from . import FixedPointError, render_robot
-from .emit import diff_dir, write_dir
+from wmrio.render import diff_dir, write_dir
 
 
 def main(argv=None) -> int:

@@ -9,13 +9,12 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import shutil
-import tempfile
 from fractions import Fraction
 from pathlib import Path
 
 import jinja2
+
+from wmrio.render import diff_dir, environment as render_env, write_dir  # noqa: F401 (re-exported)
 
 from . import sincos
 from .ir import C_RANGE, Op, Program, Term
@@ -33,12 +32,7 @@ def c_int(n: int) -> str:
 
 
 def environment() -> jinja2.Environment:
-    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATE_DIR)),
-                             undefined=jinja2.StrictUndefined, trim_blocks=True,
-                             lstrip_blocks=True, keep_trailing_newline=True,
-                             autoescape=False)
-    env.filters["c_int"] = c_int
-    return env
+    return render_env(TEMPLATE_DIR, c_int=c_int)
 
 
 def up(x: Fraction) -> float:
@@ -355,7 +349,8 @@ def manifest(robot_name: str, programs: list[Program], command: str) -> dict:
         def arg(a, is_out):
             d = {"name": a.name, "ctype": a.ctype, "frac_bits": list(a.frac),
                  "min": [float(Fraction(lo) / 2**f) for lo, f in zip(a.ilo, a.frac)],
-                 "max": [float(Fraction(hi) / 2**f) for hi, f in zip(a.ihi, a.frac)]}
+                 "max": [float(Fraction(hi) / 2**f) for hi, f in zip(a.ihi, a.frac)],
+                 "int_min": [int(lo) for lo in a.ilo], "int_max": [int(hi) for hi in a.ihi]}
             if is_out:
                 d["max_abs_error"] = [up(e) for e in a.err]
             return d
@@ -381,43 +376,6 @@ def render(robot_name: str, programs: list[Program], command: str) -> dict[str, 
     files = {name: env.get_template(name + ".jinja").render(**ctx) for name in C_FILES}
     files[MANIFEST] = json.dumps(manifest(robot_name, programs, command), indent=1) + "\n"
     return files
-
-
-def write_dir(files: dict[str, str], out: Path) -> None:
-    """Write `files` as the whole content of `out`, atomically (stale files vanish)."""
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
-        for name, text in files.items():
-            (tmp / name).write_text(text, encoding="utf-8")
-        os.chmod(tmp, 0o755)
-        old = None
-        if out.exists():
-            old = out.with_name(f".{out.name}.old.{os.getpid()}")
-            os.replace(out, old)
-        os.replace(tmp, out)
-        if old is not None:
-            shutil.rmtree(old)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-
-
-def diff_dir(files: dict[str, str], out: Path) -> str | None:
-    """None if `out` holds exactly `files`, else a one-line description of a difference."""
-    out = Path(out)
-    if not out.is_dir():
-        return f"{out}: missing"
-    have = {p.name for p in out.iterdir() if p.is_file()}
-    for name in sorted(set(files) | have):
-        if name not in have:
-            return f"{out / name}: missing"
-        if name not in files:
-            return f"{out / name}: stale file (not generated any more)"
-        if (out / name).read_text(encoding="utf-8") != files[name]:
-            return f"{out / name}: differs from a fresh generation"
-    return None
 
 
 # ---- PIC18 assembly rendering of all-int16 laws ----------------------------------------

@@ -25,35 +25,13 @@ from fractions import Fraction
 
 import sympy
 
+from ..functions import InSpec, OutSpec  # noqa: F401 (the contract's range types)
 from . import sincos
 from .interval import Interval, sin_interval
 from .ir import CAP, C_RANGE, ArgSpec, FixedPointError, Op, Program, Term, Val, align
 
 FRAC_MAX = 30
 FRAC_MIN = -8
-
-
-@dataclass(frozen=True)
-class InSpec:
-    """Input argument: container bits and the real range of each element."""
-    bits: int
-    lo: tuple
-    hi: tuple
-    doc: str = ""
-
-
-@dataclass(frozen=True)
-class OutSpec:
-    """Output argument: container bits, optional saturation range, optional feedback.
-
-    `feedback` names the input this output is fed back into on the next call (odometry's
-    pose, the PI integrator): it then gets that input's Q format and range.
-    """
-    bits: int
-    clamp_lo: tuple | None = None
-    clamp_hi: tuple | None = None
-    feedback: str | None = None
-    doc: str = ""
 
 
 def _half_lsb(f: int) -> Fraction:
