@@ -57,9 +57,16 @@ def build(robot_path: str, out: Path) -> None:
     write_casadi(funcs, out / "casadi")
     (out / "contract.json").write_text(
         json.dumps(contract(robot, funcs, command_for(robot_path)), indent=1) + "\n", encoding="utf-8")
-    (out / "derivation.md").write_text(render_report(derive_all(), robot), encoding="utf-8")
     desc = {"name": robot.name, "robot": robot.robot, "motor": robot.motor, "limits": robot.limits,
             "rates": robot.rates, "gains": robot.gains}
+    if getattr(robot, "wheels", None):   # a wheel list: the general derivation's report
+        from .general_report import render_general_report
+        report = render_general_report(robot)
+        desc.update(wheels=[w.as_json() for w in robot.wheels],
+                    output={k: [float(e) for e in v] if k == "point" else v for k, v in robot.output.items()})
+    else:
+        report = render_report(derive_all(), robot)
+    (out / "derivation.md").write_text(report, encoding="utf-8")
     (out / "robot.json").write_text(json.dumps(desc, indent=2, sort_keys=True) + "\n", encoding="utf-8")
 
 

@@ -194,6 +194,9 @@ def _clamp(e, lo, hi):
 
 def generated_functions(robot: Robot) -> list[GenFunction]:
     """The single list of generated functions for one robot (shapes, ranges, rates)."""
+    if getattr(robot, "wheels", None):   # a wheel list: the general derivation's list
+        from .general_functions import general_functions   # it builds on this module
+        return general_functions(robot)
     D = derive_all()
     num = parameter_values(robot)
     L = robot.limits
@@ -270,37 +273,51 @@ def generated_functions(robot: Robot) -> list[GenFunction]:
              OutSpec(32, feedback="q", doc="same format and range as q (fed back)")),),
         True, "motion"))
 
-    m = robot.motor
-    i_max = exact(m["i_max"])
-    tau_in = _vec("tau", 2)
-    fs.append(GenFunction(
-        "torque_to_current", "current reference tau / (N Kt), limited to +-i_max (fig. 14)",
-        (Arg("tau", tau_in, "wheel torques [tau_R, tau_L], N m",
-             _sym(16, [tau_max] * 2, "wheel torques, +-tau_max")),),
-        (Out("i_ref", tuple(_clamp(t_ / (exact(m["N"]) * exact(m["Kt"])), -i_max, i_max)
-                            for t_ in tau_in), "current references, A",
-             _sat(16, [i_lim] * 2, "saturated at +-1.1 i_max")),), True, "motion"))
-    kp, ki = current_pi_gains(robot)
-    i_ref, i_meas, integ = _vec("i_ref", 2), _vec("i_meas", 2), _vec("integ", 2)
-    err = [_clamp(a, -i_max, i_max) - b for a, b in zip(i_ref, i_meas)]
-    integ_next = tuple(_clamp(s_ + ki * e, -1, 1) for s_, e in zip(integ, err))
-    fs.append(GenFunction(
-        "current_loop", "PI current control per wheel, clamped integrator (anti-windup), fig. 14",
-        (Arg("i_ref", i_ref, "current references, A",
-             _sym(16, [i_lim] * 2, "current reference, +-1.1 i_max")),
-         Arg("i_meas", i_meas, "measured currents, A",
-             _sym(16, [i_lim] * 2, "measured current, +-1.1 i_max")),
-         Arg("integ", integ, "integrator states, duty", _sym(16, [1, 1], "PI integrator state, [-1, 1]"))),
-        (Out("duty", tuple(_clamp(kp * e + s_, -1, 1) for e, s_ in zip(err, integ_next)),
-             "PWM duty, fraction of V_bus", _sat(16, [1, 1], "fraction of V_bus, saturated at [-1, 1]")),
-         Out("integ_next", integ_next, "next integrator states, duty",
-             OutSpec(16, feedback="integ", doc="same format and range as integ (fed back)"))),
-        True, "current"))
+    fs += motor_functions(robot, 2, "wheel torques [tau_R, tau_L], N m")
+    return check_functions(fs)
+
+
+def check_functions(fs: list[GenFunction]) -> list[GenFunction]:
+    """Every function runs at a known rate; fixed-point ones have a range for every argument."""
     for f in fs:
         if f.rate not in RATES:
             raise DerivationError(f"{f.name}: unknown rate {f.rate!r}")
         if f.fixed_point and any(a.spec is None for a in f.inputs + f.outputs):
             raise DerivationError(f"{f.name}: a fixed-point function needs a range for every argument")
+    return fs
+
+
+def motor_functions(robot: Robot, n: int, tau_doc: str) -> list[GenFunction]:
+    """torque_to_current and current_loop for n motors (fig. 14), from [motor] and [limits]."""
+    m = robot.motor
+    L = robot.limits
+    tau_max, i_lim = _f(L["tau_max"]), _f(m["i_max"]) * Fraction(11, 10)
+    fs = []
+    i_max = exact(m["i_max"])
+    tau_in = _vec("tau", n)
+    fs.append(GenFunction(
+        "torque_to_current", "current reference tau / (N Kt), limited to +-i_max (fig. 14)",
+        (Arg("tau", tau_in, tau_doc,
+             _sym(16, [tau_max] * n, "wheel torques, +-tau_max")),),
+        (Out("i_ref", tuple(_clamp(t_ / (exact(m["N"]) * exact(m["Kt"])), -i_max, i_max)
+                            for t_ in tau_in), "current references, A",
+             _sat(16, [i_lim] * n, "saturated at +-1.1 i_max")),), True, "motion"))
+    kp, ki = current_pi_gains(robot)
+    i_ref, i_meas, integ = _vec("i_ref", n), _vec("i_meas", n), _vec("integ", n)
+    err = [_clamp(a, -i_max, i_max) - b for a, b in zip(i_ref, i_meas)]
+    integ_next = tuple(_clamp(s_ + ki * e, -1, 1) for s_, e in zip(integ, err))
+    fs.append(GenFunction(
+        "current_loop", "PI current control per wheel, clamped integrator (anti-windup), fig. 14",
+        (Arg("i_ref", i_ref, "current references, A",
+             _sym(16, [i_lim] * n, "current reference, +-1.1 i_max")),
+         Arg("i_meas", i_meas, "measured currents, A",
+             _sym(16, [i_lim] * n, "measured current, +-1.1 i_max")),
+         Arg("integ", integ, "integrator states, duty", _sym(16, [1] * n, "PI integrator state, [-1, 1]"))),
+        (Out("duty", tuple(_clamp(kp * e + s_, -1, 1) for e, s_ in zip(err, integ_next)),
+             "PWM duty, fraction of V_bus", _sat(16, [1] * n, "fraction of V_bus, saturated at [-1, 1]")),
+         Out("integ_next", integ_next, "next integrator states, duty",
+             OutSpec(16, feedback="integ", doc="same format and range as integ (fed back)"))),
+        True, "current"))
     return fs
 
 

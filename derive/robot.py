@@ -92,6 +92,9 @@ def _check_keys(where: str, table, expected) -> None:
 
 def parse_robot(data: dict, path: str = "<robot>") -> Robot:
     """Validate a parsed robot TOML document and return a Robot."""
+    if "wheel" in data:   # a [[wheel]] list instead of l, l3, r: its schema is derive.wheels
+        from .wheels import parse_wheel_robot   # wheels builds on this module's checks
+        return parse_wheel_robot(data, path)
     _check_keys(path, data, list(_SCALAR_RULES) + ["gains"])
     tables = {}
     for tname, rules in _SCALAR_RULES.items():
