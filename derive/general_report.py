@@ -20,6 +20,14 @@ def _eq(lhs: str, rhs) -> str:
     return f"{lhs} = {_tex(rhs)}"
 
 
+def eta_names(G) -> str:
+    """eta's elements with their meaning: mobility coordinates, then steering rates."""
+    steer = [str(b) for b in G.q[3:3 + G.delta_s]]
+    parts = [str(e) for e in G.eta[:G.delta_m]]
+    parts += [f"{e} = d{b}/dt" for e, b in zip(G.eta[G.delta_m:], steer)]
+    return ", ".join(parts) + f" (mobility: {G.basis})"
+
+
 def render_general_report(robot: WheelRobot) -> str:
     """Markdown text of derivation.md for a wheel-list robot."""
     G = derivation(robot)
@@ -68,7 +76,7 @@ def render_general_report(robot: WheelRobot) -> str:
     return environment().get_template("general/derivation.md.jinja").render(
         robot=robot, source=Path(robot.path).name, G=G, sections=sections, wheels=wheels,
         campion=CAMPION_TYPES[(G.delta_m, G.delta_s)][0],
-        q_names=", ".join(str(s) for s in G.q), eta_names=", ".join(str(s) for s in G.eta),
+        q_names=", ".join(str(s) for s in G.q), eta_names=eta_names(G),
         nx=G.q.rows + G.eta.rows, tau_names=", ".join(G.tau_names),
         eliminated=", ".join(map(str, G.eliminated)) or "none",
         kept=", ".join(map(str, G.kept)) or "none", lyap_alloc=L["alloc"], ct_status=ct_status,

@@ -47,7 +47,7 @@ _KEYS = {"fixed": _COMMON, "steerable": _COMMON + ("Is", "cs", "steer"),
 _REQUIRED = {"fixed": ("type", "at", "heading", "r"), "steerable": ("type", "at", "heading", "r"),
              "castor": ("type", "at", "heading", "r", "offset"),
              "swedish": ("type", "at", "heading", "r", "roller")}
-_ANGLE_NAMES = {"pi": sp.pi}
+_ANGLE_NAMES = {"pi": sp.pi, "sqrt": sp.sqrt}
 
 
 @dataclass(frozen=True)
@@ -81,7 +81,7 @@ class Wheel:
 
     def as_json(self) -> dict:
         """Floats (and the exact text) for robot.json."""
-        return {"type": self.type, "at": [float(v) for v in self.at], "heading": str(self.heading),
+        return {"type": self.type, "at": [str(v) for v in self.at], "heading": str(self.heading),
                 "r": float(self.r), "Iw": float(self.Iw), "Is": float(self.Is),
                 "offset": float(self.offset), "roller": str(self.roller), "c": float(self.c),
                 "cs": float(self.cs), "drive": self.drive, "steer": self.steer}
@@ -107,7 +107,7 @@ def exact_number(where: str, v) -> sp.Rational:
 
 
 def exact_angle(where: str, v) -> sp.Expr:
-    """An angle: a number (rationalised) or an exact expression in pi such as "2*pi/3"."""
+    """A number (rationalised) or an exact expression in pi and sqrt, such as "2*pi/3"."""
     if isinstance(v, str):
         try:
             e = sp.parse_expr(v, local_dict=dict(_ANGLE_NAMES), global_dict={"Integer": sp.Integer,
@@ -115,7 +115,7 @@ def exact_angle(where: str, v) -> sp.Expr:
         except Exception:   # parse_expr raises many types; the user sees one line
             raise RobotFileError(f"{where}: not an angle expression: {v!r}") from None
         if not isinstance(e, sp.Expr) or e.free_symbols or not e.is_real:
-            raise RobotFileError(f"{where}: must be a number or an expression in pi, got {v!r}")
+            raise RobotFileError(f"{where}: must be a number or an expression in pi, sqrt, got {v!r}")
         return sp.nsimplify(e, rational=True) if e.has(sp.Float) else e
     return exact_number(where, v)
 
@@ -156,7 +156,7 @@ def parse_wheel(path: str, i: int, w, c_robot: sp.Expr) -> Wheel:
     at = w["at"]
     if not (isinstance(at, list) and len(at) == 2):
         raise RobotFileError(f"{where}.at: must be a list of 2 numbers [px, py]")
-    at = tuple(exact_number(f"{where}.at", e) for e in at)
+    at = tuple(exact_angle(f"{where}.at", e) for e in at)   # numbers or exact ("sqrt(3)/10")
     for e in at:
         _in_range(f"{where}.at", "at", e, WHEEL_RANGES)
     vals = {"heading": exact_angle(f"{where}.heading", w["heading"])}
