@@ -226,7 +226,8 @@ def derive_general(robot: WheelRobot) -> General:
         where = "its rolling direction" if w0.type == "fixed" else "its rolling direction heading + beta"
         G.basis = (f"eta_1: speed of the body origin along wheel {w0.index}'s rolling direction "
                    f"({where}), eta_2 = phi_dot"
-                   + ("; for the paper's robot: the forward speed and phi_dot" if zero(k) else ""))
+                   + ("; the paper's (forward speed, phi_dot)" if w0.type == "fixed" and zero(k)
+                      and list(u0) == [0, 1] else ""))
     else:
         Sigma = None
         for (wa, ra), (wb, rb) in itertools.combinations(rows, 2):

@@ -1,0 +1,357 @@
+"""Wheel-list robots: schema and validation errors, Campion's classes, the paper robot as a
+wheel list, the twins against an independent Kane's-method model, Lyapunov descent, and
+regenerate-and-diff of every example."""
+
+from __future__ import annotations
+
+import subprocess
+import tomllib
+
+import casadi as ca
+import numpy as np
+import pytest
+import sympy as sp
+from sympy.physics import mechanics as me
+
+from derive.general import canon, generic_rank, zero
+from derive.general_functions import derivation
+from derive.robot import RobotFileError, load_robot, parse_robot
+
+from conftest import GENERATED, ROOT
+
+ROBOTS = ROOT / "robots"
+#: Campion's table (1996): the class of each canonical example, typed from the paper's types.
+EXAMPLES = {"paper-wheels": (2, 0), "omni3": (3, 0), "mecanum4": (3, 0), "tricycle": (1, 1),
+            "steer21": (2, 1), "steer12": (1, 2)}
+
+
+def twins_of(name: str) -> dict:
+    folder = ROOT / "generated" / name / "casadi"
+    return {p.stem: ca.Function.load(str(p)) for p in folder.glob("*.casadi")}
+
+
+@pytest.fixture(scope="module", params=sorted(EXAMPLES))
+def example(request):
+    robot = load_robot(ROBOTS / f"{request.param}.toml")
+    return request.param, robot, derivation(robot), twins_of(request.param)
+
+
+# ---------------------------------------------------------------- classes -------------------
+def test_class_is_campions(example):
+    name, robot, G, _ = example
+    assert (G.delta_m, G.delta_s) == EXAMPLES[name]
+    assert all(c.passed for c in G.log.checks) and len(G.log.checks) >= 15
+
+
+def test_state_and_tau_layout_reach_the_contract(example):
+    """x = [q; eta], q = (x, y, phi, steering angles, kept castor angles); tau in wheel order,
+    drive before steer; contract.json carries the shapes."""
+    from wmrio.contract import load_contract
+    name, robot, G, F = example
+    steer = [f"beta_{w.index}" for w in robot.wheels if w.type == "steerable"]
+    kept = [f"beta_{w.index}" for w in robot.wheels if w.kept]
+    assert [str(s) for s in G.q] == ["x", "y", "phi", *steer, *kept]
+    assert G.eta.rows == G.delta_m + G.delta_s
+    want_tau = [f"tau_{w.index}_{k}" for w in robot.wheels for k, on in
+                (("drive", w.drive), ("steer", w.steer)) if on]
+    assert G.tau_names == want_tau
+    spec = load_contract(ROOT / "generated" / name).functions
+    n = G.q.rows + G.eta.rows
+    assert spec["dynamics"].sizes == ((n, len(want_tau)), (n,))
+    assert F["dynamics"].size_in(0) == (n, 1) and F["dynamics"].size_in(1) == (len(want_tau), 1)
+
+
+def test_campion_rank_decisions_are_exact():
+    """generic_rank/zero decide over exact numbers: sqrt(3) cancels, trig identities hold."""
+    b = sp.Symbol("b", real=True)
+    assert zero(sp.sqrt(3)**2 - 3 + sp.sin(b)**2 + sp.cos(b)**2 - 1)
+    assert not zero(sp.sqrt(3) * sp.sin(b) - sp.sin(b))
+    m = sp.Matrix([[sp.cos(b), sp.sin(b)], [2 * sp.cos(b), 2 * sp.sin(b)]])
+    assert generic_rank(m) == 1 and generic_rank(sp.Matrix([[sp.cos(b), -sp.sin(b)], [sp.sin(b), sp.cos(b)]])) == 2
+    assert canon(sp.sqrt(3) / 2 * sp.sqrt(3)) == sp.Rational(3, 2)
+
+
+# ---------------------------------------------------------------- the paper as a wheel list --
+def test_paper_wheels_twins_equal_the_scalar_twins():
+    """Both are exact expressions of the same numbers, so they agree to rounding: 1e-12
+    relative to the output's size (float64 evaluation of differently arranged formulas)."""
+    a, b = twins_of("paper-wheels"), twins_of("paper")
+    assert set(a) == set(b)
+    rng = np.random.default_rng(7)
+    for name in sorted(b):
+        fa, fb = a[name], b[name]
+        assert fa.name_in() == fb.name_in() and fa.name_out() == fb.name_out()
+        for i in range(fb.n_in()):
+            assert fa.size_in(i) == fb.size_in(i)
+        for _ in range(100):
+            args = [rng.uniform(-3, 3, fb.size_in(i)[0]) for i in range(fb.n_in())]
+            ra = np.concatenate([np.array(v).ravel() for v in fa.call(args)])
+            rb = np.concatenate([np.array(v).ravel() for v in fb.call(args)])
+            assert np.max(np.abs(ra - rb)) <= 1e-12 * max(1.0, np.max(np.abs(rb))), name
+
+
+# ---------------------------------------------------------------- independent route (Kane) ---
+def kane_model(robot):
+    """sympy.mechanics model from the wheel list, written differently from derive.general:
+    frames and points, every wheel (eliminated castors included) a body with its spin angle,
+    the constraints as zero contact-point velocity (rolling, no-slip) or, for a Swedish wheel,
+    zero contact velocity along the roller axis. Returns lambdified (M, f, J, Jdot_u)."""
+    N = me.ReferenceFrame("N")
+    x, y, phi = me.dynamicsymbols("x y phi")
+    vx, vy, w = me.dynamicsymbols("vx vy w")
+    B = N.orientnew("B", "Axis", [phi, N.z])
+    O = me.Point("O")
+    O.set_vel(N, vx * B.x + vy * B.y)
+    B.set_ang_vel(N, w * N.z)
+    q, u = [x, y, phi], [vx, vy, w]
+    kd = [x.diff() - (vx * sp.cos(phi) - vy * sp.sin(phi)),
+          y.diff() - (vx * sp.sin(phi) + vy * sp.cos(phi)), phi.diff() - w]
+    p = robot.robot
+    M, I0, (cx, cy) = p["M"], p["I0"], p["com"]
+    Gc = O.locatenew("G", cx * B.x + cy * B.y)
+    Gc.v2pt_theory(O, N, B)
+    bodies = [me.RigidBody("chassis", Gc, B, M, (me.inertia(B, 0, 0, I0 - M * (cx**2 + cy**2)), Gc))]
+    loads, cons, taus = [], [], []
+    tau_syms = {}
+    for wh in robot.wheels:
+        i = wh.index
+        h = float(wh.heading)
+        P = O.locatenew(f"P{i}", float(wh.at[0]) * B.x + float(wh.at[1]) * B.y)
+        P.v2pt_theory(O, N, B)
+        carrier = B
+        if wh.steered:
+            b, ub = me.dynamicsymbols(f"b{i} ub{i}")
+            q.append(b); u.append(ub); kd.append(b.diff() - ub)
+            carrier = B.orientnew(f"F{i}", "Axis", [b, B.z])
+            carrier.set_ang_vel(B, ub * B.z)
+            bodies.append(me.RigidBody(f"steer{i}", P, carrier, 0, (me.inertia(carrier, 0, 0, float(wh.Is)), P)))
+        roll = sp.cos(h) * carrier.x + sp.sin(h) * carrier.y
+        axle = N.z.cross(roll)        # positive spin about it moves the centre along `roll`
+        C = P.locatenew(f"C{i}", -float(wh.offset) * roll) if wh.type == "castor" else P
+        if C is not P:
+            C.v2pt_theory(P, N, carrier)
+        th, ut = me.dynamicsymbols(f"th{i} ut{i}")
+        q.append(th); u.append(ut); kd.append(th.diff() - ut)
+        Wf = carrier.orientnew(f"W{i}", "Axis", [th, axle])
+        Wf.set_ang_vel(carrier, ut * axle)
+        bodies.append(me.RigidBody(f"wheel{i}", C, Wf, 0, (float(wh.Iw) * (axle | axle), C)))
+        v_contact = C.vel(N) + Wf.ang_vel_in(N).cross(-float(wh.r) * N.z)
+        if wh.type == "swedish":
+            g = float(wh.roller)
+            cons.append(v_contact.dot(sp.cos(h + g) * B.x + sp.sin(h + g) * B.y))
+        else:
+            cons += [v_contact.dot(roll), v_contact.dot(axle)]
+        loads.append((Wf, -float(wh.c) * ut * axle))
+        loads.append((carrier, float(wh.c) * ut * axle))
+        if wh.drive:
+            t = tau_syms[f"tau_{i}_drive"] = sp.Symbol(f"tau_{i}_drive")
+            loads += [(Wf, t * axle), (carrier, -t * axle)]
+        if wh.steer or (wh.steered and wh.cs):
+            t = tau_syms.setdefault(f"tau_{i}_steer", sp.Symbol(f"tau_{i}_steer")) if wh.steer else 0
+            loads += [(carrier, (t - float(wh.cs) * ub) * B.z), (B, -(t - float(wh.cs) * ub) * B.z)]
+    # merge loads on the same frame (KanesMethod takes one torque per frame)
+    merged = {}
+    for fr, vec in loads:
+        merged[fr] = merged.get(fr, 0 * N.z) + vec
+    kane = me.KanesMethod(N, q_ind=q, u_ind=u, kd_eqs=kd)
+    kane.kanes_equations(bodies, list(merged.items()))
+    Mm, f = kane.mass_matrix, kane.forcing
+    J = sp.Matrix(cons).jacobian(u)
+    qdot = sp.Matrix([sp.solve(e, s.diff())[0] for e, s in zip(kd, q)])
+    Jdu = (J * sp.Matrix(u)).jacobian(q) * qdot
+    tl = [tau_syms[k] for k in sorted(tau_syms)]
+    sub = {s.diff(): sp.Symbol(f"d_{s}") for s in q + u}
+    args = (q, u, tl)
+    mk = lambda e: sp.lambdify(args, sp.Matrix(e).xreplace(sub), "numpy")  # noqa: E731
+    return {"M": mk(Mm), "f": mk(f), "J": mk(J), "Jdu": mk(Jdu), "q": q, "u": u,
+            "tau": sorted(tau_syms)}
+
+
+def twin_body_accel(F, n_q, G):
+    """From the twins only: body-frame accelerations and steering accelerations along xdot."""
+    x = ca.SX.sym("x", F["dynamics"].size_in(0)[0])
+    tau = ca.SX.sym("tau", F["dynamics"].size_in(1)[0])
+    xd = F["dynamics"](x, tau)
+    phi = x[2]
+    g = ca.vertcat(ca.cos(phi) * xd[0] + ca.sin(phi) * xd[1], -ca.sin(phi) * xd[0] + ca.cos(phi) * xd[1],
+                   xd[2:n_q])
+    return ca.Function("acc", [x, tau], [g, ca.jtimes(g, x, xd)])
+
+
+def test_twins_match_kane(example):
+    """|a - b| <= 1e-9 (1 + |b|) for body and steering accelerations at random states; the
+    eliminated castors are in the Kane model with random angles and must not matter."""
+    name, robot, G, F = example
+    K = kane_model(robot)
+    nq = G.q.rows
+    acc = twin_body_accel(F, nq, G)
+    qn = [str(s) for s in G.q]
+    order = [G.tau_names.index(t) for t in K["tau"]]
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        xs = np.concatenate([rng.uniform(-2, 2, 2), rng.uniform(-np.pi, np.pi, nq - 2),
+                             rng.uniform(-1, 1, G.eta.rows)])
+        tau = rng.uniform(-2, 2, len(G.tau_names))
+        vel, a_twin = (np.array(v).ravel() for v in acc(xs, tau))
+        # Kane state: q (eliminated castor angles random), u: known body/steer rates, rest solved
+        qv, uv, known = [], [None] * len(K["u"]), {}
+        for s in K["q"]:
+            n = str(s)[:-3] if str(s).endswith("(t)") else str(s)
+            key = {"x": "x", "y": "y", "phi": "phi"}.get(n, "beta_" + n[1:] if n.startswith("b") else None)
+            qv.append(xs[qn.index(key)] if key in qn else rng.uniform(-np.pi, np.pi))
+        for j, s in enumerate(K["u"]):
+            n = str(s)[:-3]
+            if n in ("vx", "vy", "w"):
+                known[j] = vel[("vx", "vy", "w").index(n)]
+            elif n.startswith("ub") and f"beta_{n[2:]}" in qn:
+                known[j] = vel[3 + qn.index(f"beta_{n[2:]}") - 3]
+        J = np.array(K["J"](qv, [0] * len(uv), [0] * len(tau)), dtype=float)
+        kn = sorted(known)
+        un = [j for j in range(len(uv)) if j not in known]
+        rhs = -J[:, kn] @ np.array([known[j] for j in kn])
+        sol, *_ = np.linalg.lstsq(J[:, un], rhs, rcond=None)
+        full = np.zeros(len(uv)); full[kn] = [known[j] for j in kn]; full[un] = sol
+        assert np.max(np.abs(J @ full)) < 1e-10, "the twin's velocities violate a contact constraint"
+        tk = tau[order]
+        Mm = np.array(K["M"](qv, full, tk), dtype=float)
+        f = np.array(K["f"](qv, full, tk), dtype=float).ravel()
+        Jd = np.array(K["Jdu"](qv, full, tk), dtype=float).ravel()
+        nc = J.shape[0]
+        KKT = np.block([[Mm, -J.T], [J, np.zeros((nc, nc))]])
+        z, *_ = np.linalg.lstsq(KKT, np.concatenate([f, -Jd]), rcond=None)
+        assert np.max(np.abs(KKT @ z - np.concatenate([f, -Jd]))) < 1e-9
+        udot = z[:len(uv)]
+        idx = [list(map(lambda s: str(s)[:-3], K["u"])).index(n) for n in ("vx", "vy", "w")]
+        idx += [list(map(lambda s: str(s)[:-3], K["u"])).index(f"ub{b[5:]}") for b in qn[3:]]
+        a_kane = udot[idx]
+        assert np.all(np.abs(a_twin - a_kane) <= 1e-9 * (1 + np.abs(a_kane))), (name, a_twin, a_kane)
+
+
+# ---------------------------------------------------------------- Lyapunov descent ----------
+def test_lyapunov_descent_in_closed_loop(example):
+    """V = eta^T M' eta / 2 + q~^T Kp q~ / 2 never increases along a closed-loop run of the
+    twins (CasADi cvodes, tolerances 1e-10, so V may rise by at most ~1e-8 between samples)."""
+    name, robot, G, F = example
+    n = G.q.rows + G.eta.rows
+    x = ca.SX.sym("x", n)
+    g = robot.gains["lyapunov"]
+    qd = [0.3, -0.2, 0.1]
+    ode = F["dynamics"](x, F["lyapunov"](x, qd, g["Kp"], g["Kd"]))
+    syms = list(G.q) + list(G.eta)
+    Mp = sp.lambdify(syms, G.M_prime, "numpy")
+    rng = np.random.default_rng(3)
+    x0 = np.concatenate([rng.uniform(-1, 1, 3), rng.uniform(-0.5, 0.5, G.q.rows - 3),
+                         rng.uniform(-0.3, 0.3, G.eta.rows)])
+    ts = np.linspace(0, 3.0, 31)
+    I = ca.integrator("I", "cvodes", {"x": x, "ode": ode}, 0, ts[1:], {"abstol": 1e-10, "reltol": 1e-10})
+    X = np.hstack([x0[:, None], np.array(I(x0=x0)["xf"])])
+    V = []
+    for k in range(X.shape[1]):
+        xs = X[:, k]
+        e = xs[G.q.rows:]
+        qt = np.array(qd) - xs[:3]
+        V.append(0.5 * e @ np.array(Mp(*xs), dtype=float) @ e + 0.5 * qt @ (np.array(g["Kp"]) * qt))
+    V = np.array(V)
+    assert np.all(np.diff(V) <= 1e-8 * (1 + V[:-1])), (name, V)
+    assert V[-1] < V[0]
+
+
+# ---------------------------------------------------------------- validation -----------------
+def _paper_wheels():
+    return tomllib.loads((ROBOTS / "paper-wheels.toml").read_text())
+
+
+def _mut(f):
+    d = _paper_wheels()
+    f(d)
+    return d
+
+
+BAD = [
+    (lambda d: d["wheel"][1].update(type="mecanum"), "wheel[1].type: unknown wheel type"),
+    (lambda d: d["wheel"][0].update(type="swedish", roller=0.0, offset=0.1),
+     "wheel[0].offset: a Swedish wheel has no offset"),
+    (lambda d: d["wheel"][2].update(steer=True, Is=0.0), "wheel[2].Is: must be > 0 with steer = true"),
+    (lambda d: d["wheel"].append({"type": "fixed", "at": [0.0, 0.3], "heading": 0.0, "r": 0.05}),
+     "wheel[3].at: (delta_m, delta_s) = (1, 0) allows only a rotation about one point"),
+    (lambda d: d["wheel"].extend([{"type": "fixed", "at": [0.0, 0.3], "heading": 0.0, "r": 0.05},
+                                  {"type": "fixed", "at": [0.3, 0.3], "heading": 0.0, "r": 0.05}]),
+     "wheel[4].heading: with the wheels before it, the no-slip constraints have rank 3: the robot "
+     "cannot move"),
+    (lambda d: d["wheel"][1].update(drive=False), "wheel[1].drive: the motors (tau_0_drive) cannot command"),
+    (lambda d: d["wheel"][0].update(r=3.0), "wheel[0].r: 3 m is out of the plausible range"),
+    (lambda d: d["wheel"][2].update(offset=-0.1), "wheel[2].offset: -0.1 m is out of the plausible range"),
+    (lambda d: d["wheel"][0].update(heading="pi/x"), "wheel[0].heading: must be a number or an expression"),
+    (lambda d: d["wheel"][0].pop("r"), "wheel[0].r: missing key"),
+    (lambda d: d["robot"].update(l=0.2), "robot.l: unknown key with a wheel list"),
+    (lambda d: d["gains"]["lyapunov"].update(Kp=[1.0, 1.0]), "gains.lyapunov.Kp: must be a list of 3"),
+]
+
+
+def _dump(d: dict) -> str:
+    """TOML text for the mutated documents of BAD (tables, arrays of tables, scalars, lists)."""
+    def val(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return f'"{v}"'
+        if isinstance(v, list):
+            return "[" + ", ".join(val(e) for e in v) + "]"
+        return repr(v)
+    out = []
+    for k, t in d.items():
+        if k == "wheel":
+            for wt in t:
+                out.append("[[wheel]]")
+                out += [f"{a} = {val(b)}" for a, b in wt.items()]
+        elif k == "gains":
+            for law, g in t.items():
+                out.append(f"[gains.{law}]")
+                out += [f"{a} = {val(b)}" for a, b in g.items()]
+        else:
+            out.append(f"[{k}]")
+            out += [f"{a} = {val(b)}" for a, b in t.items()]
+    return "\n".join(out) + "\n"
+
+
+@pytest.mark.parametrize("mutate,message", BAD, ids=[m for _, m in BAD])
+def test_bad_wheel_file_one_line_exit_2(tmp_path, python, mutate, message):
+    data = _mut(mutate)
+    f = tmp_path / "bad.toml"
+    f.write_text(_dump(data))
+    out = tmp_path / "out"
+    res = subprocess.run([python, "-m", "derive", str(f), "--out", str(out)], cwd=ROOT,
+                         capture_output=True, text=True)
+    lines = res.stderr.strip().splitlines()
+    assert res.returncode == 2, res.stderr
+    assert len(lines) == 1 and message in lines[0] and str(f) in lines[0], lines
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_underactuated_example_is_refused(python, tmp_path):
+    res = subprocess.run([python, "-m", "derive", str(ROBOTS / "omni3-underactuated.toml"), "--out",
+                          str(tmp_path / "o")], cwd=ROOT, capture_output=True, text=True)
+    assert res.returncode == 2
+    assert res.stderr.count("\n") == 1 and "wheel[2].drive: the motors" in res.stderr
+    assert "rank B' = 2 < 3 = dim eta" in res.stderr
+
+
+def test_schema_keeps_the_scalar_file(paper_robot):
+    assert not getattr(paper_robot, "wheels", None)
+    with pytest.raises(RobotFileError, match="robot.l: unknown key"):
+        parse_robot(_mut(lambda d: d["robot"].update(l=0.2)), "x.toml")
+
+
+# ---------------------------------------------------------------- regenerate-and-diff --------
+@pytest.mark.parametrize("name", sorted(EXAMPLES))
+def test_generated_example_is_reproduced(python, name):
+    res = subprocess.run([python, "-m", "derive", str(ROBOTS / f"{name}.toml"), "--out",
+                          str(ROOT / "generated" / name), "--check"], cwd=ROOT,
+                         capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+
+
+def test_paper_outputs_untouched(python):
+    res = subprocess.run([python, "-m", "derive", str(ROOT / "robots" / "paper.toml"), "--out",
+                          str(GENERATED), "--check"], cwd=ROOT, capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
