@@ -355,3 +355,43 @@ def test_paper_outputs_untouched(python):
     res = subprocess.run([python, "-m", "derive", str(ROOT / "robots" / "paper.toml"), "--out",
                           str(GENERATED), "--check"], cwd=ROOT, capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
+
+
+# ---------------------------------------------------------------- computed torque ------------
+@pytest.mark.parametrize("name", [n for n in sorted(EXAMPLES) if n not in ("tricycle", "steer12")])
+def test_computed_torque_error_follows_the_linear_law(name):
+    """On the twins in closed loop, each output error obeys e'' + Kd e' + Kp e = 0: with the
+    critically damped gains of the files (Kp = 1, Kd = 2), e(t) = (e0 + (e0' + e0) t) e^-t.
+    Tolerance: cvodes at 1e-10 gives errors well below 1e-6 over 3 s."""
+    robot = load_robot(ROBOTS / f"{name}.toml")
+    G, F = derivation(robot), twins_of(name)
+    g = robot.gains["computed_torque"]
+    assert g["Kp"] == [1.0] * len(g["Kp"]) and g["Kd"] == [2.0] * len(g["Kd"])
+    k = len(g["Kp"])
+    n = G.q.rows + G.eta.rows
+    x = ca.SX.sym("x", n)
+    yd = [0.2, -0.1, 0.05][:k]
+    tau = F["computed_torque"](x, yd, [0] * k, [0] * k, g["Kp"], g["Kd"])
+    y = F["output_point"](x)
+    ydot = ca.jtimes(y, x, F["dynamics"](x, tau))
+    out = ca.Function("y", [x], [y, ydot])
+    rng = np.random.default_rng(5)
+    x0 = np.concatenate([rng.uniform(-0.3, 0.3, 3), rng.uniform(-0.3, 0.3, G.q.rows - 3),
+                         rng.uniform(-0.2, 0.2, G.eta.rows)])
+    ts = np.linspace(0, 3.0, 7)
+    I = ca.integrator("I", "cvodes", {"x": x, "ode": F["dynamics"](x, tau)}, 0, ts[1:],
+                      {"abstol": 1e-11, "reltol": 1e-11})
+    X = np.hstack([x0[:, None], np.array(I(x0=x0)["xf"])])
+    y0, yd0 = (np.array(v).ravel() for v in out(x0))
+    e0, ed0 = np.array(yd) - y0, -yd0
+    for t, xs in zip(ts, X.T):
+        e = np.array(yd) - np.array(out(xs)[0]).ravel()
+        np.testing.assert_allclose(e, (e0 + (ed0 + e0) * t) * np.exp(-t), atol=1e-6)
+
+
+def test_no_computed_torque_where_static_linearisation_fails():
+    for name in ("tricycle", "steer12"):
+        G = derivation(load_robot(ROBOTS / f"{name}.toml"))
+        assert not G.ct["exists"] and "dynamic extension" in G.ct["why"]
+        assert "computed_torque" not in twins_of(name)
+        assert "does not exist" in (ROOT / "generated" / name / "derivation.md").read_text()
