@@ -426,6 +426,16 @@ def _alloc(B: sp.Matrix):
     return canon(B.T * (B * B.T).inv(method="ADJ")), "pseudo-inverse B^T (B B^T)^-1 (minimum-norm torques)"
 
 
+def singular_set(B: sp.Matrix) -> str:
+    """Where alloc(B) fails: det B = 0 (square) or det(B B^T) = 0, decided exactly."""
+    name, det = (r"\det B'", B.det(method="berkowitz")) if B.rows == B.cols else (
+        r"\det(B' B'^T)", (B * B.T).det(method="berkowitz"))
+    det = canon(det)
+    if not det.free_symbols:
+        return f"${name} = {sp.latex(det)}$, constant: no singular configuration"
+    return f"${name} = {sp.latex(det)}$: singular where it vanishes"
+
+
 def _lyapunov(G: General, Sp, P, M_r, B_r, nvec, D_r) -> None:
     """Eq. 14 generalised: B' tau = S^T (Kp q~ + Kd dq~/dt) + P n - dM'/dt eta / 2; V_dot proof."""
     log, eta, q = G.log, G.eta, G.q
@@ -454,7 +464,7 @@ def _lyapunov(G: General, Sp, P, M_r, B_r, nvec, D_r) -> None:
     log.true(step, "Q is symmetric, and positive semi-definite: C_f = diag(friction) >= 0 and "
              "K_D > 0 make both terms Gram matrices (P > 0 commutes into a similar PSD matrix)",
              zero(Qm - Qm.T) and all(w.c >= 0 and w.cs >= 0 for w in G.robot.wheels))
-    G.lyap = {"tau": tau, "V": V, "Q": Qm, "alloc": how, "q_d": q_d, "Kp": Kp, "Kd": Kd,
+    G.lyap = {"tau": tau, "V": V, "Q": Qm, "alloc": how, "singular": singular_set(Bp), "q_d": q_d, "Kp": Kp, "Kd": Kd,
               "Mp_dot": Mp_dot, "w": w}
 
 

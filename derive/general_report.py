@@ -79,5 +79,5 @@ def render_general_report(robot: WheelRobot) -> str:
         q_names=", ".join(str(s) for s in G.q), eta_names=eta_names(G),
         nx=G.q.rows + G.eta.rows, tau_names=", ".join(G.tau_names),
         eliminated=", ".join(map(str, G.eliminated)) or "none",
-        kept=", ".join(map(str, G.kept)) or "none", lyap_alloc=L["alloc"], ct_status=ct_status,
+        kept=", ".join(map(str, G.kept)) or "none", lyap_alloc=f"{L['alloc']}; {L['singular']}", ct_status=ct_status,
         checks=G.log.checks, n_passed=sum(c.passed for c in G.log.checks))
