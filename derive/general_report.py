@@ -71,7 +71,8 @@ def render_general_report(robot: WheelRobot) -> str:
                "heading_tex": sp.latex(w.heading), "r": float(w.r), "Iw": float(w.Iw),
                "Is": float(w.Is), "offset": float(w.offset), "roller_tex": sp.latex(w.roller),
                "drive": w.drive, "steer": w.steer} for w in robot.wheels]
-    ct_status = (f"exists; {C['dec']} singular set: {C['singular']}; allocation: {C['alloc']}"
+    ct_status = (f"exists; {C['dec']} singular set: {C['singular']}; allocation: {C['alloc']} "
+                 f"(singular with B', see the Lyapunov law)"
                  if C["exists"] else "does not exist (static input-output linearisation fails, see 6b)")
     return environment().get_template("general/derivation.md.jinja").render(
         robot=robot, source=Path(robot.path).name, G=G, sections=sections, wheels=wheels,
