@@ -27,6 +27,7 @@ venv: $(STAMP)
 
 derive: $(STAMP) ## SymPy derivation, checks, report and CasADi twins into generated/<robot>/
 	$(PY) -m derive $(ROBOT) --out $(GEN)
+	@if [ "$(NAME)" = paper ]; then $(PY) -m wmrio readme; fi
 
 c: $(STAMP) ## only the fixed-point C laws into generated/<robot>/c/
 	$(PY) -m derive.fixedpoint $(ROBOT) --out $(GEN)/c
