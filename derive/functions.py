@@ -221,6 +221,14 @@ def generated_functions(robot: Robot) -> list[GenFunction]:
     fs.append(GenFunction(
         "dynamics", "x_dot = [S eta; M'^-1 (B' tau - C' eta)] (eqs. 9, 13)",
         (x_arg, tau_arg), (Out("xdot", n(D.dyn.xdot), "state derivative"),), False, "plant"))
+    theta = (dyn.M, dyn.I0, dyn.Iw, dyn.c, dyn.d, kin.r, kin.l)
+    keep = {k: v for k, v in num.items() if k not in theta}
+    fs.append(GenFunction(
+        "dynamics_param", "eqs. 9, 13 with the parameters as an input: the plant of model-mismatch "
+        "campaigns (the controllers keep the nominal numbers)",
+        (x_arg, tau_arg, Arg("theta", theta, "parameters [M, I0, Iw, c, d, r, l] (SI units)")),
+        (Out("xdot", tuple(sp.sympify(e).xreplace(keep) for e in D.dyn.xdot), "state derivative"),),
+        False, "plant"))
     fs.append(GenFunction(
         "output_point", "caster pivot (x + l3 sin phi, y - l3 cos phi) (section 3.2)",
         (x_arg,), (Out("p", n(D.ctl.p_bar), "output point, m"),), False, "motion"))

@@ -108,3 +108,22 @@ def test_bad_manifest_is_one_line(tmp_path, edit, msg):
 def test_missing_contract_says_what_to_run(tmp_path):
     with pytest.raises(ContractError, match="run `make derive`"):
         load_contract(tmp_path)
+
+
+def test_parametric_plant_twin_is_the_nominal_one_at_the_file_values():
+    """dynamics_param(x, tau, theta) at the robot file's theta equals dynamics(x, tau)."""
+    geo = tomllib.loads((ROOT / "robots" / "paper.toml").read_text())["robot"]
+    theta = [geo[k] for k in ("M", "I0", "Iw", "c", "d", "r", "l")]
+    nominal = ca.Function.load(str(GEN / "casadi" / "dynamics.casadi"))
+    param = ca.Function.load(str(GEN / "casadi" / "dynamics_param.casadi"))
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        x, tau = rng.normal(size=5) * [3, 3, 3, 1, 2], rng.normal(size=2)
+        a, b = np.array(nominal(x, tau)).ravel(), np.array(param(x, tau, theta)).ravel()
+        # the same exact expression evaluated in another order: a few ulps of |xdot|
+        assert np.allclose(a, b, rtol=1e-12, atol=1e-12 * (1 + np.abs(a).max()))
+    # and theta really is an input: a heavier robot accelerates less under the same torque
+    x0, tau0 = np.zeros(5), np.array([1.0, 1.0])
+    heavy = list(theta)
+    heavy[0] *= 2
+    assert abs(float(param(x0, tau0, heavy)[3])) < abs(float(param(x0, tau0, theta)[3]))
