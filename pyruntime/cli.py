@@ -60,7 +60,49 @@ def _parser() -> argparse.ArgumentParser:
                         "(SIL, needs gcc), run together with float: the summary gains "
                         "max_path_deviation_m per run and --plot draws both paths")
     s.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    w = sub.add_parser("sweep", help="Monte-Carlo campaign on Dask (see pyruntime/sweep.py)")
+    w.add_argument("spec", metavar="SPEC.toml", help="campaign spec: base, runs, seed, controller, [vary]")
+    w.add_argument("--scheduler", metavar="ADDRESS", help="existing Dask scheduler (tcp://HOST:PORT); "
+                   "default: a local cluster of worker processes")
+    w.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: cores)")
+    w.add_argument("--out", metavar="DIR", default="out/sweep", help="results folder (default %(default)s)")
+    w.add_argument("--robot", default="robots/paper.toml", help="robot file (default %(default)s)")
+    w.add_argument("--generated", metavar="DIR", default=None, help="folder holding <robot>/casadi")
+    w.add_argument("--replay", type=int, metavar="RUN", help="re-run one run with its drawn parameters")
+    w.add_argument("--plot", metavar="PATH", help="with --replay: write its PNG figure here")
+    w.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return ap
+
+
+def sweep_main(args) -> int:
+    """``sweep``: one line and exit 2 for a bad spec or path, 1 for an internal error."""
+    from derive.robot import RobotFileError
+    from pyruntime import sweep as W
+    from pyruntime.scenarios import ScenarioError
+    from pyruntime.twins import GeneratedMissingError
+    try:
+        if args.workers is not None and not 1 <= args.workers <= 256:
+            raise W.SweepError(f"--workers {args.workers}: must be in 1..256")
+        spec = W.load_spec(args.spec)
+        if args.replay is not None:
+            if args.plot and not Path(args.plot).parent.is_dir():
+                raise W.SweepError(f"{args.plot}: folder {Path(args.plot).parent} does not exist")
+            row, res = W.replay(spec, args.replay, args.robot, args.generated)
+            if args.plot:
+                from pyruntime.plots import render
+                write_atomic(args.plot, render(res))
+            print(json.dumps(row))
+            return 0
+        s = W.campaign(spec, Path(args.out), args.robot, args.generated, args.scheduler,
+                       args.workers, progress=not args.no_progress)
+    except (W.SweepError, RobotFileError, ScenarioError, GeneratedMissingError, CliError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    lo, hi = s["success_rate_wilson95"]
+    print(f"sweep {spec.base}: {s['runs']} runs, success {s['success']} ({s['success_rate']:.1%}, "
+          f"95 % CI {lo:.1%}-{hi:.1%}), {s['failed_runs']} failed; wrote {args.out}/runs.parquet, "
+          f"summary.json and plots")
+    return 0
 
 
 
@@ -70,6 +112,8 @@ def main(argv=None) -> int:
         args = ap.parse_args(argv)
     except SystemExit as e:  # argparse already printed its one-line usage error
         return int(e.code or 0)
+    if args.cmd == "sweep":
+        return sweep_main(args)
     # imports after parsing: `--help` stays fast; wall_s_sim excludes them anyway
     from dataclasses import replace
 

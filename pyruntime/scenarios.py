@@ -253,11 +253,13 @@ def _controller(controller, twins: Twins):
 
 def run_fixed(sc: Scenario, twins: Twins, controller_kind="float",
               progress: bool = True, chunk_s: float = 1.0, log_every: int = 10,
-              jit: bool | None = None) -> Result:
-    """step/circle: one law, fixed target, all starts as one batch."""
+              jit: bool | None = None, plant_twins: Twins | None = None) -> Result:
+    """step/circle: one law, fixed target, all starts as one batch.
+
+    ``plant_twins``: the plant's model when it differs from the controllers' (campaigns)."""
     t0 = time.perf_counter()
     ctl = _controller(controller_kind, twins)
-    plant = build_plant(twins, sc.plant)
+    plant = build_plant(plant_twins or twins, sc.plant)
     mode = LYAPUNOV if sc.law == "lyapunov" else CT_MODE["caster"]
     nb = len(sc.x0)
     n_total = int(round(sc.duration / plant.dt))
@@ -340,12 +342,12 @@ class BallFilter:
 
 
 def run_ball(sc: Scenario, twins: Twins, controller_kind="float",
-             progress: bool = True) -> Result:
+             progress: bool = True, plant_twins: Twins | None = None) -> Result:
     """Ball scenarios: motion loop batched between vision frames, behaviour per frame."""
     t0 = time.perf_counter()
     rb = twins.robot
     ctl = _controller(controller_kind, twins)
-    plant = build_plant(twins, sc.plant)
+    plant = build_plant(plant_twins or twins, sc.plant)
     goal = make_goal(sc.goal_a, sc.goal_b, sc.arena)
     world = World(sc.arena, goal, sc.body, sc.ball_model)
     enc = Encoders(counts_per_rev=4 * 500 * rb.motor["N"])
@@ -435,16 +437,23 @@ def run_ball(sc: Scenario, twins: Twins, controller_kind="float",
     return Result(sc, runs, traces, wall, wall_build)
 
 
-def run_one(sc: Scenario, twins: Twins, controller="float", progress: bool = True) -> Result:
+def run_one(sc: Scenario, twins: Twins, controller="float", progress: bool = True,
+            plant_twins: Twins | None = None) -> Result:
     """One controller (kind or object)."""
     if sc.kind == "ball":
-        return run_ball(sc, twins, controller, progress)
-    return run_fixed(sc, twins, controller, progress)
+        return run_ball(sc, twins, controller, progress, plant_twins=plant_twins)
+    return run_fixed(sc, twins, controller, progress, plant_twins=plant_twins)
 
 
-def run(sc: Scenario, twins: Twins, controller_kind: str = "float", progress: bool = True) -> Result:
+def run(sc: Scenario, twins: Twins, controller_kind: str = "float", progress: bool = True,
+        plant_twins: Twins | None = None) -> Result:
     """``float``: the CasADi twins.  ``c``: the fixed-point C in closed loop (SIL), and
-    the float run of the same scenario as its reference (pyruntime/sil.py)."""
+    the float run of the same scenario as its reference (pyruntime/sil.py).
+    ``plant_twins`` (float only): a plant model other than the controllers' nominal one."""
+    if plant_twins is not None and plant_twins is not twins:
+        if controller_kind != "float":
+            raise ScenarioError("a plant other than the nominal model needs controller float")
+        return run_one(sc, twins, controller_kind, progress, plant_twins=plant_twins)
     if controller_kind == "c":
         from pyruntime.sil import run_with_reference
         return run_with_reference(sc, twins, progress, run_one)
