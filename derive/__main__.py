@@ -9,6 +9,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+from wmrio import render
 from wmrio.contract import ContractError, load_contract, signatures
 
 from .checks import DerivationError
@@ -68,12 +69,7 @@ OUTPUTS = ("casadi", "contract.json", "derivation.md", "robot.json")
 
 def command_for(robot_path) -> str:
     """The command named in contract.json (independent of --out and of the cwd)."""
-    p = Path(robot_path).resolve()
-    try:
-        shown = p.relative_to(REPO_ROOT).as_posix()
-    except ValueError:
-        shown = p.name
-    return f"python -m derive {shown}"
+    return render.command_for("derive", robot_path, REPO_ROOT)
 
 
 def _differs(a: Path, b: Path) -> list[str]:

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from wmrio.render import write_text
+from wmrio.render import write_bytes, write_text
 
 CHUNK = 8                 # runs per Dask task: task overhead small against ~1 s per run
 MAX_RUNS = 1_000_000
@@ -471,18 +471,6 @@ def plots(spec: Spec, rows: list[dict], kind: str) -> dict[str, bytes]:
     return figs
 
 
-def _write_bytes(path: Path, data: bytes) -> None:
-    import tempfile
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def write_parquet(rows: list[dict], path: Path) -> None:
     """runs.parquet: one row per run (vector parameters as list columns), atomically."""
     import pyarrow as pa
@@ -568,7 +556,7 @@ def campaign(spec: Spec, out: Path, robot_path: str, generated: str | None = Non
     summary = summarize(spec, all_rows, kind)
     write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     for name, data in plots(spec, all_rows, kind).items():
-        _write_bytes(out / name, data)
+        write_bytes(out / name, data)
     return summary
 
 

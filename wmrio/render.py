@@ -23,22 +23,39 @@ def environment(template_dir: str | Path, **filters) -> jinja2.Environment:
     return env
 
 
-def write_text(path: str | Path, text: str) -> bool:
-    """Write one file atomically, only if its content changes; True if it was written."""
+def write_bytes(path: str | Path, data: bytes) -> bool:
+    """Write one file atomically (temp file + rename), only if its content changes;
+    True if it was written. The folder must exist: a missing one is the caller's error."""
     path = Path(path)
-    if path.is_file() and path.read_text(encoding="utf-8") == text:
+    if path.is_file() and path.read_bytes() == data:
         return False
-    path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
         os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
     return True
+
+
+def write_text(path: str | Path, text: str) -> bool:
+    """write_bytes of UTF-8 text."""
+    return write_bytes(path, text.encode("utf-8"))
+
+
+def command_for(tool: str, robot_path, root: Path) -> str:
+    """The command named in a generated file's preamble: the robot file relative to the
+    checkout `root` (its name alone outside it), so the text does not depend on --out or
+    on the current folder and generated/ stays reproducible."""
+    p = Path(robot_path).resolve()
+    try:
+        shown = p.relative_to(root).as_posix()
+    except ValueError:
+        shown = p.name
+    return f"python -m {tool} {shown}"
 
 
 def write_dir(files: dict[str, str], out: str | Path) -> None:

@@ -21,12 +21,8 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 
 def command_for(robot_path) -> str:
     """The command line named in the preamble (independent of --out, so reproducible)."""
-    p = Path(robot_path).resolve()
-    try:
-        shown = p.relative_to(REPO_ROOT).as_posix()
-    except ValueError:
-        shown = p.name
-    return f"python -m derive.fixedpoint {shown}"
+    from wmrio.render import command_for as cmd
+    return cmd("derive.fixedpoint", robot_path, REPO_ROOT)
 
 
 def lower_robot(robot) -> list[Program]:
