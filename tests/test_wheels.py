@@ -76,9 +76,11 @@ def test_paper_wheels_twins_equal_the_scalar_twins():
     """Both are exact expressions of the same numbers, so they agree to rounding: 1e-12
     relative to the output's size (float64 evaluation of differently arranged formulas)."""
     a, b = twins_of("paper-wheels"), twins_of("paper")
-    assert set(a) == set(b)
+    # dynamics_param takes the scalar file's parameter vector [M, I0, Iw, c, d, r, l]: it has
+    # no wheel-list counterpart; every other twin must be there and equal.
+    assert set(a) == set(b) - {"dynamics_param"}
     rng = np.random.default_rng(7)
-    for name in sorted(b):
+    for name in sorted(a):
         fa, fb = a[name], b[name]
         assert fa.name_in() == fb.name_in() and fa.name_out() == fb.name_out()
         for i in range(fb.n_in()):
