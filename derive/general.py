@@ -133,6 +133,7 @@ class General:
     B_r: sp.Matrix = None
     xdot: sp.Matrix = None
     bracket: str = ""
+    bracket_det: tuple = ("", 0)
     lyap: dict = field(default_factory=dict)
     ct: dict = field(default_factory=dict)
     eliminated: list = field(default_factory=list)
@@ -295,9 +296,11 @@ def derive_general(robot: WheelRobot) -> General:
         for (f, nf_), (g, ng) in itertools.product(frontier, list(zip(fields_, names))):
             br = canon(g.jacobian(q) * f - f.jacobian(q) * g)
             if not zero(br):
-                new.append((br, f"[{ng}, {nf_}]"))
+                new.append((br, f"[{nf_}, {ng}]"))   # [f, g] = (dg/dq) f - (df/dq) g
         frontier = new
-    full = len(chosen) == len(q) and not zero(sp.Matrix.hstack(*chosen).det(method="berkowitz"))
+    bdet = canon(sp.Matrix.hstack(*chosen).det(method="berkowitz")) if len(chosen) == len(q) else 0
+    G.bracket_det = (rf"\det[{', '.join(chosen_n)}]", bdet)
+    full = len(chosen) == len(q) and bdet != 0
     if len(q) == S.cols:
         G.bracket = (f"S(q) has rank {S.cols} = dim q: no kinematic constraint remains on q "
                      f"(the rolling constraints only fix the wheel spin rates)")
@@ -384,9 +387,7 @@ def derive_general(robot: WheelRobot) -> General:
              zero(C_cor * eta - nvec))
     rb = generic_rank(B_r)
     if rb < len(eta):
-        passive = [w for w in wheels if not w.drive and w.type != "castor" or
-                   (w.type == "castor" and not w.drive)]
-        w = passive[0] if passive else wheels[0]
+        w = next((w for w in wheels if not w.drive), wheels[0])   # the first motor to add
         raise _fail(robot, w.index, "drive", f"the motors ({', '.join(G.tau_names) or 'none'}) "
                     f"cannot command the reduced velocities: rank B' = {rb} < {len(eta)} = dim eta")
     log.true(step, f"rank B'(q) = {rb} = dim eta: the motors command every reduced velocity", True)
@@ -408,9 +409,11 @@ def derive_general(robot: WheelRobot) -> General:
     G.C_prime = canon(P * (D_r + C_cor))
     G.B_prime = canon(P * B_r)
     log.true(step, "M' is symmetric", zero(G.M_prime - G.M_prime.T))
-    log.true(step, "M' is positive definite: S^T M S with M > 0 on the image of S (chassis "
-             "M > 0, I0 - M|com|^2 > 0, Is > 0 for every steered part) and rank S_full = dim eta",
-             generic_rank(S_full) == len(eta) and all(w.Is > 0 for w in steer_w))
+    log.true(step, "M' is positive definite: S^T M S where the chassis block of M is > 0 "
+             "(M > 0, I0 - M|com|^2 > 0), Sigma has full column rank (a mobility eta moves the "
+             "chassis) and every centred steerable wheel has Is > 0 (a steering eta moves Is)",
+             generic_rank(Sigma) == dm and all(w.Is > 0 for w in steer_w)
+             and R["I0"] - M_ * (com[0]**2 + com[1]**2) > 0)
     eta_dot = M_r.LUsolve(B_r * G.tau - nvec - D_r * eta)
     G.xdot = sp.Matrix.vstack(qdot, eta_dot)
 

@@ -42,7 +42,7 @@ def render_general_report(robot: WheelRobot) -> str:
             ("admissible body twists", _eq(r"\Sigma(\beta)", G.Sigma)),
             ("null space, dq/dt = S(q) eta", _eq("S(q)", G.S)),
             ("spin rates of all wheels, omega = W eta", _eq("W", G.W)),
-            ("non-holonomy: " + G.bracket, ""),
+            ("non-holonomy: " + G.bracket, _eq(*G.bracket_det)),
         ]},
         {"title": "3-5. Lagrange with multipliers, projection, eq. 13 generalised", "items": [
             ("kinetic energy (chassis, wheel spins, steered parts)", _eq("T", G.T)),
