@@ -270,3 +270,24 @@ def test_no_computed_torque_where_static_linearisation_fails():
         assert not G.ct["exists"] and "dynamic extension" in G.ct["why"]
         assert "computed_torque" not in twins_of(name)
         assert "does not exist" in (ROOT / "generated" / name / "derivation.md").read_text()
+
+
+def test_offset_com_wheel_list_equals_the_scalar_offset_robot():
+    """robots/offset.toml (d = 0.05) written as a wheel list (com = [0, 0.05]): the general
+    path's Coriolis terms, its eq. 13 scaling and its Lyapunov cancellation give the same twins
+    as the scalar path (1e-12 relative, as for the paper robot)."""
+    from derive.emit_casadi import to_casadi
+    from derive.functions import generated_functions
+    data = tomllib.loads((ROBOTS / "paper-wheels.toml").read_text())
+    data["robot"]["com"] = [0.0, 0.05]
+    wl = parse_robot(data, "offset-wheels.toml")
+    sc = load_robot(ROBOTS / "offset.toml")
+    a = {f.name: to_casadi(f) for f in generated_functions(wl)}
+    b = {f.name: to_casadi(f) for f in generated_functions(sc)}
+    rng = np.random.default_rng(8)
+    for name in ("dynamics", "lyapunov", "computed_torque"):
+        for _ in range(100):
+            args = [rng.uniform(-3, 3, b[name].size_in(i)[0]) for i in range(b[name].n_in())]
+            ra = np.concatenate([np.array(v).ravel() for v in a[name].call(args)])
+            rb = np.concatenate([np.array(v).ravel() for v in b[name].call(args)])
+            assert np.max(np.abs(ra - rb)) <= 1e-12 * max(1.0, np.max(np.abs(rb))), name
