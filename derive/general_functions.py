@@ -21,7 +21,8 @@ def derivation(robot: WheelRobot) -> General:
     """derive_general, once per robot description."""
     key = repr(robot)
     if key not in _CACHE:
-        _CACHE.clear()
+        if len(_CACHE) >= 8:            # a few robots per process (tests, benchmarks)
+            _CACHE.pop(next(iter(_CACHE)))
         _CACHE[key] = derive_general(robot)
     return _CACHE[key]
 

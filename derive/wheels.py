@@ -11,6 +11,7 @@ are exact.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from pathlib import PurePath
 
@@ -109,6 +110,9 @@ def exact_number(where: str, v) -> sp.Rational:
 def exact_angle(where: str, v) -> sp.Expr:
     """A number (rationalised) or an exact expression in pi and sqrt, such as "2*pi/3"."""
     if isinstance(v, str):
+        # parse_expr evaluates Python: accept only numbers, + - * / ( ), pi and sqrt
+        if not re.fullmatch(r"(?:[0-9.+\-*/() eE]|pi|sqrt)*", v):
+            raise RobotFileError(f"{where}: must be a number or an expression in pi, sqrt, got {v!r}")
         try:
             e = sp.parse_expr(v, local_dict=dict(_ANGLE_NAMES), global_dict={"Integer": sp.Integer,
                               "Rational": sp.Rational, "Float": sp.Float, "Symbol": sp.Symbol})
