@@ -1,7 +1,7 @@
 """Benchmark: SIL speed, ``circle-ct`` 8 starts x 30 s with the fixed-point C laws at the
 robot's rates (motion loop 1 kHz, current loop 10 kHz: ``--plant motor``, encoder feedback).
 
-The whole closed loop is one C call per run (pyruntime/sil_loop.c + the CasADi C of the
+The whole closed loop is one C call per run (pyruntime/sil/sil_loop.c + the CasADi C of the
 motor plant step + generated/<robot>/c/wmr_control.c, one gcc library): per motion period
 encoders -> wmr_odometry -> wmr_computed_torque -> wmr_torque_to_current, and 10 current
 periods of ADC -> wmr_current_loop -> RK4 step of the plant.  Baseline, same run: the
@@ -30,13 +30,16 @@ def main(argv=None) -> int:
     sys.path.insert(0, str(ROOT))
     from derive.robot import load_robot
     from pyruntime import scenarios as S
-    from pyruntime.sil import CController, run_with_reference, sil_threads
+    from pyruntime.board import load_board
+    from pyruntime.sil.controller import CController
+    from pyruntime.sil.runner import sil_threads
     from pyruntime.twins import load_twins
     robot = load_robot(ROOT / "robots" / "paper.toml")
     twins = load_twins(robot, os.environ.get("WMR_GENERATED"))
     reps = int(os.environ.get("BENCH_REPS", "5"))
     sc = replace(S.named("circle-ct", robot), plant="motor", feedback="encoders")
-    ctl = CController(twins)
+    board = load_board()
+    ctl = CController(twins, board)
     t0 = time.perf_counter()
     ctl.library("motor")
     build_s = time.perf_counter() - t0
@@ -50,13 +53,13 @@ def main(argv=None) -> int:
     import numpy as np
     from pyruntime.plant import build_plant
     plant = build_plant(twins, "motor")
-    sp = np.repeat(S._sp_for(sc.law, sc.target)[:, None], len(sc.x0), axis=1)
+    sp = np.repeat(S.setpoint(twins, S._fixed_command(sc))[:, None], len(sc.x0), axis=1)
     n_total = round(sc.duration * robot.rates["motion_hz"])
     cpu_1, wall_1 = [], []
     for _ in range(reps):
-        runner = ctl.chunk_runner(plant, sc.feedback, batch=len(sc.x0), log_every=10)
+        runner = ctl.motion_runner(plant, sc.feedback, board, batch=len(sc.x0), log_every=10)
         runner.threads = 1
-        S0 = np.stack([runner.L.pack(plant.x0(x0)) for x0 in sc.x0], axis=1)
+        S0 = np.stack([twins.layouts.pack_state(runner.L, plant.x0(x0)) for x0 in sc.x0], axis=1)
         w0, p0 = time.perf_counter(), time.process_time()
         runner.run(S0, sp, n_total)
         wall_1.append(time.perf_counter() - w0)
@@ -67,7 +70,7 @@ def main(argv=None) -> int:
     med_c, med_f, med_ci = statistics.median(t_c), statistics.median(t_f), statistics.median(t_ci)
     end_dev = [float(sum((a - b) ** 2 for a, b in zip(rc["final_output_point"], rf["final_output_point"])) ** 0.5)
                for rc, rf in zip(res_c.runs, res_f.runs)]
-    ball = run_with_reference(S.named("ball", robot), twins, progress=False)
+    ball = S.run_with_reference(S.named("ball", robot), twins, progress=False, board=board)
     brun = ball.runs[0]
     n_motion = len(sc.x0) * round(sc.duration * robot.rates["motion_hz"])
     out = {

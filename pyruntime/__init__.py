@@ -1,8 +1,9 @@
 """pyruntime: simulate the robot against the generated CasADi twins.
 
-Data flows one way: robots/<r>.toml -> (make derive) -> generated/<r>/casadi/*.casadi
--> pyruntime.  Nothing here imports SymPy or derive's internals; the only derive module
-used is the leaf validator ``derive.robot`` (tomllib only).
+Data flows one way: robots/<r>.toml -> (make derive) -> generated/<r>/{contract.json,
+casadi/*.casadi, c/} -> pyruntime.  Nothing here imports SymPy or derive's internals; the
+only derive module used is the leaf validator ``derive.robot`` (tomllib only), and the
+contract is read through ``wmrio.contract``.  Imports run one way (tests check it):
+layout, interfaces, board, world, sensors -> twins -> plant -> sim -> controllers ->
+sil.* -> sil_bounds, behaviour -> scenarios -> plots, cli.
 """
-
-from pyruntime.twins import Twins, GeneratedMissingError, load_twins  # noqa: F401

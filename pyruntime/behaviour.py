@@ -26,8 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pyruntime.controllers import wrap
-from pyruntime.world import Body
+from pyruntime.world import Body, wrap
 
 STAGES = ("approach", "turn", "push", "done")
 

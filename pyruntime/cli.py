@@ -1,8 +1,10 @@
-"""``python -m pyruntime sim --scenario NAME [--robot R] [--json PATH] [--plot PATH]``.
+"""``python -m pyruntime sim --scenario NAME [--robot R] [--board B] [--json PATH] [--plot PATH]``.
 
-Library code raises; only this module turns an exception into one line and an exit code.
-Outputs are rendered in memory first and then written atomically (temp file + rename),
-so a failed run leaves nothing half-written.
+Library code raises; only this module turns an exception into one line and an exit code:
+0 success, 2 bad input of any kind (file, value, flag, a path that cannot be read or
+written), 1 an unexpected internal error (one line saying so). Outputs are rendered in
+memory first and written atomically (temp file + rename) into folders checked writable
+before the run starts, so a failed run leaves nothing half-written.
 """
 
 from __future__ import annotations
@@ -12,24 +14,36 @@ import json
 import os
 import sys
 import tempfile
+from dataclasses import replace
 from pathlib import Path
 
-EXIT_USAGE, EXIT_INPUT = 2, 1
+from derive.robot import RobotFileError, load_robot
+from pyruntime import scenarios as S
+from pyruntime.board import DEFAULT_BOARD, BoardError, load_board
+from pyruntime.plant import PlantError
+from pyruntime.plots import render
+from pyruntime.sil.build import SilError
+from pyruntime.twins import GeneratedMissingError, load_twins
+from pyruntime.world import WorldError
+
+EXIT_OK, EXIT_INTERNAL, EXIT_INPUT = 0, 1, 2
+#: Errors that mean bad input (exit 2); any other exception is internal (exit 1).
+INPUT_ERRORS = (RobotFileError, S.ScenarioError, BoardError, GeneratedMissingError, PlantError,
+                WorldError)
 
 
 class CliError(Exception):
-    pass
+    """Bad command-line input (a path that cannot be written, ...): exit 2."""
 
 
 def write_atomic(path: str | Path, data: bytes) -> None:
     """Write data to path via a temporary file in the same folder and os.replace."""
     p = Path(path)
-    if not p.parent.is_dir():
-        raise CliError(f"{p}: folder {p.parent} does not exist")
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
+        os.chmod(tmp, 0o644)
         os.replace(tmp, p)
     except BaseException:
         try:
@@ -39,15 +53,40 @@ def write_atomic(path: str | Path, data: bytes) -> None:
         raise
 
 
+def check_writable(path: str | Path) -> None:
+    """CliError unless `path` can be written atomically (its folder exists and takes a file)."""
+    p = Path(path)
+    if p.is_dir():
+        raise CliError(f"{p}: is a folder, not an output file")
+    if not p.parent.is_dir():
+        raise CliError(f"{p}: folder {p.parent} does not exist")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as e:
+        raise CliError(f"{p}: folder {p.parent} is not writable ({e.strerror})") from None
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (exit 2)."""
+
+    def error(self, message):
+        self.exit(EXIT_INPUT, f"error: {message} (see {self.prog} --help)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m pyruntime",
-                                 description="Simulate the robot against its generated CasADi twins.")
-    sub = ap.add_subparsers(dest="cmd", required=True)
+    ap = _Parser(prog="python -m pyruntime",
+                 description="Simulate the robot against its generated CasADi twins.")
+    sub = ap.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
     s = sub.add_parser("sim", help="run one scenario")
     g = s.add_mutually_exclusive_group(required=True)
     g.add_argument("--scenario", metavar="NAME", help="built-in scenario name")
     g.add_argument("--scenario-file", metavar="PATH", help="TOML scenario file")
     s.add_argument("--robot", default="robots/paper.toml", help="robot file (default %(default)s)")
+    s.add_argument("--board", metavar="PATH", default=str(DEFAULT_BOARD),
+                   help="board file: encoder and ADC resolution (default: firmware/board.toml "
+                        "of this checkout)")
     s.add_argument("--generated", metavar="DIR", default=None,
                    help="folder holding <robot>/casadi (default: generated/ next to robots/)")
     s.add_argument("--json", metavar="PATH", help="write the summary JSON here")
@@ -59,49 +98,64 @@ def _parser() -> argparse.ArgumentParser:
                    help="float = CasADi twins; c = the generated fixed-point C in closed loop "
                         "(SIL, needs gcc), run together with float: the summary gains "
                         "max_path_deviation_m per run and --plot draws both paths")
+    s.add_argument("--force", action="store_true",
+                   help="run even when the scenario is over the work limit")
     s.add_argument("--no-progress", action="store_true", help="hide progress bars")
     return ap
 
+
+def _one_line(e: BaseException) -> str:
+    return " ".join(str(e).split()) or type(e).__name__
+
+
+def _sim(args) -> tuple:
+    robot = load_robot(args.robot)
+    board = load_board(args.board)
+    sc = (S.named(args.scenario, robot) if args.scenario
+          else S.load_scenario_file(args.scenario_file, robot))
+    if args.plant:
+        sc = replace(sc, plant=args.plant)
+    if args.feedback:
+        sc = replace(sc, feedback=args.feedback)
+    S.check_work(sc, robot, args.force)
+    for p in (args.json, args.plot):
+        if p:
+            check_writable(p)
+    twins = load_twins(robot, args.generated)
+    res = S.run(sc, twins, args.controller, progress=not args.no_progress, board=board)
+    blobs = []
+    if args.json:
+        blobs.append((args.json, (json.dumps(res.summary(), indent=2) + "\n").encode()))
+    if args.plot:
+        blobs.append((args.plot, render(res)))
+    for path, data in blobs:
+        try:
+            write_atomic(path, data)
+        except OSError as e:
+            raise CliError(f"{path}: cannot write ({e.strerror})") from None
+    return sc, res
 
 
 def main(argv=None) -> int:
     ap = _parser()
     try:
         args = ap.parse_args(argv)
-    except SystemExit as e:  # argparse already printed its one-line usage error
+    except SystemExit as e:  # argparse already printed its one-line error (or --help)
         return int(e.code or 0)
-    # imports after parsing: `--help` stays fast; wall_s_sim excludes them anyway
-    from dataclasses import replace
-
-    from derive.robot import RobotFileError, load_robot
-    from pyruntime import scenarios as S
-    from pyruntime.sil import SilError
-    from pyruntime.twins import GeneratedMissingError, load_twins
     try:
-        robot = load_robot(args.robot)
-        sc = (S.named(args.scenario, robot) if args.scenario
-              else S.load_scenario_file(args.scenario_file, robot))
-        if args.plant:
-            sc = replace(sc, plant=args.plant)
-        if args.feedback:
-            sc = replace(sc, feedback=args.feedback)
-        twins = load_twins(robot, args.generated)
-        for p in (args.json, args.plot):
-            if p and not Path(p).parent.is_dir():
-                raise CliError(f"{p}: folder {Path(p).parent} does not exist")
-        res = S.run(sc, twins, args.controller, progress=not args.no_progress)
-        blobs = []
-        if args.json:
-            blobs.append((args.json, (json.dumps(res.summary(), indent=2) + "\n").encode()))
-        if args.plot:
-            from pyruntime.plots import render
-            blobs.append((args.plot, render(res)))
-        for path, data in blobs:
-            write_atomic(path, data)
-    except (RobotFileError, S.ScenarioError, GeneratedMissingError, CliError, SilError,
-            ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
+        sc, res = _sim(args)
+    except INPUT_ERRORS + (CliError,) as e:
+        print(f"error: {_one_line(e)}", file=sys.stderr)
         return EXIT_INPUT
+    except SilError as e:
+        print(f"error: {_one_line(e)}", file=sys.stderr)
+        return EXIT_INTERNAL
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return EXIT_INTERNAL
+    except Exception as e:  # noqa: BLE001 - the one place that turns a bug into one line
+        print(f"internal error: {type(e).__name__}: {_one_line(e)}", file=sys.stderr)
+        return EXIT_INTERNAL
     run0 = res.runs[0]
     msg = f"{sc.name}: {len(res.runs)} run(s), {res.wall_s_sim:.2f} s wall"
     if "ball_in_goal" in run0:
@@ -118,4 +172,4 @@ def main(argv=None) -> int:
         if p:
             msg += f"\n  wrote {p}"
     print(msg)
-    return 0
+    return EXIT_OK

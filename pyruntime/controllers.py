@@ -1,4 +1,4 @@
-"""Motion controllers behind a small interface, so a compiled C version can be slotted in.
+"""The float controller: the generated laws as CasADi twins, behind ``interfaces.Controller``.
 
 A controller turns (state estimate, set-point) into wheel torques at the motion rate:
 
@@ -8,30 +8,26 @@ A controller turns (state estimate, set-point) into wheel torques at the motion 
   ``"caster"`` (the paper's choice, the caster pivot l3 behind the axle) or ``"front"``
   (l3 ahead of the axle, obtained by mirroring the robot; see twins.mirror_state).
 
-``FloatController`` evaluates the CasADi twins.  A later ``CController`` (SIL with the
-fixed-point C) only has to provide the same three methods; ``symbolic_*`` is an optional
-fast path the batch runner uses when present (the whole closed loop then lives in CasADi).
+``FloatController`` evaluates the CasADi twins; its motion loop is the CasADi loop of
+``sim.build_loop`` (``symbolic_*`` give the laws as CasADi expressions for it).  The SIL
+``CController`` (pyruntime/sil/controller.py) implements the same interface.
 """
 
 from __future__ import annotations
 
-import math
 
 import casadi as ca
 import numpy as np
 
+from pyruntime.interfaces import POINTS, Controller, MotionRunner
+from pyruntime.sensors import Encoders
+from pyruntime.sim import ChunkRunner, build_loop
 from pyruntime.twins import Twins, mirror_state, unmirror_tau
-
-POINTS = ("caster", "front")
+from pyruntime.world import wrap
 
 
 class ControllerError(ValueError):
     """A controller that cannot be built for this robot (one-line message)."""
-
-
-def wrap(a: float) -> float:
-    """Angle wrapped into [-pi, pi)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def check_mirror_symmetry(twins: Twins, n: int = 20, seed: int = 0) -> float:
@@ -41,8 +37,9 @@ def check_mirror_symmetry(twins: Twins, n: int = 20, seed: int = 0) -> float:
     driving backwards (the paper's d = 0); this checks the twin itself, not a formula.
     """
     rng = np.random.default_rng(seed)
-    x = ca.SX.sym("x", 5)
-    tau = ca.SX.sym("tau", 2)
+    n_x, n_tau = twins.contract["dynamics"].sizes[0]
+    x = ca.SX.sym("x", n_x)
+    tau = ca.SX.sym("tau", n_tau)
     f = twins.dynamics
     xm = mirror_state(x)
     taum = ca.vertcat(-tau[1], -tau[0])
@@ -52,13 +49,13 @@ def check_mirror_symmetry(twins: Twins, n: int = 20, seed: int = 0) -> float:
     g = ca.Function("g", [x, tau], [xdm - mirrored])
     err = 0.0
     for _ in range(n):
-        xv = rng.uniform(-2, 2, 5)
-        tv = rng.uniform(-3, 3, 2)
+        xv = rng.uniform(-2, 2, n_x)
+        tv = rng.uniform(-3, 3, n_tau)
         err = max(err, float(np.max(np.abs(np.array(g(xv, tv))))))
     return err
 
 
-class FloatController:
+class FloatController(Controller):
     """The generated float laws (CasADi twins), gains from the robot file."""
 
     name = "float"
@@ -70,9 +67,10 @@ class FloatController:
         self.Kd_l = np.array(g["lyapunov"]["Kd"])
         self.Kp_c = np.array(g["computed_torque"]["Kp"])
         self.Kd_c = np.array(g["computed_torque"]["Kd"])
-        x = ca.SX.sym("x", 5)
-        pd, pdd, pddd = (ca.SX.sym(n, 2) for n in ("p_d", "p_d_dot", "p_d_ddot"))
-        qd = ca.SX.sym("q_d", 3)
+        ly, ct_spec = twins.contract["lyapunov"], twins.contract["computed_torque"]
+        x = ca.SX.sym("x", ly.input("x").size)
+        pd, pdd, pddd = (ca.SX.sym(n, ct_spec.input(n).size) for n in ("p_d", "p_d_dot", "p_d_ddot"))
+        qd = ca.SX.sym("q_d", ly.input("q_d").size)
         self._lyap = ca.Function("lyap", [x, qd], [twins.lyapunov(x, qd, self.Kp_l, self.Kd_l)])
         ct = twins.computed_torque
         self._ct = {
@@ -100,6 +98,20 @@ class FloatController:
             self._front_checked = True
 
     # --- the interface --------------------------------------------------------------
+    def check_points(self, points) -> None:
+        for p in points:
+            self._check_point(p)
+
+    def motion_runner(self, plant, feedback: str, board, world=None, batch: int = 1,
+                      log_every: int = 1, modes: tuple | None = None,
+                      varying_chunks: bool = False) -> MotionRunner:
+        """The CasADi loop (sim.build_loop), batched; compiled by gcc unless the chunk
+        lengths vary (then CasADi's VM: no compile per length)."""
+        enc = Encoders(counts_per_rev=board.counts_per_wheel_rev(self.twins.robot.motor["N"]))
+        loop, L = build_loop(self.twins, self, plant, feedback, enc, world, modes)
+        return ChunkRunner(loop, L, self.twins.layouts, batch=batch,
+                           jit=False if varying_chunks else None, log_every=log_every)
+
     def lyapunov(self, x, q_d) -> np.ndarray:
         """eq. 14; phi_d is unwrapped to within pi of phi here (the twin expects that)."""
         q_d = np.array(q_d, dtype=float)
@@ -128,14 +140,3 @@ class FloatController:
     def symbolic_output_point(self, x, point: str = "caster"):
         self._check_point(point)
         return self._point[point](x)
-
-
-def make_controller(kind: str, twins: Twins):
-    """``float`` (CasADi twins) or ``c`` (the generated fixed-point C in a compiled
-    closed loop, pyruntime/sil.py)."""
-    if kind == "float":
-        return FloatController(twins)
-    if kind == "c":
-        from pyruntime.sil import CController
-        return CController(twins)
-    raise ControllerError(f"unknown controller {kind!r} (expected 'float' or 'c')")

@@ -33,10 +33,12 @@ class PlantError(ValueError):
 
 @dataclass
 class Plant:
-    """One motion period of the plant: ``step(xp, tau_cmd, cs) -> (xp_next, cs_next)``.
+    """One motion period: ``step(xp, tau_cmd, cs) -> (xp_next, cs_next, i_ref, i_lo, i_hi)``.
 
     ``cs`` is the current loop's state (its integrators); unused, and passed through, in
-    the ideal mode.  ``dt`` is the motion period.
+    the ideal mode.  ``i_ref`` is torque_to_current's output and ``i_lo``/``i_hi`` the
+    smallest/largest current the loop measured over the period (zero for the ideal
+    plant).  ``dt`` is the motion period.
     """
 
     kind: str
@@ -46,7 +48,8 @@ class Plant:
 
     def x0(self, x5) -> list:
         """Plant state for a rigid-body state (wheel angles and currents zero)."""
-        return list(map(float, x5)) + [0.0] * (self.n - 5)
+        x5 = list(map(float, x5))
+        return x5 + [0.0] * (self.n - len(x5))
 
 
 def _rk(name, x, p, ode, t, n_fe):
@@ -70,12 +73,13 @@ def current_periods(twins: Twins) -> int:
 def ideal_step(twins: Twins, n_fe: int = 1, omega_of: ca.Function | None = None) -> ca.Function:
     """One motion period of the ideal-torque plant: ``(xp[7], tau[2]) -> xp_next``.
 
-    ``omega_of(x5)``: the wheel speeds, default ``twins.wheel_speeds()``."""
+    ``omega_of(x)``: the wheel speeds, default the generated ``wheel_speeds`` (eq. 12)."""
+    lay = twins.layouts
     dt = 1.0 / twins.robot.rates["motion_hz"]
-    omega_of = omega_of or twins.wheel_speeds()
-    xp = ca.SX.sym("xp", 7)
-    tau = ca.SX.sym("tau", 2)
-    ode = ca.vertcat(twins.dynamics(xp[0:5], tau), omega_of(xp[0:5]))
+    omega_of = omega_of or twins.wheel_speeds
+    xp = ca.SX.sym("xp", lay.plant_size("ideal"))
+    tau = ca.SX.sym("tau", twins.contract["dynamics"].input("tau").size)
+    ode = ca.vertcat(twins.dynamics(xp[0:lay.n_x], tau), omega_of(xp[0:lay.n_x]))
     F = _rk("F_ideal", xp, tau, ode, dt, n_fe)
     return ca.Function("ideal_step", [xp, tau], [F(x0=xp, p=tau)["xf"]], ["xp", "tau"], ["xp_next"])
 
@@ -85,15 +89,17 @@ def motor_substep(twins: Twins, n_fe: int = 1, omega_of: ca.Function | None = No
 
     The voltage V (duty x V_bus) is held over the period (averaged PWM).  Shared by the
     float plant below and the SIL loop (pyruntime/sil.py), so both integrate the same ODE.
-    ``omega_of(x5)``: the wheel speeds, default ``twins.wheel_speeds()``.
+    ``omega_of(x)``: the wheel speeds, default the generated ``wheel_speeds`` (eq. 12).
     """
     rb = twins.robot
+    lay = twins.layouts
     m = rb.motor
     h = 1.0 / rb.rates["motion_hz"] / current_periods(twins)
-    omega_of = omega_of or twins.wheel_speeds()
-    xp = ca.SX.sym("xp", 9)
-    V = ca.SX.sym("V", 2)
-    x5, i = xp[0:5], xp[7:9]
+    omega_of = omega_of or twins.wheel_speeds
+    xp = ca.SX.sym("xp", lay.plant_size("motor"))
+    V = ca.SX.sym("V", lay.n_i)
+    i0 = lay.n_x + lay.n_wheels
+    x5, i = xp[0:lay.n_x], xp[i0:i0 + lay.n_i]
     omega = omega_of(x5)
     ode = ca.vertcat(twins.dynamics(x5, m["N"] * m["Kt"] * i), omega,
                      (V - m["R"] * i - m["Ke"] * m["N"] * omega) / m["L"])
@@ -110,33 +116,43 @@ def build_plant(twins: Twins, kind: str = "ideal", current_loop: ca.Function | N
     if kind not in PLANTS:
         raise PlantError(f"unknown plant {kind!r} (expected one of {', '.join(PLANTS)})")
     rb = twins.robot
+    lay = twins.layouts
     dt = 1.0 / rb.rates["motion_hz"]
+    n_tau = twins.contract["dynamics"].input("tau").size
+    tau = ca.SX.sym("tau", n_tau)
+    cs = ca.SX.sym("cs", lay.n_cs)
     if kind == "ideal":
-        xp = ca.SX.sym("xp", 7)
-        tau = ca.SX.sym("tau", 2)
-        cs = ca.SX.sym("cs", 2)
+        n = lay.plant_size("ideal")
+        xp = ca.SX.sym("xp", n)
         xn = ideal_step(twins, n_fe)(xp, tau)
-        step = ca.Function("plant_ideal", [xp, tau, cs], [xn, cs],
-                           ["xp", "tau_cmd", "cs"], ["xp_next", "cs_next"])
-        return Plant(kind, 7, dt, step)
+        zero = ca.DM.zeros(lay.n_i)
+        step = ca.Function("plant_ideal", [xp, tau, cs], [xn, cs, zero, zero, zero],
+                           ["xp", "tau_cmd", "cs"], ["xp_next", "cs_next", "i_ref", "i_lo", "i_hi"])
+        return Plant(kind, n, dt, step)
 
     m = rb.motor
     n_sub = current_periods(twins)
     cl = current_loop or twins.current_loop
     t2i = torque_to_current or twins.torque_to_current
     F, h = motor_substep(twins, n_fe)
+    n = lay.plant_size("motor")
+    i0 = lay.n_x + lay.n_wheels
     # one current period: sample i, PI -> duty -> voltage (ZOH), integrate
-    s = ca.SX.sym("s", 11)  # [xp; cs]
-    i_ref = ca.SX.sym("i_ref", 2)
-    duty, cs_next = cl(i_ref, s[7:9], s[9:11])
-    xn = F(x0=s[0:9], p=duty * m["V_bus"])["xf"]
+    s = ca.SX.sym("s", n + lay.n_cs)  # [xp; cs]
+    i_ref = ca.SX.sym("i_ref", lay.n_i)
+    duty, cs_next = cl(i_ref, s[i0:i0 + lay.n_i], s[n:n + lay.n_cs])
+    xn = F(x0=s[0:n], p=duty * m["V_bus"])["xf"]
     sub = ca.Function("current_period", [s, i_ref], [ca.vertcat(xn, cs_next)])
     subs = sub.mapaccum("current_periods", n_sub)
-    xp_in = ca.SX.sym("xp", 9)
-    tau = ca.SX.sym("tau", 2)
-    cs = ca.SX.sym("cs", 2)
+    xp_in = ca.SX.sym("xp", n)
     iref = t2i(tau)
-    out = subs(ca.vertcat(xp_in, cs), ca.repmat(iref, 1, n_sub))[:, -1]
-    step = ca.Function("plant_motor", [xp_in, tau, cs], [out[0:9], out[9:11]],
-                       ["xp", "tau_cmd", "cs"], ["xp_next", "cs_next"])
-    return Plant(kind, 9, dt, step)
+    s0 = ca.vertcat(xp_in, cs)
+    allc = subs(s0, ca.repmat(iref, 1, n_sub))
+    out = allc[:, -1]
+    # the currents the loop sampled: at the start of each current period
+    samples = ca.horzcat(s0, allc[:, 0:n_sub - 1])[i0:i0 + lay.n_i, :]
+    i_lo = ca.vertcat(*[ca.mmin(samples[k, :]) for k in range(lay.n_i)])
+    i_hi = ca.vertcat(*[ca.mmax(samples[k, :]) for k in range(lay.n_i)])
+    step = ca.Function("plant_motor", [xp_in, tau, cs], [out[0:n], out[n:n + lay.n_cs], iref, i_lo, i_hi],
+                       ["xp", "tau_cmd", "cs"], ["xp_next", "cs_next", "i_ref", "i_lo", "i_hi"])
+    return Plant(kind, n, dt, step)

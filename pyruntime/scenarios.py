@@ -19,20 +19,25 @@ from __future__ import annotations
 
 import math
 import time
+import tomllib
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
-from derive.robot import read_toml
+from pyruntime import sil_bounds as B
 from pyruntime.behaviour import BehaviourConfig, Command, TwoStage
-from pyruntime.controllers import POINTS, make_controller
+from pyruntime.board import Board, load_board
+from pyruntime.controllers import FloatController
+from pyruntime.interfaces import POINTS, Controller
+from pyruntime.layout import CT_MODE, IDLE, LYAPUNOV
 from pyruntime.plant import PLANTS, build_plant
-from pyruntime.sensors import Encoders, Mirror, VisionModel
-from pyruntime.sim import (CT_MODE, FEEDBACKS, IDLE, LYAPUNOV, ChunkRunner, World,
-                           build_loop)
+from pyruntime.sensors import Mirror, VisionModel
+from pyruntime.sil.controller import CController
+from pyruntime.sim import FEEDBACKS, World
 from pyruntime.twins import Twins
-from pyruntime.world import BallModel, Body, make_goal
+from pyruntime.world import BallModel, Body, WorldError, make_goal
 
 
 class ScenarioError(ValueError):
@@ -98,66 +103,131 @@ NAMES = ("step-lyapunov", "step-ct", "circle-lyapunov", "circle-ct", "ball", "mo
          "ball-caster-push")
 
 # ----------------------------------------------------------------------------- files
-_FILE_KEYS = {"duration": None, "arena": {"size"}, "start": {"pose"},
-              "ball": {"position", "velocity"}, "goal": {"a", "b"},
-              # optional extensions (not in the contract; all have defaults)
-              "seed": None, "plant": None, "feedback": None,
-              "behaviour": {f.name for f in fields(BehaviourConfig)},
-              "vision": {"latency", "rate_hz", "bearing_noise_deg", "radius_noise_px",
-                         "mirror_height", "rho_horizon"},
-              "physics": {"ball_decel", "ball_radius"}}
+@dataclass(frozen=True)
+class Rule:
+    """One value of the scenario-file format: its kind and plausibility range.
+
+    kind "num" (a finite number in [lo, hi], or (lo, hi] with ``open_lo``), "int", "vec"
+    (``n`` numbers, each in the range) or "choice" (one of ``choices``)."""
+
+    kind: str
+    lo: float = -math.inf
+    hi: float = math.inf
+    open_lo: bool = False
+    n: int = 0
+    choices: tuple = ()
+    unit: str = ""
+
+    def describe(self) -> str:
+        if self.kind == "choice":
+            return "one of " + ", ".join(self.choices)
+        rng = f"{'(' if self.open_lo else '['}{self.lo:g}, {self.hi:g}]" + (f" {self.unit}" if self.unit else "")
+        if self.kind == "vec":
+            return f"a list of {self.n} numbers, each in {rng}"
+        return f"{'an integer' if self.kind == 'int' else 'a number'} in {rng}"
+
+    def _in(self, v) -> bool:
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            return False
+        if self.kind == "int" and not isinstance(v, int):
+            return False
+        if not math.isfinite(v):
+            return False
+        return (v > self.lo if self.open_lo else v >= self.lo) and v <= self.hi
+
+    def check(self, path: str, key: str, v):
+        ok = (v in self.choices if self.kind == "choice" and isinstance(v, str)
+              else isinstance(v, list) and len(v) == self.n and all(self._in(e) for e in v)
+              if self.kind == "vec" else self.kind != "choice" and self._in(v))
+        if not ok:
+            shown = repr(v)
+            shown = shown if len(shown) <= 60 else shown[:57] + "..."
+            raise ScenarioError(f"{path}: {key}: must be {self.describe()}, got {shown}")
+        if self.kind == "vec":
+            return tuple(float(e) for e in v)
+        return v if self.kind in ("choice", "int") else float(v)
+
+
+M = 1000.0  # m: the largest arena side or position considered plausible
+#: The scenario-file format (a contract: keys documented in pyruntime/README.md), with the
+#: plausibility range of every value, written once. None: a top-level value; a dict: a table.
+SCHEMA = {
+    "duration": Rule("num", 0.0, 86400.0, open_lo=True, unit="s"),  # at most one day
+    "arena": {"size": Rule("vec", 0.0, M, open_lo=True, n=2, unit="m")},
+    "start": {"pose": Rule("vec", -M, M, n=3, unit="m, m, rad")},
+    "ball": {"position": Rule("vec", -M, M, n=2, unit="m"),
+             "velocity": Rule("vec", -20.0, 20.0, n=2, unit="m/s")},
+    "goal": {"a": Rule("vec", -M, M, n=2, unit="m"), "b": Rule("vec", -M, M, n=2, unit="m")},
+    # optional (defaults below)
+    "seed": Rule("int", 0, 2**63 - 1),
+    "plant": Rule("choice", choices=PLANTS),
+    "feedback": Rule("choice", choices=FEEDBACKS),
+    "behaviour": {
+        "standoff": Rule("num", 0.0, 100.0, open_lo=True, unit="m"),
+        "arrive_tol": Rule("num", 0.0, 10.0, open_lo=True, unit="m"),
+        "arrive_speed": Rule("num", 0.0, 10.0, open_lo=True, unit="m/s"),
+        "turn_tol": Rule("num", 0.0, math.pi, open_lo=True, unit="rad"),
+        "turn_rate_tol": Rule("num", 0.0, 100.0, open_lo=True, unit="rad/s"),
+        "heading_threshold": Rule("num", 0.0, math.pi, open_lo=True, unit="rad"),
+        "realign_dist": Rule("num", 0.0, 100.0, open_lo=True, unit="m"),
+        "approach_point": Rule("choice", choices=POINTS),
+        "push_point": Rule("choice", choices=POINTS),
+        "margin": Rule("num", 0.0, 100.0, open_lo=True, unit="m"),
+        "push_lead": Rule("num", 0.0, 100.0, open_lo=True, unit="m"),
+    },
+    "vision": {
+        "latency": Rule("num", 0.0, 10.0, unit="s"),
+        "rate_hz": Rule("num", 0.0, 1000.0, open_lo=True, unit="Hz"),
+        "bearing_noise_deg": Rule("num", 0.0, 180.0, unit="deg"),
+        "radius_noise_px": Rule("num", 0.0, 1000.0, unit="px"),
+        "mirror_height": Rule("num", 0.0, 100.0, open_lo=True, unit="m"),
+        "rho_horizon": Rule("num", 0.0, 10000.0, open_lo=True, unit="px"),
+    },
+    "physics": {
+        "ball_decel": Rule("num", 0.0, 100.0, unit="m/s^2"),  # friction slows, never speeds up
+        "ball_radius": Rule("num", 0.0, 10.0, open_lo=True, unit="m"),
+    },
+}
 _REQUIRED = ("duration", "arena", "start", "ball", "goal")
-
-
-def _vec(where, v, n):
-    if not (isinstance(v, list) and len(v) == n and all(
-            isinstance(e, (int, float)) and not isinstance(e, bool) and math.isfinite(e) for e in v)):
-        raise ScenarioError(f"{where}: must be a list of {n} numbers")
-    return tuple(float(e) for e in v)
-
-
-def _num(where, v, positive=True):
-    if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)):
-        raise ScenarioError(f"{where}: must be a number")
-    if positive and v <= 0:
-        raise ScenarioError(f"{where}: must be > 0, got {v:g}")
-    return float(v)
+assert set(SCHEMA["behaviour"]) == {f.name for f in fields(BehaviourConfig)}
 
 
 def parse_scenario(data: dict, path: str = "<scenario>", robot=None) -> Scenario:
-    """Validate a scenario-file document (keys documented in the issue; a contract)."""
+    """Validate a scenario-file document against SCHEMA (one-line ScenarioError)."""
     for k in data:
-        if k not in _FILE_KEYS:
-            raise ScenarioError(f"{path}: unknown key {k!r} (expected one of {', '.join(_FILE_KEYS)})")
+        if k not in SCHEMA:
+            raise ScenarioError(f"{path}: unknown key {k!r} (expected one of {', '.join(SCHEMA)})")
     for k in _REQUIRED:
         if k not in data:
             raise ScenarioError(f"{path}: missing {k!r}")
-    for k, keys in _FILE_KEYS.items():
-        if keys is None or k not in data:
+    got = {}
+    for k, rule in SCHEMA.items():
+        if k not in data:
+            continue
+        if isinstance(rule, Rule):
+            got[k] = rule.check(path, k, data[k])
             continue
         if not isinstance(data[k], dict):
             raise ScenarioError(f"{path}: [{k}] must be a table")
         for kk in data[k]:
-            if kk not in keys:
-                raise ScenarioError(f"{path}: {k}.{kk}: unknown key (expected one of {', '.join(sorted(keys))})")
-    for k, keys in (("arena", ["size"]), ("start", ["pose"]), ("ball", ["position", "velocity"]),
-                    ("goal", ["a", "b"])):
-        for kk in keys:
-            if kk not in data[k]:
+            if kk not in rule:
+                raise ScenarioError(f"{path}: {k}.{kk}: unknown key (expected one of {', '.join(sorted(rule))})")
+        for kk, r in rule.items():
+            if kk in data[k]:
+                got[f"{k}.{kk}"] = r.check(path, f"{k}.{kk}", data[k][kk])
+            elif k in _REQUIRED:
                 raise ScenarioError(f"{path}: {k}.{kk}: missing")
-    duration = _num(f"{path}: duration", data["duration"])
-    size = _vec(f"{path}: arena.size", data["arena"]["size"], 2)
-    if min(size) <= 0:
-        raise ScenarioError(f"{path}: arena.size: must be > 0")
-    pose = _vec(f"{path}: start.pose", data["start"]["pose"], 3)
-    bp = _vec(f"{path}: ball.position", data["ball"]["position"], 2)
-    bv = _vec(f"{path}: ball.velocity", data["ball"]["velocity"], 2)
-    a = _vec(f"{path}: goal.a", data["goal"]["a"], 2)
-    b = _vec(f"{path}: goal.b", data["goal"]["b"], 2)
-    phys = data.get("physics", {})
-    bm = BallModel(decel=_num(f"{path}: physics.ball_decel", phys.get("ball_decel", 0.2), False),
-                   radius=_num(f"{path}: physics.ball_radius", phys.get("ball_radius", 0.11)))
+    duration = got["duration"]
+    size = got["arena.size"]
+    pose = got["start.pose"]
+    bp, bv = got["ball.position"], got["ball.velocity"]
+    a, b = got["goal.a"], got["goal.b"]
+    bm = BallModel(decel=got.get("physics.ball_decel", BallModel.decel),
+                   radius=got.get("physics.ball_radius", BallModel.radius))
     W, H = size
+    if min(W, H) <= 2 * bm.radius:
+        raise ScenarioError(f"{path}: arena.size {list(size)} leaves no room for a ball of "
+                            f"radius {bm.radius:g} m")
     if abs(bp[0]) > W / 2 - bm.radius or abs(bp[1]) > H / 2 - bm.radius:
         raise ScenarioError(f"{path}: ball.position {list(bp)} is outside the arena "
                             f"(|x| <= {W / 2 - bm.radius:g}, |y| <= {H / 2 - bm.radius:g})")
@@ -165,43 +235,80 @@ def parse_scenario(data: dict, path: str = "<scenario>", robot=None) -> Scenario
         raise ScenarioError(f"{path}: start.pose {list(pose)} is outside the arena")
     try:
         make_goal(a, b, size)
-    except ValueError as e:
+    except WorldError as e:
         raise ScenarioError(f"{path}: {e}") from None
-    plant = data.get("plant", "motor")
-    if plant not in PLANTS:
-        raise ScenarioError(f"{path}: plant: expected one of {', '.join(PLANTS)}, got {plant!r}")
-    feedback = data.get("feedback", "encoders")
-    if feedback not in FEEDBACKS:
-        raise ScenarioError(f"{path}: feedback: expected one of {', '.join(FEEDBACKS)}, got {feedback!r}")
-    seed = data.get("seed", 0)
-    if not isinstance(seed, int) or isinstance(seed, bool):
-        raise ScenarioError(f"{path}: seed: must be an integer")
-    beh = BehaviourConfig()
-    for k, v in data.get("behaviour", {}).items():
-        if k in ("approach_point", "push_point"):
-            if v not in POINTS:
-                raise ScenarioError(f"{path}: behaviour.{k}: expected one of {', '.join(POINTS)}")
-        else:
-            v = _num(f"{path}: behaviour.{k}", v)
-        beh = replace(beh, **{k: v})
+    beh = replace(BehaviourConfig(), **{k.split(".", 1)[1]: v for k, v in got.items()
+                                         if k.startswith("behaviour.")})
     vis = VisionModel(rate_hz=robot.rates["camera_hz"]) if robot else VisionModel()
-    vd = data.get("vision", {})
-    mirror = Mirror(h=_num(f"{path}: vision.mirror_height", vd.get("mirror_height", vis.mirror.h)),
-                    rho_h=_num(f"{path}: vision.rho_horizon", vd.get("rho_horizon", vis.mirror.rho_h)))
-    vis = replace(vis, mirror=mirror, **{k: _num(f"{path}: vision.{k}", vd[k], k == "rate_hz")
-                                         for k in ("latency", "rate_hz", "bearing_noise_deg",
-                                                   "radius_noise_px") if k in vd})
-    if vis.latency < 0 or vis.bearing_noise_deg < 0 or vis.radius_noise_px < 0:
-        raise ScenarioError(f"{path}: vision latency and noise must be >= 0")
+    mirror = Mirror(h=got.get("vision.mirror_height", vis.mirror.h),
+                    rho_h=got.get("vision.rho_horizon", vis.mirror.rho_h))
+    vis = replace(vis, mirror=mirror, **{k: got[f"vision.{k}"] for k in
+                                         ("latency", "rate_hz", "bearing_noise_deg", "radius_noise_px")
+                                         if f"vision.{k}" in got})
+    if robot is not None and vis.rate_hz > robot.rates["motion_hz"]:
+        raise ScenarioError(f"{path}: vision.rate_hz: must be in (0, {robot.rates['motion_hz']:g}] Hz "
+                            f"(the motion rate of {robot.path}), got {vis.rate_hz:g}")
     return Scenario(Path(path).stem, "ball", duration, [list(pose) + [0.0, 0.0]],
-                    plant=plant, feedback=feedback, arena=size, ball_position=bp,
-                    ball_velocity=bv, goal_a=a, goal_b=b, behaviour=beh, vision=vis,
-                    ball_model=bm, seed=seed)
+                    plant=got.get("plant", "motor"), feedback=got.get("feedback", "encoders"),
+                    arena=size, ball_position=bp, ball_velocity=bv, goal_a=a, goal_b=b,
+                    behaviour=beh, vision=vis, ball_model=bm, seed=got.get("seed", 0))
 
 
 def load_scenario_file(path, robot=None) -> Scenario:
     """Read and validate a scenario TOML file (one-line ScenarioError on bad input)."""
-    return parse_scenario(read_toml(path, ScenarioError), str(Path(path)), robot)
+    p = Path(path)
+    try:
+        text = p.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(f"{p}: scenario file not found") from None
+    except IsADirectoryError:
+        raise ScenarioError(f"{p}: is a folder, not a scenario file") from None
+    except OSError as e:
+        raise ScenarioError(f"{p}: cannot read: {e.strerror}") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(f"{p}: not UTF-8 text") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"{p}: not valid TOML: {e}") from None
+    return parse_scenario(data, str(p), robot)
+
+
+# ----------------------------------------------------------------------------- work limit
+#: A run is refused up front (unless forced) when its inputs promise more than this.
+WORK_LIMIT = {"motion_periods": 5_000_000, "vision_frames": 200_000}
+#: Throughput used for the estimate in the refusal (measured on a loaded 2-core machine:
+#: ``ball`` 40 s, 40 000 periods, about 4 s under float).
+PERIODS_PER_S = 10_000.0
+
+
+def ticks(sc: Scenario, robot) -> dict:
+    """The integer tick counts a run derives from its inputs (motion periods in all, per
+    vision frame, of the latency): the runners use these, so a value that passed
+    validation cannot overflow them."""
+    dt = 1.0 / robot.rates["motion_hz"]
+    return {"n_total": int(round(sc.duration / dt)),
+            "frame": int(round(1.0 / (sc.vision.rate_hz * dt))),
+            "latency": int(round(sc.vision.latency / dt))}
+
+
+def work(sc: Scenario, robot) -> dict:
+    """What a scenario asks for: motion periods (all runs) and vision frames."""
+    n = sc.duration * robot.rates["motion_hz"] * len(sc.x0)
+    frames = sc.duration * sc.vision.rate_hz if sc.kind == "ball" else 0.0
+    return {"motion_periods": n, "vision_frames": frames}
+
+
+def check_work(sc: Scenario, robot, force: bool = False) -> None:
+    """ScenarioError with the estimated cost if the scenario is over the work limit."""
+    w = work(sc, robot)
+    over = [k for k, lim in WORK_LIMIT.items() if w[k] > lim]
+    if over and not force:
+        est = w["motion_periods"] / PERIODS_PER_S
+        raise ScenarioError(
+            f"{sc.name}: {w['motion_periods']:.3g} motion periods and {w['vision_frames']:.3g} vision "
+            f"frames (about {est:.3g} s of computing) exceed the work limit "
+            f"({', '.join(f'{k} <= {WORK_LIMIT[k]:.3g}' for k in over)}); pass --force to run it")
 
 
 # ----------------------------------------------------------------------------- runs
@@ -230,51 +337,70 @@ class Result:
 
 
 def _progress(total, desc, show):
-    from tqdm import tqdm
     return tqdm(total=total, desc=desc, unit="s sim", disable=(None if show else True),
                 leave=False, bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s sim [{elapsed}<{remaining}]")
 
 
-def _sp_for(law: str, target, point: str = "caster") -> np.ndarray:
-    sp = np.zeros(7)
-    if law == "lyapunov":
-        sp[0] = LYAPUNOV
-        sp[1:4] = target
-    else:
-        sp[0] = CT_MODE[point]
-        sp[1:3] = target[0:2]
-    return sp
+def setpoint(twins: Twins, cmd: Command) -> np.ndarray:
+    """The packed set-point (layout ``setpoint``) for a command."""
+    SP = twins.layouts.setpoint
+    if cmd.law == "lyapunov":
+        return SP.pack(mode=LYAPUNOV, q_d=cmd.q_d)
+    if cmd.law == "ct":
+        return SP.pack(mode=CT_MODE[cmd.point], p_d=cmd.p_d, p_d_dot=cmd.p_d_dot)
+    return SP.pack(mode=IDLE)
 
 
-def _controller(controller, twins: Twins):
+def _fixed_command(sc: Scenario) -> Command:
+    if sc.law == "lyapunov":
+        return Command("lyapunov", q_d=tuple(sc.target))
+    return Command("ct", "caster", p_d=tuple(sc.target[0:2]))
+
+
+def make_controller(kind: str, twins: Twins, board: Board) -> Controller:
+    """``float`` (CasADi twins) or ``c`` (the generated fixed-point C in a compiled
+    closed loop, pyruntime/sil/)."""
+    if kind == "float":
+        return FloatController(twins)
+    if kind == "c":
+        return CController(twins, board)
+    raise ScenarioError(f"unknown controller {kind!r} (expected 'float' or 'c')")
+
+
+def _controller(controller, twins: Twins, board: Board) -> Controller:
     """A controller kind ("float", "c") or an already built controller object."""
-    return make_controller(controller, twins) if isinstance(controller, str) else controller
+    return make_controller(controller, twins, board) if isinstance(controller, str) else controller
+
+
+def _board(board: Board | None) -> Board:
+    return board if board is not None else load_board()
 
 
 def run_fixed(sc: Scenario, twins: Twins, controller_kind="float",
               progress: bool = True, chunk_s: float = 1.0, log_every: int = 10,
-              jit: bool | None = None) -> Result:
+              board: Board | None = None) -> Result:
     """step/circle: one law, fixed target, all starts as one batch."""
     t0 = time.perf_counter()
-    ctl = _controller(controller_kind, twins)
+    board = _board(board)
+    ctl = _controller(controller_kind, twins, board)
     plant = build_plant(twins, sc.plant)
+    LOG = twins.layouts.log
     mode = LYAPUNOV if sc.law == "lyapunov" else CT_MODE["caster"]
     nb = len(sc.x0)
-    n_total = int(round(sc.duration / plant.dt))
+    n_total = ticks(sc, twins.robot)["n_total"]
     n_chunk = max(1, min(n_total, int(round(chunk_s / plant.dt))))
+    runner = ctl.motion_runner(plant, sc.feedback, board, batch=nb, log_every=log_every,
+                               modes=(mode,))
+    if runner.whole_run:
+        n_chunk = n_total
     if n_total % n_chunk or n_chunk % log_every:
         raise ScenarioError(f"{sc.name}: duration {sc.duration:g} s is not a whole number of "
                             f"{n_chunk * plant.dt:g} s chunks")
-    if hasattr(ctl, "chunk_runner"):  # SIL: the whole closed loop in C (pyruntime/sil.py)
-        runner = ctl.chunk_runner(plant, sc.feedback, batch=nb, log_every=log_every)
-        n_chunk = n_total  # one C call per run
-    else:
-        loop, L = build_loop(twins, ctl, plant, sc.feedback, modes=(mode,))
-        runner = ChunkRunner(loop, L, batch=nb, jit=jit, log_every=log_every)
-        runner.fn(n_chunk)
+    runner.prepare(n_chunk)
     L = runner.L
-    S = np.stack([L.pack(plant.x0(x0)) for x0 in sc.x0], axis=1)
-    sp = np.repeat(_sp_for(sc.law, sc.target)[:, None], nb, axis=1)
+    lay = twins.layouts
+    S = np.stack([lay.pack_state(L, plant.x0(x0)) for x0 in sc.x0], axis=1)
+    sp = np.repeat(setpoint(twins, _fixed_command(sc))[:, None], nb, axis=1)
     build = time.perf_counter() - t0
     logs = []
     t1 = time.perf_counter()
@@ -286,32 +412,30 @@ def run_fixed(sc: Scenario, twins: Twins, controller_kind="float",
             logs.append(log.reshape(log.shape[0], nb, n // log_every))
             done += n
             bar.update(n * plant.dt)
+    runner.close()
     wall = time.perf_counter() - t1
-    log = np.concatenate(logs, axis=2)  # (17, nb, n_total / log_every)
-    x0s = np.array(sc.x0, float).T[:, :, None]  # prepend the start for the plots
-    log = np.concatenate([np.concatenate([x0s, x0s, np.zeros((7, nb, 1))]), log], axis=2)
+    log = np.concatenate(logs, axis=2)  # (log fields, nb, n_total / log_every)
+    x0s = np.array(sc.x0, float).T     # prepend the start for the plots
+    first = np.zeros((LOG.size, nb, 1))
+    first[LOG["x"], :, 0] = x0s
+    first[LOG["xhat"], :, 0] = x0s
+    log = np.concatenate([first, log], axis=2)
     t = np.arange(0, n_total + 1, log_every) * plant.dt
     runs, traces = [], []
     for j in range(nb):
-        xf = S[L.sl["xp"], j][0:5]
+        xf = L.get(S[:, j], "xp")[0:lay.n_x]
         runs.append({"x0": [float(v) for v in sc.x0[j]], "final_state": [float(v) for v in xf],
                      "final_output_point": [float(v) for v in ctl.output_point(xf)]})
-        traces.append({"t": t, "x": log[0:5, j, :].T, "tau": log[10:12, j, :].T})
+        traces.append(_trace(LOG, log[:, j, :], t))
     return Result(sc, runs, traces, wall, build)
 
 
-def _cmd_sp(cmd: Command) -> np.ndarray:
-    sp = np.zeros(7)
-    if cmd.law == "lyapunov":
-        sp[0] = LYAPUNOV
-        sp[1:4] = cmd.q_d
-    elif cmd.law == "ct":
-        sp[0] = CT_MODE[cmd.point]
-        sp[1:3] = cmd.p_d
-        sp[3:5] = cmd.p_d_dot
-    else:
-        sp[0] = IDLE
-    return sp
+def _trace(LOG, log: np.ndarray, t: np.ndarray) -> dict:
+    """The per-run trace: every log field by name, time along the first axis."""
+    tr = {"t": t}
+    for name, _ in LOG.fields:
+        tr[name] = LOG.get(log, name).T
+    return tr
 
 
 class BallFilter:
@@ -340,34 +464,30 @@ class BallFilter:
 
 
 def run_ball(sc: Scenario, twins: Twins, controller_kind="float",
-             progress: bool = True) -> Result:
+             progress: bool = True, board: Board | None = None) -> Result:
     """Ball scenarios: motion loop batched between vision frames, behaviour per frame."""
     t0 = time.perf_counter()
-    rb = twins.robot
-    ctl = _controller(controller_kind, twins)
+    board = _board(board)
+    ctl = _controller(controller_kind, twins, board)
     plant = build_plant(twins, sc.plant)
+    lay, LOG = twins.layouts, twins.layouts.log
     goal = make_goal(sc.goal_a, sc.goal_b, sc.arena)
     world = World(sc.arena, goal, sc.body, sc.ball_model)
-    enc = Encoders(counts_per_rev=4 * 500 * rb.motor["N"])
-    if hasattr(ctl, "chunk_runner"):  # SIL: the motion loop in C (pyruntime/sil.py)
-        runner = ctl.chunk_runner(plant, sc.feedback, world,
-                                  points=(sc.behaviour.approach_point, sc.behaviour.push_point))
-    else:
-        loop, L = build_loop(twins, ctl, plant, sc.feedback, enc, world)
-        runner = ChunkRunner(loop, L, jit=False)  # chunk lengths vary: VM, no compile per n
+    ctl.check_points((sc.behaviour.approach_point, sc.behaviour.push_point))
+    runner = ctl.motion_runner(plant, sc.feedback, board, world, varying_chunks=True)
     L = runner.L
     rng = np.random.default_rng(sc.seed)
     vis = sc.vision
     beh = TwoStage(sc.goal_a, sc.goal_b, sc.arena, sc.behaviour, sc.body, sc.ball_model.radius)
     dt = plant.dt
-    n_total = int(round(sc.duration / dt))
+    n_total = ticks(sc, twins.robot)["n_total"]
     x0 = sc.x0[0]
-    S = L.pack(plant.x0(x0), ball=list(sc.ball_position) + list(sc.ball_velocity))
+    S = lay.pack_state(L, plant.x0(x0), ball=list(sc.ball_position) + list(sc.ball_velocity))
     # history per tick (index k = state after k periods); tick 0 is the start
-    logs = [np.concatenate([x0, x0, [0, 0], sc.ball_position, sc.ball_velocity, [0]])[:, None]]
+    start = LOG.pack(x=x0, xhat=x0, ball=list(sc.ball_position) + list(sc.ball_velocity))
     frame_period = 1.0 / vis.rate_hz
     filt = BallFilter()
-    sp = _cmd_sp(Command("lyapunov", q_d=tuple(x0[0:3])))  # hold until the first frame
+    sp = setpoint(twins, Command("lyapunov", q_d=tuple(x0[0:3])))  # hold until the first frame
     frames = []  # (t_capture, bearing, rho) actually seen
     started = False
     k = 0
@@ -375,8 +495,7 @@ def run_ball(sc: Scenario, twins: Twins, controller_kind="float",
     t_goal = None
     wall_build = time.perf_counter() - t0
     t1 = time.perf_counter()
-    history = logs[0]
-    hist_list = [history]
+    hist_list = [start[:, None]]
     with _progress(sc.duration, sc.name, progress) as bar:
         while k < n_total:
             kc = int(round(j * frame_period / dt))
@@ -384,12 +503,13 @@ def run_ball(sc: Scenario, twins: Twins, controller_kind="float",
             if kd > k:
                 n = min(kd, n_total) - k
                 S, log = runner.run(S, sp, n)
+                S = np.asarray(S).ravel()
                 hist_list.append(log)
                 k += n
                 bar.update(n * dt)
-                if t_goal is None and log[16, -1] > 0.5:
-                    first = int(np.argmax(log[16] > 0.5))
-                    t_goal = (k - n + first + 1) * dt
+                g = LOG.get(log, "in_goal")[0]
+                if t_goal is None and g[-1] > 0.5:
+                    t_goal = (k - n + int(np.argmax(g > 0.5)) + 1) * dt
                 if t_goal is not None and k * dt >= t_goal + sc.tail:
                     break
                 if k >= n_total:
@@ -398,54 +518,95 @@ def run_ball(sc: Scenario, twins: Twins, controller_kind="float",
             hist = np.concatenate(hist_list, axis=1) if len(hist_list) > 1 else hist_list[0]
             hist_list = [hist]
             cap = hist[:, kc]
-            meas = vis.measure(cap[0:3], cap[12:14], rng)
+            meas = vis.measure(LOG.get(cap, "x")[0:3], LOG.get(cap, "ball")[0:2], rng)
             if meas is not None:
                 frames.append((kc * dt, meas[0], meas[1]))
-                filt.update(kc * dt, vis.to_world(cap[5:8], meas[0], meas[1]))
+                filt.update(kc * dt, vis.to_world(LOG.get(cap, "xhat")[0:3], meas[0], meas[1]))
             j += 1
             if filt.p is None:
                 continue
-            xhat = S[L.sl["qhat"]].ravel().tolist() + S[L.sl["etahat"]].ravel().tolist() \
-                if sc.feedback == "encoders" else S[L.sl["xp"]].ravel()[0:5].tolist()
+            xhat = np.concatenate([L.get(S, "qhat"), L.get(S, "etahat")]).tolist() \
+                if sc.feedback == "encoders" else L.get(S, "xp")[0:lay.n_x].tolist()
             if not started:
                 beh.start(k * dt)
                 started = True
             ball_est, ball_vel = filt.at(k * dt)
             cmd = beh.update(k * dt, xhat, ctl.output_point(xhat, sc.behaviour.approach_point),
                              ctl.output_point(xhat, sc.behaviour.push_point), ball_est, ball_vel,
-                             in_goal=bool(S[L.sl["in_goal"]][0] > 0.5))
-            sp = _cmd_sp(cmd)
+                             in_goal=bool(L.get(S, "in_goal")[0] > 0.5))
+            sp = setpoint(twins, cmd)
+    runner.close()
     wall = time.perf_counter() - t1
     hist = np.concatenate(hist_list, axis=1)
     t = np.arange(hist.shape[1]) * dt
-    xf = S[L.sl["xp"]].ravel()[0:5]
-    in_goal = bool(S[L.sl["in_goal"]][0] > 0.5)
+    xf = L.get(S, "xp")[0:lay.n_x]
+    in_goal = bool(L.get(S, "in_goal")[0] > 0.5)
     runs = [{"x0": [float(v) for v in x0], "final_state": [float(v) for v in xf],
              "final_output_point": [float(v) for v in ctl.output_point(xf)],
              "ball_in_goal": in_goal, "t_goal": (round(t_goal, 6) if t_goal is not None else None),
              "stages": beh.events,
-             "final_ball": [float(v) for v in S[L.sl["ball"]].ravel()[0:2]]}]
+             "final_ball": [float(v) for v in L.get(S, "ball")[0:2]]}]
     fr = np.array(frames) if frames else np.zeros((0, 3))
-    traces = [{"t": t, "x": hist[0:5].T, "xhat": hist[5:10].T, "tau": hist[10:12].T,
-               "ball": hist[12:14].T, "frames_t": fr[:, 0], "bearing": fr[:, 1],
+    tr = _trace(LOG, hist, t)
+    tr["ball"] = tr["ball"][:, 0:2]
+    tr.update({"frames_t": fr[:, 0], "bearing": fr[:, 1],
                "rho": fr[:, 2], "distance": np.asarray(vis.mirror.distance(fr[:, 2])),
                "goal": (sc.goal_a, sc.goal_b), "arena": sc.arena, "stages": beh.events,
                "body": sc.body, "ball_radius": sc.ball_model.radius,
-               "push_point": sc.behaviour.push_point}]
-    return Result(sc, runs, traces, wall, wall_build)
+               "push_point": sc.behaviour.push_point})
+    return Result(sc, runs, [tr], wall, wall_build)
 
 
-def run_one(sc: Scenario, twins: Twins, controller="float", progress: bool = True) -> Result:
+def run_one(sc: Scenario, twins: Twins, controller="float", progress: bool = True,
+            board: Board | None = None) -> Result:
     """One controller (kind or object)."""
     if sc.kind == "ball":
-        return run_ball(sc, twins, controller, progress)
-    return run_fixed(sc, twins, controller, progress)
+        return run_ball(sc, twins, controller, progress, board)
+    return run_fixed(sc, twins, controller, progress, board=board)
 
 
-def run(sc: Scenario, twins: Twins, controller_kind: str = "float", progress: bool = True) -> Result:
+def run_with_reference(sc: Scenario, twins: Twins, progress: bool = True,
+                       build_dir: Path | None = None, board: Board | None = None) -> Result:
+    """The scenario under c and under float (same scenario, same seed), with per-run
+    ``max_path_deviation_m`` (path_deviation of the axle-midpoint paths) and
+    ``max_sync_deviation_m``; the float paths are kept in the traces as ``x_float``."""
+    board = _board(board)
+    ctl = CController(twins, board, build_dir=build_dir)
+    res_c = run_one(sc, twins, ctl, progress, board)
+    res_f = run_one(sc, twins, "float", progress, board)
+    bound = B.path_bound(twins, ctl.manifest, board, sc.plant, sc.feedback, sc.duration)
+    laws = ("lyapunov", "computed_torque") if sc.kind == "ball" else \
+        (("lyapunov",) if sc.law == "lyapunov" else ("computed_torque",))
+    for rc, rf, tc, tf in zip(res_c.runs, res_f.runs, res_c.traces, res_f.traces):
+        rc["max_path_deviation_m"] = round(B.path_deviation(tc["x"], tf["x"]), 6)
+        rc["max_sync_deviation_m"] = round(B.sync_deviation(tc["x"], tf["x"]), 6)
+        ok = all(B.in_range(ctl.manifest, tf, law) for law in laws)
+        rc["float_within_fixed_point_ranges"] = ok
+        rc["path_bound_m"] = round(bound["path_bound_m"], 6) if ok else None
+        rc["float"] = {k: rf[k] for k in ("final_state", "final_output_point", "ball_in_goal",
+                                          "t_goal", "stages") if k in rf}
+        tc["x_float"] = tf["x"]
+        if "ball" in tf:
+            tc["ball_float"] = tf["ball"]
+    res_c.controller = "c"
+    res_c.wall_s_float = res_f.wall_s_sim
+    res_c.sil = {
+        "laws": "generated/<robot>/c called directly (pyruntime/sil/sil_loop.c), not the firmware's loop",
+        "encoder_counts_per_wheel_rev": board.counts_per_wheel_rev(twins.robot.motor["N"]),
+        "adc": {"bits": board.adc_bits, "zero_counts": board.adc_zero,
+                "counts_per_amp": board.adc_counts_per_amp, "range_A": round(board.i_range, 6)},
+        "path_bound": {k: round(v, 9) for k, v in bound.items()},
+        "end_bounds": {k: round(v, 9) for k, v in
+                       B.end_bounds(twins, ctl.manifest, board, sc.plant).items()},
+    }
+    return res_c
+
+
+def run(sc: Scenario, twins: Twins, controller_kind: str = "float", progress: bool = True,
+        board: Board | None = None) -> Result:
     """``float``: the CasADi twins.  ``c``: the fixed-point C in closed loop (SIL), and
-    the float run of the same scenario as its reference (pyruntime/sil.py)."""
+    the float run of the same scenario as its reference.  ``board``: the board file's
+    sensors (default: firmware/board.toml of the checkout)."""
     if controller_kind == "c":
-        from pyruntime.sil import run_with_reference
-        return run_with_reference(sc, twins, progress, run_one)
-    return run_one(sc, twins, controller_kind, progress)
+        return run_with_reference(sc, twins, progress, board=board)
+    return run_one(sc, twins, controller_kind, progress, board)

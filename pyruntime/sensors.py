@@ -76,6 +76,6 @@ class VisionModel:
 
 @dataclass(frozen=True)
 class Encoders:
-    """Incremental wheel encoders: finite counts per wheel revolution."""
+    """Incremental wheel encoders: finite counts per wheel revolution (board file x gear)."""
 
-    counts_per_rev: float = 4 * 500 * 26.0   # quadrature 500-line motor encoder, 26:1 gear
+    counts_per_rev: float

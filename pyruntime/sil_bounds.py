@@ -46,16 +46,22 @@ import math
 
 import casadi as ca
 import numpy as np
+from scipy.spatial import cKDTree
 
 from pyruntime.twins import Twins
 
 
+def max_abs_error(manifest, func: str, out: str) -> list:
+    """The manifest's proven bound of one output of a fixed-point function."""
+    return list(manifest[func].output(out).max_abs_error)
+
+
 def torque_eps(manifest, board, law: str, plant: str, motor: dict) -> float:
     """Per-wheel torque perturbation bound (N m) of one law, with or without the motors."""
-    eps = max(manifest.max_abs_error(law, "tau"))
+    eps = max(max_abs_error(manifest, law, "tau"))
     if plant == "motor":
         q_adc = 1.0 / board.adc_counts_per_amp
-        e_t2i = max(manifest.max_abs_error("torque_to_current", "i_ref"))
+        e_t2i = max(max_abs_error(manifest, "torque_to_current", "i_ref"))
         lsb_meas = max(2.0 ** -f.frac for f in manifest.fmt("current_loop", "i_meas"))
         eps += motor["N"] * motor["Kt"] * (q_adc / 2 + e_t2i + lsb_meas / 2)
     return eps
@@ -63,10 +69,12 @@ def torque_eps(manifest, board, law: str, plant: str, motor: dict) -> float:
 
 def accel_jacobian(twins: Twins) -> np.ndarray:
     """J = d(eta_dot)/d(tau) of the generated dynamics (2 x 2), at rest."""
-    x = ca.SX.sym("x", 5)
-    tau = ca.SX.sym("tau", 2)
-    J = ca.Function("J", [x, tau], [ca.jacobian(twins.dynamics(x, tau)[3:5], tau)])
-    return np.array(J(np.zeros(5), np.zeros(2)))
+    lay = twins.layouts
+    n_tau = twins.contract["dynamics"].input("tau").size
+    x = ca.SX.sym("x", lay.n_x)
+    tau = ca.SX.sym("tau", n_tau)
+    J = ca.Function("J", [x, tau], [ca.jacobian(twins.dynamics(x, tau)[lay.n_q:lay.n_x], tau)])
+    return np.array(J(np.zeros(lay.n_x), np.zeros(n_tau)))
 
 
 def l1_gain(Kp: float, Kd: float) -> float:
@@ -102,7 +110,7 @@ def path_bound(twins: Twins, manifest, board, plant: str, feedback: str, duratio
     g1 = max(l1_gain(p, v) for p, v in zip(Kp, Kd))
     p_out = g1 * d
     n = int(round(duration * rb.rates["motion_hz"]))
-    e_q = manifest.max_abs_error("odometry", "q_next")
+    e_q = max_abs_error(manifest, "odometry", "q_next")
     odo = n * math.hypot(e_q[0], e_q[1]) if feedback == "encoders" else 0.0
     return {"eps_tau_Nm": eps, "accel_bound_m_s2": d, "l1_gain_s2": g1,
             "output_point_bound_m": p_out, "odometry_bound_m": odo,
@@ -127,11 +135,12 @@ def end_bounds(twins: Twins, manifest, board, plant: str) -> dict:
         output_accel_bound(J, eps_ct, rb.robot["l3"])
     eps_l = torque_eps(manifest, board, "lyapunov", plant, rb.motor)
     g = rb.gains["lyapunov"]
-    x = ca.SX.sym("x", 5)
-    qd = ca.SX.sym("qd", 3)
+    lay = twins.layouts
+    x = ca.SX.sym("x", lay.n_x)
+    qd = ca.SX.sym("qd", lay.n_q)
     tau = twins.lyapunov(x, qd, g["Kp"], g["Kd"])
-    dtau = ca.Function("dtau", [x, qd], [ca.jacobian(tau, x[0:3])])
-    A = J @ np.array(dtau(np.zeros(5), np.zeros(3)))[:, 1:3]   # (eta1_dot, eta2_dot) per (y, phi)
+    dtau = ca.Function("dtau", [x, qd], [ca.jacobian(tau, x[0:lay.n_q])])
+    A = J @ np.array(dtau(np.zeros(lay.n_x), np.zeros(lay.n_q)))[:, 1:3]   # (eta1_dot, eta2_dot) per (y, phi)
     r = np.abs(J) @ np.array([eps_l, eps_l])
     e = np.abs(np.linalg.inv(A)) @ r
     out["lyapunov_forward_m"] = float(e[0])
@@ -152,3 +161,22 @@ def in_range(manifest, trace: dict, law: str) -> bool:
     t = trace["tau"]
     ok &= bool(np.all(t >= ft[0].to_real(ft[0].lo)) and np.all(t <= ft[0].to_real(ft[0].hi)))
     return ok
+
+
+def path_deviation(a: np.ndarray, b: np.ndarray) -> float:
+    """Largest distance between two paths (N x 2 point sequences): the symmetric Hausdorff
+    distance of the sampled curves.  A point's distance to the other path is measured to
+    its nearest sample, which over-estimates the distance to the curve by at most half a
+    sample spacing (<= 1.2 mm at 1 kHz and 2.3 m/s; 12 mm with the fixed scenarios' 10 ms
+    log)."""
+    a = np.asarray(a, float)[:, 0:2]
+    b = np.asarray(b, float)[:, 0:2]
+    da, _ = cKDTree(b).query(a)
+    db, _ = cKDTree(a).query(b)
+    return float(max(da.max(), db.max()))
+
+
+def sync_deviation(a: np.ndarray, b: np.ndarray) -> float:
+    """Largest distance at equal time (over the common length)."""
+    n = min(len(a), len(b))
+    return float(np.max(np.hypot(a[:n, 0] - b[:n, 0], a[:n, 1] - b[:n, 1])))

@@ -11,9 +11,10 @@ One motion period (the PIC's motion ISR, fig. 14) does, in order:
 5. move the ball (rolling, contact with the robot, walls, goal).
 
 The step is ``loop(S, sp) -> (S_next, log)``; ``mapaccum`` strings n steps together and
-``map`` runs several starts as one batch.  Set-point vector ``sp`` (7):
-``[mode, a0..a5]`` with mode LYAPUNOV (q_d = a0..a2), CT_CASTER / CT_FRONT (p_d = a0,a1,
-p_d_dot = a2,a3, p_d_ddot = a4,a5; p_d advances with p_d_dot within a chunk), or IDLE.
+``map`` runs several starts as one batch.  S, sp and each log column are the packed
+layouts of pyruntime/layout.py (``state``, ``setpoint``, ``log``): mode LYAPUNOV (q_d),
+CT_CASTER / CT_FRONT (p_d, p_d_dot, p_d_ddot; p_d advances with p_d_dot within a chunk),
+or IDLE.
 """
 
 from __future__ import annotations
@@ -29,42 +30,14 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from pyruntime.interfaces import MotionRunner
+from pyruntime.layout import CT_CASTER, CT_FRONT, LYAPUNOV, MODES, Layouts, Packed
 from pyruntime.plant import Plant
 from pyruntime.sensors import Encoders
 from pyruntime.twins import Twins
 from pyruntime.world import BallModel, Body, Goal, ball_step
 
-LYAPUNOV, CT_CASTER, CT_FRONT, IDLE = 0, 1, 2, 3
-CT_MODE = {"caster": CT_CASTER, "front": CT_FRONT}
 FEEDBACKS = ("state", "encoders")
-N_LOG = 17  # x(5), x_hat(5), tau(2), ball(4), in_goal(1)
-
-
-@dataclass
-class Layout:
-    """Slices of the loop state S."""
-
-    n: int  # plant state size
-
-    def __post_init__(self):
-        n = self.n
-        o = {}
-        i = 0
-        for name, k in (("xp", n), ("cs", 2), ("qhat", 3), ("cnt", 2), ("etahat", 2),
-                        ("ball", 4), ("in_goal", 1), ("t", 1)):
-            o[name] = slice(i, i + k)
-            i += k
-        self.sl = o
-        self.size = i
-
-    def pack(self, xp, ball=(0, 0, 0, 0), cs=(0, 0)) -> np.ndarray:
-        S = np.zeros(self.size)
-        S[self.sl["xp"]] = xp
-        S[self.sl["cs"]] = cs
-        S[self.sl["qhat"]] = xp[0:3]
-        S[self.sl["etahat"]] = xp[3:5]
-        S[self.sl["ball"]] = ball
-        return S
 
 
 @dataclass
@@ -76,54 +49,69 @@ class World:
 
 
 def build_loop(twins: Twins, controller, plant: Plant, feedback: str = "state",
-               encoders: Encoders = Encoders(), world: World | None = None,
-               modes: tuple = (LYAPUNOV, CT_CASTER, CT_FRONT, IDLE)) -> tuple:
-    """The one-period closed loop ``loop(S, sp) -> (S_next, log)`` and its Layout.
+               encoders: Encoders | None = None, world: World | None = None,
+               modes: tuple | None = None) -> tuple:
+    """The one-period closed loop ``loop(S, sp) -> (S_next, log)`` and its state layout.
 
-    ``modes`` lists the laws the loop can select (sp[0]); a single mode builds a loop
-    with just that law (the fixed-law figures), which is smaller and faster.
+    ``modes`` lists the laws the loop can select (setpoint ``mode``; None: all); a single
+    mode builds a loop with just that law (the fixed-law figures), smaller and faster.
+    ``encoders`` (the board's resolution) is needed for encoder feedback.
     """
     if feedback not in FEEDBACKS:
         raise ValueError(f"unknown feedback {feedback!r} (expected one of {', '.join(FEEDBACKS)})")
-    L = Layout(plant.n)
-    sl = L.sl
+    if feedback == "encoders" and encoders is None:
+        raise ValueError("encoder feedback needs the board's encoder resolution")
+    modes = tuple(range(len(MODES))) if modes is None else tuple(modes)
+    lay: Layouts = twins.layouts
+    SP, LOG = lay.setpoint, lay.log
+    L = lay.state(plant.n)
     dt = plant.dt
+    nx, nq, nw = lay.n_x, lay.n_q, lay.n_wheels
     S = ca.SX.sym("S", L.size)
-    sp = ca.SX.sym("sp", 7)
-    xp, cs = S[sl["xp"]], S[sl["cs"]]
-    mode, a, tl = sp[0], sp[1:7], S[sl["t"]]
+    sp = ca.SX.sym("sp", SP.size)
+    xp, cs, tl = S[L["xp"]], S[L["cs"]], S[L["t"]]
+    mode = SP.get(sp, "mode")[0]
+    theta = xp[nx:nx + nw]
     if feedback == "encoders":
         cpr = float(encoders.counts_per_rev)
-        cnt = ca.floor(xp[5:7] * (cpr / (2 * math.pi)))
-        dth = (cnt - S[sl["cnt"]]) * (2 * math.pi / cpr)
-        qhat = twins.odometry(S[sl["qhat"]], dth)
-        etahat = twins.eta_from_wheels()(dth / dt)
+        cnt = ca.floor(theta * (cpr / (2 * math.pi)))
+        dth = (cnt - S[L["cnt"]]) * (2 * math.pi / cpr)
+        qhat = twins.odometry(S[L["qhat"]], dth)
+        etahat = twins.eta_from_wheels(dth / dt)
         xhat = ca.vertcat(qhat, etahat)
-    else:  # the paper's simulations: the law sees the true state
-        cnt, qhat, etahat = S[sl["cnt"]], xp[0:3], xp[3:5]
-        xhat = xp[0:5]
+    else:  # the paper's simulations: the law sees the true state, odometry is not run
+        cnt, qhat, etahat = S[L["cnt"]], xp[0:nq], xp[nq:nx]
+        dth = ca.DM.zeros(nw)
+        xhat = xp[0:nx]
     laws = {}
     if LYAPUNOV in modes:
-        phi_d = xhat[2] + ca.atan2(ca.sin(a[2] - xhat[2]), ca.cos(a[2] - xhat[2]))
-        laws[LYAPUNOV] = controller.symbolic_lyapunov(xhat, ca.vertcat(a[0], a[1], phi_d))
-    pd = a[0:2] + a[2:4] * tl + 0.5 * a[4:6] * tl ** 2
-    pdd = a[2:4] + a[4:6] * tl
+        q_d = SP.get(sp, "q_d")
+        phi_d = xhat[2] + ca.atan2(ca.sin(q_d[2] - xhat[2]), ca.cos(q_d[2] - xhat[2]))
+        laws[LYAPUNOV] = controller.symbolic_lyapunov(xhat, ca.vertcat(q_d[0], q_d[1], phi_d))
+    p0, v0, a0 = SP.get(sp, "p_d"), SP.get(sp, "p_d_dot"), SP.get(sp, "p_d_ddot")
+    pd = p0 + v0 * tl + 0.5 * a0 * tl ** 2
+    pdd = v0 + a0 * tl
     for m, point in ((CT_CASTER, "caster"), (CT_FRONT, "front")):
         if m in modes:
-            laws[m] = controller.symbolic_computed_torque(xhat, pd, pdd, a[4:6], point)
+            laws[m] = controller.symbolic_computed_torque(xhat, pd, pdd, a0, point)
+    n_tau = LOG.n("tau")
     if len(modes) == 1:
-        tau = laws.get(modes[0], ca.DM.zeros(2))
+        tau = laws.get(modes[0], ca.DM.zeros(n_tau))
     else:
-        tau = ca.DM.zeros(2)  # IDLE
+        tau = ca.DM.zeros(n_tau)  # IDLE
         for m, law in laws.items():
             tau = ca.if_else(mode == m, law, tau)
-    xp_n, cs_n = plant.step(xp, tau, cs)
-    ball, in_goal = S[sl["ball"]], S[sl["in_goal"]]
+    xp_n, cs_n, i_ref, i_lo, i_hi = plant.step(xp, tau, cs)
+    ball, in_goal = S[L["ball"]], S[L["in_goal"]]
     if world is not None:
-        ball, in_goal = ball_step(ball, xp_n[0:5], dt, world.size, world.goal, world.body,
+        ball, in_goal = ball_step(ball, xp_n[0:nx], dt, world.size, world.goal, world.body,
                                   world.ball, in_goal)
-    S_n = ca.vertcat(xp_n, cs_n, qhat, cnt, etahat, ball, in_goal, tl + dt)
-    log = ca.vertcat(xp_n[0:5], xhat, tau, ball, in_goal)
+    parts = {"xp": xp_n, "cs": cs_n, "qhat": qhat, "cnt": cnt, "etahat": etahat, "ball": ball,
+             "in_goal": in_goal, "t": tl + dt}
+    S_n = ca.vertcat(*[parts[name] for name, _ in L.fields])
+    logged = {"x": xp_n[0:nx], "xhat": xhat, "tau": tau, "ball": ball, "in_goal": in_goal,
+              "dtheta": dth, "i_ref": i_ref, "i_meas_min": i_lo, "i_meas_max": i_hi}
+    log = ca.vertcat(*[logged[name] for name, _ in LOG.fields])
     return ca.Function("loop", [S, sp], [S_n, log], ["S", "sp"], ["S_next", "log"]), L
 
 
@@ -143,12 +131,12 @@ def _jit_dir() -> str:
     return _JIT_DIR[0]
 
 
-def _jit(f: ca.Function, size: int, batch: int) -> ca.Function:
+def _jit(f: ca.Function, size: int, n_sp: int, batch: int) -> ca.Function:
     """Compile f: CasADi generates C from the same expression graph, gcc builds it, and
     ``ca.external`` loads it.  Numerically the same function as the VM (to rounding);
     only faster.  All files live in a private temporary folder, never the checkout."""
     S = ca.MX.sym("S", size, batch)
-    sp = ca.MX.sym("sp", 7, batch)
+    sp = ca.MX.sym("sp", n_sp, batch)
     name = f"pyruntime_{f.name()}"
     g = ca.Function(name, [S, sp], f(S, sp))
     folder = _jit_dir()
@@ -162,23 +150,27 @@ def _jit(f: ca.Function, size: int, batch: int) -> ca.Function:
     return ca.external(name, so)
 
 
-class ChunkRunner:
+class ChunkRunner(MotionRunner):
     """Runs n motion periods with a held set-point in one CasADi call (cached per n)."""
 
-    def __init__(self, loop: ca.Function, layout: Layout, batch: int = 1, jit: bool | None = None,
-                 log_every: int = 1):
+    def __init__(self, loop: ca.Function, layout: Packed, layouts: Layouts, batch: int = 1,
+                 jit: bool | None = None, log_every: int = 1):
         self.log_every = log_every  # keep every k-th log column (cheaper to hand to numpy)
         self.loop = loop
         self.L = layout
+        self.SP = layouts.setpoint
         self.batch = batch
         self.jit = jit_available() if jit is None else jit
         self._cache = {}
+
+    def prepare(self, n: int) -> None:
+        self.fn(n)
 
     def fn(self, n: int) -> ca.Function:
         if n not in self._cache:
             acc = self.loop.mapaccum("acc", n)
             S0 = ca.MX.sym("S0", self.L.size)
-            sp = ca.MX.sym("sp", 7)
+            sp = ca.MX.sym("sp", self.SP.size)
             S_all, log = acc(S0, ca.repmat(sp, 1, n))
             k = self.log_every
             if k > 1:
@@ -189,14 +181,13 @@ class ChunkRunner:
             if self.batch > 1:
                 f = f.map(self.batch)
             if self.jit:
-                f = _jit(f, self.L.size, self.batch)
+                f = _jit(f, self.L.size, self.SP.size, self.batch)
             self._cache[n] = f
         return self._cache[n]
 
     def run(self, S0, sp, n: int):
-        """S0: (size,) or (size, batch); sp: (7,) or (7, batch) -> S_end, log (17, n*batch)."""
-        St = self.L.sl["t"]
+        """S0: state (, batch); sp: setpoint (, batch) -> S_end, log (log rows, n*batch)."""
         S0 = np.array(S0, dtype=float)
-        S0[St] = 0.0  # chunk-local time for the moving set-point
+        S0[self.L["t"]] = 0.0  # chunk-local time for the moving set-point
         S_end, log = self.fn(n)(S0, sp)
         return S_end.full(), log.full()

@@ -1,9 +1,11 @@
 """Load the generated CasADi twins of one robot (the only model pyruntime knows).
 
-The twins are written by ``make derive`` into ``generated/<robot>/casadi/<name>.casadi``.
-pyruntime never re-derives or re-types the model: everything it needs (wheel speeds for
-the encoders and the motors, the mirrored output point for pushing) is built here from
-the generated functions with CasADi's symbolic operations.
+``make derive`` writes ``generated/<robot>/contract.json`` (every generated function: name,
+argument shapes, rate, and the constant matrix of the linear ones) and the twins
+``generated/<robot>/casadi/<name>.casadi``. The contract is read through
+``wmrio.contract`` only; every twin is checked against it (shapes, and for the linear
+ones, eq. 12's ``wheel_speeds`` and ``eta_from_wheels``, the matrix). pyruntime never
+re-derives or re-types the model.
 """
 
 from __future__ import annotations
@@ -12,19 +14,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
-from derive.robot import Robot
-
-#: name -> (input sizes, output sizes): the part of derive's function list pyruntime uses.
-REQUIRED = {
-    "dynamics": ((5, 2), (5,)),
-    "output_point": ((5,), (2,)),
-    "lyapunov": ((5, 3, 3, 3), (2,)),
-    "computed_torque": ((5, 2, 2, 2, 2, 2), (2,)),
-    "odometry": ((3, 2), (3,)),
-    "torque_to_current": ((2,), (2,)),
-    "current_loop": ((2, 2, 2), (2, 2)),
-}
+from derive.robot import GAIN_LAWS, Robot
+from pyruntime.layout import Layouts, layouts
+from wmrio.contract import Contract, ContractError, load_contract
 
 
 class GeneratedMissingError(FileNotFoundError):
@@ -44,10 +38,12 @@ def generated_dir(robot: Robot, generated: str | Path | None = None) -> Path:
 
 @dataclass
 class Twins:
-    """The loaded twins plus functions composed from them (no model re-typed)."""
+    """The loaded twins, by function name, with the contract they were checked against."""
 
     robot: Robot
     folder: Path
+    contract: Contract
+    layouts: Layouts
     f: dict = field(default_factory=dict)
 
     def __getattr__(self, name):
@@ -56,30 +52,17 @@ class Twins:
         except KeyError:
             raise AttributeError(name) from None
 
-    # --- composed from the generated functions -------------------------------------
-    def wheel_speeds(self) -> ca.Function:
-        """omega(x) = [omega_R, omega_L] (eq. 12), from the generated odometry and dynamics.
+    @property
+    def gen_dir(self) -> Path:
+        """``generated/<robot>``."""
+        return self.folder.parent
 
-        q_dot = dynamics(x, .)[0:3] is the kinematic part (eq. 9) and the Jacobian J of
-        odometry(q, dtheta) at dtheta = 0 maps wheel-angle increments to pose increments,
-        so q_dot = J omega, solved in the least-squares sense (exact when both agree).
-        """
-        x = ca.SX.sym("x", 5)
-        dth = ca.SX.sym("dth", 2)
-        qn = self.f["odometry"](x[0:3], dth)
-        J = ca.substitute(ca.jacobian(qn, dth), dth, ca.SX.zeros(2))
-        qdot = self.f["dynamics"](x, ca.SX.zeros(2))[0:3]
-        omega = ca.solve(J.T @ J, J.T @ qdot)
-        return ca.Function("wheel_speeds", [x], [ca.simplify(omega)], ["x"], ["omega"])
-
-    def eta_from_wheels(self) -> ca.Function:
-        """eta = W^-1 omega, W = d omega / d eta (constant, eq. 12), for encoder feedback."""
-        x = ca.SX.sym("x", 5)
-        W = ca.jacobian(self.wheel_speeds()(x), x[3:5])
-        W = ca.Function("W", [x], [W])(ca.DM([0, 0, 0.3, 0, 0]))
-        om = ca.SX.sym("omega", 2)
-        return ca.Function("eta_from_wheels", [om], [ca.solve(ca.SX(W), om)],
-                           ["omega"], ["eta"])
+    def matrix(self, name: str) -> np.ndarray:
+        """The constant matrix of a linear generated function (contract.json ``matrix``)."""
+        m = self.contract[name].matrix
+        if m is None:
+            raise GeneratedMissingError(f"{self.contract.path}: {name} has no matrix; re-run `make derive`")
+        return np.array(m, float)
 
 
 def mirror_state(x):
@@ -99,24 +82,53 @@ def unmirror_tau(tau_m):
     return ca.vertcat(-tau_m[1], -tau_m[0])
 
 
-def _check_shapes(name: str, fn: ca.Function, path: Path) -> None:
-    ins, outs = REQUIRED[name]
-    got_in = tuple(fn.size1_in(i) * fn.size2_in(i) for i in range(fn.n_in()))
-    got_out = tuple(fn.size1_out(i) * fn.size2_out(i) for i in range(fn.n_out()))
-    if got_in != ins or got_out != outs:
-        raise GeneratedMissingError(
-            f"{path}: {name} has inputs {got_in} -> outputs {got_out}, expected {ins} -> "
-            f"{outs}; re-run `make derive`")
+def _sizes(fn: ca.Function) -> tuple:
+    return (tuple(fn.size1_in(i) * fn.size2_in(i) for i in range(fn.n_in())),
+            tuple(fn.size1_out(i) * fn.size2_out(i) for i in range(fn.n_out())))
+
+
+def _check_matrix(name: str, fn: ca.Function, M: np.ndarray, path: Path, n: int = 20) -> None:
+    """A linear twin equals its contract matrix (at random points, to rounding)."""
+    n_in = fn.size1_in(0) * fn.size2_in(0)
+    if M.shape != (fn.size1_out(0) * fn.size2_out(0), n_in):
+        raise GeneratedMissingError(f"{path}: contract matrix of {name} is {M.shape[0]} x "
+                                    f"{M.shape[1]}, the twin maps {n_in} inputs; re-run `make derive`")
+    rng = np.random.default_rng(0)
+    for _ in range(n):
+        v = rng.uniform(-3, 3, n_in)
+        got = np.asarray(fn(v)).ravel()
+        if np.max(np.abs(got - M @ v)) > 1e-12 * (1 + np.abs(M).sum() * 3):
+            raise GeneratedMissingError(f"{path}: {name} differs from its matrix in contract.json; "
+                                        f"re-run `make derive`")
 
 
 def load_twins(robot: Robot, generated: str | Path | None = None) -> Twins:
-    """Load every required twin; one-line GeneratedMissingError if any is missing."""
-    folder = generated_dir(robot, generated) / "casadi"
+    """Load every twin of the contract, checked against it; one-line error otherwise.
+
+    The robot file's gains are checked against the laws' Kp/Kd sizes here too
+    (``RobotFileError``, the robot file's own error)."""
+    gen = generated_dir(robot, generated)
+    folder = gen / "casadi"
     if not folder.is_dir():
         raise GeneratedMissingError(
             f"{folder} not found: run `make derive` (ROBOT={robot.path}) first")
+    try:
+        contract = load_contract(gen)
+        lay = layouts(contract)
+    except ContractError as e:
+        raise GeneratedMissingError(str(e)) from None
+    if contract.robot != robot.name:
+        raise GeneratedMissingError(f"{contract.path}: written for robot {contract.robot!r}, not "
+                                    f"{robot.name!r}; re-run `make derive ROBOT={robot.path}`")
+    for law in GAIN_LAWS:
+        for key in ("Kp", "Kd"):
+            try:
+                n = contract[law].input(key).size
+            except ContractError as e:
+                raise GeneratedMissingError(str(e)) from None
+            robot.check_gain_size(law, key, n)
     f = {}
-    for name in REQUIRED:
+    for name, spec in contract.functions.items():
         path = folder / f"{name}.casadi"
         if not path.is_file():
             raise GeneratedMissingError(f"{path} not found: run `make derive` first")
@@ -125,6 +137,12 @@ def load_twins(robot: Robot, generated: str | Path | None = None) -> Twins:
         except RuntimeError as e:
             first = str(e).strip().splitlines()[0] if str(e).strip() else "unreadable"
             raise GeneratedMissingError(f"{path}: cannot load ({first}); re-run `make derive`") from None
-        _check_shapes(name, fn, path)
+        got, want = _sizes(fn), spec.sizes
+        if got != want:
+            raise GeneratedMissingError(
+                f"{path}: {name} has inputs {got[0]} -> outputs {got[1]}, contract.json says "
+                f"{want[0]} -> {want[1]}; re-run `make derive`")
+        if spec.matrix is not None:
+            _check_matrix(name, fn, np.array(spec.matrix, float), path)
         f[name] = fn
-    return Twins(robot=robot, folder=folder, f=f)
+    return Twins(robot=robot, folder=folder, contract=contract, layouts=lay, f=f)

@@ -8,10 +8,16 @@ Everything here is CasADi SX so that it runs inside the batched motion loop.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
+
+
+def wrap(a: float) -> float:
+    """Angle wrapped into [-pi, pi)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 class WorldError(ValueError):

@@ -75,8 +75,9 @@ def test_front_point_is_mirror_of_caster(twins, robot):
     assert np.allclose(ctl.output_point(x, "front"), x[0:2] + l3 * h)
 
 
-def test_motor_plant_tracks_ideal_torque(robot, twins):
-    """With the current loop (fig. 14) the motor plant follows the ideal-torque plant."""
+def test_motor_plant_ends_where_the_ideal_torque_plant_ends(robot, twins):
+    """With the current loop (fig. 14) the motor plant's step response ends within 5 mm
+    of the ideal-torque plant's."""
     sc = S.named("step-ct", robot)
     ideal = S.run(sc, twins, progress=False).runs[0]
     from dataclasses import replace
@@ -191,7 +192,7 @@ def _random_scenario(rng) -> str:
             f"velocity = [{v[0]}, {v[1]}]\n[goal]\na = {a}\nb = {b}\n")
 
 
-def test_ten_random_scenario_files(robot, twins, tmp_path):
+def test_nine_of_ten_random_scenario_files_score(robot, twins, tmp_path):
     rng = np.random.default_rng(20240611)
     ok = []
     for i in range(10):
@@ -252,7 +253,7 @@ def test_cli_bad_input_one_line_nothing_written(tmp_path, args, needle):
     (tmp_path / "missing.toml").write_text(good.replace("[goal]\na = [-4.0, -1.0]\nb = [-4.0, 1.0]\n", ""))
     before = set(os.listdir(tmp_path))
     r = _cli(*args, "--json", "o.json", "--plot", "o.png", cwd=tmp_path)
-    assert r.returncode != 0
+    assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0], r.stderr
     assert set(os.listdir(tmp_path)) == before
@@ -265,5 +266,260 @@ def test_missing_generated_folder_says_make_derive(tmp_path, robot):
                         "--robot", str(ROBOT), "--generated", str(tmp_path / "none")],
                        cwd=tmp_path, env=dict(os.environ, PYTHONPATH=str(ROOT)),
                        capture_output=True, text=True)
-    assert r.returncode != 0 and "make derive" in r.stderr
+    assert r.returncode == 2 and "make derive" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+# ------------------------------------------------------------------ structure
+def _pyruntime_import_graph():
+    """{module: {imported pyruntime modules}} from the ast of every pyruntime module, and
+    the function-level imports of pyruntime modules (a lazy import dodging a circle)."""
+    import ast
+    pkg = ROOT / "pyruntime"
+    mods = {}
+    for p in pkg.rglob("*.py"):
+        rel = p.relative_to(ROOT).with_suffix("")
+        name = ".".join(rel.parts[:-1] if rel.name == "__init__" else rel.parts)
+        mods[name] = ast.parse(p.read_text(encoding="utf-8"))
+    graph, lazy = {}, []
+    for name, tree in mods.items():
+        deps = set()
+        top = set(id(n) for n in tree.body)
+        for node in ast.walk(tree):
+            targets = []
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                targets = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+            found = [t for t in targets if t in mods]
+            deps.update(found)
+            if found and id(node) not in top:
+                lazy.append((name, found))
+        graph[name] = deps - {name}
+    return graph, lazy
+
+
+def test_pyruntime_imports_run_one_way():
+    """No import circle among pyruntime's modules, and no function-level import of one."""
+    graph, lazy = _pyruntime_import_graph()
+    assert {"pyruntime.scenarios", "pyruntime.sil.controller", "pyruntime.controllers"} <= set(graph)
+    assert lazy == [], lazy
+    state = {}
+
+    def visit(m, path):
+        state[m] = "open"
+        for d in sorted(graph[m]):
+            if state.get(d) == "open":
+                raise AssertionError("import circle: " + " -> ".join(path + [m, d]))
+            if d not in state:
+                visit(d, path + [m])
+        state[m] = "done"
+
+    for m in sorted(graph):
+        if m not in state:
+            visit(m, [])
+    # the simulator's lower layers do not reach up to the orchestration
+    for low in ("pyruntime.twins", "pyruntime.sim", "pyruntime.controllers", "pyruntime.layout"):
+        assert "pyruntime.scenarios" not in graph[low] and "pyruntime.cli" not in graph[low]
+
+
+def test_import_graph_check_sees_a_circle():
+    """The check above is live: a module graph with a back edge is reported."""
+    graph, _ = _pyruntime_import_graph()
+    assert "pyruntime.sim" in graph["pyruntime.controllers"]
+    graph["pyruntime.sim"] = graph["pyruntime.sim"] | {"pyruntime.controllers"}
+    seen, stack = set(), set()
+
+    def cyclic(m):
+        stack.add(m)
+        for d in graph[m]:
+            if d in stack or (d not in seen and cyclic(d)):
+                return True
+        stack.discard(m)
+        seen.add(m)
+        return False
+
+    assert cyclic("pyruntime.controllers")
+
+
+def test_controllers_implement_the_interface(twins, robot):
+    from pyruntime.interfaces import Controller, MotionRunner
+    from pyruntime.plant import build_plant
+    from pyruntime.board import load_board
+    ctl = S.make_controller("float", twins, load_board())
+    assert isinstance(ctl, Controller)
+    runner = ctl.motion_runner(build_plant(twins, "ideal"), "state", load_board(), modes=(0,))
+    assert isinstance(runner, MotionRunner) and runner.whole_run is False
+    from pyruntime.sil.controller import CController
+    assert issubclass(CController, Controller)
+
+
+# ------------------------------------------------------------------ eq. 12 from the contract
+def test_wheel_speeds_twin_is_eq12(twins, robot):
+    """The generated wheel_speeds is the rolling constraint: omega = (eta1 +- l eta2) / r,
+    and the generated odometry maps it back to the kinematic rows of dynamics; the
+    generated eta_from_wheels inverts it. (Independent of the contract's matrix.)"""
+    import casadi as ca
+    p = robot.robot
+    rng = np.random.default_rng(3)
+    for _ in range(10):
+        x = rng.uniform(-2, 2, 5)
+        om = np.asarray(twins.wheel_speeds(x)).ravel()
+        assert om == pytest.approx([(x[3] + p["l"] * x[4]) / p["r"],
+                                    (x[3] - p["l"] * x[4]) / p["r"]], rel=1e-12, abs=1e-12)
+        assert np.asarray(twins.eta_from_wheels(om)).ravel() == pytest.approx(x[3:5], abs=1e-12)
+        dth = ca.SX.sym("dth", 2)
+        J = ca.Function("J", [dth], [ca.jacobian(twins.odometry(x[0:3], dth), dth)])(np.zeros(2))
+        qdot = np.asarray(twins.dynamics(x, np.zeros(2))).ravel()[0:3]
+        assert np.asarray(J).dot(om) == pytest.approx(qdot, abs=1e-12)
+    assert twins.matrix("wheel_speeds") @ np.r_[0, 0, 0, 1.0, 0] == pytest.approx([1 / p["r"]] * 2)
+
+
+def test_twins_are_checked_against_the_contract(robot, tmp_path):
+    """A contract whose matrix or shapes disagree with the twins is refused (one line)."""
+    import shutil
+    src = ROOT / "generated" / robot.name
+    gen = tmp_path / "gen" / robot.name
+    shutil.copytree(src / "casadi", gen / "casadi")
+    doc = json.loads((src / "contract.json").read_text())
+    ws = next(f for f in doc["functions"] if f["name"] == "wheel_speeds")
+    ws["matrix"][0][3] *= 1.001
+    (gen / "contract.json").write_text(json.dumps(doc))
+    with pytest.raises(GeneratedMissingError, match="differs from its matrix"):
+        load_twins(robot, tmp_path / "gen")
+    ws["matrix"][0][3] /= 1.001
+    ws["outputs"][0]["shape"] = [3]
+    (gen / "contract.json").write_text(json.dumps(doc))
+    with pytest.raises(GeneratedMissingError, match="contract.json says"):
+        load_twins(robot, tmp_path / "gen")
+
+
+def test_gain_sizes_are_checked_against_the_contract(robot):
+    """A robot whose computed-torque gains have 3 entries, where the contract's law takes
+    Kp[2]: refused when the twins are loaded (one line naming file and key; exit 2 in the
+    CLI, as every RobotFileError)."""
+    from dataclasses import replace
+    from derive.robot import RobotFileError
+    gains = {**robot.gains, "computed_torque": {"Kp": [1.0, 1.0, 1.0], "Kd": [2.0, 2.0, 2.0]}}
+    with pytest.raises(RobotFileError, match=r"gains\.computed_torque\.Kp: must be a list of 2 "):
+        load_twins(replace(robot, gains=gains), GENERATED)
+
+
+# ------------------------------------------------------------------ board file
+def test_board_reader_reads_the_checkout_board():
+    from pyruntime.board import DEFAULT_BOARD, load_board
+    b = load_board()
+    assert Path(b.path) == DEFAULT_BOARD == ROOT / "firmware" / "board.toml"
+    import tomllib
+    doc = tomllib.loads(DEFAULT_BOARD.read_text())
+    assert (b.encoder_lines, b.quadrature, b.adc_zero, b.adc_counts_per_amp) == (
+        doc["encoder"]["lines"], doc["encoder"]["quadrature"], doc["adc"]["zero"],
+        doc["adc"]["counts_per_amp"])
+
+
+@pytest.mark.parametrize("edit,needle", [
+    (("lines = 500", "lines = 0"), "encoder.lines: must be an integer in [1, 100000], got 0"),
+    (("lines = 500", "lines = 5.5"), "encoder.lines"),
+    (("quadrature = 4", "quadrature = 3"), "encoder.quadrature"),
+    (("counts_per_amp = 51.2", "counts_per_amp = -1.0"), "adc.counts_per_amp"),
+    (("counts_per_amp = 51.2", "counts_per_amp = 51.2\nbogus = 1"), "adc.bogus: unknown key"),
+    (("zero = 512", ""), "adc.zero: missing"),
+    (("[adc]", "[adc_renamed]"), "[adc]: missing table"),
+])
+def test_bad_board_file_one_line_exit_2(tmp_path, edit, needle):
+    board = (ROOT / "firmware" / "board.toml").read_text()
+    assert edit[0] in board
+    f = tmp_path / "board.toml"
+    f.write_text(board.replace(edit[0], edit[1], 1))
+    r = _cli("--scenario", "step-ct", "--board", str(f), "--json", "o.json", cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0] and str(f) in lines[0], r.stderr
+    assert not (tmp_path / "o.json").exists()
+
+
+def test_board_reader_tolerates_added_tables(tmp_path):
+    from pyruntime.board import load_board
+    f = tmp_path / "board.toml"
+    f.write_text((ROOT / "firmware" / "board.toml").read_text() + "\n[axis]\npwm_hz = 20000\n")
+    assert load_board(f).encoder_lines == load_board().encoder_lines
+
+
+def test_float_simulation_uses_the_board_encoder_resolution(robot, twins):
+    """A coarser encoder on the board makes the float run's odometry coarser."""
+    from dataclasses import replace
+    from pyruntime.board import load_board
+    sc = replace(S.named("step-ct", robot), plant="motor", feedback="encoders", duration=2.0)
+    fine = load_board()
+    coarse = replace(fine, encoder_lines=5)
+    a = S.run(sc, twins, progress=False, board=fine).traces[0]["dtheta"]
+    b = S.run(sc, twins, progress=False, board=coarse).traces[0]["dtheta"]
+    step = 2 * math.pi / coarse.counts_per_wheel_rev(robot.motor["N"])
+    q = np.abs(b[1:]) / step
+    assert np.allclose(q, np.round(q), atol=1e-9)          # whole counts of the coarse encoder
+    assert not np.allclose(a, b)
+
+
+# ------------------------------------------------------------------ bad input: exit 2, one line
+_GOOD = ("duration = 10.0\n[arena]\nsize = [8.0, 6.0]\n[start]\npose = [0.0, 0.0, 0.0]\n"
+         "[ball]\nposition = [1.0, 1.0]\nvelocity = [0.0, 0.0]\n[goal]\na = [-4.0, -1.0]\nb = [-4.0, 1.0]\n")
+
+
+@pytest.mark.parametrize("text,needle", [
+    (_GOOD.replace("duration = 10.0", "duration = 1e308"), "duration: must be a number in (0, 86400] s, got 1e+308"),
+    (_GOOD + "[vision]\nlatency = 1e308\n", "vision.latency: must be a number in [0, 10] s"),
+    (_GOOD + "[physics]\nball_decel = -1.0\n", "physics.ball_decel: must be a number in [0, 100]"),
+    (_GOOD.replace("duration = 10.0", "duration = nan"), "duration"),
+    (_GOOD.replace("duration = 10.0", 'duration = "10"'), "duration"),
+    (_GOOD + "[vision]\nrate_hz = 5000.0\n", "vision.rate_hz"),
+])
+def test_implausible_scenario_values_one_line_exit_2(tmp_path, text, needle):
+    f = tmp_path / "case.toml"
+    f.write_text(text)
+    r = _cli("--scenario-file", str(f), "--json", "o.json", "--plot", "o.png", cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0] and "case.toml" in lines[0], r.stderr
+    assert sorted(os.listdir(tmp_path)) == ["case.toml"]
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--scenario-file", "nothere.toml"], "not found"),
+    (["--scenario-file", "."], "is a folder"),
+    (["--scenario", "step-ct", "--plot", "nodir/o.png"], "does not exist"),
+    (["--scenario", "step-ct", "--json", "ro/o.json"], "not writable"),
+    (["--scenario", "step-ct", "--plot", "/proc/o.png"], "not writable"),   # even for root
+    (["--scenario", "step-ct", "--board", "nothere.toml"], "board file not found"),
+    (["--scenario", "step-ct", "--plant", "bogus"], "invalid choice"),
+])
+def test_bad_paths_and_flags_one_line_exit_2(tmp_path, args, needle):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:
+        if os.access(ro, os.W_OK) and "ro/o.json" in args:
+            pytest.skip("running as a user who can write a read-only folder (root)")
+        r = _cli(*args, cwd=tmp_path)
+        assert r.returncode == 2, r.stderr
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and needle in lines[0], r.stderr
+        assert sorted(os.listdir(tmp_path)) == ["ro"] and os.listdir(ro) == []
+    finally:
+        ro.chmod(0o755)
+
+
+def test_work_limit_refuses_with_the_estimate_unless_forced(robot):
+    from dataclasses import replace
+    sc = replace(S.named("ball", robot), duration=86400.0)
+    with pytest.raises(S.ScenarioError, match=r"8\.64e\+07 motion periods .* pass --force"):
+        S.check_work(sc, robot)
+    S.check_work(sc, robot, force=True)
+    S.check_work(S.named("ball", robot), robot)          # the shipped scenarios are within it
+    assert S.work(S.named("circle-ct", robot), robot)["motion_periods"] == 8 * 30 * 1000
+
+
+def test_cli_over_work_limit_exit_2(tmp_path):
+    f = tmp_path / "long.toml"
+    f.write_text(_GOOD.replace("duration = 10.0", "duration = 80000.0"))
+    r = _cli("--scenario-file", str(f), cwd=tmp_path)
+    assert r.returncode == 2 and "--force" in r.stderr and len(r.stderr.strip().splitlines()) == 1

@@ -13,7 +13,7 @@ The bound (pyruntime/sil_bounds.py, pyruntime/README.md "SIL"):
 * x2: the axle point follows the output point at l3 (heading tilt <= p / l3);
 * odometry C vs float: <= max_abs_error(q_next) per motion period, accumulated (encoders).
 
-Paper robot, ball (40 s, motor, encoders): 0.2259 m.  It holds while the float run stays in
+Paper robot, ball (40 s, motor, encoders): 0.275 m.  It holds while the float run stays in
 the fixed-point ranges and both runs take the same stage decisions (checked below); the
 circle starts are outside the ranges (float tau up to 18 N m, speed 3.7 m/s), so for them
 the tests bound the end state (end_bounds) and not the path.
@@ -34,8 +34,10 @@ import numpy as np
 import pytest
 
 from pyruntime import scenarios as S
-from pyruntime import sil
 from pyruntime import sil_bounds as B
+from pyruntime.board import load_board
+from pyruntime.layout import CT_CASTER
+from pyruntime.sil.controller import CController
 
 ROOT = Path(__file__).resolve().parents[1]
 ROBOT = ROOT / "robots" / "paper.toml"
@@ -51,7 +53,7 @@ def build_dir(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def ctl(twins, build_dir):
-    return sil.CController(twins, build_dir=build_dir)
+    return CController(twins, load_board(), build_dir=build_dir)
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +62,7 @@ def lib(ctl):
 
 
 def _sil(name, robot, twins, build_dir):
-    return sil.run_with_reference(S.named(name, robot), twins, progress=False, build_dir=build_dir)
+    return S.run_with_reference(S.named(name, robot), twins, progress=False, build_dir=build_dir)
 
 
 @pytest.fixture(scope="module")
@@ -76,28 +78,87 @@ def test_ball_scores_under_c_and_float(ball):
     assert ball.controller == "c" and ball.summary()["controller"] == "c"
 
 
-def test_ball_path_deviation_under_the_bound(ball, twins, ctl):
+def _independent_path_bound(twins, manifest_json: dict, board, duration: float) -> float:
+    """The README's path bound recomputed without pyruntime.sil_bounds: the manifest as
+    JSON, J by a central difference of the dynamics twin (affine in tau: exact to
+    rounding), ||g||_1 by integrating |impulse response| of 1/(s^2 + Kd s + Kp) from its
+    closed form (trapezoid, step 1e-4 s over 60 s: error < 1e-8 relative)."""
+    rb = twins.robot
+    fn = {f["name"]: f for f in manifest_json["functions"]}
+
+    def err(func, out):
+        return next(o["max_abs_error"] for o in fn[func]["outputs"] if o["name"] == out)
+
+    lsb_meas = max(2.0 ** -fb for fb in next(a["frac_bits"] for a in fn["current_loop"]["inputs"]
+                                             if a["name"] == "i_meas"))
+    current = rb.motor["N"] * rb.motor["Kt"] * (0.5 / board.adc_counts_per_amp
+                                                + max(err("torque_to_current", "i_ref")) + lsb_meas / 2)
+    eps = max(max(err(law, "tau")) for law in ("lyapunov", "computed_torque")) + current
+    x0 = np.zeros(5)
+    J = np.zeros((2, 2))
+    for k in range(2):
+        h = np.zeros(2)
+        h[k] = 1e-3
+        J[:, k] = (np.asarray(twins.dynamics(x0, h)).ravel()[3:5]
+                   - np.asarray(twins.dynamics(x0, -h)).ravel()[3:5]) / 2e-3
+    l3 = rb.robot["l3"]
+    d = max(math.hypot(*(J @ np.array([s0, s1]) * [1.0, l3]))
+            for s0 in (-eps, eps) for s1 in (-eps, eps))
+    t = np.arange(0.0, 60.0, 1e-4)
+    g1 = 0.0
+    for Kp, Kd in zip(rb.gains["computed_torque"]["Kp"], rb.gains["computed_torque"]["Kd"]):
+        r = np.roots([1.0, Kd, Kp])
+        if abs(r[0] - r[1]) < 1e-9:                      # double pole: g = t e^{p t}
+            g = t * np.exp(r[0].real * t)
+        else:
+            g = ((np.exp(r[0] * t) - np.exp(r[1] * t)) / (r[0] - r[1])).real
+        g1 = max(g1, float(np.trapezoid(np.abs(g), t)))
+    e_q = err("odometry", "q_next")
+    n = round(duration * rb.rates["motion_hz"])
+    return 2 * g1 * d + n * math.hypot(e_q[0], e_q[1])
+
+
+def test_ball_path_deviation_under_an_independently_computed_bound(ball, twins, ctl):
     run = ball.runs[0]
     sc = ball.scenario
-    bound = B.path_bound(twins, ctl.manifest, ctl.board, sc.plant, sc.feedback, sc.duration)
+    from conftest import GENERATED
+    want = _independent_path_bound(twins, json.loads((GENERATED / "c" / "manifest.json").read_text()),
+                                   ctl.board, sc.duration)
     # the conditions of the bound: float inside the fixed-point ranges, same decisions
     assert run["float_within_fixed_point_ranges"]
     assert [e["stage"] for e in run["stages"]] == [e["stage"] for e in run["float"]["stages"]]
-    assert run["path_bound_m"] == pytest.approx(bound["path_bound_m"], abs=1e-6)
-    assert 0.1 < bound["path_bound_m"] < 0.5          # the analysis gives 0.226 m here
-    assert 0 < run["max_path_deviation_m"] <= bound["path_bound_m"], run
+    # JSON rounds to 1e-6 m; the recomputation agrees to < 1e-8 relative (see its docstring)
+    assert run["path_bound_m"] == pytest.approx(want, abs=1e-6)
+    assert 0 < run["max_path_deviation_m"] <= run["path_bound_m"], run
     summary = json.loads(json.dumps(ball.summary()))
     assert summary["runs"][0]["max_path_deviation_m"] == run["max_path_deviation_m"]
+
+
+def test_l1_gain_is_the_worst_case_gain_of_the_error_dynamics():
+    """||g||_1 is what a worst-case disturbance achieves: d(t) = sign g(T - t) drives
+    e'' + Kd e' + Kp e = d to e(T) = ||g||_1 (up to the tail beyond T and the Euler step)."""
+    for Kp, Kd in ((1.0, 2.0), (1.0, 0.5), (4.0, 1.0)):
+        T, h = 40.0, 1e-3
+        t = np.arange(0.0, T, h)
+        r = np.roots([1.0, Kd, Kp])
+        g = (t * np.exp(r[0].real * t) if abs(r[0] - r[1]) < 1e-9 else
+             ((np.exp(r[0] * t) - np.exp(r[1] * t)) / (r[0] - r[1])).real)
+        dist = np.sign(g[::-1])
+        e, v = 0.0, 0.0
+        for dk in dist:                      # semi-implicit Euler, O(h) error
+            v += h * (dk - Kd * v - Kp * e)
+            e += h * v
+        assert e == pytest.approx(B.l1_gain(Kp, Kd), rel=5e-3), (Kp, Kd)
 
 
 def test_bound_parts_from_their_sources(twins, ctl):
     """eps from the manifest and the ADC, |d| from J of the generated dynamics, 1/Kp."""
     man = ctl.manifest
     rb = twins.robot
-    e_ct = max(man.max_abs_error("computed_torque", "tau"))
+    e_ct = max(B.max_abs_error(man, "computed_torque", "tau"))
     eps = B.torque_eps(man, ctl.board, "computed_torque", "motor", rb.motor)
     assert eps == pytest.approx(e_ct + rb.motor["N"] * rb.motor["Kt"] * (
-        0.5 / 51.2 + max(man.max_abs_error("torque_to_current", "i_ref")) + 0.5 * 2**-12))
+        0.5 / 51.2 + max(B.max_abs_error(man, "torque_to_current", "i_ref")) + 0.5 * 2**-12))
     assert B.torque_eps(man, ctl.board, "computed_torque", "ideal", rb.motor) == e_ct
     J = B.accel_jacobian(twins)
     p = rb.robot
@@ -187,10 +248,11 @@ def test_loop_calls_the_law_on_the_quantised_state(twins, ctl, lib):
     wmr_computed_torque of the state rounded into its formats."""
     from pyruntime.plant import build_plant
     plant = build_plant(twins, "ideal")
-    runner = ctl.chunk_runner(plant, "state")
+    runner = ctl.motion_runner(plant, "state", ctl.board)
+    lay = twins.layouts
     x0 = [0.3, -0.2, 0.4, 0.5, -0.3]
-    S0 = runner.L.pack(plant.x0(x0))
-    sp = np.array([1, 1.0, 1.0, 0.1, 0, 0, 0], float)             # CT caster to (1, 1)
+    S0 = lay.pack_state(runner.L, plant.x0(x0))
+    sp = lay.setpoint.pack(mode=CT_CASTER, p_d=[1.0, 1.0], p_d_dot=[0.1, 0.0])  # to (1, 1)
     _, log = runner.run(S0, sp, 1)
     man = ctl.manifest
 
@@ -203,35 +265,30 @@ def test_loop_calls_the_law_on_the_quantised_state(twins, ctl, lib):
                    Kp=fx("Kp", rb.gains["computed_torque"]["Kp"]),
                    Kd=fx("Kd", rb.gains["computed_torque"]["Kd"]))["tau"]
     frac = man.fmt("computed_torque", "tau")[0].frac
-    assert list(log[10:12, 0]) == [t / 2**frac for t in tau]
+    assert list(lay.log.get(log, "tau")[:, 0]) == [t / 2**frac for t in tau]
+    assert list(lay.log.get(log, "xhat")[:, 0]) == [
+        f.to_real(n) for f, n in zip(man.fmt("computed_torque", "x"), fx("x", x0))]
     runner.close()
 
 
-def test_sil_plant_matches_the_float_plant(twins):
-    """The SIL plant uses omega = W eta (checked against the twin) in place of the
-    twin's least-squares form: the same step to rounding."""
-    import casadi as ca
-    from pyruntime.plant import motor_substep
-    lin = sil.linear_wheel_speeds(twins)
-    assert lin.name() == "wheel_speeds_linear"
-    Fa, _ = motor_substep(twins)
-    Fb, _ = motor_substep(twins, omega_of=lin)
-    rng = np.random.default_rng(1)
-    for _ in range(20):
-        x = rng.uniform(-2, 2, 9)
-        V = rng.uniform(-24, 24, 2)
-        a = np.array(Fa(x0=x, p=V)["xf"]).ravel()
-        b = np.array(Fb(x0=x, p=V)["xf"]).ravel()
-        assert np.max(np.abs(a - b)) < 1e-12
-    assert isinstance(lin, ca.Function)
+def test_c_layout_header_matches_the_python_layouts(ctl, lib, twins):
+    """The rendered sil_layout.h and the library agree with pyruntime/layout.py (the
+    library checks the sizes at load; this checks the rendered names and sizes)."""
+    from pyruntime.sil.build import render_header
+    h = render_header(ctl.manifest, twins.layouts)
+    for P in (twins.layouts.setpoint, twins.layouts.log, twins.layouts.view):
+        assert f"#define SIL_{P.name.upper()}_SIZE {P.size}\n" in h
+        for name, n in P.fields:
+            assert f"    double {name}[{n}];\n" in h
+    assert lib.lib.sil_log_size() == 8 * twins.layouts.log.size
 
 
 def test_path_deviation_is_a_path_distance():
     t = np.linspace(0, 1, 1001)
     a = np.stack([t, 0 * t], axis=1)
-    assert sil.path_deviation(a, a[::-1]) == 0.0                 # same path, other timing
-    assert sil.sync_deviation(a, a[::-1]) == pytest.approx(1.0)
-    assert sil.path_deviation(a, a + [0, 0.1]) == pytest.approx(0.1)
+    assert B.path_deviation(a, a[::-1]) == 0.0                   # same path, other timing
+    assert B.sync_deviation(a, a[::-1]) == pytest.approx(1.0)
+    assert B.path_deviation(a, a + [0, 0.1]) == pytest.approx(0.1)
 
 
 @pytest.mark.parametrize("name", ["step-ct", "step-lyapunov"])
