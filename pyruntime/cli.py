@@ -19,6 +19,7 @@ from pathlib import Path
 
 from derive.robot import RobotFileError, load_robot
 from pyruntime import scenarios as S
+from pyruntime import sweep as W
 from pyruntime.board import DEFAULT_BOARD, BoardError, load_board
 from pyruntime.plant import PlantError
 from pyruntime.plots import render
@@ -101,7 +102,40 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--force", action="store_true",
                    help="run even when the scenario is over the work limit")
     s.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    w = sub.add_parser("sweep", help="Monte-Carlo campaign on Dask (see pyruntime/sweep.py)")
+    w.add_argument("spec", metavar="SPEC.toml", help="campaign spec: base, runs, seed, controller, [vary]")
+    w.add_argument("--scheduler", metavar="ADDRESS", help="existing Dask scheduler (tcp://HOST:PORT); "
+                   "default: a local cluster of worker processes")
+    w.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: cores)")
+    w.add_argument("--out", metavar="DIR", default="out/sweep", help="results folder (default %(default)s)")
+    w.add_argument("--robot", default="robots/paper.toml", help="robot file (default %(default)s)")
+    w.add_argument("--generated", metavar="DIR", default=None, help="folder holding <robot>/casadi")
+    w.add_argument("--replay", type=int, metavar="RUN", help="re-run one run with its drawn parameters")
+    w.add_argument("--plot", metavar="PATH", help="with --replay: write its PNG figure here")
+    w.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return ap
+
+
+def sweep_main(args) -> int:
+    """``sweep``: a campaign, or ``--replay`` of one run (errors: see main)."""
+    if args.workers is not None and not 1 <= args.workers <= 256:
+        raise W.SweepError(f"--workers {args.workers}: must be in 1..256")
+    spec = W.load_spec(args.spec)
+    if args.replay is not None:
+        if args.plot:
+            check_writable(args.plot)
+        row, res = W.replay(spec, args.replay, args.robot, args.generated)
+        if args.plot:
+            write_atomic(args.plot, render(res))
+        print(json.dumps(row))
+        return EXIT_OK
+    s = W.campaign(spec, Path(args.out), args.robot, args.generated, args.scheduler,
+                   args.workers, progress=not args.no_progress)
+    lo, hi = s["success_rate_wilson95"]
+    print(f"sweep {spec.base}: {s['runs']} runs, success {s['success']} ({s['success_rate']:.1%}, "
+          f"95 % CI {lo:.1%}-{hi:.1%}), {s['failed_runs']} failed; wrote {args.out}/runs.parquet, "
+          f"summary.json and plots")
+    return EXIT_OK
 
 
 def _one_line(e: BaseException) -> str:
@@ -143,8 +177,10 @@ def main(argv=None) -> int:
     except SystemExit as e:  # argparse already printed its one-line error (or --help)
         return int(e.code or 0)
     try:
+        if args.cmd == "sweep":
+            return sweep_main(args)
         sc, res = _sim(args)
-    except INPUT_ERRORS + (CliError,) as e:
+    except INPUT_ERRORS + (CliError, W.SweepError) as e:
         print(f"error: {_one_line(e)}", file=sys.stderr)
         return EXIT_INPUT
     except SilError as e:

@@ -378,12 +378,14 @@ def _board(board: Board | None) -> Board:
 
 def run_fixed(sc: Scenario, twins: Twins, controller_kind="float",
               progress: bool = True, chunk_s: float = 1.0, log_every: int = 10,
-              board: Board | None = None) -> Result:
-    """step/circle: one law, fixed target, all starts as one batch."""
+              board: Board | None = None, plant_twins: Twins | None = None) -> Result:
+    """step/circle: one law, fixed target, all starts as one batch.
+
+    ``plant_twins``: the plant's model when it differs from the controllers' (campaigns)."""
     t0 = time.perf_counter()
     board = _board(board)
     ctl = _controller(controller_kind, twins, board)
-    plant = build_plant(twins, sc.plant)
+    plant = build_plant(plant_twins or twins, sc.plant)
     LOG = twins.layouts.log
     mode = LYAPUNOV if sc.law == "lyapunov" else CT_MODE["caster"]
     nb = len(sc.x0)
@@ -464,12 +466,13 @@ class BallFilter:
 
 
 def run_ball(sc: Scenario, twins: Twins, controller_kind="float",
-             progress: bool = True, board: Board | None = None) -> Result:
+             progress: bool = True, board: Board | None = None,
+             plant_twins: Twins | None = None) -> Result:
     """Ball scenarios: motion loop batched between vision frames, behaviour per frame."""
     t0 = time.perf_counter()
     board = _board(board)
     ctl = _controller(controller_kind, twins, board)
-    plant = build_plant(twins, sc.plant)
+    plant = build_plant(plant_twins or twins, sc.plant)
     lay, LOG = twins.layouts, twins.layouts.log
     goal = make_goal(sc.goal_a, sc.goal_b, sc.arena)
     world = World(sc.arena, goal, sc.body, sc.ball_model)
@@ -558,11 +561,12 @@ def run_ball(sc: Scenario, twins: Twins, controller_kind="float",
 
 
 def run_one(sc: Scenario, twins: Twins, controller="float", progress: bool = True,
-            board: Board | None = None) -> Result:
-    """One controller (kind or object)."""
+            board: Board | None = None, plant_twins: Twins | None = None) -> Result:
+    """One controller (kind or object); ``plant_twins``: a plant model other than the
+    controllers' nominal one (float only)."""
     if sc.kind == "ball":
-        return run_ball(sc, twins, controller, progress, board)
-    return run_fixed(sc, twins, controller, progress, board=board)
+        return run_ball(sc, twins, controller, progress, board, plant_twins=plant_twins)
+    return run_fixed(sc, twins, controller, progress, board=board, plant_twins=plant_twins)
 
 
 def run_with_reference(sc: Scenario, twins: Twins, progress: bool = True,
@@ -603,10 +607,15 @@ def run_with_reference(sc: Scenario, twins: Twins, progress: bool = True,
 
 
 def run(sc: Scenario, twins: Twins, controller_kind: str = "float", progress: bool = True,
-        board: Board | None = None) -> Result:
+        board: Board | None = None, plant_twins: Twins | None = None) -> Result:
     """``float``: the CasADi twins.  ``c``: the fixed-point C in closed loop (SIL), and
     the float run of the same scenario as its reference.  ``board``: the board file's
-    sensors (default: firmware/board.toml of the checkout)."""
+    sensors (default: firmware/board.toml of the checkout).  ``plant_twins`` (float
+    only): a plant model other than the controllers' nominal one."""
+    if plant_twins is not None and plant_twins is not twins:
+        if controller_kind != "float":
+            raise ScenarioError("a plant other than the nominal model needs controller float")
+        return run_one(sc, twins, controller_kind, progress, board, plant_twins=plant_twins)
     if controller_kind == "c":
         return run_with_reference(sc, twins, progress, board=board)
     return run_one(sc, twins, controller_kind, progress, board)
