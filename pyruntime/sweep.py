@@ -294,7 +294,8 @@ def apply(spec: Spec, robot, twins, dyn_param, sc, vals: dict, seed: int):
     sc = replace(sc, seed=seed, vision=replace(sc.vision, **vis), **kw)
     if theta == [float(robot.robot[k]) for k in THETA] and motor == robot.motor:
         return sc, twins
-    x, tau = ca.SX.sym("x", 5), ca.SX.sym("tau", 2)
+    n_x, n_tau = twins.contract["dynamics"].sizes[0]
+    x, tau = ca.SX.sym("x", n_x), ca.SX.sym("tau", n_tau)
     dyn = ca.Function("dynamics", [x, tau], [dyn_param(x, tau, ca.DM(theta))], ["x", "tau"], ["xdot"])
     plant = replace(twins, robot=replace(robot, motor=motor), f={**twins.f, "dynamics": dyn})
     return sc, plant

@@ -523,3 +523,16 @@ def test_cli_over_work_limit_exit_2(tmp_path):
     f.write_text(_GOOD.replace("duration = 10.0", "duration = 80000.0"))
     r = _cli("--scenario-file", str(f), cwd=tmp_path)
     assert r.returncode == 2 and "--force" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_readme_lists_every_scenario_value_with_its_range():
+    """pyruntime/README.md's table is the schema's (one row per key, same range text)."""
+    text = (ROOT / "pyruntime" / "README.md").read_text()
+    rows = {}
+    for k, r in S.SCHEMA.items():
+        for kk, rr in ([(None, r)] if isinstance(r, S.Rule) else r.items()):
+            rows[k if kk is None else f"{k}.{kk}"] = rr.describe()
+    section = text.split("### Scenario-file values", 1)[1].split("\n## ", 1)[0]
+    table = [ln for ln in section.splitlines() if ln.startswith("| `")]
+    got = {ln.split("`")[1]: ln.split("|")[2].strip() for ln in table}
+    assert got == rows
