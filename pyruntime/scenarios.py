@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 import time
 import tomllib
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -189,7 +189,6 @@ SCHEMA = {
     },
 }
 _REQUIRED = ("duration", "arena", "start", "ball", "goal")
-assert set(SCHEMA["behaviour"]) == {f.name for f in fields(BehaviourConfig)}
 
 
 def parse_scenario(data: dict, path: str = "<scenario>", robot=None) -> Scenario:

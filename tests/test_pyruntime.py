@@ -536,3 +536,9 @@ def test_readme_lists_every_scenario_value_with_its_range():
     table = [ln for ln in section.splitlines() if ln.startswith("| `")]
     got = {ln.split("`")[1]: ln.split("|")[2].strip() for ln in table}
     assert got == rows
+
+
+def test_scenario_schema_covers_every_behaviour_setting():
+    from dataclasses import fields
+    from pyruntime.behaviour import BehaviourConfig
+    assert set(S.SCHEMA["behaviour"]) == {f.name for f in fields(BehaviourConfig)}

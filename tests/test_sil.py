@@ -298,3 +298,20 @@ def test_step_responses_in_range_stay_under_the_bound(name, robot, twins, build_
     run = res.runs[0]
     assert run["float_within_fixed_point_ranges"]
     assert run["max_path_deviation_m"] <= run["path_bound_m"], run
+
+
+def test_c_log_carries_the_odometry_and_current_loop_inputs(ball, ctl):
+    """The C loop logs what it fed wmr_odometry and wmr_current_loop (by name, from the
+    generated header): whole LSBs of their formats, inside their manifest ranges, live."""
+    tr = ball.traces[0]
+    man = ctl.manifest
+    for key, func, arg in (("dtheta", "odometry", "dtheta"), ("i_meas_min", "current_loop", "i_meas"),
+                           ("i_meas_max", "current_loop", "i_meas"),
+                           ("i_ref", "torque_to_current", "i_ref")):
+        v = tr[key][1:]
+        for k, f in enumerate(man.fmt(func, arg)):
+            n = v[:, k] * 2.0 ** f.frac
+            assert np.array_equal(n, np.round(n)), key                 # whole LSBs
+            assert n.min() >= f.lo and n.max() <= f.hi, key
+        assert np.abs(v).max() > 0, key
+    assert np.all(tr["i_meas_min"][1:] <= tr["i_meas_max"][1:])
