@@ -212,7 +212,7 @@ def _cli(*args, cwd):
                           cwd=cwd, env=env, capture_output=True, text=True)
 
 
-def test_cli_json_and_plot_contract(tmp_path):
+def test_cli_writes_summary_json_and_png(tmp_path):
     j, png = tmp_path / "s.json", tmp_path / "s.png"
     r = _cli("--scenario", "step-ct", "--json", str(j), "--plot", str(png), cwd=tmp_path)
     assert r.returncode == 0, r.stderr
