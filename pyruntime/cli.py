@@ -3,7 +3,7 @@
 Library code raises; only this module turns an exception into one line and an exit code:
 0 success, 2 bad input of any kind (file, value, flag, a path that cannot be read or
 written), 1 an unexpected internal error (one line saying so). Outputs are rendered in
-memory first and written atomically (temp file + rename) into folders checked writable
+memory first and written atomically (``wmrio.render.write_bytes``) into folders checked writable
 before the run starts, so a failed run leaves nothing half-written.
 """
 
@@ -26,6 +26,7 @@ from pyruntime.plots import render
 from pyruntime.sil.build import SilError
 from pyruntime.twins import GeneratedMissingError, load_twins
 from pyruntime.world import WorldError
+from wmrio.render import write_bytes
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT = 0, 1, 2
 #: Errors that mean bad input (exit 2); any other exception is internal (exit 1).
@@ -35,23 +36,6 @@ INPUT_ERRORS = (RobotFileError, S.ScenarioError, BoardError, GeneratedMissingErr
 
 class CliError(Exception):
     """Bad command-line input (a path that cannot be written, ...): exit 2."""
-
-
-def write_atomic(path: str | Path, data: bytes) -> None:
-    """Write data to path via a temporary file in the same folder and os.replace."""
-    p = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", dir=p.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, p)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
 
 
 def check_writable(path: str | Path) -> None:
@@ -126,7 +110,7 @@ def sweep_main(args) -> int:
             check_writable(args.plot)
         row, res = W.replay(spec, args.replay, args.robot, args.generated)
         if args.plot:
-            write_atomic(args.plot, render(res))
+            write_bytes(args.plot, render(res))
         print(json.dumps(row))
         return EXIT_OK
     s = W.campaign(spec, Path(args.out), args.robot, args.generated, args.scheduler,
@@ -164,7 +148,7 @@ def _sim(args) -> tuple:
         blobs.append((args.plot, render(res)))
     for path, data in blobs:
         try:
-            write_atomic(path, data)
+            write_bytes(path, data)
         except OSError as e:
             raise CliError(f"{path}: cannot write ({e.strerror})") from None
     return sc, res
