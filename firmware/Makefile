@@ -4,8 +4,8 @@
 #   make -C firmware pic    PIC18F4431 image with SDCC=/path/to/sdcc (PIC16 port), else skip
 #   make -C firmware fuzz   run the fuzz driver (FUZZ_FRAMES frames, ASan + UBSan)
 #
-# Inputs: ROBOT (robot file), GEN (generated/<robot>/c with manifest.json), board.toml.
-# STANDIN=1 builds against the test-only stand-in of the generated code instead.
+# Inputs: ROBOT (robot file), GEN (generated/<robot>/c with manifest.json; its parent holds
+# contract.json), board.toml.
 
 FW := $(abspath $(dir $(lastword $(MAKEFILE_LIST))))
 ROOT := $(abspath $(FW)/..)
@@ -18,16 +18,11 @@ CLANG ?= clang
 FUZZ_FRAMES ?= 1000000
 FUZZ_SEED ?= 1
 
-ifeq ($(STANDIN),1)
-GEN := $(O)/standin
-LAW_SRCS := $(FW)/test/standin/wmr_control_standin.c
-LAW_LIBS := -lm
-else
 GEN ?= $(ROOT)/generated/$(NAME)/c
 LAW_SRCS = $(wildcard $(GEN)/*.c)
 LAW_LIBS :=
-endif
 MANIFEST := $(GEN)/manifest.json
+CONTRACT := $(GEN)/../contract.json
 CFG := $(O)/gen
 
 APP_SRCS := src/fw_app.c src/fw_proto.c
@@ -49,15 +44,10 @@ lib: $(O)/libwmr_fw.so
 exe: $(O)/wmr_fw_host
 fuzz-bin: $(O)/fuzz_link
 
-ifeq ($(STANDIN),1)
-$(MANIFEST): $(FW)/test/standin/gen_standin.py
-	$(PYTHON) $< $(O)/standin
-else
-$(MANIFEST):
-	@echo "firmware: $(MANIFEST) missing: run 'make firmware' at the top (renders generated/$(NAME)/c), or build with STANDIN=1"; exit 1
-endif
+$(MANIFEST) $(CONTRACT):
+	@echo "firmware: $@ missing: run 'make derive c' at the top (renders generated/$(NAME))"; exit 1
 
-$(CFG)/fw_config.h: $(MANIFEST) $(ROBOT) $(FW)/board.toml $(FW)/tools/gen_config.py $(wildcard $(FW)/tools/templates/*.jinja)
+$(CFG)/fw_config.h: $(MANIFEST) $(CONTRACT) $(ROBOT) $(FW)/board.toml $(FW)/tools/gen_config.py $(wildcard $(FW)/tools/templates/*.jinja)
 	$(PYTHON) $(FW)/tools/gen_config.py --robot $(ROBOT) --board $(FW)/board.toml --manifest $(MANIFEST) --out $(CFG)
 $(CFG)/fw_formats.h $(CFG)/board.json: $(CFG)/fw_config.h
 

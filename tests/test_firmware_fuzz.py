@@ -38,10 +38,8 @@ def test_million_frames_under_sanitizers(tmp_path):
 
 @pytest.mark.skipif(shutil.which("clang") is None, reason="clang not installed (apt-get install clang libclang-rt-14-dev)")
 def test_libfuzzer_variant(tmp_path):
-    gen = ROOT / "generated" / "paper" / "c"
-    extra = [] if (gen / "manifest.json").exists() else ["STANDIN=1"]
     r = subprocess.run(["make", "-s", "-C", str(ROOT / "firmware"), "fuzz-libfuzzer", f"O={tmp_path}",
-                        "LF_RUNS=20000", *extra], capture_output=True, text=True, env=SAN_ENV, timeout=600)
+                        "LF_RUNS=20000"], capture_output=True, text=True, env=SAN_ENV, timeout=600)
     if "-fsanitize=fuzzer" in r.stderr and "unsupported" in r.stderr:
         pytest.skip("clang without libFuzzer runtime (apt-get install libclang-rt-14-dev)")
     assert r.returncode == 0, (r.stdout + r.stderr)[-4000:]

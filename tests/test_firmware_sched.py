@@ -2,7 +2,9 @@
 rate from [rates], the order of the loops, and the motion loop's deadline."""
 
 import importlib.util
+import json
 import re
+import shutil
 from pathlib import Path
 
 import pytest
@@ -98,12 +100,18 @@ def test_overrun_is_counted_and_the_current_loop_keeps_its_rate(fw):
 
 
 def test_rates_follow_the_robot_file(tmp_path):
-    """motion_hz = 500 in a copy of the robot file: a release every 20 ticks."""
+    """motion_hz = 500 in a copy of the robot file and of its contract.json (the rates the
+    firmware runs at are the contract's; gen_config refuses a robot file that disagrees): a
+    release every 20 ticks."""
     text = (ROOT / "robots" / "paper.toml").read_text()
     robot = tmp_path / "slow.toml"
     robot.write_text(re.sub(r"(?m)^motion_hz = [0-9.]+", "motion_hz = 500.0", text))
-    out = wmr_fw.build(tmp_path / "b", targets=("lib",), ROBOT=robot,
-                       GEN=ROOT / "generated" / "paper" / "c")
+    gen = tmp_path / "gen"
+    shutil.copytree(ROOT / "generated" / "paper", gen)
+    contract = json.loads((gen / "contract.json").read_text())
+    contract["rates_hz"]["motion"] = 500.0
+    (gen / "contract.json").write_text(json.dumps(contract))
+    out = wmr_fw.build(tmp_path / "b", targets=("lib",), ROBOT=robot, GEN=gen / "c")
     fw = wmr_fw.Firmware(out / "libwmr_fw.so")
     trace = run_traced(fw, 1000)
     check_schedule(trace, 1000, 20, cost=0)

@@ -69,7 +69,9 @@ def _manifest_with(tmp_path, fn: dict):
 
 
 def _arg(name, ctype, n, lo=-1.0, hi=1.0, frac=12):
-    return {"name": name, "ctype": ctype, "frac_bits": [frac] * n, "min": [lo] * n, "max": [hi] * n}
+    return {"name": name, "ctype": ctype, "frac_bits": [frac] * n, "min": [lo] * n, "max": [hi] * n,
+            "int_min": [int(lo * 2**frac)] * n, "int_max": [int(hi * 2**frac)] * n,
+            "max_abs_error": [2.0**-frac] * n}
 
 
 @pytest.mark.parametrize("case,fn,what", [

@@ -91,16 +91,10 @@ def decode_stream(data: bytes, ids=None) -> list[tuple[int, int, dict]]:
     return out
 
 
-def build(out: Path, targets=("lib",), standin: bool | None = None, **make_vars) -> Path:
-    """make -C firmware <targets> O=out; standin=None picks the stand-in only if
-    generated/<robot>/c has no manifest yet. Returns out."""
-    if standin is None:
-        gen = make_vars.get("GEN", FIRMWARE_DIR.parent / "generated" / "paper" / "c")
-        standin = not (Path(gen) / "manifest.json").exists()
+def build(out: Path, targets=("lib",), **make_vars) -> Path:
+    """make -C firmware <targets> O=out (against generated/<robot>/c). Returns out."""
     args = ["make", "-s", "-C", str(FIRMWARE_DIR), *targets, f"O={out}"]
     args += [f"{k}={v}" for k, v in make_vars.items()]
-    if standin:
-        args.append("STANDIN=1")
     subprocess.run(args, check=True, capture_output=True, text=True)
     return Path(out)
 

@@ -8,6 +8,9 @@ writes fw_config.h (rates, clocks, sensor scales as integer multiply/shift pairs
 fw_formats.h (the C type of every argument of every generated function, from the
 manifest) and board.json (the same sensor scales, for the SIL simulator).
 Every conversion constant is computed here, in Python, so the firmware has no float.
+
+Shapes, rates and integer ranges come from the contract (wmrio.contract: contract.json
+next to the manifest's folder, and manifest.json), never from a table typed here.
 """
 
 from __future__ import annotations
@@ -19,21 +22,20 @@ import sys
 import tomllib
 from pathlib import Path
 
-import jinja2
+ROOT = Path(__file__).resolve().parents[2]
+if str(ROOT) not in sys.path:  # run as a script by firmware/Makefile
+    sys.path.insert(0, str(ROOT))
+from wmrio.contract import Contract, ContractError, Manifest, load_contract, load_manifest  # noqa: E402
+from wmrio.render import environment, write_text  # noqa: E402
 
 WIRE_FRAC = 16  # link and internal setpoints/gains: real = int / 2^16 (Q16.16 in int32)
 
-# The generated functions the firmware calls, with the shapes its call sites assume
-# (inputs, then outputs). This is the firmware's side of the contract in issue 4.
-CONTRACT = {
-    "lyapunov": ([("x", 5), ("q_d", 3), ("Kp", 3), ("Kd", 3)], [("tau", 2)]),
-    "computed_torque": ([("x", 5), ("p_d", 2), ("p_d_dot", 2), ("p_d_ddot", 2),
-                         ("Kp", 2), ("Kd", 2)], [("tau", 2)]),
-    "odometry": ([("q", 3), ("dtheta", 2)], [("q_next", 3)]),
-    "torque_to_current": ([("tau", 2)], [("i_ref", 2)]),
-    "current_loop": ([("i_ref", 2), ("i_meas", 2), ("integ", 2)],
-                     [("duty", 2), ("integ_next", 2)]),
-}
+# The generated functions the firmware calls and the rate each one runs at in it. Their
+# shapes are the contract's (contract.json); the C call sites assert the lengths they
+# index (WMR_<F>_<A>_LEN of the generated header) and check_contract() the relations
+# between them (x = pose ++ eta, one element per wheel, ...).
+FW_CALLS = {"lyapunov": "motion", "computed_torque": "motion", "odometry": "motion",
+            "torque_to_current": "motion", "current_loop": "current"}
 CTYPES = {"int16_t": ("INT16_MIN", "INT16_MAX"), "int32_t": ("INT32_MIN", "INT32_MAX")}
 
 
@@ -78,29 +80,75 @@ def exact_int(v: float, what: str) -> int:
     return n
 
 
-def check_manifest(manifest: dict) -> dict:
-    """Index the manifest by function name; check it against CONTRACT."""
-    funcs = {f["name"]: f for f in manifest.get("functions", [])}
-    for name, (ins, outs) in CONTRACT.items():
-        if name not in funcs:
-            raise ConfigError(f"manifest: function {name!r} missing (the firmware calls it)")
-        f = funcs[name]
-        for kind, want in (("inputs", ins), ("outputs", outs)):
-            got = [(a["name"], len(a["frac_bits"])) for a in f[kind]]
-            if got != want:
-                raise ConfigError(f"manifest: {name} {kind} are {got}, the firmware expects {want}")
-            for a in f[kind]:
-                if a["ctype"] not in CTYPES:
-                    raise ConfigError(f"manifest: {name}.{a['name']}: ctype {a['ctype']!r} "
-                                      f"not one of {sorted(CTYPES)}")
+def check_contract(contract: Contract, manifest: Manifest) -> dict:
+    """The functions the firmware calls, from the manifest, checked against the contract:
+    present, fixed point, run at the firmware's rate for them, shaped as contract.json says,
+    and related as the call sites use them (eq. 12: one element per wheel; the laws' state
+    x is the odometry's pose followed by eta). Returns {name: ManifestFunction}."""
+    try:
+        manifest.check_against(contract)
+        funcs = {name: manifest[name] for name in FW_CALLS}
+        for name, rate in FW_CALLS.items():
+            spec = contract[name]
+            if not spec.fixed_point:
+                raise ConfigError(f"contract: {name} has no fixed-point C (the firmware calls it)")
+            if spec.rate != rate:
+                raise ConfigError(f"contract: {name} runs at {spec.rate!r}, the firmware runs it "
+                                  f"in its {rate!r} loop")
+        wheels = contract["eta_from_wheels"].input("omega").size
+        n_eta = contract["eta_from_wheels"].output("eta").size
+        n_q = contract["odometry"].input("q").size
+        per_wheel = [("odometry", "dtheta"), ("torque_to_current", "tau"),
+                     ("torque_to_current", "i_ref"), ("current_loop", "i_ref"),
+                     ("current_loop", "i_meas"), ("current_loop", "integ"),
+                     ("current_loop", "duty"), ("lyapunov", "tau"), ("computed_torque", "tau")]
+        for f, a in per_wheel:
+            if funcs[f].arg(a).size != wheels:
+                raise ConfigError(f"contract: {f}.{a} has {funcs[f].arg(a).size} elements, "
+                                  f"the robot has {wheels} wheels")
+        for law in ("lyapunov", "computed_torque"):
+            if funcs[law].input("x").size != n_q + n_eta:
+                raise ConfigError(f"contract: {law}.x is not the pose ({n_q}) and eta ({n_eta})")
+        if funcs["odometry"].output("q_next").size != n_q:
+            raise ConfigError("contract: odometry q_next and q differ in size")
+    except ContractError as e:
+        raise ConfigError(str(e)) from None
     return funcs
 
 
-def build(robot: dict, board: dict, manifest: dict, robot_name: str) -> dict:
+def eta_gains(contract: Contract) -> tuple[float, float]:
+    """(a, b) of eta = [[a, a], [b, -b]] omega (eq. 12 inverted, contract.json's matrix):
+    the sum/difference form the firmware's speed code computes; ConfigError otherwise."""
+    m = contract["eta_from_wheels"].matrix
+    if m is None or len(m) != 2 or any(len(row) != 2 for row in m):
+        raise ConfigError("contract: eta_from_wheels has no 2x2 matrix")
+    (a0, a1), (b0, b1) = m
+    tol = 1e-12 * max(abs(a0), abs(b0), 1e-300)
+    if not (a0 > 0 and b0 > 0 and abs(a0 - a1) <= tol and abs(b0 + b1) <= tol):
+        raise ConfigError(f"contract: eta_from_wheels = {[list(r) for r in m]} is not "
+                          "[[a, a], [b, -b]] with a, b > 0 (the firmware computes eta1 from "
+                          "the wheel sum and eta2 from the difference)")
+    return a0, b0
+
+
+def q16_range(fmt) -> tuple[int, int]:
+    """The Q16 values v whose real value v / 2^16 lies in the manifest's exact range
+    [int_min, int_max] / 2^frac (integer arithmetic): the gains the link accepts."""
+    s = WIRE_FRAC - fmt.frac
+    if s >= 0:
+        return fmt.lo << s, fmt.hi << s
+    return -((-fmt.lo) >> -s), fmt.hi >> -s   # ceil, floor
+
+
+def build(robot: dict, board: dict, contract: Contract, manifest: Manifest, robot_name: str) -> dict:
     """All values the templates print, computed and checked here."""
-    funcs = check_manifest(manifest)
-    rates, motor, geo = robot["rates"], robot["motor"], robot["robot"]
-    current_hz, motion_hz = rates["current_hz"], rates["motion_hz"]
+    funcs = check_contract(contract, manifest)
+    motor, geo = robot["motor"], robot["robot"]
+    current_hz, motion_hz = contract.rate_hz("current_loop"), contract.rate_hz("odometry")
+    for key, hz in (("current_hz", current_hz), ("motion_hz", motion_hz)):
+        if robot.get("rates", {}).get(key, hz) != hz:
+            raise ConfigError(f"[rates] {key} = {robot['rates'][key]:g} but {contract.path} says "
+                              f"{hz:g}: re-run `make derive`")
     motion_div = exact_int(current_hz / motion_hz, "[rates] current_hz / motion_hz")
     if not 1 <= motion_div <= 255:
         raise ConfigError(f"current_hz / motion_hz = {motion_div} must be in 1..255")
@@ -130,14 +178,13 @@ def build(robot: dict, board: dict, manifest: dict, robot_name: str) -> dict:
         raise ConfigError("[encoder] velocity_window must be a power of two up to 16")
     rad_per_count = 2 * math.pi / cpw
     T = 1.0 / motion_hz
-    r, l = geo["r"], geo["l"]
+    a_eta, b_eta = eta_gains(contract)
 
-    odo = funcs["odometry"]
-    dtheta_frac = odo["inputs"][1]["frac_bits"]
+    dtheta_frac = funcs["odometry"].input("dtheta").frac
     k_dtheta = [scale(rad_per_count * 2**f, f"dtheta[{i}] scale") for i, f in enumerate(dtheta_frac)]
-    k_eta1 = scale(r / 2 * rad_per_count / (window * T) * 2**WIRE_FRAC, "eta1 scale")
-    k_eta2 = scale(r / (2 * l) * rad_per_count / (window * T) * 2**WIRE_FRAC, "eta2 scale")
-    imeas_frac = funcs["current_loop"]["inputs"][1]["frac_bits"]
+    k_eta1 = scale(a_eta * rad_per_count / (window * T) * 2**WIRE_FRAC, "eta1 scale")
+    k_eta2 = scale(b_eta * rad_per_count / (window * T) * 2**WIRE_FRAC, "eta2 scale")
+    imeas_frac = funcs["current_loop"].input("i_meas").frac
     cpa = board["adc"]["counts_per_amp"]
     k_adc = [scale(2**f / cpa, f"i_meas[{i}] scale") for i, f in enumerate(imeas_frac)]
     k_wire_amp = scale(2**WIRE_FRAC / cpa, "ADC to Q16 amps")
@@ -150,31 +197,26 @@ def build(robot: dict, board: dict, manifest: dict, robot_name: str) -> dict:
     gain_range, gain_init = {}, {}
     for key, fname, arg in (("lyap_kp", "lyapunov", "Kp"), ("lyap_kd", "lyapunov", "Kd"),
                             ("ct_kp", "computed_torque", "Kp"), ("ct_kd", "computed_torque", "Kd")):
-        a = next(a for a in funcs[fname]["inputs"] if a["name"] == arg)
-        lo = [math.ceil(v * 2**WIRE_FRAC) for v in a["min"]]
-        hi = [math.floor(v * 2**WIRE_FRAC) for v in a["max"]]
-        law = "lyapunov" if fname == "lyapunov" else "computed_torque"
+        a = funcs[fname].input(arg)
+        lo, hi = (list(t) for t in zip(*(q16_range(f) for f in a.fmts)))
+        law = fname
         for i, v in enumerate(q16(g[law][arg])):
             if not lo[i] <= v <= hi[i]:
                 raise ConfigError(f"[gains.{law}] {arg}[{i}] = {g[law][arg][i]} outside the "
-                                  f"generated code's range [{a['min'][i]}, {a['max'][i]}]")
+                                  f"generated code's range [{a.min[i]}, {a.max[i]}]")
         gain_range[key] = (lo, hi)
         # the default gains in the generated code's own format (fw_init stores these)
-        gain_init[key] = [to_format(v, WIRE_FRAC, f, a["ctype"])
-                          for v, f in zip(q16(g[law][arg]), a["frac_bits"])]
+        gain_init[key] = [to_format(v, WIRE_FRAC, f, a.ctype)
+                          for v, f in zip(q16(g[law][arg]), a.frac)]
     args = []
     for name, f in funcs.items():
-        if name not in CONTRACT:
-            continue
-        for kind in ("inputs", "outputs"):
-            for a in f[kind]:
-                lo, hi = CTYPES[a["ctype"]]
-                args.append({"func": name, "arg": a["name"], "FUNC": name.upper(),
-                             "ARG": a["name"].upper(), "ctype": a["ctype"],
-                             "lo": lo, "hi": hi, "len": len(a["frac_bits"]),
-                             "bits": 32 if a["ctype"] == "int32_t" else 16,
-                             "frac": a["frac_bits"]})
-    headers = sorted({funcs[n].get("header", "wmr_control.h") for n in CONTRACT})
+        for a in f.inputs + f.outputs:
+            lo, hi = CTYPES[a.ctype]
+            args.append({"func": name, "arg": a.name, "FUNC": name.upper(),
+                         "ARG": a.name.upper(), "ctype": a.ctype,
+                         "lo": lo, "hi": hi, "len": a.size,
+                         "bits": 32 if a.ctype == "int32_t" else 16, "frac": a.frac})
+    headers = sorted({f.header for f in funcs.values()})
     return {
         "robot": robot_name, "wire_frac": WIRE_FRAC,
         "current_hz": exact_int(current_hz, "current_hz"), "motion_hz": exact_int(motion_hz, "motion_hz"),
@@ -216,38 +258,34 @@ def board_json(v: dict) -> dict:
 
 
 def render(values: dict, out: Path) -> None:
-    env = jinja2.Environment(
-        loader=jinja2.FileSystemLoader(Path(__file__).parent / "templates"),
-        undefined=jinja2.StrictUndefined, trim_blocks=True, lstrip_blocks=True,
-        keep_trailing_newline=True)
-    out.mkdir(parents=True, exist_ok=True)
-    for name in ("fw_config.h", "fw_formats.h"):
-        text = env.get_template(name + ".jinja").render(**values)
-        _write_if_changed(out / name, text)
-    _write_if_changed(out / "board.json", json.dumps(board_json(values), indent=2) + "\n")
-
-
-def _write_if_changed(path: Path, text: str) -> None:
-    # keeps make from rebuilding everything when nothing changed
-    if not path.exists() or path.read_text() != text:
-        path.write_text(text)
+    """fw_config.h, fw_formats.h and board.json into out (written only when they change,
+    so make rebuilds nothing when nothing changed)."""
+    env = environment(Path(__file__).parent / "templates")
+    files = {name: env.get_template(name + ".jinja").render(**values)
+             for name in ("fw_config.h", "fw_formats.h")}
+    files["board.json"] = json.dumps(board_json(values), indent=2) + "\n"
+    for name, text in files.items():
+        write_text(out / name, text)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robot", required=True)
     ap.add_argument("--board", required=True)
-    ap.add_argument("--manifest", required=True)
+    ap.add_argument("--manifest", required=True, help="generated/<robot>/c/manifest.json")
+    ap.add_argument("--contract", help="default: contract.json in the manifest's parent folder")
     ap.add_argument("--out", required=True)
     a = ap.parse_args(argv)
     try:
         robot = tomllib.loads(Path(a.robot).read_text())
         board = tomllib.loads(Path(a.board).read_text())
-        manifest = json.loads(Path(a.manifest).read_text())
-        render(build(robot, board, manifest, Path(a.robot).stem), Path(a.out))
-    except (OSError, ConfigError, KeyError, json.JSONDecodeError, tomllib.TOMLDecodeError) as e:
+        c_dir = Path(a.manifest).parent
+        contract = load_contract(Path(a.contract).parent if a.contract else c_dir.parent)
+        manifest = load_manifest(c_dir)
+        render(build(robot, board, contract, manifest, Path(a.robot).stem), Path(a.out))
+    except (OSError, ConfigError, ContractError, KeyError, tomllib.TOMLDecodeError) as e:
         print(f"gen_config: {type(e).__name__}: {e}", file=sys.stderr)
-        return 1
+        return 2
     return 0
 
 

@@ -13,14 +13,15 @@ import struct
 import subprocess
 import sys
 import tempfile
-import tomllib
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import jinja2
 
+from wmrio import render
+
 from . import asmstrip
-from .spec import (PIC18F4431, PIC18F4520, Function, HarnessError, Plan, load_manifest,
+from .spec import (PIC18F4431, PIC18F4520, Function, HarnessError, Plan, function_rates, load_manifest,
                    n_vectors, plan, vectors)
 
 HERE = Path(__file__).resolve().parent
@@ -119,9 +120,8 @@ def section_sizes(tc: Toolchain, obj: Path) -> dict[str, tuple[int, bool]]:
 # ---- per-function image ---------------------------------------------------------------
 
 def environment() -> jinja2.Environment:
-    return jinja2.Environment(loader=jinja2.FileSystemLoader(str(TEMPLATE_DIR)),
-                              undefined=jinja2.StrictUndefined, trim_blocks=True,
-                              lstrip_blocks=True, keep_trailing_newline=True, autoescape=False)
+    """The project's one jinja set-up (wmrio.render) on the harness's templates."""
+    return render.environment(TEMPLATE_DIR)
 
 
 def c_lit(v: int, ctype: str) -> str:
@@ -320,11 +320,9 @@ def firmware(tc: Toolchain, robot: Path, out: Path) -> dict:
 
 # ---- main ----------------------------------------------------------------------------
 
-def table(report: dict, rates: dict) -> str:
+def table(report: dict, per: dict) -> str:
+    """The report as a text table; per: rate in Hz of each function (contract.json)."""
     mhz_ips = 10e6
-    per = {"lyapunov": rates.get("motion_hz"), "computed_torque": rates.get("motion_hz"),
-           "odometry": rates.get("motion_hz"), "torque_to_current": rates.get("motion_hz"),
-           "current_loop": rates.get("current_hz")}
     lines = [f"{'function':<20} {'vectors':>7} {'mism.':>5} {'min':>7} {'median':>7} {'max':>7}  budget",
              "-" * 78]
     for f in report["functions"]:
@@ -371,10 +369,8 @@ def main(argv: list[str] | None = None) -> int:
 
 def _main(a) -> int:
     robot = a.robot.resolve()
-    try:
-        rates = tomllib.loads(robot.read_text()).get("rates", {})
-    except (OSError, tomllib.TOMLDecodeError) as e:
-        raise HarnessError(f"cannot read robot file {a.robot}: {e}") from None
+    if not robot.is_file():
+        raise HarnessError(f"cannot read robot file {a.robot}")
     manifest = (a.manifest or ROOT / "generated" / robot.stem / "c" / "manifest.json").resolve()
     gen = manifest.parent
     _, fns = load_manifest(manifest)
@@ -383,6 +379,7 @@ def _main(a) -> int:
         fns = [f for f in fns if f.name in want]
     vecs = {f.name: vectors(f, a.random, a.seed) for f in fns}
     plans = {f.name: plan(f, n_vectors(vecs[f.name])) for f in fns}     # refuses before building
+    rates = function_rates(ROOT / "generated" / robot.stem)
     tc = Toolchain()
     why = tc.missing()
     if why:

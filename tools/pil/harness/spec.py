@@ -3,12 +3,13 @@ the memory each per-function PIL image needs (computed before anything is built)
 
 from __future__ import annotations
 
-import json
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from wmrio.contract import ContractError, Manifest, load_contract
+from wmrio.contract import load_manifest as read_manifest
 
 CTYPES = {"int16_t": (2, -(1 << 15), (1 << 15) - 1), "int32_t": (4, -(1 << 31), (1 << 31) - 1),
           "int8_t": (1, -128, 127), "uint8_t": (1, 0, 255), "uint16_t": (2, 0, 65535)}
@@ -63,32 +64,33 @@ class Function:
         return sum(a.nbytes for a in self.outputs)
 
 
-def _arg(d: dict, where: str) -> Arg:
-    if d.get("ctype") not in CTYPES:
-        raise HarnessError(f"{where}: unsupported ctype {d.get('ctype')!r}")
-    frac = [int(f) for f in d["frac_bits"]]
-    if not (len(frac) == len(d["min"]) == len(d["max"])):
-        raise HarnessError(f"{where}: frac_bits/min/max lengths differ")
-    _, cmin, cmax = CTYPES[d["ctype"]]
-    lo = [max(cmin, math.ceil(m * 2.0 ** f)) for m, f in zip(d["min"], frac)]
-    hi = [min(cmax, math.floor(m * 2.0 ** f)) for m, f in zip(d["max"], frac)]
-    return Arg(d["name"], d["ctype"], frac, lo, hi)
+def _arg(a) -> Arg:
+    """A manifest argument (wmrio.contract) with its exact integer range, as written."""
+    if a.ctype not in CTYPES:
+        raise HarnessError(f"manifest: {a.name}: unsupported ctype {a.ctype!r}")
+    return Arg(a.name, a.ctype, a.frac, a.int_min, a.int_max)
 
 
-def load_manifest(path: Path) -> tuple[dict, list[Function]]:
+def load_manifest(path: Path) -> tuple[Manifest, list[Function]]:
+    """The manifest (through wmrio.contract, the one reader) as the harness's Functions."""
     try:
-        m = json.loads(Path(path).read_text())
-    except (OSError, ValueError) as e:
-        raise HarnessError(f"cannot read manifest {path}: {e}") from None
-    fns = []
-    for f in m.get("functions", []):
-        where = f"{path}: {f.get('name')}"
-        fns.append(Function(f["name"], f["c_symbol"],
-                            [_arg(a, where) for a in f["inputs"]],
-                            [_arg(a, where) for a in f["outputs"]]))
+        m = read_manifest(Path(path).parent)
+    except ContractError as e:
+        raise HarnessError(str(e)) from None
+    fns = [Function(f.name, f.c_symbol, [_arg(a) for a in f.inputs], [_arg(a) for a in f.outputs])
+           for f in m.functions.values()]
     if not fns:
         raise HarnessError(f"{path}: no functions")
     return m, fns
+
+
+def function_rates(gen_dir: Path) -> dict[str, float]:
+    """Rate in Hz of every fixed-point function, from contract.json (`rate`, `rates_hz`)."""
+    try:
+        c = load_contract(gen_dir)
+    except ContractError as e:
+        raise HarnessError(str(e)) from None
+    return {n: c.rate_hz(n) for n, f in c.functions.items() if f.fixed_point and c.rate_hz(n)}
 
 
 # ---- test vectors ----------------------------------------------------------------------
