@@ -25,8 +25,9 @@ MANIFEST := $(GEN)/manifest.json
 CONTRACT := $(GEN)/../contract.json
 CFG := $(O)/gen
 
-APP_SRCS := src/fw_app.c src/fw_proto.c
-HOST_SRCS := $(APP_SRCS) src/hal_host.c src/fw_host_api.c
+APP_SRCS := src/fw_app.c src/fw_proto.c src/fw_alink.c
+AXIS_SRCS := src/fw_axis.c src/fw_alink.c
+HOST_SRCS := $(APP_SRCS) src/fw_axis.c src/hal_host.c src/fw_host_api.c
 PIC_SRCS := $(APP_SRCS) src/hal_pic18f4431.c src/fw_mul_pic18.c src/main_pic.c
 
 WARN := -std=c99 -pedantic -Wall -Wextra -Wconversion -Wshadow -Wstrict-prototypes -Werror
@@ -39,7 +40,7 @@ SAN := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-po
 .PHONY: host lib exe fuzz-bin pic fuzz fuzz-libfuzzer clean
 .DELETE_ON_ERROR:
 
-host: $(O)/libwmr_fw.so $(O)/wmr_fw_host $(O)/fuzz_link
+host: $(O)/libwmr_fw.so $(O)/wmr_fw_host $(O)/fuzz_link $(O)/fuzz_alink
 lib: $(O)/libwmr_fw.so
 exe: $(O)/wmr_fw_host
 fuzz-bin: $(O)/fuzz_link
@@ -80,8 +81,13 @@ $(O)/host/main_host.o: host/main_host.c $(CFG)/fw_config.h
 $(O)/fuzz_link: test/fuzz_link.c $(SAN_OBJS) $(SAN_LAW_OBJS)
 	$(CC) $(HOST_CFLAGS) $(SAN) -o $@ $^ $(LAW_LIBS)
 
-fuzz: $(O)/fuzz_link
+$(O)/fuzz_alink: test/fuzz_alink.c src/fw_alink.c src/fw_alink.h src/fw_port.h
+	@mkdir -p $(@D)
+	$(CC) $(WARN) -Wno-conversion -I$(FW)/src $(SAN) -o $@ test/fuzz_alink.c src/fw_alink.c
+
+fuzz: $(O)/fuzz_link $(O)/fuzz_alink
 	$(O)/fuzz_link --frames $(FUZZ_FRAMES) --seed $(FUZZ_SEED)
+	$(O)/fuzz_alink --frames $(FUZZ_FRAMES) --seed $(FUZZ_SEED)
 
 # coverage-guided variant (clang + libclang-rt-14-dev); the corpus is kept in $(O)/corpus
 fuzz-libfuzzer: $(CFG)/fw_config.h
@@ -90,6 +96,10 @@ fuzz-libfuzzer: $(CFG)/fw_config.h
 	$(CLANG) $(HOST_CFLAGS) -Wno-error -fsanitize=fuzzer,address,undefined -g -O1 -DFUZZ_LIBFUZZER \
 	    -o $(O)/fuzz_link_lf test/fuzz_link.c $(addprefix $(FW)/,$(HOST_SRCS)) $(LAW_SRCS) $(LAW_LIBS)
 	$(O)/fuzz_link_lf -runs=$(or $(LF_RUNS),200000) -seed=$(FUZZ_SEED) $(O)/corpus
+	@mkdir -p $(O)/corpus_alink
+	$(CLANG) $(WARN) -Wno-error -I$(FW)/src -fsanitize=fuzzer,address,undefined -g -O1 -DFUZZ_LIBFUZZER \
+	    -o $(O)/fuzz_alink_lf test/fuzz_alink.c src/fw_alink.c
+	$(O)/fuzz_alink_lf -runs=$(or $(LF_RUNS),200000) -seed=$(FUZZ_SEED) $(O)/corpus_alink
 
 # ---- PIC18F4431 (SDCC with the PIC16 port, see tools/pil-toolchain.sh) ----
 # FW_LAWS: the motion laws linked in (lyapunov, computed_torque; odometry, torque_to_current

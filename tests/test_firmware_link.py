@@ -17,8 +17,12 @@ _spec.loader.exec_module(wmr_fw)
 
 BOARD = tomllib.loads((ROOT / "firmware" / "board.toml").read_text())
 RATES = tomllib.loads((ROOT / "robots" / "paper.toml").read_text())["rates"]
-TIMEOUT = round(BOARD["link"]["timeout_s"] * RATES["current_hz"])  # ticks
+TIMEOUT = round(BOARD["link"]["timeout_s"] * RATES["current_hz"])  # current ticks
 DIV = round(RATES["current_hz"] / RATES["motion_hz"])
+# The PC-link watchdog runs on the motion controller's tick: a command is seen at the next
+# motion tick (<= DIV later), the timeout is counted in motion periods, and the motion step
+# that sees it sends "off" to both axes, whose bridges go off at their next tick (+1).
+LATEST_OFF = TIMEOUT + DIV + 1
 
 
 @pytest.fixture(scope="module")
@@ -41,19 +45,20 @@ def drive(fw, mode=wmr_fw.MODE_COMPUTED_TORQUE):
 @pytest.mark.parametrize("mode", [wmr_fw.MODE_LYAPUNOV, wmr_fw.MODE_COMPUTED_TORQUE])
 def test_timeout_brings_motors_to_zero(fw, mode):
     drive(fw, mode)
-    fw.run(DIV)
+    fw.run(DIV + 1)                # the first motion step's request reaches the axes
     duty, en = fw.pwm()
     assert en == 1 and duty != [0, 0]
-    fw.run(TIMEOUT - DIV - 2)      # just before the timeout: still driving
+    fw.run(TIMEOUT - DIV - 1)      # at the timeout: still driving
     assert fw.pwm()[1] == 1
-    fw.run(3)
+    fw.run(LATEST_OFF - TIMEOUT + 1)
     duty, en = fw.pwm()
     assert (duty, en) == ([0, 0], 0)
     p = fw.peek()
-    assert p["motors_on"] == 0 and p["timed_out"] == 1 and p["duty"] == [0, 0]
+    assert p["motors_on"] == 0 and p["timed_out"] == 1 and p["axis_duty"] == [0, 0]
     assert p["mode"] == wmr_fw.MODE_IDLE and fw.status()["link_timeouts"] == 1
     fw.run(30 * DIV)               # and stays there (and telemetry says so)
     assert fw.pwm() == ([0, 0], 0)
+    assert fw.peek()["duty"] == [0, 0]  # the motion controller's view: the axes' replies
     tlm = [f for i, _, f in wmr_fw.decode_stream(fw.tx()) if i == 0x81]
     assert tlm[-1]["flags"] & wmr_fw.FLAG_LINK_TIMEOUT and tlm[-1]["duty"] == [0, 0]
 
@@ -80,13 +85,13 @@ def test_corrupt_frames_do_not_feed_the_watchdog(fw):
 
 def test_only_set_mode_re_enables(fw):
     drive(fw)
-    fw.run(TIMEOUT + 1)
+    fw.run(LATEST_OFF)
     assert fw.pwm()[1] == 0
     fw.send(0x07, 3)               # the link is back, the motors are not
     fw.run(DIV)
     assert fw.pwm()[1] == 0 and fw.peek()["mode"] == wmr_fw.MODE_IDLE
     fw.send(0x01, 4, mode=wmr_fw.MODE_LYAPUNOV)
-    fw.run(DIV)
+    fw.run(DIV + 1)                # next motion step's request, then the axes' next tick
     assert fw.pwm()[1] == 1 and fw.peek()["timed_out"] == 0
 
 

@@ -61,7 +61,7 @@ def test_round_trip_every_message(fw, msg_id, data, seq):
     fields = data.draw(fields_for(msg_id))
     to_fw = msg_id < 0x80
     if msg_id == 0x01:
-        fields["mode"] %= 3
+        fields["mode"] %= 4
     if msg_id in (0x04, 0x05):  # decode rejects negative gains (tested below)
         fields = {k: [abs(v) if v != -(2**31) else 0 for v in vs] for k, vs in fields.items()}
     frame = wmr_fw.encode(msg_id, seq, **fields)
@@ -73,7 +73,7 @@ def test_round_trip_every_message(fw, msg_id, data, seq):
 
 
 @pytest.mark.parametrize("msg_id,fields", [
-    (0x01, {"mode": 3}), (0x01, {"mode": 255}),
+    (0x01, {"mode": 4}), (0x01, {"mode": 255}),
     (0x04, {"Kp": [-1, 0, 0], "Kd": [0, 0, 0]}), (0x05, {"Kp": [0, 0], "Kd": [0, -5]}),
 ])
 def test_out_of_range_content_is_rejected(fw, msg_id, fields):

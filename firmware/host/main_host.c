@@ -1,6 +1,7 @@
 /* main_host.c: the firmware as a host program. Frames from the PC come on stdin, frames
  * to the PC go to stdout; time is simulated: the serial line delivers bytes at the
- * configured baud rate (10 bits per byte) against the simulated 1/current_hz timer. The
+ * configured baud rate (10 bits per byte) against the simulated 1/current_hz timer (the
+ * motion controller and both axis controllers, joined by the axis link). The
  * robot stands still (encoders fixed, ADC at zero current). At the end a JSON summary of
  * the status counters and the final state goes to stderr.
  *
@@ -14,7 +15,7 @@
 #include "fw_host_api.h"
 
 int main(int argc, char **argv) {
-    long ticks = -1, idle = 2L * (long)FW_LINK_TIMEOUT_TICKS;
+    long ticks = -1, idle = 2L * (long)FW_LINK_TIMEOUT_TICKS * FW_MOTION_DIV;
     int i, eof = 0;
     long t = 0, since_eof = 0;
     uint32_t credit = 0; /* bytes the line may deliver, x current_hz */

@@ -17,8 +17,9 @@ SYNC = 0xA5
 Q16 = 1 << 16
 FIRMWARE_DIR = Path(__file__).resolve().parent.parent
 
-MODE_IDLE, MODE_LYAPUNOV, MODE_COMPUTED_TORQUE = 0, 1, 2
-FLAG_MOTORS_ON, FLAG_LINK_TIMEOUT, FLAG_MOTION_LATE = 1, 2, 4
+MODE_IDLE, MODE_LYAPUNOV, MODE_COMPUTED_TORQUE, MODE_FRONT = 0, 1, 2, 3
+FLAG_MOTORS_ON, FLAG_LINK_TIMEOUT, FLAG_MOTION_LATE, FLAG_BRIDGE_R, FLAG_BRIDGE_L = 1, 2, 4, 8, 16
+AXIS_ID_WHEEL, AXIS_ID_REVERSE = 1, 2
 EV_CURRENT, EV_RELEASE, EV_MOTION_START, EV_MOTION_END = 1, 2, 3, 4
 
 # id: (name, struct format of the payload, field names with their lengths)
@@ -34,10 +35,11 @@ MESSAGES = {
     0x81: ("TELEMETRY", "<IBBBB3i2i2i2i2h", [("tick", 1), ("mode", 1), ("flags", 1), ("last_seq", 1),
                                              ("reserved", 1), ("q", 3), ("eta", 2), ("i_meas", 2),
                                              ("i_ref", 2), ("duty", 2)]),
-    0x82: ("STATUS", "<12I", [(n, 1) for n in (
+    0x82: ("STATUS", "<19I", [(n, 1) for n in (
         "rx_frames", "rx_bad_header", "rx_bad_crc", "rx_truncated", "rx_bad_msg", "rx_noise",
         "rx_overflow", "tx_dropped", "motion_late", "motion_skipped", "current_overrun",
-        "link_timeouts")]),
+        "link_timeouts", "axis_timeouts_r", "axis_timeouts_l", "axis_stale", "axis_tx_dropped",
+        "axis_rx_bad", "axis_link_bad_r", "axis_link_bad_l")]),
 }
 ID = {name: i for i, (name, _, _) in MESSAGES.items()}
 COMMANDS = [i for i in MESSAGES if i < 0x80]
@@ -109,7 +111,9 @@ class Peek(ctypes.Structure):
                 ("pwm_enable", ctypes.c_uint8), ("q", ctypes.c_int32 * 3),
                 ("eta", ctypes.c_int32 * 2), ("i_meas", ctypes.c_int32 * 2),
                 ("i_ref", ctypes.c_int32 * 2), ("duty", ctypes.c_int16 * 2),
-                ("link_age", ctypes.c_uint16)]
+                ("link_age", ctypes.c_uint16), ("tau", ctypes.c_int32 * 2),
+                ("axis_on", ctypes.c_uint8 * 2), ("axis_duty", ctypes.c_int16 * 2),
+                ("axis_link_bad", ctypes.c_uint16 * 2)]
 
 
 U16x2 = ctypes.c_uint16 * 2
@@ -138,6 +142,8 @@ class Firmware:
             "wmr_fw_proto_roundtrip": (u32, [ctypes.c_char_p, u32, ctypes.c_uint8, u8p]),
             "wmr_fw_state_size": (u32, []), "wmr_fw_state_save": (None, [ctypes.c_void_p]),
             "wmr_fw_state_load": (None, [ctypes.c_void_p]),
+            "wmr_fw_axis_cut": (None, [ctypes.c_uint8, ctypes.c_uint8]),
+            "wmr_fw_axis_set_id": (None, [ctypes.c_uint8, ctypes.c_uint8]),
         }
         for name, (res, args) in sig.items():
             f = getattr(lib, name)
@@ -177,6 +183,14 @@ class Firmware:
     def send(self, msg_id: int, seq: int = 0, **fields):
         self.rx(encode(msg_id, seq, **fields))
 
+    def axis_cut(self, axis: int, cut: bool = True):
+        """The request bus to one axis is cut (its watchdog must switch its bridge off)."""
+        self.lib.wmr_fw_axis_cut(axis, 1 if cut else 0)
+
+    def axis_set_id(self, axis: int, id_bits: int):
+        """Strap pins of one axis (AXIS_ID_WHEEL, AXIS_ID_REVERSE), read as at its reset."""
+        self.lib.wmr_fw_axis_set_id(axis, id_bits)
+
     def link_idle(self):
         self.lib.wmr_fw_link_idle()
 
@@ -209,7 +223,7 @@ class Firmware:
         return list(zip(ticks[:n], evs[:n]))
 
     def roundtrip(self, frame: bytes, to_firmware: bool = True) -> bytes:
-        out = (ctypes.c_uint8 * 64)()
+        out = (ctypes.c_uint8 * 96)()
         n = self.lib.wmr_fw_proto_roundtrip(frame, len(frame), 0 if to_firmware else 1, out)
         return bytes(out[:n])
 

@@ -1,8 +1,8 @@
-/* fw_app.c: scheduler, motion loop, current loop and link of the PIC18F4431 firmware.
- * Pure C99 on top of hal.h and the generated laws; builds for the PIC (sdcc) and the
- * host (gcc). See fw_app.h for the timing and README.md for the protocol.
+/* fw_app.c: scheduler, motion loop, PC link and axis-link master of the motion controller
+ * (PIC18F26K22). Pure C99 on top of hal.h and the generated laws; builds for the PIC
+ * (sdcc) and the host (gcc). See fw_app.h for the timing and README.md for the protocol.
  *
- * Written for the PIC18's 16 KB of ROM: values cross between the generated functions,
+ * Written first for the 16 KB of an 18F4431: values cross between the generated functions,
  * the link (Q16) and the telemetry through one table-driven converter (fw_cvs: a table
  * of jobs, each a run of elements with a shift per element, from the manifest's formats)
  * instead of a 32-bit conversion per element at every call site; setpoints and gains are
@@ -11,16 +11,6 @@
 #include "fw_app.h"
 #include "hal.h"
 
-/* fast paths of the interrupt's conversions, chosen from the formats at compile time */
-#define ISR_INTEG_SAME                                                                 \
-    (FW_CURRENT_LOOP_INTEG_NEXT_BITS == 16 && FW_CURRENT_LOOP_INTEG_BITS == 16 &&        \
-     WMR_CURRENT_LOOP_INTEG_NEXT_FRAC_0 == WMR_CURRENT_LOOP_INTEG_FRAC_0 &&              \
-     WMR_CURRENT_LOOP_INTEG_NEXT_FRAC_1 == WMR_CURRENT_LOOP_INTEG_FRAC_1)
-#define ISR_DUTY_FAST \
-    (FW_CURRENT_LOOP_DUTY_BITS == 16 && WMR_CURRENT_LOOP_DUTY_FRAC_0 <= 15 && WMR_CURRENT_LOOP_DUTY_FRAC_1 <= 15)
-#if !ISR_INTEG_SAME || !ISR_DUTY_FAST
-#define FW_FIXED_GENERIC 1 /* the generic helpers of fw_fixed.h */
-#endif
 #include "fw_fixed.h"
 
 #ifdef FW_HOST
@@ -126,14 +116,6 @@ static int16_t sat16(int32_t v) {
     return (int16_t)v;
 }
 
-/* the tick interrupt's own copy: no routine is called from both the interrupt and the
- * background (sdcc's pic16 functions are not reentrant; tools/pic_stack.py --check) */
-static int16_t isr_sat16(int32_t v) {
-    if (v > INT16_MAX) return INT16_MAX;
-    if (v < INT16_MIN) return INT16_MIN;
-    return (int16_t)v;
-}
-
 /* r = round(sat16(v) * MUL / 2^S), half up, 1 <= S <= 30 (|product| < 2^30: the rounding term
  * fits): the speeds (background only; v a variable) */
 #define SCALE(r, v, MUL, S)                                   \
@@ -200,8 +182,6 @@ static void fw_cvs(uint8_t jn) {
 
 /* ------------------------------------------------------------------ init */
 
-static uint16_t isr_adc[2]; /* last ADC pair (hal_adc_read updates it when there is a new one) */
-
 /* the gains the link accepts: [min, min + span] (manifest ranges, Q16, fw_config.h) */
 static const uint32_t FW_CODE gain_span[10] = FW_GAIN_SPANS;
 #if FW_GAIN_MIN_ZERO
@@ -233,63 +213,15 @@ void fw_init(void) {
     FW_CT_KD_INIT_STORE(fw_law.ct_kd);
 #endif
     fw.link_age = FW_LINK_TIMEOUT_TICKS; /* no command yet: motors stay off */
-    isr_adc[0] = isr_adc[1] = FW_ADC_ZERO; /* until the first conversion */
+    fw_al_rx_init(&fw.al_rx, FW_AL_REP, FW_AL_REP | 1u);
 }
 
 /* ------------------------------------------------------------------ timer interrupt */
 
-static fw_current_loop_duty_t isr_du[2];
-static fw_current_loop_integ_next_t isr_in[2];
-
-/* current-loop output k -> integrator and Q15 duty, formats fixed at compile time */
-#if ISR_INTEG_SAME
-#define ISR_INTEG(k) (fw.integ[k] = isr_in[k])
-#else
-#define ISR_INTEG(k)                                                                          \
-    (fw.integ[k] = FW_ARG(fw_current_loop_integ_t, FW_CURRENT_LOOP_INTEG_LO, FW_CURRENT_LOOP_INTEG_HI, \
-                          FW_REQ(isr_in[k], WMR_CURRENT_LOOP_INTEG_NEXT_FRAC_##k, WMR_CURRENT_LOOP_INTEG_FRAC_##k)))
-#endif
-#if ISR_DUTY_FAST
-/* int16 with F <= 15 frac bits -> Q15: |v| 2^(15 - F) < 2^30 fits, then saturate */
-#define ISR_DUTY_K(k, K) \
-    (fw.io.duty[k] = isr_sat16((int32_t)((uint32_t)(int32_t)isr_du[k] << (15 - WMR_CURRENT_LOOP_DUTY_FRAC_##K))))
-#define ISR_DUTY(k) ISR_DUTY_K(k, k)
-#else
-#define ISR_DUTY(k) (fw.io.duty[k] = (int16_t)fw_sat16(FW_REQ(isr_du[k], WMR_CURRENT_LOOP_DUTY_FRAC_##k, 15)))
-#endif
-#if FW_CURRENT_LOOP_I_MEAS_BITS == 16
-#define ISR_SAT_I_MEAS(v) isr_sat16(v)
-#else
-#define ISR_SAT_I_MEAS(v) (v)
-#endif
-
-/* i_meas[k] = round(sat16(adc - zero) * MUL / 2^SHR) (1 <= SHR <= 30: |product| < 2^30, the
- * rounding term fits), the interrupt's multiply; the same value as scale() */
-#define ISR_I_MEAS(k, K)                                                                  \
-    do {                                                                                  \
-        FW_MUL16_ISR(p, isr_sat16((int32_t)isr_adc[k] - FW_ADC_ZERO), FW_K_ADC_MUL_##K);  \
-        p = FW_ASR32(p + ((int32_t)1 << (FW_K_ADC_SHR_##K - 1)), FW_K_ADC_SHR_##K);       \
-        fw.io.i_meas[k] = (fw_current_loop_i_meas_t)ISR_SAT_I_MEAS(p);                    \
-    } while (0)
-/* one loop when both wheels have the same scale (the usual case), else both written out */
-#define ISR_SAME_ADC (FW_K_ADC_MUL_0 == FW_K_ADC_MUL_1 && FW_K_ADC_SHR_0 == FW_K_ADC_SHR_1)
-#define ISR_SAME_DUTY (WMR_CURRENT_LOOP_DUTY_FRAC_0 == WMR_CURRENT_LOOP_DUTY_FRAC_1)
-
+/* the tick at motion_hz: PC-link watchdog, then the release of the motion loop */
 void fw_tick_isr(void) {
-#if ISR_SAME_ADC || (ISR_DUTY_FAST && ISR_SAME_DUTY)
-    uint8_t k;
-#endif
-    int32_t p;
-    FW_TRACE(FW_EV_CURRENT);
-    hal_adc_read(isr_adc);
-#if ISR_SAME_ADC
-    for (k = 0; k < 2u; k++) ISR_I_MEAS(k, 0);
-#else
-    ISR_I_MEAS(0, 0);
-    ISR_I_MEAS(1, 1);
-#endif
-
-    /* link watchdog: FW_LINK_TIMEOUT_TICKS ticks without a valid command -> motors off */
+    /* FW_LINK_TIMEOUT_TICKS motion periods without a valid command -> motors off (the next
+     * requests to the axes say so; the axes' own watchdogs act if the requests stop) */
     if (fw.link_kick) {
         fw.link_kick = 0;
         fw.link_age = 0;
@@ -301,29 +233,8 @@ void fw_tick_isr(void) {
         fw.timed_out = 1;
         fw_cnt[FW_CNT_LINK_TIMEOUTS]++; /* not fw_cnt_inc: that one is the background's */
     }
-
-    if (fw.motors_on) {
-        wmr_current_loop(fw.io.i_ref, fw.io.i_meas, fw.integ, isr_du, isr_in);
-        ISR_INTEG(0);
-        ISR_INTEG(1);
-#if ISR_DUTY_FAST && ISR_SAME_DUTY
-        for (k = 0; k < 2u; k++) ISR_DUTY_K(k, 0);
-#else
-        ISR_DUTY(0);
-        ISR_DUTY(1);
-#endif
-    } else {
-        fw.integ[0] = fw.integ[1] = 0;
-        fw.io.duty[0] = fw.io.duty[1] = 0;
-    }
-    hal_pwm_write(fw.io.duty, fw.motors_on);
-
-    if (++fw.div >= FW_MOTION_DIV) {
-        fw.div = 0;
-        hal_qei_read(fw.enc_snap);
-        fw.release++;
-        FW_TRACE(FW_EV_RELEASE);
-    }
+    fw.release++;
+    FW_TRACE(FW_EV_RELEASE);
 }
 
 /* ------------------------------------------------------------------ motion loop */
@@ -363,10 +274,15 @@ static void ms_sense(void) {
     uint8_t k;
 #endif
 
-    hal_irq_disable();
+    /* the replies to the last requests: an axis that did not answer is counted; its
+     * encoder holds its last value (the counts are absolute: none are lost) */
+    if (fw.al_sent) {
+        if (!fw.al_fresh[0]) fw_cnt_inc(FW_CNT_AXIS_TIMEOUTS_R);
+        if (!fw.al_fresh[1]) fw_cnt_inc(FW_CNT_AXIS_TIMEOUTS_L);
+    }
+    fw.al_fresh[0] = fw.al_fresh[1] = 0;
     ms_enc[0] = fw.enc_snap[0];
     ms_enc[1] = fw.enc_snap[1];
-    hal_irq_enable();
     if (!fw.have_enc) {
         fw.have_enc = 1;
         fw.whl[0].enc_prev = ms_enc[0];
@@ -385,12 +301,40 @@ static void ms_sense(void) {
     wmr_odometry(fw.q, fw_law.step.odo.dth, fw_law.step.odo.qn);
     fw_cvs(CVS(J_ODO, 1));
 
-    /* speeds: eta1 = r/2 (wR + wL), eta2 = r/(2l) (wR - wL), over the window */
+    /* speeds: eta = [[a, a], [b, -b]] (wR, wL) (eq. 12 inverted, contract.json's
+     * eta_from_wheels; a, b in the scales), over the window */
     acc = fw.whl[0].vel_sum + fw.whl[1].vel_sum;
     SCALE(fw.eta_q16[0], acc, FW_K_ETA1_MUL, FW_K_ETA1_SHR);
     acc = fw.whl[0].vel_sum - fw.whl[1].vel_sum;
     SCALE(fw.eta_q16[1], acc, FW_K_ETA2_MUL, FW_K_ETA2_SHR);
 }
+
+#if FW_LAW_FRONT
+/* SET_MODE 3, computed torque on the front point: the robot seen driving backwards,
+ * x' = (x, y, phi + pi, -eta1, eta2) (pyruntime/twins.py mirror_state), is again a solution
+ * of the dynamics when d = 0, and its caster pivot is the point l3 ahead of the real axle;
+ * the generated law on x' gives the mirrored robot's torques, the real ones swapped and
+ * negated (unmirror_tau). phi + pi is wrapped by -2 pi into the law's range (the law uses
+ * phi through sin and cos only). */
+#if WMR_TORQUE_TO_CURRENT_TAU_FRAC_0 != WMR_TORQUE_TO_CURRENT_TAU_FRAC_1
+#error "the front point swaps the wheels' torques: both need one format"
+#endif
+#if FW_COMPUTED_TORQUE_X_BITS != 32
+#error "the front point adds pi to computed_torque's x[2] in int32"
+#endif
+#define NEG_SAT(T, v) ((T)((v) == FW_TORQUE_TO_CURRENT_TAU_LO ? FW_TORQUE_TO_CURRENT_TAU_HI : -(v)))
+static void ms_mirror(void) {
+    int32_t FW_DATA *x = (int32_t FW_DATA *)fw_law.step.ct.x;
+    x[2] += FW_CT_X_PI;
+    if (x[2] > FW_CT_X_PI) x[2] -= 2 * FW_CT_X_PI;
+    x[3] = x[3] == INT32_MIN ? INT32_MAX : -x[3];
+}
+static void ms_unmirror(void) {
+    fw_torque_to_current_tau_t t = fw_law.tau_c[0];
+    fw_law.tau_c[0] = NEG_SAT(fw_torque_to_current_tau_t, fw_law.tau_c[1]);
+    fw_law.tau_c[1] = NEG_SAT(fw_torque_to_current_tau_t, t);
+}
+#endif
 
 /* the selected law -> tau_c (0 when idle) */
 static void ms_law(void) {
@@ -402,11 +346,17 @@ static void ms_law(void) {
     } else
 #endif
 #if FW_LAW_COMPUTED_TORQUE
-    if (fw.mode == FW_MODE_COMPUTED_TORQUE) {
+    if (fw.mode == FW_MODE_COMPUTED_TORQUE || fw.mode == FW_MODE_FRONT) {
         fw_cvs(CVS(J_CT_XQ, 2));
+#if FW_LAW_FRONT
+        if (fw.mode == FW_MODE_FRONT) ms_mirror();
+#endif
         wmr_computed_torque(fw_law.step.ct.x, fw_law.ct_pd, fw_law.ct_pv, fw_law.ct_pa, fw_law.ct_kp,
                             fw_law.ct_kd, fw_law.step.ct.tau);
         fw_cvs(CVS(J_CT_TAU, 1));
+#if FW_LAW_FRONT
+        if (fw.mode == FW_MODE_FRONT) ms_unmirror();
+#endif
     } else
 #endif
     {
@@ -414,16 +364,29 @@ static void ms_law(void) {
     }
 }
 
-/* torque -> current reference, published to the interrupt; step accounting */
+/* both axes' requests, back to back on the bus: i_ref and the bridge mode */
+static void ms_request(void) {
+    fw_al_req_t q;
+    uint8_t k;
+    fw.al_seq++;
+    q.mode = fw.motors_on ? FW_AL_MODE_ON : FW_AL_MODE_OFF;
+    for (k = 0; k < 2u; k++) {
+        q.i_ref = (int16_t)fw.io.i_ref[k];
+        fw_al_req_encode(&fw.al_tx[k * FW_AL_REQ_FRAME], k, fw.al_seq, &q);
+    }
+    if (!hal_al_write(fw.al_tx, (uint8_t)sizeof(fw.al_tx))) fw_cnt_inc(FW_CNT_AXIS_TX_DROPPED);
+    fw.al_sent = 1;
+}
+
+/* torque -> current reference, sent to the axes; step accounting */
 static void ms_publish(void) {
     wmr_torque_to_current(fw_law.tau_c, fw_law.ir);
     fw_cvs(CVS(J_IREF, 1));
 
     FW_BUSY(); /* host: the simulated timer may preempt here to model the step's run time */
-    hal_irq_disable();
     fw.io.i_ref[0] = fw_law.ic[0];
     fw.io.i_ref[1] = fw_law.ic[1];
-    hal_irq_enable();
+    ms_request();
     fw.tick++;
     fw.done = ms_rel;
     FW_TRACE(FW_EV_MOTION_END);
@@ -465,17 +428,51 @@ void fw_status(void) {
     fw_copy((uint8_t FW_DATA *)&fw_tx.s.status.current_overrun,
             (const uint8_t FW_DATA *)&fw_cnt[FW_CNT_CURRENT_OVERRUN], 8u);
     hal_irq_enable();
+    fw_copy((uint8_t FW_DATA *)&fw_tx.s.status.axis_timeouts_r,
+            (const uint8_t FW_DATA *)&fw_cnt[FW_CNT_AXIS_TIMEOUTS_R], 4u * (FW_N_COUNTERS - FW_CNT_AXIS_TIMEOUTS_R));
     fw_tx.s.status.rx_overflow += hal_uart_rx_overflows();
+    /* from the axes' replies: their current-loop overruns and link errors (mod 2^16 each) */
+    fw_tx.s.status.current_overrun += (fw_counter_t)fw.al_overruns[0] + fw.al_overruns[1];
+    fw_tx.s.status.axis_rx_bad += fw.al_rx.bad;
+    fw_tx.s.status.axis_link_bad_r = fw.al_link_bad[0];
+    fw_tx.s.status.axis_link_bad_l = fw.al_link_bad[1];
+}
+
+/* the axes' replies to the latest request: encoder, current, duty, bridge, counters */
+void fw_axis_link_poll(void) {
+    uint16_t c;
+    fw_al_rep_t r;
+    uint8_t k;
+    while ((c = hal_al_getc()) != 0u) {
+        fw_al_push(&fw.al_rx, (uint8_t)c);
+        while (fw_al_poll(&fw.al_rx)) {
+            if (fw.al_rx.buf[2] != fw.al_seq) { /* a late reply to an older request */
+                fw_cnt_inc(FW_CNT_AXIS_STALE);
+                continue;
+            }
+            k = (uint8_t)(fw.al_rx.buf[1] & 1u);
+            fw_al_rep_decode(&fw.al_rx, &r);
+            fw.enc_snap[k] = r.enc;
+            fw.io.i_meas[k] = r.i_meas;
+            fw.io.duty[k] = r.duty;
+            fw.al_flags[k] = r.flags;
+            fw.al_overruns[k] = r.overruns;
+            fw.al_link_bad[k] = r.link_bad;
+            fw.al_fresh[k] = 1;
+        }
+    }
 }
 
 static void send_telemetry(void) {
     uint8_t f;
-    hal_irq_disable();
     fw_copy((uint8_t FW_DATA *)&fw_law.step.snap, (const uint8_t FW_DATA *)&fw.io, (uint8_t)sizeof(fw_io_t));
+    hal_irq_disable();
     f = fw.motors_on ? FW_FLAG_MOTORS_ON : 0u;
     if (fw.timed_out) f |= FW_FLAG_LINK_TIMEOUT;
     hal_irq_enable();
     if (fw.late_flag) f |= FW_FLAG_MOTION_LATE;
+    if (fw.al_flags[0] & FW_AL_BRIDGE_ON) f |= FW_FLAG_BRIDGE_R;
+    if (fw.al_flags[1] & FW_AL_BRIDGE_ON) f |= FW_FLAG_BRIDGE_L;
     fw.late_flag = 0;
     if (tx_busy()) return;
     fw_tx.t.tlm.tick = fw.tick;
@@ -545,6 +542,9 @@ static uint8_t rejected(void) {
 #if !FW_LAW_COMPUTED_TORQUE
         if (fw_rx.u.f.cmd.mode == FW_MODE_COMPUTED_TORQUE) return 1;
 #endif
+#if !FW_LAW_FRONT
+        if (fw_rx.u.f.cmd.mode == FW_MODE_FRONT) return 1; /* d != 0 or no computed torque */
+#endif
         return 0;
     }
     if (id == FW_MSG_LYAP_GAINS) return out_of_range(0, 6);
@@ -576,6 +576,7 @@ void fw_link_idle(void) {
 /* ------------------------------------------------------------------ background */
 
 void fw_background(void) {
+    fw_axis_link_poll();
     if (fw.release != fw.done) {
         fw_motion_step();
         if (++fw.telem_cnt >= FW_TELEM_DIV) {

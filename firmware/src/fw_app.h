@@ -1,12 +1,13 @@
-/* fw_app.h: the firmware application: scheduler, motion loop, current loop, link.
+/* fw_app.h: the motion controller: scheduler, motion loop, PC link, axis-link master.
  *
- * Timing (rates from [rates] of the robot file, see fw_config.h):
- *   fw_tick_isr()   timer interrupt, every 1/current_hz: current loop of both wheels;
- *                   every FW_MOTION_DIV-th tick it latches the encoders and releases the
- *                   motion loop. It also runs the link watchdog, so the motors go to zero
- *                   even if the background is stuck.
+ * Timing (rates from contract.json, see fw_config.h):
+ *   fw_tick_isr()   timer interrupt, every 1/motion_hz: the PC-link watchdog (so the
+ *                   motors go to zero even if the background is stuck) and the release
+ *                   of the motion loop.
  *   fw_background() main loop: a released motion step first (deadline: the next
- *                   release), then up to FW_LINK_BUDGET received bytes, then telemetry.
+ *                   release; it ends by sending both axes their request), then the
+ *                   axes' replies, then up to FW_LINK_BUDGET bytes from the PC, telemetry.
+ * The current loops run on the axis controllers (fw_axis.h), one per wheel.
  */
 #ifndef FW_APP_H
 #define FW_APP_H
@@ -15,6 +16,7 @@
 #include "fw_config.h"
 #include "fw_formats.h"
 #include "fw_proto.h"
+#include "fw_alink.h"
 
 #define FW_LINK_BUDGET 16u /* received bytes handled per background pass */
 #define FW_RX_GAP 2u       /* motion periods of silence (>= 11 byte times) that end a frame */
@@ -27,17 +29,21 @@
 #define FW_LAW_COMPUTED_TORQUE 1
 #endif
 
+/* the front output point (SET_MODE 3, computed torque l3 ahead via the d = 0 mirror
+ * symmetry) needs computed torque linked in and a robot symmetric front/back */
+#define FW_LAW_FRONT (FW_LAW_COMPUTED_TORQUE && FW_FRONT_POINT)
+
 /* trace points (host build only): the scheduler test checks order and deadlines */
 #define FW_EV_CURRENT 1u
 #define FW_EV_RELEASE 2u
 #define FW_EV_MOTION_START 3u
 #define FW_EV_MOTION_END 4u
 
-/* the current loop's inputs and output, as the ISR sees them (telemetry copies them) */
+/* the axes' current loops as the motion controller sees them (telemetry copies them) */
 typedef struct {
-    fw_current_loop_i_ref_t i_ref[2]; /* published by the motion step under hal_irq_disable */
-    fw_current_loop_i_meas_t i_meas[2];
-    int16_t duty[2];               /* Q15, as written to the PWM */
+    fw_current_loop_i_ref_t i_ref[2]; /* sent to the axes at the end of the motion step */
+    fw_current_loop_i_meas_t i_meas[2]; /* the axes' last replies */
+    int16_t duty[2];               /* Q15, + = wheel forward, from the replies */
 } fw_io_t;
 
 /* per wheel, background only */
@@ -53,13 +59,16 @@ typedef struct {
     volatile uint8_t link_kick;    /* background: a valid command arrived */
     volatile uint8_t motors_on;    /* background sets on SET_MODE, ISR clears on timeout */
     volatile uint8_t timed_out;    /* ISR: watchdog fired (cleared by SET_MODE) */
-    uint16_t enc_snap[2];          /* encoders latched at the release (ISR writes) */
-    fw_io_t io;                    /* i_ref: background; i_meas, duty: ISR */
     /* ---- ISR only ---- */
-    uint8_t div;
-    uint16_t link_age;
-    fw_current_loop_integ_t integ[2];
+    uint16_t link_age;             /* motion ticks since the last valid command */
     /* ---- background only ---- */
+    uint16_t enc_snap[2];          /* encoders of the axes' last valid replies */
+    fw_io_t io;
+    /* axis link (master): request SEQ, replies to it seen, the replies' state */
+    uint8_t al_seq, al_sent, al_fresh[2], al_flags[2];
+    uint16_t al_overruns[2], al_link_bad[2];
+    fw_al_rx_t al_rx;
+    uint8_t al_tx[2u * FW_AL_REQ_FRAME];
     uint8_t done;                  /* last release served */
     uint8_t mode, last_seq, late_flag, telem_cnt, vel_pos, have_enc, rx_quiet;
     uint32_t tick;                 /* motion steps run */
@@ -114,6 +123,7 @@ typedef struct {
     fw_current_loop_i_ref_t ic[2];
 } fw_law_t;
 
+
 #ifdef FW_HOST
 /* host: the command being handled, decoded for the test hook (the firmware itself handles
  * it in place from fw_rx; frames to the PC are built in fw_tx, fw_proto.h) */
@@ -134,5 +144,6 @@ void fw_motion_step(void);
 void fw_link_poll(uint8_t budget);
 void fw_link_idle(void); /* line quiet: drop the unfinished frame, deliver what follows */
 void fw_status(void); /* the counters -> fw_tx.s.status (STATUS payload) */
+void fw_axis_link_poll(void); /* the axes' replies */
 
 #endif

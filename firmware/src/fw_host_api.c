@@ -1,17 +1,29 @@
-/* fw_host_api.c: simulated timer and the host API of fw_host_api.h. */
+/* fw_host_api.c: simulated timer and the host API of fw_host_api.h: one motion controller
+ * and two axis controllers (their application code unchanged) joined by the axis link's
+ * real frames. Time advances in current-loop ticks. */
 #include <assert.h>
 #include <string.h>
 #include "fw_app.h"
+#include "fw_axis.h"
 #include "fw_host_api.h"
 #include "hal.h"
+#include "hal_axis.h"
 #include "hal_host.h"
 #include "fw_fixed.h"
+
+static fw_axis_t ax_inst[2];
+fw_axis_t *fw_ax_cur = &ax_inst[0];
+
+static void ax_select(uint8_t k) {
+    fw_ax_cur = &ax_inst[k];
+    hal_ax_cur = &hal_ax_host[k];
+}
 
 #define FW_REQ_EXT(v, F) FW_REQ((v), (F), FW_WIRE_FRAC) /* to Q16 */
 
 typedef struct {
     uint32_t now, motion_cost, msgs, trace_n;
-    uint8_t trace_on;
+    uint8_t trace_on, div;
 } sim_t;
 
 static sim_t sim;
@@ -32,29 +44,53 @@ void fw_host_on_msg(const fw_msg_t *m) {
     if (msg_hook) msg_hook(m);
 }
 
+/* one current-loop tick: both axes' timer interrupts, and every FW_MOTION_DIV-th tick
+ * the motion controller's (which runs at motion_hz) */
 static void isr(void) {
+    uint8_t k;
     assert(!hal_host.irq_off && !hal_host.in_isr);
-    hal_host.in_isr = 1;
-    fw_tick_isr();
-    hal_host.in_isr = 0;
+    fw_host_trace(FW_EV_CURRENT);
+    for (k = 0; k < 2u; k++) {
+        ax_select(k);
+        assert(!hal_ax_cur->irq_off);
+        fw_axis_tick_isr();
+    }
+    if (++sim.div >= FW_MOTION_DIV) {
+        sim.div = 0;
+        hal_host.in_isr = 1;
+        fw_tick_isr();
+        hal_host.in_isr = 0;
+    }
 }
 
-/* the motion step "runs" for motion_cost ticks: the timer interrupt preempts it */
+/* the axes' main loops (their own processors: they run on while the motion step does) */
+static void axes_background(void) {
+    uint8_t k;
+    for (k = 0; k < 2u; k++) {
+        ax_select(k);
+        fw_axis_poll();
+    }
+}
+
+/* the motion step "runs" for motion_cost ticks: the timer interrupts preempt it */
 void fw_host_busy(void) {
     uint32_t i;
     for (i = 0; i < sim.motion_cost; i++) {
         sim.now++;
         isr();
+        axes_background();
     }
 }
 
-/* the main loop spins until the next tick; a motion step that outlasts the tick (the
+/* the main loops spin until the next tick; a motion step that outlasts the tick (the
  * simulated timer advanced inside it) hands back to the timer */
 static void background_until_idle(void) {
     uint32_t t0 = sim.now;
     do {
         fw_background();
-    } while (sim.now == t0 && (fw.release != fw.done || hal_host.rxr.head != hal_host.rxr.tail));
+        axes_background();
+    } while (sim.now == t0 && (fw.release != fw.done || hal_host.rxr.head != hal_host.rxr.tail ||
+                               hal_host.alr.head != hal_host.alr.tail));
 }
 
 void wmr_fw_reset(void) {
@@ -62,19 +98,36 @@ void wmr_fw_reset(void) {
     memset(&sim, 0, sizeof(sim));
     hal_init();
     fw_init();
+    for (uint8_t k = 0; k < 2u; k++) {
+        ax_select(k);
+        hal_ax_init();
+        fw_axis_init();
+    }
 }
 
+/* wheel k's sensors; a reversed axis sees its motor's values, which are the negated ones */
 void wmr_fw_set_sensors(const uint16_t qei[2], const uint16_t adc[2]) {
-    hal_host.qei[0] = qei[0];
-    hal_host.qei[1] = qei[1];
-    hal_host.adc[0] = adc[0];
-    hal_host.adc[1] = adc[1];
+    for (uint8_t k = 0; k < 2u; k++) {
+        uint8_t rev = (hal_ax_host[k].id & HAL_AX_ID_REVERSE) != 0u;
+        hal_ax_host[k].qei = rev ? (uint16_t)(0u - qei[k]) : qei[k];
+        hal_ax_host[k].adc = rev ? (uint16_t)(2 * FW_ADC_ZERO - adc[k]) : adc[k];
+    }
 }
 
+/* the wheels' duty (+ = forward); the bridges' enable: 1 only if both are on */
 uint8_t wmr_fw_get_pwm(int16_t duty_q15[2]) {
-    duty_q15[0] = hal_host.pwm[0];
-    duty_q15[1] = hal_host.pwm[1];
-    return hal_host.pwm_enable;
+    for (uint8_t k = 0; k < 2u; k++) {
+        int16_t d = hal_ax_host[k].pwm;
+        duty_q15[k] = (hal_ax_host[k].id & HAL_AX_ID_REVERSE) ? (int16_t)(d == INT16_MIN ? INT16_MAX : -d) : d;
+    }
+    return (uint8_t)(hal_ax_host[0].pwm_enable && hal_ax_host[1].pwm_enable);
+}
+
+void wmr_fw_axis_cut(uint8_t axis, uint8_t cut) { hal_ax_host[axis & 1u].cut = cut; }
+void wmr_fw_axis_set_id(uint8_t axis, uint8_t id) {
+    hal_ax_host[axis & 1u].id = id;
+    ax_select(axis & 1u);
+    fw_axis_init();
 }
 
 void wmr_fw_tick(void) {
@@ -97,8 +150,11 @@ uint8_t wmr_fw_tick_io(const uint16_t qei[2], const uint16_t adc[2], int16_t dut
 void wmr_fw_motion_step_io(const uint16_t qei[2], int32_t i_ref_q16[2]) {
     fw.enc_snap[0] = qei[0];
     fw.enc_snap[1] = qei[1];
+    fw.al_fresh[0] = fw.al_fresh[1] = 1; /* as if both axes had answered */
     fw.release++;
+    hal_host.bus_off = 1;
     fw_motion_step();
+    hal_host.bus_off = 0;
     i_ref_q16[0] = FW_REQ_EXT(fw.io.i_ref[0], WMR_CURRENT_LOOP_I_REF_FRAC_0);
     i_ref_q16[1] = FW_REQ_EXT(fw.io.i_ref[1], WMR_CURRENT_LOOP_I_REF_FRAC_1);
 }
@@ -138,7 +194,7 @@ void wmr_fw_peek(wmr_fw_peek_t *p) {
     p->mode = fw.mode;
     p->motors_on = fw.motors_on;
     p->timed_out = fw.timed_out;
-    p->pwm_enable = hal_host.pwm_enable;
+    p->pwm_enable = (uint8_t)(hal_ax_host[0].pwm_enable && hal_ax_host[1].pwm_enable);
     p->q[0] = FW_REQ_EXT(fw.q[0], WMR_ODOMETRY_Q_FRAC_0);
     p->q[1] = FW_REQ_EXT(fw.q[1], WMR_ODOMETRY_Q_FRAC_1);
     p->q[2] = FW_REQ_EXT(fw.q[2], WMR_ODOMETRY_Q_FRAC_2);
@@ -151,6 +207,13 @@ void wmr_fw_peek(wmr_fw_peek_t *p) {
     p->duty[0] = fw.io.duty[0];
     p->duty[1] = fw.io.duty[1];
     p->link_age = fw.link_age;
+    p->tau[0] = FW_REQ_EXT(fw_law.tau_c[0], WMR_TORQUE_TO_CURRENT_TAU_FRAC_0);
+    p->tau[1] = FW_REQ_EXT(fw_law.tau_c[1], WMR_TORQUE_TO_CURRENT_TAU_FRAC_1);
+    for (uint8_t k = 0; k < 2u; k++) {
+        p->axis_on[k] = ax_inst[k].on;
+        p->axis_duty[k] = ax_inst[k].duty;
+        p->axis_link_bad[k] = (uint16_t)(ax_inst[k].rx.bad + ax_inst[k].missed);
+    }
 }
 
 uint32_t wmr_fw_msgs_handled(void) { return sim.msgs; }
@@ -169,7 +232,8 @@ uint32_t wmr_fw_trace(uint32_t *ticks, uint8_t *events, uint32_t max) {
 
 /* everything the firmware keeps between calls (the statics of fw_app.c and hal_host.c
  * that are not listed are scratch, written before they are read) */
-#define STATE_PARTS(X) X(fw) X(fw_law) X(fw_link) X(fw_rx) X(fw_tx) X(fw_cnt) X(hal_host) X(sim)
+#define STATE_PARTS(X) X(fw) X(fw_law) X(fw_link) X(fw_rx) X(fw_tx) X(fw_cnt) X(hal_host) X(sim) \
+    X(ax_inst) X(hal_ax_host)
 #define PART_SIZE(v) + sizeof(v)
 #define PART_SAVE(v) memcpy(b, &v, sizeof(v)); b += sizeof(v);
 #define PART_LOAD(v) memcpy(&v, b, sizeof(v)); b += sizeof(v);

@@ -1,8 +1,9 @@
 /* fw_host_api.h: the host build's API (libwmr_fw.so), for tests and the SIL simulator.
- * It runs the same application code as the PIC, with hal_host.c as the hardware:
- * the caller sets the sensor inputs (encoder counters, ADC counts), advances a simulated
- * timer and reads the PWM outputs. One firmware instance per process; a simulator that
- * runs several robots swaps instances with wmr_fw_state_save / _load. */
+ * It runs the same application code as the PICs, with hal_host.c as the hardware: the
+ * motion controller and two axis controllers, joined by the axis link's real frames. The
+ * caller sets the sensor inputs (encoder counters, ADC counts), advances a simulated timer
+ * (current-loop ticks) and reads the PWM outputs. One robot per process; a simulator that
+ * runs several swaps them with wmr_fw_state_save / _load. */
 #ifndef FW_HOST_API_H
 #define FW_HOST_API_H
 
@@ -18,7 +19,11 @@ typedef struct {
     int32_t i_meas[2];      /* A, Q16 */
     int32_t i_ref[2];       /* A, Q16 */
     int16_t duty[2];        /* Q15, as last written to the PWM */
-    uint16_t link_age;      /* ticks since the last valid command */
+    uint16_t link_age;      /* motion periods since the last valid command */
+    int32_t tau[2];         /* the law's torque of the last motion step, N m, Q16 */
+    uint8_t axis_on[2];     /* each axis controller's bridge */
+    int16_t axis_duty[2];   /* each axis controller's duty (its motor's direction), Q15 */
+    uint16_t axis_link_bad[2]; /* each axis's bad frames + missed requests */
 } wmr_fw_peek_t;
 
 void wmr_fw_reset(void);
@@ -26,7 +31,12 @@ void wmr_fw_reset(void);
 void wmr_fw_set_sensors(const uint16_t qei[2], const uint16_t adc[2]);
 /* duty last written to the PWM (Q15 fraction of bus voltage); returns the bridge enable */
 uint8_t wmr_fw_get_pwm(int16_t duty_q15[2]);
-/* one timer tick: the ISR (current loop), then the background until it is idle */
+/* the bus to axis k is cut (1) or restored (0): its requests stop arriving */
+void wmr_fw_axis_cut(uint8_t axis, uint8_t cut);
+/* axis k's strap pins (HAL_AX_ID_*), read again as at a reset of that axis */
+void wmr_fw_axis_set_id(uint8_t axis, uint8_t id);
+/* one current tick: the axes' ISRs (current loops), every FW_MOTION_DIV-th tick the motion
+ * controller's, then every background until it is idle */
 void wmr_fw_tick(void);
 void wmr_fw_run(uint32_t ticks);
 /* SIL at the current rate: set sensors, one tick, read the duty; returns the enable */

@@ -9,34 +9,12 @@ fw_parser_t fw_rx;
 fw_tx_t fw_tx;
 fw_counter_t fw_cnt[FW_N_COUNTERS];
 
-/* CRC-32 of zlib, four bits at a time: a 64-byte table instead of 1 KiB, two lookups per byte */
-static const uint32_t FW_CODE crc_nibble[16] = {
-    0x00000000UL, 0x1DB71064UL, 0x3B6E20C8UL, 0x26D930ACUL,
-    0x76DC4190UL, 0x6B6B51F4UL, 0x4DB26158UL, 0x5005713CUL,
-    0xEDB88320UL, 0xF00F9344UL, 0xD6D6A3E8UL, 0xCB61B38CUL,
-    0x9B64C2B0UL, 0x86D3D2D4UL, 0xA00AE278UL, 0xBDBDF21CUL};
-
 void fw_cnt_inc(uint8_t i) { fw_cnt[i]++; }
 
 void fw_copy(uint8_t FW_DATA *d, const uint8_t FW_DATA *s, uint8_t n) {
     for (; n; n--) *d++ = *s++;
 }
 
-static uint32_t crc;
-
-uint32_t fw_crc32(const uint8_t FW_DATA *p, uint8_t n) {
-    uint8_t k, i;
-    crc = 0xFFFFFFFFUL;
-    for (; n; n--) {
-        crc ^= *p++;
-        for (k = 0; k < 2u; k++) {
-            i = (uint8_t)((uint8_t)crc & 0x0Fu);
-            crc >>= 4;
-            crc ^= crc_nibble[i];
-        }
-    }
-    return ~crc;
-}
 /* zlib's crc32 over data followed by its own CRC (little-endian) is always this */
 #define CRC_RESIDUE 0x2144DF1CUL
 
@@ -49,7 +27,8 @@ int16_t fw_msg_len(uint8_t id, uint8_t dir) {
         if (id > FW_MSG_GET_STATUS || id == 0u) return -1;
         return cmd_len[id];
     }
-    return (id == FW_MSG_TELEMETRY || id == FW_MSG_STATUS) ? (int16_t)FW_MAX_PAYLOAD : -1;
+    if (id == FW_MSG_TELEMETRY) return (int16_t)FW_TLM_PAYLOAD;
+    return id == FW_MSG_STATUS ? (int16_t)FW_STATUS_PAYLOAD : -1;
 }
 #define LEN_OF(id) (uint8_t)fw_msg_len((id), fw_rx.dir) /* 0xFF: unknown id */
 #else
@@ -128,16 +107,17 @@ uint8_t fw_parser_poll(uint8_t flush) {
 
 uint8_t fw_tx_finish(uint8_t id, uint8_t seq) {
     uint32_t c;
+    uint8_t len = id == FW_MSG_STATUS ? FW_STATUS_PAYLOAD : FW_TLM_PAYLOAD, i;
     fw_tx.b[0] = FW_SYNC;
-    fw_tx.b[1] = FW_MAX_PAYLOAD;
+    fw_tx.b[1] = len;
     fw_tx.b[2] = id;
     fw_tx.b[3] = seq;
-    c = fw_crc32(&fw_tx.b[1], 3u + FW_MAX_PAYLOAD);
-    fw_tx.b[FW_HDR_LEN + FW_MAX_PAYLOAD] = (uint8_t)c;
-    fw_tx.b[FW_HDR_LEN + FW_MAX_PAYLOAD + 1u] = (uint8_t)(c >> 8);
-    fw_tx.b[FW_HDR_LEN + FW_MAX_PAYLOAD + 2u] = (uint8_t)(c >> 16);
-    fw_tx.b[FW_HDR_LEN + FW_MAX_PAYLOAD + 3u] = (uint8_t)(c >> 24);
-    return FW_FRAME_MAX;
+    c = fw_crc32(&fw_tx.b[1], (uint8_t)(3u + len));
+    for (i = 0; i < 4u; i++) {
+        fw_tx.b[FW_HDR_LEN + len + i] = (uint8_t)c;
+        c >>= 8;
+    }
+    return (uint8_t)(len + FW_HDR_LEN + FW_CRC_LEN);
 }
 
 #if FW_PROTO_FULL
@@ -159,7 +139,7 @@ uint8_t fw_msg_encode(const fw_msg_t *m, uint8_t *out) {
 uint8_t fw_frame_check(void) {
     uint8_t id = fw_rx.u.buf[2], len = fw_rx.u.buf[1], i;
     if (fw_rx.dir != FW_DIR_CMD) return 0;
-    if (id == FW_MSG_SET_MODE) return (uint8_t)(fw_rx.u.f.cmd.mode > FW_MODE_COMPUTED_TORQUE);
+    if (id == FW_MSG_SET_MODE) return (uint8_t)(fw_rx.u.f.cmd.mode > FW_MODE_FRONT);
     if (id == FW_MSG_LYAP_GAINS || id == FW_MSG_CT_GAINS) /* every element is a gain: >= 0 */
         for (i = 3; i < len; i += 4u)
             if (fw_rx.u.f.cmd.b[i] & 0x80u) return 1;

@@ -19,9 +19,11 @@
 #define FW_SYNC 0xA5u
 #define FW_HDR_LEN 4u
 #define FW_CRC_LEN 4u
-#define FW_MAX_PAYLOAD 48u
+#define FW_MAX_PAYLOAD 76u  /* STATUS; TELEMETRY has 48 */
+#define FW_TLM_PAYLOAD 48u
+#define FW_STATUS_PAYLOAD 76u
 #define FW_FRAME_MAX (FW_HDR_LEN + FW_MAX_PAYLOAD + FW_CRC_LEN)
-/* receive buffer of the parser: the host also parses telemetry (48-byte payloads); the PIC
+/* receive buffer of the parser: the host also parses telemetry and status; the PIC
  * only parses commands, the largest of which has 24 bytes (32-byte frame). A header whose
  * (ID, LEN) is not a command is dropped before its payload is stored, so a held
  * candidate never exceeds the largest command frame. Saves 24 B of PIC RAM. */
@@ -43,7 +45,7 @@
 #define FW_MSG_GET_STATUS 0x08u     /* 0: asks for one STATUS frame */
 /* firmware -> PC */
 #define FW_MSG_TELEMETRY 0x81u      /* 48 */
-#define FW_MSG_STATUS 0x82u         /* 48 */
+#define FW_MSG_STATUS 0x82u         /* 76 */
 
 #define FW_DIR_CMD 0u  /* parser accepts PC -> firmware messages */
 #define FW_DIR_TLM 1u  /* parser accepts firmware -> PC messages (host side) */
@@ -51,11 +53,14 @@
 #define FW_MODE_IDLE 0u
 #define FW_MODE_LYAPUNOV 1u
 #define FW_MODE_COMPUTED_TORQUE 2u
+#define FW_MODE_FRONT 3u           /* computed torque on the front point (d = 0 mirror) */
 
 /* telemetry flags */
 #define FW_FLAG_MOTORS_ON 0x01u     /* current loop drives the bridge */
 #define FW_FLAG_LINK_TIMEOUT 0x02u  /* link timed out since the last SET_MODE */
 #define FW_FLAG_MOTION_LATE 0x04u   /* a motion step missed its deadline since last telemetry */
+#define FW_FLAG_BRIDGE_R 0x08u      /* right axis: its bridge is on (its last reply) */
+#define FW_FLAG_BRIDGE_L 0x10u      /* left axis: the same */
 
 typedef uint32_t fw_counter_t;
 
@@ -80,14 +85,23 @@ typedef struct {
 #define FW_CNT_TX_DROPPED 7u      /* frames not sent because the send buffer was full */
 #define FW_CNT_MOTION_LATE 8u     /* motion steps that ended after the next release */
 #define FW_CNT_MOTION_SKIPPED 9u  /* motion releases never served */
-#define FW_CNT_CURRENT_OVERRUN 10u /* current-loop ticks that overran (PIC: PTIF set at exit); ISR */
+#define FW_CNT_CURRENT_OVERRUN 10u /* current-loop ticks that overran, both axes (their replies) */
 #define FW_CNT_LINK_TIMEOUTS 11u  /* times the link watchdog zeroed the motors; ISR */
-#define FW_N_COUNTERS 12
+#define FW_CNT_AXIS_TIMEOUTS_R 12u /* motion periods without a valid reply of the right axis */
+#define FW_CNT_AXIS_TIMEOUTS_L 13u /* ... of the left axis */
+#define FW_CNT_AXIS_STALE 14u     /* valid replies to an older request, dropped */
+#define FW_CNT_AXIS_TX_DROPPED 15u /* requests not sent: the bus was still busy */
+#define FW_CNT_AXIS_RX_BAD 16u    /* axis-link candidates dropped (header, CRC) and bytes skipped */
+#define FW_CNT_AXIS_LINK_BAD_R 17u /* the right axis's own count of bad frames and missed requests */
+#define FW_CNT_AXIS_LINK_BAD_L 18u /* ... the left axis's */
+#define FW_N_COUNTERS 19
 extern fw_counter_t fw_cnt[FW_N_COUNTERS];
 
 typedef struct {
     fw_counter_t rx_frames, rx_bad_header, rx_bad_crc, rx_truncated, rx_bad_msg, rx_noise,
-        rx_overflow, tx_dropped, motion_late, motion_skipped, current_overrun, link_timeouts;
+        rx_overflow, tx_dropped, motion_late, motion_skipped, current_overrun, link_timeouts,
+        axis_timeouts_r, axis_timeouts_l, axis_stale, axis_tx_dropped, axis_rx_bad,
+        axis_link_bad_r, axis_link_bad_l;
 } fw_status_t;
 
 /* the command payloads (PC -> PIC), one member per message: shared by fw_msg_t (host) and
@@ -111,7 +125,7 @@ typedef struct {
     } u;
 } fw_msg_t;
 
-/* the frame being sent (TELEMETRY, STATUS: 48-byte payloads), built in place: the PIC
+/* the frame being sent (TELEMETRY, STATUS), built in place: the PIC
  * sends straight from it (hal_uart_write keeps the pointer) */
 typedef union {
     uint8_t b[FW_FRAME_MAX];
@@ -160,12 +174,12 @@ void fw_parser_push(uint8_t b);
  * complete and is dropped too (counted as truncated). Call until it returns 0. */
 uint8_t fw_parser_poll(uint8_t flush);
 
-/* header and CRC around the 48-byte payload already in fw_tx; returns the frame length */
+/* header and CRC around the payload of id already in fw_tx; returns the frame length */
 uint8_t fw_tx_finish(uint8_t id, uint8_t seq);
 /* host: frame bytes for any message into out (FW_FRAME_MAX bytes); returns the length, 0
  * if id unknown */
 uint8_t fw_msg_encode(const fw_msg_t *m, uint8_t *out);
-/* the frame fw_parser_poll returned: 0 if its content is valid, 1 if out of range (mode > 2,
+/* the frame fw_parser_poll returned: 0 if its content is valid, 1 if out of range (mode > 3,
  * gains < 0) */
 uint8_t fw_frame_check(void);
 /* host: the same frame -> *m, and the same result */

@@ -1,6 +1,6 @@
-/* hal.h: the hardware the application uses. Two implementations: hal_pic18f4431.c (the
- * robot) and hal_host.c (gcc; the simulator or a test drives the "hardware"). Index 0 is
- * the right wheel, 1 the left, everywhere. Arrays are in RAM (FW_DATA: sdcc's 2-byte
+/* hal.h: the hardware the motion controller uses. Two implementations: hal_pic18f26k22.c
+ * (the robot) and hal_host.c (gcc; the simulator or a test drives the "hardware"). Index 0
+ * is the right wheel, 1 the left, everywhere. Arrays are in RAM (FW_DATA: sdcc's 2-byte
  * pointers instead of generic ones). */
 #ifndef HAL_H
 #define HAL_H
@@ -10,17 +10,11 @@
 
 void hal_init(void);
 
-/* current sensors: latest 10-bit conversions, sampled once per PWM period by the PWM
- * special-event trigger (mid-period, away from switching edges); without a new pair
- * adc[] is left as it was (the caller keeps the last one) */
-void hal_adc_read(uint16_t FW_DATA *adc);
-
-/* wheel encoders: free-running 16-bit up/down counters, positive = wheel forward */
-void hal_qei_read(uint16_t FW_DATA *counts);
-
-/* motor voltages as signed fractions of the bus voltage, Q15 (duty_q15[2]); enable = 0
- * switches the bridge off (all outputs inactive) */
-void hal_pwm_write(const int16_t FW_DATA *duty_q15, uint8_t enable);
+/* axis link (fw_alink.h), the bus to both axis controllers: 0x100 | byte if a received
+ * byte was waiting, else 0; send n bytes from p, all or nothing (1 if accepted; p must
+ * stay unchanged until sent) */
+uint16_t hal_al_getc(void);
+uint8_t hal_al_write(const uint8_t FW_DATA *p, uint8_t n);
 
 /* serial link: 0x100 | byte if a received byte was waiting, else 0 */
 uint16_t hal_uart_getc(void);

@@ -1,32 +1,26 @@
-/* hal_host.c: the HAL on the host. The "hardware" is a struct the test or simulator
+/* hal_host.c: the HALs on the host. The "hardware" is structs the test or simulator
  * writes (sensors) and reads (PWM); the timer is simulated by fw_host_api.c. */
 #include <assert.h>
 #include <string.h>
 #include "hal.h"
+#include "hal_axis.h"
 #include "fw_ring.h"
 #include "hal_host.h"
 
 hal_host_t hal_host;
+hal_axis_host_t hal_ax_host[2];
+hal_axis_host_t *hal_ax_cur = &hal_ax_host[0];
 
-void hal_host_reset(void) { memset(&hal_host, 0, sizeof(hal_host)); }
+void hal_host_reset(void) {
+    memset(&hal_host, 0, sizeof(hal_host));
+    memset(hal_ax_host, 0, sizeof(hal_ax_host));
+    hal_ax_host[0].id = 0;
+    hal_ax_host[1].id = HAL_AX_ID_WHEEL;
+    hal_ax_host[0].adc = hal_ax_host[1].adc = 512;
+}
 
+/* ---- motion board ---- */
 void hal_init(void) {}
-
-void hal_adc_read(uint16_t *adc) {
-    adc[0] = hal_host.adc[0] & 0x3FFu; /* 10-bit converter */
-    adc[1] = hal_host.adc[1] & 0x3FFu;
-}
-
-void hal_qei_read(uint16_t *counts) {
-    counts[0] = hal_host.qei[0];
-    counts[1] = hal_host.qei[1];
-}
-
-void hal_pwm_write(const int16_t *duty_q15, uint8_t enable) {
-    hal_host.pwm[0] = enable ? duty_q15[0] : 0;
-    hal_host.pwm[1] = enable ? duty_q15[1] : 0;
-    hal_host.pwm_enable = enable;
-}
 
 uint16_t hal_uart_getc(void) {
     uint8_t b;
@@ -44,6 +38,21 @@ uint8_t hal_uart_tx_busy(void) { return 0; }
 
 uint32_t hal_uart_rx_overflows(void) { return hal_host.rx_overflow; }
 
+uint16_t hal_al_getc(void) {
+    uint8_t b;
+    return fw_ring_get(&hal_host.alr, hal_host.al, HAL_HOST_RX_MASK, &b) ? (uint16_t)(0x100u | b) : 0u;
+}
+
+/* the request bus reaches both axes (each takes the frames addressed to it) */
+uint8_t hal_al_write(const uint8_t *p, uint8_t n) {
+    uint8_t k, i;
+    if (hal_host.bus_off) return 1;
+    for (k = 0; k < 2u; k++)
+        if (!hal_ax_host[k].cut)
+            for (i = 0; i < n; i++) (void)fw_ring_put(&hal_ax_host[k].rxr, hal_ax_host[k].rx, HAL_HOST_RX_MASK, p[i]);
+    return 1;
+}
+
 void hal_irq_disable(void) {
     assert(!hal_host.irq_off && "critical sections do not nest");
     hal_host.irq_off = 1;
@@ -51,4 +60,30 @@ void hal_irq_disable(void) {
 void hal_irq_enable(void) {
     assert(hal_host.irq_off);
     hal_host.irq_off = 0;
+}
+
+/* ---- axis boards ---- */
+void hal_ax_init(void) {}
+uint8_t hal_ax_id(void) { return hal_ax_cur->id; }
+void hal_ax_adc_read(uint16_t *adc) { *adc = hal_ax_cur->adc & 0x3FFu; /* 10-bit converter */ }
+uint16_t hal_ax_qei_read(void) { return hal_ax_cur->qei; }
+void hal_ax_pwm_write(int16_t duty_q15, uint8_t enable) {
+    hal_ax_cur->pwm = enable ? duty_q15 : 0;
+    hal_ax_cur->pwm_enable = enable;
+}
+uint16_t hal_ax_link_getc(void) {
+    uint8_t b;
+    return fw_ring_get(&hal_ax_cur->rxr, hal_ax_cur->rx, HAL_HOST_RX_MASK, &b) ? (uint16_t)(0x100u | b) : 0u;
+}
+void hal_ax_link_write(const uint8_t *p, uint8_t n) {
+    uint8_t i;
+    for (i = 0; i < n; i++) (void)fw_ring_put(&hal_host.alr, hal_host.al, HAL_HOST_RX_MASK, p[i]);
+}
+void hal_ax_irq_disable(void) {
+    assert(!hal_ax_cur->irq_off && "critical sections do not nest");
+    hal_ax_cur->irq_off = 1;
+}
+void hal_ax_irq_enable(void) {
+    assert(hal_ax_cur->irq_off);
+    hal_ax_cur->irq_off = 0;
 }

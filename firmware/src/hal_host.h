@@ -1,4 +1,5 @@
-/* hal_host.h: state of the host HAL (simulated hardware). */
+/* hal_host.h: state of the host HALs (simulated hardware): the motion board (hal.h) and
+ * the two axis boards (hal_axis.h), joined by the axis-link bus. */
 #ifndef HAL_HOST_H
 #define HAL_HOST_H
 
@@ -10,17 +11,28 @@
 #define HAL_HOST_TRACE_MAX 65536u
 
 typedef struct {
-    uint16_t adc[2], qei[2];
-    int16_t pwm[2];
-    uint8_t pwm_enable, irq_off, in_isr;
-    uint8_t rx[HAL_HOST_RX_MASK + 1u];
+    uint8_t irq_off, in_isr;
+    uint8_t rx[HAL_HOST_RX_MASK + 1u];   /* PC -> motion board */
     fw_ring_t rxr;
     uint32_t rx_overflow;
-    uint8_t tx[HAL_HOST_TX_SIZE];
+    uint8_t tx[HAL_HOST_TX_SIZE];        /* motion board -> PC */
     uint32_t tx_n;
+    uint8_t al[HAL_HOST_RX_MASK + 1u];   /* axis replies -> motion board */
+    fw_ring_t alr;
+    uint8_t bus_off;                     /* requests go nowhere (motion step alone) */
 } hal_host_t;
 
+typedef struct {
+    uint16_t adc, qei;
+    int16_t pwm;
+    uint8_t pwm_enable, id, irq_off, cut; /* cut: requests do not reach this axis */
+    uint8_t rx[HAL_HOST_RX_MASK + 1u];   /* bus -> this axis */
+    fw_ring_t rxr;
+} hal_axis_host_t;
+
 extern hal_host_t hal_host;
+extern hal_axis_host_t hal_ax_host[2];
+extern hal_axis_host_t *hal_ax_cur;      /* the axis being run */
 void hal_host_reset(void);
 
 #endif

@@ -57,8 +57,8 @@ static uint8_t make_valid(uint8_t *out, int *content_ok) {
     *content_ok = 1;
     switch (m.id) {
     case FW_MSG_SET_MODE:
-        m.u.mode = (uint8_t)(below(8) == 0 ? rnd() : below(3));
-        *content_ok = m.u.mode <= 2;
+        m.u.mode = (uint8_t)(below(8) == 0 ? rnd() : below(4));
+        *content_ok = m.u.mode <= FW_MODE_FRONT;
         break;
     case FW_MSG_LYAP_GAINS:
     case FW_MSG_CT_GAINS: {

@@ -152,24 +152,41 @@ def build(robot: dict, board: dict, contract: Contract, manifest: Manifest, robo
     motion_div = exact_int(current_hz / motion_hz, "[rates] current_hz / motion_hz")
     if not 1 <= motion_div <= 255:
         raise ConfigError(f"current_hz / motion_hz = {motion_div} must be in 1..255")
-    fosc = exact_int(board["clock"]["fosc_hz"], "[clock] fosc_hz")
-    post = exact_int(board["pwm"]["postscale"], "[pwm] postscale")
+    mb, ab = board["motion_board"], board["axis_board"]
+    fosc = exact_int(mb["fosc_hz"], "[motion_board] fosc_hz")
+    ax_fosc = exact_int(ab["fosc_hz"], "[axis_board] fosc_hz")
+    post = exact_int(ab["pwm_postscale"], "[axis_board] pwm_postscale")
     if not 1 <= post <= 16:
-        raise ConfigError("[pwm] postscale must be in 1..16 (PTCON0 PTOPS)")
-    ptper = exact_int(fosc / (4 * current_hz * post), "fosc / (4 current_hz postscale)") - 1
+        raise ConfigError("[axis_board] pwm_postscale must be in 1..16 (PTCON0 PTOPS)")
+    ptper = exact_int(ax_fosc / (4 * current_hz * post), "fosc / (4 current_hz postscale)") - 1
     if not 1 <= ptper <= 0x0FFF:
         raise ConfigError(f"PTPER = {ptper} does not fit the 12-bit PWM period register")
+    tmr_period = exact_int(fosc / (4 * motion_hz), "[motion_board] fosc / (4 motion_hz)")
+    if not 1 <= tmr_period <= 65536:
+        raise ConfigError(f"motion tick of {tmr_period} cycles does not fit the 16-bit timer")
+    ax_tick = exact_int(ax_fosc / (4 * current_hz), "[axis_board] fosc / (4 current_hz)")
+
+    def brg(f, baud, what):
+        n = round(f / (4 * baud)) - 1
+        err = abs(f / (4 * (n + 1)) / baud - 1)
+        if not (0 <= n <= 0xFFFF and err < 0.02):
+            raise ConfigError(f"{what}: baud {baud} not reachable from {f} Hz (error {err:.1%})")
+        return n, err
     baud = board["link"]["baud"]
-    spbrg = round(fosc / (4 * baud)) - 1
-    baud_err = abs(fosc / (4 * (spbrg + 1)) / baud - 1)
-    if not (0 <= spbrg <= 0xFFFF and baud_err < 0.02):
-        raise ConfigError(f"baud {baud} not reachable from {fosc} Hz (error {baud_err:.1%})")
+    spbrg, baud_err = brg(fosc, baud, "[link]")
+    al_baud = board["axis_link"]["baud"]
+    al_brg_m, _ = brg(fosc, al_baud, "[axis_link] on the motion board")
+    al_brg_a, _ = brg(ax_fosc, al_baud, "[axis_link] on the axis board")
+    al_bytes = 2 * (10 + 18)    # both requests and replies, fw_alink.h
+    if al_bytes * 10 / al_baud > 0.8 / motion_hz:
+        raise ConfigError(f"[axis_link] {al_baud} baud: {al_bytes} bytes per motion period take "
+                          f"more than 80 % of it")
     telem_div = exact_int(motion_hz / board["link"]["telemetry_hz"],
                           "motion_hz / [link] telemetry_hz")
-    timeout_ticks = exact_int(board["link"]["timeout_s"] * current_hz,
-                              "[link] timeout_s * current_hz")
+    timeout_ticks = exact_int(board["link"]["timeout_s"] * motion_hz,
+                              "[link] timeout_s * motion_hz")
     if not 1 <= timeout_ticks <= 65535:
-        raise ConfigError("link timeout must be 1..65535 current-loop ticks")
+        raise ConfigError("link timeout must be 1..65535 motion periods")
     enc = board["encoder"]
     cpw = exact_int(enc["lines"] * enc["quadrature"] * motor["N"],
                     "encoder counts per wheel turn (lines x quadrature x N)")
@@ -179,6 +196,12 @@ def build(robot: dict, board: dict, contract: Contract, manifest: Manifest, robo
     rad_per_count = 2 * math.pi / cpw
     T = 1.0 / motion_hz
     a_eta, b_eta = eta_gains(contract)
+    # SET_MODE 3: the front point by the mirror symmetry, valid for d = 0 only
+    front = int(geo.get("d", 0.0) == 0.0)
+    x_phi = funcs["computed_torque"].input("x").fmts[2]
+    ct_x_pi = round(math.pi * 2**x_phi.frac)
+    if max(abs(x_phi.lo), abs(x_phi.hi)) + ct_x_pi > 2**31 - 1:
+        raise ConfigError("computed_torque x[2] + pi does not fit int32 (front point)")
 
     dtheta_frac = funcs["odometry"].input("dtheta").frac
     k_dtheta = [scale(rad_per_count * 2**f, f"dtheta[{i}] scale") for i, f in enumerate(dtheta_frac)]
@@ -221,8 +244,12 @@ def build(robot: dict, board: dict, contract: Contract, manifest: Manifest, robo
         "robot": robot_name, "wire_frac": WIRE_FRAC,
         "current_hz": exact_int(current_hz, "current_hz"), "motion_hz": exact_int(motion_hz, "motion_hz"),
         "motion_div": motion_div, "telem_div": telem_div, "timeout_ticks": timeout_ticks,
-        "fosc": fosc, "pwm_post": post, "ptper": ptper, "duty_full": 4 * (ptper + 1),
+        "fosc": fosc, "ax_fosc": ax_fosc, "pwm_post": post, "ptper": ptper,
+        "duty_full": 4 * (ptper + 1), "tmr_period": tmr_period, "ax_tick": ax_tick,
         "spbrg": spbrg, "baud": baud, "baud_err_ppm": round(baud_err * 1e6),
+        "al_baud": al_baud, "al_brg_m": al_brg_m, "al_brg_a": al_brg_a,
+        "front": front, "ct_x_pi": ct_x_pi,
+        "motion_part": mb["part"], "axis_part": ab["part"],
         "cpw": cpw, "window": window, "window_log2": window.bit_length() - 1,
         "adc_zero": exact_int(board["adc"]["zero"], "[adc] zero"), "adc_cpa": cpa,
         "k_dtheta": k_dtheta, "k_eta1": k_eta1, "k_eta2": k_eta2, "k_adc": k_adc,
@@ -251,7 +278,9 @@ def board_json(v: dict) -> dict:
         "encoder_counter_bits": 16, "velocity_window": v["window"],
         "adc_bits": 10, "adc_zero_counts": v["adc_zero"], "adc_counts_per_amp": v["adc_cpa"],
         "pwm_duty_full_counts": v["duty_full"], "duty_frac_bits": 15,
-        "link_timeout_ticks": v["timeout_ticks"], "telemetry_div": v["telem_div"],
+        "link_timeout_motion_periods": v["timeout_ticks"], "telemetry_div": v["telem_div"],
+        "axis_timeout_ticks": 2 * v["motion_div"], "front_point": bool(v["front"]),
+        "motion_part": v["motion_part"], "axis_part": v["axis_part"],
         "wire_frac_bits": v["wire_frac"], "baud": v["baud"],
         "gain_range_q16": v["gain_range"],
     }
