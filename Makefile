@@ -32,10 +32,9 @@ c: $(STAMP) ## only the fixed-point C laws into generated/<robot>/c/
 	$(PY) -m derive.fixedpoint $(ROBOT) --out $(GEN)/c
 
 FW_VARS = ROBOT=$(abspath $(ROBOT)) GEN=$(abspath $(GEN))/c O=$(abspath build/firmware) PYTHON=$(abspath $(PY))
-firmware: c ## fixed-point C, host firmware + SIL library in build/firmware/, PIC18F4431 image where sdcc-pic16 exists
+firmware: c ## fixed-point C, host firmware + SIL library in build/firmware/; the PIC images (motion 18F26K22, axis 18F4431 + its 18F4520 stand-in) where sdcc-pic16 exists, failing if one does not fit
 	$(MAKE) -C firmware host $(FW_VARS)
-	@# The 18F4431 image does not fit its 16 KB ROM yet (see firmware/README.md); report, do not stop.
-	-$(MAKE) -C firmware pic $(FW_VARS) SDCC="$$(bash tools/pil-env.sh 2>/dev/null | sed -n 's/^SDCC=//p')"
+	$(MAKE) -C firmware pic $(FW_VARS) SDCC="$$(bash tools/pil-env.sh 2>/dev/null | sed -n 's/^SDCC=//p')"
 
 test: $(STAMP) ## the whole suite
 	$(PY) -m pytest -q

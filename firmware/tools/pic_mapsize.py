@@ -5,7 +5,7 @@ ROM = every program-memory section below 0x200000 (code + romdata; config words,
 locations excluded). RAM = every data section below 0xF60 (SFRs excluded), the software
 stack (`ustat_*`, from #pragma stack) shown apart. --rom-limit/--ram-limit: exit 1 if over.
 """
-import argparse, re, sys
+import argparse, json, re, sys
 
 def parse(path):
     rows = []
@@ -22,6 +22,7 @@ def main():
     ap.add_argument("--rom-limit", type=int, default=0)
     ap.add_argument("--ram-limit", type=int, default=0)
     ap.add_argument("--top", type=int, default=8)
+    ap.add_argument("--json", help="write {rom_bytes, ram_bytes, stack_bytes, rom_limit, ram_limit}")
     a = ap.parse_args()
     rows = parse(a.map)
     rom = [r for r in rows if r[3] == "program" and r[2] < 0x200000]
@@ -39,12 +40,16 @@ def main():
     for r in rom:
         m = re.match(r"S_(\w+?)__", r[0])
         k = m.group(1) if m else ("libsdcc/" + r[0] if not r[0].startswith(".") else r[0])
-        k = "libsdcc" if k.startswith("libsdcc/") or (m and k not in ("fw_app", "fw_proto", "wmr_control", "hal_pic18f4431", "fw_mul_pic18", "main_pic")) else k
+        k = "libsdcc" if k.startswith("libsdcc/") or (m and not k.startswith(("fw_", "wmr_", "hal_", "main_", "law"))) else k
         mods[k] = mods.get(k, 0) + r[4]
     print("ROM by module: " + ", ".join(f"{k} {v}" for k, v in sorted(mods.items(), key=lambda kv: -kv[1])))
     print("largest code sections:")
     for r in sorted(rom, key=lambda r: -r[4])[:a.top]:
         print(f"  {r[0]:40s} {r[4]:6d}")
+    if a.json:
+        with open(a.json, "w") as fh:
+            fh.write(json.dumps({"rom_bytes": rom_b, "ram_bytes": ram_b, "stack_bytes": stack,
+                                 "rom_limit": a.rom_limit or None, "ram_limit": a.ram_limit or None}) + "\n")
     why = []
     if a.rom_limit and rom_b > a.rom_limit:
         why.append(f"ROM {rom_b} B > {a.rom_limit} B (over by {rom_b - a.rom_limit} B)")

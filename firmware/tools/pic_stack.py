@@ -28,6 +28,7 @@ other indirect transfer, unbalanced function or unknown callee is an error (exit
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import re
 import subprocess
@@ -398,6 +399,7 @@ def main() -> int:
     ap.add_argument("--stack-end", type=lambda v: int(v, 0), default=0x300,
                     help="first address after the stack (default 0x300: the top of bank 2)")
     ap.add_argument("--round", type=int, default=8)
+    ap.add_argument("--json", type=Path, help="write {stack_need, stack_reserved, reentrancy_ok}")
     a = ap.parse_args()
     lib_src = a.lib_src or Path(a.sdcc).resolve().parent.parent / "share/sdcc/lib/src/pic16"
     try:
@@ -437,6 +439,10 @@ def main() -> int:
     else:
         print("reentrancy: ok: no routine or scratch block is reachable from two of "
               + ", ".join(sh["reach"]))
+    if a.json:
+        a.json.write_text(json.dumps({"stack_need": r["need_bytes"], "stack_reserved": have,
+                                      "return_levels": r["return_levels"],
+                                      "reentrancy_ok": not problems}) + "\n")
     if a.check:
         why = []
         if have is not None and r["need_bytes"] > have:

@@ -1,0 +1,158 @@
+/* hal_axis_pic18f4431.c: an axis board's HAL on the PIC18F4431 at 40 MHz (board.toml
+ * [axis_board]); one wheel per board.
+ *
+ *   PWM0/1  the H-bridge, legs A and B: power-control PWM, free-running time base at
+ *           FW_PWM_POSTSCALE x current_hz, a complementary pair per leg with 1 us dead
+ *           time; the time-base interrupt (postscaled to current_hz, low priority) is the
+ *           current-loop tick
+ *   AN0     the current sensor, sampled on the PWM special-event trigger (mid-period)
+ *   QEA/QEB (RA3/RA4) the encoder on the QEI, x4, 16 bits
+ *   RD0/RD1 strap pins, read at reset: wheel (0 right, 1 left), motor reversed
+ *   RC6/RC7 EUSART at FW_AL_BAUD, the axis link (RS-485; RD2 drives the reply pair's
+ *           driver enable while a reply goes out); receive interrupt high priority: a
+ *           byte every 10 us must not wait behind the current loop
+ * Bit values are written as masks on whole registers (DS39616 names in the comments). */
+#include <pic18fregs.h>
+#include "hal_axis.h"
+#include "hal_pic.h"
+#include "fw_config.h"
+
+#pragma config OSC = HSPLL, WDTEN = OFF, LVP = OFF, PWMPIN = OFF
+
+#define RX_MASK 31u
+static uint8_t rx_buf[RX_MASK + 1u];
+static volatile uint8_t rx_head, rx_tail;
+static const uint8_t FW_DATA *tx_p;
+static volatile uint8_t tx_n;
+
+#define HALF_DUTY (FW_PWM_DUTY_FULL / 2)
+
+void hal_ax_init(void) {
+    rx_head = rx_tail = 0;
+    tx_n = 0;
+    ANSEL0 = 0x01;            /* AN0 analog */
+    ANSEL1 = 0x00;
+    TRISA = 0xFF;
+    TRISC = (uint8_t)((TRISC | 0x80u) & (uint8_t)~0x40u);
+    TRISD = (uint8_t)((TRISD | 0x03u) & (uint8_t)~0x04u); /* RD0, RD1 straps in; RD2 DE out */
+    LATD &= (uint8_t)~0x04u;
+
+    PTCON0 = (uint8_t)((FW_PWM_POSTSCALE - 1) << 4);
+    PTPERL = (uint8_t)(FW_PWM_PTPER & 0xFF);
+    PTPERH = (uint8_t)(FW_PWM_PTPER >> 8);
+    PWMCON0 = 0x20;           /* PWMEN = 010: PWM0-PWM3; PMOD = 0000: complementary */
+    PWMCON1 = 0x01;           /* OSYNC */
+    DTCON = 20;               /* dead time 20 x 2 Tosc = 1 us */
+    SEVTCMPL = (uint8_t)((FW_PWM_PTPER / 2) & 0xFF);
+    SEVTCMPH = (uint8_t)((FW_PWM_PTPER / 2) >> 8);
+    OVDCONS = 0x00;
+    OVDCOND = 0x00;           /* bridge off until the firmware enables it */
+    PDC0L = PDC1L = (uint8_t)(HALF_DUTY & 0xFF);
+    PDC0H = PDC1H = (uint8_t)(HALF_DUTY >> 8);
+    PTCON1 = 0x80;            /* PTEN */
+    IPR3 &= (uint8_t)~0x10u;  /* PTIP: the tick is low priority */
+    PIE3 |= 0x10;             /* PTIE */
+
+    MAXCNTL = 0xFF;
+    MAXCNTH = 0xFF;
+    QEICON = 0x98;            /* QEIM = 110: x4, reset on MAXCNT */
+
+    ADCHS = 0x00;
+    ADCON1 = 0x10;            /* FIFOEN */
+    ADCON2 = 0x86;            /* ADFM, Fosc/64 */
+    ADCON3 = 0x10;            /* SSRC4: PWM special-event trigger */
+    ADCON0 = 0x01;            /* single channel AN0, ADON */
+
+    BAUDCTL = 0x08;           /* BRG16 */
+    SPBRGH = (uint8_t)(FW_AL_SPBRG_AXIS >> 8);
+    SPBRG = (uint8_t)(FW_AL_SPBRG_AXIS & 0xFF);
+    TXSTA = 0x24;
+    RCSTA = 0x90;
+    IPR1 |= 0x30;             /* RCIP, TXIP high */
+    PIE1 |= 0x20;             /* RCIE */
+}
+
+uint8_t hal_ax_id(void) {
+    return (uint8_t)(((PORTD & 0x01u) ? HAL_AX_ID_WHEEL : 0u) | ((PORTD & 0x02u) ? HAL_AX_ID_REVERSE : 0u));
+}
+
+void hal_ax_adc_read(uint16_t FW_DATA *adc) {
+    uint8_t FW_DATA *b = (uint8_t FW_DATA *)adc;
+    if (!(ADCON1 & 0x08)) {   /* BFEMT clear: a new conversion */
+        b[0] = ADRESL;
+        b[1] = (uint8_t)(ADRESH & 0x03u);
+    }
+}
+
+uint16_t hal_ax_qei_read(void) {
+    uint8_t h, l;
+    do { /* POSCNT has no latch: re-read if the high byte moved */
+        h = POSCNTH;
+        l = POSCNTL;
+    } while (h != POSCNTH);
+    return (uint16_t)(((uint16_t)h << 8) | l);
+}
+
+void hal_ax_pwm_write(int16_t duty_q15, uint8_t enable) {
+    int32_t p;
+    uint16_t a, b;
+    FW_MUL16_ISR(p, duty_q15, HALF_DUTY); /* tick interrupt only */
+    a = (uint16_t)(HALF_DUTY + (int16_t)FW_ASR32(p, 15));
+    b = (uint16_t)(FW_PWM_DUTY_FULL - a);
+    PDC0L = (uint8_t)a; PDC0H = (uint8_t)(a >> 8);
+    PDC1L = (uint8_t)b; PDC1H = (uint8_t)(b >> 8);
+    OVDCOND = enable ? 0x0F : 0x00; /* off: outputs forced inactive, the motor coasts */
+}
+
+uint16_t hal_ax_link_getc(void) {
+    uint8_t t = rx_tail, b;
+    if (rx_head == t) return 0;
+    b = rx_buf[t];
+    rx_tail = (uint8_t)((t + 1u) & RX_MASK);
+    return (uint16_t)(0x100u | b);
+}
+
+/* called from the tick (low priority): the high-priority interrupt sends */
+void hal_ax_link_write(const uint8_t FW_DATA *p, uint8_t n) {
+    if (tx_n || n == 0) return;
+    tx_p = p;
+    tx_n = n;
+    LATD |= 0x04;             /* RS-485 driver on */
+    PIE1 |= 0x10;             /* TXIE */
+}
+
+void hal_ax_irq_disable(void) { INTCON &= (uint8_t)~0x80u; }
+void hal_ax_irq_enable(void) { INTCON |= 0x80; }
+
+uint8_t hal_ax_pic_tick_pending(void) {
+    if (!(PIR3 & 0x10)) return 0;
+    PIR3 &= (uint8_t)~0x10u;
+    return 1;
+}
+uint8_t hal_ax_pic_tick_again(void) { return (uint8_t)((PIR3 & 0x10) != 0u); }
+
+void hal_ax_pic_isr_link(void) {
+    uint8_t h;
+    while (PIR1 & 0x20) {
+        h = rx_head;
+        rx_buf[h] = RCREG;
+        h = (uint8_t)((h + 1u) & RX_MASK);
+        if (h != rx_tail) rx_head = h; /* full: dropped (the CRC catches it) */
+    }
+    if (RCSTA & 0x02) {
+        RCSTA &= (uint8_t)~0x10u;
+        RCSTA |= 0x10;
+    }
+    if ((PIE1 & 0x10) && (PIR1 & 0x10)) {
+        if (tx_n) {
+            TXREG = *tx_p++;
+            tx_n--;
+        }
+        if (!tx_n) {
+            PIE1 &= (uint8_t)~0x10u;
+            /* (the driver enable is dropped by the next tick once TRMT says the last
+             * stop bit is out) */
+        }
+    }
+    if (!tx_n && (TXSTA & 0x02)) LATD &= (uint8_t)~0x04u; /* TRMT: all sent, driver off */
+}

@@ -1,0 +1,132 @@
+/* hal_axis_pic18f4520.c: the axis board's HAL on the PIC18F4520, the closest part gpsim
+ * models (it has no 18F4431): the axis application (fw_axis.c, fw_alink.c, main_axis_pic.c
+ * and the generated current loop) is compiled unchanged for it; only this file differs.
+ *
+ * What the stand-in does not model of the 18F4431 board: the power-control PWM (here
+ * CCP1 at 1/current_hz gives the duty magnitude, no complementary outputs, no dead time,
+ * no output override: "bridge off" is duty 0); the QEI (here Timer0 counts T0CKI pulses,
+ * up only); the ADC trigger on the PWM special event (here a conversion is started in the
+ * tick and read in the next); its time-base interrupt (here Timer2, 1:10 postscale, the
+ * same 1/current_hz). Same clock (40 MHz, 10 MIPS), EUSART, interrupt priorities and tick.
+ */
+#include <pic18fregs.h>
+#include "hal_axis.h"
+#include "hal_pic.h"
+#include "fw_config.h"
+
+#pragma config OSC = HSPLL, WDT = OFF, LVP = OFF, XINST = OFF, PBADEN = OFF
+
+#if FW_AX_TICK_CYCLES % 10 != 0 || FW_AX_TICK_CYCLES / 10 > 256
+#error "the current tick must be a multiple of 10 cycles up to 2560 (Timer2 1:1, 1:10)"
+#endif
+
+#define RX_MASK 31u
+static uint8_t rx_buf[RX_MASK + 1u];
+static volatile uint8_t rx_head, rx_tail;
+static const uint8_t FW_DATA *tx_p;
+static volatile uint8_t tx_n;
+
+void hal_ax_init(void) {
+    rx_head = rx_tail = 0;
+    tx_n = 0;
+    ADCON1 = 0x0E;            /* AN0 analog, the rest digital */
+    TRISA = 0xFF;
+    TRISC = (uint8_t)((TRISC | 0x80u) & (uint8_t)~0x44u); /* RC7 RX in; RC6 TX, RC2 CCP1 out */
+    TRISD = (uint8_t)((TRISD | 0x03u) & (uint8_t)~0x04u);
+    LATD &= (uint8_t)~0x04u;
+
+    /* Timer2: the tick and the PWM's time base: T2OUTPS 1:10, TMR2ON, prescale 1:1 */
+    PR2 = (uint8_t)(FW_AX_TICK_CYCLES / 10 - 1);
+    TMR2 = 0;
+    T2CON = (uint8_t)(0x48u | 0x04u);
+    CCPR1L = 0;
+    CCP1CON = 0x0C;           /* PWM mode */
+    IPR1 &= (uint8_t)~0x02u;  /* TMR2IP low */
+    PIE1 |= 0x02;             /* TMR2IE */
+
+    T0CON = 0xA8;             /* TMR0ON, 16-bit, T0CKI, no prescaler: the encoder */
+
+    ADCON2 = 0x86;            /* ADFM, Fosc/64 */
+    ADCON0 = 0x01;            /* AN0, ADON */
+
+    BAUDCON = 0x08;           /* BRG16 */
+    SPBRGH = (uint8_t)(FW_AL_SPBRG_AXIS >> 8);
+    SPBRG = (uint8_t)(FW_AL_SPBRG_AXIS & 0xFF);
+    TXSTA = 0x24;
+    RCSTA = 0x90;
+    IPR1 |= 0x30;             /* RCIP, TXIP high */
+    PIE1 |= 0x20;
+}
+
+uint8_t hal_ax_id(void) {
+    return (uint8_t)(((PORTD & 0x01u) ? HAL_AX_ID_WHEEL : 0u) | ((PORTD & 0x02u) ? HAL_AX_ID_REVERSE : 0u));
+}
+
+void hal_ax_adc_read(uint16_t FW_DATA *adc) {
+    uint8_t FW_DATA *b = (uint8_t FW_DATA *)adc;
+    if (!(ADCON0 & 0x02)) {   /* GO/DONE clear: the conversion started last tick is done */
+        b[0] = ADRESL;
+        b[1] = (uint8_t)(ADRESH & 0x03u);
+        ADCON0 |= 0x02;       /* start the next */
+    }
+}
+
+uint16_t hal_ax_qei_read(void) {
+    uint8_t l = TMR0L;        /* reading the low byte latches the high byte */
+    return (uint16_t)(((uint16_t)TMR0H << 8) | l);
+}
+
+void hal_ax_pwm_write(int16_t duty_q15, uint8_t enable) {
+    uint16_t m = duty_q15 < 0 ? (uint16_t)(-(int32_t)duty_q15) : (uint16_t)duty_q15;
+    if (!enable) m = 0;
+    CCPR1L = (uint8_t)(m >> 8);   /* magnitude, 7 bits of it; direction on RD3 */
+    if (duty_q15 < 0) LATD |= 0x08; else LATD &= (uint8_t)~0x08u;
+}
+
+uint16_t hal_ax_link_getc(void) {
+    uint8_t t = rx_tail, b;
+    if (rx_head == t) return 0;
+    b = rx_buf[t];
+    rx_tail = (uint8_t)((t + 1u) & RX_MASK);
+    return (uint16_t)(0x100u | b);
+}
+
+void hal_ax_link_write(const uint8_t FW_DATA *p, uint8_t n) {
+    if (tx_n || n == 0) return;
+    tx_p = p;
+    tx_n = n;
+    LATD |= 0x04;
+    PIE1 |= 0x10;
+}
+
+void hal_ax_irq_disable(void) { INTCON &= (uint8_t)~0x80u; }
+void hal_ax_irq_enable(void) { INTCON |= 0x80; }
+
+uint8_t hal_ax_pic_tick_pending(void) {
+    if (!(PIR1 & 0x02)) return 0;
+    PIR1 &= (uint8_t)~0x02u;
+    return 1;
+}
+uint8_t hal_ax_pic_tick_again(void) { return (uint8_t)((PIR1 & 0x02) != 0u); }
+
+void hal_ax_pic_isr_link(void) {
+    uint8_t h;
+    while (PIR1 & 0x20) {
+        h = rx_head;
+        rx_buf[h] = RCREG;
+        h = (uint8_t)((h + 1u) & RX_MASK);
+        if (h != rx_tail) rx_head = h;
+    }
+    if (RCSTA & 0x02) {
+        RCSTA &= (uint8_t)~0x10u;
+        RCSTA |= 0x10;
+    }
+    if ((PIE1 & 0x10) && (PIR1 & 0x10)) {
+        if (tx_n) {
+            TXREG = *tx_p++;
+            tx_n--;
+        }
+        if (!tx_n) PIE1 &= (uint8_t)~0x10u;
+    }
+    if (!tx_n && (TXSTA & 0x02)) LATD &= (uint8_t)~0x04u;
+}

@@ -1,0 +1,159 @@
+/* hal_pic18f26k22.c: the motion board's HAL on the PIC18F26K22 at 64 MHz (board.toml
+ * [motion_board]).
+ *
+ *   Timer2   the motion tick: Fosc/4, prescale 1:16, PR2 = FW_MOTION_TICK_CYCLES / 160 - 1,
+ *            postscale 1:10, interrupt (high priority) every 1/motion_hz; no reload jitter
+ *   EUSART1  RC6/RC7, the PC link at FW_UART_BAUD, low-priority interrupts, receive ring
+ *   EUSART2  RB6/RB7, the axis link at FW_AL_BAUD to the 4-wire RS-485 bus (the request
+ *            pair driven by this board), low-priority interrupts, receive ring
+ * Bit values are written as masks on whole registers (DS41412 names in the comments). */
+#include <pic18fregs.h>
+#include "hal.h"
+#include "hal_pic.h"
+#include "fw_config.h"
+
+#pragma config FOSC = HSHP, PLLCFG = ON, PRICLKEN = ON, WDTEN = OFF, LVP = OFF, XINST = OFF, PBADEN = OFF
+
+#if FW_MOTION_TICK_CYCLES % 160 != 0 || FW_MOTION_TICK_CYCLES / 160 > 256
+#error "the motion tick must be a multiple of 160 cycles up to 40960 (Timer2 1:16, 1:10)"
+#endif
+
+#define RX_MASK 31u  /* 32-byte receive ring: 2.8 ms of line at 115200 baud */
+static uint8_t rx_buf[RX_MASK + 1u];
+static volatile uint8_t rx_head, rx_tail;
+static const uint8_t FW_DATA *tx_p;
+static volatile uint8_t tx_n;
+static uint32_t rx_lost;
+#define AL_MASK 63u  /* both replies (36 B) fit */
+static uint8_t al_buf[AL_MASK + 1u];
+static volatile uint8_t al_head, al_tail;
+static const uint8_t FW_DATA *al_p;
+static volatile uint8_t al_n;
+
+void hal_init(void) {
+    /* statics set here: the start-up (crt0i) does not clear RAM */
+    rx_head = rx_tail = al_head = al_tail = 0;
+    tx_n = al_n = 0;
+    rx_lost = 0;
+    ANSELB = 0x00;
+    ANSELC = 0x00;
+    TRISC = (uint8_t)((TRISC | 0x80u) & (uint8_t)~0x40u); /* RC7 RX1 in, RC6 TX1 out */
+    TRISB = (uint8_t)((TRISB | 0x80u) & (uint8_t)~0x40u); /* RB7 RX2 in, RB6 TX2 out */
+
+    /* Timer2: T2OUTPS = 1:10 (1001), TMR2ON, T2CKPS = 1:16 (1x) */
+    PR2 = (uint8_t)(FW_MOTION_TICK_CYCLES / 160 - 1);
+    TMR2 = 0;
+    T2CON = (uint8_t)(0x48u | 0x04u | 0x02u);
+    IPR1 |= 0x02;             /* TMR2IP high */
+    PIE1 |= 0x02;             /* TMR2IE */
+
+    /* EUSART1: BRG16 + BRGH, 8N1 */
+    BAUDCON1 = 0x08;
+    SPBRGH1 = (uint8_t)(FW_UART_SPBRG >> 8);
+    SPBRG1 = (uint8_t)(FW_UART_SPBRG & 0xFF);
+    TXSTA1 = 0x24;            /* TXEN, BRGH */
+    RCSTA1 = 0x90;            /* SPEN, CREN */
+    IPR1 &= (uint8_t)~0x30u;  /* RC1IP, TX1IP low */
+    PIE1 |= 0x20;             /* RC1IE */
+    /* EUSART2: the same at FW_AL_BAUD */
+    BAUDCON2 = 0x08;
+    SPBRGH2 = (uint8_t)(FW_AL_SPBRG_MOTION >> 8);
+    SPBRG2 = (uint8_t)(FW_AL_SPBRG_MOTION & 0xFF);
+    TXSTA2 = 0x24;
+    RCSTA2 = 0x90;
+    IPR3 &= (uint8_t)~0x30u;  /* RC2IP, TX2IP low */
+    PIE3 |= 0x20;             /* RC2IE */
+}
+
+uint8_t hal_pic_tick_pending(void) {
+    if (!(PIR1 & 0x02)) return 0;
+    PIR1 &= (uint8_t)~0x02u;
+    return 1;
+}
+
+uint16_t hal_uart_getc(void) {
+    uint8_t t = rx_tail, b;
+    if (rx_head == t) return 0;
+    b = rx_buf[t];
+    rx_tail = (uint8_t)((t + 1u) & RX_MASK);
+    return (uint16_t)(0x100u | b);
+}
+
+uint8_t hal_uart_tx_busy(void) { return (uint8_t)(tx_n != 0u); }
+
+uint8_t hal_uart_write(const uint8_t FW_DATA *p, uint8_t n) {
+    if (tx_n) return 0;
+    if (n == 0) return 1;
+    tx_p = p;
+    tx_n = n;
+    PIE1 |= 0x10;             /* TX1IE */
+    return 1;
+}
+
+uint32_t hal_uart_rx_overflows(void) {
+    uint32_t v;
+    INTCON &= (uint8_t)~0x40u; /* GIEL off while reading the 32-bit counter */
+    v = rx_lost;
+    INTCON |= 0x40;
+    return v;
+}
+
+uint16_t hal_al_getc(void) {
+    uint8_t t = al_tail, b;
+    if (al_head == t) return 0;
+    b = al_buf[t];
+    al_tail = (uint8_t)((t + 1u) & AL_MASK);
+    return (uint16_t)(0x100u | b);
+}
+
+uint8_t hal_al_write(const uint8_t FW_DATA *p, uint8_t n) {
+    if (al_n) return 0;       /* the last requests are still going out */
+    if (n == 0) return 1;
+    al_p = p;
+    al_n = n;
+    PIE3 |= 0x10;             /* TX2IE */
+    return 1;
+}
+
+void hal_irq_disable(void) { INTCON &= (uint8_t)~0x80u; } /* GIEH: masks both priorities */
+void hal_irq_enable(void) { INTCON |= 0x80; }
+
+void hal_pic_isr_uarts(void) {
+    uint8_t h;
+    while (PIR1 & 0x20) {     /* RC1IF */
+        h = rx_head;
+        rx_buf[h] = RCREG1;
+        h = (uint8_t)((h + 1u) & RX_MASK);
+        if (h == rx_tail) rx_lost++;
+        else rx_head = h;
+    }
+    if (RCSTA1 & 0x02) {      /* OERR: restart the receiver */
+        RCSTA1 &= (uint8_t)~0x10u;
+        RCSTA1 |= 0x10;
+        rx_lost++;
+    }
+    if ((PIE1 & 0x10) && (PIR1 & 0x10)) {
+        if (tx_n) {
+            TXREG1 = *tx_p++;
+            tx_n--;
+        }
+        if (!tx_n) PIE1 &= (uint8_t)~0x10u;
+    }
+    while (PIR3 & 0x20) {     /* RC2IF */
+        h = al_head;
+        al_buf[h] = RCREG2;
+        h = (uint8_t)((h + 1u) & AL_MASK);
+        if (h != al_tail) al_head = h; /* full: dropped (the CRC catches it) */
+    }
+    if (RCSTA2 & 0x02) {
+        RCSTA2 &= (uint8_t)~0x10u;
+        RCSTA2 |= 0x10;
+    }
+    if ((PIE3 & 0x10) && (PIR3 & 0x10)) {
+        if (al_n) {
+            TXREG2 = *al_p++;
+            al_n--;
+        }
+        if (!al_n) PIE3 &= (uint8_t)~0x10u;
+    }
+}
