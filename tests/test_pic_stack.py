@@ -6,6 +6,9 @@ sdcc is run on gpsim and the stack pointer seen at its deepest call must not exc
 analysis (the analysis is an upper bound).
 """
 import importlib.util
+import json
+import os
+import re
 import shutil
 import subprocess
 import sys
@@ -142,7 +145,10 @@ def _toolchain():
     env = subprocess.run(["bash", str(ROOT / "tools/pil-env.sh")], capture_output=True, text=True)
     kv = dict(l.split("=", 1) for l in env.stdout.splitlines() if "=" in l)
     if env.returncode != 0 or not kv.get("SDCC") or not shutil.which(kv.get("GPSIM", "gpsim")):
-        pytest.skip("PIC toolchain not installed: run `make pil-toolchain`")
+        why = "PIC toolchain not installed: run `make pil-toolchain`"
+        if os.environ.get("WMR_REQUIRE_TOOLCHAIN") == "1":
+            pytest.fail(why + " (WMR_REQUIRE_TOOLCHAIN=1)")
+        pytest.skip(why)
     return kv
 
 
@@ -264,45 +270,76 @@ def test_isr_table_read_needs_saved_tblptr(tmp_path):
 
 # ---- the firmware image itself (toolchain only) ----------------------------------------
 
-def _pic_build(kv, out):
-    """make -C firmware pic (PIC_MEASURE=1: links whatever the laws' size) into out."""
-    r = subprocess.run(["make", "--no-print-directory", "-C", str(ROOT / "firmware"), "pic",
-                        f"SDCC={kv['SDCC']}", "PIC_MEASURE=1", f"O={out}"],
-                       capture_output=True, text=True)
-    pic = out / "pic-computed_torque+lyapunov-measure"
-    assert (pic / "wmr_fw.map").exists(), r.stdout + r.stderr
-    return r, pic
+# image: (device, stack end, part ROM, part RAM, the tick's handler, routines of the tick)
+IMAGES = {"motion": ("18f26k22", 0x400, 65536, 3896, "isr1", ["_fw_tick_isr"]),
+          "axis": ("18f4431", 0x300, 16384, 768, "isr2", ["_fw_axis_tick_isr", "_wmr_current_loop",
+                                                          "_fw_mul16_isr"]),
+          "axis4520": ("18f4520", 0x600, 32768, 1536, "isr2", ["_fw_axis_tick_isr", "_wmr_current_loop"])}
 
 
-def test_firmware_image_reentrancy_and_stack(tmp_path):
-    """The built 18F4431 image: no non-reentrant routine (libsdcc's, wmr_mul.h's, the
-    firmware's multiplies; any sdcc function not declared __reentrant) is reachable from two
-    of main / high ISR / low ISR; the reserved stack covers the worst case; the pic target
-    ran the same checks (only the ROM limit may fail while the laws are too large)."""
+@pytest.fixture(scope="module")
+def pic_images(tmp_path_factory):
+    """make -C firmware pic: every image, with its checks (exit status 0 only if all fit)."""
     kv = _toolchain()
-    r, pic = _pic_build(kv, tmp_path / "fw")
-    asm = sorted(pic.glob("*.asm")) + sorted((pic / "law").glob("*.asm"))
-    res = pic_stack.analyse(asm, kv["SDCC"], "18f4431",
+    out = tmp_path_factory.mktemp("fw")
+    r = subprocess.run(["make", "--no-print-directory", "-C", str(ROOT / "firmware"), "pic",
+                        f"SDCC={kv['SDCC']}", f"O={out}"], capture_output=True, text=True)
+    return kv, out, r
+
+
+def test_every_image_links_and_fits(pic_images):
+    """ROM <= 75 % and RAM (incl. the software stack) <= 85 % of each part."""
+    kv, out, r = pic_images
+    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+    for name, (dev, _, rom, ram, _, _) in IMAGES.items():
+        size = json.loads((out / "pic" / name / "size.json").read_text())
+        assert 0 < size["rom_bytes"] <= rom * 3 // 4 and size["rom_limit"] == rom * 75 // 100, (name, size)
+        assert 0 < size["ram_bytes"] <= ram * 85 // 100 and size["stack_bytes"] > 0, (name, size)
+        assert (out / "pic" / name / "wmr_fw.hex").exists()
+        assert f"firmware: {name} (PIC{dev})" in r.stdout
+
+
+def test_pic_build_fails_when_an_image_does_not_fit(pic_images, tmp_path):
+    """The same build with the axis part's RAM cut to 300 B must exit non-zero."""
+    kv, out, _ = pic_images
+    r = subprocess.run(["make", "--no-print-directory", "-C", str(ROOT / "firmware"), "pic",
+                        f"SDCC={kv['SDCC']}", f"O={tmp_path}", "PIC_IMAGES=axis", "IMG_axis_RAM=300"],
+                       capture_output=True, text=True)
+    assert r.returncode != 0
+    assert "pic_mapsize: check FAILED: RAM" in r.stdout + r.stderr
+
+
+@pytest.mark.parametrize("name", list(IMAGES))
+def test_image_reentrancy_and_stack(pic_images, name):
+    """Each built image: no non-reentrant routine (libsdcc's, wmr_mul.h's, the firmware's
+    multiplies; any sdcc function not declared __reentrant) is reachable from two of main /
+    high ISR / low ISR; the reserved stack covers the worst case and is the generated one."""
+    kv, out, _ = pic_images
+    dev, end, _, _, tick_isr, tick_fns = IMAGES[name]
+    pic = out / "pic" / name
+    asm = sorted(pic.glob("*.asm"))
+    asm = [a for a in asm if a.name != "law_full.asm"]
+    res = pic_stack.analyse(asm, kv["SDCC"], dev,
                             Path(kv["SDCC"]).resolve().parent.parent / "share/sdcc/lib/src/pic16")
     sh = pic_stack.shared_check(res["funcs"], res["entries"])
     assert sh["ok"], (sh["shared"], sh["shared_data"], sh["isr_tblrd"])
     assert set(sh["reach"]) == {"main", "isr1", "isr2"}
-    assert "_fw_tick_isr" in sh["reach"]["isr1"] and "_wmr_current_loop" in sh["reach"]["isr1"]
-    assert "_fw_mul16_isr" in sh["reach"]["isr1"] and "_fw_mul16_bg" in sh["reach"]["main"]
+    for f in tick_fns:
+        assert f in sh["reach"][tick_isr], (name, f)
     for isr in ("isr1", "isr2"):
         assert "__mullong" not in sh["reach"][isr]
     have = pic_stack.stack_size_from_map(pic / "wmr_fw.map")
     assert res["need_bytes"] <= have, (res["need_bytes"], have)
-    # the reservation is the generated one: the need rounded up to 8 B, ending at 0x300
-    import re
     m = re.search(r"#pragma stack (0x[0-9A-F]+) (\d+)", (pic / "fw_stack.h").read_text())
     assert m and int(m.group(2)) == have == -(-res["need_bytes"] // 8) * 8
-    assert int(m.group(1), 16) + have == 0x300
-    out = r.stdout + r.stderr
-    assert "reentrancy: ok" in out and "check FAILED: stack" not in out
-    assert "pic_mapsize: check FAILED: RAM" not in out
-    # laws built with the PIL harness's flags
-    assert '-DWMR_MUL_HEADER="wmr_mul.h"' in out and "tools/pil" in out
+    assert int(m.group(1), 16) + have == end
+    st = json.loads((pic / "stack.json").read_text())
+    assert st["stack_need"] == res["need_bytes"] and st["stack_reserved"] == have and st["reentrancy_ok"]
+
+
+def test_laws_built_with_the_harness_flags(pic_images):
+    _, _, r = pic_images
+    assert '-DWMR_MUL_HEADER="wmr_mul.h"' in r.stdout and "tools/pil" in r.stdout
 
 
 MUL_PROG = r"""

@@ -264,6 +264,20 @@ static uint16_t ms_enc[2]; /* the encoders latched at this release */
  * function uses, and the law's call chain is the deepest use of the software stack. */
 static uint8_t ms_rel; /* the release being served */
 
+/* both axes' requests, back to back on the bus: i_ref and the bridge mode */
+static void ms_request(void) {
+    fw_al_req_t q;
+    uint8_t k;
+    fw.al_seq++;
+    q.mode = fw.motors_on ? FW_AL_MODE_ON : FW_AL_MODE_OFF;
+    for (k = 0; k < 2u; k++) {
+        q.i_ref = (int16_t)fw.io.i_ref[k];
+        fw_al_req_encode(&fw.al_tx[k * FW_AL_REQ_FRAME], k, fw.al_seq, &q);
+    }
+    if (!hal_al_write(fw.al_tx, (uint8_t)sizeof(fw.al_tx))) fw_cnt_inc(FW_CNT_AXIS_TX_DROPPED);
+    fw.al_sent = 1;
+}
+
 /* encoders -> speed window, dtheta, odometry, speeds */
 static void ms_sense(void) {
     int16_t d;
@@ -281,6 +295,9 @@ static void ms_sense(void) {
         if (!fw.al_fresh[1]) fw_cnt_inc(FW_CNT_AXIS_TIMEOUTS_L);
     }
     fw.al_fresh[0] = fw.al_fresh[1] = 0;
+    /* this period's requests first (the current reference of the last step), so that the
+     * replies come back while this step computes: the bus is busy 0.6 ms of the period */
+    ms_request();
     ms_enc[0] = fw.enc_snap[0];
     ms_enc[1] = fw.enc_snap[1];
     if (!fw.have_enc) {
@@ -364,29 +381,14 @@ static void ms_law(void) {
     }
 }
 
-/* both axes' requests, back to back on the bus: i_ref and the bridge mode */
-static void ms_request(void) {
-    fw_al_req_t q;
-    uint8_t k;
-    fw.al_seq++;
-    q.mode = fw.motors_on ? FW_AL_MODE_ON : FW_AL_MODE_OFF;
-    for (k = 0; k < 2u; k++) {
-        q.i_ref = (int16_t)fw.io.i_ref[k];
-        fw_al_req_encode(&fw.al_tx[k * FW_AL_REQ_FRAME], k, fw.al_seq, &q);
-    }
-    if (!hal_al_write(fw.al_tx, (uint8_t)sizeof(fw.al_tx))) fw_cnt_inc(FW_CNT_AXIS_TX_DROPPED);
-    fw.al_sent = 1;
-}
-
-/* torque -> current reference, sent to the axes; step accounting */
+/* torque -> current reference (sent to the axes with the next step's requests); step accounting */
 static void ms_publish(void) {
     wmr_torque_to_current(fw_law.tau_c, fw_law.ir);
     fw_cvs(CVS(J_IREF, 1));
 
     FW_BUSY(); /* host: the simulated timer may preempt here to model the step's run time */
-    fw.io.i_ref[0] = fw_law.ic[0];
+    fw.io.i_ref[0] = fw_law.ic[0]; /* sent at the start of the next step */
     fw.io.i_ref[1] = fw_law.ic[1];
-    ms_request();
     fw.tick++;
     fw.done = ms_rel;
     FW_TRACE(FW_EV_MOTION_END);
