@@ -93,6 +93,47 @@ def decode_stream(data: bytes, ids=None) -> list[tuple[int, int, dict]]:
     return out
 
 
+# ---- axis link (firmware/src/fw_alink.h): 0x5A | TA | SEQ | payload | CRC-32 ----------------
+AL_SYNC, AL_REQ, AL_REP = 0x5A, 0x40, 0x80
+AL_REQ_FMT, AL_REP_FMT = "<Bh", "<BHhhHH"
+AL_REP_FIELDS = ("flags", "enc", "i_meas", "duty", "overruns", "link_bad")
+
+
+def _al_frame(ta: int, seq: int, payload: bytes) -> bytes:
+    body = bytes([ta, seq & 0xFF]) + payload
+    return bytes([AL_SYNC]) + body + struct.pack("<I", zlib.crc32(body))
+
+
+def al_request(axis: int, seq: int, mode: int, i_ref: int) -> bytes:
+    """Master -> axis: bridge mode (0 off, 1 on) and i_ref in current_loop's format."""
+    return _al_frame(AL_REQ | axis, seq, struct.pack(AL_REQ_FMT, mode, i_ref))
+
+
+def al_reply(axis: int, seq: int, flags=1, enc=0, i_meas=0, duty=0, overruns=0, link_bad=0) -> bytes:
+    """Axis -> master, answering the request with this SEQ."""
+    return _al_frame(AL_REP | axis, seq, struct.pack(AL_REP_FMT, flags, enc & 0xFFFF, i_meas, duty,
+                                                     overruns & 0xFFFF, link_bad & 0xFFFF))
+
+
+def al_decode_stream(data: bytes) -> list[tuple[int, int, dict]]:
+    """Every valid axis-link frame in data: (TA, SEQ, fields), the firmware's rules."""
+    out, i = [], 0
+    while i + 2 <= len(data):
+        ta = data[i + 1]
+        n = 18 if ta in (AL_REP, AL_REP | 1) else 10 if ta in (AL_REQ, AL_REQ | 1) else 0
+        if data[i] != AL_SYNC or not n or i + n > len(data) or \
+                zlib.crc32(data[i + 1:i + n - 4]) != struct.unpack_from("<I", data, i + n - 4)[0]:
+            i += 1
+            continue
+        if ta & AL_REP:
+            f = dict(zip(AL_REP_FIELDS, struct.unpack(AL_REP_FMT, data[i + 3:i + n - 4])))
+        else:
+            f = dict(zip(("mode", "i_ref"), struct.unpack(AL_REQ_FMT, data[i + 3:i + n - 4])))
+        out.append((ta, data[i + 2], f))
+        i += n
+    return out
+
+
 def build(out: Path, targets=("lib",), **make_vars) -> Path:
     """make -C firmware <targets> O=out (against generated/<robot>/c). Returns out."""
     args = ["make", "-s", "-C", str(FIRMWARE_DIR), *targets, f"O={out}"]

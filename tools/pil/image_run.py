@@ -1,0 +1,436 @@
+"""Whole firmware images on gpsim with their real interrupts, under load.
+
+    python -m tools.pil.image_run motion build/firmware/pic/motion [--seconds 1]
+    python -m tools.pil.image_run axis build/firmware/pic/axis4520 [--seconds 1]
+
+motion: the motion controller on gpsim's PIC18F26K22. A scripted PC (gpsim's usart module
+on EUSART1, 115200 baud) sends real frames: SET_MODE computed torque, a moving CT_SETPOINT
+every 20 ms, HEARTBEAT every 50 ms; a scripted axis-link partner (a second usart module on
+EUSART2, 1 Mbaud) answers both axes' requests in every motion period, so odometry, the law
+and torque_to_current run in every period.
+
+axis: the axis controller on the PIC18F4520 stand-in (gpsim has no 18F4431): a scripted
+master sends both axes' requests (SET i_ref moving, bridge on) every motion period; with
+--stop-at S it stops sending after S seconds (the axis watchdog must switch the bridge off).
+
+Measured from gpsim's cycle counter, without instrumenting the image: gpsim logs (``log r|w``,
+no stop) every read and write of PCLATU, which only the interrupt prologues and epilogues
+touch, so each interrupt's entry and exit are known to the cycle; the prologue and epilogue
+cycles before and after those accesses are measured once with breakpoints on the vector and
+on RETFIE (``calibrate``). The background's idle loop reads the axis-link ring index once
+per pass (``hal_al_getc`` / ``hal_ax_link_getc``, logged): a gap between two such reads that
+equals the idle pass's length (the most frequent gap) once the interrupts inside it are
+taken out is idle time; everything else is work.
+  cpu_load          (interrupt cycles + background work) / cycles, over the run after reset
+  isr_max_cycles    longest interrupt, vector to RETFIE, nested interrupts taken out
+  latency_max_cycles  longest time from the tick timer's flag to the tick's vector (the flag
+                    sets every period after the write that starts the timer)
+  deadline_misses   motion: motion_late + motion_skipped of the firmware's STATUS counters;
+                    axis: ticks whose interrupt did not start and end before the next flag
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import re
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent.parent
+sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(ROOT / "firmware" / "host"))
+import gpsim_run  # noqa: E402
+import wmr_fw  # noqa: E402
+
+PCLATU, STATUS_SFR = 0xFFB, 0xFD8
+_LOG = re.compile(r"^(?:\d+: )?0x([0-9A-Fa-f]{16}) \S+ 0x([0-9A-Fa-f]{4}) ")
+_ACC = re.compile(r"^\s*(?:\d+:\s+)?(Read|Wrote): 0x([0-9A-Fa-f]+) (?:from|to) \S*\(0x([0-9A-Fa-f]+)\)")
+
+
+class ImageRunError(RuntimeError):
+    """The run could not be made or did not behave (one line)."""
+
+
+@dataclass
+class Part:
+    name: str            # gpsim processor
+    fosc: int
+    tick: int            # instruction cycles per tick
+    t2con: int           # address of T2CON (the tick timer)
+    uart_pins: dict      # usart module -> (rx pin of the PIC, tx pin of the PIC)
+
+
+def _fw_config(image: Path) -> dict:
+    """FW_* integers of the image's fw_config.h (build/firmware/gen, next to pic/)."""
+    cfg = image.parent.parent / "gen" / "fw_config.h"
+    vals = {}
+    for m in re.finditer(r"#define (FW_\w+) (-?\d+)L?u?\b", cfg.read_text()):
+        vals[m.group(1)] = int(m.group(2))
+    return vals
+
+
+def _addr(syms: dict, name: str) -> int:
+    s = syms.get("_" + name) or syms.get(name)
+    if not s:
+        raise ImageRunError(f"symbol {name} not in the map")
+    return s[0]
+
+
+def _ranges(mapf: Path) -> list[tuple[str, int, int]]:
+    """Code sections: (function, start, end)."""
+    out = []
+    for name, kind, start, space, size in gpsim_run.map_sections(str(mapf)):
+        if space == "program" and kind == "code":
+            m = re.match(r"S_\w+?__(\w+)$", name)
+            if m:
+                out.append((m.group(1), start, start + size))
+    return out
+
+
+def _in(ranges, fn: str):
+    for n, a, b in ranges:
+        if n == fn:
+            return a, b
+    raise ImageRunError(f"function {fn} not in the map")
+
+
+def _gpsim(lines: list[str], timeout: float) -> str:
+    gpsim = shutil.which("gpsim")
+    if not gpsim:
+        raise ImageRunError("gpsim not installed")
+    with tempfile.TemporaryDirectory(prefix="image_run_") as tmp:
+        stc = Path(tmp) / "run.stc"
+        stc.write_text("\n".join(lines) + "\n")
+        try:
+            r = subprocess.run([gpsim, "-i", "-S", "disable", "-c", str(stc)], capture_output=True,
+                               text=True, timeout=timeout, stdin=subprocess.DEVNULL)
+        except subprocess.TimeoutExpired:
+            raise ImageRunError(f"gpsim did not finish within {timeout:.0f} s") from None
+    text = r.stdout + r.stderr
+    bad = [ln for ln in text.splitlines() if "ERROR" in ln or "cannot be set" in ln or "was ignored" in ln]
+    if bad:
+        raise ImageRunError(f"gpsim: {bad[0].strip()}")
+    return text
+
+
+def _setup(cod: Path, part: Part, bauds: dict) -> list[str]:
+    lines = [f"load {cod}", f"{part.name}.frequency = {part.fosc}",
+             f"{part.name}.BreakOnInvalidRegisterWrite = false", "module library libgpsim_modules"]
+    for mod, baud in bauds.items():
+        rx, tx = part.uart_pins[mod]
+        lines += [f"module load usart {mod}", f"{mod}.rxbaud = {baud}", f"{mod}.txbaud = {baud}",
+                  f"node {mod}_to_pic", f"node {mod}_from_pic",
+                  f"attach {mod}_to_pic {rx} {mod}.TXPIN", f"attach {mod}_from_pic {tx} {mod}.RXPIN"]
+    return lines
+
+
+def _parse_log(path: Path) -> list[tuple[int, int, str, int]]:
+    """(cycle, pc, 'Read'|'Wrote', address) of every logged access."""
+    out = []
+    cyc = pc = None
+    for ln in path.read_text(errors="replace").splitlines():
+        m = _LOG.match(ln)
+        if m:
+            cyc, pc = int(m.group(1), 16), int(m.group(2), 16)
+            continue
+        m = _ACC.match(ln)
+        if m and cyc is not None:
+            out.append((cyc, pc, m.group(1), int(m.group(3), 16)))
+    return out
+
+
+def calibrate(cod: Path, part: Part, ranges, bauds: dict, traffic: dict, n: int = 6) -> dict:
+    """Cycles from each vector to its PCLATU save and from its PCLATU restore to RETFIE,
+    measured with breakpoints on a short run of the same image (they are fixed
+    instruction sequences; checked to be the same for every interrupt seen)."""
+    out = {}
+    with tempfile.TemporaryDirectory(prefix="image_cal_") as tmp:
+        logf = Path(tmp) / "cal.log"
+        lines = _setup(cod, part, bauds) + [f"log on {logf}", f"log r 0x{PCLATU:x}",
+                                            f"log w 0x{PCLATU:x}", "break c 60000", "run"]
+        for mod, data in traffic.items():     # bytes, so that the link's interrupt runs too
+            lines += [f"{mod}.tx = {b}" for b in data]
+        for isr, vec in (("isr_high", 0x08), ("isr_low", 0x18)):
+            a, b = _in(ranges, isr)
+            lines += [f"break e 0x{vec:x}", f"break e 0x{b - 2:x}"]   # RETFIE is the last word
+        lines += ["run", "cycles"] * (8 * n) + ["log off", "quit"]
+        text = _gpsim(lines, 120)
+        stops = []
+        pc = None
+        for ln in text.splitlines():
+            m = re.search(r"Execution at .*\(0x([0-9a-fA-F]+)\)", ln)
+            if m:
+                pc = int(m.group(1), 16)
+            m = re.search(r"(\d+) = 0x[0-9a-fA-F]+\s*$", ln)
+            if m and "gpsim>" in ln and pc is not None:
+                stops.append((pc, int(m.group(1))))
+                pc = None
+        acc = _parse_log(logf)
+    for isr, vec in (("isr_high", 0x08), ("isr_low", 0x18)):
+        a, b = _in(ranges, isr)
+        ent = [c for p, c in stops if p == vec]
+        ret = [c for p, c in stops if p == b - 2]
+        saves = [c for c, p, k, ad in acc if ad == PCLATU and k == "Read" and a <= p < b]
+        rests = [c for c, p, k, ad in acc if ad == PCLATU and k == "Wrote" and a <= p < b]
+        pre_c = {s - e for e in ent for s in saves if 0 < s - e < 64 and not any(e < x < s for x in ent)}
+        post_c = {r - w for r in ret for w in rests if 0 < r - w < 64}
+        if ent:
+            if len(pre_c) != 1 or len(post_c) != 1:
+                raise ImageRunError(f"{isr}: prologue/epilogue cycles not constant ({pre_c}, {post_c})")
+            out[isr] = (pre_c.pop(), post_c.pop() + 2)     # + RETFIE itself
+    return out
+
+
+def analyse(acc, ranges, cal: dict, tick_isr: str, t_start: int, period: int, t_end: int,
+            idle_fn: str, idle_addr: int) -> dict:
+    """Interrupt intervals, latency of the tick, idle time -> the measured figures."""
+    spans = {isr: _in(ranges, isr) for isr in cal}
+    # pair saves and restores in execution order (they nest as the interrupts do)
+    ints = []   # (entry, exit, isr, cycles of interrupts nested inside)
+    stack = []
+    for c, p, k, ad in acc:
+        if ad != PCLATU:
+            continue
+        isr = next((i for i, (lo, hi) in spans.items() if lo <= p < hi), None)
+        if isr is None:
+            continue
+        pre, post = cal[isr]
+        if k == "Read":
+            stack.append([c - pre, isr, 0])
+        else:
+            if not stack or stack[-1][1] != isr:
+                raise ImageRunError(f"unbalanced interrupt log at cycle {c}")
+            e, _, nested = stack.pop()
+            ints.append((e, c + post, isr, nested))
+            if stack:
+                stack[-1][2] += c + post - e
+    ints = [t for t in ints if t[0] >= t_start and t[1] <= t_end]
+    ints.sort()
+    top = []    # union of the intervals (outermost, merged)
+    for a_, b_, _, _ in ints:
+        if top and a_ <= top[-1][1]:
+            top[-1][1] = max(top[-1][1], b_)
+        else:
+            top.append([a_, b_])
+    isr_cycles = sum(b_ - a_ for a_, b_ in top)
+    isr_max = max((b_ - a_ - n_ for a_, b_, _, n_ in ints), default=0)
+    ticks = sorted(a for a, b, isr, n in ints if isr == tick_isr)
+    tick_ends = {a: b for a, b, isr, n in ints if isr == tick_isr}
+    lat, misses = [], 0
+    flags = [t_start + k * period for k in range(1, (t_end - t_start) // period)]  # each with its next
+    j = 0
+    for f, nxt in zip(flags, flags[1:] + [flags[-1] + period] if flags else []):
+        while j < len(ticks) and ticks[j] < f:
+            j += 1
+        if j < len(ticks) and ticks[j] < nxt:
+            lat.append(ticks[j] - f)
+            if tick_ends[ticks[j]] > nxt:
+                misses += 1
+        else:
+            misses += 1
+    # idle passes: reads of the ring index by the idle function, gaps of the idle length
+    a, b = _in(ranges, idle_fn)
+    reads = [c for c, p, k, ad in acc if ad == idle_addr and k == "Read" and a <= p < b
+             and t_start <= c <= t_end]
+    gaps = []
+    it = 0
+    for r0, r1 in zip(reads, reads[1:]):
+        while it < len(top) and top[it][1] <= r0:
+            it += 1
+        inside = 0
+        i2 = it
+        while i2 < len(top) and top[i2][0] < r1:
+            inside += min(top[i2][1], r1) - max(top[i2][0], r0)
+            i2 += 1
+        gaps.append((r1 - r0 - inside))
+    if not gaps:
+        raise ImageRunError(f"no idle passes logged ({idle_fn})")
+    idle_len = statistics.mode(gaps)
+    idle = sum(g for g in gaps if abs(g - idle_len) <= 1)
+    total = t_end - t_start
+    return {"cpu_load": round((total - idle) / total, 4), "isr_max_cycles": isr_max,
+            "latency_max_cycles": max(lat) if lat else None,
+            "latency_min_cycles": min(lat) if lat else None, "ticks": len(ticks),
+            "tick_misses": misses, "isr_cycles": isr_cycles, "idle_cycles": idle,
+            "idle_pass_cycles": idle_len, "cycles": total}
+
+
+def _first_write(acc, addr: int) -> int:
+    for c, p, k, ad in acc:
+        if ad == addr and k == "Wrote":
+            return c
+    raise ImageRunError(f"no write to 0x{addr:x} logged (the timer was never started)")
+
+
+def _dump_u32(text: str, addr: int, n: int) -> list[int]:
+    ram = {}
+    for ln in text.splitlines():
+        m = re.match(r"^([0-9a-fA-F]{3,4}):((?:\s+(?:[0-9a-fA-F]{2}|--)){16})", ln)
+        if m:
+            base = int(m.group(1), 16)
+            for i, tok in enumerate(m.group(2).split()):
+                if tok != "--":
+                    ram[base + i] = int(tok, 16)
+    try:
+        return [int.from_bytes(bytes(ram[addr + 4 * i + j] for j in range(4)), "little") for i in range(n)]
+    except KeyError:
+        raise ImageRunError(f"RAM at 0x{addr:x} not in the dump") from None
+
+
+# ---------------------------------------------------------------------------------- motion
+MOTION = Part("p18f26k22", 64_000_000, 16000, 0xFBA,
+              {"PC": ("portc7", "portc6"), "AX": ("portb7", "portb6")})
+
+
+def motion_run(image: Path, seconds: float = 1.0, timeout: float = 1800) -> dict:
+    """The motion image on the 18F26K22: scripted PC + axis partner; the figures."""
+    cfg = _fw_config(image)
+    cod, mapf = image / "wmr_fw.cod", image / "wmr_fw.map"
+    syms = gpsim_run.parse_map(str(mapf))
+    ranges = _ranges(mapf)
+    P = cfg["FW_MOTION_TICK_CYCLES"]
+    hz = cfg["FW_MOTION_HZ"]
+    bauds = {"PC": cfg["FW_UART_BAUD"], "AX": cfg["FW_AL_BAUD"]}
+    # the timer starts in hal_init, within the first 2 ms; the run is counted from there
+    n = int(round(seconds * hz))
+    with tempfile.TemporaryDirectory(prefix="image_motion_") as tmp:
+        logf = Path(tmp) / "run.log"
+        idle_addr = _addr(syms, "al_tail")
+        lines = _setup(cod, MOTION, bauds) + [
+            f"log on {logf}", f"log r 0x{PCLATU:x}", f"log w 0x{PCLATU:x}", f"log w 0x{MOTION.t2con:x}",
+            f"log r 0x{idle_addr:x}"]
+        # start-up: run to the timer start, then schedule everything against it
+        cal = calibrate(cod, MOTION, ranges, bauds, {"PC": wmr_fw.encode(0x07, 1), "AX": wmr_fw.al_reply(0, 0)})
+        boot = _gpsim(_setup(cod, MOTION, bauds) + [f"break w 0x{MOTION.t2con:x}", "run", "cycles", "quit"], 60)
+        m = re.findall(r"(\d+) = 0x[0-9a-fA-F]+\s*$", boot, re.M)
+        if not m:
+            raise ImageRunError("the motion image never started Timer2")
+        t0 = int(m[-1]) + 1
+        pc_at, ax_at = {}, {}
+        # PC: SET_MODE 2 with a setpoint at 5 ms, then a moving setpoint every 20 ms and a
+        # heartbeat every 50 ms (a circle of 1 m radius at 0.2 rad/s)
+        for k in range(5, n, 20):
+            t = k / hz
+            w = 0.2
+            pd = [math.cos(w * t), math.sin(w * t)]
+            pv = [-w * math.sin(w * t), w * math.cos(w * t)]
+            pa = [-w * w * math.cos(w * t), -w * w * math.sin(w * t)]
+            f = wmr_fw.encode(0x03, k & 0xFF, p_d=[wmr_fw.q16(v) for v in pd],
+                              p_d_dot=[wmr_fw.q16(v) for v in pv], p_d_ddot=[wmr_fw.q16(v) for v in pa])
+            if k == 5:
+                f += wmr_fw.encode(0x01, 1, mode=wmr_fw.MODE_COMPUTED_TORQUE)
+            if k % 50 == 5:
+                f += wmr_fw.encode(0x07, k & 0xFF)
+            pc_at[k] = f
+        # axis partner: both replies to request k (SEQ k, sent at the start of step k)
+        # 0.4 ms into period k: wheels turning forward, currents and duty on
+        for k in range(1, n):
+            enc = (37 * k) & 0xFFFF
+            ax_at[k] = (wmr_fw.al_reply(0, k, flags=1, enc=enc, i_meas=300, duty=2000)
+                        + wmr_fw.al_reply(1, k, flags=1, enc=(35 * k) & 0xFFFF, i_meas=280, duty=1900))
+        events = sorted({**{t0 + k * P + 200: ("PC", k) for k in pc_at},
+                         **{t0 + k * P + 6400: ("AX", k) for k in ax_at}}.items())
+        for c, (mod, k) in events:
+            data = pc_at[k] if mod == "PC" else ax_at[k]
+            lines += [f"break c {c}", "run"] + [f"{mod}.tx = {b}" for b in data]
+        t_end = t0 + n * P
+        cnt = _addr(syms, "fw_cnt")
+        lines += [f"break c {t_end}", "run", "log off", "dump r", "quit"]
+        text = _gpsim(lines, timeout)
+        acc = _parse_log(logf)
+        if os.environ.get("IMAGE_RUN_KEEP"):
+            shutil.copy(logf, os.environ["IMAGE_RUN_KEEP"])
+    t2 = _first_write(acc, MOTION.t2con)
+    res = analyse(acc, ranges, cal, "isr_high", t2 + 1, P, t_end, "hal_al_getc", idle_addr)
+    c = _dump_u32(text, cnt, 19)
+    names = wmr_fw.STATUS_FIELDS
+    status = dict(zip(names, c))
+    res.update(status=status, deadline_misses=status["motion_late"] + status["motion_skipped"],
+               simulated_s=n / hz, calibration=cal, pc_frames_sent=len(wmr_fw.decode_stream(b"".join(pc_at.values()))),
+               axis_replies_sent=2 * len(ax_at))
+    return res
+
+
+# ------------------------------------------------------------------------------------ axis
+AXIS = Part("p18f4520", 40_000_000, 1000, 0xFCA, {"MA": ("portc7", "portc6")})
+
+
+def axis_run(image: Path, seconds: float = 1.0, stop_at: float | None = None, timeout: float = 1800) -> dict:
+    """The axis image on the 18F4520 stand-in: a scripted master every motion period."""
+    cfg = _fw_config(image)
+    cod, mapf = image / "wmr_fw.cod", image / "wmr_fw.map"
+    syms = gpsim_run.parse_map(str(mapf))
+    ranges = _ranges(mapf)
+    P = cfg["FW_AX_TICK_CYCLES"]
+    div = cfg["FW_MOTION_DIV"]
+    hz = cfg["FW_CURRENT_HZ"]
+    bauds = {"MA": cfg["FW_AL_BAUD"]}
+    n = int(round(seconds * hz))
+    with tempfile.TemporaryDirectory(prefix="image_axis_") as tmp:
+        logf = Path(tmp) / "run.log"
+        idle_addr = _addr(syms, "rx_tail")
+        ccpr1l = 0xFBE
+        lines = _setup(cod, AXIS, bauds) + [
+            f"log on {logf}", f"log r 0x{PCLATU:x}", f"log w 0x{PCLATU:x}", f"log w 0x{AXIS.t2con:x}",
+            f"log r 0x{idle_addr:x}", f"log w 0x{ccpr1l:x}", "log w 0xFAD"]
+        cal = calibrate(cod, AXIS, ranges, bauds, {"MA": wmr_fw.al_request(0, 0, 0, 0)})
+        boot = _gpsim(_setup(cod, AXIS, bauds) + [f"break w 0x{AXIS.t2con:x}", "run", "cycles", "quit"], 60)
+        m = re.findall(r"(\d+) = 0x[0-9a-fA-F]+\s*$", boot, re.M)
+        if not m:
+            raise ImageRunError("the axis image never started Timer2")
+        t0 = int(m[-1]) + 1
+        periods = n // div
+        last = periods if stop_at is None else int(stop_at * hz) // div
+        for j in range(1, last):
+            i_ref = int(4000 * math.sin(2 * math.pi * j / 50))   # moving reference (Q12: ~1 A)
+            data = wmr_fw.al_request(0, j, 1, i_ref) + wmr_fw.al_request(1, j, 1, -i_ref)
+            lines += [f"break c {t0 + j * div * P + 50}", "run"] + [f"MA.tx = {b}" for b in data]
+        t_end = t0 + n * P
+        lines += [f"break c {t_end}", "run", "log off", "quit"]
+        _gpsim(lines, timeout)
+        acc = _parse_log(logf)
+    t2 = _first_write(acc, AXIS.t2con)
+    res = analyse(acc, ranges, cal, "isr_low", t2 + 1, P, t_end, "hal_ax_link_getc", idle_addr)
+    # replies: TXREG writes (18 per answered request); duty: CCPR1L writes
+    tx = [c for c, p, k, ad in acc if ad == 0xFAD and k == "Wrote"]
+    duty = [(c, None) for c, p, k, ad in acc if ad == ccpr1l and k == "Wrote"]
+    res.update(deadline_misses=res["tick_misses"], simulated_s=n / hz, calibration=cal,
+               requests_sent=2 * (last - 1), reply_bytes=len(tx), motion_period_cycles=div * P)
+    if stop_at is not None:
+        res["stop_cycle"] = t0 + (last - 1) * div * P + 50
+    res["_duty_writes"] = len(duty)
+    return res
+
+
+def ccpr1l_after(image: Path) -> None:  # pragma: no cover - interactive helper
+    raise NotImplementedError
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m tools.pil.image_run", description=__doc__.splitlines()[0])
+    ap.add_argument("kind", choices=("motion", "axis"))
+    ap.add_argument("image", type=Path, help="build/firmware/pic/<image> (wmr_fw.cod, .map)")
+    ap.add_argument("--seconds", type=float, default=1.0)
+    ap.add_argument("--stop-at", type=float, help="axis: the master stops sending after this many s")
+    a = ap.parse_args(argv)
+    try:
+        r = motion_run(a.image.resolve(), a.seconds) if a.kind == "motion" else \
+            axis_run(a.image.resolve(), a.seconds, a.stop_at)
+    except (ImageRunError, gpsim_run.GpsimError, OSError) as e:
+        print(f"image_run: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps({k: v for k, v in r.items() if not k.startswith("_")}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
