@@ -75,19 +75,16 @@ static const uint8_t FW_CODE crc_t3[256] = {
     0xA0, 0xD7, 0x4E, 0x39, 0xA7, 0xD0, 0x49, 0x3E, 0xAE, 0xD9, 0x40, 0x37, 0xA9, 0xDE, 0x47, 0x30,
     0xBD, 0xCA, 0x53, 0x24, 0xBA, 0xCD, 0x54, 0x23, 0xB3, 0xC4, 0x5D, 0x2A, 0xB4, 0xC3, 0x5A, 0x2D};
 
-static uint8_t crc_b[4]; /* the running CRC, little-endian */
-
 uint32_t fw_crc32(const uint8_t FW_DATA *p, uint8_t n) {
-    uint8_t i;
-    crc_b[0] = crc_b[1] = crc_b[2] = crc_b[3] = 0xFFu;
+    uint8_t i, c0 = 0xFFu, c1 = 0xFFu, c2 = 0xFFu, c3 = 0xFFu; /* the CRC, little-endian */
     for (; n; n--) {
-        i = (uint8_t)(crc_b[0] ^ *p++);
-        crc_b[0] = (uint8_t)(crc_b[1] ^ crc_t0[i]);
-        crc_b[1] = (uint8_t)(crc_b[2] ^ crc_t1[i]);
-        crc_b[2] = (uint8_t)(crc_b[3] ^ crc_t2[i]);
-        crc_b[3] = crc_t3[i];
+        i = (uint8_t)(c0 ^ *p++);
+        c0 = (uint8_t)(c1 ^ crc_t0[i]);
+        c1 = (uint8_t)(c2 ^ crc_t1[i]);
+        c2 = (uint8_t)(c3 ^ crc_t2[i]);
+        c3 = crc_t3[i];
     }
-    return ~((uint32_t)crc_b[0] | ((uint32_t)crc_b[1] << 8) | ((uint32_t)crc_b[2] << 16) | ((uint32_t)crc_b[3] << 24));
+    return ~((uint32_t)c0 | ((uint32_t)c1 << 8) | ((uint32_t)c2 << 16) | ((uint32_t)c3 << 24));
 }
 /* zlib's crc32 over data followed by its own CRC (little-endian) is always this */
 #define CRC_RESIDUE 0x2144DF1CUL

@@ -124,7 +124,14 @@ static int16_t sat16(int32_t v) {
         (r) = FW_ASR32((v) + ((int32_t)1 << ((S) - 1)), S);   \
     } while (0)
 
-static int32_t cv_v;
+/* the value being converted, also as bytes (little-endian on both targets): whole-byte
+ * shifts are byte moves, and the overflow checks look at the top byte only (8-bit work on
+ * the PIC18, where a 32-bit shift by one costs ~10 cycles and a variable count is a loop) */
+static union {
+    int32_t v;
+    uint8_t b[4];
+} cv;
+#define cv_v cv.v
 
 /* run jobs j .. j + n - 1, given as one byte CVS(j, n) = j << 3 | n (n <= 7: one argument
  * byte to push at each call site instead of two) */
@@ -136,7 +143,7 @@ static void fw_cvs(uint8_t jn) {
     const int8_t FW_CODE *shp;
     const uint8_t FW_DATA *s;
     uint8_t FW_DATA *d;
-    uint8_t fl, n;
+    uint8_t fl, n, sign;
     int8_t sh;
     for (; nj; nj--, p++) {
         fl = p->fl;
@@ -153,21 +160,34 @@ static void fw_cvs(uint8_t jn) {
             }
             sh = *shp++;
             if (sh < 0) { /* v / 2^-sh, rounded half up: w = v >> (-sh - 1); (w >> 1) + (w & 1) */
-                for (sh = (int8_t)(-1 - sh); sh; sh--) cv_v >>= 1;
-                if (cv_v & 1) {
+                sh = (int8_t)(-1 - sh);
+                sign = (cv.b[3] & 0x80u) ? 0xFFu : 0u;
+                for (; sh >= 8; sh -= 8) { /* arithmetic >> 8 as byte moves */
+                    cv.b[0] = cv.b[1];
+                    cv.b[1] = cv.b[2];
+                    cv.b[2] = cv.b[3];
+                    cv.b[3] = sign;
+                }
+                for (; sh; sh--) cv_v >>= 1;
+                if (cv.b[0] & 1u) {
                     cv_v >>= 1;
                     cv_v++;
                 } else {
                     cv_v >>= 1;
                 }
             } else {
+                for (; sh >= 8; sh -= 8) { /* << 8 fits iff bits 31..23 are all equal */
+                    if (cv.b[3] != ((cv.b[2] & 0x80u) ? 0xFFu : 0u)) break;
+                    cv.b[3] = cv.b[2];
+                    cv.b[2] = cv.b[1];
+                    cv.b[1] = cv.b[0];
+                    cv.b[0] = 0;
+                }
                 for (; sh; sh--) {
-                    if (((uint32_t)cv_v ^ ((uint32_t)cv_v << 1)) & 0x80000000UL) { /* bit 31 != bit 30 */
-                        cv_v = cv_v < 0 ? INT32_MIN : INT32_MAX;                    /* saturate */
-                        break;
-                    }
+                    if ((uint8_t)(cv.b[3] ^ (uint8_t)(cv.b[3] << 1)) & 0x80u) break; /* bit 31 != bit 30 */
                     cv_v = (int32_t)((uint32_t)cv_v << 1);
                 }
+                if (sh) cv_v = (cv.b[3] & 0x80u) ? INT32_MIN : INT32_MAX; /* overflow: saturate */
             }
             if (fl & 0x40u) {
                 *(int32_t FW_DATA *)d = cv_v;

@@ -15,21 +15,21 @@
 #include <pic18fregs.h>
 #include "hal_axis.h"
 #include "hal_pic.h"
+#include "hal_axis_pic.h"
 #include "fw_config.h"
 
 #pragma config OSC = HSPLL, WDTEN = OFF, LVP = OFF, PWMPIN = OFF
 
-#define RX_MASK 31u
-static uint8_t rx_buf[RX_MASK + 1u];
-static volatile uint8_t rx_head, rx_tail;
-static const uint8_t FW_DATA *tx_p;
-static volatile uint8_t tx_n;
+uint8_t ax_rx_buf[AX_RX_MASK + 1u];
+volatile uint8_t ax_rx_head, ax_rx_tail;
+const uint8_t FW_DATA *ax_tx_p;
+volatile uint8_t ax_tx_n;
 
 #define HALF_DUTY (FW_PWM_DUTY_FULL / 2)
 
 void hal_ax_init(void) {
-    rx_head = rx_tail = 0;
-    tx_n = 0;
+    ax_rx_head = ax_rx_tail = 0;
+    ax_tx_n = 0;
     ANSEL0 = 0x01;            /* AN0 analog */
     ANSEL1 = 0x00;
     TRISA = 0xFF;
@@ -105,18 +105,18 @@ void hal_ax_pwm_write(int16_t duty_q15, uint8_t enable) {
 }
 
 uint16_t hal_ax_link_getc(void) {
-    uint8_t t = rx_tail, b;
-    if (rx_head == t) return 0;
-    b = rx_buf[t];
-    rx_tail = (uint8_t)((t + 1u) & RX_MASK);
+    uint8_t t = ax_rx_tail, b;
+    if (ax_rx_head == t) return 0;
+    b = ax_rx_buf[t];
+    ax_rx_tail = (uint8_t)((t + 1u) & AX_RX_MASK);
     return (uint16_t)(0x100u | b);
 }
 
 /* called from the tick (low priority): the high-priority interrupt sends */
 void hal_ax_link_write(const uint8_t FW_DATA *p, uint8_t n) {
-    if (tx_n || n == 0) return;
-    tx_p = p;
-    tx_n = n;
+    if (ax_tx_n || n == 0) return;
+    ax_tx_p = p;
+    ax_tx_n = n;
     LATD |= 0x04;             /* RS-485 driver on */
     PIE1 |= 0x10;             /* TXIE */
 }
@@ -130,29 +130,3 @@ uint8_t hal_ax_pic_tick_pending(void) {
     return 1;
 }
 uint8_t hal_ax_pic_tick_again(void) { return (uint8_t)((PIR3 & 0x10) != 0u); }
-
-void hal_ax_pic_isr_link(void) {
-    uint8_t h;
-    while (PIR1 & 0x20) {
-        h = rx_head;
-        rx_buf[h] = RCREG;
-        h = (uint8_t)((h + 1u) & RX_MASK);
-        if (h != rx_tail) rx_head = h; /* full: dropped (the CRC catches it) */
-    }
-    if (RCSTA & 0x02) {
-        RCSTA &= (uint8_t)~0x10u;
-        RCSTA |= 0x10;
-    }
-    if ((PIE1 & 0x10) && (PIR1 & 0x10)) {
-        if (tx_n) {
-            TXREG = *tx_p++;
-            tx_n--;
-        }
-        if (!tx_n) {
-            PIE1 &= (uint8_t)~0x10u;
-            /* (the driver enable is dropped by the next tick once TRMT says the last
-             * stop bit is out) */
-        }
-    }
-    if (!tx_n && (TXSTA & 0x02)) LATD &= (uint8_t)~0x04u; /* TRMT: all sent, driver off */
-}

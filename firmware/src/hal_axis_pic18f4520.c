@@ -7,11 +7,17 @@
  * no output override: "bridge off" is duty 0); the QEI (here Timer0 counts T0CKI pulses,
  * up only); the ADC trigger on the PWM special event (here a conversion is started in the
  * tick and read in the next); its time-base interrupt (here Timer2, 1:10 postscale, the
- * same 1/current_hz). Same clock (40 MHz, 10 MIPS), EUSART, interrupt priorities and tick.
- */
+ * same 1/current_hz); the axis link's rate: 500 kbaud instead of FW_AL_BAUD (1 Mbaud),
+ * because gpsim's EUSART model mis-samples below ~16 instruction cycles per bit (checked
+ * with an echo program: 10 and 13 cycles per bit garble, 20 work), so the simulated bytes
+ * arrive half as fast (the same number per motion period). Same clock (40 MHz, 10 MIPS),
+ * EUSART, interrupt priorities and tick. */
+#define AX4520_LINK_BAUD 500000L
+#define AX4520_SPBRG (FW_AX_FOSC_HZ / (4L * AX4520_LINK_BAUD) - 1)
 #include <pic18fregs.h>
 #include "hal_axis.h"
 #include "hal_pic.h"
+#include "hal_axis_pic.h"
 #include "fw_config.h"
 
 #pragma config OSC = HSPLL, WDT = OFF, LVP = OFF, XINST = OFF, PBADEN = OFF
@@ -20,15 +26,14 @@
 #error "the current tick must be a multiple of 10 cycles up to 2560 (Timer2 1:1, 1:10)"
 #endif
 
-#define RX_MASK 31u
-static uint8_t rx_buf[RX_MASK + 1u];
-static volatile uint8_t rx_head, rx_tail;
-static const uint8_t FW_DATA *tx_p;
-static volatile uint8_t tx_n;
+uint8_t ax_rx_buf[AX_RX_MASK + 1u];
+volatile uint8_t ax_rx_head, ax_rx_tail;
+const uint8_t FW_DATA *ax_tx_p;
+volatile uint8_t ax_tx_n;
 
 void hal_ax_init(void) {
-    rx_head = rx_tail = 0;
-    tx_n = 0;
+    ax_rx_head = ax_rx_tail = 0;
+    ax_tx_n = 0;
     ADCON1 = 0x0E;            /* AN0 analog, the rest digital */
     TRISA = 0xFF;
     TRISC = (uint8_t)((TRISC | 0x80u) & (uint8_t)~0x44u); /* RC7 RX in; RC6 TX, RC2 CCP1 out */
@@ -50,8 +55,8 @@ void hal_ax_init(void) {
     ADCON0 = 0x01;            /* AN0, ADON */
 
     BAUDCON = 0x08;           /* BRG16 */
-    SPBRGH = (uint8_t)(FW_AL_SPBRG_AXIS >> 8);
-    SPBRG = (uint8_t)(FW_AL_SPBRG_AXIS & 0xFF);
+    SPBRGH = (uint8_t)(AX4520_SPBRG >> 8);
+    SPBRG = (uint8_t)(AX4520_SPBRG & 0xFF);
     TXSTA = 0x24;
     RCSTA = 0x90;
     IPR1 |= 0x30;             /* RCIP, TXIP high */
@@ -84,17 +89,17 @@ void hal_ax_pwm_write(int16_t duty_q15, uint8_t enable) {
 }
 
 uint16_t hal_ax_link_getc(void) {
-    uint8_t t = rx_tail, b;
-    if (rx_head == t) return 0;
-    b = rx_buf[t];
-    rx_tail = (uint8_t)((t + 1u) & RX_MASK);
+    uint8_t t = ax_rx_tail, b;
+    if (ax_rx_head == t) return 0;
+    b = ax_rx_buf[t];
+    ax_rx_tail = (uint8_t)((t + 1u) & AX_RX_MASK);
     return (uint16_t)(0x100u | b);
 }
 
 void hal_ax_link_write(const uint8_t FW_DATA *p, uint8_t n) {
-    if (tx_n || n == 0) return;
-    tx_p = p;
-    tx_n = n;
+    if (ax_tx_n || n == 0) return;
+    ax_tx_p = p;
+    ax_tx_n = n;
     LATD |= 0x04;
     PIE1 |= 0x10;
 }
@@ -108,25 +113,3 @@ uint8_t hal_ax_pic_tick_pending(void) {
     return 1;
 }
 uint8_t hal_ax_pic_tick_again(void) { return (uint8_t)((PIR1 & 0x02) != 0u); }
-
-void hal_ax_pic_isr_link(void) {
-    uint8_t h;
-    while (PIR1 & 0x20) {
-        h = rx_head;
-        rx_buf[h] = RCREG;
-        h = (uint8_t)((h + 1u) & RX_MASK);
-        if (h != rx_tail) rx_head = h;
-    }
-    if (RCSTA & 0x02) {
-        RCSTA &= (uint8_t)~0x10u;
-        RCSTA |= 0x10;
-    }
-    if ((PIE1 & 0x10) && (PIR1 & 0x10)) {
-        if (tx_n) {
-            TXREG = *tx_p++;
-            tx_n--;
-        }
-        if (!tx_n) PIE1 &= (uint8_t)~0x10u;
-    }
-    if (!tx_n && (TXSTA & 0x02)) LATD &= (uint8_t)~0x04u;
-}

@@ -6,10 +6,8 @@
 
 /* motion board (hal_pic18f26k22.c) */
 uint8_t hal_pic_tick_pending(void);   /* 1 (and cleared) if the motion timer fired */
-void hal_pic_isr_uarts(void);         /* low priority: EUSART1 (PC) and EUSART2 (axis link) */
 
 /* axis boards (hal_axis_pic18f4431.c, hal_axis_pic18f4520.c) */
-void hal_ax_pic_isr_link(void);       /* high priority: axis-link EUSART receive/transmit */
 uint8_t hal_ax_pic_tick_pending(void);/* 1 (and cleared) if the current-loop tick fired */
 uint8_t hal_ax_pic_tick_again(void);  /* 1 if it fired again before the tick ended */
 

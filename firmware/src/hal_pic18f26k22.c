@@ -10,6 +10,7 @@
 #include <pic18fregs.h>
 #include "hal.h"
 #include "hal_pic.h"
+#include "hal_pic18f26k22.h"
 #include "fw_config.h"
 
 #pragma config FOSC = HSHP, PLLCFG = ON, PRICLKEN = ON, WDTEN = OFF, LVP = OFF, XINST = OFF, PBADEN = OFF
@@ -18,17 +19,18 @@
 #error "the motion tick must be a multiple of 160 cycles up to 40960 (Timer2 1:16, 1:10)"
 #endif
 
-#define RX_MASK 31u  /* 32-byte receive ring: 2.8 ms of line at 115200 baud */
-static uint8_t rx_buf[RX_MASK + 1u];
-static volatile uint8_t rx_head, rx_tail;
-static const uint8_t FW_DATA *tx_p;
-static volatile uint8_t tx_n;
-static uint32_t rx_lost;
-#define AL_MASK 63u  /* both replies (36 B) fit */
-static uint8_t al_buf[AL_MASK + 1u];
-static volatile uint8_t al_head, al_tail;
-static const uint8_t FW_DATA *al_p;
-static volatile uint8_t al_n;
+/* the rings and send pointers; the interrupt side is HAL_PIC_ISR_UARTS() (hal_pic18f26k22.h),
+ * written out in the vector so that it calls nothing: sdcc then saves only what it uses
+ * (a byte arrives every 10 us on the axis link, 56 interrupts per motion period) */
+uint8_t rx_buf[RX_MASK + 1u];
+volatile uint8_t rx_head, rx_tail;
+const uint8_t FW_DATA *tx_p;
+volatile uint8_t tx_n;
+uint32_t rx_lost;
+uint8_t al_buf[AL_MASK + 1u];
+volatile uint8_t al_head, al_tail;
+const uint8_t FW_DATA *al_p;
+volatile uint8_t al_n;
 
 void hal_init(void) {
     /* statics set here: the start-up (crt0i) does not clear RAM */
@@ -117,43 +119,3 @@ uint8_t hal_al_write(const uint8_t FW_DATA *p, uint8_t n) {
 
 void hal_irq_disable(void) { INTCON &= (uint8_t)~0x80u; } /* GIEH: masks both priorities */
 void hal_irq_enable(void) { INTCON |= 0x80; }
-
-void hal_pic_isr_uarts(void) {
-    uint8_t h;
-    while (PIR1 & 0x20) {     /* RC1IF */
-        h = rx_head;
-        rx_buf[h] = RCREG1;
-        h = (uint8_t)((h + 1u) & RX_MASK);
-        if (h == rx_tail) rx_lost++;
-        else rx_head = h;
-    }
-    if (RCSTA1 & 0x02) {      /* OERR: restart the receiver */
-        RCSTA1 &= (uint8_t)~0x10u;
-        RCSTA1 |= 0x10;
-        rx_lost++;
-    }
-    if ((PIE1 & 0x10) && (PIR1 & 0x10)) {
-        if (tx_n) {
-            TXREG1 = *tx_p++;
-            tx_n--;
-        }
-        if (!tx_n) PIE1 &= (uint8_t)~0x10u;
-    }
-    while (PIR3 & 0x20) {     /* RC2IF */
-        h = al_head;
-        al_buf[h] = RCREG2;
-        h = (uint8_t)((h + 1u) & AL_MASK);
-        if (h != al_tail) al_head = h; /* full: dropped (the CRC catches it) */
-    }
-    if (RCSTA2 & 0x02) {
-        RCSTA2 &= (uint8_t)~0x10u;
-        RCSTA2 |= 0x10;
-    }
-    if ((PIE3 & 0x10) && (PIR3 & 0x10)) {
-        if (al_n) {
-            TXREG2 = *al_p++;
-            al_n--;
-        }
-        if (!al_n) PIE3 &= (uint8_t)~0x10u;
-    }
-}

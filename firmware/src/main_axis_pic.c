@@ -2,7 +2,9 @@
  * same for the 18F4431 and its gpsim stand-in (only the HAL differs). */
 #include "fw_axis.h"
 #include "hal_axis.h"
+#include <pic18fregs.h>
 #include "hal_pic.h"
+#include "hal_axis_pic.h"
 
 #ifdef FW_STACK_GEN
 #include "fw_stack.h"
@@ -11,7 +13,7 @@
 #endif
 
 /* high priority: the axis link's EUSART (a byte every 10 us at 1 Mbaud) */
-void isr_high(void) __interrupt(1) { hal_ax_pic_isr_link(); }
+void isr_high(void) __interrupt(1) { HAL_AX_PIC_ISR_LINK(); }
 
 /* low priority: the current-loop tick */
 void isr_low(void) __interrupt(2) {
@@ -24,7 +26,7 @@ void isr_low(void) __interrupt(2) {
 void main(void) {
     hal_ax_init();
     fw_axis_init();
-    *(volatile __data uint8_t *)0xFD0 |= 0x80;  /* RCON.IPEN: two interrupt priorities */
-    *(volatile __data uint8_t *)0xFF2 |= 0xC0;  /* INTCON: GIEH, GIEL */
+    RCON |= 0x80;             /* IPEN: two interrupt priorities */
+    INTCON |= 0xC0;           /* GIEH, GIEL */
     for (;;) fw_axis_poll();
 }

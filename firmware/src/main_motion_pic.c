@@ -3,6 +3,7 @@
 #include "fw_app.h"
 #include "hal.h"
 #include "hal_pic.h"
+#include "hal_pic18f26k22.h"
 
 /* software stack (FSR1), sized by tools/pic_stack.py: `make -C firmware pic` compiles this
  * file once with the fallback below, computes the worst case of main + both interrupts
@@ -21,7 +22,7 @@ void isr_high(void) __interrupt(1) {
 }
 
 /* low priority: PC link and axis link */
-void isr_low(void) __interrupt(2) { hal_pic_isr_uarts(); }
+void isr_low(void) __interrupt(2) { HAL_PIC_ISR_UARTS(); }
 
 void main(void) {
     hal_init();

@@ -373,11 +373,11 @@ def axis_run(image: Path, seconds: float = 1.0, stop_at: float | None = None, ti
     P = cfg["FW_AX_TICK_CYCLES"]
     div = cfg["FW_MOTION_DIV"]
     hz = cfg["FW_CURRENT_HZ"]
-    bauds = {"MA": cfg["FW_AL_BAUD"]}
+    bauds = {"MA": 500000}     # the stand-in's link rate (hal_axis_pic18f4520.c: gpsim's EUSART)
     n = int(round(seconds * hz))
     with tempfile.TemporaryDirectory(prefix="image_axis_") as tmp:
         logf = Path(tmp) / "run.log"
-        idle_addr = _addr(syms, "rx_tail")
+        idle_addr = _addr(syms, "ax_rx_tail")
         ccpr1l = 0xFBE
         lines = _setup(cod, AXIS, bauds) + [
             f"log on {logf}", f"log r 0x{PCLATU:x}", f"log w 0x{PCLATU:x}", f"log w 0x{AXIS.t2con:x}",
