@@ -9,6 +9,7 @@ manifest that does not fit the device. The PIL run needs the toolchain of
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
@@ -31,7 +32,10 @@ def _pil(*args, cwd=ROOT):
 def toolchain():
     why = Toolchain().missing()
     if why:
-        pytest.skip(f"PIL toolchain missing ({why}); install it with `make pil-toolchain`")
+        msg = f"PIL toolchain missing ({why}); install it with `make pil-toolchain`"
+        if os.environ.get("WMR_REQUIRE_TOOLCHAIN") == "1":
+            pytest.fail(msg + " (WMR_REQUIRE_TOOLCHAIN=1)")
+        pytest.skip(msg)
 
 
 @pytest.fixture(scope="module")
@@ -40,13 +44,15 @@ def pil_report(toolchain, tmp_path_factory):
     # --fast-compile: sdcc without lospre/gcse compiles the law in seconds instead of
     # minutes; `make pil` checks the default-optimised build the same way (exit 1 on any
     # mismatch). The law assembly is cached by content in build/pil-cache.
-    r = _pil("--out", out, "--no-firmware", "--fast-compile")
+    # the firmware images are built (and checked to fit) but not run whole on gpsim here:
+    # tests/test_firmware_gpsim.py does that
+    r = _pil("--out", out, "--fast-compile", "--no-image-runs")
     assert r.returncode == 0, r.stdout + r.stderr
-    return json.loads((out / "report.json").read_text()), r.stdout
+    return json.loads((out / "report.json").read_text()), r.stdout, out
 
 
 def test_pil_bit_exact_every_function(pil_report):
-    report, table = pil_report
+    report, table, _ = pil_report
     names = [f["name"] for f in json.loads(MANIFEST.read_text())["functions"]]
     assert report["device"] == "PIC18F4520"
     assert "4.2.0" in report["compiler"]
@@ -55,9 +61,40 @@ def test_pil_bit_exact_every_function(pil_report):
         assert f["vectors"] >= 200, f
         assert f["mismatches"] == 0, f
         assert 0 < f["cycles_min"] <= f["cycles_median"] <= f["cycles_max"], f
-    assert set(report["firmware_4431"]) >= {"rom_bytes", "ram_bytes"}
     for n in names:
         assert n in table                      # the table is printed
+
+
+def test_pil_report_firmware_4431_is_the_axis_image(pil_report):
+    """firmware_4431 holds the axis image's ROM and RAM, which fit the 18F4431 with the
+    margins (ROM <= 75 %, RAM incl. the stack <= 85 %), read again here from its map."""
+    report, _, out = pil_report
+    fw = report["firmware_4431"]
+    assert "error" not in fw, fw
+    assert fw["rom_limit"] == 16384 * 3 // 4 and fw["ram_limit"] == 768 * 85 // 100
+    assert isinstance(fw["rom_bytes"], int) and 1000 < fw["rom_bytes"] <= fw["rom_limit"], fw
+    assert isinstance(fw["ram_bytes"], int) and 100 < fw["ram_bytes"] <= fw["ram_limit"], fw
+    assert fw["fits"] is True
+    from tools.pil import gpsim_run
+    use = gpsim_run.rom_ram_usage(str(out / "firmware" / "pic" / "axis" / "wmr_fw.map"))
+    assert use["rom"] == fw["rom_bytes"]
+
+
+def test_pil_report_images(pil_report):
+    report, table, _ = pil_report
+    keys = {"name", "device", "simulated_on", "rom_bytes", "rom_limit", "ram_bytes", "ram_limit",
+            "stack_need", "stack_reserved", "cpu_load", "isr_max_cycles", "latency_max_cycles",
+            "deadline_misses"}
+    imgs = {i["name"]: i for i in report["images"]}
+    assert set(imgs) == {"motion", "axis", "axis4520"}
+    assert imgs["motion"]["device"] == "PIC18F26K22" and imgs["axis"]["device"] == "PIC18F4431"
+    for i in imgs.values():
+        assert set(i) == keys
+        assert 0 < i["rom_bytes"] <= i["rom_limit"] and 0 < i["ram_bytes"] <= i["ram_limit"], i
+        assert 0 < i["stack_need"] <= i["stack_reserved"], i
+        assert i["cpu_load"] is None            # --no-image-runs
+    assert report["firmware_4431"]["rom_bytes"] == imgs["axis"]["rom_bytes"]
+    assert "image motion" in table
 
 
 def _manifest_with(tmp_path, fn: dict):

@@ -37,4 +37,28 @@ extern volatile uint8_t ax_tx_n;
         if (!ax_tx_n && (TXSTA & 0x02)) LATD &= (uint8_t)~0x04u;                        \
     } while (0)
 
+/* the tick: the current loop, and the overrun count when the next tick came first */
+#define HAL_AX_PIC_ISR_TICK()                                                           \
+    do {                                                                                \
+        if (hal_ax_pic_tick_pending()) {                                                \
+            fw_axis_tick_isr();                                                         \
+            if (hal_ax_pic_tick_again()) fw_ax.overruns++;                              \
+        }                                                                               \
+    } while (0)
+
+/* which interrupt goes to which vector. 18F4431: the link high (a byte every 10 us must
+ * not wait behind the current loop), the tick low. The 18F4520 stand-in: the tick high and
+ * the link low at 250 kbaud (a byte every 40 us: the EUSART's 2-byte FIFO outlasts the
+ * tick), because gpsim garbles received bytes when a high-priority receive interrupt
+ * preempts a low-priority one (checked with a small program: 0x40 read as the byte before) */
+#if defined(__SDCC_PIC18F4520) || defined(__18f4520)
+#define HAL_AX_PIC_ISR_HIGH() HAL_AX_PIC_ISR_TICK()
+#define HAL_AX_PIC_ISR_LOW() HAL_AX_PIC_ISR_LINK()
+#define HAL_AX_TICK_HIGH 1
+#else
+#define HAL_AX_PIC_ISR_HIGH() HAL_AX_PIC_ISR_LINK()
+#define HAL_AX_PIC_ISR_LOW() HAL_AX_PIC_ISR_TICK()
+#define HAL_AX_TICK_HIGH 0
+#endif
+
 #endif

@@ -7,12 +7,17 @@
  * no output override: "bridge off" is duty 0); the QEI (here Timer0 counts T0CKI pulses,
  * up only); the ADC trigger on the PWM special event (here a conversion is started in the
  * tick and read in the next); its time-base interrupt (here Timer2, 1:10 postscale, the
- * same 1/current_hz); the axis link's rate: 500 kbaud instead of FW_AL_BAUD (1 Mbaud),
- * because gpsim's EUSART model mis-samples below ~16 instruction cycles per bit (checked
- * with an echo program: 10 and 13 cycles per bit garble, 20 work), so the simulated bytes
- * arrive half as fast (the same number per motion period). Same clock (40 MHz, 10 MIPS),
+ * same 1/current_hz); the axis link's rate: 125 kbaud instead of FW_AL_BAUD (1 Mbaud).
+ * Two gpsim limits, each checked with a small program: its EUSART mis-samples below ~16
+ * instruction cycles per bit (10 and 13 garble, 20 work), and a byte that arrives while
+ * the previous one is still unread in the 2-byte FIFO is read as that previous byte; so
+ * every byte must be read before the next one ends, i.e. a byte must outlast the longest
+ * tick (~610 cycles; the link's interrupt is low priority here, hal_axis_pic.h). At 125
+ * kbaud a byte takes 800 cycles; the scripted master then sends only this axis's request
+ * (10 bytes, 0.8 ms of the 1 ms period), and a reply (18 bytes, 1.44 ms) is still going
+ * out when the next is due, so every other reply is dropped (hal_ax_link_write: busy). Same clock (40 MHz, 10 MIPS),
  * EUSART, interrupt priorities and tick. */
-#define AX4520_LINK_BAUD 500000L
+#define AX4520_LINK_BAUD 125000L
 #define AX4520_SPBRG (FW_AX_FOSC_HZ / (4L * AX4520_LINK_BAUD) - 1)
 #include <pic18fregs.h>
 #include "hal_axis.h"
@@ -46,7 +51,7 @@ void hal_ax_init(void) {
     T2CON = (uint8_t)(0x48u | 0x04u);
     CCPR1L = 0;
     CCP1CON = 0x0C;           /* PWM mode */
-    IPR1 &= (uint8_t)~0x02u;  /* TMR2IP low */
+    IPR1 |= 0x02;             /* TMR2IP high (hal_axis_pic.h) */
     PIE1 |= 0x02;             /* TMR2IE */
 
     T0CON = 0xA8;             /* TMR0ON, 16-bit, T0CKI, no prescaler: the encoder */
@@ -59,7 +64,7 @@ void hal_ax_init(void) {
     SPBRG = (uint8_t)(AX4520_SPBRG & 0xFF);
     TXSTA = 0x24;
     RCSTA = 0x90;
-    IPR1 |= 0x30;             /* RCIP, TXIP high */
+    IPR1 &= (uint8_t)~0x30u;  /* RCIP, TXIP low (hal_axis_pic.h) */
     PIE1 |= 0x20;
 }
 

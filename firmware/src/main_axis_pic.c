@@ -12,16 +12,9 @@
 #pragma stack 0x200 128
 #endif
 
-/* high priority: the axis link's EUSART (a byte every 10 us at 1 Mbaud) */
-void isr_high(void) __interrupt(1) { HAL_AX_PIC_ISR_LINK(); }
-
-/* low priority: the current-loop tick */
-void isr_low(void) __interrupt(2) {
-    if (hal_ax_pic_tick_pending()) {
-        fw_axis_tick_isr();
-        if (hal_ax_pic_tick_again()) fw_ax.overruns++; /* the next tick came before we finished */
-    }
-}
+/* the two vectors: which interrupt is in which is the HAL's (hal_axis_pic.h) */
+void isr_high(void) __interrupt(1) { HAL_AX_PIC_ISR_HIGH(); }
+void isr_low(void) __interrupt(2) { HAL_AX_PIC_ISR_LOW(); }
 
 void main(void) {
     hal_ax_init();

@@ -133,8 +133,8 @@ def _setup(cod: Path, part: Part, bauds: dict) -> list[str]:
     return lines
 
 
-def _parse_log(path: Path) -> list[tuple[int, int, str, int]]:
-    """(cycle, pc, 'Read'|'Wrote', address) of every logged access."""
+def _parse_log(path: Path) -> list[tuple[int, int, str, int, int]]:
+    """(cycle, pc, 'Read'|'Wrote', address, value) of every logged access."""
     out = []
     cyc = pc = None
     for ln in path.read_text(errors="replace").splitlines():
@@ -144,7 +144,7 @@ def _parse_log(path: Path) -> list[tuple[int, int, str, int]]:
             continue
         m = _ACC.match(ln)
         if m and cyc is not None:
-            out.append((cyc, pc, m.group(1), int(m.group(3), 16)))
+            out.append((cyc, pc, m.group(1), int(m.group(3), 16), int(m.group(2), 16)))
     return out
 
 
@@ -179,8 +179,8 @@ def calibrate(cod: Path, part: Part, ranges, bauds: dict, traffic: dict, n: int 
         a, b = _in(ranges, isr)
         ent = [c for p, c in stops if p == vec]
         ret = [c for p, c in stops if p == b - 2]
-        saves = [c for c, p, k, ad in acc if ad == PCLATU and k == "Read" and a <= p < b]
-        rests = [c for c, p, k, ad in acc if ad == PCLATU and k == "Wrote" and a <= p < b]
+        saves = [c for c, p, k, ad, *_ in acc if ad == PCLATU and k == "Read" and a <= p < b]
+        rests = [c for c, p, k, ad, *_ in acc if ad == PCLATU and k == "Wrote" and a <= p < b]
         pre_c = {s - e for e in ent for s in saves if 0 < s - e < 64 and not any(e < x < s for x in ent)}
         post_c = {r - w for r in ret for w in rests if 0 < r - w < 64}
         if ent:
@@ -197,7 +197,7 @@ def analyse(acc, ranges, cal: dict, tick_isr: str, t_start: int, period: int, t_
     # pair saves and restores in execution order (they nest as the interrupts do)
     ints = []   # (entry, exit, isr, cycles of interrupts nested inside)
     stack = []
-    for c, p, k, ad in acc:
+    for c, p, k, ad, *_ in acc:
         if ad != PCLATU:
             continue
         isr = next((i for i, (lo, hi) in spans.items() if lo <= p < hi), None)
@@ -239,7 +239,7 @@ def analyse(acc, ranges, cal: dict, tick_isr: str, t_start: int, period: int, t_
             misses += 1
     # idle passes: reads of the ring index by the idle function, gaps of the idle length
     a, b = _in(ranges, idle_fn)
-    reads = [c for c, p, k, ad in acc if ad == idle_addr and k == "Read" and a <= p < b
+    reads = [c for c, p, k, ad, *_ in acc if ad == idle_addr and k == "Read" and a <= p < b
              and t_start <= c <= t_end]
     gaps = []
     it = 0
@@ -265,7 +265,7 @@ def analyse(acc, ranges, cal: dict, tick_isr: str, t_start: int, period: int, t_
 
 
 def _first_write(acc, addr: int) -> int:
-    for c, p, k, ad in acc:
+    for c, p, k, ad, *_ in acc:
         if ad == addr and k == "Wrote":
             return c
     raise ImageRunError(f"no write to 0x{addr:x} logged (the timer was never started)")
@@ -373,7 +373,7 @@ def axis_run(image: Path, seconds: float = 1.0, stop_at: float | None = None, ti
     P = cfg["FW_AX_TICK_CYCLES"]
     div = cfg["FW_MOTION_DIV"]
     hz = cfg["FW_CURRENT_HZ"]
-    bauds = {"MA": 500000}     # the stand-in's link rate (hal_axis_pic18f4520.c: gpsim's EUSART)
+    bauds = {"MA": 125000}     # the stand-in's link rate (hal_axis_pic18f4520.c: gpsim's EUSART)
     n = int(round(seconds * hz))
     with tempfile.TemporaryDirectory(prefix="image_axis_") as tmp:
         logf = Path(tmp) / "run.log"
@@ -381,7 +381,7 @@ def axis_run(image: Path, seconds: float = 1.0, stop_at: float | None = None, ti
         ccpr1l = 0xFBE
         lines = _setup(cod, AXIS, bauds) + [
             f"log on {logf}", f"log r 0x{PCLATU:x}", f"log w 0x{PCLATU:x}", f"log w 0x{AXIS.t2con:x}",
-            f"log r 0x{idle_addr:x}", f"log w 0x{ccpr1l:x}", "log w 0xFAD"]
+            f"log r 0x{idle_addr:x}", f"log w 0x{ccpr1l:x}", "log w 0xFAD", "log r 0xFAE"]
         cal = calibrate(cod, AXIS, ranges, bauds, {"MA": wmr_fw.al_request(0, 0, 0, 0)})
         boot = _gpsim(_setup(cod, AXIS, bauds) + [f"break w 0x{AXIS.t2con:x}", "run", "cycles", "quit"], 60)
         m = re.findall(r"(\d+) = 0x[0-9a-fA-F]+\s*$", boot, re.M)
@@ -392,27 +392,35 @@ def axis_run(image: Path, seconds: float = 1.0, stop_at: float | None = None, ti
         last = periods if stop_at is None else int(stop_at * hz) // div
         for j in range(1, last):
             i_ref = int(4000 * math.sin(2 * math.pi * j / 50))   # moving reference (Q12: ~1 A)
-            data = wmr_fw.al_request(0, j, 1, i_ref) + wmr_fw.al_request(1, j, 1, -i_ref)
+            data = wmr_fw.al_request(0, j, 1, i_ref)   # this axis's only (125 kbaud, see HAL)
             lines += [f"break c {t0 + j * div * P + 50}", "run"] + [f"MA.tx = {b}" for b in data]
         t_end = t0 + n * P
         lines += [f"break c {t_end}", "run", "log off", "quit"]
         _gpsim(lines, timeout)
         acc = _parse_log(logf)
     t2 = _first_write(acc, AXIS.t2con)
-    res = analyse(acc, ranges, cal, "isr_low", t2 + 1, P, t_end, "hal_ax_link_getc", idle_addr)
-    # replies: TXREG writes (18 per answered request); duty: CCPR1L writes
-    tx = [c for c, p, k, ad in acc if ad == 0xFAD and k == "Wrote"]
-    duty = [(c, None) for c, p, k, ad in acc if ad == ccpr1l and k == "Wrote"]
+    # the stand-in has the tick on the high vector (hal_axis_pic.h)
+    res = analyse(acc, ranges, cal, "isr_high", t2 + 1, P, t_end, "hal_ax_link_getc", idle_addr)
+    # replies: TXREG writes (18 per answered request); duty: CCPR1L writes (its magnitude)
+    tx = [c for c, p, k, ad, v in acc if ad == 0xFAD and k == "Wrote"]
+    duty = [(c, v) for c, p, k, ad, v in acc if ad == ccpr1l and k == "Wrote"]
+    rx = [c for c, p, k, ad, v in acc if ad == 0xFAE and k == "Read"]
     res.update(deadline_misses=res["tick_misses"], simulated_s=n / hz, calibration=cal,
-               requests_sent=2 * (last - 1), reply_bytes=len(tx), motion_period_cycles=div * P)
-    if stop_at is not None:
-        res["stop_cycle"] = t0 + (last - 1) * div * P + 50
-    res["_duty_writes"] = len(duty)
+               requests_sent=last - 1, request_bytes_read=len(rx), reply_bytes=len(tx),
+               replies=len(tx) // wmr_fw_reply_len(), motion_period_cycles=div * P,
+               duty_nonzero_writes=sum(1 for _, v in duty if v))
+    if stop_at is not None and len(rx) >= 20:
+        # the last byte of the last request to this axis
+        t_last = rx[-1]
+        on_after = [c for c, v in duty if c > t_last and v]
+        zero = next((c for c, v in duty if c > t_last and v == 0 and not any(x > c for x in on_after)), None)
+        res["watchdog_last_request_cycle"] = t_last
+        res["watchdog_duty_zero_after_cycles"] = None if zero is None else zero - t_last
     return res
 
 
-def ccpr1l_after(image: Path) -> None:  # pragma: no cover - interactive helper
-    raise NotImplementedError
+def wmr_fw_reply_len() -> int:
+    return len(wmr_fw.al_reply(0, 0))
 
 
 def main(argv=None) -> int:

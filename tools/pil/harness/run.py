@@ -21,6 +21,9 @@ import jinja2
 from wmrio import render
 
 from . import asmstrip
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+import image_run  # noqa: E402  (tools/pil/image_run.py)
 from .spec import (PIC18F4431, PIC18F4520, Function, HarnessError, Plan, function_rates, load_manifest,
                    n_vectors, plan, vectors)
 
@@ -270,52 +273,62 @@ def run_function(tc, fn, p, vec, d: Path, gen: Path, asm: Path, command: str, ma
 
 # ---- firmware for the 18F4431 ---------------------------------------------------------
 
-def firmware(tc: Toolchain, robot: Path, out: Path) -> dict:
-    """`make -C firmware pic` into out/firmware_4431, with the hardware multiply; ROM/RAM
-    from the map. If the image does not fit the 18F4431, relink the same objects with a
-    copy of its linker script whose program memory is larger, to report the real size."""
-    o = out / "firmware_4431"
-    inc = f"-I{PIL}"
+# the firmware images (firmware/Makefile PIC_IMAGES) and where each runs in gpsim
+IMAGES = [("motion", "PIC18F26K22", "PIC18F26K22", "motion"),
+          ("axis", "PIC18F4431", "PIC18F4520 (stand-in image axis4520: same application, own HAL)", "axis"),
+          ("axis4520", "PIC18F4520", "PIC18F4520", "axis")]
+
+
+def firmware(tc: Toolchain, robot: Path, out: Path, simulate: bool = True, seconds: float = 1.0) -> dict:
+    """`make -C firmware pic` into out/firmware (every image, with its fit, stack and
+    reentrancy checks), ROM/RAM/stack from each image's map, and, with simulate, each
+    image run whole on gpsim (tools/pil/image_run.py). Returns {"images": [...],
+    "firmware_4431": {...}} (the axis image's ROM and RAM on the 18F4431)."""
+    o = out / "firmware"
     cmd = ["make", "--no-print-directory", "-C", str(ROOT / "firmware"), "pic", f"SDCC={tc.sdcc}",
-           f"O={o}", f"ROBOT={robot}",
-           f"PIC_CFLAGS=-mpic16 -p$(PIC_DEVICE) --use-non-free --noinvariant --std-c99 -Wa,-w1 $(INC) "
-           f"{inc} {MUL_DEFINE.replace(chr(34), chr(92) + chr(34))}"]
-    log("building firmware/ for the PIC18F4431 (make -C firmware pic)")
+           f"O={o}", f"ROBOT={robot}"]
+    log("building the firmware images (make -C firmware pic)")
     r = subprocess.run(cmd, capture_output=True, text=True)
     text = r.stdout + r.stderr
-    (out / "firmware_4431.log").write_text(" ".join(cmd) + "\n" + text)
-    res: dict = {"rom_bytes": None, "ram_bytes": None, "rom_limit": PIC18F4431.rom,
-                 "ram_limit": PIC18F4431.ram, "fits": False}
-    mapf = o / "pic" / "wmr_fw.map"
-    if r.returncode == 0 and mapf.exists():
-        use = gpsim_run.rom_ram_usage(str(mapf))
-        res.update(rom_bytes=use["rom"], ram_bytes=use["ram"],
-                   fits=use["rom"] <= PIC18F4431.rom and use["ram"] <= PIC18F4431.ram)
-        return res
-    if "skipped" in text and r.returncode == 0:
-        res["error"] = text.strip().splitlines()[-1]
-        return res
-    objs = sorted((o / "pic").rglob("*.o"))
-    if "No target memory available" in text and objs:
-        big = o / "pic" / "18f4431_big.lkr"
-        lkr = Path("/usr/share/gputils/lkr/18f4431_g.lkr").read_text()
-        lkr = re.sub(r"(CODEPAGE\s+NAME=page\s+START=0x\w+\s+END=)0x\w+", r"\g<1>0x1FFFF", lkr)
-        big.write_text(lkr)
-        objs = [str(x) for x in objs]
-        r2 = subprocess.run([tc.sdcc, "-mpic16", "-p18f4431", "--use-non-free", "-Wl,-m",
-                             f"-Wl,-s,{big}", "-o", str(o / "pic" / "wmr_fw_big.hex")] + objs,
-                            capture_output=True, text=True, cwd=str(o / "pic"))
-        bmap = o / "pic" / "wmr_fw_big.map"
-        if r2.returncode == 0 and bmap.exists():
-            use = gpsim_run.rom_ram_usage(str(bmap))
-            res.update(rom_bytes=use["rom"], ram_bytes=use["ram"], fits=False,
-                       error="does not link for the 18F4431 (gplink: no target memory); sizes from a "
-                             "relink with the ROM limit lifted")
-            return res
-        text += r2.stdout + r2.stderr
-    tail = [ln for ln in text.strip().splitlines() if ln.strip()][-1:] or ["?"]
-    res["error"] = f"make -C firmware pic failed: {tail[0][:300]} (log: {out / 'firmware_4431.log'})"
-    return res
+    (out / "firmware.log").write_text(" ".join(cmd) + "\n" + text)
+    images, sims = [], {}
+    for name, device, sim_on, kind in IMAGES:
+        d = o / "pic" / name
+        img = {"name": name, "device": device, "simulated_on": None, "rom_bytes": None,
+               "rom_limit": None, "ram_bytes": None, "ram_limit": None, "stack_need": None,
+               "stack_reserved": None, "cpu_load": None, "isr_max_cycles": None,
+               "latency_max_cycles": None, "deadline_misses": None}
+        if (d / "size.json").exists():
+            size = json.loads((d / "size.json").read_text())
+            img.update({k: size[k] for k in ("rom_bytes", "rom_limit", "ram_bytes", "ram_limit")})
+        if (d / "stack.json").exists():
+            st = json.loads((d / "stack.json").read_text())
+            img.update(stack_need=st["stack_need"], stack_reserved=st["stack_reserved"])
+        if simulate and (d / "checks.ok").exists() and name != "axis":
+            log(f"running image {name} whole on gpsim for {seconds:g} s")
+            run = image_run.motion_run(d, seconds) if kind == "motion" else image_run.axis_run(d, seconds)
+            sims[name] = run
+            (out / f"image_{name}.json").write_text(json.dumps(run, indent=1) + "\n")
+        images.append(img)
+    for img in images:
+        src = "axis4520" if img["name"] == "axis" else img["name"]
+        if src in sims:
+            run = sims[src]
+            img.update(simulated_on=dict((n, s) for n, _, s, _ in IMAGES)[img["name"]],
+                       cpu_load=run["cpu_load"], isr_max_cycles=run["isr_max_cycles"],
+                       latency_max_cycles=run["latency_max_cycles"],
+                       deadline_misses=run["deadline_misses"])
+    ax = next(i for i in images if i["name"] == "axis")
+    fw = {"rom_bytes": ax["rom_bytes"], "ram_bytes": ax["ram_bytes"], "rom_limit": ax["rom_limit"],
+          "ram_limit": ax["ram_limit"],
+          "fits": bool(ax["rom_bytes"] and ax["rom_bytes"] <= ax["rom_limit"] and ax["ram_bytes"] <= ax["ram_limit"]),
+          "image": "axis controller (firmware/src/fw_axis.c) on the PIC18F4431"}
+    if r.returncode != 0:
+        tail = [ln for ln in text.strip().splitlines() if ln.strip()][-1:] or ["?"]
+        fw["error"] = f"make -C firmware pic failed: {tail[0][:300]} (log: {out / 'firmware.log'})"
+    elif "skipped" in text:
+        fw["error"] = text.strip().splitlines()[-1]
+    return {"images": images, "firmware_4431": fw}
 
 
 # ---- main ----------------------------------------------------------------------------
@@ -334,10 +347,16 @@ def table(report: dict, per: dict) -> str:
         lines.append(f"{f['name']:<20} {f['vectors']:>7} {f['mismatches']:>5} {f['cycles_min']:>7} "
                      f"{f['cycles_median']:>7g} {f['cycles_max']:>7}  {bud}")
     fw = report["firmware_4431"]
-    lines.append(f"firmware PIC18F4431: ROM {fw['rom_bytes']} / {fw.get('rom_limit')} B, "
+    lines.append(f"firmware PIC18F4431 (axis image): ROM {fw['rom_bytes']} / {fw.get('rom_limit')} B, "
                  f"RAM {fw['ram_bytes']} / {fw.get('ram_limit')} B"
                  + ("" if fw.get("fits") else "  ** DOES NOT FIT **")
                  + (f"  ({fw['error']})" if fw.get("error") else ""))
+    for i in report.get("images", []):
+        load = "-" if i["cpu_load"] is None else f"{100 * i['cpu_load']:.1f} %"
+        lines.append(f"  image {i['name']:<9} {i['device']:<12} ROM {i['rom_bytes']}/{i['rom_limit']} B  "
+                     f"RAM {i['ram_bytes']}/{i['ram_limit']} B  stack {i['stack_need']}/{i['stack_reserved']} B  "
+                     f"load {load}  isr max {i['isr_max_cycles']}  latency max {i['latency_max_cycles']}  "
+                     f"misses {i['deadline_misses']}")
     return "\n".join(lines)
 
 
@@ -352,7 +371,11 @@ def main(argv: list[str] | None = None) -> int:
                     "(edge and out-of-range vectors come on top)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--functions", help="comma-separated subset (default: all)")
-    ap.add_argument("--no-firmware", action="store_true", help="skip the 18F4431 firmware build")
+    ap.add_argument("--no-firmware", action="store_true", help="skip the firmware images")
+    ap.add_argument("--no-image-runs", action="store_true",
+                    help="build the firmware images but do not run them whole on gpsim")
+    ap.add_argument("--image-seconds", type=float, default=1.0,
+                    help="simulated time of each whole-image run (default 1 s)")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--fast-compile", action="store_true",
                     help="sdcc --nolospre --nogcse for the law (about 50x faster to compile)")
@@ -397,13 +420,15 @@ def _main(a) -> int:
 
     with ThreadPoolExecutor(max_workers=max(1, a.jobs)) as ex:
         results = list(ex.map(one, fns))
-    fw = {"rom_bytes": None, "ram_bytes": None, "error": "skipped (--no-firmware)"} if a.no_firmware \
-        else firmware(tc, robot, out)
+    fwr = {"images": [], "firmware_4431": {"rom_bytes": None, "ram_bytes": None,
+                                           "error": "skipped (--no-firmware)"}} if a.no_firmware \
+        else firmware(tc, robot, out, simulate=not a.no_image_runs, seconds=a.image_seconds)
+    fw = fwr["firmware_4431"]
     report = {"device": PIC18F4520.name, "compiler": tc.version(),
               "multiply": "sdcc __mullong" if a.soft_mul else "wmr_mul16 (MULWF, tools/pil/wmr_mul.h)",
               "fast_compile": bool(a.fast_compile),
               "functions": [{k: v for k, v in r.items() if not k.startswith("_")} for r in results],
-              "firmware_4431": fw}
+              "firmware_4431": fw, "images": fwr["images"]}
     tmp = out / "report.json.tmp"
     tmp.write_text(json.dumps(report, indent=1) + "\n")
     os.replace(tmp, out / "report.json")
