@@ -137,6 +137,7 @@ def _parse_log(path: Path) -> list[tuple[int, int, str, int, int]]:
     """(cycle, pc, 'Read'|'Wrote', address, value) of every logged access."""
     out = []
     cyc = pc = None
+    prev = None
     for ln in path.read_text(errors="replace").splitlines():
         m = _LOG.match(ln)
         if m:
@@ -144,7 +145,10 @@ def _parse_log(path: Path) -> list[tuple[int, int, str, int, int]]:
             continue
         m = _ACC.match(ln)
         if m and cyc is not None:
-            out.append((cyc, pc, m.group(1), int(m.group(3), 16), int(m.group(2), 16)))
+            e = (cyc, pc, m.group(1), int(m.group(3), 16), int(m.group(2), 16))
+            if not (out and out[-1] == e and ln == prev):   # gpsim sometimes logs an access twice
+                out.append(e)
+            prev = ln
     return out
 
 
@@ -197,9 +201,13 @@ def analyse(acc, ranges, cal: dict, tick_isr: str, t_start: int, period: int, t_
     # pair saves and restores in execution order (they nest as the interrupts do)
     ints = []   # (entry, exit, isr, cycles of interrupts nested inside)
     stack = []
+    last = None
     for c, p, k, ad, *_ in acc:
         if ad != PCLATU:
             continue
+        if (c, p, k) == last:      # gpsim sometimes logs one access twice
+            continue
+        last = (c, p, k)
         isr = next((i for i, (lo, hi) in spans.items() if lo <= p < hi), None)
         if isr is None:
             continue

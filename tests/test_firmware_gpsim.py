@@ -1,0 +1,127 @@
+"""The firmware images run whole on gpsim with their real interrupts, under load
+(tools/pil/image_run.py): the motion controller on its own part (PIC18F26K22) with a
+scripted PC and axis partner, the axis controller on the PIC18F4520 stand-in with a
+scripted master; the axis watchdog on gpsim. The load goals (motion <= 70 % at 1 kHz with
+computed torque, axis <= 50 % at 10 kHz, 0 deadline misses) are asserted; they are not
+met today (measured figures in firmware/README.md), so those tests are strict xfail and
+turn into failures (XPASS) once the images get fast enough."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tools" / "pil"))
+
+
+def _toolchain():
+    env = subprocess.run(["bash", str(ROOT / "tools/pil-env.sh")], capture_output=True, text=True)
+    kv = dict(l.split("=", 1) for l in env.stdout.splitlines() if "=" in l)
+    if env.returncode != 0 or not kv.get("SDCC") or not shutil.which("gpsim"):
+        why = "PIC toolchain not installed: run `make pil-toolchain`"
+        if os.environ.get("WMR_REQUIRE_TOOLCHAIN") == "1":
+            pytest.fail(why + " (WMR_REQUIRE_TOOLCHAIN=1)")
+        pytest.skip(why)
+    return kv
+
+
+@pytest.fixture(scope="module")
+def images(tmp_path_factory):
+    kv = _toolchain()
+    out = tmp_path_factory.mktemp("fw_gpsim")
+    r = subprocess.run(["make", "--no-print-directory", "-C", str(ROOT / "firmware"), "pic",
+                        f"SDCC={kv['SDCC']}", f"O={out}", "PIC_IMAGES=motion axis axis4520"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+    return out / "pic"
+
+
+@pytest.fixture(scope="module")
+def motion(images):
+    import image_run
+    return image_run.motion_run(images / "motion", seconds=1.0)
+
+
+@pytest.fixture(scope="module")
+def axis(images):
+    import image_run
+    return image_run.axis_run(images / "axis4520", seconds=1.0)
+
+
+def test_motion_image_runs_one_second_under_load(motion):
+    """1 s of the 18F26K22 with its Timer2 tick: every tick served, the PC's frames all
+    received intact, the axis partner's replies parsed without a bad frame, the law in use."""
+    assert motion["simulated_s"] >= 1.0
+    assert motion["ticks"] >= 999 and motion["tick_misses"] == 0
+    s = motion["status"]
+    assert s["rx_frames"] == motion["pc_frames_sent"] > 100
+    assert s["rx_bad_header"] == s["rx_bad_crc"] == s["rx_bad_msg"] == s["rx_noise"] == 0
+    assert s["axis_rx_bad"] == 0
+    # every period was busy: not idle (the law runs; the check of the idle measure)
+    assert 0.3 < motion["cpu_load"] <= 1.0
+    assert 0 <= motion["latency_min_cycles"] <= 8     # the flag-time model holds
+    assert motion["isr_max_cycles"] > 0
+
+
+@pytest.mark.xfail(strict=True, reason="motion image: ~79 % load and late steps at 1 kHz with "
+                   "computed torque (laws 7 575 cycles + glue + 56 link interrupts per period)")
+def test_motion_load_goal(motion):
+    assert motion["cpu_load"] <= 0.70 and motion["deadline_misses"] == 0
+
+
+def test_axis_image_runs_one_second_under_load(axis):
+    """1 s of the axis application on the 18F4520 stand-in at 10 kHz: the tick interrupt is
+    entered in (almost) every period and the link interrupt reads every request byte."""
+    assert axis["simulated_s"] >= 1.0
+    assert axis["ticks"] >= 9900
+    assert axis["request_bytes_read"] >= 10 * axis["requests_sent"] - 200
+    assert axis["duty_nonzero_writes"] > 0 and axis["replies"] > 0   # it drove and answered
+    assert 0 <= axis["latency_min_cycles"] <= 8
+    assert axis["isr_max_cycles"] > 341                               # the current loop runs
+
+
+TICK_OVERRUN = ("axis image: the tick with the bridge on takes up to ~1 140 cycles of the "
+                "1 000-cycle period (two-wheel current loop 341-459 + glue); it overruns, the "
+                "low-priority link interrupt of the stand-in starves, requests are lost")
+
+
+@pytest.mark.xfail(strict=True, reason=TICK_OVERRUN)
+def test_axis_load_goal(axis):
+    assert axis["cpu_load"] <= 0.50 and axis["deadline_misses"] == 0
+
+
+@pytest.mark.xfail(strict=True, reason=TICK_OVERRUN)
+def test_axis_keeps_driving_under_a_steady_master(axis):
+    assert axis["duty_nonzero_writes"] > 5000 and axis["replies"] >= 400
+
+
+@pytest.mark.xfail(strict=True, reason=TICK_OVERRUN + " (the watchdog counts served ticks)")
+def test_axis_watchdog_on_gpsim(images):
+    """The master stops after 3 requests, while the bridge is still driven: the duty written
+    to the PWM is 0, and stays 0, within 2 motion periods of the last request's last byte."""
+    import image_run
+    r = image_run.axis_run(images / "axis4520", seconds=0.02, stop_at=0.004)
+    assert r["duty_nonzero_writes"] > 0                   # it was driving before
+    after = r["watchdog_duty_zero_after_cycles"]
+    assert after is not None and 0 < after <= 2 * r["motion_period_cycles"], after
+
+
+def test_axis_application_assembly_differs_only_in_processor_lines(images):
+    """The axis application (fw_axis.c, fw_alink.c, the generated current loop) compiles to
+    the same assembly for the 18F4431 and the 18F4520 stand-in, apart from the processor
+    line and sdcc's statistics comments (memory percentages of the part)."""
+    import re
+    def body(p):
+        return [ln for ln in p.read_text().splitlines()
+                if not re.match(r"\s*list\s+p=18f", ln) and not ln.startswith(";")]
+    for f in ("fw_axis.asm", "fw_alink.asm", "law.asm"):
+        a, b = body(images / "axis" / f), body(images / "axis4520" / f)
+        assert a == b, f
+        assert len(a) > 100
+        assert any("p=18f4431" in ln for ln in (images / "axis" / f).read_text().splitlines())
