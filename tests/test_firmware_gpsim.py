@@ -60,7 +60,7 @@ def test_motion_image_runs_one_second_under_load(motion):
     assert motion["simulated_s"] >= 1.0
     assert motion["ticks"] >= 999 and motion["tick_misses"] == 0
     s = motion["status"]
-    assert s["rx_frames"] == motion["pc_frames_sent"] > 100
+    assert s["rx_frames"] == motion["pc_frames_sent"] > 50   # 1 s: 50 setpoints, 10 heartbeats, SET_MODE
     assert s["rx_bad_header"] == s["rx_bad_crc"] == s["rx_bad_msg"] == s["rx_noise"] == 0
     assert s["axis_rx_bad"] == 0
     # every period was busy: not idle (the law runs; the check of the idle measure)

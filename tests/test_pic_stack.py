@@ -274,7 +274,8 @@ def test_isr_table_read_needs_saved_tblptr(tmp_path):
 IMAGES = {"motion": ("18f26k22", 0x400, 65536, 3896, "isr1", ["_fw_tick_isr"]),
           "axis": ("18f4431", 0x300, 16384, 768, "isr2", ["_fw_axis_tick_isr", "_wmr_current_loop",
                                                           "_fw_mul16_isr"]),
-          "axis4520": ("18f4520", 0x600, 32768, 1536, "isr2", ["_fw_axis_tick_isr", "_wmr_current_loop"])}
+          # the stand-in has the tick on the high vector (hal_axis_pic.h)
+          "axis4520": ("18f4520", 0x600, 32768, 1536, "isr1", ["_fw_axis_tick_isr", "_wmr_current_loop"])}
 
 
 @pytest.fixture(scope="module")

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import jinja2
 
-from wmrio import render
+from wmrio.render import environment as wmrio_environment
 
 from . import asmstrip
 
@@ -124,7 +124,7 @@ def section_sizes(tc: Toolchain, obj: Path) -> dict[str, tuple[int, bool]]:
 
 def environment() -> jinja2.Environment:
     """The project's one jinja set-up (wmrio.render) on the harness's templates."""
-    return render.environment(TEMPLATE_DIR)
+    return wmrio_environment(TEMPLATE_DIR)
 
 
 def c_lit(v: int, ctype: str) -> str:
