@@ -293,6 +293,7 @@ def render(values: dict, out: Path) -> None:
     files = {name: env.get_template(name + ".jinja").render(**values)
              for name in ("fw_config.h", "fw_formats.h")}
     files["board.json"] = json.dumps(board_json(values), indent=2) + "\n"
+    out.mkdir(parents=True, exist_ok=True)
     for name, text in files.items():
         write_text(out / name, text)
 
