@@ -33,6 +33,9 @@ from pathlib import Path
 
 import numpy as np
 
+from derive.robot import load_robot
+from pyruntime import scenarios as S
+from pyruntime.twins import load_twins
 from wmrio.render import write_bytes, write_text
 
 CHUNK = 8                 # runs per Dask task: task overhead small against ~1 s per run
@@ -237,8 +240,6 @@ def _setup(robot_path: str, generated: str | None):
     """Robot, nominal twins and the parametric plant twin, loaded once per worker process."""
     import casadi as ca
 
-    from derive.robot import load_robot
-    from pyruntime.twins import load_twins
     robot = load_robot(robot_path)
     twins = load_twins(robot, generated)
     fp = twins.folder / "dynamics_param.casadi"
@@ -248,7 +249,6 @@ def _setup(robot_path: str, generated: str | None):
 
 
 def _base(spec: Spec, robot):
-    from pyruntime import scenarios as S
     if spec.base in S.NAMES:
         return S.named(spec.base, robot)
     base = Path(spec.base)
@@ -275,7 +275,6 @@ def apply(spec: Spec, robot, twins, dyn_param, sc, vals: dict, seed: int):
     """(scenario, plant twins) of one run: the drawn values in the plant and scenario only."""
     import casadi as ca
 
-    from pyruntime.twins import Twins
     theta = [float(robot.robot[k]) for k in THETA]
     motor = dict(robot.motor)
     kw = {}
@@ -295,10 +294,10 @@ def apply(spec: Spec, robot, twins, dyn_param, sc, vals: dict, seed: int):
     sc = replace(sc, seed=seed, vision=replace(sc.vision, **vis), **kw)
     if theta == [float(robot.robot[k]) for k in THETA] and motor == robot.motor:
         return sc, twins
-    x, tau = ca.SX.sym("x", 5), ca.SX.sym("tau", 2)
+    n_x, n_tau = twins.contract["dynamics"].sizes[0]
+    x, tau = ca.SX.sym("x", n_x), ca.SX.sym("tau", n_tau)
     dyn = ca.Function("dynamics", [x, tau], [dyn_param(x, tau, ca.DM(theta))], ["x", "tau"], ["xdot"])
-    plant = Twins(robot=replace(robot, motor=motor), folder=twins.folder,
-                  f={**twins.f, "dynamics": dyn})
+    plant = replace(twins, robot=replace(robot, motor=motor), f={**twins.f, "dynamics": dyn})
     return sc, plant
 
 
@@ -339,7 +338,6 @@ def simulate(spec: Spec, run: int, robot_path: str, generated: str | None, keep=
     import contextlib
     import io
 
-    from pyruntime import scenarios as S
     robot, twins, dyn_param = _setup(robot_path, generated)
     sc0 = _base(spec, robot)
     vals, seed = draw(spec, run, nominal_values(robot, sc0))
