@@ -11,8 +11,8 @@ from pathlib import Path
 
 from wmrio.contract import ContractError, load_contract, signatures
 
-from .checks import DerivationError
-from .robot import RobotFileError, load_robot
+from . import cli
+from .robot import load_robot
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -30,8 +30,9 @@ its constraint equations (paper eqs. 1a-2c), check every step symbolically, and 
 The generated functions (from {contract}):
 {functions}
 Files are written atomically; other contents of DIR (e.g. DIR/c/) are left alone.
-Exit status: 0 on success, 2 for a bad robot file, 3 if a symbolic check fails,
-1 with --check when DIR differs from a fresh derivation.
+Exit status: 0 on success; 2 for bad input (robot file, a value outside its range,
+flag, DIR not writable); 3 if a symbolic check fails; 1 with --check when DIR differs
+from a fresh derivation, or for an internal error (one line that says so).
 """
 
 
@@ -95,17 +96,24 @@ def main(argv=None) -> int:
     ap.add_argument("--check", action="store_true",
                     help="do not write; exit 1 if DIR differs from a fresh derivation")
     a = ap.parse_args(argv)
-    try:
-        with tempfile.TemporaryDirectory(prefix=".derive-", dir=a.out.parent if a.out.parent.exists() else None) as tmp:
-            tmp = Path(tmp)
-            build(a.robot, tmp)
-            if a.check:
-                diff = _differs(tmp, a.out)
-                if diff:
-                    print(f"derive: {a.out} is stale ({', '.join(diff[:5])}); run: python -m derive "
-                          f"{a.robot} --out {a.out}", file=sys.stderr)
-                    return 1
-                return 0
+    return cli.run("derive", lambda: _main(a))
+
+
+def _main(a) -> int:
+    """Validate, probe the output folder, derive into a temporary folder, then move it in."""
+    load_robot(a.robot)                           # bad input is refused before anything else
+    tmp_dir = None if a.check else cli.staging_dir(a.out)
+    with tempfile.TemporaryDirectory(prefix=".derive-", dir=tmp_dir) as tmp:
+        tmp = Path(tmp)
+        build(a.robot, tmp)
+        if a.check:
+            diff = _differs(tmp, a.out)
+            if diff:
+                print(f"derive: {a.out} is stale ({', '.join(diff[:5])}); run: python -m derive "
+                      f"{a.robot} --out {a.out}", file=sys.stderr)
+                return 1
+            return 0
+        try:
             a.out.mkdir(parents=True, exist_ok=True)
             for o in OUTPUTS:          # replace each output whole: no stale or half-written files
                 dst = a.out / o
@@ -116,12 +124,8 @@ def main(argv=None) -> int:
                     shutil.rmtree(old)
                 else:
                     (tmp / o).replace(dst)
-    except RobotFileError as e:
-        print(f"derive: {e}", file=sys.stderr)
-        return 2
-    except DerivationError as e:
-        print(f"derive: symbolic check failed: {e}", file=sys.stderr)
-        return 3
+        except OSError as e:
+            raise cli.OutputError(f"{a.out}: cannot write: {e.strerror or e}") from None
     print(f"derive: wrote {a.out}/casadi, {a.out}/contract.json, {a.out}/derivation.md, {a.out}/robot.json")
     return 0
 

@@ -12,25 +12,68 @@ class RobotFileError(ValueError):
     """A robot file that cannot be used; the message is the one line the user sees."""
 
 
-# (table, key) -> expected kind: "pos" (> 0), "nonneg" (>= 0), "real", or ("vec", n, rule)
-_SCALAR_RULES = {
-    "robot": {"M": "pos", "I0": "pos", "r": "pos", "l": "pos", "l3": "l3",
-              "Iw": "pos", "c": "nonneg", "d": "real"},
-    "motor": {"R": "pos", "L": "pos", "Kt": "pos", "Ke": "pos", "N": "pos",
-              "V_bus": "pos", "i_max": "pos"},
-    "limits": {"v_max": "pos", "omega_max": "pos", "tau_max": "pos", "a_max": "pos",
-               "arena": ("vec", 2, "pos"), "phi_max": "pos"},
-    "rates": {"current_hz": "pos", "motion_hz": "pos", "camera_hz": "pos"},
+#: The scalar schema of the robot file with each value's plausible range, written once:
+#: "table.key" -> (lo, hi, unit, reason), the closed interval [lo, hi]. The bounds span a
+#: 10 g micro-robot to a 10 t vehicle; a value outside is a typo or a unit slip (mm for
+#: m, g for kg), and the lower bounds keep every value well inside the float and 1e-9
+#: rational resolution the derivation and the fixed-point lowering work with.
+#: To add a key: add a row here (and to the robot files); parse_robot needs no change.
+RANGES: dict[str, tuple[float, float, str, str]] = {
+    "robot.M": (1e-2, 1e4, "kg", "10 g micro-robot to a 10 t vehicle"),
+    "robot.I0": (1e-8, 1e6, "kg m^2", "M (size/2)^2 for sizes of 2 mm to 20 m at the masses of robot.M"),
+    "robot.r": (1e-3, 10.0, "m", "wheel radius: 1 mm to 10 m"),
+    "robot.l": (1e-3, 100.0, "m", "half the wheel track: a length of the robot"),
+    "robot.l3": (1e-3, 100.0, "m", "|l3|, caster pivot behind (> 0) or ahead of the axle; "
+                 "the computed-torque law divides by l3 (eq. 15, det B'' = -l3)"),
+    "robot.Iw": (1e-10, 1e4, "kg m^2", "wheel plus reflected rotor inertia: 0.2 g wheel of 1 mm radius to a 10 t vehicle's"),
+    "robot.c": (0.0, 1e3, "N m s/rad", "viscous friction at the wheel: none (0) to a heavy gearbox's"),
+    "robot.d": (-100.0, 100.0, "m", "centre of mass ahead (> 0) or behind the axle: within the robot"),
+    "motor.R": (1e-3, 1e3, "ohm", "terminal resistance: large traction motor to a micro-motor"),
+    "motor.L": (1e-8, 1.0, "H", "terminal inductance: coreless micro-motor to a large wound motor"),
+    "motor.Kt": (1e-5, 100.0, "N m/A", "torque constant: micro-motor to a large torque motor"),
+    "motor.Ke": (1e-5, 100.0, "V s/rad", "back-EMF constant, equal to Kt in SI units"),
+    "motor.N": (0.1, 1e4, "", "gear ratio: 10:1 overdrive to multi-stage gearheads"),
+    "motor.V_bus": (1.0, 1e3, "V", "bus voltage: one cell to a traction battery"),
+    "motor.i_max": (1e-3, 1e3, "A", "current limit: micro-motor to a traction motor"),
+    "limits.v_max": (1e-3, 100.0, "m/s", "forward speed bound: 1 mm/s to 360 km/h"),
+    "limits.omega_max": (1e-3, 1e3, "rad/s", "turn-rate bound"),
+    "limits.tau_max": (1e-5, 1e5, "N m", "wheel torque bound"),
+    "limits.a_max": (1e-3, 1e3, "m/s^2", "acceleration bound: up to 100 g"),
+    "limits.arena": (1e-2, 1e4, "m", "each side of the arena: 1 cm to 10 km"),
+    "limits.phi_max": (1e-2, 1e3, "rad", "heading bound: up to 160 turns either way"),
+    "rates.current_hz": (1.0, 1e6, "Hz", "current-loop rate: up to 1 MHz PWM-synchronous sampling"),
+    "rates.motion_hz": (1.0, 1e5, "Hz", "motion-loop rate"),
+    "rates.camera_hz": (1e-2, 1e4, "Hz", "camera frame rate: one frame per 100 s to a high-speed camera"),
+    "gains.Kp": (1e-6, 1e6, "", "each diagonal entry: > 0 (positive definite), closed-loop "
+                 "bandwidths of 1 mHz to 1 kHz at the masses above"),
+    "gains.Kd": (1e-6, 1e6, "", "each diagonal entry: > 0 (positive definite)"),
 }
+#: Keys whose value is a list of a fixed length (each element in the key's range).
+SHAPES = {"limits.arena": 2}
+#: Keys whose range is for the magnitude (the sign is free, 0 excluded by the range).
+SIGNED = {"robot.l3"}
 #: The laws with gains in the file. Their sizes are the laws' (derive.functions checks them;
 #: pyruntime checks them against contract.json).
 GAIN_LAWS = ("lyapunov", "computed_torque")
 
-_REASONS = {
-    "pos": "must be > 0",
-    "nonneg": "must be >= 0",
-    "l3": "must be != 0: the computed-torque law divides by l3 (eq. 15, det B'' = -l3)",
-}
+
+def _tables() -> dict[str, list[str]]:
+    """{table: [keys]} of the scalar tables, in the order of RANGES."""
+    t: dict[str, list[str]] = {}
+    for k in RANGES:
+        table, key = k.split(".")
+        if table != "gains":
+            t.setdefault(table, []).append(key)
+    return t
+
+
+TABLES = _tables()
+
+
+def range_text(key: str) -> str:
+    """'[lo, hi] unit' (or '|key| in ...') of a RANGES row, as the error messages print it."""
+    lo, hi, unit, _ = RANGES[key]
+    return f"[{lo:g}, {hi:g}]" + (f" {unit}" if unit else "")
 
 
 @dataclass(frozen=True)
@@ -61,27 +104,34 @@ def _is_number(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
-def _check_value(where: str, v, rule) -> float | list:
-    if isinstance(rule, tuple):
-        _, n, inner = rule
-        if not (isinstance(v, list) and len(v) == n and all(_is_number(e) for e in v)):
-            raise RobotFileError(f"{where}: must be a list of {n} numbers")
-        return [_check_value(where, e, inner) for e in v]
+def _in_range(where: str, key: str, v) -> float:
+    """v as a float if it is a number inside RANGES[key]; one line naming it otherwise."""
     if not _is_number(v):
         raise RobotFileError(f"{where}: must be a number, got {type(v).__name__}")
-    v = float(v)
-    if not math.isfinite(v):
-        raise RobotFileError(f"{where}: must be finite")
-    bad = ((rule == "pos" and v <= 0) or (rule == "nonneg" and v < 0)
-           or (rule == "l3" and v == 0))
-    if bad:
-        raise RobotFileError(f"{where}: {_REASONS[rule]}, got {v:g}")
-    return v
+    lo, hi, _, reason = RANGES[key]
+    mag = abs(v) if key in SIGNED else v
+    # compared before float(): a TOML integer may be too large for a float
+    if not (lo <= mag <= hi):
+        what = "|value|" if key in SIGNED else "value"
+        shown = f"{v:g}" if isinstance(v, float) else str(v) if len(str(v)) <= 20 else \
+            f"an integer of {len(str(abs(v)))} digits"
+        raise RobotFileError(f"{where}: {what} must be in {range_text(key)} ({reason}), got {shown}")
+    return float(v)
+
+
+def _check_value(where: str, key: str, v) -> float | list:
+    if key in SHAPES:
+        n = SHAPES[key]
+        if not (isinstance(v, list) and len(v) == n):
+            raise RobotFileError(f"{where}: must be a list of {n} numbers, got "
+                                 f"{type(v).__name__}{f' of {len(v)}' if isinstance(v, list) else ''}")
+        return [_in_range(where, key, e) for e in v]
+    return _in_range(where, key, v)
 
 
 def _check_keys(where: str, table, expected) -> None:
     if not isinstance(table, dict):
-        raise RobotFileError(f"{where}: must be a table")
+        raise RobotFileError(f"{where}: must be a table, got {type(table).__name__}")
     for k in table:
         if k not in expected:
             raise RobotFileError(f"{where}.{k}: unknown key (expected one of {', '.join(expected)})")
@@ -90,14 +140,24 @@ def _check_keys(where: str, table, expected) -> None:
             raise RobotFileError(f"{where}.{k}: missing key")
 
 
+def _check_consistency(path: str, t: dict) -> None:
+    """Relations between values that no single range can express."""
+    p = t["robot"]
+    if p["I0"] < p["M"] * p["d"] ** 2:
+        raise RobotFileError(
+            f"{path}: robot.I0: must be >= M d^2 = {p['M'] * p['d'] ** 2:g} kg m^2 (the inertia "
+            f"about the axle midpoint includes the centre of mass's, d from it), got {p['I0']:g}")
+
+
 def parse_robot(data: dict, path: str = "<robot>") -> Robot:
     """Validate a parsed robot TOML document and return a Robot."""
-    _check_keys(path, data, list(_SCALAR_RULES) + ["gains"])
+    _check_keys(path, data, list(TABLES) + ["gains"])
     tables = {}
-    for tname, rules in _SCALAR_RULES.items():
-        _check_keys(f"{path}: {tname}", data[tname], list(rules))
-        tables[tname] = {k: _check_value(f"{path}: {tname}.{k}", data[tname][k], rule)
-                         for k, rule in rules.items()}
+    for tname, keys in TABLES.items():
+        _check_keys(f"{path}: {tname}", data[tname], keys)
+        tables[tname] = {k: _check_value(f"{path}: {tname}.{k}", f"{tname}.{k}", data[tname][k])
+                         for k in keys}
+    _check_consistency(path, tables)
     _check_keys(f"{path}: gains", data["gains"], list(GAIN_LAWS))
     gains = {}
     for law in GAIN_LAWS:
@@ -106,12 +166,10 @@ def parse_robot(data: dict, path: str = "<robot>") -> Robot:
         gains[law] = {}
         for g in ("Kp", "Kd"):
             v = data["gains"][law][g]
-            if not (isinstance(v, list) and v and all(_is_number(e) for e in v)):
-                raise RobotFileError(f"{where}.{g}: must be a list of numbers (the diagonal)")
-            if any(not (float(e) > 0 and math.isfinite(e)) for e in v):
-                raise RobotFileError(f"{where}.{g}: not positive definite, every diagonal "
-                                     f"entry must be > 0, got {v}")
-            gains[law][g] = [float(e) for e in v]
+            if not (isinstance(v, list) and v):
+                raise RobotFileError(f"{where}.{g}: must be a non-empty list of numbers (the diagonal), "
+                                     f"got {type(v).__name__}")
+            gains[law][g] = [_in_range(f"{where}.{g}[{i}]", f"gains.{g}", e) for i, e in enumerate(v)]
     for law in GAIN_LAWS:
         if len(gains[law]["Kp"]) != len(gains[law]["Kd"]):
             raise RobotFileError(f"{path}: gains.{law}: Kp and Kd must have the same length")

@@ -44,3 +44,22 @@ def twins(paper_robot):
         return load_twins(paper_robot, os.environ.get("WMR_GENERATED"))
     except GeneratedMissingError as e:
         pytest.fail(f"{e} (the simulator needs the generated twins)")
+
+
+#: Set by CI (.ci/run): a missing toolchain (PIL, Frama-C, libFuzzer, cppcheck) fails the
+#: test that needs it instead of skipping it, so CI cannot pass by checking nothing.
+REQUIRE_TOOLCHAIN = "WMR_REQUIRE_TOOLCHAIN"
+
+
+def toolchain_required() -> bool:
+    """True when WMR_REQUIRE_TOOLCHAIN is set to a non-empty value other than 0."""
+    return os.environ.get(REQUIRE_TOOLCHAIN, "") not in ("", "0")
+
+
+def require_or_skip(reason: str) -> None:
+    """Skip the calling test for a missing tool; fail instead under WMR_REQUIRE_TOOLCHAIN=1."""
+    if toolchain_required():
+        pytest.fail(f"{reason} ({REQUIRE_TOOLCHAIN} is set: a missing tool is a failure)",
+                    pytrace=False)
+    pytest.skip(reason)
+

@@ -3,6 +3,8 @@ closed loops from the 8 starts of figs. 8-9, validation errors, regenerate-and-d
 
 from __future__ import annotations
 
+import json
+import re
 import subprocess
 import tomllib
 
@@ -38,10 +40,83 @@ def twins(robot) -> dict:
 
 
 # ---------------------------------------------------------------- symbolic facts -----------
-def test_every_symbolic_check_passed(D):
-    assert len(D.log.checks) >= 30
-    failed = [c.claim for c in D.log.checks if not c.passed]
-    assert failed == []
+#: The symbolic checks of the derivation, per step, as the derivation is written (the
+#: derivation runs with symbolic parameters, so every robot file gets the same checks).
+#: step -> (number of checks, which checks make it up, number of loop repeats).
+CHECKS_PER_STEP = {
+    "1. Constraints": (10, "eqs. 1a, 1b, 1c, 2a, 2b, 2c against the geometry (one loop, 6), "
+                           "caster det r3 b, 2b = -(2a), A(q), Frobenius a.curl(a) = -1", 5),
+    "2. Null space": (7, "A^T S = 0, rank S, printed S, bracket det, eq. 12, eq. 3, (1a)+(1b)", 0),
+    "3. Lagrangian": (2, "printed M(q), printed B(q)", 0),
+    "4. Euler-Lagrange with multiplier": (2, "C qdot = 0 at d = 0, eq. 6 component-wise", 0),
+    "5. Projection and eq. 13": (13, "S^T A, S^T M S, S^T B, velocity terms n, A^T B, lateral "
+                                     "force != 0, eq. 10, C' split, printed M', C', B' (one "
+                                     "loop, 3), 5-DOF A5^T S5, 5-DOF eq. 13", 2),
+    "6. Lyapunov law": (6, "M' > 0, V_dot = -eta^T Q eta, Q split, Q >= 0, printed eq. 14's "
+                           "V_dot, printed eq. 14 can give V_dot > 0", 0),
+    "6. Computed-torque law": (7, "B'', C'', det B'' = -l3, printed B''^-1 sign, error dynamics, "
+                                  "printed B''^-1 fails them, eq. 16", 0),
+}
+N_CHECKS = sum(n for n, _, _ in CHECKS_PER_STEP.values())
+CHECKS_WHY = "; ".join(f"{k}: {n} ({why})" for k, (n, why, _) in CHECKS_PER_STEP.items())
+
+
+def _log_call_sites() -> int:
+    """log.zero / log.true calls written in the derivation's modules (ast, not a run)."""
+    import ast
+    n = 0
+    for mod in (kin, dyn, ctl):
+        for node in ast.walk(ast.parse(open(mod.__file__, encoding="utf-8").read())):
+            if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+                    and node.func.attr in ("zero", "true")
+                    and isinstance(node.func.value, ast.Name) and node.func.value.id == "log"):
+                n += 1
+    return n
+
+
+def test_every_symbolic_check_is_run_once_and_passes(D):
+    """The log holds exactly the checks the derivation is written with: a skipped,
+    duplicated or silently dropped check changes the count. (The log raises at the first
+    failure, so derive_all() returning means every check recorded passed.)"""
+    got = {}
+    for c in D.log.checks:
+        got[c.step] = got.get(c.step, 0) + 1
+    assert got == {k: n for k, (n, _, _) in CHECKS_PER_STEP.items()}, CHECKS_WHY
+    assert len(D.log.checks) == N_CHECKS == 47, CHECKS_WHY
+    loops = sum(extra for _, _, extra in CHECKS_PER_STEP.values())
+    assert _log_call_sites() + loops == N_CHECKS, \
+        f"log.zero/log.true call sites + loop repeats ({loops}) != {N_CHECKS}: {CHECKS_WHY}"
+    assert all(c.passed for c in D.log.checks)
+    assert len({(c.step, c.claim) for c in D.log.checks}) == N_CHECKS   # none recorded twice
+
+
+def test_log_records_and_raises_on_a_failed_check():
+    """A non-zero residual or a false fact is recorded as failed and raises."""
+    from derive.checks import DerivationError, Log
+    x = sp.Symbol("x")
+    log = Log()
+    log.zero("s", "sin^2 + cos^2 = 1", sp.sin(x) ** 2 + sp.cos(x) ** 2 - 1)
+    with pytest.raises(DerivationError, match=r"s: sin = cos fails, residual"):
+        log.zero("s", "sin = cos", sp.sin(x) - sp.cos(x))
+    with pytest.raises(DerivationError, match="s: 1 > 2 fails"):
+        log.true("s", "1 > 2", 1 > 2)
+    assert [(c.claim, c.passed) for c in log.checks] == \
+        [("sin^2 + cos^2 = 1", True), ("sin = cos", False), ("1 > 2", False)]
+
+
+def test_derivation_report_counts_every_check_for_paper():
+    """generated/paper/derivation.md (reproduced by the regenerate-and-diff test) lists
+    every check of the derivation, all passed."""
+    _assert_report_counts((GENERATED / "derivation.md").read_text(encoding="utf-8"))
+
+
+def _assert_report_counts(report: str) -> None:
+    assert f"## Checks ({N_CHECKS} of {N_CHECKS} passed)" in report, CHECKS_WHY
+    rows = [line for line in report.splitlines()
+            if line.startswith("| ") and line.rstrip().endswith(("| passed |", "| FAILED |"))]
+    assert len(rows) == N_CHECKS and all(r.rstrip().endswith("| passed |") for r in rows), CHECKS_WHY
+    for step, (n, _, _) in CHECKS_PER_STEP.items():
+        assert sum(r.startswith(f"| {step} |") for r in rows) == n, (step, CHECKS_WHY)
 
 
 def test_A_transpose_S_is_zero(D):
@@ -206,29 +281,67 @@ def test_fig9_computed_torque_drives_output_point_to_target(paper_robot):
 BAD = [
     (lambda d: d["robot"].pop("M"), "robot.M: missing key"),
     (lambda d: d["robot"].update(mass=3.0), "robot.mass: unknown key"),
-    (lambda d: d["robot"].update(r="0.07"), "robot.r: must be a number"),
-    (lambda d: d["robot"].update(M=0.0), "robot.M: must be > 0"),
-    (lambda d: d["robot"].update(I0=-1.0), "robot.I0: must be > 0"),
-    (lambda d: d["robot"].update(r=-0.1), "robot.r: must be > 0"),
-    (lambda d: d["robot"].update(l3=0.0), "robot.l3: must be != 0"),
-    (lambda d: d["gains"]["lyapunov"].update(Kp=[1.0, 0.0, 1.0]), "gains.lyapunov.Kp: not positive definite"),
-    (lambda d: d["gains"]["computed_torque"].update(Kd=[1.0, -2.0]), "gains.computed_torque.Kd: not positive definite"),
+    (lambda d: d["robot"].update(r="0.07"), "robot.r: must be a number, got str"),
+    (lambda d: d["robot"].update(r=True), "robot.r: must be a number, got bool"),
+    (lambda d: d["robot"].update(r=[0.07]), "robot.r: must be a number, got list"),
+    (lambda d: d["robot"].update(r={"v": 0.07}), "robot.r: must be a number, got dict"),
+    (lambda d: d["robot"].update(M=0.0), "robot.M: value must be in [0.01, 10000] kg"),
+    (lambda d: d["robot"].update(M=1e308), "robot.M: value must be in [0.01, 10000] kg"),
+    (lambda d: d["robot"].update(M=float("nan")), "robot.M: value must be in [0.01, 10000] kg"),
+    (lambda d: d["robot"].update(M=10**400), "robot.M: value must be in [0.01, 10000] kg"),
+    (lambda d: d["robot"].update(I0=-1.0), "robot.I0: value must be in [1e-08, 1e+06] kg m^2"),
+    (lambda d: d["robot"].update(I0=float("inf")), "robot.I0: value must be in [1e-08, 1e+06] kg m^2"),
+    (lambda d: d["robot"].update(r=-0.1), "robot.r: value must be in [0.001, 10] m"),
+    (lambda d: d["robot"].update(r=1e308), "robot.r: value must be in [0.001, 10] m"),
+    (lambda d: d["robot"].update(d=1e308), "robot.d: value must be in [-100, 100] m"),
+    (lambda d: d["robot"].update(d=float("-inf")), "robot.d: value must be in [-100, 100] m"),
+    (lambda d: d["robot"].update(l=1e-300), "robot.l: value must be in [0.001, 100] m"),
+    (lambda d: d["robot"].update(l3=0.0), "robot.l3: |value| must be in [0.001, 100] m"),
+    (lambda d: d["robot"].update(d=0.5), "robot.I0: must be >= M d^2 = 5 kg m^2"),
+    (lambda d: d["motor"].update(V_bus=1e6), "motor.V_bus: value must be in [1, 1000] V"),
+    (lambda d: d["limits"].update(arena=[24.0]), "limits.arena: must be a list of 2 numbers, got list of 1"),
+    (lambda d: d["limits"].update(arena=[24.0, float("nan")]), "limits.arena: value must be in [0.01, 10000] m"),
+    (lambda d: d["rates"].update(motion_hz=1e-300), "rates.motion_hz: value must be in [1, 100000] Hz"),
+    (lambda d: d["gains"]["lyapunov"].update(Kp=[1.0, 0.0, 1.0]), "gains.lyapunov.Kp[1]: value must be in [1e-06, 1e+06]"),
+    (lambda d: d["gains"]["computed_torque"].update(Kd=[1.0, -2.0]), "gains.computed_torque.Kd[1]: value must be in [1e-06, 1e+06]"),
     (lambda d: d["gains"]["computed_torque"].update(Kp=[1.0]), "gains.computed_torque: Kp and Kd must have the same length"),
+    (lambda d: d["gains"]["computed_torque"].update(Kp=3.0), "gains.computed_torque.Kp: must be a non-empty list"),
     (lambda d: d["motor"].pop("Kt"), "motor.Kt: missing key"),
+    (lambda d: d.update(robot=1.0), "bad.toml: robot: must be a table, got float"),
 ]
 
 
+def _toml_value(v) -> str:
+    """One TOML value (the test's own writer: tomllib reads only)."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)                      # nan, inf, -inf and 1e+308 are TOML floats
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(e) for e in v) + "]"
+    return "{" + ", ".join(f"{k} = {_toml_value(e)}" for k, e in v.items()) + "}"
+
+
+SECTIONS = ("robot", "motor", "limits", "rates", "gains", "gains.lyapunov", "gains.computed_torque")
+
+
 def _dump_toml(d: dict) -> str:
+    """A robot document as TOML: its known tables as [sections], anything else inline."""
     out = []
     def table(prefix, t):
-        scal = {k: v for k, v in t.items() if not isinstance(v, dict)}
         if prefix:
             out.append(f"[{prefix}]")
-        for k, v in scal.items():
-            out.append(f"{k} = {v!r}".replace("'", '"'))
+        subs = []
         for k, v in t.items():
-            if isinstance(v, dict):
-                table(f"{prefix}.{k}" if prefix else k, v)
+            name = f"{prefix}.{k}" if prefix else k
+            if isinstance(v, dict) and name in SECTIONS:
+                subs.append((name, v))
+            else:
+                out.append(f"{k} = {_toml_value(v)}")
+        for name, v in subs:
+            table(name, v)
     table("", d)
     return "\n".join(out) + "\n"
 
@@ -237,7 +350,7 @@ def _dump_toml(d: dict) -> str:
 def test_bad_robot_file_gives_one_line_error(tmp_path, python, mutate, message):
     data = tomllib.loads(PAPER_TOML.read_text())
     mutate(data)
-    with pytest.raises(RobotFileError, match=message.replace(".", r"\.").replace("(", r"\(")):
+    with pytest.raises(RobotFileError, match=re.escape(message)):
         parse_robot(data, "bad.toml")
     f = tmp_path / "bad.toml"
     f.write_text(_dump_toml(data))
@@ -282,7 +395,7 @@ def test_generated_paper_is_reproduced_byte_for_byte(python):
     assert res.returncode == 0, res.stderr
 
 
-def test_cli_runs_every_check_for_an_offset_centre_of_mass(tmp_path, python):
+def test_cli_derives_offset_robot_with_every_check_and_coriolis_terms(tmp_path, python):
     """d != 0 (robots/offset.toml): the CLI derives, checks and emits; the twins carry the
     Coriolis terms (eta2^2 drives eta1 with no torque)."""
     out = tmp_path / "offset"
@@ -290,7 +403,7 @@ def test_cli_runs_every_check_for_an_offset_centre_of_mass(tmp_path, python):
                          cwd=ROOT, capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     report = (out / "derivation.md").read_text()
-    assert "FAILED" not in report and "passed" in report
+    _assert_report_counts(report)
     F = ca.Function.load(str(out / "casadi" / "dynamics.casadi"))
     xd = np.array(F([0, 0, 0, 0, 2.0], [0, 0])).ravel()
     p = robot_with(d=0.05).robot

@@ -23,6 +23,8 @@ from wmrio.render import diff_dir, write_dir
 from derive.functions import generated_functions
 from derive.robot import load_robot
 
+from conftest import require_or_skip
+
 ROOT = Path(__file__).resolve().parents[1]
 ROBOT = ROOT / "robots" / "paper.toml"
 CHECKED_IN = ROOT / "generated" / "paper" / "c"
@@ -186,15 +188,23 @@ def test_sanitizers_on_out_of_range_inputs(generated, tmp_path):
             np.testing.assert_array_equal(out[a.name], m[a.name])
 
 
-@pytest.mark.skipif(not cbuild.frama_c_available(), reason="frama-c not installed "
-                    "(apt-get install -y frama-c-base); CI installs it")
 @pytest.mark.parametrize("ranges", ["manifest", "container"])
 @pytest.mark.parametrize("machdep", ["x86_16", "x86_64"])
-def test_frama_c_eva_no_alarms(generated, machdep, ranges, tmp_path):
-    """0 alarms: over the manifest ranges, and over every representable input."""
+def test_frama_c_eva_no_alarms_every_law_reached(generated, machdep, ranges, tmp_path):
+    """0 alarms, over the manifest ranges and over every representable input, and each
+    law was reached from its driver and returns (0 alarms would also come from code Eva
+    never reached). Over every representable input each statement is reached (no dead
+    code); over the manifest ranges the input clamps are not, by design."""
+    if not cbuild.frama_c_available():
+        require_or_skip("frama-c not installed (apt-get install -y frama-c-base); CI installs it")
     progs = list(generated["programs"].values())
-    res = cbuild.eva_alarms(generated["root"] / "c", progs, tmp_path, machdep, ranges=ranges)
-    assert {n: a for n, (a, _) in res.items()} == {p.name: 0 for p in progs}
+    res = cbuild.eva_run(generated["root"] / "c", progs, tmp_path, machdep, ranges=ranges)
+    assert {n: e.alarms for n, e in res.items()} == {p.name: 0 for p in progs}
+    for p in progs:
+        why = res[p.name].unreached(p.c_symbol)
+        if ranges == "manifest":
+            why = [w for w in why if "dead code" not in w]
+        assert why == [], f"{p.name} ({machdep}, {ranges} ranges): {'; '.join(why)}"
 
 
 def test_checked_in_output_is_up_to_date(generated):

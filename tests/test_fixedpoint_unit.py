@@ -23,6 +23,8 @@ from wmrio.render import diff_dir, write_dir
 from derive.fixedpoint.interval import Interval, sin_interval
 from derive.fixedpoint.ir import KINDS
 
+from conftest import require_or_skip
+
 
 @dataclass(frozen=True)
 class Arg:
@@ -220,13 +222,50 @@ def test_sanitizers_on_out_of_range_inputs(toys, tmp_path):
         cbuild.run_harness(exe, prog, vecs, sanitized=True)   # raises on any report
 
 
-@pytest.mark.skipif(not cbuild.frama_c_available(), reason="frama-c not installed "
-                    "(apt-get install -y frama-c-base); CI installs it")
+def _require_frama_c():
+    if not cbuild.frama_c_available():
+        require_or_skip("frama-c not installed (apt-get install -y frama-c-base); CI installs it")
+
+
 @pytest.mark.parametrize("machdep", ["x86_16", "x86_64"])
-def test_frama_c_eva_no_alarms(toys, built, machdep, tmp_path):
+def test_frama_c_eva_no_alarms_every_statement_reached(toys, built, machdep, tmp_path):
+    """0 alarms over every representable input, each function reached from its driver,
+    every statement reached (no dead code), and no NON TERMINATING function."""
+    _require_frama_c()
     progs = [p for _, p in toys.values()]
-    res = cbuild.eva_alarms(built["root"] / "c", progs, tmp_path, machdep)
-    assert {n: a for n, (a, _) in res.items()} == {p.name: 0 for p in progs}
+    res = cbuild.eva_run(built["root"] / "c", progs, tmp_path, machdep)
+    assert {n: e.alarms for n, e in res.items()} == {p.name: 0 for p in progs}
+    for p in progs:
+        why = res[p.name].unreached(p.c_symbol)
+        if p.name == "misc" and why == [f"{p.c_symbol}: 64 of 65 statements reached (dead code)"]:
+            # Known and pinned: one statement of misc's output saturations of y[1] = b^2
+            # and y[5] = 4 sin(a0 + 1/2) + sin(1/5) is never taken (with both clamps taken
+            # out, Eva reaches every statement of wmr_misc). The lowering keeps a clamp
+            # whole when its interval bound (rounding error included) reaches the limit.
+            continue
+        assert why == [], f"{p.name} ({machdep}): {'; '.join(why)}"
+
+
+def test_eva_coverage_check_catches_unreached_and_non_terminating_code(tmp_path):
+    """The reachability check itself: a law that never returns, and a branch no input
+    takes, both give 0 alarms, and both are reported."""
+    _require_frama_c()
+    src = tmp_path / "t.c"
+    src.write_text('#include "__fc_builtin.h"\n'
+                   "int spin(int x) { while (x > 0) { } return x; }\n"
+                   "int sat(int x) { if (x > 100) { return 100; } return x; }\n"
+                   "void drv_spin(void) { (void)spin(Frama_C_interval(1, 5)); }\n"
+                   "void drv_sat(void) { (void)sat(Frama_C_interval(1, 5)); }\n"
+                   "void drv_none(void) { (void)Frama_C_interval(1, 5); }\n")
+    spin = cbuild.eva_file([src], "drv_spin", "x86_64", tmp_path)
+    assert spin.alarms == 0 and "spin" in spin.non_terminating
+    assert any("NON TERMINATING" in w for w in spin.unreached("spin"))
+    sat = cbuild.eva_file([src], "drv_sat", "x86_64", tmp_path)
+    assert sat.alarms == 0 and sat.non_terminating == ()
+    done, total = sat.coverage["sat"]
+    assert done < total and sat.unreached("sat") == [f"sat: {done} of {total} statements reached (dead code)"]
+    none = cbuild.eva_file([src], "drv_none", "x86_64", tmp_path)
+    assert "sat never called from its driver" in none.unreached("sat")
 
 
 def test_feedback_outputs_share_the_input_format(toys):

@@ -10,6 +10,7 @@ import re
 import shutil
 import os
 import subprocess
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -141,21 +142,66 @@ def frama_c_available() -> bool:
     return shutil.which("frama-c") is not None
 
 
-def eva_alarms(c_dir: Path, programs: list[Program], work: Path, machdep: str,
-               ranges: str = "container") -> dict[str, tuple[int, str]]:
-    """Run Frama-C Eva per function; {name: (number of alarms, log)}."""
+@dataclass(frozen=True)
+class EvaResult:
+    """What one Eva run from a driver established, read from Frama-C's own reports.
+
+    `coverage`: {function: (statements reached, statements)} for every function Eva
+    reached (the Metrics plugin's -metrics-eva-cover over Eva's results);
+    `non_terminating`: functions whose end Eva found unreachable. 0 alarms means
+    something only when the law was reached, its statements were, and it returns:
+    the alarms of code Eva never reaches are never counted.
+    """
+
+    alarms: int
+    coverage: dict
+    non_terminating: tuple
+    log: str
+
+    def unreached(self, c_symbol: str) -> list[str]:
+        """Why the law c_symbol was not fully analysed (empty when it was)."""
+        if c_symbol not in self.coverage:
+            return [f"{c_symbol} never called from its driver"]
+        why = []
+        done, total = self.coverage[c_symbol]
+        if done != total:
+            why.append(f"{c_symbol}: {done} of {total} statements reached (dead code)")
+        if self.non_terminating:
+            why.append(f"NON TERMINATING: {', '.join(self.non_terminating)}")
+        return why
+
+
+def eva_file(sources: list[Path], main: str, machdep: str, cwd: Path,
+             cpp_args: str = "") -> EvaResult:
+    """Run Frama-C Eva from the entry point `main` over C sources; alarms and coverage."""
+    cmd = ["frama-c", "-machdep", machdep, *([f"-cpp-extra-args={cpp_args}"] if cpp_args else []),
+           "-eva", "-eva-precision", "3", "-main", main, *map(str, sources),
+           "-then", "-metrics", "-metrics-eva-cover"]
+    r = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True)
+    log = r.stdout + r.stderr
+    m = re.search(r"(\d+) alarms? generated", log)
+    cov = {f: (int(a), int(b)) for f, a, b in
+           re.findall(r"^\s*(\w+): (\d+) stmts out of (\d+)", log, re.M)}
+    if r.returncode != 0 or m is None or main not in cov:
+        raise RuntimeError(f"frama-c failed for {main} ({machdep}):\n{log[-3000:]}")
+    nonterm = re.findall(r"Values at end of function (\w+):\s*\n\s*NON TERMINATING", log)
+    if "NON TERMINATING" in log and not nonterm:
+        nonterm = ["(a function Eva did not name)"]
+    return EvaResult(int(m.group(1)), cov, tuple(nonterm), log)
+
+
+def eva_run(c_dir: Path, programs: list[Program], work: Path, machdep: str,
+            ranges: str = "container") -> dict[str, EvaResult]:
+    """Run Frama-C Eva per function from its driver eva_<name>; {name: EvaResult}."""
     work = Path(work)
     work.mkdir(parents=True, exist_ok=True)
     drv = _render("wmr_eva.c", programs, work, {"ranges": ranges})
-    res = {}
-    for p in programs:
-        cmd = ["frama-c", "-machdep", machdep, "-cpp-extra-args=-I" + str(c_dir),
-               "-eva", "-eva-precision", "3", "-main", f"eva_{p.name}",
-               str(Path(c_dir) / "wmr_control.c"), str(drv)]
-        r = subprocess.run(cmd, cwd=work, capture_output=True, text=True)
-        log = r.stdout + r.stderr
-        m = re.search(r"(\d+) alarms? generated", log)
-        if r.returncode != 0 or m is None:
-            raise RuntimeError(f"frama-c failed for {p.name} ({machdep}):\n{log[-3000:]}")
-        res[p.name] = (int(m.group(1)), log)
-    return res
+    return {p.name: eva_file([Path(c_dir) / "wmr_control.c", drv], f"eva_{p.name}", machdep,
+                             work, "-I" + str(c_dir))
+            for p in programs}
+
+
+def eva_alarms(c_dir: Path, programs: list[Program], work: Path, machdep: str,
+               ranges: str = "container") -> dict[str, tuple[int, str]]:
+    """Run Frama-C Eva per function; {name: (number of alarms, log)}."""
+    return {n: (e.alarms, e.log) for n, e in eva_run(c_dir, programs, work, machdep, ranges).items()}
