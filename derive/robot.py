@@ -194,3 +194,17 @@ def read_toml(path: str | Path, error: type[Exception] = RobotFileError) -> dict
 def load_robot(path: str | Path) -> Robot:
     """Read and validate a robot TOML file; raises RobotFileError with a one-line message."""
     return parse_robot(read_toml(path), str(path))
+
+
+def ranges_markdown() -> str:
+    """The RANGES table as Markdown rows (docs/exit-codes.md holds a copy; a test compares)."""
+    rows = ["| key | range | unit | why |", "|---|---|---|---|"]
+    for key, (lo, hi, unit, reason) in RANGES.items():
+        shown = f"gains.<law>.{key.split('.')[1]}[i]" if key.startswith("gains.") else key
+        rng = f"[{lo:g}, {hi:g}]"
+        if key in SIGNED:
+            rng = f"\\|value\\| in {rng}"
+        if key in SHAPES:
+            rng = f"each of {SHAPES[key]}: {rng}"
+        rows.append(f"| `{shown}` | {rng} | {unit} | {reason.replace('|', chr(92) + '|')} |")
+    return "\n".join(rows) + "\n"

@@ -104,3 +104,10 @@ def test_bad_robot_file_is_refused_before_any_derivation(cli, tmp_path):
     assert res.returncode == 2 and len(lines) == 1, res.stderr
     assert f"{bad}: robot.r: value must be in [0.001, 10] m" in lines[0] and "got 1e+308" in lines[0]
     assert not (tmp_path / "out").exists()
+
+
+def test_docs_range_table_is_the_schemas():
+    """docs/exit-codes.md carries the RANGES table of derive/robot.py, unchanged."""
+    from derive.robot import ranges_markdown
+    assert ranges_markdown() in (ROOT / "docs" / "exit-codes.md").read_text(encoding="utf-8"), \
+        "refresh the table: python -c 'from derive.robot import ranges_markdown; print(ranges_markdown())'"

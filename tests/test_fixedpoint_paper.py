@@ -146,10 +146,10 @@ def test_saturation_reached_in_both_directions(generated):
 
 
 def _twin(name):
-    casadi = pytest.importorskip("casadi")
+    import casadi                      # a pinned dependency, never optional
     path = TWINS / f"{name}.casadi"
-    if not path.exists():
-        pytest.skip(f"{path} missing: run `make derive` first")
+    if not path.exists():              # checked in: missing is a defect, not a reason to skip
+        pytest.fail(f"{path} missing: run `make derive`")
     return casadi, casadi.Function.load(str(path))
 
 
