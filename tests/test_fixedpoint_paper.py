@@ -80,8 +80,10 @@ def test_header_prototypes_and_macros_match_manifest(generated):
                 assert f"#define {base}_FRAC_{i} {f}\n" in h
 
 
-def test_error_targets_met(generated):
-    """Each output bound <= 2 LSB of its format and <= 1 % of its range."""
+def test_manifest_error_bounds_within_2_lsb_and_1_percent(generated):
+    """Each output's claimed bound (max_abs_error; the measured errors are checked against it
+    in test_c_within_proven_bound_of_casadi_twin) is <= 2 LSB of its format and <= 1 % of
+    its range."""
     for m in generated["manifest"]["functions"]:
         for o in m["outputs"]:
             for f, lo, hi, e in zip(o["frac_bits"], o["min"], o["max"], o["max_abs_error"]):
