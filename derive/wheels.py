@@ -17,7 +17,8 @@ from pathlib import PurePath
 
 import sympy as sp
 
-from .robot import _SCALAR_RULES, GAIN_LAWS, Robot, RobotFileError, _check_keys, _check_value
+from .robot import GAIN_LAWS, TABLES, Robot, RobotFileError, _check_keys, _check_value
+from .robot import _in_range as _scalar_in_range
 
 WHEEL_TYPES = ("fixed", "steerable", "castor", "swedish")
 
@@ -229,11 +230,11 @@ def parse_wheel_robot(data: dict, path: str) -> WheelRobot:
             raise RobotFileError(f"{path}: output.point: must be a list of 2 numbers [px, py]")
         output = {"point": tuple(exact_number(f"{path}: output.point", e) for e in p)}
     other = {}
-    for tname in ("motor", "limits", "rates"):
-        rules = _SCALAR_RULES[tname]
-        _check_keys(f"{path}: {tname}", data[tname], list(rules))
-        other[tname] = {k: _check_value(f"{path}: {tname}.{k}", data[tname][k], rule)
-                        for k, rule in rules.items()}
+    for tname in ("motor", "limits", "rates"):   # the scalar file's tables, ranges and all
+        keys = TABLES[tname]
+        _check_keys(f"{path}: {tname}", data[tname], keys)
+        other[tname] = {k: _check_value(f"{path}: {tname}.{k}", f"{tname}.{k}", data[tname][k])
+                        for k in keys}
     gains = _parse_gains(data["gains"], path)
     floats = {"M": float(robot["M"]), "I0": float(robot["I0"]), "c": float(robot["c"]),
               "com": [float(e) for e in robot["com"]]}
@@ -266,11 +267,8 @@ def _parse_gains(g, path: str) -> dict:
         out[law] = {}
         for k in ("Kp", "Kd"):
             v = g[law][k]
-            if not (isinstance(v, list) and v and all(isinstance(e, (int, float))
-                                                     and not isinstance(e, bool) for e in v)):
-                raise RobotFileError(f"{where}.{k}: must be a list of numbers (the diagonal)")
-            if any(not (math.isfinite(e) and e > 0) for e in v):
-                raise RobotFileError(f"{where}.{k}: not positive definite, every diagonal entry "
-                                     f"must be > 0, got {v}")
-            out[law][k] = [float(e) for e in v]
+            if not (isinstance(v, list) and v):
+                raise RobotFileError(f"{where}.{k}: must be a non-empty list of numbers (the diagonal)")
+            out[law][k] = [_scalar_in_range(f"{where}.{k}[{i}]", f"gains.{k}", e)
+                           for i, e in enumerate(v)]
     return out

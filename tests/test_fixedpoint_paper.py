@@ -23,6 +23,8 @@ from wmrio.render import diff_dir, write_dir
 from derive.functions import generated_functions
 from derive.robot import load_robot
 
+from conftest import require_or_skip
+
 ROOT = Path(__file__).resolve().parents[1]
 ROBOT = ROOT / "robots" / "paper.toml"
 CHECKED_IN = ROOT / "generated" / "paper" / "c"
@@ -78,8 +80,10 @@ def test_header_prototypes_and_macros_match_manifest(generated):
                 assert f"#define {base}_FRAC_{i} {f}\n" in h
 
 
-def test_error_targets_met(generated):
-    """Each output bound <= 2 LSB of its format and <= 1 % of its range."""
+def test_manifest_error_bounds_within_2_lsb_and_1_percent(generated):
+    """Each output's claimed bound (max_abs_error; the measured errors are checked against it
+    in test_c_within_proven_bound_of_casadi_twin) is <= 2 LSB of its format and <= 1 % of
+    its range."""
     for m in generated["manifest"]["functions"]:
         for o in m["outputs"]:
             for f, lo, hi, e in zip(o["frac_bits"], o["min"], o["max"], o["max_abs_error"]):
@@ -144,10 +148,10 @@ def test_saturation_reached_in_both_directions(generated):
 
 
 def _twin(name):
-    casadi = pytest.importorskip("casadi")
+    import casadi                      # a pinned dependency, never optional
     path = TWINS / f"{name}.casadi"
-    if not path.exists():
-        pytest.skip(f"{path} missing: run `make derive` first")
+    if not path.exists():              # checked in: missing is a defect, not a reason to skip
+        pytest.fail(f"{path} missing: run `make derive`")
     return casadi, casadi.Function.load(str(path))
 
 
@@ -186,15 +190,23 @@ def test_sanitizers_on_out_of_range_inputs(generated, tmp_path):
             np.testing.assert_array_equal(out[a.name], m[a.name])
 
 
-@pytest.mark.skipif(not cbuild.frama_c_available(), reason="frama-c not installed "
-                    "(apt-get install -y frama-c-base); CI installs it")
 @pytest.mark.parametrize("ranges", ["manifest", "container"])
 @pytest.mark.parametrize("machdep", ["x86_16", "x86_64"])
-def test_frama_c_eva_no_alarms(generated, machdep, ranges, tmp_path):
-    """0 alarms: over the manifest ranges, and over every representable input."""
+def test_frama_c_eva_no_alarms_every_law_reached(generated, machdep, ranges, tmp_path):
+    """0 alarms, over the manifest ranges and over every representable input, and each
+    law was reached from its driver and returns (0 alarms would also come from code Eva
+    never reached). Over every representable input each statement is reached (no dead
+    code); over the manifest ranges the input clamps are not, by design."""
+    if not cbuild.frama_c_available():
+        require_or_skip("frama-c not installed (apt-get install -y frama-c-base); CI installs it")
     progs = list(generated["programs"].values())
-    res = cbuild.eva_alarms(generated["root"] / "c", progs, tmp_path, machdep, ranges=ranges)
-    assert {n: a for n, (a, _) in res.items()} == {p.name: 0 for p in progs}
+    res = cbuild.eva_run(generated["root"] / "c", progs, tmp_path, machdep, ranges=ranges)
+    assert {n: e.alarms for n, e in res.items()} == {p.name: 0 for p in progs}
+    for p in progs:
+        why = res[p.name].unreached(p.c_symbol)
+        if ranges == "manifest":
+            why = [w for w in why if "dead code" not in w]
+        assert why == [], f"{p.name} ({machdep}, {ranges} ranges): {'; '.join(why)}"
 
 
 def test_checked_in_output_is_up_to_date(generated):
