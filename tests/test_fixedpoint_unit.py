@@ -299,7 +299,7 @@ def test_int16_lowering_and_asm_rendering(toys):
     """The clamped input lowers to int16 values only, its min/max folded into the load;
     laws with int32 values get no PIC18 assembly rendering (the paper's current loop does:
     test_fixedpoint_paper)."""
-    from derive.fixedpoint.emit import asm16
+    from derive.fixedpoint.asm16 import asm16
     cin = toys["clampin"][1]
     assert all(op.dst is None or op.dst.bits == 16 for op in cin.ops)
     assert not any(op.kind in ("min", "max") for op in cin.ops)

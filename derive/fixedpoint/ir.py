@@ -131,3 +131,28 @@ class Program:
     @property
     def c_symbol(self) -> str:
         return f"wmr_{self.name}"
+
+
+def fits(t: Term, lo: int, hi: int) -> bool:
+    """The term's value is proven to lie in [lo, hi]."""
+    tl, th = t.ibounds()
+    return lo <= tl and th <= hi
+
+
+def pos_first(terms, bits: int) -> tuple:
+    """The terms with a non-negated one first (no negation in the rendering), if every
+    partial sum in that order still fits the C type of `bits` (else as they are)."""
+    if not terms or not terms[0].neg:
+        return tuple(terms)
+    i = next((i for i, t in enumerate(terms) if not t.neg), None)
+    if i is None:
+        return tuple(terms)
+    order = (terms[i],) + tuple(terms[:i]) + tuple(terms[i + 1:])
+    lo_c, hi_c = C_RANGE[bits]
+    lo = hi = 0
+    for t in order:
+        tl, th = t.ibounds()
+        lo, hi = lo + tl, hi + th
+        if lo < lo_c or hi > hi_c:
+            return tuple(terms)
+    return order
