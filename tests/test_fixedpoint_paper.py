@@ -105,7 +105,7 @@ def test_current_loop_products_are_single_16x16(generated):
 
 
 def test_generated_c_uses_no_float_libm_or_heap(generated):
-    for name in ("wmr_control.c", "wmr_control.h", "wmr_fixed.h"):
+    for name in ("wmr_control.c", "wmr_control.h", "wmr_fixed.h", "wmr_asm16.h"):
         text = generated["files"][name]
         for banned in ("float", "double", "math.h", "malloc", "free(", "stdio", "stdlib"):
             assert banned not in text, (name, banned)
@@ -216,16 +216,21 @@ def test_cli_check_reports_one_line_and_exit_1(generated, tmp_path, capsys):
 
 def test_int16_laws_have_their_pic18_assembly(generated):
     """The all-int16 laws (the current loop, torque_to_current) are also rendered as PIC18
-    assembly (sdcc pic16 only, the C kept for every other compiler); the others are not.
-    make pil checks it bit for bit."""
+    assembly, in wmr_asm16.h, which wmr_control.c includes on sdcc pic16 only (their C then
+    left out, kept for every other compiler); the others are not. wmr_control.c holds no
+    assembly. make pil checks it bit for bit."""
     import re
-    text = generated["files"]["wmr_control.c"]
+    c = generated["files"]["wmr_control.c"]
+    text = generated["files"]["wmr_asm16.h"]
     naked = re.findall(r"^void (wmr_\w+)\(.*\) __naked$", text, re.M)
     assert naked == ["wmr_torque_to_current", "wmr_current_loop"]
+    assert "__asm" not in c and "__naked" not in c
+    assert re.search(r'^#if defined\(__SDCC_pic16\) && !defined\(WMR_NO_ASM16\)\n'
+                     r'#define WMR_ASM16 1\n#include "wmr_asm16.h"\n#endif$', c, re.M)
+    with_c = re.findall(r"^#ifndef WMR_ASM16\nvoid (wmr_\w+)\(", c, re.M)
+    assert with_c == naked
     for fn in naked:
         i = text.index(f"void {fn}(")
-        assert text.rfind("#if defined(__SDCC_pic16) && !defined(WMR_NO_ASM16)", 0, i) > \
-            text.rfind("\n}\n", 0, i)
         body = text[i:text.index("__endasm;", i)]
         labels = re.findall(r"^(wmr__\w+):$", body, re.M)
         assert len(labels) == len(set(labels))

@@ -1,7 +1,8 @@
 """The PIC18 assembly backend: all-int16 laws as sdcc pic16 `__naked` functions.
 
-Its lines are printed by the wmr_control.c template next to the C of the same law, for
-sdcc's pic16 port only.
+Rendered into a file of its own (templates/wmr_asm16.h.jinja -> wmr_asm16.h), which
+wmr_control.c includes on sdcc's pic16 port only; the C of every law stays in
+wmr_control.c, so the C that cppcheck's MISRA addon checks holds no assembly.
 """
 
 from __future__ import annotations

@@ -25,7 +25,7 @@ from .cprinter import (Cast, Negate, SignedSum, assign, c_int, call, declare, el
 from .ir import C_RANGE, Op, Program, Term, fits, pos_first
 
 TEMPLATE_DIR = Path(__file__).parent / "templates"
-C_FILES = ("wmr_control.h", "wmr_control.c", "wmr_fixed.h")
+C_FILES = ("wmr_control.h", "wmr_control.c", "wmr_fixed.h", "wmr_asm16.h")
 MANIFEST = "manifest.json"
 HEADER = "wmr_control.h"
 
@@ -368,6 +368,8 @@ def render(robot_name: str, programs: list[Program], command: str) -> dict[str, 
            "functions": [_fn_context(p) for p in programs],
            "sincos": _sincos_context() if kinds & {"sin", "cos"} else None,
            "uses_sin": "sin" in kinds, "uses_cos": "cos" in kinds}
+    ctx["asm_names"] = [f["name"] for f in ctx["functions"] if f["asm"]]
+    ctx["any_asm"] = bool(ctx["asm_names"])
     files = {name: env.get_template(name + ".jinja").render(**ctx) for name in C_FILES}
     files[MANIFEST] = json.dumps(manifest(robot_name, programs, command), indent=1) + "\n"
     return files
