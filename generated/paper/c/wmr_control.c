@@ -149,6 +149,8 @@ static int32_t wmr_sin_core(int32_t a)
             t -= WMR_TWO_PI_Q27;
         } else if (t < -WMR_PI_Q27) {
             t += WMR_TWO_PI_Q27;
+        } else {
+            /* already in [-pi, pi] */
         }
     }
     if (t < 0) {

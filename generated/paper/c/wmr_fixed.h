@@ -116,8 +116,9 @@ typedef char wmr_arithmetic_shift_required[(((int32_t)-1) >> 1) == -1 ? 1 : -1];
 #define WMR_TMP
 #endif
 
-/* statements on a local v (lo, hi, b plain variables or literals) */
-#define WMR_CLAMP_IN(v, lo, hi) do { if ((v) < (lo)) { (v) = (lo); } else if ((v) > (hi)) { (v) = (hi); } } while (0)
+/* statements on a local v (lo, hi, b plain variables or literals); the empty final else
+ * is MISRA C:2012 rule 15.7's (every if ... else if chain ends with an else) */
+#define WMR_CLAMP_IN(v, lo, hi) do { if ((v) < (lo)) { (v) = (lo); } else if ((v) > (hi)) { (v) = (hi); } else { /* in range */ } } while (0)
 #define WMR_MIN_IN(v, b) do { if ((b) < (v)) { (v) = (b); } } while (0)
 #define WMR_MAX_IN(v, b) do { if ((b) > (v)) { (v) = (b); } } while (0)
 
