@@ -45,28 +45,38 @@ typedef char wmr_arithmetic_shift_required[(((int32_t)-1) >> 1) == -1 ? 1 : -1];
  */
 
 /*
+ * A shift count: the literal s (non-negative) as an unsigned value. MISRA C:2012 rule 10.1
+ * wants the right operand of a shift essentially unsigned; every count the helpers compute
+ * from s is unsigned arithmetic on it (folded to a constant by the compiler).
+ */
+#define WMR_U8(s) ((uint8_t)(s))
+
+/*
  * Arithmetic right shift by a literal s in [0, 31], as a whole-byte shift followed by a
  * shift of less than 8 bits. Same value everywhere; on sdcc 4.2.0's pic16 port it avoids
  * a code-generation fault: a 32-bit shift by 15 whose result sdcc puts in the operand's
  * own registers moves bytes 1..2 down first and then reads them again, so bit 0 comes from
  * the wrong byte (off by one; tools/pil/harness/repro/sdcc_shr15.c, tools/pil/README.md).
+ * WMR_ASR32U takes an unsigned count expression n instead.
  */
-#define WMR_ASR32(x, s) (((x) >> ((s) / 8 * 8)) >> ((s) % 8))
+#define WMR_ASR32(x, s) WMR_ASR32U(x, WMR_U8(s))
+#define WMR_ASR32U(x, n) (((x) >> ((n) / 8u * 8u)) >> ((n) % 8u))
 
 /* round(x / 2^s), half up; s a literal in [1, 31], x + 2^(s-1) must not overflow (x once) */
-#define WMR_RSHR32(x, s) ((int32_t)WMR_ASR32((x) + (INT32_C(1) << ((s) - 1)), s))
+#define WMR_RSHR32(x, s) ((int32_t)WMR_ASR32((x) + (INT32_C(1) << (WMR_U8(s) - 1u)), s))
 
 /*
  * x * 2^s, exact; s a literal in [1, 30], the result fits (x once). Elsewhere a multiply by
  * a power of two (no left shift of a negative value; gcc emits a shift, Frama-C proves the
  * product in range); sdcc would call __mullong for it, so there it is the same shift
  * through uint32_t (whose conversion back to int32_t is two's complement on sdcc), also
- * split into bits and bytes.
+ * split into bits and bytes. The shifted value is cast to uint32_t before int32_t: MISRA
+ * C:2012 rule 10.8 allows no cast of a composite expression to another type category.
  */
 #if defined(__SDCC)
-#define WMR_SHL32(x, s) ((int32_t)(((uint32_t)(int32_t)(x) << ((s) % 8)) << ((s) / 8 * 8)))
+#define WMR_SHL32(x, s) ((int32_t)(uint32_t)(((uint32_t)(int32_t)(x) << (WMR_U8(s) % 8u)) << (WMR_U8(s) / 8u * 8u)))
 #else
-#define WMR_SHL32(x, s) ((int32_t)(x) * (INT32_C(1) << (s)))
+#define WMR_SHL32(x, s) ((int32_t)(x) * (INT32_C(1) << WMR_U8(s)))
 #endif
 
 /*
@@ -78,20 +88,20 @@ typedef char wmr_arithmetic_shift_required[(((int32_t)-1) >> 1) == -1 ? 1 : -1];
  */
 #if defined(__SDCC)
 #define WMR_RSHR32_TO16(x, s) ((s) >= 16 \
-    ? (int16_t)((int16_t)WMR_ASR32((x) + (INT32_C(1) << ((s) - 1)), 16) >> ((s) >= 16 ? (s) - 16 : 0)) \
-    : (int16_t)(uint16_t)(((uint32_t)((x) + (INT32_C(1) << ((s) - 1))) << ((s) < 16 ? 16 - (s) : 0)) >> 16))
+    ? (int16_t)((int16_t)WMR_ASR32((x) + (INT32_C(1) << (WMR_U8(s) - 1u)), 16) >> ((s) >= 16 ? WMR_U8(s) - 16u : 0u)) \
+    : (int16_t)(uint16_t)(((uint32_t)((x) + (INT32_C(1) << (WMR_U8(s) - 1u))) << ((s) < 16 ? 16u - WMR_U8(s) : 0u)) >> 16))
 #else
 #define WMR_RSHR32_TO16(x, s) ((int16_t)WMR_RSHR32(x, s))
 #endif
 
 /* round(x / 2^s), half up, for an int16 x; s a literal in [1, 14], x + 2^(s-1) fits int16 */
-#define WMR_RSHR16(x, s) ((int16_t)(((x) + (1 << ((s) - 1))) >> (s)))
+#define WMR_RSHR16(x, s) ((int16_t)(((x) + (1 << (WMR_U8(s) - 1u))) >> WMR_U8(s)))
 
 /* x * 2^s for an int16 x, exact; s a literal, the result fits int16 (x once); as WMR_SHL32 */
 #if defined(__SDCC)
-#define WMR_SHL16(x, s) ((int16_t)((uint16_t)(int16_t)(x) << (s)))
+#define WMR_SHL16(x, s) ((int16_t)(uint16_t)((uint16_t)(int16_t)(x) << WMR_U8(s)))
 #else
-#define WMR_SHL16(x, s) ((int16_t)((int32_t)(x) * (INT32_C(1) << (s))))
+#define WMR_SHL16(x, s) ((int16_t)((int32_t)(x) * (INT32_C(1) << WMR_U8(s))))
 #endif
 
 /*
@@ -145,7 +155,7 @@ typedef char wmr_arithmetic_shift_required[(((int32_t)-1) >> 1) == -1 ? 1 : -1];
 #define WMR_MUL32X16S(r, a, b) ((r) = WMR_MUL32X16_RSHR15((a), (b)))
 #endif
 #define WMR_MUL32X16_RSHR(a, b, s) \
-    WMR_ASR32(WMR_MUL32X16_HI(a, b) + (INT32_C(1) << ((s) - 16)) + \
-              WMR_ASR32(WMR_MUL32X16_LO(a, b), 15), (s) - 15)
+    WMR_ASR32U(WMR_MUL32X16_HI(a, b) + (INT32_C(1) << (WMR_U8(s) - 16u)) + \
+               WMR_ASR32(WMR_MUL32X16_LO(a, b), 15), WMR_U8(s) - 15u)
 
 #endif /* WMR_FIXED_H */
