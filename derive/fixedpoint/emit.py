@@ -1,8 +1,10 @@
-"""Render an IR Program list into generated/<robot>/c/: C via jinja, manifest via json.
+"""The C backend and the manifest: an IR Program list -> generated/<robot>/c/.
 
-One jinja Environment (StrictUndefined, trim_blocks, lstrip_blocks, keep_trailing_newline);
-templates are named after the file they produce. Python computes every value the templates
-print; the templates only loop and pick a line shape per IR op kind.
+Each IR op becomes typed statements (`op_statements`, nodes of `sympy.codegen.ast` and of
+cprinter), printed by `cprinter.WmrCPrinter`; the PIC18 assembly of the all-int16 laws comes
+from asm16.py. Every file is rendered through the one jinja environment of wmrio.render
+(templates named after the file they produce); the templates only loop over what Python
+computed. The manifest is json.
 """
 
 from __future__ import annotations
