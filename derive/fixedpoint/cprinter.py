@@ -125,6 +125,15 @@ class WmrCPrinter(C99CodePrinter):
     def _print_Variable(self, expr):
         return self._print(expr.symbol)
 
+    def _refuse(self, expr):
+        # SymPy arithmetic would print in C's int arithmetic (reordered, promoted to a
+        # 16-bit int on sdcc): every operation of the laws is an IR op, a helper call or a
+        # SignedSum, whose ranges the generator proved
+        raise NotImplementedError(f"WmrCPrinter prints no SymPy {type(expr).__name__}: build "
+                                  "it from IR ops (SignedSum, Negate, Cast, wmr_fixed.h calls)")
+
+    _print_Float = _print_Rational = _print_Add = _print_Mul = _print_Pow = _refuse
+
     def emptyPrinter(self, expr):
         raise NotImplementedError(f"WmrCPrinter cannot print {type(expr).__name__}: add a "
                                   f"_print_{type(expr).__name__} method to "
