@@ -19,8 +19,8 @@ GENERATED = ROOT / "generated" / "paper" / "c"
 RULES = tomllib.loads((FP / "misra-rules.toml").read_text())["rules"]
 RECORDS = tomllib.loads((FP / "misra-deviations.toml").read_text())
 CONFIGS = {c["name"]: c["defines"] for c in RECORDS["configuration"]}
-#: one line per finding: file, line, id, severity, message
-TEMPLATE = "{file}\t{line}\t{id}\t{severity}\t{message}"
+#: one line per finding: file, line, column, id, severity, message
+TEMPLATE = "{file}\t{line}\t{column}\t{id}\t{severity}\t{message}"
 
 
 def _cppcheck() -> str:
@@ -43,11 +43,11 @@ def run_misra(c_dir: Path, defines: list[str]) -> list[dict]:
     out = []
     for line in r.stderr.splitlines():
         parts = line.split("\t")
-        if len(parts) != 5:        # the code excerpt cppcheck prints under a finding
+        if len(parts) != 6:        # the code excerpt cppcheck prints under a finding
             continue
-        f, ln, ident, sev, msg = parts
-        out.append({"file": Path(f).name, "line": int(ln), "id": ident, "severity": sev,
-                    "message": msg})
+        f, ln, col, ident, sev, msg = parts
+        out.append({"file": Path(f).name, "line": int(ln), "column": int(col), "id": ident,
+                    "severity": sev, "message": msg})
     return out
 
 
@@ -95,8 +95,9 @@ def classify(findings: list[dict], c_dir: Path) -> tuple[list[str], dict[int, in
                 macros = set(rec["macros"])
                 if f["file"] == "wmr_fixed.h":
                     ok = f["line"] in _macro_lines("\n".join(text["wmr_fixed.h"]), macros)
-                else:
-                    ok = any(re.search(rf"\b{m}\(", src) for m in macros)
+                else:                  # cppcheck points at the macro call it expanded
+                    at = src[max(f["column"] - 1, 0):]
+                    ok = any(re.match(rf"{m}\(", at) for m in macros)
             else:                      # an Advisory record
                 ok = cat == "Advisory" and f["file"] in rec["files"]
             if ok:
