@@ -1,7 +1,7 @@
 """The fixed-point IR: a linear list of typed integer operations.
 
-It is the single source of both renderings: the C (emit.py + templates) and the
-bit-exact Python model (model.py). Each value `Val` is a C `const` local with a
+It is the single source of every rendering: the C (emit.py, cprinter.py + templates), the
+PIC18 assembly of the all-int16 laws (asm16.py) and the bit-exact Python model (model.py). Each value `Val` is a C `const` local with a
 container (int16/int32), a Q format (`frac`: real = integer / 2^frac), the interval of
 integers the C can hold there (checked, so no operation can overflow), the enclosure of
 the exact real value, and a proven bound on |computed - exact|.
@@ -131,3 +131,28 @@ class Program:
     @property
     def c_symbol(self) -> str:
         return f"wmr_{self.name}"
+
+
+def fits(t: Term, lo: int, hi: int) -> bool:
+    """The term's value is proven to lie in [lo, hi]."""
+    tl, th = t.ibounds()
+    return lo <= tl and th <= hi
+
+
+def pos_first(terms, bits: int) -> tuple:
+    """The terms with a non-negated one first (no negation in the rendering), if every
+    partial sum in that order still fits the C type of `bits` (else as they are)."""
+    if not terms or not terms[0].neg:
+        return tuple(terms)
+    i = next((i for i, t in enumerate(terms) if not t.neg), None)
+    if i is None:
+        return tuple(terms)
+    order = (terms[i],) + tuple(terms[:i]) + tuple(terms[i + 1:])
+    lo_c, hi_c = C_RANGE[bits]
+    lo = hi = 0
+    for t in order:
+        tl, th = t.ibounds()
+        lo, hi = lo + tl, hi + th
+        if lo < lo_c or hi > hi_c:
+            return tuple(terms)
+    return order
