@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from derive.robot import load_robot
+from derive.robot import RANGES, load_robot
 from pyruntime import scenarios as S
 from pyruntime.twins import load_twins
 from wmrio.render import write_bytes, write_text
@@ -67,22 +67,29 @@ class Param:
 #: (generated/<robot>/contract.json: theta = [M, I0, Iw, c, d, r, l]); r and l are not
 #: variable: the plant's wheel speeds (eq. 12) and the encoders use the nominal geometry.
 THETA = ("M", "I0", "Iw", "c", "d", "r", "l")
+
+
+def _robot_param(name: str, where: str, key) -> Param:
+    """A robot-file parameter with the robot file's own plausibility range (derive.robot)."""
+    lo, hi, unit, _ = RANGES[name]
+    return Param(name, where, key, 1, lo, hi, unit)
+
+
+def _scenario_param(name: str, where: str, key) -> Param:
+    """A scenario-file parameter with the scenario file's own range (scenarios.SCHEMA)."""
+    table, k = name.split(".")
+    rule = S.SCHEMA[table][k]
+    return Param(name, where, key, rule.n or 1, rule.lo, rule.hi, rule.unit)
+
+
 PARAMS = {p.name: p for p in (
-    Param("robot.M", "theta", 0, 1, 1e-3, 1e4, "kg"),
-    Param("robot.I0", "theta", 1, 1, 1e-6, 1e4, "kg m^2"),
-    Param("robot.Iw", "theta", 2, 1, 1e-9, 1e2, "kg m^2"),
-    Param("robot.c", "theta", 3, 1, 0.0, 1e3, "N m s"),
-    Param("robot.d", "theta", 4, 1, -1.0, 1.0, "m"),
-    Param("motor.R", "motor", "R", 1, 1e-4, 1e3, "ohm"),
-    Param("motor.L", "motor", "L", 1, 1e-7, 1.0, "H"),
-    Param("motor.Kt", "motor", "Kt", 1, 1e-5, 10.0, "N m/A"),
-    Param("motor.Ke", "motor", "Ke", 1, 1e-5, 10.0, "V s"),
-    Param("ball.position", "scenario", "ball_position", 2, -50.0, 50.0, "m"),
-    Param("ball.velocity", "scenario", "ball_velocity", 2, -10.0, 10.0, "m/s"),
-    Param("start.pose", "scenario", "start_pose", 3, -50.0, 50.0, "m, m, rad"),
-    Param("vision.latency", "vision", "latency", 1, 0.0, 1.0, "s"),
-    Param("vision.bearing_noise_deg", "vision", "bearing_noise_deg", 1, 0.0, 45.0, "deg"),
-    Param("vision.radius_noise_px", "vision", "radius_noise_px", 1, 0.0, 50.0, "px"),
+    *(_robot_param(f"robot.{k}", "theta", i) for i, k in enumerate(THETA[:5])),
+    *(_robot_param(f"motor.{k}", "motor", k) for k in ("R", "L", "Kt", "Ke")),
+    _scenario_param("ball.position", "scenario", "ball_position"),
+    _scenario_param("ball.velocity", "scenario", "ball_velocity"),
+    _scenario_param("start.pose", "scenario", "start_pose"),
+    *(_scenario_param(f"vision.{k}", "vision", k)
+      for k in ("latency", "bearing_noise_deg", "radius_noise_px")),
 )}
 
 
@@ -292,6 +299,12 @@ def apply(spec: Spec, robot, twins, dyn_param, sc, vals: dict, seed: int):
         else:
             kw[p.key] = tuple(v)
     sc = replace(sc, seed=seed, vision=replace(sc.vision, **vis), **kw)
+    W, H = sc.arena
+    rb = sc.ball_model.radius
+    if abs(sc.ball_position[0]) > W / 2 - rb or abs(sc.ball_position[1]) > H / 2 - rb:
+        raise SweepError(f"drawn ball.position {list(sc.ball_position)} is outside the arena")
+    if any(abs(x0[0]) > W / 2 or abs(x0[1]) > H / 2 for x0 in sc.x0):
+        raise SweepError(f"drawn start.pose {sc.x0[0][0:3]} is outside the arena")
     if theta == [float(robot.robot[k]) for k in THETA] and motor == robot.motor:
         return sc, twins
     n_x, n_tau = twins.contract["dynamics"].sizes[0]
@@ -341,11 +354,11 @@ def simulate(spec: Spec, run: int, robot_path: str, generated: str | None, keep=
     robot, twins, dyn_param = _setup(robot_path, generated)
     sc0 = _base(spec, robot)
     vals, seed = draw(spec, run, nominal_values(robot, sc0))
-    sc, plant = apply(spec, robot, twins, dyn_param, sc0, vals, seed)
-    if len(sc.x0) > 1:      # one run = one start (the circle's 8 starts would be 8 runs)
-        sc = replace(sc, x0=[sc.x0[run % len(sc.x0)]])
     row = {"run": run, **vals}
     try:
+        sc, plant = apply(spec, robot, twins, dyn_param, sc0, vals, seed)
+        if len(sc.x0) > 1:      # one run = one start (the circle's 8 starts would be 8 runs)
+            sc = replace(sc, x0=[sc.x0[run % len(sc.x0)]])
         with contextlib.redirect_stderr(io.StringIO()):
             res = S.run(sc, twins, spec.controller, progress=False, plant_twins=plant)
         row.update(outcome(sc, res, robot), failed=False, error="")

@@ -11,6 +11,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from conftest import require_or_skip
 
 ROOT = Path(__file__).resolve().parent.parent
 _spec = importlib.util.spec_from_file_location("wmr_fw", ROOT / "firmware" / "host" / "wmr_fw.py")
@@ -36,11 +37,12 @@ def test_million_frames_under_sanitizers(tmp_path):
     assert rejected >= s["corrupt_framelike"]               # each counted at least once
 
 
-@pytest.mark.skipif(shutil.which("clang") is None, reason="clang not installed (apt-get install clang libclang-rt-14-dev)")
 def test_libfuzzer_variant(tmp_path):
+    if shutil.which("clang") is None:
+        require_or_skip("clang not installed (apt-get install clang libclang-rt-14-dev)")
     r = subprocess.run(["make", "-s", "-C", str(ROOT / "firmware"), "fuzz-libfuzzer", f"O={tmp_path}",
                         "LF_RUNS=20000"], capture_output=True, text=True, env=SAN_ENV, timeout=600)
     if "-fsanitize=fuzzer" in r.stderr and "unsupported" in r.stderr:
-        pytest.skip("clang without libFuzzer runtime (apt-get install libclang-rt-14-dev)")
+        require_or_skip("clang without libFuzzer runtime (apt-get install libclang-rt-14-dev)")
     assert r.returncode == 0, (r.stdout + r.stderr)[-4000:]
     assert "Done 20000 runs" in r.stderr

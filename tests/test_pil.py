@@ -15,7 +15,7 @@ import sys
 
 import pytest
 
-from conftest import GENERATED, PAPER_TOML, ROOT
+from conftest import GENERATED, PAPER_TOML, ROOT, toolchain_required
 
 sys.path.insert(0, str(ROOT))
 from tools.pil.harness.run import Toolchain  # noqa: E402
@@ -42,11 +42,13 @@ def toolchain():
 def pil_report(toolchain, tmp_path_factory):
     out = tmp_path_factory.mktemp("pil")
     # --fast-compile: sdcc without lospre/gcse compiles the law in seconds instead of
-    # minutes; `make pil` checks the default-optimised build the same way (exit 1 on any
-    # mismatch). The law assembly is cached by content in build/pil-cache.
+    # minutes. CI (WMR_REQUIRE_TOOLCHAIN=1) builds the default-optimised law code, the code
+    # the firmware ships, at least once; the law assembly is cached by content in
+    # build/pil-cache, so later runs on one wmr_control.c are quick.
     # the firmware images are built (and checked to fit) but not run whole on gpsim here:
     # tests/test_firmware_gpsim.py does that
-    r = _pil("--out", out, "--fast-compile", "--no-image-runs")
+    fast = [] if toolchain_required() else ["--fast-compile"]
+    r = _pil("--out", out, *fast, "--no-image-runs")
     assert r.returncode == 0, r.stdout + r.stderr
     return json.loads((out / "report.json").read_text()), r.stdout, out
 
@@ -56,6 +58,8 @@ def test_pil_bit_exact_every_function(pil_report):
     names = [f["name"] for f in json.loads(MANIFEST.read_text())["functions"]]
     assert report["device"] == "PIC18F4520"
     assert "4.2.0" in report["compiler"]
+    if toolchain_required():
+        assert report["fast_compile"] is False     # CI checks the shipped optimisation level
     assert [f["name"] for f in report["functions"]] == names
     for f in report["functions"]:
         assert f["vectors"] >= 200, f

@@ -43,7 +43,7 @@ def _spec(tmp_path, text, name="spec.toml"):
     ('base = "ball"\nruns = 3\nseed = 1\ncontroller = "pid"\n', "controller: expected"),
     ('base = "ball"\nruns = 3\nseed = 1\n[vary]\n"robot.mass" = {uniform = [1, 2]}\n', 'vary."robot.mass": unknown parameter'),
     ('base = "ball"\nruns = 3\nseed = 1\n[vary]\n"robot.M" = {gauss = [1, 2]}\n', "unknown distribution 'gauss'"),
-    ('base = "ball"\nruns = 3\nseed = 1\n[vary]\n"robot.M" = {uniform = [-5, 2]}\n', "outside [0.001, 10000] kg"),
+    ('base = "ball"\nruns = 3\nseed = 1\n[vary]\n"robot.M" = {uniform = [-5, 2]}\n', "outside [0.01, 10000] kg"),
     ('base = "ball"\nruns = 3\nseed = 1\n[vary]\n"ball.position" = {uniform = [[0, 0], [1]]}\n', "must be a list of 2 numbers"),
     ('base = "ball"\nruns = 3\nseed = 1\n[vary]\n"robot.M" = {uniform = [2, 1]}\n', "lo > hi"),
     ('base = "ball"\nruns = 3\nseed = 1\ncontroller = "c"\n[vary]\n"robot.M" = {factor_uniform = [0.9, 1.1]}\n', "plant parameters need controller"),
@@ -165,3 +165,10 @@ def test_replay_gives_the_row_of_the_campaign(tmp_path):
     row = json.loads(res.stdout.strip().splitlines()[-1])
     assert row == _rows(out)[2]
     assert png.stat().st_size > 1000
+
+
+def test_a_draw_outside_the_arena_is_a_failed_run_not_a_crash(tmp_path):
+    spec = W.load_spec(_spec(tmp_path, 'base = "ball"\nruns = 1\nseed = 1\n[vary]\n'
+                             '"ball.position" = {uniform = [[30.0, 0.0], [40.0, 0.0]]}\n'))
+    row, res = W.simulate(spec, 0, ROBOT, None, keep=True)
+    assert row["failed"] and "outside the arena" in row["error"] and res is None
