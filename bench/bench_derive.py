@@ -1,4 +1,4 @@
-"""Benchmark (issue 2): `make derive` against SymPy's LagrangesMethod forming and solving the
+"""Benchmark: `make derive` against SymPy's LagrangesMethod forming and solving the
 same model (5 DOF: x, y, phi, theta_R, theta_L; constraints 1a, 1b, 2a), in one process.
 
 Each side runs in a fresh interpreter (SymPy caches would otherwise favour the second);

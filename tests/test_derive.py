@@ -1,4 +1,4 @@
-"""Derivation (issue 2): symbolic checks, the twins against an independent Newton-Euler model,
+"""Derivation: symbolic checks, the twins against an independent Newton-Euler model,
 closed loops from the 8 starts of figs. 8-9, validation errors, regenerate-and-diff."""
 
 from __future__ import annotations

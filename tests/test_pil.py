@@ -1,4 +1,4 @@
-"""PIL (issue 6): the generated laws on a PIC18F4520 (sdcc + gpsim) against the gcc build.
+"""PIL: the generated laws on a PIC18F4520 (sdcc + gpsim) against the gcc build.
 
 Bit-exactness for every function of generated/paper/c/manifest.json, and the refusal of a
 manifest that does not fit the device. The PIL run needs the toolchain of

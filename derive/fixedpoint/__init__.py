@@ -1,4 +1,4 @@
-"""Lowering of the control laws to fixed-point C for the PIC18 (issue 4).
+"""Lowering of the control laws to fixed-point C for the PIC18.
 
     SymPy exprs (derive.functions) --cse--> IR (ir.py; lower.py: ranges, Q formats,
     error bounds) --> C (emit.py, printed by cprinter.py), PIC18 assembly of the all-int16
