@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -438,11 +439,24 @@ def test_bad_board_file_one_line_exit_2(tmp_path, edit, needle):
     assert not (tmp_path / "o.json").exists()
 
 
-def test_board_reader_tolerates_added_tables(tmp_path):
-    from pyruntime.board import load_board
-    f = tmp_path / "board.toml"
-    f.write_text((ROOT / "firmware" / "board.toml").read_text() + "\n[axis]\npwm_hz = 20000\n")
-    assert load_board(f).encoder_lines == load_board().encoder_lines
+def test_one_board_reader_for_simulator_and_firmware(tmp_path):
+    """An unknown table, or a bad value in a table only the firmware uses, is refused in one
+    line by the simulator and by the firmware's generator alike (one reader, wmrio.board)."""
+    from pyruntime.board import BoardError, load_board
+    good = (ROOT / "firmware" / "board.toml").read_text()
+    for text, needle in ((good + "\n[axis]\npwm_hz = 20000\n", "[axis]: unknown table"),
+                         (good.replace("fosc_hz = 64000000", "fosc_hz = 640000000"),
+                          "motion_board.fosc_hz: must be an integer in")):
+        f = tmp_path / "board.toml"
+        f.write_text(text)
+        with pytest.raises(BoardError, match=re.escape(needle)):
+            load_board(f)
+        r = subprocess.run([sys.executable, str(ROOT / "firmware" / "tools" / "gen_config.py"),
+                            "--robot", str(ROOT / "robots" / "paper.toml"), "--board", str(f),
+                            "--manifest", str(ROOT / "generated" / "paper" / "c" / "manifest.json"),
+                            "--out", str(tmp_path / "gen")], capture_output=True, text=True)
+        assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1
+        assert not (tmp_path / "gen").exists()
 
 
 def test_float_simulation_uses_the_board_encoder_resolution(robot, twins):

@@ -25,6 +25,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:  # run as a script by firmware/Makefile
     sys.path.insert(0, str(ROOT))
+from wmrio.board import BoardError, load_board_doc  # noqa: E402
 from wmrio.contract import Contract, ContractError, Manifest, load_contract, load_manifest  # noqa: E402
 from wmrio.render import environment, write_text  # noqa: E402
 
@@ -308,12 +309,12 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     try:
         robot = tomllib.loads(Path(a.robot).read_text())
-        board = tomllib.loads(Path(a.board).read_text())
+        board = load_board_doc(a.board)     # the one strict board reader
         c_dir = Path(a.manifest).parent
         contract = load_contract(Path(a.contract).parent if a.contract else c_dir.parent)
         manifest = load_manifest(c_dir)
         render(build(robot, board, contract, manifest, Path(a.robot).stem), Path(a.out))
-    except (OSError, ConfigError, ContractError, KeyError, tomllib.TOMLDecodeError) as e:
+    except (OSError, ConfigError, ContractError, BoardError, KeyError, tomllib.TOMLDecodeError) as e:
         print(f"gen_config: {type(e).__name__}: {e}", file=sys.stderr)
         return 2
     return 0
