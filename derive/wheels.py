@@ -103,8 +103,9 @@ class WheelRobot(Robot):
 
 def exact_number(where: str, v) -> sp.Rational:
     """A plain TOML number as the exact rational of its decimal text."""
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise RobotFileError(f"{where}: must be a finite number")
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or \
+            (isinstance(v, int) and not -2**63 <= v < 2**63) or not math.isfinite(v):
+        raise RobotFileError(f"{where}: must be a finite number, got {v!r:.40}")
     return sp.Rational(repr(float(v))) if isinstance(v, float) else sp.Integer(v)
 
 
@@ -112,7 +113,8 @@ def exact_angle(where: str, v) -> sp.Expr:
     """A number (rationalised) or an exact expression in pi and sqrt, such as "2*pi/3"."""
     if isinstance(v, str):
         # parse_expr evaluates Python: accept only numbers, + - * / ( ), pi and sqrt
-        if not re.fullmatch(r"(?:[0-9.+\-*/() eE]|pi|sqrt)*", v):
+        # no powers ("**": 9**9**9 would not end) and a short text: the expression stays cheap
+        if len(v) > 64 or "**" in v or not re.fullmatch(r"(?:[0-9.+\-*/() eE]|pi|sqrt)*", v):
             raise RobotFileError(f"{where}: must be a number or an expression in pi, sqrt, got {v!r}")
         try:
             e = sp.parse_expr(v, local_dict=dict(_ANGLE_NAMES), global_dict={"Integer": sp.Integer,

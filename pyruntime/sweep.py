@@ -110,7 +110,8 @@ class Spec:
 
 
 def _num(where, v):
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or \
+            (isinstance(v, int) and not -2**63 <= v < 2**63) or not math.isfinite(v):
         raise SweepError(f"{where}: must be a finite number, got {v!r}")
     return float(v)
 

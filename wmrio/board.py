@@ -57,7 +57,8 @@ def _value(path, where, v, rule):
     ok = isinstance(v, (int, float)) and not isinstance(v, bool)
     if kind == "int":
         ok = ok and isinstance(v, int)
-    if not ok or not math.isfinite(v) or not lo <= v <= hi:
+    if not ok or (isinstance(v, int) and not -2**63 <= v < 2**63) or not math.isfinite(v) \
+            or not lo <= v <= hi:
         raise BoardError(f"{path}: {where}: must be {'an integer' if kind == 'int' else 'a number'}"
                          f" in [{lo:g}, {hi:g}], got {v!r}")
     return int(v) if kind == "int" else float(v)
