@@ -97,6 +97,7 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--replay", type=int, metavar="RUN", help="re-run one run with its drawn parameters")
     w.add_argument("--plot", metavar="PATH", help="with --replay: write its PNG figure here")
     w.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    w.add_argument("--force", action="store_true", help="run even when the campaign is over the work limit")
     return ap
 
 
@@ -114,7 +115,7 @@ def sweep_main(args) -> int:
         print(json.dumps(row))
         return EXIT_OK
     s = W.campaign(spec, Path(args.out), args.robot, args.generated, args.scheduler,
-                   args.workers, progress=not args.no_progress)
+                   args.workers, progress=not args.no_progress, force=args.force)
     lo, hi = s["success_rate_wilson95"]
     print(f"sweep {spec.base}: {s['runs']} runs, success {s['success']} ({s['success_rate']:.1%}, "
           f"95 % CI {lo:.1%}-{hi:.1%}), {s['failed_runs']} failed; wrote {args.out}/runs.parquet, "

@@ -498,13 +498,30 @@ def write_parquet(rows: list[dict], path: Path) -> None:
         raise
 
 
+#: A campaign is refused up front (unless forced) when its runs promise more motion periods
+#: than this: 10^4 ball runs, about a day of computing on one core at scenarios.PERIODS_PER_S.
+CAMPAIGN_PERIODS = 1_000_000_000
+
+
+def check_work(spec: Spec, robot, force: bool = False) -> None:
+    """SweepError with the estimated cost if the campaign is over its work limit."""
+    sc = _base(spec, robot)
+    S.check_work(sc, robot, force)             # one run must be within the run limit
+    w = S.work(replace(sc, x0=sc.x0[:1]), robot)["motion_periods"] * spec.runs
+    if w > CAMPAIGN_PERIODS and not force:
+        raise SweepError(f"{spec.path}: {spec.runs} runs of {sc.name} are {w:.3g} motion periods "
+                         f"(about {w / S.PERIODS_PER_S / 3600:.3g} h of computing on one core), "
+                         f"over the campaign limit of {CAMPAIGN_PERIODS:.3g}; pass --force to run it")
+
+
 def campaign(spec: Spec, out: Path, robot_path: str, generated: str | None = None,
              scheduler: str | None = None, workers: int | None = None,
-             progress: bool = True) -> dict:
+             progress: bool = True, force: bool = False) -> dict:
     """Run (or resume) the campaign on Dask; write runs.parquet, summary.json and plots."""
     from dask.distributed import Client, LocalCluster, as_completed
     from tqdm import tqdm
     robot, _, _ = _setup(robot_path, generated)
+    check_work(spec, robot, force)
     kind = _base(spec, robot).kind
     out.mkdir(parents=True, exist_ok=True)
     cdir = out / "chunks" / spec.text_hash

@@ -172,3 +172,13 @@ def test_a_draw_outside_the_arena_is_a_failed_run_not_a_crash(tmp_path):
                              '"ball.position" = {uniform = [[30.0, 0.0], [40.0, 0.0]]}\n'))
     row, res = W.simulate(spec, 0, ROBOT, None, keep=True)
     assert row["failed"] and "outside the arena" in row["error"] and res is None
+
+
+def test_a_campaign_over_the_work_limit_is_refused_with_its_cost(tmp_path):
+    p = _spec(tmp_path, 'base = "ball"\nruns = 1000000\nseed = 1\n')
+    res = subprocess.run([sys.executable, "-m", "pyruntime", "sweep", str(p), "--out",
+                          str(tmp_path / "o")], cwd=ROOT, capture_output=True, text=True)
+    lines = res.stderr.strip().splitlines()
+    assert res.returncode == 2 and len(lines) == 1, res.stderr
+    assert "over the campaign limit" in lines[0] and "h of computing" in lines[0] and "--force" in lines[0]
+    assert not (tmp_path / "o").exists()
