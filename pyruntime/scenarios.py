@@ -559,6 +559,20 @@ def run_ball(sc: Scenario, twins: Twins, controller_kind="float",
     return Result(sc, runs, [tr], wall, wall_build)
 
 
+def check_state_size(sc: Scenario, twins: Twins) -> None:
+    """The scenario's start states and targets have the robot's sizes (contract.json);
+    the built-in scenarios and scenario files are written for the paper's (2,0) class."""
+    c = twins.contract
+    n_x = c["dynamics"].input("x").size
+    n_p = c["computed_torque"].input("p_d").size
+    if any(len(x0) != n_x for x0 in sc.x0) or (sc.law == "ct" and sc.kind != "ball"
+                                                and len(sc.target) != n_p):
+        raise ScenarioError(
+            f"{sc.name}: written for the state x[{len(sc.x0[0])}] of the paper's (2,0) robot; "
+            f"{c.path.parent.name} has x[{n_x}] and a {n_p}-element output (contract.json): "
+            "scenarios for the other wheel classes are not built yet")
+
+
 def run_one(sc: Scenario, twins: Twins, controller="float", progress: bool = True,
             board: Board | None = None, plant_twins: Twins | None = None) -> Result:
     """One controller (kind or object); ``plant_twins``: a plant model other than the
@@ -611,6 +625,7 @@ def run(sc: Scenario, twins: Twins, controller_kind: str = "float", progress: bo
     the float run of the same scenario as its reference.  ``board``: the board file's
     sensors (default: firmware/board.toml of the checkout).  ``plant_twins`` (float
     only): a plant model other than the controllers' nominal one."""
+    check_state_size(sc, twins)
     if plant_twins is not None and plant_twins is not twins:
         if controller_kind != "float":
             raise ScenarioError("a plant other than the nominal model needs controller float")
