@@ -60,6 +60,8 @@ def _parser() -> argparse.ArgumentParser:
                         "(SIL, needs gcc), run together with float: the summary gains "
                         "max_path_deviation_m per run and --plot draws both paths")
     s.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    from pyruntime.vision_cli import register  # the PC side: detect (sets args.run)
+    register(sub)
     return ap
 
 
@@ -70,6 +72,8 @@ def main(argv=None) -> int:
         args = ap.parse_args(argv)
     except SystemExit as e:  # argparse already printed its one-line usage error
         return int(e.code or 0)
+    if getattr(args, "run", None):
+        return args.run(args)
     # imports after parsing: `--help` stays fast; wall_s_sim excludes them anyway
     from dataclasses import replace
 
