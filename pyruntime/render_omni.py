@@ -41,6 +41,9 @@ BALL_ORANGE = (30, 110, 240)       # OpenCV hue ~11
 LINE_HALF_WIDTH = 0.025            # m
 GOAL_DEPTH = 0.45                  # m behind the goal line
 SUB = 4                            # subsamples per pixel side for the ball
+WINDOW_STRIDE = 4                  # px: grid on which the ball's window is searched
+TEXEL = 0.01                       # m: floor texture resolution
+TEX_BORDER = 3.0                   # m of grey floor drawn around the arena
 
 
 @dataclass(frozen=True)
@@ -92,6 +95,7 @@ class OmniRenderer:
         D = self.mirror.h * np.tan(np.where(below, alpha, 0.0))
         self.ground_f = (D * np.cos(b)).astype(np.float32)
         self.ground_l = (D * np.sin(b)).astype(np.float32)
+        self._tex_key = None
         self._palette = np.array([FLOOR_GREY, FIELD_GREEN, FIELD_GREEN_2, LINE_WHITE, GOAL_BLUE],
                                  np.float32)
         o = self.optics
@@ -104,6 +108,7 @@ class OmniRenderer:
         self.below = below
         self.wall = ~below & (rho <= o.rim_px)
         self.dirs = self._dirs(alpha, b)
+        self._coarse_dirs = np.ascontiguousarray(self.dirs[::WINDOW_STRIDE, ::WINDOW_STRIDE])
         # what does not depend on the pose: body top, walls, outside the rim, the camera
         fixed = np.zeros(rho.shape + (3,), np.float32)
         fixed[self.on_body] = BODY_GREY
@@ -128,12 +133,8 @@ class OmniRenderer:
         s = np.sin(alpha)
         return np.stack([s * np.cos(b), s * np.sin(b), -np.cos(alpha)], axis=-1)
 
-    def _floor(self, scene: Scene, f, l) -> np.ndarray:
-        """Floor colour (BGR float32) at robot-frame floor points (f, l)."""
-        x, y, phi = scene.pose
-        s, c = np.float32(math.sin(phi)), np.float32(math.cos(phi))
-        wx = np.float32(x) - f * s - l * c
-        wy = np.float32(y) + f * c - l * s
+    def _labels(self, scene: Scene, wx, wy) -> np.ndarray:
+        """Floor material (index into the palette) at world points (wx, wy)."""
         W, H = scene.arena
         ax, ay = np.abs(wx), np.abs(wy)
         inside = (ax <= W / 2) & (ay <= H / 2)
@@ -151,7 +152,33 @@ class OmniRenderer:
         depth = np.sign(line) * (w[k] - line)
         goal = (depth >= 0) & (depth <= GOAL_DEPTH) & (w[1 - k] >= lo) & (w[1 - k] <= hi)
         label[goal] = 4
-        return self._palette[label]
+        return label
+
+    def _texture(self, scene: Scene):
+        """Top-down floor texture (TEXEL m per texel) of the arena and its surroundings."""
+        key = (tuple(scene.arena), tuple(scene.goal_a), tuple(scene.goal_b))
+        if self._tex_key != key:
+            W, H = scene.arena
+            x0, y0 = -W / 2 - TEX_BORDER, -H / 2 - TEX_BORDER
+            nx, ny = int(math.ceil((W + 2 * TEX_BORDER) / TEXEL)), int(math.ceil((H + 2 * TEX_BORDER) / TEXEL))
+            wy, wx = np.mgrid[0:ny, 0:nx].astype(np.float64)
+            lab = self._labels(scene, x0 + wx * TEXEL, y0 + wy * TEXEL)
+            self._tex = self._palette[lab].astype(np.uint8)
+            self._tex_key, self._tex_origin = key, (x0, y0)
+        return self._tex, self._tex_origin
+
+    def _floor(self, scene: Scene, f, l) -> np.ndarray:
+        """Floor colour (BGR float32) at robot-frame floor points (f, l): the texture
+        sampled bilinearly (cv2.remap) at their world positions."""
+        import cv2
+        tex, (x0, y0) = self._texture(scene)
+        x, y, phi = scene.pose
+        s, c = np.float32(math.sin(phi) / TEXEL), np.float32(math.cos(phi) / TEXEL)
+        mx = np.float32((x - x0) / TEXEL) - f * s - l * c
+        my = np.float32((y - y0) / TEXEL) + f * c - l * s
+        out = cv2.remap(tex, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                        borderValue=FLOOR_GREY)
+        return out.astype(np.float32)
 
     def _ball_rel(self, scene: Scene):
         """Ball centre relative to the viewpoint, robot frame (fwd, left, up)."""
@@ -175,27 +202,31 @@ class OmniRenderer:
         cn = np.linalg.norm(c)
         r = self.ball_model.radius
         cos_lim = math.cos(math.asin(min(1.0, r / cn)) + 0.02)
-        hit = (self.dirs @ (c / cn)) > cos_lim
+        st = WINDOW_STRIDE      # a coarse grid of rays, then the box grown by one stride
+        hit = (self._coarse_dirs @ (c / cn)) > cos_lim
         if not hit.any():
             return None
         vs, us = np.nonzero(hit)
-        rows, cols = hit.shape
-        return (max(0, vs.min() - 1), min(rows, vs.max() + 2), max(0, us.min() - 1), min(cols, us.max() + 2))
+        rows, cols = self.rho.shape
+        return (max(0, st * (vs.min() - 1)), min(rows, st * (vs.max() + 1) + 1),
+                max(0, st * (us.min() - 1)), min(cols, st * (us.max() + 1) + 1))
 
     def render(self, scene: Scene, seed: int) -> tuple[np.ndarray, Truth]:
         """(BGR uint8 image, ground truth) of one frame."""
         import cv2
         o = self.optics
         img = self._floor(scene, self.ground_f, self.ground_l)
-        img = np.where(self._fixed[..., None], self._fixed_img, img)
+        np.copyto(img, self._fixed_img, where=self._fixed[..., None])
         truth = Truth(False, None, None, None)
         if scene.ball is not None:
             truth = self._draw_ball(img, scene)
         img *= np.float32(scene.exposure)
         if o.blur_sigma_px > 0:
             img = cv2.GaussianBlur(img, (0, 0), o.blur_sigma_px)
-        rng = np.random.default_rng(seed)
-        img += np.float32(o.noise_sigma) * rng.standard_normal(img.shape, dtype=np.float32)
+        noise = np.empty_like(img)
+        cv2.setRNGSeed(int(seed) & 0x7FFFFFFF)     # OpenCV's per-thread RNG: fast, seeded
+        cv2.randn(noise, 0.0, float(o.noise_sigma))
+        img += noise
         return np.clip(np.rint(img), 0, 255).astype(np.uint8), truth
 
     def _draw_ball(self, img, scene: Scene) -> Truth:

@@ -1,0 +1,135 @@
+"""The one place where the PC program and the virtual robot meet the firmware's host API.
+
+Everything firmware-specific goes through here: the protocol (ids, Q16.16 reals, framing
+from firmware/host/wmr_fw.py: ``encode``, ``decode_stream``), the modes, and the host build
+``libwmr_fw.so`` (``wmr_fw_tick_io``: the whole firmware at the current rate, encoders and
+ADC in, duty out; ``wmr_fw_rx`` / ``wmr_fw_tx``: the serial link's bytes).  If the
+firmware's host API changes, this module changes and nothing else.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import importlib.util
+import json
+import math
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+_spec = importlib.util.spec_from_file_location("wmr_fw", ROOT / "firmware" / "host" / "wmr_fw.py")
+wmr_fw = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(wmr_fw)
+
+ID = wmr_fw.ID
+MODE_IDLE, MODE_LYAPUNOV, MODE_COMPUTED_TORQUE = (wmr_fw.MODE_IDLE, wmr_fw.MODE_LYAPUNOV,
+                                                  wmr_fw.MODE_COMPUTED_TORQUE)
+# computed torque for the point l3 ahead of the axle: the PC sends it, the firmware of
+# today rejects it (SET_MODE > 2 is counted in rx_bad_msg) until it has the front-point law
+MODE_COMPUTED_TORQUE_FRONT = 3
+TELEMETRY, STATUS = 0x81, 0x82
+q16 = wmr_fw.q16
+Q16 = wmr_fw.Q16
+
+
+class FirmwareError(RuntimeError):
+    """The host firmware cannot be built or loaded (one-line message)."""
+
+
+def frame(name: str, seq: int, **fields) -> bytes:
+    """One PC->PIC frame by message name; reals in SI units, converted to Q16.16."""
+    conv = {k: ([q16(x) for x in v] if isinstance(v, (list, tuple)) else v) for k, v in fields.items()}
+    return wmr_fw.encode(ID[name], seq, **conv)
+
+
+class StreamDecoder:
+    """Frames from a byte stream that arrives in pieces (wmr_fw.decode_stream's rules, kept
+    incremental: it needs to know where a piece ends); counts the bytes thrown away."""
+
+    def __init__(self, ids=(TELEMETRY, STATUS)):
+        self.ids = set(ids)
+        self.buf = bytearray()
+        self.dropped_bytes = 0
+
+    def feed(self, data: bytes) -> list[tuple[int, int, dict]]:
+        import struct
+        import zlib
+        self.buf += data
+        out, i, b = [], 0, self.buf
+        while i + 3 <= len(b):
+            if b[i] != wmr_fw.SYNC:
+                i, self.dropped_bytes = i + 1, self.dropped_bytes + 1
+                continue
+            n, mid = b[i + 1], b[i + 2]
+            if mid not in self.ids or struct.calcsize(wmr_fw.MESSAGES[mid][1]) != n:
+                i, self.dropped_bytes = i + 1, self.dropped_bytes + 1
+                continue
+            if i + 8 + n > len(b):
+                break                               # unfinished: wait for more bytes
+            if zlib.crc32(bytes(b[i + 1:i + 4 + n])) != struct.unpack_from("<I", b, i + 4 + n)[0]:
+                i, self.dropped_bytes = i + 1, self.dropped_bytes + 1
+                continue
+            out.append((mid, b[i + 3], wmr_fw.decode_payload(mid, bytes(b[i + 4:i + 4 + n]))))
+            i += 8 + n
+        del self.buf[:i]
+        return out
+
+
+def telemetry_si(f: dict) -> dict:
+    """TELEMETRY fields in SI units: q [m, m, rad], eta [m/s, rad/s], currents [A]."""
+    return {"tick": f["tick"], "mode": f["mode"], "flags": f["flags"],
+            "q": [v / Q16 for v in f["q"]], "eta": [v / Q16 for v in f["eta"]],
+            "i_meas": [v / Q16 for v in f["i_meas"]], "i_ref": [v / Q16 for v in f["i_ref"]]}
+
+
+class HostFirmware:
+    """The host-built firmware with its board: encoders, ADC, PWM duty."""
+
+    def __init__(self, build_dir: str | Path | None = None, robot: str | Path | None = None):
+        out = Path(build_dir or ROOT / "build" / "firmware")
+        lib = out / "libwmr_fw.so"
+        if not lib.exists():
+            robot = Path(robot or ROOT / "robots" / "paper.toml").resolve()
+            gen = ROOT / "generated" / robot.stem / "c"
+            try:
+                wmr_fw.build(out, targets=("lib",), ROBOT=robot, GEN=gen)
+            except Exception as e:   # make's own message is long; one line here
+                raise FirmwareError(f"cannot build the host firmware into {out} "
+                                    f"(run `make firmware`): {type(e).__name__}") from None
+        self.fw = wmr_fw.Firmware(lib)
+        self.board = json.loads((out / "gen" / "board.json").read_text())
+        b = self.board
+        self.counts_per_rad = b["encoder_counts_per_wheel_rev"] / (2 * math.pi)
+        self.adc_zero, self.adc_per_amp = b["adc_zero_counts"], b["adc_counts_per_amp"]
+        self.adc_max = (1 << b["adc_bits"]) - 1
+        self.duty_scale = 1.0 / (1 << b["duty_frac_bits"])
+        # argument buffers reused per call (the loop runs at the current rate in Python)
+        self._qei, self._adc, self._duty = wmr_fw.U16x2(), wmr_fw.U16x2(), wmr_fw.I16x2()
+        self._txbuf = (ctypes.c_uint8 * 4096)()
+        self._tick_io = self.fw.lib.wmr_fw_tick_io
+
+    def set_encoders(self, theta) -> None:
+        """Wheel angles [rad] -> the free-running 16-bit counters (held until the next call)."""
+        for k in (0, 1):
+            self._qei[k] = int(math.floor(theta[k] * self.counts_per_rad)) & 0xFFFF
+
+    def tick(self, i_r: float, i_l: float) -> tuple[float, float]:
+        """One current period: armature currents [A] -> duty fractions (0 when off)."""
+        z, g, top = self.adc_zero + 0.5, self.adc_per_amp, self.adc_max
+        self._adc[0] = min(top, max(0, int(math.floor(z + g * i_r))))
+        self._adc[1] = min(top, max(0, int(math.floor(z + g * i_l))))
+        if not self._tick_io(self._qei, self._adc, self._duty):
+            return 0.0, 0.0
+        return self._duty[0] * self.duty_scale, self._duty[1] * self.duty_scale
+
+    def rx(self, data: bytes) -> None:
+        self.fw.rx(data)
+
+    def tx(self) -> bytes:
+        n = self.fw.lib.wmr_fw_tx(self._txbuf, len(self._txbuf))
+        return bytes(self._txbuf[:n])
+
+    def status(self) -> dict:
+        return self.fw.status()
+
+    def peek(self) -> dict:
+        return self.fw.peek()
