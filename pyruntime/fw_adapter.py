@@ -74,6 +74,11 @@ class StreamDecoder:
         return out
 
 
+def telemetry_clock_hz(rates: dict) -> float:
+    """Rate of TELEMETRY's tick: the firmware counts finished motion steps."""
+    return float(rates["motion_hz"])
+
+
 def telemetry_si(f: dict) -> dict:
     """TELEMETRY fields in SI units: q [m, m, rad], eta [m/s, rad/s], currents [A]."""
     return {"tick": f["tick"], "mode": f["mode"], "flags": f["flags"],

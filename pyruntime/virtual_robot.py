@@ -48,6 +48,8 @@ def register(sub) -> None:
     v.add_argument("--drop-frames", type=float, default=0.0, metavar="P", help="drop this fraction of frames")
     v.add_argument("--hide-ball", metavar="T0:T1", default=None, help="no ball in the images for T0 <= t < T1")
     v.add_argument("--camera-stop", type=float, default=None, metavar="T", help="the camera stops at t = T")
+    v.add_argument("--start-on-link", action="store_true",
+                   help="hold the clock at 0 until the first byte arrives on the serial port")
     v.add_argument("--fw-build", metavar="DIR", default=None, help="host firmware build (default build/firmware)")
     v.add_argument("--json", metavar="PATH", help="write a summary here at the end")
     v.set_defaults(run=run)
@@ -157,6 +159,18 @@ class VirtualRobot:
         speed = self.args.speed
         n_total = int(round(self.duration / self.dt))
         frame_every = max(1, int(round(1.0 / self.camera_hz / self.dt)))
+        pending = b""
+        if self.args.start_on_link:   # the camera shows the start until the PC speaks
+            snap = (tuple(map(float, self.xp[0:3])), (float(self.ball[0]), float(self.ball[1])), 1.0)
+            while not stop.is_set() and not pending:
+                try:
+                    pending = os.read(serial_fd, 4096)
+                except (BlockingIOError, OSError):
+                    try:
+                        frames.put_nowait(snap)
+                    except queue.Full:
+                        pass
+                    time.sleep(1.0 / self.camera_hz / speed)
         wall0 = time.monotonic()
         lag_max, t = 0.0, 0.0
         mode = 0
@@ -171,9 +185,10 @@ class VirtualRobot:
             else:
                 lag_max = max(lag_max, -ahead)
             try:
-                data = os.read(serial_fd, 4096)
+                data = pending + os.read(serial_fd, 4096)
             except (BlockingIOError, OSError):
-                data = b""
+                data = pending
+            pending = b""
             if data:
                 self.fw.rx(data)
             self.step()

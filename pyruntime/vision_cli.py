@@ -25,8 +25,9 @@ def register(sub) -> None:
                    help='write [{"file", "found", "bearing_deg", "radius_px"}] here')
     d.add_argument("--annotate", metavar="DIR", help="write each image with the detection drawn into DIR")
     d.set_defaults(run=run_detect)
-    from pyruntime import virtual_robot
+    from pyruntime import pc, virtual_robot
     virtual_robot.register(sub)
+    pc.register(sub)
 
 
 def run_detect(args) -> int:

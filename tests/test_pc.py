@@ -1,0 +1,170 @@
+"""The PC program and the virtual robot: bad input never commands the motors; over the pty
+and the MJPEG stream the PC drives the host firmware through the behaviour's stages with
+20 % of the frames dropped and the ball hidden for 1 s, the watchdog never trips while it
+runs, and every way of stopping (duration, camera loss, link loss) ends with SET_MODE idle.
+
+The virtual robot runs at --speed 0.25 (a quarter of real time: margin on a loaded 2-core
+machine) and starts its clock on the PC's first byte, so the simulated times below do not
+depend on how fast the processes start."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+cv2 = pytest.importorskip("cv2")
+pytest.importorskip("serial")
+
+from pyruntime.cli import main  # noqa: E402
+from pyruntime.fw_adapter import StreamDecoder, wmr_fw  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+PY = sys.executable
+
+
+@pytest.fixture(scope="module")
+def fw_build(tmp_path_factory):
+    out = tmp_path_factory.mktemp("fw_vr")
+    wmr_fw.build(out, targets=("lib",), ROBOT=ROOT / "robots" / "paper.toml",
+                 GEN=ROOT / "generated" / "paper" / "c")
+    return out
+
+
+def _start_robot(tmp_path, fw_build, *extra):
+    out = tmp_path / "vr.json"
+    p = subprocess.Popen([PY, "-m", "pyruntime", "virtual-robot", "--speed", "0.25", "--start-on-link",
+                          "--fw-build", str(fw_build), "--json", str(out), *extra],
+                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    port = url = None
+    while port is None or url is None:
+        line = p.stdout.readline()
+        assert line, p.stderr.read()
+        if line.startswith("serial: "):
+            port = line.split(": ", 1)[1].strip()
+        elif line.startswith("camera: "):
+            url = line.split(": ", 1)[1].strip()
+    return p, port, url, out
+
+
+def _pc(port, url, *extra, timeout=240):
+    return subprocess.run([PY, "-m", "pyruntime", "pc", "--port", port, "--camera", url, *extra],
+                          cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+
+
+def _finish(p, out, timeout=240):
+    p.wait(timeout=timeout)
+    assert p.returncode == 0, p.stderr.read()
+    return json.loads(out.read_text())
+
+
+# --- bad input: one line, exit 2, nothing sent ----------------------------------------------
+
+def test_port_that_does_not_open(tmp_path, capsys):
+    assert main(["pc", "--port", str(tmp_path / "nope"), "--camera", "0"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "port" in err
+
+
+@pytest.mark.parametrize("case", ["camera", "calib"])
+def test_bad_camera_or_calibration_never_commands(tmp_path, case):
+    master, slave = os.openpty()
+    os.set_blocking(master, False)
+    try:
+        args = ["--camera", str(tmp_path / "none.mjpg")]
+        if case == "calib":
+            bad = tmp_path / "c.toml"
+            bad.write_text("center = [320.0, 240.0]\n")
+            args = ["--camera", "0", "--calib", str(bad)]
+        r = subprocess.run([PY, "-m", "pyruntime", "pc", "--port", os.ttyname(slave), *args],
+                           cwd=ROOT, capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+        assert ("camera" if case == "camera" else "missing key") in r.stderr
+        try:
+            sent = os.read(master, 4096)
+        except BlockingIOError:
+            sent = b""
+        assert sent == b""          # not a single frame: the motors were never commanded
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+# --- end to end over the pty and the stream ---------------------------------------------------
+
+def test_pc_drives_the_virtual_robot(tmp_path, fw_build):
+    """Hidden ball 3-4 s, 20 % of frames dropped: the behaviour holds, re-acquires, leaves
+    the approach; link never timed out; PC's end (--duration) sends idle."""
+    p, port, url, out = _start_robot(tmp_path, fw_build, "--duration", "9", "--drop-frames", "0.2",
+                                     "--hide-ball", "3.0:4.0")
+    log = tmp_path / "pc.jsonl"
+    r = _pc(port, url, "--duration", "7", "--log", str(log))      # 7 s of the robot's clock
+    s = _finish(p, out)
+    assert r.returncode == 0, r.stderr
+    assert "SET_MODE idle sent" in r.stdout
+    assert s["frames_dropped"] >= 0.15 * (s["frames_served"] + s["frames_dropped"])
+    fs = s["firmware_status"]
+    assert fs["link_timeouts"] == 0 and fs["rx_bad_crc"] == 0
+    modes = s["modes"]
+    assert modes[0] == [0.0, 0] and any(m == 2 for _, m in modes)   # computed torque engaged
+    assert modes[-1][1] == 0 and modes[-1][0] < s["t_end"]           # idle at the PC's end
+    recs = [json.loads(line) for line in log.read_text().splitlines()]
+    hidden = [x for x in recs if 3.1 <= x["t_robot"] <= 3.9]
+    assert hidden and not any(x["found"] for x in hidden)
+    assert any(x["found"] for x in recs if x["t_robot"] > 4.2)       # re-acquired
+    stages = [x.get("stage") for x in recs]
+    assert "turn" in stages                                           # the approach finished
+    # the robot moved towards the candidate point behind the ball
+    assert abs(s["final_state"][1]) > 0.2
+
+
+def test_camera_loss_stops_the_motors(tmp_path, fw_build):
+    p, port, url, out = _start_robot(tmp_path, fw_build, "--duration", "6", "--camera-stop", "3.0")
+    r = _pc(port, url)
+    s = _finish(p, out)
+    assert r.returncode == 1 and "camera: no frame" in r.stdout
+    modes = s["modes"]
+    assert any(m == 2 for _, m in modes) and modes[-1][1] == 0
+    assert s["firmware_status"]["link_timeouts"] == 0    # idle came from the PC, not the watchdog
+
+
+def test_link_loss_ends_the_pc(tmp_path, fw_build):
+    p, port, url, out = _start_robot(tmp_path, fw_build, "--duration", "2")
+    r = _pc(port, url)
+    _finish(p, out)
+    assert r.returncode == 1
+    assert "link" in r.stdout or "serial" in r.stdout
+
+
+def test_stream_decoder_counts_what_it_drops():
+    f = wmr_fw.encode(0x82, 5, **{n: i for i, n in enumerate(wmr_fw.STATUS_FIELDS)})
+    data = b"xx" + f + f[:10] + b"\xa5\x30" + f
+    d, got = StreamDecoder(), []
+    for k in range(0, len(data), 7):
+        got += d.feed(data[k:k + 7])
+    assert len(got) == 2 and got[0][2]["rx_noise"] == 5
+    assert d.dropped_bytes == 2 + 10 + 2
+
+
+def test_ctrl_c_stops_the_motors(tmp_path, fw_build):
+    import signal
+    p, port, url, out = _start_robot(tmp_path, fw_build, "--duration", "8")
+    pc = subprocess.Popen([PY, "-m", "pyruntime", "pc", "--port", port, "--camera", url],
+                          cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines = []
+    while True:
+        line = pc.stdout.readline()
+        assert line, pc.stderr.read()
+        lines.append(line)
+        if "mode 2" in line:             # computed torque is driving the robot
+            break
+    pc.send_signal(signal.SIGINT)
+    rest, _ = pc.communicate(timeout=60)
+    s = _finish(p, out)
+    assert pc.returncode == 0 and "stopped by Ctrl-C" in rest
+    assert s["modes"][-1][1] == 0 and s["firmware_status"]["link_timeouts"] == 0
