@@ -5,8 +5,9 @@ exposure 0.7-1.4), ``empty`` (no ball: false detections), and the hard cases ``e
 (centroid within 4 px of radius_max_px), ``mask`` (ball touching the robot's front, partly
 behind the body and the mask), ``exposure`` (gains 0.45 and 2.2).  Errors are against the
 renderer's ground truth: bearing of the ball's centre, centroid radius of the whole
-sphere's image, floor distance.  Time per frame is the detector alone (one thread, as
-the PC program runs it), rendering excluded.  Frame counts scale with BENCH_FRAMES
+sphere's image, floor distance.  Time per frame is the detector alone (one OpenCV thread),
+rendering excluded: wall time (the target) and the thread's CPU time (less sensitive to
+the other jobs on a loaded machine).  Frame counts scale with BENCH_FRAMES
 (default 1000 for ring and empty, 100 per hard case).  Writes bench/results/vision.json.
 """
 

@@ -56,6 +56,8 @@ def register(sub) -> None:
     p.add_argument("--duration", type=float, default=None,
                    help="stop after this many s of the robot's clock (TELEMETRY)")
     p.add_argument("--log", metavar="FILE", help="JSON lines, one per frame")
+    p.add_argument("--plot", metavar="PATH", help="PNG at the end: path (fig. 15) and ball in polar "
+                                                  "coordinates, bearing vs radius px (fig. 16)")
     p.set_defaults(run=run)
 
 
@@ -195,8 +197,9 @@ def run(args) -> int:
         sc = (S.load_scenario_file(args.scenario_file, robot) if args.scenario_file
               else S.named(args.scenario or "ball", robot))
         twins = load_twins(robot)
-        if args.log and not Path(args.log).parent.is_dir():
-            raise ValueError(f"{args.log}: folder {Path(args.log).parent} does not exist")
+        for out in (args.log, args.plot):
+            if out and not Path(out).parent.is_dir():
+                raise ValueError(f"{out}: folder {Path(out).parent} does not exist")
         try:
             link = Link(args.port, 115200)
         except Exception as e:   # serial.SerialException and OSError: the port does not open
@@ -215,6 +218,7 @@ def run(args) -> int:
     filt = S.BallFilter()
     log = open(args.log, "w") if args.log else None
     stop_hb = threading.Event()
+    history: list = []
 
     def heartbeat():
         while not stop_hb.wait(HEARTBEAT_S):
@@ -295,6 +299,8 @@ def run(args) -> int:
                     link.send("SET_MODE", mode=mode)
                     mode_sent = mode
                 rec["stage"] = beh.stage
+            rec["pose"] = [float(v) for v in pose]
+            history.append(rec)
             if log:
                 log.write(json.dumps(rec) + "\n")
     except KeyboardInterrupt:
@@ -312,7 +318,44 @@ def run(args) -> int:
         if log:
             log.close()
     print(f"pc: {why}; SET_MODE idle sent; stages {[e['stage'] for e in beh.events]}", flush=True)
+    if args.plot:
+        from pyruntime.cli import write_atomic
+        write_atomic(args.plot, _figure(history, sc))
+        print(f"  wrote {args.plot}")
     return code
+
+
+def _figure(history: list, sc) -> bytes:
+    """Fig. 15 (robot path from TELEMETRY, ball estimates) and fig. 16 (bearing, radius px)."""
+    import io
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig = plt.figure(figsize=(11, 5))
+    ax = fig.add_subplot(1, 2, 1)
+    P = np.array([r["pose"] for r in history]) if history else np.zeros((0, 3))
+    B = np.array([r["ball"] for r in history if "ball" in r]) if history else np.zeros((0, 2))
+    W, H = sc.arena
+    ax.plot([-W / 2, W / 2, W / 2, -W / 2, -W / 2], [-H / 2, -H / 2, H / 2, H / 2, -H / 2], "k-", lw=1)
+    ax.plot(*zip(sc.goal_a, sc.goal_b), "b-", lw=4, label="goal")
+    if len(P):
+        ax.plot(P[:, 0], P[:, 1], "-", label="robot (TELEMETRY)")
+    if len(B):
+        ax.plot(B[:, 0], B[:, 1], ".", ms=3, label="ball (camera)")
+    ax.set_aspect("equal")
+    ax.set_title("tracking motion (fig. 15)")
+    ax.legend(loc="best", fontsize=8)
+    ax2 = fig.add_subplot(1, 2, 2, projection="polar")
+    seen = [r for r in history if r["found"]]
+    if seen:
+        ax2.plot(np.radians([r["bearing_deg"] for r in seen]) + np.pi / 2,
+                 [r["radius_px"] for r in seen], ".-", ms=3)
+    ax2.set_title("ball: bearing (forward up), radius px (fig. 16)")
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    plt.close(fig)
+    return buf.getvalue()
 
 
 def _send_command(link: Link, cmd, FA) -> int:

@@ -100,11 +100,11 @@ def run_set(rend: OmniRenderer, det: BallDetector, kind: str, n: int, seed: int)
     recs = []
     for k, sc in enumerate(scenes(rend, kind, n, seed)):
         img, truth = rend.render(sc, seed=seed * 100003 + k)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         d = det.detect(img)
-        dt = time.perf_counter() - t0
+        dt, cpu = time.perf_counter() - t0, time.thread_time() - c0
         rec = {"truth": asdict(truth), "found": d.found, "bearing_deg": d.bearing_deg,
-               "radius_px": d.radius_px, "detect_s": dt, "exposure": sc.exposure}
+               "radius_px": d.radius_px, "detect_s": dt, "detect_cpu_s": cpu, "exposure": sc.exposure}
         if d.found and truth.radius_px is not None:
             rec["bearing_err_deg"] = abs(wrap180(d.bearing_deg - truth.bearing_deg))
             rec["radius_err_px"] = abs(d.radius_px - truth.radius_px)
@@ -128,7 +128,8 @@ def summary(recs: list[dict]) -> dict:
            "ball_free": len(no_ball),
            "false_detections": sum(r["found"] for r in no_ball),
            "false_rate": (sum(r["found"] for r in no_ball) / len(no_ball)) if no_ball else None,
-           "detect_ms_median": 1e3 * float(np.median([r["detect_s"] for r in recs]))}
+           "detect_ms_median": 1e3 * float(np.median([r["detect_s"] for r in recs])),
+           "detect_cpu_ms_median": 1e3 * float(np.median([r["detect_cpu_s"] for r in recs]))}
     for key, unit in (("bearing_err_deg", "deg"), ("radius_err_px", "px"), ("distance_err_m", "m")):
         for q in (50, 95, 100):
             out[f"{key[:-len(unit) - 1]}_{'max' if q == 100 else f'p{q}'}_{unit}"] = pct(key, q)

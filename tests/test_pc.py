@@ -103,10 +103,12 @@ def test_pc_drives_the_virtual_robot(tmp_path, fw_build):
     p, port, url, out = _start_robot(tmp_path, fw_build, "--duration", "9", "--drop-frames", "0.2",
                                      "--hide-ball", "3.0:4.0")
     log = tmp_path / "pc.jsonl"
-    r = _pc(port, url, "--duration", "7", "--log", str(log))      # 7 s of the robot's clock
+    png = tmp_path / "pc.png"
+    r = _pc(port, url, "--duration", "7", "--log", str(log), "--plot", str(png))  # robot's clock
     s = _finish(p, out)
     assert r.returncode == 0, r.stderr
     assert "SET_MODE idle sent" in r.stdout
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert s["frames_dropped"] >= 0.15 * (s["frames_served"] + s["frames_dropped"])
     fs = s["firmware_status"]
     assert fs["link_timeouts"] == 0 and fs["rx_bad_crc"] == 0
