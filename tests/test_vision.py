@@ -149,6 +149,13 @@ def test_ring_and_mask(calib, det, rend):
     # the camera mast's red marker is in the ball's hue range: only the mask hides it
     img, truth = rend.render(Scene((0.0, 0.0, 0.0), None), seed=5)
     assert truth.radius_px is None and not det.detect(img).found
+    seg = det.segment(img)                      # nothing of the self-image survives the mask
+    v0, v1, u0, u1 = det.roi
+    vv, uu = np.mgrid[v0:v1, u0:u1]
+    assert not seg[np.hypot(uu - 320.0, vv - 240.0) < calib.mask_radius_px].any()
+    # a far ball (blob ~90 px) is found although the marker (~700 px) is bigger
+    far, t = rend.render(Scene((0.0, 0.0, 0.0), (-2.0, 2.6)), seed=5)
+    assert t.in_view and det.detect(far).found
     bare = BallDetector(replace(calib, mask_radius_px=0.0, radius_min_px=0.0))
     assert bare.detect(img).found and bare.detect(img).radius_px < 25
 
