@@ -18,7 +18,7 @@
 * HEARTBEAT from its own thread every 40 ms (the firmware's watchdog: 100 ms), whatever
   the camera does.
 * ``--duration``: in the robot's time (wall time on a real robot).
-* Status line at 1 Hz; ``--log`` writes one JSON line per frame.
+* Status line at 1 Hz (with the robot's STATUS counters, asked for by GET_STATUS); ``--log`` writes one JSON line per frame.
 * Ctrl-C, a camera that delivers nothing for 1 s, or no TELEMETRY for 0.5 s: SET_MODE
   idle, then close.  Exit 0 after Ctrl-C or --duration, 1 after a loss.
 * Bad input (port, camera, calibration, robot, scenario): one line, exit 2, nothing sent.
@@ -263,7 +263,10 @@ def run(args) -> int:
                 q = tl["q"] if tl else [float("nan")] * 3
                 print(f"t {now - t0:6.1f} s  frames {n_frames} (ball {n_found})  stage {beh.stage}  "
                       f"pose ({q[0]:+.2f}, {q[1]:+.2f}, {q[2]:+.2f})  mode {tl['mode'] if tl else '-'}  "
-                      f"bad frames {cam.bad}  link bytes dropped {link.dec.dropped_bytes}", flush=True)
+                      f"bad frames {cam.bad}  link bytes dropped {link.dec.dropped_bytes}"
+                      + (f"  robot rx_bad_crc {link.status['rx_bad_crc']} rx_bad_msg "
+                         f"{link.status['rx_bad_msg']}" if link.status else ""), flush=True)
+                link.send("GET_STATUS")          # STATUS comes back for the next line
                 next_status += 1.0
             if fr is None:
                 continue

@@ -109,6 +109,7 @@ def test_pc_drives_the_virtual_robot(tmp_path, fw_build):
     assert r.returncode == 0, r.stderr
     assert "SET_MODE idle sent" in r.stdout
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "robot rx_bad_crc 0" in r.stdout            # STATUS read back
     assert s["frames_dropped"] >= 0.15 * (s["frames_served"] + s["frames_dropped"])
     fs = s["firmware_status"]
     assert fs["link_timeouts"] == 0 and fs["rx_bad_crc"] == 0
