@@ -352,9 +352,9 @@ def _figure(history: list, sc) -> bytes:
     ax2 = fig.add_subplot(1, 2, 2, projection="polar")
     seen = [r for r in history if r["found"]]
     if seen:
-        ax2.plot(np.radians([r["bearing_deg"] for r in seen]) + np.pi / 2,
-                 [r["radius_px"] for r in seen], ".-", ms=3)
-    ax2.set_title("ball: bearing (forward up), radius px (fig. 16)")
+        ax2.plot(np.radians([r["bearing_deg"] for r in seen]), [r["radius_px"] for r in seen], ".-", ms=3)
+    ax2.set_theta_zero_location("N")       # bearing 0 = forward, counter-clockwise positive
+    ax2.set_title("ball: bearing [deg], radius [px] (fig. 16)")
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=90)
     plt.close(fig)
