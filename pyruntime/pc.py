@@ -6,7 +6,7 @@
 * Frames through OpenCV's ``VideoCapture`` (a device index, a video file or a stream URL),
   stamped with ``time.monotonic()`` on arrival; TELEMETRY likewise.  The behaviour and the
   ball filter run in the robot's time (TELEMETRY tick, motion steps / motion_hz, mapped from the
-  monotonic stamps by a line through the last ~2 s): 1:1 on a real robot, and right for a
+  monotonic stamps by the clock rate over the last ~2 s): 1:1 on a real robot, and right for a
   virtual robot slowed by --speed.  A frame is taken as
   captured ``--latency`` s before its arrival and fused with the TELEMETRY pose of that
   instant (linear interpolation of the stamped poses): the latency compensation of the
@@ -73,6 +73,7 @@ class Link:
         self.dec = StreamDecoder()
         self.tlm: list = []          # (t_arrival, telemetry in SI)
         self.status = None
+        self.tick0 = None
         self.closed = threading.Event()
         self.error = None
         self._reader = threading.Thread(target=self._read, name="link-rx", daemon=True)
@@ -95,22 +96,33 @@ class Link:
             now = time.monotonic()
             for mid, _, f in self.dec.feed(data):
                 if mid == TELEMETRY:
+                    if self.tick0 is None:
+                        self.tick0 = f["tick"]
                     self.tlm.append((now, telemetry_si(f)))
                     del self.tlm[:-200]
                 elif mid == STATUS:
                     self.status = f
 
     def robot_time(self, t: float, hz: float) -> float | None:
-        """Robot time [s] (TELEMETRY tick / its rate hz) at monotonic time t: a line through
-        the stamped ticks of the last ~2 s, so that a robot whose clock runs at another rate
-        (a virtual robot at --speed) is fused in its own time."""
+        """Robot time [s] (TELEMETRY tick / its rate hz) at monotonic time t: from the newest
+        TELEMETRY, at the rate of the robot's clock against the monotonic one measured over
+        the last ~2 s (1 until 0.25 s of stamps exist), so that a robot whose clock runs at
+        another rate (a virtual robot at --speed) is fused in its own time.  Endpoints, not a
+        fit: frames read in one burst share an arrival stamp."""
         tl = self.tlm[-100:]
-        if len(tl) < 2:
-            return tl[-1][1]["tick"] / hz if tl else None
-        a = np.array([x for x, _ in tl])
-        b = np.array([f["tick"] for _, f in tl], float) / hz
-        slope, icpt = np.polyfit(a - a[-1], b, 1)
-        return float(icpt + slope * (t - a[-1]))
+        if not tl:
+            return None
+        # the newest frame of a burst is the one that arrived at the burst's stamp
+        k = 0
+        while k + 1 < len(tl) and tl[k + 1][0] == tl[0][0]:
+            k += 1
+        (ta, fa), (tb, fb) = tl[k], tl[-1]
+        rate = (fb["tick"] - fa["tick"]) / hz / (tb - ta) if tb - ta >= 0.25 else 1.0
+        return fb["tick"] / hz + rate * (t - tb)
+
+    def robot_elapsed(self, hz: float) -> float:
+        """Robot seconds between the first and the newest TELEMETRY."""
+        return (self.tlm[-1][1]["tick"] - self.tick0) / hz if self.tlm else 0.0
 
     def pose_at(self, t: float):
         """TELEMETRY pose interpolated at monotonic time t (nearest end outside)."""
@@ -239,13 +251,9 @@ def run(args) -> int:
         seen, n_frames, n_found = 0, 0, 0
         next_status = t0 + 1.0
         started = False
-        r_start = None
         while True:
             now = time.monotonic()
-            r = link.robot_time(now, hz)
-            if r is not None and r_start is None:
-                r_start = r
-            if args.duration is not None and r is not None and r - r_start >= args.duration:
+            if args.duration is not None and link.robot_elapsed(hz) >= args.duration:
                 break
             fr, t_arr, n = cam.next(seen, timeout=0.1)
             now = time.monotonic()

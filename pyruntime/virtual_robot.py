@@ -112,7 +112,7 @@ class VirtualRobot:
         if any(abs(v) > 0 for v in q0):   # the robot is placed at its start pose
             self.fw.rx(frame("SET_POSE", 0, q=list(q0)))
         self.modes = [(0.0, 0)]
-        self.frames_served = self.frames_dropped = 0
+        self.frames_served = self.frames_dropped = self.frames_skipped = 0
         self.rng = np.random.default_rng(sc.seed)
 
     def step(self):
@@ -215,11 +215,12 @@ class VirtualRobot:
                         frames.put_nowait((tuple(map(float, self.xp[0:3])), ball, 1.0))
                         self.frames_served += 1
                     except queue.Full:
-                        self.frames_dropped += 1    # the renderer is still busy
+                        self.frames_skipped += 1    # the renderer is still busy
             if t >= next_status:
                 say(f"t {t:5.1f} s  pose ({self.xp[0]:+.2f}, {self.xp[1]:+.2f}, {self.xp[2]:+.2f})  "
                     f"ball ({self.ball[0]:+.2f}, {self.ball[1]:+.2f})  mode {mode}  "
-                    f"frames {self.frames_served} (dropped {self.frames_dropped})")
+                    f"frames {self.frames_served} (dropped {self.frames_dropped}, "
+                    f"renderer busy {self.frames_skipped})")
                 next_status += 1.0
         stop.set()
         th.join(timeout=2)
@@ -229,7 +230,8 @@ class VirtualRobot:
                 "final_state": [float(v) for v in self.xp[0:5]],
                 "final_ball": [float(v) for v in self.ball[0:2]],
                 "modes": self.modes, "frames_served": self.frames_served,
-                "frames_dropped": self.frames_dropped, "lag_max_s": lag_max,
+                "frames_dropped": self.frames_dropped, "frames_skipped": self.frames_skipped,
+                "lag_max_s": lag_max,
                 "firmware_status": st}
 
 

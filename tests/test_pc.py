@@ -110,14 +110,19 @@ def test_pc_drives_the_virtual_robot(tmp_path, fw_build):
     assert "SET_MODE idle sent" in r.stdout
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "robot rx_bad_crc 0" in r.stdout            # STATUS read back
-    assert s["frames_dropped"] >= 0.15 * (s["frames_served"] + s["frames_dropped"])
+    # --drop-frames 0.2: binomial over ~250 offered frames, sigma 0.025: 4 sigma either side
+    offered = s["frames_served"] + s["frames_dropped"] + s["frames_skipped"]
+    assert 0.1 <= s["frames_dropped"] / offered <= 0.3
     fs = s["firmware_status"]
     assert fs["link_timeouts"] == 0 and fs["rx_bad_crc"] == 0
     modes = s["modes"]
-    assert modes[0] == [0.0, 0] and any(m == 2 for _, m in modes)   # computed torque engaged
+    assert modes[0] == [0.0, 0] and any(m == 2 for _, m in modes), r.stdout[-3000:]  # CT engaged
     assert modes[-1][1] == 0 and modes[-1][0] < s["t_end"]           # idle at the PC's end
     recs = [json.loads(line) for line in log.read_text().splitlines()]
-    hidden = [x for x in recs if 3.1 <= x["t_robot"] <= 3.9]
+    # t_robot is the capture time estimated with --latency; a frame delivered later than
+    # that (rendering on a loaded machine) is stamped up to that excess late: 0.3 s of robot
+    # time (1.2 s of wall) is allowed for before the window is checked
+    hidden = [x for x in recs if 3.3 <= x["t_robot"] <= 3.95]
     assert hidden and not any(x["found"] for x in hidden)
     assert any(x["found"] for x in recs if x["t_robot"] > 4.2)       # re-acquired
     stages = [x.get("stage") for x in recs]
@@ -171,3 +176,20 @@ def test_ctrl_c_stops_the_motors(tmp_path, fw_build):
     s = _finish(p, out)
     assert pc.returncode == 0 and "stopped by Ctrl-C" in rest
     assert s["modes"][-1][1] == 0 and s["firmware_status"]["link_timeouts"] == 0
+
+
+def test_robot_clock_survives_bursts():
+    """TELEMETRY read in one burst shares an arrival stamp: the robot's clock stays finite,
+    at the rate measured between the ends of the window (here 0.125 robot s per wall s)."""
+    from pyruntime.pc import Link
+    link = Link.__new__(Link)
+    link.tick0 = 0
+    # 50 Hz telemetry of a robot at an eighth of real time, read in bursts of 5
+    link.tlm = [(100.0 + 0.8 * (k // 5), {"tick": 20 * k, "q": [0.0, 0.0, 0.0]}) for k in range(40)]
+    t = link.robot_time(link.tlm[-1][0], 1000.0)
+    assert t == pytest.approx(0.78)                      # the newest tick, 780 / 1000
+    rate = (link.robot_time(link.tlm[-1][0] + 1.0, 1000.0) - t)
+    assert rate == pytest.approx(0.25 / 2, rel=1e-9)      # 100 ticks per 0.8 s burst period
+    link.tlm = link.tlm[:5]                              # one burst only: no rate yet, 1:1
+    assert link.robot_time(link.tlm[-1][0] + 0.1, 1000.0) == pytest.approx(0.08 + 0.1)
+    assert link.robot_elapsed(1000.0) == pytest.approx(0.08)
