@@ -23,9 +23,8 @@ _spec.loader.exec_module(wmr_fw)
 ID = wmr_fw.ID
 MODE_IDLE, MODE_LYAPUNOV, MODE_COMPUTED_TORQUE = (wmr_fw.MODE_IDLE, wmr_fw.MODE_LYAPUNOV,
                                                   wmr_fw.MODE_COMPUTED_TORQUE)
-# computed torque for the point l3 ahead of the axle: the PC sends it, the firmware of
-# today rejects it (SET_MODE > 2 is counted in rx_bad_msg) until it has the front-point law
-MODE_COMPUTED_TORQUE_FRONT = 3
+# computed torque for the point l3 ahead of the axle (the pushing point)
+MODE_COMPUTED_TORQUE_FRONT = wmr_fw.MODE_FRONT
 TELEMETRY, STATUS = 0x81, 0x82
 q16 = wmr_fw.q16
 Q16 = wmr_fw.Q16
@@ -92,14 +91,13 @@ class HostFirmware:
     def __init__(self, build_dir: str | Path | None = None, robot: str | Path | None = None):
         out = Path(build_dir or ROOT / "build" / "firmware")
         lib = out / "libwmr_fw.so"
-        if not lib.exists():
-            robot = Path(robot or ROOT / "robots" / "paper.toml").resolve()
-            gen = ROOT / "generated" / robot.stem / "c"
-            try:
-                wmr_fw.build(out, targets=("lib",), ROBOT=robot, GEN=gen)
-            except Exception as e:   # make's own message is long; one line here
-                raise FirmwareError(f"cannot build the host firmware into {out} "
-                                    f"(run `make firmware`): {type(e).__name__}") from None
+        robot = Path(robot or ROOT / "robots" / "paper.toml").resolve()
+        gen = ROOT / "generated" / robot.stem / "c"
+        try:   # make rebuilds only what changed (firmware sources, generated C)
+            wmr_fw.build(out, targets=("lib",), ROBOT=robot, GEN=gen)
+        except Exception as e:   # make's own message is long; one line here
+            raise FirmwareError(f"cannot build the host firmware into {out} "
+                                f"(run `make firmware`): {type(e).__name__}") from None
         self.fw = wmr_fw.Firmware(lib)
         self.board = json.loads((out / "gen" / "board.json").read_text())
         b = self.board
