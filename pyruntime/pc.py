@@ -330,7 +330,7 @@ def run(args) -> int:
             log.close()
     print(f"pc: {why}; SET_MODE idle sent; stages {[e['stage'] for e in beh.events]}", flush=True)
     if args.plot:
-        from pyruntime.cli import write_atomic
+        from wmrio.render import write_bytes as write_atomic
         write_atomic(args.plot, _figure(history, sc))
         print(f"  wrote {args.plot}")
     return code

@@ -99,7 +99,7 @@ class VirtualRobot:
         xn = ideal_step(twins)(xp, tau)
         bn, gn = ball_step(b, xn[0:5], self.dt, sc.arena, goal, sc.body, sc.ball_model, ig)
         self.period_fn = ca.Function("period", [xp, tau, b, ig],
-                                     [ca.vertcat(xn, bn, gn, twins.wheel_speeds()(xn[0:5]))])
+                                     [ca.vertcat(xn, bn, gn, twins.wheel_speeds(xn[0:5]))])
         self.camera_hz = robot.rates["camera_hz"]
         self.render = OmniRenderer(self.calib, body=sc.body, ball_model=sc.ball_model)
         self.duration = args.duration if args.duration is not None else sc.duration
@@ -237,7 +237,7 @@ class VirtualRobot:
 
 def run(args) -> int:
     from pyruntime.camera_stream import MjpegServer
-    from pyruntime.cli import write_atomic
+    from wmrio.render import write_bytes as write_atomic
     from pyruntime.fw_adapter import FirmwareError
     from pyruntime.scenarios import ScenarioError
     from derive.robot import RobotFileError

@@ -32,7 +32,7 @@ def register(sub) -> None:
 
 def run_detect(args) -> int:
     """python -m pyruntime detect IMAGE... [--calib FILE] [--json OUT] [--annotate DIR]."""
-    from pyruntime.cli import write_atomic
+    from wmrio.render import write_bytes as write_atomic
     from pyruntime.vision import BallDetector, CalibrationError, load_calibration
     try:
         import cv2

@@ -1,7 +1,7 @@
 """The PC program and the virtual robot: bad input never commands the motors; over the pty
-and the MJPEG stream the PC drives the host firmware through the behaviour's stages with
-20 % of the frames dropped and the ball hidden for 1 s, the watchdog never trips while it
-runs, and every way of stopping (duration, camera loss, link loss) ends with SET_MODE idle.
+and the MJPEG stream the PC scores the ball scenario with the host firmware, with 20 % of
+the frames dropped and the ball hidden for 1 s, the watchdog never trips while it runs,
+and every way of stopping (duration, camera loss, link loss) ends with SET_MODE idle.
 
 The virtual robot runs at --speed 0.25 (a quarter of real time: margin on a loaded 2-core
 machine) and starts its clock on the PC's first byte, so the simulated times below do not
@@ -97,26 +97,28 @@ def test_bad_camera_or_calibration_never_commands(tmp_path, case):
 
 # --- end to end over the pty and the stream ---------------------------------------------------
 
-def test_pc_drives_the_virtual_robot(tmp_path, fw_build):
-    """Hidden ball 3-4 s, 20 % of frames dropped: the behaviour holds, re-acquires, leaves
-    the approach; link never timed out; PC's end (--duration) sends idle."""
-    p, port, url, out = _start_robot(tmp_path, fw_build, "--duration", "9", "--drop-frames", "0.2",
+def test_pc_scores_against_the_virtual_robot(tmp_path, fw_build):
+    """The ``ball`` scenario with 20 % of the frames dropped and the ball hidden for 3-4 s:
+    the behaviour holds, re-acquires and scores; the link never timed out; the PC's end
+    (--duration, in the robot's clock) sends idle."""
+    p, port, url, out = _start_robot(tmp_path, fw_build, "--duration", "24", "--drop-frames", "0.2",
                                      "--hide-ball", "3.0:4.0")
     log = tmp_path / "pc.jsonl"
     png = tmp_path / "pc.png"
-    r = _pc(port, url, "--duration", "7", "--log", str(log), "--plot", str(png))  # robot's clock
-    s = _finish(p, out)
+    r = _pc(port, url, "--duration", "23", "--log", str(log), "--plot", str(png), timeout=400)
+    s = _finish(p, out, timeout=400)
     assert r.returncode == 0, r.stderr
     assert "SET_MODE idle sent" in r.stdout
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "robot rx_bad_crc 0" in r.stdout            # STATUS read back
-    # --drop-frames 0.2: binomial over ~250 offered frames, sigma 0.025: 4 sigma either side
+    # --drop-frames 0.2: binomial over ~700 offered frames, sigma 0.015: >5 sigma either side
     offered = s["frames_served"] + s["frames_dropped"] + s["frames_skipped"]
     assert 0.1 <= s["frames_dropped"] / offered <= 0.3
     fs = s["firmware_status"]
-    assert fs["link_timeouts"] == 0 and fs["rx_bad_crc"] == 0
+    assert fs["link_timeouts"] == 0 and fs["rx_bad_crc"] == 0 and fs["rx_bad_msg"] == 0
+    assert s["ball_in_goal"], r.stdout[-3000:]
     modes = s["modes"]
-    assert modes[0] == [0.0, 0] and any(m == 2 for _, m in modes), r.stdout[-3000:]  # CT engaged
+    assert modes[0] == [0.0, 0] and {2, 3} <= {m for _, m in modes}   # caster and front point
     assert modes[-1][1] == 0 and modes[-1][0] < s["t_end"]           # idle at the PC's end
     recs = [json.loads(line) for line in log.read_text().splitlines()]
     # t_robot is the capture time estimated with --latency; a frame delivered later than
@@ -124,11 +126,8 @@ def test_pc_drives_the_virtual_robot(tmp_path, fw_build):
     # time (1.2 s of wall) is allowed for before the window is checked
     hidden = [x for x in recs if 3.3 <= x["t_robot"] <= 3.95]
     assert hidden and not any(x["found"] for x in hidden)
-    assert any(x["found"] for x in recs if x["t_robot"] > 4.2)       # re-acquired
-    stages = [x.get("stage") for x in recs]
-    assert "turn" in stages                                           # the approach finished
-    # the robot moved towards the candidate point behind the ball
-    assert abs(s["final_state"][1]) > 0.2
+    assert any(x["found"] for x in recs if 4.2 < x["t_robot"] < 5.0)  # re-acquired
+    assert recs[-1]["stage"] == "done"
 
 
 def test_camera_loss_stops_the_motors(tmp_path, fw_build):
