@@ -25,6 +25,7 @@ from pyruntime.plant import PlantError
 from pyruntime.plots import render
 from pyruntime.sil.build import SilError
 from pyruntime.twins import GeneratedMissingError, load_twins
+from pyruntime.vision_cli import register as register_pc_side
 from pyruntime.world import WorldError
 from wmrio.render import write_bytes
 
@@ -97,8 +98,7 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--replay", type=int, metavar="RUN", help="re-run one run with its drawn parameters")
     w.add_argument("--plot", metavar="PATH", help="with --replay: write its PNG figure here")
     w.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    from pyruntime.vision_cli import register  # the PC side: detect, virtual-robot, pc (set args.run)
-    register(sub)
+    register_pc_side(sub)  # detect, virtual-robot, pc (pyruntime/vision_cli.py; set args.run)
     return ap
 
 

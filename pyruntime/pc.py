@@ -36,6 +36,15 @@ from pathlib import Path
 
 import numpy as np
 
+from pyruntime.fw_adapter import StreamDecoder
+from pyruntime.fw_adapter import frame
+from pyruntime.fw_adapter import STATUS, TELEMETRY, telemetry_si
+from pyruntime import fw_adapter as FA
+from pyruntime import scenarios as S
+from pyruntime.behaviour import TwoStage
+from pyruntime.controllers import FloatController
+from pyruntime.twins import GeneratedMissingError, load_twins
+from pyruntime.vision import BallDetector, CalibrationError, load_calibration
 EXIT_BAD_INPUT, EXIT_LOST = 2, 1
 HEARTBEAT_S = 0.04
 CAMERA_LOSS_S = 1.0
@@ -55,6 +64,8 @@ def register(sub) -> None:
     p.add_argument("--latency", type=float, default=0.05, help="s from capture to arrival")
     p.add_argument("--duration", type=float, default=None,
                    help="stop after this many s of the robot's clock (TELEMETRY)")
+    p.add_argument("--link-timeout", type=float, default=LINK_LOSS_S, metavar="S",
+                   help="no TELEMETRY for this long (wall s) is a link loss (default %(default)s)")
     p.add_argument("--log", metavar="FILE", help="JSON lines, one per frame")
     p.add_argument("--plot", metavar="PATH", help="PNG at the end: path (fig. 15) and ball in polar "
                                                   "coordinates, bearing vs radius px (fig. 16)")
@@ -66,7 +77,6 @@ class Link:
 
     def __init__(self, port: str, baud: int):
         import serial
-        from pyruntime.fw_adapter import StreamDecoder
         self.ser = serial.Serial(port, baud, timeout=0.02)
         self.lock = threading.Lock()
         self.seq = 0
@@ -80,13 +90,11 @@ class Link:
         self._reader.start()
 
     def send(self, name: str, **fields) -> None:
-        from pyruntime.fw_adapter import frame
         with self.lock:
             self.seq = (self.seq + 1) & 0xFF
             self.ser.write(frame(name, self.seq, **fields))
 
     def _read(self):
-        from pyruntime.fw_adapter import STATUS, TELEMETRY, telemetry_si
         while not self.closed.is_set():
             try:
                 data = self.ser.read(512)
@@ -196,12 +204,6 @@ def _in_goal(ball, a, b) -> bool:
 
 def run(args) -> int:
     from derive.robot import RobotFileError, load_robot
-    from pyruntime import fw_adapter as FA
-    from pyruntime import scenarios as S
-    from pyruntime.behaviour import TwoStage
-    from pyruntime.controllers import FloatController
-    from pyruntime.twins import GeneratedMissingError, load_twins
-    from pyruntime.vision import BallDetector, CalibrationError, load_calibration
     link = cam = None
     try:
         calib = load_calibration(args.calib)
@@ -260,8 +262,8 @@ def run(args) -> int:
             if link.error:
                 code, why = EXIT_LOST, link.error
                 break
-            if now - (link.tlm[-1][0] if link.tlm else t0) > LINK_LOSS_S:
-                code, why = EXIT_LOST, f"link: no TELEMETRY for {LINK_LOSS_S:g} s"
+            if now - (link.tlm[-1][0] if link.tlm else t0) > args.link_timeout:
+                code, why = EXIT_LOST, f"link: no TELEMETRY for {args.link_timeout:g} s"
                 break
             if now - max(cam.t, t0) > CAMERA_LOSS_S:
                 code, why = EXIT_LOST, f"camera: no frame for {CAMERA_LOSS_S:g} s (robot stopped)"

@@ -33,6 +33,18 @@ from pathlib import Path
 
 import numpy as np
 
+from pyruntime import scenarios as S
+from pyruntime.fw_adapter import HostFirmware, frame
+from pyruntime.plant import ideal_step
+from pyruntime.render_omni import OmniRenderer
+from pyruntime.twins import load_twins
+from pyruntime.vision import load_calibration
+from pyruntime.world import ball_step, make_goal
+from pyruntime.render_omni import Scene
+from pyruntime.camera_stream import MjpegServer
+from pyruntime.fw_adapter import FirmwareError
+from pyruntime.scenarios import ScenarioError
+from pyruntime.vision import CalibrationError
 EXIT_BAD_INPUT = 2
 
 
@@ -58,13 +70,6 @@ def register(sub) -> None:
 class VirtualRobot:
     def __init__(self, args):
         from derive.robot import load_robot
-        from pyruntime import scenarios as S
-        from pyruntime.fw_adapter import HostFirmware, frame
-        from pyruntime.plant import ideal_step
-        from pyruntime.render_omni import OmniRenderer
-        from pyruntime.twins import load_twins
-        from pyruntime.vision import load_calibration
-        from pyruntime.world import ball_step, make_goal
         import casadi as ca
         if not args.speed > 0:
             raise ValueError(f"--speed {args.speed}: must be > 0")
@@ -142,7 +147,6 @@ class VirtualRobot:
 
         def renderer():
             import cv2
-            from pyruntime.render_omni import Scene
             k = 0
             while not stop.is_set():
                 try:
@@ -236,12 +240,8 @@ class VirtualRobot:
 
 
 def run(args) -> int:
-    from pyruntime.camera_stream import MjpegServer
     from wmrio.render import write_bytes as write_atomic
-    from pyruntime.fw_adapter import FirmwareError
-    from pyruntime.scenarios import ScenarioError
     from derive.robot import RobotFileError
-    from pyruntime.vision import CalibrationError
     try:
         if args.json and not Path(args.json).parent.is_dir():
             raise ValueError(f"{args.json}: folder {Path(args.json).parent} does not exist")

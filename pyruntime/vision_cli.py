@@ -11,6 +11,8 @@ import json
 import sys
 from pathlib import Path
 
+from pyruntime import pc, virtual_robot
+from pyruntime.vision import BallDetector, CalibrationError, load_calibration
 EXIT_BAD_INPUT = 2
 DEFAULT_CALIB = "robots/omni-calib.toml"
 
@@ -25,7 +27,6 @@ def register(sub) -> None:
                    help='write [{"file", "found", "bearing_deg", "radius_px"}] here')
     d.add_argument("--annotate", metavar="DIR", help="write each image with the detection drawn into DIR")
     d.set_defaults(run=run_detect)
-    from pyruntime import pc, virtual_robot
     virtual_robot.register(sub)
     pc.register(sub)
 
@@ -33,7 +34,6 @@ def register(sub) -> None:
 def run_detect(args) -> int:
     """python -m pyruntime detect IMAGE... [--calib FILE] [--json OUT] [--annotate DIR]."""
     from wmrio.render import write_bytes as write_atomic
-    from pyruntime.vision import BallDetector, CalibrationError, load_calibration
     try:
         import cv2
         import numpy as np

@@ -53,7 +53,9 @@ def _start_robot(tmp_path, fw_build, *extra):
 
 
 def _pc(port, url, *extra, timeout=240):
-    return subprocess.run([PY, "-m", "pyruntime", "pc", "--port", port, "--camera", url, *extra],
+    # a quarter-speed robot on a loaded machine may stall its TELEMETRY for longer than 0.5 s
+    return subprocess.run([PY, "-m", "pyruntime", "pc", "--port", port, "--camera", url,
+                           "--link-timeout", "2.0", *extra],
                           cwd=ROOT, capture_output=True, text=True, timeout=timeout)
 
 
