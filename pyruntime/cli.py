@@ -25,6 +25,7 @@ from pyruntime.plant import PlantError
 from pyruntime.plots import render
 from pyruntime.sil.build import SilError
 from pyruntime.twins import GeneratedMissingError, load_twins
+from pyruntime.vision_cli import register as register_pc_side
 from pyruntime.world import WorldError
 from wmrio.render import write_bytes
 
@@ -98,6 +99,7 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--plot", metavar="PATH", help="with --replay: write its PNG figure here")
     w.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     w.add_argument("--force", action="store_true", help="run even when the campaign is over the work limit")
+    register_pc_side(sub)  # detect, virtual-robot, pc (pyruntime/vision_cli.py; set args.run)
     return ap
 
 
@@ -161,6 +163,8 @@ def main(argv=None) -> int:
         args = ap.parse_args(argv)
     except SystemExit as e:  # argparse already printed its one-line error (or --help)
         return int(e.code or 0)
+    if getattr(args, "run", None):  # detect, virtual-robot, pc (pyruntime/vision_cli.py)
+        return args.run(args)
     try:
         if args.cmd == "sweep":
             return sweep_main(args)
