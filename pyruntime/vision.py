@@ -96,8 +96,9 @@ def wrap180(a: float) -> float:
 
 
 def _number(path, key, v, lo, hi, lo_open=False, hi_open=False) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise CalibrationError(f"{path}: {key} = {v!r}: not a finite number ({CALIBRATION_KEYS[key.split('[')[0]][1]})")
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or \
+            (isinstance(v, int) and not -2**63 <= v < 2**63) or not math.isfinite(v):
+        raise CalibrationError(f"{path}: {key} = {v!r:.40}: not a finite number ({CALIBRATION_KEYS[key.split('[')[0]][1]})")
     if (v < lo or (lo_open and v == lo)) or (v > hi or (hi_open and v == hi)):
         raise CalibrationError(f"{path}: {key} = {v!r}: implausible ({CALIBRATION_KEYS[key.split('[')[0]][1]})")
     return float(v)

@@ -1,5 +1,6 @@
 """Property-based fuzz (hypothesis) of the input formats beside the robot and scenario files
-(which have their own): the board file, the wheel-list robot file and the campaign spec.
+(which have their own): the board file, the wheel-list robot file, the campaign spec and
+the camera calibration.
 Mutations of the shipped files (values replaced by nan, +-inf, 0, negatives, 1e+-308,
 strings, lists, tables; keys deleted; the text truncated or a key duplicated) must be
 accepted or refused with one line of the format's own error naming the file, never with
@@ -18,6 +19,7 @@ from hypothesis import strategies as st
 
 from derive.robot import RobotFileError, load_robot, parse_robot
 from pyruntime.sweep import SweepError, load_spec, parse_spec
+from pyruntime.vision import CalibrationError, load_calibration, parse_calibration
 from wmrio.board import BoardError, load_board_doc, parse_board_doc
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,6 +33,8 @@ FORMATS = {
                    RobotFileError),
     "campaign spec": ([ROOT / "campaigns" / "ball-mismatch.toml"],
                       lambda d, p: parse_spec(d, p), load_spec, SweepError),
+    "camera calibration": ([ROOT / "robots" / "omni-calib.toml"], parse_calibration,
+                           load_calibration, CalibrationError),
 }
 
 
