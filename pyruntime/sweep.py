@@ -523,15 +523,14 @@ def campaign(spec: Spec, out: Path, robot_path: str, generated: str | None = Non
     robot, _, _ = _setup(robot_path, generated)
     check_work(spec, robot, force)
     kind = _base(spec, robot).kind
-    out.mkdir(parents=True, exist_ok=True)
     cdir = out / "chunks" / spec.text_hash
-    cdir.mkdir(parents=True, exist_ok=True)
-    probe = cdir / ".write-probe"
-    try:
+    try:        # the output folder must be writable before any run starts
+        cdir.mkdir(parents=True, exist_ok=True)
+        probe = cdir / ".write-probe"
         probe.write_text("")
         probe.unlink()
     except OSError as e:
-        raise SweepError(f"{out}: cannot write ({e.strerror})") from None
+        raise SweepError(f"{out}: cannot write ({e.strerror or type(e).__name__})") from None
     rows: dict[int, list] = {}
     for k in range(spec.chunks()):
         f = cdir / f"chunk-{k:06d}.json"
