@@ -27,7 +27,7 @@ import numpy as np
 from pyruntime.vision import Calibration
 from pyruntime.world import BallModel, Body
 
-SIZE = (640, 480)                  # columns, rows (the image size)
+SIZE = (640, 480)                  # columns, rows (the PC program's camera image size)
 FIELD_GREEN = (40, 140, 50)        # BGR
 FIELD_GREEN_2 = (36, 128, 46)      # mowing stripes, 0.5 m wide
 LINE_WHITE = (225, 225, 225)
