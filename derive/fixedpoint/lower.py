@@ -142,7 +142,7 @@ class _Lowering:
     # ---- constructors --------------------------------------------------------------
     def load(self, arg: ArgSpec, i: int) -> Val:
         f = arg.frac[i]
-        rng = Interval(Fraction(arg.ilo[i]) / 2**f, Fraction(arg.ihi[i]) / 2**f)
+        rng = Interval(Fraction(arg.ilo[i]) / Fraction(2) ** f, Fraction(arg.ihi[i]) / Fraction(2) ** f)
         v = Val(f"a_{arg.name}_{i}", arg.bits, f, arg.ilo[i], arg.ihi[i], rng, Fraction(0))
         op = Op("load", v, arg=arg.name, index=i, lo=arg.ilo[i], hi=arg.ihi[i])
         self._loads[id(v)] = op
@@ -747,7 +747,8 @@ def _cost(p: Program) -> int:
 
 def _meets_bounds(p: Program) -> bool:
     """Every output bound <= 2 LSB of its format and <= 1 % of its range."""
-    return all(e <= 2 * Fraction(1, 2**f) and e <= Fraction(ihi - ilo, 2**f) / 100
+    # 2^-f as an exact Fraction: f may be negative (FRAC_MIN), where 2**f is a float
+    return all(e <= 2 / Fraction(2) ** f and e <= Fraction(ihi - ilo) / Fraction(2) ** f / 100
                for o in p.outputs for f, ilo, ihi, e in zip(o.frac, o.ilo, o.ihi, o.err))
 
 
@@ -780,7 +781,7 @@ def lower_function(fn, in_specs: dict[str, InSpec], out_specs: dict[str, OutSpec
     # time wherever every bound and Q format still holds: greedy, the products that alone
     # use least of the outputs' error budget first
     def slack_used(p: Program) -> Fraction:
-        return max(e / (2 * Fraction(1, 2**f)) for o in p.outputs for f, e in zip(o.frac, o.err))
+        return max(e * Fraction(2) ** f / 2 for o in p.outputs for f, e in zip(o.frac, o.err))
 
     ranked = []
     for site in best.wide_sites:
