@@ -255,7 +255,7 @@ class _Lowering:
             an = self.narrow(a)
             # |b| + e_b for a value; |c| + e_c <= |lit| / 2^fc + 2 e_c for a constant
             bmag = (b.rng.mag + b.err if b is not None
-                    else Fraction(abs(blit) + 1, 2**bfrac))
+                    else Fraction(abs(blit) + 1) / Fraction(2) ** bfrac)
             err += (an.err - a.err) * bmag
             a = an
         if a.bits == 32 and choose_frac(16, a.rng.mag + a.err) >= a.frac:
