@@ -236,3 +236,11 @@ def test_cli_on_random_valid_documents(tmp_path, doc):
                 assert len(lines) == 1 and str(f) in lines[0], res.stderr
                 assert not out.exists()
                 assert not accepted or module == "derive.fixedpoint", res.stderr
+
+
+def test_negative_q_formats_lower_without_an_internal_error(tmp_path):
+    """The fuzz's falsifying robot (negative Q formats: 2^-f was once a float denominator):
+    derive.fixedpoint succeeds or refuses in one line with exit 2, never exit 1."""
+    res = _run("derive.fixedpoint", ROOT / "tests" / "data" / "negative-frac.toml", tmp_path / "c")
+    assert res.returncode in (0, 2), res.stderr
+    assert "internal error" not in res.stderr and "Traceback" not in res.stderr
