@@ -63,14 +63,22 @@ def test_motion_image_runs_one_second_under_load(motion):
     assert s["rx_frames"] == motion["pc_frames_sent"] > 50   # 1 s: 50 setpoints, 10 heartbeats, SET_MODE
     assert s["rx_bad_header"] == s["rx_bad_crc"] == s["rx_bad_msg"] == s["rx_noise"] == 0
     assert s["axis_rx_bad"] == 0
+    # the partner's replies reach the master intact: each is taken (a period without a timeout)
+    # or, when the master's SEQ has fallen behind the partner's after skipped steps, counted
+    # stale; bytes garbled on the way give neither (gpsim's EUSART at BRG16 = 1, SPBRG = 15)
+    if motion["deadline_misses"] == 0:
+        assert s["axis_stale"] == 0 and s["axis_timeouts_r"] <= 1 and s["axis_timeouts_l"] <= 1
+    else:
+        assert s["axis_stale"] > 0 or s["axis_timeouts_r"] < motion["ticks"] - s["motion_skipped"] - 1
     # every period was busy: not idle (the law runs; the check of the idle measure)
     assert 0.3 < motion["cpu_load"] <= 1.0
     assert 0 <= motion["latency_min_cycles"] <= 8     # the flag-time model holds
     assert motion["isr_max_cycles"] > 0
 
 
-@pytest.mark.xfail(strict=True, reason="motion image: ~79 % load and late steps at 1 kHz with "
-                   "computed torque (laws 7 575 cycles + glue + 56 link interrupts per period)")
+@pytest.mark.xfail(strict=True, reason="motion image: ~97 % load and late steps at 1 kHz with "
+                   "computed torque and valid replies (laws ~7 500 cycles + link ~6 000 + step glue "
+                   "~3 500 per period, firmware/README.md)")
 def test_motion_load_goal(motion):
     assert motion["cpu_load"] <= 0.70 and motion["deadline_misses"] == 0
 

@@ -53,11 +53,24 @@ typedef struct {
     uint8_t buf[FW_AL_FRAME_MAX];
     uint8_t n;            /* bytes held */
     uint8_t cons;         /* bytes of the frame fw_al_poll returned, dropped next time */
+    uint8_t len;          /* length of the candidate at buf[0] once its header passed, else 0 */
     uint8_t ta_lo, ta_hi;
     uint16_t bad;         /* candidates dropped (header or CRC) and bytes skipped, mod 2^16 */
 } fw_al_rx_t;
 
 uint32_t fw_crc32(const uint8_t FW_DATA *p, uint8_t n);
+/* zlib's CRC table, entry i as its four bytes (little-endian) at 4 i */
+extern const uint8_t FW_CODE fw_crc_t[1024];
+#if defined(__SDCC_pic16)
+/* the PIC18 routine's scratch block: p, n in; c out (the CRC, complemented: zlib's value) */
+typedef struct {
+    const uint8_t FW_DATA *p;
+    uint8_t n;
+    uint8_t bsr;
+    union { uint32_t v; uint8_t b[4]; } c;
+} fw_crc_s_t;
+extern fw_crc_s_t fw_crc_s;
+#endif
 
 void fw_al_rx_init(fw_al_rx_t FW_DATA *r, uint8_t ta_lo, uint8_t ta_hi);
 /* append one received byte, then call fw_al_poll until it returns 0 */
@@ -66,6 +79,11 @@ void fw_al_push(fw_al_rx_t FW_DATA *r, uint8_t b);
  * the next call. A candidate that fails is dropped one byte at a time and the search
  * restarts inside it, so a valid frame that begins inside a corrupt one is found. */
 uint8_t fw_al_poll(fw_al_rx_t FW_DATA *r);
+/* after fw_al_poll returned 0: the bytes that may be appended at FW_AL_END(r) (then r.n +=
+ * their count) before fw_al_poll must look again, the same as pushing them one by one: the
+ * rest of a candidate whose header passed, else 1 */
+#define FW_AL_ROOM(r) ((r).len ? (uint8_t)((r).len - (r).n) : 1u)
+#define FW_AL_END(r) (&(r).buf[(r).n])
 /* frame bytes into out (FW_AL_*_FRAME bytes); return the length */
 uint8_t fw_al_req_encode(uint8_t FW_DATA *out, uint8_t axis, uint8_t seq, const fw_al_req_t FW_DATA *q);
 uint8_t fw_al_rep_encode(uint8_t FW_DATA *out, uint8_t axis, uint8_t seq, const fw_al_rep_t FW_DATA *p);

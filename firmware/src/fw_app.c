@@ -50,7 +50,6 @@ typedef struct {
 #define OF_FW(m) ((uint8_t FW_DATA *)&fw + offsetof(fw_state_t, m))
 #define OF_LAW(m) ((uint8_t FW_DATA *)&fw_law + offsetof(fw_law_t, m))
 #define OF_MSG(m) ((uint8_t FW_DATA *)&fw_rx + offsetof(fw_parser_t, u.f.cmd.m))
-#define OF_TLM(m) ((uint8_t FW_DATA *)&fw_tx + offsetof(fw_tx_t, t.tlm.m))
 #define Q16 FW_WIRE_FRAC
 /* shifts: element i of argument A of function F from source frac S_i */
 #define SH2(F, A, S0, S1) {WMR_##F##_##A##_FRAC_0 - (S0), WMR_##F##_##A##_FRAC_1 - (S1)}
@@ -58,12 +57,12 @@ typedef struct {
 
 enum {
 #if FW_LAW_LYAPUNOV
-    J_LY_QD, J_LY_KP, J_LY_KD, J_LY_XQ, J_LY_XE, J_LY_TAU,
+    J_LY_QD, J_LY_KP, J_LY_KD,
 #endif
 #if FW_LAW_COMPUTED_TORQUE
-    J_CT_PD, J_CT_PV, J_CT_PA, J_CT_KP, J_CT_KD, J_CT_XQ, J_CT_XE, J_CT_TAU,
+    J_CT_PD, J_CT_PV, J_CT_PA, J_CT_KP, J_CT_KD,
 #endif
-    J_POSE, J_ODO, J_IREF, J_T_Q, J_T_ETA, J_T_IM, J_T_IR, J_T_DU, J_N
+    J_POSE, J_N
 };
 
 static const cv_job_t FW_CODE cv_job[J_N] = {
@@ -72,12 +71,6 @@ static const cv_job_t FW_CODE cv_job[J_N] = {
     {JOB(OF_MSG(q_d), int32_t, OF_LAW(ly_qd), fw_lyapunov_q_d_t, 3), SH3(LYAPUNOV, Q_D, Q16, Q16, Q16)},
     {JOB(OF_MSG(lyap_gains.kp), int32_t, OF_LAW(ly_kp), fw_lyapunov_Kp_t, 3), SH3(LYAPUNOV, KP, Q16, Q16, Q16)},
     {JOB(OF_MSG(lyap_gains.kd), int32_t, OF_LAW(ly_kd), fw_lyapunov_Kd_t, 3), SH3(LYAPUNOV, KD, Q16, Q16, Q16)},
-    /* state: pose (odometry format), speeds (Q16) */
-    {JOB(OF_FW(q), fw_odometry_q_t, OF_LAW(step.ly.x), fw_lyapunov_x_t, 3), SH3(LYAPUNOV, X, WMR_ODOMETRY_Q_FRAC_0, WMR_ODOMETRY_Q_FRAC_1, WMR_ODOMETRY_Q_FRAC_2)},
-    {JOB(OF_FW(eta_q16), int32_t, OF_LAW(step.ly.x[3]), fw_lyapunov_x_t, 2),
-     {WMR_LYAPUNOV_X_FRAC_3 - Q16, WMR_LYAPUNOV_X_FRAC_4 - Q16}},
-    {JOB(OF_LAW(step.ly.tau), fw_lyapunov_tau_t, OF_LAW(tau_c), fw_torque_to_current_tau_t, 2),
-     SH2(TORQUE_TO_CURRENT, TAU, WMR_LYAPUNOV_TAU_FRAC_0, WMR_LYAPUNOV_TAU_FRAC_1)},
 #endif
 #if FW_LAW_COMPUTED_TORQUE
     {JOB(OF_MSG(ct_sp.p_d), int32_t, OF_LAW(ct_pd), fw_computed_torque_p_d_t, 2), SH2(COMPUTED_TORQUE, P_D, Q16, Q16)},
@@ -85,29 +78,42 @@ static const cv_job_t FW_CODE cv_job[J_N] = {
     {JOB(OF_MSG(ct_sp.p_d_ddot), int32_t, OF_LAW(ct_pa), fw_computed_torque_p_d_ddot_t, 2), SH2(COMPUTED_TORQUE, P_D_DDOT, Q16, Q16)},
     {JOB(OF_MSG(ct_gains.kp), int32_t, OF_LAW(ct_kp), fw_computed_torque_Kp_t, 2), SH2(COMPUTED_TORQUE, KP, Q16, Q16)},
     {JOB(OF_MSG(ct_gains.kd), int32_t, OF_LAW(ct_kd), fw_computed_torque_Kd_t, 2), SH2(COMPUTED_TORQUE, KD, Q16, Q16)},
-    {JOB(OF_FW(q), fw_odometry_q_t, OF_LAW(step.ct.x), fw_computed_torque_x_t, 3), SH3(COMPUTED_TORQUE, X, WMR_ODOMETRY_Q_FRAC_0, WMR_ODOMETRY_Q_FRAC_1, WMR_ODOMETRY_Q_FRAC_2)},
-    {JOB(OF_FW(eta_q16), int32_t, OF_LAW(step.ct.x[3]), fw_computed_torque_x_t, 2),
-     {WMR_COMPUTED_TORQUE_X_FRAC_3 - Q16, WMR_COMPUTED_TORQUE_X_FRAC_4 - Q16}},
-    {JOB(OF_LAW(step.ct.tau), fw_computed_torque_tau_t, OF_LAW(tau_c), fw_torque_to_current_tau_t, 2),
-     SH2(TORQUE_TO_CURRENT, TAU, WMR_COMPUTED_TORQUE_TAU_FRAC_0, WMR_COMPUTED_TORQUE_TAU_FRAC_1)},
 #endif
     /* SET_POSE */
     {JOB(OF_MSG(pose), int32_t, OF_FW(q), fw_odometry_q_t, 3), SH3(ODOMETRY, Q, Q16, Q16, Q16)},
-    /* odometry q_next -> q; torque_to_current i_ref -> current_loop i_ref */
-    {JOB(OF_LAW(step.odo.qn), fw_odometry_q_next_t, OF_FW(q), fw_odometry_q_t, 3),
-     SH3(ODOMETRY, Q, WMR_ODOMETRY_Q_NEXT_FRAC_0, WMR_ODOMETRY_Q_NEXT_FRAC_1, WMR_ODOMETRY_Q_NEXT_FRAC_2)},
-    {JOB(OF_LAW(ir), fw_torque_to_current_i_ref_t, OF_LAW(ic), fw_current_loop_i_ref_t, 2),
-     SH2(CURRENT_LOOP, I_REF, WMR_TORQUE_TO_CURRENT_I_REF_FRAC_0, WMR_TORQUE_TO_CURRENT_I_REF_FRAC_1)},
-    /* telemetry: -> Q16 (duty stays Q15) */
-    {JOB(OF_FW(q), fw_odometry_q_t, OF_TLM(q), int32_t, 3),
-     {Q16 - WMR_ODOMETRY_Q_FRAC_0, Q16 - WMR_ODOMETRY_Q_FRAC_1, Q16 - WMR_ODOMETRY_Q_FRAC_2}},
-    {JOB(OF_FW(eta_q16), int32_t, OF_TLM(eta), int32_t, 2), {0, 0}},
-    {JOB(OF_LAW(step.snap.i_meas), fw_current_loop_i_meas_t, OF_TLM(i_meas), int32_t, 2),
-     {Q16 - WMR_CURRENT_LOOP_I_MEAS_FRAC_0, Q16 - WMR_CURRENT_LOOP_I_MEAS_FRAC_1}},
-    {JOB(OF_LAW(step.snap.i_ref), fw_current_loop_i_ref_t, OF_TLM(i_ref), int32_t, 2),
-     {Q16 - WMR_CURRENT_LOOP_I_REF_FRAC_0, Q16 - WMR_CURRENT_LOOP_I_REF_FRAC_1}},
-    {JOB(OF_LAW(step.snap.duty), int16_t, OF_TLM(duty), int16_t, 2), {0, 0}},
 };
+
+/* The conversions of every motion step and telemetry frame are the same per element as a
+ * job's, with the shift a literal: straight-line code (a whole-byte shift and < 8 bits),
+ * folded to a copy where the formats agree, instead of fw_cvs's loops over bits and
+ * elements (~300 cycles per element on the PIC18). CV(d, DT, s, SH): d (of type DT,
+ * int16 or int32) = s (int16 or int32) * 2^SH, SH > 0 saturating, SH < 0 rounded half up,
+ * then saturated to DT: FW_REQ + FW_ARG of fw_fixed.h. */
+#define CV_L(SH) ((SH) > 0 ? (uint8_t)(SH) : 0u)        /* left count (0 when unused) */
+#define CV_R(SH) ((SH) < 0 ? (uint8_t)(-(SH) - 1) : 0u) /* right count - 1 */
+#define CV(d, DT, s, SH)                                                                       \
+    do {                                                                                       \
+        int32_t v_ = (int32_t)(s);                                                             \
+        if ((SH) > 0) {                                                                        \
+            if (v_ > (INT32_MAX >> CV_L(SH))) v_ = INT32_MAX;                                  \
+            else if (v_ < -(INT32_MAX >> CV_L(SH)) - 1) v_ = INT32_MIN;                        \
+            else v_ = (int32_t)(((uint32_t)v_ << (CV_L(SH) % 8u)) << (CV_L(SH) / 8u * 8u));    \
+        } else if ((SH) < 0) {                                                                 \
+            v_ = FW_ASR32(v_, CV_R(SH));                                                       \
+            v_ = (v_ >> 1) + (v_ & 1);                                                         \
+        }                                                                                      \
+        if (sizeof(DT) == 2u) {                                                                \
+            if (v_ > INT16_MAX) v_ = INT16_MAX;                                                \
+            else if (v_ < INT16_MIN) v_ = INT16_MIN;                                           \
+        }                                                                                      \
+        (d) = (DT)v_;                                                                          \
+    } while (0)
+/* the elements of a same-type copy where every shift is 0: a plain copy (F, A: the
+ * destination's function and argument, S_i the source's fracs) */
+#define CV2(d, DT, s, F, A, S0, S1) \
+    do { CV((d)[0], DT, (s)[0], WMR_##F##_##A##_FRAC_0 - (S0)); CV((d)[1], DT, (s)[1], WMR_##F##_##A##_FRAC_1 - (S1)); } while (0)
+#define CV3(d, DT, s, F, A, S0, S1, S2) \
+    do { CV2(d, DT, s, F, A, S0, S1); CV((d)[2], DT, (s)[2], WMR_##F##_##A##_FRAC_2 - (S2)); } while (0)
 
 /* saturate to int16 (background) */
 static int16_t sat16(int32_t v) {
@@ -336,7 +342,8 @@ static void ms_sense(void) {
 
     /* pose: odometry over this period (eq. 10 integrated by the generated code) */
     wmr_odometry(fw.q, fw_law.step.odo.dth, fw_law.step.odo.qn);
-    fw_cvs(CVS(J_ODO, 1));
+    CV3(fw.q, fw_odometry_q_t, fw_law.step.odo.qn, ODOMETRY, Q, WMR_ODOMETRY_Q_NEXT_FRAC_0,
+        WMR_ODOMETRY_Q_NEXT_FRAC_1, WMR_ODOMETRY_Q_NEXT_FRAC_2);
 
     /* speeds: eta = [[a, a], [b, -b]] (wR, wL) (eq. 12 inverted, contract.json's
      * eta_from_wheels; a, b in the scales), over the window */
@@ -377,20 +384,28 @@ static void ms_unmirror(void) {
 static void ms_law(void) {
 #if FW_LAW_LYAPUNOV
     if (fw.mode == FW_MODE_LYAPUNOV) {
-        fw_cvs(CVS(J_LY_XQ, 2));
+        CV3(fw_law.step.ly.x, fw_lyapunov_x_t, fw.q, LYAPUNOV, X, WMR_ODOMETRY_Q_FRAC_0,
+            WMR_ODOMETRY_Q_FRAC_1, WMR_ODOMETRY_Q_FRAC_2);
+        CV(fw_law.step.ly.x[3], fw_lyapunov_x_t, fw.eta_q16[0], WMR_LYAPUNOV_X_FRAC_3 - Q16);
+        CV(fw_law.step.ly.x[4], fw_lyapunov_x_t, fw.eta_q16[1], WMR_LYAPUNOV_X_FRAC_4 - Q16);
         wmr_lyapunov(fw_law.step.ly.x, fw_law.ly_qd, fw_law.ly_kp, fw_law.ly_kd, fw_law.step.ly.tau);
-        fw_cvs(CVS(J_LY_TAU, 1));
+        CV2(fw_law.tau_c, fw_torque_to_current_tau_t, fw_law.step.ly.tau, TORQUE_TO_CURRENT, TAU,
+            WMR_LYAPUNOV_TAU_FRAC_0, WMR_LYAPUNOV_TAU_FRAC_1);
     } else
 #endif
 #if FW_LAW_COMPUTED_TORQUE
     if (fw.mode == FW_MODE_COMPUTED_TORQUE || fw.mode == FW_MODE_FRONT) {
-        fw_cvs(CVS(J_CT_XQ, 2));
+        CV3(fw_law.step.ct.x, fw_computed_torque_x_t, fw.q, COMPUTED_TORQUE, X, WMR_ODOMETRY_Q_FRAC_0,
+            WMR_ODOMETRY_Q_FRAC_1, WMR_ODOMETRY_Q_FRAC_2);
+        CV(fw_law.step.ct.x[3], fw_computed_torque_x_t, fw.eta_q16[0], WMR_COMPUTED_TORQUE_X_FRAC_3 - Q16);
+        CV(fw_law.step.ct.x[4], fw_computed_torque_x_t, fw.eta_q16[1], WMR_COMPUTED_TORQUE_X_FRAC_4 - Q16);
 #if FW_LAW_FRONT
         if (fw.mode == FW_MODE_FRONT) ms_mirror();
 #endif
         wmr_computed_torque(fw_law.step.ct.x, fw_law.ct_pd, fw_law.ct_pv, fw_law.ct_pa, fw_law.ct_kp,
                             fw_law.ct_kd, fw_law.step.ct.tau);
-        fw_cvs(CVS(J_CT_TAU, 1));
+        CV2(fw_law.tau_c, fw_torque_to_current_tau_t, fw_law.step.ct.tau, TORQUE_TO_CURRENT, TAU,
+            WMR_COMPUTED_TORQUE_TAU_FRAC_0, WMR_COMPUTED_TORQUE_TAU_FRAC_1);
 #if FW_LAW_FRONT
         if (fw.mode == FW_MODE_FRONT) ms_unmirror();
 #endif
@@ -404,7 +419,8 @@ static void ms_law(void) {
 /* torque -> current reference (sent to the axes with the next step's requests); step accounting */
 static void ms_publish(void) {
     wmr_torque_to_current(fw_law.tau_c, fw_law.ir);
-    fw_cvs(CVS(J_IREF, 1));
+    CV2(fw_law.ic, fw_current_loop_i_ref_t, fw_law.ir, CURRENT_LOOP, I_REF,
+        WMR_TORQUE_TO_CURRENT_I_REF_FRAC_0, WMR_TORQUE_TO_CURRENT_I_REF_FRAC_1);
 
     FW_BUSY(); /* host: the simulated timer may preempt here to model the step's run time */
     fw.io.i_ref[0] = fw_law.ic[0]; /* sent at the start of the next step */
@@ -460,13 +476,32 @@ void fw_status(void) {
     fw_tx.s.status.axis_link_bad_l = fw.al_link_bad[1];
 }
 
-/* the axes' replies to the latest request: encoder, current, duty, bridge, counters */
-void fw_axis_link_poll(void) {
-    uint16_t c;
-    fw_al_rep_t r;
+#if defined(__SDCC)
+#include "hal_pic18f26k22.h" /* hal_al_read: the receive ring in bulk */
+#define AL_READ(d, n) hal_al_read(d, n)
+#else
+/* host: its HAL reads one byte at a time */
+static uint8_t al_read(uint8_t FW_DATA *d, uint8_t n) {
     uint8_t k;
-    while ((c = hal_al_getc()) != 0u) {
-        fw_al_push(&fw.al_rx, (uint8_t)c);
+    uint16_t c;
+    for (k = 0; k < n && (c = hal_al_getc()) != 0u; k++) d[k] = (uint8_t)c;
+    return k;
+}
+#define AL_READ(d, n) al_read(d, n)
+#endif
+
+/* the axes' replies to the latest request: encoder, current, duty, bridge, counters. The
+ * receiver takes the ring's bytes in runs up to its next decision (a sync byte, a TA, a
+ * complete candidate: FW_AL_ROOM), and fw_al_poll looks only then: the same result as
+ * pushing and polling byte by byte, at a fraction of the cycles (36 bytes per period). */
+void fw_axis_link_poll(void) {
+    fw_al_rep_t r;
+    uint8_t k, room, got;
+    for (;;) {
+        room = FW_AL_ROOM(fw.al_rx);
+        got = AL_READ(FW_AL_END(fw.al_rx), room);
+        fw.al_rx.n = (uint8_t)(fw.al_rx.n + got);
+        if (got != room) return; /* the ring ran empty before the next decision */
         while (fw_al_poll(&fw.al_rx)) {
             if (fw.al_rx.buf[2] != fw.al_seq) { /* a late reply to an older request */
                 fw_cnt_inc(FW_CNT_AXIS_STALE);
@@ -502,7 +537,18 @@ static void send_telemetry(void) {
     fw_tx.t.tlm.flags = f;
     fw_tx.t.tlm.last_seq = fw.last_seq;
     fw_tx.t.tlm.reserved = 0;
-    fw_cvs(CVS(J_T_Q, 5));
+    /* -> Q16 (duty stays Q15) */
+    CV(fw_tx.t.tlm.q[0], int32_t, fw.q[0], Q16 - WMR_ODOMETRY_Q_FRAC_0);
+    CV(fw_tx.t.tlm.q[1], int32_t, fw.q[1], Q16 - WMR_ODOMETRY_Q_FRAC_1);
+    CV(fw_tx.t.tlm.q[2], int32_t, fw.q[2], Q16 - WMR_ODOMETRY_Q_FRAC_2);
+    fw_tx.t.tlm.eta[0] = fw.eta_q16[0];
+    fw_tx.t.tlm.eta[1] = fw.eta_q16[1];
+    CV(fw_tx.t.tlm.i_meas[0], int32_t, fw_law.step.snap.i_meas[0], Q16 - WMR_CURRENT_LOOP_I_MEAS_FRAC_0);
+    CV(fw_tx.t.tlm.i_meas[1], int32_t, fw_law.step.snap.i_meas[1], Q16 - WMR_CURRENT_LOOP_I_MEAS_FRAC_1);
+    CV(fw_tx.t.tlm.i_ref[0], int32_t, fw_law.step.snap.i_ref[0], Q16 - WMR_CURRENT_LOOP_I_REF_FRAC_0);
+    CV(fw_tx.t.tlm.i_ref[1], int32_t, fw_law.step.snap.i_ref[1], Q16 - WMR_CURRENT_LOOP_I_REF_FRAC_1);
+    fw_tx.t.tlm.duty[0] = fw_law.step.snap.duty[0];
+    fw_tx.t.tlm.duty[1] = fw_law.step.snap.duty[1];
     send_frame(FW_MSG_TELEMETRY, (uint8_t)fw.tick);
 }
 

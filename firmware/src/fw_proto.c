@@ -107,16 +107,17 @@ uint8_t fw_parser_poll(uint8_t flush) {
 
 uint8_t fw_tx_finish(uint8_t id, uint8_t seq) {
     uint32_t c;
-    uint8_t len = id == FW_MSG_STATUS ? FW_STATUS_PAYLOAD : FW_TLM_PAYLOAD, i;
+    uint8_t len = id == FW_MSG_STATUS ? FW_STATUS_PAYLOAD : FW_TLM_PAYLOAD;
+    uint8_t FW_DATA *q = &fw_tx.b[FW_HDR_LEN + len];
     fw_tx.b[0] = FW_SYNC;
     fw_tx.b[1] = len;
     fw_tx.b[2] = id;
     fw_tx.b[3] = seq;
     c = fw_crc32(&fw_tx.b[1], (uint8_t)(3u + len));
-    for (i = 0; i < 4u; i++) {
-        fw_tx.b[FW_HDR_LEN + len + i] = (uint8_t)c;
-        c >>= 8;
-    }
+    q[0] = (uint8_t)c; /* shifts by whole bytes: byte moves on the PIC18 */
+    q[1] = (uint8_t)(c >> 8);
+    q[2] = (uint8_t)(c >> 16);
+    q[3] = (uint8_t)(c >> 24);
     return (uint8_t)(len + FW_HDR_LEN + FW_CRC_LEN);
 }
 

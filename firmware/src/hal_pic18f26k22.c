@@ -19,9 +19,8 @@
 #error "the motion tick must be a multiple of 160 cycles up to 40960 (Timer2 1:16, 1:10)"
 #endif
 
-/* the rings and send pointers; the interrupt side is HAL_PIC_ISR_UARTS() (hal_pic18f26k22.h),
- * written out in the vector so that it calls nothing: sdcc then saves only what it uses
- * (a byte arrives every 10 us on the axis link, 56 interrupts per motion period) */
+/* the rings and send pointers; the interrupt side is isr_low (main_motion_pic.c, assembly:
+ * a byte every 10 us on the axis link, 56 interrupts per motion period) */
 uint8_t rx_buf[RX_MASK + 1u];
 volatile uint8_t rx_head, rx_tail;
 const uint8_t FW_DATA *tx_p;
@@ -57,10 +56,20 @@ void hal_init(void) {
     RCSTA1 = 0x90;            /* SPEN, CREN */
     IPR1 &= (uint8_t)~0x30u;  /* RC1IP, TX1IP low */
     PIE1 |= 0x20;             /* RC1IE */
-    /* EUSART2: the same at FW_AL_BAUD */
+    /* EUSART2 at FW_AL_BAUD: Fosc / (4 (n + 1)) with n = FW_AL_SPBRG_MOTION (BRG16 + BRGH).
+     * When n + 1 is a multiple of 4 (16 at 1 Mbaud from 64 MHz) the 8-bit generator gives
+     * the same rate exactly, Fosc / (16 (n' + 1)) with n' = (n + 1) / 4 - 1 (BRG16 = 0,
+     * BRGH = 1), and that is the setting gpsim's EUSART receives: with BRG16 = 1 and
+     * SPBRG = 15 it garbles every byte at 16 cycles per bit (tools/pil/image_run.py). */
+#if (FW_AL_SPBRG_MOTION + 1) % 4 == 0 && (FW_AL_SPBRG_MOTION + 1) / 4 <= 256
+    BAUDCON2 = 0x00;
+    SPBRGH2 = 0;
+    SPBRG2 = (uint8_t)((FW_AL_SPBRG_MOTION + 1) / 4 - 1);
+#else
     BAUDCON2 = 0x08;
     SPBRGH2 = (uint8_t)(FW_AL_SPBRG_MOTION >> 8);
     SPBRG2 = (uint8_t)(FW_AL_SPBRG_MOTION & 0xFF);
+#endif
     TXSTA2 = 0x24;
     RCSTA2 = 0x90;
     IPR3 &= (uint8_t)~0x30u;  /* RC2IP, TX2IP low */
@@ -106,6 +115,16 @@ uint16_t hal_al_getc(void) {
     b = al_buf[t];
     al_tail = (uint8_t)((t + 1u) & AL_MASK);
     return (uint16_t)(0x100u | b);
+}
+
+uint8_t hal_al_read(uint8_t FW_DATA *d, uint8_t max) {
+    uint8_t t = al_tail, h = al_head, k = 0;
+    while (t != h && k != max) {
+        d[k++] = al_buf[t];
+        t = (uint8_t)((t + 1u) & AL_MASK);
+    }
+    al_tail = t;
+    return k;
 }
 
 uint8_t hal_al_write(const uint8_t FW_DATA *p, uint8_t n) {

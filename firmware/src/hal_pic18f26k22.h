@@ -1,5 +1,5 @@
-/* hal_pic18f26k22.h: the motion board's HAL state shared with its interrupt vector, and the
- * vector's UART handling written out in place (main_motion_pic.c). */
+/* hal_pic18f26k22.h: the motion board's HAL state shared with its interrupt vector
+ * (main_motion_pic.c). */
 #ifndef HAL_PIC18F26K22_H
 #define HAL_PIC18F26K22_H
 
@@ -18,41 +18,12 @@ extern volatile uint8_t al_head, al_tail;
 extern const uint8_t FW_DATA *al_p;
 extern volatile uint8_t al_n;
 
-/* low-priority interrupt: EUSART2 (axis link) receive and transmit first, then EUSART1
- * (PC); a full ring drops the byte (the link's CRC catches it; the PC's is counted) */
-#define HAL_PIC_ISR_UARTS()                                                             \
-    do {                                                                                \
-        uint8_t h_;                                                                     \
-        if (PIR3 & 0x20) {             /* RC2IF */                                      \
-            h_ = al_head;                                                               \
-            al_buf[h_] = RCREG2;                                                        \
-            h_ = (uint8_t)((h_ + 1u) & AL_MASK);                                        \
-            if (h_ != al_tail) al_head = h_;                                            \
-        }                                                                               \
-        if (RCSTA2 & 0x02) {           /* OERR: restart the receiver */                 \
-            RCSTA2 &= (uint8_t)~0x10u;                                                  \
-            RCSTA2 |= 0x10;                                                             \
-        }                                                                               \
-        if ((PIE3 & 0x10) && (PIR3 & 0x10)) { /* TX2IE, TX2IF */                        \
-            TXREG2 = *al_p++;                                                           \
-            if (--al_n == 0u) PIE3 &= (uint8_t)~0x10u;                                  \
-        }                                                                               \
-        if (PIR1 & 0x20) {             /* RC1IF */                                      \
-            h_ = rx_head;                                                               \
-            rx_buf[h_] = RCREG1;                                                        \
-            h_ = (uint8_t)((h_ + 1u) & RX_MASK);                                        \
-            if (h_ == rx_tail) rx_lost++;                                               \
-            else rx_head = h_;                                                          \
-        }                                                                               \
-        if (RCSTA1 & 0x02) {                                                            \
-            RCSTA1 &= (uint8_t)~0x10u;                                                  \
-            RCSTA1 |= 0x10;                                                             \
-            rx_lost++;                                                                  \
-        }                                                                               \
-        if ((PIE1 & 0x10) && (PIR1 & 0x10)) { /* TX1IE, TX1IF */                        \
-            TXREG1 = *tx_p++;                                                           \
-            if (--tx_n == 0u) PIE1 &= (uint8_t)~0x10u;                                  \
-        }                                                                               \
-    } while (0)
+/* up to max bytes of the axis link's receive ring into d (the number moved): hal_al_getc
+ * in bulk, for the master's receiver (fw_app.c); reads al_tail once */
+uint8_t hal_al_read(uint8_t FW_DATA *d, uint8_t max);
+
+/* the low-priority interrupt (EUSART2, the axis link, then EUSART1, the PC) is isr_low in
+ * main_motion_pic.c, in assembly: it fills the rings and sends from the pointers above; a
+ * full ring drops the byte (the link's CRC catches it; the PC's is counted in rx_lost) */
 
 #endif

@@ -18,7 +18,7 @@ no stop) every read and write of PCLATU, which only the interrupt prologues and 
 touch, so each interrupt's entry and exit are known to the cycle; the prologue and epilogue
 cycles before and after those accesses are measured once with breakpoints on the vector and
 on RETFIE (``calibrate``). The background's idle loop reads the axis-link ring index once
-per pass (``hal_al_getc`` / ``hal_ax_link_getc``, logged): a gap between two such reads that
+per pass (``hal_al_read`` or ``hal_al_getc`` / ``hal_ax_link_getc``, logged): a gap between two such reads that
 equals the idle pass's length (the most frequent gap) once the interrupts inside it are
 taken out is idle time; everything else is work.
   cpu_load          (interrupt cycles + background work) / cycles, over the run after reset
@@ -152,15 +152,28 @@ def _parse_log(path: Path) -> list[tuple[int, int, str, int, int]]:
     return out
 
 
-def calibrate(cod: Path, part: Part, ranges, bauds: dict, traffic: dict, n: int = 6) -> dict:
-    """Cycles from each vector to its PCLATU save and from its PCLATU restore to RETFIE,
-    measured with breakpoints on a short run of the same image (they are fixed
+def _marker(markers: dict | None, isr: str) -> tuple[int, str, str]:
+    """(register, access at entry, access at exit) that marks an interrupt's entry and exit:
+    PCLATU, saved (read) and restored (written) by sdcc's prologue and epilogue, unless
+    markers names another register and its entry access (an assembly handler's save slot)."""
+    addr, ent = (markers or {}).get(isr, (PCLATU, "Read"))
+    return addr, ent, "Wrote" if ent == "Read" else "Read"
+
+
+def _log_lines(markers: dict | None) -> list[str]:
+    regs = {PCLATU} | {a for a, _ in (markers or {}).values()}
+    return [f"log {k} 0x{a:x}" for a in sorted(regs) for k in ("r", "w")]
+
+
+def calibrate(cod: Path, part: Part, ranges, bauds: dict, traffic: dict, n: int = 6,
+              markers: dict | None = None) -> dict:
+    """Cycles from each vector to its entry marker (_marker) and from its exit marker to
+    RETFIE, measured with breakpoints on a short run of the same image (they are fixed
     instruction sequences; checked to be the same for every interrupt seen)."""
     out = {}
     with tempfile.TemporaryDirectory(prefix="image_cal_") as tmp:
         logf = Path(tmp) / "cal.log"
-        lines = _setup(cod, part, bauds) + [f"log on {logf}", f"log r 0x{PCLATU:x}",
-                                            f"log w 0x{PCLATU:x}", "break c 60000", "run"]
+        lines = _setup(cod, part, bauds) + [f"log on {logf}"] + _log_lines(markers) + ["break c 60000", "run"]
         for mod, data in traffic.items():     # bytes, so that the link's interrupt runs too
             lines += [f"{mod}.tx = {b}" for b in data]
         for isr, vec in (("isr_high", 0x08), ("isr_low", 0x18)):
@@ -183,10 +196,13 @@ def calibrate(cod: Path, part: Part, ranges, bauds: dict, traffic: dict, n: int 
         a, b = _in(ranges, isr)
         ent = [c for p, c in stops if p == vec]
         ret = [c for p, c in stops if p == b - 2]
-        saves = [c for c, p, k, ad, *_ in acc if ad == PCLATU and k == "Read" and a <= p < b]
-        rests = [c for c, p, k, ad, *_ in acc if ad == PCLATU and k == "Wrote" and a <= p < b]
-        pre_c = {s - e for e in ent for s in saves if 0 < s - e < 64 and not any(e < x < s for x in ent)}
-        post_c = {r - w for r in ret for w in rests if 0 < r - w < 64}
+        reg, ent_k, ext_k = _marker(markers, isr)
+        saves = [c for c, p, k, ad, *_ in acc if ad == reg and k == ent_k and a <= p < b]
+        rests = [c for c, p, k, ad, *_ in acc if ad == reg and k == ext_k and a <= p < b]
+        # each vector stop with its nearest marker (an assembly handler marks at its first
+        # instruction, which gpsim logs a cycle before the stop), each RETFIE with the last
+        pre_c = {min((s - e for s in saves if -4 <= s - e < 64), key=abs, default=None) for e in ent} - {None}
+        post_c = {min((r - w for w in rests if 0 < r - w < 64), default=None) for r in ret} - {None}
         if ent:
             if len(pre_c) != 1 or len(post_c) != 1:
                 raise ImageRunError(f"{isr}: prologue/epilogue cycles not constant ({pre_c}, {post_c})")
@@ -195,24 +211,23 @@ def calibrate(cod: Path, part: Part, ranges, bauds: dict, traffic: dict, n: int 
 
 
 def analyse(acc, ranges, cal: dict, tick_isr: str, t_start: int, period: int, t_end: int,
-            idle_fn: str, idle_addr: int) -> dict:
+            idle_fn: str, idle_addr: int, markers: dict | None = None) -> dict:
     """Interrupt intervals, latency of the tick, idle time -> the measured figures."""
     spans = {isr: _in(ranges, isr) for isr in cal}
+    marks = {isr: _marker(markers, isr) for isr in cal}
     # pair saves and restores in execution order (they nest as the interrupts do)
     ints = []   # (entry, exit, isr, cycles of interrupts nested inside)
     stack = []
     last = None
     for c, p, k, ad, *_ in acc:
-        if ad != PCLATU:
-            continue
         if (c, p, k) == last:      # gpsim sometimes logs one access twice
             continue
-        last = (c, p, k)
         isr = next((i for i, (lo, hi) in spans.items() if lo <= p < hi), None)
-        if isr is None:
+        if isr is None or ad != marks[isr][0]:
             continue
+        last = (c, p, k)
         pre, post = cal[isr]
-        if k == "Read":
+        if k == marks[isr][1]:
             stack.append([c - pre, isr, 0])
         else:
             if not stack or stack[-1][1] != isr:
@@ -299,6 +314,50 @@ MOTION = Part("p18f26k22", 64_000_000, 16000, 0xFBA,
               {"PC": ("portc7", "portc6"), "AX": ("portb7", "portb6")})
 
 
+def _motion_traffic(cfg: dict, n: int, t0: int) -> tuple[dict, dict, list]:
+    """The scripted PC's frames and the axis partner's replies of an n-period run from
+    cycle t0 (Timer2 start): ({period: bytes}, {period: bytes}, gpsim lines that send them)."""
+    P, hz = cfg["FW_MOTION_TICK_CYCLES"], cfg["FW_MOTION_HZ"]
+    pc_at, ax_at = {}, {}
+    # PC: SET_MODE 2 with a setpoint at 5 ms, then a moving setpoint every 20 ms and a
+    # heartbeat every 50 ms (a circle of 1 m radius at 0.2 rad/s)
+    for k in range(5, n, 20):
+        t = k / hz
+        w = 0.2
+        pd = [math.cos(w * t), math.sin(w * t)]
+        pv = [-w * math.sin(w * t), w * math.cos(w * t)]
+        pa = [-w * w * math.cos(w * t), -w * w * math.sin(w * t)]
+        f = wmr_fw.encode(0x03, k & 0xFF, p_d=[wmr_fw.q16(v) for v in pd],
+                          p_d_dot=[wmr_fw.q16(v) for v in pv], p_d_ddot=[wmr_fw.q16(v) for v in pa])
+        if k == 5:
+            f += wmr_fw.encode(0x01, 1, mode=wmr_fw.MODE_COMPUTED_TORQUE)
+        if k % 50 == 5:
+            f += wmr_fw.encode(0x07, k & 0xFF)
+        pc_at[k] = f
+    # axis partner: both replies to request k (SEQ k, sent at the start of step k)
+    # 0.4 ms into period k: wheels turning forward, currents and duty on
+    for k in range(1, n):
+        enc = (37 * k) & 0xFFFF
+        ax_at[k] = (wmr_fw.al_reply(0, k, flags=1, enc=enc, i_meas=300, duty=2000)
+                    + wmr_fw.al_reply(1, k, flags=1, enc=(35 * k) & 0xFFFF, i_meas=280, duty=1900))
+    events = sorted({**{t0 + k * P + 200: ("PC", k) for k in pc_at},
+                     **{t0 + k * P + 6400: ("AX", k) for k in ax_at}}.items())
+    lines = []
+    for c, (mod, k) in events:
+        data = pc_at[k] if mod == "PC" else ax_at[k]
+        lines += [f"break c {c}", "run"] + [f"{mod}.tx = {b}" for b in data]
+    return pc_at, ax_at, lines
+
+
+def _motion_t0(cod: Path, bauds: dict) -> int:
+    """Cycle at which the image starts Timer2 (the tick), + 1."""
+    boot = _gpsim(_setup(cod, MOTION, bauds) + [f"break w 0x{MOTION.t2con:x}", "run", "cycles", "quit"], 60)
+    m = re.findall(r"(\d+) = 0x[0-9a-fA-F]+\s*$", boot, re.M)
+    if not m:
+        raise ImageRunError("the motion image never started Timer2")
+    return int(m[-1]) + 1
+
+
 def motion_run(image: Path, seconds: float = 1.0, timeout: float = 1800) -> dict:
     """The motion image on the 18F26K22: scripted PC + axis partner; the figures."""
     cfg = _fw_config(image)
@@ -313,43 +372,16 @@ def motion_run(image: Path, seconds: float = 1.0, timeout: float = 1800) -> dict
     with tempfile.TemporaryDirectory(prefix="image_motion_") as tmp:
         logf = Path(tmp) / "run.log"
         idle_addr = _addr(syms, "al_tail")
-        lines = _setup(cod, MOTION, bauds) + [
-            f"log on {logf}", f"log r 0x{PCLATU:x}", f"log w 0x{PCLATU:x}", f"log w 0x{MOTION.t2con:x}",
-            f"log r 0x{idle_addr:x}"]
+        # the low-priority handler in assembly marks its entry and exit by its save slot
+        markers = {"isr_low": (_addr(syms, "isr_low_ctx"), "Wrote")} if "_isr_low_ctx" in syms else None
+        lines = _setup(cod, MOTION, bauds) + [f"log on {logf}"] + _log_lines(markers) + [
+            f"log w 0x{MOTION.t2con:x}", f"log r 0x{idle_addr:x}"]
         # start-up: run to the timer start, then schedule everything against it
-        cal = calibrate(cod, MOTION, ranges, bauds, {"PC": wmr_fw.encode(0x07, 1), "AX": wmr_fw.al_reply(0, 0)})
-        boot = _gpsim(_setup(cod, MOTION, bauds) + [f"break w 0x{MOTION.t2con:x}", "run", "cycles", "quit"], 60)
-        m = re.findall(r"(\d+) = 0x[0-9a-fA-F]+\s*$", boot, re.M)
-        if not m:
-            raise ImageRunError("the motion image never started Timer2")
-        t0 = int(m[-1]) + 1
-        pc_at, ax_at = {}, {}
-        # PC: SET_MODE 2 with a setpoint at 5 ms, then a moving setpoint every 20 ms and a
-        # heartbeat every 50 ms (a circle of 1 m radius at 0.2 rad/s)
-        for k in range(5, n, 20):
-            t = k / hz
-            w = 0.2
-            pd = [math.cos(w * t), math.sin(w * t)]
-            pv = [-w * math.sin(w * t), w * math.cos(w * t)]
-            pa = [-w * w * math.cos(w * t), -w * w * math.sin(w * t)]
-            f = wmr_fw.encode(0x03, k & 0xFF, p_d=[wmr_fw.q16(v) for v in pd],
-                              p_d_dot=[wmr_fw.q16(v) for v in pv], p_d_ddot=[wmr_fw.q16(v) for v in pa])
-            if k == 5:
-                f += wmr_fw.encode(0x01, 1, mode=wmr_fw.MODE_COMPUTED_TORQUE)
-            if k % 50 == 5:
-                f += wmr_fw.encode(0x07, k & 0xFF)
-            pc_at[k] = f
-        # axis partner: both replies to request k (SEQ k, sent at the start of step k)
-        # 0.4 ms into period k: wheels turning forward, currents and duty on
-        for k in range(1, n):
-            enc = (37 * k) & 0xFFFF
-            ax_at[k] = (wmr_fw.al_reply(0, k, flags=1, enc=enc, i_meas=300, duty=2000)
-                        + wmr_fw.al_reply(1, k, flags=1, enc=(35 * k) & 0xFFFF, i_meas=280, duty=1900))
-        events = sorted({**{t0 + k * P + 200: ("PC", k) for k in pc_at},
-                         **{t0 + k * P + 6400: ("AX", k) for k in ax_at}}.items())
-        for c, (mod, k) in events:
-            data = pc_at[k] if mod == "PC" else ax_at[k]
-            lines += [f"break c {c}", "run"] + [f"{mod}.tx = {b}" for b in data]
+        cal = calibrate(cod, MOTION, ranges, bauds, {"PC": wmr_fw.encode(0x07, 1), "AX": wmr_fw.al_reply(0, 0)},
+                        markers=markers)
+        t0 = _motion_t0(cod, bauds)
+        pc_at, ax_at, traffic = _motion_traffic(cfg, n, t0)
+        lines += traffic
         t_end = t0 + n * P
         cnt = _addr(syms, "fw_cnt")
         lines += [f"break c {t_end}", "run", "log off", "dump r", "quit"]
@@ -358,7 +390,8 @@ def motion_run(image: Path, seconds: float = 1.0, timeout: float = 1800) -> dict
         if os.environ.get("IMAGE_RUN_KEEP"):
             shutil.copy(logf, os.environ["IMAGE_RUN_KEEP"])
     t2 = _first_write(acc, MOTION.t2con)
-    res = analyse(acc, ranges, cal, "isr_high", t2 + 1, P, t_end, "hal_al_getc", idle_addr)
+    idle_fn = "hal_al_read" if any(n == "hal_al_read" for n, _, _ in ranges) else "hal_al_getc"
+    res = analyse(acc, ranges, cal, "isr_high", t2 + 1, P, t_end, idle_fn, idle_addr, markers)
     c = _dump_u32(text, cnt, 19)
     names = wmr_fw.STATUS_FIELDS
     status = dict(zip(names, c))
@@ -366,6 +399,77 @@ def motion_run(image: Path, seconds: float = 1.0, timeout: float = 1800) -> dict
                simulated_s=n / hz, calibration=cal, pc_frames_sent=len(wmr_fw.decode_stream(b"".join(pc_at.values()))),
                axis_replies_sent=2 * len(ax_at))
     return res
+
+
+def _functions(mapf: Path) -> list[tuple[int, int, str]]:
+    """(start, end, name) of every code section and program symbol, sorted: a PC belongs
+    to the section it lies in, else to the nearest program symbol below it."""
+    out = [(a, b, n) for n, a, b in _ranges(mapf)]
+    have = {a for a, _, _ in out}
+    syms = sorted((a, n) for n, (a, sp) in gpsim_run.parse_map(str(mapf)).items()
+                  if sp == "program" and not re.match(r"^_*\d+_DS_$", n))   # sdcc's local labels
+    for i, (a, n) in enumerate(syms):
+        if a not in have:
+            out.append((a, syms[i + 1][0] if i + 1 < len(syms) else a + 0x10000, n.lstrip("_")))
+    return sorted(out)
+
+
+def motion_profile(image: Path, start: int = 60, periods: int = 20, timeout: float = 900) -> dict:
+    """Instruction cycles per function over `periods` motion periods from period `start` of
+    the same scripted run as motion_run, from gpsim's trace buffer (every executed
+    instruction with its cycle), read every CHUNK cycles so that it never wraps: each
+    instruction is charged the cycles up to the next one. {"periods", "cycles_per_period",
+    "functions": {name: [cycles per period, entries per period]}}."""
+    import bisect
+    chunk = 1000
+    cfg = _fw_config(image)
+    cod, mapf = image / "wmr_fw.cod", image / "wmr_fw.map"
+    P = cfg["FW_MOTION_TICK_CYCLES"]
+    bauds = {"PC": cfg["FW_UART_BAUD"], "AX": cfg["FW_AL_BAUD"]}
+    funcs = _functions(mapf)
+    starts = [a for a, _, _ in funcs]
+    t0 = _motion_t0(cod, bauds)
+    _, _, traffic = _motion_traffic(cfg, start + periods + 1, t0)
+    a_, b_ = t0 + start * P, t0 + (start + periods) * P
+    # the traffic's own breaks, merged with a trace read every chunk cycles in the window
+    evs = []
+    i = 0
+    while i < len(traffic):
+        c = int(traffic[i].split()[2])
+        j = i + 2
+        while j < len(traffic) and not traffic[j].startswith("break c "):
+            j += 1
+        evs.append((c, 0, traffic[i + 2:j]))
+        i = j
+    evs += [(c, 1, ["trace 4000"]) for c in range(a_, b_ + 1, chunk)]
+    lines = []
+    for c, _, after in sorted(evs, key=lambda e: (e[0], e[1])):
+        if c > b_:
+            break
+        lines += [f"break c {c}", "run"] + after
+    text = _gpsim(_setup(cod, MOTION, bauds) + lines + ["quit"], timeout)
+    rx = re.compile(r"^(?:\d+: )?0x([0-9A-Fa-f]{16}) \S+ 0x([0-9A-Fa-f]{4}) ")
+    seen: dict[int, int] = {}
+    for ln in text.splitlines():
+        m = rx.match(ln)
+        if m:
+            c = int(m.group(1), 16)
+            if a_ <= c < b_:
+                seen[c] = int(m.group(2), 16)
+    cyc = sorted(seen)
+    prof: dict[str, int] = {}
+    calls: dict[str, int] = {}
+    for c, nxt in zip(cyc, cyc[1:] + [b_]):
+        pc = seen[c]
+        k = bisect.bisect_right(starts, pc) - 1
+        name = funcs[k][2] if k >= 0 and pc < funcs[k][1] else f"0x{pc:x}"
+        prof[name] = prof.get(name, 0) + nxt - c
+        if k >= 0 and pc == funcs[k][0]:
+            calls[name] = calls.get(name, 0) + 1
+    total = sum(prof.values())
+    return {"periods": periods, "cycles_per_period": round(total / periods), "traced": len(cyc),
+            "functions": {k: [round(v / periods), round(calls.get(k, 0) / periods, 2)]
+                          for k, v in sorted(prof.items(), key=lambda kv: -kv[1])}}
 
 
 # ------------------------------------------------------------------------------------ axis
@@ -437,10 +541,15 @@ def main(argv=None) -> int:
     ap.add_argument("image", type=Path, help="build/firmware/pic/<image> (wmr_fw.cod, .map)")
     ap.add_argument("--seconds", type=float, default=1.0)
     ap.add_argument("--stop-at", type=float, help="axis: the master stops sending after this many s")
+    ap.add_argument("--profile", type=int, metavar="PERIODS",
+                    help="motion: cycles per function over PERIODS periods (gpsim trace) instead of the run")
     a = ap.parse_args(argv)
     try:
-        r = motion_run(a.image.resolve(), a.seconds) if a.kind == "motion" else \
-            axis_run(a.image.resolve(), a.seconds, a.stop_at)
+        if a.profile and a.kind == "motion":
+            r = motion_profile(a.image.resolve(), periods=a.profile)
+        else:
+            r = motion_run(a.image.resolve(), a.seconds) if a.kind == "motion" else \
+                axis_run(a.image.resolve(), a.seconds, a.stop_at)
     except (ImageRunError, gpsim_run.GpsimError, OSError) as e:
         print(f"image_run: {e}", file=sys.stderr)
         return 2
