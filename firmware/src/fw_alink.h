@@ -80,9 +80,10 @@ void fw_al_push(fw_al_rx_t FW_DATA *r, uint8_t b);
  * restarts inside it, so a valid frame that begins inside a corrupt one is found. */
 uint8_t fw_al_poll(fw_al_rx_t FW_DATA *r);
 /* after fw_al_poll returned 0: the bytes that may be appended at FW_AL_END(r) (then r.n +=
- * their count) before fw_al_poll must look again, the same as pushing them one by one: the
- * rest of a candidate whose header passed, else 1 */
-#define FW_AL_ROOM(r) ((r).len ? (uint8_t)((r).len - (r).n) : 1u)
+ * their count) before fw_al_poll must look again, the same as pushing them one by one and
+ * polling after each: the rest of a candidate whose header passed, else up to its sync byte
+ * and TA (fw_al_poll returned 0 without a header: n < 2; no frame completes within 2 bytes) */
+#define FW_AL_ROOM(r) ((r).len ? (uint8_t)((r).len - (r).n) : (uint8_t)(2u - (r).n))
 #define FW_AL_END(r) (&(r).buf[(r).n])
 /* frame bytes into out (FW_AL_*_FRAME bytes); return the length */
 uint8_t fw_al_req_encode(uint8_t FW_DATA *out, uint8_t axis, uint8_t seq, const fw_al_req_t FW_DATA *q);

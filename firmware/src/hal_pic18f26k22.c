@@ -117,14 +117,36 @@ uint16_t hal_al_getc(void) {
     return (uint16_t)(0x100u | b);
 }
 
+/* hal_al_read's loop in assembly on a scratch block (background only): d, n in, k out;
+ * t, h the ring's indices (al_tail read once, al_head once), bsr saved, b the byte moved.
+ * Per byte: al_buf[t] through FSR0 (PLUSW0), then *d++ through FSR0 (POSTINC0): 25 cycles
+ * against ~47 for sdcc's code of the same loop in C. */
+hal_al_rd_t hal_al_rd;
+typedef char hal_al_rd_mask[AL_MASK == 127u ? 1 : -1]; /* ANDLW 0x7F below */
+#pragma save
+#pragma disable_warning 85
+#define HAL__B(o) "_hal_al_rd+" #o
+static void hal_al_read_run(void) __naked {
+    __asm__(
+        "\tMOVFF\t0xFE0, " HAL__B(6) "\n\tMOVFF\t_al_tail, " HAL__B(4) "\n\tMOVFF\t_al_head, " HAL__B(5) "\n"
+        "\tBANKSEL\t_hal_al_rd\n\tCLRF\t" HAL__B(3) ", 1\n\tMOVF\t" HAL__B(2) ", 1, 1\n\tBZ\thal_al_rd_end\n"
+        "hal_al_rd_loop:\n"
+        "\tMOVF\t" HAL__B(4) ", 0, 1\n\tXORWF\t" HAL__B(5) ", 0, 1\n\tBZ\thal_al_rd_end\n"
+        "\tMOVF\t" HAL__B(4) ", 0, 1\n\tLFSR\t0, _al_buf\n\tMOVFF\t0xFEB, " HAL__B(7) "\n"
+        "\tINCF\t0xFE8, 0, 0\n\tANDLW\t0x7F\n\tMOVWF\t" HAL__B(4) ", 1\n"
+        "\tMOVFF\t" HAL__B(0) ", 0xFE9\n\tMOVFF\t" HAL__B(1) ", 0xFEA\n\tMOVFF\t" HAL__B(7) ", 0xFEE\n"
+        "\tMOVFF\t0xFE9, " HAL__B(0) "\n\tMOVFF\t0xFEA, " HAL__B(1) "\n"
+        "\tINCF\t" HAL__B(3) ", 1, 1\n\tDECFSZ\t" HAL__B(2) ", 1, 1\n\tBRA\thal_al_rd_loop\n"
+        "hal_al_rd_end:\n"
+        "\tMOVFF\t" HAL__B(4) ", _al_tail\n\tMOVFF\t" HAL__B(6) ", 0xFE0\n\tRETURN\n");
+}
+#pragma restore
+
 uint8_t hal_al_read(uint8_t FW_DATA *d, uint8_t max) {
-    uint8_t t = al_tail, h = al_head, k = 0;
-    while (t != h && k != max) {
-        d[k++] = al_buf[t];
-        t = (uint8_t)((t + 1u) & AL_MASK);
-    }
-    al_tail = t;
-    return k;
+    hal_al_rd.d = d;
+    hal_al_rd.n = max;
+    hal_al_read_run();
+    return hal_al_rd.k;
 }
 
 uint8_t hal_al_write(const uint8_t FW_DATA *p, uint8_t n) {

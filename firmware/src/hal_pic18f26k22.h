@@ -7,7 +7,7 @@
 #include "fw_port.h"
 
 #define RX_MASK 31u  /* 32-byte receive ring: 2.8 ms of line at 115200 baud */
-#define AL_MASK 63u  /* both replies (36 B) fit */
+#define AL_MASK 127u /* both replies (36 B) of 3 periods fit: a late step loses none */
 extern uint8_t rx_buf[RX_MASK + 1u];
 extern volatile uint8_t rx_head, rx_tail;
 extern const uint8_t FW_DATA *tx_p;
@@ -21,6 +21,11 @@ extern volatile uint8_t al_n;
 /* up to max bytes of the axis link's receive ring into d (the number moved): hal_al_getc
  * in bulk, for the master's receiver (fw_app.c); reads al_tail once */
 uint8_t hal_al_read(uint8_t FW_DATA *d, uint8_t max);
+typedef struct {
+    uint8_t FW_DATA *d;
+    uint8_t n, k, t, h, bsr, b;
+} hal_al_rd_t;
+extern hal_al_rd_t hal_al_rd; /* its scratch block (hal_pic18f26k22.c) */
 
 /* the low-priority interrupt (EUSART2, the axis link, then EUSART1, the PC) is isr_low in
  * main_motion_pic.c, in assembly: it fills the rings and sends from the pointers above; a

@@ -51,16 +51,18 @@ uint8_t isr_low_ctx[5]; /* STATUS, W, BSR, FSR0L, FSR0H */
     "\tBANKSEL\t_rx_lost+1\n\tINCF\t_rx_lost+1, 1, 1\n\tBNC\t" L "_lost\n" \
     "\tBANKSEL\t_rx_lost+2\n\tINCF\t_rx_lost+2, 1, 1\n\tBNC\t" L "_lost\n" \
     "\tBANKSEL\t_rx_lost+3\n\tINCF\t_rx_lost+3, 1, 1\n" L "_lost:\n"
+/* the ring masks as assembly literals below (gpasm takes no C suffix) */
+typedef char isr_low_masks_match[AL_MASK == 127u && RX_MASK == 31u ? 1 : -1];
 #pragma save
 #pragma disable_warning 85
 void isr_low(void) __interrupt(2) __naked {
     __asm__(
         "\tMOVFF\t0xFD8, _isr_low_ctx\n\tMOVFF\t0xFE8, _isr_low_ctx+1\n\tMOVFF\t0xFE0, _isr_low_ctx+2\n"
         "\tMOVFF\t0xFE9, _isr_low_ctx+3\n\tMOVFF\t0xFEA, _isr_low_ctx+4\n"
-        HAL_RX_RING("0xFA4", "5", "0xF74", "_al_buf", "_al_head", "_al_tail", "0x3F", "", "isr_l_rc2")
+        HAL_RX_RING("0xFA4", "5", "0xF74", "_al_buf", "_al_head", "_al_tail", "127", "", "isr_l_rc2")
         HAL_OERR("0xF71", "isr_l_oe2", "")
         HAL_TX_PTR("0xFA3", "0xFA4", "4", "0xF73", "_al_p", "_al_n", "isr_l_tx2")
-        HAL_RX_RING("0xF9E", "5", "0xFAE", "_rx_buf", "_rx_head", "_rx_tail", "0x1F", HAL_LOST_INC("isr_l_rf1"), "isr_l_rc1")
+        HAL_RX_RING("0xF9E", "5", "0xFAE", "_rx_buf", "_rx_head", "_rx_tail", "31", HAL_LOST_INC("isr_l_rf1"), "isr_l_rc1")
         HAL_OERR("0xFAB", "isr_l_oe1", HAL_LOST_INC("isr_l_ol1"))
         HAL_TX_PTR("0xF9D", "0xF9E", "4", "0xFAD", "_tx_p", "_tx_n", "isr_l_tx1")
         "\tMOVFF\t_isr_low_ctx+4, 0xFEA\n\tMOVFF\t_isr_low_ctx+3, 0xFE9\n\tMOVFF\t_isr_low_ctx+2, 0xFE0\n"

@@ -18,7 +18,7 @@ no stop) every read and write of PCLATU, which only the interrupt prologues and 
 touch, so each interrupt's entry and exit are known to the cycle; the prologue and epilogue
 cycles before and after those accesses are measured once with breakpoints on the vector and
 on RETFIE (``calibrate``). The background's idle loop reads the axis-link ring index once
-per pass (``hal_al_read`` or ``hal_al_getc`` / ``hal_ax_link_getc``, logged): a gap between two such reads that
+per pass (``hal_al_read_run`` or ``hal_al_getc`` / ``hal_ax_link_getc``, logged): a gap between two such reads that
 equals the idle pass's length (the most frequent gap) once the interrupts inside it are
 taken out is idle time; everything else is work.
   cpu_load          (interrupt cycles + background work) / cycles, over the run after reset
@@ -390,7 +390,9 @@ def motion_run(image: Path, seconds: float = 1.0, timeout: float = 1800) -> dict
         if os.environ.get("IMAGE_RUN_KEEP"):
             shutil.copy(logf, os.environ["IMAGE_RUN_KEEP"])
     t2 = _first_write(acc, MOTION.t2con)
-    idle_fn = "hal_al_read" if any(n == "hal_al_read" for n, _, _ in ranges) else "hal_al_getc"
+    # the routine of the background's poll that reads al_tail (once per call)
+    names = {n for n, _, _ in ranges}
+    idle_fn = next(f for f in ("hal_al_read_run", "hal_al_read", "hal_al_getc") if f in names or f == "hal_al_getc")
     res = analyse(acc, ranges, cal, "isr_high", t2 + 1, P, t_end, idle_fn, idle_addr, markers)
     c = _dump_u32(text, cnt, 19)
     names = wmr_fw.STATUS_FIELDS
