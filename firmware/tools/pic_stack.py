@@ -42,6 +42,7 @@ _LOCAL = re.compile(r"^_\d+_DS_$|^_lab_\w+$|^[A-Za-z]\w*$")   # sdcc's and inlin
 _INSN = re.compile(r"^\s+([A-Za-z*+]+)\s*(.*?)\s*(;.*)?$")
 _SECTION = re.compile(r"^(\S+)\s+code(\s+\S+)?\s*$")
 _IVEC = re.compile(r"^ivec_0x(\d+)_(\w+):")
+_AT_VEC = {"0x000008": "isr1", "0x000018": "isr2"}   # sdcc puts a __naked handler at its vector
 _JUMPS = {"BRA", "GOTO", "BZ", "BNZ", "BC", "BNC", "BN", "BNN", "BOV", "BNOV"}
 _SKIPS = {"BTFSS", "BTFSC", "DECFSZ", "INCFSZ", "DCFSNZ", "INFSNZ", "CPFSEQ", "CPFSGT",
           "CPFSLT", "TSTFSZ"}
@@ -74,6 +75,7 @@ def parse_asm(path: Path, funcs: dict[str, Func], roots: dict[str, str]) -> None
     """Add every function of one sdcc .asm file to funcs; interrupt vectors to roots."""
     cur: Func | None = None
     vec: str | None = None                        # interrupt vector being read
+    at_vec: str | None = None                     # section placed at a vector address
     last_lit: int | None = None
     for line in path.read_text(errors="replace").splitlines():
         m = _IVEC.match(line)
@@ -89,12 +91,17 @@ def parse_asm(path: Path, funcs: dict[str, Func], roots: dict[str, str]) -> None
                 if cur.name in funcs:
                     raise StackError(f"{path}: {cur.name} defined twice")
                 funcs[cur.name] = cur
+                if at_vec:                        # a __naked handler placed at its vector
+                    roots[at_vec] = cur.name
+            at_vec = None
             last_lit = None
             continue
-        if _SECTION.match(line):
+        m = _SECTION.match(line)
+        if m:
             cur = None
             if "_ivec_" not in line:
                 vec = None
+            at_vec = _AT_VEC.get((m.group(2) or "").strip().lower())
             continue
         m = _INSN.match(line)
         if not m:
