@@ -18,6 +18,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from derive.robot import RobotFileError, load_robot
+from pyruntime import classes as C
 from pyruntime import scenarios as S
 from pyruntime import sweep as W
 from pyruntime.board import DEFAULT_BOARD, BoardError, load_board
@@ -129,9 +130,44 @@ def _one_line(e: BaseException) -> str:
     return " ".join(str(e).split()) or type(e).__name__
 
 
+def _write(args, res) -> None:
+    """The JSON summary and the PNG, rendered in memory, written atomically."""
+    blobs = []
+    if args.json:
+        blobs.append((args.json, (json.dumps(res.summary(), indent=2) + "\n").encode()))
+    if args.plot:
+        blobs.append((args.plot, render(res)))
+    for path, data in blobs:
+        try:
+            write_bytes(path, data)
+        except OSError as e:
+            raise CliError(f"{path}: cannot write ({e.strerror})") from None
+
+
+def _sim_class(args, robot, ctw) -> tuple:
+    """A robot of another wheel class (pyruntime/classes.py): step and circle scenarios."""
+    sc = (C.named(args.scenario, ctw) if args.scenario
+          else C.for_class(S.load_scenario_file(args.scenario_file, robot), ctw))
+    if args.plant:
+        sc = replace(sc, plant=args.plant)
+    if args.feedback:
+        sc = replace(sc, feedback=args.feedback)
+    C.check_run(sc, ctw, args.controller)
+    S.check_work(sc, robot, args.force)
+    for p in (args.json, args.plot):
+        if p:
+            check_writable(p)
+    res = C.run(sc, ctw, args.controller, progress=not args.no_progress)
+    _write(args, res)
+    return sc, res
+
+
 def _sim(args) -> tuple:
     robot = load_robot(args.robot)
     board = load_board(args.board)
+    ctw = C.load_class_twins(robot, args.generated)   # None: the (2,0) class's runtime below
+    if ctw is not None:
+        return _sim_class(args, robot, ctw)
     sc = (S.named(args.scenario, robot) if args.scenario
           else S.load_scenario_file(args.scenario_file, robot))
     if args.plant:
@@ -144,16 +180,7 @@ def _sim(args) -> tuple:
             check_writable(p)
     twins = load_twins(robot, args.generated)
     res = S.run(sc, twins, args.controller, progress=not args.no_progress, board=board)
-    blobs = []
-    if args.json:
-        blobs.append((args.json, (json.dumps(res.summary(), indent=2) + "\n").encode()))
-    if args.plot:
-        blobs.append((args.plot, render(res)))
-    for path, data in blobs:
-        try:
-            write_bytes(path, data)
-        except OSError as e:
-            raise CliError(f"{path}: cannot write ({e.strerror})") from None
+    _write(args, res)
     return sc, res
 
 
@@ -183,6 +210,13 @@ def main(argv=None) -> int:
         return EXIT_INTERNAL
     run0 = res.runs[0]
     msg = f"{sc.name}: {len(res.runs)} run(s), {res.wall_s_sim:.2f} s wall"
+    if isinstance(res, C.ClassResult):
+        s = res.summary()
+        if s["final_tracking_error"] is not None:
+            msg += (f", {s['law']} on {s['tracked']}: final tracking error "
+                    f"{s['final_tracking_error']:.3g}, max {s['max_tracking_error']:.3g}")
+        if s["runs_singular"]:
+            msg += f", runs {s['runs_singular']} reached the law's singular set"
     if "ball_in_goal" in run0:
         msg += f", ball in goal: {run0['ball_in_goal']}"
         if run0["t_goal"] is not None:

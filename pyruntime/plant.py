@@ -9,6 +9,8 @@ Plant state ``xp``:
   motion-rate torque command goes through the generated ``torque_to_current``; the
   generated ``current_loop`` (PI with anti-windup) runs at ``current_hz`` and its duty
   cycle times V_bus is the (averaged PWM) motor voltage, held over each current period.
+* ``torque_step``: the ideal-torque plant of the other wheel classes (pyruntime/classes.py),
+  on the state x = [q; eta] of their ``dynamics`` twin alone (no wheel angles).
 
 Only the rigid body's ``dynamics`` and the wheel speeds come from the twins; the motor's
 electrical equation is the simulator's own plant model (it is not part of eq. 13).
@@ -82,6 +84,17 @@ def ideal_step(twins: Twins, n_fe: int = 1, omega_of: ca.Function | None = None)
     ode = ca.vertcat(twins.dynamics(xp[0:lay.n_x], tau), omega_of(xp[0:lay.n_x]))
     F = _rk("F_ideal", xp, tau, ode, dt, n_fe)
     return ca.Function("ideal_step", [xp, tau], [F(x0=xp, p=tau)["xf"]], ["xp", "tau"], ["xp_next"])
+
+
+def torque_step(dynamics: ca.Function, dt: float, n_fe: int = 1) -> ca.Function:
+    """One motion period of the ideal-torque plant of any wheel class: ``(x, tau) -> x_next``.
+
+    x = [q; eta] and tau of the sizes of the generated ``dynamics`` twin (contract.json); the
+    torque is held over the period and eqs. 9, 13 (generalised) are integrated by RK4."""
+    x = ca.SX.sym("x", dynamics.size1_in(0) * dynamics.size2_in(0))
+    tau = ca.SX.sym("tau", dynamics.size1_in(1) * dynamics.size2_in(1))
+    F = _rk("F_torque", x, tau, dynamics(x, tau), dt, n_fe)
+    return ca.Function("torque_step", [x, tau], [F(x0=x, p=tau)["xf"]], ["x", "tau"], ["x_next"])
 
 
 def motor_substep(twins: Twins, n_fe: int = 1, omega_of: ca.Function | None = None) -> tuple:

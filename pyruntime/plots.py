@@ -1,5 +1,6 @@
 """PNG figures like the paper's: time histories (figs. 5, 7), 8 paths (figs. 8, 9), and
-the ball experiment (figs. 15, 16).  Rendered to bytes so the CLI can write atomically."""
+the ball experiment (figs. 15, 16); step and circle for the other wheel classes.  Rendered
+to bytes so the CLI can write atomically."""
 
 from __future__ import annotations
 
@@ -151,6 +152,94 @@ def _ball(res) -> bytes:
     return _png(fig)
 
 
+def _class_title(res) -> str:
+    info = res.class_info
+    law = "Lyapunov (eq. 14 generalised)" if info["law"] == "lyapunov" else \
+        "computed torque (eqs. 15-16 generalised)"
+    return f"{info['robot']}, {info['class']}: {res.scenario.name}, {law} on {info['tracked']}"
+
+
+def _class_step(res) -> bytes:
+    """Another wheel class: path of the body origin and of the tracked output, the error
+    components, and the torques."""
+    tr, run = res.traces[0], res.runs[0]
+    sc = res.scenario
+    fig = plt.figure(figsize=(12, 7))
+    ax = fig.add_subplot(2, 2, (1, 3))
+    x, y = tr["x"], tr["y"]
+    ax.plot(x[:, 0], x[:, 1], c="C0", lw=1.2, label="body origin")
+    ax.plot(y[:, 0], y[:, 1], c="C1", lw=1.2, ls="--", label="tracked output" if y.shape[1] == 2
+            else "pose (x, y)")
+    ax.plot(x[0, 0], x[0, 1], "o", c="k", ms=5, label="start")
+    ax.plot(sc.target[0], sc.target[1], "+", c="r", ms=14, mew=2, label="target")
+    for k in np.linspace(0, len(x) - 1, 9).astype(int):   # heading arrows (phi = 0 faces +y)
+        ax.annotate("", xy=(x[k, 0] - 0.15 * math.sin(x[k, 2]), x[k, 1] + 0.15 * math.cos(x[k, 2])),
+                    xytext=(x[k, 0], x[k, 1]), arrowprops={"arrowstyle": "->", "color": "C0"})
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.legend(fontsize=8, loc="best")
+    fin = run["final_tracking_error"]
+    status = (f"final |e| = {fin:.3g}, max |e| = {run['max_tracking_error']:.3g}" if fin is not None
+              else f"law singular at t = {run['singular_at_s']:g} s")
+    ax.set_title(status, fontsize=9)
+    ax2 = fig.add_subplot(2, 2, 2)
+    names = ("x", "y", "phi")
+    for k in range(tr["e"].shape[1]):
+        ax2.plot(tr["t"], tr["e"][:, k], label=f"e_{names[k]} [{'rad' if k == 2 else 'm'}]")
+    ax2.set_ylabel("error = target - output")
+    ax2.grid(alpha=0.3)
+    ax2.legend(fontsize=8)
+    ax3 = fig.add_subplot(2, 2, 4, sharex=ax2)
+    tau_names = res.class_info["tau"].split("[", 1)[-1].split("]", 1)[0].split(", ")
+    for k in range(tr["tau"].shape[1]):
+        ax3.plot(tr["t"], tr["tau"][:, k], lw=1, label=tau_names[k] if k < len(tau_names) else None)
+    ax3.set_ylabel("tau [N m]")
+    ax3.set_xlabel("t [s]")
+    ax3.grid(alpha=0.3)
+    ax3.legend(fontsize=8)
+    fig.suptitle(_class_title(res), fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1, 0.96))
+    return _png(fig)
+
+
+def _class_circle(res) -> bytes:
+    """Another wheel class: the 8 paths of the tracked output, and |e| over time."""
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(13, 6.5))
+    sc = res.scenario
+    for j, (tr, run) in enumerate(zip(res.traces, res.runs)):
+        y = tr["y"]
+        c = f"C{j % 10}"
+        ax.plot(y[:, 0], y[:, 1], lw=1.2, c=c)
+        ax.plot(y[0, 0], y[0, 1], "o", c="k", ms=4)
+        if "singular_at_s" in run:
+            ax.plot(y[-1, 0], y[-1, 1], "*", c="r", ms=12)
+        else:
+            ax.plot(y[-1, 0], y[-1, 1], "x", c="r", ms=6)
+        ax2.semilogy(tr["t"], np.maximum(tr["err"], 1e-16), c=c, lw=1,
+                     label=f"start {j}" + (f": singular at {run['singular_at_s']:g} s"
+                                           if "singular_at_s" in run else ""))
+    ax.plot(sc.target[0], sc.target[1], "k+", ms=14)
+    th = np.linspace(0, 2 * math.pi, 200)
+    ax.plot(10 * np.cos(th), 10 * np.sin(th), ":", c="grey", lw=0.8)
+    ax.set_aspect("equal")
+    ax.grid(alpha=0.3)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title("8 starts on a 10 m circle: paths of the tracked output\n"
+                 "o start, x end, * law singular, + target", fontsize=9)
+    ax2.set_xlabel("t [s]")
+    ax2.set_ylabel("|target - output|")
+    ax2.grid(alpha=0.3, which="both")
+    ax2.legend(fontsize=7)
+    fig.suptitle(_class_title(res), fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1, 0.96))
+    return _png(fig)
+
+
 def render(res) -> bytes:
-    """The PNG for a result, by scenario kind."""
+    """The PNG for a result, by scenario kind (and for the other wheel classes, their own)."""
+    if getattr(res, "class_info", None):
+        return {"step": _class_step, "circle": _class_circle}[res.scenario.kind](res)
     return {"step": _step, "circle": _circle, "ball": _ball}[res.scenario.kind](res)

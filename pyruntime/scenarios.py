@@ -189,18 +189,34 @@ SCHEMA = {
     },
 }
 _REQUIRED = ("duration", "arena", "start", "ball", "goal")
+#: A scenario file with ``[target]`` instead of ``[ball]``/``[goal]``: one step of the
+#: computed-torque output from ``[start] pose`` (or, with ``law = "lyapunov"``, of the pose
+#: under eq. 14), for any wheel class (docs/robot-classes.md).  Exactly one of ``point``
+#: (a 2-element output point) and ``pose`` (the pose output of class (3,0), or q_d).
+TARGET_SCHEMA = {
+    "duration": SCHEMA["duration"],
+    "start": SCHEMA["start"],
+    "target": {"point": Rule("vec", -M, M, n=2, unit="m"),
+               "pose": Rule("vec", -M, M, n=3, unit="m, m, rad"),
+               "law": Rule("choice", choices=("ct", "lyapunov"))},
+    "plant": SCHEMA["plant"],
+    "feedback": SCHEMA["feedback"],
+}
+_TARGET_REQUIRED = ("duration", "start", "target")
 
 
-def parse_scenario(data: dict, path: str = "<scenario>", robot=None) -> Scenario:
-    """Validate a scenario-file document against SCHEMA (one-line ScenarioError)."""
+def _read(data: dict, path: str, schema: dict, required: tuple, whole: tuple) -> dict:
+    """The values of a document checked against a schema, by dotted key (one-line
+    ScenarioError): unknown keys refused, ``required`` present, every key of the tables
+    in ``whole`` present."""
     for k in data:
-        if k not in SCHEMA:
-            raise ScenarioError(f"{path}: unknown key {k!r} (expected one of {', '.join(SCHEMA)})")
-    for k in _REQUIRED:
+        if k not in schema:
+            raise ScenarioError(f"{path}: unknown key {k!r} (expected one of {', '.join(schema)})")
+    for k in required:
         if k not in data:
             raise ScenarioError(f"{path}: missing {k!r}")
     got = {}
-    for k, rule in SCHEMA.items():
+    for k, rule in schema.items():
         if k not in data:
             continue
         if isinstance(rule, Rule):
@@ -214,8 +230,35 @@ def parse_scenario(data: dict, path: str = "<scenario>", robot=None) -> Scenario
         for kk, r in rule.items():
             if kk in data[k]:
                 got[f"{k}.{kk}"] = r.check(path, f"{k}.{kk}", data[k][kk])
-            elif k in _REQUIRED:
+            elif k in whole:
                 raise ScenarioError(f"{path}: {k}.{kk}: missing")
+    return got
+
+
+def parse_target(data: dict, path: str = "<scenario>") -> Scenario:
+    """A ``[target]`` document (TARGET_SCHEMA): a step scenario (one-line ScenarioError)."""
+    got = _read(data, path, TARGET_SCHEMA, _TARGET_REQUIRED, ("start",))
+    given = [k for k in ("point", "pose") if f"target.{k}" in got]
+    if len(given) != 1:
+        raise ScenarioError(f"{path}: [target]: give exactly one of point = [x, y] (an output "
+                            f"point) and pose = [x, y, phi], got {' and '.join(given) or 'neither'}")
+    law = got.get("target.law", "ct")
+    if law == "lyapunov" and given[0] != "pose":
+        raise ScenarioError(f"{path}: target.point: law = \"lyapunov\" steers the pose q_d: give "
+                            f"pose = [x, y, phi]")
+    pose = got["start.pose"]
+    # the paper layout's state [q; eta] starts at rest; other classes re-size it (classes.py)
+    return Scenario(Path(path).stem, "step", got["duration"], [list(pose) + [0.0, 0.0]], law,
+                    got[f"target.{given[0]}"], plant=got.get("plant", "ideal"),
+                    feedback=got.get("feedback", "state"))
+
+
+def parse_scenario(data: dict, path: str = "<scenario>", robot=None) -> Scenario:
+    """Validate a scenario-file document against SCHEMA, or TARGET_SCHEMA when it has a
+    ``[target]`` table (one-line ScenarioError)."""
+    if "target" in data:
+        return parse_target(data, path)
+    got = _read(data, path, SCHEMA, _REQUIRED, _REQUIRED)
     duration = got["duration"]
     size = got["arena.size"]
     pose = got["start.pose"]
@@ -560,17 +603,21 @@ def run_ball(sc: Scenario, twins: Twins, controller_kind="float",
 
 
 def check_state_size(sc: Scenario, twins: Twins) -> None:
-    """The scenario's start states and targets have the robot's sizes (contract.json);
-    the built-in scenarios and scenario files are written for the paper's (2,0) class."""
+    """The scenario's start states and computed-torque target have the robot's sizes
+    (contract.json).  This runtime is the (2,0) class's; pyruntime/classes.py runs the
+    other wheel classes."""
     c = twins.contract
     n_x = c["dynamics"].input("x").size
     n_p = c["computed_torque"].input("p_d").size
-    if any(len(x0) != n_x for x0 in sc.x0) or (sc.law == "ct" and sc.kind != "ball"
-                                                and len(sc.target) != n_p):
+    if any(len(x0) != n_x for x0 in sc.x0):
         raise ScenarioError(
-            f"{sc.name}: written for the state x[{len(sc.x0[0])}] of the paper's (2,0) robot; "
-            f"{c.path.parent.name} has x[{n_x}] and a {n_p}-element output (contract.json): "
-            "scenarios for the other wheel classes are not built yet")
+            f"{sc.name}: written for the state x[{len(sc.x0[0])}]; {c.path.parent.name} has "
+            f"x[{n_x}] (contract.json)")
+    if sc.law == "ct" and sc.kind != "ball" and len(sc.target) != n_p:
+        raise ScenarioError(
+            f"{sc.name}: the computed-torque target has {len(sc.target)} elements; "
+            f"{c.path.parent.name} controls a {n_p}-element output point (contract.json): "
+            f"give [target] point = [x, y]")
 
 
 def run_one(sc: Scenario, twins: Twins, controller="float", progress: bool = True,
