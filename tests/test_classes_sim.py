@@ -65,11 +65,19 @@ def test_routing_by_class():
 
 # ------------------------------------------------------------------ computed torque ----------
 def _linear_response(kp, kd, t):
-    """The unit step-from-rest response phi(t) of e'' + kd e' + kp e = 0 (e(0) = 1, e'(0) = 0),
-    its first two derivatives, and the L1 norm of the impulse response of 1/(s^2 + kd s + kp)."""
+    """The unit step-from-rest response phi(t) of e'' + kd e' + kp e = 0 (e(0) = 1, e'(0) = 0)
+    on the uniform grid t, its first two derivatives, and the L1 norm of the impulse
+    response of 1/(s^2 + kd s + kp) (over 40 s, step 0.01 s): exact transition matrices."""
     A = np.array([[0.0, 1.0], [-kp, -kd]])
-    Z = np.array([expm(A * tt) @ np.array([1.0, 0.0]) for tt in t])
-    g = np.array([(expm(A * tt) @ np.array([0.0, 1.0]))[0] for tt in np.linspace(0, 40.0, 4001)])
+
+    def orbit(z, h, n):
+        F, out = expm(A * h), [np.asarray(z, float)]
+        for _ in range(n - 1):
+            out.append(F @ out[-1])
+        return np.array(out)
+
+    Z = orbit([1.0, 0.0], t[1] - t[0], len(t))
+    g = orbit([0.0, 1.0], 0.01, 4001)[:, 0]
     return Z[:, 0], Z[:, 1], -kp * Z[:, 0] - kd * Z[:, 1], float(np.sum(np.abs(g)) * 0.01)
 
 
@@ -97,7 +105,8 @@ def test_ct_step_follows_the_linear_error_law(name):
         dev = np.max(np.abs(e[:, i] - e[0, i] * phi))
         assert dev <= bound, (name, i, dev, bound)
         assert abs(e[-1, i]) <= abs(e[0, i] * phi[-1]) + bound   # converged as the gains say
-    # after 6 s at 1 rad/s the critically damped files leave (1 + 6) e^-6 = 1.7 % of the step
+    # the files are critically damped at 1 rad/s: (1 + 6) e^-6 = 1.74 % of the step is left
+    # after 6 s, plus the hold bound 2 dt = 0.2 %
     assert np.linalg.norm(e[-1]) < 0.02 * np.linalg.norm(e[0])
 
 
