@@ -223,3 +223,10 @@ def test_singular_runs_are_reported_not_hidden():
     assert res.summary()["runs_singular"] == [0]
     x = res.traces[0]["x"]
     assert abs(math.cos(x[-1, 3])) < 0.1     # beta_0 near +-pi/2 when the torques blew up
+
+
+def test_missing_generated_one_line(tmp_path, capsys):
+    rc, out, _ = _sim(tmp_path, "--scenario", "step-ct", "--robot", str(ROBOTS / "steer21.toml"),
+                      "--generated", str(tmp_path / "none"))
+    err = capsys.readouterr().err
+    assert rc == 2 and not out.exists() and len(err.strip().splitlines()) == 1 and "make derive" in err, err

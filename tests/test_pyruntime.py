@@ -559,12 +559,13 @@ def test_scenario_schema_covers_every_behaviour_setting():
 
 
 def test_other_wheel_classes_get_one_line_not_a_crash(tmp_path):
-    """A robot of another Campion class (omni3: x[6], tau[3]) under a scenario written for
-    the paper's state: exit 2 and one line naming both sizes, no output written."""
+    """A robot of another Campion class (omni3: x[6], tau[3]) under the ball scenario, which
+    is the (2,0) class's: exit 2 and one line naming the scenarios it has, no output written
+    (its step and circle scenarios: tests/test_classes_sim.py)."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    r = subprocess.run([sys.executable, "-m", "pyruntime", "sim", "--scenario", "step-ct",
+    r = subprocess.run([sys.executable, "-m", "pyruntime", "sim", "--scenario", "ball",
                         "--robot", str(ROOT / "robots" / "omni3.toml"), "--json", "o.json",
                         "--no-progress"], cwd=tmp_path, env=env, capture_output=True, text=True)
     lines = r.stderr.strip().splitlines()
     assert r.returncode == 2 and len(lines) == 1, r.stderr
-    assert "x[5]" in lines[0] and "x[6]" in lines[0] and not (tmp_path / "o.json").exists()
+    assert "class (3,0)" in lines[0] and "step-ct" in lines[0] and not (tmp_path / "o.json").exists()
