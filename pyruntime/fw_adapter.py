@@ -98,7 +98,7 @@ class HostFirmware:
         except Exception as e:   # make's own message is long; one line here
             raise FirmwareError(f"cannot build the host firmware into {out} "
                                 f"(run `make firmware`): {type(e).__name__}") from None
-        self.fw = wmr_fw.Firmware(lib)
+        self.fw = wmr_fw.Firmware(lib, own=True)   # an instance of its own: robots in threads
         self.board = json.loads((out / "gen" / "board.json").read_text())
         b = self.board
         self.counts_per_rad = b["encoder_counts_per_wheel_rev"] / (2 * math.pi)
@@ -108,7 +108,7 @@ class HostFirmware:
         # argument buffers reused per call (the loop runs at the current rate in Python)
         self._qei, self._adc, self._duty = wmr_fw.U16x2(), wmr_fw.U16x2(), wmr_fw.I16x2()
         self._txbuf = (ctypes.c_uint8 * 4096)()
-        self._tick_io = self.fw.lib.wmr_fw_tick_io
+        self._tick_io = self.fw.f["tick_io"]
 
     def set_encoders(self, theta) -> None:
         """Wheel angles [rad] -> the free-running 16-bit counters (held until the next call)."""
@@ -128,7 +128,7 @@ class HostFirmware:
         self.fw.rx(data)
 
     def tx(self) -> bytes:
-        n = self.fw.lib.wmr_fw_tx(self._txbuf, len(self._txbuf))
+        n = self.fw.f["tx"](self._txbuf, len(self._txbuf))
         return bytes(self._txbuf[:n])
 
     def status(self) -> dict:

@@ -8,6 +8,7 @@ LEN..payload, little-endian). Reals are Q16.16 in int32; duty is Q15 in int16.
 from __future__ import annotations
 
 import ctypes
+import functools
 import struct
 import subprocess
 import zlib
@@ -154,7 +155,7 @@ class Peek(ctypes.Structure):
                 ("i_ref", ctypes.c_int32 * 2), ("duty", ctypes.c_int16 * 2),
                 ("link_age", ctypes.c_uint16), ("tau", ctypes.c_int32 * 2),
                 ("axis_on", ctypes.c_uint8 * 2), ("axis_duty", ctypes.c_int16 * 2),
-                ("axis_link_bad", ctypes.c_uint16 * 2)]
+                ("axis_link_bad", ctypes.c_uint16 * 2), ("axis_integ", ctypes.c_int32 * 2)]
 
 
 U16x2 = ctypes.c_uint16 * 2
@@ -163,115 +164,140 @@ I32x2 = ctypes.c_int32 * 2
 
 
 class Firmware:
-    """One firmware instance in a loaded libwmr_fw.so (the library holds one; use
-    save/load to run several)."""
+    """One firmware instance in a loaded libwmr_fw.so: the library's default instance, or
+    with ``own=True`` an instance of its own (wmr_fw_create), which can run in a thread
+    next to other instances."""
 
-    def __init__(self, lib_path: str | Path):
+    def __init__(self, lib_path: str | Path, own: bool = False):
         self.lib = lib = ctypes.CDLL(str(lib_path))
         u8p, u32 = ctypes.POINTER(ctypes.c_uint8), ctypes.c_uint32
         sig = {
-            "wmr_fw_reset": (None, []), "wmr_fw_tick": (None, []), "wmr_fw_run": (None, [u32]),
-            "wmr_fw_set_sensors": (None, [U16x2, U16x2]), "wmr_fw_get_pwm": (ctypes.c_uint8, [I16x2]),
-            "wmr_fw_tick_io": (ctypes.c_uint8, [U16x2, U16x2, I16x2]),
-            "wmr_fw_motion_step_io": (None, [U16x2, I32x2]),
-            "wmr_fw_rx": (u32, [ctypes.c_char_p, u32]), "wmr_fw_tx": (u32, [u8p, u32]),
-            "wmr_fw_link_idle": (None, []),
-            "wmr_fw_status": (None, [ctypes.POINTER(Status)]),
-            "wmr_fw_peek": (None, [ctypes.POINTER(Peek)]), "wmr_fw_msgs_handled": (u32, []),
-            "wmr_fw_sim_set_motion_cost": (None, [u32]), "wmr_fw_trace_enable": (None, [ctypes.c_uint8]),
-            "wmr_fw_trace": (u32, [ctypes.POINTER(u32), u8p, u32]),
-            "wmr_fw_proto_roundtrip": (u32, [ctypes.c_char_p, u32, ctypes.c_uint8, u8p]),
-            "wmr_fw_state_size": (u32, []), "wmr_fw_state_save": (None, [ctypes.c_void_p]),
-            "wmr_fw_state_load": (None, [ctypes.c_void_p]),
-            "wmr_fw_axis_cut": (None, [ctypes.c_uint8, ctypes.c_uint8]),
-            "wmr_fw_axis_set_id": (None, [ctypes.c_uint8, ctypes.c_uint8]),
+            "reset": (None, []), "tick": (None, []), "run": (None, [u32]),
+            "set_sensors": (None, [U16x2, U16x2]), "get_pwm": (ctypes.c_uint8, [I16x2]),
+            "tick_io": (ctypes.c_uint8, [U16x2, U16x2, I16x2]),
+            "motion_step_io": (None, [U16x2, I32x2]),
+            "rx": (u32, [ctypes.c_char_p, u32]), "tx": (u32, [u8p, u32]),
+            "link_idle": (None, []),
+            "status": (None, [ctypes.POINTER(Status)]),
+            "peek": (None, [ctypes.POINTER(Peek)]), "msgs_handled": (u32, []),
+            "sim_set_motion_cost": (None, [u32]), "trace_enable": (None, [ctypes.c_uint8]),
+            "trace": (u32, [ctypes.POINTER(u32), u8p, u32]),
+            "proto_roundtrip": (u32, [ctypes.c_char_p, u32, ctypes.c_uint8, u8p]),
+            "state_save": (None, [ctypes.c_void_p]), "state_load": (None, [ctypes.c_void_p]),
+            "axis_cut": (None, [ctypes.c_uint8, ctypes.c_uint8]),
+            "axis_set_id": (None, [ctypes.c_uint8, ctypes.c_uint8]),
         }
+        lib.wmr_fw_state_size.restype, lib.wmr_fw_state_size.argtypes = u32, []
+        lib.wmr_fw_create.restype, lib.wmr_fw_create.argtypes = ctypes.c_void_p, []
+        lib.wmr_fw_destroy.restype, lib.wmr_fw_destroy.argtypes = None, [ctypes.c_void_p]
+        self.handle = lib.wmr_fw_create() if own else None
+        if own and not self.handle:
+            raise MemoryError("wmr_fw_create failed")
+        self.f = {}
         for name, (res, args) in sig.items():
-            f = getattr(lib, name)
-            f.restype, f.argtypes = res, args
+            if own:
+                f = getattr(lib, "wmr_fwi_" + name)
+                f.restype, f.argtypes = res, [ctypes.c_void_p, *args]
+                self.f[name] = functools.partial(f, self.handle)
+            else:
+                f = getattr(lib, "wmr_fw_" + name)
+                f.restype, f.argtypes = res, args
+                self.f[name] = f
         self.reset()
 
+    def close(self):
+        """Free an own instance (the default one lives as long as the library)."""
+        if self.handle:
+            self.lib.wmr_fw_destroy(self.handle)
+            self.handle = None
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:
+            pass
+
     def reset(self):
-        self.lib.wmr_fw_reset()
+        self.f["reset"]()
 
     def set_sensors(self, qei=(0, 0), adc=(512, 512)):
-        self.lib.wmr_fw_set_sensors(U16x2(*(v & 0xFFFF for v in qei)), U16x2(*adc))
+        self.f["set_sensors"](U16x2(*(v & 0xFFFF for v in qei)), U16x2(*adc))
 
     def tick(self):
-        self.lib.wmr_fw_tick()
+        self.f["tick"]()
 
     def run(self, ticks: int):
-        self.lib.wmr_fw_run(ticks)
+        self.f["run"](ticks)
 
     def pwm(self) -> tuple[list[int], int]:
         d = I16x2()
-        en = self.lib.wmr_fw_get_pwm(d)
+        en = self.f["get_pwm"](d)
         return list(d), en
 
     def tick_io(self, qei, adc) -> tuple[list[int], int]:
         d = I16x2()
-        en = self.lib.wmr_fw_tick_io(U16x2(*(v & 0xFFFF for v in qei)), U16x2(*adc), d)
+        en = self.f["tick_io"](U16x2(*(v & 0xFFFF for v in qei)), U16x2(*adc), d)
         return list(d), en
 
     def motion_step_io(self, qei) -> list[int]:
         out = I32x2()
-        self.lib.wmr_fw_motion_step_io(U16x2(*(v & 0xFFFF for v in qei)), out)
+        self.f["motion_step_io"](U16x2(*(v & 0xFFFF for v in qei)), out)
         return list(out)
 
     def rx(self, data: bytes):
-        self.lib.wmr_fw_rx(data, len(data))
+        self.f["rx"](data, len(data))
 
     def send(self, msg_id: int, seq: int = 0, **fields):
         self.rx(encode(msg_id, seq, **fields))
 
     def axis_cut(self, axis: int, cut: bool = True):
         """The request bus to one axis is cut (its watchdog must switch its bridge off)."""
-        self.lib.wmr_fw_axis_cut(axis, 1 if cut else 0)
+        self.f["axis_cut"](axis, 1 if cut else 0)
 
     def axis_set_id(self, axis: int, id_bits: int):
         """Strap pins of one axis (AXIS_ID_WHEEL, AXIS_ID_REVERSE), read as at its reset."""
-        self.lib.wmr_fw_axis_set_id(axis, id_bits)
+        self.f["axis_set_id"](axis, id_bits)
 
     def link_idle(self):
-        self.lib.wmr_fw_link_idle()
+        self.f["link_idle"]()
 
     def tx(self) -> bytes:
         buf = (ctypes.c_uint8 * 65536)()
-        n = self.lib.wmr_fw_tx(buf, len(buf))
+        n = self.f["tx"](buf, len(buf))
         return bytes(buf[:n])
 
     def status(self) -> dict:
         s = Status()
-        self.lib.wmr_fw_status(ctypes.byref(s))
+        self.f["status"](ctypes.byref(s))
         return {n: getattr(s, n) for n in STATUS_FIELDS}
 
     def peek(self) -> dict:
         p = Peek()
-        self.lib.wmr_fw_peek(ctypes.byref(p))
+        self.f["peek"](ctypes.byref(p))
         return {n: (list(getattr(p, n)) if isinstance(getattr(p, n), ctypes.Array) else getattr(p, n))
                 for n, _ in Peek._fields_}
 
     def set_motion_cost(self, ticks: int):
-        self.lib.wmr_fw_sim_set_motion_cost(ticks)
+        self.f["sim_set_motion_cost"](ticks)
 
     def trace_enable(self, on: bool = True):
-        self.lib.wmr_fw_trace_enable(1 if on else 0)
+        self.f["trace_enable"](1 if on else 0)
 
     def trace(self, max_events: int = 1 << 16) -> list[tuple[int, int]]:
         ticks = (ctypes.c_uint32 * max_events)()
         evs = (ctypes.c_uint8 * max_events)()
-        n = self.lib.wmr_fw_trace(ticks, evs, max_events)
+        n = self.f["trace"](ticks, evs, max_events)
         return list(zip(ticks[:n], evs[:n]))
 
     def roundtrip(self, frame: bytes, to_firmware: bool = True) -> bytes:
         out = (ctypes.c_uint8 * 96)()
-        n = self.lib.wmr_fw_proto_roundtrip(frame, len(frame), 0 if to_firmware else 1, out)
+        n = self.f["proto_roundtrip"](frame, len(frame), 0 if to_firmware else 1, out)
         return bytes(out[:n])
 
     def save(self) -> ctypes.Array:
         buf = ctypes.create_string_buffer(self.lib.wmr_fw_state_size())
-        self.lib.wmr_fw_state_save(buf)
+        self.f["state_save"](buf)
         return buf
 
     def load(self, buf):
-        self.lib.wmr_fw_state_load(buf)
+        self.f["state_load"](buf)

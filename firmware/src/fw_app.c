@@ -26,10 +26,9 @@ void fw_host_on_msg(const fw_msg_t *m);
 #define FW_ON_MSG() ((void)0)
 #endif
 
+#ifndef FW_HOST /* host: in the instance (fw_app.h) */
 fw_state_t fw;
 fw_law_t fw_law;
-#ifdef FW_HOST
-fw_link_t fw_link;
 #endif
 
 /* ------------------------------------------------------------------ conversions */
@@ -47,10 +46,20 @@ typedef struct {
 } cv_job_t;
 /* (sdcc 4.2 takes &object + offsetof in a static initialiser, not &object.member) */
 #define JOB(SP, ST, DP, DT, N) (uint8_t)((N) | (SZ(ST) << 7) | (SZ(DT) << 6)), SP, DP
+#ifdef FW_HOST /* host: offsets in the instance, based at fw_app_cur when run (CV_AT) */
+#define OF_INST(part, T, m) ((uint8_t *)(offsetof(fw_app_inst_t, part) + offsetof(T, m)))
+#define OF_FW(m) OF_INST(st, fw_state_t, m)
+#define OF_LAW(m) OF_INST(law, fw_law_t, m)
+#define OF_MSG(m) OF_INST(proto.rx, fw_parser_t, u.f.cmd.m)
+#define OF_TLM(m) OF_INST(proto.tx, fw_tx_t, t.tlm.m)
+#define CV_AT(p) ((uint8_t *)fw_app_cur + (size_t)(p))
+#else
 #define OF_FW(m) ((uint8_t FW_DATA *)&fw + offsetof(fw_state_t, m))
 #define OF_LAW(m) ((uint8_t FW_DATA *)&fw_law + offsetof(fw_law_t, m))
 #define OF_MSG(m) ((uint8_t FW_DATA *)&fw_rx + offsetof(fw_parser_t, u.f.cmd.m))
 #define OF_TLM(m) ((uint8_t FW_DATA *)&fw_tx + offsetof(fw_tx_t, t.tlm.m))
+#define CV_AT(p) (p)
+#endif
 #define Q16 FW_WIRE_FRAC
 /* shifts: element i of argument A of function F from source frac S_i */
 #define SH2(F, A, S0, S1) {WMR_##F##_##A##_FRAC_0 - (S0), WMR_##F##_##A##_FRAC_1 - (S1)}
@@ -127,7 +136,7 @@ static int16_t sat16(int32_t v) {
 /* the value being converted, also as bytes (little-endian on both targets): whole-byte
  * shifts are byte moves, and the overflow checks look at the top byte only (8-bit work on
  * the PIC18, where a 32-bit shift by one costs ~10 cycles and a variable count is a loop) */
-static union {
+static FW_HOST_TLS union {
     int32_t v;
     uint8_t b[4];
 } cv;
@@ -147,8 +156,8 @@ static void fw_cvs(uint8_t jn) {
     int8_t sh;
     for (; nj; nj--, p++) {
         fl = p->fl;
-        s = p->src;
-        d = p->dst;
+        s = CV_AT(p->src);
+        d = CV_AT(p->dst);
         shp = p->sh;
         for (n = (uint8_t)(fl & 7u); n; n--) {
             if (fl & 0x80u) {
@@ -259,7 +268,7 @@ void fw_tick_isr(void) {
 
 /* ------------------------------------------------------------------ motion loop */
 
-static uint16_t ms_enc[2]; /* the encoders latched at this release */
+static FW_HOST_TLS uint16_t ms_enc[2]; /* the encoders latched at this release */
 
 /* wheel k: counts -> speed window and dtheta = (d * MUL) >> SHR in the odometry's format,
  * with the rounding residual carried over so that the sum of the increments tracks the
@@ -282,7 +291,7 @@ static uint16_t ms_enc[2]; /* the encoders latched at this release */
 /* The motion step in three functions, so that the one calling the law has next to no
  * registers of its own to save: sdcc's pic16 prologue pushes every pseudo-register a
  * function uses, and the law's call chain is the deepest use of the software stack. */
-static uint8_t ms_rel; /* the release being served */
+static FW_HOST_TLS uint8_t ms_rel; /* the release being served */
 
 /* both axes' requests, back to back on the bus: i_ref and the bridge mode */
 static void ms_request(void) {

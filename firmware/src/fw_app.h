@@ -130,11 +130,22 @@ typedef struct {
 typedef struct {
     fw_msg_t msg;
 } fw_link_t;
-extern fw_link_t fw_link;
-#endif
-
+/* host: the motion controller's state of the instance being run (fw_host_api.c sets the
+ * pointer); the conversion jobs of fw_app.c address it by offset */
+typedef struct {
+    fw_proto_inst_t proto;
+    fw_state_t st;
+    fw_law_t law;
+    fw_link_t link;
+} fw_app_inst_t;
+extern FW_HOST_TLS fw_app_inst_t *fw_app_cur;
+#define fw (fw_app_cur->st)
+#define fw_law (fw_app_cur->law)
+#define fw_link (fw_app_cur->link)
+#else
 extern fw_state_t fw;
 extern fw_law_t fw_law;
+#endif
 
 void fw_init(void);
 void fw_tick_isr(void);

@@ -52,11 +52,11 @@ void fw_axis_init(void) {
     fw_al_rx_init(&fw_ax.rx, FW_AL_REQ, FW_AL_REQ | 1u); /* both axes' requests share the bus */
 }
 
-static fw_current_loop_i_ref_t ax_ir[2];
-static fw_current_loop_i_meas_t ax_im[2];
-static fw_current_loop_integ_t ax_ig[2];
-static fw_current_loop_duty_t ax_du[2];
-static fw_current_loop_integ_next_t ax_in[2];
+static FW_HOST_TLS fw_current_loop_i_ref_t ax_ir[2];
+static FW_HOST_TLS fw_current_loop_i_meas_t ax_im[2];
+static FW_HOST_TLS fw_current_loop_integ_t ax_ig[2];
+static FW_HOST_TLS fw_current_loop_duty_t ax_du[2];
+static FW_HOST_TLS fw_current_loop_integ_next_t ax_in[2];
 
 void fw_axis_tick_isr(void) {
     int32_t p;

@@ -42,7 +42,7 @@ typedef struct {
 
 /* host: one process runs two axes, fw_ax is the one being run (fw_host_api.c) */
 #ifdef FW_HOST
-extern fw_axis_t *fw_ax_cur;
+extern FW_HOST_TLS fw_axis_t *fw_ax_cur;
 #define fw_ax (*fw_ax_cur)
 #else
 extern fw_axis_t fw_ax;

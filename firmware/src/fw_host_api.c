@@ -1,7 +1,8 @@
 /* fw_host_api.c: simulated timer and the host API of fw_host_api.h: one motion controller
  * and two axis controllers (their application code unchanged) joined by the axis link's
- * real frames. Time advances in current-loop ticks. */
+ * real frames, per instance. Time advances in current-loop ticks. */
 #include <assert.h>
+#include <stdlib.h>
 #include <string.h>
 #include "fw_app.h"
 #include "fw_axis.h"
@@ -11,8 +12,41 @@
 #include "hal_host.h"
 #include "fw_fixed.h"
 
-static fw_axis_t ax_inst[2];
-fw_axis_t *fw_ax_cur = &ax_inst[0];
+/* one robot: its motion controller, two axis controllers and their simulated hardware */
+typedef struct {
+    uint32_t now, motion_cost, msgs, trace_n;
+    uint8_t trace_on, div;
+} sim_t;
+
+struct wmr_fw {
+    struct {                      /* everything the firmware keeps between calls */
+        fw_app_inst_t app;
+        hal_host_inst_t hal;
+        fw_axis_t ax[2];
+        sim_t sm;
+    } s;
+    void (*msg_hook)(const fw_msg_t *m);
+    uint32_t trace_tick[HAL_HOST_TRACE_MAX];
+    uint8_t trace_ev[HAL_HOST_TRACE_MAX];
+};
+
+/* the instance being run by this thread; the firmware's pointers into it */
+static FW_HOST_TLS wmr_fw_t *cur;
+FW_HOST_TLS fw_app_inst_t *fw_app_cur;
+FW_HOST_TLS fw_proto_inst_t *fw_proto_cur;
+FW_HOST_TLS fw_axis_t *fw_ax_cur;
+#define sim (cur->s.sm)
+#define ax_inst (cur->s.ax)
+
+/* every API entry: run instance w on this thread */
+static void enter(wmr_fw_t *w) {
+    cur = w;
+    fw_app_cur = &w->s.app;
+    fw_proto_cur = &w->s.app.proto;
+    hal_inst_cur = &w->s.hal;
+    fw_ax_cur = &w->s.ax[0];
+    hal_ax_cur = &w->s.hal.ax[0];
+}
 
 static void ax_select(uint8_t k) {
     fw_ax_cur = &ax_inst[k];
@@ -21,27 +55,18 @@ static void ax_select(uint8_t k) {
 
 #define FW_REQ_EXT(v, F) FW_REQ((v), (F), FW_WIRE_FRAC) /* to Q16 */
 
-typedef struct {
-    uint32_t now, motion_cost, msgs, trace_n;
-    uint8_t trace_on, div;
-} sim_t;
-
-static sim_t sim;
-static uint32_t trace_tick[HAL_HOST_TRACE_MAX];
-static uint8_t trace_ev[HAL_HOST_TRACE_MAX];
-static void (*msg_hook)(const fw_msg_t *m);
 
 void fw_host_trace(uint8_t ev) {
     if (sim.trace_on && sim.trace_n < HAL_HOST_TRACE_MAX) {
-        trace_tick[sim.trace_n] = sim.now;
-        trace_ev[sim.trace_n] = ev;
+        cur->trace_tick[sim.trace_n] = sim.now;
+        cur->trace_ev[sim.trace_n] = ev;
         sim.trace_n++;
     }
 }
 
 void fw_host_on_msg(const fw_msg_t *m) {
     sim.msgs++;
-    if (msg_hook) msg_hook(m);
+    if (cur->msg_hook) cur->msg_hook(m);
 }
 
 /* one current-loop tick: both axes' timer interrupts, and every FW_MOTION_DIV-th tick
@@ -93,7 +118,7 @@ static void background_until_idle(void) {
                                hal_host.alr.head != hal_host.alr.tail));
 }
 
-void wmr_fw_reset(void) {
+static void do_reset(void) {
     hal_host_reset();
     memset(&sim, 0, sizeof(sim));
     hal_init();
@@ -106,7 +131,7 @@ void wmr_fw_reset(void) {
 }
 
 /* wheel k's sensors; a reversed axis sees its motor's values, which are the negated ones */
-void wmr_fw_set_sensors(const uint16_t qei[2], const uint16_t adc[2]) {
+static void do_set_sensors(const uint16_t qei[2], const uint16_t adc[2]) {
     for (uint8_t k = 0; k < 2u; k++) {
         uint8_t rev = (hal_ax_host[k].id & HAL_AX_ID_REVERSE) != 0u;
         hal_ax_host[k].qei = rev ? (uint16_t)(0u - qei[k]) : qei[k];
@@ -115,7 +140,7 @@ void wmr_fw_set_sensors(const uint16_t qei[2], const uint16_t adc[2]) {
 }
 
 /* the wheels' duty (+ = forward); the bridges' enable: 1 only if both are on */
-uint8_t wmr_fw_get_pwm(int16_t duty_q15[2]) {
+static uint8_t do_get_pwm(int16_t duty_q15[2]) {
     for (uint8_t k = 0; k < 2u; k++) {
         int16_t d = hal_ax_host[k].pwm;
         duty_q15[k] = (hal_ax_host[k].id & HAL_AX_ID_REVERSE) ? (int16_t)(d == INT16_MIN ? INT16_MAX : -d) : d;
@@ -123,31 +148,65 @@ uint8_t wmr_fw_get_pwm(int16_t duty_q15[2]) {
     return (uint8_t)(hal_ax_host[0].pwm_enable && hal_ax_host[1].pwm_enable);
 }
 
-void wmr_fw_axis_cut(uint8_t axis, uint8_t cut) { hal_ax_host[axis & 1u].cut = cut; }
-void wmr_fw_axis_set_id(uint8_t axis, uint8_t id) {
-    hal_ax_host[axis & 1u].id = id;
-    ax_select(axis & 1u);
-    fw_axis_init();
-}
-
-void wmr_fw_tick(void) {
+static void do_tick(void) {
     sim.now++;
     isr();
     background_until_idle();
 }
 
-void wmr_fw_run(uint32_t ticks) {
-    uint32_t end = sim.now + ticks;
-    while ((int32_t)(end - sim.now) > 0) wmr_fw_tick();
+/* ---- the API on an instance (wmr_fwi_*) ---- */
+
+wmr_fw_t *wmr_fw_create(void) {
+    wmr_fw_t *w = calloc(1, sizeof(*w));
+    if (w) wmr_fwi_reset(w);
+    return w;
+}
+void wmr_fw_destroy(wmr_fw_t *w) {
+    if (cur == w) cur = NULL; /* this thread's pointers are set again at the next entry */
+    free(w);
 }
 
-uint8_t wmr_fw_tick_io(const uint16_t qei[2], const uint16_t adc[2], int16_t duty_q15[2]) {
-    wmr_fw_set_sensors(qei, adc);
-    wmr_fw_tick();
-    return wmr_fw_get_pwm(duty_q15);
+void wmr_fwi_reset(wmr_fw_t *w) {
+    enter(w);
+    do_reset();
+}
+void wmr_fwi_set_sensors(wmr_fw_t *w, const uint16_t qei[2], const uint16_t adc[2]) {
+    enter(w);
+    do_set_sensors(qei, adc);
+}
+uint8_t wmr_fwi_get_pwm(wmr_fw_t *w, int16_t duty_q15[2]) {
+    enter(w);
+    return do_get_pwm(duty_q15);
+}
+void wmr_fwi_axis_cut(wmr_fw_t *w, uint8_t axis, uint8_t cut) {
+    enter(w);
+    hal_ax_host[axis & 1u].cut = cut;
+}
+void wmr_fwi_axis_set_id(wmr_fw_t *w, uint8_t axis, uint8_t id) {
+    enter(w);
+    hal_ax_host[axis & 1u].id = id;
+    ax_select(axis & 1u);
+    fw_axis_init();
+}
+void wmr_fwi_tick(wmr_fw_t *w) {
+    enter(w);
+    do_tick();
+}
+void wmr_fwi_run(wmr_fw_t *w, uint32_t ticks) {
+    uint32_t end;
+    enter(w);
+    end = sim.now + ticks;
+    while ((int32_t)(end - sim.now) > 0) do_tick();
+}
+uint8_t wmr_fwi_tick_io(wmr_fw_t *w, const uint16_t qei[2], const uint16_t adc[2], int16_t duty_q15[2]) {
+    enter(w);
+    do_set_sensors(qei, adc);
+    do_tick();
+    return do_get_pwm(duty_q15);
 }
 
-void wmr_fw_motion_step_io(const uint16_t qei[2], int32_t i_ref_q16[2]) {
+void wmr_fwi_motion_step_io(wmr_fw_t *w, const uint16_t qei[2], int32_t i_ref_q16[2]) {
+    enter(w);
     fw.enc_snap[0] = qei[0];
     fw.enc_snap[1] = qei[1];
     fw.al_fresh[0] = fw.al_fresh[1] = 1; /* as if both axes had answered */
@@ -159,8 +218,9 @@ void wmr_fw_motion_step_io(const uint16_t qei[2], int32_t i_ref_q16[2]) {
     i_ref_q16[1] = FW_REQ_EXT(fw.io.i_ref[1], WMR_CURRENT_LOOP_I_REF_FRAC_1);
 }
 
-uint32_t wmr_fw_rx(const uint8_t *p, uint32_t n) {
+uint32_t wmr_fwi_rx(wmr_fw_t *w, const uint8_t *p, uint32_t n) {
     uint32_t i;
+    enter(w);
     for (i = 0; i < n; i++) {
         if (!fw_ring_put(&hal_host.rxr, hal_host.rx, HAL_HOST_RX_MASK, p[i])) {
             fw_link_poll(255); /* the background keeps up with the line */
@@ -171,23 +231,31 @@ uint32_t wmr_fw_rx(const uint8_t *p, uint32_t n) {
     return n;
 }
 
-uint32_t wmr_fw_tx(uint8_t *out, uint32_t max) {
-    uint32_t n = hal_host.tx_n < max ? hal_host.tx_n : max;
+uint32_t wmr_fwi_tx(wmr_fw_t *w, uint8_t *out, uint32_t max) {
+    uint32_t n;
+    enter(w);
+    n = hal_host.tx_n < max ? hal_host.tx_n : max;
     memcpy(out, hal_host.tx, n);
     memmove(hal_host.tx, hal_host.tx + n, hal_host.tx_n - n);
     hal_host.tx_n -= n;
     return n;
 }
 
-void wmr_fw_status(fw_status_t *s) {
-    fw_tx_t keep = fw_tx; /* fw_status builds the STATUS payload in the send buffer */
+void wmr_fwi_status(wmr_fw_t *w, fw_status_t *s) {
+    fw_tx_t keep;
+    enter(w);
+    keep = fw_tx; /* fw_status builds the STATUS payload in the send buffer */
     fw_status();
     *s = fw_tx.s.status;
     fw_tx = keep;
 }
-void wmr_fw_link_idle(void) { fw_link_idle(); }
+void wmr_fwi_link_idle(wmr_fw_t *w) {
+    enter(w);
+    fw_link_idle();
+}
 
-void wmr_fw_peek(wmr_fw_peek_t *p) {
+void wmr_fwi_peek(wmr_fw_t *w, wmr_fw_peek_t *p) {
+    enter(w);
     memset(p, 0, sizeof(*p));
     p->tick = fw.tick;
     p->now = sim.now;
@@ -213,47 +281,38 @@ void wmr_fw_peek(wmr_fw_peek_t *p) {
         p->axis_on[k] = ax_inst[k].on;
         p->axis_duty[k] = ax_inst[k].duty;
         p->axis_link_bad[k] = (uint16_t)(ax_inst[k].rx.bad + ax_inst[k].missed);
+        p->axis_integ[k] = ax_inst[k].integ;
     }
 }
 
-uint32_t wmr_fw_msgs_handled(void) { return sim.msgs; }
-void wmr_fw_set_msg_hook(void (*hook)(const fw_msg_t *m)) { msg_hook = hook; }
-void wmr_fw_sim_set_motion_cost(uint32_t ticks) { sim.motion_cost = ticks; }
-void wmr_fw_trace_enable(uint8_t on) {
-    sim.trace_on = on;
-    sim.trace_n = 0;
+uint32_t wmr_fwi_msgs_handled(wmr_fw_t *w) { return w->s.sm.msgs; }
+void wmr_fwi_set_msg_hook(wmr_fw_t *w, void (*hook)(const fw_msg_t *m)) { w->msg_hook = hook; }
+void wmr_fwi_sim_set_motion_cost(wmr_fw_t *w, uint32_t ticks) { w->s.sm.motion_cost = ticks; }
+void wmr_fwi_trace_enable(wmr_fw_t *w, uint8_t on) {
+    w->s.sm.trace_on = on;
+    w->s.sm.trace_n = 0;
 }
-uint32_t wmr_fw_trace(uint32_t *ticks, uint8_t *events, uint32_t max) {
-    uint32_t n = sim.trace_n < max ? sim.trace_n : max;
-    memcpy(ticks, trace_tick, n * sizeof(*ticks));
-    memcpy(events, trace_ev, n);
+uint32_t wmr_fwi_trace(wmr_fw_t *w, uint32_t *ticks, uint8_t *events, uint32_t max) {
+    uint32_t n = w->s.sm.trace_n < max ? w->s.sm.trace_n : max;
+    memcpy(ticks, w->trace_tick, n * sizeof(*ticks));
+    memcpy(events, w->trace_ev, n);
     return n;
 }
 
-/* everything the firmware keeps between calls (the statics of fw_app.c and hal_host.c
- * that are not listed are scratch, written before they are read) */
-#define STATE_PARTS(X) X(fw) X(fw_law) X(fw_link) X(fw_rx) X(fw_tx) X(fw_cnt) X(hal_host) X(sim) \
-    X(ax_inst) X(hal_ax_host)
-#define PART_SIZE(v) + sizeof(v)
-#define PART_SAVE(v) memcpy(b, &v, sizeof(v)); b += sizeof(v);
-#define PART_LOAD(v) memcpy(&v, b, sizeof(v)); b += sizeof(v);
+/* everything the firmware keeps between calls is the instance's s (the statics of fw_app.c
+ * and fw_axis.c are scratch, written before they are read, and per thread) */
+uint32_t wmr_fw_state_size(void) { return (uint32_t)sizeof(((wmr_fw_t *)0)->s); }
+void wmr_fwi_state_save(wmr_fw_t *w, void *buf) { memcpy(buf, &w->s, sizeof(w->s)); }
+void wmr_fwi_state_load(wmr_fw_t *w, const void *buf) { memcpy(&w->s, buf, sizeof(w->s)); }
 
-uint32_t wmr_fw_state_size(void) { return (uint32_t)(0 STATE_PARTS(PART_SIZE)); }
-void wmr_fw_state_save(void *buf) {
-    uint8_t *b = buf;
-    STATE_PARTS(PART_SAVE)
-}
-void wmr_fw_state_load(const void *buf) {
-    const uint8_t *b = buf;
-    STATE_PARTS(PART_LOAD)
-}
-
-/* the protocol alone, on the firmware's one parser: its state is set aside meanwhile */
-uint32_t wmr_fw_proto_roundtrip(const uint8_t *frame, uint32_t n, uint8_t dir, uint8_t *out) {
-    fw_parser_t rx = fw_rx;
+/* the protocol alone, on the instance's parser: its state is set aside meanwhile */
+uint32_t wmr_fwi_proto_roundtrip(wmr_fw_t *w, const uint8_t *frame, uint32_t n, uint8_t dir, uint8_t *out) {
+    fw_parser_t rx;
     fw_counter_t cnt[FW_N_COUNTERS];
     fw_msg_t m;
     uint32_t i, got = 0, len = 0;
+    enter(w);
+    rx = fw_rx;
     memcpy(cnt, fw_cnt, sizeof(cnt));
     fw_parser_init(dir);
     for (i = 0; i < n; i++) {
@@ -268,3 +327,42 @@ uint32_t wmr_fw_proto_roundtrip(const uint8_t *frame, uint32_t n, uint8_t dir, u
     memcpy(fw_cnt, cnt, sizeof(cnt));
     return len;
 }
+
+/* ---- the single-instance API: one default instance per process ---- */
+
+static wmr_fw_t *dflt(void) {
+    static wmr_fw_t *d;
+    if (!d) {
+        d = calloc(1, sizeof(*d));
+        assert(d);
+        wmr_fwi_reset(d);
+    }
+    return d;
+}
+wmr_fw_t *wmr_fw_default(void) { return dflt(); }
+void wmr_fw_reset(void) { wmr_fwi_reset(dflt()); }
+void wmr_fw_set_sensors(const uint16_t qei[2], const uint16_t adc[2]) { wmr_fwi_set_sensors(dflt(), qei, adc); }
+uint8_t wmr_fw_get_pwm(int16_t duty_q15[2]) { return wmr_fwi_get_pwm(dflt(), duty_q15); }
+void wmr_fw_axis_cut(uint8_t axis, uint8_t cut) { wmr_fwi_axis_cut(dflt(), axis, cut); }
+void wmr_fw_axis_set_id(uint8_t axis, uint8_t id) { wmr_fwi_axis_set_id(dflt(), axis, id); }
+void wmr_fw_tick(void) { wmr_fwi_tick(dflt()); }
+void wmr_fw_run(uint32_t ticks) { wmr_fwi_run(dflt(), ticks); }
+uint8_t wmr_fw_tick_io(const uint16_t qei[2], const uint16_t adc[2], int16_t duty_q15[2]) {
+    return wmr_fwi_tick_io(dflt(), qei, adc, duty_q15);
+}
+void wmr_fw_motion_step_io(const uint16_t qei[2], int32_t i_ref_q16[2]) { wmr_fwi_motion_step_io(dflt(), qei, i_ref_q16); }
+uint32_t wmr_fw_rx(const uint8_t *p, uint32_t n) { return wmr_fwi_rx(dflt(), p, n); }
+uint32_t wmr_fw_tx(uint8_t *out, uint32_t max) { return wmr_fwi_tx(dflt(), out, max); }
+void wmr_fw_link_idle(void) { wmr_fwi_link_idle(dflt()); }
+void wmr_fw_status(fw_status_t *s) { wmr_fwi_status(dflt(), s); }
+void wmr_fw_peek(wmr_fw_peek_t *p) { wmr_fwi_peek(dflt(), p); }
+uint32_t wmr_fw_msgs_handled(void) { return wmr_fwi_msgs_handled(dflt()); }
+void wmr_fw_set_msg_hook(void (*hook)(const fw_msg_t *m)) { wmr_fwi_set_msg_hook(dflt(), hook); }
+void wmr_fw_sim_set_motion_cost(uint32_t ticks) { wmr_fwi_sim_set_motion_cost(dflt(), ticks); }
+void wmr_fw_trace_enable(uint8_t on) { wmr_fwi_trace_enable(dflt(), on); }
+uint32_t wmr_fw_trace(uint32_t *ticks, uint8_t *events, uint32_t max) { return wmr_fwi_trace(dflt(), ticks, events, max); }
+uint32_t wmr_fw_proto_roundtrip(const uint8_t *frame, uint32_t n, uint8_t dir, uint8_t *out) {
+    return wmr_fwi_proto_roundtrip(dflt(), frame, n, dir, out);
+}
+void wmr_fw_state_save(void *buf) { wmr_fwi_state_save(dflt(), buf); }
+void wmr_fw_state_load(const void *buf) { wmr_fwi_state_load(dflt(), buf); }

@@ -2,13 +2,20 @@
  * It runs the same application code as the PICs, with hal_host.c as the hardware: the
  * motion controller and two axis controllers, joined by the axis link's real frames. The
  * caller sets the sensor inputs (encoder counters, ADC counts), advances a simulated timer
- * (current-loop ticks) and reads the PWM outputs. One robot per process; a simulator that
- * runs several swaps them with wmr_fw_state_save / _load. */
+ * (current-loop ticks) and reads the PWM outputs.
+ *
+ * Instances: wmr_fw_create() gives one robot (its motion controller, both axes and their
+ * simulated hardware, nothing shared), wmr_fwi_X(w, ...) runs X on it. An instance is run
+ * by one thread at a time; different instances run in different threads at once (the
+ * firmware's pointers to the instance being run, and its scratch, are per thread). The
+ * functions wmr_fw_X(...) without an instance act on one default instance per process. */
 #ifndef FW_HOST_API_H
 #define FW_HOST_API_H
 
 #include <stdint.h>
 #include "fw_proto.h"
+
+typedef struct wmr_fw wmr_fw_t;
 
 typedef struct {
     uint32_t tick;          /* motion steps run */
@@ -24,6 +31,7 @@ typedef struct {
     uint8_t axis_on[2];     /* each axis controller's bridge */
     int16_t axis_duty[2];   /* each axis controller's duty (its motor's direction), Q15 */
     uint16_t axis_link_bad[2]; /* each axis's bad frames + missed requests */
+    int32_t axis_integ[2];  /* each axis's current-loop integrator, its format (motor's direction) */
 } wmr_fw_peek_t;
 
 void wmr_fw_reset(void);
@@ -61,9 +69,37 @@ uint32_t wmr_fw_trace(uint32_t *ticks, uint8_t *events, uint32_t max);
 /* protocol alone: parse one frame for direction dir, decode and re-encode it into out;
  * returns the length written, 0 if the frame or its content was rejected */
 uint32_t wmr_fw_proto_roundtrip(const uint8_t *frame, uint32_t n, uint8_t dir, uint8_t *out);
-/* several instances */
+/* the state of an instance as bytes (save, load into another instance: a copy of the robot) */
 uint32_t wmr_fw_state_size(void);
 void wmr_fw_state_save(void *buf);
 void wmr_fw_state_load(const void *buf);
+
+
+/* ---- the same on an instance ---- */
+wmr_fw_t *wmr_fw_create(void);   /* a reset robot, NULL if out of memory */
+void wmr_fw_destroy(wmr_fw_t *w);
+wmr_fw_t *wmr_fw_default(void);  /* the instance of the wmr_fw_X functions */
+void wmr_fwi_reset(wmr_fw_t *w);
+void wmr_fwi_set_sensors(wmr_fw_t *w, const uint16_t qei[2], const uint16_t adc[2]);
+uint8_t wmr_fwi_get_pwm(wmr_fw_t *w, int16_t duty_q15[2]);
+void wmr_fwi_axis_cut(wmr_fw_t *w, uint8_t axis, uint8_t cut);
+void wmr_fwi_axis_set_id(wmr_fw_t *w, uint8_t axis, uint8_t id);
+void wmr_fwi_tick(wmr_fw_t *w);
+void wmr_fwi_run(wmr_fw_t *w, uint32_t ticks);
+uint8_t wmr_fwi_tick_io(wmr_fw_t *w, const uint16_t qei[2], const uint16_t adc[2], int16_t duty_q15[2]);
+void wmr_fwi_motion_step_io(wmr_fw_t *w, const uint16_t qei[2], int32_t i_ref_q16[2]);
+uint32_t wmr_fwi_rx(wmr_fw_t *w, const uint8_t *p, uint32_t n);
+uint32_t wmr_fwi_tx(wmr_fw_t *w, uint8_t *out, uint32_t max);
+void wmr_fwi_link_idle(wmr_fw_t *w);
+void wmr_fwi_status(wmr_fw_t *w, fw_status_t *s);
+void wmr_fwi_peek(wmr_fw_t *w, wmr_fw_peek_t *p);
+uint32_t wmr_fwi_msgs_handled(wmr_fw_t *w);
+void wmr_fwi_set_msg_hook(wmr_fw_t *w, void (*hook)(const fw_msg_t *m));
+void wmr_fwi_sim_set_motion_cost(wmr_fw_t *w, uint32_t ticks);
+void wmr_fwi_trace_enable(wmr_fw_t *w, uint8_t on);
+uint32_t wmr_fwi_trace(wmr_fw_t *w, uint32_t *ticks, uint8_t *events, uint32_t max);
+uint32_t wmr_fwi_proto_roundtrip(wmr_fw_t *w, const uint8_t *frame, uint32_t n, uint8_t dir, uint8_t *out);
+void wmr_fwi_state_save(wmr_fw_t *w, void *buf);
+void wmr_fwi_state_load(wmr_fw_t *w, const void *buf);
 
 #endif

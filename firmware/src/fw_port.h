@@ -38,6 +38,15 @@ void fw_mul16_bg(void) __naked;
  * sdcc 4.2.0's pic16 port can get an in-place 32-bit shift by 15 wrong (tools/pil/README.md) */
 #define FW_ASR32(x, s) (((x) >> ((s) / 8 * 8)) >> ((s) % 8))
 
+/* host: the firmware's state lives in an instance (fw_host_api.c) reached through per-thread
+ * pointers, and its scratch statics are per thread, so threads run instances side by side;
+ * empty on the PICs */
+#if defined(FW_HOST)
+#define FW_HOST_TLS __thread
+#else
+#define FW_HOST_TLS
+#endif
+
 /* message payloads are copied as the byte images of their C structs */
 #if defined(__BYTE_ORDER__) && __BYTE_ORDER__ != __ORDER_LITTLE_ENDIAN__
 #error "the firmware's message codec assumes a little-endian target"

@@ -5,9 +5,11 @@
 #define FW_PROTO_FULL 0  /* 1 on the host: also encode commands and decode telemetry */
 #endif
 
+#ifndef FW_HOST /* host: in the instance (fw_proto.h) */
 fw_parser_t fw_rx;
 fw_tx_t fw_tx;
 fw_counter_t fw_cnt[FW_N_COUNTERS];
+#endif
 
 void fw_cnt_inc(uint8_t i) { fw_cnt[i]++; }
 

@@ -95,7 +95,9 @@ typedef struct {
 #define FW_CNT_AXIS_LINK_BAD_R 17u /* the right axis's own count of bad frames and missed requests */
 #define FW_CNT_AXIS_LINK_BAD_L 18u /* ... the left axis's */
 #define FW_N_COUNTERS 19
+#ifndef FW_HOST
 extern fw_counter_t fw_cnt[FW_N_COUNTERS];
+#endif
 
 typedef struct {
     fw_counter_t rx_frames, rx_bad_header, rx_bad_crc, rx_truncated, rx_bad_msg, rx_noise,
@@ -132,7 +134,9 @@ typedef union {
     struct { uint8_t hdr[FW_HDR_LEN]; fw_telemetry_t tlm; } t;
     struct { uint8_t hdr[FW_HDR_LEN]; fw_status_t status; } s;
 } fw_tx_t;
+#ifndef FW_HOST
 extern fw_tx_t fw_tx;
+#endif
 
 /* a command's payload (the byte image, as fw_msg_t's union) */
 typedef union {
@@ -152,7 +156,20 @@ typedef struct {
     uint8_t consume;  /* bytes of the frame last returned, dropped at the next poll */
     uint8_t dir;
 } fw_parser_t;
+#ifdef FW_HOST
+/* host: the protocol's state of the instance being run (fw_host_api.c sets the pointer) */
+typedef struct {
+    fw_parser_t rx;
+    fw_tx_t tx;
+    fw_counter_t cnt[FW_N_COUNTERS];
+} fw_proto_inst_t;
+extern FW_HOST_TLS fw_proto_inst_t *fw_proto_cur;
+#define fw_rx (fw_proto_cur->rx)
+#define fw_tx (fw_proto_cur->tx)
+#define fw_cnt (fw_proto_cur->cnt)
+#else
 extern fw_parser_t fw_rx;
+#endif
 
 /* fw_cnt[i]++, background only: the tick interrupt increments its own two counters in line
  * (no routine is shared with an interrupt); each counter is written by one side only. */

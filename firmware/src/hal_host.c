@@ -1,5 +1,6 @@
 /* hal_host.c: the HALs on the host. The "hardware" is structs the test or simulator
- * writes (sensors) and reads (PWM); the timer is simulated by fw_host_api.c. */
+ * writes (sensors) and reads (PWM); the timer is simulated by fw_host_api.c. The structs
+ * are those of the instance being run (hal_inst_cur, set at each API entry). */
 #include <assert.h>
 #include <string.h>
 #include "hal.h"
@@ -7,13 +8,11 @@
 #include "fw_ring.h"
 #include "hal_host.h"
 
-hal_host_t hal_host;
-hal_axis_host_t hal_ax_host[2];
-hal_axis_host_t *hal_ax_cur = &hal_ax_host[0];
+FW_HOST_TLS hal_host_inst_t *hal_inst_cur;
+FW_HOST_TLS hal_axis_host_t *hal_ax_cur;
 
 void hal_host_reset(void) {
-    memset(&hal_host, 0, sizeof(hal_host));
-    memset(hal_ax_host, 0, sizeof(hal_ax_host));
+    memset(hal_inst_cur, 0, sizeof(*hal_inst_cur));
     hal_ax_host[0].id = 0;
     hal_ax_host[1].id = HAL_AX_ID_WHEEL;
     hal_ax_host[0].adc = hal_ax_host[1].adc = 512;

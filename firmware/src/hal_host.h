@@ -4,6 +4,7 @@
 #define HAL_HOST_H
 
 #include <stdint.h>
+#include "fw_port.h"
 #include "fw_ring.h"
 
 #define HAL_HOST_RX_MASK 255u
@@ -30,9 +31,15 @@ typedef struct {
     fw_ring_t rxr;
 } hal_axis_host_t;
 
-extern hal_host_t hal_host;
-extern hal_axis_host_t hal_ax_host[2];
-extern hal_axis_host_t *hal_ax_cur;      /* the axis being run */
+/* the simulated hardware of one instance (fw_host_api.c): the motion board and both axes */
+typedef struct {
+    hal_host_t mc;
+    hal_axis_host_t ax[2];
+} hal_host_inst_t;
+extern FW_HOST_TLS hal_host_inst_t *hal_inst_cur; /* the instance being run */
+extern FW_HOST_TLS hal_axis_host_t *hal_ax_cur;   /* the axis being run */
+#define hal_host (hal_inst_cur->mc)
+#define hal_ax_host (hal_inst_cur->ax)
 void hal_host_reset(void);
 
 #endif

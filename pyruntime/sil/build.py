@@ -1,6 +1,9 @@
 """Build the SIL library: render the loop's header, emit the CasADi C of the float plant
 and ball steps, and compile ``sil_loop.c`` + that C + ``generated/<robot>/c/wmr_control.c``
-with gcc into one shared library.
++ the host build of the firmware (the motion controller's and the axis controller's
+application code with ``hal_host.c`` and ``fw_host_api.c``, configured by
+``firmware/tools/gen_config.py`` for the robot and board files) with gcc into one shared
+library.
 
 The header ``sil_layout.h`` is rendered (``wmrio.render``) from the packed layouts of
 ``pyruntime/layout.py`` and the manifest's formats: the set-point, log and view structs,
@@ -15,6 +18,7 @@ import os
 import re
 import shutil
 import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
@@ -29,6 +33,11 @@ from wmrio.render import environment
 
 HERE = Path(__file__).resolve().parent
 LOOP_C = HERE / "sil_loop.c"
+FW_DIR = HERE.parents[1] / "firmware"
+# the firmware's host build (firmware/Makefile HOST_SRCS and HOST_CFLAGS, less -Werror)
+FW_SRCS = ["fw_app.c", "fw_proto.c", "fw_alink.c", "fw_axis.c", "hal_host.c", "fw_host_api.c"]
+FW_FLAGS = ["-std=c99", "-O2", "-fPIC", "-DFW_HOST", "-DFW_PROTO_FULL=1", "-DFW_LAW_LYAPUNOV=1",
+            "-DFW_LAW_COMPUTED_TORQUE=1"]
 HEADER = "sil_layout.h"
 FLAGS = ["-O2", "-fno-math-errno", "-fPIC", "-shared", "-std=c99", "-D_DEFAULT_SOURCE",
          "-Werror=incompatible-pointer-types", "-Werror=implicit-function-declaration"]
@@ -81,6 +90,8 @@ def param_fields(manifest: Manifest, lay: Layouts) -> list:
         ("plant_motor", "int32_t", None, "0: sil_plant(xp, tau); 1: sil_plant(xp, V) per current period"),
         ("n_xp", "int32_t", None, "plant state size"),
         ("feedback_encoders", "int32_t", None, "0: true state; 1: encoder odometry"),
+        ("firmware", "int32_t", None, "1: the host firmware runs the robot's side (motion + two axis "
+         "controllers over the axis link)"),
     ]
     return out
 
@@ -142,8 +153,21 @@ def _cc() -> str:
     return cc
 
 
+def firmware_config(twins: Twins, board_path: Path, c_dir: Path, out: Path) -> list:
+    """fw_config.h and fw_formats.h of the firmware for this robot and board (gen_config.py,
+    as firmware/Makefile runs it); returns the files written."""
+    r = subprocess.run([sys.executable, str(FW_DIR / "tools" / "gen_config.py"), "--robot", str(twins.robot.path),
+                        "--board", str(board_path), "--manifest", str(c_dir / "manifest.json"),
+                        "--out", str(out)], capture_output=True, text=True)
+    if r.returncode != 0:
+        msg = (r.stderr or r.stdout).strip().splitlines()
+        raise SilError(f"firmware configuration failed: {msg[-1] if msg else r.returncode}")
+    return sorted(p for p in out.iterdir() if p.suffix == ".h")
+
+
 def build_library(twins: Twins, manifest: Manifest, plant: str, world=None,
-                  c_dir: Path | None = None, build_dir: Path | None = None) -> Path:
+                  c_dir: Path | None = None, build_dir: Path | None = None,
+                  board_path: Path | None = None) -> Path:
     """Render the header, emit the CasADi C, then gcc it all into one .so.
 
     Content-addressed (hash of every source and flag): an existing library is reused, a
@@ -159,12 +183,17 @@ def build_library(twins: Twins, manifest: Manifest, plant: str, world=None,
             cg.add(f)
         cg.generate(str(tmp) + os.sep)
         (tmp / HEADER).write_text(render_header(manifest, twins.layouts), encoding="utf-8")
+        fw_gen = tmp / "fwgen"
+        fw_cfg = firmware_config(twins, Path(board_path) if board_path else FW_DIR / "board.toml", c_dir, fw_gen)
+        fw_src = FW_DIR / "src"
+        fw_c = [fw_src / f for f in FW_SRCS]
         h = hashlib.sha256()
         srcs = [LOOP_C, tmp / HEADER, tmp / "sil_casadi.c", tmp / "sil_casadi.h",
-                c_dir / "wmr_control.c", c_dir / "wmr_control.h", c_dir / "wmr_fixed.h"]
+                c_dir / "wmr_control.c", c_dir / "wmr_control.h", c_dir / "wmr_fixed.h",
+                *fw_cfg, *sorted(fw_src.glob("*.[ch]"))]
         for p in srcs:
             h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
-        h.update(" ".join(FLAGS).encode())
+        h.update(" ".join(FLAGS + FW_FLAGS).encode())
         so = build_dir / f"libsil_{h.hexdigest()[:16]}.so"
         if so.is_file():
             return so
@@ -173,8 +202,15 @@ def build_library(twins: Twins, manifest: Manifest, plant: str, world=None,
         except OSError as e:
             raise SilError(f"{build_dir}: cannot create the SIL build folder ({e.strerror})") from None
         out = tmp / so.name
-        subprocess.run([cc, *FLAGS, "-I", str(tmp), "-I", str(c_dir), "-o", str(out), str(LOOP_C),
-                        str(tmp / "sil_casadi.c"), str(c_dir / "wmr_control.c"), "-lm"],
+        inc = ["-I", str(fw_src), "-I", str(fw_gen), "-I", str(c_dir)]
+        objs = []
+        for f in fw_c:   # the firmware's own flags (FW_HOST: instances, per-thread pointers)
+            o = tmp / f"fw_{f.stem}.o"
+            subprocess.run([cc, *FW_FLAGS, *inc, "-c", str(f), "-o", str(o)],
+                           check=True, cwd=tmp, capture_output=True, text=True)
+            objs.append(str(o))
+        subprocess.run([cc, *FLAGS, "-I", str(tmp), *inc, "-o", str(out), str(LOOP_C),
+                        str(tmp / "sil_casadi.c"), str(c_dir / "wmr_control.c"), *objs, "-lm"],
                        check=True, cwd=tmp, capture_output=True, text=True)
         fd, part = tempfile.mkstemp(prefix=f".{so.name}.", dir=build_dir)
         os.close(fd)

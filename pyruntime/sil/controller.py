@@ -55,7 +55,8 @@ class CController(FloatController):
         check_header(self.manifest, self.c_dir)
 
     def library(self, plant: str, world=None) -> SilLib:
-        so = build_library(self.twins, self.manifest, plant, world, self.c_dir, self.build_dir)
+        so = build_library(self.twins, self.manifest, plant, world, self.c_dir, self.build_dir,
+                           Path(self.board.path))
         return SilLib(so, self.manifest, self.twins.layouts)
 
     def motion_runner(self, plant, feedback: str, board=None, world=None, batch: int = 1,

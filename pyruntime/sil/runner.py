@@ -97,6 +97,12 @@ class SilLib:
         return self.lib.sil_requant(v, from_frac, ctypes.byref(CFmt(fmt.lo, fmt.hi, fmt.frac)))
 
 
+def firmware_in_loop(plant: str, feedback: str) -> bool:
+    """The robot's side runs as the host firmware when the loop is the robot's: motor plant
+    (currents for the axes' loops) and encoder feedback (the firmware's odometry)."""
+    return plant == "motor" and feedback == "encoders"
+
+
 def make_params(lib: SilLib, twins: Twins, board: Board, plant: str, feedback: str):
     """sil_params_t for one run: formats from the manifest, gains from the robot file,
     sensors from the board, eq. 12's eta_from_wheels matrix from the contract."""
@@ -129,6 +135,7 @@ def make_params(lib: SilLib, twins: Twins, board: Board, plant: str, feedback: s
     P.plant_motor = 1 if plant == "motor" else 0
     P.n_xp = lay.plant_size(plant)
     P.feedback_encoders = 1 if feedback == "encoders" else 0
+    P.firmware = 1 if firmware_in_loop(plant, feedback) else 0
     return P
 
 

@@ -27,6 +27,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "fw_host_api.h"
 #include "sil_casadi.h"
 #include "sil_layout.h"
 #include "wmr_control.h"
@@ -54,6 +55,10 @@ typedef struct {
     double xhat[NX];           /* the state estimate the law saw last, real */
     double dtheta[NW];         /* the odometry's input this period, real (log) */
     double i_ref[NI], i_lo[NI], i_hi[NI]; /* current reference and measured range (log) */
+    wmr_fw_t *fw;              /* firmware in the loop: the host build's robot */
+    int fw_mode;               /* the mode last sent to it (-1: none yet) */
+    uint8_t fw_seq;            /* SEQ of the PC's frames */
+    double tau_fw[NTAU];       /* the firmware's torque of its last motion step (log) */
     const casadi_real *p_arg[sil_plant_SZ_ARG + 1];
     casadi_real *p_res[sil_plant_SZ_RES + 1];
     casadi_int p_iw[sil_plant_SZ_IW + 1];
@@ -102,6 +107,157 @@ static int16_t neg16(int16_t v) { return v == INT16_MIN ? INT16_MAX : (int16_t)-
 
 /* ------------------------------------------------------------------ set-up */
 
+/* ------------------------------------------------------------------ firmware in the loop */
+
+static void plant(sil_t *s, const double *u);
+
+/* The PC's side of the serial link: frames through the firmware's receive path (the
+ * host API's wmr_fwi_rx, as bytes from the UART), reals as Q16.16 saturated to int32. */
+static int32_t q16(double v) {
+    double r = floor(v * 65536.0 + 0.5);
+    if (!(r > (double)INT32_MIN)) return INT32_MIN; /* also NaN */
+    if (r >= (double)INT32_MAX) return INT32_MAX;
+    return (int32_t)r;
+}
+
+static void fw_send(sil_t *s, fw_msg_t *m) {
+    uint8_t buf[FW_FRAME_MAX];
+    uint8_t n;
+    m->seq = s->fw_seq++;
+    n = fw_msg_encode(m, buf);
+    wmr_fwi_rx(s->fw, buf, n);
+}
+
+/* the wheels' encoder counters (free-running 16 bits) and current-sensor ADC counts of
+ * the plant's state: counts = floor(theta x counts/rad); adc as in actuate() */
+static void fw_sensors(const sil_t *s, int64_t cnt[NW], uint16_t qei[NW], uint16_t adc[NI]) {
+    const sil_params_t *P = &s->P;
+    int i;
+    for (i = 0; i < NW; i++) {
+        cnt[i] = (int64_t)floor(s->xp[NX + i] * P->counts_per_rad);
+        qei[i] = (uint16_t)((uint64_t)cnt[i] & 0xFFFFu);
+    }
+    for (i = 0; i < NI; i++) {
+        int64_t a = P->plant_motor ? (int64_t)floor(s->xp[NX + NW + i] * P->adc_counts_per_amp + (double)P->adc_zero + 0.5)
+                                   : P->adc_zero;
+        adc[i] = (uint16_t)clamp64(a, 0, P->adc_max);
+    }
+}
+
+/* power-on at the start state: two idle motion periods (the axes answer, the motion
+ * controller latches their encoders), then SET_POSE with the start pose */
+static int fw_boot(sil_t *s) {
+    uint16_t qei[NW], adc[NI];
+    int16_t duty[NI];
+    int64_t cnt[NW];
+    fw_msg_t m;
+    int k, i;
+    if (NW != 2 || NI != 2) return -1; /* the host firmware drives two wheels */
+    s->fw = wmr_fw_create();
+    if (!s->fw) return -1;
+    fw_sensors(s, cnt, qei, adc);
+    for (k = 0; k < 2 * s->P.n_sub; k++) (void)wmr_fwi_tick_io(s->fw, qei, adc, duty);
+    memset(&m, 0, sizeof(m));
+    m.id = FW_MSG_SET_POSE;
+    for (i = 0; i < NQ; i++) m.u.pose[i] = q16(s->xp[i]);
+    fw_send(s, &m);
+    for (i = 0; i < NW; i++) s->cnt_prev[i] = cnt[i];
+    return 0;
+}
+
+/* this period's commands: SET_MODE when the mode changes, then the set-point (each period:
+ * it also feeds the firmware's link watchdog) */
+static void fw_command(sil_t *s, const sil_setpoint_t *sp, double tl) {
+    static const uint8_t fw_modes[] = {FW_MODE_LYAPUNOV, FW_MODE_COMPUTED_TORQUE, FW_MODE_FRONT, FW_MODE_IDLE};
+    int mode = (int)sp->mode[0], i;
+    fw_msg_t m;
+    memset(&m, 0, sizeof(m));
+    if (mode != s->fw_mode) {
+        m.id = FW_MSG_SET_MODE;
+        m.u.mode = fw_modes[mode == SIL_LYAPUNOV ? 0 : mode == SIL_CT_CASTER ? 1 : mode == SIL_CT_FRONT ? 2 : 3];
+        fw_send(s, &m);
+        s->fw_mode = mode;
+    }
+    memset(&m, 0, sizeof(m));
+    if (mode == SIL_LYAPUNOV) {
+        wmr_fw_peek_t pk;
+        double phi, d;
+        wmr_fwi_peek(s->fw, &pk);
+        phi = ldexp((double)pk.q[2], -16);
+        /* phi_d unwrapped to within pi of the telemetry's phi (as the direct loop does) */
+        d = remainder(sp->q_d[2] - phi, 2.0 * M_PI);
+        m.id = FW_MSG_LYAP_SETPOINT;
+        m.u.q_d[0] = q16(sp->q_d[0]);
+        m.u.q_d[1] = q16(sp->q_d[1]);
+        m.u.q_d[2] = q16(phi + d);
+    } else if (mode == SIL_CT_CASTER || mode == SIL_CT_FRONT) {
+        m.id = FW_MSG_CT_SETPOINT;
+        for (i = 0; i < 2; i++) { /* the set-point advances within the hold (sim.build_loop) */
+            m.u.ct_sp.p_d[i] = q16(sp->p_d[i] + sp->p_d_dot[i] * tl + 0.5 * sp->p_d_ddot[i] * tl * tl);
+            m.u.ct_sp.p_d_dot[i] = q16(sp->p_d_dot[i] + sp->p_d_ddot[i] * tl);
+            m.u.ct_sp.p_d_ddot[i] = q16(sp->p_d_ddot[i]);
+        }
+    } else {
+        m.id = FW_MSG_HEARTBEAT;
+    }
+    fw_send(s, &m);
+}
+
+/* one motion period through the firmware: n_sub current ticks of sensors -> motion
+ * controller + both axis controllers (axis-link frames between them) -> duty x V_bus ->
+ * plant; then the telemetry bytes are drained (the PC reads them) */
+static void fw_period(sil_t *s) {
+    const sil_params_t *P = &s->P;
+    uint16_t qei[NW], adc[NI];
+    int16_t duty[NI];
+    int64_t cnt[NW];
+    uint8_t junk[256];
+    wmr_fw_peek_t pk;
+    int k, i;
+    for (i = 0; i < NI; i++) {
+        s->i_lo[i] = INFINITY;
+        s->i_hi[i] = -INFINITY;
+    }
+    fw_sensors(s, cnt, qei, adc);
+    for (i = 0; i < NW; i++) { /* the counts this period started with (log: wheel increments) */
+        int64_t a = mul_rshr(cnt[i], s->k_dth[i], 32);
+        s->dtheta[i] = real(sil_requant(a - s->dth_prev[i], P->odometry_dtheta[i].frac, &P->odometry_dtheta[i]),
+                            P->odometry_dtheta[i].frac);
+        s->dth_prev[i] = a;
+        s->cnt_prev[i] = cnt[i];
+    }
+    for (k = 0; k < P->n_sub; k++) {
+        double V[NI];
+        if (k) fw_sensors(s, cnt, qei, adc);
+        for (i = 0; i < NI; i++) { /* the axis's i_meas of this ADC count, real (log) */
+            double r = real(sil_requant(mul_rshr((int64_t)adc[i] - P->adc_zero, s->k_adc[i], 16),
+                                        P->current_loop_i_meas[i].frac, &P->current_loop_i_meas[i]),
+                            P->current_loop_i_meas[i].frac);
+            if (r < s->i_lo[i]) s->i_lo[i] = r;
+            if (r > s->i_hi[i]) s->i_hi[i] = r;
+        }
+        (void)wmr_fwi_tick_io(s->fw, qei, adc, duty);
+        for (i = 0; i < NI; i++) V[i] = ldexp((double)duty[i], -15) * P->v_bus;
+        plant(s, V);
+    }
+    while (wmr_fwi_tx(s->fw, junk, sizeof(junk)) == sizeof(junk)) {
+    }
+    wmr_fwi_peek(s->fw, &pk);
+    for (i = 0; i < NQ; i++) s->xhat[i] = ldexp((double)pk.q[i], -16);
+    for (i = 0; i < NX - NQ; i++) s->xhat[NQ + i] = ldexp((double)pk.eta[i], -16);
+    for (i = 0; i < NQ; i++) s->q[i] = sil_to_fix(s->xhat[i], &P->odometry_q[i]);
+    for (i = 0; i < NTAU; i++) s->tau_fw[i] = ldexp((double)pk.tau[i], -16);
+    for (i = 0; i < NI; i++) {
+        s->i_ref[i] = ldexp((double)pk.i_ref[i], -16);
+        s->integ[i] = (int16_t)pk.axis_integ[i];
+    }
+}
+
+void sil_free(sil_t *s) {
+    if (s && s->fw) wmr_fw_destroy(s->fw);
+    free(s);
+}
+
 size_t sil_params_size(void) { return sizeof(sil_params_t); }
 size_t sil_log_size(void) { return sizeof(sil_log_t); }
 size_t sil_setpoint_size(void) { return sizeof(sil_setpoint_t); }
@@ -142,10 +298,13 @@ sil_t *sil_new(const sil_params_t *P, const double *xp0, const double *ball0, do
         s->ct_kp[i] = (int16_t)sil_to_fix(P->gain_computed_torque_Kp[i], &P->computed_torque_Kp[i]);
     for (i = 0; i < SIL_P_COMPUTED_TORQUE_KD_N; i++)
         s->ct_kd[i] = (int16_t)sil_to_fix(P->gain_computed_torque_Kd[i], &P->computed_torque_Kd[i]);
+    s->fw_mode = -1;
+    if (P->firmware && fw_boot(s) != 0) {
+        sil_free(s);
+        return NULL;
+    }
     return s;
 }
-
-void sil_free(sil_t *s) { free(s); }
 
 /* the C's state in the view layout (pyruntime/layout.py), real values */
 void sil_view(const sil_t *s, sil_view_t *v) {
@@ -306,17 +465,22 @@ static void ball(sil_t *s) {
 int32_t sil_run(sil_t *s, const sil_setpoint_t *sp, int32_t n, int32_t log_every, sil_log_t *log) {
     int32_t k, cols = 0, i;
     for (k = 0; k < n; k++) {
-        int32_t x[NX], frac;
+        int32_t x[NX], frac = 0;
         int16_t tau[NTAU];
-        estimate(s, x);
-        law(s, x, sp, k * s->P.dt, tau, &frac);
-        actuate(s, tau, frac);
+        if (s->fw) {
+            fw_command(s, sp, k * s->P.dt);
+            fw_period(s);
+        } else {
+            estimate(s, x);
+            law(s, x, sp, k * s->P.dt, tau, &frac);
+            actuate(s, tau, frac);
+        }
         ball(s);
         if (log && (k + 1) % log_every == 0) {
             sil_log_t *c = log + cols;
             for (i = 0; i < NX; i++) c->x[i] = s->xp[i];
             for (i = 0; i < NX; i++) c->xhat[i] = s->xhat[i];
-            for (i = 0; i < NTAU; i++) c->tau[i] = real(tau[i], frac);
+            for (i = 0; i < NTAU; i++) c->tau[i] = s->fw ? s->tau_fw[i] : real(tau[i], frac);
             for (i = 0; i < SIL_LOG_BALL_N; i++) c->ball[i] = s->ball[i];
             c->in_goal[0] = s->in_goal;
             for (i = 0; i < NW; i++) c->dtheta[i] = s->dtheta[i];
