@@ -35,6 +35,7 @@ from pyruntime.layout import CT_MODE, IDLE, LYAPUNOV
 from pyruntime.plant import PLANTS, build_plant
 from pyruntime.sensors import Mirror, VisionModel
 from pyruntime.sil.controller import CController
+from pyruntime.sil.runner import firmware_in_loop
 from pyruntime.sim import FEEDBACKS, World
 from pyruntime.twins import Twins
 from pyruntime.world import BallModel, Body, WorldError, make_goal
@@ -591,6 +592,7 @@ def run_with_reference(sc: Scenario, twins: Twins, progress: bool = True,
     ctl = CController(twins, board, build_dir=build_dir)
     res_c = run_one(sc, twins, ctl, progress, board)
     res_f = run_one(sc, twins, "float", progress, board)
+    fw_loop = firmware_in_loop(sc.plant, sc.feedback)
     bound = B.path_bound(twins, ctl.manifest, board, sc.plant, sc.feedback, sc.duration)
     laws = ("lyapunov", "computed_torque") if sc.kind == "ball" else \
         (("lyapunov",) if sc.law == "lyapunov" else ("computed_torque",))
@@ -599,6 +601,8 @@ def run_with_reference(sc: Scenario, twins: Twins, progress: bool = True,
         rc["max_sync_deviation_m"] = round(B.sync_deviation(tc["x"], tf["x"]), 6)
         ok = all(B.in_range(ctl.manifest, tf, law) for law in laws)
         rc["float_within_fixed_point_ranges"] = ok
+        if fw_loop:   # the axis link's delays and the speed window, on this run's float trace
+            bound = B.path_bound(twins, ctl.manifest, board, sc.plant, sc.feedback, sc.duration, tf)
         rc["path_bound_m"] = round(bound["path_bound_m"], 6) if ok else None
         rc["float"] = {k: rf[k] for k in ("final_state", "final_output_point", "ball_in_goal",
                                           "t_goal", "stages") if k in rf}
@@ -608,7 +612,10 @@ def run_with_reference(sc: Scenario, twins: Twins, progress: bool = True,
     res_c.controller = "c"
     res_c.wall_s_float = res_f.wall_s_sim
     res_c.sil = {
-        "laws": "generated/<robot>/c called directly (pyruntime/sil/sil_loop.c), not the firmware's loop",
+        "laws": ("the host firmware: motion controller + two axis controllers over the axis link "
+                 "(pyruntime/sil/sil_loop.c)") if fw_loop else
+                "generated/<robot>/c called directly (pyruntime/sil/sil_loop.c), not the firmware's loop",
+        "firmware_in_loop": fw_loop,
         "encoder_counts_per_wheel_rev": board.counts_per_wheel_rev(twins.robot.motor["N"]),
         "adc": {"bits": board.adc_bits, "zero_counts": board.adc_zero,
                 "counts_per_amp": board.adc_counts_per_amp, "range_A": round(board.i_range, 6)},

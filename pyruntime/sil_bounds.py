@@ -29,6 +29,31 @@ The bound is built from three things, each taken from its source, not from a run
 
    path bound = 2 p_out + n_periods x |e_q(x, y)|
 
+4. **Firmware in the loop** (motor plant with encoder feedback: the host firmware, its
+   motion controller and two axis controllers over the axis link, firmware/README.md
+   Timing).  Against the float loop (the state at the start of a period, its torque over
+   that period) the firmware adds one motion period ``T`` of measurement delay (a step uses
+   the counts latched at the previous period's request) and one of actuation delay (its
+   i_ref goes out with the next period's request), and its speed is the mean over the
+   board's ``velocity_window`` ``W`` periods instead of one: the speed lags a further
+   ``(W - 1) T / 2``.  Both are perturbations of the float run, taken on the float trace
+   (first order: the C's trace is the float's plus the bounded error):
+
+   - delay: the C's torque is the float law's ``2 T`` earlier, ``dtau(t) = tau_f(t - 2T)
+     - tau_f(t)`` (tau_f linearly interpolated between log samples: a jump of the set-point
+     at a vision frame contributes its height x 2 T, its true area);
+   - speed window: the law's output-point speed is off by ``|dp'| <= |d eta_1| + l3 |d
+     eta_2|`` with ``d eta(t) = eta_f(t - (W - 1) T / 2) - eta_f(t)``, which the error
+     dynamics (eqs. 15-16) see as the acceleration ``Kd dp'``;
+   - the PC's set-points travel as Q16.16: half an LSB (2^-17) on p_d, p_d', p_d'', seen
+     as ``(Kp + Kd + 1) 2^-17``.
+
+   Each enters the error dynamics as an output-point acceleration ``a(t)``; the output
+   point's response is bounded by the convolution ``max_t int |g(t - s)| |a(s)| ds`` (g of
+   the slowest axis of 1/(s^2 + Kd s + Kp)) computed on the float trace; it adds to p_out:
+
+   p_out = ||g||_1 |d| + p_delay + p_window + ||g||_1 (Kp + Kd + 1) 2^-17
+
 Conditions: the float run stays inside the fixed-point ranges (``tau`` within the law's
 output range, the state within the laws' ``x`` range: otherwise the C saturates where the
 float twin does not and the two runs are no longer a perturbation of each other), both runs
@@ -98,8 +123,60 @@ def output_accel_bound(J: np.ndarray, eps: float, l3: float) -> float:
     return best
 
 
-def path_bound(twins: Twins, manifest, board, plant: str, feedback: str, duration: float) -> dict:
-    """The bound on max_path_deviation_m (see the module docstring) and its parts."""
+def impulse_response(Kp: float, Kd: float, t: np.ndarray) -> np.ndarray:
+    """g(t) of 1/(s^2 + Kd s + Kp) (closed form, all damping cases)."""
+    disc = Kd * Kd / 4 - Kp
+    if abs(disc) < 1e-12:
+        return t * np.exp(-Kd / 2 * t)
+    if disc > 0:
+        r = math.sqrt(disc)
+        return (np.exp((-Kd / 2 + r) * t) - np.exp((-Kd / 2 - r) * t)) / (2 * r)
+    wd = math.sqrt(-disc)
+    return np.exp(-Kd / 2 * t) * np.sin(wd * t) / wd
+
+
+def response_bound(a: np.ndarray, dt: float, Kp, Kd) -> float:
+    """max_t int |g(t - s)| a(s) ds for a sampled a >= 0 (step dt), g of each axis's gains,
+    the pointwise largest |g| (rectangle rule, a held over each step)."""
+    if len(a) == 0:
+        return 0.0
+    t = np.arange(0.0, min(len(a) * dt, 60.0) + dt, dt)
+    g = np.max([np.abs(impulse_response(p, v, t)) for p, v in zip(Kp, Kd)], axis=0)
+    return float(np.max(np.convolve(a, g)[:len(a)]) * dt)
+
+
+def lagged(t: np.ndarray, v: np.ndarray, lag: float) -> np.ndarray:
+    """v(t - lag) - v(t), v linearly interpolated (held at its first value before t[0])."""
+    return np.stack([np.interp(t - lag, t, v[:, k]) - v[:, k] for k in range(v.shape[1])], axis=1)
+
+
+def firmware_terms(twins: Twins, board, trace: dict) -> dict:
+    """Part 4 of the module docstring: the axis link's delays and the speed window, as
+    output-point responses on the float trace (t, x, tau)."""
+    rb, lay = twins.robot, twins.layouts
+    T = 1.0 / rb.rates["motion_hz"]
+    l3 = rb.robot["l3"]
+    Kp, Kd = rb.gains["computed_torque"]["Kp"], rb.gains["computed_torque"]["Kd"]
+    t = np.asarray(trace["t"], float)
+    dt = float(t[1] - t[0])
+    J = accel_jacobian(twins)
+    dtau = lagged(t, np.asarray(trace["tau"], float), 2 * T)
+    acc = dtau @ J.T
+    a_delay = np.hypot(acc[:, 0], l3 * acc[:, 1])
+    lag_w = (board.velocity_window - 1) * T / 2
+    deta = lagged(t, np.asarray(trace["x"], float)[:, lay.n_q:lay.n_x], lag_w)
+    a_window = max(Kd) * (np.abs(deta[:, 0]) + l3 * np.abs(deta[:, 1]))
+    q16 = (max(Kp) + max(Kd) + 1.0) * 2.0 ** -17
+    return {"delay_s": 2 * T, "window_lag_s": lag_w,
+            "delay_bound_m": response_bound(a_delay, dt, Kp, Kd),
+            "window_bound_m": response_bound(a_window, dt, Kp, Kd),
+            "setpoint_q16_bound_m": max(l1_gain(p, v) for p, v in zip(Kp, Kd)) * q16}
+
+
+def path_bound(twins: Twins, manifest, board, plant: str, feedback: str, duration: float,
+               firmware_trace: dict | None = None) -> dict:
+    """The bound on max_path_deviation_m (see the module docstring) and its parts;
+    ``firmware_trace``: the float run's trace when the firmware is in the loop (part 4)."""
     rb = twins.robot
     eps = max(torque_eps(manifest, board, law, plant, rb.motor)
               for law in ("computed_torque", "lyapunov"))
@@ -109,10 +186,14 @@ def path_bound(twins: Twins, manifest, board, plant: str, feedback: str, duratio
     Kp, Kd = rb.gains["computed_torque"]["Kp"], rb.gains["computed_torque"]["Kd"]
     g1 = max(l1_gain(p, v) for p, v in zip(Kp, Kd))
     p_out = g1 * d
+    fw = {}
+    if firmware_trace is not None:
+        fw = firmware_terms(twins, board, firmware_trace)
+        p_out += fw["delay_bound_m"] + fw["window_bound_m"] + fw["setpoint_q16_bound_m"]
     n = int(round(duration * rb.rates["motion_hz"]))
     e_q = max_abs_error(manifest, "odometry", "q_next")
     odo = n * math.hypot(e_q[0], e_q[1]) if feedback == "encoders" else 0.0
-    return {"eps_tau_Nm": eps, "accel_bound_m_s2": d, "l1_gain_s2": g1,
+    return {"eps_tau_Nm": eps, "accel_bound_m_s2": d, "l1_gain_s2": g1, **fw,
             "output_point_bound_m": p_out, "odometry_bound_m": odo,
             "path_bound_m": 2 * p_out + odo, "geometric_bound_m": p_out + 2 * l3 + odo}
 

@@ -13,7 +13,13 @@ The bound (pyruntime/sil_bounds.py, pyruntime/README.md "SIL"):
 * x2: the axle point follows the output point at l3 (heading tilt <= p / l3);
 * odometry C vs float: <= max_abs_error(q_next) per motion period, accumulated (encoders).
 
-Paper robot, ball (40 s, motor, encoders): 0.275 m.  It holds while the float run stays in
+With the firmware in the loop (motor plant, encoder feedback: the host firmware's motion
+controller and two axis controllers over the axis link) the output point's error also
+takes the responses, on the float trace, to the axis link's 2 motion periods of delay, to
+the speed window's extra lag ((W - 1) / 2 periods) and to the Q16 set-points.
+
+Paper robot, ball (40 s, motor, encoders): 0.275 m without the firmware terms, 0.314 m
+with them.  It holds while the float run stays in
 the fixed-point ranges and both runs take the same stage decisions (checked below); the
 circle starts are outside the ranges (float tau up to 18 N m, speed 3.7 m/s), so for them
 the tests bound the end state (end_bounds) and not the path.
@@ -78,7 +84,40 @@ def test_ball_scores_under_c_and_float(ball):
     assert ball.controller == "c" and ball.summary()["controller"] == "c"
 
 
-def _independent_path_bound(twins, manifest_json: dict, board, duration: float) -> float:
+def _g_abs(Kp, Kd, t):
+    r = np.roots([1.0, Kd, Kp])
+    if abs(r[0] - r[1]) < 1e-9:                      # double pole: g = t e^{p t}
+        return np.abs(t * np.exp(r[0].real * t))
+    return np.abs(((np.exp(r[0] * t) - np.exp(r[1] * t)) / (r[0] - r[1])).real)
+
+
+def _independent_firmware_terms(twins, board, J, trace) -> float:
+    """The firmware terms of the bound, recomputed: the float trace's torque 2 ms earlier
+    minus now, and its speed (W - 1)/2 ms earlier minus now, as output-point accelerations
+    (J; Kd_max x (|d eta1| + l3 |d eta2|)), each convolved with the pointwise largest |g|
+    (Riemann sum on the log's step), plus ||g||_1 (Kp + Kd + 1) 2^-17 of the Q16 set-points."""
+    rb = twins.robot
+    T = 1.0 / rb.rates["motion_hz"]
+    l3 = rb.robot["l3"]
+    Kp, Kd = rb.gains["computed_torque"]["Kp"], rb.gains["computed_torque"]["Kd"]
+    t = np.asarray(trace["t"])
+    h = t[1] - t[0]
+    tg = np.arange(len(t)) * h
+    g = np.maximum.reduce([_g_abs(p, v, tg) for p, v in zip(Kp, Kd)])
+
+    def late(v, lag):
+        return np.array([np.interp(t - lag, t, v[:, k]) - v[:, k] for k in range(v.shape[1])]).T
+
+    a = late(np.asarray(trace["tau"]), 2 * T) @ J.T
+    a1 = np.hypot(a[:, 0], l3 * a[:, 1])
+    de = late(np.asarray(trace["x"])[:, 3:5], (board.velocity_window - 1) * T / 2)
+    a2 = max(Kd) * (np.abs(de[:, 0]) + l3 * np.abs(de[:, 1]))
+    resp = sum(np.max(np.convolve(ak, g)[:len(t)]) * h for ak in (a1, a2))
+    return float(resp + (max(Kp) + max(Kd) + 1) * 2.0 ** -17 / max(Kp))
+
+
+def _independent_path_bound(twins, manifest_json: dict, board, duration: float,
+                            float_trace=None) -> float:
     """The README's path bound recomputed without pyruntime.sil_bounds: the manifest as
     JSON, J by a central difference of the dynamics twin (affine in tau: exact to
     rounding), ||g||_1 by integrating |impulse response| of 1/(s^2 + Kd s + Kp) from its
@@ -115,15 +154,23 @@ def _independent_path_bound(twins, manifest_json: dict, board, duration: float) 
         g1 = max(g1, float(np.trapezoid(np.abs(g), t)))
     e_q = err("odometry", "q_next")
     n = round(duration * rb.rates["motion_hz"])
-    return 2 * g1 * d + n * math.hypot(e_q[0], e_q[1])
+    fw = 0.0 if float_trace is None else _independent_firmware_terms(twins, board, J, float_trace)
+    return 2 * (g1 * d + fw) + n * math.hypot(e_q[0], e_q[1])
 
 
 def test_ball_path_deviation_under_an_independently_computed_bound(ball, twins, ctl):
     run = ball.runs[0]
     sc = ball.scenario
     from conftest import GENERATED
+    float_tr = S.run_one(sc, twins, "float", progress=False).traces[0]
+    assert ball.sil["firmware_in_loop"] is True
     want = _independent_path_bound(twins, json.loads((GENERATED / "c" / "manifest.json").read_text()),
-                                   ctl.board, sc.duration)
+                                   ctl.board, sc.duration, float_tr)
+    # the firmware's delays and speed window widen the bound, by less than they could
+    # (a bound that grew without limit would say nothing)
+    no_fw = _independent_path_bound(twins, json.loads((GENERATED / "c" / "manifest.json").read_text()),
+                                    ctl.board, sc.duration)
+    assert no_fw < want < 2 * no_fw
     # the conditions of the bound: float inside the fixed-point ranges, same decisions
     assert run["float_within_fixed_point_ranges"]
     assert [e["stage"] for e in run["stages"]] == [e["stage"] for e in run["float"]["stages"]]
