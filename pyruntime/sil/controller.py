@@ -1,22 +1,31 @@
-"""``--controller c``: the generated fixed-point C laws in closed loop with the float plant.
+"""``--controller c``: the robot's side in gcc-compiled integer C, in closed loop with the float plant.
 
-Per motion period the robot's side of fig. 14 runs as gcc-compiled integer code
-(pyruntime/sil/sil_loop.c): encoder counts -> ``wmr_odometry`` and a count-difference
-speed estimate -> ``wmr_lyapunov`` / ``wmr_computed_torque`` -> ``wmr_torque_to_current``
--> at every current period an ADC sample of the motor current -> ``wmr_current_loop`` ->
-duty x V_bus.  The plant (rigid body + motors) and the ball stay float: their step is the
-same CasADi expression the float simulator uses, emitted as C.  A whole run (or a whole
-hold between two vision frames) is one C call.
+With the motor plant and encoder feedback (the robot's own configuration: ``ball``, and
+``--plant motor --feedback encoders``) the robot's side is the **firmware** itself, its
+host build linked into the SIL library (pyruntime/sil/sil_loop.c, firmware/src/
+fw_host_api.h): the motion controller and the two axis controllers, each running its
+application code unchanged, joined by the axis link's real frames.  Per current period
+the plant's wheel angles become the free-running 16-bit encoder counters and its
+armature currents the ADC counts; one tick of the three controllers; the axes' PWM duty x
+V_bus drives the plant.  The PC's commands (SET_MODE when the mode changes, the set-point
+every motion period: Lyapunov, computed torque on the caster point, or SET_MODE 3, the
+front point ``ball`` pushes with) go in as frames through the firmware's serial receive
+path; its telemetry is read back (pose, speeds, torque, currents) for the log.  Each run
+has its own firmware instance (wmr_fw_create), so a batch runs in threads.
 
-The PC side (behaviour, vision, ball filter, output points for the stage decisions) stays
-float, as on the real system, where it runs on the PC of fig. 13: this controller inherits
-the float output points.
+With the ideal (torque) plant or true-state feedback (the paper's figures) there are no
+currents for the axes to regulate and no state the firmware could read, so the loop calls
+the generated laws directly in the firmware's order of operations: encoder counts ->
+``wmr_odometry`` and a count-difference speed estimate (or the true state, rounded into
+the laws' formats) -> ``wmr_lyapunov`` / ``wmr_computed_torque`` -> the torque, or with
+the motor plant ``wmr_torque_to_current`` -> per current period ADC -> ``wmr_current_loop``
+-> duty x V_bus.
 
-Why the generated laws are called directly and not the firmware's motion loop
-(firmware/src/fw_host_api.h ``wmr_fw_motion_step_io``): the firmware has modes Lyapunov
-and computed torque on the *caster* point only, while ``ball`` pushes with the front point
-(pyruntime/README.md); and its host build keeps one global instance per process.
-sil_loop.c follows the firmware's order of operations.
+The plant (rigid body + motors) and the ball stay float: their step is the same CasADi
+expression the float simulator uses, emitted as C.  A whole run (or a whole hold between
+two vision frames) is one C call.  The PC side (behaviour, vision, ball filter, output
+points for the stage decisions) stays float, as on the real system, where it runs on the
+PC of fig. 13: this controller inherits the float output points.
 
 Sensors (board file): encoders ``floor(theta x counts/rad)``, counts = lines x quadrature x
 gear per wheel turn; current: Hall sensor + ADC, ``adc = clip(round(zero + i x

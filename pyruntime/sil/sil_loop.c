@@ -1,13 +1,26 @@
 /* sil_loop.c: the SIL closed loop of pyruntime (--controller c), compiled by
  * pyruntime/sil/build.py with gcc into one shared library together with
  *   - generated/<robot>/c/wmr_control.c   the fixed-point laws (called unchanged),
+ *   - firmware/src (host build)            the motion controller and the axis controller
+ *                                          on hal_host.c, fw_host_api.c's instances,
  *   - sil_casadi.c                         CasADi's C of the float plant step and the ball
  *                                          step (CodeGenerator, written by build.py), and
  *   - sil_layout.h                         the set-point, log and view structs and
  *                                          sil_params_t, rendered from pyruntime/layout.py
  *                                          and manifest.json (sizes are its macros).
  *
- * One motion period (1/motion_hz), as on the robot and in the order of pyruntime/sim.py:
+ * Firmware in the loop (P.firmware: motor plant, encoder feedback), one motion period:
+ *   1. PC: SET_MODE when the mode changes, the set-point (LYAP_SETPOINT, CT_SETPOINT or a
+ *      HEARTBEAT when idle) as frames into the firmware's serial receive path;
+ *   2. n_sub current ticks: encoder counters floor(theta * counts_per_rad) mod 2^16 and ADC
+ *      counts of the plant -> one tick of the motion controller and both axis controllers
+ *      (wmr_fwi_tick_io: the axes' current loops, every n_sub-th tick the motion step, the
+ *      axis-link frames between them) -> the axes' duty x V_bus -> one plant step;
+ *   3. the telemetry is drained; pose, speeds, torque, currents read back for the log.
+ * Each sil_t has its own firmware instance (wmr_fw_create): runs are independent, in threads.
+ *
+ * Direct laws (ideal plant or true-state feedback), one motion period in the firmware's
+ * order of operations (pyruntime/sim.py's):
  *   1. encoders: counts = floor(theta * counts_per_rad) of the plant's wheel angles;
  *      dtheta in the odometry's format (residual carried, so the increments sum to the
  *      counts exactly); wmr_odometry; eta from the count differences of this period.
@@ -17,7 +30,7 @@
  *   3. ideal plant: tau (the law's output format) / 2^frac held over the motion period.
  *      motor plant: wmr_torque_to_current once, then n_sub current periods of
  *      ADC sample -> wmr_current_loop -> duty x V_bus held over 1/current_hz.
- *   4. ball step (CasADi), log.
+ * Then, both: the ball step (CasADi), log.
  * Every conversion between formats is a rounding (half up) shift saturated to the
  * destination's manifest range; the formats and ranges come from manifest.json through
  * sil_params_t (filled by pyruntime/sil/runner.py), not from this file.  No heap use
