@@ -347,6 +347,21 @@ def test_step_responses_in_range_stay_under_the_bound(name, robot, twins, build_
     assert run["max_path_deviation_m"] <= run["path_bound_m"], run
 
 
+@pytest.mark.parametrize("name", ["step-ct", "step-lyapunov"])
+def test_step_responses_through_the_firmware_stay_under_the_bound(name, robot, twins, build_dir):
+    """Figs. 5 and 7 on the robot's configuration (motor plant, encoders): the firmware runs
+    them (SET_MODE 2 / 1 over the serial link, both axes over the axis link) and the path
+    stays within the bound with the firmware's terms."""
+    from dataclasses import replace
+    sc = replace(S.named(name, robot), plant="motor", feedback="encoders")
+    res = S.run_with_reference(sc, twins, progress=False, build_dir=build_dir)
+    run = res.runs[0]
+    assert res.sil["firmware_in_loop"] is True
+    assert res.sil["path_bound"]["delay_bound_m"] > 0 and res.sil["path_bound"]["window_bound_m"] > 0
+    assert run["float_within_fixed_point_ranges"]
+    assert 0 < run["max_path_deviation_m"] <= run["path_bound_m"], run
+
+
 def test_c_log_carries_the_odometry_and_current_loop_inputs(ball, ctl):
     """The C loop logs what it fed wmr_odometry and wmr_current_loop (by name, from the
     generated header): whole LSBs of their formats, inside their manifest ranges, live."""
@@ -362,3 +377,45 @@ def test_c_log_carries_the_odometry_and_current_loop_inputs(ball, ctl):
             assert n.min() >= f.lo and n.max() <= f.hi, key
         assert np.abs(v).max() > 0, key
     assert np.all(tr["i_meas_min"][1:] <= tr["i_meas_max"][1:])
+
+
+# ------------------------------------------------------------------ firmware in the loop
+def test_firmware_in_the_loop_link_is_clean_and_batches_run_in_threads(twins, ctl):
+    """Motor plant + encoders: the host firmware runs the loop. Every command frame
+    arrives (SET_POSE at boot, SET_MODE, one set-point per motion period), every axis reply
+    to every request is taken (no timeouts, no stale or bad axis-link frames), no motion
+    step is late; the robot goes towards its set-point; two runs in two threads (one
+    firmware instance each) give exactly what they give in one thread."""
+    from pyruntime.plant import build_plant
+    plant = build_plant(twins, "motor")
+    lay = twins.layouts
+    starts = ([0.0, 0.0, 0.0, 0.0, 0.0], [0.2, -0.1, 0.5, 0.0, 0.0])
+    sp = np.repeat(lay.setpoint.pack(mode=CT_CASTER, p_d=[0.6, 0.3], p_d_dot=[0.0, 0.0])[:, None], 2, axis=1)
+    n = 3000
+    logs, status = [], []
+    for threads in (2, 1):
+        runner = ctl.motion_runner(plant, "encoders", ctl.board, batch=2)
+        runner.threads = threads
+        S0 = np.stack([lay.pack_state(runner.L, plant.x0(x0)) for x0 in starts], axis=1)
+        _, log = runner.run(S0, sp, n)
+        logs.append(log)
+        status.append(runner.firmware_status())
+        runner.close()
+    assert np.array_equal(logs[0], logs[1])
+    assert status[0] == status[1]
+    for st in status[0]:
+        assert st["rx_frames"] == n + 2, st
+        for k in ("rx_bad_header", "rx_bad_crc", "rx_truncated", "rx_bad_msg", "rx_overflow",
+                  "motion_late", "motion_skipped", "link_timeouts", "axis_timeouts_r",
+                  "axis_timeouts_l", "axis_stale", "axis_tx_dropped", "axis_rx_bad",
+                  "axis_link_bad_r", "axis_link_bad_l"):
+            assert st[k] == 0, (k, st)
+    x = lay.log.get(logs[0], "x")            # (n_x, n) per run: columns run-major
+    for j, x0 in enumerate(starts):          # e(t) = (1 + t) e^-t e(0) at Kp = 1, Kd = 2: 0.2 at 3 s
+        pe = [np.asarray(ctl.output_point(xk)).ravel()[:2] - [0.6, 0.3] for xk in (x0, x[:, (j + 1) * n - 1])]
+        assert np.linalg.norm(pe[1]) < 0.3 * np.linalg.norm(pe[0]), pe
+    # without the firmware (true-state feedback) there is nothing to report
+    runner = ctl.motion_runner(plant, "state", ctl.board)
+    runner.run(lay.pack_state(runner.L, plant.x0(starts[0])), sp[:, 0], 10)
+    assert runner.firmware_status() == [None]
+    runner.close()

@@ -71,6 +71,8 @@ class SilLib:
         lib.sil_view.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_double)]
         lib.sil_to_fix.restype = ctypes.c_int32
         lib.sil_to_fix.argtypes = [ctypes.c_double, ctypes.POINTER(CFmt)]
+        lib.sil_fw_status.restype = ctypes.c_int32
+        lib.sil_fw_status.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint32)]
         lib.sil_requant.restype = ctypes.c_int32
         lib.sil_requant.argtypes = [ctypes.c_int64, ctypes.c_int32, ctypes.POINTER(CFmt)]
 
@@ -198,6 +200,17 @@ class CChunkRunner(MotionRunner):
             self.close()
         except Exception:
             pass
+
+    def firmware_status(self) -> list:
+        """Per run, the firmware's STATUS counters ({name: count}), or None for a run
+        without the firmware in the loop."""
+        from pyruntime.fw_adapter import wmr_fw
+        out = []
+        for h in self._h or ():
+            buf = (ctypes.c_uint32 * len(wmr_fw.STATUS_FIELDS))()
+            n = self.lib.lib.sil_fw_status(h, buf)
+            out.append(dict(zip(wmr_fw.STATUS_FIELDS, buf[:n])) if n else None)
+        return out
 
     def _view(self, h) -> np.ndarray:
         L, V = self.L, self.V

@@ -266,6 +266,16 @@ static void fw_period(sil_t *s) {
     }
 }
 
+/* the firmware's STATUS counters (fw_status_t: 19 x uint32, as the STATUS message); 0 if
+ * the firmware is not in the loop */
+int32_t sil_fw_status(const sil_t *s, uint32_t *out) {
+    fw_status_t st;
+    if (!s->fw) return 0;
+    wmr_fwi_status(s->fw, &st);
+    memcpy(out, &st, sizeof(st));
+    return (int32_t)(sizeof(st) / sizeof(uint32_t));
+}
+
 void sil_free(sil_t *s) {
     if (s && s->fw) wmr_fw_destroy(s->fw);
     free(s);
