@@ -72,8 +72,11 @@ $(O)/asan/law/%.o: %.c $(CFG)/fw_config.h
 	@mkdir -p $(@D)
 	$(CC) $(LAW_CFLAGS) $(SAN) -c $< -o $@
 
-$(O)/libwmr_fw.so: $(HOST_OBJS) $(LAW_OBJS)
+$(O)/libwmr_fw.so: $(HOST_OBJS) $(O)/host/wmr_fw_new.o $(LAW_OBJS)
 	$(CC) -shared -o $@ $^ $(LAW_LIBS)
+$(O)/host/wmr_fw_new.o: host/wmr_fw_new.c $(CFG)/fw_config.h
+	@mkdir -p $(@D)
+	$(CC) $(HOST_CFLAGS) -MMD -MP -c $< -o $@
 $(O)/wmr_fw_host: $(O)/host/main_host.o $(HOST_OBJS) $(LAW_OBJS)
 	$(CC) -o $@ $^ $(LAW_LIBS)
 $(O)/host/main_host.o: host/main_host.c $(CFG)/fw_config.h

@@ -2,7 +2,6 @@
  * and two axis controllers (their application code unchanged) joined by the axis link's
  * real frames, per instance. Time advances in current-loop ticks. */
 #include <assert.h>
-#include <stdlib.h>
 #include <string.h>
 #include "fw_app.h"
 #include "fw_axis.h"
@@ -156,14 +155,15 @@ static void do_tick(void) {
 
 /* ---- the API on an instance (wmr_fwi_*) ---- */
 
-wmr_fw_t *wmr_fw_create(void) {
-    wmr_fw_t *w = calloc(1, sizeof(*w));
-    if (w) wmr_fwi_reset(w);
+uint32_t wmr_fw_size(void) { return (uint32_t)sizeof(wmr_fw_t); }
+wmr_fw_t *wmr_fw_init(void *mem) {
+    wmr_fw_t *w = mem;
+    memset(w, 0, sizeof(*w));
+    wmr_fwi_reset(w);
     return w;
 }
-void wmr_fw_destroy(wmr_fw_t *w) {
+void wmr_fw_release(wmr_fw_t *w) {
     if (cur == w) cur = NULL; /* this thread's pointers are set again at the next entry */
-    free(w);
 }
 
 void wmr_fwi_reset(wmr_fw_t *w) {
@@ -331,13 +331,13 @@ uint32_t wmr_fwi_proto_roundtrip(wmr_fw_t *w, const uint8_t *frame, uint32_t n, 
 /* ---- the single-instance API: one default instance per process ---- */
 
 static wmr_fw_t *dflt(void) {
-    static wmr_fw_t *d;
-    if (!d) {
-        d = calloc(1, sizeof(*d));
-        assert(d);
-        wmr_fwi_reset(d);
+    static wmr_fw_t d;
+    static uint8_t ready;
+    if (!ready) {
+        ready = 1;
+        wmr_fwi_reset(&d);
     }
-    return d;
+    return &d;
 }
 wmr_fw_t *wmr_fw_default(void) { return dflt(); }
 void wmr_fw_reset(void) { wmr_fwi_reset(dflt()); }

@@ -4,7 +4,7 @@
  * caller sets the sensor inputs (encoder counters, ADC counts), advances a simulated timer
  * (current-loop ticks) and reads the PWM outputs.
  *
- * Instances: wmr_fw_create() gives one robot (its motion controller, both axes and their
+ * Instances: wmr_fw_create() (or wmr_fw_init on the caller's memory) gives one robot (its motion controller, both axes and their
  * simulated hardware, nothing shared), wmr_fwi_X(w, ...) runs X on it. An instance is run
  * by one thread at a time; different instances run in different threads at once (the
  * firmware's pointers to the instance being run, and its scratch, are per thread). The
@@ -76,6 +76,11 @@ void wmr_fw_state_load(const void *buf);
 
 
 /* ---- the same on an instance ---- */
+/* in caller's memory (wmr_fw_size() bytes, aligned as malloc's): a reset robot; release
+ * before the memory is freed. firmware/host/wmr_fw_new.c: wmr_fw_create / _destroy on the heap */
+uint32_t wmr_fw_size(void);
+wmr_fw_t *wmr_fw_init(void *mem);
+void wmr_fw_release(wmr_fw_t *w);
 wmr_fw_t *wmr_fw_create(void);   /* a reset robot, NULL if out of memory */
 void wmr_fw_destroy(wmr_fw_t *w);
 wmr_fw_t *wmr_fw_default(void);  /* the instance of the wmr_fw_X functions */

@@ -35,7 +35,8 @@ HERE = Path(__file__).resolve().parent
 LOOP_C = HERE / "sil_loop.c"
 FW_DIR = HERE.parents[1] / "firmware"
 # the firmware's host build (firmware/Makefile HOST_SRCS and HOST_CFLAGS, less -Werror)
-FW_SRCS = ["fw_app.c", "fw_proto.c", "fw_alink.c", "fw_axis.c", "hal_host.c", "fw_host_api.c"]
+FW_SRCS = ["src/fw_app.c", "src/fw_proto.c", "src/fw_alink.c", "src/fw_axis.c", "src/hal_host.c",
+           "src/fw_host_api.c", "host/wmr_fw_new.c"]
 # (+ the per-thread pointers in the initial-exec model, the firmware's symbols hidden and
 # link-time optimisation across it, the loop and the laws: the firmware runs at the current
 # rate, 2.4 M ticks per 8 x 30 s batch; these take its cost from 3.2x to 1.8x the direct loop's)
@@ -190,11 +191,11 @@ def build_library(twins: Twins, manifest: Manifest, plant: str, world=None,
         fw_gen = tmp / "fwgen"
         fw_cfg = firmware_config(twins, Path(board_path) if board_path else FW_DIR / "board.toml", c_dir, fw_gen)
         fw_src = FW_DIR / "src"
-        fw_c = [fw_src / f for f in FW_SRCS]
+        fw_c = [FW_DIR / f for f in FW_SRCS]
         h = hashlib.sha256()
         srcs = [LOOP_C, tmp / HEADER, tmp / "sil_casadi.c", tmp / "sil_casadi.h",
                 c_dir / "wmr_control.c", c_dir / "wmr_control.h", c_dir / "wmr_fixed.h",
-                *fw_cfg, *sorted(fw_src.glob("*.[ch]"))]
+                *fw_cfg, *sorted(fw_src.glob("*.[ch]")), FW_DIR / "host" / "wmr_fw_new.c"]
         for p in srcs:
             h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
         h.update(" ".join(FLAGS + FW_FLAGS + LTO).encode())

@@ -250,7 +250,7 @@ static void fw_period(sil_t *s) {
             if (r > s->i_hi[i]) s->i_hi[i] = r;
         }
         (void)wmr_fwi_tick_io(s->fw, qei, adc, duty);
-        for (i = 0; i < NI; i++) V[i] = ldexp((double)duty[i], -15) * P->v_bus;
+        for (i = 0; i < NI; i++) V[i] = (double)duty[i] * (P->v_bus / 32768.0); /* Q15 of V_bus */
         plant(s, V);
     }
     while (wmr_fwi_tx(s->fw, junk, sizeof(junk)) == sizeof(junk)) {
