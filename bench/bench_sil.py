@@ -2,9 +2,11 @@
 robot's rates (motion loop 1 kHz, current loop 10 kHz: ``--plant motor``, encoder feedback).
 
 The whole closed loop is one C call per run (pyruntime/sil/sil_loop.c + the CasADi C of the
-motor plant step + generated/<robot>/c/wmr_control.c, one gcc library): per motion period
-encoders -> wmr_odometry -> wmr_computed_torque -> wmr_torque_to_current, and 10 current
-periods of ADC -> wmr_current_loop -> RK4 step of the plant.  Baseline, same run: the
+motor plant step + generated/<robot>/c/wmr_control.c + the host firmware, one gcc library):
+with the motor plant and encoders the firmware runs it, per current period encoder counters
+and ADC counts -> one tick of the motion controller and both axis controllers (axis-link
+frames between them) -> duty -> RK4 step of the plant; the ideal plant calls the laws
+directly.  Baseline, same run: the
 float batch of pyruntime (the same scenario through CasADi mapaccum/map, gcc-compiled,
 laws = float twins).  Library build time is excluded from both (reported separately).
 Medians over BENCH_REPS runs (default 5).  Also records the ``ball`` SIL deviation.

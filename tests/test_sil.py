@@ -419,3 +419,15 @@ def test_firmware_in_the_loop_link_is_clean_and_batches_run_in_threads(twins, ct
     runner.run(lay.pack_state(runner.L, plant.x0(starts[0])), sp[:, 0], 10)
     assert runner.firmware_status() == [None]
     runner.close()
+
+
+def test_firmware_in_the_loop_refuses_a_board_other_than_its_file(twins, build_dir):
+    """The firmware's scales come from the board file (gen_config.py): a Board changed in
+    memory would quantise the sensors one way and convert them another; refused in one line."""
+    from dataclasses import replace
+    from pyruntime.plant import build_plant
+    from pyruntime.sil.build import SilError
+    ctl2 = CController(twins, replace(load_board(), encoder_lines=5), build_dir=build_dir)
+    with pytest.raises(SilError, match="differs from it"):
+        ctl2.motion_runner(build_plant(twins, "motor"), "encoders")
+    ctl2.motion_runner(build_plant(twins, "ideal"), "state").close()   # direct laws: fine

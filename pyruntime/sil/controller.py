@@ -36,11 +36,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pyruntime.board import Board
+from pyruntime.board import Board, load_board
 from pyruntime.controllers import FloatController
 from pyruntime.interfaces import MotionRunner
 from pyruntime.sil.build import SilError, build_library, c_dir_default, check_header
-from pyruntime.sil.runner import CChunkRunner, SilLib, make_params
+from pyruntime.sil.runner import CChunkRunner, SilLib, firmware_in_loop, make_params
 from pyruntime.twins import GeneratedMissingError, Twins
 from wmrio.contract import ContractError, load_manifest
 
@@ -75,6 +75,9 @@ class CController(FloatController):
         controller's (the sensors the C quantises with)."""
         if board is not None and board != self.board:
             raise SilError("the SIL loop was set up for another board file")
+        if firmware_in_loop(plant.kind, feedback) and load_board(self.board.path) != self.board:
+            raise SilError(f"{self.board.path}: the firmware in the loop is configured from this "
+                           "board file, and the board given differs from it")
         lib = self.library(plant.kind, world)
         P = make_params(lib, self.twins, self.board, plant.kind, feedback)
         return CChunkRunner(lib, P, self.twins.layouts.state(plant.n), batch, log_every)
