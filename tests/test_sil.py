@@ -431,3 +431,24 @@ def test_firmware_in_the_loop_refuses_a_board_other_than_its_file(twins, build_d
     with pytest.raises(SilError, match="differs from it"):
         ctl2.motion_runner(build_plant(twins, "motor"), "encoders")
     ctl2.motion_runner(build_plant(twins, "ideal"), "state").close()   # direct laws: fine
+
+
+def test_front_point_through_the_firmware_set_mode_3(twins, ctl):
+    """ct_front on the firmware path is SET_MODE 3: in closed loop the point l3 ahead of the
+    axle goes to the set-point (the caster point does not: it ends 2 l3 away)."""
+    from pyruntime.layout import CT_FRONT
+    from pyruntime.plant import build_plant
+    plant = build_plant(twins, "motor")
+    lay = twins.layouts
+    runner = ctl.motion_runner(plant, "encoders", ctl.board)
+    x0, target = [0.0, 0.0, 0.0, 0.0, 0.0], np.array([0.6, 0.3])
+    sp = lay.setpoint.pack(mode=CT_FRONT, p_d=list(target), p_d_dot=[0.0, 0.0])
+    _, log = runner.run(lay.pack_state(runner.L, plant.x0(x0)), sp, 4000)
+    assert runner.firmware_status()[0]["rx_bad_msg"] == 0       # mode 3 accepted
+    runner.close()
+    x = lay.log.get(log, "x")[:, -1]
+    e0 = np.linalg.norm(np.asarray(ctl.output_point(x0, "front")).ravel()[:2] - target)
+    e_front = np.linalg.norm(np.asarray(ctl.output_point(x, "front")).ravel()[:2] - target)
+    e_caster = np.linalg.norm(np.asarray(ctl.output_point(x, "caster")).ravel()[:2] - target)
+    assert e_front < 0.15 * e0                    # (1 + t) e^-t = 0.09 at 4 s (Kp 1, Kd 2)
+    assert e_caster > 1.5 * twins.robot.robot["l3"]
