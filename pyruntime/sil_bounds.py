@@ -49,8 +49,10 @@ The bound is built from three things, each taken from its source, not from a run
      as ``(Kp + Kd + 1) 2^-17``.
 
    Each enters the error dynamics as an output-point acceleration ``a(t)``; the output
-   point's response is bounded by the convolution ``max_t int |g(t - s)| |a(s)| ds`` (g of
-   the slowest axis of 1/(s^2 + Kd s + Kp)) computed on the float trace; it adds to p_out:
+   point's response is bounded by the convolution ``max_t int |g(t - s)| |a(s)| ds`` (|g|
+   the pointwise larger of the two axes' 1/(s^2 + Kd s + Kp)) computed on the float trace
+   (at most ||g||_1 max |a|, and much less for the short pulses at the set-point jumps); it
+   adds to p_out:
 
    p_out = ||g||_1 |d| + p_delay + p_window + ||g||_1 (Kp + Kd + 1) 2^-17
 
