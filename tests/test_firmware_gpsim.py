@@ -76,9 +76,10 @@ def test_motion_image_runs_one_second_under_load(motion):
     assert motion["isr_max_cycles"] > 0
 
 
-@pytest.mark.xfail(strict=True, reason="motion image: ~97 % load and late steps at 1 kHz with "
-                   "computed torque and valid replies (laws ~7 500 cycles + link ~6 000 + step glue "
-                   "~3 500 per period, firmware/README.md)")
+@pytest.mark.xfail(strict=True, reason="motion image: ~96 % load and late steps at 1 kHz with "
+                   "computed torque and valid replies (a served period needs laws ~7 600 + step glue "
+                   "~3 600 + link interrupts ~2 900 + receive and CRC ~4 200 cycles of 16 000, "
+                   "firmware/README.md)")
 def test_motion_load_goal(motion):
     assert motion["cpu_load"] <= 0.70 and motion["deadline_misses"] == 0
 

@@ -141,11 +141,13 @@ static uint8_t al_len(const fw_al_rx_t FW_DATA *r, uint8_t ta) {
 static void al_drop(fw_al_rx_t FW_DATA *r, uint8_t k) {
     uint8_t i;
     r->n = (uint8_t)(r->n - k);
-    for (i = 0; i < r->n; i++) r->buf[i] = r->buf[i + k];
+    for (i = 0; i < r->n; i++) {
+        r->buf[i] = r->buf[i + k];
+    }
 }
 
 void fw_al_push(fw_al_rx_t FW_DATA *r, uint8_t b) {
-    if (r->cons) {
+    if (r->cons != 0u) {
         al_drop(r, r->cons);
         r->cons = 0;
     }
@@ -154,21 +156,21 @@ void fw_al_push(fw_al_rx_t FW_DATA *r, uint8_t b) {
 
 uint8_t fw_al_poll(fw_al_rx_t FW_DATA *r) {
     uint8_t len;
-    if (r->cons) {
+    if (r->cons != 0u) {
         al_drop(r, r->cons);
         r->cons = 0;
     }
     len = r->len;
-    if (len && r->n < len) return 0; /* the header passed, bytes still missing */
+    if ((len != 0u) && (r->n < len)) return 0; /* the header passed, bytes still missing */
     for (;;) {
-        if (!len) {
+        if (len == 0u) {
             while (r->n && r->buf[0] != FW_AL_SYNC) { /* skip to a sync byte */
                 al_drop(r, 1);
                 r->bad++;
             }
             if (r->n < 2u) return 0;
             len = al_len(r, r->buf[1]);
-            if (len == 0) {
+            if (len == 0u) {
                 al_drop(r, 1);
                 r->bad++;
                 continue;

@@ -2,6 +2,8 @@
 
     python -m tools.pil.image_run motion build/firmware/pic/motion [--seconds 1]
     python -m tools.pil.image_run axis build/firmware/pic/axis4520 [--seconds 1]
+    python -m tools.pil.image_run motion build/firmware/pic/motion --profile 20
+        (cycles and entries per function over 20 periods of the motion run, gpsim's trace)
 
 motion: the motion controller on gpsim's PIC18F26K22. A scripted PC (gpsim's usart module
 on EUSART1, 115200 baud) sends real frames: SET_MODE computed torque, a moving CT_SETPOINT
