@@ -93,8 +93,8 @@ uint16_t hal_uart_getc(void) {
 uint8_t hal_uart_tx_busy(void) { return (uint8_t)(tx_n != 0u); }
 
 uint8_t hal_uart_write(const uint8_t FW_DATA *p, uint8_t n) {
-    if (tx_n) return 0;
-    if (n == 0) return 1;
+    if (tx_n != 0u) return 0;
+    if (n == 0u) return 1;
     tx_p = p;
     tx_n = n;
     PIE1 |= 0x10;             /* TX1IE */
@@ -150,8 +150,8 @@ uint8_t hal_al_read(uint8_t FW_DATA *d, uint8_t max) {
 }
 
 uint8_t hal_al_write(const uint8_t FW_DATA *p, uint8_t n) {
-    if (al_n) return 0;       /* the last requests are still going out */
-    if (n == 0) return 1;
+    if (al_n != 0u) return 0; /* the last requests are still going out */
+    if (n == 0u) return 1;
     al_p = p;
     al_n = n;
     PIE3 |= 0x10;             /* TX2IE */

@@ -27,6 +27,8 @@ typedef struct {
 } hal_al_rd_t;
 extern hal_al_rd_t hal_al_rd; /* its scratch block (hal_pic18f26k22.c) */
 
+extern uint8_t isr_low_ctx[5]; /* isr_low's saved STATUS, W, BSR, FSR0L, FSR0H */
+
 /* the low-priority interrupt (EUSART2, the axis link, then EUSART1, the PC) is isr_low in
  * main_motion_pic.c, in assembly: it fills the rings and sends from the pointers above; a
  * full ring drops the byte (the link's CRC catches it; the PC's is counted in rx_lost) */

@@ -18,7 +18,7 @@
 
 /* high priority: the motion tick (PC-link watchdog, release of the motion step) */
 void isr_high(void) __interrupt(1) {
-    if (hal_pic_tick_pending()) fw_tick_isr();
+    if (hal_pic_tick_pending() != 0u) fw_tick_isr();
 }
 
 /* low priority: PC link and axis link, ~56 entries per motion period (36 reply bytes, 20
@@ -29,7 +29,7 @@ void isr_high(void) __interrupt(1) {
  * (RC2IF: al_buf[al_head] = RCREG2, the head advances unless the ring is full), its
  * overrun restart, transmit (TX2IE and TX2IF: TXREG2 = *al_p++, TX2IE off after the last
  * byte), then EUSART1 the same with rx_lost counted. SFRs by address (access bank). */
-uint8_t isr_low_ctx[5]; /* STATUS, W, BSR, FSR0L, FSR0H */
+uint8_t isr_low_ctx[5]; /* STATUS, W, BSR, FSR0L, FSR0H (hal_pic18f26k22.h) */
 #define HAL_RX_RING(RCIF_REG, RCIF_BIT, RCREG, BUF, HEAD, TAIL, MASK, FULL, L) \
     "\tBTFSS\t" RCIF_REG ", " RCIF_BIT ", 0\n\tBRA\t" L "_done\n" \
     "\tBANKSEL\t" HEAD "\n\tMOVF\t" HEAD ", 0, 1\n\tLFSR\t0, " BUF "\n" \
@@ -75,5 +75,7 @@ void main(void) {
     fw_init();
     RCON |= 0x80;             /* IPEN: two interrupt priorities */
     INTCON |= 0xC0;           /* GIEH, GIEL */
-    for (;;) fw_background();
+    for (;;) {
+        fw_background();
+    }
 }
