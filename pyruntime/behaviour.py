@@ -84,6 +84,13 @@ class TwoStage:
     def goal(self) -> np.ndarray:
         return (np.asarray(self.goal_a, float) + np.asarray(self.goal_b, float)) / 2
 
+    def _goal_xy(self) -> tuple:
+        """The goal centre as two floats (computed once: the behaviour runs per frame)."""
+        g = self.__dict__.get("_gxy")
+        if g is None:
+            g = self.__dict__["_gxy"] = tuple(float(v) for v in self.goal)
+        return g
+
     def _switch(self, t: float, stage: str, x) -> None:
         if stage in ("turn", "done") and stage != self.stage:
             self.hold = (float(x[0]), float(x[1]))
@@ -97,51 +104,62 @@ class TwoStage:
 
     def plan(self, ball) -> tuple:
         """(unit vector ball->goal, psi, candidate point) for a ball position."""
-        g = self.goal
-        d = g - ball
-        u = d / max(np.linalg.norm(d), 1e-9)
-        cand = ball - self.cfg.standoff * u
+        u, cand = self._plan(float(ball[0]), float(ball[1]))
+        return np.array(u), heading_of(u), np.array(cand)
+
+    def _plan(self, bx: float, by: float) -> tuple:
+        """plan() on floats: (u, candidate) as tuples."""
+        gx, gy = self._goal_xy()
+        dx, dy = gx - bx, gy - by
+        nrm = max(math.sqrt(dx * dx + dy * dy), 1e-9)
+        ux, uy = dx / nrm, dy / nrm
+        s = self.cfg.standoff
         W, H = self.arena
         m = self.cfg.margin
-        cand = np.clip(cand, [-W / 2 + m, -H / 2 + m], [W / 2 - m, H / 2 - m])
-        return u, heading_of(u), cand
+        cx = min(max(bx - s * ux, -W / 2 + m), W / 2 - m)
+        cy = min(max(by - s * uy, -H / 2 + m), H / 2 - m)
+        return (ux, uy), (cx, cy)
 
     def update(self, t: float, x, p_approach, p_push, ball, ball_vel, in_goal: bool) -> Command:
         """One decision from the state estimate x (5), the two output points, the ball."""
         cfg = self.cfg
-        ball = np.asarray(ball, float)
-        ball_vel = np.asarray(ball_vel, float)
-        u, psi, cand = self.plan(ball)
-        self.psi, self.candidate = psi, cand
-        self.push_target = ball + cfg.push_lead * u
-        h = np.array([-math.sin(x[2]), math.cos(x[2])])
-        nl = np.array([-math.cos(x[2]), -math.sin(x[2])])
+        bx, by = float(ball[0]), float(ball[1])
+        vx, vy = float(ball_vel[0]), float(ball_vel[1])
+        (ux, uy), (cx, cy) = self._plan(bx, by)
+        psi = heading_of((ux, uy))
+        self.psi, self.candidate = psi, np.array((cx, cy))
+        self.push_target = np.array((bx + cfg.push_lead * ux, by + cfg.push_lead * uy))
+        s, c = math.sin(x[2]), math.cos(x[2])
+        hx, hy = -s, c              # heading
+        nx, ny = -c, -s             # to the robot's right
         if in_goal:
             self._switch(t, "done", x)
         elif self.stage == "approach":
-            vrel = np.linalg.norm(x[3] * h - ball_vel)
-            if np.linalg.norm(np.asarray(p_approach) - cand) < cfg.arrive_tol and vrel < cfg.arrive_speed:
+            wx, wy = x[3] * hx - vx, x[3] * hy - vy
+            vrel = math.sqrt(wx * wx + wy * wy)
+            ex, ey = float(p_approach[0]) - cx, float(p_approach[1]) - cy
+            if math.sqrt(ex * ex + ey * ey) < cfg.arrive_tol and vrel < cfg.arrive_speed:
                 self._switch(t, "turn", x)
         elif self.stage == "turn":
-            if self._off_line(x, ball, u):
+            if self._off_line(x, (bx, by), (ux, uy)):
                 self._switch(t, "approach", x)
             elif abs(wrap(psi - x[2])) < cfg.turn_tol and abs(x[4]) < cfg.turn_rate_tol:
                 self._switch(t, "push", x)
         elif self.stage == "push":
-            rel = ball - np.asarray(x[0:2])
-            ahead, side = rel @ h, rel @ nl
+            rx, ry = bx - x[0], by - x[1]
+            ahead, side = rx * hx + ry * hy, rx * nx + ry * ny
             lost = ahead < self.body.front and abs(side) > self.body.half_width  # beside/behind
-            if lost or self._off_line(x, ball, u):
+            if lost or self._off_line(x, (bx, by), (ux, uy)):
                 self._switch(t, "approach", x)
             elif abs(wrap(psi - x[2])) > cfg.heading_threshold:
                 self._switch(t, "turn", x)
-        return self.command(x, ball_vel)
+        return self.command(x, (vx, vy))
 
     def _off_line(self, x, ball, u) -> bool:
         """True when the robot is not behind the ball on the goal line any more."""
-        rel = np.asarray(x[0:2]) - ball
-        behind = rel @ u < 0
-        lateral = abs(rel[0] * u[1] - rel[1] * u[0])
+        rx, ry = x[0] - ball[0], x[1] - ball[1]
+        behind = rx * u[0] + ry * u[1] < 0
+        lateral = abs(rx * u[1] - ry * u[0])
         return (not behind) or lateral > self.cfg.realign_dist
 
     def command(self, x, ball_vel) -> Command:

@@ -105,12 +105,12 @@ class FloatController(Controller):
     def motion_runner(self, plant, feedback: str, board, world=None, batch: int = 1,
                       log_every: int = 1, modes: tuple | None = None,
                       varying_chunks: bool = False) -> MotionRunner:
-        """The CasADi loop (sim.build_loop), batched; compiled by gcc unless the chunk
-        lengths vary (then CasADi's VM: no compile per length)."""
+        """The CasADi loop (sim.build_loop), batched, compiled by gcc where available
+        (chunks of varying length: a few compiled blocks, sim.ChunkRunner)."""
         enc = Encoders(counts_per_rev=board.counts_per_wheel_rev(self.twins.robot.motor["N"]))
         loop, L = build_loop(self.twins, self, plant, feedback, enc, world, modes)
-        return ChunkRunner(loop, L, self.twins.layouts, batch=batch,
-                           jit=False if varying_chunks else None, log_every=log_every)
+        return ChunkRunner(loop, L, self.twins.layouts, batch=batch, log_every=log_every,
+                           varying=varying_chunks)
 
     def lyapunov(self, x, q_d) -> np.ndarray:
         """eq. 14; phi_d is unwrapped to within pi of phi here (the twin expects that)."""

@@ -18,13 +18,15 @@ whole step, and batches of it via ``mapaccum``/``map``, evaluate in CasADi's SX 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import casadi as ca
 
 from pyruntime.twins import Twins
 
 PLANTS = ("ideal", "motor")
+#: The motor-equation parameters a parametric plant carries after dynamics_param's theta.
+MOTOR_PARAMS = ("R", "L", "Kt", "Ke")
 
 
 class PlantError(ValueError):
@@ -45,11 +47,12 @@ class Plant:
     n: int
     dt: float
     step: ca.Function
+    p0: tuple = ()        # parametric plant: its parameters, the last len(p0) plant states
 
     def x0(self, x5) -> list:
-        """Plant state for a rigid-body state (wheel angles and currents zero)."""
+        """Plant state for a rigid-body state (wheel angles and currents zero; then p0)."""
         x5 = list(map(float, x5))
-        return x5 + [0.0] * (self.n - len(x5))
+        return x5 + [0.0] * (self.n - len(x5) - len(self.p0)) + [float(v) for v in self.p0]
 
 
 def _rk(name, x, p, ode, t, n_fe):
@@ -70,40 +73,74 @@ def current_periods(twins: Twins) -> int:
     return n_sub
 
 
-def ideal_step(twins: Twins, n_fe: int = 1, omega_of: ca.Function | None = None) -> ca.Function:
+def n_params(twins: Twins, kind: str) -> int:
+    """How many parameters a parametric plant carries: dynamics_param's theta (+ motor)."""
+    n = twins.contract["dynamics_param"].input("theta").size
+    return n + (len(MOTOR_PARAMS) if kind == "motor" else 0)
+
+
+def ideal_step(twins: Twins, n_fe: int = 1, omega_of: ca.Function | None = None,
+               parametric: bool = False) -> ca.Function:
     """One motion period of the ideal-torque plant: ``(xp[7], tau[2]) -> xp_next``.
 
-    ``omega_of(x)``: the wheel speeds, default the generated ``wheel_speeds`` (eq. 12)."""
+    ``omega_of(x)``: the wheel speeds, default the generated ``wheel_speeds`` (eq. 12).
+    ``parametric``: xp carries theta after the 7 states, constant (zero derivative), and
+    the rigid body is the generated ``dynamics_param(x, tau, theta)``."""
     lay = twins.layouts
     dt = 1.0 / twins.robot.rates["motion_hz"]
     omega_of = omega_of or twins.wheel_speeds
-    xp = ca.SX.sym("xp", lay.plant_size("ideal"))
+    n = lay.plant_size("ideal")
+    n_p = n_params(twins, "ideal") if parametric else 0
+    xp = ca.SX.sym("xp", n + n_p)
     tau = ca.SX.sym("tau", twins.contract["dynamics"].input("tau").size)
-    ode = ca.vertcat(twins.dynamics(xp[0:lay.n_x], tau), omega_of(xp[0:lay.n_x]))
+    x5 = xp[0:lay.n_x]
+    xdot = twins.dynamics_param(x5, tau, xp[n:n + n_p]) if parametric else twins.dynamics(x5, tau)
+    ode = ca.vertcat(xdot, omega_of(x5), ca.DM.zeros(n_p))
     F = _rk("F_ideal", xp, tau, ode, dt, n_fe)
     return ca.Function("ideal_step", [xp, tau], [F(x0=xp, p=tau)["xf"]], ["xp", "tau"], ["xp_next"])
 
 
-def motor_substep(twins: Twins, n_fe: int = 1, omega_of: ca.Function | None = None) -> tuple:
+def motor_substep(twins: Twins, n_fe: int = 1, omega_of: ca.Function | None = None,
+                  parametric: bool = False) -> tuple:
     """One current period of the motor plant, ``F(x0=xp[9], p=V[2])["xf"]``, and its length.
 
     The voltage V (duty x V_bus) is held over the period (averaged PWM).  Shared by the
     float plant below and the SIL loop (pyruntime/sil.py), so both integrate the same ODE.
     ``omega_of(x)``: the wheel speeds, default the generated ``wheel_speeds`` (eq. 12).
+    ``parametric``: xp carries [theta; R, L, Kt, Ke] after the 9 states, constant (zero
+    derivative); the rigid body is ``dynamics_param`` and the motor equation uses them.
     """
     rb = twins.robot
     lay = twins.layouts
-    m = rb.motor
+    m = dict(rb.motor)
     h = 1.0 / rb.rates["motion_hz"] / current_periods(twins)
     omega_of = omega_of or twins.wheel_speeds
-    xp = ca.SX.sym("xp", lay.plant_size("motor"))
+    n = lay.plant_size("motor")
+    n_p = n_params(twins, "motor") if parametric else 0
+    xp = ca.SX.sym("xp", n + n_p)
     V = ca.SX.sym("V", lay.n_i)
     i0 = lay.n_x + lay.n_wheels
     x5, i = xp[0:lay.n_x], xp[i0:i0 + lay.n_i]
     omega = omega_of(x5)
-    ode = ca.vertcat(twins.dynamics(x5, m["N"] * m["Kt"] * i), omega,
-                     (V - m["R"] * i - m["Ke"] * m["N"] * omega) / m["L"])
+    if parametric:
+        n_th = n_p - len(MOTOR_PARAMS)
+        m.update({k: xp[n + n_th + j] for j, k in enumerate(MOTOR_PARAMS)})
+        xdot = twins.dynamics_param(x5, m["N"] * m["Kt"] * i, xp[n:n + n_th])
+    else:
+        xdot = twins.dynamics(x5, m["N"] * m["Kt"] * i)
+    ode = ca.vertcat(xdot, omega, (V - m["R"] * i - m["Ke"] * m["N"] * omega) / m["L"],
+                     ca.DM.zeros(n_p))
     return _rk("F_motor", xp, V, ode, h, n_fe), h
+
+
+def plant_params(twins: Twins, kind: str) -> tuple | None:
+    """The parameters a parametric plant carries, or None for the nominal plant: the
+    twins' ``plant_theta`` (dynamics_param's theta; campaigns) and, for the motor plant,
+    the robot's [motor] R, L, Kt, Ke."""
+    if twins.plant_theta is None:
+        return None
+    p = tuple(float(v) for v in twins.plant_theta)
+    return p + (tuple(float(twins.robot.motor[k]) for k in MOTOR_PARAMS) if kind == "motor" else ())
 
 
 def build_plant(twins: Twins, kind: str = "ideal", current_loop: ca.Function | None = None,
@@ -111,31 +148,46 @@ def build_plant(twins: Twins, kind: str = "ideal", current_loop: ca.Function | N
     """Build the plant step at the robot's ``[rates]``.
 
     ``current_loop``/``torque_to_current`` default to the generated float twins; a SIL run
-    can pass other implementations with the same signature.
+    can pass other implementations with the same signature.  Twins with ``plant_theta``
+    give the parametric plant (parameters as constant states, ``Plant.p0``): its step is
+    built once per twins and reused for any parameter values.
     """
     if kind not in PLANTS:
         raise PlantError(f"unknown plant {kind!r} (expected one of {', '.join(PLANTS)})")
+    p0 = plant_params(twins, kind)
+    if p0 is None or current_loop is not None or torque_to_current is not None:
+        return _build_plant(twins, kind, current_loop, torque_to_current, n_fe, False)
+    key = ("parametric_plant", kind, n_fe, twins.robot.motor["N"], twins.robot.motor["V_bus"])
+    if key not in twins.cache:
+        twins.cache[key] = _build_plant(twins, kind, None, None, n_fe, True)
+    return replace(twins.cache[key], p0=p0)
+
+
+def _build_plant(twins: Twins, kind: str, current_loop, torque_to_current, n_fe: int,
+                 parametric: bool) -> Plant:
     rb = twins.robot
     lay = twins.layouts
     dt = 1.0 / rb.rates["motion_hz"]
     n_tau = twins.contract["dynamics"].input("tau").size
     tau = ca.SX.sym("tau", n_tau)
     cs = ca.SX.sym("cs", lay.n_cs)
+    n_p = n_params(twins, kind) if parametric else 0
+    p0 = (0.0,) * n_p
     if kind == "ideal":
-        n = lay.plant_size("ideal")
+        n = lay.plant_size("ideal") + n_p
         xp = ca.SX.sym("xp", n)
-        xn = ideal_step(twins, n_fe)(xp, tau)
+        xn = ideal_step(twins, n_fe, parametric=parametric)(xp, tau)
         zero = ca.DM.zeros(lay.n_i)
         step = ca.Function("plant_ideal", [xp, tau, cs], [xn, cs, zero, zero, zero],
                            ["xp", "tau_cmd", "cs"], ["xp_next", "cs_next", "i_ref", "i_lo", "i_hi"])
-        return Plant(kind, n, dt, step)
+        return Plant(kind, n, dt, step, p0)
 
     m = rb.motor
     n_sub = current_periods(twins)
     cl = current_loop or twins.current_loop
     t2i = torque_to_current or twins.torque_to_current
-    F, h = motor_substep(twins, n_fe)
-    n = lay.plant_size("motor")
+    F, h = motor_substep(twins, n_fe, parametric=parametric)
+    n = lay.plant_size("motor") + n_p
     i0 = lay.n_x + lay.n_wheels
     # one current period: sample i, PI -> duty -> voltage (ZOH), integrate
     s = ca.SX.sym("s", n + lay.n_cs)  # [xp; cs]
@@ -155,4 +207,4 @@ def build_plant(twins: Twins, kind: str = "ideal", current_loop: ca.Function | N
     i_hi = ca.vertcat(*[ca.mmax(samples[k, :]) for k in range(lay.n_i)])
     step = ca.Function("plant_motor", [xp_in, tau, cs], [out[0:n], out[n:n + lay.n_cs], iref, i_lo, i_hi],
                        ["xp", "tau_cmd", "cs"], ["xp_next", "cs_next", "i_ref", "i_lo", "i_hi"])
-    return Plant(kind, n, dt, step)
+    return Plant(kind, n, dt, step, p0)

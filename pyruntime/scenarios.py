@@ -464,6 +464,29 @@ class BallFilter:
         return self.p + self.v * (t - self.t), self.v.copy()
 
 
+def _points(ctl, n_x: int, a: str, b: str):
+    """x -> (output point a, output point b) in one CasADi call where the controller gives
+    them symbolically (the same twins), else two calls."""
+    if not hasattr(ctl, "symbolic_output_point"):
+        return lambda x: (ctl.output_point(x, a), ctl.output_point(x, b))
+    import casadi as ca
+    x = ca.SX.sym("x", n_x)
+    f = ca.Function("points", [x], [ca.vertcat(ctl.symbolic_output_point(x, a),
+                                               ctl.symbolic_output_point(x, b))])
+    n_p = f.size1_out(0) // 2
+    buf, call = f.buffer()
+    xin, out = np.zeros(n_x), np.zeros(2 * n_p)
+    buf.set_arg(0, memoryview(xin))
+    buf.set_res(0, memoryview(out))
+
+    def points(xv):
+        xin[:] = xv
+        call()      # evaluates into out; buf (which call points to) lives in points.keep
+        return out[0:n_p].copy(), out[n_p:].copy()
+    points.keep = (f, buf, xin, out)
+    return points
+
+
 def run_ball(sc: Scenario, twins: Twins, controller_kind="float",
              progress: bool = True, board: Board | None = None,
              plant_twins: Twins | None = None) -> Result:
@@ -477,6 +500,7 @@ def run_ball(sc: Scenario, twins: Twins, controller_kind="float",
     world = World(sc.arena, goal, sc.body, sc.ball_model)
     ctl.check_points((sc.behaviour.approach_point, sc.behaviour.push_point))
     runner = ctl.motion_runner(plant, sc.feedback, board, world, varying_chunks=True)
+    runner.prepare(1)   # compiled (or loaded) before the clock starts, as run_fixed does
     L = runner.L
     rng = np.random.default_rng(sc.seed)
     vis = sc.vision
@@ -495,9 +519,11 @@ def run_ball(sc: Scenario, twins: Twins, controller_kind="float",
     k = 0
     j = 0
     t_goal = None
+    points = _points(ctl, lay.n_x, sc.behaviour.approach_point, sc.behaviour.push_point)
     wall_build = time.perf_counter() - t0
     t1 = time.perf_counter()
-    hist_list = [start[:, None]]
+    hist = np.empty((LOG.size, n_total + 1))    # filled up to column k
+    hist[:, 0] = start
     with _progress(sc.duration, sc.name, progress) as bar:
         while k < n_total:
             kc = int(round(j * frame_period / dt))
@@ -506,7 +532,7 @@ def run_ball(sc: Scenario, twins: Twins, controller_kind="float",
                 n = min(kd, n_total) - k
                 S, log = runner.run(S, sp, n)
                 S = np.asarray(S).ravel()
-                hist_list.append(log)
+                hist[:, k + 1:k + n + 1] = log
                 k += n
                 bar.update(n * dt)
                 g = LOG.get(log, "in_goal")[0]
@@ -517,8 +543,6 @@ def run_ball(sc: Scenario, twins: Twins, controller_kind="float",
                 if k >= n_total:
                     break
             # frame j delivered at tick k: measurement of the world at capture tick kc
-            hist = np.concatenate(hist_list, axis=1) if len(hist_list) > 1 else hist_list[0]
-            hist_list = [hist]
             cap = hist[:, kc]
             meas = vis.measure(LOG.get(cap, "x")[0:3], LOG.get(cap, "ball")[0:2], rng)
             if meas is not None:
@@ -533,13 +557,13 @@ def run_ball(sc: Scenario, twins: Twins, controller_kind="float",
                 beh.start(k * dt)
                 started = True
             ball_est, ball_vel = filt.at(k * dt)
-            cmd = beh.update(k * dt, xhat, ctl.output_point(xhat, sc.behaviour.approach_point),
-                             ctl.output_point(xhat, sc.behaviour.push_point), ball_est, ball_vel,
+            p_approach, p_push = points(xhat)
+            cmd = beh.update(k * dt, xhat, p_approach, p_push, ball_est, ball_vel,
                              in_goal=bool(L.get(S, "in_goal")[0] > 0.5))
             sp = setpoint(twins, cmd)
     runner.close()
     wall = time.perf_counter() - t1
-    hist = np.concatenate(hist_list, axis=1)
+    hist = hist[:, 0:k + 1]
     t = np.arange(hist.shape[1]) * dt
     xf = L.get(S, "xp")[0:lay.n_x]
     in_goal = bool(L.get(S, "in_goal")[0] > 0.5)

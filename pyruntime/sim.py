@@ -20,6 +20,7 @@ or IDLE.
 from __future__ import annotations
 
 import atexit
+import hashlib
 import math
 import os
 import shutil
@@ -112,7 +113,8 @@ def build_loop(twins: Twins, controller, plant: Plant, feedback: str = "state",
     logged = {"x": xp_n[0:nx], "xhat": xhat, "tau": tau, "ball": ball, "in_goal": in_goal,
               "dtheta": dth, "i_ref": i_ref, "i_meas_min": i_lo, "i_meas_max": i_hi}
     log = ca.vertcat(*[logged[name] for name, _ in LOG.fields])
-    return ca.Function("loop", [S, sp], [S_n, log], ["S", "sp"], ["S_next", "log"]), L
+    return ca.Function("loop", [S, sp], [S_n, log], ["S", "sp"], ["S_next", "log"],
+                       {"cse": True}), L
 
 
 def jit_available() -> bool:
@@ -131,63 +133,159 @@ def _jit_dir() -> str:
     return _JIT_DIR[0]
 
 
-def _jit(f: ca.Function, size: int, n_sp: int, batch: int) -> ca.Function:
-    """Compile f: CasADi generates C from the same expression graph, gcc builds it, and
-    ``ca.external`` loads it.  Numerically the same function as the VM (to rounding);
-    only faster.  All files live in a private temporary folder, never the checkout."""
-    S = ca.MX.sym("S", size, batch)
-    sp = ca.MX.sym("sp", n_sp, batch)
-    name = f"pyruntime_{f.name()}"
-    g = ca.Function(name, [S, sp], f(S, sp))
-    folder = _jit_dir()
-    cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-    cg.add(g)
-    cg.generate(folder + os.sep)
-    so = os.path.join(folder, f"{name}.so")
+#: Block lengths of a loop run in chunks of varying length (ball scenarios: one chunk per
+#: vision frame): n periods = sum of the blocks of n's binary digits (at most 512 each), so a
+#: handful of compiled functions serve every chunk length.
+BLOCKS = tuple(2 ** k for k in range(10))
+CFLAGS = ("-O2", "-shared", "-fPIC")
+_SO = {}
+
+
+def jit_cache_dir() -> str:
+    """Where compiled loops are kept between processes: $WMR_JIT_CACHE, else
+    ~/.cache/wmr-toolchain/jit; WMR_JIT_CACHE=off keeps them in a private temporary folder."""
+    d = os.environ.get("WMR_JIT_CACHE")
+    if d == "off":
+        return _jit_dir()
+    d = d or os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"),
+                          "wmr-toolchain", "jit")
+    try:
+        os.makedirs(d, exist_ok=True)
+    except OSError:
+        return _jit_dir()
+    return d
+
+
+def _compile(make, names: list, n_in: tuple, ident: str) -> list:
+    """Compile the functions ``make()`` (named ``names``, inputs of sizes n_in, dense) into
+    one shared library and load each with ``ca.external``.  CasADi generates C from the
+    same expression graphs and gcc builds it: numerically the VM's functions (to rounding),
+    only faster.  The library is named by a hash of ``ident`` (what determines the graphs:
+    the loop's serialisation and the chunking), this file, the compiler, its flags and
+    CasADi's version, so a loop compiled before, in this process or an earlier one, is
+    loaded, not compiled again."""
     cc = shutil.which("gcc") or shutil.which("cc")
-    subprocess.run([cc, "-O2", "-shared", "-fPIC", "-o", so, f"{name}.c", "-lm"],
-                   check=True, cwd=folder, capture_output=True)
-    return ca.external(name, so)
+    with open(__file__, "rb") as fh:
+        me = hashlib.sha256(fh.read()).hexdigest()
+    key = hashlib.sha256("\0".join([ident, me, cc, *CFLAGS, ca.__version__]).encode()).hexdigest()[:24]
+    if key not in _SO:
+        so = os.path.join(jit_cache_dir(), f"pyruntime_{key}.so")
+        if not os.path.isfile(so):
+            cg = ca.CodeGenerator(f"pyruntime_{key}.c", {"with_header": False})
+            for f, name in zip(make(), names):
+                args = [ca.MX.sym(f"a{i}", n, f.size2_in(i)) for i, n in enumerate(n_in)]
+                cg.add(ca.Function(name, args, f(*args)))
+            c = os.path.join(_jit_dir(), f"pyruntime_{key}.c")
+            with open(c, "w") as fh:
+                fh.write(cg.dump())
+            part = f"{so}.{os.getpid()}.part"
+            try:
+                subprocess.run([cc, *CFLAGS, "-o", part, c, "-lm"], check=True, capture_output=True)
+                os.replace(part, so)     # atomic: a concurrent compile of the same key is harmless
+            finally:
+                if os.path.exists(part):
+                    os.unlink(part)
+        _SO[key] = so
+    return [ca.external(name, _SO[key]) for name in names]
 
 
 class ChunkRunner(MotionRunner):
-    """Runs n motion periods with a held set-point in one CasADi call (cached per n)."""
+    """Runs n motion periods with a held set-point in one CasADi call (cached per n).
+
+    ``varying``: the chunk lengths vary from call to call (one chunk per vision frame);
+    compiled, n periods run as the binary blocks of n (``BLOCKS``, one library for all),
+    so no length needs a compile of its own; without the JIT, one VM function per n."""
 
     def __init__(self, loop: ca.Function, layout: Packed, layouts: Layouts, batch: int = 1,
-                 jit: bool | None = None, log_every: int = 1):
+                 jit: bool | None = None, log_every: int = 1, varying: bool = False):
         self.log_every = log_every  # keep every k-th log column (cheaper to hand to numpy)
         self.loop = loop
         self.L = layout
         self.SP = layouts.setpoint
         self.batch = batch
         self.jit = jit_available() if jit is None else jit
+        self.varying = varying
+        if varying and log_every != 1:
+            raise ValueError("chunks of varying length log every period (log_every=1)")
         self._cache = {}
+        self._blocks = None
+        self._buf = None
 
     def prepare(self, n: int) -> None:
-        self.fn(n)
+        if self.varying and self.jit:
+            self.blocks()
+        else:
+            self.fn(n)
+
+    def _chunk(self, n: int) -> ca.Function:
+        """n periods -> (S after n, log every log_every-th period), not compiled."""
+        k = self.log_every
+        if n % k:
+            raise ValueError(f"chunk length {n} is not a multiple of log_every={k}")
+        step = self.loop
+        if k > 1:   # k periods -> the last log column only (the others are never formed)
+            S0 = ca.MX.sym("S0", self.L.size)
+            sp = ca.MX.sym("sp", self.SP.size)
+            S_k, log_k = self.loop.mapaccum("inner", k)(S0, ca.repmat(sp, 1, k))
+            step = ca.Function("block", [S0, sp], [S_k[:, -1], log_k[:, -1]])
+        acc = step.mapaccum("acc", n // k)
+        S0 = ca.MX.sym("S0", self.L.size)
+        sp = ca.MX.sym("sp", self.SP.size)
+        S_all, log = acc(S0, ca.repmat(sp, 1, n // k))
+        f = ca.Function(f"chunk{n}", [S0, sp], [S_all[:, -1], log])
+        return f.map(self.batch) if self.batch > 1 else f
 
     def fn(self, n: int) -> ca.Function:
         if n not in self._cache:
-            acc = self.loop.mapaccum("acc", n)
-            S0 = ca.MX.sym("S0", self.L.size)
-            sp = ca.MX.sym("sp", self.SP.size)
-            S_all, log = acc(S0, ca.repmat(sp, 1, n))
-            k = self.log_every
-            if k > 1:
-                if n % k:
-                    raise ValueError(f"chunk length {n} is not a multiple of log_every={k}")
-                log = log[:, list(range(k - 1, n, k))]
-            f = ca.Function(f"chunk{n}", [S0, sp], [S_all[:, -1], log])
-            if self.batch > 1:
-                f = f.map(self.batch)
             if self.jit:
-                f = _jit(f, self.L.size, self.SP.size, self.batch)
+                f, = _compile(lambda: [self._chunk(n)], [f"pyruntime_chunk{n}"],
+                              (self.L.size, self.SP.size),
+                              f"{self._ident()} chunk {n} log_every {self.log_every} batch {self.batch}")
+            else:
+                f = self._chunk(n)
             self._cache[n] = f
         return self._cache[n]
+
+    def blocks(self) -> dict:
+        """The compiled block functions by length (varying chunks)."""
+        if self._blocks is None:
+            fs = _compile(lambda: [self._chunk(b) for b in BLOCKS],
+                          [f"pyruntime_block{b}" for b in BLOCKS], (self.L.size, self.SP.size),
+                          f"{self._ident()} blocks {BLOCKS} batch {self.batch}")
+            self._blocks = dict(zip(BLOCKS, fs))
+        return self._blocks
+
+    def _ident(self) -> str:
+        """What the compiled chunks are built from: the loop's serialised graph (hashed)."""
+        if "ident" not in self._cache:
+            self._cache["ident"] = hashlib.sha256(self.loop.serialize().encode()).hexdigest()
+        return self._cache["ident"]
 
     def run(self, S0, sp, n: int):
         """S0: state (, batch); sp: setpoint (, batch) -> S_end, log (log rows, n*batch)."""
         S0 = np.array(S0, dtype=float)
         S0[self.L["t"]] = 0.0  # chunk-local time for the moving set-point
-        S_end, log = self.fn(n)(S0, sp)
-        return S_end.full(), log.full()
+        if not (self.varying and self.jit):
+            S_end, log = self.fn(n)(S0, sp)
+            return S_end.full(), log.full()
+        if self.batch > 1:
+            raise ValueError("chunks of varying length run one start at a time (batch=1)")
+        if self._buf is None:   # numpy memory bound to the compiled blocks (no DM copies)
+            self._buf = {b: f.buffer() for b, f in self.blocks().items()}
+        top = BLOCKS[-1]
+        parts = [top] * (n // top) + [b for b in reversed(BLOCKS[:-1]) if (n % top) & b]
+        S = np.ascontiguousarray(S0.ravel())
+        S_next = np.empty_like(S)
+        spv = np.ascontiguousarray(np.asarray(sp, dtype=float).ravel())
+        log = np.empty((n, self.loop.size1_out(1)))  # column-major log: one row per period
+        off = 0
+        for b in parts:    # S keeps its chunk-local time from block to block
+            buf, call = self._buf[b]
+            buf.set_arg(0, memoryview(S))
+            buf.set_arg(1, memoryview(spv))
+            buf.set_res(0, memoryview(S_next))
+            buf.set_res(1, memoryview(log[off:off + b]))
+            call()
+            S, S_next = S_next, S
+            off += b
+        return S, log.T

@@ -45,6 +45,10 @@ class Twins:
     contract: Contract
     layouts: Layouts
     f: dict = field(default_factory=dict)
+    #: campaigns: the plant's rigid-body parameters (dynamics_param's theta); None: nominal
+    plant_theta: tuple | None = None
+    #: built objects shared by every copy (dataclasses.replace) of these twins
+    cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __getattr__(self, name):
         try:
