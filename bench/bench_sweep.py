@@ -1,12 +1,21 @@
 """Benchmark: a Monte-Carlo campaign of ``ball`` runs under +-20 % on M and I0 and +-50 % on
-c (the plant only; the controllers keep the nominal model), on a local Dask cluster.
+c (the plant only; the controllers keep the nominal model), on a local Dask cluster, and
+the per-run throughput a campaign multiplies.
 
-Reports, from one process: wall time and runs per second with 2 workers; the same campaign
-with 1 worker (scaling 1 -> 2 = wall_1 / wall_2; goal >= 1.7); the cost per run against
-single `sim`-style runs in this process (median of BENCH_REPS nominal ``ball`` runs,
-in-process, imports excluded; goal: within 1.2x); the success rate found. The run count
-is BENCH_SWEEP_RUNS (default 1000; the 1-worker campaign uses a fifth of it, at least 20).
-Writes bench/results/sweep.json.
+Reports, from one process:
+
+* throughput: the nominal ``ball`` run (median of BENCH_REPS in-process runs, simulated
+  part and whole call; goal <= 0.4 s), and ``circle-ct`` (8 x 30 s batched) against a
+  hand-written C loop of the same closed loop (RK4, one step per 1 ms, zero-order hold;
+  compiled here with gcc -O2 and run beside it; goal: ratio <= 2), with their final states;
+* the campaign: wall time and runs per second with 2 workers; the same campaign with 1
+  worker (scaling 1 -> 2 = per-run wall_1 / per-run wall_2; goal >= 1.7); the cost per
+  run (2 x wall / runs, cluster start-up included) against the single ``ball`` run (goal:
+  within 1.2x); the success rate found.
+
+The run count is BENCH_SWEEP_RUNS (default 1000; the 1-worker campaign uses a fifth of it,
+at least 20); BENCH_SWEEP_RUNS=0 measures the throughput only.  Writes
+bench/results/sweep.json.
 """
 
 from __future__ import annotations
@@ -18,6 +27,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULT = ROOT / "bench" / "results" / "sweep.json"
@@ -32,6 +43,137 @@ controller = "float"
 """
 
 
+C_LOOP = r"""
+/* circle-ct by hand: the computed-torque law (eqs. 15-16, caster pivot) at the motion
+ * rate, held (ZOH) over one classic RK4 step of the ideal-torque plant (eq. 13, d = 0)
+ * with the wheel angles (eq. 12); x[k] every log_every-th period is kept, as pyruntime logs. */
+#include <math.h>
+typedef struct { double M, I0, r, l, l3, Iw, c, kp0, kp1, kd0, kd1, dt; } P;
+
+static void plant(const P *p, const double *x, const double *tau, double *d)
+{
+    double m11 = (p->M * p->r * p->r + 2 * p->Iw) / (p->M * p->r);
+    double m22 = (p->I0 * p->r * p->r + 2 * p->Iw * p->l * p->l) / (p->I0 * p->r);
+    double c11 = 2 * p->c / (p->M * p->r), c22 = 2 * p->c * p->l * p->l / (p->I0 * p->r);
+    d[0] = -x[3] * sin(x[2]);
+    d[1] = x[3] * cos(x[2]);
+    d[2] = x[4];
+    d[3] = ((tau[0] + tau[1]) / p->M - c11 * x[3]) / m11;
+    d[4] = (p->l * (tau[0] - tau[1]) / p->I0 - c22 * x[4]) / m22;
+    d[5] = (x[3] + p->l * x[4]) / p->r;
+    d[6] = (x[3] - p->l * x[4]) / p->r;
+}
+
+static void law(const P *p, const double *x, const double *pd, double *tau)
+{
+    double m11 = (p->M * p->r * p->r + 2 * p->Iw) / (p->M * p->r);
+    double m22 = (p->I0 * p->r * p->r + 2 * p->Iw * p->l * p->l) / (p->I0 * p->r);
+    double c11 = 2 * p->c / (p->M * p->r), c22 = 2 * p->c * p->l * p->l / (p->I0 * p->r);
+    double s = sin(x[2]), co = cos(x[2]), e1 = x[3], e2 = x[4], l3 = p->l3;
+    double px = x[0] + l3 * s, py = x[1] - l3 * co;
+    double vx = -e1 * s + l3 * e2 * co, vy = e1 * co + l3 * e2 * s;
+    double wx = -(-e2 * co * e1 - l3 * e2 * s * e2) + p->kp0 * (pd[0] - px) - p->kd0 * vx;
+    double wy = -(-e2 * s * e1 + l3 * e2 * co * e2) + p->kp1 * (pd[1] - py) - p->kd1 * vy;
+    double v1 = -s * wx + co * wy, v2 = (co * wx + s * wy) / l3;
+    double a1 = m11 * v1 + c11 * e1, a2 = m22 * v2 + c22 * e2;
+    tau[0] = (p->M * a1 + p->I0 * a2 / p->l) / 2;
+    tau[1] = (p->M * a1 - p->I0 * a2 / p->l) / 2;
+}
+
+void circle(const P *p, int nb, const double *x0, const double *pd, long n, int log_every,
+            double *xf, double *log)
+{
+    for (int j = 0; j < nb; j++) {
+        double x[7] = {x0[5 * j], x0[5 * j + 1], x0[5 * j + 2], x0[5 * j + 3], x0[5 * j + 4], 0, 0};
+        double tau[2], k1[7], k2[7], k3[7], k4[7], y[7], h = p->dt;
+        for (long k = 0; k < n; k++) {
+            law(p, x, pd, tau);
+            plant(p, x, tau, k1);
+            for (int i = 0; i < 7; i++) y[i] = x[i] + h / 2 * k1[i];
+            plant(p, y, tau, k2);
+            for (int i = 0; i < 7; i++) y[i] = x[i] + h / 2 * k2[i];
+            plant(p, y, tau, k3);
+            for (int i = 0; i < 7; i++) y[i] = x[i] + h * k3[i];
+            plant(p, y, tau, k4);
+            for (int i = 0; i < 7; i++) x[i] += h / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
+            if ((k + 1) % log_every == 0)
+                for (int i = 0; i < 5; i++) log[((long)j * (n / log_every) + k / log_every) * 5 + i] = x[i];
+        }
+        for (int i = 0; i < 7; i++) xf[7 * j + i] = x[i];
+    }
+}
+"""
+
+
+def c_loop(robot, folder):
+    """The hand-written C loop, compiled with the flags pyruntime's JIT uses (gcc -O2)."""
+    import ctypes
+    import shutil
+    import subprocess
+    src = Path(folder) / "circle.c"
+    so = Path(folder) / "circle.so"
+    src.write_text(C_LOOP)
+    cc = shutil.which("gcc") or shutil.which("cc")
+    subprocess.run([cc, "-O2", "-shared", "-fPIC", "-o", str(so), str(src), "-lm"], check=True)
+    lib = ctypes.CDLL(str(so))
+    dbl = ctypes.POINTER(ctypes.c_double)
+
+    class P(ctypes.Structure):
+        _fields_ = [(k, ctypes.c_double) for k in
+                    ("M", "I0", "r", "l", "l3", "Iw", "c", "kp0", "kp1", "kd0", "kd1", "dt")]
+    p = robot.robot
+    Kp, Kd = robot.gains["computed_torque"]["Kp"], robot.gains["computed_torque"]["Kd"]
+    par = P(p["M"], p["I0"], p["r"], p["l"], p["l3"], p["Iw"], p["c"], Kp[0], Kp[1], Kd[0], Kd[1],
+            1.0 / robot.rates["motion_hz"])
+    lib.circle.argtypes = [ctypes.POINTER(P), ctypes.c_int, dbl, dbl, ctypes.c_long, ctypes.c_int, dbl, dbl]
+    lib.circle.restype = None
+
+    def run(x0s, target, duration, log_every=10):
+        x0 = np.ascontiguousarray(np.array(x0s, float).ravel())
+        pd = np.array(target[0:2], float)
+        n = int(round(duration * robot.rates["motion_hz"]))
+        nb = len(x0s)
+        xf = np.zeros(nb * 7)
+        log = np.zeros(nb * (n // log_every) * 5)
+        t0 = time.perf_counter()
+        lib.circle(ctypes.byref(par), nb, x0.ctypes.data_as(dbl), pd.ctypes.data_as(dbl), n,
+                   log_every, xf.ctypes.data_as(dbl), log.ctypes.data_as(dbl))
+        return time.perf_counter() - t0, xf.reshape(nb, 7)
+    return run
+
+
+def throughput(robot, twins, reps: int) -> dict:
+    """The nominal ball run, and circle-ct against the hand-written C loop, interleaved."""
+    from pyruntime import scenarios as S
+    ball, ball_sim, cas, cl = [], [], [], []
+    sc_b, sc_c = S.named("ball", robot), S.named("circle-ct", robot)
+    res_b = S.run(sc_b, twins, "float", progress=False)        # compiles (or loads) the loop
+    S.run(sc_c, twins, "float", progress=False)
+    with tempfile.TemporaryDirectory() as tmp:
+        run_c = c_loop(robot, tmp)
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            res_b = S.run(sc_b, twins, "float", progress=False)
+            ball.append(time.perf_counter() - t0)
+            ball_sim.append(res_b.wall_s_sim)
+            res_c = S.run(sc_c, twins, "float", progress=False)
+            cas.append(res_c.wall_s_sim)
+            t, xf = run_c(sc_c.x0, sc_c.target, sc_c.duration)
+            cl.append(t)
+    fs = np.array([r["final_state"] for r in res_c.runs])
+    diff = np.abs(fs - xf[:, 0:5]).max(axis=1)
+    m = statistics.median
+    return {
+        "ball_s_median": round(m(ball), 4), "ball_sim_s_median": round(m(ball_sim), 4),
+        "ball_s": [round(v, 4) for v in ball], "ball_goal_s": 0.4,
+        "ball_in_goal": res_b.runs[0]["ball_in_goal"], "ball_t_goal": res_b.runs[0]["t_goal"],
+        "circle_ct_s_median": round(m(cas), 4), "circle_ct_s": [round(v, 4) for v in cas],
+        "c_loop_s_median": round(m(cl), 4), "c_loop_s": [round(v, 4) for v in cl],
+        "circle_ct_vs_c_loop": round(m(cas) / m(cl), 3), "circle_ct_vs_c_loop_goal": 2.0,
+        "circle_ct_vs_c_loop_final_state_diff": [float(f"{v:.3g}") for v in diff],
+    }
+
+
 def main(argv=None) -> int:
     sys.path.insert(0, str(ROOT))
     from derive.robot import load_robot
@@ -44,11 +186,12 @@ def main(argv=None) -> int:
     robot_path = str(ROOT / "robots" / "paper.toml")
     robot = load_robot(robot_path)
     twins = load_twins(robot)
-    single = []
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        S.run(S.named("ball", robot), twins, "float", progress=False)
-        single.append(time.perf_counter() - t0)
+    thr = throughput(robot, twins, reps)
+    print(json.dumps(thr, indent=2), flush=True)
+    res = {"throughput": thr, "load_average_before": os.getloadavg()}
+    if runs <= 0:
+        return _write(res)
+    single = thr["ball_s"]
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         out = {}
@@ -58,11 +201,11 @@ def main(argv=None) -> int:
             spec = W.load_spec(p)
             t0 = time.perf_counter()
             summary = W.campaign(spec, tmp / f"out{workers}", robot_path, workers=workers,
-                                 progress=sys.stderr.isatty())
+                                 progress=sys.stderr.isatty() or bool(os.environ.get("BENCH_PROGRESS")))
             out[workers] = (time.perf_counter() - t0, n, summary)
     (w2, n2, s2), (w1, n1, _) = out[2], out[1]
     per_run_2 = w2 / n2 * 2            # worker-seconds per run
-    res = {
+    res.update({
         "runs": n2, "workers": 2, "wall_s": round(w2, 3), "runs_per_s": round(n2 / w2, 3),
         "runs_1_worker": n1, "wall_s_1_worker": round(w1, 3),
         "scaling_1_to_2": round((w1 / n1) / (w2 / n2), 3), "scaling_goal": 1.7,
@@ -74,7 +217,11 @@ def main(argv=None) -> int:
         "t_goal_quantiles_s": s2.get("t_goal_quantiles_s"),
         "load_average": os.getloadavg(),
         "note": "cluster start-up included in wall_s; cost per run = 2 x wall / runs",
-    }
+    })
+    return _write(res)
+
+
+def _write(res: dict) -> int:
     RESULT.parent.mkdir(parents=True, exist_ok=True)
     RESULT.write_text(json.dumps(res, indent=2) + "\n")
     print(json.dumps(res, indent=2))

@@ -155,12 +155,18 @@ def build_plant(twins: Twins, kind: str = "ideal", current_loop: ca.Function | N
     if kind not in PLANTS:
         raise PlantError(f"unknown plant {kind!r} (expected one of {', '.join(PLANTS)})")
     p0 = plant_params(twins, kind)
-    if p0 is None or current_loop is not None or torque_to_current is not None:
+    if current_loop is not None or torque_to_current is not None:
         return _build_plant(twins, kind, current_loop, torque_to_current, n_fe, False)
-    key = ("parametric_plant", kind, n_fe, twins.robot.motor["N"], twins.robot.motor["V_bus"])
-    if key not in twins.cache:
-        twins.cache[key] = _build_plant(twins, kind, None, None, n_fe, True)
-    return replace(twins.cache[key], p0=p0)
+    rb = twins.robot
+    # what the step's graph depends on: the twins, the rates, and the motor numbers baked
+    # in (all of them for the nominal plant; N and V_bus for the parametric one)
+    baked = ("N", "V_bus") if p0 is not None else tuple(sorted(rb.motor))
+    key = ("plant", kind, n_fe, p0 is not None, tuple(sorted(rb.rates.items())),
+           tuple((k, rb.motor[k]) for k in baked))
+    hit = twins.cache.get(key)
+    if hit is None or hit[0] is not twins.f:
+        hit = twins.cache[key] = (twins.f, _build_plant(twins, kind, None, None, n_fe, p0 is not None))
+    return hit[1] if p0 is None else replace(hit[1], p0=p0)
 
 
 def _build_plant(twins: Twins, kind: str, current_loop, torque_to_current, n_fe: int,

@@ -223,11 +223,13 @@ class ChunkRunner(MotionRunner):
         if n % k:
             raise ValueError(f"chunk length {n} is not a multiple of log_every={k}")
         step = self.loop
-        if k > 1:   # k periods -> the last log column only (the others are never formed)
-            S0 = ca.MX.sym("S0", self.L.size)
-            sp = ca.MX.sym("sp", self.SP.size)
-            S_k, log_k = self.loop.mapaccum("inner", k)(S0, ca.repmat(sp, 1, k))
-            step = ca.Function("block", [S0, sp], [S_k[:, -1], log_k[:, -1]])
+        if k > 1:   # k periods unrolled -> the last log column only (the others never formed)
+            S0 = ca.SX.sym("S0", self.L.size)
+            sp = ca.SX.sym("sp", self.SP.size)
+            S_k = S0
+            for _ in range(k):
+                S_k, log_k = self.loop(S_k, sp)
+            step = ca.Function("block", [S0, sp], [S_k, log_k], {"cse": True})
         acc = step.mapaccum("acc", n // k)
         S0 = ca.MX.sym("S0", self.L.size)
         sp = ca.MX.sym("sp", self.SP.size)

@@ -35,6 +35,7 @@ import numpy as np
 
 from derive.robot import RANGES, load_robot
 from pyruntime import scenarios as S
+from pyruntime.controllers import FloatController
 from pyruntime.twins import load_twins
 from wmrio.render import write_bytes, write_text
 
@@ -245,15 +246,38 @@ def draw(spec: Spec, run: int, nominal: dict) -> tuple[dict, int]:
 # ----------------------------------------------------------------------------- one run
 @lru_cache(maxsize=4)
 def _setup(robot_path: str, generated: str | None):
-    """Robot, nominal twins and the parametric plant twin, loaded once per worker process."""
-    import casadi as ca
-
+    """Robot, nominal twins (with the parametric plant twin) and the float controller,
+    loaded once per worker process; the controller keeps its motion loops from run to run."""
     robot = load_robot(robot_path)
     twins = load_twins(robot, generated)
-    fp = twins.folder / "dynamics_param.casadi"
-    if not fp.is_file():
-        raise SweepError(f"{fp} not found: run `make derive` first")
-    return robot, twins, ca.Function.load(str(fp))
+    if "dynamics_param" not in twins.f:
+        raise SweepError(f"{twins.folder / 'dynamics_param.casadi'} not found: run `make derive` first")
+    return robot, twins, _ReusingController(twins)
+
+
+class _ReusingController(FloatController):
+    """The float controller whose motion loops are built once per plant step and reused:
+    a campaign's runs share one parametric plant (the drawn values are its initial
+    constant states), so a worker builds, and compiles, each loop once."""
+
+    def __init__(self, twins):
+        super().__init__(twins)
+        self._runners = {}
+
+    def motion_runner(self, plant, feedback, board, world=None, **kw):
+        key = (id(plant.step), plant.n, feedback, repr(world), repr(board), repr(sorted(kw.items())))
+        hit = self._runners.get(key)
+        if hit is None or hit[0] is not plant.step:
+            hit = self._runners[key] = (plant.step, super().motion_runner(plant, feedback, board,
+                                                                          world, **kw))
+        return hit[1]
+
+
+@lru_cache(maxsize=1)
+def _board():
+    """The board file (firmware/board.toml), read once per worker process."""
+    from pyruntime.board import load_board
+    return load_board()
 
 
 def _base(spec: Spec, robot):
@@ -279,10 +303,11 @@ def nominal_values(robot, sc) -> dict:
     return nom
 
 
-def apply(spec: Spec, robot, twins, dyn_param, sc, vals: dict, seed: int):
-    """(scenario, plant twins) of one run: the drawn values in the plant and scenario only."""
-    import casadi as ca
+def apply(spec: Spec, robot, twins, sc, vals: dict, seed: int):
+    """(scenario, plant twins) of one run: the drawn values in the plant and scenario only.
 
+    Drawn plant values give twins with ``plant_theta`` and the drawn [motor] numbers: the
+    parametric plant (one graph for every run, the values as its constant states)."""
     theta = [float(robot.robot[k]) for k in THETA]
     motor = dict(robot.motor)
     kw = {}
@@ -307,12 +332,8 @@ def apply(spec: Spec, robot, twins, dyn_param, sc, vals: dict, seed: int):
     if any(abs(x0[0]) > W / 2 or abs(x0[1]) > H / 2 for x0 in sc.x0):
         raise SweepError(f"drawn start.pose {sc.x0[0][0:3]} is outside the arena")
     if theta == [float(robot.robot[k]) for k in THETA] and motor == robot.motor:
-        return sc, twins
-    n_x, n_tau = twins.contract["dynamics"].sizes[0]
-    x, tau = ca.SX.sym("x", n_x), ca.SX.sym("tau", n_tau)
-    dyn = ca.Function("dynamics", [x, tau], [dyn_param(x, tau, ca.DM(theta))], ["x", "tau"], ["xdot"])
-    plant = replace(twins, robot=replace(robot, motor=motor), f={**twins.f, "dynamics": dyn})
-    return sc, plant
+        return sc, twins        # the nominal plant, bit for bit a plain simulation
+    return sc, replace(twins, robot=replace(robot, motor=motor), plant_theta=tuple(theta))
 
 
 def outcome(sc, res, robot) -> dict:
@@ -352,16 +373,21 @@ def simulate(spec: Spec, run: int, robot_path: str, generated: str | None, keep=
     import contextlib
     import io
 
-    robot, twins, dyn_param = _setup(robot_path, generated)
+    robot, twins, ctl = _setup(robot_path, generated)
     sc0 = _base(spec, robot)
     vals, seed = draw(spec, run, nominal_values(robot, sc0))
     row = {"run": run, **vals}
     try:
-        sc, plant = apply(spec, robot, twins, dyn_param, sc0, vals, seed)
+        sc, plant = apply(spec, robot, twins, sc0, vals, seed)
         if len(sc.x0) > 1:      # one run = one start (the circle's 8 starts would be 8 runs)
             sc = replace(sc, x0=[sc.x0[run % len(sc.x0)]])
         with contextlib.redirect_stderr(io.StringIO()):
-            res = S.run(sc, twins, spec.controller, progress=False, plant_twins=plant)
+            if spec.controller == "float":     # the worker's controller, loops reused
+                S.check_state_size(sc, twins)
+                res = S.run_one(sc, twins, ctl, progress=False, board=_board(),
+                                plant_twins=plant)
+            else:
+                res = S.run(sc, twins, spec.controller, progress=False, plant_twins=plant)
         row.update(outcome(sc, res, robot), failed=False, error="")
     except Exception as e:   # a run that breaks is a result of the campaign, not a crash
         res = None
