@@ -35,6 +35,7 @@ import numpy as np
 
 from derive.robot import RANGES, load_robot
 from pyruntime import scenarios as S
+from pyruntime.board import load_board
 from pyruntime.controllers import FloatController
 from pyruntime.twins import load_twins
 from wmrio.render import write_bytes, write_text
@@ -276,7 +277,6 @@ class _ReusingController(FloatController):
 @lru_cache(maxsize=1)
 def _board():
     """The board file (firmware/board.toml), read once per worker process."""
-    from pyruntime.board import load_board
     return load_board()
 
 

@@ -182,3 +182,66 @@ def test_a_campaign_over_the_work_limit_is_refused_with_its_cost(tmp_path):
     assert res.returncode == 2 and len(lines) == 1, res.stderr
     assert "over the campaign limit" in lines[0] and "h of computing" in lines[0] and "--force" in lines[0]
     assert not (tmp_path / "o").exists()
+
+
+def test_parametric_plant_carries_theta_and_matches_the_nominal_plant():
+    """The campaigns' plant (dynamics_param, theta and the motor numbers as constant plant
+    states) keeps those states exactly, and at the nominal values follows the nominal plant:
+    the graphs differ only in where constants are folded, a few ulp per step, which the
+    exponentially stable step-ct loop does not grow (1e-12 m is ~1e4 ulp of 1 m)."""
+    from dataclasses import replace
+
+    from derive.robot import load_robot
+    from pyruntime import scenarios as S
+    from pyruntime.plant import MOTOR_PARAMS, build_plant
+    from pyruntime.twins import load_twins
+    robot = load_robot(ROBOT)
+    twins = load_twins(robot)
+    theta = tuple(float(robot.robot[k]) for k in W.THETA)
+    pt = replace(twins, plant_theta=theta)
+    sc = S.named("step-ct", robot)
+    a = S.run(sc, twins, progress=False)
+    b = S.run_one(sc, twins, "float", progress=False, plant_twins=pt)
+    xa, xb = np.asarray(a.traces[0]["x"]), np.asarray(b.traces[0]["x"])
+    assert xa.shape == xb.shape and np.abs(xa - xb).max() <= 1e-12
+    heavy = replace(twins, plant_theta=(2 * theta[0],) + theta[1:],
+                    robot=replace(robot, motor={**robot.motor, "R": 0.5}))
+    p1, p2 = build_plant(heavy, "motor"), build_plant(pt, "motor")
+    assert p1.step is p2.step                   # one graph for every parameter value
+    x0 = np.array(p1.x0([0.0, 0.0, 0.3, 0.1, 0.2]))
+    assert tuple(x0[-len(p1.p0):]) == (2 * theta[0],) + theta[1:] + tuple(
+        0.5 if k == "R" else robot.motor[k] for k in MOTOR_PARAMS)
+    xn = np.asarray(p1.step(x0, [1.0, -0.5], [0.0, 0.0])[0]).ravel()
+    assert np.array_equal(xn[-len(p1.p0):], x0[-len(p1.p0):])   # constant states stay put
+    assert np.abs(xn[0:5] - x0[0:5]).max() > 0
+
+
+def test_compiled_blocks_equal_the_vm_chunk():
+    """A chunk of varying length run as compiled binary blocks (37 = 32 + 4 + 1) gives the
+    VM's one-function chunk: the same operations in C (gcc -O2, no fast-math)."""
+    import shutil
+
+    from derive.robot import load_robot
+    from pyruntime import scenarios as S
+    from pyruntime.board import load_board
+    from pyruntime.controllers import FloatController
+    from pyruntime.plant import build_plant
+    from pyruntime.sim import ChunkRunner, World
+    from pyruntime.twins import load_twins
+    from pyruntime.world import make_goal
+    if shutil.which("gcc") is None and shutil.which("cc") is None:
+        pytest.skip("no C compiler")
+    robot = load_robot(ROBOT)
+    twins = load_twins(robot)
+    sc = S.named("ball", robot)
+    plant = build_plant(twins, "motor")
+    world = World(sc.arena, make_goal(sc.goal_a, sc.goal_b, sc.arena), sc.body, sc.ball_model)
+    r = FloatController(twins).motion_runner(plant, "encoders", load_board(), world, varying_chunks=True)
+    vm = ChunkRunner(r.loop, r.L, twins.layouts, jit=False, varying=True)
+    S0 = twins.layouts.pack_state(r.L, plant.x0(sc.x0[0]), ball=[1.0, 0.5, -0.3, 0.2])
+    sp = S.setpoint(twins, S.Command("ct", "caster", p_d=(2.0, 1.0), p_d_dot=(0.1, 0.0)))
+    Sa, la = r.run(S0, sp, 37)
+    Sb, lb = vm.run(S0, sp, 37)
+    assert la.shape == lb.shape == (r.loop.size1_out(1), 37)
+    assert np.abs(np.ravel(Sa) - np.ravel(Sb)).max() <= 1e-12
+    assert np.abs(la - lb).max() <= 1e-12
