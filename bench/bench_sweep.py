@@ -16,6 +16,13 @@ Reports, from one process:
 The run count is BENCH_SWEEP_RUNS (default 1000; the 1-worker campaign uses a fifth of it,
 at least 20); BENCH_SWEEP_RUNS=0 measures the throughput only.  Writes
 bench/results/sweep.json.
+
+On a shared machine the load moves between the 2-worker and the 1-worker campaign, so
+BENCH_SWEEP_ROUNDS=R (with BENCH_SWEEP_RUNS=0, say) also measures scaling and cost per run
+interleaved: a 1-worker and a 2-worker cluster kept up side by side, R rounds of [single
+runs, BENCH_SWEEP_CHUNKS (6) chunks on 1 worker, twice that on 2], start-up excluded,
+with wall and CPU seconds (the workers' process time, Dask's own work included);
+written to bench/results/sweep_interleaved.json.
 """
 
 from __future__ import annotations
@@ -32,6 +39,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULT = ROOT / "bench" / "results" / "sweep.json"
+INTERLEAVED = ROOT / "bench" / "results" / "sweep_interleaved.json"
+CHUNK_RUNS = 8            # pyruntime.sweep.CHUNK (runs per Dask task)
 SPEC = """base = "ball"
 runs = {runs}
 seed = 2026
@@ -174,6 +183,74 @@ def throughput(robot, twins, reps: int) -> dict:
     }
 
 
+def interleaved(robot, twins, robot_path: str, rounds: int, chunks: int) -> dict:
+    """Scaling and cost per run with the machine's load shared fairly: a 1-worker and a
+    2-worker LocalCluster kept up side by side (each warmed by one chunk per worker: the
+    loop loaded, imports done), then rounds of [single in-process ball runs, `chunks`
+    chunks on 1 worker, 2 x `chunks` on 2 workers]; start-up excluded; medians over rounds."""
+    from dask.distributed import Client, LocalCluster
+    from pyruntime import scenarios as S
+    from pyruntime import sweep as W
+    env = {v: "1" for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "WMR_SIL_THREADS")}
+    with tempfile.TemporaryDirectory() as tmp:
+        p = Path(tmp) / "spec.toml"
+        p.write_text(SPEC.format(runs=CHUNK_RUNS * (1 + 3 * chunks) * rounds + 16))
+        spec = W.load_spec(p)
+        clusters = {w: LocalCluster(n_workers=w, threads_per_worker=1, processes=True,
+                                    dashboard_address=None, env=env, silence_logs=40) for w in (1, 2)}
+        clients = {w: Client(c) for w, c in clusters.items()}
+        try:
+            nxt = iter(range(spec.chunks()))
+            for w, cl in clients.items():     # warm-up, not timed
+                cl.gather([cl.submit(W.run_chunk, spec, next(nxt), robot_path, None, pure=False)
+                           for _ in range(w)])
+            per = {"single_s": [], "worker1_s_per_run": [], "worker2_s_per_run": [],
+                   "single_cpu_s": [], "worker1_cpu_s_per_run": [], "worker2_cpu_s_per_run": []}
+            sc = S.named("ball", robot)
+            for _ in range(rounds):
+                one, cpu = [], []
+                for _ in range(3):
+                    t0, c0 = time.perf_counter(), time.process_time()
+                    S.run(sc, twins, "float", progress=False)
+                    one.append(time.perf_counter() - t0)
+                    cpu.append(time.process_time() - c0)
+                per["single_s"].append(statistics.median(one))
+                per["single_cpu_s"].append(statistics.median(cpu))
+                for w in (1, 2):
+                    ks = [next(nxt) for _ in range(w * chunks)]
+                    c0 = clients[w].run(time.process_time)
+                    t0 = time.perf_counter()
+                    rows = clients[w].gather([clients[w].submit(W.run_chunk, spec, k, robot_path, None,
+                                                                pure=False) for k in ks])
+                    wall = time.perf_counter() - t0
+                    c1 = clients[w].run(time.process_time)
+                    n = sum(len(r) for r in rows)
+                    per[f"worker{w}_s_per_run"].append(wall / n)
+                    per[f"worker{w}_cpu_s_per_run"].append(sum(c1[a] - c0[a] for a in c1) / n)
+        finally:
+            for c in clients.values():
+                c.close()
+            for c in clusters.values():
+                c.close()
+    sc1, sc2, one = per["worker1_s_per_run"], per["worker2_s_per_run"], per["single_s"]
+    m = statistics.median
+    return {
+        "rounds": rounds, "runs_per_round_1_worker": chunks * CHUNK_RUNS,
+        "runs_per_round_2_workers": 2 * chunks * CHUNK_RUNS,
+        **{k: [round(v, 4) for v in vs] for k, vs in per.items()},
+        "scaling_1_to_2_per_round": [round(a / b, 3) for a, b in zip(sc1, sc2)],
+        "scaling_1_to_2_median": round(m([a / b for a, b in zip(sc1, sc2)]), 3),
+        "cost_ratio_2_workers_vs_single_per_round": [round(2 * b / o, 3) for b, o in zip(sc2, one)],
+        "cost_ratio_2_workers_vs_single_median": round(m([2 * b / o for b, o in zip(sc2, one)]), 3),
+        "cost_ratio_1_worker_vs_single_median": round(m([a / o for a, o in zip(sc1, one)]), 3),
+        "cpu_cost_ratio_2_workers_vs_single_median": round(m([b / o for b, o in zip(
+            per["worker2_cpu_s_per_run"], per["single_cpu_s"])]), 3),
+        "cpu_per_run_1_vs_2_workers_median": round(m([a / b for a, b in zip(
+            per["worker1_cpu_s_per_run"], per["worker2_cpu_s_per_run"])]), 3),
+        "load_average": os.getloadavg(),
+    }
+
+
 def main(argv=None) -> int:
     sys.path.insert(0, str(ROOT))
     from derive.robot import load_robot
@@ -189,8 +266,14 @@ def main(argv=None) -> int:
     thr = throughput(robot, twins, reps)
     print(json.dumps(thr, indent=2), flush=True)
     res = {"throughput": thr, "load_average_before": os.getloadavg()}
+    rounds = int(os.environ.get("BENCH_SWEEP_ROUNDS", "0"))
+    if rounds > 0:      # separate file: the campaign figures of sweep.json stay as measured
+        inter = interleaved(robot, twins, robot_path, rounds, int(os.environ.get("BENCH_SWEEP_CHUNKS", "6")))
+        inter["throughput"] = thr
+        INTERLEAVED.write_text(json.dumps(inter, indent=2) + "\n")
+        print(json.dumps(inter, indent=2))
     if runs <= 0:
-        return _write(res)
+        return 0 if rounds > 0 else _write(res)
     single = thr["ball_s"]
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
