@@ -71,6 +71,8 @@ class SilLib:
         lib.sil_view.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_double)]
         lib.sil_to_fix.restype = ctypes.c_int32
         lib.sil_to_fix.argtypes = [ctypes.c_double, ctypes.POINTER(CFmt)]
+        lib.sil_fw_status.restype = ctypes.c_int32
+        lib.sil_fw_status.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint32)]
         lib.sil_requant.restype = ctypes.c_int32
         lib.sil_requant.argtypes = [ctypes.c_int64, ctypes.c_int32, ctypes.POINTER(CFmt)]
 
@@ -95,6 +97,12 @@ class SilLib:
 
     def requant(self, v: int, from_frac: int, fmt: Fmt) -> int:
         return self.lib.sil_requant(v, from_frac, ctypes.byref(CFmt(fmt.lo, fmt.hi, fmt.frac)))
+
+
+def firmware_in_loop(plant: str, feedback: str) -> bool:
+    """The robot's side runs as the host firmware when the loop is the robot's: motor plant
+    (currents for the axes' loops) and encoder feedback (the firmware's odometry)."""
+    return plant == "motor" and feedback == "encoders"
 
 
 def make_params(lib: SilLib, twins: Twins, board: Board, plant: str, feedback: str):
@@ -129,6 +137,7 @@ def make_params(lib: SilLib, twins: Twins, board: Board, plant: str, feedback: s
     P.plant_motor = 1 if plant == "motor" else 0
     P.n_xp = lay.plant_size(plant)
     P.feedback_encoders = 1 if feedback == "encoders" else 0
+    P.firmware = 1 if firmware_in_loop(plant, feedback) else 0
     return P
 
 
@@ -191,6 +200,17 @@ class CChunkRunner(MotionRunner):
             self.close()
         except Exception:
             pass
+
+    def firmware_status(self) -> list:
+        """Per run, the firmware's STATUS counters ({name: count}), or None for a run
+        without the firmware in the loop."""
+        from pyruntime.fw_adapter import wmr_fw
+        out = []
+        for h in self._h or ():
+            buf = (ctypes.c_uint32 * len(wmr_fw.STATUS_FIELDS))()
+            n = self.lib.lib.sil_fw_status(h, buf)
+            out.append(dict(zip(wmr_fw.STATUS_FIELDS, buf[:n])) if n else None)
+        return out
 
     def _view(self, h) -> np.ndarray:
         L, V = self.L, self.V
