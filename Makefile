@@ -37,8 +37,8 @@ firmware: c ## fixed-point C, host firmware + SIL library in build/firmware/; th
 	$(MAKE) -C firmware host $(FW_VARS)
 	$(MAKE) -C firmware pic $(FW_VARS) SDCC="$$(bash tools/pil-env.sh 2>/dev/null | sed -n 's/^SDCC=//p')"
 
-test: $(STAMP) ## the whole suite
-	$(PY) -m pytest -q
+test: $(STAMP) ## the whole suite, on every core (tests/conftest.py: HEAVY_MODULES stay on one worker each)
+	$(PY) -m pytest -q -n auto --dist loadgroup
 
 bench: $(STAMP) ## benchmarks; results in bench/results/*.json (make bench B="derive sil" for some)
 	$(PY) -m bench $(B)

@@ -63,3 +63,17 @@ def require_or_skip(reason: str) -> None:
                     pytrace=False)
     pytest.skip(reason)
 
+
+
+#: modules whose module-scoped fixtures are expensive (PIC builds, whole-image gpsim runs, the
+#: SIL library, cppcheck over every configuration): under `pytest -n` (make test) each runs on
+#: one worker, so those fixtures are built once; every other test is shared out one by one
+HEAVY_MODULES = {"test_firmware_gpsim", "test_pil", "test_pic_stack", "test_misra", "test_sil"}
+
+
+@pytest.hookimpl(tryfirst=True)   # before pytest-xdist reads the group (--dist loadgroup)
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        mod = item.module.__name__.rsplit(".", 1)[-1] if item.module else ""
+        if mod in HEAVY_MODULES:
+            item.add_marker(pytest.mark.xdist_group(mod))
