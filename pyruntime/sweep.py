@@ -40,7 +40,7 @@ from pyruntime.controllers import FloatController
 from pyruntime.twins import load_twins
 from wmrio.render import write_bytes, write_text
 
-CHUNK = 8                 # runs per Dask task: task overhead small against ~1 s per run
+CHUNK = 8                 # runs per Dask task: its few ms of overhead small against 8 runs of 0.1-1 s
 MAX_RUNS = 1_000_000
 SPEC_KEYS = ("base", "runs", "seed", "controller", "vary")
 DISTS = ("factor_uniform", "factor_normal", "uniform", "normal", "choice")
