@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from pyruntime.board import Board
+from pyruntime.fw_adapter import wmr_fw
 from pyruntime.interfaces import MotionRunner
 from pyruntime.layout import Layouts, Packed
 from pyruntime.plant import current_periods
@@ -204,7 +205,6 @@ class CChunkRunner(MotionRunner):
     def firmware_status(self) -> list:
         """Per run, the firmware's STATUS counters ({name: count}), or None for a run
         without the firmware in the loop."""
-        from pyruntime.fw_adapter import wmr_fw
         out = []
         for h in self._h or ():
             buf = (ctypes.c_uint32 * len(wmr_fw.STATUS_FIELDS))()
