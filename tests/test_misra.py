@@ -1,184 +1,212 @@
-"""cppcheck's MISRA C:2012 addon on the generated C: no Mandatory finding, and every other
-finding fixed or recorded (derive/fixedpoint/misra-deviations.toml), in every configuration
-listed there; no record without a finding; the README's table mirrors the records."""
+"""cppcheck's MISRA C:2012 addon on the generated C and on the hand-written firmware: no
+Mandatory finding, and every other finding fixed or recorded (derive/fixedpoint/ and
+firmware/misra-deviations.toml), in every configuration listed there and in every
+configuration cppcheck tries by itself unless a record states why it is not checked; no
+record without a finding; the READMEs' tables mirror the records. Runner and classifier:
+tests/misra_check.py (also a per-file report: `python tests/misra_check.py firmware`)."""
 
 from __future__ import annotations
 
-import os
 import re
-import shutil
-import subprocess
-import tomllib
 from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-FP = ROOT / "derive" / "fixedpoint"
-GENERATED = ROOT / "generated" / "paper" / "c"
-RULES = tomllib.loads((FP / "misra-rules.toml").read_text())["rules"]
-RECORDS = tomllib.loads((FP / "misra-deviations.toml").read_text())
-CONFIGS = {c["name"]: c["defines"] for c in RECORDS["configuration"]}
-#: one line per finding: file, line, column, id, severity, message
-TEMPLATE = "{file}\t{line}\t{column}\t{id}\t{severity}\t{message}"
+import misra_check as M
+from conftest import require_or_skip
+
+ROOT = M.ROOT
+GEN = M.load_records("generated")
+FW = M.load_records("firmware")
+FW_PENDING = set(FW.get("pending", []))
+#: the per-file reports of the firmware: its sources and headers, and the generated headers
+#: it includes (gen/: gen_config.py's fw_config.h, fw_formats.h; law/: generated/paper/c)
+FW_FILES = sorted(f"src/{p.name}" for p in (ROOT / "firmware" / "src").iterdir()
+                  if p.suffix in (".c", ".h")) + ["gen/fw_config.h", "gen/fw_formats.h", "law"]
 
 
-def _cppcheck() -> str:
-    exe = shutil.which("cppcheck")
-    if exe is None:
-        msg = "cppcheck not installed (apt-get install cppcheck)"
-        if os.environ.get("WMR_REQUIRE_TOOLCHAIN") == "1":
-            pytest.fail(msg + " and WMR_REQUIRE_TOOLCHAIN=1")
-        pytest.skip(msg)
-    return exe
+def _bucket(file: str) -> str:
+    return "law" if file.startswith("law/") else file
 
 
-def run_misra(c_dir: Path, defines: list[str]) -> list[dict]:
-    """Findings of `cppcheck --std=c99 --addon=misra` on c_dir/wmr_control.c."""
-    r = subprocess.run([_cppcheck(), "--std=c99", "--addon=misra", "-q", f"-I{c_dir}",
-                        f"--template={TEMPLATE}", *defines, "wmr_control.c"],
-                       cwd=c_dir, capture_output=True, text=True, check=False)
-    if r.returncode != 0:
-        raise AssertionError(f"cppcheck exit {r.returncode}: {r.stderr[-2000:]}")
-    out = []
-    for line in r.stderr.splitlines():
-        parts = line.split("\t")
-        if len(parts) != 6:        # the code excerpt cppcheck prints under a finding
-            continue
-        f, ln, col, ident, sev, msg = parts
-        out.append({"file": Path(f).name, "line": int(ln), "column": int(col), "id": ident,
-                    "severity": sev, "message": msg})
-    return out
+def _need_cppcheck() -> None:
+    if M.cppcheck_exe() is None:
+        require_or_skip("cppcheck not installed (apt-get install cppcheck)")
 
 
-def _macro_lines(header: str, macros: set[str]) -> set[int]:
-    """Line numbers (1-based) of the #define of each macro in `macros`, continuations in."""
-    lines, inside = set(), False
-    for i, text in enumerate(header.splitlines(), 1):
-        m = re.match(r"\s*#\s*define\s+(\w+)", text)
-        if m:
-            inside = m.group(1) in macros
-        if inside:
-            lines.add(i)
-        if not text.rstrip().endswith("\\"):
-            inside = False
-    return lines
+class Results:
+    """A suite's runs and their findings: explicit configurations, then the configurations
+    cppcheck tries (tried: {file: [configuration]}); missing: runs not possible here."""
 
+    def __init__(self, suite: M.Suite):
+        self.suite = suite
+        explicit = M.explicit_runs(suite)
+        self.missing = [r.label for r in explicit if M.needs_toolchain(r) and not suite.toolchain_inc]
+        self.tried = M.tried_configurations(suite)
+        self.runs = [r for r in explicit if r.label not in self.missing] + \
+            M.auto_runs(suite, self.tried)
+        self.findings = M.run_all(suite, self.runs)
+        self.problems: dict[str, list[dict]] = {}
+        self.used: dict[int, int] = {}
+        for label, found in self.findings.items():
+            problems, used = M.classify(suite, found)
+            self.problems[label] = problems
+            for k, n in used.items():
+                self.used[k] = self.used.get(k, 0) + n
 
-def classify(findings: list[dict], c_dir: Path) -> tuple[list[str], dict[int, int]]:
-    """(problems, {record index: findings it covers}) for the findings of one run."""
-    text = {n: (c_dir / n).read_text().splitlines() for n in ("wmr_control.c", "wmr_fixed.h",
-                                                              "wmr_control.h")}
-    records = RECORDS.get("deviation", []) + RECORDS.get("advisory", [])
-    used: dict[int, int] = {}
-    problems = []
-    for f in findings:
-        m = re.fullmatch(r"misra-c2012-(\d+\.\d+)", f["id"])
-        if m is None:                  # a cppcheck error (e.g. a file it could not parse)
-            problems.append(f"{f['file']}:{f['line']}: {f['id']} ({f['severity']}): {f['message']}")
-            continue
-        rule = m.group(1)
-        cat = RULES.get(rule)
-        where = f"{f['file']}:{f['line']}: MISRA {rule}"
-        if cat is None:
-            problems.append(f"{where}: rule missing from misra-rules.toml")
-            continue
-        if cat == "Mandatory":
-            problems.append(f"{where}: Mandatory (no deviation possible)")
-            continue
-        src = text[f["file"]][f["line"] - 1] if f["file"] in text else ""
-        hit = None
-        for k, rec in enumerate(records):
-            if rec["rule"] != rule:
-                continue
-            if "macros" in rec:        # a deviation: in the helpers or at a call of one
-                macros = set(rec["macros"])
-                if f["file"] == "wmr_fixed.h":
-                    ok = f["line"] in _macro_lines("\n".join(text["wmr_fixed.h"]), macros)
-                else:                  # cppcheck points at the macro call it expanded
-                    at = src[max(f["column"] - 1, 0):]
-                    ok = any(re.match(rf"{m}\(", at) for m in macros)
-            else:                      # an Advisory record
-                ok = cat == "Advisory" and f["file"] in rec["files"]
-            if ok:
-                hit = k
-                break
-        if hit is None:
-            problems.append(f"{where} ({cat}): neither fixed nor recorded: {src.strip()}")
-        else:
-            used[hit] = used.get(hit, 0) + 1
-    return problems, used
+    def problems_in(self, bucket: str) -> list[str]:
+        """Unrecorded findings in one file (or bucket), one line each, over all runs."""
+        lines: dict[tuple, list[str]] = {}
+        for label, problems in self.problems.items():
+            for p in problems:
+                if _bucket(p["file"]) == bucket:
+                    lines.setdefault((p["file"], p["line"], p["column"], p["why"]), []).append(label)
+        return [f"{f}:{ln}:{col}: {why}  [{', '.join(labels[:3])}"
+                f"{f' +{len(labels) - 3}' if len(labels) > 3 else ''}]"
+                for (f, ln, col, why), labels in sorted(lines.items())]
 
 
 @pytest.fixture(scope="module")
-def c_dir(tmp_path_factory) -> Path:
-    """A copy of the checked-in C (cppcheck writes its dump files next to the source)."""
-    d = tmp_path_factory.mktemp("misra") / "c"
-    shutil.copytree(GENERATED, d)
-    return d
+def gen_results(tmp_path_factory) -> Results:
+    _need_cppcheck()
+    return Results(M.prepare("generated", tmp_path_factory.mktemp("misra-gen") / "tree"))
 
 
 @pytest.fixture(scope="module")
-def runs(c_dir) -> dict[str, list[dict]]:
-    return {name: run_misra(c_dir, defines) for name, defines in CONFIGS.items()}
+def fw_results(tmp_path_factory) -> Results:
+    _need_cppcheck()
+    return Results(M.prepare("firmware", tmp_path_factory.mktemp("misra-fw") / "tree"))
 
 
 def test_rule_table_is_misra_c2012():
     """16 Mandatory rules (with Amendment 1), 32 Advisory, every number of every chapter."""
     cats = {}
-    for rule, cat in RULES.items():
+    for rule, cat in M.RULES.items():
         cats.setdefault(cat, set()).add(rule)
     assert cats["Mandatory"] == {"9.1", "12.5", "13.6", "17.3", "17.4", "17.6", "19.1",
                                  "21.13", "21.17", "21.18", "21.19", "21.20", "22.2",
                                  "22.4", "22.5", "22.6"}
     assert len(cats["Advisory"]) == 32 and {"12.1", "12.3", "2.5", "15.5"} <= cats["Advisory"]
     assert set(cats) == {"Mandatory", "Required", "Advisory"}
-    for rec in RECORDS.get("deviation", []):
-        assert RULES[rec["rule"]] == "Required", rec["rule"]
-        assert rec["scope"] and rec["reason"] and rec["safe_because"] and rec["macros"]
-    for rec in RECORDS.get("advisory", []):
-        assert RULES[rec["rule"]] == "Advisory", rec["rule"]
 
 
-@pytest.mark.parametrize("config", list(CONFIGS))
-def test_generated_c_misra_clean(runs, c_dir, config):
+@pytest.mark.parametrize("records", [GEN, FW], ids=["generated", "firmware"])
+def test_records_are_well_formed(records):
+    """Deviations only of Required rules, with scope, reason, safe_because and a locator;
+    Advisory records of Advisory rules; every [[unchecked]] configuration has its reason."""
+    assert not M.check_records(records)
+
+
+@pytest.mark.parametrize("config", [c["name"] for c in GEN["configuration"]])
+def test_generated_c_misra_clean(gen_results, config):
     """No Mandatory finding; every Required/Advisory finding is covered by a record."""
-    findings = runs[config]
-    assert findings, "cppcheck reported nothing at all: the addon did not run"
-    problems, _ = classify(findings, c_dir)
+    assert gen_results.findings[config], "cppcheck reported nothing at all: the addon did not run"
+    problems = gen_results.problems[config]
     assert not problems, f"{config}: {len(problems)} findings not fixed nor recorded:\n" + \
-        "\n".join(problems[:40])
+        "\n".join(f"{p['file']}:{p['line']}: {p['why']}" for p in problems[:40])
 
 
-def test_every_record_is_used(runs, c_dir):
-    """A record that no finding needs any more is stale: remove it (and its README row)."""
-    used: dict[int, int] = {}
-    for findings in runs.values():
-        for k, n in classify(findings, c_dir)[1].items():
-            used[k] = used.get(k, 0) + n
-    records = RECORDS.get("deviation", []) + RECORDS.get("advisory", [])
-    stale = [r["rule"] for k, r in enumerate(records) if k not in used]
+def test_generated_c_every_cppcheck_configuration(gen_results):
+    """The configurations cppcheck tries by itself on wmr_control.c (no -D): each is clean,
+    or an [[unchecked]] record says why it is not checked."""
+    tried = gen_results.tried["wmr_control.c"]
+    assert len(tried) >= 2, tried
+    problems = [line for b in {_bucket(p["file"]) for ps in gen_results.problems.values()
+                               for p in ps} for line in gen_results.problems_in(b)]
+    assert not problems, "\n".join(problems[:40])
+
+
+@pytest.mark.parametrize("file", FW_FILES)
+def test_firmware_misra_clean(fw_results, file):
+    """Per file, over the firmware's configurations (host, motion, axis, axis4520) and the
+    ones cppcheck tries: no Mandatory finding, every other one fixed or recorded. A file in
+    the toml's `pending` list (its owner has not cleaned it yet) is reported as xfail."""
+    problems = fw_results.problems_in(file)
+    if file in FW_PENDING:
+        if problems:
+            pytest.xfail(f"pending (firmware/misra-deviations.toml): {len(problems)} findings "
+                         "not fixed nor recorded:\n" + "\n".join(problems))
+        pytest.fail(f"{file} is clean: remove it from `pending` in firmware/misra-deviations.toml")
+    assert not problems, f"{file}: {len(problems)} findings not fixed nor recorded:\n" + \
+        "\n".join(problems)
+
+
+def test_firmware_pic_configurations_ran(fw_results):
+    """The PIC configurations read the toolchain's device headers: without it they cannot run."""
+    if fw_results.missing:
+        require_or_skip(f"PIC toolchain not built (make pil-toolchain): {fw_results.missing} not checked")
+    for c in FW["configuration"]:
+        assert fw_results.findings[c["name"]], f"{c['name']}: no finding at all: the addon did not run"
+
+
+def test_firmware_findings_all_reported(fw_results):
+    """Every unrecorded finding lies in a file that has its own report above."""
+    stray = sorted({p["file"] for ps in fw_results.problems.values() for p in ps
+                    if _bucket(p["file"]) not in FW_FILES})
+    assert not stray, stray
+
+
+def test_every_firmware_c_file_is_checked():
+    """Each .c file under firmware/ is in a configuration or listed as not checked, with why."""
+    checked = {f for c in FW["configuration"] for f in c["files"]}
+    skipped = {e["file"]: e["reason"] for e in FW["not_checked"]}
+    fw = ROOT / "firmware"
+    have = {p.relative_to(fw).as_posix() for p in fw.rglob("*.c")}
+    assert have == checked | set(skipped), (have - checked - set(skipped), checked | set(skipped) - have)
+    assert not checked & set(skipped) and all(skipped.values())
+    assert FW_PENDING <= checked
+
+
+@pytest.mark.parametrize("which", ["generated", "firmware"])
+def test_every_record_is_used(request, which):
+    """A record that no finding needs any more is stale, and so is an [[unchecked]] record of
+    a configuration cppcheck no longer tries: remove it (and its README row)."""
+    res = request.getfixturevalue("gen_results" if which == "generated" else "fw_results")
+    if res.missing:
+        require_or_skip(f"PIC toolchain not built: {res.missing} not run, records cannot be judged")
+    stale = [f"{r['rule']}: {r['scope'][:60]}" for k, r in enumerate(res.suite.deviations())
+             if k not in res.used]
     assert not stale, f"records without a finding: {stale}"
+    for rec in res.suite.records.get("unchecked", []):
+        for f in rec["files"]:
+            for cfg in rec["cfg"]:
+                assert cfg in res.tried.get(f, []), f"{f}: cppcheck no longer tries {cfg!r}"
 
 
-def test_readme_mirrors_the_records():
-    """derive/fixedpoint/README.md has one table row per deviation and Advisory record."""
-    readme = (FP / "README.md").read_text()
-    rows = re.findall(r"^\| *(\d+\.\d+) *\| *(Required|Advisory) *\|", readme, re.M)
-    want = [(r["rule"], "Required") for r in RECORDS.get("deviation", [])] + \
-        [(r["rule"], "Advisory") for r in RECORDS.get("advisory", [])]
-    assert sorted(rows) == sorted(want)
+def _readme_rows(readme: Path) -> list[tuple[str, str]]:
+    text = readme.read_text()
+    sec = text[text.index("## MISRA C:2012"):]
+    return re.findall(r"^\| *(\d+\.\d+) *\| *(Required|Advisory) *\|", sec, re.M)
 
 
-def test_check_catches_an_unrecorded_finding(c_dir, tmp_path):
-    """The classifier is not vacuous: a Required violation added to the C is reported."""
-    bad = tmp_path / "c"
-    shutil.copytree(c_dir, bad)
-    src = (bad / "wmr_control.c").read_text()
-    # rule 15.7: an if ... else if chain without a final else
-    src += ("\nint16_t wmr_misra_probe(int16_t x);\nint16_t wmr_misra_probe(int16_t x)\n{\n"
-            "    int16_t y = x;\n    if (x > 0) {\n        y = 1;\n    } else if (x < 0) {\n"
-            "        y = -1;\n    }\n    return y;\n}\n")
-    (bad / "wmr_control.c").write_text(src)
-    problems, _ = classify(run_misra(bad, CONFIGS["host"]), bad)
-    assert any("MISRA 15.7 (Required): neither fixed nor recorded" in p for p in problems), problems
+@pytest.mark.parametrize("records, readme", [(GEN, ROOT / "derive" / "fixedpoint" / "README.md"),
+                                             (FW, ROOT / "firmware" / "README.md")],
+                         ids=["generated", "firmware"])
+def test_readme_mirrors_the_records(records, readme):
+    """The README's MISRA section has one table row per deviation and Advisory record."""
+    want = [(r["rule"], "Required") for r in records.get("deviation", [])] + \
+        [(r["rule"], "Advisory") for r in records.get("advisory", [])]
+    assert sorted(_readme_rows(readme)) == sorted(want)
+
+
+PROBE = ("\nint16_t wmr_misra_probe(int16_t x);\nint16_t wmr_misra_probe(int16_t x)\n{\n"
+         "    int16_t y = x;\n    if (x > 0) {\n        y = 1;\n    } else if (x < 0) {\n"
+         "        y = -1;\n    }\n    return y;\n}\n")
+
+
+@pytest.mark.parametrize("which, file, config",
+                         [("generated", "wmr_control.c", "host"), ("firmware", "src/fw_proto.c", "host")])
+def test_check_catches_an_unrecorded_finding(request, which, file, config):
+    """The classifier is not vacuous: a Required violation (rule 15.7, an if ... else if
+    chain without a final else) added to a checked file is reported in that file."""
+    suite = request.getfixturevalue("gen_results" if which == "generated" else "fw_results").suite
+    p = suite.tree / file
+    src = p.read_text()
+    try:
+        p.write_text(src + PROBE)
+        run = next(r for r in M.explicit_runs(suite) if r.label == config)
+        problems, _ = M.classify(suite, M.run_misra(suite, run))
+    finally:
+        p.write_text(src)
+    assert any(q["file"] == file and "MISRA 15.7 (Required): neither fixed nor recorded" in q["why"]
+               for q in problems), problems
