@@ -53,7 +53,8 @@ typedef struct {
     uint8_t buf[FW_AL_FRAME_MAX];
     uint8_t n;            /* bytes held */
     uint8_t cons;         /* bytes of the frame fw_al_poll returned, dropped next time */
-    uint8_t ta_lo, ta_hi;
+    uint8_t ta_lo;
+    uint8_t ta_hi;
     uint16_t bad;         /* candidates dropped (header or CRC) and bytes skipped, mod 2^16 */
 } fw_al_rx_t;
 

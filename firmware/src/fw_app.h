@@ -65,12 +65,22 @@ typedef struct {
     uint16_t enc_snap[2];          /* encoders of the axes' last valid replies */
     fw_io_t io;
     /* axis link (master): request SEQ, replies to it seen, the replies' state */
-    uint8_t al_seq, al_sent, al_fresh[2], al_flags[2];
-    uint16_t al_overruns[2], al_link_bad[2];
+    uint8_t al_seq;
+    uint8_t al_sent;
+    uint8_t al_fresh[2];
+    uint8_t al_flags[2];
+    uint16_t al_overruns[2];
+    uint16_t al_link_bad[2];
     fw_al_rx_t al_rx;
     uint8_t al_tx[2u * FW_AL_REQ_FRAME];
     uint8_t done;                  /* last release served */
-    uint8_t mode, last_seq, late_flag, telem_cnt, vel_pos, have_enc, rx_quiet;
+    uint8_t mode;
+    uint8_t last_seq;
+    uint8_t late_flag;
+    uint8_t telem_cnt;
+    uint8_t vel_pos;
+    uint8_t have_enc;
+    uint8_t rx_quiet;
     uint32_t tick;                 /* motion steps run */
     fw_odometry_q_t q[3];          /* pose, in the odometry's own format */
     int32_t eta_q16[2];            /* speeds, Q16 */

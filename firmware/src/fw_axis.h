@@ -34,7 +34,8 @@ typedef struct {
     /* ---- background only ---- */
     uint8_t wheel;                  /* 0 right, 1 left */
     uint8_t reverse;                /* 1: motor values are negated against the wheel's */
-    uint8_t last_seq, have_seq;
+    uint8_t last_seq;
+    uint8_t have_seq;
     uint16_t missed;                /* requests missed (SEQ gaps) */
     fw_al_rx_t rx;
     uint8_t tx[FW_AL_REP_FRAME];

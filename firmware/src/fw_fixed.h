@@ -12,7 +12,7 @@
  * its own single copies and includes these only for a format its fast paths do not cover */
 #if !defined(__SDCC) || defined(FW_FIXED_GENERIC)
 static inline int32_t fw_sat16(int32_t v) {
-    return v > INT16_MAX ? INT16_MAX : (v < INT16_MIN ? INT16_MIN : v);
+    return (v > INT16_MAX) ? INT16_MAX : ((v < INT16_MIN) ? INT16_MIN : v);
 }
 
 /* v / 2^s rounded half up, s >= 1, no intermediate overflow */
@@ -36,7 +36,7 @@ static inline int32_t fw_shl_sat(int32_t v, int s) {
 /* narrow an int32 into an argument of a generated function: FW_<FUNC>_<ARG>_LO/HI/_t from
  * fw_formats.h. v is evaluated once. */
 static inline int32_t fw_clamp(int32_t v, int32_t lo, int32_t hi) {
-    return v < lo ? lo : (v > hi ? hi : v);
+    return (v < lo) ? lo : ((v > hi) ? hi : v);
 }
 #define FW_ARG(FUNC_ARG_T, LO, HI, v) ((FUNC_ARG_T)fw_clamp((v), (LO), (HI)))
 

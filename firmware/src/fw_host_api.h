@@ -13,7 +13,10 @@
 typedef struct {
     uint32_t tick;          /* motion steps run */
     uint32_t now;           /* simulated timer ticks (current-loop periods) */
-    uint8_t mode, motors_on, timed_out, pwm_enable;
+    uint8_t mode;
+    uint8_t motors_on;
+    uint8_t timed_out;
+    uint8_t pwm_enable;
     int32_t q[3];           /* pose, Q16 */
     int32_t eta[2];         /* speeds, Q16 */
     int32_t i_meas[2];      /* A, Q16 */

@@ -22,7 +22,8 @@
 #if defined(__SDCC_pic16)
 #include <stdint.h>
 typedef struct { int16_t a; int16_t b; int32_t r; uint8_t bsr; } fw_mul_t;
-extern fw_mul_t fw_mul_isr_s, fw_mul_bg_s;
+extern fw_mul_t fw_mul_isr_s;
+extern fw_mul_t fw_mul_bg_s;
 void fw_mul16_isr(void) __naked;
 void fw_mul16_bg(void) __naked;
 #define FW_MUL16_ISR(res_, x_, y_) \

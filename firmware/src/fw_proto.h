@@ -15,6 +15,7 @@
 
 #include <stdint.h>
 #include "fw_port.h"
+#include "fw_alink.h"  /* fw_crc32 */
 
 #define FW_SYNC 0xA5u
 #define FW_HDR_LEN 4u
@@ -66,7 +67,10 @@ typedef uint32_t fw_counter_t;
 
 typedef struct {
     uint32_t tick;           /* motion periods since reset */
-    uint8_t mode, flags, last_seq, reserved;
+    uint8_t mode;
+    uint8_t flags;
+    uint8_t last_seq;
+    uint8_t reserved;
     int32_t q[3];            /* pose x, y [m], phi [rad], Q16 */
     int32_t eta[2];          /* forward speed [m/s], yaw rate [rad/s], Q16 */
     int32_t i_meas[2];       /* measured currents right, left [A], Q16 */
@@ -98,10 +102,25 @@ typedef struct {
 extern fw_counter_t fw_cnt[FW_N_COUNTERS];
 
 typedef struct {
-    fw_counter_t rx_frames, rx_bad_header, rx_bad_crc, rx_truncated, rx_bad_msg, rx_noise,
-        rx_overflow, tx_dropped, motion_late, motion_skipped, current_overrun, link_timeouts,
-        axis_timeouts_r, axis_timeouts_l, axis_stale, axis_tx_dropped, axis_rx_bad,
-        axis_link_bad_r, axis_link_bad_l;
+    fw_counter_t rx_frames;
+    fw_counter_t rx_bad_header;
+    fw_counter_t rx_bad_crc;
+    fw_counter_t rx_truncated;
+    fw_counter_t rx_bad_msg;
+    fw_counter_t rx_noise;
+    fw_counter_t rx_overflow;
+    fw_counter_t tx_dropped;
+    fw_counter_t motion_late;
+    fw_counter_t motion_skipped;
+    fw_counter_t current_overrun;
+    fw_counter_t link_timeouts;
+    fw_counter_t axis_timeouts_r;
+    fw_counter_t axis_timeouts_l;
+    fw_counter_t axis_stale;
+    fw_counter_t axis_tx_dropped;
+    fw_counter_t axis_rx_bad;
+    fw_counter_t axis_link_bad_r;
+    fw_counter_t axis_link_bad_l;
 } fw_status_t;
 
 /* the command payloads (PC -> PIC), one member per message: shared by fw_msg_t (host) and
@@ -109,18 +128,19 @@ typedef struct {
 #define FW_CMD_MEMBERS \
     uint8_t mode; \
     int32_t q_d[3]; \
-    struct { int32_t p_d[2], p_d_dot[2], p_d_ddot[2]; } ct_sp; \
-    struct { int32_t kp[3], kd[3]; } lyap_gains; \
-    struct { int32_t kp[2], kd[2]; } ct_gains; \
+    struct { int32_t p_d[2]; int32_t p_d_dot[2]; int32_t p_d_ddot[2]; } ct_sp; \
+    struct { int32_t kp[3]; int32_t kd[3]; } lyap_gains; \
+    struct { int32_t kp[2]; int32_t kd[2]; } ct_gains; \
     int32_t pose[3];
 
 typedef struct {
-    uint8_t id, seq;
+    uint8_t id;
+    uint8_t seq;
     union {                  /* the payload's byte image (little-endian, no padding) */
         FW_CMD_MEMBERS
         fw_telemetry_t tlm;
         fw_status_t status;
-        int32_t i32[FW_MAX_PAYLOAD / 4];
+        int32_t i32[FW_MAX_PAYLOAD / 4u];
         uint8_t b[FW_MAX_PAYLOAD];
     } u;
 } fw_msg_t;
@@ -137,7 +157,7 @@ extern fw_tx_t fw_tx;
 /* a command's payload (the byte image, as fw_msg_t's union) */
 typedef union {
     FW_CMD_MEMBERS
-    int32_t i32[FW_CMD_PAYLOAD_MAX / 4];
+    int32_t i32[FW_CMD_PAYLOAD_MAX / 4u];
     uint8_t b[FW_CMD_PAYLOAD_MAX];
 } fw_cmd_t;
 
@@ -159,7 +179,7 @@ extern fw_parser_t fw_rx;
 void fw_cnt_inc(uint8_t i);
 /* n bytes from s to d (ascending: d <= s may overlap) */
 void fw_copy(uint8_t FW_DATA *d, const uint8_t FW_DATA *s, uint8_t n);
-uint32_t fw_crc32(const uint8_t FW_DATA *p, uint8_t n);
+/* fw_crc32 (CRC-32 of both links): declared once, in fw_alink.h */
 /* payload length of a message, or -1 if id is not a message of direction dir (host;
  * the PIC's parser looks the commands up directly) */
 int16_t fw_msg_len(uint8_t id, uint8_t dir);

@@ -19,13 +19,17 @@ static inline uint8_t fw_ring_free(const fw_ring_t *r, uint8_t mask) {
     return (uint8_t)(mask - fw_ring_used(r, mask)); /* one slot stays empty */
 }
 static inline uint8_t fw_ring_put(fw_ring_t *r, uint8_t *buf, uint8_t mask, uint8_t b) {
-    if (fw_ring_free(r, mask) == 0) return 0;
+    if (fw_ring_free(r, mask) == 0u) {
+        return 0;
+    }
     buf[r->head & mask] = b;
     r->head = (uint8_t)((r->head + 1u) & mask);
     return 1;
 }
 static inline uint8_t fw_ring_get(fw_ring_t *r, const uint8_t *buf, uint8_t mask, uint8_t *b) {
-    if (r->head == r->tail) return 0;
+    if (r->head == r->tail) {
+        return 0;
+    }
     *b = buf[r->tail & mask];
     r->tail = (uint8_t)((r->tail + 1u) & mask);
     return 1;

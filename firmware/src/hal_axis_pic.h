@@ -10,7 +10,8 @@
 
 #define AX_RX_MASK 31u
 extern uint8_t ax_rx_buf[AX_RX_MASK + 1u];
-extern volatile uint8_t ax_rx_head, ax_rx_tail;
+extern volatile uint8_t ax_rx_head;
+extern volatile uint8_t ax_rx_tail;
 extern const uint8_t FW_DATA *ax_tx_p;
 extern volatile uint8_t ax_tx_n;
 

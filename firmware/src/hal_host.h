@@ -11,7 +11,8 @@
 #define HAL_HOST_TRACE_MAX 65536u
 
 typedef struct {
-    uint8_t irq_off, in_isr;
+    uint8_t irq_off;
+    uint8_t in_isr;
     uint8_t rx[HAL_HOST_RX_MASK + 1u];   /* PC -> motion board */
     fw_ring_t rxr;
     uint32_t rx_overflow;
@@ -23,9 +24,13 @@ typedef struct {
 } hal_host_t;
 
 typedef struct {
-    uint16_t adc, qei;
+    uint16_t adc;
+    uint16_t qei;
     int16_t pwm;
-    uint8_t pwm_enable, id, irq_off, cut; /* cut: requests do not reach this axis */
+    uint8_t pwm_enable;
+    uint8_t id;
+    uint8_t irq_off;
+    uint8_t cut;                         /* requests do not reach this axis */
     uint8_t rx[HAL_HOST_RX_MASK + 1u];   /* bus -> this axis */
     fw_ring_t rxr;
 } hal_axis_host_t;

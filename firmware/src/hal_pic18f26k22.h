@@ -9,12 +9,14 @@
 #define RX_MASK 31u  /* 32-byte receive ring: 2.8 ms of line at 115200 baud */
 #define AL_MASK 63u  /* both replies (36 B) fit */
 extern uint8_t rx_buf[RX_MASK + 1u];
-extern volatile uint8_t rx_head, rx_tail;
+extern volatile uint8_t rx_head;
+extern volatile uint8_t rx_tail;
 extern const uint8_t FW_DATA *tx_p;
 extern volatile uint8_t tx_n;
 extern uint32_t rx_lost;
 extern uint8_t al_buf[AL_MASK + 1u];
-extern volatile uint8_t al_head, al_tail;
+extern volatile uint8_t al_head;
+extern volatile uint8_t al_tail;
 extern const uint8_t FW_DATA *al_p;
 extern volatile uint8_t al_n;
 
