@@ -9,7 +9,7 @@ run of its own, unless an [[unchecked]] record states why not). A finding passes
 rule is not Mandatory and a [[deviation]] (Required) or [[advisory]] (Advisory) record
 covers it. Run as a script for the report per file:
 
-    .venv/bin/python tests/misra_check.py firmware|generated [--all]
+    .venv/bin/python tests/misra_check.py firmware|generated [--only src/fw_app.c]
 """
 
 from __future__ import annotations
@@ -309,10 +309,25 @@ def run_all(suite: Suite, runs: list[Run], jobs: int = 2) -> dict[str, list[dict
         return dict(zip([r.label for r in runs], ex.map(lambda r: run_misra(suite, r), runs)))
 
 
+def report_lines(problems: dict[str, list[dict]], bucket=lambda f: f) -> dict[str, list[str]]:
+    """{file (or bucket): one line per unrecorded finding, with the runs it was found in}."""
+    seen: dict[str, dict[tuple, list[str]]] = {}
+    for label, found in problems.items():
+        for p in found:
+            key = (p["file"], p["line"], p["column"], p["why"])
+            seen.setdefault(bucket(p["file"]), {}).setdefault(key, []).append(label)
+    return {b: [f"{f}:{ln}:{col}: {why}  [{', '.join(labels[:3])}"
+                f"{f' +{len(labels) - 3}' if len(labels) > 3 else ''}]"
+                for (f, ln, col, why), labels in sorted(lines.items())]
+            for b, lines in seen.items()}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description="MISRA C:2012 report per file (cppcheck addon)")
     ap.add_argument("suite", choices=sorted(SUITES))
-    ap.add_argument("--all", action="store_true", help="also list the recorded findings")
+    ap.add_argument("--only", metavar="FILE.c",
+                    help="only the runs of this .c file (e.g. src/fw_app.c) and the findings "
+                         "in it and in headers")
     a = ap.parse_args(argv)
     if cppcheck_exe() is None:
         print("misra_check: cppcheck not installed (apt-get install cppcheck)", file=sys.stderr)
@@ -326,21 +341,24 @@ def main(argv: list[str] | None = None) -> int:
             if skipped:
                 print(f"not run (no PIC toolchain: make pil-toolchain): {skipped}")
         runs += auto_runs(suite, tried_configurations(suite))
+        if a.only:
+            runs = [r for r in runs if a.only in r.files]
+            if not runs:
+                print(f"misra_check: {a.only} is in no configuration", file=sys.stderr)
+                return 2
         results = run_all(suite, runs)
-        per_file: dict[str, list[dict]] = {}
-        n = 0
-        for findings in results.values():
-            n += len(findings)
-            for p in (findings if a.all else classify(suite, findings)[0]):
-                per_file.setdefault(p["file"], []).append(p)
+        problems = {label: classify(suite, found)[0] for label, found in results.items()}
+        lines = report_lines(problems)
+        if a.only:                     # that file, and the headers its runs read
+            lines = {f: v for f, v in lines.items() if f == a.only or f.endswith(".h")}
         pending = set(suite.records.get("pending", []))
-        print(f"{len(runs)} runs, {n} findings; not fixed nor recorded, per file:")
-        for f in sorted(per_file):
-            tag = " (pending)" if f in pending else ""
-            print(f"== {f}{tag}: {len(per_file[f])}")
-            for p in sorted(per_file[f], key=lambda p: (p["line"], p["id"])):
-                print(f"  {f}:{p['line']}:{p['column']}: {p.get('why', p['id'])}  [{p['run']}]")
-    return 0
+        print(f"{len(runs)} runs, {sum(map(len, results.values()))} findings; "
+              f"not fixed nor recorded, per file:")
+        for f in sorted(lines):
+            print(f"== {f}{' (pending)' if f in pending else ''}: {len(lines[f])}")
+            for line in lines[f]:
+                print(f"  {line}")
+    return 1 if lines else 0
 
 
 if __name__ == "__main__":

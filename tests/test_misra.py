@@ -56,14 +56,7 @@ class Results:
 
     def problems_in(self, bucket: str) -> list[str]:
         """Unrecorded findings in one file (or bucket), one line each, over all runs."""
-        lines: dict[tuple, list[str]] = {}
-        for label, problems in self.problems.items():
-            for p in problems:
-                if _bucket(p["file"]) == bucket:
-                    lines.setdefault((p["file"], p["line"], p["column"], p["why"]), []).append(label)
-        return [f"{f}:{ln}:{col}: {why}  [{', '.join(labels[:3])}"
-                f"{f' +{len(labels) - 3}' if len(labels) > 3 else ''}]"
-                for (f, ln, col, why), labels in sorted(lines.items())]
+        return M.report_lines(self.problems, _bucket).get(bucket, [])
 
 
 @pytest.fixture(scope="module")
