@@ -106,7 +106,7 @@ uint32_t fw_crc32(const uint8_t FW_DATA *p, uint8_t n) {
     fw_crc_s.p = p;
     fw_crc_s.n = n;
     fw_crc_run();
-    return fw_crc_s.c.v;
+    return fw_crc_s.c;
 }
 #else
 uint32_t fw_crc32(const uint8_t FW_DATA *p, uint8_t n) {

@@ -68,7 +68,7 @@ typedef struct {
     const uint8_t FW_DATA *p;
     uint8_t n;
     uint8_t bsr;
-    union { uint32_t v; uint8_t b[4]; } c;
+    uint32_t c;           /* written byte by byte by the routine (little-endian) */
 } fw_crc_s_t;
 extern fw_crc_s_t fw_crc_s;
 #endif

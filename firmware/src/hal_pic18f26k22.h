@@ -25,7 +25,12 @@ extern volatile uint8_t al_n;
 uint8_t hal_al_read(uint8_t FW_DATA *d, uint8_t max);
 typedef struct {
     uint8_t FW_DATA *d;
-    uint8_t n, k, t, h, bsr, b;
+    uint8_t n;            /* in: room */
+    uint8_t k;            /* out: bytes moved */
+    uint8_t t;            /* al_tail, then advanced */
+    uint8_t h;            /* al_head */
+    uint8_t bsr;          /* the caller's BSR */
+    uint8_t b;            /* the byte being moved */
 } hal_al_rd_t;
 extern hal_al_rd_t hal_al_rd; /* its scratch block (hal_pic18f26k22.c) */
 
