@@ -296,7 +296,8 @@ def check_functions(fs: list[GenFunction]) -> list[GenFunction]:
 
 
 def motor_functions(robot: Robot, n: int, tau_doc: str) -> list[GenFunction]:
-    """torque_to_current and current_loop for n motors (fig. 14), from [motor] and [limits]."""
+    """torque_to_current and current_loop for n motors, current_loop_1 for one (the axis
+    controller's; fig. 14), from [motor] and [limits]."""
     m = robot.motor
     L = robot.limits
     tau_max, i_lim = _f(L["tau_max"]), _f(m["i_max"]) * Fraction(11, 10)
@@ -311,22 +312,33 @@ def motor_functions(robot: Robot, n: int, tau_doc: str) -> list[GenFunction]:
                             for t_ in tau_in), "current references, A",
              _sat(16, [i_lim] * n, "saturated at +-1.1 i_max")),), True, "motion"))
     kp, ki = current_pi_gains(robot)
+    fs.append(_current_loop("current_loop", "PI current control per wheel, clamped integrator "
+                            "(anti-windup), fig. 14", n, kp, ki, i_max, i_lim, "s"))
+    fs.append(_current_loop("current_loop_1", "PI current control of one wheel (an axis "
+                            "controller, fig. 14): current_loop for one motor", 1, kp, ki, i_max,
+                            i_lim, ""))
+    return fs
+
+
+def _current_loop(name: str, doc: str, n: int, kp, ki, i_max, i_lim, pl: str) -> GenFunction:
+    """PI current loop of n motors (fig. 14): duty = clamp(Kp e + integ_next), integ_next =
+    clamp(integ + Ki e) with e = clamp(i_ref, +-i_max) - i_meas; elementwise, so one motor's
+    function is any motor's part of the n-motor one."""
     i_ref, i_meas, integ = _vec("i_ref", n), _vec("i_meas", n), _vec("integ", n)
     err = [_clamp(a, -i_max, i_max) - b for a, b in zip(i_ref, i_meas)]
     integ_next = tuple(_clamp(s_ + ki * e, -1, 1) for s_, e in zip(integ, err))
-    fs.append(GenFunction(
-        "current_loop", "PI current control per wheel, clamped integrator (anti-windup), fig. 14",
-        (Arg("i_ref", i_ref, "current references, A",
+    return GenFunction(
+        name, doc,
+        (Arg("i_ref", i_ref, f"current reference{pl}, A",
              _sym(16, [i_lim] * n, "current reference, +-1.1 i_max")),
-         Arg("i_meas", i_meas, "measured currents, A",
+         Arg("i_meas", i_meas, f"measured current{pl}, A",
              _sym(16, [i_lim] * n, "measured current, +-1.1 i_max")),
-         Arg("integ", integ, "integrator states, duty", _sym(16, [1] * n, "PI integrator state, [-1, 1]"))),
+         Arg("integ", integ, f"integrator state{pl}, duty", _sym(16, [1] * n, "PI integrator state, [-1, 1]"))),
         (Out("duty", tuple(_clamp(kp * e + s_, -1, 1) for e, s_ in zip(err, integ_next)),
              "PWM duty, fraction of V_bus", _sat(16, [1] * n, "fraction of V_bus, saturated at [-1, 1]")),
-         Out("integ_next", integ_next, "next integrator states, duty",
+         Out("integ_next", integ_next, f"next integrator state{pl}, duty",
              OutSpec(16, feedback="integ", doc="same format and range as integ (fed back)"))),
-        True, "current"))
-    return fs
+        True, "current")
 
 
 def _linear_matrix(f: GenFunction):

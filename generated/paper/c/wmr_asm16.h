@@ -779,4 +779,314 @@ wmr__current_loop_L63:
 }
 #pragma restore
 
+/* current_loop_1: 14 IR ops: 3 add, 3 load, 2 max, 2 min, 2 mul16, 2 store; 299 lines of assembly */
+int16_t wmr__v_current_loop_1[10];
+#pragma save
+#pragma disable_warning 85
+void wmr_current_loop_1(WMR_DATA const int16_t i_ref[1], WMR_DATA const int16_t i_meas[1], WMR_DATA const int16_t integ[1], WMR_DATA int16_t duty[1], WMR_DATA int16_t integ_next[1]) __naked
+{
+    __asm
+	MOVFF	0xFE0, _wmr__v_current_loop_1+6
+	BANKSEL	_wmr__v_current_loop_1
+; a_i_meas_0 (load): Q12, [-6.59985, 6.59985], err <= 0
+	MOVLW	0x03
+	MOVFF	0xFE3, 0xFE9
+	MOVLW	0x04
+	MOVFF	0xFE3, 0xFEA
+	MOVFF	0xFEE, _wmr__v_current_loop_1+8
+	MOVF	0xFEE, 0, 0
+	MOVWF	_wmr__v_current_loop_1+9, 1
+	ADDLW	0x69
+	ADDLW	0x2E
+	BC	wmr__current_loop_1_L2
+wmr__current_loop_1_L1:
+; t2 (load): Q12, [-6, 6], err <= 0
+	MOVLW	0x01
+	MOVFF	0xFE3, 0xFE9
+	MOVLW	0x02
+	MOVFF	0xFE3, 0xFEA
+	MOVFF	0xFEE, _wmr__v_current_loop_1+10
+	MOVF	0xFEE, 0, 0
+	MOVWF	_wmr__v_current_loop_1+11, 1
+	ADDLW	0x5F
+	ADDLW	0x41
+	BC	wmr__current_loop_1_L8
+wmr__current_loop_1_L7:
+; a_integ_0 (load): Q14, [-1, 1], err <= 0
+	MOVLW	0x05
+	MOVFF	0xFE3, 0xFE9
+	MOVLW	0x06
+	MOVFF	0xFE3, 0xFEA
+	MOVFF	0xFEE, _wmr__v_current_loop_1+12
+	MOVF	0xFEE, 0, 0
+	MOVWF	_wmr__v_current_loop_1+13, 1
+	ADDLW	0x3F
+	ADDLW	0x81
+	BC	wmr__current_loop_1_L14
+wmr__current_loop_1_L13:
+; t4 (add): Q11, [-12.5999, 12.5999], err <= 0.000488
+	INFSNZ	_wmr__v_current_loop_1+10, 1, 1
+	INCF	_wmr__v_current_loop_1+11, 1, 1
+	RLCF	_wmr__v_current_loop_1+11, 0, 1
+	RRCF	_wmr__v_current_loop_1+11, 1, 1
+	RRCF	_wmr__v_current_loop_1+10, 1, 1
+	INFSNZ	_wmr__v_current_loop_1+8, 1, 1
+	INCF	_wmr__v_current_loop_1+9, 1, 1
+	RLCF	_wmr__v_current_loop_1+9, 0, 1
+	RRCF	_wmr__v_current_loop_1+9, 1, 1
+	RRCF	_wmr__v_current_loop_1+8, 1, 1
+	MOVF	_wmr__v_current_loop_1+8, 0, 1
+	SUBWF	_wmr__v_current_loop_1+10, 1, 1
+	MOVF	_wmr__v_current_loop_1+9, 0, 1
+	SUBWFB	_wmr__v_current_loop_1+11, 1, 1
+; t5 (mul16): Q14, [-0.0493146, 0.0493146], err <= 3.27e-05
+	MOVF	_wmr__v_current_loop_1+10, 0, 1
+	MULLW	0x04
+	MOVFF	0xFF4, _wmr__v_current_loop_1+4
+	BRA	wmr__current_loop_1_L19
+wmr__current_loop_1_L2:
+	ADDLW	0xE9
+	BC	wmr__current_loop_1_L4
+	XORLW	0xE9
+	BZ	wmr__current_loop_1_L5
+	MOVLW	0x99
+	MOVWF	_wmr__v_current_loop_1+8, 1
+	MOVLW	0x69
+	MOVWF	_wmr__v_current_loop_1+9, 1
+	BRA	wmr__current_loop_1_L1
+wmr__current_loop_1_L5:
+	MOVLW	0x99
+	CPFSLT	_wmr__v_current_loop_1+8, 1
+	MOVWF	_wmr__v_current_loop_1+8, 1
+	BRA	wmr__current_loop_1_L1
+wmr__current_loop_1_L4:
+	XORLW	0x16
+	BZ	wmr__current_loop_1_L6
+	MOVLW	0x67
+	MOVWF	_wmr__v_current_loop_1+8, 1
+	MOVLW	0x96
+	MOVWF	_wmr__v_current_loop_1+9, 1
+	BRA	wmr__current_loop_1_L1
+wmr__current_loop_1_L6:
+	MOVLW	0x67
+	CPFSGT	_wmr__v_current_loop_1+8, 1
+	MOVWF	_wmr__v_current_loop_1+8, 1
+	BRA	wmr__current_loop_1_L1
+wmr__current_loop_1_L8:
+	ADDLW	0xE0
+	BC	wmr__current_loop_1_L10
+	XORLW	0xE0
+	BZ	wmr__current_loop_1_L11
+	CLRF	_wmr__v_current_loop_1+10, 1
+	MOVLW	0x60
+	MOVWF	_wmr__v_current_loop_1+11, 1
+	BRA	wmr__current_loop_1_L7
+wmr__current_loop_1_L11:
+	MOVLW	0x00
+	CPFSLT	_wmr__v_current_loop_1+10, 1
+	MOVWF	_wmr__v_current_loop_1+10, 1
+	BRA	wmr__current_loop_1_L7
+wmr__current_loop_1_L10:
+	XORLW	0x20
+	BZ	wmr__current_loop_1_L12
+	CLRF	_wmr__v_current_loop_1+10, 1
+	MOVLW	0xA0
+	MOVWF	_wmr__v_current_loop_1+11, 1
+	BRA	wmr__current_loop_1_L7
+wmr__current_loop_1_L12:
+	MOVLW	0x00
+	CPFSGT	_wmr__v_current_loop_1+10, 1
+	MOVWF	_wmr__v_current_loop_1+10, 1
+	BRA	wmr__current_loop_1_L7
+wmr__current_loop_1_L14:
+	ADDLW	0xC0
+	BC	wmr__current_loop_1_L16
+	XORLW	0xC0
+	BZ	wmr__current_loop_1_L17
+	CLRF	_wmr__v_current_loop_1+12, 1
+	MOVLW	0x40
+	MOVWF	_wmr__v_current_loop_1+13, 1
+	BRA	wmr__current_loop_1_L13
+wmr__current_loop_1_L17:
+	MOVLW	0x00
+	CPFSLT	_wmr__v_current_loop_1+12, 1
+	MOVWF	_wmr__v_current_loop_1+12, 1
+	BRA	wmr__current_loop_1_L13
+wmr__current_loop_1_L16:
+	XORLW	0x40
+	BZ	wmr__current_loop_1_L18
+	CLRF	_wmr__v_current_loop_1+12, 1
+	MOVLW	0xC0
+	MOVWF	_wmr__v_current_loop_1+13, 1
+	BRA	wmr__current_loop_1_L13
+wmr__current_loop_1_L18:
+	MOVLW	0x00
+	CPFSGT	_wmr__v_current_loop_1+12, 1
+	MOVWF	_wmr__v_current_loop_1+12, 1
+	BRA	wmr__current_loop_1_L13
+wmr__current_loop_1_L19:
+	MOVF	_wmr__v_current_loop_1+11, 0, 1
+	MULLW	0x08
+	MOVFF	0xFF3, _wmr__v_current_loop_1+14
+	MOVFF	0xFF4, _wmr__v_current_loop_1+15
+	MOVF	_wmr__v_current_loop_1+10, 0, 1
+	MULLW	0x08
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_current_loop_1+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_current_loop_1+14, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_current_loop_1+15, 1, 1
+	MOVF	_wmr__v_current_loop_1+11, 0, 1
+	MULLW	0x04
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_current_loop_1+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_current_loop_1+14, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_current_loop_1+15, 1, 1
+	MOVLW	0x04
+	BTFSC	_wmr__v_current_loop_1+11, 7, 1
+	SUBWF	_wmr__v_current_loop_1+14, 1, 1
+	MOVLW	0x08
+	BTFSC	_wmr__v_current_loop_1+11, 7, 1
+	SUBWFB	_wmr__v_current_loop_1+15, 1, 1
+	MOVLW	0x80
+	ADDWF	_wmr__v_current_loop_1+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_current_loop_1+14, 1, 1
+	ADDWFC	_wmr__v_current_loop_1+15, 1, 1
+; t6 (add): Q14, [-1.04931, 1.04931], err <= 3.27e-05
+	MOVF	_wmr__v_current_loop_1+14, 0, 1
+	ADDWF	_wmr__v_current_loop_1+12, 1, 1
+	MOVF	_wmr__v_current_loop_1+15, 0, 1
+	ADDWFC	_wmr__v_current_loop_1+13, 1, 1
+; t8 (max/min): Q14, [-1, 1], err <= 3.27e-05
+	MOVF	_wmr__v_current_loop_1+13, 0, 1
+	ADDLW	0x3F
+	ADDLW	0x81
+	BC	wmr__current_loop_1_L21
+wmr__current_loop_1_L20:
+; t9 (mul16): Q14, [-0.135244, 0.135244], err <= 4.56e-05
+	MOVF	_wmr__v_current_loop_1+10, 0, 1
+	MULLW	0xFC
+	MOVFF	0xFF4, _wmr__v_current_loop_1+4
+	MOVF	_wmr__v_current_loop_1+11, 0, 1
+	MULLW	0x15
+	MOVFF	0xFF3, _wmr__v_current_loop_1+16
+	MOVFF	0xFF4, _wmr__v_current_loop_1+17
+	MOVF	_wmr__v_current_loop_1+10, 0, 1
+	MULLW	0x15
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_current_loop_1+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_current_loop_1+16, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_current_loop_1+17, 1, 1
+	MOVF	_wmr__v_current_loop_1+11, 0, 1
+	MULLW	0xFC
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_current_loop_1+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_current_loop_1+16, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_current_loop_1+17, 1, 1
+	MOVLW	0xFC
+	BTFSC	_wmr__v_current_loop_1+11, 7, 1
+	SUBWF	_wmr__v_current_loop_1+16, 1, 1
+	MOVLW	0x15
+	BTFSC	_wmr__v_current_loop_1+11, 7, 1
+	SUBWFB	_wmr__v_current_loop_1+17, 1, 1
+	MOVLW	0x80
+	ADDWF	_wmr__v_current_loop_1+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_current_loop_1+16, 1, 1
+	ADDWFC	_wmr__v_current_loop_1+17, 1, 1
+; t10 (add): Q14, [-1.13524, 1.13524], err <= 7.83e-05
+	MOVFF	_wmr__v_current_loop_1+12, _wmr__v_current_loop_1+18
+	MOVFF	_wmr__v_current_loop_1+13, _wmr__v_current_loop_1+19
+	MOVF	_wmr__v_current_loop_1+16, 0, 1
+	ADDWF	_wmr__v_current_loop_1+18, 1, 1
+	MOVF	_wmr__v_current_loop_1+17, 0, 1
+	ADDWFC	_wmr__v_current_loop_1+19, 1, 1
+; t12 (max/min): Q14, [-1, 1], err <= 7.83e-05
+	MOVF	_wmr__v_current_loop_1+19, 0, 1
+	ADDLW	0x3F
+	ADDLW	0x81
+	BC	wmr__current_loop_1_L27
+wmr__current_loop_1_L26:
+; duty[0] (store): Q14, err <= 7.83e-05
+	MOVLW	0x07
+	MOVFF	0xFE3, 0xFE9
+	MOVLW	0x08
+	MOVFF	0xFE3, 0xFEA
+	MOVFF	_wmr__v_current_loop_1+18, 0xFEE
+	MOVFF	_wmr__v_current_loop_1+19, 0xFEE
+; integ_next[0] (store): Q14, err <= 3.27e-05
+	MOVLW	0x09
+	MOVFF	0xFE3, 0xFE9
+	MOVLW	0x0A
+	MOVFF	0xFE3, 0xFEA
+	MOVFF	_wmr__v_current_loop_1+12, 0xFEE
+	BRA	wmr__current_loop_1_L32
+wmr__current_loop_1_L21:
+	ADDLW	0xC0
+	BC	wmr__current_loop_1_L23
+	XORLW	0xC0
+	BZ	wmr__current_loop_1_L24
+	CLRF	_wmr__v_current_loop_1+12, 1
+	MOVLW	0x40
+	MOVWF	_wmr__v_current_loop_1+13, 1
+	BRA	wmr__current_loop_1_L20
+wmr__current_loop_1_L24:
+	MOVLW	0x00
+	CPFSLT	_wmr__v_current_loop_1+12, 1
+	MOVWF	_wmr__v_current_loop_1+12, 1
+	BRA	wmr__current_loop_1_L20
+wmr__current_loop_1_L23:
+	XORLW	0x40
+	BZ	wmr__current_loop_1_L25
+	CLRF	_wmr__v_current_loop_1+12, 1
+	MOVLW	0xC0
+	MOVWF	_wmr__v_current_loop_1+13, 1
+	BRA	wmr__current_loop_1_L20
+wmr__current_loop_1_L25:
+	MOVLW	0x00
+	CPFSGT	_wmr__v_current_loop_1+12, 1
+	MOVWF	_wmr__v_current_loop_1+12, 1
+	BRA	wmr__current_loop_1_L20
+wmr__current_loop_1_L27:
+	ADDLW	0xC0
+	BC	wmr__current_loop_1_L29
+	XORLW	0xC0
+	BZ	wmr__current_loop_1_L30
+	CLRF	_wmr__v_current_loop_1+18, 1
+	MOVLW	0x40
+	MOVWF	_wmr__v_current_loop_1+19, 1
+	BRA	wmr__current_loop_1_L26
+wmr__current_loop_1_L30:
+	MOVLW	0x00
+	CPFSLT	_wmr__v_current_loop_1+18, 1
+	MOVWF	_wmr__v_current_loop_1+18, 1
+	BRA	wmr__current_loop_1_L26
+wmr__current_loop_1_L29:
+	XORLW	0x40
+	BZ	wmr__current_loop_1_L31
+	CLRF	_wmr__v_current_loop_1+18, 1
+	MOVLW	0xC0
+	MOVWF	_wmr__v_current_loop_1+19, 1
+	BRA	wmr__current_loop_1_L26
+wmr__current_loop_1_L31:
+	MOVLW	0x00
+	CPFSGT	_wmr__v_current_loop_1+18, 1
+	MOVWF	_wmr__v_current_loop_1+18, 1
+	BRA	wmr__current_loop_1_L26
+wmr__current_loop_1_L32:
+	MOVFF	_wmr__v_current_loop_1+13, 0xFEE
+	MOVFF	_wmr__v_current_loop_1+6, 0xFE0
+	RETURN
+    __endasm;
+}
+#pragma restore
+
 #endif /* WMR_ASM16_H */

@@ -5,7 +5,7 @@
 #include "wmr_control.h"
 #include "wmr_fixed.h"
 /*
- * On sdcc's pic16 port the all-int16 laws (torque_to_current, current_loop) are PIC18
+ * On sdcc's pic16 port the all-int16 laws (torque_to_current, current_loop, current_loop_1) are PIC18
  * assembly, kept in wmr_asm16.h; -DWMR_NO_ASM16 selects their C below instead.
  */
 #if defined(__SDCC_pic16) && !defined(WMR_NO_ASM16)
@@ -519,5 +519,39 @@ void wmr_current_loop(WMR_DATA const int16_t i_ref[2], WMR_DATA const int16_t i_
     duty[1] = t24; /* Q14, err <= 7.83e-05 */
     integ_next[0] = t8; /* Q14, err <= 3.27e-05 */
     integ_next[1] = t16; /* Q14, err <= 3.27e-05 */
+}
+#endif
+
+#ifdef WMR_MUL16K_SCRATCH
+WMR_MUL16K_SCRATCH(current_loop_1)
+#endif
+
+/* current_loop_1: 36 SymPy ops naive, 21 after CSE (2 subexpressions); 14 IR ops: 3 add, 3 load, 2 max, 2 min, 2 mul16, 2 store */
+#ifndef WMR_ASM16
+void wmr_current_loop_1(WMR_DATA const int16_t i_ref[1], WMR_DATA const int16_t i_meas[1], WMR_DATA const int16_t integ[1], WMR_DATA int16_t duty[1], WMR_DATA int16_t integ_next[1])
+{
+    int16_t a_integ_0 = integ[0];
+    WMR_CLAMP_IN(a_integ_0, -16384, 16384); /* Q14, [-1, 1], err <= 0 */
+    int16_t a_i_meas_0 = i_meas[0];
+    WMR_CLAMP_IN(a_i_meas_0, -27033, 27033); /* Q12, [-6.59985, 6.59985], err <= 0 */
+    int16_t t2 = i_ref[0];
+    WMR_CLAMP_IN(t2, -24576, 24576); /* Q12, [-6, 6], err <= 0 */
+    const int16_t t4 = (int16_t)(WMR_RSHR16(t2, 1) - WMR_RSHR16(a_i_meas_0, 1)); /* Q11, [-12.5999, 12.5999], err <= 0.000488 */
+    int16_t t5;
+    WMR_MUL16K_RSHR(current_loop_1, t5, t4, 2052, 16); /* Q14, [-0.0493146, 0.0493146], err <= 3.27e-05 */
+    const int16_t t6 = (int16_t)(a_integ_0 + t5); /* Q14, [-1.04931, 1.04931], err <= 3.27e-05 */
+    int16_t t7 = t6;
+    WMR_MAX_IN(t7, -16384); /* Q14, [-1, 1.04931], err <= 3.27e-05 */
+    int16_t t8 = t7;
+    WMR_MIN_IN(t8, 16384); /* Q14, [-1, 1], err <= 3.27e-05 */
+    int16_t t9;
+    WMR_MUL16K_RSHR(current_loop_1, t9, t4, 5628, 16); /* Q14, [-0.135244, 0.135244], err <= 4.56e-05 */
+    const int16_t t10 = (int16_t)(t8 + t9); /* Q14, [-1.13524, 1.13524], err <= 7.83e-05 */
+    int16_t t11 = t10;
+    WMR_MAX_IN(t11, -16384); /* Q14, [-1, 1.13524], err <= 7.83e-05 */
+    int16_t t12 = t11;
+    WMR_MIN_IN(t12, 16384); /* Q14, [-1, 1], err <= 7.83e-05 */
+    duty[0] = t12; /* Q14, err <= 7.83e-05 */
+    integ_next[0] = t8; /* Q14, err <= 3.27e-05 */
 }
 #endif

@@ -208,4 +208,30 @@ void wmr_torque_to_current(WMR_DATA const int16_t tau[2], WMR_DATA int16_t i_ref
  */
 void wmr_current_loop(WMR_DATA const int16_t i_ref[2], WMR_DATA const int16_t i_meas[2], WMR_DATA const int16_t integ[2], WMR_DATA int16_t duty[2], WMR_DATA int16_t integ_next[2]);
 
+/* ---- current_loop_1: 36 SymPy ops naive, 21 after CSE; 14 IR ops (2 multiplies) ---- */
+#define WMR_CURRENT_LOOP_1_I_REF_LEN 1
+#define WMR_CURRENT_LOOP_1_I_REF_FRAC_0 12
+#define WMR_CURRENT_LOOP_1_I_MEAS_LEN 1
+#define WMR_CURRENT_LOOP_1_I_MEAS_FRAC_0 12
+#define WMR_CURRENT_LOOP_1_INTEG_LEN 1
+#define WMR_CURRENT_LOOP_1_INTEG_FRAC_0 14
+#define WMR_CURRENT_LOOP_1_DUTY_LEN 1
+#define WMR_CURRENT_LOOP_1_DUTY_FRAC_0 14
+#define WMR_CURRENT_LOOP_1_INTEG_NEXT_LEN 1
+#define WMR_CURRENT_LOOP_1_INTEG_NEXT_FRAC_0 14
+/*
+ * PI current control of one wheel (an axis controller, fig. 14): current_loop for one motor
+ * in  i_ref[1] int16_t: current reference, A
+ *   [0] Q12 in [-6.59985352, 6.59985352]
+ * in  i_meas[1] int16_t: measured current, A
+ *   [0] Q12 in [-6.59985352, 6.59985352]
+ * in  integ[1] int16_t: integrator state, duty
+ *   [0] Q14 in [-1, 1]
+ * out duty[1] int16_t: PWM duty, fraction of V_bus
+ *   [0] Q14 in [-1, 1], |error| <= 7.83e-05 (1.28 LSB)
+ * out integ_next[1] int16_t: next integrator state, duty
+ *   [0] Q14 in [-1, 1], |error| <= 3.27e-05 (0.54 LSB)
+ */
+void wmr_current_loop_1(WMR_DATA const int16_t i_ref[1], WMR_DATA const int16_t i_meas[1], WMR_DATA const int16_t integ[1], WMR_DATA int16_t duty[1], WMR_DATA int16_t integ_next[1]);
+
 #endif /* WMR_CONTROL_H */
