@@ -2,25 +2,31 @@
 #include "fw_axis.h"
 #include "hal_axis.h"
 
-/* one image serves both wheels, so both wheels' current-loop formats and ADC scales must
- * agree (they do for a robot with two equal wheels; the generator decides the formats) */
-#if WMR_CURRENT_LOOP_I_REF_FRAC_0 != WMR_CURRENT_LOOP_I_REF_FRAC_1 || \
-    WMR_CURRENT_LOOP_I_MEAS_FRAC_0 != WMR_CURRENT_LOOP_I_MEAS_FRAC_1 || \
-    WMR_CURRENT_LOOP_DUTY_FRAC_0 != WMR_CURRENT_LOOP_DUTY_FRAC_1 || \
-    WMR_CURRENT_LOOP_INTEG_FRAC_0 != WMR_CURRENT_LOOP_INTEG_FRAC_1 || \
-    FW_K_ADC_MUL_0 != FW_K_ADC_MUL_1 || FW_K_ADC_SHR_0 != FW_K_ADC_SHR_1
-#error "one axis image needs the same current-loop formats and ADC scale for both wheels"
+/* one image serves both wheels with the one-wheel current loop (current_loop_1): its
+ * formats must be both wheels' formats of the two-wheel current_loop, which the link and
+ * the motion controller use, and the ADC scale the same (they are for a robot with two
+ * equal wheels; the generator decides the formats) */
+#define AX_SAME_FRAC(ARG)                                                          \
+    (WMR_CURRENT_LOOP_1_##ARG##_FRAC_0 == WMR_CURRENT_LOOP_##ARG##_FRAC_0 &&      \
+     WMR_CURRENT_LOOP_1_##ARG##_FRAC_0 == WMR_CURRENT_LOOP_##ARG##_FRAC_1)
+#if !AX_SAME_FRAC(I_REF) || !AX_SAME_FRAC(I_MEAS) || !AX_SAME_FRAC(DUTY) || !AX_SAME_FRAC(INTEG) || \
+    !AX_SAME_FRAC(INTEG_NEXT) || FW_K_ADC_MUL_0 != FW_K_ADC_MUL_1 || FW_K_ADC_SHR_0 != FW_K_ADC_SHR_1
+#error "one axis image needs current_loop_1 in both wheels' current_loop formats and one ADC scale"
 #endif
 #if FW_CURRENT_LOOP_I_REF_BITS != 16 || FW_CURRENT_LOOP_I_MEAS_BITS != 16 || FW_CURRENT_LOOP_DUTY_BITS != 16 || \
-    WMR_CURRENT_LOOP_DUTY_FRAC_0 > 15
+    FW_CURRENT_LOOP_1_I_REF_BITS != 16 || FW_CURRENT_LOOP_1_I_MEAS_BITS != 16 ||                       \
+    FW_CURRENT_LOOP_1_INTEG_BITS != 16 || FW_CURRENT_LOOP_1_DUTY_BITS != 16 ||                         \
+    FW_CURRENT_LOOP_1_INTEG_NEXT_BITS != 16 || WMR_CURRENT_LOOP_1_DUTY_FRAC_0 > 15 ||                  \
+    FW_CURRENT_LOOP_INTEG_BITS != 16
 #error "the axis link carries i_ref, i_meas and duty as int16 (duty <= 15 fractional bits)"
 #endif
-#if WMR_CURRENT_LOOP_I_REF_LEN != 2 || WMR_CURRENT_LOOP_DUTY_LEN != 2
-#error "the axis calls the two-wheel current loop with its wheel in both slots"
+#if WMR_CURRENT_LOOP_1_I_REF_LEN != 1 || WMR_CURRENT_LOOP_1_DUTY_LEN != 1 || WMR_CURRENT_LOOP_I_REF_LEN != 2
+#error "the axis calls the one-wheel current loop of a two-wheel robot"
 #endif
-#define AX_INTEG_SAME                                                             \
-    (FW_CURRENT_LOOP_INTEG_NEXT_BITS == FW_CURRENT_LOOP_INTEG_BITS &&            \
-     WMR_CURRENT_LOOP_INTEG_NEXT_FRAC_0 == WMR_CURRENT_LOOP_INTEG_FRAC_0)
+#if FW_AXIS_TIMEOUT_TICKS > 255u || FW_K_ADC_SHR_0 < 1 || FW_K_ADC_SHR_0 > 15
+#error "the axis watchdog counts ticks in 8 bits; the ADC scale shifts by 1..15 (int32 bounds)"
+#endif
+#define AX_INTEG_SAME (WMR_CURRENT_LOOP_1_INTEG_NEXT_FRAC_0 == WMR_CURRENT_LOOP_1_INTEG_FRAC_0)
 #if !AX_INTEG_SAME
 #define FW_FIXED_GENERIC 1
 #endif
@@ -30,13 +36,6 @@
 fw_axis_t fw_ax;
 #endif
 
-/* ISR's own saturation (no routine shared with the background: sdcc's pic16 code is not
- * reentrant, tools/pic_stack.py --check) */
-static int16_t ax_isr_sat16(int32_t v) {
-    if (v > INT16_MAX) return INT16_MAX;
-    if (v < INT16_MIN) return INT16_MIN;
-    return (int16_t)v;
-}
 /* background's: -v saturated (a reversed motor) */
 static int16_t ax_neg16(int16_t v) { return v == INT16_MIN ? INT16_MAX : (int16_t)-v; }
 
@@ -52,24 +51,43 @@ void fw_axis_init(void) {
     fw_al_rx_init(&fw_ax.rx, FW_AL_REQ, FW_AL_REQ | 1u); /* both axes' requests share the bus */
 }
 
-static fw_current_loop_i_ref_t ax_ir[2];
-static fw_current_loop_i_meas_t ax_im[2];
-static fw_current_loop_integ_t ax_ig[2];
-static fw_current_loop_duty_t ax_du[2];
-static fw_current_loop_integ_next_t ax_in[2];
+/* the ADC differences v whose i_meas = (v MUL + 2^(SHR-1)) >> SHR fits int16: v in
+ * [AX_ADC_V_LO, AX_ADC_V_HI] = [-floor((2^15 2^SHR + 2^(SHR-1)) / MUL),
+ * floor((2^15 2^SHR - 2^(SHR-1) - 1) / MUL)]; outside them the result saturates */
+#define AX_ADC_V_HI ((int16_t)((((int32_t)INT16_MAX << FW_K_ADC_SHR_0) + ((int32_t)1 << (FW_K_ADC_SHR_0 - 1)) - 1) / FW_K_ADC_MUL_0))
+#define AX_ADC_V_LO ((int16_t)-((((int32_t)32768 << FW_K_ADC_SHR_0) + ((int32_t)1 << (FW_K_ADC_SHR_0 - 1))) / FW_K_ADC_MUL_0))
+
+/* the current loop's output (ISR only: no scratch shared with the background) */
+static int16_t ax_du;
+
+/* the duty's shift to Q15: int16 with F <= 15 fractional bits, saturated */
+#define AX_DUTY_SHL (15 - WMR_CURRENT_LOOP_1_DUTY_FRAC_0)
 
 void fw_axis_tick_isr(void) {
     int32_t p;
+    int16_t v;
+    fw_ax.ticks++;
+#if !HAL_AX_TICK_IO_IN_VECTOR
     hal_ax_adc_read(&fw_ax.adc);
-    /* i_meas = round(sat16(adc - zero) * MUL / 2^SHR), as gen_config.scale() */
-    FW_MUL16_ISR(p, ax_isr_sat16((int32_t)fw_ax.adc - FW_ADC_ZERO), FW_K_ADC_MUL_0);
-    p = FW_ASR32(p + ((int32_t)1 << (FW_K_ADC_SHR_0 - 1)), FW_K_ADC_SHR_0);
-    fw_ax.i_meas = ax_isr_sat16(p);
+#endif
+    /* i_meas = round((adc - zero) * MUL / 2^SHR), saturated, as gen_config.scale(): the
+     * difference is clamped first to where the result fits int16 (AX_ADC_V_LO/HI), so the
+     * rounded 16x16 -> 32 product needs no 32-bit saturation */
+    v = (int16_t)(uint16_t)(fw_ax.adc - (uint16_t)FW_ADC_ZERO);
+    if (v > AX_ADC_V_HI) {
+        fw_ax.i_meas = INT16_MAX;
+    } else if (v < AX_ADC_V_LO) {
+        fw_ax.i_meas = INT16_MIN;
+    } else {
+        FW_MUL16_ISR(p, v, FW_K_ADC_MUL_0);
+        fw_ax.i_meas = (int16_t)FW_ASR32(p + ((int32_t)1 << (FW_K_ADC_SHR_0 - 1)), FW_K_ADC_SHR_0);
+    }
 
-    /* axis watchdog: no valid request for 2 motion periods -> bridge off */
+    /* axis watchdog: no valid request for 2 motion periods -> bridge off; a request's age
+     * starts at the tick in which its last byte was taken (fw_axis_poll) */
     if (fw_ax.kick) {
         fw_ax.kick = 0;
-        fw_ax.age = 0;
+        fw_ax.age = (uint8_t)(fw_ax.ticks - fw_ax.stamp);
     } else if (fw_ax.age < FW_AXIS_TIMEOUT_TICKS) {
         fw_ax.age++;
     }
@@ -79,23 +97,34 @@ void fw_axis_tick_isr(void) {
     }
 
     if (fw_ax.on) {
-        ax_ir[0] = ax_ir[1] = fw_ax.i_ref;
-        ax_im[0] = ax_im[1] = fw_ax.i_meas;
-        ax_ig[0] = ax_ig[1] = fw_ax.integ;
-        wmr_current_loop(ax_ir, ax_im, ax_ig, ax_du, ax_in);
+        /* this wheel's current loop; integ is read before integ_next is written (the
+         * generated code loads every input before its first store) */
 #if AX_INTEG_SAME
-        fw_ax.integ = ax_in[0];
+        wmr_current_loop_1(&fw_ax.i_ref, &fw_ax.i_meas, &fw_ax.integ, &ax_du, &fw_ax.integ);
 #else
-        fw_ax.integ = FW_ARG(fw_current_loop_integ_t, FW_CURRENT_LOOP_INTEG_LO, FW_CURRENT_LOOP_INTEG_HI,
-                             FW_REQ(ax_in[0], WMR_CURRENT_LOOP_INTEG_NEXT_FRAC_0, WMR_CURRENT_LOOP_INTEG_FRAC_0));
+        {
+            static fw_current_loop_1_integ_next_t in;
+            wmr_current_loop_1(&fw_ax.i_ref, &fw_ax.i_meas, &fw_ax.integ, &ax_du, &in);
+            fw_ax.integ = FW_ARG(fw_current_loop_integ_t, FW_CURRENT_LOOP_INTEG_LO, FW_CURRENT_LOOP_INTEG_HI,
+                                 FW_REQ(in, WMR_CURRENT_LOOP_1_INTEG_NEXT_FRAC_0, WMR_CURRENT_LOOP_1_INTEG_FRAC_0));
+        }
 #endif
-        /* int16 with F <= 15 frac bits -> Q15: |v| 2^(15 - F) < 2^31 fits, then saturate */
-        fw_ax.duty = ax_isr_sat16((int32_t)((uint32_t)(int32_t)ax_du[0] << (15 - WMR_CURRENT_LOOP_DUTY_FRAC_0)));
+        /* duty -> Q15: a 16-bit shift left by 15 - F, saturated */
+        v = ax_du;
+        if (v > (int16_t)(INT16_MAX >> AX_DUTY_SHL)) {
+            fw_ax.duty = INT16_MAX;
+        } else if (v < (int16_t)(INT16_MIN >> AX_DUTY_SHL)) {
+            fw_ax.duty = INT16_MIN;
+        } else {
+            fw_ax.duty = (int16_t)(uint16_t)((uint16_t)v << AX_DUTY_SHL);
+        }
     } else {
         fw_ax.integ = 0;
         fw_ax.duty = 0;
     }
+#if !HAL_AX_TICK_IO_IN_VECTOR
     hal_ax_pwm_write(fw_ax.duty, fw_ax.on);
+#endif
 
     /* the reply goes out in this axis's slot of the bus (firmware/README.md) */
     if (fw_ax.tx_wait && --fw_ax.tx_wait == 0) hal_ax_link_write(fw_ax.tx, FW_AL_REP_FRAME);
@@ -122,6 +151,7 @@ static void ax_request(void) {
         fw_ax.on = 0;
     }
     fw_ax.kick = 1;
+    fw_ax.stamp = fw_ax.rx_ticks;
     r.flags = (uint8_t)((fw_ax.on ? FW_AL_BRIDGE_ON : 0u) | (fw_ax.tripped ? FW_AL_WD_TRIPPED : 0u));
     r.i_meas = fw_ax.i_meas;
     r.duty = fw_ax.duty;
@@ -142,7 +172,12 @@ static void ax_request(void) {
 
 void fw_axis_poll(void) {
     uint16_t c;
-    while ((c = hal_ax_link_getc()) != 0u) {
+    for (;;) {
+        /* the tick count before the byte is taken: the tick in which it had arrived, or a
+         * later one only if a tick came between the link interrupt and this read */
+        fw_ax.rx_ticks = fw_ax.ticks;
+        c = hal_ax_link_getc();
+        if (c == 0u) break;
         fw_al_push(&fw_ax.rx, (uint8_t)c);
         while (fw_al_poll(&fw_ax.rx))
             if (fw_ax.rx.buf[1] == (uint8_t)(FW_AL_REQ | fw_ax.wheel)) ax_request();

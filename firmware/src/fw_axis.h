@@ -1,10 +1,15 @@
 /* fw_axis.h: the axis controller (one wheel, fig. 14 "control of one-axis motor").
  *
  *   fw_axis_tick_isr()  timer interrupt at current_hz: ADC -> i_meas, axis watchdog, the
- *                       current loop (or bridge off), PWM; starts the reply in its slot.
+ *                       one-wheel current loop (or bridge off), PWM; starts the reply in
+ *                       its slot. It calls only the HAL and two __naked leaf routines on
+ *                       the PIC (wmr_current_loop_1, the MULWF multiply), so that sdcc
+ *                       saves few registers around it.
  *   fw_axis_poll()      background: axis-link bytes -> request (i_ref, mode) -> reply
  *                       (encoder, i_meas, duty, bridge state, counters).
- * Watchdog: no valid request for FW_AXIS_TIMEOUT_TICKS (2 motion periods) -> bridge off.
+ * Watchdog: no valid request for FW_AXIS_TIMEOUT_TICKS (2 motion periods) -> bridge off,
+ * counted from the tick in which the request's last byte was taken from the link (not from
+ * the tick that first sees the decoded request, which may be a tick or two later).
  * One image for both wheels: the wheel and the motor's direction come from hal_ax_id(). */
 #ifndef FW_AXIS_H
 #define FW_AXIS_H
@@ -14,8 +19,9 @@
 #include "fw_formats.h"
 #include "fw_alink.h"
 
-/* the ISR sees a request at its next tick: off 2 motion periods after the last request */
-#define FW_AXIS_TIMEOUT_TICKS (2u * FW_MOTION_DIV - 1u)
+/* ticks from the one in which a request's last byte was taken to the one that turns the
+ * bridge off: at most 2 motion periods after that byte arrived */
+#define FW_AXIS_TIMEOUT_TICKS (2u * FW_MOTION_DIV)
 
 typedef struct {
     /* ---- shared between ISR and background ---- */
@@ -23,12 +29,14 @@ typedef struct {
     volatile uint8_t on;            /* background sets/clears per request; ISR clears on timeout */
     volatile uint8_t tripped;       /* ISR: watchdog fired since the last ON */
     volatile uint8_t tx_wait;       /* background sets: ticks until the reply goes out */
+    volatile uint8_t ticks;         /* ISR: ticks served, mod 256 */
+    uint8_t stamp;                  /* background (with kick): ticks when the request's last byte was taken */
     fw_current_loop_i_ref_t i_ref;  /* motor current reference (background, under irq off) */
     fw_current_loop_i_meas_t i_meas;/* ISR */
     int16_t duty;                   /* ISR: Q15 as written to the PWM (motor direction) */
     uint16_t overruns;              /* ISR (the interrupt entry counts them) */
     /* ---- ISR only ---- */
-    uint16_t age;                   /* ticks since the last valid request */
+    uint8_t age;                    /* ticks since the last valid request */
     uint16_t adc;
     fw_current_loop_integ_t integ;
     /* ---- background only ---- */
@@ -36,6 +44,7 @@ typedef struct {
     uint8_t reverse;                /* 1: motor values are negated against the wheel's */
     uint8_t last_seq, have_seq;
     uint16_t missed;                /* requests missed (SEQ gaps) */
+    uint8_t rx_ticks;               /* ticks when the last byte was taken */
     fw_al_rx_t rx;
     uint8_t tx[FW_AL_REP_FRAME];
 } fw_axis_t;

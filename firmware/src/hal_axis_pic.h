@@ -37,12 +37,70 @@ extern volatile uint8_t ax_tx_n;
         if (!ax_tx_n && (TXSTA & 0x02)) LATD &= (uint8_t)~0x04u;                        \
     } while (0)
 
-/* the tick: the current loop, and the overrun count when the next tick came first */
+/* the tick, written out in the vector: its flag, the ADC read and the PWM write of the
+ * part around fw_axis_tick_isr() (which on the PIC leaves them to the vector, hal_axis.h:
+ * HAL_AX_TICK_IO_IN_VECTOR), and the overrun count when the next tick came first. What
+ * they do is what hal_ax_adc_read() and hal_ax_pwm_write() do on the host. */
+#if defined(__SDCC_PIC18F4520) || defined(__18f4520)
+/* 18F4520 stand-in: Timer2 (TMR2IF, PIR1 bit 1); a conversion started in the previous
+ * tick is read when GO/DONE is clear, then the next is started; CCP1 takes the duty's
+ * magnitude (7 bits of it), RD3 its sign */
+#define HAL_AX_PIC_TICK_FLAG() (PIR1 & 0x02u)
+#define HAL_AX_PIC_TICK_CLEAR() (PIR1 &= (uint8_t)~0x02u)
+#define HAL_AX_PIC_ADC_READ()                                                          \
+    do {                                                                               \
+        if (!(ADCON0 & 0x02u)) {                                                       \
+            fw_ax.adc = (uint16_t)(((uint16_t)(ADRESH & 0x03u) << 8) | ADRESL);        \
+            ADCON0 |= 0x02u;                                                           \
+        }                                                                              \
+    } while (0)
+#define HAL_AX_PIC_PWM_WRITE(duty_q15, enable)                                         \
+    do {                                                                               \
+        uint16_t m_ = (uint16_t)(duty_q15);                                            \
+        if ((duty_q15) < 0) {                                                          \
+            m_ = (uint16_t)(0u - m_);                                                  \
+            LATD |= 0x08u;                                                             \
+        } else {                                                                       \
+            LATD &= (uint8_t)~0x08u;                                                   \
+        }                                                                              \
+        CCPR1L = (enable) ? (uint8_t)(m_ >> 8) : 0u;                                   \
+    } while (0)
+#else
+/* 18F4431: the PWM time base (PTIF, PIR3 bit 4); the conversion of the special-event
+ * trigger when the FIFO is not empty (BFEMT clear); each leg's complementary pair around
+ * half duty, the outputs forced inactive when off */
+#define HAL_AX_PIC_TICK_FLAG() (PIR3 & 0x10u)
+#define HAL_AX_PIC_TICK_CLEAR() (PIR3 &= (uint8_t)~0x10u)
+#define HAL_AX_PIC_ADC_READ()                                                          \
+    do {                                                                               \
+        if (!(ADCON1 & 0x08u)) {                                                       \
+            fw_ax.adc = (uint16_t)(((uint16_t)(ADRESH & 0x03u) << 8) | ADRESL);        \
+        }                                                                              \
+    } while (0)
+#define HAL_AX_HALF_DUTY (FW_PWM_DUTY_FULL / 2)
+#define HAL_AX_PIC_PWM_WRITE(duty_q15, enable)                                         \
+    do {                                                                               \
+        int32_t p_;                                                                    \
+        uint16_t a_, b_;                                                               \
+        FW_MUL16_ISR(p_, (duty_q15), HAL_AX_HALF_DUTY);                                \
+        a_ = (uint16_t)(HAL_AX_HALF_DUTY + (int16_t)FW_ASR32(p_, 15));                 \
+        b_ = (uint16_t)(FW_PWM_DUTY_FULL - a_);                                        \
+        PDC0L = (uint8_t)a_;                                                           \
+        PDC0H = (uint8_t)(a_ >> 8);                                                    \
+        PDC1L = (uint8_t)b_;                                                           \
+        PDC1H = (uint8_t)(b_ >> 8);                                                    \
+        OVDCOND = (enable) ? 0x0Fu : 0x00u;                                            \
+    } while (0)
+#endif
+
 #define HAL_AX_PIC_ISR_TICK()                                                           \
     do {                                                                                \
-        if (hal_ax_pic_tick_pending()) {                                                \
+        if (HAL_AX_PIC_TICK_FLAG()) {                                                   \
+            HAL_AX_PIC_TICK_CLEAR();                                                    \
+            HAL_AX_PIC_ADC_READ();                                                      \
             fw_axis_tick_isr();                                                         \
-            if (hal_ax_pic_tick_again()) fw_ax.overruns++;                              \
+            HAL_AX_PIC_PWM_WRITE(fw_ax.duty, fw_ax.on);                                 \
+            if (HAL_AX_PIC_TICK_FLAG()) fw_ax.overruns++;                               \
         }                                                                               \
     } while (0)
 

@@ -25,8 +25,6 @@ volatile uint8_t ax_rx_head, ax_rx_tail;
 const uint8_t FW_DATA *ax_tx_p;
 volatile uint8_t ax_tx_n;
 
-#define HALF_DUTY (FW_PWM_DUTY_FULL / 2)
-
 void hal_ax_init(void) {
     ax_rx_head = ax_rx_tail = 0;
     ax_tx_n = 0;
@@ -47,8 +45,8 @@ void hal_ax_init(void) {
     SEVTCMPH = (uint8_t)((FW_PWM_PTPER / 2) >> 8);
     OVDCONS = 0x00;
     OVDCOND = 0x00;           /* bridge off until the firmware enables it */
-    PDC0L = PDC1L = (uint8_t)(HALF_DUTY & 0xFF);
-    PDC0H = PDC1H = (uint8_t)(HALF_DUTY >> 8);
+    PDC0L = PDC1L = (uint8_t)(HAL_AX_HALF_DUTY & 0xFF);
+    PDC0H = PDC1H = (uint8_t)(HAL_AX_HALF_DUTY >> 8);
     PTCON1 = 0x80;            /* PTEN */
     IPR3 &= (uint8_t)~0x10u;  /* PTIP: the tick is low priority */
     PIE3 |= 0x10;             /* PTIE */
@@ -76,14 +74,6 @@ uint8_t hal_ax_id(void) {
     return (uint8_t)(((PORTD & 0x01u) ? HAL_AX_ID_WHEEL : 0u) | ((PORTD & 0x02u) ? HAL_AX_ID_REVERSE : 0u));
 }
 
-void hal_ax_adc_read(uint16_t FW_DATA *adc) {
-    uint8_t FW_DATA *b = (uint8_t FW_DATA *)adc;
-    if (!(ADCON1 & 0x08)) {   /* BFEMT clear: a new conversion */
-        b[0] = ADRESL;
-        b[1] = (uint8_t)(ADRESH & 0x03u);
-    }
-}
-
 uint16_t hal_ax_qei_read(void) {
     uint8_t h, l;
     do { /* POSCNT has no latch: re-read if the high byte moved */
@@ -91,17 +81,6 @@ uint16_t hal_ax_qei_read(void) {
         l = POSCNTL;
     } while (h != POSCNTH);
     return (uint16_t)(((uint16_t)h << 8) | l);
-}
-
-void hal_ax_pwm_write(int16_t duty_q15, uint8_t enable) {
-    int32_t p;
-    uint16_t a, b;
-    FW_MUL16_ISR(p, duty_q15, HALF_DUTY); /* tick interrupt only */
-    a = (uint16_t)(HALF_DUTY + (int16_t)FW_ASR32(p, 15));
-    b = (uint16_t)(FW_PWM_DUTY_FULL - a);
-    PDC0L = (uint8_t)a; PDC0H = (uint8_t)(a >> 8);
-    PDC1L = (uint8_t)b; PDC1H = (uint8_t)(b >> 8);
-    OVDCOND = enable ? 0x0F : 0x00; /* off: outputs forced inactive, the motor coasts */
 }
 
 uint16_t hal_ax_link_getc(void) {
@@ -123,10 +102,3 @@ void hal_ax_link_write(const uint8_t FW_DATA *p, uint8_t n) {
 
 void hal_ax_irq_disable(void) { INTCON &= (uint8_t)~0x80u; }
 void hal_ax_irq_enable(void) { INTCON |= 0x80; }
-
-uint8_t hal_ax_pic_tick_pending(void) {
-    if (!(PIR3 & 0x10)) return 0;
-    PIR3 &= (uint8_t)~0x10u;
-    return 1;
-}
-uint8_t hal_ax_pic_tick_again(void) { return (uint8_t)((PIR3 & 0x10) != 0u); }

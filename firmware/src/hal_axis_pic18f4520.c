@@ -72,25 +72,9 @@ uint8_t hal_ax_id(void) {
     return (uint8_t)(((PORTD & 0x01u) ? HAL_AX_ID_WHEEL : 0u) | ((PORTD & 0x02u) ? HAL_AX_ID_REVERSE : 0u));
 }
 
-void hal_ax_adc_read(uint16_t FW_DATA *adc) {
-    uint8_t FW_DATA *b = (uint8_t FW_DATA *)adc;
-    if (!(ADCON0 & 0x02)) {   /* GO/DONE clear: the conversion started last tick is done */
-        b[0] = ADRESL;
-        b[1] = (uint8_t)(ADRESH & 0x03u);
-        ADCON0 |= 0x02;       /* start the next */
-    }
-}
-
 uint16_t hal_ax_qei_read(void) {
     uint8_t l = TMR0L;        /* reading the low byte latches the high byte */
     return (uint16_t)(((uint16_t)TMR0H << 8) | l);
-}
-
-void hal_ax_pwm_write(int16_t duty_q15, uint8_t enable) {
-    uint16_t m = duty_q15 < 0 ? (uint16_t)(-(int32_t)duty_q15) : (uint16_t)duty_q15;
-    if (!enable) m = 0;
-    CCPR1L = (uint8_t)(m >> 8);   /* magnitude, 7 bits of it; direction on RD3 */
-    if (duty_q15 < 0) LATD |= 0x08; else LATD &= (uint8_t)~0x08u;
 }
 
 uint16_t hal_ax_link_getc(void) {
@@ -111,10 +95,3 @@ void hal_ax_link_write(const uint8_t FW_DATA *p, uint8_t n) {
 
 void hal_ax_irq_disable(void) { INTCON &= (uint8_t)~0x80u; }
 void hal_ax_irq_enable(void) { INTCON |= 0x80; }
-
-uint8_t hal_ax_pic_tick_pending(void) {
-    if (!(PIR1 & 0x02)) return 0;
-    PIR1 &= (uint8_t)~0x02u;
-    return 1;
-}
-uint8_t hal_ax_pic_tick_again(void) { return (uint8_t)((PIR1 & 0x02) != 0u); }

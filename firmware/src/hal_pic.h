@@ -7,8 +7,6 @@
 /* motion board (hal_pic18f26k22.c) */
 uint8_t hal_pic_tick_pending(void);   /* 1 (and cleared) if the motion timer fired */
 
-/* axis boards (hal_axis_pic18f4431.c, hal_axis_pic18f4520.c) */
-uint8_t hal_ax_pic_tick_pending(void);/* 1 (and cleared) if the current-loop tick fired */
-uint8_t hal_ax_pic_tick_again(void);  /* 1 if it fired again before the tick ended */
+/* axis boards: the tick's flag is tested in line in the vector (hal_axis_pic.h) */
 
 #endif

@@ -36,7 +36,7 @@ WIRE_FRAC = 16  # link and internal setpoints/gains: real = int / 2^16 (Q16.16 i
 # index (WMR_<F>_<A>_LEN of the generated header) and check_contract() the relations
 # between them (x = pose ++ eta, one element per wheel, ...).
 FW_CALLS = {"lyapunov": "motion", "computed_torque": "motion", "odometry": "motion",
-            "torque_to_current": "motion", "current_loop": "current"}
+            "torque_to_current": "motion", "current_loop": "current", "current_loop_1": "current"}
 CTYPES = {"int16_t": ("INT16_MIN", "INT16_MAX"), "int32_t": ("INT32_MIN", "INT32_MAX")}
 
 
@@ -107,6 +107,13 @@ def check_contract(contract: Contract, manifest: Manifest) -> dict:
             if funcs[f].arg(a).size != wheels:
                 raise ConfigError(f"contract: {f}.{a} has {funcs[f].arg(a).size} elements, "
                                   f"the robot has {wheels} wheels")
+        # the axis controller runs current_loop_1 on its wheel's element of current_loop's
+        # arguments (the link carries them in current_loop's formats)
+        for a in funcs["current_loop_1"].inputs + funcs["current_loop_1"].outputs:
+            whole = funcs["current_loop"].arg(a.name)
+            if a.size != 1 or a.ctype != whole.ctype or any(f != a.frac[0] for f in whole.frac):
+                raise ConfigError(f"contract: current_loop_1.{a.name} is not one wheel's element "
+                                  f"of current_loop.{a.name} (size 1, the same C type and format)")
         for law in ("lyapunov", "computed_torque"):
             if funcs[law].input("x").size != n_q + n_eta:
                 raise ConfigError(f"contract: {law}.x is not the pose ({n_q}) and eta ({n_eta})")
