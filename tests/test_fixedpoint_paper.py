@@ -29,7 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 ROBOT = ROOT / "robots" / "paper.toml"
 CHECKED_IN = ROOT / "generated" / "paper" / "c"
 TWINS = ROOT / "generated" / "paper" / "casadi"
-NAMES = ["lyapunov", "computed_torque", "odometry", "torque_to_current", "current_loop"]
+NAMES = ["lyapunov", "computed_torque", "odometry", "torque_to_current", "current_loop", "current_loop_1"]
 
 
 @pytest.fixture(scope="module")
@@ -98,6 +98,7 @@ def test_current_loop_products_are_single_16x16(generated):
     are taken only where no Q format changes and every bound still holds."""
     ops = {m["name"]: m["ops"]["ir_kinds"] for m in generated["manifest"]["functions"]}
     assert "mul32x16" not in ops["current_loop"] and ops["current_loop"]["mul16"] == 4
+    assert "mul32x16" not in ops["current_loop_1"] and ops["current_loop_1"]["mul16"] == 2
     assert 1 <= ops["odometry"].get("mul32x16", 0) <= 5
     man = {m["name"]: m for m in generated["manifest"]["functions"]}
     od = man["odometry"]
@@ -106,6 +107,8 @@ def test_current_loop_products_are_single_16x16(generated):
     cl = man["current_loop"]
     assert [a["frac_bits"] for a in cl["inputs"] + cl["outputs"]] == \
         [[12, 12], [12, 12], [14, 14], [14, 14], [14, 14]]
+    cl1 = man["current_loop_1"]                      # one wheel's formats of current_loop
+    assert [a["frac_bits"] for a in cl1["inputs"] + cl1["outputs"]] == [[12], [12], [14], [14], [14]]
 
 
 def test_generated_c_uses_no_float_libm_or_heap(generated):
@@ -134,12 +137,33 @@ def test_c_equals_model_bit_exact(generated, name):
         np.testing.assert_array_equal(ct[a.name], m[a.name][:200])
 
 
+def test_current_loop_1_is_each_wheel_of_current_loop(generated):
+    """The axis controller's one-wheel loop (compiled C, through ctypes) gives, for random,
+    edge and out-of-range inputs, exactly the two-wheel loop's output of either wheel (the
+    other wheel's inputs drawn independently: no coupling between the wheels)."""
+    one, two = generated["programs"]["current_loop_1"], generated["programs"]["current_loop"]
+    rng = np.random.default_rng(12)
+    vecs = vectors.concat(vectors.random_inputs(two, 3000, rng), vectors.edge_inputs(two, rng),
+                          vectors.out_of_range_inputs(two, 1000, rng))
+    full = generated["lib"].call(two, vecs)
+    for k in range(2):
+        sub = {name: np.asarray(v).reshape(len(v), -1)[:, k:k + 1] for name, v in vecs.items()}
+        got = generated["lib"].call(one, sub)
+        for a in one.outputs:
+            np.testing.assert_array_equal(got[a.name][:, 0], full[a.name][:, k], err_msg=f"{a.name}[{k}]")
+    # and the edges reach both saturations of duty on each wheel (the comparison covers them)
+    lo, hi = next(a for a in two.outputs if a.name == "duty").ilo[0], \
+        next(a for a in two.outputs if a.name == "duty").ihi[0]
+    assert (full["duty"] == lo).any(axis=0).all() and (full["duty"] == hi).any(axis=0).all()
+
+
 def test_saturation_reached_in_both_directions(generated):
     """Edge vectors drive the saturating outputs to both ends (and C agrees, above).
     (torque_to_current cannot saturate: tau_max / (N Kt) = 5.09 A < i_max.)"""
     rng = np.random.default_rng(11)
     for name, out in (("lyapunov", "tau"), ("computed_torque", "tau"), ("current_loop", "duty"),
-                      ("current_loop", "integ_next")):
+                      ("current_loop", "integ_next"), ("current_loop_1", "duty"),
+                      ("current_loop_1", "integ_next")):
         prog = generated["programs"][name]
         spec = next(a for a in prog.outputs if a.name == out)
         vals = model.evaluate(prog, vectors.edge_inputs(prog, rng))[out]
@@ -235,7 +259,7 @@ def test_int16_laws_have_their_pic18_assembly(generated):
     c = generated["files"]["wmr_control.c"]
     text = generated["files"]["wmr_asm16.h"]
     naked = re.findall(r"^void (wmr_\w+)\(.*\) __naked$", text, re.M)
-    assert naked == ["wmr_torque_to_current", "wmr_current_loop"]
+    assert naked == ["wmr_torque_to_current", "wmr_current_loop", "wmr_current_loop_1"]
     assert "__asm" not in c and "__naked" not in c
     assert re.search(r'^#if defined\(__SDCC_pic16\) && !defined\(WMR_NO_ASM16\)\n'
                      r'#define WMR_ASM16 1\n#include "wmr_asm16.h"\n#endif$', c, re.M)

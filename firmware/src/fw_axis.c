@@ -176,9 +176,13 @@ void fw_axis_poll(void) {
         /* the tick count before the byte is taken: the tick in which it had arrived, or a
          * later one only if a tick came between the link interrupt and this read */
         fw_ax.rx_ticks = fw_ax.ticks;
-        c = hal_ax_link_getc();
+        HAL_AX_LINK_GETC(c);
         if (c == 0u) break;
         fw_al_push(&fw_ax.rx, (uint8_t)c);
+        /* fw_al_poll would return 0 and change nothing: the candidate's sync byte and TA were
+         * accepted when it held 2 bytes (fw_al_poll ran to 0 after every byte since), no
+         * frame is waiting to be dropped, and the request is not complete yet */
+        if (fw_ax.rx.cons == 0u && fw_ax.rx.n > 2u && fw_ax.rx.n < FW_AL_REQ_FRAME) continue;
         while (fw_al_poll(&fw_ax.rx))
             if (fw_ax.rx.buf[1] == (uint8_t)(FW_AL_REQ | fw_ax.wheel)) ax_request();
     }

@@ -14,6 +14,18 @@ extern volatile uint8_t ax_rx_head, ax_rx_tail;
 extern const uint8_t FW_DATA *ax_tx_p;
 extern volatile uint8_t ax_tx_n;
 
+/* c = hal_ax_link_getc(), in line (the background's receive loop, fw_axis_poll) */
+#define HAL_AX_PIC_LINK_GETC(c)                                                        \
+    do {                                                                               \
+        uint8_t t_ = ax_rx_tail;                                                       \
+        if (ax_rx_head == t_) {                                                        \
+            (c) = 0u;                                                                  \
+        } else {                                                                       \
+            (c) = (uint16_t)(0x100u | ax_rx_buf[t_]);                                  \
+            ax_rx_tail = (uint8_t)((t_ + 1u) & AX_RX_MASK);                            \
+        }                                                                              \
+    } while (0)
+
 /* high-priority interrupt: EUSART receive into the ring (a full ring drops the byte: the
  * link's CRC catches it), transmit from the reply buffer; the RS-485 driver (RD2) goes off
  * once the last stop bit is out (TRMT) */

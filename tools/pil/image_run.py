@@ -18,7 +18,7 @@ no stop) every read and write of PCLATU, which only the interrupt prologues and 
 touch, so each interrupt's entry and exit are known to the cycle; the prologue and epilogue
 cycles before and after those accesses are measured once with breakpoints on the vector and
 on RETFIE (``calibrate``). The background's idle loop reads the axis-link ring index once
-per pass (``hal_al_getc`` / ``hal_ax_link_getc``, logged): a gap between two such reads that
+per pass (``hal_al_getc`` / the ring read in line in ``fw_axis_poll``, logged): a gap between two such reads that
 equals the idle pass's length (the most frequent gap) once the interrupts inside it are
 taken out is idle time; everything else is work.
   cpu_load          (interrupt cycles + background work) / cycles, over the run after reset
@@ -408,7 +408,7 @@ def axis_run(image: Path, seconds: float = 1.0, stop_at: float | None = None, ti
         acc = _parse_log(logf)
     t2 = _first_write(acc, AXIS.t2con)
     # the stand-in has the tick on the high vector (hal_axis_pic.h)
-    res = analyse(acc, ranges, cal, "isr_high", t2 + 1, P, t_end, "hal_ax_link_getc", idle_addr)
+    res = analyse(acc, ranges, cal, "isr_high", t2 + 1, P, t_end, "fw_axis_poll", idle_addr)
     # replies: TXREG writes (18 per answered request); duty: CCPR1L writes (its magnitude)
     tx = [c for c, p, k, ad, v in acc if ad == 0xFAD and k == "Wrote"]
     duty = [(c, v) for c, p, k, ad, v in acc if ad == ccpr1l and k == "Wrote"]
