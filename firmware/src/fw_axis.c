@@ -130,6 +130,12 @@ void fw_axis_tick_isr(void) {
     if (fw_ax.tx_wait && --fw_ax.tx_wait == 0) hal_ax_link_write(fw_ax.tx, FW_AL_REP_FRAME);
 }
 
+#if HAL_AX_TICK_IO_IN_VECTOR
+#define AX_TX_BUSY() HAL_AX_PIC_LINK_BUSY()
+#else
+#define AX_TX_BUSY() 0 /* the host's link takes a reply at once */
+#endif
+
 /* a valid request for this axis: take i_ref and mode, build the reply */
 static void ax_request(void) {
     fw_al_req_t q;
@@ -164,19 +170,28 @@ static void ax_request(void) {
     }
     r.enc = enc;
     r.link_bad = (uint16_t)(fw_ax.rx.bad + fw_ax.missed);
+    /* the previous reply still going out (the stand-in's slow link): this request gets no
+     * reply rather than one written over the bytes being sent */
+    if (AX_TX_BUSY()) return;
     fw_al_rep_encode(fw_ax.tx, fw_ax.wheel, seq, &r);
     hal_ax_irq_disable();
     fw_ax.tx_wait = (uint8_t)(1u + 2u * fw_ax.wheel); /* slot: axis 0 first, axis 1 after it */
     hal_ax_irq_enable();
 }
 
+/* c = the next link byte (0x100 | byte) or 0, and fw_ax.rx_ticks = the tick count when it
+ * arrived: on the PIC the link interrupt's (hal_axis_pic.h); on the host the bytes of a
+ * tick are taken in that tick */
+#if HAL_AX_TICK_IO_IN_VECTOR
+#define AX_LINK_GETC(c) HAL_AX_PIC_LINK_GETC(c, fw_ax.rx_ticks)
+#else
+#define AX_LINK_GETC(c) ((fw_ax.rx_ticks = fw_ax.ticks), ((c) = hal_ax_link_getc()))
+#endif
+
 void fw_axis_poll(void) {
     uint16_t c;
     for (;;) {
-        /* the tick count before the byte is taken: the tick in which it had arrived, or a
-         * later one only if a tick came between the link interrupt and this read */
-        fw_ax.rx_ticks = fw_ax.ticks;
-        HAL_AX_LINK_GETC(c);
+        AX_LINK_GETC(c);
         if (c == 0u) break;
         fw_al_push(&fw_ax.rx, (uint8_t)c);
         /* fw_al_poll would return 0 and change nothing: the candidate's sync byte and TA were

@@ -8,8 +8,9 @@
  *   fw_axis_poll()      background: axis-link bytes -> request (i_ref, mode) -> reply
  *                       (encoder, i_meas, duty, bridge state, counters).
  * Watchdog: no valid request for FW_AXIS_TIMEOUT_TICKS (2 motion periods) -> bridge off,
- * counted from the tick in which the request's last byte was taken from the link (not from
- * the tick that first sees the decoded request, which may be a tick or two later).
+ * counted from the tick in which the request's last byte arrived (the link interrupt notes
+ * it with the byte), not from the tick that first sees the decoded request, which comes
+ * later by the background's decoding time.
  * One image for both wheels: the wheel and the motor's direction come from hal_ax_id(). */
 #ifndef FW_AXIS_H
 #define FW_AXIS_H
@@ -19,8 +20,8 @@
 #include "fw_formats.h"
 #include "fw_alink.h"
 
-/* ticks from the one in which a request's last byte was taken to the one that turns the
- * bridge off: at most 2 motion periods after that byte arrived */
+/* ticks from the one in which a request's last byte arrived to the one that turns the
+ * bridge off: at most 2 motion periods after that byte */
 #define FW_AXIS_TIMEOUT_TICKS (2u * FW_MOTION_DIV)
 
 typedef struct {
@@ -30,7 +31,7 @@ typedef struct {
     volatile uint8_t tripped;       /* ISR: watchdog fired since the last ON */
     volatile uint8_t tx_wait;       /* background sets: ticks until the reply goes out */
     volatile uint8_t ticks;         /* ISR: ticks served, mod 256 */
-    uint8_t stamp;                  /* background (with kick): ticks when the request's last byte was taken */
+    uint8_t stamp;                  /* background (with kick): ticks when the request's last byte arrived */
     fw_current_loop_i_ref_t i_ref;  /* motor current reference (background, under irq off) */
     fw_current_loop_i_meas_t i_meas;/* ISR */
     int16_t duty;                   /* ISR: Q15 as written to the PWM (motor direction) */
@@ -44,7 +45,7 @@ typedef struct {
     uint8_t reverse;                /* 1: motor values are negated against the wheel's */
     uint8_t last_seq, have_seq;
     uint16_t missed;                /* requests missed (SEQ gaps) */
-    uint8_t rx_ticks;               /* ticks when the last byte was taken */
+    uint8_t rx_ticks;               /* ticks when the last byte taken had arrived */
     fw_al_rx_t rx;
     uint8_t tx[FW_AL_REP_FRAME];
 } fw_axis_t;

@@ -32,13 +32,11 @@ void hal_ax_pwm_write(int16_t duty_q15, uint8_t enable);
 /* free-running 16-bit encoder counter, + = motor forward */
 uint16_t hal_ax_qei_read(void);
 /* axis link: 0x100 | byte if one was waiting, else 0; send n bytes from p (kept until sent).
- * HAL_AX_LINK_GETC(c) is c = hal_ax_link_getc(), in line on the PIC (hal_axis_pic.h) */
+ * On the PIC the background reads the ring in line, with each byte's tick count
+ * (HAL_AX_PIC_LINK_GETC, hal_axis_pic.h) */
 uint16_t hal_ax_link_getc(void);
 #if HAL_AX_TICK_IO_IN_VECTOR
 #include "hal_axis_pic.h"
-#define HAL_AX_LINK_GETC(c) HAL_AX_PIC_LINK_GETC(c)
-#else
-#define HAL_AX_LINK_GETC(c) ((c) = hal_ax_link_getc())
 #endif
 void hal_ax_link_write(const uint8_t FW_DATA *p, uint8_t n);
 void hal_ax_irq_disable(void);

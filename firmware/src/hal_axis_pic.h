@@ -10,30 +10,39 @@
 
 #define AX_RX_MASK 31u
 extern uint8_t ax_rx_buf[AX_RX_MASK + 1u];
+extern uint8_t ax_rx_tick[AX_RX_MASK + 1u];   /* fw_ax.ticks when each byte was read */
 extern volatile uint8_t ax_rx_head, ax_rx_tail;
 extern const uint8_t FW_DATA *ax_tx_p;
 extern volatile uint8_t ax_tx_n;
 
-/* c = hal_ax_link_getc(), in line (the background's receive loop, fw_axis_poll) */
-#define HAL_AX_PIC_LINK_GETC(c)                                                        \
+/* a reply is still being sent from its buffer (hal_ax_link_write would refuse another) */
+#define HAL_AX_PIC_LINK_BUSY() (ax_tx_n != 0u)
+
+/* c = hal_ax_link_getc(), in line (the background's receive loop, fw_axis_poll), and
+ * tick = the tick count when the link interrupt read that byte (the axis watchdog counts
+ * from it, fw_axis.c) */
+#define HAL_AX_PIC_LINK_GETC(c, tick)                                                  \
     do {                                                                               \
         uint8_t t_ = ax_rx_tail;                                                       \
         if (ax_rx_head == t_) {                                                        \
             (c) = 0u;                                                                  \
         } else {                                                                       \
             (c) = (uint16_t)(0x100u | ax_rx_buf[t_]);                                  \
+            (tick) = ax_rx_tick[t_];                                                   \
             ax_rx_tail = (uint8_t)((t_ + 1u) & AX_RX_MASK);                            \
         }                                                                              \
     } while (0)
 
 /* high-priority interrupt: EUSART receive into the ring (a full ring drops the byte: the
- * link's CRC catches it), transmit from the reply buffer; the RS-485 driver (RD2) goes off
+ * link's CRC catches it) with the tick count, taken before the byte (a tick that comes
+ * between makes it one tick early, never late), transmit from the reply buffer; the RS-485 driver (RD2) goes off
  * once the last stop bit is out (TRMT) */
 #define HAL_AX_PIC_ISR_LINK()                                                           \
     do {                                                                                \
         uint8_t h_;                                                                     \
         if (PIR1 & 0x20) {             /* RCIF */                                       \
             h_ = ax_rx_head;                                                            \
+            ax_rx_tick[h_] = fw_ax.ticks;                                               \
             ax_rx_buf[h_] = RCREG;                                                      \
             h_ = (uint8_t)((h_ + 1u) & AX_RX_MASK);                                     \
             if (h_ != ax_rx_tail) ax_rx_head = h_;                                      \

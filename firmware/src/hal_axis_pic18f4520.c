@@ -32,6 +32,7 @@
 #endif
 
 uint8_t ax_rx_buf[AX_RX_MASK + 1u];
+uint8_t ax_rx_tick[AX_RX_MASK + 1u];
 volatile uint8_t ax_rx_head, ax_rx_tail;
 const uint8_t FW_DATA *ax_tx_p;
 volatile uint8_t ax_tx_n;
