@@ -4,7 +4,8 @@ scripted PC and axis partner, the axis controller on the PIC18F4520 stand-in wit
 scripted master; the axis watchdog on gpsim. The load goals (motion <= 70 % at 1 kHz with
 computed torque, axis <= 50 % at 10 kHz, 0 deadline misses) are asserted; they are not
 met today (measured figures in firmware/README.md), so those tests are strict xfail and
-turn into failures (XPASS) once the images get fast enough."""
+turn into failures (XPASS) once the images get fast enough. The axis serves every tick and
+keeps driving under a steady master, and its watchdog acts within 2 motion periods."""
 
 from __future__ import annotations
 
@@ -86,22 +87,27 @@ def test_axis_image_runs_one_second_under_load(axis):
     assert axis["isr_max_cycles"] > 341                               # the current loop runs
 
 
-TICK_OVERRUN = ("axis image: the tick with the bridge on takes up to ~1 140 cycles of the "
-                "1 000-cycle period (two-wheel current loop 341-459 + glue); it overruns, the "
-                "low-priority link interrupt of the stand-in starves, requests are lost")
-
-
-@pytest.mark.xfail(strict=True, reason=TICK_OVERRUN)
+@pytest.mark.xfail(strict=True, reason="axis image: ~90 % load at 10 kHz on the stand-in (tick "
+                   "~450 cycles with the bridge on: current_loop_1 ~185, the tick's C ~145, the "
+                   "vector ~125; the link interrupt ~90 a byte; the background's receiver, CRC and "
+                   "reply ~3 000 cycles per request)")
 def test_axis_load_goal(axis):
     assert axis["cpu_load"] <= 0.50 and axis["deadline_misses"] == 0
 
 
-@pytest.mark.xfail(strict=True, reason=TICK_OVERRUN)
+def test_axis_serves_every_tick(axis):
+    """No tick misses its period (each interrupt starts and ends before the next flag)."""
+    assert axis["deadline_misses"] == 0 and axis["ticks"] >= 9990
+    assert axis["isr_max_cycles"] < axis["motion_period_cycles"] // 10
+
+
 def test_axis_keeps_driving_under_a_steady_master(axis):
+    """Every request decoded in time: the bridge driven in most ticks, and a reply to every
+    request that finds the link free (the stand-in's 125 kbaud reply, 1.44 ms, outlasts the
+    1 ms period, so at most every other request gets one)."""
     assert axis["duty_nonzero_writes"] > 5000 and axis["replies"] >= 400
 
 
-@pytest.mark.xfail(strict=True, reason=TICK_OVERRUN + " (the watchdog counts served ticks)")
 def test_axis_watchdog_on_gpsim(images):
     """The master stops after 3 requests, while the bridge is still driven: the duty written
     to the PWM is 0, and stays 0, within 2 motion periods of the last request's last byte."""
