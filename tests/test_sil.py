@@ -13,7 +13,13 @@ The bound (pyruntime/sil_bounds.py, pyruntime/README.md "SIL"):
 * x2: the axle point follows the output point at l3 (heading tilt <= p / l3);
 * odometry C vs float: <= max_abs_error(q_next) per motion period, accumulated (encoders).
 
-Paper robot, ball (40 s, motor, encoders): 0.275 m.  It holds while the float run stays in
+With the firmware in the loop (motor plant, encoder feedback: the host firmware's motion
+controller and two axis controllers over the axis link) the output point's error also
+takes the responses, on the float trace, to the axis link's 2 motion periods of delay, to
+the speed window's extra lag ((W - 1) / 2 periods) and to the Q16 set-points.
+
+Paper robot, ball (40 s, motor, encoders): 0.275 m without the firmware terms, 0.314 m
+with them.  It holds while the float run stays in
 the fixed-point ranges and both runs take the same stage decisions (checked below); the
 circle starts are outside the ranges (float tau up to 18 N m, speed 3.7 m/s), so for them
 the tests bound the end state (end_bounds) and not the path.
@@ -78,7 +84,40 @@ def test_ball_scores_under_c_and_float(ball):
     assert ball.controller == "c" and ball.summary()["controller"] == "c"
 
 
-def _independent_path_bound(twins, manifest_json: dict, board, duration: float) -> float:
+def _g_abs(Kp, Kd, t):
+    r = np.roots([1.0, Kd, Kp])
+    if abs(r[0] - r[1]) < 1e-9:                      # double pole: g = t e^{p t}
+        return np.abs(t * np.exp(r[0].real * t))
+    return np.abs(((np.exp(r[0] * t) - np.exp(r[1] * t)) / (r[0] - r[1])).real)
+
+
+def _independent_firmware_terms(twins, board, J, trace) -> float:
+    """The firmware terms of the bound, recomputed: the float trace's torque 2 ms earlier
+    minus now, and its speed (W - 1)/2 ms earlier minus now, as output-point accelerations
+    (J; Kd_max x (|d eta1| + l3 |d eta2|)), each convolved with the pointwise largest |g|
+    (Riemann sum on the log's step), plus ||g||_1 (Kp + Kd + 1) 2^-17 of the Q16 set-points."""
+    rb = twins.robot
+    T = 1.0 / rb.rates["motion_hz"]
+    l3 = rb.robot["l3"]
+    Kp, Kd = rb.gains["computed_torque"]["Kp"], rb.gains["computed_torque"]["Kd"]
+    t = np.asarray(trace["t"])
+    h = t[1] - t[0]
+    tg = np.arange(len(t)) * h
+    g = np.maximum.reduce([_g_abs(p, v, tg) for p, v in zip(Kp, Kd)])
+
+    def late(v, lag):
+        return np.array([np.interp(t - lag, t, v[:, k]) - v[:, k] for k in range(v.shape[1])]).T
+
+    a = late(np.asarray(trace["tau"]), 2 * T) @ J.T
+    a1 = np.hypot(a[:, 0], l3 * a[:, 1])
+    de = late(np.asarray(trace["x"])[:, 3:5], (board.velocity_window - 1) * T / 2)
+    a2 = max(Kd) * (np.abs(de[:, 0]) + l3 * np.abs(de[:, 1]))
+    resp = sum(np.max(np.convolve(ak, g)[:len(t)]) * h for ak in (a1, a2))
+    return float(resp + (max(Kp) + max(Kd) + 1) * 2.0 ** -17 / max(Kp))
+
+
+def _independent_path_bound(twins, manifest_json: dict, board, duration: float,
+                            float_trace=None) -> float:
     """The README's path bound recomputed without pyruntime.sil_bounds: the manifest as
     JSON, J by a central difference of the dynamics twin (affine in tau: exact to
     rounding), ||g||_1 by integrating |impulse response| of 1/(s^2 + Kd s + Kp) from its
@@ -115,15 +154,22 @@ def _independent_path_bound(twins, manifest_json: dict, board, duration: float) 
         g1 = max(g1, float(np.trapezoid(np.abs(g), t)))
     e_q = err("odometry", "q_next")
     n = round(duration * rb.rates["motion_hz"])
-    return 2 * g1 * d + n * math.hypot(e_q[0], e_q[1])
+    fw = 0.0 if float_trace is None else _independent_firmware_terms(twins, board, J, float_trace)
+    return 2 * (g1 * d + fw) + n * math.hypot(e_q[0], e_q[1])
 
 
 def test_ball_path_deviation_under_an_independently_computed_bound(ball, twins, ctl):
     run = ball.runs[0]
     sc = ball.scenario
     from conftest import GENERATED
+    float_tr = S.run_one(sc, twins, "float", progress=False).traces[0]
+    assert ball.sil["firmware_in_loop"] is True
     want = _independent_path_bound(twins, json.loads((GENERATED / "c" / "manifest.json").read_text()),
-                                   ctl.board, sc.duration)
+                                   ctl.board, sc.duration, float_tr)
+    # the firmware's delays and speed window widen the bound
+    no_fw = _independent_path_bound(twins, json.loads((GENERATED / "c" / "manifest.json").read_text()),
+                                    ctl.board, sc.duration)
+    assert no_fw < want
     # the conditions of the bound: float inside the fixed-point ranges, same decisions
     assert run["float_within_fixed_point_ranges"]
     assert [e["stage"] for e in run["stages"]] == [e["stage"] for e in run["float"]["stages"]]
@@ -300,6 +346,21 @@ def test_step_responses_in_range_stay_under_the_bound(name, robot, twins, build_
     assert run["max_path_deviation_m"] <= run["path_bound_m"], run
 
 
+@pytest.mark.parametrize("name", ["step-ct", "step-lyapunov"])
+def test_step_responses_through_the_firmware_stay_under_the_bound(name, robot, twins, build_dir):
+    """Figs. 5 and 7 on the robot's configuration (motor plant, encoders): the firmware runs
+    them (SET_MODE 2 / 1 over the serial link, both axes over the axis link) and the path
+    stays within the bound with the firmware's terms."""
+    from dataclasses import replace
+    sc = replace(S.named(name, robot), plant="motor", feedback="encoders")
+    res = S.run_with_reference(sc, twins, progress=False, build_dir=build_dir)
+    run = res.runs[0]
+    assert res.sil["firmware_in_loop"] is True
+    assert res.sil["path_bound"]["delay_bound_m"] > 0 and res.sil["path_bound"]["window_bound_m"] > 0
+    assert run["float_within_fixed_point_ranges"]
+    assert 0 < run["max_path_deviation_m"] <= run["path_bound_m"], run
+
+
 def test_c_log_carries_the_odometry_and_current_loop_inputs(ball, ctl):
     """The C loop logs what it fed wmr_odometry and wmr_current_loop (by name, from the
     generated header): whole LSBs of their formats, inside their manifest ranges, live."""
@@ -315,3 +376,78 @@ def test_c_log_carries_the_odometry_and_current_loop_inputs(ball, ctl):
             assert n.min() >= f.lo and n.max() <= f.hi, key
         assert np.abs(v).max() > 0, key
     assert np.all(tr["i_meas_min"][1:] <= tr["i_meas_max"][1:])
+
+
+# ------------------------------------------------------------------ firmware in the loop
+def test_firmware_in_the_loop_link_is_clean_and_batches_run_in_threads(twins, ctl):
+    """Motor plant + encoders: the host firmware runs the loop. Every command frame
+    arrives (SET_POSE at boot, SET_MODE, one set-point per motion period), every axis reply
+    to every request is taken (no timeouts, no stale or bad axis-link frames), no motion
+    step is late; the robot goes towards its set-point; two runs in two threads (one
+    firmware instance each) give exactly what they give in one thread."""
+    from pyruntime.plant import build_plant
+    plant = build_plant(twins, "motor")
+    lay = twins.layouts
+    starts = ([0.0, 0.0, 0.0, 0.0, 0.0], [0.2, -0.1, 0.5, 0.0, 0.0])
+    sp = np.repeat(lay.setpoint.pack(mode=CT_CASTER, p_d=[0.6, 0.3], p_d_dot=[0.0, 0.0])[:, None], 2, axis=1)
+    n = 3000
+    logs, status = [], []
+    for threads in (2, 1):
+        runner = ctl.motion_runner(plant, "encoders", ctl.board, batch=2)
+        runner.threads = threads
+        S0 = np.stack([lay.pack_state(runner.L, plant.x0(x0)) for x0 in starts], axis=1)
+        _, log = runner.run(S0, sp, n)
+        logs.append(log)
+        status.append(runner.firmware_status())
+        runner.close()
+    assert np.array_equal(logs[0], logs[1])
+    assert status[0] == status[1]
+    for st in status[0]:
+        assert st["rx_frames"] == n + 2, st
+        for k in ("rx_bad_header", "rx_bad_crc", "rx_truncated", "rx_bad_msg", "rx_overflow",
+                  "motion_late", "motion_skipped", "link_timeouts", "axis_timeouts_r",
+                  "axis_timeouts_l", "axis_stale", "axis_tx_dropped", "axis_rx_bad",
+                  "axis_link_bad_r", "axis_link_bad_l"):
+            assert st[k] == 0, (k, st)
+    x = lay.log.get(logs[0], "x")            # (n_x, n) per run: columns run-major
+    for j, x0 in enumerate(starts):          # e(t) = (1 + t) e^-t e(0) at Kp = 1, Kd = 2: 0.2 at 3 s
+        pe = [np.asarray(ctl.output_point(xk)).ravel()[:2] - [0.6, 0.3] for xk in (x0, x[:, (j + 1) * n - 1])]
+        assert np.linalg.norm(pe[1]) < 0.3 * np.linalg.norm(pe[0]), pe
+    # without the firmware (true-state feedback) there is nothing to report
+    runner = ctl.motion_runner(plant, "state", ctl.board)
+    runner.run(lay.pack_state(runner.L, plant.x0(starts[0])), sp[:, 0], 10)
+    assert runner.firmware_status() == [None]
+    runner.close()
+
+
+def test_firmware_in_the_loop_refuses_a_board_other_than_its_file(twins, build_dir):
+    """The firmware's scales come from the board file (gen_config.py): a Board changed in
+    memory would quantise the sensors one way and convert them another; refused in one line."""
+    from dataclasses import replace
+    from pyruntime.plant import build_plant
+    from pyruntime.sil.build import SilError
+    ctl2 = CController(twins, replace(load_board(), encoder_lines=5), build_dir=build_dir)
+    with pytest.raises(SilError, match="differs from it"):
+        ctl2.motion_runner(build_plant(twins, "motor"), "encoders")
+    ctl2.motion_runner(build_plant(twins, "ideal"), "state").close()   # direct laws: fine
+
+
+def test_front_point_through_the_firmware_set_mode_3(twins, ctl):
+    """ct_front on the firmware path is SET_MODE 3: in closed loop the point l3 ahead of the
+    axle goes to the set-point (the caster point does not: it ends 2 l3 away)."""
+    from pyruntime.layout import CT_FRONT
+    from pyruntime.plant import build_plant
+    plant = build_plant(twins, "motor")
+    lay = twins.layouts
+    runner = ctl.motion_runner(plant, "encoders", ctl.board)
+    x0, target = [0.0, 0.0, 0.0, 0.0, 0.0], np.array([0.6, 0.3])
+    sp = lay.setpoint.pack(mode=CT_FRONT, p_d=list(target), p_d_dot=[0.0, 0.0])
+    _, log = runner.run(lay.pack_state(runner.L, plant.x0(x0)), sp, 4000)
+    assert runner.firmware_status()[0]["rx_bad_msg"] == 0       # mode 3 accepted
+    runner.close()
+    x = lay.log.get(log, "x")[:, -1]
+    e0 = np.linalg.norm(np.asarray(ctl.output_point(x0, "front")).ravel()[:2] - target)
+    e_front = np.linalg.norm(np.asarray(ctl.output_point(x, "front")).ravel()[:2] - target)
+    e_caster = np.linalg.norm(np.asarray(ctl.output_point(x, "caster")).ravel()[:2] - target)
+    assert e_front < 0.15 * e0                    # (1 + t) e^-t = 0.09 at 4 s (Kp 1, Kd 2)
+    assert e_caster > 1.5 * twins.robot.robot["l3"]

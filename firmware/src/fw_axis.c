@@ -58,7 +58,7 @@ void fw_axis_init(void) {
 #define AX_ADC_V_LO ((int16_t)-((((int32_t)32768 << FW_K_ADC_SHR_0) + ((int32_t)1 << (FW_K_ADC_SHR_0 - 1))) / FW_K_ADC_MUL_0))
 
 /* the current loop's output (ISR only: no scratch shared with the background) */
-static int16_t ax_du;
+static FW_HOST_TLS int16_t ax_du;
 
 /* the duty's shift to Q15: int16 with F <= 15 fractional bits, saturated */
 #define AX_DUTY_SHL (15 - WMR_CURRENT_LOOP_1_DUTY_FRAC_0)
@@ -103,7 +103,7 @@ void fw_axis_tick_isr(void) {
         wmr_current_loop_1(&fw_ax.i_ref, &fw_ax.i_meas, &fw_ax.integ, &ax_du, &fw_ax.integ);
 #else
         {
-            static fw_current_loop_1_integ_next_t in;
+            static FW_HOST_TLS fw_current_loop_1_integ_next_t in;
             wmr_current_loop_1(&fw_ax.i_ref, &fw_ax.i_meas, &fw_ax.integ, &ax_du, &in);
             fw_ax.integ = FW_ARG(fw_current_loop_integ_t, FW_CURRENT_LOOP_INTEG_LO, FW_CURRENT_LOOP_INTEG_HI,
                                  FW_REQ(in, WMR_CURRENT_LOOP_1_INTEG_NEXT_FRAC_0, WMR_CURRENT_LOOP_1_INTEG_FRAC_0));

@@ -43,7 +43,8 @@ typedef struct {
     /* ---- background only ---- */
     uint8_t wheel;                  /* 0 right, 1 left */
     uint8_t reverse;                /* 1: motor values are negated against the wheel's */
-    uint8_t last_seq, have_seq;
+    uint8_t last_seq;
+    uint8_t have_seq;
     uint16_t missed;                /* requests missed (SEQ gaps) */
     uint8_t rx_ticks;               /* ticks when the last byte taken had arrived */
     fw_al_rx_t rx;
@@ -52,7 +53,7 @@ typedef struct {
 
 /* host: one process runs two axes, fw_ax is the one being run (fw_host_api.c) */
 #ifdef FW_HOST
-extern fw_axis_t *fw_ax_cur;
+extern FW_HOST_TLS fw_axis_t *fw_ax_cur;
 #define fw_ax (*fw_ax_cur)
 #else
 extern fw_axis_t fw_ax;

@@ -22,7 +22,8 @@
 #if defined(__SDCC_pic16)
 #include <stdint.h>
 typedef struct { int16_t a; int16_t b; int32_t r; uint8_t bsr; } fw_mul_t;
-extern fw_mul_t fw_mul_isr_s, fw_mul_bg_s;
+extern fw_mul_t fw_mul_isr_s;
+extern fw_mul_t fw_mul_bg_s;
 void fw_mul16_isr(void) __naked;
 void fw_mul16_bg(void) __naked;
 #define FW_MUL16_ISR(res_, x_, y_) \
@@ -37,6 +38,15 @@ void fw_mul16_bg(void) __naked;
 /* arithmetic x >> s (int32 x, s a literal in [0, 31]) as a whole-byte shift, then < 8 bits:
  * sdcc 4.2.0's pic16 port can get an in-place 32-bit shift by 15 wrong (tools/pil/README.md) */
 #define FW_ASR32(x, s) (((x) >> ((s) / 8 * 8)) >> ((s) % 8))
+
+/* host: the firmware's state lives in an instance (fw_host_api.c) reached through per-thread
+ * pointers, and its scratch statics are per thread, so threads run instances side by side;
+ * empty on the PICs */
+#if defined(FW_HOST)
+#define FW_HOST_TLS __thread
+#else
+#define FW_HOST_TLS
+#endif
 
 /* message payloads are copied as the byte images of their C structs */
 #if defined(__BYTE_ORDER__) && __BYTE_ORDER__ != __ORDER_LITTLE_ENDIAN__

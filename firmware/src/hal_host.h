@@ -4,6 +4,7 @@
 #define HAL_HOST_H
 
 #include <stdint.h>
+#include "fw_port.h"
 #include "fw_ring.h"
 
 #define HAL_HOST_RX_MASK 255u
@@ -11,7 +12,8 @@
 #define HAL_HOST_TRACE_MAX 65536u
 
 typedef struct {
-    uint8_t irq_off, in_isr;
+    uint8_t irq_off;
+    uint8_t in_isr;
     uint8_t rx[HAL_HOST_RX_MASK + 1u];   /* PC -> motion board */
     fw_ring_t rxr;
     uint32_t rx_overflow;
@@ -23,16 +25,26 @@ typedef struct {
 } hal_host_t;
 
 typedef struct {
-    uint16_t adc, qei;
+    uint16_t adc;
+    uint16_t qei;
     int16_t pwm;
-    uint8_t pwm_enable, id, irq_off, cut; /* cut: requests do not reach this axis */
+    uint8_t pwm_enable;
+    uint8_t id;
+    uint8_t irq_off;
+    uint8_t cut;                         /* requests do not reach this axis */
     uint8_t rx[HAL_HOST_RX_MASK + 1u];   /* bus -> this axis */
     fw_ring_t rxr;
 } hal_axis_host_t;
 
-extern hal_host_t hal_host;
-extern hal_axis_host_t hal_ax_host[2];
-extern hal_axis_host_t *hal_ax_cur;      /* the axis being run */
+/* the simulated hardware of one instance (fw_host_api.c): the motion board and both axes */
+typedef struct {
+    hal_host_t mc;
+    hal_axis_host_t ax[2];
+} hal_host_inst_t;
+extern FW_HOST_TLS hal_host_inst_t *hal_inst_cur; /* the instance being run */
+extern FW_HOST_TLS hal_axis_host_t *hal_ax_cur;   /* the axis being run */
+#define hal_host (hal_inst_cur->mc)
+#define hal_ax_host (hal_inst_cur->ax)
 void hal_host_reset(void);
 
 #endif
