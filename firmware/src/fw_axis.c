@@ -1,6 +1,9 @@
 /* fw_axis.c: the axis controller application (fw_axis.h), PIC18F4431 and host. */
 #include "fw_axis.h"
 #include "hal_axis.h"
+#if HAL_AX_TICK_IO_IN_VECTOR
+#include "hal_axis_pic.h"       /* the link ring, read in line (fw_axis_poll) */
+#endif
 
 /* one image serves both wheels with the one-wheel current loop (current_loop_1): its
  * formats must be both wheels' formats of the two-wheel current_loop, which the link and

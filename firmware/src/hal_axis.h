@@ -35,9 +35,6 @@ uint16_t hal_ax_qei_read(void);
  * On the PIC the background reads the ring in line, with each byte's tick count
  * (HAL_AX_PIC_LINK_GETC, hal_axis_pic.h) */
 uint16_t hal_ax_link_getc(void);
-#if HAL_AX_TICK_IO_IN_VECTOR
-#include "hal_axis_pic.h"
-#endif
 void hal_ax_link_write(const uint8_t FW_DATA *p, uint8_t n);
 void hal_ax_irq_disable(void);
 void hal_ax_irq_enable(void);
