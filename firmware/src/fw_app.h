@@ -149,6 +149,10 @@ typedef struct {
     fw_link_t link;
 } fw_app_inst_t;
 extern FW_HOST_TLS fw_app_inst_t *fw_app_cur;
+/* the host simulator's hooks (fw_host_api.c): trace events, the step's run time, messages */
+void fw_host_trace(uint8_t ev);
+void fw_host_busy(void);
+void fw_host_on_msg(const fw_msg_t *m);
 #define fw (fw_app_cur->st)
 #define fw_law (fw_app_cur->law)
 #define fw_link (fw_app_cur->link)

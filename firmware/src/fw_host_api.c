@@ -13,17 +13,23 @@
 
 /* one robot: its motion controller, two axis controllers and their simulated hardware */
 typedef struct {
-    uint32_t now, motion_cost, msgs, trace_n;
-    uint8_t trace_on, div;
+    uint32_t now;
+    uint32_t motion_cost;
+    uint32_t msgs;
+    uint32_t trace_n;
+    uint8_t trace_on;
+    uint8_t div;
 } sim_t;
 
+typedef struct {                  /* everything the firmware keeps between calls */
+    fw_app_inst_t app;
+    hal_host_inst_t hal;
+    fw_axis_t ax[2];
+    sim_t sm;
+} wmr_fw_state_t;
+
 struct wmr_fw {
-    struct {                      /* everything the firmware keeps between calls */
-        fw_app_inst_t app;
-        hal_host_inst_t hal;
-        fw_axis_t ax[2];
-        sim_t sm;
-    } s;
+    wmr_fw_state_t s;
     void (*msg_hook)(const fw_msg_t *m);
     uint32_t trace_tick[HAL_HOST_TRACE_MAX];
     uint8_t trace_ev[HAL_HOST_TRACE_MAX];
@@ -54,6 +60,11 @@ static void ax_select(uint8_t k) {
 
 #define FW_REQ_EXT(v, F) FW_REQ((v), (F), FW_WIRE_FRAC) /* to Q16 */
 
+/* 1 if both axes' bridges are enabled */
+static uint8_t both_enabled(void) {
+    return ((hal_ax_host[0].pwm_enable != 0u) && (hal_ax_host[1].pwm_enable != 0u)) ? 1u : 0u;
+}
+
 
 void fw_host_trace(uint8_t ev) {
     if (sim.trace_on && sim.trace_n < HAL_HOST_TRACE_MAX) {
@@ -65,7 +76,9 @@ void fw_host_trace(uint8_t ev) {
 
 void fw_host_on_msg(const fw_msg_t *m) {
     sim.msgs++;
-    if (cur->msg_hook) cur->msg_hook(m);
+    if (cur->msg_hook != NULL) {
+        cur->msg_hook(m);
+    }
 }
 
 /* one current-loop tick: both axes' timer interrupts, and every FW_MOTION_DIV-th tick
@@ -113,13 +126,13 @@ static void background_until_idle(void) {
     do {
         fw_background();
         axes_background();
-    } while (sim.now == t0 && (fw.release != fw.done || hal_host.rxr.head != hal_host.rxr.tail ||
-                               hal_host.alr.head != hal_host.alr.tail));
+    } while ((sim.now == t0) && ((fw.release != fw.done) || (hal_host.rxr.head != hal_host.rxr.tail) ||
+                                 (hal_host.alr.head != hal_host.alr.tail)));
 }
 
 static void do_reset(void) {
     hal_host_reset();
-    memset(&sim, 0, sizeof(sim));
+    (void)memset(&sim, 0, sizeof(sim));
     hal_init();
     fw_init();
     for (uint8_t k = 0; k < 2u; k++) {
@@ -132,9 +145,13 @@ static void do_reset(void) {
 /* wheel k's sensors; a reversed axis sees its motor's values, which are the negated ones */
 static void do_set_sensors(const uint16_t qei[2], const uint16_t adc[2]) {
     for (uint8_t k = 0; k < 2u; k++) {
-        uint8_t rev = (hal_ax_host[k].id & HAL_AX_ID_REVERSE) != 0u;
-        hal_ax_host[k].qei = rev ? (uint16_t)(0u - qei[k]) : qei[k];
-        hal_ax_host[k].adc = rev ? (uint16_t)(2 * FW_ADC_ZERO - adc[k]) : adc[k];
+        if ((hal_ax_host[k].id & HAL_AX_ID_REVERSE) != 0u) {
+            hal_ax_host[k].qei = (uint16_t)(0u - qei[k]);
+            hal_ax_host[k].adc = (uint16_t)((2u * (uint16_t)FW_ADC_ZERO) - adc[k]);
+        } else {
+            hal_ax_host[k].qei = qei[k];
+            hal_ax_host[k].adc = adc[k];
+        }
     }
 }
 
@@ -142,9 +159,15 @@ static void do_set_sensors(const uint16_t qei[2], const uint16_t adc[2]) {
 static uint8_t do_get_pwm(int16_t duty_q15[2]) {
     for (uint8_t k = 0; k < 2u; k++) {
         int16_t d = hal_ax_host[k].pwm;
-        duty_q15[k] = (hal_ax_host[k].id & HAL_AX_ID_REVERSE) ? (int16_t)(d == INT16_MIN ? INT16_MAX : -d) : d;
+        if ((hal_ax_host[k].id & HAL_AX_ID_REVERSE) == 0u) {
+            duty_q15[k] = d;
+        } else if (d == INT16_MIN) {
+            duty_q15[k] = INT16_MAX;
+        } else {
+            duty_q15[k] = (int16_t)-d;
+        }
     }
-    return (uint8_t)(hal_ax_host[0].pwm_enable && hal_ax_host[1].pwm_enable);
+    return both_enabled();
 }
 
 static void do_tick(void) {
@@ -157,13 +180,15 @@ static void do_tick(void) {
 
 uint32_t wmr_fw_size(void) { return (uint32_t)sizeof(wmr_fw_t); }
 wmr_fw_t *wmr_fw_init(void *mem) {
-    wmr_fw_t *w = mem;
-    memset(w, 0, sizeof(*w));
+    wmr_fw_t *w = (wmr_fw_t *)mem;
+    (void)memset(w, 0, sizeof(*w));
     wmr_fwi_reset(w);
     return w;
 }
 void wmr_fw_release(wmr_fw_t *w) {
-    if (cur == w) cur = NULL; /* this thread's pointers are set again at the next entry */
+    if (cur == w) {
+        cur = NULL; /* this thread's pointers are set again at the next entry */
+    }
 }
 
 void wmr_fwi_reset(wmr_fw_t *w) {
@@ -196,7 +221,9 @@ void wmr_fwi_run(wmr_fw_t *w, uint32_t ticks) {
     uint32_t end;
     enter(w);
     end = sim.now + ticks;
-    while ((int32_t)(end - sim.now) > 0) do_tick();
+    while (((end - sim.now) - 1u) < 0x7FFFFFFFu) { /* end after now: (int32_t)(end - now) > 0 */
+        do_tick();
+    }
 }
 uint8_t wmr_fwi_tick_io(wmr_fw_t *w, const uint16_t qei[2], const uint16_t adc[2], int16_t duty_q15[2]) {
     enter(w);
@@ -209,7 +236,8 @@ void wmr_fwi_motion_step_io(wmr_fw_t *w, const uint16_t qei[2], int32_t i_ref_q1
     enter(w);
     fw.enc_snap[0] = qei[0];
     fw.enc_snap[1] = qei[1];
-    fw.al_fresh[0] = fw.al_fresh[1] = 1; /* as if both axes had answered */
+    fw.al_fresh[0] = 1u; /* as if both axes had answered */
+    fw.al_fresh[1] = 1u;
     fw.release++;
     hal_host.bus_off = 1;
     fw_motion_step();
@@ -222,21 +250,23 @@ uint32_t wmr_fwi_rx(wmr_fw_t *w, const uint8_t *p, uint32_t n) {
     uint32_t i;
     enter(w);
     for (i = 0; i < n; i++) {
-        if (!fw_ring_put(&hal_host.rxr, hal_host.rx, HAL_HOST_RX_MASK, p[i])) {
-            fw_link_poll(255); /* the background keeps up with the line */
-            fw_ring_put(&hal_host.rxr, hal_host.rx, HAL_HOST_RX_MASK, p[i]);
+        if (fw_ring_put(&hal_host.rxr, hal_host.rx, HAL_HOST_RX_MASK, p[i]) == 0u) {
+            fw_link_poll(255u); /* the background keeps up with the line */
+            (void)fw_ring_put(&hal_host.rxr, hal_host.rx, HAL_HOST_RX_MASK, p[i]);
         }
     }
-    while (hal_host.rxr.head != hal_host.rxr.tail) fw_link_poll(255);
+    while (hal_host.rxr.head != hal_host.rxr.tail) {
+        fw_link_poll(255u);
+    }
     return n;
 }
 
 uint32_t wmr_fwi_tx(wmr_fw_t *w, uint8_t *out, uint32_t max) {
     uint32_t n;
     enter(w);
-    n = hal_host.tx_n < max ? hal_host.tx_n : max;
-    memcpy(out, hal_host.tx, n);
-    memmove(hal_host.tx, hal_host.tx + n, hal_host.tx_n - n);
+    n = (hal_host.tx_n < max) ? hal_host.tx_n : max;
+    (void)memcpy(out, hal_host.tx, n);
+    (void)memmove(hal_host.tx, &hal_host.tx[n], hal_host.tx_n - n);
     hal_host.tx_n -= n;
     return n;
 }
@@ -256,13 +286,13 @@ void wmr_fwi_link_idle(wmr_fw_t *w) {
 
 void wmr_fwi_peek(wmr_fw_t *w, wmr_fw_peek_t *p) {
     enter(w);
-    memset(p, 0, sizeof(*p));
+    (void)memset(p, 0, sizeof(*p));
     p->tick = fw.tick;
     p->now = sim.now;
     p->mode = fw.mode;
     p->motors_on = fw.motors_on;
     p->timed_out = fw.timed_out;
-    p->pwm_enable = (uint8_t)(hal_ax_host[0].pwm_enable && hal_ax_host[1].pwm_enable);
+    p->pwm_enable = both_enabled();
     p->q[0] = FW_REQ_EXT(fw.q[0], WMR_ODOMETRY_Q_FRAC_0);
     p->q[1] = FW_REQ_EXT(fw.q[1], WMR_ODOMETRY_Q_FRAC_1);
     p->q[2] = FW_REQ_EXT(fw.q[2], WMR_ODOMETRY_Q_FRAC_2);
@@ -293,38 +323,42 @@ void wmr_fwi_trace_enable(wmr_fw_t *w, uint8_t on) {
     w->s.sm.trace_n = 0;
 }
 uint32_t wmr_fwi_trace(wmr_fw_t *w, uint32_t *ticks, uint8_t *events, uint32_t max) {
-    uint32_t n = w->s.sm.trace_n < max ? w->s.sm.trace_n : max;
-    memcpy(ticks, w->trace_tick, n * sizeof(*ticks));
-    memcpy(events, w->trace_ev, n);
+    uint32_t n = (w->s.sm.trace_n < max) ? w->s.sm.trace_n : max;
+    (void)memcpy(ticks, w->trace_tick, n * sizeof(*ticks));
+    (void)memcpy(events, w->trace_ev, n);
     return n;
 }
 
 /* everything the firmware keeps between calls is the instance's s (the statics of fw_app.c
  * and fw_axis.c are scratch, written before they are read, and per thread) */
-uint32_t wmr_fw_state_size(void) { return (uint32_t)sizeof(((wmr_fw_t *)0)->s); }
-void wmr_fwi_state_save(wmr_fw_t *w, void *buf) { memcpy(buf, &w->s, sizeof(w->s)); }
-void wmr_fwi_state_load(wmr_fw_t *w, const void *buf) { memcpy(&w->s, buf, sizeof(w->s)); }
+uint32_t wmr_fw_state_size(void) { return (uint32_t)sizeof(wmr_fw_state_t); }
+void wmr_fwi_state_save(wmr_fw_t *w, void *buf) { (void)memcpy(buf, &w->s, sizeof(w->s)); }
+void wmr_fwi_state_load(wmr_fw_t *w, const void *buf) { (void)memcpy(&w->s, buf, sizeof(w->s)); }
 
 /* the protocol alone, on the instance's parser: its state is set aside meanwhile */
 uint32_t wmr_fwi_proto_roundtrip(wmr_fw_t *w, const uint8_t *frame, uint32_t n, uint8_t dir, uint8_t *out) {
     fw_parser_t rx;
     fw_counter_t cnt[FW_N_COUNTERS];
     fw_msg_t m;
-    uint32_t i, got = 0, len = 0;
+    uint32_t i;
+    uint8_t got = 0u;
+    uint32_t len = 0u;
     enter(w);
     rx = fw_rx;
-    memcpy(cnt, fw_cnt, sizeof(cnt));
+    (void)memcpy(cnt, fw_cnt, sizeof(cnt));
     fw_parser_init(dir);
     for (i = 0; i < n; i++) {
         fw_parser_push(frame[i]);
-        if (fw_parser_poll(0)) {
-            got = 1;
+        if (fw_parser_poll(0u) != 0u) {
+            got = 1u;
             break;
         }
     }
-    if (got && !fw_msg_decode(&m)) len = fw_msg_encode(&m, out);
+    if ((got != 0u) && (fw_msg_decode(&m) == 0u)) {
+        len = fw_msg_encode(&m, out);
+    }
     fw_rx = rx;
-    memcpy(fw_cnt, cnt, sizeof(cnt));
+    (void)memcpy(fw_cnt, cnt, sizeof(cnt));
     return len;
 }
 

@@ -12,10 +12,11 @@ FW_HOST_TLS hal_host_inst_t *hal_inst_cur;
 FW_HOST_TLS hal_axis_host_t *hal_ax_cur;
 
 void hal_host_reset(void) {
-    memset(hal_inst_cur, 0, sizeof(*hal_inst_cur));
+    (void)memset(hal_inst_cur, 0, sizeof(*hal_inst_cur));
     hal_ax_host[0].id = 0;
     hal_ax_host[1].id = HAL_AX_ID_WHEEL;
-    hal_ax_host[0].adc = hal_ax_host[1].adc = 512;
+    hal_ax_host[0].adc = 512u;
+    hal_ax_host[1].adc = 512u;
 }
 
 /* ---- motion board ---- */
@@ -27,10 +28,13 @@ uint16_t hal_uart_getc(void) {
 }
 
 uint8_t hal_uart_write(const uint8_t *p, uint8_t n) {
-    if (hal_host.tx_n + n > HAL_HOST_TX_SIZE) return 0;
-    memcpy(&hal_host.tx[hal_host.tx_n], p, n);
-    hal_host.tx_n += n;
-    return 1;
+    uint8_t ok = 0u;
+    if ((hal_host.tx_n + n) <= HAL_HOST_TX_SIZE) {
+        (void)memcpy(&hal_host.tx[hal_host.tx_n], p, n);
+        hal_host.tx_n += n;
+        ok = 1u;
+    }
+    return ok;
 }
 
 uint8_t hal_uart_tx_busy(void) { return 0; }
@@ -44,11 +48,17 @@ uint16_t hal_al_getc(void) {
 
 /* the request bus reaches both axes (each takes the frames addressed to it) */
 uint8_t hal_al_write(const uint8_t *p, uint8_t n) {
-    uint8_t k, i;
-    if (hal_host.bus_off) return 1;
-    for (k = 0; k < 2u; k++)
-        if (!hal_ax_host[k].cut)
-            for (i = 0; i < n; i++) (void)fw_ring_put(&hal_ax_host[k].rxr, hal_ax_host[k].rx, HAL_HOST_RX_MASK, p[i]);
+    uint8_t k;
+    uint8_t i;
+    if (hal_host.bus_off == 0u) {
+        for (k = 0; k < 2u; k++) {
+            if (hal_ax_host[k].cut == 0u) {
+                for (i = 0; i < n; i++) {
+                    (void)fw_ring_put(&hal_ax_host[k].rxr, hal_ax_host[k].rx, HAL_HOST_RX_MASK, p[i]);
+                }
+            }
+        }
+    }
     return 1;
 }
 
@@ -76,7 +86,9 @@ uint16_t hal_ax_link_getc(void) {
 }
 void hal_ax_link_write(const uint8_t *p, uint8_t n) {
     uint8_t i;
-    for (i = 0; i < n; i++) (void)fw_ring_put(&hal_host.alr, hal_host.al, HAL_HOST_RX_MASK, p[i]);
+    for (i = 0; i < n; i++) {
+        (void)fw_ring_put(&hal_host.alr, hal_host.al, HAL_HOST_RX_MASK, p[i]);
+    }
 }
 void hal_ax_irq_disable(void) {
     assert(!hal_ax_cur->irq_off && "critical sections do not nest");
