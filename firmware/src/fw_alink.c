@@ -102,42 +102,7 @@ static void fw_crc_run(void) __naked {
 }
 #pragma restore
 
-#if defined(__SDCC_pic16)
-/* sdcc's pic16 port builds a 24-bit table address in pseudo-registers for each of the four
- * reads (~105 cycles a byte); this loop sets TBLPTR from the index with one 8-bit add per
- * table (~45 cycles a byte, the same tables and the same steps). Its working bytes are
- * one block (one bank); the program memory of these parts is < 64 KB (TBLPTRU = 0).
- * Called from the background only, as the C it replaces (tools/pic_stack.py --check). */
-static struct {
-    uint8_t c[4];         /* the CRC, little-endian */
-    uint8_t i, n;
-} crc_s;
-static const uint8_t FW_DATA *crc_p;
 
-#define CRC_TBL(T, DST, SRC)                                                                    \
-    "\tMOVF\t_crc_s+4, 0, 1\n\tADDLW\tLOW(" T ")\n\tMOVWF\t0xFF6, 0\n\tMOVLW\tHIGH(" T ")\n" \
-    "\tBTFSC\t0xFD8, 0, 0\n\tADDLW\t0x01\n\tMOVWF\t0xFF7, 0\n\tTBLRD*\n\tMOVF\t0xFF5, 0, 0\n"   \
-    SRC "\tMOVWF\t" DST ", 1\n"
-
-uint32_t fw_crc32(const uint8_t FW_DATA *p, uint8_t n) {
-    crc_p = p;
-    crc_s.n = n;
-    crc_s.c[0] = crc_s.c[1] = crc_s.c[2] = crc_s.c[3] = 0xFFu;
-    if (n) {
-        __asm__("\tMOVFF\t_crc_p, 0xFE9\n\tMOVFF\t_crc_p+1, 0xFEA\n\tCLRF\t0xFF8, 0\n"
-                "\tBANKSEL\t_crc_s\n"
-                "fw_crc32_loop:\n"
-                "\tMOVF\t0xFEE, 0, 0\n\tXORWF\t_crc_s+0, 0, 1\n\tMOVWF\t_crc_s+4, 1\n"
-                CRC_TBL("_crc_t0", "_crc_s+0", "\tXORWF\t_crc_s+1, 0, 1\n")
-                CRC_TBL("_crc_t1", "_crc_s+1", "\tXORWF\t_crc_s+2, 0, 1\n")
-                CRC_TBL("_crc_t2", "_crc_s+2", "\tXORWF\t_crc_s+3, 0, 1\n")
-                CRC_TBL("_crc_t3", "_crc_s+3", "")
-                "\tDECFSZ\t_crc_s+5, 1, 1\n\tBRA\tfw_crc32_loop\n");
-    }
-    return ~((uint32_t)crc_s.c[0] | ((uint32_t)crc_s.c[1] << 8) | ((uint32_t)crc_s.c[2] << 16) |
-             ((uint32_t)crc_s.c[3] << 24));
-}
-#else
 uint32_t fw_crc32(const uint8_t FW_DATA *p, uint8_t n) {
     fw_crc_s.p = p;
     fw_crc_s.n = n;
