@@ -13,10 +13,7 @@
 
 #include "fw_fixed.h"
 
-#ifdef FW_HOST
-void fw_host_trace(uint8_t ev);
-void fw_host_busy(void);
-void fw_host_on_msg(const fw_msg_t *m);
+#ifdef FW_HOST /* the simulator's hooks, declared in fw_app.h */
 #define FW_TRACE(ev) fw_host_trace(ev)
 #define FW_BUSY() fw_host_busy()
 #define FW_ON_MSG() (fw_msg_decode(&fw_link.msg), fw_host_on_msg(&fw_link.msg))
