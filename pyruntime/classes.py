@@ -36,7 +36,7 @@ import numpy as np
 
 from pyruntime.plant import torque_step
 from pyruntime.scenarios import CIRCLE_STARTS, Result, Scenario, ScenarioError, _progress
-from pyruntime.twins import GeneratedMissingError, generated_dir
+from pyruntime.twins import GeneratedMissingError, check_robot, generated_dir, load_functions
 from wmrio.contract import Contract, ContractError, load_contract
 
 #: The scenarios of the other classes (the paper's step and circle figures).
@@ -108,28 +108,10 @@ def load_class_twins(robot, generated: str | Path | None = None) -> ClassTwins |
         n_x = contract["dynamics"].input("x").size
     except ContractError as e:
         raise GeneratedMissingError(f"{e} (ROBOT={robot.path})") from None
-    if contract.robot != robot.name:
-        raise GeneratedMissingError(f"{contract.path}: written for robot {contract.robot!r}, not "
-                                    f"{robot.name!r}; re-run `make derive ROBOT={robot.path}`")
+    check_robot(contract, robot)
     if n_q == 3 and n_x - n_q == 2:   # (delta_m, delta_s) = (2, 0), q = (x, y, phi)
         return None
-    folder = gen / "casadi"
-    f = {}
-    for name, spec in contract.functions.items():
-        path = folder / f"{name}.casadi"
-        if not path.is_file():
-            raise GeneratedMissingError(f"{path} not found: run `make derive ROBOT={robot.path}` first")
-        try:
-            fn = ca.Function.load(str(path))
-        except RuntimeError:
-            raise GeneratedMissingError(f"{path}: cannot load; re-run `make derive`") from None
-        got = (tuple(fn.numel_in(i) for i in range(fn.n_in())),
-               tuple(fn.numel_out(i) for i in range(fn.n_out())))
-        if got != spec.sizes:
-            raise GeneratedMissingError(f"{path}: {name} has inputs {got[0]} -> outputs {got[1]}, "
-                                        f"contract.json says {spec.sizes[0]} -> {spec.sizes[1]}; "
-                                        f"re-run `make derive`")
-        f[name] = fn
+    f = load_functions(contract, gen / "casadi")
     for need in ("dynamics", "output_point", "lyapunov"):
         if need not in f:
             raise GeneratedMissingError(f"{contract.path}: no function {need!r}; re-run `make derive`")

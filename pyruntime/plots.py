@@ -16,6 +16,16 @@ import numpy as np  # noqa: E402
 STAGE_COLOURS = {"approach": "#dde8f5", "turn": "#f7e3c6", "push": "#d9efd9", "done": "#eeeeee"}
 
 
+
+def _circle_axes(ax) -> None:
+    """The 10 m circle of the starts (figs. 8-9) on equal x, y axes [m]."""
+    th = np.linspace(0, 2 * math.pi, 200)
+    ax.plot(10 * np.cos(th), 10 * np.sin(th), ":", c="grey", lw=0.8)
+    ax.set_aspect("equal")
+    ax.grid(alpha=0.3)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+
 def _png(fig) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
@@ -62,12 +72,7 @@ def _circle(res) -> bytes:
         ax.plot(x[0, 0], x[0, 1], "o", c="k", ms=4)
         ax.plot(x[-1, 0], x[-1, 1], "x", c="r", ms=6)
     ax.plot(0, 0, "k+", ms=14)
-    th = np.linspace(0, 2 * math.pi, 200)
-    ax.plot(10 * np.cos(th), 10 * np.sin(th), ":", c="grey", lw=0.8)
-    ax.set_aspect("equal")
-    ax.grid(alpha=0.3)
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
+    _circle_axes(ax)
     law = "Lyapunov (fig. 8)" if res.scenario.law == "lyapunov" else "computed torque (fig. 9)"
     sil = "; solid: controller c, dashed: float" if "x_float" in res.traces[0] else ""
     ax.set_title(f"{res.scenario.name}: 8 starts on a 10 m circle, {law}\n"
@@ -221,12 +226,7 @@ def _class_circle(res) -> bytes:
                      label=f"start {j}" + (f": singular at {run['singular_at_s']:g} s"
                                            if "singular_at_s" in run else ""))
     ax.plot(sc.target[0], sc.target[1], "k+", ms=14)
-    th = np.linspace(0, 2 * math.pi, 200)
-    ax.plot(10 * np.cos(th), 10 * np.sin(th), ":", c="grey", lw=0.8)
-    ax.set_aspect("equal")
-    ax.grid(alpha=0.3)
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
+    _circle_axes(ax)
     ax.set_title("8 starts on a 10 m circle: paths of the tracked output\n"
                  "o start, x end, * law singular, + target", fontsize=9)
     ax2.set_xlabel("t [s]")

@@ -121,9 +121,7 @@ def load_twins(robot: Robot, generated: str | Path | None = None) -> Twins:
         lay = layouts(contract)
     except ContractError as e:
         raise GeneratedMissingError(str(e)) from None
-    if contract.robot != robot.name:
-        raise GeneratedMissingError(f"{contract.path}: written for robot {contract.robot!r}, not "
-                                    f"{robot.name!r}; re-run `make derive ROBOT={robot.path}`")
+    check_robot(contract, robot)
     for law in GAIN_LAWS:
         for key in ("Kp", "Kd"):
             try:
@@ -131,6 +129,20 @@ def load_twins(robot: Robot, generated: str | Path | None = None) -> Twins:
             except ContractError as e:
                 raise GeneratedMissingError(str(e)) from None
             robot.check_gain_size(law, key, n)
+    return Twins(robot=robot, folder=folder, contract=contract, layouts=lay,
+                 f=load_functions(contract, folder))
+
+
+def check_robot(contract, robot) -> None:
+    """contract.json was written for this robot file; one-line error otherwise."""
+    if contract.robot != robot.name:
+        raise GeneratedMissingError(f"{contract.path}: written for robot {contract.robot!r}, not "
+                                    f"{robot.name!r}; re-run `make derive ROBOT={robot.path}`")
+
+
+def load_functions(contract, folder: Path) -> dict:
+    """Every function of the contract from folder/<name>.casadi, its sizes (and constant
+    matrix, where the contract gives one) checked against contract.json; one-line error."""
     f = {}
     for name, spec in contract.functions.items():
         path = folder / f"{name}.casadi"
@@ -149,4 +161,4 @@ def load_twins(robot: Robot, generated: str | Path | None = None) -> Twins:
         if spec.matrix is not None:
             _check_matrix(name, fn, np.array(spec.matrix, float), path)
         f[name] = fn
-    return Twins(robot=robot, folder=folder, contract=contract, layouts=lay, f=f)
+    return f
