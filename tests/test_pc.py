@@ -163,7 +163,10 @@ def test_stream_decoder_counts_what_it_drops():
 def test_ctrl_c_stops_the_motors(tmp_path, fw_build):
     import signal
     p, port, url, out = _start_robot(tmp_path, fw_build, "--duration", "8")
-    pc = subprocess.Popen([PY, "-m", "pyruntime", "pc", "--port", port, "--camera", url],
+    # --link-timeout 2.0 as in _pc: at the default 0.5 s a TELEMETRY stall of the quarter-speed
+    # robot on a loaded machine ends the PC as a link loss (exit 1) before Ctrl-C arrives
+    pc = subprocess.Popen([PY, "-m", "pyruntime", "pc", "--port", port, "--camera", url,
+                           "--link-timeout", "2.0"],
                           cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lines = []
     while True:
@@ -173,9 +176,9 @@ def test_ctrl_c_stops_the_motors(tmp_path, fw_build):
         if "mode 2" in line:             # computed torque is driving the robot
             break
     pc.send_signal(signal.SIGINT)
-    rest, _ = pc.communicate(timeout=60)
+    rest, err = pc.communicate(timeout=60)
     s = _finish(p, out)
-    assert pc.returncode == 0 and "stopped by Ctrl-C" in rest
+    assert pc.returncode == 0 and "stopped by Ctrl-C" in rest, "".join(lines[-3:]) + rest + err
     assert s["modes"][-1][1] == 0 and s["firmware_status"]["link_timeouts"] == 0
 
 
