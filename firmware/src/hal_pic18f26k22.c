@@ -2,10 +2,10 @@
  * [motion_board]).
  *
  *   Timer2   the motion tick: Fosc/4, prescale 1:16, PR2 = FW_MOTION_TICK_CYCLES / 160 - 1,
- *            postscale 1:10, interrupt (high priority) every 1/motion_hz; no reload jitter
- *   EUSART1  RC6/RC7, the PC link at FW_UART_BAUD, low-priority interrupts, receive ring
+ *            postscale 1:10, interrupt (low priority) every 1/motion_hz; no reload jitter
+ *   EUSART1  RC6/RC7, the PC link at FW_UART_BAUD, high-priority interrupts, receive ring
  *   EUSART2  RB6/RB7, the axis link at FW_AL_BAUD to the 4-wire RS-485 bus (the request
- *            pair driven by this board), low-priority interrupts, receive ring
+ *            pair driven by this board), high-priority interrupts, receive ring
  * Bit values are written as masks on whole registers (DS41412 names in the comments). */
 #include <pic18fregs.h>
 #include "hal.h"
@@ -19,7 +19,7 @@
 #error "the motion tick must be a multiple of 160 cycles up to 40960 (Timer2 1:16, 1:10)"
 #endif
 
-/* the rings and send pointers; the interrupt side is isr_low (main_motion_pic.c, assembly:
+/* the rings and send pointers; the interrupt side is isr_high (main_motion_pic.c, assembly:
  * a byte every 10 us on the axis link, 56 interrupts per motion period) */
 uint8_t rx_buf[RX_MASK + 1u];
 volatile uint8_t rx_head, rx_tail;
@@ -45,7 +45,7 @@ void hal_init(void) {
     PR2 = (uint8_t)(FW_MOTION_TICK_CYCLES / 160 - 1);
     TMR2 = 0;
     T2CON = (uint8_t)(0x48u | 0x04u | 0x02u);
-    IPR1 |= 0x02;             /* TMR2IP high */
+    IPR1 &= (uint8_t)~0x02u;  /* TMR2IP low */
     PIE1 |= 0x02;             /* TMR2IE */
 
     /* EUSART1: BRG16 + BRGH, 8N1 */
@@ -54,7 +54,7 @@ void hal_init(void) {
     SPBRG1 = (uint8_t)(FW_UART_SPBRG & 0xFF);
     TXSTA1 = 0x24;            /* TXEN, BRGH */
     RCSTA1 = 0x90;            /* SPEN, CREN */
-    IPR1 &= (uint8_t)~0x30u;  /* RC1IP, TX1IP low */
+    IPR1 |= 0x30;             /* RC1IP, TX1IP high */
     PIE1 |= 0x20;             /* RC1IE */
     /* EUSART2 at FW_AL_BAUD: Fosc / (4 (n + 1)) with n = FW_AL_SPBRG_MOTION (BRG16 + BRGH).
      * When n + 1 is a multiple of 4 (16 at 1 Mbaud from 64 MHz) the 8-bit generator gives
@@ -72,7 +72,7 @@ void hal_init(void) {
 #endif
     TXSTA2 = 0x24;
     RCSTA2 = 0x90;
-    IPR3 &= (uint8_t)~0x30u;  /* RC2IP, TX2IP low */
+    IPR3 |= 0x30;             /* RC2IP, TX2IP high */
     PIE3 |= 0x20;             /* RC2IE */
 }
 
@@ -103,9 +103,9 @@ uint8_t hal_uart_write(const uint8_t FW_DATA *p, uint8_t n) {
 
 uint32_t hal_uart_rx_overflows(void) {
     uint32_t v;
-    INTCON &= (uint8_t)~0x40u; /* GIEL off while reading the 32-bit counter */
+    INTCON &= (uint8_t)~0x80u; /* GIEH off while reading the 32-bit counter */
     v = rx_lost;
-    INTCON |= 0x40;
+    INTCON |= 0x80;
     return v;
 }
 

@@ -34,10 +34,11 @@ typedef struct {
 } hal_al_rd_t;
 extern hal_al_rd_t hal_al_rd; /* its scratch block (hal_pic18f26k22.c) */
 
-extern uint8_t isr_low_ctx[5]; /* isr_low's saved STATUS, W, BSR, FSR0L, FSR0H */
+extern uint8_t isr_link_ctx[2]; /* isr_high's saved FSR0L, FSR0H */
 
-/* the low-priority interrupt (EUSART2, the axis link, then EUSART1, the PC) is isr_low in
+/* the high-priority interrupt (EUSART2, the axis link, then EUSART1, the PC) is isr_high in
  * main_motion_pic.c, in assembly: it fills the rings and sends from the pointers above; a
- * full ring drops the byte (the link's CRC catches it; the PC's is counted in rx_lost) */
+ * full ring drops the byte (the link's CRC catches it; the PC's is counted in rx_lost).
+ * The motion tick is the low-priority interrupt (isr_low). */
 
 #endif

@@ -16,35 +16,42 @@
 #pragma stack 0x300 256
 #endif
 
-/* high priority: the motion tick (PC-link watchdog, release of the motion step) */
-void isr_high(void) __interrupt(1) {
+/* low priority: the motion tick (PC-link watchdog, release of the motion step); the link
+ * interrupt below may nest inside it (a byte every 160 cycles on the axis link) */
+void isr_low(void) __interrupt(2) {
     if (hal_pic_tick_pending() != 0u) fw_tick_isr();
 }
 
-/* low priority: PC link and axis link, ~56 entries per motion period (36 reply bytes, 20
- * request bytes at 1 Mbaud). Written in assembly: sdcc's prologue and epilogue of the C
- * version saved and restored 16 registers (~50 cycles of its ~100 per entry); this saves
- * the four it uses (W, STATUS, BSR, FSR0) into isr_low_ctx (tools/pil/image_run.py finds
- * the entries and exits by the writes and reads of isr_low_ctx[0]). In order: EUSART2 receive
- * (RC2IF: al_buf[al_head] = RCREG2, the head advances unless the ring is full), its
- * overrun restart, transmit (TX2IE and TX2IF: TXREG2 = *al_p++, TX2IE off after the last
- * byte), then EUSART1 the same with rx_lost counted. SFRs by address (access bank). */
-uint8_t isr_low_ctx[5]; /* STATUS, W, BSR, FSR0L, FSR0H (hal_pic18f26k22.h) */
-#define HAL_RX_RING(RCIF_REG, RCIF_BIT, RCREG, BUF, HEAD, TAIL, MASK, FULL, L) \
-    "\tBTFSS\t" RCIF_REG ", " RCIF_BIT ", 0\n\tBRA\t" L "_done\n" \
+/* high priority: PC link and axis link, ~56 entries per motion period (36 reply bytes, 20
+ * request bytes at 1 Mbaud). Written in assembly, and high priority so that W, STATUS and
+ * BSR come back from the shadow registers (RETFIE 1: only the high-priority interrupt may
+ * use them, and no other code does); it saves FSR0 only, into isr_link_ctx
+ * (tools/pil/image_run.py finds the entries and exits by the write and the read of
+ * isr_link_ctx[0]). One source per entry, the axis link's first (a source still pending
+ * enters again at once): EUSART2 receive (RC2IF: al_buf[al_head] = RCREG2, the head
+ * advances unless the ring is full; then its overrun restart), transmit (TX2IE and TX2IF:
+ * TXREG2 = *al_p++, TX2IE off after the last byte), then EUSART1 the same with rx_lost
+ * counted. SFRs by address (access bank); every path leaves through one epilogue. */
+uint8_t isr_link_ctx[2]; /* FSR0L, FSR0H (hal_pic18f26k22.h) */
+void isr_link(void) __naked;
+#define HAL_RX_RING(RCIF_REG, RCIF_BIT, RCREG, BUF, HEAD, TAIL, MASK, FULL, L, NEXT) \
+    "\tBTFSS\t" RCIF_REG ", " RCIF_BIT ", 0\n\tBRA\t" NEXT "\n" \
     "\tBANKSEL\t" HEAD "\n\tMOVF\t" HEAD ", 0, 1\n\tLFSR\t0, " BUF "\n" \
     "\tMOVFF\t" RCREG ", 0xFEB\n" /* PLUSW0: BUF[head] */ \
     "\tINCF\t0xFE8, 0, 0\n\tANDLW\t" MASK "\n" \
     "\tBANKSEL\t" TAIL "\n\tCPFSEQ\t" TAIL ", 1\n\tBRA\t" L "_put\n" FULL "\tBRA\t" L "_done\n" \
     L "_put:\n\tBANKSEL\t" HEAD "\n\tMOVWF\t" HEAD ", 1\n" L "_done:\n"
-#define HAL_TX_PTR(TXIE_REG, TXIF_REG, BIT, TXREG, PTR, N, L) \
-    "\tBTFSS\t" TXIE_REG ", " BIT ", 0\n\tBRA\t" L "_done\n" \
-    "\tBTFSS\t" TXIF_REG ", " BIT ", 0\n\tBRA\t" L "_done\n" \
+#define HAL_TX_PTR(TXIE_REG, TXIF_REG, BIT, TXREG, PTR, N, NEXT) \
+    "\tBTFSS\t" TXIE_REG ", " BIT ", 0\n\tBRA\t" NEXT "\n" \
+    "\tBTFSS\t" TXIF_REG ", " BIT ", 0\n\tBRA\t" NEXT "\n" \
     "\tMOVFF\t" PTR ", 0xFE9\n\tMOVFF\t" PTR "+1, 0xFEA\n\tMOVFF\t0xFEE, " TXREG "\n" \
     "\tMOVFF\t0xFE9, " PTR "\n\tMOVFF\t0xFEA, " PTR "+1\n" \
-    "\tBANKSEL\t" N "\n\tDECF\t" N ", 1, 1\n\tBTFSC\t0xFD8, 2, 0\n\tBCF\t" TXIE_REG ", " BIT ", 0\n" L "_done:\n"
+    "\tBANKSEL\t" N "\n\tDECF\t" N ", 1, 1\n\tBTFSC\t0xFD8, 2, 0\n\tBCF\t" TXIE_REG ", " BIT ", 0\n" \
+    "\tBRA\tisr_h_exit\n"
+/* an overrun stops the receiver: restart it (CREN off, on) */
 #define HAL_OERR(RCSTA, L, LOST) \
-    "\tBTFSS\t" RCSTA ", 1, 0\n\tBRA\t" L "_done\n\tBCF\t" RCSTA ", 4, 0\n\tBSF\t" RCSTA ", 4, 0\n" LOST L "_done:\n"
+    "\tBTFSS\t" RCSTA ", 1, 0\n\tBRA\tisr_h_exit\n\tBCF\t" RCSTA ", 4, 0\n\tBSF\t" RCSTA ", 4, 0\n" LOST \
+    "\tBRA\tisr_h_exit\n"
 /* rx_lost++ (uint32, each byte banked: the carry runs up) */
 #define HAL_LOST_INC(L) \
     "\tBANKSEL\t_rx_lost\n\tINCF\t_rx_lost, 1, 1\n\tBNC\t" L "_lost\n" \
@@ -52,21 +59,27 @@ uint8_t isr_low_ctx[5]; /* STATUS, W, BSR, FSR0L, FSR0H (hal_pic18f26k22.h) */
     "\tBANKSEL\t_rx_lost+2\n\tINCF\t_rx_lost+2, 1, 1\n\tBNC\t" L "_lost\n" \
     "\tBANKSEL\t_rx_lost+3\n\tINCF\t_rx_lost+3, 1, 1\n" L "_lost:\n"
 /* the ring masks as assembly literals below (gpasm takes no C suffix) */
-typedef char isr_low_masks_match[AL_MASK == 127u && RX_MASK == 31u ? 1 : -1];
+typedef char isr_link_masks_match[AL_MASK == 127u && RX_MASK == 31u ? 1 : -1];
 #pragma save
 #pragma disable_warning 85
-void isr_low(void) __interrupt(2) __naked {
+void isr_link(void) __naked {
     __asm__(
-        "\tMOVFF\t0xFD8, _isr_low_ctx\n\tMOVFF\t0xFE8, _isr_low_ctx+1\n\tMOVFF\t0xFE0, _isr_low_ctx+2\n"
-        "\tMOVFF\t0xFE9, _isr_low_ctx+3\n\tMOVFF\t0xFEA, _isr_low_ctx+4\n"
-        HAL_RX_RING("0xFA4", "5", "0xF74", "_al_buf", "_al_head", "_al_tail", "127", "", "isr_l_rc2")
-        HAL_OERR("0xF71", "isr_l_oe2", "")
-        HAL_TX_PTR("0xFA3", "0xFA4", "4", "0xF73", "_al_p", "_al_n", "isr_l_tx2")
-        HAL_RX_RING("0xF9E", "5", "0xFAE", "_rx_buf", "_rx_head", "_rx_tail", "31", HAL_LOST_INC("isr_l_rf1"), "isr_l_rc1")
-        HAL_OERR("0xFAB", "isr_l_oe1", HAL_LOST_INC("isr_l_ol1"))
-        HAL_TX_PTR("0xF9D", "0xF9E", "4", "0xFAD", "_tx_p", "_tx_n", "isr_l_tx1")
-        "\tMOVFF\t_isr_low_ctx+4, 0xFEA\n\tMOVFF\t_isr_low_ctx+3, 0xFE9\n\tMOVFF\t_isr_low_ctx+2, 0xFE0\n"
-        "\tMOVFF\t_isr_low_ctx+1, 0xFE8\n\tMOVFF\t_isr_low_ctx, 0xFD8\n\tRETFIE\t0\n");
+        "\tMOVFF\t0xFE9, _isr_link_ctx\n\tMOVFF\t0xFEA, _isr_link_ctx+1\n"
+        HAL_RX_RING("0xFA4", "5", "0xF74", "_al_buf", "_al_head", "_al_tail", "127", "", "isr_h_rc2", "isr_h_tx2")
+        HAL_OERR("0xF71", "isr_h_oe2", "")
+        "isr_h_tx2:\n"
+        HAL_TX_PTR("0xFA3", "0xFA4", "4", "0xF73", "_al_p", "_al_n", "isr_h_rc1")
+        "isr_h_rc1:\n"
+        HAL_RX_RING("0xF9E", "5", "0xFAE", "_rx_buf", "_rx_head", "_rx_tail", "31", HAL_LOST_INC("isr_h_rf1"), "isr_h_rc1", "isr_h_tx1")
+        HAL_OERR("0xFAB", "isr_h_oe1", HAL_LOST_INC("isr_h_ol1"))
+        "isr_h_tx1:\n"
+        HAL_TX_PTR("0xF9D", "0xF9E", "4", "0xFAD", "_tx_p", "_tx_n", "isr_h_exit")
+        "isr_h_exit:\n"
+        "\tMOVFF\t_isr_link_ctx+1, 0xFEA\n\tMOVFF\t_isr_link_ctx, 0xFE9\n\tRETFIE\t1\n");
+}
+/* the vector (its body would overlap the low vector at 0x18) */
+void isr_high(void) __interrupt(1) __naked {
+    __asm__("\tGOTO\t_isr_link\n");
 }
 #pragma restore
 

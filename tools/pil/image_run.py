@@ -374,8 +374,17 @@ def motion_run(image: Path, seconds: float = 1.0, timeout: float = 1800) -> dict
     with tempfile.TemporaryDirectory(prefix="image_motion_") as tmp:
         logf = Path(tmp) / "run.log"
         idle_addr = _addr(syms, "al_tail")
-        # the low-priority handler in assembly marks its entry and exit by its save slot
-        markers = {"isr_low": (_addr(syms, "isr_low_ctx"), "Wrote")} if "_isr_low_ctx" in syms else None
+        # the link's handler in assembly marks its entry and exit by its save slot: the
+        # high-priority one (isr_link_ctx, the tick on the low vector) or, in images built
+        # before, the low-priority one (isr_low_ctx, the tick on the high vector)
+        if "_isr_link_ctx" in syms:
+            markers, tick_isr = {"isr_high": (_addr(syms, "isr_link_ctx"), "Wrote")}, "isr_low"
+            # the high vector is a GOTO to the handler, isr_link: it stands for isr_high
+            ranges = [("isr_high" if f == "isr_link" else f, a, b) for f, a, b in ranges if f != "isr_high"]
+        elif "_isr_low_ctx" in syms:
+            markers, tick_isr = {"isr_low": (_addr(syms, "isr_low_ctx"), "Wrote")}, "isr_high"
+        else:
+            markers, tick_isr = None, "isr_high"
         lines = _setup(cod, MOTION, bauds) + [f"log on {logf}"] + _log_lines(markers) + [
             f"log w 0x{MOTION.t2con:x}", f"log r 0x{idle_addr:x}"]
         # start-up: run to the timer start, then schedule everything against it
@@ -395,7 +404,7 @@ def motion_run(image: Path, seconds: float = 1.0, timeout: float = 1800) -> dict
     # the routine of the background's poll that reads al_tail (once per call)
     names = {n for n, _, _ in ranges}
     idle_fn = next(f for f in ("hal_al_read_run", "hal_al_read", "hal_al_getc") if f in names or f == "hal_al_getc")
-    res = analyse(acc, ranges, cal, "isr_high", t2 + 1, P, t_end, idle_fn, idle_addr, markers)
+    res = analyse(acc, ranges, cal, tick_isr, t2 + 1, P, t_end, idle_fn, idle_addr, markers)
     c = _dump_u32(text, cnt, 19)
     names = wmr_fw.STATUS_FIELDS
     status = dict(zip(names, c))
