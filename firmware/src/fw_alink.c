@@ -123,8 +123,6 @@ uint32_t fw_crc32(const uint8_t FW_DATA *p, uint8_t n) {
     return ~((uint32_t)c0 | ((uint32_t)c1 << 8) | ((uint32_t)c2 << 16) | ((uint32_t)c3 << 24));
 }
 #endif
-/* zlib's crc32 over data followed by its own CRC (little-endian) is always this */
-#define CRC_RESIDUE 0x2144DF1CUL
 
 void fw_al_rx_init(fw_al_rx_t FW_DATA *r, uint8_t ta_lo, uint8_t ta_hi) {
     r->n = r->cons = r->len = 0;
@@ -180,7 +178,7 @@ uint8_t fw_al_poll(fw_al_rx_t FW_DATA *r) {
         }
         if (r->n < len) return 0;
         r->len = 0;
-        if (fw_crc32(&r->buf[1], (uint8_t)(len - 1u)) == CRC_RESIDUE) {
+        if (fw_crc32(&r->buf[1], (uint8_t)(len - 1u)) == FW_AL_CRC_RESIDUE) {
             r->cons = len;
             return 1;
         }

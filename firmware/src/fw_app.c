@@ -126,12 +126,21 @@ static int16_t sat16(int32_t v) {
     if (v < INT16_MIN) return INT16_MIN;
     return (int16_t)v;
 }
+/* the same in line on a variable v (int32), in place: no call, no copy of the argument */
+#define SAT16_IN(v)                                   \
+    do {                                              \
+        if ((v) > INT16_MAX) (v) = INT16_MAX;         \
+        else if ((v) < INT16_MIN) (v) = INT16_MIN;    \
+    } while (0)
+/* a background counter: fw_cnt_inc in line (a constant index: one 32-bit increment) */
+#define CNT_INC(i) (fw_cnt[i]++)
 
 /* r = round(sat16(v) * MUL / 2^S), half up, 1 <= S <= 30 (|product| < 2^30: the rounding term
  * fits): the speeds (background only; v a variable) */
 #define SCALE(r, v, MUL, S)                                   \
     do {                                                      \
-        FW_MUL16_BG(v, sat16(v), MUL);                        \
+        SAT16_IN(v);                                          \
+        FW_MUL16_BG(v, (int16_t)(v), MUL);                    \
         (r) = FW_ASR32((v) + ((int32_t)1 << ((S) - 1)), S);   \
     } while (0)
 
@@ -270,42 +279,57 @@ void fw_tick_isr(void) {
 
 /* ------------------------------------------------------------------ motion loop */
 
-static FW_HOST_TLS uint16_t ms_enc[2]; /* the encoders latched at this release */
-
-/* wheel k: counts -> speed window and dtheta = (d * MUL) >> SHR in the odometry's format,
- * with the rounding residual carried over so that the sum of the increments tracks the
- * counts exactly. K: the wheel whose scale is used (one loop when both wheels share it). */
+/* wheel k (a constant): counts -> speed window and dtheta = (d * MUL) >> SHR in the
+ * odometry's format, with the rounding residual carried over so that the sum of the
+ * increments tracks the counts exactly. K: the wheel whose scale is used. Fixed addresses
+ * throughout (sdcc: no pointer arithmetic), h the window's row of this step. */
 #define WHEEL(k, K)                                                                         \
     do {                                                                                    \
-        w = &fw.whl[k];                                                                     \
-        d = (int16_t)(uint16_t)(ms_enc[k] - w->enc_prev); /* mod 2^16: wrap is harmless */ \
-        w->enc_prev = ms_enc[k];                                                            \
-        w->vel_sum += (int32_t)d - h[k];                                                    \
+        d = (int16_t)(uint16_t)(fw.enc_snap[k] - fw.whl[k].enc_prev); /* mod 2^16: wrap is harmless */ \
+        fw.whl[k].enc_prev = fw.enc_snap[k];                                                \
+        fw.whl[k].vel_sum += (int32_t)d - h[k];                                             \
         h[k] = d;                                                                           \
         FW_MUL16_BG(acc, d, FW_K_DTHETA_MUL_##K);                                           \
-        acc += w->dth_res;                                                                  \
-        w->dth_res = acc & (((int32_t)1 << FW_K_DTHETA_SHR_##K) - 1); /* acc - (acc >> s) 2^s */ \
-        acc >>= FW_K_DTHETA_SHR_##K;                                                        \
-        fw_law.step.odo.dth[k] = (fw_odometry_dtheta_t)(FW_ODOMETRY_DTHETA_BITS == 16 ? sat16(acc) : acc); \
+        acc += fw.whl[k].dth_res;                                                           \
+        fw.whl[k].dth_res = acc & (((int32_t)1 << FW_K_DTHETA_SHR_##K) - 1); /* acc - (acc >> s) 2^s */ \
+        acc = FW_ASR32(acc, FW_K_DTHETA_SHR_##K);                                           \
+        if (FW_ODOMETRY_DTHETA_BITS == 16) SAT16_IN(acc);                                   \
+        fw_law.step.odo.dth[k] = (fw_odometry_dtheta_t)acc;                                 \
     } while (0)
-#define MS_SAME_WHEELS (FW_K_DTHETA_MUL_0 == FW_K_DTHETA_MUL_1 && FW_K_DTHETA_SHR_0 == FW_K_DTHETA_SHR_1)
 
 /* The motion step in three functions, so that the one calling the law has next to no
  * registers of its own to save: sdcc's pic16 prologue pushes every pseudo-register a
  * function uses, and the law's call chain is the deepest use of the software stack. */
 static FW_HOST_TLS uint8_t ms_rel; /* the release being served */
 
-/* both axes' requests, back to back on the bus: i_ref and the bridge mode */
+/* both axes' requests, back to back on the bus: i_ref and the bridge mode. The frames are
+ * built in place at fixed offsets, as fw_al_req_encode builds them (fw_alink.h; the fuzz
+ * test checks that encoder against an independent one, the host tests this one through
+ * the axes' decoding): no call per frame, no copy of the request. */
+#define AL_REQ_BUILD(k, mode_)                                                          \
+    do {                                                                                \
+        f = &fw.al_tx[(k) * FW_AL_REQ_FRAME];                                           \
+        f[0] = FW_AL_SYNC;                                                              \
+        f[1] = (uint8_t)(FW_AL_REQ | (k));                                              \
+        f[2] = fw.al_seq;                                                               \
+        f[3] = (mode_);                                                                 \
+        f[4] = (uint8_t)(uint16_t)fw.io.i_ref[k];                                       \
+        f[5] = (uint8_t)((uint16_t)fw.io.i_ref[k] >> 8);                                \
+        c = fw_crc32(&f[1], (uint8_t)(FW_AL_HDR - 1u + FW_AL_REQ_PAYLOAD));             \
+        f[6] = (uint8_t)c; /* shifts by whole bytes: byte moves on the PIC18 */         \
+        f[7] = (uint8_t)(c >> 8);                                                       \
+        f[8] = (uint8_t)(c >> 16);                                                      \
+        f[9] = (uint8_t)(c >> 24);                                                      \
+    } while (0)
+typedef char ms_req_layout[FW_AL_REQ_FRAME == 10u && FW_AL_HDR == 3u && FW_AL_REQ_PAYLOAD == 3u ? 1 : -1];
 static void ms_request(void) {
-    fw_al_req_t q;
-    uint8_t k;
+    uint32_t c;
+    uint8_t FW_DATA *f;
+    uint8_t mode = fw.motors_on ? FW_AL_MODE_ON : FW_AL_MODE_OFF;
     fw.al_seq++;
-    q.mode = fw.motors_on ? FW_AL_MODE_ON : FW_AL_MODE_OFF;
-    for (k = 0; k < 2u; k++) {
-        q.i_ref = (int16_t)fw.io.i_ref[k];
-        fw_al_req_encode(&fw.al_tx[k * FW_AL_REQ_FRAME], k, fw.al_seq, &q);
-    }
-    if (!hal_al_write(fw.al_tx, (uint8_t)sizeof(fw.al_tx))) fw_cnt_inc(FW_CNT_AXIS_TX_DROPPED);
+    AL_REQ_BUILD(0u, mode);
+    AL_REQ_BUILD(1u, mode);
+    if (!hal_al_write(fw.al_tx, (uint8_t)sizeof(fw.al_tx))) CNT_INC(FW_CNT_AXIS_TX_DROPPED);
     fw.al_sent = 1;
 }
 
@@ -313,36 +337,28 @@ static void ms_request(void) {
 static void ms_sense(void) {
     int16_t d;
     int16_t FW_DATA *h;
-    fw_wheel_t FW_DATA *w;
     int32_t acc;
-#if MS_SAME_WHEELS
-    uint8_t k;
-#endif
 
     /* the replies to the last requests: an axis that did not answer is counted; its
      * encoder holds its last value (the counts are absolute: none are lost) */
     if (fw.al_sent) {
-        if (!fw.al_fresh[0]) fw_cnt_inc(FW_CNT_AXIS_TIMEOUTS_R);
-        if (!fw.al_fresh[1]) fw_cnt_inc(FW_CNT_AXIS_TIMEOUTS_L);
+        if (!fw.al_fresh[0]) CNT_INC(FW_CNT_AXIS_TIMEOUTS_R);
+        if (!fw.al_fresh[1]) CNT_INC(FW_CNT_AXIS_TIMEOUTS_L);
     }
     fw.al_fresh[0] = fw.al_fresh[1] = 0;
     /* this period's requests first (the current reference of the last step), so that the
      * replies come back while this step computes: the bus is busy 0.6 ms of the period */
     ms_request();
-    ms_enc[0] = fw.enc_snap[0];
-    ms_enc[1] = fw.enc_snap[1];
+    /* the encoders latched at this release: fw.enc_snap (the replies change it only in
+     * fw_axis_link_poll, not during the step) */
     if (!fw.have_enc) {
         fw.have_enc = 1;
-        fw.whl[0].enc_prev = ms_enc[0];
-        fw.whl[1].enc_prev = ms_enc[1];
+        fw.whl[0].enc_prev = fw.enc_snap[0];
+        fw.whl[1].enc_prev = fw.enc_snap[1];
     }
     h = fw.vel_hist[fw.vel_pos];
-#if MS_SAME_WHEELS
-    for (k = 0; k < 2u; k++) WHEEL(k, 0);
-#else
-    WHEEL(0, 0);
-    WHEEL(1, 1);
-#endif
+    WHEEL(0u, 0);
+    WHEEL(1u, 1);
     fw.vel_pos = (uint8_t)((fw.vel_pos + 1u) & (FW_VEL_WINDOW - 1u));
 
     /* pose: odometry over this period (eq. 10 integrated by the generated code) */
@@ -434,7 +450,7 @@ static void ms_publish(void) {
     fw.done = ms_rel;
     FW_TRACE(FW_EV_MOTION_END);
     if (fw.release != ms_rel) { /* the next release came before we finished */
-        fw_cnt_inc(FW_CNT_MOTION_LATE);
+        CNT_INC(FW_CNT_MOTION_LATE);
         fw.late_flag = 1;
     }
 }
@@ -444,7 +460,7 @@ void fw_motion_step(void) {
     ms_rel = fw.release;
     gap = (uint8_t)(ms_rel - fw.done);
     if (gap == 0) return;
-    while (--gap) fw_cnt_inc(FW_CNT_MOTION_SKIPPED); /* releases never served */
+    while (--gap) CNT_INC(FW_CNT_MOTION_SKIPPED); /* releases never served */
     FW_TRACE(FW_EV_MOTION_START);
     ms_sense();
     ms_law();
@@ -495,33 +511,97 @@ static uint8_t al_read(uint8_t FW_DATA *d, uint8_t n) {
 #define AL_READ(d, n) al_read(d, n)
 #endif
 
+/* the reply in B (a valid frame: TA at B[1], SEQ at B[2]; B an array at a fixed address)
+ * -> the axis's state, if it answers the latest request (axis_stale otherwise). Each
+ * little-endian field is stored as its two bytes (both targets are little-endian,
+ * fw_port.h): byte moves at fixed addresses on the PIC18. */
+#define AL_PUT16(dst, B, i)                                \
+    do {                                                   \
+        ((uint8_t FW_DATA *)&(dst))[0] = (B)[i];           \
+        ((uint8_t FW_DATA *)&(dst))[1] = (B)[(i) + 1u];    \
+    } while (0)
+#define AL_TAKE(k, B)                                      \
+    do {                                                   \
+        fw.al_flags[k] = (B)[3];                           \
+        AL_PUT16(fw.enc_snap[k], B, 4u);                   \
+        AL_PUT16(fw.io.i_meas[k], B, 6u);                  \
+        AL_PUT16(fw.io.duty[k], B, 8u);                    \
+        AL_PUT16(fw.al_overruns[k], B, 10u);               \
+        AL_PUT16(fw.al_link_bad[k], B, 12u);               \
+        fw.al_fresh[k] = 1;                                \
+    } while (0)
+#define AL_REPLY(B)                                                      \
+    do {                                                                 \
+        if ((B)[2] != fw.al_seq) { /* a late reply to an older request */ \
+            CNT_INC(FW_CNT_AXIS_STALE);                                  \
+        } else if ((B)[1] & 1u) {                                        \
+            AL_TAKE(1u, B);                                              \
+        } else {                                                         \
+            AL_TAKE(0u, B);                                              \
+        }                                                                \
+    } while (0)
+typedef char al_rep_layout[FW_AL_REP_FRAME == 18u && FW_AL_HDR == 3u ? 1 : -1];
+static void al_reply_rx(void) { AL_REPLY(fw.al_rx.buf); }
+
+#if defined(__SDCC_pic16)
+/* a reply checked in place in the ring: its bytes 1 .. 13 (TA, SEQ, payload) copied to
+ * al_rep_s[1 ..] by al_rep_copy (assembly: 13 MOVFF POSTINC0, 26 cycles; sdcc's code for
+ * the same reads through a pointer cost ~300 a reply), then taken as from the receiver */
+static const uint8_t FW_DATA *al_rep_src;
+static uint8_t al_rep_s[14];
+#pragma save
+#pragma disable_warning 85
+#define AL__CP(i) "\tMOVFF\t0xFEE, _al_rep_s+" #i "\n"
+static void al_rep_copy(void) __naked {
+    __asm__("\tMOVFF\t_al_rep_src, 0xFE9\n\tMOVFF\t_al_rep_src+1, 0xFEA\n"
+            AL__CP(1) AL__CP(2) AL__CP(3) AL__CP(4) AL__CP(5) AL__CP(6) AL__CP(7)
+            AL__CP(8) AL__CP(9) AL__CP(10) AL__CP(11) AL__CP(12) AL__CP(13) "\tRETURN\n");
+}
+#pragma restore
+static void al_reply_ring(const uint8_t FW_DATA *b) {
+    al_rep_src = &b[1];
+    al_rep_copy();
+    AL_REPLY(al_rep_s);
+}
+#endif
+
 /* the axes' replies to the latest request: encoder, current, duty, bridge, counters. The
  * receiver takes the ring's bytes in runs up to its next decision (a sync byte, a TA, a
  * complete candidate: FW_AL_ROOM), and fw_al_poll looks only then: the same result as
- * pushing and polling byte by byte, at a fraction of the cycles (36 bytes per period). */
+ * pushing and polling byte by byte, at a fraction of the cycles (36 bytes per period).
+ * PIC: while the receiver holds nothing, a reply whole and in one piece at the ring's tail
+ * is checked and decoded in place, without a copy (the frame the receiver would accept
+ * first: a candidate at its first byte, complete), and fewer bytes than a reply wait in
+ * the ring (the receiver has no timeout: the bytes are decided in the same order). */
 void fw_axis_link_poll(void) {
-    fw_al_rep_t r;
-    uint8_t k, room, got;
+    uint8_t room, got;
+#if defined(__SDCC_pic16)
+    uint8_t t, u;
+    const uint8_t FW_DATA *b;
+#endif
     for (;;) {
+#if defined(__SDCC_pic16)
+        if (fw.al_rx.n == fw.al_rx.cons) { /* empty once the last frame is dropped */
+            fw.al_rx.n = fw.al_rx.cons = 0;
+            t = al_tail;
+            u = (uint8_t)((uint8_t)(al_head - t) & AL_MASK);
+            if (u < FW_AL_REP_FRAME) return;
+            if (t <= (uint8_t)(AL_MASK + 1u - FW_AL_REP_FRAME)) {
+                b = &al_buf[t];
+                if (b[0] == FW_AL_SYNC && (uint8_t)(b[1] & 0xFEu) == FW_AL_REP &&
+                    fw_crc32(&b[1], (uint8_t)(FW_AL_REP_FRAME - 1u)) == FW_AL_CRC_RESIDUE) {
+                    al_reply_ring(b);
+                    al_tail = (uint8_t)((uint8_t)(t + FW_AL_REP_FRAME) & AL_MASK);
+                    continue;
+                }
+            }
+        }
+#endif
         room = FW_AL_ROOM(fw.al_rx);
         got = AL_READ(FW_AL_END(fw.al_rx), room);
         fw.al_rx.n = (uint8_t)(fw.al_rx.n + got);
         if (got != room) return; /* the ring ran empty before the next decision */
-        while (fw_al_poll(&fw.al_rx)) {
-            if (fw.al_rx.buf[2] != fw.al_seq) { /* a late reply to an older request */
-                fw_cnt_inc(FW_CNT_AXIS_STALE);
-                continue;
-            }
-            k = (uint8_t)(fw.al_rx.buf[1] & 1u);
-            fw_al_rep_decode(&fw.al_rx, &r);
-            fw.enc_snap[k] = r.enc;
-            fw.io.i_meas[k] = r.i_meas;
-            fw.io.duty[k] = r.duty;
-            fw.al_flags[k] = r.flags;
-            fw.al_overruns[k] = r.overruns;
-            fw.al_link_bad[k] = r.link_bad;
-            fw.al_fresh[k] = 1;
-        }
+        while (fw_al_poll(&fw.al_rx)) al_reply_rx();
     }
 }
 

@@ -401,9 +401,16 @@ def motion_run(image: Path, seconds: float = 1.0, timeout: float = 1800) -> dict
         if os.environ.get("IMAGE_RUN_KEEP"):
             shutil.copy(logf, os.environ["IMAGE_RUN_KEEP"])
     t2 = _first_write(acc, MOTION.t2con)
-    # the routine of the background's poll that reads al_tail (once per call)
+    # the routine of the background's poll that reads al_tail (once per idle pass): the
+    # master's poll itself when it reads it (it looks at the ring before it reads from it),
+    # else the ring's reader
     names = {n for n, _, _ in ranges}
-    idle_fn = next(f for f in ("hal_al_read_run", "hal_al_read", "hal_al_getc") if f in names or f == "hal_al_getc")
+
+    def _reads(fn):
+        a, b = _in(ranges, fn)
+        return any(ad == idle_addr and k == "Read" and a <= p < b for _, p, k, ad, *_ in acc)
+    idle_fn = next(f for f in ("fw_axis_link_poll", "hal_al_read_run", "hal_al_read", "hal_al_getc")
+                   if f == "hal_al_getc" or (f in names and _reads(f)))
     res = analyse(acc, ranges, cal, tick_isr, t2 + 1, P, t_end, idle_fn, idle_addr, markers)
     c = _dump_u32(text, cnt, 19)
     names = wmr_fw.STATUS_FIELDS
