@@ -511,57 +511,76 @@ static uint8_t al_read(uint8_t FW_DATA *d, uint8_t n) {
 #define AL_READ(d, n) al_read(d, n)
 #endif
 
-/* the reply in B (a valid frame: TA at B[1], SEQ at B[2]; B an array at a fixed address)
- * -> the axis's state, if it answers the latest request (axis_stale otherwise). Each
- * little-endian field is stored as its two bytes (both targets are little-endian,
- * fw_port.h): byte moves at fixed addresses on the PIC18. */
-#define AL_PUT16(dst, B, i)                                \
-    do {                                                   \
-        ((uint8_t FW_DATA *)&(dst))[0] = (B)[i];           \
-        ((uint8_t FW_DATA *)&(dst))[1] = (B)[(i) + 1u];    \
-    } while (0)
+/* the reply in B (a valid frame: TA at B[1], SEQ at B[2]) -> the axis's state, if it
+ * answers the latest request (axis_stale otherwise) */
+#define AL_GET16(B, i) ((uint16_t)((uint16_t)(B)[i] | (uint16_t)((uint16_t)(B)[(i) + 1u] << 8)))
 #define AL_TAKE(k, B)                                      \
     do {                                                   \
         fw.al_flags[k] = (B)[3];                           \
-        AL_PUT16(fw.enc_snap[k], B, 4u);                   \
-        AL_PUT16(fw.io.i_meas[k], B, 6u);                  \
-        AL_PUT16(fw.io.duty[k], B, 8u);                    \
-        AL_PUT16(fw.al_overruns[k], B, 10u);               \
-        AL_PUT16(fw.al_link_bad[k], B, 12u);               \
+        fw.enc_snap[k] = AL_GET16(B, 4u);                  \
+        fw.io.i_meas[k] = (int16_t)AL_GET16(B, 6u);        \
+        fw.io.duty[k] = (int16_t)AL_GET16(B, 8u);          \
+        fw.al_overruns[k] = AL_GET16(B, 10u);              \
+        fw.al_link_bad[k] = AL_GET16(B, 12u);              \
         fw.al_fresh[k] = 1;                                \
     } while (0)
-#define AL_REPLY(B)                                                      \
-    do {                                                                 \
-        if ((B)[2] != fw.al_seq) { /* a late reply to an older request */ \
-            CNT_INC(FW_CNT_AXIS_STALE);                                  \
-        } else if ((B)[1] & 1u) {                                        \
-            AL_TAKE(1u, B);                                              \
-        } else {                                                         \
-            AL_TAKE(0u, B);                                              \
-        }                                                                \
-    } while (0)
 typedef char al_rep_layout[FW_AL_REP_FRAME == 18u && FW_AL_HDR == 3u ? 1 : -1];
-static void al_reply_rx(void) { AL_REPLY(fw.al_rx.buf); }
+static void al_reply_rx(void) {
+    if (fw.al_rx.buf[2] != fw.al_seq) { /* a late reply to an older request */
+        CNT_INC(FW_CNT_AXIS_STALE);
+    } else if (fw.al_rx.buf[1] & 1u) {
+        AL_TAKE(1u, fw.al_rx.buf);
+    } else {
+        AL_TAKE(0u, fw.al_rx.buf);
+    }
+}
 
 #if defined(__SDCC_pic16)
-/* a reply checked in place in the ring: its bytes 1 .. 13 (TA, SEQ, payload) copied to
- * al_rep_s[1 ..] by al_rep_copy (assembly: 13 MOVFF POSTINC0, 26 cycles; sdcc's code for
- * the same reads through a pointer cost ~300 a reply), then taken as from the receiver */
+/* a reply checked in place in the ring: its bytes 1 .. 13 (TA, SEQ, payload) copied over
+ * al_rep (the frame's layout: sdcc packs structs, both little-endian) by al_rep_copy
+ * (assembly: 13 MOVFF POSTINC0, 26 cycles), then taken field by field at fixed addresses
+ * (sdcc's code for the same reads through a pointer cost ~300 cycles a reply) */
+static struct {
+    uint8_t ta;
+    uint8_t seq;
+    uint8_t flags;
+    uint16_t enc;
+    int16_t i_meas;
+    int16_t duty;
+    uint16_t overruns;
+    uint16_t link_bad;
+} al_rep;
+typedef char al_rep_packed[sizeof(al_rep) == 13u ? 1 : -1];
 static const uint8_t FW_DATA *al_rep_src;
-static uint8_t al_rep_s[14];
 #pragma save
 #pragma disable_warning 85
-#define AL__CP(i) "\tMOVFF\t0xFEE, _al_rep_s+" #i "\n"
+#define AL__CP(i) "\tMOVFF\t0xFEE, _al_rep+" #i "\n"
 static void al_rep_copy(void) __naked {
     __asm__("\tMOVFF\t_al_rep_src, 0xFE9\n\tMOVFF\t_al_rep_src+1, 0xFEA\n"
-            AL__CP(1) AL__CP(2) AL__CP(3) AL__CP(4) AL__CP(5) AL__CP(6) AL__CP(7)
-            AL__CP(8) AL__CP(9) AL__CP(10) AL__CP(11) AL__CP(12) AL__CP(13) "\tRETURN\n");
+            AL__CP(0) AL__CP(1) AL__CP(2) AL__CP(3) AL__CP(4) AL__CP(5) AL__CP(6)
+            AL__CP(7) AL__CP(8) AL__CP(9) AL__CP(10) AL__CP(11) AL__CP(12) "\tRETURN\n");
 }
 #pragma restore
+#define AL_TAKE_REP(k)                       \
+    do {                                     \
+        fw.al_flags[k] = al_rep.flags;       \
+        fw.enc_snap[k] = al_rep.enc;         \
+        fw.io.i_meas[k] = al_rep.i_meas;     \
+        fw.io.duty[k] = al_rep.duty;         \
+        fw.al_overruns[k] = al_rep.overruns; \
+        fw.al_link_bad[k] = al_rep.link_bad; \
+        fw.al_fresh[k] = 1;                  \
+    } while (0)
 static void al_reply_ring(const uint8_t FW_DATA *b) {
     al_rep_src = &b[1];
     al_rep_copy();
-    AL_REPLY(al_rep_s);
+    if (al_rep.seq != fw.al_seq) {
+        CNT_INC(FW_CNT_AXIS_STALE);
+    } else if (al_rep.ta & 1u) {
+        AL_TAKE_REP(1u);
+    } else {
+        AL_TAKE_REP(0u);
+    }
 }
 #endif
 
