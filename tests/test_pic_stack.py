@@ -271,7 +271,7 @@ def test_isr_table_read_needs_saved_tblptr(tmp_path):
 # ---- the firmware image itself (toolchain only) ----------------------------------------
 
 # image: (device, stack end, part ROM, part RAM, the tick's handler, routines of the tick)
-IMAGES = {"motion": ("18f26k22", 0x400, 65536, 3896, "isr1", ["_fw_tick_isr"]),
+IMAGES = {"motion": ("18f26k22", 0x400, 65536, 3896, "isr2", ["_fw_tick_isr"]),
           "axis": ("18f4431", 0x300, 16384, 768, "isr2", ["_fw_axis_tick_isr", "_wmr_current_loop_1",
                                                           "_fw_mul16_isr"]),
           # the stand-in has the tick on the high vector (hal_axis_pic.h)

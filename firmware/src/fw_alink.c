@@ -6,7 +6,7 @@
  * that every step is 8-bit work on the PIC18: one table pointer per byte, four reads and
  * three XORs (1 KB of ROM; the 4-bit table's version cost ~8x the cycles: the axis link
  * checks 56 bytes per motion period). Generated from the polynomial 0xEDB88320. */
-const uint8_t FW_CODE fw_crc_t[1024] = {
+static const uint8_t FW_CODE fw_crc_t[1024] = {
     0x00, 0x00, 0x00, 0x00, 0x96, 0x30, 0x07, 0x77, 0x2C, 0x61, 0x0E, 0xEE, 0xBA, 0x51, 0x09, 0x99,
     0x19, 0xC4, 0x6D, 0x07, 0x8F, 0xF4, 0x6A, 0x70, 0x35, 0xA5, 0x63, 0xE9, 0xA3, 0x95, 0x64, 0x9E,
     0x32, 0x88, 0xDB, 0x0E, 0xA4, 0xB8, 0xDC, 0x79, 0x1E, 0xE9, 0xD5, 0xE0, 0x88, 0xD9, 0xD2, 0x97,
@@ -111,10 +111,16 @@ uint32_t fw_crc32(const uint8_t FW_DATA *p, uint8_t n) {
 }
 #else
 uint32_t fw_crc32(const uint8_t FW_DATA *p, uint8_t n) {
-    uint8_t c0 = 0xFFu, c1 = 0xFFu, c2 = 0xFFu, c3 = 0xFFu; /* the CRC, little-endian */
+    uint8_t c0 = 0xFFu; /* the CRC, little-endian */
+    uint8_t c1 = 0xFFu;
+    uint8_t c2 = 0xFFu;
+    uint8_t c3 = 0xFFu;
     const uint8_t FW_CODE *t;
-    for (; n; n--) {
-        t = &fw_crc_t[4u * (uint8_t)(c0 ^ *p++)];
+    const uint8_t FW_DATA *q = p;
+    uint8_t k;
+    for (k = n; k != 0u; k--) {
+        t = &fw_crc_t[4u * (uint8_t)(c0 ^ *q)];
+        q++;
         c0 = (uint8_t)(c1 ^ t[0]);
         c1 = (uint8_t)(c2 ^ t[1]);
         c2 = (uint8_t)(c3 ^ t[2]);
@@ -125,7 +131,9 @@ uint32_t fw_crc32(const uint8_t FW_DATA *p, uint8_t n) {
 #endif
 
 void fw_al_rx_init(fw_al_rx_t FW_DATA *r, uint8_t ta_lo, uint8_t ta_hi) {
-    r->n = r->cons = r->len = 0;
+    r->n = 0;
+    r->cons = 0;
+    r->len = 0;
     r->ta_lo = ta_lo;
     r->ta_hi = ta_hi;
     r->bad = 0;
@@ -133,8 +141,9 @@ void fw_al_rx_init(fw_al_rx_t FW_DATA *r, uint8_t ta_lo, uint8_t ta_hi) {
 
 /* frame length of a TA, 0 if not accepted */
 static uint8_t al_len(const fw_al_rx_t FW_DATA *r, uint8_t ta) {
-    if (ta < r->ta_lo || ta > r->ta_hi) return 0;
-    return (ta & FW_AL_REP) ? FW_AL_REP_FRAME : FW_AL_REQ_FRAME;
+    if ((ta < r->ta_lo) || (ta > r->ta_hi)) return 0;
+    if ((ta & FW_AL_REP) != 0u) return FW_AL_REP_FRAME;
+    return FW_AL_REQ_FRAME;
 }
 
 static void al_drop(fw_al_rx_t FW_DATA *r, uint8_t k) {
@@ -150,7 +159,8 @@ void fw_al_push(fw_al_rx_t FW_DATA *r, uint8_t b) {
         al_drop(r, r->cons);
         r->cons = 0;
     }
-    r->buf[r->n++] = b; /* n < FW_AL_FRAME_MAX after fw_al_poll returned 0 */
+    r->buf[r->n] = b; /* n < FW_AL_FRAME_MAX after fw_al_poll returned 0 */
+    r->n++;
 }
 
 uint8_t fw_al_poll(fw_al_rx_t FW_DATA *r) {
@@ -163,7 +173,7 @@ uint8_t fw_al_poll(fw_al_rx_t FW_DATA *r) {
     if ((len != 0u) && (r->n < len)) return 0; /* the header passed, bytes still missing */
     for (;;) {
         if (len == 0u) {
-            while (r->n && r->buf[0] != FW_AL_SYNC) { /* skip to a sync byte */
+            while ((r->n != 0u) && (r->buf[0] != FW_AL_SYNC)) { /* skip to a sync byte */
                 al_drop(r, 1);
                 r->bad++;
             }

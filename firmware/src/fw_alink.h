@@ -62,8 +62,6 @@ typedef struct {
 uint32_t fw_crc32(const uint8_t FW_DATA *p, uint8_t n);
 /* zlib's crc32 over data followed by its own CRC (little-endian) is always this */
 #define FW_AL_CRC_RESIDUE 0x2144DF1CUL
-/* zlib's CRC table, entry i as its four bytes (little-endian) at 4 i */
-extern const uint8_t FW_CODE fw_crc_t[1024];
 #if defined(__SDCC_pic16)
 /* the PIC18 routine's scratch block: p, n in; c out (the CRC, complemented: zlib's value) */
 typedef struct {
