@@ -3,13 +3,14 @@
  *
  *   0x5A | TA | SEQ | payload | CRC-32 (4 bytes, little-endian)
  *
- * TA = type | axis: FW_AL_REQ | k (master -> axis k, 3-byte payload) or FW_AL_REP | k
- * (axis k -> master, 11-byte payload). The length follows from TA, so a frame is checked
- * from its first three bytes and its CRC. CRC-32/ISO-HDLC (zlib) over TA, SEQ and the
- * payload: a 16-bit CRC would let ~15 of 10^6 randomly corrupted frames through. SEQ: the
- * master counts its requests; an axis echoes the SEQ of the request it answers, and the
- * master takes only the reply to its latest request. Integers little-endian, packed byte
- * by byte (no struct images: the request would have padding on gcc). */
+ * TA = FW_AL_REQ (master -> both axes: one request per motion period, 5-byte payload: the
+ * mode and each wheel's i_ref) or FW_AL_REP | k (axis k -> master, 11-byte payload). The
+ * length follows from TA, so a frame is checked from its first three bytes and its CRC.
+ * CRC-32/ISO-HDLC (zlib) over TA, SEQ and the payload: a 16-bit CRC would let ~15 of 10^6
+ * randomly corrupted frames through. SEQ: the master counts its requests; an axis echoes
+ * the SEQ of the request it answers, and the master takes only the reply to its latest
+ * request. Integers little-endian, packed byte by byte (no struct images: the request
+ * would have padding on gcc). */
 #ifndef FW_ALINK_H
 #define FW_ALINK_H
 
@@ -21,18 +22,18 @@
 #define FW_AL_REP 0x80u
 #define FW_AL_HDR 3u
 #define FW_AL_CRC 4u
-#define FW_AL_REQ_PAYLOAD 3u
+#define FW_AL_REQ_PAYLOAD 5u
 #define FW_AL_REP_PAYLOAD 11u
-#define FW_AL_REQ_FRAME (FW_AL_HDR + FW_AL_REQ_PAYLOAD + FW_AL_CRC)  /* 10 */
+#define FW_AL_REQ_FRAME (FW_AL_HDR + FW_AL_REQ_PAYLOAD + FW_AL_CRC)  /* 12 */
 #define FW_AL_REP_FRAME (FW_AL_HDR + FW_AL_REP_PAYLOAD + FW_AL_CRC)  /* 18 */
 #define FW_AL_FRAME_MAX FW_AL_REP_FRAME
 
-/* request: the bridge mode and the current reference */
+/* request (both axes): the bridge mode and each wheel's current reference */
 #define FW_AL_MODE_OFF 0u
 #define FW_AL_MODE_ON 1u   /* run the current loop on i_ref */
 typedef struct {
     uint8_t mode;
-    int16_t i_ref;        /* current_loop's i_ref element of this wheel, in its format */
+    int16_t i_ref[2];     /* current_loop's i_ref, element k for wheel k, in its format */
 } fw_al_req_t;
 
 /* reply flags */
@@ -47,8 +48,8 @@ typedef struct {
     uint16_t link_bad;    /* axis side: bad frames + requests missed by SEQ (mod 2^16) */
 } fw_al_rep_t;
 
-/* one receiver: accepts frames whose TA is in [ta_lo, ta_hi] (an axis: its own request
- * TA; the master: both replies) */
+/* one receiver: accepts frames whose TA is in [ta_lo, ta_hi] (an axis: the request TA;
+ * the master: both replies) */
 typedef struct {
     uint8_t buf[FW_AL_FRAME_MAX];
     uint8_t n;            /* bytes held */
@@ -87,7 +88,7 @@ uint8_t fw_al_poll(fw_al_rx_t FW_DATA *r);
 #define FW_AL_ROOM(r) ((r).len ? (uint8_t)((r).len - (r).n) : (uint8_t)(2u - (r).n))
 #define FW_AL_END(r) (&(r).buf[(r).n])
 /* frame bytes into out (FW_AL_*_FRAME bytes); return the length */
-uint8_t fw_al_req_encode(uint8_t FW_DATA *out, uint8_t axis, uint8_t seq, const fw_al_req_t FW_DATA *q);
+uint8_t fw_al_req_encode(uint8_t FW_DATA *out, uint8_t seq, const fw_al_req_t FW_DATA *q);
 uint8_t fw_al_rep_encode(uint8_t FW_DATA *out, uint8_t axis, uint8_t seq, const fw_al_rep_t FW_DATA *p);
 /* payload of the frame fw_al_push returned */
 void fw_al_req_decode(const fw_al_rx_t FW_DATA *r, fw_al_req_t FW_DATA *q);

@@ -302,33 +302,27 @@ void fw_tick_isr(void) {
  * function uses, and the law's call chain is the deepest use of the software stack. */
 static FW_HOST_TLS uint8_t ms_rel; /* the release being served */
 
-/* both axes' requests, back to back on the bus: i_ref and the bridge mode. The frames are
- * built in place at fixed offsets, as fw_al_req_encode builds them (fw_alink.h; the fuzz
- * test checks that encoder against an independent one, the host tests this one through
- * the axes' decoding): no call per frame, no copy of the request. */
-#define AL_REQ_BUILD(k, mode_)                                                          \
-    do {                                                                                \
-        f = &fw.al_tx[(k) * FW_AL_REQ_FRAME];                                           \
-        f[0] = FW_AL_SYNC;                                                              \
-        f[1] = (uint8_t)(FW_AL_REQ | (k));                                              \
-        f[2] = fw.al_seq;                                                               \
-        f[3] = (mode_);                                                                 \
-        f[4] = (uint8_t)(uint16_t)fw.io.i_ref[k];                                       \
-        f[5] = (uint8_t)((uint16_t)fw.io.i_ref[k] >> 8);                                \
-        c = fw_crc32(&f[1], (uint8_t)(FW_AL_HDR - 1u + FW_AL_REQ_PAYLOAD));             \
-        f[6] = (uint8_t)c; /* shifts by whole bytes: byte moves on the PIC18 */         \
-        f[7] = (uint8_t)(c >> 8);                                                       \
-        f[8] = (uint8_t)(c >> 16);                                                      \
-        f[9] = (uint8_t)(c >> 24);                                                      \
-    } while (0)
-typedef char ms_req_layout[FW_AL_REQ_FRAME == 10u && FW_AL_HDR == 3u && FW_AL_REQ_PAYLOAD == 3u ? 1 : -1];
+/* the request to both axes (one frame on the bus): the bridge mode and each wheel's i_ref,
+ * built in place at fixed offsets as fw_al_req_encode builds it (fw_alink.h; the fuzz test
+ * checks that encoder against an independent one, the host tests this one through the
+ * axes' decoding): no call, no copy of the request */
+typedef char ms_req_layout[FW_AL_REQ_FRAME == 12u && FW_AL_HDR == 3u && FW_AL_REQ_PAYLOAD == 5u ? 1 : -1];
 static void ms_request(void) {
     uint32_t c;
-    uint8_t FW_DATA *f;
-    uint8_t mode = fw.motors_on ? FW_AL_MODE_ON : FW_AL_MODE_OFF;
     fw.al_seq++;
-    AL_REQ_BUILD(0u, mode);
-    AL_REQ_BUILD(1u, mode);
+    fw.al_tx[0] = FW_AL_SYNC;
+    fw.al_tx[1] = FW_AL_REQ;
+    fw.al_tx[2] = fw.al_seq;
+    fw.al_tx[3] = fw.motors_on ? FW_AL_MODE_ON : FW_AL_MODE_OFF;
+    fw.al_tx[4] = (uint8_t)(uint16_t)fw.io.i_ref[0];
+    fw.al_tx[5] = (uint8_t)((uint16_t)fw.io.i_ref[0] >> 8);
+    fw.al_tx[6] = (uint8_t)(uint16_t)fw.io.i_ref[1];
+    fw.al_tx[7] = (uint8_t)((uint16_t)fw.io.i_ref[1] >> 8);
+    c = fw_crc32(&fw.al_tx[1], (uint8_t)(FW_AL_HDR - 1u + FW_AL_REQ_PAYLOAD));
+    fw.al_tx[8] = (uint8_t)c; /* shifts by whole bytes: byte moves on the PIC18 */
+    fw.al_tx[9] = (uint8_t)(c >> 8);
+    fw.al_tx[10] = (uint8_t)(c >> 16);
+    fw.al_tx[11] = (uint8_t)(c >> 24);
     if (!hal_al_write(fw.al_tx, (uint8_t)sizeof(fw.al_tx))) CNT_INC(FW_CNT_AXIS_TX_DROPPED);
     fw.al_sent = 1;
 }

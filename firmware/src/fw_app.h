@@ -72,7 +72,7 @@ typedef struct {
     uint16_t al_overruns[2];
     uint16_t al_link_bad[2];
     fw_al_rx_t al_rx;
-    uint8_t al_tx[2u * FW_AL_REQ_FRAME];
+    uint8_t al_tx[FW_AL_REQ_FRAME];  /* the request to both axes */
     uint8_t done;                  /* last release served */
     uint8_t mode;
     uint8_t last_seq;

@@ -51,7 +51,7 @@ void fw_axis_init(void) {
     fw_ax.reverse = (uint8_t)((id & HAL_AX_ID_REVERSE) ? 1u : 0u);
     fw_ax.age = FW_AXIS_TIMEOUT_TICKS; /* bridge off until the first request */
     fw_ax.adc = FW_ADC_ZERO;
-    fw_al_rx_init(&fw_ax.rx, FW_AL_REQ, FW_AL_REQ | 1u); /* both axes' requests share the bus */
+    fw_al_rx_init(&fw_ax.rx, FW_AL_REQ, FW_AL_REQ); /* one request to both axes */
 }
 
 /* the ADC differences v whose i_meas = (v MUL + 2^(SHR-1)) >> SHR fits int16: v in
@@ -149,10 +149,10 @@ static void ax_request(void) {
     if (fw_ax.have_seq) fw_ax.missed = (uint16_t)(fw_ax.missed + (uint8_t)(seq - fw_ax.last_seq - 1u)); /* mod 256 */
     fw_ax.have_seq = 1;
     fw_ax.last_seq = seq;
-    if (fw_ax.reverse) q.i_ref = ax_neg16(q.i_ref);
+    if (fw_ax.reverse) q.i_ref[fw_ax.wheel] = ax_neg16(q.i_ref[fw_ax.wheel]);
     enc = hal_ax_qei_read();
     hal_ax_irq_disable();
-    fw_ax.i_ref = q.i_ref;
+    fw_ax.i_ref = q.i_ref[fw_ax.wheel];
     if (q.mode == FW_AL_MODE_ON) {
         if (!fw_ax.on) fw_ax.tripped = 0;
         fw_ax.on = 1;
@@ -202,6 +202,6 @@ void fw_axis_poll(void) {
          * frame is waiting to be dropped, and the request is not complete yet */
         if (fw_ax.rx.cons == 0u && fw_ax.rx.n > 2u && fw_ax.rx.n < FW_AL_REQ_FRAME) continue;
         while (fw_al_poll(&fw_ax.rx))
-            if (fw_ax.rx.buf[1] == (uint8_t)(FW_AL_REQ | fw_ax.wheel)) ax_request();
+            if (fw_ax.rx.buf[1] == FW_AL_REQ) ax_request();
     }
 }

@@ -24,6 +24,10 @@ static uint64_t rnd(void) { /* splitmix64 */
 }
 static uint32_t below(uint32_t n) { return (uint32_t)(rnd() % n); }
 
+/* the TAs an end accepts: the axis the request's (FW_AL_REQ), the master both replies' */
+static uint8_t ta_hi_of(uint8_t typ) { return (uint8_t)(typ == FW_AL_REP ? (FW_AL_REP | 1u) : FW_AL_REQ); }
+static int accepts(uint8_t ta, uint8_t typ) { return ta >= typ && ta <= ta_hi_of(typ); }
+
 /* reference CRC-32/ISO-HDLC, bit by bit (zlib's crc32) */
 static uint32_t ref_crc(const uint8_t *p, size_t n) {
     uint32_t c = 0xFFFFFFFFu;
@@ -53,11 +57,12 @@ static uint8_t ref_frame(uint8_t *out, uint8_t ta, uint8_t seq, const uint8_t *p
 static uint8_t make_valid(uint8_t *out, uint8_t typ) {
     uint8_t pl[FW_AL_REP_PAYLOAD], enc[FW_AL_FRAME_MAX], n, m, i, axis = (uint8_t)below(2), seq = (uint8_t)rnd();
     for (i = 0; i < sizeof(pl); i++) pl[i] = (uint8_t)rnd();
-    n = ref_frame(out, (uint8_t)(typ | axis), seq, pl);
     if (typ == FW_AL_REQ) {
-        fw_al_req_t q = {pl[0], (int16_t)(uint16_t)(pl[1] | pl[2] << 8)};
-        m = fw_al_req_encode(enc, axis, seq, &q);
+        fw_al_req_t q = {pl[0], {(int16_t)(uint16_t)(pl[1] | pl[2] << 8), (int16_t)(uint16_t)(pl[3] | pl[4] << 8)}};
+        n = ref_frame(out, FW_AL_REQ, seq, pl); /* one request to both axes */
+        m = fw_al_req_encode(enc, seq, &q);
     } else {
+        n = ref_frame(out, (uint8_t)(typ | axis), seq, pl);
         fw_al_rep_t r = {pl[0], (uint16_t)(pl[1] | pl[2] << 8), (int16_t)(uint16_t)(pl[3] | pl[4] << 8),
                          (int16_t)(uint16_t)(pl[5] | pl[6] << 8), (uint16_t)(pl[7] | pl[8] << 8),
                          (uint16_t)(pl[9] | pl[10] << 8)};
@@ -120,7 +125,7 @@ static uint32_t mutate(const uint8_t *f, uint8_t n, uint8_t *out, uint8_t typ) {
         do {
             ta = (uint8_t)rnd();
             if ((ta & 0xC0u) != FW_AL_REP) ta = (uint8_t)(ta & ~FW_AL_REP); /* only REP means 18 B */
-        } while (ta == (typ | 0u) || ta == (typ | 1u));
+        } while (accepts(ta, typ));
         len = ref_frame(out, ta, (uint8_t)rnd(), pl);
         break;
     }
@@ -151,7 +156,9 @@ static void accept(void) {
     } else {
         fw_al_req_t q;
         fw_al_req_decode(&rx, &q);
-        if (q.mode != f[3] || q.i_ref != (int16_t)(uint16_t)(f[4] | f[5] << 8)) FAIL("request decoded wrongly");
+        if (q.mode != f[3] || q.i_ref[0] != (int16_t)(uint16_t)(f[4] | f[5] << 8) ||
+            q.i_ref[1] != (int16_t)(uint16_t)(f[6] | f[7] << 8))
+            FAIL("request decoded wrongly");
     }
     q_tail++;
     accepted++;
@@ -180,7 +187,7 @@ static uint8_t ambiguous(const uint8_t *c, uint32_t m, int valid, uint8_t typ) {
     memcpy(s, hist, hist_n);
     memcpy(s + hist_n, c, m);
     for (j = 0; j + 1 < n; j++) {
-        if (s[j] != FW_AL_SYNC || (s[j + 1] != typ && s[j + 1] != (typ | 1u))) continue;
+        if (s[j] != FW_AL_SYNC || !accepts(s[j + 1], typ)) continue;
         len = (typ & FW_AL_REP) ? FW_AL_REP_FRAME : FW_AL_REQ_FRAME;
         if (j + len > n || j + len <= hist_n) continue;
         if (valid && j == hist_n) continue;
@@ -200,7 +207,7 @@ static void run(uint64_t n, uint8_t typ, tally_t *t) {
     memset(t, 0, sizeof(*t));
     memset(zero, 0, sizeof(zero));
     q_head = q_tail = accepted = 0;
-    fw_al_rx_init(&rx, typ, (uint8_t)(typ | 1u));
+    fw_al_rx_init(&rx, typ, ta_hi_of(typ));
     hist_n = 0;
     for (k = 0; k < n; k++) {
         uint8_t len = make_valid(f, typ);

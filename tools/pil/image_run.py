@@ -514,7 +514,7 @@ def axis_run(image: Path, seconds: float = 1.0, stop_at: float | None = None, ti
         lines = _setup(cod, AXIS, bauds) + [
             f"log on {logf}", f"log r 0x{PCLATU:x}", f"log w 0x{PCLATU:x}", f"log w 0x{AXIS.t2con:x}",
             f"log r 0x{idle_addr:x}", f"log w 0x{ccpr1l:x}", "log w 0xFAD", "log r 0xFAE"]
-        cal = calibrate(cod, AXIS, ranges, bauds, {"MA": wmr_fw.al_request(0, 0, 0, 0)})
+        cal = calibrate(cod, AXIS, ranges, bauds, {"MA": wmr_fw.al_request(0, 0, (0, 0))})
         boot = _gpsim(_setup(cod, AXIS, bauds) + [f"break w 0x{AXIS.t2con:x}", "run", "cycles", "quit"], 60)
         m = re.findall(r"(\d+) = 0x[0-9a-fA-F]+\s*$", boot, re.M)
         if not m:
@@ -524,7 +524,7 @@ def axis_run(image: Path, seconds: float = 1.0, stop_at: float | None = None, ti
         last = periods if stop_at is None else int(stop_at * hz) // div
         for j in range(1, last):
             i_ref = int(4000 * math.sin(2 * math.pi * j / 50))   # moving reference (Q12: ~1 A)
-            data = wmr_fw.al_request(0, j, 1, i_ref)   # this axis's only (125 kbaud, see HAL)
+            data = wmr_fw.al_request(j, 1, (i_ref, -i_ref))   # both axes' (one frame)
             lines += [f"break c {t0 + j * div * P + 50}", "run"] + [f"MA.tx = {b}" for b in data]
         t_end = t0 + n * P
         lines += [f"break c {t_end}", "run", "log off", "quit"]
