@@ -90,7 +90,7 @@ def test_axis_image_runs_one_second_under_load(axis):
     entered in (almost) every period and the link interrupt reads every request byte."""
     assert axis["simulated_s"] >= 1.0
     assert axis["ticks"] >= 9900
-    assert axis["request_bytes_read"] >= 12 * axis["requests_sent"] - 200   # 12 B: the request to both axes
+    assert axis["request_bytes_read"] >= 11 * axis["requests_sent"] - 200   # 11 B: the request to both axes
     assert axis["duty_nonzero_writes"] > 0 and axis["replies"] > 0   # it drove and answered
     assert 0 <= axis["latency_min_cycles"] <= 8
     assert axis["isr_max_cycles"] > 341                               # the current loop runs

@@ -96,7 +96,7 @@ def decode_stream(data: bytes, ids=None) -> list[tuple[int, int, dict]]:
 
 # ---- axis link (firmware/src/fw_alink.h): 0x5A | TA | SEQ | payload | CRC-32 ----------------
 AL_SYNC, AL_REQ, AL_REP = 0x5A, 0x40, 0x80
-AL_REQ_FMT, AL_REP_FMT = "<Bhh", "<BHhhHH"
+AL_REQ_FMT, AL_REP_FMT = "<hh", "<BHhhHH"
 AL_REP_FIELDS = ("flags", "enc", "i_meas", "duty", "overruns", "link_bad")
 
 
@@ -106,9 +106,9 @@ def _al_frame(ta: int, seq: int, payload: bytes) -> bytes:
 
 
 def al_request(seq: int, mode: int, i_ref: tuple[int, int]) -> bytes:
-    """Master -> both axes (one frame): bridge mode (0 off, 1 on) and each wheel's i_ref
-    (right, left) in current_loop's format."""
-    return _al_frame(AL_REQ, seq, struct.pack(AL_REQ_FMT, mode, i_ref[0], i_ref[1]))
+    """Master -> both axes (one frame): bridge mode (0 off, 1 on: TA = AL_REQ | mode) and
+    each wheel's i_ref (right, left) in current_loop's format."""
+    return _al_frame(AL_REQ | (mode & 1), seq, struct.pack(AL_REQ_FMT, i_ref[0], i_ref[1]))
 
 
 def al_reply(axis: int, seq: int, flags=1, enc=0, i_meas=0, duty=0, overruns=0, link_bad=0) -> bytes:
@@ -122,7 +122,7 @@ def al_decode_stream(data: bytes) -> list[tuple[int, int, dict]]:
     out, i = [], 0
     while i + 2 <= len(data):
         ta = data[i + 1]
-        n = 18 if ta in (AL_REP, AL_REP | 1) else 12 if ta == AL_REQ else 0
+        n = 18 if ta in (AL_REP, AL_REP | 1) else 11 if ta in (AL_REQ, AL_REQ | 1) else 0
         if data[i] != AL_SYNC or not n or i + n > len(data) or \
                 zlib.crc32(data[i + 1:i + n - 4]) != struct.unpack_from("<I", data, i + n - 4)[0]:
             i += 1
@@ -130,8 +130,8 @@ def al_decode_stream(data: bytes) -> list[tuple[int, int, dict]]:
         if ta & AL_REP:
             f = dict(zip(AL_REP_FIELDS, struct.unpack(AL_REP_FMT, data[i + 3:i + n - 4])))
         else:
-            mode, i_r, i_l = struct.unpack(AL_REQ_FMT, data[i + 3:i + n - 4])
-            f = {"mode": mode, "i_ref": (i_r, i_l)}
+            i_r, i_l = struct.unpack(AL_REQ_FMT, data[i + 3:i + n - 4])
+            f = {"mode": ta & 1, "i_ref": (i_r, i_l)}
         out.append((ta, data[i + 2], f))
         i += n
     return out

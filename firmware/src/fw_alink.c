@@ -213,12 +213,11 @@ static uint8_t al_finish(uint8_t FW_DATA *out, uint8_t ta, uint8_t seq, uint8_t 
 }
 
 uint8_t fw_al_req_encode(uint8_t FW_DATA *out, uint8_t seq, const fw_al_req_t FW_DATA *q) {
-    out[3] = q->mode;
-    out[4] = (uint8_t)(uint16_t)q->i_ref[0];
-    out[5] = (uint8_t)((uint16_t)q->i_ref[0] >> 8);
-    out[6] = (uint8_t)(uint16_t)q->i_ref[1];
-    out[7] = (uint8_t)((uint16_t)q->i_ref[1] >> 8);
-    return al_finish(out, FW_AL_REQ, seq, FW_AL_REQ_FRAME);
+    out[3] = (uint8_t)(uint16_t)q->i_ref[0];
+    out[4] = (uint8_t)((uint16_t)q->i_ref[0] >> 8);
+    out[5] = (uint8_t)(uint16_t)q->i_ref[1];
+    out[6] = (uint8_t)((uint16_t)q->i_ref[1] >> 8);
+    return al_finish(out, (uint8_t)(FW_AL_REQ | (q->mode & FW_AL_MODE_ON)), seq, FW_AL_REQ_FRAME);
 }
 
 static void put16(uint8_t FW_DATA *p, uint16_t v) {
@@ -238,9 +237,9 @@ uint8_t fw_al_rep_encode(uint8_t FW_DATA *out, uint8_t axis, uint8_t seq, const 
 }
 
 void fw_al_req_decode(const fw_al_rx_t FW_DATA *r, fw_al_req_t FW_DATA *q) {
-    q->mode = r->buf[3];
-    q->i_ref[0] = (int16_t)get16(&r->buf[4]);
-    q->i_ref[1] = (int16_t)get16(&r->buf[6]);
+    q->mode = (uint8_t)(r->buf[1] & FW_AL_MODE_ON);
+    q->i_ref[0] = (int16_t)get16(&r->buf[3]);
+    q->i_ref[1] = (int16_t)get16(&r->buf[5]);
 }
 
 void fw_al_rep_decode(const fw_al_rx_t FW_DATA *r, fw_al_rep_t FW_DATA *p) {

@@ -3,8 +3,9 @@
  *
  *   0x5A | TA | SEQ | payload | CRC-32 (4 bytes, little-endian)
  *
- * TA = FW_AL_REQ (master -> both axes: one request per motion period, 5-byte payload: the
- * mode and each wheel's i_ref) or FW_AL_REP | k (axis k -> master, 11-byte payload). The
+ * TA = FW_AL_REQ | mode (master -> both axes: one request per motion period, the bridge
+ * mode in TA's bit 0, a 4-byte payload: each wheel's i_ref) or FW_AL_REP | k (axis k ->
+ * master, 11-byte payload). The
  * length follows from TA, so a frame is checked from its first three bytes and its CRC.
  * CRC-32/ISO-HDLC (zlib) over TA, SEQ and the payload: a 16-bit CRC would let ~15 of 10^6
  * randomly corrupted frames through. SEQ: the master counts its requests; an axis echoes
@@ -22,13 +23,14 @@
 #define FW_AL_REP 0x80u
 #define FW_AL_HDR 3u
 #define FW_AL_CRC 4u
-#define FW_AL_REQ_PAYLOAD 5u
+#define FW_AL_REQ_PAYLOAD 4u
 #define FW_AL_REP_PAYLOAD 11u
-#define FW_AL_REQ_FRAME (FW_AL_HDR + FW_AL_REQ_PAYLOAD + FW_AL_CRC)  /* 12 */
+#define FW_AL_REQ_FRAME (FW_AL_HDR + FW_AL_REQ_PAYLOAD + FW_AL_CRC)  /* 11 */
 #define FW_AL_REP_FRAME (FW_AL_HDR + FW_AL_REP_PAYLOAD + FW_AL_CRC)  /* 18 */
 #define FW_AL_FRAME_MAX FW_AL_REP_FRAME
 
-/* request (both axes): the bridge mode and each wheel's current reference */
+/* request (both axes): the bridge mode (TA = FW_AL_REQ | mode) and each wheel's current
+ * reference */
 #define FW_AL_MODE_OFF 0u
 #define FW_AL_MODE_ON 1u   /* run the current loop on i_ref */
 typedef struct {
@@ -48,8 +50,8 @@ typedef struct {
     uint16_t link_bad;    /* axis side: bad frames + requests missed by SEQ (mod 2^16) */
 } fw_al_rep_t;
 
-/* one receiver: accepts frames whose TA is in [ta_lo, ta_hi] (an axis: the request TA;
- * the master: both replies) */
+/* one receiver: accepts frames whose TA is in [ta_lo, ta_hi] (an axis: the request's two
+ * TAs; the master: both replies) */
 typedef struct {
     uint8_t buf[FW_AL_FRAME_MAX];
     uint8_t n;            /* bytes held */

@@ -302,27 +302,26 @@ void fw_tick_isr(void) {
  * function uses, and the law's call chain is the deepest use of the software stack. */
 static FW_HOST_TLS uint8_t ms_rel; /* the release being served */
 
-/* the request to both axes (one frame on the bus): the bridge mode and each wheel's i_ref,
- * built in place at fixed offsets as fw_al_req_encode builds it (fw_alink.h; the fuzz test
+/* the request to both axes (one frame on the bus): the bridge mode (in TA) and each wheel's
+ * i_ref, built in place at fixed offsets as fw_al_req_encode builds it (fw_alink.h; the fuzz test
  * checks that encoder against an independent one, the host tests this one through the
  * axes' decoding): no call, no copy of the request */
-typedef char ms_req_layout[FW_AL_REQ_FRAME == 12u && FW_AL_HDR == 3u && FW_AL_REQ_PAYLOAD == 5u ? 1 : -1];
+typedef char ms_req_layout[FW_AL_REQ_FRAME == 11u && FW_AL_HDR == 3u && FW_AL_REQ_PAYLOAD == 4u ? 1 : -1];
 static void ms_request(void) {
     uint32_t c;
     fw.al_seq++;
     fw.al_tx[0] = FW_AL_SYNC;
-    fw.al_tx[1] = FW_AL_REQ;
+    fw.al_tx[1] = fw.motors_on ? (uint8_t)(FW_AL_REQ | FW_AL_MODE_ON) : (uint8_t)(FW_AL_REQ | FW_AL_MODE_OFF);
     fw.al_tx[2] = fw.al_seq;
-    fw.al_tx[3] = fw.motors_on ? FW_AL_MODE_ON : FW_AL_MODE_OFF;
-    fw.al_tx[4] = (uint8_t)(uint16_t)fw.io.i_ref[0];
-    fw.al_tx[5] = (uint8_t)((uint16_t)fw.io.i_ref[0] >> 8);
-    fw.al_tx[6] = (uint8_t)(uint16_t)fw.io.i_ref[1];
-    fw.al_tx[7] = (uint8_t)((uint16_t)fw.io.i_ref[1] >> 8);
+    fw.al_tx[3] = (uint8_t)(uint16_t)fw.io.i_ref[0];
+    fw.al_tx[4] = (uint8_t)((uint16_t)fw.io.i_ref[0] >> 8);
+    fw.al_tx[5] = (uint8_t)(uint16_t)fw.io.i_ref[1];
+    fw.al_tx[6] = (uint8_t)((uint16_t)fw.io.i_ref[1] >> 8);
     c = fw_crc32(&fw.al_tx[1], (uint8_t)(FW_AL_HDR - 1u + FW_AL_REQ_PAYLOAD));
-    fw.al_tx[8] = (uint8_t)c; /* shifts by whole bytes: byte moves on the PIC18 */
-    fw.al_tx[9] = (uint8_t)(c >> 8);
-    fw.al_tx[10] = (uint8_t)(c >> 16);
-    fw.al_tx[11] = (uint8_t)(c >> 24);
+    fw.al_tx[7] = (uint8_t)c; /* shifts by whole bytes: byte moves on the PIC18 */
+    fw.al_tx[8] = (uint8_t)(c >> 8);
+    fw.al_tx[9] = (uint8_t)(c >> 16);
+    fw.al_tx[10] = (uint8_t)(c >> 24);
     if (!hal_al_write(fw.al_tx, (uint8_t)sizeof(fw.al_tx))) CNT_INC(FW_CNT_AXIS_TX_DROPPED);
     fw.al_sent = 1;
 }

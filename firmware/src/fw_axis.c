@@ -51,7 +51,7 @@ void fw_axis_init(void) {
     fw_ax.reverse = (uint8_t)((id & HAL_AX_ID_REVERSE) ? 1u : 0u);
     fw_ax.age = FW_AXIS_TIMEOUT_TICKS; /* bridge off until the first request */
     fw_ax.adc = FW_ADC_ZERO;
-    fw_al_rx_init(&fw_ax.rx, FW_AL_REQ, FW_AL_REQ); /* one request to both axes */
+    fw_al_rx_init(&fw_ax.rx, FW_AL_REQ, FW_AL_REQ | 1u); /* both axes' requests share the bus */
 }
 
 /* the ADC differences v whose i_meas = (v MUL + 2^(SHR-1)) >> SHR fits int16: v in
@@ -202,6 +202,6 @@ void fw_axis_poll(void) {
          * frame is waiting to be dropped, and the request is not complete yet */
         if (fw_ax.rx.cons == 0u && fw_ax.rx.n > 2u && fw_ax.rx.n < FW_AL_REQ_FRAME) continue;
         while (fw_al_poll(&fw_ax.rx))
-            if (fw_ax.rx.buf[1] == FW_AL_REQ) ax_request();
+            ax_request(); /* the request to both axes */
     }
 }

@@ -20,7 +20,7 @@
 #endif
 
 /* the rings and send pointers; the interrupt side is isr_high (main_motion_pic.c, assembly:
- * a byte every 10 us on the axis link, 48 interrupts per motion period) */
+ * a byte every 10 us on the axis link, 47 interrupts per motion period) */
 uint8_t rx_buf[RX_MASK + 1u];
 volatile uint8_t rx_head, rx_tail;
 const uint8_t FW_DATA *tx_p;

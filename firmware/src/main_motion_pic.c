@@ -22,7 +22,7 @@ void isr_low(void) __interrupt(2) {
     if (hal_pic_tick_pending() != 0u) fw_tick_isr();
 }
 
-/* high priority: PC link and axis link, ~48 entries per motion period (36 reply bytes, 12
+/* high priority: PC link and axis link, ~47 entries per motion period (36 reply bytes, 11
  * request bytes at 1 Mbaud). Written in assembly, and high priority so that W, STATUS and
  * BSR come back from the shadow registers (RETFIE 1: only the high-priority interrupt may
  * use them, and no other code does); it saves FSR0 only, into isr_link_ctx

@@ -24,9 +24,9 @@ static uint64_t rnd(void) { /* splitmix64 */
 }
 static uint32_t below(uint32_t n) { return (uint32_t)(rnd() % n); }
 
-/* the TAs an end accepts: the axis the request's (FW_AL_REQ), the master both replies' */
-static uint8_t ta_hi_of(uint8_t typ) { return (uint8_t)(typ == FW_AL_REP ? (FW_AL_REP | 1u) : FW_AL_REQ); }
-static int accepts(uint8_t ta, uint8_t typ) { return ta >= typ && ta <= ta_hi_of(typ); }
+/* the TAs an end accepts: typ and typ | 1 (the axis: the request in either mode; the
+ * master: both axes' replies) */
+static int accepts(uint8_t ta, uint8_t typ) { return ta == typ || ta == (typ | 1u); }
 
 /* reference CRC-32/ISO-HDLC, bit by bit (zlib's crc32) */
 static uint32_t ref_crc(const uint8_t *p, size_t n) {
@@ -57,9 +57,10 @@ static uint8_t ref_frame(uint8_t *out, uint8_t ta, uint8_t seq, const uint8_t *p
 static uint8_t make_valid(uint8_t *out, uint8_t typ) {
     uint8_t pl[FW_AL_REP_PAYLOAD], enc[FW_AL_FRAME_MAX], n, m, i, axis = (uint8_t)below(2), seq = (uint8_t)rnd();
     for (i = 0; i < sizeof(pl); i++) pl[i] = (uint8_t)rnd();
-    if (typ == FW_AL_REQ) {
-        fw_al_req_t q = {pl[0], {(int16_t)(uint16_t)(pl[1] | pl[2] << 8), (int16_t)(uint16_t)(pl[3] | pl[4] << 8)}};
-        n = ref_frame(out, FW_AL_REQ, seq, pl); /* one request to both axes */
+    if (typ == FW_AL_REQ) { /* one request to both axes, the mode in TA */
+        uint8_t mode = (uint8_t)below(2);
+        fw_al_req_t q = {mode, {(int16_t)(uint16_t)(pl[0] | pl[1] << 8), (int16_t)(uint16_t)(pl[2] | pl[3] << 8)}};
+        n = ref_frame(out, (uint8_t)(FW_AL_REQ | mode), seq, pl);
         m = fw_al_req_encode(enc, seq, &q);
     } else {
         n = ref_frame(out, (uint8_t)(typ | axis), seq, pl);
@@ -156,8 +157,8 @@ static void accept(void) {
     } else {
         fw_al_req_t q;
         fw_al_req_decode(&rx, &q);
-        if (q.mode != f[3] || q.i_ref[0] != (int16_t)(uint16_t)(f[4] | f[5] << 8) ||
-            q.i_ref[1] != (int16_t)(uint16_t)(f[6] | f[7] << 8))
+        if (q.mode != (f[1] & 1u) || q.i_ref[0] != (int16_t)(uint16_t)(f[3] | f[4] << 8) ||
+            q.i_ref[1] != (int16_t)(uint16_t)(f[5] | f[6] << 8))
             FAIL("request decoded wrongly");
     }
     q_tail++;
@@ -207,7 +208,7 @@ static void run(uint64_t n, uint8_t typ, tally_t *t) {
     memset(t, 0, sizeof(*t));
     memset(zero, 0, sizeof(zero));
     q_head = q_tail = accepted = 0;
-    fw_al_rx_init(&rx, typ, ta_hi_of(typ));
+    fw_al_rx_init(&rx, typ, (uint8_t)(typ | 1u));
     hist_n = 0;
     for (k = 0; k < n; k++) {
         uint8_t len = make_valid(f, typ);
