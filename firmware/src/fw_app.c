@@ -681,6 +681,13 @@ static void handle(void) {
             fw_status();
             send_frame(FW_MSG_STATUS, fw_rx.u.buf[3]); /* same SEQ */
         }
+#if FW_LAW_COMPUTED_TORQUE
+    } else if (id == FW_MSG_CT_SETPOINT) { /* every 20 ms or so: straight-line (CV), not jobs */
+        CV2(fw_law.ct_pd, fw_computed_torque_p_d_t, fw_rx.u.f.cmd.ct_sp.p_d, COMPUTED_TORQUE, P_D, Q16, Q16);
+        CV2(fw_law.ct_pv, fw_computed_torque_p_d_dot_t, fw_rx.u.f.cmd.ct_sp.p_d_dot, COMPUTED_TORQUE, P_D_DOT, Q16, Q16);
+        CV2(fw_law.ct_pa, fw_computed_torque_p_d_ddot_t, fw_rx.u.f.cmd.ct_sp.p_d_ddot, COMPUTED_TORQUE, P_D_DDOT, Q16,
+            Q16);
+#endif
     } else if (id <= FW_MSG_SET_POSE) { /* setpoints, gains, pose: into their formats */
         id = cmd_jobs[(uint8_t)(id - FW_MSG_LYAP_SETPOINT)];
         fw_cvs(id);

@@ -22,19 +22,25 @@
 /* the rings and send pointers; the interrupt side is isr_high (main_motion_pic.c, assembly:
  * a byte every 10 us on the axis link, 47 interrupts per motion period) */
 uint8_t rx_buf[RX_MASK + 1u];
-volatile uint8_t rx_head, rx_tail;
+volatile uint8_t rx_head;
+volatile uint8_t rx_tail;
 const uint8_t FW_DATA *tx_p;
 volatile uint8_t tx_n;
 uint32_t rx_lost;
 uint8_t al_buf[AL_MASK + 1u];
-volatile uint8_t al_head, al_tail;
+volatile uint8_t al_head;
+volatile uint8_t al_tail;
 const uint8_t FW_DATA *al_p;
 volatile uint8_t al_n;
 
 void hal_init(void) {
     /* statics set here: the start-up (crt0i) does not clear RAM */
-    rx_head = rx_tail = al_head = al_tail = 0;
-    tx_n = al_n = 0;
+    rx_head = 0;
+    rx_tail = 0;
+    al_head = 0;
+    al_tail = 0;
+    tx_n = 0;
+    al_n = 0;
     rx_lost = 0;
     ANSELB = 0x00;
     ANSELC = 0x00;
@@ -42,7 +48,7 @@ void hal_init(void) {
     TRISB = (uint8_t)((TRISB | 0x80u) & (uint8_t)~0x40u); /* RB7 RX2 in, RB6 TX2 out */
 
     /* Timer2: T2OUTPS = 1:10 (1001), TMR2ON, T2CKPS = 1:16 (1x) */
-    PR2 = (uint8_t)(FW_MOTION_TICK_CYCLES / 160 - 1);
+    PR2 = (uint8_t)(((uint32_t)FW_MOTION_TICK_CYCLES / 160u) - 1u);
     TMR2 = 0;
     T2CON = (uint8_t)(0x48u | 0x04u | 0x02u);
     IPR1 &= (uint8_t)~0x02u;  /* TMR2IP low */
@@ -50,8 +56,8 @@ void hal_init(void) {
 
     /* EUSART1: BRG16 + BRGH, 8N1 */
     BAUDCON1 = 0x08;
-    SPBRGH1 = (uint8_t)(FW_UART_SPBRG >> 8);
-    SPBRG1 = (uint8_t)(FW_UART_SPBRG & 0xFF);
+    SPBRGH1 = (uint8_t)((uint16_t)FW_UART_SPBRG >> 8);
+    SPBRG1 = (uint8_t)((uint16_t)FW_UART_SPBRG & 0xFFu);
     TXSTA1 = 0x24;            /* TXEN, BRGH */
     RCSTA1 = 0x90;            /* SPEN, CREN */
     IPR1 |= 0x30;             /* RC1IP, TX1IP high */
@@ -64,11 +70,11 @@ void hal_init(void) {
 #if (FW_AL_SPBRG_MOTION + 1) % 4 == 0 && (FW_AL_SPBRG_MOTION + 1) / 4 <= 256
     BAUDCON2 = 0x00;
     SPBRGH2 = 0;
-    SPBRG2 = (uint8_t)((FW_AL_SPBRG_MOTION + 1) / 4 - 1);
+    SPBRG2 = (uint8_t)((((uint16_t)FW_AL_SPBRG_MOTION + 1u) / 4u) - 1u);
 #else
     BAUDCON2 = 0x08;
-    SPBRGH2 = (uint8_t)(FW_AL_SPBRG_MOTION >> 8);
-    SPBRG2 = (uint8_t)(FW_AL_SPBRG_MOTION & 0xFF);
+    SPBRGH2 = (uint8_t)((uint16_t)FW_AL_SPBRG_MOTION >> 8);
+    SPBRG2 = (uint8_t)((uint16_t)FW_AL_SPBRG_MOTION & 0xFFu);
 #endif
     TXSTA2 = 0x24;
     RCSTA2 = 0x90;
@@ -83,14 +89,15 @@ uint8_t hal_pic_tick_pending(void) {
 }
 
 uint16_t hal_uart_getc(void) {
-    uint8_t t = rx_tail, b;
+    uint8_t t = rx_tail;
+    uint8_t b;
     if (rx_head == t) return 0;
     b = rx_buf[t];
     rx_tail = (uint8_t)((t + 1u) & RX_MASK);
     return (uint16_t)(0x100u | b);
 }
 
-uint8_t hal_uart_tx_busy(void) { return (uint8_t)(tx_n != 0u); }
+uint8_t hal_uart_tx_busy(void) { return (tx_n != 0u) ? 1u : 0u; }
 
 uint8_t hal_uart_write(const uint8_t FW_DATA *p, uint8_t n) {
     if (tx_n != 0u) return 0;
@@ -110,7 +117,8 @@ uint32_t hal_uart_rx_overflows(void) {
 }
 
 uint16_t hal_al_getc(void) {
-    uint8_t t = al_tail, b;
+    uint8_t t = al_tail;
+    uint8_t b;
     if (al_head == t) return 0;
     b = al_buf[t];
     al_tail = (uint8_t)((t + 1u) & AL_MASK);

@@ -18,8 +18,11 @@
 
 /* low priority: the motion tick (PC-link watchdog, release of the motion step); the link
  * interrupt below may nest inside it (a byte every 160 cycles on the axis link) */
+void isr_low(void) __interrupt(2);
 void isr_low(void) __interrupt(2) {
-    if (hal_pic_tick_pending() != 0u) fw_tick_isr();
+    if (hal_pic_tick_pending() != 0u) {
+        fw_tick_isr();
+    }
 }
 
 /* high priority: PC link and axis link, ~47 entries per motion period (36 reply bytes, 11
@@ -78,6 +81,7 @@ void isr_link(void) __naked {
         "\tMOVFF\t_isr_link_ctx+1, 0xFEA\n\tMOVFF\t_isr_link_ctx, 0xFE9\n\tRETFIE\t1\n");
 }
 /* the vector (its body would overlap the low vector at 0x18) */
+void isr_high(void) __interrupt(1) __naked;
 void isr_high(void) __interrupt(1) __naked {
     __asm__("\tGOTO\t_isr_link\n");
 }
