@@ -4,8 +4,8 @@
 /* CRC-32 of zlib, a byte at a time: crc = (crc >> 8) ^ T[(crc ^ b) & 0xFF], with the 32-bit
  * entries of T stored as their four bytes in a row (fw_crc_t[4 i + k] = byte k of T[i]), so
  * that every step is 8-bit work on the PIC18: one table pointer per byte, four reads and
- * three XORs (1 KB of ROM; the 4-bit table's version cost ~8x the cycles: the axis link
- * checks 56 bytes per motion period). Generated from the polynomial 0xEDB88320. */
+ * three XORs (1 KB of ROM; the 4-bit table's version cost ~8x the cycles: the master
+ * checks 41 axis-link bytes per motion period). Generated from the polynomial 0xEDB88320. */
 static const uint8_t FW_CODE fw_crc_t[1024] = {
     0x00, 0x00, 0x00, 0x00, 0x96, 0x30, 0x07, 0x77, 0x2C, 0x61, 0x0E, 0xEE, 0xBA, 0x51, 0x09, 0x99,
     0x19, 0xC4, 0x6D, 0x07, 0x8F, 0xF4, 0x6A, 0x70, 0x35, 0xA5, 0x63, 0xE9, 0xA3, 0x95, 0x64, 0x9E,
