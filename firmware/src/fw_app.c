@@ -12,15 +12,24 @@
 #include "hal.h"
 
 #include "fw_fixed.h"
+#if defined(__SDCC)
+#include "hal_pic18f26k22.h" /* hal_al_read, the receive ring (fw_axis_link_poll) */
+#endif
 
 #ifdef FW_HOST /* the simulator's hooks, declared in fw_app.h */
 #define FW_TRACE(ev) fw_host_trace(ev)
 #define FW_BUSY() fw_host_busy()
-#define FW_ON_MSG() (fw_msg_decode(&fw_link.msg), fw_host_on_msg(&fw_link.msg))
+#define FW_ON_MSG()                    \
+    do {                               \
+        (void)fw_msg_decode(&fw_link.msg); \
+        fw_host_on_msg(&fw_link.msg);  \
+    } while (0)
 #else
 #define FW_TRACE(ev) ((void)0)
 #define FW_BUSY() ((void)0)
-#define FW_ON_MSG() ((void)0)
+#define FW_ON_MSG() \
+    do {            \
+    } while (0)
 #endif
 
 #ifndef FW_HOST /* host: in the instance (fw_app.h) */
@@ -34,7 +43,7 @@ fw_law_t fw_law;
  * another, element i by sh[i] fractional bits: sh > 0 shifts left and saturates, sh < 0
  * shifts right and rounds half up, then the value saturates to the destination's type.
  * This is FW_REQ + FW_ARG of fw_fixed.h with the shift as data. */
-#define SZ(T) (sizeof(T) == 4 ? 1u : 0u)
+#define SZ(T) ((sizeof(T) == 4u) ? 1u : 0u)
 typedef struct {
     uint8_t fl;     /* n | 0x80 source int32 | 0x40 destination int32 */
     const uint8_t FW_DATA *src;
@@ -42,12 +51,12 @@ typedef struct {
     int8_t sh[5];
 } cv_job_t;
 /* (sdcc 4.2 takes &object + offsetof in a static initialiser, not &object.member) */
-#define JOB(SP, ST, DP, DT, N) (uint8_t)((N) | (SZ(ST) << 7) | (SZ(DT) << 6)), SP, DP
+#define JOB(SP, ST, DP, DT, N) (uint8_t)((uint8_t)(N) | (uint8_t)(SZ(ST) << 7u) | (uint8_t)(SZ(DT) << 6u)), SP, DP
 #ifdef FW_HOST /* host: offsets in the instance, based at fw_app_cur when run (CV_AT) */
-#define OF_INST(part, T, m) ((uint8_t *)(offsetof(fw_app_inst_t, part) + offsetof(T, m)))
-#define OF_FW(m) OF_INST(st, fw_state_t, m)
-#define OF_LAW(m) OF_INST(law, fw_law_t, m)
-#define OF_MSG(m) OF_INST(proto.rx, fw_parser_t, u.f.cmd.m)
+#define OF_INST(m) ((uint8_t *)offsetof(fw_app_inst_t, m))
+#define OF_FW(m) OF_INST(st.m)
+#define OF_LAW(m) OF_INST(law.m)
+#define OF_MSG(m) OF_INST(proto.rx.u.f.cmd.m)
 #define CV_AT(p) ((uint8_t *)fw_app_cur + (size_t)(p))
 #else
 #define OF_FW(m) ((uint8_t FW_DATA *)&fw + offsetof(fw_state_t, m))
@@ -88,6 +97,25 @@ static const cv_job_t FW_CODE cv_job[J_N] = {
     {JOB(OF_MSG(pose), int32_t, OF_FW(q), fw_odometry_q_t, 3), SH3(ODOMETRY, Q, Q16, Q16, Q16)},
 };
 
+/* the same in line on a variable v (int32), in place: no call, no copy of the argument */
+#define SAT16_IN(v)                                   \
+    do {                                              \
+        if ((v) > INT16_MAX) {                        \
+            (v) = INT16_MAX;                          \
+        } else if ((v) < INT16_MIN) {                 \
+            (v) = INT16_MIN;                          \
+        } else {                                      \
+            /* in range */                            \
+        }                                             \
+    } while (0)
+/* saturate to int16 (background) */
+static int16_t sat16(int32_t v) {
+    int32_t r = v;
+    SAT16_IN(r);
+    return (int16_t)r;
+}
+
+
 /* The conversions of every motion step and telemetry frame are the same per element as a
  * job's, with the shift a literal: straight-line code (a whole-byte shift and < 8 bits),
  * folded to a copy where the formats agree, instead of fw_cvs's loops over bits and
@@ -100,16 +128,21 @@ static const cv_job_t FW_CODE cv_job[J_N] = {
     do {                                                                                       \
         int32_t v_ = (int32_t)(s);                                                             \
         if ((SH) > 0) {                                                                        \
-            if (v_ > (INT32_MAX >> CV_L(SH))) v_ = INT32_MAX;                                  \
-            else if (v_ < -(INT32_MAX >> CV_L(SH)) - 1) v_ = INT32_MIN;                        \
-            else v_ = (int32_t)(((uint32_t)v_ << (CV_L(SH) % 8u)) << (CV_L(SH) / 8u * 8u));    \
+            if (v_ > (INT32_MAX >> CV_L(SH))) {                                                \
+                v_ = INT32_MAX;                                                                \
+            } else if (v_ < (-(INT32_MAX >> CV_L(SH)) - 1)) {                                  \
+                v_ = INT32_MIN;                                                                \
+            } else {                                                                           \
+                v_ = (int32_t)(((uint32_t)v_ << (CV_L(SH) % 8u)) << ((CV_L(SH) / 8u) * 8u));   \
+            }                                                                                  \
         } else if ((SH) < 0) {                                                                 \
             v_ = FW_ASR32(v_, CV_R(SH));                                                       \
             v_ = (v_ >> 1) + (v_ & 1);                                                         \
+        } else {                                                                               \
+            /* the formats agree: a copy */                                                    \
         }                                                                                      \
         if (sizeof(DT) == 2u) {                                                                \
-            if (v_ > INT16_MAX) v_ = INT16_MAX;                                                \
-            else if (v_ < INT16_MIN) v_ = INT16_MIN;                                           \
+            SAT16_IN(v_);                                                                      \
         }                                                                                      \
         (d) = (DT)v_;                                                                          \
     } while (0)
@@ -120,18 +153,6 @@ static const cv_job_t FW_CODE cv_job[J_N] = {
 #define CV3(d, DT, s, F, A, S0, S1, S2) \
     do { CV2(d, DT, s, F, A, S0, S1); CV((d)[2], DT, (s)[2], WMR_##F##_##A##_FRAC_2 - (S2)); } while (0)
 
-/* saturate to int16 (background) */
-static int16_t sat16(int32_t v) {
-    if (v > INT16_MAX) return INT16_MAX;
-    if (v < INT16_MIN) return INT16_MIN;
-    return (int16_t)v;
-}
-/* the same in line on a variable v (int32), in place: no call, no copy of the argument */
-#define SAT16_IN(v)                                   \
-    do {                                              \
-        if ((v) > INT16_MAX) (v) = INT16_MAX;         \
-        else if ((v) < INT16_MIN) (v) = INT16_MIN;    \
-    } while (0)
 /* a background counter: fw_cnt_inc in line (a constant index: one 32-bit increment) */
 #define CNT_INC(i) (fw_cnt[i]++)
 
@@ -155,41 +176,53 @@ static FW_HOST_TLS union {
 
 /* run jobs j .. j + n - 1, given as one byte CVS(j, n) = j << 3 | n (n <= 7: one argument
  * byte to push at each call site instead of two) */
-#define CVS(j, n) (uint8_t)(((j) << 3) | (n))
+#define CVS(j, n) (uint8_t)((uint8_t)((uint8_t)(j) << 3u) | (uint8_t)(n))
 typedef char cv_jobs_fit_5_bits[J_N <= 32 ? 1 : -1];
 static void fw_cvs(uint8_t jn) {
     const cv_job_t FW_CODE *p = &cv_job[jn >> 3];
-    uint8_t nj = (uint8_t)(jn & 7u);
+    uint8_t nj;
     const int8_t FW_CODE *shp;
     const uint8_t FW_DATA *s;
     uint8_t FW_DATA *d;
-    uint8_t fl, n, sign;
+    uint8_t fl;
+    uint8_t n;
+    uint8_t sign;
     int8_t sh;
-    for (; nj; nj--, p++) {
+    int16_t w;
+    for (nj = (uint8_t)(jn & 7u); nj != 0u; nj--) {
         fl = p->fl;
         s = CV_AT(p->src);
         d = CV_AT(p->dst);
         shp = p->sh;
-        for (n = (uint8_t)(fl & 7u); n; n--) {
-            if (fl & 0x80u) {
-                cv_v = *(const int32_t FW_DATA *)s;
-                s += 4;
+        for (n = (uint8_t)(fl & 7u); n != 0u; n--) {
+            /* the element as bytes (both targets little-endian), an int16 sign-extended */
+            cv.b[0] = s[0];
+            cv.b[1] = s[1];
+            if ((fl & 0x80u) != 0u) {
+                cv.b[2] = s[2];
+                cv.b[3] = s[3];
+                s = &s[4];
             } else {
-                cv_v = *(const int16_t FW_DATA *)s;
-                s += 2;
+                sign = ((s[1] & 0x80u) != 0u) ? 0xFFu : 0u;
+                cv.b[2] = sign;
+                cv.b[3] = sign;
+                s = &s[2];
             }
-            sh = *shp++;
+            sh = *shp;
+            shp++;
             if (sh < 0) { /* v / 2^-sh, rounded half up: w = v >> (-sh - 1); (w >> 1) + (w & 1) */
                 sh = (int8_t)(-1 - sh);
-                sign = (cv.b[3] & 0x80u) ? 0xFFu : 0u;
+                sign = ((cv.b[3] & 0x80u) != 0u) ? 0xFFu : 0u;
                 for (; sh >= 8; sh -= 8) { /* arithmetic >> 8 as byte moves */
                     cv.b[0] = cv.b[1];
                     cv.b[1] = cv.b[2];
                     cv.b[2] = cv.b[3];
                     cv.b[3] = sign;
                 }
-                for (; sh; sh--) cv_v >>= 1;
-                if (cv.b[0] & 1u) {
+                for (; sh > 0; sh--) {
+                    cv_v >>= 1;
+                }
+                if ((cv.b[0] & 1u) != 0u) {
                     cv_v >>= 1;
                     cv_v++;
                 } else {
@@ -197,26 +230,42 @@ static void fw_cvs(uint8_t jn) {
                 }
             } else {
                 for (; sh >= 8; sh -= 8) { /* << 8 fits iff bits 31..23 are all equal */
-                    if (cv.b[3] != ((cv.b[2] & 0x80u) ? 0xFFu : 0u)) break;
+                    if (cv.b[3] != (((cv.b[2] & 0x80u) != 0u) ? 0xFFu : 0u)) {
+                        break;
+                    }
                     cv.b[3] = cv.b[2];
                     cv.b[2] = cv.b[1];
                     cv.b[1] = cv.b[0];
                     cv.b[0] = 0;
                 }
-                for (; sh; sh--) {
-                    if ((uint8_t)(cv.b[3] ^ (uint8_t)(cv.b[3] << 1)) & 0x80u) break; /* bit 31 != bit 30 */
+                for (; sh > 0; sh--) {
+                    if (((uint8_t)(cv.b[3] ^ (uint8_t)(cv.b[3] << 1)) & 0x80u) != 0u) {
+                        break; /* bit 31 != bit 30 */
+                    }
                     cv_v = (int32_t)((uint32_t)cv_v << 1);
                 }
-                if (sh) cv_v = (cv.b[3] & 0x80u) ? INT32_MIN : INT32_MAX; /* overflow: saturate */
+                if (sh != 0) { /* overflow: saturate */
+                    if ((cv.b[3] & 0x80u) != 0u) {
+                        cv_v = INT32_MIN;
+                    } else {
+                        cv_v = INT32_MAX;
+                    }
+                }
             }
-            if (fl & 0x40u) {
-                *(int32_t FW_DATA *)d = cv_v;
-                d += 4;
+            if ((fl & 0x40u) != 0u) {
+                d[0] = cv.b[0];
+                d[1] = cv.b[1];
+                d[2] = cv.b[2];
+                d[3] = cv.b[3];
+                d = &d[4];
             } else {
-                *(int16_t FW_DATA *)d = sat16(cv_v);
-                d += 2;
+                w = sat16(cv_v);
+                d[0] = (uint8_t)(uint16_t)w;
+                d[1] = (uint8_t)((uint16_t)w >> 8);
+                d = &d[2];
             }
         }
+        p++;
     }
 }
 
@@ -232,7 +281,10 @@ static const int32_t FW_CODE gain_min[10] = FW_GAIN_MINS;
 #endif
 
 static void zero(uint8_t FW_DATA *b, uint8_t n) {
-    for (; n; n--) *b++ = 0;
+    uint8_t i;
+    for (i = 0; i < n; i++) {
+        b[i] = 0;
+    }
 }
 
 void fw_init(void) {
@@ -262,13 +314,15 @@ void fw_init(void) {
 void fw_tick_isr(void) {
     /* FW_LINK_TIMEOUT_TICKS motion periods without a valid command -> motors off (the next
      * requests to the axes say so; the axes' own watchdogs act if the requests stop) */
-    if (fw.link_kick) {
+    if (fw.link_kick != 0u) {
         fw.link_kick = 0;
         fw.link_age = 0;
     } else if (fw.link_age < FW_LINK_TIMEOUT_TICKS) {
         fw.link_age++;
+    } else {
+        /* the age saturates at the timeout */
     }
-    if (fw.link_age >= FW_LINK_TIMEOUT_TICKS && fw.motors_on) {
+    if ((fw.link_age >= FW_LINK_TIMEOUT_TICKS) && (fw.motors_on != 0u)) {
         fw.motors_on = 0;
         fw.timed_out = 1;
         fw_cnt[FW_CNT_LINK_TIMEOUTS]++; /* not fw_cnt_inc: that one is the background's */
@@ -293,7 +347,9 @@ void fw_tick_isr(void) {
         acc += fw.whl[k].dth_res;                                                           \
         fw.whl[k].dth_res = acc & (((int32_t)1 << FW_K_DTHETA_SHR_##K) - 1); /* acc - (acc >> s) 2^s */ \
         acc = FW_ASR32(acc, FW_K_DTHETA_SHR_##K);                                           \
-        if (FW_ODOMETRY_DTHETA_BITS == 16) SAT16_IN(acc);                                   \
+        if (FW_ODOMETRY_DTHETA_BITS == 16) {                                                \
+            SAT16_IN(acc);                                                                  \
+        }                                                                                   \
         fw_law.step.odo.dth[k] = (fw_odometry_dtheta_t)acc;                                 \
     } while (0)
 
@@ -322,7 +378,9 @@ static void ms_request(void) {
     fw.al_tx[8] = (uint8_t)(c >> 8);
     fw.al_tx[9] = (uint8_t)(c >> 16);
     fw.al_tx[10] = (uint8_t)(c >> 24);
-    if (!hal_al_write(fw.al_tx, (uint8_t)sizeof(fw.al_tx))) CNT_INC(FW_CNT_AXIS_TX_DROPPED);
+    if (hal_al_write(fw.al_tx, (uint8_t)sizeof(fw.al_tx)) == 0u) {
+        CNT_INC(FW_CNT_AXIS_TX_DROPPED);
+    }
     fw.al_sent = 1;
 }
 
@@ -334,17 +392,22 @@ static void ms_sense(void) {
 
     /* the replies to the last requests: an axis that did not answer is counted; its
      * encoder holds its last value (the counts are absolute: none are lost) */
-    if (fw.al_sent) {
-        if (!fw.al_fresh[0]) CNT_INC(FW_CNT_AXIS_TIMEOUTS_R);
-        if (!fw.al_fresh[1]) CNT_INC(FW_CNT_AXIS_TIMEOUTS_L);
+    if (fw.al_sent != 0u) {
+        if (fw.al_fresh[0] == 0u) {
+            CNT_INC(FW_CNT_AXIS_TIMEOUTS_R);
+        }
+        if (fw.al_fresh[1] == 0u) {
+            CNT_INC(FW_CNT_AXIS_TIMEOUTS_L);
+        }
     }
-    fw.al_fresh[0] = fw.al_fresh[1] = 0;
+    fw.al_fresh[0] = 0;
+    fw.al_fresh[1] = 0;
     /* this period's requests first (the current reference of the last step), so that the
      * replies come back while this step computes: the bus is busy 0.6 ms of the period */
     ms_request();
     /* the encoders latched at this release: fw.enc_snap (the replies change it only in
      * fw_axis_link_poll, not during the step) */
-    if (!fw.have_enc) {
+    if (fw.have_enc == 0u) {
         fw.have_enc = 1;
         fw.whl[0].enc_prev = fw.enc_snap[0];
         fw.whl[1].enc_prev = fw.enc_snap[1];
@@ -352,7 +415,7 @@ static void ms_sense(void) {
     h = fw.vel_hist[fw.vel_pos];
     WHEEL(0u, 0);
     WHEEL(1u, 1);
-    fw.vel_pos = (uint8_t)((fw.vel_pos + 1u) & (FW_VEL_WINDOW - 1u));
+    fw.vel_pos = (uint8_t)((fw.vel_pos + 1u) & ((uint8_t)FW_VEL_WINDOW - 1u));
 
     /* pose: odometry over this period (eq. 10 integrated by the generated code) */
     wmr_odometry(fw.q, fw_law.step.odo.dth, fw_law.step.odo.qn);
@@ -380,12 +443,14 @@ static void ms_sense(void) {
 #if FW_COMPUTED_TORQUE_X_BITS != 32
 #error "the front point adds pi to computed_torque's x[2] in int32"
 #endif
-#define NEG_SAT(T, v) ((T)((v) == FW_TORQUE_TO_CURRENT_TAU_LO ? FW_TORQUE_TO_CURRENT_TAU_HI : -(v)))
+#define NEG_SAT(T, v) ((T)(((v) == FW_TORQUE_TO_CURRENT_TAU_LO) ? FW_TORQUE_TO_CURRENT_TAU_HI : -(v)))
 static void ms_mirror(void) {
     int32_t FW_DATA *x = (int32_t FW_DATA *)fw_law.step.ct.x;
     x[2] += FW_CT_X_PI;
-    if (x[2] > FW_CT_X_PI) x[2] -= 2 * FW_CT_X_PI;
-    x[3] = x[3] == INT32_MIN ? INT32_MAX : -x[3];
+    if (x[2] > FW_CT_X_PI) {
+        x[2] -= 2 * FW_CT_X_PI;
+    }
+    x[3] = (x[3] == INT32_MIN) ? INT32_MAX : -x[3];
 }
 static void ms_unmirror(void) {
     fw_torque_to_current_tau_t t = fw_law.tau_c[0];
@@ -408,25 +473,30 @@ static void ms_law(void) {
     } else
 #endif
 #if FW_LAW_COMPUTED_TORQUE
-    if (fw.mode == FW_MODE_COMPUTED_TORQUE || fw.mode == FW_MODE_FRONT) {
+    if ((fw.mode == FW_MODE_COMPUTED_TORQUE) || (fw.mode == FW_MODE_FRONT)) {
         CV3(fw_law.step.ct.x, fw_computed_torque_x_t, fw.q, COMPUTED_TORQUE, X, WMR_ODOMETRY_Q_FRAC_0,
             WMR_ODOMETRY_Q_FRAC_1, WMR_ODOMETRY_Q_FRAC_2);
         CV(fw_law.step.ct.x[3], fw_computed_torque_x_t, fw.eta_q16[0], WMR_COMPUTED_TORQUE_X_FRAC_3 - Q16);
         CV(fw_law.step.ct.x[4], fw_computed_torque_x_t, fw.eta_q16[1], WMR_COMPUTED_TORQUE_X_FRAC_4 - Q16);
 #if FW_LAW_FRONT
-        if (fw.mode == FW_MODE_FRONT) ms_mirror();
+        if (fw.mode == FW_MODE_FRONT) {
+            ms_mirror();
+        }
 #endif
         wmr_computed_torque(fw_law.step.ct.x, fw_law.ct_pd, fw_law.ct_pv, fw_law.ct_pa, fw_law.ct_kp,
                             fw_law.ct_kd, fw_law.step.ct.tau);
         CV2(fw_law.tau_c, fw_torque_to_current_tau_t, fw_law.step.ct.tau, TORQUE_TO_CURRENT, TAU,
             WMR_COMPUTED_TORQUE_TAU_FRAC_0, WMR_COMPUTED_TORQUE_TAU_FRAC_1);
 #if FW_LAW_FRONT
-        if (fw.mode == FW_MODE_FRONT) ms_unmirror();
+        if (fw.mode == FW_MODE_FRONT) {
+            ms_unmirror();
+        }
 #endif
     } else
 #endif
     {
-        fw_law.tau_c[0] = fw_law.tau_c[1] = 0;
+        fw_law.tau_c[0] = 0;
+        fw_law.tau_c[1] = 0;
     }
 }
 
@@ -452,26 +522,34 @@ void fw_motion_step(void) {
     uint8_t gap;
     ms_rel = fw.release;
     gap = (uint8_t)(ms_rel - fw.done);
-    if (gap == 0) return;
-    while (--gap) CNT_INC(FW_CNT_MOTION_SKIPPED); /* releases never served */
-    FW_TRACE(FW_EV_MOTION_START);
-    ms_sense();
-    ms_law();
-    ms_publish();
+    if (gap != 0u) {
+        while (gap > 1u) { /* releases never served */
+            CNT_INC(FW_CNT_MOTION_SKIPPED);
+            gap--;
+        }
+        FW_TRACE(FW_EV_MOTION_START);
+        ms_sense();
+        ms_law();
+        ms_publish();
+    }
 }
 
 /* ------------------------------------------------------------------ link */
 
 /* fw_tx holds a frame while it goes out (PIC: sent in place): 1 if it cannot be reused */
 static uint8_t tx_busy(void) {
-    if (!hal_uart_tx_busy()) return 0;
-    fw_cnt_inc(FW_CNT_TX_DROPPED);
-    return 1;
+    uint8_t busy = hal_uart_tx_busy();
+    if (busy != 0u) {
+        fw_cnt_inc(FW_CNT_TX_DROPPED);
+    }
+    return busy;
 }
 
 /* the payload is in fw_tx */
 static void send_frame(uint8_t id, uint8_t seq) {
-    if (!hal_uart_write(fw_tx.b, fw_tx_finish(id, seq))) fw_cnt_inc(FW_CNT_TX_DROPPED);
+    if (hal_uart_write(fw_tx.b, fw_tx_finish(id, seq)) == 0u) {
+        fw_cnt_inc(FW_CNT_TX_DROPPED);
+    }
 }
 
 void fw_status(void) {
@@ -481,7 +559,7 @@ void fw_status(void) {
             (const uint8_t FW_DATA *)&fw_cnt[FW_CNT_CURRENT_OVERRUN], 8u);
     hal_irq_enable();
     fw_copy((uint8_t FW_DATA *)&fw_tx.s.status.axis_timeouts_r,
-            (const uint8_t FW_DATA *)&fw_cnt[FW_CNT_AXIS_TIMEOUTS_R], 4u * (FW_N_COUNTERS - FW_CNT_AXIS_TIMEOUTS_R));
+            (const uint8_t FW_DATA *)&fw_cnt[FW_CNT_AXIS_TIMEOUTS_R], (uint8_t)(4u * ((uint8_t)FW_N_COUNTERS - FW_CNT_AXIS_TIMEOUTS_R)));
     fw_tx.s.status.rx_overflow += hal_uart_rx_overflows();
     /* from the axes' replies: their current-loop overruns and link errors (mod 2^16 each) */
     fw_tx.s.status.current_overrun += (fw_counter_t)fw.al_overruns[0] + fw.al_overruns[1];
@@ -491,14 +569,17 @@ void fw_status(void) {
 }
 
 #if defined(__SDCC)
-#include "hal_pic18f26k22.h" /* hal_al_read: the receive ring in bulk */
 #define AL_READ(d, n) hal_al_read(d, n)
 #else
 /* host: its HAL reads one byte at a time */
 static uint8_t al_read(uint8_t FW_DATA *d, uint8_t n) {
-    uint8_t k;
-    uint16_t c;
-    for (k = 0; k < n && (c = hal_al_getc()) != 0u; k++) d[k] = (uint8_t)c;
+    uint8_t k = 0;
+    uint16_t c = (n != 0u) ? hal_al_getc() : 0u;
+    while (c != 0u) {
+        d[k] = (uint8_t)c;
+        k++;
+        c = (k < n) ? hal_al_getc() : 0u;
+    }
     return k;
 }
 #define AL_READ(d, n) al_read(d, n)
@@ -521,7 +602,7 @@ typedef char al_rep_layout[FW_AL_REP_FRAME == 18u && FW_AL_HDR == 3u ? 1 : -1];
 static void al_reply_rx(void) {
     if (fw.al_rx.buf[2] != fw.al_seq) { /* a late reply to an older request */
         CNT_INC(FW_CNT_AXIS_STALE);
-    } else if (fw.al_rx.buf[1] & 1u) {
+    } else if ((fw.al_rx.buf[1] & 1u) != 0u) {
         AL_TAKE(1u, fw.al_rx.buf);
     } else {
         AL_TAKE(0u, fw.al_rx.buf);
@@ -569,7 +650,7 @@ static void al_reply_ring(const uint8_t FW_DATA *b) {
     al_rep_copy();
     if (al_rep.seq != fw.al_seq) {
         CNT_INC(FW_CNT_AXIS_STALE);
-    } else if (al_rep.ta & 1u) {
+    } else if ((al_rep.ta & 1u) != 0u) {
         AL_TAKE_REP(1u);
     } else {
         AL_TAKE_REP(0u);
@@ -586,22 +667,27 @@ static void al_reply_ring(const uint8_t FW_DATA *b) {
  * first: a candidate at its first byte, complete), and fewer bytes than a reply wait in
  * the ring (the receiver has no timeout: the bytes are decided in the same order). */
 void fw_axis_link_poll(void) {
-    uint8_t room, got;
+    uint8_t room;
+    uint8_t got;
 #if defined(__SDCC_pic16)
-    uint8_t t, u;
+    uint8_t t;
+    uint8_t u;
     const uint8_t FW_DATA *b;
 #endif
     for (;;) {
 #if defined(__SDCC_pic16)
         if (fw.al_rx.n == fw.al_rx.cons) { /* empty once the last frame is dropped */
-            fw.al_rx.n = fw.al_rx.cons = 0;
+            fw.al_rx.n = 0;
+            fw.al_rx.cons = 0;
             t = al_tail;
             u = (uint8_t)((uint8_t)(al_head - t) & AL_MASK);
-            if (u < FW_AL_REP_FRAME) return;
-            if (t <= (uint8_t)(AL_MASK + 1u - FW_AL_REP_FRAME)) {
+            if (u < FW_AL_REP_FRAME) {
+                return;
+            }
+            if (t <= (uint8_t)((AL_MASK + 1u) - FW_AL_REP_FRAME)) {
                 b = &al_buf[t];
-                if (b[0] == FW_AL_SYNC && (uint8_t)(b[1] & 0xFEu) == FW_AL_REP &&
-                    fw_crc32(&b[1], (uint8_t)(FW_AL_REP_FRAME - 1u)) == FW_AL_CRC_RESIDUE) {
+                if ((b[0] == FW_AL_SYNC) && ((uint8_t)(b[1] & 0xFEu) == FW_AL_REP) &&
+                    (fw_crc32(&b[1], (uint8_t)(FW_AL_REP_FRAME - 1u)) == FW_AL_CRC_RESIDUE)) {
                     al_reply_ring(b);
                     al_tail = (uint8_t)((uint8_t)(t + FW_AL_REP_FRAME) & AL_MASK);
                     continue;
@@ -612,8 +698,12 @@ void fw_axis_link_poll(void) {
         room = FW_AL_ROOM(fw.al_rx);
         got = AL_READ(FW_AL_END(fw.al_rx), room);
         fw.al_rx.n = (uint8_t)(fw.al_rx.n + got);
-        if (got != room) return; /* the ring ran empty before the next decision */
-        while (fw_al_poll(&fw.al_rx)) al_reply_rx();
+        if (got != room) {
+            return; /* the ring ran empty before the next decision */
+        }
+        while (fw_al_poll(&fw.al_rx) != 0u) {
+            al_reply_rx();
+        }
     }
 }
 
@@ -621,14 +711,24 @@ static void send_telemetry(void) {
     uint8_t f;
     fw_copy((uint8_t FW_DATA *)&fw_law.step.snap, (const uint8_t FW_DATA *)&fw.io, (uint8_t)sizeof(fw_io_t));
     hal_irq_disable();
-    f = fw.motors_on ? FW_FLAG_MOTORS_ON : 0u;
-    if (fw.timed_out) f |= FW_FLAG_LINK_TIMEOUT;
+    f = (fw.motors_on != 0u) ? FW_FLAG_MOTORS_ON : 0u;
+    if (fw.timed_out != 0u) {
+        f |= FW_FLAG_LINK_TIMEOUT;
+    }
     hal_irq_enable();
-    if (fw.late_flag) f |= FW_FLAG_MOTION_LATE;
-    if (fw.al_flags[0] & FW_AL_BRIDGE_ON) f |= FW_FLAG_BRIDGE_R;
-    if (fw.al_flags[1] & FW_AL_BRIDGE_ON) f |= FW_FLAG_BRIDGE_L;
+    if (fw.late_flag != 0u) {
+        f |= FW_FLAG_MOTION_LATE;
+    }
+    if ((fw.al_flags[0] & FW_AL_BRIDGE_ON) != 0u) {
+        f |= FW_FLAG_BRIDGE_R;
+    }
+    if ((fw.al_flags[1] & FW_AL_BRIDGE_ON) != 0u) {
+        f |= FW_FLAG_BRIDGE_L;
+    }
     fw.late_flag = 0;
-    if (tx_busy()) return;
+    if (tx_busy() != 0u) {
+        return;
+    }
     fw_tx.t.tlm.tick = fw.tick;
     fw_tx.t.tlm.mode = fw.mode;
     fw_tx.t.tlm.flags = f;
@@ -674,10 +774,10 @@ static void handle(void) {
         fw.mode = fw_rx.u.f.cmd.mode;
         fw.link_age = 0;
         fw.timed_out = 0;
-        fw.motors_on = (uint8_t)(fw_rx.u.f.cmd.mode != FW_MODE_IDLE);
+        fw.motors_on = (fw_rx.u.f.cmd.mode != FW_MODE_IDLE) ? 1u : 0u;
         hal_irq_enable();
     } else if (id == FW_MSG_GET_STATUS) {
-        if (!tx_busy()) {
+        if (tx_busy() == 0u) {
             fw_status();
             send_frame(FW_MSG_STATUS, fw_rx.u.buf[3]); /* same SEQ */
         }
@@ -691,16 +791,24 @@ static void handle(void) {
     } else if (id <= FW_MSG_SET_POSE) { /* setpoints, gains, pose: into their formats */
         id = cmd_jobs[(uint8_t)(id - FW_MSG_LYAP_SETPOINT)];
         fw_cvs(id);
-    } /* HEARTBEAT: nothing else */
+    } else {
+        /* HEARTBEAT: nothing else */
+    }
 }
 
 /* 1 if a gain i < n of the message is outside [min, min + span] of gain k + i (one modular
  * compare: v - min <= span in uint32) */
 static uint8_t out_of_range(uint8_t k, uint8_t n) {
     uint8_t i;
-    for (i = 0; i < n; i++, k++)
-        if ((uint32_t)fw_rx.u.f.cmd.i32[i] - GAIN_MIN(k) > gain_span[k]) return 1;
-    return 0;
+    uint8_t j;
+    uint8_t out = 0;
+    for (i = 0; i < n; i++) {
+        j = (uint8_t)(k + i);
+        if (((uint32_t)fw_rx.u.f.cmd.i32[i] - GAIN_MIN(j)) > gain_span[j]) {
+            out = 1;
+        }
+    }
+    return out;
 }
 
 /* 1 if the message asks for something the generated code cannot do (gains outside its
@@ -709,40 +817,61 @@ static uint8_t rejected(void) {
     uint8_t id = fw_rx.u.buf[2];
     if (id == FW_MSG_SET_MODE) {
 #if !FW_LAW_LYAPUNOV
-        if (fw_rx.u.f.cmd.mode == FW_MODE_LYAPUNOV) return 1;
+        if (fw_rx.u.f.cmd.mode == FW_MODE_LYAPUNOV) {
+            return 1;
+        }
 #endif
 #if !FW_LAW_COMPUTED_TORQUE
-        if (fw_rx.u.f.cmd.mode == FW_MODE_COMPUTED_TORQUE) return 1;
+        if (fw_rx.u.f.cmd.mode == FW_MODE_COMPUTED_TORQUE) {
+            return 1;
+        }
 #endif
 #if !FW_LAW_FRONT
-        if (fw_rx.u.f.cmd.mode == FW_MODE_FRONT) return 1; /* d != 0 or no computed torque */
+        if (fw_rx.u.f.cmd.mode == FW_MODE_FRONT) {
+            return 1; /* d != 0 or no computed torque */
+        }
 #endif
         return 0;
     }
-    if (id == FW_MSG_LYAP_GAINS) return out_of_range(0, 6);
-    if (id == FW_MSG_CT_GAINS) return out_of_range(6, 4);
+    if (id == FW_MSG_LYAP_GAINS) {
+        return out_of_range(0, 6);
+    }
+    if (id == FW_MSG_CT_GAINS) {
+        return out_of_range(6, 4);
+    }
     return 0;
 }
 
 static void deliver(void) {
-    if (fw_frame_check() || rejected())
+    uint8_t bad = fw_frame_check();
+    if (bad == 0u) {
+        bad = rejected();
+    }
+    if (bad != 0u) {
         fw_cnt_inc(FW_CNT_RX_BAD_MSG);
-    else
+    } else {
         handle();
+    }
 }
 
 void fw_link_poll(uint8_t budget) {
-    uint16_t c;
-    while (budget && (c = hal_uart_getc()) != 0u) {
-        budget--;
+    uint8_t left = budget;
+    uint16_t c = (left != 0u) ? hal_uart_getc() : 0u;
+    while (c != 0u) {
+        left--;
         fw.rx_quiet = 0;
         fw_parser_push((uint8_t)c);
-        while (fw_parser_poll(0)) deliver();
+        while (fw_parser_poll(0) != 0u) {
+            deliver();
+        }
+        c = (left != 0u) ? hal_uart_getc() : 0u;
     }
 }
 
 void fw_link_idle(void) {
-    while (fw_parser_poll(1)) deliver();
+    while (fw_parser_poll(1) != 0u) {
+        deliver();
+    }
 }
 
 /* ------------------------------------------------------------------ background */
@@ -751,14 +880,22 @@ void fw_background(void) {
     fw_axis_link_poll();
     if (fw.release != fw.done) {
         fw_motion_step();
-        if (++fw.telem_cnt >= FW_TELEM_DIV) {
+        fw.telem_cnt++;
+        if (fw.telem_cnt >= (uint8_t)FW_TELEM_DIV) {
             fw.telem_cnt = 0;
             send_telemetry();
         }
         /* a line quiet for FW_RX_GAP motion periods ends any frame in progress */
-        if (fw.rx_quiet < FW_RX_GAP) fw.rx_quiet++;
-        else if (fw_rx.n) fw_link_idle();
+        if (fw.rx_quiet < FW_RX_GAP) {
+            fw.rx_quiet++;
+        } else if (fw_rx.n != 0u) {
+            fw_link_idle();
+        } else {
+            /* quiet, nothing pending */
+        }
     }
-    if (!fw.motors_on && fw.mode != FW_MODE_IDLE) fw.mode = FW_MODE_IDLE; /* watchdog fired */
+    if ((fw.motors_on == 0u) && (fw.mode != FW_MODE_IDLE)) {
+        fw.mode = FW_MODE_IDLE; /* watchdog fired */
+    }
     fw_link_poll(FW_LINK_BUDGET);
 }
