@@ -523,7 +523,8 @@ void fw_motion_step(void) {
     ms_rel = fw.release;
     gap = (uint8_t)(ms_rel - fw.done);
     if (gap != 0u) {
-        while (gap > 1u) { /* releases never served */
+        gap--;
+        while (gap != 0u) { /* releases never served */
             CNT_INC(FW_CNT_MOTION_SKIPPED);
             gap--;
         }
@@ -856,15 +857,18 @@ static void deliver(void) {
 
 void fw_link_poll(uint8_t budget) {
     uint8_t left = budget;
-    uint16_t c = (left != 0u) ? hal_uart_getc() : 0u;
-    while (c != 0u) {
+    uint16_t c;
+    while (left != 0u) {
+        c = hal_uart_getc();
+        if (c == 0u) {
+            break; /* nothing more received */
+        }
         left--;
         fw.rx_quiet = 0;
         fw_parser_push((uint8_t)c);
         while (fw_parser_poll(0) != 0u) {
             deliver();
         }
-        c = (left != 0u) ? hal_uart_getc() : 0u;
     }
 }
 

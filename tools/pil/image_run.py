@@ -8,11 +8,11 @@
 motion: the motion controller on gpsim's PIC18F26K22. A scripted PC (gpsim's usart module
 on EUSART1, 115200 baud) sends real frames: SET_MODE computed torque, a moving CT_SETPOINT
 every 20 ms, HEARTBEAT every 50 ms; a scripted axis-link partner (a second usart module on
-EUSART2, 1 Mbaud) answers both axes' requests in every motion period, so odometry, the law
+EUSART2, 1 Mbaud) answers the request to both axes in every motion period, so odometry, the law
 and torque_to_current run in every period.
 
 axis: the axis controller on the PIC18F4520 stand-in (gpsim has no 18F4431): a scripted
-master sends both axes' requests (SET i_ref moving, bridge on) every motion period; with
+master sends the request to both axes (i_ref moving, bridge on) every motion period; with
 --stop-at S it stops sending after S seconds (the axis watchdog must switch the bridge off).
 
 Measured from gpsim's cycle counter, without instrumenting the image: gpsim logs (``log r|w``,
