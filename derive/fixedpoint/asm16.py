@@ -7,6 +7,7 @@ wmr_control.c, so the C that cppcheck's MISRA addon checks holds no assembly.
 
 from __future__ import annotations
 
+from .asm32 import asm32
 from .ir import Op, Program, Term, fits as _fits, pos_first as _pos_first
 
 # ---- PIC18 assembly rendering of all-int16 laws ----------------------------------------
@@ -425,10 +426,10 @@ def _asm16_ok(p: Program) -> bool:
 
 
 def asm16(p: Program) -> dict | None:
-    """{'symbol', 'bytes', 'lines'} of the PIC18 rendering of p, or None if p has an op
-    outside the int16 subset."""
+    """{'symbol', 'bytes', 'lines'} of the PIC18 rendering of p: the int16 subset here,
+    the laws with int32 values by asm32.py; None if neither renders it."""
     if not _asm16_ok(p):
-        return None
+        return asm32(p)
     a = _Asm(p)
     a.slot("_hb"), a.slot("_t"), a.slot("_p"), a.slot("_bsr")
     a.i(f"MOVFF\t0xFE0, {a.at('_bsr')}")          # save BSR

@@ -1,0 +1,678 @@
+"""The PIC18 assembly backend for laws with int32 values (odometry, the motion laws).
+
+The same frame as asm16.py (an sdcc pic16 `__naked` function, every value in one static
+block of its own, one bank, array arguments through FSR0 from the stack), for every IR op:
+int16/int32 loads and stores with their clamps, sums of aligned terms, the 16x16 and 32x16
+products on the 8x8 MULWF/MULLW (operand bytes from the proven ranges, so a value that
+fits 3 bytes multiplies as 3), rounding shifts (x + 2^(s-1), then arithmetic shift: whole
+bytes by moving them, the rest by at most 4 bit steps either way), int16 saturation, and
+the table sin/cos (the C's wmr_sin_core step for step, on the same table, read with TBLRD).
+
+Every op computes its exact integer, as model.py does: sums and products mod 2^(8 n) with
+n bytes that hold the proven range of the result, shifts on a register wide enough for
+x + 2^(s-1) (the C's precondition, re-derived here from the ranges); so the integers are
+the C's bit for bit, which `make pil` checks on gpsim against gcc.
+"""
+
+from __future__ import annotations
+
+from . import sincos
+from .ir import Op, Program, Term, fits, pos_first
+
+STATUS, WREG, PRODL, PRODH = "0xFD8", "0xFE8", "0xFF3", "0xFF4"
+TBLPTRL, TBLPTRH, TBLPTRU, TABLAT = "0xFF6", "0xFF7", "0xFF8", "0xFF5"
+BLOCK_LIMIT = 256           # one bank
+REG = 9                     # bytes of each scratch register
+
+
+def nbytes(lo: int, hi: int) -> int:
+    """Fewest bytes whose two's complement holds every integer in [lo, hi]."""
+    n = 1
+    while not (-(1 << (8 * n - 1)) <= lo and hi < (1 << (8 * n - 1))):
+        n += 1
+    return n
+
+
+class _Asm32:
+    def __init__(self, p: Program):
+        self.p = p
+        self.sym = f"_wmr__v_{p.name}"
+        self.lines: list[str] = []
+        self.nlabel = 0
+        self.fsr0 = None
+        self.args = {a.name: k for k, a in enumerate(list(p.inputs) + list(p.outputs))}
+        self.size = 0
+        self.free: list[tuple[int, int]] = []        # (offset, bytes) of dead values
+        self.where: dict[str, int] = {}
+        self.bsr = self._alloc_fixed(1)
+        self.hb = self._alloc_fixed(1)
+        self.R = self._alloc_fixed(REG)              # product / shift register
+        self.T = self._alloc_fixed(REG)              # term register
+        self.S = self._alloc_fixed(4)                # sin: the angle, then the result
+        self.sin_label = None
+        self.sin_neg = self._alloc_fixed(1)
+        self.sin_f = self._alloc_fixed(2)
+
+    # ---- storage ---------------------------------------------------------------------
+    def _alloc_fixed(self, n: int) -> int:
+        off = self.size
+        self.size += n
+        return off
+
+    def alloc(self, name: str, n: int) -> None:
+        for k, (off, m) in enumerate(self.free):
+            if m >= n:
+                self.free[k] = (off + n, m - n)
+                self.where[name] = off
+                return
+        self.where[name] = self._alloc_fixed(n)
+
+    def release(self, name: str, n: int) -> None:
+        self.free.append((self.where[name], n))
+
+    def a(self, off: int) -> str:
+        return f"{self.sym}+{off}"
+
+    def v(self, name: str, byte: int = 0) -> str:
+        return self.a(self.where[name] + byte)
+
+    def i(self, text: str) -> None:
+        self.lines.append("\t" + text)
+
+    def label(self) -> str:
+        self.nlabel += 1
+        return f"wmr__{self.p.name}_M{self.nlabel}"
+
+    def movlw(self, v: int) -> None:
+        self.i(f"MOVLW\t0x{v & 0xFF:02X}")
+
+    # ---- arguments -------------------------------------------------------------------
+    def point(self, arg: str, offset: int) -> None:
+        """FSR0 = address of byte `offset` of the array argument (its address is on the
+        stack at FSR1 + 1 + 2k); reused when FSR0 is already there (POSTINC0 walks it)."""
+        if self.fsr0 == (arg, offset):
+            return
+        if self.fsr0 is not None and self.fsr0[0] == arg and 0 < offset - self.fsr0[1] < 4:
+            for _ in range(offset - self.fsr0[1]):
+                self.i("MOVF\t0xFEE, 0, 0")            # skip a byte: POSTINC0
+            self.fsr0 = (arg, offset)
+            return
+        k = self.args[arg]
+        self.movlw(1 + 2 * k)
+        self.i("MOVFF\t0xFE3, 0xFE9")          # PLUSW1 -> FSR0L
+        self.movlw(2 + 2 * k)
+        self.i("MOVFF\t0xFE3, 0xFEA")          # PLUSW1 -> FSR0H
+        if offset:
+            self.movlw(offset)
+            self.i("ADDWF\t0xFE9, 1, 0")
+            self.i("MOVLW\t0x00")
+            self.i("ADDWFC\t0xFEA, 1, 0")
+        self.fsr0 = (arg, offset)
+
+    # ---- byte helpers ------------------------------------------------------------------
+    def sign_w(self, top: str) -> None:
+        """W = 0x00 or 0xFF, the sign of the byte at `top` (flags, C included, kept)."""
+        self.i("MOVLW\t0x00")
+        self.i(f"BTFSC\t{top}, 7, 1")
+        self.i("MOVLW\t0xFF")
+
+    def copy_ext(self, src: list[str], dst: list[str]) -> None:
+        """dst = src sign-extended (len(dst) >= len(src)), or its low bytes."""
+        for k, d in enumerate(dst):
+            if k < len(src):
+                if src[k] != d:
+                    self.i(f"MOVFF\t{src[k]}, {d}")
+        if len(dst) > len(src):
+            self.sign_w(src[-1])
+            for d in dst[len(src):]:
+                self.i(f"MOVWF\t{d}, 1")
+
+    def set_lit(self, dst: list[str], val: int) -> None:
+        w = None
+        for k, d in enumerate(dst):
+            b = (val >> (8 * k)) & 0xFF
+            if b == 0:
+                self.i(f"CLRF\t{d}, 1")
+            elif b == 0xFF:
+                self.i(f"SETF\t{d}, 1")
+            else:
+                if w != b:
+                    self.movlw(b)
+                    w = b
+                self.i(f"MOVWF\t{d}, 1")
+
+    def add_lit(self, dst: list[str], val: int, sub: bool = False) -> None:
+        """dst +/-= val (mod 2^(8 len)); zero low bytes are skipped."""
+        first = True
+        for k, d in enumerate(dst):
+            b = (val >> (8 * k)) & 0xFF
+            if first and b == 0:
+                continue
+            self.movlw(b)
+            if sub:
+                self.i(f"{'SUBWF' if first else 'SUBWFB'}\t{d}, 1, 1")
+            else:
+                self.i(f"{'ADDWF' if first else 'ADDWFC'}\t{d}, 1, 1")
+            first = False
+
+    def add_bytes(self, dst: list[str], src: list[str], sub: bool) -> None:
+        """dst +/-= src sign-extended to len(dst) bytes."""
+        for k, d in enumerate(dst):
+            if k < len(src):
+                self.i(f"MOVF\t{src[k]}, 0, 1")
+            elif k == len(src):
+                self.sign_w(src[-1])
+            op = ("SUBWF" if k == 0 else "SUBWFB") if sub else ("ADDWF" if k == 0 else "ADDWFC")
+            self.i(f"{op}\t{d}, 1, 1")
+
+    def reg(self, base: int, n: int) -> list[str]:
+        return [self.a(base + k) for k in range(n)]
+
+    def val_bytes(self, name: str, n: int) -> list[str]:
+        return [self.v(name, k) for k in range(n)]
+
+    # ---- shifts --------------------------------------------------------------------------
+    def shift_out(self, R: list[str], s: int, w: int, dst: list[str]) -> None:
+        """dst (w bytes) = R >> s (arithmetic; R signed, len(R) bytes, s >= 0); R is
+        scratch (shifted in place, sign-extended as needed)."""
+        q, r = divmod(s, 8)
+        need = q + w + (1 if r else 0)
+        regb = R
+        if need > len(R):                       # sign bytes above the value
+            extra = [self.a(self._off(R[0]) + k) for k in range(len(R), need)]
+            self.sign_w(R[-1])
+            for e in extra:
+                self.i(f"MOVWF\t{e}, 1")
+            regb = R + extra
+        win = regb[q:q + w + (1 if r else 0)]
+        if r and r <= 4:
+            for _ in range(r):
+                self.i(f"RLCF\t{win[-1]}, 0, 1")      # C = the sign
+                for b in reversed(win):
+                    self.i(f"RRCF\t{b}, 1, 1")
+            out = win[:w]
+        elif r:
+            lower = regb[q:q + w + 1]
+            for _ in range(8 - r):
+                for b in lower:
+                    self.i(f"RLCF\t{b}, 1, 1")
+            out = lower[1:w + 1]
+        else:
+            out = win[:w]
+        for o, d in zip(out, dst):
+            if o != d:
+                self.i(f"MOVFF\t{o}, {d}")
+
+    def _off(self, addr: str) -> int:
+        return int(addr.split("+")[1])
+
+    def rshr(self, R: list[str], s: int, w: int, dst: list[str]) -> None:
+        """dst = (R + 2^(s-1)) >> s; R must hold R + 2^(s-1) without overflow."""
+        k, bit = divmod(s - 1, 8)
+        first = True
+        for j in range(k, len(R)):
+            if first:
+                self.movlw(1 << bit)
+                self.i(f"ADDWF\t{R[j]}, 1, 1")
+                if j + 1 < len(R):
+                    self.i(f"CLRF\t{WREG}, 0")
+                first = False
+            else:
+                self.i(f"ADDWFC\t{R[j]}, 1, 1")
+        self.shift_out(R, s, w, dst)
+
+    # ---- terms ---------------------------------------------------------------------------
+    def vbytes(self, v) -> int:
+        return v.bits // 8
+
+    def term_reg(self, t: Term, w: int) -> list[str]:
+        """The term's value without its sign, in w bytes: its own bytes when it needs no
+        work, else in register T."""
+        v = t.val
+        if t.shift == 0 and self.vbytes(v) >= w:
+            return self.val_bytes(v.name, w)
+        T = self.reg(self.T, REG)
+        if t.shift == 0:
+            self.copy_ext(self.val_bytes(v.name, self.vbytes(v)), T[:w])
+            return T[:w]
+        if t.shift > 0:
+            s = t.shift
+            n = max(self.vbytes(v), nbytes(v.ilo, v.ihi + (1 << (s - 1))))
+            self.copy_ext(self.val_bytes(v.name, self.vbytes(v)), T[:n])
+            self.rshr(T[:n], s, w, T[:w])
+            return T[:w]
+        s = -t.shift                              # exact left shift
+        q, r = divmod(s, 8)
+        for k in range(min(q, w)):
+            self.i(f"CLRF\t{T[k]}, 1")
+        if q < w:
+            src = self.val_bytes(v.name, min(self.vbytes(v), w - q))
+            self.copy_ext(src, T[q:w])
+            for _ in range(r):
+                self.i(f"BCF\t{STATUS}, 0, 0")
+                for b in T[q:w]:
+                    self.i(f"RLCF\t{b}, 1, 1")
+        return T[:w]
+
+    def sum_into(self, terms, dst: list[str]) -> None:
+        """dst = sum of the terms mod 2^(8 len(dst))."""
+        w = len(dst)
+        terms = pos_first(terms, 32)
+        started = False
+        for t in terms:
+            if t.val is None:
+                if not started:
+                    self.set_lit(dst, -t.lit if t.neg else t.lit)
+                    started = True
+                else:
+                    self.add_lit(dst, t.lit, sub=t.neg)
+                continue
+            src = self.term_reg(t, w)
+            if not started:
+                if t.neg:
+                    self.set_lit(dst, 0)
+                    self.add_bytes(dst, src, sub=True)
+                else:
+                    self.copy_ext(src, dst)
+                started = True
+            else:
+                self.add_bytes(dst, src, sub=t.neg)
+
+    # ---- compares and clamps -------------------------------------------------------------
+    def ge_lit(self, V: list[str], lit: int) -> None:
+        """C = (V >= lit), signed, len(V) bytes."""
+        n = len(V)
+        for k in range(n):
+            b = (lit >> (8 * k)) & 0xFF
+            if k < n - 1:
+                self.movlw(b)
+                self.i(f"{'SUBWF' if k == 0 else 'SUBWFB'}\t{V[k]}, 0, 1")
+            else:
+                self.i(f"MOVF\t{V[k]}, 0, 1")
+                self.i("XORLW\t0x80")
+                self.i(f"MOVWF\t{self.a(self.hb)}, 1")
+                self.movlw(b ^ 0x80)
+                self.i(f"{'SUBWF' if k == 0 else 'SUBWFB'}\t{self.a(self.hb)}, 0, 1")
+
+    def le_lit(self, V: list[str], lit: int) -> None:
+        """C = (V <= lit), signed."""
+        n = len(V)
+        for k in range(n):
+            b = (lit >> (8 * k)) & 0xFF
+            if k < n - 1:
+                if k == 0:
+                    self.i(f"MOVF\t{V[k]}, 0, 1")
+                    self.movlw_sub_from(b)
+                else:
+                    self.movlw(b)
+                    self.i(f"SUBFWB\t{V[k]}, 0, 1")
+            else:
+                self.i(f"MOVF\t{V[k]}, 0, 1")
+                self.i("XORLW\t0x80")
+                self.i(f"MOVWF\t{self.a(self.hb)}, 1")
+                if k == 0:
+                    self.i(f"MOVF\t{self.a(self.hb)}, 0, 1")
+                    self.movlw_sub_from(b ^ 0x80)
+                else:
+                    self.movlw(b ^ 0x80)
+                    self.i(f"SUBFWB\t{self.a(self.hb)}, 0, 1")
+
+    def movlw_sub_from(self, b: int) -> None:
+        self.i(f"SUBLW\t0x{b & 0xFF:02X}")            # W = b - W, C = no borrow
+
+    def clamp(self, V: list[str], lo: int | None, hi: int | None) -> None:
+        done = self.label()
+        if lo is not None:
+            ok = self.label()
+            self.ge_lit(V, lo)
+            self.i(f"BC\t{ok}")
+            self.set_lit(V, lo)
+            self.i(f"BRA\t{done}")
+            self.lines.append(f"{ok}:")
+        if hi is not None:
+            self.le_lit(V, hi)
+            self.i(f"BC\t{done}")
+            self.set_lit(V, hi)
+        self.lines.append(f"{done}:")
+
+    def sat16(self, V: list[str], dst: list[str]) -> None:
+        """dst (2 bytes) = V (4 bytes) saturated to int16."""
+        sat, done = self.label(), self.label()
+        for b in (V[3], V[2]):
+            self.i(f"MOVF\t{b}, 0, 1")
+            self.i(f"BTFSC\t{V[1]}, 7, 1")
+            self.i(f"COMF\t{b}, 0, 1")
+            self.i(f"BNZ\t{sat}")
+        self.copy_ext(V[:2], dst)
+        self.i(f"BRA\t{done}")
+        self.lines.append(f"{sat}:")
+        pos = self.label()
+        self.i(f"BTFSS\t{V[3]}, 7, 1")
+        self.i(f"BRA\t{pos}")
+        self.set_lit(dst, -32768)
+        self.i(f"BRA\t{done}")
+        self.lines.append(f"{pos}:")
+        self.set_lit(dst, 32767)
+        self.lines.append(f"{done}:")
+
+    # ---- products ------------------------------------------------------------------------
+    def mul(self, A: list[str], B: list[str] | int, nb: int, P: list[str]) -> None:
+        """P (len(A) + nb bytes) = A * B, signed (B a register list or a literal of nb
+        bytes), partial products of MULWF/MULLW."""
+        na = len(A)
+        n = na + nb
+        lit = None if isinstance(B, list) else B
+        bb = [(lit >> (8 * j)) & 0xFF for j in range(nb)] if lit is not None else None
+        prods = [(i, j) for i in range(na) for j in range(nb)
+                 if lit is None or bb[j] != 0]
+        direct = {}
+        covered = set()
+        for (i, j) in sorted(prods, key=lambda ij: ij[0] + ij[1]):
+            o = i + j
+            if o not in covered and o + 1 not in covered and o + 1 < n:
+                direct[(i, j)] = o
+                covered |= {o, o + 1}
+        for o in range(n):
+            if o not in covered:
+                self.i(f"CLRF\t{P[o]}, 1")
+
+        def mult(i, j):
+            self.i(f"MOVF\t{A[i]}, 0, 1")
+            if lit is None:
+                self.i(f"MULWF\t{B[j]}, 1")
+            else:
+                self.i(f"MULLW\t0x{bb[j]:02X}")
+
+        for (i, j), o in direct.items():
+            mult(i, j)
+            self.i(f"MOVFF\t{PRODL}, {P[o]}")
+            self.i(f"MOVFF\t{PRODH}, {P[o + 1]}")
+        for (i, j) in prods:
+            if (i, j) in direct:
+                continue
+            o = i + j
+            mult(i, j)
+            self.i(f"MOVF\t{PRODL}, 0, 0")
+            self.i(f"ADDWF\t{P[o]}, 1, 1")
+            self.i(f"MOVF\t{PRODH}, 0, 0")
+            self.i(f"ADDWFC\t{P[o + 1]}, 1, 1")
+            if o + 2 < n:
+                self.i(f"CLRF\t{WREG}, 0")
+                for k in range(o + 2, n):
+                    self.i(f"ADDWFC\t{P[k]}, 1, 1")
+        # signed corrections: a < 0 -> P[na..] -= B; b < 0 -> P[nb..] -= A
+        if lit is None:
+            skip = self.label()
+            self.i(f"BTFSS\t{A[-1]}, 7, 1")
+            self.i(f"BRA\t{skip}")
+            for k in range(nb):
+                self.i(f"MOVF\t{B[k]}, 0, 1")
+                self.i(f"{'SUBWF' if k == 0 else 'SUBWFB'}\t{P[na + k]}, 1, 1")
+            self.lines.append(f"{skip}:")
+            skip = self.label()
+            self.i(f"BTFSS\t{B[-1]}, 7, 1")
+            self.i(f"BRA\t{skip}")
+            for k in range(na):
+                self.i(f"MOVF\t{A[k]}, 0, 1")
+                self.i(f"{'SUBWF' if k == 0 else 'SUBWFB'}\t{P[nb + k]}, 1, 1")
+            self.lines.append(f"{skip}:")
+        else:
+            skip = self.label()
+            self.i(f"BTFSS\t{A[-1]}, 7, 1")
+            self.i(f"BRA\t{skip}")
+            self.add_lit(P[na:n], lit & ((1 << (8 * nb)) - 1), sub=True)
+            self.lines.append(f"{skip}:")
+            if lit < 0:
+                for k in range(na):
+                    self.i(f"MOVF\t{A[k]}, 0, 1")
+                    self.i(f"{'SUBWF' if k == 0 else 'SUBWFB'}\t{P[nb + k]}, 1, 1")
+
+    def product(self, op: Op) -> None:
+        """dst = round(a b / 2^shift) (mul16, mul32x16)."""
+        a = op.a
+        na = min(nbytes(a.ilo, a.ihi), a.bits // 8)
+        if op.b is not None:
+            nb = min(nbytes(op.b.ilo, op.b.ihi), op.b.bits // 8)
+            B = self.val_bytes(op.b.name, nb)
+            blo, bhi = op.b.ilo, op.b.ihi
+        else:
+            nb = nbytes(op.blit, op.blit)
+            B = op.blit
+            blo = bhi = op.blit
+        A = self.val_bytes(a.name, na)
+        cands = [a.ilo * blo, a.ilo * bhi, a.ihi * blo, a.ihi * bhi]
+        plo, phi = min(cands), max(cands)
+        s = op.shift
+        n = na + nb
+        if s > 0:
+            n = max(n, nbytes(plo, phi + (1 << (s - 1))))
+        if n > REG:
+            raise _Refuse("product too wide")
+        P = self.reg(self.R, REG)
+        self.mul(A, B, nb, P[:na + nb])
+        if n > na + nb:
+            self.copy_ext(P[:na + nb], P[:n])
+        w = op.dst.bits // 8
+        dst = self.val_bytes(op.dst.name, w)
+        if s > 0:
+            self.rshr(P[:n], s, w, dst)
+        else:
+            self.copy_ext(P[:n] if n < w else P[:w], dst)
+
+    # ---- sin / cos -----------------------------------------------------------------------
+    def trig(self, op: Op) -> None:
+        t = op.terms[0]
+        S = self.reg(self.S, 4)
+        self.sum_into((t,), S)
+        if op.kind == "cos":
+            self.add_lit(S, sincos.HALF_PI_Q)
+        if self.sin_label is None:
+            self.sin_label = self.label()
+        self.i(f"CALL\t{self.sin_label}, 0")
+        self.copy_ext(S, self.val_bytes(op.dst.name, 4))
+
+    def sin_routine(self) -> list[str]:
+        """wmr_sin_core on S (Q27 angle in, Q29 sin out), step for step as the C does it;
+        returns its lines (a subroutine after the law's RETURN)."""
+        saved, self.lines = self.lines, []
+        S = self.reg(self.S, 4)
+        T = self.reg(self.T, REG)
+        P = self.reg(self.R, REG)
+        F = [self.a(self.sin_f), self.a(self.sin_f + 1)]
+        PI, TWO, HALF = sincos.PI_Q, sincos.TWO_PI_Q, sincos.HALF_PI_Q
+        assert (sincos.ANGLE_FRAC - sincos.STEP_BITS == 19 and sincos.INTERP_BITS == 15
+                and sincos.ANGLE_FRAC - sincos.STEP_BITS - sincos.INTERP_BITS == 4)
+        self.lines.append(f"{self.sin_label}:")
+        for _ in range(2):                              # two +-2 pi reductions
+            nxt, lo_side = self.label(), self.label()
+            self.le_lit(S, PI)                          # C = t <= pi
+            self.i(f"BC\t{lo_side}")
+            self.add_lit(S, TWO, sub=True)
+            self.i(f"BRA\t{nxt}")
+            self.lines.append(f"{lo_side}:")
+            self.ge_lit(S, -PI)                         # C = t >= -pi
+            self.i(f"BC\t{nxt}")
+            self.add_lit(S, TWO)
+            self.lines.append(f"{nxt}:")
+        neg = self.a(self.sin_neg)
+        pos = self.label()
+        self.i(f"CLRF\t{neg}, 1")
+        self.i(f"BTFSS\t{S[3]}, 7, 1")
+        self.i(f"BRA\t{pos}")
+        self.i(f"SETF\t{neg}, 1")
+        self.negate(S)                                  # t = -t
+        self.lines.append(f"{pos}:")
+        fold = self.label()
+        self.le_lit(S, HALF)                            # C = t <= pi/2
+        self.i(f"BC\t{fold}")
+        self.i(f"MOVF\t{S[0]}, 0, 1")                   # t = pi - t
+        self.i(f"SUBLW\t0x{PI & 0xFF:02X}")
+        self.i(f"MOVWF\t{S[0]}, 1")
+        for k in (1, 2, 3):
+            self.movlw(PI >> (8 * k))
+            self.i(f"SUBFWB\t{S[k]}, 1, 1")
+        self.lines.append(f"{fold}:")
+        # 4 idx = (t >> 17) & 0x7FC (idx = t >> 19), TBLPTR = wmr_sin_table + 4 idx
+        self.i(f"BCF\t{STATUS}, 0, 0")
+        self.i(f"RRCF\t{S[3]}, 0, 1")
+        self.i(f"MOVWF\t{F[1]}, 1")
+        self.i(f"RRCF\t{S[2]}, 0, 1")
+        self.i("ANDLW\t0xFC")
+        self.i("ADDLW\tLOW(_wmr_sin_table)")
+        self.i(f"MOVWF\t{TBLPTRL}, 0")
+        self.i("MOVLW\tHIGH(_wmr_sin_table)")
+        self.i(f"ADDWFC\t{F[1]}, 0, 1")
+        self.i(f"MOVWF\t{TBLPTRH}, 0")
+        self.i(f"CLRF\t{TBLPTRU}, 0")
+        self.i("MOVLW\tUPPER(_wmr_sin_table)")
+        self.i(f"ADDWFC\t{TBLPTRU}, 1, 0")
+        for k in range(8):                              # lo = T[0..3], next = T[4..7]
+            self.i("TBLRD*+")
+            self.i(f"MOVFF\t{TABLAT}, {T[k]}")
+        for k in range(4):                              # d = next - lo
+            self.i(f"MOVF\t{T[k]}, 0, 1")
+            self.i(f"{'SUBWF' if k == 0 else 'SUBWFB'}\t{T[4 + k]}, 1, 1")
+        # frac = (t >> 4) & 0x7FFF
+        self.i(f"SWAPF\t{S[0]}, 0, 1")
+        self.i("ANDLW\t0x0F")
+        self.i(f"MOVWF\t{F[0]}, 1")
+        self.i(f"SWAPF\t{S[1]}, 0, 1")
+        self.i("ANDLW\t0xF0")
+        self.i(f"IORWF\t{F[0]}, 1, 1")
+        self.i(f"SWAPF\t{S[1]}, 0, 1")
+        self.i("ANDLW\t0x0F")
+        self.i(f"MOVWF\t{F[1]}, 1")
+        self.i(f"SWAPF\t{S[2]}, 0, 1")
+        self.i("ANDLW\t0x70")
+        self.i(f"IORWF\t{F[1]}, 1, 1")
+        # y = lo + round(d frac / 2^15): |d| < 2^22 (3 bytes), frac < 2^15
+        nd = nbytes(*self.sin_d_range())
+        self.mul(T[4:4 + nd], F, 2, P[:nd + 2])
+        self.rshr(P[:nd + 2], 15, 4, S)
+        self.add_bytes(S, T[0:4], sub=False)
+        done = self.label()
+        self.i(f"BTFSS\t{neg}, 0, 1")
+        self.i(f"BRA\t{done}")
+        self.negate(S)
+        self.lines.append(f"{done}:")
+        self.i("RETURN\t0")
+        out, self.lines = self.lines, saved
+        return out
+
+    @staticmethod
+    def sin_d_range() -> tuple[int, int]:
+        t = sincos.TABLE
+        d = [t[k + 1] - t[k] for k in range(len(t) - 1)]
+        return min(d), max(d)
+
+    def negate(self, V: list[str]) -> None:
+        for b in V:
+            self.i(f"COMF\t{b}, 1, 1")
+        self.i(f"INCF\t{V[0]}, 1, 1")
+        self.i(f"CLRF\t{WREG}, 0")
+        for b in V[1:]:
+            self.i(f"ADDWFC\t{b}, 1, 1")
+
+
+class _Refuse(Exception):
+    pass
+
+
+def _operands(op: Op) -> list[str]:
+    return ([t.val.name for t in op.terms if t.val is not None]
+            + [v.name for v in (op.a, op.b) if v is not None])
+
+
+def _pow2(op: Op) -> int | None:
+    if op.b is not None or op.blit <= 0 or op.blit & (op.blit - 1):
+        return None
+    p = op.blit.bit_length() - 1
+    return p if op.shift - p <= 30 else None
+
+
+def _render(a: _Asm32, p: Program) -> None:
+    last: dict[str, int] = {}
+    for k, op in enumerate(p.ops):
+        for n in _operands(op):
+            last[n] = k
+    sizes: dict[str, int] = {}
+    for k, op in enumerate(p.ops):
+        kind = op.kind
+        if kind not in ("load", "add", "narrow", "mul16", "mul32x16", "sin", "cos", "store"):
+            raise _Refuse(kind)
+        if op.dst is not None:
+            w = op.dst.bits // 8
+            sizes[op.dst.name] = w
+            a.alloc(op.dst.name, w)
+            dst = a.val_bytes(op.dst.name, w)
+        a.lines.append(f"; {op.dst.name if op.dst else op.arg + '[' + str(op.index) + ']'}"
+                       f" ({kind}): {op.note}")
+        if kind == "load":
+            a.point(op.arg, w * op.index)
+            for b in dst:
+                a.i(f"MOVFF\t0xFEE, {b}")              # POSTINC0
+            a.fsr0 = (op.arg, w * (op.index + 1))
+            cmin, cmax = -(1 << (8 * w - 1)), (1 << (8 * w - 1)) - 1
+            a.clamp(dst, op.lo if op.lo > cmin else None, op.hi if op.hi < cmax else None)
+        elif kind == "add":
+            a.sum_into(op.terms, dst)
+        elif kind == "narrow":
+            t = op.terms[0]
+            if fits(t, -32768, 32767):
+                a.sum_into((t,), dst)
+            else:
+                R = a.reg(a.R, 4)
+                a.sum_into((t,), R)
+                a.sat16(R, dst)
+        elif kind in ("mul16", "mul32x16"):
+            p2 = _pow2(op)
+            if p2 is not None:
+                a.sum_into((Term(op.a, shift=op.shift - p2),), dst)
+            else:
+                a.product(op)
+        elif kind in ("sin", "cos"):
+            a.trig(op)
+        elif kind == "store":
+            t = op.terms[0]
+            w = 2 if op.ctype == "int16_t" else 4
+            if fits(t, op.lo, op.hi):
+                R = a.reg(a.R, w)
+                a.sum_into((t,), R)
+            else:
+                lo, hi = t.ibounds()
+                cw = max(w, min(4, nbytes(min(lo, op.lo), max(hi, op.hi))))
+                R = a.reg(a.R, cw)
+                a.sum_into((t,), R)
+                a.clamp(R, op.lo if lo < op.lo else None, op.hi if hi > op.hi else None)
+            a.point(op.arg, w * op.index)
+            for b in R[:w]:
+                a.i(f"MOVFF\t{b}, 0xFEE")
+            a.fsr0 = (op.arg, w * (op.index + 1))
+        for n in set(_operands(op)):
+            if last.get(n) == k and n in sizes:
+                a.release(n, sizes[n])
+        if op.dst is not None and op.dst.name not in last:
+            a.release(op.dst.name, sizes[op.dst.name])
+
+
+def asm32(p: Program) -> dict | None:
+    """{'symbol', 'bytes', 'lines'} of the PIC18 rendering of a law with int32 values, or
+    None if it has an op this backend does not render (min/max: the current loops)."""
+    args = list(p.inputs) + list(p.outputs)
+    if not args or len(args) > 60:
+        return None
+    a = _Asm32(p)
+    try:
+        a.i(f"MOVFF\t0xFE0, {a.a(a.bsr)}")          # save BSR
+        a.i(f"BANKSEL\t{a.sym}")
+        _render(a, p)
+    except _Refuse:
+        return None
+    a.i(f"MOVFF\t{a.a(a.bsr)}, 0xFE0")              # restore BSR
+    a.lines.append("\tRETURN")
+    if a.sin_label is not None:
+        a.lines += a.sin_routine()
+    nbytes_ = a.size + (a.size & 1)
+    if nbytes_ > BLOCK_LIMIT:
+        return None
+    return {"symbol": a.sym[1:], "bytes": nbytes_, "lines": a.lines}
