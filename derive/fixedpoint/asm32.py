@@ -22,7 +22,7 @@ from .ir import Op, Program, Term, fits, pos_first
 STATUS, WREG, PRODL, PRODH = "0xFD8", "0xFE8", "0xFF3", "0xFF4"
 TBLPTRL, TBLPTRH, TBLPTRU, TABLAT = "0xFF6", "0xFF7", "0xFF8", "0xFF5"
 BLOCK_LIMIT = 256           # one bank
-REG = 9                     # bytes of each scratch register
+REG = 11                    # bytes of each scratch register
 
 
 def nbytes(lo: int, hi: int) -> int:
@@ -52,6 +52,7 @@ class _Asm32:
         self.sin_label = None
         self.sin_neg = self._alloc_fixed(1)
         self.sin_f = self._alloc_fixed(2)
+        self.sin_range = (0, 0)                      # union of the angles' ranges
 
     # ---- storage ---------------------------------------------------------------------
     def _alloc_fixed(self, n: int) -> int:
@@ -172,54 +173,65 @@ class _Asm32:
         return [self.v(name, k) for k in range(n)]
 
     # ---- shifts --------------------------------------------------------------------------
-    def shift_out(self, R: list[str], s: int, w: int, dst: list[str]) -> None:
-        """dst (w bytes) = R >> s (arithmetic; R signed, len(R) bytes, s >= 0); R is
-        scratch (shifted in place, sign-extended as needed)."""
+    def rshr_from(self, X: list[str], n: int, s: int, nr: int, Y: list[str]) -> list[str]:
+        """The low nr bytes (or fewer: the rest is their sign extension) of
+        (X + 2^(s-1)) >> s, X signed (len(X) bytes; X + 2^(s-1) fits n >= len(X) bytes),
+        worked out in the scratch bytes Y (Y may be X itself: then in place, and X must
+        already be sign-extended to n bytes). Only the bytes that reach the result are
+        added or shifted: from byte (s-1)//8 of the rounding add to byte s//8 + nr."""
+        m = len(X)
+        inplace = X[0] == Y[0]
+        if inplace and m < n:
+            raise ValueError("in place: X must hold n bytes")
         q, r = divmod(s, 8)
-        need = q + w + (1 if r else 0)
-        regb = R
-        if need > len(R):                       # sign bytes above the value
-            extra = [self.a(self._off(R[0]) + k) for k in range(len(R), need)]
-            self.sign_w(R[-1])
-            for e in extra:
-                self.i(f"MOVWF\t{e}, 1")
-            regb = R + extra
-        win = regb[q:q + w + (1 if r else 0)]
-        if r and r <= 4:
+        k, bit = divmod(s - 1, 8)
+        top = q + nr + (1 if r else 0)             # sum bytes [q, top) reach the result
+        hi = min(top, n)
+        for j in range(k, hi):
+            if j == k:
+                self.movlw(1 << bit)
+                self.i(f"ADDWF\t{X[j]}, {1 if inplace else 0}, 1")
+                if not inplace:
+                    self.i(f"MOVWF\t{Y[j]}, 1")
+                elif j + 1 < hi:
+                    self.i(f"CLRF\t{WREG}, 0")
+            elif inplace:
+                self.i(f"ADDWFC\t{X[j]}, 1, 1")
+            elif j < m:
+                self.i("MOVLW\t0x00")
+                self.i(f"ADDWFC\t{X[j]}, 0, 1")
+                self.i(f"MOVWF\t{Y[j]}, 1")
+            else:                                   # a sign byte of X, plus the carry
+                self.sign_w(X[-1])
+                self.i(f"MOVWF\t{Y[j]}, 1")
+                self.i("MOVLW\t0x00")
+                self.i(f"ADDWFC\t{Y[j]}, 1, 1")
+        if k > q:
+            raise ValueError("rounding bit above the result")
+        for j in range(q, k):                       # (never: k <= q) kept for clarity
+            pass
+        win = Y[q:hi]
+        ext = top - hi
+        if r == 0:
+            return win[:nr]
+        t = 8 - r
+        right = r * (len(win) + 1)
+        left = 4 * ext + t * (nr + 1) if q + nr + 1 <= len(Y) else 10**9
+        if right <= left:
             for _ in range(r):
                 self.i(f"RLCF\t{win[-1]}, 0, 1")      # C = the sign
                 for b in reversed(win):
                     self.i(f"RRCF\t{b}, 1, 1")
-            out = win[:w]
-        elif r:
-            lower = regb[q:q + w + 1]
-            for _ in range(8 - r):
-                for b in lower:
-                    self.i(f"RLCF\t{b}, 1, 1")
-            out = lower[1:w + 1]
-        else:
-            out = win[:w]
-        for o, d in zip(out, dst):
-            if o != d:
-                self.i(f"MOVFF\t{o}, {d}")
-
-    def _off(self, addr: str) -> int:
-        return int(addr.split("+")[1])
-
-    def rshr(self, R: list[str], s: int, w: int, dst: list[str]) -> None:
-        """dst = (R + 2^(s-1)) >> s; R must hold R + 2^(s-1) without overflow."""
-        k, bit = divmod(s - 1, 8)
-        first = True
-        for j in range(k, len(R)):
-            if first:
-                self.movlw(1 << bit)
-                self.i(f"ADDWF\t{R[j]}, 1, 1")
-                if j + 1 < len(R):
-                    self.i(f"CLRF\t{WREG}, 0")
-                first = False
-            else:
-                self.i(f"ADDWFC\t{R[j]}, 1, 1")
-        self.shift_out(R, s, w, dst)
+            return win[:nr]
+        if ext:
+            self.sign_w(Y[hi - 1])
+            for j in range(hi, top):
+                self.i(f"MOVWF\t{Y[j]}, 1")
+        lower = Y[q:top]
+        for _ in range(t):
+            for b in lower:
+                self.i(f"RLCF\t{b}, 1, 1")
+        return lower[1:nr + 1]
 
     # ---- terms ---------------------------------------------------------------------------
     def vbytes(self, v) -> int:
@@ -237,10 +249,11 @@ class _Asm32:
             return T[:w]
         if t.shift > 0:
             s = t.shift
-            n = max(self.vbytes(v), nbytes(v.ilo, v.ihi + (1 << (s - 1))))
-            self.copy_ext(self.val_bytes(v.name, self.vbytes(v)), T[:n])
-            self.rshr(T[:n], s, w, T[:w])
-            return T[:w]
+            m = self.vbytes(v)
+            n = max(m, nbytes(v.ilo, v.ihi + (1 << (s - 1))))
+            lo, hi = Term(v, shift=s).ibounds()
+            nr = min(w, nbytes(lo, hi))
+            return self.rshr_from(self.val_bytes(v.name, m), n, s, nr, T)
         s = -t.shift                              # exact left shift
         q, r = divmod(s, 8)
         for k in range(min(q, w)):
@@ -320,8 +333,28 @@ class _Asm32:
     def movlw_sub_from(self, b: int) -> None:
         self.i(f"SUBLW\t0x{b & 0xFF:02X}")            # W = b - W, C = no borrow
 
+    def fast_inside(self, V: list[str], lo: int | None, hi: int | None, done: str) -> None:
+        """Branch to `done` when the top byte alone shows lo < V < hi (signed): the
+        top byte h in (lo_h, hi_h), lo_h and hi_h the bounds' top bytes; no branch if
+        that window is empty."""
+        sh = 8 * (len(V) - 1)
+        lo_h = (lo >> sh) if lo is not None else -129
+        hi_h = (hi >> sh) if hi is not None else 128
+        n = hi_h - lo_h - 1
+        if not 1 <= n <= 255:
+            return
+        self.i(f"MOVF\t{V[-1]}, 0, 1")
+        self.i(f"ADDLW\t0x{-(lo_h + 1) & 0xFF:02X}")     # W = h - lo_h - 1 (mod 256)
+        self.i(f"ADDLW\t0x{-n & 0xFF:02X}")             # C = 1 iff W >= n: not inside
+        self.i(f"BNC\t{done}")
+
     def clamp(self, V: list[str], lo: int | None, hi: int | None) -> None:
+        """V = min(max(V, lo), hi) (None: that side unbounded), signed literals; the full
+        compares run only when the top byte does not decide it."""
+        if lo is None and hi is None:
+            return
         done = self.label()
+        self.fast_inside(V, lo, hi, done)
         if lo is not None:
             ok = self.label()
             self.ge_lit(V, lo)
@@ -448,14 +481,18 @@ class _Asm32:
             n = max(n, nbytes(plo, phi + (1 << (s - 1))))
         if n > REG:
             raise _Refuse("product too wide")
+        w = op.dst.bits // 8
+        dst = self.val_bytes(op.dst.name, w)
+        if s == 0 and n == w:
+            self.mul(A, B, nb, dst)                  # straight into the value
+            return
         P = self.reg(self.R, REG)
         self.mul(A, B, nb, P[:na + nb])
         if n > na + nb:
             self.copy_ext(P[:na + nb], P[:n])
-        w = op.dst.bits // 8
-        dst = self.val_bytes(op.dst.name, w)
         if s > 0:
-            self.rshr(P[:n], s, w, dst)
+            nr = min(w, nbytes(op.dst.ilo, op.dst.ihi))
+            self.copy_ext(self.rshr_from(P[:n], n, s, nr, P), dst)
         else:
             self.copy_ext(P[:n] if n < w else P[:w], dst)
 
@@ -468,6 +505,10 @@ class _Asm32:
             self.add_lit(S, sincos.HALF_PI_Q)
         if self.sin_label is None:
             self.sin_label = self.label()
+        lo, hi = t.ibounds()
+        if op.kind == "cos":
+            lo, hi = lo + sincos.HALF_PI_Q, hi + sincos.HALF_PI_Q
+        self.sin_range = (min(lo, self.sin_range[0]), max(hi, self.sin_range[1]))
         self.i(f"CALL\t{self.sin_label}, 0")
         self.copy_ext(S, self.val_bytes(op.dst.name, 4))
 
@@ -483,8 +524,14 @@ class _Asm32:
         assert (sincos.ANGLE_FRAC - sincos.STEP_BITS == 19 and sincos.INTERP_BITS == 15
                 and sincos.ANGLE_FRAC - sincos.STEP_BITS - sincos.INTERP_BITS == 4)
         self.lines.append(f"{self.sin_label}:")
-        for _ in range(2):                              # two +-2 pi reductions
+        lo_in, hi_in = self.sin_range
+        # the C's two +-2 pi reductions; one when |t| <= 3 pi (the second cannot act)
+        steps = 1 if -3 * PI + 2 <= lo_in and hi_in <= 3 * PI - 2 else 2
+        if max(-lo_in, hi_in) <= PI:
+            steps = 0
+        for _ in range(steps):
             nxt, lo_side = self.label(), self.label()
+            self.fast_inside(S, -PI, PI, nxt)
             self.le_lit(S, PI)                          # C = t <= pi
             self.i(f"BC\t{lo_side}")
             self.add_lit(S, TWO, sub=True)
@@ -503,6 +550,7 @@ class _Asm32:
         self.negate(S)                                  # t = -t
         self.lines.append(f"{pos}:")
         fold = self.label()
+        self.fast_inside(S, None, HALF, fold)
         self.le_lit(S, HALF)                            # C = t <= pi/2
         self.i(f"BC\t{fold}")
         self.i(f"MOVF\t{S[0]}, 0, 1")                   # t = pi - t
@@ -548,7 +596,7 @@ class _Asm32:
         # y = lo + round(d frac / 2^15): |d| < 2^22 (3 bytes), frac < 2^15
         nd = nbytes(*self.sin_d_range())
         self.mul(T[4:4 + nd], F, 2, P[:nd + 2])
-        self.rshr(P[:nd + 2], 15, 4, S)
+        self.copy_ext(self.rshr_from(P[:nd + 2], nd + 2, 15, 4, P), S)
         self.add_bytes(S, T[0:4], sub=False)
         done = self.label()
         self.i(f"BTFSS\t{neg}, 0, 1")
