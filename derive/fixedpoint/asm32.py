@@ -53,6 +53,8 @@ class _Asm32:
         self.sin_neg = self._alloc_fixed(1)
         self.sin_f = self._alloc_fixed(2)
         self.sin_range = (0, 0)                      # union of the angles' ranges
+        self.shared: dict = {}                       # (value, shift) used by several ops
+        self.cache: dict = {}                        # -> (slot name, bytes) once computed
 
     # ---- storage ---------------------------------------------------------------------
     def _alloc_fixed(self, n: int) -> int:
@@ -238,8 +240,22 @@ class _Asm32:
         return v.bits // 8
 
     def term_reg(self, t: Term, w: int) -> list[str]:
-        """The term's value without its sign, in w bytes: its own bytes when it needs no
-        work, else in register T."""
+        """The term's value without its sign, in w bytes (or fewer: the rest is their sign
+        extension): its own bytes when it needs no work, a shifted term that several ops
+        use from the slot of its first computation, else in register T."""
+        key = (t.val.name, t.shift) if t.val is not None else None
+        if key in self.shared:
+            if key not in self.cache:
+                got = self._term_reg(t, 4)
+                name = f"{key[0]}>>{key[1]}"
+                self.alloc(name, len(got))
+                self.cache[key] = (name, len(got))
+                self.copy_ext(got, self.val_bytes(name, len(got)))
+            name, n = self.cache[key]
+            return self.val_bytes(name, min(n, w))
+        return self._term_reg(t, w)
+
+    def _term_reg(self, t: Term, w: int) -> list[str]:
         v = t.val
         if t.shift == 0 and self.vbytes(v) >= w:
             return self.val_bytes(v.name, w)
@@ -389,9 +405,11 @@ class _Asm32:
         self.lines.append(f"{done}:")
 
     # ---- products ------------------------------------------------------------------------
-    def mul(self, A: list[str], B: list[str] | int, nb: int, P: list[str]) -> None:
+    def mul(self, A: list[str], B: list[str] | int, nb: int, P: list[str],
+            a_neg: bool = True, b_neg: bool = True) -> None:
         """P (len(A) + nb bytes) = A * B, signed (B a register list or a literal of nb
-        bytes), partial products of MULWF/MULLW."""
+        bytes), partial products of MULWF/MULLW; a_neg/b_neg False: that operand is
+        proven >= 0 (its sign correction cannot act and is left out)."""
         na = len(A)
         n = na + nb
         lit = None if isinstance(B, list) else B
@@ -435,26 +453,29 @@ class _Asm32:
                     self.i(f"ADDWFC\t{P[k]}, 1, 1")
         # signed corrections: a < 0 -> P[na..] -= B; b < 0 -> P[nb..] -= A
         if lit is None:
-            skip = self.label()
-            self.i(f"BTFSS\t{A[-1]}, 7, 1")
-            self.i(f"BRA\t{skip}")
-            for k in range(nb):
-                self.i(f"MOVF\t{B[k]}, 0, 1")
-                self.i(f"{'SUBWF' if k == 0 else 'SUBWFB'}\t{P[na + k]}, 1, 1")
-            self.lines.append(f"{skip}:")
-            skip = self.label()
-            self.i(f"BTFSS\t{B[-1]}, 7, 1")
-            self.i(f"BRA\t{skip}")
-            for k in range(na):
-                self.i(f"MOVF\t{A[k]}, 0, 1")
-                self.i(f"{'SUBWF' if k == 0 else 'SUBWFB'}\t{P[nb + k]}, 1, 1")
-            self.lines.append(f"{skip}:")
+            if a_neg:
+                skip = self.label()
+                self.i(f"BTFSS\t{A[-1]}, 7, 1")
+                self.i(f"BRA\t{skip}")
+                for k in range(nb):
+                    self.i(f"MOVF\t{B[k]}, 0, 1")
+                    self.i(f"{'SUBWF' if k == 0 else 'SUBWFB'}\t{P[na + k]}, 1, 1")
+                self.lines.append(f"{skip}:")
+            if b_neg:
+                skip = self.label()
+                self.i(f"BTFSS\t{B[-1]}, 7, 1")
+                self.i(f"BRA\t{skip}")
+                for k in range(na):
+                    self.i(f"MOVF\t{A[k]}, 0, 1")
+                    self.i(f"{'SUBWF' if k == 0 else 'SUBWFB'}\t{P[nb + k]}, 1, 1")
+                self.lines.append(f"{skip}:")
         else:
-            skip = self.label()
-            self.i(f"BTFSS\t{A[-1]}, 7, 1")
-            self.i(f"BRA\t{skip}")
-            self.add_lit(P[na:n], lit & ((1 << (8 * nb)) - 1), sub=True)
-            self.lines.append(f"{skip}:")
+            if a_neg:
+                skip = self.label()
+                self.i(f"BTFSS\t{A[-1]}, 7, 1")
+                self.i(f"BRA\t{skip}")
+                self.add_lit(P[na:n], lit & ((1 << (8 * nb)) - 1), sub=True)
+                self.lines.append(f"{skip}:")
             if lit < 0:
                 for k in range(na):
                     self.i(f"MOVF\t{A[k]}, 0, 1")
@@ -483,11 +504,12 @@ class _Asm32:
             raise _Refuse("product too wide")
         w = op.dst.bits // 8
         dst = self.val_bytes(op.dst.name, w)
+        signs = {"a_neg": a.ilo < 0, "b_neg": blo < 0}
         if s == 0 and n == w:
-            self.mul(A, B, nb, dst)                  # straight into the value
+            self.mul(A, B, nb, dst, **signs)         # straight into the value
             return
         P = self.reg(self.R, REG)
-        self.mul(A, B, nb, P[:na + nb])
+        self.mul(A, B, nb, P[:na + nb], **signs)
         if n > na + nb:
             self.copy_ext(P[:na + nb], P[:n])
         if s > 0:
@@ -595,7 +617,7 @@ class _Asm32:
         self.i(f"IORWF\t{F[1]}, 1, 1")
         # y = lo + round(d frac / 2^15): |d| < 2^22 (3 bytes), frac < 2^15
         nd = nbytes(*self.sin_d_range())
-        self.mul(T[4:4 + nd], F, 2, P[:nd + 2])
+        self.mul(T[4:4 + nd], F, 2, P[:nd + 2], b_neg=False)   # frac >= 0
         self.copy_ext(self.rshr_from(P[:nd + 2], nd + 2, 15, 4, P), S)
         self.add_bytes(S, T[0:4], sub=False)
         done = self.label()
@@ -638,13 +660,27 @@ def _pow2(op: Op) -> int | None:
     return p if op.shift - p <= 30 else None
 
 
+def _order(ops: list[Op]) -> list[Op]:
+    """Loads first, by argument and element (FSR0 then walks each array), the rest in
+    program order (every op is pure; the stores stay last)."""
+    loads = sorted((op for op in ops if op.kind == "load"), key=lambda op: (op.arg, op.index))
+    return loads + [op for op in ops if op.kind != "load"]
+
+
 def _render(a: _Asm32, p: Program) -> None:
     last: dict[str, int] = {}
-    for k, op in enumerate(p.ops):
+    ops = _order(p.ops)
+    for k, op in enumerate(ops):
         for n in _operands(op):
             last[n] = k
+    uses: dict = {}
+    for k, op in enumerate(ops):
+        for t in op.terms:
+            if t.val is not None and t.shift != 0:
+                uses.setdefault((t.val.name, t.shift), set()).add(k)
+    a.shared = {key: max(ks) for key, ks in uses.items() if len(ks) > 1}
     sizes: dict[str, int] = {}
-    for k, op in enumerate(p.ops):
+    for k, op in enumerate(ops):
         kind = op.kind
         if kind not in ("load", "add", "narrow", "mul16", "mul32x16", "sin", "cos", "store"):
             raise _Refuse(kind)
@@ -699,6 +735,9 @@ def _render(a: _Asm32, p: Program) -> None:
         for n in set(_operands(op)):
             if last.get(n) == k and n in sizes:
                 a.release(n, sizes[n])
+        for key, end in a.shared.items():
+            if end == k and key in a.cache:
+                a.release(*a.cache[key])
         if op.dst is not None and op.dst.name not in last:
             a.release(op.dst.name, sizes[op.dst.name])
 
