@@ -7,7 +7,9 @@ wmr_control.c, so the C that cppcheck's MISRA addon checks holds no assembly.
 
 from __future__ import annotations
 
-from .asm32 import asm32
+from dataclasses import replace
+
+from .asm32 import arg_order, asm32, give_back_stack, point
 from .ir import Op, Program, Term, fits as _fits, pos_first as _pos_first
 
 # ---- PIC18 assembly rendering of all-int16 laws ----------------------------------------
@@ -28,6 +30,8 @@ class _Asm:
         self.nlabel = 0
         self.fsr0 = None
         self.args = {a.name: k for k, a in enumerate(list(p.inputs) + list(p.outputs))}
+        self.sp = 0                         # bytes FSR1 walked up (asm32.point)
+        self.later: list[int] = []          # argument positions of the accesses to come
         self.last: dict[str, int] = {}
         self.pos = 0
         self.tail: list[str] = []           # out-of-line code, after the RETURN
@@ -66,21 +70,8 @@ class _Asm:
         return f"wmr__{self.p.name}_L{self.nlabel}"
 
     def point(self, arg: str, offset: int) -> None:
-        """FSR0 = address of byte `offset` of the array argument (its address is on the
-        stack at FSR1 + 1 + 2k); reused when FSR0 is already there (POSTINC0 walks it)."""
-        if self.fsr0 == (arg, offset):
-            return
-        k = self.args[arg]
-        self.movlw(1 + 2 * k)
-        self.i("MOVFF\t0xFE3, 0xFE9")          # PLUSW1 -> FSR0L
-        self.movlw(2 + 2 * k)
-        self.i("MOVFF\t0xFE3, 0xFEA")          # PLUSW1 -> FSR0H
-        if offset:
-            self.movlw(offset)
-            self.i("ADDWF\t0xFE9, 1, 0")
-            self.i("MOVLW\t0x00")
-            self.i("ADDWFC\t0xFEA, 1, 0")
-        self.fsr0 = (arg, offset)
+        """FSR0 = address of byte `offset` of the array argument (asm32.point)."""
+        point(self, arg, offset)
 
     def read(self, arg: str, index: int, name: str) -> None:
         """name = arg[index]; leaves the high byte in W."""
@@ -334,10 +325,11 @@ class _Asm:
             self.write(op.arg, op.index, src)
 
 
-def _asm_order(ops: list[Op]) -> list[Op]:
-    """Loads first, grouped by argument in element order (FSR0 then walks each array), the
-    rest in program order (every op is pure; loads stay before the stores)."""
-    loads = sorted((op for op in ops if op.kind == "load"), key=lambda op: (op.arg, op.index))
+def _asm_order(ops: list[Op], pos: dict) -> list[Op]:
+    """Loads first, by argument position and element (FSR0 then walks each array, FSR1
+    each argument list), the rest in program order (every op is pure; loads stay before
+    the stores)."""
+    loads = sorted((op for op in ops if op.kind == "load"), key=lambda op: (pos[op.arg], op.index))
     return loads + [op for op in ops if op.kind != "load"]
 
 
@@ -361,6 +353,17 @@ def _asm_ops(a: "_Asm", ops: list[Op]) -> None:
             if (t0.val is not None and not t0.neg and last.get(t0.val.name) == i
                     and sum(t.val is not None and t.val.name == t0.val.name
                             for t in op.terms) == 1):
+                first = t0.val.name
+        if first is None and op.kind == "add":
+            # a plain term that dies here takes the sum in its slot (the sum is mod 2^16,
+            # so the order of the terms does not matter)
+            dying = [t for t in op.terms if t.val is not None and not t.neg and t.shift == 0
+                     and last.get(t.val.name) == i
+                     and sum(u.val is not None and u.val.name == t.val.name
+                             for u in op.terms) == 1]
+            if dying:
+                t0 = dying[0]
+                op = replace(op, terms=(t0,) + tuple(t for t in op.terms if t is not t0))
                 first = t0.val.name
         if op.kind in ("min", "max") and i + 1 < len(ops):
             nxt = ops[i + 1]
@@ -434,7 +437,10 @@ def asm16(p: Program) -> dict | None:
     a.slot("_hb"), a.slot("_t"), a.slot("_p"), a.slot("_bsr")
     a.i(f"MOVFF\t0xFE0, {a.at('_bsr')}")          # save BSR
     a.i(f"BANKSEL\t{a.sym}")
-    _asm_ops(a, _asm_order(p.ops))
+    ops = _asm_order(p.ops, a.args)
+    a.later = arg_order(ops, a.args)
+    _asm_ops(a, ops)
+    give_back_stack(a)
     a.i(f"MOVFF\t{a.at('_bsr')}, 0xFE0")          # restore BSR
     a.lines.append("\tRETURN")
     a.lines += a.tail

@@ -33,6 +33,73 @@ def nbytes(lo: int, hi: int) -> int:
     return n
 
 
+def point(a, arg: str, offset: int) -> None:
+    """FSR0 = address of byte `offset` of the array argument `arg` (for one load or store;
+    `a.later` holds the argument positions of the accesses still to come). The address
+    of argument k is on the stack at FSR1 + 1 + 2k on entry. When no later access needs an
+    argument at or before k, FSR1 walks up to it (PREINC1 into FSR0: 4 cycles, no W
+    set-up; `a.sp` bytes walked, given back before the RETURN by one SUBWF on FSR1L, the
+    stack being inside one bank as in sdcc's small stack model). An interrupt taken
+    meanwhile pushes at FSR1 and below: only over addresses already read. Otherwise the
+    address is read in place (PLUSW1). Within a run of accesses to one argument FSR0 only
+    moves (POSTINC0 walks it)."""
+    k = a.args[arg]
+    if a.fsr0 is not None and a.fsr0[0] == arg:     # the same run: move FSR0
+        d = offset - a.fsr0[1]
+        if 0 < d < 4:
+            for _ in range(d):
+                a.i("MOVF\t0xFEE, 0, 0")        # skip a byte: POSTINC0
+        elif d:
+            a.movlw(d)
+            a.i("ADDWF\t0xFE9, 1, 0")
+            a.movlw(d >> 8)
+            a.i("ADDWFC\t0xFEA, 1, 0")
+        a.fsr0 = (arg, offset)
+        return
+    later = a.later[1:]
+    a.later = later
+    at = 1 + 2 * k                                 # the address's low byte, from entry
+    if all(j > k for j in later) and at > a.sp:
+        skip = at - 1 - a.sp
+        if skip <= 2:
+            for _ in range(skip):
+                a.i("MOVF\t0xFE4, 0, 0")         # PREINC1: skip a byte
+        else:
+            a.movlw(skip)
+            a.i("ADDWF\t0xFE1, 1, 0")            # FSR1L += skip
+        a.i("MOVFF\t0xFE4, 0xFE9")               # PREINC1 -> FSR0L
+        a.i("MOVFF\t0xFE4, 0xFEA")               # PREINC1 -> FSR0H
+        a.sp = at + 1
+    else:
+        a.movlw(at - a.sp)
+        a.i("MOVFF\t0xFE3, 0xFE9")               # PLUSW1 -> FSR0L
+        a.movlw(at + 1 - a.sp)
+        a.i("MOVFF\t0xFE3, 0xFEA")               # PLUSW1 -> FSR0H
+    if offset:
+        a.movlw(offset)
+        a.i("ADDWF\t0xFE9, 1, 0")
+        a.i("MOVLW\t0x00")
+        a.i("ADDWFC\t0xFEA, 1, 0")
+    a.fsr0 = (arg, offset)
+
+
+def give_back_stack(a) -> None:
+    """FSR1 back where the caller left it (before the RETURN)."""
+    if a.sp:
+        a.movlw(a.sp)
+        a.i("SUBWF\t0xFE1, 1, 0")                # FSR1L -= sp
+
+
+def arg_order(ops: list[Op], args: dict) -> list[int]:
+    """The argument positions of the runs of loads and stores on one argument, in
+    rendering order (within a run FSR0 moves; the stack is read once per run)."""
+    out: list[int] = []
+    for op in ops:
+        if op.kind in ("load", "store") and (not out or out[-1] != args[op.arg]):
+            out.append(args[op.arg])
+    return out
+
+
 class _Asm32:
     def __init__(self, p: Program):
         self.p = p
@@ -41,6 +108,8 @@ class _Asm32:
         self.nlabel = 0
         self.fsr0 = None
         self.args = {a.name: k for k, a in enumerate(list(p.inputs) + list(p.outputs))}
+        self.sp = 0                                  # bytes FSR1 walked up (point)
+        self.later: list[int] = []
         self.size = 0
         self.free: list[tuple[int, int]] = []        # (offset, bytes) of dead values
         self.where: dict[str, int] = {}
@@ -91,26 +160,7 @@ class _Asm32:
 
     # ---- arguments -------------------------------------------------------------------
     def point(self, arg: str, offset: int) -> None:
-        """FSR0 = address of byte `offset` of the array argument (its address is on the
-        stack at FSR1 + 1 + 2k); reused when FSR0 is already there (POSTINC0 walks it)."""
-        if self.fsr0 == (arg, offset):
-            return
-        if self.fsr0 is not None and self.fsr0[0] == arg and 0 < offset - self.fsr0[1] < 4:
-            for _ in range(offset - self.fsr0[1]):
-                self.i("MOVF\t0xFEE, 0, 0")            # skip a byte: POSTINC0
-            self.fsr0 = (arg, offset)
-            return
-        k = self.args[arg]
-        self.movlw(1 + 2 * k)
-        self.i("MOVFF\t0xFE3, 0xFE9")          # PLUSW1 -> FSR0L
-        self.movlw(2 + 2 * k)
-        self.i("MOVFF\t0xFE3, 0xFEA")          # PLUSW1 -> FSR0H
-        if offset:
-            self.movlw(offset)
-            self.i("ADDWF\t0xFE9, 1, 0")
-            self.i("MOVLW\t0x00")
-            self.i("ADDWFC\t0xFEA, 1, 0")
-        self.fsr0 = (arg, offset)
+        point(self, arg, offset)
 
     # ---- byte helpers ------------------------------------------------------------------
     def sign_w(self, top: str) -> None:
@@ -526,7 +576,7 @@ class _Asm32:
         if op.kind == "cos":
             self.add_lit(S, sincos.HALF_PI_Q)
         if self.sin_label is None:
-            self.sin_label = self.label()
+            self.sin_label = f"_wmr__sin_{self.p.name}"
         lo, hi = t.ibounds()
         if op.kind == "cos":
             lo, hi = lo + sincos.HALF_PI_Q, hi + sincos.HALF_PI_Q
@@ -660,16 +710,17 @@ def _pow2(op: Op) -> int | None:
     return p if op.shift - p <= 30 else None
 
 
-def _order(ops: list[Op]) -> list[Op]:
+def _order(ops: list[Op], pos: dict) -> list[Op]:
     """Loads first, by argument and element (FSR0 then walks each array), the rest in
     program order (every op is pure; the stores stay last)."""
-    loads = sorted((op for op in ops if op.kind == "load"), key=lambda op: (op.arg, op.index))
+    loads = sorted((op for op in ops if op.kind == "load"), key=lambda op: (pos[op.arg], op.index))
     return loads + [op for op in ops if op.kind != "load"]
 
 
 def _render(a: _Asm32, p: Program) -> None:
     last: dict[str, int] = {}
-    ops = _order(p.ops)
+    ops = _order(p.ops, a.args)
+    a.later = arg_order(ops, a.args)
     for k, op in enumerate(ops):
         for n in _operands(op):
             last[n] = k
@@ -755,6 +806,7 @@ def asm32(p: Program) -> dict | None:
         _render(a, p)
     except _Refuse:
         return None
+    give_back_stack(a)
     a.i(f"MOVFF\t{a.a(a.bsr)}, 0xFE0")              # restore BSR
     a.lines.append("\tRETURN")
     if a.sin_label is not None:
