@@ -250,16 +250,18 @@ def test_cli_check_reports_one_line_and_exit_1(generated, tmp_path, capsys):
     assert diff_dir(generated["files"], out) is None
 
 
-def test_int16_laws_have_their_pic18_assembly(generated):
-    """The all-int16 laws (the current loop, torque_to_current) are also rendered as PIC18
-    assembly, in wmr_asm16.h, which wmr_control.c includes on sdcc pic16 only (their C then
-    left out, kept for every other compiler); the others are not. wmr_control.c holds no
-    assembly. make pil checks it bit for bit."""
+def test_laws_have_their_pic18_assembly(generated):
+    """Every law of the paper robot is also rendered as PIC18 assembly, in wmr_asm16.h
+    (asm16.py for the all-int16 ones, asm32.py for those with int32 values), which
+    wmr_control.c includes on sdcc pic16 only (their C then left out, kept for every other
+    compiler). wmr_control.c holds no assembly. Each function calls nothing but its own sin
+    routine, and gives FSR1 back exactly as far as it walked it up. make pil checks the
+    integers bit for bit."""
     import re
     c = generated["files"]["wmr_control.c"]
     text = generated["files"]["wmr_asm16.h"]
     naked = re.findall(r"^void (wmr_\w+)\(.*\) __naked$", text, re.M)
-    assert naked == ["wmr_torque_to_current", "wmr_current_loop", "wmr_current_loop_1"]
+    assert naked == [f"wmr_{f['name']}" for f in generated["manifest"]["functions"]]
     assert "__asm" not in c and "__naked" not in c
     assert re.search(r'^#if defined\(__SDCC_pic16\) && !defined\(WMR_NO_ASM16\)\n'
                      r'#define WMR_ASM16 1\n#include "wmr_asm16.h"\n#endif$', c, re.M)
@@ -270,5 +272,17 @@ def test_int16_laws_have_their_pic18_assembly(generated):
         body = text[i:text.index("__endasm;", i)]
         labels = re.findall(r"^(wmr__\w+):$", body, re.M)
         assert len(labels) == len(set(labels))
-        assert not re.search(r"\tMOVLW\t(?!0x)", body)  # gpasm's default radix is hex
-        assert "CALL" not in body and "\tRETURN" in body
+        # gpasm's default radix is hex: every literal is 0x.., or a byte of the sin table
+        assert not re.search(r"\t(MOVLW|ADDLW)\t(?!0x|(LOW|HIGH|UPPER)\(_wmr_sin_table\)$)",
+                             body, re.M)
+        law = fn.removeprefix("wmr_")
+        calls = set(re.findall(r"\tCALL\t(\S+)", body))
+        assert calls <= {f"_wmr__sin_{law}, 0"}
+        if calls:
+            assert f"\n_wmr__sin_{law}:\n" in body and "TBLRD*+" in body
+        main = body[:body.index("\tRETURN\n")]
+        walked = (main.count("\tMOVF\t0xFE4, 0, 0") + main.count("\tMOVFF\t0xFE4,")
+                  + sum(int(k, 16) for k in re.findall(r"MOVLW\t0x(..)\n\tADDWF\t0xFE1, 1, 0", main)))
+        back = re.findall(r"MOVLW\t0x(..)\n\tSUBWF\t0xFE1, 1, 0\n", main)
+        assert walked == sum(int(k, 16) for k in back) and len(back) <= 1, fn
+        assert "0xFE1" not in body[len(main):]         # nothing touches FSR1L after it

@@ -335,17 +335,23 @@ def test_removable_division_is_cancelled_exactly():
 
 
 def test_int16_lowering_and_asm_rendering(toys):
-    """The clamped input lowers to int16 values only, its min/max folded into the load;
-    laws with int32 values get no PIC18 assembly rendering (the paper's current loop does:
-    test_fixedpoint_paper)."""
+    """The clamped input lowers to int16 values only, its min/max folded into the load, and
+    has the int16 PIC18 rendering (asm16.py, no sin routine); laws with int32 values get
+    asm32.py's (with a sin routine where they use sin/cos), except one with min/max of
+    int32 values, which stays C (test_pil runs them all on gpsim)."""
     from derive.fixedpoint.asm16 import asm16
     cin = toys["clampin"][1]
     assert all(op.dst is None or op.dst.bits == 16 for op in cin.ops)
     assert not any(op.kind in ("min", "max") for op in cin.ops)
     loads = [op for op in cin.ops if op.kind == "load" and op.index == 0]
     assert len(loads) == 1 and (loads[0].lo, loads[0].hi) == (-2**13, 3 * 2**12)  # Q14
-    for name in ("lyap", "odo", "misc", "cosonly", "cur"):
-        assert asm16(toys[name][1]) is None, name
+    assert "CALL" not in "\n".join(asm16(cin)["lines"])
+    for name in ("lyap", "odo", "misc", "cosonly"):
+        lines = asm16(toys[name][1])["lines"]
+        assert (f"\tCALL\t_wmr__sin_{name}, 0" in lines) == any(
+            op.kind in ("sin", "cos") for op in toys[name][1].ops), name
+    assert any(op.kind in ("min", "max") and op.dst.bits == 32 for op in toys["cur"][1].ops)
+    assert asm16(toys["cur"][1]) is None
 
 
 def test_schedule_keeps_stores_last_and_in_order(toys):

@@ -138,3 +138,29 @@ def test_pil_refuses_too_many_vectors(tmp_path):
     r = _pil("--functions", "lyapunov", "--random", "5000", "--out", tmp_path, "--no-firmware")
     assert r.returncode == 2
     assert r.stderr.startswith("pil: lyapunov: does not fit PIC18F4520: ") and "of ROM" in r.stderr
+
+
+def test_pil_bit_exact_toy_laws_in_assembly(toolchain, tmp_path):
+    """The toy laws of test_fixedpoint_unit (every IR op kind between them: int16 and int32
+    loads and stores, sums with every term shape, both products, narrowing, sin and cos)
+    rendered to C and to PIC18 assembly (asm16.py/asm32.py; the toy with min/max of int32
+    values stays C), run on gpsim against gcc: the same integers on every vector."""
+    import re
+    from test_fixedpoint_unit import TOYS
+    from derive.fixedpoint import lower_function
+    from derive.fixedpoint.emit import render, write_dir
+    progs = [lower_function(*f()) for f in TOYS.values()]
+    files = render("toy", progs, "python -m derive.fixedpoint toy.toml")
+    write_dir(files, tmp_path / "c")
+    naked = re.findall(r"^void wmr_(\w+)\(.*\) __naked$", files["wmr_asm16.h"], re.M)
+    kinds = {op.kind for p in progs if p.name in naked for op in p.ops}
+    assert kinds >= {"load", "add", "narrow", "mul16", "mul32x16", "sin", "cos", "store"}
+    assert len(naked) >= len(progs) - 1
+    fast = [] if toolchain_required() else ["--fast-compile"]
+    r = _pil("--manifest", tmp_path / "c" / "manifest.json", "--out", tmp_path / "pil",
+             "--no-firmware", *fast)
+    assert r.returncode == 0, r.stdout + r.stderr
+    report = json.loads((tmp_path / "pil" / "report.json").read_text())
+    assert [f["name"] for f in report["functions"]] == [p.name for p in progs]
+    for f in report["functions"]:
+        assert f["vectors"] >= 200 and f["mismatches"] == 0, f

@@ -1,8 +1,8 @@
 """Lowering of the control laws to fixed-point C for the PIC18.
 
     SymPy exprs (derive.functions) --cse--> IR (ir.py; lower.py: ranges, Q formats,
-    error bounds) --> C (emit.py, printed by cprinter.py), PIC18 assembly of the all-int16
-    laws (asm16.py), both through templates/*.jinja, and the bit-exact model (model.py)
+    error bounds) --> C (emit.py, printed by cprinter.py), PIC18 assembly of the laws
+    (asm16.py, asm32.py), both through templates/*.jinja, and the bit-exact model (model.py)
 
 Entry point: `python -m derive.fixedpoint ROBOT.toml --out DIR [--check]`.
 """

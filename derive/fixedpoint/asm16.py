@@ -1,4 +1,5 @@
-"""The PIC18 assembly backend: all-int16 laws as sdcc pic16 `__naked` functions.
+"""The PIC18 assembly backend: all-int16 laws as sdcc pic16 `__naked` functions (the laws
+with int32 values: asm32.py, called from asm16()).
 
 Rendered into a file of its own (templates/wmr_asm16.h.jinja -> wmr_asm16.h), which
 wmr_control.c includes on sdcc's pic16 port only; the C of every law stays in

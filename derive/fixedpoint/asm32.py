@@ -783,7 +783,7 @@ def _render(a: _Asm32, p: Program) -> None:
             for b in R[:w]:
                 a.i(f"MOVFF\t{b}, 0xFEE")
             a.fsr0 = (op.arg, w * (op.index + 1))
-        for n in set(_operands(op)):
+        for n in dict.fromkeys(_operands(op)):      # (in order: reproducible slots)
             if last.get(n) == k and n in sizes:
                 a.release(n, sizes[n])
         for key, end in a.shared.items():

@@ -1,8 +1,8 @@
 """The C backend and the manifest: an IR Program list -> generated/<robot>/c/.
 
 Each IR op becomes typed statements (`op_statements`, nodes of `sympy.codegen.ast` and of
-cprinter), printed by `cprinter.WmrCPrinter`; the PIC18 assembly of the all-int16 laws comes
-from asm16.py. Every file is rendered through the one jinja environment of wmrio.render
+cprinter), printed by `cprinter.WmrCPrinter`; the PIC18 assembly of the laws comes
+from asm16.py and asm32.py. Every file is rendered through the one jinja environment of wmrio.render
 (templates named after the file they produce); the templates only loop over what Python
 computed. The manifest is json.
 """

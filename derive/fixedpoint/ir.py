@@ -1,7 +1,7 @@
 """The fixed-point IR: a linear list of typed integer operations.
 
 It is the single source of every rendering: the C (emit.py, cprinter.py + templates), the
-PIC18 assembly of the all-int16 laws (asm16.py) and the bit-exact Python model (model.py). Each value `Val` is a C `const` local with a
+PIC18 assembly of the laws (asm16.py, asm32.py) and the bit-exact Python model (model.py). Each value `Val` is a C `const` local with a
 container (int16/int32), a Q format (`frac`: real = integer / 2^frac), the interval of
 integers the C can hold there (checked, so no operation can overflow), the enclosure of
 the exact real value, and a proven bound on |computed - exact|.

@@ -3,19 +3,6733 @@
  * from template derive/fixedpoint/templates/wmr_asm16.h.jinja. Do not edit.
  */
 /*
- * PIC18 assembly renderings of the laws whose every IR op is int16 (derive/fixedpoint/
- * asm16.py). Included once, by wmr_control.c, on sdcc's pic16 port only (and not with
+ * PIC18 assembly renderings of the laws (derive/fixedpoint/asm16.py for the all-int16
+ * ones, asm32.py for those with int32 values: products on the 8x8 MULWF, the table sin/cos
+ * read with TBLRD). Included once, by wmr_control.c, on sdcc's pic16 port only (and not with
  * -DWMR_NO_ASM16, which selects the C of wmr_control.c instead); nothing else includes it.
  * Each function keeps its values in a static block of its own (one bank; sdcc's
  * pseudo-registers are not used, so nothing is saved or restored) and reads its array
- * arguments from the stack (FSR1 + 1 + 2k) into FSR0. The same integers as the C of the
+ * arguments' addresses from the stack (FSR1 + 1 + 2k) into FSR0, walking FSR1 up over the
+ * ones it no longer needs and giving it back before the RETURN. The same integers as the C of the
  * law (make pil compares them bit for bit). Not reentrant (the static block); a law may
  * run in an ISR as long as it does not also run in the code the ISR interrupts.
  */
 #ifndef WMR_ASM16_H
 #define WMR_ASM16_H
 
-/* torque_to_current: 6 IR ops: 2 load, 2 mul16, 2 store; 170 lines of assembly */
+/* lyapunov: 51 IR ops: 10 add, 1 cos, 14 load, 7 mul16, 6 mul32x16, 10 narrow, 1 sin, 2 store; 2101 lines of assembly */
+int16_t wmr__v_lyapunov[42];
+#pragma save
+#pragma disable_warning 85
+void wmr_lyapunov(WMR_DATA const int32_t x[5], WMR_DATA const int32_t q_d[3], WMR_DATA const int16_t Kp[3], WMR_DATA const int16_t Kd[3], WMR_DATA int16_t tau[2]) __naked
+{
+    __asm
+	MOVFF	0xFE0, _wmr__v_lyapunov+0
+	BANKSEL	_wmr__v_lyapunov
+; a_x_0 (load): Q26, [-12, 12], err <= 0
+	MOVFF	0xFE4, 0xFE9
+	MOVFF	0xFE4, 0xFEA
+	MOVFF	0xFEE, _wmr__v_lyapunov+31
+	MOVFF	0xFEE, _wmr__v_lyapunov+32
+	MOVFF	0xFEE, _wmr__v_lyapunov+33
+	MOVFF	0xFEE, _wmr__v_lyapunov+34
+	MOVF	_wmr__v_lyapunov+34, 0, 1
+	ADDLW	0x2F
+	ADDLW	0xA1
+	BNC	wmr__lyapunov_M1
+	MOVLW	0x00
+	SUBWF	_wmr__v_lyapunov+31, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_lyapunov+32, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_lyapunov+33, 0, 1
+	MOVF	_wmr__v_lyapunov+34, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0x50
+	SUBWFB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M2
+	CLRF	_wmr__v_lyapunov+31, 1
+	CLRF	_wmr__v_lyapunov+32, 1
+	CLRF	_wmr__v_lyapunov+33, 1
+	MOVLW	0xD0
+	MOVWF	_wmr__v_lyapunov+34, 1
+	BRA	wmr__lyapunov_M1
+wmr__lyapunov_M2:
+	MOVF	_wmr__v_lyapunov+31, 0, 1
+	SUBLW	0x00
+	MOVLW	0x00
+	SUBFWB	_wmr__v_lyapunov+32, 0, 1
+	MOVLW	0x00
+	SUBFWB	_wmr__v_lyapunov+33, 0, 1
+	MOVF	_wmr__v_lyapunov+34, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0xB0
+	SUBFWB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M1
+	CLRF	_wmr__v_lyapunov+31, 1
+	CLRF	_wmr__v_lyapunov+32, 1
+	CLRF	_wmr__v_lyapunov+33, 1
+	MOVLW	0x30
+	MOVWF	_wmr__v_lyapunov+34, 1
+wmr__lyapunov_M1:
+; a_x_1 (load): Q26, [-12, 12], err <= 0
+	MOVFF	0xFEE, _wmr__v_lyapunov+35
+	MOVFF	0xFEE, _wmr__v_lyapunov+36
+	MOVFF	0xFEE, _wmr__v_lyapunov+37
+	MOVFF	0xFEE, _wmr__v_lyapunov+38
+	MOVF	_wmr__v_lyapunov+38, 0, 1
+	ADDLW	0x2F
+	ADDLW	0xA1
+	BNC	wmr__lyapunov_M3
+	MOVLW	0x00
+	SUBWF	_wmr__v_lyapunov+35, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_lyapunov+36, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_lyapunov+37, 0, 1
+	MOVF	_wmr__v_lyapunov+38, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0x50
+	SUBWFB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M4
+	CLRF	_wmr__v_lyapunov+35, 1
+	CLRF	_wmr__v_lyapunov+36, 1
+	CLRF	_wmr__v_lyapunov+37, 1
+	MOVLW	0xD0
+	MOVWF	_wmr__v_lyapunov+38, 1
+	BRA	wmr__lyapunov_M3
+wmr__lyapunov_M4:
+	MOVF	_wmr__v_lyapunov+35, 0, 1
+	SUBLW	0x00
+	MOVLW	0x00
+	SUBFWB	_wmr__v_lyapunov+36, 0, 1
+	MOVLW	0x00
+	SUBFWB	_wmr__v_lyapunov+37, 0, 1
+	MOVF	_wmr__v_lyapunov+38, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0xB0
+	SUBFWB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M3
+	CLRF	_wmr__v_lyapunov+35, 1
+	CLRF	_wmr__v_lyapunov+36, 1
+	CLRF	_wmr__v_lyapunov+37, 1
+	MOVLW	0x30
+	MOVWF	_wmr__v_lyapunov+38, 1
+wmr__lyapunov_M3:
+; a_x_2 (load): Q27, [-6.2832, 6.2832], err <= 0
+	MOVFF	0xFEE, _wmr__v_lyapunov+39
+	MOVFF	0xFEE, _wmr__v_lyapunov+40
+	MOVFF	0xFEE, _wmr__v_lyapunov+41
+	MOVFF	0xFEE, _wmr__v_lyapunov+42
+	MOVF	_wmr__v_lyapunov+42, 0, 1
+	ADDLW	0x32
+	ADDLW	0x9C
+	BNC	wmr__lyapunov_M5
+	MOVLW	0xA4
+	SUBWF	_wmr__v_lyapunov+39, 0, 1
+	MOVLW	0x01
+	SUBWFB	_wmr__v_lyapunov+40, 0, 1
+	MOVLW	0xBC
+	SUBWFB	_wmr__v_lyapunov+41, 0, 1
+	MOVF	_wmr__v_lyapunov+42, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0x4D
+	SUBWFB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M6
+	MOVLW	0xA4
+	MOVWF	_wmr__v_lyapunov+39, 1
+	MOVLW	0x01
+	MOVWF	_wmr__v_lyapunov+40, 1
+	MOVLW	0xBC
+	MOVWF	_wmr__v_lyapunov+41, 1
+	MOVLW	0xCD
+	MOVWF	_wmr__v_lyapunov+42, 1
+	BRA	wmr__lyapunov_M5
+wmr__lyapunov_M6:
+	MOVF	_wmr__v_lyapunov+39, 0, 1
+	SUBLW	0x5C
+	MOVLW	0xFE
+	SUBFWB	_wmr__v_lyapunov+40, 0, 1
+	MOVLW	0x43
+	SUBFWB	_wmr__v_lyapunov+41, 0, 1
+	MOVF	_wmr__v_lyapunov+42, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0xB2
+	SUBFWB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M5
+	MOVLW	0x5C
+	MOVWF	_wmr__v_lyapunov+39, 1
+	MOVLW	0xFE
+	MOVWF	_wmr__v_lyapunov+40, 1
+	MOVLW	0x43
+	MOVWF	_wmr__v_lyapunov+41, 1
+	MOVLW	0x32
+	MOVWF	_wmr__v_lyapunov+42, 1
+wmr__lyapunov_M5:
+; a_x_3 (load): Q28, [-2, 2], err <= 0
+	MOVFF	0xFEE, _wmr__v_lyapunov+43
+	MOVFF	0xFEE, _wmr__v_lyapunov+44
+	MOVFF	0xFEE, _wmr__v_lyapunov+45
+	MOVFF	0xFEE, _wmr__v_lyapunov+46
+	MOVF	_wmr__v_lyapunov+46, 0, 1
+	ADDLW	0x1F
+	ADDLW	0xC1
+	BNC	wmr__lyapunov_M7
+	MOVLW	0x00
+	SUBWF	_wmr__v_lyapunov+43, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_lyapunov+44, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_lyapunov+45, 0, 1
+	MOVF	_wmr__v_lyapunov+46, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0x60
+	SUBWFB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M8
+	CLRF	_wmr__v_lyapunov+43, 1
+	CLRF	_wmr__v_lyapunov+44, 1
+	CLRF	_wmr__v_lyapunov+45, 1
+	MOVLW	0xE0
+	MOVWF	_wmr__v_lyapunov+46, 1
+	BRA	wmr__lyapunov_M7
+wmr__lyapunov_M8:
+	MOVF	_wmr__v_lyapunov+43, 0, 1
+	SUBLW	0x00
+	MOVLW	0x00
+	SUBFWB	_wmr__v_lyapunov+44, 0, 1
+	MOVLW	0x00
+	SUBFWB	_wmr__v_lyapunov+45, 0, 1
+	MOVF	_wmr__v_lyapunov+46, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0xA0
+	SUBFWB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M7
+	CLRF	_wmr__v_lyapunov+43, 1
+	CLRF	_wmr__v_lyapunov+44, 1
+	CLRF	_wmr__v_lyapunov+45, 1
+	MOVLW	0x20
+	MOVWF	_wmr__v_lyapunov+46, 1
+wmr__lyapunov_M7:
+; a_x_4 (load): Q26, [-10, 10], err <= 0
+	MOVFF	0xFEE, _wmr__v_lyapunov+47
+	MOVFF	0xFEE, _wmr__v_lyapunov+48
+	MOVFF	0xFEE, _wmr__v_lyapunov+49
+	MOVFF	0xFEE, _wmr__v_lyapunov+50
+	MOVF	_wmr__v_lyapunov+50, 0, 1
+	ADDLW	0x27
+	ADDLW	0xB1
+	BNC	wmr__lyapunov_M9
+	MOVLW	0x00
+	SUBWF	_wmr__v_lyapunov+47, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_lyapunov+48, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_lyapunov+49, 0, 1
+	MOVF	_wmr__v_lyapunov+50, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0x58
+	SUBWFB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M10
+	CLRF	_wmr__v_lyapunov+47, 1
+	CLRF	_wmr__v_lyapunov+48, 1
+	CLRF	_wmr__v_lyapunov+49, 1
+	MOVLW	0xD8
+	MOVWF	_wmr__v_lyapunov+50, 1
+	BRA	wmr__lyapunov_M9
+wmr__lyapunov_M10:
+	MOVF	_wmr__v_lyapunov+47, 0, 1
+	SUBLW	0x00
+	MOVLW	0x00
+	SUBFWB	_wmr__v_lyapunov+48, 0, 1
+	MOVLW	0x00
+	SUBFWB	_wmr__v_lyapunov+49, 0, 1
+	MOVF	_wmr__v_lyapunov+50, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0xA8
+	SUBFWB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M9
+	CLRF	_wmr__v_lyapunov+47, 1
+	CLRF	_wmr__v_lyapunov+48, 1
+	CLRF	_wmr__v_lyapunov+49, 1
+	MOVLW	0x28
+	MOVWF	_wmr__v_lyapunov+50, 1
+wmr__lyapunov_M9:
+; a_q_d_0 (load): Q26, [-12, 12], err <= 0
+	MOVFF	0xFE4, 0xFE9
+	MOVFF	0xFE4, 0xFEA
+	MOVFF	0xFEE, _wmr__v_lyapunov+51
+	MOVFF	0xFEE, _wmr__v_lyapunov+52
+	MOVFF	0xFEE, _wmr__v_lyapunov+53
+	MOVFF	0xFEE, _wmr__v_lyapunov+54
+	MOVF	_wmr__v_lyapunov+54, 0, 1
+	ADDLW	0x2F
+	ADDLW	0xA1
+	BNC	wmr__lyapunov_M11
+	MOVLW	0x00
+	SUBWF	_wmr__v_lyapunov+51, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_lyapunov+52, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_lyapunov+53, 0, 1
+	MOVF	_wmr__v_lyapunov+54, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0x50
+	SUBWFB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M12
+	CLRF	_wmr__v_lyapunov+51, 1
+	CLRF	_wmr__v_lyapunov+52, 1
+	CLRF	_wmr__v_lyapunov+53, 1
+	MOVLW	0xD0
+	MOVWF	_wmr__v_lyapunov+54, 1
+	BRA	wmr__lyapunov_M11
+wmr__lyapunov_M12:
+	MOVF	_wmr__v_lyapunov+51, 0, 1
+	SUBLW	0x00
+	MOVLW	0x00
+	SUBFWB	_wmr__v_lyapunov+52, 0, 1
+	MOVLW	0x00
+	SUBFWB	_wmr__v_lyapunov+53, 0, 1
+	MOVF	_wmr__v_lyapunov+54, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0xB0
+	SUBFWB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M11
+	CLRF	_wmr__v_lyapunov+51, 1
+	CLRF	_wmr__v_lyapunov+52, 1
+	CLRF	_wmr__v_lyapunov+53, 1
+	MOVLW	0x30
+	MOVWF	_wmr__v_lyapunov+54, 1
+wmr__lyapunov_M11:
+; a_q_d_1 (load): Q26, [-12, 12], err <= 0
+	MOVFF	0xFEE, _wmr__v_lyapunov+55
+	MOVFF	0xFEE, _wmr__v_lyapunov+56
+	MOVFF	0xFEE, _wmr__v_lyapunov+57
+	MOVFF	0xFEE, _wmr__v_lyapunov+58
+	MOVF	_wmr__v_lyapunov+58, 0, 1
+	ADDLW	0x2F
+	ADDLW	0xA1
+	BNC	wmr__lyapunov_M13
+	MOVLW	0x00
+	SUBWF	_wmr__v_lyapunov+55, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_lyapunov+56, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_lyapunov+57, 0, 1
+	MOVF	_wmr__v_lyapunov+58, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0x50
+	SUBWFB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M14
+	CLRF	_wmr__v_lyapunov+55, 1
+	CLRF	_wmr__v_lyapunov+56, 1
+	CLRF	_wmr__v_lyapunov+57, 1
+	MOVLW	0xD0
+	MOVWF	_wmr__v_lyapunov+58, 1
+	BRA	wmr__lyapunov_M13
+wmr__lyapunov_M14:
+	MOVF	_wmr__v_lyapunov+55, 0, 1
+	SUBLW	0x00
+	MOVLW	0x00
+	SUBFWB	_wmr__v_lyapunov+56, 0, 1
+	MOVLW	0x00
+	SUBFWB	_wmr__v_lyapunov+57, 0, 1
+	MOVF	_wmr__v_lyapunov+58, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0xB0
+	SUBFWB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M13
+	CLRF	_wmr__v_lyapunov+55, 1
+	CLRF	_wmr__v_lyapunov+56, 1
+	CLRF	_wmr__v_lyapunov+57, 1
+	MOVLW	0x30
+	MOVWF	_wmr__v_lyapunov+58, 1
+wmr__lyapunov_M13:
+; a_q_d_2 (load): Q27, [-6.2832, 6.2832], err <= 0
+	MOVFF	0xFEE, _wmr__v_lyapunov+59
+	MOVFF	0xFEE, _wmr__v_lyapunov+60
+	MOVFF	0xFEE, _wmr__v_lyapunov+61
+	MOVFF	0xFEE, _wmr__v_lyapunov+62
+	MOVF	_wmr__v_lyapunov+62, 0, 1
+	ADDLW	0x32
+	ADDLW	0x9C
+	BNC	wmr__lyapunov_M15
+	MOVLW	0xA4
+	SUBWF	_wmr__v_lyapunov+59, 0, 1
+	MOVLW	0x01
+	SUBWFB	_wmr__v_lyapunov+60, 0, 1
+	MOVLW	0xBC
+	SUBWFB	_wmr__v_lyapunov+61, 0, 1
+	MOVF	_wmr__v_lyapunov+62, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0x4D
+	SUBWFB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M16
+	MOVLW	0xA4
+	MOVWF	_wmr__v_lyapunov+59, 1
+	MOVLW	0x01
+	MOVWF	_wmr__v_lyapunov+60, 1
+	MOVLW	0xBC
+	MOVWF	_wmr__v_lyapunov+61, 1
+	MOVLW	0xCD
+	MOVWF	_wmr__v_lyapunov+62, 1
+	BRA	wmr__lyapunov_M15
+wmr__lyapunov_M16:
+	MOVF	_wmr__v_lyapunov+59, 0, 1
+	SUBLW	0x5C
+	MOVLW	0xFE
+	SUBFWB	_wmr__v_lyapunov+60, 0, 1
+	MOVLW	0x43
+	SUBFWB	_wmr__v_lyapunov+61, 0, 1
+	MOVF	_wmr__v_lyapunov+62, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0xB2
+	SUBFWB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M15
+	MOVLW	0x5C
+	MOVWF	_wmr__v_lyapunov+59, 1
+	MOVLW	0xFE
+	MOVWF	_wmr__v_lyapunov+60, 1
+	MOVLW	0x43
+	MOVWF	_wmr__v_lyapunov+61, 1
+	MOVLW	0x32
+	MOVWF	_wmr__v_lyapunov+62, 1
+wmr__lyapunov_M15:
+; a_Kp_0 (load): Q16, [0, 0.359985], err <= 0
+	MOVFF	0xFE4, 0xFE9
+	MOVFF	0xFE4, 0xFEA
+	MOVFF	0xFEE, _wmr__v_lyapunov+63
+	MOVFF	0xFEE, _wmr__v_lyapunov+64
+	MOVF	_wmr__v_lyapunov+64, 0, 1
+	ADDLW	0xFF
+	ADDLW	0xA5
+	BNC	wmr__lyapunov_M17
+	MOVLW	0x00
+	SUBWF	_wmr__v_lyapunov+63, 0, 1
+	MOVF	_wmr__v_lyapunov+64, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0x80
+	SUBWFB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M18
+	CLRF	_wmr__v_lyapunov+63, 1
+	CLRF	_wmr__v_lyapunov+64, 1
+	BRA	wmr__lyapunov_M17
+wmr__lyapunov_M18:
+	MOVF	_wmr__v_lyapunov+63, 0, 1
+	SUBLW	0x28
+	MOVF	_wmr__v_lyapunov+64, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0xDC
+	SUBFWB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M17
+	MOVLW	0x28
+	MOVWF	_wmr__v_lyapunov+63, 1
+	MOVLW	0x5C
+	MOVWF	_wmr__v_lyapunov+64, 1
+wmr__lyapunov_M17:
+; a_Kp_1 (load): Q16, [0, 0.359985], err <= 0
+	MOVFF	0xFEE, _wmr__v_lyapunov+65
+	MOVFF	0xFEE, _wmr__v_lyapunov+66
+	MOVF	_wmr__v_lyapunov+66, 0, 1
+	ADDLW	0xFF
+	ADDLW	0xA5
+	BNC	wmr__lyapunov_M19
+	MOVLW	0x00
+	SUBWF	_wmr__v_lyapunov+65, 0, 1
+	MOVF	_wmr__v_lyapunov+66, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0x80
+	SUBWFB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M20
+	CLRF	_wmr__v_lyapunov+65, 1
+	CLRF	_wmr__v_lyapunov+66, 1
+	BRA	wmr__lyapunov_M19
+wmr__lyapunov_M20:
+	MOVF	_wmr__v_lyapunov+65, 0, 1
+	SUBLW	0x28
+	MOVF	_wmr__v_lyapunov+66, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0xDC
+	SUBFWB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M19
+	MOVLW	0x28
+	MOVWF	_wmr__v_lyapunov+65, 1
+	MOVLW	0x5C
+	MOVWF	_wmr__v_lyapunov+66, 1
+wmr__lyapunov_M19:
+; a_Kp_2 (load): Q14, [0, 1.5], err <= 0
+	MOVFF	0xFEE, _wmr__v_lyapunov+67
+	MOVFF	0xFEE, _wmr__v_lyapunov+68
+	MOVF	_wmr__v_lyapunov+68, 0, 1
+	ADDLW	0xFF
+	ADDLW	0xA1
+	BNC	wmr__lyapunov_M21
+	MOVLW	0x00
+	SUBWF	_wmr__v_lyapunov+67, 0, 1
+	MOVF	_wmr__v_lyapunov+68, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0x80
+	SUBWFB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M22
+	CLRF	_wmr__v_lyapunov+67, 1
+	CLRF	_wmr__v_lyapunov+68, 1
+	BRA	wmr__lyapunov_M21
+wmr__lyapunov_M22:
+	MOVF	_wmr__v_lyapunov+67, 0, 1
+	SUBLW	0x00
+	MOVF	_wmr__v_lyapunov+68, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0xE0
+	SUBFWB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M21
+	CLRF	_wmr__v_lyapunov+67, 1
+	MOVLW	0x60
+	MOVWF	_wmr__v_lyapunov+68, 1
+wmr__lyapunov_M21:
+; a_Kd_0 (load): Q15, [0, 0.599976], err <= 0
+	MOVFF	0xFE4, 0xFE9
+	MOVFF	0xFE4, 0xFEA
+	MOVFF	0xFEE, _wmr__v_lyapunov+69
+	MOVFF	0xFEE, _wmr__v_lyapunov+70
+	MOVF	_wmr__v_lyapunov+70, 0, 1
+	ADDLW	0xFF
+	ADDLW	0xB5
+	BNC	wmr__lyapunov_M23
+	MOVLW	0x00
+	SUBWF	_wmr__v_lyapunov+69, 0, 1
+	MOVF	_wmr__v_lyapunov+70, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0x80
+	SUBWFB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M24
+	CLRF	_wmr__v_lyapunov+69, 1
+	CLRF	_wmr__v_lyapunov+70, 1
+	BRA	wmr__lyapunov_M23
+wmr__lyapunov_M24:
+	MOVF	_wmr__v_lyapunov+69, 0, 1
+	SUBLW	0xCC
+	MOVF	_wmr__v_lyapunov+70, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0xCC
+	SUBFWB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M23
+	MOVLW	0xCC
+	MOVWF	_wmr__v_lyapunov+69, 1
+	MOVLW	0x4C
+	MOVWF	_wmr__v_lyapunov+70, 1
+wmr__lyapunov_M23:
+; a_Kd_1 (load): Q15, [0, 0.599976], err <= 0
+	MOVFF	0xFEE, _wmr__v_lyapunov+71
+	MOVFF	0xFEE, _wmr__v_lyapunov+72
+	MOVF	_wmr__v_lyapunov+72, 0, 1
+	ADDLW	0xFF
+	ADDLW	0xB5
+	BNC	wmr__lyapunov_M25
+	MOVLW	0x00
+	SUBWF	_wmr__v_lyapunov+71, 0, 1
+	MOVF	_wmr__v_lyapunov+72, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0x80
+	SUBWFB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M26
+	CLRF	_wmr__v_lyapunov+71, 1
+	CLRF	_wmr__v_lyapunov+72, 1
+	BRA	wmr__lyapunov_M25
+wmr__lyapunov_M26:
+	MOVF	_wmr__v_lyapunov+71, 0, 1
+	SUBLW	0xCC
+	MOVF	_wmr__v_lyapunov+72, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0xCC
+	SUBFWB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M25
+	MOVLW	0xCC
+	MOVWF	_wmr__v_lyapunov+71, 1
+	MOVLW	0x4C
+	MOVWF	_wmr__v_lyapunov+72, 1
+wmr__lyapunov_M25:
+; a_Kd_2 (load): Q14, [0, 1.35999], err <= 0
+	MOVFF	0xFEE, _wmr__v_lyapunov+73
+	MOVFF	0xFEE, _wmr__v_lyapunov+74
+	MOVF	_wmr__v_lyapunov+74, 0, 1
+	ADDLW	0xFF
+	ADDLW	0xAA
+	BNC	wmr__lyapunov_M27
+	MOVLW	0x00
+	SUBWF	_wmr__v_lyapunov+73, 0, 1
+	MOVF	_wmr__v_lyapunov+74, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0x80
+	SUBWFB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M28
+	CLRF	_wmr__v_lyapunov+73, 1
+	CLRF	_wmr__v_lyapunov+74, 1
+	BRA	wmr__lyapunov_M27
+wmr__lyapunov_M28:
+	MOVF	_wmr__v_lyapunov+73, 0, 1
+	SUBLW	0x0A
+	MOVF	_wmr__v_lyapunov+74, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0xD7
+	SUBFWB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M27
+	MOVLW	0x0A
+	MOVWF	_wmr__v_lyapunov+73, 1
+	MOVLW	0x57
+	MOVWF	_wmr__v_lyapunov+74, 1
+wmr__lyapunov_M27:
+; t10 (sin): Q29, [-1, 1], err <= 2.04e-06
+	MOVFF	_wmr__v_lyapunov+39, _wmr__v_lyapunov+24
+	MOVFF	_wmr__v_lyapunov+40, _wmr__v_lyapunov+25
+	MOVFF	_wmr__v_lyapunov+41, _wmr__v_lyapunov+26
+	MOVFF	_wmr__v_lyapunov+42, _wmr__v_lyapunov+27
+	CALL	_wmr__sin_lyapunov, 0
+	MOVFF	_wmr__v_lyapunov+24, _wmr__v_lyapunov+75
+	MOVFF	_wmr__v_lyapunov+25, _wmr__v_lyapunov+76
+	MOVFF	_wmr__v_lyapunov+26, _wmr__v_lyapunov+77
+	MOVFF	_wmr__v_lyapunov+27, _wmr__v_lyapunov+78
+; t11 (add): Q25, [-24, 24], err <= 2.98e-08
+	MOVLW	0x01
+	ADDWF	_wmr__v_lyapunov+51, 0, 1
+	MOVWF	_wmr__v_lyapunov+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+52, 0, 1
+	MOVWF	_wmr__v_lyapunov+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+53, 0, 1
+	MOVWF	_wmr__v_lyapunov+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+54, 0, 1
+	MOVWF	_wmr__v_lyapunov+16, 1
+	RLCF	_wmr__v_lyapunov+16, 0, 1
+	RRCF	_wmr__v_lyapunov+16, 1, 1
+	RRCF	_wmr__v_lyapunov+15, 1, 1
+	RRCF	_wmr__v_lyapunov+14, 1, 1
+	RRCF	_wmr__v_lyapunov+13, 1, 1
+	MOVFF	_wmr__v_lyapunov+13, _wmr__v_lyapunov+79
+	MOVFF	_wmr__v_lyapunov+14, _wmr__v_lyapunov+80
+	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+81
+	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+82
+	MOVLW	0x01
+	ADDWF	_wmr__v_lyapunov+31, 0, 1
+	MOVWF	_wmr__v_lyapunov+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+32, 0, 1
+	MOVWF	_wmr__v_lyapunov+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+33, 0, 1
+	MOVWF	_wmr__v_lyapunov+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+34, 0, 1
+	MOVWF	_wmr__v_lyapunov+16, 1
+	RLCF	_wmr__v_lyapunov+16, 0, 1
+	RRCF	_wmr__v_lyapunov+16, 1, 1
+	RRCF	_wmr__v_lyapunov+15, 1, 1
+	RRCF	_wmr__v_lyapunov+14, 1, 1
+	RRCF	_wmr__v_lyapunov+13, 1, 1
+	MOVF	_wmr__v_lyapunov+13, 0, 1
+	SUBWF	_wmr__v_lyapunov+79, 1, 1
+	MOVF	_wmr__v_lyapunov+14, 0, 1
+	SUBWFB	_wmr__v_lyapunov+80, 1, 1
+	MOVF	_wmr__v_lyapunov+15, 0, 1
+	SUBWFB	_wmr__v_lyapunov+81, 1, 1
+	MOVF	_wmr__v_lyapunov+16, 0, 1
+	SUBWFB	_wmr__v_lyapunov+82, 1, 1
+; t12 (mul32x16): Q26, [-8.63965, 8.63965], err <= 1.82e-08
+	MOVF	_wmr__v_lyapunov+79, 0, 1
+	MULWF	_wmr__v_lyapunov+63, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+2
+	MOVFF	0xFF4, _wmr__v_lyapunov+3
+	MOVF	_wmr__v_lyapunov+80, 0, 1
+	MULWF	_wmr__v_lyapunov+64, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+4
+	MOVFF	0xFF4, _wmr__v_lyapunov+5
+	MOVF	_wmr__v_lyapunov+82, 0, 1
+	MULWF	_wmr__v_lyapunov+64, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+6
+	MOVFF	0xFF4, _wmr__v_lyapunov+7
+	MOVF	_wmr__v_lyapunov+79, 0, 1
+	MULWF	_wmr__v_lyapunov+64, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+5, 1, 1
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	ADDWFC	_wmr__v_lyapunov+7, 1, 1
+	MOVF	_wmr__v_lyapunov+80, 0, 1
+	MULWF	_wmr__v_lyapunov+63, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+5, 1, 1
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	ADDWFC	_wmr__v_lyapunov+7, 1, 1
+	MOVF	_wmr__v_lyapunov+81, 0, 1
+	MULWF	_wmr__v_lyapunov+63, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+5, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	ADDWFC	_wmr__v_lyapunov+7, 1, 1
+	MOVF	_wmr__v_lyapunov+81, 0, 1
+	MULWF	_wmr__v_lyapunov+64, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+7, 1, 1
+	MOVF	_wmr__v_lyapunov+82, 0, 1
+	MULWF	_wmr__v_lyapunov+63, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+7, 1, 1
+	BTFSS	_wmr__v_lyapunov+82, 7, 1
+	BRA	wmr__lyapunov_M29
+	MOVF	_wmr__v_lyapunov+63, 0, 1
+	SUBWF	_wmr__v_lyapunov+6, 1, 1
+	MOVF	_wmr__v_lyapunov+64, 0, 1
+	SUBWFB	_wmr__v_lyapunov+7, 1, 1
+wmr__lyapunov_M29:
+	MOVLW	0x40
+	ADDWF	_wmr__v_lyapunov+3, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+4, 1, 1
+	ADDWFC	_wmr__v_lyapunov+5, 1, 1
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	ADDWFC	_wmr__v_lyapunov+7, 1, 1
+	RLCF	_wmr__v_lyapunov+3, 1, 1
+	RLCF	_wmr__v_lyapunov+4, 1, 1
+	RLCF	_wmr__v_lyapunov+5, 1, 1
+	RLCF	_wmr__v_lyapunov+6, 1, 1
+	RLCF	_wmr__v_lyapunov+7, 1, 1
+	MOVFF	_wmr__v_lyapunov+4, _wmr__v_lyapunov+51
+	MOVFF	_wmr__v_lyapunov+5, _wmr__v_lyapunov+52
+	MOVFF	_wmr__v_lyapunov+6, _wmr__v_lyapunov+53
+	MOVFF	_wmr__v_lyapunov+7, _wmr__v_lyapunov+54
+; t13 (narrow): Q14, [-1, 1], err <= 3.26e-05
+	MOVLW	0x40
+	ADDWF	_wmr__v_lyapunov+76, 0, 1
+	MOVWF	_wmr__v_lyapunov+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+77, 0, 1
+	MOVWF	_wmr__v_lyapunov+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+78, 0, 1
+	MOVWF	_wmr__v_lyapunov+16, 1
+	RLCF	_wmr__v_lyapunov+14, 1, 1
+	RLCF	_wmr__v_lyapunov+15, 1, 1
+	RLCF	_wmr__v_lyapunov+16, 1, 1
+	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+31
+	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+32
+; t4 (narrow): Q13, [-2, 2], err <= 6.1e-05
+	MOVLW	0x40
+	ADDWF	_wmr__v_lyapunov+44, 0, 1
+	MOVWF	_wmr__v_lyapunov+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+45, 0, 1
+	MOVWF	_wmr__v_lyapunov+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+46, 0, 1
+	MOVWF	_wmr__v_lyapunov+16, 1
+	RLCF	_wmr__v_lyapunov+14, 1, 1
+	RLCF	_wmr__v_lyapunov+15, 1, 1
+	RLCF	_wmr__v_lyapunov+16, 1, 1
+	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+33
+	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+34
+; t14 (mul16): Q27, [-2, 2], err <= 0.000126
+	MOVF	_wmr__v_lyapunov+31, 0, 1
+	MULWF	_wmr__v_lyapunov+33, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+79
+	MOVFF	0xFF4, _wmr__v_lyapunov+80
+	MOVF	_wmr__v_lyapunov+32, 0, 1
+	MULWF	_wmr__v_lyapunov+34, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+81
+	MOVFF	0xFF4, _wmr__v_lyapunov+82
+	MOVF	_wmr__v_lyapunov+31, 0, 1
+	MULWF	_wmr__v_lyapunov+34, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+80, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+81, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+82, 1, 1
+	MOVF	_wmr__v_lyapunov+32, 0, 1
+	MULWF	_wmr__v_lyapunov+33, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+80, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+81, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+82, 1, 1
+	BTFSS	_wmr__v_lyapunov+32, 7, 1
+	BRA	wmr__lyapunov_M30
+	MOVF	_wmr__v_lyapunov+33, 0, 1
+	SUBWF	_wmr__v_lyapunov+81, 1, 1
+	MOVF	_wmr__v_lyapunov+34, 0, 1
+	SUBWFB	_wmr__v_lyapunov+82, 1, 1
+wmr__lyapunov_M30:
+	BTFSS	_wmr__v_lyapunov+34, 7, 1
+	BRA	wmr__lyapunov_M31
+	MOVF	_wmr__v_lyapunov+31, 0, 1
+	SUBWF	_wmr__v_lyapunov+81, 1, 1
+	MOVF	_wmr__v_lyapunov+32, 0, 1
+	SUBWFB	_wmr__v_lyapunov+82, 1, 1
+wmr__lyapunov_M31:
+; t15 (narrow): Q13, [-2, 2], err <= 0.000187
+	MOVLW	0x20
+	ADDWF	_wmr__v_lyapunov+80, 0, 1
+	MOVWF	_wmr__v_lyapunov+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+81, 0, 1
+	MOVWF	_wmr__v_lyapunov+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+82, 0, 1
+	MOVWF	_wmr__v_lyapunov+16, 1
+	RLCF	_wmr__v_lyapunov+14, 1, 1
+	RLCF	_wmr__v_lyapunov+15, 1, 1
+	RLCF	_wmr__v_lyapunov+16, 1, 1
+	RLCF	_wmr__v_lyapunov+14, 1, 1
+	RLCF	_wmr__v_lyapunov+15, 1, 1
+	RLCF	_wmr__v_lyapunov+16, 1, 1
+	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+63
+	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+64
+; t16 (mul16): Q28, [-1.19995, 1.19995], err <= 0.000112
+	MOVF	_wmr__v_lyapunov+63, 0, 1
+	MULWF	_wmr__v_lyapunov+69, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+43
+	MOVFF	0xFF4, _wmr__v_lyapunov+44
+	MOVF	_wmr__v_lyapunov+64, 0, 1
+	MULWF	_wmr__v_lyapunov+70, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+45
+	MOVFF	0xFF4, _wmr__v_lyapunov+46
+	MOVF	_wmr__v_lyapunov+63, 0, 1
+	MULWF	_wmr__v_lyapunov+70, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+44, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+45, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+46, 1, 1
+	MOVF	_wmr__v_lyapunov+64, 0, 1
+	MULWF	_wmr__v_lyapunov+69, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+44, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+45, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+46, 1, 1
+	BTFSS	_wmr__v_lyapunov+64, 7, 1
+	BRA	wmr__lyapunov_M32
+	MOVF	_wmr__v_lyapunov+69, 0, 1
+	SUBWF	_wmr__v_lyapunov+45, 1, 1
+	MOVF	_wmr__v_lyapunov+70, 0, 1
+	SUBWFB	_wmr__v_lyapunov+46, 1, 1
+wmr__lyapunov_M32:
+; t17 (add): Q26, [-9.8396, 9.8396], err <= 0.000112
+	MOVFF	_wmr__v_lyapunov+51, _wmr__v_lyapunov+79
+	MOVFF	_wmr__v_lyapunov+52, _wmr__v_lyapunov+80
+	MOVFF	_wmr__v_lyapunov+53, _wmr__v_lyapunov+81
+	MOVFF	_wmr__v_lyapunov+54, _wmr__v_lyapunov+82
+	MOVLW	0x02
+	ADDWF	_wmr__v_lyapunov+43, 0, 1
+	MOVWF	_wmr__v_lyapunov+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+44, 0, 1
+	MOVWF	_wmr__v_lyapunov+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+45, 0, 1
+	MOVWF	_wmr__v_lyapunov+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+46, 0, 1
+	MOVWF	_wmr__v_lyapunov+16, 1
+	RLCF	_wmr__v_lyapunov+16, 0, 1
+	RRCF	_wmr__v_lyapunov+16, 1, 1
+	RRCF	_wmr__v_lyapunov+15, 1, 1
+	RRCF	_wmr__v_lyapunov+14, 1, 1
+	RRCF	_wmr__v_lyapunov+13, 1, 1
+	RLCF	_wmr__v_lyapunov+16, 0, 1
+	RRCF	_wmr__v_lyapunov+16, 1, 1
+	RRCF	_wmr__v_lyapunov+15, 1, 1
+	RRCF	_wmr__v_lyapunov+14, 1, 1
+	RRCF	_wmr__v_lyapunov+13, 1, 1
+	MOVF	_wmr__v_lyapunov+13, 0, 1
+	ADDWF	_wmr__v_lyapunov+79, 1, 1
+	MOVF	_wmr__v_lyapunov+14, 0, 1
+	ADDWFC	_wmr__v_lyapunov+80, 1, 1
+	MOVF	_wmr__v_lyapunov+15, 0, 1
+	ADDWFC	_wmr__v_lyapunov+81, 1, 1
+	MOVF	_wmr__v_lyapunov+16, 0, 1
+	ADDWFC	_wmr__v_lyapunov+82, 1, 1
+; t18 (narrow): Q11, [-9.8396, 9.8396], err <= 0.000356
+	MOVLW	0x40
+	ADDWF	_wmr__v_lyapunov+80, 0, 1
+	MOVWF	_wmr__v_lyapunov+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+81, 0, 1
+	MOVWF	_wmr__v_lyapunov+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+82, 0, 1
+	MOVWF	_wmr__v_lyapunov+16, 1
+	RLCF	_wmr__v_lyapunov+14, 1, 1
+	RLCF	_wmr__v_lyapunov+15, 1, 1
+	RLCF	_wmr__v_lyapunov+16, 1, 1
+	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+31
+	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+32
+; t19 (mul32x16): Q25, [-9.8396, 9.8396], err <= 0.000377
+	MOVF	_wmr__v_lyapunov+75, 0, 1
+	MULWF	_wmr__v_lyapunov+31, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+2
+	MOVFF	0xFF4, _wmr__v_lyapunov+3
+	MOVF	_wmr__v_lyapunov+76, 0, 1
+	MULWF	_wmr__v_lyapunov+32, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+4
+	MOVFF	0xFF4, _wmr__v_lyapunov+5
+	MOVF	_wmr__v_lyapunov+78, 0, 1
+	MULWF	_wmr__v_lyapunov+32, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+6
+	MOVFF	0xFF4, _wmr__v_lyapunov+7
+	MOVF	_wmr__v_lyapunov+75, 0, 1
+	MULWF	_wmr__v_lyapunov+32, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+5, 1, 1
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	ADDWFC	_wmr__v_lyapunov+7, 1, 1
+	MOVF	_wmr__v_lyapunov+76, 0, 1
+	MULWF	_wmr__v_lyapunov+31, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+5, 1, 1
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	ADDWFC	_wmr__v_lyapunov+7, 1, 1
+	MOVF	_wmr__v_lyapunov+77, 0, 1
+	MULWF	_wmr__v_lyapunov+31, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+5, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	ADDWFC	_wmr__v_lyapunov+7, 1, 1
+	MOVF	_wmr__v_lyapunov+77, 0, 1
+	MULWF	_wmr__v_lyapunov+32, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+7, 1, 1
+	MOVF	_wmr__v_lyapunov+78, 0, 1
+	MULWF	_wmr__v_lyapunov+31, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+7, 1, 1
+	BTFSS	_wmr__v_lyapunov+78, 7, 1
+	BRA	wmr__lyapunov_M33
+	MOVF	_wmr__v_lyapunov+31, 0, 1
+	SUBWF	_wmr__v_lyapunov+6, 1, 1
+	MOVF	_wmr__v_lyapunov+32, 0, 1
+	SUBWFB	_wmr__v_lyapunov+7, 1, 1
+wmr__lyapunov_M33:
+	BTFSS	_wmr__v_lyapunov+32, 7, 1
+	BRA	wmr__lyapunov_M34
+	MOVF	_wmr__v_lyapunov+75, 0, 1
+	SUBWF	_wmr__v_lyapunov+4, 1, 1
+	MOVF	_wmr__v_lyapunov+76, 0, 1
+	SUBWFB	_wmr__v_lyapunov+5, 1, 1
+	MOVF	_wmr__v_lyapunov+77, 0, 1
+	SUBWFB	_wmr__v_lyapunov+6, 1, 1
+	MOVF	_wmr__v_lyapunov+78, 0, 1
+	SUBWFB	_wmr__v_lyapunov+7, 1, 1
+wmr__lyapunov_M34:
+	MOVLW	0x40
+	ADDWF	_wmr__v_lyapunov+3, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+4, 1, 1
+	ADDWFC	_wmr__v_lyapunov+5, 1, 1
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	ADDWFC	_wmr__v_lyapunov+7, 1, 1
+	RLCF	_wmr__v_lyapunov+3, 1, 1
+	RLCF	_wmr__v_lyapunov+4, 1, 1
+	RLCF	_wmr__v_lyapunov+5, 1, 1
+	RLCF	_wmr__v_lyapunov+6, 1, 1
+	RLCF	_wmr__v_lyapunov+7, 1, 1
+	MOVFF	_wmr__v_lyapunov+4, _wmr__v_lyapunov+51
+	MOVFF	_wmr__v_lyapunov+5, _wmr__v_lyapunov+52
+	MOVFF	_wmr__v_lyapunov+6, _wmr__v_lyapunov+53
+	MOVFF	_wmr__v_lyapunov+7, _wmr__v_lyapunov+54
+; t20 (add): Q26, [-9.8396, 9.8396], err <= 0.000377
+	MOVFF	_wmr__v_lyapunov+51, _wmr__v_lyapunov+13
+	MOVFF	_wmr__v_lyapunov+52, _wmr__v_lyapunov+14
+	MOVFF	_wmr__v_lyapunov+53, _wmr__v_lyapunov+15
+	MOVFF	_wmr__v_lyapunov+54, _wmr__v_lyapunov+16
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_lyapunov+13, 1, 1
+	RLCF	_wmr__v_lyapunov+14, 1, 1
+	RLCF	_wmr__v_lyapunov+15, 1, 1
+	RLCF	_wmr__v_lyapunov+16, 1, 1
+	MOVFF	_wmr__v_lyapunov+13, _wmr__v_lyapunov+43
+	MOVFF	_wmr__v_lyapunov+14, _wmr__v_lyapunov+44
+	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+45
+	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+46
+; t21 (mul32x16): Q22, [-98.396, 98.396], err <= 0.00377
+	CLRF	_wmr__v_lyapunov+2, 1
+	CLRF	_wmr__v_lyapunov+7, 1
+	MOVF	_wmr__v_lyapunov+43, 0, 1
+	MULLW	0x50
+	MOVFF	0xFF3, _wmr__v_lyapunov+3
+	MOVFF	0xFF4, _wmr__v_lyapunov+4
+	MOVF	_wmr__v_lyapunov+45, 0, 1
+	MULLW	0x50
+	MOVFF	0xFF3, _wmr__v_lyapunov+5
+	MOVFF	0xFF4, _wmr__v_lyapunov+6
+	MOVF	_wmr__v_lyapunov+44, 0, 1
+	MULLW	0x50
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+5, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	ADDWFC	_wmr__v_lyapunov+7, 1, 1
+	MOVF	_wmr__v_lyapunov+46, 0, 1
+	MULLW	0x50
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+6, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+7, 1, 1
+	BTFSS	_wmr__v_lyapunov+46, 7, 1
+	BRA	wmr__lyapunov_M35
+	MOVLW	0x50
+	SUBWF	_wmr__v_lyapunov+7, 1, 1
+wmr__lyapunov_M35:
+	MOVLW	0x40
+	ADDWF	_wmr__v_lyapunov+3, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+4, 1, 1
+	ADDWFC	_wmr__v_lyapunov+5, 1, 1
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	ADDWFC	_wmr__v_lyapunov+7, 1, 1
+	RLCF	_wmr__v_lyapunov+3, 1, 1
+	RLCF	_wmr__v_lyapunov+4, 1, 1
+	RLCF	_wmr__v_lyapunov+5, 1, 1
+	RLCF	_wmr__v_lyapunov+6, 1, 1
+	RLCF	_wmr__v_lyapunov+7, 1, 1
+	MOVFF	_wmr__v_lyapunov+4, _wmr__v_lyapunov+79
+	MOVFF	_wmr__v_lyapunov+5, _wmr__v_lyapunov+80
+	MOVFF	_wmr__v_lyapunov+6, _wmr__v_lyapunov+81
+	MOVFF	_wmr__v_lyapunov+7, _wmr__v_lyapunov+82
+; t22 (add): Q26, [-12.5664, 12.5664], err <= 1.49e-08
+	MOVLW	0x01
+	ADDWF	_wmr__v_lyapunov+59, 0, 1
+	MOVWF	_wmr__v_lyapunov+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+60, 0, 1
+	MOVWF	_wmr__v_lyapunov+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+61, 0, 1
+	MOVWF	_wmr__v_lyapunov+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+62, 0, 1
+	MOVWF	_wmr__v_lyapunov+16, 1
+	RLCF	_wmr__v_lyapunov+16, 0, 1
+	RRCF	_wmr__v_lyapunov+16, 1, 1
+	RRCF	_wmr__v_lyapunov+15, 1, 1
+	RRCF	_wmr__v_lyapunov+14, 1, 1
+	RRCF	_wmr__v_lyapunov+13, 1, 1
+	MOVFF	_wmr__v_lyapunov+13, _wmr__v_lyapunov+75
+	MOVFF	_wmr__v_lyapunov+14, _wmr__v_lyapunov+76
+	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+77
+	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+78
+	MOVLW	0x01
+	ADDWF	_wmr__v_lyapunov+39, 0, 1
+	MOVWF	_wmr__v_lyapunov+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+40, 0, 1
+	MOVWF	_wmr__v_lyapunov+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+41, 0, 1
+	MOVWF	_wmr__v_lyapunov+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+42, 0, 1
+	MOVWF	_wmr__v_lyapunov+16, 1
+	RLCF	_wmr__v_lyapunov+16, 0, 1
+	RRCF	_wmr__v_lyapunov+16, 1, 1
+	RRCF	_wmr__v_lyapunov+15, 1, 1
+	RRCF	_wmr__v_lyapunov+14, 1, 1
+	RRCF	_wmr__v_lyapunov+13, 1, 1
+	MOVF	_wmr__v_lyapunov+13, 0, 1
+	SUBWF	_wmr__v_lyapunov+75, 1, 1
+	MOVF	_wmr__v_lyapunov+14, 0, 1
+	SUBWFB	_wmr__v_lyapunov+76, 1, 1
+	MOVF	_wmr__v_lyapunov+15, 0, 1
+	SUBWFB	_wmr__v_lyapunov+77, 1, 1
+	MOVF	_wmr__v_lyapunov+16, 0, 1
+	SUBWFB	_wmr__v_lyapunov+78, 1, 1
+; t23 (narrow): Q11, [-12.5664, 12.5664], err <= 0.000244
+	MOVLW	0x40
+	ADDWF	_wmr__v_lyapunov+76, 0, 1
+	MOVWF	_wmr__v_lyapunov+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+77, 0, 1
+	MOVWF	_wmr__v_lyapunov+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+78, 0, 1
+	MOVWF	_wmr__v_lyapunov+16, 1
+	RLCF	_wmr__v_lyapunov+14, 1, 1
+	RLCF	_wmr__v_lyapunov+15, 1, 1
+	RLCF	_wmr__v_lyapunov+16, 1, 1
+	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+63
+	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+64
+; t24 (mul16): Q25, [-18.8496, 18.8496], err <= 0.000366
+	MOVF	_wmr__v_lyapunov+63, 0, 1
+	MULWF	_wmr__v_lyapunov+67, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+51
+	MOVFF	0xFF4, _wmr__v_lyapunov+52
+	MOVF	_wmr__v_lyapunov+64, 0, 1
+	MULWF	_wmr__v_lyapunov+68, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+53
+	MOVFF	0xFF4, _wmr__v_lyapunov+54
+	MOVF	_wmr__v_lyapunov+63, 0, 1
+	MULWF	_wmr__v_lyapunov+68, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+52, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+53, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+54, 1, 1
+	MOVF	_wmr__v_lyapunov+64, 0, 1
+	MULWF	_wmr__v_lyapunov+67, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+52, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+53, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+54, 1, 1
+	BTFSS	_wmr__v_lyapunov+64, 7, 1
+	BRA	wmr__lyapunov_M36
+	MOVF	_wmr__v_lyapunov+67, 0, 1
+	SUBWF	_wmr__v_lyapunov+53, 1, 1
+	MOVF	_wmr__v_lyapunov+68, 0, 1
+	SUBWFB	_wmr__v_lyapunov+54, 1, 1
+wmr__lyapunov_M36:
+; t25 (narrow): Q11, [-10, 10], err <= 0.000244
+	MOVLW	0x40
+	ADDWF	_wmr__v_lyapunov+48, 0, 1
+	MOVWF	_wmr__v_lyapunov+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+49, 0, 1
+	MOVWF	_wmr__v_lyapunov+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+50, 0, 1
+	MOVWF	_wmr__v_lyapunov+16, 1
+	RLCF	_wmr__v_lyapunov+14, 1, 1
+	RLCF	_wmr__v_lyapunov+15, 1, 1
+	RLCF	_wmr__v_lyapunov+16, 1, 1
+	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+69
+	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+70
+; t26 (mul16): Q25, [-13.5999, 13.5999], err <= 0.000332
+	MOVF	_wmr__v_lyapunov+69, 0, 1
+	MULWF	_wmr__v_lyapunov+73, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+43
+	MOVFF	0xFF4, _wmr__v_lyapunov+44
+	MOVF	_wmr__v_lyapunov+70, 0, 1
+	MULWF	_wmr__v_lyapunov+74, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+45
+	MOVFF	0xFF4, _wmr__v_lyapunov+46
+	MOVF	_wmr__v_lyapunov+69, 0, 1
+	MULWF	_wmr__v_lyapunov+74, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+44, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+45, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+46, 1, 1
+	MOVF	_wmr__v_lyapunov+70, 0, 1
+	MULWF	_wmr__v_lyapunov+73, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+44, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+45, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+46, 1, 1
+	BTFSS	_wmr__v_lyapunov+70, 7, 1
+	BRA	wmr__lyapunov_M37
+	MOVF	_wmr__v_lyapunov+73, 0, 1
+	SUBWF	_wmr__v_lyapunov+45, 1, 1
+	MOVF	_wmr__v_lyapunov+74, 0, 1
+	SUBWFB	_wmr__v_lyapunov+46, 1, 1
+wmr__lyapunov_M37:
+; t27 (add): Q24, [-32.4495, 32.4495], err <= 0.000698
+	MOVLW	0x01
+	ADDWF	_wmr__v_lyapunov+43, 0, 1
+	MOVWF	_wmr__v_lyapunov+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+44, 0, 1
+	MOVWF	_wmr__v_lyapunov+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+45, 0, 1
+	MOVWF	_wmr__v_lyapunov+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+46, 0, 1
+	MOVWF	_wmr__v_lyapunov+16, 1
+	RLCF	_wmr__v_lyapunov+16, 0, 1
+	RRCF	_wmr__v_lyapunov+16, 1, 1
+	RRCF	_wmr__v_lyapunov+15, 1, 1
+	RRCF	_wmr__v_lyapunov+14, 1, 1
+	RRCF	_wmr__v_lyapunov+13, 1, 1
+	MOVFF	_wmr__v_lyapunov+13, _wmr__v_lyapunov+59
+	MOVFF	_wmr__v_lyapunov+14, _wmr__v_lyapunov+60
+	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+61
+	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+62
+	MOVLW	0x01
+	ADDWF	_wmr__v_lyapunov+51, 0, 1
+	MOVWF	_wmr__v_lyapunov+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+52, 0, 1
+	MOVWF	_wmr__v_lyapunov+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+53, 0, 1
+	MOVWF	_wmr__v_lyapunov+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+54, 0, 1
+	MOVWF	_wmr__v_lyapunov+16, 1
+	RLCF	_wmr__v_lyapunov+16, 0, 1
+	RRCF	_wmr__v_lyapunov+16, 1, 1
+	RRCF	_wmr__v_lyapunov+15, 1, 1
+	RRCF	_wmr__v_lyapunov+14, 1, 1
+	RRCF	_wmr__v_lyapunov+13, 1, 1
+	MOVF	_wmr__v_lyapunov+13, 0, 1
+	SUBWF	_wmr__v_lyapunov+59, 1, 1
+	MOVF	_wmr__v_lyapunov+14, 0, 1
+	SUBWFB	_wmr__v_lyapunov+60, 1, 1
+	MOVF	_wmr__v_lyapunov+15, 0, 1
+	SUBWFB	_wmr__v_lyapunov+61, 1, 1
+	MOVF	_wmr__v_lyapunov+16, 0, 1
+	SUBWFB	_wmr__v_lyapunov+62, 1, 1
+; t28 (narrow): Q9, [-32.4495, 32.4495], err <= 0.00167
+	MOVLW	0x40
+	ADDWF	_wmr__v_lyapunov+60, 0, 1
+	MOVWF	_wmr__v_lyapunov+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+61, 0, 1
+	MOVWF	_wmr__v_lyapunov+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+62, 0, 1
+	MOVWF	_wmr__v_lyapunov+16, 1
+	RLCF	_wmr__v_lyapunov+14, 1, 1
+	RLCF	_wmr__v_lyapunov+15, 1, 1
+	RLCF	_wmr__v_lyapunov+16, 1, 1
+	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+31
+	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+32
+; t29 (mul16): Q23, [-48.6742, 48.6742], err <= 0.00251
+	CLRF	_wmr__v_lyapunov+75, 1
+	CLRF	_wmr__v_lyapunov+78, 1
+	MOVF	_wmr__v_lyapunov+31, 0, 1
+	MULLW	0x60
+	MOVFF	0xFF3, _wmr__v_lyapunov+76
+	MOVFF	0xFF4, _wmr__v_lyapunov+77
+	MOVF	_wmr__v_lyapunov+32, 0, 1
+	MULLW	0x60
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+77, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+78, 1, 1
+	BTFSS	_wmr__v_lyapunov+32, 7, 1
+	BRA	wmr__lyapunov_M38
+	MOVLW	0x60
+	SUBWF	_wmr__v_lyapunov+78, 1, 1
+wmr__lyapunov_M38:
+; t1 (cos): Q29, [-1, 1], err <= 2.04e-06
+	MOVFF	_wmr__v_lyapunov+39, _wmr__v_lyapunov+24
+	MOVFF	_wmr__v_lyapunov+40, _wmr__v_lyapunov+25
+	MOVFF	_wmr__v_lyapunov+41, _wmr__v_lyapunov+26
+	MOVFF	_wmr__v_lyapunov+42, _wmr__v_lyapunov+27
+	MOVLW	0xAA
+	ADDWF	_wmr__v_lyapunov+24, 1, 1
+	MOVLW	0xFD
+	ADDWFC	_wmr__v_lyapunov+25, 1, 1
+	MOVLW	0x90
+	ADDWFC	_wmr__v_lyapunov+26, 1, 1
+	MOVLW	0x0C
+	ADDWFC	_wmr__v_lyapunov+27, 1, 1
+	CALL	_wmr__sin_lyapunov, 0
+	MOVFF	_wmr__v_lyapunov+24, _wmr__v_lyapunov+47
+	MOVFF	_wmr__v_lyapunov+25, _wmr__v_lyapunov+48
+	MOVFF	_wmr__v_lyapunov+26, _wmr__v_lyapunov+49
+	MOVFF	_wmr__v_lyapunov+27, _wmr__v_lyapunov+50
+; t2 (add): Q25, [-24, 24], err <= 2.98e-08
+	MOVLW	0x01
+	ADDWF	_wmr__v_lyapunov+55, 0, 1
+	MOVWF	_wmr__v_lyapunov+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+56, 0, 1
+	MOVWF	_wmr__v_lyapunov+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+57, 0, 1
+	MOVWF	_wmr__v_lyapunov+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+58, 0, 1
+	MOVWF	_wmr__v_lyapunov+16, 1
+	RLCF	_wmr__v_lyapunov+16, 0, 1
+	RRCF	_wmr__v_lyapunov+16, 1, 1
+	RRCF	_wmr__v_lyapunov+15, 1, 1
+	RRCF	_wmr__v_lyapunov+14, 1, 1
+	RRCF	_wmr__v_lyapunov+13, 1, 1
+	MOVFF	_wmr__v_lyapunov+13, _wmr__v_lyapunov+51
+	MOVFF	_wmr__v_lyapunov+14, _wmr__v_lyapunov+52
+	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+53
+	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+54
+	MOVLW	0x01
+	ADDWF	_wmr__v_lyapunov+35, 0, 1
+	MOVWF	_wmr__v_lyapunov+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+36, 0, 1
+	MOVWF	_wmr__v_lyapunov+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+37, 0, 1
+	MOVWF	_wmr__v_lyapunov+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+38, 0, 1
+	MOVWF	_wmr__v_lyapunov+16, 1
+	RLCF	_wmr__v_lyapunov+16, 0, 1
+	RRCF	_wmr__v_lyapunov+16, 1, 1
+	RRCF	_wmr__v_lyapunov+15, 1, 1
+	RRCF	_wmr__v_lyapunov+14, 1, 1
+	RRCF	_wmr__v_lyapunov+13, 1, 1
+	MOVF	_wmr__v_lyapunov+13, 0, 1
+	SUBWF	_wmr__v_lyapunov+51, 1, 1
+	MOVF	_wmr__v_lyapunov+14, 0, 1
+	SUBWFB	_wmr__v_lyapunov+52, 1, 1
+	MOVF	_wmr__v_lyapunov+15, 0, 1
+	SUBWFB	_wmr__v_lyapunov+53, 1, 1
+	MOVF	_wmr__v_lyapunov+16, 0, 1
+	SUBWFB	_wmr__v_lyapunov+54, 1, 1
+; t3 (mul32x16): Q26, [-8.63965, 8.63965], err <= 1.82e-08
+	MOVF	_wmr__v_lyapunov+51, 0, 1
+	MULWF	_wmr__v_lyapunov+65, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+2
+	MOVFF	0xFF4, _wmr__v_lyapunov+3
+	MOVF	_wmr__v_lyapunov+52, 0, 1
+	MULWF	_wmr__v_lyapunov+66, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+4
+	MOVFF	0xFF4, _wmr__v_lyapunov+5
+	MOVF	_wmr__v_lyapunov+54, 0, 1
+	MULWF	_wmr__v_lyapunov+66, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+6
+	MOVFF	0xFF4, _wmr__v_lyapunov+7
+	MOVF	_wmr__v_lyapunov+51, 0, 1
+	MULWF	_wmr__v_lyapunov+66, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+5, 1, 1
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	ADDWFC	_wmr__v_lyapunov+7, 1, 1
+	MOVF	_wmr__v_lyapunov+52, 0, 1
+	MULWF	_wmr__v_lyapunov+65, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+5, 1, 1
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	ADDWFC	_wmr__v_lyapunov+7, 1, 1
+	MOVF	_wmr__v_lyapunov+53, 0, 1
+	MULWF	_wmr__v_lyapunov+65, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+5, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	ADDWFC	_wmr__v_lyapunov+7, 1, 1
+	MOVF	_wmr__v_lyapunov+53, 0, 1
+	MULWF	_wmr__v_lyapunov+66, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+7, 1, 1
+	MOVF	_wmr__v_lyapunov+54, 0, 1
+	MULWF	_wmr__v_lyapunov+65, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+7, 1, 1
+	BTFSS	_wmr__v_lyapunov+54, 7, 1
+	BRA	wmr__lyapunov_M39
+	MOVF	_wmr__v_lyapunov+65, 0, 1
+	SUBWF	_wmr__v_lyapunov+6, 1, 1
+	MOVF	_wmr__v_lyapunov+66, 0, 1
+	SUBWFB	_wmr__v_lyapunov+7, 1, 1
+wmr__lyapunov_M39:
+	MOVLW	0x40
+	ADDWF	_wmr__v_lyapunov+3, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+4, 1, 1
+	ADDWFC	_wmr__v_lyapunov+5, 1, 1
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	ADDWFC	_wmr__v_lyapunov+7, 1, 1
+	RLCF	_wmr__v_lyapunov+3, 1, 1
+	RLCF	_wmr__v_lyapunov+4, 1, 1
+	RLCF	_wmr__v_lyapunov+5, 1, 1
+	RLCF	_wmr__v_lyapunov+6, 1, 1
+	RLCF	_wmr__v_lyapunov+7, 1, 1
+	MOVFF	_wmr__v_lyapunov+4, _wmr__v_lyapunov+43
+	MOVFF	_wmr__v_lyapunov+5, _wmr__v_lyapunov+44
+	MOVFF	_wmr__v_lyapunov+6, _wmr__v_lyapunov+45
+	MOVFF	_wmr__v_lyapunov+7, _wmr__v_lyapunov+46
+; t5 (narrow): Q14, [-1, 1], err <= 3.26e-05
+	MOVLW	0x40
+	ADDWF	_wmr__v_lyapunov+48, 0, 1
+	MOVWF	_wmr__v_lyapunov+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+49, 0, 1
+	MOVWF	_wmr__v_lyapunov+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+50, 0, 1
+	MOVWF	_wmr__v_lyapunov+16, 1
+	RLCF	_wmr__v_lyapunov+14, 1, 1
+	RLCF	_wmr__v_lyapunov+15, 1, 1
+	RLCF	_wmr__v_lyapunov+16, 1, 1
+	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+63
+	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+64
+; t6 (mul16): Q27, [-2, 2], err <= 0.000126
+	MOVF	_wmr__v_lyapunov+63, 0, 1
+	MULWF	_wmr__v_lyapunov+33, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+59
+	MOVFF	0xFF4, _wmr__v_lyapunov+60
+	MOVF	_wmr__v_lyapunov+64, 0, 1
+	MULWF	_wmr__v_lyapunov+34, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+61
+	MOVFF	0xFF4, _wmr__v_lyapunov+62
+	MOVF	_wmr__v_lyapunov+63, 0, 1
+	MULWF	_wmr__v_lyapunov+34, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+60, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+61, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+62, 1, 1
+	MOVF	_wmr__v_lyapunov+64, 0, 1
+	MULWF	_wmr__v_lyapunov+33, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+60, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+61, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+62, 1, 1
+	BTFSS	_wmr__v_lyapunov+64, 7, 1
+	BRA	wmr__lyapunov_M40
+	MOVF	_wmr__v_lyapunov+33, 0, 1
+	SUBWF	_wmr__v_lyapunov+61, 1, 1
+	MOVF	_wmr__v_lyapunov+34, 0, 1
+	SUBWFB	_wmr__v_lyapunov+62, 1, 1
+wmr__lyapunov_M40:
+	BTFSS	_wmr__v_lyapunov+34, 7, 1
+	BRA	wmr__lyapunov_M41
+	MOVF	_wmr__v_lyapunov+63, 0, 1
+	SUBWF	_wmr__v_lyapunov+61, 1, 1
+	MOVF	_wmr__v_lyapunov+64, 0, 1
+	SUBWFB	_wmr__v_lyapunov+62, 1, 1
+wmr__lyapunov_M41:
+; t7 (narrow): Q13, [-2, 2], err <= 0.000187
+	MOVLW	0x20
+	ADDWF	_wmr__v_lyapunov+60, 0, 1
+	MOVWF	_wmr__v_lyapunov+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+61, 0, 1
+	MOVWF	_wmr__v_lyapunov+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+62, 0, 1
+	MOVWF	_wmr__v_lyapunov+16, 1
+	RLCF	_wmr__v_lyapunov+14, 1, 1
+	RLCF	_wmr__v_lyapunov+15, 1, 1
+	RLCF	_wmr__v_lyapunov+16, 1, 1
+	RLCF	_wmr__v_lyapunov+14, 1, 1
+	RLCF	_wmr__v_lyapunov+15, 1, 1
+	RLCF	_wmr__v_lyapunov+16, 1, 1
+	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+67
+	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+68
+; t8 (mul16): Q28, [-1.19995, 1.19995], err <= 0.000112
+	MOVF	_wmr__v_lyapunov+67, 0, 1
+	MULWF	_wmr__v_lyapunov+71, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+39
+	MOVFF	0xFF4, _wmr__v_lyapunov+40
+	MOVF	_wmr__v_lyapunov+68, 0, 1
+	MULWF	_wmr__v_lyapunov+72, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+41
+	MOVFF	0xFF4, _wmr__v_lyapunov+42
+	MOVF	_wmr__v_lyapunov+67, 0, 1
+	MULWF	_wmr__v_lyapunov+72, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+40, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+41, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+42, 1, 1
+	MOVF	_wmr__v_lyapunov+68, 0, 1
+	MULWF	_wmr__v_lyapunov+71, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+40, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+41, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+42, 1, 1
+	BTFSS	_wmr__v_lyapunov+68, 7, 1
+	BRA	wmr__lyapunov_M42
+	MOVF	_wmr__v_lyapunov+71, 0, 1
+	SUBWF	_wmr__v_lyapunov+41, 1, 1
+	MOVF	_wmr__v_lyapunov+72, 0, 1
+	SUBWFB	_wmr__v_lyapunov+42, 1, 1
+wmr__lyapunov_M42:
+; t9 (add): Q26, [-9.8396, 9.8396], err <= 0.000112
+	MOVFF	_wmr__v_lyapunov+43, _wmr__v_lyapunov+55
+	MOVFF	_wmr__v_lyapunov+44, _wmr__v_lyapunov+56
+	MOVFF	_wmr__v_lyapunov+45, _wmr__v_lyapunov+57
+	MOVFF	_wmr__v_lyapunov+46, _wmr__v_lyapunov+58
+	MOVLW	0x02
+	ADDWF	_wmr__v_lyapunov+39, 0, 1
+	MOVWF	_wmr__v_lyapunov+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+40, 0, 1
+	MOVWF	_wmr__v_lyapunov+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+41, 0, 1
+	MOVWF	_wmr__v_lyapunov+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+42, 0, 1
+	MOVWF	_wmr__v_lyapunov+16, 1
+	RLCF	_wmr__v_lyapunov+16, 0, 1
+	RRCF	_wmr__v_lyapunov+16, 1, 1
+	RRCF	_wmr__v_lyapunov+15, 1, 1
+	RRCF	_wmr__v_lyapunov+14, 1, 1
+	RRCF	_wmr__v_lyapunov+13, 1, 1
+	RLCF	_wmr__v_lyapunov+16, 0, 1
+	RRCF	_wmr__v_lyapunov+16, 1, 1
+	RRCF	_wmr__v_lyapunov+15, 1, 1
+	RRCF	_wmr__v_lyapunov+14, 1, 1
+	RRCF	_wmr__v_lyapunov+13, 1, 1
+	MOVF	_wmr__v_lyapunov+13, 0, 1
+	SUBWF	_wmr__v_lyapunov+55, 1, 1
+	MOVF	_wmr__v_lyapunov+14, 0, 1
+	SUBWFB	_wmr__v_lyapunov+56, 1, 1
+	MOVF	_wmr__v_lyapunov+15, 0, 1
+	SUBWFB	_wmr__v_lyapunov+57, 1, 1
+	MOVF	_wmr__v_lyapunov+16, 0, 1
+	SUBWFB	_wmr__v_lyapunov+58, 1, 1
+; t30 (narrow): Q11, [-9.8396, 9.8396], err <= 0.000356
+	MOVLW	0x40
+	ADDWF	_wmr__v_lyapunov+56, 0, 1
+	MOVWF	_wmr__v_lyapunov+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+57, 0, 1
+	MOVWF	_wmr__v_lyapunov+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+58, 0, 1
+	MOVWF	_wmr__v_lyapunov+16, 1
+	RLCF	_wmr__v_lyapunov+14, 1, 1
+	RLCF	_wmr__v_lyapunov+15, 1, 1
+	RLCF	_wmr__v_lyapunov+16, 1, 1
+	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+69
+	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+70
+; t31 (mul32x16): Q25, [-9.8396, 9.8396], err <= 0.000377
+	MOVF	_wmr__v_lyapunov+47, 0, 1
+	MULWF	_wmr__v_lyapunov+69, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+2
+	MOVFF	0xFF4, _wmr__v_lyapunov+3
+	MOVF	_wmr__v_lyapunov+48, 0, 1
+	MULWF	_wmr__v_lyapunov+70, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+4
+	MOVFF	0xFF4, _wmr__v_lyapunov+5
+	MOVF	_wmr__v_lyapunov+50, 0, 1
+	MULWF	_wmr__v_lyapunov+70, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+6
+	MOVFF	0xFF4, _wmr__v_lyapunov+7
+	MOVF	_wmr__v_lyapunov+47, 0, 1
+	MULWF	_wmr__v_lyapunov+70, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+5, 1, 1
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	ADDWFC	_wmr__v_lyapunov+7, 1, 1
+	MOVF	_wmr__v_lyapunov+48, 0, 1
+	MULWF	_wmr__v_lyapunov+69, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+5, 1, 1
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	ADDWFC	_wmr__v_lyapunov+7, 1, 1
+	MOVF	_wmr__v_lyapunov+49, 0, 1
+	MULWF	_wmr__v_lyapunov+69, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+5, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	ADDWFC	_wmr__v_lyapunov+7, 1, 1
+	MOVF	_wmr__v_lyapunov+49, 0, 1
+	MULWF	_wmr__v_lyapunov+70, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+7, 1, 1
+	MOVF	_wmr__v_lyapunov+50, 0, 1
+	MULWF	_wmr__v_lyapunov+69, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+7, 1, 1
+	BTFSS	_wmr__v_lyapunov+50, 7, 1
+	BRA	wmr__lyapunov_M43
+	MOVF	_wmr__v_lyapunov+69, 0, 1
+	SUBWF	_wmr__v_lyapunov+6, 1, 1
+	MOVF	_wmr__v_lyapunov+70, 0, 1
+	SUBWFB	_wmr__v_lyapunov+7, 1, 1
+wmr__lyapunov_M43:
+	BTFSS	_wmr__v_lyapunov+70, 7, 1
+	BRA	wmr__lyapunov_M44
+	MOVF	_wmr__v_lyapunov+47, 0, 1
+	SUBWF	_wmr__v_lyapunov+4, 1, 1
+	MOVF	_wmr__v_lyapunov+48, 0, 1
+	SUBWFB	_wmr__v_lyapunov+5, 1, 1
+	MOVF	_wmr__v_lyapunov+49, 0, 1
+	SUBWFB	_wmr__v_lyapunov+6, 1, 1
+	MOVF	_wmr__v_lyapunov+50, 0, 1
+	SUBWFB	_wmr__v_lyapunov+7, 1, 1
+wmr__lyapunov_M44:
+	MOVLW	0x40
+	ADDWF	_wmr__v_lyapunov+3, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+4, 1, 1
+	ADDWFC	_wmr__v_lyapunov+5, 1, 1
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	ADDWFC	_wmr__v_lyapunov+7, 1, 1
+	RLCF	_wmr__v_lyapunov+3, 1, 1
+	RLCF	_wmr__v_lyapunov+4, 1, 1
+	RLCF	_wmr__v_lyapunov+5, 1, 1
+	RLCF	_wmr__v_lyapunov+6, 1, 1
+	RLCF	_wmr__v_lyapunov+7, 1, 1
+	MOVFF	_wmr__v_lyapunov+4, _wmr__v_lyapunov+35
+	MOVFF	_wmr__v_lyapunov+5, _wmr__v_lyapunov+36
+	MOVFF	_wmr__v_lyapunov+6, _wmr__v_lyapunov+37
+	MOVFF	_wmr__v_lyapunov+7, _wmr__v_lyapunov+38
+; t32 (add): Q26, [-9.8396, 9.8396], err <= 0.000377
+	MOVFF	_wmr__v_lyapunov+35, _wmr__v_lyapunov+13
+	MOVFF	_wmr__v_lyapunov+36, _wmr__v_lyapunov+14
+	MOVFF	_wmr__v_lyapunov+37, _wmr__v_lyapunov+15
+	MOVFF	_wmr__v_lyapunov+38, _wmr__v_lyapunov+16
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_lyapunov+13, 1, 1
+	RLCF	_wmr__v_lyapunov+14, 1, 1
+	RLCF	_wmr__v_lyapunov+15, 1, 1
+	RLCF	_wmr__v_lyapunov+16, 1, 1
+	MOVFF	_wmr__v_lyapunov+13, _wmr__v_lyapunov+51
+	MOVFF	_wmr__v_lyapunov+14, _wmr__v_lyapunov+52
+	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+53
+	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+54
+; t33 (mul32x16): Q22, [-98.396, 98.396], err <= 0.00377
+	CLRF	_wmr__v_lyapunov+2, 1
+	CLRF	_wmr__v_lyapunov+7, 1
+	MOVF	_wmr__v_lyapunov+51, 0, 1
+	MULLW	0x50
+	MOVFF	0xFF3, _wmr__v_lyapunov+3
+	MOVFF	0xFF4, _wmr__v_lyapunov+4
+	MOVF	_wmr__v_lyapunov+53, 0, 1
+	MULLW	0x50
+	MOVFF	0xFF3, _wmr__v_lyapunov+5
+	MOVFF	0xFF4, _wmr__v_lyapunov+6
+	MOVF	_wmr__v_lyapunov+52, 0, 1
+	MULLW	0x50
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+5, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	ADDWFC	_wmr__v_lyapunov+7, 1, 1
+	MOVF	_wmr__v_lyapunov+54, 0, 1
+	MULLW	0x50
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+6, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+7, 1, 1
+	BTFSS	_wmr__v_lyapunov+54, 7, 1
+	BRA	wmr__lyapunov_M45
+	MOVLW	0x50
+	SUBWF	_wmr__v_lyapunov+7, 1, 1
+wmr__lyapunov_M45:
+	MOVLW	0x40
+	ADDWF	_wmr__v_lyapunov+3, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+4, 1, 1
+	ADDWFC	_wmr__v_lyapunov+5, 1, 1
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	ADDWFC	_wmr__v_lyapunov+7, 1, 1
+	RLCF	_wmr__v_lyapunov+3, 1, 1
+	RLCF	_wmr__v_lyapunov+4, 1, 1
+	RLCF	_wmr__v_lyapunov+5, 1, 1
+	RLCF	_wmr__v_lyapunov+6, 1, 1
+	RLCF	_wmr__v_lyapunov+7, 1, 1
+	MOVFF	_wmr__v_lyapunov+4, _wmr__v_lyapunov+59
+	MOVFF	_wmr__v_lyapunov+5, _wmr__v_lyapunov+60
+	MOVFF	_wmr__v_lyapunov+6, _wmr__v_lyapunov+61
+	MOVFF	_wmr__v_lyapunov+7, _wmr__v_lyapunov+62
+; t34 (add): Q22, [-245.466, 245.466], err <= 0.01
+	MOVFF	_wmr__v_lyapunov+59, _wmr__v_lyapunov+43
+	MOVFF	_wmr__v_lyapunov+60, _wmr__v_lyapunov+44
+	MOVFF	_wmr__v_lyapunov+61, _wmr__v_lyapunov+45
+	MOVFF	_wmr__v_lyapunov+62, _wmr__v_lyapunov+46
+	MOVF	_wmr__v_lyapunov+79, 0, 1
+	SUBWF	_wmr__v_lyapunov+43, 1, 1
+	MOVF	_wmr__v_lyapunov+80, 0, 1
+	SUBWFB	_wmr__v_lyapunov+44, 1, 1
+	MOVF	_wmr__v_lyapunov+81, 0, 1
+	SUBWFB	_wmr__v_lyapunov+45, 1, 1
+	MOVF	_wmr__v_lyapunov+82, 0, 1
+	SUBWFB	_wmr__v_lyapunov+46, 1, 1
+	MOVLW	0x01
+	ADDWF	_wmr__v_lyapunov+75, 0, 1
+	MOVWF	_wmr__v_lyapunov+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+76, 0, 1
+	MOVWF	_wmr__v_lyapunov+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+77, 0, 1
+	MOVWF	_wmr__v_lyapunov+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+78, 0, 1
+	MOVWF	_wmr__v_lyapunov+16, 1
+	RLCF	_wmr__v_lyapunov+16, 0, 1
+	RRCF	_wmr__v_lyapunov+16, 1, 1
+	RRCF	_wmr__v_lyapunov+15, 1, 1
+	RRCF	_wmr__v_lyapunov+14, 1, 1
+	RRCF	_wmr__v_lyapunov+13, 1, 1
+	MOVFF	_wmr__v_lyapunov+13, _wmr__v_lyapunov+39
+	MOVFF	_wmr__v_lyapunov+14, _wmr__v_lyapunov+40
+	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+41
+	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+42
+	MOVF	_wmr__v_lyapunov+39, 0, 1
+	SUBWF	_wmr__v_lyapunov+43, 1, 1
+	MOVF	_wmr__v_lyapunov+40, 0, 1
+	SUBWFB	_wmr__v_lyapunov+44, 1, 1
+	MOVF	_wmr__v_lyapunov+41, 0, 1
+	SUBWFB	_wmr__v_lyapunov+45, 1, 1
+	MOVF	_wmr__v_lyapunov+42, 0, 1
+	SUBWFB	_wmr__v_lyapunov+46, 1, 1
+; t35 (add): Q22, [-245.466, 245.466], err <= 0.01
+	MOVFF	_wmr__v_lyapunov+39, _wmr__v_lyapunov+55
+	MOVFF	_wmr__v_lyapunov+40, _wmr__v_lyapunov+56
+	MOVFF	_wmr__v_lyapunov+41, _wmr__v_lyapunov+57
+	MOVFF	_wmr__v_lyapunov+42, _wmr__v_lyapunov+58
+	MOVF	_wmr__v_lyapunov+79, 0, 1
+	SUBWF	_wmr__v_lyapunov+55, 1, 1
+	MOVF	_wmr__v_lyapunov+80, 0, 1
+	SUBWFB	_wmr__v_lyapunov+56, 1, 1
+	MOVF	_wmr__v_lyapunov+81, 0, 1
+	SUBWFB	_wmr__v_lyapunov+57, 1, 1
+	MOVF	_wmr__v_lyapunov+82, 0, 1
+	SUBWFB	_wmr__v_lyapunov+58, 1, 1
+	MOVF	_wmr__v_lyapunov+59, 0, 1
+	ADDWF	_wmr__v_lyapunov+55, 1, 1
+	MOVF	_wmr__v_lyapunov+60, 0, 1
+	ADDWFC	_wmr__v_lyapunov+56, 1, 1
+	MOVF	_wmr__v_lyapunov+61, 0, 1
+	ADDWFC	_wmr__v_lyapunov+57, 1, 1
+	MOVF	_wmr__v_lyapunov+62, 0, 1
+	ADDWFC	_wmr__v_lyapunov+58, 1, 1
+; tau[0] (store): Q7, err <= 0.0139
+	MOVLW	0x40
+	ADDWF	_wmr__v_lyapunov+44, 0, 1
+	MOVWF	_wmr__v_lyapunov+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+45, 0, 1
+	MOVWF	_wmr__v_lyapunov+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+46, 0, 1
+	MOVWF	_wmr__v_lyapunov+16, 1
+	RLCF	_wmr__v_lyapunov+14, 1, 1
+	RLCF	_wmr__v_lyapunov+15, 1, 1
+	RLCF	_wmr__v_lyapunov+16, 1, 1
+	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+2
+	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+3
+	MOVF	_wmr__v_lyapunov+3, 0, 1
+	ADDLW	0x01
+	ADDLW	0xFD
+	BNC	wmr__lyapunov_M46
+	MOVLW	0x00
+	SUBWF	_wmr__v_lyapunov+2, 0, 1
+	MOVF	_wmr__v_lyapunov+3, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0x7E
+	SUBWFB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M47
+	CLRF	_wmr__v_lyapunov+2, 1
+	MOVLW	0xFE
+	MOVWF	_wmr__v_lyapunov+3, 1
+	BRA	wmr__lyapunov_M46
+wmr__lyapunov_M47:
+	MOVF	_wmr__v_lyapunov+2, 0, 1
+	SUBLW	0x00
+	MOVF	_wmr__v_lyapunov+3, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0x82
+	SUBFWB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M46
+	CLRF	_wmr__v_lyapunov+2, 1
+	MOVLW	0x02
+	MOVWF	_wmr__v_lyapunov+3, 1
+wmr__lyapunov_M46:
+	MOVFF	0xFE4, 0xFE9
+	MOVFF	0xFE4, 0xFEA
+	MOVFF	_wmr__v_lyapunov+2, 0xFEE
+	MOVFF	_wmr__v_lyapunov+3, 0xFEE
+; tau[1] (store): Q7, err <= 0.0139
+	MOVLW	0x40
+	ADDWF	_wmr__v_lyapunov+56, 0, 1
+	MOVWF	_wmr__v_lyapunov+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+57, 0, 1
+	MOVWF	_wmr__v_lyapunov+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_lyapunov+58, 0, 1
+	MOVWF	_wmr__v_lyapunov+16, 1
+	RLCF	_wmr__v_lyapunov+14, 1, 1
+	RLCF	_wmr__v_lyapunov+15, 1, 1
+	RLCF	_wmr__v_lyapunov+16, 1, 1
+	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+2
+	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+3
+	MOVF	_wmr__v_lyapunov+3, 0, 1
+	ADDLW	0x01
+	ADDLW	0xFD
+	BNC	wmr__lyapunov_M48
+	MOVLW	0x00
+	SUBWF	_wmr__v_lyapunov+2, 0, 1
+	MOVF	_wmr__v_lyapunov+3, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0x7E
+	SUBWFB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M49
+	CLRF	_wmr__v_lyapunov+2, 1
+	MOVLW	0xFE
+	MOVWF	_wmr__v_lyapunov+3, 1
+	BRA	wmr__lyapunov_M48
+wmr__lyapunov_M49:
+	MOVF	_wmr__v_lyapunov+2, 0, 1
+	SUBLW	0x00
+	MOVF	_wmr__v_lyapunov+3, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0x82
+	SUBFWB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M48
+	CLRF	_wmr__v_lyapunov+2, 1
+	MOVLW	0x02
+	MOVWF	_wmr__v_lyapunov+3, 1
+wmr__lyapunov_M48:
+	MOVFF	_wmr__v_lyapunov+2, 0xFEE
+	MOVFF	_wmr__v_lyapunov+3, 0xFEE
+	MOVLW	0x0A
+	SUBWF	0xFE1, 1, 0
+	MOVFF	_wmr__v_lyapunov+0, 0xFE0
+	RETURN
+_wmr__sin_lyapunov:
+	MOVF	_wmr__v_lyapunov+27, 0, 1
+	ADDLW	0x19
+	ADDLW	0xCE
+	BNC	wmr__lyapunov_M50
+	MOVF	_wmr__v_lyapunov+24, 0, 1
+	SUBLW	0x54
+	MOVLW	0xFB
+	SUBFWB	_wmr__v_lyapunov+25, 0, 1
+	MOVLW	0x21
+	SUBFWB	_wmr__v_lyapunov+26, 0, 1
+	MOVF	_wmr__v_lyapunov+27, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0x99
+	SUBFWB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M51
+	MOVLW	0xA9
+	SUBWF	_wmr__v_lyapunov+24, 1, 1
+	MOVLW	0xF6
+	SUBWFB	_wmr__v_lyapunov+25, 1, 1
+	MOVLW	0x43
+	SUBWFB	_wmr__v_lyapunov+26, 1, 1
+	MOVLW	0x32
+	SUBWFB	_wmr__v_lyapunov+27, 1, 1
+	BRA	wmr__lyapunov_M50
+wmr__lyapunov_M51:
+	MOVLW	0xAC
+	SUBWF	_wmr__v_lyapunov+24, 0, 1
+	MOVLW	0x04
+	SUBWFB	_wmr__v_lyapunov+25, 0, 1
+	MOVLW	0xDE
+	SUBWFB	_wmr__v_lyapunov+26, 0, 1
+	MOVF	_wmr__v_lyapunov+27, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0x66
+	SUBWFB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M50
+	MOVLW	0xA9
+	ADDWF	_wmr__v_lyapunov+24, 1, 1
+	MOVLW	0xF6
+	ADDWFC	_wmr__v_lyapunov+25, 1, 1
+	MOVLW	0x43
+	ADDWFC	_wmr__v_lyapunov+26, 1, 1
+	MOVLW	0x32
+	ADDWFC	_wmr__v_lyapunov+27, 1, 1
+wmr__lyapunov_M50:
+	CLRF	_wmr__v_lyapunov+28, 1
+	BTFSS	_wmr__v_lyapunov+27, 7, 1
+	BRA	wmr__lyapunov_M52
+	SETF	_wmr__v_lyapunov+28, 1
+	COMF	_wmr__v_lyapunov+24, 1, 1
+	COMF	_wmr__v_lyapunov+25, 1, 1
+	COMF	_wmr__v_lyapunov+26, 1, 1
+	COMF	_wmr__v_lyapunov+27, 1, 1
+	INCF	_wmr__v_lyapunov+24, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+25, 1, 1
+	ADDWFC	_wmr__v_lyapunov+26, 1, 1
+	ADDWFC	_wmr__v_lyapunov+27, 1, 1
+wmr__lyapunov_M52:
+	MOVF	_wmr__v_lyapunov+27, 0, 1
+	ADDLW	0x80
+	ADDLW	0x74
+	BNC	wmr__lyapunov_M53
+	MOVF	_wmr__v_lyapunov+24, 0, 1
+	SUBLW	0xAA
+	MOVLW	0xFD
+	SUBFWB	_wmr__v_lyapunov+25, 0, 1
+	MOVLW	0x90
+	SUBFWB	_wmr__v_lyapunov+26, 0, 1
+	MOVF	_wmr__v_lyapunov+27, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_lyapunov+1, 1
+	MOVLW	0x8C
+	SUBFWB	_wmr__v_lyapunov+1, 0, 1
+	BC	wmr__lyapunov_M53
+	MOVF	_wmr__v_lyapunov+24, 0, 1
+	SUBLW	0x54
+	MOVWF	_wmr__v_lyapunov+24, 1
+	MOVLW	0xFB
+	SUBFWB	_wmr__v_lyapunov+25, 1, 1
+	MOVLW	0x21
+	SUBFWB	_wmr__v_lyapunov+26, 1, 1
+	MOVLW	0x19
+	SUBFWB	_wmr__v_lyapunov+27, 1, 1
+wmr__lyapunov_M53:
+	BCF	0xFD8, 0, 0
+	RRCF	_wmr__v_lyapunov+27, 0, 1
+	MOVWF	_wmr__v_lyapunov+30, 1
+	RRCF	_wmr__v_lyapunov+26, 0, 1
+	ANDLW	0xFC
+	ADDLW	LOW(_wmr_sin_table)
+	MOVWF	0xFF6, 0
+	MOVLW	HIGH(_wmr_sin_table)
+	ADDWFC	_wmr__v_lyapunov+30, 0, 1
+	MOVWF	0xFF7, 0
+	CLRF	0xFF8, 0
+	MOVLW	UPPER(_wmr_sin_table)
+	ADDWFC	0xFF8, 1, 0
+	TBLRD*+
+	MOVFF	0xFF5, _wmr__v_lyapunov+13
+	TBLRD*+
+	MOVFF	0xFF5, _wmr__v_lyapunov+14
+	TBLRD*+
+	MOVFF	0xFF5, _wmr__v_lyapunov+15
+	TBLRD*+
+	MOVFF	0xFF5, _wmr__v_lyapunov+16
+	TBLRD*+
+	MOVFF	0xFF5, _wmr__v_lyapunov+17
+	TBLRD*+
+	MOVFF	0xFF5, _wmr__v_lyapunov+18
+	TBLRD*+
+	MOVFF	0xFF5, _wmr__v_lyapunov+19
+	TBLRD*+
+	MOVFF	0xFF5, _wmr__v_lyapunov+20
+	MOVF	_wmr__v_lyapunov+13, 0, 1
+	SUBWF	_wmr__v_lyapunov+17, 1, 1
+	MOVF	_wmr__v_lyapunov+14, 0, 1
+	SUBWFB	_wmr__v_lyapunov+18, 1, 1
+	MOVF	_wmr__v_lyapunov+15, 0, 1
+	SUBWFB	_wmr__v_lyapunov+19, 1, 1
+	MOVF	_wmr__v_lyapunov+16, 0, 1
+	SUBWFB	_wmr__v_lyapunov+20, 1, 1
+	SWAPF	_wmr__v_lyapunov+24, 0, 1
+	ANDLW	0x0F
+	MOVWF	_wmr__v_lyapunov+29, 1
+	SWAPF	_wmr__v_lyapunov+25, 0, 1
+	ANDLW	0xF0
+	IORWF	_wmr__v_lyapunov+29, 1, 1
+	SWAPF	_wmr__v_lyapunov+25, 0, 1
+	ANDLW	0x0F
+	MOVWF	_wmr__v_lyapunov+30, 1
+	SWAPF	_wmr__v_lyapunov+26, 0, 1
+	ANDLW	0x70
+	IORWF	_wmr__v_lyapunov+30, 1, 1
+	CLRF	_wmr__v_lyapunov+6, 1
+	MOVF	_wmr__v_lyapunov+17, 0, 1
+	MULWF	_wmr__v_lyapunov+29, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+2
+	MOVFF	0xFF4, _wmr__v_lyapunov+3
+	MOVF	_wmr__v_lyapunov+18, 0, 1
+	MULWF	_wmr__v_lyapunov+30, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+4
+	MOVFF	0xFF4, _wmr__v_lyapunov+5
+	MOVF	_wmr__v_lyapunov+17, 0, 1
+	MULWF	_wmr__v_lyapunov+30, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+5, 1, 1
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	MOVF	_wmr__v_lyapunov+18, 0, 1
+	MULWF	_wmr__v_lyapunov+29, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+5, 1, 1
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	MOVF	_wmr__v_lyapunov+19, 0, 1
+	MULWF	_wmr__v_lyapunov+29, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+5, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	MOVF	_wmr__v_lyapunov+19, 0, 1
+	MULWF	_wmr__v_lyapunov+30, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	BTFSS	_wmr__v_lyapunov+19, 7, 1
+	BRA	wmr__lyapunov_M54
+	MOVF	_wmr__v_lyapunov+29, 0, 1
+	SUBWF	_wmr__v_lyapunov+5, 1, 1
+	MOVF	_wmr__v_lyapunov+30, 0, 1
+	SUBWFB	_wmr__v_lyapunov+6, 1, 1
+wmr__lyapunov_M54:
+	MOVLW	0x40
+	ADDWF	_wmr__v_lyapunov+3, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+4, 1, 1
+	ADDWFC	_wmr__v_lyapunov+5, 1, 1
+	ADDWFC	_wmr__v_lyapunov+6, 1, 1
+	MOVLW	0x00
+	BTFSC	_wmr__v_lyapunov+6, 7, 1
+	MOVLW	0xFF
+	MOVWF	_wmr__v_lyapunov+7, 1
+	RLCF	_wmr__v_lyapunov+3, 1, 1
+	RLCF	_wmr__v_lyapunov+4, 1, 1
+	RLCF	_wmr__v_lyapunov+5, 1, 1
+	RLCF	_wmr__v_lyapunov+6, 1, 1
+	RLCF	_wmr__v_lyapunov+7, 1, 1
+	MOVFF	_wmr__v_lyapunov+4, _wmr__v_lyapunov+24
+	MOVFF	_wmr__v_lyapunov+5, _wmr__v_lyapunov+25
+	MOVFF	_wmr__v_lyapunov+6, _wmr__v_lyapunov+26
+	MOVFF	_wmr__v_lyapunov+7, _wmr__v_lyapunov+27
+	MOVF	_wmr__v_lyapunov+13, 0, 1
+	ADDWF	_wmr__v_lyapunov+24, 1, 1
+	MOVF	_wmr__v_lyapunov+14, 0, 1
+	ADDWFC	_wmr__v_lyapunov+25, 1, 1
+	MOVF	_wmr__v_lyapunov+15, 0, 1
+	ADDWFC	_wmr__v_lyapunov+26, 1, 1
+	MOVF	_wmr__v_lyapunov+16, 0, 1
+	ADDWFC	_wmr__v_lyapunov+27, 1, 1
+	BTFSS	_wmr__v_lyapunov+28, 0, 1
+	BRA	wmr__lyapunov_M55
+	COMF	_wmr__v_lyapunov+24, 1, 1
+	COMF	_wmr__v_lyapunov+25, 1, 1
+	COMF	_wmr__v_lyapunov+26, 1, 1
+	COMF	_wmr__v_lyapunov+27, 1, 1
+	INCF	_wmr__v_lyapunov+24, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+25, 1, 1
+	ADDWFC	_wmr__v_lyapunov+26, 1, 1
+	ADDWFC	_wmr__v_lyapunov+27, 1, 1
+wmr__lyapunov_M55:
+	RETURN	0
+    __endasm;
+}
+#pragma restore
+
+/* computed_torque: 66 IR ops: 12 add, 1 cos, 15 load, 15 mul16, 9 mul32x16, 11 narrow, 1 sin, 2 store; 3164 lines of assembly */
+int16_t wmr__v_computed_torque[54];
+#pragma save
+#pragma disable_warning 85
+void wmr_computed_torque(WMR_DATA const int32_t x[5], WMR_DATA const int32_t p_d[2], WMR_DATA const int16_t p_d_dot[2], WMR_DATA const int16_t p_d_ddot[2], WMR_DATA const int16_t Kp[2], WMR_DATA const int16_t Kd[2], WMR_DATA int16_t tau[2]) __naked
+{
+    __asm
+	MOVFF	0xFE0, _wmr__v_computed_torque+0
+	BANKSEL	_wmr__v_computed_torque
+; a_x_0 (load): Q26, [-12, 12], err <= 0
+	MOVFF	0xFE4, 0xFE9
+	MOVFF	0xFE4, 0xFEA
+	MOVFF	0xFEE, _wmr__v_computed_torque+31
+	MOVFF	0xFEE, _wmr__v_computed_torque+32
+	MOVFF	0xFEE, _wmr__v_computed_torque+33
+	MOVFF	0xFEE, _wmr__v_computed_torque+34
+	MOVF	_wmr__v_computed_torque+34, 0, 1
+	ADDLW	0x2F
+	ADDLW	0xA1
+	BNC	wmr__computed_torque_M1
+	MOVLW	0x00
+	SUBWF	_wmr__v_computed_torque+31, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_computed_torque+32, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_computed_torque+33, 0, 1
+	MOVF	_wmr__v_computed_torque+34, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0x50
+	SUBWFB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M2
+	CLRF	_wmr__v_computed_torque+31, 1
+	CLRF	_wmr__v_computed_torque+32, 1
+	CLRF	_wmr__v_computed_torque+33, 1
+	MOVLW	0xD0
+	MOVWF	_wmr__v_computed_torque+34, 1
+	BRA	wmr__computed_torque_M1
+wmr__computed_torque_M2:
+	MOVF	_wmr__v_computed_torque+31, 0, 1
+	SUBLW	0x00
+	MOVLW	0x00
+	SUBFWB	_wmr__v_computed_torque+32, 0, 1
+	MOVLW	0x00
+	SUBFWB	_wmr__v_computed_torque+33, 0, 1
+	MOVF	_wmr__v_computed_torque+34, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0xB0
+	SUBFWB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M1
+	CLRF	_wmr__v_computed_torque+31, 1
+	CLRF	_wmr__v_computed_torque+32, 1
+	CLRF	_wmr__v_computed_torque+33, 1
+	MOVLW	0x30
+	MOVWF	_wmr__v_computed_torque+34, 1
+wmr__computed_torque_M1:
+; a_x_1 (load): Q26, [-12, 12], err <= 0
+	MOVFF	0xFEE, _wmr__v_computed_torque+35
+	MOVFF	0xFEE, _wmr__v_computed_torque+36
+	MOVFF	0xFEE, _wmr__v_computed_torque+37
+	MOVFF	0xFEE, _wmr__v_computed_torque+38
+	MOVF	_wmr__v_computed_torque+38, 0, 1
+	ADDLW	0x2F
+	ADDLW	0xA1
+	BNC	wmr__computed_torque_M3
+	MOVLW	0x00
+	SUBWF	_wmr__v_computed_torque+35, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_computed_torque+36, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_computed_torque+37, 0, 1
+	MOVF	_wmr__v_computed_torque+38, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0x50
+	SUBWFB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M4
+	CLRF	_wmr__v_computed_torque+35, 1
+	CLRF	_wmr__v_computed_torque+36, 1
+	CLRF	_wmr__v_computed_torque+37, 1
+	MOVLW	0xD0
+	MOVWF	_wmr__v_computed_torque+38, 1
+	BRA	wmr__computed_torque_M3
+wmr__computed_torque_M4:
+	MOVF	_wmr__v_computed_torque+35, 0, 1
+	SUBLW	0x00
+	MOVLW	0x00
+	SUBFWB	_wmr__v_computed_torque+36, 0, 1
+	MOVLW	0x00
+	SUBFWB	_wmr__v_computed_torque+37, 0, 1
+	MOVF	_wmr__v_computed_torque+38, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0xB0
+	SUBFWB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M3
+	CLRF	_wmr__v_computed_torque+35, 1
+	CLRF	_wmr__v_computed_torque+36, 1
+	CLRF	_wmr__v_computed_torque+37, 1
+	MOVLW	0x30
+	MOVWF	_wmr__v_computed_torque+38, 1
+wmr__computed_torque_M3:
+; a_x_2 (load): Q27, [-6.2832, 6.2832], err <= 0
+	MOVFF	0xFEE, _wmr__v_computed_torque+39
+	MOVFF	0xFEE, _wmr__v_computed_torque+40
+	MOVFF	0xFEE, _wmr__v_computed_torque+41
+	MOVFF	0xFEE, _wmr__v_computed_torque+42
+	MOVF	_wmr__v_computed_torque+42, 0, 1
+	ADDLW	0x32
+	ADDLW	0x9C
+	BNC	wmr__computed_torque_M5
+	MOVLW	0xA4
+	SUBWF	_wmr__v_computed_torque+39, 0, 1
+	MOVLW	0x01
+	SUBWFB	_wmr__v_computed_torque+40, 0, 1
+	MOVLW	0xBC
+	SUBWFB	_wmr__v_computed_torque+41, 0, 1
+	MOVF	_wmr__v_computed_torque+42, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0x4D
+	SUBWFB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M6
+	MOVLW	0xA4
+	MOVWF	_wmr__v_computed_torque+39, 1
+	MOVLW	0x01
+	MOVWF	_wmr__v_computed_torque+40, 1
+	MOVLW	0xBC
+	MOVWF	_wmr__v_computed_torque+41, 1
+	MOVLW	0xCD
+	MOVWF	_wmr__v_computed_torque+42, 1
+	BRA	wmr__computed_torque_M5
+wmr__computed_torque_M6:
+	MOVF	_wmr__v_computed_torque+39, 0, 1
+	SUBLW	0x5C
+	MOVLW	0xFE
+	SUBFWB	_wmr__v_computed_torque+40, 0, 1
+	MOVLW	0x43
+	SUBFWB	_wmr__v_computed_torque+41, 0, 1
+	MOVF	_wmr__v_computed_torque+42, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0xB2
+	SUBFWB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M5
+	MOVLW	0x5C
+	MOVWF	_wmr__v_computed_torque+39, 1
+	MOVLW	0xFE
+	MOVWF	_wmr__v_computed_torque+40, 1
+	MOVLW	0x43
+	MOVWF	_wmr__v_computed_torque+41, 1
+	MOVLW	0x32
+	MOVWF	_wmr__v_computed_torque+42, 1
+wmr__computed_torque_M5:
+; a_x_3 (load): Q28, [-2, 2], err <= 0
+	MOVFF	0xFEE, _wmr__v_computed_torque+43
+	MOVFF	0xFEE, _wmr__v_computed_torque+44
+	MOVFF	0xFEE, _wmr__v_computed_torque+45
+	MOVFF	0xFEE, _wmr__v_computed_torque+46
+	MOVF	_wmr__v_computed_torque+46, 0, 1
+	ADDLW	0x1F
+	ADDLW	0xC1
+	BNC	wmr__computed_torque_M7
+	MOVLW	0x00
+	SUBWF	_wmr__v_computed_torque+43, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_computed_torque+44, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_computed_torque+45, 0, 1
+	MOVF	_wmr__v_computed_torque+46, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0x60
+	SUBWFB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M8
+	CLRF	_wmr__v_computed_torque+43, 1
+	CLRF	_wmr__v_computed_torque+44, 1
+	CLRF	_wmr__v_computed_torque+45, 1
+	MOVLW	0xE0
+	MOVWF	_wmr__v_computed_torque+46, 1
+	BRA	wmr__computed_torque_M7
+wmr__computed_torque_M8:
+	MOVF	_wmr__v_computed_torque+43, 0, 1
+	SUBLW	0x00
+	MOVLW	0x00
+	SUBFWB	_wmr__v_computed_torque+44, 0, 1
+	MOVLW	0x00
+	SUBFWB	_wmr__v_computed_torque+45, 0, 1
+	MOVF	_wmr__v_computed_torque+46, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0xA0
+	SUBFWB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M7
+	CLRF	_wmr__v_computed_torque+43, 1
+	CLRF	_wmr__v_computed_torque+44, 1
+	CLRF	_wmr__v_computed_torque+45, 1
+	MOVLW	0x20
+	MOVWF	_wmr__v_computed_torque+46, 1
+wmr__computed_torque_M7:
+; a_x_4 (load): Q26, [-10, 10], err <= 0
+	MOVFF	0xFEE, _wmr__v_computed_torque+47
+	MOVFF	0xFEE, _wmr__v_computed_torque+48
+	MOVFF	0xFEE, _wmr__v_computed_torque+49
+	MOVFF	0xFEE, _wmr__v_computed_torque+50
+	MOVF	_wmr__v_computed_torque+50, 0, 1
+	ADDLW	0x27
+	ADDLW	0xB1
+	BNC	wmr__computed_torque_M9
+	MOVLW	0x00
+	SUBWF	_wmr__v_computed_torque+47, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_computed_torque+48, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_computed_torque+49, 0, 1
+	MOVF	_wmr__v_computed_torque+50, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0x58
+	SUBWFB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M10
+	CLRF	_wmr__v_computed_torque+47, 1
+	CLRF	_wmr__v_computed_torque+48, 1
+	CLRF	_wmr__v_computed_torque+49, 1
+	MOVLW	0xD8
+	MOVWF	_wmr__v_computed_torque+50, 1
+	BRA	wmr__computed_torque_M9
+wmr__computed_torque_M10:
+	MOVF	_wmr__v_computed_torque+47, 0, 1
+	SUBLW	0x00
+	MOVLW	0x00
+	SUBFWB	_wmr__v_computed_torque+48, 0, 1
+	MOVLW	0x00
+	SUBFWB	_wmr__v_computed_torque+49, 0, 1
+	MOVF	_wmr__v_computed_torque+50, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0xA8
+	SUBFWB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M9
+	CLRF	_wmr__v_computed_torque+47, 1
+	CLRF	_wmr__v_computed_torque+48, 1
+	CLRF	_wmr__v_computed_torque+49, 1
+	MOVLW	0x28
+	MOVWF	_wmr__v_computed_torque+50, 1
+wmr__computed_torque_M9:
+; a_p_d_0 (load): Q26, [-12, 12], err <= 0
+	MOVFF	0xFE4, 0xFE9
+	MOVFF	0xFE4, 0xFEA
+	MOVFF	0xFEE, _wmr__v_computed_torque+51
+	MOVFF	0xFEE, _wmr__v_computed_torque+52
+	MOVFF	0xFEE, _wmr__v_computed_torque+53
+	MOVFF	0xFEE, _wmr__v_computed_torque+54
+	MOVF	_wmr__v_computed_torque+54, 0, 1
+	ADDLW	0x2F
+	ADDLW	0xA1
+	BNC	wmr__computed_torque_M11
+	MOVLW	0x00
+	SUBWF	_wmr__v_computed_torque+51, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_computed_torque+52, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_computed_torque+53, 0, 1
+	MOVF	_wmr__v_computed_torque+54, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0x50
+	SUBWFB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M12
+	CLRF	_wmr__v_computed_torque+51, 1
+	CLRF	_wmr__v_computed_torque+52, 1
+	CLRF	_wmr__v_computed_torque+53, 1
+	MOVLW	0xD0
+	MOVWF	_wmr__v_computed_torque+54, 1
+	BRA	wmr__computed_torque_M11
+wmr__computed_torque_M12:
+	MOVF	_wmr__v_computed_torque+51, 0, 1
+	SUBLW	0x00
+	MOVLW	0x00
+	SUBFWB	_wmr__v_computed_torque+52, 0, 1
+	MOVLW	0x00
+	SUBFWB	_wmr__v_computed_torque+53, 0, 1
+	MOVF	_wmr__v_computed_torque+54, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0xB0
+	SUBFWB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M11
+	CLRF	_wmr__v_computed_torque+51, 1
+	CLRF	_wmr__v_computed_torque+52, 1
+	CLRF	_wmr__v_computed_torque+53, 1
+	MOVLW	0x30
+	MOVWF	_wmr__v_computed_torque+54, 1
+wmr__computed_torque_M11:
+; a_p_d_1 (load): Q26, [-12, 12], err <= 0
+	MOVFF	0xFEE, _wmr__v_computed_torque+55
+	MOVFF	0xFEE, _wmr__v_computed_torque+56
+	MOVFF	0xFEE, _wmr__v_computed_torque+57
+	MOVFF	0xFEE, _wmr__v_computed_torque+58
+	MOVF	_wmr__v_computed_torque+58, 0, 1
+	ADDLW	0x2F
+	ADDLW	0xA1
+	BNC	wmr__computed_torque_M13
+	MOVLW	0x00
+	SUBWF	_wmr__v_computed_torque+55, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_computed_torque+56, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_computed_torque+57, 0, 1
+	MOVF	_wmr__v_computed_torque+58, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0x50
+	SUBWFB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M14
+	CLRF	_wmr__v_computed_torque+55, 1
+	CLRF	_wmr__v_computed_torque+56, 1
+	CLRF	_wmr__v_computed_torque+57, 1
+	MOVLW	0xD0
+	MOVWF	_wmr__v_computed_torque+58, 1
+	BRA	wmr__computed_torque_M13
+wmr__computed_torque_M14:
+	MOVF	_wmr__v_computed_torque+55, 0, 1
+	SUBLW	0x00
+	MOVLW	0x00
+	SUBFWB	_wmr__v_computed_torque+56, 0, 1
+	MOVLW	0x00
+	SUBFWB	_wmr__v_computed_torque+57, 0, 1
+	MOVF	_wmr__v_computed_torque+58, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0xB0
+	SUBFWB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M13
+	CLRF	_wmr__v_computed_torque+55, 1
+	CLRF	_wmr__v_computed_torque+56, 1
+	CLRF	_wmr__v_computed_torque+57, 1
+	MOVLW	0x30
+	MOVWF	_wmr__v_computed_torque+58, 1
+wmr__computed_torque_M13:
+; a_p_d_dot_0 (load): Q13, [-2, 2], err <= 0
+	MOVFF	0xFE4, 0xFE9
+	MOVFF	0xFE4, 0xFEA
+	MOVFF	0xFEE, _wmr__v_computed_torque+59
+	MOVFF	0xFEE, _wmr__v_computed_torque+60
+	MOVF	_wmr__v_computed_torque+60, 0, 1
+	ADDLW	0x3F
+	ADDLW	0x81
+	BNC	wmr__computed_torque_M15
+	MOVLW	0x00
+	SUBWF	_wmr__v_computed_torque+59, 0, 1
+	MOVF	_wmr__v_computed_torque+60, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0x40
+	SUBWFB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M16
+	CLRF	_wmr__v_computed_torque+59, 1
+	MOVLW	0xC0
+	MOVWF	_wmr__v_computed_torque+60, 1
+	BRA	wmr__computed_torque_M15
+wmr__computed_torque_M16:
+	MOVF	_wmr__v_computed_torque+59, 0, 1
+	SUBLW	0x00
+	MOVF	_wmr__v_computed_torque+60, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0xC0
+	SUBFWB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M15
+	CLRF	_wmr__v_computed_torque+59, 1
+	MOVLW	0x40
+	MOVWF	_wmr__v_computed_torque+60, 1
+wmr__computed_torque_M15:
+; a_p_d_dot_1 (load): Q13, [-2, 2], err <= 0
+	MOVFF	0xFEE, _wmr__v_computed_torque+61
+	MOVFF	0xFEE, _wmr__v_computed_torque+62
+	MOVF	_wmr__v_computed_torque+62, 0, 1
+	ADDLW	0x3F
+	ADDLW	0x81
+	BNC	wmr__computed_torque_M17
+	MOVLW	0x00
+	SUBWF	_wmr__v_computed_torque+61, 0, 1
+	MOVF	_wmr__v_computed_torque+62, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0x40
+	SUBWFB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M18
+	CLRF	_wmr__v_computed_torque+61, 1
+	MOVLW	0xC0
+	MOVWF	_wmr__v_computed_torque+62, 1
+	BRA	wmr__computed_torque_M17
+wmr__computed_torque_M18:
+	MOVF	_wmr__v_computed_torque+61, 0, 1
+	SUBLW	0x00
+	MOVF	_wmr__v_computed_torque+62, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0xC0
+	SUBFWB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M17
+	CLRF	_wmr__v_computed_torque+61, 1
+	MOVLW	0x40
+	MOVWF	_wmr__v_computed_torque+62, 1
+wmr__computed_torque_M17:
+; a_p_d_ddot_0 (load): Q13, [-3, 3], err <= 0
+	MOVFF	0xFE4, 0xFE9
+	MOVFF	0xFE4, 0xFEA
+	MOVFF	0xFEE, _wmr__v_computed_torque+63
+	MOVFF	0xFEE, _wmr__v_computed_torque+64
+	MOVF	_wmr__v_computed_torque+64, 0, 1
+	ADDLW	0x5F
+	ADDLW	0x41
+	BNC	wmr__computed_torque_M19
+	MOVLW	0x00
+	SUBWF	_wmr__v_computed_torque+63, 0, 1
+	MOVF	_wmr__v_computed_torque+64, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0x20
+	SUBWFB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M20
+	CLRF	_wmr__v_computed_torque+63, 1
+	MOVLW	0xA0
+	MOVWF	_wmr__v_computed_torque+64, 1
+	BRA	wmr__computed_torque_M19
+wmr__computed_torque_M20:
+	MOVF	_wmr__v_computed_torque+63, 0, 1
+	SUBLW	0x00
+	MOVF	_wmr__v_computed_torque+64, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0xE0
+	SUBFWB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M19
+	CLRF	_wmr__v_computed_torque+63, 1
+	MOVLW	0x60
+	MOVWF	_wmr__v_computed_torque+64, 1
+wmr__computed_torque_M19:
+; a_p_d_ddot_1 (load): Q13, [-3, 3], err <= 0
+	MOVFF	0xFEE, _wmr__v_computed_torque+65
+	MOVFF	0xFEE, _wmr__v_computed_torque+66
+	MOVF	_wmr__v_computed_torque+66, 0, 1
+	ADDLW	0x5F
+	ADDLW	0x41
+	BNC	wmr__computed_torque_M21
+	MOVLW	0x00
+	SUBWF	_wmr__v_computed_torque+65, 0, 1
+	MOVF	_wmr__v_computed_torque+66, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0x20
+	SUBWFB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M22
+	CLRF	_wmr__v_computed_torque+65, 1
+	MOVLW	0xA0
+	MOVWF	_wmr__v_computed_torque+66, 1
+	BRA	wmr__computed_torque_M21
+wmr__computed_torque_M22:
+	MOVF	_wmr__v_computed_torque+65, 0, 1
+	SUBLW	0x00
+	MOVF	_wmr__v_computed_torque+66, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0xE0
+	SUBFWB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M21
+	CLRF	_wmr__v_computed_torque+65, 1
+	MOVLW	0x60
+	MOVWF	_wmr__v_computed_torque+66, 1
+wmr__computed_torque_M21:
+; a_Kp_0 (load): Q12, [0, 4], err <= 0
+	MOVFF	0xFE4, 0xFE9
+	MOVFF	0xFE4, 0xFEA
+	MOVFF	0xFEE, _wmr__v_computed_torque+67
+	MOVFF	0xFEE, _wmr__v_computed_torque+68
+	MOVF	_wmr__v_computed_torque+68, 0, 1
+	ADDLW	0xFF
+	ADDLW	0xC1
+	BNC	wmr__computed_torque_M23
+	MOVLW	0x00
+	SUBWF	_wmr__v_computed_torque+67, 0, 1
+	MOVF	_wmr__v_computed_torque+68, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0x80
+	SUBWFB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M24
+	CLRF	_wmr__v_computed_torque+67, 1
+	CLRF	_wmr__v_computed_torque+68, 1
+	BRA	wmr__computed_torque_M23
+wmr__computed_torque_M24:
+	MOVF	_wmr__v_computed_torque+67, 0, 1
+	SUBLW	0x00
+	MOVF	_wmr__v_computed_torque+68, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0xC0
+	SUBFWB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M23
+	CLRF	_wmr__v_computed_torque+67, 1
+	MOVLW	0x40
+	MOVWF	_wmr__v_computed_torque+68, 1
+wmr__computed_torque_M23:
+; a_Kp_1 (load): Q12, [0, 4], err <= 0
+	MOVFF	0xFEE, _wmr__v_computed_torque+69
+	MOVFF	0xFEE, _wmr__v_computed_torque+70
+	MOVF	_wmr__v_computed_torque+70, 0, 1
+	ADDLW	0xFF
+	ADDLW	0xC1
+	BNC	wmr__computed_torque_M25
+	MOVLW	0x00
+	SUBWF	_wmr__v_computed_torque+69, 0, 1
+	MOVF	_wmr__v_computed_torque+70, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0x80
+	SUBWFB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M26
+	CLRF	_wmr__v_computed_torque+69, 1
+	CLRF	_wmr__v_computed_torque+70, 1
+	BRA	wmr__computed_torque_M25
+wmr__computed_torque_M26:
+	MOVF	_wmr__v_computed_torque+69, 0, 1
+	SUBLW	0x00
+	MOVF	_wmr__v_computed_torque+70, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0xC0
+	SUBFWB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M25
+	CLRF	_wmr__v_computed_torque+69, 1
+	MOVLW	0x40
+	MOVWF	_wmr__v_computed_torque+70, 1
+wmr__computed_torque_M25:
+; a_Kd_0 (load): Q11, [0, 8], err <= 0
+	MOVFF	0xFE4, 0xFE9
+	MOVFF	0xFE4, 0xFEA
+	MOVFF	0xFEE, _wmr__v_computed_torque+71
+	MOVFF	0xFEE, _wmr__v_computed_torque+72
+	MOVF	_wmr__v_computed_torque+72, 0, 1
+	ADDLW	0xFF
+	ADDLW	0xC1
+	BNC	wmr__computed_torque_M27
+	MOVLW	0x00
+	SUBWF	_wmr__v_computed_torque+71, 0, 1
+	MOVF	_wmr__v_computed_torque+72, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0x80
+	SUBWFB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M28
+	CLRF	_wmr__v_computed_torque+71, 1
+	CLRF	_wmr__v_computed_torque+72, 1
+	BRA	wmr__computed_torque_M27
+wmr__computed_torque_M28:
+	MOVF	_wmr__v_computed_torque+71, 0, 1
+	SUBLW	0x00
+	MOVF	_wmr__v_computed_torque+72, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0xC0
+	SUBFWB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M27
+	CLRF	_wmr__v_computed_torque+71, 1
+	MOVLW	0x40
+	MOVWF	_wmr__v_computed_torque+72, 1
+wmr__computed_torque_M27:
+; a_Kd_1 (load): Q11, [0, 8], err <= 0
+	MOVFF	0xFEE, _wmr__v_computed_torque+73
+	MOVFF	0xFEE, _wmr__v_computed_torque+74
+	MOVF	_wmr__v_computed_torque+74, 0, 1
+	ADDLW	0xFF
+	ADDLW	0xC1
+	BNC	wmr__computed_torque_M29
+	MOVLW	0x00
+	SUBWF	_wmr__v_computed_torque+73, 0, 1
+	MOVF	_wmr__v_computed_torque+74, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0x80
+	SUBWFB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M30
+	CLRF	_wmr__v_computed_torque+73, 1
+	CLRF	_wmr__v_computed_torque+74, 1
+	BRA	wmr__computed_torque_M29
+wmr__computed_torque_M30:
+	MOVF	_wmr__v_computed_torque+73, 0, 1
+	SUBLW	0x00
+	MOVF	_wmr__v_computed_torque+74, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0xC0
+	SUBFWB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M29
+	CLRF	_wmr__v_computed_torque+73, 1
+	MOVLW	0x40
+	MOVWF	_wmr__v_computed_torque+74, 1
+wmr__computed_torque_M29:
+; t6 (narrow): Q11, [-10, 10], err <= 0.000244
+	MOVLW	0x40
+	ADDWF	_wmr__v_computed_torque+48, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+49, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+50, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+75
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+76
+; t37 (mul16): Q30, [-0.533333, 0.533333], err <= 1.35e-05
+	MOVF	_wmr__v_computed_torque+75, 0, 1
+	MULLW	0x3A
+	MOVFF	0xFF3, _wmr__v_computed_torque+47
+	MOVFF	0xFF4, _wmr__v_computed_torque+48
+	MOVF	_wmr__v_computed_torque+76, 0, 1
+	MULLW	0x6D
+	MOVFF	0xFF3, _wmr__v_computed_torque+49
+	MOVFF	0xFF4, _wmr__v_computed_torque+50
+	MOVF	_wmr__v_computed_torque+75, 0, 1
+	MULLW	0x6D
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+48, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+49, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+50, 1, 1
+	MOVF	_wmr__v_computed_torque+76, 0, 1
+	MULLW	0x3A
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+48, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+49, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+50, 1, 1
+	BTFSS	_wmr__v_computed_torque+76, 7, 1
+	BRA	wmr__computed_torque_M31
+	MOVLW	0x3A
+	SUBWF	_wmr__v_computed_torque+49, 1, 1
+	MOVLW	0x6D
+	SUBWFB	_wmr__v_computed_torque+50, 1, 1
+wmr__computed_torque_M31:
+; t1 (sin): Q29, [-1, 1], err <= 2.04e-06
+	MOVFF	_wmr__v_computed_torque+39, _wmr__v_computed_torque+24
+	MOVFF	_wmr__v_computed_torque+40, _wmr__v_computed_torque+25
+	MOVFF	_wmr__v_computed_torque+41, _wmr__v_computed_torque+26
+	MOVFF	_wmr__v_computed_torque+42, _wmr__v_computed_torque+27
+	CALL	_wmr__sin_computed_torque, 0
+	MOVFF	_wmr__v_computed_torque+24, _wmr__v_computed_torque+77
+	MOVFF	_wmr__v_computed_torque+25, _wmr__v_computed_torque+78
+	MOVFF	_wmr__v_computed_torque+26, _wmr__v_computed_torque+79
+	MOVFF	_wmr__v_computed_torque+27, _wmr__v_computed_torque+80
+; t8 (narrow): Q14, [-1, 1], err <= 3.26e-05
+	MOVLW	0x40
+	ADDWF	_wmr__v_computed_torque+78, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+79, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+80, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+81
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+82
+; t3 (narrow): Q13, [-2, 2], err <= 6.1e-05
+	MOVLW	0x40
+	ADDWF	_wmr__v_computed_torque+44, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+45, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+46, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+83
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+84
+; t10 (mul16): Q27, [-2, 2], err <= 0.000126
+	MOVF	_wmr__v_computed_torque+81, 0, 1
+	MULWF	_wmr__v_computed_torque+83, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+43
+	MOVFF	0xFF4, _wmr__v_computed_torque+44
+	MOVF	_wmr__v_computed_torque+82, 0, 1
+	MULWF	_wmr__v_computed_torque+84, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+45
+	MOVFF	0xFF4, _wmr__v_computed_torque+46
+	MOVF	_wmr__v_computed_torque+81, 0, 1
+	MULWF	_wmr__v_computed_torque+84, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+44, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+45, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+46, 1, 1
+	MOVF	_wmr__v_computed_torque+82, 0, 1
+	MULWF	_wmr__v_computed_torque+83, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+44, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+45, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+46, 1, 1
+	BTFSS	_wmr__v_computed_torque+82, 7, 1
+	BRA	wmr__computed_torque_M32
+	MOVF	_wmr__v_computed_torque+83, 0, 1
+	SUBWF	_wmr__v_computed_torque+45, 1, 1
+	MOVF	_wmr__v_computed_torque+84, 0, 1
+	SUBWFB	_wmr__v_computed_torque+46, 1, 1
+wmr__computed_torque_M32:
+	BTFSS	_wmr__v_computed_torque+84, 7, 1
+	BRA	wmr__computed_torque_M33
+	MOVF	_wmr__v_computed_torque+81, 0, 1
+	SUBWF	_wmr__v_computed_torque+45, 1, 1
+	MOVF	_wmr__v_computed_torque+82, 0, 1
+	SUBWFB	_wmr__v_computed_torque+46, 1, 1
+wmr__computed_torque_M33:
+; t27 (narrow): Q13, [-2, 2], err <= 0.000187
+	MOVLW	0x20
+	ADDWF	_wmr__v_computed_torque+44, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+45, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+46, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+85
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+86
+; t28 (mul16): Q24, [-20, 20], err <= 0.00236
+	MOVF	_wmr__v_computed_torque+85, 0, 1
+	MULWF	_wmr__v_computed_torque+75, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+87
+	MOVFF	0xFF4, _wmr__v_computed_torque+88
+	MOVF	_wmr__v_computed_torque+86, 0, 1
+	MULWF	_wmr__v_computed_torque+76, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+89
+	MOVFF	0xFF4, _wmr__v_computed_torque+90
+	MOVF	_wmr__v_computed_torque+85, 0, 1
+	MULWF	_wmr__v_computed_torque+76, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+88, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+89, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+90, 1, 1
+	MOVF	_wmr__v_computed_torque+86, 0, 1
+	MULWF	_wmr__v_computed_torque+75, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+88, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+89, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+90, 1, 1
+	BTFSS	_wmr__v_computed_torque+86, 7, 1
+	BRA	wmr__computed_torque_M34
+	MOVF	_wmr__v_computed_torque+75, 0, 1
+	SUBWF	_wmr__v_computed_torque+89, 1, 1
+	MOVF	_wmr__v_computed_torque+76, 0, 1
+	SUBWFB	_wmr__v_computed_torque+90, 1, 1
+wmr__computed_torque_M34:
+	BTFSS	_wmr__v_computed_torque+76, 7, 1
+	BRA	wmr__computed_torque_M35
+	MOVF	_wmr__v_computed_torque+85, 0, 1
+	SUBWF	_wmr__v_computed_torque+89, 1, 1
+	MOVF	_wmr__v_computed_torque+86, 0, 1
+	SUBWFB	_wmr__v_computed_torque+90, 1, 1
+wmr__computed_torque_M35:
+; t2 (cos): Q29, [-1, 1], err <= 2.04e-06
+	MOVFF	_wmr__v_computed_torque+39, _wmr__v_computed_torque+24
+	MOVFF	_wmr__v_computed_torque+40, _wmr__v_computed_torque+25
+	MOVFF	_wmr__v_computed_torque+41, _wmr__v_computed_torque+26
+	MOVFF	_wmr__v_computed_torque+42, _wmr__v_computed_torque+27
+	MOVLW	0xAA
+	ADDWF	_wmr__v_computed_torque+24, 1, 1
+	MOVLW	0xFD
+	ADDWFC	_wmr__v_computed_torque+25, 1, 1
+	MOVLW	0x90
+	ADDWFC	_wmr__v_computed_torque+26, 1, 1
+	MOVLW	0x0C
+	ADDWFC	_wmr__v_computed_torque+27, 1, 1
+	CALL	_wmr__sin_computed_torque, 0
+	MOVFF	_wmr__v_computed_torque+24, _wmr__v_computed_torque+91
+	MOVFF	_wmr__v_computed_torque+25, _wmr__v_computed_torque+92
+	MOVFF	_wmr__v_computed_torque+26, _wmr__v_computed_torque+93
+	MOVFF	_wmr__v_computed_torque+27, _wmr__v_computed_torque+94
+; t4 (narrow): Q14, [-1, 1], err <= 3.26e-05
+	MOVLW	0x40
+	ADDWF	_wmr__v_computed_torque+92, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+93, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+94, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+85
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+86
+; t5 (mul16): Q27, [-2, 2], err <= 0.000126
+	MOVF	_wmr__v_computed_torque+85, 0, 1
+	MULWF	_wmr__v_computed_torque+83, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+39
+	MOVFF	0xFF4, _wmr__v_computed_torque+40
+	MOVF	_wmr__v_computed_torque+86, 0, 1
+	MULWF	_wmr__v_computed_torque+84, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+41
+	MOVFF	0xFF4, _wmr__v_computed_torque+42
+	MOVF	_wmr__v_computed_torque+85, 0, 1
+	MULWF	_wmr__v_computed_torque+84, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+40, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+41, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+42, 1, 1
+	MOVF	_wmr__v_computed_torque+86, 0, 1
+	MULWF	_wmr__v_computed_torque+83, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+40, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+41, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+42, 1, 1
+	BTFSS	_wmr__v_computed_torque+86, 7, 1
+	BRA	wmr__computed_torque_M36
+	MOVF	_wmr__v_computed_torque+83, 0, 1
+	SUBWF	_wmr__v_computed_torque+41, 1, 1
+	MOVF	_wmr__v_computed_torque+84, 0, 1
+	SUBWFB	_wmr__v_computed_torque+42, 1, 1
+wmr__computed_torque_M36:
+	BTFSS	_wmr__v_computed_torque+84, 7, 1
+	BRA	wmr__computed_torque_M37
+	MOVF	_wmr__v_computed_torque+85, 0, 1
+	SUBWF	_wmr__v_computed_torque+41, 1, 1
+	MOVF	_wmr__v_computed_torque+86, 0, 1
+	SUBWFB	_wmr__v_computed_torque+42, 1, 1
+wmr__computed_torque_M37:
+; t29 (mul16): Q27, [-2.5, 2.5], err <= 0.000142
+	MOVF	_wmr__v_computed_torque+81, 0, 1
+	MULWF	_wmr__v_computed_torque+75, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+95
+	MOVFF	0xFF4, _wmr__v_computed_torque+96
+	MOVF	_wmr__v_computed_torque+82, 0, 1
+	MULWF	_wmr__v_computed_torque+76, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+97
+	MOVFF	0xFF4, _wmr__v_computed_torque+98
+	MOVF	_wmr__v_computed_torque+81, 0, 1
+	MULWF	_wmr__v_computed_torque+76, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+96, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+97, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+98, 1, 1
+	MOVF	_wmr__v_computed_torque+82, 0, 1
+	MULWF	_wmr__v_computed_torque+75, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+96, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+97, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+98, 1, 1
+	BTFSS	_wmr__v_computed_torque+82, 7, 1
+	BRA	wmr__computed_torque_M38
+	MOVF	_wmr__v_computed_torque+75, 0, 1
+	SUBWF	_wmr__v_computed_torque+97, 1, 1
+	MOVF	_wmr__v_computed_torque+76, 0, 1
+	SUBWFB	_wmr__v_computed_torque+98, 1, 1
+wmr__computed_torque_M38:
+	BTFSS	_wmr__v_computed_torque+76, 7, 1
+	BRA	wmr__computed_torque_M39
+	MOVF	_wmr__v_computed_torque+81, 0, 1
+	SUBWF	_wmr__v_computed_torque+97, 1, 1
+	MOVF	_wmr__v_computed_torque+82, 0, 1
+	SUBWFB	_wmr__v_computed_torque+98, 1, 1
+wmr__computed_torque_M39:
+; t30 (add): Q27, [-6.5, 6.5], err <= 0.000269
+	CLRF	_wmr__v_computed_torque+13, 1
+	MOVFF	_wmr__v_computed_torque+61, _wmr__v_computed_torque+14
+	MOVFF	_wmr__v_computed_torque+62, _wmr__v_computed_torque+15
+	MOVLW	0x00
+	BTFSC	_wmr__v_computed_torque+62, 7, 1
+	MOVLW	0xFF
+	MOVWF	_wmr__v_computed_torque+16, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	MOVFF	_wmr__v_computed_torque+13, _wmr__v_computed_torque+99
+	MOVFF	_wmr__v_computed_torque+14, _wmr__v_computed_torque+100
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+101
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+102
+	MOVF	_wmr__v_computed_torque+39, 0, 1
+	SUBWF	_wmr__v_computed_torque+99, 1, 1
+	MOVF	_wmr__v_computed_torque+40, 0, 1
+	SUBWFB	_wmr__v_computed_torque+100, 1, 1
+	MOVF	_wmr__v_computed_torque+41, 0, 1
+	SUBWFB	_wmr__v_computed_torque+101, 1, 1
+	MOVF	_wmr__v_computed_torque+42, 0, 1
+	SUBWFB	_wmr__v_computed_torque+102, 1, 1
+	MOVF	_wmr__v_computed_torque+95, 0, 1
+	SUBWF	_wmr__v_computed_torque+99, 1, 1
+	MOVF	_wmr__v_computed_torque+96, 0, 1
+	SUBWFB	_wmr__v_computed_torque+100, 1, 1
+	MOVF	_wmr__v_computed_torque+97, 0, 1
+	SUBWFB	_wmr__v_computed_torque+101, 1, 1
+	MOVF	_wmr__v_computed_torque+98, 0, 1
+	SUBWFB	_wmr__v_computed_torque+102, 1, 1
+; t31 (narrow): Q12, [-6.5, 6.5], err <= 0.000391
+	MOVLW	0x40
+	ADDWF	_wmr__v_computed_torque+100, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+101, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+102, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+61
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+62
+; t32 (mul16): Q23, [-52, 52], err <= 0.00313
+	MOVF	_wmr__v_computed_torque+61, 0, 1
+	MULWF	_wmr__v_computed_torque+73, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+95
+	MOVFF	0xFF4, _wmr__v_computed_torque+96
+	MOVF	_wmr__v_computed_torque+62, 0, 1
+	MULWF	_wmr__v_computed_torque+74, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+97
+	MOVFF	0xFF4, _wmr__v_computed_torque+98
+	MOVF	_wmr__v_computed_torque+61, 0, 1
+	MULWF	_wmr__v_computed_torque+74, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+96, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+97, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+98, 1, 1
+	MOVF	_wmr__v_computed_torque+62, 0, 1
+	MULWF	_wmr__v_computed_torque+73, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+96, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+97, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+98, 1, 1
+	BTFSS	_wmr__v_computed_torque+62, 7, 1
+	BRA	wmr__computed_torque_M40
+	MOVF	_wmr__v_computed_torque+73, 0, 1
+	SUBWF	_wmr__v_computed_torque+97, 1, 1
+	MOVF	_wmr__v_computed_torque+74, 0, 1
+	SUBWFB	_wmr__v_computed_torque+98, 1, 1
+wmr__computed_torque_M40:
+; t11 (mul16): Q30, [-0.25, 0.25], err <= 8.14e-06
+	CLRF	_wmr__v_computed_torque+13, 1
+	MOVFF	_wmr__v_computed_torque+85, _wmr__v_computed_torque+14
+	MOVFF	_wmr__v_computed_torque+86, _wmr__v_computed_torque+15
+	MOVLW	0x00
+	BTFSC	_wmr__v_computed_torque+86, 7, 1
+	MOVLW	0xFF
+	MOVWF	_wmr__v_computed_torque+16, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	MOVFF	_wmr__v_computed_torque+13, _wmr__v_computed_torque+99
+	MOVFF	_wmr__v_computed_torque+14, _wmr__v_computed_torque+100
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+101
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+102
+; t33 (add): Q25, [-24.25, 24.25], err <= 8.18e-06
+	MOVLW	0x10
+	ADDWF	_wmr__v_computed_torque+99, 0, 1
+	MOVWF	_wmr__v_computed_torque+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+100, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+101, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+102, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	MOVLW	0x00
+	BTFSC	_wmr__v_computed_torque+16, 7, 1
+	MOVLW	0xFF
+	MOVWF	_wmr__v_computed_torque+17, 1
+	RLCF	_wmr__v_computed_torque+13, 1, 1
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	RLCF	_wmr__v_computed_torque+17, 1, 1
+	RLCF	_wmr__v_computed_torque+13, 1, 1
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	RLCF	_wmr__v_computed_torque+17, 1, 1
+	RLCF	_wmr__v_computed_torque+13, 1, 1
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	RLCF	_wmr__v_computed_torque+17, 1, 1
+	MOVFF	_wmr__v_computed_torque+14, _wmr__v_computed_torque+103
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+104
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+105
+	MOVFF	_wmr__v_computed_torque+17, _wmr__v_computed_torque+106
+	MOVLW	0x01
+	ADDWF	_wmr__v_computed_torque+55, 0, 1
+	MOVWF	_wmr__v_computed_torque+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+56, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+57, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+58, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	RLCF	_wmr__v_computed_torque+16, 0, 1
+	RRCF	_wmr__v_computed_torque+16, 1, 1
+	RRCF	_wmr__v_computed_torque+15, 1, 1
+	RRCF	_wmr__v_computed_torque+14, 1, 1
+	RRCF	_wmr__v_computed_torque+13, 1, 1
+	MOVF	_wmr__v_computed_torque+13, 0, 1
+	ADDWF	_wmr__v_computed_torque+103, 1, 1
+	MOVF	_wmr__v_computed_torque+14, 0, 1
+	ADDWFC	_wmr__v_computed_torque+104, 1, 1
+	MOVF	_wmr__v_computed_torque+15, 0, 1
+	ADDWFC	_wmr__v_computed_torque+105, 1, 1
+	MOVF	_wmr__v_computed_torque+16, 0, 1
+	ADDWFC	_wmr__v_computed_torque+106, 1, 1
+	MOVLW	0x01
+	ADDWF	_wmr__v_computed_torque+35, 0, 1
+	MOVWF	_wmr__v_computed_torque+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+36, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+37, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+38, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	RLCF	_wmr__v_computed_torque+16, 0, 1
+	RRCF	_wmr__v_computed_torque+16, 1, 1
+	RRCF	_wmr__v_computed_torque+15, 1, 1
+	RRCF	_wmr__v_computed_torque+14, 1, 1
+	RRCF	_wmr__v_computed_torque+13, 1, 1
+	MOVF	_wmr__v_computed_torque+13, 0, 1
+	SUBWF	_wmr__v_computed_torque+103, 1, 1
+	MOVF	_wmr__v_computed_torque+14, 0, 1
+	SUBWFB	_wmr__v_computed_torque+104, 1, 1
+	MOVF	_wmr__v_computed_torque+15, 0, 1
+	SUBWFB	_wmr__v_computed_torque+105, 1, 1
+	MOVF	_wmr__v_computed_torque+16, 0, 1
+	SUBWFB	_wmr__v_computed_torque+106, 1, 1
+; t34 (mul32x16): Q22, [-97, 97], err <= 3.29e-05
+	MOVF	_wmr__v_computed_torque+103, 0, 1
+	MULWF	_wmr__v_computed_torque+69, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+2
+	MOVFF	0xFF4, _wmr__v_computed_torque+3
+	MOVF	_wmr__v_computed_torque+104, 0, 1
+	MULWF	_wmr__v_computed_torque+70, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+4
+	MOVFF	0xFF4, _wmr__v_computed_torque+5
+	MOVF	_wmr__v_computed_torque+106, 0, 1
+	MULWF	_wmr__v_computed_torque+70, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+6
+	MOVFF	0xFF4, _wmr__v_computed_torque+7
+	MOVF	_wmr__v_computed_torque+103, 0, 1
+	MULWF	_wmr__v_computed_torque+70, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+104, 0, 1
+	MULWF	_wmr__v_computed_torque+69, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+105, 0, 1
+	MULWF	_wmr__v_computed_torque+69, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+105, 0, 1
+	MULWF	_wmr__v_computed_torque+70, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+106, 0, 1
+	MULWF	_wmr__v_computed_torque+69, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	BTFSS	_wmr__v_computed_torque+106, 7, 1
+	BRA	wmr__computed_torque_M41
+	MOVF	_wmr__v_computed_torque+69, 0, 1
+	SUBWF	_wmr__v_computed_torque+6, 1, 1
+	MOVF	_wmr__v_computed_torque+70, 0, 1
+	SUBWFB	_wmr__v_computed_torque+7, 1, 1
+wmr__computed_torque_M41:
+	MOVLW	0x40
+	ADDWF	_wmr__v_computed_torque+3, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+4, 1, 1
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	RLCF	_wmr__v_computed_torque+3, 1, 1
+	RLCF	_wmr__v_computed_torque+4, 1, 1
+	RLCF	_wmr__v_computed_torque+5, 1, 1
+	RLCF	_wmr__v_computed_torque+6, 1, 1
+	RLCF	_wmr__v_computed_torque+7, 1, 1
+	MOVFF	_wmr__v_computed_torque+4, _wmr__v_computed_torque+99
+	MOVFF	_wmr__v_computed_torque+5, _wmr__v_computed_torque+100
+	MOVFF	_wmr__v_computed_torque+6, _wmr__v_computed_torque+101
+	MOVFF	_wmr__v_computed_torque+7, _wmr__v_computed_torque+102
+; t7 (mul16): Q22, [0, 100], err <= 0.00488
+	MOVF	_wmr__v_computed_torque+75, 0, 1
+	MULWF	_wmr__v_computed_torque+75, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+55
+	MOVFF	0xFF4, _wmr__v_computed_torque+56
+	MOVF	_wmr__v_computed_torque+76, 0, 1
+	MULWF	_wmr__v_computed_torque+76, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+57
+	MOVFF	0xFF4, _wmr__v_computed_torque+58
+	MOVF	_wmr__v_computed_torque+75, 0, 1
+	MULWF	_wmr__v_computed_torque+76, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+56, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+57, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+58, 1, 1
+	MOVF	_wmr__v_computed_torque+76, 0, 1
+	MULWF	_wmr__v_computed_torque+75, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+56, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+57, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+58, 1, 1
+	BTFSS	_wmr__v_computed_torque+76, 7, 1
+	BRA	wmr__computed_torque_M42
+	MOVF	_wmr__v_computed_torque+75, 0, 1
+	SUBWF	_wmr__v_computed_torque+57, 1, 1
+	MOVF	_wmr__v_computed_torque+76, 0, 1
+	SUBWFB	_wmr__v_computed_torque+58, 1, 1
+wmr__computed_torque_M42:
+	BTFSS	_wmr__v_computed_torque+76, 7, 1
+	BRA	wmr__computed_torque_M43
+	MOVF	_wmr__v_computed_torque+75, 0, 1
+	SUBWF	_wmr__v_computed_torque+57, 1, 1
+	MOVF	_wmr__v_computed_torque+76, 0, 1
+	SUBWFB	_wmr__v_computed_torque+58, 1, 1
+wmr__computed_torque_M43:
+; t14 (narrow): Q8, [0, 100], err <= 0.00684
+	MOVLW	0x20
+	ADDWF	_wmr__v_computed_torque+56, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+57, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+58, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+61
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+62
+; t35 (mul16): Q24, [-25, 25], err <= 0.00252
+	MOVF	_wmr__v_computed_torque+85, 0, 1
+	MULWF	_wmr__v_computed_torque+61, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+35
+	MOVFF	0xFF4, _wmr__v_computed_torque+36
+	MOVF	_wmr__v_computed_torque+86, 0, 1
+	MULWF	_wmr__v_computed_torque+62, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+37
+	MOVFF	0xFF4, _wmr__v_computed_torque+38
+	MOVF	_wmr__v_computed_torque+85, 0, 1
+	MULWF	_wmr__v_computed_torque+62, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+36, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+37, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+38, 1, 1
+	MOVF	_wmr__v_computed_torque+86, 0, 1
+	MULWF	_wmr__v_computed_torque+61, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+36, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+37, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+38, 1, 1
+	BTFSS	_wmr__v_computed_torque+86, 7, 1
+	BRA	wmr__computed_torque_M44
+	MOVF	_wmr__v_computed_torque+61, 0, 1
+	SUBWF	_wmr__v_computed_torque+37, 1, 1
+	MOVF	_wmr__v_computed_torque+62, 0, 1
+	SUBWFB	_wmr__v_computed_torque+38, 1, 1
+wmr__computed_torque_M44:
+	BTFSS	_wmr__v_computed_torque+62, 7, 1
+	BRA	wmr__computed_torque_M45
+	MOVF	_wmr__v_computed_torque+85, 0, 1
+	SUBWF	_wmr__v_computed_torque+37, 1, 1
+	MOVF	_wmr__v_computed_torque+86, 0, 1
+	SUBWFB	_wmr__v_computed_torque+38, 1, 1
+wmr__computed_torque_M45:
+; t36 (add): Q22, [-197, 197], err <= 0.00804
+	CLRF	_wmr__v_computed_torque+13, 1
+	MOVFF	_wmr__v_computed_torque+65, _wmr__v_computed_torque+14
+	MOVFF	_wmr__v_computed_torque+66, _wmr__v_computed_torque+15
+	MOVLW	0x00
+	BTFSC	_wmr__v_computed_torque+66, 7, 1
+	MOVLW	0xFF
+	MOVWF	_wmr__v_computed_torque+16, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	MOVFF	_wmr__v_computed_torque+13, _wmr__v_computed_torque+103
+	MOVFF	_wmr__v_computed_torque+14, _wmr__v_computed_torque+104
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+105
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+106
+	MOVLW	0x02
+	ADDWF	_wmr__v_computed_torque+87, 0, 1
+	MOVWF	_wmr__v_computed_torque+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+88, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+89, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+90, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	RLCF	_wmr__v_computed_torque+16, 0, 1
+	RRCF	_wmr__v_computed_torque+16, 1, 1
+	RRCF	_wmr__v_computed_torque+15, 1, 1
+	RRCF	_wmr__v_computed_torque+14, 1, 1
+	RRCF	_wmr__v_computed_torque+13, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 0, 1
+	RRCF	_wmr__v_computed_torque+16, 1, 1
+	RRCF	_wmr__v_computed_torque+15, 1, 1
+	RRCF	_wmr__v_computed_torque+14, 1, 1
+	RRCF	_wmr__v_computed_torque+13, 1, 1
+	MOVF	_wmr__v_computed_torque+13, 0, 1
+	ADDWF	_wmr__v_computed_torque+103, 1, 1
+	MOVF	_wmr__v_computed_torque+14, 0, 1
+	ADDWFC	_wmr__v_computed_torque+104, 1, 1
+	MOVF	_wmr__v_computed_torque+15, 0, 1
+	ADDWFC	_wmr__v_computed_torque+105, 1, 1
+	MOVF	_wmr__v_computed_torque+16, 0, 1
+	ADDWFC	_wmr__v_computed_torque+106, 1, 1
+	MOVLW	0x01
+	ADDWF	_wmr__v_computed_torque+95, 0, 1
+	MOVWF	_wmr__v_computed_torque+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+96, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+97, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+98, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	RLCF	_wmr__v_computed_torque+16, 0, 1
+	RRCF	_wmr__v_computed_torque+16, 1, 1
+	RRCF	_wmr__v_computed_torque+15, 1, 1
+	RRCF	_wmr__v_computed_torque+14, 1, 1
+	RRCF	_wmr__v_computed_torque+13, 1, 1
+	MOVF	_wmr__v_computed_torque+13, 0, 1
+	ADDWF	_wmr__v_computed_torque+103, 1, 1
+	MOVF	_wmr__v_computed_torque+14, 0, 1
+	ADDWFC	_wmr__v_computed_torque+104, 1, 1
+	MOVF	_wmr__v_computed_torque+15, 0, 1
+	ADDWFC	_wmr__v_computed_torque+105, 1, 1
+	MOVF	_wmr__v_computed_torque+16, 0, 1
+	ADDWFC	_wmr__v_computed_torque+106, 1, 1
+	MOVF	_wmr__v_computed_torque+99, 0, 1
+	ADDWF	_wmr__v_computed_torque+103, 1, 1
+	MOVF	_wmr__v_computed_torque+100, 0, 1
+	ADDWFC	_wmr__v_computed_torque+104, 1, 1
+	MOVF	_wmr__v_computed_torque+101, 0, 1
+	ADDWFC	_wmr__v_computed_torque+105, 1, 1
+	MOVF	_wmr__v_computed_torque+102, 0, 1
+	ADDWFC	_wmr__v_computed_torque+106, 1, 1
+	MOVLW	0x02
+	ADDWF	_wmr__v_computed_torque+35, 0, 1
+	MOVWF	_wmr__v_computed_torque+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+36, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+37, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+38, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	RLCF	_wmr__v_computed_torque+16, 0, 1
+	RRCF	_wmr__v_computed_torque+16, 1, 1
+	RRCF	_wmr__v_computed_torque+15, 1, 1
+	RRCF	_wmr__v_computed_torque+14, 1, 1
+	RRCF	_wmr__v_computed_torque+13, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 0, 1
+	RRCF	_wmr__v_computed_torque+16, 1, 1
+	RRCF	_wmr__v_computed_torque+15, 1, 1
+	RRCF	_wmr__v_computed_torque+14, 1, 1
+	RRCF	_wmr__v_computed_torque+13, 1, 1
+	MOVF	_wmr__v_computed_torque+13, 0, 1
+	SUBWF	_wmr__v_computed_torque+103, 1, 1
+	MOVF	_wmr__v_computed_torque+14, 0, 1
+	SUBWFB	_wmr__v_computed_torque+104, 1, 1
+	MOVF	_wmr__v_computed_torque+15, 0, 1
+	SUBWFB	_wmr__v_computed_torque+105, 1, 1
+	MOVF	_wmr__v_computed_torque+16, 0, 1
+	SUBWFB	_wmr__v_computed_torque+106, 1, 1
+; t38 (narrow): Q7, [-197, 197], err <= 0.0119
+	MOVLW	0x40
+	ADDWF	_wmr__v_computed_torque+104, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+105, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+106, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+73
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+74
+; t39 (mul32x16): Q21, [-197, 197], err <= 0.0123
+	MOVF	_wmr__v_computed_torque+77, 0, 1
+	MULWF	_wmr__v_computed_torque+73, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+2
+	MOVFF	0xFF4, _wmr__v_computed_torque+3
+	MOVF	_wmr__v_computed_torque+78, 0, 1
+	MULWF	_wmr__v_computed_torque+74, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+4
+	MOVFF	0xFF4, _wmr__v_computed_torque+5
+	MOVF	_wmr__v_computed_torque+80, 0, 1
+	MULWF	_wmr__v_computed_torque+74, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+6
+	MOVFF	0xFF4, _wmr__v_computed_torque+7
+	MOVF	_wmr__v_computed_torque+77, 0, 1
+	MULWF	_wmr__v_computed_torque+74, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+78, 0, 1
+	MULWF	_wmr__v_computed_torque+73, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+79, 0, 1
+	MULWF	_wmr__v_computed_torque+73, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+79, 0, 1
+	MULWF	_wmr__v_computed_torque+74, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+80, 0, 1
+	MULWF	_wmr__v_computed_torque+73, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	BTFSS	_wmr__v_computed_torque+80, 7, 1
+	BRA	wmr__computed_torque_M46
+	MOVF	_wmr__v_computed_torque+73, 0, 1
+	SUBWF	_wmr__v_computed_torque+6, 1, 1
+	MOVF	_wmr__v_computed_torque+74, 0, 1
+	SUBWFB	_wmr__v_computed_torque+7, 1, 1
+wmr__computed_torque_M46:
+	BTFSS	_wmr__v_computed_torque+74, 7, 1
+	BRA	wmr__computed_torque_M47
+	MOVF	_wmr__v_computed_torque+77, 0, 1
+	SUBWF	_wmr__v_computed_torque+4, 1, 1
+	MOVF	_wmr__v_computed_torque+78, 0, 1
+	SUBWFB	_wmr__v_computed_torque+5, 1, 1
+	MOVF	_wmr__v_computed_torque+79, 0, 1
+	SUBWFB	_wmr__v_computed_torque+6, 1, 1
+	MOVF	_wmr__v_computed_torque+80, 0, 1
+	SUBWFB	_wmr__v_computed_torque+7, 1, 1
+wmr__computed_torque_M47:
+	MOVLW	0x40
+	ADDWF	_wmr__v_computed_torque+3, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+4, 1, 1
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	RLCF	_wmr__v_computed_torque+3, 1, 1
+	RLCF	_wmr__v_computed_torque+4, 1, 1
+	RLCF	_wmr__v_computed_torque+5, 1, 1
+	RLCF	_wmr__v_computed_torque+6, 1, 1
+	RLCF	_wmr__v_computed_torque+7, 1, 1
+	MOVFF	_wmr__v_computed_torque+4, _wmr__v_computed_torque+55
+	MOVFF	_wmr__v_computed_torque+5, _wmr__v_computed_torque+56
+	MOVFF	_wmr__v_computed_torque+6, _wmr__v_computed_torque+57
+	MOVFF	_wmr__v_computed_torque+7, _wmr__v_computed_torque+58
+; t12 (narrow): Q13, [-2, 2], err <= 0.000187
+	MOVLW	0x20
+	ADDWF	_wmr__v_computed_torque+40, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+41, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+42, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+69
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+70
+; t13 (mul16): Q24, [-20, 20], err <= 0.00236
+	MOVF	_wmr__v_computed_torque+69, 0, 1
+	MULWF	_wmr__v_computed_torque+75, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+87
+	MOVFF	0xFF4, _wmr__v_computed_torque+88
+	MOVF	_wmr__v_computed_torque+70, 0, 1
+	MULWF	_wmr__v_computed_torque+76, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+89
+	MOVFF	0xFF4, _wmr__v_computed_torque+90
+	MOVF	_wmr__v_computed_torque+69, 0, 1
+	MULWF	_wmr__v_computed_torque+76, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+88, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+89, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+90, 1, 1
+	MOVF	_wmr__v_computed_torque+70, 0, 1
+	MULWF	_wmr__v_computed_torque+75, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+88, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+89, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+90, 1, 1
+	BTFSS	_wmr__v_computed_torque+70, 7, 1
+	BRA	wmr__computed_torque_M48
+	MOVF	_wmr__v_computed_torque+75, 0, 1
+	SUBWF	_wmr__v_computed_torque+89, 1, 1
+	MOVF	_wmr__v_computed_torque+76, 0, 1
+	SUBWFB	_wmr__v_computed_torque+90, 1, 1
+wmr__computed_torque_M48:
+	BTFSS	_wmr__v_computed_torque+76, 7, 1
+	BRA	wmr__computed_torque_M49
+	MOVF	_wmr__v_computed_torque+69, 0, 1
+	SUBWF	_wmr__v_computed_torque+89, 1, 1
+	MOVF	_wmr__v_computed_torque+70, 0, 1
+	SUBWFB	_wmr__v_computed_torque+90, 1, 1
+wmr__computed_torque_M49:
+; t15 (mul16): Q24, [-25, 25], err <= 0.00252
+	MOVF	_wmr__v_computed_torque+81, 0, 1
+	MULWF	_wmr__v_computed_torque+61, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+95
+	MOVFF	0xFF4, _wmr__v_computed_torque+96
+	MOVF	_wmr__v_computed_torque+82, 0, 1
+	MULWF	_wmr__v_computed_torque+62, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+97
+	MOVFF	0xFF4, _wmr__v_computed_torque+98
+	MOVF	_wmr__v_computed_torque+81, 0, 1
+	MULWF	_wmr__v_computed_torque+62, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+96, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+97, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+98, 1, 1
+	MOVF	_wmr__v_computed_torque+82, 0, 1
+	MULWF	_wmr__v_computed_torque+61, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+96, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+97, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+98, 1, 1
+	BTFSS	_wmr__v_computed_torque+82, 7, 1
+	BRA	wmr__computed_torque_M50
+	MOVF	_wmr__v_computed_torque+61, 0, 1
+	SUBWF	_wmr__v_computed_torque+97, 1, 1
+	MOVF	_wmr__v_computed_torque+62, 0, 1
+	SUBWFB	_wmr__v_computed_torque+98, 1, 1
+wmr__computed_torque_M50:
+	BTFSS	_wmr__v_computed_torque+62, 7, 1
+	BRA	wmr__computed_torque_M51
+	MOVF	_wmr__v_computed_torque+81, 0, 1
+	SUBWF	_wmr__v_computed_torque+97, 1, 1
+	MOVF	_wmr__v_computed_torque+82, 0, 1
+	SUBWFB	_wmr__v_computed_torque+98, 1, 1
+wmr__computed_torque_M51:
+; t16 (mul16): Q27, [-2.5, 2.5], err <= 0.000142
+	MOVF	_wmr__v_computed_torque+85, 0, 1
+	MULWF	_wmr__v_computed_torque+75, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+99
+	MOVFF	0xFF4, _wmr__v_computed_torque+100
+	MOVF	_wmr__v_computed_torque+86, 0, 1
+	MULWF	_wmr__v_computed_torque+76, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+101
+	MOVFF	0xFF4, _wmr__v_computed_torque+102
+	MOVF	_wmr__v_computed_torque+85, 0, 1
+	MULWF	_wmr__v_computed_torque+76, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+100, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+101, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+102, 1, 1
+	MOVF	_wmr__v_computed_torque+86, 0, 1
+	MULWF	_wmr__v_computed_torque+75, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+100, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+101, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+102, 1, 1
+	BTFSS	_wmr__v_computed_torque+86, 7, 1
+	BRA	wmr__computed_torque_M52
+	MOVF	_wmr__v_computed_torque+75, 0, 1
+	SUBWF	_wmr__v_computed_torque+101, 1, 1
+	MOVF	_wmr__v_computed_torque+76, 0, 1
+	SUBWFB	_wmr__v_computed_torque+102, 1, 1
+wmr__computed_torque_M52:
+	BTFSS	_wmr__v_computed_torque+76, 7, 1
+	BRA	wmr__computed_torque_M53
+	MOVF	_wmr__v_computed_torque+85, 0, 1
+	SUBWF	_wmr__v_computed_torque+101, 1, 1
+	MOVF	_wmr__v_computed_torque+86, 0, 1
+	SUBWFB	_wmr__v_computed_torque+102, 1, 1
+wmr__computed_torque_M53:
+; t17 (add): Q27, [-6.5, 6.5], err <= 0.000269
+	MOVFF	_wmr__v_computed_torque+43, _wmr__v_computed_torque+35
+	MOVFF	_wmr__v_computed_torque+44, _wmr__v_computed_torque+36
+	MOVFF	_wmr__v_computed_torque+45, _wmr__v_computed_torque+37
+	MOVFF	_wmr__v_computed_torque+46, _wmr__v_computed_torque+38
+	CLRF	_wmr__v_computed_torque+13, 1
+	MOVFF	_wmr__v_computed_torque+59, _wmr__v_computed_torque+14
+	MOVFF	_wmr__v_computed_torque+60, _wmr__v_computed_torque+15
+	MOVLW	0x00
+	BTFSC	_wmr__v_computed_torque+60, 7, 1
+	MOVLW	0xFF
+	MOVWF	_wmr__v_computed_torque+16, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	MOVF	_wmr__v_computed_torque+13, 0, 1
+	ADDWF	_wmr__v_computed_torque+35, 1, 1
+	MOVF	_wmr__v_computed_torque+14, 0, 1
+	ADDWFC	_wmr__v_computed_torque+36, 1, 1
+	MOVF	_wmr__v_computed_torque+15, 0, 1
+	ADDWFC	_wmr__v_computed_torque+37, 1, 1
+	MOVF	_wmr__v_computed_torque+16, 0, 1
+	ADDWFC	_wmr__v_computed_torque+38, 1, 1
+	MOVF	_wmr__v_computed_torque+99, 0, 1
+	SUBWF	_wmr__v_computed_torque+35, 1, 1
+	MOVF	_wmr__v_computed_torque+100, 0, 1
+	SUBWFB	_wmr__v_computed_torque+36, 1, 1
+	MOVF	_wmr__v_computed_torque+101, 0, 1
+	SUBWFB	_wmr__v_computed_torque+37, 1, 1
+	MOVF	_wmr__v_computed_torque+102, 0, 1
+	SUBWFB	_wmr__v_computed_torque+38, 1, 1
+; t18 (narrow): Q12, [-6.5, 6.5], err <= 0.000391
+	MOVLW	0x40
+	ADDWF	_wmr__v_computed_torque+36, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+37, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+38, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+65
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+66
+; t19 (mul16): Q23, [-52, 52], err <= 0.00313
+	MOVF	_wmr__v_computed_torque+65, 0, 1
+	MULWF	_wmr__v_computed_torque+71, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+103
+	MOVFF	0xFF4, _wmr__v_computed_torque+104
+	MOVF	_wmr__v_computed_torque+66, 0, 1
+	MULWF	_wmr__v_computed_torque+72, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+105
+	MOVFF	0xFF4, _wmr__v_computed_torque+106
+	MOVF	_wmr__v_computed_torque+65, 0, 1
+	MULWF	_wmr__v_computed_torque+72, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+104, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+105, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+106, 1, 1
+	MOVF	_wmr__v_computed_torque+66, 0, 1
+	MULWF	_wmr__v_computed_torque+71, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+104, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+105, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+106, 1, 1
+	BTFSS	_wmr__v_computed_torque+66, 7, 1
+	BRA	wmr__computed_torque_M54
+	MOVF	_wmr__v_computed_torque+71, 0, 1
+	SUBWF	_wmr__v_computed_torque+105, 1, 1
+	MOVF	_wmr__v_computed_torque+72, 0, 1
+	SUBWFB	_wmr__v_computed_torque+106, 1, 1
+wmr__computed_torque_M54:
+; t9 (mul16): Q30, [-0.25, 0.25], err <= 8.14e-06
+	CLRF	_wmr__v_computed_torque+13, 1
+	MOVFF	_wmr__v_computed_torque+81, _wmr__v_computed_torque+14
+	MOVFF	_wmr__v_computed_torque+82, _wmr__v_computed_torque+15
+	MOVLW	0x00
+	BTFSC	_wmr__v_computed_torque+82, 7, 1
+	MOVLW	0xFF
+	MOVWF	_wmr__v_computed_torque+16, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	MOVFF	_wmr__v_computed_torque+13, _wmr__v_computed_torque+39
+	MOVFF	_wmr__v_computed_torque+14, _wmr__v_computed_torque+40
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+41
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+42
+; t20 (add): Q25, [-24.25, 24.25], err <= 8.18e-06
+	MOVLW	0x01
+	ADDWF	_wmr__v_computed_torque+51, 0, 1
+	MOVWF	_wmr__v_computed_torque+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+52, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+53, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+54, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	RLCF	_wmr__v_computed_torque+16, 0, 1
+	RRCF	_wmr__v_computed_torque+16, 1, 1
+	RRCF	_wmr__v_computed_torque+15, 1, 1
+	RRCF	_wmr__v_computed_torque+14, 1, 1
+	RRCF	_wmr__v_computed_torque+13, 1, 1
+	MOVFF	_wmr__v_computed_torque+13, _wmr__v_computed_torque+43
+	MOVFF	_wmr__v_computed_torque+14, _wmr__v_computed_torque+44
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+45
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+46
+	MOVLW	0x10
+	ADDWF	_wmr__v_computed_torque+39, 0, 1
+	MOVWF	_wmr__v_computed_torque+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+40, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+41, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+42, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	MOVLW	0x00
+	BTFSC	_wmr__v_computed_torque+16, 7, 1
+	MOVLW	0xFF
+	MOVWF	_wmr__v_computed_torque+17, 1
+	RLCF	_wmr__v_computed_torque+13, 1, 1
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	RLCF	_wmr__v_computed_torque+17, 1, 1
+	RLCF	_wmr__v_computed_torque+13, 1, 1
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	RLCF	_wmr__v_computed_torque+17, 1, 1
+	RLCF	_wmr__v_computed_torque+13, 1, 1
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	RLCF	_wmr__v_computed_torque+17, 1, 1
+	MOVF	_wmr__v_computed_torque+14, 0, 1
+	SUBWF	_wmr__v_computed_torque+43, 1, 1
+	MOVF	_wmr__v_computed_torque+15, 0, 1
+	SUBWFB	_wmr__v_computed_torque+44, 1, 1
+	MOVF	_wmr__v_computed_torque+16, 0, 1
+	SUBWFB	_wmr__v_computed_torque+45, 1, 1
+	MOVF	_wmr__v_computed_torque+17, 0, 1
+	SUBWFB	_wmr__v_computed_torque+46, 1, 1
+	MOVLW	0x01
+	ADDWF	_wmr__v_computed_torque+31, 0, 1
+	MOVWF	_wmr__v_computed_torque+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+32, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+33, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+34, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	RLCF	_wmr__v_computed_torque+16, 0, 1
+	RRCF	_wmr__v_computed_torque+16, 1, 1
+	RRCF	_wmr__v_computed_torque+15, 1, 1
+	RRCF	_wmr__v_computed_torque+14, 1, 1
+	RRCF	_wmr__v_computed_torque+13, 1, 1
+	MOVF	_wmr__v_computed_torque+13, 0, 1
+	SUBWF	_wmr__v_computed_torque+43, 1, 1
+	MOVF	_wmr__v_computed_torque+14, 0, 1
+	SUBWFB	_wmr__v_computed_torque+44, 1, 1
+	MOVF	_wmr__v_computed_torque+15, 0, 1
+	SUBWFB	_wmr__v_computed_torque+45, 1, 1
+	MOVF	_wmr__v_computed_torque+16, 0, 1
+	SUBWFB	_wmr__v_computed_torque+46, 1, 1
+; t21 (mul32x16): Q22, [-97, 97], err <= 3.29e-05
+	MOVF	_wmr__v_computed_torque+43, 0, 1
+	MULWF	_wmr__v_computed_torque+67, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+2
+	MOVFF	0xFF4, _wmr__v_computed_torque+3
+	MOVF	_wmr__v_computed_torque+44, 0, 1
+	MULWF	_wmr__v_computed_torque+68, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+4
+	MOVFF	0xFF4, _wmr__v_computed_torque+5
+	MOVF	_wmr__v_computed_torque+46, 0, 1
+	MULWF	_wmr__v_computed_torque+68, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+6
+	MOVFF	0xFF4, _wmr__v_computed_torque+7
+	MOVF	_wmr__v_computed_torque+43, 0, 1
+	MULWF	_wmr__v_computed_torque+68, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+44, 0, 1
+	MULWF	_wmr__v_computed_torque+67, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+45, 0, 1
+	MULWF	_wmr__v_computed_torque+67, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+45, 0, 1
+	MULWF	_wmr__v_computed_torque+68, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+46, 0, 1
+	MULWF	_wmr__v_computed_torque+67, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	BTFSS	_wmr__v_computed_torque+46, 7, 1
+	BRA	wmr__computed_torque_M55
+	MOVF	_wmr__v_computed_torque+67, 0, 1
+	SUBWF	_wmr__v_computed_torque+6, 1, 1
+	MOVF	_wmr__v_computed_torque+68, 0, 1
+	SUBWFB	_wmr__v_computed_torque+7, 1, 1
+wmr__computed_torque_M55:
+	MOVLW	0x40
+	ADDWF	_wmr__v_computed_torque+3, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+4, 1, 1
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	RLCF	_wmr__v_computed_torque+3, 1, 1
+	RLCF	_wmr__v_computed_torque+4, 1, 1
+	RLCF	_wmr__v_computed_torque+5, 1, 1
+	RLCF	_wmr__v_computed_torque+6, 1, 1
+	RLCF	_wmr__v_computed_torque+7, 1, 1
+	MOVFF	_wmr__v_computed_torque+4, _wmr__v_computed_torque+99
+	MOVFF	_wmr__v_computed_torque+5, _wmr__v_computed_torque+100
+	MOVFF	_wmr__v_computed_torque+6, _wmr__v_computed_torque+101
+	MOVFF	_wmr__v_computed_torque+7, _wmr__v_computed_torque+102
+; t22 (add): Q22, [-197, 197], err <= 0.00804
+	CLRF	_wmr__v_computed_torque+13, 1
+	MOVFF	_wmr__v_computed_torque+63, _wmr__v_computed_torque+14
+	MOVFF	_wmr__v_computed_torque+64, _wmr__v_computed_torque+15
+	MOVLW	0x00
+	BTFSC	_wmr__v_computed_torque+64, 7, 1
+	MOVLW	0xFF
+	MOVWF	_wmr__v_computed_torque+16, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	MOVFF	_wmr__v_computed_torque+13, _wmr__v_computed_torque+35
+	MOVFF	_wmr__v_computed_torque+14, _wmr__v_computed_torque+36
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+37
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+38
+	MOVLW	0x02
+	ADDWF	_wmr__v_computed_torque+87, 0, 1
+	MOVWF	_wmr__v_computed_torque+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+88, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+89, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+90, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	RLCF	_wmr__v_computed_torque+16, 0, 1
+	RRCF	_wmr__v_computed_torque+16, 1, 1
+	RRCF	_wmr__v_computed_torque+15, 1, 1
+	RRCF	_wmr__v_computed_torque+14, 1, 1
+	RRCF	_wmr__v_computed_torque+13, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 0, 1
+	RRCF	_wmr__v_computed_torque+16, 1, 1
+	RRCF	_wmr__v_computed_torque+15, 1, 1
+	RRCF	_wmr__v_computed_torque+14, 1, 1
+	RRCF	_wmr__v_computed_torque+13, 1, 1
+	MOVF	_wmr__v_computed_torque+13, 0, 1
+	ADDWF	_wmr__v_computed_torque+35, 1, 1
+	MOVF	_wmr__v_computed_torque+14, 0, 1
+	ADDWFC	_wmr__v_computed_torque+36, 1, 1
+	MOVF	_wmr__v_computed_torque+15, 0, 1
+	ADDWFC	_wmr__v_computed_torque+37, 1, 1
+	MOVF	_wmr__v_computed_torque+16, 0, 1
+	ADDWFC	_wmr__v_computed_torque+38, 1, 1
+	MOVLW	0x02
+	ADDWF	_wmr__v_computed_torque+95, 0, 1
+	MOVWF	_wmr__v_computed_torque+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+96, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+97, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+98, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	RLCF	_wmr__v_computed_torque+16, 0, 1
+	RRCF	_wmr__v_computed_torque+16, 1, 1
+	RRCF	_wmr__v_computed_torque+15, 1, 1
+	RRCF	_wmr__v_computed_torque+14, 1, 1
+	RRCF	_wmr__v_computed_torque+13, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 0, 1
+	RRCF	_wmr__v_computed_torque+16, 1, 1
+	RRCF	_wmr__v_computed_torque+15, 1, 1
+	RRCF	_wmr__v_computed_torque+14, 1, 1
+	RRCF	_wmr__v_computed_torque+13, 1, 1
+	MOVF	_wmr__v_computed_torque+13, 0, 1
+	ADDWF	_wmr__v_computed_torque+35, 1, 1
+	MOVF	_wmr__v_computed_torque+14, 0, 1
+	ADDWFC	_wmr__v_computed_torque+36, 1, 1
+	MOVF	_wmr__v_computed_torque+15, 0, 1
+	ADDWFC	_wmr__v_computed_torque+37, 1, 1
+	MOVF	_wmr__v_computed_torque+16, 0, 1
+	ADDWFC	_wmr__v_computed_torque+38, 1, 1
+	MOVLW	0x01
+	ADDWF	_wmr__v_computed_torque+103, 0, 1
+	MOVWF	_wmr__v_computed_torque+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+104, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+105, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+106, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	RLCF	_wmr__v_computed_torque+16, 0, 1
+	RRCF	_wmr__v_computed_torque+16, 1, 1
+	RRCF	_wmr__v_computed_torque+15, 1, 1
+	RRCF	_wmr__v_computed_torque+14, 1, 1
+	RRCF	_wmr__v_computed_torque+13, 1, 1
+	MOVF	_wmr__v_computed_torque+13, 0, 1
+	ADDWF	_wmr__v_computed_torque+35, 1, 1
+	MOVF	_wmr__v_computed_torque+14, 0, 1
+	ADDWFC	_wmr__v_computed_torque+36, 1, 1
+	MOVF	_wmr__v_computed_torque+15, 0, 1
+	ADDWFC	_wmr__v_computed_torque+37, 1, 1
+	MOVF	_wmr__v_computed_torque+16, 0, 1
+	ADDWFC	_wmr__v_computed_torque+38, 1, 1
+	MOVF	_wmr__v_computed_torque+99, 0, 1
+	ADDWF	_wmr__v_computed_torque+35, 1, 1
+	MOVF	_wmr__v_computed_torque+100, 0, 1
+	ADDWFC	_wmr__v_computed_torque+36, 1, 1
+	MOVF	_wmr__v_computed_torque+101, 0, 1
+	ADDWFC	_wmr__v_computed_torque+37, 1, 1
+	MOVF	_wmr__v_computed_torque+102, 0, 1
+	ADDWFC	_wmr__v_computed_torque+38, 1, 1
+; t23 (narrow): Q7, [-197, 197], err <= 0.0119
+	MOVLW	0x40
+	ADDWF	_wmr__v_computed_torque+36, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+37, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+38, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+69
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+70
+; t40 (mul32x16): Q21, [-197, 197], err <= 0.0123
+	MOVF	_wmr__v_computed_torque+91, 0, 1
+	MULWF	_wmr__v_computed_torque+69, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+2
+	MOVFF	0xFF4, _wmr__v_computed_torque+3
+	MOVF	_wmr__v_computed_torque+92, 0, 1
+	MULWF	_wmr__v_computed_torque+70, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+4
+	MOVFF	0xFF4, _wmr__v_computed_torque+5
+	MOVF	_wmr__v_computed_torque+94, 0, 1
+	MULWF	_wmr__v_computed_torque+70, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+6
+	MOVFF	0xFF4, _wmr__v_computed_torque+7
+	MOVF	_wmr__v_computed_torque+91, 0, 1
+	MULWF	_wmr__v_computed_torque+70, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+92, 0, 1
+	MULWF	_wmr__v_computed_torque+69, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+93, 0, 1
+	MULWF	_wmr__v_computed_torque+69, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+93, 0, 1
+	MULWF	_wmr__v_computed_torque+70, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+94, 0, 1
+	MULWF	_wmr__v_computed_torque+69, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	BTFSS	_wmr__v_computed_torque+94, 7, 1
+	BRA	wmr__computed_torque_M56
+	MOVF	_wmr__v_computed_torque+69, 0, 1
+	SUBWF	_wmr__v_computed_torque+6, 1, 1
+	MOVF	_wmr__v_computed_torque+70, 0, 1
+	SUBWFB	_wmr__v_computed_torque+7, 1, 1
+wmr__computed_torque_M56:
+	BTFSS	_wmr__v_computed_torque+70, 7, 1
+	BRA	wmr__computed_torque_M57
+	MOVF	_wmr__v_computed_torque+91, 0, 1
+	SUBWF	_wmr__v_computed_torque+4, 1, 1
+	MOVF	_wmr__v_computed_torque+92, 0, 1
+	SUBWFB	_wmr__v_computed_torque+5, 1, 1
+	MOVF	_wmr__v_computed_torque+93, 0, 1
+	SUBWFB	_wmr__v_computed_torque+6, 1, 1
+	MOVF	_wmr__v_computed_torque+94, 0, 1
+	SUBWFB	_wmr__v_computed_torque+7, 1, 1
+wmr__computed_torque_M57:
+	MOVLW	0x40
+	ADDWF	_wmr__v_computed_torque+3, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+4, 1, 1
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	RLCF	_wmr__v_computed_torque+3, 1, 1
+	RLCF	_wmr__v_computed_torque+4, 1, 1
+	RLCF	_wmr__v_computed_torque+5, 1, 1
+	RLCF	_wmr__v_computed_torque+6, 1, 1
+	RLCF	_wmr__v_computed_torque+7, 1, 1
+	MOVFF	_wmr__v_computed_torque+4, _wmr__v_computed_torque+51
+	MOVFF	_wmr__v_computed_torque+5, _wmr__v_computed_torque+52
+	MOVFF	_wmr__v_computed_torque+6, _wmr__v_computed_torque+53
+	MOVFF	_wmr__v_computed_torque+7, _wmr__v_computed_torque+54
+; t41 (add): Q21, [-394, 394], err <= 0.0247
+	MOVFF	_wmr__v_computed_torque+55, _wmr__v_computed_torque+39
+	MOVFF	_wmr__v_computed_torque+56, _wmr__v_computed_torque+40
+	MOVFF	_wmr__v_computed_torque+57, _wmr__v_computed_torque+41
+	MOVFF	_wmr__v_computed_torque+58, _wmr__v_computed_torque+42
+	MOVF	_wmr__v_computed_torque+51, 0, 1
+	ADDWF	_wmr__v_computed_torque+39, 1, 1
+	MOVF	_wmr__v_computed_torque+52, 0, 1
+	ADDWFC	_wmr__v_computed_torque+40, 1, 1
+	MOVF	_wmr__v_computed_torque+53, 0, 1
+	ADDWFC	_wmr__v_computed_torque+41, 1, 1
+	MOVF	_wmr__v_computed_torque+54, 0, 1
+	ADDWFC	_wmr__v_computed_torque+42, 1, 1
+; t42 (mul32x16): Q21, [-221.428, 221.428], err <= 0.0185
+	MOVF	_wmr__v_computed_torque+39, 0, 1
+	MULLW	0xF0
+	MOVFF	0xFF3, _wmr__v_computed_torque+2
+	MOVFF	0xFF4, _wmr__v_computed_torque+3
+	MOVF	_wmr__v_computed_torque+40, 0, 1
+	MULLW	0x47
+	MOVFF	0xFF3, _wmr__v_computed_torque+4
+	MOVFF	0xFF4, _wmr__v_computed_torque+5
+	MOVF	_wmr__v_computed_torque+42, 0, 1
+	MULLW	0x47
+	MOVFF	0xFF3, _wmr__v_computed_torque+6
+	MOVFF	0xFF4, _wmr__v_computed_torque+7
+	MOVF	_wmr__v_computed_torque+39, 0, 1
+	MULLW	0x47
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+40, 0, 1
+	MULLW	0xF0
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+41, 0, 1
+	MULLW	0xF0
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+41, 0, 1
+	MULLW	0x47
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+42, 0, 1
+	MULLW	0xF0
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	BTFSS	_wmr__v_computed_torque+42, 7, 1
+	BRA	wmr__computed_torque_M58
+	MOVLW	0xF0
+	SUBWF	_wmr__v_computed_torque+6, 1, 1
+	MOVLW	0x47
+	SUBWFB	_wmr__v_computed_torque+7, 1, 1
+wmr__computed_torque_M58:
+	MOVLW	0x40
+	ADDWF	_wmr__v_computed_torque+3, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+4, 1, 1
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	RLCF	_wmr__v_computed_torque+3, 1, 1
+	RLCF	_wmr__v_computed_torque+4, 1, 1
+	RLCF	_wmr__v_computed_torque+5, 1, 1
+	RLCF	_wmr__v_computed_torque+6, 1, 1
+	RLCF	_wmr__v_computed_torque+7, 1, 1
+	MOVFF	_wmr__v_computed_torque+4, _wmr__v_computed_torque+31
+	MOVFF	_wmr__v_computed_torque+5, _wmr__v_computed_torque+32
+	MOVFF	_wmr__v_computed_torque+6, _wmr__v_computed_torque+33
+	MOVFF	_wmr__v_computed_torque+7, _wmr__v_computed_torque+34
+; t43 (add): Q22, [-221.961, 221.961], err <= 0.0185
+	MOVLW	0x80
+	ADDWF	_wmr__v_computed_torque+47, 0, 1
+	MOVWF	_wmr__v_computed_torque+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+48, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+49, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+50, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	MOVFF	_wmr__v_computed_torque+14, _wmr__v_computed_torque+43
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+44
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+45
+	MOVLW	0x00
+	BTFSC	_wmr__v_computed_torque+16, 7, 1
+	MOVLW	0xFF
+	MOVWF	_wmr__v_computed_torque+46, 1
+	MOVFF	_wmr__v_computed_torque+31, _wmr__v_computed_torque+13
+	MOVFF	_wmr__v_computed_torque+32, _wmr__v_computed_torque+14
+	MOVFF	_wmr__v_computed_torque+33, _wmr__v_computed_torque+15
+	MOVFF	_wmr__v_computed_torque+34, _wmr__v_computed_torque+16
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+13, 1, 1
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	MOVF	_wmr__v_computed_torque+13, 0, 1
+	ADDWF	_wmr__v_computed_torque+43, 1, 1
+	MOVF	_wmr__v_computed_torque+14, 0, 1
+	ADDWFC	_wmr__v_computed_torque+44, 1, 1
+	MOVF	_wmr__v_computed_torque+15, 0, 1
+	ADDWFC	_wmr__v_computed_torque+45, 1, 1
+	MOVF	_wmr__v_computed_torque+16, 0, 1
+	ADDWFC	_wmr__v_computed_torque+46, 1, 1
+; t24 (mul32x16): Q21, [-197, 197], err <= 0.0123
+	MOVF	_wmr__v_computed_torque+77, 0, 1
+	MULWF	_wmr__v_computed_torque+69, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+2
+	MOVFF	0xFF4, _wmr__v_computed_torque+3
+	MOVF	_wmr__v_computed_torque+78, 0, 1
+	MULWF	_wmr__v_computed_torque+70, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+4
+	MOVFF	0xFF4, _wmr__v_computed_torque+5
+	MOVF	_wmr__v_computed_torque+80, 0, 1
+	MULWF	_wmr__v_computed_torque+70, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+6
+	MOVFF	0xFF4, _wmr__v_computed_torque+7
+	MOVF	_wmr__v_computed_torque+77, 0, 1
+	MULWF	_wmr__v_computed_torque+70, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+78, 0, 1
+	MULWF	_wmr__v_computed_torque+69, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+79, 0, 1
+	MULWF	_wmr__v_computed_torque+69, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+79, 0, 1
+	MULWF	_wmr__v_computed_torque+70, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+80, 0, 1
+	MULWF	_wmr__v_computed_torque+69, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	BTFSS	_wmr__v_computed_torque+80, 7, 1
+	BRA	wmr__computed_torque_M59
+	MOVF	_wmr__v_computed_torque+69, 0, 1
+	SUBWF	_wmr__v_computed_torque+6, 1, 1
+	MOVF	_wmr__v_computed_torque+70, 0, 1
+	SUBWFB	_wmr__v_computed_torque+7, 1, 1
+wmr__computed_torque_M59:
+	BTFSS	_wmr__v_computed_torque+70, 7, 1
+	BRA	wmr__computed_torque_M60
+	MOVF	_wmr__v_computed_torque+77, 0, 1
+	SUBWF	_wmr__v_computed_torque+4, 1, 1
+	MOVF	_wmr__v_computed_torque+78, 0, 1
+	SUBWFB	_wmr__v_computed_torque+5, 1, 1
+	MOVF	_wmr__v_computed_torque+79, 0, 1
+	SUBWFB	_wmr__v_computed_torque+6, 1, 1
+	MOVF	_wmr__v_computed_torque+80, 0, 1
+	SUBWFB	_wmr__v_computed_torque+7, 1, 1
+wmr__computed_torque_M60:
+	MOVLW	0x40
+	ADDWF	_wmr__v_computed_torque+3, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+4, 1, 1
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	RLCF	_wmr__v_computed_torque+3, 1, 1
+	RLCF	_wmr__v_computed_torque+4, 1, 1
+	RLCF	_wmr__v_computed_torque+5, 1, 1
+	RLCF	_wmr__v_computed_torque+6, 1, 1
+	RLCF	_wmr__v_computed_torque+7, 1, 1
+	MOVFF	_wmr__v_computed_torque+4, _wmr__v_computed_torque+87
+	MOVFF	_wmr__v_computed_torque+5, _wmr__v_computed_torque+88
+	MOVFF	_wmr__v_computed_torque+6, _wmr__v_computed_torque+89
+	MOVFF	_wmr__v_computed_torque+7, _wmr__v_computed_torque+90
+; t25 (add): Q22, [-197, 197], err <= 0.0123
+	MOVFF	_wmr__v_computed_torque+87, _wmr__v_computed_torque+13
+	MOVFF	_wmr__v_computed_torque+88, _wmr__v_computed_torque+14
+	MOVFF	_wmr__v_computed_torque+89, _wmr__v_computed_torque+15
+	MOVFF	_wmr__v_computed_torque+90, _wmr__v_computed_torque+16
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+13, 1, 1
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	MOVFF	_wmr__v_computed_torque+13, _wmr__v_computed_torque+95
+	MOVFF	_wmr__v_computed_torque+14, _wmr__v_computed_torque+96
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+97
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+98
+; t26 (mul32x16): Q22, [-175.33, 175.33], err <= 0.0139
+	MOVF	_wmr__v_computed_torque+95, 0, 1
+	MULLW	0xEC
+	MOVFF	0xFF3, _wmr__v_computed_torque+2
+	MOVFF	0xFF4, _wmr__v_computed_torque+3
+	MOVF	_wmr__v_computed_torque+96, 0, 1
+	MULLW	0x71
+	MOVFF	0xFF3, _wmr__v_computed_torque+4
+	MOVFF	0xFF4, _wmr__v_computed_torque+5
+	MOVF	_wmr__v_computed_torque+98, 0, 1
+	MULLW	0x71
+	MOVFF	0xFF3, _wmr__v_computed_torque+6
+	MOVFF	0xFF4, _wmr__v_computed_torque+7
+	MOVF	_wmr__v_computed_torque+95, 0, 1
+	MULLW	0x71
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+96, 0, 1
+	MULLW	0xEC
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+97, 0, 1
+	MULLW	0xEC
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+97, 0, 1
+	MULLW	0x71
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+98, 0, 1
+	MULLW	0xEC
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	BTFSS	_wmr__v_computed_torque+98, 7, 1
+	BRA	wmr__computed_torque_M61
+	MOVLW	0xEC
+	SUBWF	_wmr__v_computed_torque+6, 1, 1
+	MOVLW	0x71
+	SUBWFB	_wmr__v_computed_torque+7, 1, 1
+wmr__computed_torque_M61:
+	MOVLW	0x40
+	ADDWF	_wmr__v_computed_torque+3, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+4, 1, 1
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	RLCF	_wmr__v_computed_torque+3, 1, 1
+	RLCF	_wmr__v_computed_torque+4, 1, 1
+	RLCF	_wmr__v_computed_torque+5, 1, 1
+	RLCF	_wmr__v_computed_torque+6, 1, 1
+	RLCF	_wmr__v_computed_torque+7, 1, 1
+	MOVFF	_wmr__v_computed_torque+4, _wmr__v_computed_torque+103
+	MOVFF	_wmr__v_computed_torque+5, _wmr__v_computed_torque+104
+	MOVFF	_wmr__v_computed_torque+6, _wmr__v_computed_torque+105
+	MOVFF	_wmr__v_computed_torque+7, _wmr__v_computed_torque+106
+; t44 (mul16): Q29, [-0.533333, 0.533333], err <= 2.44e-05
+	MOVF	_wmr__v_computed_torque+83, 0, 1
+	MULLW	0x44
+	MOVFF	0xFF3, _wmr__v_computed_torque+99
+	MOVFF	0xFF4, _wmr__v_computed_torque+100
+	MOVF	_wmr__v_computed_torque+84, 0, 1
+	MULLW	0x44
+	MOVFF	0xFF3, _wmr__v_computed_torque+101
+	MOVFF	0xFF4, _wmr__v_computed_torque+102
+	MOVF	_wmr__v_computed_torque+83, 0, 1
+	MULLW	0x44
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+100, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+101, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+102, 1, 1
+	MOVF	_wmr__v_computed_torque+84, 0, 1
+	MULLW	0x44
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+100, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+101, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+102, 1, 1
+	BTFSS	_wmr__v_computed_torque+84, 7, 1
+	BRA	wmr__computed_torque_M62
+	MOVLW	0x44
+	SUBWF	_wmr__v_computed_torque+101, 1, 1
+	MOVLW	0x44
+	SUBWFB	_wmr__v_computed_torque+102, 1, 1
+wmr__computed_torque_M62:
+; t45 (mul32x16): Q21, [-197, 197], err <= 0.0123
+	MOVF	_wmr__v_computed_torque+91, 0, 1
+	MULWF	_wmr__v_computed_torque+73, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+2
+	MOVFF	0xFF4, _wmr__v_computed_torque+3
+	MOVF	_wmr__v_computed_torque+92, 0, 1
+	MULWF	_wmr__v_computed_torque+74, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+4
+	MOVFF	0xFF4, _wmr__v_computed_torque+5
+	MOVF	_wmr__v_computed_torque+94, 0, 1
+	MULWF	_wmr__v_computed_torque+74, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+6
+	MOVFF	0xFF4, _wmr__v_computed_torque+7
+	MOVF	_wmr__v_computed_torque+91, 0, 1
+	MULWF	_wmr__v_computed_torque+74, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+92, 0, 1
+	MULWF	_wmr__v_computed_torque+73, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+93, 0, 1
+	MULWF	_wmr__v_computed_torque+73, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+93, 0, 1
+	MULWF	_wmr__v_computed_torque+74, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+94, 0, 1
+	MULWF	_wmr__v_computed_torque+73, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	BTFSS	_wmr__v_computed_torque+94, 7, 1
+	BRA	wmr__computed_torque_M63
+	MOVF	_wmr__v_computed_torque+73, 0, 1
+	SUBWF	_wmr__v_computed_torque+6, 1, 1
+	MOVF	_wmr__v_computed_torque+74, 0, 1
+	SUBWFB	_wmr__v_computed_torque+7, 1, 1
+wmr__computed_torque_M63:
+	BTFSS	_wmr__v_computed_torque+74, 7, 1
+	BRA	wmr__computed_torque_M64
+	MOVF	_wmr__v_computed_torque+91, 0, 1
+	SUBWF	_wmr__v_computed_torque+4, 1, 1
+	MOVF	_wmr__v_computed_torque+92, 0, 1
+	SUBWFB	_wmr__v_computed_torque+5, 1, 1
+	MOVF	_wmr__v_computed_torque+93, 0, 1
+	SUBWFB	_wmr__v_computed_torque+6, 1, 1
+	MOVF	_wmr__v_computed_torque+94, 0, 1
+	SUBWFB	_wmr__v_computed_torque+7, 1, 1
+wmr__computed_torque_M64:
+	MOVLW	0x40
+	ADDWF	_wmr__v_computed_torque+3, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+4, 1, 1
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	RLCF	_wmr__v_computed_torque+3, 1, 1
+	RLCF	_wmr__v_computed_torque+4, 1, 1
+	RLCF	_wmr__v_computed_torque+5, 1, 1
+	RLCF	_wmr__v_computed_torque+6, 1, 1
+	RLCF	_wmr__v_computed_torque+7, 1, 1
+	MOVFF	_wmr__v_computed_torque+4, _wmr__v_computed_torque+35
+	MOVFF	_wmr__v_computed_torque+5, _wmr__v_computed_torque+36
+	MOVFF	_wmr__v_computed_torque+6, _wmr__v_computed_torque+37
+	MOVFF	_wmr__v_computed_torque+7, _wmr__v_computed_torque+38
+; t46 (add): Q22, [-197, 197], err <= 0.0123
+	MOVFF	_wmr__v_computed_torque+35, _wmr__v_computed_torque+13
+	MOVFF	_wmr__v_computed_torque+36, _wmr__v_computed_torque+14
+	MOVFF	_wmr__v_computed_torque+37, _wmr__v_computed_torque+15
+	MOVFF	_wmr__v_computed_torque+38, _wmr__v_computed_torque+16
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+13, 1, 1
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	MOVFF	_wmr__v_computed_torque+13, _wmr__v_computed_torque+55
+	MOVFF	_wmr__v_computed_torque+14, _wmr__v_computed_torque+56
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+57
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+58
+; t47 (mul32x16): Q22, [-175.33, 175.33], err <= 0.0139
+	MOVF	_wmr__v_computed_torque+55, 0, 1
+	MULLW	0xEC
+	MOVFF	0xFF3, _wmr__v_computed_torque+2
+	MOVFF	0xFF4, _wmr__v_computed_torque+3
+	MOVF	_wmr__v_computed_torque+56, 0, 1
+	MULLW	0x71
+	MOVFF	0xFF3, _wmr__v_computed_torque+4
+	MOVFF	0xFF4, _wmr__v_computed_torque+5
+	MOVF	_wmr__v_computed_torque+58, 0, 1
+	MULLW	0x71
+	MOVFF	0xFF3, _wmr__v_computed_torque+6
+	MOVFF	0xFF4, _wmr__v_computed_torque+7
+	MOVF	_wmr__v_computed_torque+55, 0, 1
+	MULLW	0x71
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+56, 0, 1
+	MULLW	0xEC
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+57, 0, 1
+	MULLW	0xEC
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+57, 0, 1
+	MULLW	0x71
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	MOVF	_wmr__v_computed_torque+58, 0, 1
+	MULLW	0xEC
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	BTFSS	_wmr__v_computed_torque+58, 7, 1
+	BRA	wmr__computed_torque_M65
+	MOVLW	0xEC
+	SUBWF	_wmr__v_computed_torque+6, 1, 1
+	MOVLW	0x71
+	SUBWFB	_wmr__v_computed_torque+7, 1, 1
+wmr__computed_torque_M65:
+	MOVLW	0x40
+	ADDWF	_wmr__v_computed_torque+3, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+4, 1, 1
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	ADDWFC	_wmr__v_computed_torque+7, 1, 1
+	RLCF	_wmr__v_computed_torque+3, 1, 1
+	RLCF	_wmr__v_computed_torque+4, 1, 1
+	RLCF	_wmr__v_computed_torque+5, 1, 1
+	RLCF	_wmr__v_computed_torque+6, 1, 1
+	RLCF	_wmr__v_computed_torque+7, 1, 1
+	MOVFF	_wmr__v_computed_torque+4, _wmr__v_computed_torque+51
+	MOVFF	_wmr__v_computed_torque+5, _wmr__v_computed_torque+52
+	MOVFF	_wmr__v_computed_torque+6, _wmr__v_computed_torque+53
+	MOVFF	_wmr__v_computed_torque+7, _wmr__v_computed_torque+54
+; t48 (add): Q20, [-573.155, 573.155], err <= 0.0463
+	MOVLW	0x02
+	ADDWF	_wmr__v_computed_torque+43, 0, 1
+	MOVWF	_wmr__v_computed_torque+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+44, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+45, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+46, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	RLCF	_wmr__v_computed_torque+16, 0, 1
+	RRCF	_wmr__v_computed_torque+16, 1, 1
+	RRCF	_wmr__v_computed_torque+15, 1, 1
+	RRCF	_wmr__v_computed_torque+14, 1, 1
+	RRCF	_wmr__v_computed_torque+13, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 0, 1
+	RRCF	_wmr__v_computed_torque+16, 1, 1
+	RRCF	_wmr__v_computed_torque+15, 1, 1
+	RRCF	_wmr__v_computed_torque+14, 1, 1
+	RRCF	_wmr__v_computed_torque+13, 1, 1
+	MOVFF	_wmr__v_computed_torque+13, _wmr__v_computed_torque+47
+	MOVFF	_wmr__v_computed_torque+14, _wmr__v_computed_torque+48
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+49
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+50
+	MOVFF	_wmr__v_computed_torque+47, _wmr__v_computed_torque+39
+	MOVFF	_wmr__v_computed_torque+48, _wmr__v_computed_torque+40
+	MOVFF	_wmr__v_computed_torque+49, _wmr__v_computed_torque+41
+	MOVFF	_wmr__v_computed_torque+50, _wmr__v_computed_torque+42
+	MOVLW	0x02
+	ADDWF	_wmr__v_computed_torque+103, 0, 1
+	MOVWF	_wmr__v_computed_torque+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+104, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+105, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+106, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	RLCF	_wmr__v_computed_torque+16, 0, 1
+	RRCF	_wmr__v_computed_torque+16, 1, 1
+	RRCF	_wmr__v_computed_torque+15, 1, 1
+	RRCF	_wmr__v_computed_torque+14, 1, 1
+	RRCF	_wmr__v_computed_torque+13, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 0, 1
+	RRCF	_wmr__v_computed_torque+16, 1, 1
+	RRCF	_wmr__v_computed_torque+15, 1, 1
+	RRCF	_wmr__v_computed_torque+14, 1, 1
+	RRCF	_wmr__v_computed_torque+13, 1, 1
+	MOVFF	_wmr__v_computed_torque+13, _wmr__v_computed_torque+31
+	MOVFF	_wmr__v_computed_torque+14, _wmr__v_computed_torque+32
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+33
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+34
+	MOVF	_wmr__v_computed_torque+31, 0, 1
+	SUBWF	_wmr__v_computed_torque+39, 1, 1
+	MOVF	_wmr__v_computed_torque+32, 0, 1
+	SUBWFB	_wmr__v_computed_torque+40, 1, 1
+	MOVF	_wmr__v_computed_torque+33, 0, 1
+	SUBWFB	_wmr__v_computed_torque+41, 1, 1
+	MOVF	_wmr__v_computed_torque+34, 0, 1
+	SUBWFB	_wmr__v_computed_torque+42, 1, 1
+	MOVLW	0x01
+	ADDWF	_wmr__v_computed_torque+100, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+101, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+102, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	RLCF	_wmr__v_computed_torque+16, 0, 1
+	RRCF	_wmr__v_computed_torque+16, 1, 1
+	RRCF	_wmr__v_computed_torque+15, 1, 1
+	RRCF	_wmr__v_computed_torque+14, 1, 1
+	MOVFF	_wmr__v_computed_torque+14, _wmr__v_computed_torque+77
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+78
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+79
+	MOVF	_wmr__v_computed_torque+77, 0, 1
+	ADDWF	_wmr__v_computed_torque+39, 1, 1
+	MOVF	_wmr__v_computed_torque+78, 0, 1
+	ADDWFC	_wmr__v_computed_torque+40, 1, 1
+	MOVF	_wmr__v_computed_torque+79, 0, 1
+	ADDWFC	_wmr__v_computed_torque+41, 1, 1
+	MOVLW	0x00
+	BTFSC	_wmr__v_computed_torque+79, 7, 1
+	MOVLW	0xFF
+	ADDWFC	_wmr__v_computed_torque+42, 1, 1
+	MOVLW	0x02
+	ADDWF	_wmr__v_computed_torque+51, 0, 1
+	MOVWF	_wmr__v_computed_torque+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+52, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+53, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+54, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	RLCF	_wmr__v_computed_torque+16, 0, 1
+	RRCF	_wmr__v_computed_torque+16, 1, 1
+	RRCF	_wmr__v_computed_torque+15, 1, 1
+	RRCF	_wmr__v_computed_torque+14, 1, 1
+	RRCF	_wmr__v_computed_torque+13, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 0, 1
+	RRCF	_wmr__v_computed_torque+16, 1, 1
+	RRCF	_wmr__v_computed_torque+15, 1, 1
+	RRCF	_wmr__v_computed_torque+14, 1, 1
+	RRCF	_wmr__v_computed_torque+13, 1, 1
+	MOVFF	_wmr__v_computed_torque+13, _wmr__v_computed_torque+87
+	MOVFF	_wmr__v_computed_torque+14, _wmr__v_computed_torque+88
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+89
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+90
+	MOVF	_wmr__v_computed_torque+87, 0, 1
+	ADDWF	_wmr__v_computed_torque+39, 1, 1
+	MOVF	_wmr__v_computed_torque+88, 0, 1
+	ADDWFC	_wmr__v_computed_torque+40, 1, 1
+	MOVF	_wmr__v_computed_torque+89, 0, 1
+	ADDWFC	_wmr__v_computed_torque+41, 1, 1
+	MOVF	_wmr__v_computed_torque+90, 0, 1
+	ADDWFC	_wmr__v_computed_torque+42, 1, 1
+; t49 (add): Q20, [-573.155, 573.155], err <= 0.0463
+	MOVFF	_wmr__v_computed_torque+77, _wmr__v_computed_torque+95
+	MOVFF	_wmr__v_computed_torque+78, _wmr__v_computed_torque+96
+	MOVFF	_wmr__v_computed_torque+79, _wmr__v_computed_torque+97
+	MOVLW	0x00
+	BTFSC	_wmr__v_computed_torque+79, 7, 1
+	MOVLW	0xFF
+	MOVWF	_wmr__v_computed_torque+98, 1
+	MOVF	_wmr__v_computed_torque+47, 0, 1
+	SUBWF	_wmr__v_computed_torque+95, 1, 1
+	MOVF	_wmr__v_computed_torque+48, 0, 1
+	SUBWFB	_wmr__v_computed_torque+96, 1, 1
+	MOVF	_wmr__v_computed_torque+49, 0, 1
+	SUBWFB	_wmr__v_computed_torque+97, 1, 1
+	MOVF	_wmr__v_computed_torque+50, 0, 1
+	SUBWFB	_wmr__v_computed_torque+98, 1, 1
+	MOVF	_wmr__v_computed_torque+31, 0, 1
+	SUBWF	_wmr__v_computed_torque+95, 1, 1
+	MOVF	_wmr__v_computed_torque+32, 0, 1
+	SUBWFB	_wmr__v_computed_torque+96, 1, 1
+	MOVF	_wmr__v_computed_torque+33, 0, 1
+	SUBWFB	_wmr__v_computed_torque+97, 1, 1
+	MOVF	_wmr__v_computed_torque+34, 0, 1
+	SUBWFB	_wmr__v_computed_torque+98, 1, 1
+	MOVF	_wmr__v_computed_torque+87, 0, 1
+	ADDWF	_wmr__v_computed_torque+95, 1, 1
+	MOVF	_wmr__v_computed_torque+88, 0, 1
+	ADDWFC	_wmr__v_computed_torque+96, 1, 1
+	MOVF	_wmr__v_computed_torque+89, 0, 1
+	ADDWFC	_wmr__v_computed_torque+97, 1, 1
+	MOVF	_wmr__v_computed_torque+90, 0, 1
+	ADDWFC	_wmr__v_computed_torque+98, 1, 1
+; tau[0] (store): Q5, err <= 0.0619
+	MOVLW	0x40
+	ADDWF	_wmr__v_computed_torque+40, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+41, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+42, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+2
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+3
+	MOVLW	0x80
+	SUBWF	_wmr__v_computed_torque+2, 0, 1
+	MOVF	_wmr__v_computed_torque+3, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0x7F
+	SUBWFB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M67
+	MOVLW	0x80
+	MOVWF	_wmr__v_computed_torque+2, 1
+	SETF	_wmr__v_computed_torque+3, 1
+	BRA	wmr__computed_torque_M66
+wmr__computed_torque_M67:
+	MOVF	_wmr__v_computed_torque+2, 0, 1
+	SUBLW	0x80
+	MOVF	_wmr__v_computed_torque+3, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0x80
+	SUBFWB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M66
+	MOVLW	0x80
+	MOVWF	_wmr__v_computed_torque+2, 1
+	CLRF	_wmr__v_computed_torque+3, 1
+wmr__computed_torque_M66:
+	MOVFF	0xFE4, 0xFE9
+	MOVFF	0xFE4, 0xFEA
+	MOVFF	_wmr__v_computed_torque+2, 0xFEE
+	MOVFF	_wmr__v_computed_torque+3, 0xFEE
+; tau[1] (store): Q5, err <= 0.0619
+	MOVLW	0x40
+	ADDWF	_wmr__v_computed_torque+96, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+97, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+98, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+2
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+3
+	MOVLW	0x80
+	SUBWF	_wmr__v_computed_torque+2, 0, 1
+	MOVF	_wmr__v_computed_torque+3, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0x7F
+	SUBWFB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M69
+	MOVLW	0x80
+	MOVWF	_wmr__v_computed_torque+2, 1
+	SETF	_wmr__v_computed_torque+3, 1
+	BRA	wmr__computed_torque_M68
+wmr__computed_torque_M69:
+	MOVF	_wmr__v_computed_torque+2, 0, 1
+	SUBLW	0x80
+	MOVF	_wmr__v_computed_torque+3, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0x80
+	SUBFWB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M68
+	MOVLW	0x80
+	MOVWF	_wmr__v_computed_torque+2, 1
+	CLRF	_wmr__v_computed_torque+3, 1
+wmr__computed_torque_M68:
+	MOVFF	_wmr__v_computed_torque+2, 0xFEE
+	MOVFF	_wmr__v_computed_torque+3, 0xFEE
+	MOVLW	0x0E
+	SUBWF	0xFE1, 1, 0
+	MOVFF	_wmr__v_computed_torque+0, 0xFE0
+	RETURN
+_wmr__sin_computed_torque:
+	MOVF	_wmr__v_computed_torque+27, 0, 1
+	ADDLW	0x19
+	ADDLW	0xCE
+	BNC	wmr__computed_torque_M70
+	MOVF	_wmr__v_computed_torque+24, 0, 1
+	SUBLW	0x54
+	MOVLW	0xFB
+	SUBFWB	_wmr__v_computed_torque+25, 0, 1
+	MOVLW	0x21
+	SUBFWB	_wmr__v_computed_torque+26, 0, 1
+	MOVF	_wmr__v_computed_torque+27, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0x99
+	SUBFWB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M71
+	MOVLW	0xA9
+	SUBWF	_wmr__v_computed_torque+24, 1, 1
+	MOVLW	0xF6
+	SUBWFB	_wmr__v_computed_torque+25, 1, 1
+	MOVLW	0x43
+	SUBWFB	_wmr__v_computed_torque+26, 1, 1
+	MOVLW	0x32
+	SUBWFB	_wmr__v_computed_torque+27, 1, 1
+	BRA	wmr__computed_torque_M70
+wmr__computed_torque_M71:
+	MOVLW	0xAC
+	SUBWF	_wmr__v_computed_torque+24, 0, 1
+	MOVLW	0x04
+	SUBWFB	_wmr__v_computed_torque+25, 0, 1
+	MOVLW	0xDE
+	SUBWFB	_wmr__v_computed_torque+26, 0, 1
+	MOVF	_wmr__v_computed_torque+27, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0x66
+	SUBWFB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M70
+	MOVLW	0xA9
+	ADDWF	_wmr__v_computed_torque+24, 1, 1
+	MOVLW	0xF6
+	ADDWFC	_wmr__v_computed_torque+25, 1, 1
+	MOVLW	0x43
+	ADDWFC	_wmr__v_computed_torque+26, 1, 1
+	MOVLW	0x32
+	ADDWFC	_wmr__v_computed_torque+27, 1, 1
+wmr__computed_torque_M70:
+	CLRF	_wmr__v_computed_torque+28, 1
+	BTFSS	_wmr__v_computed_torque+27, 7, 1
+	BRA	wmr__computed_torque_M72
+	SETF	_wmr__v_computed_torque+28, 1
+	COMF	_wmr__v_computed_torque+24, 1, 1
+	COMF	_wmr__v_computed_torque+25, 1, 1
+	COMF	_wmr__v_computed_torque+26, 1, 1
+	COMF	_wmr__v_computed_torque+27, 1, 1
+	INCF	_wmr__v_computed_torque+24, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+25, 1, 1
+	ADDWFC	_wmr__v_computed_torque+26, 1, 1
+	ADDWFC	_wmr__v_computed_torque+27, 1, 1
+wmr__computed_torque_M72:
+	MOVF	_wmr__v_computed_torque+27, 0, 1
+	ADDLW	0x80
+	ADDLW	0x74
+	BNC	wmr__computed_torque_M73
+	MOVF	_wmr__v_computed_torque+24, 0, 1
+	SUBLW	0xAA
+	MOVLW	0xFD
+	SUBFWB	_wmr__v_computed_torque+25, 0, 1
+	MOVLW	0x90
+	SUBFWB	_wmr__v_computed_torque+26, 0, 1
+	MOVF	_wmr__v_computed_torque+27, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_computed_torque+1, 1
+	MOVLW	0x8C
+	SUBFWB	_wmr__v_computed_torque+1, 0, 1
+	BC	wmr__computed_torque_M73
+	MOVF	_wmr__v_computed_torque+24, 0, 1
+	SUBLW	0x54
+	MOVWF	_wmr__v_computed_torque+24, 1
+	MOVLW	0xFB
+	SUBFWB	_wmr__v_computed_torque+25, 1, 1
+	MOVLW	0x21
+	SUBFWB	_wmr__v_computed_torque+26, 1, 1
+	MOVLW	0x19
+	SUBFWB	_wmr__v_computed_torque+27, 1, 1
+wmr__computed_torque_M73:
+	BCF	0xFD8, 0, 0
+	RRCF	_wmr__v_computed_torque+27, 0, 1
+	MOVWF	_wmr__v_computed_torque+30, 1
+	RRCF	_wmr__v_computed_torque+26, 0, 1
+	ANDLW	0xFC
+	ADDLW	LOW(_wmr_sin_table)
+	MOVWF	0xFF6, 0
+	MOVLW	HIGH(_wmr_sin_table)
+	ADDWFC	_wmr__v_computed_torque+30, 0, 1
+	MOVWF	0xFF7, 0
+	CLRF	0xFF8, 0
+	MOVLW	UPPER(_wmr_sin_table)
+	ADDWFC	0xFF8, 1, 0
+	TBLRD*+
+	MOVFF	0xFF5, _wmr__v_computed_torque+13
+	TBLRD*+
+	MOVFF	0xFF5, _wmr__v_computed_torque+14
+	TBLRD*+
+	MOVFF	0xFF5, _wmr__v_computed_torque+15
+	TBLRD*+
+	MOVFF	0xFF5, _wmr__v_computed_torque+16
+	TBLRD*+
+	MOVFF	0xFF5, _wmr__v_computed_torque+17
+	TBLRD*+
+	MOVFF	0xFF5, _wmr__v_computed_torque+18
+	TBLRD*+
+	MOVFF	0xFF5, _wmr__v_computed_torque+19
+	TBLRD*+
+	MOVFF	0xFF5, _wmr__v_computed_torque+20
+	MOVF	_wmr__v_computed_torque+13, 0, 1
+	SUBWF	_wmr__v_computed_torque+17, 1, 1
+	MOVF	_wmr__v_computed_torque+14, 0, 1
+	SUBWFB	_wmr__v_computed_torque+18, 1, 1
+	MOVF	_wmr__v_computed_torque+15, 0, 1
+	SUBWFB	_wmr__v_computed_torque+19, 1, 1
+	MOVF	_wmr__v_computed_torque+16, 0, 1
+	SUBWFB	_wmr__v_computed_torque+20, 1, 1
+	SWAPF	_wmr__v_computed_torque+24, 0, 1
+	ANDLW	0x0F
+	MOVWF	_wmr__v_computed_torque+29, 1
+	SWAPF	_wmr__v_computed_torque+25, 0, 1
+	ANDLW	0xF0
+	IORWF	_wmr__v_computed_torque+29, 1, 1
+	SWAPF	_wmr__v_computed_torque+25, 0, 1
+	ANDLW	0x0F
+	MOVWF	_wmr__v_computed_torque+30, 1
+	SWAPF	_wmr__v_computed_torque+26, 0, 1
+	ANDLW	0x70
+	IORWF	_wmr__v_computed_torque+30, 1, 1
+	CLRF	_wmr__v_computed_torque+6, 1
+	MOVF	_wmr__v_computed_torque+17, 0, 1
+	MULWF	_wmr__v_computed_torque+29, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+2
+	MOVFF	0xFF4, _wmr__v_computed_torque+3
+	MOVF	_wmr__v_computed_torque+18, 0, 1
+	MULWF	_wmr__v_computed_torque+30, 1
+	MOVFF	0xFF3, _wmr__v_computed_torque+4
+	MOVFF	0xFF4, _wmr__v_computed_torque+5
+	MOVF	_wmr__v_computed_torque+17, 0, 1
+	MULWF	_wmr__v_computed_torque+30, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	MOVF	_wmr__v_computed_torque+18, 0, 1
+	MULWF	_wmr__v_computed_torque+29, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	MOVF	_wmr__v_computed_torque+19, 0, 1
+	MULWF	_wmr__v_computed_torque+29, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	MOVF	_wmr__v_computed_torque+19, 0, 1
+	MULWF	_wmr__v_computed_torque+30, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_computed_torque+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	BTFSS	_wmr__v_computed_torque+19, 7, 1
+	BRA	wmr__computed_torque_M74
+	MOVF	_wmr__v_computed_torque+29, 0, 1
+	SUBWF	_wmr__v_computed_torque+5, 1, 1
+	MOVF	_wmr__v_computed_torque+30, 0, 1
+	SUBWFB	_wmr__v_computed_torque+6, 1, 1
+wmr__computed_torque_M74:
+	MOVLW	0x40
+	ADDWF	_wmr__v_computed_torque+3, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+4, 1, 1
+	ADDWFC	_wmr__v_computed_torque+5, 1, 1
+	ADDWFC	_wmr__v_computed_torque+6, 1, 1
+	MOVLW	0x00
+	BTFSC	_wmr__v_computed_torque+6, 7, 1
+	MOVLW	0xFF
+	MOVWF	_wmr__v_computed_torque+7, 1
+	RLCF	_wmr__v_computed_torque+3, 1, 1
+	RLCF	_wmr__v_computed_torque+4, 1, 1
+	RLCF	_wmr__v_computed_torque+5, 1, 1
+	RLCF	_wmr__v_computed_torque+6, 1, 1
+	RLCF	_wmr__v_computed_torque+7, 1, 1
+	MOVFF	_wmr__v_computed_torque+4, _wmr__v_computed_torque+24
+	MOVFF	_wmr__v_computed_torque+5, _wmr__v_computed_torque+25
+	MOVFF	_wmr__v_computed_torque+6, _wmr__v_computed_torque+26
+	MOVFF	_wmr__v_computed_torque+7, _wmr__v_computed_torque+27
+	MOVF	_wmr__v_computed_torque+13, 0, 1
+	ADDWF	_wmr__v_computed_torque+24, 1, 1
+	MOVF	_wmr__v_computed_torque+14, 0, 1
+	ADDWFC	_wmr__v_computed_torque+25, 1, 1
+	MOVF	_wmr__v_computed_torque+15, 0, 1
+	ADDWFC	_wmr__v_computed_torque+26, 1, 1
+	MOVF	_wmr__v_computed_torque+16, 0, 1
+	ADDWFC	_wmr__v_computed_torque+27, 1, 1
+	BTFSS	_wmr__v_computed_torque+28, 0, 1
+	BRA	wmr__computed_torque_M75
+	COMF	_wmr__v_computed_torque+24, 1, 1
+	COMF	_wmr__v_computed_torque+25, 1, 1
+	COMF	_wmr__v_computed_torque+26, 1, 1
+	COMF	_wmr__v_computed_torque+27, 1, 1
+	INCF	_wmr__v_computed_torque+24, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+25, 1, 1
+	ADDWFC	_wmr__v_computed_torque+26, 1, 1
+	ADDWFC	_wmr__v_computed_torque+27, 1, 1
+wmr__computed_torque_M75:
+	RETURN	0
+    __endasm;
+}
+#pragma restore
+
+/* odometry: 25 IR ops: 8 add, 1 cos, 5 load, 1 mul16, 4 mul32x16, 2 narrow, 1 sin, 3 store; 1414 lines of assembly */
+int16_t wmr__v_odometry[35];
+#pragma save
+#pragma disable_warning 85
+void wmr_odometry(WMR_DATA const int32_t q[3], WMR_DATA const int16_t dtheta[2], WMR_DATA int32_t q_next[3]) __naked
+{
+    __asm
+	MOVFF	0xFE0, _wmr__v_odometry+0
+	BANKSEL	_wmr__v_odometry
+; a_q_0 (load): Q22, [-12, 12], err <= 0
+	MOVFF	0xFE4, 0xFE9
+	MOVFF	0xFE4, 0xFEA
+	MOVFF	0xFEE, _wmr__v_odometry+31
+	MOVFF	0xFEE, _wmr__v_odometry+32
+	MOVFF	0xFEE, _wmr__v_odometry+33
+	MOVFF	0xFEE, _wmr__v_odometry+34
+	MOVF	_wmr__v_odometry+34, 0, 1
+	ADDLW	0x02
+	ADDLW	0xFB
+	BNC	wmr__odometry_M1
+	MOVLW	0x00
+	SUBWF	_wmr__v_odometry+31, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_odometry+32, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_odometry+33, 0, 1
+	MOVF	_wmr__v_odometry+34, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_odometry+1, 1
+	MOVLW	0x7D
+	SUBWFB	_wmr__v_odometry+1, 0, 1
+	BC	wmr__odometry_M2
+	CLRF	_wmr__v_odometry+31, 1
+	CLRF	_wmr__v_odometry+32, 1
+	CLRF	_wmr__v_odometry+33, 1
+	MOVLW	0xFD
+	MOVWF	_wmr__v_odometry+34, 1
+	BRA	wmr__odometry_M1
+wmr__odometry_M2:
+	MOVF	_wmr__v_odometry+31, 0, 1
+	SUBLW	0x00
+	MOVLW	0x00
+	SUBFWB	_wmr__v_odometry+32, 0, 1
+	MOVLW	0x00
+	SUBFWB	_wmr__v_odometry+33, 0, 1
+	MOVF	_wmr__v_odometry+34, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_odometry+1, 1
+	MOVLW	0x83
+	SUBFWB	_wmr__v_odometry+1, 0, 1
+	BC	wmr__odometry_M1
+	CLRF	_wmr__v_odometry+31, 1
+	CLRF	_wmr__v_odometry+32, 1
+	CLRF	_wmr__v_odometry+33, 1
+	MOVLW	0x03
+	MOVWF	_wmr__v_odometry+34, 1
+wmr__odometry_M1:
+; a_q_1 (load): Q22, [-12, 12], err <= 0
+	MOVFF	0xFEE, _wmr__v_odometry+35
+	MOVFF	0xFEE, _wmr__v_odometry+36
+	MOVFF	0xFEE, _wmr__v_odometry+37
+	MOVFF	0xFEE, _wmr__v_odometry+38
+	MOVF	_wmr__v_odometry+38, 0, 1
+	ADDLW	0x02
+	ADDLW	0xFB
+	BNC	wmr__odometry_M3
+	MOVLW	0x00
+	SUBWF	_wmr__v_odometry+35, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_odometry+36, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_odometry+37, 0, 1
+	MOVF	_wmr__v_odometry+38, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_odometry+1, 1
+	MOVLW	0x7D
+	SUBWFB	_wmr__v_odometry+1, 0, 1
+	BC	wmr__odometry_M4
+	CLRF	_wmr__v_odometry+35, 1
+	CLRF	_wmr__v_odometry+36, 1
+	CLRF	_wmr__v_odometry+37, 1
+	MOVLW	0xFD
+	MOVWF	_wmr__v_odometry+38, 1
+	BRA	wmr__odometry_M3
+wmr__odometry_M4:
+	MOVF	_wmr__v_odometry+35, 0, 1
+	SUBLW	0x00
+	MOVLW	0x00
+	SUBFWB	_wmr__v_odometry+36, 0, 1
+	MOVLW	0x00
+	SUBFWB	_wmr__v_odometry+37, 0, 1
+	MOVF	_wmr__v_odometry+38, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_odometry+1, 1
+	MOVLW	0x83
+	SUBFWB	_wmr__v_odometry+1, 0, 1
+	BC	wmr__odometry_M3
+	CLRF	_wmr__v_odometry+35, 1
+	CLRF	_wmr__v_odometry+36, 1
+	CLRF	_wmr__v_odometry+37, 1
+	MOVLW	0x03
+	MOVWF	_wmr__v_odometry+38, 1
+wmr__odometry_M3:
+; a_q_2 (load): Q27, [-6.2832, 6.2832], err <= 0
+	MOVFF	0xFEE, _wmr__v_odometry+39
+	MOVFF	0xFEE, _wmr__v_odometry+40
+	MOVFF	0xFEE, _wmr__v_odometry+41
+	MOVFF	0xFEE, _wmr__v_odometry+42
+	MOVF	_wmr__v_odometry+42, 0, 1
+	ADDLW	0x32
+	ADDLW	0x9C
+	BNC	wmr__odometry_M5
+	MOVLW	0xA4
+	SUBWF	_wmr__v_odometry+39, 0, 1
+	MOVLW	0x01
+	SUBWFB	_wmr__v_odometry+40, 0, 1
+	MOVLW	0xBC
+	SUBWFB	_wmr__v_odometry+41, 0, 1
+	MOVF	_wmr__v_odometry+42, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_odometry+1, 1
+	MOVLW	0x4D
+	SUBWFB	_wmr__v_odometry+1, 0, 1
+	BC	wmr__odometry_M6
+	MOVLW	0xA4
+	MOVWF	_wmr__v_odometry+39, 1
+	MOVLW	0x01
+	MOVWF	_wmr__v_odometry+40, 1
+	MOVLW	0xBC
+	MOVWF	_wmr__v_odometry+41, 1
+	MOVLW	0xCD
+	MOVWF	_wmr__v_odometry+42, 1
+	BRA	wmr__odometry_M5
+wmr__odometry_M6:
+	MOVF	_wmr__v_odometry+39, 0, 1
+	SUBLW	0x5C
+	MOVLW	0xFE
+	SUBFWB	_wmr__v_odometry+40, 0, 1
+	MOVLW	0x43
+	SUBFWB	_wmr__v_odometry+41, 0, 1
+	MOVF	_wmr__v_odometry+42, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_odometry+1, 1
+	MOVLW	0xB2
+	SUBFWB	_wmr__v_odometry+1, 0, 1
+	BC	wmr__odometry_M5
+	MOVLW	0x5C
+	MOVWF	_wmr__v_odometry+39, 1
+	MOVLW	0xFE
+	MOVWF	_wmr__v_odometry+40, 1
+	MOVLW	0x43
+	MOVWF	_wmr__v_odometry+41, 1
+	MOVLW	0x32
+	MOVWF	_wmr__v_odometry+42, 1
+wmr__odometry_M5:
+; a_dtheta_0 (load): Q18, [-0.106667, 0.106667], err <= 0
+	MOVFF	0xFE4, 0xFE9
+	MOVFF	0xFE4, 0xFEA
+	MOVFF	0xFEE, _wmr__v_odometry+43
+	MOVFF	0xFEE, _wmr__v_odometry+44
+	MOVF	_wmr__v_odometry+44, 0, 1
+	ADDLW	0x6D
+	ADDLW	0x26
+	BNC	wmr__odometry_M7
+	MOVLW	0xC6
+	SUBWF	_wmr__v_odometry+43, 0, 1
+	MOVF	_wmr__v_odometry+44, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_odometry+1, 1
+	MOVLW	0x12
+	SUBWFB	_wmr__v_odometry+1, 0, 1
+	BC	wmr__odometry_M8
+	MOVLW	0xC6
+	MOVWF	_wmr__v_odometry+43, 1
+	MOVLW	0x92
+	MOVWF	_wmr__v_odometry+44, 1
+	BRA	wmr__odometry_M7
+wmr__odometry_M8:
+	MOVF	_wmr__v_odometry+43, 0, 1
+	SUBLW	0x3A
+	MOVF	_wmr__v_odometry+44, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_odometry+1, 1
+	MOVLW	0xED
+	SUBFWB	_wmr__v_odometry+1, 0, 1
+	BC	wmr__odometry_M7
+	MOVLW	0x3A
+	MOVWF	_wmr__v_odometry+43, 1
+	MOVLW	0x6D
+	MOVWF	_wmr__v_odometry+44, 1
+wmr__odometry_M7:
+; a_dtheta_1 (load): Q18, [-0.106667, 0.106667], err <= 0
+	MOVFF	0xFEE, _wmr__v_odometry+45
+	MOVFF	0xFEE, _wmr__v_odometry+46
+	MOVF	_wmr__v_odometry+46, 0, 1
+	ADDLW	0x6D
+	ADDLW	0x26
+	BNC	wmr__odometry_M9
+	MOVLW	0xC6
+	SUBWF	_wmr__v_odometry+45, 0, 1
+	MOVF	_wmr__v_odometry+46, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_odometry+1, 1
+	MOVLW	0x12
+	SUBWFB	_wmr__v_odometry+1, 0, 1
+	BC	wmr__odometry_M10
+	MOVLW	0xC6
+	MOVWF	_wmr__v_odometry+45, 1
+	MOVLW	0x92
+	MOVWF	_wmr__v_odometry+46, 1
+	BRA	wmr__odometry_M9
+wmr__odometry_M10:
+	MOVF	_wmr__v_odometry+45, 0, 1
+	SUBLW	0x3A
+	MOVF	_wmr__v_odometry+46, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_odometry+1, 1
+	MOVLW	0xED
+	SUBFWB	_wmr__v_odometry+1, 0, 1
+	BC	wmr__odometry_M9
+	MOVLW	0x3A
+	MOVWF	_wmr__v_odometry+45, 1
+	MOVLW	0x6D
+	MOVWF	_wmr__v_odometry+46, 1
+wmr__odometry_M9:
+; t4 (add): Q18, [-0.213333, 0.213333], err <= 0
+	MOVFF	_wmr__v_odometry+43, _wmr__v_odometry+13
+	MOVFF	_wmr__v_odometry+44, _wmr__v_odometry+14
+	MOVLW	0x00
+	BTFSC	_wmr__v_odometry+44, 7, 1
+	MOVLW	0xFF
+	MOVWF	_wmr__v_odometry+15, 1
+	MOVWF	_wmr__v_odometry+16, 1
+	MOVFF	_wmr__v_odometry+13, _wmr__v_odometry+47
+	MOVFF	_wmr__v_odometry+14, _wmr__v_odometry+48
+	MOVFF	_wmr__v_odometry+15, _wmr__v_odometry+49
+	MOVFF	_wmr__v_odometry+16, _wmr__v_odometry+50
+	MOVFF	_wmr__v_odometry+45, _wmr__v_odometry+13
+	MOVFF	_wmr__v_odometry+46, _wmr__v_odometry+14
+	MOVLW	0x00
+	BTFSC	_wmr__v_odometry+46, 7, 1
+	MOVLW	0xFF
+	MOVWF	_wmr__v_odometry+15, 1
+	MOVWF	_wmr__v_odometry+16, 1
+	MOVF	_wmr__v_odometry+13, 0, 1
+	SUBWF	_wmr__v_odometry+47, 1, 1
+	MOVF	_wmr__v_odometry+14, 0, 1
+	SUBWFB	_wmr__v_odometry+48, 1, 1
+	MOVF	_wmr__v_odometry+15, 0, 1
+	SUBWFB	_wmr__v_odometry+49, 1, 1
+	MOVF	_wmr__v_odometry+16, 0, 1
+	SUBWFB	_wmr__v_odometry+50, 1, 1
+; t5 (narrow): Q17, [-0.213333, 0.213333], err <= 3.81e-06
+	MOVLW	0x01
+	ADDWF	_wmr__v_odometry+47, 0, 1
+	MOVWF	_wmr__v_odometry+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_odometry+48, 0, 1
+	MOVWF	_wmr__v_odometry+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_odometry+49, 0, 1
+	MOVWF	_wmr__v_odometry+15, 1
+	RLCF	_wmr__v_odometry+15, 0, 1
+	RRCF	_wmr__v_odometry+15, 1, 1
+	RRCF	_wmr__v_odometry+14, 1, 1
+	RRCF	_wmr__v_odometry+13, 1, 1
+	MOVFF	_wmr__v_odometry+13, _wmr__v_odometry+51
+	MOVFF	_wmr__v_odometry+14, _wmr__v_odometry+52
+; t6 (mul16): Q30, [-0.02, 0.02], err <= 3.58e-07
+	CLRF	_wmr__v_odometry+2, 1
+	CLRF	_wmr__v_odometry+5, 1
+	MOVF	_wmr__v_odometry+51, 0, 1
+	MULLW	0x60
+	MOVFF	0xFF3, _wmr__v_odometry+3
+	MOVFF	0xFF4, _wmr__v_odometry+4
+	MOVF	_wmr__v_odometry+52, 0, 1
+	MULLW	0x60
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_odometry+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_odometry+5, 1, 1
+	BTFSS	_wmr__v_odometry+52, 7, 1
+	BRA	wmr__odometry_M11
+	MOVLW	0x60
+	SUBWF	_wmr__v_odometry+5, 1, 1
+wmr__odometry_M11:
+	MOVLW	0x10
+	ADDWF	_wmr__v_odometry+2, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+3, 1, 1
+	ADDWFC	_wmr__v_odometry+4, 1, 1
+	ADDWFC	_wmr__v_odometry+5, 1, 1
+	MOVLW	0x00
+	BTFSC	_wmr__v_odometry+5, 7, 1
+	MOVLW	0xFF
+	MOVWF	_wmr__v_odometry+6, 1
+	RLCF	_wmr__v_odometry+2, 1, 1
+	RLCF	_wmr__v_odometry+3, 1, 1
+	RLCF	_wmr__v_odometry+4, 1, 1
+	RLCF	_wmr__v_odometry+5, 1, 1
+	RLCF	_wmr__v_odometry+6, 1, 1
+	RLCF	_wmr__v_odometry+2, 1, 1
+	RLCF	_wmr__v_odometry+3, 1, 1
+	RLCF	_wmr__v_odometry+4, 1, 1
+	RLCF	_wmr__v_odometry+5, 1, 1
+	RLCF	_wmr__v_odometry+6, 1, 1
+	RLCF	_wmr__v_odometry+2, 1, 1
+	RLCF	_wmr__v_odometry+3, 1, 1
+	RLCF	_wmr__v_odometry+4, 1, 1
+	RLCF	_wmr__v_odometry+5, 1, 1
+	RLCF	_wmr__v_odometry+6, 1, 1
+	MOVFF	_wmr__v_odometry+3, _wmr__v_odometry+53
+	MOVFF	_wmr__v_odometry+4, _wmr__v_odometry+54
+	MOVFF	_wmr__v_odometry+5, _wmr__v_odometry+55
+	MOVFF	_wmr__v_odometry+6, _wmr__v_odometry+56
+; t7 (add): Q27, [-6.3032, 6.3032], err <= 3.62e-07
+	MOVFF	_wmr__v_odometry+39, _wmr__v_odometry+57
+	MOVFF	_wmr__v_odometry+40, _wmr__v_odometry+58
+	MOVFF	_wmr__v_odometry+41, _wmr__v_odometry+59
+	MOVFF	_wmr__v_odometry+42, _wmr__v_odometry+60
+	MOVLW	0x04
+	ADDWF	_wmr__v_odometry+53, 0, 1
+	MOVWF	_wmr__v_odometry+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_odometry+54, 0, 1
+	MOVWF	_wmr__v_odometry+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_odometry+55, 0, 1
+	MOVWF	_wmr__v_odometry+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_odometry+56, 0, 1
+	MOVWF	_wmr__v_odometry+16, 1
+	RLCF	_wmr__v_odometry+16, 0, 1
+	RRCF	_wmr__v_odometry+16, 1, 1
+	RRCF	_wmr__v_odometry+15, 1, 1
+	RRCF	_wmr__v_odometry+14, 1, 1
+	RRCF	_wmr__v_odometry+13, 1, 1
+	RLCF	_wmr__v_odometry+16, 0, 1
+	RRCF	_wmr__v_odometry+16, 1, 1
+	RRCF	_wmr__v_odometry+15, 1, 1
+	RRCF	_wmr__v_odometry+14, 1, 1
+	RRCF	_wmr__v_odometry+13, 1, 1
+	RLCF	_wmr__v_odometry+16, 0, 1
+	RRCF	_wmr__v_odometry+16, 1, 1
+	RRCF	_wmr__v_odometry+15, 1, 1
+	RRCF	_wmr__v_odometry+14, 1, 1
+	RRCF	_wmr__v_odometry+13, 1, 1
+	MOVF	_wmr__v_odometry+13, 0, 1
+	ADDWF	_wmr__v_odometry+57, 1, 1
+	MOVF	_wmr__v_odometry+14, 0, 1
+	ADDWFC	_wmr__v_odometry+58, 1, 1
+	MOVF	_wmr__v_odometry+15, 0, 1
+	ADDWFC	_wmr__v_odometry+59, 1, 1
+	MOVLW	0x00
+	BTFSC	_wmr__v_odometry+15, 7, 1
+	MOVLW	0xFF
+	ADDWFC	_wmr__v_odometry+60, 1, 1
+; t8 (sin): Q29, [-1, 1], err <= 2.4e-06
+	MOVFF	_wmr__v_odometry+57, _wmr__v_odometry+24
+	MOVFF	_wmr__v_odometry+58, _wmr__v_odometry+25
+	MOVFF	_wmr__v_odometry+59, _wmr__v_odometry+26
+	MOVFF	_wmr__v_odometry+60, _wmr__v_odometry+27
+	CALL	_wmr__sin_odometry, 0
+	MOVFF	_wmr__v_odometry+24, _wmr__v_odometry+53
+	MOVFF	_wmr__v_odometry+25, _wmr__v_odometry+54
+	MOVFF	_wmr__v_odometry+26, _wmr__v_odometry+55
+	MOVFF	_wmr__v_odometry+27, _wmr__v_odometry+56
+; t1 (add): Q18, [-0.213333, 0.213333], err <= 0
+	MOVFF	_wmr__v_odometry+43, _wmr__v_odometry+13
+	MOVFF	_wmr__v_odometry+44, _wmr__v_odometry+14
+	MOVLW	0x00
+	BTFSC	_wmr__v_odometry+44, 7, 1
+	MOVLW	0xFF
+	MOVWF	_wmr__v_odometry+15, 1
+	MOVWF	_wmr__v_odometry+16, 1
+	MOVFF	_wmr__v_odometry+13, _wmr__v_odometry+61
+	MOVFF	_wmr__v_odometry+14, _wmr__v_odometry+62
+	MOVFF	_wmr__v_odometry+15, _wmr__v_odometry+63
+	MOVFF	_wmr__v_odometry+16, _wmr__v_odometry+64
+	MOVFF	_wmr__v_odometry+45, _wmr__v_odometry+13
+	MOVFF	_wmr__v_odometry+46, _wmr__v_odometry+14
+	MOVLW	0x00
+	BTFSC	_wmr__v_odometry+46, 7, 1
+	MOVLW	0xFF
+	MOVWF	_wmr__v_odometry+15, 1
+	MOVWF	_wmr__v_odometry+16, 1
+	MOVF	_wmr__v_odometry+13, 0, 1
+	ADDWF	_wmr__v_odometry+61, 1, 1
+	MOVF	_wmr__v_odometry+14, 0, 1
+	ADDWFC	_wmr__v_odometry+62, 1, 1
+	MOVF	_wmr__v_odometry+15, 0, 1
+	ADDWFC	_wmr__v_odometry+63, 1, 1
+	MOVF	_wmr__v_odometry+16, 0, 1
+	ADDWFC	_wmr__v_odometry+64, 1, 1
+; t2 (add): Q26, [-0.213333, 0.213333], err <= 0
+	CLRF	_wmr__v_odometry+13, 1
+	MOVFF	_wmr__v_odometry+61, _wmr__v_odometry+14
+	MOVFF	_wmr__v_odometry+62, _wmr__v_odometry+15
+	MOVFF	_wmr__v_odometry+63, _wmr__v_odometry+16
+	MOVFF	_wmr__v_odometry+13, _wmr__v_odometry+65
+	MOVFF	_wmr__v_odometry+14, _wmr__v_odometry+66
+	MOVFF	_wmr__v_odometry+15, _wmr__v_odometry+67
+	MOVFF	_wmr__v_odometry+16, _wmr__v_odometry+68
+; t3 (mul32x16): Q30, [-0.00799999, 0.00799999], err <= 8.18e-08
+	MOVF	_wmr__v_odometry+65, 0, 1
+	MULLW	0xCD
+	MOVFF	0xFF3, _wmr__v_odometry+2
+	MOVFF	0xFF4, _wmr__v_odometry+3
+	MOVF	_wmr__v_odometry+66, 0, 1
+	MULLW	0x4C
+	MOVFF	0xFF3, _wmr__v_odometry+4
+	MOVFF	0xFF4, _wmr__v_odometry+5
+	MOVF	_wmr__v_odometry+68, 0, 1
+	MULLW	0x4C
+	MOVFF	0xFF3, _wmr__v_odometry+6
+	MOVFF	0xFF4, _wmr__v_odometry+7
+	MOVF	_wmr__v_odometry+65, 0, 1
+	MULLW	0x4C
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_odometry+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_odometry+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+5, 1, 1
+	ADDWFC	_wmr__v_odometry+6, 1, 1
+	ADDWFC	_wmr__v_odometry+7, 1, 1
+	MOVF	_wmr__v_odometry+66, 0, 1
+	MULLW	0xCD
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_odometry+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_odometry+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+5, 1, 1
+	ADDWFC	_wmr__v_odometry+6, 1, 1
+	ADDWFC	_wmr__v_odometry+7, 1, 1
+	MOVF	_wmr__v_odometry+67, 0, 1
+	MULLW	0xCD
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_odometry+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_odometry+5, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+6, 1, 1
+	ADDWFC	_wmr__v_odometry+7, 1, 1
+	MOVF	_wmr__v_odometry+67, 0, 1
+	MULLW	0x4C
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_odometry+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_odometry+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+7, 1, 1
+	MOVF	_wmr__v_odometry+68, 0, 1
+	MULLW	0xCD
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_odometry+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_odometry+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+7, 1, 1
+	BTFSS	_wmr__v_odometry+68, 7, 1
+	BRA	wmr__odometry_M12
+	MOVLW	0xCD
+	SUBWF	_wmr__v_odometry+6, 1, 1
+	MOVLW	0x4C
+	SUBWFB	_wmr__v_odometry+7, 1, 1
+wmr__odometry_M12:
+	MOVLW	0x40
+	ADDWF	_wmr__v_odometry+3, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+4, 1, 1
+	ADDWFC	_wmr__v_odometry+5, 1, 1
+	ADDWFC	_wmr__v_odometry+6, 1, 1
+	ADDWFC	_wmr__v_odometry+7, 1, 1
+	RLCF	_wmr__v_odometry+3, 1, 1
+	RLCF	_wmr__v_odometry+4, 1, 1
+	RLCF	_wmr__v_odometry+5, 1, 1
+	RLCF	_wmr__v_odometry+6, 1, 1
+	RLCF	_wmr__v_odometry+7, 1, 1
+	MOVFF	_wmr__v_odometry+4, _wmr__v_odometry+61
+	MOVFF	_wmr__v_odometry+5, _wmr__v_odometry+62
+	MOVFF	_wmr__v_odometry+6, _wmr__v_odometry+63
+	MOVFF	_wmr__v_odometry+7, _wmr__v_odometry+64
+; t9 (narrow): Q21, [-0.00799999, 0.00799999], err <= 3.2e-07
+	MOVLW	0x01
+	ADDWF	_wmr__v_odometry+62, 0, 1
+	MOVWF	_wmr__v_odometry+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_odometry+63, 0, 1
+	MOVWF	_wmr__v_odometry+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_odometry+64, 0, 1
+	MOVWF	_wmr__v_odometry+16, 1
+	RLCF	_wmr__v_odometry+16, 0, 1
+	RRCF	_wmr__v_odometry+16, 1, 1
+	RRCF	_wmr__v_odometry+15, 1, 1
+	RRCF	_wmr__v_odometry+14, 1, 1
+	MOVFF	_wmr__v_odometry+14, _wmr__v_odometry+51
+	MOVFF	_wmr__v_odometry+15, _wmr__v_odometry+52
+; t10 (mul32x16): Q30, [-0.00799999, 0.00799999], err <= 3.4e-07
+	MOVF	_wmr__v_odometry+53, 0, 1
+	MULWF	_wmr__v_odometry+51, 1
+	MOVFF	0xFF3, _wmr__v_odometry+2
+	MOVFF	0xFF4, _wmr__v_odometry+3
+	MOVF	_wmr__v_odometry+54, 0, 1
+	MULWF	_wmr__v_odometry+52, 1
+	MOVFF	0xFF3, _wmr__v_odometry+4
+	MOVFF	0xFF4, _wmr__v_odometry+5
+	MOVF	_wmr__v_odometry+56, 0, 1
+	MULWF	_wmr__v_odometry+52, 1
+	MOVFF	0xFF3, _wmr__v_odometry+6
+	MOVFF	0xFF4, _wmr__v_odometry+7
+	MOVF	_wmr__v_odometry+53, 0, 1
+	MULWF	_wmr__v_odometry+52, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_odometry+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_odometry+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+5, 1, 1
+	ADDWFC	_wmr__v_odometry+6, 1, 1
+	ADDWFC	_wmr__v_odometry+7, 1, 1
+	MOVF	_wmr__v_odometry+54, 0, 1
+	MULWF	_wmr__v_odometry+51, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_odometry+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_odometry+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+5, 1, 1
+	ADDWFC	_wmr__v_odometry+6, 1, 1
+	ADDWFC	_wmr__v_odometry+7, 1, 1
+	MOVF	_wmr__v_odometry+55, 0, 1
+	MULWF	_wmr__v_odometry+51, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_odometry+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_odometry+5, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+6, 1, 1
+	ADDWFC	_wmr__v_odometry+7, 1, 1
+	MOVF	_wmr__v_odometry+55, 0, 1
+	MULWF	_wmr__v_odometry+52, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_odometry+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_odometry+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+7, 1, 1
+	MOVF	_wmr__v_odometry+56, 0, 1
+	MULWF	_wmr__v_odometry+51, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_odometry+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_odometry+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+7, 1, 1
+	BTFSS	_wmr__v_odometry+56, 7, 1
+	BRA	wmr__odometry_M13
+	MOVF	_wmr__v_odometry+51, 0, 1
+	SUBWF	_wmr__v_odometry+6, 1, 1
+	MOVF	_wmr__v_odometry+52, 0, 1
+	SUBWFB	_wmr__v_odometry+7, 1, 1
+wmr__odometry_M13:
+	BTFSS	_wmr__v_odometry+52, 7, 1
+	BRA	wmr__odometry_M14
+	MOVF	_wmr__v_odometry+53, 0, 1
+	SUBWF	_wmr__v_odometry+4, 1, 1
+	MOVF	_wmr__v_odometry+54, 0, 1
+	SUBWFB	_wmr__v_odometry+5, 1, 1
+	MOVF	_wmr__v_odometry+55, 0, 1
+	SUBWFB	_wmr__v_odometry+6, 1, 1
+	MOVF	_wmr__v_odometry+56, 0, 1
+	SUBWFB	_wmr__v_odometry+7, 1, 1
+wmr__odometry_M14:
+	MOVLW	0x08
+	ADDWF	_wmr__v_odometry+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+5, 1, 1
+	ADDWFC	_wmr__v_odometry+6, 1, 1
+	ADDWFC	_wmr__v_odometry+7, 1, 1
+	RLCF	_wmr__v_odometry+7, 0, 1
+	RRCF	_wmr__v_odometry+7, 1, 1
+	RRCF	_wmr__v_odometry+6, 1, 1
+	RRCF	_wmr__v_odometry+5, 1, 1
+	RRCF	_wmr__v_odometry+4, 1, 1
+	RLCF	_wmr__v_odometry+7, 0, 1
+	RRCF	_wmr__v_odometry+7, 1, 1
+	RRCF	_wmr__v_odometry+6, 1, 1
+	RRCF	_wmr__v_odometry+5, 1, 1
+	RRCF	_wmr__v_odometry+4, 1, 1
+	RLCF	_wmr__v_odometry+7, 0, 1
+	RRCF	_wmr__v_odometry+7, 1, 1
+	RRCF	_wmr__v_odometry+6, 1, 1
+	RRCF	_wmr__v_odometry+5, 1, 1
+	RRCF	_wmr__v_odometry+4, 1, 1
+	RLCF	_wmr__v_odometry+7, 0, 1
+	RRCF	_wmr__v_odometry+7, 1, 1
+	RRCF	_wmr__v_odometry+6, 1, 1
+	RRCF	_wmr__v_odometry+5, 1, 1
+	RRCF	_wmr__v_odometry+4, 1, 1
+	MOVFF	_wmr__v_odometry+4, _wmr__v_odometry+65
+	MOVFF	_wmr__v_odometry+5, _wmr__v_odometry+66
+	MOVFF	_wmr__v_odometry+6, _wmr__v_odometry+67
+	MOVFF	_wmr__v_odometry+7, _wmr__v_odometry+68
+; t11 (add): Q26, [-12.008, 12.008], err <= 3.47e-07
+	MOVFF	_wmr__v_odometry+31, _wmr__v_odometry+13
+	MOVFF	_wmr__v_odometry+32, _wmr__v_odometry+14
+	MOVFF	_wmr__v_odometry+33, _wmr__v_odometry+15
+	MOVFF	_wmr__v_odometry+34, _wmr__v_odometry+16
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_odometry+13, 1, 1
+	RLCF	_wmr__v_odometry+14, 1, 1
+	RLCF	_wmr__v_odometry+15, 1, 1
+	RLCF	_wmr__v_odometry+16, 1, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_odometry+13, 1, 1
+	RLCF	_wmr__v_odometry+14, 1, 1
+	RLCF	_wmr__v_odometry+15, 1, 1
+	RLCF	_wmr__v_odometry+16, 1, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_odometry+13, 1, 1
+	RLCF	_wmr__v_odometry+14, 1, 1
+	RLCF	_wmr__v_odometry+15, 1, 1
+	RLCF	_wmr__v_odometry+16, 1, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_odometry+13, 1, 1
+	RLCF	_wmr__v_odometry+14, 1, 1
+	RLCF	_wmr__v_odometry+15, 1, 1
+	RLCF	_wmr__v_odometry+16, 1, 1
+	MOVFF	_wmr__v_odometry+13, _wmr__v_odometry+61
+	MOVFF	_wmr__v_odometry+14, _wmr__v_odometry+62
+	MOVFF	_wmr__v_odometry+15, _wmr__v_odometry+63
+	MOVFF	_wmr__v_odometry+16, _wmr__v_odometry+64
+	MOVLW	0x08
+	ADDWF	_wmr__v_odometry+65, 0, 1
+	MOVWF	_wmr__v_odometry+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_odometry+66, 0, 1
+	MOVWF	_wmr__v_odometry+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_odometry+67, 0, 1
+	MOVWF	_wmr__v_odometry+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_odometry+68, 0, 1
+	MOVWF	_wmr__v_odometry+16, 1
+	RLCF	_wmr__v_odometry+13, 1, 1
+	RLCF	_wmr__v_odometry+14, 1, 1
+	RLCF	_wmr__v_odometry+15, 1, 1
+	RLCF	_wmr__v_odometry+16, 1, 1
+	RLCF	_wmr__v_odometry+13, 1, 1
+	RLCF	_wmr__v_odometry+14, 1, 1
+	RLCF	_wmr__v_odometry+15, 1, 1
+	RLCF	_wmr__v_odometry+16, 1, 1
+	RLCF	_wmr__v_odometry+13, 1, 1
+	RLCF	_wmr__v_odometry+14, 1, 1
+	RLCF	_wmr__v_odometry+15, 1, 1
+	RLCF	_wmr__v_odometry+16, 1, 1
+	RLCF	_wmr__v_odometry+13, 1, 1
+	RLCF	_wmr__v_odometry+14, 1, 1
+	RLCF	_wmr__v_odometry+15, 1, 1
+	RLCF	_wmr__v_odometry+16, 1, 1
+	MOVF	_wmr__v_odometry+14, 0, 1
+	SUBWF	_wmr__v_odometry+61, 1, 1
+	MOVF	_wmr__v_odometry+15, 0, 1
+	SUBWFB	_wmr__v_odometry+62, 1, 1
+	MOVF	_wmr__v_odometry+16, 0, 1
+	SUBWFB	_wmr__v_odometry+63, 1, 1
+	MOVLW	0x00
+	BTFSC	_wmr__v_odometry+16, 7, 1
+	MOVLW	0xFF
+	SUBWFB	_wmr__v_odometry+64, 1, 1
+; t12 (cos): Q29, [-1, 1], err <= 2.4e-06
+	MOVFF	_wmr__v_odometry+57, _wmr__v_odometry+24
+	MOVFF	_wmr__v_odometry+58, _wmr__v_odometry+25
+	MOVFF	_wmr__v_odometry+59, _wmr__v_odometry+26
+	MOVFF	_wmr__v_odometry+60, _wmr__v_odometry+27
+	MOVLW	0xAA
+	ADDWF	_wmr__v_odometry+24, 1, 1
+	MOVLW	0xFD
+	ADDWFC	_wmr__v_odometry+25, 1, 1
+	MOVLW	0x90
+	ADDWFC	_wmr__v_odometry+26, 1, 1
+	MOVLW	0x0C
+	ADDWFC	_wmr__v_odometry+27, 1, 1
+	CALL	_wmr__sin_odometry, 0
+	MOVFF	_wmr__v_odometry+24, _wmr__v_odometry+53
+	MOVFF	_wmr__v_odometry+25, _wmr__v_odometry+54
+	MOVFF	_wmr__v_odometry+26, _wmr__v_odometry+55
+	MOVFF	_wmr__v_odometry+27, _wmr__v_odometry+56
+; t13 (mul32x16): Q30, [-0.00799999, 0.00799999], err <= 3.4e-07
+	MOVF	_wmr__v_odometry+53, 0, 1
+	MULWF	_wmr__v_odometry+51, 1
+	MOVFF	0xFF3, _wmr__v_odometry+2
+	MOVFF	0xFF4, _wmr__v_odometry+3
+	MOVF	_wmr__v_odometry+54, 0, 1
+	MULWF	_wmr__v_odometry+52, 1
+	MOVFF	0xFF3, _wmr__v_odometry+4
+	MOVFF	0xFF4, _wmr__v_odometry+5
+	MOVF	_wmr__v_odometry+56, 0, 1
+	MULWF	_wmr__v_odometry+52, 1
+	MOVFF	0xFF3, _wmr__v_odometry+6
+	MOVFF	0xFF4, _wmr__v_odometry+7
+	MOVF	_wmr__v_odometry+53, 0, 1
+	MULWF	_wmr__v_odometry+52, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_odometry+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_odometry+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+5, 1, 1
+	ADDWFC	_wmr__v_odometry+6, 1, 1
+	ADDWFC	_wmr__v_odometry+7, 1, 1
+	MOVF	_wmr__v_odometry+54, 0, 1
+	MULWF	_wmr__v_odometry+51, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_odometry+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_odometry+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+5, 1, 1
+	ADDWFC	_wmr__v_odometry+6, 1, 1
+	ADDWFC	_wmr__v_odometry+7, 1, 1
+	MOVF	_wmr__v_odometry+55, 0, 1
+	MULWF	_wmr__v_odometry+51, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_odometry+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_odometry+5, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+6, 1, 1
+	ADDWFC	_wmr__v_odometry+7, 1, 1
+	MOVF	_wmr__v_odometry+55, 0, 1
+	MULWF	_wmr__v_odometry+52, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_odometry+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_odometry+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+7, 1, 1
+	MOVF	_wmr__v_odometry+56, 0, 1
+	MULWF	_wmr__v_odometry+51, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_odometry+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_odometry+6, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+7, 1, 1
+	BTFSS	_wmr__v_odometry+56, 7, 1
+	BRA	wmr__odometry_M15
+	MOVF	_wmr__v_odometry+51, 0, 1
+	SUBWF	_wmr__v_odometry+6, 1, 1
+	MOVF	_wmr__v_odometry+52, 0, 1
+	SUBWFB	_wmr__v_odometry+7, 1, 1
+wmr__odometry_M15:
+	BTFSS	_wmr__v_odometry+52, 7, 1
+	BRA	wmr__odometry_M16
+	MOVF	_wmr__v_odometry+53, 0, 1
+	SUBWF	_wmr__v_odometry+4, 1, 1
+	MOVF	_wmr__v_odometry+54, 0, 1
+	SUBWFB	_wmr__v_odometry+5, 1, 1
+	MOVF	_wmr__v_odometry+55, 0, 1
+	SUBWFB	_wmr__v_odometry+6, 1, 1
+	MOVF	_wmr__v_odometry+56, 0, 1
+	SUBWFB	_wmr__v_odometry+7, 1, 1
+wmr__odometry_M16:
+	MOVLW	0x08
+	ADDWF	_wmr__v_odometry+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+5, 1, 1
+	ADDWFC	_wmr__v_odometry+6, 1, 1
+	ADDWFC	_wmr__v_odometry+7, 1, 1
+	RLCF	_wmr__v_odometry+7, 0, 1
+	RRCF	_wmr__v_odometry+7, 1, 1
+	RRCF	_wmr__v_odometry+6, 1, 1
+	RRCF	_wmr__v_odometry+5, 1, 1
+	RRCF	_wmr__v_odometry+4, 1, 1
+	RLCF	_wmr__v_odometry+7, 0, 1
+	RRCF	_wmr__v_odometry+7, 1, 1
+	RRCF	_wmr__v_odometry+6, 1, 1
+	RRCF	_wmr__v_odometry+5, 1, 1
+	RRCF	_wmr__v_odometry+4, 1, 1
+	RLCF	_wmr__v_odometry+7, 0, 1
+	RRCF	_wmr__v_odometry+7, 1, 1
+	RRCF	_wmr__v_odometry+6, 1, 1
+	RRCF	_wmr__v_odometry+5, 1, 1
+	RRCF	_wmr__v_odometry+4, 1, 1
+	RLCF	_wmr__v_odometry+7, 0, 1
+	RRCF	_wmr__v_odometry+7, 1, 1
+	RRCF	_wmr__v_odometry+6, 1, 1
+	RRCF	_wmr__v_odometry+5, 1, 1
+	RRCF	_wmr__v_odometry+4, 1, 1
+	MOVFF	_wmr__v_odometry+4, _wmr__v_odometry+31
+	MOVFF	_wmr__v_odometry+5, _wmr__v_odometry+32
+	MOVFF	_wmr__v_odometry+6, _wmr__v_odometry+33
+	MOVFF	_wmr__v_odometry+7, _wmr__v_odometry+34
+; t14 (add): Q26, [-12.008, 12.008], err <= 3.47e-07
+	MOVFF	_wmr__v_odometry+35, _wmr__v_odometry+13
+	MOVFF	_wmr__v_odometry+36, _wmr__v_odometry+14
+	MOVFF	_wmr__v_odometry+37, _wmr__v_odometry+15
+	MOVFF	_wmr__v_odometry+38, _wmr__v_odometry+16
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_odometry+13, 1, 1
+	RLCF	_wmr__v_odometry+14, 1, 1
+	RLCF	_wmr__v_odometry+15, 1, 1
+	RLCF	_wmr__v_odometry+16, 1, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_odometry+13, 1, 1
+	RLCF	_wmr__v_odometry+14, 1, 1
+	RLCF	_wmr__v_odometry+15, 1, 1
+	RLCF	_wmr__v_odometry+16, 1, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_odometry+13, 1, 1
+	RLCF	_wmr__v_odometry+14, 1, 1
+	RLCF	_wmr__v_odometry+15, 1, 1
+	RLCF	_wmr__v_odometry+16, 1, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_odometry+13, 1, 1
+	RLCF	_wmr__v_odometry+14, 1, 1
+	RLCF	_wmr__v_odometry+15, 1, 1
+	RLCF	_wmr__v_odometry+16, 1, 1
+	MOVFF	_wmr__v_odometry+13, _wmr__v_odometry+65
+	MOVFF	_wmr__v_odometry+14, _wmr__v_odometry+66
+	MOVFF	_wmr__v_odometry+15, _wmr__v_odometry+67
+	MOVFF	_wmr__v_odometry+16, _wmr__v_odometry+68
+	MOVLW	0x08
+	ADDWF	_wmr__v_odometry+31, 0, 1
+	MOVWF	_wmr__v_odometry+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_odometry+32, 0, 1
+	MOVWF	_wmr__v_odometry+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_odometry+33, 0, 1
+	MOVWF	_wmr__v_odometry+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_odometry+34, 0, 1
+	MOVWF	_wmr__v_odometry+16, 1
+	RLCF	_wmr__v_odometry+13, 1, 1
+	RLCF	_wmr__v_odometry+14, 1, 1
+	RLCF	_wmr__v_odometry+15, 1, 1
+	RLCF	_wmr__v_odometry+16, 1, 1
+	RLCF	_wmr__v_odometry+13, 1, 1
+	RLCF	_wmr__v_odometry+14, 1, 1
+	RLCF	_wmr__v_odometry+15, 1, 1
+	RLCF	_wmr__v_odometry+16, 1, 1
+	RLCF	_wmr__v_odometry+13, 1, 1
+	RLCF	_wmr__v_odometry+14, 1, 1
+	RLCF	_wmr__v_odometry+15, 1, 1
+	RLCF	_wmr__v_odometry+16, 1, 1
+	RLCF	_wmr__v_odometry+13, 1, 1
+	RLCF	_wmr__v_odometry+14, 1, 1
+	RLCF	_wmr__v_odometry+15, 1, 1
+	RLCF	_wmr__v_odometry+16, 1, 1
+	MOVF	_wmr__v_odometry+14, 0, 1
+	ADDWF	_wmr__v_odometry+65, 1, 1
+	MOVF	_wmr__v_odometry+15, 0, 1
+	ADDWFC	_wmr__v_odometry+66, 1, 1
+	MOVF	_wmr__v_odometry+16, 0, 1
+	ADDWFC	_wmr__v_odometry+67, 1, 1
+	MOVLW	0x00
+	BTFSC	_wmr__v_odometry+16, 7, 1
+	MOVLW	0xFF
+	ADDWFC	_wmr__v_odometry+68, 1, 1
+; t15 (add): Q28, [-0.213333, 0.213333], err <= 0
+	CLRF	_wmr__v_odometry+13, 1
+	MOVFF	_wmr__v_odometry+47, _wmr__v_odometry+14
+	MOVFF	_wmr__v_odometry+48, _wmr__v_odometry+15
+	MOVFF	_wmr__v_odometry+49, _wmr__v_odometry+16
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_odometry+14, 1, 1
+	RLCF	_wmr__v_odometry+15, 1, 1
+	RLCF	_wmr__v_odometry+16, 1, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_odometry+14, 1, 1
+	RLCF	_wmr__v_odometry+15, 1, 1
+	RLCF	_wmr__v_odometry+16, 1, 1
+	MOVFF	_wmr__v_odometry+13, _wmr__v_odometry+57
+	MOVFF	_wmr__v_odometry+14, _wmr__v_odometry+58
+	MOVFF	_wmr__v_odometry+15, _wmr__v_odometry+59
+	MOVFF	_wmr__v_odometry+16, _wmr__v_odometry+60
+; t16 (mul32x16): Q30, [-0.04, 0.04], err <= 4.66e-10
+	CLRF	_wmr__v_odometry+2, 1
+	CLRF	_wmr__v_odometry+7, 1
+	MOVF	_wmr__v_odometry+57, 0, 1
+	MULLW	0x60
+	MOVFF	0xFF3, _wmr__v_odometry+3
+	MOVFF	0xFF4, _wmr__v_odometry+4
+	MOVF	_wmr__v_odometry+59, 0, 1
+	MULLW	0x60
+	MOVFF	0xFF3, _wmr__v_odometry+5
+	MOVFF	0xFF4, _wmr__v_odometry+6
+	MOVF	_wmr__v_odometry+58, 0, 1
+	MULLW	0x60
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_odometry+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_odometry+5, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+6, 1, 1
+	ADDWFC	_wmr__v_odometry+7, 1, 1
+	MOVF	_wmr__v_odometry+60, 0, 1
+	MULLW	0x60
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_odometry+6, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_odometry+7, 1, 1
+	BTFSS	_wmr__v_odometry+60, 7, 1
+	BRA	wmr__odometry_M17
+	MOVLW	0x60
+	SUBWF	_wmr__v_odometry+7, 1, 1
+wmr__odometry_M17:
+	MOVLW	0x40
+	ADDWF	_wmr__v_odometry+3, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+4, 1, 1
+	ADDWFC	_wmr__v_odometry+5, 1, 1
+	ADDWFC	_wmr__v_odometry+6, 1, 1
+	ADDWFC	_wmr__v_odometry+7, 1, 1
+	RLCF	_wmr__v_odometry+3, 1, 1
+	RLCF	_wmr__v_odometry+4, 1, 1
+	RLCF	_wmr__v_odometry+5, 1, 1
+	RLCF	_wmr__v_odometry+6, 1, 1
+	RLCF	_wmr__v_odometry+7, 1, 1
+	MOVFF	_wmr__v_odometry+4, _wmr__v_odometry+53
+	MOVFF	_wmr__v_odometry+5, _wmr__v_odometry+54
+	MOVFF	_wmr__v_odometry+6, _wmr__v_odometry+55
+	MOVFF	_wmr__v_odometry+7, _wmr__v_odometry+56
+; t17 (add): Q27, [-6.3232, 6.3232], err <= 4.19e-09
+	MOVFF	_wmr__v_odometry+39, _wmr__v_odometry+35
+	MOVFF	_wmr__v_odometry+40, _wmr__v_odometry+36
+	MOVFF	_wmr__v_odometry+41, _wmr__v_odometry+37
+	MOVFF	_wmr__v_odometry+42, _wmr__v_odometry+38
+	MOVLW	0x04
+	ADDWF	_wmr__v_odometry+53, 0, 1
+	MOVWF	_wmr__v_odometry+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_odometry+54, 0, 1
+	MOVWF	_wmr__v_odometry+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_odometry+55, 0, 1
+	MOVWF	_wmr__v_odometry+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_odometry+56, 0, 1
+	MOVWF	_wmr__v_odometry+16, 1
+	RLCF	_wmr__v_odometry+16, 0, 1
+	RRCF	_wmr__v_odometry+16, 1, 1
+	RRCF	_wmr__v_odometry+15, 1, 1
+	RRCF	_wmr__v_odometry+14, 1, 1
+	RRCF	_wmr__v_odometry+13, 1, 1
+	RLCF	_wmr__v_odometry+16, 0, 1
+	RRCF	_wmr__v_odometry+16, 1, 1
+	RRCF	_wmr__v_odometry+15, 1, 1
+	RRCF	_wmr__v_odometry+14, 1, 1
+	RRCF	_wmr__v_odometry+13, 1, 1
+	RLCF	_wmr__v_odometry+16, 0, 1
+	RRCF	_wmr__v_odometry+16, 1, 1
+	RRCF	_wmr__v_odometry+15, 1, 1
+	RRCF	_wmr__v_odometry+14, 1, 1
+	RRCF	_wmr__v_odometry+13, 1, 1
+	MOVF	_wmr__v_odometry+13, 0, 1
+	ADDWF	_wmr__v_odometry+35, 1, 1
+	MOVF	_wmr__v_odometry+14, 0, 1
+	ADDWFC	_wmr__v_odometry+36, 1, 1
+	MOVF	_wmr__v_odometry+15, 0, 1
+	ADDWFC	_wmr__v_odometry+37, 1, 1
+	MOVLW	0x00
+	BTFSC	_wmr__v_odometry+15, 7, 1
+	MOVLW	0xFF
+	ADDWFC	_wmr__v_odometry+38, 1, 1
+; q_next[0] (store): Q22, err <= 4.67e-07
+	MOVLW	0x08
+	ADDWF	_wmr__v_odometry+61, 0, 1
+	MOVWF	_wmr__v_odometry+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_odometry+62, 0, 1
+	MOVWF	_wmr__v_odometry+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_odometry+63, 0, 1
+	MOVWF	_wmr__v_odometry+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_odometry+64, 0, 1
+	MOVWF	_wmr__v_odometry+16, 1
+	RLCF	_wmr__v_odometry+16, 0, 1
+	RRCF	_wmr__v_odometry+16, 1, 1
+	RRCF	_wmr__v_odometry+15, 1, 1
+	RRCF	_wmr__v_odometry+14, 1, 1
+	RRCF	_wmr__v_odometry+13, 1, 1
+	RLCF	_wmr__v_odometry+16, 0, 1
+	RRCF	_wmr__v_odometry+16, 1, 1
+	RRCF	_wmr__v_odometry+15, 1, 1
+	RRCF	_wmr__v_odometry+14, 1, 1
+	RRCF	_wmr__v_odometry+13, 1, 1
+	RLCF	_wmr__v_odometry+16, 0, 1
+	RRCF	_wmr__v_odometry+16, 1, 1
+	RRCF	_wmr__v_odometry+15, 1, 1
+	RRCF	_wmr__v_odometry+14, 1, 1
+	RRCF	_wmr__v_odometry+13, 1, 1
+	RLCF	_wmr__v_odometry+16, 0, 1
+	RRCF	_wmr__v_odometry+16, 1, 1
+	RRCF	_wmr__v_odometry+15, 1, 1
+	RRCF	_wmr__v_odometry+14, 1, 1
+	RRCF	_wmr__v_odometry+13, 1, 1
+	MOVFF	_wmr__v_odometry+13, _wmr__v_odometry+2
+	MOVFF	_wmr__v_odometry+14, _wmr__v_odometry+3
+	MOVFF	_wmr__v_odometry+15, _wmr__v_odometry+4
+	MOVFF	_wmr__v_odometry+16, _wmr__v_odometry+5
+	MOVF	_wmr__v_odometry+5, 0, 1
+	ADDLW	0x02
+	ADDLW	0xFB
+	BNC	wmr__odometry_M18
+	MOVLW	0x00
+	SUBWF	_wmr__v_odometry+2, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_odometry+3, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_odometry+4, 0, 1
+	MOVF	_wmr__v_odometry+5, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_odometry+1, 1
+	MOVLW	0x7D
+	SUBWFB	_wmr__v_odometry+1, 0, 1
+	BC	wmr__odometry_M19
+	CLRF	_wmr__v_odometry+2, 1
+	CLRF	_wmr__v_odometry+3, 1
+	CLRF	_wmr__v_odometry+4, 1
+	MOVLW	0xFD
+	MOVWF	_wmr__v_odometry+5, 1
+	BRA	wmr__odometry_M18
+wmr__odometry_M19:
+	MOVF	_wmr__v_odometry+2, 0, 1
+	SUBLW	0x00
+	MOVLW	0x00
+	SUBFWB	_wmr__v_odometry+3, 0, 1
+	MOVLW	0x00
+	SUBFWB	_wmr__v_odometry+4, 0, 1
+	MOVF	_wmr__v_odometry+5, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_odometry+1, 1
+	MOVLW	0x83
+	SUBFWB	_wmr__v_odometry+1, 0, 1
+	BC	wmr__odometry_M18
+	CLRF	_wmr__v_odometry+2, 1
+	CLRF	_wmr__v_odometry+3, 1
+	CLRF	_wmr__v_odometry+4, 1
+	MOVLW	0x03
+	MOVWF	_wmr__v_odometry+5, 1
+wmr__odometry_M18:
+	MOVFF	0xFE4, 0xFE9
+	MOVFF	0xFE4, 0xFEA
+	MOVFF	_wmr__v_odometry+2, 0xFEE
+	MOVFF	_wmr__v_odometry+3, 0xFEE
+	MOVFF	_wmr__v_odometry+4, 0xFEE
+	MOVFF	_wmr__v_odometry+5, 0xFEE
+; q_next[1] (store): Q22, err <= 4.67e-07
+	MOVLW	0x08
+	ADDWF	_wmr__v_odometry+65, 0, 1
+	MOVWF	_wmr__v_odometry+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_odometry+66, 0, 1
+	MOVWF	_wmr__v_odometry+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_odometry+67, 0, 1
+	MOVWF	_wmr__v_odometry+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_odometry+68, 0, 1
+	MOVWF	_wmr__v_odometry+16, 1
+	RLCF	_wmr__v_odometry+16, 0, 1
+	RRCF	_wmr__v_odometry+16, 1, 1
+	RRCF	_wmr__v_odometry+15, 1, 1
+	RRCF	_wmr__v_odometry+14, 1, 1
+	RRCF	_wmr__v_odometry+13, 1, 1
+	RLCF	_wmr__v_odometry+16, 0, 1
+	RRCF	_wmr__v_odometry+16, 1, 1
+	RRCF	_wmr__v_odometry+15, 1, 1
+	RRCF	_wmr__v_odometry+14, 1, 1
+	RRCF	_wmr__v_odometry+13, 1, 1
+	RLCF	_wmr__v_odometry+16, 0, 1
+	RRCF	_wmr__v_odometry+16, 1, 1
+	RRCF	_wmr__v_odometry+15, 1, 1
+	RRCF	_wmr__v_odometry+14, 1, 1
+	RRCF	_wmr__v_odometry+13, 1, 1
+	RLCF	_wmr__v_odometry+16, 0, 1
+	RRCF	_wmr__v_odometry+16, 1, 1
+	RRCF	_wmr__v_odometry+15, 1, 1
+	RRCF	_wmr__v_odometry+14, 1, 1
+	RRCF	_wmr__v_odometry+13, 1, 1
+	MOVFF	_wmr__v_odometry+13, _wmr__v_odometry+2
+	MOVFF	_wmr__v_odometry+14, _wmr__v_odometry+3
+	MOVFF	_wmr__v_odometry+15, _wmr__v_odometry+4
+	MOVFF	_wmr__v_odometry+16, _wmr__v_odometry+5
+	MOVF	_wmr__v_odometry+5, 0, 1
+	ADDLW	0x02
+	ADDLW	0xFB
+	BNC	wmr__odometry_M20
+	MOVLW	0x00
+	SUBWF	_wmr__v_odometry+2, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_odometry+3, 0, 1
+	MOVLW	0x00
+	SUBWFB	_wmr__v_odometry+4, 0, 1
+	MOVF	_wmr__v_odometry+5, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_odometry+1, 1
+	MOVLW	0x7D
+	SUBWFB	_wmr__v_odometry+1, 0, 1
+	BC	wmr__odometry_M21
+	CLRF	_wmr__v_odometry+2, 1
+	CLRF	_wmr__v_odometry+3, 1
+	CLRF	_wmr__v_odometry+4, 1
+	MOVLW	0xFD
+	MOVWF	_wmr__v_odometry+5, 1
+	BRA	wmr__odometry_M20
+wmr__odometry_M21:
+	MOVF	_wmr__v_odometry+2, 0, 1
+	SUBLW	0x00
+	MOVLW	0x00
+	SUBFWB	_wmr__v_odometry+3, 0, 1
+	MOVLW	0x00
+	SUBFWB	_wmr__v_odometry+4, 0, 1
+	MOVF	_wmr__v_odometry+5, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_odometry+1, 1
+	MOVLW	0x83
+	SUBFWB	_wmr__v_odometry+1, 0, 1
+	BC	wmr__odometry_M20
+	CLRF	_wmr__v_odometry+2, 1
+	CLRF	_wmr__v_odometry+3, 1
+	CLRF	_wmr__v_odometry+4, 1
+	MOVLW	0x03
+	MOVWF	_wmr__v_odometry+5, 1
+wmr__odometry_M20:
+	MOVFF	_wmr__v_odometry+2, 0xFEE
+	MOVFF	_wmr__v_odometry+3, 0xFEE
+	MOVFF	_wmr__v_odometry+4, 0xFEE
+	MOVFF	_wmr__v_odometry+5, 0xFEE
+; q_next[2] (store): Q27, err <= 4.19e-09
+	MOVFF	_wmr__v_odometry+35, _wmr__v_odometry+2
+	MOVFF	_wmr__v_odometry+36, _wmr__v_odometry+3
+	MOVFF	_wmr__v_odometry+37, _wmr__v_odometry+4
+	MOVFF	_wmr__v_odometry+38, _wmr__v_odometry+5
+	MOVF	_wmr__v_odometry+5, 0, 1
+	ADDLW	0x32
+	ADDLW	0x9C
+	BNC	wmr__odometry_M22
+	MOVLW	0xA4
+	SUBWF	_wmr__v_odometry+2, 0, 1
+	MOVLW	0x01
+	SUBWFB	_wmr__v_odometry+3, 0, 1
+	MOVLW	0xBC
+	SUBWFB	_wmr__v_odometry+4, 0, 1
+	MOVF	_wmr__v_odometry+5, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_odometry+1, 1
+	MOVLW	0x4D
+	SUBWFB	_wmr__v_odometry+1, 0, 1
+	BC	wmr__odometry_M23
+	MOVLW	0xA4
+	MOVWF	_wmr__v_odometry+2, 1
+	MOVLW	0x01
+	MOVWF	_wmr__v_odometry+3, 1
+	MOVLW	0xBC
+	MOVWF	_wmr__v_odometry+4, 1
+	MOVLW	0xCD
+	MOVWF	_wmr__v_odometry+5, 1
+	BRA	wmr__odometry_M22
+wmr__odometry_M23:
+	MOVF	_wmr__v_odometry+2, 0, 1
+	SUBLW	0x5C
+	MOVLW	0xFE
+	SUBFWB	_wmr__v_odometry+3, 0, 1
+	MOVLW	0x43
+	SUBFWB	_wmr__v_odometry+4, 0, 1
+	MOVF	_wmr__v_odometry+5, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_odometry+1, 1
+	MOVLW	0xB2
+	SUBFWB	_wmr__v_odometry+1, 0, 1
+	BC	wmr__odometry_M22
+	MOVLW	0x5C
+	MOVWF	_wmr__v_odometry+2, 1
+	MOVLW	0xFE
+	MOVWF	_wmr__v_odometry+3, 1
+	MOVLW	0x43
+	MOVWF	_wmr__v_odometry+4, 1
+	MOVLW	0x32
+	MOVWF	_wmr__v_odometry+5, 1
+wmr__odometry_M22:
+	MOVFF	_wmr__v_odometry+2, 0xFEE
+	MOVFF	_wmr__v_odometry+3, 0xFEE
+	MOVFF	_wmr__v_odometry+4, 0xFEE
+	MOVFF	_wmr__v_odometry+5, 0xFEE
+	MOVLW	0x06
+	SUBWF	0xFE1, 1, 0
+	MOVFF	_wmr__v_odometry+0, 0xFE0
+	RETURN
+_wmr__sin_odometry:
+	MOVF	_wmr__v_odometry+27, 0, 1
+	ADDLW	0x19
+	ADDLW	0xCE
+	BNC	wmr__odometry_M24
+	MOVF	_wmr__v_odometry+24, 0, 1
+	SUBLW	0x54
+	MOVLW	0xFB
+	SUBFWB	_wmr__v_odometry+25, 0, 1
+	MOVLW	0x21
+	SUBFWB	_wmr__v_odometry+26, 0, 1
+	MOVF	_wmr__v_odometry+27, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_odometry+1, 1
+	MOVLW	0x99
+	SUBFWB	_wmr__v_odometry+1, 0, 1
+	BC	wmr__odometry_M25
+	MOVLW	0xA9
+	SUBWF	_wmr__v_odometry+24, 1, 1
+	MOVLW	0xF6
+	SUBWFB	_wmr__v_odometry+25, 1, 1
+	MOVLW	0x43
+	SUBWFB	_wmr__v_odometry+26, 1, 1
+	MOVLW	0x32
+	SUBWFB	_wmr__v_odometry+27, 1, 1
+	BRA	wmr__odometry_M24
+wmr__odometry_M25:
+	MOVLW	0xAC
+	SUBWF	_wmr__v_odometry+24, 0, 1
+	MOVLW	0x04
+	SUBWFB	_wmr__v_odometry+25, 0, 1
+	MOVLW	0xDE
+	SUBWFB	_wmr__v_odometry+26, 0, 1
+	MOVF	_wmr__v_odometry+27, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_odometry+1, 1
+	MOVLW	0x66
+	SUBWFB	_wmr__v_odometry+1, 0, 1
+	BC	wmr__odometry_M24
+	MOVLW	0xA9
+	ADDWF	_wmr__v_odometry+24, 1, 1
+	MOVLW	0xF6
+	ADDWFC	_wmr__v_odometry+25, 1, 1
+	MOVLW	0x43
+	ADDWFC	_wmr__v_odometry+26, 1, 1
+	MOVLW	0x32
+	ADDWFC	_wmr__v_odometry+27, 1, 1
+wmr__odometry_M24:
+	CLRF	_wmr__v_odometry+28, 1
+	BTFSS	_wmr__v_odometry+27, 7, 1
+	BRA	wmr__odometry_M26
+	SETF	_wmr__v_odometry+28, 1
+	COMF	_wmr__v_odometry+24, 1, 1
+	COMF	_wmr__v_odometry+25, 1, 1
+	COMF	_wmr__v_odometry+26, 1, 1
+	COMF	_wmr__v_odometry+27, 1, 1
+	INCF	_wmr__v_odometry+24, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+25, 1, 1
+	ADDWFC	_wmr__v_odometry+26, 1, 1
+	ADDWFC	_wmr__v_odometry+27, 1, 1
+wmr__odometry_M26:
+	MOVF	_wmr__v_odometry+27, 0, 1
+	ADDLW	0x80
+	ADDLW	0x74
+	BNC	wmr__odometry_M27
+	MOVF	_wmr__v_odometry+24, 0, 1
+	SUBLW	0xAA
+	MOVLW	0xFD
+	SUBFWB	_wmr__v_odometry+25, 0, 1
+	MOVLW	0x90
+	SUBFWB	_wmr__v_odometry+26, 0, 1
+	MOVF	_wmr__v_odometry+27, 0, 1
+	XORLW	0x80
+	MOVWF	_wmr__v_odometry+1, 1
+	MOVLW	0x8C
+	SUBFWB	_wmr__v_odometry+1, 0, 1
+	BC	wmr__odometry_M27
+	MOVF	_wmr__v_odometry+24, 0, 1
+	SUBLW	0x54
+	MOVWF	_wmr__v_odometry+24, 1
+	MOVLW	0xFB
+	SUBFWB	_wmr__v_odometry+25, 1, 1
+	MOVLW	0x21
+	SUBFWB	_wmr__v_odometry+26, 1, 1
+	MOVLW	0x19
+	SUBFWB	_wmr__v_odometry+27, 1, 1
+wmr__odometry_M27:
+	BCF	0xFD8, 0, 0
+	RRCF	_wmr__v_odometry+27, 0, 1
+	MOVWF	_wmr__v_odometry+30, 1
+	RRCF	_wmr__v_odometry+26, 0, 1
+	ANDLW	0xFC
+	ADDLW	LOW(_wmr_sin_table)
+	MOVWF	0xFF6, 0
+	MOVLW	HIGH(_wmr_sin_table)
+	ADDWFC	_wmr__v_odometry+30, 0, 1
+	MOVWF	0xFF7, 0
+	CLRF	0xFF8, 0
+	MOVLW	UPPER(_wmr_sin_table)
+	ADDWFC	0xFF8, 1, 0
+	TBLRD*+
+	MOVFF	0xFF5, _wmr__v_odometry+13
+	TBLRD*+
+	MOVFF	0xFF5, _wmr__v_odometry+14
+	TBLRD*+
+	MOVFF	0xFF5, _wmr__v_odometry+15
+	TBLRD*+
+	MOVFF	0xFF5, _wmr__v_odometry+16
+	TBLRD*+
+	MOVFF	0xFF5, _wmr__v_odometry+17
+	TBLRD*+
+	MOVFF	0xFF5, _wmr__v_odometry+18
+	TBLRD*+
+	MOVFF	0xFF5, _wmr__v_odometry+19
+	TBLRD*+
+	MOVFF	0xFF5, _wmr__v_odometry+20
+	MOVF	_wmr__v_odometry+13, 0, 1
+	SUBWF	_wmr__v_odometry+17, 1, 1
+	MOVF	_wmr__v_odometry+14, 0, 1
+	SUBWFB	_wmr__v_odometry+18, 1, 1
+	MOVF	_wmr__v_odometry+15, 0, 1
+	SUBWFB	_wmr__v_odometry+19, 1, 1
+	MOVF	_wmr__v_odometry+16, 0, 1
+	SUBWFB	_wmr__v_odometry+20, 1, 1
+	SWAPF	_wmr__v_odometry+24, 0, 1
+	ANDLW	0x0F
+	MOVWF	_wmr__v_odometry+29, 1
+	SWAPF	_wmr__v_odometry+25, 0, 1
+	ANDLW	0xF0
+	IORWF	_wmr__v_odometry+29, 1, 1
+	SWAPF	_wmr__v_odometry+25, 0, 1
+	ANDLW	0x0F
+	MOVWF	_wmr__v_odometry+30, 1
+	SWAPF	_wmr__v_odometry+26, 0, 1
+	ANDLW	0x70
+	IORWF	_wmr__v_odometry+30, 1, 1
+	CLRF	_wmr__v_odometry+6, 1
+	MOVF	_wmr__v_odometry+17, 0, 1
+	MULWF	_wmr__v_odometry+29, 1
+	MOVFF	0xFF3, _wmr__v_odometry+2
+	MOVFF	0xFF4, _wmr__v_odometry+3
+	MOVF	_wmr__v_odometry+18, 0, 1
+	MULWF	_wmr__v_odometry+30, 1
+	MOVFF	0xFF3, _wmr__v_odometry+4
+	MOVFF	0xFF4, _wmr__v_odometry+5
+	MOVF	_wmr__v_odometry+17, 0, 1
+	MULWF	_wmr__v_odometry+30, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_odometry+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_odometry+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+5, 1, 1
+	ADDWFC	_wmr__v_odometry+6, 1, 1
+	MOVF	_wmr__v_odometry+18, 0, 1
+	MULWF	_wmr__v_odometry+29, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_odometry+3, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_odometry+4, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+5, 1, 1
+	ADDWFC	_wmr__v_odometry+6, 1, 1
+	MOVF	_wmr__v_odometry+19, 0, 1
+	MULWF	_wmr__v_odometry+29, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_odometry+4, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_odometry+5, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+6, 1, 1
+	MOVF	_wmr__v_odometry+19, 0, 1
+	MULWF	_wmr__v_odometry+30, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_odometry+5, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_odometry+6, 1, 1
+	BTFSS	_wmr__v_odometry+19, 7, 1
+	BRA	wmr__odometry_M28
+	MOVF	_wmr__v_odometry+29, 0, 1
+	SUBWF	_wmr__v_odometry+5, 1, 1
+	MOVF	_wmr__v_odometry+30, 0, 1
+	SUBWFB	_wmr__v_odometry+6, 1, 1
+wmr__odometry_M28:
+	MOVLW	0x40
+	ADDWF	_wmr__v_odometry+3, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+4, 1, 1
+	ADDWFC	_wmr__v_odometry+5, 1, 1
+	ADDWFC	_wmr__v_odometry+6, 1, 1
+	MOVLW	0x00
+	BTFSC	_wmr__v_odometry+6, 7, 1
+	MOVLW	0xFF
+	MOVWF	_wmr__v_odometry+7, 1
+	RLCF	_wmr__v_odometry+3, 1, 1
+	RLCF	_wmr__v_odometry+4, 1, 1
+	RLCF	_wmr__v_odometry+5, 1, 1
+	RLCF	_wmr__v_odometry+6, 1, 1
+	RLCF	_wmr__v_odometry+7, 1, 1
+	MOVFF	_wmr__v_odometry+4, _wmr__v_odometry+24
+	MOVFF	_wmr__v_odometry+5, _wmr__v_odometry+25
+	MOVFF	_wmr__v_odometry+6, _wmr__v_odometry+26
+	MOVFF	_wmr__v_odometry+7, _wmr__v_odometry+27
+	MOVF	_wmr__v_odometry+13, 0, 1
+	ADDWF	_wmr__v_odometry+24, 1, 1
+	MOVF	_wmr__v_odometry+14, 0, 1
+	ADDWFC	_wmr__v_odometry+25, 1, 1
+	MOVF	_wmr__v_odometry+15, 0, 1
+	ADDWFC	_wmr__v_odometry+26, 1, 1
+	MOVF	_wmr__v_odometry+16, 0, 1
+	ADDWFC	_wmr__v_odometry+27, 1, 1
+	BTFSS	_wmr__v_odometry+28, 0, 1
+	BRA	wmr__odometry_M29
+	COMF	_wmr__v_odometry+24, 1, 1
+	COMF	_wmr__v_odometry+25, 1, 1
+	COMF	_wmr__v_odometry+26, 1, 1
+	COMF	_wmr__v_odometry+27, 1, 1
+	INCF	_wmr__v_odometry+24, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+25, 1, 1
+	ADDWFC	_wmr__v_odometry+26, 1, 1
+	ADDWFC	_wmr__v_odometry+27, 1, 1
+wmr__odometry_M29:
+	RETURN	0
+    __endasm;
+}
+#pragma restore
+
+/* torque_to_current: 6 IR ops: 2 load, 2 mul16, 2 store; 168 lines of assembly */
 int16_t wmr__v_torque_to_current[8];
 #pragma save
 #pragma disable_warning 85
@@ -25,10 +6739,8 @@ void wmr_torque_to_current(WMR_DATA const int16_t tau[2], WMR_DATA int16_t i_ref
 	MOVFF	0xFE0, _wmr__v_torque_to_current+6
 	BANKSEL	_wmr__v_torque_to_current
 ; a_tau_0 (load): Q12, [-4, 4], err <= 0
-	MOVLW	0x01
-	MOVFF	0xFE3, 0xFE9
-	MOVLW	0x02
-	MOVFF	0xFE3, 0xFEA
+	MOVFF	0xFE4, 0xFE9
+	MOVFF	0xFE4, 0xFEA
 	MOVFF	0xFEE, _wmr__v_torque_to_current+8
 	MOVF	0xFEE, 0, 0
 	MOVWF	_wmr__v_torque_to_current+9, 1
@@ -181,23 +6893,23 @@ wmr__torque_to_current_L13:
 	RLCF	_wmr__v_torque_to_current+14, 1, 1
 	RLCF	_wmr__v_torque_to_current+15, 1, 1
 ; i_ref[0] (store): Q12, err <= 0.000127
-	MOVLW	0x03
-	MOVFF	0xFE3, 0xFE9
-	MOVLW	0x04
-	MOVFF	0xFE3, 0xFEA
+	MOVFF	0xFE4, 0xFE9
+	MOVFF	0xFE4, 0xFEA
 	MOVFF	_wmr__v_torque_to_current+12, 0xFEE
 	MOVFF	_wmr__v_torque_to_current+13, 0xFEE
 ; i_ref[1] (store): Q12, err <= 0.000127
 	MOVFF	_wmr__v_torque_to_current+14, 0xFEE
 	MOVFF	_wmr__v_torque_to_current+15, 0xFEE
+	MOVLW	0x04
+	SUBWF	0xFE1, 1, 0
 	MOVFF	_wmr__v_torque_to_current+6, 0xFE0
 	RETURN
     __endasm;
 }
 #pragma restore
 
-/* current_loop: 28 IR ops: 6 add, 6 load, 4 max, 4 min, 4 mul16, 4 store; 572 lines of assembly */
-int16_t wmr__v_current_loop[16];
+/* current_loop: 28 IR ops: 6 add, 6 load, 4 max, 4 min, 4 mul16, 4 store; 560 lines of assembly */
+int16_t wmr__v_current_loop[14];
 #pragma save
 #pragma disable_warning 85
 void wmr_current_loop(WMR_DATA const int16_t i_ref[2], WMR_DATA const int16_t i_meas[2], WMR_DATA const int16_t integ[2], WMR_DATA int16_t duty[2], WMR_DATA int16_t integ_next[2]) __naked
@@ -205,161 +6917,155 @@ void wmr_current_loop(WMR_DATA const int16_t i_ref[2], WMR_DATA const int16_t i_
     __asm
 	MOVFF	0xFE0, _wmr__v_current_loop+6
 	BANKSEL	_wmr__v_current_loop
-; a_i_meas_0 (load): Q12, [-6.59985, 6.59985], err <= 0
-	MOVLW	0x03
-	MOVFF	0xFE3, 0xFE9
-	MOVLW	0x04
-	MOVFF	0xFE3, 0xFEA
+; t2 (load): Q12, [-6, 6], err <= 0
+	MOVFF	0xFE4, 0xFE9
+	MOVFF	0xFE4, 0xFEA
 	MOVFF	0xFEE, _wmr__v_current_loop+8
 	MOVF	0xFEE, 0, 0
 	MOVWF	_wmr__v_current_loop+9, 1
-	ADDLW	0x69
-	ADDLW	0x2E
+	ADDLW	0x5F
+	ADDLW	0x41
 	BC	wmr__current_loop_L2
 wmr__current_loop_L1:
-; a_i_meas_1 (load): Q12, [-6.59985, 6.59985], err <= 0
+; t10 (load): Q12, [-6, 6], err <= 0
 	MOVFF	0xFEE, _wmr__v_current_loop+10
 	MOVF	0xFEE, 0, 0
 	MOVWF	_wmr__v_current_loop+11, 1
-	ADDLW	0x69
-	ADDLW	0x2E
+	ADDLW	0x5F
+	ADDLW	0x41
 	BC	wmr__current_loop_L8
 wmr__current_loop_L7:
-; t2 (load): Q12, [-6, 6], err <= 0
-	MOVLW	0x01
-	MOVFF	0xFE3, 0xFE9
-	MOVLW	0x02
-	MOVFF	0xFE3, 0xFEA
+; a_i_meas_0 (load): Q12, [-6.59985, 6.59985], err <= 0
+	MOVFF	0xFE4, 0xFE9
+	MOVFF	0xFE4, 0xFEA
 	MOVFF	0xFEE, _wmr__v_current_loop+12
 	MOVF	0xFEE, 0, 0
 	MOVWF	_wmr__v_current_loop+13, 1
-	ADDLW	0x5F
-	ADDLW	0x41
+	ADDLW	0x69
+	ADDLW	0x2E
 	BC	wmr__current_loop_L14
 wmr__current_loop_L13:
-; t10 (load): Q12, [-6, 6], err <= 0
+; a_i_meas_1 (load): Q12, [-6.59985, 6.59985], err <= 0
 	MOVFF	0xFEE, _wmr__v_current_loop+14
 	MOVF	0xFEE, 0, 0
 	MOVWF	_wmr__v_current_loop+15, 1
-	ADDLW	0x5F
-	ADDLW	0x41
+	ADDLW	0x69
+	ADDLW	0x2E
 	BC	wmr__current_loop_L20
 wmr__current_loop_L19:
 ; a_integ_0 (load): Q14, [-1, 1], err <= 0
-	MOVLW	0x05
+	MOVFF	0xFE4, 0xFE9
 	BRA	wmr__current_loop_L25
 wmr__current_loop_L2:
-	ADDLW	0xE9
+	ADDLW	0xE0
 	BC	wmr__current_loop_L4
-	XORLW	0xE9
+	XORLW	0xE0
 	BZ	wmr__current_loop_L5
-	MOVLW	0x99
-	MOVWF	_wmr__v_current_loop+8, 1
-	MOVLW	0x69
+	CLRF	_wmr__v_current_loop+8, 1
+	MOVLW	0x60
 	MOVWF	_wmr__v_current_loop+9, 1
 	BRA	wmr__current_loop_L1
 wmr__current_loop_L5:
-	MOVLW	0x99
+	MOVLW	0x00
 	CPFSLT	_wmr__v_current_loop+8, 1
 	MOVWF	_wmr__v_current_loop+8, 1
 	BRA	wmr__current_loop_L1
 wmr__current_loop_L4:
-	XORLW	0x16
+	XORLW	0x20
 	BZ	wmr__current_loop_L6
-	MOVLW	0x67
-	MOVWF	_wmr__v_current_loop+8, 1
-	MOVLW	0x96
+	CLRF	_wmr__v_current_loop+8, 1
+	MOVLW	0xA0
 	MOVWF	_wmr__v_current_loop+9, 1
 	BRA	wmr__current_loop_L1
 wmr__current_loop_L6:
-	MOVLW	0x67
+	MOVLW	0x00
 	CPFSGT	_wmr__v_current_loop+8, 1
 	MOVWF	_wmr__v_current_loop+8, 1
 	BRA	wmr__current_loop_L1
 wmr__current_loop_L8:
-	ADDLW	0xE9
+	ADDLW	0xE0
 	BC	wmr__current_loop_L10
-	XORLW	0xE9
+	XORLW	0xE0
 	BZ	wmr__current_loop_L11
-	MOVLW	0x99
-	MOVWF	_wmr__v_current_loop+10, 1
-	MOVLW	0x69
+	CLRF	_wmr__v_current_loop+10, 1
+	MOVLW	0x60
 	MOVWF	_wmr__v_current_loop+11, 1
 	BRA	wmr__current_loop_L7
 wmr__current_loop_L11:
-	MOVLW	0x99
+	MOVLW	0x00
 	CPFSLT	_wmr__v_current_loop+10, 1
 	MOVWF	_wmr__v_current_loop+10, 1
 	BRA	wmr__current_loop_L7
 wmr__current_loop_L10:
-	XORLW	0x16
+	XORLW	0x20
 	BZ	wmr__current_loop_L12
-	MOVLW	0x67
-	MOVWF	_wmr__v_current_loop+10, 1
-	MOVLW	0x96
+	CLRF	_wmr__v_current_loop+10, 1
+	MOVLW	0xA0
 	MOVWF	_wmr__v_current_loop+11, 1
 	BRA	wmr__current_loop_L7
 wmr__current_loop_L12:
-	MOVLW	0x67
+	MOVLW	0x00
 	CPFSGT	_wmr__v_current_loop+10, 1
 	MOVWF	_wmr__v_current_loop+10, 1
 	BRA	wmr__current_loop_L7
 wmr__current_loop_L14:
-	ADDLW	0xE0
+	ADDLW	0xE9
 	BC	wmr__current_loop_L16
-	XORLW	0xE0
+	XORLW	0xE9
 	BZ	wmr__current_loop_L17
-	CLRF	_wmr__v_current_loop+12, 1
-	MOVLW	0x60
+	MOVLW	0x99
+	MOVWF	_wmr__v_current_loop+12, 1
+	MOVLW	0x69
 	MOVWF	_wmr__v_current_loop+13, 1
 	BRA	wmr__current_loop_L13
 wmr__current_loop_L17:
-	MOVLW	0x00
+	MOVLW	0x99
 	CPFSLT	_wmr__v_current_loop+12, 1
 	MOVWF	_wmr__v_current_loop+12, 1
 	BRA	wmr__current_loop_L13
 wmr__current_loop_L16:
-	XORLW	0x20
+	XORLW	0x16
 	BZ	wmr__current_loop_L18
-	CLRF	_wmr__v_current_loop+12, 1
-	MOVLW	0xA0
+	MOVLW	0x67
+	MOVWF	_wmr__v_current_loop+12, 1
+	MOVLW	0x96
 	MOVWF	_wmr__v_current_loop+13, 1
 	BRA	wmr__current_loop_L13
 wmr__current_loop_L18:
-	MOVLW	0x00
+	MOVLW	0x67
 	CPFSGT	_wmr__v_current_loop+12, 1
 	MOVWF	_wmr__v_current_loop+12, 1
 	BRA	wmr__current_loop_L13
 wmr__current_loop_L20:
-	ADDLW	0xE0
+	ADDLW	0xE9
 	BC	wmr__current_loop_L22
-	XORLW	0xE0
+	XORLW	0xE9
 	BZ	wmr__current_loop_L23
-	CLRF	_wmr__v_current_loop+14, 1
-	MOVLW	0x60
+	MOVLW	0x99
+	MOVWF	_wmr__v_current_loop+14, 1
+	MOVLW	0x69
 	MOVWF	_wmr__v_current_loop+15, 1
 	BRA	wmr__current_loop_L19
 wmr__current_loop_L23:
-	MOVLW	0x00
+	MOVLW	0x99
 	CPFSLT	_wmr__v_current_loop+14, 1
 	MOVWF	_wmr__v_current_loop+14, 1
 	BRA	wmr__current_loop_L19
 wmr__current_loop_L22:
-	XORLW	0x20
+	XORLW	0x16
 	BZ	wmr__current_loop_L24
-	CLRF	_wmr__v_current_loop+14, 1
-	MOVLW	0xA0
+	MOVLW	0x67
+	MOVWF	_wmr__v_current_loop+14, 1
+	MOVLW	0x96
 	MOVWF	_wmr__v_current_loop+15, 1
 	BRA	wmr__current_loop_L19
 wmr__current_loop_L24:
-	MOVLW	0x00
+	MOVLW	0x67
 	CPFSGT	_wmr__v_current_loop+14, 1
 	MOVWF	_wmr__v_current_loop+14, 1
 	BRA	wmr__current_loop_L19
 wmr__current_loop_L25:
-	MOVFF	0xFE3, 0xFE9
-	MOVLW	0x06
-	MOVFF	0xFE3, 0xFEA
+	MOVFF	0xFE4, 0xFEA
 	MOVFF	0xFEE, _wmr__v_current_loop+16
 	MOVF	0xFEE, 0, 0
 	MOVWF	_wmr__v_current_loop+17, 1
@@ -376,29 +7082,29 @@ wmr__current_loop_L26:
 	BC	wmr__current_loop_L33
 wmr__current_loop_L32:
 ; t4 (add): Q11, [-12.5999, 12.5999], err <= 0.000488
-	INFSNZ	_wmr__v_current_loop+12, 1, 1
-	INCF	_wmr__v_current_loop+13, 1, 1
-	RLCF	_wmr__v_current_loop+13, 0, 1
-	RRCF	_wmr__v_current_loop+13, 1, 1
-	RRCF	_wmr__v_current_loop+12, 1, 1
 	INFSNZ	_wmr__v_current_loop+8, 1, 1
 	INCF	_wmr__v_current_loop+9, 1, 1
 	RLCF	_wmr__v_current_loop+9, 0, 1
 	RRCF	_wmr__v_current_loop+9, 1, 1
 	RRCF	_wmr__v_current_loop+8, 1, 1
-	MOVF	_wmr__v_current_loop+8, 0, 1
-	SUBWF	_wmr__v_current_loop+12, 1, 1
-	MOVF	_wmr__v_current_loop+9, 0, 1
-	SUBWFB	_wmr__v_current_loop+13, 1, 1
-; t5 (mul16): Q14, [-0.0493146, 0.0493146], err <= 3.27e-05
+	INFSNZ	_wmr__v_current_loop+12, 1, 1
+	INCF	_wmr__v_current_loop+13, 1, 1
+	RLCF	_wmr__v_current_loop+13, 0, 1
+	RRCF	_wmr__v_current_loop+13, 1, 1
+	RRCF	_wmr__v_current_loop+12, 1, 1
 	MOVF	_wmr__v_current_loop+12, 0, 1
+	SUBWF	_wmr__v_current_loop+8, 1, 1
+	MOVF	_wmr__v_current_loop+13, 0, 1
+	SUBWFB	_wmr__v_current_loop+9, 1, 1
+; t5 (mul16): Q14, [-0.0493146, 0.0493146], err <= 3.27e-05
+	MOVF	_wmr__v_current_loop+8, 0, 1
 	MULLW	0x04
 	MOVFF	0xFF4, _wmr__v_current_loop+4
-	MOVF	_wmr__v_current_loop+13, 0, 1
+	MOVF	_wmr__v_current_loop+9, 0, 1
 	MULLW	0x08
 	MOVFF	0xFF3, _wmr__v_current_loop+20
 	MOVFF	0xFF4, _wmr__v_current_loop+21
-	MOVF	_wmr__v_current_loop+12, 0, 1
+	MOVF	_wmr__v_current_loop+8, 0, 1
 	MULLW	0x08
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_current_loop+4, 1, 1
@@ -406,7 +7112,7 @@ wmr__current_loop_L32:
 	ADDWFC	_wmr__v_current_loop+20, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_current_loop+21, 1, 1
-	MOVF	_wmr__v_current_loop+13, 0, 1
+	MOVF	_wmr__v_current_loop+9, 0, 1
 	MULLW	0x04
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_current_loop+4, 1, 1
@@ -415,10 +7121,10 @@ wmr__current_loop_L32:
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_current_loop+21, 1, 1
 	MOVLW	0x04
-	BTFSC	_wmr__v_current_loop+13, 7, 1
+	BTFSC	_wmr__v_current_loop+9, 7, 1
 	SUBWF	_wmr__v_current_loop+20, 1, 1
 	MOVLW	0x08
-	BTFSC	_wmr__v_current_loop+13, 7, 1
+	BTFSC	_wmr__v_current_loop+9, 7, 1
 	SUBWFB	_wmr__v_current_loop+21, 1, 1
 	MOVLW	0x80
 	ADDWF	_wmr__v_current_loop+4, 1, 1
@@ -437,7 +7143,7 @@ wmr__current_loop_L32:
 	BC	wmr__current_loop_L39
 wmr__current_loop_L38:
 ; t17 (mul16): Q14, [-0.135244, 0.135244], err <= 4.56e-05
-	MOVF	_wmr__v_current_loop+12, 0, 1
+	MOVF	_wmr__v_current_loop+8, 0, 1
 	BRA	wmr__current_loop_L44
 wmr__current_loop_L27:
 	ADDLW	0xC0
@@ -520,11 +7226,11 @@ wmr__current_loop_L43:
 wmr__current_loop_L44:
 	MULLW	0xFC
 	MOVFF	0xFF4, _wmr__v_current_loop+4
-	MOVF	_wmr__v_current_loop+13, 0, 1
+	MOVF	_wmr__v_current_loop+9, 0, 1
 	MULLW	0x15
 	MOVFF	0xFF3, _wmr__v_current_loop+22
 	MOVFF	0xFF4, _wmr__v_current_loop+23
-	MOVF	_wmr__v_current_loop+12, 0, 1
+	MOVF	_wmr__v_current_loop+8, 0, 1
 	MULLW	0x15
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_current_loop+4, 1, 1
@@ -532,7 +7238,7 @@ wmr__current_loop_L44:
 	ADDWFC	_wmr__v_current_loop+22, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_current_loop+23, 1, 1
-	MOVF	_wmr__v_current_loop+13, 0, 1
+	MOVF	_wmr__v_current_loop+9, 0, 1
 	MULLW	0xFC
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_current_loop+4, 1, 1
@@ -541,10 +7247,10 @@ wmr__current_loop_L44:
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_current_loop+23, 1, 1
 	MOVLW	0xFC
-	BTFSC	_wmr__v_current_loop+13, 7, 1
+	BTFSC	_wmr__v_current_loop+9, 7, 1
 	SUBWF	_wmr__v_current_loop+22, 1, 1
 	MOVLW	0x15
-	BTFSC	_wmr__v_current_loop+13, 7, 1
+	BTFSC	_wmr__v_current_loop+9, 7, 1
 	SUBWFB	_wmr__v_current_loop+23, 1, 1
 	MOVLW	0x80
 	ADDWF	_wmr__v_current_loop+4, 1, 1
@@ -552,72 +7258,70 @@ wmr__current_loop_L44:
 	ADDWFC	_wmr__v_current_loop+22, 1, 1
 	ADDWFC	_wmr__v_current_loop+23, 1, 1
 ; t18 (add): Q14, [-1.13524, 1.13524], err <= 7.83e-05
-	MOVFF	_wmr__v_current_loop+16, _wmr__v_current_loop+24
-	MOVFF	_wmr__v_current_loop+17, _wmr__v_current_loop+25
-	MOVF	_wmr__v_current_loop+22, 0, 1
-	ADDWF	_wmr__v_current_loop+24, 1, 1
-	MOVF	_wmr__v_current_loop+23, 0, 1
-	ADDWFC	_wmr__v_current_loop+25, 1, 1
+	MOVF	_wmr__v_current_loop+16, 0, 1
+	ADDWF	_wmr__v_current_loop+22, 1, 1
+	MOVF	_wmr__v_current_loop+17, 0, 1
+	ADDWFC	_wmr__v_current_loop+23, 1, 1
 ; t20 (max/min): Q14, [-1, 1], err <= 7.83e-05
-	MOVF	_wmr__v_current_loop+25, 0, 1
+	MOVF	_wmr__v_current_loop+23, 0, 1
 	ADDLW	0x3F
 	ADDLW	0x81
 	BC	wmr__current_loop_L46
 wmr__current_loop_L45:
 ; t12 (add): Q11, [-12.5999, 12.5999], err <= 0.000488
-	INFSNZ	_wmr__v_current_loop+14, 1, 1
-	INCF	_wmr__v_current_loop+15, 1, 1
-	RLCF	_wmr__v_current_loop+15, 0, 1
-	RRCF	_wmr__v_current_loop+15, 1, 1
-	RRCF	_wmr__v_current_loop+14, 1, 1
 	INFSNZ	_wmr__v_current_loop+10, 1, 1
 	INCF	_wmr__v_current_loop+11, 1, 1
 	RLCF	_wmr__v_current_loop+11, 0, 1
 	RRCF	_wmr__v_current_loop+11, 1, 1
 	RRCF	_wmr__v_current_loop+10, 1, 1
-	MOVF	_wmr__v_current_loop+10, 0, 1
-	SUBWF	_wmr__v_current_loop+14, 1, 1
-	MOVF	_wmr__v_current_loop+11, 0, 1
-	SUBWFB	_wmr__v_current_loop+15, 1, 1
-; t13 (mul16): Q14, [-0.0493146, 0.0493146], err <= 3.27e-05
+	INFSNZ	_wmr__v_current_loop+14, 1, 1
+	INCF	_wmr__v_current_loop+15, 1, 1
+	RLCF	_wmr__v_current_loop+15, 0, 1
+	RRCF	_wmr__v_current_loop+15, 1, 1
+	RRCF	_wmr__v_current_loop+14, 1, 1
 	MOVF	_wmr__v_current_loop+14, 0, 1
+	SUBWF	_wmr__v_current_loop+10, 1, 1
+	MOVF	_wmr__v_current_loop+15, 0, 1
+	SUBWFB	_wmr__v_current_loop+11, 1, 1
+; t13 (mul16): Q14, [-0.0493146, 0.0493146], err <= 3.27e-05
+	MOVF	_wmr__v_current_loop+10, 0, 1
 	MULLW	0x04
 	MOVFF	0xFF4, _wmr__v_current_loop+4
-	MOVF	_wmr__v_current_loop+15, 0, 1
+	MOVF	_wmr__v_current_loop+11, 0, 1
 	MULLW	0x08
-	MOVFF	0xFF3, _wmr__v_current_loop+26
-	MOVFF	0xFF4, _wmr__v_current_loop+27
-	MOVF	_wmr__v_current_loop+14, 0, 1
+	MOVFF	0xFF3, _wmr__v_current_loop+24
+	MOVFF	0xFF4, _wmr__v_current_loop+25
+	MOVF	_wmr__v_current_loop+10, 0, 1
 	MULLW	0x08
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_current_loop+4, 1, 1
 	MOVF	0xFF4, 0, 0
-	ADDWFC	_wmr__v_current_loop+26, 1, 1
+	ADDWFC	_wmr__v_current_loop+24, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_current_loop+27, 1, 1
-	MOVF	_wmr__v_current_loop+15, 0, 1
+	ADDWFC	_wmr__v_current_loop+25, 1, 1
+	MOVF	_wmr__v_current_loop+11, 0, 1
 	MULLW	0x04
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_current_loop+4, 1, 1
 	MOVF	0xFF4, 0, 0
-	ADDWFC	_wmr__v_current_loop+26, 1, 1
+	ADDWFC	_wmr__v_current_loop+24, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_current_loop+27, 1, 1
+	ADDWFC	_wmr__v_current_loop+25, 1, 1
 	MOVLW	0x04
-	BTFSC	_wmr__v_current_loop+15, 7, 1
-	SUBWF	_wmr__v_current_loop+26, 1, 1
+	BTFSC	_wmr__v_current_loop+11, 7, 1
+	SUBWF	_wmr__v_current_loop+24, 1, 1
 	MOVLW	0x08
-	BTFSC	_wmr__v_current_loop+15, 7, 1
-	SUBWFB	_wmr__v_current_loop+27, 1, 1
+	BTFSC	_wmr__v_current_loop+11, 7, 1
+	SUBWFB	_wmr__v_current_loop+25, 1, 1
 	MOVLW	0x80
 	ADDWF	_wmr__v_current_loop+4, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_current_loop+26, 1, 1
-	ADDWFC	_wmr__v_current_loop+27, 1, 1
+	ADDWFC	_wmr__v_current_loop+24, 1, 1
+	ADDWFC	_wmr__v_current_loop+25, 1, 1
 ; t14 (add): Q14, [-1.04931, 1.04931], err <= 3.27e-05
-	MOVF	_wmr__v_current_loop+26, 0, 1
+	MOVF	_wmr__v_current_loop+24, 0, 1
 	ADDWF	_wmr__v_current_loop+18, 1, 1
-	MOVF	_wmr__v_current_loop+27, 0, 1
+	MOVF	_wmr__v_current_loop+25, 0, 1
 	ADDWFC	_wmr__v_current_loop+19, 1, 1
 ; t16 (max/min): Q14, [-1, 1], err <= 3.27e-05
 	MOVF	_wmr__v_current_loop+19, 0, 1
@@ -626,38 +7330,38 @@ wmr__current_loop_L45:
 	BC	wmr__current_loop_L52
 wmr__current_loop_L51:
 ; t21 (mul16): Q14, [-0.135244, 0.135244], err <= 4.56e-05
-	MOVF	_wmr__v_current_loop+14, 0, 1
+	MOVF	_wmr__v_current_loop+10, 0, 1
 	MULLW	0xFC
 	MOVFF	0xFF4, _wmr__v_current_loop+4
-	MOVF	_wmr__v_current_loop+15, 0, 1
+	MOVF	_wmr__v_current_loop+11, 0, 1
 	MULLW	0x15
-	MOVFF	0xFF3, _wmr__v_current_loop+28
+	MOVFF	0xFF3, _wmr__v_current_loop+26
 	BRA	wmr__current_loop_L57
 wmr__current_loop_L46:
 	ADDLW	0xC0
 	BC	wmr__current_loop_L48
 	XORLW	0xC0
 	BZ	wmr__current_loop_L49
-	CLRF	_wmr__v_current_loop+24, 1
+	CLRF	_wmr__v_current_loop+22, 1
 	MOVLW	0x40
-	MOVWF	_wmr__v_current_loop+25, 1
+	MOVWF	_wmr__v_current_loop+23, 1
 	BRA	wmr__current_loop_L45
 wmr__current_loop_L49:
 	MOVLW	0x00
-	CPFSLT	_wmr__v_current_loop+24, 1
-	MOVWF	_wmr__v_current_loop+24, 1
+	CPFSLT	_wmr__v_current_loop+22, 1
+	MOVWF	_wmr__v_current_loop+22, 1
 	BRA	wmr__current_loop_L45
 wmr__current_loop_L48:
 	XORLW	0x40
 	BZ	wmr__current_loop_L50
-	CLRF	_wmr__v_current_loop+24, 1
+	CLRF	_wmr__v_current_loop+22, 1
 	MOVLW	0xC0
-	MOVWF	_wmr__v_current_loop+25, 1
+	MOVWF	_wmr__v_current_loop+23, 1
 	BRA	wmr__current_loop_L45
 wmr__current_loop_L50:
 	MOVLW	0x00
-	CPFSGT	_wmr__v_current_loop+24, 1
-	MOVWF	_wmr__v_current_loop+24, 1
+	CPFSGT	_wmr__v_current_loop+22, 1
+	MOVWF	_wmr__v_current_loop+22, 1
 	BRA	wmr__current_loop_L45
 wmr__current_loop_L52:
 	ADDLW	0xC0
@@ -686,67 +7390,63 @@ wmr__current_loop_L56:
 	MOVWF	_wmr__v_current_loop+18, 1
 	BRA	wmr__current_loop_L51
 wmr__current_loop_L57:
-	MOVFF	0xFF4, _wmr__v_current_loop+29
-	MOVF	_wmr__v_current_loop+14, 0, 1
+	MOVFF	0xFF4, _wmr__v_current_loop+27
+	MOVF	_wmr__v_current_loop+10, 0, 1
 	MULLW	0x15
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_current_loop+4, 1, 1
 	MOVF	0xFF4, 0, 0
-	ADDWFC	_wmr__v_current_loop+28, 1, 1
+	ADDWFC	_wmr__v_current_loop+26, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_current_loop+29, 1, 1
-	MOVF	_wmr__v_current_loop+15, 0, 1
+	ADDWFC	_wmr__v_current_loop+27, 1, 1
+	MOVF	_wmr__v_current_loop+11, 0, 1
 	MULLW	0xFC
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_current_loop+4, 1, 1
 	MOVF	0xFF4, 0, 0
-	ADDWFC	_wmr__v_current_loop+28, 1, 1
+	ADDWFC	_wmr__v_current_loop+26, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_current_loop+29, 1, 1
+	ADDWFC	_wmr__v_current_loop+27, 1, 1
 	MOVLW	0xFC
-	BTFSC	_wmr__v_current_loop+15, 7, 1
-	SUBWF	_wmr__v_current_loop+28, 1, 1
+	BTFSC	_wmr__v_current_loop+11, 7, 1
+	SUBWF	_wmr__v_current_loop+26, 1, 1
 	MOVLW	0x15
-	BTFSC	_wmr__v_current_loop+15, 7, 1
-	SUBWFB	_wmr__v_current_loop+29, 1, 1
+	BTFSC	_wmr__v_current_loop+11, 7, 1
+	SUBWFB	_wmr__v_current_loop+27, 1, 1
 	MOVLW	0x80
 	ADDWF	_wmr__v_current_loop+4, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_current_loop+28, 1, 1
-	ADDWFC	_wmr__v_current_loop+29, 1, 1
+	ADDWFC	_wmr__v_current_loop+26, 1, 1
+	ADDWFC	_wmr__v_current_loop+27, 1, 1
 ; t22 (add): Q14, [-1.13524, 1.13524], err <= 7.83e-05
-	MOVFF	_wmr__v_current_loop+18, _wmr__v_current_loop+30
-	MOVFF	_wmr__v_current_loop+19, _wmr__v_current_loop+31
-	MOVF	_wmr__v_current_loop+28, 0, 1
-	ADDWF	_wmr__v_current_loop+30, 1, 1
-	MOVF	_wmr__v_current_loop+29, 0, 1
-	ADDWFC	_wmr__v_current_loop+31, 1, 1
+	MOVF	_wmr__v_current_loop+18, 0, 1
+	ADDWF	_wmr__v_current_loop+26, 1, 1
+	MOVF	_wmr__v_current_loop+19, 0, 1
+	ADDWFC	_wmr__v_current_loop+27, 1, 1
 ; t24 (max/min): Q14, [-1, 1], err <= 7.83e-05
-	MOVF	_wmr__v_current_loop+31, 0, 1
+	MOVF	_wmr__v_current_loop+27, 0, 1
 	ADDLW	0x3F
 	ADDLW	0x81
 	BC	wmr__current_loop_L59
 wmr__current_loop_L58:
 ; duty[0] (store): Q14, err <= 7.83e-05
-	MOVLW	0x07
-	MOVFF	0xFE3, 0xFE9
-	MOVLW	0x08
-	MOVFF	0xFE3, 0xFEA
-	MOVFF	_wmr__v_current_loop+24, 0xFEE
-	MOVFF	_wmr__v_current_loop+25, 0xFEE
+	MOVFF	0xFE4, 0xFE9
+	MOVFF	0xFE4, 0xFEA
+	MOVFF	_wmr__v_current_loop+22, 0xFEE
+	MOVFF	_wmr__v_current_loop+23, 0xFEE
 ; duty[1] (store): Q14, err <= 7.83e-05
-	MOVFF	_wmr__v_current_loop+30, 0xFEE
-	MOVFF	_wmr__v_current_loop+31, 0xFEE
+	MOVFF	_wmr__v_current_loop+26, 0xFEE
+	MOVFF	_wmr__v_current_loop+27, 0xFEE
 ; integ_next[0] (store): Q14, err <= 3.27e-05
-	MOVLW	0x09
-	MOVFF	0xFE3, 0xFE9
-	MOVLW	0x0A
-	MOVFF	0xFE3, 0xFEA
+	MOVFF	0xFE4, 0xFE9
+	MOVFF	0xFE4, 0xFEA
 	MOVFF	_wmr__v_current_loop+16, 0xFEE
 	MOVFF	_wmr__v_current_loop+17, 0xFEE
 ; integ_next[1] (store): Q14, err <= 3.27e-05
 	MOVFF	_wmr__v_current_loop+18, 0xFEE
 	MOVFF	_wmr__v_current_loop+19, 0xFEE
+	MOVLW	0x0A
+	SUBWF	0xFE1, 1, 0
 	MOVFF	_wmr__v_current_loop+6, 0xFE0
 	RETURN
 wmr__current_loop_L59:
@@ -754,33 +7454,33 @@ wmr__current_loop_L59:
 	BC	wmr__current_loop_L61
 	XORLW	0xC0
 	BZ	wmr__current_loop_L62
-	CLRF	_wmr__v_current_loop+30, 1
+	CLRF	_wmr__v_current_loop+26, 1
 	MOVLW	0x40
-	MOVWF	_wmr__v_current_loop+31, 1
+	MOVWF	_wmr__v_current_loop+27, 1
 	BRA	wmr__current_loop_L58
 wmr__current_loop_L62:
 	MOVLW	0x00
-	CPFSLT	_wmr__v_current_loop+30, 1
-	MOVWF	_wmr__v_current_loop+30, 1
+	CPFSLT	_wmr__v_current_loop+26, 1
+	MOVWF	_wmr__v_current_loop+26, 1
 	BRA	wmr__current_loop_L58
 wmr__current_loop_L61:
 	XORLW	0x40
 	BZ	wmr__current_loop_L63
-	CLRF	_wmr__v_current_loop+30, 1
+	CLRF	_wmr__v_current_loop+26, 1
 	MOVLW	0xC0
-	MOVWF	_wmr__v_current_loop+31, 1
+	MOVWF	_wmr__v_current_loop+27, 1
 	BRA	wmr__current_loop_L58
 wmr__current_loop_L63:
 	MOVLW	0x00
-	CPFSGT	_wmr__v_current_loop+30, 1
-	MOVWF	_wmr__v_current_loop+30, 1
+	CPFSGT	_wmr__v_current_loop+26, 1
+	MOVWF	_wmr__v_current_loop+26, 1
 	BRA	wmr__current_loop_L58
     __endasm;
 }
 #pragma restore
 
-/* current_loop_1: 14 IR ops: 3 add, 3 load, 2 max, 2 min, 2 mul16, 2 store; 299 lines of assembly */
-int16_t wmr__v_current_loop_1[10];
+/* current_loop_1: 14 IR ops: 3 add, 3 load, 2 max, 2 min, 2 mul16, 2 store; 287 lines of assembly */
+int16_t wmr__v_current_loop_1[9];
 #pragma save
 #pragma disable_warning 85
 void wmr_current_loop_1(WMR_DATA const int16_t i_ref[1], WMR_DATA const int16_t i_meas[1], WMR_DATA const int16_t integ[1], WMR_DATA int16_t duty[1], WMR_DATA int16_t integ_next[1]) __naked
@@ -788,35 +7488,29 @@ void wmr_current_loop_1(WMR_DATA const int16_t i_ref[1], WMR_DATA const int16_t 
     __asm
 	MOVFF	0xFE0, _wmr__v_current_loop_1+6
 	BANKSEL	_wmr__v_current_loop_1
-; a_i_meas_0 (load): Q12, [-6.59985, 6.59985], err <= 0
-	MOVLW	0x03
-	MOVFF	0xFE3, 0xFE9
-	MOVLW	0x04
-	MOVFF	0xFE3, 0xFEA
+; t2 (load): Q12, [-6, 6], err <= 0
+	MOVFF	0xFE4, 0xFE9
+	MOVFF	0xFE4, 0xFEA
 	MOVFF	0xFEE, _wmr__v_current_loop_1+8
 	MOVF	0xFEE, 0, 0
 	MOVWF	_wmr__v_current_loop_1+9, 1
-	ADDLW	0x69
-	ADDLW	0x2E
+	ADDLW	0x5F
+	ADDLW	0x41
 	BC	wmr__current_loop_1_L2
 wmr__current_loop_1_L1:
-; t2 (load): Q12, [-6, 6], err <= 0
-	MOVLW	0x01
-	MOVFF	0xFE3, 0xFE9
-	MOVLW	0x02
-	MOVFF	0xFE3, 0xFEA
+; a_i_meas_0 (load): Q12, [-6.59985, 6.59985], err <= 0
+	MOVFF	0xFE4, 0xFE9
+	MOVFF	0xFE4, 0xFEA
 	MOVFF	0xFEE, _wmr__v_current_loop_1+10
 	MOVF	0xFEE, 0, 0
 	MOVWF	_wmr__v_current_loop_1+11, 1
-	ADDLW	0x5F
-	ADDLW	0x41
+	ADDLW	0x69
+	ADDLW	0x2E
 	BC	wmr__current_loop_1_L8
 wmr__current_loop_1_L7:
 ; a_integ_0 (load): Q14, [-1, 1], err <= 0
-	MOVLW	0x05
-	MOVFF	0xFE3, 0xFE9
-	MOVLW	0x06
-	MOVFF	0xFE3, 0xFEA
+	MOVFF	0xFE4, 0xFE9
+	MOVFF	0xFE4, 0xFEA
 	MOVFF	0xFEE, _wmr__v_current_loop_1+12
 	MOVF	0xFEE, 0, 0
 	MOVWF	_wmr__v_current_loop_1+13, 1
@@ -825,76 +7519,79 @@ wmr__current_loop_1_L7:
 	BC	wmr__current_loop_1_L14
 wmr__current_loop_1_L13:
 ; t4 (add): Q11, [-12.5999, 12.5999], err <= 0.000488
-	INFSNZ	_wmr__v_current_loop_1+10, 1, 1
-	INCF	_wmr__v_current_loop_1+11, 1, 1
-	RLCF	_wmr__v_current_loop_1+11, 0, 1
-	RRCF	_wmr__v_current_loop_1+11, 1, 1
-	RRCF	_wmr__v_current_loop_1+10, 1, 1
 	INFSNZ	_wmr__v_current_loop_1+8, 1, 1
 	INCF	_wmr__v_current_loop_1+9, 1, 1
 	RLCF	_wmr__v_current_loop_1+9, 0, 1
 	RRCF	_wmr__v_current_loop_1+9, 1, 1
 	RRCF	_wmr__v_current_loop_1+8, 1, 1
-	MOVF	_wmr__v_current_loop_1+8, 0, 1
-	SUBWF	_wmr__v_current_loop_1+10, 1, 1
-	MOVF	_wmr__v_current_loop_1+9, 0, 1
-	SUBWFB	_wmr__v_current_loop_1+11, 1, 1
-; t5 (mul16): Q14, [-0.0493146, 0.0493146], err <= 3.27e-05
+	INFSNZ	_wmr__v_current_loop_1+10, 1, 1
+	INCF	_wmr__v_current_loop_1+11, 1, 1
+	RLCF	_wmr__v_current_loop_1+11, 0, 1
+	RRCF	_wmr__v_current_loop_1+11, 1, 1
+	RRCF	_wmr__v_current_loop_1+10, 1, 1
 	MOVF	_wmr__v_current_loop_1+10, 0, 1
+	SUBWF	_wmr__v_current_loop_1+8, 1, 1
+	MOVF	_wmr__v_current_loop_1+11, 0, 1
+	SUBWFB	_wmr__v_current_loop_1+9, 1, 1
+; t5 (mul16): Q14, [-0.0493146, 0.0493146], err <= 3.27e-05
+	MOVF	_wmr__v_current_loop_1+8, 0, 1
 	MULLW	0x04
 	MOVFF	0xFF4, _wmr__v_current_loop_1+4
+	MOVF	_wmr__v_current_loop_1+9, 0, 1
+	MULLW	0x08
+	MOVFF	0xFF3, _wmr__v_current_loop_1+14
 	BRA	wmr__current_loop_1_L19
 wmr__current_loop_1_L2:
-	ADDLW	0xE9
+	ADDLW	0xE0
 	BC	wmr__current_loop_1_L4
-	XORLW	0xE9
+	XORLW	0xE0
 	BZ	wmr__current_loop_1_L5
-	MOVLW	0x99
-	MOVWF	_wmr__v_current_loop_1+8, 1
-	MOVLW	0x69
+	CLRF	_wmr__v_current_loop_1+8, 1
+	MOVLW	0x60
 	MOVWF	_wmr__v_current_loop_1+9, 1
 	BRA	wmr__current_loop_1_L1
 wmr__current_loop_1_L5:
-	MOVLW	0x99
+	MOVLW	0x00
 	CPFSLT	_wmr__v_current_loop_1+8, 1
 	MOVWF	_wmr__v_current_loop_1+8, 1
 	BRA	wmr__current_loop_1_L1
 wmr__current_loop_1_L4:
-	XORLW	0x16
+	XORLW	0x20
 	BZ	wmr__current_loop_1_L6
-	MOVLW	0x67
-	MOVWF	_wmr__v_current_loop_1+8, 1
-	MOVLW	0x96
+	CLRF	_wmr__v_current_loop_1+8, 1
+	MOVLW	0xA0
 	MOVWF	_wmr__v_current_loop_1+9, 1
 	BRA	wmr__current_loop_1_L1
 wmr__current_loop_1_L6:
-	MOVLW	0x67
+	MOVLW	0x00
 	CPFSGT	_wmr__v_current_loop_1+8, 1
 	MOVWF	_wmr__v_current_loop_1+8, 1
 	BRA	wmr__current_loop_1_L1
 wmr__current_loop_1_L8:
-	ADDLW	0xE0
+	ADDLW	0xE9
 	BC	wmr__current_loop_1_L10
-	XORLW	0xE0
+	XORLW	0xE9
 	BZ	wmr__current_loop_1_L11
-	CLRF	_wmr__v_current_loop_1+10, 1
-	MOVLW	0x60
+	MOVLW	0x99
+	MOVWF	_wmr__v_current_loop_1+10, 1
+	MOVLW	0x69
 	MOVWF	_wmr__v_current_loop_1+11, 1
 	BRA	wmr__current_loop_1_L7
 wmr__current_loop_1_L11:
-	MOVLW	0x00
+	MOVLW	0x99
 	CPFSLT	_wmr__v_current_loop_1+10, 1
 	MOVWF	_wmr__v_current_loop_1+10, 1
 	BRA	wmr__current_loop_1_L7
 wmr__current_loop_1_L10:
-	XORLW	0x20
+	XORLW	0x16
 	BZ	wmr__current_loop_1_L12
-	CLRF	_wmr__v_current_loop_1+10, 1
-	MOVLW	0xA0
+	MOVLW	0x67
+	MOVWF	_wmr__v_current_loop_1+10, 1
+	MOVLW	0x96
 	MOVWF	_wmr__v_current_loop_1+11, 1
 	BRA	wmr__current_loop_1_L7
 wmr__current_loop_1_L12:
-	MOVLW	0x00
+	MOVLW	0x67
 	CPFSGT	_wmr__v_current_loop_1+10, 1
 	MOVWF	_wmr__v_current_loop_1+10, 1
 	BRA	wmr__current_loop_1_L7
@@ -925,11 +7622,8 @@ wmr__current_loop_1_L18:
 	MOVWF	_wmr__v_current_loop_1+12, 1
 	BRA	wmr__current_loop_1_L13
 wmr__current_loop_1_L19:
-	MOVF	_wmr__v_current_loop_1+11, 0, 1
-	MULLW	0x08
-	MOVFF	0xFF3, _wmr__v_current_loop_1+14
 	MOVFF	0xFF4, _wmr__v_current_loop_1+15
-	MOVF	_wmr__v_current_loop_1+10, 0, 1
+	MOVF	_wmr__v_current_loop_1+8, 0, 1
 	MULLW	0x08
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_current_loop_1+4, 1, 1
@@ -937,7 +7631,7 @@ wmr__current_loop_1_L19:
 	ADDWFC	_wmr__v_current_loop_1+14, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_current_loop_1+15, 1, 1
-	MOVF	_wmr__v_current_loop_1+11, 0, 1
+	MOVF	_wmr__v_current_loop_1+9, 0, 1
 	MULLW	0x04
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_current_loop_1+4, 1, 1
@@ -946,10 +7640,10 @@ wmr__current_loop_1_L19:
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_current_loop_1+15, 1, 1
 	MOVLW	0x04
-	BTFSC	_wmr__v_current_loop_1+11, 7, 1
+	BTFSC	_wmr__v_current_loop_1+9, 7, 1
 	SUBWF	_wmr__v_current_loop_1+14, 1, 1
 	MOVLW	0x08
-	BTFSC	_wmr__v_current_loop_1+11, 7, 1
+	BTFSC	_wmr__v_current_loop_1+9, 7, 1
 	SUBWFB	_wmr__v_current_loop_1+15, 1, 1
 	MOVLW	0x80
 	ADDWF	_wmr__v_current_loop_1+4, 1, 1
@@ -968,14 +7662,14 @@ wmr__current_loop_1_L19:
 	BC	wmr__current_loop_1_L21
 wmr__current_loop_1_L20:
 ; t9 (mul16): Q14, [-0.135244, 0.135244], err <= 4.56e-05
-	MOVF	_wmr__v_current_loop_1+10, 0, 1
+	MOVF	_wmr__v_current_loop_1+8, 0, 1
 	MULLW	0xFC
 	MOVFF	0xFF4, _wmr__v_current_loop_1+4
-	MOVF	_wmr__v_current_loop_1+11, 0, 1
+	MOVF	_wmr__v_current_loop_1+9, 0, 1
 	MULLW	0x15
 	MOVFF	0xFF3, _wmr__v_current_loop_1+16
 	MOVFF	0xFF4, _wmr__v_current_loop_1+17
-	MOVF	_wmr__v_current_loop_1+10, 0, 1
+	MOVF	_wmr__v_current_loop_1+8, 0, 1
 	MULLW	0x15
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_current_loop_1+4, 1, 1
@@ -983,7 +7677,7 @@ wmr__current_loop_1_L20:
 	ADDWFC	_wmr__v_current_loop_1+16, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_current_loop_1+17, 1, 1
-	MOVF	_wmr__v_current_loop_1+11, 0, 1
+	MOVF	_wmr__v_current_loop_1+9, 0, 1
 	MULLW	0xFC
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_current_loop_1+4, 1, 1
@@ -992,10 +7686,10 @@ wmr__current_loop_1_L20:
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_current_loop_1+17, 1, 1
 	MOVLW	0xFC
-	BTFSC	_wmr__v_current_loop_1+11, 7, 1
+	BTFSC	_wmr__v_current_loop_1+9, 7, 1
 	SUBWF	_wmr__v_current_loop_1+16, 1, 1
 	MOVLW	0x15
-	BTFSC	_wmr__v_current_loop_1+11, 7, 1
+	BTFSC	_wmr__v_current_loop_1+9, 7, 1
 	SUBWFB	_wmr__v_current_loop_1+17, 1, 1
 	MOVLW	0x80
 	ADDWF	_wmr__v_current_loop_1+4, 1, 1
@@ -1003,32 +7697,30 @@ wmr__current_loop_1_L20:
 	ADDWFC	_wmr__v_current_loop_1+16, 1, 1
 	ADDWFC	_wmr__v_current_loop_1+17, 1, 1
 ; t10 (add): Q14, [-1.13524, 1.13524], err <= 7.83e-05
-	MOVFF	_wmr__v_current_loop_1+12, _wmr__v_current_loop_1+18
-	MOVFF	_wmr__v_current_loop_1+13, _wmr__v_current_loop_1+19
-	MOVF	_wmr__v_current_loop_1+16, 0, 1
-	ADDWF	_wmr__v_current_loop_1+18, 1, 1
-	MOVF	_wmr__v_current_loop_1+17, 0, 1
-	ADDWFC	_wmr__v_current_loop_1+19, 1, 1
+	MOVF	_wmr__v_current_loop_1+12, 0, 1
+	ADDWF	_wmr__v_current_loop_1+16, 1, 1
+	MOVF	_wmr__v_current_loop_1+13, 0, 1
+	ADDWFC	_wmr__v_current_loop_1+17, 1, 1
 ; t12 (max/min): Q14, [-1, 1], err <= 7.83e-05
-	MOVF	_wmr__v_current_loop_1+19, 0, 1
+	MOVF	_wmr__v_current_loop_1+17, 0, 1
 	ADDLW	0x3F
 	ADDLW	0x81
 	BC	wmr__current_loop_1_L27
 wmr__current_loop_1_L26:
 ; duty[0] (store): Q14, err <= 7.83e-05
-	MOVLW	0x07
-	MOVFF	0xFE3, 0xFE9
-	MOVLW	0x08
-	MOVFF	0xFE3, 0xFEA
-	MOVFF	_wmr__v_current_loop_1+18, 0xFEE
-	MOVFF	_wmr__v_current_loop_1+19, 0xFEE
+	MOVFF	0xFE4, 0xFE9
+	MOVFF	0xFE4, 0xFEA
+	MOVFF	_wmr__v_current_loop_1+16, 0xFEE
+	MOVFF	_wmr__v_current_loop_1+17, 0xFEE
 ; integ_next[0] (store): Q14, err <= 3.27e-05
-	MOVLW	0x09
-	MOVFF	0xFE3, 0xFE9
-	MOVLW	0x0A
-	MOVFF	0xFE3, 0xFEA
+	MOVFF	0xFE4, 0xFE9
+	MOVFF	0xFE4, 0xFEA
 	MOVFF	_wmr__v_current_loop_1+12, 0xFEE
-	BRA	wmr__current_loop_1_L32
+	MOVFF	_wmr__v_current_loop_1+13, 0xFEE
+	MOVLW	0x0A
+	SUBWF	0xFE1, 1, 0
+	MOVFF	_wmr__v_current_loop_1+6, 0xFE0
+	RETURN
 wmr__current_loop_1_L21:
 	ADDLW	0xC0
 	BC	wmr__current_loop_1_L23
@@ -1060,31 +7752,27 @@ wmr__current_loop_1_L27:
 	BC	wmr__current_loop_1_L29
 	XORLW	0xC0
 	BZ	wmr__current_loop_1_L30
-	CLRF	_wmr__v_current_loop_1+18, 1
+	CLRF	_wmr__v_current_loop_1+16, 1
 	MOVLW	0x40
-	MOVWF	_wmr__v_current_loop_1+19, 1
+	MOVWF	_wmr__v_current_loop_1+17, 1
 	BRA	wmr__current_loop_1_L26
 wmr__current_loop_1_L30:
 	MOVLW	0x00
-	CPFSLT	_wmr__v_current_loop_1+18, 1
-	MOVWF	_wmr__v_current_loop_1+18, 1
+	CPFSLT	_wmr__v_current_loop_1+16, 1
+	MOVWF	_wmr__v_current_loop_1+16, 1
 	BRA	wmr__current_loop_1_L26
 wmr__current_loop_1_L29:
 	XORLW	0x40
 	BZ	wmr__current_loop_1_L31
-	CLRF	_wmr__v_current_loop_1+18, 1
+	CLRF	_wmr__v_current_loop_1+16, 1
 	MOVLW	0xC0
-	MOVWF	_wmr__v_current_loop_1+19, 1
+	MOVWF	_wmr__v_current_loop_1+17, 1
 	BRA	wmr__current_loop_1_L26
 wmr__current_loop_1_L31:
 	MOVLW	0x00
-	CPFSGT	_wmr__v_current_loop_1+18, 1
-	MOVWF	_wmr__v_current_loop_1+18, 1
+	CPFSGT	_wmr__v_current_loop_1+16, 1
+	MOVWF	_wmr__v_current_loop_1+16, 1
 	BRA	wmr__current_loop_1_L26
-wmr__current_loop_1_L32:
-	MOVFF	_wmr__v_current_loop_1+13, 0xFEE
-	MOVFF	_wmr__v_current_loop_1+6, 0xFE0
-	RETURN
     __endasm;
 }
 #pragma restore

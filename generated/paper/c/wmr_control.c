@@ -5,8 +5,8 @@
 #include "wmr_control.h"
 #include "wmr_fixed.h"
 /*
- * On sdcc's pic16 port the all-int16 laws (torque_to_current, current_loop, current_loop_1) are PIC18
- * assembly, kept in wmr_asm16.h; -DWMR_NO_ASM16 selects their C below instead.
+ * On sdcc's pic16 port the laws lyapunov, computed_torque, odometry, torque_to_current, current_loop, current_loop_1 are PIC18 assembly, kept
+ * in wmr_asm16.h; -DWMR_NO_ASM16 selects their C below instead.
  */
 #if defined(__SDCC_pic16) && !defined(WMR_NO_ASM16)
 #define WMR_ASM16 1
@@ -183,6 +183,7 @@ static int32_t wmr_sin_core(int32_t a)
 #define wmr_cos_q29(a) wmr_sin_core((a) + WMR_HALF_PI_Q27)
 
 /* lyapunov: 56 SymPy ops naive, 30 after CSE (5 subexpressions); 51 IR ops: 10 add, 1 cos, 14 load, 7 mul16, 6 mul32x16, 10 narrow, 1 sin, 2 store */
+#ifndef WMR_ASM16
 void wmr_lyapunov(WMR_DATA const int32_t x[5], WMR_DATA const int32_t q_d[3], WMR_DATA const int16_t Kp[3], WMR_DATA const int16_t Kd[3], WMR_DATA int16_t tau[2])
 {
     WMR_TMP int32_t a_x_2;
@@ -272,8 +273,10 @@ void wmr_lyapunov(WMR_DATA const int32_t x[5], WMR_DATA const int32_t q_d[3], WM
     WMR_CLAMP_IN(o_tau_1, -512, 512);
     tau[1] = o_tau_1; /* Q7, err <= 0.0139 */
 }
+#endif
 
 /* computed_torque: 242 SymPy ops naive, 62 after CSE (11 subexpressions); 66 IR ops: 12 add, 1 cos, 15 load, 15 mul16, 9 mul32x16, 11 narrow, 1 sin, 2 store */
+#ifndef WMR_ASM16
 void wmr_computed_torque(WMR_DATA const int32_t x[5], WMR_DATA const int32_t p_d[2], WMR_DATA const int16_t p_d_dot[2], WMR_DATA const int16_t p_d_ddot[2], WMR_DATA const int16_t Kp[2], WMR_DATA const int16_t Kd[2], WMR_DATA int16_t tau[2])
 {
     int32_t a_x_4 = x[4];
@@ -393,8 +396,10 @@ void wmr_computed_torque(WMR_DATA const int32_t x[5], WMR_DATA const int32_t p_d
     WMR_CLAMP_IN(o_tau_1, -128, 128);
     tau[1] = o_tau_1; /* Q5, err <= 0.0619 */
 }
+#endif
 
 /* odometry: 34 SymPy ops naive, 23 after CSE (2 subexpressions); 25 IR ops: 8 add, 1 cos, 5 load, 1 mul16, 4 mul32x16, 2 narrow, 1 sin, 3 store */
+#ifndef WMR_ASM16
 void wmr_odometry(WMR_DATA const int32_t q[3], WMR_DATA const int16_t dtheta[2], WMR_DATA int32_t q_next[3])
 {
     WMR_TMP int32_t a_q_0;
@@ -441,6 +446,7 @@ void wmr_odometry(WMR_DATA const int32_t q[3], WMR_DATA const int16_t dtheta[2],
     WMR_CLAMP_IN(o_q_next_2, INT32_C(-843316828), INT32_C(843316828));
     q_next[2] = o_q_next_2; /* Q27, err <= 4.19e-09 */
 }
+#endif
 
 #ifdef WMR_MUL16K_SCRATCH
 WMR_MUL16K_SCRATCH(torque_to_current)
