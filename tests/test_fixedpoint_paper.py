@@ -276,7 +276,7 @@ def test_laws_have_their_pic18_assembly(generated):
         assert not re.search(r"\t(MOVLW|ADDLW)\t(?!0x|(LOW|HIGH|UPPER)\(_wmr_sin_table\)$)",
                              body, re.M)
         law = fn.removeprefix("wmr_")
-        calls = set(re.findall(r"\tCALL\t(\S+)", body))
+        calls = set(re.findall(r"\tCALL\t(.+)$", body, re.M))
         assert calls <= {f"_wmr__sin_{law}, 0"}
         if calls:
             assert f"\n_wmr__sin_{law}:\n" in body and "TBLRD*+" in body
