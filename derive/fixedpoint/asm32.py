@@ -123,6 +123,7 @@ class _Asm32:
         self.sin_f = self._alloc_fixed(2)
         self.sin_range = (0, 0)                      # union of the angles' ranges
         self.shared: dict = {}                       # (value, shift) used by several ops
+        self.dying: set = set()                      # values whose last use is this op
         self.cache: dict = {}                        # -> (slot name, bytes) once computed
 
     # ---- storage ---------------------------------------------------------------------
@@ -307,21 +308,26 @@ class _Asm32:
 
     def _term_reg(self, t: Term, w: int) -> list[str]:
         v = t.val
-        if t.shift == 0 and self.vbytes(v) >= w:
-            return self.val_bytes(v.name, w)
+        m = self.vbytes(v)
+        if t.shift == 0:                          # (the users sign-extend shorter bytes)
+            return self.val_bytes(v.name, min(m, w))
+        own = self.val_bytes(v.name, m)
+        dies = v.name in self.dying               # its slot may be shifted in place
         T = self.reg(self.T, REG)
-        if t.shift == 0:
-            self.copy_ext(self.val_bytes(v.name, self.vbytes(v)), T[:w])
-            return T[:w]
         if t.shift > 0:
             s = t.shift
-            m = self.vbytes(v)
             n = max(m, nbytes(v.ilo, v.ihi + (1 << (s - 1))))
             lo, hi = Term(v, shift=s).ibounds()
             nr = min(w, nbytes(lo, hi))
-            return self.rshr_from(self.val_bytes(v.name, m), n, s, nr, T)
+            return self.rshr_from(own, n, s, nr, own if dies and n == m else T)
         s = -t.shift                              # exact left shift
         q, r = divmod(s, 8)
+        if q == 0 and dies and m >= w:            # in place: bit steps only
+            for _ in range(r):
+                self.i(f"BCF\t{STATUS}, 0, 0")
+                for b in own[:w]:
+                    self.i(f"RLCF\t{b}, 1, 1")
+            return own[:w]
         for k in range(min(q, w)):
             self.i(f"CLRF\t{T[k]}, 1")
         if q < w:
@@ -733,6 +739,9 @@ def _render(a: _Asm32, p: Program) -> None:
     sizes: dict[str, int] = {}
     for k, op in enumerate(ops):
         kind = op.kind
+        names = [t.val.name for t in op.terms if t.val is not None]
+        a.dying = {x for x in names if last.get(x) == k and names.count(x) == 1
+                   and x not in (op.a.name if op.a else None, op.b.name if op.b else None)}
         if kind not in ("load", "add", "narrow", "mul16", "mul32x16", "sin", "cos", "store"):
             raise _Refuse(kind)
         if op.dst is not None:

@@ -17,7 +17,7 @@
 #ifndef WMR_ASM16_H
 #define WMR_ASM16_H
 
-/* lyapunov: 51 IR ops: 10 add, 1 cos, 14 load, 7 mul16, 6 mul32x16, 10 narrow, 1 sin, 2 store; 2101 lines of assembly */
+/* lyapunov: 51 IR ops: 10 add, 1 cos, 14 load, 7 mul16, 6 mul32x16, 10 narrow, 1 sin, 2 store; 1999 lines of assembly */
 int16_t wmr__v_lyapunov[42];
 #pragma save
 #pragma disable_warning 85
@@ -617,50 +617,38 @@ wmr__lyapunov_M27:
 	MOVFF	_wmr__v_lyapunov+27, _wmr__v_lyapunov+78
 ; t11 (add): Q25, [-24, 24], err <= 2.98e-08
 	MOVLW	0x01
-	ADDWF	_wmr__v_lyapunov+51, 0, 1
-	MOVWF	_wmr__v_lyapunov+13, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+52, 0, 1
-	MOVWF	_wmr__v_lyapunov+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+53, 0, 1
-	MOVWF	_wmr__v_lyapunov+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+54, 0, 1
-	MOVWF	_wmr__v_lyapunov+16, 1
-	RLCF	_wmr__v_lyapunov+16, 0, 1
-	RRCF	_wmr__v_lyapunov+16, 1, 1
-	RRCF	_wmr__v_lyapunov+15, 1, 1
-	RRCF	_wmr__v_lyapunov+14, 1, 1
-	RRCF	_wmr__v_lyapunov+13, 1, 1
-	MOVFF	_wmr__v_lyapunov+13, _wmr__v_lyapunov+79
-	MOVFF	_wmr__v_lyapunov+14, _wmr__v_lyapunov+80
-	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+81
-	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+82
+	ADDWF	_wmr__v_lyapunov+51, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+52, 1, 1
+	ADDWFC	_wmr__v_lyapunov+53, 1, 1
+	ADDWFC	_wmr__v_lyapunov+54, 1, 1
+	RLCF	_wmr__v_lyapunov+54, 0, 1
+	RRCF	_wmr__v_lyapunov+54, 1, 1
+	RRCF	_wmr__v_lyapunov+53, 1, 1
+	RRCF	_wmr__v_lyapunov+52, 1, 1
+	RRCF	_wmr__v_lyapunov+51, 1, 1
+	MOVFF	_wmr__v_lyapunov+51, _wmr__v_lyapunov+79
+	MOVFF	_wmr__v_lyapunov+52, _wmr__v_lyapunov+80
+	MOVFF	_wmr__v_lyapunov+53, _wmr__v_lyapunov+81
+	MOVFF	_wmr__v_lyapunov+54, _wmr__v_lyapunov+82
 	MOVLW	0x01
-	ADDWF	_wmr__v_lyapunov+31, 0, 1
-	MOVWF	_wmr__v_lyapunov+13, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+32, 0, 1
-	MOVWF	_wmr__v_lyapunov+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+33, 0, 1
-	MOVWF	_wmr__v_lyapunov+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+34, 0, 1
-	MOVWF	_wmr__v_lyapunov+16, 1
-	RLCF	_wmr__v_lyapunov+16, 0, 1
-	RRCF	_wmr__v_lyapunov+16, 1, 1
-	RRCF	_wmr__v_lyapunov+15, 1, 1
-	RRCF	_wmr__v_lyapunov+14, 1, 1
-	RRCF	_wmr__v_lyapunov+13, 1, 1
-	MOVF	_wmr__v_lyapunov+13, 0, 1
+	ADDWF	_wmr__v_lyapunov+31, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+32, 1, 1
+	ADDWFC	_wmr__v_lyapunov+33, 1, 1
+	ADDWFC	_wmr__v_lyapunov+34, 1, 1
+	RLCF	_wmr__v_lyapunov+34, 0, 1
+	RRCF	_wmr__v_lyapunov+34, 1, 1
+	RRCF	_wmr__v_lyapunov+33, 1, 1
+	RRCF	_wmr__v_lyapunov+32, 1, 1
+	RRCF	_wmr__v_lyapunov+31, 1, 1
+	MOVF	_wmr__v_lyapunov+31, 0, 1
 	SUBWF	_wmr__v_lyapunov+79, 1, 1
-	MOVF	_wmr__v_lyapunov+14, 0, 1
+	MOVF	_wmr__v_lyapunov+32, 0, 1
 	SUBWFB	_wmr__v_lyapunov+80, 1, 1
-	MOVF	_wmr__v_lyapunov+15, 0, 1
+	MOVF	_wmr__v_lyapunov+33, 0, 1
 	SUBWFB	_wmr__v_lyapunov+81, 1, 1
-	MOVF	_wmr__v_lyapunov+16, 0, 1
+	MOVF	_wmr__v_lyapunov+34, 0, 1
 	SUBWFB	_wmr__v_lyapunov+82, 1, 1
 ; t12 (mul32x16): Q26, [-8.63965, 8.63965], err <= 1.82e-08
 	MOVF	_wmr__v_lyapunov+79, 0, 1
@@ -760,19 +748,15 @@ wmr__lyapunov_M29:
 	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+32
 ; t4 (narrow): Q13, [-2, 2], err <= 6.1e-05
 	MOVLW	0x40
-	ADDWF	_wmr__v_lyapunov+44, 0, 1
-	MOVWF	_wmr__v_lyapunov+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+45, 0, 1
-	MOVWF	_wmr__v_lyapunov+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+46, 0, 1
-	MOVWF	_wmr__v_lyapunov+16, 1
-	RLCF	_wmr__v_lyapunov+14, 1, 1
-	RLCF	_wmr__v_lyapunov+15, 1, 1
-	RLCF	_wmr__v_lyapunov+16, 1, 1
-	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+33
-	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+34
+	ADDWF	_wmr__v_lyapunov+44, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+45, 1, 1
+	ADDWFC	_wmr__v_lyapunov+46, 1, 1
+	RLCF	_wmr__v_lyapunov+44, 1, 1
+	RLCF	_wmr__v_lyapunov+45, 1, 1
+	RLCF	_wmr__v_lyapunov+46, 1, 1
+	MOVFF	_wmr__v_lyapunov+45, _wmr__v_lyapunov+33
+	MOVFF	_wmr__v_lyapunov+46, _wmr__v_lyapunov+34
 ; t14 (mul16): Q27, [-2, 2], err <= 0.000126
 	MOVF	_wmr__v_lyapunov+31, 0, 1
 	MULWF	_wmr__v_lyapunov+33, 1
@@ -814,22 +798,18 @@ wmr__lyapunov_M30:
 wmr__lyapunov_M31:
 ; t15 (narrow): Q13, [-2, 2], err <= 0.000187
 	MOVLW	0x20
-	ADDWF	_wmr__v_lyapunov+80, 0, 1
-	MOVWF	_wmr__v_lyapunov+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+81, 0, 1
-	MOVWF	_wmr__v_lyapunov+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+82, 0, 1
-	MOVWF	_wmr__v_lyapunov+16, 1
-	RLCF	_wmr__v_lyapunov+14, 1, 1
-	RLCF	_wmr__v_lyapunov+15, 1, 1
-	RLCF	_wmr__v_lyapunov+16, 1, 1
-	RLCF	_wmr__v_lyapunov+14, 1, 1
-	RLCF	_wmr__v_lyapunov+15, 1, 1
-	RLCF	_wmr__v_lyapunov+16, 1, 1
-	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+63
-	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+64
+	ADDWF	_wmr__v_lyapunov+80, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+81, 1, 1
+	ADDWFC	_wmr__v_lyapunov+82, 1, 1
+	RLCF	_wmr__v_lyapunov+80, 1, 1
+	RLCF	_wmr__v_lyapunov+81, 1, 1
+	RLCF	_wmr__v_lyapunov+82, 1, 1
+	RLCF	_wmr__v_lyapunov+80, 1, 1
+	RLCF	_wmr__v_lyapunov+81, 1, 1
+	RLCF	_wmr__v_lyapunov+82, 1, 1
+	MOVFF	_wmr__v_lyapunov+81, _wmr__v_lyapunov+63
+	MOVFF	_wmr__v_lyapunov+82, _wmr__v_lyapunov+64
 ; t16 (mul16): Q28, [-1.19995, 1.19995], err <= 0.000112
 	MOVF	_wmr__v_lyapunov+63, 0, 1
 	MULWF	_wmr__v_lyapunov+69, 1
@@ -868,50 +848,40 @@ wmr__lyapunov_M32:
 	MOVFF	_wmr__v_lyapunov+53, _wmr__v_lyapunov+81
 	MOVFF	_wmr__v_lyapunov+54, _wmr__v_lyapunov+82
 	MOVLW	0x02
-	ADDWF	_wmr__v_lyapunov+43, 0, 1
-	MOVWF	_wmr__v_lyapunov+13, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+44, 0, 1
-	MOVWF	_wmr__v_lyapunov+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+45, 0, 1
-	MOVWF	_wmr__v_lyapunov+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+46, 0, 1
-	MOVWF	_wmr__v_lyapunov+16, 1
-	RLCF	_wmr__v_lyapunov+16, 0, 1
-	RRCF	_wmr__v_lyapunov+16, 1, 1
-	RRCF	_wmr__v_lyapunov+15, 1, 1
-	RRCF	_wmr__v_lyapunov+14, 1, 1
-	RRCF	_wmr__v_lyapunov+13, 1, 1
-	RLCF	_wmr__v_lyapunov+16, 0, 1
-	RRCF	_wmr__v_lyapunov+16, 1, 1
-	RRCF	_wmr__v_lyapunov+15, 1, 1
-	RRCF	_wmr__v_lyapunov+14, 1, 1
-	RRCF	_wmr__v_lyapunov+13, 1, 1
-	MOVF	_wmr__v_lyapunov+13, 0, 1
+	ADDWF	_wmr__v_lyapunov+43, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+44, 1, 1
+	ADDWFC	_wmr__v_lyapunov+45, 1, 1
+	ADDWFC	_wmr__v_lyapunov+46, 1, 1
+	RLCF	_wmr__v_lyapunov+46, 0, 1
+	RRCF	_wmr__v_lyapunov+46, 1, 1
+	RRCF	_wmr__v_lyapunov+45, 1, 1
+	RRCF	_wmr__v_lyapunov+44, 1, 1
+	RRCF	_wmr__v_lyapunov+43, 1, 1
+	RLCF	_wmr__v_lyapunov+46, 0, 1
+	RRCF	_wmr__v_lyapunov+46, 1, 1
+	RRCF	_wmr__v_lyapunov+45, 1, 1
+	RRCF	_wmr__v_lyapunov+44, 1, 1
+	RRCF	_wmr__v_lyapunov+43, 1, 1
+	MOVF	_wmr__v_lyapunov+43, 0, 1
 	ADDWF	_wmr__v_lyapunov+79, 1, 1
-	MOVF	_wmr__v_lyapunov+14, 0, 1
+	MOVF	_wmr__v_lyapunov+44, 0, 1
 	ADDWFC	_wmr__v_lyapunov+80, 1, 1
-	MOVF	_wmr__v_lyapunov+15, 0, 1
+	MOVF	_wmr__v_lyapunov+45, 0, 1
 	ADDWFC	_wmr__v_lyapunov+81, 1, 1
-	MOVF	_wmr__v_lyapunov+16, 0, 1
+	MOVF	_wmr__v_lyapunov+46, 0, 1
 	ADDWFC	_wmr__v_lyapunov+82, 1, 1
 ; t18 (narrow): Q11, [-9.8396, 9.8396], err <= 0.000356
 	MOVLW	0x40
-	ADDWF	_wmr__v_lyapunov+80, 0, 1
-	MOVWF	_wmr__v_lyapunov+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+81, 0, 1
-	MOVWF	_wmr__v_lyapunov+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+82, 0, 1
-	MOVWF	_wmr__v_lyapunov+16, 1
-	RLCF	_wmr__v_lyapunov+14, 1, 1
-	RLCF	_wmr__v_lyapunov+15, 1, 1
-	RLCF	_wmr__v_lyapunov+16, 1, 1
-	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+31
-	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+32
+	ADDWF	_wmr__v_lyapunov+80, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+81, 1, 1
+	ADDWFC	_wmr__v_lyapunov+82, 1, 1
+	RLCF	_wmr__v_lyapunov+80, 1, 1
+	RLCF	_wmr__v_lyapunov+81, 1, 1
+	RLCF	_wmr__v_lyapunov+82, 1, 1
+	MOVFF	_wmr__v_lyapunov+81, _wmr__v_lyapunov+31
+	MOVFF	_wmr__v_lyapunov+82, _wmr__v_lyapunov+32
 ; t19 (mul32x16): Q25, [-9.8396, 9.8396], err <= 0.000377
 	MOVF	_wmr__v_lyapunov+75, 0, 1
 	MULWF	_wmr__v_lyapunov+31, 1
@@ -1005,19 +975,15 @@ wmr__lyapunov_M34:
 	MOVFF	_wmr__v_lyapunov+6, _wmr__v_lyapunov+53
 	MOVFF	_wmr__v_lyapunov+7, _wmr__v_lyapunov+54
 ; t20 (add): Q26, [-9.8396, 9.8396], err <= 0.000377
-	MOVFF	_wmr__v_lyapunov+51, _wmr__v_lyapunov+13
-	MOVFF	_wmr__v_lyapunov+52, _wmr__v_lyapunov+14
-	MOVFF	_wmr__v_lyapunov+53, _wmr__v_lyapunov+15
-	MOVFF	_wmr__v_lyapunov+54, _wmr__v_lyapunov+16
 	BCF	0xFD8, 0, 0
-	RLCF	_wmr__v_lyapunov+13, 1, 1
-	RLCF	_wmr__v_lyapunov+14, 1, 1
-	RLCF	_wmr__v_lyapunov+15, 1, 1
-	RLCF	_wmr__v_lyapunov+16, 1, 1
-	MOVFF	_wmr__v_lyapunov+13, _wmr__v_lyapunov+43
-	MOVFF	_wmr__v_lyapunov+14, _wmr__v_lyapunov+44
-	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+45
-	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+46
+	RLCF	_wmr__v_lyapunov+51, 1, 1
+	RLCF	_wmr__v_lyapunov+52, 1, 1
+	RLCF	_wmr__v_lyapunov+53, 1, 1
+	RLCF	_wmr__v_lyapunov+54, 1, 1
+	MOVFF	_wmr__v_lyapunov+51, _wmr__v_lyapunov+43
+	MOVFF	_wmr__v_lyapunov+52, _wmr__v_lyapunov+44
+	MOVFF	_wmr__v_lyapunov+53, _wmr__v_lyapunov+45
+	MOVFF	_wmr__v_lyapunov+54, _wmr__v_lyapunov+46
 ; t21 (mul32x16): Q22, [-98.396, 98.396], err <= 0.00377
 	CLRF	_wmr__v_lyapunov+2, 1
 	CLRF	_wmr__v_lyapunov+7, 1
@@ -1067,26 +1033,20 @@ wmr__lyapunov_M35:
 	MOVFF	_wmr__v_lyapunov+7, _wmr__v_lyapunov+82
 ; t22 (add): Q26, [-12.5664, 12.5664], err <= 1.49e-08
 	MOVLW	0x01
-	ADDWF	_wmr__v_lyapunov+59, 0, 1
-	MOVWF	_wmr__v_lyapunov+13, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+60, 0, 1
-	MOVWF	_wmr__v_lyapunov+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+61, 0, 1
-	MOVWF	_wmr__v_lyapunov+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+62, 0, 1
-	MOVWF	_wmr__v_lyapunov+16, 1
-	RLCF	_wmr__v_lyapunov+16, 0, 1
-	RRCF	_wmr__v_lyapunov+16, 1, 1
-	RRCF	_wmr__v_lyapunov+15, 1, 1
-	RRCF	_wmr__v_lyapunov+14, 1, 1
-	RRCF	_wmr__v_lyapunov+13, 1, 1
-	MOVFF	_wmr__v_lyapunov+13, _wmr__v_lyapunov+75
-	MOVFF	_wmr__v_lyapunov+14, _wmr__v_lyapunov+76
-	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+77
-	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+78
+	ADDWF	_wmr__v_lyapunov+59, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+60, 1, 1
+	ADDWFC	_wmr__v_lyapunov+61, 1, 1
+	ADDWFC	_wmr__v_lyapunov+62, 1, 1
+	RLCF	_wmr__v_lyapunov+62, 0, 1
+	RRCF	_wmr__v_lyapunov+62, 1, 1
+	RRCF	_wmr__v_lyapunov+61, 1, 1
+	RRCF	_wmr__v_lyapunov+60, 1, 1
+	RRCF	_wmr__v_lyapunov+59, 1, 1
+	MOVFF	_wmr__v_lyapunov+59, _wmr__v_lyapunov+75
+	MOVFF	_wmr__v_lyapunov+60, _wmr__v_lyapunov+76
+	MOVFF	_wmr__v_lyapunov+61, _wmr__v_lyapunov+77
+	MOVFF	_wmr__v_lyapunov+62, _wmr__v_lyapunov+78
 	MOVLW	0x01
 	ADDWF	_wmr__v_lyapunov+39, 0, 1
 	MOVWF	_wmr__v_lyapunov+13, 1
@@ -1114,19 +1074,15 @@ wmr__lyapunov_M35:
 	SUBWFB	_wmr__v_lyapunov+78, 1, 1
 ; t23 (narrow): Q11, [-12.5664, 12.5664], err <= 0.000244
 	MOVLW	0x40
-	ADDWF	_wmr__v_lyapunov+76, 0, 1
-	MOVWF	_wmr__v_lyapunov+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+77, 0, 1
-	MOVWF	_wmr__v_lyapunov+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+78, 0, 1
-	MOVWF	_wmr__v_lyapunov+16, 1
-	RLCF	_wmr__v_lyapunov+14, 1, 1
-	RLCF	_wmr__v_lyapunov+15, 1, 1
-	RLCF	_wmr__v_lyapunov+16, 1, 1
-	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+63
-	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+64
+	ADDWF	_wmr__v_lyapunov+76, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+77, 1, 1
+	ADDWFC	_wmr__v_lyapunov+78, 1, 1
+	RLCF	_wmr__v_lyapunov+76, 1, 1
+	RLCF	_wmr__v_lyapunov+77, 1, 1
+	RLCF	_wmr__v_lyapunov+78, 1, 1
+	MOVFF	_wmr__v_lyapunov+77, _wmr__v_lyapunov+63
+	MOVFF	_wmr__v_lyapunov+78, _wmr__v_lyapunov+64
 ; t24 (mul16): Q25, [-18.8496, 18.8496], err <= 0.000366
 	MOVF	_wmr__v_lyapunov+63, 0, 1
 	MULWF	_wmr__v_lyapunov+67, 1
@@ -1161,19 +1117,15 @@ wmr__lyapunov_M35:
 wmr__lyapunov_M36:
 ; t25 (narrow): Q11, [-10, 10], err <= 0.000244
 	MOVLW	0x40
-	ADDWF	_wmr__v_lyapunov+48, 0, 1
-	MOVWF	_wmr__v_lyapunov+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+49, 0, 1
-	MOVWF	_wmr__v_lyapunov+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+50, 0, 1
-	MOVWF	_wmr__v_lyapunov+16, 1
-	RLCF	_wmr__v_lyapunov+14, 1, 1
-	RLCF	_wmr__v_lyapunov+15, 1, 1
-	RLCF	_wmr__v_lyapunov+16, 1, 1
-	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+69
-	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+70
+	ADDWF	_wmr__v_lyapunov+48, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+49, 1, 1
+	ADDWFC	_wmr__v_lyapunov+50, 1, 1
+	RLCF	_wmr__v_lyapunov+48, 1, 1
+	RLCF	_wmr__v_lyapunov+49, 1, 1
+	RLCF	_wmr__v_lyapunov+50, 1, 1
+	MOVFF	_wmr__v_lyapunov+49, _wmr__v_lyapunov+69
+	MOVFF	_wmr__v_lyapunov+50, _wmr__v_lyapunov+70
 ; t26 (mul16): Q25, [-13.5999, 13.5999], err <= 0.000332
 	MOVF	_wmr__v_lyapunov+69, 0, 1
 	MULWF	_wmr__v_lyapunov+73, 1
@@ -1208,66 +1160,50 @@ wmr__lyapunov_M36:
 wmr__lyapunov_M37:
 ; t27 (add): Q24, [-32.4495, 32.4495], err <= 0.000698
 	MOVLW	0x01
-	ADDWF	_wmr__v_lyapunov+43, 0, 1
-	MOVWF	_wmr__v_lyapunov+13, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+44, 0, 1
-	MOVWF	_wmr__v_lyapunov+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+45, 0, 1
-	MOVWF	_wmr__v_lyapunov+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+46, 0, 1
-	MOVWF	_wmr__v_lyapunov+16, 1
-	RLCF	_wmr__v_lyapunov+16, 0, 1
-	RRCF	_wmr__v_lyapunov+16, 1, 1
-	RRCF	_wmr__v_lyapunov+15, 1, 1
-	RRCF	_wmr__v_lyapunov+14, 1, 1
-	RRCF	_wmr__v_lyapunov+13, 1, 1
-	MOVFF	_wmr__v_lyapunov+13, _wmr__v_lyapunov+59
-	MOVFF	_wmr__v_lyapunov+14, _wmr__v_lyapunov+60
-	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+61
-	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+62
+	ADDWF	_wmr__v_lyapunov+43, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+44, 1, 1
+	ADDWFC	_wmr__v_lyapunov+45, 1, 1
+	ADDWFC	_wmr__v_lyapunov+46, 1, 1
+	RLCF	_wmr__v_lyapunov+46, 0, 1
+	RRCF	_wmr__v_lyapunov+46, 1, 1
+	RRCF	_wmr__v_lyapunov+45, 1, 1
+	RRCF	_wmr__v_lyapunov+44, 1, 1
+	RRCF	_wmr__v_lyapunov+43, 1, 1
+	MOVFF	_wmr__v_lyapunov+43, _wmr__v_lyapunov+59
+	MOVFF	_wmr__v_lyapunov+44, _wmr__v_lyapunov+60
+	MOVFF	_wmr__v_lyapunov+45, _wmr__v_lyapunov+61
+	MOVFF	_wmr__v_lyapunov+46, _wmr__v_lyapunov+62
 	MOVLW	0x01
-	ADDWF	_wmr__v_lyapunov+51, 0, 1
-	MOVWF	_wmr__v_lyapunov+13, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+52, 0, 1
-	MOVWF	_wmr__v_lyapunov+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+53, 0, 1
-	MOVWF	_wmr__v_lyapunov+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+54, 0, 1
-	MOVWF	_wmr__v_lyapunov+16, 1
-	RLCF	_wmr__v_lyapunov+16, 0, 1
-	RRCF	_wmr__v_lyapunov+16, 1, 1
-	RRCF	_wmr__v_lyapunov+15, 1, 1
-	RRCF	_wmr__v_lyapunov+14, 1, 1
-	RRCF	_wmr__v_lyapunov+13, 1, 1
-	MOVF	_wmr__v_lyapunov+13, 0, 1
+	ADDWF	_wmr__v_lyapunov+51, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+52, 1, 1
+	ADDWFC	_wmr__v_lyapunov+53, 1, 1
+	ADDWFC	_wmr__v_lyapunov+54, 1, 1
+	RLCF	_wmr__v_lyapunov+54, 0, 1
+	RRCF	_wmr__v_lyapunov+54, 1, 1
+	RRCF	_wmr__v_lyapunov+53, 1, 1
+	RRCF	_wmr__v_lyapunov+52, 1, 1
+	RRCF	_wmr__v_lyapunov+51, 1, 1
+	MOVF	_wmr__v_lyapunov+51, 0, 1
 	SUBWF	_wmr__v_lyapunov+59, 1, 1
-	MOVF	_wmr__v_lyapunov+14, 0, 1
+	MOVF	_wmr__v_lyapunov+52, 0, 1
 	SUBWFB	_wmr__v_lyapunov+60, 1, 1
-	MOVF	_wmr__v_lyapunov+15, 0, 1
+	MOVF	_wmr__v_lyapunov+53, 0, 1
 	SUBWFB	_wmr__v_lyapunov+61, 1, 1
-	MOVF	_wmr__v_lyapunov+16, 0, 1
+	MOVF	_wmr__v_lyapunov+54, 0, 1
 	SUBWFB	_wmr__v_lyapunov+62, 1, 1
 ; t28 (narrow): Q9, [-32.4495, 32.4495], err <= 0.00167
 	MOVLW	0x40
-	ADDWF	_wmr__v_lyapunov+60, 0, 1
-	MOVWF	_wmr__v_lyapunov+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+61, 0, 1
-	MOVWF	_wmr__v_lyapunov+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+62, 0, 1
-	MOVWF	_wmr__v_lyapunov+16, 1
-	RLCF	_wmr__v_lyapunov+14, 1, 1
-	RLCF	_wmr__v_lyapunov+15, 1, 1
-	RLCF	_wmr__v_lyapunov+16, 1, 1
-	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+31
-	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+32
+	ADDWF	_wmr__v_lyapunov+60, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+61, 1, 1
+	ADDWFC	_wmr__v_lyapunov+62, 1, 1
+	RLCF	_wmr__v_lyapunov+60, 1, 1
+	RLCF	_wmr__v_lyapunov+61, 1, 1
+	RLCF	_wmr__v_lyapunov+62, 1, 1
+	MOVFF	_wmr__v_lyapunov+61, _wmr__v_lyapunov+31
+	MOVFF	_wmr__v_lyapunov+62, _wmr__v_lyapunov+32
 ; t29 (mul16): Q23, [-48.6742, 48.6742], err <= 0.00251
 	CLRF	_wmr__v_lyapunov+75, 1
 	CLRF	_wmr__v_lyapunov+78, 1
@@ -1306,50 +1242,38 @@ wmr__lyapunov_M38:
 	MOVFF	_wmr__v_lyapunov+27, _wmr__v_lyapunov+50
 ; t2 (add): Q25, [-24, 24], err <= 2.98e-08
 	MOVLW	0x01
-	ADDWF	_wmr__v_lyapunov+55, 0, 1
-	MOVWF	_wmr__v_lyapunov+13, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+56, 0, 1
-	MOVWF	_wmr__v_lyapunov+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+57, 0, 1
-	MOVWF	_wmr__v_lyapunov+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+58, 0, 1
-	MOVWF	_wmr__v_lyapunov+16, 1
-	RLCF	_wmr__v_lyapunov+16, 0, 1
-	RRCF	_wmr__v_lyapunov+16, 1, 1
-	RRCF	_wmr__v_lyapunov+15, 1, 1
-	RRCF	_wmr__v_lyapunov+14, 1, 1
-	RRCF	_wmr__v_lyapunov+13, 1, 1
-	MOVFF	_wmr__v_lyapunov+13, _wmr__v_lyapunov+51
-	MOVFF	_wmr__v_lyapunov+14, _wmr__v_lyapunov+52
-	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+53
-	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+54
+	ADDWF	_wmr__v_lyapunov+55, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+56, 1, 1
+	ADDWFC	_wmr__v_lyapunov+57, 1, 1
+	ADDWFC	_wmr__v_lyapunov+58, 1, 1
+	RLCF	_wmr__v_lyapunov+58, 0, 1
+	RRCF	_wmr__v_lyapunov+58, 1, 1
+	RRCF	_wmr__v_lyapunov+57, 1, 1
+	RRCF	_wmr__v_lyapunov+56, 1, 1
+	RRCF	_wmr__v_lyapunov+55, 1, 1
+	MOVFF	_wmr__v_lyapunov+55, _wmr__v_lyapunov+51
+	MOVFF	_wmr__v_lyapunov+56, _wmr__v_lyapunov+52
+	MOVFF	_wmr__v_lyapunov+57, _wmr__v_lyapunov+53
+	MOVFF	_wmr__v_lyapunov+58, _wmr__v_lyapunov+54
 	MOVLW	0x01
-	ADDWF	_wmr__v_lyapunov+35, 0, 1
-	MOVWF	_wmr__v_lyapunov+13, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+36, 0, 1
-	MOVWF	_wmr__v_lyapunov+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+37, 0, 1
-	MOVWF	_wmr__v_lyapunov+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+38, 0, 1
-	MOVWF	_wmr__v_lyapunov+16, 1
-	RLCF	_wmr__v_lyapunov+16, 0, 1
-	RRCF	_wmr__v_lyapunov+16, 1, 1
-	RRCF	_wmr__v_lyapunov+15, 1, 1
-	RRCF	_wmr__v_lyapunov+14, 1, 1
-	RRCF	_wmr__v_lyapunov+13, 1, 1
-	MOVF	_wmr__v_lyapunov+13, 0, 1
+	ADDWF	_wmr__v_lyapunov+35, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+36, 1, 1
+	ADDWFC	_wmr__v_lyapunov+37, 1, 1
+	ADDWFC	_wmr__v_lyapunov+38, 1, 1
+	RLCF	_wmr__v_lyapunov+38, 0, 1
+	RRCF	_wmr__v_lyapunov+38, 1, 1
+	RRCF	_wmr__v_lyapunov+37, 1, 1
+	RRCF	_wmr__v_lyapunov+36, 1, 1
+	RRCF	_wmr__v_lyapunov+35, 1, 1
+	MOVF	_wmr__v_lyapunov+35, 0, 1
 	SUBWF	_wmr__v_lyapunov+51, 1, 1
-	MOVF	_wmr__v_lyapunov+14, 0, 1
+	MOVF	_wmr__v_lyapunov+36, 0, 1
 	SUBWFB	_wmr__v_lyapunov+52, 1, 1
-	MOVF	_wmr__v_lyapunov+15, 0, 1
+	MOVF	_wmr__v_lyapunov+37, 0, 1
 	SUBWFB	_wmr__v_lyapunov+53, 1, 1
-	MOVF	_wmr__v_lyapunov+16, 0, 1
+	MOVF	_wmr__v_lyapunov+38, 0, 1
 	SUBWFB	_wmr__v_lyapunov+54, 1, 1
 ; t3 (mul32x16): Q26, [-8.63965, 8.63965], err <= 1.82e-08
 	MOVF	_wmr__v_lyapunov+51, 0, 1
@@ -1488,22 +1412,18 @@ wmr__lyapunov_M40:
 wmr__lyapunov_M41:
 ; t7 (narrow): Q13, [-2, 2], err <= 0.000187
 	MOVLW	0x20
-	ADDWF	_wmr__v_lyapunov+60, 0, 1
-	MOVWF	_wmr__v_lyapunov+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+61, 0, 1
-	MOVWF	_wmr__v_lyapunov+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+62, 0, 1
-	MOVWF	_wmr__v_lyapunov+16, 1
-	RLCF	_wmr__v_lyapunov+14, 1, 1
-	RLCF	_wmr__v_lyapunov+15, 1, 1
-	RLCF	_wmr__v_lyapunov+16, 1, 1
-	RLCF	_wmr__v_lyapunov+14, 1, 1
-	RLCF	_wmr__v_lyapunov+15, 1, 1
-	RLCF	_wmr__v_lyapunov+16, 1, 1
-	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+67
-	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+68
+	ADDWF	_wmr__v_lyapunov+60, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+61, 1, 1
+	ADDWFC	_wmr__v_lyapunov+62, 1, 1
+	RLCF	_wmr__v_lyapunov+60, 1, 1
+	RLCF	_wmr__v_lyapunov+61, 1, 1
+	RLCF	_wmr__v_lyapunov+62, 1, 1
+	RLCF	_wmr__v_lyapunov+60, 1, 1
+	RLCF	_wmr__v_lyapunov+61, 1, 1
+	RLCF	_wmr__v_lyapunov+62, 1, 1
+	MOVFF	_wmr__v_lyapunov+61, _wmr__v_lyapunov+67
+	MOVFF	_wmr__v_lyapunov+62, _wmr__v_lyapunov+68
 ; t8 (mul16): Q28, [-1.19995, 1.19995], err <= 0.000112
 	MOVF	_wmr__v_lyapunov+67, 0, 1
 	MULWF	_wmr__v_lyapunov+71, 1
@@ -1542,50 +1462,40 @@ wmr__lyapunov_M42:
 	MOVFF	_wmr__v_lyapunov+45, _wmr__v_lyapunov+57
 	MOVFF	_wmr__v_lyapunov+46, _wmr__v_lyapunov+58
 	MOVLW	0x02
-	ADDWF	_wmr__v_lyapunov+39, 0, 1
-	MOVWF	_wmr__v_lyapunov+13, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+40, 0, 1
-	MOVWF	_wmr__v_lyapunov+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+41, 0, 1
-	MOVWF	_wmr__v_lyapunov+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+42, 0, 1
-	MOVWF	_wmr__v_lyapunov+16, 1
-	RLCF	_wmr__v_lyapunov+16, 0, 1
-	RRCF	_wmr__v_lyapunov+16, 1, 1
-	RRCF	_wmr__v_lyapunov+15, 1, 1
-	RRCF	_wmr__v_lyapunov+14, 1, 1
-	RRCF	_wmr__v_lyapunov+13, 1, 1
-	RLCF	_wmr__v_lyapunov+16, 0, 1
-	RRCF	_wmr__v_lyapunov+16, 1, 1
-	RRCF	_wmr__v_lyapunov+15, 1, 1
-	RRCF	_wmr__v_lyapunov+14, 1, 1
-	RRCF	_wmr__v_lyapunov+13, 1, 1
-	MOVF	_wmr__v_lyapunov+13, 0, 1
+	ADDWF	_wmr__v_lyapunov+39, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+40, 1, 1
+	ADDWFC	_wmr__v_lyapunov+41, 1, 1
+	ADDWFC	_wmr__v_lyapunov+42, 1, 1
+	RLCF	_wmr__v_lyapunov+42, 0, 1
+	RRCF	_wmr__v_lyapunov+42, 1, 1
+	RRCF	_wmr__v_lyapunov+41, 1, 1
+	RRCF	_wmr__v_lyapunov+40, 1, 1
+	RRCF	_wmr__v_lyapunov+39, 1, 1
+	RLCF	_wmr__v_lyapunov+42, 0, 1
+	RRCF	_wmr__v_lyapunov+42, 1, 1
+	RRCF	_wmr__v_lyapunov+41, 1, 1
+	RRCF	_wmr__v_lyapunov+40, 1, 1
+	RRCF	_wmr__v_lyapunov+39, 1, 1
+	MOVF	_wmr__v_lyapunov+39, 0, 1
 	SUBWF	_wmr__v_lyapunov+55, 1, 1
-	MOVF	_wmr__v_lyapunov+14, 0, 1
+	MOVF	_wmr__v_lyapunov+40, 0, 1
 	SUBWFB	_wmr__v_lyapunov+56, 1, 1
-	MOVF	_wmr__v_lyapunov+15, 0, 1
+	MOVF	_wmr__v_lyapunov+41, 0, 1
 	SUBWFB	_wmr__v_lyapunov+57, 1, 1
-	MOVF	_wmr__v_lyapunov+16, 0, 1
+	MOVF	_wmr__v_lyapunov+42, 0, 1
 	SUBWFB	_wmr__v_lyapunov+58, 1, 1
 ; t30 (narrow): Q11, [-9.8396, 9.8396], err <= 0.000356
 	MOVLW	0x40
-	ADDWF	_wmr__v_lyapunov+56, 0, 1
-	MOVWF	_wmr__v_lyapunov+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+57, 0, 1
-	MOVWF	_wmr__v_lyapunov+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+58, 0, 1
-	MOVWF	_wmr__v_lyapunov+16, 1
-	RLCF	_wmr__v_lyapunov+14, 1, 1
-	RLCF	_wmr__v_lyapunov+15, 1, 1
-	RLCF	_wmr__v_lyapunov+16, 1, 1
-	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+69
-	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+70
+	ADDWF	_wmr__v_lyapunov+56, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+57, 1, 1
+	ADDWFC	_wmr__v_lyapunov+58, 1, 1
+	RLCF	_wmr__v_lyapunov+56, 1, 1
+	RLCF	_wmr__v_lyapunov+57, 1, 1
+	RLCF	_wmr__v_lyapunov+58, 1, 1
+	MOVFF	_wmr__v_lyapunov+57, _wmr__v_lyapunov+69
+	MOVFF	_wmr__v_lyapunov+58, _wmr__v_lyapunov+70
 ; t31 (mul32x16): Q25, [-9.8396, 9.8396], err <= 0.000377
 	MOVF	_wmr__v_lyapunov+47, 0, 1
 	MULWF	_wmr__v_lyapunov+69, 1
@@ -1679,19 +1589,15 @@ wmr__lyapunov_M44:
 	MOVFF	_wmr__v_lyapunov+6, _wmr__v_lyapunov+37
 	MOVFF	_wmr__v_lyapunov+7, _wmr__v_lyapunov+38
 ; t32 (add): Q26, [-9.8396, 9.8396], err <= 0.000377
-	MOVFF	_wmr__v_lyapunov+35, _wmr__v_lyapunov+13
-	MOVFF	_wmr__v_lyapunov+36, _wmr__v_lyapunov+14
-	MOVFF	_wmr__v_lyapunov+37, _wmr__v_lyapunov+15
-	MOVFF	_wmr__v_lyapunov+38, _wmr__v_lyapunov+16
 	BCF	0xFD8, 0, 0
-	RLCF	_wmr__v_lyapunov+13, 1, 1
-	RLCF	_wmr__v_lyapunov+14, 1, 1
-	RLCF	_wmr__v_lyapunov+15, 1, 1
-	RLCF	_wmr__v_lyapunov+16, 1, 1
-	MOVFF	_wmr__v_lyapunov+13, _wmr__v_lyapunov+51
-	MOVFF	_wmr__v_lyapunov+14, _wmr__v_lyapunov+52
-	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+53
-	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+54
+	RLCF	_wmr__v_lyapunov+35, 1, 1
+	RLCF	_wmr__v_lyapunov+36, 1, 1
+	RLCF	_wmr__v_lyapunov+37, 1, 1
+	RLCF	_wmr__v_lyapunov+38, 1, 1
+	MOVFF	_wmr__v_lyapunov+35, _wmr__v_lyapunov+51
+	MOVFF	_wmr__v_lyapunov+36, _wmr__v_lyapunov+52
+	MOVFF	_wmr__v_lyapunov+37, _wmr__v_lyapunov+53
+	MOVFF	_wmr__v_lyapunov+38, _wmr__v_lyapunov+54
 ; t33 (mul32x16): Q22, [-98.396, 98.396], err <= 0.00377
 	CLRF	_wmr__v_lyapunov+2, 1
 	CLRF	_wmr__v_lyapunov+7, 1
@@ -1804,19 +1710,15 @@ wmr__lyapunov_M45:
 	ADDWFC	_wmr__v_lyapunov+58, 1, 1
 ; tau[0] (store): Q7, err <= 0.0139
 	MOVLW	0x40
-	ADDWF	_wmr__v_lyapunov+44, 0, 1
-	MOVWF	_wmr__v_lyapunov+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+45, 0, 1
-	MOVWF	_wmr__v_lyapunov+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+46, 0, 1
-	MOVWF	_wmr__v_lyapunov+16, 1
-	RLCF	_wmr__v_lyapunov+14, 1, 1
-	RLCF	_wmr__v_lyapunov+15, 1, 1
-	RLCF	_wmr__v_lyapunov+16, 1, 1
-	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+2
-	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+3
+	ADDWF	_wmr__v_lyapunov+44, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+45, 1, 1
+	ADDWFC	_wmr__v_lyapunov+46, 1, 1
+	RLCF	_wmr__v_lyapunov+44, 1, 1
+	RLCF	_wmr__v_lyapunov+45, 1, 1
+	RLCF	_wmr__v_lyapunov+46, 1, 1
+	MOVFF	_wmr__v_lyapunov+45, _wmr__v_lyapunov+2
+	MOVFF	_wmr__v_lyapunov+46, _wmr__v_lyapunov+3
 	MOVF	_wmr__v_lyapunov+3, 0, 1
 	ADDLW	0x01
 	ADDLW	0xFD
@@ -1852,19 +1754,15 @@ wmr__lyapunov_M46:
 	MOVFF	_wmr__v_lyapunov+3, 0xFEE
 ; tau[1] (store): Q7, err <= 0.0139
 	MOVLW	0x40
-	ADDWF	_wmr__v_lyapunov+56, 0, 1
-	MOVWF	_wmr__v_lyapunov+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+57, 0, 1
-	MOVWF	_wmr__v_lyapunov+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+58, 0, 1
-	MOVWF	_wmr__v_lyapunov+16, 1
-	RLCF	_wmr__v_lyapunov+14, 1, 1
-	RLCF	_wmr__v_lyapunov+15, 1, 1
-	RLCF	_wmr__v_lyapunov+16, 1, 1
-	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+2
-	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+3
+	ADDWF	_wmr__v_lyapunov+56, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+57, 1, 1
+	ADDWFC	_wmr__v_lyapunov+58, 1, 1
+	RLCF	_wmr__v_lyapunov+56, 1, 1
+	RLCF	_wmr__v_lyapunov+57, 1, 1
+	RLCF	_wmr__v_lyapunov+58, 1, 1
+	MOVFF	_wmr__v_lyapunov+57, _wmr__v_lyapunov+2
+	MOVFF	_wmr__v_lyapunov+58, _wmr__v_lyapunov+3
 	MOVF	_wmr__v_lyapunov+3, 0, 1
 	ADDLW	0x01
 	ADDLW	0xFD
@@ -2129,7 +2027,7 @@ wmr__lyapunov_M55:
 }
 #pragma restore
 
-/* computed_torque: 66 IR ops: 12 add, 1 cos, 15 load, 15 mul16, 9 mul32x16, 11 narrow, 1 sin, 2 store; 3164 lines of assembly */
+/* computed_torque: 66 IR ops: 12 add, 1 cos, 15 load, 15 mul16, 9 mul32x16, 11 narrow, 1 sin, 2 store; 3046 lines of assembly */
 int16_t wmr__v_computed_torque[54];
 #pragma save
 #pragma disable_warning 85
@@ -2732,19 +2630,15 @@ wmr__computed_torque_M30:
 wmr__computed_torque_M29:
 ; t6 (narrow): Q11, [-10, 10], err <= 0.000244
 	MOVLW	0x40
-	ADDWF	_wmr__v_computed_torque+48, 0, 1
-	MOVWF	_wmr__v_computed_torque+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+49, 0, 1
-	MOVWF	_wmr__v_computed_torque+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+50, 0, 1
-	MOVWF	_wmr__v_computed_torque+16, 1
-	RLCF	_wmr__v_computed_torque+14, 1, 1
-	RLCF	_wmr__v_computed_torque+15, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 1, 1
-	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+75
-	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+76
+	ADDWF	_wmr__v_computed_torque+48, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+49, 1, 1
+	ADDWFC	_wmr__v_computed_torque+50, 1, 1
+	RLCF	_wmr__v_computed_torque+48, 1, 1
+	RLCF	_wmr__v_computed_torque+49, 1, 1
+	RLCF	_wmr__v_computed_torque+50, 1, 1
+	MOVFF	_wmr__v_computed_torque+49, _wmr__v_computed_torque+75
+	MOVFF	_wmr__v_computed_torque+50, _wmr__v_computed_torque+76
 ; t37 (mul16): Q30, [-0.533333, 0.533333], err <= 1.35e-05
 	MOVF	_wmr__v_computed_torque+75, 0, 1
 	MULLW	0x3A
@@ -2804,19 +2698,15 @@ wmr__computed_torque_M31:
 	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+82
 ; t3 (narrow): Q13, [-2, 2], err <= 6.1e-05
 	MOVLW	0x40
-	ADDWF	_wmr__v_computed_torque+44, 0, 1
-	MOVWF	_wmr__v_computed_torque+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+45, 0, 1
-	MOVWF	_wmr__v_computed_torque+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+46, 0, 1
-	MOVWF	_wmr__v_computed_torque+16, 1
-	RLCF	_wmr__v_computed_torque+14, 1, 1
-	RLCF	_wmr__v_computed_torque+15, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 1, 1
-	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+83
-	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+84
+	ADDWF	_wmr__v_computed_torque+44, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+45, 1, 1
+	ADDWFC	_wmr__v_computed_torque+46, 1, 1
+	RLCF	_wmr__v_computed_torque+44, 1, 1
+	RLCF	_wmr__v_computed_torque+45, 1, 1
+	RLCF	_wmr__v_computed_torque+46, 1, 1
+	MOVFF	_wmr__v_computed_torque+45, _wmr__v_computed_torque+83
+	MOVFF	_wmr__v_computed_torque+46, _wmr__v_computed_torque+84
 ; t10 (mul16): Q27, [-2, 2], err <= 0.000126
 	MOVF	_wmr__v_computed_torque+81, 0, 1
 	MULWF	_wmr__v_computed_torque+83, 1
@@ -3078,19 +2968,15 @@ wmr__computed_torque_M39:
 	SUBWFB	_wmr__v_computed_torque+102, 1, 1
 ; t31 (narrow): Q12, [-6.5, 6.5], err <= 0.000391
 	MOVLW	0x40
-	ADDWF	_wmr__v_computed_torque+100, 0, 1
-	MOVWF	_wmr__v_computed_torque+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+101, 0, 1
-	MOVWF	_wmr__v_computed_torque+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+102, 0, 1
-	MOVWF	_wmr__v_computed_torque+16, 1
-	RLCF	_wmr__v_computed_torque+14, 1, 1
-	RLCF	_wmr__v_computed_torque+15, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 1, 1
-	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+61
-	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+62
+	ADDWF	_wmr__v_computed_torque+100, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+101, 1, 1
+	ADDWFC	_wmr__v_computed_torque+102, 1, 1
+	RLCF	_wmr__v_computed_torque+100, 1, 1
+	RLCF	_wmr__v_computed_torque+101, 1, 1
+	RLCF	_wmr__v_computed_torque+102, 1, 1
+	MOVFF	_wmr__v_computed_torque+101, _wmr__v_computed_torque+61
+	MOVFF	_wmr__v_computed_torque+102, _wmr__v_computed_torque+62
 ; t32 (mul16): Q23, [-52, 52], err <= 0.00313
 	MOVF	_wmr__v_computed_torque+61, 0, 1
 	MULWF	_wmr__v_computed_torque+73, 1
@@ -3161,89 +3047,77 @@ wmr__computed_torque_M40:
 	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+102
 ; t33 (add): Q25, [-24.25, 24.25], err <= 8.18e-06
 	MOVLW	0x10
-	ADDWF	_wmr__v_computed_torque+99, 0, 1
-	MOVWF	_wmr__v_computed_torque+13, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+100, 0, 1
-	MOVWF	_wmr__v_computed_torque+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+101, 0, 1
-	MOVWF	_wmr__v_computed_torque+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+102, 0, 1
-	MOVWF	_wmr__v_computed_torque+16, 1
-	MOVLW	0x00
-	BTFSC	_wmr__v_computed_torque+16, 7, 1
-	MOVLW	0xFF
-	MOVWF	_wmr__v_computed_torque+17, 1
-	RLCF	_wmr__v_computed_torque+13, 1, 1
-	RLCF	_wmr__v_computed_torque+14, 1, 1
-	RLCF	_wmr__v_computed_torque+15, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 1, 1
-	RLCF	_wmr__v_computed_torque+17, 1, 1
-	RLCF	_wmr__v_computed_torque+13, 1, 1
-	RLCF	_wmr__v_computed_torque+14, 1, 1
-	RLCF	_wmr__v_computed_torque+15, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 1, 1
-	RLCF	_wmr__v_computed_torque+17, 1, 1
-	RLCF	_wmr__v_computed_torque+13, 1, 1
-	RLCF	_wmr__v_computed_torque+14, 1, 1
-	RLCF	_wmr__v_computed_torque+15, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 1, 1
-	RLCF	_wmr__v_computed_torque+17, 1, 1
-	MOVFF	_wmr__v_computed_torque+14, _wmr__v_computed_torque+103
-	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+104
-	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+105
-	MOVFF	_wmr__v_computed_torque+17, _wmr__v_computed_torque+106
+	ADDWF	_wmr__v_computed_torque+99, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+100, 1, 1
+	ADDWFC	_wmr__v_computed_torque+101, 1, 1
+	ADDWFC	_wmr__v_computed_torque+102, 1, 1
+	RLCF	_wmr__v_computed_torque+102, 0, 1
+	RRCF	_wmr__v_computed_torque+102, 1, 1
+	RRCF	_wmr__v_computed_torque+101, 1, 1
+	RRCF	_wmr__v_computed_torque+100, 1, 1
+	RRCF	_wmr__v_computed_torque+99, 1, 1
+	RLCF	_wmr__v_computed_torque+102, 0, 1
+	RRCF	_wmr__v_computed_torque+102, 1, 1
+	RRCF	_wmr__v_computed_torque+101, 1, 1
+	RRCF	_wmr__v_computed_torque+100, 1, 1
+	RRCF	_wmr__v_computed_torque+99, 1, 1
+	RLCF	_wmr__v_computed_torque+102, 0, 1
+	RRCF	_wmr__v_computed_torque+102, 1, 1
+	RRCF	_wmr__v_computed_torque+101, 1, 1
+	RRCF	_wmr__v_computed_torque+100, 1, 1
+	RRCF	_wmr__v_computed_torque+99, 1, 1
+	RLCF	_wmr__v_computed_torque+102, 0, 1
+	RRCF	_wmr__v_computed_torque+102, 1, 1
+	RRCF	_wmr__v_computed_torque+101, 1, 1
+	RRCF	_wmr__v_computed_torque+100, 1, 1
+	RRCF	_wmr__v_computed_torque+99, 1, 1
+	RLCF	_wmr__v_computed_torque+102, 0, 1
+	RRCF	_wmr__v_computed_torque+102, 1, 1
+	RRCF	_wmr__v_computed_torque+101, 1, 1
+	RRCF	_wmr__v_computed_torque+100, 1, 1
+	RRCF	_wmr__v_computed_torque+99, 1, 1
+	MOVFF	_wmr__v_computed_torque+99, _wmr__v_computed_torque+103
+	MOVFF	_wmr__v_computed_torque+100, _wmr__v_computed_torque+104
+	MOVFF	_wmr__v_computed_torque+101, _wmr__v_computed_torque+105
+	MOVFF	_wmr__v_computed_torque+102, _wmr__v_computed_torque+106
 	MOVLW	0x01
-	ADDWF	_wmr__v_computed_torque+55, 0, 1
-	MOVWF	_wmr__v_computed_torque+13, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+56, 0, 1
-	MOVWF	_wmr__v_computed_torque+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+57, 0, 1
-	MOVWF	_wmr__v_computed_torque+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+58, 0, 1
-	MOVWF	_wmr__v_computed_torque+16, 1
-	RLCF	_wmr__v_computed_torque+16, 0, 1
-	RRCF	_wmr__v_computed_torque+16, 1, 1
-	RRCF	_wmr__v_computed_torque+15, 1, 1
-	RRCF	_wmr__v_computed_torque+14, 1, 1
-	RRCF	_wmr__v_computed_torque+13, 1, 1
-	MOVF	_wmr__v_computed_torque+13, 0, 1
+	ADDWF	_wmr__v_computed_torque+55, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+56, 1, 1
+	ADDWFC	_wmr__v_computed_torque+57, 1, 1
+	ADDWFC	_wmr__v_computed_torque+58, 1, 1
+	RLCF	_wmr__v_computed_torque+58, 0, 1
+	RRCF	_wmr__v_computed_torque+58, 1, 1
+	RRCF	_wmr__v_computed_torque+57, 1, 1
+	RRCF	_wmr__v_computed_torque+56, 1, 1
+	RRCF	_wmr__v_computed_torque+55, 1, 1
+	MOVF	_wmr__v_computed_torque+55, 0, 1
 	ADDWF	_wmr__v_computed_torque+103, 1, 1
-	MOVF	_wmr__v_computed_torque+14, 0, 1
+	MOVF	_wmr__v_computed_torque+56, 0, 1
 	ADDWFC	_wmr__v_computed_torque+104, 1, 1
-	MOVF	_wmr__v_computed_torque+15, 0, 1
+	MOVF	_wmr__v_computed_torque+57, 0, 1
 	ADDWFC	_wmr__v_computed_torque+105, 1, 1
-	MOVF	_wmr__v_computed_torque+16, 0, 1
+	MOVF	_wmr__v_computed_torque+58, 0, 1
 	ADDWFC	_wmr__v_computed_torque+106, 1, 1
 	MOVLW	0x01
-	ADDWF	_wmr__v_computed_torque+35, 0, 1
-	MOVWF	_wmr__v_computed_torque+13, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+36, 0, 1
-	MOVWF	_wmr__v_computed_torque+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+37, 0, 1
-	MOVWF	_wmr__v_computed_torque+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+38, 0, 1
-	MOVWF	_wmr__v_computed_torque+16, 1
-	RLCF	_wmr__v_computed_torque+16, 0, 1
-	RRCF	_wmr__v_computed_torque+16, 1, 1
-	RRCF	_wmr__v_computed_torque+15, 1, 1
-	RRCF	_wmr__v_computed_torque+14, 1, 1
-	RRCF	_wmr__v_computed_torque+13, 1, 1
-	MOVF	_wmr__v_computed_torque+13, 0, 1
+	ADDWF	_wmr__v_computed_torque+35, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+36, 1, 1
+	ADDWFC	_wmr__v_computed_torque+37, 1, 1
+	ADDWFC	_wmr__v_computed_torque+38, 1, 1
+	RLCF	_wmr__v_computed_torque+38, 0, 1
+	RRCF	_wmr__v_computed_torque+38, 1, 1
+	RRCF	_wmr__v_computed_torque+37, 1, 1
+	RRCF	_wmr__v_computed_torque+36, 1, 1
+	RRCF	_wmr__v_computed_torque+35, 1, 1
+	MOVF	_wmr__v_computed_torque+35, 0, 1
 	SUBWF	_wmr__v_computed_torque+103, 1, 1
-	MOVF	_wmr__v_computed_torque+14, 0, 1
+	MOVF	_wmr__v_computed_torque+36, 0, 1
 	SUBWFB	_wmr__v_computed_torque+104, 1, 1
-	MOVF	_wmr__v_computed_torque+15, 0, 1
+	MOVF	_wmr__v_computed_torque+37, 0, 1
 	SUBWFB	_wmr__v_computed_torque+105, 1, 1
-	MOVF	_wmr__v_computed_torque+16, 0, 1
+	MOVF	_wmr__v_computed_torque+38, 0, 1
 	SUBWFB	_wmr__v_computed_torque+106, 1, 1
 ; t34 (mul32x16): Q22, [-97, 97], err <= 3.29e-05
 	MOVF	_wmr__v_computed_torque+103, 0, 1
@@ -3367,22 +3241,18 @@ wmr__computed_torque_M42:
 wmr__computed_torque_M43:
 ; t14 (narrow): Q8, [0, 100], err <= 0.00684
 	MOVLW	0x20
-	ADDWF	_wmr__v_computed_torque+56, 0, 1
-	MOVWF	_wmr__v_computed_torque+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+57, 0, 1
-	MOVWF	_wmr__v_computed_torque+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+58, 0, 1
-	MOVWF	_wmr__v_computed_torque+16, 1
-	RLCF	_wmr__v_computed_torque+14, 1, 1
-	RLCF	_wmr__v_computed_torque+15, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 1, 1
-	RLCF	_wmr__v_computed_torque+14, 1, 1
-	RLCF	_wmr__v_computed_torque+15, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 1, 1
-	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+61
-	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+62
+	ADDWF	_wmr__v_computed_torque+56, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+57, 1, 1
+	ADDWFC	_wmr__v_computed_torque+58, 1, 1
+	RLCF	_wmr__v_computed_torque+56, 1, 1
+	RLCF	_wmr__v_computed_torque+57, 1, 1
+	RLCF	_wmr__v_computed_torque+58, 1, 1
+	RLCF	_wmr__v_computed_torque+56, 1, 1
+	RLCF	_wmr__v_computed_torque+57, 1, 1
+	RLCF	_wmr__v_computed_torque+58, 1, 1
+	MOVFF	_wmr__v_computed_torque+57, _wmr__v_computed_torque+61
+	MOVFF	_wmr__v_computed_torque+58, _wmr__v_computed_torque+62
 ; t35 (mul16): Q24, [-25, 25], err <= 0.00252
 	MOVF	_wmr__v_computed_torque+85, 0, 1
 	MULWF	_wmr__v_computed_torque+61, 1
@@ -3439,59 +3309,47 @@ wmr__computed_torque_M45:
 	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+105
 	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+106
 	MOVLW	0x02
-	ADDWF	_wmr__v_computed_torque+87, 0, 1
-	MOVWF	_wmr__v_computed_torque+13, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+88, 0, 1
-	MOVWF	_wmr__v_computed_torque+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+89, 0, 1
-	MOVWF	_wmr__v_computed_torque+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+90, 0, 1
-	MOVWF	_wmr__v_computed_torque+16, 1
-	RLCF	_wmr__v_computed_torque+16, 0, 1
-	RRCF	_wmr__v_computed_torque+16, 1, 1
-	RRCF	_wmr__v_computed_torque+15, 1, 1
-	RRCF	_wmr__v_computed_torque+14, 1, 1
-	RRCF	_wmr__v_computed_torque+13, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 0, 1
-	RRCF	_wmr__v_computed_torque+16, 1, 1
-	RRCF	_wmr__v_computed_torque+15, 1, 1
-	RRCF	_wmr__v_computed_torque+14, 1, 1
-	RRCF	_wmr__v_computed_torque+13, 1, 1
-	MOVF	_wmr__v_computed_torque+13, 0, 1
+	ADDWF	_wmr__v_computed_torque+87, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+88, 1, 1
+	ADDWFC	_wmr__v_computed_torque+89, 1, 1
+	ADDWFC	_wmr__v_computed_torque+90, 1, 1
+	RLCF	_wmr__v_computed_torque+90, 0, 1
+	RRCF	_wmr__v_computed_torque+90, 1, 1
+	RRCF	_wmr__v_computed_torque+89, 1, 1
+	RRCF	_wmr__v_computed_torque+88, 1, 1
+	RRCF	_wmr__v_computed_torque+87, 1, 1
+	RLCF	_wmr__v_computed_torque+90, 0, 1
+	RRCF	_wmr__v_computed_torque+90, 1, 1
+	RRCF	_wmr__v_computed_torque+89, 1, 1
+	RRCF	_wmr__v_computed_torque+88, 1, 1
+	RRCF	_wmr__v_computed_torque+87, 1, 1
+	MOVF	_wmr__v_computed_torque+87, 0, 1
 	ADDWF	_wmr__v_computed_torque+103, 1, 1
-	MOVF	_wmr__v_computed_torque+14, 0, 1
+	MOVF	_wmr__v_computed_torque+88, 0, 1
 	ADDWFC	_wmr__v_computed_torque+104, 1, 1
-	MOVF	_wmr__v_computed_torque+15, 0, 1
+	MOVF	_wmr__v_computed_torque+89, 0, 1
 	ADDWFC	_wmr__v_computed_torque+105, 1, 1
-	MOVF	_wmr__v_computed_torque+16, 0, 1
+	MOVF	_wmr__v_computed_torque+90, 0, 1
 	ADDWFC	_wmr__v_computed_torque+106, 1, 1
 	MOVLW	0x01
-	ADDWF	_wmr__v_computed_torque+95, 0, 1
-	MOVWF	_wmr__v_computed_torque+13, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+96, 0, 1
-	MOVWF	_wmr__v_computed_torque+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+97, 0, 1
-	MOVWF	_wmr__v_computed_torque+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+98, 0, 1
-	MOVWF	_wmr__v_computed_torque+16, 1
-	RLCF	_wmr__v_computed_torque+16, 0, 1
-	RRCF	_wmr__v_computed_torque+16, 1, 1
-	RRCF	_wmr__v_computed_torque+15, 1, 1
-	RRCF	_wmr__v_computed_torque+14, 1, 1
-	RRCF	_wmr__v_computed_torque+13, 1, 1
-	MOVF	_wmr__v_computed_torque+13, 0, 1
+	ADDWF	_wmr__v_computed_torque+95, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+96, 1, 1
+	ADDWFC	_wmr__v_computed_torque+97, 1, 1
+	ADDWFC	_wmr__v_computed_torque+98, 1, 1
+	RLCF	_wmr__v_computed_torque+98, 0, 1
+	RRCF	_wmr__v_computed_torque+98, 1, 1
+	RRCF	_wmr__v_computed_torque+97, 1, 1
+	RRCF	_wmr__v_computed_torque+96, 1, 1
+	RRCF	_wmr__v_computed_torque+95, 1, 1
+	MOVF	_wmr__v_computed_torque+95, 0, 1
 	ADDWF	_wmr__v_computed_torque+103, 1, 1
-	MOVF	_wmr__v_computed_torque+14, 0, 1
+	MOVF	_wmr__v_computed_torque+96, 0, 1
 	ADDWFC	_wmr__v_computed_torque+104, 1, 1
-	MOVF	_wmr__v_computed_torque+15, 0, 1
+	MOVF	_wmr__v_computed_torque+97, 0, 1
 	ADDWFC	_wmr__v_computed_torque+105, 1, 1
-	MOVF	_wmr__v_computed_torque+16, 0, 1
+	MOVF	_wmr__v_computed_torque+98, 0, 1
 	ADDWFC	_wmr__v_computed_torque+106, 1, 1
 	MOVF	_wmr__v_computed_torque+99, 0, 1
 	ADDWF	_wmr__v_computed_torque+103, 1, 1
@@ -3502,50 +3360,40 @@ wmr__computed_torque_M45:
 	MOVF	_wmr__v_computed_torque+102, 0, 1
 	ADDWFC	_wmr__v_computed_torque+106, 1, 1
 	MOVLW	0x02
-	ADDWF	_wmr__v_computed_torque+35, 0, 1
-	MOVWF	_wmr__v_computed_torque+13, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+36, 0, 1
-	MOVWF	_wmr__v_computed_torque+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+37, 0, 1
-	MOVWF	_wmr__v_computed_torque+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+38, 0, 1
-	MOVWF	_wmr__v_computed_torque+16, 1
-	RLCF	_wmr__v_computed_torque+16, 0, 1
-	RRCF	_wmr__v_computed_torque+16, 1, 1
-	RRCF	_wmr__v_computed_torque+15, 1, 1
-	RRCF	_wmr__v_computed_torque+14, 1, 1
-	RRCF	_wmr__v_computed_torque+13, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 0, 1
-	RRCF	_wmr__v_computed_torque+16, 1, 1
-	RRCF	_wmr__v_computed_torque+15, 1, 1
-	RRCF	_wmr__v_computed_torque+14, 1, 1
-	RRCF	_wmr__v_computed_torque+13, 1, 1
-	MOVF	_wmr__v_computed_torque+13, 0, 1
+	ADDWF	_wmr__v_computed_torque+35, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+36, 1, 1
+	ADDWFC	_wmr__v_computed_torque+37, 1, 1
+	ADDWFC	_wmr__v_computed_torque+38, 1, 1
+	RLCF	_wmr__v_computed_torque+38, 0, 1
+	RRCF	_wmr__v_computed_torque+38, 1, 1
+	RRCF	_wmr__v_computed_torque+37, 1, 1
+	RRCF	_wmr__v_computed_torque+36, 1, 1
+	RRCF	_wmr__v_computed_torque+35, 1, 1
+	RLCF	_wmr__v_computed_torque+38, 0, 1
+	RRCF	_wmr__v_computed_torque+38, 1, 1
+	RRCF	_wmr__v_computed_torque+37, 1, 1
+	RRCF	_wmr__v_computed_torque+36, 1, 1
+	RRCF	_wmr__v_computed_torque+35, 1, 1
+	MOVF	_wmr__v_computed_torque+35, 0, 1
 	SUBWF	_wmr__v_computed_torque+103, 1, 1
-	MOVF	_wmr__v_computed_torque+14, 0, 1
+	MOVF	_wmr__v_computed_torque+36, 0, 1
 	SUBWFB	_wmr__v_computed_torque+104, 1, 1
-	MOVF	_wmr__v_computed_torque+15, 0, 1
+	MOVF	_wmr__v_computed_torque+37, 0, 1
 	SUBWFB	_wmr__v_computed_torque+105, 1, 1
-	MOVF	_wmr__v_computed_torque+16, 0, 1
+	MOVF	_wmr__v_computed_torque+38, 0, 1
 	SUBWFB	_wmr__v_computed_torque+106, 1, 1
 ; t38 (narrow): Q7, [-197, 197], err <= 0.0119
 	MOVLW	0x40
-	ADDWF	_wmr__v_computed_torque+104, 0, 1
-	MOVWF	_wmr__v_computed_torque+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+105, 0, 1
-	MOVWF	_wmr__v_computed_torque+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+106, 0, 1
-	MOVWF	_wmr__v_computed_torque+16, 1
-	RLCF	_wmr__v_computed_torque+14, 1, 1
-	RLCF	_wmr__v_computed_torque+15, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 1, 1
-	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+73
-	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+74
+	ADDWF	_wmr__v_computed_torque+104, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+105, 1, 1
+	ADDWFC	_wmr__v_computed_torque+106, 1, 1
+	RLCF	_wmr__v_computed_torque+104, 1, 1
+	RLCF	_wmr__v_computed_torque+105, 1, 1
+	RLCF	_wmr__v_computed_torque+106, 1, 1
+	MOVFF	_wmr__v_computed_torque+105, _wmr__v_computed_torque+73
+	MOVFF	_wmr__v_computed_torque+106, _wmr__v_computed_torque+74
 ; t39 (mul32x16): Q21, [-197, 197], err <= 0.0123
 	MOVF	_wmr__v_computed_torque+77, 0, 1
 	MULWF	_wmr__v_computed_torque+73, 1
@@ -3640,22 +3488,18 @@ wmr__computed_torque_M47:
 	MOVFF	_wmr__v_computed_torque+7, _wmr__v_computed_torque+58
 ; t12 (narrow): Q13, [-2, 2], err <= 0.000187
 	MOVLW	0x20
-	ADDWF	_wmr__v_computed_torque+40, 0, 1
-	MOVWF	_wmr__v_computed_torque+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+41, 0, 1
-	MOVWF	_wmr__v_computed_torque+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+42, 0, 1
-	MOVWF	_wmr__v_computed_torque+16, 1
-	RLCF	_wmr__v_computed_torque+14, 1, 1
-	RLCF	_wmr__v_computed_torque+15, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 1, 1
-	RLCF	_wmr__v_computed_torque+14, 1, 1
-	RLCF	_wmr__v_computed_torque+15, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 1, 1
-	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+69
-	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+70
+	ADDWF	_wmr__v_computed_torque+40, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+41, 1, 1
+	ADDWFC	_wmr__v_computed_torque+42, 1, 1
+	RLCF	_wmr__v_computed_torque+40, 1, 1
+	RLCF	_wmr__v_computed_torque+41, 1, 1
+	RLCF	_wmr__v_computed_torque+42, 1, 1
+	RLCF	_wmr__v_computed_torque+40, 1, 1
+	RLCF	_wmr__v_computed_torque+41, 1, 1
+	RLCF	_wmr__v_computed_torque+42, 1, 1
+	MOVFF	_wmr__v_computed_torque+41, _wmr__v_computed_torque+69
+	MOVFF	_wmr__v_computed_torque+42, _wmr__v_computed_torque+70
 ; t13 (mul16): Q24, [-20, 20], err <= 0.00236
 	MOVF	_wmr__v_computed_torque+69, 0, 1
 	MULWF	_wmr__v_computed_torque+75, 1
@@ -3827,19 +3671,15 @@ wmr__computed_torque_M53:
 	SUBWFB	_wmr__v_computed_torque+38, 1, 1
 ; t18 (narrow): Q12, [-6.5, 6.5], err <= 0.000391
 	MOVLW	0x40
-	ADDWF	_wmr__v_computed_torque+36, 0, 1
-	MOVWF	_wmr__v_computed_torque+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+37, 0, 1
-	MOVWF	_wmr__v_computed_torque+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+38, 0, 1
-	MOVWF	_wmr__v_computed_torque+16, 1
-	RLCF	_wmr__v_computed_torque+14, 1, 1
-	RLCF	_wmr__v_computed_torque+15, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 1, 1
-	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+65
-	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+66
+	ADDWF	_wmr__v_computed_torque+36, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+37, 1, 1
+	ADDWFC	_wmr__v_computed_torque+38, 1, 1
+	RLCF	_wmr__v_computed_torque+36, 1, 1
+	RLCF	_wmr__v_computed_torque+37, 1, 1
+	RLCF	_wmr__v_computed_torque+38, 1, 1
+	MOVFF	_wmr__v_computed_torque+37, _wmr__v_computed_torque+65
+	MOVFF	_wmr__v_computed_torque+38, _wmr__v_computed_torque+66
 ; t19 (mul16): Q23, [-52, 52], err <= 0.00313
 	MOVF	_wmr__v_computed_torque+65, 0, 1
 	MULWF	_wmr__v_computed_torque+71, 1
@@ -3910,89 +3750,77 @@ wmr__computed_torque_M54:
 	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+42
 ; t20 (add): Q25, [-24.25, 24.25], err <= 8.18e-06
 	MOVLW	0x01
-	ADDWF	_wmr__v_computed_torque+51, 0, 1
-	MOVWF	_wmr__v_computed_torque+13, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+52, 0, 1
-	MOVWF	_wmr__v_computed_torque+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+53, 0, 1
-	MOVWF	_wmr__v_computed_torque+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+54, 0, 1
-	MOVWF	_wmr__v_computed_torque+16, 1
-	RLCF	_wmr__v_computed_torque+16, 0, 1
-	RRCF	_wmr__v_computed_torque+16, 1, 1
-	RRCF	_wmr__v_computed_torque+15, 1, 1
-	RRCF	_wmr__v_computed_torque+14, 1, 1
-	RRCF	_wmr__v_computed_torque+13, 1, 1
-	MOVFF	_wmr__v_computed_torque+13, _wmr__v_computed_torque+43
-	MOVFF	_wmr__v_computed_torque+14, _wmr__v_computed_torque+44
-	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+45
-	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+46
+	ADDWF	_wmr__v_computed_torque+51, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+52, 1, 1
+	ADDWFC	_wmr__v_computed_torque+53, 1, 1
+	ADDWFC	_wmr__v_computed_torque+54, 1, 1
+	RLCF	_wmr__v_computed_torque+54, 0, 1
+	RRCF	_wmr__v_computed_torque+54, 1, 1
+	RRCF	_wmr__v_computed_torque+53, 1, 1
+	RRCF	_wmr__v_computed_torque+52, 1, 1
+	RRCF	_wmr__v_computed_torque+51, 1, 1
+	MOVFF	_wmr__v_computed_torque+51, _wmr__v_computed_torque+43
+	MOVFF	_wmr__v_computed_torque+52, _wmr__v_computed_torque+44
+	MOVFF	_wmr__v_computed_torque+53, _wmr__v_computed_torque+45
+	MOVFF	_wmr__v_computed_torque+54, _wmr__v_computed_torque+46
 	MOVLW	0x10
-	ADDWF	_wmr__v_computed_torque+39, 0, 1
-	MOVWF	_wmr__v_computed_torque+13, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+40, 0, 1
-	MOVWF	_wmr__v_computed_torque+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+41, 0, 1
-	MOVWF	_wmr__v_computed_torque+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+42, 0, 1
-	MOVWF	_wmr__v_computed_torque+16, 1
-	MOVLW	0x00
-	BTFSC	_wmr__v_computed_torque+16, 7, 1
-	MOVLW	0xFF
-	MOVWF	_wmr__v_computed_torque+17, 1
-	RLCF	_wmr__v_computed_torque+13, 1, 1
-	RLCF	_wmr__v_computed_torque+14, 1, 1
-	RLCF	_wmr__v_computed_torque+15, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 1, 1
-	RLCF	_wmr__v_computed_torque+17, 1, 1
-	RLCF	_wmr__v_computed_torque+13, 1, 1
-	RLCF	_wmr__v_computed_torque+14, 1, 1
-	RLCF	_wmr__v_computed_torque+15, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 1, 1
-	RLCF	_wmr__v_computed_torque+17, 1, 1
-	RLCF	_wmr__v_computed_torque+13, 1, 1
-	RLCF	_wmr__v_computed_torque+14, 1, 1
-	RLCF	_wmr__v_computed_torque+15, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 1, 1
-	RLCF	_wmr__v_computed_torque+17, 1, 1
-	MOVF	_wmr__v_computed_torque+14, 0, 1
+	ADDWF	_wmr__v_computed_torque+39, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+40, 1, 1
+	ADDWFC	_wmr__v_computed_torque+41, 1, 1
+	ADDWFC	_wmr__v_computed_torque+42, 1, 1
+	RLCF	_wmr__v_computed_torque+42, 0, 1
+	RRCF	_wmr__v_computed_torque+42, 1, 1
+	RRCF	_wmr__v_computed_torque+41, 1, 1
+	RRCF	_wmr__v_computed_torque+40, 1, 1
+	RRCF	_wmr__v_computed_torque+39, 1, 1
+	RLCF	_wmr__v_computed_torque+42, 0, 1
+	RRCF	_wmr__v_computed_torque+42, 1, 1
+	RRCF	_wmr__v_computed_torque+41, 1, 1
+	RRCF	_wmr__v_computed_torque+40, 1, 1
+	RRCF	_wmr__v_computed_torque+39, 1, 1
+	RLCF	_wmr__v_computed_torque+42, 0, 1
+	RRCF	_wmr__v_computed_torque+42, 1, 1
+	RRCF	_wmr__v_computed_torque+41, 1, 1
+	RRCF	_wmr__v_computed_torque+40, 1, 1
+	RRCF	_wmr__v_computed_torque+39, 1, 1
+	RLCF	_wmr__v_computed_torque+42, 0, 1
+	RRCF	_wmr__v_computed_torque+42, 1, 1
+	RRCF	_wmr__v_computed_torque+41, 1, 1
+	RRCF	_wmr__v_computed_torque+40, 1, 1
+	RRCF	_wmr__v_computed_torque+39, 1, 1
+	RLCF	_wmr__v_computed_torque+42, 0, 1
+	RRCF	_wmr__v_computed_torque+42, 1, 1
+	RRCF	_wmr__v_computed_torque+41, 1, 1
+	RRCF	_wmr__v_computed_torque+40, 1, 1
+	RRCF	_wmr__v_computed_torque+39, 1, 1
+	MOVF	_wmr__v_computed_torque+39, 0, 1
 	SUBWF	_wmr__v_computed_torque+43, 1, 1
-	MOVF	_wmr__v_computed_torque+15, 0, 1
+	MOVF	_wmr__v_computed_torque+40, 0, 1
 	SUBWFB	_wmr__v_computed_torque+44, 1, 1
-	MOVF	_wmr__v_computed_torque+16, 0, 1
+	MOVF	_wmr__v_computed_torque+41, 0, 1
 	SUBWFB	_wmr__v_computed_torque+45, 1, 1
-	MOVF	_wmr__v_computed_torque+17, 0, 1
+	MOVF	_wmr__v_computed_torque+42, 0, 1
 	SUBWFB	_wmr__v_computed_torque+46, 1, 1
 	MOVLW	0x01
-	ADDWF	_wmr__v_computed_torque+31, 0, 1
-	MOVWF	_wmr__v_computed_torque+13, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+32, 0, 1
-	MOVWF	_wmr__v_computed_torque+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+33, 0, 1
-	MOVWF	_wmr__v_computed_torque+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+34, 0, 1
-	MOVWF	_wmr__v_computed_torque+16, 1
-	RLCF	_wmr__v_computed_torque+16, 0, 1
-	RRCF	_wmr__v_computed_torque+16, 1, 1
-	RRCF	_wmr__v_computed_torque+15, 1, 1
-	RRCF	_wmr__v_computed_torque+14, 1, 1
-	RRCF	_wmr__v_computed_torque+13, 1, 1
-	MOVF	_wmr__v_computed_torque+13, 0, 1
+	ADDWF	_wmr__v_computed_torque+31, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+32, 1, 1
+	ADDWFC	_wmr__v_computed_torque+33, 1, 1
+	ADDWFC	_wmr__v_computed_torque+34, 1, 1
+	RLCF	_wmr__v_computed_torque+34, 0, 1
+	RRCF	_wmr__v_computed_torque+34, 1, 1
+	RRCF	_wmr__v_computed_torque+33, 1, 1
+	RRCF	_wmr__v_computed_torque+32, 1, 1
+	RRCF	_wmr__v_computed_torque+31, 1, 1
+	MOVF	_wmr__v_computed_torque+31, 0, 1
 	SUBWF	_wmr__v_computed_torque+43, 1, 1
-	MOVF	_wmr__v_computed_torque+14, 0, 1
+	MOVF	_wmr__v_computed_torque+32, 0, 1
 	SUBWFB	_wmr__v_computed_torque+44, 1, 1
-	MOVF	_wmr__v_computed_torque+15, 0, 1
+	MOVF	_wmr__v_computed_torque+33, 0, 1
 	SUBWFB	_wmr__v_computed_torque+45, 1, 1
-	MOVF	_wmr__v_computed_torque+16, 0, 1
+	MOVF	_wmr__v_computed_torque+34, 0, 1
 	SUBWFB	_wmr__v_computed_torque+46, 1, 1
 ; t21 (mul32x16): Q22, [-97, 97], err <= 3.29e-05
 	MOVF	_wmr__v_computed_torque+43, 0, 1
@@ -4092,89 +3920,71 @@ wmr__computed_torque_M55:
 	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+37
 	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+38
 	MOVLW	0x02
-	ADDWF	_wmr__v_computed_torque+87, 0, 1
-	MOVWF	_wmr__v_computed_torque+13, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+88, 0, 1
-	MOVWF	_wmr__v_computed_torque+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+89, 0, 1
-	MOVWF	_wmr__v_computed_torque+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+90, 0, 1
-	MOVWF	_wmr__v_computed_torque+16, 1
-	RLCF	_wmr__v_computed_torque+16, 0, 1
-	RRCF	_wmr__v_computed_torque+16, 1, 1
-	RRCF	_wmr__v_computed_torque+15, 1, 1
-	RRCF	_wmr__v_computed_torque+14, 1, 1
-	RRCF	_wmr__v_computed_torque+13, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 0, 1
-	RRCF	_wmr__v_computed_torque+16, 1, 1
-	RRCF	_wmr__v_computed_torque+15, 1, 1
-	RRCF	_wmr__v_computed_torque+14, 1, 1
-	RRCF	_wmr__v_computed_torque+13, 1, 1
-	MOVF	_wmr__v_computed_torque+13, 0, 1
+	ADDWF	_wmr__v_computed_torque+87, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+88, 1, 1
+	ADDWFC	_wmr__v_computed_torque+89, 1, 1
+	ADDWFC	_wmr__v_computed_torque+90, 1, 1
+	RLCF	_wmr__v_computed_torque+90, 0, 1
+	RRCF	_wmr__v_computed_torque+90, 1, 1
+	RRCF	_wmr__v_computed_torque+89, 1, 1
+	RRCF	_wmr__v_computed_torque+88, 1, 1
+	RRCF	_wmr__v_computed_torque+87, 1, 1
+	RLCF	_wmr__v_computed_torque+90, 0, 1
+	RRCF	_wmr__v_computed_torque+90, 1, 1
+	RRCF	_wmr__v_computed_torque+89, 1, 1
+	RRCF	_wmr__v_computed_torque+88, 1, 1
+	RRCF	_wmr__v_computed_torque+87, 1, 1
+	MOVF	_wmr__v_computed_torque+87, 0, 1
 	ADDWF	_wmr__v_computed_torque+35, 1, 1
-	MOVF	_wmr__v_computed_torque+14, 0, 1
+	MOVF	_wmr__v_computed_torque+88, 0, 1
 	ADDWFC	_wmr__v_computed_torque+36, 1, 1
-	MOVF	_wmr__v_computed_torque+15, 0, 1
+	MOVF	_wmr__v_computed_torque+89, 0, 1
 	ADDWFC	_wmr__v_computed_torque+37, 1, 1
-	MOVF	_wmr__v_computed_torque+16, 0, 1
+	MOVF	_wmr__v_computed_torque+90, 0, 1
 	ADDWFC	_wmr__v_computed_torque+38, 1, 1
 	MOVLW	0x02
-	ADDWF	_wmr__v_computed_torque+95, 0, 1
-	MOVWF	_wmr__v_computed_torque+13, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+96, 0, 1
-	MOVWF	_wmr__v_computed_torque+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+97, 0, 1
-	MOVWF	_wmr__v_computed_torque+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+98, 0, 1
-	MOVWF	_wmr__v_computed_torque+16, 1
-	RLCF	_wmr__v_computed_torque+16, 0, 1
-	RRCF	_wmr__v_computed_torque+16, 1, 1
-	RRCF	_wmr__v_computed_torque+15, 1, 1
-	RRCF	_wmr__v_computed_torque+14, 1, 1
-	RRCF	_wmr__v_computed_torque+13, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 0, 1
-	RRCF	_wmr__v_computed_torque+16, 1, 1
-	RRCF	_wmr__v_computed_torque+15, 1, 1
-	RRCF	_wmr__v_computed_torque+14, 1, 1
-	RRCF	_wmr__v_computed_torque+13, 1, 1
-	MOVF	_wmr__v_computed_torque+13, 0, 1
+	ADDWF	_wmr__v_computed_torque+95, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+96, 1, 1
+	ADDWFC	_wmr__v_computed_torque+97, 1, 1
+	ADDWFC	_wmr__v_computed_torque+98, 1, 1
+	RLCF	_wmr__v_computed_torque+98, 0, 1
+	RRCF	_wmr__v_computed_torque+98, 1, 1
+	RRCF	_wmr__v_computed_torque+97, 1, 1
+	RRCF	_wmr__v_computed_torque+96, 1, 1
+	RRCF	_wmr__v_computed_torque+95, 1, 1
+	RLCF	_wmr__v_computed_torque+98, 0, 1
+	RRCF	_wmr__v_computed_torque+98, 1, 1
+	RRCF	_wmr__v_computed_torque+97, 1, 1
+	RRCF	_wmr__v_computed_torque+96, 1, 1
+	RRCF	_wmr__v_computed_torque+95, 1, 1
+	MOVF	_wmr__v_computed_torque+95, 0, 1
 	ADDWF	_wmr__v_computed_torque+35, 1, 1
-	MOVF	_wmr__v_computed_torque+14, 0, 1
+	MOVF	_wmr__v_computed_torque+96, 0, 1
 	ADDWFC	_wmr__v_computed_torque+36, 1, 1
-	MOVF	_wmr__v_computed_torque+15, 0, 1
+	MOVF	_wmr__v_computed_torque+97, 0, 1
 	ADDWFC	_wmr__v_computed_torque+37, 1, 1
-	MOVF	_wmr__v_computed_torque+16, 0, 1
+	MOVF	_wmr__v_computed_torque+98, 0, 1
 	ADDWFC	_wmr__v_computed_torque+38, 1, 1
 	MOVLW	0x01
-	ADDWF	_wmr__v_computed_torque+103, 0, 1
-	MOVWF	_wmr__v_computed_torque+13, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+104, 0, 1
-	MOVWF	_wmr__v_computed_torque+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+105, 0, 1
-	MOVWF	_wmr__v_computed_torque+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+106, 0, 1
-	MOVWF	_wmr__v_computed_torque+16, 1
-	RLCF	_wmr__v_computed_torque+16, 0, 1
-	RRCF	_wmr__v_computed_torque+16, 1, 1
-	RRCF	_wmr__v_computed_torque+15, 1, 1
-	RRCF	_wmr__v_computed_torque+14, 1, 1
-	RRCF	_wmr__v_computed_torque+13, 1, 1
-	MOVF	_wmr__v_computed_torque+13, 0, 1
+	ADDWF	_wmr__v_computed_torque+103, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+104, 1, 1
+	ADDWFC	_wmr__v_computed_torque+105, 1, 1
+	ADDWFC	_wmr__v_computed_torque+106, 1, 1
+	RLCF	_wmr__v_computed_torque+106, 0, 1
+	RRCF	_wmr__v_computed_torque+106, 1, 1
+	RRCF	_wmr__v_computed_torque+105, 1, 1
+	RRCF	_wmr__v_computed_torque+104, 1, 1
+	RRCF	_wmr__v_computed_torque+103, 1, 1
+	MOVF	_wmr__v_computed_torque+103, 0, 1
 	ADDWF	_wmr__v_computed_torque+35, 1, 1
-	MOVF	_wmr__v_computed_torque+14, 0, 1
+	MOVF	_wmr__v_computed_torque+104, 0, 1
 	ADDWFC	_wmr__v_computed_torque+36, 1, 1
-	MOVF	_wmr__v_computed_torque+15, 0, 1
+	MOVF	_wmr__v_computed_torque+105, 0, 1
 	ADDWFC	_wmr__v_computed_torque+37, 1, 1
-	MOVF	_wmr__v_computed_torque+16, 0, 1
+	MOVF	_wmr__v_computed_torque+106, 0, 1
 	ADDWFC	_wmr__v_computed_torque+38, 1, 1
 	MOVF	_wmr__v_computed_torque+99, 0, 1
 	ADDWF	_wmr__v_computed_torque+35, 1, 1
@@ -4186,19 +3996,15 @@ wmr__computed_torque_M55:
 	ADDWFC	_wmr__v_computed_torque+38, 1, 1
 ; t23 (narrow): Q7, [-197, 197], err <= 0.0119
 	MOVLW	0x40
-	ADDWF	_wmr__v_computed_torque+36, 0, 1
-	MOVWF	_wmr__v_computed_torque+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+37, 0, 1
-	MOVWF	_wmr__v_computed_torque+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+38, 0, 1
-	MOVWF	_wmr__v_computed_torque+16, 1
-	RLCF	_wmr__v_computed_torque+14, 1, 1
-	RLCF	_wmr__v_computed_torque+15, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 1, 1
-	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+69
-	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+70
+	ADDWF	_wmr__v_computed_torque+36, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+37, 1, 1
+	ADDWFC	_wmr__v_computed_torque+38, 1, 1
+	RLCF	_wmr__v_computed_torque+36, 1, 1
+	RLCF	_wmr__v_computed_torque+37, 1, 1
+	RLCF	_wmr__v_computed_torque+38, 1, 1
+	MOVFF	_wmr__v_computed_torque+37, _wmr__v_computed_torque+69
+	MOVFF	_wmr__v_computed_torque+38, _wmr__v_computed_torque+70
 ; t40 (mul32x16): Q21, [-197, 197], err <= 0.0123
 	MOVF	_wmr__v_computed_torque+91, 0, 1
 	MULWF	_wmr__v_computed_torque+69, 1
@@ -4387,40 +4193,30 @@ wmr__computed_torque_M58:
 	MOVFF	_wmr__v_computed_torque+7, _wmr__v_computed_torque+34
 ; t43 (add): Q22, [-221.961, 221.961], err <= 0.0185
 	MOVLW	0x80
-	ADDWF	_wmr__v_computed_torque+47, 0, 1
-	MOVWF	_wmr__v_computed_torque+13, 1
+	ADDWF	_wmr__v_computed_torque+47, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+48, 1, 1
+	ADDWFC	_wmr__v_computed_torque+49, 1, 1
+	ADDWFC	_wmr__v_computed_torque+50, 1, 1
+	MOVFF	_wmr__v_computed_torque+48, _wmr__v_computed_torque+43
+	MOVFF	_wmr__v_computed_torque+49, _wmr__v_computed_torque+44
+	MOVFF	_wmr__v_computed_torque+50, _wmr__v_computed_torque+45
 	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+48, 0, 1
-	MOVWF	_wmr__v_computed_torque+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+49, 0, 1
-	MOVWF	_wmr__v_computed_torque+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+50, 0, 1
-	MOVWF	_wmr__v_computed_torque+16, 1
-	MOVFF	_wmr__v_computed_torque+14, _wmr__v_computed_torque+43
-	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+44
-	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+45
-	MOVLW	0x00
-	BTFSC	_wmr__v_computed_torque+16, 7, 1
+	BTFSC	_wmr__v_computed_torque+50, 7, 1
 	MOVLW	0xFF
 	MOVWF	_wmr__v_computed_torque+46, 1
-	MOVFF	_wmr__v_computed_torque+31, _wmr__v_computed_torque+13
-	MOVFF	_wmr__v_computed_torque+32, _wmr__v_computed_torque+14
-	MOVFF	_wmr__v_computed_torque+33, _wmr__v_computed_torque+15
-	MOVFF	_wmr__v_computed_torque+34, _wmr__v_computed_torque+16
 	BCF	0xFD8, 0, 0
-	RLCF	_wmr__v_computed_torque+13, 1, 1
-	RLCF	_wmr__v_computed_torque+14, 1, 1
-	RLCF	_wmr__v_computed_torque+15, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 1, 1
-	MOVF	_wmr__v_computed_torque+13, 0, 1
+	RLCF	_wmr__v_computed_torque+31, 1, 1
+	RLCF	_wmr__v_computed_torque+32, 1, 1
+	RLCF	_wmr__v_computed_torque+33, 1, 1
+	RLCF	_wmr__v_computed_torque+34, 1, 1
+	MOVF	_wmr__v_computed_torque+31, 0, 1
 	ADDWF	_wmr__v_computed_torque+43, 1, 1
-	MOVF	_wmr__v_computed_torque+14, 0, 1
+	MOVF	_wmr__v_computed_torque+32, 0, 1
 	ADDWFC	_wmr__v_computed_torque+44, 1, 1
-	MOVF	_wmr__v_computed_torque+15, 0, 1
+	MOVF	_wmr__v_computed_torque+33, 0, 1
 	ADDWFC	_wmr__v_computed_torque+45, 1, 1
-	MOVF	_wmr__v_computed_torque+16, 0, 1
+	MOVF	_wmr__v_computed_torque+34, 0, 1
 	ADDWFC	_wmr__v_computed_torque+46, 1, 1
 ; t24 (mul32x16): Q21, [-197, 197], err <= 0.0123
 	MOVF	_wmr__v_computed_torque+77, 0, 1
@@ -4515,19 +4311,15 @@ wmr__computed_torque_M60:
 	MOVFF	_wmr__v_computed_torque+6, _wmr__v_computed_torque+89
 	MOVFF	_wmr__v_computed_torque+7, _wmr__v_computed_torque+90
 ; t25 (add): Q22, [-197, 197], err <= 0.0123
-	MOVFF	_wmr__v_computed_torque+87, _wmr__v_computed_torque+13
-	MOVFF	_wmr__v_computed_torque+88, _wmr__v_computed_torque+14
-	MOVFF	_wmr__v_computed_torque+89, _wmr__v_computed_torque+15
-	MOVFF	_wmr__v_computed_torque+90, _wmr__v_computed_torque+16
 	BCF	0xFD8, 0, 0
-	RLCF	_wmr__v_computed_torque+13, 1, 1
-	RLCF	_wmr__v_computed_torque+14, 1, 1
-	RLCF	_wmr__v_computed_torque+15, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 1, 1
-	MOVFF	_wmr__v_computed_torque+13, _wmr__v_computed_torque+95
-	MOVFF	_wmr__v_computed_torque+14, _wmr__v_computed_torque+96
-	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+97
-	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+98
+	RLCF	_wmr__v_computed_torque+87, 1, 1
+	RLCF	_wmr__v_computed_torque+88, 1, 1
+	RLCF	_wmr__v_computed_torque+89, 1, 1
+	RLCF	_wmr__v_computed_torque+90, 1, 1
+	MOVFF	_wmr__v_computed_torque+87, _wmr__v_computed_torque+95
+	MOVFF	_wmr__v_computed_torque+88, _wmr__v_computed_torque+96
+	MOVFF	_wmr__v_computed_torque+89, _wmr__v_computed_torque+97
+	MOVFF	_wmr__v_computed_torque+90, _wmr__v_computed_torque+98
 ; t26 (mul32x16): Q22, [-175.33, 175.33], err <= 0.0139
 	MOVF	_wmr__v_computed_torque+95, 0, 1
 	MULLW	0xEC
@@ -4734,19 +4526,15 @@ wmr__computed_torque_M64:
 	MOVFF	_wmr__v_computed_torque+6, _wmr__v_computed_torque+37
 	MOVFF	_wmr__v_computed_torque+7, _wmr__v_computed_torque+38
 ; t46 (add): Q22, [-197, 197], err <= 0.0123
-	MOVFF	_wmr__v_computed_torque+35, _wmr__v_computed_torque+13
-	MOVFF	_wmr__v_computed_torque+36, _wmr__v_computed_torque+14
-	MOVFF	_wmr__v_computed_torque+37, _wmr__v_computed_torque+15
-	MOVFF	_wmr__v_computed_torque+38, _wmr__v_computed_torque+16
 	BCF	0xFD8, 0, 0
-	RLCF	_wmr__v_computed_torque+13, 1, 1
-	RLCF	_wmr__v_computed_torque+14, 1, 1
-	RLCF	_wmr__v_computed_torque+15, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 1, 1
-	MOVFF	_wmr__v_computed_torque+13, _wmr__v_computed_torque+55
-	MOVFF	_wmr__v_computed_torque+14, _wmr__v_computed_torque+56
-	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+57
-	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+58
+	RLCF	_wmr__v_computed_torque+35, 1, 1
+	RLCF	_wmr__v_computed_torque+36, 1, 1
+	RLCF	_wmr__v_computed_torque+37, 1, 1
+	RLCF	_wmr__v_computed_torque+38, 1, 1
+	MOVFF	_wmr__v_computed_torque+35, _wmr__v_computed_torque+55
+	MOVFF	_wmr__v_computed_torque+36, _wmr__v_computed_torque+56
+	MOVFF	_wmr__v_computed_torque+37, _wmr__v_computed_torque+57
+	MOVFF	_wmr__v_computed_torque+38, _wmr__v_computed_torque+58
 ; t47 (mul32x16): Q22, [-175.33, 175.33], err <= 0.0139
 	MOVF	_wmr__v_computed_torque+55, 0, 1
 	MULLW	0xEC
@@ -4987,19 +4775,15 @@ wmr__computed_torque_M65:
 	ADDWFC	_wmr__v_computed_torque+98, 1, 1
 ; tau[0] (store): Q5, err <= 0.0619
 	MOVLW	0x40
-	ADDWF	_wmr__v_computed_torque+40, 0, 1
-	MOVWF	_wmr__v_computed_torque+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+41, 0, 1
-	MOVWF	_wmr__v_computed_torque+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+42, 0, 1
-	MOVWF	_wmr__v_computed_torque+16, 1
-	RLCF	_wmr__v_computed_torque+14, 1, 1
-	RLCF	_wmr__v_computed_torque+15, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 1, 1
-	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+2
-	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+3
+	ADDWF	_wmr__v_computed_torque+40, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+41, 1, 1
+	ADDWFC	_wmr__v_computed_torque+42, 1, 1
+	RLCF	_wmr__v_computed_torque+40, 1, 1
+	RLCF	_wmr__v_computed_torque+41, 1, 1
+	RLCF	_wmr__v_computed_torque+42, 1, 1
+	MOVFF	_wmr__v_computed_torque+41, _wmr__v_computed_torque+2
+	MOVFF	_wmr__v_computed_torque+42, _wmr__v_computed_torque+3
 	MOVLW	0x80
 	SUBWF	_wmr__v_computed_torque+2, 0, 1
 	MOVF	_wmr__v_computed_torque+3, 0, 1
@@ -5031,19 +4815,15 @@ wmr__computed_torque_M66:
 	MOVFF	_wmr__v_computed_torque+3, 0xFEE
 ; tau[1] (store): Q5, err <= 0.0619
 	MOVLW	0x40
-	ADDWF	_wmr__v_computed_torque+96, 0, 1
-	MOVWF	_wmr__v_computed_torque+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+97, 0, 1
-	MOVWF	_wmr__v_computed_torque+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+98, 0, 1
-	MOVWF	_wmr__v_computed_torque+16, 1
-	RLCF	_wmr__v_computed_torque+14, 1, 1
-	RLCF	_wmr__v_computed_torque+15, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 1, 1
-	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+2
-	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+3
+	ADDWF	_wmr__v_computed_torque+96, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+97, 1, 1
+	ADDWFC	_wmr__v_computed_torque+98, 1, 1
+	RLCF	_wmr__v_computed_torque+96, 1, 1
+	RLCF	_wmr__v_computed_torque+97, 1, 1
+	RLCF	_wmr__v_computed_torque+98, 1, 1
+	MOVFF	_wmr__v_computed_torque+97, _wmr__v_computed_torque+2
+	MOVFF	_wmr__v_computed_torque+98, _wmr__v_computed_torque+3
 	MOVLW	0x80
 	SUBWF	_wmr__v_computed_torque+2, 0, 1
 	MOVF	_wmr__v_computed_torque+3, 0, 1
@@ -5304,7 +5084,7 @@ wmr__computed_torque_M75:
 }
 #pragma restore
 
-/* odometry: 25 IR ops: 8 add, 1 cos, 5 load, 1 mul16, 4 mul32x16, 2 narrow, 1 sin, 3 store; 1414 lines of assembly */
+/* odometry: 25 IR ops: 8 add, 1 cos, 5 load, 1 mul16, 4 mul32x16, 2 narrow, 1 sin, 3 store; 1346 lines of assembly */
 int16_t wmr__v_odometry[35];
 #pragma save
 #pragma disable_warning 85
@@ -5530,31 +5310,21 @@ wmr__odometry_M10:
 	MOVWF	_wmr__v_odometry+46, 1
 wmr__odometry_M9:
 ; t4 (add): Q18, [-0.213333, 0.213333], err <= 0
-	MOVFF	_wmr__v_odometry+43, _wmr__v_odometry+13
-	MOVFF	_wmr__v_odometry+44, _wmr__v_odometry+14
+	MOVFF	_wmr__v_odometry+43, _wmr__v_odometry+47
+	MOVFF	_wmr__v_odometry+44, _wmr__v_odometry+48
 	MOVLW	0x00
 	BTFSC	_wmr__v_odometry+44, 7, 1
 	MOVLW	0xFF
-	MOVWF	_wmr__v_odometry+15, 1
-	MOVWF	_wmr__v_odometry+16, 1
-	MOVFF	_wmr__v_odometry+13, _wmr__v_odometry+47
-	MOVFF	_wmr__v_odometry+14, _wmr__v_odometry+48
-	MOVFF	_wmr__v_odometry+15, _wmr__v_odometry+49
-	MOVFF	_wmr__v_odometry+16, _wmr__v_odometry+50
-	MOVFF	_wmr__v_odometry+45, _wmr__v_odometry+13
-	MOVFF	_wmr__v_odometry+46, _wmr__v_odometry+14
+	MOVWF	_wmr__v_odometry+49, 1
+	MOVWF	_wmr__v_odometry+50, 1
+	MOVF	_wmr__v_odometry+45, 0, 1
+	SUBWF	_wmr__v_odometry+47, 1, 1
+	MOVF	_wmr__v_odometry+46, 0, 1
+	SUBWFB	_wmr__v_odometry+48, 1, 1
 	MOVLW	0x00
 	BTFSC	_wmr__v_odometry+46, 7, 1
 	MOVLW	0xFF
-	MOVWF	_wmr__v_odometry+15, 1
-	MOVWF	_wmr__v_odometry+16, 1
-	MOVF	_wmr__v_odometry+13, 0, 1
-	SUBWF	_wmr__v_odometry+47, 1, 1
-	MOVF	_wmr__v_odometry+14, 0, 1
-	SUBWFB	_wmr__v_odometry+48, 1, 1
-	MOVF	_wmr__v_odometry+15, 0, 1
 	SUBWFB	_wmr__v_odometry+49, 1, 1
-	MOVF	_wmr__v_odometry+16, 0, 1
 	SUBWFB	_wmr__v_odometry+50, 1, 1
 ; t5 (narrow): Q17, [-0.213333, 0.213333], err <= 3.81e-06
 	MOVLW	0x01
@@ -5625,40 +5395,34 @@ wmr__odometry_M11:
 	MOVFF	_wmr__v_odometry+41, _wmr__v_odometry+59
 	MOVFF	_wmr__v_odometry+42, _wmr__v_odometry+60
 	MOVLW	0x04
-	ADDWF	_wmr__v_odometry+53, 0, 1
-	MOVWF	_wmr__v_odometry+13, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_odometry+54, 0, 1
-	MOVWF	_wmr__v_odometry+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_odometry+55, 0, 1
-	MOVWF	_wmr__v_odometry+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_odometry+56, 0, 1
-	MOVWF	_wmr__v_odometry+16, 1
-	RLCF	_wmr__v_odometry+16, 0, 1
-	RRCF	_wmr__v_odometry+16, 1, 1
-	RRCF	_wmr__v_odometry+15, 1, 1
-	RRCF	_wmr__v_odometry+14, 1, 1
-	RRCF	_wmr__v_odometry+13, 1, 1
-	RLCF	_wmr__v_odometry+16, 0, 1
-	RRCF	_wmr__v_odometry+16, 1, 1
-	RRCF	_wmr__v_odometry+15, 1, 1
-	RRCF	_wmr__v_odometry+14, 1, 1
-	RRCF	_wmr__v_odometry+13, 1, 1
-	RLCF	_wmr__v_odometry+16, 0, 1
-	RRCF	_wmr__v_odometry+16, 1, 1
-	RRCF	_wmr__v_odometry+15, 1, 1
-	RRCF	_wmr__v_odometry+14, 1, 1
-	RRCF	_wmr__v_odometry+13, 1, 1
-	MOVF	_wmr__v_odometry+13, 0, 1
+	ADDWF	_wmr__v_odometry+53, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+54, 1, 1
+	ADDWFC	_wmr__v_odometry+55, 1, 1
+	ADDWFC	_wmr__v_odometry+56, 1, 1
+	RLCF	_wmr__v_odometry+56, 0, 1
+	RRCF	_wmr__v_odometry+56, 1, 1
+	RRCF	_wmr__v_odometry+55, 1, 1
+	RRCF	_wmr__v_odometry+54, 1, 1
+	RRCF	_wmr__v_odometry+53, 1, 1
+	RLCF	_wmr__v_odometry+56, 0, 1
+	RRCF	_wmr__v_odometry+56, 1, 1
+	RRCF	_wmr__v_odometry+55, 1, 1
+	RRCF	_wmr__v_odometry+54, 1, 1
+	RRCF	_wmr__v_odometry+53, 1, 1
+	RLCF	_wmr__v_odometry+56, 0, 1
+	RRCF	_wmr__v_odometry+56, 1, 1
+	RRCF	_wmr__v_odometry+55, 1, 1
+	RRCF	_wmr__v_odometry+54, 1, 1
+	RRCF	_wmr__v_odometry+53, 1, 1
+	MOVF	_wmr__v_odometry+53, 0, 1
 	ADDWF	_wmr__v_odometry+57, 1, 1
-	MOVF	_wmr__v_odometry+14, 0, 1
+	MOVF	_wmr__v_odometry+54, 0, 1
 	ADDWFC	_wmr__v_odometry+58, 1, 1
-	MOVF	_wmr__v_odometry+15, 0, 1
+	MOVF	_wmr__v_odometry+55, 0, 1
 	ADDWFC	_wmr__v_odometry+59, 1, 1
 	MOVLW	0x00
-	BTFSC	_wmr__v_odometry+15, 7, 1
+	BTFSC	_wmr__v_odometry+55, 7, 1
 	MOVLW	0xFF
 	ADDWFC	_wmr__v_odometry+60, 1, 1
 ; t8 (sin): Q29, [-1, 1], err <= 2.4e-06
@@ -5672,31 +5436,21 @@ wmr__odometry_M11:
 	MOVFF	_wmr__v_odometry+26, _wmr__v_odometry+55
 	MOVFF	_wmr__v_odometry+27, _wmr__v_odometry+56
 ; t1 (add): Q18, [-0.213333, 0.213333], err <= 0
-	MOVFF	_wmr__v_odometry+43, _wmr__v_odometry+13
-	MOVFF	_wmr__v_odometry+44, _wmr__v_odometry+14
+	MOVFF	_wmr__v_odometry+43, _wmr__v_odometry+61
+	MOVFF	_wmr__v_odometry+44, _wmr__v_odometry+62
 	MOVLW	0x00
 	BTFSC	_wmr__v_odometry+44, 7, 1
 	MOVLW	0xFF
-	MOVWF	_wmr__v_odometry+15, 1
-	MOVWF	_wmr__v_odometry+16, 1
-	MOVFF	_wmr__v_odometry+13, _wmr__v_odometry+61
-	MOVFF	_wmr__v_odometry+14, _wmr__v_odometry+62
-	MOVFF	_wmr__v_odometry+15, _wmr__v_odometry+63
-	MOVFF	_wmr__v_odometry+16, _wmr__v_odometry+64
-	MOVFF	_wmr__v_odometry+45, _wmr__v_odometry+13
-	MOVFF	_wmr__v_odometry+46, _wmr__v_odometry+14
+	MOVWF	_wmr__v_odometry+63, 1
+	MOVWF	_wmr__v_odometry+64, 1
+	MOVF	_wmr__v_odometry+45, 0, 1
+	ADDWF	_wmr__v_odometry+61, 1, 1
+	MOVF	_wmr__v_odometry+46, 0, 1
+	ADDWFC	_wmr__v_odometry+62, 1, 1
 	MOVLW	0x00
 	BTFSC	_wmr__v_odometry+46, 7, 1
 	MOVLW	0xFF
-	MOVWF	_wmr__v_odometry+15, 1
-	MOVWF	_wmr__v_odometry+16, 1
-	MOVF	_wmr__v_odometry+13, 0, 1
-	ADDWF	_wmr__v_odometry+61, 1, 1
-	MOVF	_wmr__v_odometry+14, 0, 1
-	ADDWFC	_wmr__v_odometry+62, 1, 1
-	MOVF	_wmr__v_odometry+15, 0, 1
 	ADDWFC	_wmr__v_odometry+63, 1, 1
-	MOVF	_wmr__v_odometry+16, 0, 1
 	ADDWFC	_wmr__v_odometry+64, 1, 1
 ; t2 (add): Q26, [-0.213333, 0.213333], err <= 0
 	CLRF	_wmr__v_odometry+13, 1
@@ -5790,20 +5544,16 @@ wmr__odometry_M12:
 	MOVFF	_wmr__v_odometry+7, _wmr__v_odometry+64
 ; t9 (narrow): Q21, [-0.00799999, 0.00799999], err <= 3.2e-07
 	MOVLW	0x01
-	ADDWF	_wmr__v_odometry+62, 0, 1
-	MOVWF	_wmr__v_odometry+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_odometry+63, 0, 1
-	MOVWF	_wmr__v_odometry+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_odometry+64, 0, 1
-	MOVWF	_wmr__v_odometry+16, 1
-	RLCF	_wmr__v_odometry+16, 0, 1
-	RRCF	_wmr__v_odometry+16, 1, 1
-	RRCF	_wmr__v_odometry+15, 1, 1
-	RRCF	_wmr__v_odometry+14, 1, 1
-	MOVFF	_wmr__v_odometry+14, _wmr__v_odometry+51
-	MOVFF	_wmr__v_odometry+15, _wmr__v_odometry+52
+	ADDWF	_wmr__v_odometry+62, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+63, 1, 1
+	ADDWFC	_wmr__v_odometry+64, 1, 1
+	RLCF	_wmr__v_odometry+64, 0, 1
+	RRCF	_wmr__v_odometry+64, 1, 1
+	RRCF	_wmr__v_odometry+63, 1, 1
+	RRCF	_wmr__v_odometry+62, 1, 1
+	MOVFF	_wmr__v_odometry+62, _wmr__v_odometry+51
+	MOVFF	_wmr__v_odometry+63, _wmr__v_odometry+52
 ; t10 (mul32x16): Q30, [-0.00799999, 0.00799999], err <= 3.4e-07
 	MOVF	_wmr__v_odometry+53, 0, 1
 	MULWF	_wmr__v_odometry+51, 1
@@ -5911,70 +5661,60 @@ wmr__odometry_M14:
 	MOVFF	_wmr__v_odometry+6, _wmr__v_odometry+67
 	MOVFF	_wmr__v_odometry+7, _wmr__v_odometry+68
 ; t11 (add): Q26, [-12.008, 12.008], err <= 3.47e-07
-	MOVFF	_wmr__v_odometry+31, _wmr__v_odometry+13
-	MOVFF	_wmr__v_odometry+32, _wmr__v_odometry+14
-	MOVFF	_wmr__v_odometry+33, _wmr__v_odometry+15
-	MOVFF	_wmr__v_odometry+34, _wmr__v_odometry+16
 	BCF	0xFD8, 0, 0
-	RLCF	_wmr__v_odometry+13, 1, 1
-	RLCF	_wmr__v_odometry+14, 1, 1
-	RLCF	_wmr__v_odometry+15, 1, 1
-	RLCF	_wmr__v_odometry+16, 1, 1
+	RLCF	_wmr__v_odometry+31, 1, 1
+	RLCF	_wmr__v_odometry+32, 1, 1
+	RLCF	_wmr__v_odometry+33, 1, 1
+	RLCF	_wmr__v_odometry+34, 1, 1
 	BCF	0xFD8, 0, 0
-	RLCF	_wmr__v_odometry+13, 1, 1
-	RLCF	_wmr__v_odometry+14, 1, 1
-	RLCF	_wmr__v_odometry+15, 1, 1
-	RLCF	_wmr__v_odometry+16, 1, 1
+	RLCF	_wmr__v_odometry+31, 1, 1
+	RLCF	_wmr__v_odometry+32, 1, 1
+	RLCF	_wmr__v_odometry+33, 1, 1
+	RLCF	_wmr__v_odometry+34, 1, 1
 	BCF	0xFD8, 0, 0
-	RLCF	_wmr__v_odometry+13, 1, 1
-	RLCF	_wmr__v_odometry+14, 1, 1
-	RLCF	_wmr__v_odometry+15, 1, 1
-	RLCF	_wmr__v_odometry+16, 1, 1
+	RLCF	_wmr__v_odometry+31, 1, 1
+	RLCF	_wmr__v_odometry+32, 1, 1
+	RLCF	_wmr__v_odometry+33, 1, 1
+	RLCF	_wmr__v_odometry+34, 1, 1
 	BCF	0xFD8, 0, 0
-	RLCF	_wmr__v_odometry+13, 1, 1
-	RLCF	_wmr__v_odometry+14, 1, 1
-	RLCF	_wmr__v_odometry+15, 1, 1
-	RLCF	_wmr__v_odometry+16, 1, 1
-	MOVFF	_wmr__v_odometry+13, _wmr__v_odometry+61
-	MOVFF	_wmr__v_odometry+14, _wmr__v_odometry+62
-	MOVFF	_wmr__v_odometry+15, _wmr__v_odometry+63
-	MOVFF	_wmr__v_odometry+16, _wmr__v_odometry+64
+	RLCF	_wmr__v_odometry+31, 1, 1
+	RLCF	_wmr__v_odometry+32, 1, 1
+	RLCF	_wmr__v_odometry+33, 1, 1
+	RLCF	_wmr__v_odometry+34, 1, 1
+	MOVFF	_wmr__v_odometry+31, _wmr__v_odometry+61
+	MOVFF	_wmr__v_odometry+32, _wmr__v_odometry+62
+	MOVFF	_wmr__v_odometry+33, _wmr__v_odometry+63
+	MOVFF	_wmr__v_odometry+34, _wmr__v_odometry+64
 	MOVLW	0x08
-	ADDWF	_wmr__v_odometry+65, 0, 1
-	MOVWF	_wmr__v_odometry+13, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_odometry+66, 0, 1
-	MOVWF	_wmr__v_odometry+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_odometry+67, 0, 1
-	MOVWF	_wmr__v_odometry+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_odometry+68, 0, 1
-	MOVWF	_wmr__v_odometry+16, 1
-	RLCF	_wmr__v_odometry+13, 1, 1
-	RLCF	_wmr__v_odometry+14, 1, 1
-	RLCF	_wmr__v_odometry+15, 1, 1
-	RLCF	_wmr__v_odometry+16, 1, 1
-	RLCF	_wmr__v_odometry+13, 1, 1
-	RLCF	_wmr__v_odometry+14, 1, 1
-	RLCF	_wmr__v_odometry+15, 1, 1
-	RLCF	_wmr__v_odometry+16, 1, 1
-	RLCF	_wmr__v_odometry+13, 1, 1
-	RLCF	_wmr__v_odometry+14, 1, 1
-	RLCF	_wmr__v_odometry+15, 1, 1
-	RLCF	_wmr__v_odometry+16, 1, 1
-	RLCF	_wmr__v_odometry+13, 1, 1
-	RLCF	_wmr__v_odometry+14, 1, 1
-	RLCF	_wmr__v_odometry+15, 1, 1
-	RLCF	_wmr__v_odometry+16, 1, 1
-	MOVF	_wmr__v_odometry+14, 0, 1
+	ADDWF	_wmr__v_odometry+65, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+66, 1, 1
+	ADDWFC	_wmr__v_odometry+67, 1, 1
+	ADDWFC	_wmr__v_odometry+68, 1, 1
+	RLCF	_wmr__v_odometry+65, 1, 1
+	RLCF	_wmr__v_odometry+66, 1, 1
+	RLCF	_wmr__v_odometry+67, 1, 1
+	RLCF	_wmr__v_odometry+68, 1, 1
+	RLCF	_wmr__v_odometry+65, 1, 1
+	RLCF	_wmr__v_odometry+66, 1, 1
+	RLCF	_wmr__v_odometry+67, 1, 1
+	RLCF	_wmr__v_odometry+68, 1, 1
+	RLCF	_wmr__v_odometry+65, 1, 1
+	RLCF	_wmr__v_odometry+66, 1, 1
+	RLCF	_wmr__v_odometry+67, 1, 1
+	RLCF	_wmr__v_odometry+68, 1, 1
+	RLCF	_wmr__v_odometry+65, 1, 1
+	RLCF	_wmr__v_odometry+66, 1, 1
+	RLCF	_wmr__v_odometry+67, 1, 1
+	RLCF	_wmr__v_odometry+68, 1, 1
+	MOVF	_wmr__v_odometry+66, 0, 1
 	SUBWF	_wmr__v_odometry+61, 1, 1
-	MOVF	_wmr__v_odometry+15, 0, 1
+	MOVF	_wmr__v_odometry+67, 0, 1
 	SUBWFB	_wmr__v_odometry+62, 1, 1
-	MOVF	_wmr__v_odometry+16, 0, 1
+	MOVF	_wmr__v_odometry+68, 0, 1
 	SUBWFB	_wmr__v_odometry+63, 1, 1
 	MOVLW	0x00
-	BTFSC	_wmr__v_odometry+16, 7, 1
+	BTFSC	_wmr__v_odometry+68, 7, 1
 	MOVLW	0xFF
 	SUBWFB	_wmr__v_odometry+64, 1, 1
 ; t12 (cos): Q29, [-1, 1], err <= 2.4e-06
@@ -6102,70 +5842,60 @@ wmr__odometry_M16:
 	MOVFF	_wmr__v_odometry+6, _wmr__v_odometry+33
 	MOVFF	_wmr__v_odometry+7, _wmr__v_odometry+34
 ; t14 (add): Q26, [-12.008, 12.008], err <= 3.47e-07
-	MOVFF	_wmr__v_odometry+35, _wmr__v_odometry+13
-	MOVFF	_wmr__v_odometry+36, _wmr__v_odometry+14
-	MOVFF	_wmr__v_odometry+37, _wmr__v_odometry+15
-	MOVFF	_wmr__v_odometry+38, _wmr__v_odometry+16
 	BCF	0xFD8, 0, 0
-	RLCF	_wmr__v_odometry+13, 1, 1
-	RLCF	_wmr__v_odometry+14, 1, 1
-	RLCF	_wmr__v_odometry+15, 1, 1
-	RLCF	_wmr__v_odometry+16, 1, 1
+	RLCF	_wmr__v_odometry+35, 1, 1
+	RLCF	_wmr__v_odometry+36, 1, 1
+	RLCF	_wmr__v_odometry+37, 1, 1
+	RLCF	_wmr__v_odometry+38, 1, 1
 	BCF	0xFD8, 0, 0
-	RLCF	_wmr__v_odometry+13, 1, 1
-	RLCF	_wmr__v_odometry+14, 1, 1
-	RLCF	_wmr__v_odometry+15, 1, 1
-	RLCF	_wmr__v_odometry+16, 1, 1
+	RLCF	_wmr__v_odometry+35, 1, 1
+	RLCF	_wmr__v_odometry+36, 1, 1
+	RLCF	_wmr__v_odometry+37, 1, 1
+	RLCF	_wmr__v_odometry+38, 1, 1
 	BCF	0xFD8, 0, 0
-	RLCF	_wmr__v_odometry+13, 1, 1
-	RLCF	_wmr__v_odometry+14, 1, 1
-	RLCF	_wmr__v_odometry+15, 1, 1
-	RLCF	_wmr__v_odometry+16, 1, 1
+	RLCF	_wmr__v_odometry+35, 1, 1
+	RLCF	_wmr__v_odometry+36, 1, 1
+	RLCF	_wmr__v_odometry+37, 1, 1
+	RLCF	_wmr__v_odometry+38, 1, 1
 	BCF	0xFD8, 0, 0
-	RLCF	_wmr__v_odometry+13, 1, 1
-	RLCF	_wmr__v_odometry+14, 1, 1
-	RLCF	_wmr__v_odometry+15, 1, 1
-	RLCF	_wmr__v_odometry+16, 1, 1
-	MOVFF	_wmr__v_odometry+13, _wmr__v_odometry+65
-	MOVFF	_wmr__v_odometry+14, _wmr__v_odometry+66
-	MOVFF	_wmr__v_odometry+15, _wmr__v_odometry+67
-	MOVFF	_wmr__v_odometry+16, _wmr__v_odometry+68
+	RLCF	_wmr__v_odometry+35, 1, 1
+	RLCF	_wmr__v_odometry+36, 1, 1
+	RLCF	_wmr__v_odometry+37, 1, 1
+	RLCF	_wmr__v_odometry+38, 1, 1
+	MOVFF	_wmr__v_odometry+35, _wmr__v_odometry+65
+	MOVFF	_wmr__v_odometry+36, _wmr__v_odometry+66
+	MOVFF	_wmr__v_odometry+37, _wmr__v_odometry+67
+	MOVFF	_wmr__v_odometry+38, _wmr__v_odometry+68
 	MOVLW	0x08
-	ADDWF	_wmr__v_odometry+31, 0, 1
-	MOVWF	_wmr__v_odometry+13, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_odometry+32, 0, 1
-	MOVWF	_wmr__v_odometry+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_odometry+33, 0, 1
-	MOVWF	_wmr__v_odometry+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_odometry+34, 0, 1
-	MOVWF	_wmr__v_odometry+16, 1
-	RLCF	_wmr__v_odometry+13, 1, 1
-	RLCF	_wmr__v_odometry+14, 1, 1
-	RLCF	_wmr__v_odometry+15, 1, 1
-	RLCF	_wmr__v_odometry+16, 1, 1
-	RLCF	_wmr__v_odometry+13, 1, 1
-	RLCF	_wmr__v_odometry+14, 1, 1
-	RLCF	_wmr__v_odometry+15, 1, 1
-	RLCF	_wmr__v_odometry+16, 1, 1
-	RLCF	_wmr__v_odometry+13, 1, 1
-	RLCF	_wmr__v_odometry+14, 1, 1
-	RLCF	_wmr__v_odometry+15, 1, 1
-	RLCF	_wmr__v_odometry+16, 1, 1
-	RLCF	_wmr__v_odometry+13, 1, 1
-	RLCF	_wmr__v_odometry+14, 1, 1
-	RLCF	_wmr__v_odometry+15, 1, 1
-	RLCF	_wmr__v_odometry+16, 1, 1
-	MOVF	_wmr__v_odometry+14, 0, 1
+	ADDWF	_wmr__v_odometry+31, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+32, 1, 1
+	ADDWFC	_wmr__v_odometry+33, 1, 1
+	ADDWFC	_wmr__v_odometry+34, 1, 1
+	RLCF	_wmr__v_odometry+31, 1, 1
+	RLCF	_wmr__v_odometry+32, 1, 1
+	RLCF	_wmr__v_odometry+33, 1, 1
+	RLCF	_wmr__v_odometry+34, 1, 1
+	RLCF	_wmr__v_odometry+31, 1, 1
+	RLCF	_wmr__v_odometry+32, 1, 1
+	RLCF	_wmr__v_odometry+33, 1, 1
+	RLCF	_wmr__v_odometry+34, 1, 1
+	RLCF	_wmr__v_odometry+31, 1, 1
+	RLCF	_wmr__v_odometry+32, 1, 1
+	RLCF	_wmr__v_odometry+33, 1, 1
+	RLCF	_wmr__v_odometry+34, 1, 1
+	RLCF	_wmr__v_odometry+31, 1, 1
+	RLCF	_wmr__v_odometry+32, 1, 1
+	RLCF	_wmr__v_odometry+33, 1, 1
+	RLCF	_wmr__v_odometry+34, 1, 1
+	MOVF	_wmr__v_odometry+32, 0, 1
 	ADDWF	_wmr__v_odometry+65, 1, 1
-	MOVF	_wmr__v_odometry+15, 0, 1
+	MOVF	_wmr__v_odometry+33, 0, 1
 	ADDWFC	_wmr__v_odometry+66, 1, 1
-	MOVF	_wmr__v_odometry+16, 0, 1
+	MOVF	_wmr__v_odometry+34, 0, 1
 	ADDWFC	_wmr__v_odometry+67, 1, 1
 	MOVLW	0x00
-	BTFSC	_wmr__v_odometry+16, 7, 1
+	BTFSC	_wmr__v_odometry+34, 7, 1
 	MOVLW	0xFF
 	ADDWFC	_wmr__v_odometry+68, 1, 1
 ; t15 (add): Q28, [-0.213333, 0.213333], err <= 0
@@ -6238,79 +5968,67 @@ wmr__odometry_M17:
 	MOVFF	_wmr__v_odometry+41, _wmr__v_odometry+37
 	MOVFF	_wmr__v_odometry+42, _wmr__v_odometry+38
 	MOVLW	0x04
-	ADDWF	_wmr__v_odometry+53, 0, 1
-	MOVWF	_wmr__v_odometry+13, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_odometry+54, 0, 1
-	MOVWF	_wmr__v_odometry+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_odometry+55, 0, 1
-	MOVWF	_wmr__v_odometry+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_odometry+56, 0, 1
-	MOVWF	_wmr__v_odometry+16, 1
-	RLCF	_wmr__v_odometry+16, 0, 1
-	RRCF	_wmr__v_odometry+16, 1, 1
-	RRCF	_wmr__v_odometry+15, 1, 1
-	RRCF	_wmr__v_odometry+14, 1, 1
-	RRCF	_wmr__v_odometry+13, 1, 1
-	RLCF	_wmr__v_odometry+16, 0, 1
-	RRCF	_wmr__v_odometry+16, 1, 1
-	RRCF	_wmr__v_odometry+15, 1, 1
-	RRCF	_wmr__v_odometry+14, 1, 1
-	RRCF	_wmr__v_odometry+13, 1, 1
-	RLCF	_wmr__v_odometry+16, 0, 1
-	RRCF	_wmr__v_odometry+16, 1, 1
-	RRCF	_wmr__v_odometry+15, 1, 1
-	RRCF	_wmr__v_odometry+14, 1, 1
-	RRCF	_wmr__v_odometry+13, 1, 1
-	MOVF	_wmr__v_odometry+13, 0, 1
+	ADDWF	_wmr__v_odometry+53, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+54, 1, 1
+	ADDWFC	_wmr__v_odometry+55, 1, 1
+	ADDWFC	_wmr__v_odometry+56, 1, 1
+	RLCF	_wmr__v_odometry+56, 0, 1
+	RRCF	_wmr__v_odometry+56, 1, 1
+	RRCF	_wmr__v_odometry+55, 1, 1
+	RRCF	_wmr__v_odometry+54, 1, 1
+	RRCF	_wmr__v_odometry+53, 1, 1
+	RLCF	_wmr__v_odometry+56, 0, 1
+	RRCF	_wmr__v_odometry+56, 1, 1
+	RRCF	_wmr__v_odometry+55, 1, 1
+	RRCF	_wmr__v_odometry+54, 1, 1
+	RRCF	_wmr__v_odometry+53, 1, 1
+	RLCF	_wmr__v_odometry+56, 0, 1
+	RRCF	_wmr__v_odometry+56, 1, 1
+	RRCF	_wmr__v_odometry+55, 1, 1
+	RRCF	_wmr__v_odometry+54, 1, 1
+	RRCF	_wmr__v_odometry+53, 1, 1
+	MOVF	_wmr__v_odometry+53, 0, 1
 	ADDWF	_wmr__v_odometry+35, 1, 1
-	MOVF	_wmr__v_odometry+14, 0, 1
+	MOVF	_wmr__v_odometry+54, 0, 1
 	ADDWFC	_wmr__v_odometry+36, 1, 1
-	MOVF	_wmr__v_odometry+15, 0, 1
+	MOVF	_wmr__v_odometry+55, 0, 1
 	ADDWFC	_wmr__v_odometry+37, 1, 1
 	MOVLW	0x00
-	BTFSC	_wmr__v_odometry+15, 7, 1
+	BTFSC	_wmr__v_odometry+55, 7, 1
 	MOVLW	0xFF
 	ADDWFC	_wmr__v_odometry+38, 1, 1
 ; q_next[0] (store): Q22, err <= 4.67e-07
 	MOVLW	0x08
-	ADDWF	_wmr__v_odometry+61, 0, 1
-	MOVWF	_wmr__v_odometry+13, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_odometry+62, 0, 1
-	MOVWF	_wmr__v_odometry+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_odometry+63, 0, 1
-	MOVWF	_wmr__v_odometry+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_odometry+64, 0, 1
-	MOVWF	_wmr__v_odometry+16, 1
-	RLCF	_wmr__v_odometry+16, 0, 1
-	RRCF	_wmr__v_odometry+16, 1, 1
-	RRCF	_wmr__v_odometry+15, 1, 1
-	RRCF	_wmr__v_odometry+14, 1, 1
-	RRCF	_wmr__v_odometry+13, 1, 1
-	RLCF	_wmr__v_odometry+16, 0, 1
-	RRCF	_wmr__v_odometry+16, 1, 1
-	RRCF	_wmr__v_odometry+15, 1, 1
-	RRCF	_wmr__v_odometry+14, 1, 1
-	RRCF	_wmr__v_odometry+13, 1, 1
-	RLCF	_wmr__v_odometry+16, 0, 1
-	RRCF	_wmr__v_odometry+16, 1, 1
-	RRCF	_wmr__v_odometry+15, 1, 1
-	RRCF	_wmr__v_odometry+14, 1, 1
-	RRCF	_wmr__v_odometry+13, 1, 1
-	RLCF	_wmr__v_odometry+16, 0, 1
-	RRCF	_wmr__v_odometry+16, 1, 1
-	RRCF	_wmr__v_odometry+15, 1, 1
-	RRCF	_wmr__v_odometry+14, 1, 1
-	RRCF	_wmr__v_odometry+13, 1, 1
-	MOVFF	_wmr__v_odometry+13, _wmr__v_odometry+2
-	MOVFF	_wmr__v_odometry+14, _wmr__v_odometry+3
-	MOVFF	_wmr__v_odometry+15, _wmr__v_odometry+4
-	MOVFF	_wmr__v_odometry+16, _wmr__v_odometry+5
+	ADDWF	_wmr__v_odometry+61, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+62, 1, 1
+	ADDWFC	_wmr__v_odometry+63, 1, 1
+	ADDWFC	_wmr__v_odometry+64, 1, 1
+	RLCF	_wmr__v_odometry+64, 0, 1
+	RRCF	_wmr__v_odometry+64, 1, 1
+	RRCF	_wmr__v_odometry+63, 1, 1
+	RRCF	_wmr__v_odometry+62, 1, 1
+	RRCF	_wmr__v_odometry+61, 1, 1
+	RLCF	_wmr__v_odometry+64, 0, 1
+	RRCF	_wmr__v_odometry+64, 1, 1
+	RRCF	_wmr__v_odometry+63, 1, 1
+	RRCF	_wmr__v_odometry+62, 1, 1
+	RRCF	_wmr__v_odometry+61, 1, 1
+	RLCF	_wmr__v_odometry+64, 0, 1
+	RRCF	_wmr__v_odometry+64, 1, 1
+	RRCF	_wmr__v_odometry+63, 1, 1
+	RRCF	_wmr__v_odometry+62, 1, 1
+	RRCF	_wmr__v_odometry+61, 1, 1
+	RLCF	_wmr__v_odometry+64, 0, 1
+	RRCF	_wmr__v_odometry+64, 1, 1
+	RRCF	_wmr__v_odometry+63, 1, 1
+	RRCF	_wmr__v_odometry+62, 1, 1
+	RRCF	_wmr__v_odometry+61, 1, 1
+	MOVFF	_wmr__v_odometry+61, _wmr__v_odometry+2
+	MOVFF	_wmr__v_odometry+62, _wmr__v_odometry+3
+	MOVFF	_wmr__v_odometry+63, _wmr__v_odometry+4
+	MOVFF	_wmr__v_odometry+64, _wmr__v_odometry+5
 	MOVF	_wmr__v_odometry+5, 0, 1
 	ADDLW	0x02
 	ADDLW	0xFB
@@ -6360,41 +6078,35 @@ wmr__odometry_M18:
 	MOVFF	_wmr__v_odometry+5, 0xFEE
 ; q_next[1] (store): Q22, err <= 4.67e-07
 	MOVLW	0x08
-	ADDWF	_wmr__v_odometry+65, 0, 1
-	MOVWF	_wmr__v_odometry+13, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_odometry+66, 0, 1
-	MOVWF	_wmr__v_odometry+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_odometry+67, 0, 1
-	MOVWF	_wmr__v_odometry+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_odometry+68, 0, 1
-	MOVWF	_wmr__v_odometry+16, 1
-	RLCF	_wmr__v_odometry+16, 0, 1
-	RRCF	_wmr__v_odometry+16, 1, 1
-	RRCF	_wmr__v_odometry+15, 1, 1
-	RRCF	_wmr__v_odometry+14, 1, 1
-	RRCF	_wmr__v_odometry+13, 1, 1
-	RLCF	_wmr__v_odometry+16, 0, 1
-	RRCF	_wmr__v_odometry+16, 1, 1
-	RRCF	_wmr__v_odometry+15, 1, 1
-	RRCF	_wmr__v_odometry+14, 1, 1
-	RRCF	_wmr__v_odometry+13, 1, 1
-	RLCF	_wmr__v_odometry+16, 0, 1
-	RRCF	_wmr__v_odometry+16, 1, 1
-	RRCF	_wmr__v_odometry+15, 1, 1
-	RRCF	_wmr__v_odometry+14, 1, 1
-	RRCF	_wmr__v_odometry+13, 1, 1
-	RLCF	_wmr__v_odometry+16, 0, 1
-	RRCF	_wmr__v_odometry+16, 1, 1
-	RRCF	_wmr__v_odometry+15, 1, 1
-	RRCF	_wmr__v_odometry+14, 1, 1
-	RRCF	_wmr__v_odometry+13, 1, 1
-	MOVFF	_wmr__v_odometry+13, _wmr__v_odometry+2
-	MOVFF	_wmr__v_odometry+14, _wmr__v_odometry+3
-	MOVFF	_wmr__v_odometry+15, _wmr__v_odometry+4
-	MOVFF	_wmr__v_odometry+16, _wmr__v_odometry+5
+	ADDWF	_wmr__v_odometry+65, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+66, 1, 1
+	ADDWFC	_wmr__v_odometry+67, 1, 1
+	ADDWFC	_wmr__v_odometry+68, 1, 1
+	RLCF	_wmr__v_odometry+68, 0, 1
+	RRCF	_wmr__v_odometry+68, 1, 1
+	RRCF	_wmr__v_odometry+67, 1, 1
+	RRCF	_wmr__v_odometry+66, 1, 1
+	RRCF	_wmr__v_odometry+65, 1, 1
+	RLCF	_wmr__v_odometry+68, 0, 1
+	RRCF	_wmr__v_odometry+68, 1, 1
+	RRCF	_wmr__v_odometry+67, 1, 1
+	RRCF	_wmr__v_odometry+66, 1, 1
+	RRCF	_wmr__v_odometry+65, 1, 1
+	RLCF	_wmr__v_odometry+68, 0, 1
+	RRCF	_wmr__v_odometry+68, 1, 1
+	RRCF	_wmr__v_odometry+67, 1, 1
+	RRCF	_wmr__v_odometry+66, 1, 1
+	RRCF	_wmr__v_odometry+65, 1, 1
+	RLCF	_wmr__v_odometry+68, 0, 1
+	RRCF	_wmr__v_odometry+68, 1, 1
+	RRCF	_wmr__v_odometry+67, 1, 1
+	RRCF	_wmr__v_odometry+66, 1, 1
+	RRCF	_wmr__v_odometry+65, 1, 1
+	MOVFF	_wmr__v_odometry+65, _wmr__v_odometry+2
+	MOVFF	_wmr__v_odometry+66, _wmr__v_odometry+3
+	MOVFF	_wmr__v_odometry+67, _wmr__v_odometry+4
+	MOVFF	_wmr__v_odometry+68, _wmr__v_odometry+5
 	MOVF	_wmr__v_odometry+5, 0, 1
 	ADDLW	0x02
 	ADDLW	0xFB

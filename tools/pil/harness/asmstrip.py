@@ -17,10 +17,12 @@ _SECTION = re.compile(r"^(\S*)\s+(code|udata|udata_acs|udata_ovr|udata_shr|idata
 _LABEL = re.compile(r"^(_\w+):")
 _SYM = re.compile(r"\b(_\w+)")
 _GLOBAL = re.compile(r"^\s*global\s+(_\w+)")
+_RES = re.compile(r"^(_\w+)\s+res\b")
 
 
 def strip(asm: str, roots: list[str]) -> str:
-    """Keep the non-code parts and the code sections reachable from `roots` (C names)."""
+    """Keep the non-code parts (but the static blocks of the laws in assembly that no kept
+    code uses) and the code sections reachable from `roots` (C names)."""
     lines = asm.splitlines()
     # split: [(kind, start, end)], kind 'code' for code sections, else 'other'
     starts = []
@@ -49,7 +51,17 @@ def strip(asm: str, roots: list[str]) -> str:
             code = ln.split(";", 1)[0]
             s.update(_SYM.findall(code))
         refs.append(s)
-    keep = {k for k, (kind, _, _) in enumerate(sections) if kind != "code"}
+    # the static block of a law rendered in assembly (wmr_asm16.h: `wmr__v_<law>`, a udata
+    # section of its own) is kept only if the code kept uses it, like a code section
+    blocks: dict[int, set[str]] = {}
+    for k, (kind, a, b) in enumerate(sections):
+        if kind == "udata":
+            syms = {m.group(1) for ln in lines[a + 1:b] if (m := _RES.match(ln))}
+            if syms and all(x.startswith("_wmr__v_") for x in syms):
+                blocks[k] = syms
+                for x in syms:
+                    defines[x] = k
+    keep = {k for k, (kind, _, _) in enumerate(sections) if kind != "code" and k not in blocks}
     todo = ["_" + r for r in roots]
     seen = set()
     for k in list(keep):
