@@ -226,12 +226,14 @@ class _Asm32:
         return [self.v(name, k) for k in range(n)]
 
     # ---- shifts --------------------------------------------------------------------------
-    def rshr_from(self, X: list[str], n: int, s: int, nr: int, Y: list[str]) -> list[str]:
+    def rshr_from(self, X: list[str], n: int, s: int, nr: int, Y: list[str],
+                  out: list[str] | None = None) -> list[str]:
         """The low nr bytes (or fewer: the rest is their sign extension) of
         (X + 2^(s-1)) >> s, X signed (len(X) bytes; X + 2^(s-1) fits n >= len(X) bytes),
         worked out in the scratch bytes Y (Y may be X itself: then in place, and X must
         already be sign-extended to n bytes). Only the bytes that reach the result are
-        added or shifted: from byte (s-1)//8 of the rounding add to byte s//8 + nr."""
+        added or shifted: from byte (s-1)//8 of the rounding add to byte s//8 + nr. With
+        `out` (nr bytes, apart from X and Y) the last bit step writes the result there."""
         m = len(X)
         inplace = X[0] == Y[0]
         if inplace and m < n:
@@ -271,26 +273,37 @@ class _Asm32:
         right = r * (len(win) + 1)
         left = 4 * ext + t * (nr + 1) if q + nr + 1 <= len(Y) else 10**9
         if right <= left:
-            for _ in range(r):
+            res = win[:nr]
+            for step in range(r):
                 self.i(f"RLCF\t{win[-1]}, 0, 1")      # C = the sign
-                for b in reversed(win):
-                    self.i(f"RRCF\t{b}, 1, 1")
-            return win[:nr]
+                for j in reversed(range(len(win))):
+                    if step == r - 1 and out is not None:
+                        self.i(f"RRCF\t{win[j]}, 0, 1")
+                        if j < nr:
+                            self.i(f"MOVWF\t{out[j]}, 1")
+                    else:
+                        self.i(f"RRCF\t{win[j]}, 1, 1")
+            return out[:len(res)] if out is not None else res
         if ext:
             self.sign_w(Y[hi - 1])
             for j in range(hi, top):
                 self.i(f"MOVWF\t{Y[j]}, 1")
         lower = Y[q:top]
-        for _ in range(t):
-            for b in lower:
-                self.i(f"RLCF\t{b}, 1, 1")
-        return lower[1:nr + 1]
+        for step in range(t):
+            for j, b in enumerate(lower):
+                if step == t - 1 and out is not None:
+                    self.i(f"RLCF\t{b}, 0, 1")
+                    if j >= 1:
+                        self.i(f"MOVWF\t{out[j - 1]}, 1")
+                else:
+                    self.i(f"RLCF\t{b}, 1, 1")
+        return out[:nr] if out is not None else lower[1:nr + 1]
 
     # ---- terms ---------------------------------------------------------------------------
     def vbytes(self, v) -> int:
         return v.bits // 8
 
-    def term_reg(self, t: Term, w: int) -> list[str]:
+    def term_reg(self, t: Term, w: int, out: list[str] | None = None) -> list[str]:
         """The term's value without its sign, in w bytes (or fewer: the rest is their sign
         extension): its own bytes when it needs no work, a shifted term that several ops
         use from the slot of its first computation, else in register T."""
@@ -304,9 +317,9 @@ class _Asm32:
                 self.copy_ext(got, self.val_bytes(name, len(got)))
             name, n = self.cache[key]
             return self.val_bytes(name, min(n, w))
-        return self._term_reg(t, w)
+        return self._term_reg(t, w, out)
 
-    def _term_reg(self, t: Term, w: int) -> list[str]:
+    def _term_reg(self, t: Term, w: int, out: list[str] | None = None) -> list[str]:
         v = t.val
         m = self.vbytes(v)
         if t.shift == 0:                          # (the users sign-extend shorter bytes)
@@ -319,7 +332,8 @@ class _Asm32:
             n = max(m, nbytes(v.ilo, v.ihi + (1 << (s - 1))))
             lo, hi = Term(v, shift=s).ibounds()
             nr = min(w, nbytes(lo, hi))
-            return self.rshr_from(own, n, s, nr, own if dies and n == m else T)
+            return self.rshr_from(own, n, s, nr, own if dies and n == m else T,
+                                  out=out[:nr] if out is not None else None)
         s = -t.shift                              # exact left shift
         q, r = divmod(s, 8)
         if q == 0 and dies and m >= w:            # in place: bit steps only
@@ -339,11 +353,19 @@ class _Asm32:
                     self.i(f"RLCF\t{b}, 1, 1")
         return T[:w]
 
-    def sum_into(self, terms, dst: list[str]) -> None:
-        """dst = sum of the terms mod 2^(8 len(dst))."""
+    def sum_into(self, terms, dst: list[str], first: Term | None = None) -> None:
+        """dst = sum of the terms mod 2^(8 len(dst)); `first`: a term whose value dies here
+        and whose slot dst is (worked out in place, then the others added)."""
         w = len(dst)
         terms = pos_first(terms, 32)
         started = False
+        if first is not None:
+            self.copy_ext(self._term_reg(first, w), dst)
+            terms = tuple(t for t in terms if t is not first)
+            started = True
+        elif len(terms) == 1 and terms[0].val is not None and not terms[0].neg:
+            self.copy_ext(self.term_reg(terms[0], w, out=dst), dst)
+            return
         for t in terms:
             if t.val is None:
                 if not started:
@@ -570,7 +592,7 @@ class _Asm32:
             self.copy_ext(P[:na + nb], P[:n])
         if s > 0:
             nr = min(w, nbytes(op.dst.ilo, op.dst.ihi))
-            self.copy_ext(self.rshr_from(P[:n], n, s, nr, P), dst)
+            self.copy_ext(self.rshr_from(P[:n], n, s, nr, P, out=dst[:nr]), dst)
         else:
             self.copy_ext(P[:n] if n < w else P[:w], dst)
 
@@ -744,10 +766,19 @@ def _render(a: _Asm32, p: Program) -> None:
                    and x not in (op.a.name if op.a else None, op.b.name if op.b else None)}
         if kind not in ("load", "add", "narrow", "mul16", "mul32x16", "sin", "cos", "store"):
             raise _Refuse(kind)
+        first = None
         if op.dst is not None:
             w = op.dst.bits // 8
             sizes[op.dst.name] = w
-            a.alloc(op.dst.name, w)
+            if kind == "add":       # the sum in the slot of a term that dies here
+                first = next((t for t in op.terms if t.val is not None and not t.neg
+                              and t.val.name in a.dying and t.val.bits == op.dst.bits
+                              and (t.val.name, t.shift) not in a.shared), None)
+            if first is not None:
+                a.where[op.dst.name] = a.where[first.val.name]
+                sizes.pop(first.val.name)            # the slot is the sum's now
+            else:
+                a.alloc(op.dst.name, w)
             dst = a.val_bytes(op.dst.name, w)
         a.lines.append(f"; {op.dst.name if op.dst else op.arg + '[' + str(op.index) + ']'}"
                        f" ({kind}): {op.note}")
@@ -759,7 +790,7 @@ def _render(a: _Asm32, p: Program) -> None:
             cmin, cmax = -(1 << (8 * w - 1)), (1 << (8 * w - 1)) - 1
             a.clamp(dst, op.lo if op.lo > cmin else None, op.hi if op.hi < cmax else None)
         elif kind == "add":
-            a.sum_into(op.terms, dst)
+            a.sum_into(op.terms, dst, first)
         elif kind == "narrow":
             t = op.terms[0]
             if fits(t, -32768, 32767):

@@ -17,8 +17,8 @@
 #ifndef WMR_ASM16_H
 #define WMR_ASM16_H
 
-/* lyapunov: 51 IR ops: 10 add, 1 cos, 14 load, 7 mul16, 6 mul32x16, 10 narrow, 1 sin, 2 store; 1999 lines of assembly */
-int16_t wmr__v_lyapunov[42];
+/* lyapunov: 51 IR ops: 10 add, 1 cos, 14 load, 7 mul16, 6 mul32x16, 10 narrow, 1 sin, 2 store; 1963 lines of assembly */
+int16_t wmr__v_lyapunov[40];
 #pragma save
 #pragma disable_warning 85
 void wmr_lyapunov(WMR_DATA const int32_t x[5], WMR_DATA const int32_t q_d[3], WMR_DATA const int16_t Kp[3], WMR_DATA const int16_t Kd[3], WMR_DATA int16_t tau[2]) __naked
@@ -627,10 +627,6 @@ wmr__lyapunov_M27:
 	RRCF	_wmr__v_lyapunov+53, 1, 1
 	RRCF	_wmr__v_lyapunov+52, 1, 1
 	RRCF	_wmr__v_lyapunov+51, 1, 1
-	MOVFF	_wmr__v_lyapunov+51, _wmr__v_lyapunov+79
-	MOVFF	_wmr__v_lyapunov+52, _wmr__v_lyapunov+80
-	MOVFF	_wmr__v_lyapunov+53, _wmr__v_lyapunov+81
-	MOVFF	_wmr__v_lyapunov+54, _wmr__v_lyapunov+82
 	MOVLW	0x01
 	ADDWF	_wmr__v_lyapunov+31, 1, 1
 	CLRF	0xFE8, 0
@@ -643,27 +639,27 @@ wmr__lyapunov_M27:
 	RRCF	_wmr__v_lyapunov+32, 1, 1
 	RRCF	_wmr__v_lyapunov+31, 1, 1
 	MOVF	_wmr__v_lyapunov+31, 0, 1
-	SUBWF	_wmr__v_lyapunov+79, 1, 1
+	SUBWF	_wmr__v_lyapunov+51, 1, 1
 	MOVF	_wmr__v_lyapunov+32, 0, 1
-	SUBWFB	_wmr__v_lyapunov+80, 1, 1
+	SUBWFB	_wmr__v_lyapunov+52, 1, 1
 	MOVF	_wmr__v_lyapunov+33, 0, 1
-	SUBWFB	_wmr__v_lyapunov+81, 1, 1
+	SUBWFB	_wmr__v_lyapunov+53, 1, 1
 	MOVF	_wmr__v_lyapunov+34, 0, 1
-	SUBWFB	_wmr__v_lyapunov+82, 1, 1
+	SUBWFB	_wmr__v_lyapunov+54, 1, 1
 ; t12 (mul32x16): Q26, [-8.63965, 8.63965], err <= 1.82e-08
-	MOVF	_wmr__v_lyapunov+79, 0, 1
+	MOVF	_wmr__v_lyapunov+51, 0, 1
 	MULWF	_wmr__v_lyapunov+63, 1
 	MOVFF	0xFF3, _wmr__v_lyapunov+2
 	MOVFF	0xFF4, _wmr__v_lyapunov+3
-	MOVF	_wmr__v_lyapunov+80, 0, 1
+	MOVF	_wmr__v_lyapunov+52, 0, 1
 	MULWF	_wmr__v_lyapunov+64, 1
 	MOVFF	0xFF3, _wmr__v_lyapunov+4
 	MOVFF	0xFF4, _wmr__v_lyapunov+5
-	MOVF	_wmr__v_lyapunov+82, 0, 1
+	MOVF	_wmr__v_lyapunov+54, 0, 1
 	MULWF	_wmr__v_lyapunov+64, 1
 	MOVFF	0xFF3, _wmr__v_lyapunov+6
 	MOVFF	0xFF4, _wmr__v_lyapunov+7
-	MOVF	_wmr__v_lyapunov+79, 0, 1
+	MOVF	_wmr__v_lyapunov+51, 0, 1
 	MULWF	_wmr__v_lyapunov+64, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_lyapunov+3, 1, 1
@@ -673,7 +669,7 @@ wmr__lyapunov_M27:
 	ADDWFC	_wmr__v_lyapunov+5, 1, 1
 	ADDWFC	_wmr__v_lyapunov+6, 1, 1
 	ADDWFC	_wmr__v_lyapunov+7, 1, 1
-	MOVF	_wmr__v_lyapunov+80, 0, 1
+	MOVF	_wmr__v_lyapunov+52, 0, 1
 	MULWF	_wmr__v_lyapunov+63, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_lyapunov+3, 1, 1
@@ -683,7 +679,7 @@ wmr__lyapunov_M27:
 	ADDWFC	_wmr__v_lyapunov+5, 1, 1
 	ADDWFC	_wmr__v_lyapunov+6, 1, 1
 	ADDWFC	_wmr__v_lyapunov+7, 1, 1
-	MOVF	_wmr__v_lyapunov+81, 0, 1
+	MOVF	_wmr__v_lyapunov+53, 0, 1
 	MULWF	_wmr__v_lyapunov+63, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_lyapunov+4, 1, 1
@@ -692,7 +688,7 @@ wmr__lyapunov_M27:
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_lyapunov+6, 1, 1
 	ADDWFC	_wmr__v_lyapunov+7, 1, 1
-	MOVF	_wmr__v_lyapunov+81, 0, 1
+	MOVF	_wmr__v_lyapunov+53, 0, 1
 	MULWF	_wmr__v_lyapunov+64, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_lyapunov+5, 1, 1
@@ -700,7 +696,7 @@ wmr__lyapunov_M27:
 	ADDWFC	_wmr__v_lyapunov+6, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_lyapunov+7, 1, 1
-	MOVF	_wmr__v_lyapunov+82, 0, 1
+	MOVF	_wmr__v_lyapunov+54, 0, 1
 	MULWF	_wmr__v_lyapunov+63, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_lyapunov+5, 1, 1
@@ -708,7 +704,7 @@ wmr__lyapunov_M27:
 	ADDWFC	_wmr__v_lyapunov+6, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_lyapunov+7, 1, 1
-	BTFSS	_wmr__v_lyapunov+82, 7, 1
+	BTFSS	_wmr__v_lyapunov+54, 7, 1
 	BRA	wmr__lyapunov_M29
 	MOVF	_wmr__v_lyapunov+63, 0, 1
 	SUBWF	_wmr__v_lyapunov+6, 1, 1
@@ -722,15 +718,15 @@ wmr__lyapunov_M29:
 	ADDWFC	_wmr__v_lyapunov+5, 1, 1
 	ADDWFC	_wmr__v_lyapunov+6, 1, 1
 	ADDWFC	_wmr__v_lyapunov+7, 1, 1
-	RLCF	_wmr__v_lyapunov+3, 1, 1
-	RLCF	_wmr__v_lyapunov+4, 1, 1
-	RLCF	_wmr__v_lyapunov+5, 1, 1
-	RLCF	_wmr__v_lyapunov+6, 1, 1
-	RLCF	_wmr__v_lyapunov+7, 1, 1
-	MOVFF	_wmr__v_lyapunov+4, _wmr__v_lyapunov+51
-	MOVFF	_wmr__v_lyapunov+5, _wmr__v_lyapunov+52
-	MOVFF	_wmr__v_lyapunov+6, _wmr__v_lyapunov+53
-	MOVFF	_wmr__v_lyapunov+7, _wmr__v_lyapunov+54
+	RLCF	_wmr__v_lyapunov+3, 0, 1
+	RLCF	_wmr__v_lyapunov+4, 0, 1
+	MOVWF	_wmr__v_lyapunov+31, 1
+	RLCF	_wmr__v_lyapunov+5, 0, 1
+	MOVWF	_wmr__v_lyapunov+32, 1
+	RLCF	_wmr__v_lyapunov+6, 0, 1
+	MOVWF	_wmr__v_lyapunov+33, 1
+	RLCF	_wmr__v_lyapunov+7, 0, 1
+	MOVWF	_wmr__v_lyapunov+34, 1
 ; t13 (narrow): Q14, [-1, 1], err <= 3.26e-05
 	MOVLW	0x40
 	ADDWF	_wmr__v_lyapunov+76, 0, 1
@@ -741,13 +737,63 @@ wmr__lyapunov_M29:
 	MOVLW	0x00
 	ADDWFC	_wmr__v_lyapunov+78, 0, 1
 	MOVWF	_wmr__v_lyapunov+16, 1
-	RLCF	_wmr__v_lyapunov+14, 1, 1
-	RLCF	_wmr__v_lyapunov+15, 1, 1
-	RLCF	_wmr__v_lyapunov+16, 1, 1
-	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+31
-	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+32
+	RLCF	_wmr__v_lyapunov+14, 0, 1
+	RLCF	_wmr__v_lyapunov+15, 0, 1
+	MOVWF	_wmr__v_lyapunov+51, 1
+	RLCF	_wmr__v_lyapunov+16, 0, 1
+	MOVWF	_wmr__v_lyapunov+52, 1
 ; t4 (narrow): Q13, [-2, 2], err <= 6.1e-05
 	MOVLW	0x40
+	ADDWF	_wmr__v_lyapunov+44, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+45, 1, 1
+	ADDWFC	_wmr__v_lyapunov+46, 1, 1
+	RLCF	_wmr__v_lyapunov+44, 0, 1
+	RLCF	_wmr__v_lyapunov+45, 0, 1
+	MOVWF	_wmr__v_lyapunov+53, 1
+	RLCF	_wmr__v_lyapunov+46, 0, 1
+	MOVWF	_wmr__v_lyapunov+54, 1
+; t14 (mul16): Q27, [-2, 2], err <= 0.000126
+	MOVF	_wmr__v_lyapunov+51, 0, 1
+	MULWF	_wmr__v_lyapunov+53, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+43
+	MOVFF	0xFF4, _wmr__v_lyapunov+44
+	MOVF	_wmr__v_lyapunov+52, 0, 1
+	MULWF	_wmr__v_lyapunov+54, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+45
+	MOVFF	0xFF4, _wmr__v_lyapunov+46
+	MOVF	_wmr__v_lyapunov+51, 0, 1
+	MULWF	_wmr__v_lyapunov+54, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+44, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+45, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+46, 1, 1
+	MOVF	_wmr__v_lyapunov+52, 0, 1
+	MULWF	_wmr__v_lyapunov+53, 1
+	MOVF	0xFF3, 0, 0
+	ADDWF	_wmr__v_lyapunov+44, 1, 1
+	MOVF	0xFF4, 0, 0
+	ADDWFC	_wmr__v_lyapunov+45, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_lyapunov+46, 1, 1
+	BTFSS	_wmr__v_lyapunov+52, 7, 1
+	BRA	wmr__lyapunov_M30
+	MOVF	_wmr__v_lyapunov+53, 0, 1
+	SUBWF	_wmr__v_lyapunov+45, 1, 1
+	MOVF	_wmr__v_lyapunov+54, 0, 1
+	SUBWFB	_wmr__v_lyapunov+46, 1, 1
+wmr__lyapunov_M30:
+	BTFSS	_wmr__v_lyapunov+54, 7, 1
+	BRA	wmr__lyapunov_M31
+	MOVF	_wmr__v_lyapunov+51, 0, 1
+	SUBWF	_wmr__v_lyapunov+45, 1, 1
+	MOVF	_wmr__v_lyapunov+52, 0, 1
+	SUBWFB	_wmr__v_lyapunov+46, 1, 1
+wmr__lyapunov_M31:
+; t15 (narrow): Q13, [-2, 2], err <= 0.000187
+	MOVLW	0x20
 	ADDWF	_wmr__v_lyapunov+44, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_lyapunov+45, 1, 1
@@ -755,61 +801,11 @@ wmr__lyapunov_M29:
 	RLCF	_wmr__v_lyapunov+44, 1, 1
 	RLCF	_wmr__v_lyapunov+45, 1, 1
 	RLCF	_wmr__v_lyapunov+46, 1, 1
-	MOVFF	_wmr__v_lyapunov+45, _wmr__v_lyapunov+33
-	MOVFF	_wmr__v_lyapunov+46, _wmr__v_lyapunov+34
-; t14 (mul16): Q27, [-2, 2], err <= 0.000126
-	MOVF	_wmr__v_lyapunov+31, 0, 1
-	MULWF	_wmr__v_lyapunov+33, 1
-	MOVFF	0xFF3, _wmr__v_lyapunov+79
-	MOVFF	0xFF4, _wmr__v_lyapunov+80
-	MOVF	_wmr__v_lyapunov+32, 0, 1
-	MULWF	_wmr__v_lyapunov+34, 1
-	MOVFF	0xFF3, _wmr__v_lyapunov+81
-	MOVFF	0xFF4, _wmr__v_lyapunov+82
-	MOVF	_wmr__v_lyapunov+31, 0, 1
-	MULWF	_wmr__v_lyapunov+34, 1
-	MOVF	0xFF3, 0, 0
-	ADDWF	_wmr__v_lyapunov+80, 1, 1
-	MOVF	0xFF4, 0, 0
-	ADDWFC	_wmr__v_lyapunov+81, 1, 1
-	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_lyapunov+82, 1, 1
-	MOVF	_wmr__v_lyapunov+32, 0, 1
-	MULWF	_wmr__v_lyapunov+33, 1
-	MOVF	0xFF3, 0, 0
-	ADDWF	_wmr__v_lyapunov+80, 1, 1
-	MOVF	0xFF4, 0, 0
-	ADDWFC	_wmr__v_lyapunov+81, 1, 1
-	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_lyapunov+82, 1, 1
-	BTFSS	_wmr__v_lyapunov+32, 7, 1
-	BRA	wmr__lyapunov_M30
-	MOVF	_wmr__v_lyapunov+33, 0, 1
-	SUBWF	_wmr__v_lyapunov+81, 1, 1
-	MOVF	_wmr__v_lyapunov+34, 0, 1
-	SUBWFB	_wmr__v_lyapunov+82, 1, 1
-wmr__lyapunov_M30:
-	BTFSS	_wmr__v_lyapunov+34, 7, 1
-	BRA	wmr__lyapunov_M31
-	MOVF	_wmr__v_lyapunov+31, 0, 1
-	SUBWF	_wmr__v_lyapunov+81, 1, 1
-	MOVF	_wmr__v_lyapunov+32, 0, 1
-	SUBWFB	_wmr__v_lyapunov+82, 1, 1
-wmr__lyapunov_M31:
-; t15 (narrow): Q13, [-2, 2], err <= 0.000187
-	MOVLW	0x20
-	ADDWF	_wmr__v_lyapunov+80, 1, 1
-	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_lyapunov+81, 1, 1
-	ADDWFC	_wmr__v_lyapunov+82, 1, 1
-	RLCF	_wmr__v_lyapunov+80, 1, 1
-	RLCF	_wmr__v_lyapunov+81, 1, 1
-	RLCF	_wmr__v_lyapunov+82, 1, 1
-	RLCF	_wmr__v_lyapunov+80, 1, 1
-	RLCF	_wmr__v_lyapunov+81, 1, 1
-	RLCF	_wmr__v_lyapunov+82, 1, 1
-	MOVFF	_wmr__v_lyapunov+81, _wmr__v_lyapunov+63
-	MOVFF	_wmr__v_lyapunov+82, _wmr__v_lyapunov+64
+	RLCF	_wmr__v_lyapunov+44, 0, 1
+	RLCF	_wmr__v_lyapunov+45, 0, 1
+	MOVWF	_wmr__v_lyapunov+63, 1
+	RLCF	_wmr__v_lyapunov+46, 0, 1
+	MOVWF	_wmr__v_lyapunov+64, 1
 ; t16 (mul16): Q28, [-1.19995, 1.19995], err <= 0.000112
 	MOVF	_wmr__v_lyapunov+63, 0, 1
 	MULWF	_wmr__v_lyapunov+69, 1
@@ -843,10 +839,6 @@ wmr__lyapunov_M31:
 	SUBWFB	_wmr__v_lyapunov+46, 1, 1
 wmr__lyapunov_M32:
 ; t17 (add): Q26, [-9.8396, 9.8396], err <= 0.000112
-	MOVFF	_wmr__v_lyapunov+51, _wmr__v_lyapunov+79
-	MOVFF	_wmr__v_lyapunov+52, _wmr__v_lyapunov+80
-	MOVFF	_wmr__v_lyapunov+53, _wmr__v_lyapunov+81
-	MOVFF	_wmr__v_lyapunov+54, _wmr__v_lyapunov+82
 	MOVLW	0x02
 	ADDWF	_wmr__v_lyapunov+43, 1, 1
 	CLRF	0xFE8, 0
@@ -864,39 +856,39 @@ wmr__lyapunov_M32:
 	RRCF	_wmr__v_lyapunov+44, 1, 1
 	RRCF	_wmr__v_lyapunov+43, 1, 1
 	MOVF	_wmr__v_lyapunov+43, 0, 1
-	ADDWF	_wmr__v_lyapunov+79, 1, 1
+	ADDWF	_wmr__v_lyapunov+31, 1, 1
 	MOVF	_wmr__v_lyapunov+44, 0, 1
-	ADDWFC	_wmr__v_lyapunov+80, 1, 1
+	ADDWFC	_wmr__v_lyapunov+32, 1, 1
 	MOVF	_wmr__v_lyapunov+45, 0, 1
-	ADDWFC	_wmr__v_lyapunov+81, 1, 1
+	ADDWFC	_wmr__v_lyapunov+33, 1, 1
 	MOVF	_wmr__v_lyapunov+46, 0, 1
-	ADDWFC	_wmr__v_lyapunov+82, 1, 1
+	ADDWFC	_wmr__v_lyapunov+34, 1, 1
 ; t18 (narrow): Q11, [-9.8396, 9.8396], err <= 0.000356
 	MOVLW	0x40
-	ADDWF	_wmr__v_lyapunov+80, 1, 1
+	ADDWF	_wmr__v_lyapunov+32, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_lyapunov+81, 1, 1
-	ADDWFC	_wmr__v_lyapunov+82, 1, 1
-	RLCF	_wmr__v_lyapunov+80, 1, 1
-	RLCF	_wmr__v_lyapunov+81, 1, 1
-	RLCF	_wmr__v_lyapunov+82, 1, 1
-	MOVFF	_wmr__v_lyapunov+81, _wmr__v_lyapunov+31
-	MOVFF	_wmr__v_lyapunov+82, _wmr__v_lyapunov+32
+	ADDWFC	_wmr__v_lyapunov+33, 1, 1
+	ADDWFC	_wmr__v_lyapunov+34, 1, 1
+	RLCF	_wmr__v_lyapunov+32, 0, 1
+	RLCF	_wmr__v_lyapunov+33, 0, 1
+	MOVWF	_wmr__v_lyapunov+51, 1
+	RLCF	_wmr__v_lyapunov+34, 0, 1
+	MOVWF	_wmr__v_lyapunov+52, 1
 ; t19 (mul32x16): Q25, [-9.8396, 9.8396], err <= 0.000377
 	MOVF	_wmr__v_lyapunov+75, 0, 1
-	MULWF	_wmr__v_lyapunov+31, 1
+	MULWF	_wmr__v_lyapunov+51, 1
 	MOVFF	0xFF3, _wmr__v_lyapunov+2
 	MOVFF	0xFF4, _wmr__v_lyapunov+3
 	MOVF	_wmr__v_lyapunov+76, 0, 1
-	MULWF	_wmr__v_lyapunov+32, 1
+	MULWF	_wmr__v_lyapunov+52, 1
 	MOVFF	0xFF3, _wmr__v_lyapunov+4
 	MOVFF	0xFF4, _wmr__v_lyapunov+5
 	MOVF	_wmr__v_lyapunov+78, 0, 1
-	MULWF	_wmr__v_lyapunov+32, 1
+	MULWF	_wmr__v_lyapunov+52, 1
 	MOVFF	0xFF3, _wmr__v_lyapunov+6
 	MOVFF	0xFF4, _wmr__v_lyapunov+7
 	MOVF	_wmr__v_lyapunov+75, 0, 1
-	MULWF	_wmr__v_lyapunov+32, 1
+	MULWF	_wmr__v_lyapunov+52, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_lyapunov+3, 1, 1
 	MOVF	0xFF4, 0, 0
@@ -906,7 +898,7 @@ wmr__lyapunov_M32:
 	ADDWFC	_wmr__v_lyapunov+6, 1, 1
 	ADDWFC	_wmr__v_lyapunov+7, 1, 1
 	MOVF	_wmr__v_lyapunov+76, 0, 1
-	MULWF	_wmr__v_lyapunov+31, 1
+	MULWF	_wmr__v_lyapunov+51, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_lyapunov+3, 1, 1
 	MOVF	0xFF4, 0, 0
@@ -916,7 +908,7 @@ wmr__lyapunov_M32:
 	ADDWFC	_wmr__v_lyapunov+6, 1, 1
 	ADDWFC	_wmr__v_lyapunov+7, 1, 1
 	MOVF	_wmr__v_lyapunov+77, 0, 1
-	MULWF	_wmr__v_lyapunov+31, 1
+	MULWF	_wmr__v_lyapunov+51, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_lyapunov+4, 1, 1
 	MOVF	0xFF4, 0, 0
@@ -925,7 +917,7 @@ wmr__lyapunov_M32:
 	ADDWFC	_wmr__v_lyapunov+6, 1, 1
 	ADDWFC	_wmr__v_lyapunov+7, 1, 1
 	MOVF	_wmr__v_lyapunov+77, 0, 1
-	MULWF	_wmr__v_lyapunov+32, 1
+	MULWF	_wmr__v_lyapunov+52, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_lyapunov+5, 1, 1
 	MOVF	0xFF4, 0, 0
@@ -933,7 +925,7 @@ wmr__lyapunov_M32:
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_lyapunov+7, 1, 1
 	MOVF	_wmr__v_lyapunov+78, 0, 1
-	MULWF	_wmr__v_lyapunov+31, 1
+	MULWF	_wmr__v_lyapunov+51, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_lyapunov+5, 1, 1
 	MOVF	0xFF4, 0, 0
@@ -942,12 +934,12 @@ wmr__lyapunov_M32:
 	ADDWFC	_wmr__v_lyapunov+7, 1, 1
 	BTFSS	_wmr__v_lyapunov+78, 7, 1
 	BRA	wmr__lyapunov_M33
-	MOVF	_wmr__v_lyapunov+31, 0, 1
+	MOVF	_wmr__v_lyapunov+51, 0, 1
 	SUBWF	_wmr__v_lyapunov+6, 1, 1
-	MOVF	_wmr__v_lyapunov+32, 0, 1
+	MOVF	_wmr__v_lyapunov+52, 0, 1
 	SUBWFB	_wmr__v_lyapunov+7, 1, 1
 wmr__lyapunov_M33:
-	BTFSS	_wmr__v_lyapunov+32, 7, 1
+	BTFSS	_wmr__v_lyapunov+52, 7, 1
 	BRA	wmr__lyapunov_M34
 	MOVF	_wmr__v_lyapunov+75, 0, 1
 	SUBWF	_wmr__v_lyapunov+4, 1, 1
@@ -965,25 +957,21 @@ wmr__lyapunov_M34:
 	ADDWFC	_wmr__v_lyapunov+5, 1, 1
 	ADDWFC	_wmr__v_lyapunov+6, 1, 1
 	ADDWFC	_wmr__v_lyapunov+7, 1, 1
-	RLCF	_wmr__v_lyapunov+3, 1, 1
-	RLCF	_wmr__v_lyapunov+4, 1, 1
-	RLCF	_wmr__v_lyapunov+5, 1, 1
-	RLCF	_wmr__v_lyapunov+6, 1, 1
-	RLCF	_wmr__v_lyapunov+7, 1, 1
-	MOVFF	_wmr__v_lyapunov+4, _wmr__v_lyapunov+51
-	MOVFF	_wmr__v_lyapunov+5, _wmr__v_lyapunov+52
-	MOVFF	_wmr__v_lyapunov+6, _wmr__v_lyapunov+53
-	MOVFF	_wmr__v_lyapunov+7, _wmr__v_lyapunov+54
+	RLCF	_wmr__v_lyapunov+3, 0, 1
+	RLCF	_wmr__v_lyapunov+4, 0, 1
+	MOVWF	_wmr__v_lyapunov+43, 1
+	RLCF	_wmr__v_lyapunov+5, 0, 1
+	MOVWF	_wmr__v_lyapunov+44, 1
+	RLCF	_wmr__v_lyapunov+6, 0, 1
+	MOVWF	_wmr__v_lyapunov+45, 1
+	RLCF	_wmr__v_lyapunov+7, 0, 1
+	MOVWF	_wmr__v_lyapunov+46, 1
 ; t20 (add): Q26, [-9.8396, 9.8396], err <= 0.000377
 	BCF	0xFD8, 0, 0
-	RLCF	_wmr__v_lyapunov+51, 1, 1
-	RLCF	_wmr__v_lyapunov+52, 1, 1
-	RLCF	_wmr__v_lyapunov+53, 1, 1
-	RLCF	_wmr__v_lyapunov+54, 1, 1
-	MOVFF	_wmr__v_lyapunov+51, _wmr__v_lyapunov+43
-	MOVFF	_wmr__v_lyapunov+52, _wmr__v_lyapunov+44
-	MOVFF	_wmr__v_lyapunov+53, _wmr__v_lyapunov+45
-	MOVFF	_wmr__v_lyapunov+54, _wmr__v_lyapunov+46
+	RLCF	_wmr__v_lyapunov+43, 1, 1
+	RLCF	_wmr__v_lyapunov+44, 1, 1
+	RLCF	_wmr__v_lyapunov+45, 1, 1
+	RLCF	_wmr__v_lyapunov+46, 1, 1
 ; t21 (mul32x16): Q22, [-98.396, 98.396], err <= 0.00377
 	CLRF	_wmr__v_lyapunov+2, 1
 	CLRF	_wmr__v_lyapunov+7, 1
@@ -1022,15 +1010,15 @@ wmr__lyapunov_M35:
 	ADDWFC	_wmr__v_lyapunov+5, 1, 1
 	ADDWFC	_wmr__v_lyapunov+6, 1, 1
 	ADDWFC	_wmr__v_lyapunov+7, 1, 1
-	RLCF	_wmr__v_lyapunov+3, 1, 1
-	RLCF	_wmr__v_lyapunov+4, 1, 1
-	RLCF	_wmr__v_lyapunov+5, 1, 1
-	RLCF	_wmr__v_lyapunov+6, 1, 1
-	RLCF	_wmr__v_lyapunov+7, 1, 1
-	MOVFF	_wmr__v_lyapunov+4, _wmr__v_lyapunov+79
-	MOVFF	_wmr__v_lyapunov+5, _wmr__v_lyapunov+80
-	MOVFF	_wmr__v_lyapunov+6, _wmr__v_lyapunov+81
-	MOVFF	_wmr__v_lyapunov+7, _wmr__v_lyapunov+82
+	RLCF	_wmr__v_lyapunov+3, 0, 1
+	RLCF	_wmr__v_lyapunov+4, 0, 1
+	MOVWF	_wmr__v_lyapunov+31, 1
+	RLCF	_wmr__v_lyapunov+5, 0, 1
+	MOVWF	_wmr__v_lyapunov+32, 1
+	RLCF	_wmr__v_lyapunov+6, 0, 1
+	MOVWF	_wmr__v_lyapunov+33, 1
+	RLCF	_wmr__v_lyapunov+7, 0, 1
+	MOVWF	_wmr__v_lyapunov+34, 1
 ; t22 (add): Q26, [-12.5664, 12.5664], err <= 1.49e-08
 	MOVLW	0x01
 	ADDWF	_wmr__v_lyapunov+59, 1, 1
@@ -1043,10 +1031,6 @@ wmr__lyapunov_M35:
 	RRCF	_wmr__v_lyapunov+61, 1, 1
 	RRCF	_wmr__v_lyapunov+60, 1, 1
 	RRCF	_wmr__v_lyapunov+59, 1, 1
-	MOVFF	_wmr__v_lyapunov+59, _wmr__v_lyapunov+75
-	MOVFF	_wmr__v_lyapunov+60, _wmr__v_lyapunov+76
-	MOVFF	_wmr__v_lyapunov+61, _wmr__v_lyapunov+77
-	MOVFF	_wmr__v_lyapunov+62, _wmr__v_lyapunov+78
 	MOVLW	0x01
 	ADDWF	_wmr__v_lyapunov+39, 0, 1
 	MOVWF	_wmr__v_lyapunov+13, 1
@@ -1065,55 +1049,55 @@ wmr__lyapunov_M35:
 	RRCF	_wmr__v_lyapunov+14, 1, 1
 	RRCF	_wmr__v_lyapunov+13, 1, 1
 	MOVF	_wmr__v_lyapunov+13, 0, 1
-	SUBWF	_wmr__v_lyapunov+75, 1, 1
+	SUBWF	_wmr__v_lyapunov+59, 1, 1
 	MOVF	_wmr__v_lyapunov+14, 0, 1
-	SUBWFB	_wmr__v_lyapunov+76, 1, 1
+	SUBWFB	_wmr__v_lyapunov+60, 1, 1
 	MOVF	_wmr__v_lyapunov+15, 0, 1
-	SUBWFB	_wmr__v_lyapunov+77, 1, 1
+	SUBWFB	_wmr__v_lyapunov+61, 1, 1
 	MOVF	_wmr__v_lyapunov+16, 0, 1
-	SUBWFB	_wmr__v_lyapunov+78, 1, 1
+	SUBWFB	_wmr__v_lyapunov+62, 1, 1
 ; t23 (narrow): Q11, [-12.5664, 12.5664], err <= 0.000244
 	MOVLW	0x40
-	ADDWF	_wmr__v_lyapunov+76, 1, 1
+	ADDWF	_wmr__v_lyapunov+60, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_lyapunov+77, 1, 1
-	ADDWFC	_wmr__v_lyapunov+78, 1, 1
-	RLCF	_wmr__v_lyapunov+76, 1, 1
-	RLCF	_wmr__v_lyapunov+77, 1, 1
-	RLCF	_wmr__v_lyapunov+78, 1, 1
-	MOVFF	_wmr__v_lyapunov+77, _wmr__v_lyapunov+63
-	MOVFF	_wmr__v_lyapunov+78, _wmr__v_lyapunov+64
+	ADDWFC	_wmr__v_lyapunov+61, 1, 1
+	ADDWFC	_wmr__v_lyapunov+62, 1, 1
+	RLCF	_wmr__v_lyapunov+60, 0, 1
+	RLCF	_wmr__v_lyapunov+61, 0, 1
+	MOVWF	_wmr__v_lyapunov+63, 1
+	RLCF	_wmr__v_lyapunov+62, 0, 1
+	MOVWF	_wmr__v_lyapunov+64, 1
 ; t24 (mul16): Q25, [-18.8496, 18.8496], err <= 0.000366
 	MOVF	_wmr__v_lyapunov+63, 0, 1
 	MULWF	_wmr__v_lyapunov+67, 1
-	MOVFF	0xFF3, _wmr__v_lyapunov+51
-	MOVFF	0xFF4, _wmr__v_lyapunov+52
+	MOVFF	0xFF3, _wmr__v_lyapunov+75
+	MOVFF	0xFF4, _wmr__v_lyapunov+76
 	MOVF	_wmr__v_lyapunov+64, 0, 1
 	MULWF	_wmr__v_lyapunov+68, 1
-	MOVFF	0xFF3, _wmr__v_lyapunov+53
-	MOVFF	0xFF4, _wmr__v_lyapunov+54
+	MOVFF	0xFF3, _wmr__v_lyapunov+77
+	MOVFF	0xFF4, _wmr__v_lyapunov+78
 	MOVF	_wmr__v_lyapunov+63, 0, 1
 	MULWF	_wmr__v_lyapunov+68, 1
 	MOVF	0xFF3, 0, 0
-	ADDWF	_wmr__v_lyapunov+52, 1, 1
+	ADDWF	_wmr__v_lyapunov+76, 1, 1
 	MOVF	0xFF4, 0, 0
-	ADDWFC	_wmr__v_lyapunov+53, 1, 1
+	ADDWFC	_wmr__v_lyapunov+77, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_lyapunov+54, 1, 1
+	ADDWFC	_wmr__v_lyapunov+78, 1, 1
 	MOVF	_wmr__v_lyapunov+64, 0, 1
 	MULWF	_wmr__v_lyapunov+67, 1
 	MOVF	0xFF3, 0, 0
-	ADDWF	_wmr__v_lyapunov+52, 1, 1
+	ADDWF	_wmr__v_lyapunov+76, 1, 1
 	MOVF	0xFF4, 0, 0
-	ADDWFC	_wmr__v_lyapunov+53, 1, 1
+	ADDWFC	_wmr__v_lyapunov+77, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_lyapunov+54, 1, 1
+	ADDWFC	_wmr__v_lyapunov+78, 1, 1
 	BTFSS	_wmr__v_lyapunov+64, 7, 1
 	BRA	wmr__lyapunov_M36
 	MOVF	_wmr__v_lyapunov+67, 0, 1
-	SUBWF	_wmr__v_lyapunov+53, 1, 1
+	SUBWF	_wmr__v_lyapunov+77, 1, 1
 	MOVF	_wmr__v_lyapunov+68, 0, 1
-	SUBWFB	_wmr__v_lyapunov+54, 1, 1
+	SUBWFB	_wmr__v_lyapunov+78, 1, 1
 wmr__lyapunov_M36:
 ; t25 (narrow): Q11, [-10, 10], err <= 0.000244
 	MOVLW	0x40
@@ -1121,11 +1105,11 @@ wmr__lyapunov_M36:
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_lyapunov+49, 1, 1
 	ADDWFC	_wmr__v_lyapunov+50, 1, 1
-	RLCF	_wmr__v_lyapunov+48, 1, 1
-	RLCF	_wmr__v_lyapunov+49, 1, 1
-	RLCF	_wmr__v_lyapunov+50, 1, 1
-	MOVFF	_wmr__v_lyapunov+49, _wmr__v_lyapunov+69
-	MOVFF	_wmr__v_lyapunov+50, _wmr__v_lyapunov+70
+	RLCF	_wmr__v_lyapunov+48, 0, 1
+	RLCF	_wmr__v_lyapunov+49, 0, 1
+	MOVWF	_wmr__v_lyapunov+69, 1
+	RLCF	_wmr__v_lyapunov+50, 0, 1
+	MOVWF	_wmr__v_lyapunov+70, 1
 ; t26 (mul16): Q25, [-13.5999, 13.5999], err <= 0.000332
 	MOVF	_wmr__v_lyapunov+69, 0, 1
 	MULWF	_wmr__v_lyapunov+73, 1
@@ -1170,57 +1154,53 @@ wmr__lyapunov_M37:
 	RRCF	_wmr__v_lyapunov+45, 1, 1
 	RRCF	_wmr__v_lyapunov+44, 1, 1
 	RRCF	_wmr__v_lyapunov+43, 1, 1
-	MOVFF	_wmr__v_lyapunov+43, _wmr__v_lyapunov+59
-	MOVFF	_wmr__v_lyapunov+44, _wmr__v_lyapunov+60
-	MOVFF	_wmr__v_lyapunov+45, _wmr__v_lyapunov+61
-	MOVFF	_wmr__v_lyapunov+46, _wmr__v_lyapunov+62
 	MOVLW	0x01
-	ADDWF	_wmr__v_lyapunov+51, 1, 1
+	ADDWF	_wmr__v_lyapunov+75, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_lyapunov+52, 1, 1
-	ADDWFC	_wmr__v_lyapunov+53, 1, 1
-	ADDWFC	_wmr__v_lyapunov+54, 1, 1
-	RLCF	_wmr__v_lyapunov+54, 0, 1
-	RRCF	_wmr__v_lyapunov+54, 1, 1
-	RRCF	_wmr__v_lyapunov+53, 1, 1
-	RRCF	_wmr__v_lyapunov+52, 1, 1
-	RRCF	_wmr__v_lyapunov+51, 1, 1
-	MOVF	_wmr__v_lyapunov+51, 0, 1
-	SUBWF	_wmr__v_lyapunov+59, 1, 1
-	MOVF	_wmr__v_lyapunov+52, 0, 1
-	SUBWFB	_wmr__v_lyapunov+60, 1, 1
-	MOVF	_wmr__v_lyapunov+53, 0, 1
-	SUBWFB	_wmr__v_lyapunov+61, 1, 1
-	MOVF	_wmr__v_lyapunov+54, 0, 1
-	SUBWFB	_wmr__v_lyapunov+62, 1, 1
+	ADDWFC	_wmr__v_lyapunov+76, 1, 1
+	ADDWFC	_wmr__v_lyapunov+77, 1, 1
+	ADDWFC	_wmr__v_lyapunov+78, 1, 1
+	RLCF	_wmr__v_lyapunov+78, 0, 1
+	RRCF	_wmr__v_lyapunov+78, 1, 1
+	RRCF	_wmr__v_lyapunov+77, 1, 1
+	RRCF	_wmr__v_lyapunov+76, 1, 1
+	RRCF	_wmr__v_lyapunov+75, 1, 1
+	MOVF	_wmr__v_lyapunov+75, 0, 1
+	SUBWF	_wmr__v_lyapunov+43, 1, 1
+	MOVF	_wmr__v_lyapunov+76, 0, 1
+	SUBWFB	_wmr__v_lyapunov+44, 1, 1
+	MOVF	_wmr__v_lyapunov+77, 0, 1
+	SUBWFB	_wmr__v_lyapunov+45, 1, 1
+	MOVF	_wmr__v_lyapunov+78, 0, 1
+	SUBWFB	_wmr__v_lyapunov+46, 1, 1
 ; t28 (narrow): Q9, [-32.4495, 32.4495], err <= 0.00167
 	MOVLW	0x40
-	ADDWF	_wmr__v_lyapunov+60, 1, 1
+	ADDWF	_wmr__v_lyapunov+44, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_lyapunov+61, 1, 1
-	ADDWFC	_wmr__v_lyapunov+62, 1, 1
-	RLCF	_wmr__v_lyapunov+60, 1, 1
-	RLCF	_wmr__v_lyapunov+61, 1, 1
-	RLCF	_wmr__v_lyapunov+62, 1, 1
-	MOVFF	_wmr__v_lyapunov+61, _wmr__v_lyapunov+31
-	MOVFF	_wmr__v_lyapunov+62, _wmr__v_lyapunov+32
+	ADDWFC	_wmr__v_lyapunov+45, 1, 1
+	ADDWFC	_wmr__v_lyapunov+46, 1, 1
+	RLCF	_wmr__v_lyapunov+44, 0, 1
+	RLCF	_wmr__v_lyapunov+45, 0, 1
+	MOVWF	_wmr__v_lyapunov+51, 1
+	RLCF	_wmr__v_lyapunov+46, 0, 1
+	MOVWF	_wmr__v_lyapunov+52, 1
 ; t29 (mul16): Q23, [-48.6742, 48.6742], err <= 0.00251
-	CLRF	_wmr__v_lyapunov+75, 1
-	CLRF	_wmr__v_lyapunov+78, 1
-	MOVF	_wmr__v_lyapunov+31, 0, 1
+	CLRF	_wmr__v_lyapunov+59, 1
+	CLRF	_wmr__v_lyapunov+62, 1
+	MOVF	_wmr__v_lyapunov+51, 0, 1
 	MULLW	0x60
-	MOVFF	0xFF3, _wmr__v_lyapunov+76
-	MOVFF	0xFF4, _wmr__v_lyapunov+77
-	MOVF	_wmr__v_lyapunov+32, 0, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+60
+	MOVFF	0xFF4, _wmr__v_lyapunov+61
+	MOVF	_wmr__v_lyapunov+52, 0, 1
 	MULLW	0x60
 	MOVF	0xFF3, 0, 0
-	ADDWF	_wmr__v_lyapunov+77, 1, 1
+	ADDWF	_wmr__v_lyapunov+61, 1, 1
 	MOVF	0xFF4, 0, 0
-	ADDWFC	_wmr__v_lyapunov+78, 1, 1
-	BTFSS	_wmr__v_lyapunov+32, 7, 1
+	ADDWFC	_wmr__v_lyapunov+62, 1, 1
+	BTFSS	_wmr__v_lyapunov+52, 7, 1
 	BRA	wmr__lyapunov_M38
 	MOVLW	0x60
-	SUBWF	_wmr__v_lyapunov+78, 1, 1
+	SUBWF	_wmr__v_lyapunov+62, 1, 1
 wmr__lyapunov_M38:
 ; t1 (cos): Q29, [-1, 1], err <= 2.04e-06
 	MOVFF	_wmr__v_lyapunov+39, _wmr__v_lyapunov+24
@@ -1252,10 +1232,6 @@ wmr__lyapunov_M38:
 	RRCF	_wmr__v_lyapunov+57, 1, 1
 	RRCF	_wmr__v_lyapunov+56, 1, 1
 	RRCF	_wmr__v_lyapunov+55, 1, 1
-	MOVFF	_wmr__v_lyapunov+55, _wmr__v_lyapunov+51
-	MOVFF	_wmr__v_lyapunov+56, _wmr__v_lyapunov+52
-	MOVFF	_wmr__v_lyapunov+57, _wmr__v_lyapunov+53
-	MOVFF	_wmr__v_lyapunov+58, _wmr__v_lyapunov+54
 	MOVLW	0x01
 	ADDWF	_wmr__v_lyapunov+35, 1, 1
 	CLRF	0xFE8, 0
@@ -1268,27 +1244,27 @@ wmr__lyapunov_M38:
 	RRCF	_wmr__v_lyapunov+36, 1, 1
 	RRCF	_wmr__v_lyapunov+35, 1, 1
 	MOVF	_wmr__v_lyapunov+35, 0, 1
-	SUBWF	_wmr__v_lyapunov+51, 1, 1
+	SUBWF	_wmr__v_lyapunov+55, 1, 1
 	MOVF	_wmr__v_lyapunov+36, 0, 1
-	SUBWFB	_wmr__v_lyapunov+52, 1, 1
+	SUBWFB	_wmr__v_lyapunov+56, 1, 1
 	MOVF	_wmr__v_lyapunov+37, 0, 1
-	SUBWFB	_wmr__v_lyapunov+53, 1, 1
+	SUBWFB	_wmr__v_lyapunov+57, 1, 1
 	MOVF	_wmr__v_lyapunov+38, 0, 1
-	SUBWFB	_wmr__v_lyapunov+54, 1, 1
+	SUBWFB	_wmr__v_lyapunov+58, 1, 1
 ; t3 (mul32x16): Q26, [-8.63965, 8.63965], err <= 1.82e-08
-	MOVF	_wmr__v_lyapunov+51, 0, 1
+	MOVF	_wmr__v_lyapunov+55, 0, 1
 	MULWF	_wmr__v_lyapunov+65, 1
 	MOVFF	0xFF3, _wmr__v_lyapunov+2
 	MOVFF	0xFF4, _wmr__v_lyapunov+3
-	MOVF	_wmr__v_lyapunov+52, 0, 1
+	MOVF	_wmr__v_lyapunov+56, 0, 1
 	MULWF	_wmr__v_lyapunov+66, 1
 	MOVFF	0xFF3, _wmr__v_lyapunov+4
 	MOVFF	0xFF4, _wmr__v_lyapunov+5
-	MOVF	_wmr__v_lyapunov+54, 0, 1
+	MOVF	_wmr__v_lyapunov+58, 0, 1
 	MULWF	_wmr__v_lyapunov+66, 1
 	MOVFF	0xFF3, _wmr__v_lyapunov+6
 	MOVFF	0xFF4, _wmr__v_lyapunov+7
-	MOVF	_wmr__v_lyapunov+51, 0, 1
+	MOVF	_wmr__v_lyapunov+55, 0, 1
 	MULWF	_wmr__v_lyapunov+66, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_lyapunov+3, 1, 1
@@ -1298,7 +1274,7 @@ wmr__lyapunov_M38:
 	ADDWFC	_wmr__v_lyapunov+5, 1, 1
 	ADDWFC	_wmr__v_lyapunov+6, 1, 1
 	ADDWFC	_wmr__v_lyapunov+7, 1, 1
-	MOVF	_wmr__v_lyapunov+52, 0, 1
+	MOVF	_wmr__v_lyapunov+56, 0, 1
 	MULWF	_wmr__v_lyapunov+65, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_lyapunov+3, 1, 1
@@ -1308,7 +1284,7 @@ wmr__lyapunov_M38:
 	ADDWFC	_wmr__v_lyapunov+5, 1, 1
 	ADDWFC	_wmr__v_lyapunov+6, 1, 1
 	ADDWFC	_wmr__v_lyapunov+7, 1, 1
-	MOVF	_wmr__v_lyapunov+53, 0, 1
+	MOVF	_wmr__v_lyapunov+57, 0, 1
 	MULWF	_wmr__v_lyapunov+65, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_lyapunov+4, 1, 1
@@ -1317,7 +1293,7 @@ wmr__lyapunov_M38:
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_lyapunov+6, 1, 1
 	ADDWFC	_wmr__v_lyapunov+7, 1, 1
-	MOVF	_wmr__v_lyapunov+53, 0, 1
+	MOVF	_wmr__v_lyapunov+57, 0, 1
 	MULWF	_wmr__v_lyapunov+66, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_lyapunov+5, 1, 1
@@ -1325,7 +1301,7 @@ wmr__lyapunov_M38:
 	ADDWFC	_wmr__v_lyapunov+6, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_lyapunov+7, 1, 1
-	MOVF	_wmr__v_lyapunov+54, 0, 1
+	MOVF	_wmr__v_lyapunov+58, 0, 1
 	MULWF	_wmr__v_lyapunov+65, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_lyapunov+5, 1, 1
@@ -1333,7 +1309,7 @@ wmr__lyapunov_M38:
 	ADDWFC	_wmr__v_lyapunov+6, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_lyapunov+7, 1, 1
-	BTFSS	_wmr__v_lyapunov+54, 7, 1
+	BTFSS	_wmr__v_lyapunov+58, 7, 1
 	BRA	wmr__lyapunov_M39
 	MOVF	_wmr__v_lyapunov+65, 0, 1
 	SUBWF	_wmr__v_lyapunov+6, 1, 1
@@ -1347,15 +1323,15 @@ wmr__lyapunov_M39:
 	ADDWFC	_wmr__v_lyapunov+5, 1, 1
 	ADDWFC	_wmr__v_lyapunov+6, 1, 1
 	ADDWFC	_wmr__v_lyapunov+7, 1, 1
-	RLCF	_wmr__v_lyapunov+3, 1, 1
-	RLCF	_wmr__v_lyapunov+4, 1, 1
-	RLCF	_wmr__v_lyapunov+5, 1, 1
-	RLCF	_wmr__v_lyapunov+6, 1, 1
-	RLCF	_wmr__v_lyapunov+7, 1, 1
-	MOVFF	_wmr__v_lyapunov+4, _wmr__v_lyapunov+43
-	MOVFF	_wmr__v_lyapunov+5, _wmr__v_lyapunov+44
-	MOVFF	_wmr__v_lyapunov+6, _wmr__v_lyapunov+45
-	MOVFF	_wmr__v_lyapunov+7, _wmr__v_lyapunov+46
+	RLCF	_wmr__v_lyapunov+3, 0, 1
+	RLCF	_wmr__v_lyapunov+4, 0, 1
+	MOVWF	_wmr__v_lyapunov+75, 1
+	RLCF	_wmr__v_lyapunov+5, 0, 1
+	MOVWF	_wmr__v_lyapunov+76, 1
+	RLCF	_wmr__v_lyapunov+6, 0, 1
+	MOVWF	_wmr__v_lyapunov+77, 1
+	RLCF	_wmr__v_lyapunov+7, 0, 1
+	MOVWF	_wmr__v_lyapunov+78, 1
 ; t5 (narrow): Q14, [-1, 1], err <= 3.26e-05
 	MOVLW	0x40
 	ADDWF	_wmr__v_lyapunov+48, 0, 1
@@ -1366,64 +1342,64 @@ wmr__lyapunov_M39:
 	MOVLW	0x00
 	ADDWFC	_wmr__v_lyapunov+50, 0, 1
 	MOVWF	_wmr__v_lyapunov+16, 1
-	RLCF	_wmr__v_lyapunov+14, 1, 1
-	RLCF	_wmr__v_lyapunov+15, 1, 1
-	RLCF	_wmr__v_lyapunov+16, 1, 1
-	MOVFF	_wmr__v_lyapunov+15, _wmr__v_lyapunov+63
-	MOVFF	_wmr__v_lyapunov+16, _wmr__v_lyapunov+64
+	RLCF	_wmr__v_lyapunov+14, 0, 1
+	RLCF	_wmr__v_lyapunov+15, 0, 1
+	MOVWF	_wmr__v_lyapunov+63, 1
+	RLCF	_wmr__v_lyapunov+16, 0, 1
+	MOVWF	_wmr__v_lyapunov+64, 1
 ; t6 (mul16): Q27, [-2, 2], err <= 0.000126
 	MOVF	_wmr__v_lyapunov+63, 0, 1
-	MULWF	_wmr__v_lyapunov+33, 1
-	MOVFF	0xFF3, _wmr__v_lyapunov+59
-	MOVFF	0xFF4, _wmr__v_lyapunov+60
+	MULWF	_wmr__v_lyapunov+53, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+43
+	MOVFF	0xFF4, _wmr__v_lyapunov+44
 	MOVF	_wmr__v_lyapunov+64, 0, 1
-	MULWF	_wmr__v_lyapunov+34, 1
-	MOVFF	0xFF3, _wmr__v_lyapunov+61
-	MOVFF	0xFF4, _wmr__v_lyapunov+62
+	MULWF	_wmr__v_lyapunov+54, 1
+	MOVFF	0xFF3, _wmr__v_lyapunov+45
+	MOVFF	0xFF4, _wmr__v_lyapunov+46
 	MOVF	_wmr__v_lyapunov+63, 0, 1
-	MULWF	_wmr__v_lyapunov+34, 1
+	MULWF	_wmr__v_lyapunov+54, 1
 	MOVF	0xFF3, 0, 0
-	ADDWF	_wmr__v_lyapunov+60, 1, 1
+	ADDWF	_wmr__v_lyapunov+44, 1, 1
 	MOVF	0xFF4, 0, 0
-	ADDWFC	_wmr__v_lyapunov+61, 1, 1
+	ADDWFC	_wmr__v_lyapunov+45, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_lyapunov+62, 1, 1
+	ADDWFC	_wmr__v_lyapunov+46, 1, 1
 	MOVF	_wmr__v_lyapunov+64, 0, 1
-	MULWF	_wmr__v_lyapunov+33, 1
+	MULWF	_wmr__v_lyapunov+53, 1
 	MOVF	0xFF3, 0, 0
-	ADDWF	_wmr__v_lyapunov+60, 1, 1
+	ADDWF	_wmr__v_lyapunov+44, 1, 1
 	MOVF	0xFF4, 0, 0
-	ADDWFC	_wmr__v_lyapunov+61, 1, 1
+	ADDWFC	_wmr__v_lyapunov+45, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_lyapunov+62, 1, 1
+	ADDWFC	_wmr__v_lyapunov+46, 1, 1
 	BTFSS	_wmr__v_lyapunov+64, 7, 1
 	BRA	wmr__lyapunov_M40
-	MOVF	_wmr__v_lyapunov+33, 0, 1
-	SUBWF	_wmr__v_lyapunov+61, 1, 1
-	MOVF	_wmr__v_lyapunov+34, 0, 1
-	SUBWFB	_wmr__v_lyapunov+62, 1, 1
+	MOVF	_wmr__v_lyapunov+53, 0, 1
+	SUBWF	_wmr__v_lyapunov+45, 1, 1
+	MOVF	_wmr__v_lyapunov+54, 0, 1
+	SUBWFB	_wmr__v_lyapunov+46, 1, 1
 wmr__lyapunov_M40:
-	BTFSS	_wmr__v_lyapunov+34, 7, 1
+	BTFSS	_wmr__v_lyapunov+54, 7, 1
 	BRA	wmr__lyapunov_M41
 	MOVF	_wmr__v_lyapunov+63, 0, 1
-	SUBWF	_wmr__v_lyapunov+61, 1, 1
+	SUBWF	_wmr__v_lyapunov+45, 1, 1
 	MOVF	_wmr__v_lyapunov+64, 0, 1
-	SUBWFB	_wmr__v_lyapunov+62, 1, 1
+	SUBWFB	_wmr__v_lyapunov+46, 1, 1
 wmr__lyapunov_M41:
 ; t7 (narrow): Q13, [-2, 2], err <= 0.000187
 	MOVLW	0x20
-	ADDWF	_wmr__v_lyapunov+60, 1, 1
+	ADDWF	_wmr__v_lyapunov+44, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_lyapunov+61, 1, 1
-	ADDWFC	_wmr__v_lyapunov+62, 1, 1
-	RLCF	_wmr__v_lyapunov+60, 1, 1
-	RLCF	_wmr__v_lyapunov+61, 1, 1
-	RLCF	_wmr__v_lyapunov+62, 1, 1
-	RLCF	_wmr__v_lyapunov+60, 1, 1
-	RLCF	_wmr__v_lyapunov+61, 1, 1
-	RLCF	_wmr__v_lyapunov+62, 1, 1
-	MOVFF	_wmr__v_lyapunov+61, _wmr__v_lyapunov+67
-	MOVFF	_wmr__v_lyapunov+62, _wmr__v_lyapunov+68
+	ADDWFC	_wmr__v_lyapunov+45, 1, 1
+	ADDWFC	_wmr__v_lyapunov+46, 1, 1
+	RLCF	_wmr__v_lyapunov+44, 1, 1
+	RLCF	_wmr__v_lyapunov+45, 1, 1
+	RLCF	_wmr__v_lyapunov+46, 1, 1
+	RLCF	_wmr__v_lyapunov+44, 0, 1
+	RLCF	_wmr__v_lyapunov+45, 0, 1
+	MOVWF	_wmr__v_lyapunov+67, 1
+	RLCF	_wmr__v_lyapunov+46, 0, 1
+	MOVWF	_wmr__v_lyapunov+68, 1
 ; t8 (mul16): Q28, [-1.19995, 1.19995], err <= 0.000112
 	MOVF	_wmr__v_lyapunov+67, 0, 1
 	MULWF	_wmr__v_lyapunov+71, 1
@@ -1457,10 +1433,6 @@ wmr__lyapunov_M41:
 	SUBWFB	_wmr__v_lyapunov+42, 1, 1
 wmr__lyapunov_M42:
 ; t9 (add): Q26, [-9.8396, 9.8396], err <= 0.000112
-	MOVFF	_wmr__v_lyapunov+43, _wmr__v_lyapunov+55
-	MOVFF	_wmr__v_lyapunov+44, _wmr__v_lyapunov+56
-	MOVFF	_wmr__v_lyapunov+45, _wmr__v_lyapunov+57
-	MOVFF	_wmr__v_lyapunov+46, _wmr__v_lyapunov+58
 	MOVLW	0x02
 	ADDWF	_wmr__v_lyapunov+39, 1, 1
 	CLRF	0xFE8, 0
@@ -1478,24 +1450,24 @@ wmr__lyapunov_M42:
 	RRCF	_wmr__v_lyapunov+40, 1, 1
 	RRCF	_wmr__v_lyapunov+39, 1, 1
 	MOVF	_wmr__v_lyapunov+39, 0, 1
-	SUBWF	_wmr__v_lyapunov+55, 1, 1
+	SUBWF	_wmr__v_lyapunov+75, 1, 1
 	MOVF	_wmr__v_lyapunov+40, 0, 1
-	SUBWFB	_wmr__v_lyapunov+56, 1, 1
+	SUBWFB	_wmr__v_lyapunov+76, 1, 1
 	MOVF	_wmr__v_lyapunov+41, 0, 1
-	SUBWFB	_wmr__v_lyapunov+57, 1, 1
+	SUBWFB	_wmr__v_lyapunov+77, 1, 1
 	MOVF	_wmr__v_lyapunov+42, 0, 1
-	SUBWFB	_wmr__v_lyapunov+58, 1, 1
+	SUBWFB	_wmr__v_lyapunov+78, 1, 1
 ; t30 (narrow): Q11, [-9.8396, 9.8396], err <= 0.000356
 	MOVLW	0x40
-	ADDWF	_wmr__v_lyapunov+56, 1, 1
+	ADDWF	_wmr__v_lyapunov+76, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_lyapunov+57, 1, 1
-	ADDWFC	_wmr__v_lyapunov+58, 1, 1
-	RLCF	_wmr__v_lyapunov+56, 1, 1
-	RLCF	_wmr__v_lyapunov+57, 1, 1
-	RLCF	_wmr__v_lyapunov+58, 1, 1
-	MOVFF	_wmr__v_lyapunov+57, _wmr__v_lyapunov+69
-	MOVFF	_wmr__v_lyapunov+58, _wmr__v_lyapunov+70
+	ADDWFC	_wmr__v_lyapunov+77, 1, 1
+	ADDWFC	_wmr__v_lyapunov+78, 1, 1
+	RLCF	_wmr__v_lyapunov+76, 0, 1
+	RLCF	_wmr__v_lyapunov+77, 0, 1
+	MOVWF	_wmr__v_lyapunov+69, 1
+	RLCF	_wmr__v_lyapunov+78, 0, 1
+	MOVWF	_wmr__v_lyapunov+70, 1
 ; t31 (mul32x16): Q25, [-9.8396, 9.8396], err <= 0.000377
 	MOVF	_wmr__v_lyapunov+47, 0, 1
 	MULWF	_wmr__v_lyapunov+69, 1
@@ -1579,37 +1551,33 @@ wmr__lyapunov_M44:
 	ADDWFC	_wmr__v_lyapunov+5, 1, 1
 	ADDWFC	_wmr__v_lyapunov+6, 1, 1
 	ADDWFC	_wmr__v_lyapunov+7, 1, 1
-	RLCF	_wmr__v_lyapunov+3, 1, 1
-	RLCF	_wmr__v_lyapunov+4, 1, 1
-	RLCF	_wmr__v_lyapunov+5, 1, 1
-	RLCF	_wmr__v_lyapunov+6, 1, 1
-	RLCF	_wmr__v_lyapunov+7, 1, 1
-	MOVFF	_wmr__v_lyapunov+4, _wmr__v_lyapunov+35
-	MOVFF	_wmr__v_lyapunov+5, _wmr__v_lyapunov+36
-	MOVFF	_wmr__v_lyapunov+6, _wmr__v_lyapunov+37
-	MOVFF	_wmr__v_lyapunov+7, _wmr__v_lyapunov+38
+	RLCF	_wmr__v_lyapunov+3, 0, 1
+	RLCF	_wmr__v_lyapunov+4, 0, 1
+	MOVWF	_wmr__v_lyapunov+35, 1
+	RLCF	_wmr__v_lyapunov+5, 0, 1
+	MOVWF	_wmr__v_lyapunov+36, 1
+	RLCF	_wmr__v_lyapunov+6, 0, 1
+	MOVWF	_wmr__v_lyapunov+37, 1
+	RLCF	_wmr__v_lyapunov+7, 0, 1
+	MOVWF	_wmr__v_lyapunov+38, 1
 ; t32 (add): Q26, [-9.8396, 9.8396], err <= 0.000377
 	BCF	0xFD8, 0, 0
 	RLCF	_wmr__v_lyapunov+35, 1, 1
 	RLCF	_wmr__v_lyapunov+36, 1, 1
 	RLCF	_wmr__v_lyapunov+37, 1, 1
 	RLCF	_wmr__v_lyapunov+38, 1, 1
-	MOVFF	_wmr__v_lyapunov+35, _wmr__v_lyapunov+51
-	MOVFF	_wmr__v_lyapunov+36, _wmr__v_lyapunov+52
-	MOVFF	_wmr__v_lyapunov+37, _wmr__v_lyapunov+53
-	MOVFF	_wmr__v_lyapunov+38, _wmr__v_lyapunov+54
 ; t33 (mul32x16): Q22, [-98.396, 98.396], err <= 0.00377
 	CLRF	_wmr__v_lyapunov+2, 1
 	CLRF	_wmr__v_lyapunov+7, 1
-	MOVF	_wmr__v_lyapunov+51, 0, 1
+	MOVF	_wmr__v_lyapunov+35, 0, 1
 	MULLW	0x50
 	MOVFF	0xFF3, _wmr__v_lyapunov+3
 	MOVFF	0xFF4, _wmr__v_lyapunov+4
-	MOVF	_wmr__v_lyapunov+53, 0, 1
+	MOVF	_wmr__v_lyapunov+37, 0, 1
 	MULLW	0x50
 	MOVFF	0xFF3, _wmr__v_lyapunov+5
 	MOVFF	0xFF4, _wmr__v_lyapunov+6
-	MOVF	_wmr__v_lyapunov+52, 0, 1
+	MOVF	_wmr__v_lyapunov+36, 0, 1
 	MULLW	0x50
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_lyapunov+4, 1, 1
@@ -1618,13 +1586,13 @@ wmr__lyapunov_M44:
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_lyapunov+6, 1, 1
 	ADDWFC	_wmr__v_lyapunov+7, 1, 1
-	MOVF	_wmr__v_lyapunov+54, 0, 1
+	MOVF	_wmr__v_lyapunov+38, 0, 1
 	MULLW	0x50
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_lyapunov+6, 1, 1
 	MOVF	0xFF4, 0, 0
 	ADDWFC	_wmr__v_lyapunov+7, 1, 1
-	BTFSS	_wmr__v_lyapunov+54, 7, 1
+	BTFSS	_wmr__v_lyapunov+38, 7, 1
 	BRA	wmr__lyapunov_M45
 	MOVLW	0x50
 	SUBWF	_wmr__v_lyapunov+7, 1, 1
@@ -1636,39 +1604,39 @@ wmr__lyapunov_M45:
 	ADDWFC	_wmr__v_lyapunov+5, 1, 1
 	ADDWFC	_wmr__v_lyapunov+6, 1, 1
 	ADDWFC	_wmr__v_lyapunov+7, 1, 1
-	RLCF	_wmr__v_lyapunov+3, 1, 1
-	RLCF	_wmr__v_lyapunov+4, 1, 1
-	RLCF	_wmr__v_lyapunov+5, 1, 1
-	RLCF	_wmr__v_lyapunov+6, 1, 1
-	RLCF	_wmr__v_lyapunov+7, 1, 1
-	MOVFF	_wmr__v_lyapunov+4, _wmr__v_lyapunov+59
-	MOVFF	_wmr__v_lyapunov+5, _wmr__v_lyapunov+60
-	MOVFF	_wmr__v_lyapunov+6, _wmr__v_lyapunov+61
-	MOVFF	_wmr__v_lyapunov+7, _wmr__v_lyapunov+62
+	RLCF	_wmr__v_lyapunov+3, 0, 1
+	RLCF	_wmr__v_lyapunov+4, 0, 1
+	MOVWF	_wmr__v_lyapunov+55, 1
+	RLCF	_wmr__v_lyapunov+5, 0, 1
+	MOVWF	_wmr__v_lyapunov+56, 1
+	RLCF	_wmr__v_lyapunov+6, 0, 1
+	MOVWF	_wmr__v_lyapunov+57, 1
+	RLCF	_wmr__v_lyapunov+7, 0, 1
+	MOVWF	_wmr__v_lyapunov+58, 1
 ; t34 (add): Q22, [-245.466, 245.466], err <= 0.01
-	MOVFF	_wmr__v_lyapunov+59, _wmr__v_lyapunov+43
-	MOVFF	_wmr__v_lyapunov+60, _wmr__v_lyapunov+44
-	MOVFF	_wmr__v_lyapunov+61, _wmr__v_lyapunov+45
-	MOVFF	_wmr__v_lyapunov+62, _wmr__v_lyapunov+46
-	MOVF	_wmr__v_lyapunov+79, 0, 1
+	MOVFF	_wmr__v_lyapunov+55, _wmr__v_lyapunov+43
+	MOVFF	_wmr__v_lyapunov+56, _wmr__v_lyapunov+44
+	MOVFF	_wmr__v_lyapunov+57, _wmr__v_lyapunov+45
+	MOVFF	_wmr__v_lyapunov+58, _wmr__v_lyapunov+46
+	MOVF	_wmr__v_lyapunov+31, 0, 1
 	SUBWF	_wmr__v_lyapunov+43, 1, 1
-	MOVF	_wmr__v_lyapunov+80, 0, 1
+	MOVF	_wmr__v_lyapunov+32, 0, 1
 	SUBWFB	_wmr__v_lyapunov+44, 1, 1
-	MOVF	_wmr__v_lyapunov+81, 0, 1
+	MOVF	_wmr__v_lyapunov+33, 0, 1
 	SUBWFB	_wmr__v_lyapunov+45, 1, 1
-	MOVF	_wmr__v_lyapunov+82, 0, 1
+	MOVF	_wmr__v_lyapunov+34, 0, 1
 	SUBWFB	_wmr__v_lyapunov+46, 1, 1
 	MOVLW	0x01
-	ADDWF	_wmr__v_lyapunov+75, 0, 1
+	ADDWF	_wmr__v_lyapunov+59, 0, 1
 	MOVWF	_wmr__v_lyapunov+13, 1
 	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+76, 0, 1
+	ADDWFC	_wmr__v_lyapunov+60, 0, 1
 	MOVWF	_wmr__v_lyapunov+14, 1
 	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+77, 0, 1
+	ADDWFC	_wmr__v_lyapunov+61, 0, 1
 	MOVWF	_wmr__v_lyapunov+15, 1
 	MOVLW	0x00
-	ADDWFC	_wmr__v_lyapunov+78, 0, 1
+	ADDWFC	_wmr__v_lyapunov+62, 0, 1
 	MOVWF	_wmr__v_lyapunov+16, 1
 	RLCF	_wmr__v_lyapunov+16, 0, 1
 	RRCF	_wmr__v_lyapunov+16, 1, 1
@@ -1688,37 +1656,33 @@ wmr__lyapunov_M45:
 	MOVF	_wmr__v_lyapunov+42, 0, 1
 	SUBWFB	_wmr__v_lyapunov+46, 1, 1
 ; t35 (add): Q22, [-245.466, 245.466], err <= 0.01
-	MOVFF	_wmr__v_lyapunov+39, _wmr__v_lyapunov+55
-	MOVFF	_wmr__v_lyapunov+40, _wmr__v_lyapunov+56
-	MOVFF	_wmr__v_lyapunov+41, _wmr__v_lyapunov+57
-	MOVFF	_wmr__v_lyapunov+42, _wmr__v_lyapunov+58
-	MOVF	_wmr__v_lyapunov+79, 0, 1
-	SUBWF	_wmr__v_lyapunov+55, 1, 1
-	MOVF	_wmr__v_lyapunov+80, 0, 1
-	SUBWFB	_wmr__v_lyapunov+56, 1, 1
-	MOVF	_wmr__v_lyapunov+81, 0, 1
-	SUBWFB	_wmr__v_lyapunov+57, 1, 1
-	MOVF	_wmr__v_lyapunov+82, 0, 1
-	SUBWFB	_wmr__v_lyapunov+58, 1, 1
-	MOVF	_wmr__v_lyapunov+59, 0, 1
+	MOVF	_wmr__v_lyapunov+39, 0, 1
 	ADDWF	_wmr__v_lyapunov+55, 1, 1
-	MOVF	_wmr__v_lyapunov+60, 0, 1
+	MOVF	_wmr__v_lyapunov+40, 0, 1
 	ADDWFC	_wmr__v_lyapunov+56, 1, 1
-	MOVF	_wmr__v_lyapunov+61, 0, 1
+	MOVF	_wmr__v_lyapunov+41, 0, 1
 	ADDWFC	_wmr__v_lyapunov+57, 1, 1
-	MOVF	_wmr__v_lyapunov+62, 0, 1
+	MOVF	_wmr__v_lyapunov+42, 0, 1
 	ADDWFC	_wmr__v_lyapunov+58, 1, 1
+	MOVF	_wmr__v_lyapunov+31, 0, 1
+	SUBWF	_wmr__v_lyapunov+55, 1, 1
+	MOVF	_wmr__v_lyapunov+32, 0, 1
+	SUBWFB	_wmr__v_lyapunov+56, 1, 1
+	MOVF	_wmr__v_lyapunov+33, 0, 1
+	SUBWFB	_wmr__v_lyapunov+57, 1, 1
+	MOVF	_wmr__v_lyapunov+34, 0, 1
+	SUBWFB	_wmr__v_lyapunov+58, 1, 1
 ; tau[0] (store): Q7, err <= 0.0139
 	MOVLW	0x40
 	ADDWF	_wmr__v_lyapunov+44, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_lyapunov+45, 1, 1
 	ADDWFC	_wmr__v_lyapunov+46, 1, 1
-	RLCF	_wmr__v_lyapunov+44, 1, 1
-	RLCF	_wmr__v_lyapunov+45, 1, 1
-	RLCF	_wmr__v_lyapunov+46, 1, 1
-	MOVFF	_wmr__v_lyapunov+45, _wmr__v_lyapunov+2
-	MOVFF	_wmr__v_lyapunov+46, _wmr__v_lyapunov+3
+	RLCF	_wmr__v_lyapunov+44, 0, 1
+	RLCF	_wmr__v_lyapunov+45, 0, 1
+	MOVWF	_wmr__v_lyapunov+2, 1
+	RLCF	_wmr__v_lyapunov+46, 0, 1
+	MOVWF	_wmr__v_lyapunov+3, 1
 	MOVF	_wmr__v_lyapunov+3, 0, 1
 	ADDLW	0x01
 	ADDLW	0xFD
@@ -1758,11 +1722,11 @@ wmr__lyapunov_M46:
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_lyapunov+57, 1, 1
 	ADDWFC	_wmr__v_lyapunov+58, 1, 1
-	RLCF	_wmr__v_lyapunov+56, 1, 1
-	RLCF	_wmr__v_lyapunov+57, 1, 1
-	RLCF	_wmr__v_lyapunov+58, 1, 1
-	MOVFF	_wmr__v_lyapunov+57, _wmr__v_lyapunov+2
-	MOVFF	_wmr__v_lyapunov+58, _wmr__v_lyapunov+3
+	RLCF	_wmr__v_lyapunov+56, 0, 1
+	RLCF	_wmr__v_lyapunov+57, 0, 1
+	MOVWF	_wmr__v_lyapunov+2, 1
+	RLCF	_wmr__v_lyapunov+58, 0, 1
+	MOVWF	_wmr__v_lyapunov+3, 1
 	MOVF	_wmr__v_lyapunov+3, 0, 1
 	ADDLW	0x01
 	ADDLW	0xFD
@@ -2027,8 +1991,8 @@ wmr__lyapunov_M55:
 }
 #pragma restore
 
-/* computed_torque: 66 IR ops: 12 add, 1 cos, 15 load, 15 mul16, 9 mul32x16, 11 narrow, 1 sin, 2 store; 3046 lines of assembly */
-int16_t wmr__v_computed_torque[54];
+/* computed_torque: 66 IR ops: 12 add, 1 cos, 15 load, 15 mul16, 9 mul32x16, 11 narrow, 1 sin, 2 store; 3014 lines of assembly */
+int16_t wmr__v_computed_torque[52];
 #pragma save
 #pragma disable_warning 85
 void wmr_computed_torque(WMR_DATA const int32_t x[5], WMR_DATA const int32_t p_d[2], WMR_DATA const int16_t p_d_dot[2], WMR_DATA const int16_t p_d_ddot[2], WMR_DATA const int16_t Kp[2], WMR_DATA const int16_t Kd[2], WMR_DATA int16_t tau[2]) __naked
@@ -2634,11 +2598,11 @@ wmr__computed_torque_M29:
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_computed_torque+49, 1, 1
 	ADDWFC	_wmr__v_computed_torque+50, 1, 1
-	RLCF	_wmr__v_computed_torque+48, 1, 1
-	RLCF	_wmr__v_computed_torque+49, 1, 1
-	RLCF	_wmr__v_computed_torque+50, 1, 1
-	MOVFF	_wmr__v_computed_torque+49, _wmr__v_computed_torque+75
-	MOVFF	_wmr__v_computed_torque+50, _wmr__v_computed_torque+76
+	RLCF	_wmr__v_computed_torque+48, 0, 1
+	RLCF	_wmr__v_computed_torque+49, 0, 1
+	MOVWF	_wmr__v_computed_torque+75, 1
+	RLCF	_wmr__v_computed_torque+50, 0, 1
+	MOVWF	_wmr__v_computed_torque+76, 1
 ; t37 (mul16): Q30, [-0.533333, 0.533333], err <= 1.35e-05
 	MOVF	_wmr__v_computed_torque+75, 0, 1
 	MULLW	0x3A
@@ -2691,22 +2655,22 @@ wmr__computed_torque_M31:
 	MOVLW	0x00
 	ADDWFC	_wmr__v_computed_torque+80, 0, 1
 	MOVWF	_wmr__v_computed_torque+16, 1
-	RLCF	_wmr__v_computed_torque+14, 1, 1
-	RLCF	_wmr__v_computed_torque+15, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 1, 1
-	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+81
-	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+82
+	RLCF	_wmr__v_computed_torque+14, 0, 1
+	RLCF	_wmr__v_computed_torque+15, 0, 1
+	MOVWF	_wmr__v_computed_torque+81, 1
+	RLCF	_wmr__v_computed_torque+16, 0, 1
+	MOVWF	_wmr__v_computed_torque+82, 1
 ; t3 (narrow): Q13, [-2, 2], err <= 6.1e-05
 	MOVLW	0x40
 	ADDWF	_wmr__v_computed_torque+44, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_computed_torque+45, 1, 1
 	ADDWFC	_wmr__v_computed_torque+46, 1, 1
-	RLCF	_wmr__v_computed_torque+44, 1, 1
-	RLCF	_wmr__v_computed_torque+45, 1, 1
-	RLCF	_wmr__v_computed_torque+46, 1, 1
-	MOVFF	_wmr__v_computed_torque+45, _wmr__v_computed_torque+83
-	MOVFF	_wmr__v_computed_torque+46, _wmr__v_computed_torque+84
+	RLCF	_wmr__v_computed_torque+44, 0, 1
+	RLCF	_wmr__v_computed_torque+45, 0, 1
+	MOVWF	_wmr__v_computed_torque+83, 1
+	RLCF	_wmr__v_computed_torque+46, 0, 1
+	MOVWF	_wmr__v_computed_torque+84, 1
 ; t10 (mul16): Q27, [-2, 2], err <= 0.000126
 	MOVF	_wmr__v_computed_torque+81, 0, 1
 	MULWF	_wmr__v_computed_torque+83, 1
@@ -2759,11 +2723,11 @@ wmr__computed_torque_M33:
 	RLCF	_wmr__v_computed_torque+14, 1, 1
 	RLCF	_wmr__v_computed_torque+15, 1, 1
 	RLCF	_wmr__v_computed_torque+16, 1, 1
-	RLCF	_wmr__v_computed_torque+14, 1, 1
-	RLCF	_wmr__v_computed_torque+15, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 1, 1
-	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+85
-	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+86
+	RLCF	_wmr__v_computed_torque+14, 0, 1
+	RLCF	_wmr__v_computed_torque+15, 0, 1
+	MOVWF	_wmr__v_computed_torque+85, 1
+	RLCF	_wmr__v_computed_torque+16, 0, 1
+	MOVWF	_wmr__v_computed_torque+86, 1
 ; t28 (mul16): Q24, [-20, 20], err <= 0.00236
 	MOVF	_wmr__v_computed_torque+85, 0, 1
 	MULWF	_wmr__v_computed_torque+75, 1
@@ -2831,11 +2795,11 @@ wmr__computed_torque_M35:
 	MOVLW	0x00
 	ADDWFC	_wmr__v_computed_torque+94, 0, 1
 	MOVWF	_wmr__v_computed_torque+16, 1
-	RLCF	_wmr__v_computed_torque+14, 1, 1
-	RLCF	_wmr__v_computed_torque+15, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 1, 1
-	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+85
-	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+86
+	RLCF	_wmr__v_computed_torque+14, 0, 1
+	RLCF	_wmr__v_computed_torque+15, 0, 1
+	MOVWF	_wmr__v_computed_torque+85, 1
+	RLCF	_wmr__v_computed_torque+16, 0, 1
+	MOVWF	_wmr__v_computed_torque+86, 1
 ; t5 (mul16): Q27, [-2, 2], err <= 0.000126
 	MOVF	_wmr__v_computed_torque+85, 0, 1
 	MULWF	_wmr__v_computed_torque+83, 1
@@ -2972,11 +2936,11 @@ wmr__computed_torque_M39:
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_computed_torque+101, 1, 1
 	ADDWFC	_wmr__v_computed_torque+102, 1, 1
-	RLCF	_wmr__v_computed_torque+100, 1, 1
-	RLCF	_wmr__v_computed_torque+101, 1, 1
-	RLCF	_wmr__v_computed_torque+102, 1, 1
-	MOVFF	_wmr__v_computed_torque+101, _wmr__v_computed_torque+61
-	MOVFF	_wmr__v_computed_torque+102, _wmr__v_computed_torque+62
+	RLCF	_wmr__v_computed_torque+100, 0, 1
+	RLCF	_wmr__v_computed_torque+101, 0, 1
+	MOVWF	_wmr__v_computed_torque+61, 1
+	RLCF	_wmr__v_computed_torque+102, 0, 1
+	MOVWF	_wmr__v_computed_torque+62, 1
 ; t32 (mul16): Q23, [-52, 52], err <= 0.00313
 	MOVF	_wmr__v_computed_torque+61, 0, 1
 	MULWF	_wmr__v_computed_torque+73, 1
@@ -3077,10 +3041,6 @@ wmr__computed_torque_M40:
 	RRCF	_wmr__v_computed_torque+101, 1, 1
 	RRCF	_wmr__v_computed_torque+100, 1, 1
 	RRCF	_wmr__v_computed_torque+99, 1, 1
-	MOVFF	_wmr__v_computed_torque+99, _wmr__v_computed_torque+103
-	MOVFF	_wmr__v_computed_torque+100, _wmr__v_computed_torque+104
-	MOVFF	_wmr__v_computed_torque+101, _wmr__v_computed_torque+105
-	MOVFF	_wmr__v_computed_torque+102, _wmr__v_computed_torque+106
 	MOVLW	0x01
 	ADDWF	_wmr__v_computed_torque+55, 1, 1
 	CLRF	0xFE8, 0
@@ -3093,13 +3053,13 @@ wmr__computed_torque_M40:
 	RRCF	_wmr__v_computed_torque+56, 1, 1
 	RRCF	_wmr__v_computed_torque+55, 1, 1
 	MOVF	_wmr__v_computed_torque+55, 0, 1
-	ADDWF	_wmr__v_computed_torque+103, 1, 1
+	ADDWF	_wmr__v_computed_torque+99, 1, 1
 	MOVF	_wmr__v_computed_torque+56, 0, 1
-	ADDWFC	_wmr__v_computed_torque+104, 1, 1
+	ADDWFC	_wmr__v_computed_torque+100, 1, 1
 	MOVF	_wmr__v_computed_torque+57, 0, 1
-	ADDWFC	_wmr__v_computed_torque+105, 1, 1
+	ADDWFC	_wmr__v_computed_torque+101, 1, 1
 	MOVF	_wmr__v_computed_torque+58, 0, 1
-	ADDWFC	_wmr__v_computed_torque+106, 1, 1
+	ADDWFC	_wmr__v_computed_torque+102, 1, 1
 	MOVLW	0x01
 	ADDWF	_wmr__v_computed_torque+35, 1, 1
 	CLRF	0xFE8, 0
@@ -3112,27 +3072,27 @@ wmr__computed_torque_M40:
 	RRCF	_wmr__v_computed_torque+36, 1, 1
 	RRCF	_wmr__v_computed_torque+35, 1, 1
 	MOVF	_wmr__v_computed_torque+35, 0, 1
-	SUBWF	_wmr__v_computed_torque+103, 1, 1
+	SUBWF	_wmr__v_computed_torque+99, 1, 1
 	MOVF	_wmr__v_computed_torque+36, 0, 1
-	SUBWFB	_wmr__v_computed_torque+104, 1, 1
+	SUBWFB	_wmr__v_computed_torque+100, 1, 1
 	MOVF	_wmr__v_computed_torque+37, 0, 1
-	SUBWFB	_wmr__v_computed_torque+105, 1, 1
+	SUBWFB	_wmr__v_computed_torque+101, 1, 1
 	MOVF	_wmr__v_computed_torque+38, 0, 1
-	SUBWFB	_wmr__v_computed_torque+106, 1, 1
+	SUBWFB	_wmr__v_computed_torque+102, 1, 1
 ; t34 (mul32x16): Q22, [-97, 97], err <= 3.29e-05
-	MOVF	_wmr__v_computed_torque+103, 0, 1
+	MOVF	_wmr__v_computed_torque+99, 0, 1
 	MULWF	_wmr__v_computed_torque+69, 1
 	MOVFF	0xFF3, _wmr__v_computed_torque+2
 	MOVFF	0xFF4, _wmr__v_computed_torque+3
-	MOVF	_wmr__v_computed_torque+104, 0, 1
+	MOVF	_wmr__v_computed_torque+100, 0, 1
 	MULWF	_wmr__v_computed_torque+70, 1
 	MOVFF	0xFF3, _wmr__v_computed_torque+4
 	MOVFF	0xFF4, _wmr__v_computed_torque+5
-	MOVF	_wmr__v_computed_torque+106, 0, 1
+	MOVF	_wmr__v_computed_torque+102, 0, 1
 	MULWF	_wmr__v_computed_torque+70, 1
 	MOVFF	0xFF3, _wmr__v_computed_torque+6
 	MOVFF	0xFF4, _wmr__v_computed_torque+7
-	MOVF	_wmr__v_computed_torque+103, 0, 1
+	MOVF	_wmr__v_computed_torque+99, 0, 1
 	MULWF	_wmr__v_computed_torque+70, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_computed_torque+3, 1, 1
@@ -3142,7 +3102,7 @@ wmr__computed_torque_M40:
 	ADDWFC	_wmr__v_computed_torque+5, 1, 1
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	MOVF	_wmr__v_computed_torque+104, 0, 1
+	MOVF	_wmr__v_computed_torque+100, 0, 1
 	MULWF	_wmr__v_computed_torque+69, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_computed_torque+3, 1, 1
@@ -3152,7 +3112,7 @@ wmr__computed_torque_M40:
 	ADDWFC	_wmr__v_computed_torque+5, 1, 1
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	MOVF	_wmr__v_computed_torque+105, 0, 1
+	MOVF	_wmr__v_computed_torque+101, 0, 1
 	MULWF	_wmr__v_computed_torque+69, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_computed_torque+4, 1, 1
@@ -3161,7 +3121,7 @@ wmr__computed_torque_M40:
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	MOVF	_wmr__v_computed_torque+105, 0, 1
+	MOVF	_wmr__v_computed_torque+101, 0, 1
 	MULWF	_wmr__v_computed_torque+70, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_computed_torque+5, 1, 1
@@ -3169,7 +3129,7 @@ wmr__computed_torque_M40:
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	MOVF	_wmr__v_computed_torque+106, 0, 1
+	MOVF	_wmr__v_computed_torque+102, 0, 1
 	MULWF	_wmr__v_computed_torque+69, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_computed_torque+5, 1, 1
@@ -3177,7 +3137,7 @@ wmr__computed_torque_M40:
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	BTFSS	_wmr__v_computed_torque+106, 7, 1
+	BTFSS	_wmr__v_computed_torque+102, 7, 1
 	BRA	wmr__computed_torque_M41
 	MOVF	_wmr__v_computed_torque+69, 0, 1
 	SUBWF	_wmr__v_computed_torque+6, 1, 1
@@ -3191,123 +3151,108 @@ wmr__computed_torque_M41:
 	ADDWFC	_wmr__v_computed_torque+5, 1, 1
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	RLCF	_wmr__v_computed_torque+3, 1, 1
-	RLCF	_wmr__v_computed_torque+4, 1, 1
-	RLCF	_wmr__v_computed_torque+5, 1, 1
-	RLCF	_wmr__v_computed_torque+6, 1, 1
-	RLCF	_wmr__v_computed_torque+7, 1, 1
-	MOVFF	_wmr__v_computed_torque+4, _wmr__v_computed_torque+99
-	MOVFF	_wmr__v_computed_torque+5, _wmr__v_computed_torque+100
-	MOVFF	_wmr__v_computed_torque+6, _wmr__v_computed_torque+101
-	MOVFF	_wmr__v_computed_torque+7, _wmr__v_computed_torque+102
+	RLCF	_wmr__v_computed_torque+3, 0, 1
+	RLCF	_wmr__v_computed_torque+4, 0, 1
+	MOVWF	_wmr__v_computed_torque+55, 1
+	RLCF	_wmr__v_computed_torque+5, 0, 1
+	MOVWF	_wmr__v_computed_torque+56, 1
+	RLCF	_wmr__v_computed_torque+6, 0, 1
+	MOVWF	_wmr__v_computed_torque+57, 1
+	RLCF	_wmr__v_computed_torque+7, 0, 1
+	MOVWF	_wmr__v_computed_torque+58, 1
 ; t7 (mul16): Q22, [0, 100], err <= 0.00488
 	MOVF	_wmr__v_computed_torque+75, 0, 1
 	MULWF	_wmr__v_computed_torque+75, 1
-	MOVFF	0xFF3, _wmr__v_computed_torque+55
-	MOVFF	0xFF4, _wmr__v_computed_torque+56
+	MOVFF	0xFF3, _wmr__v_computed_torque+35
+	MOVFF	0xFF4, _wmr__v_computed_torque+36
 	MOVF	_wmr__v_computed_torque+76, 0, 1
 	MULWF	_wmr__v_computed_torque+76, 1
-	MOVFF	0xFF3, _wmr__v_computed_torque+57
-	MOVFF	0xFF4, _wmr__v_computed_torque+58
+	MOVFF	0xFF3, _wmr__v_computed_torque+37
+	MOVFF	0xFF4, _wmr__v_computed_torque+38
 	MOVF	_wmr__v_computed_torque+75, 0, 1
 	MULWF	_wmr__v_computed_torque+76, 1
 	MOVF	0xFF3, 0, 0
-	ADDWF	_wmr__v_computed_torque+56, 1, 1
+	ADDWF	_wmr__v_computed_torque+36, 1, 1
 	MOVF	0xFF4, 0, 0
-	ADDWFC	_wmr__v_computed_torque+57, 1, 1
+	ADDWFC	_wmr__v_computed_torque+37, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_computed_torque+58, 1, 1
+	ADDWFC	_wmr__v_computed_torque+38, 1, 1
 	MOVF	_wmr__v_computed_torque+76, 0, 1
 	MULWF	_wmr__v_computed_torque+75, 1
 	MOVF	0xFF3, 0, 0
-	ADDWF	_wmr__v_computed_torque+56, 1, 1
+	ADDWF	_wmr__v_computed_torque+36, 1, 1
 	MOVF	0xFF4, 0, 0
-	ADDWFC	_wmr__v_computed_torque+57, 1, 1
+	ADDWFC	_wmr__v_computed_torque+37, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_computed_torque+58, 1, 1
+	ADDWFC	_wmr__v_computed_torque+38, 1, 1
 	BTFSS	_wmr__v_computed_torque+76, 7, 1
 	BRA	wmr__computed_torque_M42
 	MOVF	_wmr__v_computed_torque+75, 0, 1
-	SUBWF	_wmr__v_computed_torque+57, 1, 1
+	SUBWF	_wmr__v_computed_torque+37, 1, 1
 	MOVF	_wmr__v_computed_torque+76, 0, 1
-	SUBWFB	_wmr__v_computed_torque+58, 1, 1
+	SUBWFB	_wmr__v_computed_torque+38, 1, 1
 wmr__computed_torque_M42:
 	BTFSS	_wmr__v_computed_torque+76, 7, 1
 	BRA	wmr__computed_torque_M43
 	MOVF	_wmr__v_computed_torque+75, 0, 1
-	SUBWF	_wmr__v_computed_torque+57, 1, 1
+	SUBWF	_wmr__v_computed_torque+37, 1, 1
 	MOVF	_wmr__v_computed_torque+76, 0, 1
-	SUBWFB	_wmr__v_computed_torque+58, 1, 1
+	SUBWFB	_wmr__v_computed_torque+38, 1, 1
 wmr__computed_torque_M43:
 ; t14 (narrow): Q8, [0, 100], err <= 0.00684
 	MOVLW	0x20
-	ADDWF	_wmr__v_computed_torque+56, 1, 1
+	ADDWF	_wmr__v_computed_torque+36, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_computed_torque+57, 1, 1
-	ADDWFC	_wmr__v_computed_torque+58, 1, 1
-	RLCF	_wmr__v_computed_torque+56, 1, 1
-	RLCF	_wmr__v_computed_torque+57, 1, 1
-	RLCF	_wmr__v_computed_torque+58, 1, 1
-	RLCF	_wmr__v_computed_torque+56, 1, 1
-	RLCF	_wmr__v_computed_torque+57, 1, 1
-	RLCF	_wmr__v_computed_torque+58, 1, 1
-	MOVFF	_wmr__v_computed_torque+57, _wmr__v_computed_torque+61
-	MOVFF	_wmr__v_computed_torque+58, _wmr__v_computed_torque+62
+	ADDWFC	_wmr__v_computed_torque+37, 1, 1
+	ADDWFC	_wmr__v_computed_torque+38, 1, 1
+	RLCF	_wmr__v_computed_torque+36, 1, 1
+	RLCF	_wmr__v_computed_torque+37, 1, 1
+	RLCF	_wmr__v_computed_torque+38, 1, 1
+	RLCF	_wmr__v_computed_torque+36, 0, 1
+	RLCF	_wmr__v_computed_torque+37, 0, 1
+	MOVWF	_wmr__v_computed_torque+61, 1
+	RLCF	_wmr__v_computed_torque+38, 0, 1
+	MOVWF	_wmr__v_computed_torque+62, 1
 ; t35 (mul16): Q24, [-25, 25], err <= 0.00252
 	MOVF	_wmr__v_computed_torque+85, 0, 1
 	MULWF	_wmr__v_computed_torque+61, 1
-	MOVFF	0xFF3, _wmr__v_computed_torque+35
-	MOVFF	0xFF4, _wmr__v_computed_torque+36
+	MOVFF	0xFF3, _wmr__v_computed_torque+99
+	MOVFF	0xFF4, _wmr__v_computed_torque+100
 	MOVF	_wmr__v_computed_torque+86, 0, 1
 	MULWF	_wmr__v_computed_torque+62, 1
-	MOVFF	0xFF3, _wmr__v_computed_torque+37
-	MOVFF	0xFF4, _wmr__v_computed_torque+38
+	MOVFF	0xFF3, _wmr__v_computed_torque+101
+	MOVFF	0xFF4, _wmr__v_computed_torque+102
 	MOVF	_wmr__v_computed_torque+85, 0, 1
 	MULWF	_wmr__v_computed_torque+62, 1
 	MOVF	0xFF3, 0, 0
-	ADDWF	_wmr__v_computed_torque+36, 1, 1
+	ADDWF	_wmr__v_computed_torque+100, 1, 1
 	MOVF	0xFF4, 0, 0
-	ADDWFC	_wmr__v_computed_torque+37, 1, 1
+	ADDWFC	_wmr__v_computed_torque+101, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_computed_torque+38, 1, 1
+	ADDWFC	_wmr__v_computed_torque+102, 1, 1
 	MOVF	_wmr__v_computed_torque+86, 0, 1
 	MULWF	_wmr__v_computed_torque+61, 1
 	MOVF	0xFF3, 0, 0
-	ADDWF	_wmr__v_computed_torque+36, 1, 1
+	ADDWF	_wmr__v_computed_torque+100, 1, 1
 	MOVF	0xFF4, 0, 0
-	ADDWFC	_wmr__v_computed_torque+37, 1, 1
+	ADDWFC	_wmr__v_computed_torque+101, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_computed_torque+38, 1, 1
+	ADDWFC	_wmr__v_computed_torque+102, 1, 1
 	BTFSS	_wmr__v_computed_torque+86, 7, 1
 	BRA	wmr__computed_torque_M44
 	MOVF	_wmr__v_computed_torque+61, 0, 1
-	SUBWF	_wmr__v_computed_torque+37, 1, 1
+	SUBWF	_wmr__v_computed_torque+101, 1, 1
 	MOVF	_wmr__v_computed_torque+62, 0, 1
-	SUBWFB	_wmr__v_computed_torque+38, 1, 1
+	SUBWFB	_wmr__v_computed_torque+102, 1, 1
 wmr__computed_torque_M44:
 	BTFSS	_wmr__v_computed_torque+62, 7, 1
 	BRA	wmr__computed_torque_M45
 	MOVF	_wmr__v_computed_torque+85, 0, 1
-	SUBWF	_wmr__v_computed_torque+37, 1, 1
+	SUBWF	_wmr__v_computed_torque+101, 1, 1
 	MOVF	_wmr__v_computed_torque+86, 0, 1
-	SUBWFB	_wmr__v_computed_torque+38, 1, 1
+	SUBWFB	_wmr__v_computed_torque+102, 1, 1
 wmr__computed_torque_M45:
 ; t36 (add): Q22, [-197, 197], err <= 0.00804
-	CLRF	_wmr__v_computed_torque+13, 1
-	MOVFF	_wmr__v_computed_torque+65, _wmr__v_computed_torque+14
-	MOVFF	_wmr__v_computed_torque+66, _wmr__v_computed_torque+15
-	MOVLW	0x00
-	BTFSC	_wmr__v_computed_torque+66, 7, 1
-	MOVLW	0xFF
-	MOVWF	_wmr__v_computed_torque+16, 1
-	BCF	0xFD8, 0, 0
-	RLCF	_wmr__v_computed_torque+14, 1, 1
-	RLCF	_wmr__v_computed_torque+15, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 1, 1
-	MOVFF	_wmr__v_computed_torque+13, _wmr__v_computed_torque+103
-	MOVFF	_wmr__v_computed_torque+14, _wmr__v_computed_torque+104
-	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+105
-	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+106
 	MOVLW	0x02
 	ADDWF	_wmr__v_computed_torque+87, 1, 1
 	CLRF	0xFE8, 0
@@ -3324,14 +3269,25 @@ wmr__computed_torque_M45:
 	RRCF	_wmr__v_computed_torque+89, 1, 1
 	RRCF	_wmr__v_computed_torque+88, 1, 1
 	RRCF	_wmr__v_computed_torque+87, 1, 1
-	MOVF	_wmr__v_computed_torque+87, 0, 1
-	ADDWF	_wmr__v_computed_torque+103, 1, 1
-	MOVF	_wmr__v_computed_torque+88, 0, 1
-	ADDWFC	_wmr__v_computed_torque+104, 1, 1
-	MOVF	_wmr__v_computed_torque+89, 0, 1
-	ADDWFC	_wmr__v_computed_torque+105, 1, 1
-	MOVF	_wmr__v_computed_torque+90, 0, 1
-	ADDWFC	_wmr__v_computed_torque+106, 1, 1
+	CLRF	_wmr__v_computed_torque+13, 1
+	MOVFF	_wmr__v_computed_torque+65, _wmr__v_computed_torque+14
+	MOVFF	_wmr__v_computed_torque+66, _wmr__v_computed_torque+15
+	MOVLW	0x00
+	BTFSC	_wmr__v_computed_torque+66, 7, 1
+	MOVLW	0xFF
+	MOVWF	_wmr__v_computed_torque+16, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	MOVF	_wmr__v_computed_torque+13, 0, 1
+	ADDWF	_wmr__v_computed_torque+87, 1, 1
+	MOVF	_wmr__v_computed_torque+14, 0, 1
+	ADDWFC	_wmr__v_computed_torque+88, 1, 1
+	MOVF	_wmr__v_computed_torque+15, 0, 1
+	ADDWFC	_wmr__v_computed_torque+89, 1, 1
+	MOVF	_wmr__v_computed_torque+16, 0, 1
+	ADDWFC	_wmr__v_computed_torque+90, 1, 1
 	MOVLW	0x01
 	ADDWF	_wmr__v_computed_torque+95, 1, 1
 	CLRF	0xFE8, 0
@@ -3344,56 +3300,56 @@ wmr__computed_torque_M45:
 	RRCF	_wmr__v_computed_torque+96, 1, 1
 	RRCF	_wmr__v_computed_torque+95, 1, 1
 	MOVF	_wmr__v_computed_torque+95, 0, 1
-	ADDWF	_wmr__v_computed_torque+103, 1, 1
+	ADDWF	_wmr__v_computed_torque+87, 1, 1
 	MOVF	_wmr__v_computed_torque+96, 0, 1
-	ADDWFC	_wmr__v_computed_torque+104, 1, 1
+	ADDWFC	_wmr__v_computed_torque+88, 1, 1
 	MOVF	_wmr__v_computed_torque+97, 0, 1
-	ADDWFC	_wmr__v_computed_torque+105, 1, 1
+	ADDWFC	_wmr__v_computed_torque+89, 1, 1
 	MOVF	_wmr__v_computed_torque+98, 0, 1
-	ADDWFC	_wmr__v_computed_torque+106, 1, 1
-	MOVF	_wmr__v_computed_torque+99, 0, 1
-	ADDWF	_wmr__v_computed_torque+103, 1, 1
-	MOVF	_wmr__v_computed_torque+100, 0, 1
-	ADDWFC	_wmr__v_computed_torque+104, 1, 1
-	MOVF	_wmr__v_computed_torque+101, 0, 1
-	ADDWFC	_wmr__v_computed_torque+105, 1, 1
-	MOVF	_wmr__v_computed_torque+102, 0, 1
-	ADDWFC	_wmr__v_computed_torque+106, 1, 1
+	ADDWFC	_wmr__v_computed_torque+90, 1, 1
+	MOVF	_wmr__v_computed_torque+55, 0, 1
+	ADDWF	_wmr__v_computed_torque+87, 1, 1
+	MOVF	_wmr__v_computed_torque+56, 0, 1
+	ADDWFC	_wmr__v_computed_torque+88, 1, 1
+	MOVF	_wmr__v_computed_torque+57, 0, 1
+	ADDWFC	_wmr__v_computed_torque+89, 1, 1
+	MOVF	_wmr__v_computed_torque+58, 0, 1
+	ADDWFC	_wmr__v_computed_torque+90, 1, 1
 	MOVLW	0x02
-	ADDWF	_wmr__v_computed_torque+35, 1, 1
+	ADDWF	_wmr__v_computed_torque+99, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_computed_torque+36, 1, 1
-	ADDWFC	_wmr__v_computed_torque+37, 1, 1
-	ADDWFC	_wmr__v_computed_torque+38, 1, 1
-	RLCF	_wmr__v_computed_torque+38, 0, 1
-	RRCF	_wmr__v_computed_torque+38, 1, 1
-	RRCF	_wmr__v_computed_torque+37, 1, 1
-	RRCF	_wmr__v_computed_torque+36, 1, 1
-	RRCF	_wmr__v_computed_torque+35, 1, 1
-	RLCF	_wmr__v_computed_torque+38, 0, 1
-	RRCF	_wmr__v_computed_torque+38, 1, 1
-	RRCF	_wmr__v_computed_torque+37, 1, 1
-	RRCF	_wmr__v_computed_torque+36, 1, 1
-	RRCF	_wmr__v_computed_torque+35, 1, 1
-	MOVF	_wmr__v_computed_torque+35, 0, 1
-	SUBWF	_wmr__v_computed_torque+103, 1, 1
-	MOVF	_wmr__v_computed_torque+36, 0, 1
-	SUBWFB	_wmr__v_computed_torque+104, 1, 1
-	MOVF	_wmr__v_computed_torque+37, 0, 1
-	SUBWFB	_wmr__v_computed_torque+105, 1, 1
-	MOVF	_wmr__v_computed_torque+38, 0, 1
-	SUBWFB	_wmr__v_computed_torque+106, 1, 1
+	ADDWFC	_wmr__v_computed_torque+100, 1, 1
+	ADDWFC	_wmr__v_computed_torque+101, 1, 1
+	ADDWFC	_wmr__v_computed_torque+102, 1, 1
+	RLCF	_wmr__v_computed_torque+102, 0, 1
+	RRCF	_wmr__v_computed_torque+102, 1, 1
+	RRCF	_wmr__v_computed_torque+101, 1, 1
+	RRCF	_wmr__v_computed_torque+100, 1, 1
+	RRCF	_wmr__v_computed_torque+99, 1, 1
+	RLCF	_wmr__v_computed_torque+102, 0, 1
+	RRCF	_wmr__v_computed_torque+102, 1, 1
+	RRCF	_wmr__v_computed_torque+101, 1, 1
+	RRCF	_wmr__v_computed_torque+100, 1, 1
+	RRCF	_wmr__v_computed_torque+99, 1, 1
+	MOVF	_wmr__v_computed_torque+99, 0, 1
+	SUBWF	_wmr__v_computed_torque+87, 1, 1
+	MOVF	_wmr__v_computed_torque+100, 0, 1
+	SUBWFB	_wmr__v_computed_torque+88, 1, 1
+	MOVF	_wmr__v_computed_torque+101, 0, 1
+	SUBWFB	_wmr__v_computed_torque+89, 1, 1
+	MOVF	_wmr__v_computed_torque+102, 0, 1
+	SUBWFB	_wmr__v_computed_torque+90, 1, 1
 ; t38 (narrow): Q7, [-197, 197], err <= 0.0119
 	MOVLW	0x40
-	ADDWF	_wmr__v_computed_torque+104, 1, 1
+	ADDWF	_wmr__v_computed_torque+88, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_computed_torque+105, 1, 1
-	ADDWFC	_wmr__v_computed_torque+106, 1, 1
-	RLCF	_wmr__v_computed_torque+104, 1, 1
-	RLCF	_wmr__v_computed_torque+105, 1, 1
-	RLCF	_wmr__v_computed_torque+106, 1, 1
-	MOVFF	_wmr__v_computed_torque+105, _wmr__v_computed_torque+73
-	MOVFF	_wmr__v_computed_torque+106, _wmr__v_computed_torque+74
+	ADDWFC	_wmr__v_computed_torque+89, 1, 1
+	ADDWFC	_wmr__v_computed_torque+90, 1, 1
+	RLCF	_wmr__v_computed_torque+88, 0, 1
+	RLCF	_wmr__v_computed_torque+89, 0, 1
+	MOVWF	_wmr__v_computed_torque+73, 1
+	RLCF	_wmr__v_computed_torque+90, 0, 1
+	MOVWF	_wmr__v_computed_torque+74, 1
 ; t39 (mul32x16): Q21, [-197, 197], err <= 0.0123
 	MOVF	_wmr__v_computed_torque+77, 0, 1
 	MULWF	_wmr__v_computed_torque+73, 1
@@ -3477,15 +3433,15 @@ wmr__computed_torque_M47:
 	ADDWFC	_wmr__v_computed_torque+5, 1, 1
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	RLCF	_wmr__v_computed_torque+3, 1, 1
-	RLCF	_wmr__v_computed_torque+4, 1, 1
-	RLCF	_wmr__v_computed_torque+5, 1, 1
-	RLCF	_wmr__v_computed_torque+6, 1, 1
-	RLCF	_wmr__v_computed_torque+7, 1, 1
-	MOVFF	_wmr__v_computed_torque+4, _wmr__v_computed_torque+55
-	MOVFF	_wmr__v_computed_torque+5, _wmr__v_computed_torque+56
-	MOVFF	_wmr__v_computed_torque+6, _wmr__v_computed_torque+57
-	MOVFF	_wmr__v_computed_torque+7, _wmr__v_computed_torque+58
+	RLCF	_wmr__v_computed_torque+3, 0, 1
+	RLCF	_wmr__v_computed_torque+4, 0, 1
+	MOVWF	_wmr__v_computed_torque+35, 1
+	RLCF	_wmr__v_computed_torque+5, 0, 1
+	MOVWF	_wmr__v_computed_torque+36, 1
+	RLCF	_wmr__v_computed_torque+6, 0, 1
+	MOVWF	_wmr__v_computed_torque+37, 1
+	RLCF	_wmr__v_computed_torque+7, 0, 1
+	MOVWF	_wmr__v_computed_torque+38, 1
 ; t12 (narrow): Q13, [-2, 2], err <= 0.000187
 	MOVLW	0x20
 	ADDWF	_wmr__v_computed_torque+40, 1, 1
@@ -3495,88 +3451,88 @@ wmr__computed_torque_M47:
 	RLCF	_wmr__v_computed_torque+40, 1, 1
 	RLCF	_wmr__v_computed_torque+41, 1, 1
 	RLCF	_wmr__v_computed_torque+42, 1, 1
-	RLCF	_wmr__v_computed_torque+40, 1, 1
-	RLCF	_wmr__v_computed_torque+41, 1, 1
-	RLCF	_wmr__v_computed_torque+42, 1, 1
-	MOVFF	_wmr__v_computed_torque+41, _wmr__v_computed_torque+69
-	MOVFF	_wmr__v_computed_torque+42, _wmr__v_computed_torque+70
+	RLCF	_wmr__v_computed_torque+40, 0, 1
+	RLCF	_wmr__v_computed_torque+41, 0, 1
+	MOVWF	_wmr__v_computed_torque+69, 1
+	RLCF	_wmr__v_computed_torque+42, 0, 1
+	MOVWF	_wmr__v_computed_torque+70, 1
 ; t13 (mul16): Q24, [-20, 20], err <= 0.00236
 	MOVF	_wmr__v_computed_torque+69, 0, 1
 	MULWF	_wmr__v_computed_torque+75, 1
-	MOVFF	0xFF3, _wmr__v_computed_torque+87
-	MOVFF	0xFF4, _wmr__v_computed_torque+88
+	MOVFF	0xFF3, _wmr__v_computed_torque+95
+	MOVFF	0xFF4, _wmr__v_computed_torque+96
 	MOVF	_wmr__v_computed_torque+70, 0, 1
 	MULWF	_wmr__v_computed_torque+76, 1
-	MOVFF	0xFF3, _wmr__v_computed_torque+89
-	MOVFF	0xFF4, _wmr__v_computed_torque+90
+	MOVFF	0xFF3, _wmr__v_computed_torque+97
+	MOVFF	0xFF4, _wmr__v_computed_torque+98
 	MOVF	_wmr__v_computed_torque+69, 0, 1
 	MULWF	_wmr__v_computed_torque+76, 1
 	MOVF	0xFF3, 0, 0
-	ADDWF	_wmr__v_computed_torque+88, 1, 1
+	ADDWF	_wmr__v_computed_torque+96, 1, 1
 	MOVF	0xFF4, 0, 0
-	ADDWFC	_wmr__v_computed_torque+89, 1, 1
+	ADDWFC	_wmr__v_computed_torque+97, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_computed_torque+90, 1, 1
+	ADDWFC	_wmr__v_computed_torque+98, 1, 1
 	MOVF	_wmr__v_computed_torque+70, 0, 1
 	MULWF	_wmr__v_computed_torque+75, 1
 	MOVF	0xFF3, 0, 0
-	ADDWF	_wmr__v_computed_torque+88, 1, 1
+	ADDWF	_wmr__v_computed_torque+96, 1, 1
 	MOVF	0xFF4, 0, 0
-	ADDWFC	_wmr__v_computed_torque+89, 1, 1
+	ADDWFC	_wmr__v_computed_torque+97, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_computed_torque+90, 1, 1
+	ADDWFC	_wmr__v_computed_torque+98, 1, 1
 	BTFSS	_wmr__v_computed_torque+70, 7, 1
 	BRA	wmr__computed_torque_M48
 	MOVF	_wmr__v_computed_torque+75, 0, 1
-	SUBWF	_wmr__v_computed_torque+89, 1, 1
+	SUBWF	_wmr__v_computed_torque+97, 1, 1
 	MOVF	_wmr__v_computed_torque+76, 0, 1
-	SUBWFB	_wmr__v_computed_torque+90, 1, 1
+	SUBWFB	_wmr__v_computed_torque+98, 1, 1
 wmr__computed_torque_M48:
 	BTFSS	_wmr__v_computed_torque+76, 7, 1
 	BRA	wmr__computed_torque_M49
 	MOVF	_wmr__v_computed_torque+69, 0, 1
-	SUBWF	_wmr__v_computed_torque+89, 1, 1
+	SUBWF	_wmr__v_computed_torque+97, 1, 1
 	MOVF	_wmr__v_computed_torque+70, 0, 1
-	SUBWFB	_wmr__v_computed_torque+90, 1, 1
+	SUBWFB	_wmr__v_computed_torque+98, 1, 1
 wmr__computed_torque_M49:
 ; t15 (mul16): Q24, [-25, 25], err <= 0.00252
 	MOVF	_wmr__v_computed_torque+81, 0, 1
 	MULWF	_wmr__v_computed_torque+61, 1
-	MOVFF	0xFF3, _wmr__v_computed_torque+95
-	MOVFF	0xFF4, _wmr__v_computed_torque+96
+	MOVFF	0xFF3, _wmr__v_computed_torque+55
+	MOVFF	0xFF4, _wmr__v_computed_torque+56
 	MOVF	_wmr__v_computed_torque+82, 0, 1
 	MULWF	_wmr__v_computed_torque+62, 1
-	MOVFF	0xFF3, _wmr__v_computed_torque+97
-	MOVFF	0xFF4, _wmr__v_computed_torque+98
+	MOVFF	0xFF3, _wmr__v_computed_torque+57
+	MOVFF	0xFF4, _wmr__v_computed_torque+58
 	MOVF	_wmr__v_computed_torque+81, 0, 1
 	MULWF	_wmr__v_computed_torque+62, 1
 	MOVF	0xFF3, 0, 0
-	ADDWF	_wmr__v_computed_torque+96, 1, 1
+	ADDWF	_wmr__v_computed_torque+56, 1, 1
 	MOVF	0xFF4, 0, 0
-	ADDWFC	_wmr__v_computed_torque+97, 1, 1
+	ADDWFC	_wmr__v_computed_torque+57, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_computed_torque+98, 1, 1
+	ADDWFC	_wmr__v_computed_torque+58, 1, 1
 	MOVF	_wmr__v_computed_torque+82, 0, 1
 	MULWF	_wmr__v_computed_torque+61, 1
 	MOVF	0xFF3, 0, 0
-	ADDWF	_wmr__v_computed_torque+96, 1, 1
+	ADDWF	_wmr__v_computed_torque+56, 1, 1
 	MOVF	0xFF4, 0, 0
-	ADDWFC	_wmr__v_computed_torque+97, 1, 1
+	ADDWFC	_wmr__v_computed_torque+57, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_computed_torque+98, 1, 1
+	ADDWFC	_wmr__v_computed_torque+58, 1, 1
 	BTFSS	_wmr__v_computed_torque+82, 7, 1
 	BRA	wmr__computed_torque_M50
 	MOVF	_wmr__v_computed_torque+61, 0, 1
-	SUBWF	_wmr__v_computed_torque+97, 1, 1
+	SUBWF	_wmr__v_computed_torque+57, 1, 1
 	MOVF	_wmr__v_computed_torque+62, 0, 1
-	SUBWFB	_wmr__v_computed_torque+98, 1, 1
+	SUBWFB	_wmr__v_computed_torque+58, 1, 1
 wmr__computed_torque_M50:
 	BTFSS	_wmr__v_computed_torque+62, 7, 1
 	BRA	wmr__computed_torque_M51
 	MOVF	_wmr__v_computed_torque+81, 0, 1
-	SUBWF	_wmr__v_computed_torque+97, 1, 1
+	SUBWF	_wmr__v_computed_torque+57, 1, 1
 	MOVF	_wmr__v_computed_torque+82, 0, 1
-	SUBWFB	_wmr__v_computed_torque+98, 1, 1
+	SUBWFB	_wmr__v_computed_torque+58, 1, 1
 wmr__computed_torque_M51:
 ; t16 (mul16): Q27, [-2.5, 2.5], err <= 0.000142
 	MOVF	_wmr__v_computed_torque+85, 0, 1
@@ -3618,10 +3574,6 @@ wmr__computed_torque_M52:
 	SUBWFB	_wmr__v_computed_torque+102, 1, 1
 wmr__computed_torque_M53:
 ; t17 (add): Q27, [-6.5, 6.5], err <= 0.000269
-	MOVFF	_wmr__v_computed_torque+43, _wmr__v_computed_torque+35
-	MOVFF	_wmr__v_computed_torque+44, _wmr__v_computed_torque+36
-	MOVFF	_wmr__v_computed_torque+45, _wmr__v_computed_torque+37
-	MOVFF	_wmr__v_computed_torque+46, _wmr__v_computed_torque+38
 	CLRF	_wmr__v_computed_torque+13, 1
 	MOVFF	_wmr__v_computed_torque+59, _wmr__v_computed_torque+14
 	MOVFF	_wmr__v_computed_torque+60, _wmr__v_computed_torque+15
@@ -3654,63 +3606,63 @@ wmr__computed_torque_M53:
 	RLCF	_wmr__v_computed_torque+15, 1, 1
 	RLCF	_wmr__v_computed_torque+16, 1, 1
 	MOVF	_wmr__v_computed_torque+13, 0, 1
-	ADDWF	_wmr__v_computed_torque+35, 1, 1
+	ADDWF	_wmr__v_computed_torque+43, 1, 1
 	MOVF	_wmr__v_computed_torque+14, 0, 1
-	ADDWFC	_wmr__v_computed_torque+36, 1, 1
+	ADDWFC	_wmr__v_computed_torque+44, 1, 1
 	MOVF	_wmr__v_computed_torque+15, 0, 1
-	ADDWFC	_wmr__v_computed_torque+37, 1, 1
+	ADDWFC	_wmr__v_computed_torque+45, 1, 1
 	MOVF	_wmr__v_computed_torque+16, 0, 1
-	ADDWFC	_wmr__v_computed_torque+38, 1, 1
+	ADDWFC	_wmr__v_computed_torque+46, 1, 1
 	MOVF	_wmr__v_computed_torque+99, 0, 1
-	SUBWF	_wmr__v_computed_torque+35, 1, 1
+	SUBWF	_wmr__v_computed_torque+43, 1, 1
 	MOVF	_wmr__v_computed_torque+100, 0, 1
-	SUBWFB	_wmr__v_computed_torque+36, 1, 1
+	SUBWFB	_wmr__v_computed_torque+44, 1, 1
 	MOVF	_wmr__v_computed_torque+101, 0, 1
-	SUBWFB	_wmr__v_computed_torque+37, 1, 1
+	SUBWFB	_wmr__v_computed_torque+45, 1, 1
 	MOVF	_wmr__v_computed_torque+102, 0, 1
-	SUBWFB	_wmr__v_computed_torque+38, 1, 1
+	SUBWFB	_wmr__v_computed_torque+46, 1, 1
 ; t18 (narrow): Q12, [-6.5, 6.5], err <= 0.000391
 	MOVLW	0x40
-	ADDWF	_wmr__v_computed_torque+36, 1, 1
+	ADDWF	_wmr__v_computed_torque+44, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_computed_torque+37, 1, 1
-	ADDWFC	_wmr__v_computed_torque+38, 1, 1
-	RLCF	_wmr__v_computed_torque+36, 1, 1
-	RLCF	_wmr__v_computed_torque+37, 1, 1
-	RLCF	_wmr__v_computed_torque+38, 1, 1
-	MOVFF	_wmr__v_computed_torque+37, _wmr__v_computed_torque+65
-	MOVFF	_wmr__v_computed_torque+38, _wmr__v_computed_torque+66
+	ADDWFC	_wmr__v_computed_torque+45, 1, 1
+	ADDWFC	_wmr__v_computed_torque+46, 1, 1
+	RLCF	_wmr__v_computed_torque+44, 0, 1
+	RLCF	_wmr__v_computed_torque+45, 0, 1
+	MOVWF	_wmr__v_computed_torque+65, 1
+	RLCF	_wmr__v_computed_torque+46, 0, 1
+	MOVWF	_wmr__v_computed_torque+66, 1
 ; t19 (mul16): Q23, [-52, 52], err <= 0.00313
 	MOVF	_wmr__v_computed_torque+65, 0, 1
 	MULWF	_wmr__v_computed_torque+71, 1
-	MOVFF	0xFF3, _wmr__v_computed_torque+103
-	MOVFF	0xFF4, _wmr__v_computed_torque+104
+	MOVFF	0xFF3, _wmr__v_computed_torque+87
+	MOVFF	0xFF4, _wmr__v_computed_torque+88
 	MOVF	_wmr__v_computed_torque+66, 0, 1
 	MULWF	_wmr__v_computed_torque+72, 1
-	MOVFF	0xFF3, _wmr__v_computed_torque+105
-	MOVFF	0xFF4, _wmr__v_computed_torque+106
+	MOVFF	0xFF3, _wmr__v_computed_torque+89
+	MOVFF	0xFF4, _wmr__v_computed_torque+90
 	MOVF	_wmr__v_computed_torque+65, 0, 1
 	MULWF	_wmr__v_computed_torque+72, 1
 	MOVF	0xFF3, 0, 0
-	ADDWF	_wmr__v_computed_torque+104, 1, 1
+	ADDWF	_wmr__v_computed_torque+88, 1, 1
 	MOVF	0xFF4, 0, 0
-	ADDWFC	_wmr__v_computed_torque+105, 1, 1
+	ADDWFC	_wmr__v_computed_torque+89, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_computed_torque+106, 1, 1
+	ADDWFC	_wmr__v_computed_torque+90, 1, 1
 	MOVF	_wmr__v_computed_torque+66, 0, 1
 	MULWF	_wmr__v_computed_torque+71, 1
 	MOVF	0xFF3, 0, 0
-	ADDWF	_wmr__v_computed_torque+104, 1, 1
+	ADDWF	_wmr__v_computed_torque+88, 1, 1
 	MOVF	0xFF4, 0, 0
-	ADDWFC	_wmr__v_computed_torque+105, 1, 1
+	ADDWFC	_wmr__v_computed_torque+89, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_computed_torque+106, 1, 1
+	ADDWFC	_wmr__v_computed_torque+90, 1, 1
 	BTFSS	_wmr__v_computed_torque+66, 7, 1
 	BRA	wmr__computed_torque_M54
 	MOVF	_wmr__v_computed_torque+71, 0, 1
-	SUBWF	_wmr__v_computed_torque+105, 1, 1
+	SUBWF	_wmr__v_computed_torque+89, 1, 1
 	MOVF	_wmr__v_computed_torque+72, 0, 1
-	SUBWFB	_wmr__v_computed_torque+106, 1, 1
+	SUBWFB	_wmr__v_computed_torque+90, 1, 1
 wmr__computed_torque_M54:
 ; t9 (mul16): Q30, [-0.25, 0.25], err <= 8.14e-06
 	CLRF	_wmr__v_computed_torque+13, 1
@@ -3760,10 +3712,6 @@ wmr__computed_torque_M54:
 	RRCF	_wmr__v_computed_torque+53, 1, 1
 	RRCF	_wmr__v_computed_torque+52, 1, 1
 	RRCF	_wmr__v_computed_torque+51, 1, 1
-	MOVFF	_wmr__v_computed_torque+51, _wmr__v_computed_torque+43
-	MOVFF	_wmr__v_computed_torque+52, _wmr__v_computed_torque+44
-	MOVFF	_wmr__v_computed_torque+53, _wmr__v_computed_torque+45
-	MOVFF	_wmr__v_computed_torque+54, _wmr__v_computed_torque+46
 	MOVLW	0x10
 	ADDWF	_wmr__v_computed_torque+39, 1, 1
 	CLRF	0xFE8, 0
@@ -3796,13 +3744,13 @@ wmr__computed_torque_M54:
 	RRCF	_wmr__v_computed_torque+40, 1, 1
 	RRCF	_wmr__v_computed_torque+39, 1, 1
 	MOVF	_wmr__v_computed_torque+39, 0, 1
-	SUBWF	_wmr__v_computed_torque+43, 1, 1
+	SUBWF	_wmr__v_computed_torque+51, 1, 1
 	MOVF	_wmr__v_computed_torque+40, 0, 1
-	SUBWFB	_wmr__v_computed_torque+44, 1, 1
+	SUBWFB	_wmr__v_computed_torque+52, 1, 1
 	MOVF	_wmr__v_computed_torque+41, 0, 1
-	SUBWFB	_wmr__v_computed_torque+45, 1, 1
+	SUBWFB	_wmr__v_computed_torque+53, 1, 1
 	MOVF	_wmr__v_computed_torque+42, 0, 1
-	SUBWFB	_wmr__v_computed_torque+46, 1, 1
+	SUBWFB	_wmr__v_computed_torque+54, 1, 1
 	MOVLW	0x01
 	ADDWF	_wmr__v_computed_torque+31, 1, 1
 	CLRF	0xFE8, 0
@@ -3815,27 +3763,27 @@ wmr__computed_torque_M54:
 	RRCF	_wmr__v_computed_torque+32, 1, 1
 	RRCF	_wmr__v_computed_torque+31, 1, 1
 	MOVF	_wmr__v_computed_torque+31, 0, 1
-	SUBWF	_wmr__v_computed_torque+43, 1, 1
+	SUBWF	_wmr__v_computed_torque+51, 1, 1
 	MOVF	_wmr__v_computed_torque+32, 0, 1
-	SUBWFB	_wmr__v_computed_torque+44, 1, 1
+	SUBWFB	_wmr__v_computed_torque+52, 1, 1
 	MOVF	_wmr__v_computed_torque+33, 0, 1
-	SUBWFB	_wmr__v_computed_torque+45, 1, 1
+	SUBWFB	_wmr__v_computed_torque+53, 1, 1
 	MOVF	_wmr__v_computed_torque+34, 0, 1
-	SUBWFB	_wmr__v_computed_torque+46, 1, 1
+	SUBWFB	_wmr__v_computed_torque+54, 1, 1
 ; t21 (mul32x16): Q22, [-97, 97], err <= 3.29e-05
-	MOVF	_wmr__v_computed_torque+43, 0, 1
+	MOVF	_wmr__v_computed_torque+51, 0, 1
 	MULWF	_wmr__v_computed_torque+67, 1
 	MOVFF	0xFF3, _wmr__v_computed_torque+2
 	MOVFF	0xFF4, _wmr__v_computed_torque+3
-	MOVF	_wmr__v_computed_torque+44, 0, 1
+	MOVF	_wmr__v_computed_torque+52, 0, 1
 	MULWF	_wmr__v_computed_torque+68, 1
 	MOVFF	0xFF3, _wmr__v_computed_torque+4
 	MOVFF	0xFF4, _wmr__v_computed_torque+5
-	MOVF	_wmr__v_computed_torque+46, 0, 1
+	MOVF	_wmr__v_computed_torque+54, 0, 1
 	MULWF	_wmr__v_computed_torque+68, 1
 	MOVFF	0xFF3, _wmr__v_computed_torque+6
 	MOVFF	0xFF4, _wmr__v_computed_torque+7
-	MOVF	_wmr__v_computed_torque+43, 0, 1
+	MOVF	_wmr__v_computed_torque+51, 0, 1
 	MULWF	_wmr__v_computed_torque+68, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_computed_torque+3, 1, 1
@@ -3845,7 +3793,7 @@ wmr__computed_torque_M54:
 	ADDWFC	_wmr__v_computed_torque+5, 1, 1
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	MOVF	_wmr__v_computed_torque+44, 0, 1
+	MOVF	_wmr__v_computed_torque+52, 0, 1
 	MULWF	_wmr__v_computed_torque+67, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_computed_torque+3, 1, 1
@@ -3855,7 +3803,7 @@ wmr__computed_torque_M54:
 	ADDWFC	_wmr__v_computed_torque+5, 1, 1
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	MOVF	_wmr__v_computed_torque+45, 0, 1
+	MOVF	_wmr__v_computed_torque+53, 0, 1
 	MULWF	_wmr__v_computed_torque+67, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_computed_torque+4, 1, 1
@@ -3864,7 +3812,7 @@ wmr__computed_torque_M54:
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	MOVF	_wmr__v_computed_torque+45, 0, 1
+	MOVF	_wmr__v_computed_torque+53, 0, 1
 	MULWF	_wmr__v_computed_torque+68, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_computed_torque+5, 1, 1
@@ -3872,7 +3820,7 @@ wmr__computed_torque_M54:
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	MOVF	_wmr__v_computed_torque+46, 0, 1
+	MOVF	_wmr__v_computed_torque+54, 0, 1
 	MULWF	_wmr__v_computed_torque+67, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_computed_torque+5, 1, 1
@@ -3880,7 +3828,7 @@ wmr__computed_torque_M54:
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	BTFSS	_wmr__v_computed_torque+46, 7, 1
+	BTFSS	_wmr__v_computed_torque+54, 7, 1
 	BRA	wmr__computed_torque_M55
 	MOVF	_wmr__v_computed_torque+67, 0, 1
 	SUBWF	_wmr__v_computed_torque+6, 1, 1
@@ -3894,55 +3842,16 @@ wmr__computed_torque_M55:
 	ADDWFC	_wmr__v_computed_torque+5, 1, 1
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	RLCF	_wmr__v_computed_torque+3, 1, 1
-	RLCF	_wmr__v_computed_torque+4, 1, 1
-	RLCF	_wmr__v_computed_torque+5, 1, 1
-	RLCF	_wmr__v_computed_torque+6, 1, 1
-	RLCF	_wmr__v_computed_torque+7, 1, 1
-	MOVFF	_wmr__v_computed_torque+4, _wmr__v_computed_torque+99
-	MOVFF	_wmr__v_computed_torque+5, _wmr__v_computed_torque+100
-	MOVFF	_wmr__v_computed_torque+6, _wmr__v_computed_torque+101
-	MOVFF	_wmr__v_computed_torque+7, _wmr__v_computed_torque+102
+	RLCF	_wmr__v_computed_torque+3, 0, 1
+	RLCF	_wmr__v_computed_torque+4, 0, 1
+	MOVWF	_wmr__v_computed_torque+99, 1
+	RLCF	_wmr__v_computed_torque+5, 0, 1
+	MOVWF	_wmr__v_computed_torque+100, 1
+	RLCF	_wmr__v_computed_torque+6, 0, 1
+	MOVWF	_wmr__v_computed_torque+101, 1
+	RLCF	_wmr__v_computed_torque+7, 0, 1
+	MOVWF	_wmr__v_computed_torque+102, 1
 ; t22 (add): Q22, [-197, 197], err <= 0.00804
-	CLRF	_wmr__v_computed_torque+13, 1
-	MOVFF	_wmr__v_computed_torque+63, _wmr__v_computed_torque+14
-	MOVFF	_wmr__v_computed_torque+64, _wmr__v_computed_torque+15
-	MOVLW	0x00
-	BTFSC	_wmr__v_computed_torque+64, 7, 1
-	MOVLW	0xFF
-	MOVWF	_wmr__v_computed_torque+16, 1
-	BCF	0xFD8, 0, 0
-	RLCF	_wmr__v_computed_torque+14, 1, 1
-	RLCF	_wmr__v_computed_torque+15, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 1, 1
-	MOVFF	_wmr__v_computed_torque+13, _wmr__v_computed_torque+35
-	MOVFF	_wmr__v_computed_torque+14, _wmr__v_computed_torque+36
-	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+37
-	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+38
-	MOVLW	0x02
-	ADDWF	_wmr__v_computed_torque+87, 1, 1
-	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_computed_torque+88, 1, 1
-	ADDWFC	_wmr__v_computed_torque+89, 1, 1
-	ADDWFC	_wmr__v_computed_torque+90, 1, 1
-	RLCF	_wmr__v_computed_torque+90, 0, 1
-	RRCF	_wmr__v_computed_torque+90, 1, 1
-	RRCF	_wmr__v_computed_torque+89, 1, 1
-	RRCF	_wmr__v_computed_torque+88, 1, 1
-	RRCF	_wmr__v_computed_torque+87, 1, 1
-	RLCF	_wmr__v_computed_torque+90, 0, 1
-	RRCF	_wmr__v_computed_torque+90, 1, 1
-	RRCF	_wmr__v_computed_torque+89, 1, 1
-	RRCF	_wmr__v_computed_torque+88, 1, 1
-	RRCF	_wmr__v_computed_torque+87, 1, 1
-	MOVF	_wmr__v_computed_torque+87, 0, 1
-	ADDWF	_wmr__v_computed_torque+35, 1, 1
-	MOVF	_wmr__v_computed_torque+88, 0, 1
-	ADDWFC	_wmr__v_computed_torque+36, 1, 1
-	MOVF	_wmr__v_computed_torque+89, 0, 1
-	ADDWFC	_wmr__v_computed_torque+37, 1, 1
-	MOVF	_wmr__v_computed_torque+90, 0, 1
-	ADDWFC	_wmr__v_computed_torque+38, 1, 1
 	MOVLW	0x02
 	ADDWF	_wmr__v_computed_torque+95, 1, 1
 	CLRF	0xFE8, 0
@@ -3959,52 +3868,87 @@ wmr__computed_torque_M55:
 	RRCF	_wmr__v_computed_torque+97, 1, 1
 	RRCF	_wmr__v_computed_torque+96, 1, 1
 	RRCF	_wmr__v_computed_torque+95, 1, 1
-	MOVF	_wmr__v_computed_torque+95, 0, 1
-	ADDWF	_wmr__v_computed_torque+35, 1, 1
-	MOVF	_wmr__v_computed_torque+96, 0, 1
-	ADDWFC	_wmr__v_computed_torque+36, 1, 1
-	MOVF	_wmr__v_computed_torque+97, 0, 1
-	ADDWFC	_wmr__v_computed_torque+37, 1, 1
-	MOVF	_wmr__v_computed_torque+98, 0, 1
-	ADDWFC	_wmr__v_computed_torque+38, 1, 1
-	MOVLW	0x01
-	ADDWF	_wmr__v_computed_torque+103, 1, 1
+	CLRF	_wmr__v_computed_torque+13, 1
+	MOVFF	_wmr__v_computed_torque+63, _wmr__v_computed_torque+14
+	MOVFF	_wmr__v_computed_torque+64, _wmr__v_computed_torque+15
+	MOVLW	0x00
+	BTFSC	_wmr__v_computed_torque+64, 7, 1
+	MOVLW	0xFF
+	MOVWF	_wmr__v_computed_torque+16, 1
+	BCF	0xFD8, 0, 0
+	RLCF	_wmr__v_computed_torque+14, 1, 1
+	RLCF	_wmr__v_computed_torque+15, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 1, 1
+	MOVF	_wmr__v_computed_torque+13, 0, 1
+	ADDWF	_wmr__v_computed_torque+95, 1, 1
+	MOVF	_wmr__v_computed_torque+14, 0, 1
+	ADDWFC	_wmr__v_computed_torque+96, 1, 1
+	MOVF	_wmr__v_computed_torque+15, 0, 1
+	ADDWFC	_wmr__v_computed_torque+97, 1, 1
+	MOVF	_wmr__v_computed_torque+16, 0, 1
+	ADDWFC	_wmr__v_computed_torque+98, 1, 1
+	MOVLW	0x02
+	ADDWF	_wmr__v_computed_torque+55, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_computed_torque+104, 1, 1
-	ADDWFC	_wmr__v_computed_torque+105, 1, 1
-	ADDWFC	_wmr__v_computed_torque+106, 1, 1
-	RLCF	_wmr__v_computed_torque+106, 0, 1
-	RRCF	_wmr__v_computed_torque+106, 1, 1
-	RRCF	_wmr__v_computed_torque+105, 1, 1
-	RRCF	_wmr__v_computed_torque+104, 1, 1
-	RRCF	_wmr__v_computed_torque+103, 1, 1
-	MOVF	_wmr__v_computed_torque+103, 0, 1
-	ADDWF	_wmr__v_computed_torque+35, 1, 1
-	MOVF	_wmr__v_computed_torque+104, 0, 1
-	ADDWFC	_wmr__v_computed_torque+36, 1, 1
-	MOVF	_wmr__v_computed_torque+105, 0, 1
-	ADDWFC	_wmr__v_computed_torque+37, 1, 1
-	MOVF	_wmr__v_computed_torque+106, 0, 1
-	ADDWFC	_wmr__v_computed_torque+38, 1, 1
+	ADDWFC	_wmr__v_computed_torque+56, 1, 1
+	ADDWFC	_wmr__v_computed_torque+57, 1, 1
+	ADDWFC	_wmr__v_computed_torque+58, 1, 1
+	RLCF	_wmr__v_computed_torque+58, 0, 1
+	RRCF	_wmr__v_computed_torque+58, 1, 1
+	RRCF	_wmr__v_computed_torque+57, 1, 1
+	RRCF	_wmr__v_computed_torque+56, 1, 1
+	RRCF	_wmr__v_computed_torque+55, 1, 1
+	RLCF	_wmr__v_computed_torque+58, 0, 1
+	RRCF	_wmr__v_computed_torque+58, 1, 1
+	RRCF	_wmr__v_computed_torque+57, 1, 1
+	RRCF	_wmr__v_computed_torque+56, 1, 1
+	RRCF	_wmr__v_computed_torque+55, 1, 1
+	MOVF	_wmr__v_computed_torque+55, 0, 1
+	ADDWF	_wmr__v_computed_torque+95, 1, 1
+	MOVF	_wmr__v_computed_torque+56, 0, 1
+	ADDWFC	_wmr__v_computed_torque+96, 1, 1
+	MOVF	_wmr__v_computed_torque+57, 0, 1
+	ADDWFC	_wmr__v_computed_torque+97, 1, 1
+	MOVF	_wmr__v_computed_torque+58, 0, 1
+	ADDWFC	_wmr__v_computed_torque+98, 1, 1
+	MOVLW	0x01
+	ADDWF	_wmr__v_computed_torque+87, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_computed_torque+88, 1, 1
+	ADDWFC	_wmr__v_computed_torque+89, 1, 1
+	ADDWFC	_wmr__v_computed_torque+90, 1, 1
+	RLCF	_wmr__v_computed_torque+90, 0, 1
+	RRCF	_wmr__v_computed_torque+90, 1, 1
+	RRCF	_wmr__v_computed_torque+89, 1, 1
+	RRCF	_wmr__v_computed_torque+88, 1, 1
+	RRCF	_wmr__v_computed_torque+87, 1, 1
+	MOVF	_wmr__v_computed_torque+87, 0, 1
+	ADDWF	_wmr__v_computed_torque+95, 1, 1
+	MOVF	_wmr__v_computed_torque+88, 0, 1
+	ADDWFC	_wmr__v_computed_torque+96, 1, 1
+	MOVF	_wmr__v_computed_torque+89, 0, 1
+	ADDWFC	_wmr__v_computed_torque+97, 1, 1
+	MOVF	_wmr__v_computed_torque+90, 0, 1
+	ADDWFC	_wmr__v_computed_torque+98, 1, 1
 	MOVF	_wmr__v_computed_torque+99, 0, 1
-	ADDWF	_wmr__v_computed_torque+35, 1, 1
+	ADDWF	_wmr__v_computed_torque+95, 1, 1
 	MOVF	_wmr__v_computed_torque+100, 0, 1
-	ADDWFC	_wmr__v_computed_torque+36, 1, 1
+	ADDWFC	_wmr__v_computed_torque+96, 1, 1
 	MOVF	_wmr__v_computed_torque+101, 0, 1
-	ADDWFC	_wmr__v_computed_torque+37, 1, 1
+	ADDWFC	_wmr__v_computed_torque+97, 1, 1
 	MOVF	_wmr__v_computed_torque+102, 0, 1
-	ADDWFC	_wmr__v_computed_torque+38, 1, 1
+	ADDWFC	_wmr__v_computed_torque+98, 1, 1
 ; t23 (narrow): Q7, [-197, 197], err <= 0.0119
 	MOVLW	0x40
-	ADDWF	_wmr__v_computed_torque+36, 1, 1
+	ADDWF	_wmr__v_computed_torque+96, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_computed_torque+37, 1, 1
-	ADDWFC	_wmr__v_computed_torque+38, 1, 1
-	RLCF	_wmr__v_computed_torque+36, 1, 1
-	RLCF	_wmr__v_computed_torque+37, 1, 1
-	RLCF	_wmr__v_computed_torque+38, 1, 1
-	MOVFF	_wmr__v_computed_torque+37, _wmr__v_computed_torque+69
-	MOVFF	_wmr__v_computed_torque+38, _wmr__v_computed_torque+70
+	ADDWFC	_wmr__v_computed_torque+97, 1, 1
+	ADDWFC	_wmr__v_computed_torque+98, 1, 1
+	RLCF	_wmr__v_computed_torque+96, 0, 1
+	RLCF	_wmr__v_computed_torque+97, 0, 1
+	MOVWF	_wmr__v_computed_torque+69, 1
+	RLCF	_wmr__v_computed_torque+98, 0, 1
+	MOVWF	_wmr__v_computed_torque+70, 1
 ; t40 (mul32x16): Q21, [-197, 197], err <= 0.0123
 	MOVF	_wmr__v_computed_torque+91, 0, 1
 	MULWF	_wmr__v_computed_torque+69, 1
@@ -4088,42 +4032,38 @@ wmr__computed_torque_M57:
 	ADDWFC	_wmr__v_computed_torque+5, 1, 1
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	RLCF	_wmr__v_computed_torque+3, 1, 1
-	RLCF	_wmr__v_computed_torque+4, 1, 1
-	RLCF	_wmr__v_computed_torque+5, 1, 1
-	RLCF	_wmr__v_computed_torque+6, 1, 1
-	RLCF	_wmr__v_computed_torque+7, 1, 1
-	MOVFF	_wmr__v_computed_torque+4, _wmr__v_computed_torque+51
-	MOVFF	_wmr__v_computed_torque+5, _wmr__v_computed_torque+52
-	MOVFF	_wmr__v_computed_torque+6, _wmr__v_computed_torque+53
-	MOVFF	_wmr__v_computed_torque+7, _wmr__v_computed_torque+54
+	RLCF	_wmr__v_computed_torque+3, 0, 1
+	RLCF	_wmr__v_computed_torque+4, 0, 1
+	MOVWF	_wmr__v_computed_torque+43, 1
+	RLCF	_wmr__v_computed_torque+5, 0, 1
+	MOVWF	_wmr__v_computed_torque+44, 1
+	RLCF	_wmr__v_computed_torque+6, 0, 1
+	MOVWF	_wmr__v_computed_torque+45, 1
+	RLCF	_wmr__v_computed_torque+7, 0, 1
+	MOVWF	_wmr__v_computed_torque+46, 1
 ; t41 (add): Q21, [-394, 394], err <= 0.0247
-	MOVFF	_wmr__v_computed_torque+55, _wmr__v_computed_torque+39
-	MOVFF	_wmr__v_computed_torque+56, _wmr__v_computed_torque+40
-	MOVFF	_wmr__v_computed_torque+57, _wmr__v_computed_torque+41
-	MOVFF	_wmr__v_computed_torque+58, _wmr__v_computed_torque+42
-	MOVF	_wmr__v_computed_torque+51, 0, 1
-	ADDWF	_wmr__v_computed_torque+39, 1, 1
-	MOVF	_wmr__v_computed_torque+52, 0, 1
-	ADDWFC	_wmr__v_computed_torque+40, 1, 1
-	MOVF	_wmr__v_computed_torque+53, 0, 1
-	ADDWFC	_wmr__v_computed_torque+41, 1, 1
-	MOVF	_wmr__v_computed_torque+54, 0, 1
-	ADDWFC	_wmr__v_computed_torque+42, 1, 1
+	MOVF	_wmr__v_computed_torque+43, 0, 1
+	ADDWF	_wmr__v_computed_torque+35, 1, 1
+	MOVF	_wmr__v_computed_torque+44, 0, 1
+	ADDWFC	_wmr__v_computed_torque+36, 1, 1
+	MOVF	_wmr__v_computed_torque+45, 0, 1
+	ADDWFC	_wmr__v_computed_torque+37, 1, 1
+	MOVF	_wmr__v_computed_torque+46, 0, 1
+	ADDWFC	_wmr__v_computed_torque+38, 1, 1
 ; t42 (mul32x16): Q21, [-221.428, 221.428], err <= 0.0185
-	MOVF	_wmr__v_computed_torque+39, 0, 1
+	MOVF	_wmr__v_computed_torque+35, 0, 1
 	MULLW	0xF0
 	MOVFF	0xFF3, _wmr__v_computed_torque+2
 	MOVFF	0xFF4, _wmr__v_computed_torque+3
-	MOVF	_wmr__v_computed_torque+40, 0, 1
+	MOVF	_wmr__v_computed_torque+36, 0, 1
 	MULLW	0x47
 	MOVFF	0xFF3, _wmr__v_computed_torque+4
 	MOVFF	0xFF4, _wmr__v_computed_torque+5
-	MOVF	_wmr__v_computed_torque+42, 0, 1
+	MOVF	_wmr__v_computed_torque+38, 0, 1
 	MULLW	0x47
 	MOVFF	0xFF3, _wmr__v_computed_torque+6
 	MOVFF	0xFF4, _wmr__v_computed_torque+7
-	MOVF	_wmr__v_computed_torque+39, 0, 1
+	MOVF	_wmr__v_computed_torque+35, 0, 1
 	MULLW	0x47
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_computed_torque+3, 1, 1
@@ -4133,7 +4073,7 @@ wmr__computed_torque_M57:
 	ADDWFC	_wmr__v_computed_torque+5, 1, 1
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	MOVF	_wmr__v_computed_torque+40, 0, 1
+	MOVF	_wmr__v_computed_torque+36, 0, 1
 	MULLW	0xF0
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_computed_torque+3, 1, 1
@@ -4143,7 +4083,7 @@ wmr__computed_torque_M57:
 	ADDWFC	_wmr__v_computed_torque+5, 1, 1
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	MOVF	_wmr__v_computed_torque+41, 0, 1
+	MOVF	_wmr__v_computed_torque+37, 0, 1
 	MULLW	0xF0
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_computed_torque+4, 1, 1
@@ -4152,7 +4092,7 @@ wmr__computed_torque_M57:
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	MOVF	_wmr__v_computed_torque+41, 0, 1
+	MOVF	_wmr__v_computed_torque+37, 0, 1
 	MULLW	0x47
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_computed_torque+5, 1, 1
@@ -4160,7 +4100,7 @@ wmr__computed_torque_M57:
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	MOVF	_wmr__v_computed_torque+42, 0, 1
+	MOVF	_wmr__v_computed_torque+38, 0, 1
 	MULLW	0xF0
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_computed_torque+5, 1, 1
@@ -4168,7 +4108,7 @@ wmr__computed_torque_M57:
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	BTFSS	_wmr__v_computed_torque+42, 7, 1
+	BTFSS	_wmr__v_computed_torque+38, 7, 1
 	BRA	wmr__computed_torque_M58
 	MOVLW	0xF0
 	SUBWF	_wmr__v_computed_torque+6, 1, 1
@@ -4182,15 +4122,15 @@ wmr__computed_torque_M58:
 	ADDWFC	_wmr__v_computed_torque+5, 1, 1
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	RLCF	_wmr__v_computed_torque+3, 1, 1
-	RLCF	_wmr__v_computed_torque+4, 1, 1
-	RLCF	_wmr__v_computed_torque+5, 1, 1
-	RLCF	_wmr__v_computed_torque+6, 1, 1
-	RLCF	_wmr__v_computed_torque+7, 1, 1
-	MOVFF	_wmr__v_computed_torque+4, _wmr__v_computed_torque+31
-	MOVFF	_wmr__v_computed_torque+5, _wmr__v_computed_torque+32
-	MOVFF	_wmr__v_computed_torque+6, _wmr__v_computed_torque+33
-	MOVFF	_wmr__v_computed_torque+7, _wmr__v_computed_torque+34
+	RLCF	_wmr__v_computed_torque+3, 0, 1
+	RLCF	_wmr__v_computed_torque+4, 0, 1
+	MOVWF	_wmr__v_computed_torque+39, 1
+	RLCF	_wmr__v_computed_torque+5, 0, 1
+	MOVWF	_wmr__v_computed_torque+40, 1
+	RLCF	_wmr__v_computed_torque+6, 0, 1
+	MOVWF	_wmr__v_computed_torque+41, 1
+	RLCF	_wmr__v_computed_torque+7, 0, 1
+	MOVWF	_wmr__v_computed_torque+42, 1
 ; t43 (add): Q22, [-221.961, 221.961], err <= 0.0185
 	MOVLW	0x80
 	ADDWF	_wmr__v_computed_torque+47, 1, 1
@@ -4198,26 +4138,26 @@ wmr__computed_torque_M58:
 	ADDWFC	_wmr__v_computed_torque+48, 1, 1
 	ADDWFC	_wmr__v_computed_torque+49, 1, 1
 	ADDWFC	_wmr__v_computed_torque+50, 1, 1
-	MOVFF	_wmr__v_computed_torque+48, _wmr__v_computed_torque+43
-	MOVFF	_wmr__v_computed_torque+49, _wmr__v_computed_torque+44
-	MOVFF	_wmr__v_computed_torque+50, _wmr__v_computed_torque+45
+	MOVFF	_wmr__v_computed_torque+48, _wmr__v_computed_torque+47
+	MOVFF	_wmr__v_computed_torque+49, _wmr__v_computed_torque+48
+	MOVFF	_wmr__v_computed_torque+50, _wmr__v_computed_torque+49
 	MOVLW	0x00
 	BTFSC	_wmr__v_computed_torque+50, 7, 1
 	MOVLW	0xFF
-	MOVWF	_wmr__v_computed_torque+46, 1
+	MOVWF	_wmr__v_computed_torque+50, 1
 	BCF	0xFD8, 0, 0
-	RLCF	_wmr__v_computed_torque+31, 1, 1
-	RLCF	_wmr__v_computed_torque+32, 1, 1
-	RLCF	_wmr__v_computed_torque+33, 1, 1
-	RLCF	_wmr__v_computed_torque+34, 1, 1
-	MOVF	_wmr__v_computed_torque+31, 0, 1
-	ADDWF	_wmr__v_computed_torque+43, 1, 1
-	MOVF	_wmr__v_computed_torque+32, 0, 1
-	ADDWFC	_wmr__v_computed_torque+44, 1, 1
-	MOVF	_wmr__v_computed_torque+33, 0, 1
-	ADDWFC	_wmr__v_computed_torque+45, 1, 1
-	MOVF	_wmr__v_computed_torque+34, 0, 1
-	ADDWFC	_wmr__v_computed_torque+46, 1, 1
+	RLCF	_wmr__v_computed_torque+39, 1, 1
+	RLCF	_wmr__v_computed_torque+40, 1, 1
+	RLCF	_wmr__v_computed_torque+41, 1, 1
+	RLCF	_wmr__v_computed_torque+42, 1, 1
+	MOVF	_wmr__v_computed_torque+39, 0, 1
+	ADDWF	_wmr__v_computed_torque+47, 1, 1
+	MOVF	_wmr__v_computed_torque+40, 0, 1
+	ADDWFC	_wmr__v_computed_torque+48, 1, 1
+	MOVF	_wmr__v_computed_torque+41, 0, 1
+	ADDWFC	_wmr__v_computed_torque+49, 1, 1
+	MOVF	_wmr__v_computed_torque+42, 0, 1
+	ADDWFC	_wmr__v_computed_torque+50, 1, 1
 ; t24 (mul32x16): Q21, [-197, 197], err <= 0.0123
 	MOVF	_wmr__v_computed_torque+77, 0, 1
 	MULWF	_wmr__v_computed_torque+69, 1
@@ -4301,39 +4241,35 @@ wmr__computed_torque_M60:
 	ADDWFC	_wmr__v_computed_torque+5, 1, 1
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	RLCF	_wmr__v_computed_torque+3, 1, 1
-	RLCF	_wmr__v_computed_torque+4, 1, 1
-	RLCF	_wmr__v_computed_torque+5, 1, 1
-	RLCF	_wmr__v_computed_torque+6, 1, 1
-	RLCF	_wmr__v_computed_torque+7, 1, 1
-	MOVFF	_wmr__v_computed_torque+4, _wmr__v_computed_torque+87
-	MOVFF	_wmr__v_computed_torque+5, _wmr__v_computed_torque+88
-	MOVFF	_wmr__v_computed_torque+6, _wmr__v_computed_torque+89
-	MOVFF	_wmr__v_computed_torque+7, _wmr__v_computed_torque+90
+	RLCF	_wmr__v_computed_torque+3, 0, 1
+	RLCF	_wmr__v_computed_torque+4, 0, 1
+	MOVWF	_wmr__v_computed_torque+31, 1
+	RLCF	_wmr__v_computed_torque+5, 0, 1
+	MOVWF	_wmr__v_computed_torque+32, 1
+	RLCF	_wmr__v_computed_torque+6, 0, 1
+	MOVWF	_wmr__v_computed_torque+33, 1
+	RLCF	_wmr__v_computed_torque+7, 0, 1
+	MOVWF	_wmr__v_computed_torque+34, 1
 ; t25 (add): Q22, [-197, 197], err <= 0.0123
 	BCF	0xFD8, 0, 0
-	RLCF	_wmr__v_computed_torque+87, 1, 1
-	RLCF	_wmr__v_computed_torque+88, 1, 1
-	RLCF	_wmr__v_computed_torque+89, 1, 1
-	RLCF	_wmr__v_computed_torque+90, 1, 1
-	MOVFF	_wmr__v_computed_torque+87, _wmr__v_computed_torque+95
-	MOVFF	_wmr__v_computed_torque+88, _wmr__v_computed_torque+96
-	MOVFF	_wmr__v_computed_torque+89, _wmr__v_computed_torque+97
-	MOVFF	_wmr__v_computed_torque+90, _wmr__v_computed_torque+98
+	RLCF	_wmr__v_computed_torque+31, 1, 1
+	RLCF	_wmr__v_computed_torque+32, 1, 1
+	RLCF	_wmr__v_computed_torque+33, 1, 1
+	RLCF	_wmr__v_computed_torque+34, 1, 1
 ; t26 (mul32x16): Q22, [-175.33, 175.33], err <= 0.0139
-	MOVF	_wmr__v_computed_torque+95, 0, 1
+	MOVF	_wmr__v_computed_torque+31, 0, 1
 	MULLW	0xEC
 	MOVFF	0xFF3, _wmr__v_computed_torque+2
 	MOVFF	0xFF4, _wmr__v_computed_torque+3
-	MOVF	_wmr__v_computed_torque+96, 0, 1
+	MOVF	_wmr__v_computed_torque+32, 0, 1
 	MULLW	0x71
 	MOVFF	0xFF3, _wmr__v_computed_torque+4
 	MOVFF	0xFF4, _wmr__v_computed_torque+5
-	MOVF	_wmr__v_computed_torque+98, 0, 1
+	MOVF	_wmr__v_computed_torque+34, 0, 1
 	MULLW	0x71
 	MOVFF	0xFF3, _wmr__v_computed_torque+6
 	MOVFF	0xFF4, _wmr__v_computed_torque+7
-	MOVF	_wmr__v_computed_torque+95, 0, 1
+	MOVF	_wmr__v_computed_torque+31, 0, 1
 	MULLW	0x71
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_computed_torque+3, 1, 1
@@ -4343,7 +4279,7 @@ wmr__computed_torque_M60:
 	ADDWFC	_wmr__v_computed_torque+5, 1, 1
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	MOVF	_wmr__v_computed_torque+96, 0, 1
+	MOVF	_wmr__v_computed_torque+32, 0, 1
 	MULLW	0xEC
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_computed_torque+3, 1, 1
@@ -4353,7 +4289,7 @@ wmr__computed_torque_M60:
 	ADDWFC	_wmr__v_computed_torque+5, 1, 1
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	MOVF	_wmr__v_computed_torque+97, 0, 1
+	MOVF	_wmr__v_computed_torque+33, 0, 1
 	MULLW	0xEC
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_computed_torque+4, 1, 1
@@ -4362,7 +4298,7 @@ wmr__computed_torque_M60:
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	MOVF	_wmr__v_computed_torque+97, 0, 1
+	MOVF	_wmr__v_computed_torque+33, 0, 1
 	MULLW	0x71
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_computed_torque+5, 1, 1
@@ -4370,7 +4306,7 @@ wmr__computed_torque_M60:
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	MOVF	_wmr__v_computed_torque+98, 0, 1
+	MOVF	_wmr__v_computed_torque+34, 0, 1
 	MULLW	0xEC
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_computed_torque+5, 1, 1
@@ -4378,7 +4314,7 @@ wmr__computed_torque_M60:
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	BTFSS	_wmr__v_computed_torque+98, 7, 1
+	BTFSS	_wmr__v_computed_torque+34, 7, 1
 	BRA	wmr__computed_torque_M61
 	MOVLW	0xEC
 	SUBWF	_wmr__v_computed_torque+6, 1, 1
@@ -4392,46 +4328,46 @@ wmr__computed_torque_M61:
 	ADDWFC	_wmr__v_computed_torque+5, 1, 1
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	RLCF	_wmr__v_computed_torque+3, 1, 1
-	RLCF	_wmr__v_computed_torque+4, 1, 1
-	RLCF	_wmr__v_computed_torque+5, 1, 1
-	RLCF	_wmr__v_computed_torque+6, 1, 1
-	RLCF	_wmr__v_computed_torque+7, 1, 1
-	MOVFF	_wmr__v_computed_torque+4, _wmr__v_computed_torque+103
-	MOVFF	_wmr__v_computed_torque+5, _wmr__v_computed_torque+104
-	MOVFF	_wmr__v_computed_torque+6, _wmr__v_computed_torque+105
-	MOVFF	_wmr__v_computed_torque+7, _wmr__v_computed_torque+106
+	RLCF	_wmr__v_computed_torque+3, 0, 1
+	RLCF	_wmr__v_computed_torque+4, 0, 1
+	MOVWF	_wmr__v_computed_torque+51, 1
+	RLCF	_wmr__v_computed_torque+5, 0, 1
+	MOVWF	_wmr__v_computed_torque+52, 1
+	RLCF	_wmr__v_computed_torque+6, 0, 1
+	MOVWF	_wmr__v_computed_torque+53, 1
+	RLCF	_wmr__v_computed_torque+7, 0, 1
+	MOVWF	_wmr__v_computed_torque+54, 1
 ; t44 (mul16): Q29, [-0.533333, 0.533333], err <= 2.44e-05
 	MOVF	_wmr__v_computed_torque+83, 0, 1
 	MULLW	0x44
-	MOVFF	0xFF3, _wmr__v_computed_torque+99
-	MOVFF	0xFF4, _wmr__v_computed_torque+100
+	MOVFF	0xFF3, _wmr__v_computed_torque+55
+	MOVFF	0xFF4, _wmr__v_computed_torque+56
 	MOVF	_wmr__v_computed_torque+84, 0, 1
 	MULLW	0x44
-	MOVFF	0xFF3, _wmr__v_computed_torque+101
-	MOVFF	0xFF4, _wmr__v_computed_torque+102
+	MOVFF	0xFF3, _wmr__v_computed_torque+57
+	MOVFF	0xFF4, _wmr__v_computed_torque+58
 	MOVF	_wmr__v_computed_torque+83, 0, 1
 	MULLW	0x44
 	MOVF	0xFF3, 0, 0
-	ADDWF	_wmr__v_computed_torque+100, 1, 1
+	ADDWF	_wmr__v_computed_torque+56, 1, 1
 	MOVF	0xFF4, 0, 0
-	ADDWFC	_wmr__v_computed_torque+101, 1, 1
+	ADDWFC	_wmr__v_computed_torque+57, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_computed_torque+102, 1, 1
+	ADDWFC	_wmr__v_computed_torque+58, 1, 1
 	MOVF	_wmr__v_computed_torque+84, 0, 1
 	MULLW	0x44
 	MOVF	0xFF3, 0, 0
-	ADDWF	_wmr__v_computed_torque+100, 1, 1
+	ADDWF	_wmr__v_computed_torque+56, 1, 1
 	MOVF	0xFF4, 0, 0
-	ADDWFC	_wmr__v_computed_torque+101, 1, 1
+	ADDWFC	_wmr__v_computed_torque+57, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_computed_torque+102, 1, 1
+	ADDWFC	_wmr__v_computed_torque+58, 1, 1
 	BTFSS	_wmr__v_computed_torque+84, 7, 1
 	BRA	wmr__computed_torque_M62
 	MOVLW	0x44
-	SUBWF	_wmr__v_computed_torque+101, 1, 1
+	SUBWF	_wmr__v_computed_torque+57, 1, 1
 	MOVLW	0x44
-	SUBWFB	_wmr__v_computed_torque+102, 1, 1
+	SUBWFB	_wmr__v_computed_torque+58, 1, 1
 wmr__computed_torque_M62:
 ; t45 (mul32x16): Q21, [-197, 197], err <= 0.0123
 	MOVF	_wmr__v_computed_torque+91, 0, 1
@@ -4516,39 +4452,35 @@ wmr__computed_torque_M64:
 	ADDWFC	_wmr__v_computed_torque+5, 1, 1
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	RLCF	_wmr__v_computed_torque+3, 1, 1
-	RLCF	_wmr__v_computed_torque+4, 1, 1
-	RLCF	_wmr__v_computed_torque+5, 1, 1
-	RLCF	_wmr__v_computed_torque+6, 1, 1
-	RLCF	_wmr__v_computed_torque+7, 1, 1
-	MOVFF	_wmr__v_computed_torque+4, _wmr__v_computed_torque+35
-	MOVFF	_wmr__v_computed_torque+5, _wmr__v_computed_torque+36
-	MOVFF	_wmr__v_computed_torque+6, _wmr__v_computed_torque+37
-	MOVFF	_wmr__v_computed_torque+7, _wmr__v_computed_torque+38
+	RLCF	_wmr__v_computed_torque+3, 0, 1
+	RLCF	_wmr__v_computed_torque+4, 0, 1
+	MOVWF	_wmr__v_computed_torque+87, 1
+	RLCF	_wmr__v_computed_torque+5, 0, 1
+	MOVWF	_wmr__v_computed_torque+88, 1
+	RLCF	_wmr__v_computed_torque+6, 0, 1
+	MOVWF	_wmr__v_computed_torque+89, 1
+	RLCF	_wmr__v_computed_torque+7, 0, 1
+	MOVWF	_wmr__v_computed_torque+90, 1
 ; t46 (add): Q22, [-197, 197], err <= 0.0123
 	BCF	0xFD8, 0, 0
-	RLCF	_wmr__v_computed_torque+35, 1, 1
-	RLCF	_wmr__v_computed_torque+36, 1, 1
-	RLCF	_wmr__v_computed_torque+37, 1, 1
-	RLCF	_wmr__v_computed_torque+38, 1, 1
-	MOVFF	_wmr__v_computed_torque+35, _wmr__v_computed_torque+55
-	MOVFF	_wmr__v_computed_torque+36, _wmr__v_computed_torque+56
-	MOVFF	_wmr__v_computed_torque+37, _wmr__v_computed_torque+57
-	MOVFF	_wmr__v_computed_torque+38, _wmr__v_computed_torque+58
+	RLCF	_wmr__v_computed_torque+87, 1, 1
+	RLCF	_wmr__v_computed_torque+88, 1, 1
+	RLCF	_wmr__v_computed_torque+89, 1, 1
+	RLCF	_wmr__v_computed_torque+90, 1, 1
 ; t47 (mul32x16): Q22, [-175.33, 175.33], err <= 0.0139
-	MOVF	_wmr__v_computed_torque+55, 0, 1
+	MOVF	_wmr__v_computed_torque+87, 0, 1
 	MULLW	0xEC
 	MOVFF	0xFF3, _wmr__v_computed_torque+2
 	MOVFF	0xFF4, _wmr__v_computed_torque+3
-	MOVF	_wmr__v_computed_torque+56, 0, 1
+	MOVF	_wmr__v_computed_torque+88, 0, 1
 	MULLW	0x71
 	MOVFF	0xFF3, _wmr__v_computed_torque+4
 	MOVFF	0xFF4, _wmr__v_computed_torque+5
-	MOVF	_wmr__v_computed_torque+58, 0, 1
+	MOVF	_wmr__v_computed_torque+90, 0, 1
 	MULLW	0x71
 	MOVFF	0xFF3, _wmr__v_computed_torque+6
 	MOVFF	0xFF4, _wmr__v_computed_torque+7
-	MOVF	_wmr__v_computed_torque+55, 0, 1
+	MOVF	_wmr__v_computed_torque+87, 0, 1
 	MULLW	0x71
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_computed_torque+3, 1, 1
@@ -4558,7 +4490,7 @@ wmr__computed_torque_M64:
 	ADDWFC	_wmr__v_computed_torque+5, 1, 1
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	MOVF	_wmr__v_computed_torque+56, 0, 1
+	MOVF	_wmr__v_computed_torque+88, 0, 1
 	MULLW	0xEC
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_computed_torque+3, 1, 1
@@ -4568,7 +4500,7 @@ wmr__computed_torque_M64:
 	ADDWFC	_wmr__v_computed_torque+5, 1, 1
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	MOVF	_wmr__v_computed_torque+57, 0, 1
+	MOVF	_wmr__v_computed_torque+89, 0, 1
 	MULLW	0xEC
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_computed_torque+4, 1, 1
@@ -4577,7 +4509,7 @@ wmr__computed_torque_M64:
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	MOVF	_wmr__v_computed_torque+57, 0, 1
+	MOVF	_wmr__v_computed_torque+89, 0, 1
 	MULLW	0x71
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_computed_torque+5, 1, 1
@@ -4585,7 +4517,7 @@ wmr__computed_torque_M64:
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	MOVF	_wmr__v_computed_torque+58, 0, 1
+	MOVF	_wmr__v_computed_torque+90, 0, 1
 	MULLW	0xEC
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_computed_torque+5, 1, 1
@@ -4593,7 +4525,7 @@ wmr__computed_torque_M64:
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	BTFSS	_wmr__v_computed_torque+58, 7, 1
+	BTFSS	_wmr__v_computed_torque+90, 7, 1
 	BRA	wmr__computed_torque_M65
 	MOVLW	0xEC
 	SUBWF	_wmr__v_computed_torque+6, 1, 1
@@ -4607,27 +4539,27 @@ wmr__computed_torque_M65:
 	ADDWFC	_wmr__v_computed_torque+5, 1, 1
 	ADDWFC	_wmr__v_computed_torque+6, 1, 1
 	ADDWFC	_wmr__v_computed_torque+7, 1, 1
-	RLCF	_wmr__v_computed_torque+3, 1, 1
-	RLCF	_wmr__v_computed_torque+4, 1, 1
-	RLCF	_wmr__v_computed_torque+5, 1, 1
-	RLCF	_wmr__v_computed_torque+6, 1, 1
-	RLCF	_wmr__v_computed_torque+7, 1, 1
-	MOVFF	_wmr__v_computed_torque+4, _wmr__v_computed_torque+51
-	MOVFF	_wmr__v_computed_torque+5, _wmr__v_computed_torque+52
-	MOVFF	_wmr__v_computed_torque+6, _wmr__v_computed_torque+53
-	MOVFF	_wmr__v_computed_torque+7, _wmr__v_computed_torque+54
+	RLCF	_wmr__v_computed_torque+3, 0, 1
+	RLCF	_wmr__v_computed_torque+4, 0, 1
+	MOVWF	_wmr__v_computed_torque+99, 1
+	RLCF	_wmr__v_computed_torque+5, 0, 1
+	MOVWF	_wmr__v_computed_torque+100, 1
+	RLCF	_wmr__v_computed_torque+6, 0, 1
+	MOVWF	_wmr__v_computed_torque+101, 1
+	RLCF	_wmr__v_computed_torque+7, 0, 1
+	MOVWF	_wmr__v_computed_torque+102, 1
 ; t48 (add): Q20, [-573.155, 573.155], err <= 0.0463
 	MOVLW	0x02
-	ADDWF	_wmr__v_computed_torque+43, 0, 1
+	ADDWF	_wmr__v_computed_torque+47, 0, 1
 	MOVWF	_wmr__v_computed_torque+13, 1
 	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+44, 0, 1
+	ADDWFC	_wmr__v_computed_torque+48, 0, 1
 	MOVWF	_wmr__v_computed_torque+14, 1
 	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+45, 0, 1
+	ADDWFC	_wmr__v_computed_torque+49, 0, 1
 	MOVWF	_wmr__v_computed_torque+15, 1
 	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+46, 0, 1
+	ADDWFC	_wmr__v_computed_torque+50, 0, 1
 	MOVWF	_wmr__v_computed_torque+16, 1
 	RLCF	_wmr__v_computed_torque+16, 0, 1
 	RRCF	_wmr__v_computed_torque+16, 1, 1
@@ -4639,74 +4571,14 @@ wmr__computed_torque_M65:
 	RRCF	_wmr__v_computed_torque+15, 1, 1
 	RRCF	_wmr__v_computed_torque+14, 1, 1
 	RRCF	_wmr__v_computed_torque+13, 1, 1
-	MOVFF	_wmr__v_computed_torque+13, _wmr__v_computed_torque+47
-	MOVFF	_wmr__v_computed_torque+14, _wmr__v_computed_torque+48
-	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+49
-	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+50
-	MOVFF	_wmr__v_computed_torque+47, _wmr__v_computed_torque+39
-	MOVFF	_wmr__v_computed_torque+48, _wmr__v_computed_torque+40
-	MOVFF	_wmr__v_computed_torque+49, _wmr__v_computed_torque+41
-	MOVFF	_wmr__v_computed_torque+50, _wmr__v_computed_torque+42
-	MOVLW	0x02
-	ADDWF	_wmr__v_computed_torque+103, 0, 1
-	MOVWF	_wmr__v_computed_torque+13, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+104, 0, 1
-	MOVWF	_wmr__v_computed_torque+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+105, 0, 1
-	MOVWF	_wmr__v_computed_torque+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+106, 0, 1
-	MOVWF	_wmr__v_computed_torque+16, 1
-	RLCF	_wmr__v_computed_torque+16, 0, 1
-	RRCF	_wmr__v_computed_torque+16, 1, 1
-	RRCF	_wmr__v_computed_torque+15, 1, 1
-	RRCF	_wmr__v_computed_torque+14, 1, 1
-	RRCF	_wmr__v_computed_torque+13, 1, 1
-	RLCF	_wmr__v_computed_torque+16, 0, 1
-	RRCF	_wmr__v_computed_torque+16, 1, 1
-	RRCF	_wmr__v_computed_torque+15, 1, 1
-	RRCF	_wmr__v_computed_torque+14, 1, 1
-	RRCF	_wmr__v_computed_torque+13, 1, 1
-	MOVFF	_wmr__v_computed_torque+13, _wmr__v_computed_torque+31
-	MOVFF	_wmr__v_computed_torque+14, _wmr__v_computed_torque+32
-	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+33
-	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+34
-	MOVF	_wmr__v_computed_torque+31, 0, 1
-	SUBWF	_wmr__v_computed_torque+39, 1, 1
-	MOVF	_wmr__v_computed_torque+32, 0, 1
-	SUBWFB	_wmr__v_computed_torque+40, 1, 1
-	MOVF	_wmr__v_computed_torque+33, 0, 1
-	SUBWFB	_wmr__v_computed_torque+41, 1, 1
-	MOVF	_wmr__v_computed_torque+34, 0, 1
-	SUBWFB	_wmr__v_computed_torque+42, 1, 1
-	MOVLW	0x01
-	ADDWF	_wmr__v_computed_torque+100, 0, 1
-	MOVWF	_wmr__v_computed_torque+14, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+101, 0, 1
-	MOVWF	_wmr__v_computed_torque+15, 1
-	MOVLW	0x00
-	ADDWFC	_wmr__v_computed_torque+102, 0, 1
-	MOVWF	_wmr__v_computed_torque+16, 1
-	RLCF	_wmr__v_computed_torque+16, 0, 1
-	RRCF	_wmr__v_computed_torque+16, 1, 1
-	RRCF	_wmr__v_computed_torque+15, 1, 1
-	RRCF	_wmr__v_computed_torque+14, 1, 1
-	MOVFF	_wmr__v_computed_torque+14, _wmr__v_computed_torque+77
-	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+78
-	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+79
-	MOVF	_wmr__v_computed_torque+77, 0, 1
-	ADDWF	_wmr__v_computed_torque+39, 1, 1
-	MOVF	_wmr__v_computed_torque+78, 0, 1
-	ADDWFC	_wmr__v_computed_torque+40, 1, 1
-	MOVF	_wmr__v_computed_torque+79, 0, 1
-	ADDWFC	_wmr__v_computed_torque+41, 1, 1
-	MOVLW	0x00
-	BTFSC	_wmr__v_computed_torque+79, 7, 1
-	MOVLW	0xFF
-	ADDWFC	_wmr__v_computed_torque+42, 1, 1
+	MOVFF	_wmr__v_computed_torque+13, _wmr__v_computed_torque+43
+	MOVFF	_wmr__v_computed_torque+14, _wmr__v_computed_torque+44
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+45
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+46
+	MOVFF	_wmr__v_computed_torque+43, _wmr__v_computed_torque+95
+	MOVFF	_wmr__v_computed_torque+44, _wmr__v_computed_torque+96
+	MOVFF	_wmr__v_computed_torque+45, _wmr__v_computed_torque+97
+	MOVFF	_wmr__v_computed_torque+46, _wmr__v_computed_torque+98
 	MOVLW	0x02
 	ADDWF	_wmr__v_computed_torque+51, 0, 1
 	MOVWF	_wmr__v_computed_torque+13, 1
@@ -4729,61 +4601,121 @@ wmr__computed_torque_M65:
 	RRCF	_wmr__v_computed_torque+15, 1, 1
 	RRCF	_wmr__v_computed_torque+14, 1, 1
 	RRCF	_wmr__v_computed_torque+13, 1, 1
-	MOVFF	_wmr__v_computed_torque+13, _wmr__v_computed_torque+87
-	MOVFF	_wmr__v_computed_torque+14, _wmr__v_computed_torque+88
-	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+89
-	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+90
-	MOVF	_wmr__v_computed_torque+87, 0, 1
-	ADDWF	_wmr__v_computed_torque+39, 1, 1
-	MOVF	_wmr__v_computed_torque+88, 0, 1
-	ADDWFC	_wmr__v_computed_torque+40, 1, 1
-	MOVF	_wmr__v_computed_torque+89, 0, 1
-	ADDWFC	_wmr__v_computed_torque+41, 1, 1
-	MOVF	_wmr__v_computed_torque+90, 0, 1
-	ADDWFC	_wmr__v_computed_torque+42, 1, 1
-; t49 (add): Q20, [-573.155, 573.155], err <= 0.0463
-	MOVFF	_wmr__v_computed_torque+77, _wmr__v_computed_torque+95
-	MOVFF	_wmr__v_computed_torque+78, _wmr__v_computed_torque+96
-	MOVFF	_wmr__v_computed_torque+79, _wmr__v_computed_torque+97
+	MOVFF	_wmr__v_computed_torque+13, _wmr__v_computed_torque+35
+	MOVFF	_wmr__v_computed_torque+14, _wmr__v_computed_torque+36
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+37
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+38
+	MOVF	_wmr__v_computed_torque+35, 0, 1
+	SUBWF	_wmr__v_computed_torque+95, 1, 1
+	MOVF	_wmr__v_computed_torque+36, 0, 1
+	SUBWFB	_wmr__v_computed_torque+96, 1, 1
+	MOVF	_wmr__v_computed_torque+37, 0, 1
+	SUBWFB	_wmr__v_computed_torque+97, 1, 1
+	MOVF	_wmr__v_computed_torque+38, 0, 1
+	SUBWFB	_wmr__v_computed_torque+98, 1, 1
+	MOVLW	0x01
+	ADDWF	_wmr__v_computed_torque+56, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
 	MOVLW	0x00
-	BTFSC	_wmr__v_computed_torque+79, 7, 1
-	MOVLW	0xFF
-	MOVWF	_wmr__v_computed_torque+98, 1
-	MOVF	_wmr__v_computed_torque+47, 0, 1
-	SUBWF	_wmr__v_computed_torque+95, 1, 1
-	MOVF	_wmr__v_computed_torque+48, 0, 1
-	SUBWFB	_wmr__v_computed_torque+96, 1, 1
-	MOVF	_wmr__v_computed_torque+49, 0, 1
-	SUBWFB	_wmr__v_computed_torque+97, 1, 1
-	MOVF	_wmr__v_computed_torque+50, 0, 1
-	SUBWFB	_wmr__v_computed_torque+98, 1, 1
-	MOVF	_wmr__v_computed_torque+31, 0, 1
-	SUBWF	_wmr__v_computed_torque+95, 1, 1
-	MOVF	_wmr__v_computed_torque+32, 0, 1
-	SUBWFB	_wmr__v_computed_torque+96, 1, 1
-	MOVF	_wmr__v_computed_torque+33, 0, 1
-	SUBWFB	_wmr__v_computed_torque+97, 1, 1
-	MOVF	_wmr__v_computed_torque+34, 0, 1
-	SUBWFB	_wmr__v_computed_torque+98, 1, 1
-	MOVF	_wmr__v_computed_torque+87, 0, 1
+	ADDWFC	_wmr__v_computed_torque+57, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+58, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	RLCF	_wmr__v_computed_torque+16, 0, 1
+	RRCF	_wmr__v_computed_torque+16, 1, 1
+	RRCF	_wmr__v_computed_torque+15, 1, 1
+	RRCF	_wmr__v_computed_torque+14, 1, 1
+	MOVFF	_wmr__v_computed_torque+14, _wmr__v_computed_torque+39
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+40
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+41
+	MOVF	_wmr__v_computed_torque+39, 0, 1
 	ADDWF	_wmr__v_computed_torque+95, 1, 1
-	MOVF	_wmr__v_computed_torque+88, 0, 1
+	MOVF	_wmr__v_computed_torque+40, 0, 1
 	ADDWFC	_wmr__v_computed_torque+96, 1, 1
-	MOVF	_wmr__v_computed_torque+89, 0, 1
+	MOVF	_wmr__v_computed_torque+41, 0, 1
 	ADDWFC	_wmr__v_computed_torque+97, 1, 1
-	MOVF	_wmr__v_computed_torque+90, 0, 1
+	MOVLW	0x00
+	BTFSC	_wmr__v_computed_torque+41, 7, 1
+	MOVLW	0xFF
 	ADDWFC	_wmr__v_computed_torque+98, 1, 1
+	MOVLW	0x02
+	ADDWF	_wmr__v_computed_torque+99, 0, 1
+	MOVWF	_wmr__v_computed_torque+13, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+100, 0, 1
+	MOVWF	_wmr__v_computed_torque+14, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+101, 0, 1
+	MOVWF	_wmr__v_computed_torque+15, 1
+	MOVLW	0x00
+	ADDWFC	_wmr__v_computed_torque+102, 0, 1
+	MOVWF	_wmr__v_computed_torque+16, 1
+	RLCF	_wmr__v_computed_torque+16, 0, 1
+	RRCF	_wmr__v_computed_torque+16, 1, 1
+	RRCF	_wmr__v_computed_torque+15, 1, 1
+	RRCF	_wmr__v_computed_torque+14, 1, 1
+	RRCF	_wmr__v_computed_torque+13, 1, 1
+	RLCF	_wmr__v_computed_torque+16, 0, 1
+	RRCF	_wmr__v_computed_torque+16, 1, 1
+	RRCF	_wmr__v_computed_torque+15, 1, 1
+	RRCF	_wmr__v_computed_torque+14, 1, 1
+	RRCF	_wmr__v_computed_torque+13, 1, 1
+	MOVFF	_wmr__v_computed_torque+13, _wmr__v_computed_torque+77
+	MOVFF	_wmr__v_computed_torque+14, _wmr__v_computed_torque+78
+	MOVFF	_wmr__v_computed_torque+15, _wmr__v_computed_torque+79
+	MOVFF	_wmr__v_computed_torque+16, _wmr__v_computed_torque+80
+	MOVF	_wmr__v_computed_torque+77, 0, 1
+	ADDWF	_wmr__v_computed_torque+95, 1, 1
+	MOVF	_wmr__v_computed_torque+78, 0, 1
+	ADDWFC	_wmr__v_computed_torque+96, 1, 1
+	MOVF	_wmr__v_computed_torque+79, 0, 1
+	ADDWFC	_wmr__v_computed_torque+97, 1, 1
+	MOVF	_wmr__v_computed_torque+80, 0, 1
+	ADDWFC	_wmr__v_computed_torque+98, 1, 1
+; t49 (add): Q20, [-573.155, 573.155], err <= 0.0463
+	MOVFF	_wmr__v_computed_torque+39, _wmr__v_computed_torque+31
+	MOVFF	_wmr__v_computed_torque+40, _wmr__v_computed_torque+32
+	MOVFF	_wmr__v_computed_torque+41, _wmr__v_computed_torque+33
+	MOVLW	0x00
+	BTFSC	_wmr__v_computed_torque+41, 7, 1
+	MOVLW	0xFF
+	MOVWF	_wmr__v_computed_torque+34, 1
+	MOVF	_wmr__v_computed_torque+43, 0, 1
+	SUBWF	_wmr__v_computed_torque+31, 1, 1
+	MOVF	_wmr__v_computed_torque+44, 0, 1
+	SUBWFB	_wmr__v_computed_torque+32, 1, 1
+	MOVF	_wmr__v_computed_torque+45, 0, 1
+	SUBWFB	_wmr__v_computed_torque+33, 1, 1
+	MOVF	_wmr__v_computed_torque+46, 0, 1
+	SUBWFB	_wmr__v_computed_torque+34, 1, 1
+	MOVF	_wmr__v_computed_torque+35, 0, 1
+	SUBWF	_wmr__v_computed_torque+31, 1, 1
+	MOVF	_wmr__v_computed_torque+36, 0, 1
+	SUBWFB	_wmr__v_computed_torque+32, 1, 1
+	MOVF	_wmr__v_computed_torque+37, 0, 1
+	SUBWFB	_wmr__v_computed_torque+33, 1, 1
+	MOVF	_wmr__v_computed_torque+38, 0, 1
+	SUBWFB	_wmr__v_computed_torque+34, 1, 1
+	MOVF	_wmr__v_computed_torque+77, 0, 1
+	ADDWF	_wmr__v_computed_torque+31, 1, 1
+	MOVF	_wmr__v_computed_torque+78, 0, 1
+	ADDWFC	_wmr__v_computed_torque+32, 1, 1
+	MOVF	_wmr__v_computed_torque+79, 0, 1
+	ADDWFC	_wmr__v_computed_torque+33, 1, 1
+	MOVF	_wmr__v_computed_torque+80, 0, 1
+	ADDWFC	_wmr__v_computed_torque+34, 1, 1
 ; tau[0] (store): Q5, err <= 0.0619
 	MOVLW	0x40
-	ADDWF	_wmr__v_computed_torque+40, 1, 1
+	ADDWF	_wmr__v_computed_torque+96, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_computed_torque+41, 1, 1
-	ADDWFC	_wmr__v_computed_torque+42, 1, 1
-	RLCF	_wmr__v_computed_torque+40, 1, 1
-	RLCF	_wmr__v_computed_torque+41, 1, 1
-	RLCF	_wmr__v_computed_torque+42, 1, 1
-	MOVFF	_wmr__v_computed_torque+41, _wmr__v_computed_torque+2
-	MOVFF	_wmr__v_computed_torque+42, _wmr__v_computed_torque+3
+	ADDWFC	_wmr__v_computed_torque+97, 1, 1
+	ADDWFC	_wmr__v_computed_torque+98, 1, 1
+	RLCF	_wmr__v_computed_torque+96, 0, 1
+	RLCF	_wmr__v_computed_torque+97, 0, 1
+	MOVWF	_wmr__v_computed_torque+2, 1
+	RLCF	_wmr__v_computed_torque+98, 0, 1
+	MOVWF	_wmr__v_computed_torque+3, 1
 	MOVLW	0x80
 	SUBWF	_wmr__v_computed_torque+2, 0, 1
 	MOVF	_wmr__v_computed_torque+3, 0, 1
@@ -4815,15 +4747,15 @@ wmr__computed_torque_M66:
 	MOVFF	_wmr__v_computed_torque+3, 0xFEE
 ; tau[1] (store): Q5, err <= 0.0619
 	MOVLW	0x40
-	ADDWF	_wmr__v_computed_torque+96, 1, 1
+	ADDWF	_wmr__v_computed_torque+32, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_computed_torque+97, 1, 1
-	ADDWFC	_wmr__v_computed_torque+98, 1, 1
-	RLCF	_wmr__v_computed_torque+96, 1, 1
-	RLCF	_wmr__v_computed_torque+97, 1, 1
-	RLCF	_wmr__v_computed_torque+98, 1, 1
-	MOVFF	_wmr__v_computed_torque+97, _wmr__v_computed_torque+2
-	MOVFF	_wmr__v_computed_torque+98, _wmr__v_computed_torque+3
+	ADDWFC	_wmr__v_computed_torque+33, 1, 1
+	ADDWFC	_wmr__v_computed_torque+34, 1, 1
+	RLCF	_wmr__v_computed_torque+32, 0, 1
+	RLCF	_wmr__v_computed_torque+33, 0, 1
+	MOVWF	_wmr__v_computed_torque+2, 1
+	RLCF	_wmr__v_computed_torque+34, 0, 1
+	MOVWF	_wmr__v_computed_torque+3, 1
 	MOVLW	0x80
 	SUBWF	_wmr__v_computed_torque+2, 0, 1
 	MOVF	_wmr__v_computed_torque+3, 0, 1
@@ -5084,7 +5016,7 @@ wmr__computed_torque_M75:
 }
 #pragma restore
 
-/* odometry: 25 IR ops: 8 add, 1 cos, 5 load, 1 mul16, 4 mul32x16, 2 narrow, 1 sin, 3 store; 1346 lines of assembly */
+/* odometry: 25 IR ops: 8 add, 1 cos, 5 load, 1 mul16, 4 mul32x16, 2 narrow, 1 sin, 3 store; 1332 lines of assembly */
 int16_t wmr__v_odometry[35];
 #pragma save
 #pragma disable_warning 85
@@ -5337,11 +5269,11 @@ wmr__odometry_M9:
 	ADDWFC	_wmr__v_odometry+49, 0, 1
 	MOVWF	_wmr__v_odometry+15, 1
 	RLCF	_wmr__v_odometry+15, 0, 1
-	RRCF	_wmr__v_odometry+15, 1, 1
-	RRCF	_wmr__v_odometry+14, 1, 1
-	RRCF	_wmr__v_odometry+13, 1, 1
-	MOVFF	_wmr__v_odometry+13, _wmr__v_odometry+51
-	MOVFF	_wmr__v_odometry+14, _wmr__v_odometry+52
+	RRCF	_wmr__v_odometry+15, 0, 1
+	RRCF	_wmr__v_odometry+14, 0, 1
+	MOVWF	_wmr__v_odometry+52, 1
+	RRCF	_wmr__v_odometry+13, 0, 1
+	MOVWF	_wmr__v_odometry+51, 1
 ; t6 (mul16): Q30, [-0.02, 0.02], err <= 3.58e-07
 	CLRF	_wmr__v_odometry+2, 1
 	CLRF	_wmr__v_odometry+5, 1
@@ -5380,20 +5312,16 @@ wmr__odometry_M11:
 	RLCF	_wmr__v_odometry+4, 1, 1
 	RLCF	_wmr__v_odometry+5, 1, 1
 	RLCF	_wmr__v_odometry+6, 1, 1
-	RLCF	_wmr__v_odometry+2, 1, 1
-	RLCF	_wmr__v_odometry+3, 1, 1
-	RLCF	_wmr__v_odometry+4, 1, 1
-	RLCF	_wmr__v_odometry+5, 1, 1
-	RLCF	_wmr__v_odometry+6, 1, 1
-	MOVFF	_wmr__v_odometry+3, _wmr__v_odometry+53
-	MOVFF	_wmr__v_odometry+4, _wmr__v_odometry+54
-	MOVFF	_wmr__v_odometry+5, _wmr__v_odometry+55
-	MOVFF	_wmr__v_odometry+6, _wmr__v_odometry+56
+	RLCF	_wmr__v_odometry+2, 0, 1
+	RLCF	_wmr__v_odometry+3, 0, 1
+	MOVWF	_wmr__v_odometry+53, 1
+	RLCF	_wmr__v_odometry+4, 0, 1
+	MOVWF	_wmr__v_odometry+54, 1
+	RLCF	_wmr__v_odometry+5, 0, 1
+	MOVWF	_wmr__v_odometry+55, 1
+	RLCF	_wmr__v_odometry+6, 0, 1
+	MOVWF	_wmr__v_odometry+56, 1
 ; t7 (add): Q27, [-6.3032, 6.3032], err <= 3.62e-07
-	MOVFF	_wmr__v_odometry+39, _wmr__v_odometry+57
-	MOVFF	_wmr__v_odometry+40, _wmr__v_odometry+58
-	MOVFF	_wmr__v_odometry+41, _wmr__v_odometry+59
-	MOVFF	_wmr__v_odometry+42, _wmr__v_odometry+60
 	MOVLW	0x04
 	ADDWF	_wmr__v_odometry+53, 1, 1
 	CLRF	0xFE8, 0
@@ -5415,26 +5343,28 @@ wmr__odometry_M11:
 	RRCF	_wmr__v_odometry+55, 1, 1
 	RRCF	_wmr__v_odometry+54, 1, 1
 	RRCF	_wmr__v_odometry+53, 1, 1
-	MOVF	_wmr__v_odometry+53, 0, 1
-	ADDWF	_wmr__v_odometry+57, 1, 1
-	MOVF	_wmr__v_odometry+54, 0, 1
-	ADDWFC	_wmr__v_odometry+58, 1, 1
-	MOVF	_wmr__v_odometry+55, 0, 1
-	ADDWFC	_wmr__v_odometry+59, 1, 1
 	MOVLW	0x00
 	BTFSC	_wmr__v_odometry+55, 7, 1
 	MOVLW	0xFF
-	ADDWFC	_wmr__v_odometry+60, 1, 1
+	MOVWF	_wmr__v_odometry+56, 1
+	MOVF	_wmr__v_odometry+39, 0, 1
+	ADDWF	_wmr__v_odometry+53, 1, 1
+	MOVF	_wmr__v_odometry+40, 0, 1
+	ADDWFC	_wmr__v_odometry+54, 1, 1
+	MOVF	_wmr__v_odometry+41, 0, 1
+	ADDWFC	_wmr__v_odometry+55, 1, 1
+	MOVF	_wmr__v_odometry+42, 0, 1
+	ADDWFC	_wmr__v_odometry+56, 1, 1
 ; t8 (sin): Q29, [-1, 1], err <= 2.4e-06
-	MOVFF	_wmr__v_odometry+57, _wmr__v_odometry+24
-	MOVFF	_wmr__v_odometry+58, _wmr__v_odometry+25
-	MOVFF	_wmr__v_odometry+59, _wmr__v_odometry+26
-	MOVFF	_wmr__v_odometry+60, _wmr__v_odometry+27
+	MOVFF	_wmr__v_odometry+53, _wmr__v_odometry+24
+	MOVFF	_wmr__v_odometry+54, _wmr__v_odometry+25
+	MOVFF	_wmr__v_odometry+55, _wmr__v_odometry+26
+	MOVFF	_wmr__v_odometry+56, _wmr__v_odometry+27
 	CALL	_wmr__sin_odometry, 0
-	MOVFF	_wmr__v_odometry+24, _wmr__v_odometry+53
-	MOVFF	_wmr__v_odometry+25, _wmr__v_odometry+54
-	MOVFF	_wmr__v_odometry+26, _wmr__v_odometry+55
-	MOVFF	_wmr__v_odometry+27, _wmr__v_odometry+56
+	MOVFF	_wmr__v_odometry+24, _wmr__v_odometry+57
+	MOVFF	_wmr__v_odometry+25, _wmr__v_odometry+58
+	MOVFF	_wmr__v_odometry+26, _wmr__v_odometry+59
+	MOVFF	_wmr__v_odometry+27, _wmr__v_odometry+60
 ; t1 (add): Q18, [-0.213333, 0.213333], err <= 0
 	MOVFF	_wmr__v_odometry+43, _wmr__v_odometry+61
 	MOVFF	_wmr__v_odometry+44, _wmr__v_odometry+62
@@ -5457,24 +5387,24 @@ wmr__odometry_M11:
 	MOVFF	_wmr__v_odometry+61, _wmr__v_odometry+14
 	MOVFF	_wmr__v_odometry+62, _wmr__v_odometry+15
 	MOVFF	_wmr__v_odometry+63, _wmr__v_odometry+16
-	MOVFF	_wmr__v_odometry+13, _wmr__v_odometry+65
-	MOVFF	_wmr__v_odometry+14, _wmr__v_odometry+66
-	MOVFF	_wmr__v_odometry+15, _wmr__v_odometry+67
-	MOVFF	_wmr__v_odometry+16, _wmr__v_odometry+68
+	MOVFF	_wmr__v_odometry+13, _wmr__v_odometry+61
+	MOVFF	_wmr__v_odometry+14, _wmr__v_odometry+62
+	MOVFF	_wmr__v_odometry+15, _wmr__v_odometry+63
+	MOVFF	_wmr__v_odometry+16, _wmr__v_odometry+64
 ; t3 (mul32x16): Q30, [-0.00799999, 0.00799999], err <= 8.18e-08
-	MOVF	_wmr__v_odometry+65, 0, 1
+	MOVF	_wmr__v_odometry+61, 0, 1
 	MULLW	0xCD
 	MOVFF	0xFF3, _wmr__v_odometry+2
 	MOVFF	0xFF4, _wmr__v_odometry+3
-	MOVF	_wmr__v_odometry+66, 0, 1
+	MOVF	_wmr__v_odometry+62, 0, 1
 	MULLW	0x4C
 	MOVFF	0xFF3, _wmr__v_odometry+4
 	MOVFF	0xFF4, _wmr__v_odometry+5
-	MOVF	_wmr__v_odometry+68, 0, 1
+	MOVF	_wmr__v_odometry+64, 0, 1
 	MULLW	0x4C
 	MOVFF	0xFF3, _wmr__v_odometry+6
 	MOVFF	0xFF4, _wmr__v_odometry+7
-	MOVF	_wmr__v_odometry+65, 0, 1
+	MOVF	_wmr__v_odometry+61, 0, 1
 	MULLW	0x4C
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_odometry+3, 1, 1
@@ -5484,7 +5414,7 @@ wmr__odometry_M11:
 	ADDWFC	_wmr__v_odometry+5, 1, 1
 	ADDWFC	_wmr__v_odometry+6, 1, 1
 	ADDWFC	_wmr__v_odometry+7, 1, 1
-	MOVF	_wmr__v_odometry+66, 0, 1
+	MOVF	_wmr__v_odometry+62, 0, 1
 	MULLW	0xCD
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_odometry+3, 1, 1
@@ -5494,7 +5424,7 @@ wmr__odometry_M11:
 	ADDWFC	_wmr__v_odometry+5, 1, 1
 	ADDWFC	_wmr__v_odometry+6, 1, 1
 	ADDWFC	_wmr__v_odometry+7, 1, 1
-	MOVF	_wmr__v_odometry+67, 0, 1
+	MOVF	_wmr__v_odometry+63, 0, 1
 	MULLW	0xCD
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_odometry+4, 1, 1
@@ -5503,7 +5433,7 @@ wmr__odometry_M11:
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_odometry+6, 1, 1
 	ADDWFC	_wmr__v_odometry+7, 1, 1
-	MOVF	_wmr__v_odometry+67, 0, 1
+	MOVF	_wmr__v_odometry+63, 0, 1
 	MULLW	0x4C
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_odometry+5, 1, 1
@@ -5511,7 +5441,7 @@ wmr__odometry_M11:
 	ADDWFC	_wmr__v_odometry+6, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_odometry+7, 1, 1
-	MOVF	_wmr__v_odometry+68, 0, 1
+	MOVF	_wmr__v_odometry+64, 0, 1
 	MULLW	0xCD
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_odometry+5, 1, 1
@@ -5519,7 +5449,7 @@ wmr__odometry_M11:
 	ADDWFC	_wmr__v_odometry+6, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_odometry+7, 1, 1
-	BTFSS	_wmr__v_odometry+68, 7, 1
+	BTFSS	_wmr__v_odometry+64, 7, 1
 	BRA	wmr__odometry_M12
 	MOVLW	0xCD
 	SUBWF	_wmr__v_odometry+6, 1, 1
@@ -5533,41 +5463,41 @@ wmr__odometry_M12:
 	ADDWFC	_wmr__v_odometry+5, 1, 1
 	ADDWFC	_wmr__v_odometry+6, 1, 1
 	ADDWFC	_wmr__v_odometry+7, 1, 1
-	RLCF	_wmr__v_odometry+3, 1, 1
-	RLCF	_wmr__v_odometry+4, 1, 1
-	RLCF	_wmr__v_odometry+5, 1, 1
-	RLCF	_wmr__v_odometry+6, 1, 1
-	RLCF	_wmr__v_odometry+7, 1, 1
-	MOVFF	_wmr__v_odometry+4, _wmr__v_odometry+61
-	MOVFF	_wmr__v_odometry+5, _wmr__v_odometry+62
-	MOVFF	_wmr__v_odometry+6, _wmr__v_odometry+63
-	MOVFF	_wmr__v_odometry+7, _wmr__v_odometry+64
+	RLCF	_wmr__v_odometry+3, 0, 1
+	RLCF	_wmr__v_odometry+4, 0, 1
+	MOVWF	_wmr__v_odometry+65, 1
+	RLCF	_wmr__v_odometry+5, 0, 1
+	MOVWF	_wmr__v_odometry+66, 1
+	RLCF	_wmr__v_odometry+6, 0, 1
+	MOVWF	_wmr__v_odometry+67, 1
+	RLCF	_wmr__v_odometry+7, 0, 1
+	MOVWF	_wmr__v_odometry+68, 1
 ; t9 (narrow): Q21, [-0.00799999, 0.00799999], err <= 3.2e-07
 	MOVLW	0x01
-	ADDWF	_wmr__v_odometry+62, 1, 1
+	ADDWF	_wmr__v_odometry+66, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_odometry+63, 1, 1
-	ADDWFC	_wmr__v_odometry+64, 1, 1
-	RLCF	_wmr__v_odometry+64, 0, 1
-	RRCF	_wmr__v_odometry+64, 1, 1
-	RRCF	_wmr__v_odometry+63, 1, 1
-	RRCF	_wmr__v_odometry+62, 1, 1
-	MOVFF	_wmr__v_odometry+62, _wmr__v_odometry+51
-	MOVFF	_wmr__v_odometry+63, _wmr__v_odometry+52
+	ADDWFC	_wmr__v_odometry+67, 1, 1
+	ADDWFC	_wmr__v_odometry+68, 1, 1
+	RLCF	_wmr__v_odometry+68, 0, 1
+	RRCF	_wmr__v_odometry+68, 0, 1
+	RRCF	_wmr__v_odometry+67, 0, 1
+	MOVWF	_wmr__v_odometry+52, 1
+	RRCF	_wmr__v_odometry+66, 0, 1
+	MOVWF	_wmr__v_odometry+51, 1
 ; t10 (mul32x16): Q30, [-0.00799999, 0.00799999], err <= 3.4e-07
-	MOVF	_wmr__v_odometry+53, 0, 1
+	MOVF	_wmr__v_odometry+57, 0, 1
 	MULWF	_wmr__v_odometry+51, 1
 	MOVFF	0xFF3, _wmr__v_odometry+2
 	MOVFF	0xFF4, _wmr__v_odometry+3
-	MOVF	_wmr__v_odometry+54, 0, 1
+	MOVF	_wmr__v_odometry+58, 0, 1
 	MULWF	_wmr__v_odometry+52, 1
 	MOVFF	0xFF3, _wmr__v_odometry+4
 	MOVFF	0xFF4, _wmr__v_odometry+5
-	MOVF	_wmr__v_odometry+56, 0, 1
+	MOVF	_wmr__v_odometry+60, 0, 1
 	MULWF	_wmr__v_odometry+52, 1
 	MOVFF	0xFF3, _wmr__v_odometry+6
 	MOVFF	0xFF4, _wmr__v_odometry+7
-	MOVF	_wmr__v_odometry+53, 0, 1
+	MOVF	_wmr__v_odometry+57, 0, 1
 	MULWF	_wmr__v_odometry+52, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_odometry+3, 1, 1
@@ -5577,7 +5507,7 @@ wmr__odometry_M12:
 	ADDWFC	_wmr__v_odometry+5, 1, 1
 	ADDWFC	_wmr__v_odometry+6, 1, 1
 	ADDWFC	_wmr__v_odometry+7, 1, 1
-	MOVF	_wmr__v_odometry+54, 0, 1
+	MOVF	_wmr__v_odometry+58, 0, 1
 	MULWF	_wmr__v_odometry+51, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_odometry+3, 1, 1
@@ -5587,7 +5517,7 @@ wmr__odometry_M12:
 	ADDWFC	_wmr__v_odometry+5, 1, 1
 	ADDWFC	_wmr__v_odometry+6, 1, 1
 	ADDWFC	_wmr__v_odometry+7, 1, 1
-	MOVF	_wmr__v_odometry+55, 0, 1
+	MOVF	_wmr__v_odometry+59, 0, 1
 	MULWF	_wmr__v_odometry+51, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_odometry+4, 1, 1
@@ -5596,7 +5526,7 @@ wmr__odometry_M12:
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_odometry+6, 1, 1
 	ADDWFC	_wmr__v_odometry+7, 1, 1
-	MOVF	_wmr__v_odometry+55, 0, 1
+	MOVF	_wmr__v_odometry+59, 0, 1
 	MULWF	_wmr__v_odometry+52, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_odometry+5, 1, 1
@@ -5604,7 +5534,7 @@ wmr__odometry_M12:
 	ADDWFC	_wmr__v_odometry+6, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_odometry+7, 1, 1
-	MOVF	_wmr__v_odometry+56, 0, 1
+	MOVF	_wmr__v_odometry+60, 0, 1
 	MULWF	_wmr__v_odometry+51, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_odometry+5, 1, 1
@@ -5612,7 +5542,7 @@ wmr__odometry_M12:
 	ADDWFC	_wmr__v_odometry+6, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_odometry+7, 1, 1
-	BTFSS	_wmr__v_odometry+56, 7, 1
+	BTFSS	_wmr__v_odometry+60, 7, 1
 	BRA	wmr__odometry_M13
 	MOVF	_wmr__v_odometry+51, 0, 1
 	SUBWF	_wmr__v_odometry+6, 1, 1
@@ -5621,13 +5551,13 @@ wmr__odometry_M12:
 wmr__odometry_M13:
 	BTFSS	_wmr__v_odometry+52, 7, 1
 	BRA	wmr__odometry_M14
-	MOVF	_wmr__v_odometry+53, 0, 1
+	MOVF	_wmr__v_odometry+57, 0, 1
 	SUBWF	_wmr__v_odometry+4, 1, 1
-	MOVF	_wmr__v_odometry+54, 0, 1
+	MOVF	_wmr__v_odometry+58, 0, 1
 	SUBWFB	_wmr__v_odometry+5, 1, 1
-	MOVF	_wmr__v_odometry+55, 0, 1
+	MOVF	_wmr__v_odometry+59, 0, 1
 	SUBWFB	_wmr__v_odometry+6, 1, 1
-	MOVF	_wmr__v_odometry+56, 0, 1
+	MOVF	_wmr__v_odometry+60, 0, 1
 	SUBWFB	_wmr__v_odometry+7, 1, 1
 wmr__odometry_M14:
 	MOVLW	0x08
@@ -5652,14 +5582,14 @@ wmr__odometry_M14:
 	RRCF	_wmr__v_odometry+5, 1, 1
 	RRCF	_wmr__v_odometry+4, 1, 1
 	RLCF	_wmr__v_odometry+7, 0, 1
-	RRCF	_wmr__v_odometry+7, 1, 1
-	RRCF	_wmr__v_odometry+6, 1, 1
-	RRCF	_wmr__v_odometry+5, 1, 1
-	RRCF	_wmr__v_odometry+4, 1, 1
-	MOVFF	_wmr__v_odometry+4, _wmr__v_odometry+65
-	MOVFF	_wmr__v_odometry+5, _wmr__v_odometry+66
-	MOVFF	_wmr__v_odometry+6, _wmr__v_odometry+67
-	MOVFF	_wmr__v_odometry+7, _wmr__v_odometry+68
+	RRCF	_wmr__v_odometry+7, 0, 1
+	MOVWF	_wmr__v_odometry+64, 1
+	RRCF	_wmr__v_odometry+6, 0, 1
+	MOVWF	_wmr__v_odometry+63, 1
+	RRCF	_wmr__v_odometry+5, 0, 1
+	MOVWF	_wmr__v_odometry+62, 1
+	RRCF	_wmr__v_odometry+4, 0, 1
+	MOVWF	_wmr__v_odometry+61, 1
 ; t11 (add): Q26, [-12.008, 12.008], err <= 3.47e-07
 	BCF	0xFD8, 0, 0
 	RLCF	_wmr__v_odometry+31, 1, 1
@@ -5681,47 +5611,43 @@ wmr__odometry_M14:
 	RLCF	_wmr__v_odometry+32, 1, 1
 	RLCF	_wmr__v_odometry+33, 1, 1
 	RLCF	_wmr__v_odometry+34, 1, 1
-	MOVFF	_wmr__v_odometry+31, _wmr__v_odometry+61
-	MOVFF	_wmr__v_odometry+32, _wmr__v_odometry+62
-	MOVFF	_wmr__v_odometry+33, _wmr__v_odometry+63
-	MOVFF	_wmr__v_odometry+34, _wmr__v_odometry+64
 	MOVLW	0x08
-	ADDWF	_wmr__v_odometry+65, 1, 1
+	ADDWF	_wmr__v_odometry+61, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_odometry+66, 1, 1
-	ADDWFC	_wmr__v_odometry+67, 1, 1
-	ADDWFC	_wmr__v_odometry+68, 1, 1
-	RLCF	_wmr__v_odometry+65, 1, 1
-	RLCF	_wmr__v_odometry+66, 1, 1
-	RLCF	_wmr__v_odometry+67, 1, 1
-	RLCF	_wmr__v_odometry+68, 1, 1
-	RLCF	_wmr__v_odometry+65, 1, 1
-	RLCF	_wmr__v_odometry+66, 1, 1
-	RLCF	_wmr__v_odometry+67, 1, 1
-	RLCF	_wmr__v_odometry+68, 1, 1
-	RLCF	_wmr__v_odometry+65, 1, 1
-	RLCF	_wmr__v_odometry+66, 1, 1
-	RLCF	_wmr__v_odometry+67, 1, 1
-	RLCF	_wmr__v_odometry+68, 1, 1
-	RLCF	_wmr__v_odometry+65, 1, 1
-	RLCF	_wmr__v_odometry+66, 1, 1
-	RLCF	_wmr__v_odometry+67, 1, 1
-	RLCF	_wmr__v_odometry+68, 1, 1
-	MOVF	_wmr__v_odometry+66, 0, 1
-	SUBWF	_wmr__v_odometry+61, 1, 1
-	MOVF	_wmr__v_odometry+67, 0, 1
-	SUBWFB	_wmr__v_odometry+62, 1, 1
-	MOVF	_wmr__v_odometry+68, 0, 1
-	SUBWFB	_wmr__v_odometry+63, 1, 1
+	ADDWFC	_wmr__v_odometry+62, 1, 1
+	ADDWFC	_wmr__v_odometry+63, 1, 1
+	ADDWFC	_wmr__v_odometry+64, 1, 1
+	RLCF	_wmr__v_odometry+61, 1, 1
+	RLCF	_wmr__v_odometry+62, 1, 1
+	RLCF	_wmr__v_odometry+63, 1, 1
+	RLCF	_wmr__v_odometry+64, 1, 1
+	RLCF	_wmr__v_odometry+61, 1, 1
+	RLCF	_wmr__v_odometry+62, 1, 1
+	RLCF	_wmr__v_odometry+63, 1, 1
+	RLCF	_wmr__v_odometry+64, 1, 1
+	RLCF	_wmr__v_odometry+61, 1, 1
+	RLCF	_wmr__v_odometry+62, 1, 1
+	RLCF	_wmr__v_odometry+63, 1, 1
+	RLCF	_wmr__v_odometry+64, 1, 1
+	RLCF	_wmr__v_odometry+61, 1, 1
+	RLCF	_wmr__v_odometry+62, 1, 1
+	RLCF	_wmr__v_odometry+63, 1, 1
+	RLCF	_wmr__v_odometry+64, 1, 1
+	MOVF	_wmr__v_odometry+62, 0, 1
+	SUBWF	_wmr__v_odometry+31, 1, 1
+	MOVF	_wmr__v_odometry+63, 0, 1
+	SUBWFB	_wmr__v_odometry+32, 1, 1
+	MOVF	_wmr__v_odometry+64, 0, 1
+	SUBWFB	_wmr__v_odometry+33, 1, 1
 	MOVLW	0x00
-	BTFSC	_wmr__v_odometry+68, 7, 1
+	BTFSC	_wmr__v_odometry+64, 7, 1
 	MOVLW	0xFF
-	SUBWFB	_wmr__v_odometry+64, 1, 1
+	SUBWFB	_wmr__v_odometry+34, 1, 1
 ; t12 (cos): Q29, [-1, 1], err <= 2.4e-06
-	MOVFF	_wmr__v_odometry+57, _wmr__v_odometry+24
-	MOVFF	_wmr__v_odometry+58, _wmr__v_odometry+25
-	MOVFF	_wmr__v_odometry+59, _wmr__v_odometry+26
-	MOVFF	_wmr__v_odometry+60, _wmr__v_odometry+27
+	MOVFF	_wmr__v_odometry+53, _wmr__v_odometry+24
+	MOVFF	_wmr__v_odometry+54, _wmr__v_odometry+25
+	MOVFF	_wmr__v_odometry+55, _wmr__v_odometry+26
+	MOVFF	_wmr__v_odometry+56, _wmr__v_odometry+27
 	MOVLW	0xAA
 	ADDWF	_wmr__v_odometry+24, 1, 1
 	MOVLW	0xFD
@@ -5731,24 +5657,24 @@ wmr__odometry_M14:
 	MOVLW	0x0C
 	ADDWFC	_wmr__v_odometry+27, 1, 1
 	CALL	_wmr__sin_odometry, 0
-	MOVFF	_wmr__v_odometry+24, _wmr__v_odometry+53
-	MOVFF	_wmr__v_odometry+25, _wmr__v_odometry+54
-	MOVFF	_wmr__v_odometry+26, _wmr__v_odometry+55
-	MOVFF	_wmr__v_odometry+27, _wmr__v_odometry+56
+	MOVFF	_wmr__v_odometry+24, _wmr__v_odometry+65
+	MOVFF	_wmr__v_odometry+25, _wmr__v_odometry+66
+	MOVFF	_wmr__v_odometry+26, _wmr__v_odometry+67
+	MOVFF	_wmr__v_odometry+27, _wmr__v_odometry+68
 ; t13 (mul32x16): Q30, [-0.00799999, 0.00799999], err <= 3.4e-07
-	MOVF	_wmr__v_odometry+53, 0, 1
+	MOVF	_wmr__v_odometry+65, 0, 1
 	MULWF	_wmr__v_odometry+51, 1
 	MOVFF	0xFF3, _wmr__v_odometry+2
 	MOVFF	0xFF4, _wmr__v_odometry+3
-	MOVF	_wmr__v_odometry+54, 0, 1
+	MOVF	_wmr__v_odometry+66, 0, 1
 	MULWF	_wmr__v_odometry+52, 1
 	MOVFF	0xFF3, _wmr__v_odometry+4
 	MOVFF	0xFF4, _wmr__v_odometry+5
-	MOVF	_wmr__v_odometry+56, 0, 1
+	MOVF	_wmr__v_odometry+68, 0, 1
 	MULWF	_wmr__v_odometry+52, 1
 	MOVFF	0xFF3, _wmr__v_odometry+6
 	MOVFF	0xFF4, _wmr__v_odometry+7
-	MOVF	_wmr__v_odometry+53, 0, 1
+	MOVF	_wmr__v_odometry+65, 0, 1
 	MULWF	_wmr__v_odometry+52, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_odometry+3, 1, 1
@@ -5758,7 +5684,7 @@ wmr__odometry_M14:
 	ADDWFC	_wmr__v_odometry+5, 1, 1
 	ADDWFC	_wmr__v_odometry+6, 1, 1
 	ADDWFC	_wmr__v_odometry+7, 1, 1
-	MOVF	_wmr__v_odometry+54, 0, 1
+	MOVF	_wmr__v_odometry+66, 0, 1
 	MULWF	_wmr__v_odometry+51, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_odometry+3, 1, 1
@@ -5768,7 +5694,7 @@ wmr__odometry_M14:
 	ADDWFC	_wmr__v_odometry+5, 1, 1
 	ADDWFC	_wmr__v_odometry+6, 1, 1
 	ADDWFC	_wmr__v_odometry+7, 1, 1
-	MOVF	_wmr__v_odometry+55, 0, 1
+	MOVF	_wmr__v_odometry+67, 0, 1
 	MULWF	_wmr__v_odometry+51, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_odometry+4, 1, 1
@@ -5777,7 +5703,7 @@ wmr__odometry_M14:
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_odometry+6, 1, 1
 	ADDWFC	_wmr__v_odometry+7, 1, 1
-	MOVF	_wmr__v_odometry+55, 0, 1
+	MOVF	_wmr__v_odometry+67, 0, 1
 	MULWF	_wmr__v_odometry+52, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_odometry+5, 1, 1
@@ -5785,7 +5711,7 @@ wmr__odometry_M14:
 	ADDWFC	_wmr__v_odometry+6, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_odometry+7, 1, 1
-	MOVF	_wmr__v_odometry+56, 0, 1
+	MOVF	_wmr__v_odometry+68, 0, 1
 	MULWF	_wmr__v_odometry+51, 1
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_odometry+5, 1, 1
@@ -5793,7 +5719,7 @@ wmr__odometry_M14:
 	ADDWFC	_wmr__v_odometry+6, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_odometry+7, 1, 1
-	BTFSS	_wmr__v_odometry+56, 7, 1
+	BTFSS	_wmr__v_odometry+68, 7, 1
 	BRA	wmr__odometry_M15
 	MOVF	_wmr__v_odometry+51, 0, 1
 	SUBWF	_wmr__v_odometry+6, 1, 1
@@ -5802,13 +5728,13 @@ wmr__odometry_M14:
 wmr__odometry_M15:
 	BTFSS	_wmr__v_odometry+52, 7, 1
 	BRA	wmr__odometry_M16
-	MOVF	_wmr__v_odometry+53, 0, 1
+	MOVF	_wmr__v_odometry+65, 0, 1
 	SUBWF	_wmr__v_odometry+4, 1, 1
-	MOVF	_wmr__v_odometry+54, 0, 1
+	MOVF	_wmr__v_odometry+66, 0, 1
 	SUBWFB	_wmr__v_odometry+5, 1, 1
-	MOVF	_wmr__v_odometry+55, 0, 1
+	MOVF	_wmr__v_odometry+67, 0, 1
 	SUBWFB	_wmr__v_odometry+6, 1, 1
-	MOVF	_wmr__v_odometry+56, 0, 1
+	MOVF	_wmr__v_odometry+68, 0, 1
 	SUBWFB	_wmr__v_odometry+7, 1, 1
 wmr__odometry_M16:
 	MOVLW	0x08
@@ -5833,14 +5759,14 @@ wmr__odometry_M16:
 	RRCF	_wmr__v_odometry+5, 1, 1
 	RRCF	_wmr__v_odometry+4, 1, 1
 	RLCF	_wmr__v_odometry+7, 0, 1
-	RRCF	_wmr__v_odometry+7, 1, 1
-	RRCF	_wmr__v_odometry+6, 1, 1
-	RRCF	_wmr__v_odometry+5, 1, 1
-	RRCF	_wmr__v_odometry+4, 1, 1
-	MOVFF	_wmr__v_odometry+4, _wmr__v_odometry+31
-	MOVFF	_wmr__v_odometry+5, _wmr__v_odometry+32
-	MOVFF	_wmr__v_odometry+6, _wmr__v_odometry+33
-	MOVFF	_wmr__v_odometry+7, _wmr__v_odometry+34
+	RRCF	_wmr__v_odometry+7, 0, 1
+	MOVWF	_wmr__v_odometry+60, 1
+	RRCF	_wmr__v_odometry+6, 0, 1
+	MOVWF	_wmr__v_odometry+59, 1
+	RRCF	_wmr__v_odometry+5, 0, 1
+	MOVWF	_wmr__v_odometry+58, 1
+	RRCF	_wmr__v_odometry+4, 0, 1
+	MOVWF	_wmr__v_odometry+57, 1
 ; t14 (add): Q26, [-12.008, 12.008], err <= 3.47e-07
 	BCF	0xFD8, 0, 0
 	RLCF	_wmr__v_odometry+35, 1, 1
@@ -5862,42 +5788,38 @@ wmr__odometry_M16:
 	RLCF	_wmr__v_odometry+36, 1, 1
 	RLCF	_wmr__v_odometry+37, 1, 1
 	RLCF	_wmr__v_odometry+38, 1, 1
-	MOVFF	_wmr__v_odometry+35, _wmr__v_odometry+65
-	MOVFF	_wmr__v_odometry+36, _wmr__v_odometry+66
-	MOVFF	_wmr__v_odometry+37, _wmr__v_odometry+67
-	MOVFF	_wmr__v_odometry+38, _wmr__v_odometry+68
 	MOVLW	0x08
-	ADDWF	_wmr__v_odometry+31, 1, 1
+	ADDWF	_wmr__v_odometry+57, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_odometry+32, 1, 1
-	ADDWFC	_wmr__v_odometry+33, 1, 1
-	ADDWFC	_wmr__v_odometry+34, 1, 1
-	RLCF	_wmr__v_odometry+31, 1, 1
-	RLCF	_wmr__v_odometry+32, 1, 1
-	RLCF	_wmr__v_odometry+33, 1, 1
-	RLCF	_wmr__v_odometry+34, 1, 1
-	RLCF	_wmr__v_odometry+31, 1, 1
-	RLCF	_wmr__v_odometry+32, 1, 1
-	RLCF	_wmr__v_odometry+33, 1, 1
-	RLCF	_wmr__v_odometry+34, 1, 1
-	RLCF	_wmr__v_odometry+31, 1, 1
-	RLCF	_wmr__v_odometry+32, 1, 1
-	RLCF	_wmr__v_odometry+33, 1, 1
-	RLCF	_wmr__v_odometry+34, 1, 1
-	RLCF	_wmr__v_odometry+31, 1, 1
-	RLCF	_wmr__v_odometry+32, 1, 1
-	RLCF	_wmr__v_odometry+33, 1, 1
-	RLCF	_wmr__v_odometry+34, 1, 1
-	MOVF	_wmr__v_odometry+32, 0, 1
-	ADDWF	_wmr__v_odometry+65, 1, 1
-	MOVF	_wmr__v_odometry+33, 0, 1
-	ADDWFC	_wmr__v_odometry+66, 1, 1
-	MOVF	_wmr__v_odometry+34, 0, 1
-	ADDWFC	_wmr__v_odometry+67, 1, 1
+	ADDWFC	_wmr__v_odometry+58, 1, 1
+	ADDWFC	_wmr__v_odometry+59, 1, 1
+	ADDWFC	_wmr__v_odometry+60, 1, 1
+	RLCF	_wmr__v_odometry+57, 1, 1
+	RLCF	_wmr__v_odometry+58, 1, 1
+	RLCF	_wmr__v_odometry+59, 1, 1
+	RLCF	_wmr__v_odometry+60, 1, 1
+	RLCF	_wmr__v_odometry+57, 1, 1
+	RLCF	_wmr__v_odometry+58, 1, 1
+	RLCF	_wmr__v_odometry+59, 1, 1
+	RLCF	_wmr__v_odometry+60, 1, 1
+	RLCF	_wmr__v_odometry+57, 1, 1
+	RLCF	_wmr__v_odometry+58, 1, 1
+	RLCF	_wmr__v_odometry+59, 1, 1
+	RLCF	_wmr__v_odometry+60, 1, 1
+	RLCF	_wmr__v_odometry+57, 1, 1
+	RLCF	_wmr__v_odometry+58, 1, 1
+	RLCF	_wmr__v_odometry+59, 1, 1
+	RLCF	_wmr__v_odometry+60, 1, 1
+	MOVF	_wmr__v_odometry+58, 0, 1
+	ADDWF	_wmr__v_odometry+35, 1, 1
+	MOVF	_wmr__v_odometry+59, 0, 1
+	ADDWFC	_wmr__v_odometry+36, 1, 1
+	MOVF	_wmr__v_odometry+60, 0, 1
+	ADDWFC	_wmr__v_odometry+37, 1, 1
 	MOVLW	0x00
-	BTFSC	_wmr__v_odometry+34, 7, 1
+	BTFSC	_wmr__v_odometry+60, 7, 1
 	MOVLW	0xFF
-	ADDWFC	_wmr__v_odometry+68, 1, 1
+	ADDWFC	_wmr__v_odometry+38, 1, 1
 ; t15 (add): Q28, [-0.213333, 0.213333], err <= 0
 	CLRF	_wmr__v_odometry+13, 1
 	MOVFF	_wmr__v_odometry+47, _wmr__v_odometry+14
@@ -5911,22 +5833,22 @@ wmr__odometry_M16:
 	RLCF	_wmr__v_odometry+14, 1, 1
 	RLCF	_wmr__v_odometry+15, 1, 1
 	RLCF	_wmr__v_odometry+16, 1, 1
-	MOVFF	_wmr__v_odometry+13, _wmr__v_odometry+57
-	MOVFF	_wmr__v_odometry+14, _wmr__v_odometry+58
-	MOVFF	_wmr__v_odometry+15, _wmr__v_odometry+59
-	MOVFF	_wmr__v_odometry+16, _wmr__v_odometry+60
+	MOVFF	_wmr__v_odometry+13, _wmr__v_odometry+47
+	MOVFF	_wmr__v_odometry+14, _wmr__v_odometry+48
+	MOVFF	_wmr__v_odometry+15, _wmr__v_odometry+49
+	MOVFF	_wmr__v_odometry+16, _wmr__v_odometry+50
 ; t16 (mul32x16): Q30, [-0.04, 0.04], err <= 4.66e-10
 	CLRF	_wmr__v_odometry+2, 1
 	CLRF	_wmr__v_odometry+7, 1
-	MOVF	_wmr__v_odometry+57, 0, 1
+	MOVF	_wmr__v_odometry+47, 0, 1
 	MULLW	0x60
 	MOVFF	0xFF3, _wmr__v_odometry+3
 	MOVFF	0xFF4, _wmr__v_odometry+4
-	MOVF	_wmr__v_odometry+59, 0, 1
+	MOVF	_wmr__v_odometry+49, 0, 1
 	MULLW	0x60
 	MOVFF	0xFF3, _wmr__v_odometry+5
 	MOVFF	0xFF4, _wmr__v_odometry+6
-	MOVF	_wmr__v_odometry+58, 0, 1
+	MOVF	_wmr__v_odometry+48, 0, 1
 	MULLW	0x60
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_odometry+4, 1, 1
@@ -5935,13 +5857,13 @@ wmr__odometry_M16:
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_odometry+6, 1, 1
 	ADDWFC	_wmr__v_odometry+7, 1, 1
-	MOVF	_wmr__v_odometry+60, 0, 1
+	MOVF	_wmr__v_odometry+50, 0, 1
 	MULLW	0x60
 	MOVF	0xFF3, 0, 0
 	ADDWF	_wmr__v_odometry+6, 1, 1
 	MOVF	0xFF4, 0, 0
 	ADDWFC	_wmr__v_odometry+7, 1, 1
-	BTFSS	_wmr__v_odometry+60, 7, 1
+	BTFSS	_wmr__v_odometry+50, 7, 1
 	BRA	wmr__odometry_M17
 	MOVLW	0x60
 	SUBWF	_wmr__v_odometry+7, 1, 1
@@ -5953,53 +5875,17 @@ wmr__odometry_M17:
 	ADDWFC	_wmr__v_odometry+5, 1, 1
 	ADDWFC	_wmr__v_odometry+6, 1, 1
 	ADDWFC	_wmr__v_odometry+7, 1, 1
-	RLCF	_wmr__v_odometry+3, 1, 1
-	RLCF	_wmr__v_odometry+4, 1, 1
-	RLCF	_wmr__v_odometry+5, 1, 1
-	RLCF	_wmr__v_odometry+6, 1, 1
-	RLCF	_wmr__v_odometry+7, 1, 1
-	MOVFF	_wmr__v_odometry+4, _wmr__v_odometry+53
-	MOVFF	_wmr__v_odometry+5, _wmr__v_odometry+54
-	MOVFF	_wmr__v_odometry+6, _wmr__v_odometry+55
-	MOVFF	_wmr__v_odometry+7, _wmr__v_odometry+56
+	RLCF	_wmr__v_odometry+3, 0, 1
+	RLCF	_wmr__v_odometry+4, 0, 1
+	MOVWF	_wmr__v_odometry+61, 1
+	RLCF	_wmr__v_odometry+5, 0, 1
+	MOVWF	_wmr__v_odometry+62, 1
+	RLCF	_wmr__v_odometry+6, 0, 1
+	MOVWF	_wmr__v_odometry+63, 1
+	RLCF	_wmr__v_odometry+7, 0, 1
+	MOVWF	_wmr__v_odometry+64, 1
 ; t17 (add): Q27, [-6.3232, 6.3232], err <= 4.19e-09
-	MOVFF	_wmr__v_odometry+39, _wmr__v_odometry+35
-	MOVFF	_wmr__v_odometry+40, _wmr__v_odometry+36
-	MOVFF	_wmr__v_odometry+41, _wmr__v_odometry+37
-	MOVFF	_wmr__v_odometry+42, _wmr__v_odometry+38
 	MOVLW	0x04
-	ADDWF	_wmr__v_odometry+53, 1, 1
-	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_odometry+54, 1, 1
-	ADDWFC	_wmr__v_odometry+55, 1, 1
-	ADDWFC	_wmr__v_odometry+56, 1, 1
-	RLCF	_wmr__v_odometry+56, 0, 1
-	RRCF	_wmr__v_odometry+56, 1, 1
-	RRCF	_wmr__v_odometry+55, 1, 1
-	RRCF	_wmr__v_odometry+54, 1, 1
-	RRCF	_wmr__v_odometry+53, 1, 1
-	RLCF	_wmr__v_odometry+56, 0, 1
-	RRCF	_wmr__v_odometry+56, 1, 1
-	RRCF	_wmr__v_odometry+55, 1, 1
-	RRCF	_wmr__v_odometry+54, 1, 1
-	RRCF	_wmr__v_odometry+53, 1, 1
-	RLCF	_wmr__v_odometry+56, 0, 1
-	RRCF	_wmr__v_odometry+56, 1, 1
-	RRCF	_wmr__v_odometry+55, 1, 1
-	RRCF	_wmr__v_odometry+54, 1, 1
-	RRCF	_wmr__v_odometry+53, 1, 1
-	MOVF	_wmr__v_odometry+53, 0, 1
-	ADDWF	_wmr__v_odometry+35, 1, 1
-	MOVF	_wmr__v_odometry+54, 0, 1
-	ADDWFC	_wmr__v_odometry+36, 1, 1
-	MOVF	_wmr__v_odometry+55, 0, 1
-	ADDWFC	_wmr__v_odometry+37, 1, 1
-	MOVLW	0x00
-	BTFSC	_wmr__v_odometry+55, 7, 1
-	MOVLW	0xFF
-	ADDWFC	_wmr__v_odometry+38, 1, 1
-; q_next[0] (store): Q22, err <= 4.67e-07
-	MOVLW	0x08
 	ADDWF	_wmr__v_odometry+61, 1, 1
 	CLRF	0xFE8, 0
 	ADDWFC	_wmr__v_odometry+62, 1, 1
@@ -6020,15 +5906,47 @@ wmr__odometry_M17:
 	RRCF	_wmr__v_odometry+63, 1, 1
 	RRCF	_wmr__v_odometry+62, 1, 1
 	RRCF	_wmr__v_odometry+61, 1, 1
-	RLCF	_wmr__v_odometry+64, 0, 1
-	RRCF	_wmr__v_odometry+64, 1, 1
-	RRCF	_wmr__v_odometry+63, 1, 1
-	RRCF	_wmr__v_odometry+62, 1, 1
-	RRCF	_wmr__v_odometry+61, 1, 1
-	MOVFF	_wmr__v_odometry+61, _wmr__v_odometry+2
-	MOVFF	_wmr__v_odometry+62, _wmr__v_odometry+3
-	MOVFF	_wmr__v_odometry+63, _wmr__v_odometry+4
-	MOVFF	_wmr__v_odometry+64, _wmr__v_odometry+5
+	MOVF	_wmr__v_odometry+61, 0, 1
+	ADDWF	_wmr__v_odometry+39, 1, 1
+	MOVF	_wmr__v_odometry+62, 0, 1
+	ADDWFC	_wmr__v_odometry+40, 1, 1
+	MOVF	_wmr__v_odometry+63, 0, 1
+	ADDWFC	_wmr__v_odometry+41, 1, 1
+	MOVLW	0x00
+	BTFSC	_wmr__v_odometry+63, 7, 1
+	MOVLW	0xFF
+	ADDWFC	_wmr__v_odometry+42, 1, 1
+; q_next[0] (store): Q22, err <= 4.67e-07
+	MOVLW	0x08
+	ADDWF	_wmr__v_odometry+31, 1, 1
+	CLRF	0xFE8, 0
+	ADDWFC	_wmr__v_odometry+32, 1, 1
+	ADDWFC	_wmr__v_odometry+33, 1, 1
+	ADDWFC	_wmr__v_odometry+34, 1, 1
+	RLCF	_wmr__v_odometry+34, 0, 1
+	RRCF	_wmr__v_odometry+34, 1, 1
+	RRCF	_wmr__v_odometry+33, 1, 1
+	RRCF	_wmr__v_odometry+32, 1, 1
+	RRCF	_wmr__v_odometry+31, 1, 1
+	RLCF	_wmr__v_odometry+34, 0, 1
+	RRCF	_wmr__v_odometry+34, 1, 1
+	RRCF	_wmr__v_odometry+33, 1, 1
+	RRCF	_wmr__v_odometry+32, 1, 1
+	RRCF	_wmr__v_odometry+31, 1, 1
+	RLCF	_wmr__v_odometry+34, 0, 1
+	RRCF	_wmr__v_odometry+34, 1, 1
+	RRCF	_wmr__v_odometry+33, 1, 1
+	RRCF	_wmr__v_odometry+32, 1, 1
+	RRCF	_wmr__v_odometry+31, 1, 1
+	RLCF	_wmr__v_odometry+34, 0, 1
+	RRCF	_wmr__v_odometry+34, 0, 1
+	MOVWF	_wmr__v_odometry+5, 1
+	RRCF	_wmr__v_odometry+33, 0, 1
+	MOVWF	_wmr__v_odometry+4, 1
+	RRCF	_wmr__v_odometry+32, 0, 1
+	MOVWF	_wmr__v_odometry+3, 1
+	RRCF	_wmr__v_odometry+31, 0, 1
+	MOVWF	_wmr__v_odometry+2, 1
 	MOVF	_wmr__v_odometry+5, 0, 1
 	ADDLW	0x02
 	ADDLW	0xFB
@@ -6078,35 +5996,35 @@ wmr__odometry_M18:
 	MOVFF	_wmr__v_odometry+5, 0xFEE
 ; q_next[1] (store): Q22, err <= 4.67e-07
 	MOVLW	0x08
-	ADDWF	_wmr__v_odometry+65, 1, 1
+	ADDWF	_wmr__v_odometry+35, 1, 1
 	CLRF	0xFE8, 0
-	ADDWFC	_wmr__v_odometry+66, 1, 1
-	ADDWFC	_wmr__v_odometry+67, 1, 1
-	ADDWFC	_wmr__v_odometry+68, 1, 1
-	RLCF	_wmr__v_odometry+68, 0, 1
-	RRCF	_wmr__v_odometry+68, 1, 1
-	RRCF	_wmr__v_odometry+67, 1, 1
-	RRCF	_wmr__v_odometry+66, 1, 1
-	RRCF	_wmr__v_odometry+65, 1, 1
-	RLCF	_wmr__v_odometry+68, 0, 1
-	RRCF	_wmr__v_odometry+68, 1, 1
-	RRCF	_wmr__v_odometry+67, 1, 1
-	RRCF	_wmr__v_odometry+66, 1, 1
-	RRCF	_wmr__v_odometry+65, 1, 1
-	RLCF	_wmr__v_odometry+68, 0, 1
-	RRCF	_wmr__v_odometry+68, 1, 1
-	RRCF	_wmr__v_odometry+67, 1, 1
-	RRCF	_wmr__v_odometry+66, 1, 1
-	RRCF	_wmr__v_odometry+65, 1, 1
-	RLCF	_wmr__v_odometry+68, 0, 1
-	RRCF	_wmr__v_odometry+68, 1, 1
-	RRCF	_wmr__v_odometry+67, 1, 1
-	RRCF	_wmr__v_odometry+66, 1, 1
-	RRCF	_wmr__v_odometry+65, 1, 1
-	MOVFF	_wmr__v_odometry+65, _wmr__v_odometry+2
-	MOVFF	_wmr__v_odometry+66, _wmr__v_odometry+3
-	MOVFF	_wmr__v_odometry+67, _wmr__v_odometry+4
-	MOVFF	_wmr__v_odometry+68, _wmr__v_odometry+5
+	ADDWFC	_wmr__v_odometry+36, 1, 1
+	ADDWFC	_wmr__v_odometry+37, 1, 1
+	ADDWFC	_wmr__v_odometry+38, 1, 1
+	RLCF	_wmr__v_odometry+38, 0, 1
+	RRCF	_wmr__v_odometry+38, 1, 1
+	RRCF	_wmr__v_odometry+37, 1, 1
+	RRCF	_wmr__v_odometry+36, 1, 1
+	RRCF	_wmr__v_odometry+35, 1, 1
+	RLCF	_wmr__v_odometry+38, 0, 1
+	RRCF	_wmr__v_odometry+38, 1, 1
+	RRCF	_wmr__v_odometry+37, 1, 1
+	RRCF	_wmr__v_odometry+36, 1, 1
+	RRCF	_wmr__v_odometry+35, 1, 1
+	RLCF	_wmr__v_odometry+38, 0, 1
+	RRCF	_wmr__v_odometry+38, 1, 1
+	RRCF	_wmr__v_odometry+37, 1, 1
+	RRCF	_wmr__v_odometry+36, 1, 1
+	RRCF	_wmr__v_odometry+35, 1, 1
+	RLCF	_wmr__v_odometry+38, 0, 1
+	RRCF	_wmr__v_odometry+38, 0, 1
+	MOVWF	_wmr__v_odometry+5, 1
+	RRCF	_wmr__v_odometry+37, 0, 1
+	MOVWF	_wmr__v_odometry+4, 1
+	RRCF	_wmr__v_odometry+36, 0, 1
+	MOVWF	_wmr__v_odometry+3, 1
+	RRCF	_wmr__v_odometry+35, 0, 1
+	MOVWF	_wmr__v_odometry+2, 1
 	MOVF	_wmr__v_odometry+5, 0, 1
 	ADDLW	0x02
 	ADDLW	0xFB
@@ -6153,10 +6071,10 @@ wmr__odometry_M20:
 	MOVFF	_wmr__v_odometry+4, 0xFEE
 	MOVFF	_wmr__v_odometry+5, 0xFEE
 ; q_next[2] (store): Q27, err <= 4.19e-09
-	MOVFF	_wmr__v_odometry+35, _wmr__v_odometry+2
-	MOVFF	_wmr__v_odometry+36, _wmr__v_odometry+3
-	MOVFF	_wmr__v_odometry+37, _wmr__v_odometry+4
-	MOVFF	_wmr__v_odometry+38, _wmr__v_odometry+5
+	MOVFF	_wmr__v_odometry+39, _wmr__v_odometry+2
+	MOVFF	_wmr__v_odometry+40, _wmr__v_odometry+3
+	MOVFF	_wmr__v_odometry+41, _wmr__v_odometry+4
+	MOVFF	_wmr__v_odometry+42, _wmr__v_odometry+5
 	MOVF	_wmr__v_odometry+5, 0, 1
 	ADDLW	0x32
 	ADDLW	0x9C
