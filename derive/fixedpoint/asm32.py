@@ -674,10 +674,11 @@ class _Asm32:
         self.i(f"CLRF\t{TBLPTRU}, 0")
         self.i("MOVLW\tUPPER(_wmr_sin_table)")
         self.i(f"ADDWFC\t{TBLPTRU}, 1, 0")
-        for k in range(8):                              # lo = T[0..3], next = T[4..7]
+        nd = nbytes(*self.sin_d_range())                # d = next - lo fits nd bytes
+        for k in range(4 + nd):                         # lo = T[0..3], next = T[4..]
             self.i("TBLRD*+")
             self.i(f"MOVFF\t{TABLAT}, {T[k]}")
-        for k in range(4):                              # d = next - lo
+        for k in range(nd):                             # d = next - lo (mod 2^(8 nd))
             self.i(f"MOVF\t{T[k]}, 0, 1")
             self.i(f"{'SUBWF' if k == 0 else 'SUBWFB'}\t{T[4 + k]}, 1, 1")
         # frac = (t >> 4) & 0x7FFF
@@ -694,7 +695,6 @@ class _Asm32:
         self.i("ANDLW\t0x70")
         self.i(f"IORWF\t{F[1]}, 1, 1")
         # y = lo + round(d frac / 2^15): |d| < 2^22 (3 bytes), frac < 2^15
-        nd = nbytes(*self.sin_d_range())
         self.mul(T[4:4 + nd], F, 2, P[:nd + 2], b_neg=False)   # frac >= 0
         self.copy_ext(self.rshr_from(P[:nd + 2], nd + 2, 15, 4, P), S)
         self.add_bytes(S, T[0:4], sub=False)

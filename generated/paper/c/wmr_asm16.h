@@ -17,7 +17,7 @@
 #ifndef WMR_ASM16_H
 #define WMR_ASM16_H
 
-/* lyapunov: 51 IR ops: 10 add, 1 cos, 14 load, 7 mul16, 6 mul32x16, 10 narrow, 1 sin, 2 store; 1963 lines of assembly */
+/* lyapunov: 51 IR ops: 10 add, 1 cos, 14 load, 7 mul16, 6 mul32x16, 10 narrow, 1 sin, 2 store; 1959 lines of assembly */
 int16_t wmr__v_lyapunov[40];
 #pragma save
 #pragma disable_warning 85
@@ -1877,16 +1877,12 @@ wmr__lyapunov_M53:
 	MOVFF	0xFF5, _wmr__v_lyapunov+18
 	TBLRD*+
 	MOVFF	0xFF5, _wmr__v_lyapunov+19
-	TBLRD*+
-	MOVFF	0xFF5, _wmr__v_lyapunov+20
 	MOVF	_wmr__v_lyapunov+13, 0, 1
 	SUBWF	_wmr__v_lyapunov+17, 1, 1
 	MOVF	_wmr__v_lyapunov+14, 0, 1
 	SUBWFB	_wmr__v_lyapunov+18, 1, 1
 	MOVF	_wmr__v_lyapunov+15, 0, 1
 	SUBWFB	_wmr__v_lyapunov+19, 1, 1
-	MOVF	_wmr__v_lyapunov+16, 0, 1
-	SUBWFB	_wmr__v_lyapunov+20, 1, 1
 	SWAPF	_wmr__v_lyapunov+24, 0, 1
 	ANDLW	0x0F
 	MOVWF	_wmr__v_lyapunov+29, 1
@@ -1991,7 +1987,7 @@ wmr__lyapunov_M55:
 }
 #pragma restore
 
-/* computed_torque: 66 IR ops: 12 add, 1 cos, 15 load, 15 mul16, 9 mul32x16, 11 narrow, 1 sin, 2 store; 3014 lines of assembly */
+/* computed_torque: 66 IR ops: 12 add, 1 cos, 15 load, 15 mul16, 9 mul32x16, 11 narrow, 1 sin, 2 store; 3010 lines of assembly */
 int16_t wmr__v_computed_torque[52];
 #pragma save
 #pragma disable_warning 85
@@ -4902,16 +4898,12 @@ wmr__computed_torque_M73:
 	MOVFF	0xFF5, _wmr__v_computed_torque+18
 	TBLRD*+
 	MOVFF	0xFF5, _wmr__v_computed_torque+19
-	TBLRD*+
-	MOVFF	0xFF5, _wmr__v_computed_torque+20
 	MOVF	_wmr__v_computed_torque+13, 0, 1
 	SUBWF	_wmr__v_computed_torque+17, 1, 1
 	MOVF	_wmr__v_computed_torque+14, 0, 1
 	SUBWFB	_wmr__v_computed_torque+18, 1, 1
 	MOVF	_wmr__v_computed_torque+15, 0, 1
 	SUBWFB	_wmr__v_computed_torque+19, 1, 1
-	MOVF	_wmr__v_computed_torque+16, 0, 1
-	SUBWFB	_wmr__v_computed_torque+20, 1, 1
 	SWAPF	_wmr__v_computed_torque+24, 0, 1
 	ANDLW	0x0F
 	MOVWF	_wmr__v_computed_torque+29, 1
@@ -5016,7 +5008,7 @@ wmr__computed_torque_M75:
 }
 #pragma restore
 
-/* odometry: 25 IR ops: 8 add, 1 cos, 5 load, 1 mul16, 4 mul32x16, 2 narrow, 1 sin, 3 store; 1332 lines of assembly */
+/* odometry: 25 IR ops: 8 add, 1 cos, 5 load, 1 mul16, 4 mul32x16, 2 narrow, 1 sin, 3 store; 1328 lines of assembly */
 int16_t wmr__v_odometry[35];
 #pragma save
 #pragma disable_warning 85
@@ -6245,16 +6237,12 @@ wmr__odometry_M27:
 	MOVFF	0xFF5, _wmr__v_odometry+18
 	TBLRD*+
 	MOVFF	0xFF5, _wmr__v_odometry+19
-	TBLRD*+
-	MOVFF	0xFF5, _wmr__v_odometry+20
 	MOVF	_wmr__v_odometry+13, 0, 1
 	SUBWF	_wmr__v_odometry+17, 1, 1
 	MOVF	_wmr__v_odometry+14, 0, 1
 	SUBWFB	_wmr__v_odometry+18, 1, 1
 	MOVF	_wmr__v_odometry+15, 0, 1
 	SUBWFB	_wmr__v_odometry+19, 1, 1
-	MOVF	_wmr__v_odometry+16, 0, 1
-	SUBWFB	_wmr__v_odometry+20, 1, 1
 	SWAPF	_wmr__v_odometry+24, 0, 1
 	ANDLW	0x0F
 	MOVWF	_wmr__v_odometry+29, 1
