@@ -23,6 +23,7 @@ from pyruntime import scenarios as S
 from pyruntime import sweep as W
 from pyruntime.board import DEFAULT_BOARD, BoardError, load_board
 from pyruntime.plant import PlantError
+from pyruntime.pil.loop import PilInputError, PilRunError
 from pyruntime.plots import render
 from pyruntime.sil.build import SilError
 from pyruntime.twins import GeneratedMissingError, load_twins
@@ -33,7 +34,7 @@ from wmrio.render import write_bytes
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT = 0, 1, 2
 #: Errors that mean bad input (exit 2); any other exception is internal (exit 1).
 INPUT_ERRORS = (RobotFileError, S.ScenarioError, BoardError, GeneratedMissingError, PlantError,
-                WorldError)
+                WorldError, PilInputError)
 
 
 class CliError(Exception):
@@ -81,10 +82,14 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--plant", choices=("ideal", "motor"), help="override the scenario's plant")
     s.add_argument("--feedback", choices=("state", "encoders"),
                    help="override the scenario's feedback (true state or encoder odometry)")
-    s.add_argument("--controller", choices=("float", "c"), default="float",
+    s.add_argument("--controller", choices=("float", "c", "pil"), default="float",
                    help="float = CasADi twins; c = the generated fixed-point C in closed loop "
                         "(SIL, needs gcc), run together with float: the summary gains "
-                        "max_path_deviation_m per run and --plot draws both paths")
+                        "max_path_deviation_m per run and --plot draws both paths; pil = the "
+                        "motion-controller image (make firmware) on gpsim in closed loop, with the "
+                        "motor plant and encoders (docs/pil-loop.md), also run with float")
+    s.add_argument("--link-outage", metavar="T0:T1",
+                   help="pil: the PC link is cut both ways from T0 to T1 s of simulated time")
     s.add_argument("--force", action="store_true",
                    help="run even when the scenario is over the work limit")
     s.add_argument("--no-progress", action="store_true", help="hide progress bars")
@@ -167,6 +172,8 @@ def _sim(args) -> tuple:
     board = load_board(args.board)
     ctw = C.load_class_twins(robot, args.generated)   # None: the (2,0) class's runtime below
     if ctw is not None:
+        if args.controller == "pil":
+            raise PilInputError("--controller pil runs the differential-drive (2,0) robot's image only")
         return _sim_class(args, robot, ctw)
     sc = (S.named(args.scenario, robot) if args.scenario
           else S.load_scenario_file(args.scenario_file, robot))
@@ -178,6 +185,17 @@ def _sim(args) -> tuple:
     for p in (args.json, args.plot):
         if p:
             check_writable(p)
+    if args.controller == "pil":
+        from pyruntime.pil import run as P
+        # the image needs the motor plant and encoders: the default under pil
+        sc = replace(sc, plant=args.plant or "motor", feedback=args.feedback or "encoders")
+        outage = P.parse_outage(args.link_outage) if args.link_outage else None
+        twins = load_twins(robot, args.generated)
+        res = P.run(sc, twins, board, progress=not args.no_progress, outage=outage)
+        _write(args, res)
+        return sc, res
+    if args.link_outage:
+        raise CliError("--link-outage needs --controller pil")
     twins = load_twins(robot, args.generated)
     res = S.run(sc, twins, args.controller, progress=not args.no_progress, board=board)
     _write(args, res)
@@ -199,7 +217,7 @@ def main(argv=None) -> int:
     except INPUT_ERRORS + (CliError, W.SweepError) as e:
         print(f"error: {_one_line(e)}", file=sys.stderr)
         return EXIT_INPUT
-    except SilError as e:
+    except (SilError, PilRunError) as e:
         print(f"error: {_one_line(e)}", file=sys.stderr)
         return EXIT_INTERNAL
     except KeyboardInterrupt:
@@ -221,6 +239,12 @@ def main(argv=None) -> int:
         msg += f", ball in goal: {run0['ball_in_goal']}"
         if run0["t_goal"] is not None:
             msg += f" at t = {run0['t_goal']:.2f} s"
+    if args.controller == "pil":
+        r0 = res.runs[0]
+        msg += (f" (controller pil: {r0['gpsim']['wall_per_period_ms']:.1f} ms wall per motion period, "
+                f"{r0['gpsim']['wall_over_simulated']:.1f}x simulated time; deadline misses "
+                f"{r0['deadline_misses']}; max path deviation pil vs float "
+                f"{max(r['max_path_deviation_m'] for r in res.runs):.4f} m)")
     if args.controller == "c":
         dev = max(r["max_path_deviation_m"] for r in res.runs)
         msg += f" (controller c; float reference {res.wall_s_float:.2f} s"

@@ -1,0 +1,339 @@
+"""The PIL lock-step: the motion image on gpsim, the host axes, the float motor plant.
+
+Time is counted in current ticks (1/current_hz); tick j covers the image's instruction
+cycles [t0 + j P_c, t0 + (j + 1) P_c) from t0, the cycle after the image started its
+tick timer (Timer2), P_c = FW_MOTION_TICK_CYCLES / FW_MOTION_DIV. Host tick j, as the host
+build runs a tick (firmware/src/fw_host_api.c): the axes' tick interrupt on the sensors of
+the plant's state at the tick's start (encoder counters floor(theta x counts/rad) mod 2^16,
+ADC counts), then their background on the axis-link bytes that arrived in the tick, then
+one plant step of 1/current_hz with duty x V_bus held. Reply bytes an axis writes in its
+tick interrupt go onto the image's axis-link UART at that tick's start.
+
+gpsim is stopped (one break and resume each) only where the two sides must meet, so each
+span between two stops holds whole host ticks: the bytes the image sent within a span are
+handed to the axes in the span's last tick, exact when a frame's last byte came in that
+tick; so a stop follows each tick in which a request is expected (learned from the last
+period: the first request's completing tick, checked one tick early) and lies at each tick
+an axis sends its reply, and at every motion period's end (the PC side's commands and the
+log). The axes' reply slots (fw_axis.c) are kept: each reply enters the UART at its tick.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import math
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pyruntime.fw_adapter import wmr_fw
+from pyruntime.plant import current_periods, motor_substep
+from pyruntime.twins import Twins, project_root
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "tools" / "pil"))
+import session as gs  # noqa: E402  (tools/pil/session.py)
+
+HERE = Path(__file__).resolve().parent
+FW = ROOT / "firmware"
+
+
+class PilInputError(ValueError):
+    """PIL cannot run with what it was given (toolchain, image, options): exit 2."""
+
+
+class PilRunError(RuntimeError):
+    """The PIL run failed (gpsim crashed or hung, the image misbehaved): exit 1."""
+
+
+# ----------------------------------------------------------------------------- checks
+def check_toolchain() -> str:
+    """The gpsim executable, else PilInputError saying to run make pil-toolchain."""
+    exe = shutil.which("gpsim")
+    if not exe:
+        raise PilInputError("--controller pil needs gpsim and the PIC toolchain: run `make pil-toolchain`")
+    return exe
+
+
+def image_dir(twins: Twins) -> Path:
+    """$WMR_PIL_IMAGE, else build/firmware/pic/motion of the checkout (make firmware)."""
+    env = os.environ.get("WMR_PIL_IMAGE")
+    return Path(env) if env else project_root(twins.robot) / "build" / "firmware" / "pic" / "motion"
+
+
+def check_image(twins: Twins, board_path: Path, image: Path) -> Path:
+    """The image folder if its .cod, .map and configuration are there and newer than every
+    source they are built from; else PilInputError saying to run make firmware."""
+    cod, mapf = image / "wmr_fw.cod", image / "wmr_fw.map"
+    cfg = image.parent.parent / "gen" / "fw_config.h"
+    for p in (cod, mapf, cfg):
+        if not p.is_file():
+            raise PilInputError(f"{p}: the motion image is missing: run `make firmware`")
+    srcs = [*sorted((FW / "src").glob("*.[ch]")), *sorted((twins.gen_dir / "c").glob("*")),
+            Path(board_path), Path(twins.robot.path)]
+    newest = max(srcs, key=lambda p: p.stat().st_mtime)
+    if newest.stat().st_mtime > cod.stat().st_mtime:
+        raise PilInputError(f"{cod} is older than {newest.relative_to(ROOT) if newest.is_relative_to(ROOT) else newest}: "
+                            "run `make firmware`")
+    return image
+
+
+def fw_config(image: Path) -> dict:
+    """FW_* integers of the image's fw_config.h (build/firmware/gen, next to pic/)."""
+    text = (image.parent.parent / "gen" / "fw_config.h").read_text()
+    return {m.group(1): int(m.group(2)) for m in re.finditer(r"#define (FW_\w+) (-?\d+)L?u?\b", text)}
+
+
+# ----------------------------------------------------------------------------- host axes
+def build_axes(twins: Twins, board_path: Path, build_dir: Path | None = None) -> Path:
+    """libpilax_<hash>.so: pil_axes.c + the host build of fw_axis.c, fw_alink.c, hal_host.c
+    and the generated laws, configured for this robot and board (gen_config.py)."""
+    from pyruntime.sil.build import FW_FLAGS, SilError, _cc, firmware_config
+    c_dir = twins.gen_dir / "c"
+    build_dir = Path(build_dir) if build_dir else project_root(twins.robot) / "build" / "pil-loop"
+    tmp = Path(tempfile.mkdtemp(prefix="pilax-"))
+    try:
+        gen = tmp / "gen"
+        cfg = firmware_config(twins, Path(board_path), c_dir, gen)
+        srcs = [HERE / "pil_axes.c", FW / "src" / "fw_axis.c", FW / "src" / "fw_alink.c", FW / "src" / "hal_host.c",
+                c_dir / "wmr_control.c"]
+        flags = [f for f in FW_FLAGS if f not in ("-flto", "-fvisibility=hidden")] + ["-shared"]
+        h = hashlib.sha256(" ".join(flags).encode())
+        for p in [*srcs, *cfg, *sorted((FW / "src").glob("*.h")), *sorted(c_dir.glob("*.h"))]:
+            h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
+        so = build_dir / f"libpilax_{h.hexdigest()[:16]}.so"
+        if so.is_file():
+            return so
+        build_dir.mkdir(parents=True, exist_ok=True)
+        out = tmp / so.name
+        r = subprocess.run([_cc(), *flags, "-I", str(FW / "src"), "-I", str(gen), "-I", str(c_dir),
+                            "-o", str(out), *map(str, srcs), "-lm"], capture_output=True, text=True)
+        if r.returncode:
+            raise SilError(f"gcc failed building the PIL axes: {(r.stderr.strip().splitlines() or ['?'])[0]}")
+        fd, part = tempfile.mkstemp(prefix=f".{so.name}.", dir=build_dir)
+        os.close(fd)
+        shutil.copyfile(out, part)
+        os.replace(part, so)
+        return so
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+U16x2, I16x2, I32x2, U8x2 = ctypes.c_uint16 * 2, ctypes.c_int16 * 2, ctypes.c_int32 * 2, ctypes.c_uint8 * 2
+
+
+class Axes:
+    """The two host axis controllers (pil_axes.c) of one run."""
+
+    def __init__(self, so: Path):
+        self.lib = lib = ctypes.CDLL(str(so))
+        vp = ctypes.c_void_p
+        lib.pil_ax_new.restype = vp
+        lib.pil_ax_free.argtypes = [vp]
+        lib.pil_ax_isr.restype = ctypes.c_uint8
+        lib.pil_ax_isr.argtypes = [vp, U16x2, U16x2, I16x2]
+        lib.pil_ax_poll.argtypes = [vp, ctypes.c_char_p, ctypes.c_uint32]
+        lib.pil_ax_tx.restype = ctypes.c_uint32
+        lib.pil_ax_tx.argtypes = [vp, ctypes.POINTER(ctypes.c_uint8), ctypes.c_uint32]
+        lib.pil_ax_cut.argtypes = [vp, ctypes.c_uint8, ctypes.c_uint8]
+        lib.pil_ax_peek.argtypes = [vp, U8x2, I16x2, I32x2, U16x2]
+        lib.pil_ax_tx_wait.restype = ctypes.c_uint8
+        lib.pil_ax_tx_wait.argtypes = [vp]
+        self.h = lib.pil_ax_new()
+        if not self.h:
+            raise MemoryError("pil_ax_new failed")
+        self._out = (ctypes.c_uint8 * 256)()
+        self._duty = I16x2()
+
+    def isr(self, qei, adc) -> tuple[list[int], int]:
+        en = self.lib.pil_ax_isr(self.h, U16x2(*qei), U16x2(*adc), self._duty)
+        return list(self._duty), en
+
+    def poll(self, data: bytes) -> None:
+        self.lib.pil_ax_poll(self.h, data, len(data))
+
+    def tx(self) -> bytes:
+        n = self.lib.pil_ax_tx(self.h, self._out, 256)
+        return bytes(self._out[:n])
+
+    def tx_wait(self) -> int:
+        """Ticks until the next reply goes out (0: none pending)."""
+        return self.lib.pil_ax_tx_wait(self.h)
+
+    def cut(self, k: int, cut: bool) -> None:
+        self.lib.pil_ax_cut(self.h, k, 1 if cut else 0)
+
+    def peek(self) -> dict:
+        on, duty, integ, bad = U8x2(), I16x2(), I32x2(), U16x2()
+        self.lib.pil_ax_peek(self.h, on, duty, integ, bad)
+        return {"on": list(on), "duty": list(duty), "integ": list(integ), "link_bad": list(bad)}
+
+    def close(self) -> None:
+        if self.h:
+            self.lib.pil_ax_free(self.h)
+            self.h = None
+
+
+# ----------------------------------------------------------------------------- lock-step
+class Loop:
+    """One closed loop: gpsim session + host axes + motor plant, advanced period by period.
+
+    ``period(pc_out) -> dict`` runs one motion period: the PC's bytes ``pc_out`` enter the
+    PC UART at its start; returns the period's record (true state at its end, the i_ref of
+    the request the image sent in it, measured-current range, AX bytes)."""
+
+    def __init__(self, twins: Twins, board, image: Path, axes_so: Path, xp0, timeout: float = 30.0,
+                 axis_cut: tuple = ()):
+        check_toolchain()
+        self.cfg = cfg = fw_config(image)
+        self.div = cfg["FW_MOTION_DIV"]
+        if self.div != current_periods(twins):
+            raise PilInputError(f"{image}: the image has {self.div} current ticks per motion period, "
+                                f"the robot file {current_periods(twins)}: run `make firmware`")
+        self.Pc = cfg["FW_MOTION_TICK_CYCLES"] // self.div
+        self.F, _ = motor_substep(twins)
+        lay = twins.layouts
+        self.nx, self.nw, self.ni = lay.n_x, lay.n_wheels, lay.n_i
+        self.xp = np.array(xp0, float)
+        self.counts_per_rad = board.counts_per_wheel_rev(twins.robot.motor["N"]) / (2 * math.pi)
+        self.adc_k, self.adc_zero, self.adc_max = board.adc_counts_per_amp, board.adc_zero, board.adc_max
+        self.v_bus = twins.robot.motor["V_bus"]
+        self.i_frac = self._i_ref_frac(twins)
+        self.axes = Axes(axes_so)
+        self.session = None
+        try:
+            self.session = gs.Session(image, {"PC": cfg["FW_UART_BAUD"], "AX": cfg["FW_AL_BAUD"]}, timeout)
+            self.t0 = self.session.boot()
+        except gs.SessionError as e:
+            self.close()
+            raise PilRunError(str(e)) from None
+        self.j = 0                   # host ticks done (boundary j reached by gpsim too)
+        self.k = 0                   # motion periods done
+        self.r = 1                   # learned: in-period tick in which the first request completes
+        self.al_buf = b""
+        self.requests = []           # (period, seq, axis, mode, i_ref) of every request seen
+        self.i_ref = [0] * self.ni   # the latest requests' i_ref (format's integers)
+        self.inexact = 0             # requests seen at the end of a span longer than a tick
+        self.ax_replies = 0
+        self.ax_bytes_out = b""
+        self._isr_pending = None
+        self.wall = 0.0
+        for k in axis_cut:
+            self.axes.cut(k, True)
+
+    @staticmethod
+    def _i_ref_frac(twins: Twins) -> int:
+        from wmrio.contract import load_manifest
+        m = load_manifest(twins.gen_dir / "c")
+        fr = {f.frac for f in m.fmt("current_loop", "i_ref")}
+        if len(fr) != 1:
+            raise PilInputError("manifest: the wheels' i_ref formats differ; the axis link carries one")
+        return fr.pop()
+
+    # sensors of the plant's state (pyruntime/sil/sil_loop.c fw_sensors)
+    def _sensors(self):
+        th = self.xp[self.nx:self.nx + self.nw]
+        cnt = [int(math.floor(v * self.counts_per_rad)) for v in th]
+        i = self.xp[self.nx + self.nw:self.nx + self.nw + self.ni]
+        adc = [min(max(int(math.floor(v * self.adc_k + self.adc_zero + 0.5)), 0), self.adc_max) for v in i]
+        return [c & 0xFFFF for c in cnt], adc
+
+    def _isr(self):
+        """Host tick interrupt of tick self.j: duty, and the reply bytes to inject now."""
+        qei, adc = self._sensors()
+        duty, _ = self.axes.isr(qei, adc)
+        self._adc.append(adc)
+        return duty, self.axes.tx()
+
+    def _tick_rest(self, duty, rx: bytes):
+        """Background of tick self.j on rx, then the plant over the tick."""
+        self.axes.poll(rx)
+        V = [d * self.v_bus / 32768.0 for d in duty]
+        self.xp = np.asarray(self.F(x0=self.xp, p=V)["xf"]).ravel()
+        self.j += 1
+
+    def _decode_al(self, data: bytes) -> list:
+        self.al_buf += data
+        fr = wmr_fw.al_decode_stream(self.al_buf)
+        if fr:
+            ta, seq, f = fr[-1]
+            last = (wmr_fw.al_request(ta & 1, seq, f["mode"], f["i_ref"]) if not ta & wmr_fw.AL_REP else b"")
+            i = self.al_buf.rfind(last) if last else -1
+            self.al_buf = self.al_buf[i + len(last):] if i >= 0 else self.al_buf[-32:]
+        elif len(self.al_buf) > 64:
+            self.al_buf = self.al_buf[-32:]
+        return [(ta, seq, f) for ta, seq, f in fr if not ta & wmr_fw.AL_REP]
+
+    def period(self, pc_out: bytes = b"") -> dict:
+        """One motion period (ticks div k .. div (k + 1)); see the class docstring."""
+        t = time.perf_counter()
+        s, div = self.session, self.div
+        base, end = self.k * div, (self.k + 1) * div
+        self._adc = []
+        got = 0                       # requests of this period complete so far
+        first_req_tick = None
+        send = {"PC": pc_out} if pc_out else {}
+        try:
+            while self.j < end:
+                duty, reply = self._isr()            # the tick interrupt of the span's first tick
+                if reply:
+                    send["AX"] = send.get("AX", b"") + reply
+                    self.ax_replies += 1
+                # the next stop: the tick a reply is due, the tick after the one in which a
+                # request is expected (and the one before it, as a check), the period's end
+                stop = end
+                w = self.axes.tx_wait()
+                if w:
+                    stop = min(stop, self.j + w)
+                if got < 2:
+                    stop = min(stop, base + self.r if self.j < base + self.r else self.j + 1)
+                span0 = self.j
+                rx = s.run_to(self.t0 + stop * self.Pc, send)
+                send = {}
+                while self.j < stop - 1:             # the span's ticks before its last: no bytes
+                    self._tick_rest(duty, b"")
+                    duty, reply = self._isr()
+                    if reply:                        # cannot happen: a stop is at every due reply
+                        raise PilRunError("internal: an axis reply fell inside a span")
+                reqs = self._decode_al(rx) if rx else []
+                for ta, seq, f in reqs:
+                    self.requests.append((self.k, seq, ta & 1, f["mode"], f["i_ref"]))
+                    self.i_ref[ta & 1] = f["i_ref"]
+                    got += 1
+                    if first_req_tick is None:
+                        first_req_tick = self.j - base
+                    if stop - span0 > 1:             # its last byte came somewhere in the span
+                        self.inexact += 1
+                self._tick_rest(duty, rx)
+        except gs.SessionError as e:
+            self.close()
+            raise PilRunError(str(e)) from None
+        if first_req_tick is not None:
+            self.r = first_req_tick
+        self.k += 1
+        self.wall += time.perf_counter() - t
+        a = np.array(self._adc, float)
+        i_meas = (a - self.adc_zero) / self.adc_k
+        return {"xp": self.xp.copy(), "i_ref": [v / (1 << self.i_frac) for v in self.i_ref],
+                "i_meas_min": i_meas.min(axis=0), "i_meas_max": i_meas.max(axis=0), "requests": got}
+
+    def pc_bytes(self) -> bytes:
+        try:
+            return self.session.pc_bytes()
+        except gs.SessionError as e:
+            self.close()
+            raise PilRunError(str(e)) from None
+
+    def close(self) -> None:
+        if self.session is not None:
+            self.session.close()
+            self.session = None
+        self.axes.close()

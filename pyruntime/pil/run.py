@@ -1,0 +1,279 @@
+"""``--controller pil``: the scenario runners' view of the PIL loop (pyruntime/pil/loop.py).
+
+The PC side here is what the paper's PC does over the serial link, as real frames on the
+image's PC UART: SET_POSE and SET_MODE at the start, the set-point (CT_SETPOINT or
+LYAP_SETPOINT, Q16.16) at the camera rate, TELEMETRY read back (its pose is the
+estimate logged as ``xhat``); when a TELEMETRY frame carries the link-timeout flag, SET_MODE
+again (the image switched its motors off). Near the end of a run GET_STATUS, whose STATUS
+reply gives the firmware's counters (deadline misses, frames received and bad).
+
+Faults: ``outage=(T0, T1)`` cuts the PC link both ways over [T0, T1) s: the PC's frames
+are lost, and so is what the image sends.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pyruntime import scenarios as S
+from pyruntime import sil_bounds as B
+from pyruntime.board import Board
+from pyruntime.controllers import FloatController
+from pyruntime.fw_adapter import wmr_fw
+from pyruntime.interfaces import MotionRunner
+from pyruntime.layout import CT_CASTER, CT_FRONT, IDLE, LYAPUNOV
+from pyruntime.pil.loop import Loop, PilInputError, build_axes, check_image, check_toolchain, image_dir
+from pyruntime.twins import Twins
+
+FW_MODES = {LYAPUNOV: wmr_fw.MODE_LYAPUNOV, CT_CASTER: wmr_fw.MODE_COMPUTED_TORQUE,
+            CT_FRONT: wmr_fw.MODE_FRONT, IDLE: wmr_fw.MODE_IDLE}
+TELEMETRY, STATUS = 0x81, 0x82
+
+
+def q16(v: float) -> int:
+    """Q16.16 saturated to int32 (the PC's conversion, as sil_loop.c's q16)."""
+    r = math.floor(v * 65536.0 + 0.5)
+    return int(min(max(r, -2 ** 31), 2 ** 31 - 1))
+
+
+class PcSide:
+    """The PC's frames of one run and what it read back."""
+
+    def __init__(self, twins: Twins, sp, q0, n: int, outage=None):
+        rb = twins.robot
+        self.hz = rb.rates["motion_hz"]
+        self.cam = max(1, round(self.hz / rb.rates["camera_hz"]))
+        self.SP = twins.layouts.setpoint
+        self.sp = np.asarray(sp, float)
+        self.mode = int(self.SP.get(self.sp, "mode")[0])
+        self.q0 = [float(v) for v in q0]
+        self.n = n
+        self.outage = outage
+        self.seq = 0
+        self.buf = b""
+        self.sent = []            # (period, frame bytes) of every frame the PC sent (lost ones too)
+        self.lost = 0             # frames the outage swallowed
+        self.telemetry = []       # (period read, fields)
+        self.status = None
+        self.resends = 0
+        self.timeout_seen = []    # periods at which a TELEMETRY with the link-timeout flag was read
+        self.phi = self.q0[2]
+        self.pending_mode = False
+
+    def cut(self, k: int) -> bool:
+        return self.outage is not None and self.outage[0] <= k / self.hz < self.outage[1]
+
+    def _frame(self, mid: int, **f) -> bytes:
+        fr = wmr_fw.encode(mid, self.seq, **f)
+        self.seq = (self.seq + 1) & 0xFF
+        return fr
+
+    def setpoint(self) -> bytes:
+        SP, sp = self.SP, self.sp
+        if self.mode == LYAPUNOV:
+            qd = [float(v) for v in SP.get(sp, "q_d")]
+            qd[2] = self.phi + math.remainder(qd[2] - self.phi, 2 * math.pi)   # as sil_loop.c
+            return self._frame(wmr_fw.ID["LYAP_SETPOINT"], q_d=[q16(v) for v in qd])
+        if self.mode in (CT_CASTER, CT_FRONT):
+            return self._frame(wmr_fw.ID["CT_SETPOINT"], p_d=[q16(v) for v in SP.get(sp, "p_d")],
+                               p_d_dot=[q16(v) for v in SP.get(sp, "p_d_dot")],
+                               p_d_ddot=[q16(v) for v in SP.get(sp, "p_d_ddot")])
+        return self._frame(wmr_fw.ID["HEARTBEAT"])
+
+    def out(self, k: int) -> bytes:
+        """The bytes the PC puts on the line at the start of period k."""
+        b = b""
+        if k == 1:
+            b += self._frame(wmr_fw.ID["SET_POSE"], q=[q16(v) for v in self.q0])
+            b += self._frame(wmr_fw.ID["SET_MODE"], mode=FW_MODES[self.mode])
+        elif self.pending_mode and not self.cut(k):
+            b += self._frame(wmr_fw.ID["SET_MODE"], mode=FW_MODES[self.mode])
+            self.pending_mode = False
+            self.resends += 1
+        if k >= 1 and k % self.cam == 1 % self.cam:
+            b += self.setpoint()
+        if k == self.n - 15 and self.n > 30:
+            b += self._frame(wmr_fw.ID["GET_STATUS"])
+        if b:
+            self.sent.append((k, b))
+            if self.cut(k):
+                self.lost += len(wmr_fw.decode_stream(b))
+                return b""
+        return b
+
+    def read(self, k: int, data: bytes) -> None:
+        """Bytes from the image, read at the end of period k."""
+        if self.cut(k):
+            return
+        self.buf += data
+        frames = wmr_fw.decode_stream(self.buf, ids=(TELEMETRY, STATUS))
+        if frames:
+            mid, seq, f = frames[-1]
+            last = wmr_fw.encode(mid, seq, **f)
+            i = self.buf.rfind(last)
+            self.buf = self.buf[i + len(last):] if i >= 0 else b""
+        for mid, seq, f in frames:
+            if mid == STATUS:
+                self.status = f
+                continue
+            self.telemetry.append((k, f))
+            self.phi = f["q"][2] / 65536.0
+            if f["flags"] & wmr_fw.FLAG_LINK_TIMEOUT and self.mode != IDLE:
+                self.timeout_seen.append(k)
+                self.pending_mode = True
+
+
+class PilRunner(MotionRunner):
+    """n motion periods of the PIL loop per run (runs of a batch one after another)."""
+
+    whole_run = True
+
+    def __init__(self, ctl: "PilController", plant, batch: int, log_every: int):
+        self.ctl, self.plant, self.batch, self.log_every = ctl, plant, batch, log_every
+        lay = ctl.twins.layouts
+        self.L = lay.state(plant.n)
+        self.LOG = lay.log
+        self.stats = []
+        self._done = False
+
+    def run(self, S0, sp, n: int):
+        if self._done:
+            raise PilInputError("the PIL loop runs a scenario in one piece (a held set-point)")
+        self._done = True
+        S0, sp = np.asarray(S0, float), np.asarray(sp, float)
+        cols = [self._one(S0[:, j] if S0.ndim == 2 else S0, sp[:, j] if sp.ndim == 2 else sp, n)
+                for j in range(self.batch)]
+        S = np.stack([c[0] for c in cols], axis=1) if S0.ndim == 2 else cols[0][0]
+        return S, np.concatenate([c[1] for c in cols], axis=1)
+
+    def _one(self, S0, sp, n: int):
+        ctl, L, LOG, lay = self.ctl, self.L, self.LOG, self.ctl.twins.layouts
+        xp0 = L.get(S0, "xp")
+        pc = PcSide(ctl.twins, sp, xp0[0:lay.n_q], n, ctl.outage)
+        loop = Loop(ctl.twins, ctl.board, ctl.image, ctl.axes_so, xp0, timeout=ctl.timeout)
+        telem_div = loop.cfg.get("FW_TELEM_DIV", 20)
+        log = np.zeros((LOG.size, n // self.log_every))
+        xhat = np.array(xp0[0:lay.n_x], float)
+        t = time.perf_counter()
+        i_refs, motors_off = [], []
+        try:
+            for k in range(n):
+                rec = loop.period(pc.out(k))
+                i_refs.append(list(loop.i_ref))
+                if k % telem_div == telem_div - 1 or k == n - 1:
+                    pc.read(k, loop.pc_bytes())
+                    if pc.telemetry:
+                        f = pc.telemetry[-1][1]
+                        xhat = np.array([v / 65536.0 for v in f["q"] + f["eta"]])
+                        motors_off.append((k, not f["flags"] & wmr_fw.FLAG_MOTORS_ON))
+                if (k + 1) % self.log_every == 0:
+                    c = LOG.pack(x=rec["xp"][0:lay.n_x], xhat=xhat, tau=np.nan, dtheta=np.nan,
+                                 i_ref=rec["i_ref"], i_meas_min=rec["i_meas_min"],
+                                 i_meas_max=rec["i_meas_max"])
+                    log[:, (k + 1) // self.log_every - 1] = c
+            wall = time.perf_counter() - t
+            xp = loop.xp.copy()
+            st = pc.status
+            dl = None if st is None else st["motion_late"] + st["motion_skipped"]
+            stats = {
+                "deadline_misses": dl,
+                "uart_frames": {"sent": sum(len(wmr_fw.decode_stream(b)) for _, b in pc.sent) - pc.lost,
+                                "received": len(pc.telemetry) + (st is not None),
+                                "bad": None if st is None else st["rx_bad_header"] + st["rx_bad_crc"]
+                                + st["rx_truncated"] + st["rx_bad_msg"]},
+                "firmware_status": st,
+                "axis_link": {"requests": len(loop.requests), "replies": loop.ax_replies,
+                              "requests_at_inexact_tick": loop.inexact},
+                "gpsim": {"stops": loop.session.breaks, "stops_per_period": round(loop.session.breaks / n, 3),
+                          "wall_s": round(wall, 3), "wall_per_period_ms": round(1e3 * wall / n, 3),
+                          "wall_over_simulated": round(wall / (n / pc.hz), 3)},
+            }
+            if pc.outage is not None:
+                stats["link_outage"] = {"t0_s": pc.outage[0], "t1_s": pc.outage[1], "frames_lost": pc.lost,
+                                        "timeout_flag_seen_s": [round(k / pc.hz, 3) for k in pc.timeout_seen],
+                                        "set_mode_resent": pc.resends,
+                                        "motors_off_s": [round(k / pc.hz, 3) for k, off in motors_off if off],
+                                        "link_timeouts": None if st is None else st["link_timeouts"]}
+            self.stats.append(stats)
+            self.i_refs = i_refs
+            self.requests = loop.requests
+            self.frames = pc.sent
+            self.pc = pc
+        finally:
+            loop.close()
+        S = L.pack(xp=xp, qhat=xhat[0:lay.n_q], etahat=xhat[lay.n_q:lay.n_x], cnt=np.zeros(L.n("cnt")))
+        return S, log
+
+
+class PilController(FloatController):
+    """The motion image on gpsim; this object is also the PC's (float) view."""
+
+    name = "pil"
+
+    def __init__(self, twins: Twins, board: Board, outage=None, timeout: float = 30.0):
+        super().__init__(twins)
+        check_toolchain()
+        self.board = board
+        self.image = check_image(twins, Path(board.path), image_dir(twins))
+        self.axes_so = build_axes(twins, Path(board.path))
+        self.outage = outage
+        self.timeout = timeout
+        self.runners = []
+
+    def motion_runner(self, plant, feedback: str, board=None, world=None, batch: int = 1,
+                      log_every: int = 1, modes: tuple | None = None,
+                      varying_chunks: bool = False) -> MotionRunner:
+        if plant.kind != "motor" or feedback != "encoders":
+            raise PilInputError("--controller pil runs the firmware image, which needs the motor plant and "
+                                "encoder feedback (--plant motor --feedback encoders)")
+        if world is not None:
+            raise PilInputError("--controller pil runs the step and circle scenarios (the ball scenarios "
+                                "are not implemented under pil yet)")
+        r = PilRunner(self, plant, batch, log_every)
+        self.runners.append(r)
+        return r
+
+
+def run(sc, twins: Twins, board: Board, progress: bool = True, outage=None) -> S.Result:
+    """The scenario under pil and under float: the JSON of c plus the PIL figures."""
+    if sc.plant != "motor" or sc.feedback != "encoders":
+        raise PilInputError("--controller pil runs the firmware image, which needs the motor plant and "
+                            "encoder feedback (not --plant ideal or --feedback state)")
+    if sc.kind == "ball":
+        raise PilInputError("--controller pil runs the step and circle scenarios (the ball scenarios are "
+                            "not implemented under pil yet)")
+    if outage is not None and not 0 <= outage[0] < outage[1] <= sc.duration:
+        raise PilInputError(f"--link-outage {outage[0]:g}:{outage[1]:g}: must be 0 <= T0 < T1 <= "
+                            f"the duration {sc.duration:g} s")
+    S.check_state_size(sc, twins)
+    ctl = PilController(twins, board, outage)
+    res = S.run_one(sc, twins, ctl, progress, board)
+    res_f = S.run_one(sc, twins, "float", progress, board)
+    runner = ctl.runners[-1]
+    for rc, rf, tc, tf, st in zip(res.runs, res_f.runs, res.traces, res_f.traces, runner.stats):
+        rc["max_path_deviation_m"] = round(B.path_deviation(tc["x"], tf["x"]), 6)
+        rc.update(st)
+        rc["float"] = {k: rf[k] for k in ("final_state", "final_output_point") if k in rf}
+        tc["x_float"] = tf["x"]
+    res.controller = "pil"
+    res.wall_s_float = res_f.wall_s_sim
+    res.sil = {"laws": "the motion-controller image on gpsim (PIC18F26K22) with the host build of the two "
+                       "axis controllers, joined by axis-link frames on the image's UART (pyruntime/pil)",
+               "image": str(ctl.image), "firmware_in_loop": True}
+    return res
+
+
+def parse_outage(text: str) -> tuple[float, float]:
+    """'T0:T1' in seconds -> (T0, T1); PilInputError otherwise."""
+    try:
+        a, b = (float(v) for v in text.split(":"))
+    except ValueError:
+        raise PilInputError(f"--link-outage {text!r}: expected T0:T1 in seconds (e.g. 0.5:0.7)") from None
+    if not (math.isfinite(a) and math.isfinite(b) and 0 <= a < b):
+        raise PilInputError(f"--link-outage {text!r}: expected 0 <= T0 < T1")
+    return a, b

@@ -1,0 +1,231 @@
+"""One gpsim process kept open over a pipe: the motion image, its two UARTs, run in steps.
+
+    s = Session(image_dir)          # build/firmware/pic/motion: wmr_fw.cod + .map
+    s.boot()                        # run to the tick timer's start (cycle t0)
+    s.send("AX", reply_bytes)       # bytes onto a UART towards the PIC (usart module's tx)
+    ax = s.run_to(t0 + 1600)        # run; the bytes the PIC sent on the axis link meanwhile
+    pc = s.pc_bytes()               # the bytes the PIC wrote to its PC UART since the last call
+    s.close()
+
+Mechanism (gpsim 0.31, ``gpsim -i -S disable`` reading its command line from a pipe):
+  - each call writes its commands and ``echo <tag>``, then reads stdout up to the tag
+    (a watchdog on the pipe: no tag within ``timeout`` s -> SessionError, gpsim killed);
+  - ``break c N`` + ``run`` stops at cycle N (the breakpoint is used once; gpsim deletes
+    nothing, so each one is cleared after its stop: the list stays short);
+  - the commands of one stop go in a command file that gpsim ``load``s (it reads a file's
+    lines ~10x faster than its stdin's);
+  - bytes to the PIC: ``MOD.tx = b`` queues b in the usart module's transmit FIFO, which
+    shifts it onto the pin at the module's baud rate;
+  - bytes from the PIC on the axis link: the AX module's ``console`` and ``hex``
+    attributes print every byte its receiver decoded off the pin as ``<XX>`` on stdout,
+    in order, between the run's other lines;
+  - bytes from the PIC on the PC link: only one module can print to the console without
+    the two streams mixing, so the PC side reads the PIC's writes of TXREG1 (gpsim's
+    ``log w``, into a file that is closed and read on demand): the frames as transmitted.
+Everything else gpsim prints is ignored. The process is killed in close(), at exit and
+on any error (no orphan gpsim).
+"""
+
+from __future__ import annotations
+
+import atexit
+import os
+import re
+import select
+import shutil
+import signal
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+PART = "p18f26k22"
+FOSC = 64_000_000
+T2CON, TXREG1 = 0xFBA, 0xFAD
+PINS = {"PC": ("portc7", "portc6"), "AX": ("portb7", "portb6")}   # (PIC rx, PIC tx)
+_BYTE = re.compile(rb"<([0-9A-F]{2})>")
+_LOGW = re.compile(r"Wrote: 0x00([0-9A-Fa-f]{2}) to _TXREG1\(0x0FAD\)")
+_CYC = re.compile(r"(\d+) = 0x[0-9a-fA-F]+\s*$", re.M)
+
+
+class SessionError(RuntimeError):
+    """gpsim could not be started, crashed, hung or misbehaved (one line)."""
+
+
+_LIVE: set = set()
+
+
+def _kill_all():
+    for s in list(_LIVE):
+        s.close()
+
+
+atexit.register(_kill_all)
+
+
+class Session:
+    """One gpsim process running the motion image (see the module's docstring)."""
+
+    def __init__(self, image: Path, bauds: dict, timeout: float = 30.0, gpsim: str | None = None):
+        self.image = Path(image).resolve()
+        self.cod = self.image / "wmr_fw.cod"
+        if not self.cod.is_file():
+            raise SessionError(f"{self.cod}: no image")
+        exe = gpsim or shutil.which("gpsim")
+        if not exe:
+            raise SessionError("gpsim not installed")
+        self.timeout = timeout
+        self.tmp = Path(tempfile.mkdtemp(prefix="pil_session_"))
+        self._n = 0
+        self._buf = b""
+        self._logn = 0
+        self.breaks = 0          # run_to calls (one break and resume each)
+        self.wall_run = 0.0      # wall time inside run_to
+        self.cycle = 0
+        self.proc = subprocess.Popen([exe, "-i", "-S", "disable"], stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, bufsize=0,
+                                     cwd=self.tmp, start_new_session=True)
+        _LIVE.add(self)
+        try:
+            lines = [f"load {self.cod}", f"{PART}.frequency = {FOSC}",
+                     f"{PART}.BreakOnInvalidRegisterWrite = false", "module library libgpsim_modules"]
+            for mod, baud in bauds.items():
+                rx, tx = PINS[mod]
+                lines += [f"module load usart {mod}", f"{mod}.rxbaud = {baud}", f"{mod}.txbaud = {baud}",
+                          f"node {mod}_to_pic", f"node {mod}_from_pic",
+                          f"attach {mod}_to_pic {rx} {mod}.TXPIN", f"attach {mod}_from_pic {tx} {mod}.RXPIN"]
+            lines += ["AX.console = true", "AX.hex = true"]
+            out = self.cmd(lines)
+            bad = [ln for ln in out.splitlines() if "ERROR" in ln or "cannot" in ln.lower()]
+            if bad:
+                raise SessionError(f"gpsim: {bad[0].strip()}")
+            self._log_on()
+        except BaseException:
+            self.close()
+            raise
+
+    # ------------------------------------------------------------------ the pipe
+    def cmd(self, lines: list[str]) -> str:
+        """Send commands, return gpsim's output up to their end (watchdog: self.timeout)."""
+        if self.proc is None:
+            raise SessionError("gpsim session is closed")
+        self._n += 1
+        tag = f"@@pil{self._n}@@".encode()
+        try:
+            self.proc.stdin.write(("\n".join(lines) + f"\necho {tag.decode()}\n").encode())
+        except (BrokenPipeError, OSError):
+            self.close()
+            raise SessionError("gpsim exited (broken pipe)") from None
+        end = time.monotonic() + self.timeout
+        fd = self.proc.stdout.fileno()
+        while True:
+            i = self._buf.find(tag + b"\n")
+            while i >= 0 and self._buf[max(0, i - 5):i] == b"echo ":   # gpsim echoes the command line
+                i = self._buf.find(tag + b"\n", i + 1)
+            if i >= 0:
+                out, self._buf = self._buf[:i], self._buf[i + len(tag) + 1:]
+                return out.decode("latin-1")
+            left = end - time.monotonic()
+            r = select.select([fd], [], [], max(0.0, left))[0] if left > 0 else []
+            if not r:
+                self.close()
+                raise SessionError(f"gpsim did not answer within {self.timeout:g} s (hung); killed")
+            chunk = os.read(fd, 1 << 16)
+            if not chunk:
+                rc = self.proc.poll()
+                self.close()
+                raise SessionError(f"gpsim exited unexpectedly (status {rc})")
+            self._buf += chunk
+
+    def close(self) -> None:
+        """Kill gpsim (its process group) and remove the temporary folder."""
+        p, self.proc = getattr(self, "proc", None), None
+        if p is not None:
+            try:
+                os.killpg(p.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+            try:
+                p.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                pass
+            for f in (p.stdin, p.stdout):
+                try:
+                    f.close()
+                except OSError:
+                    pass
+        _LIVE.discard(self)
+        if getattr(self, "tmp", None) is not None:
+            shutil.rmtree(self.tmp, ignore_errors=True)
+            self.tmp = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # ------------------------------------------------------------------ simulation
+    def boot(self) -> int:
+        """Run to the image's start of Timer2 (the tick); returns t0, the cycle after it."""
+        out = self.cmd([f"break w 0x{T2CON:x}", "run", "cycles"])
+        m = _CYC.findall(out)
+        if not m:
+            raise SessionError("the motion image never started Timer2")
+        self.cmd(["clear 0"])
+        self.cycle = int(m[-1])
+        self._bp = 1
+        return self.cycle + 1
+
+    def send(self, mod: str, data: bytes) -> None:
+        """Queue bytes on a usart module towards the PIC (sent at its baud from now)."""
+        if data:
+            f = self.tmp / "send.stc"
+            f.write_text("".join(f"{mod}.tx = {b}\n" for b in data))
+            self.cmd([f"load {f}"])
+
+    def run_to(self, cycle: int, send: dict | None = None) -> bytes:
+        """Queue `send` ({module: bytes}), run to `cycle`; the axis-link bytes the PIC sent."""
+        if cycle <= self.cycle:
+            raise SessionError(f"internal: run_to({cycle}) at cycle {self.cycle}")
+        lines = []
+        for mod, data in (send or {}).items():
+            lines += [f"{mod}.tx = {b}" for b in data]
+        lines += [f"break c {cycle}", "run", f"clear {self._bp}"]
+        self._bp += 1
+        t = time.perf_counter()
+        # one command file per stop: gpsim reads a loaded file's lines ~10x faster than
+        # lines on its stdin (0.03 ms against 0.3 ms a line, measured)
+        f = self.tmp / f"step{self.breaks & 1}.stc"
+        f.write_text("\n".join(lines) + "\n")
+        out = self.cmd([f"load {f}"])
+        self.wall_run += time.perf_counter() - t
+        self.breaks += 1
+        if f"= {cycle}" not in out:
+            raise SessionError(f"gpsim did not stop at cycle {cycle}: "
+                               f"{(out.strip().splitlines() or ['no output'])[-1][:120]}")
+        self.cycle = cycle
+        return bytes(int(h, 16) for h in _BYTE.findall(out.encode("latin-1")))
+
+    def _log_on(self) -> None:
+        self._logn += 1
+        self._logf = self.tmp / f"pc{self._logn}.log"
+        self.cmd([f"log on {self._logf}", f"log w 0x{TXREG1:x}"])
+
+    def pc_bytes(self) -> bytes:
+        """The bytes the PIC wrote to TXREG1 (the PC UART) since the last call."""
+        self.cmd(["log off"])
+        f = self._logf
+        text = f.read_text(errors="replace") if f.is_file() else ""
+        f.unlink(missing_ok=True)
+        self._log_on()
+        return bytes(int(h, 16) for h in _LOGW.findall(text))
+
+    def read_u32(self, addr: int, n: int) -> list[int]:
+        """n little-endian uint32 from RAM at addr (``x`` of each byte)."""
+        out = self.cmd([f"x 0x{addr + i:x}" for i in range(4 * n)])
+        vals = [int(v, 16) for v in re.findall(r"=\s*0x([0-9a-fA-F]+)", out)]
+        if len(vals) < 4 * n:
+            raise SessionError(f"could not read RAM at 0x{addr:x}")
+        b = vals[-4 * n:]
+        return [b[4 * i] | b[4 * i + 1] << 8 | b[4 * i + 2] << 16 | b[4 * i + 3] << 24 for i in range(n)]
