@@ -191,7 +191,7 @@ class Loop:
     the request the image sent in it, measured-current range, AX bytes)."""
 
     def __init__(self, twins: Twins, board, image: Path, axes_so: Path, xp0, timeout: float = 30.0,
-                 axis_cut: tuple = ()):
+                 axis_cut: tuple = (), exact: bool = True):
         check_toolchain()
         self.cfg = cfg = fw_config(image)
         self.div = cfg["FW_MOTION_DIV"]
@@ -215,6 +215,7 @@ class Loop:
         except gs.SessionError as e:
             self.close()
             raise PilRunError(str(e)) from None
+        self.exact = exact           # stop at every tick until both requests are in
         self.j = 0                   # host ticks done (boundary j reached by gpsim too)
         self.k = 0                   # motion periods done
         self.r = 1                   # learned: in-period tick in which the first request completes
@@ -223,6 +224,7 @@ class Loop:
         self.i_ref = [0] * self.ni   # the latest requests' i_ref (format's integers)
         self.inexact = 0             # requests seen at the end of a span longer than a tick
         self.ax_replies = 0
+        self.replies = []            # (period, tick, seq, axis, enc) of every reply put on the link
         self.ax_bytes_out = b""
         self._isr_pending = None
         self.wall = 0.0
@@ -286,6 +288,8 @@ class Loop:
                 duty, reply = self._isr()            # the tick interrupt of the span's first tick
                 if reply:
                     send["AX"] = send.get("AX", b"") + reply
+                    for ta, seq, f in wmr_fw.al_decode_stream(reply):
+                        self.replies.append((self.k, self.j, seq, ta & 1, f["enc"]))
                     self.ax_replies += 1
                 # the next stop: the tick a reply is due, the tick after the one in which a
                 # request is expected (and the one before it, as a check), the period's end
@@ -294,7 +298,7 @@ class Loop:
                 if w:
                     stop = min(stop, self.j + w)
                 if got < 2:
-                    stop = min(stop, base + self.r if self.j < base + self.r else self.j + 1)
+                    stop = min(stop, self.j + 1 if self.exact or self.j >= base + self.r else base + self.r)
                 span0 = self.j
                 rx = s.run_to(self.t0 + stop * self.Pc, send)
                 send = {}

@@ -14,7 +14,6 @@ are lost, and so is what the image sends.
 from __future__ import annotations
 
 import math
-import statistics
 import time
 from pathlib import Path
 
@@ -88,17 +87,20 @@ class PcSide:
     def out(self, k: int) -> bytes:
         """The bytes the PC puts on the line at the start of period k."""
         b = b""
-        if k == 1:
+        if k == 1:   # pose and set-point before the mode, so that the law starts with both
             b += self._frame(wmr_fw.ID["SET_POSE"], q=[q16(v) for v in self.q0])
+            b += self.setpoint()
             b += self._frame(wmr_fw.ID["SET_MODE"], mode=FW_MODES[self.mode])
         elif self.pending_mode and not self.cut(k):
             b += self._frame(wmr_fw.ID["SET_MODE"], mode=FW_MODES[self.mode])
             self.pending_mode = False
             self.resends += 1
-        if k >= 1 and k % self.cam == 1 % self.cam:
+        if k > 1 and k % self.cam == 1 % self.cam:
             b += self.setpoint()
-        if k == self.n - 15 and self.n > 30:
-            b += self._frame(wmr_fw.ID["GET_STATUS"])
+        g = k - (self.n - 60)
+        if g >= 0 and g % 12 == 0 and self.status is None and self.n > 90:
+            b += self._frame(wmr_fw.ID["GET_STATUS"])   # again while no STATUS came (sent only when
+            # the image's transmitter is free: a TELEMETRY frame going out drops it)
         if b:
             self.sent.append((k, b))
             if self.cut(k):
@@ -156,7 +158,7 @@ class PilRunner(MotionRunner):
         xp0 = L.get(S0, "xp")
         pc = PcSide(ctl.twins, sp, xp0[0:lay.n_q], n, ctl.outage)
         loop = Loop(ctl.twins, ctl.board, ctl.image, ctl.axes_so, xp0, timeout=ctl.timeout)
-        telem_div = loop.cfg.get("FW_TELEM_DIV", 20)
+        read_div = 5                # periods between the PC's reads of its UART
         log = np.zeros((LOG.size, n // self.log_every))
         xhat = np.array(xp0[0:lay.n_x], float)
         t = time.perf_counter()
@@ -165,7 +167,7 @@ class PilRunner(MotionRunner):
             for k in range(n):
                 rec = loop.period(pc.out(k))
                 i_refs.append(list(loop.i_ref))
-                if k % telem_div == telem_div - 1 or k == n - 1:
+                if k % read_div == read_div - 1 or k == n - 1:
                     pc.read(k, loop.pc_bytes())
                     if pc.telemetry:
                         f = pc.telemetry[-1][1]
@@ -202,7 +204,10 @@ class PilRunner(MotionRunner):
             self.stats.append(stats)
             self.i_refs = i_refs
             self.requests = loop.requests
+            self.replies = loop.replies
             self.frames = pc.sent
+            self.frames_on_line = [(k, b) for k, b in pc.sent if not pc.cut(k)]
+            self.xp0 = xp0
             self.pc = pc
         finally:
             loop.close()

@@ -1,0 +1,170 @@
+"""Agreement of the PIL run with the host build of the firmware (``--controller c``'s).
+
+Two comparisons, on the same PC frames:
+
+``replay``: per motion step that ran on the image, the host build's motion step (the host
+API's ``wmr_fw_motion_step_io``: one step on given encoder counters) on the same inputs:
+the encoders of the axis replies answering the previous request, after the same commands
+(pose, set-point, mode) the image had handled before that step. A reply the image lost
+(its receiver overran: ``axis_rx_bad``; or it came late: an axis timeout) leaves its
+encoder at the last value: when the replies taken do not give the image's i_ref, the step
+is tried with one or both of them lost (the host state saved and restored), and the
+count of replies so inferred lost is reported next to the image's own counters. Its i_ref, with the image's (carried by the next
+request on the axis link), must be bit-identical: same code, sdcc on the PIC against gcc.
+
+``closed_loop``: the whole host build (motion controller + both axes, ``wmr_fw_tick_io``
+at the current rate) in closed loop with the same motor plant, the PC's frames entering
+its receive path at the ticks their last byte reached the image. Its i_ref sequence
+differs from the image's by timing: the host runs a motion step in zero time at the
+release, the image when its background gets there (late or skipped steps at its load).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from pyruntime.fw_adapter import wmr_fw
+from pyruntime.pil.loop import PilInputError
+from pyruntime.plant import motor_substep
+from pyruntime.twins import Twins, project_root
+
+FW = Path(__file__).resolve().parents[2] / "firmware"
+
+
+def host_lib(twins: Twins) -> Path:
+    """build/firmware/libwmr_fw.so (make firmware), newer than the firmware's sources."""
+    so = project_root(twins.robot) / "build" / "firmware" / "libwmr_fw.so"
+    srcs = [*(FW / "src").glob("*.[ch]"), *(twins.gen_dir / "c").glob("*")]
+    if not so.is_file() or max(p.stat().st_mtime for p in srcs) > so.stat().st_mtime:
+        raise PilInputError(f"{so}: missing or older than its sources: run `make firmware`")
+    return so
+
+
+def _unwrap(seqs):
+    """SEQ mod 256 in order -> increasing step numbers (each one more than the last)."""
+    out, base, prev = [], 0, None
+    for s in seqs:
+        if prev is not None and s < prev:
+            base += 256
+        out.append(base + s)
+        prev = s
+    return out
+
+
+def replay(lib: Path, runner, i_frac: int) -> dict:
+    """Per step of the image, the host build's step on the same inputs; see the module doc."""
+    st = runner.stats[-1]["firmware_status"]
+    if st is None:
+        raise PilInputError("the PIL run got no STATUS: the image's axis counters are not known")
+    req = {}          # step -> [i_ref axis 0, axis 1], mode
+    steps = _unwrap([s for _, s, a, _, _ in runner.requests if a == 0])
+    r0 = [r for r in runner.requests if r[2] == 0]
+    for (k, s, a, m, i), n in zip(r0, steps):
+        req[n] = [i, None, m]
+    # axis 1's request of a step follows axis 0's
+    it = iter(steps)
+    for k, s, a, m, i in runner.requests:
+        if a == 0:
+            cur = next(it)
+        else:
+            req[cur][1] = i
+    rep = {}
+    rsteps = _unwrap([s for _, _, s, a, _ in runner.replies if a == 0])
+    it = iter(rsteps)
+    for k, j, s, a, e in runner.replies:
+        if a == 0:
+            cur = next(it)
+            rep[cur] = [e, None]
+        elif cur in rep:
+            rep[cur][1] = e
+    first = min(req)
+    # request s carries the i_ref of step s - 1 and the mode of step s; the commands were
+    # all handled before the first step whose request switches the bridges on
+    on = next(n for n in sorted(req) if req[n][2] == 1)   # FW_AL_MODE_ON
+    pc = runner.pc
+    fw = wmr_fw.Firmware(lib, own=True)
+    try:
+        burst = pc.sent[0][1]     # SET_POSE, set-point, SET_MODE (period 1)
+        enc = [0, 0]
+        same = diff = 0
+        first_diff = None
+        worst = 0
+        lost = [0, 0]
+        for n in range(first, max(req)):
+            if n == on:
+                fw.rx(burst)
+            new = rep.get(n - 1, [None, None])
+            cands = [[new[0] if a else enc[0], new[1] if b else enc[1]]
+                     for a, b in ((1, 1), (0, 1), (1, 0), (0, 0))]
+            cands = [c for c in cands if None not in c]
+            want = req[n + 1][:2] if n + 1 in req and None not in req[n + 1][:2] else None
+            keep = fw.save()
+            for c in cands:           # the replies taken first; then one or both lost
+                fw.load(keep)
+                host = [v >> (16 - i_frac) for v in fw.motion_step_io(c)]
+                if want is None or host == want:
+                    break
+            else:
+                fw.load(keep)
+                c = cands[0]
+                host = [v >> (16 - i_frac) for v in fw.motion_step_io(c)]
+            for k in range(2):
+                lost[k] += new[k] is not None and c[k] != new[k]
+            enc = c
+            if want is None:
+                continue
+            if host == want:
+                same += 1
+            else:
+                diff += 1
+                worst = max(worst, max(abs(x - y) for x, y in zip(host, want)))
+                if first_diff is None:
+                    first_diff = {"step": n, "host": host, "pil": want}
+    finally:
+        fw.close()
+    return {"steps_compared": same + diff, "identical": same, "different": diff,
+            "max_abs_diff_lsb": worst, "first_difference": first_diff, "first_step_on": on,
+            "replies_inferred_lost": lost,
+            "image_axis_timeouts": [st["axis_timeouts_r"], st["axis_timeouts_l"]],
+            "image_axis_rx_bad": st["axis_rx_bad"]}
+
+
+def closed_loop(lib: Path, twins: Twins, board, runner, n: int, cycles_per_tick: int, baud: int) -> dict:
+    """The host build in closed loop with the plant on the PIL run's PC frames; its i_ref
+    per motion period against the image's, and the paths."""
+    F, _ = motor_substep(twins)
+    lay = twins.layouts
+    nx, nw, ni = lay.n_x, lay.n_wheels, lay.n_i
+    div = round(twins.robot.rates["current_hz"] / twins.robot.rates["motion_hz"])
+    cpr = board.counts_per_wheel_rev(twins.robot.motor["N"]) / (2 * math.pi)
+    xp = np.array(runner.xp0, float)
+    fw = wmr_fw.Firmware(lib, own=True)
+    # each PC byte reaches the image's receiver 10 bit times after the previous one, from
+    # the tick its period started (the usart module sends at once)
+    byte_ticks = 10 * (cycles_per_tick * div * twins.robot.rates["motion_hz"]) / baud / cycles_per_tick
+    arrive = {}
+    for k, b in runner.frames_on_line:
+        for i, v in enumerate(b):
+            arrive.setdefault(int(k * div + (i + 1) * byte_ticks), bytearray()).append(v)
+    i_host, x_host = [], []
+    try:
+        for j in range(n * div):
+            if j in arrive:
+                fw.rx(bytes(arrive[j]))
+            th = xp[nx:nx + nw]
+            cnt = [int(math.floor(v * cpr)) & 0xFFFF for v in th]
+            cur = xp[nx + nw:nx + nw + ni]
+            adc = [min(max(int(math.floor(v * board.adc_counts_per_amp + board.adc_zero + 0.5)), 0),
+                       board.adc_max) for v in cur]
+            duty, _ = fw.tick_io(cnt, adc)
+            xp = np.asarray(F(x0=xp, p=[d * twins.robot.motor["V_bus"] / 32768.0 for d in duty])["xf"]).ravel()
+            if j % div == div - 1:
+                i_host.append(fw.peek()["i_ref"])
+                x_host.append(xp[0:nx].copy())
+            fw.tx()
+    finally:
+        fw.close()
+    return {"i_ref_q16": i_host, "x": np.array(x_host)}
