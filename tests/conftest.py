@@ -68,7 +68,7 @@ def require_or_skip(reason: str) -> None:
 #: modules whose module-scoped fixtures are expensive (PIC builds, whole-image gpsim runs, the
 #: SIL library, cppcheck over every configuration): under `pytest -n` (make test) each runs on
 #: one worker, so those fixtures are built once; every other test is shared out one by one
-HEAVY_MODULES = {"test_firmware_gpsim", "test_pil", "test_pic_stack", "test_misra", "test_sil"}
+HEAVY_MODULES = {"test_firmware_gpsim", "test_pil", "test_pil_loop", "test_pic_stack", "test_misra", "test_sil"}
 
 
 @pytest.hookimpl(tryfirst=True)   # before pytest-xdist reads the group (--dist loadgroup)

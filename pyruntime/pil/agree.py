@@ -34,9 +34,9 @@ from pyruntime.twins import Twins, project_root
 FW = Path(__file__).resolve().parents[2] / "firmware"
 
 
-def host_lib(twins: Twins) -> Path:
-    """build/firmware/libwmr_fw.so (make firmware), newer than the firmware's sources."""
-    so = project_root(twins.robot) / "build" / "firmware" / "libwmr_fw.so"
+def host_lib(twins: Twins, so: Path | None = None) -> Path:
+    """build/firmware/libwmr_fw.so (make firmware; or `so`), newer than the firmware's sources."""
+    so = Path(so) if so else project_root(twins.robot) / "build" / "firmware" / "libwmr_fw.so"
     srcs = [*(FW / "src").glob("*.[ch]"), *(twins.gen_dir / "c").glob("*")]
     if not so.is_file() or max(p.stat().st_mtime for p in srcs) > so.stat().st_mtime:
         raise PilInputError(f"{so}: missing or older than its sources: run `make firmware`")

@@ -162,17 +162,17 @@ class PilRunner(MotionRunner):
         log = np.zeros((LOG.size, n // self.log_every))
         xhat = np.array(xp0[0:lay.n_x], float)
         t = time.perf_counter()
-        i_refs, motors_off = [], []
+        i_refs, motors_off, n_tel = [], [], 0
         try:
             for k in range(n):
                 rec = loop.period(pc.out(k))
                 i_refs.append(list(loop.i_ref))
                 if k % read_div == read_div - 1 or k == n - 1:
                     pc.read(k, loop.pc_bytes())
-                    if pc.telemetry:
-                        f = pc.telemetry[-1][1]
+                    for kt, f in pc.telemetry[n_tel:]:
                         xhat = np.array([v / 65536.0 for v in f["q"] + f["eta"]])
-                        motors_off.append((k, not f["flags"] & wmr_fw.FLAG_MOTORS_ON))
+                        motors_off.append((kt, not f["flags"] & wmr_fw.FLAG_MOTORS_ON))
+                    n_tel = len(pc.telemetry)
                 if (k + 1) % self.log_every == 0:
                     c = LOG.pack(x=rec["xp"][0:lay.n_x], xhat=xhat, tau=np.nan, dtheta=np.nan,
                                  i_ref=rec["i_ref"], i_meas_min=rec["i_meas_min"],
@@ -199,8 +199,17 @@ class PilRunner(MotionRunner):
                 stats["link_outage"] = {"t0_s": pc.outage[0], "t1_s": pc.outage[1], "frames_lost": pc.lost,
                                         "timeout_flag_seen_s": [round(k / pc.hz, 3) for k in pc.timeout_seen],
                                         "set_mode_resent": pc.resends,
-                                        "motors_off_s": [round(k / pc.hz, 3) for k, off in motors_off if off],
+                                        "telemetry_motors_off_s": [round(k / pc.hz, 3) for k, off in motors_off if off],
                                         "link_timeouts": None if st is None else st["link_timeouts"]}
+                k0 = pc.outage[0] * pc.hz
+                last = max((k for k, _ in pc.sent if k < k0), default=None)
+                off = next((k for k, _, a, m, _ in loop.requests if a == 0 and k >= k0 and m == 0), None)
+                on = None if off is None else next((k for k, _, a, m, _ in loop.requests
+                                                    if a == 0 and k > off and m == 1), None)
+                stats["link_outage"].update(
+                    last_command_before_s=None if last is None else round(last / pc.hz, 3),
+                    bridges_off_s=None if off is None else round(off / pc.hz, 3),
+                    bridges_on_again_s=None if on is None else round(on / pc.hz, 3))
             self.stats.append(stats)
             self.i_refs = i_refs
             self.requests = loop.requests

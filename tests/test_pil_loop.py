@@ -1,0 +1,183 @@
+"""Closed-loop PIL (``sim --controller pil``): the motion image on gpsim with the host axes
+and the motor plant (pyruntime/pil, tools/pil/session.py). Needs the PIC toolchain (sdcc
+with pic16, gpsim): skipped without it, failed with WMR_REQUIRE_TOOLCHAIN=1. The image and
+the host library are built once into a temporary folder (make -C firmware)."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tools" / "pil"))
+PY = sys.executable
+STEP = "duration = {d}\n[start]\npose = [0.0, 0.0, 0.0]\n[target]\npoint = [1.0, 1.0]\n"
+
+
+def _toolchain() -> dict:
+    env = subprocess.run(["bash", str(ROOT / "tools/pil-env.sh")], capture_output=True, text=True)
+    kv = dict(ln.split("=", 1) for ln in env.stdout.splitlines() if "=" in ln)
+    if env.returncode != 0 or not kv.get("SDCC") or not shutil.which("gpsim"):
+        why = "PIC toolchain not installed: run `make pil-toolchain`"
+        if os.environ.get("WMR_REQUIRE_TOOLCHAIN") == "1":
+            pytest.fail(why + " (WMR_REQUIRE_TOOLCHAIN=1)")
+        pytest.skip(why)
+    return kv
+
+
+@pytest.fixture(scope="module")
+def build(tmp_path_factory):
+    """The motion image and the host library, built for the checkout's robot and board."""
+    kv = _toolchain()
+    out = tmp_path_factory.mktemp("pil_loop")
+    for target, extra in (("pic", [f"SDCC={kv['SDCC']}", "PIC_IMAGES=motion"]), ("lib", [])):
+        r = subprocess.run(["make", "--no-print-directory", "-C", str(ROOT / "firmware"), target,
+                            f"O={out}", *extra], capture_output=True, text=True)
+        assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+    return out
+
+
+@pytest.fixture(scope="module")
+def env(build):
+    return {**os.environ, "WMR_PIL_IMAGE": str(build / "pic" / "motion")}
+
+
+def _sim(args, env, tmp_path, duration):
+    sc = tmp_path / "step.toml"
+    sc.write_text(STEP.format(d=duration))
+    js = tmp_path / "out.json"
+    r = subprocess.run([PY, "-m", "pyruntime", "sim", "--scenario-file", str(sc), "--controller", "pil",
+                        "--json", str(js), "--no-progress", *args], capture_output=True, text=True,
+                       cwd=ROOT, env=env, timeout=600)
+    return r, (json.loads(js.read_text()) if js.is_file() else None)
+
+
+@pytest.fixture(scope="module")
+def step_ct(build, env):
+    """0.5 s of step-ct under pil (500 motion periods), the runner kept for the comparisons."""
+    from derive.robot import load_robot
+    from pyruntime import scenarios as S
+    from pyruntime.board import load_board
+    from pyruntime.pil import run as P
+    from pyruntime.twins import load_twins
+    os.environ["WMR_PIL_IMAGE"] = env["WMR_PIL_IMAGE"]
+    try:
+        robot = load_robot(str(ROOT / "robots/paper.toml"))
+        twins, board = load_twins(robot), load_board()
+        sc = replace(S.named("step-ct", robot), duration=0.5, plant="motor", feedback="encoders")
+        ctl = P.PilController(twins, board)
+        res = S.run_one(sc, twins, ctl, False, board)
+    finally:
+        del os.environ["WMR_PIL_IMAGE"]
+    return twins, board, ctl.runners[-1], res
+
+
+def test_replay_each_image_step_is_bit_identical_to_the_host_build(step_ct, build):
+    """Every motion step the image ran, against the host build's step on the same inputs."""
+    from pyruntime.pil import agree as A
+    twins, board, runner, res = step_ct
+    r = A.replay(A.host_lib(twins, build / "libwmr_fw.so"), runner, i_frac=12)
+    st = runner.stats[-1]
+    served = len(runner.requests) // 2
+    assert r["steps_compared"] >= served - 3 and r["steps_compared"] > 300, r
+    assert r["different"] == 0, r
+    # the replies inferred lost are the ones the image itself counted as missing
+    assert r["replies_inferred_lost"] == r["image_axis_timeouts"], r
+    # the robot moved: the comparison covers a driven step response
+    assert r["first_step_on"] < 20 and abs(res.runs[0]["final_state"][4]) > 0.5
+    assert st["axis_link"]["requests_at_inexact_tick"] == 0
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured: in 0.5 s of step-ct 43 of 500 periods' i_ref are "
+                   "identical, the largest difference 2.15 A: the image is late or skips about 400 of "
+                   "500 motion steps at its load (STATUS motion_late + motion_skipped), the host build "
+                   "runs each step in zero time at its release; each image step alone is bit-identical "
+                   "(test_replay_...)")
+def test_closed_loop_i_ref_is_bit_identical_to_c(step_ct, build):
+    from pyruntime.pil import agree as A
+    twins, board, runner, res = step_ct
+    lib = A.host_lib(twins, build / "libwmr_fw.so")
+    n = len(runner.i_refs)
+    cl = A.closed_loop(lib, twins, board, runner, n, 1600, 115200)
+    host = np.array(cl["i_ref_q16"]) >> 4      # Q16 -> the link's Q12 (exact: 12 <= 16)
+    assert host.shape == np.array(runner.i_refs).shape
+    assert (host == np.array(runner.i_refs)).all()
+
+
+def test_link_outage_stops_the_motors_and_the_pc_restarts_them(env, tmp_path):
+    """200 ms without the PC link: bridges off 100 ms after the last command (the link
+    timeout), the PC sees the flag in TELEMETRY once the link is back, SET_MODE again."""
+    r, out = _sim(["--link-outage", "0.2:0.4"], env, tmp_path, 0.6)
+    assert r.returncode == 0, r.stderr
+    run = out["runs"][0]
+    lo = run["link_outage"]
+    last = lo["last_command_before_s"]
+    # the watchdog counts 100 motion releases from the command's arrival (a 32-byte frame:
+    # 2.8 ms at 115200 baud); the next request carries the bridges off, within 2 periods
+    assert last + 0.100 <= lo["bridges_off_s"] <= last + 0.100 + 0.003 + 0.002, lo
+    assert lo["link_timeouts"] == 1
+    assert lo["timeout_flag_seen_s"] and 0.4 <= lo["timeout_flag_seen_s"][0] <= 0.4 + 0.026, lo
+    assert lo["set_mode_resent"] == 1
+    assert lo["bridges_on_again_s"] is not None and lo["timeout_flag_seen_s"][0] <= lo["bridges_on_again_s"] <= 0.45
+    assert out["controller"] == "pil" and run["deadline_misses"] is not None
+    assert run["uart_frames"]["bad"] == 0 and lo["frames_lost"] > 0
+
+
+@pytest.mark.parametrize("args, want", [
+    (["--plant", "ideal"], "motor plant"), (["--feedback", "state"], "motor plant"),
+    (["--link-outage", "0.3"], "T0:T1"), (["--link-outage", "0.4:0.2"], "T0 < T1")])
+def test_bad_options_one_line_exit_2(args, want, tmp_path):
+    r, _ = _sim(args, os.environ.copy(), tmp_path, 0.5)
+    assert r.returncode == 2 and want in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_outage_needs_pil(tmp_path):
+    sc = tmp_path / "s.toml"
+    sc.write_text(STEP.format(d=0.5))
+    r = subprocess.run([PY, "-m", "pyruntime", "sim", "--scenario-file", str(sc), "--link-outage", "0.1:0.2",
+                        "--no-progress"], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 2 and "needs --controller pil" in r.stderr
+
+
+def test_no_gpsim_says_make_pil_toolchain(tmp_path):
+    env = {**os.environ, "PATH": str(Path(PY).parent)}   # the venv's python, no gpsim
+    r, _ = _sim([], env, tmp_path, 0.5)
+    assert r.returncode == 2 and "make pil-toolchain" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_missing_or_stale_image_says_make_firmware(build, tmp_path):
+    if not shutil.which("gpsim"):
+        pytest.skip("gpsim not installed")
+    r, _ = _sim([], {**os.environ, "WMR_PIL_IMAGE": str(tmp_path / "none" / "motion")}, tmp_path, 0.5)
+    assert r.returncode == 2 and "make firmware" in r.stderr, r.stderr
+    old = tmp_path / "old"
+    shutil.copytree(build / "pic" / "motion", old / "pic" / "motion")
+    shutil.copytree(build / "gen", old / "gen")
+    os.utime(old / "pic" / "motion" / "wmr_fw.cod", (1e9, 1e9))   # 2001: older than every source
+    r, _ = _sim([], {**os.environ, "WMR_PIL_IMAGE": str(old / "pic" / "motion")}, tmp_path, 0.5)
+    assert r.returncode == 2 and "make firmware" in r.stderr and "older" in r.stderr, r.stderr
+
+
+def test_watchdog_kills_a_hung_gpsim(build):
+    """A run that never stops (a cycle break already passed): one error, gpsim gone."""
+    import session as gs
+    s = gs.Session(build / "pic" / "motion", {"PC": 115200, "AX": 1000000}, timeout=2.0)
+    t0 = s.boot()
+    s.run_to(t0 + 1000)
+    pid = s.proc.pid
+    s.cycle = 0                         # let run_to ask for a cycle in the past
+    t = time.monotonic()
+    with pytest.raises(gs.SessionError, match="did not answer within 2 s"):
+        s.run_to(t0 + 10)
+    assert time.monotonic() - t < 10 and s.proc is None
+    with pytest.raises(ProcessLookupError):
+        os.kill(pid, 0)
