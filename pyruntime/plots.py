@@ -33,12 +33,16 @@ def _png(fig) -> bytes:
     return buf.getvalue()
 
 
+_LABEL = {"pil": "controller pil (the motion image on gpsim)"}
+
+
 def _step(res) -> bytes:
     tr = res.traces[0]
     t, x = tr["t"], tr["x"]
     fig, axs = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
     for ax, k, lab in zip(axs, range(3), ("x [m]", "y [m]", "phi [rad]")):
-        ax.plot(t, x[:, k], label="controller c (fixed-point C)" if "x_float" in tr else None)
+        ax.plot(t, x[:, k], label=_LABEL.get(getattr(res, "controller", "c"), "controller c (fixed-point C)")
+                if "x_float" in tr else None)
         if "x_float" in tr:
             ax.plot(t[:len(tr["x_float"])], tr["x_float"][:, k], "--", c="grey", lw=1,
                     label="controller float")
@@ -74,7 +78,7 @@ def _circle(res) -> bytes:
     ax.plot(0, 0, "k+", ms=14)
     _circle_axes(ax)
     law = "Lyapunov (fig. 8)" if res.scenario.law == "lyapunov" else "computed torque (fig. 9)"
-    sil = "; solid: controller c, dashed: float" if "x_float" in res.traces[0] else ""
+    sil = f"; solid: controller {getattr(res, 'controller', 'c')}, dashed: float" if "x_float" in res.traces[0] else ""
     ax.set_title(f"{res.scenario.name}: 8 starts on a 10 m circle, {law}\n"
                  f"axle-midpoint paths; o start, x end, + target{sil}")
     fig.tight_layout()

@@ -210,7 +210,12 @@ class Loop:
         self.axes = Axes(axes_so)
         self.session = None
         try:
-            self.session = gs.Session(image, {"PC": cfg["FW_UART_BAUD"], "AX": cfg["FW_AL_BAUD"]}, timeout)
+            # the motion step's start (fw_motion_step writes ms_rel) and end (ms_publish reads
+            # it last) in gpsim's log: cycles per step without stopping the simulation
+            syms = gs.image_run.gpsim_run.parse_map(str(image / "wmr_fw.map"))
+            self.ms_rel = syms["_ms_rel"][0] if "_ms_rel" in syms else None
+            self.session = gs.Session(image, {"PC": cfg["FW_UART_BAUD"], "AX": cfg["FW_AL_BAUD"]}, timeout,
+                                      watch=() if self.ms_rel is None else (self.ms_rel,))
             self.t0 = self.session.boot()
         except gs.SessionError as e:
             self.close()
@@ -328,6 +333,19 @@ class Loop:
         i_meas = (a - self.adc_zero) / self.adc_k
         return {"xp": self.xp.copy(), "i_ref": [v / (1 << self.i_frac) for v in self.i_ref],
                 "i_meas_min": i_meas.min(axis=0), "i_meas_max": i_meas.max(axis=0), "requests": got}
+
+    def step_cycles(self) -> list[int]:
+        """Instruction cycles of each motion step logged so far, from its write of ms_rel to
+        its last read of it (interrupts inside the step included): the step's run time."""
+        out, start, last = [], None, None
+        for c, pc, k, a, v in self.session.accesses if self.session else []:
+            if k == "Wrote":
+                if start is not None and last is not None:
+                    out.append(last - start)
+                start, last = c, None
+            elif start is not None:
+                last = c
+        return out
 
     def pc_bytes(self) -> bytes:
         try:

@@ -14,6 +14,7 @@ are lost, and so is what the image sends.
 from __future__ import annotations
 
 import math
+import statistics
 import time
 from pathlib import Path
 
@@ -180,9 +181,13 @@ class PilRunner(MotionRunner):
                     log[:, (k + 1) // self.log_every - 1] = c
             wall = time.perf_counter() - t
             xp = loop.xp.copy()
+            cyc = loop.step_cycles()[5:]     # the first steps (start-up) left out
             st = pc.status
             dl = None if st is None else st["motion_late"] + st["motion_skipped"]
             stats = {
+                "cycles_per_step": None if not cyc else {
+                    "min": min(cyc), "median": int(statistics.median(cyc)), "max": max(cyc),
+                    "steps": len(cyc), "period": loop.cfg["FW_MOTION_TICK_CYCLES"]},
                 "deadline_misses": dl,
                 "uart_frames": {"sent": sum(len(wmr_fw.decode_stream(b)) for _, b in pc.sent) - pc.lost,
                                 "received": len(pc.telemetry) + (st is not None),

@@ -39,12 +39,13 @@ import tempfile
 import time
 from pathlib import Path
 
+import image_run  # noqa: E402  (tools/pil: its gpsim log parser)
+
 PART = "p18f26k22"
 FOSC = 64_000_000
 T2CON, TXREG1 = 0xFBA, 0xFAD
 PINS = {"PC": ("portc7", "portc6"), "AX": ("portb7", "portb6")}   # (PIC rx, PIC tx)
 _BYTE = re.compile(rb"<([0-9A-F]{2})>")
-_LOGW = re.compile(r"Wrote: 0x00([0-9A-Fa-f]{2}) to _TXREG1\(0x0FAD\)")
 _CYC = re.compile(r"(\d+) = 0x[0-9a-fA-F]+\s*$", re.M)
 
 
@@ -66,7 +67,8 @@ atexit.register(_kill_all)
 class Session:
     """One gpsim process running the motion image (see the module's docstring)."""
 
-    def __init__(self, image: Path, bauds: dict, timeout: float = 30.0, gpsim: str | None = None):
+    def __init__(self, image: Path, bauds: dict, timeout: float = 30.0, gpsim: str | None = None,
+                 watch: tuple = ()):
         self.image = Path(image).resolve()
         self.cod = self.image / "wmr_fw.cod"
         if not self.cod.is_file():
@@ -75,6 +77,8 @@ class Session:
         if not exe:
             raise SessionError("gpsim not installed")
         self.timeout = timeout
+        self.watch = tuple(watch)   # RAM addresses whose reads and writes are logged too
+        self.accesses = []          # (cycle, pc, 'Read'|'Wrote', address, value) of those
         self.tmp = Path(tempfile.mkdtemp(prefix="pil_session_"))
         self._n = 0
         self._buf = b""
@@ -210,16 +214,19 @@ class Session:
     def _log_on(self) -> None:
         self._logn += 1
         self._logf = self.tmp / f"pc{self._logn}.log"
-        self.cmd([f"log on {self._logf}", f"log w 0x{TXREG1:x}"])
+        self.cmd([f"log on {self._logf}", f"log w 0x{TXREG1:x}"] +
+                 [f"log {k} 0x{a:x}" for a in self.watch for k in ("r", "w")])
 
     def pc_bytes(self) -> bytes:
-        """The bytes the PIC wrote to TXREG1 (the PC UART) since the last call."""
+        """The bytes the PIC wrote to TXREG1 (the PC UART) since the last call; the watched
+        addresses' accesses are appended to self.accesses."""
         self.cmd(["log off"])
         f = self._logf
-        text = f.read_text(errors="replace") if f.is_file() else ""
+        acc = image_run._parse_log(f) if f.is_file() else []
         f.unlink(missing_ok=True)
         self._log_on()
-        return bytes(int(h, 16) for h in _LOGW.findall(text))
+        self.accesses += [a for a in acc if a[3] in self.watch]
+        return bytes(v & 0xFF for c, pc, k, a, v in acc if a == TXREG1 and k == "Wrote")
 
     def read_u32(self, addr: int, n: int) -> list[int]:
         """n little-endian uint32 from RAM at addr (``x`` of each byte)."""
