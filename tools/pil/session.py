@@ -236,3 +236,43 @@ class Session:
             raise SessionError(f"could not read RAM at 0x{addr:x}")
         b = vals[-4 * n:]
         return [b[4 * i] | b[4 * i + 1] << 8 | b[4 * i + 2] << 16 | b[4 * i + 3] << 24 for i in range(n)]
+
+
+def main(argv=None) -> int:
+    """``python tools/pil/session.py IMAGE_DIR``: the pipe's costs, in ms (median of 50)."""
+    import json
+    import statistics
+    import sys
+    args = sys.argv[1:] if argv is None else argv
+    if len(args) != 1:
+        print("usage: session.py build/firmware/pic/motion", file=sys.stderr)
+        return 2
+    try:
+        with Session(Path(args[0]), {"PC": 115200, "AX": 1000000}) as s:
+            c = s.boot() + 100
+
+            def med(f):
+                ts = []
+                for _ in range(50):
+                    t = time.perf_counter()
+                    f()
+                    ts.append(time.perf_counter() - t)
+                return round(1e3 * statistics.median(ts), 3)
+
+            out = {"echo_ms": med(lambda: s.cmd(["echo x"]))}
+            for name, step in (("stop_10_cycles_ms", 10), ("stop_1600_cycles_ms", 1600),
+                               ("stop_16000_cycles_ms", 16000)):
+                def one(step=step):
+                    nonlocal c
+                    c += step
+                    s.run_to(c)
+                out[name] = med(one)
+    except (SessionError, OSError) as e:
+        print(f"session: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
