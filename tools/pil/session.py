@@ -21,7 +21,7 @@ Mechanism (gpsim 0.31, ``gpsim -i -S disable`` reading its command line from a p
     in order, between the run's other lines;
   - bytes from the PIC on the PC link: only one module can print to the console without
     the two streams mixing, so the PC side reads the PIC's writes of TXREG1 (gpsim's
-    ``log w``, into a file that is closed and read on demand): the frames as transmitted.
+    ``log w``, into one file read as it grows): the frames as transmitted.
 Everything else gpsim prints is ignored. The process is killed in close(), at exit and
 on any error (no orphan gpsim).
 """
@@ -47,6 +47,24 @@ T2CON, TXREG1 = 0xFBA, 0xFAD
 PINS = {"PC": ("portc7", "portc6"), "AX": ("portb7", "portb6")}   # (PIC rx, PIC tx)
 _BYTE = re.compile(rb"<([0-9A-F]{2})>")
 _CYC = re.compile(r"(\d+) = 0x[0-9a-fA-F]+\s*$", re.M)
+
+
+def _parse_log_text(text: str) -> list:
+    """(cycle, pc, 'Read'|'Wrote', address, value) of every access in gpsim's log text, as
+    tools/pil/image_run.py's _parse_log reads a whole file (an access logged twice kept once)."""
+    out, cyc, prev = [], None, None
+    for ln in text.splitlines():
+        m = image_run._LOG.match(ln)
+        if m:
+            cyc, pc = int(m.group(1), 16), int(m.group(2), 16)
+            continue
+        m = image_run._ACC.match(ln)
+        if m and cyc is not None:
+            e = (cyc, pc, m.group(1), int(m.group(3), 16), int(m.group(2), 16))
+            if not (out and out[-1] == e and ln == prev):
+                out.append(e)
+            prev = ln
+    return out
 
 
 class SessionError(RuntimeError):
@@ -82,10 +100,11 @@ class Session:
         self.tmp = Path(tempfile.mkdtemp(prefix="pil_session_"))
         self._n = 0
         self._buf = b""
-        self._logn = 0
         self.breaks = 0          # run_to calls (one break and resume each)
         self.wall_run = 0.0      # wall time inside run_to
         self.cycle = 0
+        self.last_output = ""
+        self.last_lines = []
         self.proc = subprocess.Popen([exe, "-i", "-S", "disable"], stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, bufsize=0,
                                      cwd=self.tmp, start_new_session=True)
@@ -104,6 +123,10 @@ class Session:
             if bad:
                 raise SessionError(f"gpsim: {bad[0].strip()}")
             self._log_on()
+            # gpsim gives a new breakpoint the lowest free number: the log registrations hold
+            # theirs for good, so every break of this session takes (and gives back) this one
+            used = {int(m) for m in re.findall(r"^(\d+):", self.cmd(["break"]), re.M)}
+            self._bp = min(set(range(len(used) + 1)) - used)
         except BaseException:
             self.close()
             raise
@@ -132,6 +155,7 @@ class Session:
             left = end - time.monotonic()
             r = select.select([fd], [], [], max(0.0, left))[0] if left > 0 else []
             if not r:
+                self.last_output = self._buf[-2000:].decode("latin-1")
                 self.close()
                 raise SessionError(f"gpsim did not answer within {self.timeout:g} s (hung); killed")
             chunk = os.read(fd, 1 << 16)
@@ -176,9 +200,8 @@ class Session:
         m = _CYC.findall(out)
         if not m:
             raise SessionError("the motion image never started Timer2")
-        self.cmd(["clear 0"])
+        self.cmd([f"clear {self._bp}"])
         self.cycle = int(m[-1])
-        self._bp = 1
         return self.cycle + 1
 
     def send(self, mod: str, data: bytes) -> None:
@@ -196,10 +219,10 @@ class Session:
         for mod, data in (send or {}).items():
             lines += [f"{mod}.tx = {b}" for b in data]
         lines += [f"break c {cycle}", "run", f"clear {self._bp}"]
-        self._bp += 1
         t = time.perf_counter()
         # one command file per stop: gpsim reads a loaded file's lines ~10x faster than
         # lines on its stdin (0.03 ms against 0.3 ms a line, measured)
+        self.last_lines = lines
         f = self.tmp / f"step{self.breaks & 1}.stc"
         f.write_text("\n".join(lines) + "\n")
         out = self.cmd([f"load {f}"])
@@ -212,19 +235,36 @@ class Session:
         return bytes(int(h, 16) for h in _BYTE.findall(out.encode("latin-1")))
 
     def _log_on(self) -> None:
-        self._logn += 1
-        self._logf = self.tmp / f"pc{self._logn}.log"
-        self.cmd([f"log on {self._logf}", f"log w 0x{TXREG1:x}"] +
-                 [f"log {k} 0x{a:x}" for a in self.watch for k in ("r", "w")])
+        """One log file for the session, never closed: each ``log r|w`` takes one of gpsim's
+        breakpoint slots, and ``log off`` does not give them back (out of breakpoints after
+        ~340 reopenings, seen), so the file is read as it grows (gpsim writes whole lines
+        often enough: the PC side lags by less than a motion period)."""
+        self._logf = self.tmp / "pc.log"
+        self._log_pos = 0
+        self._log_rest = ""
+        out = self.cmd([f"log on {self._logf}", f"log w 0x{TXREG1:x}"] +
+                       [f"log {k} 0x{a:x}" for a in self.watch for k in ("r", "w")])
+        if "out of breakpoints" in out:
+            raise SessionError("gpsim: out of breakpoints")
 
     def pc_bytes(self) -> bytes:
-        """The bytes the PIC wrote to TXREG1 (the PC UART) since the last call; the watched
-        addresses' accesses are appended to self.accesses."""
-        self.cmd(["log off"])
+        """The bytes the PIC wrote to TXREG1 (the PC UART) that gpsim has logged since the
+        last call; the watched addresses' accesses are appended to self.accesses."""
         f = self._logf
-        acc = image_run._parse_log(f) if f.is_file() else []
-        f.unlink(missing_ok=True)
-        self._log_on()
+        if not f.is_file():
+            return b""
+        with open(f, "rb") as fh:
+            fh.seek(self._log_pos)
+            new = fh.read()
+        self._log_pos += len(new)
+        text = self._log_rest + new.decode("latin-1")
+        # parse up to the last instruction line (its accesses may not all be written yet)
+        cut = max(text.rfind("\n0x"), -1)
+        if cut < 0:
+            self._log_rest = text
+            return b""
+        self._log_rest, text = text[cut + 1:], text[:cut + 1]
+        acc = _parse_log_text(text)
         self.accesses += [a for a in acc if a[3] in self.watch]
         return bytes(v & 0xFF for c, pc, k, a, v in acc if a == TXREG1 and k == "Wrote")
 

@@ -1,0 +1,69 @@
+"""Benchmark: the closed-loop PIL (``--controller pil``), wall time against simulated time.
+
+``step-ct`` for BENCH_PIL_S simulated seconds (default 2) under pil: the motion image on
+gpsim in lock-step with the motor plant and the host axes (pyruntime/pil, docs/pil-loop.md),
+without the float reference run. Also the pipe's costs (tools/pil/session.py: a command's
+round trip, a stop and resume, one motion period in one stop) and the machine's load
+average, since 2 cores are shared. Goal (not met): 0.5x real time or better. Writes
+bench/results/pil-loop.json. ``make bench B=pil-loop``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULT = ROOT / "bench" / "results" / "pil-loop.json"
+GOAL = 2.0     # wall / simulated at 0.5x real time
+
+
+def main(argv=None) -> int:
+    sys.path.insert(0, str(ROOT))
+    sys.path.insert(0, str(ROOT / "tools" / "pil"))
+    from derive.robot import load_robot
+    from pyruntime import scenarios as S
+    from pyruntime.board import load_board
+    from pyruntime.pil import run as P
+    from pyruntime.twins import load_twins
+    import session
+    robot = load_robot(ROOT / "robots" / "paper.toml")
+    twins, board = load_twins(robot, os.environ.get("WMR_GENERATED")), load_board()
+    sim_s = float(os.environ.get("BENCH_PIL_S", "2"))
+    sc = replace(S.named("step-ct", robot), duration=sim_s, plant="motor", feedback="encoders")
+    ctl = P.PilController(twins, board)
+    load0 = os.getloadavg()
+    t = time.perf_counter()
+    res = S.run_one(sc, twins, ctl, False, board)
+    wall = time.perf_counter() - t
+    run = ctl.runners[-1].stats[0]   # the PIL figures (P.run merges them into the JSON)
+    import contextlib
+    import io
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        session.main([str(ctl.image)])
+    out = {
+        "scenario": "step-ct", "simulated_s": sim_s, "wall_s": round(wall, 3),
+        "wall_over_simulated": round(wall / sim_s, 3), "goal_wall_over_simulated": GOAL,
+        "goal_met": wall / sim_s <= GOAL,
+        "wall_per_period_ms": run["gpsim"]["wall_per_period_ms"],
+        "stops_per_period": run["gpsim"]["stops_per_period"],
+        "cycles_per_step": run["cycles_per_step"], "deadline_misses": run["deadline_misses"],
+        "pipe": json.loads(buf.getvalue()),
+        "load_average_1min": [round(load0[0], 2), round(os.getloadavg()[0], 2)], "cpus": os.cpu_count(),
+    }
+    RESULT.parent.mkdir(parents=True, exist_ok=True)
+    RESULT.write_text(json.dumps(out, indent=1) + "\n")
+    print(f"pil-loop: {sim_s:g} s of step-ct in {wall:.1f} s wall ({out['wall_over_simulated']:.1f}x simulated "
+          f"time, goal <= {GOAL:g}x: {'met' if out['goal_met'] else 'not met'}); "
+          f"{out['wall_per_period_ms']:.1f} ms per motion period, {out['stops_per_period']:.1f} stops; "
+          f"load {out['load_average_1min']}; wrote {RESULT.relative_to(ROOT)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
