@@ -23,6 +23,7 @@ from pyruntime import scenarios as S
 from pyruntime import sweep as W
 from pyruntime.board import DEFAULT_BOARD, BoardError, load_board
 from pyruntime.plant import PlantError
+from pyruntime.pil import run as P
 from pyruntime.pil.loop import PilInputError, PilRunError
 from pyruntime.plots import render
 from pyruntime.sil.build import SilError
@@ -186,7 +187,6 @@ def _sim(args) -> tuple:
         if p:
             check_writable(p)
     if args.controller == "pil":
-        from pyruntime.pil import run as P
         # the image needs the motor plant and encoders: the default under pil
         sc = replace(sc, plant=args.plant or "motor", feedback=args.feedback or "encoders")
         outage = P.parse_outage(args.link_outage) if args.link_outage else None

@@ -36,7 +36,9 @@ import numpy as np
 
 from pyruntime.fw_adapter import wmr_fw
 from pyruntime.plant import current_periods, motor_substep
+from pyruntime.sil.build import FW_FLAGS, SilError, _cc, firmware_config
 from pyruntime.twins import Twins, project_root
+from wmrio.contract import load_manifest
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tools" / "pil"))
@@ -96,7 +98,6 @@ def fw_config(image: Path) -> dict:
 def build_axes(twins: Twins, board_path: Path, build_dir: Path | None = None) -> Path:
     """libpilax_<hash>.so: pil_axes.c + the host build of fw_axis.c, fw_alink.c, hal_host.c
     and the generated laws, configured for this robot and board (gen_config.py)."""
-    from pyruntime.sil.build import FW_FLAGS, SilError, _cc, firmware_config
     c_dir = twins.gen_dir / "c"
     build_dir = Path(build_dir) if build_dir else project_root(twins.robot) / "build" / "pil-loop"
     tmp = Path(tempfile.mkdtemp(prefix="pilax-"))
@@ -238,7 +239,6 @@ class Loop:
 
     @staticmethod
     def _i_ref_frac(twins: Twins) -> int:
-        from wmrio.contract import load_manifest
         m = load_manifest(twins.gen_dir / "c")
         fr = {f.frac for f in m.fmt("current_loop", "i_ref")}
         if len(fr) != 1:

@@ -251,8 +251,8 @@ class PilController(FloatController):
             raise PilInputError("--controller pil runs the firmware image, which needs the motor plant and "
                                 "encoder feedback (--plant motor --feedback encoders)")
         if world is not None:
-            raise PilInputError("--controller pil runs the step and circle scenarios (the ball scenarios "
-                                "are not implemented under pil yet)")
+            raise PilInputError("--controller pil runs the step scenarios (the ball scenarios are not "
+                                "implemented under pil yet)")
         r = PilRunner(self, plant, batch, log_every)
         self.runners.append(r)
         return r
@@ -264,8 +264,8 @@ def run(sc, twins: Twins, board: Board, progress: bool = True, outage=None) -> S
         raise PilInputError("--controller pil runs the firmware image, which needs the motor plant and "
                             "encoder feedback (not --plant ideal or --feedback state)")
     if sc.kind == "ball":
-        raise PilInputError("--controller pil runs the step and circle scenarios (the ball scenarios are "
-                            "not implemented under pil yet)")
+        raise PilInputError("--controller pil runs the step scenarios (the ball scenarios are not "
+                            "implemented under pil yet)")
     if outage is not None and not 0 <= outage[0] < outage[1] <= sc.duration:
         raise PilInputError(f"--link-outage {outage[0]:g}:{outage[1]:g}: must be 0 <= T0 < T1 <= "
                             f"the duration {sc.duration:g} s")

@@ -29,12 +29,15 @@ on any error (no orphan gpsim).
 from __future__ import annotations
 
 import atexit
+import json
 import os
 import re
 import select
 import shutil
 import signal
+import statistics
 import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -280,9 +283,6 @@ class Session:
 
 def main(argv=None) -> int:
     """``python tools/pil/session.py IMAGE_DIR``: the pipe's costs, in ms (median of 50)."""
-    import json
-    import statistics
-    import sys
     args = sys.argv[1:] if argv is None else argv
     if len(args) != 1:
         print("usage: session.py build/firmware/pic/motion", file=sys.stderr)
