@@ -61,9 +61,8 @@ def _sim(args, env, tmp_path, duration):
     return r, (json.loads(js.read_text()) if js.is_file() else None)
 
 
-@pytest.fixture(scope="module")
-def step_ct(build, env):
-    """0.5 s of step-ct under pil (500 motion periods), the runner kept for the comparisons."""
+def _pil(name, env):
+    """0.5 s of a step scenario under pil (500 motion periods), the runner kept."""
     from derive.robot import load_robot
     from pyruntime import scenarios as S
     from pyruntime.board import load_board
@@ -73,7 +72,7 @@ def step_ct(build, env):
     try:
         robot = load_robot(str(ROOT / "robots/paper.toml"))
         twins, board = load_twins(robot), load_board()
-        sc = replace(S.named("step-ct", robot), duration=0.5, plant="motor", feedback="encoders")
+        sc = replace(S.named(name, robot), duration=0.5, plant="motor", feedback="encoders")
         ctl = P.PilController(twins, board)
         res = S.run_one(sc, twins, ctl, False, board)
     finally:
@@ -81,20 +80,35 @@ def step_ct(build, env):
     return twins, board, ctl.runners[-1], res
 
 
-def test_replay_each_image_step_is_bit_identical_to_the_host_build(step_ct, build):
+@pytest.fixture(scope="module")
+def step_ct(build, env):
+    return _pil("step-ct", env)
+
+
+def _replay_identical(run, build):
     """Every motion step the image ran, against the host build's step on the same inputs."""
     from pyruntime.pil import agree as A
-    twins, board, runner, res = step_ct
+    twins, board, runner, res = run
     r = A.replay(A.host_lib(twins, build / "libwmr_fw.so"), runner, i_frac=12)
-    st = runner.stats[-1]
     served = len(runner.requests) // 2
     assert r["steps_compared"] >= served - 3 and r["steps_compared"] > 300, r
     assert r["different"] == 0, r
     # the replies inferred lost are the ones the image itself counted as missing
     assert r["replies_inferred_lost"] == r["image_axis_timeouts"], r
-    # the robot moved: the comparison covers a driven step response
-    assert r["first_step_on"] < 20 and abs(res.runs[0]["final_state"][4]) > 0.5
-    assert st["axis_link"]["requests_at_inexact_tick"] == 0
+    assert r["first_step_on"] < 20
+    assert runner.stats[-1]["axis_link"]["requests_at_inexact_tick"] == 0
+    return r
+
+
+def test_replay_each_image_step_is_bit_identical_to_the_host_build(step_ct, build):
+    _replay_identical(step_ct, build)
+    assert abs(step_ct[3].runs[0]["final_state"][4]) > 0.5     # a driven step response
+
+
+def test_replay_lyapunov_bit_identical(build, env):
+    run = _pil("step-lyapunov", env)
+    _replay_identical(run, build)
+    assert abs(run[3].runs[0]["final_state"][3]) > 0.1
 
 
 @pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured: in 0.5 s of step-ct 43 of 500 periods' i_ref are "
