@@ -2,10 +2,11 @@
 (tools/pil/image_run.py): the motion controller on its own part (PIC18F26K22) with a
 scripted PC and axis partner, the axis controller on the PIC18F4520 stand-in with a
 scripted master; the axis watchdog on gpsim. The load goals (motion <= 70 % at 1 kHz with
-computed torque, axis <= 50 % at 10 kHz, 0 deadline misses) are asserted; they are not
-met today (measured figures in firmware/README.md), so those tests are strict xfail and
-turn into failures (XPASS) once the images get fast enough. The axis serves every tick and
-keeps driving under a steady master, and its watchdog acts within 2 motion periods."""
+computed torque, axis <= 50 % at 10 kHz, 0 deadline misses) are asserted; the motion
+image meets its goal, the axis image not yet (measured figures in firmware/README.md), so
+the axis test is strict xfail and turns into a failure (XPASS) once it gets fast enough.
+The axis serves every tick and keeps driving under a steady master, and its watchdog acts
+within 2 motion periods."""
 
 from __future__ import annotations
 
@@ -77,10 +78,6 @@ def test_motion_image_runs_one_second_under_load(motion):
     assert motion["isr_max_cycles"] > 0
 
 
-@pytest.mark.xfail(strict=True, reason="motion image: ~96 % load and late steps at 1 kHz with "
-                   "computed torque and valid replies (a served period needs laws ~7 600 + step glue "
-                   "~3 600 + link interrupts ~2 900 + receive and CRC ~4 200 cycles of 16 000, "
-                   "firmware/README.md)")
 def test_motion_load_goal(motion):
     assert motion["cpu_load"] <= 0.70 and motion["deadline_misses"] == 0
 
