@@ -182,26 +182,112 @@ static void ax_request(void) {
     hal_ax_irq_enable();
 }
 
-/* c = the next link byte (0x100 | byte) or 0, and fw_ax.rx_ticks = the tick count when it
- * arrived: on the PIC the link interrupt's (hal_axis_pic.h); on the host the bytes of a
- * tick are taken in that tick */
+/* the link's receive ring: on the PIC the link interrupt's (hal_axis_pic.h), on the host
+ * fw_ax's own, filled from hal_ax_link_getc() at the start of fw_axis_poll with the tick
+ * in which each byte was taken. Bytes [tail, head) are waiting, each with its tick. */
 #if HAL_AX_TICK_IO_IN_VECTOR
-#define AX_LINK_GETC(c) HAL_AX_PIC_LINK_GETC(c, fw_ax.rx_ticks)
+#define AX_RING ax_rx_buf
+#define AX_RING_TICK ax_rx_tick
+#define AX_RING_HEAD ax_rx_head
+#define AX_RING_TAIL ax_rx_tail
+#define AX_RING_MASK AX_RX_MASK
 #else
-#define AX_LINK_GETC(c) ((fw_ax.rx_ticks = fw_ax.ticks), ((c) = hal_ax_link_getc()))
+#define AX_RING fw_ax.ring
+#define AX_RING_TICK fw_ax.ring_tick
+#define AX_RING_HEAD fw_ax.ring_head
+#define AX_RING_TAIL fw_ax.ring_tail
+#define AX_RING_MASK FW_AXIS_RING_MASK
+
+/* host: move the link's waiting bytes into the ring while it has room */
+static void ax_ring_fill(void) {
+    uint8_t h = fw_ax.ring_head;
+    uint8_t h1 = (uint8_t)((h + 1u) & FW_AXIS_RING_MASK);
+    uint16_t c = 0u;
+    if (h1 != fw_ax.ring_tail) c = hal_ax_link_getc();
+    while (c != 0u) {
+        fw_ax.ring[h] = (uint8_t)c;
+        fw_ax.ring_tick[h] = fw_ax.ticks;
+        h = h1;
+        h1 = (uint8_t)((h + 1u) & FW_AXIS_RING_MASK);
+        c = 0u;
+        if (h1 != fw_ax.ring_tail) c = hal_ax_link_getc();
+    }
+    fw_ax.ring_head = h;
+}
 #endif
 
-void fw_axis_poll(void) {
-    uint16_t c;
-    for (;;) {
-        AX_LINK_GETC(c);
-        if (c == 0u) break;
-        fw_al_push(&fw_ax.rx, (uint8_t)c);
-        /* fw_al_poll would return 0 and change nothing: the candidate's sync byte and TA were
-         * accepted when it held 2 bytes (fw_al_poll ran to 0 after every byte since), no
-         * frame is waiting to be dropped, and the request is not complete yet */
-        if (fw_ax.rx.cons == 0u && fw_ax.rx.n > 2u && fw_ax.rx.n < FW_AL_REQ_FRAME) continue;
-        while (fw_al_poll(&fw_ax.rx))
-            if (fw_ax.rx.buf[1] == (uint8_t)(FW_AL_REQ | fw_ax.wheel)) ax_request();
+/* bytes still needed before the receiver can hold a whole request: the rest of the
+ * candidate whose header passed, else a whole request frame (fw_al_poll returned 0 last) */
+#define AX_NEED() \
+    ((uint8_t)(((fw_ax.rx.len != 0u) ? fw_ax.rx.len : (uint8_t)FW_AL_REQ_FRAME) - fw_ax.rx.n))
+
+/* the receiver holds nothing and a request frame's worth of bytes waits at ring index t: 1
+ * if they are a valid frame that the receiver accepts (sync, TA in its range, the CRC over
+ * TA .. payload equal to the stored one, which is what fw_al_poll's residue test checks),
+ * taken whole into fw_ax.rx.buf and answered if it is this axis's request; 0 (nothing
+ * changed but the receiver's empty buffer) to leave them to fw_al_poll */
+static uint8_t ax_frame_at(uint8_t t) {
+    uint8_t FW_DATA *d = fw_ax.rx.buf;
+    uint8_t i;
+    uint32_t c;
+    uint8_t ta = AX_RING[(uint8_t)((t + 1u) & AX_RING_MASK)];
+    if ((AX_RING[t] != FW_AL_SYNC) || (ta < fw_ax.rx.ta_lo) || (ta > fw_ax.rx.ta_hi)) return 0u;
+    for (i = 0u; i < FW_AL_REQ_FRAME; i++) {
+        d[i] = AX_RING[t];
+        t = (uint8_t)((t + 1u) & AX_RING_MASK);
     }
+    c = fw_crc32(&d[1], (uint8_t)(FW_AL_REQ_FRAME - 1u - FW_AL_CRC));
+    d = &d[FW_AL_REQ_FRAME - FW_AL_CRC];
+    if ((d[0] != (uint8_t)c) || (d[1] != (uint8_t)(c >> 8)) || (d[2] != (uint8_t)(c >> 16)) ||
+        (d[3] != (uint8_t)(c >> 24))) {
+        return 0u;
+    }
+    fw_ax.rx_ticks = AX_RING_TICK[(uint8_t)((t - 1u) & AX_RING_MASK)];
+    if (ta == (uint8_t)(FW_AL_REQ | fw_ax.wheel)) ax_request();
+    return 1u;
+}
+
+/* the waiting bytes from ring index t, avail of them (at least AX_NEED()), request by
+ * request */
+static void ax_frames(uint8_t t, uint8_t avail) {
+    uint8_t k;
+    uint8_t FW_DATA *d;
+    while (avail >= AX_NEED()) {
+        if ((fw_ax.rx.n == 0u) && (ax_frame_at(t) != 0u)) {
+            k = FW_AL_REQ_FRAME;
+        } else {
+            /* the receiver's next run: what it takes before it must look again */
+            k = FW_AL_ROOM(fw_ax.rx);
+            d = FW_AL_END(fw_ax.rx);
+            fw_ax.rx.n = (uint8_t)(fw_ax.rx.n + k);
+            for (; k != 0u; k--) {
+                *d = AX_RING[t];
+                d++;
+                fw_ax.rx_ticks = AX_RING_TICK[t];
+                t = (uint8_t)((t + 1u) & AX_RING_MASK);
+                avail--;
+            }
+            while (fw_al_poll(&fw_ax.rx) != 0u) {
+                if (fw_ax.rx.buf[1] == (uint8_t)(FW_AL_REQ | fw_ax.wheel)) ax_request();
+            }
+        }
+        if (k != 0u) { /* the fast path's frame */
+            t = (uint8_t)((t + k) & AX_RING_MASK);
+            avail = (uint8_t)(avail - k);
+        }
+        AX_RING_TAIL = t;
+    }
+}
+
+/* the idle pass reads the ring's index once and returns while a whole request cannot be
+ * there yet (tools/pil/image_run.py counts such passes as idle) */
+void fw_axis_poll(void) {
+    uint8_t t;
+    uint8_t avail;
+#if !HAL_AX_TICK_IO_IN_VECTOR
+    ax_ring_fill();
+#endif
+    t = AX_RING_TAIL;
+    avail = (uint8_t)((uint8_t)(AX_RING_HEAD - t) & AX_RING_MASK);
+    if (avail >= AX_NEED()) ax_frames(t, avail);
 }

@@ -5,8 +5,12 @@
  *                       its slot. It calls only the HAL and two __naked leaf routines on
  *                       the PIC (wmr_current_loop_1, the MULWF multiply), so that sdcc
  *                       saves few registers around it.
- *   fw_axis_poll()      background: axis-link bytes -> request (i_ref, mode) -> reply
- *                       (encoder, i_meas, duty, bridge state, counters).
+ *   fw_axis_poll()      background: axis-link frames -> request (i_ref, mode) -> reply
+ *                       (encoder, i_meas, duty, bridge state, counters). It leaves the
+ *                       bytes in the link's ring until a whole request can be there, then
+ *                       takes a request that starts at the ring's tail in one step (its
+ *                       CRC checked against the stored one); anything else goes through
+ *                       the receiver fw_al_poll in runs (FW_AL_ROOM).
  * Watchdog: no valid request for FW_AXIS_TIMEOUT_TICKS (2 motion periods) -> bridge off,
  * counted from the tick in which the request's last byte arrived (the link interrupt notes
  * it with the byte), not from the tick that first sees the decoded request, which comes
@@ -19,10 +23,14 @@
 #include "fw_config.h"
 #include "fw_formats.h"
 #include "fw_alink.h"
+#include "hal_axis.h"
 
 /* ticks from the one in which a request's last byte arrived to the one that turns the
  * bridge off: at most 2 motion periods after that byte */
 #define FW_AXIS_TIMEOUT_TICKS (2u * FW_MOTION_DIV)
+
+/* the host's receive ring (the PIC's is the HAL's, hal_axis_pic.h: the same size) */
+#define FW_AXIS_RING_MASK 31u
 
 typedef struct {
     /* ---- shared between ISR and background ---- */
@@ -49,6 +57,14 @@ typedef struct {
     uint8_t rx_ticks;               /* ticks when the last byte taken had arrived */
     fw_al_rx_t rx;
     uint8_t tx[FW_AL_REP_FRAME];
+#if !HAL_AX_TICK_IO_IN_VECTOR
+    /* host: the link's bytes with the tick each was taken in, as the PIC's link interrupt
+     * keeps them (hal_axis_pic.h), so that fw_axis_poll reads the same kind of ring */
+    uint8_t ring[FW_AXIS_RING_MASK + 1u];
+    uint8_t ring_tick[FW_AXIS_RING_MASK + 1u];
+    uint8_t ring_head;
+    uint8_t ring_tail;
+#endif
 } fw_axis_t;
 
 /* host: one process runs two axes, fw_ax is the one being run (fw_host_api.c) */

@@ -34,30 +34,42 @@ extern volatile uint8_t ax_tx_n;
         }                                                                              \
     } while (0)
 
-/* high-priority interrupt: EUSART receive into the ring (a full ring drops the byte: the
- * link's CRC catches it) with the tick count, taken before the byte (a tick that comes
- * between makes it one tick early, never late), transmit from the reply buffer; the RS-485 driver (RD2) goes off
- * once the last stop bit is out (TRMT) */
-#define HAL_AX_PIC_ISR_LINK()                                                           \
-    do {                                                                                \
-        uint8_t h_;                                                                     \
-        if (PIR1 & 0x20) {             /* RCIF */                                       \
-            h_ = ax_rx_head;                                                            \
-            ax_rx_tick[h_] = fw_ax.ticks;                                               \
-            ax_rx_buf[h_] = RCREG;                                                      \
-            h_ = (uint8_t)((h_ + 1u) & AX_RX_MASK);                                     \
-            if (h_ != ax_rx_tail) ax_rx_head = h_;                                      \
-        }                                                                               \
-        if (RCSTA & 0x02) {            /* OERR: restart the receiver */                 \
-            RCSTA &= (uint8_t)~0x10u;                                                   \
-            RCSTA |= 0x10;                                                              \
-        }                                                                               \
-        if ((PIE1 & 0x10) && (PIR1 & 0x10)) { /* TXIE, TXIF */                          \
-            TXREG = *ax_tx_p++;                                                         \
-            if (--ax_tx_n == 0u) PIE1 &= (uint8_t)~0x10u;                               \
-        }                                                                               \
-        if (!ax_tx_n && (TXSTA & 0x02)) LATD &= (uint8_t)~0x04u;                        \
-    } while (0)
+/* the link's interrupt, in assembly (sdcc's prologue and epilogue of the C version saved
+ * 14 registers: ~110 cycles an entry, against ~57 here): EUSART receive into the ring with
+ * the tick count, taken before the byte (a tick that comes between makes it one tick
+ * early, never late; a full ring drops the byte: the link's CRC catches it), the overrun
+ * restart, transmit from the reply buffer (TXIE off after the last byte), and the RS-485
+ * driver (RD2) off once the last stop bit is out (TRMT). It saves the registers it uses
+ * (STATUS, W, BSR, FSR0) and PCLATU, whose read at entry and write at exit mark the
+ * interrupt for tools/pil/image_run.py, into ax_link_ctx (main_axis_pic.c). SFRs by
+ * address, the same on the 18F4431 and the 18F4520 (access bank): PIR1 0xF9E, PIE1
+ * 0xF9D, RCSTA 0xFAB, TXSTA 0xFAC, TXREG 0xFAD, RCREG 0xFAE, LATD 0xF8C. fw_ax.ticks is at
+ * offset 4 of fw_ax (checked in main_axis_pic.c); the ring mask is AX_RX_MASK (31). L: a
+ * prefix for the labels. */
+#define HAL_AX_PIC_LINK_ASM(L) __asm__( \
+    "\tMOVFF\t0xFD8, _ax_link_ctx\n\tMOVFF\t0xFE8, _ax_link_ctx+1\n\tMOVFF\t0xFE0, _ax_link_ctx+2\n" \
+    "\tMOVFF\t0xFE9, _ax_link_ctx+3\n\tMOVFF\t0xFEA, _ax_link_ctx+4\n\tMOVFF\t0xFFB, _ax_link_ctx+5\n" \
+    "\tBTFSS\t0xF9E, 5, 0\n\tBRA\t" L "_rx_done\n" \
+    "\tMOVFF\t_ax_rx_head, 0xFE8\n" \
+    "\tLFSR\t0, _ax_rx_tick\n\tMOVFF\t_fw_ax+4, 0xFEB\n" \
+    "\tLFSR\t0, _ax_rx_buf\n\tMOVFF\t0xFAE, 0xFEB\n" \
+    "\tINCF\t0xFE8, 0, 0\n\tANDLW\t0x1F\n" \
+    "\tBANKSEL\t_ax_rx_tail\n\tCPFSEQ\t_ax_rx_tail, 1\n\tMOVFF\t0xFE8, _ax_rx_head\n" \
+    L "_rx_done:\n" \
+    "\tBTFSS\t0xFAB, 1, 0\n\tBRA\t" L "_oe_done\n\tBCF\t0xFAB, 4, 0\n\tBSF\t0xFAB, 4, 0\n" \
+    L "_oe_done:\n" \
+    "\tBTFSS\t0xF9D, 4, 0\n\tBRA\t" L "_tx_done\n\tBTFSS\t0xF9E, 4, 0\n\tBRA\t" L "_tx_done\n" \
+    "\tMOVFF\t_ax_tx_p, 0xFE9\n\tMOVFF\t_ax_tx_p+1, 0xFEA\n\tMOVFF\t0xFEE, 0xFAD\n" \
+    "\tMOVFF\t0xFE9, _ax_tx_p\n\tMOVFF\t0xFEA, _ax_tx_p+1\n" \
+    "\tBANKSEL\t_ax_tx_n\n\tDECF\t_ax_tx_n, 1, 1\n\tBTFSC\t0xFD8, 2, 0\n\tBCF\t0xF9D, 4, 0\n" \
+    L "_tx_done:\n" \
+    "\tBANKSEL\t_ax_tx_n\n\tMOVF\t_ax_tx_n, 1, 1\n\tBNZ\t" L "_de_done\n" \
+    "\tBTFSC\t0xFAC, 1, 0\n\tBCF\t0xF8C, 2, 0\n" \
+    L "_de_done:\n" \
+    "\tMOVFF\t_ax_link_ctx+5, 0xFFB\n\tMOVFF\t_ax_link_ctx+4, 0xFEA\n\tMOVFF\t_ax_link_ctx+3, 0xFE9\n" \
+    "\tMOVFF\t_ax_link_ctx+2, 0xFE0\n\tMOVFF\t_ax_link_ctx+1, 0xFE8\n\tMOVFF\t_ax_link_ctx, 0xFD8\n" \
+    "\tRETFIE\t0\n")
+extern uint8_t ax_link_ctx[6]; /* STATUS, W, BSR, FSR0L, FSR0H, PCLATU */
 
 /* the tick, written out in the vector: its flag, the ADC read and the PWM write of the
  * part around fw_axis_tick_isr() (which on the PIC leaves them to the vector, hal_axis.h:
@@ -126,18 +138,15 @@ extern volatile uint8_t ax_tx_n;
         }                                                                               \
     } while (0)
 
-/* which interrupt goes to which vector. 18F4431: the link high (a byte every 10 us must
- * not wait behind the current loop), the tick low. The 18F4520 stand-in: the tick high and
- * the link low at 250 kbaud (a byte every 40 us: the EUSART's 2-byte FIFO outlasts the
- * tick), because gpsim garbles received bytes when a high-priority receive interrupt
- * preempts a low-priority one (checked with a small program: 0x40 read as the byte before) */
+/* which interrupt goes to which vector (main_axis_pic.c). 18F4431: the link high (a byte
+ * every 10 us must not wait behind the current loop), the tick low. The 18F4520 stand-in:
+ * the tick high and the link low at 125 kbaud (a byte every 80 us: the EUSART's 2-byte
+ * FIFO outlasts the tick), because gpsim garbles received bytes when a high-priority
+ * receive interrupt preempts a low-priority one (checked with a small program: 0x40 read
+ * as the byte before) */
 #if defined(__SDCC_PIC18F4520) || defined(__18f4520)
-#define HAL_AX_PIC_ISR_HIGH() HAL_AX_PIC_ISR_TICK()
-#define HAL_AX_PIC_ISR_LOW() HAL_AX_PIC_ISR_LINK()
 #define HAL_AX_TICK_HIGH 1
 #else
-#define HAL_AX_PIC_ISR_HIGH() HAL_AX_PIC_ISR_LINK()
-#define HAL_AX_PIC_ISR_LOW() HAL_AX_PIC_ISR_TICK()
 #define HAL_AX_TICK_HIGH 0
 #endif
 
