@@ -224,25 +224,39 @@ static void ax_ring_fill(void) {
 /* the receiver holds nothing and a request frame's worth of bytes waits at ring index t: 1
  * if they are a valid frame that the receiver accepts (sync, TA in its range, the CRC over
  * TA .. payload equal to the stored one, which is what fw_al_poll's residue test checks),
- * taken whole into fw_ax.rx.buf and answered if it is this axis's request; 0 (nothing
- * changed but the receiver's empty buffer) to leave them to fw_al_poll */
+ * taken whole (its SEQ and payload into fw_ax.rx.buf, where ax_request reads them) and
+ * answered if it is this axis's request; 0 (nothing changed but the receiver's empty
+ * buffer) to leave them to fw_al_poll. A frame that does not wrap round the ring is checked
+ * where it lies; one that does is copied first. */
 static uint8_t ax_frame_at(uint8_t t) {
     uint8_t FW_DATA *d = fw_ax.rx.buf;
+    const uint8_t FW_DATA *f;
+    const uint8_t FW_DATA *e;
     uint8_t i;
+    uint8_t k;
     uint32_t c;
     uint8_t ta = AX_RING[(uint8_t)((t + 1u) & AX_RING_MASK)];
     if ((AX_RING[t] != FW_AL_SYNC) || (ta < fw_ax.rx.ta_lo) || (ta > fw_ax.rx.ta_hi)) return 0u;
-    for (i = 0u; i < FW_AL_REQ_FRAME; i++) {
-        d[i] = AX_RING[t];
-        t = (uint8_t)((t + 1u) & AX_RING_MASK);
+    if (t <= (uint8_t)(AX_RING_MASK + 1u - FW_AL_REQ_FRAME)) {
+        f = &AX_RING[t];
+    } else {
+        k = t;
+        for (i = 0u; i < FW_AL_REQ_FRAME; i++) {
+            d[i] = AX_RING[k];
+            k = (uint8_t)((k + 1u) & AX_RING_MASK);
+        }
+        f = d;
     }
-    c = fw_crc32(&d[1], (uint8_t)(FW_AL_REQ_FRAME - 1u - FW_AL_CRC));
-    d = &d[FW_AL_REQ_FRAME - FW_AL_CRC];
-    if ((d[0] != (uint8_t)c) || (d[1] != (uint8_t)(c >> 8)) || (d[2] != (uint8_t)(c >> 16)) ||
-        (d[3] != (uint8_t)(c >> 24))) {
+    c = fw_crc32(&f[1], (uint8_t)(FW_AL_REQ_FRAME - 1u - FW_AL_CRC));
+    e = &f[FW_AL_REQ_FRAME - FW_AL_CRC];
+    if ((e[0] != (uint8_t)c) || (e[1] != (uint8_t)(c >> 8)) || (e[2] != (uint8_t)(c >> 16)) ||
+        (e[3] != (uint8_t)(c >> 24))) {
         return 0u;
     }
-    fw_ax.rx_ticks = AX_RING_TICK[(uint8_t)((t - 1u) & AX_RING_MASK)];
+    if (f != d) {
+        for (i = 1u; i < (uint8_t)(FW_AL_REQ_FRAME - FW_AL_CRC); i++) d[i] = f[i];
+    }
+    fw_ax.rx_ticks = AX_RING_TICK[(uint8_t)((t + (FW_AL_REQ_FRAME - 1u)) & AX_RING_MASK)];
     if (ta == (uint8_t)(FW_AL_REQ | fw_ax.wheel)) ax_request();
     return 1u;
 }

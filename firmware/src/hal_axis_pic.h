@@ -99,6 +99,23 @@ extern uint8_t ax_link_ctx[6]; /* STATUS, W, BSR, FSR0L, FSR0H, PCLATU */
         }                                                                              \
         CCPR1L = (enable) ? (uint8_t)(m_ >> 8) : 0u;                                   \
     } while (0)
+/* the same in assembly (HAL_AX_PIC_TICK_ASM): TMR2IF is PIR1 (0xF9E) bit 1; ADCON0 0xFC2,
+ * ADRESL 0xFC3, ADRESH 0xFC4; the duty's magnitude in PROD (saved by the vector), RD3
+ * (LATD 0xF8C bit 3) its sign, CCPR1L (0xFBE) its high byte, 0 when the bridge is off */
+#define HAL_AX_PIC_TICK_FLAG_ASM "0xF9E, 1"
+#define HAL_AX_PIC_PWM_EXTERN ""
+#define HAL_AX_PIC_ADC_ASM(L)                                                          \
+    "\tBTFSC\t0xFC2, 1, 0\n\tBRA\t" L "_adc\n"                                        \
+    "\tMOVF\t0xFC4, 0, 0\n\tANDLW\t0x03\n\tMOVFF\t0xFE8, _fw_ax+16\n"                  \
+    "\tMOVFF\t0xFC3, _fw_ax+15\n\tBSF\t0xFC2, 1, 0\n" L "_adc:\n"
+#define HAL_AX_PIC_PWM_ASM(L)                                                          \
+    "\tMOVFF\t_fw_ax+10, 0xFF3\n\tMOVFF\t_fw_ax+11, 0xFF4\n"                          \
+    "\tBTFSS\t0xFF4, 7, 0\n\tBRA\t" L "_pos\n"                                         \
+    "\tCOMF\t0xFF4, 1, 0\n\tNEGF\t0xFF3, 0\n\tBTFSC\t0xFD8, 2, 0\n\tINCF\t0xFF4, 1, 0\n" \
+    "\tBSF\t0xF8C, 3, 0\n\tBRA\t" L "_sgn\n"                                           \
+    L "_pos:\n\tBCF\t0xF8C, 3, 0\n" L "_sgn:\n"                                         \
+    "\tMOVF\t0xFF4, 0, 0\n\tBANKSEL\t(_fw_ax+1)\n\tMOVF\t(_fw_ax+1), 1, 1\n"            \
+    "\tBTFSC\t0xFD8, 2, 0\n\tMOVLW\t0x00\n\tMOVWF\t0xFBE, 0\n"
 #else
 /* 18F4431: the PWM time base (PTIF, PIR3 bit 4); the conversion of the special-event
  * trigger when the FIFO is not empty (BFEMT clear); each leg's complementary pair around
@@ -125,18 +142,65 @@ extern uint8_t ax_link_ctx[6]; /* STATUS, W, BSR, FSR0L, FSR0H, PCLATU */
         PDC1H = (uint8_t)(b_ >> 8);                                                    \
         OVDCOND = (enable) ? 0x0Fu : 0x00u;                                            \
     } while (0)
+/* the same in assembly (HAL_AX_PIC_TICK_ASM): PTIF is PIR3 (0xFA4) bit 4; BFEMT ADCON1
+ * (0xFC1) bit 3, ADRESH 0xFC4 read before ADRESL 0xFC3 as the C code does; the duty
+ * times HAL_AX_HALF_DUTY with fw_mul16_isr, bits 15..30 of the product (>> 15) taken by
+ * one left shift of its upper three bytes into PROD, PDC0L/H (0xF79/0xF78), PDC1L/H
+ * (0xF77/0xF76) and OVDCOND (0xF6B) outside the access bank, so by MOVFF */
+#define HAL_AX_S_(x) #x
+#define HAL_AX_S(x) HAL_AX_S_(x)
+#define HAL_AX_FULL_ASM "(" HAL_AX_S(FW_PWM_DUTY_FULL) ")"
+#define HAL_AX_PIC_TICK_FLAG_ASM "0xFA4, 4"
+#define HAL_AX_PIC_PWM_EXTERN "\textern\t_fw_mul16_isr\n"
+#define HAL_AX_PIC_ADC_ASM(L)                                                          \
+    "\tBTFSC\t0xFC1, 3, 0\n\tBRA\t" L "_adc\n"                                        \
+    "\tMOVF\t0xFC4, 0, 0\n\tANDLW\t0x03\n\tMOVFF\t0xFE8, _fw_ax+16\n"                  \
+    "\tMOVFF\t0xFC3, _fw_ax+15\n" L "_adc:\n"
+#define HAL_AX_PIC_PWM_ASM(L)                                                          \
+    "\tMOVFF\t_fw_ax+10, _fw_mul_isr_s\n\tMOVFF\t_fw_ax+11, _fw_mul_isr_s+1\n"          \
+    "\tMOVLW\tLOW(" HAL_AX_FULL_ASM "/2)\n\tMOVFF\t0xFE8, _fw_mul_isr_s+2\n"             \
+    "\tMOVLW\tHIGH(" HAL_AX_FULL_ASM "/2)\n\tMOVFF\t0xFE8, _fw_mul_isr_s+3\n"            \
+    "\tCALL\t_fw_mul16_isr\n\tBANKSEL\t_fw_mul_isr_s\n"                                \
+    "\tRLCF\t_fw_mul_isr_s+5, 0, 1\n\tRLCF\t_fw_mul_isr_s+6, 0, 1\n\tMOVWF\t0xFF3, 0\n"  \
+    "\tRLCF\t_fw_mul_isr_s+7, 0, 1\n\tMOVWF\t0xFF4, 0\n"                                \
+    "\tMOVLW\tLOW(" HAL_AX_FULL_ASM "/2)\n\tADDWF\t0xFF3, 1, 0\n"                       \
+    "\tMOVLW\tHIGH(" HAL_AX_FULL_ASM "/2)\n\tADDWFC\t0xFF4, 1, 0\n"                     \
+    "\tMOVFF\t0xFF3, 0xF79\n\tMOVFF\t0xFF4, 0xF78\n"                                    \
+    "\tMOVF\t0xFF3, 0, 0\n\tSUBLW\tLOW" HAL_AX_FULL_ASM "\n\tMOVFF\t0xFE8, 0xF77\n"     \
+    "\tMOVLW\tHIGH" HAL_AX_FULL_ASM "\n\tSUBFWB\t0xFF4, 0, 0\n\tMOVFF\t0xFE8, 0xF76\n"   \
+    "\tMOVLW\t0x0F\n\tBANKSEL\t(_fw_ax+1)\n\tMOVF\t(_fw_ax+1), 1, 1\n"                 \
+    "\tBTFSC\t0xFD8, 2, 0\n\tMOVLW\t0x00\n\tMOVFF\t0xFE8, 0xF6B\n"
 #endif
 
-#define HAL_AX_PIC_ISR_TICK()                                                           \
-    do {                                                                                \
-        if (HAL_AX_PIC_TICK_FLAG()) {                                                   \
-            HAL_AX_PIC_TICK_CLEAR();                                                    \
-            HAL_AX_PIC_ADC_READ();                                                      \
-            fw_axis_tick_isr();                                                         \
-            HAL_AX_PIC_PWM_WRITE(fw_ax.duty, fw_ax.on);                                 \
-            if (HAL_AX_PIC_TICK_FLAG()) fw_ax.overruns++;                               \
-        }                                                                               \
-    } while (0)
+/* the tick's interrupt, in assembly around the C fw_axis_tick_isr() (sdcc's prologue and
+ * epilogue of the C vector saved 14 registers, ~60 cycles, and its flag, ADC and PWM code
+ * took ~50): the tick's flag, the ADC read (HAL_AX_PIC_ADC_ASM), fw_axis_tick_isr(), the
+ * PWM write (HAL_AX_PIC_PWM_ASM), and the overrun count when the next tick came first; what
+ * they do is what hal_ax_adc_read() and hal_ax_pwm_write() do on the host. It saves what
+ * fw_axis_tick_isr() and its callees change without restoring (STATUS, W, BSR, FSR0,
+ * PROD: sdcc's functions save the r0x registers and FSR2L they use, the current loop and
+ * the multiply save BSR, none writes PCLATH, PCLATU or TBLPTR) and PCLATU, the marker of
+ * tools/pil/image_run.py, into ax_tick_ctx. fw_ax's fields by offset (checked in
+ * main_axis_pic.c): on 1, duty 10, overruns 12, adc 15. */
+#define HAL_AX_PIC_TICK_ASM(L) __asm__( \
+    "\textern\t_fw_axis_tick_isr\n" HAL_AX_PIC_PWM_EXTERN \
+    "\tMOVFF\t0xFD8, _ax_tick_ctx\n\tMOVFF\t0xFE8, _ax_tick_ctx+1\n\tMOVFF\t0xFE0, _ax_tick_ctx+2\n" \
+    "\tMOVFF\t0xFE9, _ax_tick_ctx+3\n\tMOVFF\t0xFEA, _ax_tick_ctx+4\n\tMOVFF\t0xFF3, _ax_tick_ctx+5\n" \
+    "\tMOVFF\t0xFF4, _ax_tick_ctx+6\n\tMOVFF\t0xFFB, _ax_tick_ctx+7\n" \
+    "\tBTFSS\t" HAL_AX_PIC_TICK_FLAG_ASM ", 0\n\tBRA\t" L "_out\n" \
+    "\tBCF\t" HAL_AX_PIC_TICK_FLAG_ASM ", 0\n" \
+    HAL_AX_PIC_ADC_ASM(L) \
+    "\tCALL\t_fw_axis_tick_isr\n" \
+    HAL_AX_PIC_PWM_ASM(L) \
+    "\tBTFSS\t" HAL_AX_PIC_TICK_FLAG_ASM ", 0\n\tBRA\t" L "_out\n" \
+    "\tBANKSEL\t(_fw_ax+12)\n\tINCF\t(_fw_ax+12), 1, 1\n" \
+    "\tBANKSEL\t(_fw_ax+13)\n\tBTFSC\t0xFD8, 2, 0\n\tINCF\t(_fw_ax+13), 1, 1\n" \
+    L "_out:\n" \
+    "\tMOVFF\t_ax_tick_ctx+7, 0xFFB\n\tMOVFF\t_ax_tick_ctx+6, 0xFF4\n\tMOVFF\t_ax_tick_ctx+5, 0xFF3\n" \
+    "\tMOVFF\t_ax_tick_ctx+4, 0xFEA\n\tMOVFF\t_ax_tick_ctx+3, 0xFE9\n\tMOVFF\t_ax_tick_ctx+2, 0xFE0\n" \
+    "\tMOVFF\t_ax_tick_ctx+1, 0xFE8\n\tMOVFF\t_ax_tick_ctx, 0xFD8\n" \
+    "\tRETFIE\t0\n")
+extern uint8_t ax_tick_ctx[8]; /* STATUS, W, BSR, FSR0L, FSR0H, PRODL, PRODH, PCLATU */
 
 /* which interrupt goes to which vector (main_axis_pic.c). 18F4431: the link high (a byte
  * every 10 us must not wait behind the current loop), the tick low. The 18F4520 stand-in:

@@ -13,22 +13,29 @@
 #pragma stack 0x200 128
 #endif
 
-/* the two vectors: the tick in C (HAL_AX_PIC_ISR_TICK), the link in assembly
- * (HAL_AX_PIC_LINK_ASM); which is in which is the HAL's (hal_axis_pic.h) */
+/* the two interrupts, both in assembly: the tick (HAL_AX_PIC_TICK_ASM, around the C
+ * fw_axis_tick_isr) and the link (HAL_AX_PIC_LINK_ASM); which is in which vector is the
+ * HAL's (hal_axis_pic.h). sdcc places a __naked handler at its vector, where the high one
+ * has no room before the low vector: each vector jumps to its handler, isr_high or
+ * isr_low (the names tools/pil/image_run.py and tools/pic_stack.py look for). */
 uint8_t ax_link_ctx[6];
-/* the link interrupt's assembly reads fw_ax.ticks at _fw_ax+4 */
-typedef char ax_ticks_offset_is_4[(offsetof(fw_axis_t, ticks) == 4u) ? 1 : -1];
+uint8_t ax_tick_ctx[8];
+/* the assembly reads and writes fw_ax's fields at these offsets */
+typedef char ax_fw_ax_offsets[((offsetof(fw_axis_t, on) == 1u) && (offsetof(fw_axis_t, ticks) == 4u) &&
+                               (offsetof(fw_axis_t, duty) == 10u) && (offsetof(fw_axis_t, overruns) == 12u) &&
+                               (offsetof(fw_axis_t, adc) == 15u)) ? 1 : -1];
+void isr_high(void) __naked;
+void isr_low(void) __naked;
 #pragma save
 #pragma disable_warning 85
+void ax_vec_high(void) __interrupt(1) __naked { __asm__("\tGOTO\t_isr_high\n"); }
+void ax_vec_low(void) __interrupt(2) __naked { __asm__("\tGOTO\t_isr_low\n"); }
 #if HAL_AX_TICK_HIGH
-void isr_high(void) __interrupt(1) { HAL_AX_PIC_ISR_TICK(); }
-void isr_low(void) __interrupt(2) __naked { HAL_AX_PIC_LINK_ASM("isr_l_link"); }
+void isr_high(void) __naked { HAL_AX_PIC_TICK_ASM("isr_h_tick"); }
+void isr_low(void) __naked { HAL_AX_PIC_LINK_ASM("isr_l_link"); }
 #else
-/* a naked high-priority handler is placed at the vector itself: it jumps to the handler */
-void ax_link_isr(void) __naked;
-void isr_high(void) __interrupt(1) __naked { __asm__("\tGOTO\t_ax_link_isr\n"); }
-void ax_link_isr(void) __naked { HAL_AX_PIC_LINK_ASM("ax_link"); }
-void isr_low(void) __interrupt(2) { HAL_AX_PIC_ISR_TICK(); }
+void isr_high(void) __naked { HAL_AX_PIC_LINK_ASM("isr_h_link"); }
+void isr_low(void) __naked { HAL_AX_PIC_TICK_ASM("isr_l_tick"); }
 #endif
 #pragma restore
 
