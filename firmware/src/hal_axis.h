@@ -31,10 +31,12 @@ void hal_ax_pwm_write(int16_t duty_q15, uint8_t enable);
 #endif
 /* free-running 16-bit encoder counter, + = motor forward */
 uint16_t hal_ax_qei_read(void);
-/* axis link: 0x100 | byte if one was waiting, else 0; send n bytes from p (kept until sent).
- * On the PIC the background reads the ring in line, with each byte's tick count
- * (HAL_AX_PIC_LINK_GETC, hal_axis_pic.h) */
+/* axis link: 0x100 | byte if one was waiting, else 0 (host; on the PIC the background
+ * reads the link interrupt's ring in place, with each byte's tick count, hal_axis_pic.h);
+ * send n bytes from p (kept until sent) */
+#if !HAL_AX_TICK_IO_IN_VECTOR
 uint16_t hal_ax_link_getc(void);
+#endif
 void hal_ax_link_write(const uint8_t FW_DATA *p, uint8_t n);
 void hal_ax_irq_disable(void);
 void hal_ax_irq_enable(void);

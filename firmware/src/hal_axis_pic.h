@@ -19,20 +19,8 @@ extern volatile uint8_t ax_tx_n;
 /* a reply is still being sent from its buffer (hal_ax_link_write would refuse another) */
 #define HAL_AX_PIC_LINK_BUSY() (ax_tx_n != 0u)
 
-/* c = hal_ax_link_getc(), in line (the background's receive loop, fw_axis_poll), and
- * tick = the tick count when the link interrupt read that byte (the axis watchdog counts
- * from it, fw_axis.c) */
-#define HAL_AX_PIC_LINK_GETC(c, tick)                                                  \
-    do {                                                                               \
-        uint8_t t_ = ax_rx_tail;                                                       \
-        if (ax_rx_head == t_) {                                                        \
-            (c) = 0u;                                                                  \
-        } else {                                                                       \
-            (c) = (uint16_t)(0x100u | ax_rx_buf[t_]);                                  \
-            (tick) = ax_rx_tick[t_];                                                   \
-            ax_rx_tail = (uint8_t)((t_ + 1u) & AX_RX_MASK);                            \
-        }                                                                              \
-    } while (0)
+/* the receive ring holds the bytes [ax_rx_tail, ax_rx_head) with the tick count of each
+ * (fw_axis_poll reads it in place; the axis watchdog counts from the ticks, fw_axis.c) */
 
 /* the link's interrupt, in assembly (sdcc's prologue and epilogue of the C version saved
  * 14 registers: ~110 cycles an entry, against ~57 here): EUSART receive into the ring with
@@ -71,35 +59,13 @@ extern volatile uint8_t ax_tx_n;
     "\tRETFIE\t0\n")
 extern uint8_t ax_link_ctx[6]; /* STATUS, W, BSR, FSR0L, FSR0H, PCLATU */
 
-/* the tick, written out in the vector: its flag, the ADC read and the PWM write of the
- * part around fw_axis_tick_isr() (which on the PIC leaves them to the vector, hal_axis.h:
- * HAL_AX_TICK_IO_IN_VECTOR), and the overrun count when the next tick came first. What
- * they do is what hal_ax_adc_read() and hal_ax_pwm_write() do on the host. */
+/* the tick's part-specific work in the vector, around fw_axis_tick_isr() (which on the PIC
+ * leaves it to the vector, hal_axis.h: HAL_AX_TICK_IO_IN_VECTOR): its flag, the ADC read
+ * and the PWM write, as hal_ax_adc_read() and hal_ax_pwm_write() do on the host */
 #if defined(__SDCC_PIC18F4520) || defined(__18f4520)
 /* 18F4520 stand-in: Timer2 (TMR2IF, PIR1 bit 1); a conversion started in the previous
  * tick is read when GO/DONE is clear, then the next is started; CCP1 takes the duty's
- * magnitude (7 bits of it), RD3 its sign */
-#define HAL_AX_PIC_TICK_FLAG() (PIR1 & 0x02u)
-#define HAL_AX_PIC_TICK_CLEAR() (PIR1 &= (uint8_t)~0x02u)
-#define HAL_AX_PIC_ADC_READ()                                                          \
-    do {                                                                               \
-        if (!(ADCON0 & 0x02u)) {                                                       \
-            fw_ax.adc = (uint16_t)(((uint16_t)(ADRESH & 0x03u) << 8) | ADRESL);        \
-            ADCON0 |= 0x02u;                                                           \
-        }                                                                              \
-    } while (0)
-#define HAL_AX_PIC_PWM_WRITE(duty_q15, enable)                                         \
-    do {                                                                               \
-        uint16_t m_ = (uint16_t)(duty_q15);                                            \
-        if ((duty_q15) < 0) {                                                          \
-            m_ = (uint16_t)(0u - m_);                                                  \
-            LATD |= 0x08u;                                                             \
-        } else {                                                                       \
-            LATD &= (uint8_t)~0x08u;                                                   \
-        }                                                                              \
-        CCPR1L = (enable) ? (uint8_t)(m_ >> 8) : 0u;                                   \
-    } while (0)
-/* the same in assembly (HAL_AX_PIC_TICK_ASM): TMR2IF is PIR1 (0xF9E) bit 1; ADCON0 0xFC2,
+ * magnitude (7 bits of it), RD3 its sign. In assembly (HAL_AX_PIC_TICK_ASM): TMR2IF is PIR1 (0xF9E) bit 1; ADCON0 0xFC2,
  * ADRESL 0xFC3, ADRESH 0xFC4; the duty's magnitude in PROD (saved by the vector), RD3
  * (LATD 0xF8C bit 3) its sign, CCPR1L (0xFBE) its high byte, 0 when the bridge is off */
 #define HAL_AX_PIC_TICK_FLAG_ASM "0xF9E, 1"
@@ -120,32 +86,11 @@ extern uint8_t ax_link_ctx[6]; /* STATUS, W, BSR, FSR0L, FSR0H, PCLATU */
 /* 18F4431: the PWM time base (PTIF, PIR3 bit 4); the conversion of the special-event
  * trigger when the FIFO is not empty (BFEMT clear); each leg's complementary pair around
  * half duty, the outputs forced inactive when off */
-#define HAL_AX_PIC_TICK_FLAG() (PIR3 & 0x10u)
-#define HAL_AX_PIC_TICK_CLEAR() (PIR3 &= (uint8_t)~0x10u)
-#define HAL_AX_PIC_ADC_READ()                                                          \
-    do {                                                                               \
-        if (!(ADCON1 & 0x08u)) {                                                       \
-            fw_ax.adc = (uint16_t)(((uint16_t)(ADRESH & 0x03u) << 8) | ADRESL);        \
-        }                                                                              \
-    } while (0)
 #define HAL_AX_HALF_DUTY (FW_PWM_DUTY_FULL / 2)
-#define HAL_AX_PIC_PWM_WRITE(duty_q15, enable)                                         \
-    do {                                                                               \
-        int32_t p_;                                                                    \
-        uint16_t a_, b_;                                                               \
-        FW_MUL16_ISR(p_, (duty_q15), HAL_AX_HALF_DUTY);                                \
-        a_ = (uint16_t)(HAL_AX_HALF_DUTY + (int16_t)FW_ASR32(p_, 15));                 \
-        b_ = (uint16_t)(FW_PWM_DUTY_FULL - a_);                                        \
-        PDC0L = (uint8_t)a_;                                                           \
-        PDC0H = (uint8_t)(a_ >> 8);                                                    \
-        PDC1L = (uint8_t)b_;                                                           \
-        PDC1H = (uint8_t)(b_ >> 8);                                                    \
-        OVDCOND = (enable) ? 0x0Fu : 0x00u;                                            \
-    } while (0)
-/* the same in assembly (HAL_AX_PIC_TICK_ASM): PTIF is PIR3 (0xFA4) bit 4; BFEMT ADCON1
- * (0xFC1) bit 3, ADRESH 0xFC4 read before ADRESL 0xFC3 as the C code does; the duty
+/* in assembly (HAL_AX_PIC_TICK_ASM): PTIF is PIR3 (0xFA4) bit 4; BFEMT ADCON1
+ * (0xFC1) bit 3, ADRESH 0xFC4 read before ADRESL 0xFC3; the duty
  * times HAL_AX_HALF_DUTY with fw_mul16_isr, bits 15..30 of the product (>> 15) taken by
- * one left shift of its upper three bytes into PROD, PDC0L/H (0xF79/0xF78), PDC1L/H
+ * one left shift of its upper three bytes into PROD, a = half + that, b = full - a: PDC0L/H (0xF79/0xF78), PDC1L/H
  * (0xF77/0xF76) and OVDCOND (0xF6B) outside the access bank, so by MOVFF */
 #define HAL_AX_S_(x) #x
 #define HAL_AX_S(x) HAL_AX_S_(x)

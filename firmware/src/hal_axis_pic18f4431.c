@@ -84,14 +84,6 @@ uint16_t hal_ax_qei_read(void) {
     return (uint16_t)(((uint16_t)h << 8) | l);
 }
 
-uint16_t hal_ax_link_getc(void) {
-    uint8_t t = ax_rx_tail, b;
-    if (ax_rx_head == t) return 0;
-    b = ax_rx_buf[t];
-    ax_rx_tail = (uint8_t)((t + 1u) & AX_RX_MASK);
-    return (uint16_t)(0x100u | b);
-}
-
 /* called from the tick (low priority): the high-priority interrupt sends */
 void hal_ax_link_write(const uint8_t FW_DATA *p, uint8_t n) {
     if (ax_tx_n || n == 0) return;

@@ -20,8 +20,9 @@
  * isr_low (the names tools/pil/image_run.py and tools/pic_stack.py look for). */
 uint8_t ax_link_ctx[6];
 uint8_t ax_tick_ctx[8];
-/* the assembly reads and writes fw_ax's fields at these offsets */
-typedef char ax_fw_ax_offsets[((offsetof(fw_axis_t, on) == 1u) && (offsetof(fw_axis_t, ticks) == 4u) &&
+/* the assembly reads and writes fw_ax's fields at these offsets, and masks the ring's
+ * index with 0x1F */
+typedef char ax_asm_layout[((AX_RX_MASK == 31u) && (offsetof(fw_axis_t, on) == 1u) && (offsetof(fw_axis_t, ticks) == 4u) &&
                                (offsetof(fw_axis_t, duty) == 10u) && (offsetof(fw_axis_t, overruns) == 12u) &&
                                (offsetof(fw_axis_t, adc) == 15u)) ? 1 : -1];
 void isr_high(void) __naked;
