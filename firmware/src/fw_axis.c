@@ -26,7 +26,7 @@
 #if WMR_CURRENT_LOOP_1_I_REF_LEN != 1 || WMR_CURRENT_LOOP_1_DUTY_LEN != 1 || WMR_CURRENT_LOOP_I_REF_LEN != 2
 #error "the axis calls the one-wheel current loop of a two-wheel robot"
 #endif
-#if FW_AXIS_TIMEOUT_TICKS > 255u || FW_K_ADC_SHR_0 < 1 || FW_K_ADC_SHR_0 > 15
+#if 2 * FW_MOTION_DIV > 255 || FW_K_ADC_SHR_0 < 1 || FW_K_ADC_SHR_0 > 15
 #error "the axis watchdog counts ticks in 8 bits; the ADC scale shifts by 1..15 (int32 bounds)"
 #endif
 #define AX_INTEG_SAME (WMR_CURRENT_LOOP_1_INTEG_NEXT_FRAC_0 == WMR_CURRENT_LOOP_1_INTEG_FRAC_0)
@@ -40,46 +40,60 @@ fw_axis_t fw_ax;
 #endif
 
 /* background's: -v saturated (a reversed motor) */
-static int16_t ax_neg16(int16_t v) { return v == INT16_MIN ? INT16_MAX : (int16_t)-v; }
+static int16_t ax_neg16(int16_t v) { return (v == INT16_MIN) ? INT16_MAX : (int16_t)-v; }
 
 void fw_axis_init(void) {
     uint8_t id = hal_ax_id();
     uint8_t FW_DATA *b = (uint8_t FW_DATA *)&fw_ax;
     uint8_t n;
-    for (n = (uint8_t)sizeof(fw_axis_t); n; n--) *b++ = 0;
+    for (n = (uint8_t)sizeof(fw_axis_t); n != 0u; n--) {
+        *b = 0u;
+        b++;
+    }
     fw_ax.wheel = (uint8_t)(id & HAL_AX_ID_WHEEL);
-    fw_ax.reverse = (uint8_t)((id & HAL_AX_ID_REVERSE) ? 1u : 0u);
+    fw_ax.reverse = ((id & HAL_AX_ID_REVERSE) != 0u) ? 1u : 0u;
     fw_ax.age = FW_AXIS_TIMEOUT_TICKS; /* bridge off until the first request */
     fw_ax.adc = FW_ADC_ZERO;
     fw_al_rx_init(&fw_ax.rx, FW_AL_REQ, FW_AL_REQ | 1u); /* both axes' requests share the bus */
 }
 
 /* the ADC differences v whose i_meas = (v MUL + 2^(SHR-1)) >> SHR fits int16: v in
- * [AX_ADC_V_LO, AX_ADC_V_HI] = [-floor((2^15 2^SHR + 2^(SHR-1)) / MUL),
- * floor((2^15 2^SHR - 2^(SHR-1) - 1) / MUL)]; outside them the result saturates */
-#define AX_ADC_V_HI ((int16_t)((((int32_t)INT16_MAX << FW_K_ADC_SHR_0) + ((int32_t)1 << (FW_K_ADC_SHR_0 - 1)) - 1) / FW_K_ADC_MUL_0))
-#define AX_ADC_V_LO ((int16_t)-((((int32_t)32768 << FW_K_ADC_SHR_0) + ((int32_t)1 << (FW_K_ADC_SHR_0 - 1))) / FW_K_ADC_MUL_0))
-
-/* the current loop's output (ISR only: no scratch shared with the background) */
-static FW_HOST_TLS int16_t ax_du;
+ * [-AX_ADC_V_NEG, AX_ADC_V_POS] = [-floor((2^15 2^SHR + 2^(SHR-1)) / MUL),
+ * floor((2^15 2^SHR - 2^(SHR-1) - 1) / MUL)] (both within int16: checked below); outside
+ * them the result saturates. Compared as u = v + 2^15 (mod 2^16), which keeps int16's
+ * order, against AX_ADC_U_LO/HI, so that the bounds are unsigned constant expressions */
+#define AX_ADC_SHR ((uint8_t)FW_K_ADC_SHR_0)
+#define AX_ADC_V_POS (((0x7FFFuL << AX_ADC_SHR) + (1uL << (AX_ADC_SHR - 1u)) - 1uL) / (uint32_t)FW_K_ADC_MUL_0)
+#define AX_ADC_V_NEG (((0x8000uL << AX_ADC_SHR) + (1uL << (AX_ADC_SHR - 1u))) / (uint32_t)FW_K_ADC_MUL_0)
+#define AX_ADC_U_HI ((uint16_t)(0x8000uL + AX_ADC_V_POS))
+#define AX_ADC_U_LO ((uint16_t)(0x8000uL - AX_ADC_V_NEG))
+#if ((32767 << FW_K_ADC_SHR_0) + (1 << (FW_K_ADC_SHR_0 - 1)) - 1) / FW_K_ADC_MUL_0 > 32767 || \
+    ((32768 << FW_K_ADC_SHR_0) + (1 << (FW_K_ADC_SHR_0 - 1))) / FW_K_ADC_MUL_0 > 32768
+#error "the ADC scale must be able to saturate i_meas (|v MUL| >> SHR beyond int16 for some int16 v)"
+#endif
 
 /* the duty's shift to Q15: int16 with F <= 15 fractional bits, saturated */
-#define AX_DUTY_SHL (15 - WMR_CURRENT_LOOP_1_DUTY_FRAC_0)
+#define AX_DUTY_SHL (15u - (uint8_t)WMR_CURRENT_LOOP_1_DUTY_FRAC_0)
 
 void fw_axis_tick_isr(void) {
+    /* the current loop's output (ISR only: no scratch shared with the background) */
+    static FW_HOST_TLS int16_t ax_du;
     int32_t p;
     int16_t v;
+    uint16_t u;
     fw_ax.ticks++;
 #if !HAL_AX_TICK_IO_IN_VECTOR
     hal_ax_adc_read(&fw_ax.adc);
 #endif
     /* i_meas = round((adc - zero) * MUL / 2^SHR), saturated, as gen_config.scale(): the
-     * difference is clamped first to where the result fits int16 (AX_ADC_V_LO/HI), so the
+     * difference is clamped first to where the result fits int16 (AX_ADC_U_LO/HI), so the
      * rounded 16x16 -> 32 product needs no 32-bit saturation */
-    v = (int16_t)(uint16_t)(fw_ax.adc - (uint16_t)FW_ADC_ZERO);
-    if (v > AX_ADC_V_HI) {
+    u = (uint16_t)(fw_ax.adc - (uint16_t)FW_ADC_ZERO);
+    v = (int16_t)u;
+    u = (uint16_t)(u ^ 0x8000u);
+    if (u > AX_ADC_U_HI) {
         fw_ax.i_meas = INT16_MAX;
-    } else if (v < AX_ADC_V_LO) {
+    } else if (u < AX_ADC_U_LO) {
         fw_ax.i_meas = INT16_MIN;
     } else {
         FW_MUL16_ISR(p, v, FW_K_ADC_MUL_0);
@@ -88,18 +102,20 @@ void fw_axis_tick_isr(void) {
 
     /* axis watchdog: no valid request for 2 motion periods -> bridge off; a request's age
      * starts at the tick in which its last byte was taken (fw_axis_poll) */
-    if (fw_ax.kick) {
-        fw_ax.kick = 0;
+    if (fw_ax.kick != 0u) {
+        fw_ax.kick = 0u;
         fw_ax.age = (uint8_t)(fw_ax.ticks - fw_ax.stamp);
     } else if (fw_ax.age < FW_AXIS_TIMEOUT_TICKS) {
         fw_ax.age++;
+    } else {
+        /* timed out already: the age stays */
     }
-    if (fw_ax.age >= FW_AXIS_TIMEOUT_TICKS && fw_ax.on) {
-        fw_ax.on = 0;
-        fw_ax.tripped = 1;
+    if ((fw_ax.age >= FW_AXIS_TIMEOUT_TICKS) && (fw_ax.on != 0u)) {
+        fw_ax.on = 0u;
+        fw_ax.tripped = 1u;
     }
 
-    if (fw_ax.on) {
+    if (fw_ax.on != 0u) {
         /* this wheel's current loop; integ is read before integ_next is written (the
          * generated code loads every input before its first store) */
 #if AX_INTEG_SAME
@@ -112,11 +128,14 @@ void fw_axis_tick_isr(void) {
                                  FW_REQ(in, WMR_CURRENT_LOOP_1_INTEG_NEXT_FRAC_0, WMR_CURRENT_LOOP_1_INTEG_FRAC_0));
         }
 #endif
-        /* duty -> Q15: a 16-bit shift left by 15 - F, saturated */
+        /* duty -> Q15: a 16-bit shift left by 15 - F, saturated; the bounds INT16_MAX >> S
+         * and INT16_MIN >> S compared in unsigned form (u = v + 2^15 mod 2^16 keeps int16's
+         * order) */
         v = ax_du;
-        if (v > (int16_t)(INT16_MAX >> AX_DUTY_SHL)) {
+        u = (uint16_t)((uint16_t)v ^ 0x8000u);
+        if (u > (uint16_t)(0x8000u | (0x7FFFu >> AX_DUTY_SHL))) {
             fw_ax.duty = INT16_MAX;
-        } else if (v < (int16_t)(INT16_MIN >> AX_DUTY_SHL)) {
+        } else if (u < (uint16_t)(0x8000u - (0x8000u >> AX_DUTY_SHL))) {
             fw_ax.duty = INT16_MIN;
         } else {
             fw_ax.duty = (int16_t)(uint16_t)((uint16_t)v << AX_DUTY_SHL);
@@ -130,13 +149,18 @@ void fw_axis_tick_isr(void) {
 #endif
 
     /* the reply goes out in this axis's slot of the bus (firmware/README.md) */
-    if (fw_ax.tx_wait && --fw_ax.tx_wait == 0) hal_ax_link_write(fw_ax.tx, FW_AL_REP_FRAME);
+    if (fw_ax.tx_wait != 0u) {
+        fw_ax.tx_wait--;
+        if (fw_ax.tx_wait == 0u) {
+            hal_ax_link_write(fw_ax.tx, FW_AL_REP_FRAME);
+        }
+    }
 }
 
 #if HAL_AX_TICK_IO_IN_VECTOR
 #define AX_TX_BUSY() HAL_AX_PIC_LINK_BUSY()
 #else
-#define AX_TX_BUSY() 0 /* the host's link takes a reply at once */
+#define AX_TX_BUSY() (0 != 0) /* the host's link takes a reply at once */
 #endif
 
 /* a valid request for this axis: take i_ref and mode, build the reply */
@@ -146,27 +170,33 @@ static void ax_request(void) {
     uint8_t seq = fw_ax.rx.buf[2];
     uint16_t enc;
     fw_al_req_decode(&fw_ax.rx, &q);
-    if (fw_ax.have_seq) fw_ax.missed = (uint16_t)(fw_ax.missed + (uint8_t)(seq - fw_ax.last_seq - 1u)); /* mod 256 */
-    fw_ax.have_seq = 1;
+    if (fw_ax.have_seq != 0u) {
+        fw_ax.missed = (uint16_t)(fw_ax.missed + (uint8_t)(seq - fw_ax.last_seq - 1u)); /* mod 256 */
+    }
+    fw_ax.have_seq = 1u;
     fw_ax.last_seq = seq;
-    if (fw_ax.reverse) q.i_ref = ax_neg16(q.i_ref);
+    if (fw_ax.reverse != 0u) {
+        q.i_ref = ax_neg16(q.i_ref);
+    }
     enc = hal_ax_qei_read();
     hal_ax_irq_disable();
     fw_ax.i_ref = q.i_ref;
     if (q.mode == FW_AL_MODE_ON) {
-        if (!fw_ax.on) fw_ax.tripped = 0;
-        fw_ax.on = 1;
+        if (fw_ax.on == 0u) {
+            fw_ax.tripped = 0u;
+        }
+        fw_ax.on = 1u;
     } else {
-        fw_ax.on = 0;
+        fw_ax.on = 0u;
     }
-    fw_ax.kick = 1;
+    fw_ax.kick = 1u;
     fw_ax.stamp = fw_ax.rx_ticks;
-    r.flags = (uint8_t)((fw_ax.on ? FW_AL_BRIDGE_ON : 0u) | (fw_ax.tripped ? FW_AL_WD_TRIPPED : 0u));
+    r.flags = (uint8_t)(((fw_ax.on != 0u) ? FW_AL_BRIDGE_ON : 0u) | ((fw_ax.tripped != 0u) ? FW_AL_WD_TRIPPED : 0u));
     r.i_meas = fw_ax.i_meas;
     r.duty = fw_ax.duty;
     r.overruns = fw_ax.overruns;
     hal_ax_irq_enable();
-    if (fw_ax.reverse) {
+    if (fw_ax.reverse != 0u) {
         enc = (uint16_t)(0u - enc);
         r.i_meas = ax_neg16(r.i_meas);
         r.duty = ax_neg16(r.duty);
@@ -175,11 +205,12 @@ static void ax_request(void) {
     r.link_bad = (uint16_t)(fw_ax.rx.bad + fw_ax.missed);
     /* the previous reply still going out (the stand-in's slow link): this request gets no
      * reply rather than one written over the bytes being sent */
-    if (AX_TX_BUSY()) return;
-    fw_al_rep_encode(fw_ax.tx, fw_ax.wheel, seq, &r);
-    hal_ax_irq_disable();
-    fw_ax.tx_wait = (uint8_t)(1u + 2u * fw_ax.wheel); /* slot: axis 0 first, axis 1 after it */
-    hal_ax_irq_enable();
+    if (!AX_TX_BUSY()) {
+        (void)fw_al_rep_encode(fw_ax.tx, fw_ax.wheel, seq, &r);
+        hal_ax_irq_disable();
+        fw_ax.tx_wait = (uint8_t)(1u + (2u * fw_ax.wheel)); /* slot: axis 0 first, axis 1 after it */
+        hal_ax_irq_enable();
+    }
 }
 
 /* the link's receive ring: on the PIC the link interrupt's (hal_axis_pic.h), on the host
@@ -203,14 +234,18 @@ static void ax_ring_fill(void) {
     uint8_t h = fw_ax.ring_head;
     uint8_t h1 = (uint8_t)((h + 1u) & FW_AXIS_RING_MASK);
     uint16_t c = 0u;
-    if (h1 != fw_ax.ring_tail) c = hal_ax_link_getc();
+    if (h1 != fw_ax.ring_tail) {
+        c = hal_ax_link_getc();
+    }
     while (c != 0u) {
         fw_ax.ring[h] = (uint8_t)c;
         fw_ax.ring_tick[h] = fw_ax.ticks;
         h = h1;
         h1 = (uint8_t)((h + 1u) & FW_AXIS_RING_MASK);
         c = 0u;
-        if (h1 != fw_ax.ring_tail) c = hal_ax_link_getc();
+        if (h1 != fw_ax.ring_tail) {
+            c = hal_ax_link_getc();
+        }
     }
     fw_ax.ring_head = h;
 }
@@ -218,76 +253,90 @@ static void ax_ring_fill(void) {
 
 /* bytes still needed before the receiver can hold a whole request: the rest of the
  * candidate whose header passed, else a whole request frame (fw_al_poll returned 0 last) */
-#define AX_NEED() \
-    ((uint8_t)(((fw_ax.rx.len != 0u) ? fw_ax.rx.len : (uint8_t)FW_AL_REQ_FRAME) - fw_ax.rx.n))
+static uint8_t ax_need(void) {
+    uint8_t need = fw_ax.rx.len;
+    if (need == 0u) {
+        need = FW_AL_REQ_FRAME;
+    }
+    return (uint8_t)(need - fw_ax.rx.n);
+}
+
+/* 1 if the CRC over f[1 ..] (TA .. payload of a request frame) equals the one stored after
+ * it (little-endian), which is what fw_al_poll's residue test checks */
+static uint8_t ax_crc_ok(const uint8_t FW_DATA *f) {
+    uint32_t c = fw_crc32(&f[1], (uint8_t)(FW_AL_REQ_FRAME - 1u - FW_AL_CRC));
+    const uint8_t FW_DATA *e = &f[FW_AL_REQ_FRAME - FW_AL_CRC];
+    return ((e[0] == (uint8_t)c) && (e[1] == (uint8_t)(c >> 8)) && (e[2] == (uint8_t)(c >> 16)) &&
+            (e[3] == (uint8_t)(c >> 24))) ? 1u : 0u;
+}
 
 /* the receiver holds nothing and a request frame's worth of bytes waits at ring index t: 1
- * if they are a valid frame that the receiver accepts (sync, TA in its range, the CRC over
- * TA .. payload equal to the stored one, which is what fw_al_poll's residue test checks),
+ * if they are a valid frame that the receiver accepts (sync, TA in its range, ax_crc_ok),
  * taken whole (its SEQ and payload into fw_ax.rx.buf, where ax_request reads them) and
  * answered if it is this axis's request; 0 (nothing changed but the receiver's empty
  * buffer) to leave them to fw_al_poll. A frame that does not wrap round the ring is checked
  * where it lies; one that does is copied first. */
 static uint8_t ax_frame_at(uint8_t t) {
     uint8_t FW_DATA *d = fw_ax.rx.buf;
-    const uint8_t FW_DATA *f;
-    const uint8_t FW_DATA *e;
+    const uint8_t FW_DATA *f = d;
     uint8_t i;
     uint8_t k;
-    uint32_t c;
+    uint8_t ok = 0u;
     uint8_t ta = AX_RING[(uint8_t)((t + 1u) & AX_RING_MASK)];
-    if ((AX_RING[t] != FW_AL_SYNC) || (ta < fw_ax.rx.ta_lo) || (ta > fw_ax.rx.ta_hi)) return 0u;
-    if (t <= (uint8_t)(AX_RING_MASK + 1u - FW_AL_REQ_FRAME)) {
-        f = &AX_RING[t];
-    } else {
-        k = t;
-        for (i = 0u; i < FW_AL_REQ_FRAME; i++) {
-            d[i] = AX_RING[k];
-            k = (uint8_t)((k + 1u) & AX_RING_MASK);
+    if ((AX_RING[t] == FW_AL_SYNC) && (ta >= fw_ax.rx.ta_lo) && (ta <= fw_ax.rx.ta_hi)) {
+        if (t <= (uint8_t)(AX_RING_MASK + 1u - FW_AL_REQ_FRAME)) {
+            f = &AX_RING[t];
+        } else {
+            k = t;
+            for (i = 0u; i < FW_AL_REQ_FRAME; i++) {
+                d[i] = AX_RING[k];
+                k = (uint8_t)((k + 1u) & AX_RING_MASK);
+            }
         }
-        f = d;
+        ok = ax_crc_ok(f);
     }
-    c = fw_crc32(&f[1], (uint8_t)(FW_AL_REQ_FRAME - 1u - FW_AL_CRC));
-    e = &f[FW_AL_REQ_FRAME - FW_AL_CRC];
-    if ((e[0] != (uint8_t)c) || (e[1] != (uint8_t)(c >> 8)) || (e[2] != (uint8_t)(c >> 16)) ||
-        (e[3] != (uint8_t)(c >> 24))) {
-        return 0u;
+    if (ok != 0u) {
+        if (f != d) {
+            for (i = 1u; i < (uint8_t)(FW_AL_REQ_FRAME - FW_AL_CRC); i++) {
+                d[i] = f[i];
+            }
+        }
+        fw_ax.rx_ticks = AX_RING_TICK[(uint8_t)((t + (FW_AL_REQ_FRAME - 1u)) & AX_RING_MASK)];
+        if (ta == (uint8_t)(FW_AL_REQ | fw_ax.wheel)) {
+            ax_request();
+        }
     }
-    if (f != d) {
-        for (i = 1u; i < (uint8_t)(FW_AL_REQ_FRAME - FW_AL_CRC); i++) d[i] = f[i];
-    }
-    fw_ax.rx_ticks = AX_RING_TICK[(uint8_t)((t + (FW_AL_REQ_FRAME - 1u)) & AX_RING_MASK)];
-    if (ta == (uint8_t)(FW_AL_REQ | fw_ax.wheel)) ax_request();
-    return 1u;
+    return ok;
 }
 
-/* the waiting bytes from ring index t, avail of them (at least AX_NEED()), request by
+/* the waiting bytes from ring index t0, n0 of them (at least ax_need()), request by
  * request */
-static void ax_frames(uint8_t t, uint8_t avail) {
+static void ax_frames(uint8_t t0, uint8_t n0) {
+    uint8_t t = t0;
+    uint8_t avail = n0;
     uint8_t k;
     uint8_t FW_DATA *d;
-    while (avail >= AX_NEED()) {
+    while (avail >= ax_need()) {
         if ((fw_ax.rx.n == 0u) && (ax_frame_at(t) != 0u)) {
-            k = FW_AL_REQ_FRAME;
+            t = (uint8_t)((t + FW_AL_REQ_FRAME) & AX_RING_MASK);
+            avail = (uint8_t)(avail - FW_AL_REQ_FRAME);
         } else {
             /* the receiver's next run: what it takes before it must look again */
             k = FW_AL_ROOM(fw_ax.rx);
             d = FW_AL_END(fw_ax.rx);
             fw_ax.rx.n = (uint8_t)(fw_ax.rx.n + k);
+            avail = (uint8_t)(avail - k);
             for (; k != 0u; k--) {
                 *d = AX_RING[t];
                 d++;
                 fw_ax.rx_ticks = AX_RING_TICK[t];
                 t = (uint8_t)((t + 1u) & AX_RING_MASK);
-                avail--;
             }
             while (fw_al_poll(&fw_ax.rx) != 0u) {
-                if (fw_ax.rx.buf[1] == (uint8_t)(FW_AL_REQ | fw_ax.wheel)) ax_request();
+                if (fw_ax.rx.buf[1] == (uint8_t)(FW_AL_REQ | fw_ax.wheel)) {
+                    ax_request();
+                }
             }
-        }
-        if (k != 0u) { /* the fast path's frame */
-            t = (uint8_t)((t + k) & AX_RING_MASK);
-            avail = (uint8_t)(avail - k);
         }
         AX_RING_TAIL = t;
     }
@@ -303,5 +352,7 @@ void fw_axis_poll(void) {
 #endif
     t = AX_RING_TAIL;
     avail = (uint8_t)((uint8_t)(AX_RING_HEAD - t) & AX_RING_MASK);
-    if (avail >= AX_NEED()) ax_frames(t, avail);
+    if (avail >= ax_need()) {
+        ax_frames(t, avail);
+    }
 }

@@ -27,7 +27,7 @@
 
 /* ticks from the one in which a request's last byte arrived to the one that turns the
  * bridge off: at most 2 motion periods after that byte */
-#define FW_AXIS_TIMEOUT_TICKS (2u * FW_MOTION_DIV)
+#define FW_AXIS_TIMEOUT_TICKS ((uint8_t)(2u * (uint8_t)FW_MOTION_DIV))
 
 /* the host's receive ring (the PIC's is the HAL's, hal_axis_pic.h: the same size) */
 #define FW_AXIS_RING_MASK 31u

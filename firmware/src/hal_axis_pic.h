@@ -32,28 +32,27 @@ extern volatile uint8_t ax_tx_n;
  * interrupt for tools/pil/image_run.py, into ax_link_ctx (main_axis_pic.c). SFRs by
  * address, the same on the 18F4431 and the 18F4520 (access bank): PIR1 0xF9E, PIE1
  * 0xF9D, RCSTA 0xFAB, TXSTA 0xFAC, TXREG 0xFAD, RCREG 0xFAE, LATD 0xF8C. fw_ax.ticks is at
- * offset 4 of fw_ax (checked in main_axis_pic.c); the ring mask is AX_RX_MASK (31). L: a
- * prefix for the labels. */
-#define HAL_AX_PIC_LINK_ASM(L) __asm__( \
+ * offset 4 of fw_ax (checked in main_axis_pic.c); the ring mask is AX_RX_MASK (31). */
+#define HAL_AX_PIC_LINK_ASM() __asm__( \
     "\tMOVFF\t0xFD8, _ax_link_ctx\n\tMOVFF\t0xFE8, _ax_link_ctx+1\n\tMOVFF\t0xFE0, _ax_link_ctx+2\n" \
     "\tMOVFF\t0xFE9, _ax_link_ctx+3\n\tMOVFF\t0xFEA, _ax_link_ctx+4\n\tMOVFF\t0xFFB, _ax_link_ctx+5\n" \
-    "\tBTFSS\t0xF9E, 5, 0\n\tBRA\t" L "_rx_done\n" \
+    "\tBTFSS\t0xF9E, 5, 0\n\tBRA\tax_link_rx_done\n" \
     "\tMOVFF\t_ax_rx_head, 0xFE8\n" \
     "\tLFSR\t0, _ax_rx_tick\n\tMOVFF\t_fw_ax+4, 0xFEB\n" \
     "\tLFSR\t0, _ax_rx_buf\n\tMOVFF\t0xFAE, 0xFEB\n" \
     "\tINCF\t0xFE8, 0, 0\n\tANDLW\t0x1F\n" \
     "\tBANKSEL\t_ax_rx_tail\n\tCPFSEQ\t_ax_rx_tail, 1\n\tMOVFF\t0xFE8, _ax_rx_head\n" \
-    L "_rx_done:\n" \
-    "\tBTFSS\t0xFAB, 1, 0\n\tBRA\t" L "_oe_done\n\tBCF\t0xFAB, 4, 0\n\tBSF\t0xFAB, 4, 0\n" \
-    L "_oe_done:\n" \
-    "\tBTFSS\t0xF9D, 4, 0\n\tBRA\t" L "_tx_done\n\tBTFSS\t0xF9E, 4, 0\n\tBRA\t" L "_tx_done\n" \
+    "ax_link_rx_done:\n" \
+    "\tBTFSS\t0xFAB, 1, 0\n\tBRA\tax_link_oe_done\n\tBCF\t0xFAB, 4, 0\n\tBSF\t0xFAB, 4, 0\n" \
+    "ax_link_oe_done:\n" \
+    "\tBTFSS\t0xF9D, 4, 0\n\tBRA\tax_link_tx_done\n\tBTFSS\t0xF9E, 4, 0\n\tBRA\tax_link_tx_done\n" \
     "\tMOVFF\t_ax_tx_p, 0xFE9\n\tMOVFF\t_ax_tx_p+1, 0xFEA\n\tMOVFF\t0xFEE, 0xFAD\n" \
     "\tMOVFF\t0xFE9, _ax_tx_p\n\tMOVFF\t0xFEA, _ax_tx_p+1\n" \
     "\tBANKSEL\t_ax_tx_n\n\tDECF\t_ax_tx_n, 1, 1\n\tBTFSC\t0xFD8, 2, 0\n\tBCF\t0xF9D, 4, 0\n" \
-    L "_tx_done:\n" \
-    "\tBANKSEL\t_ax_tx_n\n\tMOVF\t_ax_tx_n, 1, 1\n\tBNZ\t" L "_de_done\n" \
+    "ax_link_tx_done:\n" \
+    "\tBANKSEL\t_ax_tx_n\n\tMOVF\t_ax_tx_n, 1, 1\n\tBNZ\tax_link_de_done\n" \
     "\tBTFSC\t0xFAC, 1, 0\n\tBCF\t0xF8C, 2, 0\n" \
-    L "_de_done:\n" \
+    "ax_link_de_done:\n" \
     "\tMOVFF\t_ax_link_ctx+5, 0xFFB\n\tMOVFF\t_ax_link_ctx+4, 0xFEA\n\tMOVFF\t_ax_link_ctx+3, 0xFE9\n" \
     "\tMOVFF\t_ax_link_ctx+2, 0xFE0\n\tMOVFF\t_ax_link_ctx+1, 0xFE8\n\tMOVFF\t_ax_link_ctx, 0xFD8\n" \
     "\tRETFIE\t0\n")
@@ -70,16 +69,16 @@ extern uint8_t ax_link_ctx[6]; /* STATUS, W, BSR, FSR0L, FSR0H, PCLATU */
  * (LATD 0xF8C bit 3) its sign, CCPR1L (0xFBE) its high byte, 0 when the bridge is off */
 #define HAL_AX_PIC_TICK_FLAG_ASM "0xF9E, 1"
 #define HAL_AX_PIC_PWM_EXTERN ""
-#define HAL_AX_PIC_ADC_ASM(L)                                                          \
-    "\tBTFSC\t0xFC2, 1, 0\n\tBRA\t" L "_adc\n"                                        \
+#define HAL_AX_PIC_ADC_ASM()                                                           \
+    "\tBTFSC\t0xFC2, 1, 0\n\tBRA\tax_tick_adc\n"                                        \
     "\tMOVF\t0xFC4, 0, 0\n\tANDLW\t0x03\n\tMOVFF\t0xFE8, _fw_ax+16\n"                  \
-    "\tMOVFF\t0xFC3, _fw_ax+15\n\tBSF\t0xFC2, 1, 0\n" L "_adc:\n"
-#define HAL_AX_PIC_PWM_ASM(L)                                                          \
+    "\tMOVFF\t0xFC3, _fw_ax+15\n\tBSF\t0xFC2, 1, 0\nax_tick_adc:\n"
+#define HAL_AX_PIC_PWM_ASM()                                                           \
     "\tMOVFF\t_fw_ax+10, 0xFF3\n\tMOVFF\t_fw_ax+11, 0xFF4\n"                          \
-    "\tBTFSS\t0xFF4, 7, 0\n\tBRA\t" L "_pos\n"                                         \
+    "\tBTFSS\t0xFF4, 7, 0\n\tBRA\tax_tick_pos\n"                                         \
     "\tCOMF\t0xFF4, 1, 0\n\tNEGF\t0xFF3, 0\n\tBTFSC\t0xFD8, 2, 0\n\tINCF\t0xFF4, 1, 0\n" \
-    "\tBSF\t0xF8C, 3, 0\n\tBRA\t" L "_sgn\n"                                           \
-    L "_pos:\n\tBCF\t0xF8C, 3, 0\n" L "_sgn:\n"                                         \
+    "\tBSF\t0xF8C, 3, 0\n\tBRA\tax_tick_sgn\n"                                           \
+    "ax_tick_pos:\n\tBCF\t0xF8C, 3, 0\nax_tick_sgn:\n"                                         \
     "\tMOVF\t0xFF4, 0, 0\n\tBANKSEL\t(_fw_ax+1)\n\tMOVF\t(_fw_ax+1), 1, 1\n"            \
     "\tBTFSC\t0xFD8, 2, 0\n\tMOVLW\t0x00\n\tMOVWF\t0xFBE, 0\n"
 #else
@@ -97,11 +96,11 @@ extern uint8_t ax_link_ctx[6]; /* STATUS, W, BSR, FSR0L, FSR0H, PCLATU */
 #define HAL_AX_FULL_ASM "(" HAL_AX_S(FW_PWM_DUTY_FULL) ")"
 #define HAL_AX_PIC_TICK_FLAG_ASM "0xFA4, 4"
 #define HAL_AX_PIC_PWM_EXTERN "\textern\t_fw_mul16_isr\n"
-#define HAL_AX_PIC_ADC_ASM(L)                                                          \
-    "\tBTFSC\t0xFC1, 3, 0\n\tBRA\t" L "_adc\n"                                        \
+#define HAL_AX_PIC_ADC_ASM()                                                           \
+    "\tBTFSC\t0xFC1, 3, 0\n\tBRA\tax_tick_adc\n"                                        \
     "\tMOVF\t0xFC4, 0, 0\n\tANDLW\t0x03\n\tMOVFF\t0xFE8, _fw_ax+16\n"                  \
-    "\tMOVFF\t0xFC3, _fw_ax+15\n" L "_adc:\n"
-#define HAL_AX_PIC_PWM_ASM(L)                                                          \
+    "\tMOVFF\t0xFC3, _fw_ax+15\nax_tick_adc:\n"
+#define HAL_AX_PIC_PWM_ASM()                                                           \
     "\tMOVFF\t_fw_ax+10, _fw_mul_isr_s\n\tMOVFF\t_fw_ax+11, _fw_mul_isr_s+1\n"          \
     "\tMOVLW\tLOW(" HAL_AX_FULL_ASM "/2)\n\tMOVFF\t0xFE8, _fw_mul_isr_s+2\n"             \
     "\tMOVLW\tHIGH(" HAL_AX_FULL_ASM "/2)\n\tMOVFF\t0xFE8, _fw_mul_isr_s+3\n"            \
@@ -127,20 +126,20 @@ extern uint8_t ax_link_ctx[6]; /* STATUS, W, BSR, FSR0L, FSR0H, PCLATU */
  * the multiply save BSR, none writes PCLATH, PCLATU or TBLPTR) and PCLATU, the marker of
  * tools/pil/image_run.py, into ax_tick_ctx. fw_ax's fields by offset (checked in
  * main_axis_pic.c): on 1, duty 10, overruns 12, adc 15. */
-#define HAL_AX_PIC_TICK_ASM(L) __asm__( \
+#define HAL_AX_PIC_TICK_ASM() __asm__( \
     "\textern\t_fw_axis_tick_isr\n" HAL_AX_PIC_PWM_EXTERN \
     "\tMOVFF\t0xFD8, _ax_tick_ctx\n\tMOVFF\t0xFE8, _ax_tick_ctx+1\n\tMOVFF\t0xFE0, _ax_tick_ctx+2\n" \
     "\tMOVFF\t0xFE9, _ax_tick_ctx+3\n\tMOVFF\t0xFEA, _ax_tick_ctx+4\n\tMOVFF\t0xFF3, _ax_tick_ctx+5\n" \
     "\tMOVFF\t0xFF4, _ax_tick_ctx+6\n\tMOVFF\t0xFFB, _ax_tick_ctx+7\n" \
-    "\tBTFSS\t" HAL_AX_PIC_TICK_FLAG_ASM ", 0\n\tBRA\t" L "_out\n" \
+    "\tBTFSS\t" HAL_AX_PIC_TICK_FLAG_ASM ", 0\n\tBRA\tax_tick_out\n" \
     "\tBCF\t" HAL_AX_PIC_TICK_FLAG_ASM ", 0\n" \
-    HAL_AX_PIC_ADC_ASM(L) \
+    HAL_AX_PIC_ADC_ASM() \
     "\tCALL\t_fw_axis_tick_isr\n" \
-    HAL_AX_PIC_PWM_ASM(L) \
-    "\tBTFSS\t" HAL_AX_PIC_TICK_FLAG_ASM ", 0\n\tBRA\t" L "_out\n" \
+    HAL_AX_PIC_PWM_ASM() \
+    "\tBTFSS\t" HAL_AX_PIC_TICK_FLAG_ASM ", 0\n\tBRA\tax_tick_out\n" \
     "\tBANKSEL\t(_fw_ax+12)\n\tINCF\t(_fw_ax+12), 1, 1\n" \
     "\tBANKSEL\t(_fw_ax+13)\n\tBTFSC\t0xFD8, 2, 0\n\tINCF\t(_fw_ax+13), 1, 1\n" \
-    L "_out:\n" \
+    "ax_tick_out:\n" \
     "\tMOVFF\t_ax_tick_ctx+7, 0xFFB\n\tMOVFF\t_ax_tick_ctx+6, 0xFF4\n\tMOVFF\t_ax_tick_ctx+5, 0xFF3\n" \
     "\tMOVFF\t_ax_tick_ctx+4, 0xFEA\n\tMOVFF\t_ax_tick_ctx+3, 0xFE9\n\tMOVFF\t_ax_tick_ctx+2, 0xFE0\n" \
     "\tMOVFF\t_ax_tick_ctx+1, 0xFE8\n\tMOVFF\t_ax_tick_ctx, 0xFD8\n" \

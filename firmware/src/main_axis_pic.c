@@ -32,11 +32,11 @@ void isr_low(void) __naked;
 void ax_vec_high(void) __interrupt(1) __naked { __asm__("\tGOTO\t_isr_high\n"); }
 void ax_vec_low(void) __interrupt(2) __naked { __asm__("\tGOTO\t_isr_low\n"); }
 #if HAL_AX_TICK_HIGH
-void isr_high(void) __naked { HAL_AX_PIC_TICK_ASM("isr_h_tick"); }
-void isr_low(void) __naked { HAL_AX_PIC_LINK_ASM("isr_l_link"); }
+void isr_high(void) __naked { HAL_AX_PIC_TICK_ASM(); }
+void isr_low(void) __naked { HAL_AX_PIC_LINK_ASM(); }
 #else
-void isr_high(void) __naked { HAL_AX_PIC_LINK_ASM("isr_h_link"); }
-void isr_low(void) __naked { HAL_AX_PIC_TICK_ASM("isr_l_tick"); }
+void isr_high(void) __naked { HAL_AX_PIC_LINK_ASM(); }
+void isr_low(void) __naked { HAL_AX_PIC_TICK_ASM(); }
 #endif
 #pragma restore
 
