@@ -10,7 +10,8 @@
 #include <stdint.h>
 #include "fw_port.h"
 
-fw_mul_t fw_mul_isr_s, fw_mul_bg_s;
+fw_mul_t fw_mul_isr_s;
+fw_mul_t fw_mul_bg_s;
 #pragma save
 #pragma disable_warning 85
 #define FW__M(S, o) "_" #S "+" #o

@@ -85,7 +85,7 @@ extern uint8_t ax_link_ctx[6]; /* STATUS, W, BSR, FSR0L, FSR0H, PCLATU */
 /* 18F4431: the PWM time base (PTIF, PIR3 bit 4); the conversion of the special-event
  * trigger when the FIFO is not empty (BFEMT clear); each leg's complementary pair around
  * half duty, the outputs forced inactive when off */
-#define HAL_AX_HALF_DUTY (FW_PWM_DUTY_FULL / 2)
+#define HAL_AX_HALF_DUTY ((uint16_t)FW_PWM_DUTY_FULL / 2u)
 /* in assembly (HAL_AX_PIC_TICK_ASM): PTIF is PIR3 (0xFA4) bit 4; BFEMT ADCON1
  * (0xFC1) bit 3, ADRESH 0xFC4 read before ADRESL 0xFC3; the duty
  * times HAL_AX_HALF_DUTY with fw_mul16_isr, bits 15..30 of the product (>> 15) taken by

@@ -22,13 +22,15 @@
 
 uint8_t ax_rx_buf[AX_RX_MASK + 1u];
 uint8_t ax_rx_tick[AX_RX_MASK + 1u];
-volatile uint8_t ax_rx_head, ax_rx_tail;
+volatile uint8_t ax_rx_head;
+volatile uint8_t ax_rx_tail;
 const uint8_t FW_DATA *ax_tx_p;
 volatile uint8_t ax_tx_n;
 
 void hal_ax_init(void) {
-    ax_rx_head = ax_rx_tail = 0;
-    ax_tx_n = 0;
+    ax_rx_head = 0u;
+    ax_rx_tail = 0u;
+    ax_tx_n = 0u;
     ANSEL0 = 0x01;            /* AN0 analog */
     ANSEL1 = 0x00;
     TRISA = 0xFF;
@@ -36,18 +38,20 @@ void hal_ax_init(void) {
     TRISD = (uint8_t)((TRISD | 0x03u) & (uint8_t)~0x04u); /* RD0, RD1 straps in; RD2 DE out */
     LATD &= (uint8_t)~0x04u;
 
-    PTCON0 = (uint8_t)((FW_PWM_POSTSCALE - 1) << 4);
-    PTPERL = (uint8_t)(FW_PWM_PTPER & 0xFF);
-    PTPERH = (uint8_t)(FW_PWM_PTPER >> 8);
+    PTCON0 = (uint8_t)(((uint8_t)FW_PWM_POSTSCALE - 1u) << 4u);
+    PTPERL = (uint8_t)((uint16_t)FW_PWM_PTPER & 0xFFu);
+    PTPERH = (uint8_t)((uint16_t)FW_PWM_PTPER >> 8u);
     PWMCON0 = 0x20;           /* PWMEN = 010: PWM0-PWM3; PMOD = 0000: complementary */
     PWMCON1 = 0x01;           /* OSYNC */
     DTCON = 20;               /* dead time 20 x 2 Tosc = 1 us */
-    SEVTCMPL = (uint8_t)((FW_PWM_PTPER / 2) & 0xFF);
-    SEVTCMPH = (uint8_t)((FW_PWM_PTPER / 2) >> 8);
+    SEVTCMPL = (uint8_t)(((uint16_t)FW_PWM_PTPER / 2u) & 0xFFu);
+    SEVTCMPH = (uint8_t)(((uint16_t)FW_PWM_PTPER / 2u) >> 8u);
     OVDCONS = 0x00;
     OVDCOND = 0x00;           /* bridge off until the firmware enables it */
-    PDC0L = PDC1L = (uint8_t)(HAL_AX_HALF_DUTY & 0xFF);
-    PDC0H = PDC1H = (uint8_t)(HAL_AX_HALF_DUTY >> 8);
+    PDC0L = (uint8_t)(HAL_AX_HALF_DUTY & 0xFFu);
+    PDC1L = (uint8_t)(HAL_AX_HALF_DUTY & 0xFFu);
+    PDC0H = (uint8_t)(HAL_AX_HALF_DUTY >> 8u);
+    PDC1H = (uint8_t)(HAL_AX_HALF_DUTY >> 8u);
     PTCON1 = 0x80;            /* PTEN */
     IPR3 &= (uint8_t)~0x10u;  /* PTIP: the tick is low priority */
     PIE3 |= 0x10;             /* PTIE */
@@ -63,8 +67,8 @@ void hal_ax_init(void) {
     ADCON0 = 0x01;            /* single channel AN0, ADON */
 
     BAUDCTL = 0x08;           /* BRG16 */
-    SPBRGH = (uint8_t)(FW_AL_SPBRG_AXIS >> 8);
-    SPBRG = (uint8_t)(FW_AL_SPBRG_AXIS & 0xFF);
+    SPBRGH = (uint8_t)((uint16_t)FW_AL_SPBRG_AXIS >> 8u);
+    SPBRG = (uint8_t)((uint16_t)FW_AL_SPBRG_AXIS & 0xFFu);
     TXSTA = 0x24;
     RCSTA = 0x90;
     IPR1 |= 0x30;             /* RCIP, TXIP high */
@@ -76,7 +80,8 @@ uint8_t hal_ax_id(void) {
 }
 
 uint16_t hal_ax_qei_read(void) {
-    uint8_t h, l;
+    uint8_t h;
+    uint8_t l;
     do { /* POSCNT has no latch: re-read if the high byte moved */
         h = POSCNTH;
         l = POSCNTL;
@@ -86,11 +91,12 @@ uint16_t hal_ax_qei_read(void) {
 
 /* called from the tick (low priority): the high-priority interrupt sends */
 void hal_ax_link_write(const uint8_t FW_DATA *p, uint8_t n) {
-    if (ax_tx_n || n == 0) return;
-    ax_tx_p = p;
-    ax_tx_n = n;
-    LATD |= 0x04;             /* RS-485 driver on */
-    PIE1 |= 0x10;             /* TXIE */
+    if ((ax_tx_n == 0u) && (n != 0u)) {
+        ax_tx_p = p;
+        ax_tx_n = n;
+        LATD |= 0x04u;        /* RS-485 driver on */
+        PIE1 |= 0x10u;        /* TXIE */
+    }
 }
 
 void hal_ax_irq_disable(void) { INTCON &= (uint8_t)~0x80u; }

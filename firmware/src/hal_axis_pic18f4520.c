@@ -17,8 +17,8 @@
  * (10 bytes, 0.8 ms of the 1 ms period), and a reply (18 bytes, 1.44 ms) is still going
  * out when the next is due, so every other reply is dropped (hal_ax_link_write: busy). Same clock (40 MHz, 10 MIPS),
  * EUSART, interrupt priorities and tick. */
-#define AX4520_LINK_BAUD 125000L
-#define AX4520_SPBRG (FW_AX_FOSC_HZ / (4L * AX4520_LINK_BAUD) - 1)
+#define AX4520_LINK_BAUD 125000uL
+#define AX4520_SPBRG ((uint16_t)(((uint32_t)FW_AX_FOSC_HZ / (4uL * AX4520_LINK_BAUD)) - 1uL))
 #include <pic18fregs.h>
 #include "hal_axis.h"
 #include "hal_pic.h"
@@ -33,13 +33,15 @@
 
 uint8_t ax_rx_buf[AX_RX_MASK + 1u];
 uint8_t ax_rx_tick[AX_RX_MASK + 1u];
-volatile uint8_t ax_rx_head, ax_rx_tail;
+volatile uint8_t ax_rx_head;
+volatile uint8_t ax_rx_tail;
 const uint8_t FW_DATA *ax_tx_p;
 volatile uint8_t ax_tx_n;
 
 void hal_ax_init(void) {
-    ax_rx_head = ax_rx_tail = 0;
-    ax_tx_n = 0;
+    ax_rx_head = 0u;
+    ax_rx_tail = 0u;
+    ax_tx_n = 0u;
     ADCON1 = 0x0E;            /* AN0 analog, the rest digital */
     TRISA = 0xFF;
     TRISC = (uint8_t)((TRISC | 0x80u) & (uint8_t)~0x44u); /* RC7 RX in; RC6 TX, RC2 CCP1 out */
@@ -47,7 +49,7 @@ void hal_ax_init(void) {
     LATD &= (uint8_t)~0x04u;
 
     /* Timer2: the tick and the PWM's time base: T2OUTPS 1:10, TMR2ON, prescale 1:1 */
-    PR2 = (uint8_t)(FW_AX_TICK_CYCLES / 10 - 1);
+    PR2 = (uint8_t)(((uint32_t)FW_AX_TICK_CYCLES / 10u) - 1u);
     TMR2 = 0;
     T2CON = (uint8_t)(0x48u | 0x04u);
     CCPR1L = 0;
@@ -61,8 +63,8 @@ void hal_ax_init(void) {
     ADCON0 = 0x01;            /* AN0, ADON */
 
     BAUDCON = 0x08;           /* BRG16 */
-    SPBRGH = (uint8_t)(AX4520_SPBRG >> 8);
-    SPBRG = (uint8_t)(AX4520_SPBRG & 0xFF);
+    SPBRGH = (uint8_t)(AX4520_SPBRG >> 8u);
+    SPBRG = (uint8_t)(AX4520_SPBRG & 0xFFu);
     TXSTA = 0x24;
     RCSTA = 0x90;
     IPR1 &= (uint8_t)~0x30u;  /* RCIP, TXIP low (hal_axis_pic.h) */
@@ -79,11 +81,12 @@ uint16_t hal_ax_qei_read(void) {
 }
 
 void hal_ax_link_write(const uint8_t FW_DATA *p, uint8_t n) {
-    if (ax_tx_n || n == 0) return;
-    ax_tx_p = p;
-    ax_tx_n = n;
-    LATD |= 0x04;
-    PIE1 |= 0x10;
+    if ((ax_tx_n == 0u) && (n != 0u)) {
+        ax_tx_p = p;
+        ax_tx_n = n;
+        LATD |= 0x04u;
+        PIE1 |= 0x10u;
+    }
 }
 
 void hal_ax_irq_disable(void) { INTCON &= (uint8_t)~0x80u; }

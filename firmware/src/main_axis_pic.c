@@ -27,6 +27,8 @@ typedef char ax_asm_layout[((AX_RX_MASK == 31u) && (offsetof(fw_axis_t, on) == 1
                                (offsetof(fw_axis_t, adc) == 15u)) ? 1 : -1];
 void isr_high(void) __naked;
 void isr_low(void) __naked;
+void ax_vec_high(void) __interrupt(1) __naked;
+void ax_vec_low(void) __interrupt(2) __naked;
 #pragma save
 #pragma disable_warning 85
 void ax_vec_high(void) __interrupt(1) __naked { __asm__("\tGOTO\t_isr_high\n"); }
@@ -45,5 +47,7 @@ void main(void) {
     fw_axis_init();
     RCON |= 0x80;             /* IPEN: two interrupt priorities */
     INTCON |= 0xC0;           /* GIEH, GIEL */
-    for (;;) fw_axis_poll();
+    for (;;) {
+        fw_axis_poll();
+    }
 }
