@@ -1,6 +1,9 @@
 /* fw_axis.c: the axis controller application (fw_axis.h), PIC18F4431 and host. */
 #include "fw_axis.h"
 #include "hal_axis.h"
+#ifdef FW_HOST
+#include <assert.h>             /* ax_request checks its in-place codec against fw_alink.c */
+#endif
 #if HAL_AX_TICK_IO_IN_VECTOR
 #include "hal_axis_pic.h"       /* the link ring, read in line (fw_axis_poll) */
 #endif
@@ -28,6 +31,9 @@
 #endif
 #if 2 * FW_MOTION_DIV > 255 || FW_K_ADC_SHR_0 < 1 || FW_K_ADC_SHR_0 > 15
 #error "the axis watchdog counts ticks in 8 bits; the ADC scale shifts by 1..15 (int32 bounds)"
+#endif
+#if FW_AL_REQ_FRAME != 10u || FW_AL_REP_FRAME != 18u || FW_AL_HDR != 3u || FW_AL_CRC != 4u
+#error "ax_request reads the request and writes the reply in fw_alink.h's layout: update it"
 #endif
 #define AX_INTEG_SAME (WMR_CURRENT_LOOP_1_INTEG_NEXT_FRAC_0 == WMR_CURRENT_LOOP_1_INTEG_FRAC_0)
 #if !AX_INTEG_SAME
@@ -163,25 +169,42 @@ void fw_axis_tick_isr(void) {
 #define AX_TX_BUSY() (0 != 0) /* the host's link takes a reply at once */
 #endif
 
-/* a valid request for this axis: take i_ref and mode, build the reply */
+/* a valid request for this axis: take i_ref and mode, build the reply. The request is read
+ * and the reply written in place, byte by byte in fw_alink.c's layout (fw_alink.h: u8 mode,
+ * i16 i_ref; u8 flags, u16 enc, i16 i_meas, i16 duty, u16 overruns, u16 link_bad, all
+ * little-endian): sdcc's code for fw_al_req_decode / fw_al_rep_encode through their
+ * pointers cost ~1 100 cycles a reply. The host build checks both against the codec. */
 static void ax_request(void) {
+    uint8_t seq = fw_ax.rx.buf[2];
+    uint8_t mode = fw_ax.rx.buf[3];
+    int16_t i_ref = (int16_t)(uint16_t)((uint16_t)fw_ax.rx.buf[4] | ((uint16_t)fw_ax.rx.buf[5] << 8u));
+    uint8_t fl;
+    int16_t im;
+    int16_t du;
+    uint16_t ov;
+    uint16_t enc;
+    uint16_t lb;
+    uint32_t c;
+#ifdef FW_HOST
     fw_al_req_t q;
     fw_al_rep_t r;
-    uint8_t seq = fw_ax.rx.buf[2];
-    uint16_t enc;
+    uint8_t chk[FW_AL_REP_FRAME];
+    uint8_t i;
     fw_al_req_decode(&fw_ax.rx, &q);
+    assert((q.mode == mode) && (q.i_ref == i_ref));
+#endif
     if (fw_ax.have_seq != 0u) {
         fw_ax.missed = (uint16_t)(fw_ax.missed + (uint8_t)(seq - fw_ax.last_seq - 1u)); /* mod 256 */
     }
     fw_ax.have_seq = 1u;
     fw_ax.last_seq = seq;
     if (fw_ax.reverse != 0u) {
-        q.i_ref = ax_neg16(q.i_ref);
+        i_ref = ax_neg16(i_ref);
     }
     enc = hal_ax_qei_read();
     hal_ax_irq_disable();
-    fw_ax.i_ref = q.i_ref;
-    if (q.mode == FW_AL_MODE_ON) {
+    fw_ax.i_ref = i_ref;
+    if (mode == FW_AL_MODE_ON) {
         if (fw_ax.on == 0u) {
             fw_ax.tripped = 0u;
         }
@@ -191,22 +214,51 @@ static void ax_request(void) {
     }
     fw_ax.kick = 1u;
     fw_ax.stamp = fw_ax.rx_ticks;
-    r.flags = (uint8_t)(((fw_ax.on != 0u) ? FW_AL_BRIDGE_ON : 0u) | ((fw_ax.tripped != 0u) ? FW_AL_WD_TRIPPED : 0u));
-    r.i_meas = fw_ax.i_meas;
-    r.duty = fw_ax.duty;
-    r.overruns = fw_ax.overruns;
+    fl = (uint8_t)(((fw_ax.on != 0u) ? FW_AL_BRIDGE_ON : 0u) | ((fw_ax.tripped != 0u) ? FW_AL_WD_TRIPPED : 0u));
+    im = fw_ax.i_meas;
+    du = fw_ax.duty;
+    ov = fw_ax.overruns;
     hal_ax_irq_enable();
     if (fw_ax.reverse != 0u) {
         enc = (uint16_t)(0u - enc);
-        r.i_meas = ax_neg16(r.i_meas);
-        r.duty = ax_neg16(r.duty);
+        im = ax_neg16(im);
+        du = ax_neg16(du);
     }
-    r.enc = enc;
-    r.link_bad = (uint16_t)(fw_ax.rx.bad + fw_ax.missed);
+    lb = (uint16_t)(fw_ax.rx.bad + fw_ax.missed);
     /* the previous reply still going out (the stand-in's slow link): this request gets no
      * reply rather than one written over the bytes being sent */
     if (!AX_TX_BUSY()) {
-        (void)fw_al_rep_encode(fw_ax.tx, fw_ax.wheel, seq, &r);
+        fw_ax.tx[0] = FW_AL_SYNC;
+        fw_ax.tx[1] = (uint8_t)(FW_AL_REP | fw_ax.wheel);
+        fw_ax.tx[2] = seq;
+        fw_ax.tx[3] = fl;
+        fw_ax.tx[4] = (uint8_t)enc;
+        fw_ax.tx[5] = (uint8_t)(enc >> 8u);
+        fw_ax.tx[6] = (uint8_t)(uint16_t)im;
+        fw_ax.tx[7] = (uint8_t)((uint16_t)im >> 8u);
+        fw_ax.tx[8] = (uint8_t)(uint16_t)du;
+        fw_ax.tx[9] = (uint8_t)((uint16_t)du >> 8u);
+        fw_ax.tx[10] = (uint8_t)ov;
+        fw_ax.tx[11] = (uint8_t)(ov >> 8u);
+        fw_ax.tx[12] = (uint8_t)lb;
+        fw_ax.tx[13] = (uint8_t)(lb >> 8u);
+        c = fw_crc32(&fw_ax.tx[1], (uint8_t)(FW_AL_REP_FRAME - 1u - FW_AL_CRC));
+        fw_ax.tx[14] = (uint8_t)c;
+        fw_ax.tx[15] = (uint8_t)(c >> 8u);
+        fw_ax.tx[16] = (uint8_t)(c >> 16u);
+        fw_ax.tx[17] = (uint8_t)(c >> 24u);
+#ifdef FW_HOST
+        r.flags = fl;
+        r.enc = enc;
+        r.i_meas = im;
+        r.duty = du;
+        r.overruns = ov;
+        r.link_bad = lb;
+        (void)fw_al_rep_encode(chk, fw_ax.wheel, seq, &r);
+        for (i = 0u; i < FW_AL_REP_FRAME; i++) {
+            assert(chk[i] == fw_ax.tx[i]);
+        }
+#endif
         hal_ax_irq_disable();
         fw_ax.tx_wait = (uint8_t)(1u + (2u * fw_ax.wheel)); /* slot: axis 0 first, axis 1 after it */
         hal_ax_irq_enable();
