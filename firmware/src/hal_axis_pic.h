@@ -1,7 +1,8 @@
-/* hal_axis_pic.h: an axis board's HAL state shared with its interrupt vector, and the
- * vector's link handling written out in place (main_axis_pic.c), so that the interrupt
- * calls nothing and sdcc saves only what it uses: at 1 Mbaud a byte arrives every 100
- * instruction cycles. The same registers on the 18F4431 and the 18F4520 stand-in. */
+/* hal_axis_pic.h: an axis board's HAL state shared with its interrupts, and the two
+ * interrupt handlers in assembly (expanded in main_axis_pic.c): the link's (at 1 Mbaud a
+ * byte arrives every 100 instruction cycles) and the tick's vector around the C
+ * fw_axis_tick_isr(), each saving only what it changes. The link's registers are the same
+ * on the 18F4431 and the 18F4520 stand-in; the tick's flag, ADC and PWM are per part. */
 #ifndef HAL_AXIS_PIC_H
 #define HAL_AXIS_PIC_H
 
@@ -23,7 +24,7 @@ extern volatile uint8_t ax_tx_n;
  * (fw_axis_poll reads it in place; the axis watchdog counts from the ticks, fw_axis.c) */
 
 /* the link's interrupt, in assembly (sdcc's prologue and epilogue of the C version saved
- * 14 registers: ~110 cycles an entry, against ~57 here): EUSART receive into the ring with
+ * 14 registers: ~110 cycles an entry, against ~55 here): EUSART receive into the ring with
  * the tick count, taken before the byte (a tick that comes between makes it one tick
  * early, never late; a full ring drops the byte: the link's CRC catches it), the overrun
  * restart, transmit from the reply buffer (TXIE off after the last byte), and the RS-485
