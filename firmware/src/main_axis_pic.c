@@ -1,5 +1,6 @@
 /* main_axis_pic.c: an axis controller's entry point and interrupt vectors (sdcc); the
  * same for the 18F4431 and its gpsim stand-in (only the HAL differs). */
+#include <stddef.h>
 #include "fw_axis.h"
 #include "hal_axis.h"
 #include <pic18fregs.h>
@@ -12,14 +13,41 @@
 #pragma stack 0x200 128
 #endif
 
-/* the two vectors: which interrupt is in which is the HAL's (hal_axis_pic.h) */
-void isr_high(void) __interrupt(1) { HAL_AX_PIC_ISR_HIGH(); }
-void isr_low(void) __interrupt(2) { HAL_AX_PIC_ISR_LOW(); }
+/* the two interrupts, both in assembly: the tick (HAL_AX_PIC_TICK_ASM, around the C
+ * fw_axis_tick_isr) and the link (HAL_AX_PIC_LINK_ASM); which is in which vector is the
+ * HAL's (hal_axis_pic.h). sdcc places a __naked handler at its vector, where the high one
+ * has no room before the low vector: each vector jumps to its handler, isr_high or
+ * isr_low (the names tools/pil/image_run.py and tools/pic_stack.py look for). */
+uint8_t ax_link_ctx[6];
+uint8_t ax_tick_ctx[8];
+/* the assembly reads and writes fw_ax's fields at these offsets, and masks the ring's
+ * index with 0x1F */
+typedef char ax_asm_layout[((AX_RX_MASK == 31u) && (offsetof(fw_axis_t, on) == 1u) && (offsetof(fw_axis_t, ticks) == 4u) &&
+                               (offsetof(fw_axis_t, duty) == 10u) && (offsetof(fw_axis_t, overruns) == 12u) &&
+                               (offsetof(fw_axis_t, adc) == 15u)) ? 1 : -1];
+void isr_high(void) __naked;
+void isr_low(void) __naked;
+void ax_vec_high(void) __interrupt(1) __naked;
+void ax_vec_low(void) __interrupt(2) __naked;
+#pragma save
+#pragma disable_warning 85
+void ax_vec_high(void) __interrupt(1) __naked { __asm__("\tGOTO\t_isr_high\n"); }
+void ax_vec_low(void) __interrupt(2) __naked { __asm__("\tGOTO\t_isr_low\n"); }
+#if HAL_AX_TICK_HIGH
+void isr_high(void) __naked { HAL_AX_PIC_TICK_ASM(); }
+void isr_low(void) __naked { HAL_AX_PIC_LINK_ASM(); }
+#else
+void isr_high(void) __naked { HAL_AX_PIC_LINK_ASM(); }
+void isr_low(void) __naked { HAL_AX_PIC_TICK_ASM(); }
+#endif
+#pragma restore
 
 void main(void) {
     hal_ax_init();
     fw_axis_init();
     RCON |= 0x80;             /* IPEN: two interrupt priorities */
     INTCON |= 0xC0;           /* GIEH, GIEL */
-    for (;;) fw_axis_poll();
+    for (;;) {
+        fw_axis_poll();
+    }
 }

@@ -272,7 +272,7 @@ class Loop:
         fr = wmr_fw.al_decode_stream(self.al_buf)
         if fr:
             ta, seq, f = fr[-1]
-            last = (wmr_fw.al_request(ta & 1, seq, f["mode"], f["i_ref"]) if not ta & wmr_fw.AL_REP else b"")
+            last = (wmr_fw.al_request(seq, f["mode"], f["i_ref"]) if not ta & wmr_fw.AL_REP else b"")
             i = self.al_buf.rfind(last) if last else -1
             self.al_buf = self.al_buf[i + len(last):] if i >= 0 else self.al_buf[-32:]
         elif len(self.al_buf) > 64:
@@ -313,10 +313,11 @@ class Loop:
                     if reply:                        # cannot happen: a stop is at every due reply
                         raise PilRunError("internal: an axis reply fell inside a span")
                 reqs = self._decode_al(rx) if rx else []
-                for ta, seq, f in reqs:
-                    self.requests.append((self.k, seq, ta & 1, f["mode"], f["i_ref"]))
-                    self.i_ref[ta & 1] = f["i_ref"]
-                    got += 1
+                for ta, seq, f in reqs:              # one frame carries both axes' requests
+                    for a in (0, 1):
+                        self.requests.append((self.k, seq, a, f["mode"], f["i_ref"][a]))
+                        self.i_ref[a] = f["i_ref"][a]
+                    got += 2
                     if first_req_tick is None:
                         first_req_tick = self.j - base
                     if stop - span0 > 1:             # its last byte came somewhere in the span
