@@ -81,6 +81,9 @@ void fw_axis_init(void) {
 /* the duty's shift to Q15: int16 with F <= 15 fractional bits, saturated */
 #define AX_DUTY_SHL (15u - (uint8_t)WMR_CURRENT_LOOP_1_DUTY_FRAC_0)
 
+/* the tick: this C on the host; on the PIC the HAL's assembly of the same steps
+ * (hal_axis_pic.h: HAL_AX_PIC_TICK_BODY_ASM, in main_axis_pic.c) */
+#if !HAL_AX_TICK_IO_IN_VECTOR
 void fw_axis_tick_isr(void) {
     /* the current loop's output (ISR only: no scratch shared with the background) */
     static FW_HOST_TLS int16_t ax_du;
@@ -88,9 +91,7 @@ void fw_axis_tick_isr(void) {
     int16_t v;
     uint16_t u;
     fw_ax.ticks++;
-#if !HAL_AX_TICK_IO_IN_VECTOR
     hal_ax_adc_read(&fw_ax.adc);
-#endif
     /* i_meas = round((adc - zero) * MUL / 2^SHR), saturated, as gen_config.scale(): the
      * difference is clamped first to where the result fits int16 (AX_ADC_U_LO/HI), so the
      * rounded 16x16 -> 32 product needs no 32-bit saturation */
@@ -150,9 +151,7 @@ void fw_axis_tick_isr(void) {
         fw_ax.integ = 0;
         fw_ax.duty = 0;
     }
-#if !HAL_AX_TICK_IO_IN_VECTOR
     hal_ax_pwm_write(fw_ax.duty, fw_ax.on);
-#endif
 
     /* the reply goes out in this axis's slot of the bus (firmware/README.md) */
     if (fw_ax.tx_wait != 0u) {
@@ -162,6 +161,7 @@ void fw_axis_tick_isr(void) {
         }
     }
 }
+#endif
 
 #if HAL_AX_TICK_IO_IN_VECTOR
 #define AX_TX_BUSY() HAL_AX_PIC_LINK_BUSY()

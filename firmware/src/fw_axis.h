@@ -2,9 +2,8 @@
  *
  *   fw_axis_tick_isr()  timer interrupt at current_hz: ADC -> i_meas, axis watchdog, the
  *                       one-wheel current loop (or bridge off), PWM; starts the reply in
- *                       its slot. It calls only the HAL and two __naked leaf routines on
- *                       the PIC (wmr_current_loop_1, the MULWF multiply), so that sdcc
- *                       saves few registers around it.
+ *                       its slot. C on the host (fw_axis.c); on the PIC the same steps
+ *                       in assembly (hal_axis_pic.h), around the __naked wmr_current_loop_1.
  *   fw_axis_poll()      background: axis-link frames -> request (i_ref, mode) -> reply
  *                       (encoder, i_meas, duty, bridge state, counters). It leaves the
  *                       bytes in the link's ring until a whole request can be there, then
@@ -76,7 +75,13 @@ extern fw_axis_t fw_ax;
 #endif
 
 void fw_axis_init(void);
+/* on the PIC an assembly routine of the HAL's (hal_axis_pic.h, main_axis_pic.c) that does
+ * what fw_axis.c's C does on the host */
+#if HAL_AX_TICK_IO_IN_VECTOR
+void fw_axis_tick_isr(void) __naked;
+#else
 void fw_axis_tick_isr(void);
+#endif
 void fw_axis_poll(void);
 
 #endif

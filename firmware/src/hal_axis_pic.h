@@ -8,6 +8,11 @@
 
 #include <stdint.h>
 #include "fw_port.h"
+#include "fw_config.h"
+#include "fw_formats.h"
+
+#define HAL_AX_S_(x) #x
+#define HAL_AX_S(x) HAL_AX_S_(x)
 
 #define AX_RX_MASK 31u
 extern uint8_t ax_rx_buf[AX_RX_MASK + 1u];
@@ -92,8 +97,6 @@ extern uint8_t ax_link_ctx[6]; /* STATUS, W, BSR, FSR0L, FSR0H, PCLATU */
  * times HAL_AX_HALF_DUTY with fw_mul16_isr, bits 15..30 of the product (>> 15) taken by
  * one left shift of its upper three bytes into PROD, a = half + that, b = full - a: PDC0L/H (0xF79/0xF78), PDC1L/H
  * (0xF77/0xF76) and OVDCOND (0xF6B) outside the access bank, so by MOVFF */
-#define HAL_AX_S_(x) #x
-#define HAL_AX_S(x) HAL_AX_S_(x)
 #define HAL_AX_FULL_ASM "(" HAL_AX_S(FW_PWM_DUTY_FULL) ")"
 #define HAL_AX_PIC_TICK_FLAG_ASM "0xFA4, 4"
 #define HAL_AX_PIC_PWM_EXTERN "\textern\t_fw_mul16_isr\n"
@@ -128,7 +131,7 @@ extern uint8_t ax_link_ctx[6]; /* STATUS, W, BSR, FSR0L, FSR0H, PCLATU */
  * tools/pil/image_run.py, into ax_tick_ctx. fw_ax's fields by offset (checked in
  * main_axis_pic.c): on 1, duty 10, overruns 12, adc 15. */
 #define HAL_AX_PIC_TICK_ASM() __asm__( \
-    "\textern\t_fw_axis_tick_isr\n" HAL_AX_PIC_PWM_EXTERN \
+    HAL_AX_PIC_PWM_EXTERN \
     "\tMOVFF\t0xFD8, _ax_tick_ctx\n\tMOVFF\t0xFE8, _ax_tick_ctx+1\n\tMOVFF\t0xFE0, _ax_tick_ctx+2\n" \
     "\tMOVFF\t0xFE9, _ax_tick_ctx+3\n\tMOVFF\t0xFEA, _ax_tick_ctx+4\n\tMOVFF\t0xFF3, _ax_tick_ctx+5\n" \
     "\tMOVFF\t0xFF4, _ax_tick_ctx+6\n\tMOVFF\t0xFFB, _ax_tick_ctx+7\n" \
@@ -146,6 +149,179 @@ extern uint8_t ax_link_ctx[6]; /* STATUS, W, BSR, FSR0L, FSR0H, PCLATU */
     "\tMOVFF\t_ax_tick_ctx+1, 0xFE8\n\tMOVFF\t_ax_tick_ctx, 0xFD8\n" \
     "\tRETFIE\t0\n")
 extern uint8_t ax_tick_ctx[8]; /* STATUS, W, BSR, FSR0L, FSR0H, PRODL, PRODH, PCLATU */
+
+/* fw_axis_tick_isr() on the PIC, in assembly (main_axis_pic.c; the host's is the C of
+ * fw_axis.c, which it does step for step): ticks++, i_meas from the ADC, the axis watchdog,
+ * wmr_current_loop_1 or bridge off, the duty to Q15, the reply's slot. Its constants are
+ * gpasm expressions of fw_config.h's and the formats' integers (HAL_AX_S: each must be a
+ * plain integer literal there, or gpasm stops the build):
+ *   i_meas = (v MUL + 2^(SHR-1)) >> SHR with v = adc - ZERO clamped first to where the
+ *   result fits int16 (u = v ^ 0x8000 against U_HI/U_LO, as in fw_axis.c), else INT16_MAX /
+ *   INT16_MIN; v MUL by MULLW (v signed, MUL < 2^15 unsigned: the high byte's sign
+ *   corrected by subtracting MUL << 16), rounded, then bytes SHR / 8 .. + 2 shifted right
+ *   by SHR % 8 (at most 7, so 24 bits hold the 16 taken);
+ *   duty = du << (15 - F) saturated, F the duty's fractional bits.
+ * It changes W, STATUS, BSR and PROD (saved by the vector) and keeps FSR1 (the pushed
+ * arguments are popped). fw_ax and ax_tick_w are each one udata section, which gplink
+ * places inside one bank region of the linker script (DATABANK gpr0, gpr1, ...), so one
+ * BANKSEL reaches every field. fw_ax's fields by offset (checked in main_axis_pic.c):
+ * kick 0, on 1, tripped 2, tx_wait 3, ticks 4, stamp 5, i_ref 6, i_meas 8, duty 10, age 14,
+ * adc 15, integ 17, tx HAL_AX_TX_OFF. ax_tick_w: v 0-1, v's high byte ^ 0x80 2, the
+ * product 3-6, du 7-8. */
+#define HAL_AX_TX_OFF 51
+#define HAL_AX_ZERO_A HAL_AX_S(FW_ADC_ZERO)
+#define HAL_AX_MUL_A HAL_AX_S(FW_K_ADC_MUL_0)
+#define HAL_AX_SHR_A HAL_AX_S(FW_K_ADC_SHR_0)
+#define HAL_AX_TO_A "(2*" HAL_AX_S(FW_MOTION_DIV) ")"
+#define HAL_AX_DSHL_A "(15-" HAL_AX_S(WMR_CURRENT_LOOP_1_DUTY_FRAC_0) ")"
+#define HAL_AX_UHI_A "(0x8000+(((0x7FFF<<" HAL_AX_SHR_A ")+(1<<(" HAL_AX_SHR_A "-1))-1)/" HAL_AX_MUL_A "))"
+#define HAL_AX_ULO_A "(0x8000-(((0x8000<<" HAL_AX_SHR_A ")+(1<<(" HAL_AX_SHR_A "-1)))/" HAL_AX_MUL_A "))"
+#define HAL_AX_RND_A "(1<<(" HAL_AX_SHR_A "-1))"
+#define HAL_AX_DHI_A "(0x8000|(0x7FFF>>" HAL_AX_DSHL_A "))"
+#define HAL_AX_DLO_A "(0x8000-(0x8000>>" HAL_AX_DSHL_A "))"
+#if (FW_K_ADC_MUL_0 < 1) || (FW_K_ADC_MUL_0 > 32767) || (FW_K_ADC_SHR_0 < 1) || (FW_K_ADC_SHR_0 > 15)
+#error "the tick's assembly takes an ADC multiplier of 1..32767 and a shift of 1..15"
+#endif
+#if WMR_CURRENT_LOOP_1_INTEG_NEXT_FRAC_0 != WMR_CURRENT_LOOP_1_INTEG_FRAC_0
+#error "the tick's assembly writes integ_next over integ: their formats must agree"
+#endif
+/* v MUL: the partial products of MUL's low byte only when it is not 0; vL LOW(MUL) sets
+ * bytes 0-1 (or they are cleared), vH HIGH(MUL) sets bytes 2-3, the cross products are
+ * added at byte 1 */
+#if (FW_K_ADC_MUL_0 & 0xFF) == 0
+#define HAL_AX_MUL_A_() "\tCLRF\t_ax_tick_w+3, 1\n\tCLRF\t_ax_tick_w+4, 1\n"
+#define HAL_AX_MUL_B_() ""
+#else
+#define HAL_AX_MUL_A_()                                                                \
+    "\tMOVF\t_ax_tick_w, 0, 1\n\tMULLW\tLOW(" HAL_AX_MUL_A ")\n"                         \
+    "\tMOVF\t0xFF3, 0, 0\n\tMOVWF\t_ax_tick_w+3, 1\n\tMOVF\t0xFF4, 0, 0\n\tMOVWF\t_ax_tick_w+4, 1\n"
+#define HAL_AX_MUL_B_()                                                                \
+    "\tMOVF\t_ax_tick_w+1, 0, 1\n\tMULLW\tLOW(" HAL_AX_MUL_A ")\n"                       \
+    "\tMOVF\t0xFF3, 0, 0\n\tADDWF\t_ax_tick_w+4, 1, 1\n\tMOVF\t0xFF4, 0, 0\n\tADDWFC\t_ax_tick_w+5, 1, 1\n" \
+    "\tMOVLW\t0x00\n\tADDWFC\t_ax_tick_w+6, 1, 1\n"
+#endif
+#define HAL_AX_IMEAS_MUL_A()                                                           \
+    HAL_AX_MUL_A_()                                                                    \
+    "\tMOVF\t_ax_tick_w+1, 0, 1\n\tMULLW\tHIGH(" HAL_AX_MUL_A ")\n"                      \
+    "\tMOVF\t0xFF3, 0, 0\n\tMOVWF\t_ax_tick_w+5, 1\n\tMOVF\t0xFF4, 0, 0\n\tMOVWF\t_ax_tick_w+6, 1\n" \
+    "\tMOVF\t_ax_tick_w, 0, 1\n\tMULLW\tHIGH(" HAL_AX_MUL_A ")\n"                        \
+    "\tMOVF\t0xFF3, 0, 0\n\tADDWF\t_ax_tick_w+4, 1, 1\n\tMOVF\t0xFF4, 0, 0\n\tADDWFC\t_ax_tick_w+5, 1, 1\n" \
+    "\tMOVLW\t0x00\n\tADDWFC\t_ax_tick_w+6, 1, 1\n"                                     \
+    HAL_AX_MUL_B_()                                                                    \
+    "\tBTFSS\t_ax_tick_w+1, 7, 1\n\tBRA\tax_tick_vpos\n"                                 \
+    "\tMOVLW\tLOW(" HAL_AX_MUL_A ")\n\tSUBWF\t_ax_tick_w+5, 1, 1\n"                     \
+    "\tMOVLW\tHIGH(" HAL_AX_MUL_A ")\n\tSUBWFB\t_ax_tick_w+6, 1, 1\n"                   \
+    "ax_tick_vpos:\n"                                                                  \
+    "\tMOVLW\tLOW(" HAL_AX_RND_A ")\n\tADDWF\t_ax_tick_w+3, 1, 1\n"                     \
+    "\tMOVLW\tHIGH(" HAL_AX_RND_A ")\n\tADDWFC\t_ax_tick_w+4, 1, 1\n"                   \
+    "\tMOVLW\t0x00\n\tADDWFC\t_ax_tick_w+5, 1, 1\n\tADDWFC\t_ax_tick_w+6, 1, 1\n"
+/* the three bytes from SHR / 8 on, shifted right by SHR % 8 (the bits shifted in at the
+ * top are above the 16 taken) */
+#if FW_K_ADC_SHR_0 >= 8
+#define HAL_AX_B0 "_ax_tick_w+4"
+#define HAL_AX_B1 "_ax_tick_w+5"
+#define HAL_AX_B2 "_ax_tick_w+6"
+#else
+#define HAL_AX_B0 "_ax_tick_w+3"
+#define HAL_AX_B1 "_ax_tick_w+4"
+#define HAL_AX_B2 "_ax_tick_w+5"
+#endif
+#define HAL_AX_ASR1 "\tRRCF\t" HAL_AX_B2 ", 1, 1\n\tRRCF\t" HAL_AX_B1 ", 1, 1\n\tRRCF\t" HAL_AX_B0 ", 1, 1\n"
+#define HAL_AX_ASR2 HAL_AX_ASR1 HAL_AX_ASR1
+#define HAL_AX_ASR4 HAL_AX_ASR2 HAL_AX_ASR2
+#if (FW_K_ADC_SHR_0 & 1) != 0
+#define HAL_AX_ASR_B0 HAL_AX_ASR1
+#else
+#define HAL_AX_ASR_B0 ""
+#endif
+#if (FW_K_ADC_SHR_0 & 2) != 0
+#define HAL_AX_ASR_B1 HAL_AX_ASR2
+#else
+#define HAL_AX_ASR_B1 ""
+#endif
+#if (FW_K_ADC_SHR_0 & 4) != 0
+#define HAL_AX_ASR_B2 HAL_AX_ASR4
+#else
+#define HAL_AX_ASR_B2 ""
+#endif
+/* du << (15 - F) once it is known to fit: by bits of the shift */
+#define HAL_AX_SHL1 "\tBCF\t0xFD8, 0, 0\n\tRLCF\t_ax_tick_w+7, 1, 1\n\tRLCF\t_ax_tick_w+8, 1, 1\n"
+#define HAL_AX_SHL2 HAL_AX_SHL1 HAL_AX_SHL1
+#define HAL_AX_SHL4 HAL_AX_SHL2 HAL_AX_SHL2
+#define AX_DSHL_N (15 - WMR_CURRENT_LOOP_1_DUTY_FRAC_0)
+#if (AX_DSHL_N & 1) != 0
+#define HAL_AX_SHL_B0 HAL_AX_SHL1
+#else
+#define HAL_AX_SHL_B0 ""
+#endif
+#if (AX_DSHL_N & 2) != 0
+#define HAL_AX_SHL_B1 HAL_AX_SHL2
+#else
+#define HAL_AX_SHL_B1 ""
+#endif
+#if (AX_DSHL_N & 4) != 0
+#define HAL_AX_SHL_B2 HAL_AX_SHL4
+#else
+#define HAL_AX_SHL_B2 ""
+#endif
+#if (AX_DSHL_N & 8) != 0
+#define HAL_AX_SHL_B3 "\tMOVFF\t_ax_tick_w+7, _ax_tick_w+8\n\tCLRF\t_ax_tick_w+7, 1\n"
+#else
+#define HAL_AX_SHL_B3 ""
+#endif
+#define HAL_AX_PIC_TICK_BODY_ASM() __asm__( \
+    "\textern\t_wmr_current_loop_1\n\textern\t_hal_ax_link_write\n" \
+    "\tBANKSEL\t_fw_ax\n\tINCF\t_fw_ax+4, 1, 1\n" \
+    "\tMOVLW\tLOW(" HAL_AX_ZERO_A ")\n\tSUBWF\t_fw_ax+15, 0, 1\n\tMOVWF\t0xFF3, 0\n" \
+    "\tMOVLW\tHIGH(" HAL_AX_ZERO_A ")\n\tSUBWFB\t_fw_ax+16, 0, 1\n" \
+    "\tBANKSEL\t_ax_tick_w\n\tMOVWF\t_ax_tick_w+1, 1\n\tXORLW\t0x80\n\tMOVWF\t_ax_tick_w+2, 1\n" \
+    "\tMOVFF\t0xFF3, _ax_tick_w\n" \
+    "\tMOVF\t_ax_tick_w, 0, 1\n\tSUBLW\tLOW(" HAL_AX_UHI_A ")\n" \
+    "\tMOVLW\tHIGH(" HAL_AX_UHI_A ")\n\tSUBFWB\t_ax_tick_w+2, 0, 1\n\tBNC\tax_tick_imax\n" \
+    "\tMOVLW\tLOW(" HAL_AX_ULO_A ")\n\tSUBWF\t_ax_tick_w, 0, 1\n" \
+    "\tMOVLW\tHIGH(" HAL_AX_ULO_A ")\n\tSUBWFB\t_ax_tick_w+2, 0, 1\n\tBNC\tax_tick_imin\n" \
+    HAL_AX_IMEAS_MUL_A() HAL_AX_ASR_B0 HAL_AX_ASR_B1 HAL_AX_ASR_B2 \
+    "\tMOVFF\t" HAL_AX_B0 ", _fw_ax+8\n\tMOVFF\t" HAL_AX_B1 ", _fw_ax+9\n" \
+    "\tBANKSEL\t_fw_ax\n\tBRA\tax_tick_wd\n" \
+    "ax_tick_imax:\n\tBANKSEL\t_fw_ax\n\tSETF\t_fw_ax+8, 1\n\tMOVLW\t0x7F\n\tMOVWF\t_fw_ax+9, 1\n\tBRA\tax_tick_wd\n" \
+    "ax_tick_imin:\n\tBANKSEL\t_fw_ax\n\tCLRF\t_fw_ax+8, 1\n\tMOVLW\t0x80\n\tMOVWF\t_fw_ax+9, 1\n" \
+    "ax_tick_wd:\n" \
+    "\tMOVF\t_fw_ax, 0, 1\n\tBZ\tax_tick_nokick\n" \
+    "\tCLRF\t_fw_ax, 1\n\tMOVF\t_fw_ax+5, 0, 1\n\tSUBWF\t_fw_ax+4, 0, 1\n\tMOVWF\t_fw_ax+14, 1\n\tBRA\tax_tick_age\n" \
+    "ax_tick_nokick:\n" \
+    "\tMOVLW\t" HAL_AX_TO_A "\n\tCPFSLT\t_fw_ax+14, 1\n\tBRA\tax_tick_age\n\tINCF\t_fw_ax+14, 1, 1\n" \
+    "ax_tick_age:\n" \
+    "\tMOVLW\t" HAL_AX_TO_A "\n\tCPFSLT\t_fw_ax+14, 1\n\tBRA\tax_tick_old\n\tBRA\tax_tick_on\n" \
+    "ax_tick_old:\n" \
+    "\tMOVF\t_fw_ax+1, 0, 1\n\tBZ\tax_tick_on\n\tCLRF\t_fw_ax+1, 1\n\tMOVLW\t0x01\n\tMOVWF\t_fw_ax+2, 1\n" \
+    "ax_tick_on:\n" \
+    "\tMOVF\t_fw_ax+1, 0, 1\n\tBZ\tax_tick_off\n" \
+    "\tMOVLW\tHIGH(_fw_ax+17)\n\tMOVWF\t0xFE5, 0\n\tMOVLW\tLOW(_fw_ax+17)\n\tMOVWF\t0xFE5, 0\n" \
+    "\tMOVLW\tHIGH(_ax_tick_w+7)\n\tMOVWF\t0xFE5, 0\n\tMOVLW\tLOW(_ax_tick_w+7)\n\tMOVWF\t0xFE5, 0\n" \
+    "\tMOVLW\tHIGH(_fw_ax+17)\n\tMOVWF\t0xFE5, 0\n\tMOVLW\tLOW(_fw_ax+17)\n\tMOVWF\t0xFE5, 0\n" \
+    "\tMOVLW\tHIGH(_fw_ax+8)\n\tMOVWF\t0xFE5, 0\n\tMOVLW\tLOW(_fw_ax+8)\n\tMOVWF\t0xFE5, 0\n" \
+    "\tMOVLW\tHIGH(_fw_ax+6)\n\tMOVWF\t0xFE5, 0\n\tMOVLW\tLOW(_fw_ax+6)\n\tMOVWF\t0xFE5, 0\n" \
+    "\tCALL\t_wmr_current_loop_1\n\tMOVLW\t0x0A\n\tADDWF\t0xFE1, 1, 0\n" \
+    "\tBANKSEL\t_ax_tick_w\n" \
+    "\tMOVF\t_ax_tick_w+8, 0, 1\n\tXORLW\t0x80\n\tMOVWF\t_ax_tick_w+2, 1\n" \
+    "\tMOVF\t_ax_tick_w+7, 0, 1\n\tSUBLW\tLOW(" HAL_AX_DHI_A ")\n" \
+    "\tMOVLW\tHIGH(" HAL_AX_DHI_A ")\n\tSUBFWB\t_ax_tick_w+2, 0, 1\n\tBNC\tax_tick_dmax\n" \
+    "\tMOVLW\tLOW(" HAL_AX_DLO_A ")\n\tSUBWF\t_ax_tick_w+7, 0, 1\n" \
+    "\tMOVLW\tHIGH(" HAL_AX_DLO_A ")\n\tSUBWFB\t_ax_tick_w+2, 0, 1\n\tBNC\tax_tick_dmin\n" \
+    HAL_AX_SHL_B3 HAL_AX_SHL_B2 HAL_AX_SHL_B1 HAL_AX_SHL_B0 \
+    "\tMOVFF\t_ax_tick_w+7, _fw_ax+10\n\tMOVFF\t_ax_tick_w+8, _fw_ax+11\n\tBANKSEL\t_fw_ax\n\tBRA\tax_tick_tx\n" \
+    "ax_tick_dmax:\n\tBANKSEL\t_fw_ax\n\tSETF\t_fw_ax+10, 1\n\tMOVLW\t0x7F\n\tMOVWF\t_fw_ax+11, 1\n\tBRA\tax_tick_tx\n" \
+    "ax_tick_dmin:\n\tBANKSEL\t_fw_ax\n\tCLRF\t_fw_ax+10, 1\n\tMOVLW\t0x80\n\tMOVWF\t_fw_ax+11, 1\n\tBRA\tax_tick_tx\n" \
+    "ax_tick_off:\n" \
+    "\tCLRF\t_fw_ax+17, 1\n\tCLRF\t_fw_ax+18, 1\n\tCLRF\t_fw_ax+10, 1\n\tCLRF\t_fw_ax+11, 1\n" \
+    "ax_tick_tx:\n" \
+    "\tMOVF\t_fw_ax+3, 0, 1\n\tBZ\tax_tick_ret\n\tDECFSZ\t_fw_ax+3, 1, 1\n\tBRA\tax_tick_ret\n" \
+    "\tMOVLW\t0x12\n\tMOVWF\t0xFE5, 0\n" \
+    "\tMOVLW\tHIGH(_fw_ax+" HAL_AX_S(HAL_AX_TX_OFF) ")\n\tMOVWF\t0xFE5, 0\n" \
+    "\tMOVLW\tLOW(_fw_ax+" HAL_AX_S(HAL_AX_TX_OFF) ")\n\tMOVWF\t0xFE5, 0\n" \
+    "\tCALL\t_hal_ax_link_write\n\tMOVLW\t0x03\n\tADDWF\t0xFE1, 1, 0\n" \
+    "ax_tick_ret:\n\tRETURN\t0\n")
+extern uint8_t ax_tick_w[9]; /* the tick's scratch (above) */
 
 /* which interrupt goes to which vector (main_axis_pic.c). 18F4431: the link high (a byte
  * every 10 us must not wait behind the current loop), the tick low. The 18F4520 stand-in:

@@ -20,11 +20,17 @@
  * isr_low (the names tools/pil/image_run.py and tools/pic_stack.py look for). */
 uint8_t ax_link_ctx[6];
 uint8_t ax_tick_ctx[8];
+uint8_t ax_tick_w[9];
 /* the assembly reads and writes fw_ax's fields at these offsets, and masks the ring's
  * index with 0x1F */
-typedef char ax_asm_layout[((AX_RX_MASK == 31u) && (offsetof(fw_axis_t, on) == 1u) && (offsetof(fw_axis_t, ticks) == 4u) &&
+typedef char ax_asm_layout[((AX_RX_MASK == 31u) && (offsetof(fw_axis_t, kick) == 0u) && (offsetof(fw_axis_t, on) == 1u) &&
+                               (offsetof(fw_axis_t, tripped) == 2u) && (offsetof(fw_axis_t, tx_wait) == 3u) &&
+                               (offsetof(fw_axis_t, ticks) == 4u) && (offsetof(fw_axis_t, stamp) == 5u) &&
+                               (offsetof(fw_axis_t, i_ref) == 6u) && (offsetof(fw_axis_t, i_meas) == 8u) &&
                                (offsetof(fw_axis_t, duty) == 10u) && (offsetof(fw_axis_t, overruns) == 12u) &&
-                               (offsetof(fw_axis_t, adc) == 15u)) ? 1 : -1];
+                               (offsetof(fw_axis_t, age) == 14u) && (offsetof(fw_axis_t, adc) == 15u) &&
+                               (offsetof(fw_axis_t, integ) == 17u) && (offsetof(fw_axis_t, tx) == HAL_AX_TX_OFF) &&
+                               (FW_AL_REP_FRAME == 0x12u)) ? 1 : -1];
 void isr_high(void) __naked;
 void isr_low(void) __naked;
 void ax_vec_high(void) __interrupt(1) __naked;
@@ -34,9 +40,11 @@ void ax_vec_low(void) __interrupt(2) __naked;
 void ax_vec_high(void) __interrupt(1) __naked { __asm__("\tGOTO\t_isr_high\n"); }
 void ax_vec_low(void) __interrupt(2) __naked { __asm__("\tGOTO\t_isr_low\n"); }
 #if HAL_AX_TICK_HIGH
+void fw_axis_tick_isr(void) __naked { HAL_AX_PIC_TICK_BODY_ASM(); }
 void isr_high(void) __naked { HAL_AX_PIC_TICK_ASM(); }
 void isr_low(void) __naked { HAL_AX_PIC_LINK_ASM(); }
 #else
+void fw_axis_tick_isr(void) __naked { HAL_AX_PIC_TICK_BODY_ASM(); }
 void isr_high(void) __naked { HAL_AX_PIC_LINK_ASM(); }
 void isr_low(void) __naked { HAL_AX_PIC_TICK_ASM(); }
 #endif
