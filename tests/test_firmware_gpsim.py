@@ -137,3 +137,49 @@ def test_axis_application_assembly_differs_only_in_processor_lines(images):
         assert a == b, f
         assert len(a) > 100
         assert any("p=18f4431" in ln for ln in (images / "axis" / f).read_text().splitlines())
+
+
+def test_axis_i_meas_scaling_on_gpsim(images):
+    """The tick's assembly scales the ADC as the contract says: for driven ADC values (set in
+    fw_ax.adc at the tick's entry, after the vector's read; the scripted run's ADC reads 0
+    and only saturates), i_meas = round((adc - zero) MUL / 2^SHR) saturated to int16 (the
+    pair gen_config derives from board.json's counts per amp for i_meas's format), and that
+    within the pair's quantisation of (adc - zero) 2^F / counts_per_amp."""
+    import re
+    from fractions import Fraction
+    import gpsim_run
+    import image_run
+    img = images / "axis4520"
+    cfg = image_run._fw_config(img)
+    board = __import__("json").loads((img.parent.parent / "gen" / "board.json").read_text())
+    hdr = (ROOT / "generated" / "paper" / "c" / "wmr_control.h").read_text()
+    frac = int(re.search(r"#define WMR_CURRENT_LOOP_1_I_MEAS_FRAC_0 (\d+)", hdr).group(1))
+    zero, mul, shr = cfg["FW_ADC_ZERO"], cfg["FW_K_ADC_MUL_0"], cfg["FW_K_ADC_SHR_0"]
+    assert zero == board["adc_zero_counts"]
+    syms = gpsim_run.parse_map(str(img / "wmr_fw.map"))
+    ax, tick = syms["_fw_ax"][0], syms["_fw_axis_tick_isr"][0]
+    a_meas, a_adc = ax + 8, ax + 15          # offsets checked at compile time (main_axis_pic.c)
+    adcs = [0, 1, 102, 103, 104, 300, 500, 511, 512, 513, 525, 700, 920, 921, 922, 1000, 1023]
+    lines = image_run._setup(img / "wmr_fw.cod", image_run.AXIS, {}) + [f"break e 0x{tick:x}", "run",
+                                                                        f"break w 0x{a_meas + 1:x}"]
+    for a in adcs:
+        lines += [f"reg(0x{a_adc:x}) = 0x{a & 0xFF:x}", f"reg(0x{a_adc + 1:x}) = 0x{a >> 8:x}", "run",
+                  f"reg(0x{a_meas:x})", f"reg(0x{a_meas + 1:x})", "run"]
+    text = image_run._gpsim(lines + ["quit"], 120)
+    vals = [int(v, 16) for ad, v in re.findall(r"\(\$([0-9a-fA-F]+)\)\] = \$([0-9a-fA-F]+)", text)
+            if int(ad, 16) in (a_meas, a_meas + 1)]
+    got = [vals[i] | (vals[i + 1] << 8) for i in range(0, len(vals), 2)]
+    got = [g - 0x10000 if g & 0x8000 else g for g in got]
+    assert len(got) == len(adcs), text[-2000:]
+    lsb = Fraction(1, 2 ** shr)
+    err = abs(Fraction(mul) * lsb - Fraction(2 ** frac) / Fraction(str(board["adc_counts_per_amp"])))
+    for a, g in zip(adcs, got):
+        v = a - zero
+        want = max(-32768, min(32767, (v * mul + (1 << (shr - 1))) >> shr))
+        assert g == want, (a, g, want)
+        ideal = Fraction(v * 2 ** frac) / Fraction(str(board["adc_counts_per_amp"]))
+        if -32768 < want < 32767:
+            assert abs(g - ideal) <= Fraction(1, 2) + abs(v) * err, (a, g, ideal)
+        else:
+            assert (ideal >= 32767) if want > 0 else (ideal <= -32768), (a, ideal)
+    assert {min(got), max(got)} == {-32768, 32767} and len(set(got)) > 10
