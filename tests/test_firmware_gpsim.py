@@ -93,10 +93,10 @@ def test_axis_image_runs_one_second_under_load(axis):
     assert axis["isr_max_cycles"] > 341                               # the current loop runs
 
 
-@pytest.mark.xfail(strict=True, reason="axis image: ~67 % load at 10 kHz on the stand-in (tick "
-                   "~370 cycles with the bridge on: current_loop_1 ~188, the tick's C ~135, the "
-                   "vector ~44; the link interrupt ~54 an entry; the background ~1 500 cycles "
-                   "per request)")
+@pytest.mark.xfail(strict=True, reason="axis image: 62.6 % load at 10 kHz on the stand-in (tick "
+                   "~320 cycles with the bridge on: current_loop_1 ~188, fw_axis_tick_isr in "
+                   "assembly ~86, the vector ~44; the link interrupt ~54 an entry; the "
+                   "background ~1 500 cycles per request)")
 def test_axis_load_goal(axis):
     assert axis["cpu_load"] <= 0.50 and axis["deadline_misses"] == 0
 

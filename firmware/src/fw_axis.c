@@ -63,9 +63,17 @@ void fw_axis_init(void) {
     fw_al_rx_init(&fw_ax.rx, FW_AL_REQ, FW_AL_REQ | 1u); /* both axes' requests share the bus */
 }
 
+#if ((32767 << FW_K_ADC_SHR_0) + (1 << (FW_K_ADC_SHR_0 - 1)) - 1) / FW_K_ADC_MUL_0 > 32767 || \
+    ((32768 << FW_K_ADC_SHR_0) + (1 << (FW_K_ADC_SHR_0 - 1))) / FW_K_ADC_MUL_0 > 32768
+#error "the ADC scale must be able to saturate i_meas (|v MUL| >> SHR beyond int16 for some int16 v)"
+#endif
+
+/* the tick: this C on the host; on the PIC the HAL's assembly of the same steps
+ * (hal_axis_pic.h: HAL_AX_PIC_TICK_BODY_ASM, in main_axis_pic.c) */
+#if !HAL_AX_TICK_IO_IN_VECTOR
 /* the ADC differences v whose i_meas = (v MUL + 2^(SHR-1)) >> SHR fits int16: v in
  * [-AX_ADC_V_NEG, AX_ADC_V_POS] = [-floor((2^15 2^SHR + 2^(SHR-1)) / MUL),
- * floor((2^15 2^SHR - 2^(SHR-1) - 1) / MUL)] (both within int16: checked below); outside
+ * floor((2^15 2^SHR - 2^(SHR-1) - 1) / MUL)] (both within int16: checked above); outside
  * them the result saturates. Compared as u = v + 2^15 (mod 2^16), which keeps int16's
  * order, against AX_ADC_U_LO/HI, so that the bounds are unsigned constant expressions */
 #define AX_ADC_SHR ((uint8_t)FW_K_ADC_SHR_0)
@@ -73,17 +81,9 @@ void fw_axis_init(void) {
 #define AX_ADC_V_NEG (((0x8000uL << AX_ADC_SHR) + (1uL << (AX_ADC_SHR - 1u))) / (uint32_t)FW_K_ADC_MUL_0)
 #define AX_ADC_U_HI ((uint16_t)(0x8000uL + AX_ADC_V_POS))
 #define AX_ADC_U_LO ((uint16_t)(0x8000uL - AX_ADC_V_NEG))
-#if ((32767 << FW_K_ADC_SHR_0) + (1 << (FW_K_ADC_SHR_0 - 1)) - 1) / FW_K_ADC_MUL_0 > 32767 || \
-    ((32768 << FW_K_ADC_SHR_0) + (1 << (FW_K_ADC_SHR_0 - 1))) / FW_K_ADC_MUL_0 > 32768
-#error "the ADC scale must be able to saturate i_meas (|v MUL| >> SHR beyond int16 for some int16 v)"
-#endif
-
 /* the duty's shift to Q15: int16 with F <= 15 fractional bits, saturated */
 #define AX_DUTY_SHL (15u - (uint8_t)WMR_CURRENT_LOOP_1_DUTY_FRAC_0)
 
-/* the tick: this C on the host; on the PIC the HAL's assembly of the same steps
- * (hal_axis_pic.h: HAL_AX_PIC_TICK_BODY_ASM, in main_axis_pic.c) */
-#if !HAL_AX_TICK_IO_IN_VECTOR
 void fw_axis_tick_isr(void) {
     /* the current loop's output (ISR only: no scratch shared with the background) */
     static FW_HOST_TLS int16_t ax_du;

@@ -77,7 +77,7 @@ extern fw_axis_t fw_ax;
 void fw_axis_init(void);
 /* on the PIC an assembly routine of the HAL's (hal_axis_pic.h, main_axis_pic.c) that does
  * what fw_axis.c's C does on the host */
-#if HAL_AX_TICK_IO_IN_VECTOR
+#if defined(__SDCC_pic16)
 void fw_axis_tick_isr(void) __naked;
 #else
 void fw_axis_tick_isr(void);
