@@ -24,6 +24,10 @@ static uint64_t rnd(void) { /* splitmix64 */
 }
 static uint32_t below(uint32_t n) { return (uint32_t)(rnd() % n); }
 
+/* the TAs an end accepts: typ and typ | 1 (the axis: the request in either mode; the
+ * master: both axes' replies) */
+static int accepts(uint8_t ta, uint8_t typ) { return ta == typ || ta == (typ | 1u); }
+
 /* reference CRC-32/ISO-HDLC, bit by bit (zlib's crc32) */
 static uint32_t ref_crc(const uint8_t *p, size_t n) {
     uint32_t c = 0xFFFFFFFFu;
@@ -53,11 +57,13 @@ static uint8_t ref_frame(uint8_t *out, uint8_t ta, uint8_t seq, const uint8_t *p
 static uint8_t make_valid(uint8_t *out, uint8_t typ) {
     uint8_t pl[FW_AL_REP_PAYLOAD], enc[FW_AL_FRAME_MAX], n, m, i, axis = (uint8_t)below(2), seq = (uint8_t)rnd();
     for (i = 0; i < sizeof(pl); i++) pl[i] = (uint8_t)rnd();
-    n = ref_frame(out, (uint8_t)(typ | axis), seq, pl);
-    if (typ == FW_AL_REQ) {
-        fw_al_req_t q = {pl[0], (int16_t)(uint16_t)(pl[1] | pl[2] << 8)};
-        m = fw_al_req_encode(enc, axis, seq, &q);
+    if (typ == FW_AL_REQ) { /* one request to both axes, the mode in TA */
+        uint8_t mode = (uint8_t)below(2);
+        fw_al_req_t q = {mode, {(int16_t)(uint16_t)(pl[0] | pl[1] << 8), (int16_t)(uint16_t)(pl[2] | pl[3] << 8)}};
+        n = ref_frame(out, (uint8_t)(FW_AL_REQ | mode), seq, pl);
+        m = fw_al_req_encode(enc, seq, &q);
     } else {
+        n = ref_frame(out, (uint8_t)(typ | axis), seq, pl);
         fw_al_rep_t r = {pl[0], (uint16_t)(pl[1] | pl[2] << 8), (int16_t)(uint16_t)(pl[3] | pl[4] << 8),
                          (int16_t)(uint16_t)(pl[5] | pl[6] << 8), (uint16_t)(pl[7] | pl[8] << 8),
                          (uint16_t)(pl[9] | pl[10] << 8)};
@@ -120,7 +126,7 @@ static uint32_t mutate(const uint8_t *f, uint8_t n, uint8_t *out, uint8_t typ) {
         do {
             ta = (uint8_t)rnd();
             if ((ta & 0xC0u) != FW_AL_REP) ta = (uint8_t)(ta & ~FW_AL_REP); /* only REP means 18 B */
-        } while (ta == (typ | 0u) || ta == (typ | 1u));
+        } while (accepts(ta, typ));
         len = ref_frame(out, ta, (uint8_t)rnd(), pl);
         break;
     }
@@ -151,7 +157,9 @@ static void accept(void) {
     } else {
         fw_al_req_t q;
         fw_al_req_decode(&rx, &q);
-        if (q.mode != f[3] || q.i_ref != (int16_t)(uint16_t)(f[4] | f[5] << 8)) FAIL("request decoded wrongly");
+        if (q.mode != (f[1] & 1u) || q.i_ref[0] != (int16_t)(uint16_t)(f[3] | f[4] << 8) ||
+            q.i_ref[1] != (int16_t)(uint16_t)(f[5] | f[6] << 8))
+            FAIL("request decoded wrongly");
     }
     q_tail++;
     accepted++;
@@ -180,7 +188,7 @@ static uint8_t ambiguous(const uint8_t *c, uint32_t m, int valid, uint8_t typ) {
     memcpy(s, hist, hist_n);
     memcpy(s + hist_n, c, m);
     for (j = 0; j + 1 < n; j++) {
-        if (s[j] != FW_AL_SYNC || (s[j + 1] != typ && s[j + 1] != (typ | 1u))) continue;
+        if (s[j] != FW_AL_SYNC || !accepts(s[j + 1], typ)) continue;
         len = (typ & FW_AL_REP) ? FW_AL_REP_FRAME : FW_AL_REQ_FRAME;
         if (j + len > n || j + len <= hist_n) continue;
         if (valid && j == hist_n) continue;

@@ -374,8 +374,17 @@ def motion_run(image: Path, seconds: float = 1.0, timeout: float = 1800) -> dict
     with tempfile.TemporaryDirectory(prefix="image_motion_") as tmp:
         logf = Path(tmp) / "run.log"
         idle_addr = _addr(syms, "al_tail")
-        # the low-priority handler in assembly marks its entry and exit by its save slot
-        markers = {"isr_low": (_addr(syms, "isr_low_ctx"), "Wrote")} if "_isr_low_ctx" in syms else None
+        # the link's handler in assembly marks its entry and exit by its save slot: the
+        # high-priority one (isr_link_ctx, the tick on the low vector) or, in images built
+        # before, the low-priority one (isr_low_ctx, the tick on the high vector)
+        if "_isr_link_ctx" in syms:
+            markers, tick_isr = {"isr_high": (_addr(syms, "isr_link_ctx"), "Wrote")}, "isr_low"
+            # the high vector is a GOTO to the handler, isr_link: it stands for isr_high
+            ranges = [("isr_high" if f == "isr_link" else f, a, b) for f, a, b in ranges if f != "isr_high"]
+        elif "_isr_low_ctx" in syms:
+            markers, tick_isr = {"isr_low": (_addr(syms, "isr_low_ctx"), "Wrote")}, "isr_high"
+        else:
+            markers, tick_isr = None, "isr_high"
         lines = _setup(cod, MOTION, bauds) + [f"log on {logf}"] + _log_lines(markers) + [
             f"log w 0x{MOTION.t2con:x}", f"log r 0x{idle_addr:x}"]
         # start-up: run to the timer start, then schedule everything against it
@@ -392,10 +401,17 @@ def motion_run(image: Path, seconds: float = 1.0, timeout: float = 1800) -> dict
         if os.environ.get("IMAGE_RUN_KEEP"):
             shutil.copy(logf, os.environ["IMAGE_RUN_KEEP"])
     t2 = _first_write(acc, MOTION.t2con)
-    # the routine of the background's poll that reads al_tail (once per call)
+    # the routine of the background's poll that reads al_tail (once per idle pass): the
+    # master's poll itself when it reads it (it looks at the ring before it reads from it),
+    # else the ring's reader
     names = {n for n, _, _ in ranges}
-    idle_fn = next(f for f in ("hal_al_read_run", "hal_al_read", "hal_al_getc") if f in names or f == "hal_al_getc")
-    res = analyse(acc, ranges, cal, "isr_high", t2 + 1, P, t_end, idle_fn, idle_addr, markers)
+
+    def _reads(fn):
+        a, b = _in(ranges, fn)
+        return any(ad == idle_addr and k == "Read" and a <= p < b for _, p, k, ad, *_ in acc)
+    idle_fn = next(f for f in ("fw_axis_link_poll", "hal_al_read_run", "hal_al_read", "hal_al_getc")
+                   if f == "hal_al_getc" or (f in names and _reads(f)))
+    res = analyse(acc, ranges, cal, tick_isr, t2 + 1, P, t_end, idle_fn, idle_addr, markers)
     c = _dump_u32(text, cnt, 19)
     names = wmr_fw.STATUS_FIELDS
     status = dict(zip(names, c))
@@ -498,7 +514,7 @@ def axis_run(image: Path, seconds: float = 1.0, stop_at: float | None = None, ti
         lines = _setup(cod, AXIS, bauds) + [
             f"log on {logf}", f"log r 0x{PCLATU:x}", f"log w 0x{PCLATU:x}", f"log w 0x{AXIS.t2con:x}",
             f"log r 0x{idle_addr:x}", f"log w 0x{ccpr1l:x}", "log w 0xFAD", "log r 0xFAE"]
-        cal = calibrate(cod, AXIS, ranges, bauds, {"MA": wmr_fw.al_request(0, 0, 0, 0)})
+        cal = calibrate(cod, AXIS, ranges, bauds, {"MA": wmr_fw.al_request(0, 0, (0, 0))})
         boot = _gpsim(_setup(cod, AXIS, bauds) + [f"break w 0x{AXIS.t2con:x}", "run", "cycles", "quit"], 60)
         m = re.findall(r"(\d+) = 0x[0-9a-fA-F]+\s*$", boot, re.M)
         if not m:
@@ -508,7 +524,7 @@ def axis_run(image: Path, seconds: float = 1.0, stop_at: float | None = None, ti
         last = periods if stop_at is None else int(stop_at * hz) // div
         for j in range(1, last):
             i_ref = int(4000 * math.sin(2 * math.pi * j / 50))   # moving reference (Q12: ~1 A)
-            data = wmr_fw.al_request(0, j, 1, i_ref)   # this axis's only (125 kbaud, see HAL)
+            data = wmr_fw.al_request(j, 1, (i_ref, -i_ref))   # both axes' (one frame)
             lines += [f"break c {t0 + j * div * P + 50}", "run"] + [f"MA.tx = {b}" for b in data]
         t_end = t0 + n * P
         lines += [f"break c {t_end}", "run", "log off", "quit"]
