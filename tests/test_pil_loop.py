@@ -61,7 +61,7 @@ def _sim(args, env, tmp_path, duration):
     return r, (json.loads(js.read_text()) if js.is_file() else None)
 
 
-def _pil(name, env):
+def _pil(name, env, duration=0.5, **loop_kw):
     """0.5 s of a step scenario under pil (500 motion periods), the runner kept."""
     from derive.robot import load_robot
     from pyruntime import scenarios as S
@@ -72,8 +72,9 @@ def _pil(name, env):
     try:
         robot = load_robot(str(ROOT / "robots/paper.toml"))
         twins, board = load_twins(robot), load_board()
-        sc = replace(S.named(name, robot), duration=0.5, plant="motor", feedback="encoders")
+        sc = replace(S.named(name, robot), duration=duration, plant="motor", feedback="encoders")
         ctl = P.PilController(twins, board)
+        ctl.loop_kw = loop_kw
         res = S.run_one(sc, twins, ctl, False, board)
     finally:
         del os.environ["WMR_PIL_IMAGE"]
@@ -90,7 +91,7 @@ def _replay_identical(run, build):
     from pyruntime.pil import agree as A
     twins, board, runner, res = run
     r = A.replay(A.host_lib(twins, build / "libwmr_fw.so"), runner, i_frac=12)
-    served = len(runner.requests) // 2
+    served = len(runner.requests)      # one request per step, to both axes
     assert r["steps_compared"] >= served - 3 and r["steps_compared"] > 300, r
     assert r["different"] == 0, r
     # the replies inferred lost are the ones the image itself counted as missing
@@ -111,20 +112,38 @@ def test_replay_lyapunov_bit_identical(build, env):
     assert abs(run[3].runs[0]["final_state"][3]) > 0.1
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured: in 0.5 s of step-ct 43 of 500 periods' i_ref are "
-                   "identical, the largest difference 2.15 A: the image is late or skips about 400 of "
-                   "500 motion steps at its load (STATUS motion_late + motion_skipped), the host build "
-                   "runs each step in zero time at its release; each image step alone is bit-identical "
-                   "(test_replay_...)")
+def test_stops_at_the_requests_first_writes_give_the_every_tick_run(build, env):
+    """The exact stepping (a stop at each request's first write of TXREG2, then from its
+    earliest completing tick on) against stopping at every tick: the same requests in the
+    same ticks, the same replies, the same plant state, with far fewer stops."""
+    runs = [_pil("step-ct", env, 0.08, every_tick=e) for e in (False, True)]
+    (_, _, fast, _), (_, _, ref, _) = runs
+    assert len(ref.requests) >= 70 and ref.request_ticks == fast.request_ticks
+    assert ref.requests == fast.requests and ref.replies == fast.replies
+    assert np.array_equal(ref.xp_end, fast.xp_end)
+    assert ref.stats[-1]["axis_link"]["requests_at_inexact_tick"] == 0
+    assert fast.stats[-1]["axis_link"]["requests_at_inexact_tick"] == 0
+    assert ref.stats[-1]["gpsim"]["stops_per_period"] >= 10 > 2 * fast.stats[-1]["gpsim"]["stops_per_period"]
+    # without the TXREG2 stop the requests come in at the end of longer spans: counted
+    _, _, blind, _ = _pil("step-ct", env, 0.08, exact=False)
+    assert blind.stats[-1]["axis_link"]["requests_at_inexact_tick"] > 0
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured: in 0.5 s of step-ct, steps aligned "
+                   "(agree.STEP_LAG), 489 of 498 periods' i_ref are identical, the largest difference 0.16 A, "
+                   "all from period 453 on; period by period without the lag 314 of 500. The host build "
+                   "runs each step in zero time at its release, the image ~7 300 cycles later, and "
+                   "its release falls one current tick after the host's; each image step alone is "
+                   "bit-identical (test_replay_...)")
 def test_closed_loop_i_ref_is_bit_identical_to_c(step_ct, build):
     from pyruntime.pil import agree as A
     twins, board, runner, res = step_ct
     lib = A.host_lib(twins, build / "libwmr_fw.so")
     n = len(runner.i_refs)
     cl = A.closed_loop(lib, twins, board, runner, n, 1600, 115200)
-    host = np.array(cl["i_ref_q16"]) >> 4      # Q16 -> the link's Q12 (exact: 12 <= 16)
-    assert host.shape == np.array(runner.i_refs).shape
-    assert (host == np.array(runner.i_refs)).all()
+    c = A.compare_i_ref(cl["i_ref_q16"], runner.i_refs, i_frac=12)
+    assert c["periods"] == n - A.STEP_LAG
+    assert c["equal"] == c["periods"], c
 
 
 def test_link_outage_stops_the_motors_and_the_pc_restarts_them(env, tmp_path):

@@ -59,18 +59,10 @@ def replay(lib: Path, runner, i_frac: int) -> dict:
     st = runner.stats[-1]["firmware_status"]
     if st is None:
         raise PilInputError("the PIL run got no STATUS: the image's axis counters are not known")
-    req = {}          # step -> [i_ref axis 0, axis 1], mode
-    steps = _unwrap([s for _, s, a, _, _ in runner.requests if a == 0])
-    r0 = [r for r in runner.requests if r[2] == 0]
-    for (k, s, a, m, i), n in zip(r0, steps):
-        req[n] = [i, None, m]
-    # axis 1's request of a step follows axis 0's
-    it = iter(steps)
-    for k, s, a, m, i in runner.requests:
-        if a == 0:
-            cur = next(it)
-        else:
-            req[cur][1] = i
+    req = {}          # step -> [i_ref wheel 0, wheel 1, mode]: one request per step, to both axes
+    steps = _unwrap([seq for _, seq, _, _ in runner.requests])
+    for (k, seq, m, i), n in zip(runner.requests, steps):
+        req[n] = [i[0], i[1], m]
     rep = {}
     rsteps = _unwrap([s for _, _, s, a, _ in runner.replies if a == 0])
     it = iter(rsteps)
@@ -130,6 +122,28 @@ def replay(lib: Path, runner, i_frac: int) -> dict:
             "replies_inferred_lost": lost,
             "image_axis_timeouts": [st["axis_timeouts_r"], st["axis_timeouts_l"]],
             "image_axis_rx_bad": st["axis_rx_bad"]}
+
+
+# The host build's step released in period k (its 10th tick interrupt is the tick k div +
+# div - 1 of the loop: fw_host_api.c's isr counts from the first tick) reaches its axes in
+# the request of the next release; on the image the same step is released at the first tick
+# of period k + 1 (its timer's 10th interrupt: t0 + (k + 1) P) and its i_ref leaves in the
+# request of period k + 2 (a request carries the last step's i_ref). Periods compared: the
+# host's k against the image's k + STEP_LAG.
+STEP_LAG = 2
+
+
+def compare_i_ref(host_q16, pil, i_frac: int, lag: int = STEP_LAG) -> dict:
+    """The host build's i_ref per period (Q16, closed_loop) against the image's (the link's
+    format, Q i_frac), the image's `lag` periods later: periods equal, largest difference."""
+    host = np.asarray(host_q16, np.int64) >> (16 - i_frac)
+    pil = np.asarray(pil, np.int64)
+    n = min(len(host), len(pil) - lag)
+    d = np.abs(host[:n] - pil[lag:lag + n])
+    same = (d == 0).all(axis=1)
+    return {"periods": int(n), "equal": int(same.sum()), "lag": lag,
+            "max_abs_diff_a": round(float(d.max()) / (1 << i_frac), 4),
+            "first_different": None if same.all() else int(np.argmin(same))}
 
 
 def closed_loop(lib: Path, twins: Twins, board, runner, n: int, cycles_per_tick: int, baud: int) -> dict:

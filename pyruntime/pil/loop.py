@@ -9,13 +9,19 @@ ADC counts), then their background on the axis-link bytes that arrived in the ti
 one plant step of 1/current_hz with duty x V_bus held. Reply bytes an axis writes in its
 tick interrupt go onto the image's axis-link UART at that tick's start.
 
-gpsim is stopped (one break and resume each) only where the two sides must meet, so each
-span between two stops holds whole host ticks: the bytes the image sent within a span are
-handed to the axes in the span's last tick, exact when a frame's last byte came in that
-tick; so a stop follows each tick in which a request is expected (learned from the last
-period: the first request's completing tick, checked one tick early) and lies at each tick
-an axis sends its reply, and at every motion period's end (the PC side's commands and the
-log). The axes' reply slots (fw_axis.c) are kept: each reply enters the UART at its tick.
+gpsim is stopped (one break and resume each) only where the two sides must meet. The
+bytes the image sent within a span between two stops are handed to the axes in the span's
+last tick, which is exact when a request cannot have been complete before that tick. The
+image sends one request per motion step (to both axes, 11 bytes at 160 cycles a byte: more
+than a tick), at the step's start, whenever the step runs. So (exact, the default) every
+span while no request is on the wire also stops at the image's first write of the axis
+link's transmit register (gpsim's ``break w TXREG2``); from that write the next stop is the
+end of the first tick in which the request can be complete (10 byte times later), then
+every tick until it is in. Stops also lie at each tick an axis sends its reply (the axes'
+slots of fw_axis.c: each reply enters the UART at its tick's start) and at every motion
+period's end (the PC side's commands and the log). ``every_tick`` stops at every tick
+(the reference the exact mode is checked against); ``exact=False`` does without the
+TXREG2 stop (requests handed over at the span's end: counted in ``inexact``).
 """
 
 from __future__ import annotations
@@ -192,7 +198,7 @@ class Loop:
     the request the image sent in it, measured-current range, AX bytes)."""
 
     def __init__(self, twins: Twins, board, image: Path, axes_so: Path, xp0, timeout: float = 30.0,
-                 axis_cut: tuple = (), exact: bool = True):
+                 axis_cut: tuple = (), exact: bool = True, every_tick: bool = False):
         check_toolchain()
         self.cfg = cfg = fw_config(image)
         self.div = cfg["FW_MOTION_DIV"]
@@ -221,14 +227,25 @@ class Loop:
         except gs.SessionError as e:
             self.close()
             raise PilRunError(str(e)) from None
-        self.exact = exact           # stop at every tick until both requests are in
+        self.exact = exact           # stop at the image's first write of each request (TXREG2)
+        self.every_tick = every_tick  # stop at every tick (the reference)
+        self.request_ticks = []      # the tick in which each request of self.requests came in
         self.j = 0                   # host ticks done (boundary j reached by gpsim too)
         self.k = 0                   # motion periods done
-        self.r = 1                   # learned: in-period tick in which the first request completes
         self.al_buf = b""
-        self.requests = []           # (period, seq, axis, mode, i_ref) of every request seen
-        self.i_ref = [0] * self.ni   # the latest requests' i_ref (format's integers)
-        self.inexact = 0             # requests seen at the end of a span longer than a tick
+        self.requests = []           # (period, seq, mode, (i_ref right, left)) of every request seen
+        self.i_ref = [0] * self.ni   # the latest request's i_ref (format's integers)
+        self.inexact = 0             # requests whose completing tick the stops did not pin down
+        # a request on the wire: the cycle of its first byte's write of TXREG2 (else None),
+        # and its bytes seen since; one AX byte takes 10 bit times (8N1)
+        self.tx_first, self.tx_bytes = None, 0
+        self.tx_writes = 0           # requests' first writes stopped at
+        self.tx_unframed = 0         # first writes after which no valid request came
+        self.req_len = len(wmr_fw.al_request(0, 0, (0, 0)))
+        self.byte_cycles = 10 * (cfg["FW_FOSC_HZ"] // 4) // cfg["FW_AL_BAUD"]
+        if (self.req_len - 1) * self.byte_cycles < self.Pc:
+            raise PilInputError(f"{image}: a request ({self.req_len} bytes at {cfg['FW_AL_BAUD']} baud) is "
+                                "shorter than a current tick: its completing tick cannot be pinned")
         self.ax_replies = 0
         self.replies = []            # (period, tick, seq, axis, enc) of every reply put on the link
         self.ax_bytes_out = b""
@@ -268,11 +285,13 @@ class Loop:
         self.j += 1
 
     def _decode_al(self, data: bytes) -> list:
+        """The complete requests in the axis-link bytes so far (wmr_fw's al_* codec): (TA,
+        SEQ, fields) each; the bytes after the last one are kept for the next call."""
         self.al_buf += data
         fr = wmr_fw.al_decode_stream(self.al_buf)
         if fr:
             ta, seq, f = fr[-1]
-            last = (wmr_fw.al_request(ta & 1, seq, f["mode"], f["i_ref"]) if not ta & wmr_fw.AL_REP else b"")
+            last = (wmr_fw.al_request(seq, f["mode"], f["i_ref"]) if not ta & wmr_fw.AL_REP else b"")
             i = self.al_buf.rfind(last) if last else -1
             self.al_buf = self.al_buf[i + len(last):] if i >= 0 else self.al_buf[-32:]
         elif len(self.al_buf) > 64:
@@ -282,57 +301,87 @@ class Loop:
     def period(self, pc_out: bytes = b"") -> dict:
         """One motion period (ticks div k .. div (k + 1)); see the class docstring."""
         t = time.perf_counter()
-        s, div = self.session, self.div
-        base, end = self.k * div, (self.k + 1) * div
+        s, div, Pc = self.session, self.div, self.Pc
+        end = (self.k + 1) * div
         self._adc = []
-        got = 0                       # requests of this period complete so far
-        first_req_tick = None
+        got = 0                       # requests completed in this period
         send = {"PC": pc_out} if pc_out else {}
+        at_start = True               # gpsim is at tick self.j's start (else inside it, its
+        duty = None                   # interrupt done: stopped at a write of TXREG2)
+        rx_tick = b""                 # axis-link bytes of tick self.j so far
         try:
             while self.j < end:
-                duty, reply = self._isr()            # the tick interrupt of the span's first tick
-                if reply:
-                    send["AX"] = send.get("AX", b"") + reply
-                    for ta, seq, f in wmr_fw.al_decode_stream(reply):
-                        self.replies.append((self.k, self.j, seq, ta & 1, f["enc"]))
-                    self.ax_replies += 1
-                # the next stop: the tick a reply is due, the tick after the one in which a
-                # request is expected (and the one before it, as a check), the period's end
-                stop = end
+                if at_start:
+                    duty, reply = self._isr()        # the tick interrupt of the span's first tick
+                    if reply:
+                        send["AX"] = send.get("AX", b"") + reply
+                        for ta, seq, f in wmr_fw.al_decode_stream(reply):
+                            self.replies.append((self.k, self.j, seq, ta & 1, f["enc"]))
+                        self.ax_replies += 1
+                # the next stop: the tick a reply is due, the period's end; while a request
+                # is going out, the end of the first tick in which it can be complete and
+                # then every tick; else (exact) also the image's next write of TXREG2
+                stop = self.j + 1 if self.every_tick else end
                 w = self.axes.tx_wait()
                 if w:
                     stop = min(stop, self.j + w)
-                if got < 2:
-                    stop = min(stop, self.j + 1 if self.exact or self.j >= base + self.r else base + self.r)
-                span0 = self.j
-                rx = s.run_to(self.t0 + stop * self.Pc, send)
+                if self.tx_first is not None:
+                    e_tick = self._earliest_tick()
+                    stop = min(stop, max(e_tick, self.j) + 1)
+                else:
+                    e_tick = None
+                arm = self.exact and self.tx_first is None and not self.every_tick
+                c0 = s.cycle
+                rx = s.run_to(self.t0 + stop * Pc, send, break_tx=arm)
                 send = {}
-                while self.j < stop - 1:             # the span's ticks before its last: no bytes
-                    self._tick_rest(duty, b"")
+                last = (s.cycle - self.t0) // Pc if s.hit else stop - 1   # the tick gpsim stopped in
+                while self.j < last:                 # the span's ticks before its last
+                    self._tick_rest(duty, rx_tick)
+                    rx_tick = b""
                     duty, reply = self._isr()
                     if reply:                        # cannot happen: a stop is at every due reply
                         raise PilRunError("internal: an axis reply fell inside a span")
-                reqs = self._decode_al(rx) if rx else []
-                for ta, seq, f in reqs:
-                    self.requests.append((self.k, seq, ta & 1, f["mode"], f["i_ref"]))
-                    self.i_ref[ta & 1] = f["i_ref"]
+                rx_tick += rx
+                if rx and self.tx_first is not None:
+                    self.tx_bytes += len(rx)
+                for ta, seq, f in (self._decode_al(rx) if rx else []):
+                    self.requests.append((self.k, seq, f["mode"], tuple(f["i_ref"])))
+                    self.request_ticks.append(last)
+                    self.i_ref = list(f["i_ref"])
                     got += 1
-                    if first_req_tick is None:
-                        first_req_tick = self.j - base
-                    if stop - span0 > 1:             # its last byte came somewhere in the span
+                    # exact when it cannot have been complete before the span's last tick:
+                    # the span began in that tick, or its first write is known and its
+                    # earliest completion lies there (with the TXREG2 break armed, a request
+                    # cannot complete in a span: its first write stops the span)
+                    if not (c0 >= self.t0 + last * Pc or (e_tick is not None and e_tick >= last)):
                         self.inexact += 1
-                self._tick_rest(duty, rx)
+                    self.tx_first, self.tx_bytes = None, 0
+                if self.tx_first is not None and self.tx_bytes >= self.req_len:
+                    self.tx_first, self.tx_bytes = None, 0   # no request came of it
+                    self.tx_unframed += 1
+                if s.hit:
+                    self.tx_first, self.tx_bytes = s.cycle, 0
+                    self.tx_writes += 1
+                    at_start = False
+                    continue
+                self._tick_rest(duty, rx_tick)
+                rx_tick = b""
+                at_start = True
         except gs.SessionError as e:
             self.close()
             raise PilRunError(str(e)) from None
-        if first_req_tick is not None:
-            self.r = first_req_tick
         self.k += 1
         self.wall += time.perf_counter() - t
         a = np.array(self._adc, float)
         i_meas = (a - self.adc_zero) / self.adc_k
         return {"xp": self.xp.copy(), "i_ref": [v / (1 << self.i_frac) for v in self.i_ref],
                 "i_meas_min": i_meas.min(axis=0), "i_meas_max": i_meas.max(axis=0), "requests": got}
+
+    def _earliest_tick(self) -> int:
+        """The first tick in which the request whose first byte the image wrote at cycle
+        self.tx_first can be complete: its req_len bytes take req_len byte times on the
+        wire from that write, so not before req_len - 1 of them (a byte's margin)."""
+        return (self.tx_first + (self.req_len - 1) * self.byte_cycles - self.t0) // self.Pc
 
     def step_cycles(self) -> list[int]:
         """Instruction cycles of each motion step logged so far, from its write of ms_rel to

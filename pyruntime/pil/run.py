@@ -158,7 +158,7 @@ class PilRunner(MotionRunner):
         ctl, L, LOG, lay = self.ctl, self.L, self.LOG, self.ctl.twins.layouts
         xp0 = L.get(S0, "xp")
         pc = PcSide(ctl.twins, sp, xp0[0:lay.n_q], n, ctl.outage)
-        loop = Loop(ctl.twins, ctl.board, ctl.image, ctl.axes_so, xp0, timeout=ctl.timeout)
+        loop = Loop(ctl.twins, ctl.board, ctl.image, ctl.axes_so, xp0, timeout=ctl.timeout, **ctl.loop_kw)
         read_div = 5                # periods between the PC's reads of its UART
         log = np.zeros((LOG.size, n // self.log_every))
         xhat = np.array(xp0[0:lay.n_x], float)
@@ -208,9 +208,9 @@ class PilRunner(MotionRunner):
                                         "link_timeouts": None if st is None else st["link_timeouts"]}
                 k0 = pc.outage[0] * pc.hz
                 last = max((k for k, _ in pc.sent if k < k0), default=None)
-                off = next((k for k, _, a, m, _ in loop.requests if a == 0 and k >= k0 and m == 0), None)
-                on = None if off is None else next((k for k, _, a, m, _ in loop.requests
-                                                    if a == 0 and k > off and m == 1), None)
+                off = next((k for k, _, m, _ in loop.requests if k >= k0 and m == 0), None)
+                on = None if off is None else next((k for k, _, m, _ in loop.requests
+                                                    if k > off and m == 1), None)
                 stats["link_outage"].update(
                     last_command_before_s=None if last is None else round(last / pc.hz, 3),
                     bridges_off_s=None if off is None else round(off / pc.hz, 3),
@@ -218,6 +218,8 @@ class PilRunner(MotionRunner):
             self.stats.append(stats)
             self.i_refs = i_refs
             self.requests = loop.requests
+            self.request_ticks = loop.request_ticks
+            self.xp_end = xp
             self.replies = loop.replies
             self.frames = pc.sent
             self.frames_on_line = [(k, b) for k, b in pc.sent if not pc.cut(k)]
@@ -242,6 +244,7 @@ class PilController(FloatController):
         self.axes_so = build_axes(twins, Path(board.path))
         self.outage = outage
         self.timeout = timeout
+        self.loop_kw = {}          # Loop's stepping options (exact, every_tick), for the tests
         self.runners = []
 
     def motion_runner(self, plant, feedback: str, board=None, world=None, batch: int = 1,

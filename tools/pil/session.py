@@ -4,6 +4,7 @@
     s.boot()                        # run to the tick timer's start (cycle t0)
     s.send("AX", reply_bytes)       # bytes onto a UART towards the PIC (usart module's tx)
     ax = s.run_to(t0 + 1600)        # run; the bytes the PIC sent on the axis link meanwhile
+    ax = s.run_to(c, break_tx=True) # ... or up to the PIC's next write of TXREG2 (s.hit, s.cycle)
     pc = s.pc_bytes()               # the bytes the PIC wrote to its PC UART since the last call
     s.close()
 
@@ -11,7 +12,9 @@ Mechanism (gpsim 0.31, ``gpsim -i -S disable`` reading its command line from a p
   - each call writes its commands and ``echo <tag>``, then reads stdout up to the tag
     (a watchdog on the pipe: no tag within ``timeout`` s -> SessionError, gpsim killed);
   - ``break c N`` + ``run`` stops at cycle N (the breakpoint is used once; gpsim deletes
-    nothing, so each one is cleared after its stop: the list stays short);
+    nothing, so each one is cleared after its stop: the list stays short); with
+    ``break w TXREG2`` as well it stops at the PIC's first write of the axis link's
+    transmit register if that comes first (the first byte of a request going out);
   - the commands of one stop go in a command file that gpsim ``load``s (it reads a file's
     lines ~10x faster than its stdin's);
   - bytes to the PIC: ``MOD.tx = b`` queues b in the usart module's transmit FIFO, which
@@ -46,7 +49,7 @@ import image_run  # noqa: E402  (tools/pil: its gpsim log parser)
 
 PART = "p18f26k22"
 FOSC = 64_000_000
-T2CON, TXREG1 = 0xFBA, 0xFAD
+T2CON, TXREG1, TXREG2 = 0xFBA, 0xFAD, 0xF73
 PINS = {"PC": ("portc7", "portc6"), "AX": ("portb7", "portb6")}   # (PIC rx, PIC tx)
 _BYTE = re.compile(rb"<([0-9A-F]{2})>")
 _CYC = re.compile(r"(\d+) = 0x[0-9a-fA-F]+\s*$", re.M)
@@ -106,6 +109,7 @@ class Session:
         self.breaks = 0          # run_to calls (one break and resume each)
         self.wall_run = 0.0      # wall time inside run_to
         self.cycle = 0
+        self.hit = False         # the last run_to stopped at a write of TXREG2 (at self.cycle)
         self.last_output = ""
         self.last_lines = []
         self.proc = subprocess.Popen([exe, "-i", "-S", "disable"], stdin=subprocess.PIPE,
@@ -129,7 +133,7 @@ class Session:
             # gpsim gives a new breakpoint the lowest free number: the log registrations hold
             # theirs for good, so every break of this session takes (and gives back) this one
             used = {int(m) for m in re.findall(r"^(\d+):", self.cmd(["break"]), re.M)}
-            self._bp = min(set(range(len(used) + 1)) - used)
+            self._bp, self._bp2 = sorted(set(range(len(used) + 2)) - used)[:2]
         except BaseException:
             self.close()
             raise
@@ -214,14 +218,22 @@ class Session:
             f.write_text("".join(f"{mod}.tx = {b}\n" for b in data))
             self.cmd([f"load {f}"])
 
-    def run_to(self, cycle: int, send: dict | None = None) -> bytes:
-        """Queue `send` ({module: bytes}), run to `cycle`; the axis-link bytes the PIC sent."""
+    def run_to(self, cycle: int, send: dict | None = None, break_tx: bool = False) -> bytes:
+        """Queue `send` ({module: bytes}), run to `cycle`; the axis-link bytes the PIC sent.
+        With break_tx, stop instead at the PIC's first write of TXREG2 if it comes before
+        `cycle`: then self.hit is True and self.cycle is that write's instruction cycle."""
         if cycle <= self.cycle:
             raise SessionError(f"internal: run_to({cycle}) at cycle {self.cycle}")
         lines = []
         for mod, data in (send or {}).items():
             lines += [f"{mod}.tx = {b}" for b in data]
-        lines += [f"break c {cycle}", "run", f"clear {self._bp}"]
+        lines += [f"break c {cycle}"]
+        if break_tx:
+            # the second free number; `cycles` afterwards says where it stopped (the cycle
+            # after the stopping instruction's, for either break)
+            lines += [f"break w 0x{TXREG2:x}", "run", "cycles", f"clear {self._bp}", f"clear {self._bp2}"]
+        else:
+            lines += ["run", f"clear {self._bp}"]
         t = time.perf_counter()
         # one command file per stop: gpsim reads a loaded file's lines ~10x faster than
         # lines on its stdin (0.03 ms against 0.3 ms a line, measured)
@@ -231,7 +243,17 @@ class Session:
         out = self.cmd([f"load {f}"])
         self.wall_run += time.perf_counter() - t
         self.breaks += 1
-        if f"= {cycle}" not in out:
+        self.hit = False
+        if break_tx:
+            m = _CYC.findall(out)
+            at = int(m[-1]) - 1 if m else -1
+            if at < cycle and at > self.cycle and "_TXREG2" in out:
+                self.hit = True
+                cycle = at
+            elif at != cycle:
+                raise SessionError(f"gpsim did not stop at cycle {cycle} or a write of TXREG2: "
+                                   f"{(out.strip().splitlines() or ['no output'])[-1][:120]}")
+        elif f"= {cycle}" not in out:
             raise SessionError(f"gpsim did not stop at cycle {cycle}: "
                                f"{(out.strip().splitlines() or ['no output'])[-1][:120]}")
         self.cycle = cycle
