@@ -222,7 +222,8 @@ class Loop:
             syms = gs.image_run.gpsim_run.parse_map(str(image / "wmr_fw.map"))
             self.ms_rel = syms["_ms_rel"][0] if "_ms_rel" in syms else None
             self.session = gs.Session(image, {"PC": cfg["FW_UART_BAUD"], "AX": cfg["FW_AL_BAUD"]}, timeout,
-                                      watch=() if self.ms_rel is None else (self.ms_rel,))
+                                      watch=() if self.ms_rel is None else (self.ms_rel,),
+                                      break_tx=exact and not every_tick)
             self.t0 = self.session.boot()
         except gs.SessionError as e:
             self.close()
@@ -330,9 +331,8 @@ class Loop:
                     stop = min(stop, max(e_tick, self.j) + 1)
                 else:
                     e_tick = None
-                arm = self.exact and self.tx_first is None and not self.every_tick
                 c0 = s.cycle
-                rx = s.run_to(self.t0 + stop * Pc, send, break_tx=arm)
+                rx = s.run_to(self.t0 + stop * Pc, send)
                 send = {}
                 last = (s.cycle - self.t0) // Pc if s.hit else stop - 1   # the tick gpsim stopped in
                 while self.j < last:                 # the span's ticks before its last
@@ -359,9 +359,10 @@ class Loop:
                 if self.tx_first is not None and self.tx_bytes >= self.req_len:
                     self.tx_first, self.tx_bytes = None, 0   # no request came of it
                     self.tx_unframed += 1
-                if s.hit:
-                    self.tx_first, self.tx_bytes = s.cycle, 0
-                    self.tx_writes += 1
+                if s.hit:                            # a write of SYNC to TXREG2
+                    if self.tx_first is None:        # (else a byte 0x5A of the request)
+                        self.tx_first, self.tx_bytes = s.cycle, 0
+                        self.tx_writes += 1
                     at_start = False
                     continue
                 self._tick_rest(duty, rx_tick)

@@ -4,7 +4,8 @@
     s.boot()                        # run to the tick timer's start (cycle t0)
     s.send("AX", reply_bytes)       # bytes onto a UART towards the PIC (usart module's tx)
     ax = s.run_to(t0 + 1600)        # run; the bytes the PIC sent on the axis link meanwhile
-    ax = s.run_to(c, break_tx=True) # ... or up to the PIC's next write of TXREG2 (s.hit, s.cycle)
+    # Session(..., break_tx=True): run_to also stops at the PIC's writes of 0x5A (a frame's
+    # SYNC) to TXREG2, the axis link's transmit register: s.hit, at cycle s.cycle
     pc = s.pc_bytes()               # the bytes the PIC wrote to its PC UART since the last call
     s.close()
 
@@ -13,8 +14,10 @@ Mechanism (gpsim 0.31, ``gpsim -i -S disable`` reading its command line from a p
     (a watchdog on the pipe: no tag within ``timeout`` s -> SessionError, gpsim killed);
   - ``break c N`` + ``run`` stops at cycle N (the breakpoint is used once; gpsim deletes
     nothing, so each one is cleared after its stop: the list stays short); with
-    ``break w TXREG2`` as well it stops at the PIC's first write of the axis link's
-    transmit register if that comes first (the first byte of a request going out);
+    ``break_tx`` a lasting ``break w _TXREG2 == 0x5a`` also stops the run at every write
+    of the SYNC byte to the axis link's transmit register (a request's first byte going
+    out; now and then a payload or CRC byte equal to it). Setting and clearing a register
+    break at each stop would cost ~1 ms a stop (measured), a lasting one nothing;
   - the commands of one stop go in a command file that gpsim ``load``s (it reads a file's
     lines ~10x faster than its stdin's);
   - bytes to the PIC: ``MOD.tx = b`` queues b in the usart module's transmit FIFO, which
@@ -50,6 +53,7 @@ import image_run  # noqa: E402  (tools/pil: its gpsim log parser)
 PART = "p18f26k22"
 FOSC = 64_000_000
 T2CON, TXREG1, TXREG2 = 0xFBA, 0xFAD, 0xF73
+SYNC = 0x5A      # an axis-link frame's first byte (fw_alink.h)
 PINS = {"PC": ("portc7", "portc6"), "AX": ("portb7", "portb6")}   # (PIC rx, PIC tx)
 _BYTE = re.compile(rb"<([0-9A-F]{2})>")
 _CYC = re.compile(r"(\d+) = 0x[0-9a-fA-F]+\s*$", re.M)
@@ -92,7 +96,7 @@ class Session:
     """One gpsim process running the motion image (see the module's docstring)."""
 
     def __init__(self, image: Path, bauds: dict, timeout: float = 30.0, gpsim: str | None = None,
-                 watch: tuple = ()):
+                 watch: tuple = (), break_tx: bool = False):
         self.image = Path(image).resolve()
         self.cod = self.image / "wmr_fw.cod"
         if not self.cod.is_file():
@@ -102,6 +106,7 @@ class Session:
             raise SessionError("gpsim not installed")
         self.timeout = timeout
         self.watch = tuple(watch)   # RAM addresses whose reads and writes are logged too
+        self.break_tx = break_tx    # stop at the PIC's writes of 0x5A to TXREG2 too
         self.accesses = []          # (cycle, pc, 'Read'|'Wrote', address, value) of those
         self.tmp = Path(tempfile.mkdtemp(prefix="pil_session_"))
         self._n = 0
@@ -130,10 +135,14 @@ class Session:
             if bad:
                 raise SessionError(f"gpsim: {bad[0].strip()}")
             self._log_on()
+            if break_tx:
+                out = self.cmd([f"break w _TXREG2 == 0x{SYNC:x}", "break"])
+                if not re.search(r"register write: reg\(0x%x\)\s*\n\s*Expr:" % TXREG2, out):
+                    raise SessionError("gpsim: could not set the write break on TXREG2")
             # gpsim gives a new breakpoint the lowest free number: the log registrations hold
             # theirs for good, so every break of this session takes (and gives back) this one
             used = {int(m) for m in re.findall(r"^(\d+):", self.cmd(["break"]), re.M)}
-            self._bp, self._bp2 = sorted(set(range(len(used) + 2)) - used)[:2]
+            self._bp = min(set(range(len(used) + 1)) - used)
         except BaseException:
             self.close()
             raise
@@ -218,22 +227,17 @@ class Session:
             f.write_text("".join(f"{mod}.tx = {b}\n" for b in data))
             self.cmd([f"load {f}"])
 
-    def run_to(self, cycle: int, send: dict | None = None, break_tx: bool = False) -> bytes:
+    def run_to(self, cycle: int, send: dict | None = None) -> bytes:
         """Queue `send` ({module: bytes}), run to `cycle`; the axis-link bytes the PIC sent.
-        With break_tx, stop instead at the PIC's first write of TXREG2 if it comes before
-        `cycle`: then self.hit is True and self.cycle is that write's instruction cycle."""
+        With break_tx, a write of 0x5A to TXREG2 before `cycle` stops the run there instead:
+        then self.hit is True and self.cycle is that write's instruction cycle."""
         if cycle <= self.cycle:
             raise SessionError(f"internal: run_to({cycle}) at cycle {self.cycle}")
         lines = []
         for mod, data in (send or {}).items():
             lines += [f"{mod}.tx = {b}" for b in data]
-        lines += [f"break c {cycle}"]
-        if break_tx:
-            # the second free number; `cycles` afterwards says where it stopped (the cycle
-            # after the stopping instruction's, for either break)
-            lines += [f"break w 0x{TXREG2:x}", "run", "cycles", f"clear {self._bp}", f"clear {self._bp2}"]
-        else:
-            lines += ["run", f"clear {self._bp}"]
+        # `cycles` says where it stopped (the cycle after the stopping instruction's)
+        lines += [f"break c {cycle}", "run"] + (["cycles"] if self.break_tx else []) + [f"clear {self._bp}"]
         t = time.perf_counter()
         # one command file per stop: gpsim reads a loaded file's lines ~10x faster than
         # lines on its stdin (0.03 ms against 0.3 ms a line, measured)
@@ -244,7 +248,7 @@ class Session:
         self.wall_run += time.perf_counter() - t
         self.breaks += 1
         self.hit = False
-        if break_tx:
+        if self.break_tx:
             m = _CYC.findall(out)
             at = int(m[-1]) - 1 if m else -1
             if at < cycle and at > self.cycle and "_TXREG2" in out:
