@@ -91,6 +91,9 @@ def _parser() -> argparse.ArgumentParser:
                         "motor plant and encoders (docs/pil-loop.md), also run with float")
     s.add_argument("--link-outage", metavar="T0:T1",
                    help="pil: the PC link is cut both ways from T0 to T1 s of simulated time")
+    s.add_argument("--link-byte-errors", metavar="RATE",
+                   help="pil: each byte the PC sends is corrupted with probability RATE (seeded); "
+                        "the JSON's link_byte_errors: what was hit against the image's STATUS counts")
     s.add_argument("--force", action="store_true",
                    help="run even when the scenario is over the work limit")
     s.add_argument("--no-progress", action="store_true", help="hide progress bars")
@@ -190,12 +193,15 @@ def _sim(args) -> tuple:
         # the image needs the motor plant and encoders: the default under pil
         sc = replace(sc, plant=args.plant or "motor", feedback=args.feedback or "encoders")
         outage = P.parse_outage(args.link_outage) if args.link_outage else None
+        errs = P.parse_byte_errors(args.link_byte_errors) if args.link_byte_errors else None
         twins = load_twins(robot, args.generated)
-        res = P.run(sc, twins, board, progress=not args.no_progress, outage=outage)
+        res = P.run(sc, twins, board, progress=not args.no_progress, outage=outage, byte_errors=errs)
         _write(args, res)
         return sc, res
     if args.link_outage:
         raise CliError("--link-outage needs --controller pil")
+    if args.link_byte_errors:
+        raise CliError("--link-byte-errors needs --controller pil")
     twins = load_twins(robot, args.generated)
     res = S.run(sc, twins, args.controller, progress=not args.no_progress, board=board)
     _write(args, res)

@@ -165,20 +165,38 @@ def test_link_outage_stops_the_motors_and_the_pc_restarts_them(env, tmp_path):
     assert run["uart_frames"]["bad"] == 0 and lo["frames_lost"] > 0
 
 
+def test_byte_errors_on_the_pc_link_are_dropped_and_counted_by_the_image(env, tmp_path):
+    """Corrupted bytes on the PC link: no frame that was hit is taken, every clean one is
+    (rx_frames against the frames sent up to the GET_STATUS answered), the hit ones are
+    counted as rejected or skipped as noise, and the run goes on."""
+    r, out = _sim(["--link-byte-errors", "0.02"], env, tmp_path, 0.3)
+    assert r.returncode == 0, r.stderr
+    run = out["runs"][0]
+    be = run["link_byte_errors"]
+    fw, upto = be["firmware"], be["until_status"]
+    assert be["frames_corrupted"] >= 2 and upto["frames_corrupted"] >= 2, be
+    assert fw["rx_frames"] == upto["frames_clean"], be
+    rejected = fw["rx_bad_header"] + fw["rx_bad_crc"] + fw["rx_truncated"] + fw["rx_bad_msg"]
+    assert rejected >= 1 and rejected + fw["rx_noise"] >= upto["frames_corrupted"], be
+    assert run["uart_frames"]["bad"] == rejected
+
+
 @pytest.mark.parametrize("args, want", [
     (["--plant", "ideal"], "motor plant"), (["--feedback", "state"], "motor plant"),
-    (["--link-outage", "0.3"], "T0:T1"), (["--link-outage", "0.4:0.2"], "T0 < T1")])
+    (["--link-outage", "0.3"], "T0:T1"), (["--link-outage", "0.4:0.2"], "T0 < T1"),
+    (["--link-byte-errors", "1.5"], "0 < RATE < 1"), (["--link-byte-errors", "x"], "0 < RATE < 1")])
 def test_bad_options_one_line_exit_2(args, want, tmp_path):
     r, _ = _sim(args, os.environ.copy(), tmp_path, 0.5)
     assert r.returncode == 2 and want in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
 
 
-def test_outage_needs_pil(tmp_path):
+@pytest.mark.parametrize("flag, value", [("--link-outage", "0.1:0.2"), ("--link-byte-errors", "0.01")])
+def test_link_faults_need_pil(flag, value, tmp_path):
     sc = tmp_path / "s.toml"
     sc.write_text(STEP.format(d=0.5))
-    r = subprocess.run([PY, "-m", "pyruntime", "sim", "--scenario-file", str(sc), "--link-outage", "0.1:0.2",
+    r = subprocess.run([PY, "-m", "pyruntime", "sim", "--scenario-file", str(sc), flag, value,
                         "--no-progress"], capture_output=True, text=True, cwd=ROOT)
-    assert r.returncode == 2 and "needs --controller pil" in r.stderr
+    assert r.returncode == 2 and f"{flag} needs --controller pil" in r.stderr
 
 
 def test_no_gpsim_says_make_pil_toolchain(tmp_path):

@@ -8,7 +8,10 @@ again (the image switched its motors off). Near the end of a run GET_STATUS, who
 reply gives the firmware's counters (deadline misses, frames received and bad).
 
 Faults: ``outage=(T0, T1)`` cuts the PC link both ways over [T0, T1) s: the PC's frames
-are lost, and so is what the image sends.
+are lost, and so is what the image sends. ``byte_errors=RATE`` corrupts each byte the PC
+sends with probability RATE (XOR with a random non-zero byte; numpy's generator seeded
+with BYTE_ERROR_SEED, so a run is reproducible): the image must drop every frame hit and
+count it in its STATUS.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ from pyruntime.twins import Twins
 FW_MODES = {LYAPUNOV: wmr_fw.MODE_LYAPUNOV, CT_CASTER: wmr_fw.MODE_COMPUTED_TORQUE,
             CT_FRONT: wmr_fw.MODE_FRONT, IDLE: wmr_fw.MODE_IDLE}
 TELEMETRY, STATUS = 0x81, 0x82
+BYTE_ERROR_SEED = 1
 
 
 def q16(v: float) -> int:
@@ -44,7 +48,7 @@ def q16(v: float) -> int:
 class PcSide:
     """The PC's frames of one run and what it read back."""
 
-    def __init__(self, twins: Twins, sp, q0, n: int, outage=None):
+    def __init__(self, twins: Twins, sp, q0, n: int, outage=None, byte_errors: float | None = None):
         rb = twins.robot
         self.hz = rb.rates["motion_hz"]
         self.cam = max(1, round(self.hz / rb.rates["camera_hz"]))
@@ -64,6 +68,10 @@ class PcSide:
         self.timeout_seen = []    # periods at which a TELEMETRY with the link-timeout flag was read
         self.phi = self.q0[2]
         self.pending_mode = False
+        self.byte_errors = byte_errors
+        self.rng = np.random.default_rng(BYTE_ERROR_SEED)
+        self.on_line = []         # (period, message id, length, bytes corrupted) of every frame on the line
+        self.status_k = None      # the period at whose end the STATUS was read
 
     def cut(self, k: int) -> bool:
         return self.outage is not None and self.outage[0] <= k / self.hz < self.outage[1]
@@ -86,7 +94,34 @@ class PcSide:
         return self._frame(wmr_fw.ID["HEARTBEAT"])
 
     def out(self, k: int) -> bytes:
-        """The bytes the PC puts on the line at the start of period k."""
+        """The bytes the PC puts on the line at the start of period k (with byte errors, as
+        corrupted)."""
+        b = self._out(k)
+        if not b or not self.byte_errors:
+            for mid, _, _ in wmr_fw.decode_stream(b):
+                self.on_line.append((k, mid, 0, 0))
+            return b
+        out = bytearray()
+        for mid, fr in self._split(b):
+            hit = self.rng.random(len(fr)) < self.byte_errors
+            x = np.frombuffer(fr, np.uint8) ^ np.where(hit, self.rng.integers(1, 256, len(fr)), 0).astype(np.uint8)
+            self.on_line.append((k, mid, len(fr), int(hit.sum())))
+            out += x.tobytes()
+        return bytes(out)
+
+    @staticmethod
+    def _split(b: bytes) -> list[tuple[int, bytes]]:
+        """(message id, frame bytes) of the PC's own (valid) bytes, each whole."""
+        out, i = [], 0
+        for mid, seq, f in wmr_fw.decode_stream(b):
+            fr = wmr_fw.encode(mid, seq, **f)
+            out.append((mid, fr))
+            i += len(fr)
+        if i != len(b):
+            raise AssertionError("internal: the PC's bytes are not whole frames")
+        return out
+
+    def _out(self, k: int) -> bytes:
         b = b""
         if k == 1:   # pose and set-point before the mode, so that the law starts with both
             b += self._frame(wmr_fw.ID["SET_POSE"], q=[q16(v) for v in self.q0])
@@ -122,7 +157,7 @@ class PcSide:
             self.buf = self.buf[i + len(last):] if i >= 0 else b""
         for mid, seq, f in frames:
             if mid == STATUS:
-                self.status = f
+                self.status, self.status_k = f, k
                 continue
             self.telemetry.append((k, f))
             self.phi = f["q"][2] / 65536.0
@@ -157,7 +192,7 @@ class PilRunner(MotionRunner):
     def _one(self, S0, sp, n: int):
         ctl, L, LOG, lay = self.ctl, self.L, self.LOG, self.ctl.twins.layouts
         xp0 = L.get(S0, "xp")
-        pc = PcSide(ctl.twins, sp, xp0[0:lay.n_q], n, ctl.outage)
+        pc = PcSide(ctl.twins, sp, xp0[0:lay.n_q], n, ctl.outage, ctl.byte_errors)
         loop = Loop(ctl.twins, ctl.board, ctl.image, ctl.axes_so, xp0, timeout=ctl.timeout, **ctl.loop_kw)
         read_div = 5                # periods between the PC's reads of its UART
         log = np.zeros((LOG.size, n // self.log_every))
@@ -200,6 +235,8 @@ class PilRunner(MotionRunner):
                           "wall_s": round(wall, 3), "wall_per_period_ms": round(1e3 * wall / n, 3),
                           "wall_over_simulated": round(wall / (n / pc.hz), 3)},
             }
+            if pc.byte_errors:
+                stats["link_byte_errors"] = byte_error_stats(pc, st)
             if pc.outage is not None:
                 stats["link_outage"] = {"t0_s": pc.outage[0], "t1_s": pc.outage[1], "frames_lost": pc.lost,
                                         "timeout_flag_seen_s": [round(k / pc.hz, 3) for k in pc.timeout_seen],
@@ -236,13 +273,15 @@ class PilController(FloatController):
 
     name = "pil"
 
-    def __init__(self, twins: Twins, board: Board, outage=None, timeout: float = 30.0):
+    def __init__(self, twins: Twins, board: Board, outage=None, timeout: float = 30.0,
+                 byte_errors: float | None = None):
         super().__init__(twins)
         check_toolchain()
         self.board = board
         self.image = check_image(twins, Path(board.path), image_dir(twins))
         self.axes_so = build_axes(twins, Path(board.path))
         self.outage = outage
+        self.byte_errors = byte_errors
         self.timeout = timeout
         self.loop_kw = {}          # Loop's stepping options (exact, every_tick), for the tests
         self.runners = []
@@ -261,7 +300,27 @@ class PilController(FloatController):
         return r
 
 
-def run(sc, twins: Twins, board: Board, progress: bool = True, outage=None) -> S.Result:
+def byte_error_stats(pc: PcSide, st) -> dict:
+    """What the byte errors hit (bytes, frames) against what the image counted: up to the
+    GET_STATUS that its STATUS answered (the last clean one sent before the STATUS came),
+    whose frames were all handled before it."""
+    gs = wmr_fw.ID["GET_STATUS"]
+    k_gs = None if pc.status_k is None else max(
+        (k for k, mid, _, e in pc.on_line if mid == gs and e == 0 and k <= pc.status_k), default=None)
+    upto = [f for f in pc.on_line if k_gs is not None and f[0] <= k_gs]
+    fw = None if st is None else {n: st[n] for n in ("rx_frames", "rx_bad_header", "rx_bad_crc", "rx_truncated",
+                                                    "rx_bad_msg", "rx_noise")}
+    return {"rate": pc.byte_errors, "seed": BYTE_ERROR_SEED,
+            "bytes_sent": sum(f[2] for f in pc.on_line), "bytes_corrupted": sum(f[3] for f in pc.on_line),
+            "frames_sent": len(pc.on_line), "frames_corrupted": sum(1 for f in pc.on_line if f[3]),
+            "until_status": None if k_gs is None else {
+                "period": k_gs, "frames_sent": len(upto), "frames_corrupted": sum(1 for f in upto if f[3]),
+                "frames_clean": sum(1 for f in upto if not f[3])},
+            "firmware": fw}
+
+
+def run(sc, twins: Twins, board: Board, progress: bool = True, outage=None,
+        byte_errors: float | None = None) -> S.Result:
     """The scenario under pil and under float: the JSON of c plus the PIL figures."""
     if sc.plant != "motor" or sc.feedback != "encoders":
         raise PilInputError("--controller pil runs the firmware image, which needs the motor plant and "
@@ -273,7 +332,7 @@ def run(sc, twins: Twins, board: Board, progress: bool = True, outage=None) -> S
         raise PilInputError(f"--link-outage {outage[0]:g}:{outage[1]:g}: must be 0 <= T0 < T1 <= "
                             f"the duration {sc.duration:g} s")
     S.check_state_size(sc, twins)
-    ctl = PilController(twins, board, outage)
+    ctl = PilController(twins, board, outage, byte_errors=byte_errors)
     res = S.run_one(sc, twins, ctl, progress, board)
     res_f = S.run_one(sc, twins, "float", progress, board)
     runner = ctl.runners[-1]
@@ -288,6 +347,17 @@ def run(sc, twins: Twins, board: Board, progress: bool = True, outage=None) -> S
                        "axis controllers, joined by axis-link frames on the image's UART (pyruntime/pil)",
                "image": str(ctl.image), "firmware_in_loop": True}
     return res
+
+
+def parse_byte_errors(text: str) -> float:
+    """'RATE' (probability per byte, 0 < RATE < 1) -> float; PilInputError otherwise."""
+    try:
+        r = float(text)
+    except ValueError:
+        r = math.nan
+    if not 0 < r < 1:
+        raise PilInputError(f"--link-byte-errors {text!r}: expected a probability per byte, 0 < RATE < 1")
+    return r
 
 
 def parse_outage(text: str) -> tuple[float, float]:
