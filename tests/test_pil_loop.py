@@ -131,9 +131,10 @@ def test_stops_at_the_requests_first_writes_give_the_every_tick_run(build, env):
 
 @pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured: in 0.5 s of step-ct, steps aligned "
                    "(agree.STEP_LAG), 489 of 498 periods' i_ref are identical, the largest difference 0.16 A, "
-                   "all from period 453 on; period by period without the lag 314 of 500. The host build "
-                   "runs each step in zero time at its release, the image ~7 300 cycles later, and "
-                   "its release falls one current tick after the host's; each image step alone is "
+                   "all from period 453 on (period by period without the lag: 314 of 500). The image runs "
+                   "every step on time (motion_late + motion_skipped = 0), but the host build's request "
+                   "reaches its axes in the tick of its release, the image's 1-2 ticks into the period, so "
+                   "the replies' encoder counts are sampled 2-3 ticks later; each image step alone is "
                    "bit-identical (test_replay_...)")
 def test_closed_loop_i_ref_is_bit_identical_to_c(step_ct, build):
     from pyruntime.pil import agree as A
