@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import shutil
+import subprocess
 import sys
 from pathlib import Path
 
@@ -62,6 +64,16 @@ def require_or_skip(reason: str) -> None:
         pytest.fail(f"{reason} ({REQUIRE_TOOLCHAIN} is set: a missing tool is a failure)",
                     pytrace=False)
     pytest.skip(reason)
+
+
+def pic_toolchain() -> dict:
+    """The PIC toolchain's variables (``tools/pil-env.sh``: SDCC, ...); without sdcc or gpsim
+    the calling test is skipped, or fails under WMR_REQUIRE_TOOLCHAIN=1."""
+    env = subprocess.run(["bash", str(ROOT / "tools/pil-env.sh")], capture_output=True, text=True)
+    kv = dict(ln.split("=", 1) for ln in env.stdout.splitlines() if "=" in ln)
+    if env.returncode != 0 or not kv.get("SDCC") or not shutil.which(kv.get("GPSIM", "gpsim")):
+        require_or_skip("PIC toolchain not installed: run `make pil-toolchain`")
+    return kv
 
 
 

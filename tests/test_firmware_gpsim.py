@@ -10,32 +10,23 @@ within 2 motion periods."""
 
 from __future__ import annotations
 
-import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
+from conftest import pic_toolchain
+
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tools" / "pil"))
 
 
-def _toolchain():
-    env = subprocess.run(["bash", str(ROOT / "tools/pil-env.sh")], capture_output=True, text=True)
-    kv = dict(l.split("=", 1) for l in env.stdout.splitlines() if "=" in l)
-    if env.returncode != 0 or not kv.get("SDCC") or not shutil.which("gpsim"):
-        why = "PIC toolchain not installed: run `make pil-toolchain`"
-        if os.environ.get("WMR_REQUIRE_TOOLCHAIN") == "1":
-            pytest.fail(why + " (WMR_REQUIRE_TOOLCHAIN=1)")
-        pytest.skip(why)
-    return kv
 
 
 @pytest.fixture(scope="module")
 def images(tmp_path_factory):
-    kv = _toolchain()
+    kv = pic_toolchain()
     out = tmp_path_factory.mktemp("fw_gpsim")
     r = subprocess.run(["make", "--no-print-directory", "-C", str(ROOT / "firmware"), "pic",
                         f"SDCC={kv['SDCC']}", f"O={out}", "PIC_IMAGES=motion axis axis4520"],

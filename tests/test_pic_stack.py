@@ -7,15 +7,15 @@ analysis (the analysis is an upper bound).
 """
 import importlib.util
 import json
-import os
 import re
-import shutil
 import subprocess
 import sys
 import textwrap
 from pathlib import Path
 
 import pytest
+
+from conftest import pic_toolchain
 
 ROOT = Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location("pic_stack", ROOT / "firmware/tools/pic_stack.py")
@@ -141,15 +141,6 @@ def test_indirect_call_is_refused(tmp_path):
         """)
 
 
-def _toolchain():
-    env = subprocess.run(["bash", str(ROOT / "tools/pil-env.sh")], capture_output=True, text=True)
-    kv = dict(l.split("=", 1) for l in env.stdout.splitlines() if "=" in l)
-    if env.returncode != 0 or not kv.get("SDCC") or not shutil.which(kv.get("GPSIM", "gpsim")):
-        why = "PIC toolchain not installed: run `make pil-toolchain`"
-        if os.environ.get("WMR_REQUIRE_TOOLCHAIN") == "1":
-            pytest.fail(why + " (WMR_REQUIRE_TOOLCHAIN=1)")
-        pytest.skip(why)
-    return kv
 
 
 PROG = r"""
@@ -173,7 +164,7 @@ void main(void) { sp_low = 0; sink = mid(123456, 77); done(); }
 
 
 def test_bound_holds_on_gpsim(tmp_path):
-    kv = _toolchain()
+    kv = pic_toolchain()
     sys.path.insert(0, str(ROOT))
     from tools.pil import gpsim_run
     src = tmp_path / "prog.c"
@@ -281,7 +272,7 @@ IMAGES = {"motion": ("18f26k22", 0x400, 65536, 3896, "isr2", ["_fw_tick_isr"]),
 @pytest.fixture(scope="module")
 def pic_images(tmp_path_factory):
     """make -C firmware pic: every image, with its checks (exit status 0 only if all fit)."""
-    kv = _toolchain()
+    kv = pic_toolchain()
     out = tmp_path_factory.mktemp("fw")
     r = subprocess.run(["make", "--no-print-directory", "-C", str(ROOT / "firmware"), "pic",
                         f"SDCC={kv['SDCC']}", f"O={out}"], capture_output=True, text=True)
@@ -367,7 +358,7 @@ void main(void) {
 
 def test_firmware_multiply_bit_exact_on_gpsim(tmp_path):
     """FW_MUL16_ISR / FW_MUL16_BG (fw_mul_pic18.c) on gpsim == the exact product."""
-    kv = _toolchain()
+    kv = pic_toolchain()
     sys.path.insert(0, str(ROOT))
     from tools.pil import gpsim_run
     import random

@@ -17,27 +17,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import pic_toolchain
+
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tools" / "pil"))
 PY = sys.executable
 STEP = "duration = {d}\n[start]\npose = [0.0, 0.0, 0.0]\n[target]\npoint = [1.0, 1.0]\n"
 
 
-def _toolchain() -> dict:
-    env = subprocess.run(["bash", str(ROOT / "tools/pil-env.sh")], capture_output=True, text=True)
-    kv = dict(ln.split("=", 1) for ln in env.stdout.splitlines() if "=" in ln)
-    if env.returncode != 0 or not kv.get("SDCC") or not shutil.which("gpsim"):
-        why = "PIC toolchain not installed: run `make pil-toolchain`"
-        if os.environ.get("WMR_REQUIRE_TOOLCHAIN") == "1":
-            pytest.fail(why + " (WMR_REQUIRE_TOOLCHAIN=1)")
-        pytest.skip(why)
-    return kv
 
 
 @pytest.fixture(scope="module")
 def build(tmp_path_factory):
     """The motion image and the host library, built for the checkout's robot and board."""
-    kv = _toolchain()
+    kv = pic_toolchain()
     out = tmp_path_factory.mktemp("pil_loop")
     for target, extra in (("pic", [f"SDCC={kv['SDCC']}", "PIC_IMAGES=motion"]), ("lib", [])):
         r = subprocess.run(["make", "--no-print-directory", "-C", str(ROOT / "firmware"), target,
