@@ -17,27 +17,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import pic_toolchain
+
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tools" / "pil"))
 PY = sys.executable
 STEP = "duration = {d}\n[start]\npose = [0.0, 0.0, 0.0]\n[target]\npoint = [1.0, 1.0]\n"
 
 
-def _toolchain() -> dict:
-    env = subprocess.run(["bash", str(ROOT / "tools/pil-env.sh")], capture_output=True, text=True)
-    kv = dict(ln.split("=", 1) for ln in env.stdout.splitlines() if "=" in ln)
-    if env.returncode != 0 or not kv.get("SDCC") or not shutil.which("gpsim"):
-        why = "PIC toolchain not installed: run `make pil-toolchain`"
-        if os.environ.get("WMR_REQUIRE_TOOLCHAIN") == "1":
-            pytest.fail(why + " (WMR_REQUIRE_TOOLCHAIN=1)")
-        pytest.skip(why)
-    return kv
 
 
 @pytest.fixture(scope="module")
 def build(tmp_path_factory):
     """The motion image and the host library, built for the checkout's robot and board."""
-    kv = _toolchain()
+    kv = pic_toolchain()
     out = tmp_path_factory.mktemp("pil_loop")
     for target, extra in (("pic", [f"SDCC={kv['SDCC']}", "PIC_IMAGES=motion"]), ("lib", [])):
         r = subprocess.run(["make", "--no-print-directory", "-C", str(ROOT / "firmware"), target,
@@ -61,7 +54,7 @@ def _sim(args, env, tmp_path, duration):
     return r, (json.loads(js.read_text()) if js.is_file() else None)
 
 
-def _pil(name, env):
+def _pil(name, env, duration=0.5, **loop_kw):
     """0.5 s of a step scenario under pil (500 motion periods), the runner kept."""
     from derive.robot import load_robot
     from pyruntime import scenarios as S
@@ -72,8 +65,9 @@ def _pil(name, env):
     try:
         robot = load_robot(str(ROOT / "robots/paper.toml"))
         twins, board = load_twins(robot), load_board()
-        sc = replace(S.named(name, robot), duration=0.5, plant="motor", feedback="encoders")
+        sc = replace(S.named(name, robot), duration=duration, plant="motor", feedback="encoders")
         ctl = P.PilController(twins, board)
+        ctl.loop_kw = loop_kw
         res = S.run_one(sc, twins, ctl, False, board)
     finally:
         del os.environ["WMR_PIL_IMAGE"]
@@ -90,7 +84,7 @@ def _replay_identical(run, build):
     from pyruntime.pil import agree as A
     twins, board, runner, res = run
     r = A.replay(A.host_lib(twins, build / "libwmr_fw.so"), runner, i_frac=12)
-    served = len(runner.requests) // 2
+    served = len(runner.requests)      # one request per step, to both axes
     assert r["steps_compared"] >= served - 3 and r["steps_compared"] > 300, r
     assert r["different"] == 0, r
     # the replies inferred lost are the ones the image itself counted as missing
@@ -111,20 +105,39 @@ def test_replay_lyapunov_bit_identical(build, env):
     assert abs(run[3].runs[0]["final_state"][3]) > 0.1
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured: in 0.5 s of step-ct 43 of 500 periods' i_ref are "
-                   "identical, the largest difference 2.15 A: the image is late or skips about 400 of "
-                   "500 motion steps at its load (STATUS motion_late + motion_skipped), the host build "
-                   "runs each step in zero time at its release; each image step alone is bit-identical "
-                   "(test_replay_...)")
+def test_stops_at_the_requests_first_writes_give_the_every_tick_run(build, env):
+    """The exact stepping (a stop at each request's first write of TXREG2, then from its
+    earliest completing tick on) against stopping at every tick: the same requests in the
+    same ticks, the same replies, the same plant state, with far fewer stops."""
+    runs = [_pil("step-ct", env, 0.08, every_tick=e) for e in (False, True)]
+    (_, _, fast, _), (_, _, ref, _) = runs
+    assert len(ref.requests) >= 70 and ref.request_ticks == fast.request_ticks
+    assert ref.requests == fast.requests and ref.replies == fast.replies
+    assert np.array_equal(ref.xp_end, fast.xp_end)
+    assert ref.stats[-1]["axis_link"]["requests_at_inexact_tick"] == 0
+    assert fast.stats[-1]["axis_link"]["requests_at_inexact_tick"] == 0
+    assert ref.stats[-1]["gpsim"]["stops_per_period"] >= 10 > 2 * fast.stats[-1]["gpsim"]["stops_per_period"]
+    # without the TXREG2 stop the requests come in at the end of longer spans: counted
+    _, _, blind, _ = _pil("step-ct", env, 0.08, exact=False)
+    assert blind.stats[-1]["axis_link"]["requests_at_inexact_tick"] > 0
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured: in 0.5 s of step-ct, steps aligned "
+                   "(agree.STEP_LAG), 489 of 498 periods' i_ref are identical, the largest difference 0.16 A, "
+                   "all from period 453 on (period by period without the lag: 314 of 500). The image runs "
+                   "every step on time (motion_late + motion_skipped = 0), but the host build's request "
+                   "reaches its axes in the tick of its release, the image's 1-2 ticks into the period, so "
+                   "the replies' encoder counts are sampled 2-3 ticks later; each image step alone is "
+                   "bit-identical (test_replay_...)")
 def test_closed_loop_i_ref_is_bit_identical_to_c(step_ct, build):
     from pyruntime.pil import agree as A
     twins, board, runner, res = step_ct
     lib = A.host_lib(twins, build / "libwmr_fw.so")
     n = len(runner.i_refs)
     cl = A.closed_loop(lib, twins, board, runner, n, 1600, 115200)
-    host = np.array(cl["i_ref_q16"]) >> 4      # Q16 -> the link's Q12 (exact: 12 <= 16)
-    assert host.shape == np.array(runner.i_refs).shape
-    assert (host == np.array(runner.i_refs)).all()
+    c = A.compare_i_ref(cl["i_ref_q16"], runner.i_refs, i_frac=12)
+    assert c["periods"] == n - A.STEP_LAG
+    assert c["equal"] == c["periods"], c
 
 
 def test_link_outage_stops_the_motors_and_the_pc_restarts_them(env, tmp_path):
@@ -146,20 +159,38 @@ def test_link_outage_stops_the_motors_and_the_pc_restarts_them(env, tmp_path):
     assert run["uart_frames"]["bad"] == 0 and lo["frames_lost"] > 0
 
 
+def test_byte_errors_on_the_pc_link_are_dropped_and_counted_by_the_image(env, tmp_path):
+    """Corrupted bytes on the PC link: no frame that was hit is taken, every clean one is
+    (rx_frames against the frames sent up to the GET_STATUS answered), the hit ones are
+    counted as rejected or skipped as noise, and the run goes on."""
+    r, out = _sim(["--link-byte-errors", "0.02"], env, tmp_path, 0.3)
+    assert r.returncode == 0, r.stderr
+    run = out["runs"][0]
+    be = run["link_byte_errors"]
+    fw, upto = be["firmware"], be["until_status"]
+    assert be["frames_corrupted"] >= 2 and upto["frames_corrupted"] >= 2, be
+    assert fw["rx_frames"] == upto["frames_clean"], be
+    rejected = fw["rx_bad_header"] + fw["rx_bad_crc"] + fw["rx_truncated"] + fw["rx_bad_msg"]
+    assert rejected >= 1 and rejected + fw["rx_noise"] >= upto["frames_corrupted"], be
+    assert run["uart_frames"]["bad"] == rejected
+
+
 @pytest.mark.parametrize("args, want", [
     (["--plant", "ideal"], "motor plant"), (["--feedback", "state"], "motor plant"),
-    (["--link-outage", "0.3"], "T0:T1"), (["--link-outage", "0.4:0.2"], "T0 < T1")])
+    (["--link-outage", "0.3"], "T0:T1"), (["--link-outage", "0.4:0.2"], "T0 < T1"),
+    (["--link-byte-errors", "1.5"], "0 < RATE < 1"), (["--link-byte-errors", "x"], "0 < RATE < 1")])
 def test_bad_options_one_line_exit_2(args, want, tmp_path):
     r, _ = _sim(args, os.environ.copy(), tmp_path, 0.5)
     assert r.returncode == 2 and want in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
 
 
-def test_outage_needs_pil(tmp_path):
+@pytest.mark.parametrize("flag, value", [("--link-outage", "0.1:0.2"), ("--link-byte-errors", "0.01")])
+def test_link_faults_need_pil(flag, value, tmp_path):
     sc = tmp_path / "s.toml"
     sc.write_text(STEP.format(d=0.5))
-    r = subprocess.run([PY, "-m", "pyruntime", "sim", "--scenario-file", str(sc), "--link-outage", "0.1:0.2",
+    r = subprocess.run([PY, "-m", "pyruntime", "sim", "--scenario-file", str(sc), flag, value,
                         "--no-progress"], capture_output=True, text=True, cwd=ROOT)
-    assert r.returncode == 2 and "needs --controller pil" in r.stderr
+    assert r.returncode == 2 and f"{flag} needs --controller pil" in r.stderr
 
 
 def test_no_gpsim_says_make_pil_toolchain(tmp_path):
