@@ -226,3 +226,23 @@ def test_watchdog_kills_a_hung_gpsim(build):
     assert time.monotonic() - t < 10 and s.proc is None
     with pytest.raises(ProcessLookupError):
         os.kill(pid, 0)
+
+
+def test_gpsim_dies_with_a_killed_run(build):
+    """A run killed by SIGKILL (no atexit, no finally) takes its gpsim with it."""
+    prog = (f"import os, signal, sys; sys.path.insert(0, {str(ROOT / 'tools' / 'pil')!r}); "
+            "import session as gs; "
+            f"s = gs.Session({str(build / 'pic' / 'motion')!r}, {{'PC': 115200, 'AX': 1000000}}); "
+            "s.boot(); print(s.proc.pid, flush=True); os.kill(os.getpid(), signal.SIGKILL)")
+    r = subprocess.run([PY, "-c", prog], capture_output=True, text=True, timeout=120)
+    assert r.returncode == -9, r.stderr
+    pid = int(r.stdout.split()[0])
+    t = time.monotonic()
+    while time.monotonic() - t < 10:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.1)
+    os.kill(pid, 9)
+    pytest.fail(f"gpsim {pid} still running 10 s after its run was killed")

@@ -35,6 +35,7 @@ on any error (no orphan gpsim).
 from __future__ import annotations
 
 import atexit
+import ctypes
 import json
 import os
 import re
@@ -92,6 +93,17 @@ def _kill_all():
 atexit.register(_kill_all)
 
 
+def _die_with_parent() -> None:
+    """In the forked child before gpsim starts: SIGKILL when the parent ends, even by SIGKILL,
+    which skips atexit (Linux prctl PR_SET_PDEATHSIG = 1); elsewhere nothing. Without it a
+    killed run left gpsim spinning on a core. The signal follows the forking thread, and a
+    Session is opened by the thread that runs the loop."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)
+    except (OSError, AttributeError):
+        pass
+
+
 class Session:
     """One gpsim process running the motion image (see the module's docstring)."""
 
@@ -119,7 +131,8 @@ class Session:
         self.last_lines = []
         self.proc = subprocess.Popen([exe, "-i", "-S", "disable"], stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, bufsize=0,
-                                     cwd=self.tmp, start_new_session=True)
+                                     cwd=self.tmp, start_new_session=True,
+                                     preexec_fn=_die_with_parent)
         _LIVE.add(self)
         try:
             lines = [f"load {self.cod}", f"{PART}.frequency = {FOSC}",
