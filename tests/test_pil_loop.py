@@ -6,6 +6,7 @@ the host library are built once into a temporary folder (make -C firmware)."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import subprocess
@@ -246,3 +247,72 @@ def test_gpsim_dies_with_a_killed_run(build):
         time.sleep(0.1)
     os.kill(pid, 9)
     pytest.fail(f"gpsim {pid} still running 10 s after its run was killed")
+
+
+BALL_NEAR = """duration = 1.5
+[arena]
+size = [8.0, 6.0]
+[start]
+pose = [0.0, 0.0, 1.5707963]
+[ball]
+position = [-0.75, 0.0]
+velocity = [0.0, 0.0]
+[goal]
+a = [-4.0, -1.0]
+b = [-4.0, 1.0]
+"""
+
+
+def test_ball_under_pil_frames_modes_and_the_push(env, tmp_path):
+    """1.5 s of a ball scenario under pil (the robot behind the ball on the goal line, so the
+    behaviour goes approach -> turn -> push at once): the PC side of run_ball sends its
+    frames to the image, the modes the image reports in TELEMETRY are the SET_MODEs the
+    PC sent (1, then 3 for the push on the front point), every frame is taken, and the
+    ball moves toward the goal."""
+    from derive.robot import load_robot
+    from pyruntime import scenarios as S
+    from pyruntime.board import load_board
+    from pyruntime.fw_adapter import wmr_fw
+    from pyruntime.pil import run as P
+    from pyruntime.twins import load_twins
+    f = tmp_path / "near.toml"
+    f.write_text(BALL_NEAR)
+    os.environ["WMR_PIL_IMAGE"] = env["WMR_PIL_IMAGE"]
+    try:
+        robot = load_robot(str(ROOT / "robots/paper.toml"))
+        twins, board = load_twins(robot), load_board()
+        sc = S.load_scenario_file(str(f), robot)
+        ctl = P.PilController(twins, board)
+        res = S.run_one(sc, twins, ctl, False, board)
+    finally:
+        del os.environ["WMR_PIL_IMAGE"]
+    runner, run = ctl.runners[-1], res.runs[0]
+    st = runner.stats[-1]
+    assert [e["stage"] for e in run["stages"]][:3] == ["approach", "turn", "push"], run["stages"]
+    sent = [(k, fr["mode"]) for k, b in runner.pc.sent for mid, _, fr in wmr_fw.decode_stream(b)
+            if mid == wmr_fw.ID["SET_MODE"]]
+    assert [m for _, m in sent] == [wmr_fw.MODE_LYAPUNOV, wmr_fw.MODE_FRONT], sent
+    seen = []
+    for k, fr in runner.pc.telemetry:
+        if not seen or seen[-1][1] != fr["mode"]:
+            seen.append((k, fr["mode"]))
+    assert [m for _, m in seen] == [m for _, m in sent], seen
+    # the switch shows in the TELEMETRY the image composes next (one every FW_TELEM_DIV
+    # periods; the frame takes under a period at 115200 baud, the PC reads every READ_DIV)
+    k3 = sent[1][0]
+    tel3 = next(k for k, m in seen if m == wmr_fw.MODE_FRONT)
+    div = runner.loop_cfg["FW_TELEM_DIV"]
+    assert k3 < tel3 <= k3 + 1 + div + runner.READ_DIV, (sent, seen)
+    fs = st["firmware_status"]
+    assert fs is not None and st["uart_frames"]["bad"] == 0
+    # every frame up to the GET_STATUS answered was taken: the STATUS read at the end of
+    # period status_k (the PC reads every period while it waits) takes its 84 bytes' time
+    # on the 115200-baud line, so it answers the last GET_STATUS sent that long before
+    pc, cfg = runner.pc, runner.loop_cfg
+    d = math.ceil(len(wmr_fw.encode(0x82, 0, **fs)) * 10 * pc.hz / cfg["FW_UART_BAUD"])
+    gs = wmr_fw.ID["GET_STATUS"]
+    k_gs = max(k for k, mid, _, _ in pc.on_line if mid == gs and k <= pc.status_k + 1 - d)
+    assert fs["rx_frames"] == sum(1 for k, _, _, _ in pc.on_line if k <= k_gs), (k_gs, pc.on_line[-6:], st)
+    assert st["deadline_misses"] == 0
+    assert run["final_ball"][0] < -0.75 - 0.01, run["final_ball"]
+    assert run["ball_in_goal"] is False and run["t_goal"] is None

@@ -7,6 +7,11 @@ estimate logged as ``xhat``); when a TELEMETRY frame carries the link-timeout fl
 again (the image switched its motors off). Near the end of a run GET_STATUS, whose STATUS
 reply gives the firmware's counters (deadline misses, frames received and bad).
 
+Ball scenarios (PilBallRunner): pyruntime/scenarios.py run_ball is the PC side, as under
+``c`` (camera model, ball filter, the two-stage behaviour on the TELEMETRY pose); each of
+its holds (one per camera frame) sends that frame's set-point at the hold's first period,
+followed by SET_MODE when the law changed (SET_MODE 3: computed torque on the front point).
+
 Faults: ``outage=(T0, T1)`` cuts the PC link both ways over [T0, T1) s: the PC's frames
 are lost, and so is what the image sends. ``byte_errors=RATE`` corrupts each byte the PC
 sends with probability RATE (XOR with a random non-zero byte; numpy's generator seeded
@@ -72,6 +77,20 @@ class PcSide:
         self.rng = np.random.default_rng(BYTE_ERROR_SEED)
         self.on_line = []         # (period, message id, length, bytes corrupted) of every frame on the line
         self.status_k = None      # the period at whose end the STATUS was read
+        self.holds = False        # ball scenarios: the set-point changes at each hold's start
+        self.hold_k = None        # the period whose start sends the current hold's set-point
+        self.mode_changed = False
+        self.status_every = None  # ball scenarios: GET_STATUS every this many periods (the drain)
+
+    def hold(self, k: int, sp) -> None:
+        """A new hold from period k (the behaviour's command of one camera frame): its
+        set-point goes out at k's start, followed by SET_MODE when the mode changed."""
+        self.holds = True
+        self.sp = np.asarray(sp, float)
+        mode = int(self.SP.get(self.sp, "mode")[0])
+        self.mode_changed = self.mode_changed or (k > 1 and mode != self.mode)
+        self.mode = mode
+        self.hold_k = k
 
     def cut(self, k: int) -> bool:
         return self.outage is not None and self.outage[0] <= k / self.hz < self.outage[1]
@@ -131,10 +150,19 @@ class PcSide:
             b += self._frame(wmr_fw.ID["SET_MODE"], mode=FW_MODES[self.mode])
             self.pending_mode = False
             self.resends += 1
-        if k > 1 and k % self.cam == 1 % self.cam:
+        if self.holds:
+            if k > 1 and k == self.hold_k:
+                b += self.setpoint()          # set-point first, so that a new law starts with it
+                if self.mode_changed:
+                    b += self._frame(wmr_fw.ID["SET_MODE"], mode=FW_MODES[self.mode])
+                    self.mode_changed = False
+        elif k > 1 and k % self.cam == 1 % self.cam:
             b += self.setpoint()
         g = k - (self.n - 60)
-        if g >= 0 and g % 12 == 0 and self.status is None and self.n > 90:
+        if self.status_every is not None:
+            if self.status is None and k % self.status_every == 0:
+                b += self._frame(wmr_fw.ID["GET_STATUS"])
+        elif g >= 0 and g % 12 == 0 and self.status is None and self.n > 90:
             b += self._frame(wmr_fw.ID["GET_STATUS"])   # again while no STATUS came (sent only when
             # the image's transmitter is free: a TELEMETRY frame going out drops it)
         if b:
@@ -216,56 +244,164 @@ class PilRunner(MotionRunner):
                     log[:, (k + 1) // self.log_every - 1] = c
             wall = time.perf_counter() - t
             xp = loop.xp.copy()
-            cyc = loop.step_cycles()[5:]     # the first steps (start-up) left out
-            st = pc.status
-            dl = None if st is None else st["motion_late"] + st["motion_skipped"]
-            stats = {
-                "cycles_per_step": None if not cyc else {
-                    "min": min(cyc), "median": int(statistics.median(cyc)), "max": max(cyc),
-                    "steps": len(cyc), "period": loop.cfg["FW_MOTION_TICK_CYCLES"]},
-                "deadline_misses": dl,
-                "uart_frames": {"sent": sum(len(wmr_fw.decode_stream(b)) for _, b in pc.sent) - pc.lost,
-                                "received": len(pc.telemetry) + (st is not None),
-                                "bad": None if st is None else st["rx_bad_header"] + st["rx_bad_crc"]
-                                + st["rx_truncated"] + st["rx_bad_msg"]},
-                "firmware_status": st,
-                "axis_link": {"requests": len(loop.requests), "replies": loop.ax_replies,
-                              "requests_at_inexact_tick": loop.inexact},
-                "gpsim": {"stops": loop.session.breaks, "stops_per_period": round(loop.session.breaks / n, 3),
-                          "wall_s": round(wall, 3), "wall_per_period_ms": round(1e3 * wall / n, 3),
-                          "wall_over_simulated": round(wall / (n / pc.hz), 3)},
-            }
-            if pc.byte_errors:
-                stats["link_byte_errors"] = byte_error_stats(pc, st)
-            if pc.outage is not None:
-                stats["link_outage"] = {"t0_s": pc.outage[0], "t1_s": pc.outage[1], "frames_lost": pc.lost,
-                                        "timeout_flag_seen_s": [round(k / pc.hz, 3) for k in pc.timeout_seen],
-                                        "set_mode_resent": pc.resends,
-                                        "telemetry_motors_off_s": [round(k / pc.hz, 3) for k, off in motors_off if off],
-                                        "link_timeouts": None if st is None else st["link_timeouts"]}
-                k0 = pc.outage[0] * pc.hz
-                last = max((k for k, _ in pc.sent if k < k0), default=None)
-                off = next((k for k, _, m, _ in loop.requests if k >= k0 and m == 0), None)
-                on = None if off is None else next((k for k, _, m, _ in loop.requests
-                                                    if k > off and m == 1), None)
-                stats["link_outage"].update(
-                    last_command_before_s=None if last is None else round(last / pc.hz, 3),
-                    bridges_off_s=None if off is None else round(off / pc.hz, 3),
-                    bridges_on_again_s=None if on is None else round(on / pc.hz, 3))
-            self.stats.append(stats)
-            self.i_refs = i_refs
-            self.requests = loop.requests
-            self.request_ticks = loop.request_ticks
-            self.xp_end = xp
-            self.replies = loop.replies
-            self.frames = pc.sent
-            self.frames_on_line = [(k, b) for k, b in pc.sent if not pc.cut(k)]
             self.xp0 = xp0
-            self.pc = pc
+            self._finish(loop, pc, wall, n, i_refs, motors_off)
         finally:
             loop.close()
         S = L.pack(xp=xp, qhat=xhat[0:lay.n_q], etahat=xhat[lay.n_q:lay.n_x], cnt=np.zeros(L.n("cnt")))
         return S, log
+
+    def _finish(self, loop: Loop, pc: PcSide, wall: float, n: int, i_refs, motors_off) -> None:
+        """The run's figures (self.stats) and records, from the loop and the PC side."""
+        xp = loop.xp.copy()
+        cyc = loop.step_cycles()[5:]     # the first steps (start-up) left out
+        st = pc.status
+        dl = None if st is None else st["motion_late"] + st["motion_skipped"]
+        stats = {
+            "cycles_per_step": None if not cyc else {
+                "min": min(cyc), "median": int(statistics.median(cyc)), "max": max(cyc),
+                "steps": len(cyc), "period": loop.cfg["FW_MOTION_TICK_CYCLES"]},
+            "deadline_misses": dl,
+            "uart_frames": {"sent": sum(len(wmr_fw.decode_stream(b)) for _, b in pc.sent) - pc.lost,
+                            "received": len(pc.telemetry) + (st is not None),
+                            "bad": None if st is None else st["rx_bad_header"] + st["rx_bad_crc"]
+                            + st["rx_truncated"] + st["rx_bad_msg"]},
+            "firmware_status": st,
+            "axis_link": {"requests": len(loop.requests), "replies": loop.ax_replies,
+                          "requests_at_inexact_tick": loop.inexact},
+            "gpsim": {"stops": loop.session.breaks, "stops_per_period": round(loop.session.breaks / n, 3),
+                      "wall_s": round(wall, 3), "wall_per_period_ms": round(1e3 * wall / n, 3),
+                      "wall_over_simulated": round(wall / (n / pc.hz), 3)},
+        }
+        if pc.byte_errors:
+            stats["link_byte_errors"] = byte_error_stats(pc, st)
+        if pc.outage is not None:
+            stats["link_outage"] = {"t0_s": pc.outage[0], "t1_s": pc.outage[1], "frames_lost": pc.lost,
+                                    "timeout_flag_seen_s": [round(k / pc.hz, 3) for k in pc.timeout_seen],
+                                    "set_mode_resent": pc.resends,
+                                    "telemetry_motors_off_s": [round(k / pc.hz, 3) for k, off in motors_off if off],
+                                    "link_timeouts": None if st is None else st["link_timeouts"]}
+            k0 = pc.outage[0] * pc.hz
+            last = max((k for k, _ in pc.sent if k < k0), default=None)
+            off = next((k for k, _, m, _ in loop.requests if k >= k0 and m == 0), None)
+            on = None if off is None else next((k for k, _, m, _ in loop.requests
+                                                if k > off and m == 1), None)
+            stats["link_outage"].update(
+                last_command_before_s=None if last is None else round(last / pc.hz, 3),
+                bridges_off_s=None if off is None else round(off / pc.hz, 3),
+                bridges_on_again_s=None if on is None else round(on / pc.hz, 3))
+        self.stats.append(stats)
+        self.i_refs = i_refs
+        self.requests = loop.requests
+        self.request_ticks = loop.request_ticks
+        self.xp_end = xp
+        self.replies = loop.replies
+        self.frames = pc.sent
+        self.frames_on_line = [(k, b) for k, b in pc.sent if not pc.cut(k)]
+        self.pc = pc
+
+
+class PilBallRunner(PilRunner):
+    """The ball scenarios under pil: one hold per camera frame (pyruntime/scenarios.py
+    run_ball calls ``run`` with each frame's set-point), the same loop and PC side kept
+    across holds; the ball rolls in float (pyruntime/world.py ball_step, as in the float
+    and c loops) on the true pose at each period's end.  The PC's view returned in S is the
+    last TELEMETRY's pose and speeds, which the behaviour uses.  ``close`` asks the image
+    for its STATUS (GET_STATUS every STATUS_EVERY periods, the set-point held, the UART
+    read every period) in at most DRAIN periods past the run's end, not logged."""
+
+    STATUS_EVERY, DRAIN = 12, 120
+    READ_DIV = 5                # periods between the PC's reads of its UART
+
+    def __init__(self, ctl: "PilController", plant, world, log_every: int):
+        super().__init__(ctl, plant, 1, log_every)
+        import casadi as ca
+        from pyruntime.world import ball_step
+        nx = ctl.twins.layouts.n_x
+        b, x, g = ca.SX.sym("b", 4), ca.SX.sym("x", nx), ca.SX.sym("g")
+        bn, gn = ball_step(b, x, plant.dt, world.size, world.goal, world.body, world.ball, g)
+        self.ball_fn = ca.Function("ball", [b, x, g], [bn, gn])
+        self.loop = self.pc = None
+        self.k = 0
+        self.wall = 0.0
+        self.i_refs, self.motors_off, self.n_tel = [], [], 0
+
+    def run(self, S0, sp, n: int):
+        lay, L, LOG = self.ctl.twins.layouts, self.L, self.LOG
+        if n % self.log_every:
+            raise PilInputError(f"a hold of {n} periods is not a multiple of log_every={self.log_every}")
+        t = time.perf_counter()
+        ctl = self.ctl
+        S0 = np.asarray(S0, float).ravel()
+        if self.loop is None:
+            self.xp0 = xp0 = L.get(S0, "xp")
+            self.pc = PcSide(ctl.twins, sp, xp0[0:lay.n_q], 10 ** 9, ctl.outage, ctl.byte_errors)
+            self.loop = Loop(ctl.twins, ctl.board, ctl.image, ctl.axes_so, xp0, timeout=ctl.timeout,
+                             **ctl.loop_kw)
+            self.ball = np.array(L.get(S0, "ball"), float)
+            self.in_goal = float(L.get(S0, "in_goal")[0])
+            self.xhat = np.array(xp0[0:lay.n_x], float)
+        pc, loop = self.pc, self.loop
+        pc.hold(self.k, sp)
+        log = np.zeros((LOG.size, n // self.log_every))
+        try:
+            for i in range(n):
+                k = self.k
+                rec = loop.period(pc.out(k))
+                self.i_refs.append(list(loop.i_ref))
+                b, g = self.ball_fn(self.ball, rec["xp"][0:lay.n_x], self.in_goal)
+                self.ball, self.in_goal = np.asarray(b).ravel(), float(g)
+                if k % self.READ_DIV == self.READ_DIV - 1 or i == n - 1:
+                    self._read(k)
+                self.k += 1
+                if (i + 1) % self.log_every == 0:
+                    log[:, (i + 1) // self.log_every - 1] = LOG.pack(
+                        x=rec["xp"][0:lay.n_x], xhat=self.xhat, tau=np.nan, dtheta=np.nan,
+                        i_ref=rec["i_ref"], i_meas_min=rec["i_meas_min"], i_meas_max=rec["i_meas_max"],
+                        ball=self.ball, in_goal=self.in_goal)
+        except BaseException:
+            self._close_loop()
+            raise
+        self.wall += time.perf_counter() - t
+        S = L.pack(xp=loop.xp.copy(), qhat=self.xhat[0:lay.n_q], etahat=self.xhat[lay.n_q:lay.n_x],
+                   cnt=np.zeros(L.n("cnt")), ball=self.ball, in_goal=[self.in_goal])
+        return S, log
+
+    def _read(self, k: int) -> None:
+        pc = self.pc
+        pc.read(k, self.loop.pc_bytes())
+        for kt, f in pc.telemetry[self.n_tel:]:
+            self.xhat = np.array([v / 65536.0 for v in f["q"] + f["eta"]])
+            self.motors_off.append((kt, not f["flags"] & wmr_fw.FLAG_MOTORS_ON))
+        self.n_tel = len(pc.telemetry)
+
+    def _close_loop(self) -> None:
+        if self.loop is not None:
+            self.loop.close()
+            self.loop = None
+
+    def close(self) -> None:
+        if self.loop is None or self._done:
+            self._close_loop()
+            return
+        self._done = True
+        pc, loop = self.pc, self.loop
+        n_run = self.k
+        t = time.perf_counter()
+        try:
+            pc.status_every = self.STATUS_EVERY
+            for _ in range(self.DRAIN):
+                if pc.status is not None:
+                    break
+                loop.period(pc.out(self.k))
+                self._read(self.k)       # every period: the STATUS is read as it completes
+                self.k += 1
+            self.wall += time.perf_counter() - t
+            self._finish(loop, pc, self.wall, self.k, self.i_refs, self.motors_off)
+            self.stats[-1]["periods"] = {"run": n_run, "status_drain": self.k - n_run}
+            self.loop_cfg = loop.cfg
+        finally:
+            self._close_loop()
 
 
 class PilController(FloatController):
@@ -293,8 +429,11 @@ class PilController(FloatController):
             raise PilInputError("--controller pil runs the firmware image, which needs the motor plant and "
                                 "encoder feedback (--plant motor --feedback encoders)")
         if world is not None:
-            raise PilInputError("--controller pil runs the step scenarios (the ball scenarios are not "
-                                "implemented under pil yet)")
+            if batch != 1:
+                raise PilInputError("--controller pil runs a ball scenario one run at a time")
+            r = PilBallRunner(self, plant, world, log_every)
+            self.runners.append(r)
+            return r
         r = PilRunner(self, plant, batch, log_every)
         self.runners.append(r)
         return r
@@ -325,9 +464,6 @@ def run(sc, twins: Twins, board: Board, progress: bool = True, outage=None,
     if sc.plant != "motor" or sc.feedback != "encoders":
         raise PilInputError("--controller pil runs the firmware image, which needs the motor plant and "
                             "encoder feedback (not --plant ideal or --feedback state)")
-    if sc.kind == "ball":
-        raise PilInputError("--controller pil runs the step scenarios (the ball scenarios are not "
-                            "implemented under pil yet)")
     if outage is not None and not 0 <= outage[0] < outage[1] <= sc.duration:
         raise PilInputError(f"--link-outage {outage[0]:g}:{outage[1]:g}: must be 0 <= T0 < T1 <= "
                             f"the duration {sc.duration:g} s")
@@ -339,8 +475,11 @@ def run(sc, twins: Twins, board: Board, progress: bool = True, outage=None,
     for rc, rf, tc, tf, st in zip(res.runs, res_f.runs, res.traces, res_f.traces, runner.stats):
         rc["max_path_deviation_m"] = round(B.path_deviation(tc["x"], tf["x"]), 6)
         rc.update(st)
-        rc["float"] = {k: rf[k] for k in ("final_state", "final_output_point") if k in rf}
+        rc["float"] = {k: rf[k] for k in ("final_state", "final_output_point", "ball_in_goal", "t_goal",
+                                          "stages") if k in rf}
         tc["x_float"] = tf["x"]
+        if "ball" in tf:
+            tc["ball_float"] = tf["ball"]
     res.controller = "pil"
     res.wall_s_float = res_f.wall_s_sim
     res.sil = {"laws": "the motion-controller image on gpsim (PIC18F26K22) with the host build of the two "
