@@ -112,9 +112,9 @@ def _ball(res) -> bytes:
     a, b = tr["goal"]
     ax.plot([a[0], b[0]], [a[1], b[1]], c="gold", lw=6, label="goal", solid_capstyle="butt")
     sil = "x_float" in tr
-    ax.plot(x[:, 0], x[:, 1], c="C0", lw=1.2,
-            label="robot (axle midpoint)" + (", controller c" if sil else ""))
-    ax.plot(ball[:, 0], ball[:, 1], c="C3", lw=1.5, label="ball" + (", controller c" if sil else ""))
+    who = f", controller {getattr(res, 'controller', 'c')}" if sil else ""
+    ax.plot(x[:, 0], x[:, 1], c="C0", lw=1.2, label="robot (axle midpoint)" + who)
+    ax.plot(ball[:, 0], ball[:, 1], c="C3", lw=1.5, label="ball" + who)
     if sil:
         ax.plot(tr["x_float"][:, 0], tr["x_float"][:, 1], "--", c="C2", lw=1.0,
                 label=f"robot, controller float (max deviation {run['max_path_deviation_m']:.3f} m)")

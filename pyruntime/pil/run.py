@@ -474,6 +474,7 @@ def run(sc, twins: Twins, board: Board, progress: bool = True, outage=None,
     runner = ctl.runners[-1]
     for rc, rf, tc, tf, st in zip(res.runs, res_f.runs, res.traces, res_f.traces, runner.stats):
         rc["max_path_deviation_m"] = round(B.path_deviation(tc["x"], tf["x"]), 6)
+        rc["max_sync_deviation_m"] = round(B.sync_deviation(tc["x"], tf["x"]), 6)
         rc.update(st)
         rc["float"] = {k: rf[k] for k in ("final_state", "final_output_point", "ball_in_goal", "t_goal",
                                           "stages") if k in rf}
