@@ -75,9 +75,10 @@ DEVGEN="$HERE/pic18_devgen.py"
 DEV_KEY="devgen=$(sha256sum "$DEVGEN" | cut -c1-16) devices=$DEVICES"
 mkdir -p "$TC"
 
-# git-ignore .toolchain (the line belongs to this tool; append only if absent)
+# git-ignore .toolchain (the line belongs to this tool; append only if absent: the checked-in
+# .gitignore has `/.toolchain`, which also covers a worktree's symlink to a shared toolchain)
 if [ -d "$ROOT/.git" ] || git -C "$ROOT" rev-parse >/dev/null 2>&1; then
-    if ! grep -qxF '/.toolchain/' "$ROOT/.gitignore" 2>/dev/null; then
+    if ! grep -qxE '/\.toolchain/?' "$ROOT/.gitignore" 2>/dev/null; then
         say "adding /.toolchain/ to .gitignore"
         if [ -s "$ROOT/.gitignore" ] && [ -n "$(tail -c1 "$ROOT/.gitignore")" ]; then
             echo >> "$ROOT/.gitignore"
