@@ -37,6 +37,7 @@ from pyruntime.interfaces import MotionRunner
 from pyruntime.layout import CT_CASTER, CT_FRONT, IDLE, LYAPUNOV
 from pyruntime.pil.loop import Loop, PilInputError, build_axes, check_image, check_toolchain, image_dir
 from pyruntime.twins import Twins
+from pyruntime.world import ball_step
 
 FW_MODES = {LYAPUNOV: wmr_fw.MODE_LYAPUNOV, CT_CASTER: wmr_fw.MODE_COMPUTED_TORQUE,
             CT_FRONT: wmr_fw.MODE_FRONT, IDLE: wmr_fw.MODE_IDLE}
@@ -316,7 +317,6 @@ class PilBallRunner(PilRunner):
     def __init__(self, ctl: "PilController", plant, world, log_every: int):
         super().__init__(ctl, plant, 1, log_every)
         import casadi as ca
-        from pyruntime.world import ball_step
         nx = ctl.twins.layouts.n_x
         b, x, g = ca.SX.sym("b", 4), ca.SX.sym("x", nx), ca.SX.sym("g")
         bn, gn = ball_step(b, x, plant.dt, world.size, world.goal, world.body, world.ball, g)
