@@ -130,7 +130,10 @@ def test_two_worker_cluster_equals_one_worker(tmp_path):
 
 
 def test_resume_after_a_killed_campaign_redoes_no_finished_chunk(tmp_path):
-    p = _spec(tmp_path, SPEC20)
+    # 64 runs are 8 chunks, so the kill lands mid-campaign even when a loaded machine hands
+    # the client several finished chunks at once (with 3 chunks, CI once saw all 3 written
+    # between two polls)
+    p = _spec(tmp_path, SPEC20.replace("runs = 20", "runs = 64"))
     out = tmp_path / "camp"
     spec = W.load_spec(p)
     cdir = out / "chunks" / spec.text_hash
@@ -139,7 +142,7 @@ def test_resume_after_a_killed_campaign_redoes_no_finished_chunk(tmp_path):
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     t0 = time.monotonic()
     while time.monotonic() - t0 < 300 and not list(cdir.glob("chunk-*.json")):
-        time.sleep(0.2)
+        time.sleep(0.02)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     kept = {f.name: f.stat().st_mtime_ns for f in cdir.glob("chunk-*.json")}
