@@ -104,6 +104,14 @@ def _die_with_parent() -> None:
         pass
 
 
+def _shm() -> str | None:
+    """/dev/shm when it is a writable folder (tmpfs), else None (the default temporary folder).
+    Every stop rewrites its command file: 2-4 ms a write on this machine's /tmp (ext4 mounted
+    with discard, which frees the truncated blocks synchronously), 0.04 ms on tmpfs (measured)."""
+    d = "/dev/shm"
+    return d if os.path.isdir(d) and os.access(d, os.W_OK | os.X_OK) else None
+
+
 class Session:
     """One gpsim process running the motion image (see the module's docstring)."""
 
@@ -120,7 +128,7 @@ class Session:
         self.watch = tuple(watch)   # RAM addresses whose reads and writes are logged too
         self.break_tx = break_tx    # stop at the PIC's writes of 0x5A to TXREG2 too
         self.accesses = []          # (cycle, pc, 'Read'|'Wrote', address, value) of those
-        self.tmp = Path(tempfile.mkdtemp(prefix="pil_session_"))
+        self.tmp = Path(tempfile.mkdtemp(prefix="pil_session_", dir=_shm()))
         self._n = 0
         self._buf = b""
         self.breaks = 0          # run_to calls (one break and resume each)
