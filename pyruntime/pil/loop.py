@@ -198,7 +198,8 @@ class Loop:
     the request the image sent in it, measured-current range, AX bytes)."""
 
     def __init__(self, twins: Twins, board, image: Path, axes_so: Path, xp0, timeout: float = 30.0,
-                 axis_cut: tuple = (), exact: bool = True, every_tick: bool = False):
+                 axis_cut: tuple = (), exact: bool = True, every_tick: bool = False,
+                 window: int = 2):
         check_toolchain()
         self.cfg = cfg = fw_config(image)
         self.div = cfg["FW_MOTION_DIV"]
@@ -223,13 +224,24 @@ class Loop:
             self.ms_rel = syms["_ms_rel"][0] if "_ms_rel" in syms else None
             self.session = gs.Session(image, {"PC": cfg["FW_UART_BAUD"], "AX": cfg["FW_AL_BAUD"]}, timeout,
                                       watch=() if self.ms_rel is None else (self.ms_rel,),
-                                      break_tx=exact and not every_tick)
+                                      break_tx=exact and not every_tick,
+                                      gate_tx=exact and not every_tick and window > 0)
             self.t0 = self.session.boot()
+            self.session._read_log()
+            if self.session.tx_log:
+                raise gs.SessionError("the image wrote to the axis link before it started its tick timer")
         except gs.SessionError as e:
             self.close()
             raise PilRunError(str(e)) from None
         self.exact = exact           # stop at the image's first write of each request (TXREG2)
         self.every_tick = every_tick  # stop at every tick (the reference)
+        # exact: the first `window` ticks of each period are a window in which a write of
+        # TXREG2 does not stop gpsim (the on-time request's), ended by a stop; 0: no window
+        self.window = window if exact and not every_tick else 0
+        if self.window > 1 and (window - 1) * self.Pc > (len(wmr_fw.al_request(0, 0, (0, 0))) - 1) * \
+                10 * (cfg["FW_FOSC_HZ"] // 4) // cfg["FW_AL_BAUD"]:
+            raise PilInputError(f"window={window}: a request begun in the window could be complete before "
+                                "its last tick")
         self.request_ticks = []      # the tick in which each request of self.requests came in
         self.j = 0                   # host ticks done (boundary j reached by gpsim too)
         self.k = 0                   # motion periods done
@@ -237,11 +249,9 @@ class Loop:
         self.requests = []           # (period, seq, mode, (i_ref right, left)) of every request seen
         self.i_ref = [0] * self.ni   # the latest request's i_ref (format's integers)
         self.inexact = 0             # requests whose completing tick the stops did not pin down
-        # a request on the wire: the cycle of its first byte's write of TXREG2 (else None),
-        # and its bytes seen since; one AX byte takes 10 bit times (8N1)
-        self.tx_first, self.tx_bytes = None, 0
-        self.tx_writes = 0           # requests' first writes stopped at
-        self.tx_unframed = 0         # first writes after which no valid request came
+        # a request on the wire: its bytes' writes of TXREG2 are in gpsim's log (session.tx_log,
+        # one write per byte received, in order); one AX byte takes 10 bit times (8N1)
+        self.tx_writes = 0           # writes of SYNC to TXREG2 stopped at
         self.req_len = len(wmr_fw.al_request(0, 0, (0, 0)))
         self.byte_cycles = 10 * (cfg["FW_FOSC_HZ"] // 4) // cfg["FW_AL_BAUD"]
         if (self.req_len - 1) * self.byte_cycles < self.Pc:
@@ -249,8 +259,13 @@ class Loop:
                                 "shorter than a current tick: its completing tick cannot be pinned")
         self.ax_replies = 0
         self.replies = []            # (period, tick, seq, axis, enc) of every reply put on the link
-        self.ax_bytes_out = b""
-        self._isr_pending = None
+        self.n_rx = 0                # axis-link bytes received from the image so far
+        self.rx_skew = 0             # ... of them not written (the line's first edge at start-up)
+        self._isr_done = False       # tick self.j's interrupt has run (its duty: self._duty)
+        self._duty = None
+        self._rx_tick = b""          # axis-link bytes of tick self.j so far
+        self._span = None            # gpsim ran ahead of the host: (last tick, bytes, start cycle, hit)
+        self._quiet = False          # the caller said the next period brings no PC bytes
         self.wall = 0.0
         for k in axis_cut:
             self.axes.cut(k, True)
@@ -299,75 +314,47 @@ class Loop:
             self.al_buf = self.al_buf[-32:]
         return [(ta, seq, f) for ta, seq, f in fr if not ta & wmr_fw.AL_REP]
 
-    def period(self, pc_out: bytes = b"") -> dict:
-        """One motion period (ticks div k .. div (k + 1)); see the class docstring."""
+    def period(self, pc_out: bytes = b"", next_quiet: bool = False) -> dict:
+        """One motion period (ticks div k .. div (k + 1)); see the class docstring.
+        ``next_quiet``: the next period's pc_out is empty, so gpsim may run past this
+        period's end without a stop there (the host side still ends at it)."""
         t = time.perf_counter()
         s, div, Pc = self.session, self.div, self.Pc
         end = (self.k + 1) * div
         self._adc = []
         got = 0                       # requests completed in this period
+        if pc_out and (self._span is not None or s.cycle != self.t0 + self.j * Pc):
+            raise PilRunError("internal: PC bytes for a period gpsim has already entered "
+                              "(the previous period was said to be followed by a quiet one)")
         send = {"PC": pc_out} if pc_out else {}
-        at_start = True               # gpsim is at tick self.j's start (else inside it, its
-        duty = None                   # interrupt done: stopped at a write of TXREG2)
-        rx_tick = b""                 # axis-link bytes of tick self.j so far
         try:
             while self.j < end:
-                if at_start:
-                    duty, reply = self._isr()        # the tick interrupt of the span's first tick
+                if not self._isr_done:      # the tick interrupt of tick self.j
+                    self._duty, reply = self._isr()
+                    self._isr_done = True
                     if reply:
+                        if self._span is not None:   # cannot happen: a stop is at every due reply
+                            raise PilRunError("internal: an axis reply fell inside a span")
                         send["AX"] = send.get("AX", b"") + reply
                         for ta, seq, f in wmr_fw.al_decode_stream(reply):
                             self.replies.append((self.k, self.j, seq, ta & 1, f["enc"]))
                         self.ax_replies += 1
-                # the next stop: the tick a reply is due, the period's end; while a request
-                # is going out, the end of the first tick in which it can be complete and
-                # then every tick; else (exact) also the image's next write of TXREG2
-                stop = self.j + 1 if self.every_tick else end
-                w = self.axes.tx_wait()
-                if w:
-                    stop = min(stop, self.j + w)
-                if self.tx_first is not None:
-                    e_tick = self._earliest_tick()
-                    stop = min(stop, max(e_tick, self.j) + 1)
-                else:
-                    e_tick = None
-                c0 = s.cycle
-                rx = s.run_to(self.t0 + stop * Pc, send)
-                send = {}
-                last = (s.cycle - self.t0) // Pc if s.hit else stop - 1   # the tick gpsim stopped in
-                while self.j < last:                 # the span's ticks before its last
-                    self._tick_rest(duty, rx_tick)
-                    rx_tick = b""
-                    duty, reply = self._isr()
-                    if reply:                        # cannot happen: a stop is at every due reply
-                        raise PilRunError("internal: an axis reply fell inside a span")
-                rx_tick += rx
-                if rx and self.tx_first is not None:
-                    self.tx_bytes += len(rx)
-                for ta, seq, f in (self._decode_al(rx) if rx else []):
-                    self.requests.append((self.k, seq, f["mode"], tuple(f["i_ref"])))
-                    self.request_ticks.append(last)
-                    self.i_ref = list(f["i_ref"])
-                    got += 1
-                    # exact when it cannot have been complete before the span's last tick:
-                    # the span began in that tick, or its first write is known and its
-                    # earliest completion lies there (with the TXREG2 break armed, a request
-                    # cannot complete in a span: its first write stops the span)
-                    if not (c0 >= self.t0 + last * Pc or (e_tick is not None and e_tick >= last)):
-                        self.inexact += 1
-                    self.tx_first, self.tx_bytes = None, 0
-                if self.tx_first is not None and self.tx_bytes >= self.req_len:
-                    self.tx_first, self.tx_bytes = None, 0   # no request came of it
-                    self.tx_unframed += 1
-                if s.hit:                            # a write of SYNC to TXREG2
-                    if self.tx_first is None:        # (else a byte 0x5A of the request)
-                        self.tx_first, self.tx_bytes = s.cycle, 0
-                        self.tx_writes += 1
-                    at_start = False
+                if self._span is None:
+                    self._span = self._run_span(send, end + div if next_quiet else end)
+                    send = {}
+                last, rx, c0, hit, e_tick = self._span
+                if self.j < last:            # the span's ticks before its last
+                    self._tick_rest(self._duty, self._rx_tick)
+                    self._rx_tick = b""
+                    self._isr_done = False
                     continue
-                self._tick_rest(duty, rx_tick)
-                rx_tick = b""
-                at_start = True
+                self._span = None
+                got += self._take(rx, last, c0, e_tick)
+                if hit:                      # stopped inside tick last at a write of SYNC
+                    continue
+                self._tick_rest(self._duty, self._rx_tick)
+                self._rx_tick = b""
+                self._isr_done = False
         except gs.SessionError as e:
             self.close()
             raise PilRunError(str(e)) from None
@@ -378,11 +365,78 @@ class Loop:
         return {"xp": self.xp.copy(), "i_ref": [v / (1 << self.i_frac) for v in self.i_ref],
                 "i_meas_min": i_meas.min(axis=0), "i_meas_max": i_meas.max(axis=0), "requests": got}
 
-    def _earliest_tick(self) -> int:
+    def _run_span(self, send: dict, horizon: int) -> tuple:
+        """Run gpsim from the host's position (tick self.j, its interrupt done) to the next
+        stop: the tick a reply is due, the horizon (the period's end, or the next one's when
+        the next period is quiet), the end of the next window; while a request is going out,
+        the end of the first tick in which it can be complete and then every tick; else
+        (exact) also the image's next write of SYNC to TXREG2 outside the windows.
+        Returns (the span's last tick, its axis-link bytes, its start cycle, hit, e_tick)."""
+        s, div, Pc, j = self.session, self.div, self.Pc, self.j
+        stop = j + 1 if self.every_tick else horizon
+        w = self.axes.tx_wait()
+        if w:
+            stop = min(stop, j + w)
+        gate = None
+        if self.window:
+            m = j // div if j % div < self.window else j // div + 1   # the window not yet ended
+            stop = min(stop, m * div + self.window)
+            gate = (self.t0 + m * div * Pc, self.t0 + (m * div + self.window) * Pc)
+        first = self._tx_first()
+        e_tick = None
+        if first is not None:
+            e_tick = self._earliest_tick(first)
+            stop = min(stop, max(e_tick, j) + 1)
+        c0 = s.cycle
+        rx = s.run_to(self.t0 + stop * Pc, send, gate)
+        last = (s.cycle - self.t0) // Pc if s.hit else stop - 1   # the tick gpsim stopped in
+        if s.hit:
+            self.tx_writes += 1
+        return last, rx, c0, s.hit, e_tick
+
+    def _tx_first(self):
+        """The write cycle of the first byte of the request going out (written to TXREG2,
+        not yet all received), else None: from gpsim's log of the writes, in order."""
+        W, n, part = self.session.tx_log, self.n_rx - self.rx_skew, len(self.al_buf)
+        if part and n - part >= 0:
+            return W[n - part] if n - part < len(W) else None
+        return W[n] if len(W) > n else None
+
+    def _take(self, rx: bytes, last: int, c0: int, e_tick) -> int:
+        """The bytes of a span that ended in tick `last`: handed to the axes in that tick;
+        the requests completed in it are recorded (exact or not); returns their number."""
+        self._rx_tick += rx
+        got = 0
+        if not rx:
+            return got
+        self.n_rx += len(rx)
+        W = self.session.tx_log
+        # a byte is received after its write: more bytes than writes were none written
+        self.rx_skew = max(self.rx_skew, self.n_rx - len(W))
+        reqs = self._decode_al(rx)
+        S = self.t0 + last * self.Pc
+        end_i = self.n_rx - self.rx_skew - len(self.al_buf) - 1   # the last complete frame's last byte
+        for i, (ta, seq, f) in enumerate(reqs):
+            self.requests.append((self.k, seq, f["mode"], tuple(f["i_ref"])))
+            self.request_ticks.append(last)
+            self.i_ref = list(f["i_ref"])
+            got += 1
+            # exact when it cannot have been complete before the span's last tick: the span
+            # began in that tick; or its first write's earliest completion lies there; or
+            # (the span's last request) its last byte was written in that tick
+            ok = c0 >= S or (e_tick is not None and e_tick >= last)
+            if not ok and i == len(reqs) - 1 and 0 <= end_i < len(W):
+                f0 = end_i - self.req_len + 1
+                ok = W[end_i] >= S or (f0 >= 0 and self._earliest_tick(W[f0]) >= last)
+            if not ok:
+                self.inexact += 1
+        return got
+
+    def _earliest_tick(self, first: int) -> int:
         """The first tick in which the request whose first byte the image wrote at cycle
-        self.tx_first can be complete: its req_len bytes take req_len byte times on the
-        wire from that write, so not before req_len - 1 of them (a byte's margin)."""
-        return (self.tx_first + (self.req_len - 1) * self.byte_cycles - self.t0) // self.Pc
+        `first` can be complete: its req_len bytes take req_len byte times on the wire
+        from that write, so not before req_len - 1 of them (a byte's margin)."""
+        return (first + (self.req_len - 1) * self.byte_cycles - self.t0) // self.Pc
 
     def step_cycles(self) -> list[int]:
         """Instruction cycles of each motion step logged so far, from its write of ms_rel to
@@ -398,8 +452,10 @@ class Loop:
         return out
 
     def pc_bytes(self) -> bytes:
+        """The bytes the image wrote to its PC UART since the last call, up to the end of
+        the last period done (gpsim may have run past it)."""
         try:
-            return self.session.pc_bytes()
+            return self.session.pc_bytes(before=self.t0 + self.j * self.Pc)
         except gs.SessionError as e:
             self.close()
             raise PilRunError(str(e)) from None

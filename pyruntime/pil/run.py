@@ -229,15 +229,22 @@ class PilRunner(MotionRunner):
         t = time.perf_counter()
         i_refs, motors_off, n_tel = [], [], 0
         try:
+            nxt = pc.out(0)
             for k in range(n):
-                rec = loop.period(pc.out(k))
+                out, reads = nxt, k % read_div == read_div - 1 or k == n - 1
+                # no read at k's end: the PC's bytes of k + 1 are known now (none: no stop
+                # at k's end is needed, pyruntime/pil/loop.py)
+                nxt = None if reads or k + 1 == n else pc.out(k + 1)
+                rec = loop.period(out, next_quiet=nxt == b"")
                 i_refs.append(list(loop.i_ref))
-                if k % read_div == read_div - 1 or k == n - 1:
+                if reads:
                     pc.read(k, loop.pc_bytes())
                     for kt, f in pc.telemetry[n_tel:]:
                         xhat = np.array([v / 65536.0 for v in f["q"] + f["eta"]])
                         motors_off.append((kt, not f["flags"] & wmr_fw.FLAG_MOTORS_ON))
                     n_tel = len(pc.telemetry)
+                    if k + 1 < n:
+                        nxt = pc.out(k + 1)
                 if (k + 1) % self.log_every == 0:
                     c = LOG.pack(x=rec["xp"][0:lay.n_x], xhat=xhat, tau=np.nan, dtheta=np.nan,
                                  i_ref=rec["i_ref"], i_meas_min=rec["i_meas_min"],
@@ -345,14 +352,19 @@ class PilBallRunner(PilRunner):
         pc.hold(self.k, sp)
         log = np.zeros((LOG.size, n // self.log_every))
         try:
+            nxt = pc.out(self.k)
             for i in range(n):
                 k = self.k
-                rec = loop.period(pc.out(k))
+                out, reads = nxt, k % self.READ_DIV == self.READ_DIV - 1 or i == n - 1
+                nxt = None if reads else pc.out(k + 1)   # known now: no read at k's end
+                rec = loop.period(out, next_quiet=nxt == b"")
                 self.i_refs.append(list(loop.i_ref))
                 b, g = self.ball_fn(self.ball, rec["xp"][0:lay.n_x], self.in_goal)
                 self.ball, self.in_goal = np.asarray(b).ravel(), float(g)
-                if k % self.READ_DIV == self.READ_DIV - 1 or i == n - 1:
+                if reads:
                     self._read(k)
+                    if i + 1 < n:
+                        nxt = pc.out(k + 1)
                 self.k += 1
                 if (i + 1) % self.log_every == 0:
                     log[:, (i + 1) // self.log_every - 1] = LOG.pack(

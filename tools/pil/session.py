@@ -60,22 +60,30 @@ _BYTE = re.compile(rb"<([0-9A-F]{2})>")
 _CYC = re.compile(r"(\d+) = 0x[0-9a-fA-F]+\s*$", re.M)
 
 
-def _parse_log_text(text: str) -> list:
-    """(cycle, pc, 'Read'|'Wrote', address, value) of every access in gpsim's log text, as
-    tools/pil/image_run.py's _parse_log reads a whole file (an access logged twice kept once)."""
-    out, cyc, prev = [], None, None
-    for ln in text.splitlines():
-        m = image_run._LOG.match(ln)
-        if m:
-            cyc, pc = int(m.group(1), 16), int(m.group(2), 16)
-            continue
-        m = image_run._ACC.match(ln)
-        if m and cyc is not None:
-            e = (cyc, pc, m.group(1), int(m.group(3), 16), int(m.group(2), 16))
-            if not (out and out[-1] == e and ln == prev):
-                out.append(e)
-            prev = ln
-    return out
+class _LogParser:
+    """(cycle, pc, 'Read'|'Wrote', address, value) of every access in gpsim's log text, fed
+    in pieces of whole lines, as tools/pil/image_run.py's _parse_log reads a whole file (an
+    access logged twice kept once)."""
+
+    def __init__(self):
+        self.cyc = self.pc = self.prev = self.last = None
+
+    def feed(self, text: str) -> list:
+        out, cyc, pc, prev, last = [], self.cyc, self.pc, self.prev, self.last
+        for ln in text.splitlines():
+            m = image_run._LOG.match(ln)
+            if m:
+                cyc, pc = int(m.group(1), 16), int(m.group(2), 16)
+                continue
+            m = image_run._ACC.match(ln)
+            if m and cyc is not None:
+                e = (cyc, pc, m.group(1), int(m.group(3), 16), int(m.group(2), 16))
+                if not (last == e and ln == prev):
+                    out.append(e)
+                    last = e
+                prev = ln
+        self.cyc, self.pc, self.prev, self.last = cyc, pc, prev, last
+        return out
 
 
 class SessionError(RuntimeError):
@@ -116,7 +124,7 @@ class Session:
     """One gpsim process running the motion image (see the module's docstring)."""
 
     def __init__(self, image: Path, bauds: dict, timeout: float = 30.0, gpsim: str | None = None,
-                 watch: tuple = (), break_tx: bool = False):
+                 watch: tuple = (), break_tx: bool = False, gate_tx: bool = False):
         self.image = Path(image).resolve()
         self.cod = self.image / "wmr_fw.cod"
         if not self.cod.is_file():
@@ -127,6 +135,9 @@ class Session:
         self.timeout = timeout
         self.watch = tuple(watch)   # RAM addresses whose reads and writes are logged too
         self.break_tx = break_tx    # stop at the PIC's writes of 0x5A to TXREG2 too
+        self.gate_tx = gate_tx      # ... except inside the window run_to's `gate` gives
+        self.tx_log = []            # instruction cycle of every write of TXREG2 (the axis link)
+        self._pc_log = []           # (cycle, byte) of the writes of TXREG1 not yet taken
         self.accesses = []          # (cycle, pc, 'Read'|'Wrote', address, value) of those
         self.tmp = Path(tempfile.mkdtemp(prefix="pil_session_", dir=_shm()))
         self._n = 0
@@ -157,7 +168,14 @@ class Session:
                 raise SessionError(f"gpsim: {bad[0].strip()}")
             self._log_on()
             if break_tx:
-                out = self.cmd([f"break w _TXREG2 == 0x{SYNC:x}", "break"])
+                # gated: a write inside [pil_glo, pil_ghi) does not stop (run_to's `gate`).
+                # gpsim 0.31's expressions: integer symbols and literals are held in 8 bits,
+                # and `cycles` compares wrongly with a Float unless made one (cycles * 1.0)
+                brk = f"break w _TXREG2 == 0x{SYNC:x}"
+                if gate_tx:
+                    brk = (f"break w _TXREG2, ((_TXREG2 == 0x{SYNC:x}) && "
+                           "(((cycles * 1.0) < pil_glo) || ((cycles * 1.0) >= pil_ghi)))")
+                out = self.cmd(["symbol pil_glo = 0.5", "symbol pil_ghi = 0.5", brk, "break"])
                 if not re.search(r"register write: reg\(0x%x\)\s*\n\s*Expr:" % TXREG2, out):
                     raise SessionError("gpsim: could not set the write break on TXREG2")
             # gpsim gives a new breakpoint the lowest free number: the log registrations hold
@@ -248,15 +266,20 @@ class Session:
             f.write_text("".join(f"{mod}.tx = {b}\n" for b in data))
             self.cmd([f"load {f}"])
 
-    def run_to(self, cycle: int, send: dict | None = None) -> bytes:
+    def run_to(self, cycle: int, send: dict | None = None, gate: tuple | None = None) -> bytes:
         """Queue `send` ({module: bytes}), run to `cycle`; the axis-link bytes the PIC sent.
         With break_tx, a write of 0x5A to TXREG2 before `cycle` stops the run there instead:
-        then self.hit is True and self.cycle is that write's instruction cycle."""
+        then self.hit is True and self.cycle is that write's instruction cycle. With gate_tx,
+        `gate` = (lo, hi): such a write at a cycle in [lo, hi) does not stop the run.
+        Afterwards self.tx_log holds the cycles of every write of TXREG2 up to the stop."""
         if cycle <= self.cycle:
             raise SessionError(f"internal: run_to({cycle}) at cycle {self.cycle}")
         lines = []
         for mod, data in (send or {}).items():
             lines += [f"{mod}.tx = {b}" for b in data]
+        if self.gate_tx:
+            lo, hi = gate or (0, 0)
+            lines += [f"pil_glo = {lo}.0", f"pil_ghi = {hi}.0"]
         # `cycles` says where it stopped (the cycle after the stopping instruction's)
         lines += [f"break c {cycle}", "run"] + (["cycles"] if self.break_tx else []) + [f"clear {self._bp}"]
         t = time.perf_counter()
@@ -282,6 +305,9 @@ class Session:
             raise SessionError(f"gpsim did not stop at cycle {cycle}: "
                                f"{(out.strip().splitlines() or ['no output'])[-1][:120]}")
         self.cycle = cycle
+        self._read_log()
+        if self.hit and (not self.tx_log or self.tx_log[-1] != cycle):
+            raise SessionError(f"gpsim's log is behind its stop at the write of TXREG2 at cycle {cycle}")
         return bytes(int(h, 16) for h in _BYTE.findall(out.encode("latin-1")))
 
     def _log_on(self) -> None:
@@ -292,31 +318,46 @@ class Session:
         self._logf = self.tmp / "pc.log"
         self._log_pos = 0
         self._log_rest = ""
-        out = self.cmd([f"log on {self._logf}", f"log w 0x{TXREG1:x}"] +
+        self._log = _LogParser()
+        out = self.cmd([f"log on {self._logf}", f"log w 0x{TXREG1:x}", f"log w 0x{TXREG2:x}"] +
                        [f"log {k} 0x{a:x}" for a in self.watch for k in ("r", "w")])
         if "out of breakpoints" in out:
             raise SessionError("gpsim: out of breakpoints")
 
-    def pc_bytes(self) -> bytes:
-        """The bytes the PIC wrote to TXREG1 (the PC UART) that gpsim has logged since the
-        last call; the watched addresses' accesses are appended to self.accesses."""
-        f = self._logf
-        if not f.is_file():
-            return b""
-        with open(f, "rb") as fh:
-            fh.seek(self._log_pos)
-            new = fh.read()
+    def _read_log(self) -> None:
+        """Parse what gpsim added to the log: the watched addresses' accesses go to
+        self.accesses, the writes of TXREG2 to self.tx_log, those of TXREG1 to the PC's
+        bytes. gpsim writes the log out at every stop (seen: its last line is always the
+        instruction before the stop), so the log is whole up to self.cycle."""
+        try:
+            with open(self._logf, "rb") as fh:
+                fh.seek(self._log_pos)
+                new = fh.read()
+        except FileNotFoundError:
+            return
         self._log_pos += len(new)
         text = self._log_rest + new.decode("latin-1")
-        # parse up to the last instruction line (its accesses may not all be written yet)
-        cut = max(text.rfind("\n0x"), -1)
-        if cut < 0:
-            self._log_rest = text
-            return b""
+        cut = text.rfind("\n")
         self._log_rest, text = text[cut + 1:], text[:cut + 1]
-        acc = _parse_log_text(text)
-        self.accesses += [a for a in acc if a[3] in self.watch]
-        return bytes(v & 0xFF for c, pc, k, a, v in acc if a == TXREG1 and k == "Wrote")
+        for e in self._log.feed(text):
+            c, pc, k, a, v = e
+            if a in self.watch:
+                self.accesses.append(e)
+            elif k == "Wrote":
+                if a == TXREG2:
+                    if not (self.tx_log and self.tx_log[-1] == c):   # logged twice at a break on it
+                        self.tx_log.append(c)
+                elif a == TXREG1:
+                    self._pc_log.append((c, v & 0xFF))
+
+    def pc_bytes(self, before: int | None = None) -> bytes:
+        """The bytes the PIC wrote to TXREG1 (the PC UART) since the last call, up to the
+        last stop, or only those written before cycle `before` (the rest are kept)."""
+        self._read_log()
+        q = self._pc_log
+        n = len(q) if before is None else next((i for i, (c, _) in enumerate(q) if c >= before), len(q))
+        self._pc_log = q[n:]
+        return bytes(v for _, v in q[:n])
 
     def read_u32(self, addr: int, n: int) -> list[int]:
         """n little-endian uint32 from RAM at addr (``x`` of each byte)."""
