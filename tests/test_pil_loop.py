@@ -115,6 +115,8 @@ def test_stops_at_the_requests_first_writes_give_the_every_tick_run(build, env):
     assert len(ref.requests) >= 70 and ref.request_ticks == fast.request_ticks
     assert ref.requests == fast.requests and ref.replies == fast.replies
     assert np.array_equal(ref.xp_end, fast.xp_end)
+    # and the PC read the same TELEMETRY frames (gpsim's log, read up to each period's end)
+    assert len(ref.pc.telemetry) >= 3 and ref.pc.telemetry == fast.pc.telemetry
     assert ref.stats[-1]["axis_link"]["requests_at_inexact_tick"] == 0
     assert fast.stats[-1]["axis_link"]["requests_at_inexact_tick"] == 0
     assert ref.stats[-1]["gpsim"]["stops_per_period"] >= 10 > 2 * fast.stats[-1]["gpsim"]["stops_per_period"]

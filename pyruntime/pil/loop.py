@@ -225,11 +225,8 @@ class Loop:
             self.session = gs.Session(image, {"PC": cfg["FW_UART_BAUD"], "AX": cfg["FW_AL_BAUD"]}, timeout,
                                       watch=() if self.ms_rel is None else (self.ms_rel,),
                                       break_tx=exact and not every_tick,
-                                      gate_tx=exact and not every_tick and window > 0)
+                                      gate_tx=exact and not every_tick and window > 0, peek_tx=True)
             self.t0 = self.session.boot()
-            self.session._read_log()
-            if self.session.tx_log:
-                raise gs.SessionError("the image wrote to the axis link before it started its tick timer")
         except gs.SessionError as e:
             self.close()
             raise PilRunError(str(e)) from None
@@ -249,8 +246,7 @@ class Loop:
         self.requests = []           # (period, seq, mode, (i_ref right, left)) of every request seen
         self.i_ref = [0] * self.ni   # the latest request's i_ref (format's integers)
         self.inexact = 0             # requests whose completing tick the stops did not pin down
-        # a request on the wire: its bytes' writes of TXREG2 are in gpsim's log (session.tx_log,
-        # one write per byte received, in order); one AX byte takes 10 bit times (8N1)
+        # one AX byte takes 10 bit times (8N1)
         self.tx_writes = 0           # writes of SYNC to TXREG2 stopped at
         self.req_len = len(wmr_fw.al_request(0, 0, (0, 0)))
         self.byte_cycles = 10 * (cfg["FW_FOSC_HZ"] // 4) // cfg["FW_AL_BAUD"]
@@ -259,8 +255,7 @@ class Loop:
                                 "shorter than a current tick: its completing tick cannot be pinned")
         self.ax_replies = 0
         self.replies = []            # (period, tick, seq, axis, enc) of every reply put on the link
-        self.n_rx = 0                # axis-link bytes received from the image so far
-        self.rx_skew = 0             # ... of them not written (the line's first edge at start-up)
+        self.tx_first = None         # a request going out: its first write's cycle (or a lower bound)
         self._isr_done = False       # tick self.j's interrupt has run (its duty: self._duty)
         self._duty = None
         self._rx_tick = b""          # axis-link bytes of tick self.j so far
@@ -342,14 +337,14 @@ class Loop:
                 if self._span is None:
                     self._span = self._run_span(send, end + div if next_quiet else end)
                     send = {}
-                last, rx, c0, hit, e_tick = self._span
+                last, rx, c0, hit, lb = self._span
                 if self.j < last:            # the span's ticks before its last
                     self._tick_rest(self._duty, self._rx_tick)
                     self._rx_tick = b""
                     self._isr_done = False
                     continue
                 self._span = None
-                got += self._take(rx, last, c0, e_tick)
+                got += self._take(rx, last, c0, lb, hit)
                 if hit:                      # stopped inside tick last at a write of SYNC
                     continue
                 self._tick_rest(self._duty, self._rx_tick)
@@ -371,7 +366,9 @@ class Loop:
         the next period is quiet), the end of the next window; while a request is going out,
         the end of the first tick in which it can be complete and then every tick; else
         (exact) also the image's next write of SYNC to TXREG2 outside the windows.
-        Returns (the span's last tick, its axis-link bytes, its start cycle, hit, e_tick)."""
+        Returns (the span's last tick, its axis-link bytes, its start cycle, hit, lb): lb is
+        the earliest cycle at which a request's first write in the span that did not stop
+        it can have come (with the windows: at or after the window's start)."""
         s, div, Pc, j = self.session, self.div, self.Pc, self.j
         stop = j + 1 if self.every_tick else horizon
         w = self.axes.tx_wait()
@@ -382,54 +379,44 @@ class Loop:
             m = j // div if j % div < self.window else j // div + 1   # the window not yet ended
             stop = min(stop, m * div + self.window)
             gate = (self.t0 + m * div * Pc, self.t0 + (m * div + self.window) * Pc)
-        first = self._tx_first()
-        e_tick = None
-        if first is not None:
-            e_tick = self._earliest_tick(first)
-            stop = min(stop, max(e_tick, j) + 1)
+        if self.tx_first is not None:
+            stop = min(stop, max(self._earliest_tick(self.tx_first), j) + 1)
         c0 = s.cycle
         rx = s.run_to(self.t0 + stop * Pc, send, gate)
         last = (s.cycle - self.t0) // Pc if s.hit else stop - 1   # the tick gpsim stopped in
         if s.hit:
             self.tx_writes += 1
-        return last, rx, c0, s.hit, e_tick
+        return last, rx, c0, s.hit, c0 if gate is None else max(c0, gate[0])
 
-    def _tx_first(self):
-        """The write cycle of the first byte of the request going out (written to TXREG2,
-        not yet all received), else None: from gpsim's log of the writes, in order."""
-        W, n, part = self.session.tx_log, self.n_rx - self.rx_skew, len(self.al_buf)
-        if part and n - part >= 0:
-            return W[n - part] if n - part < len(W) else None
-        return W[n] if len(W) > n else None
-
-    def _take(self, rx: bytes, last: int, c0: int, e_tick) -> int:
+    def _take(self, rx: bytes, last: int, c0: int, lb: int, hit: bool) -> int:
         """The bytes of a span that ended in tick `last`: handed to the axes in that tick;
-        the requests completed in it are recorded (exact or not); returns their number."""
+        the requests completed in it are recorded (exact or not); returns their number.
+        Then whether a request is going out (a partial frame received, the transmitter
+        busy, or a stop at a write of SYNC) and the earliest its first write can have been."""
         self._rx_tick += rx
         got = 0
-        if not rx:
-            return got
-        self.n_rx += len(rx)
-        W = self.session.tx_log
-        # a byte is received after its write: more bytes than writes were none written
-        self.rx_skew = max(self.rx_skew, self.n_rx - len(W))
-        reqs = self._decode_al(rx)
         S = self.t0 + last * self.Pc
-        end_i = self.n_rx - self.rx_skew - len(self.al_buf) - 1   # the last complete frame's last byte
-        for i, (ta, seq, f) in enumerate(reqs):
+        for ta, seq, f in (self._decode_al(rx) if rx else []):
             self.requests.append((self.k, seq, f["mode"], tuple(f["i_ref"])))
             self.request_ticks.append(last)
             self.i_ref = list(f["i_ref"])
-            got += 1
             # exact when it cannot have been complete before the span's last tick: the span
-            # began in that tick; or its first write's earliest completion lies there; or
-            # (the span's last request) its last byte was written in that tick
-            ok = c0 >= S or (e_tick is not None and e_tick >= last)
-            if not ok and i == len(reqs) - 1 and 0 <= end_i < len(W):
-                f0 = end_i - self.req_len + 1
-                ok = W[end_i] >= S or (f0 >= 0 and self._earliest_tick(W[f0]) >= last)
-            if not ok:
+            # began in that tick, or its first write (exact at a stop on it, else a lower
+            # bound: the request was going out before the span, or began in it) cannot
+            # give a completion before it
+            first = self.tx_first if self.tx_first is not None else lb
+            if not (c0 >= S or self._earliest_tick(first) >= last):
                 self.inexact += 1
+            self.tx_first = None
+            got += 1
+        if hit:
+            if self.tx_first is None:     # (else a byte 0x5A inside the request going out)
+                self.tx_first = self.session.cycle
+        elif gs.SYNC in self.al_buf or self.session.tx_busy:
+            if self.tx_first is None:
+                self.tx_first = lb
+        else:
+            self.tx_first = None
         return got
 
     def _earliest_tick(self, first: int) -> int:
@@ -442,6 +429,8 @@ class Loop:
         """Instruction cycles of each motion step logged so far, from its write of ms_rel to
         its last read of it (interrupts inside the step included): the step's run time."""
         out, start, last = [], None, None
+        if self.session:
+            self.session._read_log()          # the log so far
         for c, pc, k, a, v in self.session.accesses if self.session else []:
             if k == "Wrote":
                 if start is not None and last is not None:

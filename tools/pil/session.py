@@ -57,19 +57,23 @@ T2CON, TXREG1, TXREG2 = 0xFBA, 0xFAD, 0xF73
 SYNC = 0x5A      # an axis-link frame's first byte (fw_alink.h)
 PINS = {"PC": ("portc7", "portc6"), "AX": ("portb7", "portb6")}   # (PIC rx, PIC tx)
 _BYTE = re.compile(rb"<([0-9A-F]{2})>")
+_TXSTA2 = re.compile(r"_TXSTA2bits = 0x([0-9a-fA-F]+)")
 _CYC = re.compile(r"(\d+) = 0x[0-9a-fA-F]+\s*$", re.M)
 
 
 class _LogParser:
     """(cycle, pc, 'Read'|'Wrote', address, value) of every access in gpsim's log text, fed
-    in pieces of whole lines, as tools/pil/image_run.py's _parse_log reads a whole file (an
-    access logged twice kept once)."""
+    in pieces of whole lines. gpsim logs the instruction at which it stopped a second time
+    when it goes on (same cycle, same accesses, seen at breaks on TXREG1 and TXREG2
+    writes), so an access of an address at the cycle of the last one logged of that
+    address, of the same kind, is dropped: no instruction reads (or writes) a register twice."""
 
     def __init__(self):
-        self.cyc = self.pc = self.prev = self.last = None
+        self.cyc = self.pc = None
+        self.seen = {}
 
     def feed(self, text: str) -> list:
-        out, cyc, pc, prev, last = [], self.cyc, self.pc, self.prev, self.last
+        out, cyc, pc, seen = [], self.cyc, self.pc, self.seen
         for ln in text.splitlines():
             m = image_run._LOG.match(ln)
             if m:
@@ -77,12 +81,12 @@ class _LogParser:
                 continue
             m = image_run._ACC.match(ln)
             if m and cyc is not None:
-                e = (cyc, pc, m.group(1), int(m.group(3), 16), int(m.group(2), 16))
-                if not (last == e and ln == prev):
-                    out.append(e)
-                    last = e
-                prev = ln
-        self.cyc, self.pc, self.prev, self.last = cyc, pc, prev, last
+                key = (m.group(1), int(m.group(3), 16))
+                if seen.get(key) == cyc:
+                    continue
+                seen[key] = cyc
+                out.append((cyc, pc, key[0], key[1], int(m.group(2), 16)))
+        self.cyc, self.pc = cyc, pc
         return out
 
 
@@ -124,7 +128,7 @@ class Session:
     """One gpsim process running the motion image (see the module's docstring)."""
 
     def __init__(self, image: Path, bauds: dict, timeout: float = 30.0, gpsim: str | None = None,
-                 watch: tuple = (), break_tx: bool = False, gate_tx: bool = False):
+                 watch: tuple = (), break_tx: bool = False, gate_tx: bool = False, peek_tx: bool = False):
         self.image = Path(image).resolve()
         self.cod = self.image / "wmr_fw.cod"
         if not self.cod.is_file():
@@ -136,12 +140,15 @@ class Session:
         self.watch = tuple(watch)   # RAM addresses whose reads and writes are logged too
         self.break_tx = break_tx    # stop at the PIC's writes of 0x5A to TXREG2 too
         self.gate_tx = gate_tx      # ... except inside the window run_to's `gate` gives
-        self.tx_log = []            # instruction cycle of every write of TXREG2 (the axis link)
+        self.peek_tx = peek_tx      # read TXSTA2 at every stop: self.tx_busy
+        self.tx_busy = False        # the axis link's transmit shift register was busy (TRMT = 0)
         self._pc_log = []           # (cycle, byte) of the writes of TXREG1 not yet taken
         self.accesses = []          # (cycle, pc, 'Read'|'Wrote', address, value) of those
         self.tmp = Path(tempfile.mkdtemp(prefix="pil_session_", dir=_shm()))
         self._n = 0
         self._buf = b""
+        self.read_pause = 0.0
+        self._linger = set()         # cycle breaks cut short by a write of TXREG2 (still armed)
         self.breaks = 0          # run_to calls (one break and resume each)
         self.wall_run = 0.0      # wall time inside run_to
         self.cycle = 0
@@ -161,7 +168,7 @@ class Session:
                 lines += [f"module load usart {mod}", f"{mod}.rxbaud = {baud}", f"{mod}.txbaud = {baud}",
                           f"node {mod}_to_pic", f"node {mod}_from_pic",
                           f"attach {mod}_to_pic {rx} {mod}.TXPIN", f"attach {mod}_from_pic {tx} {mod}.RXPIN"]
-            lines += ["AX.console = true", "AX.hex = true"]
+            lines += ["AX.console = true", "AX.hex = true"] if "AX" in bauds else []
             out = self.cmd(lines)
             bad = [ln for ln in out.splitlines() if "ERROR" in ln or "cannot" in ln.lower()]
             if bad:
@@ -219,6 +226,8 @@ class Session:
                 self.close()
                 raise SessionError(f"gpsim exited unexpectedly (status {rc})")
             self._buf += chunk
+            if self.read_pause:
+                time.sleep(self.read_pause)
 
     def close(self) -> None:
         """Kill gpsim (its process group) and remove the temporary folder."""
@@ -271,7 +280,8 @@ class Session:
         With break_tx, a write of 0x5A to TXREG2 before `cycle` stops the run there instead:
         then self.hit is True and self.cycle is that write's instruction cycle. With gate_tx,
         `gate` = (lo, hi): such a write at a cycle in [lo, hi) does not stop the run.
-        Afterwards self.tx_log holds the cycles of every write of TXREG2 up to the stop."""
+        With peek_tx, self.tx_busy says whether the PIC's axis-link transmitter was sending
+        at the stop (TXSTA2's TRMT bit clear)."""
         if cycle <= self.cycle:
             raise SessionError(f"internal: run_to({cycle}) at cycle {self.cycle}")
         lines = []
@@ -281,34 +291,47 @@ class Session:
             lo, hi = gate or (0, 0)
             lines += [f"pil_glo = {lo}.0", f"pil_ghi = {hi}.0"]
         # `cycles` says where it stopped (the cycle after the stopping instruction's)
-        lines += [f"break c {cycle}", "run"] + (["cycles"] if self.break_tx else []) + [f"clear {self._bp}"]
+        after = ["cycles", f"clear {self._bp}"] + (["_TXSTA2"] if self.peek_tx else [])
+        lines += [f"break c {cycle}", "run"] + after
         t = time.perf_counter()
-        # one command file per stop: gpsim reads a loaded file's lines ~10x faster than
-        # lines on its stdin (0.03 ms against 0.3 ms a line, measured)
-        self.last_lines = lines
-        f = self.tmp / f"step{self.breaks & 1}.stc"
-        f.write_text("\n".join(lines) + "\n")
-        out = self.cmd([f"load {f}"])
-        self.wall_run += time.perf_counter() - t
-        self.breaks += 1
+        ax = b""
         self.hit = False
-        if self.break_tx:
+        while True:
+            # one command file per stop: gpsim reads a loaded file's lines ~10x faster than
+            # lines on its stdin (0.03 ms against 0.3 ms a line, measured)
+            self.last_lines = lines
+            f = self.tmp / f"step{self.breaks & 1}.stc"
+            f.write_text("\n".join(lines) + "\n")
+            out = self.cmd([f"load {f}"])
+            self.breaks += 1
+            ax += bytes(int(h, 16) for h in _BYTE.findall(out.encode("latin-1")))
             m = _CYC.findall(out)
             at = int(m[-1]) - 1 if m else -1
-            if at < cycle and at > self.cycle and "_TXREG2" in out:
-                self.hit = True
-                cycle = at
-            elif at != cycle:
-                raise SessionError(f"gpsim did not stop at cycle {cycle} or a write of TXREG2: "
-                                   f"{(out.strip().splitlines() or ['no output'])[-1][:120]}")
-        elif f"= {cycle}" not in out:
-            raise SessionError(f"gpsim did not stop at cycle {cycle}: "
-                               f"{(out.strip().splitlines() or ['no output'])[-1][:120]}")
-        self.cycle = cycle
-        self._read_log()
-        if self.hit and (not self.tx_log or self.tx_log[-1] != cycle):
-            raise SessionError(f"gpsim's log is behind its stop at the write of TXREG2 at cycle {cycle}")
-        return bytes(int(h, 16) for h in _BYTE.findall(out.encode("latin-1")))
+            if self.cycle < at < cycle:
+                self.cycle = at
+                if self.break_tx and "cycle break:" not in out and "_TXREG2" in out:
+                    self.hit = True
+                    self._linger.add(cycle)
+                    break
+                if at in self._linger and "cycle break:" in out:
+                    # a cycle break that a write of TXREG2 cut short before it was reached:
+                    # gpsim's `clear` leaves it armed (seen), so it stops a later run; go on
+                    self._linger.discard(at)
+                    lines = [f"break c {cycle}", "run"] + after
+                    continue
+            elif at == cycle:
+                self.cycle = cycle
+                self._linger.discard(cycle)
+                break
+            raise SessionError(f"gpsim did not stop at cycle {cycle}" + (" or a write of TXREG2" if self.break_tx else "")
+                               + f": {(out.strip().splitlines() or ['no output'])[-1][:120]}")
+        self.wall_run += time.perf_counter() - t
+        if self.peek_tx:
+            m = _TXSTA2.findall(out)
+            if not m:
+                raise SessionError("gpsim did not show TXSTA2")
+            self.tx_busy = not int(m[-1], 16) & 0x02
+        return ax
 
     def _log_on(self) -> None:
         """One log file for the session, never closed: each ``log r|w`` takes one of gpsim's
@@ -319,16 +342,17 @@ class Session:
         self._log_pos = 0
         self._log_rest = ""
         self._log = _LogParser()
-        out = self.cmd([f"log on {self._logf}", f"log w 0x{TXREG1:x}", f"log w 0x{TXREG2:x}"] +
+        out = self.cmd([f"log on {self._logf}", f"log w 0x{TXREG1:x}"] +
                        [f"log {k} 0x{a:x}" for a in self.watch for k in ("r", "w")])
         if "out of breakpoints" in out:
             raise SessionError("gpsim: out of breakpoints")
 
     def _read_log(self) -> None:
         """Parse what gpsim added to the log: the watched addresses' accesses go to
-        self.accesses, the writes of TXREG2 to self.tx_log, those of TXREG1 to the PC's
-        bytes. gpsim writes the log out at every stop (seen: its last line is always the
-        instruction before the stop), so the log is whole up to self.cycle."""
+        self.accesses, the writes of TXREG1 to the PC's bytes. gpsim writes the log out at
+        every stop (seen: its last line is always the instruction before the stop), so the
+        log is whole up to self.cycle. (Logging TXREG2's 11 writes a period as well cost
+        0.7 ms a period of gpsim's time, measured: its writes are not logged.)"""
         try:
             with open(self._logf, "rb") as fh:
                 fh.seek(self._log_pos)
@@ -343,12 +367,8 @@ class Session:
             c, pc, k, a, v = e
             if a in self.watch:
                 self.accesses.append(e)
-            elif k == "Wrote":
-                if a == TXREG2:
-                    if not (self.tx_log and self.tx_log[-1] == c):   # logged twice at a break on it
-                        self.tx_log.append(c)
-                elif a == TXREG1:
-                    self._pc_log.append((c, v & 0xFF))
+            elif k == "Wrote" and a == TXREG1:
+                self._pc_log.append((c, v & 0xFF))
 
     def pc_bytes(self, before: int | None = None) -> bytes:
         """The bytes the PIC wrote to TXREG1 (the PC UART) since the last call, up to the
