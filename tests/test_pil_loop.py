@@ -107,22 +107,55 @@ def test_replay_lyapunov_bit_identical(build, env):
 
 
 def test_stops_at_the_requests_first_writes_give_the_every_tick_run(build, env):
-    """The exact stepping (a stop at each request's first write of TXREG2, then from its
-    earliest completing tick on) against stopping at every tick: the same requests in the
-    same ticks, the same replies, the same plant state, with far fewer stops."""
-    runs = [_pil("step-ct", env, 0.08, every_tick=e) for e in (False, True)]
-    (_, _, fast, _), (_, _, ref, _) = runs
-    assert len(ref.requests) >= 70 and ref.request_ticks == fast.request_ticks
-    assert ref.requests == fast.requests and ref.replies == fast.replies
-    assert np.array_equal(ref.xp_end, fast.xp_end)
-    # and the PC read the same TELEMETRY frames (gpsim's log, read up to each period's end)
-    assert len(ref.pc.telemetry) >= 3 and ref.pc.telemetry == fast.pc.telemetry
+    """The exact stepping (no stop at a request's first write inside each period's window,
+    a stop at any other; then from its earliest completing tick on; no stop at a period's
+    end before a period without PC frames) against stopping at every tick: the same
+    requests in the same ticks, the same replies, the same plant state and the same
+    TELEMETRY frames read by the PC, with far fewer stops. The same with a stop at every
+    request's first write (window=0: the stops at TXREG2 writes and what follows them)."""
+    runs = [_pil("step-ct", env, 0.08, **kw) for kw in ({}, {"every_tick": True}, {"window": 0})]
+    (_, _, fast, _), (_, _, ref, _), (_, _, hits, _) = runs
+    assert len(ref.requests) >= 70
+    for run in (fast, hits):
+        assert ref.request_ticks == run.request_ticks
+        assert ref.requests == run.requests and ref.replies == run.replies
+        assert np.array_equal(ref.xp_end, run.xp_end)
+        # the PC read the same TELEMETRY frames (gpsim's log, read up to each period's end)
+        assert len(ref.pc.telemetry) >= 3 and ref.pc.telemetry == run.pc.telemetry
+        assert run.stats[-1]["axis_link"]["requests_at_inexact_tick"] == 0
     assert ref.stats[-1]["axis_link"]["requests_at_inexact_tick"] == 0
-    assert fast.stats[-1]["axis_link"]["requests_at_inexact_tick"] == 0
-    assert ref.stats[-1]["gpsim"]["stops_per_period"] >= 10 > 2 * fast.stats[-1]["gpsim"]["stops_per_period"]
+    assert ref.stats[-1]["gpsim"]["stops_per_period"] >= 10 > 4 * fast.stats[-1]["gpsim"]["stops_per_period"]
+    assert hits.stats[-1]["gpsim"]["stops_per_period"] > fast.stats[-1]["gpsim"]["stops_per_period"] + 0.9
     # without the TXREG2 stop the requests come in at the end of longer spans: counted
     _, _, blind, _ = _pil("step-ct", env, 0.08, exact=False)
     assert blind.stats[-1]["axis_link"]["requests_at_inexact_tick"] > 0
+
+
+def test_the_plant_library_steps_as_casadi(tmp_path):
+    """The loop's plant step (CasADi's generated C of motor_substep, through ctypes) gives
+    CasADi's own evaluation bit for bit: on random states and voltages, and along 5000
+    steps of a trajectory."""
+    from derive.robot import load_robot
+    from pyruntime.pil.loop import Plant, build_plant
+    from pyruntime.plant import motor_substep
+    from pyruntime.twins import load_twins
+    twins = load_twins(load_robot(str(ROOT / "robots/paper.toml")))
+    F, _ = motor_substep(twins)
+    rng = np.random.default_rng(3)
+    scale = np.array([1.0, 1.0, 3.0, 0.5, 2.0, 10.0, 10.0, 3.0, 3.0])
+    pl = Plant(F, build_plant(F, tmp_path), np.zeros(9))
+    for _ in range(2000):
+        x, v = rng.normal(size=9) * scale, rng.normal(size=2) * 12.0
+        pl.xp[:] = x
+        pl.step(v)
+        assert np.array_equal(pl.xp, np.asarray(F(x0=x, p=v)["xf"]).ravel())
+    pl.xp[:] = 0.0
+    x = np.zeros(9)
+    for k in range(5000):
+        v = [12.0 * math.sin(k / 300.0), 9.0 * math.cos(k / 170.0)]
+        pl.step(v)
+        x = np.asarray(F(x0=x, p=v)["xf"]).ravel()
+    assert np.array_equal(pl.xp, x) and abs(x[3]) > 0.01
 
 
 @pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured: in 0.5 s of step-ct, steps aligned "

@@ -134,6 +134,66 @@ def build_axes(twins: Twins, board_path: Path, build_dir: Path | None = None) ->
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+def build_plant(F, build_dir: Path) -> Path:
+    """libpilplant_<hash>.so: CasADi's C of the motor plant's step (motor_substep's F, as
+    ``pil_plant(xp, V) -> xf``), gcc-built without FMA contraction; the same operations in
+    the same order as CasADi's own evaluation of F (bit-identical: test_pil_loop.py). One
+    ctypes call costs ~10 us against ~80 us for a call of F from Python (measured)."""
+    import casadi as ca
+    x, v = ca.SX.sym("x", F.size1_in("x0")), ca.SX.sym("V", F.size1_in("p"))
+    G = ca.Function("pil_plant", [x, v], [F(x0=x, p=v)["xf"]])
+    tmp = Path(tempfile.mkdtemp(prefix="pilplant-"))
+    try:
+        cg = ca.CodeGenerator("pil_plant.c")
+        cg.add(G)
+        cg.generate(str(tmp) + os.sep)
+        src = tmp / "pil_plant.c"
+        flags = ["-O2", "-fPIC", "-shared", "-ffp-contract=off"]
+        h = hashlib.sha256((" ".join(flags) + "\0").encode() + src.read_bytes())
+        so = Path(build_dir) / f"libpilplant_{h.hexdigest()[:16]}.so"
+        if so.is_file():
+            return so
+        Path(build_dir).mkdir(parents=True, exist_ok=True)
+        out = tmp / so.name
+        r = subprocess.run([_cc(), *flags, "-o", str(out), str(src), "-lm"], capture_output=True, text=True)
+        if r.returncode:
+            raise SilError(f"gcc failed building the PIL plant: {(r.stderr.strip().splitlines() or ['?'])[0]}")
+        fd, part = tempfile.mkstemp(prefix=f".{so.name}.", dir=build_dir)
+        os.close(fd)
+        shutil.copyfile(out, part)
+        os.replace(part, so)
+        return so
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+class Plant:
+    """The motor plant's step through libpilplant (build_plant): xp in place, V held."""
+
+    def __init__(self, F, so: Path, xp0):
+        D = ctypes.c_double
+        self.n, nv = F.size1_in("x0"), F.size1_in("p")
+        self._lib = ctypes.CDLL(str(so))
+        self._f = self._lib.pil_plant
+        self._f.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_int]
+        self._f.restype = ctypes.c_int
+        self._x, self._v, self._y = (D * self.n)(), (D * nv)(), (D * self.n)()
+        P = ctypes.POINTER(D)
+        self._arg = (P * 2)(ctypes.cast(self._x, P), ctypes.cast(self._v, P))
+        self._res = (P * 1)(ctypes.cast(self._y, P))
+        # work arrays: the generated function's (its sz_iw, sz_w) are far smaller than these
+        self._iw = (ctypes.c_longlong * 256)()
+        self._w = (D * 4096)()
+        self.xp = np.frombuffer(self._x, dtype=np.float64)   # the state, in place
+        self.xp[:] = xp0
+
+    def step(self, V) -> None:
+        self._v[:] = V
+        if self._f(self._arg, self._res, self._iw, self._w, 0):
+            raise PilRunError("the plant step failed")
+        ctypes.memmove(self._x, self._y, 8 * self.n)
+
+
 U16x2, I16x2, I32x2, U8x2 = ctypes.c_uint16 * 2, ctypes.c_int16 * 2, ctypes.c_int32 * 2, ctypes.c_uint8 * 2
 
 
@@ -208,9 +268,9 @@ class Loop:
                                 f"the robot file {current_periods(twins)}: run `make firmware`")
         self.Pc = cfg["FW_MOTION_TICK_CYCLES"] // self.div
         self.F, _ = motor_substep(twins)
+        self.plant = Plant(self.F, build_plant(self.F, axes_so.parent), xp0)
         lay = twins.layouts
         self.nx, self.nw, self.ni = lay.n_x, lay.n_wheels, lay.n_i
-        self.xp = np.array(xp0, float)
         self.counts_per_rad = board.counts_per_wheel_rev(twins.robot.motor["N"]) / (2 * math.pi)
         self.adc_k, self.adc_zero, self.adc_max = board.adc_counts_per_amp, board.adc_zero, board.adc_max
         self.v_bus = twins.robot.motor["V_bus"]
@@ -273,6 +333,11 @@ class Loop:
             raise PilInputError("manifest: the wheels' i_ref formats differ; the axis link carries one")
         return fr.pop()
 
+    @property
+    def xp(self) -> np.ndarray:
+        """The plant's state (a view: copy it to keep it)."""
+        return self.plant.xp
+
     # sensors of the plant's state (pyruntime/sil/sil_loop.c fw_sensors)
     def _sensors(self):
         th = self.xp[self.nx:self.nx + self.nw]
@@ -291,8 +356,7 @@ class Loop:
     def _tick_rest(self, duty, rx: bytes):
         """Background of tick self.j on rx, then the plant over the tick."""
         self.axes.poll(rx)
-        V = [d * self.v_bus / 32768.0 for d in duty]
-        self.xp = np.asarray(self.F(x0=self.xp, p=V)["xf"]).ravel()
+        self.plant.step([d * self.v_bus / 32768.0 for d in duty])
         self.j += 1
 
     def _decode_al(self, data: bytes) -> list:
@@ -382,7 +446,9 @@ class Loop:
         if self.tx_first is not None:
             stop = min(stop, max(self._earliest_tick(self.tx_first), j) + 1)
         c0 = s.cycle
-        rx = s.run_to(self.t0 + stop * Pc, send, gate)
+        # TXSTA2 is read where a request can have begun without a stop: in a window
+        rx = s.run_to(self.t0 + stop * Pc, send, gate,
+                      peek=gate is None or (c0 < gate[1] and self.t0 + stop * Pc > gate[0]))
         last = (s.cycle - self.t0) // Pc if s.hit else stop - 1   # the tick gpsim stopped in
         if s.hit:
             self.tx_writes += 1
@@ -409,13 +475,19 @@ class Loop:
                 self.inexact += 1
             self.tx_first = None
             got += 1
+        busy = self.session.tx_busy      # None: not read (no write can have begun unseen)
         if hit:
             if self.tx_first is None:     # (else a byte 0x5A inside the request going out)
                 self.tx_first = self.session.cycle
-        elif gs.SYNC in self.al_buf or self.session.tx_busy:
+        elif gs.SYNC in self.al_buf or busy:
             if self.tx_first is None:
                 self.tx_first = lb
-        else:
+        elif busy is False:
+            # idle: none going out, unless its first write was less than a byte time ago
+            # (the shift register may not have taken the byte yet)
+            if self.tx_first is None or self.session.cycle - self.tx_first >= self.byte_cycles:
+                self.tx_first = None
+        elif got:
             self.tx_first = None
         return got
 

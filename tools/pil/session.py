@@ -147,7 +147,7 @@ class Session:
         self.tmp = Path(tempfile.mkdtemp(prefix="pil_session_", dir=_shm()))
         self._n = 0
         self._buf = b""
-        self.read_pause = 0.0
+        self._gate = (0, 0)          # the gate's symbols as last set
         self._linger = set()         # cycle breaks cut short by a write of TXREG2 (still armed)
         self.breaks = 0          # run_to calls (one break and resume each)
         self.wall_run = 0.0      # wall time inside run_to
@@ -226,8 +226,6 @@ class Session:
                 self.close()
                 raise SessionError(f"gpsim exited unexpectedly (status {rc})")
             self._buf += chunk
-            if self.read_pause:
-                time.sleep(self.read_pause)
 
     def close(self) -> None:
         """Kill gpsim (its process group) and remove the temporary folder."""
@@ -275,23 +273,25 @@ class Session:
             f.write_text("".join(f"{mod}.tx = {b}\n" for b in data))
             self.cmd([f"load {f}"])
 
-    def run_to(self, cycle: int, send: dict | None = None, gate: tuple | None = None) -> bytes:
+    def run_to(self, cycle: int, send: dict | None = None, gate: tuple | None = None,
+               peek: bool = True) -> bytes:
         """Queue `send` ({module: bytes}), run to `cycle`; the axis-link bytes the PIC sent.
         With break_tx, a write of 0x5A to TXREG2 before `cycle` stops the run there instead:
         then self.hit is True and self.cycle is that write's instruction cycle. With gate_tx,
         `gate` = (lo, hi): such a write at a cycle in [lo, hi) does not stop the run.
-        With peek_tx, self.tx_busy says whether the PIC's axis-link transmitter was sending
-        at the stop (TXSTA2's TRMT bit clear)."""
+        With peek_tx and `peek`, self.tx_busy says whether the PIC's axis-link transmitter
+        was sending at the stop (TXSTA2's TRMT bit clear); else it is None."""
         if cycle <= self.cycle:
             raise SessionError(f"internal: run_to({cycle}) at cycle {self.cycle}")
         lines = []
         for mod, data in (send or {}).items():
             lines += [f"{mod}.tx = {b}" for b in data]
-        if self.gate_tx:
-            lo, hi = gate or (0, 0)
+        if self.gate_tx and (gate or (0, 0)) != self._gate:   # set when it changes
+            self._gate = lo, hi = gate or (0, 0)
             lines += [f"pil_glo = {lo}.0", f"pil_ghi = {hi}.0"]
+        peek = self.peek_tx and peek
         # `cycles` says where it stopped (the cycle after the stopping instruction's)
-        after = ["cycles", f"clear {self._bp}"] + (["_TXSTA2"] if self.peek_tx else [])
+        after = ["cycles", f"clear {self._bp}"] + (["_TXSTA2"] if peek else [])
         lines += [f"break c {cycle}", "run"] + after
         t = time.perf_counter()
         ax = b""
@@ -326,7 +326,8 @@ class Session:
             raise SessionError(f"gpsim did not stop at cycle {cycle}" + (" or a write of TXREG2" if self.break_tx else "")
                                + f": {(out.strip().splitlines() or ['no output'])[-1][:120]}")
         self.wall_run += time.perf_counter() - t
-        if self.peek_tx:
+        self.tx_busy = None
+        if peek:
             m = _TXSTA2.findall(out)
             if not m:
                 raise SessionError("gpsim did not show TXSTA2")
