@@ -49,6 +49,7 @@ def variants(twins, board, image, axes_so, n: int) -> dict:
             for _ in range(20):
                 lp.period(b"", next_quiet=False)
         b0 = {k: lp.session.breaks for k, lp in loops.items()}
+        w0 = {k: (lp.wall, lp.session.wall_run) for k, lp in loops.items()}
         load0 = os.getloadavg()[0]
         for i in range(n):
             for name in random.sample(list(loops), len(loops)):
@@ -56,7 +57,11 @@ def variants(twins, board, image, axes_so, n: int) -> dict:
                 loops[name].period(b"", next_quiet=quiet[name] and i < n - 1)
                 ts[name].append(time.perf_counter() - t)
         out = {name: {"ms_per_period": round(1e3 * statistics.median(v), 3),
-                      "stops_per_period": round((loops[name].session.breaks - b0[name]) / n, 2)}
+                      "stops_per_period": round((loops[name].session.breaks - b0[name]) / n, 2),
+                      # inside run_to (the pipe, gpsim's work) and the rest (plant, axes, Python)
+                      "gpsim_ms_per_period": round(1e3 * (loops[name].session.wall_run - w0[name][1]) / n, 3),
+                      "host_ms_per_period": round(1e3 * ((loops[name].wall - w0[name][0])
+                                                          - (loops[name].session.wall_run - w0[name][1])) / n, 3)}
                for name, v in ts.items()}
         for name in out:
             out[name]["over_default"] = round(out[name]["ms_per_period"] / out["default"]["ms_per_period"], 2)

@@ -13,15 +13,21 @@ gpsim is stopped (one break and resume each) only where the two sides must meet.
 bytes the image sent within a span between two stops are handed to the axes in the span's
 last tick, which is exact when a request cannot have been complete before that tick. The
 image sends one request per motion step (to both axes, 11 bytes at 160 cycles a byte: more
-than a tick), at the step's start, whenever the step runs. So (exact, the default) every
-span while no request is on the wire also stops at the image's first write of the axis
-link's transmit register (gpsim's ``break w TXREG2``); from that write the next stop is the
-end of the first tick in which the request can be complete (10 byte times later), then
-every tick until it is in. Stops also lie at each tick an axis sends its reply (the axes'
-slots of fw_axis.c: each reply enters the UART at its tick's start) and at every motion
-period's end (the PC side's commands and the log). ``every_tick`` stops at every tick
-(the reference the exact mode is checked against); ``exact=False`` does without the
-TXREG2 stop (requests handed over at the span's end: counted in ``inexact``).
+than a tick), at the step's start, whenever the step runs. So (exact, the default) each
+motion period's first ``window`` (2) ticks end in a stop: a request begun in them cannot be
+complete before the period's tick 1 (10 byte times from its first write). Outside those
+windows a lasting break on the image's writes of SYNC to TXREG2 stops gpsim (gated by the
+cycle counter, so that the on-time request's first write does not). While a request is
+going out (a stop at its first write, a partial frame received, or TXSTA2's TRMT bit
+clear at the window's stop), the next stop is the end of the first tick in which it can be
+complete, then every tick until it is in. Stops also lie at each tick an axis sends its
+reply (the axes' slots of fw_axis.c: each reply enters the UART at its tick's start) and
+at a motion period's end when the caller has bytes for the next period's start (``period``'s
+``next_quiet``: else gpsim runs on into the next period, and the host side ends the period
+without it). ``every_tick`` stops at every tick (the reference the exact mode is checked
+against); ``window=0`` stops at every request's first write instead of the windows;
+``exact=False`` does without the TXREG2 stop (requests handed over at the span's end:
+counted in ``inexact``).
 """
 
 from __future__ import annotations

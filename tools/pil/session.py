@@ -13,13 +13,19 @@ Mechanism (gpsim 0.31, ``gpsim -i -S disable`` reading its command line from a p
   - each call writes its commands and ``echo <tag>``, then reads stdout up to the tag
     (a watchdog on the pipe: no tag within ``timeout`` s -> SessionError, gpsim killed);
   - ``break c N`` + ``run`` stops at cycle N (the breakpoint is used once; gpsim deletes
-    nothing, so each one is cleared after its stop: the list stays short); with
-    ``break_tx`` a lasting ``break w _TXREG2 == 0x5a`` also stops the run at every write
-    of the SYNC byte to the axis link's transmit register (a request's first byte going
-    out; now and then a payload or CRC byte equal to it). Setting and clearing a register
-    break at each stop would cost ~1 ms a stop (measured), a lasting one nothing;
+    nothing, so each one is cleared after its stop: the list stays short; a cycle break
+    cut short by another break stays armed in gpsim even when cleared, and is run past);
+    with ``break_tx`` a lasting break on writes of the SYNC byte 0x5A to TXREG2, the axis
+    link's transmit register, also stops the run (a request's first byte going out; now
+    and then a payload or CRC byte equal to it); with ``gate_tx`` not inside the cycle
+    window [pil_glo, pil_ghi) that run_to's ``gate`` sets (gpsim Float symbols: its
+    integers are 8 bits wide in expressions, and ``cycles`` compares right with a Float
+    only as ``cycles * 1.0``). A lasting break costs nothing until it fires (setting and
+    clearing one at each stop cost ~1 ms a stop, measured with the command files on /tmp);
+  - ``peek_tx``: TXSTA2 read at a stop (TRMT clear: the transmitter is sending);
   - the commands of one stop go in a command file that gpsim ``load``s (it reads a file's
-    lines ~10x faster than its stdin's);
+    lines ~10x faster than its stdin's), on tmpfs (/dev/shm): rewriting it on this
+    machine's /tmp (ext4 with discard) cost 2-4 ms a stop;
   - bytes to the PIC: ``MOD.tx = b`` queues b in the usart module's transmit FIFO, which
     shifts it onto the pin at the module's baud rate;
   - bytes from the PIC on the axis link: the AX module's ``console`` and ``hex``
@@ -27,7 +33,8 @@ Mechanism (gpsim 0.31, ``gpsim -i -S disable`` reading its command line from a p
     in order, between the run's other lines;
   - bytes from the PIC on the PC link: only one module can print to the console without
     the two streams mixing, so the PC side reads the PIC's writes of TXREG1 (gpsim's
-    ``log w``, into one file read as it grows): the frames as transmitted.
+    ``log w``, into one file read as it grows; gpsim writes it out at every stop): the
+    frames as transmitted.
 Everything else gpsim prints is ignored. The process is killed in close(), at exit and
 on any error (no orphan gpsim).
 """
@@ -337,8 +344,8 @@ class Session:
     def _log_on(self) -> None:
         """One log file for the session, never closed: each ``log r|w`` takes one of gpsim's
         breakpoint slots, and ``log off`` does not give them back (out of breakpoints after
-        ~340 reopenings, seen), so the file is read as it grows (gpsim writes whole lines
-        often enough: the PC side lags by less than a motion period)."""
+        ~340 reopenings, seen), so the file is read as it grows (gpsim writes it out at every
+        stop)."""
         self._logf = self.tmp / "pc.log"
         self._log_pos = 0
         self._log_rest = ""
