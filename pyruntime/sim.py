@@ -257,6 +257,28 @@ class ChunkRunner(MotionRunner):
             self._blocks = dict(zip(BLOCKS, fs))
         return self._blocks
 
+    def _run_bound(self, S0: np.ndarray, sp, n: int):
+        """One compiled chunk on numpy memory bound to its buffers: DM results cost more to
+        hand to numpy (``.full()``) than the chunk takes to run (measured on circle-ct)."""
+        key = ("buffer", n)
+        if key not in self._cache:
+            self._cache[key] = self.fn(n).buffer()
+        buf, call = self._cache[key]
+        nb = self.batch
+        # CasADi's dense matrices are column-major: a C-ordered (cols, rows) array is the
+        # (rows, cols) matrix in memory, so each is passed as the transpose of what it holds
+        S_in = np.ascontiguousarray(S0.reshape(self.L.size, nb).T)
+        sp_in = np.ascontiguousarray(np.broadcast_to(np.asarray(sp, dtype=float).reshape(
+            self.SP.size, -1), (self.SP.size, nb)).T)
+        S_out = np.empty((nb, self.L.size))
+        log = np.empty(((n // self.log_every) * nb, self.loop.size1_out(1)))
+        buf.set_arg(0, memoryview(S_in))
+        buf.set_arg(1, memoryview(sp_in))
+        buf.set_res(0, memoryview(S_out))
+        buf.set_res(1, memoryview(log))
+        call()
+        return S_out.T, log.T
+
     def _ident(self) -> str:
         """What the compiled chunks are built from: the loop's serialised graph (hashed)."""
         if "ident" not in self._cache:
@@ -267,9 +289,11 @@ class ChunkRunner(MotionRunner):
         """S0: state (, batch); sp: setpoint (, batch) -> S_end, log (log rows, n*batch)."""
         S0 = np.array(S0, dtype=float)
         S0[self.L["t"]] = 0.0  # chunk-local time for the moving set-point
-        if not (self.varying and self.jit):
+        if not self.jit:
             S_end, log = self.fn(n)(S0, sp)
             return S_end.full(), log.full()
+        if not self.varying:
+            return self._run_bound(S0, sp, n)
         if self.batch > 1:
             raise ValueError("chunks of varying length run one start at a time (batch=1)")
         if self._buf is None:   # numpy memory bound to the compiled blocks (no DM copies)

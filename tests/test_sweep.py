@@ -248,3 +248,38 @@ def test_compiled_blocks_equal_the_vm_chunk():
     assert la.shape == lb.shape == (r.loop.size1_out(1), 37)
     assert np.abs(np.ravel(Sa) - np.ravel(Sb)).max() <= 1e-12
     assert np.abs(la - lb).max() <= 1e-12
+
+
+def test_bound_buffers_give_the_compiled_chunk_through_dms():
+    """A batched fixed-length chunk run on numpy memory bound to the compiled function's
+    buffers (column-major layout done by hand) gives exactly what the same function returns
+    through CasADi's DM call: same code, same inputs, so bit-identical."""
+    import shutil
+
+    from derive.robot import load_robot
+    from pyruntime import scenarios as S
+    from pyruntime.board import load_board
+    from pyruntime.controllers import FloatController
+    from pyruntime.plant import build_plant
+    from pyruntime.twins import load_twins
+    if shutil.which("gcc") is None and shutil.which("cc") is None:
+        pytest.skip("no C compiler")
+    robot = load_robot(ROBOT)
+    twins = load_twins(robot)
+    sc = S.named("circle-ct", robot)
+    plant = build_plant(twins, sc.plant)
+    nb = 3
+    r = FloatController(twins).motion_runner(plant, sc.feedback, load_board(), batch=nb,
+                                             log_every=10, modes=(S.CT_MODE["caster"],))
+    assert r.jit, "the compiled path is what this checks"
+    lay = twins.layouts
+    S0 = np.stack([lay.pack_state(r.L, plant.x0(x0)) for x0 in sc.x0[:nb]], axis=1)
+    S0[:, 1] += 0.01 * np.arange(S0.shape[0])     # the columns must not be interchangeable
+    S0[r.L["t"]] = 0.0                             # as run() sets it: chunk-local time
+    sp = np.repeat(S.setpoint(twins, S._fixed_command(sc))[:, None], nb, axis=1)
+    sp[:, 2] *= 1.1
+    Sa, la = r.run(S0, sp, 200)
+    Sd, ld = r.fn(200)(S0, sp)
+    assert Sa.shape == (r.L.size, nb) and la.shape == (r.loop.size1_out(1), 20 * nb)
+    assert np.array_equal(Sa, Sd.full()) and np.array_equal(la, ld.full())
+    assert not np.array_equal(la[:, :20], la[:, 20:40])
