@@ -44,6 +44,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 
 from pyruntime.fw_adapter import wmr_fw
@@ -145,7 +146,6 @@ def build_plant(F, build_dir: Path) -> Path:
     ``pil_plant(xp, V) -> xf``), gcc-built without FMA contraction; the same operations in
     the same order as CasADi's own evaluation of F (bit-identical: test_pil_loop.py). One
     ctypes call costs ~10 us against ~80 us for a call of F from Python (measured)."""
-    import casadi as ca
     x, v = ca.SX.sym("x", F.size1_in("x0")), ca.SX.sym("V", F.size1_in("p"))
     G = ca.Function("pil_plant", [x, v], [F(x0=x, p=v)["xf"]])
     tmp = Path(tempfile.mkdtemp(prefix="pilplant-"))
