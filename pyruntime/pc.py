@@ -42,6 +42,7 @@ from pyruntime.fw_adapter import STATUS, TELEMETRY, telemetry_si
 from pyruntime import fw_adapter as FA
 from pyruntime import scenarios as S
 from pyruntime.behaviour import TwoStage
+from pyruntime.classes import load_class_twins
 from pyruntime.controllers import FloatController
 from pyruntime.twins import GeneratedMissingError, load_twins
 from pyruntime.vision import BallDetector, CalibrationError, load_calibration
@@ -202,12 +203,23 @@ def _in_goal(ball, a, b) -> bool:
     return bool(np.sign(a[k]) * (ball[k] - a[k]) >= 0 and lo <= ball[1 - k] <= hi)
 
 
+def refuse_other_class(robot) -> None:
+    """The ball behaviour, the firmware and its link are the (2,0) class's: refuse any other
+    robot in one line (before a port or a camera is opened)."""
+    ctw = load_class_twins(robot)
+    if ctw is not None:
+        raise ValueError(f"{robot.path}: {ctw.label or 'not class (2,0)'}: the PC program, the "
+                         f"firmware and the ball behaviour are the differential-drive (2,0) "
+                         f"class's (docs/robot-classes.md)")
+
+
 def run(args) -> int:
     from derive.robot import RobotFileError, load_robot
     link = cam = None
     try:
         calib = load_calibration(args.calib)
         robot = load_robot(args.robot)
+        refuse_other_class(robot)
         sc = (S.load_scenario_file(args.scenario_file, robot) if args.scenario_file
               else S.named(args.scenario or "ball", robot))
         twins = load_twins(robot)

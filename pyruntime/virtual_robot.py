@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from pyruntime import scenarios as S
+from pyruntime.pc import refuse_other_class
 from pyruntime.fw_adapter import HostFirmware, frame
 from pyruntime.plant import ideal_step
 from pyruntime.render_omni import OmniRenderer
@@ -83,6 +84,7 @@ class VirtualRobot:
             except (ValueError, AssertionError):
                 raise ValueError(f"--hide-ball {args.hide_ball!r}: need T0:T1") from None
         robot = load_robot(args.robot)
+        refuse_other_class(robot)
         sc = (S.load_scenario_file(args.scenario_file, robot) if args.scenario_file
               else S.named(args.scenario or "ball", robot))
         if sc.kind != "ball":

@@ -73,8 +73,10 @@ def test_port_that_does_not_open(tmp_path, capsys):
     assert err.count("\n") == 1 and "port" in err
 
 
-@pytest.mark.parametrize("case", ["camera", "calib"])
+@pytest.mark.parametrize("case", ["camera", "calib", "robot"])
 def test_bad_camera_or_calibration_never_commands(tmp_path, case):
+    """A camera that does not open, a calibration without a key, or a robot of another
+    class than (2,0) (the firmware and the ball behaviour are that class's)."""
     master, slave = os.openpty()
     os.set_blocking(master, False)
     try:
@@ -83,10 +85,13 @@ def test_bad_camera_or_calibration_never_commands(tmp_path, case):
             bad = tmp_path / "c.toml"
             bad.write_text("center = [320.0, 240.0]\n")
             args = ["--camera", "0", "--calib", str(bad)]
+        elif case == "robot":
+            args = ["--camera", "0", "--robot", "robots/omni3.toml"]
         r = subprocess.run([PY, "-m", "pyruntime", "pc", "--port", os.ttyname(slave), *args],
                            cwd=ROOT, capture_output=True, text=True, timeout=120)
         assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
-        assert ("camera" if case == "camera" else "missing key") in r.stderr
+        assert {"camera": "camera", "calib": "missing key",
+                "robot": "class (3,0): the PC program"}[case] in r.stderr
         try:
             sent = os.read(master, 4096)
         except BlockingIOError:
@@ -95,6 +100,78 @@ def test_bad_camera_or_calibration_never_commands(tmp_path, case):
     finally:
         os.close(master)
         os.close(slave)
+
+
+def test_virtual_robot_refuses_another_class(capsys):
+    assert main(["virtual-robot", "--robot", "robots/tricycle.toml"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "class (1,1)" in err and "(2,0)" in err
+
+
+def test_heartbeat_from_its_own_timer_while_the_camera_stalls(tmp_path):
+    """HEARTBEAT every <= 50 ms (its 40 ms timer) whatever the camera does: a stream that
+    delivers 30 frames/s, stops for 0.8 s, and resumes; no robot answers (no TELEMETRY), so
+    the PC sends only its gains, heartbeats and GET_STATUS until --link-timeout ends it.
+    Bounds: median interval <= 50 ms over the run, and inside the stall at least 0.8 s /
+    50 ms = 16 heartbeats (20 at 40 ms: scheduling delays on a loaded machine have 4 spare);
+    nothing that moves the motors is sent."""
+    import threading
+    import tty
+
+    import numpy as np
+    from pyruntime.camera_stream import MjpegServer
+    srv = MjpegServer()
+    jpeg = cv2.imencode(".jpg", np.full((480, 640, 3), 60, np.uint8))[1].tobytes()
+    stop, stall = threading.Event(), [None, None]
+
+    def camera():
+        t0 = time.monotonic()
+        while not stop.is_set():
+            t = time.monotonic() - t0
+            if 1.5 <= t < 2.3:
+                stall[0] = stall[0] or time.monotonic()
+            else:
+                if stall[0] and not stall[1]:
+                    stall[1] = time.monotonic()
+                srv.publish(jpeg)
+            time.sleep(1 / 30)
+
+    th = threading.Thread(target=camera, daemon=True)
+    th.start()
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    os.set_blocking(master, False)
+    names = {k: v[0] for k, v in wmr_fw.MESSAGES.items()}
+    dec, beats, sent = StreamDecoder(ids=tuple(names)), [], set()
+    try:
+        pc = subprocess.Popen([PY, "-m", "pyruntime", "pc", "--port", os.ttyname(slave), "--camera",
+                               srv.url, "--link-timeout", "3.5"], cwd=ROOT,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        while pc.poll() is None:
+            try:
+                data = os.read(master, 4096)
+            except BlockingIOError:
+                time.sleep(0.002)
+                continue
+            now = time.monotonic()
+            for mid, _, f in dec.feed(data):
+                sent.add(names[mid])
+                if names[mid] == "HEARTBEAT":
+                    beats.append(now)
+                elif names[mid] == "SET_MODE":
+                    assert f["mode"] == 0          # idle only, at the end
+        out, err = pc.communicate(timeout=30)
+    finally:
+        stop.set()
+        th.join(timeout=2)
+        srv.close()
+        os.close(master)
+        os.close(slave)
+    assert pc.returncode == 1 and "link: no TELEMETRY" in out, out + err
+    assert sent <= {"LYAP_GAINS", "CT_GAINS", "HEARTBEAT", "GET_STATUS", "SET_MODE"}, sent
+    assert stall[0] and stall[1], "the camera thread did not stall and resume"
+    assert np.median(np.diff(beats)) <= 0.050
+    assert sum(stall[0] <= t < stall[1] for t in beats) >= 16
 
 
 # --- end to end over the pty and the stream ---------------------------------------------------
