@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import subprocess
 import tomllib
+from dataclasses import replace
 
 import casadi as ca
 import numpy as np
@@ -100,6 +101,22 @@ def test_twins_match_kane(example):
     name, robot, G, F = example
     worst = kane_crosscheck(robot, ROOT / "generated" / name, samples=20, seed=11)
     assert worst <= 1.0, (name, worst)
+
+
+@pytest.mark.parametrize("name,change", [
+    ("omni3", lambda r: replace(r, robot={**r.robot, "I0": r.robot["I0"] * 1.01})),
+    ("steer21", lambda r: replace(r, wheels=(replace(r.wheels[0], Is=r.wheels[0].Is * sp.Rational(101, 100)),
+                                              *r.wheels[1:]))),
+    ("tricycle", lambda r: replace(r, wheels=(r.wheels[0], replace(r.wheels[1], c=sp.Rational(2, 1000)),
+                                               r.wheels[2]))),
+], ids=["omni3-I0", "steer21-Is", "tricycle-c"])
+def test_kane_check_fails_on_a_wrong_model(name, change):
+    """The check is live: the generated twins against the Kane model of a robot that differs
+    by 1 % in I0 or in one steered part's Is, or by one passive wheel's friction, exceed the
+    tolerance (|a - b| > 1e-9 (1 + |b|)) at some state."""
+    robot = load_robot(ROBOTS / f"{name}.toml")
+    worst = kane_crosscheck(change(robot), ROOT / "generated" / name, samples=5, seed=11)
+    assert worst > 1.0, (name, worst)
 
 
 # ---------------------------------------------------------------- Lyapunov descent ----------
