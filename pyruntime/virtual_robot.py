@@ -14,7 +14,9 @@
   modelled); its path is printed as ``serial: PATH``.
 * Camera: omni frames rendered (render_omni) at ``camera_hz`` of simulated time, JPEG,
   MJPEG over HTTP on 127.0.0.1 (camera_stream), printed as ``camera: URL``.  A frame that
-  takes longer to render than its period is skipped (as a camera drops frames).
+  takes longer to render than its period is skipped (as a camera drops frames).  Exposure
+  varies as ``exposure_at``: log-sinusoidally between ``--exposure LO:HI`` (default 0.7:1.4,
+  the accuracy benchmark's range) with a period of EXPOSURE_PERIOD_S of simulated time.
 * Time: wall clock divided by ``--speed`` (0.25 runs four times slower than real time).
 """
 
@@ -47,6 +49,13 @@ from pyruntime.fw_adapter import FirmwareError
 from pyruntime.scenarios import ScenarioError
 from pyruntime.vision import CalibrationError
 EXIT_BAD_INPUT = 2
+EXPOSURE_PERIOD_S = 7.0    # s of simulated time: a slow auto-exposure / lighting drift
+
+
+def exposure_at(t: float, lo: float, hi: float) -> float:
+    """The camera's gain at simulated time t: from sqrt(lo hi) up to hi, down to lo, and back."""
+    mid, half = 0.5 * (math.log(lo) + math.log(hi)), 0.5 * (math.log(hi) - math.log(lo))
+    return math.exp(mid + half * math.sin(2 * math.pi * t / EXPOSURE_PERIOD_S))
 
 
 def register(sub) -> None:
@@ -60,6 +69,8 @@ def register(sub) -> None:
     v.add_argument("--duration", type=float, default=None, help="s of simulated time (default: the scenario's)")
     v.add_argument("--drop-frames", type=float, default=0.0, metavar="P", help="drop this fraction of frames")
     v.add_argument("--hide-ball", metavar="T0:T1", default=None, help="no ball in the images for T0 <= t < T1")
+    v.add_argument("--exposure", metavar="LO:HI", default="0.7:1.4",
+                   help="camera gain range, varied slowly (default %(default)s; 1:1 constant)")
     v.add_argument("--camera-stop", type=float, default=None, metavar="T", help="the camera stops at t = T")
     v.add_argument("--start-on-link", action="store_true",
                    help="hold the clock at 0 until the first byte arrives on the serial port")
@@ -83,6 +94,11 @@ class VirtualRobot:
                 assert len(self.hide) == 2
             except (ValueError, AssertionError):
                 raise ValueError(f"--hide-ball {args.hide_ball!r}: need T0:T1") from None
+        try:
+            self.exposure = tuple(float(x) for x in args.exposure.split(":"))
+            assert len(self.exposure) == 2 and 0.1 <= self.exposure[0] <= self.exposure[1] <= 10
+        except (ValueError, AssertionError):
+            raise ValueError(f"--exposure {args.exposure!r}: need LO:HI with 0.1 <= LO <= HI <= 10") from None
         robot = load_robot(args.robot)
         refuse_other_class(robot)
         sc = (S.load_scenario_file(args.scenario_file, robot) if args.scenario_file
@@ -167,7 +183,8 @@ class VirtualRobot:
         frame_every = max(1, int(round(1.0 / self.camera_hz / self.dt)))
         pending = b""
         if self.args.start_on_link:   # the camera shows the start until the PC speaks
-            snap = (tuple(map(float, self.xp[0:3])), (float(self.ball[0]), float(self.ball[1])), 1.0)
+            snap = (tuple(map(float, self.xp[0:3])), (float(self.ball[0]), float(self.ball[1])),
+                    exposure_at(0.0, *self.exposure))
             while not stop.is_set() and not pending:
                 try:
                     pending = os.read(serial_fd, 4096)
@@ -218,7 +235,8 @@ class VirtualRobot:
                     hidden = self.hide is not None and self.hide[0] <= t < self.hide[1]
                     ball = None if hidden else (float(self.ball[0]), float(self.ball[1]))
                     try:
-                        frames.put_nowait((tuple(map(float, self.xp[0:3])), ball, 1.0))
+                        frames.put_nowait((tuple(map(float, self.xp[0:3])), ball,
+                                           exposure_at(t, *self.exposure)))
                         self.frames_served += 1
                     except queue.Full:
                         self.frames_skipped += 1    # the renderer is still busy

@@ -174,6 +174,22 @@ def test_heartbeat_from_its_own_timer_while_the_camera_stalls(tmp_path):
     assert sum(stall[0] <= t < stall[1] for t in beats) >= 16
 
 
+def test_virtual_camera_exposure_varies_over_its_range():
+    """The virtual robot's camera gain sweeps --exposure LO:HI (log-sinusoid): the geometric
+    mean at t = 0, HI a quarter period later, LO at three quarters; a bad range is refused."""
+    from pyruntime.virtual_robot import EXPOSURE_PERIOD_S as T, exposure_at
+    assert exposure_at(0.0, 0.7, 1.4) == pytest.approx((0.7 * 1.4) ** 0.5, rel=1e-12)
+    assert exposure_at(T / 4, 0.7, 1.4) == pytest.approx(1.4, rel=1e-12)
+    assert exposure_at(3 * T / 4, 0.7, 1.4) == pytest.approx(0.7, rel=1e-12)
+    assert exposure_at(1.234, 1.0, 1.0) == pytest.approx(1.0, rel=1e-12)
+
+
+def test_virtual_robot_bad_exposure_one_line(capsys):
+    assert main(["virtual-robot", "--exposure", "2:1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--exposure" in err
+
+
 # --- end to end over the pty and the stream ---------------------------------------------------
 
 def test_pc_scores_against_the_virtual_robot(tmp_path, fw_build):
@@ -235,6 +251,37 @@ def test_stream_decoder_counts_what_it_drops():
         got += d.feed(data[k:k + 7])
     assert len(got) == 2 and got[0][2]["rx_noise"] == 5
     assert d.dropped_bytes == 2 + 10 + 2
+
+
+def test_link_drops_a_corrupt_telemetry_frame_and_goes_on():
+    """The PC's serial reader (pc.Link) over a pty: TELEMETRY ticks 10, 20 (one payload byte
+    flipped: its CRC fails), 30.  Frames 10 and 30 are kept, the corrupt one is dropped and
+    its bytes counted (the status line's "link bytes dropped"), and the reader keeps going."""
+    import tty
+    from pyruntime.fw_adapter import TELEMETRY
+    from pyruntime.pc import Link
+
+    def tlm(tick):
+        return wmr_fw.encode(TELEMETRY, tick % 256, tick=tick, mode=2, flags=0, last_seq=0,
+                             reserved=0, q=[65536, 0, 0], eta=[0, 0], i_meas=[0, 0],
+                             i_ref=[0, 0], duty=[0, 0])
+    bad = bytearray(tlm(20))
+    bad[8] ^= 0x40                       # inside the payload: the CRC no longer matches
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    link = Link(os.ttyname(slave), 115200)
+    try:
+        os.write(master, tlm(10) + bytes(bad) + tlm(30))
+        t_end = time.monotonic() + 10
+        while len(link.tlm) < 2 and time.monotonic() < t_end:
+            time.sleep(0.01)
+        assert [f["tick"] for _, f in link.tlm] == [10, 30]
+        assert link.tlm[0][1]["q"] == [1.0, 0.0, 0.0]
+        assert 1 <= link.dec.dropped_bytes <= len(bad) and link.error is None
+    finally:
+        link.close()
+        os.close(master)
+        os.close(slave)
 
 
 def test_ctrl_c_stops_the_motors(tmp_path, fw_build):
