@@ -42,12 +42,23 @@ def frame(name: str, seq: int, **fields) -> bytes:
 
 class StreamDecoder:
     """Frames from a byte stream that arrives in pieces (wmr_fw.decode_stream's rules, kept
-    incremental: it needs to know where a piece ends); counts the bytes thrown away."""
+    incremental: it needs to know where a piece ends); counts the bytes thrown away, and the
+    corrupt frames: each stretch of thrown-away bytes between two good frames is one."""
 
     def __init__(self, ids=(TELEMETRY, STATUS)):
         self.ids = set(ids)
         self.buf = bytearray()
         self.dropped_bytes = 0
+        self.corrupt_frames = 0
+        self._dropping = False
+
+    def _drop(self, i: int) -> int:
+        """Throw byte i away; a new stretch of dropped bytes counts one corrupt frame."""
+        self.dropped_bytes += 1
+        if not self._dropping:
+            self._dropping = True
+            self.corrupt_frames += 1
+        return i + 1
 
     def feed(self, data: bytes) -> list[tuple[int, int, dict]]:
         import struct
@@ -56,19 +67,20 @@ class StreamDecoder:
         out, i, b = [], 0, self.buf
         while i + 3 <= len(b):
             if b[i] != wmr_fw.SYNC:
-                i, self.dropped_bytes = i + 1, self.dropped_bytes + 1
+                i = self._drop(i)
                 continue
             n, mid = b[i + 1], b[i + 2]
             if mid not in self.ids or struct.calcsize(wmr_fw.MESSAGES[mid][1]) != n:
-                i, self.dropped_bytes = i + 1, self.dropped_bytes + 1
+                i = self._drop(i)
                 continue
             if i + 8 + n > len(b):
                 break                               # unfinished: wait for more bytes
             if zlib.crc32(bytes(b[i + 1:i + 4 + n])) != struct.unpack_from("<I", b, i + 4 + n)[0]:
-                i, self.dropped_bytes = i + 1, self.dropped_bytes + 1
+                i = self._drop(i)
                 continue
             out.append((mid, b[i + 3], wmr_fw.decode_payload(mid, bytes(b[i + 4:i + 4 + n]))))
             i += 8 + n
+            self._dropping = False
         del self.buf[:i]
         return out
 

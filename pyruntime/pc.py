@@ -285,7 +285,8 @@ def run(args) -> int:
                 q = tl["q"] if tl else [float("nan")] * 3
                 print(f"t {now - t0:6.1f} s  frames {n_frames} (ball {n_found})  stage {beh.stage}  "
                       f"pose ({q[0]:+.2f}, {q[1]:+.2f}, {q[2]:+.2f})  mode {tl['mode'] if tl else '-'}  "
-                      f"bad frames {cam.bad}  link bytes dropped {link.dec.dropped_bytes}"
+                      f"bad frames {cam.bad}  link corrupt frames {link.dec.corrupt_frames} "
+                      f"({link.dec.dropped_bytes} bytes dropped)"
                       + (f"  robot rx_bad_crc {link.status['rx_bad_crc']} rx_bad_msg "
                          f"{link.status['rx_bad_msg']}" if link.status else ""), flush=True)
                 link.send("GET_STATUS")          # STATUS comes back for the next line

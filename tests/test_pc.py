@@ -251,12 +251,14 @@ def test_stream_decoder_counts_what_it_drops():
         got += d.feed(data[k:k + 7])
     assert len(got) == 2 and got[0][2]["rx_noise"] == 5
     assert d.dropped_bytes == 2 + 10 + 2
+    assert d.corrupt_frames == 2          # the noise before the first frame, the cut one
 
 
 def test_link_drops_a_corrupt_telemetry_frame_and_goes_on():
     """The PC's serial reader (pc.Link) over a pty: TELEMETRY ticks 10, 20 (one payload byte
     flipped: its CRC fails), 30.  Frames 10 and 30 are kept, the corrupt one is dropped and
-    its bytes counted (the status line's "link bytes dropped"), and the reader keeps going."""
+    counted as one corrupt frame (the status line's "link corrupt frames"), its bytes too,
+    and the reader keeps going."""
     import tty
     from pyruntime.fw_adapter import TELEMETRY
     from pyruntime.pc import Link
@@ -278,6 +280,7 @@ def test_link_drops_a_corrupt_telemetry_frame_and_goes_on():
         assert [f["tick"] for _, f in link.tlm] == [10, 30]
         assert link.tlm[0][1]["q"] == [1.0, 0.0, 0.0]
         assert 1 <= link.dec.dropped_bytes <= len(bad) and link.error is None
+        assert link.dec.corrupt_frames == 1
     finally:
         link.close()
         os.close(master)
