@@ -15,8 +15,9 @@
   simulator's own classes) at every frame.
 * Commands: SET_MODE, LYAP_SETPOINT, CT_SETPOINT, LYAP_GAINS, CT_GAINS (the robot file's
   gains, once at start) over pyserial, protocol of firmware/README.md (fw_adapter).
-* HEARTBEAT from its own thread every 40 ms (the firmware's watchdog: 100 ms), whatever
-  the camera does.
+* HEARTBEAT from its own thread every 30 ms on a fixed schedule (the contract: <= 50 ms;
+  the firmware's watchdog: 100 ms), whatever the camera does; 20 ms are left for
+  scheduling delays on a loaded machine.
 * ``--duration``: in the robot's time (wall time on a real robot).
 * Status line at 1 Hz (with the robot's STATUS counters, asked for by GET_STATUS); ``--log`` writes one JSON line per frame.
 * Ctrl-C, a camera that delivers nothing for 1 s, or no TELEMETRY for 0.5 s: SET_MODE
@@ -47,7 +48,7 @@ from pyruntime.controllers import FloatController
 from pyruntime.twins import GeneratedMissingError, load_twins
 from pyruntime.vision import BallDetector, CalibrationError, load_calibration
 EXIT_BAD_INPUT, EXIT_LOST = 2, 1
-HEARTBEAT_S = 0.04
+HEARTBEAT_S = 0.03        # s: <= 50 ms with 20 ms to spare for scheduling delays
 CAMERA_LOSS_S = 1.0
 LINK_LOSS_S = 0.5
 
@@ -247,7 +248,14 @@ def run(args) -> int:
     history: list = []
 
     def heartbeat():
-        while not stop_hb.wait(HEARTBEAT_S):
+        """HEARTBEAT at due times HEARTBEAT_S apart (a late one does not delay the next)."""
+        due = time.monotonic()
+        while True:
+            due += HEARTBEAT_S
+            now = time.monotonic()
+            due = max(due, now)          # stalled for more than a period: start again from now
+            if stop_hb.wait(due - now):
+                return
             try:
                 link.send("HEARTBEAT")
             except Exception:

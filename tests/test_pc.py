@@ -109,12 +109,14 @@ def test_virtual_robot_refuses_another_class(capsys):
 
 
 def test_heartbeat_from_its_own_timer_while_the_camera_stalls(tmp_path):
-    """HEARTBEAT every <= 50 ms (its 40 ms timer) whatever the camera does: a stream that
-    delivers 30 frames/s, stops for 0.8 s, and resumes; no robot answers (no TELEMETRY), so
-    the PC sends only its gains, heartbeats and GET_STATUS until --link-timeout ends it.
-    Bounds: median interval <= 50 ms over the run, and inside the stall at least 0.8 s /
-    50 ms = 16 heartbeats (20 at 40 ms: scheduling delays on a loaded machine have 4 spare);
-    nothing that moves the motors is sent."""
+    """HEARTBEAT every <= 50 ms (its 30 ms timer) whatever the camera does: a stream that
+    delivers 30 frames/s, stops for 0.6 s (1 s after the first heartbeat; 0.4 s short of
+    the PC's 1 s camera loss), and resumes; no robot answers (no TELEMETRY), so the PC sends
+    only its gains, heartbeats and GET_STATUS until --link-timeout ends it.  Bounds: median
+    and 95th percentile of the intervals (as this reader sees them, its own delays
+    included) <= 50 ms over the run, and inside the stall at least 0.6 s / 50 ms = 12
+    heartbeats (20 at 30 ms: scheduling delays on a loaded machine have 8 spare); nothing
+    that moves the motors is sent."""
     import threading
     import tty
 
@@ -122,13 +124,17 @@ def test_heartbeat_from_its_own_timer_while_the_camera_stalls(tmp_path):
     from pyruntime.camera_stream import MjpegServer
     srv = MjpegServer()
     jpeg = cv2.imencode(".jpg", np.full((480, 640, 3), 60, np.uint8))[1].tobytes()
-    stop, stall = threading.Event(), [None, None]
+    stop, running, stall = threading.Event(), threading.Event(), [None, None]
 
     def camera():
-        t0 = time.monotonic()
+        # the stall's clock starts at the first heartbeat: the PC's start-up time (imports,
+        # twins, opening the stream) varies with the machine's load
+        t0 = None
         while not stop.is_set():
-            t = time.monotonic() - t0
-            if 1.5 <= t < 2.3:
+            if t0 is None and running.is_set():
+                t0 = time.monotonic()
+            t = time.monotonic() - t0 if t0 is not None else 0.0
+            if 1.0 <= t < 1.6:
                 stall[0] = stall[0] or time.monotonic()
             else:
                 if stall[0] and not stall[1]:
@@ -158,6 +164,7 @@ def test_heartbeat_from_its_own_timer_while_the_camera_stalls(tmp_path):
                 sent.add(names[mid])
                 if names[mid] == "HEARTBEAT":
                     beats.append(now)
+                    running.set()
                 elif names[mid] == "SET_MODE":
                     assert f["mode"] == 0          # idle only, at the end
         out, err = pc.communicate(timeout=30)
@@ -170,8 +177,8 @@ def test_heartbeat_from_its_own_timer_while_the_camera_stalls(tmp_path):
     assert pc.returncode == 1 and "link: no TELEMETRY" in out, out + err
     assert sent <= {"LYAP_GAINS", "CT_GAINS", "HEARTBEAT", "GET_STATUS", "SET_MODE"}, sent
     assert stall[0] and stall[1], "the camera thread did not stall and resume"
-    assert np.median(np.diff(beats)) <= 0.050
-    assert sum(stall[0] <= t < stall[1] for t in beats) >= 16
+    assert np.median(np.diff(beats)) <= 0.050 and np.percentile(np.diff(beats), 95) <= 0.050
+    assert sum(stall[0] <= t < stall[1] for t in beats) >= 12
 
 
 def test_virtual_camera_exposure_varies_over_its_range():
