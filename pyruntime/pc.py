@@ -15,8 +15,9 @@
   simulator's own classes) at every frame.
 * Commands: SET_MODE, LYAP_SETPOINT, CT_SETPOINT, LYAP_GAINS, CT_GAINS (the robot file's
   gains, once at start) over pyserial, protocol of firmware/README.md (fw_adapter).
-* HEARTBEAT from its own thread every 40 ms (the firmware's watchdog: 100 ms), whatever
-  the camera does.
+* HEARTBEAT from its own thread every 30 ms on a fixed schedule (the contract: <= 50 ms;
+  the firmware's watchdog: 100 ms), whatever the camera does; 20 ms are left for
+  scheduling delays on a loaded machine.
 * ``--duration``: in the robot's time (wall time on a real robot).
 * Status line at 1 Hz (with the robot's STATUS counters, asked for by GET_STATUS); ``--log`` writes one JSON line per frame.
 * Ctrl-C, a camera that delivers nothing for 1 s, or no TELEMETRY for 0.5 s: SET_MODE
@@ -42,11 +43,12 @@ from pyruntime.fw_adapter import STATUS, TELEMETRY, telemetry_si
 from pyruntime import fw_adapter as FA
 from pyruntime import scenarios as S
 from pyruntime.behaviour import TwoStage
+from pyruntime.classes import load_class_twins
 from pyruntime.controllers import FloatController
 from pyruntime.twins import GeneratedMissingError, load_twins
 from pyruntime.vision import BallDetector, CalibrationError, load_calibration
 EXIT_BAD_INPUT, EXIT_LOST = 2, 1
-HEARTBEAT_S = 0.04
+HEARTBEAT_S = 0.03        # s: <= 50 ms with 20 ms to spare for scheduling delays
 CAMERA_LOSS_S = 1.0
 LINK_LOSS_S = 0.5
 
@@ -202,12 +204,23 @@ def _in_goal(ball, a, b) -> bool:
     return bool(np.sign(a[k]) * (ball[k] - a[k]) >= 0 and lo <= ball[1 - k] <= hi)
 
 
+def refuse_other_class(robot) -> None:
+    """The ball behaviour, the firmware and its link are the (2,0) class's: refuse any other
+    robot in one line (before a port or a camera is opened)."""
+    ctw = load_class_twins(robot)
+    if ctw is not None:
+        raise ValueError(f"{robot.path}: {ctw.label or 'not class (2,0)'}: the PC program, the "
+                         f"firmware and the ball behaviour are the differential-drive (2,0) "
+                         f"class's (docs/robot-classes.md)")
+
+
 def run(args) -> int:
     from derive.robot import RobotFileError, load_robot
     link = cam = None
     try:
         calib = load_calibration(args.calib)
         robot = load_robot(args.robot)
+        refuse_other_class(robot)
         sc = (S.load_scenario_file(args.scenario_file, robot) if args.scenario_file
               else S.named(args.scenario or "ball", robot))
         twins = load_twins(robot)
@@ -235,7 +248,14 @@ def run(args) -> int:
     history: list = []
 
     def heartbeat():
-        while not stop_hb.wait(HEARTBEAT_S):
+        """HEARTBEAT at due times HEARTBEAT_S apart (a late one does not delay the next)."""
+        due = time.monotonic()
+        while True:
+            due += HEARTBEAT_S
+            now = time.monotonic()
+            due = max(due, now)          # stalled for more than a period: start again from now
+            if stop_hb.wait(due - now):
+                return
             try:
                 link.send("HEARTBEAT")
             except Exception:
@@ -273,7 +293,8 @@ def run(args) -> int:
                 q = tl["q"] if tl else [float("nan")] * 3
                 print(f"t {now - t0:6.1f} s  frames {n_frames} (ball {n_found})  stage {beh.stage}  "
                       f"pose ({q[0]:+.2f}, {q[1]:+.2f}, {q[2]:+.2f})  mode {tl['mode'] if tl else '-'}  "
-                      f"bad frames {cam.bad}  link bytes dropped {link.dec.dropped_bytes}"
+                      f"bad frames {cam.bad}  link corrupt frames {link.dec.corrupt_frames} "
+                      f"({link.dec.dropped_bytes} bytes dropped)"
                       + (f"  robot rx_bad_crc {link.status['rx_bad_crc']} rx_bad_msg "
                          f"{link.status['rx_bad_msg']}" if link.status else ""), flush=True)
                 link.send("GET_STATUS")          # STATUS comes back for the next line

@@ -73,8 +73,10 @@ def test_port_that_does_not_open(tmp_path, capsys):
     assert err.count("\n") == 1 and "port" in err
 
 
-@pytest.mark.parametrize("case", ["camera", "calib"])
+@pytest.mark.parametrize("case", ["camera", "calib", "robot"])
 def test_bad_camera_or_calibration_never_commands(tmp_path, case):
+    """A camera that does not open, a calibration without a key, or a robot of another
+    class than (2,0) (the firmware and the ball behaviour are that class's)."""
     master, slave = os.openpty()
     os.set_blocking(master, False)
     try:
@@ -83,10 +85,13 @@ def test_bad_camera_or_calibration_never_commands(tmp_path, case):
             bad = tmp_path / "c.toml"
             bad.write_text("center = [320.0, 240.0]\n")
             args = ["--camera", "0", "--calib", str(bad)]
+        elif case == "robot":
+            args = ["--camera", "0", "--robot", "robots/omni3.toml"]
         r = subprocess.run([PY, "-m", "pyruntime", "pc", "--port", os.ttyname(slave), *args],
                            cwd=ROOT, capture_output=True, text=True, timeout=120)
         assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
-        assert ("camera" if case == "camera" else "missing key") in r.stderr
+        assert {"camera": "camera", "calib": "missing key",
+                "robot": "class (3,0): the PC program"}[case] in r.stderr
         try:
             sent = os.read(master, 4096)
         except BlockingIOError:
@@ -95,6 +100,101 @@ def test_bad_camera_or_calibration_never_commands(tmp_path, case):
     finally:
         os.close(master)
         os.close(slave)
+
+
+def test_virtual_robot_refuses_another_class(capsys):
+    assert main(["virtual-robot", "--robot", "robots/tricycle.toml"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "class (1,1)" in err and "(2,0)" in err
+
+
+def test_heartbeat_from_its_own_timer_while_the_camera_stalls(tmp_path):
+    """HEARTBEAT every <= 50 ms (its 30 ms timer) whatever the camera does: a stream that
+    delivers 30 frames/s, stops for 0.6 s (1 s after the first heartbeat; 0.4 s short of
+    the PC's 1 s camera loss), and resumes; no robot answers (no TELEMETRY), so the PC sends
+    only its gains, heartbeats and GET_STATUS until --link-timeout ends it.  Bounds: median
+    and 95th percentile of the intervals (as this reader sees them, its own delays
+    included) <= 50 ms over the run, and inside the stall at least 0.6 s / 50 ms = 12
+    heartbeats (20 at 30 ms: scheduling delays on a loaded machine have 8 spare); nothing
+    that moves the motors is sent."""
+    import threading
+    import tty
+
+    import numpy as np
+    from pyruntime.camera_stream import MjpegServer
+    srv = MjpegServer()
+    jpeg = cv2.imencode(".jpg", np.full((480, 640, 3), 60, np.uint8))[1].tobytes()
+    stop, running, stall = threading.Event(), threading.Event(), [None, None]
+
+    def camera():
+        # the stall's clock starts at the first heartbeat: the PC's start-up time (imports,
+        # twins, opening the stream) varies with the machine's load
+        t0 = None
+        while not stop.is_set():
+            if t0 is None and running.is_set():
+                t0 = time.monotonic()
+            t = time.monotonic() - t0 if t0 is not None else 0.0
+            if 1.0 <= t < 1.6:
+                stall[0] = stall[0] or time.monotonic()
+            else:
+                if stall[0] and not stall[1]:
+                    stall[1] = time.monotonic()
+                srv.publish(jpeg)
+            time.sleep(1 / 30)
+
+    th = threading.Thread(target=camera, daemon=True)
+    th.start()
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    os.set_blocking(master, False)
+    names = {k: v[0] for k, v in wmr_fw.MESSAGES.items()}
+    dec, beats, sent = StreamDecoder(ids=tuple(names)), [], set()
+    try:
+        pc = subprocess.Popen([PY, "-m", "pyruntime", "pc", "--port", os.ttyname(slave), "--camera",
+                               srv.url, "--link-timeout", "3.5"], cwd=ROOT,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        while pc.poll() is None:
+            try:
+                data = os.read(master, 4096)
+            except BlockingIOError:
+                time.sleep(0.002)
+                continue
+            now = time.monotonic()
+            for mid, _, f in dec.feed(data):
+                sent.add(names[mid])
+                if names[mid] == "HEARTBEAT":
+                    beats.append(now)
+                    running.set()
+                elif names[mid] == "SET_MODE":
+                    assert f["mode"] == 0          # idle only, at the end
+        out, err = pc.communicate(timeout=30)
+    finally:
+        stop.set()
+        th.join(timeout=2)
+        srv.close()
+        os.close(master)
+        os.close(slave)
+    assert pc.returncode == 1 and "link: no TELEMETRY" in out, out + err
+    assert sent <= {"LYAP_GAINS", "CT_GAINS", "HEARTBEAT", "GET_STATUS", "SET_MODE"}, sent
+    assert stall[0] and stall[1], "the camera thread did not stall and resume"
+    assert np.median(np.diff(beats)) <= 0.050 and np.percentile(np.diff(beats), 95) <= 0.050
+    assert sum(stall[0] <= t < stall[1] for t in beats) >= 12
+
+
+def test_virtual_camera_exposure_varies_over_its_range():
+    """The virtual robot's camera gain sweeps --exposure LO:HI (log-sinusoid): the geometric
+    mean at t = 0, HI a quarter period later, LO at three quarters; a bad range is refused."""
+    from pyruntime.virtual_robot import EXPOSURE_PERIOD_S as T, exposure_at
+    assert exposure_at(0.0, 0.7, 1.4) == pytest.approx((0.7 * 1.4) ** 0.5, rel=1e-12)
+    assert exposure_at(T / 4, 0.7, 1.4) == pytest.approx(1.4, rel=1e-12)
+    assert exposure_at(3 * T / 4, 0.7, 1.4) == pytest.approx(0.7, rel=1e-12)
+    assert exposure_at(1.234, 1.0, 1.0) == pytest.approx(1.0, rel=1e-12)
+
+
+def test_virtual_robot_bad_exposure_one_line(capsys):
+    assert main(["virtual-robot", "--exposure", "2:1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--exposure" in err
 
 
 # --- end to end over the pty and the stream ---------------------------------------------------
@@ -158,6 +258,40 @@ def test_stream_decoder_counts_what_it_drops():
         got += d.feed(data[k:k + 7])
     assert len(got) == 2 and got[0][2]["rx_noise"] == 5
     assert d.dropped_bytes == 2 + 10 + 2
+    assert d.corrupt_frames == 2          # the noise before the first frame, the cut one
+
+
+def test_link_drops_a_corrupt_telemetry_frame_and_goes_on():
+    """The PC's serial reader (pc.Link) over a pty: TELEMETRY ticks 10, 20 (one payload byte
+    flipped: its CRC fails), 30.  Frames 10 and 30 are kept, the corrupt one is dropped and
+    counted as one corrupt frame (the status line's "link corrupt frames"), its bytes too,
+    and the reader keeps going."""
+    import tty
+    from pyruntime.fw_adapter import TELEMETRY
+    from pyruntime.pc import Link
+
+    def tlm(tick):
+        return wmr_fw.encode(TELEMETRY, tick % 256, tick=tick, mode=2, flags=0, last_seq=0,
+                             reserved=0, q=[65536, 0, 0], eta=[0, 0], i_meas=[0, 0],
+                             i_ref=[0, 0], duty=[0, 0])
+    bad = bytearray(tlm(20))
+    bad[8] ^= 0x40                       # inside the payload: the CRC no longer matches
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    link = Link(os.ttyname(slave), 115200)
+    try:
+        os.write(master, tlm(10) + bytes(bad) + tlm(30))
+        t_end = time.monotonic() + 10
+        while len(link.tlm) < 2 and time.monotonic() < t_end:
+            time.sleep(0.01)
+        assert [f["tick"] for _, f in link.tlm] == [10, 30]
+        assert link.tlm[0][1]["q"] == [1.0, 0.0, 0.0]
+        assert 1 <= link.dec.dropped_bytes <= len(bad) and link.error is None
+        assert link.dec.corrupt_frames == 1
+    finally:
+        link.close()
+        os.close(master)
+        os.close(slave)
 
 
 def test_ctrl_c_stops_the_motors(tmp_path, fw_build):
