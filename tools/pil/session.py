@@ -423,6 +423,18 @@ def main(argv=None) -> int:
                     c += step
                     s.run_to(c)
                 out[name] = med(one)
+            # one period's 16 000 cycles in 1, 2 and 3 stops, interleaved (the load weighs
+            # on all three alike): the simulation's cost and each stop's
+            ts = {n: [] for n in (1, 2, 3)}
+            for _ in range(50):
+                for n in ts:
+                    t = time.perf_counter()
+                    for i in range(n):
+                        c += 16000 // n + (16000 % n if i == n - 1 else 0)
+                        s.run_to(c)
+                    ts[n].append(time.perf_counter() - t)
+            for n, v in ts.items():
+                out[f"period_in_{n}_stops_ms"] = round(1e3 * statistics.median(v), 3)
     except (SessionError, OSError) as e:
         print(f"session: {e}", file=sys.stderr)
         return 2
