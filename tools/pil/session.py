@@ -202,11 +202,13 @@ class Session:
 
     # ------------------------------------------------------------------ the pipe
     def cmd(self, lines: list[str]) -> str:
-        """Send commands, return gpsim's output up to their end (watchdog: self.timeout)."""
+        """Send commands, return gpsim's output up to their end (watchdog: self.timeout).
+        gpsim reads its stdin at about 25-30 us a character (measured: ``echo @@pil123@@``
+        0.78 ms, ``echo @123`` 0.32 ms), so the tag is short."""
         if self.proc is None:
             raise SessionError("gpsim session is closed")
         self._n += 1
-        tag = f"@@pil{self._n}@@".encode()
+        tag = f"@{self._n}".encode()
         try:
             self.proc.stdin.write(("\n".join(lines) + f"\necho {tag.decode()}\n").encode())
         except (BrokenPipeError, OSError):
@@ -216,7 +218,8 @@ class Session:
         fd = self.proc.stdout.fileno()
         while True:
             i = self._buf.find(tag + b"\n")
-            while i >= 0 and self._buf[max(0, i - 5):i] == b"echo ":   # gpsim echoes the command line
+            # the echo's output is a line of its own; gpsim also echoes the command line
+            while i >= 0 and (self._buf[max(0, i - 5):i] == b"echo " or (i > 0 and self._buf[i - 1] != 10)):
                 i = self._buf.find(tag + b"\n", i + 1)
             if i >= 0:
                 out, self._buf = self._buf[:i], self._buf[i + len(tag) + 1:]
@@ -278,7 +281,7 @@ class Session:
         if data:
             f = self.tmp / "send.stc"
             f.write_text("".join(f"{mod}.tx = {b}\n" for b in data))
-            self.cmd([f"load {f}"])
+            self.cmd([f"ld {f.name}"])
 
     def run_to(self, cycle: int, send: dict | None = None, gate: tuple | None = None,
                peek: bool = True) -> bytes:
@@ -307,9 +310,12 @@ class Session:
             # one command file per stop: gpsim reads a loaded file's lines ~10x faster than
             # lines on its stdin (0.03 ms against 0.3 ms a line, measured)
             self.last_lines = lines
-            f = self.tmp / f"step{self.breaks & 1}.stc"
+            f = self.tmp / f"s{self.breaks & 1}.stc"
             f.write_text("\n".join(lines) + "\n")
-            out = self.cmd([f"load {f}"])
+            # by a name relative to gpsim's folder (this one, where it was started): a
+            # command's characters cost gpsim's reading time (`load` + the absolute path:
+            # +0.85 ms a stop, measured)
+            out = self.cmd([f"ld {f.name}"])
             self.breaks += 1
             ax += bytes(int(h, 16) for h in _BYTE.findall(out.encode("latin-1")))
             m = _CYC.findall(out)
