@@ -201,16 +201,23 @@ class Session:
             raise
 
     # ------------------------------------------------------------------ the pipe
-    def cmd(self, lines: list[str]) -> str:
+    def cmd(self, lines: list[str], file: str | None = None) -> str:
         """Send commands, return gpsim's output up to their end (watchdog: self.timeout).
         gpsim reads its stdin at about 25-30 us a character (measured: ``echo @@pil123@@``
-        0.78 ms, ``echo @123`` 0.32 ms), so the tag is short."""
+        0.78 ms, ``echo @123`` 0.32 ms), so the tag is short. With `file` (a name in the
+        session's folder, where gpsim runs), the lines and the tag's echo go into that
+        command file, and only ``ld <file>`` goes down the pipe."""
         if self.proc is None:
             raise SessionError("gpsim session is closed")
         self._n += 1
         tag = f"@{self._n}".encode()
+        if file is not None:
+            (self.tmp / file).write_text("\n".join([*lines, f"echo {tag.decode()}"]) + "\n")
+            text = f"ld {file}\n"
+        else:
+            text = "\n".join(lines) + f"\necho {tag.decode()}\n"
         try:
-            self.proc.stdin.write(("\n".join(lines) + f"\necho {tag.decode()}\n").encode())
+            self.proc.stdin.write(text.encode())
         except (BrokenPipeError, OSError):
             self.close()
             raise SessionError("gpsim exited (broken pipe)") from None
@@ -279,9 +286,7 @@ class Session:
     def send(self, mod: str, data: bytes) -> None:
         """Queue bytes on a usart module towards the PIC (sent at its baud from now)."""
         if data:
-            f = self.tmp / "send.stc"
-            f.write_text("".join(f"{mod}.tx = {b}\n" for b in data))
-            self.cmd([f"ld {f.name}"])
+            self.cmd([f"{mod}.tx = {b}" for b in data], file="send.stc")
 
     def run_to(self, cycle: int, send: dict | None = None, gate: tuple | None = None,
                peek: bool = True) -> bytes:
@@ -310,12 +315,10 @@ class Session:
             # one command file per stop: gpsim reads a loaded file's lines ~10x faster than
             # lines on its stdin (0.03 ms against 0.3 ms a line, measured)
             self.last_lines = lines
-            f = self.tmp / f"s{self.breaks & 1}.stc"
-            f.write_text("\n".join(lines) + "\n")
-            # by a name relative to gpsim's folder (this one, where it was started): a
-            # command's characters cost gpsim's reading time (`load` + the absolute path:
-            # +0.85 ms a stop, measured)
-            out = self.cmd([f"ld {f.name}"])
+            # by a name relative to gpsim's folder (this one, where it was started), the
+            # tag's echo inside: a command's characters cost gpsim's reading time (`load` +
+            # the absolute path: +0.85 ms a stop, measured)
+            out = self.cmd(lines, file="ab"[self.breaks & 1] + ".stc")
             self.breaks += 1
             ax += bytes(int(h, 16) for h in _BYTE.findall(out.encode("latin-1")))
             m = _CYC.findall(out)
