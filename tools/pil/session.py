@@ -12,6 +12,7 @@
 Mechanism (gpsim 0.31, ``gpsim -i -S disable`` reading its command line from a pipe):
   - each call writes its commands and ``echo <tag>``, then reads stdout up to the tag
     (a watchdog on the pipe: no tag within ``timeout`` s -> SessionError, gpsim killed);
+    gpsim reads its stdin at 25-30 us a character (measured), so tags are short;
   - ``break c N`` + ``run`` stops at cycle N (the breakpoint is used once; gpsim deletes
     nothing, so each one is cleared after its stop: the list stays short; a cycle break
     cut short by another break stays armed in gpsim even when cleared, and is run past);
@@ -23,9 +24,10 @@ Mechanism (gpsim 0.31, ``gpsim -i -S disable`` reading its command line from a p
     only as ``cycles * 1.0``). A lasting break costs nothing until it fires (setting and
     clearing one at each stop cost ~1 ms a stop, measured with the command files on /tmp);
   - ``peek_tx``: TXSTA2 read at a stop (TRMT clear: the transmitter is sending);
-  - the commands of one stop go in a command file that gpsim ``load``s (it reads a file's
-    lines ~10x faster than its stdin's), on tmpfs (/dev/shm): rewriting it on this
-    machine's /tmp (ext4 with discard) cost 2-4 ms a stop;
+  - the commands of one stop, and the tag's echo, go in a command file on tmpfs
+    (/dev/shm), and only ``ld a.stc`` goes down the pipe (a loaded file's lines cost
+    ~10 us each; rewriting the file on this machine's /tmp, ext4 with discard, cost
+    2-4 ms a stop);
   - bytes to the PIC: ``MOD.tx = b`` queues b in the usart module's transmit FIFO, which
     shifts it onto the pin at the module's baud rate;
   - bytes from the PIC on the axis link: the AX module's ``console`` and ``hex``
@@ -312,8 +314,7 @@ class Session:
         ax = b""
         self.hit = False
         while True:
-            # one command file per stop: gpsim reads a loaded file's lines ~10x faster than
-            # lines on its stdin (0.03 ms against 0.3 ms a line, measured)
+            # one command file per stop (a loaded file's lines cost ~10 us each)
             self.last_lines = lines
             # by a name relative to gpsim's folder (this one, where it was started), the
             # tag's echo inside: a command's characters cost gpsim's reading time (`load` +
