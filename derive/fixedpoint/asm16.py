@@ -448,4 +448,60 @@ def asm16(p: Program) -> dict | None:
     nbytes = 2 * len(set(a.slots.values()))
     if nbytes > 160:
         return None
-    return {"symbol": a.sym[1:], "bytes": nbytes, "lines": a.lines}
+    at = _asm16_at(p)
+    assert 2 * len(set(at["slots"].values())) <= nbytes     # the function's block holds it
+    return {"symbol": a.sym[1:], "bytes": nbytes, "lines": a.lines,
+            "at": {k: v for k, v in at.items() if k != "slots"}}
+
+
+class _AsmAt(_Asm):
+    """The same rendering with the arguments at fixed addresses (_asm16_at): each access is
+    a MOVFF to or from `<ARG macro>+byte`, so no FSR is used and nothing is on the stack."""
+
+    def __init__(self, p: Program, names: dict[str, str]):
+        super().__init__(p)
+        self.names = names
+
+    def label(self) -> str:
+        self.nlabel += 1
+        return f"wmr__{self.p.name}_A{self.nlabel}"
+
+    def addr(self, arg: str, byte: int) -> str:
+        return f'" {self.names[arg]} "+{byte}'
+
+    def read(self, arg: str, index: int, name: str) -> None:
+        """name = arg[index]; leaves the high byte in W."""
+        self.i(f"MOVFF\t{self.addr(arg, 2 * index)}, {self.at(name)}")
+        self.i(f"MOVFF\t{self.addr(arg, 2 * index + 1)}, {self.at(name, 1)}")
+        self.i(f"MOVF\t{self.at(name, 1)}, 0, 1")
+
+    def write(self, arg: str, index: int, name: str) -> None:
+        self.i(f"MOVFF\t{self.at(name)}, {self.addr(arg, 2 * index)}")
+        self.i(f"MOVFF\t{self.at(name, 1)}, {self.addr(arg, 2 * index + 1)}")
+
+
+def _asm16_at(p: Program) -> dict:
+    """The int16 rendering of p (asm16; its 'at' entry) as straight-line code for a caller that has the
+    arguments at fixed addresses: {'macro', 'args': [(arg, macro)], 'lines'}, `lines` the
+    pieces of one C string for an sdcc __asm__ (the caller #defines each argument's macro as
+    a string of its gpasm address before expanding `macro`). The same ops in the same order
+    and the same static block as the function (so the same integers; not to be run where it
+    can interrupt the function or itself); no CALL, no FSR, no stack: it changes W, STATUS,
+    PROD and BSR (left at the block's bank), and ends at its last line."""
+    base = f"WMR_{p.name}".upper()
+    args = [(a.name, f"{base}_AT_{a.name.upper()}") for a in list(p.inputs) + list(p.outputs)]
+    a = _AsmAt(p, dict(args))
+    a.slot("_hb"), a.slot("_t"), a.slot("_p"), a.slot("_bsr")   # the function's layout
+    a.i(f"BANKSEL\t{a.sym}")
+    _asm_ops(a, _asm_order(p.ops, a.args))
+    end = f"wmr__{p.name}_A0"
+    if a.tail:
+        a.lines.append(f"\tBRA\t{end}")
+        a.lines += a.tail
+    a.lines.append(f"{end}:")
+    out = []
+    for line in a.lines:
+        if line.startswith(";"):
+            continue
+        out.append('"' + line.replace("\t", "\\t") + '\\n"')
+    return {"macro": f"{base}_AT_ASM", "args": args, "lines": out, "slots": a.slots}

@@ -125,16 +125,15 @@ extern uint8_t ax_link_ctx[6]; /* STATUS, W, BSR, FSR0L, FSR0H, PCLATU */
  * took ~50): the tick's flag, the ADC read (HAL_AX_PIC_ADC_ASM), fw_axis_tick_isr(), the
  * PWM write (HAL_AX_PIC_PWM_ASM), and the overrun count when the next tick came first; what
  * they do is what hal_ax_adc_read() and hal_ax_pwm_write() do on the host. It saves what
- * fw_axis_tick_isr() and its callees change without restoring (STATUS, W, BSR, FSR0,
- * PROD: sdcc's functions save the r0x registers and FSR2L they use, the current loop and
- * the multiply save BSR, none writes PCLATH, PCLATU or TBLPTR) and PCLATU, the marker of
+ * fw_axis_tick_isr() and the 18F4431's multiply change (STATUS, W, BSR, PROD; neither uses
+ * an FSR, the stack, PCLATH or TBLPTR: the current loop is the fixed-address rendering in
+ * line and the reply's start is in line too) and PCLATU, the marker of
  * tools/pil/image_run.py, into ax_tick_ctx. fw_ax's fields by offset (checked in
  * main_axis_pic.c): on 1, duty 10, overruns 12, adc 15. */
 #define HAL_AX_PIC_TICK_ASM() __asm__( \
     HAL_AX_PIC_PWM_EXTERN \
     "\tMOVFF\t0xFD8, _ax_tick_ctx\n\tMOVFF\t0xFE8, _ax_tick_ctx+1\n\tMOVFF\t0xFE0, _ax_tick_ctx+2\n" \
-    "\tMOVFF\t0xFE9, _ax_tick_ctx+3\n\tMOVFF\t0xFEA, _ax_tick_ctx+4\n\tMOVFF\t0xFF3, _ax_tick_ctx+5\n" \
-    "\tMOVFF\t0xFF4, _ax_tick_ctx+6\n\tMOVFF\t0xFFB, _ax_tick_ctx+7\n" \
+    "\tMOVFF\t0xFF3, _ax_tick_ctx+3\n\tMOVFF\t0xFF4, _ax_tick_ctx+4\n\tMOVFF\t0xFFB, _ax_tick_ctx+5\n" \
     "\tBTFSS\t" HAL_AX_PIC_TICK_FLAG_ASM ", 0\n\tBRA\tax_tick_out\n" \
     "\tBCF\t" HAL_AX_PIC_TICK_FLAG_ASM ", 0\n" \
     HAL_AX_PIC_ADC_ASM() \
@@ -144,15 +143,17 @@ extern uint8_t ax_link_ctx[6]; /* STATUS, W, BSR, FSR0L, FSR0H, PCLATU */
     "\tBANKSEL\t(_fw_ax+12)\n\tINCF\t(_fw_ax+12), 1, 1\n" \
     "\tBANKSEL\t(_fw_ax+13)\n\tBTFSC\t0xFD8, 2, 0\n\tINCF\t(_fw_ax+13), 1, 1\n" \
     "ax_tick_out:\n" \
-    "\tMOVFF\t_ax_tick_ctx+7, 0xFFB\n\tMOVFF\t_ax_tick_ctx+6, 0xFF4\n\tMOVFF\t_ax_tick_ctx+5, 0xFF3\n" \
-    "\tMOVFF\t_ax_tick_ctx+4, 0xFEA\n\tMOVFF\t_ax_tick_ctx+3, 0xFE9\n\tMOVFF\t_ax_tick_ctx+2, 0xFE0\n" \
-    "\tMOVFF\t_ax_tick_ctx+1, 0xFE8\n\tMOVFF\t_ax_tick_ctx, 0xFD8\n" \
+    "\tMOVFF\t_ax_tick_ctx+5, 0xFFB\n\tMOVFF\t_ax_tick_ctx+4, 0xFF4\n\tMOVFF\t_ax_tick_ctx+3, 0xFF3\n" \
+    "\tMOVFF\t_ax_tick_ctx+2, 0xFE0\n\tMOVFF\t_ax_tick_ctx+1, 0xFE8\n\tMOVFF\t_ax_tick_ctx, 0xFD8\n" \
     "\tRETFIE\t0\n")
-extern uint8_t ax_tick_ctx[8]; /* STATUS, W, BSR, FSR0L, FSR0H, PRODL, PRODH, PCLATU */
+extern uint8_t ax_tick_ctx[6]; /* STATUS, W, BSR, PRODL, PRODH, PCLATU */
 
 /* fw_axis_tick_isr() on the PIC, in assembly (main_axis_pic.c; the host's is the C of
  * fw_axis.c, which it does step for step): ticks++, i_meas from the ADC, the axis watchdog,
- * wmr_current_loop_1 or bridge off, the duty to Q15, the reply's slot. Its constants are
+ * the current loop (WMR_CURRENT_LOOP_1_AT_ASM of the generated wmr_asm16.h: the code of
+ * wmr_current_loop_1 with the arguments at the fixed addresses below, in line: no CALL, no
+ * pushed addresses, no FSR) or bridge off, the duty to Q15, the reply's slot (what
+ * hal_ax_link_write does, in line). Its constants are
  * gpasm expressions of fw_config.h's and the formats' integers (HAL_AX_S: each must be a
  * plain integer literal there, or gpasm stops the build):
  *   i_meas = (v MUL + 2^(SHR-1)) >> SHR with v = adc - ZERO clamped first to where the
@@ -161,14 +162,20 @@ extern uint8_t ax_tick_ctx[8]; /* STATUS, W, BSR, FSR0L, FSR0H, PRODL, PRODH, PC
  *   corrected by subtracting MUL << 16), rounded, then bytes SHR / 8 .. + 2 shifted right
  *   by SHR % 8 (at most 7, so 24 bits hold the 16 taken);
  *   duty = du << (15 - F) saturated, F the duty's fractional bits.
- * It changes W, STATUS, BSR and PROD (saved by the vector) and keeps FSR1 (the pushed
- * arguments are popped). fw_ax and ax_tick_w are each one udata section, which gplink
+ * It changes W, STATUS, BSR and PROD (saved by the vector), no FSR. fw_ax and ax_tick_w
+ * are each one udata section, which gplink
  * places inside one bank region of the linker script (DATABANK gpr0, gpr1, ...), so one
  * BANKSEL reaches every field. fw_ax's fields by offset (checked in main_axis_pic.c):
  * kick 0, on 1, tripped 2, tx_wait 3, ticks 4, stamp 5, i_ref 6, i_meas 8, duty 10, age 14,
  * adc 15, integ 17, tx HAL_AX_TX_OFF. ax_tick_w: v 0-1, v's high byte ^ 0x80 2, the
  * product 3-6, du 7-8. */
 #define HAL_AX_TX_OFF 51
+/* the current loop's arguments (integ_next written over integ: their formats agree) */
+#define WMR_CURRENT_LOOP_1_AT_I_REF "(_fw_ax+6)"
+#define WMR_CURRENT_LOOP_1_AT_I_MEAS "(_fw_ax+8)"
+#define WMR_CURRENT_LOOP_1_AT_INTEG "(_fw_ax+17)"
+#define WMR_CURRENT_LOOP_1_AT_DUTY "(_ax_tick_w+7)"
+#define WMR_CURRENT_LOOP_1_AT_INTEG_NEXT "(_fw_ax+17)"
 #define HAL_AX_ZERO_A HAL_AX_S(FW_ADC_ZERO)
 #define HAL_AX_MUL_A HAL_AX_S(FW_K_ADC_MUL_0)
 #define HAL_AX_SHR_A HAL_AX_S(FW_K_ADC_SHR_0)
@@ -270,7 +277,7 @@ extern uint8_t ax_tick_ctx[8]; /* STATUS, W, BSR, FSR0L, FSR0H, PRODL, PRODH, PC
 #define HAL_AX_SHL_B3 ""
 #endif
 #define HAL_AX_PIC_TICK_BODY_ASM() __asm__( \
-    "\textern\t_wmr_current_loop_1\n\textern\t_hal_ax_link_write\n" \
+    "\textern\t_wmr__v_current_loop_1\n" \
     "\tBANKSEL\t_fw_ax\n\tINCF\t_fw_ax+4, 1, 1\n" \
     "\tMOVLW\tLOW(" HAL_AX_ZERO_A ")\n\tSUBWF\t_fw_ax+15, 0, 1\n\tMOVWF\t0xFF3, 0\n" \
     "\tMOVLW\tHIGH(" HAL_AX_ZERO_A ")\n\tSUBWFB\t_fw_ax+16, 0, 1\n" \
@@ -295,13 +302,9 @@ extern uint8_t ax_tick_ctx[8]; /* STATUS, W, BSR, FSR0L, FSR0H, PRODL, PRODH, PC
     "ax_tick_old:\n" \
     "\tMOVF\t_fw_ax+1, 0, 1\n\tBZ\tax_tick_on\n\tCLRF\t_fw_ax+1, 1\n\tMOVLW\t0x01\n\tMOVWF\t_fw_ax+2, 1\n" \
     "ax_tick_on:\n" \
-    "\tMOVF\t_fw_ax+1, 0, 1\n\tBZ\tax_tick_off\n" \
-    "\tMOVLW\tHIGH(_fw_ax+17)\n\tMOVWF\t0xFE5, 0\n\tMOVLW\tLOW(_fw_ax+17)\n\tMOVWF\t0xFE5, 0\n" \
-    "\tMOVLW\tHIGH(_ax_tick_w+7)\n\tMOVWF\t0xFE5, 0\n\tMOVLW\tLOW(_ax_tick_w+7)\n\tMOVWF\t0xFE5, 0\n" \
-    "\tMOVLW\tHIGH(_fw_ax+17)\n\tMOVWF\t0xFE5, 0\n\tMOVLW\tLOW(_fw_ax+17)\n\tMOVWF\t0xFE5, 0\n" \
-    "\tMOVLW\tHIGH(_fw_ax+8)\n\tMOVWF\t0xFE5, 0\n\tMOVLW\tLOW(_fw_ax+8)\n\tMOVWF\t0xFE5, 0\n" \
-    "\tMOVLW\tHIGH(_fw_ax+6)\n\tMOVWF\t0xFE5, 0\n\tMOVLW\tLOW(_fw_ax+6)\n\tMOVWF\t0xFE5, 0\n" \
-    "\tCALL\t_wmr_current_loop_1\n\tMOVLW\t0x0A\n\tADDWF\t0xFE1, 1, 0\n" \
+    "\tMOVF\t_fw_ax+1, 0, 1\n\tBNZ\tax_tick_run\n\tBRA\tax_tick_off\n" \
+    "ax_tick_run:\n" \
+    WMR_CURRENT_LOOP_1_AT_ASM \
     "\tBANKSEL\t_ax_tick_w\n" \
     "\tMOVF\t_ax_tick_w+8, 0, 1\n\tXORLW\t0x80\n\tMOVWF\t_ax_tick_w+2, 1\n" \
     "\tMOVF\t_ax_tick_w+7, 0, 1\n\tSUBLW\tLOW(" HAL_AX_DHI_A ")\n" \
@@ -316,10 +319,10 @@ extern uint8_t ax_tick_ctx[8]; /* STATUS, W, BSR, FSR0L, FSR0H, PRODL, PRODH, PC
     "\tCLRF\t_fw_ax+17, 1\n\tCLRF\t_fw_ax+18, 1\n\tCLRF\t_fw_ax+10, 1\n\tCLRF\t_fw_ax+11, 1\n" \
     "ax_tick_tx:\n" \
     "\tMOVF\t_fw_ax+3, 0, 1\n\tBZ\tax_tick_ret\n\tDECFSZ\t_fw_ax+3, 1, 1\n\tBRA\tax_tick_ret\n" \
-    "\tMOVLW\t0x12\n\tMOVWF\t0xFE5, 0\n" \
-    "\tMOVLW\tHIGH(_fw_ax+" HAL_AX_S(HAL_AX_TX_OFF) ")\n\tMOVWF\t0xFE5, 0\n" \
-    "\tMOVLW\tLOW(_fw_ax+" HAL_AX_S(HAL_AX_TX_OFF) ")\n\tMOVWF\t0xFE5, 0\n" \
-    "\tCALL\t_hal_ax_link_write\n\tMOVLW\t0x03\n\tADDWF\t0xFE1, 1, 0\n" \
+    "\tBANKSEL\t_ax_tx_n\n\tMOVF\t_ax_tx_n, 0, 1\n\tBNZ\tax_tick_ret\n" \
+    "\tMOVLW\tLOW(_fw_ax+" HAL_AX_S(HAL_AX_TX_OFF) ")\n\tMOVFF\t0xFE8, _ax_tx_p\n" \
+    "\tMOVLW\tHIGH(_fw_ax+" HAL_AX_S(HAL_AX_TX_OFF) ")\n\tMOVFF\t0xFE8, _ax_tx_p+1\n" \
+    "\tMOVLW\t0x12\n\tMOVWF\t_ax_tx_n, 1\n\tBSF\t0xF8C, 2, 0\n\tBSF\t0xF9D, 4, 0\n" \
     "ax_tick_ret:\n\tRETURN\t0\n")
 extern uint8_t ax_tick_w[9]; /* the tick's scratch (above) */
 

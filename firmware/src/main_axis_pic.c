@@ -6,6 +6,8 @@
 #include <pic18fregs.h>
 #include "hal_pic.h"
 #include "hal_axis_pic.h"
+#define WMR_ASM16_AT_ONLY 1
+#include "wmr_asm16.h"          /* WMR_CURRENT_LOOP_1_AT_ASM, in the tick (hal_axis_pic.h) */
 
 #ifdef FW_STACK_GEN
 #include "fw_stack.h"
@@ -19,7 +21,7 @@
  * has no room before the low vector: each vector jumps to its handler, isr_high or
  * isr_low (the names tools/pil/image_run.py and tools/pic_stack.py look for). */
 uint8_t ax_link_ctx[6];
-uint8_t ax_tick_ctx[8];
+uint8_t ax_tick_ctx[6];
 uint8_t ax_tick_w[9];
 /* the assembly reads and writes fw_ax's fields at these offsets, and masks the ring's
  * index with 0x1F */

@@ -6,16 +6,975 @@
  * PIC18 assembly renderings of the laws (derive/fixedpoint/asm16.py for the all-int16
  * ones, asm32.py for those with int32 values: products on the 8x8 MULWF, the table sin/cos
  * read with TBLRD). Included once, by wmr_control.c, on sdcc's pic16 port only (and not with
- * -DWMR_NO_ASM16, which selects the C of wmr_control.c instead); nothing else includes it.
+ * -DWMR_NO_ASM16, which selects the C of wmr_control.c instead); nothing else includes it
+ * but for its fixed-address macros (below, WMR_ASM16_AT_ONLY).
  * Each function keeps its values in a static block of its own (one bank; sdcc's
  * pseudo-registers are not used, so nothing is saved or restored) and reads its array
  * arguments' addresses from the stack (FSR1 + 1 + 2k) into FSR0, walking FSR1 up over the
  * ones it no longer needs and giving it back before the RETURN. The same integers as the C of the
  * law (make pil compares them bit for bit). Not reentrant (the static block); a law may
  * run in an ISR as long as it does not also run in the code the ISR interrupts.
+ *
+ * Each all-int16 law also has a fixed-address rendering, WMR_<LAW>_AT_ASM: the same code
+ * (the same ops in the same order, the same static block) as one C string for an sdcc
+ * __asm__, for a caller that keeps the arguments at fixed addresses: it reads and writes
+ * each one by MOVFF at WMR_<LAW>_AT_<ARG>, which the caller #defines as a string of its
+ * gpasm address expression, so there is no CALL, no FSR and nothing on the stack. It
+ * changes W, STATUS, PROD and BSR (left at the block's bank) and falls through at its end.
+ * With WMR_ASM16_AT_ONLY defined, including this file gives these macros only (the
+ * functions stay with wmr_control.c).
  */
 #ifndef WMR_ASM16_H
 #define WMR_ASM16_H
+
+/* torque_to_current with its arguments at WMR_TORQUE_TO_CURRENT_AT_<ARG> (WMR_TORQUE_TO_CURRENT_AT_TAU, WMR_TORQUE_TO_CURRENT_AT_I_REF) */
+#define WMR_TORQUE_TO_CURRENT_AT_ASM \
+    "\tBANKSEL\t_wmr__v_torque_to_current\n" \
+    "\tMOVFF\t" WMR_TORQUE_TO_CURRENT_AT_TAU "+0, _wmr__v_torque_to_current+8\n" \
+    "\tMOVFF\t" WMR_TORQUE_TO_CURRENT_AT_TAU "+1, _wmr__v_torque_to_current+9\n" \
+    "\tMOVF\t_wmr__v_torque_to_current+9, 0, 1\n" \
+    "\tADDLW\t0x3F\n" \
+    "\tADDLW\t0x81\n" \
+    "\tBC\twmr__torque_to_current_A2\n" \
+    "wmr__torque_to_current_A1:\n" \
+    "\tMOVFF\t" WMR_TORQUE_TO_CURRENT_AT_TAU "+2, _wmr__v_torque_to_current+10\n" \
+    "\tMOVFF\t" WMR_TORQUE_TO_CURRENT_AT_TAU "+3, _wmr__v_torque_to_current+11\n" \
+    "\tMOVF\t_wmr__v_torque_to_current+11, 0, 1\n" \
+    "\tADDLW\t0x3F\n" \
+    "\tADDLW\t0x81\n" \
+    "\tBC\twmr__torque_to_current_A8\n" \
+    "wmr__torque_to_current_A7:\n" \
+    "\tMOVF\t_wmr__v_torque_to_current+8, 0, 1\n" \
+    "\tMULLW\t0x82\n" \
+    "\tMOVFF\t0xFF4, _wmr__v_torque_to_current+4\n" \
+    "\tMOVF\t_wmr__v_torque_to_current+9, 0, 1\n" \
+    "\tMULLW\t0x51\n" \
+    "\tMOVFF\t0xFF3, _wmr__v_torque_to_current+12\n" \
+    "\tMOVFF\t0xFF4, _wmr__v_torque_to_current+13\n" \
+    "\tMOVF\t_wmr__v_torque_to_current+8, 0, 1\n" \
+    "\tMULLW\t0x51\n" \
+    "\tMOVF\t0xFF3, 0, 0\n" \
+    "\tADDWF\t_wmr__v_torque_to_current+4, 1, 1\n" \
+    "\tMOVF\t0xFF4, 0, 0\n" \
+    "\tADDWFC\t_wmr__v_torque_to_current+12, 1, 1\n" \
+    "\tCLRF\t0xFE8, 0\n" \
+    "\tADDWFC\t_wmr__v_torque_to_current+13, 1, 1\n" \
+    "\tMOVF\t_wmr__v_torque_to_current+9, 0, 1\n" \
+    "\tMULLW\t0x82\n" \
+    "\tMOVF\t0xFF3, 0, 0\n" \
+    "\tADDWF\t_wmr__v_torque_to_current+4, 1, 1\n" \
+    "\tMOVF\t0xFF4, 0, 0\n" \
+    "\tADDWFC\t_wmr__v_torque_to_current+12, 1, 1\n" \
+    "\tCLRF\t0xFE8, 0\n" \
+    "\tADDWFC\t_wmr__v_torque_to_current+13, 1, 1\n" \
+    "\tMOVLW\t0x82\n" \
+    "\tBTFSC\t_wmr__v_torque_to_current+9, 7, 1\n" \
+    "\tSUBWF\t_wmr__v_torque_to_current+12, 1, 1\n" \
+    "\tMOVLW\t0x51\n" \
+    "\tBTFSC\t_wmr__v_torque_to_current+9, 7, 1\n" \
+    "\tSUBWFB\t_wmr__v_torque_to_current+13, 1, 1\n" \
+    "\tMOVLW\t0x20\n" \
+    "\tADDWF\t_wmr__v_torque_to_current+4, 1, 1\n" \
+    "\tCLRF\t0xFE8, 0\n" \
+    "\tADDWFC\t_wmr__v_torque_to_current+12, 1, 1\n" \
+    "\tADDWFC\t_wmr__v_torque_to_current+13, 1, 1\n" \
+    "\tRLCF\t_wmr__v_torque_to_current+4, 1, 1\n" \
+    "\tRLCF\t_wmr__v_torque_to_current+12, 1, 1\n" \
+    "\tRLCF\t_wmr__v_torque_to_current+13, 1, 1\n" \
+    "\tRLCF\t_wmr__v_torque_to_current+4, 1, 1\n" \
+    "\tRLCF\t_wmr__v_torque_to_current+12, 1, 1\n" \
+    "\tRLCF\t_wmr__v_torque_to_current+13, 1, 1\n" \
+    "\tMOVF\t_wmr__v_torque_to_current+10, 0, 1\n" \
+    "\tMULLW\t0x82\n" \
+    "\tMOVFF\t0xFF4, _wmr__v_torque_to_current+4\n" \
+    "\tMOVF\t_wmr__v_torque_to_current+11, 0, 1\n" \
+    "\tMULLW\t0x51\n" \
+    "\tMOVFF\t0xFF3, _wmr__v_torque_to_current+14\n" \
+    "\tMOVFF\t0xFF4, _wmr__v_torque_to_current+15\n" \
+    "\tMOVF\t_wmr__v_torque_to_current+10, 0, 1\n" \
+    "\tMULLW\t0x51\n" \
+    "\tMOVF\t0xFF3, 0, 0\n" \
+    "\tADDWF\t_wmr__v_torque_to_current+4, 1, 1\n" \
+    "\tMOVF\t0xFF4, 0, 0\n" \
+    "\tADDWFC\t_wmr__v_torque_to_current+14, 1, 1\n" \
+    "\tBRA\twmr__torque_to_current_A13\n" \
+    "wmr__torque_to_current_A2:\n" \
+    "\tADDLW\t0xC0\n" \
+    "\tBC\twmr__torque_to_current_A4\n" \
+    "\tXORLW\t0xC0\n" \
+    "\tBZ\twmr__torque_to_current_A5\n" \
+    "\tCLRF\t_wmr__v_torque_to_current+8, 1\n" \
+    "\tMOVLW\t0x40\n" \
+    "\tMOVWF\t_wmr__v_torque_to_current+9, 1\n" \
+    "\tBRA\twmr__torque_to_current_A1\n" \
+    "wmr__torque_to_current_A5:\n" \
+    "\tMOVLW\t0x00\n" \
+    "\tCPFSLT\t_wmr__v_torque_to_current+8, 1\n" \
+    "\tMOVWF\t_wmr__v_torque_to_current+8, 1\n" \
+    "\tBRA\twmr__torque_to_current_A1\n" \
+    "wmr__torque_to_current_A4:\n" \
+    "\tXORLW\t0x40\n" \
+    "\tBZ\twmr__torque_to_current_A6\n" \
+    "\tCLRF\t_wmr__v_torque_to_current+8, 1\n" \
+    "\tMOVLW\t0xC0\n" \
+    "\tMOVWF\t_wmr__v_torque_to_current+9, 1\n" \
+    "\tBRA\twmr__torque_to_current_A1\n" \
+    "wmr__torque_to_current_A6:\n" \
+    "\tMOVLW\t0x00\n" \
+    "\tCPFSGT\t_wmr__v_torque_to_current+8, 1\n" \
+    "\tMOVWF\t_wmr__v_torque_to_current+8, 1\n" \
+    "\tBRA\twmr__torque_to_current_A1\n" \
+    "wmr__torque_to_current_A8:\n" \
+    "\tADDLW\t0xC0\n" \
+    "\tBC\twmr__torque_to_current_A10\n" \
+    "\tXORLW\t0xC0\n" \
+    "\tBZ\twmr__torque_to_current_A11\n" \
+    "\tCLRF\t_wmr__v_torque_to_current+10, 1\n" \
+    "\tMOVLW\t0x40\n" \
+    "\tMOVWF\t_wmr__v_torque_to_current+11, 1\n" \
+    "\tBRA\twmr__torque_to_current_A7\n" \
+    "wmr__torque_to_current_A11:\n" \
+    "\tMOVLW\t0x00\n" \
+    "\tCPFSLT\t_wmr__v_torque_to_current+10, 1\n" \
+    "\tMOVWF\t_wmr__v_torque_to_current+10, 1\n" \
+    "\tBRA\twmr__torque_to_current_A7\n" \
+    "wmr__torque_to_current_A10:\n" \
+    "\tXORLW\t0x40\n" \
+    "\tBZ\twmr__torque_to_current_A12\n" \
+    "\tCLRF\t_wmr__v_torque_to_current+10, 1\n" \
+    "\tMOVLW\t0xC0\n" \
+    "\tMOVWF\t_wmr__v_torque_to_current+11, 1\n" \
+    "\tBRA\twmr__torque_to_current_A7\n" \
+    "wmr__torque_to_current_A12:\n" \
+    "\tMOVLW\t0x00\n" \
+    "\tCPFSGT\t_wmr__v_torque_to_current+10, 1\n" \
+    "\tMOVWF\t_wmr__v_torque_to_current+10, 1\n" \
+    "\tBRA\twmr__torque_to_current_A7\n" \
+    "wmr__torque_to_current_A13:\n" \
+    "\tCLRF\t0xFE8, 0\n" \
+    "\tADDWFC\t_wmr__v_torque_to_current+15, 1, 1\n" \
+    "\tMOVF\t_wmr__v_torque_to_current+11, 0, 1\n" \
+    "\tMULLW\t0x82\n" \
+    "\tMOVF\t0xFF3, 0, 0\n" \
+    "\tADDWF\t_wmr__v_torque_to_current+4, 1, 1\n" \
+    "\tMOVF\t0xFF4, 0, 0\n" \
+    "\tADDWFC\t_wmr__v_torque_to_current+14, 1, 1\n" \
+    "\tCLRF\t0xFE8, 0\n" \
+    "\tADDWFC\t_wmr__v_torque_to_current+15, 1, 1\n" \
+    "\tMOVLW\t0x82\n" \
+    "\tBTFSC\t_wmr__v_torque_to_current+11, 7, 1\n" \
+    "\tSUBWF\t_wmr__v_torque_to_current+14, 1, 1\n" \
+    "\tMOVLW\t0x51\n" \
+    "\tBTFSC\t_wmr__v_torque_to_current+11, 7, 1\n" \
+    "\tSUBWFB\t_wmr__v_torque_to_current+15, 1, 1\n" \
+    "\tMOVLW\t0x20\n" \
+    "\tADDWF\t_wmr__v_torque_to_current+4, 1, 1\n" \
+    "\tCLRF\t0xFE8, 0\n" \
+    "\tADDWFC\t_wmr__v_torque_to_current+14, 1, 1\n" \
+    "\tADDWFC\t_wmr__v_torque_to_current+15, 1, 1\n" \
+    "\tRLCF\t_wmr__v_torque_to_current+4, 1, 1\n" \
+    "\tRLCF\t_wmr__v_torque_to_current+14, 1, 1\n" \
+    "\tRLCF\t_wmr__v_torque_to_current+15, 1, 1\n" \
+    "\tRLCF\t_wmr__v_torque_to_current+4, 1, 1\n" \
+    "\tRLCF\t_wmr__v_torque_to_current+14, 1, 1\n" \
+    "\tRLCF\t_wmr__v_torque_to_current+15, 1, 1\n" \
+    "\tMOVFF\t_wmr__v_torque_to_current+12, " WMR_TORQUE_TO_CURRENT_AT_I_REF "+0\n" \
+    "\tMOVFF\t_wmr__v_torque_to_current+13, " WMR_TORQUE_TO_CURRENT_AT_I_REF "+1\n" \
+    "\tMOVFF\t_wmr__v_torque_to_current+14, " WMR_TORQUE_TO_CURRENT_AT_I_REF "+2\n" \
+    "\tMOVFF\t_wmr__v_torque_to_current+15, " WMR_TORQUE_TO_CURRENT_AT_I_REF "+3\n" \
+    "wmr__torque_to_current_A0:\n"
+
+/* current_loop with its arguments at WMR_CURRENT_LOOP_AT_<ARG> (WMR_CURRENT_LOOP_AT_I_REF, WMR_CURRENT_LOOP_AT_I_MEAS, WMR_CURRENT_LOOP_AT_INTEG, WMR_CURRENT_LOOP_AT_DUTY, WMR_CURRENT_LOOP_AT_INTEG_NEXT) */
+#define WMR_CURRENT_LOOP_AT_ASM \
+    "\tBANKSEL\t_wmr__v_current_loop\n" \
+    "\tMOVFF\t" WMR_CURRENT_LOOP_AT_I_REF "+0, _wmr__v_current_loop+8\n" \
+    "\tMOVFF\t" WMR_CURRENT_LOOP_AT_I_REF "+1, _wmr__v_current_loop+9\n" \
+    "\tMOVF\t_wmr__v_current_loop+9, 0, 1\n" \
+    "\tADDLW\t0x5F\n" \
+    "\tADDLW\t0x41\n" \
+    "\tBC\twmr__current_loop_A2\n" \
+    "wmr__current_loop_A1:\n" \
+    "\tMOVFF\t" WMR_CURRENT_LOOP_AT_I_REF "+2, _wmr__v_current_loop+10\n" \
+    "\tMOVFF\t" WMR_CURRENT_LOOP_AT_I_REF "+3, _wmr__v_current_loop+11\n" \
+    "\tMOVF\t_wmr__v_current_loop+11, 0, 1\n" \
+    "\tADDLW\t0x5F\n" \
+    "\tADDLW\t0x41\n" \
+    "\tBC\twmr__current_loop_A8\n" \
+    "wmr__current_loop_A7:\n" \
+    "\tMOVFF\t" WMR_CURRENT_LOOP_AT_I_MEAS "+0, _wmr__v_current_loop+12\n" \
+    "\tMOVFF\t" WMR_CURRENT_LOOP_AT_I_MEAS "+1, _wmr__v_current_loop+13\n" \
+    "\tMOVF\t_wmr__v_current_loop+13, 0, 1\n" \
+    "\tADDLW\t0x69\n" \
+    "\tADDLW\t0x2E\n" \
+    "\tBC\twmr__current_loop_A14\n" \
+    "wmr__current_loop_A13:\n" \
+    "\tMOVFF\t" WMR_CURRENT_LOOP_AT_I_MEAS "+2, _wmr__v_current_loop+14\n" \
+    "\tMOVFF\t" WMR_CURRENT_LOOP_AT_I_MEAS "+3, _wmr__v_current_loop+15\n" \
+    "\tMOVF\t_wmr__v_current_loop+15, 0, 1\n" \
+    "\tADDLW\t0x69\n" \
+    "\tADDLW\t0x2E\n" \
+    "\tBC\twmr__current_loop_A20\n" \
+    "wmr__current_loop_A19:\n" \
+    "\tMOVFF\t" WMR_CURRENT_LOOP_AT_INTEG "+0, _wmr__v_current_loop+16\n" \
+    "\tBRA\twmr__current_loop_A25\n" \
+    "wmr__current_loop_A2:\n" \
+    "\tADDLW\t0xE0\n" \
+    "\tBC\twmr__current_loop_A4\n" \
+    "\tXORLW\t0xE0\n" \
+    "\tBZ\twmr__current_loop_A5\n" \
+    "\tCLRF\t_wmr__v_current_loop+8, 1\n" \
+    "\tMOVLW\t0x60\n" \
+    "\tMOVWF\t_wmr__v_current_loop+9, 1\n" \
+    "\tBRA\twmr__current_loop_A1\n" \
+    "wmr__current_loop_A5:\n" \
+    "\tMOVLW\t0x00\n" \
+    "\tCPFSLT\t_wmr__v_current_loop+8, 1\n" \
+    "\tMOVWF\t_wmr__v_current_loop+8, 1\n" \
+    "\tBRA\twmr__current_loop_A1\n" \
+    "wmr__current_loop_A4:\n" \
+    "\tXORLW\t0x20\n" \
+    "\tBZ\twmr__current_loop_A6\n" \
+    "\tCLRF\t_wmr__v_current_loop+8, 1\n" \
+    "\tMOVLW\t0xA0\n" \
+    "\tMOVWF\t_wmr__v_current_loop+9, 1\n" \
+    "\tBRA\twmr__current_loop_A1\n" \
+    "wmr__current_loop_A6:\n" \
+    "\tMOVLW\t0x00\n" \
+    "\tCPFSGT\t_wmr__v_current_loop+8, 1\n" \
+    "\tMOVWF\t_wmr__v_current_loop+8, 1\n" \
+    "\tBRA\twmr__current_loop_A1\n" \
+    "wmr__current_loop_A8:\n" \
+    "\tADDLW\t0xE0\n" \
+    "\tBC\twmr__current_loop_A10\n" \
+    "\tXORLW\t0xE0\n" \
+    "\tBZ\twmr__current_loop_A11\n" \
+    "\tCLRF\t_wmr__v_current_loop+10, 1\n" \
+    "\tMOVLW\t0x60\n" \
+    "\tMOVWF\t_wmr__v_current_loop+11, 1\n" \
+    "\tBRA\twmr__current_loop_A7\n" \
+    "wmr__current_loop_A11:\n" \
+    "\tMOVLW\t0x00\n" \
+    "\tCPFSLT\t_wmr__v_current_loop+10, 1\n" \
+    "\tMOVWF\t_wmr__v_current_loop+10, 1\n" \
+    "\tBRA\twmr__current_loop_A7\n" \
+    "wmr__current_loop_A10:\n" \
+    "\tXORLW\t0x20\n" \
+    "\tBZ\twmr__current_loop_A12\n" \
+    "\tCLRF\t_wmr__v_current_loop+10, 1\n" \
+    "\tMOVLW\t0xA0\n" \
+    "\tMOVWF\t_wmr__v_current_loop+11, 1\n" \
+    "\tBRA\twmr__current_loop_A7\n" \
+    "wmr__current_loop_A12:\n" \
+    "\tMOVLW\t0x00\n" \
+    "\tCPFSGT\t_wmr__v_current_loop+10, 1\n" \
+    "\tMOVWF\t_wmr__v_current_loop+10, 1\n" \
+    "\tBRA\twmr__current_loop_A7\n" \
+    "wmr__current_loop_A14:\n" \
+    "\tADDLW\t0xE9\n" \
+    "\tBC\twmr__current_loop_A16\n" \
+    "\tXORLW\t0xE9\n" \
+    "\tBZ\twmr__current_loop_A17\n" \
+    "\tMOVLW\t0x99\n" \
+    "\tMOVWF\t_wmr__v_current_loop+12, 1\n" \
+    "\tMOVLW\t0x69\n" \
+    "\tMOVWF\t_wmr__v_current_loop+13, 1\n" \
+    "\tBRA\twmr__current_loop_A13\n" \
+    "wmr__current_loop_A17:\n" \
+    "\tMOVLW\t0x99\n" \
+    "\tCPFSLT\t_wmr__v_current_loop+12, 1\n" \
+    "\tMOVWF\t_wmr__v_current_loop+12, 1\n" \
+    "\tBRA\twmr__current_loop_A13\n" \
+    "wmr__current_loop_A16:\n" \
+    "\tXORLW\t0x16\n" \
+    "\tBZ\twmr__current_loop_A18\n" \
+    "\tMOVLW\t0x67\n" \
+    "\tMOVWF\t_wmr__v_current_loop+12, 1\n" \
+    "\tMOVLW\t0x96\n" \
+    "\tMOVWF\t_wmr__v_current_loop+13, 1\n" \
+    "\tBRA\twmr__current_loop_A13\n" \
+    "wmr__current_loop_A18:\n" \
+    "\tMOVLW\t0x67\n" \
+    "\tCPFSGT\t_wmr__v_current_loop+12, 1\n" \
+    "\tMOVWF\t_wmr__v_current_loop+12, 1\n" \
+    "\tBRA\twmr__current_loop_A13\n" \
+    "wmr__current_loop_A20:\n" \
+    "\tADDLW\t0xE9\n" \
+    "\tBC\twmr__current_loop_A22\n" \
+    "\tXORLW\t0xE9\n" \
+    "\tBZ\twmr__current_loop_A23\n" \
+    "\tMOVLW\t0x99\n" \
+    "\tMOVWF\t_wmr__v_current_loop+14, 1\n" \
+    "\tMOVLW\t0x69\n" \
+    "\tMOVWF\t_wmr__v_current_loop+15, 1\n" \
+    "\tBRA\twmr__current_loop_A19\n" \
+    "wmr__current_loop_A23:\n" \
+    "\tMOVLW\t0x99\n" \
+    "\tCPFSLT\t_wmr__v_current_loop+14, 1\n" \
+    "\tMOVWF\t_wmr__v_current_loop+14, 1\n" \
+    "\tBRA\twmr__current_loop_A19\n" \
+    "wmr__current_loop_A22:\n" \
+    "\tXORLW\t0x16\n" \
+    "\tBZ\twmr__current_loop_A24\n" \
+    "\tMOVLW\t0x67\n" \
+    "\tMOVWF\t_wmr__v_current_loop+14, 1\n" \
+    "\tMOVLW\t0x96\n" \
+    "\tMOVWF\t_wmr__v_current_loop+15, 1\n" \
+    "\tBRA\twmr__current_loop_A19\n" \
+    "wmr__current_loop_A24:\n" \
+    "\tMOVLW\t0x67\n" \
+    "\tCPFSGT\t_wmr__v_current_loop+14, 1\n" \
+    "\tMOVWF\t_wmr__v_current_loop+14, 1\n" \
+    "\tBRA\twmr__current_loop_A19\n" \
+    "wmr__current_loop_A25:\n" \
+    "\tMOVFF\t" WMR_CURRENT_LOOP_AT_INTEG "+1, _wmr__v_current_loop+17\n" \
+    "\tMOVF\t_wmr__v_current_loop+17, 0, 1\n" \
+    "\tADDLW\t0x3F\n" \
+    "\tADDLW\t0x81\n" \
+    "\tBC\twmr__current_loop_A27\n" \
+    "wmr__current_loop_A26:\n" \
+    "\tMOVFF\t" WMR_CURRENT_LOOP_AT_INTEG "+2, _wmr__v_current_loop+18\n" \
+    "\tMOVFF\t" WMR_CURRENT_LOOP_AT_INTEG "+3, _wmr__v_current_loop+19\n" \
+    "\tMOVF\t_wmr__v_current_loop+19, 0, 1\n" \
+    "\tADDLW\t0x3F\n" \
+    "\tADDLW\t0x81\n" \
+    "\tBC\twmr__current_loop_A33\n" \
+    "wmr__current_loop_A32:\n" \
+    "\tINFSNZ\t_wmr__v_current_loop+8, 1, 1\n" \
+    "\tINCF\t_wmr__v_current_loop+9, 1, 1\n" \
+    "\tRLCF\t_wmr__v_current_loop+9, 0, 1\n" \
+    "\tRRCF\t_wmr__v_current_loop+9, 1, 1\n" \
+    "\tRRCF\t_wmr__v_current_loop+8, 1, 1\n" \
+    "\tINFSNZ\t_wmr__v_current_loop+12, 1, 1\n" \
+    "\tINCF\t_wmr__v_current_loop+13, 1, 1\n" \
+    "\tRLCF\t_wmr__v_current_loop+13, 0, 1\n" \
+    "\tRRCF\t_wmr__v_current_loop+13, 1, 1\n" \
+    "\tRRCF\t_wmr__v_current_loop+12, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop+12, 0, 1\n" \
+    "\tSUBWF\t_wmr__v_current_loop+8, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop+13, 0, 1\n" \
+    "\tSUBWFB\t_wmr__v_current_loop+9, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop+8, 0, 1\n" \
+    "\tMULLW\t0x04\n" \
+    "\tMOVFF\t0xFF4, _wmr__v_current_loop+4\n" \
+    "\tMOVF\t_wmr__v_current_loop+9, 0, 1\n" \
+    "\tMULLW\t0x08\n" \
+    "\tMOVFF\t0xFF3, _wmr__v_current_loop+20\n" \
+    "\tMOVFF\t0xFF4, _wmr__v_current_loop+21\n" \
+    "\tMOVF\t_wmr__v_current_loop+8, 0, 1\n" \
+    "\tMULLW\t0x08\n" \
+    "\tMOVF\t0xFF3, 0, 0\n" \
+    "\tADDWF\t_wmr__v_current_loop+4, 1, 1\n" \
+    "\tMOVF\t0xFF4, 0, 0\n" \
+    "\tADDWFC\t_wmr__v_current_loop+20, 1, 1\n" \
+    "\tCLRF\t0xFE8, 0\n" \
+    "\tADDWFC\t_wmr__v_current_loop+21, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop+9, 0, 1\n" \
+    "\tMULLW\t0x04\n" \
+    "\tMOVF\t0xFF3, 0, 0\n" \
+    "\tADDWF\t_wmr__v_current_loop+4, 1, 1\n" \
+    "\tMOVF\t0xFF4, 0, 0\n" \
+    "\tADDWFC\t_wmr__v_current_loop+20, 1, 1\n" \
+    "\tCLRF\t0xFE8, 0\n" \
+    "\tADDWFC\t_wmr__v_current_loop+21, 1, 1\n" \
+    "\tMOVLW\t0x04\n" \
+    "\tBTFSC\t_wmr__v_current_loop+9, 7, 1\n" \
+    "\tSUBWF\t_wmr__v_current_loop+20, 1, 1\n" \
+    "\tMOVLW\t0x08\n" \
+    "\tBTFSC\t_wmr__v_current_loop+9, 7, 1\n" \
+    "\tSUBWFB\t_wmr__v_current_loop+21, 1, 1\n" \
+    "\tMOVLW\t0x80\n" \
+    "\tADDWF\t_wmr__v_current_loop+4, 1, 1\n" \
+    "\tCLRF\t0xFE8, 0\n" \
+    "\tADDWFC\t_wmr__v_current_loop+20, 1, 1\n" \
+    "\tADDWFC\t_wmr__v_current_loop+21, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop+20, 0, 1\n" \
+    "\tADDWF\t_wmr__v_current_loop+16, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop+21, 0, 1\n" \
+    "\tADDWFC\t_wmr__v_current_loop+17, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop+17, 0, 1\n" \
+    "\tADDLW\t0x3F\n" \
+    "\tADDLW\t0x81\n" \
+    "\tBC\twmr__current_loop_A39\n" \
+    "\tBRA\twmr__current_loop_A41\n" \
+    "wmr__current_loop_A27:\n" \
+    "\tADDLW\t0xC0\n" \
+    "\tBC\twmr__current_loop_A29\n" \
+    "\tXORLW\t0xC0\n" \
+    "\tBZ\twmr__current_loop_A30\n" \
+    "\tCLRF\t_wmr__v_current_loop+16, 1\n" \
+    "\tMOVLW\t0x40\n" \
+    "\tMOVWF\t_wmr__v_current_loop+17, 1\n" \
+    "\tBRA\twmr__current_loop_A26\n" \
+    "wmr__current_loop_A30:\n" \
+    "\tMOVLW\t0x00\n" \
+    "\tCPFSLT\t_wmr__v_current_loop+16, 1\n" \
+    "\tMOVWF\t_wmr__v_current_loop+16, 1\n" \
+    "\tBRA\twmr__current_loop_A26\n" \
+    "wmr__current_loop_A29:\n" \
+    "\tXORLW\t0x40\n" \
+    "\tBZ\twmr__current_loop_A31\n" \
+    "\tCLRF\t_wmr__v_current_loop+16, 1\n" \
+    "\tMOVLW\t0xC0\n" \
+    "\tMOVWF\t_wmr__v_current_loop+17, 1\n" \
+    "\tBRA\twmr__current_loop_A26\n" \
+    "wmr__current_loop_A31:\n" \
+    "\tMOVLW\t0x00\n" \
+    "\tCPFSGT\t_wmr__v_current_loop+16, 1\n" \
+    "\tMOVWF\t_wmr__v_current_loop+16, 1\n" \
+    "\tBRA\twmr__current_loop_A26\n" \
+    "wmr__current_loop_A33:\n" \
+    "\tADDLW\t0xC0\n" \
+    "\tBC\twmr__current_loop_A35\n" \
+    "\tXORLW\t0xC0\n" \
+    "\tBZ\twmr__current_loop_A36\n" \
+    "\tCLRF\t_wmr__v_current_loop+18, 1\n" \
+    "\tMOVLW\t0x40\n" \
+    "\tMOVWF\t_wmr__v_current_loop+19, 1\n" \
+    "\tBRA\twmr__current_loop_A32\n" \
+    "wmr__current_loop_A36:\n" \
+    "\tMOVLW\t0x00\n" \
+    "\tCPFSLT\t_wmr__v_current_loop+18, 1\n" \
+    "\tMOVWF\t_wmr__v_current_loop+18, 1\n" \
+    "\tBRA\twmr__current_loop_A32\n" \
+    "wmr__current_loop_A35:\n" \
+    "\tXORLW\t0x40\n" \
+    "\tBZ\twmr__current_loop_A37\n" \
+    "\tCLRF\t_wmr__v_current_loop+18, 1\n" \
+    "\tMOVLW\t0xC0\n" \
+    "\tMOVWF\t_wmr__v_current_loop+19, 1\n" \
+    "\tBRA\twmr__current_loop_A32\n" \
+    "wmr__current_loop_A37:\n" \
+    "\tMOVLW\t0x00\n" \
+    "\tCPFSGT\t_wmr__v_current_loop+18, 1\n" \
+    "\tMOVWF\t_wmr__v_current_loop+18, 1\n" \
+    "\tBRA\twmr__current_loop_A32\n" \
+    "wmr__current_loop_A41:\n" \
+    "wmr__current_loop_A38:\n" \
+    "\tMOVF\t_wmr__v_current_loop+8, 0, 1\n" \
+    "\tMULLW\t0xFC\n" \
+    "\tMOVFF\t0xFF4, _wmr__v_current_loop+4\n" \
+    "\tMOVF\t_wmr__v_current_loop+9, 0, 1\n" \
+    "\tMULLW\t0x15\n" \
+    "\tMOVFF\t0xFF3, _wmr__v_current_loop+22\n" \
+    "\tMOVFF\t0xFF4, _wmr__v_current_loop+23\n" \
+    "\tMOVF\t_wmr__v_current_loop+8, 0, 1\n" \
+    "\tMULLW\t0x15\n" \
+    "\tMOVF\t0xFF3, 0, 0\n" \
+    "\tADDWF\t_wmr__v_current_loop+4, 1, 1\n" \
+    "\tMOVF\t0xFF4, 0, 0\n" \
+    "\tADDWFC\t_wmr__v_current_loop+22, 1, 1\n" \
+    "\tCLRF\t0xFE8, 0\n" \
+    "\tADDWFC\t_wmr__v_current_loop+23, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop+9, 0, 1\n" \
+    "\tMULLW\t0xFC\n" \
+    "\tMOVF\t0xFF3, 0, 0\n" \
+    "\tADDWF\t_wmr__v_current_loop+4, 1, 1\n" \
+    "\tMOVF\t0xFF4, 0, 0\n" \
+    "\tADDWFC\t_wmr__v_current_loop+22, 1, 1\n" \
+    "\tCLRF\t0xFE8, 0\n" \
+    "\tADDWFC\t_wmr__v_current_loop+23, 1, 1\n" \
+    "\tMOVLW\t0xFC\n" \
+    "\tBTFSC\t_wmr__v_current_loop+9, 7, 1\n" \
+    "\tSUBWF\t_wmr__v_current_loop+22, 1, 1\n" \
+    "\tMOVLW\t0x15\n" \
+    "\tBTFSC\t_wmr__v_current_loop+9, 7, 1\n" \
+    "\tSUBWFB\t_wmr__v_current_loop+23, 1, 1\n" \
+    "\tMOVLW\t0x80\n" \
+    "\tADDWF\t_wmr__v_current_loop+4, 1, 1\n" \
+    "\tCLRF\t0xFE8, 0\n" \
+    "\tADDWFC\t_wmr__v_current_loop+22, 1, 1\n" \
+    "\tADDWFC\t_wmr__v_current_loop+23, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop+16, 0, 1\n" \
+    "\tADDWF\t_wmr__v_current_loop+22, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop+17, 0, 1\n" \
+    "\tADDWFC\t_wmr__v_current_loop+23, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop+23, 0, 1\n" \
+    "\tADDLW\t0x3F\n" \
+    "\tADDLW\t0x81\n" \
+    "\tBC\twmr__current_loop_A46\n" \
+    "wmr__current_loop_A45:\n" \
+    "\tINFSNZ\t_wmr__v_current_loop+10, 1, 1\n" \
+    "\tINCF\t_wmr__v_current_loop+11, 1, 1\n" \
+    "\tRLCF\t_wmr__v_current_loop+11, 0, 1\n" \
+    "\tRRCF\t_wmr__v_current_loop+11, 1, 1\n" \
+    "\tRRCF\t_wmr__v_current_loop+10, 1, 1\n" \
+    "\tINFSNZ\t_wmr__v_current_loop+14, 1, 1\n" \
+    "\tINCF\t_wmr__v_current_loop+15, 1, 1\n" \
+    "\tRLCF\t_wmr__v_current_loop+15, 0, 1\n" \
+    "\tRRCF\t_wmr__v_current_loop+15, 1, 1\n" \
+    "\tRRCF\t_wmr__v_current_loop+14, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop+14, 0, 1\n" \
+    "\tSUBWF\t_wmr__v_current_loop+10, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop+15, 0, 1\n" \
+    "\tSUBWFB\t_wmr__v_current_loop+11, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop+10, 0, 1\n" \
+    "\tMULLW\t0x04\n" \
+    "\tMOVFF\t0xFF4, _wmr__v_current_loop+4\n" \
+    "\tMOVF\t_wmr__v_current_loop+11, 0, 1\n" \
+    "\tMULLW\t0x08\n" \
+    "\tMOVFF\t0xFF3, _wmr__v_current_loop+24\n" \
+    "\tBRA\twmr__current_loop_A51\n" \
+    "wmr__current_loop_A39:\n" \
+    "\tADDLW\t0xC0\n" \
+    "\tBC\twmr__current_loop_A42\n" \
+    "\tXORLW\t0xC0\n" \
+    "\tBZ\twmr__current_loop_A43\n" \
+    "\tCLRF\t_wmr__v_current_loop+16, 1\n" \
+    "\tMOVLW\t0x40\n" \
+    "\tMOVWF\t_wmr__v_current_loop+17, 1\n" \
+    "\tBRA\twmr__current_loop_A38\n" \
+    "wmr__current_loop_A43:\n" \
+    "\tMOVLW\t0x00\n" \
+    "\tCPFSLT\t_wmr__v_current_loop+16, 1\n" \
+    "\tMOVWF\t_wmr__v_current_loop+16, 1\n" \
+    "\tBRA\twmr__current_loop_A38\n" \
+    "wmr__current_loop_A42:\n" \
+    "\tXORLW\t0x40\n" \
+    "\tBZ\twmr__current_loop_A44\n" \
+    "\tCLRF\t_wmr__v_current_loop+16, 1\n" \
+    "\tMOVLW\t0xC0\n" \
+    "\tMOVWF\t_wmr__v_current_loop+17, 1\n" \
+    "\tBRA\twmr__current_loop_A38\n" \
+    "wmr__current_loop_A44:\n" \
+    "\tMOVLW\t0x00\n" \
+    "\tCPFSGT\t_wmr__v_current_loop+16, 1\n" \
+    "\tMOVWF\t_wmr__v_current_loop+16, 1\n" \
+    "\tBRA\twmr__current_loop_A38\n" \
+    "wmr__current_loop_A46:\n" \
+    "\tADDLW\t0xC0\n" \
+    "\tBC\twmr__current_loop_A48\n" \
+    "\tXORLW\t0xC0\n" \
+    "\tBZ\twmr__current_loop_A49\n" \
+    "\tCLRF\t_wmr__v_current_loop+22, 1\n" \
+    "\tMOVLW\t0x40\n" \
+    "\tMOVWF\t_wmr__v_current_loop+23, 1\n" \
+    "\tBRA\twmr__current_loop_A45\n" \
+    "wmr__current_loop_A49:\n" \
+    "\tMOVLW\t0x00\n" \
+    "\tCPFSLT\t_wmr__v_current_loop+22, 1\n" \
+    "\tMOVWF\t_wmr__v_current_loop+22, 1\n" \
+    "\tBRA\twmr__current_loop_A45\n" \
+    "wmr__current_loop_A48:\n" \
+    "\tXORLW\t0x40\n" \
+    "\tBZ\twmr__current_loop_A50\n" \
+    "\tCLRF\t_wmr__v_current_loop+22, 1\n" \
+    "\tMOVLW\t0xC0\n" \
+    "\tMOVWF\t_wmr__v_current_loop+23, 1\n" \
+    "\tBRA\twmr__current_loop_A45\n" \
+    "wmr__current_loop_A50:\n" \
+    "\tMOVLW\t0x00\n" \
+    "\tCPFSGT\t_wmr__v_current_loop+22, 1\n" \
+    "\tMOVWF\t_wmr__v_current_loop+22, 1\n" \
+    "\tBRA\twmr__current_loop_A45\n" \
+    "wmr__current_loop_A51:\n" \
+    "\tMOVFF\t0xFF4, _wmr__v_current_loop+25\n" \
+    "\tMOVF\t_wmr__v_current_loop+10, 0, 1\n" \
+    "\tMULLW\t0x08\n" \
+    "\tMOVF\t0xFF3, 0, 0\n" \
+    "\tADDWF\t_wmr__v_current_loop+4, 1, 1\n" \
+    "\tMOVF\t0xFF4, 0, 0\n" \
+    "\tADDWFC\t_wmr__v_current_loop+24, 1, 1\n" \
+    "\tCLRF\t0xFE8, 0\n" \
+    "\tADDWFC\t_wmr__v_current_loop+25, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop+11, 0, 1\n" \
+    "\tMULLW\t0x04\n" \
+    "\tMOVF\t0xFF3, 0, 0\n" \
+    "\tADDWF\t_wmr__v_current_loop+4, 1, 1\n" \
+    "\tMOVF\t0xFF4, 0, 0\n" \
+    "\tADDWFC\t_wmr__v_current_loop+24, 1, 1\n" \
+    "\tCLRF\t0xFE8, 0\n" \
+    "\tADDWFC\t_wmr__v_current_loop+25, 1, 1\n" \
+    "\tMOVLW\t0x04\n" \
+    "\tBTFSC\t_wmr__v_current_loop+11, 7, 1\n" \
+    "\tSUBWF\t_wmr__v_current_loop+24, 1, 1\n" \
+    "\tMOVLW\t0x08\n" \
+    "\tBTFSC\t_wmr__v_current_loop+11, 7, 1\n" \
+    "\tSUBWFB\t_wmr__v_current_loop+25, 1, 1\n" \
+    "\tMOVLW\t0x80\n" \
+    "\tADDWF\t_wmr__v_current_loop+4, 1, 1\n" \
+    "\tCLRF\t0xFE8, 0\n" \
+    "\tADDWFC\t_wmr__v_current_loop+24, 1, 1\n" \
+    "\tADDWFC\t_wmr__v_current_loop+25, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop+24, 0, 1\n" \
+    "\tADDWF\t_wmr__v_current_loop+18, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop+25, 0, 1\n" \
+    "\tADDWFC\t_wmr__v_current_loop+19, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop+19, 0, 1\n" \
+    "\tADDLW\t0x3F\n" \
+    "\tADDLW\t0x81\n" \
+    "\tBC\twmr__current_loop_A53\n" \
+    "wmr__current_loop_A52:\n" \
+    "\tMOVF\t_wmr__v_current_loop+10, 0, 1\n" \
+    "\tMULLW\t0xFC\n" \
+    "\tMOVFF\t0xFF4, _wmr__v_current_loop+4\n" \
+    "\tMOVF\t_wmr__v_current_loop+11, 0, 1\n" \
+    "\tMULLW\t0x15\n" \
+    "\tMOVFF\t0xFF3, _wmr__v_current_loop+26\n" \
+    "\tMOVFF\t0xFF4, _wmr__v_current_loop+27\n" \
+    "\tMOVF\t_wmr__v_current_loop+10, 0, 1\n" \
+    "\tMULLW\t0x15\n" \
+    "\tMOVF\t0xFF3, 0, 0\n" \
+    "\tADDWF\t_wmr__v_current_loop+4, 1, 1\n" \
+    "\tMOVF\t0xFF4, 0, 0\n" \
+    "\tADDWFC\t_wmr__v_current_loop+26, 1, 1\n" \
+    "\tCLRF\t0xFE8, 0\n" \
+    "\tADDWFC\t_wmr__v_current_loop+27, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop+11, 0, 1\n" \
+    "\tMULLW\t0xFC\n" \
+    "\tMOVF\t0xFF3, 0, 0\n" \
+    "\tADDWF\t_wmr__v_current_loop+4, 1, 1\n" \
+    "\tMOVF\t0xFF4, 0, 0\n" \
+    "\tADDWFC\t_wmr__v_current_loop+26, 1, 1\n" \
+    "\tCLRF\t0xFE8, 0\n" \
+    "\tADDWFC\t_wmr__v_current_loop+27, 1, 1\n" \
+    "\tMOVLW\t0xFC\n" \
+    "\tBTFSC\t_wmr__v_current_loop+11, 7, 1\n" \
+    "\tSUBWF\t_wmr__v_current_loop+26, 1, 1\n" \
+    "\tMOVLW\t0x15\n" \
+    "\tBTFSC\t_wmr__v_current_loop+11, 7, 1\n" \
+    "\tSUBWFB\t_wmr__v_current_loop+27, 1, 1\n" \
+    "\tMOVLW\t0x80\n" \
+    "\tADDWF\t_wmr__v_current_loop+4, 1, 1\n" \
+    "\tCLRF\t0xFE8, 0\n" \
+    "\tADDWFC\t_wmr__v_current_loop+26, 1, 1\n" \
+    "\tADDWFC\t_wmr__v_current_loop+27, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop+18, 0, 1\n" \
+    "\tADDWF\t_wmr__v_current_loop+26, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop+19, 0, 1\n" \
+    "\tADDWFC\t_wmr__v_current_loop+27, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop+27, 0, 1\n" \
+    "\tADDLW\t0x3F\n" \
+    "\tADDLW\t0x81\n" \
+    "\tBC\twmr__current_loop_A59\n" \
+    "wmr__current_loop_A58:\n" \
+    "\tMOVFF\t_wmr__v_current_loop+22, " WMR_CURRENT_LOOP_AT_DUTY "+0\n" \
+    "\tMOVFF\t_wmr__v_current_loop+23, " WMR_CURRENT_LOOP_AT_DUTY "+1\n" \
+    "\tMOVFF\t_wmr__v_current_loop+26, " WMR_CURRENT_LOOP_AT_DUTY "+2\n" \
+    "\tMOVFF\t_wmr__v_current_loop+27, " WMR_CURRENT_LOOP_AT_DUTY "+3\n" \
+    "\tMOVFF\t_wmr__v_current_loop+16, " WMR_CURRENT_LOOP_AT_INTEG_NEXT "+0\n" \
+    "\tMOVFF\t_wmr__v_current_loop+17, " WMR_CURRENT_LOOP_AT_INTEG_NEXT "+1\n" \
+    "\tMOVFF\t_wmr__v_current_loop+18, " WMR_CURRENT_LOOP_AT_INTEG_NEXT "+2\n" \
+    "\tMOVFF\t_wmr__v_current_loop+19, " WMR_CURRENT_LOOP_AT_INTEG_NEXT "+3\n" \
+    "\tBRA\twmr__current_loop_A0\n" \
+    "wmr__current_loop_A53:\n" \
+    "\tADDLW\t0xC0\n" \
+    "\tBC\twmr__current_loop_A55\n" \
+    "\tXORLW\t0xC0\n" \
+    "\tBZ\twmr__current_loop_A56\n" \
+    "\tCLRF\t_wmr__v_current_loop+18, 1\n" \
+    "\tMOVLW\t0x40\n" \
+    "\tMOVWF\t_wmr__v_current_loop+19, 1\n" \
+    "\tBRA\twmr__current_loop_A52\n" \
+    "wmr__current_loop_A56:\n" \
+    "\tMOVLW\t0x00\n" \
+    "\tCPFSLT\t_wmr__v_current_loop+18, 1\n" \
+    "\tMOVWF\t_wmr__v_current_loop+18, 1\n" \
+    "\tBRA\twmr__current_loop_A52\n" \
+    "wmr__current_loop_A55:\n" \
+    "\tXORLW\t0x40\n" \
+    "\tBZ\twmr__current_loop_A57\n" \
+    "\tCLRF\t_wmr__v_current_loop+18, 1\n" \
+    "\tMOVLW\t0xC0\n" \
+    "\tMOVWF\t_wmr__v_current_loop+19, 1\n" \
+    "\tBRA\twmr__current_loop_A52\n" \
+    "wmr__current_loop_A57:\n" \
+    "\tMOVLW\t0x00\n" \
+    "\tCPFSGT\t_wmr__v_current_loop+18, 1\n" \
+    "\tMOVWF\t_wmr__v_current_loop+18, 1\n" \
+    "\tBRA\twmr__current_loop_A52\n" \
+    "wmr__current_loop_A59:\n" \
+    "\tADDLW\t0xC0\n" \
+    "\tBC\twmr__current_loop_A61\n" \
+    "\tXORLW\t0xC0\n" \
+    "\tBZ\twmr__current_loop_A62\n" \
+    "\tCLRF\t_wmr__v_current_loop+26, 1\n" \
+    "\tMOVLW\t0x40\n" \
+    "\tMOVWF\t_wmr__v_current_loop+27, 1\n" \
+    "\tBRA\twmr__current_loop_A58\n" \
+    "wmr__current_loop_A62:\n" \
+    "\tMOVLW\t0x00\n" \
+    "\tCPFSLT\t_wmr__v_current_loop+26, 1\n" \
+    "\tMOVWF\t_wmr__v_current_loop+26, 1\n" \
+    "\tBRA\twmr__current_loop_A58\n" \
+    "wmr__current_loop_A61:\n" \
+    "\tXORLW\t0x40\n" \
+    "\tBZ\twmr__current_loop_A63\n" \
+    "\tCLRF\t_wmr__v_current_loop+26, 1\n" \
+    "\tMOVLW\t0xC0\n" \
+    "\tMOVWF\t_wmr__v_current_loop+27, 1\n" \
+    "\tBRA\twmr__current_loop_A58\n" \
+    "wmr__current_loop_A63:\n" \
+    "\tMOVLW\t0x00\n" \
+    "\tCPFSGT\t_wmr__v_current_loop+26, 1\n" \
+    "\tMOVWF\t_wmr__v_current_loop+26, 1\n" \
+    "\tBRA\twmr__current_loop_A58\n" \
+    "wmr__current_loop_A0:\n"
+
+/* current_loop_1 with its arguments at WMR_CURRENT_LOOP_1_AT_<ARG> (WMR_CURRENT_LOOP_1_AT_I_REF, WMR_CURRENT_LOOP_1_AT_I_MEAS, WMR_CURRENT_LOOP_1_AT_INTEG, WMR_CURRENT_LOOP_1_AT_DUTY, WMR_CURRENT_LOOP_1_AT_INTEG_NEXT) */
+#define WMR_CURRENT_LOOP_1_AT_ASM \
+    "\tBANKSEL\t_wmr__v_current_loop_1\n" \
+    "\tMOVFF\t" WMR_CURRENT_LOOP_1_AT_I_REF "+0, _wmr__v_current_loop_1+8\n" \
+    "\tMOVFF\t" WMR_CURRENT_LOOP_1_AT_I_REF "+1, _wmr__v_current_loop_1+9\n" \
+    "\tMOVF\t_wmr__v_current_loop_1+9, 0, 1\n" \
+    "\tADDLW\t0x5F\n" \
+    "\tADDLW\t0x41\n" \
+    "\tBC\twmr__current_loop_1_A2\n" \
+    "wmr__current_loop_1_A1:\n" \
+    "\tMOVFF\t" WMR_CURRENT_LOOP_1_AT_I_MEAS "+0, _wmr__v_current_loop_1+10\n" \
+    "\tMOVFF\t" WMR_CURRENT_LOOP_1_AT_I_MEAS "+1, _wmr__v_current_loop_1+11\n" \
+    "\tMOVF\t_wmr__v_current_loop_1+11, 0, 1\n" \
+    "\tADDLW\t0x69\n" \
+    "\tADDLW\t0x2E\n" \
+    "\tBC\twmr__current_loop_1_A8\n" \
+    "wmr__current_loop_1_A7:\n" \
+    "\tMOVFF\t" WMR_CURRENT_LOOP_1_AT_INTEG "+0, _wmr__v_current_loop_1+12\n" \
+    "\tMOVFF\t" WMR_CURRENT_LOOP_1_AT_INTEG "+1, _wmr__v_current_loop_1+13\n" \
+    "\tMOVF\t_wmr__v_current_loop_1+13, 0, 1\n" \
+    "\tADDLW\t0x3F\n" \
+    "\tADDLW\t0x81\n" \
+    "\tBC\twmr__current_loop_1_A14\n" \
+    "wmr__current_loop_1_A13:\n" \
+    "\tINFSNZ\t_wmr__v_current_loop_1+8, 1, 1\n" \
+    "\tINCF\t_wmr__v_current_loop_1+9, 1, 1\n" \
+    "\tRLCF\t_wmr__v_current_loop_1+9, 0, 1\n" \
+    "\tRRCF\t_wmr__v_current_loop_1+9, 1, 1\n" \
+    "\tRRCF\t_wmr__v_current_loop_1+8, 1, 1\n" \
+    "\tINFSNZ\t_wmr__v_current_loop_1+10, 1, 1\n" \
+    "\tINCF\t_wmr__v_current_loop_1+11, 1, 1\n" \
+    "\tRLCF\t_wmr__v_current_loop_1+11, 0, 1\n" \
+    "\tRRCF\t_wmr__v_current_loop_1+11, 1, 1\n" \
+    "\tRRCF\t_wmr__v_current_loop_1+10, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop_1+10, 0, 1\n" \
+    "\tSUBWF\t_wmr__v_current_loop_1+8, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop_1+11, 0, 1\n" \
+    "\tSUBWFB\t_wmr__v_current_loop_1+9, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop_1+8, 0, 1\n" \
+    "\tMULLW\t0x04\n" \
+    "\tMOVFF\t0xFF4, _wmr__v_current_loop_1+4\n" \
+    "\tMOVF\t_wmr__v_current_loop_1+9, 0, 1\n" \
+    "\tMULLW\t0x08\n" \
+    "\tMOVFF\t0xFF3, _wmr__v_current_loop_1+14\n" \
+    "\tMOVFF\t0xFF4, _wmr__v_current_loop_1+15\n" \
+    "\tMOVF\t_wmr__v_current_loop_1+8, 0, 1\n" \
+    "\tMULLW\t0x08\n" \
+    "\tMOVF\t0xFF3, 0, 0\n" \
+    "\tBRA\twmr__current_loop_1_A19\n" \
+    "wmr__current_loop_1_A2:\n" \
+    "\tADDLW\t0xE0\n" \
+    "\tBC\twmr__current_loop_1_A4\n" \
+    "\tXORLW\t0xE0\n" \
+    "\tBZ\twmr__current_loop_1_A5\n" \
+    "\tCLRF\t_wmr__v_current_loop_1+8, 1\n" \
+    "\tMOVLW\t0x60\n" \
+    "\tMOVWF\t_wmr__v_current_loop_1+9, 1\n" \
+    "\tBRA\twmr__current_loop_1_A1\n" \
+    "wmr__current_loop_1_A5:\n" \
+    "\tMOVLW\t0x00\n" \
+    "\tCPFSLT\t_wmr__v_current_loop_1+8, 1\n" \
+    "\tMOVWF\t_wmr__v_current_loop_1+8, 1\n" \
+    "\tBRA\twmr__current_loop_1_A1\n" \
+    "wmr__current_loop_1_A4:\n" \
+    "\tXORLW\t0x20\n" \
+    "\tBZ\twmr__current_loop_1_A6\n" \
+    "\tCLRF\t_wmr__v_current_loop_1+8, 1\n" \
+    "\tMOVLW\t0xA0\n" \
+    "\tMOVWF\t_wmr__v_current_loop_1+9, 1\n" \
+    "\tBRA\twmr__current_loop_1_A1\n" \
+    "wmr__current_loop_1_A6:\n" \
+    "\tMOVLW\t0x00\n" \
+    "\tCPFSGT\t_wmr__v_current_loop_1+8, 1\n" \
+    "\tMOVWF\t_wmr__v_current_loop_1+8, 1\n" \
+    "\tBRA\twmr__current_loop_1_A1\n" \
+    "wmr__current_loop_1_A8:\n" \
+    "\tADDLW\t0xE9\n" \
+    "\tBC\twmr__current_loop_1_A10\n" \
+    "\tXORLW\t0xE9\n" \
+    "\tBZ\twmr__current_loop_1_A11\n" \
+    "\tMOVLW\t0x99\n" \
+    "\tMOVWF\t_wmr__v_current_loop_1+10, 1\n" \
+    "\tMOVLW\t0x69\n" \
+    "\tMOVWF\t_wmr__v_current_loop_1+11, 1\n" \
+    "\tBRA\twmr__current_loop_1_A7\n" \
+    "wmr__current_loop_1_A11:\n" \
+    "\tMOVLW\t0x99\n" \
+    "\tCPFSLT\t_wmr__v_current_loop_1+10, 1\n" \
+    "\tMOVWF\t_wmr__v_current_loop_1+10, 1\n" \
+    "\tBRA\twmr__current_loop_1_A7\n" \
+    "wmr__current_loop_1_A10:\n" \
+    "\tXORLW\t0x16\n" \
+    "\tBZ\twmr__current_loop_1_A12\n" \
+    "\tMOVLW\t0x67\n" \
+    "\tMOVWF\t_wmr__v_current_loop_1+10, 1\n" \
+    "\tMOVLW\t0x96\n" \
+    "\tMOVWF\t_wmr__v_current_loop_1+11, 1\n" \
+    "\tBRA\twmr__current_loop_1_A7\n" \
+    "wmr__current_loop_1_A12:\n" \
+    "\tMOVLW\t0x67\n" \
+    "\tCPFSGT\t_wmr__v_current_loop_1+10, 1\n" \
+    "\tMOVWF\t_wmr__v_current_loop_1+10, 1\n" \
+    "\tBRA\twmr__current_loop_1_A7\n" \
+    "wmr__current_loop_1_A14:\n" \
+    "\tADDLW\t0xC0\n" \
+    "\tBC\twmr__current_loop_1_A16\n" \
+    "\tXORLW\t0xC0\n" \
+    "\tBZ\twmr__current_loop_1_A17\n" \
+    "\tCLRF\t_wmr__v_current_loop_1+12, 1\n" \
+    "\tMOVLW\t0x40\n" \
+    "\tMOVWF\t_wmr__v_current_loop_1+13, 1\n" \
+    "\tBRA\twmr__current_loop_1_A13\n" \
+    "wmr__current_loop_1_A17:\n" \
+    "\tMOVLW\t0x00\n" \
+    "\tCPFSLT\t_wmr__v_current_loop_1+12, 1\n" \
+    "\tMOVWF\t_wmr__v_current_loop_1+12, 1\n" \
+    "\tBRA\twmr__current_loop_1_A13\n" \
+    "wmr__current_loop_1_A16:\n" \
+    "\tXORLW\t0x40\n" \
+    "\tBZ\twmr__current_loop_1_A18\n" \
+    "\tCLRF\t_wmr__v_current_loop_1+12, 1\n" \
+    "\tMOVLW\t0xC0\n" \
+    "\tMOVWF\t_wmr__v_current_loop_1+13, 1\n" \
+    "\tBRA\twmr__current_loop_1_A13\n" \
+    "wmr__current_loop_1_A18:\n" \
+    "\tMOVLW\t0x00\n" \
+    "\tCPFSGT\t_wmr__v_current_loop_1+12, 1\n" \
+    "\tMOVWF\t_wmr__v_current_loop_1+12, 1\n" \
+    "\tBRA\twmr__current_loop_1_A13\n" \
+    "wmr__current_loop_1_A19:\n" \
+    "\tADDWF\t_wmr__v_current_loop_1+4, 1, 1\n" \
+    "\tMOVF\t0xFF4, 0, 0\n" \
+    "\tADDWFC\t_wmr__v_current_loop_1+14, 1, 1\n" \
+    "\tCLRF\t0xFE8, 0\n" \
+    "\tADDWFC\t_wmr__v_current_loop_1+15, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop_1+9, 0, 1\n" \
+    "\tMULLW\t0x04\n" \
+    "\tMOVF\t0xFF3, 0, 0\n" \
+    "\tADDWF\t_wmr__v_current_loop_1+4, 1, 1\n" \
+    "\tMOVF\t0xFF4, 0, 0\n" \
+    "\tADDWFC\t_wmr__v_current_loop_1+14, 1, 1\n" \
+    "\tCLRF\t0xFE8, 0\n" \
+    "\tADDWFC\t_wmr__v_current_loop_1+15, 1, 1\n" \
+    "\tMOVLW\t0x04\n" \
+    "\tBTFSC\t_wmr__v_current_loop_1+9, 7, 1\n" \
+    "\tSUBWF\t_wmr__v_current_loop_1+14, 1, 1\n" \
+    "\tMOVLW\t0x08\n" \
+    "\tBTFSC\t_wmr__v_current_loop_1+9, 7, 1\n" \
+    "\tSUBWFB\t_wmr__v_current_loop_1+15, 1, 1\n" \
+    "\tMOVLW\t0x80\n" \
+    "\tADDWF\t_wmr__v_current_loop_1+4, 1, 1\n" \
+    "\tCLRF\t0xFE8, 0\n" \
+    "\tADDWFC\t_wmr__v_current_loop_1+14, 1, 1\n" \
+    "\tADDWFC\t_wmr__v_current_loop_1+15, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop_1+14, 0, 1\n" \
+    "\tADDWF\t_wmr__v_current_loop_1+12, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop_1+15, 0, 1\n" \
+    "\tADDWFC\t_wmr__v_current_loop_1+13, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop_1+13, 0, 1\n" \
+    "\tADDLW\t0x3F\n" \
+    "\tADDLW\t0x81\n" \
+    "\tBC\twmr__current_loop_1_A21\n" \
+    "wmr__current_loop_1_A20:\n" \
+    "\tMOVF\t_wmr__v_current_loop_1+8, 0, 1\n" \
+    "\tMULLW\t0xFC\n" \
+    "\tMOVFF\t0xFF4, _wmr__v_current_loop_1+4\n" \
+    "\tMOVF\t_wmr__v_current_loop_1+9, 0, 1\n" \
+    "\tMULLW\t0x15\n" \
+    "\tMOVFF\t0xFF3, _wmr__v_current_loop_1+16\n" \
+    "\tMOVFF\t0xFF4, _wmr__v_current_loop_1+17\n" \
+    "\tMOVF\t_wmr__v_current_loop_1+8, 0, 1\n" \
+    "\tMULLW\t0x15\n" \
+    "\tMOVF\t0xFF3, 0, 0\n" \
+    "\tADDWF\t_wmr__v_current_loop_1+4, 1, 1\n" \
+    "\tMOVF\t0xFF4, 0, 0\n" \
+    "\tADDWFC\t_wmr__v_current_loop_1+16, 1, 1\n" \
+    "\tCLRF\t0xFE8, 0\n" \
+    "\tADDWFC\t_wmr__v_current_loop_1+17, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop_1+9, 0, 1\n" \
+    "\tMULLW\t0xFC\n" \
+    "\tMOVF\t0xFF3, 0, 0\n" \
+    "\tADDWF\t_wmr__v_current_loop_1+4, 1, 1\n" \
+    "\tMOVF\t0xFF4, 0, 0\n" \
+    "\tADDWFC\t_wmr__v_current_loop_1+16, 1, 1\n" \
+    "\tCLRF\t0xFE8, 0\n" \
+    "\tADDWFC\t_wmr__v_current_loop_1+17, 1, 1\n" \
+    "\tMOVLW\t0xFC\n" \
+    "\tBTFSC\t_wmr__v_current_loop_1+9, 7, 1\n" \
+    "\tSUBWF\t_wmr__v_current_loop_1+16, 1, 1\n" \
+    "\tMOVLW\t0x15\n" \
+    "\tBTFSC\t_wmr__v_current_loop_1+9, 7, 1\n" \
+    "\tSUBWFB\t_wmr__v_current_loop_1+17, 1, 1\n" \
+    "\tMOVLW\t0x80\n" \
+    "\tADDWF\t_wmr__v_current_loop_1+4, 1, 1\n" \
+    "\tCLRF\t0xFE8, 0\n" \
+    "\tADDWFC\t_wmr__v_current_loop_1+16, 1, 1\n" \
+    "\tADDWFC\t_wmr__v_current_loop_1+17, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop_1+12, 0, 1\n" \
+    "\tADDWF\t_wmr__v_current_loop_1+16, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop_1+13, 0, 1\n" \
+    "\tADDWFC\t_wmr__v_current_loop_1+17, 1, 1\n" \
+    "\tMOVF\t_wmr__v_current_loop_1+17, 0, 1\n" \
+    "\tADDLW\t0x3F\n" \
+    "\tADDLW\t0x81\n" \
+    "\tBC\twmr__current_loop_1_A27\n" \
+    "wmr__current_loop_1_A26:\n" \
+    "\tMOVFF\t_wmr__v_current_loop_1+16, " WMR_CURRENT_LOOP_1_AT_DUTY "+0\n" \
+    "\tMOVFF\t_wmr__v_current_loop_1+17, " WMR_CURRENT_LOOP_1_AT_DUTY "+1\n" \
+    "\tMOVFF\t_wmr__v_current_loop_1+12, " WMR_CURRENT_LOOP_1_AT_INTEG_NEXT "+0\n" \
+    "\tMOVFF\t_wmr__v_current_loop_1+13, " WMR_CURRENT_LOOP_1_AT_INTEG_NEXT "+1\n" \
+    "\tBRA\twmr__current_loop_1_A0\n" \
+    "wmr__current_loop_1_A21:\n" \
+    "\tADDLW\t0xC0\n" \
+    "\tBC\twmr__current_loop_1_A23\n" \
+    "\tXORLW\t0xC0\n" \
+    "\tBZ\twmr__current_loop_1_A24\n" \
+    "\tCLRF\t_wmr__v_current_loop_1+12, 1\n" \
+    "\tMOVLW\t0x40\n" \
+    "\tMOVWF\t_wmr__v_current_loop_1+13, 1\n" \
+    "\tBRA\twmr__current_loop_1_A20\n" \
+    "wmr__current_loop_1_A24:\n" \
+    "\tMOVLW\t0x00\n" \
+    "\tCPFSLT\t_wmr__v_current_loop_1+12, 1\n" \
+    "\tMOVWF\t_wmr__v_current_loop_1+12, 1\n" \
+    "\tBRA\twmr__current_loop_1_A20\n" \
+    "wmr__current_loop_1_A23:\n" \
+    "\tXORLW\t0x40\n" \
+    "\tBZ\twmr__current_loop_1_A25\n" \
+    "\tCLRF\t_wmr__v_current_loop_1+12, 1\n" \
+    "\tMOVLW\t0xC0\n" \
+    "\tMOVWF\t_wmr__v_current_loop_1+13, 1\n" \
+    "\tBRA\twmr__current_loop_1_A20\n" \
+    "wmr__current_loop_1_A25:\n" \
+    "\tMOVLW\t0x00\n" \
+    "\tCPFSGT\t_wmr__v_current_loop_1+12, 1\n" \
+    "\tMOVWF\t_wmr__v_current_loop_1+12, 1\n" \
+    "\tBRA\twmr__current_loop_1_A20\n" \
+    "wmr__current_loop_1_A27:\n" \
+    "\tADDLW\t0xC0\n" \
+    "\tBC\twmr__current_loop_1_A29\n" \
+    "\tXORLW\t0xC0\n" \
+    "\tBZ\twmr__current_loop_1_A30\n" \
+    "\tCLRF\t_wmr__v_current_loop_1+16, 1\n" \
+    "\tMOVLW\t0x40\n" \
+    "\tMOVWF\t_wmr__v_current_loop_1+17, 1\n" \
+    "\tBRA\twmr__current_loop_1_A26\n" \
+    "wmr__current_loop_1_A30:\n" \
+    "\tMOVLW\t0x00\n" \
+    "\tCPFSLT\t_wmr__v_current_loop_1+16, 1\n" \
+    "\tMOVWF\t_wmr__v_current_loop_1+16, 1\n" \
+    "\tBRA\twmr__current_loop_1_A26\n" \
+    "wmr__current_loop_1_A29:\n" \
+    "\tXORLW\t0x40\n" \
+    "\tBZ\twmr__current_loop_1_A31\n" \
+    "\tCLRF\t_wmr__v_current_loop_1+16, 1\n" \
+    "\tMOVLW\t0xC0\n" \
+    "\tMOVWF\t_wmr__v_current_loop_1+17, 1\n" \
+    "\tBRA\twmr__current_loop_1_A26\n" \
+    "wmr__current_loop_1_A31:\n" \
+    "\tMOVLW\t0x00\n" \
+    "\tCPFSGT\t_wmr__v_current_loop_1+16, 1\n" \
+    "\tMOVWF\t_wmr__v_current_loop_1+16, 1\n" \
+    "\tBRA\twmr__current_loop_1_A26\n" \
+    "wmr__current_loop_1_A0:\n"
+#ifndef WMR_ASM16_AT_ONLY
 
 /* lyapunov: 51 IR ops: 10 add, 1 cos, 14 load, 7 mul16, 6 mul32x16, 10 narrow, 1 sin, 2 store; 1959 lines of assembly */
 int16_t wmr__v_lyapunov[40];
@@ -7394,5 +8353,6 @@ wmr__current_loop_1_L31:
     __endasm;
 }
 #pragma restore
+#endif /* WMR_ASM16_AT_ONLY */
 
 #endif /* WMR_ASM16_H */
