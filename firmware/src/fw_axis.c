@@ -320,6 +320,7 @@ static uint8_t ax_need(void) {
     return (uint8_t)(need - fw_ax.rx.n);
 }
 
+#if !HAL_AX_TICK_IO_IN_VECTOR
 /* 1 if the CRC over f[1 ..] (TA .. payload of a request frame) equals the one stored after
  * it (little-endian), which is what fw_al_poll's residue test checks */
 static uint8_t ax_crc_ok(const uint8_t FW_DATA *f) {
@@ -365,6 +366,25 @@ static uint8_t ax_frame_at(uint8_t t) {
     }
     return ok;
 }
+#endif
+
+#if HAL_AX_TICK_IO_IN_VECTOR
+/* ax_frame_at on the PIC: the frame is checked by the HAL's assembly (hal_axis_pic.h: the
+ * same checks on its bytes copied into fw_ax.rx.buf, rx_ticks set as ax_frame_at does;
+ * sdcc's prologue of ax_frame_at alone saved 9 registers) */
+static uint8_t ax_frame_take(uint8_t t) {
+    uint8_t ok;
+    ax_fc_w[0] = t;
+    hal_ax_frame_check();
+    ok = ax_fc_w[1];
+    if (ok != 0u) {
+        ax_request(); /* the request to both axes (TA = FW_AL_REQ | mode) */
+    }
+    return ok;
+}
+#else
+#define ax_frame_take ax_frame_at
+#endif
 
 /* the waiting bytes from ring index t0, n0 of them (at least ax_need()), request by
  * request */
@@ -374,7 +394,7 @@ static void ax_frames(uint8_t t0, uint8_t n0) {
     uint8_t k;
     uint8_t FW_DATA *d;
     while (avail >= ax_need()) {
-        if ((fw_ax.rx.n == 0u) && (ax_frame_at(t) != 0u)) {
+        if ((fw_ax.rx.n == 0u) && (ax_frame_take(t) != 0u)) {
             t = (uint8_t)((t + FW_AL_REQ_FRAME) & AX_RING_MASK);
             avail = (uint8_t)(avail - FW_AL_REQ_FRAME);
         } else {

@@ -326,6 +326,40 @@ extern uint8_t ax_tick_ctx[6]; /* STATUS, W, BSR, PRODL, PRODH, PCLATU */
     "ax_tick_ret:\n\tRETURN\t0\n")
 extern uint8_t ax_tick_w[9]; /* the tick's scratch (above) */
 
+/* the background's check of the request frame's worth of bytes at ring index t, in
+ * assembly (sdcc's code of fw_axis.c's ax_frame_at / ax_crc_ok took ~470 cycles besides
+ * the CRC: 11 registers saved around the CRC's call, the stored CRC compared through
+ * pointers): in ax_fc_w[0] t, out ax_fc_w[1] 1 if they are a valid frame (SYNC, TA in
+ * [rx.ta_lo, rx.ta_hi], the CRC of TA .. payload by fw_crc32 equal to the stored one,
+ * little-endian) else 0. It copies the 11 bytes (wrapping round the ring: the index masked
+ * with AX_RX_MASK) into fw_ax.rx.buf first (the receiver holds nothing: ax_frame_at's
+ * contract) and checks them there; if valid, it sets fw_ax.rx_ticks to the tick of the
+ * frame's last byte (ax_rx_tick[(t + 10) & 31]). It changes W, STATUS, BSR (saved in
+ * ax_fc_w[2]), FSR0, PROD and TBLPTR (fw_crc32's), as sdcc's functions may. fw_ax's fields
+ * by offset (checked in main_axis_pic.c): rx_ticks 25, rx.buf 26, rx.ta_lo 47, rx.ta_hi
+ * 48; fw_crc_s.c at offset 4 of fw_crc_s. */
+#define HAL_AX_FC_B(k) "\tMOVFF\t0xFEB, _fw_ax+" #k "\n\tINCF\t0xFE8, 0, 0\n\tANDLW\t0x1F\n"
+#define HAL_AX_FC_C(k, b) "\tMOVFF\t_fw_crc_s+" #k ", 0xFE8\n\tCPFSEQ\t_fw_ax+" #b ", 1\n\tBRA\tax_fc_out\n"
+#define HAL_AX_PIC_FRAME_CHECK_ASM() __asm__( \
+    "\textern\t_fw_crc32\n" \
+    "\tMOVFF\t0xFE0, _ax_fc_w+2\n\tBANKSEL\t_ax_fc_w\n\tCLRF\t_ax_fc_w+1, 1\n" \
+    "\tLFSR\t0, _ax_rx_buf\n\tMOVF\t_ax_fc_w, 0, 1\n" \
+    HAL_AX_FC_B(26) HAL_AX_FC_B(27) HAL_AX_FC_B(28) HAL_AX_FC_B(29) HAL_AX_FC_B(30) HAL_AX_FC_B(31) \
+    HAL_AX_FC_B(32) HAL_AX_FC_B(33) HAL_AX_FC_B(34) HAL_AX_FC_B(35) "\tMOVFF\t0xFEB, _fw_ax+36\n" \
+    "\tBANKSEL\t_fw_ax\n\tMOVLW\t0x5A\n\tCPFSEQ\t_fw_ax+26, 1\n\tBRA\tax_fc_out\n" \
+    "\tMOVF\t_fw_ax+47, 0, 1\n\tCPFSLT\t_fw_ax+27, 1\n\tBRA\tax_fc_lo\n\tBRA\tax_fc_out\n" \
+    "ax_fc_lo:\n\tMOVF\t_fw_ax+48, 0, 1\n\tCPFSGT\t_fw_ax+27, 1\n\tBRA\tax_fc_ta\n\tBRA\tax_fc_out\n" \
+    "ax_fc_ta:\n" \
+    "\tMOVLW\t0x06\n\tMOVWF\t0xFE5, 0\n\tMOVLW\tHIGH(_fw_ax+27)\n\tMOVWF\t0xFE5, 0\n" \
+    "\tMOVLW\tLOW(_fw_ax+27)\n\tMOVWF\t0xFE5, 0\n\tCALL\t_fw_crc32\n\tMOVLW\t0x03\n\tADDWF\t0xFE1, 1, 0\n" \
+    "\tBANKSEL\t_fw_ax\n" \
+    HAL_AX_FC_C(4, 33) HAL_AX_FC_C(5, 34) HAL_AX_FC_C(6, 35) HAL_AX_FC_C(7, 36) \
+    "\tBANKSEL\t_ax_fc_w\n\tLFSR\t0, _ax_rx_tick\n\tMOVLW\t0x0A\n\tADDWF\t_ax_fc_w, 0, 1\n\tANDLW\t0x1F\n" \
+    "\tMOVFF\t0xFEB, _fw_ax+25\n\tINCF\t_ax_fc_w+1, 1, 1\n" \
+    "ax_fc_out:\n\tMOVFF\t_ax_fc_w+2, 0xFE0\n\tRETURN\t0\n")
+extern uint8_t ax_fc_w[3]; /* t in, valid out, BSR */
+void hal_ax_frame_check(void) __naked;
+
 /* which interrupt goes to which vector (main_axis_pic.c). 18F4431: the link high (a byte
  * every 10 us must not wait behind the current loop), the tick low. The 18F4520 stand-in:
  * the tick high and the link low at 125 kbaud (a byte every 80 us: the EUSART's 2-byte

@@ -23,6 +23,7 @@
 uint8_t ax_link_ctx[6];
 uint8_t ax_tick_ctx[6];
 uint8_t ax_tick_w[9];
+uint8_t ax_fc_w[3];
 /* the assembly reads and writes fw_ax's fields at these offsets, and masks the ring's
  * index with 0x1F */
 typedef char ax_asm_layout[((AX_RX_MASK == 31u) && (offsetof(fw_axis_t, kick) == 0u) && (offsetof(fw_axis_t, on) == 1u) &&
@@ -32,6 +33,10 @@ typedef char ax_asm_layout[((AX_RX_MASK == 31u) && (offsetof(fw_axis_t, kick) ==
                                (offsetof(fw_axis_t, duty) == 10u) && (offsetof(fw_axis_t, overruns) == 12u) &&
                                (offsetof(fw_axis_t, age) == 14u) && (offsetof(fw_axis_t, adc) == 15u) &&
                                (offsetof(fw_axis_t, integ) == 17u) && (offsetof(fw_axis_t, tx) == HAL_AX_TX_OFF) &&
+                               (offsetof(fw_axis_t, rx_ticks) == 25u) && (offsetof(fw_axis_t, rx) == 26u) &&
+                               (offsetof(fw_al_rx_t, buf) == 0u) && (offsetof(fw_al_rx_t, ta_lo) == 21u) &&
+                               (offsetof(fw_al_rx_t, ta_hi) == 22u) && (offsetof(fw_crc_s_t, c) == 4u) &&
+                               (FW_AL_REQ_FRAME == 11u) && (FW_AL_SYNC == 0x5Au) &&
                                (FW_AL_REP_FRAME == 0x12u)) ? 1 : -1];
 void isr_high(void) __naked;
 void isr_low(void) __naked;
@@ -50,6 +55,7 @@ void fw_axis_tick_isr(void) __naked { HAL_AX_PIC_TICK_BODY_ASM(); }
 void isr_high(void) __naked { HAL_AX_PIC_LINK_ASM(); }
 void isr_low(void) __naked { HAL_AX_PIC_TICK_ASM(); }
 #endif
+void hal_ax_frame_check(void) __naked { HAL_AX_PIC_FRAME_CHECK_ASM(); }
 #pragma restore
 
 void main(void) {
