@@ -174,3 +174,105 @@ def test_axis_i_meas_scaling_on_gpsim(images):
         else:
             assert (ideal >= 32767) if want > 0 else (ideal <= -32768), (a, ideal)
     assert {min(got), max(got)} == {-32768, 32767} and len(set(got)) > 10
+
+
+def _axis_replies(img, wheel: int, reverse: int, periods: int = 16, skip=(5,), corrupt=(9,)):
+    """The axis image on the stand-in with a scripted master for `periods` motion periods,
+    fw_ax.wheel / reverse set in RAM after start-up (the strap pins read 0 on gpsim): the
+    requests sent ({seq: (i_ref pair, corrupted)}), the replies decoded from the bytes written
+    to TXREG, and fw_ax's bytes at the end."""
+    import math
+    import re
+    import gpsim_run
+    import image_run
+    import wmr_fw
+    cfg = image_run._fw_config(img)
+    P, div = cfg["FW_AX_TICK_CYCLES"], cfg["FW_MOTION_DIV"]
+    syms = gpsim_run.parse_map(str(img / "wmr_fw.map"))
+    ax = syms["_fw_ax"][0]
+    bauds = {"MA": 125000}
+    boot = image_run._gpsim(image_run._setup(img / "wmr_fw.cod", image_run.AXIS, bauds)
+                            + [f"break w 0x{image_run.AXIS.t2con:x}", "run", "cycles", "quit"], 60)
+    t0 = int(re.findall(r"(\d+) = 0x[0-9a-fA-F]+\s*$", boot, re.M)[-1]) + 1
+    tmp = img / f"replies_{wheel}{reverse}.log"
+    lines = image_run._setup(img / "wmr_fw.cod", image_run.AXIS, bauds) + [
+        f"log on {tmp}", "log w 0xFAD", "log w 0xFBE", f"break c {t0 + 5000}", "run",
+        f"reg(0x{ax + 19:x}) = 0x{wheel:x}", f"reg(0x{ax + 20:x}) = 0x{reverse:x}"]
+    sent = {}
+    for j in range(1, periods):
+        if j in skip:
+            continue
+        i_ref = (int(4000 * math.sin(2 * math.pi * j / 50)), int(-3000 * math.cos(2 * math.pi * j / 50)))
+        data = bytearray(wmr_fw.al_request(j, 1, i_ref))
+        if j in corrupt:
+            data[-1] ^= 0x01
+        sent[j] = (i_ref, j in corrupt)
+        lines += [f"break c {t0 + j * div * P + 50}", "run"] + [f"MA.tx = {b}" for b in data]
+    lines += [f"break c {t0 + (periods + 1) * div * P}", "run", "log off"]     # the last one taken
+    lines += [f"reg(0x{a:x})" for a in range(ax, ax + 69)] + ["quit"]
+    text = image_run._gpsim(lines, 300)
+    acc = image_run._parse_log(tmp)
+    tmp.unlink()
+    txs = [(c, v) for c, p, k, ad, v in acc if ad == 0xFAD and k == "Wrote"]
+    pwm = [(c, v) for c, p, k, ad, v in acc if ad == 0xFBE and k == "Wrote"]
+    ram = {int(a, 16): int(v, 16) for a, v in re.findall(r"\(\$([0-9a-fA-F]+)\)\] = \$([0-9a-fA-F]+)", text)}
+    return sent, txs, pwm, [ram[a] for a in range(ax, ax + 69)], cfg
+
+
+@pytest.mark.parametrize("wheel,reverse", [(0, 0), (1, 1)])
+def test_axis_replies_on_gpsim(images, wheel, reverse):
+    """The request and the reply as the PIC's assembly takes and writes them (hal_ax_frame_check,
+    hal_ax_request; the host build checks fw_axis.c's C against fw_alink.c's codec, the PIC's
+    assembly is checked here): the bytes written to TXREG are whole valid reply frames of this
+    wheel (but a last one still going out), each to a request sent, none to the request with
+    a bad CRC; the fields: bridge on; the encoder (gpsim's Timer0 counts instruction cycles
+    here) moving forward by about the cycles between two requests (backward for a reversed
+    motor); i_meas the saturated scaling of the ADC's 0 (negated, saturated, for a reversed
+    motor); duty 0 in the reply to the first request and to the first after 2 motion periods
+    without a valid one (the bridge off until then: the axis watchdog), else the motor's duty
+    is positive (its i_ref - i_meas is for every request here) and the reply's is that, negated
+    for a reversed motor, with its magnitude's high byte one the ticks wrote to CCPR1L in the
+    6 ticks before the reply (its slot: 1 tick after the request for axis 0, 3 for axis 1); no
+    overruns; link_bad = requests missed by SEQ (the one skipped, then also the corrupted
+    one) + bad frames (at least one for the corrupted one) once they happened. At the end fw_ax holds the last request's i_ref of this
+    wheel (negated for a reversed motor), its SEQ and missed = 2 (the SEQ skipped and the
+    corrupted one)."""
+    import image_run  # noqa: F401  (puts firmware/host, wmr_fw's folder, on the path)
+    import wmr_fw
+    img = images / "axis4520"
+    sent, txs, pwm, fx, cfg = _axis_replies(img, wheel, reverse)
+    data = bytes(v for _, v in txs)
+    replies = wmr_fw.al_decode_stream(data)
+    assert len(replies) >= 5 and 0 <= len(data) - 18 * len(replies) < 18, (len(data), len(replies))
+    zero, mul, shr = cfg["FW_ADC_ZERO"], cfg["FW_K_ADC_MUL_0"], cfg["FW_K_ADC_SHR_0"]
+    im = max(-32768, min(32767, ((0 - zero) * mul + (1 << (shr - 1))) >> shr))
+    if reverse:
+        im = 32767 if im == -32768 else -im
+    seen, prev = set(), None
+    period = cfg["FW_AX_TICK_CYCLES"] * cfg["FW_MOTION_DIV"]
+    for r, (ta, seq, f) in enumerate(replies):
+        assert ta == 0x80 | wheel and seq in sent and not sent[seq][1] and seq not in seen, (ta, seq)
+        seen.add(seq)
+        assert f["flags"] == 1 and f["overruns"] == 0 and f["i_meas"] == im, f
+        t_tx = txs[18 * r][0]
+        valid = [k for k, (_, bad_crc) in sent.items() if k < seq and not bad_crc]
+        if not valid or seq - max(valid) >= 2:
+            assert f["duty"] == 0, f         # bridge off: first request, or the watchdog's 2 periods
+        else:
+            assert (-1 if reverse else 1) * f["duty"] > 0, f
+            assert (abs(f["duty"]) >> 8) in {v for c, v in pwm if t_tx - 6000 <= c <= t_tx}, f
+        if prev is not None:
+            d = (f["enc"] - prev[1]) & 0xFFFF
+            d = 0x10000 - d if reverse else d
+            assert abs(d - (seq - prev[0]) * period) < 3000, (seq, prev, f["enc"])
+        prev = (seq, f["enc"])
+        bad = (seq > 5) + (seq > 9)
+        assert (f["link_bad"] == bad) if bad < 2 else (f["link_bad"] >= 2), (seq, f)
+    assert any(s > 9 for s in seen)                       # answered after the bad frame
+    last = max(sent)
+    want = sent[last][0][wheel]
+    if reverse:
+        want = 32767 if want == -32768 else -want
+    got = fx[6] | (fx[7] << 8)
+    assert (got - 0x10000 if got & 0x8000 else got) == want
+    assert fx[21] == last and fx[22] == 1 and (fx[23] | (fx[24] << 8)) == 2   # SEQ 5 and 9 missed

@@ -45,9 +45,6 @@
 fw_axis_t fw_ax;
 #endif
 
-/* background's: -v saturated (a reversed motor) */
-static int16_t ax_neg16(int16_t v) { return (v == INT16_MIN) ? INT16_MAX : (int16_t)-v; }
-
 void fw_axis_init(void) {
     uint8_t id = hal_ax_id();
     uint8_t FW_DATA *b = (uint8_t FW_DATA *)&fw_ax;
@@ -163,17 +160,23 @@ void fw_axis_tick_isr(void) {
 }
 #endif
 
-#if HAL_AX_TICK_IO_IN_VECTOR
-#define AX_TX_BUSY() HAL_AX_PIC_LINK_BUSY()
-#else
-#define AX_TX_BUSY() (0 != 0) /* the host's link takes a reply at once */
-#endif
-
 /* a valid request (to both axes): take mode and this wheel's i_ref, build the reply. The
  * request is read and the reply written in place, byte by byte in fw_alink.c's layout
  * (fw_alink.h: TA = FW_AL_REQ | mode, i16 i_ref[2]; u8 flags, u16 enc, i16 i_meas,
  * i16 duty, u16 overruns, u16 link_bad, all little-endian): sdcc's code for
- * fw_al_req_decode / fw_al_rep_encode through their pointers cost ~1 100 cycles a reply. The host build checks both against the codec. */
+ * fw_al_req_decode / fw_al_rep_encode through their pointers cost ~1 100 cycles a reply.
+ * The host build checks both against the codec. On the PIC the HAL's assembly does the
+ * same steps (hal_axis_pic.h: hal_ax_request; sdcc's code of this C saved 13 registers),
+ * skipping the reply while the previous one is still going out (the stand-in's slow link:
+ * no reply rather than one written over the bytes being sent); the host's link takes a
+ * reply at once. */
+#if HAL_AX_TICK_IO_IN_VECTOR
+#define AX_REQUEST hal_ax_request
+#else
+#define AX_REQUEST ax_request
+/* background's: -v saturated (a reversed motor) */
+static int16_t ax_neg16(int16_t v) { return (v == INT16_MIN) ? INT16_MAX : (int16_t)-v; }
+
 static void ax_request(void) {
     uint8_t seq = fw_ax.rx.buf[2];
     uint8_t mode = (uint8_t)(fw_ax.rx.buf[1] & FW_AL_MODE_ON);
@@ -232,9 +235,7 @@ static void ax_request(void) {
         du = ax_neg16(du);
     }
     lb = (uint16_t)(fw_ax.rx.bad + fw_ax.missed);
-    /* the previous reply still going out (the stand-in's slow link): this request gets no
-     * reply rather than one written over the bytes being sent */
-    if (!AX_TX_BUSY()) {
+    {
         fw_ax.tx[0] = FW_AL_SYNC;
         fw_ax.tx[1] = (uint8_t)(FW_AL_REP | fw_ax.wheel);
         fw_ax.tx[2] = seq;
@@ -271,6 +272,7 @@ static void ax_request(void) {
         hal_ax_irq_enable();
     }
 }
+#endif
 
 /* the link's receive ring: on the PIC the link interrupt's (hal_axis_pic.h), on the host
  * fw_ax's own, filled from hal_ax_link_getc() at the start of fw_axis_poll with the tick
@@ -362,7 +364,7 @@ static uint8_t ax_frame_at(uint8_t t) {
             }
         }
         fw_ax.rx_ticks = AX_RING_TICK[(uint8_t)((t + (FW_AL_REQ_FRAME - 1u)) & AX_RING_MASK)];
-        ax_request(); /* the request to both axes (TA = FW_AL_REQ | mode) */
+        AX_REQUEST(); /* the request to both axes (TA = FW_AL_REQ | mode) */
     }
     return ok;
 }
@@ -378,7 +380,7 @@ static uint8_t ax_frame_take(uint8_t t) {
     hal_ax_frame_check();
     ok = ax_fc_w[1];
     if (ok != 0u) {
-        ax_request(); /* the request to both axes (TA = FW_AL_REQ | mode) */
+        AX_REQUEST(); /* the request to both axes (TA = FW_AL_REQ | mode) */
     }
     return ok;
 }
@@ -410,7 +412,7 @@ static void ax_frames(uint8_t t0, uint8_t n0) {
                 t = (uint8_t)((t + 1u) & AX_RING_MASK);
             }
             while (fw_al_poll(&fw_ax.rx) != 0u) {
-                ax_request(); /* the request to both axes */
+                AX_REQUEST(); /* the request to both axes */
             }
         }
         AX_RING_TAIL = t;

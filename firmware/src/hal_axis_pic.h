@@ -360,6 +360,73 @@ extern uint8_t ax_tick_w[9]; /* the tick's scratch (above) */
 extern uint8_t ax_fc_w[3]; /* t in, valid out, BSR */
 void hal_ax_frame_check(void) __naked;
 
+/* fw_axis.c's ax_request on the PIC, in assembly (sdcc's code of it saved 13 registers, and
+ * called the HAL's irq routines): the request in fw_ax.rx.buf (TA = FW_AL_REQ | mode, SEQ,
+ * i16 i_ref[2]) taken as the C does step for step: the SEQ gap added to missed, this
+ * wheel's i_ref (negated, saturated, for a reversed motor), the encoder read
+ * (hal_ax_qei_read), then with interrupts off (INTCON bit 7, as hal_ax_irq_disable) i_ref,
+ * on/tripped by the mode, kick and stamp and, unless the previous reply is still going out
+ * (ax_tx_n != 0), the reply's flags, i_meas, duty and overruns written straight into
+ * fw_ax.tx; with interrupts on again the encoder, i_meas and duty negated for a reversed
+ * motor (i_meas and duty saturated), link_bad = rx.bad + missed, the header, the CRC of TA ..
+ * payload (fw_crc32) and tx_wait = 1 + 2 wheel (interrupts off). It changes W, STATUS,
+ * BSR (saved in ax_rq_w[4]), FSR0, PROD and TBLPTR, as sdcc's functions may. fw_ax's fields
+ * by offset (checked in main_axis_pic.c): kick 0, on 1, tripped 2, tx_wait 3, stamp 5,
+ * i_ref 6, i_meas 8, duty 10, overruns 12, wheel 19, reverse 20, last_seq 21, have_seq 22,
+ * missed 23, rx_ticks 25, rx.buf 26, rx.bad 49, tx 51. */
+#define HAL_AX_NEG16(l, h) "\tCOMF\t" h ", 1, 1\n\tNEGF\t" l ", 1\n\tBTFSC\t0xFD8, 2, 0\n\tINCF\t" h ", 1, 1\n"
+/* -v saturated: -INT16_MIN (0x8000 again after the negation) is INT16_MAX */
+#define HAL_AX_NEG16S(l, h, lab)                                                      \
+    HAL_AX_NEG16(l, h) "\tMOVLW\t0x80\n\tCPFSEQ\t" h ", 1\n\tBRA\t" lab "\n"            \
+    "\tMOVF\t" l ", 1, 1\n\tBNZ\t" lab "\n\tSETF\t" l ", 1\n\tMOVLW\t0x7F\n\tMOVWF\t" h ", 1\n" lab ":\n"
+#define HAL_AX_PIC_REQUEST_ASM() __asm__( \
+    "\textern\t_hal_ax_qei_read\n" \
+    "\tMOVFF\t0xFE0, _ax_rq_w+4\n\tBANKSEL\t_fw_ax\n" \
+    "\tMOVF\t_fw_ax+19, 0, 1\n\tBNZ\tax_rq_w1\n" \
+    "\tMOVFF\t_fw_ax+29, _ax_rq_w\n\tMOVFF\t_fw_ax+30, _ax_rq_w+1\n\tBRA\tax_rq_w0\n" \
+    "ax_rq_w1:\n\tMOVFF\t_fw_ax+31, _ax_rq_w\n\tMOVFF\t_fw_ax+32, _ax_rq_w+1\n" \
+    "ax_rq_w0:\n\tMOVF\t_fw_ax+22, 0, 1\n\tBZ\tax_rq_seq\n" \
+    "\tMOVF\t_fw_ax+21, 0, 1\n\tSUBWF\t_fw_ax+28, 0, 1\n\tADDLW\t0xFF\n" \
+    "\tADDWF\t_fw_ax+23, 1, 1\n\tMOVLW\t0x00\n\tADDWFC\t_fw_ax+24, 1, 1\n" \
+    "ax_rq_seq:\n\tMOVLW\t0x01\n\tMOVWF\t_fw_ax+22, 1\n\tMOVF\t_fw_ax+28, 0, 1\n\tMOVWF\t_fw_ax+21, 1\n" \
+    "\tMOVF\t_fw_ax+20, 0, 1\n\tBZ\tax_rq_fwd\n\tBANKSEL\t_ax_rq_w\n" \
+    HAL_AX_NEG16S("_ax_rq_w", "_ax_rq_w+1", "ax_rq_n1") \
+    "ax_rq_fwd:\n\tCALL\t_hal_ax_qei_read\n\tMOVFF\t0xFE8, _ax_rq_w+2\n\tMOVFF\t0xFF3, _ax_rq_w+3\n" \
+    "\tBANKSEL\t_fw_ax\n\tBCF\t0xFF2, 7, 0\n" \
+    "\tMOVFF\t_ax_rq_w, _fw_ax+6\n\tMOVFF\t_ax_rq_w+1, _fw_ax+7\n" \
+    "\tBTFSS\t_fw_ax+27, 0, 1\n\tBRA\tax_rq_off\n" \
+    "\tMOVF\t_fw_ax+1, 1, 1\n\tBTFSC\t0xFD8, 2, 0\n\tCLRF\t_fw_ax+2, 1\n" \
+    "\tMOVLW\t0x01\n\tMOVWF\t_fw_ax+1, 1\n\tBRA\tax_rq_on\n" \
+    "ax_rq_off:\n\tCLRF\t_fw_ax+1, 1\n" \
+    "ax_rq_on:\n\tMOVLW\t0x01\n\tMOVWF\t_fw_ax, 1\n\tMOVF\t_fw_ax+25, 0, 1\n\tMOVWF\t_fw_ax+5, 1\n" \
+    "\tMOVFF\t_ax_tx_n, 0xFE8\n\tIORLW\t0x00\n\tBNZ\tax_rq_busy\n" \
+    "\tCLRF\t_fw_ax+54, 1\n\tTSTFSZ\t_fw_ax+1, 1\n\tBSF\t_fw_ax+54, 0, 1\n" \
+    "\tTSTFSZ\t_fw_ax+2, 1\n\tBSF\t_fw_ax+54, 1, 1\n" \
+    "\tMOVF\t_fw_ax+8, 0, 1\n\tMOVWF\t_fw_ax+57, 1\n\tMOVF\t_fw_ax+9, 0, 1\n\tMOVWF\t_fw_ax+58, 1\n" \
+    "\tMOVF\t_fw_ax+10, 0, 1\n\tMOVWF\t_fw_ax+59, 1\n\tMOVF\t_fw_ax+11, 0, 1\n\tMOVWF\t_fw_ax+60, 1\n" \
+    "\tMOVF\t_fw_ax+12, 0, 1\n\tMOVWF\t_fw_ax+61, 1\n\tMOVF\t_fw_ax+13, 0, 1\n\tMOVWF\t_fw_ax+62, 1\n" \
+    "\tBSF\t0xFF2, 7, 0\n" \
+    "\tMOVFF\t_ax_rq_w+2, _fw_ax+55\n\tMOVFF\t_ax_rq_w+3, _fw_ax+56\n" \
+    "\tMOVF\t_fw_ax+20, 0, 1\n\tBZ\tax_rq_fwd2\n" \
+    HAL_AX_NEG16("_fw_ax+55", "_fw_ax+56") \
+    HAL_AX_NEG16S("_fw_ax+57", "_fw_ax+58", "ax_rq_n2") \
+    HAL_AX_NEG16S("_fw_ax+59", "_fw_ax+60", "ax_rq_n3") \
+    "ax_rq_fwd2:\n" \
+    "\tMOVF\t_fw_ax+49, 0, 1\n\tADDWF\t_fw_ax+23, 0, 1\n\tMOVWF\t_fw_ax+63, 1\n" \
+    "\tMOVF\t_fw_ax+50, 0, 1\n\tADDWFC\t_fw_ax+24, 0, 1\n\tMOVWF\t_fw_ax+64, 1\n" \
+    "\tMOVLW\t0x5A\n\tMOVWF\t_fw_ax+51, 1\n\tMOVLW\t0x80\n\tIORWF\t_fw_ax+19, 0, 1\n\tMOVWF\t_fw_ax+52, 1\n" \
+    "\tMOVF\t_fw_ax+28, 0, 1\n\tMOVWF\t_fw_ax+53, 1\n" \
+    "\tMOVLW\t0x0D\n\tMOVWF\t0xFE5, 0\n\tMOVLW\tHIGH(_fw_ax+52)\n\tMOVWF\t0xFE5, 0\n" \
+    "\tMOVLW\tLOW(_fw_ax+52)\n\tMOVWF\t0xFE5, 0\n\tCALL\t_fw_crc32\n\tMOVLW\t0x03\n\tADDWF\t0xFE1, 1, 0\n" \
+    "\tMOVFF\t_fw_crc_s+4, _fw_ax+65\n\tMOVFF\t_fw_crc_s+5, _fw_ax+66\n" \
+    "\tMOVFF\t_fw_crc_s+6, _fw_ax+67\n\tMOVFF\t_fw_crc_s+7, _fw_ax+68\n" \
+    "\tBANKSEL\t_fw_ax\n\tRLNCF\t_fw_ax+19, 0, 1\n\tADDLW\t0x01\n" \
+    "\tBCF\t0xFF2, 7, 0\n\tMOVWF\t_fw_ax+3, 1\n\tBSF\t0xFF2, 7, 0\n\tBRA\tax_rq_out\n" \
+    "ax_rq_busy:\n\tBSF\t0xFF2, 7, 0\n" \
+    "ax_rq_out:\n\tMOVFF\t_ax_rq_w+4, 0xFE0\n\tRETURN\t0\n")
+extern uint8_t ax_rq_w[5]; /* i_ref, enc, BSR */
+void hal_ax_request(void) __naked;
+
 /* which interrupt goes to which vector (main_axis_pic.c). 18F4431: the link high (a byte
  * every 10 us must not wait behind the current loop), the tick low. The 18F4520 stand-in:
  * the tick high and the link low at 125 kbaud (a byte every 80 us: the EUSART's 2-byte

@@ -24,6 +24,7 @@ uint8_t ax_link_ctx[6];
 uint8_t ax_tick_ctx[6];
 uint8_t ax_tick_w[9];
 uint8_t ax_fc_w[3];
+uint8_t ax_rq_w[5];
 /* the assembly reads and writes fw_ax's fields at these offsets, and masks the ring's
  * index with 0x1F */
 typedef char ax_asm_layout[((AX_RX_MASK == 31u) && (offsetof(fw_axis_t, kick) == 0u) && (offsetof(fw_axis_t, on) == 1u) &&
@@ -37,6 +38,11 @@ typedef char ax_asm_layout[((AX_RX_MASK == 31u) && (offsetof(fw_axis_t, kick) ==
                                (offsetof(fw_al_rx_t, buf) == 0u) && (offsetof(fw_al_rx_t, ta_lo) == 21u) &&
                                (offsetof(fw_al_rx_t, ta_hi) == 22u) && (offsetof(fw_crc_s_t, c) == 4u) &&
                                (FW_AL_REQ_FRAME == 11u) && (FW_AL_SYNC == 0x5Au) &&
+                               (offsetof(fw_axis_t, wheel) == 19u) && (offsetof(fw_axis_t, reverse) == 20u) &&
+                               (offsetof(fw_axis_t, last_seq) == 21u) && (offsetof(fw_axis_t, have_seq) == 22u) &&
+                               (offsetof(fw_axis_t, missed) == 23u) && (offsetof(fw_al_rx_t, bad) == 23u) &&
+                               (FW_AL_REP == 0x80u) && (FW_AL_MODE_ON == 1u) && (FW_AL_BRIDGE_ON == 1u) &&
+                               (FW_AL_WD_TRIPPED == 2u) &&
                                (FW_AL_REP_FRAME == 0x12u)) ? 1 : -1];
 void isr_high(void) __naked;
 void isr_low(void) __naked;
@@ -56,6 +62,7 @@ void isr_high(void) __naked { HAL_AX_PIC_LINK_ASM(); }
 void isr_low(void) __naked { HAL_AX_PIC_TICK_ASM(); }
 #endif
 void hal_ax_frame_check(void) __naked { HAL_AX_PIC_FRAME_CHECK_ASM(); }
+void hal_ax_request(void) __naked { HAL_AX_PIC_REQUEST_ASM(); }
 #pragma restore
 
 void main(void) {
