@@ -429,6 +429,15 @@ void fw_axis_poll(void) {
 #endif
     t = AX_RING_TAIL;
     avail = (uint8_t)((uint8_t)(AX_RING_HEAD - t) & AX_RING_MASK);
+#if HAL_AX_TICK_IO_IN_VECTOR
+    /* PIC: a request at the tail with the receiver empty (the usual case) taken here, without
+     * ax_frames' loop (what ax_frames does first) */
+    if ((avail >= FW_AL_REQ_FRAME) && (fw_ax.rx.n == 0u) && (ax_frame_take(t) != 0u)) {
+        t = (uint8_t)((t + FW_AL_REQ_FRAME) & AX_RING_MASK);
+        avail = (uint8_t)(avail - FW_AL_REQ_FRAME);
+        AX_RING_TAIL = t;
+    }
+#endif
     if (avail >= ax_need()) {
         ax_frames(t, avail);
     }
