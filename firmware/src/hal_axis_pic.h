@@ -168,13 +168,14 @@ extern uint8_t ax_tick_ctx[6]; /* STATUS, W, BSR, PRODL, PRODH, PCLATU */
  * BANKSEL reaches every field. fw_ax's fields by offset (checked in main_axis_pic.c):
  * kick 0, on 1, tripped 2, tx_wait 3, ticks 4, stamp 5, i_ref 6, i_meas 8, duty 10, age 14,
  * adc 15, integ 17, tx HAL_AX_TX_OFF. ax_tick_w: v 0-1, v's high byte ^ 0x80 2, the
- * product 3-6, du 7-8. */
+ * product 3-6. The loop's duty du is written into fw_ax.duty and shifted to Q15 there (the
+ * flipped high byte of its bound check in PRODH). */
 #define HAL_AX_TX_OFF 51
 /* the current loop's arguments (integ_next written over integ: their formats agree) */
 #define WMR_CURRENT_LOOP_1_AT_I_REF "(_fw_ax+6)"
 #define WMR_CURRENT_LOOP_1_AT_I_MEAS "(_fw_ax+8)"
 #define WMR_CURRENT_LOOP_1_AT_INTEG "(_fw_ax+17)"
-#define WMR_CURRENT_LOOP_1_AT_DUTY "(_ax_tick_w+7)"
+#define WMR_CURRENT_LOOP_1_AT_DUTY "(_fw_ax+10)"     /* shifted to Q15 in place */
 #define WMR_CURRENT_LOOP_1_AT_INTEG_NEXT "(_fw_ax+17)"
 #define HAL_AX_ZERO_A HAL_AX_S(FW_ADC_ZERO)
 #define HAL_AX_MUL_A HAL_AX_S(FW_K_ADC_MUL_0)
@@ -252,7 +253,7 @@ extern uint8_t ax_tick_ctx[6]; /* STATUS, W, BSR, PRODL, PRODH, PCLATU */
 #define HAL_AX_ASR_B2 ""
 #endif
 /* du << (15 - F) once it is known to fit: by bits of the shift */
-#define HAL_AX_SHL1 "\tBCF\t0xFD8, 0, 0\n\tRLCF\t_ax_tick_w+7, 1, 1\n\tRLCF\t_ax_tick_w+8, 1, 1\n"
+#define HAL_AX_SHL1 "\tBCF\t0xFD8, 0, 0\n\tRLCF\t_fw_ax+10, 1, 1\n\tRLCF\t_fw_ax+11, 1, 1\n"
 #define HAL_AX_SHL2 HAL_AX_SHL1 HAL_AX_SHL1
 #define HAL_AX_SHL4 HAL_AX_SHL2 HAL_AX_SHL2
 #define AX_DSHL_N (15 - WMR_CURRENT_LOOP_1_DUTY_FRAC_0)
@@ -272,7 +273,7 @@ extern uint8_t ax_tick_ctx[6]; /* STATUS, W, BSR, PRODL, PRODH, PCLATU */
 #define HAL_AX_SHL_B2 ""
 #endif
 #if (AX_DSHL_N & 8) != 0
-#define HAL_AX_SHL_B3 "\tMOVFF\t_ax_tick_w+7, _ax_tick_w+8\n\tCLRF\t_ax_tick_w+7, 1\n"
+#define HAL_AX_SHL_B3 "\tMOVFF\t_fw_ax+10, _fw_ax+11\n\tCLRF\t_fw_ax+10, 1\n"
 #else
 #define HAL_AX_SHL_B3 ""
 #endif
@@ -305,16 +306,16 @@ extern uint8_t ax_tick_ctx[6]; /* STATUS, W, BSR, PRODL, PRODH, PCLATU */
     "\tMOVF\t_fw_ax+1, 0, 1\n\tBNZ\tax_tick_run\n\tBRA\tax_tick_off\n" \
     "ax_tick_run:\n" \
     WMR_CURRENT_LOOP_1_AT_ASM \
-    "\tBANKSEL\t_ax_tick_w\n" \
-    "\tMOVF\t_ax_tick_w+8, 0, 1\n\tXORLW\t0x80\n\tMOVWF\t_ax_tick_w+2, 1\n" \
-    "\tMOVF\t_ax_tick_w+7, 0, 1\n\tSUBLW\tLOW(" HAL_AX_DHI_A ")\n" \
-    "\tMOVLW\tHIGH(" HAL_AX_DHI_A ")\n\tSUBFWB\t_ax_tick_w+2, 0, 1\n\tBNC\tax_tick_dmax\n" \
-    "\tMOVLW\tLOW(" HAL_AX_DLO_A ")\n\tSUBWF\t_ax_tick_w+7, 0, 1\n" \
-    "\tMOVLW\tHIGH(" HAL_AX_DLO_A ")\n\tSUBWFB\t_ax_tick_w+2, 0, 1\n\tBNC\tax_tick_dmin\n" \
+    "\tBANKSEL\t_fw_ax\n" \
+    "\tMOVF\t_fw_ax+11, 0, 1\n\tXORLW\t0x80\n\tMOVWF\t0xFF4, 0\n" \
+    "\tMOVF\t_fw_ax+10, 0, 1\n\tSUBLW\tLOW(" HAL_AX_DHI_A ")\n" \
+    "\tMOVLW\tHIGH(" HAL_AX_DHI_A ")\n\tSUBFWB\t0xFF4, 0, 0\n\tBNC\tax_tick_dmax\n" \
+    "\tMOVLW\tLOW(" HAL_AX_DLO_A ")\n\tSUBWF\t_fw_ax+10, 0, 1\n" \
+    "\tMOVLW\tHIGH(" HAL_AX_DLO_A ")\n\tSUBWFB\t0xFF4, 0, 0\n\tBNC\tax_tick_dmin\n" \
     HAL_AX_SHL_B3 HAL_AX_SHL_B2 HAL_AX_SHL_B1 HAL_AX_SHL_B0 \
-    "\tMOVFF\t_ax_tick_w+7, _fw_ax+10\n\tMOVFF\t_ax_tick_w+8, _fw_ax+11\n\tBANKSEL\t_fw_ax\n\tBRA\tax_tick_tx\n" \
-    "ax_tick_dmax:\n\tBANKSEL\t_fw_ax\n\tSETF\t_fw_ax+10, 1\n\tMOVLW\t0x7F\n\tMOVWF\t_fw_ax+11, 1\n\tBRA\tax_tick_tx\n" \
-    "ax_tick_dmin:\n\tBANKSEL\t_fw_ax\n\tCLRF\t_fw_ax+10, 1\n\tMOVLW\t0x80\n\tMOVWF\t_fw_ax+11, 1\n\tBRA\tax_tick_tx\n" \
+    "\tBRA\tax_tick_tx\n" \
+    "ax_tick_dmax:\n\tSETF\t_fw_ax+10, 1\n\tMOVLW\t0x7F\n\tMOVWF\t_fw_ax+11, 1\n\tBRA\tax_tick_tx\n" \
+    "ax_tick_dmin:\n\tCLRF\t_fw_ax+10, 1\n\tMOVLW\t0x80\n\tMOVWF\t_fw_ax+11, 1\n\tBRA\tax_tick_tx\n" \
     "ax_tick_off:\n" \
     "\tCLRF\t_fw_ax+17, 1\n\tCLRF\t_fw_ax+18, 1\n\tCLRF\t_fw_ax+10, 1\n\tCLRF\t_fw_ax+11, 1\n" \
     "ax_tick_tx:\n" \
@@ -324,7 +325,7 @@ extern uint8_t ax_tick_ctx[6]; /* STATUS, W, BSR, PRODL, PRODH, PCLATU */
     "\tMOVLW\tHIGH(_fw_ax+" HAL_AX_S(HAL_AX_TX_OFF) ")\n\tMOVFF\t0xFE8, _ax_tx_p+1\n" \
     "\tMOVLW\t0x12\n\tMOVWF\t_ax_tx_n, 1\n\tBSF\t0xF8C, 2, 0\n\tBSF\t0xF9D, 4, 0\n" \
     "ax_tick_ret:\n\tRETURN\t0\n")
-extern uint8_t ax_tick_w[9]; /* the tick's scratch (above) */
+extern uint8_t ax_tick_w[7]; /* the tick's scratch (above) */
 
 /* the background's check of the request frame's worth of bytes at ring index t, in
  * assembly (sdcc's code of fw_axis.c's ax_frame_at / ax_crc_ok took ~470 cycles besides

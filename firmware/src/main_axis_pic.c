@@ -22,7 +22,7 @@
  * isr_low (the names tools/pil/image_run.py and tools/pic_stack.py look for). */
 uint8_t ax_link_ctx[6];
 uint8_t ax_tick_ctx[6];
-uint8_t ax_tick_w[9];
+uint8_t ax_tick_w[7];
 uint8_t ax_fc_w[3];
 uint8_t ax_rq_w[5];
 /* the assembly reads and writes fw_ax's fields at these offsets, and masks the ring's
