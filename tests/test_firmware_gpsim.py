@@ -2,11 +2,10 @@
 (tools/pil/image_run.py): the motion controller on its own part (PIC18F26K22) with a
 scripted PC and axis partner, the axis controller on the PIC18F4520 stand-in with a
 scripted master; the axis watchdog on gpsim. The load goals (motion <= 70 % at 1 kHz with
-computed torque, axis <= 50 % at 10 kHz, 0 deadline misses) are asserted; the motion
-image meets its goal, the axis image not yet (measured figures in firmware/README.md), so
-the axis test is strict xfail and turns into a failure (XPASS) once it gets fast enough.
-The axis serves every tick and keeps driving under a steady master, and its watchdog acts
-within 2 motion periods."""
+computed torque, axis <= 50 % at 10 kHz, 0 deadline misses) are asserted (measured figures
+in firmware/README.md). The axis serves every tick and keeps driving under a steady master,
+its watchdog acts within 2 motion periods, and its replies, decoded from the bytes it sends,
+carry what the request and the tick left."""
 
 from __future__ import annotations
 
@@ -81,13 +80,26 @@ def test_axis_image_runs_one_second_under_load(axis):
     assert axis["request_bytes_read"] >= 11 * axis["requests_sent"] - 200   # 11 B: the request to both axes
     assert axis["duty_nonzero_writes"] > 0 and axis["replies"] > 0   # it drove and answered
     assert 0 <= axis["latency_min_cycles"] <= 8
-    assert axis["isr_max_cycles"] > 341                               # the current loop runs
+    # the current loop runs in the tick: the longest interrupt is longer than the loop's
+    # main line (every instruction of its fixed-address rendering outside the out-of-line
+    # saturations, which an unconditional BRA jumps over, runs once: a cycle each at least)
+    # and the vector's 12 MOVFF (6 registers saved and restored, 2 cycles each)
+    import re
+    asm = (ROOT / "generated" / "paper" / "c" / "wmr_asm16.h").read_text()
+    body = asm[asm.index("#define WMR_CURRENT_LOOP_1_AT_ASM"):]
+    body = body[:body.index("wmr__current_loop_1_A0:")]
+    main_line, skip_to = 0, None
+    for ln in re.findall(r'^    "(.*)\\n"', body, re.M):
+        if skip_to is not None:
+            skip_to = None if ln == skip_to + ":" else skip_to
+        elif ln.startswith("\\tBRA\\t"):
+            skip_to = ln.split("\\t")[2]
+        elif ln.startswith("\\t"):
+            main_line += 1
+    assert 100 < main_line < 200, main_line
+    assert axis["isr_max_cycles"] > main_line + 24
 
 
-@pytest.mark.xfail(strict=True, reason="axis image: 62.6 % load at 10 kHz on the stand-in (tick "
-                   "~320 cycles with the bridge on: current_loop_1 ~188, fw_axis_tick_isr in "
-                   "assembly ~86, the vector ~44; the link interrupt ~54 an entry; the "
-                   "background ~1 500 cycles per request)")
 def test_axis_load_goal(axis):
     assert axis["cpu_load"] <= 0.50 and axis["deadline_misses"] == 0
 
