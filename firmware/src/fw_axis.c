@@ -384,8 +384,9 @@ static uint8_t ax_frame_take(uint8_t t) {
     }
     return ok;
 }
+#define AX_FRAME_TAKE ax_frame_take
 #else
-#define ax_frame_take ax_frame_at
+#define AX_FRAME_TAKE ax_frame_at
 #endif
 
 /* the waiting bytes from ring index t0, n0 of them (at least ax_need()), request by
@@ -396,7 +397,7 @@ static void ax_frames(uint8_t t0, uint8_t n0) {
     uint8_t k;
     uint8_t FW_DATA *d;
     while (avail >= ax_need()) {
-        if ((fw_ax.rx.n == 0u) && (ax_frame_take(t) != 0u)) {
+        if ((fw_ax.rx.n == 0u) && (AX_FRAME_TAKE(t) != 0u)) {
             t = (uint8_t)((t + FW_AL_REQ_FRAME) & AX_RING_MASK);
             avail = (uint8_t)(avail - FW_AL_REQ_FRAME);
         } else {
@@ -432,7 +433,7 @@ void fw_axis_poll(void) {
 #if HAL_AX_TICK_IO_IN_VECTOR
     /* PIC: a request at the tail with the receiver empty (the usual case) taken here, without
      * ax_frames' loop (what ax_frames does first) */
-    if ((avail >= FW_AL_REQ_FRAME) && (fw_ax.rx.n == 0u) && (ax_frame_take(t) != 0u)) {
+    if ((avail >= FW_AL_REQ_FRAME) && (fw_ax.rx.n == 0u) && (AX_FRAME_TAKE(t) != 0u)) {
         t = (uint8_t)((t + FW_AL_REQ_FRAME) & AX_RING_MASK);
         avail = (uint8_t)(avail - FW_AL_REQ_FRAME);
         AX_RING_TAIL = t;

@@ -79,6 +79,9 @@ extern uint8_t ax_link_ctx[6]; /* STATUS, W, BSR, FSR0L, FSR0H, PCLATU */
     "\tBTFSC\t0xFC2, 1, 0\n\tBRA\tax_tick_adc\n"                                        \
     "\tMOVF\t0xFC4, 0, 0\n\tANDLW\t0x03\n\tMOVFF\t0xFE8, _fw_ax+16\n"                  \
     "\tMOVFF\t0xFC3, _fw_ax+15\n\tBSF\t0xFC2, 1, 0\nax_tick_adc:\n"
+/* the encoder (hal_ax_qei_read) into ax_rq_w[2..3]: TMR0L (0xFD6) first, which latches
+ * TMR0H (0xFD7) */
+#define HAL_AX_PIC_QEI_ASM() "\tMOVFF\t0xFD6, _ax_rq_w+2\n\tMOVFF\t0xFD7, _ax_rq_w+3\n"
 #define HAL_AX_PIC_PWM_ASM()                                                           \
     "\tMOVFF\t_fw_ax+10, 0xFF3\n\tMOVFF\t_fw_ax+11, 0xFF4\n"                          \
     "\tBTFSS\t0xFF4, 7, 0\n\tBRA\tax_tick_pos\n"                                         \
@@ -104,6 +107,11 @@ extern uint8_t ax_link_ctx[6]; /* STATUS, W, BSR, FSR0L, FSR0H, PCLATU */
     "\tBTFSC\t0xFC1, 3, 0\n\tBRA\tax_tick_adc\n"                                        \
     "\tMOVF\t0xFC4, 0, 0\n\tANDLW\t0x03\n\tMOVFF\t0xFE8, _fw_ax+16\n"                  \
     "\tMOVFF\t0xFC3, _fw_ax+15\nax_tick_adc:\n"
+/* the encoder (hal_ax_qei_read) into ax_rq_w[2..3]: POSCNTH (0xF67), POSCNTL (0xF66),
+ * again while the high byte moved (no latch) */
+#define HAL_AX_PIC_QEI_ASM()                                                           \
+    "ax_rq_qei:\n\tMOVFF\t0xF67, _ax_rq_w+3\n\tMOVFF\t0xF66, _ax_rq_w+2\n"             \
+    "\tMOVFF\t0xF67, 0xFE8\n\tBANKSEL\t_ax_rq_w\n\tCPFSEQ\t_ax_rq_w+3, 1\n\tBRA\tax_rq_qei\n"
 #define HAL_AX_PIC_PWM_ASM()                                                           \
     "\tMOVFF\t_fw_ax+10, _fw_mul_isr_s\n\tMOVFF\t_fw_ax+11, _fw_mul_isr_s+1\n"          \
     "\tMOVLW\tLOW(" HAL_AX_FULL_ASM "/2)\n\tMOVFF\t0xFE8, _fw_mul_isr_s+2\n"             \
@@ -364,8 +372,8 @@ void hal_ax_frame_check(void) __naked;
 /* fw_axis.c's ax_request on the PIC, in assembly (sdcc's code of it saved 13 registers, and
  * called the HAL's irq routines): the request in fw_ax.rx.buf (TA = FW_AL_REQ | mode, SEQ,
  * i16 i_ref[2]) taken as the C does step for step: the SEQ gap added to missed, this
- * wheel's i_ref (negated, saturated, for a reversed motor), the encoder read
- * (hal_ax_qei_read), then with interrupts off (INTCON bit 7, as hal_ax_irq_disable) i_ref,
+ * wheel's i_ref (negated, saturated, for a reversed motor), the encoder read (what
+ * hal_ax_qei_read does, in line: HAL_AX_PIC_QEI_ASM), then with interrupts off (INTCON bit 7, as hal_ax_irq_disable) i_ref,
  * on/tripped by the mode, kick and stamp and, unless the previous reply is still going out
  * (ax_tx_n != 0), the reply's flags, i_meas, duty and overruns written straight into
  * fw_ax.tx; with interrupts on again the encoder, i_meas and duty negated for a reversed
@@ -381,7 +389,6 @@ void hal_ax_frame_check(void) __naked;
     HAL_AX_NEG16(l, h) "\tMOVLW\t0x80\n\tCPFSEQ\t" h ", 1\n\tBRA\t" lab "\n"            \
     "\tMOVF\t" l ", 1, 1\n\tBNZ\t" lab "\n\tSETF\t" l ", 1\n\tMOVLW\t0x7F\n\tMOVWF\t" h ", 1\n" lab ":\n"
 #define HAL_AX_PIC_REQUEST_ASM() __asm__( \
-    "\textern\t_hal_ax_qei_read\n" \
     "\tMOVFF\t0xFE0, _ax_rq_w+4\n\tBANKSEL\t_fw_ax\n" \
     "\tMOVF\t_fw_ax+19, 0, 1\n\tBNZ\tax_rq_w1\n" \
     "\tMOVFF\t_fw_ax+29, _ax_rq_w\n\tMOVFF\t_fw_ax+30, _ax_rq_w+1\n\tBRA\tax_rq_w0\n" \
@@ -392,7 +399,7 @@ void hal_ax_frame_check(void) __naked;
     "ax_rq_seq:\n\tMOVLW\t0x01\n\tMOVWF\t_fw_ax+22, 1\n\tMOVF\t_fw_ax+28, 0, 1\n\tMOVWF\t_fw_ax+21, 1\n" \
     "\tMOVF\t_fw_ax+20, 0, 1\n\tBZ\tax_rq_fwd\n\tBANKSEL\t_ax_rq_w\n" \
     HAL_AX_NEG16S("_ax_rq_w", "_ax_rq_w+1", "ax_rq_n1") \
-    "ax_rq_fwd:\n\tCALL\t_hal_ax_qei_read\n\tMOVFF\t0xFE8, _ax_rq_w+2\n\tMOVFF\t0xFF3, _ax_rq_w+3\n" \
+    "ax_rq_fwd:\n" HAL_AX_PIC_QEI_ASM() \
     "\tBANKSEL\t_fw_ax\n\tBCF\t0xFF2, 7, 0\n" \
     "\tMOVFF\t_ax_rq_w, _fw_ax+6\n\tMOVFF\t_ax_rq_w+1, _fw_ax+7\n" \
     "\tBTFSS\t_fw_ax+27, 0, 1\n\tBRA\tax_rq_off\n" \
