@@ -263,10 +263,10 @@ def test_isr_table_read_needs_saved_tblptr(tmp_path):
 
 # image: (device, stack end, part ROM, part RAM, the tick's handler, routines of the tick)
 IMAGES = {"motion": ("18f26k22", 0x400, 65536, 3896, "isr2", ["_fw_tick_isr"]),
-          "axis": ("18f4431", 0x300, 16384, 768, "isr2", ["_fw_axis_tick_isr", "_wmr_current_loop_1",
-                                                          "_fw_mul16_isr"]),
+          # the axis tick runs the current loop in line (WMR_CURRENT_LOOP_1_AT_ASM), no call
+          "axis": ("18f4431", 0x300, 16384, 768, "isr2", ["_fw_axis_tick_isr", "_fw_mul16_isr"]),
           # the stand-in has the tick on the high vector (hal_axis_pic.h)
-          "axis4520": ("18f4520", 0x600, 32768, 1536, "isr1", ["_fw_axis_tick_isr", "_wmr_current_loop_1"])}
+          "axis4520": ("18f4520", 0x600, 32768, 1536, "isr1", ["_fw_axis_tick_isr"])}
 
 
 @pytest.fixture(scope="module")

@@ -383,11 +383,16 @@ void hal_ax_frame_check(void) __naked;
  * by offset (checked in main_axis_pic.c): kick 0, on 1, tripped 2, tx_wait 3, stamp 5,
  * i_ref 6, i_meas 8, duty 10, overruns 12, wheel 19, reverse 20, last_seq 21, have_seq 22,
  * missed 23, rx_ticks 25, rx.buf 26, rx.bad 49, tx 51. */
-#define HAL_AX_NEG16(l, h) "\tCOMF\t" h ", 1, 1\n\tNEGF\t" l ", 1\n\tBTFSC\t0xFD8, 2, 0\n\tINCF\t" h ", 1, 1\n"
-/* -v saturated: -INT16_MIN (0x8000 again after the negation) is INT16_MAX */
-#define HAL_AX_NEG16S(l, h, lab)                                                      \
-    HAL_AX_NEG16(l, h) "\tMOVLW\t0x80\n\tCPFSEQ\t" h ", 1\n\tBRA\t" lab "\n"            \
-    "\tMOVF\t" l ", 1, 1\n\tBNZ\t" lab "\n\tSETF\t" l ", 1\n\tMOVLW\t0x7F\n\tMOVWF\t" h ", 1\n" lab ":\n"
+/* -v of the int16 at _sym+l (low byte), _sym+h (high byte), banked */
+#define HAL_AX_NEG16(sym, l, h)                                                        \
+    "\tCOMF\t_" HAL_AX_S(sym) "+" HAL_AX_S(h) ", 1, 1\n\tNEGF\t_" HAL_AX_S(sym) "+" HAL_AX_S(l) ", 1\n" \
+    "\tBTFSC\t0xFD8, 2, 0\n\tINCF\t_" HAL_AX_S(sym) "+" HAL_AX_S(h) ", 1, 1\n"
+/* -v saturated: -INT16_MIN (0x8000 again after the negation) is INT16_MAX; lab a label */
+#define HAL_AX_NEG16S(sym, l, h, lab)                                                  \
+    HAL_AX_NEG16(sym, l, h) "\tMOVLW\t0x80\n\tCPFSEQ\t_" HAL_AX_S(sym) "+" HAL_AX_S(h) ", 1\n" \
+    "\tBRA\t" HAL_AX_S(lab) "\n\tMOVF\t_" HAL_AX_S(sym) "+" HAL_AX_S(l) ", 1, 1\n\tBNZ\t" HAL_AX_S(lab) "\n" \
+    "\tSETF\t_" HAL_AX_S(sym) "+" HAL_AX_S(l) ", 1\n\tMOVLW\t0x7F\n\tMOVWF\t_" HAL_AX_S(sym) "+" HAL_AX_S(h) ", 1\n" \
+    HAL_AX_S(lab) ":\n"
 #define HAL_AX_PIC_REQUEST_ASM() __asm__( \
     "\tMOVFF\t0xFE0, _ax_rq_w+4\n\tBANKSEL\t_fw_ax\n" \
     "\tMOVF\t_fw_ax+19, 0, 1\n\tBNZ\tax_rq_w1\n" \
@@ -398,7 +403,7 @@ void hal_ax_frame_check(void) __naked;
     "\tADDWF\t_fw_ax+23, 1, 1\n\tMOVLW\t0x00\n\tADDWFC\t_fw_ax+24, 1, 1\n" \
     "ax_rq_seq:\n\tMOVLW\t0x01\n\tMOVWF\t_fw_ax+22, 1\n\tMOVF\t_fw_ax+28, 0, 1\n\tMOVWF\t_fw_ax+21, 1\n" \
     "\tMOVF\t_fw_ax+20, 0, 1\n\tBZ\tax_rq_fwd\n\tBANKSEL\t_ax_rq_w\n" \
-    HAL_AX_NEG16S("_ax_rq_w", "_ax_rq_w+1", "ax_rq_n1") \
+    HAL_AX_NEG16S(ax_rq_w, 0, 1, ax_rq_n1) \
     "ax_rq_fwd:\n" HAL_AX_PIC_QEI_ASM() \
     "\tBANKSEL\t_fw_ax\n\tBCF\t0xFF2, 7, 0\n" \
     "\tMOVFF\t_ax_rq_w, _fw_ax+6\n\tMOVFF\t_ax_rq_w+1, _fw_ax+7\n" \
@@ -416,9 +421,9 @@ void hal_ax_frame_check(void) __naked;
     "\tBSF\t0xFF2, 7, 0\n" \
     "\tMOVFF\t_ax_rq_w+2, _fw_ax+55\n\tMOVFF\t_ax_rq_w+3, _fw_ax+56\n" \
     "\tMOVF\t_fw_ax+20, 0, 1\n\tBZ\tax_rq_fwd2\n" \
-    HAL_AX_NEG16("_fw_ax+55", "_fw_ax+56") \
-    HAL_AX_NEG16S("_fw_ax+57", "_fw_ax+58", "ax_rq_n2") \
-    HAL_AX_NEG16S("_fw_ax+59", "_fw_ax+60", "ax_rq_n3") \
+    HAL_AX_NEG16(fw_ax, 55, 56) \
+    HAL_AX_NEG16S(fw_ax, 57, 58, ax_rq_n2) \
+    HAL_AX_NEG16S(fw_ax, 59, 60, ax_rq_n3) \
     "ax_rq_fwd2:\n" \
     "\tMOVF\t_fw_ax+49, 0, 1\n\tADDWF\t_fw_ax+23, 0, 1\n\tMOVWF\t_fw_ax+63, 1\n" \
     "\tMOVF\t_fw_ax+50, 0, 1\n\tADDWFC\t_fw_ax+24, 0, 1\n\tMOVWF\t_fw_ax+64, 1\n" \
