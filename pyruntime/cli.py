@@ -92,8 +92,12 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--link-outage", metavar="T0:T1",
                    help="pil: the PC link is cut both ways from T0 to T1 s of simulated time")
     s.add_argument("--link-byte-errors", metavar="RATE",
-                   help="pil: each byte the PC sends is corrupted with probability RATE (seeded); "
-                        "the JSON's link_byte_errors: what was hit against the image's STATUS counts")
+                   help="pil: each byte on the PC link (both ways) is corrupted with probability RATE "
+                        "(seeded); the JSON's link_byte_errors: what was hit against the image's STATUS "
+                        "counts and the PC reader's")
+    s.add_argument("--axis-link-outage", metavar="T0:T1[:AXIS]",
+                   help="pil: the axis link to AXIS (0 or 1; both when left out) is cut both ways from "
+                        "T0 to T1 s of simulated time; the JSON's axis_outage")
     s.add_argument("--force", action="store_true",
                    help="run even when the scenario is over the work limit")
     s.add_argument("--no-progress", action="store_true", help="hide progress bars")
@@ -194,14 +198,18 @@ def _sim(args) -> tuple:
         sc = replace(sc, plant=args.plant or "motor", feedback=args.feedback or "encoders")
         outage = P.parse_outage(args.link_outage) if args.link_outage else None
         errs = P.parse_byte_errors(args.link_byte_errors) if args.link_byte_errors else None
+        ax_out = P.parse_axis_outage(args.axis_link_outage) if args.axis_link_outage else None
         twins = load_twins(robot, args.generated)
-        res = P.run(sc, twins, board, progress=not args.no_progress, outage=outage, byte_errors=errs)
+        res = P.run(sc, twins, board, progress=not args.no_progress, outage=outage, byte_errors=errs,
+                    axis_outage=ax_out)
         _write(args, res)
         return sc, res
     if args.link_outage:
         raise CliError("--link-outage needs --controller pil")
     if args.link_byte_errors:
         raise CliError("--link-byte-errors needs --controller pil")
+    if args.axis_link_outage:
+        raise CliError("--axis-link-outage needs --controller pil")
     twins = load_twins(robot, args.generated)
     res = S.run(sc, twins, args.controller, progress=not args.no_progress, board=board)
     _write(args, res)

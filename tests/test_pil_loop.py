@@ -176,16 +176,61 @@ def test_byte_errors_on_the_pc_link_are_dropped_and_counted_by_the_image(env, tm
     assert run["uart_frames"]["bad"] == rejected
 
 
+def test_axis_link_outage_stops_the_axis_within_the_watchdog_and_it_comes_back(build, env, tmp_path):
+    """The axis link to the right axis (0) cut over [0.1, 0.3) s of 0.5 s of step-ct: its
+    bridge goes off within the axis watchdog (board.json's axis_timeout_ticks: 2 motion
+    periods) of the last request it took, the image counts one axis timeout per request
+    the axis did not answer (and none on the left axis), and after the window the next
+    request turns the bridge on again and the axis replies."""
+    bj = json.loads((build / "gen" / "board.json").read_text())
+    lim, div, hz = bj["axis_timeout_ticks"], bj["motion_div"], bj["motion_hz"]
+    assert lim == 2 * div                         # the watchdog is 2 motion periods
+    t0, t1 = 0.1, 0.3
+    r, out = _sim(["--axis-link-outage", f"{t0}:{t1}:0"], env, tmp_path, 0.5)
+    assert r.returncode == 0, r.stderr
+    run = out["runs"][0]
+    ao = run["axis_outage"]
+    assert ao["axes"] == [0] and list(ao["per_axis"]) == ["0"], ao
+    a = ao["per_axis"]["0"]
+    tick = 1.0 / (hz * div)
+    # one request a motion period, 11 bytes each, all withheld in the window (a request
+    # across an edge of the window is withheld in part)
+    n_win = round((t1 - t0) * hz)
+    req_len = 11
+    assert n_win - 1 <= a["requests_withheld"] <= n_win + 1, a
+    assert req_len * (a["requests_withheld"] - 1) <= a["request_bytes_withheld"] <= req_len * (a["requests_withheld"] + 1), a
+    # the bridge: off inside the window, within the watchdog of the last request taken
+    assert t0 - 1.0 / hz <= a["last_request_before_s"] < t0, a
+    assert t0 <= a["bridge_off_s"] < t1, a
+    assert 0 < a["bridge_off_after_last_request_ticks"] <= lim, a
+    assert a["bridge_off_after_last_request_periods"] <= 2, a
+    assert abs(a["bridge_off_s"] - a["last_request_before_s"] - tick * a["bridge_off_after_last_request_ticks"]) < 1e-6
+    # the image: one timeout per request of the right axis left unanswered, none on the left
+    fs = run["firmware_status"]
+    assert ao["axis_timeouts_r"] == fs["axis_timeouts_r"] == a["requests_unanswered"], (ao, fs)
+    assert a["requests_withheld"] <= a["requests_unanswered"] <= a["requests_withheld"] + 1, a
+    assert fs["axis_timeouts_l"] == 0 and ao["other_axes_off_s"] == [], ao
+    # back after the window: the next request turns the bridge on, the axis replies
+    assert a["bridge_on_again_s"] is not None and t1 <= a["bridge_on_again_s"] <= t1 + 2.0 / hz, a
+    assert a["first_reply_after_s"] is not None and t1 <= a["first_reply_after_s"] <= t1 + 2.0 / hz, a
+    assert run["deadline_misses"] == 0
+
+
 @pytest.mark.parametrize("args, want", [
     (["--plant", "ideal"], "motor plant"), (["--feedback", "state"], "motor plant"),
     (["--link-outage", "0.3"], "T0:T1"), (["--link-outage", "0.4:0.2"], "T0 < T1"),
-    (["--link-byte-errors", "1.5"], "0 < RATE < 1"), (["--link-byte-errors", "x"], "0 < RATE < 1")])
+    (["--link-byte-errors", "1.5"], "0 < RATE < 1"), (["--link-byte-errors", "x"], "0 < RATE < 1"),
+    (["--axis-link-outage", "0.3"], "T0:T1[:AXIS]"), (["--axis-link-outage", "0.4:0.2"], "T0 < T1"),
+    (["--axis-link-outage", "0.1:0.2:2"], "AXIS must be 0 or 1"),
+    (["--axis-link-outage", "0.1:0.2:0:1"], "T0:T1[:AXIS]"),
+    (["--axis-link-outage", "0.1:0.9"], "the duration 0.5 s")])
 def test_bad_options_one_line_exit_2(args, want, tmp_path):
     r, _ = _sim(args, os.environ.copy(), tmp_path, 0.5)
     assert r.returncode == 2 and want in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
 
 
-@pytest.mark.parametrize("flag, value", [("--link-outage", "0.1:0.2"), ("--link-byte-errors", "0.01")])
+@pytest.mark.parametrize("flag, value", [("--link-outage", "0.1:0.2"), ("--link-byte-errors", "0.01"),
+                                         ("--axis-link-outage", "0.1:0.2")])
 def test_link_faults_need_pil(flag, value, tmp_path):
     sc = tmp_path / "s.toml"
     sc.write_text(STEP.format(d=0.5))

@@ -189,6 +189,50 @@ class Axes:
             self.h = None
 
 
+# ----------------------------------------------------------------------------- faults
+class AxisOutage:
+    """Fault: the axis link of some axes cut over the ticks [j0, j1): the image's request
+    bytes do not reach them, nor do their replies reach the image; records what was
+    withheld and each axis's bridge (fw_ax.on) at every change, tick by tick."""
+
+    def __init__(self, j0: int, j1: int, axes: tuple):
+        self.j0, self.j1, self.axes = j0, j1, tuple(axes)
+        self.withheld = [0, 0]          # request bytes kept from each axis
+        self.replies_dropped = [0, 0]   # reply frames kept from the image
+        self.bridge = []                # (tick, axis, on) at each change of an axis's bridge
+        self._on = [None, None]
+        self._cut = False
+
+    def rx(self, j: int, axes: "Axes", data: bytes) -> None:
+        """Before tick j's background: the cut set (or lifted) for the bytes of tick j."""
+        cut = self.j0 <= j < self.j1
+        if cut != self._cut:
+            for a in self.axes:
+                axes.cut(a, cut)
+            self._cut = cut
+        if cut:
+            for a in self.axes:
+                self.withheld[a] += len(data)
+
+    def isr(self, j: int, axes: "Axes", reply: bytes) -> bytes:
+        """After tick j's interrupt: the bridges recorded; the reply bytes that reach the image."""
+        for a, on in enumerate(axes.peek()["on"]):
+            if on != self._on[a]:
+                self.bridge.append((j, a, on))
+                self._on[a] = on
+        if not reply or not self.j0 <= j < self.j1:
+            return reply
+        n = len(wmr_fw.al_reply(0, 0))
+        out = b""
+        for i in range(0, len(reply), n):   # whole 18-byte replies (pil_ax_tx: the axes' ring)
+            fr = reply[i:i + n]
+            if fr[0] == wmr_fw.AL_SYNC and (fr[1] & 1) in self.axes:
+                self.replies_dropped[fr[1] & 1] += 1
+            else:
+                out += fr
+        return out
+
+
 # ----------------------------------------------------------------------------- lock-step
 class Loop:
     """One closed loop: gpsim session + host axes + motor plant, advanced period by period.
@@ -198,7 +242,8 @@ class Loop:
     the request the image sent in it, measured-current range, AX bytes)."""
 
     def __init__(self, twins: Twins, board, image: Path, axes_so: Path, xp0, timeout: float = 30.0,
-                 axis_cut: tuple = (), exact: bool = True, every_tick: bool = False):
+                 axis_cut: tuple = (), exact: bool = True, every_tick: bool = False,
+                 axis_outage: AxisOutage | None = None):
         check_toolchain()
         self.cfg = cfg = fw_config(image)
         self.div = cfg["FW_MOTION_DIV"]
@@ -254,6 +299,7 @@ class Loop:
         self.wall = 0.0
         for k in axis_cut:
             self.axes.cut(k, True)
+        self.axis_outage = axis_outage   # fault hook (AxisOutage), else None
 
     @staticmethod
     def _i_ref_frac(twins: Twins) -> int:
@@ -276,10 +322,14 @@ class Loop:
         qei, adc = self._sensors()
         duty, _ = self.axes.isr(qei, adc)
         self._adc.append(adc)
+        if self.axis_outage is not None:
+            return duty, self.axis_outage.isr(self.j, self.axes, self.axes.tx())
         return duty, self.axes.tx()
 
     def _tick_rest(self, duty, rx: bytes):
         """Background of tick self.j on rx, then the plant over the tick."""
+        if self.axis_outage is not None:
+            self.axis_outage.rx(self.j, self.axes, rx)
         self.axes.poll(rx)
         V = [d * self.v_bus / 32768.0 for d in duty]
         self.xp = np.asarray(self.F(x0=self.xp, p=V)["xf"]).ravel()

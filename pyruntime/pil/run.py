@@ -13,17 +13,25 @@ its holds (one per camera frame) sends that frame's set-point at the hold's firs
 followed by SET_MODE when the law changed (SET_MODE 3: computed torque on the front point).
 
 Faults: ``outage=(T0, T1)`` cuts the PC link both ways over [T0, T1) s: the PC's frames
-are lost, and so is what the image sends. ``byte_errors=RATE`` corrupts each byte the PC
-sends with probability RATE (XOR with a random non-zero byte; numpy's generator seeded
-with BYTE_ERROR_SEED, so a run is reproducible): the image must drop every frame hit and
-count it in its STATUS.
+are lost, and so is what the image sends. ``byte_errors=RATE`` corrupts each byte on the
+PC link with probability RATE, both ways (XOR with a random non-zero byte; numpy's
+generators seeded with BYTE_ERROR_SEED for the PC's bytes and BYTE_ERROR_SEED_RX for the
+image's, so a run is reproducible): the image must drop every frame hit and count it in
+its STATUS, and the PC's reader (FrameReader) drops and counts the image's frames hit.
+``axis_outage=(T0, T1, axes)`` cuts the axis link of those axes over [T0, T1) s (loop.py
+AxisOutage): the axis watchdog must switch the bridge off, the image count the missing
+replies, and the axis come back with the next request after the window.
 """
 
 from __future__ import annotations
 
+import bisect
+import json
 import math
 import statistics
+import struct
 import time
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -35,20 +43,70 @@ from pyruntime.controllers import FloatController
 from pyruntime.fw_adapter import wmr_fw
 from pyruntime.interfaces import MotionRunner
 from pyruntime.layout import CT_CASTER, CT_FRONT, IDLE, LYAPUNOV
-from pyruntime.pil.loop import Loop, PilInputError, build_axes, check_image, check_toolchain, image_dir
+from pyruntime.pil.loop import (AxisOutage, Loop, PilInputError, build_axes, check_image, check_toolchain,
+                                 image_dir)
+from pyruntime.plant import current_periods
 from pyruntime.twins import Twins
 from pyruntime.world import ball_step
 
 FW_MODES = {LYAPUNOV: wmr_fw.MODE_LYAPUNOV, CT_CASTER: wmr_fw.MODE_COMPUTED_TORQUE,
             CT_FRONT: wmr_fw.MODE_FRONT, IDLE: wmr_fw.MODE_IDLE}
 TELEMETRY, STATUS = 0x81, 0x82
-BYTE_ERROR_SEED = 1
+BYTE_ERROR_SEED = 1       # the PC's bytes
+BYTE_ERROR_SEED_RX = 2    # the image's bytes to the PC
 
 
 def q16(v: float) -> int:
     """Q16.16 saturated to int32 (the PC's conversion, as sil_loop.c's q16)."""
     r = math.floor(v * 65536.0 + 0.5)
     return int(min(max(r, -2 ** 31), 2 ** 31 - 1))
+
+
+class FrameReader:
+    """The PC's reader of the image's frames (TELEMETRY, STATUS) with the firmware parser's
+    rules (firmware/src/fw_proto.c fw_parser_poll): bytes before a SYNC are noise; a SYNC
+    whose LEN is not its id's payload length is a bad header; a whole candidate whose
+    CRC-32 fails is a bad CRC; each of these drops one byte and the search goes on.
+    ``spans`` keeps each frame's [start, end) offset in the stream, when asked."""
+
+    SIZES = {mid: struct.calcsize(wmr_fw.MESSAGES[mid][1]) for mid in (TELEMETRY, STATUS)}
+
+    def __init__(self, spans: bool = False):
+        self.buf, self.pos = b"", 0          # bytes not yet consumed, and the offset of buf[0]
+        self.counts = {"frames": 0, "bad_header": 0, "bad_crc": 0, "noise": 0}
+        self.spans = [] if spans else None
+
+    def push(self, data: bytes) -> list[tuple[int, int, dict]]:
+        """(id, seq, fields) of each frame completed by data."""
+        b, i, out, c = self.buf + data, 0, [], self.counts
+        while i < len(b):
+            j = b.find(wmr_fw.SYNC, i)
+            if j < 0:
+                c["noise"] += len(b) - i
+                i = len(b)
+                break
+            c["noise"] += j - i
+            i = j
+            if len(b) - i < 3:
+                break
+            n, mid = b[i + 1], b[i + 2]
+            if self.SIZES.get(mid) != n:
+                c["bad_header"] += 1
+                i += 1
+                continue
+            if len(b) - i < 8 + n:
+                break
+            if zlib.crc32(b[i + 1:i + 4 + n]) != struct.unpack_from("<I", b, i + 4 + n)[0]:
+                c["bad_crc"] += 1
+                i += 1
+                continue
+            out.append((mid, b[i + 3], wmr_fw.decode_payload(mid, b[i + 4:i + 4 + n])))
+            if self.spans is not None:
+                self.spans.append((self.pos + i, self.pos + i + 8 + n))
+            c["frames"] += 1
+            i += 8 + n
+        self.buf, self.pos = b[i:], self.pos + i
+        return out
 
 
 class PcSide:
@@ -65,7 +123,6 @@ class PcSide:
         self.n = n
         self.outage = outage
         self.seq = 0
-        self.buf = b""
         self.sent = []            # (period, frame bytes) of every frame the PC sent (lost ones too)
         self.lost = 0             # frames the outage swallowed
         self.telemetry = []       # (period read, fields)
@@ -76,6 +133,10 @@ class PcSide:
         self.pending_mode = False
         self.byte_errors = byte_errors
         self.rng = np.random.default_rng(BYTE_ERROR_SEED)
+        self.rng_rx = np.random.default_rng(BYTE_ERROR_SEED_RX)
+        self.reader = FrameReader()           # the image's frames, as they came over the line
+        self.clean = FrameReader(spans=True)  # with byte errors: the same bytes as sent
+        self.rx_hits = []                     # offsets of the image's bytes corrupted on the line
         self.on_line = []         # (period, message id, length, bytes corrupted) of every frame on the line
         self.status_k = None      # the period at whose end the STATUS was read
         self.holds = False        # ball scenarios: the set-point changes at each hold's start
@@ -177,14 +238,14 @@ class PcSide:
         """Bytes from the image, read at the end of period k."""
         if self.cut(k):
             return
-        self.buf += data
-        frames = wmr_fw.decode_stream(self.buf, ids=(TELEMETRY, STATUS))
-        if frames:
-            mid, seq, f = frames[-1]
-            last = wmr_fw.encode(mid, seq, **f)
-            i = self.buf.rfind(last)
-            self.buf = self.buf[i + len(last):] if i >= 0 else b""
-        for mid, seq, f in frames:
+        if self.byte_errors and data:
+            self.clean.push(data)
+            hit = self.rng_rx.random(len(data)) < self.byte_errors
+            off = self.clean.pos + len(self.clean.buf) - len(data)
+            self.rx_hits += [off + int(i) for i in np.flatnonzero(hit)]
+            data = (np.frombuffer(data, np.uint8) ^ np.where(hit, self.rng_rx.integers(1, 256, len(data)), 0)
+                    .astype(np.uint8)).tobytes()
+        for mid, seq, f in self.reader.push(data):
             if mid == STATUS:
                 self.status, self.status_k = f, k
                 continue
@@ -222,7 +283,8 @@ class PilRunner(MotionRunner):
         ctl, L, LOG, lay = self.ctl, self.L, self.LOG, self.ctl.twins.layouts
         xp0 = L.get(S0, "xp")
         pc = PcSide(ctl.twins, sp, xp0[0:lay.n_q], n, ctl.outage, ctl.byte_errors)
-        loop = Loop(ctl.twins, ctl.board, ctl.image, ctl.axes_so, xp0, timeout=ctl.timeout, **ctl.loop_kw)
+        loop = Loop(ctl.twins, ctl.board, ctl.image, ctl.axes_so, xp0, timeout=ctl.timeout,
+                    axis_outage=ctl.new_axis_outage(), **ctl.loop_kw)
         read_div = 5                # periods between the PC's reads of its UART
         log = np.zeros((LOG.size, n // self.log_every))
         xhat = np.array(xp0[0:lay.n_x], float)
@@ -276,6 +338,8 @@ class PilRunner(MotionRunner):
         }
         if pc.byte_errors:
             stats["link_byte_errors"] = byte_error_stats(pc, st)
+        if loop.axis_outage is not None:
+            stats["axis_outage"] = axis_outage_stats(loop, pc, st, axis_timeout_ticks(self.ctl.image))
         if pc.outage is not None:
             stats["link_outage"] = {"t0_s": pc.outage[0], "t1_s": pc.outage[1], "frames_lost": pc.lost,
                                     "timeout_flag_seen_s": [round(k / pc.hz, 3) for k in pc.timeout_seen],
@@ -337,7 +401,7 @@ class PilBallRunner(PilRunner):
             self.xp0 = xp0 = L.get(S0, "xp")
             self.pc = PcSide(ctl.twins, sp, xp0[0:lay.n_q], 10 ** 9, ctl.outage, ctl.byte_errors)
             self.loop = Loop(ctl.twins, ctl.board, ctl.image, ctl.axes_so, xp0, timeout=ctl.timeout,
-                             **ctl.loop_kw)
+                             axis_outage=ctl.new_axis_outage(), **ctl.loop_kw)
             self.ball = np.array(L.get(S0, "ball"), float)
             self.in_goal = float(L.get(S0, "in_goal")[0])
             self.xhat = np.array(xp0[0:lay.n_x], float)
@@ -410,7 +474,7 @@ class PilController(FloatController):
     name = "pil"
 
     def __init__(self, twins: Twins, board: Board, outage=None, timeout: float = 30.0,
-                 byte_errors: float | None = None):
+                 byte_errors: float | None = None, axis_outage: tuple | None = None):
         super().__init__(twins)
         check_toolchain()
         self.board = board
@@ -418,9 +482,19 @@ class PilController(FloatController):
         self.axes_so = build_axes(twins, Path(board.path))
         self.outage = outage
         self.byte_errors = byte_errors
+        self.axis_outage = axis_outage  # (T0, T1, axes) in s, else None
         self.timeout = timeout
         self.loop_kw = {}          # Loop's stepping options (exact, every_tick), for the tests
         self.runners = []
+
+    def new_axis_outage(self) -> AxisOutage | None:
+        """A run's axis-link outage hook: [T0, T1) s as current ticks (tick j covers
+        [j, j + 1) / current_hz: the ticks whose start lies in the window)."""
+        if self.axis_outage is None:
+            return None
+        t0, t1, axes = self.axis_outage
+        fc = self.twins.robot.rates["motion_hz"] * current_periods(self.twins)
+        return AxisOutage(math.ceil(round(t0 * fc, 6)), math.ceil(round(t1 * fc, 6)), axes)
 
     def motion_runner(self, plant, feedback: str, board=None, world=None, batch: int = 1,
                       log_every: int = 1, modes: tuple | None = None,
@@ -455,11 +529,76 @@ def byte_error_stats(pc: PcSide, st) -> dict:
             "until_status": None if k_gs is None else {
                 "period": k_gs, "frames_sent": len(upto), "frames_corrupted": sum(1 for f in upto if f[3]),
                 "frames_clean": sum(1 for f in upto if not f[3])},
-            "firmware": fw}
+            "firmware": fw,
+            "image_to_pc": rx_byte_error_stats(pc)}
+
+
+def rx_byte_error_stats(pc: PcSide) -> dict:
+    """The image's bytes to the PC: the frames the errors hit (from the bytes as sent) against
+    what the PC's reader took and dropped as bad."""
+    spans, hits = pc.clean.spans, pc.rx_hits
+    hit = [bisect.bisect_left(hits, a) < bisect.bisect_left(hits, b) for a, b in spans]
+    c = pc.reader.counts
+    return {"seed": BYTE_ERROR_SEED_RX, "bytes_received": pc.clean.pos + len(pc.clean.buf),
+            "bytes_corrupted": len(hits), "frames_sent": len(spans), "frames_corrupted": sum(hit),
+            "frames_taken": c["frames"], "frames_dropped_bad": c["bad_header"] + c["bad_crc"],
+            "reader": dict(c)}
+
+
+def axis_timeout_ticks(image: Path) -> int | None:
+    """The axis watchdog's limit in current ticks, from the image's board.json (gen_config.py:
+    FW_AXIS_TIMEOUT_TICKS of fw_axis.h, 2 motion periods)."""
+    p = image.parent.parent / "gen" / "board.json"
+    return json.loads(p.read_text()).get("axis_timeout_ticks") if p.is_file() else None
+
+
+def axis_outage_stats(loop: Loop, pc: PcSide, st, lim: int | None) -> dict:
+    """The axis-link outage: what was withheld from each cut axis, its bridge (off how long
+    after the last request it took, in ticks and motion periods, against the axis
+    watchdog), its return after the window, and the image's axis-timeout counters."""
+    ao, div, hz = loop.axis_outage, loop.div, pc.hz
+    fc = hz * div
+    req_ticks = loop.request_ticks
+    per = {}
+    for a in ao.axes:
+        last = max((j for j in req_ticks if j < ao.j0), default=None)
+        off = next((j for j, ax, on in ao.bridge if ax == a and not on and j >= ao.j0), None)
+        on = None if off is None else next((j for j, ax, o in ao.bridge if ax == a and o and j > off), None)
+        rep1 = next((j for _, j, _, ax, _ in loop.replies if ax == a and j >= ao.j1), None)
+        # requests of the window +- the watchdog that this axis did not answer (a reply with
+        # the request's SEQ before the next request), to set against the image's count
+        lo, hi = ao.j0 - 2 * div, ao.j1 + 2 * div
+        unanswered = 0
+        for i, (j, (_, seq, _, _)) in enumerate(zip(req_ticks, loop.requests)):
+            if not lo <= j < hi:
+                continue
+            nxt = req_ticks[i + 1] if i + 1 < len(req_ticks) else math.inf
+            if not any(ax == a and s == seq and j <= t < nxt for _, t, s, ax, _ in loop.replies):
+                unanswered += 1
+        per[str(a)] = {
+            "request_bytes_withheld": ao.withheld[a],
+            "requests_withheld": sum(1 for j in req_ticks if ao.j0 <= j < ao.j1),
+            "replies_dropped": ao.replies_dropped[a],
+            "requests_unanswered": unanswered,
+            "last_request_before_s": None if last is None else round(last / fc, 4),
+            "bridge_off_s": None if off is None else round(off / fc, 4),
+            "bridge_off_after_last_request_ticks": None if off is None or last is None else off - last,
+            "bridge_off_after_last_request_periods": None if off is None or last is None
+            else round((off - last) / div, 3),
+            "bridge_on_again_s": None if on is None else round(on / fc, 4),
+            "first_reply_after_s": None if rep1 is None else round(rep1 / fc, 4),
+            "telemetry_bridge_off_s": [round(k / hz, 3) for k, f in pc.telemetry
+                                       if not f["flags"] & (wmr_fw.FLAG_BRIDGE_R, wmr_fw.FLAG_BRIDGE_L)[a]]}
+    return {"t0_s": round(ao.j0 / fc, 6), "t1_s": round(ao.j1 / fc, 6), "axes": list(ao.axes),
+            "axis_timeout_ticks": lim, "motion_div": div, "per_axis": per,
+            "other_axes_off_s": [round(j / fc, 4) for j, ax, on in ao.bridge
+                                 if ax not in ao.axes and not on and j >= ao.j0],
+            "axis_timeouts_r": None if st is None else st["axis_timeouts_r"],
+            "axis_timeouts_l": None if st is None else st["axis_timeouts_l"]}
 
 
 def run(sc, twins: Twins, board: Board, progress: bool = True, outage=None,
-        byte_errors: float | None = None) -> S.Result:
+        byte_errors: float | None = None, axis_outage: tuple | None = None) -> S.Result:
     """The scenario under pil and under float: the JSON of c plus the PIL figures."""
     if sc.plant != "motor" or sc.feedback != "encoders":
         raise PilInputError("--controller pil runs the firmware image, which needs the motor plant and "
@@ -467,8 +606,11 @@ def run(sc, twins: Twins, board: Board, progress: bool = True, outage=None,
     if outage is not None and not 0 <= outage[0] < outage[1] <= sc.duration:
         raise PilInputError(f"--link-outage {outage[0]:g}:{outage[1]:g}: must be 0 <= T0 < T1 <= "
                             f"the duration {sc.duration:g} s")
+    if axis_outage is not None and not 0 <= axis_outage[0] < axis_outage[1] <= sc.duration:
+        raise PilInputError(f"--axis-link-outage {axis_outage[0]:g}:{axis_outage[1]:g}: must be 0 <= T0 < T1 <= "
+                            f"the duration {sc.duration:g} s")
     S.check_state_size(sc, twins)
-    ctl = PilController(twins, board, outage, byte_errors=byte_errors)
+    ctl = PilController(twins, board, outage, byte_errors=byte_errors, axis_outage=axis_outage)
     res = S.run_one(sc, twins, ctl, progress, board)
     res_f = S.run_one(sc, twins, "float", progress, board)
     runner = ctl.runners[-1]
@@ -509,3 +651,23 @@ def parse_outage(text: str) -> tuple[float, float]:
     if not (math.isfinite(a) and math.isfinite(b) and 0 <= a < b):
         raise PilInputError(f"--link-outage {text!r}: expected 0 <= T0 < T1")
     return a, b
+
+
+def parse_axis_outage(text: str) -> tuple[float, float, tuple[int, ...]]:
+    """'T0:T1[:AXIS]' in seconds, AXIS 0 or 1 (both when left out) -> (T0, T1, axes);
+    PilInputError otherwise."""
+    parts = text.split(":")
+    try:
+        if len(parts) not in (2, 3):
+            raise ValueError
+        a, b = float(parts[0]), float(parts[1])
+    except ValueError:
+        raise PilInputError(f"--axis-link-outage {text!r}: expected T0:T1[:AXIS] in seconds "
+                            "(e.g. 0.2:0.4 or 0.2:0.4:0)") from None
+    if not (math.isfinite(a) and math.isfinite(b) and 0 <= a < b):
+        raise PilInputError(f"--axis-link-outage {text!r}: expected 0 <= T0 < T1")
+    if len(parts) == 2:
+        return a, b, (0, 1)
+    if parts[2] not in ("0", "1"):
+        raise PilInputError(f"--axis-link-outage {text!r}: AXIS must be 0 or 1 (both when left out)")
+    return a, b, (int(parts[2]),)
