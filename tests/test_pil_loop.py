@@ -161,9 +161,10 @@ def test_link_outage_stops_the_motors_and_the_pc_restarts_them(env, tmp_path):
 
 
 def test_byte_errors_on_the_pc_link_are_dropped_and_counted_by_the_image(env, tmp_path):
-    """Corrupted bytes on the PC link: no frame that was hit is taken, every clean one is
-    (rx_frames against the frames sent up to the GET_STATUS answered), the hit ones are
-    counted as rejected or skipped as noise, and the run goes on."""
+    """Corrupted bytes on the PC link, both ways: no frame that was hit is taken, every
+    clean one is (the image's rx_frames against the PC's frames sent up to the GET_STATUS
+    answered; the PC reader's frames against the image's frames on the line), the hit ones
+    are counted as rejected or skipped as noise, and the run goes on to its STATUS."""
     r, out = _sim(["--link-byte-errors", "0.02"], env, tmp_path, 0.3)
     assert r.returncode == 0, r.stderr
     run = out["runs"][0]
@@ -174,6 +175,12 @@ def test_byte_errors_on_the_pc_link_are_dropped_and_counted_by_the_image(env, tm
     rejected = fw["rx_bad_header"] + fw["rx_bad_crc"] + fw["rx_truncated"] + fw["rx_bad_msg"]
     assert rejected >= 1 and rejected + fw["rx_noise"] >= upto["frames_corrupted"], be
     assert run["uart_frames"]["bad"] == rejected
+    # image -> PC: the bytes the image sent, corrupted on the line, read by the PC
+    rx = be["image_to_pc"]
+    assert rx["bytes_corrupted"] >= 2 and rx["frames_corrupted"] >= 2, rx
+    assert rx["frames_taken"] == rx["frames_sent"] - rx["frames_corrupted"], rx
+    assert rx["frames_dropped_bad"] >= 1 and rx["frames_dropped_bad"] + rx["reader"]["noise"] >= rx["frames_corrupted"]
+    assert run["uart_frames"]["received"] == rx["frames_taken"] and run["firmware_status"] is not None
 
 
 def test_axis_link_outage_stops_the_axis_within_the_watchdog_and_it_comes_back(build, env, tmp_path):
@@ -361,3 +368,30 @@ def test_ball_under_pil_frames_modes_and_the_push(env, tmp_path):
     assert st["deadline_misses"] == 0
     assert run["final_ball"][0] < -0.75 - 0.01, run["final_ball"]
     assert run["ball_in_goal"] is False and run["t_goal"] is None
+
+
+def test_pc_frame_reader_takes_clean_frames_across_reads_and_counts_bad_ones():
+    """The PC's reader of the image's frames (run.FrameReader), fed in 7-byte reads: every
+    clean frame is taken, in order, with its offsets; a frame with a bad CRC and one with
+    a bad LEN are dropped and counted, and the frames after them are still taken."""
+    from pyruntime.fw_adapter import wmr_fw
+    from pyruntime.pil import run as P
+    tel = dict(tick=7, mode=1, flags=1, last_seq=3, reserved=0, q=[1, 2, 3], eta=[4, 5], i_meas=[6, 7],
+               i_ref=[8, 9], duty=[10, 11])
+    st = {n: i for i, n in enumerate(wmr_fw.STATUS_FIELDS)}
+    frames = [wmr_fw.encode(P.TELEMETRY, s, **tel) for s in range(4)] + [wmr_fw.encode(P.STATUS, 4, **st)]
+    bad = [bytearray(f) for f in frames]
+    bad[1][-1] ^= 0x40                   # its CRC
+    bad[2][1] ^= 0x01                    # its LEN
+    stream = b"\x00\x11" + b"".join(bytes(f) for f in bad)
+    rd = P.FrameReader(spans=True)
+    got = []
+    for i in range(0, len(stream), 7):
+        got += rd.push(stream[i:i + 7])
+    assert [(m, s) for m, s, _ in got] == [(P.TELEMETRY, 0), (P.TELEMETRY, 3), (P.STATUS, 4)]
+    assert got[0][2]["q"] == [1, 2, 3] and got[2][2]["axis_timeouts_l"] == st["axis_timeouts_l"]
+    starts = [2 + sum(len(f) for f in frames[:i]) for i in range(len(frames))]
+    assert rd.spans == [(starts[i], starts[i] + len(frames[i])) for i in (0, 3, 4)]
+    c = rd.counts
+    assert c["frames"] == 3 and c["bad_crc"] >= 1 and c["bad_header"] >= 1 and c["noise"] >= 2, c
+    assert rd.buf == b""
