@@ -127,6 +127,7 @@ class PcSide:
         self.lost = 0             # frames the outage swallowed
         self.telemetry = []       # (period read, fields)
         self.status = None
+        self.n_status = 0         # STATUS frames read (a GET_STATUS sent again may be answered twice)
         self.resends = 0
         self.timeout_seen = []    # periods at which a TELEMETRY with the link-timeout flag was read
         self.phi = self.q0[2]
@@ -248,6 +249,7 @@ class PcSide:
         for mid, seq, f in self.reader.push(data):
             if mid == STATUS:
                 self.status, self.status_k = f, k
+                self.n_status += 1
                 continue
             self.telemetry.append((k, f))
             self.phi = f["q"][2] / 65536.0
@@ -326,7 +328,7 @@ class PilRunner(MotionRunner):
                 "steps": len(cyc), "period": loop.cfg["FW_MOTION_TICK_CYCLES"]},
             "deadline_misses": dl,
             "uart_frames": {"sent": sum(len(wmr_fw.decode_stream(b)) for _, b in pc.sent) - pc.lost,
-                            "received": len(pc.telemetry) + (st is not None),
+                            "received": len(pc.telemetry) + pc.n_status,
                             "bad": None if st is None else st["rx_bad_header"] + st["rx_bad_crc"]
                             + st["rx_truncated"] + st["rx_bad_msg"]},
             "firmware_status": st,
