@@ -395,3 +395,32 @@ def test_pc_frame_reader_takes_clean_frames_across_reads_and_counts_bad_ones():
     c = rd.counts
     assert c["frames"] == 3 and c["bad_crc"] >= 1 and c["bad_header"] >= 1 and c["noise"] >= 2, c
     assert rd.buf == b""
+
+
+@pytest.mark.parametrize("v, w", [(0.8, -2.5), (-1.1, 3.0), (0.5, 0.0)])
+def test_ball_pc_pose_brought_to_the_period_follows_the_arc(v, w):
+    """The pose the ball scenarios fuse a camera frame with (PilBallRunner._xhat_at): the
+    newest TELEMETRY's pose moved on by its speeds over the periods since its time (tick
+    - TEL_LAG). On a constant-speed arc (q_dot = S(q) eta, forward (-sin phi, cos phi))
+    the midpoint step's chord is v dt against the arc's 2 v / w sin(w dt / 2): the error
+    is below |v| dt (w dt)^2 / 24, and the heading is exact."""
+    from types import SimpleNamespace
+    from pyruntime.pil import run as P
+    r = P.PilBallRunner.__new__(P.PilBallRunner)
+    hz = 1000.0
+    r.pc = SimpleNamespace(hz=hz)
+    q0 = np.array([2.5, 1.5, 1.2])
+    r.xhat, r.tel_tick = np.array([*q0, v, w]), 300
+    for k in (r.tel_tick - r.TEL_LAG, 310, 329):
+        dt = (k - (r.tel_tick - r.TEL_LAG)) / hz
+        ph = q0[2] + w * dt
+        if w:
+            ex = q0[0:2] + v / w * np.array([math.cos(ph) - math.cos(q0[2]), math.sin(ph) - math.sin(q0[2])])
+        else:
+            ex = q0[0:2] + v * dt * np.array([-math.sin(ph), math.cos(ph)])
+        got = r._xhat_at(k)
+        assert abs(got[2] - ph) < 1e-12
+        assert np.hypot(*(got[0:2] - ex)) <= abs(v) * dt * (w * dt) ** 2 / 24 + 1e-12, (k, got, ex)
+        assert list(got[3:]) == [v, w]
+    r.POSE_AT_PERIOD = False
+    assert np.array_equal(r._xhat_at(329), r.xhat)

@@ -378,6 +378,12 @@ class PilBallRunner(PilRunner):
     read every period) in at most DRAIN periods past the run's end, not logged."""
 
     STATUS_EVERY, DRAIN = 12, 120
+    # the logged xhat (the pose run_ball fuses a camera frame with, at its capture period):
+    # the newest TELEMETRY's pose brought to the period by its stamp and speeds, as the
+    # PC program fuses a frame with the stamped TELEMETRY poses at its capture time
+    # (pyruntime/pc.py); False: that pose as it came (10-29 periods old)
+    POSE_AT_PERIOD = True
+    TEL_LAG = 2   # the pose of TELEMETRY tick T is the state at the end of period T - 2
     READ_DIV = 5                # periods between the PC's reads of its UART
 
     def __init__(self, ctl: "PilController", plant, world, log_every: int):
@@ -391,6 +397,7 @@ class PilBallRunner(PilRunner):
         self.k = 0
         self.wall = 0.0
         self.i_refs, self.motors_off, self.n_tel = [], [], 0
+        self.tel_tick = None
 
     def run(self, S0, sp, n: int):
         lay, L, LOG = self.ctl.twins.layouts, self.L, self.LOG
@@ -422,7 +429,7 @@ class PilBallRunner(PilRunner):
                 self.k += 1
                 if (i + 1) % self.log_every == 0:
                     log[:, (i + 1) // self.log_every - 1] = LOG.pack(
-                        x=rec["xp"][0:lay.n_x], xhat=self.xhat, tau=np.nan, dtheta=np.nan,
+                        x=rec["xp"][0:lay.n_x], xhat=self._xhat_at(k), tau=np.nan, dtheta=np.nan,
                         i_ref=rec["i_ref"], i_meas_min=rec["i_meas_min"], i_meas_max=rec["i_meas_max"],
                         ball=self.ball, in_goal=self.in_goal)
         except BaseException:
@@ -433,11 +440,28 @@ class PilBallRunner(PilRunner):
                    cnt=np.zeros(L.n("cnt")), ball=self.ball, in_goal=[self.in_goal])
         return S, log
 
+    def _xhat_at(self, k: int) -> np.ndarray:
+        """The PC's pose at the end of period k: the newest TELEMETRY's pose, extrapolated
+        with its own speeds eta = (v, phi_dot) over the periods since the end of period
+        tick - TEL_LAG (its pose's time): q_dot = S(q) eta, forward (-sin phi, cos phi),
+        at the midpoint heading."""
+        if not self.POSE_AT_PERIOD or self.tel_tick is None:
+            return self.xhat
+        dt = (k - (self.tel_tick - self.TEL_LAG)) / self.pc.hz
+        x = self.xhat.copy()
+        v, w = x[3], x[4]
+        ph = x[2] + 0.5 * w * dt
+        x[0] -= v * math.sin(ph) * dt
+        x[1] += v * math.cos(ph) * dt
+        x[2] += w * dt
+        return x
+
     def _read(self, k: int) -> None:
         pc = self.pc
         pc.read(k, self.loop.pc_bytes())
         for kt, f in pc.telemetry[self.n_tel:]:
             self.xhat = np.array([v / 65536.0 for v in f["q"] + f["eta"]])
+            self.tel_tick = f["tick"]
             self.motors_off.append((kt, not f["flags"] & wmr_fw.FLAG_MOTORS_ON))
         self.n_tel = len(pc.telemetry)
 
