@@ -383,6 +383,9 @@ class PilBallRunner(PilRunner):
     # PC program fuses a frame with the stamped TELEMETRY poses at its capture time
     # (pyruntime/pc.py); False: that pose as it came (10-29 periods old)
     POSE_AT_PERIOD = True
+    # the behaviour's pose (S): the newest TELEMETRY's as it came, as pyruntime/pc.py uses
+    # it; True brings it to the hold's end the same way (docs/pil-loop.md, Ball scenarios)
+    BEHAVIOUR_POSE_AT_PERIOD = False
     TEL_LAG = 2   # the pose of TELEMETRY tick T is the state at the end of period T - 2
     READ_DIV = 5                # periods between the PC's reads of its UART
 
@@ -436,7 +439,8 @@ class PilBallRunner(PilRunner):
             self._close_loop()
             raise
         self.wall += time.perf_counter() - t
-        S = L.pack(xp=loop.xp.copy(), qhat=self.xhat[0:lay.n_q], etahat=self.xhat[lay.n_q:lay.n_x],
+        xs = self._xhat_at(self.k - 1) if self.BEHAVIOUR_POSE_AT_PERIOD else self.xhat
+        S = L.pack(xp=loop.xp.copy(), qhat=xs[0:lay.n_q], etahat=xs[lay.n_q:lay.n_x],
                    cnt=np.zeros(L.n("cnt")), ball=self.ball, in_goal=[self.in_goal])
         return S, log
 
