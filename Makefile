@@ -6,7 +6,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo venv derive c firmware test bench pil-toolchain pil clean
+.PHONY: demo venv derive crosscheck c firmware test bench pil-toolchain pil clean
 
 demo: derive c ## set-up plus the main job: derive, C laws, the ball experiment (float and SIL), plots in out/
 	@mkdir -p out
@@ -28,6 +28,9 @@ venv: $(STAMP)
 derive: $(STAMP) ## SymPy derivation, checks, report and CasADi twins into generated/<robot>/
 	$(PY) -m derive $(ROBOT) --out $(GEN)
 	@if [ "$(NAME)" = paper ]; then $(PY) -m wmrio readme; fi
+
+crosscheck: $(STAMP) ## a wheel-list robot's generated twins against an independent Kane's-method model (run make derive ROBOT=... first)
+	$(PY) -m derive.crosscheck $(ROBOT) --gen $(GEN)
 
 c: $(STAMP) ## only the fixed-point C laws into generated/<robot>/c/
 	$(PY) -m derive.fixedpoint $(ROBOT) --out $(GEN)/c
