@@ -3,7 +3,8 @@
  *   fw_axis_tick_isr()  timer interrupt at current_hz: ADC -> i_meas, axis watchdog, the
  *                       one-wheel current loop (or bridge off), PWM; starts the reply in
  *                       its slot. C on the host (fw_axis.c); on the PIC the same steps
- *                       in assembly (hal_axis_pic.h), around the __naked wmr_current_loop_1.
+ *                       in assembly (hal_axis_pic.h), with current_loop_1's fixed-address
+ *                       rendering (WMR_CURRENT_LOOP_1_AT_ASM, wmr_asm16.h) in line.
  *   fw_axis_poll()      background: axis-link frames -> request (i_ref, mode) -> reply
  *                       (encoder, i_meas, duty, bridge state, counters). It leaves the
  *                       bytes in the link's ring until a whole request can be there, then
