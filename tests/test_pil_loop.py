@@ -196,9 +196,10 @@ def test_link_outage_stops_the_motors_and_the_pc_restarts_them(env, tmp_path):
 
 
 def test_byte_errors_on_the_pc_link_are_dropped_and_counted_by_the_image(env, tmp_path):
-    """Corrupted bytes on the PC link: no frame that was hit is taken, every clean one is
-    (rx_frames against the frames sent up to the GET_STATUS answered), the hit ones are
-    counted as rejected or skipped as noise, and the run goes on."""
+    """Corrupted bytes on the PC link, both ways: no frame that was hit is taken, every
+    clean one is (the image's rx_frames against the PC's frames sent up to the GET_STATUS
+    answered; the PC reader's frames against the image's frames on the line), the hit ones
+    are counted as rejected or skipped as noise, and the run goes on to its STATUS."""
     r, out = _sim(["--link-byte-errors", "0.02"], env, tmp_path, 0.3)
     assert r.returncode == 0, r.stderr
     run = out["runs"][0]
@@ -209,18 +210,69 @@ def test_byte_errors_on_the_pc_link_are_dropped_and_counted_by_the_image(env, tm
     rejected = fw["rx_bad_header"] + fw["rx_bad_crc"] + fw["rx_truncated"] + fw["rx_bad_msg"]
     assert rejected >= 1 and rejected + fw["rx_noise"] >= upto["frames_corrupted"], be
     assert run["uart_frames"]["bad"] == rejected
+    # image -> PC: the bytes the image sent, corrupted on the line, read by the PC
+    rx = be["image_to_pc"]
+    assert rx["bytes_corrupted"] >= 2 and rx["frames_corrupted"] >= 2, rx
+    assert rx["frames_taken"] == rx["frames_sent"] - rx["frames_corrupted"], rx
+    assert rx["frames_dropped_bad"] >= 1 and rx["frames_dropped_bad"] + rx["reader"]["noise"] >= rx["frames_corrupted"]
+    assert run["uart_frames"]["received"] == rx["frames_taken"] and run["firmware_status"] is not None
+
+
+def test_axis_link_outage_stops_the_axis_within_the_watchdog_and_it_comes_back(build, env, tmp_path):
+    """The axis link to the right axis (0) cut over [0.1, 0.3) s of 0.5 s of step-ct: its
+    bridge goes off within the axis watchdog (board.json's axis_timeout_ticks: 2 motion
+    periods) of the last request it took, the image counts one axis timeout per request
+    the axis did not answer (and none on the left axis), and after the window the next
+    request turns the bridge on again and the axis replies."""
+    bj = json.loads((build / "gen" / "board.json").read_text())
+    lim, div, hz = bj["axis_timeout_ticks"], bj["motion_div"], bj["motion_hz"]
+    assert lim == 2 * div                         # the watchdog is 2 motion periods
+    t0, t1 = 0.1, 0.3
+    r, out = _sim(["--axis-link-outage", f"{t0}:{t1}:0"], env, tmp_path, 0.5)
+    assert r.returncode == 0, r.stderr
+    run = out["runs"][0]
+    ao = run["axis_outage"]
+    assert ao["axes"] == [0] and list(ao["per_axis"]) == ["0"], ao
+    a = ao["per_axis"]["0"]
+    tick = 1.0 / (hz * div)
+    # one request a motion period, 11 bytes each, all withheld in the window (a request
+    # across an edge of the window is withheld in part)
+    n_win = round((t1 - t0) * hz)
+    req_len = 11
+    assert n_win - 1 <= a["requests_withheld"] <= n_win + 1, a
+    assert req_len * (a["requests_withheld"] - 1) <= a["request_bytes_withheld"] <= req_len * (a["requests_withheld"] + 1), a
+    # the bridge: off inside the window, within the watchdog of the last request taken
+    assert t0 - 1.0 / hz <= a["last_request_before_s"] < t0, a
+    assert t0 <= a["bridge_off_s"] < t1, a
+    assert 0 < a["bridge_off_after_last_request_ticks"] <= lim, a
+    assert a["bridge_off_after_last_request_periods"] <= 2, a
+    assert abs(a["bridge_off_s"] - a["last_request_before_s"] - tick * a["bridge_off_after_last_request_ticks"]) < 1e-6
+    # the image: one timeout per request of the right axis left unanswered, none on the left
+    fs = run["firmware_status"]
+    assert ao["axis_timeouts_r"] == fs["axis_timeouts_r"] == a["requests_unanswered"], (ao, fs)
+    assert a["requests_withheld"] <= a["requests_unanswered"] <= a["requests_withheld"] + 1, a
+    assert fs["axis_timeouts_l"] == 0 and ao["other_axes_off_s"] == [], ao
+    # back after the window: the next request turns the bridge on, the axis replies
+    assert a["bridge_on_again_s"] is not None and t1 <= a["bridge_on_again_s"] <= t1 + 2.0 / hz, a
+    assert a["first_reply_after_s"] is not None and t1 <= a["first_reply_after_s"] <= t1 + 2.0 / hz, a
+    assert run["deadline_misses"] == 0
 
 
 @pytest.mark.parametrize("args, want", [
     (["--plant", "ideal"], "motor plant"), (["--feedback", "state"], "motor plant"),
     (["--link-outage", "0.3"], "T0:T1"), (["--link-outage", "0.4:0.2"], "T0 < T1"),
-    (["--link-byte-errors", "1.5"], "0 < RATE < 1"), (["--link-byte-errors", "x"], "0 < RATE < 1")])
+    (["--link-byte-errors", "1.5"], "0 < RATE < 1"), (["--link-byte-errors", "x"], "0 < RATE < 1"),
+    (["--axis-link-outage", "0.3"], "T0:T1[:AXIS]"), (["--axis-link-outage", "0.4:0.2"], "T0 < T1"),
+    (["--axis-link-outage", "0.1:0.2:2"], "AXIS must be 0 or 1"),
+    (["--axis-link-outage", "0.1:0.2:0:1"], "T0:T1[:AXIS]"),
+    (["--axis-link-outage", "0.1:0.9"], "the duration 0.5 s")])
 def test_bad_options_one_line_exit_2(args, want, tmp_path):
     r, _ = _sim(args, os.environ.copy(), tmp_path, 0.5)
     assert r.returncode == 2 and want in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
 
 
-@pytest.mark.parametrize("flag, value", [("--link-outage", "0.1:0.2"), ("--link-byte-errors", "0.01")])
+@pytest.mark.parametrize("flag, value", [("--link-outage", "0.1:0.2"), ("--link-byte-errors", "0.01"),
+                                         ("--axis-link-outage", "0.1:0.2")])
 def test_link_faults_need_pil(flag, value, tmp_path):
     sc = tmp_path / "s.toml"
     sc.write_text(STEP.format(d=0.5))
@@ -351,3 +403,59 @@ def test_ball_under_pil_frames_modes_and_the_push(env, tmp_path):
     assert st["deadline_misses"] == 0
     assert run["final_ball"][0] < -0.75 - 0.01, run["final_ball"]
     assert run["ball_in_goal"] is False and run["t_goal"] is None
+
+
+def test_pc_frame_reader_takes_clean_frames_across_reads_and_counts_bad_ones():
+    """The PC's reader of the image's frames (run.FrameReader), fed in 7-byte reads: every
+    clean frame is taken, in order, with its offsets; a frame with a bad CRC and one with
+    a bad LEN are dropped and counted, and the frames after them are still taken."""
+    from pyruntime.fw_adapter import wmr_fw
+    from pyruntime.pil import run as P
+    tel = dict(tick=7, mode=1, flags=1, last_seq=3, reserved=0, q=[1, 2, 3], eta=[4, 5], i_meas=[6, 7],
+               i_ref=[8, 9], duty=[10, 11])
+    st = {n: i for i, n in enumerate(wmr_fw.STATUS_FIELDS)}
+    frames = [wmr_fw.encode(P.TELEMETRY, s, **tel) for s in range(4)] + [wmr_fw.encode(P.STATUS, 4, **st)]
+    bad = [bytearray(f) for f in frames]
+    bad[1][-1] ^= 0x40                   # its CRC
+    bad[2][1] ^= 0x01                    # its LEN
+    stream = b"\x00\x11" + b"".join(bytes(f) for f in bad)
+    rd = P.FrameReader(spans=True)
+    got = []
+    for i in range(0, len(stream), 7):
+        got += rd.push(stream[i:i + 7])
+    assert [(m, s) for m, s, _ in got] == [(P.TELEMETRY, 0), (P.TELEMETRY, 3), (P.STATUS, 4)]
+    assert got[0][2]["q"] == [1, 2, 3] and got[2][2]["axis_timeouts_l"] == st["axis_timeouts_l"]
+    starts = [2 + sum(len(f) for f in frames[:i]) for i in range(len(frames))]
+    assert rd.spans == [(starts[i], starts[i] + len(frames[i])) for i in (0, 3, 4)]
+    c = rd.counts
+    assert c["frames"] == 3 and c["bad_crc"] >= 1 and c["bad_header"] >= 1 and c["noise"] >= 2, c
+    assert rd.buf == b""
+
+
+@pytest.mark.parametrize("v, w", [(0.8, -2.5), (-1.1, 3.0), (0.5, 0.0)])
+def test_ball_pc_pose_brought_to_the_period_follows_the_arc(v, w):
+    """The pose the ball scenarios fuse a camera frame with (PilBallRunner._xhat_at): the
+    newest TELEMETRY's pose moved on by its speeds over the periods since its time (tick
+    - TEL_LAG). On a constant-speed arc (q_dot = S(q) eta, forward (-sin phi, cos phi))
+    the midpoint step's chord is v dt against the arc's 2 v / w sin(w dt / 2): the error
+    is below |v| dt (w dt)^2 / 24, and the heading is exact."""
+    from types import SimpleNamespace
+    from pyruntime.pil import run as P
+    r = P.PilBallRunner.__new__(P.PilBallRunner)
+    hz = 1000.0
+    r.pc = SimpleNamespace(hz=hz)
+    q0 = np.array([2.5, 1.5, 1.2])
+    r.xhat, r.tel_tick = np.array([*q0, v, w]), 300
+    for k in (r.tel_tick - r.TEL_LAG, 310, 329):
+        dt = (k - (r.tel_tick - r.TEL_LAG)) / hz
+        ph = q0[2] + w * dt
+        if w:
+            ex = q0[0:2] + v / w * np.array([math.cos(ph) - math.cos(q0[2]), math.sin(ph) - math.sin(q0[2])])
+        else:
+            ex = q0[0:2] + v * dt * np.array([-math.sin(ph), math.cos(ph)])
+        got = r._xhat_at(k)
+        assert abs(got[2] - ph) < 1e-12
+        assert np.hypot(*(got[0:2] - ex)) <= abs(v) * dt * (w * dt) ** 2 / 24 + 1e-12, (k, got, ex)
+        assert list(got[3:]) == [v, w]
+    r.POSE_AT_PERIOD = False
+    assert np.array_equal(r._xhat_at(329), r.xhat)

@@ -45,9 +45,6 @@
 fw_axis_t fw_ax;
 #endif
 
-/* background's: -v saturated (a reversed motor) */
-static int16_t ax_neg16(int16_t v) { return (v == INT16_MIN) ? INT16_MAX : (int16_t)-v; }
-
 void fw_axis_init(void) {
     uint8_t id = hal_ax_id();
     uint8_t FW_DATA *b = (uint8_t FW_DATA *)&fw_ax;
@@ -163,17 +160,23 @@ void fw_axis_tick_isr(void) {
 }
 #endif
 
-#if HAL_AX_TICK_IO_IN_VECTOR
-#define AX_TX_BUSY() HAL_AX_PIC_LINK_BUSY()
-#else
-#define AX_TX_BUSY() (0 != 0) /* the host's link takes a reply at once */
-#endif
-
 /* a valid request (to both axes): take mode and this wheel's i_ref, build the reply. The
  * request is read and the reply written in place, byte by byte in fw_alink.c's layout
  * (fw_alink.h: TA = FW_AL_REQ | mode, i16 i_ref[2]; u8 flags, u16 enc, i16 i_meas,
  * i16 duty, u16 overruns, u16 link_bad, all little-endian): sdcc's code for
- * fw_al_req_decode / fw_al_rep_encode through their pointers cost ~1 100 cycles a reply. The host build checks both against the codec. */
+ * fw_al_req_decode / fw_al_rep_encode through their pointers cost ~1 100 cycles a reply.
+ * The host build checks both against the codec. On the PIC the HAL's assembly does the
+ * same steps (hal_axis_pic.h: hal_ax_request; sdcc's code of this C saved 13 registers),
+ * skipping the reply while the previous one is still going out (the stand-in's slow link:
+ * no reply rather than one written over the bytes being sent); the host's link takes a
+ * reply at once. */
+#if HAL_AX_TICK_IO_IN_VECTOR
+#define AX_REQUEST hal_ax_request
+#else
+#define AX_REQUEST ax_request
+/* background's: -v saturated (a reversed motor) */
+static int16_t ax_neg16(int16_t v) { return (v == INT16_MIN) ? INT16_MAX : (int16_t)-v; }
+
 static void ax_request(void) {
     uint8_t seq = fw_ax.rx.buf[2];
     uint8_t mode = (uint8_t)(fw_ax.rx.buf[1] & FW_AL_MODE_ON);
@@ -232,9 +235,7 @@ static void ax_request(void) {
         du = ax_neg16(du);
     }
     lb = (uint16_t)(fw_ax.rx.bad + fw_ax.missed);
-    /* the previous reply still going out (the stand-in's slow link): this request gets no
-     * reply rather than one written over the bytes being sent */
-    if (!AX_TX_BUSY()) {
+    {
         fw_ax.tx[0] = FW_AL_SYNC;
         fw_ax.tx[1] = (uint8_t)(FW_AL_REP | fw_ax.wheel);
         fw_ax.tx[2] = seq;
@@ -271,6 +272,7 @@ static void ax_request(void) {
         hal_ax_irq_enable();
     }
 }
+#endif
 
 /* the link's receive ring: on the PIC the link interrupt's (hal_axis_pic.h), on the host
  * fw_ax's own, filled from hal_ax_link_getc() at the start of fw_axis_poll with the tick
@@ -320,6 +322,7 @@ static uint8_t ax_need(void) {
     return (uint8_t)(need - fw_ax.rx.n);
 }
 
+#if !HAL_AX_TICK_IO_IN_VECTOR
 /* 1 if the CRC over f[1 ..] (TA .. payload of a request frame) equals the one stored after
  * it (little-endian), which is what fw_al_poll's residue test checks */
 static uint8_t ax_crc_ok(const uint8_t FW_DATA *f) {
@@ -361,10 +364,30 @@ static uint8_t ax_frame_at(uint8_t t) {
             }
         }
         fw_ax.rx_ticks = AX_RING_TICK[(uint8_t)((t + (FW_AL_REQ_FRAME - 1u)) & AX_RING_MASK)];
-        ax_request(); /* the request to both axes (TA = FW_AL_REQ | mode) */
+        AX_REQUEST(); /* the request to both axes (TA = FW_AL_REQ | mode) */
     }
     return ok;
 }
+#endif
+
+#if HAL_AX_TICK_IO_IN_VECTOR
+/* ax_frame_at on the PIC: the frame is checked by the HAL's assembly (hal_axis_pic.h: the
+ * same checks on its bytes copied into fw_ax.rx.buf, rx_ticks set as ax_frame_at does;
+ * sdcc's prologue of ax_frame_at alone saved 9 registers) */
+static uint8_t ax_frame_take(uint8_t t) {
+    uint8_t ok;
+    ax_fc_w[0] = t;
+    hal_ax_frame_check();
+    ok = ax_fc_w[1];
+    if (ok != 0u) {
+        AX_REQUEST(); /* the request to both axes (TA = FW_AL_REQ | mode) */
+    }
+    return ok;
+}
+#define AX_FRAME_TAKE ax_frame_take
+#else
+#define AX_FRAME_TAKE ax_frame_at
+#endif
 
 /* the waiting bytes from ring index t0, n0 of them (at least ax_need()), request by
  * request */
@@ -374,7 +397,7 @@ static void ax_frames(uint8_t t0, uint8_t n0) {
     uint8_t k;
     uint8_t FW_DATA *d;
     while (avail >= ax_need()) {
-        if ((fw_ax.rx.n == 0u) && (ax_frame_at(t) != 0u)) {
+        if ((fw_ax.rx.n == 0u) && (AX_FRAME_TAKE(t) != 0u)) {
             t = (uint8_t)((t + FW_AL_REQ_FRAME) & AX_RING_MASK);
             avail = (uint8_t)(avail - FW_AL_REQ_FRAME);
         } else {
@@ -390,7 +413,7 @@ static void ax_frames(uint8_t t0, uint8_t n0) {
                 t = (uint8_t)((t + 1u) & AX_RING_MASK);
             }
             while (fw_al_poll(&fw_ax.rx) != 0u) {
-                ax_request(); /* the request to both axes */
+                AX_REQUEST(); /* the request to both axes */
             }
         }
         AX_RING_TAIL = t;
@@ -407,6 +430,15 @@ void fw_axis_poll(void) {
 #endif
     t = AX_RING_TAIL;
     avail = (uint8_t)((uint8_t)(AX_RING_HEAD - t) & AX_RING_MASK);
+#if HAL_AX_TICK_IO_IN_VECTOR
+    /* PIC: a request at the tail with the receiver empty (the usual case) taken here, without
+     * ax_frames' loop (what ax_frames does first) */
+    if ((avail >= FW_AL_REQ_FRAME) && (fw_ax.rx.n == 0u) && (AX_FRAME_TAKE(t) != 0u)) {
+        t = (uint8_t)((t + FW_AL_REQ_FRAME) & AX_RING_MASK);
+        avail = (uint8_t)(avail - FW_AL_REQ_FRAME);
+        AX_RING_TAIL = t;
+    }
+#endif
     if (avail >= ax_need()) {
         ax_frames(t, avail);
     }

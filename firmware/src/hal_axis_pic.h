@@ -79,6 +79,9 @@ extern uint8_t ax_link_ctx[6]; /* STATUS, W, BSR, FSR0L, FSR0H, PCLATU */
     "\tBTFSC\t0xFC2, 1, 0\n\tBRA\tax_tick_adc\n"                                        \
     "\tMOVF\t0xFC4, 0, 0\n\tANDLW\t0x03\n\tMOVFF\t0xFE8, _fw_ax+16\n"                  \
     "\tMOVFF\t0xFC3, _fw_ax+15\n\tBSF\t0xFC2, 1, 0\nax_tick_adc:\n"
+/* the encoder (hal_ax_qei_read) into ax_rq_w[2..3]: TMR0L (0xFD6) first, which latches
+ * TMR0H (0xFD7) */
+#define HAL_AX_PIC_QEI_ASM() "\tMOVFF\t0xFD6, _ax_rq_w+2\n\tMOVFF\t0xFD7, _ax_rq_w+3\n"
 #define HAL_AX_PIC_PWM_ASM()                                                           \
     "\tMOVFF\t_fw_ax+10, 0xFF3\n\tMOVFF\t_fw_ax+11, 0xFF4\n"                          \
     "\tBTFSS\t0xFF4, 7, 0\n\tBRA\tax_tick_pos\n"                                         \
@@ -104,6 +107,11 @@ extern uint8_t ax_link_ctx[6]; /* STATUS, W, BSR, FSR0L, FSR0H, PCLATU */
     "\tBTFSC\t0xFC1, 3, 0\n\tBRA\tax_tick_adc\n"                                        \
     "\tMOVF\t0xFC4, 0, 0\n\tANDLW\t0x03\n\tMOVFF\t0xFE8, _fw_ax+16\n"                  \
     "\tMOVFF\t0xFC3, _fw_ax+15\nax_tick_adc:\n"
+/* the encoder (hal_ax_qei_read) into ax_rq_w[2..3]: POSCNTH (0xF67), POSCNTL (0xF66),
+ * again while the high byte moved (no latch) */
+#define HAL_AX_PIC_QEI_ASM()                                                           \
+    "ax_rq_qei:\n\tMOVFF\t0xF67, _ax_rq_w+3\n\tMOVFF\t0xF66, _ax_rq_w+2\n"             \
+    "\tMOVFF\t0xF67, 0xFE8\n\tBANKSEL\t_ax_rq_w\n\tCPFSEQ\t_ax_rq_w+3, 1\n\tBRA\tax_rq_qei\n"
 #define HAL_AX_PIC_PWM_ASM()                                                           \
     "\tMOVFF\t_fw_ax+10, _fw_mul_isr_s\n\tMOVFF\t_fw_ax+11, _fw_mul_isr_s+1\n"          \
     "\tMOVLW\tLOW(" HAL_AX_FULL_ASM "/2)\n\tMOVFF\t0xFE8, _fw_mul_isr_s+2\n"             \
@@ -125,16 +133,15 @@ extern uint8_t ax_link_ctx[6]; /* STATUS, W, BSR, FSR0L, FSR0H, PCLATU */
  * took ~50): the tick's flag, the ADC read (HAL_AX_PIC_ADC_ASM), fw_axis_tick_isr(), the
  * PWM write (HAL_AX_PIC_PWM_ASM), and the overrun count when the next tick came first; what
  * they do is what hal_ax_adc_read() and hal_ax_pwm_write() do on the host. It saves what
- * fw_axis_tick_isr() and its callees change without restoring (STATUS, W, BSR, FSR0,
- * PROD: sdcc's functions save the r0x registers and FSR2L they use, the current loop and
- * the multiply save BSR, none writes PCLATH, PCLATU or TBLPTR) and PCLATU, the marker of
+ * fw_axis_tick_isr() and the 18F4431's multiply change (STATUS, W, BSR, PROD; neither uses
+ * an FSR, the stack, PCLATH or TBLPTR: the current loop is the fixed-address rendering in
+ * line and the reply's start is in line too) and PCLATU, the marker of
  * tools/pil/image_run.py, into ax_tick_ctx. fw_ax's fields by offset (checked in
  * main_axis_pic.c): on 1, duty 10, overruns 12, adc 15. */
 #define HAL_AX_PIC_TICK_ASM() __asm__( \
     HAL_AX_PIC_PWM_EXTERN \
     "\tMOVFF\t0xFD8, _ax_tick_ctx\n\tMOVFF\t0xFE8, _ax_tick_ctx+1\n\tMOVFF\t0xFE0, _ax_tick_ctx+2\n" \
-    "\tMOVFF\t0xFE9, _ax_tick_ctx+3\n\tMOVFF\t0xFEA, _ax_tick_ctx+4\n\tMOVFF\t0xFF3, _ax_tick_ctx+5\n" \
-    "\tMOVFF\t0xFF4, _ax_tick_ctx+6\n\tMOVFF\t0xFFB, _ax_tick_ctx+7\n" \
+    "\tMOVFF\t0xFF3, _ax_tick_ctx+3\n\tMOVFF\t0xFF4, _ax_tick_ctx+4\n\tMOVFF\t0xFFB, _ax_tick_ctx+5\n" \
     "\tBTFSS\t" HAL_AX_PIC_TICK_FLAG_ASM ", 0\n\tBRA\tax_tick_out\n" \
     "\tBCF\t" HAL_AX_PIC_TICK_FLAG_ASM ", 0\n" \
     HAL_AX_PIC_ADC_ASM() \
@@ -144,15 +151,17 @@ extern uint8_t ax_link_ctx[6]; /* STATUS, W, BSR, FSR0L, FSR0H, PCLATU */
     "\tBANKSEL\t(_fw_ax+12)\n\tINCF\t(_fw_ax+12), 1, 1\n" \
     "\tBANKSEL\t(_fw_ax+13)\n\tBTFSC\t0xFD8, 2, 0\n\tINCF\t(_fw_ax+13), 1, 1\n" \
     "ax_tick_out:\n" \
-    "\tMOVFF\t_ax_tick_ctx+7, 0xFFB\n\tMOVFF\t_ax_tick_ctx+6, 0xFF4\n\tMOVFF\t_ax_tick_ctx+5, 0xFF3\n" \
-    "\tMOVFF\t_ax_tick_ctx+4, 0xFEA\n\tMOVFF\t_ax_tick_ctx+3, 0xFE9\n\tMOVFF\t_ax_tick_ctx+2, 0xFE0\n" \
-    "\tMOVFF\t_ax_tick_ctx+1, 0xFE8\n\tMOVFF\t_ax_tick_ctx, 0xFD8\n" \
+    "\tMOVFF\t_ax_tick_ctx+5, 0xFFB\n\tMOVFF\t_ax_tick_ctx+4, 0xFF4\n\tMOVFF\t_ax_tick_ctx+3, 0xFF3\n" \
+    "\tMOVFF\t_ax_tick_ctx+2, 0xFE0\n\tMOVFF\t_ax_tick_ctx+1, 0xFE8\n\tMOVFF\t_ax_tick_ctx, 0xFD8\n" \
     "\tRETFIE\t0\n")
-extern uint8_t ax_tick_ctx[8]; /* STATUS, W, BSR, FSR0L, FSR0H, PRODL, PRODH, PCLATU */
+extern uint8_t ax_tick_ctx[6]; /* STATUS, W, BSR, PRODL, PRODH, PCLATU */
 
 /* fw_axis_tick_isr() on the PIC, in assembly (main_axis_pic.c; the host's is the C of
  * fw_axis.c, which it does step for step): ticks++, i_meas from the ADC, the axis watchdog,
- * wmr_current_loop_1 or bridge off, the duty to Q15, the reply's slot. Its constants are
+ * the current loop (WMR_CURRENT_LOOP_1_AT_ASM of the generated wmr_asm16.h: the code of
+ * wmr_current_loop_1 with the arguments at the fixed addresses below, in line: no CALL, no
+ * pushed addresses, no FSR) or bridge off, the duty to Q15, the reply's slot (what
+ * hal_ax_link_write does, in line). Its constants are
  * gpasm expressions of fw_config.h's and the formats' integers (HAL_AX_S: each must be a
  * plain integer literal there, or gpasm stops the build):
  *   i_meas = (v MUL + 2^(SHR-1)) >> SHR with v = adc - ZERO clamped first to where the
@@ -161,14 +170,21 @@ extern uint8_t ax_tick_ctx[8]; /* STATUS, W, BSR, FSR0L, FSR0H, PRODL, PRODH, PC
  *   corrected by subtracting MUL << 16), rounded, then bytes SHR / 8 .. + 2 shifted right
  *   by SHR % 8 (at most 7, so 24 bits hold the 16 taken);
  *   duty = du << (15 - F) saturated, F the duty's fractional bits.
- * It changes W, STATUS, BSR and PROD (saved by the vector) and keeps FSR1 (the pushed
- * arguments are popped). fw_ax and ax_tick_w are each one udata section, which gplink
+ * It changes W, STATUS, BSR and PROD (saved by the vector), no FSR. fw_ax and ax_tick_w
+ * are each one udata section, which gplink
  * places inside one bank region of the linker script (DATABANK gpr0, gpr1, ...), so one
  * BANKSEL reaches every field. fw_ax's fields by offset (checked in main_axis_pic.c):
  * kick 0, on 1, tripped 2, tx_wait 3, ticks 4, stamp 5, i_ref 6, i_meas 8, duty 10, age 14,
  * adc 15, integ 17, tx HAL_AX_TX_OFF. ax_tick_w: v 0-1, v's high byte ^ 0x80 2, the
- * product 3-6, du 7-8. */
+ * product 3-6. The loop's duty du is written into fw_ax.duty and shifted to Q15 there (the
+ * flipped high byte of its bound check in PRODH). */
 #define HAL_AX_TX_OFF 51
+/* the current loop's arguments (integ_next written over integ: their formats agree) */
+#define WMR_CURRENT_LOOP_1_AT_I_REF "(_fw_ax+6)"
+#define WMR_CURRENT_LOOP_1_AT_I_MEAS "(_fw_ax+8)"
+#define WMR_CURRENT_LOOP_1_AT_INTEG "(_fw_ax+17)"
+#define WMR_CURRENT_LOOP_1_AT_DUTY "(_fw_ax+10)"     /* shifted to Q15 in place */
+#define WMR_CURRENT_LOOP_1_AT_INTEG_NEXT "(_fw_ax+17)"
 #define HAL_AX_ZERO_A HAL_AX_S(FW_ADC_ZERO)
 #define HAL_AX_MUL_A HAL_AX_S(FW_K_ADC_MUL_0)
 #define HAL_AX_SHR_A HAL_AX_S(FW_K_ADC_SHR_0)
@@ -245,7 +261,7 @@ extern uint8_t ax_tick_ctx[8]; /* STATUS, W, BSR, FSR0L, FSR0H, PRODL, PRODH, PC
 #define HAL_AX_ASR_B2 ""
 #endif
 /* du << (15 - F) once it is known to fit: by bits of the shift */
-#define HAL_AX_SHL1 "\tBCF\t0xFD8, 0, 0\n\tRLCF\t_ax_tick_w+7, 1, 1\n\tRLCF\t_ax_tick_w+8, 1, 1\n"
+#define HAL_AX_SHL1 "\tBCF\t0xFD8, 0, 0\n\tRLCF\t_fw_ax+10, 1, 1\n\tRLCF\t_fw_ax+11, 1, 1\n"
 #define HAL_AX_SHL2 HAL_AX_SHL1 HAL_AX_SHL1
 #define HAL_AX_SHL4 HAL_AX_SHL2 HAL_AX_SHL2
 #define AX_DSHL_N (15 - WMR_CURRENT_LOOP_1_DUTY_FRAC_0)
@@ -265,12 +281,12 @@ extern uint8_t ax_tick_ctx[8]; /* STATUS, W, BSR, FSR0L, FSR0H, PRODL, PRODH, PC
 #define HAL_AX_SHL_B2 ""
 #endif
 #if (AX_DSHL_N & 8) != 0
-#define HAL_AX_SHL_B3 "\tMOVFF\t_ax_tick_w+7, _ax_tick_w+8\n\tCLRF\t_ax_tick_w+7, 1\n"
+#define HAL_AX_SHL_B3 "\tMOVFF\t_fw_ax+10, _fw_ax+11\n\tCLRF\t_fw_ax+10, 1\n"
 #else
 #define HAL_AX_SHL_B3 ""
 #endif
 #define HAL_AX_PIC_TICK_BODY_ASM() __asm__( \
-    "\textern\t_wmr_current_loop_1\n\textern\t_hal_ax_link_write\n" \
+    "\textern\t_wmr__v_current_loop_1\n" \
     "\tBANKSEL\t_fw_ax\n\tINCF\t_fw_ax+4, 1, 1\n" \
     "\tMOVLW\tLOW(" HAL_AX_ZERO_A ")\n\tSUBWF\t_fw_ax+15, 0, 1\n\tMOVWF\t0xFF3, 0\n" \
     "\tMOVLW\tHIGH(" HAL_AX_ZERO_A ")\n\tSUBWFB\t_fw_ax+16, 0, 1\n" \
@@ -295,33 +311,134 @@ extern uint8_t ax_tick_ctx[8]; /* STATUS, W, BSR, FSR0L, FSR0H, PRODL, PRODH, PC
     "ax_tick_old:\n" \
     "\tMOVF\t_fw_ax+1, 0, 1\n\tBZ\tax_tick_on\n\tCLRF\t_fw_ax+1, 1\n\tMOVLW\t0x01\n\tMOVWF\t_fw_ax+2, 1\n" \
     "ax_tick_on:\n" \
-    "\tMOVF\t_fw_ax+1, 0, 1\n\tBZ\tax_tick_off\n" \
-    "\tMOVLW\tHIGH(_fw_ax+17)\n\tMOVWF\t0xFE5, 0\n\tMOVLW\tLOW(_fw_ax+17)\n\tMOVWF\t0xFE5, 0\n" \
-    "\tMOVLW\tHIGH(_ax_tick_w+7)\n\tMOVWF\t0xFE5, 0\n\tMOVLW\tLOW(_ax_tick_w+7)\n\tMOVWF\t0xFE5, 0\n" \
-    "\tMOVLW\tHIGH(_fw_ax+17)\n\tMOVWF\t0xFE5, 0\n\tMOVLW\tLOW(_fw_ax+17)\n\tMOVWF\t0xFE5, 0\n" \
-    "\tMOVLW\tHIGH(_fw_ax+8)\n\tMOVWF\t0xFE5, 0\n\tMOVLW\tLOW(_fw_ax+8)\n\tMOVWF\t0xFE5, 0\n" \
-    "\tMOVLW\tHIGH(_fw_ax+6)\n\tMOVWF\t0xFE5, 0\n\tMOVLW\tLOW(_fw_ax+6)\n\tMOVWF\t0xFE5, 0\n" \
-    "\tCALL\t_wmr_current_loop_1\n\tMOVLW\t0x0A\n\tADDWF\t0xFE1, 1, 0\n" \
-    "\tBANKSEL\t_ax_tick_w\n" \
-    "\tMOVF\t_ax_tick_w+8, 0, 1\n\tXORLW\t0x80\n\tMOVWF\t_ax_tick_w+2, 1\n" \
-    "\tMOVF\t_ax_tick_w+7, 0, 1\n\tSUBLW\tLOW(" HAL_AX_DHI_A ")\n" \
-    "\tMOVLW\tHIGH(" HAL_AX_DHI_A ")\n\tSUBFWB\t_ax_tick_w+2, 0, 1\n\tBNC\tax_tick_dmax\n" \
-    "\tMOVLW\tLOW(" HAL_AX_DLO_A ")\n\tSUBWF\t_ax_tick_w+7, 0, 1\n" \
-    "\tMOVLW\tHIGH(" HAL_AX_DLO_A ")\n\tSUBWFB\t_ax_tick_w+2, 0, 1\n\tBNC\tax_tick_dmin\n" \
+    "\tMOVF\t_fw_ax+1, 0, 1\n\tBNZ\tax_tick_run\n\tBRA\tax_tick_off\n" \
+    "ax_tick_run:\n" \
+    WMR_CURRENT_LOOP_1_AT_ASM \
+    "\tBANKSEL\t_fw_ax\n" \
+    "\tMOVF\t_fw_ax+11, 0, 1\n\tXORLW\t0x80\n\tMOVWF\t0xFF4, 0\n" \
+    "\tMOVF\t_fw_ax+10, 0, 1\n\tSUBLW\tLOW(" HAL_AX_DHI_A ")\n" \
+    "\tMOVLW\tHIGH(" HAL_AX_DHI_A ")\n\tSUBFWB\t0xFF4, 0, 0\n\tBNC\tax_tick_dmax\n" \
+    "\tMOVLW\tLOW(" HAL_AX_DLO_A ")\n\tSUBWF\t_fw_ax+10, 0, 1\n" \
+    "\tMOVLW\tHIGH(" HAL_AX_DLO_A ")\n\tSUBWFB\t0xFF4, 0, 0\n\tBNC\tax_tick_dmin\n" \
     HAL_AX_SHL_B3 HAL_AX_SHL_B2 HAL_AX_SHL_B1 HAL_AX_SHL_B0 \
-    "\tMOVFF\t_ax_tick_w+7, _fw_ax+10\n\tMOVFF\t_ax_tick_w+8, _fw_ax+11\n\tBANKSEL\t_fw_ax\n\tBRA\tax_tick_tx\n" \
-    "ax_tick_dmax:\n\tBANKSEL\t_fw_ax\n\tSETF\t_fw_ax+10, 1\n\tMOVLW\t0x7F\n\tMOVWF\t_fw_ax+11, 1\n\tBRA\tax_tick_tx\n" \
-    "ax_tick_dmin:\n\tBANKSEL\t_fw_ax\n\tCLRF\t_fw_ax+10, 1\n\tMOVLW\t0x80\n\tMOVWF\t_fw_ax+11, 1\n\tBRA\tax_tick_tx\n" \
+    "\tBRA\tax_tick_tx\n" \
+    "ax_tick_dmax:\n\tSETF\t_fw_ax+10, 1\n\tMOVLW\t0x7F\n\tMOVWF\t_fw_ax+11, 1\n\tBRA\tax_tick_tx\n" \
+    "ax_tick_dmin:\n\tCLRF\t_fw_ax+10, 1\n\tMOVLW\t0x80\n\tMOVWF\t_fw_ax+11, 1\n\tBRA\tax_tick_tx\n" \
     "ax_tick_off:\n" \
     "\tCLRF\t_fw_ax+17, 1\n\tCLRF\t_fw_ax+18, 1\n\tCLRF\t_fw_ax+10, 1\n\tCLRF\t_fw_ax+11, 1\n" \
     "ax_tick_tx:\n" \
     "\tMOVF\t_fw_ax+3, 0, 1\n\tBZ\tax_tick_ret\n\tDECFSZ\t_fw_ax+3, 1, 1\n\tBRA\tax_tick_ret\n" \
-    "\tMOVLW\t0x12\n\tMOVWF\t0xFE5, 0\n" \
-    "\tMOVLW\tHIGH(_fw_ax+" HAL_AX_S(HAL_AX_TX_OFF) ")\n\tMOVWF\t0xFE5, 0\n" \
-    "\tMOVLW\tLOW(_fw_ax+" HAL_AX_S(HAL_AX_TX_OFF) ")\n\tMOVWF\t0xFE5, 0\n" \
-    "\tCALL\t_hal_ax_link_write\n\tMOVLW\t0x03\n\tADDWF\t0xFE1, 1, 0\n" \
+    "\tBANKSEL\t_ax_tx_n\n\tMOVF\t_ax_tx_n, 0, 1\n\tBNZ\tax_tick_ret\n" \
+    "\tMOVLW\tLOW(_fw_ax+" HAL_AX_S(HAL_AX_TX_OFF) ")\n\tMOVFF\t0xFE8, _ax_tx_p\n" \
+    "\tMOVLW\tHIGH(_fw_ax+" HAL_AX_S(HAL_AX_TX_OFF) ")\n\tMOVFF\t0xFE8, _ax_tx_p+1\n" \
+    "\tMOVLW\t0x12\n\tMOVWF\t_ax_tx_n, 1\n\tBSF\t0xF8C, 2, 0\n\tBSF\t0xF9D, 4, 0\n" \
     "ax_tick_ret:\n\tRETURN\t0\n")
-extern uint8_t ax_tick_w[9]; /* the tick's scratch (above) */
+extern uint8_t ax_tick_w[7]; /* the tick's scratch (above) */
+
+/* the background's check of the request frame's worth of bytes at ring index t, in
+ * assembly (sdcc's code of fw_axis.c's ax_frame_at / ax_crc_ok took ~470 cycles besides
+ * the CRC: 11 registers saved around the CRC's call, the stored CRC compared through
+ * pointers): in ax_fc_w[0] t, out ax_fc_w[1] 1 if they are a valid frame (SYNC, TA in
+ * [rx.ta_lo, rx.ta_hi], the CRC of TA .. payload by fw_crc32 equal to the stored one,
+ * little-endian) else 0. It copies the 11 bytes (wrapping round the ring: the index masked
+ * with AX_RX_MASK) into fw_ax.rx.buf first (the receiver holds nothing: ax_frame_at's
+ * contract) and checks them there; if valid, it sets fw_ax.rx_ticks to the tick of the
+ * frame's last byte (ax_rx_tick[(t + 10) & 31]). It changes W, STATUS, BSR (saved in
+ * ax_fc_w[2]), FSR0, PROD and TBLPTR (fw_crc32's), as sdcc's functions may. fw_ax's fields
+ * by offset (checked in main_axis_pic.c): rx_ticks 25, rx.buf 26, rx.ta_lo 47, rx.ta_hi
+ * 48; fw_crc_s.c at offset 4 of fw_crc_s. */
+#define HAL_AX_FC_B(k) "\tMOVFF\t0xFEB, _fw_ax+" #k "\n\tINCF\t0xFE8, 0, 0\n\tANDLW\t0x1F\n"
+#define HAL_AX_FC_C(k, b) "\tMOVFF\t_fw_crc_s+" #k ", 0xFE8\n\tCPFSEQ\t_fw_ax+" #b ", 1\n\tBRA\tax_fc_out\n"
+#define HAL_AX_PIC_FRAME_CHECK_ASM() __asm__( \
+    "\textern\t_fw_crc32\n" \
+    "\tMOVFF\t0xFE0, _ax_fc_w+2\n\tBANKSEL\t_ax_fc_w\n\tCLRF\t_ax_fc_w+1, 1\n" \
+    "\tLFSR\t0, _ax_rx_buf\n\tMOVF\t_ax_fc_w, 0, 1\n" \
+    HAL_AX_FC_B(26) HAL_AX_FC_B(27) HAL_AX_FC_B(28) HAL_AX_FC_B(29) HAL_AX_FC_B(30) HAL_AX_FC_B(31) \
+    HAL_AX_FC_B(32) HAL_AX_FC_B(33) HAL_AX_FC_B(34) HAL_AX_FC_B(35) "\tMOVFF\t0xFEB, _fw_ax+36\n" \
+    "\tBANKSEL\t_fw_ax\n\tMOVLW\t0x5A\n\tCPFSEQ\t_fw_ax+26, 1\n\tBRA\tax_fc_out\n" \
+    "\tMOVF\t_fw_ax+47, 0, 1\n\tCPFSLT\t_fw_ax+27, 1\n\tBRA\tax_fc_lo\n\tBRA\tax_fc_out\n" \
+    "ax_fc_lo:\n\tMOVF\t_fw_ax+48, 0, 1\n\tCPFSGT\t_fw_ax+27, 1\n\tBRA\tax_fc_ta\n\tBRA\tax_fc_out\n" \
+    "ax_fc_ta:\n" \
+    "\tMOVLW\t0x06\n\tMOVWF\t0xFE5, 0\n\tMOVLW\tHIGH(_fw_ax+27)\n\tMOVWF\t0xFE5, 0\n" \
+    "\tMOVLW\tLOW(_fw_ax+27)\n\tMOVWF\t0xFE5, 0\n\tCALL\t_fw_crc32\n\tMOVLW\t0x03\n\tADDWF\t0xFE1, 1, 0\n" \
+    "\tBANKSEL\t_fw_ax\n" \
+    HAL_AX_FC_C(4, 33) HAL_AX_FC_C(5, 34) HAL_AX_FC_C(6, 35) HAL_AX_FC_C(7, 36) \
+    "\tBANKSEL\t_ax_fc_w\n\tLFSR\t0, _ax_rx_tick\n\tMOVLW\t0x0A\n\tADDWF\t_ax_fc_w, 0, 1\n\tANDLW\t0x1F\n" \
+    "\tMOVFF\t0xFEB, _fw_ax+25\n\tINCF\t_ax_fc_w+1, 1, 1\n" \
+    "ax_fc_out:\n\tMOVFF\t_ax_fc_w+2, 0xFE0\n\tRETURN\t0\n")
+extern uint8_t ax_fc_w[3]; /* t in, valid out, BSR */
+void hal_ax_frame_check(void) __naked;
+
+/* fw_axis.c's ax_request on the PIC, in assembly (sdcc's code of it saved 13 registers, and
+ * called the HAL's irq routines): the request in fw_ax.rx.buf (TA = FW_AL_REQ | mode, SEQ,
+ * i16 i_ref[2]) taken as the C does step for step: the SEQ gap added to missed, this
+ * wheel's i_ref (negated, saturated, for a reversed motor), the encoder read (what
+ * hal_ax_qei_read does, in line: HAL_AX_PIC_QEI_ASM), then with interrupts off (INTCON bit 7, as hal_ax_irq_disable) i_ref,
+ * on/tripped by the mode, kick and stamp and, unless the previous reply is still going out
+ * (ax_tx_n != 0), the reply's flags, i_meas, duty and overruns written straight into
+ * fw_ax.tx; with interrupts on again the encoder, i_meas and duty negated for a reversed
+ * motor (i_meas and duty saturated), link_bad = rx.bad + missed, the header, the CRC of TA ..
+ * payload (fw_crc32) and tx_wait = 1 + 2 wheel (interrupts off). It changes W, STATUS,
+ * BSR (saved in ax_rq_w[4]), FSR0, PROD and TBLPTR, as sdcc's functions may. fw_ax's fields
+ * by offset (checked in main_axis_pic.c): kick 0, on 1, tripped 2, tx_wait 3, stamp 5,
+ * i_ref 6, i_meas 8, duty 10, overruns 12, wheel 19, reverse 20, last_seq 21, have_seq 22,
+ * missed 23, rx_ticks 25, rx.buf 26, rx.bad 49, tx 51. */
+/* -v of the int16 at _sym+l (low byte), _sym+h (high byte), banked */
+#define HAL_AX_NEG16(sym, l, h)                                                        \
+    "\tCOMF\t_" HAL_AX_S(sym) "+" HAL_AX_S(h) ", 1, 1\n\tNEGF\t_" HAL_AX_S(sym) "+" HAL_AX_S(l) ", 1\n" \
+    "\tBTFSC\t0xFD8, 2, 0\n\tINCF\t_" HAL_AX_S(sym) "+" HAL_AX_S(h) ", 1, 1\n"
+/* -v saturated: -INT16_MIN (0x8000 again after the negation) is INT16_MAX; lab a label */
+#define HAL_AX_NEG16S(sym, l, h, lab)                                                  \
+    HAL_AX_NEG16(sym, l, h) "\tMOVLW\t0x80\n\tCPFSEQ\t_" HAL_AX_S(sym) "+" HAL_AX_S(h) ", 1\n" \
+    "\tBRA\t" HAL_AX_S(lab) "\n\tMOVF\t_" HAL_AX_S(sym) "+" HAL_AX_S(l) ", 1, 1\n\tBNZ\t" HAL_AX_S(lab) "\n" \
+    "\tSETF\t_" HAL_AX_S(sym) "+" HAL_AX_S(l) ", 1\n\tMOVLW\t0x7F\n\tMOVWF\t_" HAL_AX_S(sym) "+" HAL_AX_S(h) ", 1\n" \
+    HAL_AX_S(lab) ":\n"
+#define HAL_AX_PIC_REQUEST_ASM() __asm__( \
+    "\tMOVFF\t0xFE0, _ax_rq_w+4\n\tBANKSEL\t_fw_ax\n" \
+    "\tMOVF\t_fw_ax+19, 0, 1\n\tBNZ\tax_rq_w1\n" \
+    "\tMOVFF\t_fw_ax+29, _ax_rq_w\n\tMOVFF\t_fw_ax+30, _ax_rq_w+1\n\tBRA\tax_rq_w0\n" \
+    "ax_rq_w1:\n\tMOVFF\t_fw_ax+31, _ax_rq_w\n\tMOVFF\t_fw_ax+32, _ax_rq_w+1\n" \
+    "ax_rq_w0:\n\tMOVF\t_fw_ax+22, 0, 1\n\tBZ\tax_rq_seq\n" \
+    "\tMOVF\t_fw_ax+21, 0, 1\n\tSUBWF\t_fw_ax+28, 0, 1\n\tADDLW\t0xFF\n" \
+    "\tADDWF\t_fw_ax+23, 1, 1\n\tMOVLW\t0x00\n\tADDWFC\t_fw_ax+24, 1, 1\n" \
+    "ax_rq_seq:\n\tMOVLW\t0x01\n\tMOVWF\t_fw_ax+22, 1\n\tMOVF\t_fw_ax+28, 0, 1\n\tMOVWF\t_fw_ax+21, 1\n" \
+    "\tMOVF\t_fw_ax+20, 0, 1\n\tBZ\tax_rq_fwd\n\tBANKSEL\t_ax_rq_w\n" \
+    HAL_AX_NEG16S(ax_rq_w, 0, 1, ax_rq_n1) \
+    "ax_rq_fwd:\n" HAL_AX_PIC_QEI_ASM() \
+    "\tBANKSEL\t_fw_ax\n\tBCF\t0xFF2, 7, 0\n" \
+    "\tMOVFF\t_ax_rq_w, _fw_ax+6\n\tMOVFF\t_ax_rq_w+1, _fw_ax+7\n" \
+    "\tBTFSS\t_fw_ax+27, 0, 1\n\tBRA\tax_rq_off\n" \
+    "\tMOVF\t_fw_ax+1, 1, 1\n\tBTFSC\t0xFD8, 2, 0\n\tCLRF\t_fw_ax+2, 1\n" \
+    "\tMOVLW\t0x01\n\tMOVWF\t_fw_ax+1, 1\n\tBRA\tax_rq_on\n" \
+    "ax_rq_off:\n\tCLRF\t_fw_ax+1, 1\n" \
+    "ax_rq_on:\n\tMOVLW\t0x01\n\tMOVWF\t_fw_ax, 1\n\tMOVF\t_fw_ax+25, 0, 1\n\tMOVWF\t_fw_ax+5, 1\n" \
+    "\tMOVFF\t_ax_tx_n, 0xFE8\n\tIORLW\t0x00\n\tBNZ\tax_rq_busy\n" \
+    "\tCLRF\t_fw_ax+54, 1\n\tTSTFSZ\t_fw_ax+1, 1\n\tBSF\t_fw_ax+54, 0, 1\n" \
+    "\tTSTFSZ\t_fw_ax+2, 1\n\tBSF\t_fw_ax+54, 1, 1\n" \
+    "\tMOVF\t_fw_ax+8, 0, 1\n\tMOVWF\t_fw_ax+57, 1\n\tMOVF\t_fw_ax+9, 0, 1\n\tMOVWF\t_fw_ax+58, 1\n" \
+    "\tMOVF\t_fw_ax+10, 0, 1\n\tMOVWF\t_fw_ax+59, 1\n\tMOVF\t_fw_ax+11, 0, 1\n\tMOVWF\t_fw_ax+60, 1\n" \
+    "\tMOVF\t_fw_ax+12, 0, 1\n\tMOVWF\t_fw_ax+61, 1\n\tMOVF\t_fw_ax+13, 0, 1\n\tMOVWF\t_fw_ax+62, 1\n" \
+    "\tBSF\t0xFF2, 7, 0\n" \
+    "\tMOVFF\t_ax_rq_w+2, _fw_ax+55\n\tMOVFF\t_ax_rq_w+3, _fw_ax+56\n" \
+    "\tMOVF\t_fw_ax+20, 0, 1\n\tBZ\tax_rq_fwd2\n" \
+    HAL_AX_NEG16(fw_ax, 55, 56) \
+    HAL_AX_NEG16S(fw_ax, 57, 58, ax_rq_n2) \
+    HAL_AX_NEG16S(fw_ax, 59, 60, ax_rq_n3) \
+    "ax_rq_fwd2:\n" \
+    "\tMOVF\t_fw_ax+49, 0, 1\n\tADDWF\t_fw_ax+23, 0, 1\n\tMOVWF\t_fw_ax+63, 1\n" \
+    "\tMOVF\t_fw_ax+50, 0, 1\n\tADDWFC\t_fw_ax+24, 0, 1\n\tMOVWF\t_fw_ax+64, 1\n" \
+    "\tMOVLW\t0x5A\n\tMOVWF\t_fw_ax+51, 1\n\tMOVLW\t0x80\n\tIORWF\t_fw_ax+19, 0, 1\n\tMOVWF\t_fw_ax+52, 1\n" \
+    "\tMOVF\t_fw_ax+28, 0, 1\n\tMOVWF\t_fw_ax+53, 1\n" \
+    "\tMOVLW\t0x0D\n\tMOVWF\t0xFE5, 0\n\tMOVLW\tHIGH(_fw_ax+52)\n\tMOVWF\t0xFE5, 0\n" \
+    "\tMOVLW\tLOW(_fw_ax+52)\n\tMOVWF\t0xFE5, 0\n\tCALL\t_fw_crc32\n\tMOVLW\t0x03\n\tADDWF\t0xFE1, 1, 0\n" \
+    "\tMOVFF\t_fw_crc_s+4, _fw_ax+65\n\tMOVFF\t_fw_crc_s+5, _fw_ax+66\n" \
+    "\tMOVFF\t_fw_crc_s+6, _fw_ax+67\n\tMOVFF\t_fw_crc_s+7, _fw_ax+68\n" \
+    "\tBANKSEL\t_fw_ax\n\tRLNCF\t_fw_ax+19, 0, 1\n\tADDLW\t0x01\n" \
+    "\tBCF\t0xFF2, 7, 0\n\tMOVWF\t_fw_ax+3, 1\n\tBSF\t0xFF2, 7, 0\n\tBRA\tax_rq_out\n" \
+    "ax_rq_busy:\n\tBSF\t0xFF2, 7, 0\n" \
+    "ax_rq_out:\n\tMOVFF\t_ax_rq_w+4, 0xFE0\n\tRETURN\t0\n")
+extern uint8_t ax_rq_w[5]; /* i_ref, enc, BSR */
+void hal_ax_request(void) __naked;
 
 /* which interrupt goes to which vector (main_axis_pic.c). 18F4431: the link high (a byte
  * every 10 us must not wait behind the current loop), the tick low. The 18F4520 stand-in:
