@@ -442,7 +442,7 @@ void hal_ax_request(void) __naked;
 
 /* which interrupt goes to which vector (main_axis_pic.c). 18F4431: the link high (a byte
  * every 10 us must not wait behind the current loop), the tick low. The 18F4520 stand-in:
- * the tick high and the link low at 125 kbaud (a byte every 80 us: the EUSART's 2-byte
+ * the tick high and the link low at 250 kbaud (a byte every 40 us: the EUSART's 2-byte
  * FIFO outlasts the tick), because gpsim garbles received bytes when a high-priority
  * receive interrupt preempts a low-priority one (checked with a small program: 0x40 read
  * as the byte before) */

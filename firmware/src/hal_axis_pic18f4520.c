@@ -7,17 +7,18 @@
  * no output override: "bridge off" is duty 0); the QEI (here Timer0 counts T0CKI pulses,
  * up only); the ADC trigger on the PWM special event (here a conversion is started in the
  * tick and read in the next); its time-base interrupt (here Timer2, 1:10 postscale, the
- * same 1/current_hz); the axis link's rate: 125 kbaud instead of FW_AL_BAUD (1 Mbaud).
+ * same 1/current_hz); the axis link's rate: 250 kbaud instead of FW_AL_BAUD (1 Mbaud).
  * Two gpsim limits, each checked with a small program: its EUSART mis-samples below ~16
  * instruction cycles per bit (10 and 13 garble, 20 work), and a byte that arrives while
  * the previous one is still unread in the 2-byte FIFO is read as that previous byte; so
  * every byte must be read before the next one ends, i.e. a byte must outlast the longest
- * tick (~610 cycles; the link's interrupt is low priority here, hal_axis_pic.h). At 125
- * kbaud a byte takes 800 cycles; the scripted master then sends only this axis's request
- * (10 bytes, 0.8 ms of the 1 ms period), and a reply (18 bytes, 1.44 ms) is still going
- * out when the next is due, so every other reply is dropped (hal_ax_link_write: busy). Same clock (40 MHz, 10 MIPS),
+ * tick (320 cycles at most; the link's interrupt is low priority here, hal_axis_pic.h). At
+ * 250 kbaud a byte takes 400 cycles, the request (11 bytes) 0.44 ms and the reply (18
+ * bytes) 0.72 ms of the 1 ms period, so every request is answered, as on the 18F4431.
+ * (125 kbaud, needed while the tick took up to ~610 cycles, dropped every other reply.)
+ * Same clock (40 MHz, 10 MIPS),
  * EUSART, interrupt priorities and tick. */
-#define AX4520_LINK_BAUD 125000uL
+#define AX4520_LINK_BAUD 250000uL
 #define AX4520_SPBRG ((uint16_t)(((uint32_t)FW_AX_FOSC_HZ / (4uL * AX4520_LINK_BAUD)) - 1uL))
 #include <pic18fregs.h>
 #include "hal_axis.h"

@@ -494,6 +494,9 @@ def motion_profile(image: Path, start: int = 60, periods: int = 20, timeout: flo
 
 # ------------------------------------------------------------------------------------ axis
 AXIS = Part("p18f4520", 40_000_000, 1000, 0xFCA, {"MA": ("portc7", "portc6")})
+#: the stand-in's axis-link rate, read from its HAL (one definition; gpsim's EUSART limits)
+AXIS_LINK_BAUD = int(re.search(r"#define AX4520_LINK_BAUD (\d+)uL", (
+    ROOT / "firmware" / "src" / "hal_axis_pic18f4520.c").read_text()).group(1))
 
 
 def axis_run(image: Path, seconds: float = 1.0, stop_at: float | None = None, timeout: float = 1800) -> dict:
@@ -505,7 +508,7 @@ def axis_run(image: Path, seconds: float = 1.0, stop_at: float | None = None, ti
     P = cfg["FW_AX_TICK_CYCLES"]
     div = cfg["FW_MOTION_DIV"]
     hz = cfg["FW_CURRENT_HZ"]
-    bauds = {"MA": 125000}     # the stand-in's link rate (hal_axis_pic18f4520.c: gpsim's EUSART)
+    bauds = {"MA": AXIS_LINK_BAUD}
     n = int(round(seconds * hz))
     with tempfile.TemporaryDirectory(prefix="image_axis_") as tmp:
         logf = Path(tmp) / "run.log"
