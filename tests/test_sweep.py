@@ -129,6 +129,28 @@ def test_two_worker_cluster_equals_one_worker(tmp_path):
     assert (tmp_path / "w2" / "success_rate_vs_robot.M.png").stat().st_size > 1000
 
 
+def test_an_existing_cluster_gives_the_rows_of_one_worker_and_checks_versions(tmp_path, monkeypatch):
+    """--scheduler: a campaign on a cluster it did not start (a 2-process cluster reached by
+    its address) gives the rows of a 1-worker run; a client whose version differs from its
+    workers' is refused in one line before any run."""
+    from dask.distributed import LocalCluster
+    spec = W.load_spec(_spec(tmp_path, SPEC20.replace("runs = 20", "runs = 12")))
+    s1 = W.campaign(spec, tmp_path / "w1", ROBOT, workers=1, progress=False)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                      dashboard_address=None, silence_logs=40) as cluster:
+        sc = W.campaign(spec, tmp_path / "cl", ROBOT, scheduler=cluster.scheduler_address,
+                        progress=False)
+        assert _rows(tmp_path / "cl") == _rows(tmp_path / "w1") and sc == s1
+        real, me = W.project_version, os.getpid()
+        monkeypatch.setattr(W, "project_version",
+                            lambda: "0.0-other" if os.getpid() == me else real())
+        with pytest.raises(W.SweepError) as e:
+            W.campaign(spec, tmp_path / "bad", ROBOT, scheduler=cluster.scheduler_address,
+                       progress=False)
+    assert "runs wmr-toolchain" in str(e.value) and "\n" not in str(e.value)
+    assert not list((tmp_path / "bad").glob("chunks/*/chunk-*.json"))
+
+
 def test_resume_after_a_killed_campaign_redoes_no_finished_chunk(tmp_path):
     # 64 runs are 8 chunks, so the kill lands mid-campaign even when a loaded machine hands
     # the client several finished chunks at once (with 3 chunks, CI once saw all 3 written
