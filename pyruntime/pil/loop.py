@@ -108,6 +108,21 @@ def fw_config(image: Path) -> dict:
 
 
 # ----------------------------------------------------------------------------- host axes
+def _gcc_install(args: list[str], so: Path, tmp: Path, what: str) -> Path:
+    """gcc ARGS -o tmp/<so> -lm, then the library copied in beside ``so`` and renamed onto
+    it (atomic: a concurrent build of the same hash is harmless); one line on failure."""
+    so.parent.mkdir(parents=True, exist_ok=True)
+    out = tmp / so.name
+    r = subprocess.run([_cc(), *args, "-o", str(out), "-lm"], capture_output=True, text=True)
+    if r.returncode:
+        raise SilError(f"gcc failed building {what}: {(r.stderr.strip().splitlines() or ['?'])[0]}")
+    fd, part = tempfile.mkstemp(prefix=f".{so.name}.", dir=so.parent)
+    os.close(fd)
+    shutil.copyfile(out, part)
+    os.replace(part, so)
+    return so
+
+
 def build_axes(twins: Twins, board_path: Path, build_dir: Path | None = None) -> Path:
     """libpilax_<hash>.so: pil_axes.c + the host build of fw_axis.c, fw_alink.c, hal_host.c
     and the generated laws, configured for this robot and board (gen_config.py)."""
@@ -126,17 +141,8 @@ def build_axes(twins: Twins, board_path: Path, build_dir: Path | None = None) ->
         so = build_dir / f"libpilax_{h.hexdigest()[:16]}.so"
         if so.is_file():
             return so
-        build_dir.mkdir(parents=True, exist_ok=True)
-        out = tmp / so.name
-        r = subprocess.run([_cc(), *flags, "-I", str(FW / "src"), "-I", str(gen), "-I", str(c_dir),
-                            "-o", str(out), *map(str, srcs), "-lm"], capture_output=True, text=True)
-        if r.returncode:
-            raise SilError(f"gcc failed building the PIL axes: {(r.stderr.strip().splitlines() or ['?'])[0]}")
-        fd, part = tempfile.mkstemp(prefix=f".{so.name}.", dir=build_dir)
-        os.close(fd)
-        shutil.copyfile(out, part)
-        os.replace(part, so)
-        return so
+        return _gcc_install([*flags, "-I", str(FW / "src"), "-I", str(gen), "-I", str(c_dir),
+                             *map(str, srcs)], so, tmp, "the PIL axes")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
@@ -159,16 +165,7 @@ def build_plant(F, build_dir: Path) -> Path:
         so = Path(build_dir) / f"libpilplant_{h.hexdigest()[:16]}.so"
         if so.is_file():
             return so
-        Path(build_dir).mkdir(parents=True, exist_ok=True)
-        out = tmp / so.name
-        r = subprocess.run([_cc(), *flags, "-o", str(out), str(src), "-lm"], capture_output=True, text=True)
-        if r.returncode:
-            raise SilError(f"gcc failed building the PIL plant: {(r.stderr.strip().splitlines() or ['?'])[0]}")
-        fd, part = tempfile.mkstemp(prefix=f".{so.name}.", dir=build_dir)
-        os.close(fd)
-        shutil.copyfile(out, part)
-        os.replace(part, so)
-        return so
+        return _gcc_install([*flags, str(src)], so, tmp, "the PIL plant")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
