@@ -13,6 +13,8 @@ import ctypes
 import importlib.util
 import json
 import math
+import struct
+import zlib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -41,47 +43,66 @@ def frame(name: str, seq: int, **fields) -> bytes:
 
 
 class StreamDecoder:
-    """Frames from a byte stream that arrives in pieces (wmr_fw.decode_stream's rules, kept
-    incremental: it needs to know where a piece ends); counts the bytes thrown away, and the
-    corrupt frames: each stretch of thrown-away bytes between two good frames is one."""
+    """Frames from a byte stream that arrives in pieces, with the firmware parser's rules
+    (firmware/src/fw_proto.c fw_parser_poll; wmr_fw.decode_stream's, kept incremental):
+    bytes before a SYNC are noise; a SYNC whose LEN is not its id's payload length (or whose
+    id is not in ``ids``) is a bad header; a whole candidate whose CRC-32 fails is a bad
+    CRC; each of these drops one byte and the search goes on. ``counts`` keeps the tallies;
+    each stretch of dropped bytes between two good frames is one corrupt frame; ``spans``
+    keeps each frame's [start, end) offset in the stream, when asked."""
 
-    def __init__(self, ids=(TELEMETRY, STATUS)):
-        self.ids = set(ids)
-        self.buf = bytearray()
-        self.dropped_bytes = 0
+    def __init__(self, ids=(TELEMETRY, STATUS), spans: bool = False):
+        self.sizes = {mid: struct.calcsize(wmr_fw.MESSAGES[mid][1]) for mid in ids}
+        self.buf, self.pos = b"", 0          # bytes not yet consumed, and the offset of buf[0]
+        self.counts = {"frames": 0, "bad_header": 0, "bad_crc": 0, "noise": 0}
         self.corrupt_frames = 0
         self._dropping = False
+        self.spans = [] if spans else None
 
-    def _drop(self, i: int) -> int:
-        """Throw byte i away; a new stretch of dropped bytes counts one corrupt frame."""
-        self.dropped_bytes += 1
-        if not self._dropping:
-            self._dropping = True
-            self.corrupt_frames += 1
-        return i + 1
+    @property
+    def dropped_bytes(self) -> int:
+        c = self.counts
+        return c["noise"] + c["bad_header"] + c["bad_crc"]
+
+    def _drop(self, what: str, n: int = 1) -> None:
+        """n bytes thrown away; a new stretch of dropped bytes counts one corrupt frame."""
+        if n:
+            self.counts[what] += n
+            if not self._dropping:
+                self._dropping = True
+                self.corrupt_frames += 1
 
     def feed(self, data: bytes) -> list[tuple[int, int, dict]]:
-        import struct
-        import zlib
-        self.buf += data
-        out, i, b = [], 0, self.buf
-        while i + 3 <= len(b):
-            if b[i] != wmr_fw.SYNC:
-                i = self._drop(i)
-                continue
+        """(id, seq, fields) of each frame completed by data."""
+        b, i, out = self.buf + bytes(data), 0, []
+        while i < len(b):
+            j = b.find(wmr_fw.SYNC, i)
+            if j < 0:
+                self._drop("noise", len(b) - i)
+                i = len(b)
+                break
+            self._drop("noise", j - i)
+            i = j
+            if len(b) - i < 3:
+                break
             n, mid = b[i + 1], b[i + 2]
-            if mid not in self.ids or struct.calcsize(wmr_fw.MESSAGES[mid][1]) != n:
-                i = self._drop(i)
+            if self.sizes.get(mid) != n:
+                self._drop("bad_header")
+                i += 1
                 continue
-            if i + 8 + n > len(b):
+            if len(b) - i < 8 + n:
                 break                               # unfinished: wait for more bytes
-            if zlib.crc32(bytes(b[i + 1:i + 4 + n])) != struct.unpack_from("<I", b, i + 4 + n)[0]:
-                i = self._drop(i)
+            if zlib.crc32(b[i + 1:i + 4 + n]) != struct.unpack_from("<I", b, i + 4 + n)[0]:
+                self._drop("bad_crc")
+                i += 1
                 continue
-            out.append((mid, b[i + 3], wmr_fw.decode_payload(mid, bytes(b[i + 4:i + 4 + n]))))
-            i += 8 + n
+            out.append((mid, b[i + 3], wmr_fw.decode_payload(mid, b[i + 4:i + 4 + n])))
+            if self.spans is not None:
+                self.spans.append((self.pos + i, self.pos + i + 8 + n))
+            self.counts["frames"] += 1
             self._dropping = False
-        del self.buf[:i]
+            i += 8 + n
+        self.buf, self.pos = b[i:], self.pos + i
         return out
 
 

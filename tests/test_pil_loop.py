@@ -406,10 +406,11 @@ def test_ball_under_pil_frames_modes_and_the_push(env, tmp_path):
 
 
 def test_pc_frame_reader_takes_clean_frames_across_reads_and_counts_bad_ones():
-    """The PC's reader of the image's frames (run.FrameReader), fed in 7-byte reads: every
+    """The PC's reader of the image's frames (fw_adapter.StreamDecoder, as run.PcSide uses
+    it), fed in 7-byte reads: every
     clean frame is taken, in order, with its offsets; a frame with a bad CRC and one with
     a bad LEN are dropped and counted, and the frames after them are still taken."""
-    from pyruntime.fw_adapter import wmr_fw
+    from pyruntime.fw_adapter import StreamDecoder, wmr_fw
     from pyruntime.pil import run as P
     tel = dict(tick=7, mode=1, flags=1, last_seq=3, reserved=0, q=[1, 2, 3], eta=[4, 5], i_meas=[6, 7],
                i_ref=[8, 9], duty=[10, 11])
@@ -419,10 +420,10 @@ def test_pc_frame_reader_takes_clean_frames_across_reads_and_counts_bad_ones():
     bad[1][-1] ^= 0x40                   # its CRC
     bad[2][1] ^= 0x01                    # its LEN
     stream = b"\x00\x11" + b"".join(bytes(f) for f in bad)
-    rd = P.FrameReader(spans=True)
+    rd = StreamDecoder(spans=True)
     got = []
     for i in range(0, len(stream), 7):
-        got += rd.push(stream[i:i + 7])
+        got += rd.feed(stream[i:i + 7])
     assert [(m, s) for m, s, _ in got] == [(P.TELEMETRY, 0), (P.TELEMETRY, 3), (P.STATUS, 4)]
     assert got[0][2]["q"] == [1, 2, 3] and got[2][2]["axis_timeouts_l"] == st["axis_timeouts_l"]
     starts = [2 + sum(len(f) for f in frames[:i]) for i in range(len(frames))]

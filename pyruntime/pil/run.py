@@ -17,7 +17,7 @@ are lost, and so is what the image sends. ``byte_errors=RATE`` corrupts each byt
 PC link with probability RATE, both ways (XOR with a random non-zero byte; numpy's
 generators seeded with BYTE_ERROR_SEED for the PC's bytes and BYTE_ERROR_SEED_RX for the
 image's, so a run is reproducible): the image must drop every frame hit and count it in
-its STATUS, and the PC's reader (FrameReader) drops and counts the image's frames hit.
+its STATUS, and the PC's reader (fw_adapter.StreamDecoder) drops and counts the image's frames hit.
 ``axis_outage=(T0, T1, axes)`` cuts the axis link of those axes over [T0, T1) s (loop.py
 AxisOutage): the axis watchdog must switch the bridge off, the image count the missing
 replies, and the axis come back with the next request after the window.
@@ -29,9 +29,7 @@ import bisect
 import json
 import math
 import statistics
-import struct
 import time
-import zlib
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +38,7 @@ from pyruntime import scenarios as S
 from pyruntime import sil_bounds as B
 from pyruntime.board import Board
 from pyruntime.controllers import FloatController
-from pyruntime.fw_adapter import wmr_fw
+from pyruntime.fw_adapter import StreamDecoder, wmr_fw
 from pyruntime.interfaces import MotionRunner
 from pyruntime.layout import CT_CASTER, CT_FRONT, IDLE, LYAPUNOV
 from pyruntime.pil.loop import (AxisOutage, Loop, PilInputError, build_axes, check_image, check_toolchain,
@@ -60,53 +58,6 @@ def q16(v: float) -> int:
     """Q16.16 saturated to int32 (the PC's conversion, as sil_loop.c's q16)."""
     r = math.floor(v * 65536.0 + 0.5)
     return int(min(max(r, -2 ** 31), 2 ** 31 - 1))
-
-
-class FrameReader:
-    """The PC's reader of the image's frames (TELEMETRY, STATUS) with the firmware parser's
-    rules (firmware/src/fw_proto.c fw_parser_poll): bytes before a SYNC are noise; a SYNC
-    whose LEN is not its id's payload length is a bad header; a whole candidate whose
-    CRC-32 fails is a bad CRC; each of these drops one byte and the search goes on.
-    ``spans`` keeps each frame's [start, end) offset in the stream, when asked."""
-
-    SIZES = {mid: struct.calcsize(wmr_fw.MESSAGES[mid][1]) for mid in (TELEMETRY, STATUS)}
-
-    def __init__(self, spans: bool = False):
-        self.buf, self.pos = b"", 0          # bytes not yet consumed, and the offset of buf[0]
-        self.counts = {"frames": 0, "bad_header": 0, "bad_crc": 0, "noise": 0}
-        self.spans = [] if spans else None
-
-    def push(self, data: bytes) -> list[tuple[int, int, dict]]:
-        """(id, seq, fields) of each frame completed by data."""
-        b, i, out, c = self.buf + data, 0, [], self.counts
-        while i < len(b):
-            j = b.find(wmr_fw.SYNC, i)
-            if j < 0:
-                c["noise"] += len(b) - i
-                i = len(b)
-                break
-            c["noise"] += j - i
-            i = j
-            if len(b) - i < 3:
-                break
-            n, mid = b[i + 1], b[i + 2]
-            if self.SIZES.get(mid) != n:
-                c["bad_header"] += 1
-                i += 1
-                continue
-            if len(b) - i < 8 + n:
-                break
-            if zlib.crc32(b[i + 1:i + 4 + n]) != struct.unpack_from("<I", b, i + 4 + n)[0]:
-                c["bad_crc"] += 1
-                i += 1
-                continue
-            out.append((mid, b[i + 3], wmr_fw.decode_payload(mid, b[i + 4:i + 4 + n])))
-            if self.spans is not None:
-                self.spans.append((self.pos + i, self.pos + i + 8 + n))
-            c["frames"] += 1
-            i += 8 + n
-        self.buf, self.pos = b[i:], self.pos + i
-        return out
 
 
 class PcSide:
@@ -135,8 +86,8 @@ class PcSide:
         self.byte_errors = byte_errors
         self.rng = np.random.default_rng(BYTE_ERROR_SEED)
         self.rng_rx = np.random.default_rng(BYTE_ERROR_SEED_RX)
-        self.reader = FrameReader()           # the image's frames, as they came over the line
-        self.clean = FrameReader(spans=True)  # with byte errors: the same bytes as sent
+        self.reader = StreamDecoder()         # the image's frames, as they came over the line
+        self.clean = StreamDecoder(spans=True)  # with byte errors: the same bytes as sent
         self.rx_hits = []                     # offsets of the image's bytes corrupted on the line
         self.on_line = []         # (period, message id, length, bytes corrupted) of every frame on the line
         self.status_k = None      # the period at whose end the STATUS was read
@@ -240,13 +191,13 @@ class PcSide:
         if self.cut(k):
             return
         if self.byte_errors and data:
-            self.clean.push(data)
+            self.clean.feed(data)
             hit = self.rng_rx.random(len(data)) < self.byte_errors
             off = self.clean.pos + len(self.clean.buf) - len(data)
             self.rx_hits += [off + int(i) for i in np.flatnonzero(hit)]
             data = (np.frombuffer(data, np.uint8) ^ np.where(hit, self.rng_rx.integers(1, 256, len(data)), 0)
                     .astype(np.uint8)).tobytes()
-        for mid, seq, f in self.reader.push(data):
+        for mid, seq, f in self.reader.feed(data):
             if mid == STATUS:
                 self.status, self.status_k = f, k
                 self.n_status += 1
