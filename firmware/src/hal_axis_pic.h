@@ -28,20 +28,59 @@ extern volatile uint8_t ax_tx_n;
 /* the receive ring holds the bytes [ax_rx_tail, ax_rx_head) with the tick count of each
  * (fw_axis_poll reads it in place; the axis watchdog counts from the ticks, fw_axis.c) */
 
+/* which interrupt goes to which vector (main_axis_pic.c). 18F4431: the link high (a byte
+ * every 10 us must not wait behind the current loop), the tick low. The 18F4520 stand-in:
+ * the tick high and the link low at 250 kbaud (a byte every 40 us: the EUSART's 2-byte
+ * FIFO outlasts the tick), because gpsim garbles received bytes when a high-priority
+ * receive interrupt preempts a low-priority one (checked with a small program: 0x40 read
+ * as the byte before) */
+#if defined(__SDCC_PIC18F4520) || defined(__18f4520)
+#define HAL_AX_TICK_HIGH 1
+#else
+#define HAL_AX_TICK_HIGH 0
+#endif
+
+/* the save and restore of each interrupt: the high-priority one returns by RETFIE 1, the
+ * hardware restoring W, STATUS and BSR from its shadow registers (a high-priority interrupt
+ * is never preempted, so its shadows stay its own; the low-priority one, which the high one
+ * may preempt, saves them itself); each saves the other registers it changes. The first
+ * save writes slot 0 of the handler's block and the last restore reads it: the entry and
+ * exit that tools/pil/image_run.py logs (no other code touches the blocks). Link: FSR0
+ * (slots 0-1), low priority also STATUS, W, BSR (2-4). Tick: PROD (slots 0-1), low priority
+ * also STATUS, W, BSR (2-4). */
+#define HAL_AX_SAVE3_ASM(blk)                                                          \
+    "\tMOVFF\t0xFD8, " blk "+2\n\tMOVFF\t0xFE8, " blk "+3\n\tMOVFF\t0xFE0, " blk "+4\n"
+#define HAL_AX_REST3_ASM(blk)                                                          \
+    "\tMOVFF\t" blk "+4, 0xFE0\n\tMOVFF\t" blk "+3, 0xFE8\n\tMOVFF\t" blk "+2, 0xFD8\n"
+#if HAL_AX_TICK_HIGH
+#define HAL_AX_TICK_SAVE3_ASM ""
+#define HAL_AX_TICK_REST3_ASM ""
+#define HAL_AX_TICK_RETFIE_ASM "\tRETFIE\t1\n"
+#define HAL_AX_LINK_SAVE3_ASM HAL_AX_SAVE3_ASM("_ax_link_ctx")
+#define HAL_AX_LINK_REST3_ASM HAL_AX_REST3_ASM("_ax_link_ctx")
+#define HAL_AX_LINK_RETFIE_ASM "\tRETFIE\t0\n"
+#else
+#define HAL_AX_TICK_SAVE3_ASM HAL_AX_SAVE3_ASM("_ax_tick_ctx")
+#define HAL_AX_TICK_REST3_ASM HAL_AX_REST3_ASM("_ax_tick_ctx")
+#define HAL_AX_TICK_RETFIE_ASM "\tRETFIE\t0\n"
+#define HAL_AX_LINK_SAVE3_ASM ""
+#define HAL_AX_LINK_REST3_ASM ""
+#define HAL_AX_LINK_RETFIE_ASM "\tRETFIE\t1\n"
+#endif
+
 /* the link's interrupt, in assembly (sdcc's prologue and epilogue of the C version saved
- * 14 registers: ~110 cycles an entry, against ~55 here): EUSART receive into the ring with
+ * 14 registers: ~110 cycles an entry): EUSART receive into the ring with
  * the tick count, taken before the byte (a tick that comes between makes it one tick
  * early, never late; a full ring drops the byte: the link's CRC catches it), the overrun
- * restart, transmit from the reply buffer (TXIE off after the last byte), and the RS-485
- * driver (RD2) off once the last stop bit is out (TRMT). It saves the registers it uses
- * (STATUS, W, BSR, FSR0) and PCLATU, whose read at entry and write at exit mark the
- * interrupt for tools/pil/image_run.py, into ax_link_ctx (main_axis_pic.c). SFRs by
+ * restart, transmit from the reply buffer (TXIE off after the last byte) and, while
+ * nothing is being sent, the RS-485 driver (RD2) off once the last stop bit is out (TRMT).
+ * It saves what it changes (FSR0; STATUS, W, BSR at low priority, above) into ax_link_ctx
+ * (main_axis_pic.c). SFRs by
  * address, the same on the 18F4431 and the 18F4520 (access bank): PIR1 0xF9E, PIE1
  * 0xF9D, RCSTA 0xFAB, TXSTA 0xFAC, TXREG 0xFAD, RCREG 0xFAE, LATD 0xF8C. fw_ax.ticks is at
  * offset 4 of fw_ax (checked in main_axis_pic.c); the ring mask is AX_RX_MASK (31). */
 #define HAL_AX_PIC_LINK_ASM() __asm__( \
-    "\tMOVFF\t0xFD8, _ax_link_ctx\n\tMOVFF\t0xFE8, _ax_link_ctx+1\n\tMOVFF\t0xFE0, _ax_link_ctx+2\n" \
-    "\tMOVFF\t0xFE9, _ax_link_ctx+3\n\tMOVFF\t0xFEA, _ax_link_ctx+4\n\tMOVFF\t0xFFB, _ax_link_ctx+5\n" \
+    "\tMOVFF\t0xFE9, _ax_link_ctx\n\tMOVFF\t0xFEA, _ax_link_ctx+1\n" HAL_AX_LINK_SAVE3_ASM \
     "\tBTFSS\t0xF9E, 5, 0\n\tBRA\tax_link_rx_done\n" \
     "\tMOVFF\t_ax_rx_head, 0xFE8\n" \
     "\tLFSR\t0, _ax_rx_tick\n\tMOVFF\t_fw_ax+4, 0xFEB\n" \
@@ -49,20 +88,21 @@ extern volatile uint8_t ax_tx_n;
     "\tINCF\t0xFE8, 0, 0\n\tANDLW\t0x1F\n" \
     "\tBANKSEL\t_ax_rx_tail\n\tCPFSEQ\t_ax_rx_tail, 1\n\tMOVFF\t0xFE8, _ax_rx_head\n" \
     "ax_link_rx_done:\n" \
-    "\tBTFSS\t0xFAB, 1, 0\n\tBRA\tax_link_oe_done\n\tBCF\t0xFAB, 4, 0\n\tBSF\t0xFAB, 4, 0\n" \
+    "\tBTFSC\t0xFAB, 1, 0\n\tBRA\tax_link_oe\n" \
     "ax_link_oe_done:\n" \
-    "\tBTFSS\t0xF9D, 4, 0\n\tBRA\tax_link_tx_done\n\tBTFSS\t0xF9E, 4, 0\n\tBRA\tax_link_tx_done\n" \
+    "\tBTFSS\t0xF9D, 4, 0\n\tBRA\tax_link_idle\n\tBTFSS\t0xF9E, 4, 0\n\tBRA\tax_link_out\n" \
     "\tMOVFF\t_ax_tx_p, 0xFE9\n\tMOVFF\t_ax_tx_p+1, 0xFEA\n\tMOVFF\t0xFEE, 0xFAD\n" \
     "\tMOVFF\t0xFE9, _ax_tx_p\n\tMOVFF\t0xFEA, _ax_tx_p+1\n" \
     "\tBANKSEL\t_ax_tx_n\n\tDECF\t_ax_tx_n, 1, 1\n\tBTFSC\t0xFD8, 2, 0\n\tBCF\t0xF9D, 4, 0\n" \
-    "ax_link_tx_done:\n" \
-    "\tBANKSEL\t_ax_tx_n\n\tMOVF\t_ax_tx_n, 1, 1\n\tBNZ\tax_link_de_done\n" \
+    "\tBRA\tax_link_out\n" \
+    "ax_link_oe:\n\tBCF\t0xFAB, 4, 0\n\tBSF\t0xFAB, 4, 0\n\tBRA\tax_link_oe_done\n" \
+    "ax_link_idle:\n" \
+    "\tBANKSEL\t_ax_tx_n\n\tMOVF\t_ax_tx_n, 1, 1\n\tBNZ\tax_link_out\n" \
     "\tBTFSC\t0xFAC, 1, 0\n\tBCF\t0xF8C, 2, 0\n" \
-    "ax_link_de_done:\n" \
-    "\tMOVFF\t_ax_link_ctx+5, 0xFFB\n\tMOVFF\t_ax_link_ctx+4, 0xFEA\n\tMOVFF\t_ax_link_ctx+3, 0xFE9\n" \
-    "\tMOVFF\t_ax_link_ctx+2, 0xFE0\n\tMOVFF\t_ax_link_ctx+1, 0xFE8\n\tMOVFF\t_ax_link_ctx, 0xFD8\n" \
-    "\tRETFIE\t0\n")
-extern uint8_t ax_link_ctx[6]; /* STATUS, W, BSR, FSR0L, FSR0H, PCLATU */
+    "ax_link_out:\n" \
+    HAL_AX_LINK_REST3_ASM "\tMOVFF\t_ax_link_ctx+1, 0xFEA\n\tMOVFF\t_ax_link_ctx, 0xFE9\n" \
+    HAL_AX_LINK_RETFIE_ASM)
+extern uint8_t ax_link_ctx[5]; /* FSR0L, FSR0H; STATUS, W, BSR (low priority) */
 
 /* the tick's part-specific work in the vector, around fw_axis_tick_isr() (which on the PIC
  * leaves it to the vector, hal_axis.h: HAL_AX_TICK_IO_IN_VECTOR): its flag, the ADC read
@@ -133,15 +173,14 @@ extern uint8_t ax_link_ctx[6]; /* STATUS, W, BSR, FSR0L, FSR0H, PCLATU */
  * took ~50): the tick's flag, the ADC read (HAL_AX_PIC_ADC_ASM), fw_axis_tick_isr(), the
  * PWM write (HAL_AX_PIC_PWM_ASM), and the overrun count when the next tick came first; what
  * they do is what hal_ax_adc_read() and hal_ax_pwm_write() do on the host. It saves what
- * fw_axis_tick_isr() and the 18F4431's multiply change (STATUS, W, BSR, PROD; neither uses
- * an FSR, the stack, PCLATH or TBLPTR: the current loop is the fixed-address rendering in
- * line and the reply's start is in line too) and PCLATU, the marker of
- * tools/pil/image_run.py, into ax_tick_ctx. fw_ax's fields by offset (checked in
- * main_axis_pic.c): on 1, duty 10, overruns 12, adc 15. */
+ * fw_axis_tick_isr() and the 18F4431's multiply change (PROD; STATUS, W, BSR at low
+ * priority, above; neither uses an FSR, the stack, PCLATH or TBLPTR: the current loop is
+ * the fixed-address rendering in line and the reply's start is in line too) into
+ * ax_tick_ctx. fw_ax's fields by offset (checked in main_axis_pic.c): on 1, duty 10,
+ * overruns 12, adc 15. */
 #define HAL_AX_PIC_TICK_ASM() __asm__( \
     HAL_AX_PIC_PWM_EXTERN \
-    "\tMOVFF\t0xFD8, _ax_tick_ctx\n\tMOVFF\t0xFE8, _ax_tick_ctx+1\n\tMOVFF\t0xFE0, _ax_tick_ctx+2\n" \
-    "\tMOVFF\t0xFF3, _ax_tick_ctx+3\n\tMOVFF\t0xFF4, _ax_tick_ctx+4\n\tMOVFF\t0xFFB, _ax_tick_ctx+5\n" \
+    "\tMOVFF\t0xFF3, _ax_tick_ctx\n\tMOVFF\t0xFF4, _ax_tick_ctx+1\n" HAL_AX_TICK_SAVE3_ASM \
     "\tBTFSS\t" HAL_AX_PIC_TICK_FLAG_ASM ", 0\n\tBRA\tax_tick_out\n" \
     "\tBCF\t" HAL_AX_PIC_TICK_FLAG_ASM ", 0\n" \
     HAL_AX_PIC_ADC_ASM() \
@@ -151,10 +190,9 @@ extern uint8_t ax_link_ctx[6]; /* STATUS, W, BSR, FSR0L, FSR0H, PCLATU */
     "\tBANKSEL\t(_fw_ax+12)\n\tINCF\t(_fw_ax+12), 1, 1\n" \
     "\tBANKSEL\t(_fw_ax+13)\n\tBTFSC\t0xFD8, 2, 0\n\tINCF\t(_fw_ax+13), 1, 1\n" \
     "ax_tick_out:\n" \
-    "\tMOVFF\t_ax_tick_ctx+5, 0xFFB\n\tMOVFF\t_ax_tick_ctx+4, 0xFF4\n\tMOVFF\t_ax_tick_ctx+3, 0xFF3\n" \
-    "\tMOVFF\t_ax_tick_ctx+2, 0xFE0\n\tMOVFF\t_ax_tick_ctx+1, 0xFE8\n\tMOVFF\t_ax_tick_ctx, 0xFD8\n" \
-    "\tRETFIE\t0\n")
-extern uint8_t ax_tick_ctx[6]; /* STATUS, W, BSR, PRODL, PRODH, PCLATU */
+    HAL_AX_TICK_REST3_ASM "\tMOVFF\t_ax_tick_ctx+1, 0xFF4\n\tMOVFF\t_ax_tick_ctx, 0xFF3\n" \
+    HAL_AX_TICK_RETFIE_ASM)
+extern uint8_t ax_tick_ctx[5]; /* PRODL, PRODH; STATUS, W, BSR (low priority) */
 
 /* fw_axis_tick_isr() on the PIC, in assembly (main_axis_pic.c; the host's is the C of
  * fw_axis.c, which it does step for step): ticks++, i_meas from the ADC, the axis watchdog,
@@ -440,16 +478,5 @@ void hal_ax_frame_check(void) __naked;
 extern uint8_t ax_rq_w[5]; /* i_ref, enc, BSR */
 void hal_ax_request(void) __naked;
 
-/* which interrupt goes to which vector (main_axis_pic.c). 18F4431: the link high (a byte
- * every 10 us must not wait behind the current loop), the tick low. The 18F4520 stand-in:
- * the tick high and the link low at 250 kbaud (a byte every 40 us: the EUSART's 2-byte
- * FIFO outlasts the tick), because gpsim garbles received bytes when a high-priority
- * receive interrupt preempts a low-priority one (checked with a small program: 0x40 read
- * as the byte before) */
-#if defined(__SDCC_PIC18F4520) || defined(__18f4520)
-#define HAL_AX_TICK_HIGH 1
-#else
-#define HAL_AX_TICK_HIGH 0
-#endif
 
 #endif

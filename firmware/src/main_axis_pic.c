@@ -20,8 +20,8 @@
  * HAL's (hal_axis_pic.h). sdcc places a __naked handler at its vector, where the high one
  * has no room before the low vector: each vector jumps to its handler, isr_high or
  * isr_low (the names tools/pil/image_run.py and tools/pic_stack.py look for). */
-uint8_t ax_link_ctx[6];
-uint8_t ax_tick_ctx[6];
+uint8_t ax_link_ctx[5];
+uint8_t ax_tick_ctx[5];
 uint8_t ax_tick_w[7];
 uint8_t ax_fc_w[3];
 uint8_t ax_rq_w[5];

@@ -16,8 +16,10 @@ master sends the request to both axes (i_ref moving, bridge on) every motion per
 --stop-at S it stops sending after S seconds (the axis watchdog must switch the bridge off).
 
 Measured from gpsim's cycle counter, without instrumenting the image: gpsim logs (``log r|w``,
-no stop) every read and write of PCLATU, which only the interrupt prologues and epilogues
-touch, so each interrupt's entry and exit are known to the cycle; the prologue and epilogue
+no stop) every read and write of PCLATU, which only sdcc's interrupt prologues and epilogues
+touch, or of an assembly handler's first save slot (written at its entry and read at its
+exit, the axis's and the motion link's), so each interrupt's entry and exit are known to the
+cycle; the prologue and epilogue
 cycles before and after those accesses are measured once with breakpoints on the vector and
 on RETFIE (``calibrate``). The background's idle loop reads the axis-link ring index once
 per pass (``hal_al_read_run`` or ``hal_al_getc`` / the ring read in line in ``fw_axis_poll``, logged): a gap between two such reads that
@@ -499,6 +501,14 @@ AXIS_LINK_BAUD = int(re.search(r"#define AX4520_LINK_BAUD (\d+)uL", (
     ROOT / "firmware" / "src" / "hal_axis_pic18f4520.c").read_text()).group(1))
 
 
+def _axis_markers(syms: dict) -> dict:
+    """The axis handlers' entry and exit: the first save of each (a write of slot 0 of its
+    block, ax_tick_ctx at the high vector, the tick, and ax_link_ctx at the low one) and its
+    last restore (the read of that slot); no other code touches the blocks
+    (hal_axis_pic.h)."""
+    return {"isr_high": (_addr(syms, "ax_tick_ctx"), "Wrote"), "isr_low": (_addr(syms, "ax_link_ctx"), "Wrote")}
+
+
 def axis_run(image: Path, seconds: float = 1.0, stop_at: float | None = None, timeout: float = 1800) -> dict:
     """The axis image on the 18F4520 stand-in: a scripted master every motion period."""
     cfg = _fw_config(image)
@@ -514,10 +524,11 @@ def axis_run(image: Path, seconds: float = 1.0, stop_at: float | None = None, ti
         logf = Path(tmp) / "run.log"
         idle_addr = _addr(syms, "ax_rx_tail")
         ccpr1l = 0xFBE
-        lines = _setup(cod, AXIS, bauds) + [
-            f"log on {logf}", f"log r 0x{PCLATU:x}", f"log w 0x{PCLATU:x}", f"log w 0x{AXIS.t2con:x}",
-            f"log r 0x{idle_addr:x}", f"log w 0x{ccpr1l:x}", "log w 0xFAD", "log r 0xFAE"]
-        cal = calibrate(cod, AXIS, ranges, bauds, {"MA": wmr_fw.al_request(0, 0, (0, 0))})
+        markers = _axis_markers(syms)
+        lines = _setup(cod, AXIS, bauds) + [f"log on {logf}"] + _log_lines(markers) + [
+            f"log w 0x{AXIS.t2con:x}", f"log r 0x{idle_addr:x}", f"log w 0x{ccpr1l:x}", "log w 0xFAD",
+            "log r 0xFAE"]
+        cal = calibrate(cod, AXIS, ranges, bauds, {"MA": wmr_fw.al_request(0, 0, (0, 0))}, markers=markers)
         boot = _gpsim(_setup(cod, AXIS, bauds) + [f"break w 0x{AXIS.t2con:x}", "run", "cycles", "quit"], 60)
         m = re.findall(r"(\d+) = 0x[0-9a-fA-F]+\s*$", boot, re.M)
         if not m:
@@ -535,7 +546,7 @@ def axis_run(image: Path, seconds: float = 1.0, stop_at: float | None = None, ti
         acc = _parse_log(logf)
     t2 = _first_write(acc, AXIS.t2con)
     # the stand-in has the tick on the high vector (hal_axis_pic.h)
-    res = analyse(acc, ranges, cal, "isr_high", t2 + 1, P, t_end, "fw_axis_poll", idle_addr)
+    res = analyse(acc, ranges, cal, "isr_high", t2 + 1, P, t_end, "fw_axis_poll", idle_addr, markers)
     # replies: TXREG writes (18 per answered request); duty: CCPR1L writes (its magnitude)
     tx = [c for c, p, k, ad, v in acc if ad == 0xFAD and k == "Wrote"]
     duty = [(c, v) for c, p, k, ad, v in acc if ad == ccpr1l and k == "Wrote"]
