@@ -63,6 +63,8 @@ typedef struct {
 } fw_al_rx_t;
 
 uint32_t fw_crc32(const uint8_t FW_DATA *p, uint8_t n);
+/* its table: entry i of zlib's byte-wise table as 4 bytes (little-endian) at 4 i */
+extern const uint8_t FW_CODE fw_crc_t[1024];
 /* zlib's crc32 over data followed by its own CRC (little-endian) is always this */
 #define FW_AL_CRC_RESIDUE 0x2144DF1CUL
 #if defined(__SDCC_pic16)

@@ -373,22 +373,55 @@ extern uint8_t ax_tick_ctx[5]; /* PRODL, PRODH; STATUS, W, BSR (low priority) */
     "ax_tick_ret:\n\tRETURN\t0\n")
 extern uint8_t ax_tick_w[7]; /* the tick's scratch (above) */
 
+/* the CRC-32 of the frames in line (the background's, in hal_ax_frame_check and
+ * hal_ax_request): zlib's byte-wise step c = (c >> 8) ^ T[(c ^ b) & 0xFF] on fw_alink.c's
+ * table (fw_crc_t: T[i]'s 4 bytes at 4 i), unrolled, with the state's bytes renamed instead
+ * of moved: before byte k the state is ax_crc_s[k .. k+3] (little-endian), after it
+ * [k+1 .. k+4], so each step XORs three table bytes in place and stores the fourth (~25
+ * cycles a byte, against ~31 for fw_crc32's loop, which also moves the state, and ~55 for
+ * its call). Each run starts from the state after the frame's TA, which takes one of two
+ * values per direction (the request's mode bit, the replying axis): ax_crc_ta holds the
+ * four (main_axis_pic.c computes them with fw_crc32 at reset), so a request needs 5 steps
+ * and a reply 12. The byte from POSTINC0; BSR at ax_crc_s, TBLPTRU at the table's. */
+#define HAL_AX_CRC_S(k) "_ax_crc_s+" HAL_AX_S(k)
+#define HAL_AX_CRC_STEP(k)                                                             \
+    "\tMOVF\t0xFEE, 0, 0\n\tXORWF\t" HAL_AX_CRC_S(k) ", 0, 1\n\tMULLW\t0x04\n"            \
+    "\tMOVLW\tLOW(_fw_crc_t)\n\tADDWF\t0xFF3, 0, 0\n\tMOVWF\t0xFF6, 0\n"                \
+    "\tMOVLW\tHIGH(_fw_crc_t)\n\tADDWFC\t0xFF4, 0, 0\n\tMOVWF\t0xFF7, 0\n"              \
+    "\tTBLRD*+\n\tMOVF\t0xFF5, 0, 0\n\tXORWF\t" HAL_AX_CRC_S(k) "+1, 1, 1\n"              \
+    "\tTBLRD*+\n\tMOVF\t0xFF5, 0, 0\n\tXORWF\t" HAL_AX_CRC_S(k) "+2, 1, 1\n"              \
+    "\tTBLRD*+\n\tMOVF\t0xFF5, 0, 0\n\tXORWF\t" HAL_AX_CRC_S(k) "+3, 1, 1\n"              \
+    "\tTBLRD*+\n\tMOVFF\t0xFF5, " HAL_AX_CRC_S(k) "+4\n"
+/* the start: ax_crc_ta[o .. o+3] into ax_crc_s[0 .. 3], TBLPTRU */
+#define HAL_AX_CRC_START(o)                                                            \
+    "\tMOVFF\t_ax_crc_ta+" HAL_AX_S(o) ", _ax_crc_s\n\tMOVFF\t_ax_crc_ta+" HAL_AX_S(o) "+1, _ax_crc_s+1\n" \
+    "\tMOVFF\t_ax_crc_ta+" HAL_AX_S(o) "+2, _ax_crc_s+2\n\tMOVFF\t_ax_crc_ta+" HAL_AX_S(o) "+3, _ax_crc_s+3\n"
+/* TBLPTRU 0: both parts' program memory is below 64 KB (gpasm cannot relocate UPPER() of an
+ * external symbol) */
+#define HAL_AX_CRC_TBLU "\tCLRF\t0xFF8, 0\n"
+#define HAL_AX_CRC_REQ_STEPS                                                           \
+    HAL_AX_CRC_STEP(0) HAL_AX_CRC_STEP(1) HAL_AX_CRC_STEP(2) HAL_AX_CRC_STEP(3) HAL_AX_CRC_STEP(4)
+#define HAL_AX_CRC_REP_STEPS                                                           \
+    HAL_AX_CRC_REQ_STEPS HAL_AX_CRC_STEP(5) HAL_AX_CRC_STEP(6) HAL_AX_CRC_STEP(7)          \
+    HAL_AX_CRC_STEP(8) HAL_AX_CRC_STEP(9) HAL_AX_CRC_STEP(10) HAL_AX_CRC_STEP(11)
+extern uint8_t ax_crc_s[16]; /* the state's window: 4 + 12 bytes */
+extern uint8_t ax_crc_ta[16]; /* the state after TA = FW_AL_REQ, FW_AL_REQ | 1, FW_AL_REP, FW_AL_REP | 1 */
+
 /* the background's check of the request frame's worth of bytes at ring index t, in
  * assembly (sdcc's code of fw_axis.c's ax_frame_at / ax_crc_ok took ~470 cycles besides
  * the CRC: 11 registers saved around the CRC's call, the stored CRC compared through
  * pointers): in ax_fc_w[0] t, out ax_fc_w[1] 1 if they are a valid frame (SYNC, TA in
- * [rx.ta_lo, rx.ta_hi], the CRC of TA .. payload by fw_crc32 equal to the stored one,
- * little-endian) else 0. It copies the 11 bytes (wrapping round the ring: the index masked
+ * [rx.ta_lo, rx.ta_hi] = [FW_AL_REQ, FW_AL_REQ | 1] (fw_axis_init), the CRC of TA ..
+ * payload, in line from the state after TA, equal to the stored one, little-endian) else 0. It copies the 11 bytes (wrapping round the ring: the index masked
  * with AX_RX_MASK) into fw_ax.rx.buf first (the receiver holds nothing: ax_frame_at's
  * contract) and checks them there; if valid, it sets fw_ax.rx_ticks to the tick of the
  * frame's last byte (ax_rx_tick[(t + 10) & 31]). It changes W, STATUS, BSR (saved in
- * ax_fc_w[2]), FSR0, PROD and TBLPTR (fw_crc32's), as sdcc's functions may. fw_ax's fields
- * by offset (checked in main_axis_pic.c): rx_ticks 25, rx.buf 26, rx.ta_lo 47, rx.ta_hi
- * 48; fw_crc_s.c at offset 4 of fw_crc_s. */
+ * ax_fc_w[2]), FSR0, PROD and TBLPTR, as sdcc's functions may. fw_ax's fields by offset
+ * (checked in main_axis_pic.c): rx_ticks 25, rx.buf 26, rx.ta_lo 47, rx.ta_hi 48. */
 #define HAL_AX_FC_B(k) "\tMOVFF\t0xFEB, _fw_ax+" #k "\n\tINCF\t0xFE8, 0, 0\n\tANDLW\t0x1F\n"
-#define HAL_AX_FC_C(k, b) "\tMOVFF\t_fw_crc_s+" #k ", 0xFE8\n\tCPFSEQ\t_fw_ax+" #b ", 1\n\tBRA\tax_fc_out\n"
+#define HAL_AX_FC_C(k, b) "\tMOVFF\t_fw_ax+" #b ", 0xFE8\n\tXORWF\t_ax_crc_s+" #k ", 0, 1\n\tXORLW\t0xFF\n\tBNZ\tax_fc_out\n"
+/* (_fw_crc_t: sdcc declares it extern in the module, from fw_alink.h) */
 #define HAL_AX_PIC_FRAME_CHECK_ASM() __asm__( \
-    "\textern\t_fw_crc32\n" \
     "\tMOVFF\t0xFE0, _ax_fc_w+2\n\tBANKSEL\t_ax_fc_w\n\tCLRF\t_ax_fc_w+1, 1\n" \
     "\tLFSR\t0, _ax_rx_buf\n\tMOVF\t_ax_fc_w, 0, 1\n" \
     HAL_AX_FC_B(26) HAL_AX_FC_B(27) HAL_AX_FC_B(28) HAL_AX_FC_B(29) HAL_AX_FC_B(30) HAL_AX_FC_B(31) \
@@ -396,11 +429,11 @@ extern uint8_t ax_tick_w[7]; /* the tick's scratch (above) */
     "\tBANKSEL\t_fw_ax\n\tMOVLW\t0x5A\n\tCPFSEQ\t_fw_ax+26, 1\n\tBRA\tax_fc_out\n" \
     "\tMOVF\t_fw_ax+47, 0, 1\n\tCPFSLT\t_fw_ax+27, 1\n\tBRA\tax_fc_lo\n\tBRA\tax_fc_out\n" \
     "ax_fc_lo:\n\tMOVF\t_fw_ax+48, 0, 1\n\tCPFSGT\t_fw_ax+27, 1\n\tBRA\tax_fc_ta\n\tBRA\tax_fc_out\n" \
-    "ax_fc_ta:\n" \
-    "\tMOVLW\t0x06\n\tMOVWF\t0xFE5, 0\n\tMOVLW\tHIGH(_fw_ax+27)\n\tMOVWF\t0xFE5, 0\n" \
-    "\tMOVLW\tLOW(_fw_ax+27)\n\tMOVWF\t0xFE5, 0\n\tCALL\t_fw_crc32\n\tMOVLW\t0x03\n\tADDWF\t0xFE1, 1, 0\n" \
-    "\tBANKSEL\t_fw_ax\n" \
-    HAL_AX_FC_C(4, 33) HAL_AX_FC_C(5, 34) HAL_AX_FC_C(6, 35) HAL_AX_FC_C(7, 36) \
+    "ax_fc_ta:\n" HAL_AX_CRC_TBLU "\tLFSR\t0, _fw_ax+28\n" \
+    "\tBTFSC\t_fw_ax+27, 0, 1\n\tBRA\tax_fc_ta1\n" HAL_AX_CRC_START(0) "\tBRA\tax_fc_crc\n" \
+    "ax_fc_ta1:\n" HAL_AX_CRC_START(4) \
+    "ax_fc_crc:\n\tBANKSEL\t_ax_crc_s\n" HAL_AX_CRC_REQ_STEPS \
+    HAL_AX_FC_C(5, 33) HAL_AX_FC_C(6, 34) HAL_AX_FC_C(7, 35) HAL_AX_FC_C(8, 36) \
     "\tBANKSEL\t_ax_fc_w\n\tLFSR\t0, _ax_rx_tick\n\tMOVLW\t0x0A\n\tADDWF\t_ax_fc_w, 0, 1\n\tANDLW\t0x1F\n" \
     "\tMOVFF\t0xFEB, _fw_ax+25\n\tINCF\t_ax_fc_w+1, 1, 1\n" \
     "ax_fc_out:\n\tMOVFF\t_ax_fc_w+2, 0xFE0\n\tRETURN\t0\n")
@@ -416,7 +449,7 @@ void hal_ax_frame_check(void) __naked;
  * (ax_tx_n != 0), the reply's flags, i_meas, duty and overruns written straight into
  * fw_ax.tx; with interrupts on again the encoder, i_meas and duty negated for a reversed
  * motor (i_meas and duty saturated), link_bad = rx.bad + missed, the header, the CRC of TA ..
- * payload (fw_crc32) and tx_wait = 1 + 2 wheel (interrupts off). It changes W, STATUS,
+ * payload (in line from the state after this axis's TA) and tx_wait = 1 + 2 wheel (interrupts off). It changes W, STATUS,
  * BSR (saved in ax_rq_w[4]), FSR0, PROD and TBLPTR, as sdcc's functions may. fw_ax's fields
  * by offset (checked in main_axis_pic.c): kick 0, on 1, tripped 2, tx_wait 3, stamp 5,
  * i_ref 6, i_meas 8, duty 10, overruns 12, wheel 19, reverse 20, last_seq 21, have_seq 22,
@@ -467,10 +500,13 @@ void hal_ax_frame_check(void) __naked;
     "\tMOVF\t_fw_ax+50, 0, 1\n\tADDWFC\t_fw_ax+24, 0, 1\n\tMOVWF\t_fw_ax+64, 1\n" \
     "\tMOVLW\t0x5A\n\tMOVWF\t_fw_ax+51, 1\n\tMOVLW\t0x80\n\tIORWF\t_fw_ax+19, 0, 1\n\tMOVWF\t_fw_ax+52, 1\n" \
     "\tMOVF\t_fw_ax+28, 0, 1\n\tMOVWF\t_fw_ax+53, 1\n" \
-    "\tMOVLW\t0x0D\n\tMOVWF\t0xFE5, 0\n\tMOVLW\tHIGH(_fw_ax+52)\n\tMOVWF\t0xFE5, 0\n" \
-    "\tMOVLW\tLOW(_fw_ax+52)\n\tMOVWF\t0xFE5, 0\n\tCALL\t_fw_crc32\n\tMOVLW\t0x03\n\tADDWF\t0xFE1, 1, 0\n" \
-    "\tMOVFF\t_fw_crc_s+4, _fw_ax+65\n\tMOVFF\t_fw_crc_s+5, _fw_ax+66\n" \
-    "\tMOVFF\t_fw_crc_s+6, _fw_ax+67\n\tMOVFF\t_fw_crc_s+7, _fw_ax+68\n" \
+    HAL_AX_CRC_TBLU "\tLFSR\t0, _fw_ax+53\n" \
+    "\tMOVF\t_fw_ax+19, 1, 1\n\tBNZ\tax_rq_ta1\n" HAL_AX_CRC_START(8) "\tBRA\tax_rq_crc\n" \
+    "ax_rq_ta1:\n" HAL_AX_CRC_START(12) \
+    "ax_rq_crc:\n\tBANKSEL\t_ax_crc_s\n" HAL_AX_CRC_REP_STEPS \
+    "\tCOMF\t_ax_crc_s+12, 1, 1\n\tCOMF\t_ax_crc_s+13, 1, 1\n\tCOMF\t_ax_crc_s+14, 1, 1\n\tCOMF\t_ax_crc_s+15, 1, 1\n" \
+    "\tMOVFF\t_ax_crc_s+12, _fw_ax+65\n\tMOVFF\t_ax_crc_s+13, _fw_ax+66\n" \
+    "\tMOVFF\t_ax_crc_s+14, _fw_ax+67\n\tMOVFF\t_ax_crc_s+15, _fw_ax+68\n" \
     "\tBANKSEL\t_fw_ax\n\tRLNCF\t_fw_ax+19, 0, 1\n\tADDLW\t0x01\n" \
     "\tBCF\t0xFF2, 7, 0\n\tMOVWF\t_fw_ax+3, 1\n\tBSF\t0xFF2, 7, 0\n\tBRA\tax_rq_out\n" \
     "ax_rq_busy:\n\tBSF\t0xFF2, 7, 0\n" \

@@ -25,6 +25,25 @@ uint8_t ax_tick_ctx[5];
 uint8_t ax_tick_w[7];
 uint8_t ax_fc_w[3];
 uint8_t ax_rq_w[5];
+uint8_t ax_crc_s[16];
+uint8_t ax_crc_ta[16];
+
+/* ax_crc_ta (hal_axis_pic.h): zlib's CRC state, before its final complement, after the one
+ * byte TA, for the request's two TAs and the two axes' replies (little-endian, 4 bytes
+ * each) */
+static void ax_crc_ta_init(void) {
+    static uint8_t ta;
+    uint8_t i;
+    uint32_t c;
+    for (i = 0u; i < 4u; i++) {
+        ta = (uint8_t)(((i < 2u) ? FW_AL_REQ : FW_AL_REP) | (i & 1u));
+        c = ~fw_crc32(&ta, 1u);
+        ax_crc_ta[4u * i] = (uint8_t)c;
+        ax_crc_ta[(4u * i) + 1u] = (uint8_t)(c >> 8);
+        ax_crc_ta[(4u * i) + 2u] = (uint8_t)(c >> 16);
+        ax_crc_ta[(4u * i) + 3u] = (uint8_t)(c >> 24);
+    }
+}
 /* the assembly reads and writes fw_ax's fields at these offsets, and masks the ring's
  * index with 0x1F */
 typedef char ax_asm_layout[((AX_RX_MASK == 31u) && (offsetof(fw_axis_t, kick) == 0u) && (offsetof(fw_axis_t, on) == 1u) &&
@@ -36,12 +55,12 @@ typedef char ax_asm_layout[((AX_RX_MASK == 31u) && (offsetof(fw_axis_t, kick) ==
                                (offsetof(fw_axis_t, integ) == 17u) && (offsetof(fw_axis_t, tx) == HAL_AX_TX_OFF) &&
                                (offsetof(fw_axis_t, rx_ticks) == 25u) && (offsetof(fw_axis_t, rx) == 26u) &&
                                (offsetof(fw_al_rx_t, buf) == 0u) && (offsetof(fw_al_rx_t, ta_lo) == 21u) &&
-                               (offsetof(fw_al_rx_t, ta_hi) == 22u) && (offsetof(fw_crc_s_t, c) == 4u) &&
+                               (offsetof(fw_al_rx_t, ta_hi) == 22u) &&
                                (FW_AL_REQ_FRAME == 11u) && (FW_AL_SYNC == 0x5Au) &&
                                (offsetof(fw_axis_t, wheel) == 19u) && (offsetof(fw_axis_t, reverse) == 20u) &&
                                (offsetof(fw_axis_t, last_seq) == 21u) && (offsetof(fw_axis_t, have_seq) == 22u) &&
                                (offsetof(fw_axis_t, missed) == 23u) && (offsetof(fw_al_rx_t, bad) == 23u) &&
-                               (FW_AL_REP == 0x80u) && (FW_AL_MODE_ON == 1u) && (FW_AL_BRIDGE_ON == 1u) &&
+                               (FW_AL_REP == 0x80u) && (FW_AL_REQ == 0x40u) && (FW_AL_MODE_ON == 1u) && (FW_AL_BRIDGE_ON == 1u) &&
                                (FW_AL_WD_TRIPPED == 2u) &&
                                (FW_AL_REP_FRAME == 0x12u)) ? 1 : -1];
 void isr_high(void) __naked;
@@ -66,6 +85,7 @@ void hal_ax_request(void) __naked { HAL_AX_PIC_REQUEST_ASM(); }
 #pragma restore
 
 void main(void) {
+    ax_crc_ta_init(); /* before the tick's timer starts (hal_ax_init): interrupts are off */
     hal_ax_init();
     fw_axis_init();
     RCON |= 0x80;             /* IPEN: two interrupt priorities */
