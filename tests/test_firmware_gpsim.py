@@ -100,13 +100,11 @@ def test_axis_image_runs_one_second_under_load(axis):
     assert axis["isr_max_cycles"] > main_line + 24
 
 
-@pytest.mark.xfail(strict=True, reason="axis image: 56.3 % load at 10 kHz on the stand-in with "
-                   "every request answered (250 kbaud; 49.2 % at 125 kbaud, where every other "
-                   "reply was dropped): the tick ~278 cycles (current loop in line 162), the "
-                   "link interrupt ~50 an entry, the background ~990 cycles a request with its "
-                   "reply")
 def test_axis_load_goal(axis):
+    """The axis image's goal, <= 50 % load at 10 kHz with 0 missed ticks, at full traffic:
+    every request read and answered (the last reply cut by the run's end)."""
     assert axis["cpu_load"] <= 0.50 and axis["deadline_misses"] == 0
+    assert axis["replies"] >= axis["requests_sent"] - 1
 
 
 def test_axis_serves_every_tick(axis):

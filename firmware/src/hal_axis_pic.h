@@ -18,9 +18,15 @@
 extern uint8_t ax_rx_buf[AX_RX_MASK + 1u];
 extern uint8_t ax_rx_tick[AX_RX_MASK + 1u];   /* fw_ax.ticks when each byte was read */
 extern volatile uint8_t ax_rx_head;
-extern volatile uint8_t ax_rx_tail;
+extern volatile uint8_t __at(0x5D) ax_rx_tail;  /* HAL_AX_ACS_RX_TAIL */
 extern const uint8_t FW_DATA *ax_tx_p;
-extern volatile uint8_t ax_tx_n;
+extern volatile uint8_t __at(0x5E) ax_tx_n;     /* HAL_AX_ACS_TX_N */
+/* the link interrupt's block, the ring's tail and the send count in the access bank (below
+ * 0x60 on both parts, above sdcc's own registers, which gplink places around them): the
+ * interrupt reaches them without BSR, so the low-priority one need not save it */
+#define HAL_AX_ACS_LINK_CTX 0x58
+#define HAL_AX_ACS_RX_TAIL 0x5D
+#define HAL_AX_ACS_TX_N 0x5E
 
 /* a reply is still being sent from its buffer (hal_ax_link_write would refuse another) */
 #define HAL_AX_PIC_LINK_BUSY() (ax_tx_n != 0u)
@@ -46,8 +52,8 @@ extern volatile uint8_t ax_tx_n;
  * may preempt, saves them itself); each saves the other registers it changes. The first
  * save writes slot 0 of the handler's block and the last restore reads it: the entry and
  * exit that tools/pil/image_run.py logs (no other code touches the blocks). Link: FSR0
- * (slots 0-1), low priority also STATUS, W, BSR (2-4). Tick: PROD (slots 0-1), low priority
- * also STATUS, W, BSR (2-4). */
+ * (slots 0-1), low priority also STATUS and W (2-3; it leaves BSR alone: its variables are
+ * in the access bank). Tick: PROD (slots 0-1), low priority also STATUS, W, BSR (2-4). */
 #define HAL_AX_SAVE3_ASM(blk)                                                          \
     "\tMOVFF\t0xFD8, " blk "+2\n\tMOVFF\t0xFE8, " blk "+3\n\tMOVFF\t0xFE0, " blk "+4\n"
 #define HAL_AX_REST3_ASM(blk)                                                          \
@@ -56,8 +62,8 @@ extern volatile uint8_t ax_tx_n;
 #define HAL_AX_TICK_SAVE3_ASM ""
 #define HAL_AX_TICK_REST3_ASM ""
 #define HAL_AX_TICK_RETFIE_ASM "\tRETFIE\t1\n"
-#define HAL_AX_LINK_SAVE3_ASM HAL_AX_SAVE3_ASM("_ax_link_ctx")
-#define HAL_AX_LINK_REST3_ASM HAL_AX_REST3_ASM("_ax_link_ctx")
+#define HAL_AX_LINK_SAVE3_ASM "\tMOVFF\t0xFD8, _ax_link_ctx+2\n\tMOVWF\t_ax_link_ctx+3, 0\n"
+#define HAL_AX_LINK_REST3_ASM "\tMOVF\t_ax_link_ctx+3, 0, 0\n\tMOVFF\t_ax_link_ctx+2, 0xFD8\n"
 #define HAL_AX_LINK_RETFIE_ASM "\tRETFIE\t0\n"
 #else
 #define HAL_AX_TICK_SAVE3_ASM HAL_AX_SAVE3_ASM("_ax_tick_ctx")
@@ -74,7 +80,7 @@ extern volatile uint8_t ax_tx_n;
  * early, never late; a full ring drops the byte: the link's CRC catches it), the overrun
  * restart, transmit from the reply buffer (TXIE off after the last byte) and, while
  * nothing is being sent, the RS-485 driver (RD2) off once the last stop bit is out (TRMT).
- * It saves what it changes (FSR0; STATUS, W, BSR at low priority, above) into ax_link_ctx
+ * It saves what it changes (FSR0; STATUS and W at low priority, above) into ax_link_ctx
  * (main_axis_pic.c). SFRs by
  * address, the same on the 18F4431 and the 18F4520 (access bank): PIR1 0xF9E, PIE1
  * 0xF9D, RCSTA 0xFAB, TXSTA 0xFAC, TXREG 0xFAD, RCREG 0xFAE, LATD 0xF8C. fw_ax.ticks is at
@@ -86,23 +92,23 @@ extern volatile uint8_t ax_tx_n;
     "\tLFSR\t0, _ax_rx_tick\n\tMOVFF\t_fw_ax+4, 0xFEB\n" \
     "\tLFSR\t0, _ax_rx_buf\n\tMOVFF\t0xFAE, 0xFEB\n" \
     "\tINCF\t0xFE8, 0, 0\n\tANDLW\t0x1F\n" \
-    "\tBANKSEL\t_ax_rx_tail\n\tCPFSEQ\t_ax_rx_tail, 1\n\tMOVFF\t0xFE8, _ax_rx_head\n" \
+    "\tCPFSEQ\t_ax_rx_tail, 0\n\tMOVFF\t0xFE8, _ax_rx_head\n" \
     "ax_link_rx_done:\n" \
     "\tBTFSC\t0xFAB, 1, 0\n\tBRA\tax_link_oe\n" \
     "ax_link_oe_done:\n" \
     "\tBTFSS\t0xF9D, 4, 0\n\tBRA\tax_link_idle\n\tBTFSS\t0xF9E, 4, 0\n\tBRA\tax_link_out\n" \
     "\tMOVFF\t_ax_tx_p, 0xFE9\n\tMOVFF\t_ax_tx_p+1, 0xFEA\n\tMOVFF\t0xFEE, 0xFAD\n" \
     "\tMOVFF\t0xFE9, _ax_tx_p\n\tMOVFF\t0xFEA, _ax_tx_p+1\n" \
-    "\tBANKSEL\t_ax_tx_n\n\tDECF\t_ax_tx_n, 1, 1\n\tBTFSC\t0xFD8, 2, 0\n\tBCF\t0xF9D, 4, 0\n" \
+    "\tDECF\t_ax_tx_n, 1, 0\n\tBTFSC\t0xFD8, 2, 0\n\tBCF\t0xF9D, 4, 0\n" \
     "\tBRA\tax_link_out\n" \
     "ax_link_oe:\n\tBCF\t0xFAB, 4, 0\n\tBSF\t0xFAB, 4, 0\n\tBRA\tax_link_oe_done\n" \
     "ax_link_idle:\n" \
-    "\tBANKSEL\t_ax_tx_n\n\tMOVF\t_ax_tx_n, 1, 1\n\tBNZ\tax_link_out\n" \
+    "\tMOVF\t_ax_tx_n, 1, 0\n\tBNZ\tax_link_out\n" \
     "\tBTFSC\t0xFAC, 1, 0\n\tBCF\t0xF8C, 2, 0\n" \
     "ax_link_out:\n" \
     HAL_AX_LINK_REST3_ASM "\tMOVFF\t_ax_link_ctx+1, 0xFEA\n\tMOVFF\t_ax_link_ctx, 0xFE9\n" \
     HAL_AX_LINK_RETFIE_ASM)
-extern uint8_t ax_link_ctx[5]; /* FSR0L, FSR0H; STATUS, W, BSR (low priority) */
+extern uint8_t __at(0x58) ax_link_ctx[4]; /* FSR0L, FSR0H; STATUS, W (low priority); at HAL_AX_ACS_LINK_CTX */
 
 /* the tick's part-specific work in the vector, around fw_axis_tick_isr() (which on the PIC
  * leaves it to the vector, hal_axis.h: HAL_AX_TICK_IO_IN_VECTOR): its flag, the ADC read

@@ -23,9 +23,9 @@
 uint8_t ax_rx_buf[AX_RX_MASK + 1u];
 uint8_t ax_rx_tick[AX_RX_MASK + 1u];
 volatile uint8_t ax_rx_head;
-volatile uint8_t ax_rx_tail;
+volatile uint8_t __at(HAL_AX_ACS_RX_TAIL) ax_rx_tail;
 const uint8_t FW_DATA *ax_tx_p;
-volatile uint8_t ax_tx_n;
+volatile uint8_t __at(HAL_AX_ACS_TX_N) ax_tx_n;
 
 void hal_ax_init(void) {
     ax_rx_head = 0u;

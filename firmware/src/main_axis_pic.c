@@ -18,9 +18,10 @@
 /* the two interrupts, both in assembly: the tick (HAL_AX_PIC_TICK_ASM, around the C
  * fw_axis_tick_isr) and the link (HAL_AX_PIC_LINK_ASM); which is in which vector is the
  * HAL's (hal_axis_pic.h). sdcc places a __naked handler at its vector, where the high one
- * has no room before the low vector: each vector jumps to its handler, isr_high or
- * isr_low (the names tools/pil/image_run.py and tools/pic_stack.py look for). */
-uint8_t ax_link_ctx[5];
+ * has no room before the low vector: it jumps to its handler, isr_high; the low one, isr_low,
+ * is placed at its vector (0x18) whole, nothing following it there (the names
+ * tools/pil/image_run.py and tools/pic_stack.py look for). */
+uint8_t __at(HAL_AX_ACS_LINK_CTX) ax_link_ctx[4];
 uint8_t ax_tick_ctx[5];
 uint8_t ax_tick_w[7];
 uint8_t ax_fc_w[3];
@@ -64,21 +65,18 @@ typedef char ax_asm_layout[((AX_RX_MASK == 31u) && (offsetof(fw_axis_t, kick) ==
                                (FW_AL_WD_TRIPPED == 2u) &&
                                (FW_AL_REP_FRAME == 0x12u)) ? 1 : -1];
 void isr_high(void) __naked;
-void isr_low(void) __naked;
 void ax_vec_high(void) __interrupt(1) __naked;
-void ax_vec_low(void) __interrupt(2) __naked;
+void isr_low(void) __interrupt(2) __naked;
 #pragma save
 #pragma disable_warning 85
 void ax_vec_high(void) __interrupt(1) __naked { __asm__("\tGOTO\t_isr_high\n"); }
-void ax_vec_low(void) __interrupt(2) __naked { __asm__("\tGOTO\t_isr_low\n"); }
+void fw_axis_tick_isr(void) __naked { HAL_AX_PIC_TICK_BODY_ASM(); }
 #if HAL_AX_TICK_HIGH
-void fw_axis_tick_isr(void) __naked { HAL_AX_PIC_TICK_BODY_ASM(); }
 void isr_high(void) __naked { HAL_AX_PIC_TICK_ASM(); }
-void isr_low(void) __naked { HAL_AX_PIC_LINK_ASM(); }
+void isr_low(void) __interrupt(2) __naked { HAL_AX_PIC_LINK_ASM(); }
 #else
-void fw_axis_tick_isr(void) __naked { HAL_AX_PIC_TICK_BODY_ASM(); }
 void isr_high(void) __naked { HAL_AX_PIC_LINK_ASM(); }
-void isr_low(void) __naked { HAL_AX_PIC_TICK_ASM(); }
+void isr_low(void) __interrupt(2) __naked { HAL_AX_PIC_TICK_ASM(); }
 #endif
 void hal_ax_frame_check(void) __naked { HAL_AX_PIC_FRAME_CHECK_ASM(); }
 void hal_ax_request(void) __naked { HAL_AX_PIC_REQUEST_ASM(); }
@@ -86,6 +84,7 @@ void hal_ax_request(void) __naked { HAL_AX_PIC_REQUEST_ASM(); }
 
 void main(void) {
     ax_crc_ta_init(); /* before the tick's timer starts (hal_ax_init): interrupts are off */
+    ax_link_ctx[0] = 0u; /* sdcc reserves an absolute (__at) object only where C uses it */
     hal_ax_init();
     fw_axis_init();
     RCON |= 0x80;             /* IPEN: two interrupt priorities */
