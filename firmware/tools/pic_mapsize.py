@@ -3,9 +3,10 @@
 
 ROM = every program-memory section below 0x200000 (code + romdata; config words, ID
 locations excluded). RAM = every data section below 0xF60 (SFRs excluded), the software
-stack (`ustat_*`, from #pragma stack) shown apart. --rom-limit/--ram-limit: exit 1 if over.
+stack (the `ustat_*` section at `_stack`, from #pragma stack) shown apart. --rom-limit/--ram-limit: exit 1 if over.
 """
 import argparse, json, re, sys
+from pathlib import Path
 
 def parse(path):
     rows = []
@@ -27,7 +28,9 @@ def main():
     rows = parse(a.map)
     rom = [r for r in rows if r[3] == "program" and r[2] < 0x200000]
     ram = [r for r in rows if r[3] == "data" and r[2] < 0xF60]
-    stack = sum(r[4] for r in ram if r[0].startswith("ustat_"))
+    # the stack: the ustat_* section at sdcc's _stack (absolute __at objects are ustat_* too)
+    m = re.search(r"^\s*_stack\s+0x([0-9a-fA-F]+)\s+data\b", Path(a.map).read_text(errors="replace"), re.M)
+    stack = sum(r[4] for r in ram if r[0].startswith("ustat_") and (m is None or r[2] == int(m.group(1), 16)))
     rom_b, ram_b = sum(r[4] for r in rom), sum(r[4] for r in ram)
     end = max((r[2] + r[4] for r in rom), default=0)
     print(f"ROM {rom_b} B (highest address 0x{end:05x})" + (f" of {a.rom_limit}" if a.rom_limit else ""))

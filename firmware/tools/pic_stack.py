@@ -351,12 +351,17 @@ def shared_check(funcs: dict[str, Func], entries: dict[str, str], reentrant=(),
 
 
 def stack_size_from_map(map_path: Path) -> int:
-    """Bytes reserved for the software stack (`ustat_*` data sections) in a gplink map."""
+    """Bytes reserved for the software stack in a gplink map: the `ustat_*` data section that
+    starts at sdcc's `_stack` symbol (`#pragma stack`; sdcc names the sections of absolute
+    `__at` objects `ustat_*` too), or every `ustat_*` section if the map has no `_stack`."""
+    text = map_path.read_text(errors="replace")
+    m = re.search(r"^\s*_stack\s+0x([0-9a-fA-F]+)\s+data\b", text, re.M)
+    at = int(m.group(1), 16) if m else None
     size = 0
-    for line in map_path.read_text(errors="replace").splitlines():
-        m = re.match(r"\s*(ustat_\S+)\s+udata\s+0x[0-9a-fA-F]+\s+data\s+0x([0-9a-fA-F]+)", line)
-        if m:
-            size += int(m.group(2), 16)
+    for line in text.splitlines():
+        m = re.match(r"\s*(ustat_\S+)\s+udata\s+0x([0-9a-fA-F]+)\s+data\s+0x([0-9a-fA-F]+)", line)
+        if m and (at is None or int(m.group(2), 16) == at):
+            size += int(m.group(3), 16)
     return size
 
 
