@@ -54,10 +54,6 @@ extern volatile uint8_t __at(0x5E) ax_tx_n;     /* HAL_AX_ACS_TX_N */
  * exit that tools/pil/image_run.py logs (no other code touches the blocks). Link: FSR0
  * (slots 0-1), low priority also STATUS and W (2-3; it leaves BSR alone: its variables are
  * in the access bank). Tick: PROD (slots 0-1), low priority also STATUS, W, BSR (2-4). */
-#define HAL_AX_SAVE3_ASM(blk)                                                          \
-    "\tMOVFF\t0xFD8, " blk "+2\n\tMOVFF\t0xFE8, " blk "+3\n\tMOVFF\t0xFE0, " blk "+4\n"
-#define HAL_AX_REST3_ASM(blk)                                                          \
-    "\tMOVFF\t" blk "+4, 0xFE0\n\tMOVFF\t" blk "+3, 0xFE8\n\tMOVFF\t" blk "+2, 0xFD8\n"
 #if HAL_AX_TICK_HIGH
 #define HAL_AX_TICK_SAVE3_ASM ""
 #define HAL_AX_TICK_REST3_ASM ""
@@ -66,8 +62,10 @@ extern volatile uint8_t __at(0x5E) ax_tx_n;     /* HAL_AX_ACS_TX_N */
 #define HAL_AX_LINK_REST3_ASM "\tMOVF\t_ax_link_ctx+3, 0, 0\n\tMOVFF\t_ax_link_ctx+2, 0xFD8\n"
 #define HAL_AX_LINK_RETFIE_ASM "\tRETFIE\t0\n"
 #else
-#define HAL_AX_TICK_SAVE3_ASM HAL_AX_SAVE3_ASM("_ax_tick_ctx")
-#define HAL_AX_TICK_REST3_ASM HAL_AX_REST3_ASM("_ax_tick_ctx")
+#define HAL_AX_TICK_SAVE3_ASM                                                          \
+    "\tMOVFF\t0xFD8, _ax_tick_ctx+2\n\tMOVFF\t0xFE8, _ax_tick_ctx+3\n\tMOVFF\t0xFE0, _ax_tick_ctx+4\n"
+#define HAL_AX_TICK_REST3_ASM                                                          \
+    "\tMOVFF\t_ax_tick_ctx+4, 0xFE0\n\tMOVFF\t_ax_tick_ctx+3, 0xFE8\n\tMOVFF\t_ax_tick_ctx+2, 0xFD8\n"
 #define HAL_AX_TICK_RETFIE_ASM "\tRETFIE\t0\n"
 #define HAL_AX_LINK_SAVE3_ASM ""
 #define HAL_AX_LINK_REST3_ASM ""
@@ -81,7 +79,7 @@ extern volatile uint8_t __at(0x5E) ax_tx_n;     /* HAL_AX_ACS_TX_N */
  * restart, transmit from the reply buffer (TXIE off after the last byte) and, while
  * nothing is being sent, the RS-485 driver (RD2) off once the last stop bit is out (TRMT).
  * It saves what it changes (FSR0; STATUS and W at low priority, above) into ax_link_ctx
- * (main_axis_pic.c). SFRs by
+ * (the HAL's). SFRs by
  * address, the same on the 18F4431 and the 18F4520 (access bank): PIR1 0xF9E, PIE1
  * 0xF9D, RCSTA 0xFAB, TXSTA 0xFAC, TXREG 0xFAD, RCREG 0xFAE, LATD 0xF8C. fw_ax.ticks is at
  * offset 4 of fw_ax (checked in main_axis_pic.c); the ring mask is AX_RX_MASK (31). */
@@ -108,7 +106,7 @@ extern volatile uint8_t __at(0x5E) ax_tx_n;     /* HAL_AX_ACS_TX_N */
     "ax_link_out:\n" \
     HAL_AX_LINK_REST3_ASM "\tMOVFF\t_ax_link_ctx+1, 0xFEA\n\tMOVFF\t_ax_link_ctx, 0xFE9\n" \
     HAL_AX_LINK_RETFIE_ASM)
-extern uint8_t __at(0x58) ax_link_ctx[4]; /* FSR0L, FSR0H; STATUS, W (low priority); at HAL_AX_ACS_LINK_CTX */
+extern uint8_t __at(0x58) ax_link_ctx[4]; /* FSR0L, FSR0H; STATUS, W (low priority); HAL_AX_ACS_LINK_CTX */
 
 /* the tick's part-specific work in the vector, around fw_axis_tick_isr() (which on the PIC
  * leaves it to the vector, hal_axis.h: HAL_AX_TICK_IO_IN_VECTOR): its flag, the ADC read

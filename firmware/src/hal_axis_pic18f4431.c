@@ -26,11 +26,13 @@ volatile uint8_t ax_rx_head;
 volatile uint8_t __at(HAL_AX_ACS_RX_TAIL) ax_rx_tail;
 const uint8_t FW_DATA *ax_tx_p;
 volatile uint8_t __at(HAL_AX_ACS_TX_N) ax_tx_n;
+uint8_t __at(HAL_AX_ACS_LINK_CTX) ax_link_ctx[4];
 
 void hal_ax_init(void) {
     ax_rx_head = 0u;
     ax_rx_tail = 0u;
     ax_tx_n = 0u;
+    ax_link_ctx[0] = 0u;     /* sdcc reserves an absolute (__at) object only where C uses it */
     ANSEL0 = 0x01;            /* AN0 analog */
     ANSEL1 = 0x00;
     TRISA = 0xFF;

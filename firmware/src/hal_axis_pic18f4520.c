@@ -38,11 +38,13 @@ volatile uint8_t ax_rx_head;
 volatile uint8_t __at(HAL_AX_ACS_RX_TAIL) ax_rx_tail;
 const uint8_t FW_DATA *ax_tx_p;
 volatile uint8_t __at(HAL_AX_ACS_TX_N) ax_tx_n;
+uint8_t __at(HAL_AX_ACS_LINK_CTX) ax_link_ctx[4];
 
 void hal_ax_init(void) {
     ax_rx_head = 0u;
     ax_rx_tail = 0u;
     ax_tx_n = 0u;
+    ax_link_ctx[0] = 0u;     /* sdcc reserves an absolute (__at) object only where C uses it */
     ADCON1 = 0x0E;            /* AN0 analog, the rest digital */
     TRISA = 0xFF;
     TRISC = (uint8_t)((TRISC | 0x80u) & (uint8_t)~0x44u); /* RC7 RX in; RC6 TX, RC2 CCP1 out */

@@ -21,7 +21,6 @@
  * has no room before the low vector: it jumps to its handler, isr_high; the low one, isr_low,
  * is placed at its vector (0x18) whole, nothing following it there (the names
  * tools/pil/image_run.py and tools/pic_stack.py look for). */
-uint8_t __at(HAL_AX_ACS_LINK_CTX) ax_link_ctx[4];
 uint8_t ax_tick_ctx[5];
 uint8_t ax_tick_w[7];
 uint8_t ax_fc_w[3];
@@ -84,7 +83,6 @@ void hal_ax_request(void) __naked { HAL_AX_PIC_REQUEST_ASM(); }
 
 void main(void) {
     ax_crc_ta_init(); /* before the tick's timer starts (hal_ax_init): interrupts are off */
-    ax_link_ctx[0] = 0u; /* sdcc reserves an absolute (__at) object only where C uses it */
     hal_ax_init();
     fw_axis_init();
     RCON |= 0x80;             /* IPEN: two interrupt priorities */
