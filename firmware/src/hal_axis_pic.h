@@ -17,16 +17,16 @@
 #define AX_RX_MASK 31u
 extern uint8_t ax_rx_buf[AX_RX_MASK + 1u];
 extern uint8_t ax_rx_tick[AX_RX_MASK + 1u];   /* fw_ax.ticks when each byte was read */
-extern volatile uint8_t ax_rx_head;
-extern volatile uint8_t __at(0x5D) ax_rx_tail;  /* HAL_AX_ACS_RX_TAIL */
-extern const uint8_t FW_DATA *ax_tx_p;
-extern volatile uint8_t __at(0x5E) ax_tx_n;     /* HAL_AX_ACS_TX_N */
 /* the link interrupt's block, the ring's tail and the send count in the access bank (below
  * 0x60 on both parts, above sdcc's own registers, which gplink places around them): the
  * interrupt reaches them without BSR, so the low-priority one need not save it */
 #define HAL_AX_ACS_LINK_CTX 0x58
 #define HAL_AX_ACS_RX_TAIL 0x5D
 #define HAL_AX_ACS_TX_N 0x5E
+extern volatile uint8_t ax_rx_head;
+extern volatile uint8_t __at(HAL_AX_ACS_RX_TAIL) ax_rx_tail;
+extern const uint8_t FW_DATA *ax_tx_p;
+extern volatile uint8_t __at(HAL_AX_ACS_TX_N) ax_tx_n;
 
 /* a reply is still being sent from its buffer (hal_ax_link_write would refuse another) */
 #define HAL_AX_PIC_LINK_BUSY() (ax_tx_n != 0u)
@@ -106,7 +106,7 @@ extern volatile uint8_t __at(0x5E) ax_tx_n;     /* HAL_AX_ACS_TX_N */
     "ax_link_out:\n" \
     HAL_AX_LINK_REST3_ASM "\tMOVFF\t_ax_link_ctx+1, 0xFEA\n\tMOVFF\t_ax_link_ctx, 0xFE9\n" \
     HAL_AX_LINK_RETFIE_ASM)
-extern uint8_t __at(0x58) ax_link_ctx[4]; /* FSR0L, FSR0H; STATUS, W (low priority); HAL_AX_ACS_LINK_CTX */
+extern uint8_t __at(HAL_AX_ACS_LINK_CTX) ax_link_ctx[4]; /* FSR0L, FSR0H; STATUS, W (low priority) */
 
 /* the tick's part-specific work in the vector, around fw_axis_tick_isr() (which on the PIC
  * leaves it to the vector, hal_axis.h: HAL_AX_TICK_IO_IN_VECTOR): its flag, the ADC read
