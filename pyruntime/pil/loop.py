@@ -108,14 +108,14 @@ def fw_config(image: Path) -> dict:
 
 
 # ----------------------------------------------------------------------------- host axes
-def _gcc_install(args: list[str], so: Path, tmp: Path, what: str) -> Path:
-    """gcc ARGS -o tmp/<so> -lm, then the library copied in beside ``so`` and renamed onto
+def _gcc_install(args: list[str], so: Path, tmp: Path, what: str, cc: str | None = None) -> Path:
+    """gcc (or `cc`) ARGS -o tmp/<so> -lm, then the library copied in beside ``so`` and renamed onto
     it (atomic: a concurrent build of the same hash is harmless); one line on failure."""
     so.parent.mkdir(parents=True, exist_ok=True)
     out = tmp / so.name
-    r = subprocess.run([_cc(), *args, "-o", str(out), "-lm"], capture_output=True, text=True)
+    r = subprocess.run([cc or _cc(), *args, "-o", str(out), "-lm"], capture_output=True, text=True)
     if r.returncode:
-        raise SilError(f"gcc failed building {what}: {(r.stderr.strip().splitlines() or ['?'])[0]}")
+        raise SilError(f"{Path(cc or 'gcc').name} failed building {what}: {(r.stderr.strip().splitlines() or ['?'])[0]}")
     fd, part = tempfile.mkstemp(prefix=f".{so.name}.", dir=so.parent)
     os.close(fd)
     shutil.copyfile(out, part)
@@ -475,6 +475,16 @@ class Loop:
         i_meas = (a - self.adc_zero) / self.adc_k
         return {"xp": self.xp.copy(), "i_ref": [v / (1 << self.i_frac) for v in self.i_ref],
                 "i_meas_min": i_meas.min(axis=0), "i_meas_max": i_meas.max(axis=0), "requests": got}
+
+    def periods(self, outs: list) -> list[dict]:
+        """len(outs) motion periods, the PC's bytes outs[i] at period i's start (a stop at a
+        period's end only before a period with PC bytes, and at the block's end); each
+        period's record, with the latest request's i_ref as integers (``i_ref_int``)."""
+        recs = []
+        for i, o in enumerate(outs):
+            recs.append(self.period(o, next_quiet=i + 1 < len(outs) and outs[i + 1] == b""))
+            recs[-1]["i_ref_int"] = list(self.i_ref)
+        return recs
 
     def _run_span(self, send: dict, horizon: int) -> tuple:
         """Run gpsim from the host's position (tick self.j, its interrupt done) to the next

@@ -43,6 +43,7 @@ from pyruntime.interfaces import MotionRunner
 from pyruntime.layout import CT_CASTER, CT_FRONT, IDLE, LYAPUNOV
 from pyruntime.pil.loop import (AxisOutage, Loop, PilInputError, build_axes, check_image, check_toolchain,
                                  image_dir)
+from pyruntime.pil.modloop import ModLoop
 from pyruntime.plant import current_periods
 from pyruntime.twins import Twins
 from pyruntime.world import ball_step
@@ -236,35 +237,34 @@ class PilRunner(MotionRunner):
         ctl, L, LOG, lay = self.ctl, self.L, self.LOG, self.ctl.twins.layouts
         xp0 = L.get(S0, "xp")
         pc = PcSide(ctl.twins, sp, xp0[0:lay.n_q], n, ctl.outage, ctl.byte_errors)
-        loop = Loop(ctl.twins, ctl.board, ctl.image, ctl.axes_so, xp0, timeout=ctl.timeout,
-                    axis_outage=ctl.new_axis_outage(), **ctl.loop_kw)
+        loop = ctl.new_loop(xp0)
         read_div = 5                # periods between the PC's reads of its UART
         log = np.zeros((LOG.size, n // self.log_every))
         xhat = np.array(xp0[0:lay.n_x], float)
         t = time.perf_counter()
         i_refs, motors_off, n_tel = [], [], 0
         try:
-            nxt = pc.out(0)
-            for k in range(n):
-                out, reads = nxt, k % read_div == read_div - 1 or k == n - 1
-                # no read at k's end: the PC's bytes of k + 1 are known now (none: no stop
-                # at k's end is needed, pyruntime/pil/loop.py)
-                nxt = None if reads or k + 1 == n else pc.out(k + 1)
-                rec = loop.period(out, next_quiet=nxt == b"")
-                i_refs.append(list(loop.i_ref))
-                if reads:
-                    pc.read(k, loop.pc_bytes())
-                    for kt, f in pc.telemetry[n_tel:]:
-                        xhat = np.array([v / 65536.0 for v in f["q"] + f["eta"]])
-                        motors_off.append((kt, not f["flags"] & wmr_fw.FLAG_MOTORS_ON))
-                    n_tel = len(pc.telemetry)
-                    if k + 1 < n:
-                        nxt = pc.out(k + 1)
-                if (k + 1) % self.log_every == 0:
-                    c = LOG.pack(x=rec["xp"][0:lay.n_x], xhat=xhat, tau=np.nan, dtheta=np.nan,
-                                 i_ref=rec["i_ref"], i_meas_min=rec["i_meas_min"],
-                                 i_meas_max=rec["i_meas_max"])
-                    log[:, (k + 1) // self.log_every - 1] = c
+            k = 0
+            while k < n:
+                # a block: the periods up to the PC's next read of its UART (at a period's
+                # end every read_div periods, and at the run's end); the PC's bytes of each
+                # are known before the block, since nothing is read inside it
+                m = min(read_div - k % read_div, n - k)
+                recs = loop.periods([pc.out(k + i) for i in range(m)])
+                for i, rec in enumerate(recs):
+                    i_refs.append(rec["i_ref_int"])
+                    if i == m - 1:
+                        pc.read(k + i, loop.pc_bytes())
+                        for kt, f in pc.telemetry[n_tel:]:
+                            xhat = np.array([v / 65536.0 for v in f["q"] + f["eta"]])
+                            motors_off.append((kt, not f["flags"] & wmr_fw.FLAG_MOTORS_ON))
+                        n_tel = len(pc.telemetry)
+                    if (k + i + 1) % self.log_every == 0:
+                        c = LOG.pack(x=rec["xp"][0:lay.n_x], xhat=xhat, tau=np.nan, dtheta=np.nan,
+                                     i_ref=rec["i_ref"], i_meas_min=rec["i_meas_min"],
+                                     i_meas_max=rec["i_meas_max"])
+                        log[:, (k + i + 1) // self.log_every - 1] = c
+                k += m
             wall = time.perf_counter() - t
             xp = loop.xp.copy()
             self.xp0 = xp0
@@ -370,8 +370,7 @@ class PilBallRunner(PilRunner):
         if self.loop is None:
             self.xp0 = xp0 = L.get(S0, "xp")
             self.pc = PcSide(ctl.twins, sp, xp0[0:lay.n_q], 10 ** 9, ctl.outage, ctl.byte_errors)
-            self.loop = Loop(ctl.twins, ctl.board, ctl.image, ctl.axes_so, xp0, timeout=ctl.timeout,
-                             axis_outage=ctl.new_axis_outage(), **ctl.loop_kw)
+            self.loop = ctl.new_loop(xp0)
             self.ball = np.array(L.get(S0, "ball"), float)
             self.in_goal = float(L.get(S0, "in_goal")[0])
             self.xhat = np.array(xp0[0:lay.n_x], float)
@@ -379,25 +378,25 @@ class PilBallRunner(PilRunner):
         pc.hold(self.k, sp)
         log = np.zeros((LOG.size, n // self.log_every))
         try:
-            nxt = pc.out(self.k)
-            for i in range(n):
-                k = self.k
-                out, reads = nxt, k % self.READ_DIV == self.READ_DIV - 1 or i == n - 1
-                nxt = None if reads else pc.out(k + 1)   # known now: no read at k's end
-                rec = loop.period(out, next_quiet=nxt == b"")
-                self.i_refs.append(list(loop.i_ref))
-                b, g = self.ball_fn(self.ball, rec["xp"][0:lay.n_x], self.in_goal)
-                self.ball, self.in_goal = np.asarray(b).ravel(), float(g)
-                if reads:
-                    self._read(k)
-                    if i + 1 < n:
-                        nxt = pc.out(k + 1)
-                self.k += 1
-                if (i + 1) % self.log_every == 0:
-                    log[:, (i + 1) // self.log_every - 1] = LOG.pack(
-                        x=rec["xp"][0:lay.n_x], xhat=self._xhat_at(k), tau=np.nan, dtheta=np.nan,
-                        i_ref=rec["i_ref"], i_meas_min=rec["i_meas_min"], i_meas_max=rec["i_meas_max"],
-                        ball=self.ball, in_goal=self.in_goal)
+            i = 0
+            while i < n:
+                # a block up to the next read (every READ_DIV periods, and the hold's end)
+                m = min(self.READ_DIV - self.k % self.READ_DIV, n - i)
+                recs = loop.periods([pc.out(self.k + q) for q in range(m)])
+                for q, rec in enumerate(recs):
+                    k = self.k
+                    self.i_refs.append(rec["i_ref_int"])
+                    b, g = self.ball_fn(self.ball, rec["xp"][0:lay.n_x], self.in_goal)
+                    self.ball, self.in_goal = np.asarray(b).ravel(), float(g)
+                    if q == m - 1:
+                        self._read(k)
+                    self.k += 1
+                    i += 1
+                    if i % self.log_every == 0:
+                        log[:, i // self.log_every - 1] = LOG.pack(
+                            x=rec["xp"][0:lay.n_x], xhat=self._xhat_at(k), tau=np.nan, dtheta=np.nan,
+                            i_ref=rec["i_ref"], i_meas_min=rec["i_meas_min"], i_meas_max=rec["i_meas_max"],
+                            ball=self.ball, in_goal=self.in_goal)
         except BaseException:
             self._close_loop()
             raise
@@ -477,8 +476,22 @@ class PilController(FloatController):
         self.byte_errors = byte_errors
         self.axis_outage = axis_outage  # (T0, T1, axes) in s, else None
         self.timeout = timeout
+        # the plant side: "module" runs it inside gpsim (modloop.ModLoop: a stop per block
+        # of periods up to the PC's next read); "lock-step" in this process (loop.Loop: two
+        # or more stops a period), the reference the module is checked against
+        self.stepping = "module"
         self.loop_kw = {}          # Loop's stepping options (exact, every_tick), for the tests
         self.runners = []
+
+    def new_loop(self, xp0) -> Loop:
+        """A run's closed loop (``stepping``), from the plant's initial state."""
+        if self.stepping == "module":
+            if self.loop_kw:
+                raise PilInputError(f"internal: Loop options {sorted(self.loop_kw)} need stepping='lock-step'")
+            return ModLoop(self.twins, self.board, self.image, self.axes_so, xp0, timeout=self.timeout,
+                           axis_outage=self.new_axis_outage())
+        return Loop(self.twins, self.board, self.image, self.axes_so, xp0, timeout=self.timeout,
+                    axis_outage=self.new_axis_outage(), **self.loop_kw)
 
     def new_axis_outage(self) -> AxisOutage | None:
         """A run's axis-link outage hook: [T0, T1) s as current ticks (tick j covers

@@ -137,7 +137,8 @@ class Session:
     """One gpsim process running the motion image (see the module's docstring)."""
 
     def __init__(self, image: Path, bauds: dict, timeout: float = 30.0, gpsim: str | None = None,
-                 watch: tuple = (), break_tx: bool = False, gate_tx: bool = False, peek_tx: bool = False):
+                 watch: tuple = (), break_tx: bool = False, gate_tx: bool = False, peek_tx: bool = False,
+                 env: dict | None = None, setup: tuple = (), log: bool = True):
         self.image = Path(image).resolve()
         self.cod = self.image / "wmr_fw.cod"
         if not self.cod.is_file():
@@ -167,6 +168,7 @@ class Session:
         self.proc = subprocess.Popen([exe, "-i", "-S", "disable"], stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, bufsize=0,
                                      cwd=self.tmp, start_new_session=True,
+                                     env=None if env is None else {**os.environ, **env},
                                      preexec_fn=_die_with_parent)
         _LIVE.add(self)
         try:
@@ -178,11 +180,13 @@ class Session:
                           f"node {mod}_to_pic", f"node {mod}_from_pic",
                           f"attach {mod}_to_pic {rx} {mod}.TXPIN", f"attach {mod}_from_pic {tx} {mod}.RXPIN"]
             lines += ["AX.console = true", "AX.hex = true"] if "AX" in bauds else []
+            lines += list(setup)      # more modules and their wiring (pyruntime/pil/modloop.py)
             out = self.cmd(lines)
             bad = [ln for ln in out.splitlines() if "ERROR" in ln or "cannot" in ln.lower()]
             if bad:
                 raise SessionError(f"gpsim: {bad[0].strip()}")
-            self._log_on()
+            if log:           # else nothing is logged (a module taps the registers itself)
+                self._log_on()
             if break_tx:
                 # gated: a write inside [pil_glo, pil_ghi) does not stop (run_to's `gate`).
                 # gpsim 0.31's expressions: integer symbols and literals are held in 8 bits,
@@ -291,7 +295,7 @@ class Session:
             self.cmd([f"{mod}.tx = {b}" for b in data], file="send.stc")
 
     def run_to(self, cycle: int, send: dict | None = None, gate: tuple | None = None,
-               peek: bool = True) -> bytes:
+               peek: bool = True, pre: tuple = ()) -> bytes:
         """Queue `send` ({module: bytes}), run to `cycle`; the axis-link bytes the PIC sent.
         With break_tx, a write of 0x5A to TXREG2 before `cycle` stops the run there instead:
         then self.hit is True and self.cycle is that write's instruction cycle. With gate_tx,
@@ -300,7 +304,7 @@ class Session:
         was sending at the stop (TXSTA2's TRMT bit clear); else it is None."""
         if cycle <= self.cycle:
             raise SessionError(f"internal: run_to({cycle}) at cycle {self.cycle}")
-        lines = []
+        lines = list(pre)     # commands before the run (a module's attribute set)
         for mod, data in (send or {}).items():
             lines += [f"{mod}.tx = {b}" for b in data]
         if self.gate_tx and (gate or (0, 0)) != self._gate:   # set when it changes
