@@ -1,16 +1,15 @@
 """Benchmark: the closed-loop PIL (``--controller pil``), wall time against simulated time.
 
-``step-ct`` for BENCH_PIL_S simulated seconds (default 2) under pil: the motion image on
-gpsim in lock-step with the motor plant and the host axes (pyruntime/pil, docs/pil-loop.md),
-without the float reference run. Also the pipe's costs (tools/pil/session.py: a command's
-round trip, a stop and resume, one motion period in one stop) and the machine's load
-average, since 2 cores are shared. Then ``variants``: the stepping's variants on the same
-image, side by side in this process (one gpsim each, their periods interleaved, so that
-the machine's load weighs on all alike): the default; the stop at every request's first
-write (``window=0``) and at every period's end, as before; the same with the command files
-on the default temporary folder instead of tmpfs; a stop at every tick. The image runs
-without PC frames there (no law), which leaves the stepping as in a run. Goal (not met):
-0.5x real time or better. Writes bench/results/pil-loop.json. ``make bench B=pil-loop``.
+``ball`` (20 s simulated) under pil as ``sim`` runs it, the float reference included: the
+motion image on gpsim with the plant side (the host axes as compiled C, the motor plant)
+inside gpsim as a module (pyruntime/pil/modloop.py, docs/pil-loop.md). Goal: 0.5x real
+time or better (20 s in at most 40 s). Then the stepping against the lock-step loop
+(pyruntime/pil/loop.py: the plant side in this process, two or more gpsim stops a motion
+period), on BENCH_PIL_S (default 0.5) simulated seconds of step-ct, the two run one after
+the other for BENCH_PIL_ROUNDS rounds (default 3) in this process, so that the machine's
+load weighs on both alike: medians and their ratio. Also the pipe's costs
+(tools/pil/session.py) and the load average, since 2 cores are shared. Writes
+bench/results/pil-loop.json. ``make bench B=pil-loop``.
 """
 
 from __future__ import annotations
@@ -27,52 +26,6 @@ RESULT = ROOT / "bench" / "results" / "pil-loop.json"
 GOAL = 2.0     # wall / simulated at 0.5x real time
 
 
-def variants(twins, board, image, axes_so, n: int) -> dict:
-    """ms per motion period of each stepping variant, their periods interleaved (median,
-    and the ratio to the default's), with stops per period."""
-    import random
-    import statistics
-    import numpy as np
-    import session
-    from pyruntime.pil.loop import Loop
-    kinds = {"default": ({}, True, True), "txreg2_break_period_end_stops": ({"window": 0}, False, True),
-             "same_on_default_tmp": ({"window": 0}, False, False), "every_tick": ({"every_tick": True}, False, True)}
-    loops, quiet, ts = {}, {}, {}
-    shm = session._shm
-    try:
-        for name, (kw, q, on_shm) in kinds.items():
-            session._shm = shm if on_shm else (lambda: None)
-            loops[name] = Loop(twins, board, image, axes_so, np.zeros(9), **kw)
-            quiet[name], ts[name] = q, []
-        session._shm = shm
-        for lp in loops.values():
-            for _ in range(20):
-                lp.period(b"", next_quiet=False)
-        b0 = {k: lp.session.breaks for k, lp in loops.items()}
-        w0 = {k: (lp.wall, lp.session.wall_run) for k, lp in loops.items()}
-        load0 = os.getloadavg()[0]
-        for i in range(n):
-            for name in random.sample(list(loops), len(loops)):
-                t = time.perf_counter()
-                loops[name].period(b"", next_quiet=quiet[name] and i < n - 1)
-                ts[name].append(time.perf_counter() - t)
-        out = {name: {"ms_per_period": round(1e3 * statistics.median(v), 3),
-                      "stops_per_period": round((loops[name].session.breaks - b0[name]) / n, 2),
-                      # inside run_to (the pipe, gpsim's work) and the rest (plant, axes, Python)
-                      "gpsim_ms_per_period": round(1e3 * (loops[name].session.wall_run - w0[name][1]) / n, 3),
-                      "host_ms_per_period": round(1e3 * ((loops[name].wall - w0[name][0])
-                                                          - (loops[name].session.wall_run - w0[name][1])) / n, 3)}
-               for name, v in ts.items()}
-        for name in out:
-            out[name]["over_default"] = round(out[name]["ms_per_period"] / out["default"]["ms_per_period"], 2)
-        out["periods"], out["load_average_1min"] = n, [round(load0, 2), round(os.getloadavg()[0], 2)]
-        return out
-    finally:
-        session._shm = shm
-        for lp in loops.values():
-            lp.close()
-
-
 def main(argv=None) -> int:
     sys.path.insert(0, str(ROOT))
     sys.path.insert(0, str(ROOT / "tools" / "pil"))
@@ -82,42 +35,63 @@ def main(argv=None) -> int:
     from pyruntime.pil import run as P
     from pyruntime.twins import load_twins
     import session
+    import statistics
     robot = load_robot(ROOT / "robots" / "paper.toml")
     twins, board = load_twins(robot, os.environ.get("WMR_GENERATED")), load_board()
-    sim_s = float(os.environ.get("BENCH_PIL_S", "2"))
-    sc = replace(S.named("step-ct", robot), duration=sim_s, plant="motor", feedback="encoders")
-    ctl = P.PilController(twins, board)
     load0 = os.getloadavg()
+    ball = S.named("ball", robot)
     t = time.perf_counter()
-    res = S.run_one(sc, twins, ctl, False, board)
-    wall = time.perf_counter() - t
-    run = ctl.runners[-1].stats[0]   # the PIL figures (P.run merges them into the JSON)
+    res = P.run(ball, twins, board, progress=False)
+    ball_wall = time.perf_counter() - t
+    br = res.runs[0]
+    # the run ends soon after the ball is in (scenarios.py), well before the scenario's limit
+    ball_s = (br["periods"]["run"] + br["periods"]["status_drain"]) / robot.rates["motion_hz"]
+    # the stepping against the lock-step loop, on step-ct, rounds one after the other
+    sim_s = float(os.environ.get("BENCH_PIL_S", "0.5"))
+    sc = replace(S.named("step-ct", robot), duration=sim_s, plant="motor", feedback="encoders")
+    walls = {"module": [], "lock-step": []}
+    figs = {}
+    for _ in range(int(os.environ.get("BENCH_PIL_ROUNDS", "3"))):
+        for stepping in walls:
+            ctl = P.PilController(twins, board)
+            ctl.stepping = stepping
+            t = time.perf_counter()
+            S.run_one(sc, twins, ctl, False, board)
+            walls[stepping].append(time.perf_counter() - t)
+            figs[stepping] = ctl.runners[-1].stats[0]
+    med = {k: statistics.median(v) for k, v in walls.items()}
     import contextlib
     import io
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
         session.main([str(ctl.image)])
-    var = variants(twins, board, ctl.image, ctl.axes_so, int(os.environ.get("BENCH_PIL_VARIANT_PERIODS", "200")))
+    pil = br
     out = {
-        "scenario": "step-ct", "simulated_s": sim_s, "wall_s": round(wall, 3),
-        "wall_over_simulated": round(wall / sim_s, 3), "goal_wall_over_simulated": GOAL,
-        "goal_met": wall / sim_s <= GOAL,
-        "wall_per_period_ms": run["gpsim"]["wall_per_period_ms"],
-        "stops_per_period": run["gpsim"]["stops_per_period"],
-        "cycles_per_step": run["cycles_per_step"], "deadline_misses": run["deadline_misses"],
+        "scenario": "ball", "simulated_s": round(ball_s, 3), "wall_s": round(ball_wall, 3),
+        "wall_over_simulated": round(ball_wall / ball_s, 3), "goal_wall_over_simulated": GOAL,
+        "goal_met": ball_wall / ball_s <= GOAL,
+        "ball_in_goal": br.get("ball_in_goal"), "goal_time_s": br.get("t_goal"),
+        "pil_loop_wall_over_simulated": pil.get("gpsim", {}).get("wall_over_simulated"),
+        "stops_per_period": pil.get("gpsim", {}).get("stops_per_period"),
+        "deadline_misses": pil.get("deadline_misses"),
+        "stepping": {"scenario": "step-ct", "simulated_s": sim_s, "rounds": len(walls["module"]),
+                     "wall_s": {k: [round(x, 3) for x in v] for k, v in walls.items()},
+                     "median_wall_over_simulated": {k: round(v / sim_s, 3) for k, v in med.items()},
+                     "lock_step_over_module": round(med["lock-step"] / med["module"], 2),
+                     "stops_per_period": {k: v["gpsim"]["stops_per_period"] for k, v in figs.items()},
+                     "cycles_per_step": figs["module"]["cycles_per_step"]},
         "pipe": json.loads(buf.getvalue()),
-        "variants": var,
         "load_average_1min": [round(load0[0], 2), round(os.getloadavg()[0], 2)], "cpus": os.cpu_count(),
     }
     RESULT.parent.mkdir(parents=True, exist_ok=True)
     RESULT.write_text(json.dumps(out, indent=1) + "\n")
-    print(f"pil-loop: {sim_s:g} s of step-ct in {wall:.1f} s wall ({out['wall_over_simulated']:.1f}x simulated "
-          f"time, goal <= {GOAL:g}x: {'met' if out['goal_met'] else 'not met'}); "
-          f"{out['wall_per_period_ms']:.1f} ms per motion period, {out['stops_per_period']:.1f} stops; "
-          f"load {out['load_average_1min']}; variants (ms per period, interleaved): "
-          + ", ".join(f"{k} {v['ms_per_period']:.2f} ({v['stops_per_period']:g} stops)"
-                      for k, v in var.items() if isinstance(v, dict))
-          + f"; wrote {RESULT.relative_to(ROOT)}")
+    st = out["stepping"]
+    print(f"pil-loop: {ball_s:g} s of ball in {ball_wall:.1f} s wall, float reference included "
+          f"({out['wall_over_simulated']:.2f}x simulated time, goal <= {GOAL:g}x: "
+          f"{'met' if out['goal_met'] else 'not met'}; ball in goal at {out['goal_time_s']} s); step-ct "
+          f"{sim_s:g} s x {st['rounds']}: module {st['median_wall_over_simulated']['module']:.2f}x, lock-step "
+          f"{st['median_wall_over_simulated']['lock-step']:.2f}x (ratio {st['lock_step_over_module']:.2f}); "
+          f"load {out['load_average_1min']}; wrote {RESULT.relative_to(ROOT)}")
     return 0
 
 

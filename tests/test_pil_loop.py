@@ -5,6 +5,7 @@ the host library are built once into a temporary folder (make -C firmware)."""
 
 from __future__ import annotations
 
+import ctypes
 import json
 import math
 import os
@@ -55,8 +56,10 @@ def _sim(args, env, tmp_path, duration):
     return r, (json.loads(js.read_text()) if js.is_file() else None)
 
 
-def _pil(name, env, duration=0.5, **loop_kw):
-    """0.5 s of a step scenario under pil (500 motion periods), the runner kept."""
+def _pil(name, env, duration=0.5, stepping="module", **loop_kw):
+    """0.5 s of a step scenario under pil (500 motion periods), the runner kept. The plant
+    side in gpsim (stepping "module", the default) or, with Loop options, the lock-step
+    loop in this process ("lock-step")."""
     from derive.robot import load_robot
     from pyruntime import scenarios as S
     from pyruntime.board import load_board
@@ -68,6 +71,7 @@ def _pil(name, env, duration=0.5, **loop_kw):
         twins, board = load_twins(robot), load_board()
         sc = replace(S.named(name, robot), duration=duration, plant="motor", feedback="encoders")
         ctl = P.PilController(twins, board)
+        ctl.stepping = "lock-step" if loop_kw else stepping
         ctl.loop_kw = loop_kw
         res = S.run_one(sc, twins, ctl, False, board)
     finally:
@@ -129,6 +133,41 @@ def test_stops_at_the_requests_first_writes_give_the_every_tick_run(build, env):
     # without the TXREG2 stop the requests come in at the end of longer spans: counted
     _, _, blind, _ = _pil("step-ct", env, 0.08, exact=False)
     assert blind.stats[-1]["axis_link"]["requests_at_inexact_tick"] > 0
+
+
+def test_the_plant_side_in_gpsim_gives_the_lock_step_run(step_ct, build, env):
+    """The plant side as a gpsim module (one stop per block of periods up to the PC's next
+    read) against the lock-step loop in this process (two or more stops a period), on the
+    same 0.5 s of step-ct: the same requests in the same ticks, the same replies, the same
+    i_ref every period, bit-identical plant states, the same TELEMETRY frames read by the
+    PC and the same cycles per step, with far fewer stops."""
+    _, _, mod, _ = step_ct
+    _, _, ref, _ = _pil("step-ct", env, stepping="lock-step")
+    assert len(ref.requests) >= 490 and len(ref.replies) >= 980
+    assert mod.request_ticks == ref.request_ticks and mod.requests == ref.requests
+    assert mod.replies == ref.replies and mod.i_refs == ref.i_refs
+    assert np.array_equal(mod.xp_end, ref.xp_end)
+    assert len(ref.pc.telemetry) >= 20 and mod.pc.telemetry == ref.pc.telemetry   # TELEMETRY at 50 Hz
+    # cycles per step: gpsim's log stamps an access with its instruction's first cycle, the
+    # module's tap with the cycle of the access itself, the second of a two-cycle MOVFF
+    cm, cr = mod.stats[-1]["cycles_per_step"], ref.stats[-1]["cycles_per_step"]
+    assert cm["steps"] == cr["steps"] and all(abs(cm[k] - cr[k]) <= 1 for k in ("min", "median", "max")), (cm, cr)
+    assert mod.pc.status == ref.pc.status and mod.pc.status is not None
+    assert ref.stats[-1]["gpsim"]["stops_per_period"] > 2 > 5 * mod.stats[-1]["gpsim"]["stops_per_period"]
+
+
+def test_the_shared_memory_layout_is_the_modules(tmp_path):
+    """modloop.Shm against pil_shm.h: every field's offset and the size, as gcc lays them out."""
+    from pyruntime.pil import modloop as M
+    lines = [f'printf("%zu ", offsetof(pil_shm_t, {f}));' for f, _ in M.Shm._fields_]
+    src = tmp_path / "layout.c"
+    src.write_text('#include <stddef.h>\n#include <stdio.h>\n#include "pil_shm.h"\nint main(void) {\n'
+                   + "\n".join(lines) + '\nprintf("%zu\\n", sizeof(pil_shm_t));\nreturn 0;\n}\n')
+    exe = tmp_path / "layout"
+    subprocess.run(["gcc", "-I", str(ROOT / "pyruntime" / "pil"), str(src), "-o", str(exe)], check=True)
+    got = [int(v) for v in subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split()]
+    want = [getattr(M.Shm, f).offset for f, _ in M.Shm._fields_] + [ctypes.sizeof(M.Shm)]
+    assert got == want
 
 
 def test_the_plant_library_steps_as_casadi(tmp_path):

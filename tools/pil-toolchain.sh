@@ -2,7 +2,8 @@
 # tools/pil-toolchain.sh -- body of `make pil-toolchain`.
 #
 # Installs (idempotently) the processor-in-the-loop toolchain for PIC18:
-#   1. Debian packages: gputils, gpsim, frama-c-base + sdcc build deps;
+#   1. Debian packages: gputils, gpsim (+ gpsim-dev, libglib2.0-dev for the PIL module),
+#      frama-c-base + sdcc build deps;
 #   2. SDCC with its pic14/pic16 ports, rebuilt from the Debian source package
 #      (Debian's binary sdcc has the PIC ports disabled), installed into
 #      .toolchain/sdcc-<debian-version>/ (git-ignored);
@@ -37,7 +38,8 @@ fi
 export DEBIAN_FRONTEND=noninteractive
 
 # ---------------------------------------------------------------- 1. packages
-PKGS=(gputils gpsim frama-c-base bison flex libboost-dev build-essential
+# gpsim-dev + libglib2.0-dev: the headers the closed-loop PIL's gpsim module is built against
+PKGS=(gputils gpsim gpsim-dev libglib2.0-dev frama-c-base bison flex libboost-dev build-essential
       texinfo zlib1g-dev dpkg-dev xz-utils python3)
 missing=()
 for p in "${PKGS[@]}"; do
@@ -59,7 +61,7 @@ if [ ${#missing[@]} -gt 0 ]; then
 else
     say "step 1: Debian packages present (${PKGS[*]})"
 fi
-for b in gpasm gplink gplib gpsim frama-c gcc make; do
+for b in gpasm gplink gplib gpsim frama-c gcc g++ make; do
     command -v "$b" >/dev/null || die "$b not found after install"
 done
 

@@ -70,14 +70,23 @@ class Shm(ctypes.Structure):
     ]
 
 
+GLIB_INCLUDE = (Path("/usr/include/glib-2.0"), Path("/usr/lib/x86_64-linux-gnu/glib-2.0/include"))
+
+
+def check_module_toolchain() -> str:
+    """g++ and the headers the module is built against, else PilInputError (one line)."""
+    gxx = shutil.which("g++")
+    if not gxx or not (GPSIM_INCLUDE / "modules.h").is_file() or not (GLIB_INCLUDE[0] / "glib.h").is_file():
+        raise PilInputError("--controller pil builds a gpsim module, which needs g++, gpsim-dev and "
+                            "libglib2.0-dev: run `make pil-toolchain`")
+    return gxx
+
+
 def build_module(build_dir: Path) -> Path:
     """libpilmod_<hash>.so: the gpsim module (pil_gpsim_module.cc), g++ against gpsim-dev's
     headers; one line when they or g++ are missing."""
-    gxx = shutil.which("g++")
-    glib = [Path("/usr/include/glib-2.0"), Path("/usr/lib/x86_64-linux-gnu/glib-2.0/include")]
-    if not gxx or not (GPSIM_INCLUDE / "modules.h").is_file() or not (glib[0] / "glib.h").is_file():
-        raise PilInputError("the in-gpsim plant side needs g++, gpsim-dev and libglib2.0-dev: "
-                            "run `make pil-toolchain`")
+    gxx = check_module_toolchain()
+    glib = GLIB_INCLUDE
     srcs = [HERE / "pil_gpsim_module.cc", HERE / "pil_shm.h"]
     flags = ["-O2", "-fPIC", "-shared", "-std=c++17", "-ffp-contract=off", "-I", str(GPSIM_INCLUDE),
              "-I", str(HERE), *(f"-I{p}" for p in glib)]

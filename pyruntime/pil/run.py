@@ -43,7 +43,7 @@ from pyruntime.interfaces import MotionRunner
 from pyruntime.layout import CT_CASTER, CT_FRONT, IDLE, LYAPUNOV
 from pyruntime.pil.loop import (AxisOutage, Loop, PilInputError, build_axes, check_image, check_toolchain,
                                  image_dir)
-from pyruntime.pil.modloop import ModLoop
+from pyruntime.pil.modloop import ModLoop, check_module_toolchain
 from pyruntime.plant import current_periods
 from pyruntime.twins import Twins
 from pyruntime.world import ball_step
@@ -469,6 +469,7 @@ class PilController(FloatController):
                  byte_errors: float | None = None, axis_outage: tuple | None = None):
         super().__init__(twins)
         check_toolchain()
+        check_module_toolchain()
         self.board = board
         self.image = check_image(twins, Path(board.path), image_dir(twins))
         self.axes_so = build_axes(twins, Path(board.path))
