@@ -197,14 +197,17 @@ def test_the_plant_library_steps_as_casadi(tmp_path):
     assert np.array_equal(pl.xp, x) and abs(x[3]) > 0.01
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured: in 0.5 s of step-ct, steps aligned "
-                   "(agree.STEP_LAG), 489 of 498 periods' i_ref are identical, the largest difference 0.16 A, "
-                   "all from period 453 on (period by period without the lag: 314 of 500). The image runs "
-                   "every step on time (motion_late + motion_skipped = 0), but the host build's request "
-                   "reaches its axes in the tick of its release, the image's 1-2 ticks into the period, so "
-                   "the replies' encoder counts are sampled 2-3 ticks later; each image step alone is "
-                   "bit-identical (test_replay_...)")
-def test_closed_loop_i_ref_is_bit_identical_to_c(step_ct, build):
+def test_closed_loop_i_ref_is_bit_identical_to_c_until_a_request_leaves_late(step_ct, build):
+    """The host build in closed loop on the same PC frames (``c``) against the image, steps
+    aligned (agree.STEP_LAG): every period's i_ref is bit-identical until the first period
+    whose request left the image two or more ticks later than its usual tick. That happens
+    when the image's background answers a GET_STATUS (the 76-byte STATUS built and
+    checksummed in the period), a delay of the image that the host build, which runs a step
+    in zero time, does not have: from there on the replies' encoder counts are sampled at
+    other ticks and the two runs part (measured on 0.5 s: 9 of 498 periods, at most 0.16 A,
+    docs/pil-loop.md). Each image step alone stays bit-identical (test_replay_...)."""
+    from collections import Counter
+    from pyruntime.fw_adapter import wmr_fw
     from pyruntime.pil import agree as A
     twins, board, runner, res = step_ct
     lib = A.host_lib(twins, build / "libwmr_fw.so")
@@ -212,7 +215,21 @@ def test_closed_loop_i_ref_is_bit_identical_to_c(step_ct, build):
     cl = A.closed_loop(lib, twins, board, runner, n, 1600, 115200)
     c = A.compare_i_ref(cl["i_ref_q16"], runner.i_refs, i_frac=12)
     assert c["periods"] == n - A.STEP_LAG
-    assert c["equal"] == c["periods"], c
+    div = runner.ctl.twins.robot.rates["current_hz"] // runner.ctl.twins.robot.rates["motion_hz"]
+    usual = Counter(j % div for j in runner.request_ticks).most_common(1)[0][0]
+    late = [j // div for j in runner.request_ticks if j // div > 20 and j % div >= usual + 2]
+    P = late[0] if late else n
+    if c["first_different"] is not None:
+        # identical before the first late request's effect reaches the compared i_ref
+        assert c["first_different"] >= P, (c, late)
+        assert c["equal"] >= P, c
+    else:
+        assert c["equal"] == c["periods"]
+    assert P > 300          # most of the run is compared bit for bit
+    if late:                # the explanation: a GET_STATUS in the periods just before
+        gs = wmr_fw.ID["GET_STATUS"]
+        sent = {k for k, b in runner.frames for mid, _, _ in wmr_fw.decode_stream(b) if mid == gs}
+        assert any(P - 4 <= k < P for k in sent), (P, sorted(sent))
 
 
 def test_link_outage_stops_the_motors_and_the_pc_restarts_them(env, tmp_path):
