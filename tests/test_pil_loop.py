@@ -104,8 +104,13 @@ def test_replay_each_image_step_is_bit_identical_to_the_host_build(step_ct, buil
     assert abs(step_ct[3].runs[0]["final_state"][4]) > 0.5     # a driven step response
 
 
-def test_replay_lyapunov_bit_identical(build, env):
-    run = _pil("step-lyapunov", env)
+@pytest.fixture(scope="module")
+def step_lyapunov(build, env):
+    return _pil("step-lyapunov", env)
+
+
+def test_replay_lyapunov_bit_identical(step_lyapunov, build):
+    run = step_lyapunov
     _replay_identical(run, build)
     assert abs(run[3].runs[0]["final_state"][3]) > 0.1
 
@@ -197,39 +202,34 @@ def test_the_plant_library_steps_as_casadi(tmp_path):
     assert np.array_equal(pl.xp, x) and abs(x[3]) > 0.01
 
 
-def test_closed_loop_i_ref_is_bit_identical_to_c_until_a_request_leaves_late(step_ct, build):
+@pytest.mark.parametrize("scenario", ["step-ct", "step-lyapunov"])
+def test_closed_loop_i_ref_is_bit_identical_to_c_until_a_request_leaves_late(scenario, step_ct, step_lyapunov, build):
     """The host build in closed loop on the same PC frames (``c``) against the image, steps
-    aligned (agree.STEP_LAG): every period's i_ref is bit-identical until the first period
-    whose request left the image two or more ticks later than its usual tick. That happens
-    when the image's background answers a GET_STATUS (the 76-byte STATUS built and
-    checksummed in the period), a delay of the image that the host build, which runs a step
-    in zero time, does not have: from there on the replies' encoder counts are sampled at
-    other ticks and the two runs part (measured on 0.5 s: 9 of 498 periods, at most 0.16 A,
-    docs/pil-loop.md). Each image step alone stays bit-identical (test_replay_...)."""
+    aligned (agree.STEP_LAG): every period's i_ref is bit-identical up to a period whose
+    request left the image later than its usual tick, and the first difference is at such
+    a period. The image's request leaves late when its background handles a PC frame in
+    that period (a set-point parsed and converted, a STATUS built and checksummed): a
+    delay the host build, which runs a step in zero time at its release, does not have.
+    Then one reply's encoder count is sampled a tick later, and when a wheel crossed a
+    count in that tick the two runs part (measured on 0.5 s, step-ct: 489 of 498 periods
+    equal, at most 0.16 A; step-lyapunov: 376 of 498, at most 0.030 A; docs/pil-loop.md).
+    Each image step alone stays bit-identical (test_replay_...)."""
     from collections import Counter
-    from pyruntime.fw_adapter import wmr_fw
     from pyruntime.pil import agree as A
-    twins, board, runner, res = step_ct
+    twins, board, runner, res = step_ct if scenario == "step-ct" else step_lyapunov
     lib = A.host_lib(twins, build / "libwmr_fw.so")
     n = len(runner.i_refs)
     cl = A.closed_loop(lib, twins, board, runner, n, 1600, 115200)
     c = A.compare_i_ref(cl["i_ref_q16"], runner.i_refs, i_frac=12)
     assert c["periods"] == n - A.STEP_LAG
-    div = runner.ctl.twins.robot.rates["current_hz"] // runner.ctl.twins.robot.rates["motion_hz"]
+    div = twins.robot.rates["current_hz"] // twins.robot.rates["motion_hz"]
     usual = Counter(j % div for j in runner.request_ticks).most_common(1)[0][0]
-    late = [j // div for j in runner.request_ticks if j // div > 20 and j % div >= usual + 2]
-    P = late[0] if late else n
-    if c["first_different"] is not None:
-        # identical before the first late request's effect reaches the compared i_ref
-        assert c["first_different"] >= P, (c, late)
-        assert c["equal"] >= P, c
-    else:
-        assert c["equal"] == c["periods"]
-    assert P > 300          # most of the run is compared bit for bit
-    if late:                # the explanation: a GET_STATUS in the periods just before
-        gs = wmr_fw.ID["GET_STATUS"]
-        sent = {k for k, b in runner.frames for mid, _, _ in wmr_fw.decode_stream(b) if mid == gs}
-        assert any(P - 4 <= k < P for k in sent), (P, sorted(sent))
+    late = {j // div for j in runner.request_ticks if j % div > usual}
+    first = c["first_different"]
+    # a reply sampled late in image period P feeds the step released at P + 1, whose i_ref
+    # the request of P + 2 carries: image period P + 2 = host period P (lag 2)
+    assert first is None or first in late, (c, sorted(late))
+    assert (first if first is not None else n) > 100, c     # most of the run bit for bit
 
 
 def test_link_outage_stops_the_motors_and_the_pc_restarts_them(env, tmp_path):
