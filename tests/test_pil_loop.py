@@ -12,6 +12,7 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -377,19 +378,26 @@ def test_gpsim_dies_with_a_killed_run(build):
     prog = (f"import os, signal, sys; sys.path.insert(0, {str(ROOT / 'tools' / 'pil')!r}); "
             "import session as gs; "
             f"s = gs.Session({str(build / 'pic' / 'motion')!r}, {{'PC': 115200, 'AX': 1000000}}); "
-            "s.boot(); print(s.proc.pid, flush=True); os.kill(os.getpid(), signal.SIGKILL)")
+            "s.boot(); print(s.proc.pid, os.getpid(), flush=True); os.kill(os.getpid(), signal.SIGKILL)")
     r = subprocess.run([PY, "-c", prog], capture_output=True, text=True, timeout=120)
     assert r.returncode == -9, r.stderr
-    pid = int(r.stdout.split()[0])
+    pid, run_pid = (int(v) for v in r.stdout.split()[:2])
     t = time.monotonic()
     while time.monotonic() - t < 10:
         try:
             os.kill(pid, 0)
         except ProcessLookupError:
-            return
+            break
         time.sleep(0.1)
-    os.kill(pid, 9)
-    pytest.fail(f"gpsim {pid} still running 10 s after its run was killed")
+    else:
+        os.kill(pid, 9)
+        pytest.fail(f"gpsim {pid} still running 10 s after its run was killed")
+    # its session folder stayed behind; the next session removes it
+    import session as gs
+    left = list(Path(gs._shm() or tempfile.gettempdir()).glob(f"pil_session_{run_pid}_*"))
+    assert left, "the killed run left no session folder (the sweep below checks nothing)"
+    gs.Session(build / "pic" / "motion", {}).close()
+    assert not any(p.exists() for p in left)
 
 
 BALL_NEAR = """duration = 1.5

@@ -181,8 +181,15 @@ class ModLoop(Loop):
             self.session = gs.Session(image, {}, timeout, env={"WMR_PIL_SHM": str(self._shm_path)}, setup=setup,
                                       log=False)
             sh.t0 = self.t0 = self.session.boot()
-            self.session.cmd([f"{MOD}.start = 1"])
+            out = self.session.cmd([f"{MOD}.start = 1"])
             self._check()
+            bad = [ln for ln in out.splitlines() if ln.startswith("pil module:")]
+            if bad:            # (it could not map the file, so it could not say it there)
+                raise PilRunError(f"the PIL gpsim module: {bad[0][len('pil module:'):].strip()}")
+            # both sides have it mapped: the file can go now, so that not even a run killed
+            # by SIGKILL leaves it behind
+            self._shm_path.unlink()
+            self._shm_path = None
         except gs.SessionError as e:
             self.close()
             raise PilRunError(str(e)) from None

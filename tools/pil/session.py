@@ -133,6 +133,21 @@ def _shm() -> str | None:
     return d if os.path.isdir(d) and os.access(d, os.W_OK | os.X_OK) else None
 
 
+def _sweep_stale(folder: str | None) -> None:
+    """Remove the session folders (pil_session_<pid>_*) of processes that no longer run: a
+    run killed by SIGKILL cannot remove its own (its gpsim dies with it, _die_with_parent)."""
+    for p in Path(folder or tempfile.gettempdir()).glob("pil_session_*_*"):
+        try:
+            pid = int(p.name.split("_")[2])
+            os.kill(pid, 0)
+        except ValueError:
+            continue
+        except ProcessLookupError:
+            shutil.rmtree(p, ignore_errors=True)
+        except PermissionError:
+            continue
+
+
 class Session:
     """One gpsim process running the motion image (see the module's docstring)."""
 
@@ -154,7 +169,8 @@ class Session:
         self.tx_busy = False        # the axis link's transmit shift register was busy (TRMT = 0)
         self._pc_log = []           # (cycle, byte) of the writes of TXREG1 not yet taken
         self.accesses = []          # (cycle, pc, 'Read'|'Wrote', address, value) of those
-        self.tmp = Path(tempfile.mkdtemp(prefix="pil_session_", dir=_shm()))
+        _sweep_stale(_shm())
+        self.tmp = Path(tempfile.mkdtemp(prefix=f"pil_session_{os.getpid()}_", dir=_shm()))
         self._n = 0
         self._buf = b""
         self._gate = (0, 0)          # the gate's symbols as last set
