@@ -56,6 +56,15 @@ The bound is built from three things, each taken from its source, not from a run
 
    p_out = ||g||_1 |d| + p_delay + p_window + ||g||_1 (Kp + Kd + 1) 2^-17
 
+5. **The image in the loop** (``--controller pil``: the motion image on gpsim, docs/pil-loop.md).
+   As 4, with the image's own delay. A step released at the first tick of period P + 1
+   uses the counts of the replies to period P's request (sampled at their slots, not
+   before P's start); its i_ref leaves in the request of period P + 2, which is complete at
+   that period's tick ``r`` (1 when the request leaves on time, more when the image's
+   background was busy with a PC frame: the largest ``r_max`` is taken from the run), and
+   the axes use it from the next tick. So the delay term takes ``2 T + (r_max + 1) T_c``
+   (``T_c`` a current tick) instead of ``2 T``.
+
 Conditions: the float run stays inside the fixed-point ranges (``tau`` within the law's
 output range, the state within the laws' ``x`` range: otherwise the C saturates where the
 float twin does not and the two runs are no longer a perturbation of each other), both runs
@@ -152,9 +161,10 @@ def lagged(t: np.ndarray, v: np.ndarray, lag: float) -> np.ndarray:
     return np.stack([np.interp(t - lag, t, v[:, k]) - v[:, k] for k in range(v.shape[1])], axis=1)
 
 
-def firmware_terms(twins: Twins, board, trace: dict) -> dict:
+def firmware_terms(twins: Twins, board, trace: dict, delay_s: float | None = None) -> dict:
     """Part 4 of the module docstring: the axis link's delays and the speed window, as
-    output-point responses on the float trace (t, x, tau)."""
+    output-point responses on the float trace (t, x, tau); ``delay_s`` replaces the delay
+    2 T (part 5: the image's)."""
     rb, lay = twins.robot, twins.layouts
     T = 1.0 / rb.rates["motion_hz"]
     l3 = rb.robot["l3"]
@@ -162,23 +172,25 @@ def firmware_terms(twins: Twins, board, trace: dict) -> dict:
     t = np.asarray(trace["t"], float)
     dt = float(t[1] - t[0])
     J = accel_jacobian(twins)
-    dtau = lagged(t, np.asarray(trace["tau"], float), 2 * T)
+    delay = 2 * T if delay_s is None else delay_s
+    dtau = lagged(t, np.asarray(trace["tau"], float), delay)
     acc = dtau @ J.T
     a_delay = np.hypot(acc[:, 0], l3 * acc[:, 1])
     lag_w = (board.velocity_window - 1) * T / 2
     deta = lagged(t, np.asarray(trace["x"], float)[:, lay.n_q:lay.n_x], lag_w)
     a_window = max(Kd) * (np.abs(deta[:, 0]) + l3 * np.abs(deta[:, 1]))
     q16 = (max(Kp) + max(Kd) + 1.0) * 2.0 ** -17
-    return {"delay_s": 2 * T, "window_lag_s": lag_w,
+    return {"delay_s": delay, "window_lag_s": lag_w,
             "delay_bound_m": response_bound(a_delay, dt, Kp, Kd),
             "window_bound_m": response_bound(a_window, dt, Kp, Kd),
             "setpoint_q16_bound_m": max(l1_gain(p, v) for p, v in zip(Kp, Kd)) * q16}
 
 
 def path_bound(twins: Twins, manifest, board, plant: str, feedback: str, duration: float,
-               firmware_trace: dict | None = None) -> dict:
+               firmware_trace: dict | None = None, delay_s: float | None = None) -> dict:
     """The bound on max_path_deviation_m (see the module docstring) and its parts;
-    ``firmware_trace``: the float run's trace when the firmware is in the loop (part 4)."""
+    ``firmware_trace``: the float run's trace when the firmware is in the loop (part 4),
+    ``delay_s`` its delay when it is not 2 T (part 5)."""
     rb = twins.robot
     eps = max(torque_eps(manifest, board, law, plant, rb.motor)
               for law in ("computed_torque", "lyapunov"))
@@ -190,7 +202,7 @@ def path_bound(twins: Twins, manifest, board, plant: str, feedback: str, duratio
     p_out = g1 * d
     fw = {}
     if firmware_trace is not None:
-        fw = firmware_terms(twins, board, firmware_trace)
+        fw = firmware_terms(twins, board, firmware_trace, delay_s)
         p_out += fw["delay_bound_m"] + fw["window_bound_m"] + fw["setpoint_q16_bound_m"]
     n = int(round(duration * rb.rates["motion_hz"]))
     e_q = max_abs_error(manifest, "odometry", "q_next")

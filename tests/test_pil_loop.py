@@ -233,12 +233,27 @@ def test_closed_loop_i_ref_is_bit_identical_to_c_until_a_request_leaves_late(sce
     assert (first if first is not None else n) > 100, c     # most of the run bit for bit
 
 
+def test_path_deviation_within_the_bound_with_the_images_delay(env, tmp_path):
+    """``sim --controller pil``'s JSON carries c's path bound (pyruntime/sil_bounds.py, part
+    5), its delay term taken as 2 T + (r_max + 1) T_c from the run's latest request tick,
+    and the run's deviation from float is within it."""
+    r, out = _sim([], env, tmp_path, 1.0)
+    assert r.returncode == 0, r.stderr
+    run, pb = out["runs"][0], out["sil"]["path_bound"]
+    rmax = run["axis_link"]["latest_request_tick"]
+    assert 1 <= rmax < 10
+    assert pb["delay_s"] == pytest.approx(2e-3 + (rmax + 1) * 1e-4, abs=1e-9)
+    assert run["path_bound_m"] == pytest.approx(pb["path_bound_m"], abs=1e-6)
+    assert 0 < run["max_path_deviation_m"] <= run["path_bound_m"]
+
+
 def test_link_outage_stops_the_motors_and_the_pc_restarts_them(env, tmp_path):
     """200 ms without the PC link: bridges off 100 ms after the last command (the link
     timeout), the PC sees the flag in TELEMETRY once the link is back, SET_MODE again."""
     r, out = _sim(["--link-outage", "0.2:0.4"], env, tmp_path, 0.6)
     assert r.returncode == 0, r.stderr
     run = out["runs"][0]
+    assert run["path_bound_m"] is None        # the bound does not cover injected faults
     lo = run["link_outage"]
     last = lo["last_command_before_s"]
     # the watchdog counts 100 motion releases from the command's arrival (a 32-byte frame:

@@ -47,6 +47,7 @@ from pyruntime.pil.modloop import ModLoop, check_module_toolchain
 from pyruntime.plant import current_periods
 from pyruntime.twins import Twins
 from pyruntime.world import ball_step
+from wmrio.contract import load_manifest
 
 FW_MODES = {LYAPUNOV: wmr_fw.MODE_LYAPUNOV, CT_CASTER: wmr_fw.MODE_COMPUTED_TORQUE,
             CT_FRONT: wmr_fw.MODE_FRONT, IDLE: wmr_fw.MODE_IDLE}
@@ -291,7 +292,9 @@ class PilRunner(MotionRunner):
                             + st["rx_truncated"] + st["rx_bad_msg"]},
             "firmware_status": st,
             "axis_link": {"requests": len(loop.requests), "replies": loop.ax_replies,
-                          "requests_at_inexact_tick": loop.inexact},
+                          "requests_at_inexact_tick": loop.inexact,
+                          # the latest tick of its period at which a request was complete
+                          "latest_request_tick": max((j % loop.div for j in loop.request_ticks), default=None)},
             "gpsim": {"stops": loop.session.breaks, "stops_per_period": round(loop.session.breaks / n, 3),
                       "wall_s": round(wall, 3), "wall_per_period_ms": round(1e3 * wall / n, 3),
                       "wall_over_simulated": round(wall / (n / pc.hz), 3)},
@@ -621,10 +624,25 @@ def run(sc, twins: Twins, board: Board, progress: bool = True, outage=None,
     res = S.run_one(sc, twins, ctl, progress, board)
     res_f = S.run_one(sc, twins, "float", progress, board)
     runner = ctl.runners[-1]
+    manifest = load_manifest(twins.gen_dir / "c")
+    laws = ("lyapunov", "computed_torque") if sc.kind == "ball" else \
+        (("lyapunov",) if sc.law == "lyapunov" else ("computed_torque",))
+    rates = twins.robot.rates
+    bound = None
     for rc, rf, tc, tf, st in zip(res.runs, res_f.runs, res.traces, res_f.traces, runner.stats):
         rc["max_path_deviation_m"] = round(B.path_deviation(tc["x"], tf["x"]), 6)
         rc["max_sync_deviation_m"] = round(B.sync_deviation(tc["x"], tf["x"]), 6)
         rc.update(st)
+        # the bound of c's JSON with the image's delay (sil_bounds.py, part 5); none for a
+        # run with injected faults, which it does not cover
+        r = st["axis_link"]["latest_request_tick"]
+        faults = outage is not None or byte_errors or axis_outage is not None
+        ok = all(B.in_range(manifest, tf, law) for law in laws) and r is not None and not faults
+        if ok:
+            bound = B.path_bound(twins, manifest, board, sc.plant, sc.feedback, sc.duration, tf,
+                                 delay_s=2 / rates["motion_hz"] + (r + 1) / rates["current_hz"])
+        rc["float_within_fixed_point_ranges"] = ok
+        rc["path_bound_m"] = round(bound["path_bound_m"], 6) if ok else None
         rc["float"] = {k: rf[k] for k in ("final_state", "final_output_point", "ball_in_goal", "t_goal",
                                           "stages") if k in rf}
         tc["x_float"] = tf["x"]
@@ -635,6 +653,8 @@ def run(sc, twins: Twins, board: Board, progress: bool = True, outage=None,
     res.sil = {"laws": "the motion-controller image on gpsim (PIC18F26K22) with the host build of the two "
                        "axis controllers, joined by axis-link frames on the image's UART (pyruntime/pil)",
                "image": str(ctl.image), "firmware_in_loop": True}
+    if bound is not None:
+        res.sil["path_bound"] = {k: round(v, 9) for k, v in bound.items()}
     return res
 
 
