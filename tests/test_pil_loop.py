@@ -327,6 +327,13 @@ def test_axis_link_outage_stops_the_axis_within_the_watchdog_and_it_comes_back(b
     # back after the window: the next request turns the bridge on, the axis replies
     assert a["bridge_on_again_s"] is not None and t1 <= a["bridge_on_again_s"] <= t1 + 2.0 / hz, a
     assert a["first_reply_after_s"] is not None and t1 <= a["first_reply_after_s"] <= t1 + 2.0 / hz, a
+    # TELEMETRY: the cut axis's bridge reported off from the step that found its reply
+    # missing (one period into the window) to its first reply after it. As read by the PC:
+    # within one telemetry period (20 ms), the frame's time on the line (56 B at 115 200
+    # baud: 4.9 ms) and the PC's read interval (5 periods) of those
+    late = 0.020 + 56 * 10 / 115200 + 5.0 / hz
+    off = a["telemetry_bridge_off_s"]
+    assert off and t0 <= off[0] <= t0 + 1.0 / hz + late and t1 <= off[-1] + 0.020 and off[-1] <= t1 + late, a
     assert run["deadline_misses"] == 0
 
 

@@ -393,11 +393,15 @@ static void ms_sense(void) {
     /* the replies to the last requests: an axis that did not answer is counted; its
      * encoder holds its last value (the counts are absolute: none are lost) */
     if (fw.al_sent != 0u) {
+        /* no reply: nothing of that axis is known now, so TELEMETRY reports its bridge
+         * off (its watchdog switches it off after two periods without a request) */
         if (fw.al_fresh[0] == 0u) {
             CNT_INC(FW_CNT_AXIS_TIMEOUTS_R);
+            fw.al_flags[0] = 0u;
         }
         if (fw.al_fresh[1] == 0u) {
             CNT_INC(FW_CNT_AXIS_TIMEOUTS_L);
+            fw.al_flags[1] = 0u;
         }
     }
     fw.al_fresh[0] = 0;
