@@ -176,6 +176,28 @@ def test_the_shared_memory_layout_is_the_modules(tmp_path):
     assert got == want
 
 
+def test_a_shared_memory_of_another_layout_is_refused_in_one_line(build, env, monkeypatch):
+    """The module refuses a shared-memory file of another size (one line, no fault past the
+    file's end), and the loop says so and leaves no gpsim behind."""
+    from derive.robot import load_robot
+    from pyruntime.board import load_board
+    from pyruntime.pil import modloop as M
+    from pyruntime.pil import run as P
+    from pyruntime.twins import load_twins
+
+    class Longer(M.Shm):
+        _fields_ = [("extra", ctypes.c_uint64)]
+
+    monkeypatch.setenv("WMR_PIL_IMAGE", env["WMR_PIL_IMAGE"])
+    twins, board = load_twins(load_robot(str(ROOT / "robots/paper.toml"))), load_board()
+    ctl = P.PilController(twins, board)
+    monkeypatch.setattr(M, "Shm", Longer)
+    with pytest.raises(M.PilRunError, match=r"shared memory is \d+ B, pil_shm.h's layout \d+ B") as e:
+        ctl.new_loop(np.zeros(9))
+    assert "\n" not in str(e.value)
+    assert not M.gs._LIVE
+
+
 def test_the_plant_library_steps_as_casadi(tmp_path):
     """The loop's plant step (CasADi's generated C of motor_substep, through ctypes) gives
     CasADi's own evaluation bit for bit: on random states and voltages, and along 5000
@@ -220,6 +242,11 @@ def test_closed_loop_i_ref_is_bit_identical_to_c_until_a_request_leaves_late(sce
     twins, board, runner, res = step_ct if scenario == "step-ct" else step_lyapunov
     lib = A.host_lib(twins, build / "libwmr_fw.so")
     n = len(runner.i_refs)
+    # the host build takes the PC's bytes at the ticks the image got them (the line's
+    # record); the line's timing as agree.py writes it down is the record's, but for the
+    # bytes queued at a stop, which gpsim takes one cycle on
+    rule = A.pc_line_takes(runner.frames_on_line, 16000, 16_000_000 // 115200)
+    assert len(runner.pc_takes) == len(rule) and all(0 <= a - b <= 1 for a, b in zip(runner.pc_takes, rule))
     cl = A.closed_loop(lib, twins, board, runner, n, 1600, 115200)
     c = A.compare_i_ref(cl["i_ref_q16"], runner.i_refs, i_frac=12)
     assert c["periods"] == n - A.STEP_LAG

@@ -13,8 +13,9 @@ count of replies so inferred lost is reported next to the image's own counters. 
 request on the axis link), must be bit-identical: same code, sdcc on the PIC against gcc.
 
 ``closed_loop``: the whole host build (motion controller + both axes, ``wmr_fw_tick_io``
-at the current rate) in closed loop with the same motor plant, the PC's frames entering
-its receive path at the ticks their last byte reached the image. Its i_ref sequence
+at the current rate) in closed loop with the same motor plant, each PC byte entering its
+receive path at the tick it reached the image (``pc_byte_arrivals``: the line's timing).
+Its i_ref sequence
 differs from the image's by timing: the host runs a motion step in zero time at the
 release, the image when its background gets there (late or skipped steps at its load).
 """
@@ -146,6 +147,31 @@ def compare_i_ref(host_q16, pil, i_frac: int, lag: int = STEP_LAG) -> dict:
             "first_different": None if same.all() else int(np.argmin(same))}
 
 
+def pc_line_takes(frames, period_cycles: int, bit: int) -> list[int]:
+    """The cycle (from t0) at which the PC line takes each byte of ``frames`` ((period,
+    bytes) in order), as gpsim's usart module and the PIL module's line send: the bytes
+    of period k from its first cycle, each 11 bit times after the one before (the start
+    bit one bit time after the take; two stop bits)."""
+    out, nxt = [], 0
+    for k, b in frames:
+        for _ in b:
+            c = max(k * period_cycles, nxt)
+            out.append(c)
+            nxt = c + 11 * bit
+    return out
+
+
+def pc_byte_arrivals(frames, cycles_per_tick: int, div: int, bit: int, takes=None) -> list[tuple[int, int]]:
+    """(tick, byte) of each PC byte at the image's receiver: the tick holding the middle
+    of its stop bit, 10.5 bit times after its take (``takes``, the line's own record, else
+    pc_line_takes; the record is a cycle later for bytes queued at a stop, where gpsim has
+    gone one cycle on)."""
+    if takes is None:
+        takes = pc_line_takes(frames, cycles_per_tick * div, bit)
+    vals = [v for _, b in frames for v in b]
+    return [((c + 21 * bit // 2) // cycles_per_tick, v) for c, v in zip(takes, vals)]
+
+
 def closed_loop(lib: Path, twins: Twins, board, runner, n: int, cycles_per_tick: int, baud: int) -> dict:
     """The host build in closed loop with the plant on the PIL run's PC frames; its i_ref
     per motion period against the image's, and the paths."""
@@ -156,13 +182,11 @@ def closed_loop(lib: Path, twins: Twins, board, runner, n: int, cycles_per_tick:
     cpr = board.counts_per_wheel_rev(twins.robot.motor["N"]) / (2 * math.pi)
     xp = np.array(runner.xp0, float)
     fw = wmr_fw.Firmware(lib, own=True)
-    # each PC byte reaches the image's receiver 10 bit times after the previous one, from
-    # the tick its period started (the usart module sends at once)
-    byte_ticks = 10 * (cycles_per_tick * div * twins.robot.rates["motion_hz"]) / baud / cycles_per_tick
     arrive = {}
-    for k, b in runner.frames_on_line:
-        for i, v in enumerate(b):
-            arrive.setdefault(int(k * div + (i + 1) * byte_ticks), bytearray()).append(v)
+    for j, v in pc_byte_arrivals(runner.frames_on_line, cycles_per_tick, div,
+                                 cycles_per_tick * div * twins.robot.rates["motion_hz"] // baud,
+                                 getattr(runner, "pc_takes", None)):
+        arrive.setdefault(j, bytearray()).append(v)
     i_host, x_host = [], []
     try:
         for j in range(n * div):

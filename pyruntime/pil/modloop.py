@@ -66,6 +66,7 @@ class Shm(ctypes.Structure):
         ("rx_bad", U64), ("withheld", U64 * 2), ("replies_dropped", U64 * 2),
         ("ev_n", U64), ("ev", (I64 * 3) * EVENTS),
         ("pcb_n", U64), ("pcb_cycle", I64 * BYTES), ("pcb_byte", ctypes.c_uint8 * BYTES),
+        ("pct_n", U64), ("pct_cycle", I64 * BYTES),
         ("st_n", U64), ("st", (I64 * 2) * BYTES), ("error", ctypes.c_char * 256),
     ]
 
@@ -139,6 +140,7 @@ class ModLoop(Loop):
         self.al_buf = b""
         self._rx_seen = self._tx_seen = self._ev_seen = self._pcb_seen = self._st_seen = 0
         self._steps, self._st_start, self._st_last = [], None, None
+        self.pc_takes = []            # the cycle (from t0) each PC byte was taken by the line
         self._tx_buf = b""
         fd, path = tempfile.mkstemp(prefix="pil_shm_", dir=gs._shm())
         self._shm_path = Path(path)
@@ -239,6 +241,10 @@ class ModLoop(Loop):
             raise PilRunError(f"the PIL gpsim module ran {sh.ticks} ticks, not {(self.k + m) * div}")
         recs = self._records(m)
         self._take_steps()
+        n = sh.pct_n
+        if n - len(self.pc_takes) > BYTES:
+            raise PilRunError("internal: the PC line's ring wrapped between two stops")
+        self.pc_takes += [sh.pct_cycle[i % BYTES] - self.t0 for i in range(len(self.pc_takes), n)]
         self.j = (self.k + m) * div
         self.k += m
         if self.axis_outage is not None:

@@ -24,6 +24,7 @@
 #include <dlfcn.h>
 #include <fcntl.h>
 #include <sys/mman.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <cmath>
@@ -72,6 +73,8 @@ public:
     uint32_t sr = 0;
     int bits = 0;
     uint64_t started = 0;     /* bytes taken from the FIFO */
+    uint64_t *log_n = nullptr;   /* if set: the cycle each byte is taken, into log_cycle */
+    int64_t *log_cycle = nullptr;
 
     void push(uint8_t b, int64_t at) {
         if (((tail + 1u) & 1023u) == head) return;   /* full: cannot happen at these rates */
@@ -97,6 +100,10 @@ public:
         head = (head + 1u) & 1023u;
         bits = 11;
         started++;
+        if (log_n) {
+            log_cycle[*log_n % PIL_BYTES] = (int64_t)get_cycles().get();
+            (*log_n)++;
+        }
         get_cycles().set_break(get_cycles().get() + (guint64)bit, this);
     }
     void callback() override {
@@ -299,6 +306,14 @@ public:
         const char *path = getenv("WMR_PIL_SHM");
         int fd = path ? open(path, O_RDWR) : -1;
         if (fd < 0) { fprintf(stderr, "pil module: WMR_PIL_SHM not set or not readable\n"); return; }
+        struct stat st;
+        if (fstat(fd, &st) != 0 || (size_t)st.st_size != sizeof(pil_shm_t)) {
+            /* another layout: mapping it whole would fault past the file's end */
+            fprintf(stderr, "pil module: the shared memory is %lld B, pil_shm.h's layout %zu B\n",
+                    (long long)st.st_size, sizeof(pil_shm_t));
+            close(fd);
+            return;
+        }
         void *p = mmap(nullptr, sizeof(pil_shm_t), PROT_READ | PROT_WRITE, MAP_SHARED, fd, 0);
         close(fd);
         if (p == MAP_FAILED) { fprintf(stderr, "pil module: cannot map %s\n", path); return; }
@@ -336,6 +351,8 @@ public:
         rx.bit = shm->ax_bit;
         tx.bit = shm->ax_bit;
         pctx.bit = shm->pc_bit;
+        pctx.log_n = &shm->pct_n;
+        pctx.log_cycle = shm->pct_cycle;
         j = 0;
         running = true;
         get_cycles().set_break((guint64)shm->t0, this);

@@ -59,6 +59,9 @@ typedef struct {
     uint64_t pcb_n;               /* the image's writes of its PC UART's TXREG: (cycle, byte) */
     int64_t pcb_cycle[PIL_BYTES];
     uint8_t pcb_byte[PIL_BYTES];
+    uint64_t pct_n;               /* the cycle each PC byte was taken by the line (its start bit
+                                   * one bit time later: pil_gpsim_module.cc UartTx) */
+    int64_t pct_cycle[PIL_BYTES];
     uint64_t st_n;                /* accesses of ms_rel: (cycle, 1 write / 0 read) */
     int64_t st[PIL_BYTES][2];
     char error[256];              /* the module's one-line error, "" while none */

@@ -324,6 +324,7 @@ class PilRunner(MotionRunner):
         self.request_ticks = loop.request_ticks
         self.xp_end = xp
         self.replies = loop.replies
+        self.pc_takes = getattr(loop, "pc_takes", None)   # the PC line's takes (module only)
         self.frames = pc.sent
         self.frames_on_line = [(k, b) for k, b in pc.sent if not pc.cut(k)]
         self.pc = pc

@@ -261,9 +261,13 @@ class Session:
                 raise SessionError(f"gpsim did not answer within {self.timeout:g} s (hung); killed")
             chunk = os.read(fd, 1 << 16)
             if not chunk:
-                rc = self.proc.poll()
+                try:
+                    rc = self.proc.wait(timeout=2)
+                except subprocess.TimeoutExpired:
+                    rc = None
                 self.close()
-                raise SessionError(f"gpsim exited unexpectedly (status {rc})")
+                how = f"signal {-rc}" if rc is not None and rc < 0 else f"status {rc}"
+                raise SessionError(f"gpsim exited unexpectedly ({how})")
             self._buf += chunk
 
     def close(self) -> None:
