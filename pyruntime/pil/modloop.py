@@ -170,6 +170,10 @@ class ModLoop(Loop):
         self._xp = np.frombuffer(sh.xp, dtype=np.float64, count=n)
         self._xp_end = np.frombuffer(sh.xp_end, dtype=np.float64).reshape(PERIODS, NX_MAX)
         self._adc = np.frombuffer(sh.adc, dtype=np.uint16).reshape(TICKS, 2)
+        self._rx_tick = np.frombuffer(sh.rx_tick, dtype=np.int64)
+        self._rx_byte = np.frombuffer(sh.rx_byte, dtype=np.uint8)
+        self._tx_tick = np.frombuffer(sh.tx_tick, dtype=np.int64)
+        self._tx_byte = np.frombuffer(sh.tx_byte, dtype=np.uint8)
         try:
             syms = gs.image_run.gpsim_run.parse_map(str(image / "wmr_fw.map"))
             self.ms_rel = syms["_ms_rel"][0] if "_ms_rel" in syms else None
@@ -252,51 +256,56 @@ class ModLoop(Loop):
         self.wall += time.perf_counter() - t
         return recs
 
+    def _ring(self, ticks: np.ndarray, vals: np.ndarray, lo: int, n: int, before: int) -> tuple[list, int]:
+        """(tick, bytes) of the ring entries from lo on whose tick is before `before`, in
+        order, one group per run of a tick; and the count taken (a byte whose stop bit fell
+        at the stop's own cycle belongs to the next block)."""
+        if n - lo > BYTES:
+            raise PilRunError("internal: an axis-link byte ring wrapped between two stops")
+        if n == lo:
+            return [], lo
+        idx = np.arange(lo, n) % BYTES
+        t = ticks[idx]
+        k = int(np.searchsorted(t, before))     # the ticks are in order
+        t, v = t[:k], vals[idx[:k]]
+        cut = np.flatnonzero(np.diff(t)) + 1
+        return [(int(t[a]), v[a:b].tobytes()) for a, b in zip(np.r_[0, cut], np.r_[cut, len(t)])], lo + k
+
     def _records(self, m: int) -> list[dict]:
         """The records of periods k .. k + m - 1 from the shared memory (loop.Loop.period's)."""
         sh, div, k0 = self.shm, self.div, self.k
-        # axis-link bytes from the image, in order, grouped by the tick of their stop bit
-        n = sh.rx_n
-        if n - self._rx_seen > BYTES:
-            raise PilRunError("internal: the axis-link byte ring wrapped between two stops")
-        by_tick = {}
-        for i in range(self._rx_seen, n):
-            by_tick.setdefault(sh.rx_tick[i % BYTES], bytearray()).append(sh.rx_byte[i % BYTES])
-        self._rx_seen = n
+        # axis-link bytes from the image, in order, by the tick of their stop bit
         got = [0] * m
-        i_ref_end = []
-        for p in range(m):
-            for j in range((k0 + p) * div, (k0 + p + 1) * div):
-                b = by_tick.get(j)
-                if not b:
-                    continue
-                for ta, seq, f in self._decode_al(bytes(b)):
-                    self.requests.append((k0 + p, seq, f["mode"], tuple(f["i_ref"])))
-                    self.request_ticks.append(j)
-                    self.i_ref = list(f["i_ref"])
-                    got[p] += 1
-            i_ref_end.append(list(self.i_ref))
+        i_ref_end = [None] * m
+        p_done = 0
+        end = (k0 + m) * div
+        groups, self._rx_seen = self._ring(self._rx_tick, self._rx_byte, self._rx_seen, sh.rx_n, end)
+        for j, b in groups:
+            p = j // div - k0
+            for q in range(p_done, min(p, m)):
+                i_ref_end[q] = list(self.i_ref)
+            p_done = max(p_done, min(p, m))
+            for ta, seq, f in self._decode_al(b):
+                self.requests.append((k0 + p, seq, f["mode"], tuple(f["i_ref"])))
+                self.request_ticks.append(j)
+                self.i_ref = list(f["i_ref"])
+                got[p] += 1
+        for q in range(p_done, m):
+            i_ref_end[q] = list(self.i_ref)
         # the axes' replies, by the tick they went on the line
-        n = sh.tx_n
-        reps = {}
-        for i in range(self._tx_seen, n):
-            reps.setdefault(sh.tx_tick[i % BYTES], bytearray()).append(sh.tx_byte[i % BYTES])
-        self._tx_seen = n
-        for j in sorted(reps):
-            for ta, seq, f in wmr_fw.al_decode_stream(bytes(reps[j])):
+        groups, self._tx_seen = self._ring(self._tx_tick, self._tx_byte, self._tx_seen, sh.tx_n, end)
+        for j, b in groups:
+            for ta, seq, f in wmr_fw.al_decode_stream(b):
                 self.replies.append((j // div, j, seq, ta & 1, f["enc"]))
                 self.ax_replies += 1
-        out = []
-        for p in range(m):
-            j0 = (k0 + p) * div
-            idx = np.arange(j0, j0 + div) % TICKS
-            i_meas = (self._adc[idx].astype(float) - self.adc_zero) / self.adc_k
-            out.append({"xp": self._xp_end[(k0 + p) % PERIODS, :self._xp.size].copy(),
-                        "i_ref": [v / (1 << self.i_frac) for v in i_ref_end[p]],
-                        "i_ref_int": i_ref_end[p],
-                        "i_meas_min": i_meas.min(axis=0), "i_meas_max": i_meas.max(axis=0),
-                        "requests": got[p]})
-        return out
+        # the measured currents of each period's ticks, the state at each period's end
+        idx = np.arange(k0 * div, (k0 + m) * div) % TICKS
+        i_meas = ((self._adc[idx].astype(float) - self.adc_zero) / self.adc_k).reshape(m, div, 2)
+        lo, hi = i_meas.min(axis=1), i_meas.max(axis=1)
+        xp = self._xp_end[np.arange(k0, k0 + m) % PERIODS, :self._xp.size]
+        sc = 1.0 / (1 << self.i_frac)
+        return [{"xp": xp[p], "i_ref": [v * sc for v in i_ref_end[p]], "i_ref_int": i_ref_end[p],
+                 "i_meas_min": lo[p], "i_meas_max": hi[p], "requests": got[p]} for p in range(m)]
 
     def step_cycles(self) -> list[int]:
         """Instruction cycles of each motion step so far (loop.Loop.step_cycles), from the
@@ -354,7 +363,7 @@ class ModLoop(Loop):
         if shm is not None:
             self.shm = None
             self._xp = self._xp.copy()
-            self._xp_end = self._adc = None
+            self._xp_end = self._adc = self._rx_tick = self._rx_byte = self._tx_tick = self._tx_byte = None
             del shm
             try:
                 self._mm.close()
