@@ -268,8 +268,8 @@ class ModLoop(Loop):
         t = ticks[idx]
         k = int(np.searchsorted(t, before))     # the ticks are in order
         t, v = t[:k], vals[idx[:k]]
-        cut = np.flatnonzero(np.diff(t)) + 1
-        return [(int(t[a]), v[a:b].tobytes()) for a, b in zip(np.r_[0, cut], np.r_[cut, len(t)])], lo + k
+        cut = (np.flatnonzero(np.diff(t)) + 1).tolist()
+        return [(int(t[a]), v[a:b].tobytes()) for a, b in zip([0, *cut], [*cut, len(t)])], lo + k
 
     def _records(self, m: int) -> list[dict]:
         """The records of periods k .. k + m - 1 from the shared memory (loop.Loop.period's)."""
