@@ -107,6 +107,18 @@ def fw_config(image: Path) -> dict:
     return {m.group(1): int(m.group(2)) for m in re.finditer(r"#define (FW_\w+) (-?\d+)L?u?\b", text)}
 
 
+def image_timing(twins: Twins, image: Path) -> tuple[dict, int, int]:
+    """The image's FW_* configuration, its current ticks per motion period (checked against
+    the robot file's) and its cycles per current tick; the toolchain checked first."""
+    check_toolchain()
+    cfg = fw_config(image)
+    div = cfg["FW_MOTION_DIV"]
+    if div != current_periods(twins):
+        raise PilInputError(f"{image}: the image has {div} current ticks per motion period, "
+                            f"the robot file {current_periods(twins)}: run `make firmware`")
+    return cfg, div, cfg["FW_MOTION_TICK_CYCLES"] // div
+
+
 # ----------------------------------------------------------------------------- host axes
 def _gcc_install(args: list[str], so: Path, tmp: Path, what: str, cc: str | None = None) -> Path:
     """gcc (or `cc`) ARGS -o tmp/<so> -lm, then the library copied in beside ``so`` and renamed onto
@@ -307,13 +319,8 @@ class Loop:
     def __init__(self, twins: Twins, board, image: Path, axes_so: Path, xp0, timeout: float = 30.0,
                  axis_cut: tuple = (), exact: bool = True, every_tick: bool = False,
                  window: int = 2, axis_outage: AxisOutage | None = None):
-        check_toolchain()
-        self.cfg = cfg = fw_config(image)
-        self.div = cfg["FW_MOTION_DIV"]
-        if self.div != current_periods(twins):
-            raise PilInputError(f"{image}: the image has {self.div} current ticks per motion period, "
-                                f"the robot file {current_periods(twins)}: run `make firmware`")
-        self.Pc = cfg["FW_MOTION_TICK_CYCLES"] // self.div
+        self.cfg, self.div, self.Pc = image_timing(twins, image)
+        cfg = self.cfg
         self.F, _ = motor_substep(twins)
         self.plant = Plant(self.F, build_plant(self.F, axes_so.parent), xp0)
         lay = twins.layouts

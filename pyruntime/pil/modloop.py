@@ -35,8 +35,8 @@ import numpy as np
 
 from pyruntime.fw_adapter import wmr_fw
 from pyruntime.pil.loop import (HERE, AxisOutage, Loop, PilInputError, PilRunError, _gcc_install, build_plant,
-                                check_toolchain, fw_config, gs)
-from pyruntime.plant import current_periods, motor_substep
+                                gs, image_timing)
+from pyruntime.plant import motor_substep
 from pyruntime.twins import Twins
 
 GPSIM_INCLUDE = Path("/usr/include/gpsim")
@@ -112,13 +112,8 @@ class ModLoop(Loop):
 
     def __init__(self, twins: Twins, board, image: Path, axes_so: Path, xp0, timeout: float = 30.0,
                  axis_outage: AxisOutage | None = None):
-        check_toolchain()
-        self.cfg = cfg = fw_config(image)
-        self.div = cfg["FW_MOTION_DIV"]
-        if self.div != current_periods(twins):
-            raise PilInputError(f"{image}: the image has {self.div} current ticks per motion period, "
-                                f"the robot file {current_periods(twins)}: run `make firmware`")
-        self.Pc = cfg["FW_MOTION_TICK_CYCLES"] // self.div
+        self.cfg, self.div, self.Pc = image_timing(twins, image)
+        cfg = self.cfg
         F, _ = motor_substep(twins)
         lay = twins.layouts
         self.nx, self.nw, self.ni = lay.n_x, lay.n_wheels, lay.n_i
