@@ -22,11 +22,13 @@ cycles, as in the lock-step loop), and cycles per step from its log of ms_rel.
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import math
 import mmap
 import os
 import shutil
+import subprocess
 import tempfile
 import time
 from pathlib import Path
@@ -71,13 +73,24 @@ class Shm(ctypes.Structure):
     ]
 
 
-GLIB_INCLUDE = (Path("/usr/include/glib-2.0"), Path("/usr/lib/x86_64-linux-gnu/glib-2.0/include"))
+@functools.lru_cache(maxsize=1)
+def _glib_include() -> tuple[Path, ...]:
+    """glib's include folders (gpsim's headers include glib.h): pkg-config's, else Debian's."""
+    exe = shutil.which("pkg-config")
+    if exe:
+        r = subprocess.run([exe, "--cflags-only-I", "glib-2.0"], capture_output=True, text=True)
+        dirs = tuple(Path(f[2:]) for f in r.stdout.split() if f.startswith("-I"))
+        if r.returncode == 0 and dirs:
+            return dirs
+    return (Path("/usr/include/glib-2.0"), *Path("/usr/lib").glob("*/glib-2.0/include"))
+
 
 
 def check_module_toolchain() -> str:
     """g++ and the headers the module is built against, else PilInputError (one line)."""
     gxx = shutil.which("g++")
-    if not gxx or not (GPSIM_INCLUDE / "modules.h").is_file() or not (GLIB_INCLUDE[0] / "glib.h").is_file():
+    if not gxx or not (GPSIM_INCLUDE / "modules.h").is_file() or \
+            not any((d / "glib.h").is_file() for d in _glib_include()):
         raise PilInputError("--controller pil builds a gpsim module, which needs g++, gpsim-dev and "
                             "libglib2.0-dev: run `make pil-toolchain`")
     return gxx
@@ -87,7 +100,7 @@ def build_module(build_dir: Path) -> Path:
     """libpilmod_<hash>.so: the gpsim module (pil_gpsim_module.cc), g++ against gpsim-dev's
     headers; one line when they or g++ are missing."""
     gxx = check_module_toolchain()
-    glib = GLIB_INCLUDE
+    glib = _glib_include()
     srcs = [HERE / "pil_gpsim_module.cc", HERE / "pil_shm.h"]
     flags = ["-O2", "-fPIC", "-shared", "-std=c++17", "-ffp-contract=off", "-I", str(GPSIM_INCLUDE),
              "-I", str(HERE), *(f"-I{p}" for p in glib)]
