@@ -393,6 +393,16 @@ def test_no_gpsim_says_make_pil_toolchain(tmp_path):
     assert r.returncode == 2 and "make pil-toolchain" in r.stderr and len(r.stderr.strip().splitlines()) == 1
 
 
+def test_no_gpsim_headers_says_make_pil_toolchain(monkeypatch):
+    """Without gpsim-dev's headers the module cannot be built: one line naming the packages
+    and `make pil-toolchain`."""
+    from pyruntime.pil import modloop as M
+    monkeypatch.setattr(M, "GPSIM_INCLUDE", Path("/nonexistent/gpsim"))
+    with pytest.raises(M.PilInputError, match=r"gpsim-dev.*make pil-toolchain") as e:
+        M.check_module_toolchain()
+    assert "\n" not in str(e.value)
+
+
 def test_missing_or_stale_image_says_make_firmware(build, tmp_path):
     if not shutil.which("gpsim"):
         pytest.skip("gpsim not installed")
