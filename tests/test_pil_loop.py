@@ -5,12 +5,14 @@ the host library are built once into a temporary folder (make -C firmware)."""
 
 from __future__ import annotations
 
+import ctypes
 import json
 import math
 import os
 import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -55,8 +57,10 @@ def _sim(args, env, tmp_path, duration):
     return r, (json.loads(js.read_text()) if js.is_file() else None)
 
 
-def _pil(name, env, duration=0.5, **loop_kw):
-    """0.5 s of a step scenario under pil (500 motion periods), the runner kept."""
+def _pil(name, env, duration=0.5, stepping="module", **loop_kw):
+    """0.5 s of a step scenario under pil (500 motion periods), the runner kept. The plant
+    side in gpsim (stepping "module", the default) or, with Loop options, the lock-step
+    loop in this process ("lock-step")."""
     from derive.robot import load_robot
     from pyruntime import scenarios as S
     from pyruntime.board import load_board
@@ -68,6 +72,7 @@ def _pil(name, env, duration=0.5, **loop_kw):
         twins, board = load_twins(robot), load_board()
         sc = replace(S.named(name, robot), duration=duration, plant="motor", feedback="encoders")
         ctl = P.PilController(twins, board)
+        ctl.stepping = "lock-step" if loop_kw else stepping
         ctl.loop_kw = loop_kw
         res = S.run_one(sc, twins, ctl, False, board)
     finally:
@@ -100,8 +105,13 @@ def test_replay_each_image_step_is_bit_identical_to_the_host_build(step_ct, buil
     assert abs(step_ct[3].runs[0]["final_state"][4]) > 0.5     # a driven step response
 
 
-def test_replay_lyapunov_bit_identical(build, env):
-    run = _pil("step-lyapunov", env)
+@pytest.fixture(scope="module")
+def step_lyapunov(build, env):
+    return _pil("step-lyapunov", env)
+
+
+def test_replay_lyapunov_bit_identical(step_lyapunov, build):
+    run = step_lyapunov
     _replay_identical(run, build)
     assert abs(run[3].runs[0]["final_state"][3]) > 0.1
 
@@ -131,6 +141,63 @@ def test_stops_at_the_requests_first_writes_give_the_every_tick_run(build, env):
     assert blind.stats[-1]["axis_link"]["requests_at_inexact_tick"] > 0
 
 
+def test_the_plant_side_in_gpsim_gives_the_lock_step_run(step_ct, build, env):
+    """The plant side as a gpsim module (one stop per block of periods up to the PC's next
+    read) against the lock-step loop in this process (two or more stops a period), on the
+    same 0.5 s of step-ct: the same requests in the same ticks, the same replies, the same
+    i_ref every period, bit-identical plant states, the same TELEMETRY frames read by the
+    PC and the same cycles per step, with far fewer stops."""
+    _, _, mod, _ = step_ct
+    _, _, ref, _ = _pil("step-ct", env, stepping="lock-step")
+    assert len(ref.requests) >= 490 and len(ref.replies) >= 980
+    assert mod.request_ticks == ref.request_ticks and mod.requests == ref.requests
+    assert mod.replies == ref.replies and mod.i_refs == ref.i_refs
+    assert np.array_equal(mod.xp_end, ref.xp_end)
+    assert len(ref.pc.telemetry) >= 20 and mod.pc.telemetry == ref.pc.telemetry   # TELEMETRY at 50 Hz
+    # cycles per step: gpsim's log stamps an access with its instruction's first cycle, the
+    # module's tap with the cycle of the access itself, the second of a two-cycle MOVFF
+    cm, cr = mod.stats[-1]["cycles_per_step"], ref.stats[-1]["cycles_per_step"]
+    assert cm["steps"] == cr["steps"] and all(abs(cm[k] - cr[k]) <= 1 for k in ("min", "median", "max")), (cm, cr)
+    assert mod.pc.status == ref.pc.status and mod.pc.status is not None
+    assert ref.stats[-1]["gpsim"]["stops_per_period"] > 2 > 5 * mod.stats[-1]["gpsim"]["stops_per_period"]
+
+
+def test_the_shared_memory_layout_is_the_modules(tmp_path):
+    """modloop.Shm against pil_shm.h: every field's offset and the size, as gcc lays them out."""
+    from pyruntime.pil import modloop as M
+    lines = [f'printf("%zu ", offsetof(pil_shm_t, {f}));' for f, _ in M.Shm._fields_]
+    src = tmp_path / "layout.c"
+    src.write_text('#include <stddef.h>\n#include <stdio.h>\n#include "pil_shm.h"\nint main(void) {\n'
+                   + "\n".join(lines) + '\nprintf("%zu\\n", sizeof(pil_shm_t));\nreturn 0;\n}\n')
+    exe = tmp_path / "layout"
+    subprocess.run(["gcc", "-I", str(ROOT / "pyruntime" / "pil"), str(src), "-o", str(exe)], check=True)
+    got = [int(v) for v in subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split()]
+    want = [getattr(M.Shm, f).offset for f, _ in M.Shm._fields_] + [ctypes.sizeof(M.Shm)]
+    assert got == want
+
+
+def test_a_shared_memory_of_another_layout_is_refused_in_one_line(build, env, monkeypatch):
+    """The module refuses a shared-memory file of another size (one line, no fault past the
+    file's end), and the loop says so and leaves no gpsim behind."""
+    from derive.robot import load_robot
+    from pyruntime.board import load_board
+    from pyruntime.pil import modloop as M
+    from pyruntime.pil import run as P
+    from pyruntime.twins import load_twins
+
+    class Longer(M.Shm):
+        _fields_ = [("extra", ctypes.c_uint64)]
+
+    monkeypatch.setenv("WMR_PIL_IMAGE", env["WMR_PIL_IMAGE"])
+    twins, board = load_twins(load_robot(str(ROOT / "robots/paper.toml"))), load_board()
+    ctl = P.PilController(twins, board)
+    monkeypatch.setattr(M, "Shm", Longer)
+    with pytest.raises(M.PilRunError, match=r"shared memory is \d+ B, pil_shm.h's layout \d+ B") as e:
+        ctl.new_loop(np.zeros(9))
+    assert "\n" not in str(e.value)
+    assert not M.gs._LIVE
+
+
 def test_the_plant_library_steps_as_casadi(tmp_path):
     """The loop's plant step (CasADi's generated C of motor_substep, through ctypes) gives
     CasADi's own evaluation bit for bit: on random states and voltages, and along 5000
@@ -158,22 +225,53 @@ def test_the_plant_library_steps_as_casadi(tmp_path):
     assert np.array_equal(pl.xp, x) and abs(x[3]) > 0.01
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="measured: in 0.5 s of step-ct, steps aligned "
-                   "(agree.STEP_LAG), 489 of 498 periods' i_ref are identical, the largest difference 0.16 A, "
-                   "all from period 453 on (period by period without the lag: 314 of 500). The image runs "
-                   "every step on time (motion_late + motion_skipped = 0), but the host build's request "
-                   "reaches its axes in the tick of its release, the image's 1-2 ticks into the period, so "
-                   "the replies' encoder counts are sampled 2-3 ticks later; each image step alone is "
-                   "bit-identical (test_replay_...)")
-def test_closed_loop_i_ref_is_bit_identical_to_c(step_ct, build):
+@pytest.mark.parametrize("scenario", ["step-ct", "step-lyapunov"])
+def test_closed_loop_i_ref_is_bit_identical_to_c_until_a_request_leaves_late(scenario, step_ct, step_lyapunov, build):
+    """The host build in closed loop on the same PC frames (``c``) against the image, steps
+    aligned (agree.STEP_LAG): every period's i_ref is bit-identical up to a period whose
+    request left the image later than its usual tick, and the first difference is at such
+    a period. The image's request leaves late when its background handles a PC frame in
+    that period (a set-point parsed and converted, a STATUS built and checksummed): a
+    delay the host build, which runs a step in zero time at its release, does not have.
+    Then one reply's encoder count is sampled a tick later, and when a wheel crossed a
+    count in that tick the two runs part (measured on 0.5 s, step-ct: 489 of 498 periods
+    equal, at most 0.16 A; step-lyapunov: 376 of 498, at most 0.030 A; docs/pil-loop.md).
+    Each image step alone stays bit-identical (test_replay_...)."""
+    from collections import Counter
     from pyruntime.pil import agree as A
-    twins, board, runner, res = step_ct
+    twins, board, runner, res = step_ct if scenario == "step-ct" else step_lyapunov
     lib = A.host_lib(twins, build / "libwmr_fw.so")
     n = len(runner.i_refs)
+    # the host build takes the PC's bytes at the ticks the image got them (the line's
+    # record); the line's timing as agree.py writes it down is the record's, but for the
+    # bytes queued at a stop, which gpsim takes one cycle on
+    rule = A.pc_line_takes(runner.frames_on_line, 16000, 16_000_000 // 115200)
+    assert len(runner.pc_takes) == len(rule) and all(0 <= a - b <= 1 for a, b in zip(runner.pc_takes, rule))
     cl = A.closed_loop(lib, twins, board, runner, n, 1600, 115200)
     c = A.compare_i_ref(cl["i_ref_q16"], runner.i_refs, i_frac=12)
     assert c["periods"] == n - A.STEP_LAG
-    assert c["equal"] == c["periods"], c
+    div = twins.robot.rates["current_hz"] // twins.robot.rates["motion_hz"]
+    usual = Counter(j % div for j in runner.request_ticks).most_common(1)[0][0]
+    late = {j // div for j in runner.request_ticks if j % div > usual}
+    first = c["first_different"]
+    # a reply sampled late in image period P feeds the step released at P + 1, whose i_ref
+    # the request of P + 2 carries: image period P + 2 = host period P (lag 2)
+    assert first is None or first in late, (c, sorted(late))
+    assert (first if first is not None else n) > 100, c     # most of the run bit for bit
+
+
+def test_path_deviation_within_the_bound_with_the_images_delay(env, tmp_path):
+    """``sim --controller pil``'s JSON carries c's path bound (pyruntime/sil_bounds.py, part
+    5), its delay term taken as 2 T + (r_max + 1) T_c from the run's latest request tick,
+    and the run's deviation from float is within it."""
+    r, out = _sim([], env, tmp_path, 1.0)
+    assert r.returncode == 0, r.stderr
+    run, pb = out["runs"][0], out["sil"]["path_bound"]
+    rmax = run["axis_link"]["latest_request_tick"]
+    assert 1 <= rmax < 10
+    assert pb["delay_s"] == pytest.approx(2e-3 + (rmax + 1) * 1e-4, abs=1e-9)
+    assert run["path_bound_m"] == pytest.approx(pb["path_bound_m"], abs=1e-6)
+    assert 0 < run["max_path_deviation_m"] <= run["path_bound_m"]
 
 
 def test_link_outage_stops_the_motors_and_the_pc_restarts_them(env, tmp_path):
@@ -182,6 +280,7 @@ def test_link_outage_stops_the_motors_and_the_pc_restarts_them(env, tmp_path):
     r, out = _sim(["--link-outage", "0.2:0.4"], env, tmp_path, 0.6)
     assert r.returncode == 0, r.stderr
     run = out["runs"][0]
+    assert run["path_bound_m"] is None        # the bound does not cover injected faults
     lo = run["link_outage"]
     last = lo["last_command_before_s"]
     # the watchdog counts 100 motion releases from the command's arrival (a 32-byte frame:
@@ -255,6 +354,13 @@ def test_axis_link_outage_stops_the_axis_within_the_watchdog_and_it_comes_back(b
     # back after the window: the next request turns the bridge on, the axis replies
     assert a["bridge_on_again_s"] is not None and t1 <= a["bridge_on_again_s"] <= t1 + 2.0 / hz, a
     assert a["first_reply_after_s"] is not None and t1 <= a["first_reply_after_s"] <= t1 + 2.0 / hz, a
+    # TELEMETRY: the cut axis's bridge reported off from the step that found its reply
+    # missing (one period into the window) to its first reply after it. As read by the PC:
+    # within one telemetry period (20 ms), the frame's time on the line (56 B at 115 200
+    # baud: 4.9 ms) and the PC's read interval (5 periods) of those
+    late = 0.020 + 56 * 10 / 115200 + 5.0 / hz
+    off = a["telemetry_bridge_off_s"]
+    assert off and t0 <= off[0] <= t0 + 1.0 / hz + late and t1 <= off[-1] + 0.020 and off[-1] <= t1 + late, a
     assert run["deadline_misses"] == 0
 
 
@@ -285,6 +391,16 @@ def test_no_gpsim_says_make_pil_toolchain(tmp_path):
     env = {**os.environ, "PATH": str(Path(PY).parent)}   # the venv's python, no gpsim
     r, _ = _sim([], env, tmp_path, 0.5)
     assert r.returncode == 2 and "make pil-toolchain" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_no_gpsim_headers_says_make_pil_toolchain(monkeypatch):
+    """Without gpsim-dev's headers the module cannot be built: one line naming the packages
+    and `make pil-toolchain`."""
+    from pyruntime.pil import modloop as M
+    monkeypatch.setattr(M, "GPSIM_INCLUDE", Path("/nonexistent/gpsim"))
+    with pytest.raises(M.PilInputError, match=r"gpsim-dev.*make pil-toolchain") as e:
+        M.check_module_toolchain()
+    assert "\n" not in str(e.value)
 
 
 def test_missing_or_stale_image_says_make_firmware(build, tmp_path):
@@ -321,19 +437,26 @@ def test_gpsim_dies_with_a_killed_run(build):
     prog = (f"import os, signal, sys; sys.path.insert(0, {str(ROOT / 'tools' / 'pil')!r}); "
             "import session as gs; "
             f"s = gs.Session({str(build / 'pic' / 'motion')!r}, {{'PC': 115200, 'AX': 1000000}}); "
-            "s.boot(); print(s.proc.pid, flush=True); os.kill(os.getpid(), signal.SIGKILL)")
+            "s.boot(); print(s.proc.pid, os.getpid(), flush=True); os.kill(os.getpid(), signal.SIGKILL)")
     r = subprocess.run([PY, "-c", prog], capture_output=True, text=True, timeout=120)
     assert r.returncode == -9, r.stderr
-    pid = int(r.stdout.split()[0])
+    pid, run_pid = (int(v) for v in r.stdout.split()[:2])
     t = time.monotonic()
     while time.monotonic() - t < 10:
         try:
             os.kill(pid, 0)
         except ProcessLookupError:
-            return
+            break
         time.sleep(0.1)
-    os.kill(pid, 9)
-    pytest.fail(f"gpsim {pid} still running 10 s after its run was killed")
+    else:
+        os.kill(pid, 9)
+        pytest.fail(f"gpsim {pid} still running 10 s after its run was killed")
+    # its session folder stayed behind; the next session removes it
+    import session as gs
+    left = list(Path(gs._shm() or tempfile.gettempdir()).glob(f"pil_session_{run_pid}_*"))
+    assert left, "the killed run left no session folder (the sweep below checks nothing)"
+    gs.Session(build / "pic" / "motion", {}).close()
+    assert not any(p.exists() for p in left)
 
 
 BALL_NEAR = """duration = 1.5

@@ -107,15 +107,27 @@ def fw_config(image: Path) -> dict:
     return {m.group(1): int(m.group(2)) for m in re.finditer(r"#define (FW_\w+) (-?\d+)L?u?\b", text)}
 
 
+def image_timing(twins: Twins, image: Path) -> tuple[dict, int, int]:
+    """The image's FW_* configuration, its current ticks per motion period (checked against
+    the robot file's) and its cycles per current tick; the toolchain checked first."""
+    check_toolchain()
+    cfg = fw_config(image)
+    div = cfg["FW_MOTION_DIV"]
+    if div != current_periods(twins):
+        raise PilInputError(f"{image}: the image has {div} current ticks per motion period, "
+                            f"the robot file {current_periods(twins)}: run `make firmware`")
+    return cfg, div, cfg["FW_MOTION_TICK_CYCLES"] // div
+
+
 # ----------------------------------------------------------------------------- host axes
-def _gcc_install(args: list[str], so: Path, tmp: Path, what: str) -> Path:
-    """gcc ARGS -o tmp/<so> -lm, then the library copied in beside ``so`` and renamed onto
+def _gcc_install(args: list[str], so: Path, tmp: Path, what: str, cc: str | None = None) -> Path:
+    """gcc (or `cc`) ARGS -o tmp/<so> -lm, then the library copied in beside ``so`` and renamed onto
     it (atomic: a concurrent build of the same hash is harmless); one line on failure."""
     so.parent.mkdir(parents=True, exist_ok=True)
     out = tmp / so.name
-    r = subprocess.run([_cc(), *args, "-o", str(out), "-lm"], capture_output=True, text=True)
+    r = subprocess.run([cc or _cc(), *args, "-o", str(out), "-lm"], capture_output=True, text=True)
     if r.returncode:
-        raise SilError(f"gcc failed building {what}: {(r.stderr.strip().splitlines() or ['?'])[0]}")
+        raise SilError(f"{Path(cc or 'gcc').name} failed building {what}: {(r.stderr.strip().splitlines() or ['?'])[0]}")
     fd, part = tempfile.mkstemp(prefix=f".{so.name}.", dir=so.parent)
     os.close(fd)
     shutil.copyfile(out, part)
@@ -307,13 +319,8 @@ class Loop:
     def __init__(self, twins: Twins, board, image: Path, axes_so: Path, xp0, timeout: float = 30.0,
                  axis_cut: tuple = (), exact: bool = True, every_tick: bool = False,
                  window: int = 2, axis_outage: AxisOutage | None = None):
-        check_toolchain()
-        self.cfg = cfg = fw_config(image)
-        self.div = cfg["FW_MOTION_DIV"]
-        if self.div != current_periods(twins):
-            raise PilInputError(f"{image}: the image has {self.div} current ticks per motion period, "
-                                f"the robot file {current_periods(twins)}: run `make firmware`")
-        self.Pc = cfg["FW_MOTION_TICK_CYCLES"] // self.div
+        self.cfg, self.div, self.Pc = image_timing(twins, image)
+        cfg = self.cfg
         self.F, _ = motor_substep(twins)
         self.plant = Plant(self.F, build_plant(self.F, axes_so.parent), xp0)
         lay = twins.layouts
@@ -475,6 +482,16 @@ class Loop:
         i_meas = (a - self.adc_zero) / self.adc_k
         return {"xp": self.xp.copy(), "i_ref": [v / (1 << self.i_frac) for v in self.i_ref],
                 "i_meas_min": i_meas.min(axis=0), "i_meas_max": i_meas.max(axis=0), "requests": got}
+
+    def periods(self, outs: list) -> list[dict]:
+        """len(outs) motion periods, the PC's bytes outs[i] at period i's start (a stop at a
+        period's end only before a period with PC bytes, and at the block's end); each
+        period's record, with the latest request's i_ref as integers (``i_ref_int``)."""
+        recs = []
+        for i, o in enumerate(outs):
+            recs.append(self.period(o, next_quiet=i + 1 < len(outs) and outs[i + 1] == b""))
+            recs[-1]["i_ref_int"] = list(self.i_ref)
+        return recs
 
     def _run_span(self, send: dict, horizon: int) -> tuple:
         """Run gpsim from the host's position (tick self.j, its interrupt done) to the next
