@@ -215,7 +215,7 @@ def _axis_replies(img, wheel: int, reverse: int, periods: int = 16, skip=(5,), c
     t0 = int(re.findall(r"(\d+) = 0x[0-9a-fA-F]+\s*$", boot, re.M)[-1]) + 1
     tmp = img / f"replies_{wheel}{reverse}.log"
     lines = image_run._setup(img / "wmr_fw.cod", image_run.AXIS, bauds) + [
-        f"log on {tmp}", "log w 0xFAD", "log w 0xFBE", f"break c {t0 + 5000}", "run",
+        f"log on {tmp}", "log w 0xFAD", "log w 0xFBE", "log w 0xF8C", f"break c {t0 + 5000}", "run",
         f"reg(0x{ax + 19:x}) = 0x{wheel:x}", f"reg(0x{ax + 20:x}) = 0x{reverse:x}"]
     sent = {}
     for j in range(1, periods):
@@ -234,7 +234,9 @@ def _axis_replies(img, wheel: int, reverse: int, periods: int = 16, skip=(5,), c
     tmp.unlink()
     txs = [(c, v) for c, p, k, ad, v in acc if ad == 0xFAD and k == "Wrote"]
     pwm = [(c, v) for c, p, k, ad, v in acc if ad == 0xFBE and k == "Wrote"]
+    latd = [(c, v) for c, p, k, ad, v in acc if ad == 0xF8C and k == "Wrote"]
     ram = {int(a, 16): int(v, 16) for a, v in re.findall(r"\(\$([0-9a-fA-F]+)\)\] = \$([0-9a-fA-F]+)", text)}
+    _axis_replies.latd = latd
     return sent, txs, pwm, [ram[a] for a in range(ax, ax + 69)], cfg
 
 
@@ -263,6 +265,20 @@ def test_axis_replies_on_gpsim(images, wheel, reverse):
     data = bytes(v for _, v in txs)
     replies = wmr_fw.al_decode_stream(data)
     assert len(replies) >= 5 and 0 <= len(data) - 18 * len(replies) < 18, (len(data), len(replies))
+    # the RS-485 driver (RD2): on before each reply's first byte, off after its last one,
+    # within the last two bytes' time on the line (TXREG and the shift register), one tick
+    # and the tick's interrupt (its longest, 320 cycles, and its latency, 88: measured)
+    # after the last write of TXREG; so off long before the other axis's slot, 2 ticks on
+    de = [(c, (v >> 2) & 1) for c, v in _axis_replies.latd]
+    edges = [(c, b) for i, (c, b) in enumerate(de) if i == 0 or b != de[i - 1][1]]
+    byte = 10 * (cfg["FW_AX_FOSC_HZ"] // 4) // image_run.AXIS_LINK_BAUD
+    for r in range(len(replies)):
+        first, last = txs[18 * r][0], txs[18 * r + 17][0]
+        on = [c for c, b in edges if b and c <= first]
+        off = [c for c, b in edges if not b and c > last]
+        assert on and (not off or off[0] > first), (r, first, edges[:8])
+        assert off and last + byte <= off[0] <= last + 2 * byte + cfg["FW_AX_TICK_CYCLES"] + 320 + 88, \
+            (r, last, off[:1], byte)
     zero, mul, shr = cfg["FW_ADC_ZERO"], cfg["FW_K_ADC_MUL_0"], cfg["FW_K_ADC_SHR_0"]
     im = max(-32768, min(32767, ((0 - zero) * mul + (1 << (shr - 1))) >> shr))
     if reverse:

@@ -172,6 +172,14 @@ extern uint8_t __at(HAL_AX_ACS_LINK_CTX) ax_link_ctx[4]; /* FSR0L, FSR0H; STATUS
     "\tBTFSC\t0xFD8, 2, 0\n\tMOVLW\t0x00\n\tMOVFF\t0xFE8, 0xF6B\n"
 #endif
 
+/* the RS-485 driver (RD2, LATD 0xF8C bit 2) off at the first tick after a reply's last
+ * stop bit: nothing left to send (ax_tx_n 0) and the shift register empty (TXSTA 0xFAC,
+ * TRMT bit 1). The link interrupt switches it off too, but it runs only when a byte comes
+ * in, which on the request pair is the next request's: until then this axis's driver held
+ * the shared reply pair through the other axis's slot. */
+#define HAL_AX_PIC_DRIVER_OFF_ASM \
+    "\tMOVF\t_ax_tx_n, 1, 0\n\tBNZ\tax_tick_de\n\tBTFSC\t0xFAC, 1, 0\n\tBCF\t0xF8C, 2, 0\nax_tick_de:\n"
+
 /* the tick's interrupt, in assembly around the C fw_axis_tick_isr() (sdcc's prologue and
  * epilogue of the C vector saved 14 registers, ~60 cycles, and its flag, ADC and PWM code
  * took ~50): the tick's flag, the ADC read (HAL_AX_PIC_ADC_ASM), fw_axis_tick_isr(), the
@@ -190,6 +198,7 @@ extern uint8_t __at(HAL_AX_ACS_LINK_CTX) ax_link_ctx[4]; /* FSR0L, FSR0H; STATUS
     HAL_AX_PIC_ADC_ASM() \
     "\tCALL\t_fw_axis_tick_isr\n" \
     HAL_AX_PIC_PWM_ASM() \
+    HAL_AX_PIC_DRIVER_OFF_ASM \
     "\tBTFSS\t" HAL_AX_PIC_TICK_FLAG_ASM ", 0\n\tBRA\tax_tick_out\n" \
     "\tBANKSEL\t(_fw_ax+12)\n\tINCF\t(_fw_ax+12), 1, 1\n" \
     "\tBANKSEL\t(_fw_ax+13)\n\tBTFSC\t0xFD8, 2, 0\n\tINCF\t(_fw_ax+13), 1, 1\n" \
