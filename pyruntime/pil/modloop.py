@@ -14,9 +14,11 @@ each period's bytes from the period's first cycle, and one stop ends the block.
 What the module did comes back through one shared-memory file (pil_shm.h, mirrored here
 by ``Shm``; the module refuses a layout of another size): each tick's ADC counts, the
 plant's state at each period's end, every axis-link byte each way with its tick, the
-outage's counts and the bridges' changes. The records per period are those of
-loop.Loop.period. The image's PC bytes still come from gpsim's log of TXREG1 (its write
-cycles, as in the lock-step loop), and cycles per step from its log of ms_rel.
+outage's counts and the bridges' changes, the image's writes of TXREG1 (the PC's bytes,
+with their cycles) and its accesses of ms_rel (cycles per step), from the module's taps on
+those registers: gpsim's own log of them, which the lock-step loop reads, saves the whole
+processor's state at every access and cost more than the simulation. The records per
+period are those of loop.Loop.period.
 """
 
 from __future__ import annotations
@@ -135,6 +137,9 @@ class ModLoop(Loop):
             raise PilInputError("the in-gpsim plant side takes two wheels and at most 32 states")
         plant_so = build_plant(F, axes_so.parent)
         mod_so = build_module(axes_so.parent)
+        for so in (axes_so, plant_so):
+            if len(str(so).encode()) >= Shm.axes_so.size:
+                raise PilInputError(f"{so}: the path is longer than the module takes ({Shm.axes_so.size - 1} bytes)")
         self.i_frac = self._i_ref_frac(twins)
         self.axes = None
         self.session = None
@@ -149,7 +154,6 @@ class ModLoop(Loop):
         self._rx_seen = self._tx_seen = self._ev_seen = self._pcb_seen = self._st_seen = 0
         self._steps, self._st_start, self._st_last = [], None, None
         self.pc_takes = []            # the cycle (from t0) each PC byte was taken by the line
-        self._tx_buf = b""
         fd, path = tempfile.mkstemp(prefix="pil_shm_", dir=gs._shm())
         self._shm_path = Path(path)
         try:
