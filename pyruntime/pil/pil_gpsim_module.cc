@@ -1,6 +1,6 @@
 /* pil_gpsim_module.cc: a gpsim module that puts the PIL loop's plant side inside gpsim, so
  * that the simulation runs between the PC's stops without one stop per motion period
- * (pyruntime/pil/modloop.py, docs/pil-loop.md "In-gpsim plant side").
+ * (pyruntime/pil/modloop.py, docs/pil-loop.md "The plant side in gpsim").
  *
  * It is the same plant side as the lock-step loop (pyruntime/pil/loop.py), tick for tick:
  * the two host axis controllers (libpilax: pil_axes.c, fw_axis.c, fw_alink.c, hal_host.c,
@@ -16,7 +16,8 @@
  *   TX  -> the image's axis-link RX pin: the axes' replies;
  *   PCTX -> the image's PC-link RX pin: the PC's bytes (queued by the runner, each from its
  *           cycle on).
- * Configuration and results go through one shared-memory file (pil_shm.h) named by the
+ * It also taps two of the image's registers (TXREG1: the PC's bytes; ms_rel: the motion step's
+ * start and end). Configuration and results go through one shared-memory file (pil_shm.h) named by the
  * environment variable WMR_PIL_SHM; `NAME.start = 1` starts the ticks, `NAME.kick = 1`
  * tells the module that the runner queued PC bytes. */
 #define IN_MODULE
