@@ -28,6 +28,9 @@ class MotionRunner(ABC):
     #: caller should cut it into chunks of a length it keeps (the CasADi loop caches per n).
     whole_run: bool = False
     L = None        # the state layout (Packed)
+    #: set by the caller of a whole run: called with the fraction of the call's periods
+    #: (over all its runs) just done, for a progress bar; None when nobody watches
+    progress = None
 
     def prepare(self, n: int) -> None:
         """Get ready for chunks of n periods (compile); optional."""

@@ -451,12 +451,23 @@ def run_fixed(sc: Scenario, twins: Twins, controller_kind="float",
     t1 = time.perf_counter()
     done = 0
     with _progress(sc.duration, sc.name, progress) as bar:
+        moved = [0.0]
+
+        def advance(s: float) -> None:
+            bar.update(s)
+            moved[0] += s
+
+        if runner.whole_run:    # one call: a runner that can moves the bar as it goes
+            runner.progress = lambda frac: advance(frac * sc.duration)
         while done < n_total:
             n = min(n_chunk, n_total - done)
             S, log = runner.run(S, sp, n)
             logs.append(log.reshape(log.shape[0], nb, n // log_every))
             done += n
-            bar.update(n * plant.dt)
+            if not runner.whole_run:
+                advance(n * plant.dt)
+        runner.progress = None
+        bar.update(max(0.0, done * plant.dt - moved[0]))   # what a runner did not report
     runner.close()
     wall = time.perf_counter() - t1
     log = np.concatenate(logs, axis=2)  # (log fields, nb, n_total / log_every)

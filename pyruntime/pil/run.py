@@ -266,6 +266,8 @@ class PilRunner(MotionRunner):
                                      i_meas_max=rec["i_meas_max"])
                         log[:, (k + i + 1) // self.log_every - 1] = c
                 k += m
+                if self.progress is not None:
+                    self.progress(m / (n * self.batch))
             wall = time.perf_counter() - t
             xp = loop.xp.copy()
             self.xp0 = xp0
