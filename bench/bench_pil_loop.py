@@ -15,6 +15,7 @@ bench/results/pil-loop.json. ``make bench B=pil-loop``.
 from __future__ import annotations
 
 import json
+import math
 import os
 import sys
 import time
@@ -24,6 +25,22 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 RESULT = ROOT / "bench" / "results" / "pil-loop.json"
 GOAL = 2.0     # wall / simulated at 0.5x real time
+
+
+def gpsim_alone(session, image, seconds: float = 2.0) -> float:
+    """Wall seconds per simulated second of gpsim alone on the image (no module, no PC
+    frames: the image idles between its ticks), stopped every 5 periods as the loop is:
+    the floor the machine sets at the time (its CPU steal varies: 0-20 % seen)."""
+    s = session.Session(image, {}, log=False)
+    try:
+        c = s.boot()
+        t = time.perf_counter()
+        for _ in range(int(seconds * 200)):
+            c += 5 * 16000
+            s.run_to(c)
+        return (time.perf_counter() - t) / seconds
+    finally:
+        s.close()
 
 
 def main(argv=None) -> int:
@@ -40,9 +57,12 @@ def main(argv=None) -> int:
     twins, board = load_twins(robot, os.environ.get("WMR_GENERATED")), load_board()
     load0 = os.getloadavg()
     ball = S.named("ball", robot)
+    ctl0 = P.PilController(twins, board)
+    alone = [gpsim_alone(session, ctl0.image)]
     t = time.perf_counter()
     res = P.run(ball, twins, board, progress=False)
     ball_wall = time.perf_counter() - t
+    alone.append(gpsim_alone(session, ctl0.image))
     br = res.runs[0]
     # the run ends soon after the ball is in (scenarios.py), well before the scenario's limit
     ball_s = (br["periods"]["run"] + br["periods"]["status_drain"]) / robot.rates["motion_hz"]
@@ -74,6 +94,9 @@ def main(argv=None) -> int:
         "pil_loop_wall_over_simulated": pil.get("gpsim", {}).get("wall_over_simulated"),
         "stops_per_period": pil.get("gpsim", {}).get("stops_per_period"),
         "deadline_misses": pil.get("deadline_misses"),
+        "gpsim_alone_wall_over_simulated": [round(v, 3) for v in alone],
+        "pil_loop_over_gpsim_alone": round(pil.get("gpsim", {}).get("wall_over_simulated", math.nan)
+                                           / statistics.mean(alone), 2),
         "stepping": {"scenario": "step-ct", "simulated_s": sim_s, "rounds": len(walls["module"]),
                      "wall_s": {k: [round(x, 3) for x in v] for k, v in walls.items()},
                      "median_wall_over_simulated": {k: round(v / sim_s, 3) for k, v in med.items()},
@@ -88,7 +111,8 @@ def main(argv=None) -> int:
     st = out["stepping"]
     print(f"pil-loop: {ball_s:g} s of ball in {ball_wall:.1f} s wall, float reference included "
           f"({out['wall_over_simulated']:.2f}x simulated time, goal <= {GOAL:g}x: "
-          f"{'met' if out['goal_met'] else 'not met'}; ball in goal at {out['goal_time_s']} s); step-ct "
+          f"{'met' if out['goal_met'] else 'not met'}; ball in goal at {out['goal_time_s']} s; gpsim alone "
+          f"{'/'.join(f'{v:.2f}' for v in alone)}x, the loop {out['pil_loop_over_gpsim_alone']:.2f}x that); step-ct "
           f"{sim_s:g} s x {st['rounds']}: module {st['median_wall_over_simulated']['module']:.2f}x, lock-step "
           f"{st['median_wall_over_simulated']['lock-step']:.2f}x (ratio {st['lock_step_over_module']:.2f}); "
           f"load {out['load_average_1min']}; wrote {RESULT.relative_to(ROOT)}")

@@ -62,7 +62,9 @@ class PilAxes;
 /* One UART transmitter on an output pin: bytes from a FIFO, each from its own cycle on.
  * Its timing is that of gpsim's usart module, which the lock-step loop sends with, so that
  * the two loops can be compared bit for bit: a byte's start bit begins one bit time after
- * the byte is taken, and a byte takes 11 bit times (two stop bits). */
+ * the byte is taken, and a byte takes 11 bit times (two stop bits). The pin is set only
+ * where the level changes, one cycle break per run of equal bits: the same waveform as a
+ * break per bit, at about half the breaks. */
 class UartTx : public TriggerObject {
 public:
     IO_bi_directional *pin = nullptr;
@@ -71,8 +73,9 @@ public:
     int64_t when[1024];
     unsigned head = 0, tail = 0;
     bool busy = false;
-    uint32_t sr = 0;
-    int bits = 0;
+    bool level = true;        /* the line idles high */
+    uint32_t sr = 0;          /* the frame's 11 bits, LSB first */
+    int idx = 0;              /* the next bit to put (11: the frame's end; -1: waiting) */
     uint64_t started = 0;     /* bytes taken from the FIFO */
     uint64_t *log_n = nullptr;   /* if set: the cycle each byte is taken, into log_cycle */
     int64_t *log_cycle = nullptr;
@@ -89,7 +92,7 @@ public:
         int64_t now = (int64_t)get_cycles().get();
         busy = true;
         if (when[head] > now) {
-            bits = -1;                               /* waiting for the byte's cycle */
+            idx = -1;                                /* waiting for the byte's cycle */
             get_cycles().set_break((guint64)when[head], this);
         } else {
             take();
@@ -99,7 +102,7 @@ public:
         /* start 0, 8 data bits LSB first, two stop bits 1 */
         sr = ((uint32_t)fifo[head] << 1) | (3u << 9);
         head = (head + 1u) & 1023u;
-        bits = 11;
+        idx = 0;
         started++;
         if (log_n) {
             log_cycle[*log_n % PIL_BYTES] = (int64_t)get_cycles().get();
@@ -108,14 +111,26 @@ public:
         get_cycles().set_break(get_cycles().get() + (guint64)bit, this);
     }
     void callback() override {
-        if (bits < 0) { take(); return; }
-        pin->putState((sr & 1u) != 0u);
-        sr >>= 1;
-        if (--bits > 0) {
-            get_cycles().set_break(get_cycles().get() + (guint64)bit, this);
-            return;
+        if (idx < 0) { take(); return; }
+        if (idx <= 10) {              /* bit idx is due now: put it, skip the run of its level */
+            bool b = ((sr >> idx) & 1u) != 0u;
+            if (b != level) {
+                pin->putState(b);
+                level = b;
+            }
+            int r = 1;
+            while (idx + r <= 10 && (((sr >> (idx + r)) & 1u) != 0u) == b) r++;
+            idx += r;
+            if (idx <= 10) {
+                get_cycles().set_break(get_cycles().get() + (guint64)(r * bit), this);
+                return;
+            }
+            if (r > 1) {              /* the run ends the frame: its end at the last bit's time */
+                get_cycles().set_break(get_cycles().get() + (guint64)((r - 1) * bit), this);
+                return;
+            }
         }
-        busy = false;                                /* the second stop bit has begun */
+        busy = false;                 /* at the second stop bit's start, as the usart module */
         if (head != tail && when[head] <= (int64_t)get_cycles().get()) {
             busy = true;
             take();
