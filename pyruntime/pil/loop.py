@@ -119,6 +119,21 @@ def image_timing(twins: Twins, image: Path) -> tuple[dict, int, int]:
     return cfg, div, cfg["FW_MOTION_TICK_CYCLES"] // div
 
 
+def step_lengths(accesses) -> list[int]:
+    """Cycles of each motion step from the accesses of ms_rel, (cycle, is_write) in order:
+    fw_motion_step writes it first and ms_publish reads it last, so a step runs from a
+    write to the last read before the next write (interrupts inside it included)."""
+    out, start, last = [], None, None
+    for c, w in accesses:
+        if w:
+            if start is not None and last is not None:
+                out.append(last - start)
+            start, last = c, None
+        elif start is not None:
+            last = c
+    return out
+
+
 # ----------------------------------------------------------------------------- host axes
 def _gcc_install(args: list[str], so: Path, tmp: Path, what: str, cc: str | None = None) -> Path:
     """gcc (or `cc`) ARGS -o tmp/<so> -lm, then the library copied in beside ``so`` and renamed onto
@@ -569,17 +584,10 @@ class Loop:
     def step_cycles(self) -> list[int]:
         """Instruction cycles of each motion step logged so far, from its write of ms_rel to
         its last read of it (interrupts inside the step included): the step's run time."""
-        out, start, last = [], None, None
         if self.session:
             self.session._read_log()          # the log so far
-        for c, pc, k, a, v in self.session.accesses if self.session else []:
-            if k == "Wrote":
-                if start is not None and last is not None:
-                    out.append(last - start)
-                start, last = c, None
-            elif start is not None:
-                last = c
-        return out
+        return step_lengths((c, k == "Wrote") for c, pc, k, a, v in
+                            (self.session.accesses if self.session else []))
 
     def pc_bytes(self) -> bytes:
         """The bytes the image wrote to its PC UART since the last call, up to the end of

@@ -39,7 +39,7 @@ import numpy as np
 
 from pyruntime.fw_adapter import wmr_fw
 from pyruntime.pil.loop import (HERE, AxisOutage, Loop, PilInputError, PilRunError, _gcc_install, build_plant,
-                                gs, image_timing)
+                                gs, image_timing, step_lengths)
 from pyruntime.plant import motor_substep
 from pyruntime.twins import Twins
 
@@ -152,7 +152,7 @@ class ModLoop(Loop):
         self.wall = 0.0
         self.al_buf = b""
         self._rx_seen = self._tx_seen = self._ev_seen = self._pcb_seen = self._st_seen = 0
-        self._steps, self._st_start, self._st_last = [], None, None
+        self._st_acc = []             # (cycle, is_write) of every access of ms_rel
         self.pc_takes = []            # the cycle (from t0) each PC byte was taken by the line
         fd, path = tempfile.mkstemp(prefix="pil_shm_", dir=gs._shm())
         self._shm_path = Path(path)
@@ -320,27 +320,20 @@ class ModLoop(Loop):
                  "i_meas_min": lo[p], "i_meas_max": hi[p], "requests": got[p]} for p in range(m)]
 
     def step_cycles(self) -> list[int]:
-        """Instruction cycles of each motion step so far (loop.Loop.step_cycles), from the
-        module's tap on ms_rel: from the step's write of it to its last read."""
+        """Instruction cycles of each motion step so far (loop.step_lengths), from the
+        module's tap on ms_rel."""
         if self.shm is not None:
             self._take_steps()
-        return list(self._steps)
+        return step_lengths(self._st_acc)
 
     def _take_steps(self) -> None:
-        """The ms_rel accesses since the last stop into self._steps (the ring is read at
-        every stop: a block's few periods are far fewer accesses than it holds)."""
+        """The ms_rel accesses since the last stop, (cycle, is_write), into self._st_acc (the
+        ring is read at every stop: a block's few periods are far fewer accesses than it holds)."""
         sh = self.shm
         n = sh.st_n
         if n - self._st_seen > BYTES:
             raise PilRunError("internal: the ms_rel ring wrapped between two stops")
-        for i in range(self._st_seen, n):
-            c, w = sh.st[i % BYTES]
-            if w:
-                if self._st_start is not None and self._st_last is not None:
-                    self._steps.append(self._st_last - self._st_start)
-                self._st_start, self._st_last = c, None
-            elif self._st_start is not None:
-                self._st_last = c
+        self._st_acc += [(int(c), bool(w)) for c, w in (sh.st[i % BYTES] for i in range(self._st_seen, n))]
         self._st_seen = n
 
     def pc_bytes(self) -> bytes:
