@@ -63,11 +63,11 @@ class Shm(ctypes.Structure):
         ("cut_j0", I64), ("cut_j1", I64), ("cut_mask", I32), ("reply_len", I32), ("tap_tx", I32), ("tap_step", I32),
         ("axes_so", ctypes.c_char * 512), ("plant_so", ctypes.c_char * 512), ("xp0", D * NX_MAX),
         ("pcq_n", U64), ("pcq_cycle", I64 * BYTES), ("pcq_byte", ctypes.c_uint8 * BYTES),
-        ("pcq_sent", U64), ("ticks", I64), ("started", I64), ("xp", D * NX_MAX),
+        ("ticks", I64), ("xp", D * NX_MAX),
         ("adc", (ctypes.c_uint16 * 2) * TICKS), ("xp_end", (D * NX_MAX) * PERIODS),
         ("rx_n", U64), ("rx_tick", I64 * BYTES), ("rx_byte", ctypes.c_uint8 * BYTES),
         ("tx_n", U64), ("tx_tick", I64 * BYTES), ("tx_byte", ctypes.c_uint8 * BYTES),
-        ("rx_bad", U64), ("withheld", U64 * 2), ("replies_dropped", U64 * 2),
+        ("withheld", U64 * 2), ("replies_dropped", U64 * 2),
         ("ev_n", U64), ("ev", (I64 * 3) * EVENTS),
         ("pcb_n", U64), ("pcb_cycle", I64 * BYTES), ("pcb_byte", ctypes.c_uint8 * BYTES),
         ("pct_n", U64), ("pct_cycle", I64 * BYTES),
@@ -241,7 +241,7 @@ class ModLoop(Loop):
             c = self.t0 + (self.k + i) * div * Pc
             for v in b:
                 q = sh.pcq_n
-                if q - sh.pcq_sent >= BYTES:
+                if q - sh.pct_n >= BYTES:
                     raise PilRunError("internal: the PC's byte queue is full")
                 sh.pcq_cycle[q % BYTES], sh.pcq_byte[q % BYTES] = c, v
                 sh.pcq_n = q + 1

@@ -76,7 +76,6 @@ public:
     bool level = true;        /* the line idles high */
     uint32_t sr = 0;          /* the frame's 11 bits, LSB first */
     int idx = 0;              /* the next bit to put (11: the frame's end; -1: waiting) */
-    uint64_t started = 0;     /* bytes taken from the FIFO */
     uint64_t *log_n = nullptr;   /* if set: the cycle each byte is taken, into log_cycle */
     int64_t *log_cycle = nullptr;
 
@@ -103,7 +102,6 @@ public:
         sr = ((uint32_t)fifo[head] << 1) | (3u << 9);
         head = (head + 1u) & 1023u;
         idx = 0;
-        started++;
         if (log_n) {
             log_cycle[*log_n % PIL_BYTES] = (int64_t)get_cycles().get();
             (*log_n)++;
@@ -381,9 +379,8 @@ public:
         pctx.kick();
     }
 
-    void rx_byte(uint8_t b, bool ok) {
+    void rx_byte(uint8_t b) {
         if (!running) return;
-        if (!ok) { shm->rx_bad++; }
         int64_t k = ((int64_t)get_cycles().get() - shm->t0) / shm->pc;
         uint64_t n = shm->rx_n;
         shm->rx_tick[n % PIL_BYTES] = k;
@@ -470,8 +467,6 @@ public:
             }
         }
         tx.kick();
-        shm->pcq_sent = pctx.started;
-        shm->started = j + 1;
     }
 
     void callback() override {   /* the first cycle of tick j */
@@ -489,12 +484,11 @@ public:
 };
 
 void UartRx::callback() {
-    bool ok = at(start + bit * 9 + bit / 2);          /* the stop bit */
-    uint8_t b = 0;
+    uint8_t b = 0;                                    /* at the middle of the stop bit */
     for (int i = 0; i < 8; i++)
         if (at(start + bit + bit / 2 + bit * i)) b |= (uint8_t)(1u << i);
     busy = false;
-    owner->rx_byte(b, ok);
+    owner->rx_byte(b);
     if (!level) edge(false);                          /* a start bit began at the stop's end */
 }
 

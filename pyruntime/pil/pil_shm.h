@@ -34,14 +34,12 @@ typedef struct {
     char axes_so[512], plant_so[512];
     double xp0[PIL_NX_MAX];
     /* --- the PC's bytes to the image: the runner appends, the module sends each from its
-     * cycle on (or as soon as the line is free) */
+     * cycle on (or as soon as the line is free); pct_n below counts those taken */
     uint64_t pcq_n;               /* bytes appended so far */
     int64_t pcq_cycle[PIL_BYTES];
     uint8_t pcq_byte[PIL_BYTES];
     /* --- written by the module */
-    uint64_t pcq_sent;            /* PC bytes whose start bit has gone out */
     int64_t ticks;                /* ticks finished (their plant step done) */
-    int64_t started;              /* ticks whose interrupt ran */
     double xp[PIL_NX_MAX];        /* the plant's state now */
     uint16_t adc[PIL_TICKS][2];   /* each tick's ADC counts (at its start) */
     double xp_end[PIL_PERIODS][PIL_NX_MAX];   /* the state at each period's end */
@@ -51,7 +49,6 @@ typedef struct {
     uint64_t tx_n;                /* reply bytes the axes put on the line */
     int64_t tx_tick[PIL_BYTES];
     uint8_t tx_byte[PIL_BYTES];
-    uint64_t rx_bad;              /* axis-link bytes with a bad stop bit */
     uint64_t withheld[2];         /* request bytes an outage kept from each axis */
     uint64_t replies_dropped[2];  /* replies an outage kept from the image */
     uint64_t ev_n;                /* bridge changes: (tick, axis, on) */
