@@ -665,6 +665,14 @@ def run_one(sc: Scenario, twins: Twins, controller="float", progress: bool = Tru
     return run_fixed(sc, twins, controller, progress, board=board, plant_twins=plant_twins)
 
 
+def scenario_laws(sc: Scenario) -> tuple[str, ...]:
+    """The laws a scenario runs: both in a ball scenario (turns and approach, push), else its
+    own; the path bound holds when the float run stays within their fixed-point ranges."""
+    if sc.kind == "ball":
+        return ("lyapunov", "computed_torque")
+    return ("lyapunov",) if sc.law == "lyapunov" else ("computed_torque",)
+
+
 def run_with_reference(sc: Scenario, twins: Twins, progress: bool = True,
                        build_dir: Path | None = None, board: Board | None = None) -> Result:
     """The scenario under c and under float (same scenario, same seed), with per-run
@@ -676,8 +684,7 @@ def run_with_reference(sc: Scenario, twins: Twins, progress: bool = True,
     res_f = run_one(sc, twins, "float", progress, board)
     fw_loop = firmware_in_loop(sc.plant, sc.feedback)
     bound = B.path_bound(twins, ctl.manifest, board, sc.plant, sc.feedback, sc.duration)
-    laws = ("lyapunov", "computed_torque") if sc.kind == "ball" else \
-        (("lyapunov",) if sc.law == "lyapunov" else ("computed_torque",))
+    laws = scenario_laws(sc)
     for rc, rf, tc, tf in zip(res_c.runs, res_f.runs, res_c.traces, res_f.traces):
         rc["max_path_deviation_m"] = round(B.path_deviation(tc["x"], tf["x"]), 6)
         rc["max_sync_deviation_m"] = round(B.sync_deviation(tc["x"], tf["x"]), 6)

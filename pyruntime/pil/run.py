@@ -628,18 +628,17 @@ def run(sc, twins: Twins, board: Board, progress: bool = True, outage=None,
     res_f = S.run_one(sc, twins, "float", progress, board)
     runner = ctl.runners[-1]
     manifest = load_manifest(twins.gen_dir / "c")
-    laws = ("lyapunov", "computed_torque") if sc.kind == "ball" else \
-        (("lyapunov",) if sc.law == "lyapunov" else ("computed_torque",))
+    laws = S.scenario_laws(sc)
     rates = twins.robot.rates
+    # no bound for a run with injected faults, which it does not cover
+    faults = outage is not None or bool(byte_errors) or axis_outage is not None
     bound = None
     for rc, rf, tc, tf, st in zip(res.runs, res_f.runs, res.traces, res_f.traces, runner.stats):
         rc["max_path_deviation_m"] = round(B.path_deviation(tc["x"], tf["x"]), 6)
         rc["max_sync_deviation_m"] = round(B.sync_deviation(tc["x"], tf["x"]), 6)
         rc.update(st)
-        # the bound of c's JSON with the image's delay (sil_bounds.py, part 5); none for a
-        # run with injected faults, which it does not cover
+        # the bound of c's JSON with the image's delay (sil_bounds.py, part 5)
         r = st["axis_link"]["latest_request_tick"]
-        faults = outage is not None or byte_errors or axis_outage is not None
         ok = all(B.in_range(manifest, tf, law) for law in laws) and r is not None and not faults
         if ok:
             bound = B.path_bound(twins, manifest, board, sc.plant, sc.feedback, sc.duration, tf,
