@@ -15,7 +15,6 @@ bench/results/pil-loop.json. ``make bench B=pil-loop``.
 from __future__ import annotations
 
 import json
-import math
 import os
 import sys
 import time
@@ -85,18 +84,17 @@ def main(argv=None) -> int:
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
         session.main([str(ctl.image)])
-    pil = br
+    loop = br["gpsim"]        # the PIL loop's own figures (run.py _finish)
     out = {
         "scenario": "ball", "simulated_s": round(ball_s, 3), "wall_s": round(ball_wall, 3),
         "wall_over_simulated": round(ball_wall / ball_s, 3), "goal_wall_over_simulated": GOAL,
         "goal_met": ball_wall / ball_s <= GOAL,
         "ball_in_goal": br.get("ball_in_goal"), "goal_time_s": br.get("t_goal"),
-        "pil_loop_wall_over_simulated": pil.get("gpsim", {}).get("wall_over_simulated"),
-        "stops_per_period": pil.get("gpsim", {}).get("stops_per_period"),
-        "deadline_misses": pil.get("deadline_misses"),
+        "pil_loop_wall_over_simulated": loop["wall_over_simulated"],
+        "stops_per_period": loop["stops_per_period"],
+        "deadline_misses": br["deadline_misses"],
         "gpsim_alone_wall_over_simulated": [round(v, 3) for v in alone],
-        "pil_loop_over_gpsim_alone": round(pil.get("gpsim", {}).get("wall_over_simulated", math.nan)
-                                           / statistics.mean(alone), 2),
+        "pil_loop_over_gpsim_alone": round(loop["wall_over_simulated"] / statistics.mean(alone), 2),
         "stepping": {"scenario": "step-ct", "simulated_s": sim_s, "rounds": len(walls["module"]),
                      "wall_s": {k: [round(x, 3) for x in v] for k, v in walls.items()},
                      "median_wall_over_simulated": {k: round(v / sim_s, 3) for k, v in med.items()},
